@@ -1,0 +1,53 @@
+# ursafe — make targets. Every target creates .venv from the project's own files if needed.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+OUT ?= out
+DATA ?= ../shared/data/ur10e-real
+
+.PHONY: run test test-slow bench lint format regenerate sweep reproduce reproduce-real docs clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/ursafe identify -o $(OUT)/identify
+	$(BIN)/ursafe pipeline-detect $(OUT)/identify
+
+test: $(STAMP)
+	$(BIN)/pytest
+
+test-slow: $(STAMP)
+	$(BIN)/pytest -m "slow or not slow"
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/run_all.py --output docs/performance.md
+
+lint: $(STAMP)
+	$(BIN)/ruff check ursafe tests benchmarks
+	$(BIN)/ruff format --check ursafe tests benchmarks
+
+format: $(STAMP)
+	$(BIN)/ruff format ursafe tests benchmarks
+
+regenerate: $(STAMP)
+	$(BIN)/ursafe regressor
+
+sweep: $(STAMP)
+	$(BIN)/ursafe trajectory sweep -o $(OUT)/sweep
+
+reproduce: $(STAMP)
+	$(BIN)/ursafe reproduce -o docs/results
+
+reproduce-real: $(STAMP)
+	$(BIN)/ursafe reproduce-real --data $(DATA) -o docs/results-real
+
+docs: $(STAMP)
+	$(BIN)/python -m ursafe.cli.reference > docs/cli-reference.md
+
+clean:
+	rm -rf $(VENV) $(OUT) build *.egg-info

@@ -1,0 +1,7 @@
+"""CLI commands for the detection stage (thin layer over the library)."""
+
+from __future__ import annotations
+
+import click  # noqa: F401
+
+COMMANDS: list = []

@@ -1,0 +1,39 @@
+"""Project paths and the built-in default configuration."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from ursafe.io import read_toml
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+PROJECT_DIR = PACKAGE_DIR.parent
+#: The project's configuration folder (URDF, TOML configs).
+CONFIG_DIR = PROJECT_DIR / "configs"
+#: The project's UR10e URDF.
+DEFAULT_URDF = CONFIG_DIR / "ur10e.urdf"
+#: The built-in default config (the simulated UR10e).
+DEFAULT_CONFIG = CONFIG_DIR / "ur10e.toml"
+#: The project's trajectories folder.
+TRAJECTORY_DIR = PROJECT_DIR / "trajectories"
+
+
+def load_config(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    """Load a TOML config, merged over the built-in default (``configs/ur10e.toml``)."""
+    base = read_toml(DEFAULT_CONFIG)
+    if path is None:
+        return base
+    user = read_toml(path)
+    return _merge(base, user)
+
+
+def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out

@@ -1,7 +1,178 @@
-"""CLI commands for the experiment stage (thin layer over the library)."""
+"""CLI commands for the experiment stage (thin layer over :mod:`ursafe.experiment`).
+
+``ursafe import LOG.csv -o run.h5`` converts a real UR10e CSV log;
+``ursafe simulate TRAJECTORY -o run.h5`` runs a simulated UR10e experiment.
+Both write an ``ursafe-log/1`` file atomically.
+"""
 
 from __future__ import annotations
 
-import click  # noqa: F401
+import json
+import time
+from pathlib import Path
 
-COMMANDS: list = []
+import click
+
+from ursafe.cli.common import handle_errors, progress
+from ursafe.errors import InputError
+
+
+@click.command("import")
+@click.argument("csv_path", metavar="LOG.csv", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Output ursafe-log/1 HDF5 file.",
+)
+@click.option(
+    "--payload-mass",
+    type=float,
+    default=0.0,
+    show_default=True,
+    metavar="KG",
+    help="Payload on the flange during the run [kg].",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the import report as JSON.")
+@handle_errors
+def import_cmd(csv_path: Path, output: Path, payload_mass: float, as_json: bool) -> None:
+    """Import a real UR10e CSV log (headerless 31/25/19 columns or RTDE with header).
+
+    Bad rows (blank, wrong field count, unparseable, non-finite or implausible
+    values, truncated last line, non-increasing time) are skipped and reported.
+    Time stays in the robot's controller time base.
+    """
+    from ursafe.experiment.importers import import_csv
+    from ursafe.experiment.log import write_log
+
+    log, report = import_csv(csv_path, payload_mass=payload_mass)
+    write_log(output, log)
+    if as_json:
+        click.echo(json.dumps({**report.to_dict(), "output": str(output)}, indent=2))
+    else:
+        for line in report.lines():
+            click.echo(line)
+        click.echo(f"wrote {output} ({log.n_samples} samples)")
+
+
+def _parse_collision(spec: str) -> object:
+    from ursafe.experiment.collisions import parse_collision
+
+    return parse_collision(spec)
+
+
+@click.command("simulate")
+@click.argument("trajectory", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Output ursafe-log/1 HDF5 file.",
+)
+@click.option(
+    "--payload-mass",
+    type=float,
+    default=0.0,
+    show_default=True,
+    metavar="KG",
+    help="Payload on the flange of the simulated robot [kg] (config [simulation.payload]).",
+)
+@click.option(
+    "--rate", type=float, default=None, metavar="HZ", help="Logging rate [Hz] (default 500)."
+)
+@click.option("--seed", type=int, default=None, metavar="S", help="Seed of the sensor noise.")
+@click.option(
+    "--duration",
+    type=float,
+    default=None,
+    metavar="S",
+    help="Simulated time [s] (default: one trajectory period).",
+)
+@click.option(
+    "--collision",
+    "collisions",
+    multiple=True,
+    metavar="SPEC",
+    help="External force, e.g. 'hard:t=12,link=4,force=80' or "
+    "'soft:t=20,link=6,force=40,duration=1.5,dir=0,0,-1' (repeatable; docs/simulation.md).",
+)
+@click.option("--noise-free", is_flag=True, help="No sensor noise, quantisation or jitter.")
+@click.option(
+    "-c",
+    "--config",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="TOML config merged over configs/ur10e.toml (section [simulation]).",
+)
+@handle_errors
+def simulate_cmd(
+    trajectory: Path,
+    output: Path,
+    payload_mass: float,
+    rate: float | None,
+    seed: int | None,
+    duration: float | None,
+    collisions: tuple[str, ...],
+    noise_free: bool,
+    config: Path | None,
+) -> None:
+    """Simulate the UR10e tracking TRAJECTORY (a trajectory JSON file) in closed loop.
+
+    The plant is the truth robot of the config's [simulation] section (URDF
+    parameters plus rotor inertia, friction and drive gains); the controller
+    uses the nominal (URDF) model. Logged with encoder quantisation, velocity
+    and current noise at --rate; collisions add ground truth tau_ext and labels.
+    """
+    from ursafe.config import load_config
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import SimulationSettings, simulate
+
+    specs = [_parse_collision(s) for s in collisions]
+    cfg = load_config(config)
+    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+    overrides: dict[str, object] = {}
+    if rate is not None:
+        overrides["log_rate"] = rate
+    if seed is not None:
+        overrides["seed"] = seed
+    if noise_free:
+        overrides["noise_free"] = True
+    settings = settings.replace(**overrides)
+    ref = _load_reference(trajectory)
+    T = duration if duration is not None else ref[1]
+    if T is None:
+        raise InputError(f"{trajectory}: trajectory has no period; give --duration")
+    start = time.perf_counter()
+    log = simulate(
+        ref[0],
+        T,
+        settings=settings,
+        payload_mass=payload_mass,
+        collisions=specs,
+        progress=progress,
+        source=f"simulated from {trajectory.name}",
+    )
+    write_log(output, log)
+    wall = time.perf_counter() - start
+    click.echo(
+        f"wrote {output}: {log.n_samples} samples, {log.duration:.2f} s simulated "
+        f"in {wall:.1f} s; {len(specs)} collision(s)"
+    )
+
+
+def _load_reference(path: Path) -> tuple[object, float | None]:
+    """Adapt a trajectory file to ``reference(t) -> (q, qd, qdd)`` and its period."""
+    try:
+        from ursafe.trajectory import load_trajectory
+    except ImportError as exc:  # the trajectory stage is not available
+        raise InputError(f"cannot read trajectory files: {exc}") from None
+    if not path.exists():
+        raise InputError(f"{path}: trajectory file not found")
+    traj = load_trajectory(path)
+    period = getattr(traj, "period", None)
+    return traj.evaluate, (float(period) if period is not None else None)
+
+
+COMMANDS: list[click.Command] = [import_cmd, simulate_cmd]

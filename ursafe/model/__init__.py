@@ -1,1 +1,10 @@
-"""ursafe.model"""
+"""Dynamic model: URDF -> symbolic regressor -> generated NumPy code -> base parameters.
+
+Public API: :func:`load_robot`, :class:`Robot`, :func:`payload_params`,
+:func:`stack_torque`; base parameters in :mod:`ursafe.model.base`.
+"""
+
+from ursafe.model.payload import payload_params
+from ursafe.model.robot import Robot, load_robot, stack_torque
+
+__all__ = ["Robot", "load_robot", "payload_params", "stack_torque"]

@@ -1,0 +1,421 @@
+"""The ``ursafe-log/1`` HDF5 log format: one reader, one writer, full validation.
+
+Every later stage of the roadmap (processing, estimation, validation, observers,
+detection) reads an experiment through :func:`read_log`; every producer
+(the CSV importers, the simulator, the processing stage) writes through
+:func:`write_log`. The format is documented in ``docs/log-format.md``.
+
+A log holds, at ``N`` samples, the measured joint motion and the joint currents
+from which the joint torques of the paper's Eq. (1) are reconstructed
+(``tau = diag(K) current``, Eq. (9)). Validation on read and on write rejects,
+with an :class:`~ursafe.errors.InputError` naming the file and the problem:
+an unknown ``schema``, a missing dataset, a wrong shape, non-finite values and a
+time vector that is not strictly increasing; an unreadable (truncated or
+not-HDF5) file is reported the same way. Writes are atomic
+(:func:`ursafe.io.atomic_path`): a failed or interrupted write leaves nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ursafe.errors import InputError
+from ursafe.io import atomic_path
+
+#: The value of the root attribute ``schema``.
+SCHEMA = "ursafe-log/1"
+#: Number of joints of every log of this schema version.
+N_JOINTS = 6
+
+#: Required datasets: name -> trailing shape (``None`` = the time axis only).
+REQUIRED: dict[str, tuple[int, ...]] = {
+    "t": (),
+    "q": (N_JOINTS,),
+    "qd": (N_JOINTS,),
+    "current": (N_JOINTS,),
+}
+#: Optional datasets with a fixed meaning (fields of :class:`Log`).
+OPTIONAL: dict[str, tuple[int, ...]] = {
+    "current_target": (N_JOINTS,),
+    "torque_target": (N_JOINTS,),
+    "torque": (N_JOINTS,),
+    "tau_ext": (N_JOINTS,),
+    "collision": (),
+}
+#: Reserved names of :attr:`Log.extras` with a fixed shape, validated like the
+#: datasets above (finite, ``N`` rows). ``extra`` is only checked for ``N`` rows.
+RESERVED_EXTRAS: dict[str, tuple[int, ...]] = {
+    "qdd": (N_JOINTS,),
+    "qdd_true": (N_JOINTS,),
+    "q_ref": (N_JOINTS,),
+    "qd_ref": (N_JOINTS,),
+    "qdd_ref": (N_JOINTS,),
+    "q_filtered": (N_JOINTS,),
+    "qd_filtered": (N_JOINTS,),
+    "current_filtered": (N_JOINTS,),
+    "torque_filtered": (N_JOINTS,),
+}
+#: Root attributes with a fixed meaning (fields of :class:`Log`).
+CORE_ATTRS = ("schema", "robot", "payload_mass", "source")
+
+
+@dataclasses.dataclass
+class Log:
+    """One experiment: ``N`` samples of joint motion and currents.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Time [s], strictly increasing, in the log's own time base (controller
+        time for real UR logs: it does not start at 0).
+    q, qd : ndarray, shape (N, 6)
+        Joint positions [rad] and velocities [rad/s].
+    current : ndarray, shape (N, 6)
+        Measured joint (motor) currents [A]; ``diag(K) current`` is the joint
+        torque of Eq. (1) for the drive gains ``K`` (paper Eq. 9, Table 2).
+    current_target, torque_target, torque : ndarray, shape (N, 6), optional
+        The controller's target current [A] and target torque [N m]; the
+        measured joint torque [N m] of robots with torque sensors.
+    tau_ext : ndarray, shape (N, 6), optional
+        Ground-truth external joint torque [N m] (simulation only): the
+        ``tau_ext`` of Eq. (1).
+    collision : ndarray, shape (N,), uint8, optional
+        Ground-truth collision label (simulation only): 1 while an external
+        force acts, else 0.
+    extras : dict of str to ndarray
+        Every other dataset of the file (e.g. ``qdd``, ``qdd_true``, ``extra``,
+        filtered signals); names may contain ``/`` for HDF5 groups.
+    robot : str
+        Robot name, e.g. ``"ur10e"``.
+    payload_mass : float
+        Payload on the flange [kg], 0.0 if none.
+    source : str
+        Free text: where the data comes from.
+    attrs : dict of str to Any
+        Every other root attribute (e.g. ``processed``, ``simulation``,
+        ``collisions``: JSON strings); values must be str, int, float or bool.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    current: np.ndarray
+    current_target: np.ndarray | None = None
+    torque_target: np.ndarray | None = None
+    torque: np.ndarray | None = None
+    tau_ext: np.ndarray | None = None
+    collision: np.ndarray | None = None
+    extras: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    robot: str = "ur10e"
+    payload_mass: float = 0.0
+    source: str = ""
+    attrs: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples ``N``."""
+        return int(np.shape(self.t)[0])
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` [s]."""
+        return float(self.t[-1] - self.t[0]) if self.n_samples else 0.0
+
+    def datasets(self) -> dict[str, np.ndarray]:
+        """All datasets of the log by file name (core, optional, then extras)."""
+        out: dict[str, np.ndarray] = {}
+        for name in (*REQUIRED, *OPTIONAL):
+            value = getattr(self, name)
+            if value is not None:
+                out[name] = value
+        out.update(self.extras)
+        return out
+
+    def select(self, index: slice | np.ndarray) -> Log:
+        """A new log with the samples ``index`` (slice, mask or indices) of every
+        per-sample dataset (extras with ``N`` rows included)."""
+        n = self.n_samples
+        fields: dict[str, Any] = {}
+        for name in (*REQUIRED, *OPTIONAL):
+            value = getattr(self, name)
+            fields[name] = None if value is None else np.asarray(value)[index]
+        extras = {
+            k: (np.asarray(v)[index] if np.ndim(v) >= 1 and np.shape(v)[0] == n else v)
+            for k, v in self.extras.items()
+        }
+        return Log(
+            **fields,
+            extras=extras,
+            robot=self.robot,
+            payload_mass=self.payload_mass,
+            source=self.source,
+            attrs=dict(self.attrs),
+        )
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _check_array(
+    where: str, name: str, value: Any, n: int | None, trailing: tuple[int, ...], finite: bool
+) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+        raise InputError(f"{where}: dataset '{name}' is not numeric (dtype {arr.dtype})")
+    expected = (n if n is not None else arr.shape[0] if arr.ndim else 0, *trailing)
+    if arr.shape != expected:
+        want = "(" + ", ".join(["N", *map(str, trailing)]) + (",)" if not trailing else ")")
+        raise InputError(
+            f"{where}: dataset '{name}' has shape {arr.shape}, expected {want}"
+            + (f" with N = {n}" if n is not None else "")
+        )
+    if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise InputError(
+            f"{where}: dataset '{name}' has non-finite values (first at index {tuple(bad)})"
+        )
+    return arr
+
+
+def validate_log(log: Log, where: str = "log") -> Log:
+    """Check a :class:`Log` against the ``ursafe-log/1`` rules; return a normalised copy.
+
+    Float datasets become ``float64``, ``collision`` becomes ``uint8``.
+
+    Parameters
+    ----------
+    log : Log
+        The log to check.
+    where : str
+        Prefix of error messages (normally the file name).
+
+    Returns
+    -------
+    Log
+        A copy with normalised dtypes.
+
+    Raises
+    ------
+    InputError
+        On a wrong shape, a non-numeric or non-finite dataset, a time vector
+        that is not strictly increasing, a bad ``collision`` label or a bad
+        attribute.
+    """
+    t = _check_array(where, "t", log.t, None, (), True)
+    if t.ndim != 1:
+        raise InputError(f"{where}: dataset 't' must be 1-D, got shape {t.shape}")
+    n = t.shape[0]
+    if n < 1:
+        raise InputError(f"{where}: the log has no samples")
+    t = t.astype(np.float64)
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        i = int(np.argmax(dt <= 0))
+        raise InputError(
+            f"{where}: time 't' is not strictly increasing "
+            f"(t[{i}] = {t[i]!r}, t[{i + 1}] = {t[i + 1]!r})"
+        )
+    fields: dict[str, Any] = {"t": t}
+    for name, trailing in {**REQUIRED, **OPTIONAL}.items():
+        if name == "t":
+            continue
+        value = getattr(log, name)
+        if value is None:
+            if name in REQUIRED:
+                raise InputError(f"{where}: missing dataset '{name}'")
+            fields[name] = None
+            continue
+        arr = _check_array(where, name, value, n, trailing, True)
+        if name == "collision":
+            if arr.dtype.kind == "f" and np.any(arr != np.round(arr)):
+                raise InputError(f"{where}: dataset 'collision' must hold integer labels")
+            if np.any(arr < 0) or np.any(arr > 255):
+                raise InputError(f"{where}: dataset 'collision' labels must be in 0..255")
+            fields[name] = arr.astype(np.uint8)
+        else:
+            fields[name] = arr.astype(np.float64)
+    extras: dict[str, np.ndarray] = {}
+    for name, value in log.extras.items():
+        if not isinstance(name, str) or not name or name.startswith("/"):
+            raise InputError(f"{where}: bad extra dataset name {name!r}")
+        if name in REQUIRED or name in OPTIONAL:
+            raise InputError(f"{where}: extra dataset '{name}' shadows a core dataset")
+        if name in RESERVED_EXTRAS:
+            arr = _check_array(where, name, value, n, RESERVED_EXTRAS[name], True)
+            extras[name] = arr.astype(np.float64)
+        elif name == "extra":
+            arr = np.asarray(value)
+            if arr.ndim != 2 or arr.shape[0] != n:
+                raise InputError(
+                    f"{where}: dataset 'extra' has shape {arr.shape}, expected (N, k) with N = {n}"
+                )
+            extras[name] = arr
+        else:
+            extras[name] = np.asarray(value)
+    robot = str(log.robot)
+    source = str(log.source)
+    try:
+        payload = float(log.payload_mass)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{where}: attribute 'payload_mass' is not a number ({log.payload_mass!r})"
+        ) from None
+    if not np.isfinite(payload) or payload < 0:
+        raise InputError(f"{where}: attribute 'payload_mass' must be finite and >= 0, got {payload}")
+    attrs: dict[str, Any] = {}
+    for key, value in log.attrs.items():
+        if key in CORE_ATTRS:
+            raise InputError(f"{where}: attribute '{key}' must be set as a Log field")
+        if isinstance(value, np.generic):
+            value = value.item()
+        if not isinstance(value, str | int | float | bool):
+            raise InputError(
+                f"{where}: attribute '{key}' must be str, int, float or bool "
+                f"(use json.dumps for structures), got {type(value).__name__}"
+            )
+        attrs[key] = value
+    return Log(**fields, extras=extras, robot=robot, payload_mass=payload, source=source, attrs=attrs)
+
+
+# --------------------------------------------------------------------------- write
+
+
+def write_log(path: str | os.PathLike[str], log: Log) -> None:
+    """Validate ``log`` and write it to ``path`` atomically as ``ursafe-log/1``.
+
+    Parameters
+    ----------
+    path : path-like
+        Output HDF5 file (replaced if it exists, only once fully written).
+    log : Log
+        The log to write.
+
+    Raises
+    ------
+    InputError
+        If ``log`` breaks the format (nothing is written then).
+    """
+    p = Path(path)
+    clean = validate_log(log, where=f"cannot write {p}")
+    with atomic_path(p) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = SCHEMA
+            f.attrs["robot"] = clean.robot
+            f.attrs["payload_mass"] = float(clean.payload_mass)
+            f.attrs["source"] = clean.source
+            for key, value in clean.attrs.items():
+                f.attrs[key] = value
+            for name, value in clean.datasets().items():
+                f.create_dataset(name, data=value)
+
+
+# --------------------------------------------------------------------------- read
+
+
+def _attr_str(value: Any) -> str:
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if isinstance(value, np.ndarray) and value.shape == ():
+        return _attr_str(value.item())
+    return str(value)
+
+
+def _attr_value(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return json.dumps(value.tolist())
+    return value
+
+
+def read_log(path: str | os.PathLike[str]) -> Log:
+    """Read and validate an ``ursafe-log/1`` file.
+
+    Root attributes other than ``schema`` are optional on read (files from
+    other tools are read as they are): ``robot`` defaults to ``"unknown"``,
+    ``payload_mass`` to 0.0, ``source`` to ``""``.
+
+    Parameters
+    ----------
+    path : path-like
+        The HDF5 file.
+
+    Returns
+    -------
+    Log
+        The validated log (float64 datasets, uint8 ``collision``).
+
+    Raises
+    ------
+    InputError
+        File missing, not HDF5 or truncated; schema missing or unknown; a
+        required dataset missing; wrong shape; non-finite values; time not
+        strictly increasing.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: log file not found")
+    if p.is_dir():
+        raise InputError(f"{p}: is a directory, not a log file")
+    try:
+        with h5py.File(p, "r") as f:
+            schema = f.attrs.get("schema")
+            if schema is None:
+                raise InputError(f"{p}: no 'schema' attribute (expected '{SCHEMA}')")
+            schema = _attr_str(schema)
+            if schema != SCHEMA:
+                raise InputError(f"{p}: unknown schema '{schema}' (expected '{SCHEMA}')")
+            data: dict[str, np.ndarray] = {}
+
+            def visit(name: str, obj: Any) -> None:
+                if isinstance(obj, h5py.Dataset):
+                    data[name] = obj[()]
+
+            f.visititems(visit)
+            attrs = {k: f.attrs[k] for k in f.attrs}
+    except InputError:
+        raise
+    except (OSError, KeyError, RuntimeError, ValueError) as exc:
+        raise InputError(f"{p}: not a readable HDF5 log (truncated or not HDF5: {exc})") from None
+    for name in REQUIRED:
+        if name not in data:
+            raise InputError(f"{p}: missing dataset '{name}'")
+    fields = {name: data.pop(name, None) for name in (*REQUIRED, *OPTIONAL)}
+    try:
+        payload = attrs.pop("payload_mass", 0.0)
+        payload = float(np.asarray(payload).reshape(-1)[0]) if np.size(payload) else 0.0
+    except (TypeError, ValueError):
+        raise InputError(f"{p}: attribute 'payload_mass' is not a number") from None
+    log = Log(
+        **fields,
+        extras=data,
+        robot=_attr_str(attrs.pop("robot", "unknown")),
+        payload_mass=payload,
+        source=_attr_str(attrs.pop("source", "")),
+        attrs={k: _attr_value(v) for k, v in attrs.items() if k != "schema"},
+    )
+    return validate_log(log, where=str(p))
+
+
+def log_summary(log: Log) -> Mapping[str, Any]:
+    """A short JSON-able description of a log (for CLI output)."""
+    return {
+        "samples": log.n_samples,
+        "t_start": float(log.t[0]),
+        "t_end": float(log.t[-1]),
+        "duration": log.duration,
+        "median_dt": float(np.median(np.diff(log.t))) if log.n_samples > 1 else None,
+        "datasets": sorted(log.datasets()),
+        "robot": log.robot,
+        "payload_mass": log.payload_mass,
+    }

@@ -1,0 +1,379 @@
+"""The robot model API: regressor, base regressor and model terms for a parameter vector.
+
+>>> from ursafe.model import load_robot
+>>> robot = load_robot()                      # configs/ur10e.urdf
+>>> Y = robot.regressor(q, qd, qdd)           # (N, 6, 84), paper Eq. (2)
+>>> tau = robot.inverse_dynamics(q, qd, qdd, robot.pi_urdf)
+
+Every batch function takes arrays of shape (N, n) (or (n,) for one sample, with
+the leading axis dropped from the result) and is vectorised over samples by the
+generated kernels; ``robot.scalar`` holds plain-float versions for streaming use.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from ursafe.config import DEFAULT_URDF
+from ursafe.errors import InputError
+from ursafe.model.generate import generated_path, load_generated
+from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
+from ursafe.model.urdf import Chain, load_urdf
+
+CHUNK = 4096
+
+
+def _as_batch(x: np.ndarray, n: int, name: str) -> tuple[np.ndarray, bool]:
+    a = np.asarray(x, dtype=float)
+    single = a.ndim == 1
+    if single:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != n:
+        raise InputError(f"{name}: expected shape (N, {n}) or ({n},), got {np.shape(x)}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise InputError(f"{name}: non-finite value at sample {bad[0]}, joint {bad[1] + 1}")
+    return a, single
+
+
+def _check_pi(pi: np.ndarray, n_params: int) -> tuple[float, ...]:
+    p = np.asarray(pi, dtype=float)
+    if p.shape != (n_params,):
+        raise InputError(f"parameter vector: expected shape ({n_params},), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise InputError("parameter vector: non-finite values")
+    return tuple(p.tolist())
+
+
+def smooth_sign(qd: np.ndarray, eps: float | None) -> np.ndarray:
+    """sign(qd), or tanh(qd / eps) when ``eps`` > 0 (a smooth Coulomb transition)."""
+    if eps is None or eps <= 0:
+        return np.sign(qd)
+    return np.tanh(qd / eps)
+
+
+class ScalarModel:
+    """Single-sample model terms on plain floats (the streaming path).
+
+    Each call costs tens of microseconds, far less than a batch call on one sample.
+    ``pi`` may be an array or a tuple of floats; pass a tuple (``robot.params_tuple(pi)``)
+    to skip the conversion on every call.
+    """
+
+    def __init__(self, gen: ModuleType, n: int) -> None:
+        self._g = gen
+        self.n = n
+        idx = np.zeros((n, n), dtype=int)
+        for k, (i, j) in enumerate(gen.MASS_LOWER):
+            idx[i, j] = idx[j, i] = k
+        self._mass_idx = idx
+
+    @staticmethod
+    def _p(pi: np.ndarray | tuple[float, ...]) -> tuple[float, ...] | list[float]:
+        return pi if isinstance(pi, tuple) else np.asarray(pi, dtype=float).tolist()
+
+    def mass_matrix(self, q, pi) -> np.ndarray:
+        """M(q), (n, n)."""
+        return np.array(self._g.mass_matrix_1(q, self._p(pi)))[self._mass_idx]
+
+    def momentum(self, q, qd, pi) -> np.ndarray:
+        """p = M(q) qd, (n,)."""
+        return np.array(self._g.momentum_1(q, qd, self._p(pi)))
+
+    def coriolis_transpose(self, q, qd, pi) -> np.ndarray:
+        """C(q, qd)^T qd, (n,)."""
+        return np.array(self._g.coriolis_transpose_1(q, qd, self._p(pi)))
+
+    def coriolis(self, q, qd, pi) -> np.ndarray:
+        """C(q, qd) qd, (n,)."""
+        return np.array(self._g.coriolis_1(q, qd, self._p(pi)))
+
+    def gravity(self, q, pi) -> np.ndarray:
+        """g(q), (n,)."""
+        return np.array(self._g.gravity_1(q, self._p(pi)))
+
+    def friction(self, qd, pi, eps: float | None = None) -> np.ndarray:
+        """fv qd + fc sign(qd) + f0 (tanh(qd/eps) for sign when eps > 0), (n,)."""
+        qd = np.asarray(qd, dtype=float)
+        return np.array(self._g.friction_1(qd, smooth_sign(qd, eps), self._p(pi)))
+
+
+@dataclass
+class Robot:
+    """A serial robot: kinematics from its URDF plus the generated dynamic model."""
+
+    chain: Chain
+    gen: ModuleType
+    gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    # ----- description -------------------------------------------------
+    @property
+    def n(self) -> int:
+        return self.chain.n
+
+    @property
+    def n_params(self) -> int:
+        return PARAMS_PER_LINK * self.n
+
+    @cached_property
+    def param_names(self) -> list[str]:
+        """``Ixx1 Ixy1 ... f0_6`` (paper Eq. 3)."""
+        return param_names(self.n)
+
+    @cached_property
+    def pi_urdf(self) -> np.ndarray:
+        """Standard parameters from the URDF inertials (J = fv = fc = f0 = 0)."""
+        pi = np.zeros(self.n_params)
+        for i, inert in enumerate(self.chain.inertials):
+            pi[PARAMS_PER_LINK * i : PARAMS_PER_LINK * i + 10] = inert.params()
+        return pi
+
+    @property
+    def q_min(self) -> np.ndarray:
+        return np.array([j.lower for j in self.chain.joints])
+
+    @property
+    def q_max(self) -> np.ndarray:
+        return np.array([j.upper for j in self.chain.joints])
+
+    @property
+    def qd_max(self) -> np.ndarray:
+        return np.array([j.velocity for j in self.chain.joints])
+
+    @property
+    def effort_max(self) -> np.ndarray:
+        return np.array([j.effort for j in self.chain.joints])
+
+    @cached_property
+    def scalar(self) -> ScalarModel:
+        """Single-sample (plain float) model terms for streaming observers."""
+        return ScalarModel(self.gen, self.n)
+
+    def params_tuple(self, pi: np.ndarray) -> tuple[float, ...]:
+        """Validated parameters as a tuple of floats (the fast form for ``scalar``)."""
+        return _check_pi(pi, self.n_params)
+
+    # ----- regressor ----------------------------------------------------
+    def _inputs(self, *arrays: tuple[np.ndarray, str]) -> tuple[list[np.ndarray], bool]:
+        out = []
+        single = False
+        n_samples = None
+        for a, name in arrays:
+            b, single = _as_batch(a, self.n, name)
+            if n_samples is not None and b.shape[0] != n_samples:
+                raise InputError(
+                    f"{name}: {b.shape[0]} samples, but the other inputs have {n_samples}"
+                )
+            n_samples = b.shape[0]
+            out.append(b)
+        return out, single
+
+    def regressor_T(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sign_eps: float | None = None
+    ) -> np.ndarray:
+        """Regressor in the (n_params, n, N) layout (fastest to build; see :meth:`regressor`)."""
+        (q, qd, qdd), _ = self._inputs((q, "q"), (qd, "qd"), (qdd, "qdd"))
+        N = q.shape[0]
+        out = np.zeros((self.n_params, self.n, N))
+        for a in range(0, N, CHUNK):
+            b = min(N, a + CHUNK)
+            qT, qdT, qddT = (np.ascontiguousarray(x[a:b].T) for x in (q, qd, qdd))
+            buf = np.zeros((self.n_params, self.n, b - a))
+            self.gen.regressor(qT, qdT, qddT, smooth_sign(qdT, sign_eps), buf)
+            out[:, :, a:b] = buf
+        return out
+
+    def regressor(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sign_eps: float | None = None
+    ) -> np.ndarray:
+        """Joint-torque regressor Y(q, qd, qdd), paper Eq. (2): (N, n, 14 n).
+
+        ``tau = Y @ pi`` with pi the standard parameters of Eq. (3). Coulomb
+        friction uses sign(qd), or tanh(qd / sign_eps) when ``sign_eps`` > 0.
+        """
+        single = np.asarray(q).ndim == 1
+        Y = self.regressor_T(q, qd, qdd, sign_eps).transpose(2, 1, 0)
+        return np.ascontiguousarray(Y[0] if single else Y)
+
+    def observation_matrix(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        qdd: np.ndarray,
+        columns: np.ndarray | None = None,
+        sign_eps: float | None = None,
+    ) -> np.ndarray:
+        """Stacked observation matrix W (paper Eq. 5), rows grouped by joint.
+
+        Row ``i * N + k`` is joint i at sample k, so the matching torque vector is
+        ``tau.T.ravel()`` (see :func:`stack_torque`). ``columns`` selects columns
+        (e.g. the base columns).
+        """
+        Yt = self.regressor_T(q, qd, qdd, sign_eps)
+        if columns is not None:
+            Yt = Yt[np.asarray(columns)]
+        return Yt.reshape(Yt.shape[0], -1).T
+
+    # ----- model terms --------------------------------------------------
+    def _vec(self, fn, arrays, pi, single_shape: tuple[int, ...] | None = None):
+        arrs, single = self._inputs(*arrays)
+        P = _check_pi(pi, self.n_params)
+        N = arrs[0].shape[0]
+        shape = single_shape or (self.n,)
+        out = np.zeros(shape + (N,))
+        for a in range(0, N, CHUNK):
+            b = min(N, a + CHUNK)
+            cols = [np.ascontiguousarray(x[a:b].T) for x in arrs]
+            buf = np.zeros(shape + (b - a,))
+            fn(*cols, P, buf)
+            out[..., a:b] = buf
+        res = np.moveaxis(out, -1, 0)
+        return np.ascontiguousarray(res[0] if single else res)
+
+    def mass_matrix(self, q: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """Joint-space inertia matrix M(q) (paper Eq. 1), rotor inertia J included: (N, n, n)."""
+        M = self._vec(self.gen.mass_matrix, [(q, "q")], pi, (self.n, self.n))
+        il = np.tril_indices(self.n, -1)
+        if M.ndim == 2:
+            M[il[1], il[0]] = M[il]
+        else:
+            M[:, il[1], il[0]] = M[:, il[0], il[1]]
+        return M
+
+    def momentum(self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """Generalised momentum p = M(q) qd (paper Eq. 22): (N, n)."""
+        return self._vec(self.gen.momentum, [(q, "q"), (qd, "qd")], pi)
+
+    def coriolis(self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """Coriolis and centrifugal torque C(q, qd) qd (paper Eq. 1): (N, n)."""
+        return self._vec(self.gen.coriolis, [(q, "q"), (qd, "qd")], pi)
+
+    def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """C(q, qd)^T qd (paper Eq. 23), with Mdot = C + C^T: (N, n)."""
+        return self._vec(self.gen.coriolis_transpose, [(q, "q"), (qd, "qd")], pi)
+
+    def gravity(self, q: np.ndarray, pi: np.ndarray) -> np.ndarray:
+        """Gravity torque g(q) (paper Eq. 1): (N, n)."""
+        return self._vec(self.gen.gravity, [(q, "q")], pi)
+
+    def friction(self, qd: np.ndarray, pi: np.ndarray, eps: float | None = None) -> np.ndarray:
+        """Friction F(qd) = fv qd + fc sign(qd) + f0 (paper Eq. 3); tanh(qd/eps) if eps > 0."""
+        (qd_b,), single = self._inputs((qd, "qd"))
+        P = _check_pi(pi, self.n_params)
+        r = np.asarray(P).reshape(self.n, PARAMS_PER_LINK)
+        F = r[:, 11] * qd_b + r[:, 12] * smooth_sign(qd_b, eps) + r[:, 13]
+        return F[0] if single else F
+
+    def inverse_dynamics(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        qdd: np.ndarray,
+        pi: np.ndarray,
+        sign_eps: float | None = None,
+    ) -> np.ndarray:
+        """Joint torques tau = Y(q, qd, qdd) pi (paper Eq. 1-2): (N, n)."""
+        P = np.asarray(_check_pi(pi, self.n_params))
+        Yt = self.regressor_T(q, qd, qdd, sign_eps)
+        tau = np.einsum("pjk,p->kj", Yt, P)
+        return tau[0] if np.asarray(q).ndim == 1 else tau
+
+    # ----- kinematics ---------------------------------------------------
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Link frames in the base: R (N, n+1, 3, 3), p (N, n+1, 3); last = tool frame."""
+        (qb,), single = self._inputs((q, "q"))
+        N = qb.shape[0]
+        Rs = np.zeros((N, self.n + 1, 3, 3))
+        ps = np.zeros((N, self.n + 1, 3))
+        R = np.broadcast_to(np.eye(3), (N, 3, 3)).copy()
+        p = np.zeros((N, 3))
+        for i, j in enumerate(self.chain.joints):
+            p = p + R @ j.p
+            R = R @ j.R @ _axis_rot(j.axis, qb[:, i])
+            Rs[:, i], ps[:, i] = R, p
+        Rs[:, -1] = R @ self.chain.tool_R
+        ps[:, -1] = p + R @ self.chain.tool_p
+        return (Rs[0], ps[0]) if single else (Rs, ps)
+
+    def point_jacobian(self, q: np.ndarray, link: int, point: np.ndarray) -> np.ndarray:
+        """Linear-velocity Jacobian (N, 3, n) of a point fixed in link ``link``.
+
+        ``link`` is 1-based (1..n; n+1 = the tool frame); ``point`` is in that
+        link's frame. The external joint torque of a force F (base frame) at that
+        point is ``J.T @ F``.
+        """
+        if not 1 <= link <= self.n + 1:
+            raise InputError(f"link must be in 1..{self.n + 1}, got {link}")
+        single = np.asarray(q).ndim == 1
+        Rs, ps = self.fk(np.atleast_2d(q))
+        x = ps[:, link - 1] + Rs[:, link - 1] @ np.asarray(point, dtype=float)
+        J = np.zeros((x.shape[0], 3, self.n))
+        n_moving = min(link, self.n)
+        for i in range(n_moving):
+            z = Rs[:, i] @ self.chain.joints[i].axis
+            J[:, :, i] = np.cross(z, x - ps[:, i])
+        return J[0] if single else J
+
+    # ----- base parameters ----------------------------------------------
+    def base(self, seed: int = 0, n_samples: int = 50):
+        """Base parameters (Gautier 1991 QR), cached per (seed, n_samples)."""
+        from ursafe.model.base import compute_base
+
+        key = (seed, n_samples)
+        cache = self.__dict__.setdefault("_base_cache", {})
+        if key not in cache:
+            cache[key] = compute_base(self, seed=seed, n_samples=n_samples)
+        return cache[key]
+
+
+def _axis_rot(axis: np.ndarray, q: np.ndarray) -> np.ndarray:
+    k = np.asarray(axis, dtype=float)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    c = np.cos(q)[:, None, None]
+    s = np.sin(q)[:, None, None]
+    return c * np.eye(3) + s * kx + (1 - c) * np.outer(k, k)
+
+
+def stack_torque(tau: np.ndarray) -> np.ndarray:
+    """Stack (N, n) torques joint by joint, matching :meth:`Robot.observation_matrix`."""
+    return np.asarray(tau, dtype=float).T.ravel()
+
+
+_CACHE: dict[str, Robot] = {}
+
+
+def load_robot(urdf: str | os.PathLike[str] | None = None) -> Robot:
+    """Load a robot from its URDF (default: the project's ``configs/ur10e.urdf``).
+
+    The generated model module is ``ursafe/model/_generated_<name>.py`` when its
+    recorded URDF hash matches; otherwise the model is derived and generated
+    into ``~/.cache/ursafe`` (a minute or less for a 6-DoF arm).
+    """
+    path = Path(urdf) if urdf is not None else DEFAULT_URDF
+    chain = load_urdf(path)
+    if chain.sha256 in _CACHE:
+        return _CACHE[chain.sha256]
+    gen_file = generated_path(chain.name)
+    gen = None
+    if gen_file.exists():
+        mod = load_generated(gen_file)
+        if getattr(mod, "URDF_SHA256", None) == chain.sha256:
+            gen = mod
+    if gen is None:
+        from ursafe.model.generate import generate_module_source
+        from ursafe.io import write_text
+
+        cache_dir = Path(os.environ.get("URSAFE_CACHE", Path.home() / ".cache" / "ursafe"))
+        cached = cache_dir / f"model_{chain.sha256[:16]}.py"
+        if not cached.exists():
+            write_text(cached, generate_module_source(path))
+        gen = load_generated(cached)
+    robot = Robot(chain=chain, gen=gen, gravity_vector=tuple(gen.GRAVITY))
+    _CACHE[chain.sha256] = robot
+    return robot

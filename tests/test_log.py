@@ -232,6 +232,20 @@ def test_select_and_validate_normalises() -> None:
     part = log.select(slice(10, 20))
     assert part.n_samples == 10 and part.extras["qdd"].shape == (10, 6)
     np.testing.assert_array_equal(part.t, log.t[10:20])
-    clean = validate_log(Log(t=[0, 1], q=np.zeros((2, 6)), qd=np.zeros((2, 6)), current=[[1] * 6] * 2))
+    clean = validate_log(
+        Log(t=[0, 1], q=np.zeros((2, 6)), qd=np.zeros((2, 6)), current=[[1] * 6] * 2)
+    )
     assert clean.current.dtype == np.float64
     assert logmod.log_summary(clean)["samples"] == 2
+
+
+def test_extras_of_other_types(tmp_path: Path) -> None:
+    import dataclasses
+
+    log = dataclasses.replace(make_log(full=False), extras={"names": np.array(["a", "bé"])})
+    write_log(tmp_path / "ok.h5", log)
+    assert read_log(tmp_path / "ok.h5").extras["names"].tolist() == [b"a", "bé".encode()]
+    bad = dataclasses.replace(log, extras={"objs": np.array([{}, 1], dtype=object)})
+    with pytest.raises(InputError, match="unsupported type"):
+        write_log(tmp_path / "bad.h5", bad)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.h5"]

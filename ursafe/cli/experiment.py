@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -56,12 +58,6 @@ def import_cmd(csv_path: Path, output: Path, payload_mass: float, as_json: bool)
         click.echo(f"wrote {output} ({log.n_samples} samples)")
 
 
-def _parse_collision(spec: str) -> object:
-    from ursafe.experiment.collisions import parse_collision
-
-    return parse_collision(spec)
-
-
 @click.command("simulate")
 @click.argument("trajectory", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
@@ -77,7 +73,7 @@ def _parse_collision(spec: str) -> object:
     default=0.0,
     show_default=True,
     metavar="KG",
-    help="Payload on the flange of the simulated robot [kg] (config [simulation.payload]).",
+    help="Payload on the flange [kg]; its geometry: payload_com, payload_radius in [simulation].",
 )
 @click.option(
     "--rate", type=float, default=None, metavar="HZ", help="Logging rate [Hz] (default 500)."
@@ -118,7 +114,7 @@ def simulate_cmd(
     noise_free: bool,
     config: Path | None,
 ) -> None:
-    """Simulate the UR10e tracking TRAJECTORY (a trajectory JSON file) in closed loop.
+    """Simulate the UR10e tracking TRAJECTORY (trajectory JSON or .mat) in closed loop.
 
     The plant is the truth robot of the config's [simulation] section (URDF
     parameters plus rotor inertia, friction and drive gains); the controller
@@ -126,10 +122,11 @@ def simulate_cmd(
     and current noise at --rate; collisions add ground truth tau_ext and labels.
     """
     from ursafe.config import load_config
+    from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate
 
-    specs = [_parse_collision(s) for s in collisions]
+    specs = [parse_collision(s) for s in collisions]
     cfg = load_config(config)
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))
     overrides: dict[str, object] = {}
@@ -162,12 +159,15 @@ def simulate_cmd(
     )
 
 
-def _load_reference(path: Path) -> tuple[object, float | None]:
+def _load_reference(path: Path) -> tuple[Callable[..., Any], float | None]:
     """Adapt a trajectory file to ``reference(t) -> (q, qd, qdd)`` and its period."""
     try:
         from ursafe.trajectory import load_trajectory
-    except ImportError as exc:  # the trajectory stage is not available
-        raise InputError(f"cannot read trajectory files: {exc}") from None
+    except ImportError:
+        try:
+            from ursafe.trajectory.fileformat import load_trajectory
+        except ImportError as exc:  # the trajectory stage is not available
+            raise InputError(f"cannot read trajectory files: {exc}") from None
     if not path.exists():
         raise InputError(f"{path}: trajectory file not found")
     traj = load_trajectory(path)

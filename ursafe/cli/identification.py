@@ -1,7 +1,190 @@
-"""CLI commands for the identification stage (thin layer over the library)."""
+"""CLI: processing, drive gains, estimation and validation (identification steps 5-7)."""
 
 from __future__ import annotations
 
-import click  # noqa: F401
+import json
+import sys
+from pathlib import Path
 
-COMMANDS: list = []
+import click
+
+from ursafe.cli.common import handle_errors, progress
+
+PATH = click.Path(dir_okay=False, path_type=Path)
+EXISTING = click.Path(dir_okay=False, exists=True, path_type=Path)
+CONFIG = click.option(
+    "-c", "--config", type=EXISTING, default=None, help="TOML config (merged over the default)."
+)
+
+
+def _cfg(config):
+    from ursafe.config import load_config
+
+    return load_config(config)
+
+
+def _est_cfg(cfg) -> dict:
+    e = dict(cfg.get("estimation", {}))
+    eps = e.get("friction_eps", 0.0)
+    e["friction_eps"] = eps if eps and eps > 0 else None
+    return e
+
+
+@click.command("process")
+@click.argument("raw", type=EXISTING)
+@click.option("-o", "--output", type=PATH, required=True, help="Processed HDF5 log.")
+@CONFIG
+@handle_errors
+def process_cmd(raw: Path, output: Path, config) -> None:
+    """Filter (zero-phase Butterworth), differentiate, trim a raw log (step 5)."""
+    from ursafe.experiment.log import read_log, write_log
+    from ursafe.processing.filtering import ProcessingConfig, process
+
+    cfg = ProcessingConfig.from_dict(_cfg(config).get("processing"))
+    log = read_log(raw)
+    out = process(log, cfg, where=str(raw))
+    write_log(output, out)
+    click.echo(
+        f"wrote {output}: {out.n_samples} samples ({log.n_samples} raw), {out.duration:.2f} s"
+    )
+
+
+@click.command("drive-gains")
+@click.argument("unloaded", type=EXISTING)
+@click.argument("loaded", type=EXISTING)
+@click.option("--payload-mass", type=float, required=True, help="Known payload mass (kg).")
+@click.option(
+    "--method", type=click.Choice(["sdp", "ols", "tls"]), default="sdp", show_default=True
+)
+@click.option("-o", "--output", type=PATH, required=True, help="gains.json")
+@CONFIG
+@handle_errors
+def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> None:
+    """Drive gains from an unloaded / loaded pair of processed logs (paper Eq. 9-10)."""
+    from ursafe.estimation.drive_gains import estimate_drive_gains
+    from ursafe.experiment.log import read_log
+    from ursafe.io import write_json
+    from ursafe.model import load_robot
+    from ursafe.processing.filtering import signals
+
+    cfg = _cfg(config)
+    e = _est_cfg(cfg)
+    robot = load_robot()
+    base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
+    su = signals(read_log(unloaded), str(unloaded))
+    sl = signals(read_log(loaded), str(loaded))
+    progress("solving the drive-gain problem (OLS, TLS, SDP) ...")
+    res = estimate_drive_gains(
+        robot, base, su, sl, payload_mass, method, e["friction_eps"], robot.pi_urdf
+    )
+    d = res.to_dict()
+    d["inputs"] = {"unloaded": str(unloaded), "loaded": str(loaded)}
+    write_json(output, d)
+    click.echo(f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'OLS':>8} {'TLS':>8}")
+    for j in range(robot.n):
+        click.echo(
+            f"{j + 1:>5} {res.gains[j]:10.4f} {res.std[j]:8.4f}"
+            f" {res.methods['ols'][j]:8.4f} {res.methods['tls'][j]:8.4f}"
+        )
+    click.echo(f"wrote {output}")
+
+
+def _read_gains(path: Path | None):
+    if path is None:
+        return None
+    import numpy as np
+
+    from ursafe.errors import InputError
+    from ursafe.io import read_json
+
+    d = read_json(path, "drive-gains file")
+    if not isinstance(d, dict) or "drive_gains" not in d:
+        raise InputError(f"{path}: no 'drive_gains' in the drive-gains file")
+    k = np.asarray(d["drive_gains"], dtype=float)
+    if k.ndim != 1 or not np.all(np.isfinite(k)) or np.any(k <= 0):
+        raise InputError(f"{path}: drive gains must be positive finite numbers, got {k}")
+    return k
+
+
+@click.command("estimate")
+@click.argument("processed", type=EXISTING)
+@click.option("--drive-gains", "gains", type=EXISTING, default=None, help="gains.json")
+@click.option("--method", type=click.Choice(["ols", "wls", "pc"]), default="pc", show_default=True)
+@click.option(
+    "--consistency",
+    type=click.Choice(["physical", "semi-physical"]),
+    default="physical",
+    show_default=True,
+    help="LMI of the pc method: Eq. (8) physical or Eq. (7) semi-physical.",
+)
+@click.option("-o", "--output", type=PATH, required=True, help="model.json")
+@CONFIG
+@handle_errors
+def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
+    """Estimate the dynamic parameters by OLS, WLS or physically consistent SDP (step 6)."""
+    from ursafe.errors import SolverError
+    from ursafe.estimation.estimate import estimate
+    from ursafe.experiment.log import read_log
+    from ursafe.model import load_robot
+    from ursafe.processing.filtering import signals
+
+    cfg = _cfg(config)
+    e = _est_cfg(cfg)
+    robot = load_robot()
+    sig = signals(read_log(processed), str(processed))
+    k = _read_gains(gains)
+    try:
+        model = estimate(
+            robot,
+            sig,
+            k,
+            method,
+            cfg["model"].get("base_seed", 0),
+            cfg["model"].get("base_samples", 50),
+            e["friction_eps"],
+            consistency,
+            e.get("regularization", 1e-6),
+            where=str(processed),
+            provenance={"log": str(processed), "drive_gains": str(gains) if gains else None},
+        )
+    except SolverError as exc:
+        fb = getattr(exc, "fallback", None)
+        if fb is not None:
+            alt = output.with_name(output.stem + "-ols" + output.suffix)
+            fb.save(alt)
+            click.echo(f"error: {exc}; the OLS result was written to {alt}", err=True)
+            sys.exit(1)
+        raise
+    model.save(output)
+    click.echo(f"{method}: cond(W_b) = {model.cond:.2f}, {len(model.pi_b)} base parameters")
+    click.echo(f"wrote {output}")
+
+
+@click.command("validate")
+@click.argument("model_file", type=EXISTING)
+@click.argument("processed", type=EXISTING)
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+@click.option("--plot", type=PATH, default=None, help="Figure like the paper's Fig. 2 (PNG).")
+@handle_errors
+def validate_cmd(model_file, processed, as_json, plot) -> None:
+    """Torque prediction on a different (processed) trajectory: RMS and relative error (step 7)."""
+    from ursafe.estimation.model_file import load_model
+    from ursafe.experiment.log import read_log
+    from ursafe.model import load_robot
+    from ursafe.processing.filtering import signals
+    from ursafe.validation.validate import plot_validation, validate
+
+    model = load_model(model_file)
+    robot = load_robot()
+    res = validate(robot, model, signals(read_log(processed), str(processed)))
+    if plot:
+        plot_validation(res, plot, f"validation of {model_file.name} on {processed.name}")
+    if as_json:
+        click.echo(json.dumps(res.to_dict()))
+        return
+    click.echo(f"{'joint':>5} {'RMS (N*m)':>10} {'rel. err (%)':>13}")
+    for j in range(robot.n):
+        click.echo(f"{j + 1:>5} {res.rms[j]:10.3f} {res.rre[j]:13.2f}")
+
+
+COMMANDS = [process_cmd, drive_gains_cmd, estimate_cmd, validate_cmd]

@@ -394,7 +394,9 @@ def import_csv(
             [np.full(w, lim[g], dtype=np.float64) for g, w in HEADERLESS_LAYOUTS[n_fields]]
         )
 
-    data, line_nos = _parse_rows(data_lines, unterminated_line, n_fields, split, limits_by_col, rows)
+    data, line_nos = _parse_rows(
+        data_lines, unterminated_line, n_fields, split, limits_by_col, rows
+    )
     if fmt == "rtde":
         # the time column first, for the ordering step
         order = [groups["t"][0]] + [c for c in range(n_fields) if c != groups["t"][0]]

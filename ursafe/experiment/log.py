@@ -269,7 +269,9 @@ def validate_log(log: Log, where: str = "log") -> Log:
             f"{where}: attribute 'payload_mass' is not a number ({log.payload_mass!r})"
         ) from None
     if not np.isfinite(payload) or payload < 0:
-        raise InputError(f"{where}: attribute 'payload_mass' must be finite and >= 0, got {payload}")
+        raise InputError(
+            f"{where}: attribute 'payload_mass' must be finite and >= 0, got {payload}"
+        )
     attrs: dict[str, Any] = {}
     for key, value in log.attrs.items():
         if key in CORE_ATTRS:
@@ -282,7 +284,9 @@ def validate_log(log: Log, where: str = "log") -> Log:
                 f"(use json.dumps for structures), got {type(value).__name__}"
             )
         attrs[key] = value
-    return Log(**fields, extras=extras, robot=robot, payload_mass=payload, source=source, attrs=attrs)
+    return Log(
+        **fields, extras=extras, robot=robot, payload_mass=payload, source=source, attrs=attrs
+    )
 
 
 # --------------------------------------------------------------------------- write
@@ -314,7 +318,15 @@ def write_log(path: str | os.PathLike[str], log: Log) -> None:
             for key, value in clean.attrs.items():
                 f.attrs[key] = value
             for name, value in clean.datasets().items():
-                f.create_dataset(name, data=value)
+                arr = np.asarray(value)
+                if arr.dtype.kind == "U":  # HDF5 has no fixed-width unicode: store UTF-8
+                    arr = np.char.encode(arr, "utf-8")
+                try:
+                    f.create_dataset(name, data=arr)
+                except TypeError:
+                    raise InputError(
+                        f"cannot write {p}: dataset '{name}' has an unsupported type ({arr.dtype})"
+                    ) from None
 
 
 # --------------------------------------------------------------------------- read

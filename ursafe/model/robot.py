@@ -26,7 +26,8 @@ from ursafe.model.generate import generated_path, load_generated
 from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
 from ursafe.model.urdf import Chain, load_urdf
 
-CHUNK = 4096
+#: samples per kernel call: each temporary (CHUNK floats) stays in the L1/L2 cache
+CHUNK = 2048
 
 
 def _as_batch(x: np.ndarray, n: int, name: str) -> tuple[np.ndarray, bool]:
@@ -180,13 +181,14 @@ class Robot:
         """Regressor in the (n_params, n, N) layout (fastest to build; see :meth:`regressor`)."""
         (q, qd, qdd), _ = self._inputs((q, "q"), (qd, "qd"), (qdd, "qdd"))
         N = q.shape[0]
+        # one zeroed buffer; the kernel writes its nonzero entries straight into
+        # slices of it (rows of the transposed inputs are contiguous per joint)
         out = np.zeros((self.n_params, self.n, N))
+        qT, qdT, qddT = (np.ascontiguousarray(x.T) for x in (q, qd, qdd))
+        sgT = smooth_sign(qdT, sign_eps)
         for a in range(0, N, CHUNK):
             b = min(N, a + CHUNK)
-            qT, qdT, qddT = (np.ascontiguousarray(x[a:b].T) for x in (q, qd, qdd))
-            buf = np.zeros((self.n_params, self.n, b - a))
-            self.gen.regressor(qT, qdT, qddT, smooth_sign(qdT, sign_eps), buf)
-            out[:, :, a:b] = buf
+            self.gen.regressor(qT[:, a:b], qdT[:, a:b], qddT[:, a:b], sgT[:, a:b], out[:, :, a:b])
         return out
 
     def regressor(
@@ -227,12 +229,10 @@ class Robot:
         N = arrs[0].shape[0]
         shape = single_shape or (self.n,)
         out = np.zeros(shape + (N,))
+        cols = [np.ascontiguousarray(x.T) for x in arrs]
         for a in range(0, N, CHUNK):
             b = min(N, a + CHUNK)
-            cols = [np.ascontiguousarray(x[a:b].T) for x in arrs]
-            buf = np.zeros(shape + (b - a,))
-            fn(*cols, P, buf)
-            out[..., a:b] = buf
+            fn(*(c[:, a:b] for c in cols), P, out[..., a:b])
         res = np.moveaxis(out, -1, 0)
         return np.ascontiguousarray(res[0] if single else res)
 

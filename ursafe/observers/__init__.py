@@ -1,1 +1,125 @@
-"""ursafe.observers"""
+"""Disturbance observers of the paper's §2.2 and §3.1, streaming and batch.
+
+==========  =============================================  ==========
+name        observer                                       equations
+==========  =============================================  ==========
+momentum    :class:`MomentumObserver`                      Eq. 22-25
+ndob        :class:`NonlinearDisturbanceObserver`          Eq. 14-21
+sliding     :class:`SlidingModeObserver`                   Eq. 29-30
+kalman      :class:`KalmanObserver`                        Eq. 26-28
+filtered    :class:`FilteredDynamicsObserver`              Eq. 31-35
+==========  =============================================  ==========
+
+Every observer estimates :math:`\\tau_d` of Eq. (13), the torque acting on each
+joint besides the motor torque (positive along the joint's positive direction);
+see :mod:`ursafe.observers.base` for the conventions, and
+:mod:`ursafe.observers.dynamics` for the model interface.
+
+>>> from ursafe.observers import make_observer, Pendulum1DoF
+>>> obs = make_observer("momentum", Pendulum1DoF(), gain=20.0)
+>>> tau_d = obs.replay(t, q, qd, tau)       # (N, 1); obs.step(...) for streaming
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ursafe.errors import InputError
+from ursafe.observers.base import LogTerms, Observer
+from ursafe.observers.dynamics import (
+    DynamicsModel,
+    InverseDynamicsModel,
+    Pendulum1DoF,
+    RobotDynamics,
+    TwoLinkPlanar,
+)
+from ursafe.observers.filtered import FilteredDynamicsObserver
+from ursafe.observers.kalman import KalmanObserver
+from ursafe.observers.momentum import MomentumObserver
+from ursafe.observers.ndob import NonlinearDisturbanceObserver, ndob_bounds
+from ursafe.observers.sliding import SlidingModeObserver
+
+#: Registry: name -> observer class.
+OBSERVERS: dict[str, type[Observer]] = {
+    "momentum": MomentumObserver,
+    "ndob": NonlinearDisturbanceObserver,
+    "sliding": SlidingModeObserver,
+    "kalman": KalmanObserver,
+    "filtered": FilteredDynamicsObserver,
+}
+
+__all__ = [
+    "OBSERVERS",
+    "DynamicsModel",
+    "FilteredDynamicsObserver",
+    "InverseDynamicsModel",
+    "KalmanObserver",
+    "LogTerms",
+    "MomentumObserver",
+    "NonlinearDisturbanceObserver",
+    "Observer",
+    "Pendulum1DoF",
+    "RobotDynamics",
+    "SlidingModeObserver",
+    "TwoLinkPlanar",
+    "make_observer",
+    "ndob_bounds",
+    "observer_defaults",
+]
+
+
+def make_observer(name: str, model: DynamicsModel, **params: Any) -> Observer:
+    """Build the observer ``name`` for ``model`` with tuning ``params``.
+
+    Parameters
+    ----------
+    name : {"momentum", "ndob", "sliding", "kalman", "filtered"}
+    model : DynamicsModel
+    **params
+        Keyword arguments of the observer class (see each class); ``None`` values
+        are dropped (= the class default).
+
+    Raises
+    ------
+    InputError
+        Unknown observer or parameter, or an invalid value.
+    """
+    try:
+        cls = OBSERVERS[name]
+    except KeyError:
+        raise InputError(
+            f"unknown observer {name!r}; choose one of: {', '.join(OBSERVERS)}"
+        ) from None
+    import inspect
+
+    allowed = [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "model")]
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise InputError(
+            f"observer {name!r}: unknown parameter(s) {', '.join(unknown)}; "
+            f"allowed: {', '.join(allowed)}"
+        )
+    return cls(model, **{k: v for k, v in params.items() if v is not None})
+
+
+def observer_defaults(name: str, config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Default tuning of observer ``name`` from the ``[observers.<name>]`` config table.
+
+    ``config`` is a loaded config (:func:`ursafe.config.load_config`); the built-in
+    ``configs/ur10e.toml`` when omitted. For the NDOB the joint and velocity limits
+    of the ``[trajectory]`` table are added (for the bounds of Eq. 21) unless set.
+    """
+    if name not in OBSERVERS:
+        raise InputError(f"unknown observer {name!r}; choose one of: {', '.join(OBSERVERS)}")
+    if config is None:
+        from ursafe.config import load_config
+
+        config = load_config()
+    section = config.get("observers", {})
+    params = dict(section.get(name, {}))
+    if name == "ndob":
+        traj = config.get("trajectory", {})
+        for key in ("q_min", "q_max", "qd_max"):
+            if key not in params and key in traj:
+                params[key] = traj[key]
+    return params

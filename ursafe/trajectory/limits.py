@@ -163,8 +163,9 @@ class LimitReport:
                 )
             if self.qd_ratio[j] > 1 + TOLERANCE:
                 out.append(
-                    f"|qd{j + 1}| reaches {self.max_qd[j]:.4f} rad/s at t = {self.t_max_qd[j]:.3f} s,"
-                    f" limit {self.limits.qd_max[j]:g} ({100 * (self.qd_ratio[j] - 1):.1f} % over)"
+                    f"|qd{j + 1}| reaches {self.max_qd[j]:.4f} rad/s at "
+                    f"t = {self.t_max_qd[j]:.3f} s, limit {self.limits.qd_max[j]:g} "
+                    f"({100 * (self.qd_ratio[j] - 1):.1f} % over)"
                 )
             if self.qdd_ratio[j] > 1 + TOLERANCE:
                 out.append(

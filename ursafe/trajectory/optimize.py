@@ -366,9 +366,15 @@ def optimize_trajectory(
 
         iters, msg = 0, ""
         for rnd in range(s.max_refine + 1):
-            res = sopt.minimize(obj.value, x, jac=obj.grad, method="SLSQP",
-                                constraints=[cons.scipy()], callback=callback,
-                                options={"maxiter": s.maxiter, "ftol": s.ftol})  # fmt: skip
+            res = sopt.minimize(
+                obj.value,
+                x,
+                jac=obj.grad,
+                method="SLSQP",
+                constraints=[cons.scipy()],
+                callback=callback,
+                options={"maxiter": s.maxiter, "ftol": s.ftol},
+            )
             if np.all(np.isfinite(res.x)):
                 x = res.x
             iters += int(res.nit)

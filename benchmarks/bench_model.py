@@ -1,0 +1,211 @@
+"""Model stage: generated NumPy kernels against Pinocchio called sample by sample.
+
+All batch timings use the same random samples (30,000 by default). Each timing is
+the best of a few repetitions (the machine is shared, the best run is the least
+disturbed one). ``ratio`` is Pinocchio's time divided by ours: above 1 means the
+generated code is faster. Every comparison also checks that both sides computed
+the same numbers (a wrong result is an error, not a benchmark row).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ursafe.config import DEFAULT_URDF
+from ursafe.model import load_robot
+from ursafe.model.symbolic import PARAMS_PER_LINK
+
+N_SAMPLES = 30_000
+N_SCALAR = 2_000
+REPEATS = 3
+#: our rigid-body column order taken from Pinocchio's [m h Ixx Ixy Iyy Ixz Iyz Izz]
+PIN_PERM = [4, 5, 7, 6, 8, 9, 1, 2, 3, 0]
+
+
+def best_time(fn: Callable[[], object], repeats: int = REPEATS) -> tuple[float, object]:
+    """Best wall time of ``repeats`` calls of ``fn`` and the last result."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+def _check(what: str, a: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> float:
+    err = _rel_err(a, b)
+    if not err < tol:
+        raise AssertionError(f"{what}: generated and Pinocchio results differ (rel. {err:.2e})")
+    return err
+
+
+def _row(name: str, ours_s: float, pin_s: float, count: int, unit: str, note: str) -> dict:
+    value = ours_s / count * 1e6
+    baseline = pin_s / count * 1e6
+    return {
+        "name": name,
+        "value": value,
+        "unit": unit,
+        "baseline": baseline,
+        "baseline_unit": unit,
+        "ratio": baseline / value,
+        "note": note,
+    }
+
+
+def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
+    import pinocchio as pin
+
+    robot = load_robot()
+    model = pin.buildModelFromUrdf(str(DEFAULT_URDF))
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    N = n_samples
+    q = rng.uniform(-np.pi, np.pi, (N, robot.n))
+    qd = rng.uniform(-2.0, 2.0, (N, robot.n))
+    qdd = rng.uniform(-5.0, 5.0, (N, robot.n))
+    pi = robot.pi_urdf
+    rows: list[dict] = []
+
+    # ---- observation matrix W (paper Eq. 5), rows grouped by joint
+    rigid = np.array([PARAMS_PER_LINK * i + k for i in range(robot.n) for k in range(10)])
+    pin_cols = np.array([10 * i + p for i in range(robot.n) for p in PIN_PERM])
+    robot.observation_matrix(q[:100], qd[:100], qdd[:100])  # warm up
+    t_ours, W = best_time(lambda: robot.observation_matrix(q, qd, qdd))
+    Wp = np.empty((robot.n * N, 10 * robot.n))
+
+    def pin_regressor() -> np.ndarray:
+        for k in range(N):
+            Wp[k::N] = pin.computeJointTorqueRegressor(model, data, q[k], qd[k], qdd[k])
+        return Wp
+
+    t_pin, _ = best_time(pin_regressor)
+    err = _check("regressor", W[:, rigid], Wp[:, pin_cols])
+    rows.append(
+        _row(
+            "observation matrix W (6N x 84), generated batch",
+            t_ours,
+            t_pin,
+            N,
+            "us/sample",
+            f"baseline: computeJointTorqueRegressor in a Python loop into a preallocated W. "
+            f"Pinocchio has no rotor/friction columns: its 60 rigid-body columns are compared "
+            f"like for like (max rel. diff {err:.1e}); our time builds all 84 columns "
+            f"(60 rigid + 6 rotor + 18 friction) including the W allocation",
+        )
+    )
+
+    # ---- M(q), C^T qd, g(q) batch against Pinocchio per sample
+    robot.mass_matrix(q[:100], pi)
+    t_ours, M = best_time(lambda: robot.mass_matrix(q, pi))
+    Mp = np.empty((N, robot.n, robot.n))
+
+    def pin_crba() -> np.ndarray:
+        for k in range(N):
+            Mp[k] = pin.crba(model, data, q[k])
+        return Mp
+
+    t_pin, _ = best_time(pin_crba)
+    err = _check("M", np.triu(M), np.triu(Mp))
+    rows.append(
+        _row(
+            "M(q), generated batch",
+            t_ours,
+            t_pin,
+            N,
+            "us/sample",
+            f"baseline: crba per sample (upper triangle; ours fills the full symmetric "
+            f"matrix), max rel. diff {err:.1e}",
+        )
+    )
+
+    t_ours, CT = best_time(lambda: robot.coriolis_transpose(q, qd, pi))
+    CTp = np.empty((N, robot.n))
+
+    def pin_ctqd() -> np.ndarray:
+        for k in range(N):
+            CTp[k] = pin.computeCoriolisMatrix(model, data, q[k], qd[k]).T @ qd[k]
+        return CTp
+
+    t_pin, _ = best_time(pin_ctqd)
+    err = _check("C^T qd", CT, CTp)
+    rows.append(
+        _row(
+            "C(q, qd)^T qd, generated batch",
+            t_ours,
+            t_pin,
+            N,
+            "us/sample",
+            f"baseline: computeCoriolisMatrix then C^T qd per sample, max rel. diff {err:.1e}",
+        )
+    )
+
+    t_ours, g = best_time(lambda: robot.gravity(q, pi))
+    gp = np.empty((N, robot.n))
+
+    def pin_gravity() -> np.ndarray:
+        for k in range(N):
+            gp[k] = pin.computeGeneralizedGravity(model, data, q[k])
+        return gp
+
+    t_pin, _ = best_time(pin_gravity)
+    err = _check("g", g, gp)
+    rows.append(
+        _row(
+            "g(q), generated batch",
+            t_ours,
+            t_pin,
+            N,
+            "us/sample",
+            f"baseline: computeGeneralizedGravity per sample, max rel. diff {err:.1e}",
+        )
+    )
+
+    # ---- scalar (streaming) path: one call per sample
+    S = min(n_scalar, N)
+    P = robot.params_tuple(pi)
+    qs = q[:S].tolist()
+    qds = qd[:S].tolist()
+    qa, qda = q[:S], qd[:S]
+    sc = robot.scalar
+    cases = [
+        (
+            "M(q), scalar path per call",
+            lambda k: sc.mass_matrix(qs[k], P),
+            lambda k: pin.crba(model, data, qa[k]),
+            "robot.scalar.mass_matrix vs crba",
+        ),
+        (
+            "C(q, qd)^T qd, scalar path per call",
+            lambda k: sc.coriolis_transpose(qs[k], qds[k], P),
+            lambda k: pin.computeCoriolisMatrix(model, data, qa[k], qda[k]).T @ qda[k],
+            "robot.scalar.coriolis_transpose vs computeCoriolisMatrix then C^T qd",
+        ),
+        (
+            "g(q), scalar path per call",
+            lambda k: sc.gravity(qs[k], P),
+            lambda k: pin.computeGeneralizedGravity(model, data, qa[k]),
+            "robot.scalar.gravity vs computeGeneralizedGravity",
+        ),
+    ]
+    for name, ours, theirs, note in cases:
+        _check(name, np.array([ours(k) for k in range(5)]), np.array([theirs(k) for k in range(5)]))
+        t_ours, _ = best_time(lambda ours=ours: [ours(k) for k in range(S)])
+        t_pin, _ = best_time(lambda theirs=theirs: [theirs(k) for k in range(S)])
+        rows.append(
+            _row(name, t_ours, t_pin, S, "us/call", f"{note}; plain floats, tuple parameters")
+        )
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for r in run():
+        print(f"{r['name']:45s} {r['value']:8.3f} {r['unit']:10s} pin {r['baseline']:8.3f}"
+              f"  ratio {r['ratio']:.2f}")

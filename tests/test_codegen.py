@@ -1,0 +1,93 @@
+"""Generated code never drifts from its generator; the code generator itself."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import sympy as sp
+
+from ursafe.config import DEFAULT_URDF
+from ursafe.model import load_robot
+from ursafe.model.codegen import Function, emit, module_source
+from ursafe.model.generate import GENERATOR_VERSION, generate_module_source, generated_path
+
+
+def test_committed_module_is_what_the_generator_produces() -> None:
+    """Regenerate from configs/ur10e.urdf (a few seconds) and compare byte for byte."""
+    committed = generated_path("ur10e")
+    src = generate_module_source(DEFAULT_URDF)
+    assert src.encode() == committed.read_bytes(), (
+        "ursafe/model/_generated_ur10e.py is stale: run `ursafe regressor`"
+    )
+
+
+def test_generated_module_header() -> None:
+    robot = load_robot()
+    gen = robot.gen
+    sha = hashlib.sha256(DEFAULT_URDF.read_bytes()).hexdigest()
+    assert gen.URDF_SHA256 == sha == robot.chain.sha256
+    assert gen.GENERATOR_VERSION == GENERATOR_VERSION
+    assert gen.N_DOF == 6 and gen.N_PARAMS == 84
+    assert gen.GRAVITY == (0.0, 0.0, -9.81)
+    head = generated_path("ur10e").read_text().splitlines()[:6]
+    assert head[0] == "# GENERATED CODE - DO NOT EDIT."
+    assert any(sha in line for line in head)
+    for name in (
+        "regressor",
+        "mass_matrix",
+        "momentum",
+        "coriolis_transpose",
+        "coriolis",
+        "gravity",
+        "friction",
+    ):
+        assert callable(getattr(gen, name)) and callable(getattr(gen, name + "_1"))
+    # the regressor kernel writes exactly the structurally nonzero entries
+    assert len(gen.REGRESSOR_NONZERO) == len(set(gen.REGRESSOR_NONZERO))
+    assert len(gen.MASS_LOWER) == 21
+
+
+def test_generated_batch_kernel_is_vectorised() -> None:
+    """No Python loop over samples: the source has no `for` at all."""
+    src = generated_path("ur10e").read_text()
+    assert "\n    for " not in src and " range(" not in src
+
+
+def test_emit_batch_and_scalar_agree() -> None:
+    s0, c0 = sp.symbols("s0 c0", real=True)
+    qd0, qd1, p0, p1 = sp.symbols("qd0 qd1 p0 p1", real=True)
+    e0 = p0 * (s0 * qd0) ** 2 + p1 * c0 * qd1 + 0.5 * s0 * qd0
+    e1 = (s0 * qd0) ** 2 - 1 / (2 + c0 * c0) + sp.Rational(3, 4) * qd1
+    fn = Function("f", ["q", "qd", "P"], [("0", e0), ("1", e1)], "A test function.")
+    batch_src = emit(fn, batch=True)
+    scalar_src = emit(Function("f_1", fn.args, fn.outputs, fn.doc), batch=False)
+    assert "**" not in batch_src  # squares as products, no pow
+    assert batch_src.startswith("def f(q, qd, P, out):")
+    ns: dict = {"np": np}
+    exec(batch_src, ns)
+    exec("from math import cos, sin\n" + scalar_src, ns)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-3, 3, (1, 7))
+    qd = rng.uniform(-3, 3, (2, 7))
+    P = (1.5, -0.7)
+    out = ns["f"](q, qd, P, np.zeros((2, 7)))
+    ref0 = (
+        P[0] * (np.sin(q[0]) * qd[0]) ** 2
+        + P[1] * np.cos(q[0]) * qd[1]
+        + 0.5 * np.sin(q[0]) * qd[0]
+    )
+    ref1 = (np.sin(q[0]) * qd[0]) ** 2 - 1 / (2 + np.cos(q[0]) ** 2) + 0.75 * qd[1]
+    np.testing.assert_allclose(out, [ref0, ref1], rtol=1e-14)
+    for k in range(7):
+        one = ns["f_1"]([q[0, k]], [qd[0, k], qd[1, k]], P)
+        np.testing.assert_allclose(one, out[:, k], rtol=1e-14)
+
+
+def test_module_source_is_importable() -> None:
+    x = sp.Symbol("qd0", real=True)
+    src = module_source("# header", [Function("g", ["qd"], [("0", 2 * x)], "Twice.")])
+    ns: dict = {}
+    exec(src, ns)
+    np.testing.assert_array_equal(ns["g"](np.array([[1.0, 2.0]]), np.zeros((1, 2))), [[2.0, 4.0]])
+    assert ns["g_1"]([3.0]) == [6.0]

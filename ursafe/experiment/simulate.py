@@ -1,0 +1,527 @@
+"""A simulated UR10e experiment (paper §2.1 step 4 and §3.2, without a robot).
+
+A *truth* robot (the plant) tracks a reference motion in closed loop; the
+controller only knows the *nominal* model (the URDF parameters). The run is
+logged like the real robot, as an ``ursafe-log/1`` :class:`~ursafe.experiment.log.Log`.
+
+Plant (paper Eq. 1, with the friction of Eq. 3 and a smooth sign)::
+
+    M(q) qdd + C(q, qd) qd + g(q) + F(qd) = tau + tau_ext
+    F(qd) = fv qd + fc tanh(qd / eps) + f0
+
+with the standard parameters ``pi_truth`` = URDF link inertials + rotor
+inertia ``J`` (on the diagonal of M) + friction ``fv, fc, f0`` + an optional
+payload on the flange (:func:`ursafe.model.payload_params` added to link 6).
+The motor torque ``tau`` is delivered by the drives, whose current is
+``current = tau / K`` (the drive gains ``K`` of Eq. 9 and Table 2).
+
+Controller (decentralised PID with nominal feed-forward, at the integration
+rate, zero-order hold)::
+
+    tau = Y(q_r, qd_r, qdd_r) pi_urdf + kp e + kd de + ki int(e),   e = q_r - q
+
+Integration: ``"semi-implicit"`` (default; symplectic Euler with the friction
+linearised implicitly, so the stiff ``tanh(qd/eps)`` is stable at 1 kHz) or
+``"rk4"`` (classical Runge-Kutta, sub-stepped automatically when the friction
+stiffness requires it; the external-force Jacobian is held over a step).
+
+Sensors at the logging instants: encoder quantisation of ``q``, Gaussian
+velocity and current noise, optional time-stamp jitter in steps of
+``jitter_step`` (like the real logs' 2 ms steps). ``current_target`` and
+``torque_target`` are the commanded torque (over ``K`` for the current).
+Ground truth: ``tau_ext = J_p(q)^T F`` and the ``collision`` labels, the
+instantaneous plant acceleration ``qdd_true`` and the reference ``q_ref``,
+``qd_ref``, ``qdd_ref``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from scipy.linalg.lapack import dposv
+
+from ursafe.errors import InputError
+from ursafe.experiment.collisions import Collision, collision_labels, external_torque
+from ursafe.experiment.log import Log
+
+N = 6
+#: A reference motion: times (M,) -> (q, qd, qdd), each (M, 6).
+Reference = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+INTEGRATORS = ("semi-implicit", "rk4")
+
+_VECTORS = (
+    "drive_gains",
+    "rotor_inertia",
+    "viscous",
+    "coulomb",
+    "offset",
+    "kp",
+    "kd",
+    "ki",
+    "velocity_noise",
+    "current_noise",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulationSettings:
+    """The truth robot, controller and sensors (config section ``[simulation]``).
+
+    Attributes
+    ----------
+    drive_gains : tuple of 6 float
+        ``K`` [N m / A], current = motor torque / K (paper Table 2).
+    rotor_inertia : tuple of 6 float
+        Reflected rotor inertia ``J`` [kg m^2] (Table 2; joints 1 and 3 are
+        not identifiable on their own, the default gives them physical values).
+    viscous, coulomb, offset : tuple of 6 float
+        Friction ``fv`` [N m s/rad], ``fc`` [N m], ``f0`` [N m] (Eq. 3, Table 2).
+    friction_eps : float
+        Smooth sign ``tanh(qd / eps)`` of the truth's Coulomb friction [rad/s].
+    kp, kd, ki : tuple of 6 float
+        PID gains [N m/rad, N m s/rad, N m/(rad s)].
+    integration_rate : float
+        Integration and control rate [Hz] (>= 1000).
+    integrator : str
+        ``"semi-implicit"`` or ``"rk4"``.
+    log_rate : float
+        Logging rate [Hz] (500 = UR's RTDE; the real logs are ~100 Hz).
+    encoder_bits : int
+        Encoder resolution ``2 pi / 2**bits`` [rad].
+    velocity_noise, current_noise : tuple of 6 float
+        Standard deviation of the white noise on ``qd`` [rad/s] and ``current`` [A].
+    jitter_step : float
+        Time-stamp jitter step [s] (0 = none; 0.002 mimics the real logs).
+    jitter_probability : float
+        Probability that a sample is one jitter step early or late.
+    payload_com : tuple of 3 float
+        Payload centre of mass in the tool0 frame [m].
+    payload_radius : float
+        The payload's inertia is that of a solid sphere of this radius [m].
+    seed : int
+        Seed of the noise generator (deterministic runs).
+    noise_free : bool
+        No quantisation, noise or jitter (for consistency checks).
+    """
+
+    drive_gains: tuple[float, ...] = (10.0, 10.70, 8.46, 9.0, 9.48, 10.12)
+    rotor_inertia: tuple[float, ...] = (3.7, 3.74, 1.0, 0.07, 0.23, 0.44)
+    viscous: tuple[float, ...] = (21.25, 20.22, 10.38, 3.58, 2.49, 3.03)
+    coulomb: tuple[float, ...] = (12.54, 13.27, 4.99, 2.0, 2.69, 2.30)
+    offset: tuple[float, ...] = (0.20, -0.75, 0.20, 0.05, -0.01, 0.04)
+    friction_eps: float = 0.01
+    kp: tuple[float, ...] = (30000.0, 50000.0, 13000.0, 400.0, 860.0, 1600.0)
+    kd: tuple[float, ...] = (850.0, 1350.0, 350.0, 10.0, 23.0, 42.0)
+    ki: tuple[float, ...] = (300000.0, 500000.0, 130000.0, 4000.0, 8600.0, 16000.0)
+    integration_rate: float = 1000.0
+    integrator: str = "semi-implicit"
+    log_rate: float = 500.0
+    encoder_bits: int = 20
+    velocity_noise: tuple[float, ...] = (0.002, 0.002, 0.002, 0.003, 0.003, 0.003)
+    current_noise: tuple[float, ...] = (0.06, 0.07, 0.035, 0.017, 0.015, 0.02)
+    jitter_step: float = 0.0
+    jitter_probability: float = 0.3
+    payload_com: tuple[float, ...] = (0.0, 0.0, 0.05)
+    payload_radius: float = 0.05
+    seed: int = 0
+    noise_free: bool = False
+
+    def __post_init__(self) -> None:
+        where = "[simulation]"
+        for name in _VECTORS:
+            v = getattr(self, name)
+            try:
+                arr = tuple(float(x) for x in v)
+            except (TypeError, ValueError):
+                raise InputError(f"{where} {name}: expected 6 numbers, got {v!r}") from None
+            if len(arr) != N or not all(math.isfinite(x) for x in arr):
+                raise InputError(f"{where} {name}: expected 6 finite numbers, got {v!r}")
+            if name != "offset" and any(x < 0 for x in arr):
+                raise InputError(f"{where} {name}: values must be >= 0, got {v!r}")
+            object.__setattr__(self, name, arr)
+        if any(k <= 0 for k in self.drive_gains):
+            raise InputError(f"{where} drive_gains must be > 0")
+        com = tuple(float(x) for x in self.payload_com)
+        if len(com) != 3 or not all(math.isfinite(x) for x in com):
+            raise InputError(f"{where} payload_com: expected 3 finite numbers")
+        object.__setattr__(self, "payload_com", com)
+        checks = [
+            ("friction_eps", self.friction_eps > 0, "> 0"),
+            ("integration_rate", self.integration_rate >= 1000, ">= 1000 Hz"),
+            ("log_rate", 0 < self.log_rate <= self.integration_rate, "in (0, integration_rate]"),
+            ("encoder_bits", 1 <= int(self.encoder_bits) <= 64, "in 1..64"),
+            ("jitter_step", 0 <= self.jitter_step < 0.5 / self.log_rate, "in [0, 0.5 / log_rate)"),
+            ("jitter_probability", 0 <= self.jitter_probability <= 1, "in [0, 1]"),
+            ("payload_radius", self.payload_radius >= 0, ">= 0"),
+        ]
+        for name, ok, want in checks:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and ok):
+                raise InputError(f"{where} {name} must be {want}, got {value!r}")
+        if self.integrator not in INTEGRATORS:
+            raise InputError(
+                f"{where} integrator must be one of {', '.join(INTEGRATORS)}, "
+                f"got {self.integrator!r}"
+            )
+
+    @classmethod
+    def from_config(cls, section: dict[str, Any]) -> SimulationSettings:
+        """Settings from the ``[simulation]`` config section (missing keys: defaults)."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(section) - known)
+        if unknown:
+            raise InputError(
+                f"[simulation]: unknown key(s) {', '.join(unknown)} "
+                f"(known: {', '.join(sorted(known))})"
+            )
+        return cls(**section)
+
+    def replace(self, **changes: Any) -> SimulationSettings:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict of every setting."""
+        return {
+            k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()
+        }
+
+
+def truth_params(robot: Any, settings: SimulationSettings, payload_mass: float = 0.0) -> np.ndarray:
+    """Standard parameters (84,) of the truth robot (paper Eq. 3 order).
+
+    URDF inertials + ``J, fv, fc, f0`` of ``settings`` + the payload (a solid
+    sphere of ``payload_radius`` at ``payload_com`` in tool0) added to link 6.
+    Coulomb friction in this vector is the ``fc`` of ``fc tanh(qd / eps)``.
+    """
+    from ursafe.model import payload_params
+
+    if not (math.isfinite(payload_mass) and payload_mass >= 0):
+        raise InputError(f"payload mass must be finite and >= 0 kg, got {payload_mass}")
+    pi = np.array(robot.pi_urdf, dtype=np.float64)
+    per = pi.size // robot.n
+    for i in range(robot.n):
+        b = per * i
+        pi[b + 10] = settings.rotor_inertia[i]
+        pi[b + 11] = settings.viscous[i]
+        pi[b + 12] = settings.coulomb[i]
+        pi[b + 13] = settings.offset[i]
+    if payload_mass > 0:
+        inertia = 0.4 * payload_mass * settings.payload_radius**2 * np.eye(3)
+        pp = payload_params(
+            payload_mass,
+            np.asarray(settings.payload_com),
+            inertia,
+            tool_R=robot.chain.tool_R,
+            tool_p=robot.chain.tool_p,
+        )
+        last = per * (robot.n - 1)
+        pi[last : last + 10] += pp
+    return pi
+
+
+def _reference_grid(reference: Reference, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    try:
+        out = reference(t)
+    except Exception as exc:  # noqa: BLE001 - any failure of user code
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"the reference trajectory failed to evaluate: {exc}") from None
+    if not isinstance(out, tuple | list) or len(out) != 3:
+        raise InputError("the reference must return (q, qd, qdd)")
+    arrs = []
+    for name, a in zip(("q", "qd", "qdd"), out, strict=True):
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (len(t), N):
+            raise InputError(f"reference {name}: expected shape ({len(t)}, {N}), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"reference {name}: non-finite values")
+        arrs.append(a)
+    return tuple(arrs)
+
+
+def _chunked(fn: Callable[..., np.ndarray], *arrays: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    n = arrays[0].shape[0]
+    parts = [fn(*(a[i : i + chunk] for a in arrays)) for i in range(0, n, chunk)]
+    return np.concatenate(parts, axis=0)
+
+
+def _log_indices(
+    s: SimulationSettings, n_steps: int, rng: np.random.Generator | None
+) -> np.ndarray:
+    """Integration-step indices of the logging instants (jittered if asked)."""
+    f = s.integration_rate
+    duration = n_steps / f
+    n_log = int(math.floor(duration * s.log_rate + 1e-9)) + 1
+    t = np.arange(n_log) / s.log_rate
+    if rng is not None and s.jitter_step > 0:
+        u = rng.random(n_log)
+        sgn = rng.choice(np.array([-1.0, 1.0]), size=n_log)
+        t = t + np.where(u < s.jitter_probability, sgn * s.jitter_step, 0.0)
+    idx = np.clip(np.rint(t * f).astype(np.int64), 0, n_steps)
+    idx = np.unique(idx)  # strictly increasing; jitter < half a period keeps every sample
+    return idx
+
+
+def simulate(
+    reference: Reference,
+    duration: float,
+    settings: SimulationSettings | None = None,
+    payload_mass: float = 0.0,
+    collisions: Sequence[Collision] = (),
+    robot: Any = None,
+    progress: Callable[[str], None] | None = None,
+    source: str = "simulated",
+) -> Log:
+    """Simulate the truth UR10e tracking ``reference`` for ``duration`` seconds.
+
+    Parameters
+    ----------
+    reference : callable
+        ``reference(t) -> (q, qd, qdd)`` for times ``t`` (M,), each (M, 6) —
+        e.g. ``Trajectory.evaluate`` of an excitation trajectory (paper Eq. 4).
+        The robot starts on the reference at ``t = 0``.
+    duration : float
+        Simulated time [s]; the log covers ``0 <= t <= duration``.
+    settings : SimulationSettings, optional
+        Truth robot, controller, sensors (default: the built-in values, the
+        same as ``configs/ur10e.toml [simulation]``).
+    payload_mass : float
+        Payload on the flange [kg] (unknown to the controller).
+    collisions : sequence of Collision
+        External forces (:func:`ursafe.experiment.collisions.parse_collision`).
+    robot : Robot, optional
+        The model (default :func:`ursafe.model.load_robot`).
+    progress : callable, optional
+        Called with a progress line about every 10 % of long runs (>= 5 s).
+    source : str
+        The log's ``source`` attribute.
+
+    Returns
+    -------
+    Log
+        Measured ``t, q, qd, current`` plus ``current_target``,
+        ``torque_target``, ground-truth ``tau_ext``, ``collision`` and the
+        extras ``qdd_true``, ``q_ref``, ``qd_ref``, ``qdd_ref``; attribute
+        ``simulation`` (JSON: settings, collisions, ``pi_truth``).
+
+    Raises
+    ------
+    InputError
+        Bad duration, settings, reference or collisions.
+    """
+    from ursafe.model import load_robot
+
+    s = settings or SimulationSettings()
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        raise InputError(f"simulation duration must be > 0 s, got {duration!r}")
+    robot = robot if robot is not None else load_robot()
+    collisions = list(collisions)
+    for c in collisions:
+        if c.t >= duration:
+            raise InputError(
+                f"collision '{c.spec()}' starts at t = {c.t:g} s, after the end of the run "
+                f"({duration:g} s)"
+            )
+    f = s.integration_rate
+    dt = 1.0 / f
+    n_steps = max(1, int(round(duration * f)))
+    t_grid = np.arange(n_steps + 1) * dt
+    q_r, qd_r, qdd_r = _reference_grid(reference, t_grid)
+
+    pi_nom = np.asarray(robot.pi_urdf, dtype=np.float64)
+    pi_true = truth_params(robot, s, payload_mass)
+    # nominal feed-forward on the whole reference, in one vectorised pass
+    tau_ff = _chunked(lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_nom), q_r, qd_r, qdd_r)
+
+    Q, QD, TAU = _integrate(robot, s, pi_true, t_grid, q_r, qd_r, tau_ff, collisions, progress)
+
+    rng = None if s.noise_free else np.random.default_rng(s.seed)
+    idx = _log_indices(s, n_steps, rng)
+    t = t_grid[idx]
+    q, qd, tau = Q[idx], QD[idx], TAU[idx]
+    K = np.asarray(s.drive_gains)
+
+    tau_ext = external_torque(robot, collisions, t, q)
+    labels = collision_labels(collisions, t)
+    # the plant's instantaneous acceleration at the logged states (Eq. 1 solved for qdd)
+    M = _chunked(lambda a: robot.mass_matrix(a, pi_true), q)
+    h = _chunked(lambda a, b: robot.coriolis(a, b, pi_true), q, qd)
+    g = _chunked(lambda a: robot.gravity(a, pi_true), q)
+    fr = robot.friction(qd, pi_true, eps=s.friction_eps)
+    qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
+
+    current = tau / K
+    q_meas, qd_meas, i_meas = q, qd, current
+    if rng is not None:
+        res = 2 * math.pi / 2 ** int(s.encoder_bits)
+        q_meas = np.round(q / res) * res
+        qd_meas = qd + rng.standard_normal(qd.shape) * np.asarray(s.velocity_noise)
+        i_meas = current + rng.standard_normal(current.shape) * np.asarray(s.current_noise)
+
+    meta = {
+        "settings": s.to_dict(),
+        "duration": float(duration),
+        "payload_mass": float(payload_mass),
+        "collisions": [c.to_dict() for c in collisions],
+        "collision_specs": [c.spec() for c in collisions],
+        "pi_truth": pi_true.tolist(),
+        "truth_friction": "fv qd + fc tanh(qd / friction_eps) + f0",
+        "controller": "tau = Y(q_r, qd_r, qdd_r) pi_urdf + kp e + kd de + ki int(e)",
+    }
+    return Log(
+        t=t,
+        q=q_meas,
+        qd=qd_meas,
+        current=i_meas,
+        current_target=current.copy(),
+        torque_target=tau.copy(),
+        tau_ext=tau_ext,
+        collision=labels,
+        extras={
+            "qdd_true": qdd_true,
+            "q_ref": q_r[idx],
+            "qd_ref": qd_r[idx],
+            "qdd_ref": qdd_r[idx],
+        },
+        robot="ur10e",
+        payload_mass=float(payload_mass),
+        source=source,
+        attrs={"simulation": json.dumps(meta)},
+    )
+
+
+def _rk4_substeps(robot: Any, s: SimulationSettings, pi_true: np.ndarray, q_r: np.ndarray) -> int:
+    """Sub-steps per control step keeping RK4 inside its stability region.
+
+    The stiffest mode of joint i is about ``(kd + fv + fc / eps) / M_ii``;
+    RK4 is stable for ``|lambda| dt < 2.78`` (2.5 used).
+    """
+    sample = q_r[:: max(1, len(q_r) // 200)]
+    diag = np.diagonal(robot.mass_matrix(sample, pi_true), axis1=1, axis2=2).min(axis=0)
+    lam = (np.asarray(s.kd) + np.asarray(s.viscous) + np.asarray(s.coulomb) / s.friction_eps) / diag
+    return max(1, int(math.ceil(lam.max() / s.integration_rate / 2.5)))
+
+
+def _integrate(
+    robot: Any,
+    s: SimulationSettings,
+    pi_true: np.ndarray,
+    t_grid: np.ndarray,
+    q_r: np.ndarray,
+    qd_r: np.ndarray,
+    tau_ff: np.ndarray,
+    collisions: Sequence[Collision],
+    progress: Callable[[str], None] | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed-loop integration; returns the plant state and motor torque at every step."""
+    n_steps = len(t_grid) - 1
+    dt = 1.0 / s.integration_rate
+    sc = robot.scalar
+    P = robot.params_tuple(pi_true)
+    kp, kd, ki = (np.asarray(v) for v in (s.kp, s.kd, s.ki))
+    fv, fc, f0 = (np.asarray(v) for v in (s.viscous, s.coulomb, s.offset))
+    eps = s.friction_eps
+    Q = np.empty((n_steps + 1, N))
+    QD = np.empty((n_steps + 1, N))
+    TAU = np.empty((n_steps + 1, N))
+    q = q_r[0].copy()
+    qd = qd_r[0].copy()
+    integ = np.zeros(N)
+    # steps during which some external force acts (t_k in or next to a window)
+    active = np.zeros(n_steps + 1, dtype=bool)
+    for c in collisions:
+        active |= (t_grid >= c.t - dt) & (t_grid <= c.t_end + dt)
+    tanh = np.tanh
+
+    def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``A^-1 b`` for the symmetric positive definite mass matrix (LAPACK dposv)."""
+        _, x, info = dposv(A, b)
+        if info != 0:
+            raise InputError(
+                f"simulation diverged near t = {t_grid[k]:.4f} s: the mass matrix is not "
+                "positive definite (check the [simulation] gains and rates)"
+            )
+        return x
+
+    rk4 = s.integrator == "rk4"
+    n_sub = _rk4_substeps(robot, s, pi_true, q_r) if rk4 else 1
+    h_sub = dt / n_sub
+    report_every = max(1, n_steps // 10) if progress and n_steps * dt >= 5.0 else 0
+    zero = np.zeros(N)
+
+    def ext_jacobians(qk: np.ndarray, tk: float) -> list[tuple[Collision, np.ndarray]]:
+        return [
+            (c, robot.point_jacobian(qk, c.link, np.asarray(c.point)).T)
+            for c in collisions
+            if c.t - dt <= tk <= c.t_end + dt
+        ]
+
+    def ext_torque(jac: list[tuple[Collision, np.ndarray]], tt: float) -> np.ndarray:
+        out = zero
+        for c, JT in jac:
+            out = out + JT @ c.force_vector(tt)
+        return out
+
+    def accel(qq: np.ndarray, vv: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
+        ql = qq.tolist()
+        M = sc.mass_matrix(ql, P)
+        h = sc.coriolis(ql, vv.tolist(), P)
+        g = sc.gravity(ql, P)
+        fr = fv * vv + fc * tanh(vv / eps) + f0
+        return solve(M, tau_in - h - g - fr)
+
+    k = 0
+    for k in range(n_steps + 1):
+        e = q_r[k] - q
+        tau = tau_ff[k] + kp * e + kd * (qd_r[k] - qd) + ki * integ
+        integ = integ + e * dt
+        Q[k], QD[k], TAU[k] = q, qd, tau
+        if k == n_steps:
+            break
+        tk = t_grid[k]
+        jac = ext_jacobians(q, tk) if active[k] else []
+        if not rk4:
+            ql = q.tolist()
+            M = sc.mass_matrix(ql, P)
+            h = sc.coriolis(ql, qd.tolist(), P)
+            g = sc.gravity(ql, P)
+            th = tanh(qd / eps)
+            fr = fv * qd + fc * th + f0
+            D = fv + (fc / eps) * (1.0 - th * th)  # dF/dqd, treated implicitly
+            rhs = tau - h - g - fr
+            if jac:
+                rhs = rhs + ext_torque(jac, tk)
+            M[np.diag_indices(N)] += dt * D
+            qd = qd + solve(M, dt * rhs)
+            q = q + dt * qd
+        else:
+            for j in range(n_sub):
+                t0 = tk + j * h_sub
+                te0 = ext_torque(jac, t0) if jac else zero
+                tem = ext_torque(jac, t0 + 0.5 * h_sub) if jac else zero
+                te1 = ext_torque(jac, t0 + h_sub) if jac else zero
+                a1 = accel(q, qd, tau + te0)
+                v2 = qd + 0.5 * h_sub * a1
+                a2 = accel(q + 0.5 * h_sub * qd, v2, tau + tem)
+                v3 = qd + 0.5 * h_sub * a2
+                a3 = accel(q + 0.5 * h_sub * v2, v3, tau + tem)
+                v4 = qd + h_sub * a3
+                a4 = accel(q + h_sub * v3, v4, tau + te1)
+                q = q + (h_sub / 6.0) * (qd + 2 * v2 + 2 * v3 + v4)
+                qd = qd + (h_sub / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+        if k % 64 == 0 and not math.isfinite(q.sum() + qd.sum()):
+            raise InputError(
+                f"simulation diverged at t = {tk:.4f} s (check the [simulation] gains and rates)"
+            )
+        if report_every and (k + 1) % report_every == 0:
+            assert progress is not None
+            progress(f"simulate: {t_grid[k + 1]:.1f} / {t_grid[-1]:.1f} s")
+    if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(QD))):
+        raise InputError("simulation diverged (check the [simulation] gains and rates)")
+    return Q, QD, TAU

@@ -1,0 +1,257 @@
+"""Kalman-filter momentum observer (Hu and Xiong 2017; paper §2.2.2, Eq. 26-28, §3.1.4).
+
+The momentum dynamics :math:`\\dot p = u + \\tau_d` (Eq. 26, :math:`u = \\tau + C^T\\dot q
+- g - F`) extended by a disturbance model :math:`\\dot\\omega = G\\omega`,
+:math:`\\tau_d = F\\omega` (Eq. 27) with :math:`G = 0`, :math:`F = I` -- the disturbance
+as a **random walk** -- gives the linear system (Eq. 28)
+
+.. math::
+    \\dot\\zeta = \\begin{bmatrix} 0 & I \\\\ 0 & 0\\end{bmatrix}\\zeta
+    + \\begin{bmatrix} I \\\\ 0\\end{bmatrix} u + w, \\qquad
+    y = [I\\; 0]\\zeta + v, \\qquad \\zeta = [p^T\\; \\tau_d^T]^T,
+
+with white process noise of intensity :math:`Q = \\mathrm{diag}(Q_p, Q_\\tau)` and a
+measurement (the momentum :math:`M\\dot q` computed from measured velocities) of
+covariance :math:`R_p = \\hat M R_{\\dot q}\\hat M^T` (§3.3.2), time-varying with ``q``.
+
+Discretisation (§3.1.4)
+-----------------------
+The time stamps jitter, so the discrete model is recomputed every step from the
+matrix exponential (Van Loan's method for the noise). Because :math:`A^2 = 0` the
+exponential series ends after the linear term and is exact:
+
+.. math::
+    \\Phi = e^{A\\Delta t} = \\begin{bmatrix} I & \\Delta t I \\\\ 0 & I\\end{bmatrix},\\quad
+    Q_d = \\begin{bmatrix} Q_p\\Delta t + Q_\\tau\\Delta t^3/3 & Q_\\tau\\Delta t^2/2 \\\\
+                          Q_\\tau\\Delta t^2/2 & Q_\\tau\\Delta t \\end{bmatrix},
+
+and the input enters with a first-order hold, :math:`\\int_0^{\\Delta t} e^{As}B\\,u\\,ds
+= [\\tfrac{\\Delta t}{2}(u_{k-1} + u_k);\\, 0]` (also exact here). Initialisation:
+:math:`\\hat\\zeta_0 = [p(0); 0]`, :math:`P_0 = \\mathrm{diag}(R_p(0), P_{0,\\tau})`.
+
+Batch replay: the covariance recursion (Riccati) does not depend on the measurements;
+it runs by verified parallel shooting (it forgets its initial condition; see
+:func:`~ursafe.observers._recurrence.parallel_shooting`), storing the gains; the
+state then follows the linear recurrence
+:math:`\\hat\\zeta_k = (I - K_kH)(\\Phi_k\\hat\\zeta_{k-1} + \\Gamma_k\\bar u_k) + K_k y_k`,
+solved by :func:`~ursafe.observers._recurrence.linear_recurrence`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ursafe.observers._recurrence import linear_recurrence, parallel_shooting, spd_solve
+from ursafe.observers.base import LogTerms, Observer, vector_param
+from ursafe.observers.dynamics import DynamicsModel
+
+__all__ = ["KalmanObserver", "kalman_discretise", "kalman_replay", "kalman_step"]
+
+
+def kalman_discretise(
+    dt: float | np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation of Eq. (28) with a random-walk disturbance.
+
+    Parameters
+    ----------
+    dt : float or (N,) time steps [s]. Q_p, Q_tau : (n,) noise intensities.
+
+    Returns
+    -------
+    Phi, Qd : (2n, 2n) or (N, 2n, 2n) transition and process-noise covariance.
+    """
+    n = Q_p.shape[0]
+    d = np.atleast_1d(np.asarray(dt, dtype=float))
+    N = d.shape[0]
+    i = np.arange(n)
+    Phi = np.zeros((N, 2 * n, 2 * n))
+    Phi[:, np.arange(2 * n), np.arange(2 * n)] = 1.0
+    Phi[:, i, n + i] = d[:, None]
+    Qd = np.zeros((N, 2 * n, 2 * n))
+    dd = d[:, None]
+    Qd[:, i, i] = Q_p * dd + Q_tau * dd**3 / 3.0
+    Qd[:, i, n + i] = Qd[:, n + i, i] = Q_tau * dd**2 / 2.0
+    Qd[:, n + i, n + i] = Q_tau * dd
+    if np.ndim(dt) == 0:
+        return Phi[0], Qd[0]
+    return Phi, Qd
+
+
+def kalman_step(
+    x: np.ndarray,
+    P: np.ndarray,
+    u_bar: np.ndarray,
+    y: np.ndarray,
+    R: np.ndarray,
+    Phi: np.ndarray,
+    Qd: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One predict/update step of the discrete Kalman filter of Eq. (28).
+
+    Parameters
+    ----------
+    x : (2n,) state :math:`[\\hat p; \\hat\\tau_d]`. P : (2n, 2n) covariance.
+    u_bar : (n,) mean input over the step. y : (n,) measured momentum.
+    R : (n, n) measurement covariance. Phi, Qd : discrete model. dt : step [s].
+
+    Returns
+    -------
+    x, P : the updated state and covariance.
+    """
+    n = y.shape[0]
+    Pp = np.dot(np.dot(Phi, P), Phi.T)
+    Pp += Qd
+    S = Pp[:n, :n] + R
+    Kt = spd_solve(S, Pp[:n])  # K^T = S^-1 P[:n, :]  (n, 2n)
+    P = Pp - np.dot(Kt.T, Pp[:n])
+    xp = np.dot(Phi, x)
+    xp[:n] += dt * u_bar
+    x = xp + np.dot(Kt.T, y - xp[:n])
+    return x, P
+
+
+def _riccati_step(
+    state: tuple[np.ndarray, ...], inp: tuple[np.ndarray, ...]
+) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+    """Covariance part of :func:`kalman_step`, batched: returns ``(P,), K^T``."""
+    (P,) = state
+    Phi, PhiT, Qd, R = inp
+    n = R.shape[-1]
+    Pp = Phi @ P @ PhiT
+    Pp += Qd
+    S = Pp[:, :n, :n] + R
+    Kt = np.linalg.solve(S, Pp[:, :n])
+    P = Pp - Kt.transpose(0, 2, 1) @ Pp[:, :n]
+    return (P,), Kt
+
+
+def kalman_replay(
+    t: np.ndarray,
+    M: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    Q_p: np.ndarray,
+    Q_tau: np.ndarray,
+    R_qd: np.ndarray,
+    P0_tau: np.ndarray,
+) -> np.ndarray:
+    """Batch Kalman observer over a log: :math:`\\hat\\tau_d`, (N, n), row 0 = 0."""
+    N, n = p.shape
+    m = 2 * n
+    R = M * R_qd[None, None, :] @ M.transpose(0, 2, 1)  # M diag(R_qd) M^T
+    out = np.zeros((N, n))
+    if N == 1:
+        return out
+    dt = np.diff(t)
+    Phi, Qd = kalman_discretise(dt, Q_p, Q_tau)
+    PhiT = Phi.transpose(0, 2, 1).copy()
+    P0 = np.zeros((m, m))
+    P0[:n, :n] = R[0]
+    P0[n:, n:] = np.diag(P0_tau)
+    Kt_all = parallel_shooting(_riccati_step, (P0,), (Phi, PhiT, Qd, R[1:]))
+    K = Kt_all.transpose(0, 2, 1)  # (N-1, m, n)
+    IKH = np.broadcast_to(np.eye(m), (N - 1, m, m)).copy()
+    IKH[:, :, :n] -= K
+    a = np.empty((N, m, m))
+    a[0] = np.eye(m)
+    a[1:] = IKH @ Phi
+    u_bar = 0.5 * (u[1:] + u[:-1]) * dt[:, None]
+    b = np.zeros((N, m))
+    b[1:] = np.einsum("kij,kj->ki", IKH[:, :, :n], u_bar) + np.einsum("kij,kj->ki", K, p[1:])
+    x0 = np.zeros(m)
+    x0[:n] = p[0]
+    x = linear_recurrence(a, b, x0)
+    return x[:, n:]
+
+
+class KalmanObserver(Observer):
+    """Kalman-filter momentum observer, Eq. (26-28), random-walk disturbance.
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The identified model.
+    Q_p : float or array_like (n,)
+        Process-noise intensity of the momentum [(N m)^2 s]: the unmodelled
+        dynamics :math:`Q_{\\tau_{um}}` (§3.3.2).
+    Q_tau : float or array_like (n,)
+        Intensity of the disturbance random walk [(N m)^2 / s]: the one tuning knob
+        (larger = faster and noisier).
+    R_qd : float or array_like (n,)
+        Variance of the velocity measurement [(rad/s)^2]; :math:`R_p = MR_{\\dot q}M^T`.
+    P0_tau : float or array_like (n,)
+        Initial variance of the disturbance estimate [(N m)^2].
+
+    Attributes
+    ----------
+    x : (2n,) state :math:`[\\hat p; \\hat\\tau_d]`. P : (2n, 2n) covariance.
+    u : last input (for the first-order hold). tau_d_hat : last estimate.
+    """
+
+    name = "kalman"
+    equations = "Eq. 26-28"
+
+    def __init__(
+        self,
+        model: DynamicsModel,
+        Q_p: Any = 0.01,
+        Q_tau: Any = 100.0,
+        R_qd: Any = 1e-4,
+        P0_tau: Any = 1.0,
+    ) -> None:
+        super().__init__(model)
+        n = self.n
+        self.Q_p = vector_param(Q_p, n, "kalman.Q_p", nonneg=True)
+        self.Q_tau = vector_param(Q_tau, n, "kalman.Q_tau", positive=True)
+        self.R_qd = vector_param(R_qd, n, "kalman.R_qd", positive=True)
+        self.P0_tau = vector_param(P0_tau, n, "kalman.P0_tau", nonneg=True)
+        self.x = np.zeros(2 * n)
+        self.P = np.zeros((2 * n, 2 * n))
+        self.u = np.zeros(n)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return {
+            "Q_p": self.Q_p.tolist(),
+            "Q_tau": self.Q_tau.tolist(),
+            "R_qd": self.R_qd.tolist(),
+            "P0_tau": self.P0_tau.tolist(),
+        }
+
+    @property
+    def tau_d_hat(self) -> np.ndarray:
+        return self.x[self.n :]
+
+    def _R(self, q: np.ndarray) -> np.ndarray:
+        M = np.asarray(self.model.mass_matrix_1(q), dtype=float)
+        return (M * self.R_qd) @ M.T, M
+
+    def _init(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        n = self.n
+        R, M = self._R(q)
+        self.x = np.zeros(2 * n)
+        self.x[:n] = M @ qd
+        self.P = np.zeros((2 * n, 2 * n))
+        self.P[:n, :n] = R
+        self.P[n:, n:] = np.diag(self.P0_tau)
+        self.u = self._u1(q, qd, tau)
+        return self.x[n:]
+
+    def _step(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+        R, M = self._R(q)
+        u = self._u1(q, qd, tau)
+        Phi, Qd = kalman_discretise(dt, self.Q_p, self.Q_tau)
+        self.x, self.P = kalman_step(
+            self.x, self.P, 0.5 * (self.u + u), M @ qd, R, Phi, Qd, dt
+        )
+        self.u = u
+        return self.x[self.n :]
+
+    def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
+        return kalman_replay(
+            t, terms.M, terms.p, terms.u, self.Q_p, self.Q_tau, self.R_qd, self.P0_tau
+        )

@@ -1,0 +1,254 @@
+"""Nonlinear disturbance observer, NDOB (Chen et al. 2000, Mohammadi et al. 2013;
+paper §2.2.1, Eq. 14-21, §3.1.1).
+
+With the auxiliary variable :math:`z = \\hat\\tau_d - \\psi(\\dot q)`,
+
+.. math::
+    \\dot z = -Lz + L\\left[\\hat C(q,\\dot q)\\dot q + \\hat F(\\dot q) + \\hat g(q)
+              - \\tau - \\psi\\right]                                     \\qquad (18)
+
+.. math:: \\psi = X^{-1}\\dot q = Y\\dot q, \\qquad L = Y\\hat M(q)^{-1}   \\qquad (19)
+
+and the analytic gain for scaled-identity :math:`Y` and :math:`\\Gamma`
+
+.. math:: Y = \\tfrac12(\\xi + 2\\beta\\sigma_2) I                          \\qquad (21)
+
+where :math:`\\beta` is the minimum convergence rate [1/s], :math:`\\xi \\ge
+\\|\\dot M(q)\\|` and :math:`\\sigma_2 \\ge \\lambda_{max}(M(q))`. The error then obeys
+:math:`\\dot{\\hat\\tau}_d = L(\\tau_d - \\hat\\tau_d)` (Eq. 14) with :math:`L = Y M^{-1}`.
+
+How xi and sigma_2 are bounded
+------------------------------
+:func:`ndob_bounds` samples ``q`` uniformly in the joint limits (seeded): at every
+sample :math:`\\sigma_2(q) = \\lambda_{max}(M(q))` and, by the triangle inequality
+over :math:`\\dot M = \\sum_i (\\partial M/\\partial q_i)\\dot q_i`,
+:math:`\\|\\dot M\\|_2 \\le \\sum_i \\|\\partial M/\\partial q_i\\|_2\\,\\dot q_{i,max}`
+(central differences for the derivatives; a rigorous bound over the velocity box).
+The maxima over the samples, times a safety factor (default 1.1, since a finite
+sample under-estimates the supremum over ``q``), are ``sigma2`` and ``xi``.
+
+Discretisation
+--------------
+Eq. (18) is stiff for large :math:`L` (light wrist joints), so it is integrated by
+implicit Euler, :math:`(I + \\Delta t L_k) z_k = z_{k-1} + \\Delta t L_k w_k` with
+:math:`w = C\\dot q + F + g - \\tau - \\psi`; multiplied by :math:`M_k` this needs no
+inverse of :math:`M`:
+
+.. math:: (M_k + y\\Delta t\\, I) z_k = M_k z_{k-1} + y\\Delta t\\, w_k
+
+(a symmetric positive definite solve; :math:`Y = yI`). Initialisation:
+:math:`z(0) = -\\psi(\\dot q(0))`, so :math:`\\hat\\tau_d(0) = 0` (§3.1.1). In batch, all
+:math:`A_k = (M_k + y\\Delta t I)^{-1}M_k` and :math:`b_k` are computed by one batched
+solve and the linear recurrence :math:`z_k = A_k z_{k-1} + b_k` is solved by
+:func:`~ursafe.observers._recurrence.linear_recurrence`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+from ursafe.observers._recurrence import linear_recurrence, spd_solve
+from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
+from ursafe.observers.dynamics import DynamicsModel
+
+__all__ = ["NonlinearDisturbanceObserver", "ndob_bounds", "ndob_gain", "ndob_replay", "ndob_step"]
+
+
+def ndob_gain(beta: float, xi: float, sigma2: float) -> float:
+    """Scalar :math:`y` of :math:`Y = yI` from Eq. (21): :math:`0.5(\\xi + 2\\beta\\sigma_2)`."""
+    return 0.5 * (xi + 2.0 * beta * sigma2)
+
+
+def ndob_bounds(
+    model: DynamicsModel,
+    q_min: Any,
+    q_max: Any,
+    qd_max: Any,
+    samples: int = 256,
+    seed: int = 0,
+    safety: float = 1.1,
+    delta: float = 1e-5,
+) -> tuple[float, float]:
+    """Bounds ``(xi, sigma2)`` of :math:`\\|\\dot M\\|` and :math:`\\lambda_{max}(M)` for Eq. (21).
+
+    Parameters
+    ----------
+    model : DynamicsModel
+    q_min, q_max : (n,) joint limits [rad] of the sampled box.
+    qd_max : (n,) velocity limits [rad/s].
+    samples : number of random configurations (plus the box centre).
+    seed : random seed (the result is deterministic).
+    safety : factor >= 1 applied to both maxima.
+    delta : central-difference step [rad] for :math:`\\partial M/\\partial q_i`.
+
+    Returns
+    -------
+    xi, sigma2 : float
+    """
+    n = model.n
+    lo = vector_param(q_min, n, "ndob.q_min")
+    hi = vector_param(q_max, n, "ndob.q_max")
+    vmax = vector_param(qd_max, n, "ndob.qd_max", nonneg=True)
+    if np.any(hi < lo):
+        raise InputError("ndob bounds: q_max must be >= q_min on every joint")
+    if samples < 1:
+        raise InputError("ndob bounds: samples must be >= 1")
+    if safety < 1:
+        raise InputError("ndob bounds: safety must be >= 1")
+    rng = np.random.default_rng(seed)
+    q = np.vstack([0.5 * (lo + hi), rng.uniform(lo, hi, size=(int(samples), n))])
+    M = np.asarray(model.mass_matrix(q), dtype=float)
+    sym = 0.5 * (M + M.transpose(0, 2, 1))
+    sigma2 = float(np.max(np.linalg.eigvalsh(sym)[:, -1]))
+    if sigma2 <= 0:
+        raise InputError("ndob bounds: the mass matrix is not positive definite")
+    bound = np.zeros(q.shape[0])
+    for i in range(n):
+        if vmax[i] == 0:
+            continue
+        dq = np.zeros(n)
+        dq[i] = delta
+        dM = (np.asarray(model.mass_matrix(q + dq)) - np.asarray(model.mass_matrix(q - dq))) / (
+            2 * delta
+        )
+        dM = 0.5 * (dM + dM.transpose(0, 2, 1))
+        bound += np.max(np.abs(np.linalg.eigvalsh(dM)), axis=1) * vmax[i]
+    xi = float(np.max(bound))
+    return safety * xi, safety * sigma2
+
+
+def ndob_step(
+    z: np.ndarray, M: np.ndarray, w: np.ndarray, y: float, dt: float
+) -> np.ndarray:
+    """One implicit-Euler step of Eq. (18): solve :math:`(M + y\\Delta t I)z' = Mz + y\\Delta t w`.
+
+    Parameters
+    ----------
+    z : (n,) auxiliary variable. M : (n, n) inertia now. w : (n,)
+    :math:`C\\dot q + F + g - \\tau - \\psi` now. y : gain of :math:`Y = yI`. dt : step [s].
+
+    Returns
+    -------
+    (n,) new ``z``.
+    """
+    h = y * dt
+    A = M + h * np.eye(M.shape[0])
+    return spd_solve(A, M @ z + h * w)
+
+
+def ndob_replay(t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: float) -> np.ndarray:
+    """Batch NDOB over a log: estimates (N, n), row 0 = 0.
+
+    ``v`` is :math:`C\\dot q + F + g - \\tau` (no psi), ``M`` the (N, n, n) inertia.
+    """
+    N, n = v.shape
+    psi = y * qd
+    if N == 1:
+        return np.zeros((1, n))
+    h = y * np.diff(t)
+    A = M[1:].copy()
+    A[:, np.arange(n), np.arange(n)] += h[:, None]
+    rhs = np.empty((N - 1, n, n + 1))
+    rhs[:, :, :n] = M[1:]
+    rhs[:, :, n] = (v[1:] - psi[1:]) * h[:, None]
+    X = np.linalg.solve(A, rhs)
+    a = np.empty((N, n, n))
+    a[0] = np.eye(n)
+    a[1:] = X[:, :, :n]
+    b = np.zeros((N, n))
+    b[1:] = X[:, :, n]
+    z = linear_recurrence(a, b, -psi[0])
+    return z + psi
+
+
+class NonlinearDisturbanceObserver(Observer):
+    """NDOB, Eq. (17-21), analytic gain Eq. (21), implicit Euler, :math:`z(0) = -\\psi`.
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The identified model.
+    beta : float
+        Minimum convergence rate :math:`\\beta` [1/s] (the paper uses 5 and 30).
+    xi, sigma2 : float, optional
+        Bounds of :math:`\\|\\dot M\\|` and :math:`\\lambda_{max}(M)`; computed by
+        :func:`ndob_bounds` from ``q_min``, ``q_max``, ``qd_max`` when omitted.
+    q_min, q_max, qd_max : array_like (n,), optional
+        Joint and velocity limits for :func:`ndob_bounds` (``q_min``/``q_max`` default
+        to :math:`\\pm\\pi`; ``qd_max`` is required unless ``xi`` is given).
+    bound_samples, bound_seed : int
+        Sampling of :func:`ndob_bounds`.
+
+    Attributes
+    ----------
+    beta, xi, sigma2 : the tuning. y : gain of :math:`Y = yI`. z : auxiliary variable.
+    psi : :math:`Y\\dot q` at the last sample. tau_d_hat : last estimate.
+    """
+
+    name = "ndob"
+    equations = "Eq. 14-21"
+
+    def __init__(
+        self,
+        model: DynamicsModel,
+        beta: float = 30.0,
+        xi: float | None = None,
+        sigma2: float | None = None,
+        q_min: Any = None,
+        q_max: Any = None,
+        qd_max: Any = None,
+        bound_samples: int = 256,
+        bound_seed: int = 0,
+    ) -> None:
+        super().__init__(model)
+        self.beta = scalar_param(beta, "ndob.beta", positive=True)
+        if xi is None or sigma2 is None:
+            if qd_max is None and xi is None:
+                raise InputError(
+                    "ndob: give xi (bound of |dM/dt|) or qd_max (velocity limits) to compute it"
+                )
+            lo = -np.pi if q_min is None else q_min
+            hi = np.pi if q_max is None else q_max
+            xi_b, s2_b = ndob_bounds(
+                model, lo, hi, 0.0 if qd_max is None else qd_max,
+                samples=int(bound_samples), seed=int(bound_seed),
+            )
+            xi = xi_b if xi is None else xi
+            sigma2 = s2_b if sigma2 is None else sigma2
+        self.xi = scalar_param(xi, "ndob.xi", nonneg=True)
+        self.sigma2 = scalar_param(sigma2, "ndob.sigma2", positive=True)
+        self.y = ndob_gain(self.beta, self.xi, self.sigma2)
+        self.z = np.zeros(self.n)
+        self.psi = np.zeros(self.n)
+        self.tau_d_hat = np.zeros(self.n)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return {"beta": self.beta, "xi": self.xi, "sigma2": self.sigma2}
+
+    def _init(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        self.psi = self.y * qd
+        self.z = -self.psi
+        self.tau_d_hat = self.z + self.psi
+        return self.tau_d_hat
+
+    def _step(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+        m = self.model
+        M = np.asarray(m.mass_matrix_1(q), dtype=float)
+        n = self.n
+        v = (
+            np.asarray(m.coriolis_1(q, qd), dtype=float).reshape(n)
+            + np.asarray(m.friction_1(qd), dtype=float).reshape(n)
+            + np.asarray(m.gravity_1(q), dtype=float).reshape(n)
+            - tau
+        )
+        self.psi = self.y * qd
+        self.z = ndob_step(self.z, M, v - self.psi, self.y, dt)
+        self.tau_d_hat = self.z + self.psi
+        return self.tau_d_hat
+
+    def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
+        return ndob_replay(t, terms.M, terms.v, terms.qd, self.y)

@@ -1,0 +1,185 @@
+"""Sliding-mode momentum observer (Garofalo et al. 2019; paper §2.2.3, Eq. 29-30, §3.1.3).
+
+Super-twisting observer of the momentum with optional linear terms:
+
+.. math::
+    \\dot{\\hat p} &= u - T_1|\\hat p - p|^{1/2}\\,\\mathrm{sgn}(\\hat p - p)
+                   - T_2(\\hat p - p) + \\sigma \\\\
+    \\dot\\sigma &= -S_1\\,\\mathrm{sgn}(\\hat p - p) - S_2(\\hat p - p)   \\qquad (30)
+
+with :math:`u = \\tau + C^T\\dot q - g - F` and diagonal gains; :math:`T_2 = S_2 = 0`
+is Eq. (29). The disturbance estimate is :math:`\\hat\\tau_d = \\sigma`. Default
+tuning follows the paper's advice (§3.3.3): choose :math:`S_1`, then
+:math:`T_1 = 1.5\\sqrt{S_1}`.
+
+Discretisation (§3.1.3)
+-----------------------
+:math:`\\mathrm{sgn}(e)` is replaced by :math:`\\tanh(e/\\epsilon)` (no chattering) and
+the system is integrated by explicit Euler over :math:`[t_{k-1}, t_k]` with the state
+and inputs at :math:`t_{k-1}`; :math:`\\hat p(0) = p(0)`, :math:`\\sigma(0) = 0`. The
+estimate at sample ``k`` therefore uses the measurements up to ``k-1`` (one sample of
+lag, inherent to explicit Euler). The joints are decoupled once ``p`` and ``u`` are
+known; the batch replay advances chunks of the log side by side (verified
+parallel shooting, see :func:`sliding_replay`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ursafe.observers._recurrence import parallel_shooting
+from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
+from ursafe.observers.dynamics import DynamicsModel
+
+__all__ = ["SlidingModeObserver", "sliding_replay", "sliding_step"]
+
+
+def sliding_step(
+    p_hat: np.ndarray,
+    sigma: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    dt: float,
+    T1: np.ndarray,
+    S1: np.ndarray,
+    T2: np.ndarray,
+    S2: np.ndarray,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One explicit-Euler step of Eq. (30) from the state and inputs at :math:`t_{k-1}`.
+
+    Parameters
+    ----------
+    p_hat, sigma : (n,) state at :math:`t_{k-1}`.
+    p, u : (n,) momentum and input at :math:`t_{k-1}`.
+    dt : float, :math:`t_k - t_{k-1}`. T1, S1, T2, S2 : (n,) gains.
+    eps : width of :math:`\\tanh(e/\\epsilon)` replacing sgn(e) [N m s].
+
+    Returns
+    -------
+    p_hat, sigma : (n,) state at :math:`t_k`.
+    """
+    e = p_hat - p
+    s = np.tanh(e * (1.0 / eps))
+    p_hat_new = p_hat + dt * (u - T1 * np.sqrt(np.abs(e)) * s - T2 * e + sigma)
+    sigma_new = sigma - dt * (S1 * s + S2 * e)
+    return p_hat_new, sigma_new
+
+
+def sliding_replay(
+    t: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    T1: np.ndarray,
+    S1: np.ndarray,
+    T2: np.ndarray,
+    S2: np.ndarray,
+    eps: float,
+) -> np.ndarray:
+    """Batch form of :func:`sliding_step` over a log: :math:`\\sigma_k`, (N, n).
+
+    The recurrence is nonlinear, so it runs by verified parallel shooting
+    (:func:`~ursafe.observers._recurrence.parallel_shooting`): the super-twisting
+    observer forgets its initial state within a few hundred samples, so chunks of
+    the log advanced side by side from warm-up guesses reproduce the sequential
+    result, which is checked at every chunk boundary.
+    """
+    N, n = p.shape
+    out = np.zeros((N, n))
+    if N == 1:
+        return out
+    dt = np.diff(t)[:, None]
+
+    def step(
+        state: tuple[np.ndarray, ...], inp: tuple[np.ndarray, ...]
+    ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        p_hat, sigma = sliding_step(state[0], state[1], inp[1], inp[2], inp[0],
+                                    T1, S1, T2, S2, eps)
+        return (p_hat, sigma), sigma
+
+    out[1:] = parallel_shooting(step, (p[0].copy(), np.zeros(n)), (dt, p[:-1], u[:-1]))
+    return out
+
+
+class SlidingModeObserver(Observer):
+    """Sliding-mode momentum observer, Eq. (29-30): super-twisting, tanh, explicit Euler.
+
+    Parameters
+    ----------
+    model : DynamicsModel
+        The identified model.
+    S1 : float or array_like (n,)
+        Gain of the discontinuous integral term [N m / s].
+    T1 : float or array_like (n,), optional
+        Gain of the square-root term; default :math:`1.5\\sqrt{S_1}` (§3.3.3).
+    S2, T2 : float or array_like (n,)
+        Linear terms of Eq. (30) (default 0: Eq. 29).
+    eps : float
+        Width of the tanh replacing sgn [N m s] (momentum units).
+
+    Attributes
+    ----------
+    p_hat : momentum estimate. sigma : disturbance estimate (:math:`\\hat\\tau_d`).
+    p, u : momentum and input of the last sample (used by the next Euler step).
+    """
+
+    name = "sliding"
+    equations = "Eq. 29-30"
+
+    def __init__(
+        self,
+        model: DynamicsModel,
+        S1: Any = 30.0,
+        T1: Any = None,
+        S2: Any = 0.0,
+        T2: Any = 0.0,
+        eps: float = 0.02,
+    ) -> None:
+        super().__init__(model)
+        n = self.n
+        self.S1 = vector_param(S1, n, "sliding.S1", positive=True)
+        self.T1 = (
+            1.5 * np.sqrt(self.S1)
+            if T1 is None
+            else vector_param(T1, n, "sliding.T1", nonneg=True)
+        )
+        self.S2 = vector_param(S2, n, "sliding.S2", nonneg=True)
+        self.T2 = vector_param(T2, n, "sliding.T2", nonneg=True)
+        self.eps = scalar_param(eps, "sliding.eps", positive=True)
+        z = np.zeros(n)
+        self.p_hat, self.sigma, self.p, self.u = z, z, z, z
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return {
+            "S1": self.S1.tolist(),
+            "T1": self.T1.tolist(),
+            "S2": self.S2.tolist(),
+            "T2": self.T2.tolist(),
+            "eps": self.eps,
+        }
+
+    @property
+    def tau_d_hat(self) -> np.ndarray:
+        return self.sigma
+
+    def _init(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        self.p = self._p1(q, qd)
+        self.u = self._u1(q, qd, tau)
+        self.p_hat = self.p.copy()
+        self.sigma = np.zeros(self.n)
+        return self.sigma
+
+    def _step(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+        self.p_hat, self.sigma = sliding_step(
+            self.p_hat, self.sigma, self.p, self.u, dt,
+            self.T1, self.S1, self.T2, self.S2, self.eps,
+        )
+        self.p = self._p1(q, qd)
+        self.u = self._u1(q, qd, tau)
+        return self.sigma
+
+    def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
+        return sliding_replay(t, terms.p, terms.u, self.T1, self.S1, self.T2, self.S2, self.eps)

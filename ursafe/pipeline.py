@@ -1,0 +1,268 @@
+"""`ursafe identify`: the seven identification steps end to end from one config (paper §2.1).
+
+1. model and base parameters      -> base.json
+2. (derivation is the generated code; the base parameters come from it)
+3. trajectory (load or optimise)  -> trajectory.json
+4. experiment (simulate, or the config's log files) -> raw/*.h5
+5. processing                      -> processed/*.h5
+6. drive gains and estimation      -> gains.json, model.json (+ model-ols.json)
+7. validation                      -> validation.json, validation.png
+and a Markdown summary ``report.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.config import TRAJECTORY_DIR
+from ursafe.errors import InputError
+from ursafe.io import write_json, write_text
+
+PAPER_RMS = [2.81, 4.16, 1.90, 0.70, 0.65, 0.46]
+PAPER_GAINS = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
+
+
+@dataclass
+class IdentifyResult:
+    outdir: Path
+    model_path: Path
+    rms: dict[str, list[float]]
+    gains: list[float]
+    timings: dict[str, float] = field(default_factory=dict)
+    truth: dict[str, Any] = field(default_factory=dict)
+
+
+def _resolve(path: str, base_dir: Path | None = None) -> Path:
+    p = Path(os.path.expandvars(os.path.expanduser(path)))
+    if not p.is_absolute() and not p.exists():
+        for d in (base_dir, TRAJECTORY_DIR):
+            if d is not None and (d / p).exists():
+                return d / p
+    return p
+
+
+def _log_from(path: Path, payload_mass: float):
+    from ursafe.experiment.importers import import_csv
+    from ursafe.experiment.log import read_log
+
+    if not path.exists():
+        raise InputError(f"{path}: log file not found (check [identify] or URSAFE_DATA)")
+    if path.suffix.lower() == ".csv":
+        log, _ = import_csv(path, payload_mass=payload_mass)
+        return log
+    return read_log(path)
+
+
+def run_identify(
+    cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
+) -> IdentifyResult:
+    """Run the identification road described by ``cfg`` and write every artefact to ``outdir``."""
+    from ursafe.estimation.drive_gains import estimate_drive_gains
+    from ursafe.estimation.estimate import estimate
+    from ursafe.experiment.log import write_log
+    from ursafe.model import load_robot
+    from ursafe.processing.filtering import ProcessingConfig, process, signals
+    from ursafe.validation.validate import plot_validation, validate
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    ident = cfg.get("identify", {})
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    def tick(name: str) -> None:
+        nonlocal t0
+        timings[name] = round(time.perf_counter() - t0, 3)
+        t0 = time.perf_counter()
+
+    # 1-2: model and base parameters
+    progress("[1/7] model and base parameters")
+    robot = load_robot()
+    mc = cfg.get("model", {})
+    base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
+    write_json(outdir / "base.json", base.to_dict())
+    tick("model")
+    source = ident.get("source", "simulate")
+    payload = float(ident.get("payload_mass", 2.805))
+    logs: dict[str, Any] = {}
+    truth: dict[str, Any] = {}
+    if source == "simulate":
+        from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
+        from ursafe.trajectory import load_trajectory
+
+        progress("[3/7] trajectory")
+        traj_path = _resolve(ident.get("trajectory", "default.json"))
+        val_path = _resolve(ident.get("validation_trajectory", "validation.json"))
+        traj = load_trajectory(traj_path)
+        vtraj = load_trajectory(val_path)
+        write_text(outdir / "trajectory.json", traj_path.read_text())
+        tick("trajectory")
+        progress("[4/7] experiments on the simulated UR10e")
+        settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+        periods = int(ident.get("periods", 1))
+        runs = {
+            "identification": (traj, 0.0, 0),
+            "loaded": (traj, payload, 1),
+            "validation": (vtraj, 0.0, 2),
+        }
+        for name, (tr, pm, k) in runs.items():
+            s = settings.replace(seed=settings.seed + k)
+            log = simulate(
+                tr.evaluate,
+                tr.period * periods,
+                s,
+                payload_mass=pm,
+                robot=robot,
+                progress=progress,
+                source=f"simulated {name} run",
+            )
+            write_log(outdir / "raw" / f"{name}.h5", log)
+            logs[name] = log
+        pi_true = truth_params(robot, settings)
+        truth = {
+            "drive_gains": list(settings.drive_gains),
+            "pi_b": base.to_base(pi_true).tolist(),
+        }
+        logs["unloaded"] = logs["identification"]
+        tick("experiment")
+    else:
+        progress("[3-4/7] loading the recorded logs")
+        data_dir = Path(os.path.expandvars(ident.get("data_dir", "$URSAFE_DATA")))
+        for name in ("identification", "unloaded", "loaded", "validation"):
+            if name not in ident:
+                raise InputError(f"[identify] config: log {name!r} not given")
+            logs[name] = _log_from(
+                _resolve(ident[name], data_dir), payload if name == "loaded" else 0.0
+            )
+            write_log(outdir / "raw" / f"{name}.h5", logs[name])
+        tick("experiment")
+    progress("[5/7] processing")
+    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+    sig = {}
+    for name, log in logs.items():
+        plog = process(log, pcfg, where=name)
+        if name != "unloaded" or logs["unloaded"] is not logs["identification"]:
+            write_log(outdir / "processed" / f"{name}.h5", plog)
+        sig[name] = signals(plog, name)
+    tick("processing")
+    progress("[6/7] drive gains and parameter estimation")
+    ec = cfg.get("estimation", {})
+    eps = ec.get("friction_eps") or None
+    dg = estimate_drive_gains(
+        robot,
+        base,
+        sig["unloaded"],
+        sig["loaded"],
+        payload,
+        ec.get("drive_gain_method", "sdp"),
+        eps,
+        robot.pi_urdf,
+    )
+    write_json(outdir / "gains.json", dg.to_dict())
+    tick("drive_gains")
+    models = {}
+    for m in ("ols", "wls", "pc"):
+        models[m] = estimate(
+            robot,
+            sig["identification"],
+            dg.gains,
+            m,
+            base.seed,
+            base.n_samples,
+            eps,
+            ec.get("consistency", "physical"),
+            ec.get("regularization", 1e-6),
+            where="identification",
+            provenance={"pipeline": "ursafe identify"},
+        )
+        tick(f"estimate_{m}")
+    main = ec.get("method", "pc")
+    models[main].save(outdir / "model.json")
+    for m, mod in models.items():
+        if m != main:
+            mod.save(outdir / f"model-{m}.json")
+    progress("[7/7] validation")
+    rms, rre = {}, {}
+    for m, mod in models.items():
+        v = validate(robot, mod, sig["validation"])
+        rms[m], rre[m] = v.rms.tolist(), v.rre.tolist()
+        if m == main:
+            plot_validation(v, outdir / "validation.png", f"validation ({m})")
+    write_json(outdir / "validation.json", {"rms": rms, "rre": rre})
+    tick("validation")
+    res = IdentifyResult(outdir, outdir / "model.json", rms, dg.gains.tolist(), timings, truth)
+    write_text(outdir / "report.md", identify_report(res, models, dg, base, source))
+    return res
+
+
+def _row(cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
+    """Markdown summary of an identification run (tables computed from the artefacts)."""
+    n = len(res.gains)
+    lines = [
+        "# ursafe identify — summary",
+        "",
+        f"Data: **{source}**. Base parameters: {base.n_base} ({base.n_base_rigid} rigid body +"
+        f" rotor, {base.n_base - base.n_base_rigid} friction; paper: 40 + friction).",
+        f"cond(W_b) of the identification run: {models['pc'].cond:.2f} (paper's trajectory: 93.27).",
+        "",
+        "## Drive gains (N·m/A)",
+        "",
+        _row(["joint", "SDP", "std", "OLS", "TLS", "paper"] + (["truth"] if res.truth else [])),
+        _row(["---"] * (6 + bool(res.truth))),
+    ]
+    for j in range(n):
+        cells = [
+            j + 1,
+            f"{dg.gains[j]:.3f}",
+            f"{dg.std[j]:.3f}",
+            f"{dg.methods['ols'][j]:.3f}",
+            f"{dg.methods['tls'][j]:.3f}",
+            f"{PAPER_GAINS[j]:.3f}",
+        ]
+        if res.truth:
+            cells.append(f"{res.truth['drive_gains'][j]:.3f}")
+        lines.append(_row(cells))
+    lines += [
+        "",
+        "## Validation RMS of torque prediction (N·m)",
+        "",
+        _row(["joint", *res.rms.keys(), "paper (real UR10e)"]),
+        _row(["---"] * (2 + len(res.rms))),
+    ]
+    for j in range(n):
+        lines.append(_row([j + 1, *[f"{v[j]:.3f}" for v in res.rms.values()], PAPER_RMS[j]]))
+    pc = models["pc"]
+    lines += [
+        "",
+        "## Identified parameters (physically consistent estimate)",
+        "",
+        _row(["joint", "K", "J", "fv", "fc", "f0"]),
+        _row(["---"] * 6),
+    ]
+    for j in range(n):
+        b = 14 * j
+        lines.append(
+            _row([j + 1, f"{dg.gains[j]:.3f}", *[f"{pc.pi[b + k]:.4f}" for k in (10, 11, 12, 13)]])
+        )
+    if res.truth:
+        err = np.abs(np.asarray(pc.pi_b) - np.asarray(res.truth["pi_b"]))
+        lines += ["", f"Max |pi_b - pi_b,true| (pc): {err.max():.4g}."]
+    lines += [
+        "",
+        "![validation](validation.png)",
+        "",
+        "Timings (s): " + ", ".join(f"{k} {v:.2f}" for k, v in res.timings.items()),
+        "",
+    ]
+    return "\n".join(lines)

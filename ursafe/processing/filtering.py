@@ -1,0 +1,147 @@
+"""Step 5 of the identification (paper §2.1, §3.2): data processing.
+
+* zero-phase Butterworth low-pass (second-order sections, forward-backward, the
+  MATLAB ``filtfilt`` of the paper) of velocities and currents;
+* accelerations by central differences on the real, non-uniform time stamps,
+  then zero-phase filtered;
+* trimming of the start and end (filter transients, the robot still at rest);
+* optional decimation.
+
+The processed log keeps the raw ``q``, ``qd``, ``current`` and adds the
+datasets ``qd_filtered``, ``current_filtered`` (and ``torque_filtered`` when the
+log measures torque), ``qdd``, plus a root attribute ``processed`` with the
+settings as JSON (see docs/log-format.md).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import scipy.signal
+
+from ursafe.errors import InputError
+from ursafe.experiment.log import Log
+
+
+@dataclass
+class ProcessingConfig:
+    """Settings of :func:`process`; the paper's defaults (order 5, ~7.5 / 10 Hz at 100 Hz).
+
+    Attributes
+    ----------
+    order : Butterworth order
+    velocity_cutoff : Hz, low-pass of qd and qdd
+    current_cutoff : Hz, low-pass of the currents (and torques)
+    trim_start, trim_end : s removed at each end after filtering
+    decimate : keep every k-th sample (1 = all)
+    """
+
+    order: int = 5
+    velocity_cutoff: float = 7.5
+    current_cutoff: float = 10.0
+    trim_start: float = 1.0
+    trim_end: float = 1.0
+    decimate: int = 1
+
+    @staticmethod
+    def from_dict(d: dict | None) -> ProcessingConfig:
+        d = dict(d or {})
+        known = {f for f in ProcessingConfig.__dataclass_fields__}
+        unknown = set(d) - known
+        if unknown:
+            raise InputError(f"[processing] config: unknown keys {sorted(unknown)}")
+        return ProcessingConfig(**d)
+
+
+def lowpass(x: np.ndarray, fs: float, cutoff: float, order: int, where: str = "signal"):
+    """Zero-phase Butterworth low-pass along axis 0 (``sosfiltfilt``)."""
+    nyq = fs / 2.0
+    if not 0 < cutoff < nyq:
+        raise InputError(
+            f"{where}: cut-off {cutoff} Hz must lie in (0, {nyq:.3g}) Hz"
+            f" for a sampling rate of {fs:.3g} Hz"
+        )
+    sos = scipy.signal.butter(order, cutoff / nyq, output="sos")
+    padlen = 3 * (2 * len(sos) + 1)
+    if x.shape[0] <= padlen:
+        raise InputError(f"{where}: {x.shape[0]} samples are too few to filter (need > {padlen})")
+    return scipy.signal.sosfiltfilt(sos, x, axis=0)
+
+
+def central_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """dx/dt by second-order central differences on non-uniform time stamps."""
+    return np.gradient(x, t, axis=0, edge_order=2)
+
+
+def sampling_rate(t: np.ndarray) -> float:
+    """Nominal sampling rate: 1 / median(dt)."""
+    return float(1.0 / np.median(np.diff(t)))
+
+
+def process(log: Log, cfg: ProcessingConfig | None = None, where: str = "log") -> Log:
+    """Filter, differentiate, trim and decimate a raw log (paper §3.2 processing)."""
+    cfg = cfg or ProcessingConfig()
+    if cfg.decimate < 1:
+        raise InputError(f"[processing] decimate must be >= 1, got {cfg.decimate}")
+    t = np.asarray(log.t, dtype=float)
+    fs = sampling_rate(t)
+    qd_f = lowpass(log.qd, fs, cfg.velocity_cutoff, cfg.order, f"{where}: qd")
+    cur_f = lowpass(log.current, fs, cfg.current_cutoff, cfg.order, f"{where}: current")
+    qdd = central_difference(t, qd_f)
+    qdd = lowpass(qdd, fs, cfg.velocity_cutoff, cfg.order, f"{where}: qdd")
+    extras = dict(log.extras)
+    extras.update(qd_filtered=qd_f, current_filtered=cur_f, qdd=qdd)
+    if log.torque is not None:
+        extras["torque_filtered"] = lowpass(
+            log.torque, fs, cfg.current_cutoff, cfg.order, f"{where}: torque"
+        )
+    attrs = dict(log.attrs)
+    attrs["processed"] = json.dumps({**asdict(cfg), "sampling_rate": fs})
+    out = Log(
+        t=log.t,
+        q=log.q,
+        qd=log.qd,
+        current=log.current,
+        current_target=log.current_target,
+        torque_target=log.torque_target,
+        torque=log.torque,
+        tau_ext=log.tau_ext,
+        collision=log.collision,
+        extras=extras,
+        robot=log.robot,
+        payload_mass=log.payload_mass,
+        source=log.source,
+        attrs=attrs,
+    )
+    keep = (t >= t[0] + cfg.trim_start) & (t <= t[-1] - cfg.trim_end)
+    idx = np.flatnonzero(keep)[:: cfg.decimate]
+    if idx.size < 10:
+        raise InputError(
+            f"{where}: only {idx.size} samples remain after trimming"
+            f" {cfg.trim_start} s + {cfg.trim_end} s of a {log.duration:.2f} s log"
+        )
+    return out.select(idx)
+
+
+@dataclass
+class Signals:
+    """The signals the estimation uses: q, qd, qdd and current (filtered when available)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    current: np.ndarray
+    torque: np.ndarray | None
+
+
+def signals(log: Log, where: str = "log") -> Signals:
+    """Pick the processed signals of a log; a raw log (no ``qdd``) is an error."""
+    if "qdd" not in log.extras:
+        raise InputError(f"{where}: not a processed log (no 'qdd'); run `ursafe process` first")
+    qd = log.extras.get("qd_filtered", log.qd)
+    cur = log.extras.get("current_filtered", log.current)
+    tq = log.extras.get("torque_filtered", log.torque)
+    return Signals(np.asarray(log.t), log.q, qd, log.extras["qdd"], cur, tq)

@@ -20,7 +20,7 @@ from ursafe.model.symbolic import PARAMS_PER_LINK
 
 N_SAMPLES = 30_000
 N_SCALAR = 2_000
-REPEATS = 3
+REPEATS = 5
 #: our rigid-body column order taken from Pinocchio's [m h Ixx Ixy Iyy Ixz Iyz Izz]
 PIN_PERM = [4, 5, 7, 6, 8, 9, 1, 2, 3, 0]
 
@@ -79,14 +79,17 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
     pin_cols = np.array([10 * i + p for i in range(robot.n) for p in PIN_PERM])
     robot.observation_matrix(q[:100], qd[:100], qdd[:100])  # warm up
     t_ours, W = best_time(lambda: robot.observation_matrix(q, qd, qdd))
-    Wp = np.empty((robot.n * N, 10 * robot.n))
 
-    def pin_regressor() -> np.ndarray:
+    def pin_regressor(Wp: np.ndarray | None = None) -> np.ndarray:
+        if Wp is None:  # a fresh W, like the generated side returns
+            Wp = np.empty((robot.n * N, 10 * robot.n))
         for k in range(N):
             Wp[k::N] = pin.computeJointTorqueRegressor(model, data, q[k], qd[k], qdd[k])
         return Wp
 
-    t_pin, _ = best_time(pin_regressor)
+    t_pin, Wp = best_time(pin_regressor)
+    reused = np.zeros_like(Wp)
+    t_pin_reused, _ = best_time(lambda: pin_regressor(reused))
     err = _check("regressor", W[:, rigid], Wp[:, pin_cols])
     rows.append(
         _row(
@@ -95,24 +98,26 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
             t_pin,
             N,
             "us/sample",
-            f"baseline: computeJointTorqueRegressor in a Python loop into a preallocated W. "
-            f"Pinocchio has no rotor/friction columns: its 60 rigid-body columns are compared "
-            f"like for like (max rel. diff {err:.1e}); our time builds all 84 columns "
-            f"(60 rigid + 6 rotor + 18 friction) including the W allocation",
+            f"baseline: computeJointTorqueRegressor in a Python loop into a W allocated "
+            f"once before the loop (both sides return a fresh W; into an already-touched, "
+            f"reused W the loop takes {t_pin_reused / N * 1e6:.2f} us/sample). Pinocchio has "
+            f"no rotor/friction columns: its 60 rigid-body columns are compared like for like "
+            f"(max rel. diff {err:.1e}); our time builds all 84 columns "
+            f"(60 rigid + 6 rotor + 18 friction)",
         )
     )
 
     # ---- M(q), C^T qd, g(q) batch against Pinocchio per sample
     robot.mass_matrix(q[:100], pi)
     t_ours, M = best_time(lambda: robot.mass_matrix(q, pi))
-    Mp = np.empty((N, robot.n, robot.n))
 
     def pin_crba() -> np.ndarray:
+        Mp = np.empty((N, robot.n, robot.n))
         for k in range(N):
             Mp[k] = pin.crba(model, data, q[k])
         return Mp
 
-    t_pin, _ = best_time(pin_crba)
+    t_pin, Mp = best_time(pin_crba)
     err = _check("M", np.triu(M), np.triu(Mp))
     rows.append(
         _row(
@@ -127,14 +132,14 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
     )
 
     t_ours, CT = best_time(lambda: robot.coriolis_transpose(q, qd, pi))
-    CTp = np.empty((N, robot.n))
 
     def pin_ctqd() -> np.ndarray:
+        CTp = np.empty((N, robot.n))
         for k in range(N):
             CTp[k] = pin.computeCoriolisMatrix(model, data, q[k], qd[k]).T @ qd[k]
         return CTp
 
-    t_pin, _ = best_time(pin_ctqd)
+    t_pin, CTp = best_time(pin_ctqd)
     err = _check("C^T qd", CT, CTp)
     rows.append(
         _row(
@@ -148,14 +153,14 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
     )
 
     t_ours, g = best_time(lambda: robot.gravity(q, pi))
-    gp = np.empty((N, robot.n))
 
     def pin_gravity() -> np.ndarray:
+        gp = np.empty((N, robot.n))
         for k in range(N):
             gp[k] = pin.computeGeneralizedGravity(model, data, q[k])
         return gp
 
-    t_pin, _ = best_time(pin_gravity)
+    t_pin, gp = best_time(pin_gravity)
     err = _check("g", g, gp)
     rows.append(
         _row(
@@ -207,5 +212,7 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
 
 if __name__ == "__main__":  # pragma: no cover
     for r in run():
-        print(f"{r['name']:45s} {r['value']:8.3f} {r['unit']:10s} pin {r['baseline']:8.3f}"
-              f"  ratio {r['ratio']:.2f}")
+        print(
+            f"{r['name']:45s} {r['value']:8.3f} {r['unit']:10s} pin {r['baseline']:8.3f}"
+            f"  ratio {r['ratio']:.2f}"
+        )

@@ -87,7 +87,12 @@ def test_current_is_truth_inverse_dynamics(clean_run, robot) -> None:
     assert scale > 50
     np.testing.assert_allclose(lhs, tau_id, rtol=0, atol=1e-9 * scale)
     np.testing.assert_allclose(log.current_target * K, log.torque_target, rtol=1e-12)
-    np.testing.assert_array_equal(log.current, log.current_target)  # no noise
+    # the controller's target: the manufacturer's (truth) model along the reference
+    tau_target = robot.inverse_dynamics(
+        log.extras["q_ref"], log.extras["qd_ref"], log.extras["qdd_ref"], pi_truth,
+        sign_eps=s.friction_eps,
+    )
+    np.testing.assert_allclose(log.torque_target, tau_target, rtol=0, atol=1e-9 * scale)
 
 
 def test_logged_motion_follows_the_dynamics(robot) -> None:
@@ -173,7 +178,8 @@ def test_sensors_noise_quantisation_and_determinism(robot) -> None:
     assert not np.array_equal(a.current, c.current)
     res = 2 * np.pi / 2**s.encoder_bits
     np.testing.assert_allclose(a.q / res, np.round(a.q / res), atol=1e-6)
-    noise = a.current - a.current_target
+    clean = simulate(reference, 0.6, s.replace(noise_free=True), robot=robot)
+    noise = a.current - clean.current
     std = noise.std(axis=0)
     assert np.all(std > 0.6 * np.asarray(s.current_noise))
     assert np.all(std < 1.4 * np.asarray(s.current_noise))

@@ -1,7 +1,365 @@
-"""CLI commands for the detection stage (thin layer over the library)."""
+"""CLI commands for the detection stage (thin layer over :mod:`ursafe.detection`).
+
+``ursafe thresholds model.json FREE.h5 [FREE2.h5 ...] --observer NAME -o th.json``
+computes static per-joint bounds from collision-free logs;
+``ursafe detect model.json LOG.h5 --thresholds th.json [--json] [--plot out.png]``
+replays a log through the thresholded observers and reports collision events.
+Logs are ``ursafe-log/1`` HDF5 files or real UR CSV logs (imported on the fly).
+"""
 
 from __future__ import annotations
 
-import click  # noqa: F401
+import json
+from pathlib import Path
+from typing import Any
 
-COMMANDS: list = []
+import click
+
+from ursafe.cli.common import handle_errors, progress
+from ursafe.errors import InputError
+
+
+def _config(path: Path | None) -> dict[str, Any]:
+    from ursafe.config import load_config
+
+    return load_config(path)
+
+
+def _load_model(path: Path, friction_eps: float | None) -> tuple[Any, Any, Any]:
+    """``(model, drive_gains, pi)`` of ``model.json`` (monkeypatched in tests)."""
+    from ursafe.detection.modelfile import model_dynamics
+
+    model, gains, mf = model_dynamics(path, friction_eps=friction_eps)
+    return model, gains, mf.pi
+
+
+def _read_log(path: Path) -> Any:
+    """Read a log (monkeypatched in tests)."""
+    from ursafe.detection.pipeline import load_any_log
+
+    log, notes = load_any_log(path)
+    for line in notes:
+        progress(line)
+    return log
+
+
+def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float | None:
+    """Precedence: --friction-eps, then model.json's friction_eps, then [observers]."""
+    if cli is not None:
+        return cli if cli > 0 else None
+    from ursafe.detection.modelfile import read_model_file
+
+    eps = read_model_file(model_path).friction_eps
+    if eps is not None:
+        return eps
+    cfg = config.get("observers", {}).get("friction_eps")
+    return float(cfg) if cfg else None
+
+
+_config_option = click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="TOML config merged over the built-in default ([observers], [thresholds], [detection]).",
+)
+_eps_option = click.option(
+    "--friction-eps",
+    type=float,
+    default=None,
+    metavar="RAD/S",
+    help="Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: model.json, then config.",
+)
+
+
+@click.command("thresholds")
+@click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument(
+    "logs",
+    metavar="FREE.h5 [FREE2.h5 ...]",
+    nargs=-1,
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+)
+@click.option(
+    "--observer",
+    "observers",
+    multiple=True,
+    metavar="NAME[:k=v,...]",
+    help="Detector (repeatable): momentum, ndob, sliding, kalman, filtered, ur (Eq. 38), "
+    "optionally with parameters, e.g. ndob:beta=5. Default: [detection] observers.",
+)
+@click.option("--margin", type=float, default=None, help="Relative margin (default [thresholds]).")
+@click.option("--abs-margin", type=float, default=None, metavar="NM", help="Absolute margin [N m].")
+@click.option("--warmup", type=float, default=None, metavar="S", help="Seconds skipped per log.")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Output thresholds JSON.",
+)
+@_eps_option
+@_config_option
+@click.option("--json", "as_json", is_flag=True, help="Also print the thresholds as JSON.")
+@handle_errors
+def thresholds_cmd(
+    model_path: Path,
+    logs: tuple[Path, ...],
+    observers: tuple[str, ...],
+    margin: float | None,
+    abs_margin: float | None,
+    warmup: float | None,
+    output: Path,
+    friction_eps: float | None,
+    config_path: Path | None,
+    as_json: bool,
+) -> None:
+    """Static per-joint thresholds from collision-free logs (paper §3.4, Figure 8).
+
+    Bounds exceed the extremes of each observer's estimate over all given logs by
+    the margin: ub = max + margin |max| + abs_margin, lb = min - margin |min| -
+    abs_margin. One log of a task gives task-specific bounds, several logs covering
+    the workspace give global bounds.
+    """
+    from ursafe.detection.baseline import BASELINE_NAME
+    from ursafe.detection.pipeline import build_thresholds, parse_spec
+    from ursafe.io import write_json
+
+    config = _config(config_path)
+    tcfg = config.get("thresholds", {})
+    dcfg = config.get("detection", {})
+    margin = float(tcfg.get("margin", 0.1)) if margin is None else margin
+    abs_margin = float(tcfg.get("abs_margin", 0.0)) if abs_margin is None else abs_margin
+    warmup = float(tcfg.get("warmup", 1.0)) if warmup is None else warmup
+    specs_text = list(observers) or list(dcfg.get("observers", ["ndob"]))
+    specs = [parse_spec(s) for s in specs_text]
+    eps = _friction_eps(friction_eps, model_path, config)
+    model, gains, pi = _load_model(model_path, eps)
+    loaded = []
+    for p in logs:
+        progress(f"reading {p}")
+        loaded.append((str(p), _read_log(p)))
+    auto_baseline = bool(dcfg.get("baseline", True)) and not observers
+    if auto_baseline and all(getattr(lg, "current_target", None) is not None for _, lg in loaded):
+        specs.append(parse_spec(BASELINE_NAME))
+    progress(f"replaying {len(loaded)} log(s) through {', '.join(s.label for s in specs)}")
+    doc = build_thresholds(
+        model,
+        gains,
+        loaded,
+        specs,
+        margin=margin,
+        abs_margin=abs_margin,
+        warmup=warmup,
+        config=config,
+        model_path=str(model_path),
+        pi=pi,
+    )
+    write_json(output, doc)
+    for label, d in doc["detectors"].items():
+        lo = ", ".join(f"{v:.2f}" for v in d["lower"])
+        hi = ", ".join(f"{v:.2f}" for v in d["upper"])
+        progress(f"{label}: lower [{lo}] upper [{hi}] N m")
+    progress(f"wrote {output}")
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+
+
+@click.command("detect")
+@click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("log_path", metavar="LOG.h5", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--thresholds",
+    "thresholds_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Thresholds JSON (ursafe thresholds).",
+)
+@click.option(
+    "--observer",
+    "observers",
+    multiple=True,
+    metavar="LABEL",
+    help="Detector of the thresholds file to run (repeatable). Default: all of them.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+@click.option(
+    "--plot",
+    "plot_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Write a figure of the estimates, thresholds and detections (PNG/PDF/SVG).",
+)
+@click.option("--joints", default=None, metavar="2,4", help="Joints to plot (default all).")
+@click.option(
+    "--merge-gap",
+    type=float,
+    default=None,
+    metavar="S",
+    help="Crossings closer than this merge into one event (default [detection]).",
+)
+@click.option(
+    "--warmup",
+    type=float,
+    default=None,
+    metavar="S",
+    help="Ignore crossings in the first seconds (default [detection]).",
+)
+@click.option(
+    "--tolerance",
+    type=float,
+    default=None,
+    metavar="S",
+    help="Ground truth: an event may start this long after a collision ends.",
+)
+@_eps_option
+@_config_option
+@handle_errors
+def detect_cmd(
+    model_path: Path,
+    log_path: Path,
+    thresholds_path: Path,
+    observers: tuple[str, ...],
+    as_json: bool,
+    plot_path: Path | None,
+    joints: str | None,
+    merge_gap: float | None,
+    warmup: float | None,
+    tolerance: float | None,
+    friction_eps: float | None,
+    config_path: Path | None,
+) -> None:
+    """Replay LOG through thresholded observers and report collision events.
+
+    Each event: start time (the detection instant), end time, the 1-based joints
+    that crossed, the observer, the peak estimate [N m]; times are in the log's own
+    time base. With ground truth in the log (`collision`, `tau_ext`), also the
+    detection delay per collision, missed collisions and false positives. With
+    target currents, the controller's own estimate diag(K)(I_target - I_real)
+    (Eq. 38) is reported beside as a baseline.
+    """
+    from ursafe.detection.pipeline import detect_log, read_thresholds
+
+    config = _config(config_path)
+    dcfg = config.get("detection", {})
+    merge_gap = float(dcfg.get("merge_gap", 0.2)) if merge_gap is None else merge_gap
+    warmup = float(dcfg.get("warmup", 1.0)) if warmup is None else warmup
+    tolerance = float(dcfg.get("tolerance", 0.5)) if tolerance is None else tolerance
+    th = read_thresholds(thresholds_path)
+    if friction_eps is None:
+        eps = th.get("friction_eps")
+    else:
+        eps = friction_eps if friction_eps > 0 else None
+    model, gains, pi = _load_model(model_path, eps)
+    progress(f"reading {log_path}")
+    log = _read_log(log_path)
+    report, est = detect_log(
+        model,
+        gains,
+        log,
+        th,
+        labels=list(observers) or None,
+        merge_gap=merge_gap,
+        warmup=warmup,
+        tolerance=tolerance,
+        min_samples=int(dcfg.get("min_samples", 1)),
+        log_name=str(log_path),
+        pi=pi,
+    )
+    for w in report["warnings"]:
+        progress(f"warning: {w}")
+    if plot_path is not None:
+        _plot(plot_path, log, est, th, report, joints)
+        progress(f"wrote {plot_path}")
+    if as_json:
+        click.echo(json.dumps(_jsonable(report), indent=2))
+    else:
+        for line in _summary(report):
+            click.echo(line)
+
+
+def _plot(
+    path: Path,
+    log: Any,
+    est: dict[str, Any],
+    th: dict[str, Any],
+    report: dict[str, Any],
+    joints: str | None,
+) -> None:
+    from ursafe.detection.events import collision_intervals
+    from ursafe.detection.pipeline import event_objects
+    from ursafe.detection.plots import plot_estimates
+
+    sel = None
+    if joints:
+        try:
+            sel = [int(j) for j in joints.split(",") if j.strip()]
+        except ValueError:
+            raise InputError(f"--joints: expected a list like 2,4, got {joints!r}") from None
+    bounds = {lab: (t.lower, t.upper) for lab, t in th["detectors"].items() if lab in est}
+    events = event_objects(report["events"])
+    if report.get("baseline"):
+        events += event_objects(report["baseline"]["events"])
+    coll = getattr(log, "collision", None)
+    plot_estimates(
+        path,
+        log.t,
+        est,
+        thresholds=bounds,
+        events=events,
+        joints=sel,
+        collisions=collision_intervals(log.t, coll) if coll is not None else None,
+        tau_ext=getattr(log, "tau_ext", None),
+        title=Path(report["log"]).name,
+    )
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types (NumPy scalars and arrays converted)."""
+    return json.loads(
+        json.dumps(obj, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+    )
+
+
+def _summary(report: dict[str, Any]) -> list[str]:
+    lines = [
+        f"{report['log']}: {report['n_samples']} samples, "
+        f"t = {report['t_first']:.3f} .. {report['t_last']:.3f} s"
+    ]
+    for lab, d in report["detectors"].items():
+        lines.append(f"  {lab}: {d['n_events']} event(s)")
+    for e in report["events"]:
+        joints = ",".join(map(str, e["joints"]))
+        lines.append(
+            f"    {e['observer']}: t = {e['t_start']:.3f} .. {e['t_end']:.3f} s, joints {joints}, "
+            f"peak {e['peak']:.1f} N m (joint {e['peak_joint']})"
+        )
+    fd = report["first_detection"]
+    lines.append(f"  first detection: {'none' if fd is None else f'{fd:.3f} s'}")
+    b = report.get("baseline")
+    if b:
+        if b["thresholded"]:
+            lines.append(f"  baseline {b['label']} (Eq. 38): {len(b['events'])} event(s)")
+            for e in b["events"]:
+                lines.append(
+                    f"    t = {e['t_start']:.3f} s, joints {','.join(map(str, e['joints']))}"
+                )
+        else:
+            lines.append("  baseline (Eq. 38): no thresholds")
+    gt = report.get("ground_truth")
+    if gt:
+        c = gt["combined"]
+        delays = ", ".join(
+            f"{r['delay'] * 1000:.0f} ms" if r["detected"] else "missed" for r in c["collisions"]
+        )
+        lines.append(
+            f"  ground truth: {c['n_collisions']} collision(s), detected {c['n_detected']}, "
+            f"missed {c['missed']}, false positives {c['false_positives']}"
+            + (f"; delays {delays}" if delays else "")
+        )
+    return lines
+
+
+COMMANDS: list[click.Command] = [thresholds_cmd, detect_cmd]

@@ -20,6 +20,7 @@ Solved with cvxpy and Clarabel.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -89,9 +90,12 @@ def drive_constraints(p: cp.Variable, n: int, mass_bounds=None) -> list[cp.Const
 def solve(problem: cp.Problem, what: str) -> None:
     """Solve with Clarabel; raise :class:`SolverError` with a clear message on failure."""
     try:
-        problem.solve(
-            solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, max_iter=500
-        )
+        with warnings.catch_warnings():
+            # "Solution may be inaccurate": reported through the status below instead
+            warnings.simplefilter("ignore", UserWarning)
+            problem.solve(
+                solver=cp.CLARABEL, tol_gap_abs=1e-9, tol_gap_rel=1e-9, tol_feas=1e-9, max_iter=500
+            )
     except cp.error.SolverError as exc:
         raise SolverError(f"{what}: the solver failed ({exc})") from None
     if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
@@ -183,5 +187,5 @@ def solve_two_stage(
         try:
             solve(prob2, what + " (second stage)")
         except SolverError:
-            prob.solve(solver=cp.CLARABEL)  # restore the first-stage solution
+            solve(prob, what)  # keep the first-stage solution
     return status, best

@@ -27,8 +27,10 @@ stiffness requires it; the external-force Jacobian is held over a step).
 
 Sensors at the logging instants: encoder quantisation of ``q``, Gaussian
 velocity and current noise, optional time-stamp jitter in steps of
-``jitter_step`` (like the real logs' 2 ms steps). ``current_target`` and
-``torque_target`` are the commanded torque (over ``K`` for the current).
+``jitter_step`` (like the real logs' 2 ms steps). ``torque_target`` is the
+manufacturer's model torque along the reference (the truth robot without
+external forces) and ``current_target`` that torque over ``K``, so that
+``K (I_target - I)`` is the paper's Eq. (38) baseline.
 Ground truth: ``tau_ext = J_p(q)^T F`` and the ``collision`` labels, the
 instantaneous plant acceleration ``qdd_true`` and the reference ``q_ref``,
 ``qd_ref``, ``qdd_ref``.
@@ -126,7 +128,7 @@ class SimulationSettings:
     current_noise: tuple[float, ...] = (0.06, 0.07, 0.035, 0.017, 0.015, 0.02)
     jitter_step: float = 0.0
     jitter_probability: float = 0.3
-    payload_com: tuple[float, ...] = (0.0, 0.0, 0.05)
+    payload_com: tuple[float, ...] = (0.06, 0.04, 0.05)
     payload_radius: float = 0.05
     seed: int = 0
     noise_free: bool = False
@@ -357,6 +359,16 @@ def simulate(
     qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
 
     current = tau / K
+    # The controller's own target (like UR's target torque/current): the
+    # manufacturer's model (the truth robot without external forces) along the
+    # reference. K (I_target - I) is then the feedback effort, the paper's Eq. (38)
+    # baseline detector.
+    tau_target = _chunked(
+        lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_true, s.friction_eps),
+        q_r[idx],
+        qd_r[idx],
+        qdd_r[idx],
+    )
     q_meas, qd_meas, i_meas = q, qd, current
     if rng is not None:
         res = 2 * math.pi / 2 ** int(s.encoder_bits)
@@ -379,8 +391,8 @@ def simulate(
         q=q_meas,
         qd=qd_meas,
         current=i_meas,
-        current_target=current.copy(),
-        torque_target=tau.copy(),
+        current_target=tau_target / K,
+        torque_target=tau_target,
         tau_ext=tau_ext,
         collision=labels,
         extras={

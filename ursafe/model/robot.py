@@ -228,13 +228,15 @@ class Robot:
         P = _check_pi(pi, self.n_params)
         N = arrs[0].shape[0]
         shape = single_shape or (self.n,)
-        out = np.zeros(shape + (N,))
+        # the kernel writes straight into the (N, ...) result through a view with
+        # the sample axis last; the inputs are transposed once, not per chunk
+        res = np.zeros((N,) + shape)
+        out = np.moveaxis(res, 0, -1)
         cols = [np.ascontiguousarray(x.T) for x in arrs]
         for a in range(0, N, CHUNK):
             b = min(N, a + CHUNK)
             fn(*(c[:, a:b] for c in cols), P, out[..., a:b])
-        res = np.moveaxis(out, -1, 0)
-        return np.ascontiguousarray(res[0] if single else res)
+        return res[0] if single else res
 
     def mass_matrix(self, q: np.ndarray, pi: np.ndarray) -> np.ndarray:
         """Joint-space inertia matrix M(q) (paper Eq. 1), rotor inertia J included: (N, n, n)."""
@@ -366,8 +368,8 @@ def load_robot(urdf: str | os.PathLike[str] | None = None) -> Robot:
         if getattr(mod, "URDF_SHA256", None) == chain.sha256:
             gen = mod
     if gen is None:
-        from ursafe.model.generate import generate_module_source
         from ursafe.io import write_text
+        from ursafe.model.generate import generate_module_source
 
         cache_dir = Path(os.environ.get("URSAFE_CACHE", Path.home() / ".cache" / "ursafe"))
         cached = cache_dir / f"model_{chain.sha256[:16]}.py"

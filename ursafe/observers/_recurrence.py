@@ -22,14 +22,11 @@ Python iterations.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from scipy.linalg import lapack
 
 #: Longest stretch processed at once (bounds the memory of the transition products).
 SEGMENT = 8192
-_DEBUG = True
 
 
 def linear_recurrence(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -57,59 +54,66 @@ def linear_recurrence(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarra
     while start < N - 1:
         stop = min(N - 1, start + SEGMENT)
         # rows start+1 .. stop
-        out[start + 1 : stop + 1] = _segment(a[start + 1 : stop + 1], b[start + 1 : stop + 1],
-                                             out[start])
+        out[start + 1 : stop + 1] = _segment(
+            a[start + 1 : stop + 1], b[start + 1 : stop + 1], out[start]
+        )
         start = stop
+    return out
+
+
+def _time_major(x: np.ndarray, C: int, L: int, fill: np.ndarray | float) -> np.ndarray:
+    """``x`` (S, ...) as a contiguous (L, C, ...) array of C chunks of L steps, padded."""
+    steps = x.shape[0]
+    out = np.empty((L, C) + x.shape[1:])
+    full = (C - 1) * L
+    if C > 1:
+        out[:, : C - 1] = x[:full].reshape((C - 1, L) + x.shape[1:]).swapaxes(0, 1)
+    r = steps - full
+    out[:r, C - 1] = x[full:]
+    out[r:, C - 1] = fill
     return out
 
 
 def _segment(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
     steps, m = b.shape
-    dense = a.ndim == 3
     if steps <= 32:
         return _sequential(a, b, x0)
     L = max(8, int(np.sqrt(steps)))
     C = -(-steps // L)
-    pad = C * L - steps
-    if pad:
-        if dense:
-            a = np.concatenate([a, np.broadcast_to(np.eye(m), (pad, m, m))])
-        else:
-            a = np.concatenate([a, np.ones((pad, m))])
-        b = np.concatenate([b, np.zeros((pad, m))])
-    if dense:
-        A = a.reshape(C, L, m, m)
-        Bv = b.reshape(C, L, m, 1)
-        y = np.empty((C, L, m, 1))
-        Phi = np.empty((C, L, m, m))
-        y[:, 0] = Bv[:, 0]
-        Phi[:, 0] = A[:, 0]
+    # time-major (L, C, ...) layout: every step of the chunk loop reads contiguous slices
+    if a.ndim == 3:
+        A = _time_major(a, C, L, np.eye(m))
+        Bv = _time_major(b, C, L, 0.0)[..., None]
+        y = np.empty((L, C, m, 1))
+        Phi = np.empty((L, C, m, m))
+        y[0] = Bv[0]
+        Phi[0] = A[0]
         for j in range(1, L):
-            np.matmul(A[:, j], y[:, j - 1], out=y[:, j])
-            y[:, j] += Bv[:, j]
-            np.matmul(A[:, j], Phi[:, j - 1], out=Phi[:, j])
+            np.matmul(A[j], y[j - 1], out=y[j])
+            y[j] += Bv[j]
+            np.matmul(A[j], Phi[j - 1], out=Phi[j])
         xs = np.empty((C, m, 1))
         xs[0, :, 0] = x0
         for c in range(1, C):
-            xs[c] = Phi[c - 1, L - 1] @ xs[c - 1] + y[c - 1, L - 1]
-        x = y + Phi @ xs[:, None]
-        return x.reshape(C * L, m)[:steps]
-    A = a.reshape(C, L, m)
-    Bv = b.reshape(C, L, m)
-    y = np.empty((C, L, m))
-    Phi = np.empty((C, L, m))
-    y[:, 0] = Bv[:, 0]
-    Phi[:, 0] = A[:, 0]
+            xs[c] = Phi[L - 1, c - 1] @ xs[c - 1] + y[L - 1, c - 1]
+        x = y + Phi @ xs[None]
+        return x[..., 0].transpose(1, 0, 2).reshape(C * L, m)[:steps]
+    A = _time_major(a, C, L, 1.0)
+    Bv = _time_major(b, C, L, 0.0)
+    y = np.empty((L, C, m))
+    Phi = np.empty((L, C, m))
+    y[0] = Bv[0]
+    Phi[0] = A[0]
     for j in range(1, L):
-        np.multiply(A[:, j], y[:, j - 1], out=y[:, j])
-        y[:, j] += Bv[:, j]
-        np.multiply(A[:, j], Phi[:, j - 1], out=Phi[:, j])
+        np.multiply(A[j], y[j - 1], out=y[j])
+        y[j] += Bv[j]
+        np.multiply(A[j], Phi[j - 1], out=Phi[j])
     xs = np.empty((C, m))
     xs[0] = x0
     for c in range(1, C):
-        xs[c] = Phi[c - 1, L - 1] * xs[c - 1] + y[c - 1, L - 1]
-    x = y + Phi * xs[:, None]
-    return x.reshape(C * L, m)[:steps]
+        xs[c] = Phi[L - 1, c - 1] * xs[c - 1] + y[L - 1, c - 1]
+    x = y + Phi * xs[None]
+    return x.transpose(1, 0, 2).reshape(C * L, m)[:steps]
 
 
 def _sequential(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -133,106 +137,3 @@ def spd_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     if info != 0:
         return np.linalg.solve(A, B)
     return x
-
-
-# --------------------------------------------------------------------------------------
-# nonlinear recurrences: parallel shooting with exact verification
-# --------------------------------------------------------------------------------------
-def parallel_shooting(
-    step: Any,
-    x0: tuple[np.ndarray, ...],
-    inputs: tuple[np.ndarray, ...],
-    chunk: int = 128,
-    warmup: int | None = None,
-    rtol: float = 1e-13,
-) -> np.ndarray:
-    """Run a contracting nonlinear recurrence ``x_k = f(x_{k-1}, in_k)`` in parallel chunks.
-
-    The time axis is cut into ``C`` chunks of ``chunk`` steps that are all advanced
-    at once (every array gets a leading chunk axis, so one NumPy call serves ``C``
-    samples). A chunk's unknown start state is first guessed by a warm-up run over
-    the ``warmup`` steps before it, started from ``x0``: the observers and the
-    Riccati recursion forget their initial state, so the warm-up usually lands on
-    the exact trajectory. Then the result is **verified**: chunk 0 starts from the
-    true ``x0``; chunk ``c`` is accepted only if its start equals (to ``rtol``
-    relative to the state's magnitude) the end of the accepted chunk ``c-1``;
-    otherwise it is re-run from that end, and so on. The output therefore equals the
-    sequential recurrence to rounding whatever the contraction (at worst the cost
-    of ``C`` re-runs).
-
-    Parameters
-    ----------
-    step : callable
-        ``step(state, inp) -> (state, out)``; ``state`` is a tuple of arrays with a
-        leading batch axis, ``inp`` a tuple of the inputs of one time step with the
-        same batch axis, ``out`` an array (batch, ...) recorded for that step.
-    x0 : tuple of ndarray
-        Initial state (no batch axis).
-    inputs : tuple of ndarray
-        Per-step inputs, each (S, ...) for ``S`` steps.
-    chunk : int
-        Steps per chunk.
-    warmup : int, optional
-        Warm-up steps for the start guesses (default ``chunk``).
-    rtol : float
-        Acceptance tolerance of a chunk start, relative to max |state|.
-
-    Returns
-    -------
-    ndarray, shape (S, ...)
-        The recorded outputs of every step.
-    """
-    S = inputs[0].shape[0]
-    L = int(chunk)
-    W = L if warmup is None else min(int(warmup), L)
-    C = -(-S // L)
-    if C <= 2:
-        L, C, W = S, 1, 0
-    pad = C * L - S
-    inp = []
-    for a in inputs:
-        if pad:
-            a = np.concatenate([a, np.repeat(a[-1:], pad, axis=0)])
-        inp.append(a.reshape((C, L) + a.shape[1:]))
-
-    def run(idx: np.ndarray | slice, state: tuple[np.ndarray, ...], j0: int, j1: int,
-            src: np.ndarray | slice, record: np.ndarray | None) -> tuple[np.ndarray, ...]:
-        for j in range(j0, j1):
-            state, o = step(state, tuple(a[src, j] for a in inp))
-            if record is not None:
-                record[idx, j] = o
-        return state
-
-    starts = tuple(np.repeat(x[None], C, axis=0) for x in x0)
-    if W > 0 and C > 1:
-        warm = tuple(np.repeat(x[None], C - 1, axis=0) for x in x0)
-        warm = run(slice(None), warm, L - W, L, slice(0, C - 1), None)
-        for s, w in zip(starts, warm, strict=True):
-            s[1:] = w
-    # probe the output shape with one step of chunk 0
-    _, o0 = step(tuple(s[:1] for s in starts), tuple(a[:1, 0] for a in inp))
-    outs = np.empty((C, L) + o0.shape[1:])
-    ends = run(slice(None), starts, 0, L, slice(None), outs)
-    ends = tuple(e.copy() for e in ends)
-    verified = 1
-    scale = [max(float(np.max(np.abs(e))), 1e-300) for e in ends]
-
-    def close(c: int) -> bool:
-        return all(
-            float(np.max(np.abs(s[c] - e[c - 1]))) <= rtol * sc
-            for s, e, sc in zip(starts, ends, scale, strict=True)
-        )
-
-    while True:
-        while verified < C and close(verified):
-            verified += 1
-        if verified >= C:
-            break
-        rerun = np.array([c for c in range(verified, C) if not close(c)])
-        if _DEBUG: print("rerun", verified, C, len(rerun))
-        for s, e in zip(starts, ends, strict=True):
-            s[rerun] = e[rerun - 1]
-        new = run(rerun, tuple(s[rerun] for s in starts), 0, L, rerun, outs)
-        for e, v in zip(ends, new, strict=True):
-            e[rerun] = v
-    return outs.reshape((C * L,) + outs.shape[2:])[:S]

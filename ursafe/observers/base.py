@@ -51,7 +51,9 @@ def vector_param(
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number or a list of {n} numbers, got {value!r}")
+        raise InputError(
+            f"{name}: expected a number or a list of {n} numbers, got {value!r}"
+        ) from None
     if a.ndim == 0:
         a = np.full(n, float(a))
     if a.shape != (n,):

@@ -450,9 +450,7 @@ class Pendulum1DoF:
 
     def forward_dynamics(self, q: float, qd: float, tau: float, tau_ext: float = 0.0) -> float:
         """Acceleration from Eq. (1) with an external torque: :math:`\\ddot q`."""
-        return (
-            tau + tau_ext - self.m * self.g * self.l * np.sin(q) - self.fv * qd
-        ) / self.inertia
+        return (tau + tau_ext - self.m * self.g * self.l * np.sin(q) - self.fv * qd) / self.inertia
 
 
 class TwoLinkPlanar:
@@ -512,9 +510,7 @@ class TwoLinkPlanar:
     def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         q, qd = as_batch(q, 2, "q"), as_batch(qd, 2, "qd")
         h = self._h(q)
-        return np.stack(
-            [h * (2 * qd[:, 0] * qd[:, 1] + qd[:, 1] ** 2), -h * qd[:, 0] ** 2], axis=1
-        )
+        return np.stack([h * (2 * qd[:, 0] * qd[:, 1] + qd[:, 1] ** 2), -h * qd[:, 0] ** 2], axis=1)
 
     def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         q, qd = as_batch(q, 2, "q"), as_batch(qd, 2, "qd")

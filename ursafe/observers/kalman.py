@@ -30,9 +30,9 @@ and the input enters with a first-order hold, :math:`\\int_0^{\\Delta t} e^{As}B
 :math:`\\hat\\zeta_0 = [p(0); 0]`, :math:`P_0 = \\mathrm{diag}(R_p(0), P_{0,\\tau})`.
 
 Batch replay: the covariance recursion (Riccati) does not depend on the measurements;
-it runs by verified parallel shooting (it forgets its initial condition; see
-:func:`~ursafe.observers._recurrence.parallel_shooting`), storing the gains; the
-state then follows the linear recurrence
+it runs as one tight loop of small dense products with a Cholesky solve per step
+(the same operations as the streaming step), storing the gains; the state then
+follows the linear recurrence
 :math:`\\hat\\zeta_k = (I - K_kH)(\\Phi_k\\hat\\zeta_{k-1} + \\Gamma_k\\bar u_k) + K_k y_k`,
 solved by :func:`~ursafe.observers._recurrence.linear_recurrence`.
 """
@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.observers._recurrence import linear_recurrence, parallel_shooting, spd_solve
+from ursafe.observers._recurrence import linear_recurrence, spd_solve
 from ursafe.observers.base import LogTerms, Observer, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 
@@ -114,21 +114,6 @@ def kalman_step(
     return x, P
 
 
-def _riccati_step(
-    state: tuple[np.ndarray, ...], inp: tuple[np.ndarray, ...]
-) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-    """Covariance part of :func:`kalman_step`, batched: returns ``(P,), K^T``."""
-    (P,) = state
-    Phi, PhiT, Qd, R = inp
-    n = R.shape[-1]
-    Pp = Phi @ P @ PhiT
-    Pp += Qd
-    S = Pp[:, :n, :n] + R
-    Kt = np.linalg.solve(S, Pp[:, :n])
-    P = Pp - Kt.transpose(0, 2, 1) @ Pp[:, :n]
-    return (P,), Kt
-
-
 def kalman_replay(
     t: np.ndarray,
     M: np.ndarray,
@@ -152,7 +137,16 @@ def kalman_replay(
     P0 = np.zeros((m, m))
     P0[:n, :n] = R[0]
     P0[n:, n:] = np.diag(P0_tau)
-    Kt_all = parallel_shooting(_riccati_step, (P0,), (Phi, PhiT, Qd, R[1:]))
+    P = P0
+    Kt_all = np.empty((N - 1, n, m))
+    dot = np.dot
+    for k in range(N - 1):  # the Riccati recursion: the same operations as kalman_step
+        Pp = dot(dot(Phi[k], P), PhiT[k])
+        Pp += Qd[k]
+        S = Pp[:n, :n] + R[k + 1]
+        Kt = spd_solve(S, Pp[:n])
+        P = Pp - dot(Kt.T, Pp[:n])
+        Kt_all[k] = Kt
     K = Kt_all.transpose(0, 2, 1)  # (N-1, m, n)
     IKH = np.broadcast_to(np.eye(m), (N - 1, m, m)).copy()
     IKH[:, :, :n] -= K
@@ -245,9 +239,7 @@ class KalmanObserver(Observer):
         R, M = self._R(q)
         u = self._u1(q, qd, tau)
         Phi, Qd = kalman_discretise(dt, self.Q_p, self.Q_tau)
-        self.x, self.P = kalman_step(
-            self.x, self.P, 0.5 * (self.u + u), M @ qd, R, Phi, Qd, dt
-        )
+        self.x, self.P = kalman_step(self.x, self.P, 0.5 * (self.u + u), M @ qd, R, Phi, Qd, dt)
         self.u = u
         return self.x[self.n :]
 

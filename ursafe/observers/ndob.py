@@ -38,8 +38,9 @@ inverse of :math:`M`:
 
 (a symmetric positive definite solve; :math:`Y = yI`). Initialisation:
 :math:`z(0) = -\\psi(\\dot q(0))`, so :math:`\\hat\\tau_d(0) = 0` (§3.1.1). In batch, all
-:math:`A_k = (M_k + y\\Delta t I)^{-1}M_k` and :math:`b_k` are computed by one batched
-solve and the linear recurrence :math:`z_k = A_k z_{k-1} + b_k` is solved by
+:math:`A_k = (M_k + y\\Delta t I)^{-1}M_k = I - y\\Delta t(M_k + y\\Delta t I)^{-1}` and
+:math:`b_k` are computed from one batched inverse, and the linear recurrence
+:math:`z_k = A_k z_{k-1} + b_k` is solved by
 :func:`~ursafe.observers._recurrence.linear_recurrence`.
 """
 
@@ -120,9 +121,7 @@ def ndob_bounds(
     return safety * xi, safety * sigma2
 
 
-def ndob_step(
-    z: np.ndarray, M: np.ndarray, w: np.ndarray, y: float, dt: float
-) -> np.ndarray:
+def ndob_step(z: np.ndarray, M: np.ndarray, w: np.ndarray, y: float, dt: float) -> np.ndarray:
     """One implicit-Euler step of Eq. (18): solve :math:`(M + y\\Delta t I)z' = Mz + y\\Delta t w`.
 
     Parameters
@@ -139,7 +138,9 @@ def ndob_step(
     return spd_solve(A, M @ z + h * w)
 
 
-def ndob_replay(t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: float) -> np.ndarray:
+def ndob_replay(
+    t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: float
+) -> np.ndarray:
     """Batch NDOB over a log: estimates (N, n), row 0 = 0.
 
     ``v`` is :math:`C\\dot q + F + g - \\tau` (no psi), ``M`` the (N, n, n) inertia.
@@ -149,17 +150,16 @@ def ndob_replay(t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: 
     if N == 1:
         return np.zeros((1, n))
     h = y * np.diff(t)
-    A = M[1:].copy()
-    A[:, np.arange(n), np.arange(n)] += h[:, None]
-    rhs = np.empty((N - 1, n, n + 1))
-    rhs[:, :, :n] = M[1:]
-    rhs[:, :, n] = (v[1:] - psi[1:]) * h[:, None]
-    X = np.linalg.solve(A, rhs)
+    X = M[1:].copy()
+    idx = np.arange(n)
+    X[:, idx, idx] += h[:, None]
+    X = np.linalg.inv(X)  # (M_k + h_k I)^-1
     a = np.empty((N, n, n))
     a[0] = np.eye(n)
-    a[1:] = X[:, :, :n]
+    a[1:] = -h[:, None, None] * X  # A_k = (M_k + h I)^-1 M_k = I - h (M_k + h I)^-1
+    a[1:, idx, idx] += 1.0
     b = np.zeros((N, n))
-    b[1:] = X[:, :, n]
+    b[1:] = h[:, None] * np.einsum("kij,kj->ki", X, v[1:] - psi[1:])
     z = linear_recurrence(a, b, -psi[0])
     return z + psi
 
@@ -213,8 +213,12 @@ class NonlinearDisturbanceObserver(Observer):
             lo = -np.pi if q_min is None else q_min
             hi = np.pi if q_max is None else q_max
             xi_b, s2_b = ndob_bounds(
-                model, lo, hi, 0.0 if qd_max is None else qd_max,
-                samples=int(bound_samples), seed=int(bound_seed),
+                model,
+                lo,
+                hi,
+                0.0 if qd_max is None else qd_max,
+                samples=int(bound_samples),
+                seed=int(bound_seed),
             )
             xi = xi_b if xi is None else xi
             sigma2 = s2_b if sigma2 is None else sigma2

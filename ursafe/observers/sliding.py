@@ -19,17 +19,16 @@ the system is integrated by explicit Euler over :math:`[t_{k-1}, t_k]` with the 
 and inputs at :math:`t_{k-1}`; :math:`\\hat p(0) = p(0)`, :math:`\\sigma(0) = 0`. The
 estimate at sample ``k`` therefore uses the measurements up to ``k-1`` (one sample of
 lag, inherent to explicit Euler). The joints are decoupled once ``p`` and ``u`` are
-known; the batch replay advances chunks of the log side by side (verified
-parallel shooting, see :func:`sliding_replay`).
+known, so the batch replay runs one scalar recurrence per joint.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from ursafe.observers._recurrence import parallel_shooting
 from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 
@@ -80,26 +79,39 @@ def sliding_replay(
 ) -> np.ndarray:
     """Batch form of :func:`sliding_step` over a log: :math:`\\sigma_k`, (N, n).
 
-    The recurrence is nonlinear, so it runs by verified parallel shooting
-    (:func:`~ursafe.observers._recurrence.parallel_shooting`): the super-twisting
-    observer forgets its initial state within a few hundred samples, so chunks of
-    the log advanced side by side from warm-up guesses reproduce the sequential
-    result, which is checked at every chunk boundary.
+    The recurrence is nonlinear but the joints are independent once ``p`` and ``u``
+    are known: each joint runs a tight loop on Python floats (a fraction of a
+    microsecond per joint and sample; no array is allocated per step).
     """
     N, n = p.shape
     out = np.zeros((N, n))
     if N == 1:
         return out
-    dt = np.diff(t)[:, None]
-
-    def step(
-        state: tuple[np.ndarray, ...], inp: tuple[np.ndarray, ...]
-    ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-        p_hat, sigma = sliding_step(state[0], state[1], inp[1], inp[2], inp[0],
-                                    T1, S1, T2, S2, eps)
-        return (p_hat, sigma), sigma
-
-    out[1:] = parallel_shooting(step, (p[0].copy(), np.zeros(n)), (dt, p[:-1], u[:-1]))
+    dt = np.diff(t).tolist()
+    tanh, sqrt = math.tanh, math.sqrt
+    inv = 1.0 / eps
+    for j in range(n):
+        t1, s1, t2, s2 = float(T1[j]), float(S1[j]), float(T2[j]), float(S2[j])
+        ph = float(p[0, j])
+        sg = 0.0
+        col = [0.0]
+        append = col.append
+        rows = zip(dt, p[:-1, j].tolist(), u[:-1, j].tolist(), strict=True)
+        if t2 == 0.0 and s2 == 0.0:
+            for h, pk, uk in rows:
+                e = ph - pk
+                s = tanh(e * inv)
+                ph += h * (uk - t1 * sqrt(abs(e)) * s + sg)
+                sg -= h * (s1 * s)
+                append(sg)
+        else:
+            for h, pk, uk in rows:
+                e = ph - pk
+                s = tanh(e * inv)
+                ph += h * (uk - t1 * sqrt(abs(e)) * s - t2 * e + sg)
+                sg -= h * (s1 * s + s2 * e)
+                append(sg)
+        out[:, j] = col
     return out
 
 
@@ -141,9 +153,7 @@ class SlidingModeObserver(Observer):
         n = self.n
         self.S1 = vector_param(S1, n, "sliding.S1", positive=True)
         self.T1 = (
-            1.5 * np.sqrt(self.S1)
-            if T1 is None
-            else vector_param(T1, n, "sliding.T1", nonneg=True)
+            1.5 * np.sqrt(self.S1) if T1 is None else vector_param(T1, n, "sliding.T1", nonneg=True)
         )
         self.S2 = vector_param(S2, n, "sliding.S2", nonneg=True)
         self.T2 = vector_param(T2, n, "sliding.T2", nonneg=True)
@@ -174,8 +184,16 @@ class SlidingModeObserver(Observer):
 
     def _step(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
         self.p_hat, self.sigma = sliding_step(
-            self.p_hat, self.sigma, self.p, self.u, dt,
-            self.T1, self.S1, self.T2, self.S2, self.eps,
+            self.p_hat,
+            self.sigma,
+            self.p,
+            self.u,
+            dt,
+            self.T1,
+            self.S1,
+            self.T2,
+            self.S2,
+            self.eps,
         )
         self.p = self._p1(q, qd)
         self.u = self._u1(q, qd, tau)

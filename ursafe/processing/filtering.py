@@ -19,9 +19,10 @@ import json
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import scipy.interpolate
 import scipy.signal
 
-from ursafe.errors import InputError
+from ursafe.errors import ExcitationError, InputError
 from ursafe.experiment.log import Log
 
 
@@ -35,6 +36,13 @@ class ProcessingConfig:
     velocity_cutoff : Hz, low-pass of qd and qdd
     current_cutoff : Hz, low-pass of the currents (and torques)
     trim_start, trim_end : s removed at each end after filtering
+    resample : filter on a uniform grid (1 / median dt): the signals are interpolated
+        onto it (cubic), filtered and differentiated there and interpolated back to the
+        log's own time stamps. Filtering jittered samples as if uniform (MATLAB's
+        filtfilt on the raw log) biases the result by ~1-3 % on the real UR logs.
+    trim_rest : also drop the stand-still before the first and after the last motion
+        (all |qd_filtered| below ``rest_velocity``)
+    rest_velocity : rad/s, the stand-still threshold
     decimate : keep every k-th sample (1 = all)
     """
 
@@ -43,6 +51,9 @@ class ProcessingConfig:
     current_cutoff: float = 10.0
     trim_start: float = 1.0
     trim_end: float = 1.0
+    resample: bool = True
+    trim_rest: bool = True
+    rest_velocity: float = 0.02
     decimate: int = 1
 
     @staticmethod
@@ -87,15 +98,33 @@ def process(log: Log, cfg: ProcessingConfig | None = None, where: str = "log") -
         raise InputError(f"[processing] decimate must be >= 1, got {cfg.decimate}")
     t = np.asarray(log.t, dtype=float)
     fs = sampling_rate(t)
-    qd_f = lowpass(log.qd, fs, cfg.velocity_cutoff, cfg.order, f"{where}: qd")
-    cur_f = lowpass(log.current, fs, cfg.current_cutoff, cfg.order, f"{where}: current")
-    qdd = central_difference(t, qd_f)
-    qdd = lowpass(qdd, fs, cfg.velocity_cutoff, cfg.order, f"{where}: qdd")
+    if cfg.resample:
+        grid = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fs)) + 1) / fs
+    else:
+        grid = t
+
+    def on_grid(x: np.ndarray) -> np.ndarray:
+        if not cfg.resample:
+            return np.asarray(x, dtype=float)
+        return scipy.interpolate.CubicSpline(t, x, axis=0)(grid)
+
+    def back(x: np.ndarray) -> np.ndarray:
+        if not cfg.resample:
+            return x
+        return scipy.interpolate.CubicSpline(grid, x, axis=0)(t)
+
+    qd_g = lowpass(on_grid(log.qd), fs, cfg.velocity_cutoff, cfg.order, f"{where}: qd")
+    cur_f = back(
+        lowpass(on_grid(log.current), fs, cfg.current_cutoff, cfg.order, f"{where}: current")
+    )
+    qdd = central_difference(grid, qd_g)
+    qdd = back(lowpass(qdd, fs, cfg.velocity_cutoff, cfg.order, f"{where}: qdd"))
+    qd_f = back(qd_g)
     extras = dict(log.extras)
     extras.update(qd_filtered=qd_f, current_filtered=cur_f, qdd=qdd)
     if log.torque is not None:
-        extras["torque_filtered"] = lowpass(
-            log.torque, fs, cfg.current_cutoff, cfg.order, f"{where}: torque"
+        extras["torque_filtered"] = back(
+            lowpass(on_grid(log.torque), fs, cfg.current_cutoff, cfg.order, f"{where}: torque")
         )
     attrs = dict(log.attrs)
     attrs["processed"] = json.dumps({**asdict(cfg), "sampling_rate": fs})
@@ -116,6 +145,15 @@ def process(log: Log, cfg: ProcessingConfig | None = None, where: str = "log") -
         attrs=attrs,
     )
     keep = (t >= t[0] + cfg.trim_start) & (t <= t[-1] - cfg.trim_end)
+    if cfg.trim_rest:
+        moving = np.flatnonzero(np.max(np.abs(qd_f), axis=1) > cfg.rest_velocity)
+        if moving.size == 0:
+            raise ExcitationError(
+                f"{where}: the robot never moves (max |qd| = {np.max(np.abs(qd_f)):.3g} rad/s"
+                f" <= {cfg.rest_velocity} rad/s); set [processing] trim_rest = false for a"
+                " static log"
+            )
+        keep &= (t >= t[moving[0]]) & (t <= t[moving[-1]])
     idx = np.flatnonzero(keep)[:: cfg.decimate]
     if idx.size < 10:
         raise InputError(

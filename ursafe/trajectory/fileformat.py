@@ -158,10 +158,10 @@ def import_mat(
     import scipy.io
 
     p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: .mat file not found")
     try:
         mat = scipy.io.loadmat(p, squeeze_me=True, struct_as_record=False)
-    except FileNotFoundError:
-        raise InputError(f"{p}: .mat file not found") from None
     except Exception as exc:  # scipy raises assorted errors on corrupt files
         raise InputError(f"{p}: cannot read as a MATLAB .mat file ({exc})") from None
     missing = [k for k in ("a", "b", "c_pol", "traj_par") if k not in mat]

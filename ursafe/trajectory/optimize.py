@@ -40,6 +40,7 @@ import numpy as np
 from scipy import optimize as sopt
 
 from ursafe.errors import InputError, SolverError
+from ursafe.trajectory._blas import single_threaded_blas
 from ursafe.trajectory.fourier import N_JOINTS, Trajectory, basis, midpoint_grid, time_grid
 from ursafe.trajectory.limits import CHECK_DT, LimitReport, Limits, check_trajectory
 
@@ -333,6 +334,18 @@ def optimize_trajectory(
     seeded starts; its limits hold on the ``check_dt`` grid with polished maxima.
     ``base_info`` (e.g. the base-column choice) is recorded in the provenance.
     """
+    with single_threaded_blas():
+        return _optimize(regressor, limits, q0, settings, progress, base_info)
+
+
+def _optimize(
+    regressor: Regressor,
+    limits: Limits,
+    q0: Any,
+    settings: OptimizeSettings | None = None,
+    progress: Progress | None = None,
+    base_info: dict[str, Any] | None = None,
+) -> OptimizeResult:
     s = settings or OptimizeSettings()
     s.validate()
     q0 = np.asarray(q0, dtype=float).reshape(-1)
@@ -380,7 +393,12 @@ def optimize_trajectory(
             iters += int(res.nit)
             msg = str(res.message)
             traj = Trajectory.from_vector(x, q0, s.period)
-            # Violations of the *margin* limits on the fine grid -> add those instants.
+            # Small excess over the true limits (grid effects): scaled away below.
+            # A larger one (SLSQP stopped early, coarse grid): add the violating
+            # fine-grid instants to the constraints and continue from here.
+            scale = _exact_scale(check_trajectory(traj, limits, s.check_dt), q0)
+            if scale >= 1.0 - s.margin or rnd == s.max_refine:
+                break
             tf = time_grid(s.period, s.check_dt)
             qf, qdf, qddf = traj.evaluate(tf)
             bad = (
@@ -388,18 +406,18 @@ def optimize_trajectory(
                 | (np.abs(qdf) > tight.qd_max * (1 + 1e-9))
                 | (np.abs(qddf) > tight.qdd_max * (1 + 1e-9))
             ).any(axis=1)  # fmt: skip
-            if not bad.any() or rnd == s.max_refine:
-                break
             new_t = tf[bad]
-            say(f"  start {r + 1}: {new_t.size} fine-grid instants over the margin, "
-                "adding them to the constraints")  # fmt: skip
+            say(
+                f"  start {r + 1}: over the limits by {100 * (1 / scale - 1):.2f} %; adding "
+                f"{new_t.size} fine-grid instants to the constraints"
+            )
             cons.set_times(np.concatenate([cons.t, new_t]))
         traj = Trajectory.from_vector(x, q0, s.period)
         rep = check_trajectory(traj, limits, s.check_dt)
         scale = _exact_scale(rep, q0)
         if scale < 1.0:
             x = x * (scale * (1 - 1e-9))
-            say(f"  start {r + 1}: scaled by {scale:.6f} onto the limits")
+            say(f"  start {r + 1}: scaled by {scale:.6f} onto the limits (fine-grid check)")
         c = obj.cond(x)
         f = obj.value(x)
         wall = time.perf_counter() - t0
@@ -440,3 +458,34 @@ def optimize_trajectory(
     }
     say(f"best cond {c_best:.3f} ({wall:.1f} s); within limits on a {s.check_dt:g} s grid")
     return OptimizeResult(traj.with_meta(**meta), c_best, f_best, rep, wall, starts)
+
+
+# ------------------------------------------------------------- the project model
+def base_model_from_config(cfg: dict[str, Any]) -> tuple[Regressor, dict[str, Any]]:
+    """The base regressor of the config's robot (``[model]``) and a record of its
+    base-column choice (cond(W_b) depends on it; recorded in every result file)."""
+    from pathlib import Path
+
+    from ursafe.config import CONFIG_DIR
+    from ursafe.model import load_robot
+
+    mcfg = cfg.get("model", {})
+    urdf = mcfg.get("urdf")
+    path = None
+    if urdf:
+        path = Path(urdf)
+        if not path.is_absolute():
+            path = CONFIG_DIR / path
+    seed = int(mcfg.get("base_seed", 0))
+    n_samples = int(mcfg.get("base_samples", 50))
+    robot = load_robot(path)
+    base = robot.base(seed=seed, n_samples=n_samples)
+    info = {
+        "urdf": str(path.name if path else "ur10e.urdf"),
+        "base_seed": seed,
+        "base_samples": n_samples,
+        "n_base": int(base.n_base),
+        "n_base_rigid": int(base.n_base_rigid),
+        "base_columns": [robot.param_names[i] for i in base.idx_base],
+    }
+    return base.regressor, info

@@ -1,0 +1,246 @@
+"""Identification steps 5-7 on simulated data with known truth (issue 5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ursafe.errors import ExcitationError, InputError, SolverError
+from ursafe.estimation.consistency import pseudo_inertia
+from ursafe.estimation.drive_gains import estimate_drive_gains
+from ursafe.estimation.estimate import estimate
+from ursafe.estimation.leastsquares import check_excitation
+from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
+from ursafe.model import load_robot
+from ursafe.processing.filtering import (
+    ProcessingConfig,
+    Signals,
+    central_difference,
+    lowpass,
+    process,
+    signals,
+)
+from ursafe.trajectory.fourier import Trajectory
+from ursafe.validation.validate import validate
+
+Q0 = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
+PAYLOAD = 2.805
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+def _traj(seed: int, period: float = 8.0, harmonics: int = 4, scale: float = 0.15):
+    rng = np.random.default_rng(seed)
+    return Trajectory(
+        rng.normal(0, scale, (6, harmonics)), rng.normal(0, scale, (6, harmonics)), Q0, period
+    )
+
+
+def _clean(log) -> Signals:
+    return Signals(log.t, log.q, log.qd, log.extras["qdd_true"], log.current, None)
+
+
+@pytest.fixture(scope="module")
+def clean_runs(robot):
+    s = SimulationSettings().replace(noise_free=True)
+    tr = _traj(1)
+    u = simulate(tr.evaluate, tr.period, s, robot=robot)
+    loaded = simulate(tr.evaluate, tr.period, s, payload_mass=PAYLOAD, robot=robot)
+    v = simulate(_traj(2).evaluate, 8.0, s, robot=robot)
+    return s, u, loaded, v
+
+
+@pytest.fixture(scope="module")
+def noisy_runs(robot):
+    s = SimulationSettings(seed=3)
+    tr = _traj(1, period=16.0, harmonics=5)
+    u = simulate(tr.evaluate, 2 * tr.period, s, robot=robot)
+    v = simulate(_traj(2).evaluate, 8.0, s.replace(seed=4), robot=robot)
+    return s, u, v
+
+
+def test_ols_recovers_truth_noise_free(robot, clean_runs) -> None:
+    s, u, _, _ = clean_runs
+    base = robot.base()
+    model = estimate(robot, _clean(u), np.array(s.drive_gains), "ols", sign_eps=s.friction_eps)
+    truth = base.to_base(truth_params(robot, s))
+    err = np.abs(model.pi_b - truth)
+    assert np.max(err) <= 1e-6 * np.max(np.abs(truth))
+    assert np.all(err <= 1e-6 * np.maximum(np.abs(truth), 1e-2))
+
+
+def test_drive_gains_recovered_noise_free(robot, clean_runs) -> None:
+    s, u, loaded, _ = clean_runs
+    res = estimate_drive_gains(
+        robot,
+        robot.base(),
+        _clean(u),
+        _clean(loaded),
+        PAYLOAD,
+        sign_eps=s.friction_eps,
+        pi_ref=robot.pi_urdf,
+    )
+    k = np.asarray(s.drive_gains)
+    np.testing.assert_allclose(res.methods["ols"], k, rtol=1e-6)
+    np.testing.assert_allclose(res.methods["tls"], k, rtol=1e-6)
+    np.testing.assert_allclose(res.methods["sdp"], k, rtol=2e-3)
+    assert np.all(res.std >= 0)
+
+
+def test_noisy_estimate_within_a_few_std(robot, clean_runs) -> None:
+    """White current noise of known std: the OLS errors are within a few sigma (Eq. 6)."""
+    s, u, _, _ = clean_runs
+    rng = np.random.default_rng(7)
+    noisy = u.current + rng.normal(0.0, 1.0, u.current.shape) * np.asarray(s.current_noise)
+    sig = Signals(u.t, u.q, u.qd, u.extras["qdd_true"], noisy, None)
+    model = estimate(robot, sig, np.array(s.drive_gains), "ols", sign_eps=s.friction_eps)
+    truth = robot.base().to_base(truth_params(robot, s))
+    z = np.abs(model.pi_b - truth) / model.pi_b_std
+    assert 0.3 < np.median(z) < 1.2  # |N(0, 1)| has median 0.67
+    assert np.all(z < 5.0)
+
+
+def test_full_sensor_noise_estimate_close_to_truth(robot, noisy_runs) -> None:
+    """Quantised, noisy q/qd/current, processed as usual: predictions close to the truth's."""
+    s, u, v = noisy_runs
+    sig, val = signals(process(u)), signals(process(v))
+    model = estimate(robot, sig, np.array(s.drive_gains), "ols", sign_eps=s.friction_eps)
+    pred = robot.inverse_dynamics(val.q, val.qd, val.qdd, model.pi, s.friction_eps)
+    true = robot.inverse_dynamics(val.q, val.qd, val.qdd, truth_params(robot, s), s.friction_eps)
+    rel = np.linalg.norm(pred - true, axis=0) / np.linalg.norm(true, axis=0)
+    assert np.all(rel < 0.05)
+
+
+def test_pc_estimate_is_consistent_and_predicts_as_well(robot, noisy_runs) -> None:
+    s, u, v = noisy_runs
+    cfg = ProcessingConfig(velocity_cutoff=20, current_cutoff=40)
+    sig, val = signals(process(u, cfg)), signals(process(v, cfg))
+    k = np.array(s.drive_gains)
+    ols = estimate(robot, sig, k, "ols", sign_eps=s.friction_eps)
+    pc = estimate(robot, sig, k, "pc", sign_eps=s.friction_eps)
+    for i in range(6):
+        b = 14 * i
+        assert np.linalg.eigvalsh(pseudo_inertia(pc.pi[b : b + 10])).min() > -1e-9
+        assert pc.pi[b + 10] >= -1e-9 and pc.pi[b + 11] >= -1e-9 and pc.pi[b + 12] >= -1e-9
+    # the standard vector reproduces its own base parameters (bijection)
+    np.testing.assert_allclose(robot.base().to_base(pc.pi), pc.pi_b, atol=1e-9)
+    r_ols = validate(robot, ols, val).rms
+    r_pc = validate(robot, pc, val).rms
+    assert np.all(r_pc <= 1.05 * r_ols + 1e-3)
+
+
+def test_wls_weights_are_joint_noise(robot, noisy_runs) -> None:
+    s, u, _ = noisy_runs
+    sig = signals(process(u))
+    wls = estimate(robot, sig, np.array(s.drive_gains), "wls", sign_eps=s.friction_eps)
+    assert wls.method == "wls" and np.all(np.isfinite(wls.pi_b_std))
+
+
+def test_static_log_is_insufficient_excitation(robot) -> None:
+    n = 400
+    q = np.tile(Q0, (n, 1))
+    sig = Signals(np.arange(n) * 0.01, q, np.zeros((n, 6)), np.zeros((n, 6)), np.ones((n, 6)), None)
+    with pytest.raises(ExcitationError, match="insufficient excitation"):
+        estimate(robot, sig, np.ones(6), "ols")
+
+
+def test_one_joint_moving_is_insufficient_excitation(robot) -> None:
+    t = np.linspace(0, 10, 1000)
+    q = np.tile(Q0, (t.size, 1))
+    q[:, 1] += 0.5 * np.sin(t)
+    qd = np.zeros_like(q)
+    qd[:, 1] = 0.5 * np.cos(t)
+    qdd = np.zeros_like(q)
+    qdd[:, 1] = -0.5 * np.sin(t)
+    sig = Signals(t, q, qd, qdd, np.ones_like(q), None)
+    with pytest.raises(ExcitationError, match=r"cond\(W_b\) ="):
+        estimate(robot, sig, np.ones(6), "pc")
+
+
+def test_check_excitation_returns_cond() -> None:
+    rng = np.random.default_rng(0)
+    W = rng.normal(size=(200, 5))
+    c = check_excitation(W)
+    s = np.linalg.svd(W, compute_uv=False)
+    assert c == pytest.approx(s[0] / s[-1])
+
+
+def test_infeasible_sdp_is_a_clear_error_with_ols_fallback(robot, clean_runs) -> None:
+    s, u, _, _ = clean_runs
+    bounds = [(1000.0, 1.0)] + [(None, None)] * 5
+    with pytest.raises(SolverError, match="physically consistent") as info:
+        estimate(robot, _clean(u), np.array(s.drive_gains), "pc", mass_bounds=bounds)
+    assert info.value.fallback.method == "ols"  # type: ignore[attr-defined]
+
+
+def test_unknown_method_and_bad_gains(robot, clean_runs) -> None:
+    _, u, _, _ = clean_runs
+    with pytest.raises(InputError, match="method"):
+        estimate(robot, _clean(u), np.ones(6), "magic")
+    with pytest.raises(InputError, match="drive gains"):
+        estimate(robot, _clean(u), np.ones(3), "ols")
+    with pytest.raises(InputError, match="payload"):
+        estimate_drive_gains(robot, robot.base(), _clean(u), _clean(u), 0.0)
+
+
+# ---------------------------------------------------------------- processing
+
+
+def test_lowpass_is_zero_phase() -> None:
+    fs = 100.0
+    t = np.arange(0, 20, 1 / fs)
+    x = np.sin(2 * np.pi * 0.5 * t)[:, None]
+    y = lowpass(x + 0.1 * np.sin(2 * np.pi * 30 * t)[:, None], fs, 7.5, 5)
+    mid = slice(200, -200)
+    np.testing.assert_allclose(y[mid], x[mid], atol=2e-3)
+
+
+def test_central_difference_nonuniform_exact_for_quadratics() -> None:
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.choice([0.008, 0.010, 0.012], 300))
+    x = (3 * t**2 - t)[:, None]
+    np.testing.assert_allclose(central_difference(t, x)[:, 0], 6 * t - 1, atol=1e-9)
+
+
+def test_process_trims_and_records_settings(robot, clean_runs) -> None:
+    _, u, _, _ = clean_runs
+    cfg = ProcessingConfig(trim_start=0.5, trim_end=0.25, trim_rest=False, decimate=2)
+    p = process(u, cfg)
+    assert p.t[0] >= u.t[0] + 0.5 - 1e-12 and p.t[-1] <= u.t[-1] - 0.25 + 1e-12
+    assert np.allclose(np.diff(p.t), 2 * np.median(np.diff(u.t)))
+    assert "qdd" in p.extras and "processed" in p.attrs
+    # qdd of the filtered velocity matches the truth away from the ends
+
+
+def test_process_qdd_of_smooth_motion_on_jittered_time() -> None:
+    """Central differences on non-uniform stamps + zero-phase filtering recover qdd."""
+    from ursafe.experiment.log import Log
+
+    rng = np.random.default_rng(0)
+    t = 100.0 + np.cumsum(rng.choice([0.008, 0.010, 0.012], 3000))
+    w = 2 * np.pi * np.array([0.2, 0.3, 0.5, 0.7, 1.0, 1.3])
+    qd = np.sin(w * t[:, None])
+    log = Log(t=t, q=-np.cos(w * t[:, None]) / w, qd=qd, current=qd.copy())
+    p = process(log)
+    qdd_true = w * np.cos(w * p.t[:, None])
+    err = np.sqrt(np.mean((p.extras["qdd"] - qdd_true) ** 2, axis=0)) / w
+    assert np.all(err < 0.01)
+
+
+def test_process_bad_settings(clean_runs) -> None:
+    _, u, _, _ = clean_runs
+    with pytest.raises(InputError, match="cut-off"):
+        process(u, ProcessingConfig(velocity_cutoff=1000.0))
+    with pytest.raises(InputError, match="unknown keys"):
+        ProcessingConfig.from_dict({"cutof": 3})
+    with pytest.raises(InputError, match="remain after trimming"):
+        process(u, ProcessingConfig(trim_start=5, trim_end=5, trim_rest=False))
+    static = u.select(slice(0, 200))
+    static.qd[:] = 0.0
+    with pytest.raises(ExcitationError, match="never moves"):
+        process(static)
+    with pytest.raises(InputError, match="not a processed log"):
+        signals(u)

@@ -1,0 +1,159 @@
+"""Reading the identified model (``model.json``) for the detection stage.
+
+The identification stage writes ``model.json`` (schema ``ursafe-model/1``); the
+detection stage needs only::
+
+    {"pi": [84 standard parameters], "drive_gains": [6], "urdf": path or null,
+     "friction_eps": null or eps, ...}
+
+Other keys are ignored. A relative ``urdf`` is looked up next to ``model.json``,
+then in the working directory, then in the project's ``configs/``; ``null`` means
+the project's default URDF.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError, UrsafeError
+from ursafe.io import read_json
+
+__all__ = ["ModelFile", "load_identified_model", "model_dynamics", "read_model_file"]
+
+SCHEMA = "ursafe-model/1"
+
+
+@dataclass
+class ModelFile:
+    """The parts of ``model.json`` the detection stage uses."""
+
+    path: Path
+    pi: np.ndarray
+    drive_gains: np.ndarray
+    urdf: Path | None
+    friction_eps: float | None
+
+
+def _numbers(d: dict[str, Any], key: str, p: Path) -> np.ndarray:
+    if key not in d:
+        raise InputError(f"{p}: model file lacks {key!r}")
+    try:
+        a = np.asarray(d[key], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{p}: {key!r} must be a list of numbers") from None
+    if a.ndim != 1 or a.size == 0:
+        raise InputError(f"{p}: {key!r} must be a flat list of numbers, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{p}: {key!r} has non-finite values")
+    return a
+
+
+def _resolve_urdf(value: Any, p: Path) -> Path | None:
+    if value is None:
+        return None
+    if not isinstance(value, str | os.PathLike) or not str(value):
+        raise InputError(f"{p}: 'urdf' must be a path or null, got {value!r}")
+    u = Path(value)
+    if u.is_absolute():
+        candidates = [u]
+    else:
+        from ursafe.config import CONFIG_DIR
+
+        candidates = [p.parent / u, Path.cwd() / u, CONFIG_DIR / u, CONFIG_DIR / u.name]
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise InputError(f"{p}: URDF {value!r} not found (looked in {', '.join(map(str, candidates))})")
+
+
+def read_model_file(path: str | os.PathLike[str]) -> ModelFile:
+    """Read and check ``model.json`` (no robot is loaded).
+
+    Raises
+    ------
+    InputError
+        Missing file, invalid JSON, unknown schema, missing or malformed ``pi`` /
+        ``drive_gains`` (``pi`` must hold 14 values per drive gain), a non-positive
+        drive gain, a bad ``friction_eps`` or a URDF that cannot be found.
+    """
+    p = Path(path)
+    d = read_json(p, "model file")
+    if not isinstance(d, dict):
+        raise InputError(f"{p}: not a model file (expected a JSON object)")
+    schema = d.get("schema", SCHEMA)
+    if schema != SCHEMA:
+        raise InputError(f"{p}: unknown model schema {schema!r} (expected {SCHEMA!r})")
+    pi = _numbers(d, "pi", p)
+    gains = _numbers(d, "drive_gains", p)
+    if pi.size != 14 * gains.size:
+        raise InputError(
+            f"{p}: 'pi' has {pi.size} values, expected {14 * gains.size} "
+            f"(14 per joint for {gains.size} drive gains)"
+        )
+    if np.any(gains <= 0):
+        raise InputError(f"{p}: drive gains must be > 0, got {gains.tolist()}")
+    eps = d.get("friction_eps")
+    if eps is not None:
+        try:
+            eps = float(eps)
+        except (TypeError, ValueError):
+            raise InputError(f"{p}: 'friction_eps' must be a number or null") from None
+        if not np.isfinite(eps) or eps < 0:
+            raise InputError(f"{p}: 'friction_eps' must be >= 0, got {eps}")
+    return ModelFile(
+        path=p,
+        pi=pi,
+        drive_gains=gains,
+        urdf=_resolve_urdf(d.get("urdf"), p),
+        friction_eps=eps,
+    )
+
+
+def load_identified_model(path: str | os.PathLike[str]) -> tuple[Any, np.ndarray, np.ndarray]:
+    """``model.json`` -> ``(robot, pi, drive_gains)``.
+
+    ``robot`` is :func:`ursafe.model.load_robot` of the file's URDF (the project's
+    default when ``urdf`` is null); ``pi`` (84,) and ``drive_gains`` (6,) as arrays.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_model_file`, or when ``pi`` does not fit the robot.
+    """
+    mf = read_model_file(path)
+    robot = _load_robot(mf)
+    return robot, mf.pi, mf.drive_gains
+
+
+def _load_robot(mf: ModelFile) -> Any:
+    try:
+        from ursafe.model import load_robot
+    except ImportError as exc:  # pragma: no cover - the model stage is part of the package
+        raise UrsafeError(f"the robot model (ursafe.model) is not available: {exc}") from None
+    robot = load_robot(mf.urdf)
+    if int(robot.n_params) != mf.pi.size or int(robot.n) != mf.drive_gains.size:
+        raise InputError(
+            f"{mf.path}: {mf.pi.size} parameters / {mf.drive_gains.size} gains do not fit "
+            f"the robot of {mf.urdf or 'the default URDF'} ({robot.n_params} / {robot.n})"
+        )
+    return robot
+
+
+def model_dynamics(
+    path: str | os.PathLike[str], friction_eps: float | None = None
+) -> tuple[Any, np.ndarray, ModelFile]:
+    """``model.json`` -> ``(RobotDynamics, drive_gains, ModelFile)`` for the observers.
+
+    ``friction_eps`` overrides the file's value (None: use the file's).
+    """
+    from ursafe.observers import RobotDynamics
+
+    mf = read_model_file(path)
+    robot = _load_robot(mf)
+    eps = mf.friction_eps if friction_eps is None else friction_eps
+    return RobotDynamics(robot, mf.pi, friction_eps=eps), mf.drive_gains, mf

@@ -1,0 +1,414 @@
+"""Observers + thresholds + events on logs: the library behind ``ursafe thresholds``
+and ``ursafe detect``.
+
+Detector specifications
+-----------------------
+A detector is an observer with a tuning, written ``NAME`` or
+``NAME:key=value,key=value`` (e.g. ``ndob:beta=5``; list values in brackets,
+``momentum:gain=[90,50,50,90,90,40]``). The spec string is the detector's label in
+the thresholds file and in reports, so a fast and a slow tuning of the same
+observer can run side by side (the paper's §3.4 suggestion). Parameters not given
+come from the ``[observers.NAME]`` config table. The baseline of Eq. (38) is the
+detector ``ur`` (needs ``current_target`` in every log).
+
+Thresholds file (``ursafe-thresholds/1``, JSON)
+-----------------------------------------------
+``{"schema", "model", "model_sha256", "friction_eps", "logs", "margin",
+"abs_margin", "warmup", "detectors": {label: {"observer", "params", "lower",
+"upper", "min", "max", "margin", "abs_margin", "n_samples"}}}`` -- ``params`` are
+the observer's resolved parameters (e.g. the NDOB's computed xi and sigma2), so
+``detect`` rebuilds exactly the observer the bounds were made with.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.detection.baseline import BASELINE_NAME, ur_baseline
+from ursafe.detection.events import (
+    Event,
+    collision_intervals,
+    combine_events,
+    detect_events,
+    evaluate,
+)
+from ursafe.detection.thresholds import Thresholds, compute_thresholds
+from ursafe.errors import InputError
+from ursafe.io import read_json
+from ursafe.observers import OBSERVERS, LogTerms, Observer, make_observer, observer_defaults
+
+__all__ = [
+    "THRESHOLDS_SCHEMA",
+    "DetectorSpec",
+    "build_thresholds",
+    "detect_log",
+    "load_any_log",
+    "parse_spec",
+    "read_thresholds",
+]
+
+THRESHOLDS_SCHEMA = "ursafe-thresholds/1"
+
+
+@dataclass
+class DetectorSpec:
+    """A parsed detector spec: ``label`` (the spec string), observer ``name``,
+    explicit parameter ``overrides``."""
+
+    label: str
+    name: str
+    overrides: dict[str, Any]
+
+
+def _split_top(s: str) -> list[str]:
+    parts, depth, cur = [], 0, []
+    for ch in s:
+        if ch in "[(":
+            depth += 1
+        elif ch in "])":
+            depth -= 1
+        if ch == "," and depth == 0:
+            parts.append("".join(cur))
+            cur = []
+        else:
+            cur.append(ch)
+    parts.append("".join(cur))
+    return [p for p in (x.strip() for x in parts) if p]
+
+
+def parse_spec(spec: str) -> DetectorSpec:
+    """Parse ``NAME`` or ``NAME:key=value,...`` (values: JSON numbers/lists, else strings)."""
+    spec = spec.strip()
+    name, _, rest = spec.partition(":")
+    name = name.strip()
+    if name != BASELINE_NAME and name not in OBSERVERS:
+        raise InputError(
+            f"unknown observer {name!r} in {spec!r}; choose one of: "
+            f"{', '.join([*OBSERVERS, BASELINE_NAME])}"
+        )
+    overrides: dict[str, Any] = {}
+    for item in _split_top(rest):
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise InputError(f"observer spec {spec!r}: expected key=value, got {item!r}")
+        try:
+            overrides[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[key.strip()] = value.strip()
+    if name == BASELINE_NAME and overrides:
+        raise InputError(f"the baseline detector {BASELINE_NAME!r} takes no parameters")
+    return DetectorSpec(label=spec, name=name, overrides=overrides)
+
+
+def load_any_log(path: str | os.PathLike[str]) -> tuple[Any, list[str]]:
+    """Read an ``ursafe-log/1`` HDF5 log, or import a real UR CSV log (``.csv``).
+
+    Returns the :class:`~ursafe.experiment.log.Log` and notes (e.g. skipped CSV rows).
+    """
+    p = Path(path)
+    if p.suffix.lower() == ".csv":
+        from ursafe.experiment.importers import import_csv
+
+        log, report = import_csv(p)
+        return log, list(report.lines())
+    from ursafe.experiment.log import read_log
+
+    return read_log(p), []
+
+
+def _torque(log: Any, gains: np.ndarray, where: str) -> np.ndarray:
+    cur = np.asarray(log.current, dtype=float)
+    if cur.ndim != 2 or cur.shape[1] != gains.size:
+        raise InputError(f"{where}: current has shape {cur.shape}, expected (N, {gains.size})")
+    return cur * gains  # tau = diag(K) i (paper Eq. 9)
+
+
+def model_sha256(pi: np.ndarray, gains: np.ndarray) -> str:
+    """Fingerprint of a model's parameters (to warn about mismatched thresholds)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(pi, dtype=float).tobytes())
+    h.update(np.ascontiguousarray(gains, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def make_detector(spec: DetectorSpec, model: Any, config: dict[str, Any] | None = None) -> Observer:
+    """The observer of ``spec`` (config defaults, then the spec's overrides)."""
+    params = observer_defaults(spec.name, config)
+    params.update(spec.overrides)
+    return make_observer(spec.name, model, **params)
+
+
+def estimates_for_log(
+    log: Any,
+    model: Any,
+    gains: np.ndarray,
+    detectors: dict[str, Observer | None],
+    where: str = "log",
+) -> dict[str, np.ndarray]:
+    """Replay a log through every detector (``None`` = the Eq. 38 baseline)."""
+    tau = _torque(log, gains, where)
+    terms = LogTerms(model, log.q, log.qd, tau)
+    out: dict[str, np.ndarray] = {}
+    for label, obs in detectors.items():
+        if obs is None:
+            if getattr(log, "current_target", None) is None:
+                raise InputError(f"{where}: no target current, so no Eq. 38 baseline ({label!r})")
+            out[label] = ur_baseline(log.current_target, log.current, gains)
+        else:
+            out[label] = obs.replay(log.t, terms=terms)
+    return out
+
+
+def build_thresholds(
+    model: Any,
+    gains: np.ndarray,
+    logs: Sequence[tuple[str, Any]],
+    specs: Sequence[DetectorSpec],
+    margin: float = 0.1,
+    abs_margin: float = 0.0,
+    warmup: float = 1.0,
+    config: dict[str, Any] | None = None,
+    model_path: str = "",
+    pi: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Thresholds document from collision-free logs (see the module docstring).
+
+    Parameters
+    ----------
+    model : DynamicsModel. gains : (n,) drive gains.
+    logs : ``(name, Log)`` pairs of collision-free runs.
+    specs : detectors. margin, abs_margin, warmup : see
+        :func:`~ursafe.detection.thresholds.compute_thresholds`.
+    config : loaded config for observer defaults. model_path, pi : recorded.
+    """
+    if not logs:
+        raise InputError("thresholds: no collision-free log given")
+    if not specs:
+        raise InputError("thresholds: no detector given")
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise InputError(f"thresholds: duplicate detector in {labels}")
+    detectors: dict[str, Observer | None] = {}
+    for s in specs:
+        detectors[s.label] = None if s.name == BASELINE_NAME else make_detector(s, model, config)
+    series: dict[str, list[np.ndarray]] = {lab: [] for lab in labels}
+    times = []
+    for name, log in logs:
+        est = estimates_for_log(log, model, gains, detectors, where=name)
+        for lab in labels:
+            series[lab].append(est[lab])
+        times.append(np.asarray(log.t, dtype=float))
+    doc: dict[str, Any] = {
+        "schema": THRESHOLDS_SCHEMA,
+        "model": model_path,
+        "model_sha256": model_sha256(pi, gains) if pi is not None else None,
+        "friction_eps": getattr(model, "friction_eps", None),
+        "logs": [name for name, _ in logs],
+        "margin": margin,
+        "abs_margin": abs_margin,
+        "warmup": warmup,
+        "detectors": {},
+    }
+    for s in specs:
+        th = compute_thresholds(series[s.label], margin, abs_margin, times=times, warmup=warmup)
+        obs = detectors[s.label]
+        th.params = {
+            "observer": s.name,
+            "params": {} if obs is None else obs.params,
+        }
+        doc["detectors"][s.label] = th.to_dict()
+    return doc
+
+
+def read_thresholds(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read and check a thresholds file; returns the document with
+    ``detectors[label]`` replaced by :class:`Thresholds` objects."""
+    p = Path(path)
+    d = read_json(p, "thresholds file")
+    if not isinstance(d, dict) or d.get("schema") != THRESHOLDS_SCHEMA:
+        raise InputError(f"{p}: not a thresholds file (schema {THRESHOLDS_SCHEMA!r} expected)")
+    dets = d.get("detectors")
+    if not isinstance(dets, dict) or not dets:
+        raise InputError(f"{p}: no detectors in the thresholds file")
+    parsed = {}
+    for label, entry in dets.items():
+        if not isinstance(entry, dict):
+            raise InputError(f"{p}: detector {label!r} is not an object")
+        th = Thresholds.from_dict(entry, where=f"{p}: detector {label!r}")
+        name = entry.get("observer")
+        if name != BASELINE_NAME and name not in OBSERVERS:
+            raise InputError(f"{p}: detector {label!r} has unknown observer {name!r}")
+        if not isinstance(entry.get("params", {}), dict):
+            raise InputError(f"{p}: detector {label!r}: 'params' must be an object")
+        parsed[label] = th
+    out = dict(d)
+    out["detectors"] = parsed
+    out["_path"] = str(p)
+    return out
+
+
+def detect_log(
+    model: Any,
+    gains: np.ndarray,
+    log: Any,
+    thresholds: dict[str, Any],
+    labels: Sequence[str] | None = None,
+    merge_gap: float = 0.2,
+    warmup: float = 1.0,
+    tolerance: float = 0.5,
+    min_samples: int = 1,
+    log_name: str = "log",
+    pi: np.ndarray | None = None,
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Replay one log through the thresholded detectors and report collision events.
+
+    Parameters
+    ----------
+    model, gains : the identified model and drive gains.
+    log : the :class:`~ursafe.experiment.log.Log`.
+    thresholds : :func:`read_thresholds` result.
+    labels : detectors to run (default: every observer of the file; the ``ur``
+        baseline is added whenever the log has ``current_target``).
+    merge_gap, warmup, min_samples : see :func:`~ursafe.detection.events.detect_events`.
+    tolerance : see :func:`~ursafe.detection.events.evaluate`.
+
+    Returns
+    -------
+    report : dict (JSON-able), estimates : label -> (N, n) array.
+    """
+    dets: dict[str, Thresholds] = thresholds["detectors"]
+    where = thresholds.get("_path", "thresholds")
+    if labels:
+        missing = [lab for lab in labels if lab not in dets]
+        if missing:
+            raise InputError(
+                f"{where}: no thresholds for {', '.join(map(repr, missing))} "
+                f"(it has {', '.join(map(repr, dets))}); run `ursafe thresholds --observer ...`"
+            )
+        chosen = list(labels)
+    else:
+        chosen = [lab for lab, th in dets.items() if th.params.get("observer") != BASELINE_NAME]
+    warnings: list[str] = []
+    if pi is not None and thresholds.get("model_sha256") not in (None, model_sha256(pi, gains)):
+        warnings.append(f"{where} was made with a different model ({thresholds.get('model')})")
+    fe = thresholds.get("friction_eps")
+    if fe != getattr(model, "friction_eps", None):
+        warnings.append(
+            f"{where} was made with friction_eps={fe}, "
+            f"detection uses {getattr(model, 'friction_eps', None)}"
+        )
+    has_target = getattr(log, "current_target", None) is not None
+    observers: dict[str, Observer | None] = {}
+    for lab in chosen:
+        th = dets[lab]
+        name = th.params.get("observer")
+        if name == BASELINE_NAME:
+            if not has_target:
+                raise InputError(f"{log_name}: no target current for the baseline {lab!r}")
+            observers[lab] = None
+        else:
+            observers[lab] = make_observer(name, model, **th.params.get("params", {}))
+            if observers[lab].n != th.n:
+                raise InputError(
+                    f"{where}: detector {lab!r} has {th.n} bounds for {model.n} joints"
+                )
+    baseline_label = next(
+        (lab for lab, th in dets.items() if th.params.get("observer") == BASELINE_NAME), None
+    )
+    if has_target and baseline_label is not None and baseline_label not in observers:
+        observers[baseline_label] = None
+    est = estimates_for_log(log, model, gains, observers, where=log_name)
+    if has_target and BASELINE_NAME not in est and baseline_label is None:
+        est[BASELINE_NAME] = ur_baseline(log.current_target, log.current, gains)
+    t = np.asarray(log.t, dtype=float)
+    per: dict[str, list[Event]] = {}
+    for lab in observers:
+        th = dets[lab]
+        per[lab] = detect_events(
+            t,
+            est[lab],
+            th.lower,
+            th.upper,
+            observer=lab,
+            merge_gap=merge_gap,
+            warmup=warmup,
+            min_samples=min_samples,
+        )
+    ours = [lab for lab in observers if observers[lab] is not None]
+    ours_events = sorted((e for lab in ours for e in per[lab]), key=lambda e: e.t_start)
+    combined = combine_events(ours_events, merge_gap=merge_gap, label="+".join(ours))
+    report: dict[str, Any] = {
+        "log": log_name,
+        "thresholds": where,
+        "t_first": float(t[0]),
+        "t_last": float(t[-1]),
+        "n_samples": int(t.size),
+        "detectors": {
+            lab: {
+                "observer": dets[lab].params.get("observer"),
+                "params": dets[lab].params.get("params", {}),
+                "n_events": len(per[lab]),
+                "first_detection": per[lab][0].t_start if per[lab] else None,
+            }
+            for lab in ours
+        },
+        "events": [e.to_dict() for e in ours_events],
+        "combined": [e.to_dict() for e in combined],
+        "first_detection": combined[0].t_start if combined else None,
+        "baseline": None,
+        "ground_truth": None,
+        "warnings": warnings,
+    }
+    if has_target:
+        b = baseline_label if baseline_label in per else None
+        report["baseline"] = {
+            "label": baseline_label or BASELINE_NAME,
+            "equation": "Eq. 38: diag(K) (I_target - I_real)",
+            "thresholded": b is not None,
+            "events": [e.to_dict() for e in per[b]] if b else [],
+            "first_detection": per[b][0].t_start if b and per[b] else None,
+        }
+        if b is None:
+            warnings.append(
+                f"{where} has no thresholds for the baseline {BASELINE_NAME!r}: its estimate is "
+                "computed but not thresholded"
+            )
+    collision = getattr(log, "collision", None)
+    if collision is not None:
+        tau_ext = getattr(log, "tau_ext", None)
+        gt: dict[str, Any] = {
+            "collisions": [{"t_on": a, "t_off": b} for a, b in collision_intervals(t, collision)],
+            "per_detector": {
+                lab: evaluate(per[lab], t, collision, tolerance, tau_ext) for lab in per
+            },
+            "combined": evaluate(combined, t, collision, tolerance, tau_ext),
+            "tolerance": tolerance,
+        }
+        report["ground_truth"] = gt
+    return report, est
+
+
+def event_objects(report_events: Sequence[dict[str, Any]]) -> list[Event]:
+    """Events of a report back as :class:`Event` objects (for plotting)."""
+    out = []
+    for e in report_events:
+        out.append(
+            Event(
+                t_start=e["t_start"],
+                t_end=e["t_end"],
+                joints=list(e["joints"]),
+                observer=e["observer"],
+                peak=e["peak"],
+                peak_joint=e["peak_joint"],
+                joint_t_start={int(k): v for k, v in e.get("joint_t_start", {}).items()},
+            )
+        )
+    return out

@@ -1,0 +1,172 @@
+"""Static collision-detection thresholds (paper §2.3 and §3.4, Figure 8).
+
+Without a collision an observer's estimate is the unmodelled dynamics: a
+collision shows as an estimate outside the band it spans during collision-free
+motion. The paper chooses, from the estimates of a collision-free run of the task,
+bounds that "exceed maximum and minimum values of :math:`\\hat\\tau_{d,i}` by 5-10 %".
+Here, for joint ``i`` with extremes :math:`M_i = \\max_k \\hat\\tau_{d,i}(t_k)` and
+:math:`m_i = \\min_k \\hat\\tau_{d,i}(t_k)` over all samples of all given runs:
+
+.. math::
+    \\hat\\tau_{d,ub,i} = M_i + \\mu|M_i| + a, \\qquad
+    \\hat\\tau_{d,lb,i} = m_i - \\mu|m_i| - a
+
+with the relative margin :math:`\\mu` (``margin``, default 0.1) and an optional
+absolute margin :math:`a` [N m] (``abs_margin``, default 0). The absolute value
+keeps the band widening outwards whatever the signs (an extreme near zero gets
+almost no relative margin: use ``abs_margin`` if that matters). Thresholds from
+one run of a task are *task-specific*; from several runs covering the workspace
+(e.g. validation runs) they are *global* (looser, but valid for any task).
+
+The first ``warmup`` seconds of each run are skipped: every observer starts from
+an assumed zero (or quasi-static) disturbance and needs a few time constants to
+converge to the model error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+
+__all__ = ["Thresholds", "compute_thresholds"]
+
+
+@dataclass
+class Thresholds:
+    """Per-joint static bounds of one detector.
+
+    Attributes
+    ----------
+    lower, upper : ndarray (n,)
+        :math:`\\hat\\tau_{d,lb}` and :math:`\\hat\\tau_{d,ub}` [N m].
+    min, max : ndarray (n,)
+        The collision-free extremes they were made from.
+    margin, abs_margin : float
+        Relative and absolute margins.
+    n_samples : int
+        Samples used (after the warm-up).
+    params : dict
+        Observer name and tuning, so the same detector can be rebuilt.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+    margin: float = 0.1
+    abs_margin: float = 0.0
+    n_samples: int = 0
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.lower.shape[0])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            **self.params,
+            "lower": self.lower.tolist(),
+            "upper": self.upper.tolist(),
+            "min": self.min.tolist(),
+            "max": self.max.tolist(),
+            "margin": self.margin,
+            "abs_margin": self.abs_margin,
+            "n_samples": self.n_samples,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "thresholds") -> Thresholds:
+        """Inverse of :meth:`to_dict`; raises :class:`InputError` naming ``where``."""
+        try:
+            lower = np.asarray(d["lower"], dtype=float)
+            upper = np.asarray(d["upper"], dtype=float)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{where}: needs numeric 'lower' and 'upper' lists ({exc})") from None
+        if lower.ndim != 1 or lower.shape != upper.shape or lower.size == 0:
+            raise InputError(f"{where}: 'lower' and 'upper' must be lists of equal length")
+        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+            raise InputError(f"{where}: non-finite bound")
+        if np.any(lower > upper):
+            raise InputError(f"{where}: a lower bound is above its upper bound")
+        extra = {k: v for k, v in d.items() if k in ("observer", "params", "label")}
+        return cls(
+            lower=lower,
+            upper=upper,
+            min=np.asarray(d.get("min", lower), dtype=float),
+            max=np.asarray(d.get("max", upper), dtype=float),
+            margin=float(d.get("margin", 0.1)),
+            abs_margin=float(d.get("abs_margin", 0.0)),
+            n_samples=int(d.get("n_samples", 0)),
+            params=extra,
+        )
+
+
+def compute_thresholds(
+    series: np.ndarray | Sequence[np.ndarray],
+    margin: float = 0.1,
+    abs_margin: float = 0.0,
+    times: np.ndarray | Sequence[np.ndarray] | None = None,
+    warmup: float = 0.0,
+) -> Thresholds:
+    """Static bounds from collision-free estimate series (see the module docstring).
+
+    Parameters
+    ----------
+    series : (N, n) array or a sequence of them
+        Disturbance estimates of collision-free runs (one array per run).
+    margin : float
+        Relative margin :math:`\\mu` >= 0 (the paper: 0.05-0.10).
+    abs_margin : float
+        Absolute margin [N m] >= 0.
+    times : (N,) array or a sequence of them, optional
+        Time stamps of each run; required when ``warmup`` > 0.
+    warmup : float
+        Seconds skipped at the start of each run.
+
+    Returns
+    -------
+    Thresholds
+    """
+    if isinstance(series, np.ndarray):
+        series = [series]
+        if times is not None and isinstance(times, np.ndarray):
+            times = [times]
+    runs = [np.asarray(s, dtype=float) for s in series]
+    if not runs:
+        raise InputError("thresholds: no collision-free series given")
+    if not margin >= 0 or not abs_margin >= 0:
+        raise InputError("thresholds: margins must be >= 0")
+    n = runs[0].shape[1] if runs[0].ndim == 2 else -1
+    kept = []
+    for i, s in enumerate(runs):
+        if s.ndim != 2 or s.shape[1] != n:
+            raise InputError(f"thresholds: series {i} has shape {s.shape}, expected (N, {n})")
+        if warmup > 0:
+            if times is None:
+                raise InputError("thresholds: warmup needs the time stamps of every series")
+            t = np.asarray(times[i], dtype=float)
+            if t.shape != (s.shape[0],):
+                raise InputError(f"thresholds: times {i} does not match series {i}")
+            s = s[t >= t[0] + warmup]
+        if not np.all(np.isfinite(s)):
+            raise InputError(f"thresholds: series {i} has non-finite values")
+        kept.append(s)
+    data = np.concatenate(kept, axis=0)
+    if data.shape[0] == 0:
+        raise InputError("thresholds: no sample left after the warm-up")
+    hi = data.max(axis=0)
+    lo = data.min(axis=0)
+    return Thresholds(
+        lower=lo - margin * np.abs(lo) - abs_margin,
+        upper=hi + margin * np.abs(hi) + abs_margin,
+        min=lo,
+        max=hi,
+        margin=float(margin),
+        abs_margin=float(abs_margin),
+        n_samples=int(data.shape[0]),
+    )

@@ -142,7 +142,10 @@ def test_detect_events_errors_and_empty():
 
 def test_combine_events():
     a = [Event(1.0, 1.2, [2], "fast", 5.0, 2, {2: 1.0}), Event(5.0, 5.1, [1], "fast", 3.0, 1)]
-    b = [Event(0.9, 1.5, [2, 3], "slow", -6.0, 3, {2: 1.1, 3: 0.9}), Event(9.0, 9.1, [4], "slow", 1, 4)]
+    b = [
+        Event(0.9, 1.5, [2, 3], "slow", -6.0, 3, {2: 1.1, 3: 0.9}),
+        Event(9.0, 9.1, [4], "slow", 1, 4),
+    ]
     c = combine_events(a + b, merge_gap=0.0)
     assert [e.t_start for e in c] == [0.9, 5.0, 9.0]
     assert c[0].t_end == 1.5 and c[0].joints == [2, 3] and c[0].peak == -6.0
@@ -294,9 +297,12 @@ def simulate_arm(
 
     def ref(t):
         return (
-            0.3 + 0.8 * math.sin(w1 * t), 0.5 + 0.7 * math.sin(w2 * t),
-            0.8 * w1 * math.cos(w1 * t), 0.7 * w2 * math.cos(w2 * t),
-            -0.8 * w1 * w1 * math.sin(w1 * t), -0.7 * w2 * w2 * math.sin(w2 * t),
+            0.3 + 0.8 * math.sin(w1 * t),
+            0.5 + 0.7 * math.sin(w2 * t),
+            0.8 * w1 * math.cos(w1 * t),
+            0.7 * w2 * math.cos(w2 * t),
+            -0.8 * w1 * w1 * math.sin(w1 * t),
+            -0.7 * w2 * w2 * math.sin(w2 * t),
         )
 
     def dyn(q1, q2, v1, v2):
@@ -375,9 +381,10 @@ def identified_arm() -> TwoLinkPlanar:
     return TwoLinkPlanar(m=(3.06, 1.96), lc=(0.3, 0.255), I=(0.088, 0.041), fv=(0.17, 0.12))
 
 
-HARD = (41.0, 0.004, 0.05, (6.0, 18.0))  # a brick: 4 ms rise
-SOFT = (45.0, 0.3, 0.6, (2.0, 6.0))  # a person: 300 ms ramp
-LONG = (47.0, 0.05, 1.5, (0.0, 8.0))  # a long constant push
+# (t_on [s from the start of the run], rise, hold, joint torques); the log's time is t + 37
+HARD = (4.0, 0.004, 0.05, (6.0, 18.0))  # a brick: 4 ms rise
+SOFT = (7.0, 0.3, 0.6, (2.0, 6.0))  # a person: 300 ms ramp
+LONG = (10.0, 0.05, 1.5, (0.0, 8.0))  # a long constant push
 
 
 @pytest.fixture(scope="module")
@@ -394,11 +401,16 @@ DETECTORS = ["ndob:beta=30,qd_max=[3,3]", "ndob:beta=5,qd_max=[3,3]", "momentum:
 
 def test_simulated_collisions_detected(sim_logs):
     """Every injected collision detected, hard <= 50 ms and soft <= 300 ms; no false
-    positive on another collision-free run of the same task (task-specific thresholds)."""
+    positive on the collision-free run of the same task the thresholds come from, nor on
+    another one with other noise (task-specific thresholds; the absolute margin covers
+    the noise of the slow observer's narrow band, where 10 % of it would not)."""
     model = identified_arm()
     specs = [parse_spec(s) for s in DETECTORS]
-    doc = build_thresholds(model, GAINS, [("free_a", sim_logs["free_a"])], specs, margin=0.1)
+    free = [("free_a", sim_logs["free_a"])]
+    doc = build_thresholds(model, GAINS, free, specs, margin=0.1, abs_margin=0.1, config={})
     th = _parsed(doc)
+    same, _ = detect_log(model, GAINS, sim_logs["free_a"], th)
+    assert same["events"] == []
     report, est = detect_log(model, GAINS, sim_logs["collisions"], th, merge_gap=0.2)
     gt = report["ground_truth"]["combined"]
     assert gt["n_collisions"] == 3 and gt["missed"] == 0, gt
@@ -422,7 +434,7 @@ def test_simulated_collisions_detected(sim_logs):
 def test_momentum_converges_to_injected_torque(sim_logs):
     """With the exact model the momentum observer's steady state during a long push is the
     injected external torque (within 5 %)."""
-    log = simulate_arm(T=11.0, collisions=(LONG,), seed=4, noise=False)
+    log = simulate_arm(T=12.0, collisions=(LONG,), seed=4, noise=False)
     obs = make_observer("momentum", TwoLinkPlanar(), gain=[40.0, 40.0])
     est = obs.replay(log.t, log.q, log.qd, log.current * GAINS)
     t_on = LONG[0] + 37.0
@@ -480,8 +492,18 @@ def test_cli_thresholds_and_detect(cli_env):
     png = tmp / "out.png"
     r = runner.invoke(
         main,
-        ["detect", str(model_path), str(tmp / "coll.h5"), "--thresholds", str(th), "--json",
-         "--plot", str(png), "-c", str(cfg)],
+        [
+            "detect",
+            str(model_path),
+            str(tmp / "coll.h5"),
+            "--thresholds",
+            str(th),
+            "--json",
+            "--plot",
+            str(png),
+            "-c",
+            str(cfg),
+        ],
     )
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
@@ -494,8 +516,17 @@ def test_cli_thresholds_and_detect(cli_env):
     # human summary, one observer only
     r = runner.invoke(
         main,
-        ["detect", str(model_path), str(tmp / "coll.h5"), "--thresholds", str(th),
-         "--observer", "ndob:beta=5", "-c", str(cfg)],
+        [
+            "detect",
+            str(model_path),
+            str(tmp / "coll.h5"),
+            "--thresholds",
+            str(th),
+            "--observer",
+            "ndob:beta=5",
+            "-c",
+            str(cfg),
+        ],
     )
     assert r.exit_code == 0, r.output
     assert "ndob:beta=5" in r.stdout and "ground truth: 3 collision(s)" in r.stdout
@@ -515,20 +546,47 @@ def test_cli_errors(cli_env):
     th = tmp / "th.json"
     r = runner.invoke(
         main,
-        ["thresholds", str(model_path), str(tmp / "free.h5"), "-o", str(th), "-c", str(cfg),
-         "--observer", "momentum"],
+        [
+            "thresholds",
+            str(model_path),
+            str(tmp / "free.h5"),
+            "-o",
+            str(th),
+            "-c",
+            str(cfg),
+            "--observer",
+            "momentum",
+        ],
     )
     assert r.exit_code == 0, r.output
     r = runner.invoke(
         main,
-        ["detect", str(model_path), str(tmp / "coll.h5"), "--thresholds", str(th),
-         "--observer", "kalman", "-c", str(cfg)],
+        [
+            "detect",
+            str(model_path),
+            str(tmp / "coll.h5"),
+            "--thresholds",
+            str(th),
+            "--observer",
+            "kalman",
+            "-c",
+            str(cfg),
+        ],
     )
     assert r.exit_code == 1 and "no thresholds for 'kalman'" in r.output
     r = runner.invoke(
         main,
-        ["thresholds", str(model_path), str(tmp / "free.h5"), "-o", str(th), "--observer",
-         "momentum:gain=[1,2,3]", "-c", str(cfg)],
+        [
+            "thresholds",
+            str(model_path),
+            str(tmp / "free.h5"),
+            "-o",
+            str(th),
+            "--observer",
+            "momentum:gain=[1,2,3]",
+            "-c",
+            str(cfg),
+        ],
     )
     assert r.exit_code == 1 and "2 values" in r.output
     assert read_thresholds(th)["detectors"]["momentum"].n == 2  # the failed run wrote nothing

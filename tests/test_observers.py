@@ -297,8 +297,12 @@ def test_inverse_dynamics_model_two_link(scheme, central, vectorized, rng):
         return arm.inverse_dynamics(q, qd, qdd)
 
     idm = InverseDynamicsModel(
-        rnea, n=2, friction=arm.friction if vectorized else arm.friction_1,
-        vectorized=vectorized, central=central, scheme=scheme,
+        rnea,
+        n=2,
+        friction=arm.friction if vectorized else arm.friction_1,
+        vectorized=vectorized,
+        central=central,
+        scheme=scheme,
         delta=1e-5 if central else 1e-7,
     )
     q = rng.uniform(-2, 2, size=(30, 2))

@@ -99,7 +99,9 @@ class OptimizeSettings:
     init_fill: float = 0.6  # random starts use this fraction of the limits
     maxiter: int = 300
     ftol: float = 1e-7
-    max_refine: int = 3
+    max_refine: int = 3  # re-solves with violating fine-grid instants added
+    max_rounds: int = 10  # SLSQP restarts from its own result (see below)
+    round_tol: float = 2e-3  # stop the rounds when log cond gains less than this
 
     def validate(self) -> None:
         if not isinstance(self.harmonics, int | np.integer) or self.harmonics < 1:
@@ -377,8 +379,12 @@ def _optimize(
                 say(f"  start {_r + 1}/{s.restarts} iter {_st['it']}: cond {obj.cond(xk):.2f} "
                     f"({now - _t0:.0f} s)")  # fmt: skip
 
-        iters, msg = 0, ""
-        for rnd in range(s.max_refine + 1):
+        iters, msg, refines = 0, "", 0
+        f_prev = obj.value(x)
+        # SLSQP declares convergence early on this problem (a short line-search step
+        # below ftol); restarting it from its own result (fresh BFGS) keeps improving,
+        # so run rounds until one gains less than round_tol in log cond.
+        for _round in range(s.max_rounds):
             res = sopt.minimize(
                 obj.value,
                 x,
@@ -397,21 +403,26 @@ def _optimize(
             # A larger one (SLSQP stopped early, coarse grid): add the violating
             # fine-grid instants to the constraints and continue from here.
             scale = _exact_scale(check_trajectory(traj, limits, s.check_dt), q0)
-            if scale >= 1.0 - s.margin or rnd == s.max_refine:
+            if scale < 1.0 - s.margin and refines < s.max_refine:
+                tf = time_grid(s.period, s.check_dt)
+                qf, qdf, qddf = traj.evaluate(tf)
+                bad = (
+                    (qf > tight.q_max) | (qf < tight.q_min)
+                    | (np.abs(qdf) > tight.qd_max * (1 + 1e-9))
+                    | (np.abs(qddf) > tight.qdd_max * (1 + 1e-9))
+                ).any(axis=1)  # fmt: skip
+                new_t = tf[bad]
+                say(
+                    f"  start {r + 1}: over the limits by {100 * (1 / scale - 1):.2f} %; adding "
+                    f"{new_t.size} fine-grid instants to the constraints"
+                )
+                cons.set_times(np.concatenate([cons.t, new_t]))
+                refines += 1
+                continue
+            f_now = obj.value(x)
+            if f_prev - f_now < s.round_tol:
                 break
-            tf = time_grid(s.period, s.check_dt)
-            qf, qdf, qddf = traj.evaluate(tf)
-            bad = (
-                (qf > tight.q_max) | (qf < tight.q_min)
-                | (np.abs(qdf) > tight.qd_max * (1 + 1e-9))
-                | (np.abs(qddf) > tight.qdd_max * (1 + 1e-9))
-            ).any(axis=1)  # fmt: skip
-            new_t = tf[bad]
-            say(
-                f"  start {r + 1}: over the limits by {100 * (1 / scale - 1):.2f} %; adding "
-                f"{new_t.size} fine-grid instants to the constraints"
-            )
-            cons.set_times(np.concatenate([cons.t, new_t]))
+            f_prev = f_now
         traj = Trajectory.from_vector(x, q0, s.period)
         rep = check_trajectory(traj, limits, s.check_dt)
         scale = _exact_scale(rep, q0)

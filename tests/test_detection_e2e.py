@@ -1,0 +1,173 @@
+"""End-to-end detection on the UR10e: real logs and simulated collisions (issue 6, "Must show").
+
+Prerequisites are checked, and a test is skipped cleanly when one is missing:
+
+* the real logs in ``../shared`` (``real_data`` fixture of conftest.py);
+* an identified ``model.json`` (``URSAFE_E2E_MODEL``, default ``out/identify/model.json``
+  as written by ``make run``); the real-log tests also run with a *published* model
+  (URDF inertials + the paper's Table 2 rotor inertia, friction and drive gains);
+* ``ursafe.experiment`` (log reader, CSV importer, simulator) and ``ursafe.model``.
+
+The detection times found on the real logs are written to the test's ``record_property``
+(see ``pytest --junitxml``) and printed with ``pytest -s``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+ROOT = Path(__file__).resolve().parents[1]
+E2E_MODEL = Path(os.environ.get("URSAFE_E2E_MODEL", ROOT / "out" / "identify" / "model.json"))
+TRAJECTORY = ROOT / "trajectories" / "N12T30.json"
+
+# the paper's Table 2 / the data README: drive gains, rotor inertia, friction [fv, fc, f0]
+PAPER_K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
+PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
+PAPER_F = [
+    [21.256, 12.548, 0.196],
+    [20.221, 13.266, -0.754],
+    [10.378, 4.994, 0.198],
+    [3.575, 1.998, 0.055],
+    [2.491, 2.690, -0.0096],
+    [3.026, 2.298, 0.0425],
+]
+
+
+def _identified_model() -> Path:
+    if not E2E_MODEL.is_file():
+        pytest.skip(f"no identified model at {E2E_MODEL} (run `make run` or set URSAFE_E2E_MODEL)")
+    return E2E_MODEL
+
+
+def _published_model(tmp_path: Path) -> Path:
+    model = pytest.importorskip("ursafe.model")
+    from ursafe.io import write_json
+
+    robot = model.load_robot()
+    pi = np.array(robot.pi_urdf, dtype=float)
+    for i in range(6):
+        pi[14 * i + 10] = PAPER_J[i]
+        pi[14 * i + 11 : 14 * i + 14] = PAPER_F[i]
+    p = tmp_path / "published_model.json"
+    write_json(p, {"pi": pi, "drive_gains": PAPER_K, "urdf": None, "friction_eps": 0.01})
+    return p
+
+
+@pytest.fixture(params=["published", "identified"])
+def model_json(request, tmp_path) -> Path:
+    pytest.importorskip("ursafe.experiment.importers")
+    if request.param == "identified":
+        return _identified_model()
+    return _published_model(tmp_path)
+
+
+def _run(args: list[str]) -> str:
+    from ursafe.cli.main import main
+
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 0, r.output
+    return r.stdout
+
+
+def _detect(model: Path, log: Path, th: Path) -> dict:
+    return json.loads(_run(["detect", str(model), str(log), "--thresholds", str(th), "--json"]))
+
+
+# ------------------------------------------------------------------------------------------
+# real logs (no labels)
+# ------------------------------------------------------------------------------------------
+@pytest.mark.real
+def test_real_logs(real_data, model_json, tmp_path, record_property):
+    """Thresholds from collision_free.csv; no detection on it; detections in
+    collision_wrist.csv and at the pushes of ur-20_01_22-push_pose_1.csv."""
+    coll = real_data / "collision"
+    th = tmp_path / "th.json"
+    _run(["thresholds", str(model_json), str(coll / "collision_free.csv"), "-o", str(th)])
+    free = _detect(model_json, coll / "collision_free.csv", th)
+    assert free["events"] == []
+    wrist = _detect(model_json, coll / "collision_wrist.csv", th)
+    assert wrist["events"], "no collision detected in collision_wrist.csv"
+    push = _detect(model_json, coll / "ur-20_01_22-push_pose_1.csv", th)
+    assert push["events"], "no push detected in ur-20_01_22-push_pose_1.csv"
+    summary = {
+        "wrist": {
+            "t_first": wrist["t_first"],
+            "events": [(e["observer"], e["t_start"], e["joints"]) for e in wrist["events"]],
+        },
+        "push": {
+            "t_first": push["t_first"],
+            "events": [(e["observer"], e["t_start"], e["joints"]) for e in push["events"]],
+            "baseline": push["baseline"],
+        },
+    }
+    record_property("detections", json.dumps(summary))
+    print(json.dumps(summary))
+
+
+# ------------------------------------------------------------------------------------------
+# simulated UR10e with injected collisions (ground truth)
+# ------------------------------------------------------------------------------------------
+HARD = "hard:t=8,link=4,force=120"
+SOFT = "soft:t=14,link=6,force=60,duration=1.5"
+
+
+@pytest.mark.slow
+def test_simulated_collisions(tmp_path):
+    """Every injected collision detected (hard <= 50 ms, soft <= 300 ms), no false positive
+    on the collision-free run of the same trajectory, and the momentum observer's estimate
+    follows the injected tau_ext (steady state within 5 %, model error removed by
+    subtracting the collision-free run)."""
+    pytest.importorskip("ursafe.experiment.simulate")
+    model = _identified_model()
+    if not TRAJECTORY.is_file():
+        pytest.skip(f"trajectory {TRAJECTORY} missing")
+    free, coll = tmp_path / "free.h5", tmp_path / "coll.h5"
+    common = [str(TRAJECTORY), "--duration", "20"]
+    _run(["simulate", *common, "-o", str(free), "--seed", "1"])
+    _run(
+        [
+            "simulate",
+            *common,
+            "-o",
+            str(coll),
+            "--seed",
+            "1",
+            "--collision",
+            HARD,
+            "--collision",
+            SOFT,
+        ]
+    )
+    th = tmp_path / "th.json"
+    _run(["thresholds", str(model), str(free), "-o", str(th)])
+    rep_free = _detect(model, free, th)
+    assert rep_free["events"] == []
+    rep = _detect(model, coll, th)
+    gt = rep["ground_truth"]["combined"]
+    assert gt["n_collisions"] == 2 and gt["missed"] == 0, gt
+    assert gt["false_positives"] == 0, gt
+    hard, soft = gt["collisions"]
+    assert hard["delay"] <= 0.050
+    assert soft["delay"] <= 0.300
+
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.experiment.log import read_log
+    from ursafe.observers import make_observer, observer_defaults
+
+    dyn, gains, _ = model_dynamics(model)
+    obs = make_observer("momentum", dyn, **observer_defaults("momentum"))
+    lf, lc = read_log(free), read_log(coll)
+    ef = obs.replay(lf.t, lf.q, lf.qd, lf.current * gains)
+    ec = obs.replay(lc.t, lc.q, lc.qd, lc.current * gains)
+    ext = np.asarray(lc.tau_ext)
+    hold = (lc.t > 14.0 + 0.7) & (lc.t < 14.0 + 1.0)  # the plateau of the soft push
+    j = int(np.argmax(np.abs(ext[hold]).max(axis=0)))
+    diff = (ec - ef)[hold, j]
+    peak = np.abs(ext[hold, j]).max()
+    np.testing.assert_allclose(diff, ext[hold, j], rtol=0.05, atol=0.05 * peak)

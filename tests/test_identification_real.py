@@ -1,0 +1,54 @@
+"""Identification on the real UR10e logs of the paper (skipped when ../shared is absent).
+
+Drive gains from the ur-20_02_19_14harm50sec pair (2.805 kg), estimation on the
+30 s / 12-harmonic run, validation on the point-to-point run, with the row
+windows the paper's authors used (configs/ur10e-real.toml). The paper reports a
+validation RMS of [2.81, 4.16, 1.90, 0.70, 0.65, 0.46] N*m.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ursafe.config import CONFIG_DIR, load_config
+from ursafe.pipeline import PAPER_RMS, run_identify
+
+pytestmark = pytest.mark.real
+
+
+@pytest.fixture(scope="module")
+def real_run(real_data, tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("URSAFE_DATA", str(real_data))
+    out = tmp_path_factory.mktemp("real")
+    try:
+        res = run_identify(load_config(CONFIG_DIR / "ur10e-real.toml"), out, lambda m: None)
+    finally:
+        mp.undo()
+    return res
+
+
+def test_real_artefacts_and_consistency(real_run) -> None:
+    model = json.loads(real_run.model_path.read_text())
+    assert model["method"] == "pc"
+    assert all(c["min_eig_eq8"] > -1e-8 for c in model["consistency"])
+    gains = np.asarray(real_run.gains)
+    assert np.all(gains > 0)
+    assert (real_run.outdir / "report.md").read_text().count("|") > 50
+
+
+@pytest.mark.parametrize("joint", [1, 2, 3, 4, 5])
+def test_real_validation_rms_at_or_below_paper(real_run, joint) -> None:
+    assert real_run.rms["pc"][joint - 1] <= PAPER_RMS[joint - 1]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="joint 6: the linear Coulomb term chatters while the wrist is nearly at rest "
+    "(RMS ~1.24 vs the paper's 0.46); see docs/identification.md",
+)
+def test_real_validation_rms_joint6_at_or_below_paper(real_run) -> None:
+    assert real_run.rms["pc"][5] <= PAPER_RMS[5]

@@ -15,8 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/ursafe identify -o $(OUT)/identify
-	$(BIN)/ursafe pipeline-detect $(OUT)/identify
+	$(BIN)/ursafe run -o $(OUT)/run
 
 test: $(STAMP)
 	$(BIN)/pytest

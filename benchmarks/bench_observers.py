@@ -244,5 +244,7 @@ def run() -> list[dict]:
 
 if __name__ == "__main__":  # pragma: no cover
     for r in run():
-        extra = f"  (baseline {r['baseline']:.4f}, ratio {r['ratio']:.2f})" if "baseline" in r else ""
+        extra = (
+            f"  (baseline {r['baseline']:.4f}, ratio {r['ratio']:.2f})" if "baseline" in r else ""
+        )
         print(f"{r['name']:48s} {r['value']:.4f} {r['unit']}{extra}")

@@ -590,3 +590,14 @@ def test_cli_errors(cli_env):
     )
     assert r.exit_code == 1 and "2 values" in r.output
     assert read_thresholds(th)["detectors"]["momentum"].n == 2  # the failed run wrote nothing
+
+
+def test_min_samples_declares_causally():
+    """With a debounce of k samples the event starts at the k-th consecutive crossing."""
+    t = np.arange(0, 2, 0.01)
+    x = np.zeros((t.size, 2))
+    x[100:110, 1] = 5.0  # 10 samples out of band from t = 1.00
+    x[150:152, 0] = 5.0  # 2 samples: dropped with k = 3
+    ev = detect_events(t, x, np.full(2, -1.0), np.full(2, 1.0), min_samples=3)
+    assert len(ev) == 1
+    assert ev[0].t_start == pytest.approx(1.02) and ev[0].t_end == pytest.approx(1.09)

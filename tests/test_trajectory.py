@@ -219,7 +219,9 @@ def _write(tmp_path, data, name="bad.json"):
 
 
 def test_corrupted_or_incomplete_files_raise(tmp_path, rng, q0):
-    good = json.loads(save_trajectory(tmp_path / "g.json", random_traj(rng, 3, 6.0, q0)).read_text())
+    good = json.loads(
+        save_trajectory(tmp_path / "g.json", random_traj(rng, 3, 6.0, q0)).read_text()
+    )
     text = json.dumps(good)
     cases = {
         "truncated": text[: len(text) // 2],
@@ -296,7 +298,9 @@ def _urscript_to_python(script: str) -> str:
     """Translate the URScript subset the exporter writes into Python."""
     out, depth = [], 0
     for raw in script.splitlines():
-        line = raw.split("#", 1)[0].strip() if not raw.strip().startswith("textmsg") else raw.strip()
+        line = (
+            raw.split("#", 1)[0].strip() if not raw.strip().startswith("textmsg") else raw.strip()
+        )
         if not line:
             continue
         if line == "end":
@@ -414,9 +418,7 @@ def test_cli_import_show_export(tmp_path, real_data):
     assert res.exit_code == 0 and png.exists()
     assert "within limits: NO" in res.stdout
     script = tmp_path / "paper.script"
-    res = runner.invoke(
-        cli, ["trajectory", "export", str(out), "--urscript", "-o", str(script)]
-    )
+    res = runner.invoke(cli, ["trajectory", "export", str(out), "--urscript", "-o", str(script)])
     assert res.exit_code == 0, res.output
     assert np.array_equal(_array(script.read_text(), "a").reshape(6, 12), np.array(data["a"]))
     assert "VIOLATION" in script.read_text()

@@ -84,8 +84,12 @@ def test_gradient_with_the_base_regressor(regressor, limits, q0):
     cons = _Constraints(q0, limits, n, period, time_grid(period, 0.1)[1:-1])
     x = _random_start(np.random.default_rng(0), n, cons, 0.9)
     g = obj.grad(x)
-    fd = _fd_grad(obj, x, 1e-4)  # cond(W) is large at a random start: W^T W loses digits
-    assert np.max(np.abs(g - fd)) <= 2e-3 * np.max(np.abs(fd))
+    # The step must not carry any sample's qd across 0 (sign(qd) jumps) and cond(W)
+    # is large at a random start (W^T W loses digits): h = 1e-5, tolerance 1e-3.
+    h = 1e-5
+    assert np.min(np.abs(obj._states(x)[1])) > 10 * h
+    fd = _fd_grad(obj, x, h)
+    assert np.max(np.abs(g - fd)) <= 1e-3 * np.max(np.abs(fd))
 
 
 @pytest.fixture(scope="module")

@@ -266,3 +266,217 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- detection stage
+
+
+@dataclass
+class DetectionResult:
+    """Summary of the simulated detection stage of ``ursafe run``."""
+
+    outdir: Path
+    thresholds_path: Path
+    reports: dict[str, dict[str, Any]]
+    summary: list[dict[str, Any]]
+
+
+def run_detection(
+    cfg: dict[str, Any],
+    outdir: Path,
+    model_path: Path,
+    progress: Callable[[str], None] = print,
+) -> DetectionResult:
+    """Thresholds on simulated collision-free runs, then detection on simulated collisions.
+
+    Config ``[run]``: ``task_trajectory`` (the robot's task), ``free_runs`` (seeds of the
+    collision-free runs the thresholds come from), ``check_seed`` (one more
+    collision-free run, for false positives), ``collisions`` (one simulated run per
+    SPEC string, see ``ursafe simulate --help``). Detectors: ``[detection] observers``
+    and the Eq. (38) baseline.
+    """
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.detection.pipeline import (
+        build_thresholds,
+        detect_log,
+        event_objects,
+        parse_spec,
+        read_thresholds,
+    )
+    from ursafe.detection.plots import plot_estimates
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import SimulationSettings, simulate
+    from ursafe.model import load_robot
+    from ursafe.trajectory import load_trajectory
+
+    outdir = Path(outdir)
+    rc = cfg.get("run", {})
+    dc = cfg.get("detection", {})
+    tc = cfg.get("thresholds", {})
+    eps = cfg.get("observers", {}).get("friction_eps") or None
+    from ursafe.estimation.model_file import load_model
+
+    if load_model(model_path).friction_eps:
+        eps = load_model(model_path).friction_eps
+    model, gains, mf = model_dynamics(model_path, friction_eps=eps)
+    robot = load_robot()
+    traj = load_trajectory(_resolve(rc.get("task_trajectory", "validation.json")))
+    duration = float(rc.get("duration", traj.period))
+    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+    seeds = list(rc.get("free_runs", [10]))
+    progress(f"[detect] simulating {len(seeds)} collision-free run(s) of the task")
+    free = []
+    for s in seeds:
+        log = simulate(
+            traj.evaluate,
+            duration,
+            settings.replace(seed=int(s)),
+            robot=robot,
+            source="simulated collision-free task",
+        )
+        path = outdir / "detect" / f"free-{s}.h5"
+        write_log(path, log)
+        free.append((path.name, log))
+    specs = [parse_spec(x) for x in dc.get("observers", ["ndob", "ndob:beta=5"])]
+    if dc.get("baseline", True):
+        specs.append(parse_spec("ur"))
+    progress(f"[detect] thresholds for {', '.join(s.label for s in specs)}")
+    doc = build_thresholds(
+        model,
+        gains,
+        free,
+        specs,
+        margin=tc.get("margin", 0.1),
+        abs_margin=tc.get("abs_margin", 0.0),
+        warmup=tc.get("warmup", 1.0),
+        config=cfg,
+        model_path=str(model_path),
+        pi=mf.pi,
+    )
+    th_path = outdir / "detect" / "thresholds.json"
+    write_json(th_path, doc)
+    th = read_thresholds(th_path)
+    runs: dict[str, Any] = {}
+    check_seed = int(rc.get("check_seed", 99))
+    runs["free-check"] = simulate(
+        traj.evaluate,
+        duration,
+        settings.replace(seed=check_seed),
+        robot=robot,
+        source="simulated collision-free check run",
+    )
+    for k, spec in enumerate(rc.get("collisions", [])):
+        col = parse_collision(spec)
+        runs[f"collision-{k + 1}-{col.kind}"] = simulate(
+            traj.evaluate,
+            duration,
+            settings.replace(seed=check_seed + 1 + k),
+            robot=robot,
+            collisions=[col],
+            source=f"simulated collision {spec}",
+        )
+    reports: dict[str, dict[str, Any]] = {}
+    summary: list[dict[str, Any]] = []
+    for name, log in runs.items():
+        progress(f"[detect] replaying {name}")
+        write_log(outdir / "detect" / f"{name}.h5", log)
+        rep, est = detect_log(
+            model,
+            gains,
+            log,
+            th,
+            merge_gap=dc.get("merge_gap", 0.2),
+            warmup=dc.get("warmup", 1.0),
+            tolerance=dc.get("tolerance", 0.5),
+            min_samples=dc.get("min_samples", 1),
+            log_name=name,
+            pi=mf.pi,
+        )
+        reports[name] = rep
+        write_json(outdir / "detect" / f"{name}-events.json", rep)
+        if name != "free-check":
+            gt0 = rep.get("ground_truth") or {}
+            plot_estimates(
+                outdir / "detect" / f"{name}.png",
+                log.t,
+                est,
+                thresholds={
+                    lab: (th["detectors"][lab].lower, th["detectors"][lab].upper)
+                    for lab in est
+                    if lab in th["detectors"]
+                },
+                events=event_objects(rep["events"]),
+                collisions=[(c["t_on"], c["t_off"]) for c in gt0.get("collisions", [])],
+                tau_ext=log.tau_ext,
+                title=name,
+            )
+        gt = rep.get("ground_truth") or {}
+        for lab, ev in (gt.get("per_detector") or {}).items():
+            summary.append({"run": name, "detector": lab, **_short_eval(ev)})
+        if gt.get("combined"):
+            summary.append({"run": name, "detector": "combined", **_short_eval(gt["combined"])})
+    write_json(outdir / "detect" / "summary.json", summary)
+    return DetectionResult(outdir, th_path, reports, summary)
+
+
+def _short_eval(ev: dict[str, Any]) -> dict[str, Any]:
+    delays = [r["delay"] for r in ev.get("collisions", []) if r.get("detected")]
+    return {
+        "collisions": ev.get("n_collisions", 0),
+        "detected": ev.get("n_detected", 0),
+        "missed": ev.get("missed", 0),
+        "false_positives": ev.get("false_positives", 0),
+        "delay_ms": [round(1000 * d, 1) for d in delays],
+    }
+
+
+def run_all(cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print):
+    """`ursafe run`: identification, then thresholds and detection on simulated collisions."""
+    outdir = Path(outdir)
+    ident = run_identify(cfg, outdir / "identify", progress)
+    det = run_detection(cfg, outdir, ident.model_path, progress)
+    write_text(outdir / "report.md", run_report(ident, det))
+    return ident, det
+
+
+def run_report(ident: IdentifyResult, det: DetectionResult) -> str:
+    """Markdown summary of ``ursafe run`` (identification summary + detection table)."""
+    ident_md = (ident.outdir / "report.md").read_text(encoding="utf-8")
+    ident_md = ident_md.replace("](validation.png)", "](identify/validation.png)")
+    lines = [
+        ident_md.replace("# ursafe identify — summary", "# ursafe run — summary"),
+        "## Collision detection on simulated collisions",
+        "",
+        f"Thresholds from the collision-free run(s): `{det.thresholds_path.name}`;"
+        " delays from the start of the ground-truth contact.",
+        "",
+        _row(["run", "detector", "collisions", "detected", "missed", "false pos.", "delay (ms)"]),
+        _row(["---"] * 7),
+    ]
+    for r in det.summary:
+        lines.append(
+            _row(
+                [
+                    r["run"],
+                    r["detector"],
+                    r["collisions"],
+                    r["detected"],
+                    r["missed"],
+                    r["false_positives"],
+                    ", ".join(f"{d:.0f}" for d in r["delay_ms"]) or "–",
+                ]
+            )
+        )
+    free = det.reports.get("free-check", {})
+    n_free = len(free.get("combined", []))
+    lines += [
+        "",
+        f"Collision-free check run (another noise seed): {n_free} event(s) (false positives).",
+        "",
+    ]
+    for name in det.reports:
+        if name != "free-check":
+            lines.append(f"![{name}](detect/{name}.png)")
+    lines.append("")
+    return "\n".join(lines)

@@ -121,7 +121,8 @@ def thresholds_cmd(
     Bounds exceed the extremes of each observer's estimate over all given logs by
     the margin: ub = max + margin |max| + abs_margin, lb = min - margin |min| -
     abs_margin. One log of a task gives task-specific bounds, several logs covering
-    the workspace give global bounds.
+    the workspace give global bounds. Without --observer: the [detection] observers,
+    plus the Eq. 38 baseline `ur` when every log has target currents.
     """
     from ursafe.detection.baseline import BASELINE_NAME
     from ursafe.detection.pipeline import build_thresholds, parse_spec

@@ -106,7 +106,10 @@ def detect_events(
     observer : label stored in the events.
     merge_gap : crossings separated by at most this time [s] form one event.
     warmup : samples with ``t < t[0] + warmup`` are ignored (observer transient).
-    min_samples : events with fewer samples out of band are dropped (1 = none).
+    min_samples : consecutive samples out of band before an event is declared
+        (a debounce; 1 = at the first crossing). The event's ``t_start`` is the
+        declaration instant, i.e. the ``min_samples``-th consecutive sample out of
+        band, so the reported delays are those of a causal, on-line detector.
 
     Returns
     -------
@@ -119,6 +122,10 @@ def detect_events(
     if warmup > 0 and t.size:
         mask[t < t[0] + warmup] = False
     starts, ends = _runs(mask.any(axis=1))
+    if min_samples > 1 and starts.size:
+        keep = ends - starts + 1 >= min_samples
+        starts = starts[keep] + (min_samples - 1)
+        ends = ends[keep]
     if starts.size == 0:
         return []
     # merge crossings closer than merge_gap
@@ -132,8 +139,6 @@ def detect_events(
     events = []
     for i0, i1 in groups:
         seg = mask[i0 : i1 + 1]
-        if int(seg.any(axis=1).sum()) < min_samples:
-            continue
         crossed = np.flatnonzero(seg.any(axis=0))
         first = {int(j) + 1: float(t[i0 + int(np.argmax(seg[:, j]))]) for j in crossed}
         vals = tau_hat[i0 : i1 + 1, crossed]

@@ -42,7 +42,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.linalg import lapack
 
+from ursafe.errors import InputError
 from ursafe.observers._recurrence import linear_recurrence, spd_solve
 from ursafe.observers.base import LogTerms, Observer, vector_param
 from ursafe.observers.dynamics import DynamicsModel
@@ -139,12 +141,17 @@ def kalman_replay(
     P0[n:, n:] = np.diag(P0_tau)
     P = P0
     Kt_all = np.empty((N - 1, n, m))
-    dot = np.dot
-    for k in range(N - 1):  # the Riccati recursion: the same operations as kalman_step
+    dot, potrf, potrs = np.dot, lapack.dpotrf, lapack.dpotrs
+    for k in range(N - 1):  # the Riccati recursion: the operations of kalman_step
         Pp = dot(dot(Phi[k], P), PhiT[k])
         Pp += Qd[k]
         S = Pp[:n, :n] + R[k + 1]
-        Kt = spd_solve(S, Pp[:n])
+        c, info = potrf(S)
+        if info != 0:
+            raise InputError(
+                f"kalman: innovation covariance not positive definite at sample {k + 1}"
+            )
+        Kt, info = potrs(c, Pp[:n])
         P = Pp - dot(Kt.T, Pp[:n])
         Kt_all[k] = Kt
     K = Kt_all.transpose(0, 2, 1)  # (N-1, m, n)

@@ -91,7 +91,7 @@ class OptimizeSettings:
     period: float = 30.0
     objective: str = "cond"
     seed: int = 0
-    restarts: int = 3
+    restarts: int = 8
     grid_dt: float = COND_DT  # objective grid (midpoints)
     constraint_dt: float = 0.1  # grid of the linear constraints
     check_dt: float = CHECK_DT  # verification grid
@@ -365,7 +365,8 @@ def _optimize(
         f"optimise N={n} T={s.period:g} s objective={s.objective} seed={s.seed} "
         f"restarts={s.restarts}: {12 * n} variables, constraints on {base_t.size} instants"
     )
-    for r in range(s.restarts):
+    total = s.restarts
+    for r in range(total):
         t0 = time.perf_counter()
         cons = _Constraints(q0, tight, n, s.period, base_t)
         x = _random_start(rng, n, cons, s.init_fill)
@@ -376,7 +377,7 @@ def _optimize(
             now = time.perf_counter()
             if now - _st["last"] >= 2.0:
                 _st["last"] = now
-                say(f"  start {_r + 1}/{s.restarts} iter {_st['it']}: cond {obj.cond(xk):.2f} "
+                say(f"  start {_r + 1}/{total} iter {_st['it']}: cond {obj.cond(xk):.2f} "
                     f"({now - _t0:.0f} s)")  # fmt: skip
 
         iters, msg, refines = 0, "", 0
@@ -433,7 +434,7 @@ def _optimize(
         f = obj.value(x)
         wall = time.perf_counter() - t0
         starts.append(StartResult(r + 1, c, f, iters, msg, wall, scale))
-        say(f"  start {r + 1}/{s.restarts}: cond {c:.3f} after {iters} iterations, {wall:.1f} s"
+        say(f"  start {r + 1}/{total}: cond {c:.3f} after {iters} iterations, {wall:.1f} s"
             f" ({msg})")  # fmt: skip
         if best is None or f < best[0]:
             best = (f, x.copy(), c)

@@ -32,3 +32,48 @@ def reference_dir() -> Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+Q0 = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
+
+
+def random_trajectory(seed: int, period: float = 10.0, harmonics: int = 5, scale: float = 0.2):
+    """A random (not optimised) Fourier + quintic trajectory around the paper's q0."""
+    from ursafe.trajectory.fourier import Trajectory
+
+    r = np.random.default_rng(seed)
+    return Trajectory(
+        r.normal(0, scale, (6, harmonics)), r.normal(0, scale, (6, harmonics)), Q0, period
+    )
+
+
+@pytest.fixture(scope="session")
+def quick_config(tmp_path_factory):
+    """The default config with short random trajectories (tests of the whole road)."""
+    from ursafe.config import load_config
+    from ursafe.trajectory.fileformat import save_trajectory
+
+    d = tmp_path_factory.mktemp("trajectories")
+    ident, val = d / "ident.json", d / "val.json"
+    save_trajectory(ident, random_trajectory(1))
+    save_trajectory(val, random_trajectory(2, period=14.0, harmonics=4, scale=0.15))
+    cfg = load_config()
+    cfg["identify"].update(trajectory=str(ident), validation_trajectory=str(val))
+    cfg["run"].update(
+        task_trajectory=str(val),
+        free_runs=[10, 11],
+        collisions=[
+            "hard:t=6.0,link=4,force=150,duration=0.03,dir=0,0,-1",
+            "soft:t=5.0,link=6,force=60,duration=2.0,dir=0,1,0",
+        ],
+    )
+    return cfg
+
+
+@pytest.fixture(scope="session")
+def identified(quick_config, tmp_path_factory):
+    """An identified model.json of the simulated UR10e (``ursafe identify``, short runs)."""
+    from ursafe.pipeline import run_identify
+
+    out = tmp_path_factory.mktemp("identify")
+    return run_identify(quick_config, out, lambda m: None)

@@ -214,7 +214,8 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
         "",
         f"Data: **{source}**. Base parameters: {base.n_base} ({base.n_base_rigid} rigid body +"
         f" rotor, {base.n_base - base.n_base_rigid} friction; paper: 40 + friction).",
-        f"cond(W_b) of the identification run: {models['pc'].cond:.2f} (paper's trajectory: 93.27).",
+        f"cond(W_b) of the identification run: {models['pc'].cond:.2f}"
+        " (the paper's trajectory: 93.27).",
         "",
         "## Drive gains (N·m/A)",
         "",

@@ -1,7 +1,8 @@
 """Reading the identified model (``model.json``) for the detection stage.
 
-The identification stage writes ``model.json`` (schema ``ursafe-model/1``); the
-detection stage needs only::
+The identification stage writes ``model.json`` (schema ``ursafe-model/1``, parsed
+and checked by :func:`ursafe.estimation.model_file.load_model`); the detection
+stage needs only::
 
     {"pi": [84 standard parameters], "drive_gains": [6], "urdf": path or null,
      "friction_eps": null or eps, ...}
@@ -21,7 +22,6 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError, UrsafeError
-from ursafe.io import read_json
 
 __all__ = ["ModelFile", "load_identified_model", "model_dynamics", "read_model_file"]
 
@@ -39,31 +39,17 @@ class ModelFile:
     friction_eps: float | None
 
 
-def _numbers(d: dict[str, Any], key: str, p: Path) -> np.ndarray:
-    if key not in d:
-        raise InputError(f"{p}: model file lacks {key!r}")
-    try:
-        a = np.asarray(d[key], dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(f"{p}: {key!r} must be a list of numbers") from None
-    if a.ndim != 1 or a.size == 0:
-        raise InputError(f"{p}: {key!r} must be a flat list of numbers, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{p}: {key!r} has non-finite values")
-    return a
-
-
 def _resolve_urdf(value: Any, p: Path) -> Path | None:
     if value is None:
         return None
     if not isinstance(value, str | os.PathLike) or not str(value):
         raise InputError(f"{p}: 'urdf' must be a path or null, got {value!r}")
     u = Path(value)
-    if u.is_absolute():
-        candidates = [u]
-    else:
-        from ursafe.config import CONFIG_DIR
+    from ursafe.config import CONFIG_DIR
 
+    if u.is_absolute():  # written on another machine: fall back to the project's copy
+        candidates = [u, CONFIG_DIR / u.name]
+    else:
         candidates = [p.parent / u, Path.cwd() / u, CONFIG_DIR / u, CONFIG_DIR / u.name]
     for c in candidates:
         if c.is_file():
@@ -81,36 +67,16 @@ def read_model_file(path: str | os.PathLike[str]) -> ModelFile:
         ``drive_gains`` (``pi`` must hold 14 values per drive gain), a non-positive
         drive gain, a bad ``friction_eps`` or a URDF that cannot be found.
     """
+    from ursafe.estimation.model_file import load_model
+
     p = Path(path)
-    d = read_json(p, "model file")
-    if not isinstance(d, dict):
-        raise InputError(f"{p}: not a model file (expected a JSON object)")
-    schema = d.get("schema", SCHEMA)
-    if schema != SCHEMA:
-        raise InputError(f"{p}: unknown model schema {schema!r} (expected {SCHEMA!r})")
-    pi = _numbers(d, "pi", p)
-    gains = _numbers(d, "drive_gains", p)
-    if pi.size != 14 * gains.size:
-        raise InputError(
-            f"{p}: 'pi' has {pi.size} values, expected {14 * gains.size} "
-            f"(14 per joint for {gains.size} drive gains)"
-        )
-    if np.any(gains <= 0):
-        raise InputError(f"{p}: drive gains must be > 0, got {gains.tolist()}")
-    eps = d.get("friction_eps")
-    if eps is not None:
-        try:
-            eps = float(eps)
-        except (TypeError, ValueError):
-            raise InputError(f"{p}: 'friction_eps' must be a number or null") from None
-        if not np.isfinite(eps) or eps < 0:
-            raise InputError(f"{p}: 'friction_eps' must be >= 0, got {eps}")
+    m = load_model(p)
     return ModelFile(
         path=p,
-        pi=pi,
-        drive_gains=gains,
-        urdf=_resolve_urdf(d.get("urdf"), p),
-        friction_eps=eps,
+        pi=m.pi,
+        drive_gains=m.drive_gains,
+        urdf=_resolve_urdf(m.urdf, p),
+        friction_eps=m.friction_eps,
     )
 
 

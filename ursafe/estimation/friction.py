@@ -21,14 +21,19 @@ Model (``kind = "stribeck"``), per joint::
   below by ``eps_min``). At rest it gives ``f0`` instead of chattering at
   ``+-(fc + fs)`` with the sign of the velocity noise.
 * ``"hold"`` (default): a rate-independent presliding state (Dahl 1968) driven
-  by the displacement ``x = integral of qd dt`` after a play (backlash) operator of
-  half-width ``play``: ``p = clip(p, x - play, x + play)``, and
-  ``c <- s + (c - s) exp(-|dp| / delta)`` with ``s = sign(dp)``. Displacement
-  noise smaller than the play does not move ``c``; at stand-still ``c`` keeps the
-  direction of the last motion (the friction stays where the motion left it
-  instead of chattering), and a slow creep in one direction still counts as
-  motion. ``delta`` (the presliding distance) is fitted; ``play`` is set from the
-  data (:func:`default_play`).
+  by the displacement ``x = integral of qd dt``: ``c <- s + (c - s) exp(-|dx| / delta)``
+  with ``s = sign(dx)``. ``delta`` (the presliding distance) is fitted. At
+  stand-still ``c`` keeps the direction of the last motion (the friction stays
+  where the motion left it instead of chattering), a slow creep in one direction
+  still counts as motion, and velocity noise at rest (back-and-forth displacements
+  much smaller than ``delta``) lets ``c`` relax only slowly. Optionally a play
+  (backlash) operator of half-width ``play`` filters the displacement first
+  (``p = clip(p, x - play, x + play)``); the default is no play (docs/friction.md:
+  a play of the log's position resolution made every joint worse).
+
+The Stribeck velocity is bounded by half the largest fitted speed, so the Stribeck
+term dies out inside the measured range and the curve is extrapolated beyond it
+with the slope ``fv`` (as the linear model does), not with a fitted curvature.
 
 Both transitions are stored (``eps`` and ``delta``, ``play``) so a caller without
 the motion history (a streaming observer that only passes ``qd``) can use the
@@ -153,7 +158,9 @@ class JointFriction:
         jf.fitted = bool(d.get("fitted", True))
         if jf.vs <= 0 or jf.eps < 0 or jf.delta <= 0 or jf.play < 0:
             raise InputError(f"{where}: need vs > 0, eps >= 0, delta > 0, play >= 0")
-        jf.std = {k: float(v) if v is not None else float("nan") for k, v in d.get("std", {}).items()}
+        jf.std = {
+            k: float(v) if v is not None else float("nan") for k, v in d.get("std", {}).items()
+        }
         jf.diagnostics = dict(d.get("diagnostics") or {})
         return jf
 
@@ -345,6 +352,10 @@ def default_play(q: np.ndarray, t: np.ndarray | None = None) -> float:
 
 
 # -------------------------------------------------------------------- access & use
+#: parsed blocks by the identity of the model's dict (the observers call per sample)
+_PARSED: dict[int, tuple[dict, FrictionModel]] = {}
+
+
 def friction_model_of(model) -> FrictionModel | None:
     """The nonlinear friction of an :class:`IdentifiedModel`, or None (linear friction)."""
     d = getattr(model, "friction_model", None)
@@ -354,7 +365,13 @@ def friction_model_of(model) -> FrictionModel | None:
         return None
     if isinstance(d, FrictionModel):
         return d
+    hit = _PARSED.get(id(d))
+    if hit is not None and hit[0] is d:
+        return hit[1]
     fm = FrictionModel.from_dict(d)
+    if len(_PARSED) > 32:
+        _PARSED.clear()
+    _PARSED[id(d)] = (d, fm)
     if fm.n != model.n:
         raise InputError(f"friction_model: {fm.n} joints, but the model has {model.n}")
     return fm
@@ -447,7 +464,8 @@ class FitSettings:
     eps_min, eps_max : bounds of the smooth transition width [rad/s]; ``eps_max``
         None = 0.25 max |qd|
     delta_min, delta_max : bounds of the presliding distance [rad]
-    play : play half-width [rad] per joint or for all; None = :func:`default_play`
+    play : play half-width [rad] of the hold transition, per joint or for all;
+        None = :func:`default_play` (from the logs' position resolution); default 0
     vs_min : lower bound of the Stribeck velocity [rad/s]
     vs_max_fraction : upper bound of the Stribeck velocity as a fraction of max |qd|
     starts : starting Stribeck velocities as fractions of max |qd| (best fit kept)
@@ -463,9 +481,9 @@ class FitSettings:
     eps_max: float | None = None
     delta_min: float = 1e-6
     delta_max: float = 0.05
-    play: float | Sequence[float] | None = None
+    play: float | Sequence[float] | None = 0.0
     vs_min: float = 1e-3
-    vs_max_fraction: float = 1.0
+    vs_max_fraction: float = 0.5
     starts: tuple[float, ...] = (0.05, 0.2, 0.6)
     max_nfev: int = 400
 
@@ -486,6 +504,8 @@ class FitSettings:
             raise InputError("need 0 < delta_min < delta_max")
         if not self.starts:
             raise InputError("at least one start is needed")
+        if not 0 < self.vs_max_fraction <= 1:
+            raise InputError(f"vs_max_fraction must be in (0, 1], got {self.vs_max_fraction}")
 
 
 @dataclass
@@ -619,7 +639,14 @@ def fit_joint(
     w_lo, w_hi = (s.delta_min, s.delta_max) if hold else (s.eps_min, eps_max)
     lo = np.array([0.0, 0.0, 0.0, s.vs_min, -np.inf, math.log(w_lo)])
     hi = np.array(
-        [np.inf, np.inf, np.inf, max(s.vs_max_fraction * vmax, 2 * s.vs_min), np.inf, math.log(w_hi)]
+        [
+            np.inf,
+            np.inf,
+            np.inf,
+            max(s.vs_max_fraction * vmax, 2 * s.vs_min),
+            np.inf,
+            math.log(w_hi),
+        ]
     )
     played = [play_operator(displacement(g.t, g.qd), g.play) for g in segs] if hold else []
     cache: dict[float, np.ndarray] = {}
@@ -679,9 +706,14 @@ def fit_joint(
     at_bound = [
         nm
         for nm, v, a, b in zip(names, x, lo, hi, strict=True)
-        if np.isfinite(a) and abs(v - a) <= 1e-6 * max(1.0, abs(a))
-        or np.isfinite(b) and abs(v - b) <= 1e-6 * max(1.0, abs(b))
+        if np.isfinite(a)
+        and abs(v - a) <= 1e-6 * max(1.0, abs(a))
+        or np.isfinite(b)
+        and abs(v - b) <= 1e-6 * max(1.0, abs(b))
     ]
+    # no Gaussian uncertainty for a parameter at its bound (nor for vs without a Stribeck term)
+    for nm in at_bound + (["vs"] if "fs" in at_bound else []):
+        std[nm] = float("nan")
     e = best.fun
     jf = JointFriction(
         fv=float(x[0]),
@@ -716,6 +748,7 @@ def fit_joint(
         "success": bool(best.success),
         "message": str(best.message),
         "at_bound": at_bound,
+        "std_inflation": _ar1_inflation(e),
         "linear": {"fv": float(lin[0]), "fc": float(lin[1]), "f0": float(lin[2])},
     }
     return JointFit(jf, rms, rms_lin, int(qd_all.size), bool(best.success), str(best.message))
@@ -883,3 +916,73 @@ def fit_friction(
     }
     fm = FrictionModel(joint_models, "stribeck", s.transition, prov)
     return FrictionFit(fm, fits, used, skipped)
+
+
+# ------------------------------------------------------------------- comparison
+def stand_still(qd: np.ndarray, t: np.ndarray, speed: float, min_duration: float) -> np.ndarray:
+    """Samples of stand-still phases: |qd| < ``speed`` for at least ``min_duration`` s (1-D)."""
+    qd = np.asarray(qd, dtype=float)
+    t = np.asarray(t, dtype=float)
+    slow = np.abs(qd) < speed
+    out = np.zeros_like(slow)
+    k = 0
+    n = slow.size
+    while k < n:
+        if not slow[k]:
+            k += 1
+            continue
+        e = k
+        while e + 1 < n and slow[e + 1]:
+            e += 1
+        if t[e] - t[k] >= min_duration:
+            out[k : e + 1] = True
+        k = e + 1
+    return out
+
+
+def compare_friction(
+    robot,
+    models: dict[str, Any],
+    sig,
+    rest_speed: float = 0.01,
+    min_duration: float = 0.5,
+) -> dict[str, Any]:
+    """Per-joint RMS of the torque prediction of several models on one processed log.
+
+    For each model (name -> IdentifiedModel): the RMS over all samples, over the
+    samples where the joint is slow (|qd_j| < ``rest_speed``), over its stand-still
+    phases (slow for at least ``min_duration`` s: where sign(qd) chatters), and while
+    it moves. Fractions of the samples in each class are reported too.
+    """
+    from ursafe.estimation.estimate import measured_torque
+
+    t = np.asarray(sig.t, dtype=float)
+    qd = np.asarray(sig.qd, dtype=float)
+    n = qd.shape[1]
+    slow = np.abs(qd) < rest_speed
+    still = np.column_stack([stand_still(qd[:, j], t, rest_speed, min_duration) for j in range(n)])
+
+    def rms(e: np.ndarray, mask: np.ndarray) -> list[float]:
+        return [
+            float(np.sqrt(np.mean(e[mask[:, j], j] ** 2))) if mask[:, j].any() else float("nan")
+            for j in range(n)
+        ]
+
+    out: dict[str, Any] = {
+        "samples": int(t.size),
+        "rest_speed": rest_speed,
+        "min_duration": min_duration,
+        "fraction_slow": slow.mean(axis=0).tolist(),
+        "fraction_stand_still": still.mean(axis=0).tolist(),
+        "models": {},
+    }
+    for name, m in models.items():
+        tau = measured_torque(sig, m.drive_gains)
+        e = tau - predict_torque(robot, m, t, sig.q, qd, sig.qdd)
+        out["models"][name] = {
+            "rms": np.sqrt(np.mean(e**2, axis=0)).tolist(),
+            "rms_slow": rms(e, slow),
+            "rms_stand_still": rms(e, still),
+            "rms_moving": rms(e, ~slow),
+        }
+    return out

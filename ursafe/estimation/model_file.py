@@ -116,6 +116,20 @@ def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
         )
     if not (np.all(np.isfinite(pi)) and np.all(np.isfinite(gains))):
         raise InputError(f"{p}: non-finite values in 'pi' or 'drive_gains'")
+    if np.any(gains <= 0):
+        raise InputError(f"{p}: drive gains must be > 0, got {gains.tolist()}")
+    eps = d.get("friction_eps")
+    if eps is not None:
+        try:
+            eps = float(eps)
+        except (TypeError, ValueError):
+            raise InputError(f"{p}: 'friction_eps' must be a number or null") from None
+        if not np.isfinite(eps) or eps < 0:
+            raise InputError(f"{p}: 'friction_eps' must be >= 0, got {eps}")
+        eps = eps or None
+    urdf = d.get("urdf")
+    if urdf is not None and (not isinstance(urdf, str) or not urdf):
+        raise InputError(f"{p}: 'urdf' must be a path or null, got {urdf!r}")
     base = d.get("base") or {}
     return IdentifiedModel(
         pi=pi,
@@ -129,8 +143,8 @@ def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
         idx_base=list(base.get("idx_base") or []),
         base_names=list(base.get("names") or []),
         cond=float(d.get("cond") or float("nan")),
-        friction_eps=d.get("friction_eps"),
-        urdf=d.get("urdf"),
+        friction_eps=eps,
+        urdf=urdf,
         robot=str(d.get("robot", "ur10e")),
         consistency=list(d.get("consistency") or []),
         provenance=dict(d.get("provenance") or {}),

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ursafe.estimation.estimate import measured_torque
+from ursafe.estimation.friction import predict_torque
 from ursafe.estimation.model_file import IdentifiedModel
 from ursafe.processing.filtering import Signals
 
@@ -38,7 +39,8 @@ class ValidationResult:
 def validate(robot, model: IdentifiedModel, sig: Signals) -> ValidationResult:
     """Torque prediction of ``model`` on the processed validation signals ``sig``."""
     tau = measured_torque(sig, model.drive_gains)
-    tau_hat = robot.inverse_dynamics(sig.q, sig.qd, sig.qdd, model.pi, model.friction_eps)
+    # the model's friction: linear (pi, friction_eps), or its nonlinear friction_model block
+    tau_hat = predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd)
     err = tau - tau_hat
     rms = np.sqrt(np.mean(err**2, axis=0))
     rre = 100.0 * np.linalg.norm(err, axis=0) / np.maximum(np.linalg.norm(tau, axis=0), 1e-12)

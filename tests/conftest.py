@@ -48,19 +48,13 @@ def random_trajectory(seed: int, period: float = 10.0, harmonics: int = 5, scale
 
 
 @pytest.fixture(scope="session")
-def quick_config(tmp_path_factory):
-    """The default config with short random trajectories (tests of the whole road)."""
+def quick_config():
+    """The default config (committed trajectories), with a shorter detection stage."""
     from ursafe.config import load_config
-    from ursafe.trajectory.fileformat import save_trajectory
 
-    d = tmp_path_factory.mktemp("trajectories")
-    ident, val = d / "ident.json", d / "val.json"
-    save_trajectory(ident, random_trajectory(1))
-    save_trajectory(val, random_trajectory(2, period=14.0, harmonics=4, scale=0.15))
     cfg = load_config()
-    cfg["identify"].update(trajectory=str(ident), validation_trajectory=str(val))
     cfg["run"].update(
-        task_trajectory=str(val),
+        duration=12.0,
         free_runs=[10, 11],
         collisions=[
             "hard:t=6.0,link=4,force=150,duration=0.03,dir=0,0,-1",

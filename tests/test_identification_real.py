@@ -48,7 +48,16 @@ def test_real_validation_rms_at_or_below_paper(real_run, joint) -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="joint 6: the linear Coulomb term chatters while the wrist is nearly at rest "
-    "(RMS ~1.24 vs the paper's 0.46); see docs/identification.md",
+    "(RMS ~1.24 vs the paper's 0.46; 0.61 with the nonlinear friction); see "
+    "docs/identification.md",
 )
-def test_real_validation_rms_joint6_at_or_below_paper(real_run) -> None:
-    assert real_run.rms["pc"][5] <= PAPER_RMS[5]
+@pytest.mark.parametrize("variant", ["pc", "pc+nl-friction"])
+def test_real_validation_rms_joint6_at_or_below_paper(real_run, variant) -> None:
+    assert real_run.rms[variant][5] <= PAPER_RMS[5]
+
+
+def test_nonlinear_friction_lowers_rms_where_joints_stand_still(real_run) -> None:
+    """Joints 5 and 6 hold still for long phases of the validation run (issue 8)."""
+    lin, nl = real_run.rms["pc"], real_run.rms["pc+nl-friction"]
+    assert nl[4] < 0.8 * lin[4] and nl[5] < 0.6 * lin[5]
+    assert np.mean(nl) < np.mean(lin)

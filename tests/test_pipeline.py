@@ -25,8 +25,17 @@ def detection(quick_config, identified, tmp_path_factory):
 
 def test_identify_artefacts(identified) -> None:
     out = identified.outdir
-    for name in ("base.json", "gains.json", "model.json", "model-ols.json", "validation.json",
-                 "validation.png", "report.md", "raw/identification.h5", "processed/loaded.h5"):
+    for name in (
+        "base.json",
+        "gains.json",
+        "model.json",
+        "model-ols.json",
+        "validation.json",
+        "validation.png",
+        "report.md",
+        "raw/identification.h5",
+        "processed/loaded.h5",
+    ):
         assert (out / name).is_file(), name
     truth = np.asarray(identified.truth["drive_gains"])
     np.testing.assert_allclose(identified.gains, truth, rtol=0.08)
@@ -85,7 +94,9 @@ def test_momentum_observer_converges_to_tau_ext(quick_config, identified, tmp_pa
     from ursafe.observers import make_observer, observer_defaults
     from ursafe.trajectory import load_trajectory
 
-    traj = load_trajectory(quick_config["run"]["task_trajectory"])
+    from ursafe.pipeline import _resolve
+
+    traj = load_trajectory(_resolve(quick_config["run"]["task_trajectory"]))
     s = SimulationSettings.from_config(quick_config["simulation"]).replace(seed=5)
     push = parse_collision("soft:t=5.0,link=6,force=60,duration=2.0,dir=0,1,0")
     free = simulate(traj.evaluate, 8.0, s)

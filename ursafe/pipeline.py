@@ -93,6 +93,7 @@ def run_identify(
     payload = float(ident.get("payload_mass", 2.805))
     logs: dict[str, Any] = {}
     truth: dict[str, Any] = {}
+    data_dir = Path(os.path.expandvars(ident.get("data_dir", "$URSAFE_DATA")))
     if source == "simulate":
         from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
         from ursafe.trajectory import load_trajectory
@@ -134,7 +135,6 @@ def run_identify(
         tick("experiment")
     else:
         progress("[3-4/7] loading the recorded logs")
-        data_dir = Path(os.path.expandvars(ident.get("data_dir", "$URSAFE_DATA")))
         for name in ("identification", "unloaded", "loaded", "validation"):
             if name not in ident:
                 raise InputError(f"[identify] config: log {name!r} not given")
@@ -188,6 +188,20 @@ def run_identify(
     for m, mod in models.items():
         if m != main:
             mod.save(outdir / f"model-{m}.json")
+    jointwise = ident.get("jointwise", []) if source != "simulate" else []
+    if jointwise:
+        from ursafe.estimation.friction import fit_friction, with_friction_model
+
+        progress(f"[6/7] nonlinear friction from {len(jointwise)} single-joint run(s)")
+        jsigs = []
+        for f in jointwise:
+            jl = _log_from(_resolve(f, data_dir), 0.0)
+            jsigs.append(signals(process(jl, pcfg, where=str(f)), str(f)))
+        fit = fit_friction(robot, models[main], jsigs, names=[str(f) for f in jointwise])
+        models[f"{main}+nl-friction"] = with_friction_model(models[main], fit.model)
+        models[f"{main}+nl-friction"].save(outdir / "model-nl-friction.json")
+        write_json(outdir / "friction.json", fit.table())
+        tick("friction")
     progress("[7/7] validation")
     rms, rre = {}, {}
     for m, mod in models.items():
@@ -195,6 +209,8 @@ def run_identify(
         rms[m], rre[m] = v.rms.tolist(), v.rre.tolist()
         if m == main:
             plot_validation(v, outdir / "validation.png", f"validation ({m})")
+        elif m.endswith("nl-friction"):
+            plot_validation(v, outdir / "validation-nl-friction.png", f"validation ({m})")
     write_json(outdir / "validation.json", {"rms": rms, "rre": rre})
     tick("validation")
     res = IdentifyResult(outdir, outdir / "model.json", rms, dg.gains.tolist(), timings, truth)

@@ -159,8 +159,8 @@ def friction_cmd(
     (imported and processed with the config) or HDF5 (raw or processed). Each joint
     is fitted on the logs that move it in both directions, on the measured torque
     minus MODEL_FILE's rigid-body model. The output is MODEL_FILE plus a
-    ``friction_model`` block, which `ursafe validate` and the observers then use
-    instead of the linear fv, fc, f0.
+    ``friction_model`` block, which `ursafe validate` then uses instead of the
+    linear fv, fc, f0 (observers: ``ursafe.estimation.friction.friction_torque``).
     """
     from ursafe.config import load_config
     from ursafe.errors import InputError

@@ -49,8 +49,13 @@ def test_full_identification_via_cli(logs) -> None:
         r = run("process", p[name], "-o", d / f"{name}-p.h5")
         assert r.exit_code == 0, r.output
     r = run(
-        "drive-gains", d / "unloaded-p.h5", d / "loaded-p.h5", "--payload-mass", 2.805,
-        "-o", d / "gains.json",
+        "drive-gains",
+        d / "unloaded-p.h5",
+        d / "loaded-p.h5",
+        "--payload-mass",
+        2.805,
+        "-o",
+        d / "gains.json",
     )
     assert r.exit_code == 0, r.output
     gains = json.loads((d / "gains.json").read_text())
@@ -58,16 +63,26 @@ def test_full_identification_via_cli(logs) -> None:
     np.testing.assert_allclose(gains["drive_gains"], k_true, rtol=0.08)
     for method in ("ols", "wls", "pc"):
         r = run(
-            "estimate", d / "unloaded-p.h5", "--drive-gains", d / "gains.json",
-            "--method", method, "-o", d / f"model-{method}.json",
+            "estimate",
+            d / "unloaded-p.h5",
+            "--drive-gains",
+            d / "gains.json",
+            "--method",
+            method,
+            "-o",
+            d / f"model-{method}.json",
         )
         assert r.exit_code == 0, r.output
     model = json.loads((d / "model-pc.json").read_text())
     assert model["schema"] == "ursafe-model/1" and len(model["pi"]) == 84
     assert len(model["links"]) == 6 and len(model["base"]["std"]) == 58
     r = run(
-        "validate", d / "model-pc.json", d / "validation-p.h5", "--json",
-        "--plot", d / "val.png",
+        "validate",
+        d / "model-pc.json",
+        d / "validation-p.h5",
+        "--json",
+        "--plot",
+        d / "val.png",
     )
     assert r.exit_code == 0, r.output
     out = json.loads(r.output)

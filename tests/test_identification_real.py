@@ -48,7 +48,7 @@ def test_real_validation_rms_at_or_below_paper(real_run, joint) -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="joint 6: the linear Coulomb term chatters while the wrist is nearly at rest "
-    "(RMS ~1.24 vs the paper's 0.46; 0.61 with the nonlinear friction); see "
+    "(RMS ~1.36 vs the paper's 0.46; 0.63 with the nonlinear friction); see "
     "docs/identification.md",
 )
 @pytest.mark.parametrize("variant", ["pc", "pc+nl-friction"])

@@ -30,7 +30,11 @@ TUNING = {
     "sliding": {"S1": 40.0},
     "kalman": {"Q_p": 1e-3, "Q_tau": 1e3, "R_qd": 1e-6},
     "filtered": {"cutoff": 30.0},
+    "bandpass": {"low": 1.0, "high": 30.0},
 }
+# the band-pass observer removes DC by design (a detection signal, not a torque estimate:
+# tests/test_detection_extensions.py): no steady state equal to a constant disturbance
+ESTIMATORS = sorted(name for name in OBSERVERS if name != "bandpass")
 
 
 # ------------------------------------------------------------------------------------------
@@ -154,7 +158,7 @@ def test_filtered_starts_quasi_static(pendulum):
     np.testing.assert_allclose(est, 3.0, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", sorted(OBSERVERS))
+@pytest.mark.parametrize("name", ESTIMATORS)
 def test_static_disturbance_steady_state(pendulum, name):
     """Every observer's steady state equals a constant disturbance (held pendulum).
 
@@ -165,7 +169,7 @@ def test_static_disturbance_steady_state(pendulum, name):
     np.testing.assert_allclose(est[-100:], 6.0, rtol=5e-3 if name == "sliding" else 1e-4)
 
 
-@pytest.mark.parametrize("name", sorted(OBSERVERS))
+@pytest.mark.parametrize("name", ESTIMATORS)
 def test_moving_pendulum_external_torque(pendulum, name):
     """A swinging pendulum hit by a constant external torque at t = 1 s: after a few time
     constants every estimate equals the torque (sign: positive = acting on the joint)."""
@@ -229,6 +233,7 @@ def test_streaming_equals_batch_ur10e(name, rng):
         "sliding": {"S1": [20, 30, 20, 30, 20, 30]},
         "kalman": {},
         "filtered": {"cutoff": 20.0},
+        "bandpass": {"low": [1, 2, 2, 1, 1, 2], "high": 60.0},
     }[name]
     obs = make_observer(name, model, **params)
     np.testing.assert_allclose(stream(obs, t, q, qd, tau), obs.replay(t, q, qd, tau), atol=1e-9)

@@ -92,9 +92,8 @@ def test_momentum_observer_converges_to_tau_ext(quick_config, identified, tmp_pa
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.observers import make_observer, observer_defaults
-    from ursafe.trajectory import load_trajectory
-
     from ursafe.pipeline import _resolve
+    from ursafe.trajectory import load_trajectory
 
     traj = load_trajectory(_resolve(quick_config["run"]["task_trajectory"]))
     s = SimulationSettings.from_config(quick_config["simulation"]).replace(seed=5)

@@ -89,7 +89,10 @@ def test_current_is_truth_inverse_dynamics(clean_run, robot) -> None:
     np.testing.assert_allclose(log.current_target * K, log.torque_target, rtol=1e-12)
     # the controller's target: the manufacturer's (truth) model along the reference
     tau_target = robot.inverse_dynamics(
-        log.extras["q_ref"], log.extras["qd_ref"], log.extras["qdd_ref"], pi_truth,
+        log.extras["q_ref"],
+        log.extras["qd_ref"],
+        log.extras["qdd_ref"],
+        pi_truth,
         sign_eps=s.friction_eps,
     )
     np.testing.assert_allclose(log.torque_target, tau_target, rtol=0, atol=1e-9 * scale)

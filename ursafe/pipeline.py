@@ -135,12 +135,19 @@ def run_identify(
         tick("experiment")
     else:
         progress("[3-4/7] loading the recorded logs")
+        rows = ident.get("rows", {})
         for name in ("identification", "unloaded", "loaded", "validation"):
             if name not in ident:
                 raise InputError(f"[identify] config: log {name!r} not given")
-            logs[name] = _log_from(
-                _resolve(ident[name], data_dir), payload if name == "loaded" else 0.0
-            )
+            log = _log_from(_resolve(ident[name], data_dir), payload if name == "loaded" else 0.0)
+            if name in rows:  # 1-based inclusive row window of the log
+                a, b = (int(x) for x in rows[name])
+                if not 1 <= a < b <= log.n_samples:
+                    raise InputError(
+                        f"[identify.rows] {name} = {rows[name]}: outside 1..{log.n_samples}"
+                    )
+                log = log.select(slice(a - 1, b))
+            logs[name] = log
             write_log(outdir / "raw" / f"{name}.h5", logs[name])
         tick("experiment")
     progress("[5/7] processing")
@@ -183,6 +190,8 @@ def run_identify(
             provenance={"pipeline": "ursafe identify"},
         )
         tick(f"estimate_{m}")
+    for mod in models.values():
+        mod.drive_gains_std = np.asarray(dg.std)
     main = ec.get("method", "pc")
     models[main].save(outdir / "model.json")
     for m, mod in models.items():

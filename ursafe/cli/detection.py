@@ -265,7 +265,7 @@ def detect_cmd(
         merge_gap=merge_gap,
         warmup=warmup,
         tolerance=tolerance,
-        min_samples=int(dcfg.get("min_samples", 1)),
+        min_samples=int(dcfg.get("min_samples", 3)),
         log_name=str(log_path),
         pi=pi,
     )

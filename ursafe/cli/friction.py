@@ -160,7 +160,7 @@ def friction_cmd(
     is fitted on the logs that move it in both directions, on the measured torque
     minus MODEL_FILE's rigid-body model. The output is MODEL_FILE plus a
     ``friction_model`` block, which `ursafe validate` then uses instead of the
-    linear fv, fc, f0 (observers: ``ursafe.estimation.friction.friction_torque``).
+    linear fv, fc, f0 (the observers still use the linear friction).
     """
     from ursafe.config import load_config
     from ursafe.errors import InputError

@@ -90,8 +90,9 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> N
 
 
 def _read_gains(path: Path | None):
+    """(gains, std) from gains.json; (None, None) without a file."""
     if path is None:
-        return None
+        return None, None
     import numpy as np
 
     from ursafe.errors import InputError
@@ -103,7 +104,8 @@ def _read_gains(path: Path | None):
     k = np.asarray(d["drive_gains"], dtype=float)
     if k.ndim != 1 or not np.all(np.isfinite(k)) or np.any(k <= 0):
         raise InputError(f"{path}: drive gains must be positive finite numbers, got {k}")
-    return k
+    std = np.asarray(d.get("drive_gains_std") or np.full(k.shape, np.nan), dtype=float)
+    return k, std
 
 
 @click.command("estimate")
@@ -132,7 +134,7 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
     e = _est_cfg(cfg)
     robot = load_robot()
     sig = signals(read_log(processed), str(processed))
-    k = _read_gains(gains)
+    k, k_std = _read_gains(gains)
     try:
         model = estimate(
             robot,
@@ -155,6 +157,8 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
             click.echo(f"error: {exc}; the OLS result was written to {alt}", err=True)
             sys.exit(1)
         raise
+    if k_std is not None:
+        model.drive_gains_std = k_std
     model.save(output)
     click.echo(f"{method}: cond(W_b) = {model.cond:.2f}, {len(model.pi_b)} base parameters")
     click.echo(f"wrote {output}")

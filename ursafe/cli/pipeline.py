@@ -73,4 +73,55 @@ def run_cmd(config: Path | None, outdir: Path) -> None:
     click.echo(f"report: {outdir / 'report.md'}")
 
 
-COMMANDS = [identify_cmd, run_cmd]
+@click.command("reproduce")
+@CONFIG
+@click.option(
+    "-o",
+    "--output",
+    "outdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("docs/results"),
+    show_default=True,
+    help="Output folder.",
+)
+@handle_errors
+def reproduce_cmd(config: Path | None, outdir: Path) -> None:
+    """The paper's figures and tables on the simulated UR10e (make reproduce)."""
+    from ursafe.config import load_config
+    from ursafe.reproduce import reproduce
+
+    res = reproduce(load_config(config), outdir, progress)
+    click.echo(f"report: {res.report}")
+
+
+@click.command("reproduce-real")
+@click.option(
+    "--data",
+    type=click.Path(file_okay=False, exists=True, path_type=Path),
+    required=True,
+    help="Folder of the real UR10e logs (ur10e-real).",
+)
+@CONFIG
+@click.option(
+    "-o",
+    "--output",
+    "outdir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("docs/results-real"),
+    show_default=True,
+    help="Output folder.",
+)
+@handle_errors
+def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path) -> None:
+    """The paper's road on the real UR10e logs (make reproduce-real DATA=...)."""
+    import os
+
+    from ursafe.config import CONFIG_DIR, load_config
+    from ursafe.reproduce import reproduce_real
+
+    os.environ["URSAFE_DATA"] = str(data.resolve())
+    res = reproduce_real(load_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress)
+    click.echo(f"report: {res.report}")
+
+
+COMMANDS = [identify_cmd, run_cmd, reproduce_cmd, reproduce_real_cmd]

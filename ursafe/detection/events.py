@@ -69,11 +69,15 @@ class Event:
 
 
 def crossing_mask(tau_hat: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Boolean (N, n): sample ``k`` of joint ``i`` is outside ``[lower_i, upper_i]``."""
+    """Boolean (N, n): sample ``k`` of joint ``i`` is outside ``[lower_i, upper_i]``.
+
+    The bounds are (n,) (static) or (N, n) (time-varying, one row per sample).
+    """
     tau_hat = np.asarray(tau_hat, dtype=float)
     lower = np.asarray(lower, dtype=float)
     upper = np.asarray(upper, dtype=float)
-    if tau_hat.ndim != 2 or lower.shape != (tau_hat.shape[1],) or upper.shape != lower.shape:
+    shapes = ((tau_hat.shape[1],), tau_hat.shape) if tau_hat.ndim == 2 else ()
+    if tau_hat.ndim != 2 or lower.shape not in shapes or upper.shape != lower.shape:
         raise InputError(
             f"crossings: estimates {tau_hat.shape} and bounds {lower.shape}/{upper.shape} "
             "do not match"
@@ -102,7 +106,8 @@ def detect_events(
 
     Parameters
     ----------
-    t : (N,) time [s]. tau_hat : (N, n) estimates. lower, upper : (n,) bounds.
+    t : (N,) time [s]. tau_hat : (N, n) estimates. lower, upper : (n,) bounds, or
+        (N, n) time-varying bounds (:meth:`~ursafe.detection.thresholds.Thresholds.bounds`).
     observer : label stored in the events.
     merge_gap : crossings separated by at most this time [s] form one event.
     warmup : samples with ``t < t[0] + warmup`` are ignored (observer transient).

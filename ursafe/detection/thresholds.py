@@ -21,6 +21,11 @@ one run of a task are *task-specific*; from several runs covering the workspace
 The first ``warmup`` seconds of each run are skipped: every observer starts from
 an assumed zero (or quasi-static) disturbance and needs a few time constants to
 converge to the model error.
+
+Time-varying bounds growing with :math:`|\\dot q|` and :math:`|\\ddot q|`
+(``kind = "dynamic"``) are fitted by :mod:`ursafe.detection.dynamic`; a
+:class:`Thresholds` of either kind gives its bounds along a log with
+:meth:`Thresholds.bounds`.
 """
 
 from __future__ import annotations
@@ -52,6 +57,14 @@ class Thresholds:
         Samples used (after the warm-up).
     params : dict
         Observer name and tuning, so the same detector can be rebuilt.
+    kind : {"static", "dynamic"}
+        ``"dynamic"``: bounds along the log from ``coef_lower`` / ``coef_upper``
+        ((n, 3): ``c0, c1, c2`` of ``c0 -/+ (c1 |qd| + c2 |qdd|)``, see
+        :mod:`ursafe.detection.dynamic`); ``lower`` / ``upper`` are then the static
+        bounds of the same data.
+    coef_lower, coef_upper : ndarray (n, 3) or None
+    qdd_cutoff : float
+        Cut-off of the causal acceleration estimate [rad/s] (dynamic bounds).
     """
 
     lower: np.ndarray
@@ -62,13 +75,34 @@ class Thresholds:
     abs_margin: float = 0.0
     n_samples: int = 0
     params: dict[str, Any] = field(default_factory=dict)
+    kind: str = "static"
+    coef_lower: np.ndarray | None = None
+    coef_upper: np.ndarray | None = None
+    qdd_cutoff: float = 30.0
 
     @property
     def n(self) -> int:
         return int(self.lower.shape[0])
 
+    def bounds(self, t: Any, qd: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` along a log: (n,) each when static, (N, n) when dynamic."""
+        if self.kind != "dynamic":
+            return self.lower, self.upper
+        from ursafe.detection.dynamic import dynamic_bounds
+
+        assert self.coef_lower is not None and self.coef_upper is not None
+        return dynamic_bounds(
+            self.coef_lower,
+            self.coef_upper,
+            np.asarray(t, dtype=float),
+            np.asarray(qd, dtype=float),
+            self.margin,
+            self.abs_margin,
+            self.qdd_cutoff,
+        )
+
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d = {
             **self.params,
             "lower": self.lower.tolist(),
             "upper": self.upper.tolist(),
@@ -78,6 +112,16 @@ class Thresholds:
             "abs_margin": self.abs_margin,
             "n_samples": self.n_samples,
         }
+        if self.kind == "dynamic":
+            assert self.coef_lower is not None and self.coef_upper is not None
+            d["kind"] = "dynamic"
+            d["dynamic"] = {
+                "bound": "upper c0 + c1 |qd| + c2 |qdd|, lower c0 - c1 |qd| - c2 |qdd|",
+                "coef_upper": self.coef_upper.tolist(),
+                "coef_lower": self.coef_lower.tolist(),
+                "qdd_cutoff": self.qdd_cutoff,
+            }
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "thresholds") -> Thresholds:
@@ -94,6 +138,12 @@ class Thresholds:
         if np.any(lower > upper):
             raise InputError(f"{where}: a lower bound is above its upper bound")
         extra = {k: v for k, v in d.items() if k in ("observer", "params", "label")}
+        kind = d.get("kind", "static")
+        dyn: dict[str, Any] = {}
+        if kind == "dynamic":
+            dyn = _dynamic_from_dict(d.get("dynamic"), lower.size, where)
+        elif kind != "static":
+            raise InputError(f"{where}: kind must be 'static' or 'dynamic', got {kind!r}")
         return cls(
             lower=lower,
             upper=upper,
@@ -103,7 +153,32 @@ class Thresholds:
             abs_margin=float(d.get("abs_margin", 0.0)),
             n_samples=int(d.get("n_samples", 0)),
             params=extra,
+            kind=kind,
+            **dyn,
         )
+
+
+def _dynamic_from_dict(d: Any, n: int, where: str) -> dict[str, Any]:
+    if not isinstance(d, dict):
+        raise InputError(f"{where}: kind 'dynamic' needs a 'dynamic' object")
+    out: dict[str, Any] = {}
+    for key in ("coef_lower", "coef_upper"):
+        try:
+            c = np.asarray(d[key], dtype=float)
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{where}: dynamic.{key} must be {n} rows of 3 numbers") from None
+        if c.shape != (n, 3) or not np.all(np.isfinite(c)):
+            raise InputError(f"{where}: dynamic.{key} must be {n} rows of 3 finite numbers")
+        if np.any(c[:, 1:] < 0):
+            raise InputError(f"{where}: dynamic.{key}: the |qd|, |qdd| coefficients must be >= 0")
+        out[key] = c
+    try:
+        out["qdd_cutoff"] = float(d.get("qdd_cutoff", 30.0))
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: dynamic.qdd_cutoff must be a number") from None
+    if not (np.isfinite(out["qdd_cutoff"]) and out["qdd_cutoff"] > 0):
+        raise InputError(f"{where}: dynamic.qdd_cutoff must be > 0")
+    return out
 
 
 def compute_thresholds(

@@ -115,7 +115,8 @@ def generate_module_source(
         f" sha256 {chain.sha256}).\n"
         f"# Regenerate with `ursafe regressor`; tests/test_codegen.py checks this file is\n"
         f"# exactly what the generator produces.\n"
-        f'"""Generated dynamic model of {chain.name}: batch (NumPy) and scalar (float) kernels."""\n'
+        f'"""Generated dynamic model of {chain.name}:'
+        f' batch (NumPy) and scalar (float) kernels."""\n'
         f"# ruff: noqa\n\n"
         f"URDF_SHA256 = {chain.sha256!r}\n"
         f"GENERATOR_VERSION = {GENERATOR_VERSION!r}\n"

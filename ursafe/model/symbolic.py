@@ -126,13 +126,10 @@ def derive_regressor(chain: Chain, gravity: tuple[float, float, float]) -> Deriv
         Rt = R.T
         acc = Rt * (acc + alpha.cross(p0) + omega.cross(omega.cross(p0)))
         acc = acc
-        w_p = (Rt * omega)
+        w_p = Rt * omega
         omega = w_p + k * sym.qd[i]
-        alpha = (Rt * alpha + w_p.cross(k * sym.qd[i]) + k * sym.qdd[i])
-        screws = [
-            ((Rt * z), (Rt * (r + p0)))
-            for z, r in screws
-        ]
+        alpha = Rt * alpha + w_p.cross(k * sym.qd[i]) + k * sym.qdd[i]
+        screws = [((Rt * z), (Rt * (r + p0))) for z, r in screws]
         screws.append((k, sp.zeros(3, 1)))
         f = m * acc + alpha.cross(h) + omega.cross(omega.cross(h))
         nn = inertia * alpha + omega.cross(inertia * omega) + h.cross(acc)
@@ -141,7 +138,7 @@ def derive_regressor(chain: Chain, gravity: tuple[float, float, float]) -> Deriv
         col = PARAMS_PER_LINK * i
         for j, (z, r) in enumerate(screws):
             eta = z.cross(r)
-            row = (z.T * A_n + eta.T * A_f)
+            row = z.T * A_n + eta.T * A_f
             for kk in range(10):
                 Y[j, col + kk] = row[kk]
         Y[i, col + 10] = sym.qdd[i]

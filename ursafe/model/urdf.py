@@ -61,9 +61,7 @@ class Inertial:
         """The 10 inertial parameters [Ixx Ixy Ixz Iyy Iyz Izz hx hy hz m] (paper Eq. 3)."""
         io = self.about_origin()
         h = self.mass * self.com
-        return np.array(
-            [io[0, 0], io[0, 1], io[0, 2], io[1, 1], io[1, 2], io[2, 2], *h, self.mass]
-        )
+        return np.array([io[0, 0], io[0, 1], io[0, 2], io[1, 1], io[1, 2], io[2, 2], *h, self.mass])
 
     def transformed(self, R: np.ndarray, p: np.ndarray) -> Inertial:
         """This body expressed in a parent frame where the body frame sits at (R, p)."""
@@ -256,7 +254,9 @@ def _build_chain(root: ET.Element) -> Chain:
             break
         if len(outs) > 1:
             names = [o.get("name") for o in outs]
-            raise InputError(f"<link name={cur!r}> branches into joints {names}: not a serial chain")
+            raise InputError(
+                f"<link name={cur!r}> branches into joints {names}: not a serial chain"
+            )
         el = outs[0]
         jname = el.get("name", "?")
         where = f"<joint name={jname!r}>"

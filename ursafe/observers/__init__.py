@@ -8,6 +8,7 @@ ndob        :class:`NonlinearDisturbanceObserver`          Eq. 14-21
 sliding     :class:`SlidingModeObserver`                   Eq. 29-30
 kalman      :class:`KalmanObserver`                        Eq. 26-28
 filtered    :class:`FilteredDynamicsObserver`              Eq. 31-35
+bandpass    :class:`BandPassObserver`                      Eq. 31-35 BP
 ==========  =============================================  ==========
 
 Every observer estimates :math:`\\tau_d` of Eq. (13), the torque acting on each
@@ -25,6 +26,7 @@ from __future__ import annotations
 from typing import Any
 
 from ursafe.errors import InputError
+from ursafe.observers.bandpass import BandPassObserver
 from ursafe.observers.base import LogTerms, Observer
 from ursafe.observers.dynamics import (
     DynamicsModel,
@@ -46,10 +48,12 @@ OBSERVERS: dict[str, type[Observer]] = {
     "sliding": SlidingModeObserver,
     "kalman": KalmanObserver,
     "filtered": FilteredDynamicsObserver,
+    "bandpass": BandPassObserver,
 }
 
 __all__ = [
     "OBSERVERS",
+    "BandPassObserver",
     "DynamicsModel",
     "FilteredDynamicsObserver",
     "InverseDynamicsModel",

@@ -27,6 +27,15 @@ over :math:`\\dot M = \\sum_i (\\partial M/\\partial q_i)\\dot q_i`,
 The maxima over the samples, times a safety factor (default 1.1, since a finite
 sample under-estimates the supremum over ``q``), are ``sigma2`` and ``xi``.
 
+Gain by the LMI of Eq. (20)
+---------------------------
+``gain="lmi"`` replaces Eq. (21) by the LMI of Eq. (20) solved with cvxpy + Clarabel
+(:func:`ursafe.observers.tuning.ndob_lmi_gain`; docs/observer-tuning.md): ``beta`` may
+then be one rate per joint, ``Y`` is diagonal (``structure="diagonal"``) or a full
+symmetric matrix, and :math:`L = Y\\hat M(q)^{-1}`, :math:`\\psi = Y\\dot q`. The solved
+``Y`` is part of :attr:`NonlinearDisturbanceObserver.params`, so an observer rebuilt
+from its params does not solve again.
+
 Discretisation
 --------------
 Eq. (18) is stiff for large :math:`L` (light wrist joints), so it is integrated by
@@ -36,7 +45,10 @@ inverse of :math:`M`:
 
 .. math:: (M_k + y\\Delta t\\, I) z_k = M_k z_{k-1} + y\\Delta t\\, w_k
 
-(a symmetric positive definite solve; :math:`Y = yI`). Initialisation:
+(a symmetric positive definite solve; :math:`Y = yI`); for a matrix gain (LMI) the
+same step is :math:`z_k = z_{k-1} + \\Delta t\\,Y(M_k + \\Delta t\\,Y)^{-1}(w_k - z_{k-1})`
+(:math:`M_k + \\Delta t Y` is symmetric positive definite for a symmetric positive
+definite :math:`Y`). Initialisation:
 :math:`z(0) = -\\psi(\\dot q(0))`, so :math:`\\hat\\tau_d(0) = 0` (§3.1.1). In batch, all
 :math:`A_k = (M_k + y\\Delta t I)^{-1}M_k = I - y\\Delta t(M_k + y\\Delta t I)^{-1}` and
 :math:`b_k` are computed from one batched inverse, and the linear recurrence
@@ -121,30 +133,39 @@ def ndob_bounds(
     return safety * xi, safety * sigma2
 
 
-def ndob_step(z: np.ndarray, M: np.ndarray, w: np.ndarray, y: float, dt: float) -> np.ndarray:
+def ndob_step(
+    z: np.ndarray, M: np.ndarray, w: np.ndarray, y: float | np.ndarray, dt: float
+) -> np.ndarray:
     """One implicit-Euler step of Eq. (18): solve :math:`(M + y\\Delta t I)z' = Mz + y\\Delta t w`.
 
     Parameters
     ----------
     z : (n,) auxiliary variable. M : (n, n) inertia now. w : (n,)
-    :math:`C\\dot q + F + g - \\tau - \\psi` now. y : gain of :math:`Y = yI`. dt : step [s].
+    :math:`C\\dot q + F + g - \\tau - \\psi` now. y : gain of :math:`Y = yI`, or the
+    (n, n) symmetric positive definite matrix :math:`Y` (LMI gain). dt : step [s].
 
     Returns
     -------
     (n,) new ``z``.
     """
+    if np.ndim(y) == 2:  # z' = z + dt Y (M + dt Y)^-1 (w - z)
+        Yh = dt * np.asarray(y, dtype=float)
+        return z + Yh @ spd_solve(M + Yh, w - z)
     h = y * dt
     A = M + h * np.eye(M.shape[0])
     return spd_solve(A, M @ z + h * w)
 
 
 def ndob_replay(
-    t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: float
+    t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: float | np.ndarray
 ) -> np.ndarray:
     """Batch NDOB over a log: estimates (N, n), row 0 = 0.
 
-    ``v`` is :math:`C\\dot q + F + g - \\tau` (no psi), ``M`` the (N, n, n) inertia.
+    ``v`` is :math:`C\\dot q + F + g - \\tau` (no psi), ``M`` the (N, n, n) inertia,
+    ``y`` the scalar of :math:`Y = yI` or the (n, n) matrix :math:`Y`.
     """
+    if np.ndim(y) == 2:
+        return _ndob_replay_matrix(t, M, v, qd, np.asarray(y, dtype=float))
     N, n = v.shape
     psi = y * qd
     if N == 1:
@@ -164,15 +185,58 @@ def ndob_replay(
     return z + psi
 
 
+def _ndob_replay_matrix(
+    t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, Y: np.ndarray
+) -> np.ndarray:
+    """:func:`ndob_replay` for a matrix gain: :math:`A_k = I - hY(M_k + hY)^{-1}`,
+    :math:`b_k = hY(M_k + hY)^{-1}(v_k - \\psi_k)`."""
+    N, n = v.shape
+    psi = qd @ Y.T
+    if N == 1:
+        return np.zeros((1, n))
+    h = np.diff(t)
+    X = np.linalg.inv(M[1:] + h[:, None, None] * Y)  # (M_k + h_k Y)^-1
+    HYX = h[:, None, None] * np.einsum("ij,kjl->kil", Y, X)  # h_k Y (M_k + h_k Y)^-1
+    a = np.empty((N, n, n))
+    a[0] = np.eye(n)
+    a[1:] = np.eye(n) - HYX
+    b = np.zeros((N, n))
+    b[1:] = np.einsum("kij,kj->ki", HYX, v[1:] - psi[1:])
+    z = linear_recurrence(a, b, -psi[0])
+    return z + psi
+
+
+def _gain_matrix(Y: Any, n: int) -> np.ndarray:
+    """A given NDOB gain: (n,) diagonal or (n, n) symmetric positive definite."""
+    try:
+        a = np.asarray(Y, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"ndob.Y: expected {n} numbers or an {n}x{n} matrix, got {Y!r}") from None
+    if a.shape == (n,):
+        a = np.diag(a)
+    if a.shape != (n, n):
+        raise InputError(f"ndob.Y: expected {n} values or an {n}x{n} matrix, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError("ndob.Y: non-finite value")
+    if not np.allclose(a, a.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.max(np.abs(a))))):
+        raise InputError("ndob.Y: the gain matrix must be symmetric")
+    a = 0.5 * (a + a.T)
+    if np.linalg.eigvalsh(a)[0] <= 0:
+        raise InputError("ndob.Y: the gain matrix must be positive definite")
+    return a
+
+
 class NonlinearDisturbanceObserver(Observer):
-    """NDOB, Eq. (17-21), analytic gain Eq. (21), implicit Euler, :math:`z(0) = -\\psi`.
+    """NDOB, Eq. (17-21), analytic gain Eq. (21) or LMI gain Eq. (20), implicit Euler,
+    :math:`z(0) = -\\psi`.
 
     Parameters
     ----------
     model : DynamicsModel
         The identified model.
-    beta : float
-        Minimum convergence rate :math:`\\beta` [1/s] (the paper uses 5 and 30).
+    beta : float, or array_like (n,) with ``gain="lmi"``
+        Minimum convergence rate :math:`\\beta` [1/s] (the paper uses 5 and 30); one
+        rate per joint with the LMI gain.
     xi, sigma2 : float, optional
         Bounds of :math:`\\|\\dot M\\|` and :math:`\\lambda_{max}(M)`; computed by
         :func:`ndob_bounds` from ``q_min``, ``q_max``, ``qd_max`` when omitted.
@@ -180,11 +244,24 @@ class NonlinearDisturbanceObserver(Observer):
         Joint and velocity limits for :func:`ndob_bounds` (``q_min``/``q_max`` default
         to :math:`\\pm\\pi`; ``qd_max`` is required unless ``xi`` is given).
     bound_samples, bound_seed : int
-        Sampling of :func:`ndob_bounds`.
+        Sampling of :func:`ndob_bounds` (and of the inertia matrices of the LMI).
+    gain : {"analytic", "lmi"}
+        ``"analytic"`` (default): :math:`Y = yI` of Eq. (21). ``"lmi"``: :math:`Y` from
+        the LMI of Eq. (20) for the per-joint rates ``beta``
+        (:func:`ursafe.observers.tuning.ndob_lmi_gain`).
+    structure : {"diagonal", "full"}
+        LMI gain only: diagonal or full symmetric :math:`Y`.
+    inertia : {"samples", "bound"}
+        LMI gain only: the rate constraints use the sampled inertia matrices
+        (``"samples"``) or the paper's bound :math:`\\sigma_2 I` (``"bound"``; with
+        identical rates it gives Eq. 21 exactly).
+    Y : array_like (n,) or (n, n), optional
+        LMI gain only: the already solved gain (as in :attr:`params`); no LMI is solved.
 
     Attributes
     ----------
-    beta, xi, sigma2 : the tuning. y : gain of :math:`Y = yI`. z : auxiliary variable.
+    beta, xi, sigma2 : the tuning. y : gain of :math:`Y = yI` (analytic), None for the
+    LMI gain. Y : (n, n) gain matrix. z : auxiliary variable.
     psi : :math:`Y\\dot q` at the last sample. tau_d_hat : last estimate.
     """
 
@@ -202,9 +279,26 @@ class NonlinearDisturbanceObserver(Observer):
         qd_max: Any = None,
         bound_samples: int = 256,
         bound_seed: int = 0,
+        gain: str = "analytic",
+        structure: str = "diagonal",
+        inertia: str = "samples",
+        Y: Any = None,
     ) -> None:
         super().__init__(model)
-        self.beta = scalar_param(beta, "ndob.beta", positive=True)
+        if gain not in ("analytic", "lmi"):
+            raise InputError(f"ndob.gain: expected 'analytic' or 'lmi', got {gain!r}")
+        self.gain = gain
+        if gain == "analytic":
+            if np.ndim(beta) != 0:
+                raise InputError(
+                    "ndob.beta: the analytic gain (Eq. 21) takes one rate for all joints; "
+                    "use gain=lmi for per-joint rates"
+                )
+            if Y is not None:
+                raise InputError("ndob.Y: a gain matrix is only used with gain='lmi'")
+            self.beta = scalar_param(beta, "ndob.beta", positive=True)
+        else:
+            self.beta = vector_param(beta, self.n, "ndob.beta", positive=True)
         if xi is None or sigma2 is None:
             if qd_max is None and xi is None:
                 raise InputError(
@@ -224,17 +318,57 @@ class NonlinearDisturbanceObserver(Observer):
             sigma2 = s2_b if sigma2 is None else sigma2
         self.xi = scalar_param(xi, "ndob.xi", nonneg=True)
         self.sigma2 = scalar_param(sigma2, "ndob.sigma2", positive=True)
-        self.y = ndob_gain(self.beta, self.xi, self.sigma2)
+        self.structure, self.inertia = structure, inertia
+        self.lmi = None  # the LMI solution (ursafe.observers.tuning.NdobLmi) when solved here
+        if gain == "analytic":
+            self.y: float | None = ndob_gain(self.beta, self.xi, self.sigma2)
+            self.Y = self.y * np.eye(self.n)
+        elif Y is not None:
+            self.y = None
+            self.Y = _gain_matrix(Y, self.n)
+        else:
+            from ursafe.observers.tuning import ndob_lmi_gain
+
+            lo = -np.pi if q_min is None else q_min
+            hi = np.pi if q_max is None else q_max
+            self.lmi = ndob_lmi_gain(
+                model,
+                self.beta,
+                xi=self.xi,
+                sigma2=self.sigma2,
+                q_min=lo,
+                q_max=hi,
+                structure=structure,
+                inertia=inertia,
+                samples=int(bound_samples),
+                seed=int(bound_seed),
+            )
+            self.y = None
+            self.Y = self.lmi.Y
+        self._gain = self.y if self.y is not None else self.Y  # scalar or matrix path
         self.z = np.zeros(self.n)
         self.psi = np.zeros(self.n)
         self.tau_d_hat = np.zeros(self.n)
 
     @property
     def params(self) -> dict[str, Any]:
-        return {"beta": self.beta, "xi": self.xi, "sigma2": self.sigma2}
+        if self.gain == "analytic":
+            return {"beta": self.beta, "xi": self.xi, "sigma2": self.sigma2}
+        return {
+            "gain": "lmi",
+            "beta": self.beta.tolist(),
+            "xi": self.xi,
+            "sigma2": self.sigma2,
+            "structure": self.structure,
+            "inertia": self.inertia,
+            "Y": self.Y.tolist(),
+        }
+
+    def _psi(self, qd: np.ndarray) -> np.ndarray:
+        return self.y * qd if self.y is not None else self.Y @ qd
 
     def _init(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        self.psi = self.y * qd
+        self.psi = self._psi(qd)
         self.z = -self.psi
         self.tau_d_hat = self.z + self.psi
         return self.tau_d_hat
@@ -249,10 +383,10 @@ class NonlinearDisturbanceObserver(Observer):
             + np.asarray(m.gravity_1(q), dtype=float).reshape(n)
             - tau
         )
-        self.psi = self.y * qd
-        self.z = ndob_step(self.z, M, v - self.psi, self.y, dt)
+        self.psi = self._psi(qd)
+        self.z = ndob_step(self.z, M, v - self.psi, self._gain, dt)
         self.tau_d_hat = self.z + self.psi
         return self.tau_d_hat
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
-        return ndob_replay(t, terms.M, terms.v, terms.qd, self.y)
+        return ndob_replay(t, terms.M, terms.v, terms.qd, self._gain)

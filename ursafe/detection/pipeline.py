@@ -9,7 +9,19 @@ A detector is an observer with a tuning, written ``NAME`` or
 the thresholds file and in reports, so a fast and a slow tuning of the same
 observer can run side by side (the paper's §3.4 suggestion). Parameters not given
 come from the ``[observers.NAME]`` config table. The baseline of Eq. (38) is the
-detector ``ur`` (needs ``current_target`` in every log).
+detector ``ur`` (needs ``current_target`` in every log). A suffix ``@dynamic`` (or
+``@static``) chooses the detector's threshold kind (``momentum@dynamic``: bounds
+growing with |qd| and |qdd|, :mod:`ursafe.detection.dynamic`); without it the
+kind of the thresholds file (``--threshold-kind``) applies.
+
+Dual detectors
+--------------
+A fast and a slow detector together (the paper's §3.4 suggestion; Haddadin et al.
+2008, Li et al. 2019: a band-pass and a low-pass signal) are written
+``FAST,SLOW`` (:func:`parse_dual`); each keeps its own thresholds and the dual
+detector ``FAST+SLOW`` fires at the first detection of either
+(:func:`~ursafe.detection.events.combine_events`). The thresholds file lists them
+under ``dual``; :func:`detect_log` reports them under ``combos``.
 
 Thresholds file (``ursafe-thresholds/1``, JSON)
 -----------------------------------------------
@@ -17,7 +29,10 @@ Thresholds file (``ursafe-thresholds/1``, JSON)
 "abs_margin", "warmup", "detectors": {label: {"observer", "params", "lower",
 "upper", "min", "max", "margin", "abs_margin", "n_samples"}}}`` -- ``params`` are
 the observer's resolved parameters (e.g. the NDOB's computed xi and sigma2), so
-``detect`` rebuilds exactly the observer the bounds were made with.
+``detect`` rebuilds exactly the observer the bounds were made with. Optional:
+``"threshold_kind"``, ``"dual": [[FAST, SLOW], ...]``, and per detector
+``"kind": "dynamic"`` with ``"dynamic": {"coef_upper", "coef_lower", "qdd_cutoff"}``
+(its ``lower`` / ``upper`` are then the static bounds of the same data).
 """
 
 from __future__ import annotations
@@ -51,21 +66,24 @@ __all__ = [
     "build_thresholds",
     "detect_log",
     "load_any_log",
+    "parse_dual",
     "parse_spec",
     "read_thresholds",
 ]
 
 THRESHOLDS_SCHEMA = "ursafe-thresholds/1"
+THRESHOLD_KINDS = ("static", "dynamic")
 
 
 @dataclass
 class DetectorSpec:
     """A parsed detector spec: ``label`` (the spec string), observer ``name``,
-    explicit parameter ``overrides``."""
+    explicit parameter ``overrides``, threshold ``kind`` (None = the file's default)."""
 
     label: str
     name: str
     overrides: dict[str, Any]
+    kind: str | None = None
 
 
 def _split_top(s: str) -> list[str]:
@@ -85,9 +103,21 @@ def _split_top(s: str) -> list[str]:
 
 
 def parse_spec(spec: str) -> DetectorSpec:
-    """Parse ``NAME`` or ``NAME:key=value,...`` (values: JSON numbers/lists, else strings)."""
+    """Parse ``NAME`` or ``NAME:key=value,...`` (values: JSON numbers/lists, else strings),
+    optionally followed by ``@static`` or ``@dynamic`` (the threshold kind)."""
     spec = spec.strip()
-    name, _, rest = spec.partition(":")
+    body, at, kind_text = spec.rpartition("@")
+    kind: str | None = None
+    if at:
+        kind = kind_text.strip().lower()
+        if kind not in THRESHOLD_KINDS:
+            raise InputError(
+                f"detector {spec!r}: unknown threshold kind {kind_text!r} after '@' "
+                f"(choose {' or '.join(THRESHOLD_KINDS)})"
+            )
+    else:
+        body = spec
+    name, _, rest = body.partition(":")
     name = name.strip()
     if name != BASELINE_NAME and name not in OBSERVERS:
         raise InputError(
@@ -105,7 +135,32 @@ def parse_spec(spec: str) -> DetectorSpec:
             overrides[key.strip()] = value.strip()
     if name == BASELINE_NAME and overrides:
         raise InputError(f"the baseline detector {BASELINE_NAME!r} takes no parameters")
-    return DetectorSpec(label=spec, name=name, overrides=overrides)
+    return DetectorSpec(label=spec, name=name, overrides=overrides, kind=kind)
+
+
+def parse_dual(text: str) -> list[str]:
+    """Split a dual detector ``FAST,SLOW`` into its two detector specs.
+
+    Commas inside brackets and commas followed by a ``key=value`` of the previous
+    spec do not split: ``momentum:gain=[90,50,50,90,90,40],ndob:beta=5`` and
+    ``bandpass:low=1,high=40,ndob:beta=5`` are two detectors each.
+    """
+    specs: list[str] = []
+    for piece in _split_top(text):
+        key = piece.split("=", 1)[0]
+        if "=" in piece and ":" not in key and specs:
+            specs[-1] += "," + piece  # a key=value of the previous spec
+        else:
+            specs.append(piece)
+    if len(specs) != 2:
+        raise InputError(
+            f"dual detector {text!r}: expected FAST,SLOW (two detector specs), got {len(specs)}"
+        )
+    for sp in specs:
+        parse_spec(sp)
+    if specs[0] == specs[1]:
+        raise InputError(f"dual detector {text!r}: the two detectors are the same")
+    return specs
 
 
 def load_any_log(path: str | os.PathLike[str]) -> tuple[Any, list[str]]:

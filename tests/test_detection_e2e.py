@@ -3,9 +3,10 @@
 Prerequisites are checked, and a test is skipped cleanly when one is missing:
 
 * the real logs in ``../shared`` (``real_data`` fixture of conftest.py);
-* an identified ``model.json`` (``URSAFE_E2E_MODEL``, default ``out/identify/model.json``
-  as written by ``make run``); the real-log tests also run with a *published* model
-  (URDF inertials + the paper's Table 2 rotor inertia, friction and drive gains);
+* an identified ``model.json``: the ``identified`` fixture of conftest.py identifies the
+  simulated UR10e (``ursafe identify``, short runs) once per session; the real-log tests
+  also run with a *published* model (URDF inertials + the paper's Table 2 rotor inertia,
+  friction and drive gains);
 * ``ursafe.experiment`` (log reader, CSV importer, simulator) and ``ursafe.model``.
 
 The detection times found on the real logs are written to the test's ``record_property``
@@ -15,7 +16,6 @@ The detection times found on the real logs are written to the test's ``record_pr
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,6 @@ import pytest
 from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
-E2E_MODEL = Path(os.environ.get("URSAFE_E2E_MODEL", ROOT / "out" / "identify" / "model.json"))
 TRAJECTORY = ROOT / "trajectories" / "N12T30.json"
 
 # the paper's Table 2 / the data README: drive gains, rotor inertia, friction [fv, fc, f0]
@@ -37,12 +36,6 @@ PAPER_F = [
     [2.491, 2.690, -0.0096],
     [3.026, 2.298, 0.0425],
 ]
-
-
-def _identified_model() -> Path:
-    if not E2E_MODEL.is_file():
-        pytest.skip(f"no identified model at {E2E_MODEL} (run `make run` or set URSAFE_E2E_MODEL)")
-    return E2E_MODEL
 
 
 def _published_model(tmp_path: Path) -> Path:
@@ -63,7 +56,7 @@ def _published_model(tmp_path: Path) -> Path:
 def model_json(request, tmp_path) -> Path:
     pytest.importorskip("ursafe.experiment.importers")
     if request.param == "identified":
-        return _identified_model()
+        return request.getfixturevalue("identified").model_path
     return _published_model(tmp_path)
 
 
@@ -117,14 +110,13 @@ HARD = "hard:t=8,link=4,force=120"
 SOFT = "soft:t=14,link=6,force=60,duration=1.5"
 
 
-@pytest.mark.slow
-def test_simulated_collisions(tmp_path):
+def test_simulated_collisions(tmp_path, identified):
     """Every injected collision detected (hard <= 50 ms, soft <= 300 ms), no false positive
     on the collision-free run of the same trajectory, and the momentum observer's estimate
     follows the injected tau_ext (steady state within 5 %, model error removed by
     subtracting the collision-free run)."""
     pytest.importorskip("ursafe.experiment.simulate")
-    model = _identified_model()
+    model = identified.model_path
     if not TRAJECTORY.is_file():
         pytest.skip(f"trajectory {TRAJECTORY} missing")
     free, coll = tmp_path / "free.h5", tmp_path / "coll.h5"

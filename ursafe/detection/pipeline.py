@@ -233,6 +233,9 @@ def build_thresholds(
     config: dict[str, Any] | None = None,
     model_path: str = "",
     pi: np.ndarray | None = None,
+    kind: str = "static",
+    qdd_cutoff: float = 30.0,
+    dual: Sequence[Sequence[str]] = (),
 ) -> dict[str, Any]:
     """Thresholds document from collision-free logs (see the module docstring).
 
@@ -243,6 +246,10 @@ def build_thresholds(
     specs : detectors. margin, abs_margin, warmup : see
         :func:`~ursafe.detection.thresholds.compute_thresholds`.
     config : loaded config for observer defaults. model_path, pi : recorded.
+    kind : threshold kind of the specs without an ``@kind`` suffix: ``"static"``
+        or ``"dynamic"`` (:mod:`ursafe.detection.dynamic`, with ``qdd_cutoff``).
+    dual : ``(FAST, SLOW)`` label pairs recorded for :func:`detect_log`; both must
+        be among ``specs``.
     """
     if not logs:
         raise InputError("thresholds: no collision-free log given")
@@ -251,6 +258,12 @@ def build_thresholds(
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         raise InputError(f"thresholds: duplicate detector in {labels}")
+    if kind not in THRESHOLD_KINDS:
+        raise InputError(f"thresholds: kind must be static or dynamic, got {kind!r}")
+    for pair in dual:
+        missing = [lab for lab in pair if lab not in labels]
+        if missing:
+            raise InputError(f"thresholds: dual detector member(s) {missing} not among {labels}")
     detectors: dict[str, Observer | None] = {}
     for s in specs:
         detectors[s.label] = None if s.name == BASELINE_NAME else make_detector(s, model, config)
@@ -270,10 +283,26 @@ def build_thresholds(
         "margin": margin,
         "abs_margin": abs_margin,
         "warmup": warmup,
+        "threshold_kind": kind,
         "detectors": {},
     }
+    if dual:
+        doc["dual"] = [list(pair) for pair in dual]
     for s in specs:
-        th = compute_thresholds(series[s.label], margin, abs_margin, times=times, warmup=warmup)
+        if (s.kind or kind) == "dynamic":
+            from ursafe.detection.dynamic import compute_dynamic_thresholds
+
+            th = compute_dynamic_thresholds(
+                series[s.label],
+                [np.asarray(log.qd, dtype=float) for _, log in logs],
+                times,
+                margin,
+                abs_margin,
+                warmup=warmup,
+                qdd_cutoff=qdd_cutoff,
+            )
+        else:
+            th = compute_thresholds(series[s.label], margin, abs_margin, times=times, warmup=warmup)
         obs = detectors[s.label]
         th.params = {
             "observer": s.name,
@@ -304,6 +333,12 @@ def read_thresholds(path: str | os.PathLike[str]) -> dict[str, Any]:
         if not isinstance(entry.get("params", {}), dict):
             raise InputError(f"{p}: detector {label!r}: 'params' must be an object")
         parsed[label] = th
+    dual = d.get("dual", [])
+    if not isinstance(dual, list) or any(
+        not isinstance(pair, list) or len(pair) != 2 or any(lab not in parsed for lab in pair)
+        for pair in dual
+    ):
+        raise InputError(f"{p}: 'dual' must be a list of [FAST, SLOW] detector labels of the file")
     out = dict(d)
     out["detectors"] = parsed
     out["_path"] = str(p)
@@ -322,6 +357,7 @@ def detect_log(
     min_samples: int = 1,
     log_name: str = "log",
     pi: np.ndarray | None = None,
+    combos: Sequence[Sequence[str]] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Replay one log through the thresholded detectors and report collision events.
 
@@ -334,6 +370,9 @@ def detect_log(
         baseline is added whenever the log has ``current_target``).
     merge_gap, warmup, min_samples : see :func:`~ursafe.detection.events.detect_events`.
     tolerance : see :func:`~ursafe.detection.events.evaluate`.
+    combos : dual (or larger) detectors, as lists of labels: each fires at the first
+        detection of its members (report ``combos``, ground truth ``combos``). Default:
+        the file's ``dual`` list. Their members are run even if not in ``labels``.
 
     Returns
     -------
@@ -341,6 +380,18 @@ def detect_log(
     """
     dets: dict[str, Thresholds] = thresholds["detectors"]
     where = thresholds.get("_path", "thresholds")
+    given = thresholds.get("dual", []) if combos is None else combos
+    combos = [list(c) for c in dict.fromkeys(tuple(c) for c in given)]
+    if labels:
+        labels = list(dict.fromkeys([*labels, *(lab for c in combos for lab in c)]))
+    for c in combos:
+        bad = [lab for lab in c if lab not in dets]
+        if bad or len(c) < 2:
+            raise InputError(
+                f"{where}: dual detector {'+'.join(c)!r} needs two detectors of the file "
+                f"(missing {', '.join(map(repr, bad)) or 'a second one'}; "
+                f"it has {', '.join(map(repr, dets))})"
+            )
     if labels:
         missing = [lab for lab in labels if lab not in dets]
         if missing:
@@ -387,11 +438,12 @@ def detect_log(
     per: dict[str, list[Event]] = {}
     for lab in observers:
         th = dets[lab]
+        lower, upper = th.bounds(t, log.qd)
         per[lab] = detect_events(
             t,
             est[lab],
-            th.lower,
-            th.upper,
+            lower,
+            upper,
             observer=lab,
             merge_gap=merge_gap,
             warmup=warmup,
@@ -400,6 +452,18 @@ def detect_log(
     ours = [lab for lab in observers if observers[lab] is not None]
     ours_events = sorted((e for lab in ours for e in per[lab]), key=lambda e: e.t_start)
     combined = combine_events(ours_events, merge_gap=merge_gap, label="+".join(ours))
+    for c in combos:
+        absent = [lab for lab in c if lab not in per]
+        if absent:
+            raise InputError(f"{log_name}: dual detector member(s) {absent} cannot run on this log")
+    combo_events = {
+        "+".join(c): combine_events(
+            sorted((e for lab in c for e in per[lab]), key=lambda e: e.t_start),
+            merge_gap=merge_gap,
+            label="+".join(c),
+        )
+        for c in combos
+    }
     report: dict[str, Any] = {
         "log": log_name,
         "thresholds": where,
@@ -410,6 +474,7 @@ def detect_log(
             lab: {
                 "observer": dets[lab].params.get("observer"),
                 "params": dets[lab].params.get("params", {}),
+                "threshold_kind": dets[lab].kind,
                 "n_events": len(per[lab]),
                 "first_detection": per[lab][0].t_start if per[lab] else None,
             }
@@ -418,6 +483,14 @@ def detect_log(
         "events": [e.to_dict() for e in ours_events],
         "combined": [e.to_dict() for e in combined],
         "first_detection": combined[0].t_start if combined else None,
+        "combos": {
+            lab: {
+                "detectors": list(c),
+                "events": [e.to_dict() for e in combo_events[lab]],
+                "first_detection": combo_events[lab][0].t_start if combo_events[lab] else None,
+            }
+            for lab, c in zip(combo_events, combos, strict=True)
+        },
         "baseline": None,
         "ground_truth": None,
         "warnings": warnings,
@@ -445,6 +518,10 @@ def detect_log(
                 lab: evaluate(per[lab], t, collision, tolerance, tau_ext) for lab in per
             },
             "combined": evaluate(combined, t, collision, tolerance, tau_ext),
+            "combos": {
+                lab: evaluate(ev, t, collision, tolerance, tau_ext)
+                for lab, ev in combo_events.items()
+            },
             "tolerance": tolerance,
         }
         report["ground_truth"] = gt

@@ -37,6 +37,12 @@ def test_real_artefacts_and_consistency(real_run) -> None:
     assert all(c["min_eig_eq8"] > -1e-8 for c in model["consistency"])
     gains = np.asarray(real_run.gains)
     assert np.all(gains > 0)
+    # the [estimation] mass_bounds prior keeps the link masses near the URDF's
+    m = np.array([link["m"] for link in model["links"]])
+    from ursafe.model import load_robot
+
+    m_urdf = load_robot().pi_urdf[9::14]
+    assert np.all(m >= 0.5 * m_urdf - 1e-6) and np.all(m <= 1.5 * m_urdf + 1e-6)
     assert (real_run.outdir / "report.md").read_text().count("|") > 50
 
 

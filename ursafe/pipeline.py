@@ -65,7 +65,7 @@ def run_identify(
 ) -> IdentifyResult:
     """Run the identification road described by ``cfg`` and write every artefact to ``outdir``."""
     from ursafe.estimation.drive_gains import estimate_drive_gains
-    from ursafe.estimation.estimate import estimate
+    from ursafe.estimation.estimate import estimate, urdf_mass_bounds
     from ursafe.experiment.log import write_log
     from ursafe.model import load_robot
     from ursafe.processing.filtering import ProcessingConfig, process, signals
@@ -162,6 +162,7 @@ def run_identify(
     progress("[6/7] drive gains and parameter estimation")
     ec = cfg.get("estimation", {})
     eps = ec.get("friction_eps") or None
+    mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
     dg = estimate_drive_gains(
         robot,
         base,
@@ -171,6 +172,7 @@ def run_identify(
         ec.get("drive_gain_method", "sdp"),
         eps,
         robot.pi_urdf,
+        mass_bounds=mass_bounds,
     )
     write_json(outdir / "gains.json", dg.to_dict())
     tick("drive_gains")
@@ -185,7 +187,8 @@ def run_identify(
             base.n_samples,
             eps,
             ec.get("consistency", "physical"),
-            ec.get("regularization", 1e-6),
+            ec.get("regularization", 1e-3),
+            mass_bounds=mass_bounds,
             where="identification",
             provenance={"pipeline": "ursafe identify"},
         )

@@ -4,6 +4,9 @@
 computes static per-joint bounds from collision-free logs;
 ``ursafe detect model.json LOG.h5 --thresholds th.json [--json] [--plot out.png]``
 replays a log through the thresholded observers and reports collision events.
+Beyond one static threshold (docs/detection-extensions.md): the band-pass observer
+``bandpass``, dual detectors ``--dual FAST,SLOW`` and time-varying thresholds
+``--threshold-kind dynamic`` (or a spec suffix ``@dynamic``).
 Logs are ``ursafe-log/1`` HDF5 files or real UR CSV logs (imported on the fly).
 """
 
@@ -87,8 +90,25 @@ _eps_option = click.option(
     "observers",
     multiple=True,
     metavar="NAME[:k=v,...]",
-    help="Detector (repeatable): momentum, ndob, sliding, kalman, filtered, ur (Eq. 38), "
-    "optionally with parameters, e.g. ndob:beta=5. Default: [detection] observers.",
+    help="Detector (repeatable): momentum, ndob, sliding, kalman, filtered, bandpass, ur "
+    "(Eq. 38), optionally with parameters, e.g. ndob:beta=5, and a threshold kind suffix "
+    "@static / @dynamic. Default: [detection] observers.",
+)
+@click.option(
+    "--dual",
+    "duals",
+    multiple=True,
+    metavar="FAST,SLOW",
+    help="A fast and a slow detector together (repeatable), e.g. bandpass,ndob:beta=5: both get "
+    "their own thresholds and the file records the pair for `ursafe detect`. "
+    "Default: [detection] dual when no --observer is given.",
+)
+@click.option(
+    "--threshold-kind",
+    type=click.Choice(["static", "dynamic"]),
+    default=None,
+    help="static: constant bounds; dynamic: c0 + c1 |qd| + c2 |qdd| per joint, the tightest "
+    "envelope of the collision-free estimates (LP). Default [thresholds] kind.",
 )
 @click.option("--margin", type=float, default=None, help="Relative margin (default [thresholds]).")
 @click.option("--abs-margin", type=float, default=None, metavar="NM", help="Absolute margin [N m].")
@@ -108,6 +128,8 @@ def thresholds_cmd(
     model_path: Path,
     logs: tuple[Path, ...],
     observers: tuple[str, ...],
+    duals: tuple[str, ...],
+    threshold_kind: str | None,
     margin: float | None,
     abs_margin: float | None,
     warmup: float | None,
@@ -125,7 +147,7 @@ def thresholds_cmd(
     plus the Eq. 38 baseline `ur` when every log has target currents.
     """
     from ursafe.detection.baseline import BASELINE_NAME
-    from ursafe.detection.pipeline import build_thresholds, parse_spec
+    from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
     from ursafe.io import write_json
 
     config = _config(config_path)
@@ -134,7 +156,10 @@ def thresholds_cmd(
     margin = float(tcfg.get("margin", 0.1)) if margin is None else margin
     abs_margin = float(tcfg.get("abs_margin", 0.0)) if abs_margin is None else abs_margin
     warmup = float(tcfg.get("warmup", 1.0)) if warmup is None else warmup
-    specs_text = list(observers) or list(dcfg.get("observers", ["ndob"]))
+    kind = threshold_kind or str(tcfg.get("kind", "static"))
+    specs_text = list(observers) or ([] if duals else list(dcfg.get("observers", ["ndob"])))
+    dual_pairs = [parse_dual(d) for d in (duals or ([] if observers else dcfg.get("dual", [])))]
+    specs_text = list(dict.fromkeys([*specs_text, *(s for pair in dual_pairs for s in pair)]))
     specs = [parse_spec(s) for s in specs_text]
     eps = _friction_eps(friction_eps, model_path, config)
     model, gains, pi = _load_model(model_path, eps)
@@ -142,7 +167,7 @@ def thresholds_cmd(
     for p in logs:
         progress(f"reading {p}")
         loaded.append((str(p), _read_log(p)))
-    auto_baseline = bool(dcfg.get("baseline", True)) and not observers
+    auto_baseline = bool(dcfg.get("baseline", True)) and not observers and not duals
     if auto_baseline and all(getattr(lg, "current_target", None) is not None for _, lg in loaded):
         specs.append(parse_spec(BASELINE_NAME))
     progress(f"replaying {len(loaded)} log(s) through {', '.join(s.label for s in specs)}")
@@ -157,12 +182,22 @@ def thresholds_cmd(
         config=config,
         model_path=str(model_path),
         pi=pi,
+        kind=kind,
+        qdd_cutoff=float(tcfg.get("qdd_cutoff", 30.0)),
+        dual=dual_pairs,
     )
     write_json(output, doc)
     for label, d in doc["detectors"].items():
         lo = ", ".join(f"{v:.2f}" for v in d["lower"])
         hi = ", ".join(f"{v:.2f}" for v in d["upper"])
         progress(f"{label}: lower [{lo}] upper [{hi}] N m")
+        if d.get("kind") == "dynamic":
+            cu = "; ".join(
+                "{:.2f} + {:.2f}|qd| + {:.2f}|qdd|".format(*c) for c in d["dynamic"]["coef_upper"]
+            )
+            progress(f"{label}: dynamic upper (before the margin) [{cu}]")
+    for pair in dual_pairs:
+        progress(f"dual detector {'+'.join(pair)}")
     progress(f"wrote {output}")
     if as_json:
         click.echo(json.dumps(doc, indent=2))
@@ -184,6 +219,14 @@ def thresholds_cmd(
     multiple=True,
     metavar="LABEL",
     help="Detector of the thresholds file to run (repeatable). Default: all of them.",
+)
+@click.option(
+    "--dual",
+    "duals",
+    multiple=True,
+    metavar="FAST,SLOW",
+    help="Report a dual detector (repeatable): two labels of the thresholds file, firing at "
+    "the first detection of either. Default: the file's dual list, then [detection] dual.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 @click.option(
@@ -223,6 +266,7 @@ def detect_cmd(
     log_path: Path,
     thresholds_path: Path,
     observers: tuple[str, ...],
+    duals: tuple[str, ...],
     as_json: bool,
     plot_path: Path | None,
     joints: str | None,
@@ -241,7 +285,7 @@ def detect_cmd(
     target currents, the controller's own estimate diag(K)(I_target - I_real)
     (Eq. 38) is reported beside as a baseline.
     """
-    from ursafe.detection.pipeline import detect_log, read_thresholds
+    from ursafe.detection.pipeline import detect_log, parse_dual, read_thresholds
 
     config = _config(config_path)
     dcfg = config.get("detection", {})
@@ -249,6 +293,20 @@ def detect_cmd(
     warmup = float(dcfg.get("warmup", 1.0)) if warmup is None else warmup
     tolerance = float(dcfg.get("tolerance", 0.5)) if tolerance is None else tolerance
     th = read_thresholds(thresholds_path)
+    if duals:
+        combos: list[list[str]] | None = [parse_dual(d) for d in duals]
+        for c in combos or []:
+            missing = [lab for lab in c if lab not in th["detectors"]]
+            if missing:
+                raise InputError(
+                    f"--dual {','.join(c)}: no thresholds for {', '.join(map(repr, missing))} "
+                    f"in {thresholds_path} (it has {', '.join(map(repr, th['detectors']))})"
+                )
+    elif th.get("dual"):
+        combos = None  # the file's
+    else:
+        combos = [parse_dual(d) for d in dcfg.get("dual", [])]
+        combos = [c for c in combos if all(lab in th["detectors"] for lab in c)]
     if friction_eps is None:
         eps = th.get("friction_eps")
     else:
@@ -268,6 +326,7 @@ def detect_cmd(
         min_samples=int(dcfg.get("min_samples", 3)),
         log_name=str(log_path),
         pi=pi,
+        combos=combos,
     )
     for w in report["warnings"]:
         progress(f"warning: {w}")
@@ -299,7 +358,7 @@ def _plot(
             sel = [int(j) for j in joints.split(",") if j.strip()]
         except ValueError:
             raise InputError(f"--joints: expected a list like 2,4, got {joints!r}") from None
-    bounds = {lab: (t.lower, t.upper) for lab, t in th["detectors"].items() if lab in est}
+    bounds = {lab: th_.bounds(log.t, log.qd) for lab, th_ in th["detectors"].items() if lab in est}
     events = event_objects(report["events"])
     if report.get("baseline"):
         events += event_objects(report["baseline"]["events"])
@@ -339,6 +398,12 @@ def _summary(report: dict[str, Any]) -> list[str]:
         )
     fd = report["first_detection"]
     lines.append(f"  first detection: {'none' if fd is None else f'{fd:.3f} s'}")
+    for lab, c in (report.get("combos") or {}).items():
+        fdc = c["first_detection"]
+        lines.append(
+            f"  dual {lab}: {len(c['events'])} event(s), first "
+            + ("none" if fdc is None else f"{fdc:.3f} s")
+        )
     b = report.get("baseline")
     if b:
         if b["thresholded"]:
@@ -360,6 +425,15 @@ def _summary(report: dict[str, Any]) -> list[str]:
             f"missed {c['missed']}, false positives {c['false_positives']}"
             + (f"; delays {delays}" if delays else "")
         )
+        for lab, cc in (gt.get("combos") or {}).items():
+            d = ", ".join(
+                f"{r['delay'] * 1000:.0f} ms" if r["detected"] else "missed"
+                for r in cc["collisions"]
+            )
+            lines.append(
+                f"  ground truth, dual {lab}: detected {cc['n_detected']}, missed {cc['missed']}, "
+                f"false positives {cc['false_positives']}" + (f"; delays {d}" if d else "")
+            )
     return lines
 
 

@@ -74,8 +74,18 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> N
     su = signals(read_log(unloaded), str(unloaded))
     sl = signals(read_log(loaded), str(loaded))
     progress("solving the drive-gain problem (OLS, TLS, SDP) ...")
+    from ursafe.estimation.estimate import urdf_mass_bounds
+
     res = estimate_drive_gains(
-        robot, base, su, sl, payload_mass, method, e["friction_eps"], robot.pi_urdf
+        robot,
+        base,
+        su,
+        sl,
+        payload_mass,
+        method,
+        e["friction_eps"],
+        robot.pi_urdf,
+        mass_bounds=urdf_mass_bounds(robot, e.get("mass_bounds", 0.0)),
     )
     d = res.to_dict()
     d["inputs"] = {"unloaded": str(unloaded), "loaded": str(loaded)}
@@ -125,7 +135,7 @@ def _read_gains(path: Path | None):
 def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
     """Estimate the dynamic parameters by OLS, WLS or physically consistent SDP (step 6)."""
     from ursafe.errors import SolverError
-    from ursafe.estimation.estimate import estimate
+    from ursafe.estimation.estimate import estimate, urdf_mass_bounds
     from ursafe.experiment.log import read_log
     from ursafe.model import load_robot
     from ursafe.processing.filtering import signals
@@ -145,7 +155,8 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
             cfg["model"].get("base_samples", 50),
             e["friction_eps"],
             consistency,
-            e.get("regularization", 1e-6),
+            e.get("regularization", 1e-3),
+            mass_bounds=urdf_mass_bounds(robot, e.get("mass_bounds", 0.0)),
             where=str(processed),
             provenance={"log": str(processed), "drive_gains": str(gains) if gains else None},
         )

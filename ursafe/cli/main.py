@@ -20,6 +20,8 @@ CLI_MODULES = [
     "ursafe.cli.identification",
     "ursafe.cli.friction",
     "ursafe.cli.detection",
+    "ursafe.cli.tuning",
+    "ursafe.cli.evaluate",
     "ursafe.cli.pipeline",
 ]
 

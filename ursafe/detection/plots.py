@@ -39,7 +39,8 @@ def plot_estimates(
     path : output image (PNG, PDF, SVG, ... by suffix); written atomically.
     t : (N,) time [s].
     estimates : label -> (N, n) estimates (one line per label).
-    thresholds : label -> (lower, upper), drawn dashed in the label's colour.
+    thresholds : label -> (lower, upper), drawn dashed in the label's colour; (n,)
+        static or (N, n) time-varying bounds.
     events : objects with ``t_start``, ``joints`` and ``observer`` (e.g.
         :class:`~ursafe.detection.events.Event`): a vertical line at each detection
         on the crossing joints' panels, in the observer's colour.
@@ -79,8 +80,11 @@ def plot_estimates(
             ax.plot(tt, np.asarray(est)[:, j - 1], color=colors[lab], lw=0.9, label=lab)
         for lab, (lo, hi) in (thresholds or {}).items():
             c = colors.get(lab, "0.4")
-            ax.axhline(float(lo[j - 1]), color=c, ls="--", lw=0.8)
-            ax.axhline(float(hi[j - 1]), color=c, ls="--", lw=0.8)
+            for b in (np.asarray(lo), np.asarray(hi)):
+                if b.ndim == 2:  # time-varying bounds (N, n)
+                    ax.plot(tt, b[:, j - 1], color=c, ls="--", lw=0.8)
+                else:
+                    ax.axhline(float(b[j - 1]), color=c, ls="--", lw=0.8)
         for e in events or []:
             if j in e.joints:
                 tj = e.joint_t_start.get(j, e.t_start) if hasattr(e, "joint_t_start") else e.t_start

@@ -102,8 +102,9 @@ def estimate_drive_gains(
     method: str = "sdp",
     sign_eps: float | None = None,
     pi_ref: np.ndarray | None = None,
-    regularization: float = 1e-6,
+    regularization: float = 1e-3,
     min_gain: float = 1e-3,
+    mass_bounds: list[tuple[float | None, float | None]] | None = None,
 ) -> DriveGainResult:
     """Identify drive gains by Gautier & Briot's method (paper Eq. 9-10).
 
@@ -112,6 +113,8 @@ def estimate_drive_gains(
     unloaded, loaded : processed signals of the same trajectory without / with the payload
     payload_mass : known payload mass (kg)
     method : which variant to return as ``gains``: "sdp" (default), "ols" or "tls"
+    mass_bounds : per-link (lower, upper) mass bounds for the SDP (see
+        :func:`ursafe.estimation.estimate.urdf_mass_bounds`)
     """
     if not payload_mass > 0:
         raise InputError(f"drive gains need a payload of known mass > 0 kg, got {payload_mass}")
@@ -149,7 +152,7 @@ def estimate_drive_gains(
     cost = cp.sum_squares(Rr @ x - y) / scale**2
     ref = np.zeros(robot.n_params) if pi_ref is None else pi_ref
     bodies = [PARAMS_PER_LINK * i for i in range(n)]
-    cons = link_constraints(p, bodies) + drive_constraints(p, n)
+    cons = link_constraints(p, bodies) + drive_constraints(p, n, mass_bounds)
     cons += link_constraints(pl, [0]) + [pl[9] == payload_mass, k >= min_gain]
     solve_two_stage(cost, p, ref, K_map, cons, regularization, "drive-gain SDP")
     k_sdp = np.asarray(k.value, dtype=float)

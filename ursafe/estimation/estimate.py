@@ -25,6 +25,22 @@ from ursafe.processing.filtering import Signals
 METHODS = ("ols", "wls", "pc")
 
 
+def urdf_mass_bounds(robot, fraction: float | None) -> list[tuple[float, float]] | None:
+    """Per-link mass bounds ``m_urdf (1 -+ fraction)``; None when ``fraction`` is 0/None.
+
+    A prior for the SDP: physical consistency alone lets unidentifiable masses take
+    any value the LMIs allow (hundreds of kg when another error, e.g. a drive gain,
+    squeezes a link's inertia); the manufacturer's masses within +-50 % rule that out
+    without touching the fit of identifiable combinations.
+    """
+    if not fraction:
+        return None
+    if not 0 < fraction < 1:
+        raise InputError(f"mass_bounds must be a fraction in (0, 1), got {fraction}")
+    m = np.asarray(robot.pi_urdf)[9::14]
+    return [(float(x * (1 - fraction)), float(x * (1 + fraction))) for x in m]
+
+
 def measured_torque(sig: Signals, drive_gains: np.ndarray | None) -> np.ndarray:
     """Joint torque: measured torque if the log has it and no gains are given, else K * current."""
     if drive_gains is None:
@@ -46,7 +62,7 @@ def estimate(
     base_samples: int = 50,
     sign_eps: float | None = None,
     consistency: str = "physical",
-    regularization: float = 1e-6,
+    regularization: float = 1e-3,
     mass_bounds=None,
     where: str = "log",
     provenance: dict[str, Any] | None = None,

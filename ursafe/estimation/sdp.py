@@ -88,21 +88,33 @@ def drive_constraints(p: cp.Variable, n: int, mass_bounds=None) -> list[cp.Const
 
 
 def solve(problem: cp.Problem, what: str) -> None:
-    """Solve with Clarabel; raise :class:`SolverError` with a clear message on failure."""
-    try:
-        with warnings.catch_warnings():
-            # "Solution may be inaccurate": reported through the status below instead
-            warnings.simplefilter("ignore", UserWarning)
-            problem.solve(
-                solver=cp.CLARABEL, tol_gap_abs=1e-9, tol_gap_rel=1e-9, tol_feas=1e-9, max_iter=500
-            )
-    except cp.error.SolverError as exc:
-        raise SolverError(f"{what}: the solver failed ({exc})") from None
-    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+    """Solve with Clarabel; raise :class:`SolverError` with a clear message on failure.
+
+    Tight tolerances first (1e-9); when Clarabel stalls there (a near-active
+    second-stage constraint does that), 1e-8 and then its defaults.
+    """
+    last = "no attempt"
+    for tol in (1e-9, 1e-8, None):
+        opts = {} if tol is None else {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol}
+        try:
+            with warnings.catch_warnings():
+                # "Solution may be inaccurate": reported through the status below instead
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=cp.CLARABEL, max_iter=500, **opts)
+        except cp.error.SolverError as exc:
+            last = f"the solver failed ({exc})"
+            continue
+        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return
+        if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED):
+            break
+        last = f"status {problem.status}"
+    if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED):
         raise SolverError(
             f"{what}: the SDP is {problem.status} (constraints cannot all hold: check the"
             " mass bounds and the data)"
         )
+    raise SolverError(f"{what}: {last}")
 
 
 @dataclass
@@ -174,18 +186,21 @@ def solve_two_stage(
 ) -> tuple[str, float]:
     """Minimise ``cost``; then, if ``regularization`` > 0, move p towards ``ref`` in the
     null space of ``K_map`` while keeping the cost within a relative
-    ``regularization`` of its optimum. Returns (status, optimal cost)."""
+    ``regularization`` of its optimum (the fit changes by that fraction of the
+    residual at most). Returns (status, optimal cost)."""
     prob = cp.Problem(cp.Minimize(cost), cons)
     solve(prob, what)
     best = float(prob.value)
     status = prob.status
     if regularization > 0:
         D = null_space_basis(K_map)
-        reg = cp.sum_squares(D.T @ (p - ref))
+        reg = cp.sum_squares(D.T @ (p - ref)) / max(float(ref @ ref), 1.0)
         slack = regularization * max(best, 1e-12) + 1e-12
         prob2 = cp.Problem(cp.Minimize(reg), [*cons, cost <= best + slack])
         try:
             solve(prob2, what + " (second stage)")
+            status = f"{status}; second stage {prob2.status}"
         except SolverError:
             solve(prob, what)  # keep the first-stage solution
+            status = f"{status}; second stage failed, null-space components not regularised"
     return status, best

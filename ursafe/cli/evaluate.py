@@ -1,0 +1,157 @@
+"""CLI: ``ursafe evaluate``, Monte Carlo detection statistics on the simulator
+(thin layer over :mod:`ursafe.detection.campaign`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ursafe.cli.common import handle_errors, progress
+from ursafe.errors import InputError
+
+
+@click.command("evaluate")
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="TOML config merged over the built-in default ([evaluate], [simulation], "
+    "[observers], [thresholds], [detection]).",
+)
+@click.option(
+    "--model",
+    "model_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    metavar="MODEL.json",
+    help="Identified model the detectors use. Default: run `ursafe identify` into "
+    "OUTDIR/identify first.",
+)
+@click.option(
+    "--collisions",
+    type=int,
+    default=None,
+    metavar="N",
+    help="Number of random collisions (default [evaluate] collisions: 200).",
+)
+@click.option("--seed", type=int, default=None, help="Seed of the campaign (default [evaluate]).")
+@click.option(
+    "--detector",
+    "detectors",
+    multiple=True,
+    metavar="SPEC",
+    help="Detector configuration (repeatable): NAME[:k=v,...][@static|@dynamic], e.g. "
+    "bandpass, ndob:beta=5, momentum@dynamic, ur. Default: [evaluate] detectors. With "
+    "--detector, dual detectors come only from --dual.",
+)
+@click.option(
+    "--dual",
+    "duals",
+    multiple=True,
+    metavar="FAST,SLOW",
+    help="Dual detector (repeatable), e.g. bandpass,ndob:beta=5. Default: [evaluate] dual.",
+)
+@click.option(
+    "--trajectory",
+    "trajectories",
+    multiple=True,
+    metavar="TRAJ.json",
+    help="Task trajectory (repeatable; a name in trajectories/ or a path). "
+    "Default: every committed trajectories/*.json.",
+)
+@click.option(
+    "--threshold-kind",
+    type=click.Choice(["static", "dynamic"]),
+    default=None,
+    help="Threshold kind of detectors without an @kind suffix (default [thresholds] kind).",
+)
+@click.option(
+    "-o",
+    "--output",
+    "outdir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder: summary.json, report.md, detection_rate.png, delay.png, thresholds/.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the results table as JSON.")
+@handle_errors
+def evaluate_cmd(
+    config_path: Path | None,
+    model_path: Path | None,
+    collisions: int | None,
+    seed: int | None,
+    detectors: tuple[str, ...],
+    duals: tuple[str, ...],
+    trajectories: tuple[str, ...],
+    threshold_kind: str | None,
+    outdir: Path,
+    as_json: bool,
+) -> None:
+    """Monte Carlo campaign: detection rate, delay against force, false positives per hour.
+
+    Random collisions (force, duration, hard/soft, link, point, direction, time) are
+    simulated on the task trajectories, several per run in separate time slots;
+    thresholds come from collision-free runs of each trajectory, false positives from
+    more collision-free runs and the collision-free stretches of the collision runs.
+    For every detector configuration (and every dual detector FAST+SLOW): the
+    detection rate and delay per kind, binned against the peak force (curves), and
+    the false-positive rate per hour of collision-free motion. Deterministic for a
+    seed; progress on stderr.
+    """
+    from ursafe.config import load_config
+    from ursafe.detection.campaign import CampaignSettings, run_campaign, write_campaign
+
+    if collisions is not None and collisions < 1:
+        raise InputError(f"--collisions must be >= 1, got {collisions}")
+    if seed is not None and seed < 0:
+        raise InputError(f"--seed must be >= 0, got {seed}")
+    cfg = load_config(config_path)
+    if threshold_kind is not None:
+        cfg = {**cfg, "thresholds": {**cfg.get("thresholds", {}), "kind": threshold_kind}}
+    section = dict(cfg.get("evaluate", {}))
+    if detectors and not duals:
+        section["dual"] = []
+    settings = CampaignSettings.from_config(
+        section,
+        collisions=collisions,
+        seed=seed,
+        detectors=list(detectors) or None,
+        dual=list(duals) or None,
+        trajectories=list(trajectories) or None,
+    )
+    if model_path is None:
+        from ursafe.pipeline import run_identify
+
+        progress(f"[evaluate] no --model: identifying the simulated UR10e into {outdir}/identify")
+        model_path = run_identify(cfg, outdir / "identify", progress).model_path
+    elif not model_path.is_file():
+        raise InputError(f"{model_path}: model file not found")
+    res = run_campaign(model_path, settings, cfg, outdir=outdir, progress=progress)
+    paths = write_campaign(res, outdir)
+    rows = res.table()
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+    else:
+        click.echo(
+            f"{'detector':26s} {'detected':>9s} {'hard':>6s} {'soft':>6s} "
+            f"{'hard ms':>8s} {'soft ms':>8s} {'FP':>4s} {'FP/h':>7s}"
+        )
+        for r in rows:
+
+            def f(v, nd=0):
+                return "-" if v is None else f"{v:.{nd}f}"
+
+            click.echo(
+                f"{r['detector']:26s} {r['detected']:>9s} {f(r['hard_rate'], 2):>6s} "
+                f"{f(r['soft_rate'], 2):>6s} {f(r['hard_delay_median_ms']):>8s} "
+                f"{f(r['soft_delay_median_ms']):>8s} {r['fp']:>4d} {f(r['fp_per_hour'], 1):>7s}"
+            )
+    progress(f"[evaluate] wrote {', '.join(str(p) for p in paths.values())}")
+    progress(f"[evaluate] {res.timings['total']:.1f} s in all")
+
+
+COMMANDS: list[click.Command] = [evaluate_cmd]

@@ -7,10 +7,14 @@ each for the thresholds and 1 for false positives, several collisions per run in
 `ursafe identify` first (timed separately, not part of the campaign). Baseline of
 the campaign row: the 600 s target (ratio < 1 = within target). The rows also say
 where the time goes (simulation vs detection) and the simulated time per wall second.
+With ``URSAFE_CAMPAIGN_OUT=DIR`` the campaign's outputs (summary.json, report.md,
+plots) are kept in DIR (docs/detection-extensions.md quotes them).
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import sys
 import tempfile
 import time
@@ -42,6 +46,9 @@ def run() -> list[dict]:
         )
         write_campaign(res, out / "evaluate")
         wall = time.perf_counter() - t0
+        keep = os.environ.get("URSAFE_CAMPAIGN_OUT")
+        if keep:
+            shutil.copytree(out / "evaluate", keep, dirs_exist_ok=True)
     simulated = sum(r["duration"] for r in res.runs)
     n_runs = len(res.runs)
     best = min(

@@ -114,3 +114,16 @@ def test_cli_errors_are_one_line(logs, args, message) -> None:
     assert "Traceback" not in r.output
     assert message in r.output
     assert not (d / "m.json").exists() and not (d / "x.h5").exists()
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [("[identify]\nperiods = 'x'\n", "[identify] periods"), ("[identify\n", "malformed TOML")],
+)
+def test_identify_bad_config_is_one_line(tmp_path, text, message) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    r = run("identify", "-c", cfg, "-o", tmp_path / "out")
+    assert r.exit_code != 0
+    assert r.output.strip().startswith("error:") and message in r.output
+    assert "Traceback" not in r.output

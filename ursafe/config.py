@@ -37,3 +37,21 @@ def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
         else:
             out[k] = v
     return out
+
+
+def get(section: dict[str, Any], key: str, kind: type, default: Any, where: str) -> Any:
+    """``section[key]`` converted to ``kind`` (``default`` when absent); a value that does not
+    convert is an :class:`~ursafe.errors.InputError` naming ``[where] key``."""
+    from ursafe.errors import InputError
+
+    if key not in section:
+        return default
+    value = section[key]
+    try:
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise TypeError
+            return value
+        return kind(value)
+    except (TypeError, ValueError):
+        raise InputError(f"config [{where}] {key} = {value!r}: expected {kind.__name__}") from None

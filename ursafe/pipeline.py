@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ursafe.config import TRAJECTORY_DIR
+from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
 from ursafe.io import write_json, write_text
 
@@ -90,7 +91,7 @@ def run_identify(
     write_json(outdir / "base.json", base.to_dict())
     tick("model")
     source = ident.get("source", "simulate")
-    payload = float(ident.get("payload_mass", 2.805))
+    payload = cfg_get(ident, "payload_mass", float, 2.805, "identify")
     logs: dict[str, Any] = {}
     truth: dict[str, Any] = {}
     data_dir = Path(os.path.expandvars(ident.get("data_dir", "$URSAFE_DATA")))
@@ -107,7 +108,7 @@ def run_identify(
         tick("trajectory")
         progress("[4/7] experiments on the simulated UR10e")
         settings = SimulationSettings.from_config(cfg.get("simulation", {}))
-        periods = int(ident.get("periods", 1))
+        periods = cfg_get(ident, "periods", int, 1, "identify")
         runs = {
             "identification": (traj, 0.0, 0),
             "loaded": (traj, payload, 1),
@@ -351,7 +352,7 @@ def run_detection(
     model, gains, mf = model_dynamics(model_path, friction_eps=eps)
     robot = load_robot()
     traj = load_trajectory(_resolve(rc.get("task_trajectory", "validation.json")))
-    duration = float(rc.get("duration", traj.period))
+    duration = cfg_get(rc, "duration", float, traj.period, "run")
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))
     seeds = list(rc.get("free_runs", [10]))
     progress(f"[detect] simulating {len(seeds)} collision-free run(s) of the task")
@@ -387,7 +388,7 @@ def run_detection(
     write_json(th_path, doc)
     th = read_thresholds(th_path)
     runs: dict[str, Any] = {}
-    check_seed = int(rc.get("check_seed", 99))
+    check_seed = cfg_get(rc, "check_seed", int, 99, "run")
     runs["free-check"] = simulate(
         traj.evaluate,
         duration,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -30,6 +31,17 @@ def handle_errors(func: F) -> F:
         except KeyboardInterrupt:
             click.echo("interrupted; no partial output was written", err=True)
             sys.exit(130)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            raise
+        except Exception as exc:  # an unexpected failure: one line, unless debugging
+            if os.environ.get("URSAFE_DEBUG"):
+                raise
+            click.echo(
+                f"error: unexpected {type(exc).__name__}: {exc} (set URSAFE_DEBUG=1 for the"
+                " traceback; please report it)",
+                err=True,
+            )
+            sys.exit(2)
 
     return wrapper  # type: ignore[return-value]
 

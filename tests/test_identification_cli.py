@@ -125,5 +125,6 @@ def test_identify_bad_config_is_one_line(tmp_path, text, message) -> None:
     cfg.write_text(text)
     r = run("identify", "-c", cfg, "-o", tmp_path / "out")
     assert r.exit_code != 0
-    assert r.output.strip().startswith("error:") and message in r.output
+    last = r.output.strip().splitlines()[-1]  # progress lines go before it
+    assert last.startswith("error:") and message in last
     assert "Traceback" not in r.output

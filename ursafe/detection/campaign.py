@@ -805,6 +805,7 @@ def plot_campaign(res: CampaignResult, outdir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullLocator
 
     from ursafe.io import atomic_path
 
@@ -823,7 +824,11 @@ def plot_campaign(res: CampaignResult, outdir: Path) -> list[Path]:
                     ls = "--" if "+" in lab else "-"
                     ax.plot(x, y, marker="o", ms=3, ls=ls, color=f"C{i % 10}", label=lab)
             ax.set_xscale("log")
-            ax.set_xlabel("peak force [N]")
+            centres = [c["force_center"] for c in res.stats[res.labels[0]][kind].get("curve", [])]
+            if centres:  # one plain tick per force bin
+                ax.xaxis.set_minor_locator(NullLocator())
+                ax.set_xticks(centres, [f"{c:.0f}" for c in centres])
+            ax.set_xlabel("peak force [N] (bin centres)")
             ax.set_ylabel(ylabel)
             n = res.stats[res.labels[0]][kind]["n"]
             ax.set_title(f"{kind} collisions (n = {n})")

@@ -7,6 +7,7 @@ other stages; the UR10e end-to-end tests are in ``test_detection_e2e.py``.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -236,7 +237,7 @@ def test_model_file(tmp_path):
 
 
 def test_load_identified_model_ur10e(tmp_path):
-    model_mod = pytest.importorskip("ursafe.model")
+    model_mod = importlib.import_module("ursafe.model")
     robot0 = model_mod.load_robot()
     p = tmp_path / "model.json"
     write_json(p, {"pi": robot0.pi_urdf, "drive_gains": [10.0] * 6, "urdf": None})
@@ -601,3 +602,21 @@ def test_min_samples_declares_causally():
     ev = detect_events(t, x, np.full(2, -1.0), np.full(2, 1.0), min_samples=3)
     assert len(ev) == 1
     assert ev[0].t_start == pytest.approx(1.02) and ev[0].t_end == pytest.approx(1.09)
+
+
+def test_friction_eps_precedence(tmp_path):
+    """--friction-eps (0 = sign) > model.json's eps > [observers] friction_eps."""
+    from ursafe.detection.modelfile import resolve_friction_eps
+    from ursafe.io import write_json
+
+    smooth, sign = tmp_path / "smooth.json", tmp_path / "sign.json"
+    write_json(smooth, {"pi": [0.0] * 84, "drive_gains": [1.0] * 6, "friction_eps": 0.02})
+    write_json(sign, {"pi": [0.0] * 84, "drive_gains": [1.0] * 6, "friction_eps": None})
+    cfg = {"observers": {"friction_eps": 0.01}}
+    assert resolve_friction_eps(smooth, cfg, cli=0.0) == 0.0
+    assert resolve_friction_eps(smooth, cfg, cli=0.05) == 0.05
+    assert resolve_friction_eps(smooth, cfg) == 0.02
+    assert resolve_friction_eps(sign, cfg) == 0.01
+    assert resolve_friction_eps(sign, {}) == 0.0
+    with pytest.raises(InputError):
+        resolve_friction_eps(sign, cfg, cli=-1.0)

@@ -15,6 +15,7 @@ The detection times found on the real logs are written to the test's ``record_pr
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 
@@ -39,7 +40,7 @@ PAPER_F = [
 
 
 def _published_model(tmp_path: Path) -> Path:
-    model = pytest.importorskip("ursafe.model")
+    model = importlib.import_module("ursafe.model")
     from ursafe.io import write_json
 
     robot = model.load_robot()
@@ -54,7 +55,7 @@ def _published_model(tmp_path: Path) -> Path:
 
 @pytest.fixture(params=["published", "identified"])
 def model_json(request, tmp_path) -> Path:
-    pytest.importorskip("ursafe.experiment.importers")
+    importlib.import_module("ursafe.experiment.importers")
     if request.param == "identified":
         return request.getfixturevalue("identified").model_path
     return _published_model(tmp_path)
@@ -115,7 +116,7 @@ def test_simulated_collisions(tmp_path, identified):
     on the collision-free run of the same trajectory, and the momentum observer's estimate
     follows the injected tau_ext (steady state within 5 %, model error removed by
     subtracting the collision-free run)."""
-    pytest.importorskip("ursafe.experiment.simulate")
+    importlib.import_module("ursafe.experiment.simulate")
     model = identified.model_path
     if not TRAJECTORY.is_file():
         pytest.skip(f"trajectory {TRAJECTORY} missing")

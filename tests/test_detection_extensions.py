@@ -9,6 +9,7 @@ collisions, no soft collision missed, no false positive on collision-free runs.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 from pathlib import Path
@@ -86,7 +87,7 @@ def test_bandpass_is_the_bilinear_transform_of_B():
 def test_bandpass_streaming_equals_batch_ur10e_jitter(rng):
     """Streaming step == batch replay to 1e-9 on the UR10e model with jittering stamps
     and per-joint corners."""
-    model_mod = pytest.importorskip("ursafe.model")
+    model_mod = importlib.import_module("ursafe.model")
     from ursafe.observers import RobotDynamics
 
     robot = model_mod.load_robot()
@@ -247,7 +248,7 @@ DUALS = [["bandpass", "ndob:beta=5"], ["ndob", "ndob:beta=5"]]
 def simulated(identified, tmp_path_factory):
     """Collision-free runs (thresholds: seeds 10-12; check: 99) and three runs with one
     hard and one soft collision each, on the validation trajectory (20 s), as HDF5."""
-    pytest.importorskip("ursafe.experiment.simulate")
+    importlib.import_module("ursafe.experiment.simulate")
     from ursafe.config import load_config
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log

@@ -97,7 +97,8 @@ def test_full_identification_via_cli(logs) -> None:
         (["estimate", "{raw}", "-o", "{d}/m.json"], "not a processed log"),
         (["estimate", "{proc}", "--drive-gains", "{bad}", "-o", "{d}/m.json"], "drive_gains"),
         (["validate", "{bad}", "{proc}"], "lacks 'pi'"),
-        (["process", "{bad}", "-o", "{d}/x.h5"], ""),
+        (["process", "{bad}", "-o", "{d}/x.h5"], "bad.json"),
+        (["process", "{d}/missing.h5", "-o", "{d}/x.h5"], "missing.h5: log file not found"),
     ],
 )
 def test_cli_errors_are_one_line(logs, args, message) -> None:
@@ -111,6 +112,7 @@ def test_cli_errors_are_one_line(logs, args, message) -> None:
     r = run(*[a.format(**fmt) for a in args])
     assert r.exit_code != 0
     assert r.output.strip().startswith("error:"), r.output
+    assert len(r.output.strip().splitlines()) == 1, r.output
     assert "Traceback" not in r.output
     assert message in r.output
     assert not (d / "m.json").exists() and not (d / "x.h5").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import numpy as np
@@ -218,7 +219,7 @@ def test_streaming_equals_batch(model_name, name, rng):
 @pytest.mark.parametrize("name", sorted(OBSERVERS))
 def test_streaming_equals_batch_ur10e(name, rng):
     """The adapter of the generated UR10e model: scalar path (streaming) = batch path."""
-    model_mod = pytest.importorskip("ursafe.model")
+    model_mod = importlib.import_module("ursafe.model")
     from ursafe.observers import RobotDynamics
 
     robot = model_mod.load_robot()
@@ -427,7 +428,7 @@ def test_sliding_default_tuning_follows_the_paper():
 
 
 def test_config_defaults_build_ur10e_observers():
-    pytest.importorskip("ursafe.model")
+    importlib.import_module("ursafe.model")
     from ursafe.model import load_robot
     from ursafe.observers import RobotDynamics
 

@@ -77,8 +77,11 @@ def test_run_report_tables_are_computed(identified, detection) -> None:
     text = run_report(identified, det)
     for r in det.summary:
         delays = ", ".join(f"{d:.0f}" for d in r["delay_ms"]) or "–"
-        assert f"| {r['run']} | {r['detector']} | {r['collisions']} |" in text
-        assert delays in text
+        row = (
+            f"| {r['run']} | {r['detector']} | {r['collisions']} | {r['detected']} |"
+            f" {r['missed']} | {r['false_positives']} | {delays} |"
+        )
+        assert row in text
 
 
 def test_momentum_observer_converges_to_tau_ext(quick_config, identified, tmp_path) -> None:

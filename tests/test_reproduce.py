@@ -47,9 +47,10 @@ def test_detection_tables_trace_to_the_artefact(repro) -> None:
             assert row["overall"] is not None, f"{det} missed the {kind} collision"
         overall = [f"{tables[kind][d]['overall']:.3f}" for d in tables[kind]]
         assert "| **overall** | " + " | ".join(overall) + " |" in text
-    # hard collisions within 50 ms, soft within 300 ms, for our fast NDOB
-    assert tables["hard"]["ndob:beta=30"]["overall"] - 5.0 <= 0.050
-    assert tables["soft"]["ndob:beta=30"]["overall"] - 6.0 <= 0.300
+    # after the contact (no early false detection), hard within 50 ms, soft within 300 ms
+    for det in ("ndob:beta=30", "ndob:beta=5"):
+        assert 0.0 <= tables["hard"][det]["overall"] - 5.0 <= 0.050
+        assert 0.0 <= tables["soft"][det]["overall"] - 6.0 <= 0.300
 
 
 @pytest.mark.slow

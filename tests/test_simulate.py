@@ -3,6 +3,7 @@ collision ground truth, sensors, determinism and the CLI."""
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 
@@ -294,7 +295,7 @@ def test_bad_settings_and_inputs(robot) -> None:
 
 @pytest.fixture
 def trajectory_file(tmp_path: Path) -> Path:
-    fileformat = pytest.importorskip("ursafe.trajectory.fileformat")
+    fileformat = importlib.import_module("ursafe.trajectory.fileformat")
     from ursafe.trajectory.fourier import Trajectory
 
     rng = np.random.default_rng(0)

@@ -3,6 +3,7 @@ the NDOB gain by the LMI of Eq. (20)."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import tomllib
@@ -207,7 +208,7 @@ def test_kalman_tuning_errors(two_link_logs):
 
 @pytest.fixture(scope="module")
 def ur10e():
-    model_mod = pytest.importorskip("ursafe.model")
+    model_mod = importlib.import_module("ursafe.model")
     from ursafe.observers import RobotDynamics
 
     robot = model_mod.load_robot()
@@ -458,7 +459,7 @@ def _paper_model_json(path):
 
 @pytest.fixture(scope="module")
 def cli_case(tmp_path_factory):
-    pytest.importorskip("ursafe.model")
+    importlib.import_module("ursafe.model")
     from ursafe.experiment.log import write_log
     from ursafe.observers import RobotDynamics
 
@@ -557,7 +558,7 @@ def test_real_jointwise_logs(real_data, tmp_path):
     friction and drive gains (no identification run): tau_um is larger than with an
     identified model, the velocity noise does not depend on the model.
     """
-    pytest.importorskip("ursafe.model")
+    importlib.import_module("ursafe.model")
     mpath = _paper_model_json(tmp_path / "model.json")[0]
     logs = sorted((real_data / "jointwise").glob("ur-20_01_22-joint_*.csv"))
     assert len(logs) == 6

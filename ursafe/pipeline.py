@@ -344,11 +344,9 @@ def run_detection(
     rc = cfg.get("run", {})
     dc = cfg.get("detection", {})
     tc = cfg.get("thresholds", {})
-    eps = cfg.get("observers", {}).get("friction_eps") or None
-    from ursafe.estimation.model_file import load_model
+    from ursafe.detection.modelfile import resolve_friction_eps
 
-    if load_model(model_path).friction_eps:
-        eps = load_model(model_path).friction_eps
+    eps = resolve_friction_eps(model_path, cfg)
     model, gains, mf = model_dynamics(model_path, friction_eps=eps)
     robot = load_robot()
     traj = load_trajectory(_resolve(rc.get("task_trajectory", "validation.json")))

@@ -368,7 +368,7 @@ def reproduce(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> ReproduceResult:
     """The paper's case study on the built-in simulated UR10e."""
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.model import load_robot
@@ -385,7 +385,7 @@ def reproduce(
         cond=traj.meta.get("cond"),
         title="Figure 1: excitation trajectory",
     )
-    eps = cfg.get("observers", {}).get("friction_eps") or None
+    eps = resolve_friction_eps(ident.model_path, cfg)
     model, gains, _ = model_dynamics(ident.model_path, friction_eps=eps)
     robot = load_robot()
     task = load_trajectory(_resolve(rp.get("task_trajectory", "validation.json")))
@@ -546,7 +546,7 @@ def reproduce_real(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> ReproduceResult:
     """The same road on the real UR10e logs (config ``configs/ur10e-real.toml``)."""
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.pipeline import _log_from
 
     outdir = Path(outdir)
@@ -555,7 +555,7 @@ def reproduce_real(
     import os
 
     data_dir = Path(os.path.expandvars(cfg["identify"].get("data_dir", "$URSAFE_DATA")))
-    eps = cfg.get("observers", {}).get("friction_eps") or None
+    eps = resolve_friction_eps(ident.model_path, cfg)
     model, gains, _ = model_dynamics(ident.model_path, friction_eps=eps)
 
     def load(name):

@@ -17,7 +17,7 @@ from ursafe.errors import InputError
     "-c",
     "--config",
     "config_path",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    type=click.Path(dir_okay=False, path_type=Path),
     default=None,
     help="TOML config merged over the built-in default ([evaluate], [simulation], "
     "[observers], [thresholds], [detection]).",

@@ -10,7 +10,7 @@ import click
 from ursafe.cli.common import handle_errors, progress
 
 PATH = click.Path(dir_okay=False, path_type=Path)
-EXISTING = click.Path(dir_okay=False, exists=True, path_type=Path)
+EXISTING = click.Path(dir_okay=False, path_type=Path)
 
 
 def _parse_rows(text: str | None) -> tuple[int, int] | None:

@@ -11,7 +11,7 @@ import click
 from ursafe.cli.common import handle_errors, progress
 
 PATH = click.Path(dir_okay=False, path_type=Path)
-EXISTING = click.Path(dir_okay=False, exists=True, path_type=Path)
+EXISTING = click.Path(dir_okay=False, path_type=Path)
 CONFIG = click.option(
     "-c", "--config", type=EXISTING, default=None, help="TOML config (merged over the default)."
 )

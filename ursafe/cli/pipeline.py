@@ -11,7 +11,7 @@ from ursafe.cli.common import handle_errors, progress
 CONFIG = click.option(
     "-c",
     "--config",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    type=click.Path(dir_okay=False, path_type=Path),
     default=None,
     help="TOML config merged over configs/ur10e.toml.",
 )
@@ -117,8 +117,11 @@ def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path) -> None:
     import os
 
     from ursafe.config import CONFIG_DIR, load_config
+    from ursafe.errors import InputError
     from ursafe.reproduce import reproduce_real
 
+    if not data.is_dir():
+        raise InputError(f"{data}: data folder not found (the ur10e-real logs)")
     os.environ["URSAFE_DATA"] = str(data.resolve())
     res = reproduce_real(load_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress)
     click.echo(f"report: {res.report}")

@@ -72,7 +72,7 @@ def trajectory_group() -> None:
 @click.option("-T", "--period", type=float, default=None, help="Period T in s (config: 30).")
 @click.option("--objective", type=click.Choice(["cond", "logdet"]), default=None)
 @click.option("--seed", type=int, default=None, help="Seed of the random starts (config: 0).")
-@click.option("--restarts", type=int, default=None, help="Random starts (config: 3).")
+@click.option("--restarts", type=int, default=None, help="Random starts (config: 8).")
 @CONFIG_OPT
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
 @handle_errors

@@ -26,17 +26,11 @@ def _config(path: Path | None) -> dict[str, Any]:
     return load_config(path)
 
 
-def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float | None:
-    """As ``ursafe detect``: --friction-eps, then model.json's friction_eps, then [observers]."""
-    if cli is not None:
-        return cli if cli > 0 else None
-    from ursafe.detection.modelfile import read_model_file
+def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float:
+    """See :func:`ursafe.detection.modelfile.resolve_friction_eps` (0.0 = sign)."""
+    from ursafe.detection.modelfile import resolve_friction_eps
 
-    eps = read_model_file(model_path).friction_eps
-    if eps is not None:
-        return eps
-    cfg = config.get("observers", {}).get("friction_eps")
-    return float(cfg) if cfg else None
+    return resolve_friction_eps(model_path, config, cli)
 
 
 def _floats(text: str | None, what: str) -> list[float] | None:
@@ -63,7 +57,7 @@ _config_option = click.option(
     "-c",
     "--config",
     "config_path",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    type=click.Path(dir_okay=False, path_type=Path),
     default=None,
     help="TOML config merged over the built-in default ([processing], [observers], [trajectory]).",
 )

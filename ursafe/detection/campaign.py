@@ -519,7 +519,7 @@ def run_campaign(
     progress : called with progress lines.
     """
     from ursafe.config import load_config
-    from ursafe.detection.modelfile import model_dynamics, read_model_file
+    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.detection.pipeline import (
         build_thresholds,
         detect_log,
@@ -564,7 +564,7 @@ def run_campaign(
         raise InputError(f"[evaluate] duplicate detector configuration in {labels}")
     # model, robot, trajectories
     mp = Path(model_path)
-    eps = read_model_file(mp).friction_eps or cfg.get("observers", {}).get("friction_eps") or None
+    eps = resolve_friction_eps(mp, cfg)
     model, gains, mf = model_dynamics(mp, friction_eps=eps)
     for s in specs:  # bad tunings fail now, not after the first simulations
         if s.name != "ur":

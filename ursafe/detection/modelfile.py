@@ -123,3 +123,27 @@ def model_dynamics(
     robot = _load_robot(mf)
     eps = mf.friction_eps if friction_eps is None else friction_eps
     return RobotDynamics(robot, mf.pi, friction_eps=eps), mf.drive_gains, mf
+
+
+def resolve_friction_eps(
+    model_path: str | os.PathLike[str], config: dict[str, Any] | None, cli: float | None = None
+) -> float:
+    """The Coulomb smoothing the observers use, in one place for every command.
+
+    Precedence: ``cli`` (``--friction-eps``; 0 = sign) > ``model.json``'s
+    ``friction_eps`` when > 0 (the model was identified with tanh(qd/eps)) >
+    ``[observers] friction_eps`` of the config (the smoothing for models identified
+    with sign(qd); 0 = sign). Returns 0.0 for sign(qd).
+    """
+    if cli is not None:
+        if not np.isfinite(cli) or cli < 0:
+            raise InputError(f"--friction-eps must be >= 0, got {cli}")
+        return float(cli)
+    eps = read_model_file(model_path).friction_eps
+    if eps:
+        return float(eps)
+    cfg = (config or {}).get("observers", {}).get("friction_eps") or 0.0
+    try:
+        return float(cfg)
+    except (TypeError, ValueError):
+        raise InputError(f"config [observers] friction_eps = {cfg!r}: expected a number") from None

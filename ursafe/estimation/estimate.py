@@ -124,6 +124,20 @@ def estimate(
     return model
 
 
+def _urdf_ref(source: str) -> str:
+    """The URDF as model.json records it: relative to configs/ when it lives there
+    (so the file stays valid on another machine), else the path as given."""
+    from pathlib import Path
+
+    from ursafe.config import CONFIG_DIR
+
+    p = Path(source).resolve()
+    try:
+        return str(p.relative_to(CONFIG_DIR.resolve()))
+    except ValueError:
+        return str(p)
+
+
 def _model(robot, base, pi, pi_b, std, cond, gains, method, sign_eps) -> IdentifiedModel:
     g = np.ones(robot.n) if gains is None else np.asarray(gains, dtype=float)
     return IdentifiedModel(
@@ -138,7 +152,7 @@ def _model(robot, base, pi, pi_b, std, cond, gains, method, sign_eps) -> Identif
         base_names=list(base.names),
         cond=float(cond),
         friction_eps=sign_eps,
-        urdf=str(robot.chain.source),
+        urdf=_urdf_ref(robot.chain.source),
         robot=robot.chain.name,
         consistency=consistency_report(np.asarray(pi), robot.n),
     )

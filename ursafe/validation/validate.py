@@ -8,6 +8,7 @@ Per joint the RMS of the prediction error (N*m) and the relative error
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -76,6 +77,9 @@ def plot_validation(result: ValidationResult, path, title: str = "") -> None:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    fmt = (Path(path).suffix.lstrip(".") or "png").lower()
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=fmt)
+    finally:
+        plt.close(fig)

@@ -193,6 +193,9 @@ def run_identify(
             where="identification",
             provenance={"pipeline": "ursafe identify"},
         )
+        status = str(models[m].extra.get("sdp_status", ""))
+        if "inaccurate" in status or "failed" in status:
+            progress(f"warning: {m}: SDP status {status}")
         tick(f"estimate_{m}")
     for mod in models.values():
         mod.drive_gains_std = np.asarray(dg.std)
@@ -417,7 +420,7 @@ def run_detection(
             merge_gap=dc.get("merge_gap", 0.2),
             warmup=dc.get("warmup", 1.0),
             tolerance=dc.get("tolerance", 0.5),
-            min_samples=dc.get("min_samples", 1),
+            min_samples=dc.get("min_samples", 3),
             log_name=name,
             pi=mf.pi,
         )

@@ -54,7 +54,10 @@ def process_cmd(raw: Path, output: Path, config) -> None:
 @click.argument("loaded", type=EXISTING)
 @click.option("--payload-mass", type=float, required=True, help="Known payload mass (kg).")
 @click.option(
-    "--method", type=click.Choice(["sdp", "ols", "tls"]), default="sdp", show_default=True
+    "--method",
+    type=click.Choice(["sdp", "ols", "tls"]),
+    default=None,
+    help="Variant returned as the gains (default: [estimation] drive_gain_method, sdp).",
 )
 @click.option("-o", "--output", type=PATH, required=True, help="gains.json")
 @CONFIG
@@ -69,6 +72,7 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> N
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
+    method = method or e.get("drive_gain_method", "sdp")
     robot = load_robot()
     base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
     su = signals(read_log(unloaded), str(unloaded))
@@ -121,7 +125,12 @@ def _read_gains(path: Path | None):
 @click.command("estimate")
 @click.argument("processed", type=EXISTING)
 @click.option("--drive-gains", "gains", type=EXISTING, default=None, help="gains.json")
-@click.option("--method", type=click.Choice(["ols", "wls", "pc"]), default="pc", show_default=True)
+@click.option(
+    "--method",
+    type=click.Choice(["ols", "wls", "pc"]),
+    default=None,
+    help="Estimator (default: [estimation] method of the config, pc).",
+)
 @click.option(
     "--consistency",
     type=click.Choice(["physical", "semi-physical"]),
@@ -142,6 +151,7 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
+    method = method or e.get("method", "pc")
     robot = load_robot()
     sig = signals(read_log(processed), str(processed))
     k, k_std = _read_gains(gains)
@@ -170,6 +180,14 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
         raise
     if k_std is not None:
         model.drive_gains_std = k_std
+    status = str(model.extra.get("sdp_status", ""))
+    if "inaccurate" in status or "failed" in status:
+        progress(f"warning: SDP status {status}")
+    if k is None:
+        progress(
+            "warning: no --drive-gains: fitted on the log's measured torque; model.json"
+            " records drive gains of 1"
+        )
     model.save(output)
     click.echo(f"{method}: cond(W_b) = {model.cond:.2f}, {len(model.pi_b)} base parameters")
     click.echo(f"wrote {output}")

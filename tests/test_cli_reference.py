@@ -73,7 +73,7 @@ def test_defaults_and_types_are_shown(text):
     assert "| `--collision SPEC` | text, repeatable | – |" in sim
     assert "| `--noise-free` | flag | off |" in sim
     est = _section(text, "ursafe estimate")
-    assert "one of `ols`, `wls`, `pc` | `pc` |" in est
+    assert "one of `ols`, `wls`, `pc` | – | Estimator (default: [estimation] method" in est
     run = _section(text, "ursafe run")
     assert "| directory | `out/run` |" in run
     assert "Sentinel" not in text and "UNSET" not in text

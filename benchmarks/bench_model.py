@@ -107,6 +107,24 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
         )
     )
 
+    buf = robot.regressor_T(q[:1], qd[:1], qdd[:1])  # noqa: F841  (warm the code path)
+    buf = np.zeros((robot.n_params, robot.n, N))
+    robot.observation_matrix(q, qd, qdd, buffer=buf)  # touch it once
+    t_ours_reused, W2 = best_time(lambda: robot.observation_matrix(q, qd, qdd, buffer=buf))
+    _check("regressor (reused buffer)", W2, W)
+    rows.append(
+        _row(
+            "observation matrix W (6N x 84), generated batch into a reused buffer",
+            t_ours_reused,
+            t_pin_reused,
+            N,
+            "us/sample",
+            "both sides write into an output they have written before (no first-touch page"
+            " faults): `observation_matrix(..., buffer=buf)` against the Pinocchio loop into"
+            " a reused W; same 60-column comparison",
+        )
+    )
+
     # ---- M(q), C^T qd, g(q) batch against Pinocchio per sample
     robot.mass_matrix(q[:100], pi)
     t_ours, M = best_time(lambda: robot.mass_matrix(q, pi))

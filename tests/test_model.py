@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from ursafe.config import DEFAULT_URDF
+from ursafe.errors import InputError
 from ursafe.model import load_robot, payload_params, stack_torque
 from ursafe.model.symbolic import PARAMS_PER_LINK
 
@@ -585,3 +586,13 @@ def test_empty_batch(robot) -> None:
     assert robot.regressor(z, z, z).shape == (0, 6, 84)
     assert robot.mass_matrix(z, robot.pi_urdf).shape == (0, 6, 6)
     assert robot.observation_matrix(z, z, z).shape == (0, 84)
+
+
+def test_regressor_into_a_reused_buffer_equals_fresh(robot, rng) -> None:
+    """`out=`/`buffer=` reuse gives the same W, also when the buffer held garbage."""
+    q, qd, qdd = (rng.uniform(-2, 2, (50, 6)) for _ in range(3))
+    fresh = robot.observation_matrix(q, qd, qdd)
+    buf = np.full((robot.n_params, robot.n, 50), 7.0)
+    np.testing.assert_array_equal(robot.observation_matrix(q, qd, qdd, buffer=buf), fresh)
+    with pytest.raises(InputError, match="out: expected"):
+        robot.regressor_T(q, qd, qdd, out=np.zeros((84, 6, 49)))

@@ -176,20 +176,48 @@ class Robot:
         return out, single
 
     def regressor_T(
-        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sign_eps: float | None = None
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        qdd: np.ndarray,
+        sign_eps: float | None = None,
+        out: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Regressor in the (n_params, n, N) layout (fastest to build; see :meth:`regressor`)."""
+        """Regressor in the (n_params, n, N) layout (fastest to build; see :meth:`regressor`).
+
+        ``out``: a float64 C-contiguous (n_params, n, N) buffer to fill (e.g. the one a
+        previous call returned); reusing it saves the first-touch cost of a fresh buffer
+        (about a third of the time for large N). Its structurally zero entries are
+        zeroed, the others overwritten.
+        """
         (q, qd, qdd), _ = self._inputs((q, "q"), (qd, "qd"), (qdd, "qdd"))
         N = q.shape[0]
-        # one zeroed buffer; the kernel writes its nonzero entries straight into
-        # slices of it (rows of the transposed inputs are contiguous per joint)
-        out = np.zeros((self.n_params, self.n, N))
+        shape = (self.n_params, self.n, N)
+        if out is None:
+            # one zeroed buffer; the kernel writes its nonzero entries straight into
+            # slices of it (rows of the transposed inputs are contiguous per joint)
+            out = np.zeros(shape)
+        else:
+            if out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+                raise InputError(
+                    f"out: expected a C-contiguous float64 array of shape {shape},"
+                    f" got {out.dtype} {out.shape}"
+                )
+            zp, zi = self._zero_entries
+            out[zp, zi] = 0.0
         qT, qdT, qddT = (np.ascontiguousarray(x.T) for x in (q, qd, qdd))
         sgT = smooth_sign(qdT, sign_eps)
         for a in range(0, N, CHUNK):
             b = min(N, a + CHUNK)
             self.gen.regressor(qT[:, a:b], qdT[:, a:b], qddT[:, a:b], sgT[:, a:b], out[:, :, a:b])
         return out
+
+    @cached_property
+    def _zero_entries(self) -> tuple[np.ndarray, np.ndarray]:
+        nz = np.zeros((self.n_params, self.n), dtype=bool)
+        for i, p in self.gen.REGRESSOR_NONZERO:
+            nz[p, i] = True
+        return np.nonzero(~nz)
 
     def regressor(
         self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sign_eps: float | None = None
@@ -210,14 +238,16 @@ class Robot:
         qdd: np.ndarray,
         columns: np.ndarray | None = None,
         sign_eps: float | None = None,
+        buffer: np.ndarray | None = None,
     ) -> np.ndarray:
         """Stacked observation matrix W (paper Eq. 5), rows grouped by joint.
 
         Row ``i * N + k`` is joint i at sample k, so the matching torque vector is
         ``tau.T.ravel()`` (see :func:`stack_torque`). ``columns`` selects columns
-        (e.g. the base columns).
+        (e.g. the base columns). ``buffer``: the (n_params, n, N) array to build in
+        (see :meth:`regressor_T`); without ``columns`` the returned W is a view of it.
         """
-        Yt = self.regressor_T(q, qd, qdd, sign_eps)
+        Yt = self.regressor_T(q, qd, qdd, sign_eps, out=buffer)
         if columns is not None:
             Yt = Yt[np.asarray(columns)]
         return Yt.reshape(Yt.shape[0], -1).T

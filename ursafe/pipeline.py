@@ -50,15 +50,11 @@ def _resolve(path: str, base_dir: Path | None = None) -> Path:
 
 
 def _log_from(path: Path, payload_mass: float):
-    from ursafe.experiment.importers import import_csv
-    from ursafe.experiment.log import read_log
+    from ursafe.experiment.importers import load_any_log
 
     if not path.exists():
         raise InputError(f"{path}: log file not found (check [identify] or URSAFE_DATA)")
-    if path.suffix.lower() == ".csv":
-        log, _ = import_csv(path, payload_mass=payload_mass)
-        return log
-    return read_log(path)
+    return load_any_log(path, payload_mass)[0]
 
 
 def run_identify(

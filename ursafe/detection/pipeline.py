@@ -164,19 +164,10 @@ def parse_dual(text: str) -> list[str]:
 
 
 def load_any_log(path: str | os.PathLike[str]) -> tuple[Any, list[str]]:
-    """Read an ``ursafe-log/1`` HDF5 log, or import a real UR CSV log (``.csv``).
+    """See :func:`ursafe.experiment.importers.load_any_log`."""
+    from ursafe.experiment.importers import load_any_log as _load
 
-    Returns the :class:`~ursafe.experiment.log.Log` and notes (e.g. skipped CSV rows).
-    """
-    p = Path(path)
-    if p.suffix.lower() == ".csv":
-        from ursafe.experiment.importers import import_csv
-
-        log, report = import_csv(p)
-        return log, list(report.lines())
-    from ursafe.experiment.log import read_log
-
-    return read_log(p), []
+    return _load(path)
 
 
 def _torque(log: Any, gains: np.ndarray, where: str) -> np.ndarray:

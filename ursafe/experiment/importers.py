@@ -487,3 +487,19 @@ def _rtde_groups(p: Path, names: list[str]) -> tuple[dict[str, list[int]], dict[
         key = key.replace("/", "_")
         extras.setdefault(key, []).append(i)
     return groups, extras
+
+
+def load_any_log(path: str | os.PathLike[str], payload_mass: float = 0.0) -> tuple[Log, list[str]]:
+    """Read an ``ursafe-log/1`` HDF5 log, or import a UR CSV log (``.csv``) on the fly.
+
+    Returns the :class:`~ursafe.experiment.log.Log` and notes for the user (the CSV
+    import report: kept and skipped rows). ``payload_mass`` is recorded for CSV
+    imports (an HDF5 log carries its own).
+    """
+    p = Path(path)
+    if p.suffix.lower() == ".csv":
+        log, report = import_csv(p, payload_mass=payload_mass)
+        return log, list(report.lines())
+    from ursafe.experiment.log import read_log
+
+    return read_log(p), []

@@ -201,14 +201,14 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
 @handle_errors
 def validate_cmd(model_file, processed, as_json, plot) -> None:
     """Torque prediction on a different (processed) trajectory: RMS and relative error (step 7)."""
+    from ursafe.detection.modelfile import load_identified_model
     from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import read_log
-    from ursafe.model import load_robot
     from ursafe.processing.filtering import signals
     from ursafe.validation.validate import plot_validation, validate
 
     model = load_model(model_file)
-    robot = load_robot()
+    robot, _, _ = load_identified_model(model_file)  # the URDF the model names
     res = validate(robot, model, signals(read_log(processed), str(processed)))
     if plot:
         plot_validation(res, plot, f"validation of {model_file.name} on {processed.name}")

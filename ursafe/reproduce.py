@@ -225,6 +225,41 @@ def _plot_group(
     )
 
 
+def _detections(
+    model, gains, log, th, cfg, kind, t_from, fig_path, title, collisions=None, window=None
+):
+    """Tables 4-5 rows and Figures 7-8 for one collision log: the first detection per
+    joint of every table detector that has thresholds, and the figure of the fast and
+    slow NDOB and the Eq. 38 baseline with their bands and detection instants."""
+    from ursafe.detection.events import Event
+
+    rows, est_all = {}, {}
+    for spec in TABLE_DETECTORS:
+        est = _replay(model, gains, log, spec, cfg, kind)
+        if est is None or spec not in th:
+            continue
+        est_all[spec] = est
+        rows[spec] = _first_crossings(log.t, est, th[spec], t_from, cfg)
+    evs = [
+        Event(v[1], v[1], [j + 1 for j, x in enumerate(v[0]) if x is not None], lab, 0.0, 1)
+        for lab, v in rows.items()
+        if v[1] is not None
+    ]
+    show = [s for s in ("ndob:beta=30", "ndob:beta=5", "ur") if s in est_all]
+    _plot_group(
+        fig_path,
+        log,
+        {s: est_all[s] for s in show},
+        thresholds={s: (th[s].lower, th[s].upper) for s in show},
+        events=[e for e in evs if e.observer in show],
+        collisions=collisions,
+        joints=(1, 2, 3, 4),
+        title=title,
+        window=window,
+    )
+    return rows
+
+
 def _table12(model_path: Path) -> tuple[list[str], list[str]]:
     """Markdown of Tables 1 (links) and 2 (drive gains, motor, friction) with std."""
     from ursafe.estimation.model_file import load_model
@@ -428,34 +463,21 @@ def reproduce(
     fig_lines = []
     for k, kind in enumerate(("hard", "soft")):
         col, log = scen[kind]
-        rows, est_all = {}, {}
-        for spec in TABLE_DETECTORS:
-            est = _replay(model, gains, log, spec, cfg, kind)
-            if est is None or spec not in th:
-                continue
-            est_all[spec] = est
-            rows[spec] = _first_crossings(log.t, est, th[spec], col.t - 0.5, cfg)
-        tables[kind] = {lab: {"per_joint": v[0], "overall": v[1]} for lab, v in rows.items()}
         fig = f"figure-{7 + k}.png"
-        from ursafe.detection.events import Event
-
-        evs = [
-            Event(v[1], v[1], [j + 1 for j, x in enumerate(v[0]) if x is not None], lab, 0.0, 1)
-            for lab, v in rows.items()
-            if v[1] is not None
-        ]
-        show = [s for s in ("ndob:beta=30", "ndob:beta=5", "ur") if s in est_all]
-        _plot_group(
-            outdir / fig,
+        rows = _detections(
+            model,
+            gains,
             log,
-            {s: est_all[s] for s in show},
-            thresholds={s: (th[s].lower, th[s].upper) for s in show},
-            events=[e for e in evs if e.observer in show],
+            th,
+            cfg,
+            kind,
+            col.t - 0.5,
+            outdir / fig,
+            f"Figure {7 + k}: {kind} collision, thresholds and detections",
             collisions=[(col.t, col.t + col.duration)],
-            joints=(1, 2, 3, 4),
-            title=f"Figure {7 + k}: {kind} collision, thresholds and detections",
             window=(col.t - 1.0, col.t + col.duration + 1.5),
         )
+        tables[kind] = {lab: {"per_joint": v[0], "overall": v[1]} for lab, v in rows.items()}
         fig_lines += [
             f"### Table {4 + k}: detection time per joint (s), {kind} collision "
             f"`{col.spec()}` (contact at t = {col.t:.3f} s)",
@@ -587,33 +609,20 @@ def reproduce_real(
     for k, (kind, log, th, name) in enumerate(
         (("hard", hard, th_task, rp["hard"]), ("soft", soft, th_glob, rp["soft"]))
     ):
-        rows, est_all = {}, {}
-        for spec in TABLE_DETECTORS:
-            est = _replay(model, gains, log, spec, cfg, kind)
-            if est is None or spec not in th:
-                continue
-            est_all[spec] = est
-            rows[spec] = _first_crossings(log.t, est, th[spec], float(log.t[0]), cfg)
+        fig = f"figure-{7 + k}.png"
+        rows = _detections(
+            model,
+            gains,
+            log,
+            th,
+            cfg,
+            kind,
+            float(log.t[0]),
+            outdir / fig,
+            f"Figure {7 + k}: {name}",
+        )
         tables[kind] = {lab: {"per_joint": v[0], "overall": v[1]} for lab, v in rows.items()}
         missing = [s for s in TABLE_DETECTORS if s not in rows]
-        fig = f"figure-{7 + k}.png"
-        from ursafe.detection.events import Event
-
-        evs = [
-            Event(v[1], v[1], [j + 1 for j, x in enumerate(v[0]) if x is not None], lab, 0.0, 1)
-            for lab, v in rows.items()
-            if v[1] is not None
-        ]
-        show = [s for s in ("ndob:beta=30", "ndob:beta=5", "ur") if s in est_all]
-        _plot_group(
-            outdir / fig,
-            log,
-            {s: est_all[s] for s in show},
-            thresholds={s: (th[s].lower, th[s].upper) for s in show},
-            events=[e for e in evs if e.observer in show],
-            joints=(1, 2, 3, 4),
-            title=f"Figure {7 + k}: {name}",
-        )
         fig_lines += [
             f"### Table {4 + k}: first detection per joint (s, log time), `{name}`",
             "",

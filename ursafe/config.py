@@ -55,3 +55,24 @@ def get(section: dict[str, Any], key: str, kind: type, default: Any, where: str)
         return kind(value)
     except (TypeError, ValueError):
         raise InputError(f"config [{where}] {key} = {value!r}: expected {kind.__name__}") from None
+
+
+def urdf_path(cfg: dict[str, Any]) -> Path:
+    """The robot's URDF named by ``[model] urdf`` (default ``ur10e.urdf``).
+
+    A relative path is looked up in the working directory, then in ``configs/``;
+    a missing file is an :class:`~ursafe.errors.InputError`.
+    """
+    from ursafe.errors import InputError
+
+    name = str(cfg.get("model", {}).get("urdf", "ur10e.urdf"))
+    p = Path(os.path.expandvars(os.path.expanduser(name)))
+    candidates = [p] if p.is_absolute() else [Path.cwd() / p, CONFIG_DIR / p]
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise InputError(
+        f"config [model] urdf = {name!r}: not found (looked in "
+        + ", ".join(str(c) for c in candidates)
+        + ")"
+    )

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.config import TRAJECTORY_DIR
+from ursafe.config import TRAJECTORY_DIR, urdf_path
 from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
 from ursafe.io import write_json, write_text
@@ -81,7 +81,7 @@ def run_identify(
 
     # 1-2: model and base parameters
     progress("[1/7] model and base parameters")
-    robot = load_robot()
+    robot = load_robot(urdf_path(cfg))
     mc = cfg.get("model", {})
     base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
     write_json(outdir / "base.json", base.to_dict())
@@ -347,7 +347,7 @@ def run_detection(
 
     eps = resolve_friction_eps(model_path, cfg)
     model, gains, mf = model_dynamics(model_path, friction_eps=eps)
-    robot = load_robot()
+    robot = load_robot(urdf_path(cfg))
     traj = load_trajectory(_resolve(rc.get("task_trajectory", "validation.json")))
     duration = cfg_get(rc, "duration", float, traj.period, "run")
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))

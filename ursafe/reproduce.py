@@ -422,7 +422,9 @@ def reproduce(
     )
     eps = resolve_friction_eps(ident.model_path, cfg)
     model, gains, _ = model_dynamics(ident.model_path, friction_eps=eps)
-    robot = load_robot()
+    from ursafe.config import urdf_path
+
+    robot = load_robot(urdf_path(cfg))
     task = load_trajectory(_resolve(rp.get("task_trajectory", "validation.json")))
     duration = float(rp.get("duration", task.period))
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))

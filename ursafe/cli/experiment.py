@@ -142,9 +142,13 @@ def simulate_cmd(
     if T is None:
         raise InputError(f"{trajectory}: trajectory has no period; give --duration")
     start = time.perf_counter()
+    from ursafe.config import urdf_path
+    from ursafe.model import load_robot
+
     log = simulate(
         ref[0],
         T,
+        robot=load_robot(urdf_path(cfg)),
         settings=settings,
         payload_mass=payload_mass,
         collisions=specs,

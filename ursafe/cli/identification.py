@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from ursafe.cli.common import handle_errors, progress
+from ursafe.config import urdf_path
 
 PATH = click.Path(dir_okay=False, path_type=Path)
 EXISTING = click.Path(dir_okay=False, path_type=Path)
@@ -73,7 +74,7 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> N
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("drive_gain_method", "sdp")
-    robot = load_robot()
+    robot = load_robot(urdf_path(cfg))
     base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
     su = signals(read_log(unloaded), str(unloaded))
     sl = signals(read_log(loaded), str(loaded))
@@ -152,7 +153,7 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("method", "pc")
-    robot = load_robot()
+    robot = load_robot(urdf_path(cfg))
     sig = signals(read_log(processed), str(processed))
     k, k_std = _read_gains(gains)
     try:

@@ -260,6 +260,12 @@ def _detections(
     return rows
 
 
+def _paper_times(kind: str) -> str:
+    """The paper's Table 4 (hard) or 5 (soft) detection times, one line."""
+    table = PAPER_TABLE4 if kind == "hard" else PAPER_TABLE5
+    return "; ".join(f"{k}: " + ", ".join(_fmt(x) for x in v) for k, v in table.items())
+
+
 def _table12(model_path: Path) -> tuple[list[str], list[str]]:
     """Markdown of Tables 1 (links) and 2 (drive gains, motor, friction) with std."""
     from ursafe.estimation.model_file import load_model
@@ -486,11 +492,7 @@ def reproduce(
             "",
             *_detection_table(rows, robot.n, col.t),
             "",
-            "Paper (real UR10e, its own log's time base): "
-            + "; ".join(
-                f"{k2}: " + ", ".join(_fmt(x) for x in v)
-                for k2, v in (PAPER_TABLE4 if kind == "hard" else PAPER_TABLE5).items()
-            ),
+            "Paper (real UR10e, its own log's time base): " + _paper_times(kind),
             "",
             f"![Figure {7 + k}]({fig})",
             "",
@@ -639,13 +641,7 @@ def reproduce_real(
                 else []
             ),
             "",
-            "Paper (its Table "
-            + str(4 + k)
-            + "): "
-            + "; ".join(
-                f"{k2}: " + ", ".join(_fmt(x) for x in v)
-                for k2, v in (PAPER_TABLE4 if kind == "hard" else PAPER_TABLE5).items()
-            ),
+            f"Paper (its Table {4 + k}): " + _paper_times(kind),
             "",
             f"![Figure {7 + k}]({fig})",
             "",

@@ -17,17 +17,27 @@ CONFIG = click.option(
 )
 
 
+def _output_option(default: str):
+    """``-o/--output`` folder option with a per-command default."""
+    return click.option(
+        "-o",
+        "--output",
+        "outdir",
+        type=click.Path(file_okay=False, path_type=Path),
+        default=Path(default),
+        show_default=True,
+        help="Output folder.",
+    )
+
+
+def _echo_rms(rms: dict) -> None:
+    for m, r in rms.items():
+        click.echo(f"validation RMS ({m}): " + " ".join(f"{v:.3f}" for v in r) + " N*m")
+
+
 @click.command("identify")
 @CONFIG
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("out/identify"),
-    show_default=True,
-    help="Output folder.",
-)
+@_output_option("out/identify")
 @handle_errors
 def identify_cmd(config: Path | None, outdir: Path) -> None:
     """Run the seven identification steps end to end (simulated UR10e by default)."""
@@ -36,22 +46,13 @@ def identify_cmd(config: Path | None, outdir: Path) -> None:
 
     res = run_identify(load_config(config), outdir, progress)
     click.echo(f"model: {res.model_path}")
-    for m, r in res.rms.items():
-        click.echo(f"validation RMS ({m}): " + " ".join(f"{v:.3f}" for v in r) + " N*m")
+    _echo_rms(res.rms)
     click.echo(f"report: {outdir / 'report.md'}")
 
 
 @click.command("run")
 @CONFIG
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("out/run"),
-    show_default=True,
-    help="Output folder.",
-)
+@_output_option("out/run")
 @handle_errors
 def run_cmd(config: Path | None, outdir: Path) -> None:
     """The whole road: identify, fit thresholds, detect simulated collisions (make run)."""
@@ -59,8 +60,7 @@ def run_cmd(config: Path | None, outdir: Path) -> None:
     from ursafe.pipeline import run_all
 
     ident, det = run_all(load_config(config), outdir, progress)
-    for m, r in ident.rms.items():
-        click.echo(f"validation RMS ({m}): " + " ".join(f"{v:.3f}" for v in r) + " N*m")
+    _echo_rms(ident.rms)
     click.echo(f"{'run':24s} {'detector':14s} detected missed FP  delay (ms)")
     for r in det.summary:
         click.echo(
@@ -75,15 +75,7 @@ def run_cmd(config: Path | None, outdir: Path) -> None:
 
 @click.command("reproduce")
 @CONFIG
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("docs/results"),
-    show_default=True,
-    help="Output folder.",
-)
+@_output_option("docs/results")
 @handle_errors
 def reproduce_cmd(config: Path | None, outdir: Path) -> None:
     """The paper's figures and tables on the simulated UR10e (make reproduce)."""
@@ -102,15 +94,7 @@ def reproduce_cmd(config: Path | None, outdir: Path) -> None:
     help="Folder of the real UR10e logs (ur10e-real).",
 )
 @CONFIG
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("docs/results-real"),
-    show_default=True,
-    help="Output folder.",
-)
+@_output_option("docs/results-real")
 @handle_errors
 def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path) -> None:
     """The paper's road on the real UR10e logs (make reproduce-real DATA=...)."""

@@ -59,11 +59,16 @@ def test_emit_batch_and_scalar_agree() -> None:
     qd0, qd1, p0, p1 = sp.symbols("qd0 qd1 p0 p1", real=True)
     e0 = p0 * (s0 * qd0) ** 2 + p1 * c0 * qd1 + 0.5 * s0 * qd0
     e1 = (s0 * qd0) ** 2 - 1 / (2 + c0 * c0) + sp.Rational(3, 4) * qd1
-    fn = Function("f", ["q", "qd", "P"], [("0", e0), ("1", e1)], "A test function.")
+    # a product whose computed factor is not among the first two (in-place aliasing)
+    e2 = p1 * qd0 * qd1 * (c0 + s0) + s0 * qd1
+    fn = Function("f", ["q", "qd", "P"], [("0", e0), ("1", e1), ("2", e2)], "A test function.")
     batch_src = emit(fn, batch=True)
     scalar_src = emit(Function("f_1", fn.args, fn.outputs, fn.doc), batch=False)
     assert "**" not in batch_src  # squares as products, no pow
-    assert batch_src.startswith("def f(q, qd, P, out):")
+    assert batch_src.startswith("def f(q, qd, P, out, work=None):")
+    # three-address code: every array operation writes in place, no temporaries
+    body = [ln.strip() for ln in batch_src.splitlines()[2:]]
+    assert all("out=" in ln for ln in body if ln.startswith("np."))
     ns: dict = {"np": np}
     exec(batch_src, ns)
     exec("from math import cos, sin\n" + scalar_src, ns)
@@ -71,14 +76,19 @@ def test_emit_batch_and_scalar_agree() -> None:
     q = rng.uniform(-3, 3, (1, 7))
     qd = rng.uniform(-3, 3, (2, 7))
     P = (1.5, -0.7)
-    out = ns["f"](q, qd, P, np.zeros((2, 7)))
+    out = ns["f"](q, qd, P, np.zeros((3, 7)))
+    # a caller-provided work array (reused, full of garbage) gives the same numbers
+    work = np.full((ns["f"].nbuf, 7), np.nan)
+    np.testing.assert_array_equal(ns["f"](q, qd, P, np.zeros((3, 7)), work), out)
     ref0 = (
         P[0] * (np.sin(q[0]) * qd[0]) ** 2
         + P[1] * np.cos(q[0]) * qd[1]
         + 0.5 * np.sin(q[0]) * qd[0]
     )
     ref1 = (np.sin(q[0]) * qd[0]) ** 2 - 1 / (2 + np.cos(q[0]) ** 2) + 0.75 * qd[1]
-    np.testing.assert_allclose(out, [ref0, ref1], rtol=1e-14)
+    s, c = np.sin(q[0]), np.cos(q[0])
+    ref2 = P[1] * qd[0] * qd[1] * (c + s) + s * qd[1]
+    np.testing.assert_allclose(out, [ref0, ref1, ref2], rtol=1e-14)
     for k in range(7):
         one = ns["f_1"]([q[0, k]], [qd[0, k], qd[1, k]], P)
         np.testing.assert_allclose(one, out[:, k], rtol=1e-14)

@@ -258,7 +258,9 @@ def test_scalar_equals_batch(robot, samples) -> None:
             np.testing.assert_allclose(
                 robot.scalar.coriolis_transpose(q[k], qd[k], par), CT[k], rtol=1e-12, atol=1e-12
             )
-            np.testing.assert_allclose(robot.scalar.gravity(q[k], par), g[k], rtol=1e-13)
+            np.testing.assert_allclose(
+                robot.scalar.gravity(q[k], par), g[k], rtol=1e-13, atol=1e-12
+            )  # joint 1's gravity torque is exactly 0: only rounding there
             np.testing.assert_allclose(robot.scalar.momentum(q[k], qd[k], par), p[k], rtol=1e-13)
         sg = np.sign(qd[k])
         y1 = np.asarray(robot.gen.regressor_1(q[k], qd[k], qdd[k], sg))

@@ -10,6 +10,14 @@ joint-space inputs as rows (``q[i]`` is joint i), so the same source serves
   a NumPy call per operation would cost ~1 us each).
 
 Common subexpressions are extracted with :func:`sympy.cse` per function.
+
+The batch flavour is written as three-address code: every NumPy operation writes
+its result in place (``np.multiply(a, b, out=w3)``) into rows of one work array,
+reused as soon as a value is dead, instead of allocating a temporary per
+operation. Scalar subexpressions (products and sums of parameters only) stay plain
+Python floats. Each batch function takes an optional ``work`` array of shape
+``(f.nbuf, N)`` (``f.nbuf`` is set on the function) so a caller that processes a
+long log in chunks allocates it once.
 """
 
 from __future__ import annotations
@@ -83,27 +91,217 @@ def _prologue(symbols: set[sp.Symbol], batch: bool) -> list[str]:
     return lines
 
 
+def _key(s: sp.Symbol) -> tuple[str, int]:
+    m = _SYMBOL_RE.match(s.name)
+    assert m, s.name
+    return m.group(1), int(m.group(2))
+
+
 def emit(fn: Function, batch: bool) -> str:
     """Source text of one generated function (batch or scalar flavour)."""
     exprs = [e for _, e in fn.outputs]
     reps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), order="canonical")
+    if batch:
+        return _InPlace(fn, reps, reduced).source()
     free: set[sp.Symbol] = set()
     for e in exprs:
         free |= e.free_symbols
-    args = ", ".join(fn.args + (["out"] if batch else []))
-    lines = [f"def {fn.name}({args}):", f'    """{fn.doc}"""']
+    lines = [f"def {fn.name}({', '.join(fn.args)}):", f'    """{fn.doc}"""']
     body = _prologue(free, batch)
     for sym, e in reps:
         body.append(f"{sym} = {_PRINTER.doprint(e)}")
-    if batch:
-        for (target, _), e in zip(fn.outputs, reduced, strict=True):
-            body.append(f"out[{target}] = {_PRINTER.doprint(e)}")
-        body.append("return out")
-    else:
-        items = ", ".join(_PRINTER.doprint(e) for e in reduced)
-        body.append(f"return [{items}]")
+    items = ", ".join(_PRINTER.doprint(e) for e in reduced)
+    body.append(f"return [{items}]")
     lines += ["    " + b for b in body]
     return "\n".join(lines) + "\n"
+
+
+class _InPlace:
+    """Batch flavour as in-place three-address code over a pool of work rows."""
+
+    def __init__(self, fn: Function, reps, reduced) -> None:
+        self.fn = fn
+        self.reps = reps
+        self.reduced = reduced
+        self.free_rows: list[str] = []
+        self.n_rows = 0
+        self.body: list[str] = []
+        free: set[sp.Symbol] = set()
+        for e in [e for _, e in fn.outputs]:
+            free |= e.free_symbols
+        self.inputs = sorted(free, key=_key)
+        # values that vary over the samples (everything but the parameters P)
+        self.arrays = {s for s in free if _key(s)[0] != "p"}
+
+    # ----- work rows ------------------------------------------------------
+    def alloc(self) -> str:
+        if self.free_rows:
+            return self.free_rows.pop()
+        self.n_rows += 1
+        return f"w{self.n_rows - 1}"
+
+    def release(self, row: str) -> None:
+        self.free_rows.append(row)
+
+    def scalar(self, e: sp.Expr) -> bool:
+        return not (e.free_symbols & self.arrays)
+
+    def op(self, fn: str, *args: str) -> None:
+        *ins, out = args
+        self.body.append(f"np.{fn}({', '.join(ins)}, out={out})")
+
+    # ----- expressions ----------------------------------------------------
+    def value(self, e: sp.Expr, dest: str | None = None) -> tuple[str, bool]:
+        """Emit code for the array expression ``e``: (name holding it, owned temp?)."""
+        if e.is_Symbol:
+            if dest is None:
+                return e.name, False
+            self.body.append(f"np.copyto({dest}, {e.name})")
+            return dest, True
+        if e.is_Pow:
+            return self._pow(e, dest)
+        if e.is_Mul:
+            return self._mul(e, dest)
+        if e.is_Add:
+            return self._add(e, dest)
+        raise NotImplementedError(f"cannot generate in-place code for {type(e).__name__}")
+
+    def _target(self, dest: str | None, vals: list[tuple[str, bool]]) -> str:
+        if dest is not None:
+            return dest
+        for v, own in vals:
+            if own:
+                return v
+        return self.alloc()
+
+    def _done(self, t: str, vals: list[tuple[str, bool]]) -> None:
+        for v, own in vals:
+            if own and v != t:
+                self.release(v)
+
+    def _pow(self, e: sp.Pow, dest: str | None) -> tuple[str, bool]:
+        b, x = e.as_base_exp()
+        v = self.value(b)
+        t = self._target(dest, [v])
+        if x == 2:
+            self.op("multiply", v[0], v[0], t)
+        elif x == -1:
+            self.op("divide", "1.0", v[0], t)
+        else:
+            self.op("power", v[0], _PRINTER.doprint(x), t)
+        self._done(t, [v])
+        return t, True
+
+    def _mul(self, e: sp.Mul, dest: str | None) -> tuple[str, bool]:
+        coef = sp.Mul(*[f for f in e.args if self.scalar(f)])
+        vals = [self.value(f) for f in e.args if not self.scalar(f)]
+        t = self._target(dest, vals)
+        if len(vals) == 1:
+            if coef == -1:
+                self.op("negative", vals[0][0], t)
+            else:
+                self.op("multiply", vals[0][0], _PRINTER.doprint(coef), t)
+        else:
+            names = [v for v, _ in vals]
+            if t in names:  # the target holds a factor: consume it first
+                names.remove(t)
+                names.insert(0, t)
+            self.op("multiply", names[0], names[1], t)
+            for v in names[2:]:
+                self.op("multiply", t, v, t)
+            if coef == -1:
+                self.op("negative", t, t)
+            elif coef != 1:
+                self.op("multiply", t, _PRINTER.doprint(coef), t)
+        self._done(t, vals)
+        return t, True
+
+    def _add(self, e: sp.Add, dest: str | None) -> tuple[str, bool]:
+        const = [a for a in e.args if self.scalar(a)]
+        terms = []
+        for a in e.args:
+            if not self.scalar(a):
+                c, r = a.as_coeff_Mul()
+                terms.append((-1, r) if c == -1 else (1, a))
+        terms.sort(key=lambda st: st[0] < 0)  # a positive term first when there is one
+        sign0, e0 = terms[0]
+        v0 = self.value(e0 if sign0 > 0 else -e0)
+        rest = terms[1:]
+        if dest is None and v0[1]:
+            t = v0[0]
+        elif rest:
+            sign1, e1 = rest.pop(0)
+            v1 = self.value(e1)
+            t = self._target(dest, [v0, v1])
+            self.op("add" if sign1 > 0 else "subtract", v0[0], v1[0], t)
+            self._done(t, [v0, v1])
+        else:
+            t = dest if dest is not None else self.alloc()
+            self.body.append(f"np.copyto({t}, {v0[0]})")
+            self._done(t, [v0])
+        for sign, ei in rest:
+            v = self.value(ei)
+            self.op("add" if sign > 0 else "subtract", t, v[0], t)
+            self._done(t, [v])
+        if const:
+            self.op("add", t, _PRINTER.doprint(sp.Add(*const)), t)
+        return t, True
+
+    # ----- the function ---------------------------------------------------
+    def source(self) -> str:
+        fn = self.fn
+        pro = []
+        for s in self.inputs:
+            kind, idx = _key(s)
+            if kind in ("s", "c"):
+                f = "sin" if kind == "s" else "cos"
+                pro.append(f"{s.name} = np.{f}(q[{idx}], out={self.alloc()})")
+            else:
+                pro.append(f"{s.name} = {'P' if kind == 'p' else kind}[{idx}]")
+        stmts = [(sym, e) for sym, e in self.reps]
+        stmts += [(target, e) for (target, _), e in zip(fn.outputs, self.reduced, strict=True)]
+        last: dict[sp.Symbol, int] = {}
+        for i, (_, e) in enumerate(stmts):
+            for s in e.free_symbols:
+                last[s] = i
+        rows: dict[sp.Symbol, str] = {}
+        for i, (target, e) in enumerate(stmts):
+            P = _PRINTER.doprint
+            if isinstance(target, str):  # an output entry
+                if self.scalar(e) or e.is_Symbol:
+                    self.body.append(f"out[{target}] = {P(e)}")
+                else:
+                    self.body.append(f"o = out[{target}]")
+                    self.value(e, dest="o")
+            elif self.scalar(e):
+                self.body.append(f"{target} = {P(e)}")
+            else:
+                v, own = self.value(e)
+                if not own:
+                    row = self.alloc()
+                    self.body.append(f"np.copyto({row}, {v})")
+                    v = row
+                self.body.append(f"{target} = {v}")
+                rows[target] = v
+                self.arrays.add(target)
+            for s in [s for s in rows if last.get(s) == i]:
+                self.release(rows.pop(s))
+        first = next(a for a in fn.args if a != "P")
+        names = ", ".join(f"w{k}" for k in range(self.n_rows))
+        lines = [
+            f"def {fn.name}({', '.join(fn.args)}, out, work=None):",
+            f'    """{fn.doc}"""',
+        ]
+        if self.n_rows:
+            lines += [
+                "    if work is None:",
+                f"        work = np.empty(({self.n_rows}, {first}.shape[-1]))",
+                f"    {names}, = work[:{self.n_rows}]",
+            ]
+        lines += ["    " + b for b in pro + self.body]
+        lines.append("    return out")
+        lines.append(f"{fn.name}.nbuf = {self.n_rows}")
+        return "\n".join(lines) + "\n"
 
 
 def module_source(header: str, functions: list[Function], constants: str = "") -> str:

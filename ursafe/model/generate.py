@@ -22,7 +22,7 @@ from ursafe.model.codegen import Function, module_source
 from ursafe.model.symbolic import PARAMS_PER_LINK, derive_dynamics, derive_regressor
 from ursafe.model.urdf import Chain, load_urdf
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 PACKAGE_MODEL_DIR = Path(__file__).resolve().parent
 
 
@@ -60,6 +60,14 @@ def _functions(chain: Chain, gravity: tuple[float, float, float]) -> tuple[list[
             ["q", "qd", "P"],
             [(f"{i}", e) for i, e in enumerate(dyn.CTqd)],
             "C(q, qd)^T qd = dT/dq (paper Eq. 23).",
+        ),
+        Function(
+            "momentum_terms",
+            ["q", "qd", "P"],
+            [(f"0, {i}", e) for i, e in enumerate(dyn.p)]
+            + [(f"1, {i}", dyn.CTqd[i] - dyn.g[i]) for i in range(n)],
+            "The momentum observers' model terms in one pass: out[0] = p = M(q) qd"
+            " (Eq. 22), out[1] = C^T(q, qd) qd - g(q) (Eq. 23).",
         ),
         Function(
             "coriolis",

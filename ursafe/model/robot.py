@@ -27,7 +27,7 @@ from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
 from ursafe.model.urdf import Chain, load_urdf
 
 #: samples per kernel call: each temporary (CHUNK floats) stays in the L1/L2 cache
-CHUNK = 2048
+CHUNK = 4096
 
 
 def _as_batch(x: np.ndarray, n: int, name: str) -> tuple[np.ndarray, bool]:
@@ -207,9 +207,12 @@ class Robot:
             out[zp, zi] = 0.0
         qT, qdT, qddT = (np.ascontiguousarray(x.T) for x in (q, qd, qdd))
         sgT = smooth_sign(qdT, sign_eps)
-        for a in range(0, N, CHUNK):
-            b = min(N, a + CHUNK)
-            self.gen.regressor(qT[:, a:b], qdT[:, a:b], qddT[:, a:b], sgT[:, a:b], out[:, :, a:b])
+        kernel = self.gen.regressor
+        work = _work(kernel, N)
+        for a, b in _chunks(N):
+            kernel(
+                qT[:, a:b], qdT[:, a:b], qddT[:, a:b], sgT[:, a:b], out[:, :, a:b], work[:, : b - a]
+            )
         return out
 
     @cached_property
@@ -263,9 +266,9 @@ class Robot:
         res = np.zeros((N,) + shape)
         out = np.moveaxis(res, 0, -1)
         cols = [np.ascontiguousarray(x.T) for x in arrs]
-        for a in range(0, N, CHUNK):
-            b = min(N, a + CHUNK)
-            fn(*(c[:, a:b] for c in cols), P, out[..., a:b])
+        work = _work(fn, N)
+        for a, b in _chunks(N):
+            fn(*(c[:, a:b] for c in cols), P, out[..., a:b], work[:, : b - a])
         return res[0] if single else res
 
     def mass_matrix(self, q: np.ndarray, pi: np.ndarray) -> np.ndarray:
@@ -281,6 +284,18 @@ class Robot:
     def momentum(self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> np.ndarray:
         """Generalised momentum p = M(q) qd (paper Eq. 22): (N, n)."""
         return self._vec(self.gen.momentum, [(q, "q"), (qd, "qd")], pi)
+
+    def momentum_terms(
+        self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """p = M(q) qd and C^T(q, qd) qd - g(q) in one pass (paper Eq. 22-23): two (N, n).
+
+        The momentum-based observers need exactly these two terms; the fused kernel
+        shares the kinematics between them (about a quarter faster than
+        :meth:`momentum`, :meth:`coriolis_transpose` and :meth:`gravity` apart).
+        """
+        both = self._vec(self.gen.momentum_terms, [(q, "q"), (qd, "qd")], pi, (2, self.n))
+        return both[..., 0, :], both[..., 1, :]
 
     def coriolis(self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> np.ndarray:
         """Coriolis and centrifugal torque C(q, qd) qd (paper Eq. 1): (N, n)."""
@@ -362,6 +377,24 @@ class Robot:
         if key not in cache:
             cache[key] = compute_base(self, seed=seed, n_samples=n_samples)
         return cache[key]
+
+
+def _chunks(n_samples: int) -> list[tuple[int, int]]:
+    """(start, stop) of equal chunks of at most CHUNK samples covering ``n_samples``.
+
+    Equal chunks rather than CHUNK-sized ones and a short remainder: the cost of a
+    kernel call is its Python overhead per operation plus the work per sample, so a
+    short last chunk would pay the full overhead for few samples.
+    """
+    k = max(1, -(-n_samples // CHUNK))
+    edges = np.linspace(0, n_samples, k + 1).round().astype(int).tolist()
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def _work(kernel, n_samples: int) -> np.ndarray:
+    """The work array of an in-place generated kernel, for chunks of up to CHUNK samples."""
+    size = max(b - a for a, b in _chunks(n_samples)) if n_samples else 0
+    return np.empty((getattr(kernel, "nbuf", 0), size))
 
 
 def _axis_rot(axis: np.ndarray, q: np.ndarray) -> np.ndarray:

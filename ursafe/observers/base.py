@@ -138,9 +138,27 @@ class LogTerms:
         )
 
     @cached_property
+    def _fused(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(p, C^T qd - g) from the model's fused kernel, when it has one."""
+        fn = getattr(self.model, "momentum_terms", None)
+        if fn is None:
+            return None
+        p, n = fn(self.q, self.qd)
+        return (
+            np.asarray(p, dtype=float).reshape(self.N, self.n),
+            np.asarray(n, dtype=float).reshape(self.N, self.n),
+        )
+
+    def _use_fused(self) -> bool:
+        # with M already formed, p = M qd is cheaper than the fused kernel
+        return "M" not in self.__dict__ and getattr(self.model, "momentum_terms", None) is not None
+
+    @cached_property
     def p(self) -> np.ndarray:
         if "M" in self.__dict__:
             return np.einsum("nij,nj->ni", self.M, self.qd)
+        if self._use_fused():
+            return self._fused[0]
         return momentum_batch(self.model, self.q, self.qd).reshape(self.N, self.n)
 
     @cached_property
@@ -153,6 +171,8 @@ class LogTerms:
 
     @cached_property
     def u(self) -> np.ndarray:
+        if "_fused" in self.__dict__ or self._use_fused():
+            return self.tau + self._fused[1] - self.friction
         ct = np.asarray(self.model.coriolis_transpose(self.q, self.qd), dtype=float)
         return self.tau + ct.reshape(self.N, self.n) - self.gravity - self.friction
 

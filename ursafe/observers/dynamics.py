@@ -58,7 +58,10 @@ class DynamicsModel(Protocol):
     -----
     A model may also provide ``momentum(q, qd)`` / ``momentum_1(q, qd)``
     (:math:`p = M(q)\\dot q`, Eq. 22) when that is cheaper than forming ``M``;
-    :func:`momentum_batch` uses it when present.
+    :func:`momentum_batch` uses it when present, and
+    ``momentum_terms(q, qd)`` returning :math:`(p,\\; C^T\\dot q - g)` in one pass,
+    which :class:`~ursafe.observers.base.LogTerms` prefers for the momentum-based
+    observers' batch replay.
     """
 
     n: int
@@ -176,6 +179,13 @@ class RobotDynamics:
         fn = getattr(self.robot, "momentum", None)
         if fn is None:
             return np.einsum("nij,nj->ni", self.mass_matrix(q), qd)
+        return fn(q, qd, self.pi)
+
+    def momentum_terms(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:math:`p = M\\dot q` and :math:`C^T\\dot q - g` in one fused pass (Eq. 22-23)."""
+        fn = getattr(self.robot, "momentum_terms", None)
+        if fn is None:
+            return self.momentum(q, qd), self.coriolis_transpose(q, qd) - self.gravity(q)
         return fn(q, qd, self.pi)
 
     def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:

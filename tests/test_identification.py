@@ -7,7 +7,7 @@ import pytest
 
 from ursafe.errors import ExcitationError, InputError, SolverError
 from ursafe.estimation.consistency import pseudo_inertia
-from ursafe.estimation.drive_gains import estimate_drive_gains
+from ursafe.estimation.drive_gains import _cluster_std, estimate_drive_gains, parse_fixed_gains
 from ursafe.estimation.estimate import estimate
 from ursafe.estimation.leastsquares import check_excitation
 from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
@@ -88,6 +88,77 @@ def test_drive_gains_recovered_noise_free(robot, clean_runs) -> None:
     np.testing.assert_allclose(res.methods["tls"], k, rtol=1e-6)
     np.testing.assert_allclose(res.methods["sdp"], k, rtol=2e-3)
     assert np.all(res.std >= 0)
+    # noise-free: every gain well determined, so no warning
+    assert res.warnings == []
+    assert np.all(res.signal_ratio[:5] > 3)
+
+
+def test_fixed_drive_gain_is_kept_and_the_others_recovered(robot, clean_runs) -> None:
+    s, u, loaded, _ = clean_runs
+    k = np.asarray(s.drive_gains)
+    res = estimate_drive_gains(
+        robot,
+        robot.base(),
+        _clean(u),
+        _clean(loaded),
+        PAYLOAD,
+        sign_eps=s.friction_eps,
+        pi_ref=robot.pi_urdf,
+        fixed={0: float(k[0])},
+    )
+    for m in ("ols", "tls", "sdp"):
+        assert res.methods[m][0] == k[0]
+    np.testing.assert_allclose(res.methods["ols"], k, rtol=1e-6)
+    np.testing.assert_allclose(res.methods["sdp"], k, rtol=2e-3)
+    assert res.std[0] == 0.0 and res.to_dict()["fixed"] == {"1": float(k[0])}
+    # a wrong fixed value propagates (the joints share parameters), it is not ignored
+    wrong = estimate_drive_gains(
+        robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD,
+        sign_eps=s.friction_eps, fixed={0: 0.5 * float(k[0])},
+    )  # fmt: skip
+    assert wrong.gains[0] == 0.5 * k[0]
+    with pytest.raises(InputError, match="joint"):
+        estimate_drive_gains(robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD, fixed={6: 1})
+    with pytest.raises(InputError, match="positive"):
+        estimate_drive_gains(robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD, fixed={1: -2})
+
+
+def test_parse_fixed_gains() -> None:
+    assert parse_fixed_gains(["1=10", "6=9.5"], "cli") == {0: 10.0, 5: 9.5}
+    assert parse_fixed_gains({"2": 10.7}, "cfg") == {1: 10.7}
+    assert parse_fixed_gains({}, "cfg") == {}
+    for bad in (["1:10"], ["x=1"], ["0=1"]):
+        with pytest.raises(InputError, match="cli"):
+            parse_fixed_gains(bad, "cli")
+
+
+def test_cluster_robust_std_matches_monte_carlo_with_correlated_noise() -> None:
+    """Sandwich std over time blocks vs the spread of the estimate over many replicates.
+
+    AR(1) noise (rho = 0.95, like the residuals of filtered 100 Hz signals): the iid
+    formula understates the std several times, the cluster-robust one does not.
+    """
+    rng = np.random.default_rng(0)
+    m, k, rho, reps = 2000, 3, 0.95, 300
+    t = np.arange(m) * 0.01
+    A = np.column_stack([np.sin(0.7 * t), np.cos(1.3 * t), np.ones(m)])
+    XtXi = np.linalg.inv(A.T @ A)
+    cid = np.floor(t / 1.0).astype(int)
+    est, s_iid, s_cl = [], [], []
+    for _ in range(reps):
+        e = np.empty(m)
+        e[0] = rng.normal()
+        w = rng.normal(0, np.sqrt(1 - rho**2), m)
+        for i in range(1, m):
+            e[i] = rho * e[i - 1] + w[i]
+        x = XtXi @ A.T @ e
+        r = e - A @ x
+        est.append(x)
+        s_iid.append(np.sqrt(np.diag(XtXi) * (r @ r) / (m - k)))
+        s_cl.append(_cluster_std(A, r, XtXi, cid))
+    true_std = np.std(est, axis=0)
+    assert np.all(np.mean(s_iid, axis=0) < 0.5 * true_std)
+    np.testing.assert_allclose(np.mean(s_cl, axis=0), true_std, rtol=0.3)
 
 
 def test_noisy_estimate_within_a_few_std(robot, clean_runs) -> None:

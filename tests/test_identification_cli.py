@@ -99,6 +99,34 @@ def test_full_identification_via_cli(logs) -> None:
         (["validate", "{bad}", "{proc}"], "lacks 'pi'"),
         (["process", "{bad}", "-o", "{d}/x.h5"], "bad.json"),
         (["process", "{d}/missing.h5", "-o", "{d}/x.h5"], "missing.h5: log file not found"),
+        (
+            [
+                "drive-gains",
+                "{proc}",
+                "{proc}",
+                "--payload-mass",
+                "2.8",
+                "--fix-gain",
+                "1:10",
+                "-o",
+                "{d}/x.h5",
+            ],
+            "--fix-gain: expected J=VALUE",
+        ),
+        (
+            [
+                "drive-gains",
+                "{proc}",
+                "{proc}",
+                "--payload-mass",
+                "2.8",
+                "--fix-gain",
+                "9=10",
+                "-o",
+                "{d}/x.h5",
+            ],
+            "joint 9 does not exist",
+        ),
     ],
 )
 def test_cli_errors_are_one_line(logs, args, message) -> None:

@@ -160,6 +160,8 @@ def run_identify(
     ec = cfg.get("estimation", {})
     eps = ec.get("friction_eps") or None
     mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
+    from ursafe.estimation.drive_gains import parse_fixed_gains
+
     dg = estimate_drive_gains(
         robot,
         base,
@@ -170,7 +172,12 @@ def run_identify(
         eps,
         robot.pi_urdf,
         mass_bounds=mass_bounds,
+        fixed=parse_fixed_gains(
+            ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
+        ),
     )
+    for w in dg.warnings:
+        progress(f"  warning: {w}")
     write_json(outdir / "gains.json", dg.to_dict())
     tick("drive_gains")
     models = {}
@@ -247,22 +254,36 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
         "",
         "## Drive gains (N·m/A)",
         "",
-        _row(["joint", "SDP", "std", "OLS", "TLS", "paper"] + (["truth"] if res.truth else [])),
-        _row(["---"] * (6 + bool(res.truth))),
+        _row(
+            ["joint", "SDP", "std", "OLS", "TLS", "signal ratio", "paper"]
+            + (["truth"] if res.truth else [])
+        ),
+        _row(["---"] * (7 + bool(res.truth))),
     ]
     for j in range(n):
         cells = [
             j + 1,
-            f"{dg.gains[j]:.3f}",
+            f"{dg.gains[j]:.3f}" + (" (fixed)" if j in dg.fixed else ""),
             f"{dg.std[j]:.3f}",
             f"{dg.methods['ols'][j]:.3f}",
             f"{dg.methods['tls'][j]:.3f}",
+            f"{dg.signal_ratio[j]:.2f}",
             f"{PAPER_GAINS[j]:.3f}",
         ]
         if res.truth:
             cells.append(f"{res.truth['drive_gains'][j]:.3f}")
         lines.append(_row(cells))
     lines += [
+        "",
+        "std: cluster-robust (1 s blocks; the iid textbook value is in gains.json)."
+        " Signal ratio: RMS of the payload's known-mass torque over the RMS residual of"
+        " the loaded run; below 3 the gain is poorly determined.",
+    ]
+    lines += [f"- **warning**: {w}" for w in dg.warnings]
+    lines += [
+        "",
+        "Torques in N·m scale with the drive gains: where a gain differs from the"
+        " paper's, the RMS below is not a like-for-like comparison.",
         "",
         "## Validation RMS of torque prediction (N·m)",
         "",

@@ -60,12 +60,25 @@ def process_cmd(raw: Path, output: Path, config) -> None:
     default=None,
     help="Variant returned as the gains (default: [estimation] drive_gain_method, sdp).",
 )
+@click.option(
+    "--fix-gain",
+    "fix_gain",
+    multiple=True,
+    metavar="J=VALUE",
+    help="A drive gain known beforehand (1-based joint, N*m/A); repeatable."
+    " Default: [estimation] fixed_drive_gains.",
+)
 @click.option("-o", "--output", type=PATH, required=True, help="gains.json")
 @CONFIG
 @handle_errors
-def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> None:
-    """Drive gains from an unloaded / loaded pair of processed logs (paper Eq. 9-10)."""
-    from ursafe.estimation.drive_gains import estimate_drive_gains
+def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, config) -> None:
+    """Drive gains from an unloaded / loaded pair of processed logs (paper Eq. 9-10).
+
+    Prints each gain with its (cluster-robust) standard deviation, the OLS and TLS
+    variants, and the payload signal ratio; warns about gains the experiment
+    determines poorly.
+    """
+    from ursafe.estimation.drive_gains import estimate_drive_gains, parse_fixed_gains
     from ursafe.experiment.log import read_log
     from ursafe.io import write_json
     from ursafe.model import load_robot
@@ -75,6 +88,12 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> N
     e = _est_cfg(cfg)
     method = method or e.get("drive_gain_method", "sdp")
     robot = load_robot(urdf_path(cfg))
+    if fix_gain:
+        fixed = parse_fixed_gains(list(fix_gain), "--fix-gain", robot.n)
+    else:
+        fixed = parse_fixed_gains(
+            e.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
+        )
     base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
     su = signals(read_log(unloaded), str(unloaded))
     sl = signals(read_log(loaded), str(loaded))
@@ -91,16 +110,21 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, output, config) -> N
         e["friction_eps"],
         robot.pi_urdf,
         mass_bounds=urdf_mass_bounds(robot, e.get("mass_bounds", 0.0)),
+        fixed=fixed,
     )
     d = res.to_dict()
     d["inputs"] = {"unloaded": str(unloaded), "loaded": str(loaded)}
     write_json(output, d)
-    click.echo(f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'OLS':>8} {'TLS':>8}")
+    click.echo(f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'OLS':>8} {'TLS':>8} {'signal':>7}")
     for j in range(robot.n):
+        mark = "  (fixed)" if j in res.fixed else ""
         click.echo(
             f"{j + 1:>5} {res.gains[j]:10.4f} {res.std[j]:8.4f}"
             f" {res.methods['ols'][j]:8.4f} {res.methods['tls'][j]:8.4f}"
+            f" {res.signal_ratio[j]:7.2f}{mark}"
         )
+    for w in res.warnings:
+        click.echo(f"warning: {w}", err=True)
     click.echo(f"wrote {output}")
 
 

@@ -13,7 +13,21 @@ Three solutions are computed: ordinary least squares, total least squares
 (Gautier & Briot's answer to the bias of using the same q, qd, qdd on both
 sides; it has no constraints and may give negative gains), and the constrained
 SDP (cvxpy + Clarabel): physically consistent links (Eq. 8) and payload, J, fv,
-fc >= 0 and K > 0. Standard deviations come from the OLS covariance.
+fc >= 0 and K > 0.
+
+Standard deviations are cluster-robust (a sandwich estimate over 1 s blocks of
+each run): the residuals of filtered 100 Hz-1 kHz signals are strongly correlated
+in time and differ from joint to joint, and the textbook sigma^2 (A^T A)^-1, which
+assumes independent samples of equal variance, understates the uncertainty of real
+gains several times (both are stored). Neither captures a bias: when the payload
+hardly changes a joint's torque compared with what the model leaves unexplained,
+the least-squares gain of that joint is pulled towards zero (errors in the
+current-side "regressor"). The result therefore carries a per-joint payload signal
+ratio, RMS of the known-mass payload torque over RMS residual of the loaded run,
+and a warning for every gain that is poorly determined (ratio < 3 with a relative
+standard deviation above 5 %, or OLS and SDP disagreeing by more than 25 %). A
+gain known from elsewhere (datasheet, an earlier experiment) can be fixed:
+``fixed={joint: value}``.
 """
 
 from __future__ import annotations
@@ -52,11 +66,19 @@ class DriveGainResult:
     pi_b: np.ndarray
     methods: dict[str, np.ndarray] = field(default_factory=dict)
     cond: float = float("nan")
+    std_iid: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    signal_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    fixed: dict[int, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {
             "drive_gains": self.gains.tolist(),
             "drive_gains_std": self.std.tolist(),
+            "drive_gains_std_iid": self.std_iid.tolist(),
+            "payload_signal_ratio": self.signal_ratio.tolist(),
+            "fixed": {str(j + 1): v for j, v in self.fixed.items()},
+            "warnings": list(self.warnings),
             "method": self.method,
             "payload_mass": self.payload_mass,
             "payload_params": dict(zip(PAYLOAD_NAMES, self.payload_params.tolist(), strict=True)),
@@ -105,6 +127,8 @@ def estimate_drive_gains(
     regularization: float = 1e-3,
     min_gain: float = 1e-3,
     mass_bounds: list[tuple[float | None, float | None]] | None = None,
+    fixed: dict[int, float] | None = None,
+    block_seconds: float = 1.0,
 ) -> DriveGainResult:
     """Identify drive gains by Gautier & Briot's method (paper Eq. 9-10).
 
@@ -115,14 +139,26 @@ def estimate_drive_gains(
     method : which variant to return as ``gains``: "sdp" (default), "ols" or "tls"
     mass_bounds : per-link (lower, upper) mass bounds for the SDP (see
         :func:`ursafe.estimation.estimate.urdf_mass_bounds`)
+    fixed : {0-based joint: gain} gains known beforehand; they are not estimated
+        (their standard deviation is 0) and every variant uses them
+    block_seconds : length of the time blocks of the cluster-robust covariance
     """
     if not payload_mass > 0:
         raise InputError(f"drive gains need a payload of known mass > 0 kg, got {payload_mass}")
     if method not in ("sdp", "ols", "tls"):
         raise InputError(f"drive-gain method must be sdp, ols or tls, got {method!r}")
     n = robot.n
-    A, rhs, nb = _system(robot, base, unloaded, loaded, payload_mass, sign_eps)
+    fixed = _check_fixed(fixed, n)
+    A_full, rhs, nb = _system(robot, base, unloaded, loaded, payload_mass, sign_eps)
     names = [*base.names, *PAYLOAD_NAMES, *[f"K{j + 1}" for j in range(n)]]
+    rhs_full = rhs
+    # fixed gains: their current columns move to the right-hand side
+    free_k = [j for j in range(n) if j not in fixed]
+    keep = list(range(nb + 9)) + [nb + 9 + j for j in free_k]
+    for j, kv in fixed.items():
+        rhs = rhs - A_full[:, nb + 9 + j] * kv
+    A = A_full[:, keep]
+    names = [names[i] for i in keep]
     cond = check_excitation(A, names, "drive-gain experiment (unloaded + loaded)")
     # OLS with covariance
     Q, R = np.linalg.qr(A)
@@ -131,8 +167,11 @@ def estimate_drive_gains(
     dof = A.shape[0] - A.shape[1]
     sigma2 = float(res @ res / dof)
     Rinv = np.linalg.inv(R)
-    std = np.sqrt(np.diag(Rinv @ Rinv.T) * sigma2)
-    k_ols = x_ols[-n:]
+    XtXi = Rinv @ Rinv.T
+    std_iid = _expand(np.sqrt(np.diag(XtXi) * sigma2)[nb + 9 :], free_k, n, 0.0)
+    clusters = _clusters(unloaded.t, loaded.t, n, block_seconds)
+    std = _expand(_cluster_std(A, res, XtXi, clusters)[nb + 9 :], free_k, n, 0.0)
+    k_ols = _expand(x_ols[nb + 9 :], free_k, n, fixed)
     # TLS on column-scaled [A rhs]
     Ab = np.column_stack([A, rhs])
     sc = np.linalg.norm(Ab, axis=0)
@@ -140,9 +179,9 @@ def estimate_drive_gains(
     _, _, Vt = np.linalg.svd(Ab / sc, full_matrices=False)
     v = Vt[-1] / sc
     x_tls = -v[:-1] / v[-1]
-    k_tls = x_tls[-n:]
+    k_tls = _expand(x_tls[nb + 9 :], free_k, n, fixed)
     # constrained SDP
-    Rr, y, _ = reduce_ls(A, rhs)
+    Rr, y, _ = reduce_ls(A_full, rhs_full)
     scale = max(float(np.linalg.norm(y)), 1e-12)
     K_map = base.mapping
     p = cp.Variable(robot.n_params)
@@ -154,8 +193,11 @@ def estimate_drive_gains(
     bodies = [PARAMS_PER_LINK * i for i in range(n)]
     cons = link_constraints(p, bodies) + drive_constraints(p, n, mass_bounds)
     cons += link_constraints(pl, [0]) + [pl[9] == payload_mass, k >= min_gain]
+    cons += [k[j] == kv for j, kv in fixed.items()]
     solve_two_stage(cost, p, ref, K_map, cons, regularization, "drive-gain SDP")
     k_sdp = np.asarray(k.value, dtype=float)
+    for j, kv in fixed.items():  # exactly, not to the solver's tolerance
+        k_sdp[j] = kv
     chosen = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}[method]
     if method == "sdp":
         pi_b = K_map @ np.asarray(p.value)
@@ -163,13 +205,157 @@ def estimate_drive_gains(
     else:
         xx = x_ols if method == "ols" else x_tls
         pi_b, pay = xx[:nb], xx[nb : nb + 9]
+    methods = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}
+    ratio = _signal_ratio(rhs_full, res, unloaded.q.shape[0], loaded.q.shape[0], n)
     return DriveGainResult(
         gains=chosen,
-        std=std[-n:],
+        std=std,
         method=method,
         payload_mass=payload_mass,
         payload_params=pay,
         pi_b=pi_b,
-        methods={"sdp": k_sdp, "ols": k_ols, "tls": k_tls},
+        methods=methods,
         cond=cond,
+        std_iid=std_iid,
+        signal_ratio=ratio,
+        fixed=fixed,
+        warnings=_warnings(methods, ratio, std, fixed),
     )
+
+
+#: a gain is reported as poorly determined below this payload signal ratio ...
+MIN_SIGNAL_RATIO = 3.0
+#: ... with a robust relative standard deviation above this, or when ...
+MAX_REL_STD = 0.05
+#: ... the OLS and SDP gains differ by more than this fraction
+MAX_METHOD_SPREAD = 0.25
+
+
+def parse_fixed_gains(spec, where: str, n: int | None = None) -> dict[int, float]:
+    """Fixed gains from ``["1=10.0", ...]`` (CLI) or ``{"1": 10.0}`` (TOML), 1-based joints.
+
+    Returns ``{0-based joint: gain}``; a malformed entry (or, given the number of
+    joints ``n``, a joint that does not exist or a non-positive gain) is an error
+    naming ``where``.
+    """
+    items = list(spec.items()) if isinstance(spec, dict) else []
+    if not isinstance(spec, dict):
+        for s in spec:
+            if "=" not in str(s):
+                raise InputError(f"{where}: expected J=VALUE (e.g. 1=10.0), got {s!r}")
+            items.append(tuple(str(s).split("=", 1)))
+    out: dict[int, float] = {}
+    for j, v in items:
+        try:
+            jj, vv = int(str(j).strip()), float(v)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: expected joint=gain numbers, got {j!r}={v!r}") from None
+        if jj < 1:
+            raise InputError(f"{where}: joints are numbered from 1, got {jj}")
+        out[jj - 1] = vv
+    if n is not None:
+        try:
+            _check_fixed(out, n)
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
+    return out
+
+
+def _check_fixed(fixed: dict[int, float] | None, n: int) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for j, v in (fixed or {}).items():
+        if not (isinstance(j, int | np.integer) and 0 <= j < n):
+            raise InputError(
+                f"fixed drive gain: joint {j + 1 if isinstance(j, int) else j!r} does not"
+                f" exist (the robot has {n} joints)"
+            )
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"fixed drive gain of joint {j + 1}: {v!r} is not a positive number")
+        out[int(j)] = float(v)
+    if len(out) == n:
+        raise InputError("every drive gain is fixed: there is nothing to identify")
+    return out
+
+
+def _expand(x: np.ndarray, free: list[int], n: int, fill) -> np.ndarray:
+    """Gains of the free joints -> all n, the fixed ones from ``fill`` (dict or value)."""
+    out = np.empty(n)
+    for j in range(n):
+        out[j] = fill.get(j, np.nan) if isinstance(fill, dict) else fill
+    out[free] = x
+    return out
+
+
+def _clusters(t_u: np.ndarray, t_l: np.ndarray, n: int, block: float) -> np.ndarray:
+    """Cluster id of every row of the stacked system (rows joint-major within each run)."""
+    cu = np.floor((t_u - t_u[0]) / block).astype(int)
+    cl = np.floor((t_l - t_l[0]) / block).astype(int) + cu.max() + 1
+    return np.concatenate([np.tile(cu, n), np.tile(cl, n)])
+
+
+def _cluster_std(A: np.ndarray, res: np.ndarray, XtXi: np.ndarray, cid: np.ndarray):
+    """Cluster-robust (sandwich) standard deviations of the least-squares solution.
+
+    .. math:: V = (A^TA)^{-1}\\Big(\\sum_c A_c^Tr_c\\,r_c^TA_c\\Big)(A^TA)^{-1}
+
+    with the small-sample factor :math:`\\frac{G}{G-1}\\frac{m-1}{m-p}` (G clusters,
+    m rows, p unknowns). With fewer than 10 clusters the iid estimate is returned.
+    """
+    G = int(cid.max()) + 1
+    m, k = A.shape
+    if G < 10:
+        return np.sqrt(np.diag(XtXi) * float(res @ res) / max(m - k, 1))
+    S = np.zeros((G, k))
+    np.add.at(S, cid, A * res[:, None])
+    B = XtXi @ S.T
+    var = np.einsum("ig,ig->i", B, B) * (G / (G - 1)) * ((m - 1) / max(m - k, 1))
+    return np.sqrt(var)
+
+
+def _signal_ratio(rhs: np.ndarray, res: np.ndarray, Nu: int, Nl: int, n: int) -> np.ndarray:
+    """Per joint: RMS of the known-mass payload torque / RMS residual, loaded run."""
+    pay = rhs[n * Nu :].reshape(n, Nl)
+    r = res[n * Nu :].reshape(n, Nl)
+    num = np.sqrt(np.mean(pay**2, axis=1))
+    den = np.sqrt(np.mean(r**2, axis=1))
+    return num / np.maximum(den, 1e-300)
+
+
+def _warnings(
+    methods: dict[str, np.ndarray], ratio: np.ndarray, std: np.ndarray, fixed: dict[int, float]
+):
+    """One message per poorly determined gain (TLS, unconstrained, is shown, not judged).
+
+    Poorly determined: OLS and SDP differ by more than MAX_METHOD_SPREAD, or the
+    payload signal ratio is below MIN_SIGNAL_RATIO and the robust relative standard
+    deviation above MAX_REL_STD (a joint the known mass does not act on can still be
+    pinned by the joints it shares parameters with; then its std is small).
+    """
+    out = []
+    for j in range(ratio.shape[0]):
+        if j in fixed:
+            continue
+        k_ols, k_tls, k_sdp = (float(methods[m][j]) for m in ("ols", "tls", "sdp"))
+        spread = abs(k_ols - k_sdp) / max(abs(k_sdp), 1e-12)
+        rel_std = float(std[j]) / max(abs(k_sdp), 1e-12)
+        why = []
+        if ratio[j] < MIN_SIGNAL_RATIO and rel_std > MAX_REL_STD:
+            why.append(
+                f"the payload's known mass changes its torque by only {ratio[j]:.2g}x what"
+                " the model leaves unexplained (least squares then pulls the gain towards 0)"
+                if ratio[j] > 1e-6
+                else "the payload's known mass does not act on this joint (only its unknown"
+                " inertia does)"
+            )
+            why.append(f"relative standard deviation {100 * rel_std:.0f} %")
+        if spread > MAX_METHOD_SPREAD:
+            why.append(f"OLS and SDP differ by {100 * spread:.0f} %")
+        if why:
+            out.append(
+                f"drive gain of joint {j + 1} is poorly determined by this experiment: "
+                + "; ".join(why)
+                + f" (OLS / TLS / SDP: {k_ols:.3g} / {k_tls:.3g} / {k_sdp:.3g}). Use a"
+                " heavier or more offset payload or a trajectory that moves this joint"
+                f" more, or fix the gain if it is known (--fix-gain {j + 1}=VALUE)"
+            )
+    return out

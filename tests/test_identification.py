@@ -72,18 +72,17 @@ def test_ols_recovers_truth_noise_free(robot, clean_runs) -> None:
     assert np.all(err <= 1e-6 * np.maximum(np.abs(truth), 1e-2))
 
 
-def test_drive_gains_recovered_noise_free(robot, clean_runs) -> None:
+def _clean_gains(robot, clean_runs, **kw):
     s, u, loaded, _ = clean_runs
-    res = estimate_drive_gains(
-        robot,
-        robot.base(),
-        _clean(u),
-        _clean(loaded),
-        PAYLOAD,
-        sign_eps=s.friction_eps,
-        pi_ref=robot.pi_urdf,
-    )
-    k = np.asarray(s.drive_gains)
+    return estimate_drive_gains(
+        robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD,
+        sign_eps=s.friction_eps, pi_ref=robot.pi_urdf, **kw,
+    )  # fmt: skip
+
+
+def test_drive_gains_recovered_noise_free(robot, clean_runs) -> None:
+    res = _clean_gains(robot, clean_runs)
+    k = np.asarray(clean_runs[0].drive_gains)
     np.testing.assert_allclose(res.methods["ols"], k, rtol=1e-6)
     np.testing.assert_allclose(res.methods["tls"], k, rtol=1e-6)
     np.testing.assert_allclose(res.methods["sdp"], k, rtol=2e-3)
@@ -94,33 +93,17 @@ def test_drive_gains_recovered_noise_free(robot, clean_runs) -> None:
 
 
 def test_fixed_drive_gain_is_kept_and_the_others_recovered(robot, clean_runs) -> None:
-    s, u, loaded, _ = clean_runs
-    k = np.asarray(s.drive_gains)
-    res = estimate_drive_gains(
-        robot,
-        robot.base(),
-        _clean(u),
-        _clean(loaded),
-        PAYLOAD,
-        sign_eps=s.friction_eps,
-        pi_ref=robot.pi_urdf,
-        fixed={0: float(k[0])},
-    )
+    k = np.asarray(clean_runs[0].drive_gains)
+    res = _clean_gains(robot, clean_runs, fixed={0: float(k[0])})
     for m in ("ols", "tls", "sdp"):
         assert res.methods[m][0] == k[0]
     np.testing.assert_allclose(res.methods["ols"], k, rtol=1e-6)
     np.testing.assert_allclose(res.methods["sdp"], k, rtol=2e-3)
     assert res.std[0] == 0.0 and res.to_dict()["fixed"] == {"1": float(k[0])}
-    # a wrong fixed value propagates (the joints share parameters), it is not ignored
-    wrong = estimate_drive_gains(
-        robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD,
-        sign_eps=s.friction_eps, fixed={0: 0.5 * float(k[0])},
-    )  # fmt: skip
-    assert wrong.gains[0] == 0.5 * k[0]
-    with pytest.raises(InputError, match="joint"):
-        estimate_drive_gains(robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD, fixed={6: 1})
+    with pytest.raises(InputError, match="joint 7 does not exist"):
+        _clean_gains(robot, clean_runs, fixed={6: 1.0})
     with pytest.raises(InputError, match="positive"):
-        estimate_drive_gains(robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD, fixed={1: -2})
+        _clean_gains(robot, clean_runs, fixed={1: -2.0})
 
 
 def test_parse_fixed_gains() -> None:

@@ -91,6 +91,9 @@ def test_full_identification_via_cli(logs) -> None:
     assert (d / "val.png").stat().st_size > 1000
 
 
+_FIX = ["drive-gains", "{proc}", "{proc}", "--payload-mass", "2.8", "--fix-gain"]
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -99,34 +102,8 @@ def test_full_identification_via_cli(logs) -> None:
         (["validate", "{bad}", "{proc}"], "lacks 'pi'"),
         (["process", "{bad}", "-o", "{d}/x.h5"], "bad.json"),
         (["process", "{d}/missing.h5", "-o", "{d}/x.h5"], "missing.h5: log file not found"),
-        (
-            [
-                "drive-gains",
-                "{proc}",
-                "{proc}",
-                "--payload-mass",
-                "2.8",
-                "--fix-gain",
-                "1:10",
-                "-o",
-                "{d}/x.h5",
-            ],
-            "--fix-gain: expected J=VALUE",
-        ),
-        (
-            [
-                "drive-gains",
-                "{proc}",
-                "{proc}",
-                "--payload-mass",
-                "2.8",
-                "--fix-gain",
-                "9=10",
-                "-o",
-                "{d}/x.h5",
-            ],
-            "joint 9 does not exist",
-        ),
+        (_FIX + ["1:10", "-o", "{d}/x.h5"], "--fix-gain: expected J=VALUE"),
+        (_FIX + ["9=10", "-o", "{d}/x.h5"], "joint 9 does not exist"),
     ],
 )
 def test_cli_errors_are_one_line(logs, args, message) -> None:

@@ -303,6 +303,16 @@ def test_model_file_round_trip_and_prediction(robot, tmp_path) -> None:
     with pytest.raises(InputError, match="dt"):
         friction_torque(back, sig.qd[0], tracker=tr)
     assert rigid_body_params(model.pi, robot.n).reshape(robot.n, 14)[:, 11:14].sum() == 0
+    # the detection stage (ursafe thresholds / detect) gives the observers this friction
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.observers import LogTerms
+
+    dyn, _, _ = model_dynamics(path)
+    assert dyn.friction_model is not None
+    terms = LogTerms(dyn, sig.q, sig.qd, np.zeros_like(sig.q), sig.t)
+    np.testing.assert_allclose(terms.friction, truth.series(sig.t, sig.qd))
+    model.save(tmp_path / "model-lin.json")
+    assert model_dynamics(tmp_path / "model-lin.json")[0].friction_model is None
 
 
 def test_displacement_trapezoid() -> None:

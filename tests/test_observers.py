@@ -463,3 +463,35 @@ def test_input_errors(rng):
         obs.step(q[1], qd[1], tau[1], 0.0)
     with pytest.raises(InputError, match="DynamicsModel"):
         MomentumObserver(object())  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", sorted(OBSERVERS))
+def test_nonlinear_friction_with_memory_streaming_equals_batch(name, rng):
+    """A friction model whose direction is held at rest (state!) in every observer.
+
+    Batch uses the whole-log series, streaming one tracker per observer; both must
+    agree, and the friction must really be the nonlinear one (not the linear of pi).
+    """
+    from ursafe.estimation.friction import FrictionModel, JointFriction
+    from ursafe.model import load_robot
+    from ursafe.observers import LogTerms, RobotDynamics
+
+    robot = load_robot()
+    joints = [
+        JointFriction(fv=3.0, fc=2.0 + 0.3 * j, f0=0.1, fs=1.0, vs=0.05, delta=2e-3, play=1e-3)
+        for j in range(6)
+    ]
+    fm = FrictionModel(joints)
+    model = RobotDynamics(robot, robot.pi_urdf, friction_eps=0.02, friction_model=fm)
+    t, q, qd, tau = random_log(model, 150, rng)
+    params = dict(TUNING[name])
+    if name == "ndob":
+        params = {"beta": 30.0, "xi": 20.0, "sigma2": 15.0}
+    obs = make_observer(name, model, **params)
+    batch = obs.replay(t, q, qd, tau)
+    np.testing.assert_allclose(stream(obs, t, q, qd, tau), batch, atol=1e-9)
+    terms = LogTerms(model, q, qd, tau, t)
+    np.testing.assert_array_equal(terms.friction, fm.series(t, qd))
+    lin_model = RobotDynamics(robot, robot.pi_urdf, friction_eps=0.02)
+    linear = make_observer(name, lin_model, **params)
+    assert np.max(np.abs(linear.replay(t, q, qd, tau) - batch)) > 0.1

@@ -37,6 +37,8 @@ class ModelFile:
     drive_gains: np.ndarray
     urdf: Path | None
     friction_eps: float | None
+    #: nonlinear friction (the ``friction_model`` block), or None: linear friction of ``pi``
+    friction_model: Any = None
 
 
 def _resolve_urdf(value: Any, p: Path) -> Path | None:
@@ -67,16 +69,22 @@ def read_model_file(path: str | os.PathLike[str]) -> ModelFile:
         ``drive_gains`` (``pi`` must hold 14 values per drive gain), a non-positive
         drive gain, a bad ``friction_eps`` or a URDF that cannot be found.
     """
+    from ursafe.estimation.friction import friction_model_of
     from ursafe.estimation.model_file import load_model
 
     p = Path(path)
     m = load_model(p)
+    try:
+        fm = friction_model_of(m)
+    except InputError as exc:
+        raise InputError(f"{p}: {exc}") from None
     return ModelFile(
         path=p,
         pi=m.pi,
         drive_gains=m.drive_gains,
         urdf=_resolve_urdf(m.urdf, p),
         friction_eps=m.friction_eps,
+        friction_model=fm,
     )
 
 
@@ -115,14 +123,17 @@ def model_dynamics(
 ) -> tuple[Any, np.ndarray, ModelFile]:
     """``model.json`` -> ``(RobotDynamics, drive_gains, ModelFile)`` for the observers.
 
-    ``friction_eps`` overrides the file's value (None: use the file's).
+    ``friction_eps`` overrides the file's value (None: use the file's). A model with
+    a ``friction_model`` block (``model-nl-friction.json`` of ``ursafe identify``)
+    gives the observers its nonlinear friction instead of the linear one of ``pi``.
     """
     from ursafe.observers import RobotDynamics
 
     mf = read_model_file(path)
     robot = _load_robot(mf)
     eps = mf.friction_eps if friction_eps is None else friction_eps
-    return RobotDynamics(robot, mf.pi, friction_eps=eps), mf.drive_gains, mf
+    dyn = RobotDynamics(robot, mf.pi, friction_eps=eps, friction_model=mf.friction_model)
+    return dyn, mf.drive_gains, mf
 
 
 def resolve_friction_eps(

@@ -201,7 +201,7 @@ def estimates_for_log(
 ) -> dict[str, np.ndarray]:
     """Replay a log through every detector (``None`` = the Eq. 38 baseline)."""
     tau = _torque(log, gains, where)
-    terms = LogTerms(model, log.q, log.qd, tau)
+    terms = LogTerms(model, log.q, log.qd, tau, log.t)
     out: dict[str, np.ndarray] = {}
     for label, obs in detectors.items():
         if obs is None:

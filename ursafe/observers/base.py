@@ -117,7 +117,7 @@ class LogTerms:
     v : (N, n) NDOB input :math:`C\\dot q + F + g - \\tau` (Eq. 18 without psi).
     """
 
-    def __init__(self, model: DynamicsModel, q: Any, qd: Any, tau: Any) -> None:
+    def __init__(self, model: DynamicsModel, q: Any, qd: Any, tau: Any, t: Any = None) -> None:
         n = int(model.n)
         self.model = model
         self.q = as_batch(q, n, "q")
@@ -130,6 +130,9 @@ class LogTerms:
             )
         self.n = n
         self.N = N
+        #: time stamps (N,): needed by a friction model with memory (``friction_series``);
+        #: :meth:`Observer.replay` fills it in when it is None
+        self.t = None if t is None else check_times(t)
 
     @cached_property
     def M(self) -> np.ndarray:
@@ -167,7 +170,12 @@ class LogTerms:
 
     @cached_property
     def friction(self) -> np.ndarray:
-        return np.asarray(self.model.friction(self.qd), dtype=float).reshape(self.N, self.n)
+        series = getattr(self.model, "friction_series", None)
+        if series is not None and self.t is not None:
+            f = series(self.t, self.qd)
+        else:
+            f = self.model.friction(self.qd)
+        return np.asarray(f, dtype=float).reshape(self.N, self.n)
 
     @cached_property
     def u(self) -> np.ndarray:
@@ -203,6 +211,9 @@ class Observer(ABC):
         self.model = model
         self.n = int(model.n)
         self.initialized = False
+        make = getattr(model, "friction_tracker", None)
+        self._ftrack = make() if make is not None else None
+        self._fric: np.ndarray | None = None
 
     # --- API ---------------------------------------------------------------------
     @property
@@ -214,6 +225,8 @@ class Observer(ABC):
     def reset(self) -> None:
         """Forget the state: the next :meth:`step` initialises again."""
         self.initialized = False
+        if self._ftrack is not None:
+            self._ftrack.reset()
 
     def step(self, q: Any, qd: Any, tau: Any, dt: float) -> np.ndarray:
         """Process one sample and return the disturbance estimate :math:`\\hat\\tau_d`, (n,).
@@ -229,12 +242,17 @@ class Observer(ABC):
         qd = np.asarray(qd, dtype=float).reshape(self.n)
         tau = np.asarray(tau, dtype=float).reshape(self.n)
         if not self.initialized:
+            if self._ftrack is not None:
+                self._ftrack.reset()
+                self._fric = self._ftrack.step(qd, 0.0)
             out = self._init(q, qd, tau)
             self.initialized = True
             return out.copy()
         dt = float(dt)
         if not dt > 0:
             raise InputError(f"{self.name}: dt must be > 0, got {dt}")
+        if self._ftrack is not None:
+            self._fric = self._ftrack.step(qd, dt)
         return self._step(q, qd, tau, dt).copy()
 
     def replay(
@@ -266,9 +284,11 @@ class Observer(ABC):
         if terms is None:
             if q is None or qd is None or tau is None:
                 raise InputError(f"{self.name}.replay: give q, qd, tau or terms")
-            terms = LogTerms(self.model, q, qd, tau)
+            terms = LogTerms(self.model, q, qd, tau, t)
         if terms.N != t.shape[0]:
             raise InputError(f"t has {t.shape[0]} samples but the log has {terms.N}")
+        if terms.t is None:
+            terms.t = t
         return self._replay(t, terms)
 
     def __repr__(self) -> str:
@@ -296,5 +316,10 @@ class Observer(ABC):
         m = self.model
         ct = np.asarray(m.coriolis_transpose_1(q, qd), dtype=float).reshape(self.n)
         g = np.asarray(m.gravity_1(q), dtype=float).reshape(self.n)
-        f = np.asarray(m.friction_1(qd), dtype=float).reshape(self.n)
-        return tau + ct - g - f
+        return tau + ct - g - self._f1(qd)
+
+    def _f1(self, qd: np.ndarray) -> np.ndarray:
+        """Friction of this sample (from this observer's tracker when the model has memory)."""
+        if self._ftrack is not None and self._fric is not None:
+            return self._fric
+        return np.asarray(self.model.friction_1(qd), dtype=float).reshape(self.n)

@@ -153,9 +153,18 @@ class RobotDynamics:
         When > 0, the Coulomb term uses :math:`\\tanh(\\dot q/\\epsilon)` instead of
         :math:`\\mathrm{sign}(\\dot q)`: at standstill the filtered velocity is noise and
         a hard sign makes the estimate jump by :math:`\\pm f_c`.
+    friction_model : ursafe.estimation.friction.FrictionModel, optional
+        Nonlinear friction (Stribeck curve, friction direction held at rest; the
+        ``friction_model`` block of ``model.json``) replacing the linear
+        :math:`f_v\\dot q + f_c\\,\\mathrm{sign}(\\dot q) + f_0` of ``pi``. Its hold state
+        depends on the motion history: observers use :meth:`friction_series` in batch
+        and one :meth:`friction_tracker` each when streaming, so that both agree;
+        :meth:`friction` / :meth:`friction_1` give its memoryless smooth form.
     """
 
-    def __init__(self, robot: Any, pi: Any, friction_eps: float | None = None) -> None:
+    def __init__(
+        self, robot: Any, pi: Any, friction_eps: float | None = None, friction_model: Any = None
+    ) -> None:
         self.robot = robot
         self.n = int(robot.n)
         p = np.asarray(pi, dtype=float)
@@ -170,6 +179,11 @@ class RobotDynamics:
         ptuple = getattr(robot, "params_tuple", None)
         self._pt = ptuple(p) if ptuple is not None else tuple(p.tolist())
         self._s = robot.scalar
+        if friction_model is not None and int(friction_model.n) != self.n:
+            raise InputError(
+                f"friction model: {friction_model.n} joints, but the robot has {self.n}"
+            )
+        self.friction_model = friction_model
 
     # batch
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
@@ -198,7 +212,19 @@ class RobotDynamics:
         return self.robot.gravity(q, self.pi)
 
     def friction(self, qd: np.ndarray) -> np.ndarray:
+        if self.friction_model is not None:
+            return self.friction_model.torque(qd)
         return self.robot.friction(qd, self.pi, eps=self.friction_eps)
+
+    def friction_series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Friction along a log (the nonlinear model's hold state follows the motion)."""
+        if self.friction_model is not None:
+            return self.friction_model.series(t, qd)
+        return self.friction(qd)
+
+    def friction_tracker(self) -> Any:
+        """A new streaming friction evaluator (``step(qd, dt)``), or None (memoryless)."""
+        return None if self.friction_model is None else self.friction_model.tracker()
 
     # single sample (plain-float lists are several times faster in generated code)
     def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
@@ -220,6 +246,8 @@ class RobotDynamics:
         return self._s.gravity(_floats(q), self._pt)
 
     def friction_1(self, qd: np.ndarray) -> np.ndarray:
+        if self.friction_model is not None:
+            return self.friction_model.torque(np.asarray(qd, dtype=float))
         return self._s.friction(np.asarray(qd, dtype=float), self._pt, eps=self.friction_eps)
 
 

@@ -379,7 +379,7 @@ class NonlinearDisturbanceObserver(Observer):
         n = self.n
         v = (
             np.asarray(m.coriolis_1(q, qd), dtype=float).reshape(n)
-            + np.asarray(m.friction_1(qd), dtype=float).reshape(n)
+            + self._f1(qd)
             + np.asarray(m.gravity_1(q), dtype=float).reshape(n)
             - tau
         )

@@ -21,11 +21,19 @@ TRAJECTORY_DIR = PROJECT_DIR / "trajectories"
 
 
 def load_config(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
-    """Load a TOML config, merged over the built-in default (``configs/ur10e.toml``)."""
+    """Load a TOML config, merged over the built-in default (``configs/ur10e.toml``).
+
+    The user's file is checked first (:func:`ursafe.configcheck.check_config`): a
+    value of the wrong type or out of range and an unknown key or section are an
+    :class:`~ursafe.errors.InputError` naming the file and ``[section] key``.
+    """
+    from ursafe.configcheck import check_config
+
     base = read_toml(DEFAULT_CONFIG)
     if path is None:
         return base
     user = read_toml(path)
+    check_config(user, base, str(path))
     return _merge(base, user)
 
 
@@ -52,6 +60,10 @@ def get(section: dict[str, Any], key: str, kind: type, default: Any, where: str)
             if not isinstance(value, bool):
                 raise TypeError
             return value
+        if isinstance(value, bool):
+            raise TypeError
+        if kind is int and not (isinstance(value, int) or float(value).is_integer()):
+            raise ValueError
         return kind(value)
     except (TypeError, ValueError):
         raise InputError(f"config [{where}] {key} = {value!r}: expected {kind.__name__}") from None

@@ -93,3 +93,7 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise InputError(f"{p}: config file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{p}: malformed TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a UTF-8 text file (a TOML config must be UTF-8)") from None
+    except IsADirectoryError:
+        raise InputError(f"{p}: is a directory, not a config file") from None

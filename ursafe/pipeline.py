@@ -479,9 +479,26 @@ def _short_eval(ev: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _check_run_specs(cfg: dict[str, Any]) -> None:
+    """Parse the collision and detector specs of ``[run]`` / ``[detection]`` up front."""
+    from ursafe.detection.pipeline import parse_spec
+    from ursafe.experiment.collisions import parse_collision
+
+    for key, section, parse in (
+        ("collisions", "run", parse_collision),
+        ("observers", "detection", parse_spec),
+    ):
+        for spec in cfg.get(section, {}).get(key, []):
+            try:
+                parse(spec)
+            except InputError as exc:
+                raise InputError(f"config [{section}] {key}: {exc}") from None
+
+
 def run_all(cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print):
     """`ursafe run`: identification, then thresholds and detection on simulated collisions."""
     outdir = Path(outdir)
+    _check_run_specs(cfg)  # before minutes of identification, not after
     ident = run_identify(cfg, outdir / "identify", progress)
     det = run_detection(cfg, outdir, ident.model_path, progress)
     write_text(outdir / "report.md", run_report(ident, det))

@@ -159,9 +159,9 @@ def _read_gains(path: Path | None):
 @click.option(
     "--consistency",
     type=click.Choice(["physical", "semi-physical"]),
-    default="physical",
-    show_default=True,
-    help="LMI of the pc method: Eq. (8) physical or Eq. (7) semi-physical.",
+    default=None,
+    help="LMI of the pc method: Eq. (8) physical or Eq. (7) semi-physical"
+    " (default: [estimation] consistency of the config, physical).",
 )
 @click.option("-o", "--output", type=PATH, required=True, help="model.json")
 @CONFIG
@@ -177,6 +177,7 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("method", "pc")
+    consistency = consistency or e.get("consistency", "physical")
     robot = load_robot(urdf_path(cfg))
     sig = signals(read_log(processed), str(processed))
     k, k_std = _read_gains(gains)

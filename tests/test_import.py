@@ -242,3 +242,23 @@ def test_cli_import_error_one_line(tmp_path: Path) -> None:
     assert res.exit_code == 1
     assert res.output.startswith("error: ") and res.output.count("\n") == 1
     assert "Traceback" not in res.output and not out.exists()
+
+
+def test_row_windows_count_csv_lines_dirty_ones_included(tmp_path) -> None:
+    """[identify.rows] on a CSV: lines of the file (as the paper's authors counted)."""
+    from ursafe.experiment.importers import csv_row_times
+    from ursafe.pipeline import _row_window
+
+    lines = [row(1.0 + 0.01 * i) for i in range(20)]
+    lines[2] = "1.02,garbage"  # a dirty line: skipped by the importer
+    p = tmp_path / "log.csv"
+    p.write_text("\n".join(lines) + "\n")
+    log, rep = import_csv(p)
+    assert rep.bad_rows == 1 and log.n_samples == 19
+    assert csv_row_times(p, (5, 10)) == (1.04, 1.09)
+    cut = _row_window(log, Path(p), [5, 10], "identification")
+    np.testing.assert_allclose(cut.t, 1.0 + 0.01 * np.arange(4, 10))  # lines 5..10
+    with pytest.raises(InputError, match="fewer than 99 rows"):
+        _row_window(log, Path(p), [5, 99], "identification")
+    with pytest.raises(InputError, match=r"\[identify.rows\] identification"):
+        _row_window(log, Path(p), [7, 3], "identification")

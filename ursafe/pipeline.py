@@ -57,6 +57,31 @@ def _log_from(path: Path, payload_mass: float):
     return load_any_log(path, payload_mass)[0]
 
 
+def _row_window(log, path: Path, spec: Any, name: str):
+    """The part of ``log`` in a 1-based inclusive row window ``[a, b]``.
+
+    For a CSV log the rows are lines of the file (as the paper's authors counted
+    them; dirty lines the importer skipped included), converted to their time
+    stamps; for an HDF5 log they are samples.
+    """
+    import numpy as np
+
+    from ursafe.experiment.importers import csv_row_times
+
+    try:
+        a, b = (int(x) for x in spec)
+    except (TypeError, ValueError):
+        raise InputError(f"[identify.rows] {name} = {spec!r}: expected [FIRST, LAST]") from None
+    if path.suffix.lower() == ".csv":
+        if not 1 <= a < b:
+            raise InputError(f"[identify.rows] {name} = {spec!r}: need 1 <= FIRST < LAST")
+        t0, t1 = csv_row_times(path, (a, b))
+        return log.select(np.flatnonzero((log.t >= t0) & (log.t <= t1)))
+    if not 1 <= a < b <= log.n_samples:
+        raise InputError(f"[identify.rows] {name} = {spec!r}: outside 1..{log.n_samples}")
+    return log.select(slice(a - 1, b))
+
+
 def run_identify(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> IdentifyResult:
@@ -136,14 +161,10 @@ def run_identify(
         for name in ("identification", "unloaded", "loaded", "validation"):
             if name not in ident:
                 raise InputError(f"[identify] config: log {name!r} not given")
-            log = _log_from(_resolve(ident[name], data_dir), payload if name == "loaded" else 0.0)
-            if name in rows:  # 1-based inclusive row window of the log
-                a, b = (int(x) for x in rows[name])
-                if not 1 <= a < b <= log.n_samples:
-                    raise InputError(
-                        f"[identify.rows] {name} = {rows[name]}: outside 1..{log.n_samples}"
-                    )
-                log = log.select(slice(a - 1, b))
+            path = _resolve(ident[name], data_dir)
+            log = _log_from(path, payload if name == "loaded" else 0.0)
+            if name in rows:  # 1-based inclusive row window: CSV lines, or HDF5 samples
+                log = _row_window(log, path, rows[name], name)
             logs[name] = log
             write_log(outdir / "raw" / f"{name}.h5", logs[name])
         tick("experiment")

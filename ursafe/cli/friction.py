@@ -27,25 +27,6 @@ def _parse_rows(text: str | None) -> tuple[int, int] | None:
     return a, b
 
 
-def _row_times(path: Path, rows: tuple[int, int]) -> tuple[float, float]:
-    """Time stamps (first field) of two 1-based rows of a CSV log."""
-    from ursafe.errors import InputError
-
-    want = {rows[0]: None, rows[1]: None}
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for k, line in enumerate(fh, start=1):
-            if k in want:
-                try:
-                    want[k] = float(line.replace(";", ",").split(",")[0])
-                except ValueError:
-                    raise InputError(f"{path}: row {k} has no readable time stamp") from None
-            if k >= rows[1]:
-                break
-    if want[rows[1]] is None:
-        raise InputError(f"{path}: has fewer than {rows[1]} rows")
-    return want[rows[0]], want[rows[1]]  # type: ignore[return-value]
-
-
 def load_signals(path: Path, pcfg, rows: tuple[int, int] | None = None):
     """Processed signals of a CSV / raw HDF5 / processed HDF5 log (``rows``: a time window).
 
@@ -62,10 +43,10 @@ def load_signals(path: Path, pcfg, rows: tuple[int, int] | None = None):
     from ursafe.processing.filtering import process, signals
 
     if path.suffix.lower() == ".csv":
-        from ursafe.experiment.importers import import_csv
+        from ursafe.experiment.importers import csv_row_times, import_csv
 
         log, _ = import_csv(path)
-        window = _row_times(path, rows) if rows else None
+        window = csv_row_times(path, rows) if rows else None
     else:
         log = read_log(path)
         window = None

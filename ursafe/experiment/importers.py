@@ -489,6 +489,28 @@ def _rtde_groups(p: Path, names: list[str]) -> tuple[dict[str, list[int]], dict[
     return groups, extras
 
 
+def csv_row_times(path: str | os.PathLike[str], rows: tuple[int, int]) -> tuple[float, float]:
+    """Time stamps (first field) of two 1-based lines of a CSV log.
+
+    Row windows such as the paper's authors' (rows 635-3510 of a log) count lines of
+    the file, dirty ones included; converted to times, they select the same stretch
+    of motion after the importer has skipped bad rows.
+    """
+    want: dict[int, float | None] = {rows[0]: None, rows[1]: None}
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for k, line in enumerate(fh, start=1):
+            if k in want:
+                try:
+                    want[k] = float(line.replace(";", ",").split(",")[0])
+                except ValueError:
+                    raise InputError(f"{path}: row {k} has no readable time stamp") from None
+            if k >= rows[1]:
+                break
+    if want[rows[1]] is None:
+        raise InputError(f"{path}: has fewer than {rows[1]} rows")
+    return want[rows[0]], want[rows[1]]  # type: ignore[return-value]
+
+
 def load_any_log(path: str | os.PathLike[str], payload_mass: float = 0.0) -> tuple[Log, list[str]]:
     """Read an ``ursafe-log/1`` HDF5 log, or import a UR CSV log (``.csv``) on the fly.
 

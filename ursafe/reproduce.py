@@ -182,16 +182,19 @@ def _step_times(model, gains, log, cfg, n_steps: int = 1500) -> dict[str, float]
     return out
 
 
-def _batch_times(model, gains, log, cfg) -> dict[str, float]:
-    """Batch replay time per sample (us), model terms included."""
+def _batch_times(model, gains, log, cfg, repeats: int = 3) -> dict[str, float]:
+    """Batch replay time per sample (us), model terms included; best of ``repeats``."""
     from ursafe.detection.pipeline import make_detector, parse_spec
 
     out = {}
     for name in PAPER_TABLE3:
         obs = make_detector(parse_spec(name), model, cfg)
-        t0 = time.perf_counter()
-        obs.replay(log.t, log.q, log.qd, log.current * gains)
-        out[name] = (time.perf_counter() - t0) / log.t.size * 1e6
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            obs.replay(log.t, log.q, log.qd, log.current * gains)
+            best = min(best, time.perf_counter() - t0)
+        out[name] = best / log.t.size * 1e6
     return out
 
 
@@ -396,8 +399,9 @@ def _table3(model, gains, log, cfg) -> list[str]:
         " tuning options bear out (one parameter for NDOB and filtered dynamics; a gain per"
         " joint for the momentum observer; covariances for Kalman; two-four matrices for"
         " sliding mode). Streaming: one `step()` per sample in Python; batch: `replay()`"
-        " of the whole log, model terms included. Ratio > 1: faster than the compiled"
-        " C++ step.",
+        " of the whole log, model terms included (best of 3). Ratio > 1: faster than the"
+        " compiled C++ step. Measured during the reproduction run; `make bench`"
+        " (docs/performance.md) times the same log with more repetitions.",
     ]
     return out
 

@@ -13,6 +13,7 @@ generated kernels; ``robot.scalar`` holds plain-float versions for streaming use
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -391,10 +392,27 @@ def _chunks(n_samples: int) -> list[tuple[int, int]]:
     return list(zip(edges[:-1], edges[1:], strict=True))
 
 
+#: per-thread work arrays of the in-place kernels, reused between calls: a fresh
+#: multi-megabyte array costs its page faults on every call (~12 % of a short log)
+_WORK = threading.local()
+
+
 def _work(kernel, n_samples: int) -> np.ndarray:
-    """The work array of an in-place generated kernel, for chunks of up to CHUNK samples."""
+    """The work array of an in-place generated kernel, for chunks of up to CHUNK samples.
+
+    One array per kernel and thread (at most ``nbuf x CHUNK`` floats), grown on demand
+    and reused; the kernels overwrite every row before reading it.
+    """
     size = max(b - a for a, b in _chunks(n_samples)) if n_samples else 0
-    return np.empty((getattr(kernel, "nbuf", 0), size))
+    nbuf = int(getattr(kernel, "nbuf", 0))
+    cache = getattr(_WORK, "arrays", None)
+    if cache is None:
+        cache = _WORK.arrays = {}
+    key = (getattr(kernel, "__module__", ""), getattr(kernel, "__name__", ""), nbuf)
+    w = cache.get(key)
+    if w is None or w.shape[1] < size:
+        w = cache[key] = np.empty((nbuf, size))
+    return w[:, :size]
 
 
 def _axis_rot(axis: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -476,18 +476,12 @@ def _optimize(
 def base_model_from_config(cfg: dict[str, Any]) -> tuple[Regressor, dict[str, Any]]:
     """The base regressor of the config's robot (``[model]``) and a record of its
     base-column choice (cond(W_b) depends on it; recorded in every result file)."""
-    from pathlib import Path
-
-    from ursafe.config import CONFIG_DIR
+    from ursafe.config import urdf_path
     from ursafe.model import load_robot
 
     mcfg = cfg.get("model", {})
-    urdf = mcfg.get("urdf")
-    path = None
-    if urdf:
-        path = Path(urdf)
-        if not path.is_absolute():
-            path = CONFIG_DIR / path
+    # the same lookup as every other command: working directory, then configs/
+    path = urdf_path(cfg) if mcfg.get("urdf") else None
     seed = int(mcfg.get("base_seed", 0))
     n_samples = int(mcfg.get("base_samples", 50))
     robot = load_robot(path)

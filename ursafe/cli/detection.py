@@ -104,9 +104,26 @@ _eps_option = click.option(
     help="static: constant bounds; dynamic: c0 + c1 |qd| + c2 |qdd| per joint, the tightest "
     "envelope of the collision-free estimates (LP). Default [thresholds] kind.",
 )
-@click.option("--margin", type=float, default=None, help="Relative margin (default [thresholds]).")
-@click.option("--abs-margin", type=float, default=None, metavar="NM", help="Absolute margin [N m].")
-@click.option("--warmup", type=float, default=None, metavar="S", help="Seconds skipped per log.")
+@click.option(
+    "--margin",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    help="Relative margin (default [thresholds]).",
+)
+@click.option(
+    "--abs-margin",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    metavar="NM",
+    help="Absolute margin [N m].",
+)
+@click.option(
+    "--warmup",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    metavar="S",
+    help="Seconds skipped per log.",
+)
 @click.option(
     "-o",
     "--output",
@@ -233,21 +250,21 @@ def thresholds_cmd(
 @click.option("--joints", default=None, metavar="2,4", help="Joints to plot (default all).")
 @click.option(
     "--merge-gap",
-    type=float,
+    type=click.FloatRange(min=0.0),
     default=None,
     metavar="S",
     help="Crossings closer than this merge into one event (default [detection]).",
 )
 @click.option(
     "--warmup",
-    type=float,
+    type=click.FloatRange(min=0.0),
     default=None,
     metavar="S",
     help="Ignore crossings in the first seconds (default [detection]).",
 )
 @click.option(
     "--tolerance",
-    type=float,
+    type=click.FloatRange(min=0.0),
     default=None,
     metavar="S",
     help="Ground truth: an event may start this long after a collision ends.",

@@ -258,7 +258,26 @@ def _floats(x: Any) -> list[float]:
 # --------------------------------------------------------------------------------------
 # model from an inverse-dynamics function only (paper §3.1, Eq. 36-37)
 # --------------------------------------------------------------------------------------
-class InverseDynamicsModel:
+class _SingleFromBatch:
+    """The ``*_1`` single-sample methods of :class:`DynamicsModel` from the batch ones."""
+
+    def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
+        return self.mass_matrix(q)[0]  # type: ignore[attr-defined]
+
+    def coriolis_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return self.coriolis(q, qd)[0]  # type: ignore[attr-defined]
+
+    def coriolis_transpose_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return self.coriolis_transpose(q, qd)[0]  # type: ignore[attr-defined]
+
+    def gravity_1(self, q: np.ndarray) -> np.ndarray:
+        return self.gravity(q)[0]  # type: ignore[attr-defined]
+
+    def friction_1(self, qd: np.ndarray) -> np.ndarray:
+        return self.friction(qd)[0]  # type: ignore[attr-defined]
+
+
+class InverseDynamicsModel(_SingleFromBatch):
     """Every observer term from an inverse-dynamics function (e.g. an RNEA) only.
 
     With :math:`\\mathrm{rnea}_g(q, \\dot q, \\ddot q) = M\\ddot q + C\\dot q + g` and
@@ -398,22 +417,6 @@ class InverseDynamicsModel:
             return np.zeros_like(qd)
         return self._call(self._fric, qd)
 
-    # --- single sample -------------------------------------------------------------
-    def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
-        return self.mass_matrix(q)[0]
-
-    def coriolis_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.coriolis(q, qd)[0]
-
-    def coriolis_transpose_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.coriolis_transpose(q, qd)[0]
-
-    def gravity_1(self, q: np.ndarray) -> np.ndarray:
-        return self.gravity(q)[0]
-
-    def friction_1(self, qd: np.ndarray) -> np.ndarray:
-        return self.friction(qd)[0]
-
 
 # --------------------------------------------------------------------------------------
 # closed-form models for tests and benchmarks
@@ -491,7 +494,7 @@ class Pendulum1DoF:
         return (tau + tau_ext - self.m * self.g * self.l * np.sin(q) - self.fv * qd) / self.inertia
 
 
-class TwoLinkPlanar:
+class TwoLinkPlanar(_SingleFromBatch):
     """A planar two-link arm in a vertical plane, in closed form (tests of Eq. 37).
 
     Joint angles from the horizontal x axis, gravity along -y. Link ``i`` has mass
@@ -565,22 +568,6 @@ class TwoLinkPlanar:
 
     def friction(self, qd: np.ndarray) -> np.ndarray:
         return as_batch(qd, 2, "qd") * self.fv
-
-    # single sample -------------------------------------------------------------------
-    def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
-        return self.mass_matrix(q)[0]
-
-    def coriolis_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.coriolis(q, qd)[0]
-
-    def coriolis_transpose_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.coriolis_transpose(q, qd)[0]
-
-    def gravity_1(self, q: np.ndarray) -> np.ndarray:
-        return self.gravity(q)[0]
-
-    def friction_1(self, qd: np.ndarray) -> np.ndarray:
-        return self.friction(qd)[0]
 
     # inverse / forward dynamics ------------------------------------------------------
     def inverse_dynamics(

@@ -67,3 +67,24 @@ def test_reproduce_is_deterministic(quick_config, repro, tmp_path) -> None:
     assert stable(again.report) == stable(repro.report)
     for name in ("detection-tables.json", "thresholds.json"):
         assert (again.outdir / name).read_bytes() == (repro.outdir / name).read_bytes()
+
+
+@pytest.mark.real
+def test_reproduce_real_end_to_end(real_data, tmp_path, monkeypatch) -> None:
+    """`make reproduce-real` on the paper's logs: every section, tables computed."""
+    from ursafe.config import CONFIG_DIR, load_config
+    from ursafe.reproduce import reproduce_real
+
+    monkeypatch.setenv("URSAFE_DATA", str(real_data))
+    res = reproduce_real(load_config(CONFIG_DIR / "ur10e-real.toml"), tmp_path, lambda m: None)
+    text = res.report.read_text()
+    for head in ("Table 1", "Table 2", "Table 3", "Table 4", "Table 5", "nonlinear friction"):
+        assert head in text
+    # the nonlinear friction narrows the momentum observer's band on the wrist joints
+    lines = text.splitlines()
+    start = next(i for i, r in enumerate(lines) if r.startswith("| band width, joint"))
+    row6 = next(r for r in lines[start:] if r.startswith("| 6 |"))
+    lin, nl = (float(x) for x in row6.split("|")[2:5:2])  # momentum linear / nonlinear
+    assert 0 < nl < lin
+    tables = json.loads((tmp_path / "detection-tables.json").read_text())
+    assert tables["hard"]["momentum"]["overall"] is not None

@@ -140,19 +140,7 @@ def _thresholds(model, gains, free_logs, specs, cfg):
 
 def _first_crossings(t, est, th, t_from: float, cfg) -> tuple[list[float | None], float | None]:
     """Detection time per joint (first declared crossing at or after t_from) and overall."""
-    from ursafe.detection.events import detect_events
-
-    dc = cfg.get("detection", {})
-    ev = detect_events(
-        t,
-        est,
-        th.lower,
-        th.upper,
-        merge_gap=dc.get("merge_gap", 0.2),
-        warmup=dc.get("warmup", 1.0),
-        min_samples=dc.get("min_samples", 3),
-    )
-    ev = [e for e in ev if e.t_start >= t_from]
+    ev = [e for e in _events(t, est, th, cfg) if e.t_start >= t_from]
     n = est.shape[1]
     per: list[float | None] = [None] * n
     for e in ev:
@@ -572,6 +560,59 @@ def _report(what, ident, t1, t2, t3, lines_obs, fig_lines, val_png, fig1) -> str
 # --------------------------------------------------------------------------- real logs
 
 
+#: detectors of the linear / nonlinear friction comparison on the real logs
+FRICTION_DETECTORS = ("momentum", "ndob:beta=30")
+
+
+def _friction_comparison(linear, nonlinear, free, hard, cfg, rp) -> list[str]:
+    """Report lines: task thresholds and first detections with either friction model."""
+    out = [
+        "### The observers with the nonlinear friction (issue 8)",
+        "",
+        "The same collision-free and collision logs through the observers of"
+        " `identify/model.json` (linear friction) and `identify/model-nl-friction.json`"
+        " (Stribeck curve, direction held at rest): width of the task-specific static band"
+        " (upper - lower, N·m) and first detection per joint (s, log time).",
+        "",
+    ]
+    res = {}
+    for label, (mdl, k) in (("linear", linear), ("nonlinear", nonlinear)):
+        th = _thresholds(mdl, k, free, list(FRICTION_DETECTORS), cfg)
+        for spec in FRICTION_DETECTORS:
+            if spec not in th:
+                continue
+            est = _replay(mdl, k, hard, spec, cfg, "hard")
+            det = _first_crossings(hard.t, est, th[spec], float(hard.t[0]), cfg)
+            width = np.asarray(th[spec].upper) - np.asarray(th[spec].lower)
+            res[(spec, label)] = (width, det, len(_events(hard.t, est, th[spec], cfg)))
+    if not res:
+        return []
+    keys = list(res)
+    n = len(next(iter(res.values()))[0])
+    head = [f"{spec} {label}" for spec, label in keys]
+    out += [_row(["band width, joint", *head]), _row(["---"] * (1 + len(keys)))]
+    for j in range(n):
+        out.append(_row([j + 1, *[_fmt(float(res[k][0][j]), 2) for k in keys]]))
+    out += ["", f"First detection on `{rp['hard']}`:", ""]
+    out += [_row(["joint", *head]), _row(["---"] * (1 + len(keys)))]
+    for j in range(n):
+        out.append(_row([j + 1, *[_fmt(res[k][1][0][j]) for k in keys]]))
+    out += [_row(["**overall**", *[_fmt(res[k][1][1]) for k in keys]])]
+    out += [_row(["events in the log", *[str(res[k][2]) for k in keys]]), ""]
+    return out
+
+
+def _events(t, est, th, cfg) -> list:
+    """Detection events of one estimate in a log, with the config's [detection] settings."""
+    from ursafe.detection.events import detect_events
+
+    dc = cfg.get("detection", {})
+    return detect_events(
+        t, est, th.lower, th.upper, merge_gap=dc.get("merge_gap", 0.2),
+        warmup=dc.get("warmup", 1.0), min_samples=dc.get("min_samples", 3),
+    )  # fmt: skip
+
+
 def reproduce_real(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> ReproduceResult:
@@ -651,6 +692,12 @@ def reproduce_real(
             "",
         ]
     write_json(outdir / "detection-tables.json", tables)
+    nl_path = Path(ident.model_path).parent / "model-nl-friction.json"
+    if nl_path.is_file():
+        progress("[reproduce-real] observers with the nonlinear friction")
+        fig_lines += _friction_comparison(
+            (model, gains), model_dynamics(nl_path, friction_eps=eps)[:2], free, hard, cfg, rp
+        )
     t3 = _table3(model, gains, hard, cfg)
     t1, t2 = _table12(ident.model_path)
     report = _report(

@@ -70,6 +70,13 @@ _eps_option = click.option(
 )
 
 
+def _nonneg(flag: str, help_text: str, metavar: str | None = None):
+    """A ``>= 0`` float option defaulting to the config (None)."""
+    return click.option(
+        flag, type=click.FloatRange(min=0.0), default=None, metavar=metavar, help=help_text
+    )
+
+
 @click.command("thresholds")
 @click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
 @click.argument(
@@ -104,26 +111,9 @@ _eps_option = click.option(
     help="static: constant bounds; dynamic: c0 + c1 |qd| + c2 |qdd| per joint, the tightest "
     "envelope of the collision-free estimates (LP). Default [thresholds] kind.",
 )
-@click.option(
-    "--margin",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    help="Relative margin (default [thresholds]).",
-)
-@click.option(
-    "--abs-margin",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    metavar="NM",
-    help="Absolute margin [N m].",
-)
-@click.option(
-    "--warmup",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    metavar="S",
-    help="Seconds skipped per log.",
-)
+@_nonneg("--margin", "Relative margin (default [thresholds]).")
+@_nonneg("--abs-margin", "Absolute margin [N m].", "NM")
+@_nonneg("--warmup", "Seconds skipped per log.", "S")
 @click.option(
     "-o",
     "--output",
@@ -248,27 +238,11 @@ def thresholds_cmd(
     help="Write a figure of the estimates, thresholds and detections (PNG/PDF/SVG).",
 )
 @click.option("--joints", default=None, metavar="2,4", help="Joints to plot (default all).")
-@click.option(
-    "--merge-gap",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    metavar="S",
-    help="Crossings closer than this merge into one event (default [detection]).",
+@_nonneg(
+    "--merge-gap", "Crossings closer than this merge into one event (default [detection]).", "S"
 )
-@click.option(
-    "--warmup",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    metavar="S",
-    help="Ignore crossings in the first seconds (default [detection]).",
-)
-@click.option(
-    "--tolerance",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    metavar="S",
-    help="Ground truth: an event may start this long after a collision ends.",
-)
+@_nonneg("--warmup", "Ignore crossings in the first seconds (default [detection]).", "S")
+@_nonneg("--tolerance", "Ground truth: an event may start this long after a collision ends.", "S")
 @_eps_option
 @_config_option
 @handle_errors

@@ -60,7 +60,7 @@ def test_emit_batch_and_scalar_agree() -> None:
     e0 = p0 * (s0 * qd0) ** 2 + p1 * c0 * qd1 + 0.5 * s0 * qd0
     e1 = (s0 * qd0) ** 2 - 1 / (2 + c0 * c0) + sp.Rational(3, 4) * qd1
     # a product whose computed factor is not among the first two (in-place aliasing)
-    e2 = p1 * qd0 * qd1 * (c0 + s0) + s0 * qd1
+    e2 = p1 * qd0 * qd1 * (c0 + s0) + s0 * qd1 + qd0 * p1**2 / p0**2  # a squared quotient
     fn = Function("f", ["q", "qd", "P"], [("0", e0), ("1", e1), ("2", e2)], "A test function.")
     batch_src = emit(fn, batch=True)
     scalar_src = emit(Function("f_1", fn.args, fn.outputs, fn.doc), batch=False)
@@ -87,7 +87,7 @@ def test_emit_batch_and_scalar_agree() -> None:
     )
     ref1 = (np.sin(q[0]) * qd[0]) ** 2 - 1 / (2 + np.cos(q[0]) ** 2) + 0.75 * qd[1]
     s, c = np.sin(q[0]), np.cos(q[0])
-    ref2 = P[1] * qd[0] * qd[1] * (c + s) + s * qd[1]
+    ref2 = P[1] * qd[0] * qd[1] * (c + s) + s * qd[1] + qd[0] * P[1] ** 2 / P[0] ** 2
     np.testing.assert_allclose(out, [ref0, ref1, ref2], rtol=1e-14)
     for k in range(7):
         one = ns["f_1"]([q[0, k]], [qd[0, k], qd[1, k]], P)

@@ -36,6 +36,10 @@ BAD = [
     ("[evaluate]\ncollisions = true\n", "[evaluate] collisions = True: expected an integer"),
     ("[thresholds]\nmarign = 0.1\n", "unknown key [thresholds] marign (did you mean 'margin'?)"),
     ("[thresold]\nmargin = 0.1\n", "unknown section [thresold] (did you mean 'thresholds'?)"),
+    ("[model]\ngravity = [0.0, 0.0, 9.81]\n", "built into the generated model"),
+    ("[observers.ndob]\nbound_seed = [1, 2]\n", "[observers.ndob] bound_seed"),
+    ("[observers.ndob]\nbound_samples = 2.5\n", "expected an integer"),
+    ("[simulation]\ndrive_gains = []\n", "expected a non-empty list of numbers"),
 ]
 
 
@@ -57,6 +61,10 @@ GOOD = [
     "[estimation]\nfixed_drive_gains = { 1 = 10.0 }\n",
     "[identify]\nsource = 'logs'\nunloaded = 'a.csv'\n[identify.rows]\nunloaded = [1, 9]\n",
     "[detection]\ndual = ['bandpass,ndob:beta=5']\n",
+    "[simulation]\npayload_radius = 0.0\n",  # a point-mass payload
+    "[model]\ngravity = [0.0, 0.0, -9.81]\n",  # older configs: the only value there is
+    "[estimation]\nfixed_drive_gains = ['1=10.0']\n",  # the CLI's syntax
+    "[run]\ncollisions = []\n",  # no collisions: thresholds and false positives only
 ]
 
 
@@ -109,3 +117,11 @@ def test_run_rejects_a_bad_collision_spec_before_identifying(tmp_path) -> None:
     with pytest.raises(InputError, match=r"\[run\] collisions"):
         run_all(cfg, tmp_path / "out", lambda m: None)
     assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_cli_rejects_non_finite_margins(tmp_path) -> None:
+    r = CliRunner().invoke(
+        cli, ["thresholds", "m.json", "f.h5", "--margin", "nan", "-o", str(tmp_path / "t.json")]
+    )
+    assert r.exit_code != 0 and "not a finite number" in r.output
+    assert not (tmp_path / "t.json").exists()

@@ -104,6 +104,7 @@ _FIX = ["drive-gains", "{proc}", "{proc}", "--payload-mass", "2.8", "--fix-gain"
         (["process", "{d}/missing.h5", "-o", "{d}/x.h5"], "missing.h5: log file not found"),
         (_FIX + ["1:10", "-o", "{d}/x.h5"], "--fix-gain: expected J=VALUE"),
         (_FIX + ["9=10", "-o", "{d}/x.h5"], "joint 9 does not exist"),
+        (_FIX + ["1=10", "--fix-gain", "1=9", "-o", "{d}/x.h5"], "joint 1 given twice"),
     ],
 )
 def test_cli_errors_are_one_line(logs, args, message) -> None:

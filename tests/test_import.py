@@ -262,3 +262,18 @@ def test_row_windows_count_csv_lines_dirty_ones_included(tmp_path) -> None:
         _row_window(log, Path(p), [5, 99], "identification")
     with pytest.raises(InputError, match=r"\[identify.rows\] identification"):
         _row_window(log, Path(p), [7, 3], "identification")
+
+
+def test_row_windows_of_a_csv_with_a_header_are_samples(tmp_path) -> None:
+    from ursafe.experiment.importers import csv_has_header
+    from ursafe.pipeline import _row_window
+
+    names = ["timestamp"] + [f"actual_{k}_{j}" for k in ("q", "qd", "current") for j in range(6)]
+    lines = [" ".join(names)] + [
+        " ".join(f"{v:.4f}" for v in [0.5 + 0.01 * i] + [0.1] * 18) for i in range(12)
+    ]
+    p = write_lines(tmp_path / "rtde.csv", lines)
+    log, _ = import_csv(p)
+    assert csv_has_header(p) and log.n_samples == 12
+    cut = _row_window(log, p, [3, 7], "validation")
+    np.testing.assert_allclose(cut.t, log.t[2:7])

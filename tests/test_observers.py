@@ -495,3 +495,21 @@ def test_nonlinear_friction_with_memory_streaming_equals_batch(name, rng):
     lin_model = RobotDynamics(robot, robot.pi_urdf, friction_eps=0.02)
     linear = make_observer(name, lin_model, **params)
     assert np.max(np.abs(linear.replay(t, q, qd, tau) - batch)) > 0.1
+
+
+def test_terms_read_before_replay_do_not_keep_a_memoryless_friction(rng):
+    """LogTerms built without t, its u read first: replay must still use the series."""
+    from ursafe.estimation.friction import FrictionModel, JointFriction
+    from ursafe.model import load_robot
+    from ursafe.observers import LogTerms, RobotDynamics
+
+    robot = load_robot()
+    fm = FrictionModel([JointFriction(fv=3.0, fc=2.0, f0=0.1, delta=2e-3, play=1e-3)] * 6)
+    model = RobotDynamics(robot, robot.pi_urdf, friction_model=fm)
+    t, q, qd, tau = random_log(model, 80, rng)
+    obs = make_observer("momentum", model, **TUNING["momentum"])
+    terms = LogTerms(model, q, qd, tau)
+    _ = terms.u  # memoryless friction, t unknown yet
+    np.testing.assert_allclose(obs.replay(t, terms=terms), stream(obs, t, q, qd, tau), atol=1e-9)
+    with pytest.raises(InputError, match="samples"):
+        LogTerms(model, q, qd, tau, t[:-1])

@@ -99,7 +99,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "simulation.current_noise": NONNEG,
     "simulation.jitter_step": NONNEG,
     "simulation.jitter_probability": FRACTION,
-    "simulation.payload_radius": POS,
+    "simulation.payload_radius": NONNEG,
     "simulation.seed": NONNEG,
     "processing.order": ATLEAST1,
     "processing.velocity_cutoff": POS,
@@ -182,7 +182,12 @@ def _fits(value: Any, default: Any, name: str, loose: bool) -> str | None:
     """None if ``value`` may replace ``default``, else what was expected."""
     want, got = _kind(default), _kind(value)
     numeric = {"int", "float"}
-    if loose and (want in numeric or (want == "list" and _numbers(default))):
+    if got == "list" and want == "list" and _numbers(default) and not value:
+        return "a non-empty list of numbers"
+    floats = want == "float" or (
+        want == "list" and _numbers(default) and _kind(default[0]) == "float"
+    )
+    if loose and floats:
         # observers: a number or a per-joint list of numbers
         vals = value if isinstance(value, list) else [value]
         if isinstance(value, list | int | float) and not isinstance(value, bool):
@@ -215,6 +220,12 @@ def _numbers(v: list) -> bool:
     return bool(v) and all(_kind(x) in ("int", "float") for x in v)
 
 
+#: keys no longer in the default, accepted with the only value they may have
+FIXED = {"model.gravity": ([0.0, 0.0, -9.81], "gravity is built into the generated model")}
+#: keys that may also be given in another form than the default's
+ALTERNATIVE = {"estimation.fixed_drive_gains": ("list", "a table { 1 = 10.0 } or ['1=10.0']")}
+
+
 def check_config(user: dict[str, Any], default: dict[str, Any], where: str) -> None:
     """Check a user config against the default (see the module docstring).
 
@@ -234,12 +245,20 @@ def _check_table(user: dict[str, Any], default: dict[str, Any], prefix: str, whe
         if key not in default:
             if prefix in OPEN:
                 continue
+            if name in FIXED:
+                allowed, why = FIXED[name]
+                if value != allowed:
+                    raise InputError(f"{where}: {label} = {value!r}: must be {allowed} ({why})")
+                continue
             known = sorted(default)
             close = difflib.get_close_matches(key, known, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             what = f"key {label}" if section else f"section {label}"
             raise InputError(f"{where}: unknown {what}{hint}")
         dflt = default[key]
+        alt = ALTERNATIVE.get(name)
+        if alt is not None and _kind(value) == alt[0]:
+            continue  # checked by the stage that reads it
         if isinstance(dflt, dict):
             if not isinstance(value, dict):
                 raise InputError(f"{where}: [{name}] must be a table, got {value!r}")

@@ -693,7 +693,7 @@ def reproduce_real(
         ]
     write_json(outdir / "detection-tables.json", tables)
     nl_path = Path(ident.model_path).parent / "model-nl-friction.json"
-    if nl_path.is_file():
+    if any(k.endswith("nl-friction") for k in ident.rms) and nl_path.is_file():  # this run's
         progress("[reproduce-real] observers with the nonlinear friction")
         fig_lines += _friction_comparison(
             (model, gains), model_dynamics(nl_path, friction_eps=eps)[:2], free, hard, cfg, rp

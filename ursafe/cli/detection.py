@@ -13,6 +13,7 @@ Logs are ``ursafe-log/1`` HDF5 files or real UR CSV logs (imported on the fly).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -70,10 +71,21 @@ _eps_option = click.option(
 )
 
 
+def _finite(ctx, param, value):  # noqa: ARG001 - click callback signature
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"{value} is not a finite number")
+    return value
+
+
 def _nonneg(flag: str, help_text: str, metavar: str | None = None):
-    """A ``>= 0`` float option defaulting to the config (None)."""
+    """A finite ``>= 0`` float option defaulting to the config (None)."""
     return click.option(
-        flag, type=click.FloatRange(min=0.0), default=None, metavar=metavar, help=help_text
+        flag,
+        type=click.FloatRange(min=0.0),
+        default=None,
+        metavar=metavar,
+        help=help_text,
+        callback=_finite,
     )
 
 

@@ -148,7 +148,9 @@ def estimate_drive_gains(
     if method not in ("sdp", "ols", "tls"):
         raise InputError(f"drive-gain method must be sdp, ols or tls, got {method!r}")
     n = robot.n
-    fixed = _check_fixed(fixed, n)
+    fixed = _check_fixed(fixed, n, min_gain)
+    if not block_seconds > 0:
+        raise InputError(f"block_seconds must be > 0, got {block_seconds}")
     A_full, rhs, nb = _system(robot, base, unloaded, loaded, payload_mass, sign_eps)
     names = [*base.names, *PAYLOAD_NAMES, *[f"K{j + 1}" for j in range(n)]]
     rhs_full = rhs
@@ -247,11 +249,15 @@ def parse_fixed_gains(spec, where: str, n: int | None = None) -> dict[int, float
     out: dict[int, float] = {}
     for j, v in items:
         try:
+            if isinstance(v, bool):
+                raise TypeError
             jj, vv = int(str(j).strip()), float(v)
         except (TypeError, ValueError):
             raise InputError(f"{where}: expected joint=gain numbers, got {j!r}={v!r}") from None
         if jj < 1:
             raise InputError(f"{where}: joints are numbered from 1, got {jj}")
+        if jj - 1 in out:
+            raise InputError(f"{where}: joint {jj} given twice")
         out[jj - 1] = vv
     if n is not None:
         try:
@@ -261,7 +267,7 @@ def parse_fixed_gains(spec, where: str, n: int | None = None) -> dict[int, float
     return out
 
 
-def _check_fixed(fixed: dict[int, float] | None, n: int) -> dict[int, float]:
+def _check_fixed(fixed: dict[int, float] | None, n: int, min_gain: float = 0.0) -> dict[int, float]:
     out: dict[int, float] = {}
     for j, v in (fixed or {}).items():
         if not (isinstance(j, int | np.integer) and 0 <= j < n):
@@ -269,7 +275,7 @@ def _check_fixed(fixed: dict[int, float] | None, n: int) -> dict[int, float]:
                 f"fixed drive gain: joint {j + 1 if isinstance(j, int) else j!r} does not"
                 f" exist (the robot has {n} joints)"
             )
-        if not (np.isfinite(v) and v > 0):
+        if not (np.isfinite(v) and v > max(min_gain, 0.0)):
             raise InputError(f"fixed drive gain of joint {j + 1}: {v!r} is not a positive number")
         out[int(j)] = float(v)
     if len(out) == n:
@@ -290,7 +296,10 @@ def _clusters(t_u: np.ndarray, t_l: np.ndarray, n: int, block: float) -> np.ndar
     """Cluster id of every row of the stacked system (rows joint-major within each run)."""
     cu = np.floor((t_u - t_u[0]) / block).astype(int)
     cl = np.floor((t_l - t_l[0]) / block).astype(int) + cu.max() + 1
-    return np.concatenate([np.tile(cu, n), np.tile(cl, n)])
+    # consecutive ids of the non-empty blocks only (a gap in the time stamps leaves
+    # empty blocks, which would inflate the cluster count)
+    _, ids = np.unique(np.concatenate([cu, cl]), return_inverse=True)
+    return np.concatenate([np.tile(ids[: cu.size], n), np.tile(ids[cu.size :], n)])
 
 
 def _cluster_std(A: np.ndarray, res: np.ndarray, XtXi: np.ndarray, cid: np.ndarray):

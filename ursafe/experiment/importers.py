@@ -494,12 +494,14 @@ def csv_row_times(path: str | os.PathLike[str], rows: tuple[int, int]) -> tuple[
 
     Row windows such as the paper's authors' (rows 635-3510 of a log) count lines of
     the file, dirty ones included; converted to times, they select the same stretch
-    of motion after the importer has skipped bad rows.
+    of motion after the importer has skipped bad rows. For headerless UR logs (the
+    time stamp in the first field); see :func:`csv_has_header` for the others.
     """
     want: dict[int, float | None] = {rows[0]: None, rows[1]: None}
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for k, line in enumerate(fh, start=1):
+    with open(path, "rb") as fh:  # lines end at "\n" only, as the importer counts them
+        for k, raw in enumerate(fh, start=1):
             if k in want:
+                line = raw.decode("utf-8", errors="replace")
                 try:
                     want[k] = float(line.replace(";", ",").split(",")[0])
                 except ValueError:
@@ -509,6 +511,13 @@ def csv_row_times(path: str | os.PathLike[str], rows: tuple[int, int]) -> tuple[
     if want[rows[1]] is None:
         raise InputError(f"{path}: has fewer than {rows[1]} rows")
     return want[rows[0]], want[rows[1]]  # type: ignore[return-value]
+
+
+def csv_has_header(path: str | os.PathLike[str]) -> bool:
+    """True when the CSV's first line is a header (an RTDE recording), not data."""
+    with open(path, "rb") as fh:
+        first = fh.readline().decode("utf-8", errors="replace")
+    return _looks_like_header(first)
 
 
 def load_any_log(path: str | os.PathLike[str], payload_mass: float = 0.0) -> tuple[Log, list[str]]:

@@ -32,8 +32,8 @@ from sympy.printing.str import StrPrinter
 class _Printer(StrPrinter):
     def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:  # noqa: ARG002
         b, e = expr.as_base_exp()
-        if e == 2:
-            return f"{self.parenthesize(b, 100)}*{self.parenthesize(b, 100)}"
+        if e == 2:  # parenthesised: a square may stand in a product or a quotient
+            return f"({self.parenthesize(b, 100)}*{self.parenthesize(b, 100)})"
         if e == -1:
             return f"1.0/{self.parenthesize(b, 100)}"
         return super()._print_Pow(expr)

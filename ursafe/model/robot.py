@@ -27,7 +27,9 @@ from ursafe.model.generate import generated_path, load_generated
 from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
 from ursafe.model.urdf import Chain, load_urdf
 
-#: samples per kernel call: each temporary (CHUNK floats) stays in the L1/L2 cache
+#: samples per kernel call: long enough to amortise the Python cost of each generated
+#: operation, short enough for the work rows (a few hundred x CHUNK floats) to stay
+#: mostly in cache
 CHUNK = 4096
 
 

@@ -133,6 +133,8 @@ class LogTerms:
         #: time stamps (N,): needed by a friction model with memory (``friction_series``);
         #: :meth:`Observer.replay` fills it in when it is None
         self.t = None if t is None else check_times(t)
+        if self.t is not None and self.t.shape[0] != N:
+            raise InputError(f"t has {self.t.shape[0]} samples but q, qd, tau have {N}")
 
     @cached_property
     def M(self) -> np.ndarray:
@@ -288,7 +290,11 @@ class Observer(ABC):
         if terms.N != t.shape[0]:
             raise InputError(f"t has {t.shape[0]} samples but the log has {terms.N}")
         if terms.t is None:
+            # the friction (and what holds it) may depend on the time stamps: a value
+            # cached before they were known would be the memoryless one
             terms.t = t
+            for name in ("friction", "u", "v"):
+                terms.__dict__.pop(name, None)
         return self._replay(t, terms)
 
     def __repr__(self) -> str:

@@ -482,10 +482,13 @@ def tune_kalman(
         else:
             k, ratio = moving_joint(t, qd, s.dominance, where)
         M = np.asarray(model.mass_matrix(q), dtype=float).reshape(-1, n, n)
+        # the friction the observers will use (a nonlinear model's hold state: along t)
+        series = getattr(model, "friction_series", None)
+        fric = series(t, qd) if series is not None else model.friction(qd)
         tau_model = (
             np.einsum("kij,kj->ki", M, qdd)
             + np.asarray(model.coriolis(q, qd), dtype=float).reshape(-1, n)
-            + np.asarray(model.friction(qd), dtype=float).reshape(-1, n)
+            + np.asarray(fric, dtype=float).reshape(-1, n)
             + np.asarray(model.gravity(q), dtype=float).reshape(-1, n)
         )
         cur = np.asarray(p.current, dtype=float) if s.current == "raw" else np.asarray(sig.current)

@@ -152,20 +152,15 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
 }
 
 
+#: TOML value types in the order they must be tested (a bool is also an int)
+_KINDS = ((bool, "bool"), (int, "int"), (float, "float"), (str, "str"), (list, "list"))
+
+
 def _kind(v: Any) -> str:
-    if isinstance(v, bool):
-        return "bool"
-    if isinstance(v, int):
-        return "int"
-    if isinstance(v, float):
-        return "float"
-    if isinstance(v, str):
-        return "str"
-    if isinstance(v, list):
-        return "list"
-    if isinstance(v, dict):
-        return "table"
-    return type(v).__name__
+    for t, name in _KINDS:
+        if isinstance(v, t):
+            return name
+    return "table" if isinstance(v, dict) else type(v).__name__
 
 
 _TEXT = {

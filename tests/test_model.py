@@ -598,3 +598,32 @@ def test_regressor_into_a_reused_buffer_equals_fresh(robot, rng) -> None:
     np.testing.assert_array_equal(robot.observation_matrix(q, qd, qdd, buffer=buf), fresh)
     with pytest.raises(InputError, match="out: expected"):
         robot.regressor_T(q, qd, qdd, out=np.zeros((84, 6, 49)))
+
+
+def test_scalar_and_batch_kernels_round_identically(robot, samples) -> None:
+    """The scalar flavour replays the batch program's operations in the same order, so
+    a streaming observer and the batch replay see bit-identical model terms."""
+    q, qd, qdd = (x[:20] for x in samples)
+    pi = random_bodies(robot, np.random.default_rng(7))
+    P = robot.params_tuple(pi)
+    s = robot.scalar
+    batch = {
+        "mass_matrix": robot.mass_matrix(q, pi),
+        "coriolis": robot.coriolis(q, qd, pi),
+        "coriolis_transpose": robot.coriolis_transpose(q, qd, pi),
+        "gravity": robot.gravity(q, pi),
+        "momentum": robot.momentum(q, qd, pi),
+    }
+    for k in range(q.shape[0]):
+        np.testing.assert_array_equal(s.mass_matrix(q[k], P), batch["mass_matrix"][k])
+        np.testing.assert_array_equal(s.coriolis(q[k], qd[k], P), batch["coriolis"][k])
+        np.testing.assert_array_equal(
+            s.coriolis_transpose(q[k], qd[k], P), batch["coriolis_transpose"][k]
+        )
+        np.testing.assert_array_equal(s.gravity(q[k], P), batch["gravity"][k])
+        np.testing.assert_array_equal(s.momentum(q[k], qd[k], P), batch["momentum"][k])
+    rows, cols = np.array(robot.gen.REGRESSOR_NONZERO).T
+    Y = robot.regressor(q, qd, qdd)
+    for k in range(q.shape[0]):
+        y1 = robot.gen.regressor_1(q[k], qd[k], qdd[k], np.sign(qd[k]))
+        np.testing.assert_array_equal(y1, Y[k][rows, cols])

@@ -18,6 +18,11 @@ operation. Scalar subexpressions (products and sums of parameters only) stay pla
 Python floats. Each batch function takes an optional ``work`` array of shape
 ``(f.nbuf, N)`` (``f.nbuf`` is set on the function) so a caller that processes a
 long log in chunks allocates it once.
+
+The scalar flavour is the same program on floats, its temporaries inlined back
+into expressions parenthesised in the program's order: one sample computed by
+the scalar kernel and by the batch kernel rounds identically (a streaming
+observer and the batch replay of the same log see bit-identical model terms).
 """
 
 from __future__ import annotations
@@ -68,29 +73,6 @@ class Function:
     doc: str
 
 
-def _prologue(symbols: set[sp.Symbol], batch: bool) -> list[str]:
-    lines = []
-    sin = "np.sin" if batch else "sin"
-    cos = "np.cos" if batch else "cos"
-
-    def key(s: sp.Symbol) -> tuple[str, int]:
-        m = _SYMBOL_RE.match(s.name)
-        assert m, s.name
-        return m.group(1), int(m.group(2))
-
-    for s in sorted(symbols, key=key):
-        kind, idx = key(s)
-        if kind == "s":
-            lines.append(f"s{idx} = {sin}(q[{idx}])")
-        elif kind == "c":
-            lines.append(f"c{idx} = {cos}(q[{idx}])")
-        elif kind == "p":
-            lines.append(f"p{idx} = P[{idx}]")
-        else:
-            lines.append(f"{kind}{idx} = {kind}[{idx}]")
-    return lines
-
-
 def _key(s: sp.Symbol) -> tuple[str, int]:
     m = _SYMBOL_RE.match(s.name)
     assert m, s.name
@@ -101,19 +83,10 @@ def emit(fn: Function, batch: bool) -> str:
     """Source text of one generated function (batch or scalar flavour)."""
     exprs = [e for _, e in fn.outputs]
     reps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), order="canonical")
-    if batch:
-        return _InPlace(fn, reps, reduced).source()
-    free: set[sp.Symbol] = set()
-    for e in exprs:
-        free |= e.free_symbols
-    lines = [f"def {fn.name}({', '.join(fn.args)}):", f'    """{fn.doc}"""']
-    body = _prologue(free, batch)
-    for sym, e in reps:
-        body.append(f"{sym} = {_PRINTER.doprint(e)}")
-    items = ", ".join(_PRINTER.doprint(e) for e in reduced)
-    body.append(f"return [{items}]")
-    lines += ["    " + b for b in body]
-    return "\n".join(lines) + "\n"
+    prog = _InPlace(fn, reps, reduced)
+    # the scalar flavour is the same three-address program on floats: streaming
+    # (scalar) and batch kernels then round identically, operation for operation
+    return prog.source() if batch else prog.scalar_source()
 
 
 class _InPlace:
@@ -301,7 +274,109 @@ class _InPlace:
         lines += ["    " + b for b in pro + self.body]
         lines.append("    return out")
         lines.append(f"{fn.name}.nbuf = {self.n_rows}")
+        self._pro = pro
         return "\n".join(lines) + "\n"
+
+    def scalar_source(self) -> str:
+        """The scalar flavour: the batch program's operations, in the same order, on floats.
+
+        Temporaries are inlined back into expressions whose parenthesisation follows
+        the batch program (left-to-right chains stay flat), so that a streaming step
+        and the batch replay round identically while the scalar code stays as short as
+        the nested form.
+        """
+        self.source()  # builds the program
+        index = {t: i for i, (t, _) in enumerate(self.fn.outputs)}
+        expr: dict[str, tuple[str, int]] = {}  # row or "o" -> (text, precedence)
+        body: list[str] = []
+        cur: list[int | None] = [None]
+
+        def get(a: str) -> tuple[str, int]:
+            if a in expr:
+                return expr[a]
+            return (a, _ATOM) if _SIMPLE.match(a) and not a.startswith("-") else (f"({a})", _ATOM)
+
+        def flush() -> None:
+            if cur[0] is not None:
+                body.append(f"o{cur[0]} = {expr.pop('o')[0]}")
+                cur[0] = None
+
+        for line in self._pro + self.body:
+            m = _TRIG.match(line)
+            if m:
+                body.append(f"{m.group(1)} = {m.group(2)}({m.group(3)})")
+                continue
+            m = _NP_OP.match(line)
+            if m:
+                fn, args = m.group(1), m.group(2).split(", ")
+                if fn == "copyto":
+                    expr[args[0]] = get(args[1])
+                    continue
+                out = args[-1][len("out=") :]
+                expr[out] = _compose(fn, [get(a) for a in args[:-1]])
+                continue
+            m = _OUT_VIEW.match(line)
+            if m:
+                flush()
+                cur[0] = index[m.group(1)]
+                continue
+            m = _OUT_SET.match(line)
+            if m:
+                flush()
+                body.append(f"o{index[m.group(1)]} = {m.group(2)}")
+                continue
+            m = _ALIAS.match(line)
+            if m and m.group(2) in expr:  # a CSE value computed in a row: name it
+                body.append(f"{m.group(1)} = {expr[m.group(2)][0]}")
+                expr[m.group(2)] = (m.group(1), _ATOM)
+                continue
+            body.append(line)  # inputs, parameters, scalar subexpressions
+        flush()
+        items = ", ".join(f"o{i}" for i in range(len(self.fn.outputs)))
+        lines = [f"def {self.fn.name}({', '.join(self.fn.args)}):", f'    """{self.fn.doc}"""']
+        lines += ["    " + b for b in body]
+        lines.append(f"    return [{items}]")
+        return "\n".join(lines) + "\n"
+
+
+_ADD, _MUL, _NEG, _POW, _ATOM = 1, 2, 3, 4, 5
+_BINARY = {
+    "add": ("+", _ADD),
+    "subtract": ("-", _ADD),
+    "multiply": ("*", _MUL),
+    "divide": ("/", _MUL),
+    "power": ("**", _POW),
+}
+
+
+def _compose(fn: str, ins: list[tuple[str, int]]) -> tuple[str, int]:
+    """Text of ``fn(*ins)`` with the parentheses that keep the batch's evaluation order.
+
+    Python evaluates ``a + b + c`` as ``(a + b) + c``: a left operand of the same
+    level needs no parentheses; a right operand of the same level does.
+    """
+
+    def wrap(x: tuple[str, int], ok: bool) -> str:
+        return x[0] if ok else f"({x[0]})"
+
+    if fn == "negative":
+        (a,) = ins
+        return f"-{wrap(a, a[1] >= _POW)}", _NEG
+    op, level = _BINARY[fn]
+    a, b = ins
+    if level == _POW:
+        return f"{wrap(a, a[1] == _ATOM)} ** {wrap(b, b[1] == _ATOM)}", _POW
+    left = wrap(a, a[1] >= level)
+    right = wrap(b, b[1] > level)
+    return f"{left} {op} {right}", level
+
+
+_NP_OP = re.compile(r"^np\.(\w+)\((.*)\)$")
+_TRIG = re.compile(r"^(\w+) = np\.(sin|cos)\((q\[\d+\]), out=\w+\)$")
+_OUT_VIEW = re.compile(r"^o = out\[(.+)\]$")
+_OUT_SET = re.compile(r"^out\[(.+?)\] = (.+)$")
+_ALIAS = re.compile(r"^(x\d+) = (w\d+)$")
+_SIMPLE = re.compile(r"^-?[\w.]+$")
 
 
 def module_source(header: str, functions: list[Function], constants: str = "") -> str:

@@ -34,7 +34,12 @@ def test_identify_a_robot_given_only_by_its_urdf(quick_config, tmp_path, monkeyp
     cfg = copy.deepcopy(quick_config)
     cfg["model"]["urdf"] = str(_modified_urdf(tmp_path))
     res = run_identify(cfg, tmp_path / "out", lambda m: None)
-    assert list((tmp_path / "cache").glob("model_*.py")), "the model was not generated"
+    from ursafe.model.generate import GENERATOR_VERSION
+
+    generated = list((tmp_path / "cache").glob("model_*.py"))
+    assert generated, "the model was not generated"
+    # a module an older generator wrote is never reused: the version is in the name
+    assert all(f.stem.endswith(f"_g{GENERATOR_VERSION}") for f in generated)
     model = json.loads(res.model_path.read_text())
     assert model["robot"] == "ur10e_test_variant"
     from ursafe.model import load_robot

@@ -81,12 +81,19 @@ def _key(s: sp.Symbol) -> tuple[str, int]:
 
 def emit(fn: Function, batch: bool) -> str:
     """Source text of one generated function (batch or scalar flavour)."""
+    return emit_pair(fn, fn.name, fn.doc)[0 if batch else 1]
+
+
+def emit_pair(fn: Function, scalar_name: str, scalar_doc: str) -> tuple[str, str]:
+    """(batch, scalar) source of ``fn`` from one CSE and one three-address program.
+
+    The scalar flavour is that program on floats, so streaming (scalar) and batch
+    kernels round identically, operation for operation.
+    """
     exprs = [e for _, e in fn.outputs]
     reps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("x"), order="canonical")
     prog = _InPlace(fn, reps, reduced)
-    # the scalar flavour is the same three-address program on floats: streaming
-    # (scalar) and batch kernels then round identically, operation for operation
-    return prog.source() if batch else prog.scalar_source()
+    return prog.source(), prog.scalar_source(scalar_name, scalar_doc)
 
 
 class _InPlace:
@@ -99,6 +106,7 @@ class _InPlace:
         self.free_rows: list[str] = []
         self.n_rows = 0
         self.body: list[str] = []
+        self._src: str | None = None
         free: set[sp.Symbol] = set()
         for e in [e for _, e in fn.outputs]:
             free |= e.free_symbols
@@ -222,6 +230,11 @@ class _InPlace:
 
     # ----- the function ---------------------------------------------------
     def source(self) -> str:
+        if self._src is None:
+            self._src = self._build()
+        return self._src
+
+    def _build(self) -> str:
         fn = self.fn
         pro = []
         for s in self.inputs:
@@ -277,7 +290,7 @@ class _InPlace:
         self._pro = pro
         return "\n".join(lines) + "\n"
 
-    def scalar_source(self) -> str:
+    def scalar_source(self, name: str, doc: str) -> str:
         """The scalar flavour: the batch program's operations, in the same order, on floats.
 
         Temporaries are inlined back into expressions whose parenthesisation follows
@@ -333,7 +346,7 @@ class _InPlace:
             body.append(line)  # inputs, parameters, scalar subexpressions
         flush()
         items = ", ".join(f"o{i}" for i in range(len(self.fn.outputs)))
-        lines = [f"def {self.fn.name}({', '.join(self.fn.args)}):", f'    """{self.fn.doc}"""']
+        lines = [f"def {name}({', '.join(self.fn.args)}):", f'    """{doc}"""']
         lines += ["    " + b for b in body]
         lines.append(f"    return [{items}]")
         return "\n".join(lines) + "\n"
@@ -387,7 +400,6 @@ def module_source(header: str, functions: list[Function], constants: str = "") -
         constants,
     ]
     for fn in functions:
-        parts.append("\n" + emit(fn, batch=True))
-        scalar = Function(fn.name + "_1", fn.args, fn.outputs, fn.doc + " (one sample, floats)")
-        parts.append("\n" + emit(scalar, batch=False))
+        batch, scalar = emit_pair(fn, fn.name + "_1", fn.doc + " (one sample, floats)")
+        parts += ["\n" + batch, "\n" + scalar]
     return "\n".join(parts)

@@ -22,7 +22,7 @@ from ursafe.model.codegen import Function, module_source
 from ursafe.model.symbolic import PARAMS_PER_LINK, derive_dynamics, derive_regressor
 from ursafe.model.urdf import Chain, load_urdf
 
-GENERATOR_VERSION = "2"
+GENERATOR_VERSION = "3"
 PACKAGE_MODEL_DIR = Path(__file__).resolve().parent
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from ursafe.config import DEFAULT_URDF
 from ursafe.errors import InputError
-from ursafe.model.generate import generated_path, load_generated
+from ursafe.model.generate import GENERATOR_VERSION, generated_path, load_generated
 from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
 from ursafe.model.urdf import Chain, load_urdf
 
@@ -444,18 +444,27 @@ def load_robot(urdf: str | os.PathLike[str] | None = None) -> Robot:
     chain = load_urdf(path)
     if chain.sha256 in _CACHE:
         return _CACHE[chain.sha256]
+
+    def current(mod) -> bool:  # generated from this URDF by this generator
+        return (
+            getattr(mod, "URDF_SHA256", None) == chain.sha256
+            and getattr(mod, "GENERATOR_VERSION", None) == GENERATOR_VERSION
+        )
+
     gen_file = generated_path(chain.name)
     gen = None
     if gen_file.exists():
         mod = load_generated(gen_file)
-        if getattr(mod, "URDF_SHA256", None) == chain.sha256:
+        if current(mod):
             gen = mod
     if gen is None:
         from ursafe.io import write_text
         from ursafe.model.generate import generate_module_source
 
         cache_dir = Path(os.environ.get("URSAFE_CACHE", Path.home() / ".cache" / "ursafe"))
-        cached = cache_dir / f"model_{chain.sha256[:16]}.py"
+        # the generator version is part of the name: a module an older ursafe wrote
+        # (other kernel signatures) is never picked up
+        cached = cache_dir / f"model_{chain.sha256[:16]}_g{GENERATOR_VERSION}.py"
         if not cached.exists():
             write_text(cached, generate_module_source(path))
         gen = load_generated(cached)

@@ -543,7 +543,7 @@ def test_cli_errors(cli_env):
     r = runner.invoke(
         main, ["detect", str(model_path), str(tmp / "coll.h5"), "--thresholds", str(bad)]
     )
-    assert r.exit_code == 1 and "not a thresholds file" in r.output
+    assert r.exit_code == 4 and "not a thresholds file" in r.output
     th = tmp / "th.json"
     r = runner.invoke(
         main,
@@ -574,7 +574,7 @@ def test_cli_errors(cli_env):
             str(cfg),
         ],
     )
-    assert r.exit_code == 1 and "no thresholds for 'kalman'" in r.output
+    assert r.exit_code == 4 and "no thresholds for 'kalman'" in r.output
     r = runner.invoke(
         main,
         [
@@ -589,7 +589,7 @@ def test_cli_errors(cli_env):
             str(cfg),
         ],
     )
-    assert r.exit_code == 1 and "2 values" in r.output
+    assert r.exit_code == 4 and "2 values" in r.output
     assert read_thresholds(th)["detectors"]["momentum"].n == 2  # the failed run wrote nothing
 
 

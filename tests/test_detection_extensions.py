@@ -362,7 +362,7 @@ def test_detect_dual_errors(simulated):
         res = CliRunner().invoke(
             main, ["detect", str(model), str(paths["check"]), "--thresholds", str(th), *extra]
         )
-        assert res.exit_code == 1
+        assert res.exit_code == 4
         lines = res.output.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:") and msg in lines[0], res.output
 
@@ -486,6 +486,6 @@ def test_evaluate_bad_config(identified, tmp_path):
             ["evaluate", "-c", str(cfg), "--model", str(identified.model_path)]
             + ["-o", str(tmp_path / "o")],
         )
-        assert res.exit_code == 1, res.output
+        assert res.exit_code == 4, res.output
         lines = res.output.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:") and msg in lines[0], res.output

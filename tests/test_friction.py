@@ -367,7 +367,7 @@ def test_cli_friction_bad_input(robot, tmp_path) -> None:
     run = CliRunner().invoke
     m = str(tmp_path / "model.json")
     r = run(main, ["friction", m, str(tmp_path / "still.h5"), "-o", str(tmp_path / "o.json")])
-    assert r.exit_code == 1 and "no joint moves enough" in r.output
+    assert r.exit_code == 4 and "no joint moves enough" in r.output
     assert not (tmp_path / "o.json").exists()
     still_h5, x = str(tmp_path / "still.h5"), str(tmp_path / "x.json")
     for opts, msg in [
@@ -378,10 +378,10 @@ def test_cli_friction_bad_input(robot, tmp_path) -> None:
         (["--f-scale", "-1"], "--f-scale"),
     ]:
         r = run(main, ["friction", m, still_h5, *opts, "-o", x])
-        assert r.exit_code == 1 and msg in r.output, (opts, r.output)
+        assert r.exit_code == 4 and msg in r.output, (opts, r.output)
     (tmp_path / "bad.json").write_text("{}")
     r = run(main, ["friction", str(tmp_path / "bad.json"), still_h5, "-o", x])
-    assert r.exit_code == 1 and "lacks" in r.output
+    assert r.exit_code == 4 and "lacks" in r.output
     assert not (tmp_path / "x.json").exists()
 
 

@@ -239,7 +239,7 @@ def test_cli_import_error_one_line(tmp_path: Path) -> None:
     src = write_lines(tmp_path / "in.csv", [row(1.0, n=7)])
     out = tmp_path / "run.h5"
     res = CliRunner().invoke(main, ["import", str(src), "-o", str(out)])
-    assert res.exit_code == 1
+    assert res.exit_code == 4
     assert res.output.startswith("error: ") and res.output.count("\n") == 1
     assert "Traceback" not in res.output and not out.exists()
 

@@ -325,15 +325,15 @@ def test_cli_simulate_errors(trajectory_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "run.h5"
     for extra in (["--collision", "hard:t=1,link=12"], ["--rate", "5000"]):
         res = CliRunner().invoke(main, ["simulate", str(trajectory_file), "-o", str(out), *extra])
-        assert res.exit_code == 1, res.output
+        assert res.exit_code == 4, res.output
         assert res.output.startswith("error: ") and res.output.count("\n") == 1
         assert "Traceback" not in res.output
     res = CliRunner().invoke(main, ["simulate", str(tmp_path / "none.json"), "-o", str(out)])
-    assert res.exit_code == 1 and "not found" in res.output
+    assert res.exit_code == 4 and "not found" in res.output
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[simulation]\nkp = [1, 2]\n")
     res = CliRunner().invoke(
         main, ["simulate", str(trajectory_file), "-o", str(out), "-c", str(cfg)]
     )
-    assert res.exit_code == 1 and "kp" in res.output
+    assert res.exit_code == 4 and "kp" in res.output
     assert not out.exists()

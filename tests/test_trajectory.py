@@ -433,25 +433,25 @@ def test_cli_bad_input_is_one_line_exit_1(tmp_path, rng, q0):
         ["trajectory", "export", str(bad), "--urscript", "-o", str(tmp_path / "x.script")],
     ):
         res = runner.invoke(cli, args)
-        assert res.exit_code == 1
+        assert res.exit_code == 4
         assert res.stderr.count("\n") == 1 and "broken.json" in res.stderr
         assert res.stdout == ""
     assert not (tmp_path / "x.script").exists()
     mat = tmp_path / "empty.mat"
     scipy.io.savemat(mat, {"x": 1.0})
     res = runner.invoke(cli, ["trajectory", "import", str(mat), "-o", str(tmp_path / "y.json")])
-    assert res.exit_code == 1 and "empty.mat" in res.stderr and "missing" in res.stderr
+    assert res.exit_code == 4 and "empty.mat" in res.stderr and "missing" in res.stderr
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[trajectory]\nq0 = [0.0, 0.5, 0.0, -1.5, 0.0, 0.0]\n")
     res = runner.invoke(
         cli, ["trajectory", "optimize", "-N", "2", "-T", "4", "-c", str(cfg), "-o",
               str(tmp_path / "z.json")],
     )  # fmt: skip
-    assert res.exit_code == 1 and "q0 of joint 2" in res.stderr
+    assert res.exit_code == 4 and "q0 of joint 2" in res.stderr
     assert res.stderr.count("\n") == 1
     cfg.write_text("[trajectory]\nq_min = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n")
     res = runner.invoke(
         cli, ["trajectory", "optimize", "-c", str(cfg), "-o", str(tmp_path / "z.json")]
     )
-    assert res.exit_code == 1 and "q_min >= q_max" in res.stderr
+    assert res.exit_code == 4 and "q_min >= q_max" in res.stderr
     assert not (tmp_path / "z.json").exists()

@@ -539,7 +539,7 @@ def test_cli_errors_are_one_line(cli_case, args, message):
     mpath, logs, _, _ = cli_case
     args = [a.format(model=mpath, log1=logs[0]) for a in args]
     r = _run("tune", *args)
-    assert r.exit_code == 1, r.output
+    assert r.exit_code == 4, r.output
     lines = r.stderr.strip().splitlines()
     assert lines[-1].startswith("error: ") and message in lines[-1]
     assert "Traceback" not in r.output

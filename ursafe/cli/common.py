@@ -10,13 +10,17 @@ from typing import Any, TypeVar
 
 import click
 
-from ursafe.errors import UrsafeError
+from ursafe.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, UrsafeError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def handle_errors(func: F) -> F:
-    """Turn :class:`UrsafeError` (and OS/HDF5 errors) into one line on stderr and exit 1."""
+    """Turn errors into one line on stderr and the exit code of :mod:`ursafe.errors`.
+
+    :class:`UrsafeError` exits with its ``exit_code`` (4 for bad input, 3 for a log that
+    could not be evaluated); OS and HDF5 errors exit 4; anything unexpected exits 5.
+    """
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -24,13 +28,13 @@ def handle_errors(func: F) -> F:
             return func(*args, **kwargs)
         except UrsafeError as exc:
             click.echo(f"error: {exc}", err=True)
-            sys.exit(1)
+            sys.exit(exc.exit_code)
         except (OSError, ValueError) as exc:
             click.echo(f"error: {exc}", err=True)
-            sys.exit(1)
+            sys.exit(EXIT_BAD_INPUT)
         except KeyboardInterrupt:
             click.echo("interrupted; no partial output was written", err=True)
-            sys.exit(130)
+            sys.exit(EXIT_INTERRUPTED)
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
         except Exception as exc:  # an unexpected failure: one line, unless debugging
@@ -41,7 +45,7 @@ def handle_errors(func: F) -> F:
                 " traceback; please report it)",
                 err=True,
             )
-            sys.exit(2)
+            sys.exit(EXIT_INTERNAL)
 
     return wrapper  # type: ignore[return-value]
 

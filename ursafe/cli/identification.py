@@ -202,7 +202,7 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
             alt = output.with_name(output.stem + "-ols" + output.suffix)
             fb.save(alt)
             click.echo(f"error: {exc}; the OLS result was written to {alt}", err=True)
-            sys.exit(1)
+            sys.exit(exc.exit_code)
         raise
     if k_std is not None:
         model.drive_gains_std = k_std

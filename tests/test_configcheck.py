@@ -12,7 +12,12 @@ from ursafe.errors import InputError
 BAD = [
     ("[processing]\norder = 'five'\n", "[processing] order = 'five': expected an integer"),
     ("[processing]\nvelocity_cutoff = '7.5'\n", "[processing] velocity_cutoff"),
-    ("[processing]\norder = 0\n", "[processing] order = 0: must be >= 1"),
+    ("[processing]\norder = 0\n", "[processing] order = 0: must be between 1 and 10"),
+    ("[processing]\norder = 500\n", "[processing] order = 500: must be between 1 and 10"),
+    ("[observers.ndob]\nbogus = 1\n", "unknown key [observers.ndob] bogus"),
+    ("[observers.ndob]\nbeta = -5\n", "[observers.ndob] beta = -5: expected > 0"),
+    ("[observers.kalman]\nQ_tau = nan\n", "[observers.kalman] Q_tau = nan: expected finite"),
+    ("[detection]\nmin_coverage = 0\n", "[detection] min_coverage = 0: must be in (0, 1]"),
     ("[processing]\ntrim_end = -5.0\n", "must be >= 0"),
     ("[processing]\nresample = 'no'\n", "[processing] resample = 'no': expected true or false"),
     ("[simulation]\nlog_rate = true\n", "[simulation] log_rate = True: expected a number"),

@@ -506,7 +506,7 @@ def test_cli_thresholds_and_detect(cli_env):
             str(cfg),
         ],
     )
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 1, r.output  # collisions found (exit-code table)
     rep = json.loads(r.stdout)
     assert rep["events"] and {"t_start", "t_end", "joints", "observer", "peak"} <= set(
         rep["events"][0]
@@ -529,7 +529,7 @@ def test_cli_thresholds_and_detect(cli_env):
             str(cfg),
         ],
     )
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 1, r.output
     assert "ndob:beta=5" in r.stdout and "ground truth: 3 collision(s)" in r.stdout
 
 

@@ -276,7 +276,12 @@ def _cli(args: list[str]) -> str:
     from ursafe.cli.main import main
 
     res = CliRunner().invoke(main, args, catch_exceptions=False)
-    assert res.exit_code == 0, res.output
+    if args[0] == "detect" and "--json" in args and res.exit_code in (0, 1):
+        # the exit-code table: 1 when a collision was found, 0 when the log is clear
+        rep = json.loads(res.stdout[res.stdout.index("{") :])
+        assert res.exit_code == (1 if rep["events"] else 0), res.output
+    else:
+        assert res.exit_code == 0, res.output
     return res.output
 
 

@@ -70,6 +70,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "trajectory.seed": NONNEG,
     "trajectory.restarts": ATLEAST1,
     "trajectory.grid_dt": POS,
+    "trajectory.hard_qdd_max": POS,
     "trajectory.constraint_dt": POS,
     "trajectory.check_dt": POS,
     "trajectory.margin": _num(lambda x: 0 <= x < 1, "in [0, 1)"),
@@ -101,7 +102,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "simulation.jitter_probability": FRACTION,
     "simulation.payload_radius": NONNEG,
     "simulation.seed": NONNEG,
-    "processing.order": ATLEAST1,
+    "processing.order": _num(lambda x: 1 <= x <= 10, "between 1 and 10 (a Butterworth filter)"),
     "processing.velocity_cutoff": POS,
     "processing.current_cutoff": POS,
     "processing.trim_start": NONNEG,
@@ -127,6 +128,8 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "detection.warmup": NONNEG,
     "detection.min_samples": ATLEAST1,
     "detection.tolerance": NONNEG,
+    "detection.min_coverage": _num(lambda x: 0 < x <= 1, "in (0, 1]"),
+    "detection.max_gap_samples": ATLEAST1,
     "identify.source": _choice("simulate", "logs"),
     "identify.periods": ATLEAST1,
     "identify.payload_mass": POS,
@@ -221,6 +224,52 @@ FIXED = {"model.gravity": ([0.0, 0.0, -9.81], "gravity is built into the generat
 ALTERNATIVE = {"estimation.fixed_drive_gains": ("list", "a table { 1 = 10.0 } or ['1=10.0']")}
 
 
+#: observer parameters that must be > 0 (gains, rates, variances, cut-offs); the
+#: others of the observer classes must be finite or are checked by the class
+OBSERVER_POSITIVE = {
+    "momentum": {"gain"},
+    "ndob": {"beta", "xi", "sigma2", "qd_max", "bound_samples"},
+    "sliding": {"S1", "T1", "eps"},
+    "kalman": {"Q_p", "Q_tau", "R_qd", "P0_tau"},
+    "filtered": {"cutoff"},
+    "bandpass": {"low", "high"},
+}
+OBSERVER_NONNEG = {"sliding": {"S2", "T2"}, "ndob": {"bound_seed"}}
+
+
+def _check_observers(user: dict[str, Any], where: str) -> None:
+    """Keys of ``[observers.NAME]`` tables against the observer's parameters, and their signs."""
+    import inspect
+
+    from ursafe.observers import OBSERVERS
+
+    for name, table in (user.get("observers") or {}).items():
+        if not isinstance(table, dict) or name not in OBSERVERS:
+            continue  # not an observer table (checked as an ordinary key)
+        allowed = [
+            p
+            for p in inspect.signature(OBSERVERS[name].__init__).parameters
+            if p not in ("self", "model")
+        ]
+        for key, value in table.items():
+            label = f"[observers.{name}] {key}"
+            if key not in allowed:
+                close = difflib.get_close_matches(key, allowed, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                raise InputError(
+                    f"{where}: unknown key {label}{hint}; the {name} observer takes "
+                    + ", ".join(allowed)
+                )
+            vals = value if isinstance(value, list) else [value]
+            nums = [v for v in vals if isinstance(v, int | float) and not isinstance(v, bool)]
+            if any(not math.isfinite(v) for v in nums):
+                raise InputError(f"{where}: {label} = {value!r}: expected finite numbers")
+            if key in OBSERVER_POSITIVE.get(name, ()) and any(v <= 0 for v in nums):
+                raise InputError(f"{where}: {label} = {value!r}: expected > 0")
+            if key in OBSERVER_NONNEG.get(name, ()) and any(v < 0 for v in nums):
+                raise InputError(f"{where}: {label} = {value!r}: expected >= 0")
+
+
 def check_config(user: dict[str, Any], default: dict[str, Any], where: str) -> None:
     """Check a user config against the default (see the module docstring).
 
@@ -230,6 +279,7 @@ def check_config(user: dict[str, Any], default: dict[str, Any], where: str) -> N
         Naming ``where`` (the file) and ``[section] key`` of the first problem.
     """
     _check_table(user, default, "", where)
+    _check_observers(user, where)
 
 
 def _check_table(user: dict[str, Any], default: dict[str, Any], prefix: str, where: str) -> None:

@@ -37,11 +37,100 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.exists():
+            # mkstemp creates 0600; a result file gets the user's umask like any other
+            os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+
+
+def _umask() -> int:
+    """The process's umask (read without changing it for longer than one call)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a fresh folder next to ``path``; move it into place as ``path`` on success.
+
+    A multi-stage run (``identify``, ``run``, ``reproduce``) builds its whole output
+    folder here, so an error or a Ctrl-C leaves an earlier result at ``path``
+    untouched and no half-made folder behind. An existing ``path`` is replaced as a
+    whole when the run succeeds (its files not written by the new run are gone:
+    the folder holds one run's results, never a mix of two).
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent))
+    os.chmod(tmp, 0o777 & ~_umask())
+    try:
+        yield tmp
+        old = None
+        if target.exists():
+            old = target.with_name(f".{target.name}.old-{os.getpid()}")
+            os.replace(target, old)
+        os.replace(tmp, target)
+        if old is not None:
+            import shutil
+
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def relocate(obj: Any, old: Path, new: Path) -> Any:
+    """``obj`` with every :class:`~pathlib.Path` under ``old`` moved under ``new``.
+
+    Walks dataclasses, dicts, lists and tuples (used after :func:`atomic_dir` has moved
+    a run's folder into place, so the result points at the final files).
+    """
+    import dataclasses
+
+    if isinstance(obj, Path):
+        try:
+            return new / obj.relative_to(old)
+        except ValueError:
+            return obj
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        changes = {
+            f.name: relocate(getattr(obj, f.name), old, new) for f in dataclasses.fields(obj)
+        }
+        return dataclasses.replace(obj, **changes)
+    if isinstance(obj, dict):
+        return {k: relocate(v, old, new) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [relocate(v, old, new) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(relocate(v, old, new) for v in obj)
+    return obj
+
+
+def staged(func: Any) -> Any:
+    """Decorate a multi-stage run ``func(cfg, outdir, ...)``: all or nothing.
+
+    The run writes into a fresh folder beside ``outdir`` (:func:`atomic_dir`) that
+    replaces ``outdir`` only when the run succeeds; its result's paths are moved
+    along (:func:`relocate`). Nested staged runs (``run`` calling ``identify``) work:
+    the inner one is moved into the outer one's folder.
+    """
+    import functools
+
+    @functools.wraps(func)
+    def wrapper(cfg: Any, outdir: str | os.PathLike[str], *args: Any, **kwargs: Any) -> Any:
+        final = Path(outdir)
+        with atomic_dir(final) as tmp:
+            result = func(cfg, tmp, *args, **kwargs)
+        return relocate(result, tmp, final)
+
+    return wrapper
 
 
 def _to_jsonable(obj: Any) -> Any:

@@ -24,7 +24,7 @@ import numpy as np
 from ursafe.config import TRAJECTORY_DIR, urdf_path
 from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
-from ursafe.io import write_json, write_text
+from ursafe.io import staged, write_json, write_text
 
 PAPER_RMS = [2.81, 4.16, 1.90, 0.70, 0.65, 0.46]
 PAPER_GAINS = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
@@ -88,6 +88,7 @@ def _row_window(log, path: Path, spec: Any, name: str):
     return log.select(slice(a - 1, b))
 
 
+@staged
 def run_identify(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> IdentifyResult:
@@ -522,6 +523,7 @@ def _check_run_specs(cfg: dict[str, Any]) -> None:
                 raise InputError(f"config [{section}] {key}: {exc}") from None
 
 
+@staged
 def run_all(cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print):
     """`ursafe run`: identification, then thresholds and detection on simulated collisions."""
     outdir = Path(outdir)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.io import write_json, write_text
+from ursafe.io import staged, write_json, write_text
 from ursafe.pipeline import PAPER_GAINS, PAPER_RMS, _resolve, _row, run_identify
 
 #: The observer tunings of Figures 3-6 (paper §3.3), as detector specs.
@@ -397,6 +397,7 @@ def _table3(model, gains, log, cfg) -> list[str]:
 # --------------------------------------------------------------------------- simulated
 
 
+@staged
 def reproduce(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> ReproduceResult:
@@ -613,6 +614,7 @@ def _events(t, est, th, cfg) -> list:
     )  # fmt: skip
 
 
+@staged
 def reproduce_real(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> ReproduceResult:

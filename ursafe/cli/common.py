@@ -6,6 +6,7 @@ import functools
 import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import click
@@ -13,6 +14,68 @@ import click
 from ursafe.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, UrsafeError
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+#: Parameter names (and option flags) that name a command's outputs; every other
+#: ``click.Path`` parameter is an input. :func:`check_outputs_not_inputs` keeps them apart.
+OUTPUT_NAMES = frozenset({"output", "out", "outdir", "out_dir", "output_dir", "plot", "record"})
+OUTPUT_FLAGS = frozenset({"-o", "--output", "--out", "--outdir", "--plot", "--record"})
+#: Commands whose output folder is replaced as a whole when they succeed
+#: (:func:`ursafe.io.atomic_dir`): an input inside that folder would be lost.
+STAGED_COMMANDS = frozenset({"identify", "run", "reproduce", "reproduce-real"})
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def _inside(child: Path, folder: Path) -> bool:
+    try:
+        return child.resolve().is_relative_to(folder.resolve())
+    except OSError:
+        return False
+
+
+def check_outputs_not_inputs(ctx: click.Context | None = None) -> None:
+    """Refuse an output path that is one of the command's inputs (exit 4, before any work).
+
+    Inputs and outputs are read from the command's ``click.Path`` parameters: outputs
+    are those named in :data:`OUTPUT_NAMES` or given by a flag of :data:`OUTPUT_FLAGS`;
+    the same file through another name (a link, ``./x``) counts as the same. For the
+    commands that replace their output folder as a whole (:data:`STAGED_COMMANDS`) an
+    input inside that folder is refused too.
+    """
+    ctx = ctx or click.get_current_context(silent=True)
+    if ctx is None or ctx.command is None:
+        return
+    ins: list[tuple[str, Path]] = []
+    outs: list[tuple[str, Path]] = []
+    for p in ctx.command.params:
+        if not isinstance(p.type, click.Path):
+            continue
+        v = ctx.params.get(p.name or "")
+        vals = v if isinstance(v, list | tuple) else [v]
+        paths = [Path(x) for x in vals if x is not None and str(x) not in ("", "-")]
+        flags = set(getattr(p, "opts", [])) if isinstance(p, click.Option) else set()
+        is_out = (p.name or "") in OUTPUT_NAMES or bool(flags & OUTPUT_FLAGS)
+        (outs if is_out else ins).extend(((p.name or "?"), x) for x in paths)
+    staged = ctx.command.name in STAGED_COMMANDS
+    for oname, o in outs:
+        for iname, i in ins:
+            if _same_file(o, i):
+                raise UrsafeError(
+                    f"{o}: the output ({oname}) is the input {i} ({iname}); "
+                    "choose another output path (the input is left untouched)"
+                )
+            if staged and _inside(i, o):
+                raise UrsafeError(
+                    f"{o}: the output folder ({oname}) contains the input {i} ({iname}), "
+                    "and a successful run replaces the folder as a whole; choose another output"
+                )
 
 
 def handle_errors(func: F) -> F:
@@ -25,6 +88,7 @@ def handle_errors(func: F) -> F:
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
+            check_outputs_not_inputs()
             return func(*args, **kwargs)
         except UrsafeError as exc:
             click.echo(f"error: {exc}", err=True)

@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
 import click
 
 from ursafe.cli.common import handle_errors, progress
-from ursafe.errors import InputError
+from ursafe.detection.thresholds import OUTLIER_RATIO
+from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
+from ursafe.errors import EXIT_COLLISION, EXIT_OK, InputError
 
 
 def _config(path: Path | None) -> dict[str, Any]:
@@ -136,6 +139,12 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
 @_eps_option
 @_config_option
 @click.option("--json", "as_json", is_flag=True, help="Also print the thresholds as JSON.")
+@click.option(
+    "--allow-outliers",
+    is_flag=True,
+    help="Do not refuse a collision-free run whose extreme is an isolated outlier "
+    "(more than 10x its 99.9 % band; see docs/observers.md).",
+)
 @handle_errors
 def thresholds_cmd(
     model_path: Path,
@@ -150,6 +159,7 @@ def thresholds_cmd(
     friction_eps: float | None,
     config_path: Path | None,
     as_json: bool,
+    allow_outliers: bool,
 ) -> None:
     """Static per-joint thresholds from collision-free logs (paper §3.4, Figure 8).
 
@@ -198,6 +208,7 @@ def thresholds_cmd(
         kind=kind,
         qdd_cutoff=float(tcfg.get("qdd_cutoff", 30.0)),
         dual=dual_pairs,
+        outlier_ratio=None if allow_outliers else OUTLIER_RATIO,
     )
     write_json(output, doc)
     for label, d in doc["detectors"].items():
@@ -324,6 +335,8 @@ def detect_cmd(
         log_name=str(log_path),
         pi=pi,
         combos=combos,
+        min_coverage=float(dcfg.get("min_coverage", DEFAULT_MIN_COVERAGE)),
+        max_gap_samples=int(dcfg.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
     )
     for w in report["warnings"]:
         progress(f"warning: {w}")
@@ -335,6 +348,17 @@ def detect_cmd(
     else:
         for line in _summary(report):
             click.echo(line)
+    sys.exit(report_exit_code(report))
+
+
+def report_exit_code(report: dict[str, Any]) -> int:
+    """Exit code of one evaluated log's report: 1 if any detector found a collision, else 0."""
+    found = bool(report.get("events")) or any(
+        c.get("events") for c in (report.get("combos") or {}).values()
+    )
+    base = report.get("baseline") or {}
+    found = found or bool(base.get("thresholded") and base.get("events"))
+    return EXIT_COLLISION if found else EXIT_OK
 
 
 def _plot(
@@ -385,6 +409,12 @@ def _summary(report: dict[str, Any]) -> list[str]:
         f"{report['log']}: {report['n_samples']} samples, "
         f"t = {report['t_first']:.3f} .. {report['t_last']:.3f} s"
     ]
+    cov = report.get("coverage")
+    if cov:
+        lines.append(
+            f"  evaluated: {cov['n_evaluated']} samples from t = {cov['t_evaluated_from']:.3f} s "
+            f"(after a {cov['warmup']:.3g} s warm-up), {100 * cov['fraction']:.1f} % coverage"
+        )
     for lab, d in report["detectors"].items():
         lines.append(f"  {lab}: {d['n_events']} event(s)")
     for e in report["events"]:

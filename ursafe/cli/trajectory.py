@@ -8,9 +8,14 @@ from pathlib import Path
 from typing import Any
 
 import click
+import numpy as np
 
 from ursafe.cli.common import handle_errors, progress
-from ursafe.errors import InputError
+from ursafe.errors import InputError, SolverError
+
+#: A trajectory whose base regressor is worse conditioned than this identifies nothing
+#: (the paper's is ~100; a rank-deficient one is ~1e15).
+MAX_COND = 1e6
 
 CONFIG_OPT = click.option(
     "-c",
@@ -86,8 +91,14 @@ def optimize_cmd(harmonics, period, objective, seed, restarts, config, output) -
         cfg, sec, where, harmonics=harmonics, period=period, objective=objective,
         seed=seed, restarts=restarts,
     )  # fmt: skip
-    save_trajectory(output, res.trajectory)
     rep = res.report
+    if not rep.within_limits or not np.isfinite(res.cond) or res.cond > MAX_COND:
+        why = "; ".join(rep.violations()[:2]) or f"cond(W_b) = {res.cond:.3g}"
+        raise SolverError(
+            f"trajectory optimize: no feasible, well-conditioned trajectory was found ({why}); "
+            f"nothing was written to {output}. Check the [trajectory] limits and q0"
+        )
+    save_trajectory(output, res.trajectory)
     click.echo(
         f"wrote {output}: N={res.trajectory.harmonics} T={res.trajectory.period:g} s "
         f"cond(W_b)={res.cond:.3f} max|qd|/limit={max(rep.qd_ratio):.3f} "
@@ -217,6 +228,32 @@ def show_cmd(file: Path, output: Path | None, as_json: bool, config: Path | None
         click.echo(f"    {v}")
 
 
+def _check_physical(traj, design, cfg, sec, file: Path) -> None:
+    """Refuse a trajectory beyond the robot's own limits; warn about the design ones.
+
+    The robot's limits are the position and velocity ranges of its description and
+    ``[trajectory] hard_qdd_max`` (:data:`~ursafe.trajectory.limits.HARD_QDD_MAX`),
+    checked on a dense grid (0.01 s, maxima polished); the design limits the
+    optimiser used (tighter, e.g. the paper's) only give warnings on stderr.
+    """
+    from ursafe.config import urdf_path
+    from ursafe.model.urdf import load_urdf
+    from ursafe.trajectory.limits import HARD_QDD_MAX, check_trajectory, robot_limits
+
+    urdf = urdf_path(cfg)
+    hard = robot_limits(load_urdf(urdf), sec.get("hard_qdd_max", HARD_QDD_MAX))
+    rep = check_trajectory(traj, hard)
+    if not rep.within_limits:
+        v = rep.violations()
+        more = f" (and {len(v) - 1} more)" if len(v) > 1 else ""
+        raise InputError(
+            f"{file}: leaves the robot's own limits ({urdf.name}, qdd <= "
+            f"{float(np.max(hard.qdd_max)):g} rad/s^2): {v[0]}{more}; no program was written"
+        )
+    for w in check_trajectory(traj, design).violations():
+        progress(f"warning: {file}: beyond the design limits: {w}")
+
+
 @trajectory_group.command("export")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--urscript", is_flag=True, required=True, help="Export as a URScript program.")
@@ -232,9 +269,10 @@ def export_cmd(file, urscript, output, cycles, dt, kp, config) -> None:
     from ursafe.trajectory.fileformat import load_trajectory
     from ursafe.trajectory.urscript import to_urscript
 
-    _, sec = _section(config)
+    cfg, sec = _section(config)
     traj = load_trajectory(file)
     limits = _limits_for(traj, config)
+    _check_physical(traj, limits, cfg, sec, file)
     text = to_urscript(
         traj, limits, cycles=cycles,
         dt=dt if dt is not None else float(sec.get("urscript_dt", 0.002)),

@@ -48,6 +48,12 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME, ur_baseline
+from ursafe.detection.coverage import (
+    DEFAULT_MAX_GAP_SAMPLES,
+    DEFAULT_MIN_COVERAGE,
+    log_coverage,
+    require_coverage,
+)
 from ursafe.detection.events import (
     Event,
     collision_intervals,
@@ -55,7 +61,7 @@ from ursafe.detection.events import (
     detect_events,
     evaluate,
 )
-from ursafe.detection.thresholds import Thresholds, compute_thresholds
+from ursafe.detection.thresholds import OUTLIER_RATIO, Thresholds, compute_thresholds
 from ursafe.errors import InputError
 from ursafe.io import read_json
 from ursafe.observers import OBSERVERS, LogTerms, Observer, make_observer, observer_defaults
@@ -227,6 +233,7 @@ def build_thresholds(
     kind: str = "static",
     qdd_cutoff: float = 30.0,
     dual: Sequence[Sequence[str]] = (),
+    outlier_ratio: float | None = OUTLIER_RATIO,
 ) -> dict[str, Any]:
     """Thresholds document from collision-free logs (see the module docstring).
 
@@ -241,6 +248,8 @@ def build_thresholds(
         or ``"dynamic"`` (:mod:`ursafe.detection.dynamic`, with ``qdd_cutoff``).
     dual : ``(FAST, SLOW)`` label pairs recorded for :func:`detect_log`; both must
         be among ``specs``.
+    outlier_ratio : a run whose extreme exceeds this many times its 99.9 % band is
+        refused (:func:`~ursafe.detection.thresholds.check_outliers`); ``None``: no check.
     """
     if not logs:
         raise InputError("thresholds: no collision-free log given")
@@ -293,7 +302,15 @@ def build_thresholds(
                 qdd_cutoff=qdd_cutoff,
             )
         else:
-            th = compute_thresholds(series[s.label], margin, abs_margin, times=times, warmup=warmup)
+            th = compute_thresholds(
+                series[s.label],
+                margin,
+                abs_margin,
+                times=times,
+                warmup=warmup,
+                names=[f"{name} ({s.label})" for name, _ in logs],
+                outlier_ratio=outlier_ratio,
+            )
         obs = detectors[s.label]
         th.params = {
             "observer": s.name,
@@ -301,6 +318,11 @@ def build_thresholds(
         }
         doc["detectors"][s.label] = th.to_dict()
     return doc
+
+
+#: The largest plausible threshold [N m] (UR arms' joint torques are below ~1000 N m):
+#: a bound beyond it is a corrupt file, not a tuning.
+MAX_BOUND = 1e4
 
 
 def read_thresholds(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -318,6 +340,19 @@ def read_thresholds(path: str | os.PathLike[str]) -> dict[str, Any]:
         if not isinstance(entry, dict):
             raise InputError(f"{p}: detector {label!r} is not an object")
         th = Thresholds.from_dict(entry, where=f"{p}: detector {label!r}")
+        lo, hi = np.asarray(th.lower, dtype=float), np.asarray(th.upper, dtype=float)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise InputError(f"{p}: detector {label!r} has non-finite bounds")
+        if np.any(np.abs(np.concatenate([lo, hi])) > MAX_BOUND):
+            raise InputError(
+                f"{p}: detector {label!r} has a bound beyond +-{MAX_BOUND:g} N m "
+                f"(lower {lo.tolist()}, upper {hi.tolist()}): no estimate could cross it"
+            )
+        if np.any(lo >= hi):
+            j = int(np.argmax(lo >= hi))
+            raise InputError(
+                f"{p}: detector {label!r} joint {j + 1}: lower bound {lo[j]:g} >= upper {hi[j]:g}"
+            )
         name = entry.get("observer")
         if name != BASELINE_NAME and name not in OBSERVERS:
             raise InputError(f"{p}: detector {label!r} has unknown observer {name!r}")
@@ -349,6 +384,9 @@ def detect_log(
     log_name: str = "log",
     pi: np.ndarray | None = None,
     combos: Sequence[Sequence[str]] | None = None,
+    min_coverage: float = DEFAULT_MIN_COVERAGE,
+    max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES,
+    require_covered: bool = True,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Replay one log through the thresholded detectors and report collision events.
 
@@ -364,10 +402,19 @@ def detect_log(
     combos : dual (or larger) detectors, as lists of labels: each fires at the first
         detection of its members (report ``combos``, ground truth ``combos``). Default:
         the file's ``dual`` list. Their members are run even if not in ``labels``.
+    min_coverage, max_gap_samples : what must be evaluated for a result to be stated
+        (:mod:`ursafe.detection.coverage`); the report's ``coverage`` says what was.
+    require_covered : raise :class:`~ursafe.errors.CoverageError` (exit 3) when the
+        log could not be evaluated well enough (default); ``False`` only reports it.
 
     Returns
     -------
     report : dict (JSON-able), estimates : label -> (N, n) array.
+
+    Raises
+    ------
+    CoverageError
+        Nothing evaluated after the warm-up, or coverage below ``min_coverage``.
     """
     dets: dict[str, Thresholds] = thresholds["detectors"]
     where = thresholds.get("_path", "thresholds")
@@ -425,6 +472,10 @@ def detect_log(
     est = estimates_for_log(log, model, gains, observers, where=log_name)
     if has_target and BASELINE_NAME not in est and baseline_label is None:
         est[BASELINE_NAME] = ur_baseline(log.current_target, log.current, gains)
+    cov = log_coverage(log, {lab: est[lab] for lab in observers}, warmup, max_gap_samples)
+    if require_covered:
+        require_coverage(cov, log_name, min_coverage)
+    warnings.extend(cov.warnings(log_name))
     t = np.asarray(log.t, dtype=float)
     per: dict[str, list[Event]] = {}
     for lab in observers:
@@ -461,6 +512,7 @@ def detect_log(
         "t_first": float(t[0]),
         "t_last": float(t[-1]),
         "n_samples": int(t.size),
+        "coverage": cov.to_dict(),
         "detectors": {
             lab: {
                 "observer": dets[lab].params.get("observer"),

@@ -181,12 +181,58 @@ def _dynamic_from_dict(d: Any, n: int, where: str) -> dict[str, Any]:
     return out
 
 
+#: An extreme more than this many times the run's 99.9 % quantile of |estimate| is an
+#: isolated outlier, not the collision-free band (:func:`check_outliers`).
+OUTLIER_RATIO = 10.0
+
+
+def check_outliers(
+    runs: Sequence[np.ndarray], names: Sequence[str], ratio: float | None = OUTLIER_RATIO
+) -> None:
+    """Refuse collision-free runs whose extremes are isolated outliers.
+
+    Static bounds are the extremes of the collision-free estimates (paper §3.4), so
+    one corrupted sample (a spike in a current) would set a bound that no collision
+    can cross. Per run and joint, with :math:`q` the 99.9 % quantile of
+    :math:`|\hat\tau|` (its band), a run is refused when
+    :math:`\max|\hat\tau| > r\,q` (``r = ratio``). An estimate of a collision-free
+    run that is not corrupted stays within a few times its band (ratios of 1.1-3 on
+    the simulated and the real UR10e logs); the factor 10 is an assumption stated
+    here, and ``ratio=None`` (``ursafe thresholds --allow-outliers``) turns it off.
+
+    Raises
+    ------
+    InputError
+        Naming the run, the joint, the value and the band.
+    """
+    if ratio is None:
+        return
+    for name, s in zip(names, runs, strict=False):
+        a = np.abs(np.asarray(s, dtype=float))
+        if a.shape[0] < 1000:  # too few samples for a 99.9 % quantile
+            continue
+        q = np.quantile(a, 0.999, axis=0)
+        peak = a.max(axis=0)
+        bad = np.flatnonzero((q > 0) & (peak > ratio * q))
+        if bad.size:
+            j = int(bad[0])
+            i = int(np.argmax(a[:, j]))
+            raise InputError(
+                f"{name}: the collision-free estimate of joint {j + 1} has an isolated outlier "
+                f"{float(s[i, j]):.4g} at sample {i} ({peak[j] / q[j]:.3g} x its 99.9 % band "
+                f"{q[j]:.4g}); thresholds would be set by it. Check the log for a spike or a "
+                "collision (or pass --allow-outliers)"
+            )
+
+
 def compute_thresholds(
     series: np.ndarray | Sequence[np.ndarray],
     margin: float = 0.1,
     abs_margin: float = 0.0,
     times: np.ndarray | Sequence[np.ndarray] | None = None,
     warmup: float = 0.0,
+    names: Sequence[str] | None = None,
+    outlier_ratio: float | None = OUTLIER_RATIO,
 ) -> Thresholds:
     """Static bounds from collision-free estimate series (see the module docstring).
 
@@ -202,10 +248,19 @@ def compute_thresholds(
         Time stamps of each run; required when ``warmup`` > 0.
     warmup : float
         Seconds skipped at the start of each run.
+    names : sequence of str, optional
+        The runs' names (file names), for error messages.
+    outlier_ratio : float or None
+        See :func:`check_outliers`; ``None`` disables the check.
 
     Returns
     -------
     Thresholds
+
+    Raises
+    ------
+    InputError
+        A run whose extreme is an isolated outlier (:func:`check_outliers`).
     """
     if isinstance(series, np.ndarray):
         series = [series]
@@ -234,6 +289,9 @@ def compute_thresholds(
     data = np.concatenate(kept, axis=0)
     if data.shape[0] == 0:
         raise InputError("thresholds: no sample left after the warm-up")
+    if names is None:
+        names = [f"series {i}" for i in range(len(kept))]
+    check_outliers(kept, names, outlier_ratio)
     hi = data.max(axis=0)
     lo = data.min(axis=0)
     return Thresholds(

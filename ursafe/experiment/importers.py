@@ -36,7 +36,6 @@ import bisect
 import collections
 import dataclasses
 import json
-import math
 import os
 from collections import Counter
 from pathlib import Path
@@ -45,17 +44,12 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError
-from ursafe.experiment.log import Log
+from ursafe.experiment.log import PLAUSIBLE_LIMITS, Log
 
-#: Plausibility limits |x| <= limit per column group; a row beyond them is bad.
+#: Plausibility limits |x| <= limit per column group; a row beyond them is bad. The
+#: same limits as every log reader (:data:`ursafe.experiment.log.PLAUSIBLE_LIMITS`).
 DEFAULT_LIMITS: dict[str, float] = {
-    "t": 1e9,  # s (controller time)
-    "q": 4 * math.pi,  # rad (UR joints: +-2 pi)
-    "qd": 20.0,  # rad/s (UR10e: <= pi)
-    "current": 100.0,  # A
-    "current_target": 100.0,  # A
-    "torque_target": 5000.0,  # N m (UR10e: <= 330)
-    "torque": 5000.0,  # N m
+    **{k: v for k, v in PLAUSIBLE_LIMITS.items() if k not in ("qdd", "tau_ext")},
     "extra": 1e6,  # unknown units
 }
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -50,6 +51,48 @@ OPTIONAL: dict[str, tuple[int, ...]] = {
     "tau_ext": (N_JOINTS,),
     "collision": (),
 }
+#: Plausibility limits ``|x| <= limit`` of every log reader (HDF5 and CSV alike): a
+#: value beyond them is not a measurement (the real logs hold garbage such as 1e154).
+#: Generous on purpose: they catch corruption, not a robot near its limits.
+PLAUSIBLE_LIMITS: dict[str, float] = {
+    "t": 1e9,  # s (controller time)
+    "q": 4 * math.pi,  # rad (UR joints: +-2 pi)
+    "qd": 20.0,  # rad/s (UR arms: <= pi)
+    "qdd": 1000.0,  # rad/s^2
+    "current": 100.0,  # A
+    "current_target": 100.0,  # A
+    "torque_target": 5000.0,  # N m (UR10e: <= 330)
+    "torque": 5000.0,  # N m
+    "tau_ext": 5000.0,  # N m
+}
+#: datasets checked against :data:`PLAUSIBLE_LIMITS` under another dataset's limit
+PLAUSIBLE_ALIAS = {
+    "qdd_true": "qdd",
+    "qdd_ref": "qdd",
+    "q_ref": "q",
+    "qd_ref": "qd",
+    "q_filtered": "q",
+    "qd_filtered": "qd",
+    "current_filtered": "current",
+    "torque_filtered": "torque",
+}
+
+
+def _check_plausible(where: str, name: str, arr: np.ndarray) -> None:
+    limit = PLAUSIBLE_LIMITS.get(PLAUSIBLE_ALIAS.get(name, name))
+    if limit is None or arr.size == 0:
+        return
+    over = np.abs(arr) > limit
+    if np.any(over):
+        idx = tuple(int(i) for i in np.argwhere(over)[0])
+        sample = idx[0]
+        col = f", joint {idx[1] + 1}" if len(idx) > 1 else ""
+        raise InputError(
+            f"{where}: dataset '{name}' has an implausible value {float(arr[idx]):.6g} at "
+            f"sample {sample}{col} (|{name}| <= {limit:g} expected; {int(over.sum())} such values)"
+        )
+
+
 #: Reserved names of :attr:`Log.extras` with a fixed shape, validated like the
 #: datasets above (finite, ``N`` rows). ``extra`` is only checked for ``N`` rows.
 RESERVED_EXTRAS: dict[str, tuple[int, ...]] = {
@@ -216,6 +259,7 @@ def validate_log(log: Log, where: str = "log") -> Log:
     if n < 1:
         raise InputError(f"{where}: the log has no samples")
     t = t.astype(np.float64)
+    _check_plausible(where, "t", t)
     dt = np.diff(t)
     if np.any(dt <= 0):
         i = int(np.argmax(dt <= 0))
@@ -241,6 +285,7 @@ def validate_log(log: Log, where: str = "log") -> Log:
                 raise InputError(f"{where}: dataset 'collision' labels must be in 0..255")
             fields[name] = arr.astype(np.uint8)
         else:
+            _check_plausible(where, name, arr)
             fields[name] = arr.astype(np.float64)
     extras: dict[str, np.ndarray] = {}
     for name, value in log.extras.items():
@@ -250,6 +295,7 @@ def validate_log(log: Log, where: str = "log") -> Log:
             raise InputError(f"{where}: extra dataset '{name}' shadows a core dataset")
         if name in RESERVED_EXTRAS:
             arr = _check_array(where, name, value, n, RESERVED_EXTRAS[name], True)
+            _check_plausible(where, name, arr)
             extras[name] = arr.astype(np.float64)
         elif name == "extra":
             arr = np.asarray(value)

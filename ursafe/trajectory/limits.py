@@ -243,6 +243,36 @@ def check_trajectory(traj: Trajectory, limits: Limits, dt: float = CHECK_DT) -> 
                        limits, float(dt))  # fmt: skip
 
 
+#: The joint acceleration bound [rad/s^2] a physical command is checked against when
+#: the robot's description gives none (UR publish no acceleration limits; their
+#: descriptions say "acceleration limits are not publicly available"). An assumption,
+#: stated here and in docs/trajectory.md, overridable by ``[trajectory] hard_qdd_max``:
+#: generous (several times the paper's design bounds of 1-2.5 rad/s^2) so that it only
+#: stops trajectories no robot program should contain.
+HARD_QDD_MAX = 40.0
+
+
+def robot_limits(chain: Any, qdd_max: Any = HARD_QDD_MAX) -> Limits:
+    """The robot's own limits: position and velocity ranges of its description.
+
+    Parameters
+    ----------
+    chain : a :class:`~ursafe.model.urdf.Chain` (or anything with ``joints`` whose
+        items have ``lower``, ``upper``, ``velocity``).
+    qdd_max : acceleration bound (scalar or per joint), see :data:`HARD_QDD_MAX`.
+    """
+    joints = list(chain.joints)
+    q_min = np.array([j.lower for j in joints], dtype=float)
+    q_max = np.array([j.upper for j in joints], dtype=float)
+    qd = np.array([j.velocity for j in joints], dtype=float)
+    # a description without a limit (inf) falls back to the plausibility range of a log
+    q_min = np.where(np.isfinite(q_min), q_min, -4 * np.pi)
+    q_max = np.where(np.isfinite(q_max), q_max, 4 * np.pi)
+    qd = np.where(np.isfinite(qd), qd, 2 * np.pi)
+    qdd = np.broadcast_to(np.asarray(qdd_max, dtype=float), q_min.shape).copy()
+    return Limits(q_min, q_max, qd, qdd)
+
+
 def limits_from_config(cfg: Mapping[str, Any], where: str = "[trajectory]") -> Limits:
     """The limits of a config's ``[trajectory]`` section (or of that section itself)."""
     section = cfg.get("trajectory", cfg)

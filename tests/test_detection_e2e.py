@@ -72,7 +72,9 @@ def _run(args: list[str]) -> str:
 def _detect(model: Path, log: Path, th: Path) -> dict:
     from ursafe.cli.main import main
 
-    r = CliRunner().invoke(main, ["detect", str(model), str(log), "--thresholds", str(th), "--json"])
+    r = CliRunner().invoke(
+        main, ["detect", str(model), str(log), "--thresholds", str(th), "--json"]
+    )
     rep = json.loads(r.stdout)
     # the exit-code table: 1 when a collision was found, 0 when the log is clear
     assert r.exit_code == (1 if rep["events"] else 0), r.output

@@ -21,8 +21,8 @@ from typing import Any
 import click
 
 from ursafe.cli.common import handle_errors, progress
-from ursafe.detection.thresholds import OUTLIER_RATIO
 from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
+from ursafe.detection.thresholds import OUTLIER_RATIO
 from ursafe.errors import EXIT_COLLISION, EXIT_OK, InputError
 
 

@@ -194,8 +194,8 @@ def check_outliers(
     Static bounds are the extremes of the collision-free estimates (paper §3.4), so
     one corrupted sample (a spike in a current) would set a bound that no collision
     can cross. Per run and joint, with :math:`q` the 99.9 % quantile of
-    :math:`|\hat\tau|` (its band), a run is refused when
-    :math:`\max|\hat\tau| > r\,q` (``r = ratio``). An estimate of a collision-free
+    ``|tau_hat|`` (its band), a run is refused when
+    ``max |tau_hat| > r q`` (``r = ratio``). An estimate of a collision-free
     run that is not corrupted stays within a few times its band (ratios of 1.1-3 on
     the simulated and the real UR10e logs); the factor 10 is an assumption stated
     here, and ``ratio=None`` (``ursafe thresholds --allow-outliers``) turns it off.

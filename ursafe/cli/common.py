@@ -40,6 +40,27 @@ def _inside(child: Path, folder: Path) -> bool:
         return False
 
 
+def check_finite_options(ctx: click.Context | None = None) -> None:
+    """Refuse NaN or infinite values of float options (a usage error, exit 2).
+
+    ``--friction-eps nan`` would otherwise pass click's type check and change the
+    meaning of the option silently; no option of ursafe means anything when infinite.
+    """
+    ctx = ctx or click.get_current_context(silent=True)
+    if ctx is None or ctx.command is None:
+        return
+    import math
+
+    for p in ctx.command.params:
+        if not isinstance(p.type, click.types.FloatParamType):
+            continue
+        v = ctx.params.get(p.name or "")
+        vals = v if isinstance(v, list | tuple) else [v]
+        for x in vals:
+            if isinstance(x, float) and not math.isfinite(x):
+                raise click.BadParameter(f"{x} is not a finite number", ctx=ctx, param=p)
+
+
 def check_outputs_not_inputs(ctx: click.Context | None = None) -> None:
     """Refuse an output path that is one of the command's inputs (exit 4, before any work).
 
@@ -88,6 +109,7 @@ def handle_errors(func: F) -> F:
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
+            check_finite_options()
             check_outputs_not_inputs()
             return func(*args, **kwargs)
         except UrsafeError as exc:

@@ -50,6 +50,12 @@ def _read_log(path: Path) -> Any:
     return log
 
 
+def _same_robot(model_path: Path, log: Any, log_path: Path) -> None:
+    from ursafe.detection.modelfile import check_log_robot
+
+    check_log_robot(model_path, log, str(log_path))
+
+
 def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float:
     """See :func:`ursafe.detection.modelfile.resolve_friction_eps` (0.0 = sign)."""
     from ursafe.detection.modelfile import resolve_friction_eps
@@ -190,6 +196,7 @@ def thresholds_cmd(
     for p in logs:
         progress(f"reading {p}")
         loaded.append((str(p), _read_log(p)))
+        _same_robot(model_path, loaded[-1][1], p)
     auto_baseline = bool(dcfg.get("baseline", True)) and not observers and not duals
     if auto_baseline and all(getattr(lg, "current_target", None) is not None for _, lg in loaded):
         specs.append(parse_spec(BASELINE_NAME))
@@ -322,6 +329,7 @@ def detect_cmd(
     model, gains, pi = _load_model(model_path, eps)
     progress(f"reading {log_path}")
     log = _read_log(log_path)
+    _same_robot(model_path, log, log_path)
     report, est = detect_log(
         model,
         gains,

@@ -76,7 +76,11 @@ def import_cmd(csv_path: Path, output: Path, payload_mass: float, as_json: bool)
     help="Payload on the flange [kg]; its geometry: payload_com, payload_radius in [simulation].",
 )
 @click.option(
-    "--rate", type=float, default=None, metavar="HZ", help="Logging rate [Hz] (default 500)."
+    "--rate",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    metavar="HZ",
+    help="Logging rate [Hz] (default 500).",
 )
 @click.option("--seed", type=int, default=None, metavar="S", help="Seed of the sensor noise.")
 @click.option(

@@ -59,6 +59,25 @@ def _resolve_urdf(value: Any, p: Path) -> Path | None:
     raise InputError(f"{p}: URDF {value!r} not found (looked in {', '.join(map(str, candidates))})")
 
 
+def check_log_robot(model_path: str | os.PathLike[str], log: Any, where: str) -> None:
+    """Refuse a log recorded on another robot type than the model's (both recorded).
+
+    ``model.json`` and every ``ursafe-log/1`` file name their robot (``"ur10e"``...);
+    replaying one robot's log through another robot's model gives plausible-looking
+    nonsense, so it is an error (exit 4) naming both.
+    """
+    from ursafe.io import read_json
+
+    d = read_json(model_path, "model file")
+    mrobot = str(d.get("robot", "ur10e")) if isinstance(d, dict) else None
+    lrobot = getattr(log, "robot", None)
+    if mrobot and lrobot and str(lrobot).lower() != mrobot.lower():
+        raise InputError(
+            f"{where}: recorded on a {lrobot!r}, but the model {model_path} is of a {mrobot!r}; "
+            "use the model of the robot the log was recorded on"
+        )
+
+
 def read_model_file(path: str | os.PathLike[str]) -> ModelFile:
     """Read and check ``model.json`` (no robot is loaded).
 

@@ -93,6 +93,13 @@ class IdentifiedModel:
         write_json(path, self.to_dict())
 
 
+#: Estimation methods whose result is physically consistent by construction (Eq. 7-8
+#: LMIs, J, fv, fc >= 0); a file claiming one of them is checked on reading.
+CONSISTENT_METHODS = frozenset({"pc"})
+#: Round-off allowed on those constraints (the SDP meets them to ~1e-9).
+CONSISTENCY_TOL = 1e-6
+
+
 def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
     """Read ``model.json``; a missing key or a wrong shape is an :class:`InputError`."""
     p = Path(path)
@@ -130,11 +137,30 @@ def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
     urdf = d.get("urdf")
     if urdf is not None and (not isinstance(urdf, str) or not urdf):
         raise InputError(f"{p}: 'urdf' must be a path or null, got {urdf!r}")
+    method = str(d.get("method", "unknown"))
+    if method.split("+")[0] in CONSISTENT_METHODS:
+        from ursafe.estimation.consistency import consistency_report
+
+        n = gains.size
+        if pi.size == 14 * n:
+            for r in consistency_report(pi, n):
+                i = r["link"]
+                bad = [f"{k} = {r[k]:.4g}" for k in ("J", "fv", "fc") if r[k] < -CONSISTENCY_TOL]
+                kind = str((d.get("provenance") or {}).get("consistency") or "physical")
+                eq, key = ("7", "min_eig_eq7") if kind == "semi-physical" else ("8", "min_eig_eq8")
+                if r[key] < -CONSISTENCY_TOL:
+                    bad.insert(0, f"an Eq. {eq} eigenvalue {r[key]:.4g}")
+                if bad:
+                    raise InputError(
+                        f"{p}: method {method!r} promises physically consistent parameters, but "
+                        f"link {i} has {', '.join(bad)} (a negative mass or inertia, or negative "
+                        "friction): the file was altered or corrupted"
+                    )
     base = d.get("base") or {}
     return IdentifiedModel(
         pi=pi,
         drive_gains=gains,
-        method=str(d.get("method", "unknown")),
+        method=method,
         drive_gains_std=np.asarray(d.get("drive_gains_std") or [], dtype=float),
         pi_b=np.asarray(base.get("values") or [], dtype=float),
         pi_b_std=np.asarray(base.get("std") or [], dtype=float),

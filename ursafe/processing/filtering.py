@@ -97,6 +97,12 @@ def process(log: Log, cfg: ProcessingConfig | None = None, where: str = "log") -
     if cfg.decimate < 1:
         raise InputError(f"[processing] decimate must be >= 1, got {cfg.decimate}")
     t = np.asarray(log.t, dtype=float)
+    need = max(10, 3 * (2 * int(cfg.order) + 1) + 1)  # filtfilt's padding, both ends
+    if t.size < need:
+        raise InputError(
+            f"{where}: {t.size} sample(s); processing with a order-{cfg.order} filter needs "
+            f"at least {need}"
+        )
     fs = sampling_rate(t)
     if cfg.resample:
         grid = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fs)) + 1) / fs

@@ -110,6 +110,11 @@ def _as_coeffs(arr: Any, name: str, harmonics: int | None = None) -> np.ndarray:
     return out
 
 
+#: The longest period accepted [s]: an excitation trajectory runs seconds to minutes
+#: (the paper: 30 s); a longer one is a corrupt file, not a design.
+MAX_PERIOD = 3600.0
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """A Fourier + quintic excitation trajectory (paper Eq. 4).
@@ -134,6 +139,11 @@ class Trajectory:
         period = float(self.period)
         if not (math.isfinite(period) and period > 0):
             raise InputError(f"period must be a positive number of seconds, got {self.period!r}")
+        if period > MAX_PERIOD:
+            raise InputError(
+                f"period {period:g} s is longer than {MAX_PERIOD:g} s: not an excitation "
+                "trajectory (its samples would not fit in memory)"
+            )
         for name, arr in (("a", a), ("b", b), ("q0", q0)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)

@@ -149,7 +149,7 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
     "--allow-outliers",
     is_flag=True,
     help="Do not refuse a collision-free run whose extreme is an isolated outlier "
-    "(more than 10x its 99.9 % band; see docs/observers.md).",
+    "(more than 10x its 99 % band; see docs/observers.md).",
 )
 @handle_errors
 def thresholds_cmd(

@@ -181,7 +181,7 @@ def _dynamic_from_dict(d: Any, n: int, where: str) -> dict[str, Any]:
     return out
 
 
-#: An extreme more than this many times the run's 99.9 % quantile of |estimate| is an
+#: An extreme more than this many times the run's 99 % quantile of |estimate| is an
 #: isolated outlier, not the collision-free band (:func:`check_outliers`).
 OUTLIER_RATIO = 10.0
 
@@ -193,7 +193,7 @@ def check_outliers(
 
     Static bounds are the extremes of the collision-free estimates (paper §3.4), so
     one corrupted sample (a spike in a current) would set a bound that no collision
-    can cross. Per run and joint, with :math:`q` the 99.9 % quantile of
+    can cross. Per run and joint, with :math:`q` the 99 % quantile of
     ``|tau_hat|`` (its band), a run is refused when
     ``max |tau_hat| > r q`` (``r = ratio``). An estimate of a collision-free
     run that is not corrupted stays within a few times its band (ratios of 1.1-3 on
@@ -209,9 +209,9 @@ def check_outliers(
         return
     for name, s in zip(names, runs, strict=False):
         a = np.abs(np.asarray(s, dtype=float))
-        if a.shape[0] < 1000:  # too few samples for a 99.9 % quantile
+        if a.shape[0] < 1000:  # too few samples for a robust band
             continue
-        q = np.quantile(a, 0.999, axis=0)
+        q = np.quantile(a, 0.99, axis=0)
         peak = a.max(axis=0)
         bad = np.flatnonzero((q > 0) & (peak > ratio * q))
         if bad.size:
@@ -219,7 +219,7 @@ def check_outliers(
             i = int(np.argmax(a[:, j]))
             raise InputError(
                 f"{name}: the collision-free estimate of joint {j + 1} has an isolated outlier "
-                f"{float(s[i, j]):.4g} at sample {i} ({peak[j] / q[j]:.3g} x its 99.9 % band "
+                f"{float(s[i, j]):.4g} at sample {i} ({peak[j] / q[j]:.3g} x its 99 % band "
                 f"{q[j]:.4g}); thresholds would be set by it. Check the log for a spike or a "
                 "collision (or pass --allow-outliers)"
             )

@@ -293,7 +293,8 @@ def test_model_of_another_robot_is_refused(env, tmp_path):
         lambda e, link: ("thresholds", e["model"], e["free"], "-o", e["free"]),
         lambda e, link: ("import", e["free"], "-o", e["free"]),
         lambda e, link: ("estimate", e["free"], "--drive-gains", e["model"], "-o", e["model"]),
-        lambda e, link: ("detect", e["model"], e["coll"], "--thresholds", e["th"], "--plot", e["th"]),
+        lambda e, link: ("detect", e["model"], e["coll"], "--thresholds", e["th"],
+                         "--plot", e["th"]),
     ],
     ids=["process", "process-link", "thresholds-model", "thresholds-log", "import", "estimate",
          "detect-plot"],
@@ -486,7 +487,12 @@ def _corrupt_log(src: Path, dst: Path, how: str, name: str, index: int) -> None:
     derandomize=True,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
-@given(how=CORRUPTIONS, name=DATASETS, index=st.integers(1, 3999), cmd=st.sampled_from(["detect", "thresholds", "process"]))  # fmt: skip
+@given(
+    how=CORRUPTIONS,
+    name=DATASETS,
+    index=st.integers(1, 3999),
+    cmd=st.sampled_from(["detect", "thresholds", "process"]),
+)
 def test_fuzz_log_readers(env, tmp_path, how, name, index, cmd):
     bad = tmp_path / f"fuzz-{how}-{name}-{index}.h5"
     _corrupt_log(env["free"], bad, how, name, index)
@@ -522,7 +528,9 @@ JSON_VALUES = st.one_of(
 )
 @given(
     which=st.sampled_from(["model", "th"]),
-    key=st.sampled_from(["pi", "drive_gains", "friction_eps", "schema", "detectors", "urdf", "upper"]),
+    key=st.sampled_from(
+        ["pi", "drive_gains", "friction_eps", "schema", "detectors", "urdf", "upper"]
+    ),
     value=JSON_VALUES,
 )  # fmt: skip
 def test_fuzz_model_and_thresholds_readers(env, tmp_path, which, key, value):

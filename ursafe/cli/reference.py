@@ -31,6 +31,19 @@ the value comes from the configuration (`-c/--config FILE`, merged over
 `configs/ur10e.toml`; the help text names the key) or that the option is simply
 absent when not given. Progress messages go to stderr, so `--json` output on
 stdout can be piped.
+
+Exit codes, the same for every command (`ursafe.errors`; with several logs the most
+severe wins, see [formats.md](formats.md#exit-codes)):
+
+| code | meaning |
+|---|---|
+| 0 | ok (`detect`: every log evaluated and clear) |
+| 1 | a collision was found (`detect`, `monitor`, `fleet`) |
+| 2 | usage error (unknown option, missing argument, bad or non-finite value) |
+| 3 | a log that could not be evaluated (too short, too little coverage) |
+| 4 | bad input or a failed solve (one line naming the file and the problem) |
+| 5 | internal error (please report it) |
+| 130 | interrupted (Ctrl-C) |
 """
 
 

@@ -570,3 +570,22 @@ def test_fuzz_config_reader(env, tmp_path, section, key, value):
     r = run("detect", env["model"], env["coll"], "--thresholds", env["th"], "-c", cfg)
     # every value offered is wrong where it stands (type, sign, finiteness, unknown key)
     assert_refused(r, EXIT_BAD_INPUT, "fuzz.toml")
+
+
+def test_model_with_absurd_parameters_is_refused(env, tmp_path):
+    doc = json.loads(env["model"].read_text())
+    doc["pi"][14 * 1 + 3] = 1e152
+    bad = tmp_path / "model-huge.json"
+    bad.write_text(json.dumps(doc))
+    r = run("detect", bad, env["coll"], "--thresholds", env["th"])
+    assert_refused(r, EXIT_BAD_INPUT, "model-huge.json", "link 2", "1e+152")
+
+
+def test_optimize_with_infeasible_limits_writes_nothing(tmp_path):
+    cfg = tmp_path / "tight.toml"
+    tiny = "[" + ", ".join(["1e-4"] * 6) + "]"
+    cfg.write_text(f"[trajectory]\nqd_max = {tiny}\nqdd_max = {tiny}\n")
+    out = tmp_path / "inf.json"
+    r = run("trajectory", "optimize", "-N", "2", "-T", "4", "--restarts", "1", "-c", cfg, "-o", out)
+    assert_refused(r, EXIT_BAD_INPUT, "no feasible", "nothing was written")
+    assert not out.exists()

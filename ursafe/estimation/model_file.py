@@ -100,6 +100,12 @@ CONSISTENT_METHODS = frozenset({"pc"})
 CONSISTENCY_TOL = 1e-6
 
 
+#: Plausibility of a model file's numbers (units of Eq. 3: kg, kg m, kg m^2, N m s/rad,
+#: N m; N m/A): far beyond any industrial arm, so they only catch corruption.
+MAX_PARAM = 1e5
+MAX_DRIVE_GAIN = 1e4
+
+
 def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
     """Read ``model.json``; a missing key or a wrong shape is an :class:`InputError`."""
     p = Path(path)
@@ -123,6 +129,18 @@ def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
         )
     if not (np.all(np.isfinite(pi)) and np.all(np.isfinite(gains))):
         raise InputError(f"{p}: non-finite values in 'pi' or 'drive_gains'")
+    big = np.flatnonzero(np.abs(pi) > MAX_PARAM)
+    if big.size:
+        k = int(big[0])
+        raise InputError(
+            f"{p}: parameter {k} (link {k // PARAMS_PER_LINK + 1}, entry "
+            f"{k % PARAMS_PER_LINK + 1} of Eq. 3) is {pi[k]:.4g}, beyond +-{MAX_PARAM:g}: "
+            "not a robot's parameter (an identification from corrupted data?)"
+        )
+    if np.any(gains > MAX_DRIVE_GAIN):
+        raise InputError(
+            f"{p}: drive gains {gains.tolist()} beyond {MAX_DRIVE_GAIN:g} N m/A are implausible"
+        )
     if np.any(gains <= 0):
         raise InputError(f"{p}: drive gains must be > 0, got {gains.tolist()}")
     eps = d.get("friction_eps")

@@ -108,9 +108,7 @@ def test_bad_input_file_gives_one_line_and_a_documented_code(tmp_path, path, cmd
     out_dir.mkdir()
     args = build_args(cmd, bad, out_dir)
     if args is None:
-        pytest.skip(
-            f"{' '.join(path)}: an empty config is valid, or arguments this walk cannot supply"
-        )
+        pytest.skip(f"{' '.join(path)}: empty config is valid, or args not suppliable")
     before = hashlib.sha256(bad.read_bytes()).hexdigest() if bad.is_file() else None
     r = CliRunner().invoke(main, [*path, *args])
     text = r.output

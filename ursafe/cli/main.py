@@ -22,6 +22,7 @@ CLI_MODULES = [
     "ursafe.cli.detection",
     "ursafe.cli.tuning",
     "ursafe.cli.evaluate",
+    "ursafe.cli.fleet",
     "ursafe.cli.pipeline",
 ]
 

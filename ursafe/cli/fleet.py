@@ -1,0 +1,279 @@
+"""CLI commands for fleets (thin layer over :mod:`ursafe.fleet` and
+:mod:`ursafe.experiment.fleet_sim`).
+
+``ursafe fleet MANIFEST -o OUTDIR [--scheduler ADDRESS | --workers N | --serial]``
+replays every log of a fleet manifest through ``detect`` on a Dask cluster;
+``ursafe simulate-fleet N -o DIR`` writes a synthetic fleet (logs, models,
+thresholds and ``manifest.toml``) to try it on. docs/fleet.md.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ursafe.cli.common import handle_errors, progress
+
+
+def _config(path: Path | None) -> dict[str, Any]:
+    from ursafe.config import load_config
+
+    return load_config(path)
+
+
+_config_option = click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="TOML config merged over the built-in default ([fleet], [detection], "
+    "[simulate_fleet], [simulation], [thresholds]).",
+)
+
+
+@click.command("fleet")
+@click.argument("manifest", metavar="MANIFEST", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    "outdir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder: events table, logs.csv, failures.json, summary.json, report.md, "
+    "fleet.png.",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="ADDRESS",
+    help="A running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster).",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Local cluster worker processes, one thread each (default [fleet] workers; "
+    "0 = one per usable core).",
+)
+@click.option("--serial", is_flag=True, help="Replay in this process, without Dask.")
+@click.option(
+    "--group-size",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Logs of one robot per task (default [fleet] group_size; 0 = about four tasks per "
+    "worker).",
+)
+@click.option(
+    "--connect-timeout",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    metavar="S",
+    help="Seconds to wait for --scheduler to answer (default [fleet] connect_timeout).",
+)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["csv", "parquet"]),
+    default=None,
+    help="Events table format (parquet needs pyarrow, the extra 'tables'). Default [fleet].",
+)
+@click.option(
+    "--observer",
+    "observers",
+    multiple=True,
+    metavar="LABEL",
+    help="Detector of the thresholds files to run (repeatable). Default: all of them.",
+)
+@click.option(
+    "--friction-eps",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    metavar="RAD/S",
+    help="Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: each thresholds file's.",
+)
+@click.option(
+    "--plot",
+    "plot_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Write the events per robot per hour and per joint here (default OUTDIR/fleet.png).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@_config_option
+@handle_errors
+def fleet_cmd(
+    manifest: Path,
+    outdir: Path,
+    scheduler: str | None,
+    workers: int | None,
+    serial: bool,
+    group_size: int | None,
+    connect_timeout: float | None,
+    fmt: str | None,
+    observers: tuple[str, ...],
+    friction_eps: float | None,
+    plot_path: Path | None,
+    as_json: bool,
+    config_path: Path | None,
+) -> None:
+    """Replay a fleet's logs through `ursafe detect`, on a Dask cluster.
+
+    MANIFEST (TOML or CSV) lists per robot its model.json, thresholds file and logs
+    (files or globs; HDF5, UR CSV, RTDE CSV). Each log gives the events of `ursafe
+    detect` on it; a log that fails is recorded with its error and the others go on.
+    Exit code: the most severe over the fleet (0 clear, 1 a collision, 3 a log not
+    evaluated, 4 a bad log or input, 5 internal).
+    """
+    from ursafe.fleet.manifest import read_manifest
+    from ursafe.fleet.replay import DetectOptions
+    from ursafe.fleet.workflow import FleetSettings, check_outputs, run_fleet, write_fleet
+
+    if scheduler and serial:
+        raise click.UsageError("--scheduler and --serial exclude each other")
+    if scheduler and workers is not None:
+        raise click.UsageError("--workers applies to the local cluster, not to --scheduler")
+    config = _config(config_path)
+    settings = FleetSettings.from_config(
+        config.get("fleet", {}),
+        workers=workers,
+        scheduler=scheduler,
+        serial=serial or None,
+        group_size=group_size,
+        connect_timeout=connect_timeout,
+        format=fmt,
+    )
+    options = DetectOptions.from_config(config, labels=observers or None, friction_eps=friction_eps)
+    m = read_manifest(manifest)
+    check_outputs(m, outdir, settings.format, plot_path)
+    result = run_fleet(m, settings, options, progress)
+    s = write_fleet(result, outdir, settings.format, plot_path)
+    for lr in result.failures:
+        progress(f"failed: {lr.log} ({lr.robot}): {lr.error}")
+    progress(f"wrote {outdir}")
+    if as_json:
+        click.echo(json.dumps(s, indent=2, default=str))
+    else:
+        st = s["status"]
+        click.echo(
+            f"{s['n_logs']} log(s) of {s['n_robots']} robot(s) on {s['where']}: "
+            f"{st['clear']} clear, {st['collision']} collision, {st['not evaluated']} not "
+            f"evaluated, {st['failed']} failed; {s['n_events']} event(s)"
+        )
+        rate = s["robot_hours_per_minute"]
+        click.echo(
+            f"{s['robot_hours']:.3f} robot-hours in {s['wall_s']:.1f} s"
+            + (f" ({rate:.3f} robot-hours per minute)" if rate is not None else "")
+        )
+        for name, d in s["robots"].items():
+            click.echo(
+                f"  {name}: {d['logs']} log(s), {d['events']} event(s), {d['failed']} failed"
+            )
+    if result.exit_code:
+        sys.exit(result.exit_code)
+
+
+@click.command("simulate-fleet")
+@click.argument("robots", metavar="N", type=click.IntRange(min=1))
+@click.option(
+    "-o",
+    "--output",
+    "outdir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder (manifest.toml, schedule.json, one folder per arm).",
+)
+@click.option("--logs-per-robot", type=click.IntRange(min=1), default=None, help="Logs per arm.")
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    metavar="S",
+    help="Length of each log.",
+)
+@click.option(
+    "--free-duration",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    metavar="S",
+    help="Length of each arm's collision-free run (its thresholds).",
+)
+@click.option(
+    "--collisions-per-log",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="Mean number of contacts per log (Poisson).",
+)
+@click.option(
+    "--rate",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    metavar="HZ",
+    help="Logging rate (default [simulation] log_rate).",
+)
+@click.option("--start", default=None, metavar="ISO8601", help="Time of every arm's first log.")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed of everything.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@_config_option
+@handle_errors
+def simulate_fleet_cmd(
+    robots: int,
+    outdir: Path,
+    logs_per_robot: int | None,
+    duration: float | None,
+    free_duration: float | None,
+    collisions_per_log: float | None,
+    rate: float | None,
+    start: str | None,
+    seed: int | None,
+    as_json: bool,
+    config_path: Path | None,
+) -> None:
+    """A synthetic fleet of N simulated UR10e arms, to try `ursafe fleet` on.
+
+    Each arm has perturbed truth parameters, its own model.json (with an
+    identification error), thresholds from a collision-free run and logs with a
+    seeded collision schedule of its own; DIR/manifest.toml lists them, so
+    `ursafe fleet DIR/manifest.toml -o OUT` runs at once. Settings: [simulate_fleet].
+    """
+    from ursafe.experiment.fleet_sim import FleetSimSettings, simulate_fleet
+
+    config = _config(config_path)
+    settings = FleetSimSettings.from_config(
+        config.get("simulate_fleet", {}),
+        robots=robots,
+        logs_per_robot=logs_per_robot,
+        duration=duration,
+        free_duration=free_duration,
+        collisions_per_log=collisions_per_log,
+        log_rate=rate,
+        start=start,
+        seed=seed,
+    )
+    fleet = simulate_fleet(settings, outdir, config, progress)
+    n_contacts = sum(len(v["collisions"]) for v in fleet.schedule["logs"].values())
+    progress(f"wrote {fleet.manifest}")
+    if as_json:
+        click.echo(
+            json.dumps(
+                {
+                    "manifest": str(fleet.manifest),
+                    "robots": fleet.robots,
+                    "n_logs": fleet.n_logs,
+                    "n_contacts": n_contacts,
+                },
+                indent=2,
+            )
+        )
+    else:
+        click.echo(
+            f"{settings.robots} arm(s), {fleet.n_logs} log(s) of {settings.duration:g} s, "
+            f"{n_contacts} contact(s): {fleet.manifest}"
+        )
+
+
+COMMANDS: list[click.Command] = [fleet_cmd, simulate_fleet_cmd]

@@ -1,0 +1,203 @@
+"""Running the tasks of a fleet: in this process, on a local Dask cluster, or on a
+Dask scheduler at an address.
+
+Grouping (:func:`make_tasks`): the logs of each robot, in manifest order, are cut
+into groups of ``group_size`` logs (0 = automatic: about four tasks per worker
+thread over the fleet, so a slow group does not leave the other workers idle, and
+never a group across two robots). Each group is one task
+(:class:`~ursafe.fleet.replay.Task`).
+
+Local cluster (:func:`open_client` without an address): ``workers`` processes of one
+thread each (a process per core: the replay is NumPy-bound and holds the GIL between
+its vector operations), BLAS/OpenMP pinned to one thread in every worker's
+environment, no dashboard. With an address (``tcp://host:8786``): the client waits
+at most ``connect_timeout`` seconds for the scheduler to answer, then fails.
+Dask (``dask.distributed``) is the optional extra ``ursafe[fleet]``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from ursafe.errors import EXIT_INTERNAL, InputError, UrsafeError
+from ursafe.fleet.manifest import Manifest
+from ursafe.fleet.replay import DetectOptions, LogResult, Task, TaskResult, run_task
+
+__all__ = ["BLAS_ENV", "make_tasks", "open_client", "require_dask", "run_tasks"]
+
+#: environment of local workers: one BLAS / OpenMP thread each
+BLAS_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+}
+
+
+def require_dask() -> Any:
+    """``distributed``, or an error naming the extra to install."""
+    try:
+        import distributed
+    except ImportError:
+        raise UrsafeError(
+            "ursafe fleet needs Dask (dask.distributed), the optional extra 'fleet': "
+            "pip install 'ursafe[fleet]' (or run it with --serial)"
+        ) from None
+    return distributed
+
+
+def make_tasks(
+    manifest: Manifest, options: DetectOptions, group_size: int = 0, slots: int = 1
+) -> list[Task]:
+    """The tasks of a fleet (see the module docstring); ``slots``: worker threads."""
+    if group_size < 0:
+        raise InputError(f"group size must be >= 0 (0 = automatic), got {group_size}")
+    if group_size == 0:
+        group_size = max(1, math.ceil(manifest.n_logs / (4 * max(1, slots))))
+    tasks = []
+    for r in manifest.robots:
+        logs = [(lg.path, lg.start) for lg in r.logs]
+        for k in range(0, len(logs), group_size):
+            tasks.append(
+                Task(
+                    key=f"ursafe-fleet-{r.name}-{k // group_size + 1}",
+                    robot=r.name,
+                    model=r.model,
+                    thresholds=r.thresholds,
+                    logs=tuple(logs[k : k + group_size]),
+                    options=options,
+                )
+            )
+    return tasks
+
+
+@contextlib.contextmanager
+def open_client(
+    scheduler: str | None = None,
+    workers: int = 2,
+    connect_timeout: float = 5.0,
+    progress: Callable[[str], None] | None = None,
+) -> Iterator[Any]:
+    """A ``distributed.Client``: on ``scheduler`` (an address), else on a new local
+    cluster of ``workers`` one-thread processes (closed on exit).
+
+    Raises
+    ------
+    UrsafeError
+        Dask missing, or no scheduler answered at ``scheduler`` within ``connect_timeout``.
+    """
+    distributed = require_dask()
+    import dask
+
+    say = progress or (lambda _m: None)
+    if not (math.isfinite(connect_timeout) and connect_timeout > 0):
+        raise InputError(f"connect timeout must be > 0 s, got {connect_timeout}")
+    timeout = f"{connect_timeout}s"
+    with dask.config.set(
+        {
+            "distributed.comm.timeouts.connect": timeout,
+            "distributed.nanny.pre-spawn-environ": BLAS_ENV,
+        }
+    ):
+        if scheduler:
+            say(f"[fleet] connecting to the Dask scheduler at {scheduler}")
+            try:
+                client = distributed.Client(scheduler, timeout=timeout, set_as_default=False)
+            except (OSError, TimeoutError) as exc:
+                raise UrsafeError(
+                    f"--scheduler {scheduler}: no Dask scheduler answered within "
+                    f"{connect_timeout:g} s ({' '.join(str(exc).split())[:160]})"
+                ) from None
+            except ValueError as exc:
+                raise InputError(f"--scheduler {scheduler!r}: {exc}") from None
+            try:
+                yield client
+            finally:
+                client.close()
+            return
+        if workers < 1:
+            raise InputError(f"--workers must be >= 1, got {workers}")
+        say(f"[fleet] starting a local Dask cluster of {workers} worker(s), 1 thread each")
+        cluster = distributed.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            env=BLAS_ENV,
+        )
+        try:
+            client = distributed.Client(cluster, set_as_default=False)
+            try:
+                yield client
+            finally:
+                client.close()
+        finally:
+            cluster.close()
+
+
+def _lost(task: Task, exc: BaseException) -> TaskResult:
+    """A task whose worker failed (killed, lost): every log of it failed."""
+    msg = f"the task failed on the cluster: {type(exc).__name__}: {' '.join(str(exc).split())}"
+    return TaskResult(
+        task.key,
+        "?",
+        [
+            LogResult(task.robot, p, s, EXIT_INTERNAL, "failed", error=msg[:400])
+            for p, s in task.logs
+        ],
+        0.0,
+        False,
+        "none",
+    )
+
+
+def run_tasks(
+    tasks: Sequence[Task],
+    client: Any | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[TaskResult]:
+    """Run ``tasks`` on ``client`` (a ``distributed.Client``), or here when it is None.
+
+    Results come back in the order of ``tasks`` whatever the order they finish in.
+    """
+    say = progress or (lambda _m: None)
+    n_logs = sum(len(t.logs) for t in tasks)
+    done_logs = 0
+    results: dict[str, TaskResult] = {}
+
+    def report(res: TaskResult) -> None:
+        nonlocal done_logs
+        done_logs += len(res.logs)
+        bad = sum(lr.status == "failed" for lr in res.logs)
+        say(
+            f"[fleet] {len(results)}/{len(tasks)} tasks, {done_logs}/{n_logs} logs "
+            f"({res.key} on {res.worker}, {res.seconds:.1f} s"
+            + (f", {bad} failed" if bad else "")
+            + ")"
+        )
+
+    if client is None:
+        for t in tasks:
+            results[t.key] = run_task(t)
+            report(results[t.key])
+        return [results[t.key] for t in tasks]
+    distributed = require_dask()
+    futures = {client.submit(run_task, t, key=t.key, pure=False): t for t in tasks}
+    try:
+        for fut in distributed.as_completed(list(futures), loop=client.loop):
+            t = futures[fut]
+            try:
+                results[t.key] = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker: the rest goes on
+                results[t.key] = _lost(t, exc)
+            report(results[t.key])
+    finally:
+        for fut in futures:
+            fut.release()
+    return [results[t.key] for t in tasks]

@@ -1,0 +1,324 @@
+"""What a worker runs: one task = a group of logs of one robot through ``detect``.
+
+A :class:`Task` holds only paths and settings (a few hundred bytes pickled); the
+worker opens the model, the thresholds and every log itself (h5py handles do not
+travel between processes), replays the logs with :func:`replay_group` -- exactly
+the library call behind ``ursafe detect`` -- and sends back one :class:`LogResult`
+per log (the detect report, or the error of a log that failed). The model
+(``model.json`` -> :class:`~ursafe.observers.RobotDynamics`, and with it the
+generated model code) is loaded once per worker process and kept in a cache keyed
+by the file's path, size and modification time; BLAS runs single-threaded inside a
+task (one task per worker thread, so the workers do not oversubscribe the cores).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import EXIT_BAD_INPUT, EXIT_COLLISION, EXIT_INTERNAL, EXIT_OK, UrsafeError
+
+__all__ = [
+    "DetectOptions",
+    "LogResult",
+    "Task",
+    "TaskResult",
+    "error_exit_code",
+    "replay_group",
+    "run_task",
+]
+
+#: status of a log by its exit code
+STATUS = {0: "clear", 1: "collision", 3: "not evaluated"}
+
+
+@dataclass(frozen=True)
+class DetectOptions:
+    """The settings of ``ursafe detect`` that a fleet replay uses (``[detection]``).
+
+    ``friction_eps``: None = the thresholds file's (as ``detect`` without
+    ``--friction-eps``); 0 = sign. ``config_dual``: the config's dual detectors,
+    used for a thresholds file without its own ``dual`` list (as ``detect``).
+    """
+
+    merge_gap: float = 0.2
+    warmup: float = 1.0
+    tolerance: float = 0.5
+    min_samples: int = 3
+    labels: tuple[str, ...] = ()
+    friction_eps: float | None = None
+    config_dual: tuple[tuple[str, str], ...] = ()
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any], **overrides: Any) -> DetectOptions:
+        """Options from ``[detection]`` (the defaults of ``ursafe detect``)."""
+        from ursafe.detection.pipeline import parse_dual
+
+        dc = config.get("detection", {})
+        values: dict[str, Any] = {
+            "merge_gap": float(dc.get("merge_gap", 0.2)),
+            "warmup": float(dc.get("warmup", 1.0)),
+            "tolerance": float(dc.get("tolerance", 0.5)),
+            "min_samples": int(dc.get("min_samples", 3)),
+            "config_dual": tuple(tuple(parse_dual(d)) for d in dc.get("dual", [])),
+        }
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        values["labels"] = tuple(values.get("labels", ()))
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class Task:
+    """A group of logs of one robot (sent to a worker)."""
+
+    key: str
+    robot: str
+    model: str
+    thresholds: str
+    logs: tuple[tuple[str, str | None], ...]  # (path, start)
+    options: DetectOptions
+
+
+@dataclass
+class LogResult:
+    """The outcome of one log: the detect ``report`` or the ``error`` (then ``report`` None)."""
+
+    robot: str
+    log: str
+    start: str | None
+    exit_code: int
+    status: str
+    report: dict[str, Any] | None = None
+    error: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class TaskResult:
+    """What a task sends back: its logs' results and where and how it ran."""
+
+    key: str
+    worker: str
+    logs: list[LogResult]
+    seconds: float
+    model_loaded: bool
+    replay: str
+
+
+def error_exit_code(exc: BaseException) -> int:
+    """The exit code of an error (the table of :mod:`ursafe.errors`)."""
+    if isinstance(exc, UrsafeError):
+        return int(exc.exit_code)
+    if isinstance(exc, OSError | ValueError | KeyError):  # unreadable / malformed input
+        return EXIT_BAD_INPUT
+    return EXIT_INTERNAL
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if isinstance(exc, UrsafeError) else f"{type(exc).__name__}: {text}"
+
+
+def report_exit_code(report: dict[str, Any]) -> int:
+    """Exit code of one detect report: its own ``exit_code`` if it states one (a log
+    with too little coverage), else 1 with a detection of the thresholded detectors,
+    else 0."""
+    code = report.get("exit_code")
+    if isinstance(code, int) and not isinstance(code, bool):
+        return code
+    return EXIT_COLLISION if report.get("combined") else EXIT_OK
+
+
+# --------------------------------------------------------------------------- worker caches
+
+#: per-process caches (a worker process keeps them between tasks)
+_MODELS: dict[tuple[Any, ...], tuple[Any, np.ndarray, np.ndarray]] = {}
+_THRESHOLDS: dict[tuple[Any, ...], dict[str, Any]] = {}
+
+
+def _file_key(path: str) -> tuple[str, int, int]:
+    st = os.stat(path)
+    return (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+
+
+def cached_model(path: str, eps: float | None) -> tuple[tuple[Any, np.ndarray, np.ndarray], bool]:
+    """``((model, gains, pi), loaded_now)`` of ``model.json``, once per process."""
+    from ursafe.detection.modelfile import model_dynamics
+
+    key = (*_file_key(path), eps)
+    if key in _MODELS:
+        return _MODELS[key], False
+    model, gains, mf = model_dynamics(path, friction_eps=eps)
+    _MODELS[key] = (model, gains, mf.pi)
+    return _MODELS[key], True
+
+
+def cached_thresholds(path: str) -> dict[str, Any]:
+    """:func:`~ursafe.detection.pipeline.read_thresholds`, once per process and file."""
+    from ursafe.detection.pipeline import read_thresholds
+
+    key = _file_key(path)
+    if key not in _THRESHOLDS:
+        _THRESHOLDS[key] = read_thresholds(path)
+    return _THRESHOLDS[key]
+
+
+def detect_settings(
+    th: dict[str, Any], options: DetectOptions
+) -> tuple[float | None, list[list[str]] | None]:
+    """``(friction_eps, combos)`` exactly as ``ursafe detect`` chooses them."""
+    if options.friction_eps is None:
+        eps = th.get("friction_eps")
+    else:
+        eps = options.friction_eps if options.friction_eps > 0 else None
+    if th.get("dual"):
+        combos = None  # the file's
+    else:
+        combos = [list(c) for c in options.config_dual if all(lab in th["detectors"] for lab in c)]
+    return eps, combos
+
+
+# --------------------------------------------------------------------------- replay
+
+
+def replay_group(
+    model: Any,
+    gains: np.ndarray,
+    thresholds: dict[str, Any],
+    logs: Sequence[tuple[str, Any]],
+    options: DetectOptions,
+    pi: np.ndarray | None = None,
+    combos: Sequence[Sequence[str]] | None = None,
+) -> tuple[list[dict[str, Any] | BaseException], str]:
+    """Replay a group of logs of one robot; one detect report (or the error) per log.
+
+    Each report is :func:`~ursafe.detection.pipeline.detect_log` of the log with the
+    settings of ``ursafe detect``. A many-logs-at-once replay
+    ``ursafe.detection.pipeline.detect_logs`` is used when the library has it (its
+    reports are those of ``detect_log`` per log); if it raises, the group is replayed
+    log by log so that only the failing log carries the error.
+
+    Returns
+    -------
+    reports : per log, the report dict or the exception. replay : the function used.
+    """
+    from ursafe.detection import pipeline
+
+    kwargs = {
+        "labels": list(options.labels) or None,
+        "merge_gap": options.merge_gap,
+        "warmup": options.warmup,
+        "tolerance": options.tolerance,
+        "min_samples": options.min_samples,
+        "pi": pi,
+        "combos": combos,
+    }
+    batch = getattr(pipeline, "detect_logs", None)
+    if batch is not None and len(logs) > 1:
+        try:
+            got = batch(
+                model,
+                gains,
+                [lg for _, lg in logs],
+                thresholds,
+                log_names=[name for name, _ in logs],
+                **kwargs,
+            )
+            reports = [r[0] if isinstance(r, tuple) else r for r in got]
+            if len(reports) == len(logs):
+                return reports, "detect_logs"
+        except Exception:  # noqa: BLE001 - replayed log by log below, errors per log
+            pass
+    out: list[dict[str, Any] | BaseException] = []
+    for name, log in logs:
+        try:
+            report, _ = pipeline.detect_log(model, gains, log, thresholds, log_name=name, **kwargs)
+            out.append(report)
+        except Exception as exc:  # noqa: BLE001 - a bad log is recorded, the rest goes on
+            out.append(exc)
+    return out, "detect_log"
+
+
+def _failed(task: Task, path: str, start: str | None, exc: BaseException) -> LogResult:
+    return LogResult(
+        robot=task.robot,
+        log=path,
+        start=start,
+        exit_code=error_exit_code(exc),
+        status="failed",
+        error=_one_line(exc),
+    )
+
+
+def run_task(task: Task) -> TaskResult:
+    """Run one task (on a worker, or in this process): open, replay, report."""
+    from ursafe.detection.pipeline import load_any_log
+    from ursafe.trajectory._blas import single_threaded_blas
+
+    t0 = time.perf_counter()
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    with single_threaded_blas():
+        try:
+            th = cached_thresholds(task.thresholds)
+            eps, combos = detect_settings(th, task.options)
+            (model, gains, pi), loaded = cached_model(task.model, eps)
+        except Exception as exc:  # noqa: BLE001 - the robot's files: every log fails with it
+            where = exc if isinstance(exc, UrsafeError) else RuntimeError(_one_line(exc))
+            return TaskResult(
+                task.key,
+                worker,
+                [_failed(task, p, s, where) for p, s in task.logs],
+                time.perf_counter() - t0,
+                False,
+                "none",
+            )
+        results: dict[int, LogResult] = {}
+        loaded_logs: list[tuple[str, Any]] = []
+        index: list[int] = []
+        notes: dict[int, list[str]] = {}
+        for k, (path, start) in enumerate(task.logs):
+            try:
+                log, notes[k] = load_any_log(path)
+                loaded_logs.append((path, log))
+                index.append(k)
+            except Exception as exc:  # noqa: BLE001 - recorded, the rest goes on
+                results[k] = _failed(task, path, start, exc)
+        reports, how = replay_group(model, gains, th, loaded_logs, task.options, pi, combos)
+        for k, (path, log), rep in zip(index, loaded_logs, reports, strict=True):
+            start = task.logs[k][1] or _log_start(log)
+            if isinstance(rep, BaseException):
+                results[k] = _failed(task, path, start, rep)
+                continue
+            code = report_exit_code(rep)
+            results[k] = LogResult(
+                robot=task.robot,
+                log=path,
+                start=start,
+                exit_code=code,
+                status=STATUS.get(code, "failed"),
+                report=rep,
+                notes=notes.get(k, []),
+            )
+    ordered = [results[k] for k in range(len(task.logs))]
+    return TaskResult(task.key, worker, ordered, time.perf_counter() - t0, loaded, how)
+
+
+def _log_start(log: Any) -> str | None:
+    """The log's own ``start_time`` attribute (ISO 8601), if valid."""
+    value = getattr(log, "attrs", {}).get("start_time")
+    if not value:
+        return None
+    from ursafe.errors import InputError
+    from ursafe.experiment.fleet_sim import start_time
+
+    try:
+        return start_time(str(value)).isoformat()
+    except InputError:
+        return None

@@ -36,6 +36,18 @@ _config_option = click.option(
 )
 
 
+def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
+    if value is None:
+        return None
+    from ursafe.errors import UrsafeError
+    from ursafe.fleet.execute import check_address
+
+    try:
+        return check_address(value)
+    except UrsafeError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 @click.command("fleet")
 @click.argument("manifest", metavar="MANIFEST", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
@@ -51,6 +63,7 @@ _config_option = click.option(
     "--scheduler",
     default=None,
     metavar="ADDRESS",
+    callback=_address,
     help="A running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster).",
 )
 @click.option(

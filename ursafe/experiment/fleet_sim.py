@@ -207,24 +207,38 @@ def _trajectory_path(name: str) -> Path:
 
 
 def _schedule(
-    s: FleetSimSettings, rng: np.random.Generator, robot: Any, warmup: float, tolerance: float
+    s: FleetSimSettings,
+    rng: np.random.Generator,
+    robot: Any,
+    warmup: float,
+    tolerance: float,
+    log_rate: float,
 ) -> list[Any]:
     """The contacts of one log (deterministic for the generator's state)."""
     from ursafe.detection.campaign import _link_segment
     from ursafe.experiment.collisions import make_collision
 
-    first = warmup + 0.5
-    n_slots = int(math.floor((s.duration - first - 1.0) / s.slot))
+    first = warmup + 0.5  # contacts start after the detection warm-up
+    lo = min(0.05, max(0.01, 2.5 / log_rate))  # an impact: 10-50 ms, >= 2.5 logging periods
+    room = s.slot - tolerance - 0.5  # a contact, its detection tolerance, 0.5 s recovery
+    if room < lo:
+        raise InputError(
+            f"[simulate_fleet] slot = {s.slot:g} s leaves no room for a contact: it must exceed "
+            f"the detection tolerance ({tolerance:g} s) + 0.5 s + {lo:g} s"
+        )
+    n_slots = int(math.floor((s.duration - first - 0.5) / s.slot))
     k = min(int(rng.poisson(s.collisions_per_log)), max(n_slots, 0))
     out = []
     for j in range(k):
         hard = bool(rng.random() < s.hard_fraction)
         f_lo, f_hi = s.hard_force if hard else s.soft_force
         force = float(np.exp(rng.uniform(np.log(f_lo), np.log(f_hi))))
-        dur = float(rng.uniform(0.01, 0.05)) if hard else float(rng.uniform(0.5, 2.0))
-        dur = min(dur, max(0.01, s.slot - tolerance - 1.0))
+        if hard:
+            dur = float(rng.uniform(lo, max(lo, 0.05)))
+        else:
+            dur = min(float(rng.uniform(0.5, 2.0)), room)
         s0 = first + j * s.slot
-        t_on = float(rng.uniform(s0, max(s0, s0 + s.slot - dur - tolerance - 1.0)))
+        t_on = float(rng.uniform(s0, s0 + room - dur))
         link = int(s.links[int(rng.integers(len(s.links)))])
         point = float(rng.random()) * _link_segment(robot, link)
         d = rng.standard_normal(3)
@@ -409,7 +423,7 @@ def simulate_fleet(
             "logs": [],
         }
         for k in range(s.logs_per_robot):
-            collisions = _schedule(s, rng, robot, warmup, tolerance)
+            collisions = _schedule(s, rng, robot, warmup, tolerance, truth.log_rate)
             phase = float(rng.uniform(0.0, period))
             seed = int(rng.integers(1, 2**31 - 1))
             begin = t0 + dt.timedelta(seconds=k * (s.duration + s.gap))

@@ -27,7 +27,7 @@ from ursafe.errors import EXIT_INTERNAL, InputError, UrsafeError
 from ursafe.fleet.manifest import Manifest
 from ursafe.fleet.replay import DetectOptions, LogResult, Task, TaskResult, run_task
 
-__all__ = ["BLAS_ENV", "make_tasks", "open_client", "require_dask", "run_tasks"]
+__all__ = ["BLAS_ENV", "check_address", "make_tasks", "open_client", "require_dask", "run_tasks"]
 
 #: environment of local workers: one BLAS / OpenMP thread each
 BLAS_ENV = {
@@ -76,11 +76,23 @@ def make_tasks(
     return tasks
 
 
+def check_address(address: str) -> str:
+    """A Dask scheduler address (``tcp://host:port`` or ``host:port``), checked."""
+    require_dask()
+    from distributed.comm.addressing import get_address_host_port
+
+    try:
+        get_address_host_port(address)
+    except ValueError as exc:
+        raise InputError(f"scheduler address {address!r}: {exc}") from None
+    return address
+
+
 @contextlib.contextmanager
 def open_client(
     scheduler: str | None = None,
     workers: int = 2,
-    connect_timeout: float = 5.0,
+    connect_timeout: float = 3.0,
     progress: Callable[[str], None] | None = None,
 ) -> Iterator[Any]:
     """A ``distributed.Client``: on ``scheduler`` (an address), else on a new local
@@ -105,6 +117,7 @@ def open_client(
         }
     ):
         if scheduler:
+            check_address(scheduler)
             say(f"[fleet] connecting to the Dask scheduler at {scheduler}")
             try:
                 client = distributed.Client(scheduler, timeout=timeout, set_as_default=False)
@@ -113,8 +126,6 @@ def open_client(
                     f"--scheduler {scheduler}: no Dask scheduler answered within "
                     f"{connect_timeout:g} s ({' '.join(str(exc).split())[:160]})"
                 ) from None
-            except ValueError as exc:
-                raise InputError(f"--scheduler {scheduler!r}: {exc}") from None
             try:
                 yield client
             finally:

@@ -33,6 +33,7 @@ __all__ = [
     "error_exit_code",
     "replay_group",
     "run_task",
+    "warm_worker",
 ]
 
 #: status of a log by its exit code
@@ -255,6 +256,16 @@ def _failed(task: Task, path: str, start: str | None, exc: BaseException) -> Log
         status="failed",
         error=_one_line(exc),
     )
+
+
+def warm_worker() -> str:
+    """Import the detection code and load the default robot's generated model code in
+    this process (run once on every worker before the tasks); returns the worker id."""
+    from ursafe.detection import pipeline  # noqa: F401 - imported for its side effect
+    from ursafe.model import load_robot
+
+    load_robot()
+    return f"{socket.gethostname()}:{os.getpid()}"
 
 
 def run_task(task: Task) -> TaskResult:

@@ -21,7 +21,7 @@ from typing import Any
 from ursafe.errors import InputError
 from ursafe.fleet.execute import make_tasks, open_client, run_tasks
 from ursafe.fleet.manifest import Manifest, read_manifest
-from ursafe.fleet.replay import DetectOptions
+from ursafe.fleet.replay import DetectOptions, warm_worker
 from ursafe.fleet.report import (
     FleetResult,
     event_rows,
@@ -52,7 +52,7 @@ class FleetSettings:
     scheduler: str | None = None
     serial: bool = False
     group_size: int = 0
-    connect_timeout: float = 5.0
+    connect_timeout: float = 3.0
     format: str = "csv"
 
     def __post_init__(self) -> None:
@@ -80,7 +80,7 @@ class FleetSettings:
         values = {
             "workers": int(section.get("workers", 0)),
             "group_size": int(section.get("group_size", 0)),
-            "connect_timeout": float(section.get("connect_timeout", 5.0)),
+            "connect_timeout": float(section.get("connect_timeout", 3.0)),
             "format": str(section.get("format", "csv")),
         }
         values.update({k: v for k, v in overrides.items() if v is not None})
@@ -133,6 +133,9 @@ def run_fleet(
         client = open_client(settings.scheduler, settings.n_workers, settings.connect_timeout, say)
         with client as c:
             timings["cluster_start"] = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            c.run(warm_worker)
+            timings["warmup"] = time.perf_counter() - t1
             slots = max(1, sum(c.nthreads().values()))
             tasks = make_tasks(m, options, settings.group_size, slots)
             say(

@@ -1,0 +1,301 @@
+"""ursafe fleet / simulate-fleet: manifests, grouping, replay on Dask equal to detect per log."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ursafe.cli.main import main
+from ursafe.errors import InputError
+
+FLEET_CFG = """
+[simulate_fleet]
+slot = 2.0
+collisions_per_log = 3.0
+"""
+
+
+def _cli(*args: str):
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+def _simulate(
+    out: Path, robots: int, logs: int, seed: int, duration: float = 6.0, free: float = 20.0
+) -> Path:
+    cfg = out.parent / f"{out.name}.toml"
+    cfg.write_text(FLEET_CFG)
+    r = _cli(
+        "simulate-fleet", str(robots), "-o", str(out), "--logs-per-robot", str(logs),
+        "--duration", str(duration), "--free-duration", str(free), "--rate", "100",
+        "--seed", str(seed), "-c", str(cfg),
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    return out / "manifest.toml"
+
+
+def _corrupt(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 3])  # a truncated HDF5 file
+
+
+# --------------------------------------------------------------------------- manifest
+
+
+def test_manifest_toml_and_csv_agree(tmp_path):
+    from ursafe.fleet.manifest import read_manifest
+
+    for name in ("a1.h5", "a2.h5", "b.csv"):
+        (tmp_path / name).write_text("x")
+    (tmp_path / "m.toml").write_text(
+        'schema = "ursafe-fleet/1"\n'
+        '[[robot]]\nname = "a"\nmodel = "ma.json"\nthresholds = "ta.json"\nlogs = ["a*.h5"]\n'
+        '[[robot]]\nname = "b"\nmodel = "mb.json"\nthresholds = "tb.json"\n'
+        'logs = [{ path = "b.csv", start = "2026-01-05T06:00:00" }]\n'
+    )
+    (tmp_path / "m.csv").write_text(
+        "robot,model,thresholds,log,start\n"
+        "a,ma.json,ta.json,a*.h5,\n"
+        "b,mb.json,tb.json,b.csv,2026-01-05T06:00:00\n"
+    )
+    mt, mc = read_manifest(tmp_path / "m.toml"), read_manifest(tmp_path / "m.csv")
+    for m in (mt, mc):
+        assert [r.name for r in m.robots] == ["a", "b"]
+        assert [Path(lg.path).name for lg in m.robots[0].logs] == ["a1.h5", "a2.h5"]
+        assert m.robots[1].logs[0].start == "2026-01-05T06:00:00+00:00"  # UTC when no offset
+        assert Path(m.robots[0].model) == tmp_path / "ma.json"
+    assert [(r.model, r.logs) for r in mt.robots] == [(r.model, r.logs) for r in mc.robots]
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["none*.h5"]\n',
+         "no file matches"),
+        ('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["x.h5"]\n'
+         '[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["y.h5"]\n',
+         "listed twice"),
+        ('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["x.h5", "x.h5"]\n',
+         "listed twice"),
+        ('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = []\n', "non-empty"),
+        ('[[robot]]\nname = "a"\nmodel = "m"\nlogs = ["x.h5"]\n', "'thresholds'"),
+        ('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["x.h5"]\nspeed = 1\n',
+         "unknown key"),
+        ('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\n'
+         'logs = [{ path = "x.h5", start = "monday" }]\n', "ISO 8601"),
+        ('schema = "other/2"\n', "unknown manifest schema"),
+    ],
+)  # fmt: skip
+def test_manifest_errors_name_the_file(tmp_path, body, message):
+    from ursafe.fleet.manifest import read_manifest
+
+    p = tmp_path / "m.toml"
+    p.write_text(body)
+    with pytest.raises(InputError, match=message) as err:
+        read_manifest(p)
+    assert str(p) in str(err.value)
+
+
+def test_tasks_group_one_robot_each_and_cover_every_log(tmp_path):
+    from ursafe.fleet.execute import make_tasks
+    from ursafe.fleet.manifest import FleetLog, Manifest, RobotEntry
+    from ursafe.fleet.replay import DetectOptions
+
+    robots = [
+        RobotEntry(f"r{i}", "m", "t", [FleetLog(f"/l/{i}-{k}.h5") for k in range(n)])
+        for i, n in enumerate([7, 1, 4])
+    ]
+    m = Manifest(tmp_path / "m.toml", robots)
+    for size, slots in [(0, 1), (0, 2), (0, 8), (3, 2), (100, 2)]:
+        tasks = make_tasks(m, DetectOptions(), size, slots)
+        flat = [(t.robot, p) for t in tasks for p, _ in t.logs]
+        assert flat == [(r.name, lg.path) for r in robots for lg in r.logs]  # order, no loss
+        limit = size or -(-12 // (4 * slots))
+        assert all(1 <= len(t.logs) <= limit for t in tasks)
+        assert len({t.key for t in tasks}) == len(tasks)
+    with pytest.raises(InputError):
+        make_tasks(m, DetectOptions(), -1)
+
+
+def test_report_exit_codes():
+    from ursafe.errors import CoverageError, SolverError, most_severe
+    from ursafe.fleet.replay import error_exit_code, report_exit_code
+
+    assert report_exit_code({"combined": []}) == 0
+    assert report_exit_code({"combined": [{"t_start": 1.0}]}) == 1
+    assert report_exit_code({"combined": [{"t_start": 1.0}], "exit_code": 3}) == 3
+    assert error_exit_code(CoverageError("short")) == 3
+    assert error_exit_code(SolverError("x")) == 4
+    assert error_exit_code(OSError("truncated")) == 4
+    assert error_exit_code(ZeroDivisionError()) == 5
+    assert most_severe([0, 1, 4, 1]) == 4
+
+
+# --------------------------------------------------------------------------- small fleet, fast
+
+
+@pytest.fixture(scope="module")
+def small_fleet(tmp_path_factory):
+    # short runs: the thresholds do not cover the task (false positives), which does not
+    # matter here: the fleet must give what detect gives
+    return _simulate(
+        tmp_path_factory.mktemp("small") / "sim", robots=1, logs=2, seed=7, duration=4.0, free=4.0
+    )
+
+
+def _detect_json(model: Path, log: Path, th: Path) -> dict:
+    r = CliRunner().invoke(
+        main, ["detect", str(model), str(log), "--thresholds", str(th), "--json"],
+        catch_exceptions=False,
+    )  # fmt: skip
+    return json.loads(r.stdout)
+
+
+def _expected_rows(manifest_dir: Path, robot: dict, log_rel: str) -> dict[str, list]:
+    rep = _detect_json(
+        manifest_dir / robot["model"], manifest_dir / log_rel, manifest_dir / robot["thresholds"]
+    )
+    out = {"detector": rep["events"], "combined": rep["combined"]}
+    b = rep.get("baseline")
+    out["baseline"] = b["events"] if b and b["thresholded"] else []
+    return out
+
+
+def _compare(events: list[dict], sim_dir: Path, manifest_robots: list[dict], skip=()) -> int:
+    n = 0
+    for robot in manifest_robots:
+        for lg in robot["logs"]:
+            path = str(sim_dir / lg["path"])
+            if lg["path"] in skip:
+                assert not [e for e in events if e["log"] == path]
+                continue
+            want = _expected_rows(sim_dir, robot, lg["path"])
+            for kind, evs in want.items():
+                got = [e for e in events if e["log"] == path and e["kind"] == kind]
+                assert len(got) == len(evs), (path, kind)
+                for g, w in zip(got, evs, strict=True):
+                    assert g["t_start"] == w["t_start"] and g["t_end"] == w["t_end"]
+                    assert g["joints"] == ",".join(map(str, w["joints"]))
+                    assert g["peak_joint"] == w["peak_joint"]
+                    assert abs(g["peak"] - w["peak"]) <= 1e-12 * max(1.0, abs(w["peak"]))
+                    if kind == "detector":
+                        assert g["detector"] == w["observer"]
+                    n += 1
+    return n
+
+
+def test_simulate_fleet_writes_a_runnable_fleet(small_fleet):
+    from ursafe.experiment.log import read_log
+    from ursafe.fleet.manifest import read_manifest
+
+    m = read_manifest(small_fleet)
+    sched = json.loads((small_fleet.parent / "schedule.json").read_text())
+    assert m.n_logs == 2 and len(sched["logs"]) == 2
+    n_contacts = 0
+    for rel, entry in sched["logs"].items():
+        log = read_log(small_fleet.parent / rel)
+        assert log.attrs["start_time"] == entry["start"]
+        sim = json.loads(log.attrs["simulation"])
+        assert sim["collisions"] == entry["collisions"]  # the schedule is the log's
+        assert bool(np.any(log.collision)) == bool(entry["collisions"])
+        n_contacts += len(entry["collisions"])
+    assert n_contacts >= 1
+    model = json.loads((small_fleet.parent / "arm01" / "model.json").read_text())
+    truth = np.asarray(model["provenance"]["pi_truth"])
+    assert not np.allclose(model["pi"], truth)  # an identification error
+    assert np.allclose(model["pi"], truth, rtol=0.2)
+
+
+def test_serial_fleet_equals_detect_per_log_parquet(small_fleet, tmp_path):
+    from ursafe.fleet.report import read_events
+
+    out = tmp_path / "out"
+    r = _cli("fleet", str(small_fleet), "-o", str(out), "--serial", "--format", "parquet", "--json")
+    s = json.loads(r.stdout)
+    assert r.exit_code == s["exit_code"] == (1 if s["status"]["collision"] else 0)
+    assert s["status"]["failed"] == 0 and s["n_logs"] == 2
+    events = read_events(out / "events.parquet")
+    sched = json.loads((small_fleet.parent / "schedule.json").read_text())
+    assert s["robot_hours"] == pytest.approx(2 * 4.0 / 3600, rel=1e-3)
+    robots = _manifest_robots(small_fleet)
+    n = _compare(events, small_fleet.parent, robots)
+    assert n == len(events) - sum(e["kind"] == "dual" for e in events)
+    assert (out / "fleet.png").stat().st_size > 0
+    assert len(sched["logs"]) == len((out / "logs.csv").read_text().splitlines()) - 1
+
+
+def _manifest_robots(manifest: Path) -> list[dict]:
+    from ursafe.io import read_toml
+
+    return read_toml(manifest)["robot"]
+
+
+def test_fleet_refuses_bad_inputs_without_output(small_fleet, tmp_path):
+    out = tmp_path / "o"
+    r = _cli("fleet", str(small_fleet), "-o", str(out), "--serial",
+             "--plot", str(small_fleet.parent / "arm01" / "model.json"))  # fmt: skip
+    assert r.exit_code == 4 and "is one of the fleet's input files" in r.stderr
+    assert not out.exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[robot]\n")
+    r = _cli("fleet", str(bad), "-o", str(out), "--serial")
+    assert r.exit_code == 4 and str(bad) in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = _cli("fleet", str(small_fleet), "-o", str(out), "--scheduler", "nonsense::")
+    assert r.exit_code == 2
+
+
+def test_unreachable_scheduler_fails_fast(tmp_path):
+    import socket
+
+    pytest.importorskip("distributed")
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["x.h5"]\n')
+    with socket.socket() as s:  # a loopback port that nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    r = _cli("fleet", str(manifest), "-o", str(tmp_path / "o"),
+             "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1.5")  # fmt: skip
+    wall = time.perf_counter() - t0
+    assert r.exit_code == 4
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("error: --scheduler") and "no Dask scheduler answered" in lines[-1]
+    assert wall < 8.0
+    assert not (tmp_path / "o").exists()
+
+
+# --------------------------------------------------------------------------- the acceptance run
+
+
+@pytest.mark.slow
+def test_fleet_on_two_workers_equals_detect_per_log(tmp_path):
+    """21 simulated logs (3 arms x 7), one corrupted, on a local cluster of 2 workers:
+    the events of `ursafe detect` run log by log; the corrupted log is reported and
+    the others are replayed."""
+    pytest.importorskip("distributed")
+    manifest = _simulate(tmp_path / "sim", robots=3, logs=7, seed=11)
+    robots = _manifest_robots(manifest)
+    bad_rel = robots[1]["logs"][3]["path"]
+    _corrupt(manifest.parent / bad_rel)
+    out = tmp_path / "out"
+    r = _cli("fleet", str(manifest), "-o", str(out), "--workers", "2", "--json")
+    s = json.loads(r.stdout)
+    assert s["n_logs"] == 21 and s["status"]["failed"] == 1
+    assert r.exit_code == s["exit_code"] == 4  # a bad log outranks a collision
+    (fail,) = s["failures"]
+    assert fail["log"] == str(manifest.parent / bad_rel) and fail["exit_code"] == 4
+    assert fail["error"] and "\n" not in fail["error"]
+    assert s["worker_processes"] == 2 and s["where"].startswith("a local Dask cluster")
+    assert s["model_loads"] <= 2 * 3 < s["n_tasks"] + 3  # once per worker and model
+    from ursafe.fleet.report import read_events
+
+    events = read_events(out / "events.csv")
+    n = _compare(events, manifest.parent, robots, skip={bad_rel})
+    assert n == len(events) - sum(e["kind"] == "dual" for e in events)
+    assert n > 0
+    logs_csv = (out / "logs.csv").read_text().splitlines()
+    assert len(logs_csv) == 22 and sum(",failed,4," in line for line in logs_csv) == 1

@@ -125,9 +125,13 @@ def test_report_exit_codes():
     from ursafe.errors import CoverageError, SolverError, most_severe
     from ursafe.fleet.replay import error_exit_code, report_exit_code
 
-    assert report_exit_code({"combined": []}) == 0
-    assert report_exit_code({"combined": [{"t_start": 1.0}]}) == 1
-    assert report_exit_code({"combined": [{"t_start": 1.0}], "exit_code": 3}) == 3
+    ev = [{"t_start": 1.0}]
+    assert report_exit_code({"events": [], "combos": {}, "baseline": None}) == 0
+    assert report_exit_code({"events": ev}) == 1
+    assert report_exit_code({"events": [], "combos": {"a+b": {"events": ev}}}) == 1
+    assert report_exit_code({"events": [], "baseline": {"thresholded": True, "events": ev}}) == 1
+    assert report_exit_code({"events": [], "baseline": {"thresholded": False, "events": ev}}) == 0
+    assert report_exit_code({"events": ev, "exit_code": 3}) == 3
     assert error_exit_code(CoverageError("short")) == 3
     assert error_exit_code(SolverError("x")) == 4
     assert error_exit_code(OSError("truncated")) == 4
@@ -147,25 +151,35 @@ def small_fleet(tmp_path_factory):
     )
 
 
-def _detect_json(model: Path, log: Path, th: Path) -> dict:
+def _detect_json(model: Path, log: Path, th: Path) -> tuple[dict, int]:
     r = CliRunner().invoke(
         main, ["detect", str(model), str(log), "--thresholds", str(th), "--json"],
         catch_exceptions=False,
     )  # fmt: skip
-    return json.loads(r.stdout)
+    return json.loads(r.stdout), r.exit_code
 
 
-def _expected_rows(manifest_dir: Path, robot: dict, log_rel: str) -> dict[str, list]:
-    rep = _detect_json(
+def _expected_rows(manifest_dir: Path, robot: dict, log_rel: str) -> tuple[dict[str, list], int]:
+    rep, code = _detect_json(
         manifest_dir / robot["model"], manifest_dir / log_rel, manifest_dir / robot["thresholds"]
     )
     out = {"detector": rep["events"], "combined": rep["combined"]}
     b = rep.get("baseline")
     out["baseline"] = b["events"] if b and b["thresholded"] else []
-    return out
+    return out, code
 
 
-def _compare(events: list[dict], sim_dir: Path, manifest_robots: list[dict], skip=()) -> int:
+def _log_codes(out: Path) -> dict[str, int]:
+    import csv
+
+    with (out / "logs.csv").open() as fh:
+        return {row["log"]: int(row["exit_code"]) for row in csv.DictReader(fh)}
+
+
+def _compare(
+    events: list[dict], sim_dir: Path, manifest_robots: list[dict], codes: dict, skip=()
+) -> int:
+    """Compare the fleet's events and per-log exit codes with `ursafe detect` log by log."""
     n = 0
     for robot in manifest_robots:
         for lg in robot["logs"]:
@@ -173,7 +187,8 @@ def _compare(events: list[dict], sim_dir: Path, manifest_robots: list[dict], ski
             if lg["path"] in skip:
                 assert not [e for e in events if e["log"] == path]
                 continue
-            want = _expected_rows(sim_dir, robot, lg["path"])
+            want, code = _expected_rows(sim_dir, robot, lg["path"])
+            assert codes[path] == code
             for kind, evs in want.items():
                 got = [e for e in events if e["log"] == path and e["kind"] == kind]
                 assert len(got) == len(evs), (path, kind)
@@ -222,7 +237,7 @@ def test_serial_fleet_equals_detect_per_log_parquet(small_fleet, tmp_path):
     sched = json.loads((small_fleet.parent / "schedule.json").read_text())
     assert s["robot_hours"] == pytest.approx(2 * 4.0 / 3600, rel=1e-3)
     robots = _manifest_robots(small_fleet)
-    n = _compare(events, small_fleet.parent, robots)
+    n = _compare(events, small_fleet.parent, robots, _log_codes(out))
     assert n == len(events) - sum(e["kind"] == "dual" for e in events)
     assert (out / "fleet.png").stat().st_size > 0
     assert len(sched["logs"]) == len((out / "logs.csv").read_text().splitlines()) - 1
@@ -294,7 +309,7 @@ def test_fleet_on_two_workers_equals_detect_per_log(tmp_path):
     from ursafe.fleet.report import read_events
 
     events = read_events(out / "events.csv")
-    n = _compare(events, manifest.parent, robots, skip={bad_rel})
+    n = _compare(events, manifest.parent, robots, _log_codes(out), skip={bad_rel})
     assert n == len(events) - sum(e["kind"] == "dual" for e in events)
     assert n > 0
     logs_csv = (out / "logs.csv").read_text().splitlines()

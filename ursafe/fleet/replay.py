@@ -56,14 +56,19 @@ class DetectOptions:
     labels: tuple[str, ...] = ()
     friction_eps: float | None = None
     config_dual: tuple[tuple[str, str], ...] = ()
+    min_coverage: float = 0.9
+    max_gap_samples: int = 5
 
     @classmethod
     def from_config(cls, config: dict[str, Any], **overrides: Any) -> DetectOptions:
         """Options from ``[detection]`` (the defaults of ``ursafe detect``)."""
+        from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
         from ursafe.detection.pipeline import parse_dual
 
         dc = config.get("detection", {})
         values: dict[str, Any] = {
+            "min_coverage": float(dc.get("min_coverage", DEFAULT_MIN_COVERAGE)),
+            "max_gap_samples": int(dc.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
             "merge_gap": float(dc.get("merge_gap", 0.2)),
             "warmup": float(dc.get("warmup", 1.0)),
             "tolerance": float(dc.get("tolerance", 0.5)),
@@ -128,13 +133,18 @@ def _one_line(exc: BaseException) -> str:
 
 
 def report_exit_code(report: dict[str, Any]) -> int:
-    """Exit code of one detect report: its own ``exit_code`` if it states one (a log
-    with too little coverage), else 1 with a detection of the thresholded detectors,
-    else 0."""
+    """Exit code of one evaluated log's report, as ``ursafe detect`` exits: the report's
+    own ``exit_code`` if it states one, else 1 when any thresholded detector (one of the
+    file's, a dual detector, the thresholded baseline) has an event, else 0."""
     code = report.get("exit_code")
     if isinstance(code, int) and not isinstance(code, bool):
         return code
-    return EXIT_COLLISION if report.get("combined") else EXIT_OK
+    found = bool(report.get("events")) or any(
+        c.get("events") for c in (report.get("combos") or {}).values()
+    )
+    base = report.get("baseline") or {}
+    found = found or bool(base.get("thresholded") and base.get("events"))
+    return EXIT_COLLISION if found else EXIT_OK
 
 
 # --------------------------------------------------------------------------- worker caches
@@ -220,6 +230,8 @@ def replay_group(
         "min_samples": options.min_samples,
         "pi": pi,
         "combos": combos,
+        "min_coverage": options.min_coverage,
+        "max_gap_samples": options.max_gap_samples,
     }
     batch = getattr(pipeline, "detect_logs", None)
     if batch is not None and len(logs) > 1:
@@ -270,6 +282,7 @@ def warm_worker() -> str:
 
 def run_task(task: Task) -> TaskResult:
     """Run one task (on a worker, or in this process): open, replay, report."""
+    from ursafe.detection.modelfile import check_log_robot
     from ursafe.detection.pipeline import load_any_log
     from ursafe.trajectory._blas import single_threaded_blas
 
@@ -297,6 +310,7 @@ def run_task(task: Task) -> TaskResult:
         for k, (path, start) in enumerate(task.logs):
             try:
                 log, notes[k] = load_any_log(path)
+                check_log_robot(task.model, log, path)
                 loaded_logs.append((path, log))
                 index.append(k)
             except Exception as exc:  # noqa: BLE001 - recorded, the rest goes on

@@ -314,3 +314,24 @@ def test_fleet_on_two_workers_equals_detect_per_log(tmp_path):
     assert n > 0
     logs_csv = (out / "logs.csv").read_text().splitlines()
     assert len(logs_csv) == 22 and sum(",failed,4," in line for line in logs_csv) == 1
+
+
+def test_missing_extras_are_one_line_errors_naming_them(monkeypatch, tmp_path):
+    import sys
+
+    from ursafe.errors import UrsafeError
+    from ursafe.fleet.execute import require_dask
+    from ursafe.fleet.report import write_events
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import fails
+    with pytest.raises(UrsafeError, match=r"ursafe\[fleet\]"):
+        require_dask()
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    with pytest.raises(UrsafeError, match=r"ursafe\[tables\]"):
+        write_events([], tmp_path / "e.parquet", "parquet")
+    assert not (tmp_path / "e.parquet").exists()
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["x.h5"]\n')
+    r = _cli("fleet", str(manifest), "-o", str(tmp_path / "o"), "--workers", "1")
+    assert r.exit_code == 4 and "ursafe[fleet]" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -1,0 +1,133 @@
+"""Fleet replay (`ursafe fleet`): robot-hours replayed per wall-clock minute.
+
+A synthetic fleet (`ursafe simulate-fleet`, default config: the simulated UR10e at
+its [simulation] log rate, the [detection] detectors plus the Eq. 38 baseline) of
+ROBOTS arms x LOGS logs of DURATION s; each log file is then hard-linked COPIES
+times under other names, so that the fleet holds ROBOTS * LOGS * COPIES logs to
+replay without simulating all of them (every copy is opened and replayed on its
+own: nothing is cached per log). The same fleet is replayed
+
+* serially, in this process (no Dask): the single-process figure;
+* on a local Dask cluster of 1 worker and of 2 workers (one thread each), in the
+  same run. Throughput counts the replay only (the tasks submitted until the last
+  result), after the cluster started and the workers loaded the model code; the
+  cluster start is in the note.
+
+The scaling ratio (2 workers / 1 worker) has the target 1.7 on a 2-core machine.
+Environment: URSAFE_BENCH_FLEET_ROBOTS, _LOGS, _DURATION, _COPIES (defaults 2, 2,
+60, 6).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ursafe.config import load_config
+from ursafe.experiment.fleet_sim import FleetSimSettings, simulate_fleet, write_manifest_toml
+from ursafe.fleet import DetectOptions, FleetSettings, read_manifest, run_fleet
+
+
+def _env(name: str, default: float) -> float:
+    return float(os.environ.get(f"URSAFE_BENCH_FLEET_{name}", default))
+
+
+def _replicate(fleet, copies: int) -> Path:
+    robots = []
+    for r in fleet.robots:
+        logs = []
+        for lg in r["logs"]:
+            src = fleet.outdir / lg["path"]
+            logs.append(lg)
+            for k in range(1, copies):
+                rel = str(Path(lg["path"]).with_name(f"{Path(lg['path']).stem}-copy{k}.h5"))
+                os.link(src, fleet.outdir / rel)
+                logs.append({"path": rel, "start": lg["start"]})
+        robots.append({**r, "logs": logs})
+    path = fleet.outdir / "manifest-bench.toml"
+    write_manifest_toml(path, robots)
+    return path
+
+
+def run() -> list[dict]:
+    cfg = load_config()
+    robots, logs = int(_env("ROBOTS", 2)), int(_env("LOGS", 2))
+    duration, copies = _env("DURATION", 60.0), int(_env("COPIES", 6))
+    options = DetectOptions.from_config(cfg)
+    say = lambda m: print(m, file=sys.stderr)  # noqa: E731
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        sim = FleetSimSettings.from_config(
+            cfg.get("simulate_fleet", {}), robots=robots, logs_per_robot=logs, duration=duration
+        )
+        fleet = simulate_fleet(sim, Path(d) / "fleet", cfg, say)
+        t_sim = time.perf_counter() - t0
+        manifest = read_manifest(_replicate(fleet, copies))
+        runs = {}
+        for label, settings in [
+            ("serial", FleetSettings(serial=True)),
+            ("1 worker", FleetSettings(workers=1)),
+            ("2 workers", FleetSettings(workers=2)),
+        ]:
+            res = run_fleet(manifest, settings, options, say)
+            assert not res.failures, res.failures[0].error
+            replay = res.timings["replay"]
+            runs[label] = {
+                "hours": res.robot_hours,
+                "replay": replay,
+                "rate": res.robot_hours / (replay / 60.0),
+                "start": res.timings.get("cluster_start", 0.0) + res.timings.get("warmup", 0.0),
+                "tasks": len(res.tasks),
+                "events": [(lr.log, lr.exit_code) for lr in res.logs],
+            }
+    same = runs["serial"]["events"] == runs["1 worker"]["events"] == runs["2 workers"]["events"]
+    hours = runs["serial"]["hours"]
+    what = (
+        f"{manifest.n_logs} logs ({robots} arms x {logs} logs x {copies} copies) of "
+        f"{duration:g} s = {hours:.3f} robot-hours"
+    )
+    rows = [
+        {
+            "name": f"fleet replay, serial single process: {what}",
+            "value": round(runs["serial"]["rate"], 3),
+            "unit": "robot-h/min",
+            "note": f"replay {runs['serial']['replay']:.1f} s; fleet simulated in {t_sim:.0f} s "
+            "(not timed)",
+        }
+    ]
+    for label in ("1 worker", "2 workers"):
+        r = runs[label]
+        rows.append(
+            {
+                "name": f"fleet replay, local Dask cluster, {label}",
+                "value": round(r["rate"], 3),
+                "unit": "robot-h/min",
+                "baseline": round(runs["serial"]["rate"], 3),
+                "baseline_unit": "robot-h/min (serial)",
+                "ratio": round(r["rate"] / runs["serial"]["rate"], 3),
+                "note": f"replay {r['replay']:.1f} s in {r['tasks']} tasks; cluster start and "
+                f"worker warm-up {r['start']:.1f} s (not in the rate)",
+            }
+        )
+    ratio = runs["2 workers"]["rate"] / runs["1 worker"]["rate"]
+    rows.append(
+        {
+            "name": "fleet scaling, 2 workers / 1 worker (same run)",
+            "value": round(ratio, 3),
+            "unit": "x",
+            "baseline": 1.7,
+            "baseline_unit": "x (target)",
+            "ratio": round(ratio / 1.7, 3),
+            "note": f"{os.cpu_count()} logical cores, shared with whatever else runs; per-log "
+            f"exit codes identical in the three runs: {same}",
+        }
+    )
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for row in run():
+        print(row)

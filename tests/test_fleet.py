@@ -335,3 +335,24 @@ def test_missing_extras_are_one_line_errors_naming_them(monkeypatch, tmp_path):
     r = _cli("fleet", str(manifest), "-o", str(tmp_path / "o"), "--workers", "1")
     assert r.exit_code == 4 and "ursafe[fleet]" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_log_too_short_to_evaluate_is_not_evaluated_and_the_rest_goes_on(small_fleet, tmp_path):
+    from ursafe.experiment.log import read_log, write_log
+
+    sim = small_fleet.parent
+    log = read_log(sim / "arm01/logs/arm01-001.h5")
+    write_log(tmp_path / "short.h5", log.select(slice(0, 50)))  # 0.5 s < the 1 s warm-up
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(
+        "robot,model,thresholds,log\n"
+        f"arm01,{sim}/arm01/model.json,{sim}/arm01/thresholds.json,{tmp_path}/short.h5\n"
+        f"arm01,{sim}/arm01/model.json,{sim}/arm01/thresholds.json,{sim}/arm01/logs/arm01-002.h5\n"
+    )
+    r = _cli("fleet", str(manifest), "-o", str(tmp_path / "out"), "--serial", "--json")
+    s = json.loads(r.stdout)
+    assert r.exit_code == s["exit_code"] == 3  # outranks a collision in the other log
+    assert s["status"]["not evaluated"] == 1 and s["status"]["failed"] == 0
+    (f,) = s["failures"]
+    assert f["log"] == str(tmp_path / "short.h5") and f["status"] == "not evaluated"
+    assert _log_codes(tmp_path / "out")[f"{sim}/arm01/logs/arm01-002.h5"] in (0, 1)

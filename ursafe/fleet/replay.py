@@ -23,7 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.errors import EXIT_BAD_INPUT, EXIT_COLLISION, EXIT_INTERNAL, EXIT_OK, UrsafeError
+from ursafe.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_COLLISION,
+    EXIT_INTERNAL,
+    EXIT_NOT_EVALUATED,
+    EXIT_OK,
+    UrsafeError,
+)
 
 __all__ = [
     "DetectOptions",
@@ -260,12 +267,14 @@ def replay_group(
 
 
 def _failed(task: Task, path: str, start: str | None, exc: BaseException) -> LogResult:
+    """A log without a report: ``not evaluated`` (exit 3, too little coverage) or ``failed``."""
+    code = error_exit_code(exc)
     return LogResult(
         robot=task.robot,
         log=path,
         start=start,
-        exit_code=error_exit_code(exc),
-        status="failed",
+        exit_code=code,
+        status="not evaluated" if code == EXIT_NOT_EVALUATED else "failed",
         error=_one_line(exc),
     )
 

@@ -23,7 +23,8 @@ peak            peak estimate [N m] (full precision), on ``peak_joint``
 Per-log table (``logs.csv``): robot, log, status (clear / collision / not evaluated /
 failed), exit code, samples, duration, events, first detection, the report's
 coverage (JSON, when the report has one) and warnings, the error of a failed log.
-``failures.json`` lists the failed logs with their errors; ``summary.json`` and
+``failures.json`` lists the logs without a report (failed, or not evaluated) with
+their errors; ``summary.json`` and
 ``report.md`` the counts, the robot-hours replayed and the throughput; ``fleet.png``
 the events per robot per hour and per joint.
 """
@@ -101,7 +102,8 @@ class FleetResult:
 
     @property
     def failures(self) -> list[LogResult]:
-        return [lr for lr in self.logs if lr.status == "failed"]
+        """The logs without a report (failed, or not evaluated), with their errors."""
+        return [lr for lr in self.logs if lr.error is not None]
 
     @property
     def robot_hours(self) -> float:
@@ -301,7 +303,13 @@ def summary(result: FleetResult, events: Sequence[dict[str, Any]]) -> dict[str, 
         "timings": result.timings,
         "exit_code": result.exit_code,
         "failures": [
-            {"robot": lr.robot, "log": lr.log, "exit_code": lr.exit_code, "error": lr.error}
+            {
+                "robot": lr.robot,
+                "log": lr.log,
+                "status": lr.status,
+                "exit_code": lr.exit_code,
+                "error": lr.error,
+            }
             for lr in result.failures
         ],
     }

@@ -367,6 +367,7 @@ def plot_fleet(path: Path, result: FleetResult, events: Sequence[dict[str, Any]]
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
     import numpy as np
 
     from ursafe.io import atomic_path
@@ -388,23 +389,30 @@ def plot_fleet(path: Path, result: FleetResult, events: Sequence[dict[str, Any]]
             if 1 <= int(j) <= joints.shape[1]:
                 joints[i, int(j) - 1] += 1
     fig, (a1, a2) = plt.subplots(
-        2, 1, figsize=(max(6.0, 0.5 * n_hours + 3), 2.5 + 0.35 * len(robots) * 2), squeeze=True
+        2, 1, figsize=(max(7.0, 0.4 * n_hours + 4), 3.5 + 0.5 * len(robots)), squeeze=True
     )
-    im = a1.imshow(grid, aspect="auto", cmap="viridis", interpolation="nearest")
-    a1.set_yticks(range(len(robots)), robots)
+    mesh = a1.pcolormesh(
+        np.arange(n_hours + 1), np.arange(len(robots) + 1), grid, cmap="viridis", vmin=0
+    )
+    a1.set_yticks(np.arange(len(robots)) + 0.5, robots)
+    a1.invert_yaxis()
+    a1.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     a1.set_xlabel(
-        f"hour from {origin.isoformat()}" if origin is not None else "operating hour of the robot"
+        f"hour since {origin.strftime('%Y-%m-%d %H:%M %Z')}"
+        if origin is not None
+        else "operating hour of the robot"
     )
     a1.set_title("events per robot per hour (all detectors merged)")
-    fig.colorbar(im, ax=a1, label="events")
+    fig.colorbar(mesh, ax=a1, label="events")
     width = 0.8 / 6
     x = np.arange(len(robots))
     for j in range(6):
         a2.bar(x + (j - 2.5) * width, joints[:, j], width, label=f"joint {j + 1}")
     a2.set_xticks(x, robots)
-    a2.set_ylabel("events involving the joint")
-    a2.legend(ncol=6, fontsize="small")
-    a2.set_title("events per robot per joint")
+    a2.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+    a2.set_ylabel("events")
+    a2.legend(ncol=6, fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.12))
+    a2.set_title("events per robot per joint (an event counts for each joint that crossed)")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")

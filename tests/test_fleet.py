@@ -356,3 +356,41 @@ def test_a_log_too_short_to_evaluate_is_not_evaluated_and_the_rest_goes_on(small
     (f,) = s["failures"]
     assert f["log"] == str(tmp_path / "short.h5") and f["status"] == "not evaluated"
     assert _log_codes(tmp_path / "out")[f"{sim}/arm01/logs/arm01-002.h5"] in (0, 1)
+
+
+def test_replay_group_uses_a_many_logs_replay_only_when_it_takes_every_setting(
+    small_fleet, monkeypatch
+):
+    from ursafe.detection import pipeline
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.experiment.log import read_log
+    from ursafe.fleet.replay import DetectOptions, replay_group
+
+    sim = small_fleet.parent
+    th = pipeline.read_thresholds(sim / "arm01/thresholds.json")
+    model, gains, mf = model_dynamics(sim / "arm01/model.json", th.get("friction_eps"))
+    logs = [(str(p), read_log(p)) for p in sorted((sim / "arm01/logs").glob("*.h5"))]
+    opts = DetectOptions()
+    want, how = replay_group(model, gains, th, logs, opts, mf.pi)
+    assert how == "detect_log" and all(isinstance(r, dict) for r in want)
+    calls = []
+
+    def full(model, gains, logs, thresholds, log_names=None, errors="raise", **kw):
+        calls.append(errors)
+        out = [pipeline.detect_log(model, gains, lg, thresholds, log_name=n, **kw)[0]
+               for lg, n in zip(logs, log_names, strict=True)]  # fmt: skip
+        out[0] = {"log": log_names[0], "error": "bad samples", "exit_code": 3}
+        return out
+
+    monkeypatch.setattr(pipeline, "detect_logs", full, raising=False)
+    got, how = replay_group(model, gains, th, logs, opts, mf.pi)
+    assert how == "detect_logs" and calls == ["report"]
+    assert isinstance(got[0], Exception) and got[0].exit_code == 3
+    assert got[1] == want[1]
+
+    def partial(model, gains, logs, thresholds, labels=None, log_names=None):  # too few settings
+        raise AssertionError("must not be called")
+
+    monkeypatch.setattr(pipeline, "detect_logs", partial)
+    got, how = replay_group(model, gains, th, logs, opts, mf.pi)
+    assert how == "detect_log" and got == want

@@ -13,6 +13,7 @@ task (one task per worker thread, so the workers do not oversubscribe the cores)
 
 from __future__ import annotations
 
+import inspect
 import os
 import socket
 import time
@@ -243,19 +244,30 @@ def replay_group(
     batch = getattr(pipeline, "detect_logs", None)
     if batch is not None and len(logs) > 1:
         try:
-            got = batch(
-                model,
-                gains,
-                [lg for _, lg in logs],
-                thresholds,
-                log_names=[name for name, _ in logs],
-                **kwargs,
-            )
-            reports = [r[0] if isinstance(r, tuple) else r for r in got]
-            if len(reports) == len(logs):
+            accepted = inspect.signature(batch).parameters
+        except (TypeError, ValueError):
+            accepted = {}
+        wanted = {**kwargs, "log_names": [name for name, _ in logs]}
+        if "errors" in accepted:
+            wanted["errors"] = "report"  # a failing log gets its error, the others go on
+        # only when it takes every setting of detect_log: the reports must be the same
+        takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in accepted.values())
+        if takes_any or all(k in accepted for k in wanted):
+            try:
+                got = batch(model, gains, [lg for _, lg in logs], thresholds, **wanted)
+            except Exception:  # noqa: BLE001 - replayed log by log below, errors per log
+                got = None
+            if got is not None and len(got) == len(logs):
+                reports: list[dict[str, Any] | BaseException] = []
+                for r in got:
+                    r = r[0] if isinstance(r, tuple) else r
+                    if "error" in r and "events" not in r:
+                        exc = UrsafeError(str(r["error"]))
+                        exc.exit_code = int(r.get("exit_code", EXIT_BAD_INPUT))
+                        reports.append(exc)
+                    else:
+                        reports.append(r)
                 return reports, "detect_logs"
-        except Exception:  # noqa: BLE001 - replayed log by log below, errors per log
-            pass
     out: list[dict[str, Any] | BaseException] = []
     for name, log in logs:
         try:

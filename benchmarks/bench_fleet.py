@@ -75,7 +75,10 @@ def run() -> list[dict]:
             res = run_fleet(manifest, settings, options, say)
             assert not res.failures, res.failures[0].error
             replay = res.timings["replay"]
+            cpu = sum(t.cpu_seconds for t in res.tasks)
             runs[label] = {
+                "cpu_share": cpu / (replay * (1 if settings.serial else settings.workers)),
+                "load": os.getloadavg()[0],
                 "hours": res.robot_hours,
                 "replay": replay,
                 "rate": res.robot_hours / (replay / 60.0),
@@ -94,8 +97,9 @@ def run() -> list[dict]:
             "name": f"fleet replay, serial single process: {what}",
             "value": round(runs["serial"]["rate"], 3),
             "unit": "robot-h/min",
-            "note": f"replay {runs['serial']['replay']:.1f} s; fleet simulated in {t_sim:.0f} s "
-            "(not timed)",
+            "note": f"replay {runs['serial']['replay']:.1f} s, "
+            f"{100 * runs['serial']['cpu_share']:.0f} % of a core; fleet simulated in "
+            f"{t_sim:.0f} s (not timed); load average {runs['serial']['load']:.1f}",
         }
     ]
     for label in ("1 worker", "2 workers"):
@@ -108,8 +112,10 @@ def run() -> list[dict]:
                 "baseline": round(runs["serial"]["rate"], 3),
                 "baseline_unit": "robot-h/min (serial)",
                 "ratio": round(r["rate"] / runs["serial"]["rate"], 3),
-                "note": f"replay {r['replay']:.1f} s in {r['tasks']} tasks; cluster start and "
-                f"worker warm-up {r['start']:.1f} s (not in the rate)",
+                "note": f"replay {r['replay']:.1f} s in {r['tasks']} tasks, the workers got "
+                f"{100 * r['cpu_share']:.0f} % of their cores (CPU time of the tasks / wall / "
+                f"workers); cluster start and worker warm-up {r['start']:.1f} s (not in the "
+                f"rate); load average {r['load']:.1f}",
             }
         )
     ratio = runs["2 workers"]["rate"] / runs["1 worker"]["rate"]
@@ -121,8 +127,9 @@ def run() -> list[dict]:
             "baseline": 1.7,
             "baseline_unit": "x (target)",
             "ratio": round(ratio / 1.7, 3),
-            "note": f"{os.cpu_count()} logical cores, shared with whatever else runs; per-log "
-            f"exit codes identical in the three runs: {same}",
+            "note": f"{os.cpu_count()} logical cores, shared with whatever else runs (the "
+            "workers' CPU share above says how much they got); per-log exit codes identical "
+            f"in the three runs: {same}",
         }
     )
     return rows

@@ -124,6 +124,7 @@ class TaskResult:
     seconds: float
     model_loaded: bool
     replay: str
+    cpu_seconds: float = 0.0
 
 
 def error_exit_code(exc: BaseException) -> int:
@@ -307,7 +308,7 @@ def run_task(task: Task) -> TaskResult:
     from ursafe.detection.pipeline import load_any_log
     from ursafe.trajectory._blas import single_threaded_blas
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     with single_threaded_blas():
         try:
@@ -353,7 +354,15 @@ def run_task(task: Task) -> TaskResult:
                 notes=notes.get(k, []),
             )
     ordered = [results[k] for k in range(len(task.logs))]
-    return TaskResult(task.key, worker, ordered, time.perf_counter() - t0, loaded, how)
+    return TaskResult(
+        task.key,
+        worker,
+        ordered,
+        time.perf_counter() - t0,
+        loaded,
+        how,
+        time.process_time() - c0,
+    )
 
 
 def _log_start(log: Any) -> str | None:

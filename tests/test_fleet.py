@@ -394,3 +394,16 @@ def test_replay_group_uses_a_many_logs_replay_only_when_it_takes_every_setting(
     monkeypatch.setattr(pipeline, "detect_logs", partial)
     got, how = replay_group(model, gains, th, logs, opts, mf.pi)
     assert how == "detect_log" and got == want
+
+
+def test_simulate_fleet_refuses_without_writing(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[simulate_fleet]\nslot = 0.6\n")  # no room for a contact
+    r = _cli("simulate-fleet", "1", "-o", str(tmp_path / "f"), "-c", str(cfg))
+    assert r.exit_code == 4 and "slot" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]  # no folder, no temp
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "keep.txt").write_text("x")
+    r = _cli("simulate-fleet", "1", "-o", str(tmp_path / "full"))
+    assert r.exit_code == 4 and "not empty" in r.stderr
+    assert [p.name for p in (tmp_path / "full").iterdir()] == ["keep.txt"]

@@ -30,6 +30,9 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import math
+import os
+import shutil
+import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -206,6 +209,18 @@ def _trajectory_path(name: str) -> Path:
     raise InputError(f"[simulate_fleet] trajectory {name!r} not found (nor in {TRAJECTORY_DIR})")
 
 
+def _slot_room(s: FleetSimSettings, tolerance: float, log_rate: float) -> tuple[float, float]:
+    """``(shortest impact, room for a contact in a slot)`` [s], checked."""
+    lo = min(0.05, max(0.01, 2.5 / log_rate))  # an impact: 10-50 ms, >= 2.5 logging periods
+    room = s.slot - tolerance - 0.5  # a contact, its detection tolerance, 0.5 s recovery
+    if room < lo:
+        raise InputError(
+            f"[simulate_fleet] slot = {s.slot:g} s leaves no room for a contact: it must exceed "
+            f"the detection tolerance ({tolerance:g} s) + 0.5 s + {lo:g} s"
+        )
+    return lo, room
+
+
 def _schedule(
     s: FleetSimSettings,
     rng: np.random.Generator,
@@ -219,13 +234,7 @@ def _schedule(
     from ursafe.experiment.collisions import make_collision
 
     first = warmup + 0.5  # contacts start after the detection warm-up
-    lo = min(0.05, max(0.01, 2.5 / log_rate))  # an impact: 10-50 ms, >= 2.5 logging periods
-    room = s.slot - tolerance - 0.5  # a contact, its detection tolerance, 0.5 s recovery
-    if room < lo:
-        raise InputError(
-            f"[simulate_fleet] slot = {s.slot:g} s leaves no room for a contact: it must exceed "
-            f"the detection tolerance ({tolerance:g} s) + 0.5 s + {lo:g} s"
-        )
+    lo, room = _slot_room(s, tolerance, log_rate)
     n_slots = int(math.floor((s.duration - first - 0.5) / s.slot))
     k = min(int(rng.poisson(s.collisions_per_log)), max(n_slots, 0))
     out = []
@@ -308,6 +317,37 @@ def simulate_fleet(
     SimulatedFleet
     """
     from ursafe.config import load_config
+
+    say = progress or (lambda _m: None)
+    cfg = config if config is not None else load_config()
+    final = Path(outdir)
+    if final.exists() and not final.is_dir():
+        raise InputError(f"{final}: exists and is not a folder")
+    if final.is_dir() and any(final.iterdir()):
+        raise InputError(f"{final}: exists and is not empty; give a new folder")
+    final.parent.mkdir(parents=True, exist_ok=True)
+    # everything is written into a temporary folder beside, renamed at the end: a failure
+    # or an interruption leaves nothing half-written
+    out = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    try:
+        fleet = _simulate_into(settings, out, final, cfg, say)
+        if final.is_dir():
+            final.rmdir()  # empty, checked above
+        os.replace(out, final)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    return fleet
+
+
+def _simulate_into(
+    settings: FleetSimSettings,
+    out: Path,
+    final: Path,
+    cfg: dict[str, Any],
+    say: Callable[[str], None],
+) -> SimulatedFleet:
+    """:func:`simulate_fleet` writing into ``out``, naming the files as under ``final``."""
     from ursafe.detection.baseline import BASELINE_NAME
     from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
@@ -318,11 +358,6 @@ def simulate_fleet(
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
 
-    say = progress or (lambda _m: None)
-    cfg = config if config is not None else load_config()
-    out = Path(outdir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
     s = settings
     nominal = SimulationSettings.from_config(cfg.get("simulation", {}))
     if s.log_rate:
@@ -330,6 +365,7 @@ def simulate_fleet(
     tc, dc = cfg.get("thresholds", {}), cfg.get("detection", {})
     warmup = float(dc.get("warmup", 1.0))
     tolerance = float(dc.get("tolerance", 0.5))
+    _slot_room(s, tolerance, nominal.log_rate)  # fails now, not after the first simulations
     duals = [parse_dual(d) for d in dc.get("dual", [])]
     spec_text = list(
         dict.fromkeys([*dc.get("observers", ["ndob"]), *(x for p in duals for x in p)])
@@ -402,13 +438,13 @@ def simulate_fleet(
         doc = build_thresholds(
             dyn,
             dgains,
-            [(str(rdir / "free.h5"), free)],
+            [(str(final / name / "free.h5"), free)],
             specs,
             margin=float(tc.get("margin", 0.1)),
             abs_margin=float(tc.get("abs_margin", 0.0)),
             warmup=float(tc.get("warmup", 1.0)),
             config=cfg,
-            model_path=str(model_path),
+            model_path=str(final / name / "model.json"),
             pi=mf.pi,
             kind=str(tc.get("kind", "static")),
             qdd_cutoff=float(tc.get("qdd_cutoff", 30.0)),
@@ -454,4 +490,6 @@ def simulate_fleet(
     manifest = out / "manifest.toml"
     write_json(out / "schedule.json", schedule)
     write_manifest_toml(manifest, robots)
-    return SimulatedFleet(outdir=out, manifest=manifest, robots=robots, schedule=schedule)
+    return SimulatedFleet(
+        outdir=final, manifest=final / "manifest.toml", robots=robots, schedule=schedule
+    )

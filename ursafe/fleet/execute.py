@@ -3,8 +3,8 @@ Dask scheduler at an address.
 
 Grouping (:func:`make_tasks`): the logs of each robot, in manifest order, are cut
 into groups of ``group_size`` logs (0 = automatic: about four tasks per worker
-thread over the fleet, so a slow group does not leave the other workers idle, and
-never a group across two robots). Each group is one task
+thread over the fleet, so a slow group does not leave the other workers idle; at most
+:data:`MAX_AUTO_GROUP` logs; never a group across two robots). Each group is one task
 (:class:`~ursafe.fleet.replay.Task`).
 
 Local cluster (:func:`open_client` without an address): ``workers`` processes of one
@@ -39,6 +39,10 @@ BLAS_ENV = {
 }
 
 
+#: largest automatic group: a lost task costs at most this many logs' replay
+MAX_AUTO_GROUP = 32
+
+
 def require_dask() -> Any:
     """``distributed``, or an error naming the extra to install."""
     try:
@@ -58,7 +62,7 @@ def make_tasks(
     if group_size < 0:
         raise InputError(f"group size must be >= 0 (0 = automatic), got {group_size}")
     if group_size == 0:
-        group_size = max(1, math.ceil(manifest.n_logs / (4 * max(1, slots))))
+        group_size = min(MAX_AUTO_GROUP, max(1, math.ceil(manifest.n_logs / (4 * max(1, slots)))))
     tasks = []
     for r in manifest.robots:
         logs = [(lg.path, lg.start) for lg in r.logs]

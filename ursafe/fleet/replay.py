@@ -44,6 +44,8 @@ __all__ = [
     "warm_worker",
 ]
 
+#: logs of a task opened and replayed together (bounds a worker's memory)
+LOAD_BATCH = 8
 #: status of a log by its exit code
 STATUS = {0: "clear", 1: "collision", 3: "not evaluated"}
 
@@ -282,13 +284,14 @@ def replay_group(
 def _failed(task: Task, path: str, start: str | None, exc: BaseException) -> LogResult:
     """A log without a report: ``not evaluated`` (exit 3, too little coverage) or ``failed``."""
     code = error_exit_code(exc)
+    msg = _one_line(exc)
     return LogResult(
         robot=task.robot,
         log=path,
         start=start,
         exit_code=code,
         status="not evaluated" if code == EXIT_NOT_EVALUATED else "failed",
-        error=_one_line(exc),
+        error=msg if path in msg else f"{path}: {msg}",
     )
 
 
@@ -326,33 +329,39 @@ def run_task(task: Task) -> TaskResult:
                 "none",
             )
         results: dict[int, LogResult] = {}
-        loaded_logs: list[tuple[str, Any]] = []
-        index: list[int] = []
-        notes: dict[int, list[str]] = {}
-        for k, (path, start) in enumerate(task.logs):
-            try:
-                log, notes[k] = load_any_log(path)
-                check_log_robot(task.model, log, path)
-                loaded_logs.append((path, log))
-                index.append(k)
-            except Exception as exc:  # noqa: BLE001 - recorded, the rest goes on
-                results[k] = _failed(task, path, start, exc)
-        reports, how = replay_group(model, gains, th, loaded_logs, task.options, pi, combos)
-        for k, (path, log), rep in zip(index, loaded_logs, reports, strict=True):
-            start = task.logs[k][1] or _log_start(log)
-            if isinstance(rep, BaseException):
-                results[k] = _failed(task, path, start, rep)
-                continue
-            code = report_exit_code(rep)
-            results[k] = LogResult(
-                robot=task.robot,
-                log=path,
-                start=start,
-                exit_code=code,
-                status=STATUS.get(code, "failed"),
-                report=rep,
-                notes=notes.get(k, []),
-            )
+        hows = set()
+        for b in range(0, len(task.logs), LOAD_BATCH):  # bounded memory: a few logs at a time
+            loaded_logs: list[tuple[str, Any]] = []
+            index: list[int] = []
+            notes: dict[int, list[str]] = {}
+            for k in range(b, min(b + LOAD_BATCH, len(task.logs))):
+                path, start = task.logs[k]
+                try:
+                    log, notes[k] = load_any_log(path)
+                    check_log_robot(task.model, log, path)
+                    loaded_logs.append((path, log))
+                    index.append(k)
+                except Exception as exc:  # noqa: BLE001 - recorded, the rest goes on
+                    results[k] = _failed(task, path, start, exc)
+            reports, how = replay_group(model, gains, th, loaded_logs, task.options, pi, combos)
+            hows.add(how)
+            for k, (path, log), rep in zip(index, loaded_logs, reports, strict=True):
+                start = task.logs[k][1] or _log_start(log)
+                if isinstance(rep, BaseException):
+                    results[k] = _failed(task, path, start, rep)
+                    continue
+                code = report_exit_code(rep)
+                results[k] = LogResult(
+                    robot=task.robot,
+                    log=path,
+                    start=start,
+                    exit_code=code,
+                    status=STATUS.get(code, "failed"),
+                    report=rep,
+                    notes=notes.get(k, []),
+                )
+            del loaded_logs
+        how = "+".join(sorted(hows)) or "none"
     ordered = [results[k] for k in range(len(task.logs))]
     return TaskResult(
         task.key,

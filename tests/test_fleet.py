@@ -407,3 +407,21 @@ def test_simulate_fleet_refuses_without_writing(tmp_path):
     r = _cli("simulate-fleet", "1", "-o", str(tmp_path / "full"))
     assert r.exit_code == 4 and "not empty" in r.stderr
     assert [p.name for p in (tmp_path / "full").iterdir()] == ["keep.txt"]
+
+
+@pytest.mark.slow
+def test_local_cluster_gives_the_serial_result(small_fleet, tmp_path):
+    """The small fleet on a local Dask cluster: the same tables as in one process."""
+    pytest.importorskip("distributed")
+    for name, extra in (
+        ("serial", ["--serial"]),
+        ("dask", ["--workers", "2", "--group-size", "1"]),
+    ):
+        r = _cli("fleet", str(small_fleet), "-o", str(tmp_path / name), *extra)
+        assert r.exit_code in (0, 1), r.stderr
+    assert (tmp_path / "dask/events.csv").read_text() == (
+        tmp_path / "serial/events.csv"
+    ).read_text()
+    assert (tmp_path / "dask/logs.csv").read_text() == (tmp_path / "serial/logs.csv").read_text()
+    s = json.loads((tmp_path / "dask/summary.json").read_text())
+    assert s["n_tasks"] == 2 and s["where"] == "a local Dask cluster of 2 worker(s)"

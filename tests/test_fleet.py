@@ -425,3 +425,29 @@ def test_local_cluster_gives_the_serial_result(small_fleet, tmp_path):
     assert (tmp_path / "dask/logs.csv").read_text() == (tmp_path / "serial/logs.csv").read_text()
     s = json.loads((tmp_path / "dask/summary.json").read_text())
     assert s["n_tasks"] == 2 and s["where"] == "a local Dask cluster of 2 worker(s)"
+
+
+def test_real_csv_logs_through_a_csv_manifest_equal_detect(real_data, tmp_path):
+    """The real UR10e collision logs (UR CSV, a glob in a CSV manifest): detect's events."""
+    from ursafe.config import PROJECT_DIR
+    from ursafe.fleet.report import read_events
+
+    model = PROJECT_DIR / "docs/results-real/identify/model.json"
+    if not model.is_file():
+        pytest.skip(f"{model} not found (make reproduce-real)")
+    th = tmp_path / "th.json"
+    free = real_data / "collision" / "collision_free.csv"
+    r = _cli("thresholds", str(model), str(free), "-o", str(th))
+    assert r.exit_code == 0, r.stderr
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(
+        f"robot,model,thresholds,log\nur10e,{model},{th},{real_data}/collision/*.csv\n"
+    )
+    out = tmp_path / "out"
+    r = _cli("fleet", str(manifest), "-o", str(out), "--serial")
+    codes = _log_codes(out)
+    assert len(codes) == 3 and r.exit_code == max(codes.values())
+    robot = {"model": str(model), "thresholds": str(th), "logs": []}
+    robot["logs"] = [{"path": str(p)} for p in sorted((real_data / "collision").glob("*.csv"))]
+    n = _compare(read_events(out / "events.csv"), Path("/"), [robot], codes)
+    assert n > 0

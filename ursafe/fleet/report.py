@@ -22,7 +22,8 @@ peak            peak estimate [N m] (full precision), on ``peak_joint``
 
 Per-log table (``logs.csv``): robot, log, status (clear / collision / not evaluated /
 failed), exit code, samples, duration, events, first detection, the report's
-coverage (JSON, when the report has one) and warnings, the error of a failed log.
+coverage (JSON, when the report has one) and warnings, the reader's notes (a CSV
+import's kept and skipped rows), the error of a failed log.
 ``failures.json`` lists the logs without a report (failed, or not evaluated) with
 their errors; ``summary.json`` and
 ``report.md`` the counts, the robot-hours replayed and the throughput; ``fleet.png``
@@ -79,6 +80,7 @@ LOG_COLUMNS = (
     "first_detection",
     "coverage",
     "warnings",
+    "notes",
     "error",
 )
 
@@ -197,7 +199,8 @@ def log_rows(result: FleetResult) -> list[dict[str, Any]]:
                 "n_events": len(r.get("combined") or []) if lr.report else "",
                 "first_detection": "" if r.get("first_detection") is None else r["first_detection"],
                 "coverage": json.dumps(cov, sort_keys=True, default=str) if cov else "",
-                "warnings": "; ".join([*lr.notes, *(r.get("warnings") or [])]),
+                "warnings": "; ".join(r.get("warnings") or []),
+                "notes": " | ".join(" ".join(n.split()) for n in lr.notes),
                 "error": lr.error or "",
             }
         )

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -56,9 +57,18 @@ def require_dask() -> Any:
 
 
 def make_tasks(
-    manifest: Manifest, options: DetectOptions, group_size: int = 0, slots: int = 1
+    manifest: Manifest,
+    options: DetectOptions,
+    group_size: int = 0,
+    slots: int = 1,
+    run_id: str | None = None,
 ) -> list[Task]:
-    """The tasks of a fleet (see the module docstring); ``slots``: worker threads."""
+    """The tasks of a fleet (see the module docstring); ``slots``: worker threads.
+
+    Task keys carry ``run_id`` (default: random), so that two runs on one long-lived
+    cluster never share a key (the scheduler would hand one the other's result).
+    """
+    run_id = run_id or uuid.uuid4().hex[:12]
     if group_size < 0:
         raise InputError(f"group size must be >= 0 (0 = automatic), got {group_size}")
     if group_size == 0:
@@ -69,7 +79,7 @@ def make_tasks(
         for k in range(0, len(logs), group_size):
             tasks.append(
                 Task(
-                    key=f"ursafe-fleet-{r.name}-{k // group_size + 1}",
+                    key=f"ursafe-fleet-{run_id}-{r.name}-{k // group_size + 1}",
                     robot=r.name,
                     model=r.model,
                     thresholds=r.thresholds,

@@ -13,7 +13,9 @@ own: nothing is cached per log). The same fleet is replayed
   result), after the cluster started and the workers loaded the model code; the
   cluster start is in the note.
 
-The scaling ratio (2 workers / 1 worker) has the target 1.7 on a 2-core machine.
+The scaling ratio (2 workers / 1 worker) has the target 1.7 on a 2-core machine. On a
+shared machine the workers get less than their cores: the rows say how much CPU they
+got, and a last row estimates the ratio on free cores from the tasks' CPU time.
 Environment: URSAFE_BENCH_FLEET_ROBOTS, _LOGS, _DURATION, _COPIES (defaults 2, 2,
 60, 6).
 """
@@ -77,6 +79,7 @@ def run() -> list[dict]:
             replay = res.timings["replay"]
             cpu = sum(t.cpu_seconds for t in res.tasks)
             runs[label] = {
+                "cpu": cpu,
                 "cpu_share": cpu / (replay * (1 if settings.serial else settings.workers)),
                 "load": os.getloadavg()[0],
                 "hours": res.robot_hours,
@@ -130,6 +133,21 @@ def run() -> list[dict]:
             "note": f"{os.cpu_count()} logical cores, shared with whatever else runs (the "
             "workers' CPU share above says how much they got); per-log exit codes identical "
             f"in the three runs: {same}",
+        }
+    )
+    cpu1, cpu2 = runs["1 worker"]["cpu"], runs["2 workers"]["cpu"]
+    rows.append(
+        {
+            "name": "fleet scaling on free cores, estimated: 2 x CPU time (1 worker) / CPU time "
+            "(2 workers)",
+            "value": round(2 * cpu1 / cpu2, 3),
+            "unit": "x",
+            "baseline": 1.7,
+            "baseline_unit": "x (target)",
+            "ratio": round(2 * cpu1 / cpu2 / 1.7, 3),
+            "note": f"the tasks' CPU time: {cpu1:.1f} s on 1 worker, {cpu2:.1f} s on 2; the "
+            "ratio 2 workers would reach with a core each (assumes a task's CPU time does not "
+            "depend on the load; an estimate, not a measurement)",
         }
     )
     return rows

@@ -451,3 +451,25 @@ def test_real_csv_logs_through_a_csv_manifest_equal_detect(real_data, tmp_path):
     robot["logs"] = [{"path": str(p)} for p in sorted((real_data / "collision").glob("*.csv"))]
     n = _compare(read_events(out / "events.csv"), Path("/"), [robot], codes)
     assert n > 0
+
+
+def test_a_robot_with_a_bad_model_fails_its_logs_only(small_fleet, tmp_path):
+    sim = small_fleet.parent
+    bad_model = tmp_path / "model.json"
+    bad_model.write_text('{"schema": "ursafe-model/1", "pi": [1, 2]}')
+    log = f"{sim}/arm01/logs/arm01-001.h5"
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(
+        "robot,model,thresholds,log\n"
+        f"good,{sim}/arm01/model.json,{sim}/arm01/thresholds.json,{log}\n"
+        f"bad,{bad_model},{sim}/arm01/thresholds.json,{sim}/arm01/logs/arm01-002.h5\n"
+        f"gone,{sim}/arm01/model.json,{sim}/arm01/thresholds.json,{tmp_path}/missing.h5\n"
+    )
+    r = _cli("fleet", str(manifest), "-o", str(tmp_path / "out"), "--serial", "--json")
+    s = json.loads(r.stdout)
+    assert r.exit_code == s["exit_code"] == 4
+    assert s["status"]["failed"] == 2 and s["n_logs"] == 3
+    errors = {f["robot"]: f["error"] for f in s["failures"]}
+    assert str(bad_model) in errors["bad"] and "missing.h5" in errors["gone"]
+    assert all("\n" not in e for e in errors.values())
+    assert _log_codes(tmp_path / "out")[log] in (0, 1)  # the good robot was replayed

@@ -473,3 +473,18 @@ def test_a_robot_with_a_bad_model_fails_its_logs_only(small_fleet, tmp_path):
     assert str(bad_model) in errors["bad"] and "missing.h5" in errors["gone"]
     assert all("\n" not in e for e in errors.values())
     assert _log_codes(tmp_path / "out")[log] in (0, 1)  # the good robot was replayed
+
+
+def test_a_scheduler_without_workers_fails_with_one_line(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    manifest = tmp_path / "m.toml"
+    manifest.write_text('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["x.h5"]\n')
+    with distributed.LocalCluster(
+        n_workers=0, processes=False, protocol="tcp://", host="127.0.0.1", dashboard_address=None
+    ) as cluster:  # a scheduler, no worker
+        t0 = time.perf_counter()
+        r = _cli("fleet", str(manifest), "-o", str(tmp_path / "o"),
+                 "--scheduler", cluster.scheduler_address, "--connect-timeout", "1")  # fmt: skip
+        wall = time.perf_counter() - t0
+    assert r.exit_code == 4 and "has no worker" in r.stderr.strip().splitlines()[-1]
+    assert wall < 8.0 and not (tmp_path / "o").exists()

@@ -26,9 +26,24 @@ from typing import Any
 
 from ursafe.errors import EXIT_INTERNAL, InputError, UrsafeError
 from ursafe.fleet.manifest import Manifest
-from ursafe.fleet.replay import DetectOptions, LogResult, Task, TaskResult, run_task
+from ursafe.fleet.replay import (
+    DetectOptions,
+    LogResult,
+    Task,
+    TaskResult,
+    run_task,
+    warm_worker,
+)
 
-__all__ = ["BLAS_ENV", "check_address", "make_tasks", "open_client", "require_dask", "run_tasks"]
+__all__ = [
+    "BLAS_ENV",
+    "check_address",
+    "make_tasks",
+    "open_client",
+    "prepare_workers",
+    "require_dask",
+    "run_tasks",
+]
 
 #: environment of local workers: one BLAS / OpenMP thread each
 BLAS_ENV = {
@@ -164,6 +179,32 @@ def open_client(
                 client.close()
         finally:
             cluster.close()
+
+
+def prepare_workers(client: Any, timeout: float, scheduler: str | None = None) -> list[str]:
+    """Wait (at most ``timeout`` s) for a worker, then load the detection code and the
+    model code on every worker (:func:`~ursafe.fleet.replay.warm_worker`).
+
+    Raises
+    ------
+    UrsafeError
+        No worker joined the scheduler, or a worker cannot run ursafe.
+    """
+    where = f"the Dask scheduler {scheduler}" if scheduler else "the local cluster"
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except (TimeoutError, OSError):
+        raise UrsafeError(
+            f"{where} has no worker (none joined within {timeout:g} s); start some with "
+            "`dask worker ADDRESS --nthreads 1`"
+        ) from None
+    try:
+        return list(client.run(warm_worker).values())
+    except Exception as exc:  # noqa: BLE001 - e.g. ursafe missing on a worker
+        raise UrsafeError(
+            f"the workers of {where} cannot run ursafe ({type(exc).__name__}: "
+            f"{' '.join(str(exc).split())[:200]}); install the same ursafe on every worker"
+        ) from None
 
 
 def _lost(task: Task, exc: BaseException) -> TaskResult:

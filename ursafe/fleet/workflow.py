@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from ursafe.errors import InputError
-from ursafe.fleet.execute import make_tasks, open_client, run_tasks
+from ursafe.fleet.execute import make_tasks, open_client, prepare_workers, run_tasks
 from ursafe.fleet.manifest import Manifest, read_manifest
-from ursafe.fleet.replay import DetectOptions, warm_worker
+from ursafe.fleet.replay import DetectOptions
 from ursafe.fleet.report import (
     FleetResult,
     event_rows,
@@ -134,7 +134,7 @@ def run_fleet(
         with client as c:
             timings["cluster_start"] = time.perf_counter() - t0
             t1 = time.perf_counter()
-            c.run(warm_worker)
+            prepare_workers(c, settings.connect_timeout, settings.scheduler)
             timings["warmup"] = time.perf_counter() - t1
             slots = max(1, sum(c.nthreads().values()))
             tasks = make_tasks(m, options, settings.group_size, slots)

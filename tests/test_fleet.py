@@ -272,14 +272,16 @@ def test_unreachable_scheduler_fails_fast(tmp_path):
     with socket.socket() as s:  # a loopback port that nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
+    args = ["fleet", str(manifest), "-o", str(tmp_path / "o"),
+            "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1.5"]  # fmt: skip
+    _cli(*args)  # the first call also imports Dask's client code (seconds on a loaded machine)
     t0 = time.perf_counter()
-    r = _cli("fleet", str(manifest), "-o", str(tmp_path / "o"),
-             "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1.5")  # fmt: skip
+    r = _cli(*args)
     wall = time.perf_counter() - t0
     assert r.exit_code == 4
     lines = r.stderr.strip().splitlines()
     assert lines[-1].startswith("error: --scheduler") and "no Dask scheduler answered" in lines[-1]
-    assert wall < 8.0
+    assert wall < 5.0  # the 1.5 s timeout, and little more
     assert not (tmp_path / "o").exists()
 
 

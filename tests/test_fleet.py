@@ -482,7 +482,7 @@ def test_a_scheduler_without_workers_fails_with_one_line(tmp_path):
     manifest = tmp_path / "m.toml"
     manifest.write_text('[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["x.h5"]\n')
     with distributed.LocalCluster(
-        n_workers=0, processes=False, protocol="tcp://", host="127.0.0.1", dashboard_address=None
+        n_workers=0, processes=False, protocol="tcp://", host="127.0.0.1", dashboard_address=":0"
     ) as cluster:  # a scheduler, no worker
         t0 = time.perf_counter()
         r = _cli("fleet", str(manifest), "-o", str(tmp_path / "o"),

@@ -10,8 +10,9 @@ thread over the fleet, so a slow group does not leave the other workers idle; at
 Local cluster (:func:`open_client` without an address): ``workers`` processes of one
 thread each (a process per core: the replay is NumPy-bound and holds the GIL between
 its vector operations), BLAS/OpenMP pinned to one thread in every worker's
-environment, no dashboard. With an address (``tcp://host:8786``): the client waits
-at most ``connect_timeout`` seconds for the scheduler to answer, then fails.
+environment, the scheduler's HTTP endpoint on a free port (several clusters can run
+side by side). With an address (``tcp://host:8786``): the client waits at most
+``connect_timeout`` seconds for the scheduler to answer, then fails.
 Dask (``dask.distributed``) is the optional extra ``ursafe[fleet]``.
 """
 
@@ -167,7 +168,7 @@ def open_client(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=":0",
             silence_logs=logging.ERROR,
             env=BLAS_ENV,
         )

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import functools
 import math
 import os
 import shutil
@@ -136,10 +137,10 @@ class FleetSimSettings:
             "log_rate": self.log_rate,
             "gap": self.gap,
         }
-        for name, v in positive.items():
+        for name, v in positive.items():  # type: ignore[assignment]
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InputError(f"{w} {name} must be > 0, got {v!r}")
-        for name, v in nonneg.items():
+        for name, v in nonneg.items():  # type: ignore[assignment]
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InputError(f"{w} {name} must be >= 0, got {v!r}")
         if self.perturbation >= 1:
@@ -465,7 +466,7 @@ def _simulate_into(
             begin = t0 + dt.timedelta(seconds=k * (s.duration + s.gap))
             rel = f"{name}/logs/{name}-{k + 1:03d}.h5"
             log = simulate(
-                lambda t, ph=phase: reference(t, ph),
+                functools.partial(reference, phase=phase),
                 s.duration,
                 truth.replace(seed=seed),
                 robot=robot,

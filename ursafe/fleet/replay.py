@@ -17,7 +17,7 @@ import inspect
 import os
 import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -233,7 +233,7 @@ def replay_group(
     """
     from ursafe.detection import pipeline
 
-    kwargs = {
+    kwargs: dict[str, Any] = {
         "labels": list(options.labels) or None,
         "merge_gap": options.merge_gap,
         "warmup": options.warmup,
@@ -247,7 +247,7 @@ def replay_group(
     batch = getattr(pipeline, "detect_logs", None)
     if batch is not None and len(logs) > 1:
         try:
-            accepted = inspect.signature(batch).parameters
+            accepted: Mapping[str, inspect.Parameter] = inspect.signature(batch).parameters
         except (TypeError, ValueError):
             accepted = {}
         wanted = {**kwargs, "log_names": [name for name, _ in logs]}

@@ -77,7 +77,7 @@ class FleetSettings:
 
     @classmethod
     def from_config(cls, section: dict[str, Any], **overrides: Any) -> FleetSettings:
-        values = {
+        values: dict[str, Any] = {
             "workers": int(section.get("workers", 0)),
             "group_size": int(section.get("group_size", 0)),
             "connect_timeout": float(section.get("connect_timeout", 3.0)),

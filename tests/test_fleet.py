@@ -299,15 +299,17 @@ def test_fleet_on_two_workers_equals_detect_per_log(tmp_path):
     bad_rel = robots[1]["logs"][3]["path"]
     _corrupt(manifest.parent / bad_rel)
     out = tmp_path / "out"
-    r = _cli("fleet", str(manifest), "-o", str(out), "--workers", "2", "--json")
+    r = _cli("fleet", str(manifest), "-o", str(out), "--workers", "2", "--group-size", "2",
+             "--json")  # fmt: skip
     s = json.loads(r.stdout)
-    assert s["n_logs"] == 21 and s["status"]["failed"] == 1
+    assert s["n_logs"] == 21 and s["status"]["failed"] == 1 and s["n_tasks"] == 12
     assert r.exit_code == s["exit_code"] == 4  # a bad log outranks a collision
     (fail,) = s["failures"]
     assert fail["log"] == str(manifest.parent / bad_rel) and fail["exit_code"] == 4
     assert fail["error"] and "\n" not in fail["error"]
     assert s["worker_processes"] == 2 and s["where"].startswith("a local Dask cluster")
-    assert s["model_loads"] <= 2 * 3 < s["n_tasks"] + 3  # once per worker and model
+    assert s["model_loads"] <= 2 * 3 < s["n_tasks"]  # once per worker and model
+    assert [w["blas_threads"] for w in s["worker_info"]] == [1, 1]  # BLAS pinned
     from ursafe.fleet.report import read_events
 
     events = read_events(out / "events.csv")
@@ -490,3 +492,21 @@ def test_a_scheduler_without_workers_fails_with_one_line(tmp_path):
         wall = time.perf_counter() - t0
     assert r.exit_code == 4 and "has no worker" in r.stderr.strip().splitlines()[-1]
     assert wall < 8.0 and not (tmp_path / "o").exists()
+
+
+def test_the_model_is_loaded_once_per_process_and_again_when_it_changes(small_fleet, tmp_path):
+    import os
+    import shutil
+
+    from ursafe.fleet import replay
+
+    model = tmp_path / "model.json"
+    shutil.copy(small_fleet.parent / "arm01" / "model.json", model)
+    (a, _, _), loaded = replay.cached_model(str(model), 0.01)
+    assert loaded
+    (b, _, _), loaded = replay.cached_model(str(model), 0.01)
+    assert not loaded and b is a
+    st = model.stat()
+    os.utime(model, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # the file changed
+    (c, _, _), loaded = replay.cached_model(str(model), 0.01)
+    assert loaded and c is not a

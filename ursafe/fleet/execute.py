@@ -182,9 +182,12 @@ def open_client(
             cluster.close()
 
 
-def prepare_workers(client: Any, timeout: float, scheduler: str | None = None) -> list[str]:
+def prepare_workers(
+    client: Any, timeout: float, scheduler: str | None = None
+) -> list[dict[str, Any]]:
     """Wait (at most ``timeout`` s) for a worker, then load the detection code and the
-    model code on every worker (:func:`~ursafe.fleet.replay.warm_worker`).
+    model code on every worker (:func:`~ursafe.fleet.replay.warm_worker`); returns each
+    worker's id and BLAS thread count.
 
     Raises
     ------

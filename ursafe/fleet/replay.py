@@ -295,14 +295,26 @@ def _failed(task: Task, path: str, start: str | None, exc: BaseException) -> Log
     )
 
 
-def warm_worker() -> str:
+def blas_threads() -> int | None:
+    """The BLAS thread count of this process (None if it cannot be told)."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        env = os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("OMP_NUM_THREADS")
+        return int(env) if env and env.isdigit() else None
+    counts = [d["num_threads"] for d in threadpool_info() if d.get("user_api") == "blas"]
+    return max(counts) if counts else None
+
+
+def warm_worker() -> dict[str, Any]:
     """Import the detection code and load the default robot's generated model code in
-    this process (run once on every worker before the tasks); returns the worker id."""
+    this process (run once on every worker before the tasks); returns the worker's id
+    and its BLAS thread count."""
     from ursafe.detection import pipeline  # noqa: F401 - imported for its side effect
     from ursafe.model import load_robot
 
     load_robot()
-    return f"{socket.gethostname()}:{os.getpid()}"
+    return {"worker": f"{socket.gethostname()}:{os.getpid()}", "blas_threads": blas_threads()}
 
 
 def run_task(task: Task) -> TaskResult:

@@ -96,6 +96,8 @@ class FleetResult:
     workers: int
     wall: float
     timings: dict[str, float] = field(default_factory=dict)
+    #: per worker of a cluster: its id and BLAS thread count (before the tasks)
+    worker_info: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def exit_code(self) -> int:
@@ -291,6 +293,7 @@ def summary(result: FleetResult, events: Sequence[dict[str, Any]]) -> dict[str, 
         "where": result.where,
         "workers": result.workers,
         "worker_processes": len(workers),
+        "worker_info": result.worker_info,
         "model_loads": sum(t.model_loaded for t in result.tasks),
         "replay": sorted({t.replay for t in result.tasks} - {"none"}),
         "n_robots": len(robots),

@@ -129,12 +129,13 @@ def run_fleet(
         results = run_tasks(tasks, None, say)
         timings["replay"] = time.perf_counter() - t1
         where, workers = "this process (serial)", 1
+        worker_info = []
     else:
         client = open_client(settings.scheduler, settings.n_workers, settings.connect_timeout, say)
         with client as c:
             timings["cluster_start"] = time.perf_counter() - t0
             t1 = time.perf_counter()
-            prepare_workers(c, settings.connect_timeout, settings.scheduler)
+            worker_info = prepare_workers(c, settings.connect_timeout, settings.scheduler)
             timings["warmup"] = time.perf_counter() - t1
             slots = max(1, sum(c.nthreads().values()))
             tasks = make_tasks(m, options, settings.group_size, slots)
@@ -160,6 +161,7 @@ def run_fleet(
         workers=workers,
         wall=time.perf_counter() - t0,
         timings=timings,
+        worker_info=worker_info,
     )
 
 

@@ -25,6 +25,7 @@ from ursafe.config import TRAJECTORY_DIR, urdf_path
 from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
 from ursafe.io import write_json, write_text
+from ursafe.progress import Steps
 
 PAPER_RMS = [2.81, 4.16, 1.90, 0.70, 0.65, 0.46]
 PAPER_GAINS = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
@@ -110,14 +111,25 @@ def run_identify(
         timings[name] = round(time.perf_counter() - t0, 3)
         t0 = time.perf_counter()
 
+    source = ident.get("source", "simulate")
+    jointwise = ident.get("jointwise", []) if source != "simulate" else []
+    stages = ["model and base parameters (steps 1-2)"]
+    if source == "simulate":
+        stages += ["trajectory (step 3)", "experiments on the simulated UR10e (step 4)"]
+    else:
+        stages += ["loading the recorded logs (steps 3-4)"]
+    stages += ["processing (step 5)", "drive gains and parameter estimation (step 6)"]
+    if jointwise:
+        stages += ["nonlinear friction (step 6)"]
+    stages += ["validation (step 7)"]
+    steps = Steps(stages, progress, "identify ")
     # 1-2: model and base parameters
-    progress("[1/7] model and base parameters")
+    steps.next(stages[0])
     robot = load_robot(urdf_path(cfg))
     mc = cfg.get("model", {})
     base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
     write_json(outdir / "base.json", base.to_dict())
     tick("model")
-    source = ident.get("source", "simulate")
     payload = cfg_get(ident, "payload_mass", float, 2.805, "identify")
     logs: dict[str, Any] = {}
     truth: dict[str, Any] = {}
@@ -126,14 +138,14 @@ def run_identify(
         from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
         from ursafe.trajectory import load_trajectory
 
-        progress("[3/7] trajectory")
+        steps.next("trajectory (step 3)")
         traj_path = _resolve(ident.get("trajectory", "default.json"))
         val_path = _resolve(ident.get("validation_trajectory", "validation.json"))
         traj = load_trajectory(traj_path)
         vtraj = load_trajectory(val_path)
         write_text(outdir / "trajectory.json", traj_path.read_text())
         tick("trajectory")
-        progress("[4/7] experiments on the simulated UR10e")
+        steps.next("experiments on the simulated UR10e (step 4)", "(3 runs)")
         settings = SimulationSettings.from_config(cfg.get("simulation", {}))
         periods = cfg_get(ident, "periods", int, 1, "identify")
         runs = {
@@ -162,7 +174,7 @@ def run_identify(
         logs["unloaded"] = logs["identification"]
         tick("experiment")
     else:
-        progress("[3-4/7] loading the recorded logs")
+        steps.next("loading the recorded logs (steps 3-4)")
         rows = ident.get("rows", {})
         for name in ("identification", "unloaded", "loaded", "validation"):
             if name not in ident:
@@ -174,7 +186,7 @@ def run_identify(
             logs[name] = log
             write_log(outdir / "raw" / f"{name}.h5", logs[name])
         tick("experiment")
-    progress("[5/7] processing")
+    steps.next("processing (step 5)")
     pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
     sig = {}
     for name, log in logs.items():
@@ -183,7 +195,7 @@ def run_identify(
             write_log(outdir / "processed" / f"{name}.h5", plog)
         sig[name] = signals(plog, name)
     tick("processing")
-    progress("[6/7] drive gains and parameter estimation")
+    steps.next("drive gains and parameter estimation (step 6)")
     ec = cfg.get("estimation", {})
     eps = ec.get("friction_eps") or None
     mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
@@ -225,7 +237,7 @@ def run_identify(
         )
         status = str(models[m].extra.get("sdp_status", ""))
         if "inaccurate" in status or "failed" in status:
-            progress(f"warning: {m}: SDP status {status}")
+            progress(f"  warning: {m}: SDP status {status}{_sdp_status_note(status)}")
         tick(f"estimate_{m}")
     for mod in models.values():
         mod.drive_gains_std = np.asarray(dg.std)
@@ -234,11 +246,10 @@ def run_identify(
     for m, mod in models.items():
         if m != main:
             mod.save(outdir / f"model-{m}.json")
-    jointwise = ident.get("jointwise", []) if source != "simulate" else []
     if jointwise:
         from ursafe.estimation.friction import fit_friction, with_friction_model
 
-        progress(f"[6/7] nonlinear friction from {len(jointwise)} single-joint run(s)")
+        steps.next("nonlinear friction (step 6)", f"from {len(jointwise)} single-joint run(s)")
         jsigs = []
         for f in jointwise:
             jl = _log_from(_resolve(f, data_dir), 0.0)
@@ -248,7 +259,7 @@ def run_identify(
         models[f"{main}+nl-friction"].save(outdir / "model-nl-friction.json")
         write_json(outdir / "friction.json", fit.table())
         tick("friction")
-    progress("[7/7] validation")
+    steps.next("validation (step 7)")
     rms, rre = {}, {}
     for m, mod in models.items():
         v = validate(robot, mod, sig["validation"])
@@ -262,6 +273,23 @@ def run_identify(
     res = IdentifyResult(outdir, outdir / "model.json", rms, dg.gains.tolist(), timings, truth)
     write_text(outdir / "report.md", identify_report(res, models, dg, base, source))
     return res
+
+
+def _sdp_status_note(status: str) -> str:
+    """What an SDP status warning means for the user (see :mod:`ursafe.estimation.sdp`)."""
+    first, _, second = status.partition("; second stage ")
+    if "inaccurate" in first or "failed" in first:
+        return (
+            " (the fit itself reached only reduced accuracy: check the validation RMS and the"
+            " consistency block of the model file)"
+        )
+    if second:
+        return (
+            " (the fit is optimal; only the second stage, which moves the parameters the data"
+            " cannot identify towards the URDF values, stopped at reduced accuracy: the"
+            " torque prediction is unaffected)"
+        )
+    return ""
 
 
 def _row(cells) -> str:
@@ -324,7 +352,7 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
         "",
         "## Identified parameters (physically consistent estimate)",
         "",
-        _row(["joint", "K", "J", "fv", "fc", "f0"]),
+        _row(["joint", "K (N·m/A)", "J (kg·m²)", "fv (N·m·s/rad)", "fc (N·m)", "f0 (N·m)"]),
         _row(["---"] * 6),
     ]
     for j in range(n):
@@ -333,8 +361,17 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
             _row([j + 1, f"{dg.gains[j]:.3f}", *[f"{pc.pi[b + k]:.4f}" for k in (10, 11, 12, 13)]])
         )
     if res.truth:
-        err = np.abs(np.asarray(pc.pi_b) - np.asarray(res.truth["pi_b"]))
-        lines += ["", f"Max |pi_b - pi_b,true| (pc): {err.max():.4g}."]
+        true_b = np.asarray(res.truth["pi_b"])
+        err = np.abs(np.asarray(pc.pi_b) - true_b)
+        k = int(np.argmax(err))
+        rel = err / np.maximum(np.abs(true_b), 1e-9)
+        lines += [
+            "",
+            "Base parameters against the simulator's truth (pc estimate): largest absolute"
+            f" error {err[k]:.4g} on pi_b[{k}] = {base.names[k]} (true {true_b[k]:.4g}; units"
+            " of that combination: kg·m², kg·m, kg, N·m·s/rad or N·m); median relative error"
+            f" {100 * float(np.median(rel)):.1f} %.",
+        ]
     lines += [
         "",
         "![validation](validation.png)",

@@ -5,8 +5,9 @@ Everything in the report is computed in the run from the artefacts it writes
 
 * Figure 1  – the excitation trajectory (q, qd, qdd against the limits)
 * Figure 2  – validation torques
-* Figures 3-6 – NDOB, momentum, Kalman and filtered-dynamics estimates for several tunings
-  (plus the sliding-mode observer), joints 2 and 4 as in the paper
+* Figures 3-6 – NDOB, momentum, Kalman and filtered-dynamics estimates for several tunings,
+  joints 2 and 4 as in the paper (plus an unnumbered sliding-mode figure, which the paper
+  does not have: ``figure-sliding.png``)
 * Figures 7-8 – thresholds and detection instants for a hard and a soft collision
 * Tables 1-2 – identified link, motor and friction parameters with standard deviations
 * Table 3  – observer computation time measured here, tuning simplicity and flexibility
@@ -27,7 +28,8 @@ import numpy as np
 from ursafe.io import write_json, write_text
 from ursafe.pipeline import PAPER_GAINS, PAPER_RMS, _resolve, _row, run_identify
 
-#: The observer tunings of Figures 3-6 (paper §3.3), as detector specs.
+#: The observer tunings of Figures 3-6 (paper §3.3), as detector specs. The file of each
+#: figure is in :data:`FIGURE_FILES`; Figures 7-8 are the collision figures.
 FIGURE_TUNINGS: dict[str, list[str]] = {
     "Figure 3 (NDOB, convergence rate beta)": ["ndob:beta=5", "ndob:beta=30", "ndob:beta=60"],
     "Figure 4 (momentum observer, gain L(4,4))": [
@@ -50,6 +52,16 @@ FIGURE_TUNINGS: dict[str, list[str]] = {
         "sliding:S1=[80,120,80,120,80,120]",
     ],
 }
+#: File name (stem) of each tuning figure: the paper's number, or a name for ours.
+FIGURE_FILES: dict[str, str] = dict(
+    zip(
+        FIGURE_TUNINGS,
+        ["figure-3", "figure-4", "figure-5", "figure-6", "figure-sliding"],
+        strict=True,
+    )
+)
+#: Figure numbers of the two collision figures (paper Figures 7-8).
+COLLISION_FIGURES = {"hard": 7, "soft": 8}
 #: The detectors of Tables 4-5 and Figures 7-8 (paper: beta = 30, beta = 5, UR).
 TABLE_DETECTORS = ["ndob:beta=30", "ndob:beta=5", "momentum", "filtered:cutoff=20", "ur"]
 #: Paper Table 3 (ms per step on a 2.3 GHz laptop) and its tuning judgement.
@@ -60,7 +72,7 @@ PAPER_TABLE3 = {
     "kalman": (0.294, "no", "yes"),
     "filtered": (0.028, "yes", "no"),
 }
-#: The same C++ library built on this machine class with -O2 (issue 6), ms per step.
+#: The same C++ library built on this machine class with -O2, ms per step.
 CPP_O2 = {
     "momentum": 0.0029,
     "ndob": 0.0045,
@@ -251,10 +263,39 @@ def _detections(
     return rows
 
 
-def _paper_times(kind: str) -> str:
-    """The paper's Table 4 (hard) or 5 (soft) detection times, one line."""
+def _paper_times(kind: str, rows: dict[str, tuple[list[float | None], float | None]]) -> list[str]:
+    """The paper's Table 4 (hard) or 5 (soft) next to ours, on a common time origin.
+
+    The paper's times are in its own log's time base (joints 1-4), ours in this log's:
+    the absolute values cannot be compared, so both are also given relative to the
+    earliest detection of their table (ms).
+    """
     table = PAPER_TABLE4 if kind == "hard" else PAPER_TABLE5
-    return "; ".join(f"{k}: " + ", ".join(_fmt(x) for x in v) for k, v in table.items())
+    num = 4 if kind == "hard" else 5
+
+    t0p = min(x for v in table.values() for x in v if x is not None)
+    paper = "; ".join(f"{k}: " + ", ".join(_fmt(x) for x in v) for k, v in table.items())
+    paper_rel = "; ".join(
+        f"{k}: " + ", ".join("–" if x is None else f"{1000 * (x - t0p):+.0f}" for x in v)
+        for k, v in table.items()
+    )
+    ours_all = [x for v in rows.values() for x in v[0][:4] if x is not None]
+    t0o = min(ours_all) if ours_all else None
+    ours_rel = "; ".join(
+        f"{k}: "
+        + ", ".join(
+            "–" if x is None or t0o is None else f"{1000 * (x - t0o):+.0f}" for x in v[0][:4]
+        )
+        for k, v in rows.items()
+    )
+    return [
+        f"Paper (its Table {num}, real UR10e, joints 1-4, s in its own log's time base,"
+        f" origin unknown): {paper}.",
+        "",
+        f"Relative to the earliest detection of each table (ms, joints 1-4): paper"
+        f" (origin {t0p:.3f} s) {paper_rel}; ours"
+        + (f" (origin {t0o:.3f} s) {ours_rel}." if t0o is not None else ": no detection."),
+    ]
 
 
 def _table12(model_path: Path) -> tuple[list[str], list[str]]:
@@ -333,13 +374,11 @@ def _detection_table(
     return out
 
 
-def _observer_section(
-    title, model, gains, log, cfg, outdir, fig_name, collisions, window=None
-) -> list[str]:
+def _observer_section(title, model, gains, log, cfg, outdir, collisions, window=None) -> list[str]:
     lines = []
-    for k, (fig, specs) in enumerate(FIGURE_TUNINGS.items()):
+    for fig, specs in FIGURE_TUNINGS.items():
         est = {s: _replay(model, gains, log, s, cfg, fig) for s in specs}
-        name = f"{fig_name}-{k + 3}.png"
+        name = f"{FIGURE_FILES[fig]}.png"
         _plot_group(
             outdir / name, log, est, collisions=collisions, title=f"{fig}: {title}", window=window
         )
@@ -454,7 +493,6 @@ def reproduce(
         log,
         cfg,
         outdir,
-        "figure",
         [(col.t, col.t + col.duration)],
         (col.t - 1.0, col.t + 2.0),
     )
@@ -463,7 +501,8 @@ def reproduce(
     fig_lines = []
     for k, kind in enumerate(("hard", "soft")):
         col, log = scen[kind]
-        fig = f"figure-{7 + k}.png"
+        num = COLLISION_FIGURES[kind]
+        fig = f"figure-{num}.png"
         rows = _detections(
             model,
             gains,
@@ -473,7 +512,7 @@ def reproduce(
             kind,
             col.t - 0.5,
             outdir / fig,
-            f"Figure {7 + k}: {kind} collision, thresholds and detections",
+            f"Figure {num}: {kind} collision, thresholds and detections",
             collisions=[(col.t, col.t + col.duration)],
             window=(col.t - 1.0, col.t + col.duration + 1.5),
         )
@@ -484,9 +523,9 @@ def reproduce(
             "",
             *_detection_table(rows, robot.n, col.t),
             "",
-            "Paper (real UR10e, its own log's time base): " + _paper_times(kind),
+            *_paper_times(kind, rows),
             "",
-            f"![Figure {7 + k}]({fig})",
+            f"![Figure {num}]({fig})",
             "",
         ]
     write_json(outdir / "detection-tables.json", tables)
@@ -503,17 +542,18 @@ def reproduce(
         fig_lines,
         "identify/validation.png",
         "figure-1.png",
+        command="ursafe reproduce",
     )
     write_text(outdir / "report.md", report)
     return ReproduceResult(outdir, outdir / "report.md", tables)
 
 
-def _report(what, ident, t1, t2, t3, lines_obs, fig_lines, val_png, fig1) -> str:
+def _report(what, ident, t1, t2, t3, lines_obs, fig_lines, val_png, fig1, command: str) -> str:
     n = len(ident.gains)
     lines = [
         f"# Reproduction of the paper's case study — {what}",
         "",
-        "Generated by `ursafe reproduce`; every number below is computed in this run from"
+        f"Generated by `{command}`; every number below is computed in this run from"
         " the artefacts next to this file. The paper's values are quoted for comparison.",
         "",
         "## Identification",
@@ -541,6 +581,9 @@ def _report(what, ident, t1, t2, t3, lines_obs, fig_lines, val_png, fig1) -> str
         "### Table 2: drive gains, rotor inertia and friction (± one standard"
         " deviation where the parameter is a base parameter by itself)",
         "",
+        "Units: K in N·m/A; J (reflected rotor inertia) in kg·m²; viscous friction fv in"
+        " N·m·s/rad; Coulomb friction fc and offset f0 in N·m (paper Eq. 3).",
+        "",
         *t2,
         "",
         "## Observers",
@@ -567,7 +610,7 @@ FRICTION_DETECTORS = ("momentum", "ndob:beta=30")
 def _friction_comparison(linear, nonlinear, free, hard, cfg, rp) -> list[str]:
     """Report lines: task thresholds and first detections with either friction model."""
     out = [
-        "### The observers with the nonlinear friction (issue 8)",
+        "### The observers with the nonlinear friction",
         "",
         "The same collision-free and collision logs through the observers of"
         " `identify/model.json` (linear friction) and `identify/model-nl-friction.json`"
@@ -642,9 +685,7 @@ def reproduce_real(
     write_json(outdir / "thresholds-global.json", {k: v.to_dict() for k, v in th_glob.items()})
     hard = load(rp["hard"])
     soft = load(rp["soft"])
-    lines_obs = _observer_section(
-        "real collision log", model, gains, hard, cfg, outdir, "figure", None
-    )
+    lines_obs = _observer_section("real collision log", model, gains, hard, cfg, outdir, None)
     tables = {}
     fig_lines = [
         "The real logs carry no collision labels: a detection instant is the first sample,"
@@ -658,7 +699,8 @@ def reproduce_real(
     for k, (kind, log, th, name) in enumerate(
         (("hard", hard, th_task, rp["hard"]), ("soft", soft, th_glob, rp["soft"]))
     ):
-        fig = f"figure-{7 + k}.png"
+        num = COLLISION_FIGURES[kind]
+        fig = f"figure-{num}.png"
         rows = _detections(
             model,
             gains,
@@ -668,7 +710,7 @@ def reproduce_real(
             kind,
             float(log.t[0]),
             outdir / fig,
-            f"Figure {7 + k}: {name}",
+            f"Figure {num}: {name}",
         )
         tables[kind] = {lab: {"per_joint": v[0], "overall": v[1]} for lab, v in rows.items()}
         missing = [s for s in TABLE_DETECTORS if s not in rows]
@@ -686,9 +728,9 @@ def reproduce_real(
                 else []
             ),
             "",
-            f"Paper (its Table {4 + k}): " + _paper_times(kind),
+            *_paper_times(kind, rows),
             "",
-            f"![Figure {7 + k}]({fig})",
+            f"![Figure {num}]({fig})",
             "",
         ]
     write_json(outdir / "detection-tables.json", tables)
@@ -710,6 +752,7 @@ def reproduce_real(
         fig_lines,
         "identify/validation.png",
         "identify/validation.png",
+        command="ursafe reproduce-real",
     )
     report = report.replace(
         "### Figure 1: excitation trajectory\n\n![Figure 1](identify/validation.png)\n",

@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -50,6 +51,7 @@ from scipy.linalg.lapack import dposv
 from ursafe.errors import InputError
 from ursafe.experiment.collisions import Collision, collision_labels, external_torque
 from ursafe.experiment.log import Log
+from ursafe.progress import eta
 
 N = 6
 #: A reference motion: times (M,) -> (q, qd, qdd), each (M, 6).
@@ -465,6 +467,7 @@ def _integrate(
     n_sub = _rk4_substeps(robot, s, pi_true, q_r) if rk4 else 1
     h_sub = dt / n_sub
     report_every = max(1, n_steps // 10) if progress and n_steps * dt >= 5.0 else 0
+    wall0 = time.perf_counter()
     zero = np.zeros(N)
 
     def ext_jacobians(qk: np.ndarray, tk: float) -> list[tuple[Collision, np.ndarray]]:
@@ -533,7 +536,12 @@ def _integrate(
             )
         if report_every and (k + 1) % report_every == 0:
             assert progress is not None
-            progress(f"simulate: {t_grid[k + 1]:.1f} / {t_grid[-1]:.1f} s")
+            done = float(t_grid[k + 1] - t_grid[0])
+            total = float(t_grid[-1] - t_grid[0])
+            progress(
+                f"simulate: {t_grid[k + 1]:.1f} / {t_grid[-1]:.1f} s simulated"
+                f" ({eta(done, total, time.perf_counter() - wall0)})"
+            )
     if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(QD))):
         raise InputError("simulation diverged (check the [simulation] gains and rates)")
     return Q, QD, TAU

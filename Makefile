@@ -6,12 +6,14 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 DATA ?= ../shared/data/ur10e-real
 
-.PHONY: run test test-slow bench lint format regenerate sweep reproduce reproduce-real docs clean
+.PHONY: run test test-slow bench lint format regenerate sweep reproduce reproduce-real \
+	results results-real docs clean
 
 $(STAMP): pyproject.toml
+	@echo "creating $(VENV) and installing ursafe with its dependencies (a few minutes the first time)"
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --progress-bar off -e '.[test]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -39,10 +41,18 @@ regenerate: $(STAMP)
 sweep: $(STAMP)
 	$(BIN)/ursafe trajectory sweep -o $(OUT)/sweep
 
+# User runs: everything lands in $(OUT), the committed files are never touched.
 reproduce: $(STAMP)
-	$(BIN)/ursafe reproduce -o docs/results
+	$(BIN)/ursafe reproduce -o $(OUT)/reproduce
 
 reproduce-real: $(STAMP)
+	$(BIN)/ursafe reproduce-real --data $(DATA) -o $(OUT)/reproduce-real
+
+# Developer targets: regenerate the committed reports in docs/results*/.
+results: $(STAMP)
+	$(BIN)/ursafe reproduce -o docs/results
+
+results-real: $(STAMP)
 	$(BIN)/ursafe reproduce-real --data $(DATA) -o docs/results-real
 
 docs: $(STAMP)

@@ -59,34 +59,10 @@ def _log_from(path: Path, payload_mass: float):
 
 
 def _row_window(log, path: Path, spec: Any, name: str):
-    """The part of ``log`` in a 1-based inclusive row window ``[a, b]``.
+    """The part of ``log`` in a 1-based inclusive row window (see :mod:`ursafe.experiment.rows`)."""
+    from ursafe.experiment.rows import row_window
 
-    For a headerless UR CSV log the rows are lines of the file (as the paper's
-    authors counted them; dirty lines the importer skipped included), converted to
-    their time stamps; for an HDF5 log or a CSV with a header (RTDE) they are samples.
-    """
-    import numpy as np
-
-    from ursafe.experiment.importers import csv_has_header, csv_row_times
-
-    try:
-        a, b = (int(x) for x in spec)
-    except (TypeError, ValueError):
-        raise InputError(f"[identify.rows] {name} = {spec!r}: expected [FIRST, LAST]") from None
-    if path.suffix.lower() == ".csv" and not csv_has_header(path):
-        if not 1 <= a < b:
-            raise InputError(f"[identify.rows] {name} = {spec!r}: need 1 <= FIRST < LAST")
-        t0, t1 = csv_row_times(path, (a, b))
-        idx = np.flatnonzero((log.t >= t0) & (log.t <= t1))
-        if idx.size < 2:
-            raise InputError(
-                f"[identify.rows] {name} = {spec!r}: {path} has {idx.size} valid samples"
-                f" between the time stamps of those lines ({t0} .. {t1} s)"
-            )
-        return log.select(idx)
-    if not 1 <= a < b <= log.n_samples:
-        raise InputError(f"[identify.rows] {name} = {spec!r}: outside 1..{log.n_samples}")
-    return log.select(slice(a - 1, b))
+    return row_window(log, path, spec, f"[identify.rows] {name}")
 
 
 def run_identify(

@@ -6,6 +6,7 @@ import functools
 import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import click
@@ -53,3 +54,84 @@ def handle_errors(func: F) -> F:
 def progress(msg: str) -> None:
     """Print a progress line on stderr (keeps stdout clean for --json)."""
     click.echo(msg, err=True)
+
+
+# --------------------------------------------------------------------------- shared options
+# The conventions of docs/cli-conventions.md, as reusable decorators.
+
+
+def config_option(sections: str = "") -> Callable[[F], F]:
+    """``-c/--config FILE``: a TOML file merged over configs/ur10e.toml."""
+    where = f" (sections {sections})" if sections else ""
+    return click.option(
+        "-c",
+        "--config",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        help=f"TOML config merged over configs/ur10e.toml{where}.",
+    )
+
+
+def json_option(what: str = "the result") -> Callable[[F], F]:
+    """``--json``: print the result as one JSON document on stdout instead of text."""
+    return click.option("--json", "as_json", is_flag=True, help=f"Print {what} as JSON on stdout.")
+
+
+def plot_option(what: str = "the figure") -> Callable[[F], F]:
+    """``--plot FILE.png``: write the command's figure."""
+    return click.option(
+        "--plot",
+        type=click.Path(dir_okay=False, path_type=Path),
+        default=None,
+        metavar="FILE.png",
+        help=f"Write {what} to FILE.png.",
+    )
+
+
+def data_option(required: bool = False) -> Callable[[F], F]:
+    """``--data DIR`` (or ``URSAFE_DATA``): the folder relative log names are looked up in."""
+    return click.option(
+        "--data",
+        type=click.Path(file_okay=False, path_type=Path),
+        envvar="URSAFE_DATA",
+        show_envvar=True,
+        required=required,
+        default=None,
+        help="Folder of the recorded logs the config's relative log names refer to"
+        " (e.g. ur10e-real).",
+    )
+
+
+def use_data_dir(data: Path | None) -> None:
+    """Make ``--data`` the folder ``$URSAFE_DATA`` of the config's log names refers to."""
+    if data is None:
+        return
+    if not data.is_dir():
+        from ursafe.errors import InputError
+
+        raise InputError(f"{data}: data folder not found (--data / URSAFE_DATA)")
+    os.environ["URSAFE_DATA"] = str(data.resolve())
+
+
+def jsonable(o: Any) -> Any:
+    """``o`` with NumPy values as lists/floats, paths as strings and NaN/inf as ``null``."""
+    import math
+
+    if hasattr(o, "tolist"):
+        o = o.tolist()
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [jsonable(v) for v in o]
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def emit_json(doc: Any) -> None:
+    """Print ``doc`` as one JSON document on stdout (see :func:`jsonable`)."""
+    import json
+
+    click.echo(json.dumps(jsonable(doc), indent=2, allow_nan=False))

@@ -2,20 +2,30 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import emit_json, handle_errors, json_option, progress
 from ursafe.config import urdf_path
 
 PATH = click.Path(dir_okay=False, path_type=Path)
 EXISTING = click.Path(dir_okay=False, path_type=Path)
 CONFIG = click.option(
-    "-c", "--config", type=EXISTING, default=None, help="TOML config (merged over the default)."
+    "-c",
+    "--config",
+    type=EXISTING,
+    default=None,
+    help="TOML config merged over configs/ur10e.toml.",
 )
+
+
+def _signals(path: Path, cfg: dict, payload_mass: float = 0.0):
+    """Processed signals of a log (CSV, RTDE CSV or HDF5; a raw log is processed here)."""
+    from ursafe.processing.load import load_signals
+
+    return load_signals(path, cfg.get("processing"), progress, payload_mass)
 
 
 def _cfg(config):
@@ -35,16 +45,53 @@ def _est_cfg(cfg) -> dict:
 @click.argument("raw", type=EXISTING)
 @click.option("-o", "--output", type=PATH, required=True, help="Processed HDF5 log.")
 @CONFIG
+@click.option(
+    "--rows",
+    default=None,
+    metavar="FIRST,LAST",
+    help="Keep only this 1-based inclusive row window before processing (lines of a"
+    " headerless UR CSV, samples otherwise): what [identify.rows] does in `ursafe identify`.",
+)
+@click.option(
+    "--payload-mass",
+    type=float,
+    default=0.0,
+    show_default=True,
+    metavar="KG",
+    help="Payload of a CSV log [kg] (an HDF5 log carries its own).",
+)
+@json_option("the processing summary")
 @handle_errors
-def process_cmd(raw: Path, output: Path, config) -> None:
-    """Filter (zero-phase Butterworth), differentiate, trim a raw log (step 5)."""
-    from ursafe.experiment.log import read_log, write_log
+def process_cmd(raw: Path, output: Path, config, rows, payload_mass, as_json) -> None:
+    """Filter (zero-phase Butterworth), differentiate, trim a raw log (step 5).
+
+    RAW is an ursafe-log/1 HDF5 file, a headerless UR CSV log or an RTDE CSV
+    recording (imported on the fly, as `ursafe import` would).
+    """
+    from ursafe.experiment.importers import load_any_log
+    from ursafe.experiment.log import write_log
     from ursafe.processing.filtering import ProcessingConfig, process
 
     cfg = ProcessingConfig.from_dict(_cfg(config).get("processing"))
-    log = read_log(raw)
+    log, _ = load_any_log(raw, payload_mass)
+    if rows is not None:
+        from ursafe.experiment.rows import parse_rows, row_window
+
+        log = row_window(log, raw, parse_rows(rows), "--rows")
     out = process(log, cfg, where=str(raw))
     write_log(output, out)
+    if as_json:
+        emit_json(
+            {
+                "output": output,
+                "samples": out.n_samples,
+                "raw_samples": log.n_samples,
+                "duration": out.duration,
+                "t_start": float(out.t[0]),
+                "t_end": float(out.t[-1]),
+            }
+        )
+        return
     click.echo(
         f"wrote {output}: {out.n_samples} samples ({log.n_samples} raw), {out.duration:.2f} s"
     )
@@ -70,8 +117,11 @@ def process_cmd(raw: Path, output: Path, config) -> None:
 )
 @click.option("-o", "--output", type=PATH, required=True, help="gains.json")
 @CONFIG
+@json_option("the gains, their standard deviations and the variants")
 @handle_errors
-def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, config) -> None:
+def drive_gains_cmd(
+    unloaded, loaded, payload_mass, method, fix_gain, output, config, as_json
+) -> None:
     """Drive gains from an unloaded / loaded pair of processed logs (paper Eq. 9-10).
 
     Prints each gain with its (cluster-robust) standard deviation, the OLS and TLS
@@ -79,10 +129,8 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, co
     determines poorly.
     """
     from ursafe.estimation.drive_gains import estimate_drive_gains, parse_fixed_gains
-    from ursafe.experiment.log import read_log
     from ursafe.io import write_json
     from ursafe.model import load_robot
-    from ursafe.processing.filtering import signals
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
@@ -95,8 +143,8 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, co
             e.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
         )
     base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
-    su = signals(read_log(unloaded), str(unloaded))
-    sl = signals(read_log(loaded), str(loaded))
+    su = _signals(unloaded, cfg)
+    sl = _signals(loaded, cfg, payload_mass)
     progress("solving the drive-gain problem (OLS, TLS, SDP) ...")
     from ursafe.estimation.estimate import urdf_mass_bounds
 
@@ -115,6 +163,11 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, co
     d = res.to_dict()
     d["inputs"] = {"unloaded": str(unloaded), "loaded": str(loaded)}
     write_json(output, d)
+    for w in res.warnings if as_json else []:
+        click.echo(f"warning: {w}", err=True)
+    if as_json:
+        emit_json({**d, "output": output})
+        return
     click.echo(f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'OLS':>8} {'TLS':>8} {'signal':>7}")
     for j in range(robot.n):
         mark = "  (fixed)" if j in res.fixed else ""
@@ -165,21 +218,20 @@ def _read_gains(path: Path | None):
 )
 @click.option("-o", "--output", type=PATH, required=True, help="model.json")
 @CONFIG
+@json_option("the estimate's summary (cond, base parameters, consistency)")
 @handle_errors
-def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
+def estimate_cmd(processed, gains, method, consistency, output, config, as_json) -> None:
     """Estimate the dynamic parameters by OLS, WLS or physically consistent SDP (step 6)."""
     from ursafe.errors import SolverError
     from ursafe.estimation.estimate import estimate, urdf_mass_bounds
-    from ursafe.experiment.log import read_log
     from ursafe.model import load_robot
-    from ursafe.processing.filtering import signals
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("method", "pc")
     consistency = consistency or e.get("consistency", "physical")
     robot = load_robot(urdf_path(cfg))
-    sig = signals(read_log(processed), str(processed))
+    sig = _signals(processed, cfg)
     k, k_std = _read_gains(gains)
     try:
         model = estimate(
@@ -215,6 +267,20 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
             " records drive gains of 1"
         )
     model.save(output)
+    if as_json:
+        emit_json(
+            {
+                "output": output,
+                "method": method,
+                "cond": model.cond,
+                "n_base": len(model.pi_b),
+                "pi_b": model.pi_b,
+                "base_names": list(model.base_names),
+                "drive_gains": model.drive_gains,
+                "sdp_status": status or None,
+            }
+        )
+        return
     click.echo(f"{method}: cond(W_b) = {model.cond:.2f}, {len(model.pi_b)} base parameters")
     click.echo(f"wrote {output}")
 
@@ -223,23 +289,32 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
 @click.argument("model_file", type=EXISTING)
 @click.argument("processed", type=EXISTING)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
-@click.option("--plot", type=PATH, default=None, help="Figure like the paper's Fig. 2 (PNG).")
+@click.option(
+    "--plot",
+    type=PATH,
+    default=None,
+    metavar="FILE.png",
+    help="Figure like the paper's Fig. 2 (PNG).",
+)
+@CONFIG
 @handle_errors
-def validate_cmd(model_file, processed, as_json, plot) -> None:
-    """Torque prediction on a different (processed) trajectory: RMS and relative error (step 7)."""
+def validate_cmd(model_file, processed, as_json, plot, config) -> None:
+    """Torque prediction on a different trajectory: RMS and relative error (step 7).
+
+    PROCESSED may also be a raw log (HDF5, UR CSV or RTDE CSV): it is then processed
+    with the config's [processing] settings first, and a line on stderr says so.
+    """
     from ursafe.detection.modelfile import load_identified_model
     from ursafe.estimation.model_file import load_model
-    from ursafe.experiment.log import read_log
-    from ursafe.processing.filtering import signals
     from ursafe.validation.validate import plot_validation, validate
 
     model = load_model(model_file)
     robot, _, _ = load_identified_model(model_file)  # the URDF the model names
-    res = validate(robot, model, signals(read_log(processed), str(processed)))
+    res = validate(robot, model, _signals(processed, _cfg(config)))
     if plot:
         plot_validation(res, plot, f"validation of {model_file.name} on {processed.name}")
     if as_json:
-        click.echo(json.dumps(res.to_dict()))
+        emit_json(res.to_dict())
         return
     click.echo(f"{'joint':>5} {'RMS (N*m)':>10} {'rel. err (%)':>13}")
     for j in range(robot.n):

@@ -6,14 +6,29 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import config_option, emit_json, handle_errors, json_option, progress
 
 URDF_OPT = click.option(
     "--urdf",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="Robot URDF (default: configs/ur10e.urdf).",
+    help="Robot URDF (default: the config's [model] urdf, configs/ur10e.urdf).",
 )
+
+
+def _urdf(urdf: Path | None, config: Path | None) -> Path:
+    """``--urdf``, else the config's ``[model] urdf``."""
+    if urdf is not None:
+        return urdf
+    from ursafe.config import load_config, urdf_path
+
+    return urdf_path(load_config(config))
+
+
+def _model_cfg(config: Path | None) -> dict:
+    from ursafe.config import load_config
+
+    return load_config(config).get("model", {})
 
 
 @click.command("regressor")
@@ -25,39 +40,88 @@ URDF_OPT = click.option(
     default=None,
     help="Where to write the generated module (default: ursafe/model/_generated_<robot>.py).",
 )
+@config_option("[model]")
+@json_option("what was written")
 @handle_errors
-def regressor_cmd(urdf: Path | None, output: Path | None) -> None:
+def regressor_cmd(
+    urdf: Path | None, output: Path | None, config: Path | None, as_json: bool
+) -> None:
     """Derive Y(q, qd, qdd), M, C^T qd, g symbolically and regenerate the NumPy module."""
     import time
 
-    from ursafe.config import DEFAULT_URDF
     from ursafe.io import write_text
     from ursafe.model.generate import generate_module_source, generated_path
     from ursafe.model.urdf import load_urdf
 
-    path = urdf or DEFAULT_URDF
+    path = _urdf(urdf, config)
     chain = load_urdf(path)
     progress(f"deriving the model of {chain.name!r} ({chain.n} joints) from {path} ...")
     t0 = time.perf_counter()
     src = generate_module_source(path)
     out = output or generated_path(chain.name)
     write_text(out, src)
-    click.echo(f"wrote {out} ({src.count(chr(10))} lines) in {time.perf_counter() - t0:.1f} s")
+    wall = time.perf_counter() - t0
+    if as_json:
+        emit_json({"output": out, "robot": chain.name, "lines": src.count("\n"), "seconds": wall})
+        return
+    click.echo(f"wrote {out} ({src.count(chr(10))} lines) in {wall:.1f} s")
 
 
 @click.command("base")
 @URDF_OPT
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random samples.")
-@click.option("--samples", type=int, default=50, show_default=True, help="Random samples stacked.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None)
+@click.option(
+    "--seed",
+    type=int,
+    default=None,
+    help="Seed of the random samples (default: [model] base_seed, 0).",
+)
+@click.option(
+    "--samples",
+    type=int,
+    default=None,
+    help="Random samples stacked (default: [model] base_samples, 50).",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Write the base parameters (chosen columns and beta matrix) to this JSON file.",
+)
+@config_option("[model]")
+@json_option("the base parameters")
 @handle_errors
-def base_cmd(urdf: Path | None, seed: int, samples: int, output: Path | None) -> None:
+def base_cmd(
+    urdf: Path | None,
+    seed: int | None,
+    samples: int | None,
+    output: Path | None,
+    config: Path | None,
+    as_json: bool,
+) -> None:
     """Compute the base parameters (QR with pivoting) and print each as a combination."""
     from ursafe.io import write_json
     from ursafe.model import load_robot
 
-    robot = load_robot(urdf)
+    mc = _model_cfg(config)
+    seed = int(mc.get("base_seed", 0)) if seed is None else seed
+    samples = int(mc.get("base_samples", 50)) if samples is None else samples
+    robot = load_robot(_urdf(urdf, config))
     base = robot.base(seed=seed, n_samples=samples)
+    if output:
+        write_json(output, base.to_dict())
+    if as_json:
+        emit_json(
+            {
+                "n_base": base.n_base,
+                "n_base_rigid": base.n_base_rigid,
+                "seed": seed,
+                "samples": samples,
+                "names": list(base.names),
+                "output": output,
+            }
+        )
+        return
     click.echo(
         f"{base.n_base} base parameters: {base.n_base_rigid} rigid-body + rotor inertia,"
         f" {base.n_base - base.n_base_rigid} friction (seed {seed}, {samples} samples)"
@@ -65,18 +129,44 @@ def base_cmd(urdf: Path | None, seed: int, samples: int, output: Path | None) ->
     for k, name in enumerate(base.names):
         click.echo(f"  pi_b[{k:2d}] = {name}")
     if output:
-        write_json(output, base.to_dict())
         click.echo(f"wrote {output}")
 
 
 @click.command("model")
 @URDF_OPT
+@config_option("[model]")
+@json_option("the report")
 @handle_errors
-def model_cmd(urdf: Path | None) -> None:
+def model_cmd(urdf: Path | None, config: Path | None, as_json: bool) -> None:
     """Load the robot model and print a short report (joints, masses, base parameters)."""
     from ursafe.model import load_robot
 
-    robot = load_robot(urdf)
+    mc = _model_cfg(config)
+    robot = load_robot(_urdf(urdf, config))
+    base = robot.base(int(mc.get("base_seed", 0)), int(mc.get("base_samples", 50)))
+    if as_json:
+        emit_json(
+            {
+                "robot": robot.chain.name,
+                "urdf": str(robot.chain.source),
+                "urdf_sha256": robot.chain.sha256,
+                "joints": [
+                    {
+                        "name": j.name,
+                        "mass": inert.mass,
+                        "lower": j.lower,
+                        "upper": j.upper,
+                        "velocity": j.velocity,
+                        "effort": j.effort,
+                    }
+                    for j, inert in zip(robot.chain.joints, robot.chain.inertials, strict=True)
+                ],
+                "regressor_shape": [robot.n, robot.n_params],
+                "n_base": base.n_base,
+                "n_base_rigid": base.n_base_rigid,
+            }
+        )
+        return
     click.echo(f"robot {robot.chain.name!r} from {robot.chain.source}")
     click.echo(f"  URDF sha256 {robot.chain.sha256[:16]}..., generated model {robot.gen.__name__}")
     for j, inert in zip(robot.chain.joints, robot.chain.inertials, strict=True):
@@ -84,7 +174,6 @@ def model_cmd(urdf: Path | None) -> None:
             f"  {j.name:20s} mass {inert.mass:7.3f} kg  limits [{j.lower:+.3f}, {j.upper:+.3f}] rad"
             f"  {j.velocity:.3f} rad/s  {j.effort:.0f} N*m"
         )
-    base = robot.base()
     click.echo(
         f"  regressor {robot.n} x {robot.n_params}; {base.n_base} base parameters"
         f" ({base.n_base_rigid} rigid + rotor, {base.n_base - base.n_base_rigid} friction)"

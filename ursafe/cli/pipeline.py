@@ -6,7 +6,14 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import (
+    data_option,
+    emit_json,
+    handle_errors,
+    json_option,
+    progress,
+    use_data_dir,
+)
 
 CONFIG = click.option(
     "-c",
@@ -30,6 +37,16 @@ def _output_option(default: str):
     )
 
 
+def _identify_doc(res, outdir: Path) -> dict:
+    return {
+        "model": res.model_path,
+        "drive_gains": res.gains,
+        "validation_rms": res.rms,
+        "timings": res.timings,
+        "report": outdir / "report.md",
+    }
+
+
 def _echo_rms(rms: dict) -> None:
     for m, r in rms.items():
         click.echo(f"validation RMS ({m}): " + " ".join(f"{v:.3f}" for v in r) + " N*m")
@@ -37,14 +54,24 @@ def _echo_rms(rms: dict) -> None:
 
 @click.command("identify")
 @CONFIG
+@data_option()
 @_output_option("out/identify")
+@json_option("the model path, drive gains and validation RMS")
 @handle_errors
-def identify_cmd(config: Path | None, outdir: Path) -> None:
-    """Run the seven identification steps end to end (simulated UR10e by default)."""
+def identify_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: bool) -> None:
+    """Run the seven identification steps end to end (simulated UR10e by default).
+
+    With a config that names recorded logs (``[identify] source = "logs"``), relative
+    log names are looked up in --data (or URSAFE_DATA).
+    """
     from ursafe.config import load_config
     from ursafe.pipeline import run_identify
 
+    use_data_dir(data)
     res = run_identify(load_config(config), outdir, progress)
+    if as_json:
+        emit_json(_identify_doc(res, outdir))
+        return
     click.echo(f"model: {res.model_path}")
     _echo_rms(res.rms)
     click.echo(f"report: {outdir / 'report.md'}")
@@ -53,13 +80,26 @@ def identify_cmd(config: Path | None, outdir: Path) -> None:
 @click.command("run")
 @CONFIG
 @_output_option("out/run")
+@json_option("the identification summary and the detection table")
 @handle_errors
-def run_cmd(config: Path | None, outdir: Path) -> None:
+def run_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
     """The whole road: identify, fit thresholds, detect simulated collisions (make run)."""
     from ursafe.config import load_config
     from ursafe.pipeline import run_all
 
     ident, det = run_all(load_config(config), outdir, progress)
+    if as_json:
+        free = det.reports.get("free-check", {})
+        emit_json(
+            {
+                **_identify_doc(ident, outdir / "identify"),
+                "thresholds": det.thresholds_path,
+                "detection": det.summary,
+                "free_check_false_positives": len(free.get("combined", [])),
+                "report": outdir / "report.md",
+            }
+        )
+        return
     _echo_rms(ident.rms)
     click.echo(f"{'run':24s} {'detector':14s} detected missed FP  delay (ms)")
     for r in det.summary:
@@ -75,39 +115,37 @@ def run_cmd(config: Path | None, outdir: Path) -> None:
 
 @click.command("reproduce")
 @CONFIG
-@_output_option("docs/results")
+@_output_option("out/reproduce")
+@json_option("the report path and the detection tables")
 @handle_errors
-def reproduce_cmd(config: Path | None, outdir: Path) -> None:
+def reproduce_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
     """The paper's figures and tables on the simulated UR10e (make reproduce)."""
     from ursafe.config import load_config
     from ursafe.reproduce import reproduce
 
     res = reproduce(load_config(config), outdir, progress)
+    if as_json:
+        emit_json({"report": res.report, "tables": res.tables})
+        return
     click.echo(f"report: {res.report}")
 
 
 @click.command("reproduce-real")
-@click.option(
-    "--data",
-    type=click.Path(file_okay=False, exists=True, path_type=Path),
-    required=True,
-    help="Folder of the real UR10e logs (ur10e-real).",
-)
+@data_option(required=True)
 @CONFIG
-@_output_option("docs/results-real")
+@_output_option("out/reproduce-real")
+@json_option("the report path and the detection tables")
 @handle_errors
-def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path) -> None:
+def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path, as_json: bool) -> None:
     """The paper's road on the real UR10e logs (make reproduce-real DATA=...)."""
-    import os
-
     from ursafe.config import CONFIG_DIR, load_config
-    from ursafe.errors import InputError
     from ursafe.reproduce import reproduce_real
 
-    if not data.is_dir():
-        raise InputError(f"{data}: data folder not found (the ur10e-real logs)")
-    os.environ["URSAFE_DATA"] = str(data.resolve())
+    use_data_dir(data)
     res = reproduce_real(load_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress)
+    if as_json:
+        emit_json({"report": res.report, "tables": res.tables})
+        return
     click.echo(f"report: {res.report}")
 
 

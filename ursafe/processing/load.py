@@ -1,0 +1,65 @@
+"""Read a log for a stage that needs processed signals, processing a raw one on the fly.
+
+Every command that reads a processed log (``drive-gains``, ``estimate``, ``validate``,
+``friction``) accepts what ``detect`` and ``thresholds`` accept: an ``ursafe-log/1``
+HDF5 file (processed or raw), a headerless UR CSV log or an RTDE CSV recording. A raw
+log is processed with the ``[processing]`` settings of the config (paper §2.1, step 5)
+and the caller is told so: the result is then the same as ``ursafe import`` followed by
+``ursafe process`` with that config.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any
+
+from ursafe.experiment.importers import load_any_log
+from ursafe.experiment.log import Log
+from ursafe.processing.filtering import ProcessingConfig, Signals, process, signals
+
+
+def is_processed(log: Log) -> bool:
+    """True when ``log`` carries the processed signals (``qdd`` and the filtered ones)."""
+    return "qdd" in log.extras
+
+
+def load_processed(
+    path: str | os.PathLike[str],
+    processing: dict[str, Any] | None = None,
+    say: Callable[[str], None] | None = None,
+    payload_mass: float = 0.0,
+) -> Log:
+    """The processed log of ``path``; a raw log (CSV, RTDE CSV, raw HDF5) is processed.
+
+    Parameters
+    ----------
+    path : path-like
+        HDF5 ``ursafe-log/1`` (processed or raw) or a UR CSV log.
+    processing : dict, optional
+        The config's ``[processing]`` section (defaults: the paper's, §3.2).
+    say : callable, optional
+        Told, in one line, when the log was imported or processed here.
+    payload_mass : float
+        Payload of a CSV log [kg] (an HDF5 log carries its own).
+    """
+    log, notes = load_any_log(path, payload_mass)
+    if is_processed(log):
+        return log
+    if say is not None:
+        how = "imported and processed" if notes else "processed"
+        say(
+            f"{path}: a raw log, {how} here with the [processing] settings of the config"
+            " (as `ursafe process` would)"
+        )
+    return process(log, ProcessingConfig.from_dict(processing), where=str(path))
+
+
+def load_signals(
+    path: str | os.PathLike[str],
+    processing: dict[str, Any] | None = None,
+    say: Callable[[str], None] | None = None,
+    payload_mass: float = 0.0,
+) -> Signals:
+    """:func:`load_processed`, then the processed signals of the identification."""
+    return signals(load_processed(path, processing, say, payload_mass), str(path))

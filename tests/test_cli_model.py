@@ -163,7 +163,7 @@ def test_bad_option_value() -> None:
 
 
 def test_subprocess_error_has_no_traceback(tmp_path: Path) -> None:
-    """The real console entry point (not CliRunner): one line on stderr, exit 1."""
+    """The real console entry point (not CliRunner): one line on stderr, exit 4 (bad input)."""
     path = tmp_path / "broken.urdf"
     path.write_text("<robot")
     script = Path(sys.executable).parent / "ursafe"
@@ -171,7 +171,7 @@ def test_subprocess_error_has_no_traceback(tmp_path: Path) -> None:
     p = subprocess.run(
         [*cmd, "model", "--urdf", str(path)], capture_output=True, text=True, timeout=120
     )
-    assert p.returncode == 1
+    assert p.returncode == 4
     assert p.stdout == ""
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "broken.urdf" in lines[0]

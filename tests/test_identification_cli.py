@@ -97,7 +97,7 @@ _FIX = ["drive-gains", "{proc}", "{proc}", "--payload-mass", "2.8", "--fix-gain"
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["estimate", "{raw}", "-o", "{d}/m.json"], "not a processed log"),
+        (["estimate", "{d}/missing.h5", "-o", "{d}/m.json"], "missing.h5"),
         (["estimate", "{proc}", "--drive-gains", "{bad}", "-o", "{d}/m.json"], "drive_gains"),
         (["validate", "{bad}", "{proc}"], "lacks 'pi'"),
         (["process", "{bad}", "-o", "{d}/x.h5"], "bad.json"),

@@ -62,6 +62,8 @@ FRACTION = _num(lambda x: 0 <= x <= 1, "between 0 and 1")
 
 #: range / choice of particular keys ("section.key")
 RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    **{f"import.limits.{k}": POS for k in ("t", "q", "qd", "current", "current_target")},
+    **{f"import.limits.{k}": POS for k in ("torque_target", "torque", "extra")},
     "model.base_samples": ATLEAST1,
     "model.base_seed": NONNEG,
     "trajectory.harmonics": ATLEAST1,

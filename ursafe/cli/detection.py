@@ -200,20 +200,22 @@ def thresholds_cmd(
         dual=dual_pairs,
     )
     write_json(output, doc)
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+        return
+    # the result goes to stdout (progress stays on stderr)
     for label, d in doc["detectors"].items():
         lo = ", ".join(f"{v:.2f}" for v in d["lower"])
         hi = ", ".join(f"{v:.2f}" for v in d["upper"])
-        progress(f"{label}: lower [{lo}] upper [{hi}] N m")
+        click.echo(f"{label}: lower [{lo}] upper [{hi}] N m")
         if d.get("kind") == "dynamic":
             cu = "; ".join(
                 "{:.2f} + {:.2f}|qd| + {:.2f}|qdd|".format(*c) for c in d["dynamic"]["coef_upper"]
             )
-            progress(f"{label}: dynamic upper (before the margin) [{cu}]")
+            click.echo(f"{label}: dynamic upper (before the margin) [{cu}]")
     for pair in dual_pairs:
-        progress(f"dual detector {'+'.join(pair)}")
-    progress(f"wrote {output}")
-    if as_json:
-        click.echo(json.dumps(doc, indent=2))
+        click.echo(f"dual detector {'+'.join(pair)}")
+    click.echo(f"wrote {output}")
 
 
 @click.command("detect")

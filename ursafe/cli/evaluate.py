@@ -40,13 +40,14 @@ from ursafe.errors import InputError
 )
 @click.option("--seed", type=int, default=None, help="Seed of the campaign (default [evaluate]).")
 @click.option(
+    "--observer",
     "--detector",
     "detectors",
     multiple=True,
     metavar="SPEC",
-    help="Detector configuration (repeatable): NAME[:k=v,...][@static|@dynamic], e.g. "
-    "bandpass, ndob:beta=5, momentum@dynamic, ur. Default: [evaluate] detectors. With "
-    "--detector, dual detectors come only from --dual.",
+    help="Detector configuration (repeatable; --detector is an older spelling):"
+    " NAME[:k=v,...][@static|@dynamic], e.g. bandpass, ndob:beta=5, momentum@dynamic, ur."
+    " Default: [evaluate] detectors. With --observer, dual detectors come only from --dual.",
 )
 @click.option(
     "--dual",

@@ -7,7 +7,6 @@ Both write an ``ursafe-log/1`` file atomically.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -15,7 +14,7 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import config_option, emit_json, handle_errors, json_option, progress
 from ursafe.errors import InputError
 
 
@@ -37,24 +36,52 @@ from ursafe.errors import InputError
     help="Payload on the flange during the run [kg].",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the import report as JSON.")
+@click.option(
+    "--rows",
+    default=None,
+    metavar="FIRST,LAST",
+    help="Keep only these lines of the file (1-based, inclusive; samples for an RTDE CSV):"
+    " the row windows of [identify.rows], so the step-by-step route matches `ursafe identify`.",
+)
+@config_option("[import.limits]")
 @handle_errors
-def import_cmd(csv_path: Path, output: Path, payload_mass: float, as_json: bool) -> None:
+def import_cmd(
+    csv_path: Path,
+    output: Path,
+    payload_mass: float,
+    as_json: bool,
+    rows: str | None,
+    config: Path | None,
+) -> None:
     """Import a real UR10e CSV log (headerless 31/25/19 columns or RTDE with header).
 
     Bad rows (blank, wrong field count, unparseable, non-finite or implausible
-    values, truncated last line, non-increasing time) are skipped and reported.
-    Time stays in the robot's controller time base.
+    values beyond [import.limits], truncated last line, non-increasing time) are
+    skipped and reported. Time stays in the robot's controller time base.
     """
+    from ursafe.config import load_config
     from ursafe.experiment.importers import import_csv
     from ursafe.experiment.log import write_log
 
-    log, report = import_csv(csv_path, payload_mass=payload_mass)
+    limits = load_config(config).get("import", {}).get("limits", {})
+    log, report = import_csv(csv_path, payload_mass=payload_mass, limits=limits)
+    n_imported = log.n_samples
+    if rows is not None:
+        from ursafe.experiment.rows import parse_rows, row_window
+
+        log = row_window(log, csv_path, parse_rows(rows), "--rows")
     write_log(output, log)
     if as_json:
-        click.echo(json.dumps({**report.to_dict(), "output": str(output)}, indent=2))
+        doc = {**report.to_dict(), "output": str(output)}
+        if rows is not None:
+            doc["rows"] = rows
+            doc["kept_in_rows"] = log.n_samples
+        emit_json(doc)
     else:
         for line in report.lines():
             click.echo(line)
+        if rows is not None:
+            click.echo(f"rows {rows}: {log.n_samples} of the {n_imported} samples kept")
         click.echo(f"wrote {output} ({log.n_samples} samples)")
 
 
@@ -102,6 +129,7 @@ def import_cmd(csv_path: Path, output: Path, payload_mass: float, as_json: bool)
     default=None,
     help="TOML config merged over configs/ur10e.toml (section [simulation]).",
 )
+@json_option("the run's summary")
 @handle_errors
 def simulate_cmd(
     trajectory: Path,
@@ -113,6 +141,7 @@ def simulate_cmd(
     collisions: tuple[str, ...],
     noise_free: bool,
     config: Path | None,
+    as_json: bool,
 ) -> None:
     """Simulate the UR10e tracking TRAJECTORY (trajectory JSON or .mat) in closed loop.
 
@@ -157,6 +186,18 @@ def simulate_cmd(
     )
     write_log(output, log)
     wall = time.perf_counter() - start
+    if as_json:
+        emit_json(
+            {
+                "output": output,
+                "samples": log.n_samples,
+                "duration": log.duration,
+                "wall_seconds": wall,
+                "collisions": [c.spec() for c in specs],
+                "seed": settings.seed,
+            }
+        )
+        return
     click.echo(
         f"wrote {output}: {log.n_samples} samples, {log.duration:.2f} s simulated "
         f"in {wall:.1f} s; {len(specs)} collision(s)"

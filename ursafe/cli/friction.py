@@ -86,7 +86,13 @@ def _fmt(v: float) -> str:
 @click.command("friction")
 @click.argument("model_file", type=EXISTING)
 @click.argument("logs", type=EXISTING, nargs=-1, required=True)
-@click.option("--kind", type=click.Choice(["stribeck"]), default="stribeck", show_default=True)
+@click.option(
+    "--kind",
+    type=click.Choice(["stribeck"]),
+    default="stribeck",
+    show_default=True,
+    help="Friction curve fitted per joint (Stribeck: Coulomb, static, viscous, speed).",
+)
 @click.option(
     "--transition",
     type=click.Choice(["hold", "smooth"]),
@@ -110,7 +116,13 @@ def _fmt(v: float) -> str:
     help="Play half-width of the hold transition [rad], or 'auto' (log resolution).",
 )
 @click.option("--moving-speed", type=float, default=0.05, show_default=True, help="rad/s")
-@click.option("--min-samples", type=int, default=100, show_default=True)
+@click.option(
+    "--min-samples",
+    type=int,
+    default=100,
+    show_default=True,
+    help="Fewest moving samples a joint needs for its curve to be fitted.",
+)
 @click.option("--validate", "val_log", type=EXISTING, default=None, help="Compare on this log.")
 @click.option("--rows", default=None, help="FIRST:LAST rows (1-based) of the --validate log.")
 @click.option("-o", "--output", type=PATH, required=True, help="Model with the friction block.")

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import emit_json, handle_errors, json_option, plot_option, progress
 from ursafe.errors import InputError
+from ursafe.progress import eta
 
 CONFIG_OPT = click.option(
     "-c",
@@ -70,13 +70,25 @@ def trajectory_group() -> None:
 @trajectory_group.command("optimize")
 @click.option("-N", "--harmonics", type=int, default=None, help="Harmonics N (config: 12).")
 @click.option("-T", "--period", type=float, default=None, help="Period T in s (config: 30).")
-@click.option("--objective", type=click.Choice(["cond", "logdet"]), default=None)
+@click.option(
+    "--objective",
+    type=click.Choice(["cond", "logdet"]),
+    default=None,
+    help="cond(W_b) (the paper's, Eq. 5) or -log det(W_b^T W_b) (config: cond).",
+)
 @click.option("--seed", type=int, default=None, help="Seed of the random starts (config: 0).")
 @click.option("--restarts", type=int, default=None, help="Random starts (config: 8).")
 @CONFIG_OPT
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Trajectory JSON file to write.",
+)
+@json_option("cond(W_b), the limit ratios and the time taken")
 @handle_errors
-def optimize_cmd(harmonics, period, objective, seed, restarts, config, output) -> None:
+def optimize_cmd(harmonics, period, objective, seed, restarts, config, output, as_json) -> None:
     """Minimise cond(W_b) (or -log det) subject to the joint limits; write the JSON file."""
     from ursafe.trajectory.fileformat import save_trajectory
 
@@ -88,6 +100,20 @@ def optimize_cmd(harmonics, period, objective, seed, restarts, config, output) -
     )  # fmt: skip
     save_trajectory(output, res.trajectory)
     rep = res.report
+    if as_json:
+        emit_json(
+            {
+                "output": output,
+                "harmonics": res.trajectory.harmonics,
+                "period": res.trajectory.period,
+                "cond": res.cond,
+                "max_qd_ratio": rep.qd_ratio,
+                "max_qdd_ratio": rep.qdd_ratio,
+                "within_limits": rep.within_limits,
+                "wall_time_s": res.wall_time_s,
+            }
+        )
+        return
     click.echo(
         f"wrote {output}: N={res.trajectory.harmonics} T={res.trajectory.period:g} s "
         f"cond(W_b)={res.cond:.3f} max|qd|/limit={max(rep.qd_ratio):.3f} "
@@ -99,14 +125,15 @@ def optimize_cmd(harmonics, period, objective, seed, restarts, config, output) -
 @click.option("--harmonics", "harm", default=None, help="Comma list (config: 5,8,10,12,15).")
 @click.option("--periods", default=None, help="Comma list of periods in s (config: 20,30,40,50).")
 @click.option("--restarts", type=int, default=None, help="Random starts per cell (config: 1).")
-@click.option("--seed", type=int, default=None)
+@click.option("--seed", type=int, default=None, help="Seed of the random starts (config: 0).")
 @CONFIG_OPT
 @click.option(
     "-o", "--output", type=click.Path(file_okay=False, path_type=Path), required=True,
     help="Folder for N<N>T<T>.json files and summary.json / summary.md.",
 )  # fmt: skip
+@json_option("the summary table")
 @handle_errors
-def sweep_cmd(harm, periods, restarts, seed, config, output) -> None:
+def sweep_cmd(harm, periods, restarts, seed, config, output, as_json) -> None:
     """The paper's grid T x N: optimise every cell and write a summary table."""
     from ursafe.io import write_json, write_text
     from ursafe.trajectory.fileformat import save_trajectory
@@ -128,7 +155,11 @@ def sweep_cmd(harm, periods, restarts, seed, config, output) -> None:
     t0 = time.perf_counter()
     for period in ts:
         for n in ns:
-            progress(f"[sweep] N={n} T={period:g} s ({len(rows) + 1}/{len(ns) * len(ts)})")
+            done = len(rows)
+            progress(
+                f"[sweep] N={n} T={period:g} s ({done + 1}/{len(ns) * len(ts)};"
+                f" {eta(done, len(ns) * len(ts), time.perf_counter() - t0)})"
+            )
             res = _run_optimize(cfg, sec, where, harmonics=n, period=period, restarts=r, seed=seed)
             name = f"N{n}T{period:g}.json"
             save_trajectory(output / name, res.trajectory)
@@ -152,6 +183,9 @@ def sweep_cmd(harm, periods, restarts, seed, config, output) -> None:
         )
     table = "\n".join(lines) + "\n"
     write_text(output / "summary.md", table)
+    if as_json:
+        emit_json({"rows": rows, "total_wall_time_s": total, "output": output})
+        return
     click.echo(table + f"total {total:.0f} s; wrote {output}/summary.json, summary.md")
 
 
@@ -175,16 +209,25 @@ def _cond(traj, config: Path | None) -> float:
 
 @trajectory_group.command("show")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@plot_option("q, qd, qdd against the limits (the paper's Figure 1; PNG, PDF, SVG)")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write a plot of q, qd, qdd against the limits (PNG, PDF, SVG).")  # fmt: skip
+              hidden=True, help="Deprecated spelling of --plot.")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print cond and limit ratios as JSON.")
 @CONFIG_OPT
 @handle_errors
-def show_cmd(file: Path, output: Path | None, as_json: bool, config: Path | None) -> None:
+def show_cmd(
+    file: Path, plot: Path | None, output: Path | None, as_json: bool, config: Path | None
+) -> None:
     """Check a trajectory on a 0.01 s grid against its limits and print cond(W_b)."""
     from ursafe.trajectory.fileformat import load_trajectory
     from ursafe.trajectory.limits import check_trajectory
 
+    if output is not None:
+        if plot is not None:
+            raise click.UsageError("give the figure once, with --plot")
+        progress("note: `trajectory show -o FILE` is now `--plot FILE`")
+        plot = output
+    output = plot
     traj = load_trajectory(file)
     limits = _limits_for(traj, config)
     rep = check_trajectory(traj, limits)
@@ -201,7 +244,7 @@ def show_cmd(file: Path, output: Path | None, as_json: bool, config: Path | None
             "max_qdd_ratio": rep.qdd_ratio.tolist(),
             "within_limits": rep.within_limits,
         }
-        click.echo(json.dumps(out))
+        emit_json(out)
         return
     click.echo(f"{file}: N = {traj.harmonics}, T = {traj.period:g} s, wf = {traj.wf:.6f} rad/s")
     click.echo(f"  q0 = {[round(v, 6) for v in traj.q0.tolist()]}")
@@ -220,13 +263,20 @@ def show_cmd(file: Path, output: Path | None, as_json: bool, config: Path | None
 @trajectory_group.command("export")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--urscript", is_flag=True, required=True, help="Export as a URScript program.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="URScript program to write (.script).",
+)
 @click.option("--cycles", type=int, default=1, show_default=True, help="Periods to run.")
 @click.option("--dt", type=float, default=None, help="speedj cycle in s (config: 0.002).")
 @click.option("--kp", type=float, default=None, help="Position feedback gain 1/s (config: 0).")
 @CONFIG_OPT
+@json_option("what was written")
 @handle_errors
-def export_cmd(file, urscript, output, cycles, dt, kp, config) -> None:
+def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
     """Write a URScript program running the trajectory in velocity mode (speedj)."""
     from ursafe.io import write_text
     from ursafe.trajectory.fileformat import load_trajectory
@@ -243,15 +293,25 @@ def export_cmd(file, urscript, output, cycles, dt, kp, config) -> None:
         movej_acc=float(sec.get("movej_acc", 0.5)),
     )  # fmt: skip
     write_text(output, text)
+    if as_json:
+        emit_json({"output": output, "lines": text.count("\n"), "cycles": cycles})
+        return
     click.echo(f"wrote {output} ({text.count(chr(10))} lines)")
 
 
 @trajectory_group.command("import")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Trajectory JSON file to write.",
+)
 @CONFIG_OPT
+@json_option("cond(W_b) and the limit check")
 @handle_errors
-def import_cmd(file: Path, output: Path, config: Path | None) -> None:
+def import_cmd(file: Path, output: Path, config: Path | None, as_json: bool) -> None:
     """Import one of the paper's .mat trajectories (a, b, c_pol, traj_par) as JSON."""
     import numpy as np
 
@@ -280,6 +340,18 @@ def import_cmd(file: Path, output: Path, config: Path | None) -> None:
         meta["check"] = rep.to_dict()
     traj = traj.with_meta(**meta)
     save_trajectory(output, traj)
+    if as_json:
+        emit_json(
+            {
+                "output": output,
+                "harmonics": traj.harmonics,
+                "period": traj.period,
+                "cond": cond,
+                "cond_paper_grid": prov["cond_paper_grid"],
+                "check": meta.get("check"),
+            }
+        )
+        return
     click.echo(
         f"wrote {output}: N={traj.harmonics} T={traj.period:g} s, c_pol {prov['c_pol_order']}, "
         f"cond(W_b) = {cond:.2f} ({dt:g} s grid), {prov['cond_paper_grid']:.2f} on the "

@@ -249,6 +249,7 @@ def thresholds_cmd(
     "plot_path",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
+    metavar="FILE.png",
     help="Write a figure of the estimates, thresholds and detections (PNG/PDF/SVG).",
 )
 @click.option("--joints", default=None, metavar="2,4", help="Joints to plot (default all).")

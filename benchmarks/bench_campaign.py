@@ -1,6 +1,6 @@
 """Monte Carlo campaign (`ursafe evaluate`): 200 simulated collisions, end to end.
 
-Target (issue 8): 200 collisions in under 10 minutes on this 2-core machine. The
+Target: 200 collisions in under 10 minutes on this 2-core machine. The
 campaign uses the default config ([evaluate]: 3 trajectories, 3 collision-free runs
 each for the thresholds and 1 for false positives, several collisions per run in
 6 s slots, 9 detector configurations). The identified model comes from a default

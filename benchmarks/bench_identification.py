@@ -1,6 +1,6 @@
 """Identification stage: the SDP estimate on a 30 s log and the default `ursafe identify`.
 
-Targets (issue 5): the physically consistent SDP estimate on the 30 s log in under
+Targets: the physically consistent SDP estimate on the 30 s log in under
 30 s; the default `ursafe identify` in under 10 minutes on this 2-core machine.
 Baseline in the same run: the OLS estimate on the same data (the SDP's extra cost).
 """

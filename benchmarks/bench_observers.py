@@ -38,7 +38,7 @@ MODEL_JSON = ROOT / "out" / "identify" / "model.json"
 
 #: Table 3 of the paper [ms per step]: momentum, NDOB, sliding, Kalman, filtered.
 TABLE3_MS = {"momentum": 0.028, "ndob": 0.146, "sliding": 0.032, "kalman": 0.294, "filtered": 0.028}
-#: The same C++ code built with -O2 on this machine class [ms per step] (issue 6).
+#: The same C++ code built with -O2 on this machine class [ms per step].
 CPP_O2_MS = {
     "momentum": 0.0029,
     "ndob": 0.0045,

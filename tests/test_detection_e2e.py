@@ -1,4 +1,4 @@
-"""End-to-end detection on the UR10e: real logs and simulated collisions (issue 6, "Must show").
+"""End-to-end detection on the UR10e: real logs and simulated collisions (what the paper shows).
 
 Prerequisites are checked, and a test is skipped cleanly when one is missing:
 

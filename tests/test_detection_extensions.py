@@ -1,4 +1,4 @@
-"""Detection beyond one static threshold (issue 8 items 4-5): the band-pass observer,
+"""Detection beyond one static threshold: the band-pass observer,
 dual detectors, dynamic thresholds, and the Monte Carlo campaign (``ursafe evaluate``).
 
 Synthetic signals check the pieces in closed form; the simulated UR10e (the session's

@@ -1,4 +1,4 @@
-"""Nonlinear friction (issue 8 item 1): models, fit, model-file block, validation hook, CLI."""
+"""Nonlinear friction: models, fit, model-file block, validation hook, CLI."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Identification steps 5-7 on simulated data with known truth (issue 5)."""
+"""Identification steps 5-7 on simulated data with known truth."""
 
 from __future__ import annotations
 

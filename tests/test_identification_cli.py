@@ -1,4 +1,4 @@
-"""CLI of the identification steps: process, drive-gains, estimate, validate (issue 5)."""
+"""CLI of the identification steps: process, drive-gains, estimate, validate."""
 
 from __future__ import annotations
 

@@ -63,7 +63,7 @@ def test_real_validation_rms_joint6_at_or_below_paper(real_run, variant) -> None
 
 
 def test_nonlinear_friction_lowers_rms_where_joints_stand_still(real_run) -> None:
-    """Joints 5 and 6 hold still for long phases of the validation run (issue 8)."""
+    """Joints 5 and 6 hold still for long phases of the validation run."""
     lin, nl = real_run.rms["pc"], real_run.rms["pc+nl-friction"]
     assert nl[4] < 0.8 * lin[4] and nl[5] < 0.6 * lin[5]
     assert np.mean(nl) < np.mean(lin)

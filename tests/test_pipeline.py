@@ -1,4 +1,4 @@
-"""The whole road on the simulated UR10e, shortened (issues 5, 6, 7).
+"""The whole road on the simulated UR10e, shortened.
 
 ``ursafe run``'s library function on short random trajectories: identification,
 thresholds from collision-free runs, detection of injected hard and soft

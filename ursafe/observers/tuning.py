@@ -1,4 +1,4 @@
-"""Observer tuning from data and by optimisation (paper §3.3.1, §3.3.2; issue 8).
+"""Observer tuning from data and by optimisation (paper §3.3.1, §3.3.2).
 
 Two tools, both behind ``ursafe tune`` (:mod:`ursafe.cli.tuning`); the full
 derivations are in docs/observer-tuning.md.

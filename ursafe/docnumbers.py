@@ -1,0 +1,233 @@
+"""Numbers quoted in the documentation, taken from the generated reports.
+
+A number in ``docs/*.md`` that a program computes is not typed in: it is written as
+
+    <!--n:KEY-->VALUE<!--/n-->
+
+where ``KEY`` names a value of :func:`values`, read from the reports the reproduction
+writes (``docs/results/`` by ``make results``, ``docs/results-real/`` by ``make
+results-real``) or computed on the spot when that is fast (condition numbers of the
+committed trajectories, base parameters). In rendered Markdown the comments are
+invisible. ``python -m ursafe.docnumbers`` rewrites every ``VALUE`` from the current
+reports (``--check``: only report the stale ones, exit 1 if any); a test runs the check,
+so a regenerated report that changes a number makes the documentation's test fail until
+the documentation follows.
+
+Keys (``J`` = joint 1..6):
+
+* ``sim.*`` from ``docs/results/identify`` (the simulated UR10e, the default config),
+  ``real.*`` from ``docs/results-real/identify`` (the paper's logs, configs/ur10e-real.toml):
+  ``gain.J``, ``gain_ols.J``, ``gain_tls.J`` (N·m/A), ``rms.METHOD.J`` (N·m),
+  ``rre.METHOD.J`` (%), ``cond`` (cond(W_b) of the identification run),
+  ``ols_min_eig`` (smallest Eq. 8 eigenvalue of the OLS model over the links);
+* ``truth.gain.J``: the simulated robot's drive gains (``[simulation] drive_gains``);
+* ``real.th.DETECTOR.lower.J`` / ``.upper.J``: task thresholds (N·m) of
+  ``docs/results-real/thresholds-task.json``; ``real.first.DETECTOR``: first detection on
+  the wrist-collision log (s, log time) of ``docs/results-real/detection-tables.json``;
+  ``sim.delay.KIND.DETECTOR``: detection delay (ms) after the contact of the simulated
+  reproduction's hard / soft collision (``[reproduce]``, ``docs/results``);
+* ``data.*``: values that need the real logs (``$URSAFE_DATA`` or ``../shared``), checked
+  only where they are available: ``data.cond.paper``, cond(W_b) of the paper's N = 12,
+  T = 30 s trajectory file;
+* ``cond.default``, ``cond.N12T30``: cond(W_b) of the committed trajectories;
+  ``base.n``, ``base.rigid``, ``base.friction``, ``base.0``: the base parameters.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from collections.abc import Callable
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+#: ``<!--n:KEY-->VALUE<!--/n-->``
+MARK = re.compile(r"<!--n:([A-Za-z0-9_.:=,\[\]+-]+)-->(.*?)<!--/n-->")
+
+
+def _read(path: Path) -> Any:
+    return json.loads(path.read_text())
+
+
+def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
+    out: dict[str, str] = {}
+    d = folder / "identify"
+    if not (d / "gains.json").is_file():
+        return out
+    g = _read(d / "gains.json")
+    for j, k in enumerate(g["drive_gains"], 1):
+        out[f"{prefix}.gain.{j}"] = f"{k:.2f}"
+    for m in ("ols", "tls"):
+        for j, k in enumerate(g["methods"][m], 1):
+            out[f"{prefix}.gain_{m}.{j}"] = f"{k:.2f}"
+    v = _read(d / "validation.json")
+    for m, rms in v["rms"].items():
+        for j, x in enumerate(rms, 1):
+            out[f"{prefix}.rms.{m}.{j}"] = f"{x:.3f}"
+    for m, rre in v["rre"].items():
+        for j, x in enumerate(rre, 1):
+            out[f"{prefix}.rre.{m}.{j}"] = f"{x:.0f}"
+    out[f"{prefix}.cond"] = f"{_read(d / 'model.json')['cond']:.0f}"
+    ols = _read(d / "model-ols.json")
+    eig = min(float(c["min_eig_eq8"]) for c in ols["consistency"])
+    out[f"{prefix}.ols_min_eig"] = f"{eig:.1f}".replace("-", "−")
+    return out
+
+
+def _real_detection_values(folder: Path) -> dict[str, str]:
+    out: dict[str, str] = {}
+    th_path = folder / "thresholds-task.json"
+    if th_path.is_file():
+        for det, th in _read(th_path).items():
+            for side in ("lower", "upper"):
+                for j, x in enumerate(th[side], 1):
+                    out[f"real.th.{det}.{side}.{j}"] = f"{x:.2f}"
+    tab_path = folder / "detection-tables.json"
+    if tab_path.is_file():
+        for det, row in _read(tab_path)["hard"].items():
+            if row["overall"] is not None:
+                out[f"real.first.{det}"] = f"{row['overall']:.3f}"
+    return out
+
+
+def _sim_detection_values(folder: Path) -> dict[str, str]:
+    """Detection delays (ms) of the simulated reproduction, from its contact times."""
+    from ursafe.config import load_config
+    from ursafe.experiment.collisions import parse_collision
+
+    out: dict[str, str] = {}
+    tab_path = folder / "detection-tables.json"
+    if not tab_path.is_file():
+        return out
+    rp = load_config().get("reproduce", {})
+    tables = _read(tab_path)
+    for kind in ("hard", "soft"):
+        t_on = parse_collision(rp[f"{kind}_collision"]).t
+        for det, row in tables.get(kind, {}).items():
+            if row["overall"] is not None:
+                out[f"sim.delay.{kind}.{det}"] = f"{1000 * (row['overall'] - t_on):.0f}"
+    return out
+
+
+@cache
+def _computed() -> dict[str, str]:
+    """Values computed on the spot (a few seconds): trajectories and base parameters."""
+    from ursafe.config import TRAJECTORY_DIR, load_config
+    from ursafe.model import load_robot
+    from ursafe.trajectory import load_trajectory
+    from ursafe.trajectory.optimize import COND_DT, base_model_from_config, condition_number
+
+    cfg = load_config()
+    out = {f"truth.gain.{j}": f"{k:g}" for j, k in enumerate(cfg["simulation"]["drive_gains"], 1)}
+    regressor, _ = base_model_from_config(cfg)
+    dt = float(cfg["trajectory"].get("grid_dt", COND_DT))
+    for name in ("default", "N12T30"):
+        traj = load_trajectory(TRAJECTORY_DIR / f"{name}.json")
+        out[f"cond.{name}"] = f"{condition_number(regressor, traj, dt):.1f}"
+    mc = cfg["model"]
+    base = load_robot().base(mc.get("base_seed", 0), mc.get("base_samples", 50))
+    out["base.n"] = str(base.n_base)
+    out["base.rigid"] = str(base.n_base_rigid)
+    out["base.friction"] = str(base.n_base - base.n_base_rigid)
+    out["base.0"] = base.names[0]
+    return out
+
+
+def data_dir() -> Path | None:
+    """The real UR10e logs: ``$URSAFE_DATA``, ``$URSAFE_SHARED/data/ur10e-real`` or
+    ``../shared/data/ur10e-real`` beside the project; ``None`` when absent."""
+    import os
+
+    cands = [os.environ.get("URSAFE_DATA")]
+    if os.environ.get("URSAFE_SHARED"):
+        cands.append(str(Path(os.environ["URSAFE_SHARED"]) / "data" / "ur10e-real"))
+    cands.append(str(ROOT.parent / "shared" / "data" / "ur10e-real"))
+    for c in cands:
+        if c and (Path(c) / "trajectories").is_dir():
+            return Path(c)
+    return None
+
+
+@cache
+def _data_values() -> dict[str, str]:
+    d = data_dir()
+    mat = d / "trajectories" / "ptrnSrch_N12T30QR.mat" if d else None
+    if mat is None or not mat.is_file():
+        return {}
+    from ursafe.config import load_config
+    from ursafe.trajectory.fileformat import import_mat
+    from ursafe.trajectory.limits import Limits
+    from ursafe.trajectory.optimize import COND_DT, base_model_from_config, condition_number
+
+    cfg = load_config()
+    sec = cfg["trajectory"]
+    traj = import_mat(mat, default_limits=Limits.from_mapping(sec, where="[trajectory]"))
+    regressor, _ = base_model_from_config(cfg)
+    cond = condition_number(regressor, traj, float(sec.get("grid_dt", COND_DT)))
+    return {"data.cond.paper": f"{cond:.1f}"}
+
+
+def values(results: Path | None = None, results_real: Path | None = None) -> dict[str, str]:
+    """Every documented value by key, formatted as the documentation prints it."""
+    out = dict(_computed())
+    out.update(_data_values())
+    out.update(_identify_values("sim", results or DOCS / "results"))
+    out.update(_sim_detection_values(results or DOCS / "results"))
+    real = results_real or DOCS / "results-real"
+    out.update(_identify_values("real", real))
+    out.update(_real_detection_values(real))
+    return out
+
+
+def stale(
+    text: str, vals: dict[str, str], where: str = "text"
+) -> list[tuple[str, str, str | None]]:
+    """``(key, written, current)`` of every mark whose value is not the current one."""
+    return [
+        (m.group(1), m.group(2), vals.get(m.group(1)))
+        for m in MARK.finditer(text)
+        if vals.get(m.group(1)) != m.group(2)
+        and not (m.group(1).startswith("data.") and m.group(1) not in vals)
+    ]
+
+
+def update(text: str, vals: dict[str, str]) -> str:
+    """``text`` with every known mark's value replaced by the current one."""
+    sub: Callable[[re.Match[str]], str] = lambda m: (  # noqa: E731
+        f"<!--n:{m.group(1)}-->{vals.get(m.group(1), m.group(2))}<!--/n-->"
+    )
+    return MARK.sub(sub, text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ursafe.docnumbers [--check] [FILES]`` (default: docs/*.md, README.md)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    check = "--check" in args
+    files = [Path(a) for a in args if a != "--check"] or [
+        *sorted(DOCS.glob("*.md")),
+        ROOT / "README.md",
+    ]
+    vals = values()
+    bad = 0
+    for f in files:
+        text = f.read_text()
+        for key, written, current in stale(text, vals, str(f)):
+            bad += 1
+            now = "unknown key" if current is None else f"now {current}"
+            print(f"{f}: {key} = {written} ({now})", file=sys.stderr)
+        if not check:
+            new = update(text, vals)
+            if new != text:
+                from ursafe.io import write_text
+
+                write_text(f, new)
+                print(f"updated {f}", file=sys.stderr)
+    return 1 if (check and bad) else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -139,10 +139,13 @@ def plot_estimates(
         figsize=(8.0 + 3.5 * (ncol - 1), 1.9 * len(joints) + 1.3),
         gridspec_kw={"width_ratios": [2.2, 1.0]} if ncol == 2 else None,
     )
-    # roughest trace first, so a smoother one stays visible on top of it
-    order = sorted(estimates, key=lambda lab: -_roughness(np.asarray(estimates[lab])[:, 0]))
-    lw = {lab: 1.3 - 0.5 * k / max(1, len(order) - 1) for k, lab in enumerate(order)}
+    quiet = np.ones(t.size, bool)  # outside the contacts: the collision-free band
+    for on, off in collisions or []:
+        quiet &= (t < on) | (t > off)
     for row, j in enumerate(joints):
+        # per panel, roughest trace first, so a smoother one stays visible on top of it
+        order = sorted(estimates, key=lambda lab: -_roughness(np.asarray(estimates[lab])[:, j - 1]))
+        lw = {lab: 1.4 - 0.6 * k / max(1, len(order) - 1) for k, lab in enumerate(order)}
         for col in range(ncol):
             ax = axes[row, col]
             for on, off in collisions or []:
@@ -187,6 +190,19 @@ def plot_estimates(
                     ax.set_ylim(lo_y - pad, hi_y + pad)
             else:
                 ax.set_ylabel(f"$\\hat\\tau_{{d,{j}}}$ [N m]")
+                if len(estimates) > 1 and quiet.any():  # the bands differ: say by how much
+                    peak = {
+                        lab: float(np.nanmax(np.abs(np.asarray(v)[quiet, j - 1])))
+                        for lab, v in estimates.items()
+                    }
+                    band = [
+                        Line2D([], [], color=colors[lab], lw=1.3, label=f"±{peak[lab]:.2g}")
+                        for lab in estimates
+                    ]
+                    ax.legend(handles=band, loc="center left", bbox_to_anchor=(1.0, 0.5),
+                              fontsize=6.5, frameon=False, handlelength=1.2,
+                              title="max |est|\nno contact" if collisions else "max |est|",
+                              title_fontsize=6.5)  # fmt: skip
                 if win is not None:
                     ax.axvspan(win[0] - t0, win[1] - t0, facecolor="none", edgecolor="0.3",
                                ls="-", lw=0.6, zorder=0)  # fmt: skip
@@ -209,12 +225,14 @@ def plot_estimates(
         axes[-1, 1].set_xlabel("time [s]")
     height = fig.get_figheight()
     title_in = 0.35 if title else 0.05
-    rows = -(-len(handles) // 4)
-    fig.legend(handles=handles, loc="upper center", ncol=min(4, len(handles)), fontsize=7.5,
+    ncol_leg = len(handles) if len(handles) <= 5 else 4
+    rows = -(-len(handles) // ncol_leg)
+    fig.legend(handles=handles, loc="upper center", ncol=ncol_leg, fontsize=7.5,
                frameon=False, bbox_to_anchor=(0.5, 1.0 - title_in / height))  # fmt: skip
     if title:
         fig.suptitle(title, y=1.0 - 0.06 / height, va="top")
-    fig.tight_layout(rect=(0, 0, 1, 1.0 - (title_in + 0.2 * rows + 0.08) / height))
+    fig.tight_layout()
+    fig.subplots_adjust(top=1.0 - (title_in + 0.2 * rows + 0.12) / height)
     suffix = os.path.splitext(os.fspath(path))[1] or ".png"
     with atomic_path(path, suffix=suffix) as tmp:
         fig.savefig(tmp, dpi=120, format=suffix.lstrip("."))

@@ -7,7 +7,7 @@ OUT ?= out
 DATA ?= ../shared/data/ur10e-real
 
 .PHONY: run test test-slow bench lint format regenerate sweep reproduce reproduce-real \
-	results results-real docs clean
+	results results-real doc-numbers docs clean
 
 $(STAMP): pyproject.toml
 	@echo "creating $(VENV) and installing ursafe with its dependencies (a few minutes the first time)"
@@ -54,6 +54,10 @@ results: $(STAMP)
 
 results-real: $(STAMP)
 	$(BIN)/ursafe reproduce-real --data $(DATA) -o docs/results-real
+
+# After results / results-real: the numbers docs/*.md quote from them.
+doc-numbers: $(STAMP)
+	$(BIN)/python -m ursafe.docnumbers
 
 docs: $(STAMP)
 	$(BIN)/python -m ursafe.cli.reference > docs/cli-reference.md

@@ -18,7 +18,9 @@ Keys (``J`` = joint 1..6):
 * ``sim.*`` from ``docs/results/identify`` (the simulated UR10e, the default config),
   ``real.*`` from ``docs/results-real/identify`` (the paper's logs, configs/ur10e-real.toml):
   ``gain.J``, ``gain_ols.J``, ``gain_tls.J`` (N·m/A), ``rms.METHOD.J`` (N·m),
-  ``rre.METHOD.J`` (%), ``cond`` (cond(W_b) of the identification run),
+  ``rre.METHOD.J`` (%, ``rre1``: one decimal), ``ratio.J`` (payload signal ratio),
+  ``gain_std.J`` / ``gain_std_iid.J`` (robust / iid std of the gain), ``cond``
+  (cond(W_b) of the identification run),
   ``ols_min_eig`` (smallest Eq. 8 eigenvalue of the OLS model over the links);
 * ``truth.gain.J``: the simulated robot's drive gains (``[simulation] drive_gains``);
 * ``real.th.DETECTOR.lower.J`` / ``.upper.J``: task thresholds (N·m) of
@@ -71,6 +73,12 @@ def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
     for m, rre in v["rre"].items():
         for j, x in enumerate(rre, 1):
             out[f"{prefix}.rre.{m}.{j}"] = f"{x:.0f}"
+            out[f"{prefix}.rre1.{m}.{j}"] = f"{x:.1f}"
+    for j, x in enumerate(g.get("payload_signal_ratio", []), 1):
+        out[f"{prefix}.ratio.{j}"] = f"{x:.1f}"
+    for key in ("drive_gains_std", "drive_gains_std_iid"):
+        for j, x in enumerate(g.get(key) or [], 1):
+            out[f"{prefix}.gain_{key[12:] or 'std'}.{j}"] = f"{x:.2f}"
     out[f"{prefix}.cond"] = f"{_read(d / 'model.json')['cond']:.0f}"
     ols = _read(d / "model-ols.json")
     eig = min(float(c["min_eig_eq8"]) for c in ols["consistency"])

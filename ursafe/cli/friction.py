@@ -55,6 +55,10 @@ def load_signals(path: Path, pcfg, rows: tuple[int, int] | None = None):
                 raise InputError(f"{path}: --rows {rows[1]} beyond its {log.n_samples} samples")
             window = (float(log.t[rows[0] - 1]), float(log.t[rows[1] - 1]))
     if "qdd" not in log.extras:
+        progress(
+            f"{path}: a raw log, processed here with the [processing] settings of the config"
+            " (as `ursafe process` would)"
+        )
         cfg = dataclasses.replace(pcfg, trim_rest=False) if window else pcfg
         log = process(log, cfg, where=str(path))
     if window:

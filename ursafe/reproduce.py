@@ -451,9 +451,13 @@ def reproduce(
     rp = cfg.get("reproduce", {})
     ident = run_identify(cfg, outdir / "identify", progress)
     traj = load_trajectory(_resolve(cfg["identify"].get("trajectory", "default.json")))
+    from ursafe.trajectory.limits import Limits
+
+    limits = traj.meta.get("limits") or Limits.from_mapping(cfg["trajectory"], where="[trajectory]")
     plot_trajectory(
         traj,
         outdir / "figure-1.png",
+        limits,
         cond=traj.meta.get("cond"),
         title="Figure 1: excitation trajectory",
     )

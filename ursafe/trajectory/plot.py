@@ -61,6 +61,19 @@ def plot_trajectory(
             f"{np.max(rep.qdd_ratio):.3f})"
         )
     fig.suptitle(head)
+    if limits is not None:
+        from matplotlib.lines import Line2D
+
+        fig.legend(
+            handles=[
+                Line2D([], [], color="C0", lw=1.0, label="trajectory (Eq. 4)"),
+                Line2D([], [], color="C3", ls="--", lw=0.8, label="limit (dashed)"),
+            ],
+            loc="upper right",
+            ncol=2,
+            fontsize=8,
+            frameon=False,
+        )
     out = Path(path)
     with atomic_path(out) as tmp:
         fig.savefig(tmp, dpi=110, format=out.suffix.lstrip(".") or "png")

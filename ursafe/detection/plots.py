@@ -25,6 +25,9 @@ from ursafe.io import atomic_path
 
 __all__ = ["plot_estimates", "zoom_window"]
 
+#: Seconds after a contact excluded from the per-trace band (the estimates decay).
+SETTLE = 0.5
+
 
 def zoom_window(
     t: np.ndarray,
@@ -32,7 +35,7 @@ def zoom_window(
     events: Sequence[Any] | None = None,
     before: float = 0.25,
     after: float = 0.6,
-    ratio: float = 8.0,
+    ratio: float = 2.5,
 ) -> tuple[float, float] | None:
     """The time range worth a zoom: around the first contact, else the first detection.
 
@@ -139,9 +142,9 @@ def plot_estimates(
         figsize=(8.0 + 3.5 * (ncol - 1), 1.9 * len(joints) + 1.3),
         gridspec_kw={"width_ratios": [2.2, 1.0]} if ncol == 2 else None,
     )
-    quiet = np.ones(t.size, bool)  # outside the contacts: the collision-free band
+    quiet = np.ones(t.size, bool)  # away from the contacts (and the estimates' decay after)
     for on, off in collisions or []:
-        quiet &= (t < on) | (t > off)
+        quiet &= (t < on) | (t > off + SETTLE)
     for row, j in enumerate(joints):
         # per panel, roughest trace first, so a smoother one stays visible on top of it
         order = sorted(estimates, key=lambda lab: -_roughness(np.asarray(estimates[lab])[:, j - 1]))
@@ -201,7 +204,7 @@ def plot_estimates(
                     ]
                     ax.legend(handles=band, loc="center left", bbox_to_anchor=(1.0, 0.5),
                               fontsize=6.5, frameon=False, handlelength=1.2,
-                              title="max |est|\nno contact" if collisions else "max |est|",
+                              title="max |est|\naway from\ncontact" if collisions else "max |est|",
                               title_fontsize=6.5)  # fmt: skip
                 if win is not None:
                     ax.axvspan(win[0] - t0, win[1] - t0, facecolor="none", edgecolor="0.3",
@@ -225,7 +228,8 @@ def plot_estimates(
         axes[-1, 1].set_xlabel("time [s]")
     height = fig.get_figheight()
     title_in = 0.35 if title else 0.05
-    ncol_leg = len(handles) if len(handles) <= 5 else 4
+    longest = max(len(h.get_label()) for h in handles)
+    ncol_leg = max(1, min(len(handles), 5, int(fig.get_figwidth() * 13 / (longest + 6))))
     rows = -(-len(handles) // ncol_leg)
     fig.legend(handles=handles, loc="upper center", ncol=ncol_leg, fontsize=7.5,
                frameon=False, bbox_to_anchor=(0.5, 1.0 - title_in / height))  # fmt: skip

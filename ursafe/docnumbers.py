@@ -176,7 +176,7 @@ def _data_values() -> dict[str, str]:
     traj = import_mat(mat, default_limits=Limits.from_mapping(sec, where="[trajectory]"))
     regressor, _ = base_model_from_config(cfg)
     cond = condition_number(regressor, traj, float(sec.get("grid_dt", COND_DT)))
-    return {"data.cond.paper": f"{cond:.1f}"}
+    return {"data.cond.paper": f"{cond:.1f}", "data.cond.paper2": f"{cond:.2f}"}
 
 
 def values(results: Path | None = None, results_real: Path | None = None) -> dict[str, str]:

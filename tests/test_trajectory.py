@@ -414,7 +414,7 @@ def test_cli_import_show_export(tmp_path, real_data):
     assert shown["within_limits"] is False
     assert shown["max_qdd_ratio"][3] == pytest.approx(1.097, abs=2e-3)
     png = tmp_path / "paper.png"
-    res = runner.invoke(cli, ["trajectory", "show", str(out), "-o", str(png)])
+    res = runner.invoke(cli, ["trajectory", "show", str(out), "--plot", str(png)])
     assert res.exit_code == 0 and png.exists()
     assert "within limits: NO" in res.stdout
     script = tmp_path / "paper.script"

@@ -130,7 +130,7 @@ def _computed() -> dict[str, str]:
     from ursafe.trajectory.optimize import COND_DT, base_model_from_config, condition_number
 
     cfg = load_config()
-    out = {f"truth.gain.{j}": f"{k:g}" for j, k in enumerate(cfg["simulation"]["drive_gains"], 1)}
+    out = {f"truth.gain.{j}": f"{k:.2f}" for j, k in enumerate(cfg["simulation"]["drive_gains"], 1)}
     regressor, _ = base_model_from_config(cfg)
     dt = float(cfg["trajectory"].get("grid_dt", COND_DT))
     for name in ("default", "N12T30"):

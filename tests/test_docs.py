@@ -72,3 +72,21 @@ def test_no_internal_issue_numbers(folder: str) -> None:
         if folder == "docs" and ISSUE_REF.search(p.read_text()):
             hits.append(str(p.relative_to(ROOT)))
     assert not hits, "\n".join(hits)
+
+
+@pytest.mark.parametrize("target", ["run", "reproduce", "reproduce-real", "sweep"])
+def test_user_make_targets_write_only_to_out(target: str) -> None:
+    """`make reproduce-real DATA=...` and the other user targets leave git status clean."""
+    import shutil
+    import subprocess
+
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    p = subprocess.run(
+        ["make", "-n", "-C", str(ROOT), target, "DATA=/data", "STAMP=", "OUT=/elsewhere"],
+        capture_output=True, text=True, timeout=60, check=True,
+    )  # fmt: skip
+    cmds = [c for c in p.stdout.splitlines() if "ursafe" in c]
+    assert cmds, p.stdout
+    for c in cmds:
+        assert "-o /elsewhere/" in c and "docs/" not in c, c

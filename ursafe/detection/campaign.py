@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError
+from ursafe.progress import eta
 
 __all__ = [
     "CAMPAIGN_SCHEMA",
@@ -597,7 +598,7 @@ def run_campaign(
         timings["simulate"] += time.perf_counter() - t0
         say(
             f"[evaluate] run {k}/{n_sim} {r.name} ({r.duration:g} s, {len(r.collisions)} "
-            f"collision(s)), {time.perf_counter() - t_start:.0f} s elapsed"
+            f"collision(s)), {eta(k, n_sim, time.perf_counter() - t_start)}"
         )
         return log
 

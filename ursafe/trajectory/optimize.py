@@ -40,6 +40,7 @@ import numpy as np
 from scipy import optimize as sopt
 
 from ursafe.errors import InputError, SolverError
+from ursafe.progress import eta
 from ursafe.trajectory._blas import single_threaded_blas
 from ursafe.trajectory.fourier import N_JOINTS, Trajectory, basis, midpoint_grid, time_grid
 from ursafe.trajectory.limits import CHECK_DT, LimitReport, Limits, check_trajectory
@@ -434,8 +435,9 @@ def _optimize(
         f = obj.value(x)
         wall = time.perf_counter() - t0
         starts.append(StartResult(r + 1, c, f, iters, msg, wall, scale))
+        left = eta(r + 1, total, time.perf_counter() - t_start)
         say(f"  start {r + 1}/{total}: cond {c:.3f} after {iters} iterations, {wall:.1f} s"
-            f" ({msg})")  # fmt: skip
+            f" ({msg}; all starts: {left})")  # fmt: skip
         if best is None or f < best[0]:
             best = (f, x.copy(), c)
     assert best is not None

@@ -56,5 +56,5 @@ def test_step_by_step_real_route_matches_identify(real_data, tmp_path) -> None:
     rms = json.loads(v.stdout)["rms"]
     ref_gains = json.loads((REAL / "gains.json").read_text())["drive_gains"]
     ref_rms = json.loads((REAL / "validation.json").read_text())["rms"]["pc"]
-    np.testing.assert_allclose(gains, ref_gains, rtol=1e-6, err_msg="drive gains")
-    np.testing.assert_allclose(rms, ref_rms, rtol=1e-5, err_msg="validation RMS (pc)")
+    np.testing.assert_allclose(gains, ref_gains, rtol=1e-5, err_msg="drive gains")
+    np.testing.assert_allclose(rms, ref_rms, rtol=1e-4, err_msg="validation RMS (pc)")

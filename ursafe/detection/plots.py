@@ -157,7 +157,7 @@ def plot_estimates(
                 for e in events or []:
                     if j in e.joints:
                         t_end = getattr(e, "t_end", e.t_start)
-                        ax.axvspan(e.t_start - t0, max(t_end, e.t_start) - t0,
+                        ax.axvspan(e.t_start - t0, max(t_end, e.t_start + 0.02) - t0,
                                    color=colors.get(e.observer, "0.5"), alpha=0.12, lw=0,
                                    zorder=0)  # fmt: skip
             for k, lab in enumerate(order):

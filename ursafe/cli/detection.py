@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
 import click
 
 from ursafe.cli.common import handle_errors, progress
-from ursafe.errors import InputError
+from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
+from ursafe.detection.thresholds import OUTLIER_RATIO
+from ursafe.errors import EXIT_COLLISION, EXIT_OK, InputError
 
 
 def _config(path: Path | None) -> dict[str, Any]:
@@ -45,6 +48,12 @@ def _read_log(path: Path) -> Any:
     for line in notes:
         progress(line)
     return log
+
+
+def _same_robot(model_path: Path, log: Any, log_path: Path) -> None:
+    from ursafe.detection.modelfile import check_log_robot
+
+    check_log_robot(model_path, log, str(log_path))
 
 
 def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float:
@@ -136,6 +145,12 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
 @_eps_option
 @_config_option
 @click.option("--json", "as_json", is_flag=True, help="Also print the thresholds as JSON.")
+@click.option(
+    "--allow-outliers",
+    is_flag=True,
+    help="Do not refuse a collision-free run whose extreme is an isolated outlier "
+    "(more than 10x its 99 % band; see docs/observers.md).",
+)
 @handle_errors
 def thresholds_cmd(
     model_path: Path,
@@ -150,6 +165,7 @@ def thresholds_cmd(
     friction_eps: float | None,
     config_path: Path | None,
     as_json: bool,
+    allow_outliers: bool,
 ) -> None:
     """Static per-joint thresholds from collision-free logs (paper §3.4, Figure 8).
 
@@ -180,6 +196,7 @@ def thresholds_cmd(
     for p in logs:
         progress(f"reading {p}")
         loaded.append((str(p), _read_log(p)))
+        _same_robot(model_path, loaded[-1][1], p)
     auto_baseline = bool(dcfg.get("baseline", True)) and not observers and not duals
     if auto_baseline and all(getattr(lg, "current_target", None) is not None for _, lg in loaded):
         specs.append(parse_spec(BASELINE_NAME))
@@ -198,6 +215,7 @@ def thresholds_cmd(
         kind=kind,
         qdd_cutoff=float(tcfg.get("qdd_cutoff", 30.0)),
         dual=dual_pairs,
+        outlier_ratio=None if allow_outliers else OUTLIER_RATIO,
     )
     write_json(output, doc)
     if as_json:
@@ -314,6 +332,7 @@ def detect_cmd(
     model, gains, pi = _load_model(model_path, eps)
     progress(f"reading {log_path}")
     log = _read_log(log_path)
+    _same_robot(model_path, log, log_path)
     report, est = detect_log(
         model,
         gains,
@@ -327,6 +346,8 @@ def detect_cmd(
         log_name=str(log_path),
         pi=pi,
         combos=combos,
+        min_coverage=float(dcfg.get("min_coverage", DEFAULT_MIN_COVERAGE)),
+        max_gap_samples=int(dcfg.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
     )
     for w in report["warnings"]:
         progress(f"warning: {w}")
@@ -338,6 +359,17 @@ def detect_cmd(
     else:
         for line in _summary(report):
             click.echo(line)
+    sys.exit(report_exit_code(report))
+
+
+def report_exit_code(report: dict[str, Any]) -> int:
+    """Exit code of one evaluated log's report: 1 if any detector found a collision, else 0."""
+    found = bool(report.get("events")) or any(
+        c.get("events") for c in (report.get("combos") or {}).values()
+    )
+    base = report.get("baseline") or {}
+    found = found or bool(base.get("thresholded") and base.get("events"))
+    return EXIT_COLLISION if found else EXIT_OK
 
 
 def _plot(
@@ -388,6 +420,12 @@ def _summary(report: dict[str, Any]) -> list[str]:
         f"{report['log']}: {report['n_samples']} samples, "
         f"t = {report['t_first']:.3f} .. {report['t_last']:.3f} s"
     ]
+    cov = report.get("coverage")
+    if cov:
+        lines.append(
+            f"  evaluated: {cov['n_evaluated']} samples from t = {cov['t_evaluated_from']:.3f} s "
+            f"(after a {cov['warmup']:.3g} s warm-up), {100 * cov['fraction']:.1f} % coverage"
+        )
     for lab, d in report["detectors"].items():
         lines.append(f"  {lab}: {d['n_events']} event(s)")
     for e in report["events"]:

@@ -269,23 +269,54 @@ def test_drive_gains_and_estimate_read_every_format(identified, tmp_path) -> Non
     np.testing.assert_allclose(res["csv"][1], res["h5"][1], rtol=1e-6)
 
 
-#: Fast invocations: stdout is one JSON document with --json; text otherwise.
-FAST_JSON = [
-    ["model", "--json"],
-    ["base", "--json"],
-    ["trajectory", "show", "trajectories/default.json", "--json"],
-    ["tune", "ndob", "{model}", "--beta", "30", "--json"],
-]
+#: Fast invocations: stdout is one JSON document with --json, progress on stderr.
+FAST_JSON = {
+    "model": ["model", "--json"],
+    "base": ["base", "--json"],
+    "trajectory show": ["trajectory", "show", "trajectories/default.json", "--json"],
+    "trajectory export": ["trajectory", "export", "trajectories/default.json", "--urscript",
+                          "-o", "{out}/t.script", "--json"],
+    "tune ndob": ["tune", "ndob", "{model}", "--beta", "30", "--json"],
+    "simulate": ["simulate", "trajectories/default.json", "--duration", "0.4", "--noise-free",
+                 "-o", "{out}/s.h5", "--json"],
+    "import": ["import", "{csv}", "-o", "{out}/i.h5", "--json"],
+}  # fmt: skip
+#: Commands whose --json output is not run in this file, and why (they have --json,
+#: checked above, and print through the shared ``emit_json``).
+JSON_NOT_RUN = {
+    "regressor": "derives the model symbolically and rewrites generated code",
+    "trajectory optimize": "minutes of optimisation",
+    "trajectory sweep": "a grid of optimisations",
+    "trajectory import": "needs the paper's .mat files",
+    "drive-gains": "run by test_drive_gains_and_estimate_read_every_format (slow)",
+    "estimate": "run by test_drive_gains_and_estimate_read_every_format (slow)",
+    "friction": "needs single-joint runs",
+    "tune kalman": "needs single-joint runs",
+    "evaluate": "a Monte Carlo campaign",
+    "identify": "the whole identification",
+    "run": "the whole road",
+    "reproduce": "the paper's figures",
+    "reproduce-real": "the paper's figures on the real logs",
+}
 
 
-@pytest.mark.parametrize("args", FAST_JSON, ids=lambda a: " ".join(a[:2]))
-def test_json_is_alone_on_stdout(formats, args) -> None:
+@pytest.mark.parametrize("name", NAMES)
+def test_every_command_json_is_run_or_listed(name: str) -> None:
+    """A command's --json output is run here (or the command is listed, with the reason)."""
+    covered = set(FAST_JSON) | set(FORMAT_CASES) | set(JSON_NOT_RUN) | set(NO_JSON)
+    assert name in covered, f"{name}: add a --json invocation to FAST_JSON (or to JSON_NOT_RUN)"
+
+
+@pytest.mark.parametrize("name", sorted(FAST_JSON))
+def test_json_is_alone_on_stdout(formats, tmp_path, name: str) -> None:
     root = Path(__file__).resolve().parents[1]
-    args = [a.format(model=formats["model"]) for a in args]
+    fmt = {"model": formats["model"], "out": tmp_path, "csv": formats["csv"]}
+    args = [a.format(**fmt) for a in FAST_JSON[name]]
     args = [str(root / a) if a.startswith("trajectories/") else a for a in args]
     r = _invoke(args)
     assert r.exit_code == 0, r.output
-    json.loads(r.stdout)
+    doc = json.loads(r.stdout)  # the whole of stdout is the document
+    assert isinstance(doc, dict) and doc
 
 
 def test_thresholds_result_on_stdout_progress_on_stderr(formats, tmp_path) -> None:

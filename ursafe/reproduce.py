@@ -691,7 +691,15 @@ def reproduce_real(
     write_json(outdir / "thresholds-global.json", {k: v.to_dict() for k, v in th_glob.items()})
     hard = load(rp["hard"])
     soft = load(rp["soft"])
-    lines_obs = _observer_section("real collision log", model, gains, hard, cfg, outdir, None)
+    # Figures 3-6 around the first detection of the fast NDOB (the paper zooms likewise)
+    window, what = None, "real collision log"
+    if "ndob:beta=30" in th_task:
+        est = _replay(model, gains, hard, "ndob:beta=30", cfg, "hard")
+        first = _first_crossings(hard.t, est, th_task["ndob:beta=30"], float(hard.t[0]), cfg)[1]
+        if first is not None:
+            window = (first - 1.0, first + 2.0)
+            what = f"real collision log, around the first detection ({first:.3f} s)"
+    lines_obs = _observer_section(what, model, gains, hard, cfg, outdir, None, window)
     tables = {}
     fig_lines = [
         "The real logs carry no collision labels: a detection instant is the first sample,"

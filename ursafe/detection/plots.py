@@ -207,7 +207,7 @@ def plot_estimates(
                               title="max |est|\naway from\ncontact" if collisions else "max |est|",
                               title_fontsize=6.5)  # fmt: skip
                 if win is not None:
-                    ax.axvspan(win[0] - t0, win[1] - t0, facecolor="none", edgecolor="0.3",
+                    ax.axvspan(win[0] - t0, win[1] - t0, facecolor="none", edgecolor="0.7",
                                ls="-", lw=0.6, zorder=0)  # fmt: skip
     handles = [Line2D([], [], color=colors[lab], lw=1.3, label=lab) for lab in estimates]
     if tau_ext is not None:
@@ -222,6 +222,8 @@ def plot_estimates(
         handles.append(Patch(color="0.82", label="contact (ground truth)"))
     elif events:
         handles.append(Patch(color="0.5", alpha=0.2, label="detected event"))
+    if win is not None:
+        handles.append(Patch(facecolor="none", edgecolor="0.7", lw=0.6, label="zoomed range"))
     axes[-1, 0].set_xlabel(f"time [s] (from {t0:.3f} s)")
     if ncol == 2:
         axes[0, 1].set_title(f"zoom: {win[0] - t0:.2f} .. {win[1] - t0:.2f} s", fontsize=9)

@@ -229,7 +229,11 @@ def plot_estimates(
         axes[0, 1].set_title(f"zoom: {win[0] - t0:.2f} .. {win[1] - t0:.2f} s", fontsize=9)
         axes[-1, 1].set_xlabel("time [s]")
     height = fig.get_figheight()
-    title_in = 0.35 if title else 0.05
+    if title:
+        import textwrap
+
+        title = "\n".join(textwrap.wrap(title, int(9 * fig.get_figwidth())))
+    title_in = 0.1 + 0.25 * title.count("\n") + 0.25 if title else 0.05
     longest = max(len(h.get_label()) for h in handles)
     ncol_leg = max(1, min(len(handles), 5, int(fig.get_figwidth() * 13 / (longest + 6))))
     rows = -(-len(handles) // ncol_leg)

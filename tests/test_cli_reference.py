@@ -57,6 +57,8 @@ def test_every_option_and_argument_is_listed(text):
         sec = _section(text, path)
         ctx = click.Context(cmd, info_name=path.split()[-1])
         for p in cmd.get_params(ctx):
+            if isinstance(p, click.Option) and p.hidden:
+                continue  # a deprecated spelling kept for old scripts, not documented
             if isinstance(p, click.Option):
                 for flag in (*p.opts, *p.secondary_opts):
                     assert flag in sec, f"{path}: option {flag} missing"

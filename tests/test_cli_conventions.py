@@ -297,6 +297,8 @@ JSON_NOT_RUN = {
     "run": "the whole road",
     "reproduce": "the paper's figures",
     "reproduce-real": "the paper's figures on the real logs",
+    "fleet": "a Dask cluster; its --json is run by tests/test_fleet_dask.py",
+    "simulate-fleet": "simulates a fleet; its --json is run by tests/test_fleet_dask.py",
 }
 
 

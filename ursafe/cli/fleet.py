@@ -114,6 +114,7 @@ def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
     "plot_path",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
+    metavar="FILE.png",
     help="Write the events per robot per hour and per joint here (default OUTDIR/fleet.png).",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")

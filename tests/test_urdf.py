@@ -153,10 +153,10 @@ def test_minimal_chain_parses(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("body", "match"),
     [
-        # branching: two joints leave link "a"
+        # branching: two chains of moving joints leave link "a"
         (
             good_body() + LINK.format(n="c") + JOINT.format(n="j3", t="revolute", p="a", c="c"),
-            r"link name='a'.* branches into joints \['j2', 'j3'\]: not a serial chain",
+            r"link name='a'.* branches into two chains of moving joints: 'j2' .* and 'j3' .*--tip",
         ),
         (
             good_body().replace('name="j2" type="continuous"', 'name="j2" type="prismatic"'),

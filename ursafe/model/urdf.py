@@ -1,8 +1,10 @@
-"""Read a URDF into a serial chain of revolute joints.
+"""Read a URDF (a tree of links) into a serial chain of revolute joints.
 
-Fixed joints are folded: those before the first revolute joint into its
-placement, those after a moving link (flange, tool frames) into that link,
-with any inertia they carry merged into the moving link. The result is
+The chain runs from the root link to a tip (the end of the only chain of moving
+joints, or a link the user names). Fixed joints are folded: those before the first
+revolute joint into its placement, the others (flange, tool frames, sensor frames,
+leaf branches such as UR's ``base`` or ``world``) into the moving link that carries
+them, with any inertia they hold merged into it and their frames kept by name. The result is
 :class:`Chain`, the purely numerical description that the symbolic
 derivation (:mod:`ursafe.model.symbolic`) consumes.
 """
@@ -112,6 +114,12 @@ class Chain:
     tool_name: str = ""
     source: str = ""
     sha256: str = ""
+    #: every link of the URDF: (moving link index 1..n, 0 = base; R, p in that link's frame)
+    frames: dict[str, tuple[int, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    #: moving joints off the chain (a ``tip`` was chosen), locked at q = 0 and merged
+    locked_joints: list[str] = field(default_factory=list)
+    #: True when a ``tip`` other than the default chose the chain (it is part of the hash)
+    tip_chosen: bool = False
 
     @property
     def n(self) -> int:
@@ -179,15 +187,29 @@ def _inertial(link: ET.Element, where: str) -> Inertial | None:
     return Inertial(m, p, R @ tensor @ R.T)
 
 
-def load_urdf(path: str | os.PathLike[str]) -> Chain:
+def load_urdf(path: str | os.PathLike[str], tip: str | None = None) -> Chain:
     """Parse a URDF file into a :class:`Chain`.
+
+    The URDF is a tree. The chain runs from its root link to a tip: by default the
+    end of the only chain of moving (revolute, continuous) joints, or the link
+    ``tip``. Fixed joints are merged into their parent link (their inertia added,
+    their frames kept in :attr:`Chain.frames`); leaf branches without moving joints
+    are folded the same way; moving joints off the chosen root-to-tip path (only
+    when ``tip`` is given) are locked at q = 0 and folded likewise.
+
+    Parameters
+    ----------
+    path : the URDF file
+    tip : the link the chain ends at (it also becomes the tool frame); None: the
+        default tip, with the tool frame ``tool0`` when the last moving link carries
+        one, else the end of its single chain of fixed joints
 
     Raises
     ------
     InputError
-        If the file does not parse, or is not a serial chain of revolute and fixed
-        joints, or a moving link lacks an ``<inertial>``; the message names the
-        file and the element.
+        If the file does not parse, has two branches of moving joints (and no
+        ``tip``), an unknown ``tip``, an unsupported joint type on the chain, or a
+        moving link without any inertia; the message names the file and the element.
     """
     path = Path(path)
     try:
@@ -201,16 +223,38 @@ def load_urdf(path: str | os.PathLike[str]) -> Chain:
     if root.tag != "robot":
         raise InputError(f"{path}: root element is <{root.tag}>, expected <robot>")
     try:
-        chain = _build_chain(root)
+        chain = _chain_with_tip(root, tip)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
     chain.source = str(path)
-    chain.sha256 = hashlib.sha256(data).hexdigest()
+    digest = hashlib.sha256(data)
+    if chain.tip_chosen:  # another chain of the same file: another model
+        digest.update(f"\0tip={tip}".encode())
+    chain.sha256 = digest.hexdigest()
     return chain
 
 
-def _build_chain(root: ET.Element) -> Chain:
-    links = {}
+def _chain_with_tip(root: ET.Element, tip: str | None) -> Chain:
+    """The chain to ``tip``; the default chain (and hash) when ``tip`` is its tool frame."""
+    if tip is None:
+        return _build_chain(root, None)
+    try:
+        default = _build_chain(root, None)
+    except InputError:
+        default = None
+    if default is not None and default.tool_name == tip:
+        return default
+    chain = _build_chain(root, tip)
+    chain.tip_chosen = True
+    return chain
+
+
+MOVING = ("revolute", "continuous")
+SUPPORTED = (*MOVING, "fixed")
+
+
+def _build_chain(root: ET.Element, tip: str | None = None) -> Chain:
+    links: dict[str, ET.Element] = {}
     for el in root.findall("link"):
         name = el.get("name")
         if not name:
@@ -220,14 +264,11 @@ def _build_chain(root: ET.Element) -> Chain:
         links[name] = el
     if not links:
         raise InputError("no <link> elements")
-    joints_by_parent: dict[str, list[ET.Element]] = {}
-    children = set()
+    out_joints: dict[str, list[ET.Element]] = {}
+    parent_joint: dict[str, ET.Element] = {}
     for el in root.findall("joint"):
         jname = el.get("name", "?")
-        jtype = el.get("type")
         where = f"<joint name={jname!r}>"
-        if jtype not in ("revolute", "continuous", "fixed"):
-            raise InputError(f"{where}: type {jtype!r} is not supported (revolute or fixed only)")
         parent = el.find("parent")
         child = el.find("child")
         if parent is None or child is None or not parent.get("link") or not child.get("link"):
@@ -235,76 +276,191 @@ def _build_chain(root: ET.Element) -> Chain:
         for lk in (parent.get("link"), child.get("link")):
             if lk not in links:
                 raise InputError(f"{where}: refers to unknown link {lk!r}")
-        if child.get("link") in children:
-            raise InputError(f"{where}: link {child.get('link')!r} has two parents")
-        children.add(child.get("link"))
-        joints_by_parent.setdefault(parent.get("link"), []).append(el)
-    roots = [name for name in links if name not in children]
+        c = str(child.get("link"))
+        if c in parent_joint:
+            raise InputError(f"{where}: link {c!r} has two parents")
+        parent_joint[c] = el
+        out_joints.setdefault(str(parent.get("link")), []).append(el)
+    roots = [name for name in links if name not in parent_joint]
     if len(roots) != 1:
         raise InputError(f"expected one root link, found {roots}")
-    # walk the chain
-    cur = roots[0]
-    R_acc, p_acc = np.eye(3), np.zeros(3)  # pending fixed transform since the last moving frame
+    root_link = roots[0]
+
+    def child_of(el: ET.Element) -> str:
+        return str(el.find("child").get("link"))  # type: ignore[union-attr]
+
+    def is_moving(el: ET.Element) -> bool:
+        return el.get("type") != "fixed"
+
+    moving_below: dict[str, list[str]] = {}  # link -> moving joints in its subtree
+
+    def collect(link: str) -> list[str]:
+        if link not in moving_below:
+            acc: list[str] = []
+            for el in out_joints.get(link, []):
+                if is_moving(el):
+                    acc.append(el.get("name", "?"))
+                acc += collect(child_of(el))
+            moving_below[link] = acc
+        return moving_below[link]
+
+    stack, seen = [root_link], set()
+    while stack:  # iterative post-order fill (deep trees do not hit the recursion limit)
+        lk = stack.pop()
+        if lk in seen:
+            continue
+        seen.add(lk)
+        stack += [child_of(el) for el in out_joints.get(lk, [])]
+    for lk in sorted(seen, key=lambda n: -_depth(n, parent_joint)):
+        collect(lk)
+
+    path = _path_to_tip(root_link, tip, links, out_joints, parent_joint, moving_below, child_of)
+    on_path = {id(el) for el in path}
     joints: list[Joint] = []
     inertials: list[Inertial] = []
-    tool_name = ""
-    while True:
-        outs = joints_by_parent.get(cur, [])
-        if not outs:
-            break
-        if len(outs) > 1:
-            names = [o.get("name") for o in outs]
-            raise InputError(
-                f"<link name={cur!r}> branches into joints {names}: not a serial chain"
-            )
-        el = outs[0]
-        jname = el.get("name", "?")
-        where = f"<joint name={jname!r}>"
-        child = el.find("child").get("link")  # type: ignore[union-attr]
-        R, p = _origin(el, where)
-        Rj, pj = R_acc @ R, R_acc @ p + p_acc
-        if el.get("type") == "fixed":
-            R_acc, p_acc = Rj, pj
+    frames: dict[str, tuple[int, np.ndarray, np.ndarray]] = {root_link: (0, np.eye(3), np.zeros(3))}
+    locked: list[str] = []
+    # walk the tree; every link is placed in its owner: the last moving link on the path
+    # above it (0 = the base)
+    todo: list[tuple[str, int, np.ndarray, np.ndarray]] = [(root_link, 0, np.eye(3), np.zeros(3))]
+    path_children: dict[int, str] = {}
+    while todo:
+        link, owner, Rl, pl = todo.pop()
+        for el in out_joints.get(link, []):
+            jname = el.get("name", "?")
+            where = f"<joint name={jname!r}>"
+            jtype = el.get("type")
+            child = child_of(el)
+            R, p = _origin(el, where)
+            Rj, pj = Rl @ R, Rl @ p + pl
+            if id(el) in on_path and is_moving(el):
+                if jtype not in MOVING:
+                    raise InputError(
+                        f"{where}: type {jtype!r} is not supported (revolute or fixed only)"
+                    )
+                joints.append(_moving_joint(el, jname, child, Rj, pj, where))
+                inertials.append(
+                    _inertial(links[child], f"<link name={child!r}>") or Inertial.zero()
+                )
+                path_children[len(joints)] = child
+                frames[child] = (len(joints), np.eye(3), np.zeros(3))
+                todo.append((child, len(joints), np.eye(3), np.zeros(3)))
+                continue
+            if jtype not in SUPPORTED:
+                raise InputError(
+                    f"{where}: type {jtype!r} is not supported (revolute or fixed only)"
+                )
+            if is_moving(el):
+                locked.append(jname)
+            frames[child] = (owner, Rj, pj)
             inert = _inertial(links[child], f"<link name={child!r}>")
-            if inert is not None and inert.mass > 0 and joints:
-                inertials[-1] = inertials[-1] + inert.transformed(Rj, pj)
-            tool_name = child
-        else:
-            axis = _floats(
-                el.find("axis").get("xyz") if el.find("axis") is not None else None,
-                3,
-                f"{where} <axis xyz>",
-                "1 0 0",
-            )
-            nrm = np.linalg.norm(axis)
-            if nrm == 0:
-                raise InputError(f"{where} <axis>: zero axis")
-            axis = axis / nrm
-            lim = el.find("limit")
-            if el.get("type") == "revolute" and lim is None:
-                raise InputError(f"{where}: revolute joint without <limit>")
-            lw = f"{where} <limit>"
-            lower = _attr_float(lim, "lower", lw, -np.inf) if lim is not None else -np.inf
-            upper = _attr_float(lim, "upper", lw, np.inf) if lim is not None else np.inf
-            vel = _attr_float(lim, "velocity", lw, np.inf) if lim is not None else np.inf
-            eff = _attr_float(lim, "effort", lw, np.inf) if lim is not None else np.inf
-            if lower > upper:
-                raise InputError(f"{lw}: lower {lower} > upper {upper}")
-            inert = _inertial(links[child], f"<link name={child!r}>")
-            if inert is None:
-                raise InputError(f"<link name={child!r}> (moved by {jname!r}) has no <inertial>")
-            joints.append(Joint(jname, child, Rj, pj, axis, lower, upper, vel, eff))
-            inertials.append(inert)
-            R_acc, p_acc = np.eye(3), np.zeros(3)
-            tool_name = child
-        cur = child
+            if inert is not None and inert.mass > 0 and owner > 0:
+                inertials[owner - 1] = inertials[owner - 1] + inert.transformed(Rj, pj)
+            todo.append((child, owner, Rj, pj))
+    # the path is walked depth-first, so joints come out in chain order
     if not joints:
         raise InputError("no revolute joints: nothing to move")
+    for i, inert in enumerate(inertials):
+        if inert.mass == 0.0 and not np.any(inert.inertia_com):
+            lk = path_children[i + 1]
+            el = links[lk]
+            if el.find("inertial") is None:
+                raise InputError(
+                    f"<link name={lk!r}> (moved by {joints[i].name!r}) has no <inertial>"
+                )
+    tool_name = tip if tip is not None else _default_tool(path, frames, out_joints, child_of)
+    _, tool_R, tool_p = frames[tool_name]
     return Chain(
         name=root.get("name", "robot"),
         joints=joints,
         inertials=inertials,
-        tool_R=R_acc,
-        tool_p=p_acc,
+        tool_R=tool_R,
+        tool_p=tool_p,
         tool_name=tool_name,
+        frames=frames,
+        locked_joints=locked,
     )
+
+
+def _depth(link: str, parent_joint: dict[str, ET.Element]) -> int:
+    d = 0
+    while link in parent_joint and d <= len(parent_joint):
+        link = str(parent_joint[link].find("parent").get("link"))  # type: ignore[union-attr]
+        d += 1
+    return d
+
+
+def _path_to_tip(root_link, tip, links, out_joints, parent_joint, moving_below, child_of):
+    """The joints from the root to the tip link, in order."""
+    if tip is not None:
+        if tip not in links:
+            raise InputError(f"tip link {tip!r} is not a link of this URDF")
+        path = []
+        lk = tip
+        while lk in parent_joint:
+            el = parent_joint[lk]
+            path.append(el)
+            lk = str(el.find("parent").get("link"))  # type: ignore[union-attr]
+        return path[::-1]
+    path = []
+    cur = root_link
+    while True:
+        branches = [
+            el
+            for el in out_joints.get(cur, [])
+            if el.get("type") != "fixed" or moving_below[child_of(el)]
+        ]
+        if not branches:
+            return path
+        if len(branches) > 1:
+            desc = []
+            for el in branches:
+                own = [el.get("name", "?")] if el.get("type") != "fixed" else []
+                desc.append(
+                    f"{el.get('name')!r} (moving joints {own + moving_below[child_of(el)]})"
+                )
+            raise InputError(
+                f"<link name={cur!r}> branches into two chains of moving joints: "
+                + " and ".join(desc)
+                + "; choose the chain's end link with --tip LINK ([model] tip)"
+            )
+        path.append(branches[0])
+        cur = child_of(branches[0])
+
+
+def _default_tool(path, frames, out_joints, child_of) -> str:
+    """tool0 on the last moving link, else the end of its single fixed chain, else the link."""
+    last = child_of(path[-1])
+    n = frames[last][0]
+    if "tool0" in frames and frames["tool0"][0] == n:
+        return "tool0"
+    cur = last
+    while True:
+        outs = out_joints.get(cur, [])
+        if len(outs) != 1 or outs[0].get("type") != "fixed":
+            return cur
+        cur = child_of(outs[0])
+
+
+def _moving_joint(el: ET.Element, jname: str, child: str, Rj, pj, where: str) -> Joint:
+    axis = _floats(
+        el.find("axis").get("xyz") if el.find("axis") is not None else None,  # type: ignore[union-attr]
+        3,
+        f"{where} <axis xyz>",
+        "1 0 0",
+    )
+    nrm = np.linalg.norm(axis)
+    if nrm == 0:
+        raise InputError(f"{where} <axis>: zero axis")
+    axis = axis / nrm
+    lim = el.find("limit")
+    if el.get("type") == "revolute" and lim is None:
+        raise InputError(f"{where}: revolute joint without <limit>")
+    lw = f"{where} <limit>"
+    lower = _attr_float(lim, "lower", lw, -np.inf) if lim is not None else -np.inf
+    upper = _attr_float(lim, "upper", lw, np.inf) if lim is not None else np.inf
+    vel = _attr_float(lim, "velocity", lw, np.inf) if lim is not None else np.inf
+    eff = _attr_float(lim, "effort", lw, np.inf) if lim is not None else np.inf
+    if lower > upper:
+        raise InputError(f"{lw}: lower {lower} > upper {upper}")
+    return Joint(jname, child, Rj, pj, axis, lower, upper, vel, eff)

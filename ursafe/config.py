@@ -18,10 +18,34 @@ DEFAULT_URDF = CONFIG_DIR / "ur10e.urdf"
 DEFAULT_CONFIG = CONFIG_DIR / "ur10e.toml"
 #: The project's trajectories folder.
 TRAJECTORY_DIR = PROJECT_DIR / "trajectories"
+#: The built-in robots: ``configs/<name>.urdf`` (and, except the default UR10e, the
+#: robot's default settings ``configs/<name>.toml`` merged over ``ur10e.toml``).
+BUILTIN_ROBOTS = ("ur3e", "ur5e", "ur10e", "ur16e", "ur20", "ur30")
+DEFAULT_ROBOT = "ur10e"
 
 
-def load_config(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+def robot_urdf(name: str) -> Path:
+    """The URDF of the built-in robot ``name`` (:data:`BUILTIN_ROBOTS`)."""
+    from ursafe.errors import InputError
+
+    key = str(name).strip().lower()
+    if key not in BUILTIN_ROBOTS:
+        raise InputError(
+            f"unknown robot {name!r}: built-in robots are {', '.join(BUILTIN_ROBOTS)}"
+            " (another robot: [model] urdf = its URDF file)"
+        )
+    return CONFIG_DIR / f"{key}.urdf"
+
+
+def load_config(
+    path: str | os.PathLike[str] | None = None, robot: str | None = None
+) -> dict[str, Any]:
     """Load a TOML config, merged over the built-in default (``configs/ur10e.toml``).
+
+    The robot (``robot``, e.g. from ``--robot``; else the user's ``[model] robot``;
+    else the UR10e) selects its default settings: ``configs/<robot>.toml`` is merged
+    over the built-in default before the user's file. ``robot`` given explicitly
+    also overrides a ``[model] urdf`` of the user's file (the command line wins).
 
     The user's file is checked first (:func:`ursafe.configcheck.check_config`): a
     value of the wrong type or out of range and an unknown key or section are an
@@ -30,11 +54,22 @@ def load_config(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     from ursafe.configcheck import check_config
 
     base = read_toml(DEFAULT_CONFIG)
-    if path is None:
-        return base
-    user = read_toml(path)
-    check_config(user, base, str(path))
-    return _merge(base, user)
+    user: dict[str, Any] = {}
+    if path is not None:
+        user = read_toml(path)
+        check_config(user, base, str(path))
+    name = robot or user.get("model", {}).get("robot") or base["model"].get("robot")
+    name = str(name or DEFAULT_ROBOT).strip().lower()
+    robot_urdf(name)  # a known robot
+    cfg = base
+    overlay = CONFIG_DIR / f"{name}.toml"
+    if name != DEFAULT_ROBOT and overlay.is_file():
+        cfg = _merge(cfg, read_toml(overlay))
+    cfg = _merge(cfg, user)
+    cfg["model"] = dict(cfg.get("model", {}), robot=name)
+    if robot is not None:
+        cfg["model"]["urdf"] = ""
+    return cfg
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
@@ -70,14 +105,19 @@ def get(section: dict[str, Any], key: str, kind: type, default: Any, where: str)
 
 
 def urdf_path(cfg: dict[str, Any]) -> Path:
-    """The robot's URDF named by ``[model] urdf`` (default ``ur10e.urdf``).
+    """The robot's URDF: ``[model] urdf`` if set, else the built-in ``[model] robot``'s.
 
-    A relative path is looked up in the working directory, then in ``configs/``;
-    a missing file is an :class:`~ursafe.errors.InputError`.
+    This is the one resolver every command uses (``--robot ARM`` and ``[model] robot``
+    select a built-in arm, ``[model] urdf`` any other robot's file). A relative path
+    is looked up in the working directory, then in ``configs/``; a missing file is an
+    :class:`~ursafe.errors.InputError`.
     """
     from ursafe.errors import InputError
 
-    name = str(cfg.get("model", {}).get("urdf", "ur10e.urdf"))
+    mcfg = cfg.get("model", {})
+    name = str(mcfg.get("urdf") or "")
+    if not name:
+        return robot_urdf(str(mcfg.get("robot") or DEFAULT_ROBOT))
     p = Path(os.path.expandvars(os.path.expanduser(name)))
     candidates = [p] if p.is_absolute() else [Path.cwd() / p, CONFIG_DIR / p]
     for c in candidates:
@@ -88,3 +128,9 @@ def urdf_path(cfg: dict[str, Any]) -> Path:
         + ", ".join(str(c) for c in candidates)
         + ")"
     )
+
+
+def model_tip(cfg: dict[str, Any]) -> str | None:
+    """``[model] tip``: the link the chain ends at (None: the URDF's default tip)."""
+    tip = str(cfg.get("model", {}).get("tip") or "")
+    return tip or None

@@ -24,6 +24,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from ursafe.config import BUILTIN_ROBOTS
 from ursafe.errors import InputError
 
 #: tables whose keys are not fixed by the default (checked by their stage)
@@ -64,6 +65,7 @@ FRACTION = _num(lambda x: 0 <= x <= 1, "between 0 and 1")
 RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "model.base_samples": ATLEAST1,
     "model.base_seed": NONNEG,
+    "model.robot": _choice(*BUILTIN_ROBOTS),
     "trajectory.harmonics": ATLEAST1,
     "trajectory.period": POS,
     "trajectory.objective": _choice("cond", "logdet"),

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.config import TRAJECTORY_DIR, urdf_path
+from ursafe.config import TRAJECTORY_DIR
 from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
 from ursafe.io import write_json, write_text
@@ -38,6 +38,9 @@ class IdentifyResult:
     gains: list[float]
     timings: dict[str, float] = field(default_factory=dict)
     truth: dict[str, Any] = field(default_factory=dict)
+    #: validation RMS in current units (A), the torque RMS over each model's drive gains;
+    #: with simulated data also the true model's ("truth"): the noise floor
+    rms_current: dict[str, list[float]] = field(default_factory=dict)
 
 
 def _resolve(path: str, base_dir: Path | None = None) -> Path:
@@ -88,6 +91,33 @@ def _row_window(log, path: Path, spec: Any, name: str):
     return log.select(slice(a - 1, b))
 
 
+def check_robot_limits(traj: Any, robot: Any, where: Any, dt: float = 0.01) -> None:
+    """The trajectory stays within the robot's URDF position and velocity limits.
+
+    Raises
+    ------
+    InputError
+        Naming the trajectory file, the joint and the limit exceeded (optimise a
+        trajectory for this robot: ``ursafe trajectory optimize --robot ARM``).
+    """
+    t = np.arange(0.0, traj.period, dt)
+    q, qd, _ = traj.evaluate(t)
+    lo, hi, vmax = robot.q_min, robot.q_max, robot.qd_max
+    for j in range(robot.n):
+        name = robot.chain.joints[j].name
+        if q[:, j].min() < lo[j] or q[:, j].max() > hi[j]:
+            raise InputError(
+                f"{where}: joint {j + 1} ({name}) leaves {robot.chain.name}'s position limits"
+                f" [{lo[j]:.3f}, {hi[j]:.3f}] rad; optimise a trajectory for this robot"
+            )
+        if np.abs(qd[:, j]).max() > vmax[j]:
+            raise InputError(
+                f"{where}: joint {j + 1} ({name}) exceeds {robot.chain.name}'s velocity limit"
+                f" {vmax[j]:.3f} rad/s ({np.abs(qd[:, j]).max():.3f}); optimise a trajectory"
+                " for this robot"
+            )
+
+
 def run_identify(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> IdentifyResult:
@@ -95,7 +125,7 @@ def run_identify(
     from ursafe.estimation.drive_gains import estimate_drive_gains
     from ursafe.estimation.estimate import estimate, urdf_mass_bounds
     from ursafe.experiment.log import write_log
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
     from ursafe.processing.filtering import ProcessingConfig, process, signals
     from ursafe.validation.validate import plot_validation, validate
 
@@ -112,7 +142,7 @@ def run_identify(
 
     # 1-2: model and base parameters
     progress("[1/7] model and base parameters")
-    robot = load_robot(urdf_path(cfg))
+    robot = load_robot_config(cfg)
     mc = cfg.get("model", {})
     base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
     write_json(outdir / "base.json", base.to_dict())
@@ -132,8 +162,10 @@ def run_identify(
         traj = load_trajectory(traj_path)
         vtraj = load_trajectory(val_path)
         write_text(outdir / "trajectory.json", traj_path.read_text())
+        for tr, tp in ((traj, traj_path), (vtraj, val_path)):
+            check_robot_limits(tr, robot, tp)
         tick("trajectory")
-        progress("[4/7] experiments on the simulated UR10e")
+        progress(f"[4/7] experiments on the simulated {robot.chain.name}")
         settings = SimulationSettings.from_config(cfg.get("simulation", {}))
         periods = cfg_get(ident, "periods", int, 1, "identify")
         runs = {
@@ -158,6 +190,8 @@ def run_identify(
         truth = {
             "drive_gains": list(settings.drive_gains),
             "pi_b": base.to_base(pi_true).tolist(),
+            "pi": pi_true.tolist(),
+            "friction_eps": settings.friction_eps,
         }
         logs["unloaded"] = logs["identification"]
         tick("experiment")
@@ -249,17 +283,30 @@ def run_identify(
         write_json(outdir / "friction.json", fit.table())
         tick("friction")
     progress("[7/7] validation")
-    rms, rre = {}, {}
+    rms, rre, rms_a = {}, {}, {}
     for m, mod in models.items():
         v = validate(robot, mod, sig["validation"])
         rms[m], rre[m] = v.rms.tolist(), v.rre.tolist()
+        rms_a[m] = (v.rms / np.asarray(mod.drive_gains)).tolist()
         if m == main:
             plot_validation(v, outdir / "validation.png", f"validation ({m})")
         elif m.endswith("nl-friction"):
             plot_validation(v, outdir / "validation-nl-friction.png", f"validation ({m})")
-    write_json(outdir / "validation.json", {"rms": rms, "rre": rre})
+    if truth:  # the true model on the same validation run: the noise floor
+        from ursafe.estimation.model_file import IdentifiedModel
+
+        true_model = IdentifiedModel(
+            pi=np.asarray(truth["pi"]),
+            drive_gains=np.asarray(truth["drive_gains"]),
+            method="truth",
+            friction_eps=truth["friction_eps"] or None,
+        )
+        v = validate(robot, true_model, sig["validation"])
+        rms_a["truth"] = (v.rms / true_model.drive_gains).tolist()
+    write_json(outdir / "validation.json", {"rms": rms, "rre": rre, "rms_current": rms_a})
     tick("validation")
     res = IdentifyResult(outdir, outdir / "model.json", rms, dg.gains.tolist(), timings, truth)
+    res.rms_current = rms_a
     write_text(outdir / "report.md", identify_report(res, models, dg, base, source))
     return res
 
@@ -384,7 +431,7 @@ def run_detection(
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
     from ursafe.trajectory import load_trajectory
 
     outdir = Path(outdir)
@@ -395,7 +442,7 @@ def run_detection(
 
     eps = resolve_friction_eps(model_path, cfg)
     model, gains, mf = model_dynamics(model_path, friction_eps=eps)
-    robot = load_robot(urdf_path(cfg))
+    robot = load_robot_config(cfg)
     traj = load_trajectory(_resolve(rc.get("task_trajectory", "validation.json")))
     duration = cfg_get(rc, "duration", float, traj.period, "run")
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))

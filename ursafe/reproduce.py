@@ -404,7 +404,7 @@ def reproduce(
     from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
     from ursafe.trajectory import load_trajectory
     from ursafe.trajectory.plot import plot_trajectory
 
@@ -420,9 +420,8 @@ def reproduce(
     )
     eps = resolve_friction_eps(ident.model_path, cfg)
     model, gains, _ = model_dynamics(ident.model_path, friction_eps=eps)
-    from ursafe.config import urdf_path
 
-    robot = load_robot(urdf_path(cfg))
+    robot = load_robot_config(cfg)
     task = load_trajectory(_resolve(rp.get("task_trajectory", "validation.json")))
     duration = float(rp.get("duration", task.period))
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))

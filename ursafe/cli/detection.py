@@ -19,14 +19,12 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress, with_robot
 from ursafe.errors import InputError
 
 
 def _config(path: Path | None) -> dict[str, Any]:
-    from ursafe.config import load_config
-
-    return load_config(path)
+    return load_cli_config(path)
 
 
 def _load_model(path: Path, friction_eps: float | None) -> tuple[Any, Any, Any]:
@@ -62,6 +60,7 @@ _config_option = click.option(
     default=None,
     help="TOML config merged over the built-in default ([observers], [thresholds], [detection]).",
 )
+_config_option = with_robot(_config_option)
 _eps_option = click.option(
     "--friction-eps",
     type=float,

@@ -8,11 +8,12 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress, robot_option
 from ursafe.errors import InputError
 
 
 @click.command("evaluate")
+@robot_option
 @click.option(
     "-c",
     "--config",
@@ -102,14 +103,13 @@ def evaluate_cmd(
     the false-positive rate per hour of collision-free motion. Deterministic for a
     seed; progress on stderr.
     """
-    from ursafe.config import load_config
     from ursafe.detection.campaign import CampaignSettings, run_campaign, write_campaign
 
     if collisions is not None and collisions < 1:
         raise InputError(f"--collisions must be >= 1, got {collisions}")
     if seed is not None and seed < 0:
         raise InputError(f"--seed must be >= 0, got {seed}")
-    cfg = load_config(config_path)
+    cfg = load_cli_config(config_path)
     if threshold_kind is not None:
         cfg = {**cfg, "thresholds": {**cfg.get("thresholds", {}), "kind": threshold_kind}}
     section = dict(cfg.get("evaluate", {}))

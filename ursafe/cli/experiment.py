@@ -15,7 +15,7 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress, robot_option
 from ursafe.errors import InputError
 
 
@@ -95,6 +95,7 @@ def import_cmd(csv_path: Path, output: Path, payload_mass: float, as_json: bool)
     "'soft:t=20,link=6,force=40,duration=1.5,dir=0,0,-1' (repeatable; docs/simulation.md).",
 )
 @click.option("--noise-free", is_flag=True, help="No sensor noise, quantisation or jitter.")
+@robot_option
 @click.option(
     "-c",
     "--config",
@@ -121,13 +122,12 @@ def simulate_cmd(
     uses the nominal (URDF) model. Logged with encoder quantisation, velocity
     and current noise at --rate; collisions add ground truth tau_ext and labels.
     """
-    from ursafe.config import load_config
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate
 
     specs = [parse_collision(s) for s in collisions]
-    cfg = load_config(config)
+    cfg = load_cli_config(config)
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))
     overrides: dict[str, object] = {}
     if rate is not None:
@@ -142,13 +142,12 @@ def simulate_cmd(
     if T is None:
         raise InputError(f"{trajectory}: trajectory has no period; give --duration")
     start = time.perf_counter()
-    from ursafe.config import urdf_path
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
 
     log = simulate(
         ref[0],
         T,
-        robot=load_robot(urdf_path(cfg)),
+        robot=load_robot_config(cfg),
         settings=settings,
         payload_mass=payload_mass,
         collisions=specs,

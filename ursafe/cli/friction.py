@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress, robot_option
 
 PATH = click.Path(dir_okay=False, path_type=Path)
 EXISTING = click.Path(dir_okay=False, path_type=Path)
@@ -114,6 +114,7 @@ def _fmt(v: float) -> str:
 @click.option("--validate", "val_log", type=EXISTING, default=None, help="Compare on this log.")
 @click.option("--rows", default=None, help="FIRST:LAST rows (1-based) of the --validate log.")
 @click.option("-o", "--output", type=PATH, required=True, help="Model with the friction block.")
+@robot_option
 @click.option("-c", "--config", type=EXISTING, default=None, help="TOML config ([processing]).")
 @click.option("--json", "as_json", is_flag=True, help="Print the fit (and comparison) as JSON.")
 @handle_errors
@@ -143,7 +144,6 @@ def friction_cmd(
     ``friction_model`` block, which `ursafe validate` then uses instead of the
     linear fv, fc, f0 (the observers still use the linear friction).
     """
-    from ursafe.config import load_config
     from ursafe.errors import InputError
     from ursafe.estimation.friction import (
         FitSettings,
@@ -152,7 +152,7 @@ def friction_cmd(
         with_friction_model,
     )
     from ursafe.estimation.model_file import load_model
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
     from ursafe.processing.filtering import ProcessingConfig
 
     if f_scale is not None and not f_scale > 0:
@@ -169,10 +169,10 @@ def friction_cmd(
     row_window = _parse_rows(rows)
     if row_window and val_log is None:
         raise InputError("--rows needs --validate")
-    cfg = load_config(config)
+    cfg = load_cli_config(config)
     pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
     model = load_model(model_file)
-    robot = load_robot()
+    robot = load_robot_config(cfg)
     if model.n != robot.n:
         raise InputError(f"{model_file}: {model.n} joints, the robot has {robot.n}")
     sel = _joints(joints, robot.n)

@@ -8,20 +8,18 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
-from ursafe.config import urdf_path
+from ursafe.cli.common import handle_errors, load_cli_config, progress, with_robot
 
 PATH = click.Path(dir_okay=False, path_type=Path)
 EXISTING = click.Path(dir_okay=False, path_type=Path)
 CONFIG = click.option(
     "-c", "--config", type=EXISTING, default=None, help="TOML config (merged over the default)."
 )
+CONFIG = with_robot(CONFIG)
 
 
 def _cfg(config):
-    from ursafe.config import load_config
-
-    return load_config(config)
+    return load_cli_config(config)
 
 
 def _est_cfg(cfg) -> dict:
@@ -81,13 +79,13 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, co
     from ursafe.estimation.drive_gains import estimate_drive_gains, parse_fixed_gains
     from ursafe.experiment.log import read_log
     from ursafe.io import write_json
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
     from ursafe.processing.filtering import signals
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("drive_gain_method", "sdp")
-    robot = load_robot(urdf_path(cfg))
+    robot = load_robot_config(cfg)
     if fix_gain:
         fixed = parse_fixed_gains(list(fix_gain), "--fix-gain", robot.n)
     else:
@@ -171,14 +169,14 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
     from ursafe.errors import SolverError
     from ursafe.estimation.estimate import estimate, urdf_mass_bounds
     from ursafe.experiment.log import read_log
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
     from ursafe.processing.filtering import signals
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("method", "pc")
     consistency = consistency or e.get("consistency", "physical")
-    robot = load_robot(urdf_path(cfg))
+    robot = load_robot_config(cfg)
     sig = signals(read_log(processed), str(processed))
     k, k_std = _read_gains(gains)
     try:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress, with_robot
 
 CONFIG = click.option(
     "-c",
@@ -15,6 +15,7 @@ CONFIG = click.option(
     default=None,
     help="TOML config merged over configs/ur10e.toml.",
 )
+CONFIG = with_robot(CONFIG)
 
 
 def _output_option(default: str):
@@ -41,10 +42,9 @@ def _echo_rms(rms: dict) -> None:
 @handle_errors
 def identify_cmd(config: Path | None, outdir: Path) -> None:
     """Run the seven identification steps end to end (simulated UR10e by default)."""
-    from ursafe.config import load_config
     from ursafe.pipeline import run_identify
 
-    res = run_identify(load_config(config), outdir, progress)
+    res = run_identify(load_cli_config(config), outdir, progress)
     click.echo(f"model: {res.model_path}")
     _echo_rms(res.rms)
     click.echo(f"report: {outdir / 'report.md'}")
@@ -56,10 +56,9 @@ def identify_cmd(config: Path | None, outdir: Path) -> None:
 @handle_errors
 def run_cmd(config: Path | None, outdir: Path) -> None:
     """The whole road: identify, fit thresholds, detect simulated collisions (make run)."""
-    from ursafe.config import load_config
     from ursafe.pipeline import run_all
 
-    ident, det = run_all(load_config(config), outdir, progress)
+    ident, det = run_all(load_cli_config(config), outdir, progress)
     _echo_rms(ident.rms)
     click.echo(f"{'run':24s} {'detector':14s} detected missed FP  delay (ms)")
     for r in det.summary:
@@ -79,10 +78,9 @@ def run_cmd(config: Path | None, outdir: Path) -> None:
 @handle_errors
 def reproduce_cmd(config: Path | None, outdir: Path) -> None:
     """The paper's figures and tables on the simulated UR10e (make reproduce)."""
-    from ursafe.config import load_config
     from ursafe.reproduce import reproduce
 
-    res = reproduce(load_config(config), outdir, progress)
+    res = reproduce(load_cli_config(config), outdir, progress)
     click.echo(f"report: {res.report}")
 
 
@@ -100,14 +98,16 @@ def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path) -> None:
     """The paper's road on the real UR10e logs (make reproduce-real DATA=...)."""
     import os
 
-    from ursafe.config import CONFIG_DIR, load_config
+    from ursafe.config import CONFIG_DIR
     from ursafe.errors import InputError
     from ursafe.reproduce import reproduce_real
 
     if not data.is_dir():
         raise InputError(f"{data}: data folder not found (the ur10e-real logs)")
     os.environ["URSAFE_DATA"] = str(data.resolve())
-    res = reproduce_real(load_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress)
+    res = reproduce_real(
+        load_cli_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress
+    )
     click.echo(f"report: {res.report}")
 
 

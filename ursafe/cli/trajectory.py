@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress, with_robot
 from ursafe.errors import InputError
 
 CONFIG_OPT = click.option(
@@ -20,12 +20,12 @@ CONFIG_OPT = click.option(
     default=None,
     help="TOML config merged over configs/ur10e.toml (its [trajectory] section).",
 )
+CONFIG_OPT = with_robot(CONFIG_OPT)
 
 
 def _section(config: Path | None) -> tuple[dict[str, Any], dict[str, Any]]:
-    from ursafe.config import load_config
 
-    cfg = load_config(config)
+    cfg = load_cli_config(config)
     sec = cfg.get("trajectory")
     if not isinstance(sec, dict):
         raise InputError(f"{config or 'default config'}: no [trajectory] section")

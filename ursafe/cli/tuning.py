@@ -16,14 +16,12 @@ from typing import Any
 import click
 import numpy as np
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress, with_robot
 from ursafe.errors import InputError
 
 
 def _config(path: Path | None) -> dict[str, Any]:
-    from ursafe.config import load_config
-
-    return load_config(path)
+    return load_cli_config(path)
 
 
 def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float:
@@ -61,6 +59,7 @@ _config_option = click.option(
     default=None,
     help="TOML config merged over the built-in default ([processing], [observers], [trajectory]).",
 )
+_config_option = with_robot(_config_option)
 
 
 def _g(x: float) -> str:

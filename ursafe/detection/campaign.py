@@ -530,7 +530,7 @@ def run_campaign(
     )
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.io import write_json
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
     from ursafe.trajectory import load_trajectory
 
     say = progress or (lambda _m: None)
@@ -569,7 +569,7 @@ def run_campaign(
     for s in specs:  # bad tunings fail now, not after the first simulations
         if s.name != "ur":
             make_detector(s, model, cfg)
-    robot = load_robot()
+    robot = load_robot_config(cfg)
     sim = SimulationSettings.from_config(cfg.get("simulation", {}))
     files = _trajectory_files(settings)
     trajs = {p.name: load_trajectory(p) for p in files}

@@ -39,6 +39,8 @@ class ModelFile:
     friction_eps: float | None
     #: nonlinear friction (the ``friction_model`` block), or None: linear friction of ``pi``
     friction_model: Any = None
+    #: the URDF link the chain ends at (None: the URDF's default tip)
+    tip: str | None = None
 
 
 def _resolve_urdf(value: Any, p: Path) -> Path | None:
@@ -85,6 +87,7 @@ def read_model_file(path: str | os.PathLike[str]) -> ModelFile:
         urdf=_resolve_urdf(m.urdf, p),
         friction_eps=m.friction_eps,
         friction_model=fm,
+        tip=m.tip,
     )
 
 
@@ -109,7 +112,7 @@ def _load_robot(mf: ModelFile) -> Any:
         from ursafe.model import load_robot
     except ImportError as exc:  # pragma: no cover - the model stage is part of the package
         raise UrsafeError(f"the robot model (ursafe.model) is not available: {exc}") from None
-    robot = load_robot(mf.urdf)
+    robot = load_robot(mf.urdf, tip=mf.tip)
     if int(robot.n_params) != mf.pi.size or int(robot.n) != mf.drive_gains.size:
         raise InputError(
             f"{mf.path}: {mf.pi.size} parameters / {mf.drive_gains.size} gains do not fit "

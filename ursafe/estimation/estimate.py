@@ -154,5 +154,6 @@ def _model(robot, base, pi, pi_b, std, cond, gains, method, sign_eps) -> Identif
         friction_eps=sign_eps,
         urdf=_urdf_ref(robot.chain.source),
         robot=robot.chain.name,
+        tip=robot.chain.tool_name if robot.chain.tip_chosen else None,
         consistency=consistency_report(np.asarray(pi), robot.n),
     )

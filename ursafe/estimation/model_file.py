@@ -46,6 +46,8 @@ class IdentifiedModel:
     friction_eps: float | None = None
     urdf: str | None = None
     robot: str = "ur10e"
+    #: the URDF link the chain ends at, when not the URDF's default tip
+    tip: str | None = None
     consistency: list[dict] = field(default_factory=list)
     provenance: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
@@ -67,6 +69,7 @@ class IdentifiedModel:
             "schema": SCHEMA,
             "robot": self.robot,
             "urdf": self.urdf,
+            **({"tip": self.tip} if self.tip else {}),
             "method": self.method,
             "pi": self.pi,
             "drive_gains": self.drive_gains,
@@ -130,8 +133,12 @@ def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
     urdf = d.get("urdf")
     if urdf is not None and (not isinstance(urdf, str) or not urdf):
         raise InputError(f"{p}: 'urdf' must be a path or null, got {urdf!r}")
+    tip = d.get("tip")
+    if tip is not None and (not isinstance(tip, str) or not tip):
+        raise InputError(f"{p}: 'tip' must be a link name or absent, got {tip!r}")
     base = d.get("base") or {}
     return IdentifiedModel(
+        tip=tip,
         pi=pi,
         drive_gains=gains,
         method=str(d.get("method", "unknown")),

@@ -5,6 +5,6 @@ Public API: :func:`load_robot`, :class:`Robot`, :func:`payload_params`,
 """
 
 from ursafe.model.payload import payload_params
-from ursafe.model.robot import Robot, load_robot, stack_torque
+from ursafe.model.robot import Robot, load_robot, load_robot_config, stack_torque
 
-__all__ = ["Robot", "load_robot", "payload_params", "stack_torque"]
+__all__ = ["Robot", "load_robot", "load_robot_config", "payload_params", "stack_torque"]

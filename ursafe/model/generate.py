@@ -110,10 +110,12 @@ def _functions(chain: Chain, gravity: tuple[float, float, float]) -> tuple[list[
 
 
 def generate_module_source(
-    urdf: str | os.PathLike[str], gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    urdf: str | os.PathLike[str],
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
+    tip: str | None = None,
 ) -> str:
-    """Full text of the generated model module for ``urdf``."""
-    chain = load_urdf(urdf)
+    """Full text of the generated model module for ``urdf`` (its chain to ``tip``)."""
+    chain = load_urdf(urdf, tip=tip)
     fns, constants = _functions(chain, gravity)
     header = (
         f"# GENERATED CODE - DO NOT EDIT.\n"

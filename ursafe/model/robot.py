@@ -21,7 +21,7 @@ from types import ModuleType
 
 import numpy as np
 
-from ursafe.config import DEFAULT_URDF
+from ursafe.config import BUILTIN_ROBOTS, DEFAULT_URDF, model_tip, robot_urdf, urdf_path
 from ursafe.errors import InputError
 from ursafe.model.generate import GENERATOR_VERSION, generated_path, load_generated
 from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
@@ -433,15 +433,31 @@ def stack_torque(tau: np.ndarray) -> np.ndarray:
 _CACHE: dict[str, Robot] = {}
 
 
-def load_robot(urdf: str | os.PathLike[str] | None = None) -> Robot:
-    """Load a robot from its URDF (default: the project's ``configs/ur10e.urdf``).
+def resolve_robot_path(urdf: str | os.PathLike[str] | None) -> Path:
+    """A URDF path, or a built-in robot's name (``"ur5e"``), as the URDF file to read."""
+    if urdf is None:
+        return DEFAULT_URDF
+    p = Path(urdf)
+    if str(urdf).strip().lower() in BUILTIN_ROBOTS and not p.is_file():
+        return robot_urdf(str(urdf))
+    return p
+
+
+def load_robot(urdf: str | os.PathLike[str] | None = None, tip: str | None = None) -> Robot:
+    """Load a robot from its URDF or by name (default: the UR10e, ``configs/ur10e.urdf``).
+
+    Parameters
+    ----------
+    urdf : a URDF path, or a built-in robot's name (``ur3e ur5e ur10e ur16e ur20 ur30``)
+    tip : the link the chain ends at (see :func:`ursafe.model.urdf.load_urdf`)
 
     The generated model module is ``ursafe/model/_generated_<name>.py`` when its
-    recorded URDF hash matches; otherwise the model is derived and generated
-    into ``~/.cache/ursafe`` (a minute or less for a 6-DoF arm).
+    recorded URDF hash matches (the UR10e); otherwise the model is derived and
+    generated into ``~/.cache/ursafe`` on first use (about 10 s for a 6-DoF arm) and
+    reused from there.
     """
-    path = Path(urdf) if urdf is not None else DEFAULT_URDF
-    chain = load_urdf(path)
+    path = resolve_robot_path(urdf)
+    chain = load_urdf(path, tip=tip)
     if chain.sha256 in _CACHE:
         return _CACHE[chain.sha256]
 
@@ -466,8 +482,18 @@ def load_robot(urdf: str | os.PathLike[str] | None = None) -> Robot:
         # (other kernel signatures) is never picked up
         cached = cache_dir / f"model_{chain.sha256[:16]}_g{GENERATOR_VERSION}.py"
         if not cached.exists():
-            write_text(cached, generate_module_source(path))
+            write_text(cached, generate_module_source(path, tip=tip))
         gen = load_generated(cached)
     robot = Robot(chain=chain, gen=gen, gravity_vector=tuple(gen.GRAVITY))
     _CACHE[chain.sha256] = robot
     return robot
+
+
+def load_robot_config(cfg: dict) -> Robot:
+    """The robot of a loaded config: ``[model] urdf`` or ``robot`` (``--robot``), and ``tip``.
+
+    Every command that loads the robot goes through this (and
+    :func:`ursafe.config.urdf_path`), so ``--robot ARM``, ``[model] robot`` and
+    ``[model] urdf`` mean the same everywhere.
+    """
+    return load_robot(urdf_path(cfg), tip=model_tip(cfg))

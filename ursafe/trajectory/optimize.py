@@ -477,17 +477,17 @@ def base_model_from_config(cfg: dict[str, Any]) -> tuple[Regressor, dict[str, An
     """The base regressor of the config's robot (``[model]``) and a record of its
     base-column choice (cond(W_b) depends on it; recorded in every result file)."""
     from ursafe.config import urdf_path
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
 
     mcfg = cfg.get("model", {})
-    # the same lookup as every other command: working directory, then configs/
-    path = urdf_path(cfg) if mcfg.get("urdf") else None
+    # the same lookup as every other command ([model] robot / urdf, --robot)
+    path = urdf_path(cfg)
     seed = int(mcfg.get("base_seed", 0))
     n_samples = int(mcfg.get("base_samples", 50))
-    robot = load_robot(path)
+    robot = load_robot_config(cfg)
     base = robot.base(seed=seed, n_samples=n_samples)
     info = {
-        "urdf": str(path.name if path else "ur10e.urdf"),
+        "urdf": str(path.name),
         "base_seed": seed,
         "base_samples": n_samples,
         "n_base": int(base.n_base),

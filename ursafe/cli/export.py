@@ -1,0 +1,75 @@
+"""CLI: `ursafe export-urdf`, the identified model written back into its robot's URDF."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ursafe.cli.common import handle_errors, progress
+
+EXISTING = click.Path(exists=True, dir_okay=False, path_type=Path)
+
+
+@click.command("export-urdf")
+@click.argument("model", type=EXISTING)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="The URDF to write.",
+)
+@click.option(
+    "--urdf",
+    type=EXISTING,
+    default=None,
+    help="URDF to write into (default: the model's own, 'urdf' of model.json).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@handle_errors
+def export_urdf_cmd(model: Path, output: Path, urdf: Path | None, as_json: bool) -> None:
+    """Write a physically consistent model.json into its URDF (inertias, friction, drives).
+
+    Per moving link the mass, centre of mass and inertia about the centre of mass
+    (link frame); per joint <dynamics damping="fv" friction="fc"/>; rotor inertia,
+    friction offset and drive gain in <ursafe_drive> elements (docs/robots.md).
+    The link frames of the model's URDF are kept. OLS/WLS models are refused.
+    """
+    import json
+
+    from ursafe.estimation.export_urdf import export_urdf
+
+    res = export_urdf(model, output, urdf)
+    for name in res.removed_inertials:
+        progress(f"inertial of fixed link {name!r} dropped: it is part of its link's estimate")
+    if as_json:
+        click.echo(
+            json.dumps(
+                {
+                    "output": str(res.output),
+                    "source_urdf": str(res.source_urdf),
+                    "links": [
+                        {
+                            "link": li.link,
+                            "mass": li.mass,
+                            "com": li.com.tolist(),
+                            "inertia_com": li.inertia_com.tolist(),
+                        }
+                        for li in res.links
+                    ],
+                    "removed_inertials": res.removed_inertials,
+                    "drives": res.drives,
+                },
+                indent=2,
+            )
+        )
+        return
+    click.echo(f"{'link':>16} {'mass (kg)':>10}  centre of mass (m)")
+    for li in res.links:
+        c = " ".join(f"{v:+.4f}" for v in li.com)
+        click.echo(f"{li.link:>16} {li.mass:10.4f}  {c}")
+    click.echo(f"wrote {res.output} (link frames of {res.source_urdf})")
+
+
+COMMANDS = [export_urdf_cmd]

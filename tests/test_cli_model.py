@@ -135,10 +135,11 @@ def test_missing_urdf(tmp_path: Path, command: str) -> None:
         (
             PENDULUM.replace(
                 "</robot>",
-                '<link name="b"/><joint name="j2" type="fixed">'
-                '<parent link="base"/><child link="b"/></joint></robot>',
+                '<link name="b"/><joint name="j2" type="revolute">'
+                '<parent link="base"/><child link="b"/>'
+                '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>',
             ),
-            "not a serial chain",
+            "branches into two chains of moving joints",
         ),
     ],
 )

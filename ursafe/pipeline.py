@@ -91,8 +91,8 @@ def _row_window(log, path: Path, spec: Any, name: str):
     return log.select(slice(a - 1, b))
 
 
-def check_robot_limits(traj: Any, robot: Any, where: Any, dt: float = 0.01) -> None:
-    """The trajectory stays within the robot's URDF position and velocity limits.
+def check_robot_limits(traj: Any, chain: Any, where: Any, dt: float = 0.01) -> None:
+    """The trajectory stays within the URDF position and velocity limits of ``chain``.
 
     Raises
     ------
@@ -102,17 +102,19 @@ def check_robot_limits(traj: Any, robot: Any, where: Any, dt: float = 0.01) -> N
     """
     t = np.arange(0.0, traj.period, dt)
     q, qd, _ = traj.evaluate(t)
-    lo, hi, vmax = robot.q_min, robot.q_max, robot.qd_max
-    for j in range(robot.n):
-        name = robot.chain.joints[j].name
+    lo = np.array([j.lower for j in chain.joints])
+    hi = np.array([j.upper for j in chain.joints])
+    vmax = np.array([j.velocity for j in chain.joints])
+    for j in range(chain.n):
+        name = chain.joints[j].name
         if q[:, j].min() < lo[j] or q[:, j].max() > hi[j]:
             raise InputError(
-                f"{where}: joint {j + 1} ({name}) leaves {robot.chain.name}'s position limits"
+                f"{where}: joint {j + 1} ({name}) leaves {chain.name}'s position limits"
                 f" [{lo[j]:.3f}, {hi[j]:.3f}] rad; optimise a trajectory for this robot"
             )
         if np.abs(qd[:, j]).max() > vmax[j]:
             raise InputError(
-                f"{where}: joint {j + 1} ({name}) exceeds {robot.chain.name}'s velocity limit"
+                f"{where}: joint {j + 1} ({name}) exceeds {chain.name}'s velocity limit"
                 f" {vmax[j]:.3f} rad/s ({np.abs(qd[:, j]).max():.3f}); optimise a trajectory"
                 " for this robot"
             )
@@ -163,7 +165,7 @@ def run_identify(
         vtraj = load_trajectory(val_path)
         write_text(outdir / "trajectory.json", traj_path.read_text())
         for tr, tp in ((traj, traj_path), (vtraj, val_path)):
-            check_robot_limits(tr, robot, tp)
+            check_robot_limits(tr, robot.chain, tp)
         tick("trajectory")
         progress(f"[4/7] experiments on the simulated {robot.chain.name}")
         settings = SimulationSettings.from_config(cfg.get("simulation", {}))

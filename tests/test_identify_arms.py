@@ -1,0 +1,75 @@
+"""Identification of every built-in arm end to end in simulation (`ursafe identify --robot`).
+
+Per arm: the committed excitation trajectories checked against the arm's limits, the
+simulated runs with the arm's nominal drive values (configs/<arm>.toml), drive gains
+from a loaded run with a payload suited to the arm's size, estimation and validation
+on another trajectory. The identified model's validation error, in current units, is
+compared with the true model's on the same run (the noise floor).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ursafe.config import TRAJECTORY_DIR, load_config, robot_urdf
+from ursafe.errors import InputError
+from ursafe.model.urdf import load_urdf
+from ursafe.pipeline import check_robot_limits
+from ursafe.trajectory import load_trajectory
+from ursafe.trajectory.fourier import Trajectory
+
+ARMS = ["ur3e", "ur5e", "ur10e", "ur16e", "ur20", "ur30"]
+#: identification runs long enough for the estimate's variance to be small against the
+#: noise floor (three periods of the committed 20 s trajectory)
+PERIODS = 3
+#: the issue's criterion: identified validation current RMS <= 1.10 x the true model's
+RATIO = 1.10
+
+
+@pytest.mark.parametrize("arm", ARMS)
+def test_committed_trajectories_are_within_every_arms_limits(arm: str) -> None:
+    chain = load_urdf(robot_urdf(arm))
+    for name in ("default.json", "validation.json"):
+        check_robot_limits(load_trajectory(TRAJECTORY_DIR / name), chain, name)
+
+
+def test_a_trajectory_beyond_the_arms_limits_is_refused() -> None:
+    tr = load_trajectory(TRAJECTORY_DIR / "default.json")
+    fast = Trajectory(3 * tr.a, 3 * tr.b, tr.q0, tr.period)
+    with pytest.raises(InputError, match=r"fast\.json: joint \d \(\w+\) (leaves|exceeds) ur20's"):
+        check_robot_limits(fast, load_urdf(robot_urdf("ur20")), "fast.json")
+
+
+def arm_config(arm: str) -> dict:
+    cfg = load_config(robot=arm)
+    # the estimated model class holds the simulated truth: the same Coulomb smoothing
+    cfg["estimation"]["friction_eps"] = cfg["simulation"]["friction_eps"]
+    cfg["identify"]["periods"] = PERIODS
+    return cfg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arm", ARMS)
+def test_identify_each_arm_end_to_end(arm: str, tmp_path: Path) -> None:
+    from ursafe.experiment.log import read_log
+    from ursafe.pipeline import run_identify
+
+    cfg = arm_config(arm)
+    res = run_identify(cfg, tmp_path, lambda m: None)
+    model = json.loads(res.model_path.read_text())
+    assert model["robot"] == arm and model["urdf"] == f"{arm}.urdf"
+    # the simulated torques stay within the arm's effort limits
+    chain = load_urdf(robot_urdf(arm))
+    effort = np.array([j.effort for j in chain.joints])
+    k_true = np.asarray(res.truth["drive_gains"])
+    for run in ("identification", "loaded", "validation"):
+        log = read_log(tmp_path / "raw" / f"{run}.h5")
+        assert np.all(np.abs(log.current * k_true).max(axis=0) <= effort), run
+    np.testing.assert_allclose(res.gains, k_true, rtol=0.3)
+    pc = np.asarray(res.rms_current["pc"])
+    floor = np.asarray(res.rms_current["truth"])
+    assert np.all(pc <= RATIO * floor), f"{arm}: pc / truth = {np.round(pc / floor, 3)}"

@@ -24,8 +24,8 @@ from ursafe.trajectory.fourier import Trajectory
 
 ARMS = ["ur3e", "ur5e", "ur10e", "ur16e", "ur20", "ur30"]
 #: identification runs long enough for the estimate's variance to be small against the
-#: noise floor (three periods of the committed 20 s trajectory)
-PERIODS = 3
+#: noise floor (six periods of the committed 20 s trajectory)
+PERIODS = 6
 #: the issue's criterion: identified validation current RMS <= 1.10 x the true model's
 RATIO = 1.10
 

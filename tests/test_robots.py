@@ -106,9 +106,7 @@ def test_default_config_scales_the_drive_values_with_joint_size(arm: str) -> Non
     # sensor noise (amperes, radians) is not scaled
     assert cfg["simulation"]["current_noise"] == ur10e["simulation"]["current_noise"]
     rated = {"ur3e": 3, "ur5e": 5, "ur16e": 16, "ur20": 20, "ur30": 30}[arm]
-    assert cfg["identify"]["payload_mass"] == pytest.approx(
-        ur10e["identify"]["payload_mass"] * rated / 10, rel=1e-3
-    )
+    assert cfg["identify"]["payload_mass"] == 0.5 * rated  # half the rated payload
     assert urdf_path(cfg) == CONFIG_DIR / f"{arm}.urdf"
 
 

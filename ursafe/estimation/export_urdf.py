@@ -180,7 +180,7 @@ def export_urdf(
             for old in links[name].findall("inertial"):
                 links[name].remove(old)
             removed.append(name)
-    drives = []
+    drives: list[dict[str, float | str]] = []
     for i, j in enumerate(chain.joints):
         m, c, i_c = link_inertial(P[i, :10])
         _set_inertial(links[j.child], m, c, i_c)
@@ -190,7 +190,7 @@ def export_urdf(
             jel.remove(old)
         dyn = ET.SubElement(jel, "dynamics", damping=_num(P[i, 11]), friction=_num(P[i, 12]))
         dyn.tail = "\n  "
-        drive = {
+        drive: dict[str, float | str] = {
             "joint": j.name,
             "rotor_inertia": float(P[i, 10]),
             "friction_offset": float(P[i, 13]),

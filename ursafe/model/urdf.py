@@ -270,13 +270,13 @@ def _build_chain(root: ET.Element, tip: str | None = None) -> Chain:
         jname = el.get("name", "?")
         where = f"<joint name={jname!r}>"
         parent = el.find("parent")
-        child = el.find("child")
-        if parent is None or child is None or not parent.get("link") or not child.get("link"):
+        child_el = el.find("child")
+        if parent is None or child_el is None or not parent.get("link") or not child_el.get("link"):
             raise InputError(f"{where}: missing <parent link> or <child link>")
-        for lk in (parent.get("link"), child.get("link")):
+        for lk in (parent.get("link"), child_el.get("link")):
             if lk not in links:
                 raise InputError(f"{where}: refers to unknown link {lk!r}")
-        c = str(child.get("link"))
+        c = str(child_el.get("link"))
         if c in parent_joint:
             raise InputError(f"{where}: link {c!r} has two parents")
         parent_joint[c] = el

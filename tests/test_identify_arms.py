@@ -75,3 +75,32 @@ def test_identify_each_arm_end_to_end(arm: str, tmp_path: Path) -> None:
     pc = np.asarray(res.rms_current["pc"])
     floor = np.asarray(res.rms_current["truth"])
     assert np.all(pc <= RATIO * floor), f"{arm}: pc / truth = {np.round(pc / floor, 3)}"
+
+
+@pytest.mark.slow
+def test_identify_cli_runs_the_chosen_robot(tmp_path: Path) -> None:
+    """`ursafe identify --robot ur5e` end to end on short runs (a smoke test)."""
+    from click.testing import CliRunner
+    from conftest import random_trajectory
+
+    from ursafe.cli.main import main
+    from ursafe.trajectory.fileformat import save_trajectory
+
+    for name, seed in (("id.json", 1), ("val.json", 2)):
+        save_trajectory(tmp_path / name, random_trajectory(seed, period=6.0, harmonics=4))
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(
+        f'[identify]\ntrajectory = "{tmp_path / "id.json"}"\n'
+        f'validation_trajectory = "{tmp_path / "val.json"}"\n'
+        "[simulation]\nintegration_rate = 1000.0\n"
+    )
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["identify", "--robot", "ur5e", "-c", str(cfg), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    model = json.loads((out / "model.json").read_text())
+    assert model["robot"] == "ur5e" and len(model["drive_gains"]) == 6
+    val = json.loads((out / "validation.json").read_text())
+    assert set(val["rms_current"]) >= {"ols", "wls", "pc", "truth"}
+    # the UR5e's nominal drive gains were the truth of the simulation
+    gains = load_config(robot="ur5e")["simulation"]["drive_gains"]
+    np.testing.assert_allclose(model["drive_gains"], gains, rtol=0.5)

@@ -23,6 +23,8 @@ from ursafe.trajectory import load_trajectory
 from ursafe.trajectory.fourier import Trajectory
 
 ARMS = ["ur3e", "ur5e", "ur10e", "ur16e", "ur20", "ur30"]
+#: rated payloads [kg] (UR's data sheets)
+RATED = {"ur3e": 3.0, "ur5e": 5.0, "ur10e": 10.0, "ur16e": 16.0, "ur20": 20.0, "ur30": 30.0}
 #: identification runs long enough for the estimate's variance to be small against the
 #: noise floor (six periods of the committed 20 s trajectory)
 PERIODS = 6
@@ -51,6 +53,9 @@ def arm_config(arm: str) -> dict:
     # the estimated model class holds the simulated truth: the same Coulomb smoothing
     cfg["estimation"]["friction_eps"] = cfg["simulation"]["friction_eps"]
     cfg["identify"]["periods"] = PERIODS
+    # the same payload rule for every arm, the UR10e included: half the rated payload (its
+    # own default, the paper's 2.805 kg, leaves joint 3 at 1.48 x the noise floor)
+    cfg["identify"]["payload_mass"] = 0.5 * RATED[arm]
     return cfg
 
 

@@ -24,6 +24,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from ursafe.config import BUILTIN_ROBOTS
 from ursafe.errors import InputError
 
 #: tables whose keys are not fixed by the default (checked by their stage)
@@ -66,6 +67,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     **{f"import.limits.{k}": POS for k in ("torque_target", "torque", "extra")},
     "model.base_samples": ATLEAST1,
     "model.base_seed": NONNEG,
+    "model.robot": _choice(*BUILTIN_ROBOTS),
     "trajectory.harmonics": ATLEAST1,
     "trajectory.period": POS,
     "trajectory.objective": _choice("cond", "logdet"),

@@ -7,8 +7,14 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import emit_json, handle_errors, json_option, progress
-from ursafe.config import urdf_path
+from ursafe.cli.common import (
+    emit_json,
+    handle_errors,
+    json_option,
+    load_cli_config,
+    progress,
+    with_robot,
+)
 
 PATH = click.Path(dir_okay=False, path_type=Path)
 EXISTING = click.Path(dir_okay=False, path_type=Path)
@@ -19,6 +25,7 @@ CONFIG = click.option(
     default=None,
     help="TOML config merged over configs/ur10e.toml.",
 )
+CONFIG = with_robot(CONFIG)
 
 
 def _signals(path: Path, cfg: dict, payload_mass: float = 0.0):
@@ -29,9 +36,7 @@ def _signals(path: Path, cfg: dict, payload_mass: float = 0.0):
 
 
 def _cfg(config):
-    from ursafe.config import load_config
-
-    return load_config(config)
+    return load_cli_config(config)
 
 
 def _est_cfg(cfg) -> dict:
@@ -130,12 +135,12 @@ def drive_gains_cmd(
     """
     from ursafe.estimation.drive_gains import estimate_drive_gains, parse_fixed_gains
     from ursafe.io import write_json
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("drive_gain_method", "sdp")
-    robot = load_robot(urdf_path(cfg))
+    robot = load_robot_config(cfg)
     if fix_gain:
         fixed = parse_fixed_gains(list(fix_gain), "--fix-gain", robot.n)
     else:
@@ -224,13 +229,13 @@ def estimate_cmd(processed, gains, method, consistency, output, config, as_json)
     """Estimate the dynamic parameters by OLS, WLS or physically consistent SDP (step 6)."""
     from ursafe.errors import SolverError
     from ursafe.estimation.estimate import estimate, urdf_mass_bounds
-    from ursafe.model import load_robot
+    from ursafe.model import load_robot_config
 
     cfg = _cfg(config)
     e = _est_cfg(cfg)
     method = method or e.get("method", "pc")
     consistency = consistency or e.get("consistency", "physical")
-    robot = load_robot(urdf_path(cfg))
+    robot = load_robot_config(cfg)
     sig = _signals(processed, cfg)
     k, k_std = _read_gains(gains)
     try:

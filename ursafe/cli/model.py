@@ -6,29 +6,45 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import config_option, emit_json, handle_errors, json_option, progress
+from ursafe.cli.common import (
+    config_option,
+    emit_json,
+    handle_errors,
+    json_option,
+    load_cli_config,
+    progress,
+)
 
-URDF_OPT = click.option(
+_URDF = click.option(
     "--urdf",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="Robot URDF (default: the config's [model] urdf, configs/ur10e.urdf).",
+    help="Robot URDF (default: the --robot's, configs/ur10e.urdf).",
+)
+_TIP = click.option(
+    "--tip",
+    default=None,
+    metavar="LINK",
+    help="The link the chain ends at (default: the end of the only chain of moving joints).",
 )
 
 
+def URDF_OPT(func):  # noqa: N802 - a decorator constant like the other modules' options
+    """--urdf and --tip (``--robot`` comes with ``-c``): the robot of the model commands."""
+    return _URDF(_TIP(func))
+
+
 def _urdf(urdf: Path | None, config: Path | None) -> Path:
-    """``--urdf``, else the config's ``[model] urdf``."""
+    """``--urdf``, else ``--robot``'s URDF, else the config's ``[model] urdf`` (one resolver)."""
     if urdf is not None:
         return urdf
-    from ursafe.config import load_config, urdf_path
+    from ursafe.config import urdf_path
 
-    return urdf_path(load_config(config))
+    return urdf_path(load_cli_config(config))
 
 
 def _model_cfg(config: Path | None) -> dict:
-    from ursafe.config import load_config
-
-    return load_config(config).get("model", {})
+    return load_cli_config(config).get("model", {})
 
 
 @click.command("regressor")
@@ -44,7 +60,7 @@ def _model_cfg(config: Path | None) -> dict:
 @json_option("what was written")
 @handle_errors
 def regressor_cmd(
-    urdf: Path | None, output: Path | None, config: Path | None, as_json: bool
+    urdf: Path | None, tip: str | None, output: Path | None, config: Path | None, as_json: bool
 ) -> None:
     """Derive Y(q, qd, qdd), M, C^T qd, g symbolically and regenerate the NumPy module."""
     import time
@@ -54,10 +70,10 @@ def regressor_cmd(
     from ursafe.model.urdf import load_urdf
 
     path = _urdf(urdf, config)
-    chain = load_urdf(path)
+    chain = load_urdf(path, tip=tip)
     progress(f"deriving the model of {chain.name!r} ({chain.n} joints) from {path} ...")
     t0 = time.perf_counter()
-    src = generate_module_source(path)
+    src = generate_module_source(path, tip=tip)
     out = output or generated_path(chain.name)
     write_text(out, src)
     wall = time.perf_counter() - t0
@@ -93,6 +109,7 @@ def regressor_cmd(
 @handle_errors
 def base_cmd(
     urdf: Path | None,
+    tip: str | None,
     seed: int | None,
     samples: int | None,
     output: Path | None,
@@ -106,7 +123,7 @@ def base_cmd(
     mc = _model_cfg(config)
     seed = int(mc.get("base_seed", 0)) if seed is None else seed
     samples = int(mc.get("base_samples", 50)) if samples is None else samples
-    robot = load_robot(_urdf(urdf, config))
+    robot = load_robot(_urdf(urdf, config), tip=tip)
     base = robot.base(seed=seed, n_samples=samples)
     if output:
         write_json(output, base.to_dict())
@@ -137,12 +154,12 @@ def base_cmd(
 @config_option("[model]")
 @json_option("the report")
 @handle_errors
-def model_cmd(urdf: Path | None, config: Path | None, as_json: bool) -> None:
+def model_cmd(urdf: Path | None, tip: str | None, config: Path | None, as_json: bool) -> None:
     """Load the robot model and print a short report (joints, masses, base parameters)."""
     from ursafe.model import load_robot
 
     mc = _model_cfg(config)
-    robot = load_robot(_urdf(urdf, config))
+    robot = load_robot(_urdf(urdf, config), tip=tip)
     base = robot.base(int(mc.get("base_seed", 0)), int(mc.get("base_samples", 50)))
     if as_json:
         emit_json(

@@ -11,8 +11,10 @@ from ursafe.cli.common import (
     emit_json,
     handle_errors,
     json_option,
+    load_cli_config,
     progress,
     use_data_dir,
+    with_robot,
 )
 
 CONFIG = click.option(
@@ -22,6 +24,7 @@ CONFIG = click.option(
     default=None,
     help="TOML config merged over configs/ur10e.toml.",
 )
+CONFIG = with_robot(CONFIG)
 
 
 def _output_option(default: str):
@@ -64,11 +67,10 @@ def identify_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: 
     With a config that names recorded logs (``[identify] source = "logs"``), relative
     log names are looked up in --data (or URSAFE_DATA).
     """
-    from ursafe.config import load_config
     from ursafe.pipeline import run_identify
 
     use_data_dir(data)
-    res = run_identify(load_config(config), outdir, progress)
+    res = run_identify(load_cli_config(config), outdir, progress)
     if as_json:
         emit_json(_identify_doc(res, outdir))
         return
@@ -84,10 +86,9 @@ def identify_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: 
 @handle_errors
 def run_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
     """The whole road: identify, fit thresholds, detect simulated collisions (make run)."""
-    from ursafe.config import load_config
     from ursafe.pipeline import run_all
 
-    ident, det = run_all(load_config(config), outdir, progress)
+    ident, det = run_all(load_cli_config(config), outdir, progress)
     if as_json:
         free = det.reports.get("free-check", {})
         emit_json(
@@ -120,10 +121,9 @@ def run_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
 @handle_errors
 def reproduce_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
     """The paper's figures and tables on the simulated UR10e (make reproduce)."""
-    from ursafe.config import load_config
     from ursafe.reproduce import reproduce
 
-    res = reproduce(load_config(config), outdir, progress)
+    res = reproduce(load_cli_config(config), outdir, progress)
     if as_json:
         emit_json({"report": res.report, "tables": res.tables})
         return
@@ -138,11 +138,13 @@ def reproduce_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
 @handle_errors
 def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path, as_json: bool) -> None:
     """The paper's road on the real UR10e logs (make reproduce-real DATA=...)."""
-    from ursafe.config import CONFIG_DIR, load_config
+    from ursafe.config import CONFIG_DIR
     from ursafe.reproduce import reproduce_real
 
     use_data_dir(data)
-    res = reproduce_real(load_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress)
+    res = reproduce_real(
+        load_cli_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress
+    )
     if as_json:
         emit_json({"report": res.report, "tables": res.tables})
         return

@@ -9,7 +9,15 @@ from typing import Any
 import click
 import numpy as np
 
-from ursafe.cli.common import emit_json, handle_errors, json_option, plot_option, progress
+from ursafe.cli.common import (
+    emit_json,
+    handle_errors,
+    json_option,
+    load_cli_config,
+    plot_option,
+    progress,
+    with_robot,
+)
 from ursafe.errors import InputError, SolverError
 from ursafe.progress import eta
 
@@ -25,12 +33,12 @@ CONFIG_OPT = click.option(
     default=None,
     help="TOML config merged over configs/ur10e.toml (its [trajectory] section).",
 )
+CONFIG_OPT = with_robot(CONFIG_OPT)
 
 
 def _section(config: Path | None) -> tuple[dict[str, Any], dict[str, Any]]:
-    from ursafe.config import load_config
 
-    cfg = load_config(config)
+    cfg = load_cli_config(config)
     sec = cfg.get("trajectory")
     if not isinstance(sec, dict):
         raise InputError(f"{config or 'default config'}: no [trajectory] section")

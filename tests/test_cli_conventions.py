@@ -35,7 +35,9 @@ NAMES = sorted(COMMANDS)
 #: Commands without ``--json``, and why (none today: every command reports something).
 NO_JSON: dict[str, str] = {}
 #: Commands without ``-c/--config``, and why (none today: every command reads a setting).
-NO_CONFIG: dict[str, str] = {}
+NO_CONFIG: dict[str, str] = {
+    "export-urdf": "reads only model.json and its URDF: no setting applies",
+}
 #: Commands that read logs but not all three formats (CSV, RTDE CSV, HDF5), and why.
 LOG_FORMAT_EXEMPT: dict[str, str] = {
     "import": "converts a CSV log (headerless UR or RTDE) to HDF5; an HDF5 log needs no import",
@@ -298,6 +300,7 @@ JSON_NOT_RUN = {
     "reproduce": "the paper's figures",
     "reproduce-real": "the paper's figures on the real logs",
     "fleet": "a Dask cluster; its --json is run by tests/test_fleet_dask.py",
+    "export-urdf": "needs an identified, physically consistent model (tests/test_export_urdf.py)",
     "simulate-fleet": "simulates a fleet; its --json is run by tests/test_fleet_dask.py",
 }
 

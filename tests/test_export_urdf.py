@@ -158,7 +158,8 @@ def test_inconsistent_parameters_are_refused_naming_the_link(tmp_path: Path) -> 
     pi[14 * 2 + 9] = -0.5  # link 3: negative mass
     pi[14 * 4 + 0] = -1.0  # link 5: Ixx < 0 -> Eq. (8) indefinite
     mp = save_model(tmp_path / "model.json", pi)
-    with pytest.raises(InputError, match=r"link 3: mass -0.5 kg is not positive; link 5: Eq"):
+    # the model reader refuses a "pc" file that is not consistent, naming every link
+    with pytest.raises(InputError, match=r"physically consistent.*link 3 has .*; link 5 has "):
         export_urdf(mp, tmp_path / "robot.urdf")
 
 

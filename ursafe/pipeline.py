@@ -122,9 +122,11 @@ def run_identify(
 
     source = ident.get("source", "simulate")
     jointwise = ident.get("jointwise", []) if source != "simulate" else []
+    arm = str((cfg.get("model") or {}).get("robot") or "ur10e")
+    arm = arm[:2].upper() + arm[2:] if arm.lower().startswith("ur") else arm
     stages = ["model and base parameters (steps 1-2)"]
     if source == "simulate":
-        stages += ["trajectory (step 3)", "experiments on the simulated UR10e (step 4)"]
+        stages += ["trajectory (step 3)", f"experiments on the simulated {arm} (step 4)"]
     else:
         stages += ["loading the recorded logs (steps 3-4)"]
     stages += ["processing (step 5)", "drive gains and parameter estimation (step 6)"]
@@ -156,7 +158,7 @@ def run_identify(
         for tr, tp in ((traj, traj_path), (vtraj, val_path)):
             check_robot_limits(tr, robot.chain, tp)
         tick("trajectory")
-        steps.next(f"experiments on the simulated {robot.chain.name} (step 4)", "(3 runs)")
+        steps.next(f"experiments on the simulated {arm} (step 4)", "(3 runs)")
         settings = SimulationSettings.from_config(cfg.get("simulation", {}))
         periods = cfg_get(ident, "periods", int, 1, "identify")
         runs = {

@@ -335,6 +335,11 @@ def read_thresholds(path: str | os.PathLike[str]) -> dict[str, Any]:
     dets = d.get("detectors")
     if not isinstance(dets, dict) or not dets:
         raise InputError(f"{p}: no detectors in the thresholds file")
+    fe = d.get("friction_eps")
+    if fe is not None and (
+        isinstance(fe, bool) or not isinstance(fe, int | float) or not np.isfinite(fe) or fe < 0
+    ):
+        raise InputError(f"{p}: 'friction_eps' must be a number >= 0 or null, got {fe!r}")
     parsed = {}
     for label, entry in dets.items():
         if not isinstance(entry, dict):

@@ -164,19 +164,21 @@ def load_model(path: str | os.PathLike[str]) -> IdentifiedModel:
 
         n = gains.size
         if pi.size == 14 * n:
+            problems = []
+            kind = str((d.get("provenance") or {}).get("consistency") or "physical")
+            eq, key = ("7", "min_eig_eq7") if kind == "semi-physical" else ("8", "min_eig_eq8")
             for r in consistency_report(pi, n):
-                i = r["link"]
                 bad = [f"{k} = {r[k]:.4g}" for k in ("J", "fv", "fc") if r[k] < -CONSISTENCY_TOL]
-                kind = str((d.get("provenance") or {}).get("consistency") or "physical")
-                eq, key = ("7", "min_eig_eq7") if kind == "semi-physical" else ("8", "min_eig_eq8")
                 if r[key] < -CONSISTENCY_TOL:
                     bad.insert(0, f"an Eq. {eq} eigenvalue {r[key]:.4g}")
                 if bad:
-                    raise InputError(
-                        f"{p}: method {method!r} promises physically consistent parameters, but "
-                        f"link {i} has {', '.join(bad)} (a negative mass or inertia, or negative "
-                        "friction): the file was altered or corrupted"
-                    )
+                    problems.append(f"link {r['link']} has {', '.join(bad)}")
+            if problems:
+                raise InputError(
+                    f"{p}: method {method!r} promises physically consistent parameters, but "
+                    f"{'; '.join(problems)} (a negative mass or inertia, or negative friction): "
+                    "the file was altered or corrupted"
+                )
     tip = d.get("tip")
     if tip is not None and (not isinstance(tip, str) or not tip):
         raise InputError(f"{p}: 'tip' must be a link name or absent, got {tip!r}")

@@ -9,6 +9,7 @@ base <-> standard bijection). It returns an :class:`IdentifiedModel`.
 from __future__ import annotations
 
 import datetime
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from ursafe.estimation.consistency import consistency_report
 from ursafe.estimation.leastsquares import estimate_ls
 from ursafe.estimation.model_file import IdentifiedModel
 from ursafe.estimation.sdp import estimate_pc
+from ursafe.estimation.transition import TransitionChoice
 from ursafe.model.robot import stack_torque
 from ursafe.processing.filtering import Signals
 
@@ -53,9 +55,25 @@ def measured_torque(sig: Signals, drive_gains: np.ndarray | None) -> np.ndarray:
     return sig.current * k
 
 
+def run_weights(residual: np.ndarray, sizes: Sequence[int], n: int) -> np.ndarray:
+    """Row weights ``1 / sigma`` per run and joint from a first fit's joint-major residual.
+
+    Each run gets its own noise level (Gautier 1997's per-joint weighting, per run):
+    a noisy run does not drown a clean one when several runs are stacked.
+    """
+    r = residual.reshape(n, -1)
+    w = np.empty_like(r)
+    a = 0
+    for m in sizes:
+        sd = np.sqrt(np.mean(r[:, a : a + m] ** 2, axis=1))
+        w[:, a : a + m] = 1.0 / np.maximum(sd, 1e-9 * max(float(sd.max()), 1e-300))[:, None]
+        a += m
+    return w.ravel()
+
+
 def estimate(
     robot,
-    sig: Signals,
+    sig: Signals | Sequence[Signals],
     drive_gains: np.ndarray | None,
     method: str = "pc",
     base_seed: int = 0,
@@ -66,46 +84,105 @@ def estimate(
     mass_bounds=None,
     where: str = "log",
     provenance: dict[str, Any] | None = None,
+    transition: TransitionChoice | str | None = None,
 ) -> IdentifiedModel:
-    """Estimate the dynamic parameters from processed signals.
+    """Estimate the dynamic parameters from one or several processed runs.
 
     Parameters
     ----------
-    method : "ols" (Eq. 6), "wls" (per-joint weighting) or "pc" (SDP with Eq. 8 LMIs;
-        "semi-physical" consistency for Eq. 7)
-    sign_eps : Coulomb friction as tanh(qd/eps) instead of sign(qd) when > 0
+    sig : the processed signals of one run, or a list of runs: their equations
+        (paper Eq. 5) are stacked, each run and joint weighted by ``1 / sigma`` of its
+        own residual (WLS and pc; OLS is unweighted)
+    method : "ols" (Eq. 6), "wls" (per-run, per-joint weighting) or "pc" (SDP with
+        Eq. 8 LMIs; "semi-physical" consistency for Eq. 7)
+    sign_eps : with ``transition`` None, the Coulomb friction of every joint as
+        ``tanh(qd/eps)`` instead of ``sign(qd)`` when > 0 (a configured override)
+    transition : "auto" to identify each joint's Coulomb transition from the data
+        (:func:`ursafe.estimation.transition.select_transition`), or a
+        :class:`TransitionChoice` found before (e.g. for the drive gains)
 
     Raises
     ------
     ExcitationError if the data cannot identify the base parameters;
     SolverError if the SDP fails (the OLS result is then in ``exc.fallback``).
     """
+    from ursafe.estimation.friction import with_friction_model
+    from ursafe.estimation.transition import (
+        fixed_choice,
+        friction_block,
+        select_transition,
+        stack_rows,
+        stribeck_columns,
+    )
+
     if method not in METHODS:
         raise InputError(f"estimation method must be one of {METHODS}, got {method!r}")
+    sigs = [sig] if isinstance(sig, Signals) else list(sig)
+    if not sigs:
+        raise InputError("estimate: no identification run given")
+    n = robot.n
     base = robot.base(seed=base_seed, n_samples=base_samples)
-    tau = measured_torque(sig, drive_gains)
-    W = base.observation_matrix(sig.q, sig.qd, sig.qdd, sign_eps)
-    T = stack_torque(tau)
-    ls = estimate_ls(W, T, robot.n, "wls" if method == "wls" else "ols", base.names, where)
+    taus = [measured_torque(s, drive_gains) for s in sigs]
+    if isinstance(transition, str):
+        if transition != "auto":
+            raise InputError(f"transition must be 'auto' or a choice, got {transition!r}")
+        choice = select_transition(base, sigs, taus)
+    elif transition is None:
+        choice = fixed_choice(n, sign_eps)
+    else:
+        choice = transition
+    W = stack_rows([choice.observation_matrix(base, s) for s in sigs], n)
+    T = stack_rows([stack_torque(t) for t in taus], n)
+    S = stribeck_columns(choice, sigs, n)
+    sizes = [s.q.shape[0] for s in sigs]
+    if S.size:
+        # the Stribeck amplitudes (linear for the chosen vs) are fitted by least squares
+        # on the stacked runs; the rigid-body estimators then see T minus that term
+        Wa = np.column_stack([W, S])
+        x, *_ = np.linalg.lstsq(Wa, T, rcond=None)
+        w0 = run_weights(T - Wa @ x, sizes, n)
+        xw, *_ = np.linalg.lstsq(Wa * w0[:, None], T * w0, rcond=None)
+        fs = xw[W.shape[1] :] if method != "ols" else x[W.shape[1] :]
+        T = T - S @ fs
+        choice.fs = np.asarray(fs)
+    else:
+        choice.fs = np.zeros(0)
+    if method == "ols" or (method == "wls" and len(sigs) == 1):
+        ls = estimate_ls(W, T, n, method, base.names, where)
+        w = np.ones_like(T)
+    else:
+        first = estimate_ls(W, T, n, "ols", base.names, where)
+        w = run_weights(T - W @ first.values, sizes, n)
+        ls = estimate_ls(W * w[:, None], T * w, n, "ols", base.names, where)
+        ls.residual_rms = np.sqrt(np.mean((T - W @ ls.values).reshape(n, -1) ** 2, axis=1))
+        ls.method = method
     pi_b, std = ls.values, ls.std
     pi = base.to_standard(pi_b)
     extra: dict[str, Any] = {}
+    eps_model = sign_eps if choice.source == "config" else None
+
+    def finish(model: IdentifiedModel) -> IdentifiedModel:
+        if choice.source == "config":
+            return model
+        model = with_friction_model(model, friction_block(choice, model.pi, n))
+        model.extra["friction_transition"] = choice.to_dict()
+        return model
+
     if method == "pc":
-        w = np.ones_like(T)
         try:
             res = estimate_pc(
                 W * w[:, None],
                 T * w,
                 base.mapping,
-                robot.n,
+                n,
                 pi_ref=robot.pi_urdf,
                 kind=consistency,
                 regularization=regularization,
                 mass_bounds=mass_bounds,
             )
         except SolverError as exc:
-            fallback = _model(robot, base, pi, pi_b, std, ls.cond, drive_gains, "ols", sign_eps)
-            exc.fallback = fallback  # type: ignore[attr-defined]
+            fallback = _model(robot, base, pi, pi_b, std, ls.cond, drive_gains, "ols", eps_model)
+            exc.fallback = finish(fallback)  # type: ignore[attr-defined]
             raise
         pi, pi_b = res.pi, res.pi_b
         extra["sdp_status"] = res.status
@@ -113,15 +190,16 @@ def estimate(
     prov = {
         "ursafe": __version__,
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "samples": int(sig.q.shape[0]),
+        "samples": int(sum(sizes)),
+        "runs": len(sigs),
         "consistency": consistency if method == "pc" else None,
         "regularization": regularization if method == "pc" else None,
         **(provenance or {}),
     }
-    model = _model(robot, base, pi, pi_b, std, ls.cond, drive_gains, method, sign_eps)
+    model = _model(robot, base, pi, pi_b, std, ls.cond, drive_gains, method, eps_model)
     model.provenance = prov
     model.extra = extra
-    return model
+    return finish(model)
 
 
 def _urdf_ref(source: str) -> str:

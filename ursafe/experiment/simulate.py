@@ -55,6 +55,7 @@ N = 6
 #: A reference motion: times (M,) -> (q, qd, qdd), each (M, 6).
 Reference = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 INTEGRATORS = ("semi-implicit", "rk4")
+FRICTIONS = ("tanh", "stribeck")
 
 _VECTORS = (
     "drive_gains",
@@ -67,6 +68,7 @@ _VECTORS = (
     "ki",
     "velocity_noise",
     "current_noise",
+    "stribeck_fs",
 )
 
 
@@ -85,6 +87,13 @@ class SimulationSettings:
         Friction ``fv`` [N m s/rad], ``fc`` [N m], ``f0`` [N m] (Eq. 3, Table 2).
     friction_eps : float
         Smooth sign ``tanh(qd / eps)`` of the truth's Coulomb friction [rad/s].
+    friction : str
+        ``"tanh"``: ``fv qd + fc tanh(qd/eps) + f0``; ``"stribeck"``: the Coulomb level
+        is ``fc + fs exp(-(qd/vs)^2)`` (a Stribeck curve, Gaz et al. 2018).
+    stribeck_fs : tuple of 6 float
+        Static-friction excess ``fs`` [N m] of the Stribeck truth.
+    stribeck_vs : float
+        Stribeck velocity ``vs`` [rad/s].
     kp, kd, ki : tuple of 6 float
         PID gains [N m/rad, N m s/rad, N m/(rad s)].
     integration_rate : float
@@ -117,6 +126,9 @@ class SimulationSettings:
     coulomb: tuple[float, ...] = (12.54, 13.27, 4.99, 2.0, 2.69, 2.30)
     offset: tuple[float, ...] = (0.20, -0.75, 0.20, 0.05, -0.01, 0.04)
     friction_eps: float = 0.01
+    friction: str = "tanh"
+    stribeck_fs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    stribeck_vs: float = 0.05
     kp: tuple[float, ...] = (30000.0, 50000.0, 13000.0, 400.0, 860.0, 1600.0)
     kd: tuple[float, ...] = (850.0, 1350.0, 350.0, 10.0, 23.0, 42.0)
     ki: tuple[float, ...] = (300000.0, 500000.0, 130000.0, 4000.0, 8600.0, 16000.0)
@@ -160,11 +172,16 @@ class SimulationSettings:
             ("jitter_step", 0 <= self.jitter_step < 0.5 / self.log_rate, "in [0, 0.5 / log_rate)"),
             ("jitter_probability", 0 <= self.jitter_probability <= 1, "in [0, 1]"),
             ("payload_radius", self.payload_radius >= 0, ">= 0"),
+            ("stribeck_vs", self.stribeck_vs > 0, "> 0"),
         ]
         for name, ok, want in checks:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and ok):
                 raise InputError(f"{where} {name} must be {want}, got {value!r}")
+        if self.friction not in FRICTIONS:
+            raise InputError(
+                f"{where} friction must be one of {', '.join(FRICTIONS)}, got {self.friction!r}"
+            )
         if self.integrator not in INTEGRATORS:
             raise InputError(
                 f"{where} integrator must be one of {', '.join(INTEGRATORS)}, "
@@ -225,6 +242,15 @@ def truth_params(robot: Any, settings: SimulationSettings, payload_mass: float =
         last = per * (robot.n - 1)
         pi[last : last + 10] += pp
     return pi
+
+
+def stribeck_torque(s: SimulationSettings, qd: np.ndarray) -> np.ndarray:
+    """The Stribeck excess ``fs exp(-(qd/vs)^2) tanh(qd/eps)`` of the truth (0 for tanh)."""
+    qd = np.asarray(qd, dtype=float)
+    if s.friction != "stribeck":
+        return np.zeros_like(qd)
+    fs = np.asarray(s.stribeck_fs)
+    return fs * np.exp(-((qd / s.stribeck_vs) ** 2)) * np.tanh(qd / s.friction_eps)
 
 
 def _reference_grid(reference: Reference, t: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -355,7 +381,7 @@ def simulate(
     M = _chunked(lambda a: robot.mass_matrix(a, pi_true), q)
     h = _chunked(lambda a, b: robot.coriolis(a, b, pi_true), q, qd)
     g = _chunked(lambda a: robot.gravity(a, pi_true), q)
-    fr = robot.friction(qd, pi_true, eps=s.friction_eps)
+    fr = robot.friction(qd, pi_true, eps=s.friction_eps) + stribeck_torque(s, qd)
     qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
 
     current = tau / K
@@ -368,7 +394,7 @@ def simulate(
         q_r[idx],
         qd_r[idx],
         qdd_r[idx],
-    )
+    ) + stribeck_torque(s, qd_r[idx])
     q_meas, qd_meas, i_meas = q, qd, current
     if rng is not None:
         res = 2 * math.pi / 2 ** int(s.encoder_bits)
@@ -383,7 +409,9 @@ def simulate(
         "collisions": [c.to_dict() for c in collisions],
         "collision_specs": [c.spec() for c in collisions],
         "pi_truth": pi_true.tolist(),
-        "truth_friction": "fv qd + fc tanh(qd / friction_eps) + f0",
+        "truth_friction": "fv qd + fc tanh(qd / friction_eps) + f0"
+        if s.friction == "tanh"
+        else "fv qd + (fc + fs exp(-(qd / vs)^2)) tanh(qd / friction_eps) + f0",
         "controller": "tau = Y(q_r, qd_r, qdd_r) pi_urdf + kp e + kd de + ki int(e)",
     }
     return Log(
@@ -416,7 +444,11 @@ def _rk4_substeps(robot: Any, s: SimulationSettings, pi_true: np.ndarray, q_r: n
     """
     sample = q_r[:: max(1, len(q_r) // 200)]
     diag = np.diagonal(robot.mass_matrix(sample, pi_true), axis1=1, axis2=2).min(axis=0)
-    lam = (np.asarray(s.kd) + np.asarray(s.viscous) + np.asarray(s.coulomb) / s.friction_eps) / diag
+    lam = (
+        np.asarray(s.kd)
+        + np.asarray(s.viscous)
+        + (np.asarray(s.coulomb) + np.asarray(s.stribeck_fs)) / s.friction_eps
+    ) / diag
     return max(1, int(math.ceil(lam.max() / s.integration_rate / 2.5)))
 
 
@@ -439,6 +471,8 @@ def _integrate(
     kp, kd, ki = (np.asarray(v) for v in (s.kp, s.kd, s.ki))
     fv, fc, f0 = (np.asarray(v) for v in (s.viscous, s.coulomb, s.offset))
     eps = s.friction_eps
+    strib = s.friction == "stribeck"
+    fs, vs = np.asarray(s.stribeck_fs), s.stribeck_vs
     Q = np.empty((n_steps + 1, N))
     QD = np.empty((n_steps + 1, N))
     TAU = np.empty((n_steps + 1, N))
@@ -485,7 +519,8 @@ def _integrate(
         M = sc.mass_matrix(ql, P)
         h = sc.coriolis(ql, vv.tolist(), P)
         g = sc.gravity(ql, P)
-        fr = fv * vv + fc * tanh(vv / eps) + f0
+        e = np.exp(-((vv / vs) ** 2)) if strib else 0.0
+        fr = fv * vv + (fc + fs * e) * tanh(vv / eps) + f0
         return solve(M, tau_in - h - g - fr)
 
     k = 0
@@ -504,8 +539,15 @@ def _integrate(
             h = sc.coriolis(ql, qd.tolist(), P)
             g = sc.gravity(ql, P)
             th = tanh(qd / eps)
-            fr = fv * qd + fc * th + f0
-            D = fv + (fc / eps) * (1.0 - th * th)  # dF/dqd, treated implicitly
+            if strib:
+                ex = np.exp(-((qd / vs) ** 2))
+                lev = fc + fs * ex
+                fr = fv * qd + lev * th + f0
+                D = fv + (lev / eps) * (1.0 - th * th) - 2.0 * fs * ex * qd / vs**2 * th
+                D = np.maximum(D, fv)  # the falling branch is treated explicitly
+            else:
+                fr = fv * qd + fc * th + f0
+                D = fv + (fc / eps) * (1.0 - th * th)  # dF/dqd, treated implicitly
             rhs = tau - h - g - fr
             if jac:
                 rhs = rhs + ext_torque(jac, tk)

@@ -173,6 +173,21 @@ class Signals:
     qdd: np.ndarray
     current: np.ndarray
     torque: np.ndarray | None
+    #: the unfiltered velocity (None when the log had no separate filtered one)
+    qd_raw: np.ndarray | None = None
+    #: (sampling rate, cut-off, order) of the current's low-pass, or None
+    current_filter: tuple[float, float, int] | None = None
+
+    def filtered_like_current(self, x: np.ndarray) -> np.ndarray:
+        """``x`` (N, ...) through the current's zero-phase low-pass (unchanged without one).
+
+        A nonlinear function of the velocity (the Coulomb term) is filtered the way the
+        current it is compared with was: ``lowpass(f(qd_raw))``, not ``f(lowpass(qd))``.
+        """
+        if self.current_filter is None:
+            return x
+        fs, fc, order = self.current_filter
+        return lowpass(x, fs, fc, order, "Coulomb column")
 
 
 def signals(log: Log, where: str = "log") -> Signals:
@@ -182,4 +197,12 @@ def signals(log: Log, where: str = "log") -> Signals:
     qd = log.extras.get("qd_filtered", log.qd)
     cur = log.extras.get("current_filtered", log.current)
     tq = log.extras.get("torque_filtered", log.torque)
-    return Signals(np.asarray(log.t), log.q, qd, log.extras["qdd"], cur, tq)
+    raw = log.qd if "qd_filtered" in log.extras else None
+    filt = None
+    try:
+        pr = json.loads(log.attrs.get("processed", "null"))
+        if isinstance(pr, dict) and "current_filtered" in log.extras:
+            filt = (float(pr["sampling_rate"]), float(pr["current_cutoff"]), int(pr["order"]))
+    except (TypeError, ValueError, KeyError):
+        filt = None
+    return Signals(np.asarray(log.t), log.q, qd, log.extras["qdd"], cur, tq, raw, filt)

@@ -1,0 +1,439 @@
+"""The Coulomb friction transition, identified per joint from the data (paper Eq. 3, §2.1).
+
+The linear friction of Eq. (3), ``fv qd + fc sign(qd) + f0``, needs a model of the
+Coulomb term near zero velocity. Instead of a configured constant, each joint's
+transition is *selected from the identification data*, together with the other
+parameters, by cross-validated prediction error:
+
+* ``sign``  : ``c = sign(qd)`` (the paper's Eq. 3);
+* ``tanh``  : ``c = tanh(qd / eps)``, ``eps`` on a log grid [rad/s];
+* ``hold``  : the rate-independent presliding state of :mod:`ursafe.estimation.friction`
+  (``c <- s + (c - s) exp(-|dx| / delta)``), ``delta`` on a log grid [rad];
+
+optionally with a Stribeck term ``fs exp(-(qd / vs)^2) c`` (``vs`` on a grid, ``fs``
+linear). For a given choice of every joint's transition the model is linear in all
+parameters: the Coulomb column of joint ``i`` in W_b (Eq. 5) is ``c_i`` on joint i's
+rows, and a Stribeck column is added. The search is coordinate descent over the
+joints (two sweeps), each candidate scored by ``K``-fold cross-validation over time
+blocks of the weighted least-squares fit (Frisch-Waugh-Lovell: the rigid-body part is
+projected out once per fold, so a candidate costs one thin projection). The weights
+are per run and joint, ``1 / sigma`` of a first fit's residual (each run with its own
+noise level).
+
+The result (:class:`TransitionChoice`) builds the observation matrix of any run
+(:meth:`TransitionChoice.observation_matrix`) and the friction block the observers use
+(:func:`friction_block`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from ursafe.errors import InputError
+from ursafe.model.symbolic import PARAMS_PER_LINK
+from ursafe.processing.filtering import Signals
+
+KINDS = ("sign", "tanh", "hold")
+#: tanh widths tried [rad/s] and hold widths [rad] (log grids wide enough for any arm)
+EPS_GRID = tuple(float(x) for x in np.geomspace(5e-4, 0.2, 14))
+DELTA_GRID = tuple(float(x) for x in np.geomspace(1e-5, 2e-2, 10))
+#: Stribeck velocities tried, as fractions of the joint's 95th-percentile speed
+VS_FRACTIONS = (0.02, 0.05, 0.1, 0.2, 0.35)
+#: a Stribeck term is kept only if it lowers the cross-validated error by this fraction
+#: (an extra column always helps a little in-sample; 1 % is well above that)
+MIN_GAIN = 1e-2
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One joint's Coulomb transition: ``kind`` with ``width`` and an optional Stribeck ``vs``."""
+
+    kind: str
+    width: float = 0.0
+    vs: float | None = None
+
+    def direction(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Coulomb direction ``c`` in [-1, 1] along one run's velocity series."""
+        from ursafe.estimation.friction import displacement, hold_state
+
+        if self.kind == "sign":
+            return np.sign(qd)
+        if self.kind == "tanh":
+            return np.tanh(qd / self.width)
+        x = displacement(t, qd)
+        return hold_state(x, self.width, float(np.sign(qd[0])))
+
+    def regressor_column(self, sig: Signals, j: int) -> np.ndarray:
+        """The Coulomb column of joint j as the processed current sees it.
+
+        ``lowpass(c(qd))`` with the current's own filter when the processed log records
+        it: the current is the low-passed motor torque, so a sharp transition in it is
+        smeared by that filter, and ``c(qd)`` unfiltered would look wider than the truth
+        (the filtered velocity is used, not the raw one: velocity noise inside ``c``
+        would widen the transition too). Without the filter record, ``c(qd)``.
+        """
+        c = self.direction(sig.t, sig.qd[:, j])
+        return sig.filtered_like_current(c)
+
+    def label(self) -> str:
+        unit = {"tanh": " rad/s", "hold": " rad"}.get(self.kind, "")
+        s = self.kind if self.kind == "sign" else f"{self.kind} {self.width:.3g}{unit}"
+        return s + (f" + Stribeck vs {self.vs:.3g} rad/s" if self.vs else "")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "width": self.width, "vs": self.vs}
+
+
+@dataclass
+class TransitionChoice:
+    """Per-joint transitions, their cross-validated errors and the Stribeck amplitudes."""
+
+    joints: list[Candidate]
+    source: str = "data"
+    cv_score: float = float("nan")
+    baseline: dict[str, float] = field(default_factory=dict)
+    fs: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: per joint the best-scoring tanh width (the memoryless stand-in of a hold joint)
+    memoryless_eps: list[float] = field(default_factory=list)
+    #: per joint the cross-validated score of every shape tried in the last sweep
+    curves: list[dict[str, float]] = field(default_factory=list)
+
+    def coulomb(self, sig: Signals) -> np.ndarray:
+        """(N, n) Coulomb columns of one run (filtered like its current, see
+        :meth:`Candidate.regressor_column`)."""
+        return np.column_stack([c.regressor_column(sig, j) for j, c in enumerate(self.joints)])
+
+    def stribeck(self, sig: Signals) -> np.ndarray:
+        """(N, n) Stribeck columns ``exp(-(qd/vs)^2) c`` (0 for joints without)."""
+        out = np.zeros((sig.q.shape[0], len(self.joints)))
+        for j, cand in enumerate(self.joints):
+            if cand.vs:
+                shape = Candidate(cand.kind, cand.width)
+                qd = sig.qd[:, j]
+                col = np.exp(-((qd / cand.vs) ** 2)) * shape.direction(sig.t, qd)
+                out[:, j] = sig.filtered_like_current(col)
+        return out
+
+    @property
+    def has_stribeck(self) -> bool:
+        return any(c.vs for c in self.joints)
+
+    def observation_matrix(self, base, sig: Signals) -> np.ndarray:
+        """Base observation matrix W_b (Eq. 5) of ``sig`` with these Coulomb columns."""
+        W = base.observation_matrix(sig.q, sig.qd, sig.qdd, None)
+        return replace_coulomb(W, base, self.coulomb(sig))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "joints": [
+                {"joint": j + 1, **c.to_dict(), "label": c.label()}
+                for j, c in enumerate(self.joints)
+            ],
+            "cv_score": self.cv_score,
+            "baseline": dict(self.baseline),
+            "fs": self.fs.tolist(),
+            "memoryless_eps": list(self.memoryless_eps),
+        }
+
+
+def coulomb_columns(base) -> list[int]:
+    """Index in W_b of each joint's Coulomb (fc) column."""
+    idx = np.asarray(base.idx_base)
+    out = []
+    for j in range(base.robot.n):
+        hit = np.flatnonzero(idx == PARAMS_PER_LINK * j + 12)
+        if hit.size != 1:
+            raise InputError(f"joint {j + 1}: no Coulomb column among the base parameters")
+        out.append(int(hit[0]))
+    return out
+
+
+def replace_coulomb(W: np.ndarray, base, c: np.ndarray) -> np.ndarray:
+    """W_b with joint i's Coulomb column set to ``c[:, i]`` on joint i's rows (in place)."""
+    N, n = c.shape
+    for j, col in enumerate(coulomb_columns(base)):
+        W[:, col] = 0.0
+        W[j * N : (j + 1) * N, col] = c[:, j]
+    return W
+
+
+def stack_rows(blocks: Sequence[np.ndarray], n: int) -> np.ndarray:
+    """Stack several runs' joint-major arrays (n N_r, ...) into one joint-major array."""
+    parts = [b.reshape(n, -1, *b.shape[1:]) for b in blocks]
+    out = np.concatenate(parts, axis=1)
+    return out.reshape(-1, *blocks[0].shape[1:])
+
+
+def fixed_choice(n: int, eps: float | None) -> TransitionChoice:
+    """Every joint ``tanh(qd/eps)`` (``sign`` when eps is None or 0): a configured override."""
+    cand = Candidate("tanh", float(eps)) if eps else Candidate("sign")
+    return TransitionChoice([cand] * n, source="config", memoryless_eps=[float(eps or 0)] * n)
+
+
+def _folds(sigs: Sequence[Signals], k: int, block: float) -> np.ndarray:
+    """Fold of every sample: consecutive time blocks of ``block`` s dealt out round robin."""
+    out, offset = [], 0
+    for s in sigs:
+        b = np.floor((s.t - s.t[0]) / block).astype(int) + offset
+        offset = int(b.max()) + 1
+        out.append(b)
+    return np.concatenate(out) % k
+
+
+class _Fold:
+    """One cross-validation fold: the rigid-body part projected out of the training rows."""
+
+    def __init__(self, W0, T, w, train, n):
+        self.n = n
+        self.train, self.test = train, ~train
+        rows_tr = np.tile(train, n)
+        Wt = W0[rows_tr] * w[:, train].ravel()[:, None]
+        self.Q, self.R = np.linalg.qr(Wt)
+        self.Tt = T.reshape(n, -1)[:, train] * w[:, train]
+        self.QT = self.Q.T @ self.Tt.ravel()
+        self.ntr = int(train.sum())
+        self.W0te = W0[np.tile(self.test, n)]
+        self.Tte = T.reshape(n, -1)[:, self.test]
+        self.wte = w[:, self.test]
+
+    def project(self, j: int, v: np.ndarray, wj: np.ndarray) -> np.ndarray:
+        """Q0^T c for a column ``v`` (N,) of joint j (weighted)."""
+        a = j * self.ntr
+        return self.Q[a : a + self.ntr].T @ (v[self.train] * wj[self.train])
+
+    def score(self, cols: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> float:
+        """Weighted test SSE of the fit with the extra columns.
+
+        ``cols``: ``(joint, fitted column, Q0^T column, column as used for prediction)``.
+        """
+        k = len(cols)
+        A = np.column_stack([c[2] for c in cols])
+        G = np.zeros((k, k))
+        b = np.zeros(k)
+        tr = self.train
+        for a, (ja, va, _, _) in enumerate(cols):
+            wa = va[tr] * self.wtr[ja]
+            b[a] = wa @ self.Tt[ja]
+            for c in range(a, k):
+                jc, vc, _, _ = cols[c]
+                if jc == ja:
+                    G[a, c] = G[c, a] = wa @ (vc[tr] * self.wtr[jc])
+        G -= A.T @ A
+        b -= A.T @ self.QT
+        G[np.diag_indices(k)] += 1e-10 * max(float(np.trace(G)) / k, 1e-300)
+        x = np.linalg.solve(G, b)
+        beta = scipy.linalg.solve_triangular(self.R, self.QT - A @ x)
+        pred = (self.W0te @ beta).reshape(self.n, -1)
+        te = self.test
+        for (j, _, _, u), xj in zip(cols, x, strict=True):
+            pred[j] += xj * u[te]
+        e = (self.Tte - pred) * self.wte
+        return float(np.sum(e * e))
+
+    @property
+    def wtr(self):
+        return self._wtr
+
+    @wtr.setter
+    def wtr(self, value):
+        self._wtr = value
+
+
+def select_transition(
+    base,
+    sigs: Sequence[Signals],
+    torques: Sequence[np.ndarray],
+    folds: int = 4,
+    block: float = 1.0,
+    stribeck: bool = True,
+    sweeps: int = 2,
+) -> TransitionChoice:
+    """Choose every joint's Coulomb transition by K-fold cross-validation (see module doc).
+
+    Parameters
+    ----------
+    base : the base model (W_b of Eq. 5)
+    sigs : processed signals of one or several identification runs
+    torques : the matching measured torques (N_r, n) (K * current, or currents: the
+        choice is per joint and does not depend on a joint's gain)
+    folds, block : K of the K-fold cross-validation and its time blocks [s]
+    stribeck : also try a Stribeck term per joint
+    """
+    n = base.robot.n
+    if folds < 2:
+        raise InputError(f"transition search: need >= 2 folds, got {folds}")
+    ccols = coulomb_columns(base)
+    keep = [i for i in range(base.n_base) if i not in ccols]
+    W0 = stack_rows([base.observation_matrix(s.q, s.qd, s.qdd, None)[:, keep] for s in sigs], n)
+    T = stack_rows([np.asarray(tq, dtype=float).T.ravel() for tq in torques], n)
+    qd_all = np.concatenate([s.qd for s in sigs])  # (N, n)
+    N = qd_all.shape[0]
+    fold_id = _folds(sigs, folds, block)
+    cache: dict[tuple[int, Candidate, bool], np.ndarray] = {}
+
+    # the columns as the filtered current sees them (fit and held-out score alike)
+    plain = sigs
+
+    def column(j: int, cand: Candidate, stri: bool = False, use: bool = False) -> np.ndarray:
+        src = plain if use else sigs
+        key = (j, Candidate(cand.kind, cand.width, cand.vs if stri else None), use)
+        if key not in cache:
+            if stri:
+                one = TransitionChoice([Candidate("sign")] * n)
+                one.joints = [*one.joints[:j], cand, *one.joints[j + 1 :]]
+                cache[key] = np.concatenate([one.stribeck(s)[:, j] for s in src])
+            else:
+                shape = Candidate(cand.kind, cand.width)
+                cache[key] = np.concatenate([shape.regressor_column(s, j) for s in src])
+        return cache[key]
+
+    # weights: 1 / sigma per run and joint, from a first fit (tanh of a mid-grid width)
+    mid = Candidate("tanh", 0.01)
+    C0 = np.zeros((n * N, n))
+    for j in range(n):
+        C0[j * N : (j + 1) * N, j] = column(j, mid)
+    Wf = np.column_stack([W0, C0])
+    x, *_ = np.linalg.lstsq(Wf, T, rcond=None)
+    r = (T - Wf @ x).reshape(n, N)
+    w = np.empty((n, N))
+    start = 0
+    for s in sigs:
+        sl = slice(start, start + s.t.size)
+        sd = np.sqrt(np.mean(r[:, sl] ** 2, axis=1))
+        w[:, sl] = 1.0 / np.maximum(sd, 1e-12 * max(sd.max(), 1e-300))[:, None]
+        start += s.t.size
+    fold_objs = []
+    for f in range(folds):
+        fo = _Fold(W0, T, w, fold_id != f, n)
+        fo.wtr = w[:, fold_id != f]
+        fold_objs.append(fo)
+
+    proj_cache: dict[tuple[int, Candidate, bool, int], np.ndarray] = {}
+
+    def entry(j: int, cand: Candidate, stri: bool, f: int):
+        v = column(j, cand, stri)
+        key = (j, cand, stri, f)
+        if key not in proj_cache:
+            proj_cache[key] = fold_objs[f].project(j, v, w[j])
+        return (j, v, proj_cache[key], column(j, cand, stri, use=True))
+
+    def score(choice: list[Candidate]) -> float:
+        tot = 0.0
+        for f, fo in enumerate(fold_objs):
+            cols = [entry(j, c, False, f) for j, c in enumerate(choice)]
+            cols += [entry(j, c, True, f) for j, c in enumerate(choice) if c.vs]
+            tot += fo.score(cols)
+        return tot
+
+    vmax = np.percentile(np.abs(qd_all), 95, axis=0)
+    choice = [mid] * n
+    best = score(choice)
+    baseline = {"tanh 0.01": best}
+    shapes = (
+        [Candidate("sign")]
+        + [Candidate("tanh", e) for e in EPS_GRID]
+        + [Candidate("hold", d) for d in DELTA_GRID]
+    )
+    tanh_best = [(math.inf, 0.01)] * n
+    curves: list[dict[str, float]] = [{} for _ in range(n)]
+    for _ in range(sweeps):
+        for j in range(n):
+            vs_now = choice[j].vs
+            tanh_best[j] = (math.inf, 0.01)
+            for cand in shapes:
+                c = Candidate(cand.kind, cand.width, vs_now)
+                trial = [*choice[:j], c, *choice[j + 1 :]]
+                s = score(trial)
+                curves[j][c.label()] = s
+                if cand.kind == "tanh" and s < tanh_best[j][0]:
+                    tanh_best[j] = (s, cand.width)
+                if s < best:
+                    best, choice = s, trial
+            # refine the best width between its grid neighbours (log steps of 1/8 grid step)
+            kind, width = choice[j].kind, choice[j].width
+            if kind != "sign":
+                grid = EPS_GRID if kind == "tanh" else DELTA_GRID
+                step = math.log(grid[1] / grid[0])
+                for k in (-7, -6, -5, -4, -3, -2, -1, 1, 2, 3, 4, 5, 6, 7):
+                    c = Candidate(kind, width * math.exp(k * step / 8), vs_now)
+                    trial = [*choice[:j], c, *choice[j + 1 :]]
+                    s = score(trial)
+                    if kind == "tanh" and s < tanh_best[j][0]:
+                        tanh_best[j] = (s, c.width)
+                    if s < best:
+                        best, choice = s, trial
+            if stribeck and vmax[j] > 0:
+                # a Stribeck term must earn its column: its score carries a MIN_GAIN penalty
+                shape = Candidate(choice[j].kind, choice[j].width)
+                options = []
+                for vs in [None, *(f * float(vmax[j]) for f in VS_FRACTIONS)]:
+                    c = Candidate(shape.kind, shape.width, vs)
+                    trial = [*choice[:j], c, *choice[j + 1 :]]
+                    sc = score(trial)
+                    options.append((sc * (1 + MIN_GAIN) if vs else sc, sc, trial))
+                _, best, choice = min(options, key=lambda o: o[0])
+    for e in (0.0, 0.02):
+        baseline[f"tanh {e}" if e else "sign"] = score(
+            [Candidate("tanh", e) if e else Candidate("sign")] * n
+        )
+    return TransitionChoice(
+        choice, "data", best, baseline, memoryless_eps=[e for _, e in tanh_best], curves=curves
+    )
+
+
+def stribeck_columns(choice: TransitionChoice, sigs: Sequence[Signals], n: int) -> np.ndarray:
+    """Joint-major stacked Stribeck columns (n N, n_s) of the joints that have one."""
+    js = [j for j, c in enumerate(choice.joints) if c.vs]
+    if not js:
+        return np.zeros((0, 0))
+    blocks = []
+    for s in sigs:
+        S = choice.stribeck(s)
+        N = S.shape[0]
+        B = np.zeros((n * N, len(js)))
+        for k, j in enumerate(js):
+            B[j * N : (j + 1) * N, k] = S[:, j]
+        blocks.append(B)
+    return stack_rows(blocks, n)
+
+
+def friction_block(choice: TransitionChoice, pi: np.ndarray, n: int):
+    """The :class:`~ursafe.estimation.friction.FrictionModel` of the identified transitions.
+
+    ``fv, fc, f0`` from the standard parameters ``pi``, ``fs, vs`` from the search; a
+    ``hold`` joint also stores the best-scoring ``tanh`` width as its memoryless ``eps``
+    (for streaming callers without the motion history).
+    """
+    from ursafe.estimation.friction import FrictionModel, JointFriction
+
+    r = np.asarray(pi, dtype=float).reshape(n, PARAMS_PER_LINK)
+    joints = []
+    fs_it = iter(choice.fs.tolist())
+    for j, c in enumerate(choice.joints):
+        fs = next(fs_it) if c.vs else 0.0
+        jf = JointFriction(
+            fv=float(r[j, 11]),
+            fc=float(r[j, 12]),
+            f0=float(r[j, 13]),
+            fs=float(fs),
+            vs=float(c.vs or 1.0),
+            eps=float(c.width) if c.kind == "tanh" else float(choice.memoryless_eps[j]),
+            delta=float(c.width) if c.kind == "hold" else 1e-4,
+            transition="hold" if c.kind == "hold" else "smooth",
+            fitted=True,
+            diagnostics={"transition": c.label(), "source": choice.source},
+        )
+        joints.append(jf)
+    trans = "hold" if all(c.kind == "hold" for c in choice.joints) else "smooth"
+    return FrictionModel(joints, "stribeck", trans, {"identified": "transition search"})
+
+
+def isfinite_choice(choice: TransitionChoice) -> bool:
+    return all(math.isfinite(c.width) for c in choice.joints)

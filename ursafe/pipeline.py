@@ -38,6 +38,19 @@ class IdentifyResult:
     gains: list[float]
     timings: dict[str, float] = field(default_factory=dict)
     truth: dict[str, Any] = field(default_factory=dict)
+    rms_current: dict[str, list[float]] = field(default_factory=dict)
+
+
+def _truth_current_rms(robot, settings, sv) -> list[float]:
+    """RMS current error of the simulator's own truth model on the processed validation
+    signals: the floor an identified model is compared with."""
+    from ursafe.experiment.simulate import stribeck_torque, truth_params
+
+    pi_t = truth_params(robot, settings)
+    tau = robot.inverse_dynamics(sv.q, sv.qd, sv.qdd, pi_t, settings.friction_eps)
+    tau = tau + stribeck_torque(settings, sv.qd)
+    err = sv.current - tau / np.asarray(settings.drive_gains)
+    return np.sqrt(np.mean(err**2, axis=0)).tolist()
 
 
 def _resolve(path: str, base_dir: Path | None = None) -> Path:
@@ -88,6 +101,12 @@ def _row_window(log, path: Path, spec: Any, name: str):
     return log.select(slice(a - 1, b))
 
 
+def _asdict(pcfg) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return asdict(pcfg)
+
+
 def run_identify(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> IdentifyResult:
@@ -120,6 +139,7 @@ def run_identify(
     source = ident.get("source", "simulate")
     payload = cfg_get(ident, "payload_mass", float, 2.805, "identify")
     logs: dict[str, Any] = {}
+    log_paths: dict[str, Path] = {}
     truth: dict[str, Any] = {}
     data_dir = Path(os.path.expandvars(ident.get("data_dir", "$URSAFE_DATA")))
     if source == "simulate":
@@ -143,6 +163,7 @@ def run_identify(
         }
         for name, (tr, pm, k) in runs.items():
             s = settings.replace(seed=settings.seed + k)
+            log_paths[name] = outdir / "raw" / f"{name}.h5"
             log = simulate(
                 tr.evaluate,
                 tr.period * periods,
@@ -167,28 +188,51 @@ def run_identify(
         for name in ("identification", "unloaded", "loaded", "validation"):
             if name not in ident:
                 raise InputError(f"[identify] config: log {name!r} not given")
-            path = _resolve(ident[name], data_dir)
-            log = _log_from(path, payload if name == "loaded" else 0.0)
-            if name in rows:  # 1-based inclusive row window: CSV lines, or HDF5 samples
-                log = _row_window(log, path, rows[name], name)
-            logs[name] = log
-            write_log(outdir / "raw" / f"{name}.h5", logs[name])
+            entries = ident[name] if isinstance(ident[name], list) else [ident[name]]
+            if not entries:
+                raise InputError(f"[identify] config: {name} = [] names no log")
+            for k, entry in enumerate(entries):
+                key = name if len(entries) == 1 else f"{name}-{k + 1}"
+                path = _resolve(entry, data_dir)
+                log = _log_from(path, payload if name == "loaded" else 0.0)
+                if name in rows and len(entries) == 1:  # 1-based inclusive row window
+                    log = _row_window(log, path, rows[name], name)
+                logs[key] = log
+                log_paths[key] = path
+                write_log(outdir / "raw" / f"{key}.h5", logs[key])
         tick("experiment")
     progress("[5/7] processing")
     pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
     sig = {}
     for name, log in logs.items():
         plog = process(log, pcfg, where=name)
-        if name != "unloaded" or logs["unloaded"] is not logs["identification"]:
+        if name != "unloaded" or logs["unloaded"] is not logs.get("identification"):
             write_log(outdir / "processed" / f"{name}.h5", plog)
         sig[name] = signals(plog, name)
     tick("processing")
     progress("[6/7] drive gains and parameter estimation")
-    ec = cfg.get("estimation", {})
-    eps = ec.get("friction_eps") or None
-    mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
     from ursafe.estimation.drive_gains import parse_fixed_gains
+    from ursafe.estimation.payload_pair import check_pair, parse_com
+    from ursafe.estimation.settings import early_transition, gain_prior, transition_mode
+    from ursafe.estimation.transition import select_transition
 
+    ec = cfg.get("estimation", {})
+    mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
+    id_names = [k for k in sig if k == "identification" or k.startswith("identification-")]
+    id_sigs = [sig[k] for k in id_names]
+    com_cfg = ident.get("payload_com") or None
+    com = check_pair(
+        logs["unloaded"],
+        logs["loaded"],
+        log_paths.get("unloaded", "unloaded run"),
+        log_paths.get("loaded", "loaded run"),
+        payload,
+        parse_com(",".join(map(str, com_cfg)), "[identify] payload_com") if com_cfg else None,
+    )
+    prior = gain_prior(ec, robot.n)
+    mode, eps = transition_mode(ec)
+    progress("  Coulomb transitions for the drive-gain problem")
+    early = early_transition(base, [sig["unloaded"]], ec, prior)
     dg = estimate_drive_gains(
         robot,
         base,
@@ -196,22 +240,37 @@ def run_identify(
         sig["loaded"],
         payload,
         ec.get("drive_gain_method", "sdp"),
-        eps,
+        None,
         robot.pi_urdf,
         mass_bounds=mass_bounds,
         fixed=parse_fixed_gains(
             ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
         ),
+        payload_com=com,
+        transition=early,
+        prior=prior,
     )
     for w in dg.warnings:
         progress(f"  warning: {w}")
-    write_json(outdir / "gains.json", dg.to_dict())
+    gd = dg.to_dict()
+    gd["payload_com"] = com
+    write_json(outdir / "gains.json", gd)
     tick("drive_gains")
+    if mode == "auto":
+        progress(f"  Coulomb transitions of {len(id_sigs)} identification run(s)")
+        from ursafe.estimation.estimate import measured_torque
+
+        trans: Any = select_transition(
+            base, id_sigs, [measured_torque(x, dg.gains) for x in id_sigs]
+        )
+    else:
+        trans = None
+    tick("transition")
     models = {}
     for m in ("ols", "wls", "pc"):
         models[m] = estimate(
             robot,
-            sig["identification"],
+            id_sigs,
             dg.gains,
             m,
             base.seed,
@@ -221,8 +280,10 @@ def run_identify(
             ec.get("regularization", 1e-3),
             mass_bounds=mass_bounds,
             where="identification",
-            provenance={"pipeline": "ursafe identify"},
+            provenance={"pipeline": "ursafe identify", "processing": _asdict(pcfg)},
+            transition=trans,
         )
+        models[m].extra["drive_gains_source"] = list(dg.source)
         status = str(models[m].extra.get("sdp_status", ""))
         if "inaccurate" in status or "failed" in status:
             progress(f"warning: {m}: SDP status {status}")
@@ -249,17 +310,23 @@ def run_identify(
         write_json(outdir / "friction.json", fit.table())
         tick("friction")
     progress("[7/7] validation")
-    rms, rre = {}, {}
+    rms, rre, rms_a = {}, {}, {}
     for m, mod in models.items():
         v = validate(robot, mod, sig["validation"])
-        rms[m], rre[m] = v.rms.tolist(), v.rre.tolist()
+        rms[m], rre[m], rms_a[m] = v.rms.tolist(), v.rre.tolist(), v.rms_current.tolist()
         if m == main:
             plot_validation(v, outdir / "validation.png", f"validation ({m})")
         elif m.endswith("nl-friction"):
             plot_validation(v, outdir / "validation-nl-friction.png", f"validation ({m})")
-    write_json(outdir / "validation.json", {"rms": rms, "rre": rre})
+    if truth:
+        truth["validation_rms_current"] = _truth_current_rms(robot, settings, sig["validation"])
+    write_json(
+        outdir / "validation.json",
+        {"rms": rms, "rms_current": rms_a, "rre": rre, "truth": truth or None},
+    )
     tick("validation")
     res = IdentifyResult(outdir, outdir / "model.json", rms, dg.gains.tolist(), timings, truth)
+    res.rms_current = rms_a
     write_text(outdir / "report.md", identify_report(res, models, dg, base, source))
     return res
 
@@ -282,16 +349,17 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
         "## Drive gains (N·m/A)",
         "",
         _row(
-            ["joint", "SDP", "std", "OLS", "TLS", "signal ratio", "paper"]
+            ["joint", "K", "std", "source", "OLS", "TLS", "signal ratio", "paper"]
             + (["truth"] if res.truth else [])
         ),
-        _row(["---"] * (7 + bool(res.truth))),
+        _row(["---"] * (8 + bool(res.truth))),
     ]
     for j in range(n):
         cells = [
             j + 1,
-            f"{dg.gains[j]:.3f}" + (" (fixed)" if j in dg.fixed else ""),
+            f"{dg.gains[j]:.3f}",
             f"{dg.std[j]:.3f}",
+            dg.source[j] if dg.source else "data",
             f"{dg.methods['ols'][j]:.3f}",
             f"{dg.methods['tls'][j]:.3f}",
             f"{dg.signal_ratio[j]:.2f}",
@@ -302,9 +370,12 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
         lines.append(_row(cells))
     lines += [
         "",
-        "std: cluster-robust (1 s blocks; the iid textbook value is in gains.json)."
-        " Signal ratio: RMS of the payload's known-mass torque over the RMS residual of"
-        " the loaded run; below 3 the gain is poorly determined.",
+        "K: the SDP estimate combined with the prior (source `data`), the prior (source"
+        " `prior`: the payload does not determine this gain) or the user's value (`fixed`);"
+        " std: posterior standard deviation (data: cluster-robust, 1 s blocks). Signal"
+        " ratio: RMS of the payload's known torque (mass and, when stated, centre of mass)"
+        " over the RMS residual of the loaded run; below the prior's min_signal_ratio"
+        " the gain comes from the prior.",
     ]
     lines += [f"- **warning**: {w}" for w in dg.warnings]
     lines += [
@@ -319,6 +390,29 @@ def identify_report(res: IdentifyResult, models, dg, base, source: str) -> str:
     ]
     for j in range(n):
         lines.append(_row([j + 1, *[f"{v[j]:.3f}" for v in res.rms.values()], PAPER_RMS[j]]))
+    floor = res.truth.get("validation_rms_current") if res.truth else None
+    lines += [
+        "",
+        "## Validation RMS of current prediction (A)",
+        "",
+        "Measured current against the model's torque over its drive gain: a gain error"
+        " cannot flatter the model here."
+        + (" Ratio: over the simulator's true model on the same samples." if floor else ""),
+        "",
+        _row(["joint", *res.rms_current.keys(), *(["truth", "ratio (main)"] if floor else [])]),
+        _row(["---"] * (1 + len(res.rms_current) + (2 if floor else 0))),
+    ]
+    main_m = next(iter(res.rms_current)) if res.rms_current else None
+    for j in range(n):
+        cells = [j + 1, *[f"{v[j]:.4f}" for v in res.rms_current.values()]]
+        if floor and main_m:
+            main_v = res.rms_current.get("pc", res.rms_current[main_m])[j]
+            cells += [f"{floor[j]:.4f}", f"{main_v / floor[j]:.3f}"]
+        lines.append(_row(cells))
+    trans = models["pc"].extra.get("friction_transition")
+    if trans:
+        lines += ["", "## Coulomb transition (identified, cross-validated)", ""]
+        lines += [f"- joint {d['joint']}: {d['label']}" for d in trans["joints"]]
     pc = models["pc"]
     lines += [
         "",

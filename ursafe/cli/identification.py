@@ -55,6 +55,20 @@ def process_cmd(raw: Path, output: Path, config) -> None:
 @click.argument("loaded", type=EXISTING)
 @click.option("--payload-mass", type=float, required=True, help="Known payload mass (kg).")
 @click.option(
+    "--payload-com",
+    default=None,
+    metavar="X,Y,Z",
+    help="The payload's centre of mass in the tool-flange frame (m), as the UR controller's"
+    " payload_cog. Default: [identify] payload_com, else the loaded log's record, else unknown.",
+)
+@click.option(
+    "--payload-inertia",
+    default=None,
+    metavar="IXX,IYY,IZZ[,IXY,IXZ,IYZ]",
+    help="The payload's inertia about its centre of mass (kg*m^2, tool-flange axes);"
+    " default: unknown (estimated).",
+)
+@click.option(
     "--method",
     type=click.Choice(["sdp", "ols", "tls"]),
     default=None,
@@ -68,17 +82,37 @@ def process_cmd(raw: Path, output: Path, config) -> None:
     help="A drive gain known beforehand (1-based joint, N*m/A); repeatable."
     " Default: [estimation] fixed_drive_gains.",
 )
+@click.option("--no-prior", is_flag=True, help="Every gain from the data (the paper's method).")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 @click.option("-o", "--output", type=PATH, required=True, help="gains.json")
 @CONFIG
 @handle_errors
-def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, config) -> None:
+def drive_gains_cmd(
+    unloaded,
+    loaded,
+    payload_mass,
+    payload_com,
+    payload_inertia,
+    method,
+    fix_gain,
+    no_prior,
+    as_json,
+    output,
+    config,
+) -> None:
     """Drive gains from an unloaded / loaded pair of processed logs (paper Eq. 9-10).
 
-    Prints each gain with its (cluster-robust) standard deviation, the OLS and TLS
-    variants, and the payload signal ratio; warns about gains the experiment
-    determines poorly.
+    A gain the payload determines (payload signal ratio at least [estimation.drive_gain_prior]
+    min_signal_ratio) is combined with the prior; one it does not determine comes from
+    the prior. Prints each gain with its standard deviation and source (data, prior,
+    fixed), the OLS and TLS variants and the payload signal ratio. The pair is checked
+    first: the same log twice, the two swapped, or a mass / centre of mass other than
+    the loaded log records is an error.
     """
     from ursafe.estimation.drive_gains import estimate_drive_gains, parse_fixed_gains
+    from ursafe.estimation.estimate import urdf_mass_bounds
+    from ursafe.estimation.payload_pair import check_pair, parse_com, parse_inertia
+    from ursafe.estimation.settings import early_transition, gain_prior
     from ursafe.experiment.log import read_log
     from ursafe.io import write_json
     from ursafe.model import load_robot
@@ -88,18 +122,24 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, co
     e = _est_cfg(cfg)
     method = method or e.get("drive_gain_method", "sdp")
     robot = load_robot(urdf_path(cfg))
+    _check_output(output, unloaded, loaded)
     if fix_gain:
         fixed = parse_fixed_gains(list(fix_gain), "--fix-gain", robot.n)
     else:
         fixed = parse_fixed_gains(
             e.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
         )
+    com = parse_com(payload_com) if payload_com else _config_com(cfg)
+    inertia = parse_inertia(payload_inertia)
     base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
-    su = signals(read_log(unloaded), str(unloaded))
-    sl = signals(read_log(loaded), str(loaded))
+    lu, ll = read_log(unloaded), read_log(loaded)
+    com = check_pair(lu, ll, unloaded, loaded, payload_mass, com)
+    su = signals(lu, str(unloaded))
+    sl = signals(ll, str(loaded))
+    prior = gain_prior(cfg.get("estimation", {}), robot.n)
+    progress("identifying the Coulomb transitions on the unloaded run ...")
+    trans = early_transition(base, [su], cfg.get("estimation", {}), prior)
     progress("solving the drive-gain problem (OLS, TLS, SDP) ...")
-    from ursafe.estimation.estimate import urdf_mass_bounds
-
     res = estimate_drive_gains(
         robot,
         base,
@@ -107,31 +147,59 @@ def drive_gains_cmd(unloaded, loaded, payload_mass, method, fix_gain, output, co
         sl,
         payload_mass,
         method,
-        e["friction_eps"],
+        None,
         robot.pi_urdf,
         mass_bounds=urdf_mass_bounds(robot, e.get("mass_bounds", 0.0)),
         fixed=fixed,
+        payload_com=com,
+        payload_inertia=inertia,
+        transition=trans,
+        prior=None if no_prior else prior,
     )
     d = res.to_dict()
     d["inputs"] = {"unloaded": str(unloaded), "loaded": str(loaded)}
+    d["payload_com"] = com
+    d["friction_transition"] = trans.to_dict()
     write_json(output, d)
-    click.echo(f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'OLS':>8} {'TLS':>8} {'signal':>7}")
-    for j in range(robot.n):
-        mark = "  (fixed)" if j in res.fixed else ""
-        click.echo(
-            f"{j + 1:>5} {res.gains[j]:10.4f} {res.std[j]:8.4f}"
-            f" {res.methods['ols'][j]:8.4f} {res.methods['tls'][j]:8.4f}"
-            f" {res.signal_ratio[j]:7.2f}{mark}"
-        )
     for w in res.warnings:
-        click.echo(f"warning: {w}", err=True)
+        progress(f"warning: {w}")
+    if as_json:
+        click.echo(json.dumps(d))
+        return
+    click.echo(
+        f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'source':>7} {'OLS':>8} {'TLS':>8}"
+        f" {'signal':>7}"
+    )
+    for j in range(robot.n):
+        click.echo(
+            f"{j + 1:>5} {res.gains[j]:10.4f} {res.std[j]:8.4f} {res.source[j]:>7}"
+            f" {res.methods['ols'][j]:8.4f} {res.methods['tls'][j]:8.4f}"
+            f" {res.signal_ratio[j]:7.2f}"
+        )
     click.echo(f"wrote {output}")
 
 
+def _config_com(cfg):
+    from ursafe.estimation.payload_pair import parse_com
+
+    v = cfg.get("identify", {}).get("payload_com") or None
+    if v is None:
+        return None
+    return parse_com(",".join(str(x) for x in v), "[identify] payload_com")
+
+
+def _check_output(output: Path, *inputs: Path) -> None:
+    from ursafe.errors import InputError
+
+    for p in inputs:
+        if Path(output).resolve() == Path(p).resolve():
+            raise InputError(f"{output}: the output would overwrite the input {p}")
+
+
 def _read_gains(path: Path | None):
-    """(gains, std) from gains.json; (None, None) without a file."""
+    """(gains, std, sources) from gains.json; (None, None, []) without a file."""
     if path is None:
-        return None, None
+        return None, None, []
     import numpy as np
 
     from ursafe.errors import InputError
@@ -144,11 +212,11 @@ def _read_gains(path: Path | None):
     if k.ndim != 1 or not np.all(np.isfinite(k)) or np.any(k <= 0):
         raise InputError(f"{path}: drive gains must be positive finite numbers, got {k}")
     std = np.asarray(d.get("drive_gains_std") or np.full(k.shape, np.nan), dtype=float)
-    return k, std
+    return k, std, list(d.get("drive_gains_source") or [])
 
 
 @click.command("estimate")
-@click.argument("processed", type=EXISTING)
+@click.argument("processed", type=EXISTING, nargs=-1, required=True)
 @click.option("--drive-gains", "gains", type=EXISTING, default=None, help="gains.json")
 @click.option(
     "--method",
@@ -163,13 +231,20 @@ def _read_gains(path: Path | None):
     help="LMI of the pc method: Eq. (8) physical or Eq. (7) semi-physical"
     " (default: [estimation] consistency of the config, physical).",
 )
+@click.option("--json", "as_json", is_flag=True, help="Print a summary as JSON on stdout.")
 @click.option("-o", "--output", type=PATH, required=True, help="model.json")
 @CONFIG
 @handle_errors
-def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
-    """Estimate the dynamic parameters by OLS, WLS or physically consistent SDP (step 6)."""
+def estimate_cmd(processed, gains, method, consistency, as_json, output, config) -> None:
+    """Estimate the dynamic parameters by OLS, WLS or physically consistent SDP (step 6).
+
+    Several processed runs are stacked, each with its own weight from its own noise.
+    Each joint's Coulomb transition is identified from the data ([estimation]
+    friction_transition = "auto") unless the config fixes it.
+    """
     from ursafe.errors import SolverError
     from ursafe.estimation.estimate import estimate, urdf_mass_bounds
+    from ursafe.estimation.settings import transition_mode
     from ursafe.experiment.log import read_log
     from ursafe.model import load_robot
     from ursafe.processing.filtering import signals
@@ -179,22 +254,32 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
     method = method or e.get("method", "pc")
     consistency = consistency or e.get("consistency", "physical")
     robot = load_robot(urdf_path(cfg))
-    sig = signals(read_log(processed), str(processed))
-    k, k_std = _read_gains(gains)
+    _check_output(output, *processed, *([gains] if gains else []))
+    logs = [read_log(p) for p in processed]
+    sigs = [signals(lg, str(p)) for lg, p in zip(logs, processed, strict=True)]
+    k, k_std, k_src = _read_gains(gains)
+    mode, eps = transition_mode(cfg.get("estimation", {}))
+    if mode:
+        progress(f"identifying the Coulomb transitions on {len(sigs)} run(s) ...")
     try:
         model = estimate(
             robot,
-            sig,
+            sigs,
             k,
             method,
             cfg["model"].get("base_seed", 0),
             cfg["model"].get("base_samples", 50),
-            e["friction_eps"],
+            eps,
             consistency,
             e.get("regularization", 1e-3),
             mass_bounds=urdf_mass_bounds(robot, e.get("mass_bounds", 0.0)),
-            where=str(processed),
-            provenance={"log": str(processed), "drive_gains": str(gains) if gains else None},
+            where=", ".join(str(p) for p in processed),
+            provenance={
+                "logs": [str(p) for p in processed],
+                "drive_gains": str(gains) if gains else None,
+                "processing": _processing_of(logs[0]),
+            },
+            transition=mode,
         )
     except SolverError as exc:
         fb = getattr(exc, "fallback", None)
@@ -206,6 +291,8 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
         raise
     if k_std is not None:
         model.drive_gains_std = k_std
+    if k_src:
+        model.extra["drive_gains_source"] = k_src
     status = str(model.extra.get("sdp_status", ""))
     if "inaccurate" in status or "failed" in status:
         progress(f"warning: SDP status {status}")
@@ -215,35 +302,74 @@ def estimate_cmd(processed, gains, method, consistency, output, config) -> None:
             " records drive gains of 1"
         )
     model.save(output)
-    click.echo(f"{method}: cond(W_b) = {model.cond:.2f}, {len(model.pi_b)} base parameters")
+    trans = model.extra.get("friction_transition")
+    summary = {
+        "model": str(output),
+        "method": method,
+        "runs": len(sigs),
+        "cond": model.cond,
+        "n_base": len(model.pi_b),
+        "friction_transition": [j["label"] for j in trans["joints"]] if trans else None,
+    }
+    if as_json:
+        click.echo(json.dumps(summary))
+        return
+    click.echo(
+        f"{method}: {len(sigs)} run(s), cond(W_b) = {model.cond:.2f},"
+        f" {len(model.pi_b)} base parameters"
+    )
+    if trans:
+        for j in trans["joints"]:
+            click.echo(f"  joint {j['joint']}: Coulomb transition {j['label']}")
     click.echo(f"wrote {output}")
+
+
+def _processing_of(log) -> dict | None:
+    """The processing settings a processed log records (for model.json)."""
+    try:
+        d = json.loads(log.attrs.get("processed", "null"))
+    except (TypeError, ValueError):
+        return None
+    return d if isinstance(d, dict) else None
 
 
 @click.command("validate")
 @click.argument("model_file", type=EXISTING)
-@click.argument("processed", type=EXISTING)
+@click.argument("logs", type=EXISTING, nargs=-1, required=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 @click.option("--plot", type=PATH, default=None, help="Figure like the paper's Fig. 2 (PNG).")
 @handle_errors
-def validate_cmd(model_file, processed, as_json, plot) -> None:
-    """Torque prediction on a different (processed) trajectory: RMS and relative error (step 7)."""
+def validate_cmd(model_file, logs, as_json, plot) -> None:
+    """Torque and current prediction on other runs: RMS (N*m, A) and relative error (step 7).
+
+    LOGS: processed or raw logs (HDF5, UR CSV, RTDE CSV); a raw log is processed with
+    the model's own processing settings. With several logs: per run and pooled.
+    """
     from ursafe.detection.modelfile import load_identified_model
     from ursafe.estimation.model_file import load_model
-    from ursafe.experiment.log import read_log
-    from ursafe.processing.filtering import signals
-    from ursafe.validation.validate import plot_validation, validate
+    from ursafe.experiment.importers import load_any_log
+    from ursafe.validation.validate import plot_validation, validate_logs
 
     model = load_model(model_file)
     robot, _, _ = load_identified_model(model_file)  # the URDF the model names
-    res = validate(robot, model, signals(read_log(processed), str(processed)))
+    loaded = []
+    for p in logs:
+        lg, notes = load_any_log(p)
+        for note in notes:
+            progress(f"{p}: {note}")
+        loaded.append((str(p), lg))
+    runs, pool = validate_logs(robot, model, loaded)
     if plot:
-        plot_validation(res, plot, f"validation of {model_file.name} on {processed.name}")
+        title = f"validation of {model_file.name} on {Path(logs[0]).name}"
+        plot_validation(runs[0], plot, title)
     if as_json:
-        click.echo(json.dumps(res.to_dict()))
+        click.echo(json.dumps({"runs": [r.to_dict() for r in runs], "pooled": pool.to_dict()}))
         return
-    click.echo(f"{'joint':>5} {'RMS (N*m)':>10} {'rel. err (%)':>13}")
-    for j in range(robot.n):
-        click.echo(f"{j + 1:>5} {res.rms[j]:10.3f} {res.rre[j]:13.2f}")
+    for r in [*runs, pool] if len(runs) > 1 else runs:
+        click.echo(f"{r.name}: {r.t.size} samples")
+        click.echo(f"{'joint':>5} {'RMS (N*m)':>10} {'RMS (A)':>9} {'rel. err (%)':>13}")
+        for j in range(robot.n):
+            click.echo(f"{j + 1:>5} {r.rms[j]:10.3f} {r.rms_current[j]:9.4f} {r.rre[j]:13.2f}")
 
 
 COMMANDS = [process_cmd, drive_gains_cmd, estimate_cmd, validate_cmd]

@@ -70,11 +70,24 @@ class DriveGainResult:
     signal_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
     fixed: dict[int, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    #: per joint where the gain comes from: "data", "prior" or "fixed"
+    source: list[str] = field(default_factory=list)
+    prior_mean: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    prior_std: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    prior_source: str = ""
 
     def to_dict(self) -> dict:
         return {
             "drive_gains": self.gains.tolist(),
             "drive_gains_std": self.std.tolist(),
+            "drive_gains_source": list(self.source),
+            "prior": {
+                "mean": self.prior_mean.tolist(),
+                "std": self.prior_std.tolist(),
+                "source": self.prior_source,
+            }
+            if self.prior_mean.size
+            else None,
             "drive_gains_std_iid": self.std_iid.tolist(),
             "payload_signal_ratio": self.signal_ratio.tolist(),
             "fixed": {str(j + 1): v for j, v in self.fixed.items()},
@@ -87,23 +100,63 @@ class DriveGainResult:
         }
 
 
-def _system(robot, base, unloaded: Signals, loaded: Signals, payload_mass: float, eps):
+def known_payload(
+    robot, payload_mass: float, payload_com=None, payload_inertia=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The payload's known parameters in the last link's frame and which ones are unknown.
+
+    Returns ``(p_known (10,), unknown (bool mask of the 10))``: the mass is always known;
+    the centre of mass (tool-flange frame, as the UR controller's ``payload_cog``) makes
+    the first moments known; the inertia about the centre of mass (tool-frame axes)
+    makes the inertia known. Without a centre of mass the first moments and the inertia
+    are unknowns (the paper's Eq. 10).
+    """
+    from ursafe.model import payload_params
+
+    mask = np.zeros(10, dtype=bool)
+    if payload_com is None:
+        mask[:9] = True
+        com = np.zeros(3)
+    else:
+        com = np.asarray(payload_com, dtype=float)
+        if com.shape != (3,) or not np.all(np.isfinite(com)) or np.max(np.abs(com)) > 2.0:
+            raise InputError(f"payload centre of mass: expected 3 numbers in m, got {payload_com}")
+        mask[:6] = payload_inertia is None
+    inertia = None if payload_inertia is None else np.asarray(payload_inertia, dtype=float)
+    if inertia is not None and inertia.shape != (3, 3):
+        raise InputError(f"payload inertia: expected a 3x3 matrix, got shape {inertia.shape}")
+    pk = payload_params(
+        payload_mass, com, inertia, tool_R=robot.chain.tool_R, tool_p=robot.chain.tool_p
+    )
+    pk[mask] = 0.0
+    return pk, mask
+
+
+def _system(robot, base, unloaded: Signals, loaded: Signals, p_known, unknown, transition):
+    from ursafe.estimation.transition import fixed_choice, stribeck_columns
+
     n = robot.n
-    Wu = base.observation_matrix(unloaded.q, unloaded.qd, unloaded.qdd, eps)
-    Wl = base.observation_matrix(loaded.q, loaded.qd, loaded.qdd, eps)
+    choice = transition if transition is not None else fixed_choice(n, None)
+    Wu = choice.observation_matrix(base, unloaded)
+    Wl = choice.observation_matrix(base, loaded)
     b6 = PARAMS_PER_LINK * (n - 1)
     cols = np.arange(b6, b6 + 10)
-    Wpay = robot.observation_matrix(loaded.q, loaded.qd, loaded.qdd, cols, eps)
+    Wpay = robot.observation_matrix(loaded.q, loaded.qd, loaded.qdd, cols, None)
     Du = _current_block(unloaded.current)
     Dl = _current_block(loaded.current)
     nb = base.n_base
+    Su = stribeck_columns(choice, [unloaded], n)
+    Sl = stribeck_columns(choice, [loaded], n)
+    ku = int(np.sum(unknown))
     A = np.block(
         [
-            [Wu, np.zeros((Wu.shape[0], 9)), -Du],
-            [Wl, Wpay[:, :9], -Dl],
+            [Wu, np.zeros((Wu.shape[0], ku)), -Du],
+            [Wl, Wpay[:, unknown], -Dl],
         ]
     )
-    rhs = np.concatenate([np.zeros(Wu.shape[0]), -Wpay[:, 9] * payload_mass])
+    if Su.size:
+        A = np.column_stack([A, np.vstack([Su, Sl])])
+    rhs = np.concatenate([np.zeros(Wu.shape[0]), -Wpay[:, ~unknown] @ p_known[~unknown]])
     return A, rhs, nb
 
 
@@ -129,6 +182,10 @@ def estimate_drive_gains(
     mass_bounds: list[tuple[float | None, float | None]] | None = None,
     fixed: dict[int, float] | None = None,
     block_seconds: float = 1.0,
+    payload_com=None,
+    payload_inertia=None,
+    transition=None,
+    prior=None,
 ) -> DriveGainResult:
     """Identify drive gains by Gautier & Briot's method (paper Eq. 9-10).
 
@@ -137,12 +194,25 @@ def estimate_drive_gains(
     unloaded, loaded : processed signals of the same trajectory without / with the payload
     payload_mass : known payload mass (kg)
     method : which variant to return as ``gains``: "sdp" (default), "ols" or "tls"
+    sign_eps : the Coulomb transition ``tanh(qd/eps)`` of every joint (when
+        ``transition`` is None)
     mass_bounds : per-link (lower, upper) mass bounds for the SDP (see
         :func:`ursafe.estimation.estimate.urdf_mass_bounds`)
     fixed : {0-based joint: gain} gains known beforehand; they are not estimated
         (their standard deviation is 0) and every variant uses them
     block_seconds : length of the time blocks of the cluster-robust covariance
+    payload_com : the payload's centre of mass in the tool-flange frame [m] (RTDE's
+        ``payload_cog``); None: unknown (estimated, and joint 6 sees no known torque)
+    payload_inertia : 3x3 inertia about the centre of mass [kg m^2]; None: unknown
+    transition : per-joint Coulomb transitions
+        (:class:`ursafe.estimation.transition.TransitionChoice`)
+    prior : a :class:`ursafe.estimation.gain_prior.GainPrior`: gains the experiment
+        cannot determine come from it, the others are combined with it (sources in
+        ``result.source``); None: every gain from the data (the paper's method)
     """
+    from ursafe.estimation.gain_prior import check_against_prior, combine, undetermined
+    from ursafe.estimation.transition import fixed_choice
+
     if not payload_mass > 0:
         raise InputError(f"drive gains need a payload of known mass > 0 kg, got {payload_mass}")
     if method not in ("sdp", "ols", "tls"):
@@ -151,17 +221,74 @@ def estimate_drive_gains(
     fixed = _check_fixed(fixed, n, min_gain)
     if not block_seconds > 0:
         raise InputError(f"block_seconds must be > 0, got {block_seconds}")
-    A_full, rhs, nb = _system(robot, base, unloaded, loaded, payload_mass, sign_eps)
-    names = [*base.names, *PAYLOAD_NAMES, *[f"K{j + 1}" for j in range(n)]]
+    if transition is None:
+        transition = fixed_choice(n, sign_eps)
+    p_known, unknown = known_payload(robot, payload_mass, payload_com, payload_inertia)
+    system = _system(robot, base, unloaded, loaded, p_known, unknown, transition)
+    args = (robot, base, unloaded, loaded, payload_mass, method, pi_ref, regularization)
+    kw = dict(min_gain=min_gain, mass_bounds=mass_bounds, block_seconds=block_seconds)
+    res = _solve(*args, system, p_known, unknown, fixed, **kw)
+    if prior is None:
+        res.source = ["fixed" if j in fixed else "data" for j in range(n)]
+        return res
+    undet = undetermined(res.signal_ratio, prior, fixed)
+    det = [j for j in range(n) if j not in undet and j not in fixed]
+    check_against_prior(res.methods["ols"], prior, det, payload_mass)
+    post = combine(res.gains, res.std, prior, res.signal_ratio, fixed)
+    if undet:
+        # solve again with the undetermined gains at their prior: the other unknowns
+        # must not absorb a gain that least squares pulled towards 0
+        fixed2 = {**fixed, **{j: float(post.gains[j]) for j in undet}}
+        if len(fixed2) < n:
+            res2 = _solve(*args, system, p_known, unknown, fixed2, **kw)
+            res2.signal_ratio = res.signal_ratio
+            post = combine(res2.gains, res2.std, prior, res.signal_ratio, fixed)
+            res2.methods["data_only"] = res.gains
+            res = res2
+        res.fixed = dict(fixed)
+    res.gains = post.gains
+    res.std = post.std
+    res.source = post.source
+    res.prior_mean = post.prior_mean
+    res.prior_std = post.prior_std
+    res.prior_source = prior.source
+    res.warnings = [w for w in res.warnings if not any(f"joint {j + 1} " in w for j in undet)]
+    for j in undet:
+        res.warnings.append(
+            f"drive gain of joint {j + 1} is not determined by this experiment (payload"
+            f" signal ratio {res.signal_ratio[j]:.2g} < {prior.min_signal_ratio:g}): it comes"
+            f" from the prior, {post.gains[j]:.4g} +- {post.std[j]:.2g} N*m/A"
+        )
+    res.warnings += post.notes
+    return res
+
+
+def _solve(
+    robot, base, unloaded, loaded, payload_mass, method, pi_ref, regularization,
+    system, p_known, unknown, fixed, min_gain, mass_bounds, block_seconds,
+) -> DriveGainResult:  # fmt: skip
+    n = robot.n
+    A_full, rhs, nb = system
+    ku = int(np.sum(unknown))
+    n_s = A_full.shape[1] - (nb + ku + n)
+    pay_names = [nm for nm, u in zip(PAYLOAD_NAMES, unknown[:9], strict=True) if u]
+    names = [
+        *base.names,
+        *pay_names,
+        *[f"K{j + 1}" for j in range(n)],
+        *[f"fs{k + 1}" for k in range(n_s)],
+    ]
     rhs_full = rhs
+    k0 = nb + ku
     # fixed gains: their current columns move to the right-hand side
     free_k = [j for j in range(n) if j not in fixed]
-    keep = list(range(nb + 9)) + [nb + 9 + j for j in free_k]
+    keep = list(range(k0)) + [k0 + j for j in free_k] + list(range(k0 + n, k0 + n + n_s))
     for j, kv in fixed.items():
-        rhs = rhs - A_full[:, nb + 9 + j] * kv
+        rhs = rhs - A_full[:, k0 + j] * kv
     A = A_full[:, keep]
     names = [names[i] for i in keep]
     cond = check_excitation(A, names, "drive-gain experiment (unloaded + loaded)")
+    kf = slice(k0, k0 + len(free_k))
     # OLS with covariance
     Q, R = np.linalg.qr(A)
     x_ols = np.linalg.solve(R, Q.T @ rhs)
@@ -170,10 +297,10 @@ def estimate_drive_gains(
     sigma2 = float(res @ res / dof)
     Rinv = np.linalg.inv(R)
     XtXi = Rinv @ Rinv.T
-    std_iid = _expand(np.sqrt(np.diag(XtXi) * sigma2)[nb + 9 :], free_k, n, 0.0)
+    std_iid = _expand(np.sqrt(np.diag(XtXi) * sigma2)[kf], free_k, n, 0.0)
     clusters = _clusters(unloaded.t, loaded.t, n, block_seconds)
-    std = _expand(_cluster_std(A, res, XtXi, clusters)[nb + 9 :], free_k, n, 0.0)
-    k_ols = _expand(x_ols[nb + 9 :], free_k, n, fixed)
+    std = _expand(_cluster_std(A, res, XtXi, clusters)[kf], free_k, n, 0.0)
+    k_ols = _expand(x_ols[kf], free_k, n, fixed)
     # TLS on column-scaled [A rhs]
     Ab = np.column_stack([A, rhs])
     sc = np.linalg.norm(Ab, axis=0)
@@ -181,7 +308,7 @@ def estimate_drive_gains(
     _, _, Vt = np.linalg.svd(Ab / sc, full_matrices=False)
     v = Vt[-1] / sc
     x_tls = -v[:-1] / v[-1]
-    k_tls = _expand(x_tls[nb + 9 :], free_k, n, fixed)
+    k_tls = _expand(x_tls[kf], free_k, n, fixed)
     # constrained SDP
     Rr, y, _ = reduce_ls(A_full, rhs_full)
     scale = max(float(np.linalg.norm(y)), 1e-12)
@@ -189,12 +316,18 @@ def estimate_drive_gains(
     p = cp.Variable(robot.n_params)
     pl = cp.Variable(10)
     k = cp.Variable(n)
-    x = cp.hstack([K_map @ p, pl[:9], k])
+    parts = [K_map @ p, pl[np.flatnonzero(unknown)]] if ku else [K_map @ p]
+    parts.append(k)
+    if n_s:
+        fsv = cp.Variable(n_s)
+        parts.append(fsv)
+    x = cp.hstack(parts)
     cost = cp.sum_squares(Rr @ x - y) / scale**2
     ref = np.zeros(robot.n_params) if pi_ref is None else pi_ref
     bodies = [PARAMS_PER_LINK * i for i in range(n)]
     cons = link_constraints(p, bodies) + drive_constraints(p, n, mass_bounds)
-    cons += link_constraints(pl, [0]) + [pl[9] == payload_mass, k >= min_gain]
+    cons += link_constraints(pl, [0]) + [k >= min_gain]
+    cons += [pl[i] == float(p_known[i]) for i in np.flatnonzero(~unknown)]
     cons += [k[j] == kv for j, kv in fixed.items()]
     solve_two_stage(cost, p, ref, K_map, cons, regularization, "drive-gain SDP")
     k_sdp = np.asarray(k.value, dtype=float)
@@ -203,10 +336,12 @@ def estimate_drive_gains(
     chosen = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}[method]
     if method == "sdp":
         pi_b = K_map @ np.asarray(p.value)
-        pay = np.asarray(pl.value)[:9]
+        pay_full = np.asarray(pl.value)
     else:
         xx = x_ols if method == "ols" else x_tls
-        pi_b, pay = xx[:nb], xx[nb : nb + 9]
+        pi_b = xx[:nb]
+        pay_full = p_known.copy()
+        pay_full[np.flatnonzero(unknown)] = xx[nb : nb + ku]
     methods = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}
     ratio = _signal_ratio(rhs_full, res, unloaded.q.shape[0], loaded.q.shape[0], n)
     return DriveGainResult(
@@ -214,7 +349,7 @@ def estimate_drive_gains(
         std=std,
         method=method,
         payload_mass=payload_mass,
-        payload_params=pay,
+        payload_params=np.asarray(pay_full)[:9],
         pi_b=pi_b,
         methods=methods,
         cond=cond,

@@ -432,7 +432,11 @@ def simulate(
         robot="ur10e",
         payload_mass=float(payload_mass),
         source=source,
-        attrs={"simulation": json.dumps(meta)},
+        attrs={
+            "simulation": json.dumps(meta),
+            # what a UR controller records as payload_cog (tool-flange frame)
+            **({"payload_com": json.dumps(list(s.payload_com))} if payload_mass > 0 else {}),
+        },
     )
 
 

@@ -1,17 +1,25 @@
 """Step 7 of the identification: validation on a different trajectory (paper §2.1, Fig. 2).
 
-Measured torque = drive gain x current; predicted torque = Y(q, qd, qdd) pi.
-Per joint the RMS of the prediction error (N*m) and the relative error
-``100 ||tau - tau_hat|| / ||tau||`` (%).
+Measured torque = drive gain x current; predicted torque = Y(q, qd, qdd) pi (Eq. 2).
+Per joint the RMS of the prediction error in N*m and in amperes (the current the
+model predicts, ``tau_hat / K``, against the measured one: a gain error cannot
+flatter the model there), and the relative error ``100 ||tau - tau_hat|| / ||tau||``
+(%). Several runs: per run and pooled over all samples.
+
+A raw log (no ``qdd``) is processed first with the model's own processing settings
+(``provenance.processing`` of model.json, written by ``ursafe estimate`` and
+``ursafe identify``), so that a user can validate on a recording as it comes.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ursafe.errors import InputError
 from ursafe.estimation.estimate import measured_torque
 from ursafe.estimation.friction import predict_torque
 from ursafe.estimation.model_file import IdentifiedModel
@@ -20,17 +28,24 @@ from ursafe.processing.filtering import Signals
 
 @dataclass
 class ValidationResult:
-    """Per-joint validation errors and the signals to plot."""
+    """Per-joint validation errors and the signals to plot.
+
+    ``rms`` in N*m, ``rms_current`` in A (``(tau - tau_hat) / K``), ``rre`` in %.
+    """
 
     rms: np.ndarray
     rre: np.ndarray
     t: np.ndarray
     tau: np.ndarray
     tau_hat: np.ndarray
+    rms_current: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    name: str = ""
 
     def to_dict(self) -> dict:
         return {
+            **({"log": self.name} if self.name else {}),
             "rms": self.rms.tolist(),
+            "rms_current": self.rms_current.tolist(),
             "rre": self.rre.tolist(),
             "max_abs_error": np.max(np.abs(self.tau - self.tau_hat), axis=0).tolist(),
             "samples": int(self.t.size),
@@ -42,10 +57,59 @@ def validate(robot, model: IdentifiedModel, sig: Signals) -> ValidationResult:
     tau = measured_torque(sig, model.drive_gains)
     # the model's friction: linear (pi, friction_eps), or its nonlinear friction_model block
     tau_hat = predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd)
+    return _result(tau, tau_hat, np.asarray(model.drive_gains, dtype=float), np.asarray(sig.t))
+
+
+def _result(tau, tau_hat, gains, t, name: str = "") -> ValidationResult:
     err = tau - tau_hat
     rms = np.sqrt(np.mean(err**2, axis=0))
     rre = 100.0 * np.linalg.norm(err, axis=0) / np.maximum(np.linalg.norm(tau, axis=0), 1e-12)
-    return ValidationResult(rms=rms, rre=rre, t=np.asarray(sig.t), tau=tau, tau_hat=tau_hat)
+    rms_a = np.sqrt(np.mean((err / gains) ** 2, axis=0))
+    return ValidationResult(rms, rre, t, tau, tau_hat, rms_a, name)
+
+
+def pooled(results: list[ValidationResult], gains: np.ndarray) -> ValidationResult:
+    """The errors of several runs (of one model, drive gains ``gains``) pooled over all
+    their samples: the RMS of the union, not the mean of the RMS."""
+    if not results:
+        raise InputError("validation: no run to pool")
+    tau = np.concatenate([r.tau for r in results])
+    hat = np.concatenate([r.tau_hat for r in results])
+    t = np.concatenate([r.t for r in results])
+    return _result(tau, hat, np.asarray(gains, dtype=float), t, "pooled")
+
+
+def model_processing(model: IdentifiedModel) -> dict[str, Any] | None:
+    """The processing settings the model was identified with (None when not recorded)."""
+    pr = (model.provenance or {}).get("processing")
+    return dict(pr) if isinstance(pr, dict) else None
+
+
+def validation_signals(model: IdentifiedModel, log, where: str) -> Signals:
+    """Signals of a processed log, or of a raw one processed like the model's data."""
+    from ursafe.processing.filtering import ProcessingConfig, process, signals
+
+    if "qdd" in log.extras:
+        return signals(log, where)
+    pr = model_processing(model)
+    if pr is None:
+        raise InputError(
+            f"{where}: a raw log, and the model records no processing settings"
+            " (re-estimate it with this version, or run `ursafe process` first)"
+        )
+    known = set(ProcessingConfig.__dataclass_fields__)
+    cfg = ProcessingConfig.from_dict({k: v for k, v in pr.items() if k in known})
+    return signals(process(log, cfg, where=where), where)
+
+
+def validate_logs(robot, model: IdentifiedModel, logs: list[tuple[str, Any]]):
+    """Validate on several logs (processed or raw); returns (per-run results, pooled)."""
+    out = []
+    for name, log in logs:
+        r = validate(robot, model, validation_signals(model, log, name))
+        r.name = name
+        out.append(r)
+    return out, pooled(out, model.drive_gains)
 
 
 def plot_validation(result: ValidationResult, path, title: str = "") -> None:

@@ -1,0 +1,51 @@
+"""The identification settings of a config (``[estimation]``), read in one place.
+
+``friction_transition = "auto"`` (default): each joint's Coulomb transition is identified
+from the data (:mod:`ursafe.estimation.transition`); ``"fixed"``: every joint
+``tanh(qd / friction_eps)`` (``sign`` when 0), a stated override.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+from ursafe.estimation.gain_prior import GainPrior
+from ursafe.estimation.transition import TransitionChoice, fixed_choice, select_transition
+from ursafe.processing.filtering import Signals
+
+
+def transition_mode(ec: dict[str, Any]) -> tuple[str | None, float | None]:
+    """``("auto", None)``, or ``(None, eps)`` for the configured override (eps None: sign)."""
+    mode = ec.get("friction_transition", "auto")
+    eps = ec.get("friction_eps", 0.0)
+    if mode not in ("auto", "fixed"):
+        raise InputError(f"[estimation] friction_transition must be auto or fixed, got {mode!r}")
+    if mode == "auto":
+        return "auto", None
+    return None, (float(eps) if eps and eps > 0 else None)
+
+
+def gain_prior(ec: dict[str, Any], n: int) -> GainPrior:
+    """The drive-gain prior of ``[estimation.drive_gain_prior]``."""
+    return GainPrior.from_config(ec.get("drive_gain_prior"), n)
+
+
+def early_transition(
+    base, sigs: Sequence[Signals], ec: dict[str, Any], prior: GainPrior
+) -> TransitionChoice:
+    """The transitions for the drive-gain problem, before the gains are known.
+
+    Selected on the given (unloaded) runs with the prior's nominal gains: the rows of
+    the joints must carry torques, not currents, since the rigid-body parameters they
+    share only fit consistently scaled rows. The estimation selects again with the
+    identified gains.
+    """
+    mode, eps = transition_mode(ec)
+    if mode is None:
+        return fixed_choice(base.robot.n, eps)
+    k = np.asarray(prior.nominal, dtype=float)
+    return select_transition(base, sigs, [s.current * k for s in sigs])

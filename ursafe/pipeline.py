@@ -41,16 +41,43 @@ class IdentifyResult:
     rms_current: dict[str, list[float]] = field(default_factory=dict)
 
 
-def _truth_current_rms(robot, settings, sv) -> list[float]:
-    """RMS current error of the simulator's own truth model on the processed validation
-    signals: the floor an identified model is compared with."""
-    from ursafe.experiment.simulate import stribeck_torque, truth_params
+def truth_model(robot, settings):
+    """The simulator's truth as an identified model (its parameters, gains and friction)."""
+    from ursafe.estimation.friction import FrictionModel, JointFriction, with_friction_model
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.simulate import truth_params
 
     pi_t = truth_params(robot, settings)
-    tau = robot.inverse_dynamics(sv.q, sv.qd, sv.qdd, pi_t, settings.friction_eps)
-    tau = tau + stribeck_torque(settings, sv.qd)
-    err = sv.current - tau / np.asarray(settings.drive_gains)
-    return np.sqrt(np.mean(err**2, axis=0)).tolist()
+    model = IdentifiedModel(
+        pi=pi_t,
+        drive_gains=np.asarray(settings.drive_gains, dtype=float),
+        method="truth",
+        friction_eps=settings.friction_eps,
+    )
+    if settings.friction == "stribeck":
+        r = pi_t.reshape(robot.n, -1)
+        joints = [
+            JointFriction(
+                fv=float(r[j, 11]),
+                fc=float(r[j, 12]),
+                f0=float(r[j, 13]),
+                fs=float(settings.stribeck_fs[j]),
+                vs=float(settings.stribeck_vs),
+                eps=float(settings.friction_eps),
+                transition="smooth",
+            )  # fmt: skip
+            for j in range(robot.n)
+        ]
+        model = with_friction_model(model, FrictionModel(joints, transition="smooth"))
+    return model
+
+
+def _truth_current_rms(robot, settings, sv) -> list[float]:
+    """RMS current error of the simulator's own truth model on the processed validation
+    signals, predicted exactly as an identified model is: the floor it is compared with."""
+    from ursafe.validation.validate import validate
+
+    return validate(robot, truth_model(robot, settings), sv).rms_current.tolist()
 
 
 def _resolve(path: str, base_dir: Path | None = None) -> Path:

@@ -363,7 +363,8 @@ def validate_cmd(model_file, logs, as_json, plot) -> None:
         title = f"validation of {model_file.name} on {Path(logs[0]).name}"
         plot_validation(runs[0], plot, title)
     if as_json:
-        click.echo(json.dumps({"runs": [r.to_dict() for r in runs], "pooled": pool.to_dict()}))
+        # top level: the pooled errors (one log: that log's), then each run
+        click.echo(json.dumps({**pool.to_dict(), "runs": [r.to_dict() for r in runs]}))
         return
     for r in [*runs, pool] if len(runs) > 1 else runs:
         click.echo(f"{r.name}: {r.t.size} samples")

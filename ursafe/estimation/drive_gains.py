@@ -259,7 +259,7 @@ def estimate_drive_gains(
             f" signal ratio {res.signal_ratio[j]:.2g} < {prior.min_signal_ratio:g}): it comes"
             f" from the prior, {post.gains[j]:.4g} +- {post.std[j]:.2g} N*m/A"
         )
-    res.warnings += post.notes
+    res.warnings += [f"drive-gain prior of {x}" for x in post.notes]
     return res
 
 

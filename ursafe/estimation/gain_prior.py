@@ -133,6 +133,7 @@ def combine(
     undet = undetermined(signal_ratio, prior, fixed)
     det = [j for j in range(n) if j not in undet and j not in fixed]
     mean, notes = prior_means(prior, data_gains, det)
+    notes = [x for x in notes if any(x.startswith(f"joint {j + 1}:") for j in undet)]
     pstd = mean * prior.rel_std
     gains = np.empty(n)
     std = np.empty(n)

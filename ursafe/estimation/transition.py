@@ -195,18 +195,28 @@ class _Fold:
         self.train, self.test = train, ~train
         rows_tr = np.tile(train, n)
         Wt = W0[rows_tr] * w[:, train].ravel()[:, None]
-        self.Q, self.R = np.linalg.qr(Wt)
+        # R of the QR of the column-scaled training W0 from its Gram matrix (Cholesky:
+        # a p x p factorisation instead of a tall QR; the scaling keeps it well posed)
+        self.scale = np.maximum(np.linalg.norm(Wt, axis=0), 1e-300)
+        self.Ws = Wt / self.scale
+        G = self.Ws.T @ self.Ws
+        G[np.diag_indices_from(G)] *= 1 + 1e-12
+        self.R = scipy.linalg.cholesky(G, lower=False)
         self.Tt = T.reshape(n, -1)[:, train] * w[:, train]
-        self.QT = self.Q.T @ self.Tt.ravel()
+        self.QT = self._q(self.Ws.T @ self.Tt.ravel())
         self.ntr = int(train.sum())
         self.W0te = W0[np.tile(self.test, n)]
         self.Tte = T.reshape(n, -1)[:, self.test]
         self.wte = w[:, self.test]
 
+    def _q(self, x: np.ndarray) -> np.ndarray:
+        """Q0^T c from W0s^T c (Q0 = W0s R^-1)."""
+        return scipy.linalg.solve_triangular(self.R, x, trans="T")
+
     def project(self, j: int, v: np.ndarray, wj: np.ndarray) -> np.ndarray:
         """Q0^T c for a column ``v`` (N,) of joint j (weighted)."""
         a = j * self.ntr
-        return self.Q[a : a + self.ntr].T @ (v[self.train] * wj[self.train])
+        return self._q(self.Ws[a : a + self.ntr].T @ (v[self.train] * wj[self.train]))
 
     def score(self, cols: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> float:
         """Weighted test SSE of the fit with the extra columns.
@@ -229,7 +239,7 @@ class _Fold:
         b -= A.T @ self.QT
         G[np.diag_indices(k)] += 1e-10 * max(float(np.trace(G)) / k, 1e-300)
         x = np.linalg.solve(G, b)
-        beta = scipy.linalg.solve_triangular(self.R, self.QT - A @ x)
+        beta = scipy.linalg.solve_triangular(self.R, self.QT - A @ x) / self.scale
         pred = (self.W0te @ beta).reshape(self.n, -1)
         te = self.test
         for (j, _, _, u), xj in zip(cols, x, strict=True):
@@ -300,7 +310,8 @@ def select_transition(
     for j in range(n):
         C0[j * N : (j + 1) * N, j] = column(j, mid)
     Wf = np.column_stack([W0, C0])
-    x, *_ = np.linalg.lstsq(Wf, T, rcond=None)
+    sc = np.maximum(np.linalg.norm(Wf, axis=0), 1e-300)
+    x = np.linalg.solve((Wf / sc).T @ (Wf / sc), (Wf / sc).T @ T) / sc
     r = (T - Wf @ x).reshape(n, N)
     w = np.empty((n, N))
     start = 0

@@ -6,6 +6,9 @@ model predicts, ``tau_hat / K``, against the measured one: a gain error cannot
 flatter the model there), and the relative error ``100 ||tau - tau_hat|| / ||tau||``
 (%). Several runs: per run and pooled over all samples.
 
+When the processed log records the current's low-pass, the prediction is passed
+through the same filter (parallel filtering, as the measured current was).
+
 A raw log (no ``qdd``) is processed first with the model's own processing settings
 (``provenance.processing`` of model.json, written by ``ursafe estimate`` and
 ``ursafe identify``), so that a user can validate on a recording as it comes.
@@ -57,6 +60,10 @@ def validate(robot, model: IdentifiedModel, sig: Signals) -> ValidationResult:
     tau = measured_torque(sig, model.drive_gains)
     # the model's friction: linear (pi, friction_eps), or its nonlinear friction_model block
     tau_hat = predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd)
+    # the prediction through the measured current's own low-pass (parallel filtering):
+    # both sides then have the same bandwidth, and a sharp friction transition is
+    # compared with the smeared one the filtered current shows
+    tau_hat = sig.filtered_like_current(tau_hat)
     return _result(tau, tau_hat, np.asarray(model.drive_gains, dtype=float), np.asarray(sig.t))
 
 

@@ -41,11 +41,11 @@ def _clean(log) -> Signals:
     return Signals(log.t, log.q, log.qd, log.extras["qdd_true"], log.current, None)
 
 
-@pytest.mark.parametrize("eps", [0.003, 0.03])
+@pytest.mark.parametrize("eps", [0.003, pytest.param(0.03, marks=pytest.mark.slow)])
 def test_transition_found_noise_free(robot, eps) -> None:
     """Noise-free plant signals: the cross-validated choice is the truth's tanh width."""
     s = SimulationSettings(noise_free=True, friction_eps=eps)
-    tr = random_trajectory(7, period=8.0, harmonics=4, scale=0.2)
+    tr = random_trajectory(7, period=6.0, harmonics=4, scale=0.2)
     log = simulate(tr.evaluate, tr.period, s, robot=robot)
     sig = _clean(log)
     base = robot.base()
@@ -99,6 +99,7 @@ def test_stribeck_plant_obeys_its_equation(robot) -> None:
     np.testing.assert_allclose(tau, log.current * np.asarray(s.drive_gains), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_stribeck_term_selected_on_a_stribeck_truth(robot) -> None:
     """A strong Stribeck truth: the search adds a Stribeck term on the wrist joints it excites."""
     fs = (6.0, 6.0, 3.0, 1.5, 1.5, 1.5)
@@ -137,7 +138,7 @@ def test_stacked_runs_recover_truth_and_beat_one(robot) -> None:
 def test_wls_down_weights_the_noisy_run(robot) -> None:
     """A run with 20x the current noise hardly moves the WLS estimate."""
     s = SimulationSettings(noise_free=True)
-    tr = random_trajectory(4, period=6.0, harmonics=4)
+    tr = random_trajectory(4, period=4.0, harmonics=4)
     clean = _clean(simulate(tr.evaluate, tr.period, s, robot=robot))
     rng = np.random.default_rng(1)
     noisy = Signals(

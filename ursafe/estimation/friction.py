@@ -424,17 +424,21 @@ def rigid_body_params(pi: np.ndarray, n: int) -> np.ndarray:
     return p.ravel()
 
 
-def predict_torque(robot, model, t, q, qd, qdd) -> np.ndarray:
+def predict_torque(robot, model, t, q, qd, qdd, qd_friction=None) -> np.ndarray:
     """Predicted joint torque of ``model``: rigid body + its friction (nonlinear if present).
 
-    Without a ``friction_model`` block this is exactly
+    Without a ``friction_model`` block (and ``qd_friction``) this is exactly
     ``robot.inverse_dynamics(q, qd, qdd, model.pi, model.friction_eps)``.
+    ``qd_friction``: the velocity the friction is evaluated at (default ``qd``).
     """
     fm = friction_model_of(model)
-    if fm is None:
+    if fm is None and qd_friction is None:
         return robot.inverse_dynamics(q, qd, qdd, model.pi, model.friction_eps)
     rb = robot.inverse_dynamics(q, qd, qdd, rigid_body_params(model.pi, model.n))
-    return rb + fm.series(t, qd)
+    v = qd if qd_friction is None else qd_friction
+    if fm is None:
+        return rb + linear_friction(model, v)
+    return rb + fm.series(t, v)
 
 
 def residual_torque(robot, model, sig) -> np.ndarray:

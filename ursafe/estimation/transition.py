@@ -72,13 +72,13 @@ class Candidate:
     def regressor_column(self, sig: Signals, j: int) -> np.ndarray:
         """The Coulomb column of joint j as the processed current sees it.
 
-        ``lowpass(c(qd))`` with the current's own filter when the processed log records
-        it: the current is the low-passed motor torque, so a sharp transition in it is
-        smeared by that filter, and ``c(qd)`` unfiltered would look wider than the truth
-        (the filtered velocity is used, not the raw one: velocity noise inside ``c``
-        would widen the transition too). Without the filter record, ``c(qd)``.
+        ``lowpass(c(v))`` with the current's own filter, ``v`` the velocity at the
+        current's bandwidth (:meth:`Signals.coulomb_velocity`): the current is the
+        low-passed motor torque, so a sharp transition in it is smeared by that filter,
+        and ``c`` of the more strongly filtered velocity would look wider than the truth.
+        Without a filter record: ``c(qd)``.
         """
-        c = self.direction(sig.t, sig.qd[:, j])
+        c = self.direction(sig.t, sig.coulomb_velocity()[:, j])
         return sig.filtered_like_current(c)
 
     def label(self) -> str:
@@ -115,7 +115,7 @@ class TransitionChoice:
         for j, cand in enumerate(self.joints):
             if cand.vs:
                 shape = Candidate(cand.kind, cand.width)
-                qd = sig.qd[:, j]
+                qd = sig.coulomb_velocity()[:, j]
                 col = np.exp(-((qd / cand.vs) ** 2)) * shape.direction(sig.t, qd)
                 out[:, j] = sig.filtered_like_current(col)
         return out

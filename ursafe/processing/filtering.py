@@ -178,6 +178,26 @@ class Signals:
     #: (sampling rate, cut-off, order) of the current's low-pass, or None
     current_filter: tuple[float, float, int] | None = None
 
+    def coulomb_velocity(self) -> np.ndarray:
+        """The velocity at the current's bandwidth: the raw velocity through the current's
+        low-pass (the filtered ``qd`` when the log records no raw one or no filter).
+
+        The friction acts on the actual velocity; the current shows its response up to the
+        current's cut-off, so a nonlinear friction term is formed from the velocity at
+        that bandwidth (the narrower velocity filter would remove motion the current
+        still shows, e.g. the ringing at a reversal).
+        """
+        cached = self.__dict__.get("_coulomb_velocity")
+        if cached is not None:
+            return cached
+        if self.qd_raw is None or self.current_filter is None:
+            v = np.asarray(self.qd)
+        else:
+            fs, fc, order = self.current_filter
+            v = lowpass(np.asarray(self.qd_raw, dtype=float), fs, fc, order, "velocity")
+        self.__dict__["_coulomb_velocity"] = v
+        return v
+
     def filtered_like_current(self, x: np.ndarray) -> np.ndarray:
         """``x`` (N, ...) through the current's zero-phase low-pass (unchanged without one).
 

@@ -6,8 +6,9 @@ model predicts, ``tau_hat / K``, against the measured one: a gain error cannot
 flatter the model there), and the relative error ``100 ||tau - tau_hat|| / ||tau||``
 (%). Several runs: per run and pooled over all samples.
 
-When the processed log records the current's low-pass, the prediction is passed
-through the same filter (parallel filtering, as the measured current was).
+When the processed log records the current's low-pass, the friction is evaluated at
+the velocity of the current's bandwidth and the prediction is passed through the same
+filter (parallel filtering, as the measured current was).
 
 A raw log (no ``qdd``) is processed first with the model's own processing settings
 (``provenance.processing`` of model.json, written by ``ursafe estimate`` and
@@ -59,7 +60,9 @@ def validate(robot, model: IdentifiedModel, sig: Signals) -> ValidationResult:
     """Torque prediction of ``model`` on the processed validation signals ``sig``."""
     tau = measured_torque(sig, model.drive_gains)
     # the model's friction: linear (pi, friction_eps), or its nonlinear friction_model block
-    tau_hat = predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd)
+    # the friction at the velocity of the current's bandwidth (as it was identified)
+    vf = sig.coulomb_velocity() if sig.current_filter is not None else None
+    tau_hat = predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd, qd_friction=vf)
     # the prediction through the measured current's own low-pass (parallel filtering):
     # both sides then have the same bandwidth, and a sharp friction transition is
     # compared with the smeared one the filtered current shows

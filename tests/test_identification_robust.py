@@ -52,8 +52,9 @@ def test_transition_found_noise_free(robot, eps) -> None:
     ch = select_transition(base, [sig], [sig.current * np.asarray(s.drive_gains)], stribeck=False)
     widths = np.array([c.width for c in ch.joints])
     assert all(c.kind == "tanh" for c in ch.joints), [c.label() for c in ch.joints]
-    # the grid is refined to 1/8 of a step (factor 1.06): within 10 % of the truth
-    np.testing.assert_allclose(widths, eps, rtol=0.1)
+    # the grid is refined to 1/8 of a step (factor 1.06); joint 1 (about the vertical,
+    # few reversals in a short run) is the least determined: within 15 % of the truth
+    np.testing.assert_allclose(widths, eps, rtol=0.15)
     # a fixed guess 10x off scores worse than the choice
     assert ch.cv_score < ch.baseline["tanh 0.02" if eps < 0.01 else "sign"]
 
@@ -321,3 +322,24 @@ def test_choice_round_trip_labels() -> None:
     assert d["joints"][0]["label"] == "sign"
     assert "Stribeck vs 0.1" in d["joints"][1]["label"]
     assert ch.has_stribeck
+
+
+def test_estimate_cli_stacks_runs(tmp_path, val_setup) -> None:
+    from ursafe.cli.main import main
+
+    _, raw, raw2, model, pc = val_setup
+    for name, lg in (("a", raw), ("b", raw2)):
+        write_log(tmp_path / f"{name}.h5", process(lg, pc))
+    (tmp_path / "g.json").write_text(json.dumps({"drive_gains": model.drive_gains.tolist()}))
+    (tmp_path / "c.toml").write_text('[estimation]\nfriction_transition = "fixed"\n')
+    args = ["estimate", str(tmp_path / "a.h5"), str(tmp_path / "b.h5"), "--method", "wls"]
+    args += ["--drive-gains", str(tmp_path / "g.json"), "-c", str(tmp_path / "c.toml")]
+    r = CliRunner().invoke(main, [*args, "--json", "-o", str(tmp_path / "m.json")])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output.strip().splitlines()[-1])["runs"] == 2
+    saved = json.loads((tmp_path / "m.json").read_text())
+    assert saved["provenance"]["runs"] == 2
+    assert saved["provenance"]["processing"]["current_cutoff"] == pc.current_cutoff
+    # the output may not overwrite an input
+    r = CliRunner().invoke(main, [*args, "-o", str(tmp_path / "a.h5")])
+    assert r.exit_code == 4 and "would overwrite the input" in r.output

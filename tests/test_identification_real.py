@@ -53,9 +53,9 @@ def test_real_validation_rms_at_or_below_paper(real_run, joint) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="joint 6: the linear Coulomb term chatters while the wrist is nearly at rest "
-    "(RMS ~1.36 vs the paper's 0.46; 0.63 with the nonlinear friction); see "
-    "docs/identification.md",
+    reason="joint 6: at rest the measured torque is whatever the controller holds inside "
+    "the friction band (RMS ~0.62 with the identified hold transition, 0.74 with the "
+    "nonlinear friction, vs the paper's 0.46); see docs/identification.md",
 )
 @pytest.mark.parametrize("variant", ["pc", "pc+nl-friction"])
 def test_real_validation_rms_joint6_at_or_below_paper(real_run, variant) -> None:
@@ -63,7 +63,12 @@ def test_real_validation_rms_joint6_at_or_below_paper(real_run, variant) -> None
 
 
 def test_nonlinear_friction_lowers_rms_where_joints_stand_still(real_run) -> None:
-    """Joints 5 and 6 hold still for long phases of the validation run (issue 8)."""
+    """Joint 5 holds still for long phases of the validation run (issue 8).
+
+    Joint 6 is no longer part of the claim: the identified Coulomb transition of the
+    linear model (a hold state, chosen by cross-validation) already keeps the friction
+    direction at rest, and is better there than the single-joint nonlinear fit.
+    """
     lin, nl = real_run.rms["pc"], real_run.rms["pc+nl-friction"]
-    assert nl[4] < 0.8 * lin[4] and nl[5] < 0.6 * lin[5]
+    assert nl[4] < 0.8 * lin[4]
     assert np.mean(nl) < np.mean(lin)

@@ -50,10 +50,10 @@ def _perturbed(seed: int, friction: str, com: list[float]) -> dict:
 
 
 CASES = [
-    pytest.param(31, "0.002", [0.06, 0.04, 0.05], id="tanh0.002-offaxis"),
-    pytest.param(32, "0.01", [0.0, 0.0, 0.05], id="tanh0.01-onaxis"),
-    pytest.param(33, "0.05", [0.06, 0.04, 0.05], id="tanh0.05-offaxis"),
-    pytest.param(34, "stribeck", [0.05, -0.03, 0.04], id="stribeck-offaxis"),
+    pytest.param((31, "0.002", [0.06, 0.04, 0.05]), id="tanh0.002-offaxis"),
+    pytest.param((32, "0.01", [0.0, 0.0, 0.05]), id="tanh0.01-onaxis"),
+    pytest.param((33, "0.05", [0.06, 0.04, 0.05]), id="tanh0.05-offaxis"),
+    pytest.param((34, "stribeck", [0.05, -0.03, 0.04]), id="stribeck-offaxis"),
 ]
 
 

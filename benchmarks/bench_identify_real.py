@@ -62,7 +62,12 @@ def run() -> list[dict]:
     )
     if not (data / RUNS[0]).is_file():
         return [
-            {"name": "real-data `ursafe identify`", "value": None, "note": f"no logs in {data}"}
+            {
+                "name": "real-data `ursafe identify`",
+                "value": float("nan"),
+                "unit": "s",
+                "note": f"skipped: no logs in {data}",
+            }
         ]
     t1, m1 = _identify(data)
     t4, m4 = _identify(data, RUNS)

@@ -34,15 +34,8 @@ EXIT_INTERNAL = 5
 EXIT_INTERRUPTED = 130
 
 #: Severity order of the exit codes (later = more severe).
-_SEVERITY = [
-    EXIT_OK,
-    EXIT_COLLISION,
-    EXIT_NOT_EVALUATED,
-    EXIT_BAD_INPUT,
-    EXIT_USAGE,
-    EXIT_INTERNAL,
-    EXIT_INTERRUPTED,
-]
+_SEVERITY = [EXIT_OK, EXIT_COLLISION, EXIT_NOT_EVALUATED, EXIT_BAD_INPUT, EXIT_USAGE,
+             EXIT_INTERNAL, EXIT_INTERRUPTED]
 
 
 def most_severe(codes: Iterable[int]) -> int:

@@ -18,7 +18,8 @@ Keys (``J`` = joint 1..6):
 * ``sim.*`` from ``docs/results/identify`` (the simulated UR10e, the default config),
   ``real.*`` from ``docs/results-real/identify`` (the paper's logs, configs/ur10e-real.toml):
   ``gain.J``, ``gain_ols.J``, ``gain_tls.J`` (N·m/A), ``rms.METHOD.J`` (N·m),
-  ``rre.METHOD.J`` (%, ``rre1``: one decimal), ``ratio.J`` (payload signal ratio),
+  ``rmsA.METHOD.J`` (A), ``rre.METHOD.J`` (%, ``rre1``: one decimal),
+  ``ratio.J`` (payload signal ratio),
   ``gain_std.J`` / ``gain_std_iid.J`` (robust / iid std of the gain), ``cond``
   (cond(W_b) of the identification run),
   ``ols_min_eig`` (smallest Eq. 8 eigenvalue of the OLS model over the links);
@@ -70,6 +71,9 @@ def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
     for m, rms in v["rms"].items():
         for j, x in enumerate(rms, 1):
             out[f"{prefix}.rms.{m}.{j}"] = f"{x:.3f}"
+    for m, rms in (v.get("rms_current") or {}).items():
+        for j, x in enumerate(rms, 1):
+            out[f"{prefix}.rmsA.{m}.{j}"] = f"{x:.3f}"
     for m, rre in v["rre"].items():
         for j, x in enumerate(rre, 1):
             out[f"{prefix}.rre.{m}.{j}"] = f"{x:.0f}"

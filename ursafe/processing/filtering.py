@@ -179,6 +179,41 @@ class Signals:
     qdd: np.ndarray
     current: np.ndarray
     torque: np.ndarray | None
+    #: the unfiltered velocity (None when the log had no separate filtered one)
+    qd_raw: np.ndarray | None = None
+    #: (sampling rate, cut-off, order) of the current's low-pass, or None
+    current_filter: tuple[float, float, int] | None = None
+
+    def coulomb_velocity(self) -> np.ndarray:
+        """The velocity at the current's bandwidth: the raw velocity through the current's
+        low-pass (the filtered ``qd`` when the log records no raw one or no filter).
+
+        The friction acts on the actual velocity; the current shows its response up to the
+        current's cut-off, so a nonlinear friction term is formed from the velocity at
+        that bandwidth (the narrower velocity filter would remove motion the current
+        still shows, e.g. the ringing at a reversal).
+        """
+        cached = self.__dict__.get("_coulomb_velocity")
+        if cached is not None:
+            return cached
+        if self.qd_raw is None or self.current_filter is None:
+            v = np.asarray(self.qd)
+        else:
+            fs, fc, order = self.current_filter
+            v = lowpass(np.asarray(self.qd_raw, dtype=float), fs, fc, order, "velocity")
+        self.__dict__["_coulomb_velocity"] = v
+        return v
+
+    def filtered_like_current(self, x: np.ndarray) -> np.ndarray:
+        """``x`` (N, ...) through the current's zero-phase low-pass (unchanged without one).
+
+        A nonlinear function of the velocity (the Coulomb term) is filtered the way the
+        current it is compared with was: ``lowpass(f(qd_raw))``, not ``f(lowpass(qd))``.
+        """
+        if self.current_filter is None:
+            return x
+        fs, fc, order = self.current_filter
+        return lowpass(x, fs, fc, order, "Coulomb column")
 
 
 def signals(log: Log, where: str = "log") -> Signals:
@@ -188,4 +223,12 @@ def signals(log: Log, where: str = "log") -> Signals:
     qd = log.extras.get("qd_filtered", log.qd)
     cur = log.extras.get("current_filtered", log.current)
     tq = log.extras.get("torque_filtered", log.torque)
-    return Signals(np.asarray(log.t), log.q, qd, log.extras["qdd"], cur, tq)
+    raw = log.qd if "qd_filtered" in log.extras else None
+    filt = None
+    try:
+        pr = json.loads(log.attrs.get("processed", "null"))
+        if isinstance(pr, dict) and "current_filtered" in log.extras:
+            filt = (float(pr["sampling_rate"]), float(pr["current_cutoff"]), int(pr["order"]))
+    except (TypeError, ValueError, KeyError):
+        filt = None
+    return Signals(np.asarray(log.t), log.q, qd, log.extras["qdd"], cur, tq, raw, filt)

@@ -282,7 +282,7 @@ def test_validate_cli_several_raw_logs(robot, val_setup) -> None:
         main, ["validate", str(d / "model.json"), str(d / "a.h5"), str(d / "b.h5"), "--json"]
     )
     assert r.exit_code == 0, r.output
-    out = json.loads(r.output.strip().splitlines()[-1])
+    out = json.loads(r.stdout)
     assert [x["log"] for x in out["runs"]] == [str(d / "a.h5"), str(d / "b.h5")]
     assert len(out["rms_current"]) == 6 and out["samples"] == sum(x["samples"] for x in out["runs"])
 
@@ -336,10 +336,10 @@ def test_estimate_cli_stacks_runs(tmp_path, val_setup) -> None:
     args += ["--drive-gains", str(tmp_path / "g.json"), "-c", str(tmp_path / "c.toml")]
     r = CliRunner().invoke(main, [*args, "--json", "-o", str(tmp_path / "m.json")])
     assert r.exit_code == 0, r.output
-    assert json.loads(r.output.strip().splitlines()[-1])["runs"] == 2
+    assert json.loads(r.stdout)["runs"] == 2
     saved = json.loads((tmp_path / "m.json").read_text())
     assert saved["provenance"]["runs"] == 2
     assert saved["provenance"]["processing"]["current_cutoff"] == pc.current_cutoff
     # the output may not overwrite an input
     r = CliRunner().invoke(main, [*args, "-o", str(tmp_path / "a.h5")])
-    assert r.exit_code == 4 and "would overwrite the input" in r.output
+    assert r.exit_code == 4 and "is the input" in r.output

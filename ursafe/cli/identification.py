@@ -415,7 +415,7 @@ def validate_cmd(model_file, logs, as_json, plot, config) -> None:
         for note in notes:
             progress(f"{p}: {note}")
         loaded.append((str(p), lg))
-    runs, pool = validate_logs(robot, model, loaded)
+    runs, pool = validate_logs(robot, model, loaded, say=progress)
     if plot:
         title = f"validation of {model_file.name} on {Path(logs[0]).name}"
         plot_validation(runs[0], plot, title)

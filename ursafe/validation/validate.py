@@ -112,10 +112,19 @@ def validation_signals(model: IdentifiedModel, log, where: str) -> Signals:
     return signals(process(log, cfg, where=where), where)
 
 
-def validate_logs(robot, model: IdentifiedModel, logs: list[tuple[str, Any]]):
-    """Validate on several logs (processed or raw); returns (per-run results, pooled)."""
+def validate_logs(robot, model: IdentifiedModel, logs: list[tuple[str, Any]], say=None):
+    """Validate on several logs (processed or raw); returns (per-run results, pooled).
+
+    ``say`` (optional) is told, in one line per log, when a raw log is processed here
+    with the model's own processing settings.
+    """
     out = []
     for name, log in logs:
+        if say is not None and "qdd" not in getattr(log, "extras", {}):
+            say(
+                f"{name}: a raw log, processed here with the [processing] settings the model "
+                "was identified with (as `ursafe process` would)"
+            )
         r = validate(robot, model, validation_signals(model, log, name))
         r.name = name
         out.append(r)

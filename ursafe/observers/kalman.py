@@ -30,8 +30,8 @@ and the input enters with a first-order hold, :math:`\\int_0^{\\Delta t} e^{As}B
 :math:`\\hat\\zeta_0 = [p(0); 0]`, :math:`P_0 = \\mathrm{diag}(R_p(0), P_{0,\\tau})`.
 
 Batch replay: the covariance recursion (Riccati) does not depend on the measurements;
-it runs as one tight loop of small dense products with a Cholesky solve per step
-(the same operations as the streaming step), storing the gains; the state then
+it runs for whole logs at once, cut into segments advanced together
+(:func:`~ursafe.observers.riccati.kalman_gains`), storing the gains; the state then
 follows the linear recurrence
 :math:`\\hat\\zeta_k = (I - K_kH)(\\Phi_k\\hat\\zeta_{k-1} + \\Gamma_k\\bar u_k) + K_k y_k`,
 solved by :func:`~ursafe.observers._recurrence.linear_recurrence`.
@@ -39,17 +39,23 @@ solved by :func:`~ursafe.observers._recurrence.linear_recurrence`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.linalg import lapack
 
-from ursafe.errors import InputError
 from ursafe.observers._recurrence import linear_recurrence, spd_solve
 from ursafe.observers.base import LogTerms, Observer, vector_param
 from ursafe.observers.dynamics import DynamicsModel
+from ursafe.observers.riccati import kalman_gains
 
-__all__ = ["KalmanObserver", "kalman_discretise", "kalman_replay", "kalman_step"]
+__all__ = [
+    "KalmanObserver",
+    "kalman_discretise",
+    "kalman_replay",
+    "kalman_replay_many",
+    "kalman_step",
+]
 
 
 def kalman_discretise(
@@ -110,6 +116,8 @@ def kalman_step(
     S = Pp[:n, :n] + R
     Kt = spd_solve(S, Pp[:n])  # K^T = S^-1 P[:n, :]  (n, 2n)
     P = Pp - np.dot(Kt.T, Pp[:n])
+    P += P.T  # keep P symmetric: the conventional update is unstable in its asymmetric part
+    P *= 0.5
     xp = np.dot(Phi, x)
     xp[:n] += dt * u_bar
     x = xp + np.dot(Kt.T, y - xp[:n])
@@ -127,46 +135,63 @@ def kalman_replay(
     P0_tau: np.ndarray,
 ) -> np.ndarray:
     """Batch Kalman observer over a log: :math:`\\hat\\tau_d`, (N, n), row 0 = 0."""
-    N, n = p.shape
+    return kalman_replay_many([t], [M], [p], [u], Q_p, Q_tau, R_qd, P0_tau)[0]
+
+
+def kalman_replay_many(
+    ts: Sequence[np.ndarray],
+    Ms: Sequence[np.ndarray],
+    ps: Sequence[np.ndarray],
+    us: Sequence[np.ndarray],
+    Q_p: np.ndarray,
+    Q_tau: np.ndarray,
+    R_qd: np.ndarray,
+    P0_tau: np.ndarray,
+    segment: int | None = None,
+) -> list[np.ndarray]:
+    """:func:`kalman_replay` of several logs at once (one covariance recursion for all).
+
+    The covariance recursions of all logs run together, cut into segments
+    (:func:`~ursafe.observers.riccati.kalman_gains`); the state of each log then
+    follows its linear recurrence.
+
+    Returns
+    -------
+    list of (N_i, n) estimates, row 0 = 0.
+    """
+    n = Q_p.shape[0]
     m = 2 * n
-    R = M * R_qd[None, None, :] @ M.transpose(0, 2, 1)  # M diag(R_qd) M^T
-    out = np.zeros((N, n))
-    if N == 1:
-        return out
-    dt = np.diff(t)
-    Phi, Qd = kalman_discretise(dt, Q_p, Q_tau)
-    PhiT = Phi.transpose(0, 2, 1).copy()
-    P0 = np.zeros((m, m))
-    P0[:n, :n] = R[0]
-    P0[n:, n:] = np.diag(P0_tau)
-    P = P0
-    Kt_all = np.empty((N - 1, n, m))
-    dot, potrf, potrs = np.dot, lapack.dpotrf, lapack.dpotrs
-    for k in range(N - 1):  # the Riccati recursion: the operations of kalman_step
-        Pp = dot(dot(Phi[k], P), PhiT[k])
-        Pp += Qd[k]
-        S = Pp[:n, :n] + R[k + 1]
-        c, info = potrf(S)
-        if info != 0:
-            raise InputError(
-                f"kalman: innovation covariance not positive definite at sample {k + 1}"
-            )
-        Kt, info = potrs(c, Pp[:n])
-        P = Pp - dot(Kt.T, Pp[:n])
-        Kt_all[k] = Kt
-    K = Kt_all.transpose(0, 2, 1)  # (N-1, m, n)
-    IKH = np.broadcast_to(np.eye(m), (N - 1, m, m)).copy()
-    IKH[:, :, :n] -= K
-    a = np.empty((N, m, m))
-    a[0] = np.eye(m)
-    a[1:] = IKH @ Phi
-    u_bar = 0.5 * (u[1:] + u[:-1]) * dt[:, None]
-    b = np.zeros((N, m))
-    b[1:] = np.einsum("kij,kj->ki", IKH[:, :, :n], u_bar) + np.einsum("kij,kj->ki", K, p[1:])
-    x0 = np.zeros(m)
-    x0[:n] = p[0]
-    x = linear_recurrence(a, b, x0)
-    return x[:, n:]
+    Rs, P0s, dts = [], [], []
+    for t, M in zip(ts, Ms, strict=True):
+        R = M * R_qd[None, None, :] @ M.transpose(0, 2, 1)  # M diag(R_qd) M^T
+        P0 = np.zeros((m, m))
+        P0[:n, :n] = R[0]
+        P0[n:, n:] = np.diag(P0_tau)
+        Rs.append(R[1:])
+        P0s.append(P0)
+        dts.append(np.diff(t))
+    gains, _ = kalman_gains(dts, Rs, P0s, Q_p, Q_tau, segment=segment)
+    outs = []
+    eye = np.eye(m)
+    for dt, Kt_all, p, u in zip(dts, gains, ps, us, strict=True):
+        N = p.shape[0]
+        if N == 1:
+            outs.append(np.zeros((1, n)))
+            continue
+        Phi, _ = kalman_discretise(dt, Q_p, Q_tau)
+        K = Kt_all.transpose(0, 2, 1)  # (N-1, m, n)
+        IKH = np.broadcast_to(eye, (N - 1, m, m)).copy()
+        IKH[:, :, :n] -= K
+        a = np.empty((N, m, m))
+        a[0] = eye
+        a[1:] = IKH @ Phi
+        u_bar = 0.5 * (u[1:] + u[:-1]) * dt[:, None]
+        b = np.zeros((N, m))
+        b[1:] = np.einsum("kij,kj->ki", IKH[:, :, :n], u_bar) + np.einsum("kij,kj->ki", K, p[1:])
+        x0 = np.zeros(m)
+        x0[:n] = p[0]
+        outs.append(linear_recurrence(a, b, x0)[:, n:])
+    return outs
 
 
 class KalmanObserver(Observer):

@@ -218,7 +218,13 @@ def thresholds_cmd(
 
 @click.command("detect")
 @click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
-@click.argument("log_path", metavar="LOG.h5", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument(
+    "log_paths",
+    metavar="LOG.h5 [LOG.h5 ...]",
+    nargs=-1,
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+)
 @click.option(
     "--thresholds",
     "thresholds_path",
@@ -255,12 +261,19 @@ def thresholds_cmd(
 )
 @_nonneg("--warmup", "Ignore crossings in the first seconds (default [detection]).", "S")
 @_nonneg("--tolerance", "Ground truth: an event may start this long after a collision ends.", "S")
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Threads computing the model terms of several logs (the result does not change).",
+)
 @_eps_option
 @_config_option
 @handle_errors
 def detect_cmd(
     model_path: Path,
-    log_path: Path,
+    log_paths: tuple[Path, ...],
     thresholds_path: Path,
     observers: tuple[str, ...],
     duals: tuple[str, ...],
@@ -272,6 +285,7 @@ def detect_cmd(
     tolerance: float | None,
     friction_eps: float | None,
     config_path: Path | None,
+    workers: int,
 ) -> None:
     """Replay LOG through thresholded observers and report collision events.
 
@@ -281,7 +295,15 @@ def detect_cmd(
     detection delay per collision, missed collisions and false positives. With
     target currents, the controller's own estimate diag(K)(I_target - I_real)
     (Eq. 38) is reported beside as a baseline.
+
+    With several logs they are replayed together (the observers vectorised across
+    logs), one report per log; --json prints a list of {"file", "exit_code", "report"}
+    (or "error" for a log that could not be read or evaluated), and the exit code is
+    the most severe of the logs' (1: a collision in some log; 3: a log not evaluated;
+    4: a log that could not be read).
     """
+    if len(log_paths) > 1 and plot_path is not None:
+        raise click.UsageError("--plot draws one log: give one LOG with --plot")
     from ursafe.detection.pipeline import detect_log, parse_dual, read_thresholds
 
     config = _config(config_path)
@@ -309,6 +331,13 @@ def detect_cmd(
     else:
         eps = friction_eps if friction_eps > 0 else None
     model, gains, pi = _load_model(model_path, eps)
+    if len(log_paths) > 1:
+        _detect_many(
+            model, gains, pi, log_paths, th, observers, combos, merge_gap, warmup, tolerance,
+            int(dcfg.get("min_samples", 3)), workers, as_json,
+        )  # fmt: skip
+        return
+    log_path = log_paths[0]
     progress(f"reading {log_path}")
     log = _read_log(log_path)
     report, est = detect_log(
@@ -335,6 +364,78 @@ def detect_cmd(
     else:
         for line in _summary(report):
             click.echo(line)
+
+
+def _detect_many(
+    model: Any,
+    gains: Any,
+    pi: Any,
+    log_paths: tuple[Path, ...],
+    th: dict[str, Any],
+    observers: tuple[str, ...],
+    combos: list[list[str]] | None,
+    merge_gap: float,
+    warmup: float,
+    tolerance: float,
+    min_samples: int,
+    workers: int,
+    as_json: bool,
+) -> None:
+    """``detect`` over several logs: one report each, exit code the most severe."""
+    from ursafe.detection.pipeline import detect_logs
+    from ursafe.errors import EXIT_BAD_INPUT, EXIT_COLLISION, EXIT_OK, UrsafeError, most_severe
+
+    entries: list[dict[str, Any]] = [{"file": str(p)} for p in log_paths]
+    logs, idx = [], []
+    for k, path in enumerate(log_paths):
+        progress(f"reading {path}")
+        try:
+            logs.append(_read_log(path))
+            idx.append(k)
+        except (UrsafeError, OSError, ValueError) as exc:
+            msg = str(exc) if str(path) in str(exc) else f"{path}: {exc}"
+            code = exc.exit_code if isinstance(exc, UrsafeError) else EXIT_BAD_INPUT
+            entries[k].update(exit_code=code, error=msg)
+    progress(f"replaying {len(logs)} log(s) together")
+    reports = detect_logs(
+        model,
+        gains,
+        logs,
+        th,
+        labels=list(observers) or None,
+        merge_gap=merge_gap,
+        warmup=warmup,
+        tolerance=tolerance,
+        min_samples=min_samples,
+        log_names=[str(log_paths[k]) for k in idx],
+        pi=pi,
+        combos=combos,
+        workers=workers,
+        errors="report",
+    )
+    for k, rep in zip(idx, reports, strict=True):
+        if "error" in rep:
+            entries[k].update(exit_code=rep["exit_code"], error=rep["error"])
+        else:
+            code = EXIT_OK if rep["first_detection"] is None else EXIT_COLLISION
+            entries[k].update(exit_code=code, report=rep)
+    for e in entries:
+        for w in e.get("report", {}).get("warnings", []):
+            progress(f"warning: {e['file']}: {w}")
+        if "error" in e:
+            progress(f"error: {e['error']}")
+    if as_json:
+        click.echo(json.dumps(_jsonable(entries), indent=2))
+    else:
+        for e in entries:
+            if "report" in e:
+                for line in _summary(e["report"]):
+                    click.echo(line)
+            else:
+                click.echo(f"{e['file']}: not evaluated: {e['error']}")
+    code = most_severe(e["exit_code"] for e in entries)
+    if code != EXIT_OK:
+        raise SystemExit(code)
 
 
 def _plot(

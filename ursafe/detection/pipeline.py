@@ -40,7 +40,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,15 +56,17 @@ from ursafe.detection.events import (
     evaluate,
 )
 from ursafe.detection.thresholds import Thresholds, compute_thresholds
-from ursafe.errors import InputError
+from ursafe.errors import InputError, UrsafeError
 from ursafe.io import read_json
 from ursafe.observers import OBSERVERS, LogTerms, Observer, make_observer, observer_defaults
+from ursafe.observers.batch import GROUP, LogInput, log_input, replay_logs
 
 __all__ = [
     "THRESHOLDS_SCHEMA",
     "DetectorSpec",
     "build_thresholds",
     "detect_log",
+    "detect_logs",
     "load_any_log",
     "parse_dual",
     "parse_spec",
@@ -349,6 +351,8 @@ def detect_log(
     log_name: str = "log",
     pi: np.ndarray | None = None,
     combos: Sequence[Sequence[str]] | None = None,
+    *,
+    estimates: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Replay one log through the thresholded detectors and report collision events.
 
@@ -364,6 +368,9 @@ def detect_log(
     combos : dual (or larger) detectors, as lists of labels: each fires at the first
         detection of its members (report ``combos``, ground truth ``combos``). Default:
         the file's ``dual`` list. Their members are run even if not in ``labels``.
+    estimates : label -> (N, n) estimates already computed for this log (as
+        :func:`detect_logs` does for many logs at once); the detectors missing from
+        it are replayed here.
 
     Returns
     -------
@@ -422,7 +429,12 @@ def detect_log(
     )
     if has_target and baseline_label is not None and baseline_label not in observers:
         observers[baseline_label] = None
-    est = estimates_for_log(log, model, gains, observers, where=log_name)
+    if estimates is None:
+        est = estimates_for_log(log, model, gains, observers, where=log_name)
+    else:  # precomputed (detect_logs): replay only what is missing, keep the order
+        rest = {lab: o for lab, o in observers.items() if lab not in estimates}
+        more = estimates_for_log(log, model, gains, rest, where=log_name) if rest else {}
+        est = {lab: more[lab] if lab in more else estimates[lab] for lab in observers}
     if has_target and BASELINE_NAME not in est and baseline_label is None:
         est[BASELINE_NAME] = ur_baseline(log.current_target, log.current, gains)
     t = np.asarray(log.t, dtype=float)
@@ -517,6 +529,137 @@ def detect_log(
         }
         report["ground_truth"] = gt
     return report, est
+
+
+def _batched_labels(
+    thresholds: dict[str, Any],
+    labels: Sequence[str] | None,
+    combos: Sequence[Sequence[str]] | None,
+) -> list[str]:
+    """The observer detectors :func:`detect_log` will run (baseline excluded)."""
+    dets: dict[str, Thresholds] = thresholds["detectors"]
+    given = thresholds.get("dual", []) if combos is None else combos
+    if labels:
+        chosen = list(dict.fromkeys([*labels, *(lab for c in given for lab in c)]))
+    else:
+        chosen = list(dets)
+    return [
+        lab
+        for lab in chosen
+        if lab in dets and dets[lab].params.get("observer") not in (None, BASELINE_NAME)
+    ]
+
+
+def detect_logs(
+    model: Any,
+    gains: np.ndarray,
+    logs: Sequence[Any],
+    thresholds: dict[str, Any],
+    labels: Sequence[str] | None = None,
+    merge_gap: float = 0.2,
+    warmup: float = 1.0,
+    tolerance: float = 0.5,
+    min_samples: int = 1,
+    log_names: Sequence[str] | None = None,
+    pi: np.ndarray | None = None,
+    combos: Sequence[Sequence[str]] | None = None,
+    *,
+    workers: int = 1,
+    group: int = GROUP,
+    errors: str = "raise",
+    with_estimates: bool = False,
+) -> list[Any]:
+    """:func:`detect_log` for many logs at once: one report per log, in order.
+
+    The observers replay the logs together (:func:`ursafe.observers.batch.replay_logs`:
+    a leading batch axis over logs, the per-step Python cost paid once for all), then
+    each log's report is made exactly as :func:`detect_log` makes it; the estimates
+    equal single-log replay to rounding (~1e-12 relative), so the reports are the same.
+
+    Parameters
+    ----------
+    model, gains, thresholds, labels, merge_gap, warmup, tolerance, min_samples, pi,
+    combos : as for :func:`detect_log` (the same for every log).
+    logs : the :class:`~ursafe.experiment.log.Log` objects.
+    log_names : one name per log (default ``log 1``, ``log 2``, ...).
+    workers : threads for the model terms (the result does not depend on it).
+    group : logs replayed together (bounds the memory).
+    errors : ``"raise"`` (the first failing log raises) or ``"report"``: a log that
+        cannot be replayed or reported gets ``{"log", "error", "exit_code"}`` instead
+        of a report (the exit code of :mod:`ursafe.errors`), the others go on.
+    with_estimates : return ``(report, estimates)`` pairs instead of reports.
+
+    Returns
+    -------
+    list of report dicts (or of ``(report, estimates)`` pairs), one per log.
+    """
+    if errors not in ("raise", "report"):
+        raise InputError(f"errors must be 'raise' or 'report', got {errors!r}")
+    names = [f"log {k + 1}" for k in range(len(logs))] if log_names is None else list(log_names)
+    if len(names) != len(logs):
+        raise InputError(f"{len(logs)} logs but {len(names)} names")
+    dets: dict[str, Thresholds] = thresholds["detectors"]
+    batched = _batched_labels(thresholds, labels, combos)
+    observers = {
+        lab: make_observer(
+            dets[lab].params["observer"], model, **dets[lab].params.get("params", {})
+        )
+        for lab in batched
+    }
+    results: list[Any] = []
+    for start in range(0, len(logs), group):
+        chunk = list(logs[start : start + group])
+        cnames = names[start : start + len(chunk)]
+        inputs: list[LogInput | None] = []
+        failed: dict[int, UrsafeError] = {}
+        for k, (log, name) in enumerate(zip(chunk, cnames, strict=True)):
+            try:
+                inputs.append(log_input(log, gains))
+            except UrsafeError as exc:
+                if errors == "raise":
+                    raise type(exc)(f"{name}: {exc}") from None
+                failed[k] = exc
+                inputs.append(None)
+        good = [k for k, x in enumerate(inputs) if x is not None]
+        try:
+            est = replay_logs(observers, [inputs[k] for k in good], workers=workers, group=group)
+        except UrsafeError:  # find the culprit(s): each good log on its own
+            est = []
+            for k in good:
+                try:
+                    est += replay_logs(observers, [inputs[k]])
+                except UrsafeError as exc:
+                    if errors == "raise":
+                        raise type(exc)(f"{cnames[k]}: {exc}") from None
+                    failed[k] = exc
+                    est.append({})
+        est_of = dict(zip(good, est, strict=True))
+        for k, (log, name) in enumerate(zip(chunk, cnames, strict=True)):
+            try:
+                if k in failed:
+                    raise failed[k]
+                report, e = detect_log(
+                    model,
+                    gains,
+                    log,
+                    thresholds,
+                    labels=labels,
+                    merge_gap=merge_gap,
+                    warmup=warmup,
+                    tolerance=tolerance,
+                    min_samples=min_samples,
+                    log_name=name,
+                    pi=pi,
+                    combos=combos,
+                    estimates=est_of.get(k, {}),
+                )
+            except UrsafeError as exc:
+                if errors == "raise":
+                    raise
+                msg = str(exc) if str(exc).startswith(name) else f"{name}: {exc}"
+                report, e = {"log": name, "error": msg, "exit_code": exc.exit_code}, {}
+            results.append((report, e) if with_estimates else report)
+    return results
 
 
 def event_objects(report_events: Sequence[dict[str, Any]]) -> list[Event]:

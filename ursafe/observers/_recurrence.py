@@ -137,3 +137,43 @@ def spd_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     if info != 0:
         return np.linalg.solve(A, B)
     return x
+
+
+def linear_recurrence_many(
+    a: list[np.ndarray], b: list[np.ndarray], x0: list[np.ndarray]
+) -> list[np.ndarray]:
+    """:func:`linear_recurrence` of several independent recurrences (one per log) at once.
+
+    Diagonal transitions ``a[i]`` (N_i, m) are stacked on a batch axis, (N_max, logs x m),
+    the shorter ones padded with ``a = 1``, ``b = 0``; dense ones (N_i, m, m) are chained
+    in time with a reset (``a = 0``, ``b = x0``) at each log's first sample. Either way one
+    call solves all logs, with the Python-level cost of one log.
+
+    Returns
+    -------
+    list of (N_i, m) solutions, ``x[i][0] = x0[i]``.
+    """
+    if not a:
+        return []
+    m = b[0].shape[1]
+    lens = [int(bi.shape[0]) for bi in b]
+    if a[0].ndim == 2:
+        B, Nmax = len(a), max(lens)
+        A = np.ones((Nmax, B, m))
+        Bv = np.zeros((Nmax, B, m))
+        X0 = np.empty((B, m))
+        for i, (ai, bi, xi) in enumerate(zip(a, b, x0, strict=True)):
+            A[: lens[i], i] = ai
+            Bv[: lens[i], i] = bi
+            X0[i] = xi
+        x = linear_recurrence(A.reshape(Nmax, B * m), Bv.reshape(Nmax, B * m), X0.ravel())
+        x = x.reshape(Nmax, B, m)
+        return [x[: lens[i], i].copy() for i in range(B)]
+    A = np.concatenate(a)
+    Bv = np.concatenate(b)
+    offs = np.cumsum([0, *lens])
+    for i in range(1, len(a)):
+        A[offs[i]] = 0.0
+        Bv[offs[i]] = x0[i]
+    x = linear_recurrence(A, Bv, np.asarray(x0[0], dtype=float))
+    return [x[offs[i] : offs[i + 1]] for i in range(len(a))]

@@ -27,6 +27,7 @@ recurrence (see :mod:`ursafe.observers._recurrence`).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from functools import cached_property
 from typing import Any, ClassVar
 
@@ -192,6 +193,19 @@ class LogTerms:
         return c.reshape(self.N, self.n) + self.friction + self.gravity - self.tau
 
 
+def _with_times(t: np.ndarray, terms: LogTerms) -> LogTerms:
+    """``terms`` checked against ``t`` and given the time stamps if it had none."""
+    if terms.N != t.shape[0]:
+        raise InputError(f"t has {t.shape[0]} samples but the log has {terms.N}")
+    if terms.t is None:
+        # the friction (and what holds it) may depend on the time stamps: a value
+        # cached before they were known would be the memoryless one
+        terms.t = t
+        for name in ("friction", "u", "v"):
+            terms.__dict__.pop(name, None)
+    return terms
+
+
 class Observer(ABC):
     """A disturbance observer: streaming :meth:`step`, :meth:`reset` and batch :meth:`replay`.
 
@@ -203,6 +217,8 @@ class Observer(ABC):
     name: ClassVar[str] = ""
     #: Paper equations implemented.
     equations: ClassVar[str] = ""
+    #: The :class:`LogTerms` attributes the batch replay reads, in the order it reads them.
+    terms_used: ClassVar[tuple[str, ...]] = ("p", "u")
 
     def __init__(self, model: DynamicsModel) -> None:
         if not isinstance(model, DynamicsModel):
@@ -287,15 +303,30 @@ class Observer(ABC):
             if q is None or qd is None or tau is None:
                 raise InputError(f"{self.name}.replay: give q, qd, tau or terms")
             terms = LogTerms(self.model, q, qd, tau, t)
-        if terms.N != t.shape[0]:
-            raise InputError(f"t has {t.shape[0]} samples but the log has {terms.N}")
-        if terms.t is None:
-            # the friction (and what holds it) may depend on the time stamps: a value
-            # cached before they were known would be the memoryless one
-            terms.t = t
-            for name in ("friction", "u", "v"):
-                terms.__dict__.pop(name, None)
-        return self._replay(t, terms)
+        return self._replay(t, _with_times(t, terms))
+
+    def replay_many(self, ts: Sequence[Any], terms: Sequence[LogTerms]) -> list[np.ndarray]:
+        """:meth:`replay` of several logs at once: one (N_i, n) array per log.
+
+        The observers vectorise across logs (a leading batch axis, logs x joints), so
+        the Python-level cost per time step is paid once for all logs; every result
+        equals :meth:`replay` of its log alone (to rounding, ~1e-12 relative).
+
+        Parameters
+        ----------
+        ts : sequence of (N_i,) time stamps, strictly increasing.
+        terms : sequence of :class:`LogTerms` of the same logs (this observer's model).
+        """
+        if len(ts) != len(terms):
+            raise InputError(f"{self.name}.replay_many: {len(ts)} time vectors, {len(terms)} logs")
+        ts = [check_times(t) for t in ts]
+        if not ts:
+            return []
+        return self._replay_many(ts, [_with_times(t, tm) for t, tm in zip(ts, terms, strict=True)])
+
+    def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
+        """Default: one log after the other (subclasses batch across logs)."""
+        return [self._replay(t, tm) for t, tm in zip(ts, terms, strict=True)]
 
     def __repr__(self) -> str:
         ps = ", ".join(f"{k}={v}" for k, v in self.params.items())

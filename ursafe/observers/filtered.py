@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.observers._recurrence import linear_recurrence
+from ursafe.observers._recurrence import linear_recurrence, linear_recurrence_many
 from ursafe.observers.base import LogTerms, Observer, scalar_param
 from ursafe.observers.dynamics import DynamicsModel
 
@@ -80,19 +80,24 @@ def filtered_step(
     return y1, y2
 
 
-def filtered_replay(t: np.ndarray, p: np.ndarray, u: np.ndarray, omega: float) -> np.ndarray:
-    """Batch form of the filtered-dynamics observer (equivalent recurrence), (N, n)."""
+def filtered_coefficients(
+    t: np.ndarray, p: np.ndarray, u: np.ndarray, omega: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear recurrence :math:`x_k = a_k x_{k-1} + b_k` of :func:`filtered_replay`:
+    ``a, b`` (N, n) (row 0 unused) and ``x0`` (n,); the estimate is ``x``."""
     N, n = p.shape
-    x0 = -u[0]
-    if N == 1:
-        return x0[None, :].copy()
     dt = np.zeros((N, 1))
     dt[1:, 0] = np.diff(t)
     a = 0.5 * omega * dt
     k1 = np.broadcast_to((1.0 - a) / (1.0 + a), (N, n))
     w = np.zeros((N, n))
     w[1:] = (omega / (1.0 + a[1:])) * ((p[1:] - p[:-1]) - 0.5 * dt[1:] * (u[1:] + u[:-1]))
-    return linear_recurrence(k1, w, x0)
+    return k1, w, -u[0]
+
+
+def filtered_replay(t: np.ndarray, p: np.ndarray, u: np.ndarray, omega: float) -> np.ndarray:
+    """Batch form of the filtered-dynamics observer (equivalent recurrence), (N, n)."""
+    return linear_recurrence(*filtered_coefficients(t, p, u, omega))
 
 
 class FilteredDynamicsObserver(Observer):
@@ -142,3 +147,10 @@ class FilteredDynamicsObserver(Observer):
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
         return filtered_replay(t, terms.p, terms.u, self.omega)
+
+    def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
+        co = [
+            filtered_coefficients(t, tm.p, tm.u, self.omega)
+            for t, tm in zip(ts, terms, strict=True)
+        ]
+        return linear_recurrence_many(*map(list, zip(*co, strict=True)))

@@ -220,6 +220,7 @@ class KalmanObserver(Observer):
 
     name = "kalman"
     equations = "Eq. 26-28"
+    terms_used = ("M", "p", "u")
 
     def __init__(
         self,
@@ -278,4 +279,16 @@ class KalmanObserver(Observer):
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
         return kalman_replay(
             t, terms.M, terms.p, terms.u, self.Q_p, self.Q_tau, self.R_qd, self.P0_tau
+        )
+
+    def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
+        return kalman_replay_many(
+            ts,
+            [tm.M for tm in terms],
+            [tm.p for tm in terms],
+            [tm.u for tm in terms],
+            self.Q_p,
+            self.Q_tau,
+            self.R_qd,
+            self.P0_tau,
         )

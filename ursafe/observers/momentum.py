@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.observers._recurrence import linear_recurrence
+from ursafe.observers._recurrence import linear_recurrence, linear_recurrence_many
 from ursafe.observers.base import LogTerms, Observer, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 
@@ -69,6 +69,27 @@ def momentum_step(
     return integral, tau_d
 
 
+def momentum_coefficients(
+    t: np.ndarray, p: np.ndarray, u: np.ndarray, L: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear recurrence :math:`s_k = a_k s_{k-1} + b_k` of :func:`momentum_replay`.
+
+    Returns
+    -------
+    a, b : (N, n) coefficients (row 0 unused); s0 : (n,) zeros. The estimate is
+    :math:`L s`.
+    """
+    N, n = p.shape
+    h = np.zeros((N, 1))
+    h[1:, 0] = 0.5 * np.diff(t)
+    hl = h * L
+    c = 1.0 / (1.0 + hl)
+    a = (1.0 - hl) * c
+    w = np.zeros((N, n))
+    w[1:] = (p[1:] - p[:-1]) - h[1:] * (u[1:] + u[:-1])
+    return a, c * w, np.zeros(n)
+
+
 def momentum_replay(t: np.ndarray, p: np.ndarray, u: np.ndarray, L: np.ndarray) -> np.ndarray:
     """Batch form of :func:`momentum_step` over a log (exact linear recurrence).
 
@@ -80,19 +101,7 @@ def momentum_replay(t: np.ndarray, p: np.ndarray, u: np.ndarray, L: np.ndarray) 
     -------
     (N, n) estimates, row 0 = 0.
     """
-    N, n = p.shape
-    if N == 1:
-        return np.zeros((1, n))
-    h = np.empty((N, 1))
-    h[0] = 0.0
-    h[1:, 0] = 0.5 * np.diff(t)
-    hl = h * L
-    c = 1.0 / (1.0 + hl)
-    a = (1.0 - hl) * c
-    w = np.zeros((N, n))
-    w[1:] = (p[1:] - p[:-1]) - h[1:] * (u[1:] + u[:-1])
-    s = linear_recurrence(a, c * w, np.zeros(n))
-    return s * L
+    return linear_recurrence(*momentum_coefficients(t, p, u, L)) * L
 
 
 class MomentumObserver(Observer):
@@ -142,3 +151,7 @@ class MomentumObserver(Observer):
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
         return momentum_replay(t, terms.p, terms.u, self.L)
+
+    def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
+        co = [momentum_coefficients(t, tm.p, tm.u, self.L) for t, tm in zip(ts, terms, strict=True)]
+        return [s * self.L for s in linear_recurrence_many(*map(list, zip(*co, strict=True)))]

@@ -63,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError
-from ursafe.observers._recurrence import linear_recurrence, spd_solve
+from ursafe.observers._recurrence import linear_recurrence, linear_recurrence_many, spd_solve
 from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 
@@ -156,6 +156,45 @@ def ndob_step(
     return spd_solve(A, M @ z + h * w)
 
 
+def ndob_coefficients(
+    t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The linear recurrence :math:`z_k = A_k z_{k-1} + b_k` of :func:`ndob_replay`.
+
+    Returns
+    -------
+    a : (N, n, n), b : (N, n) (row 0 unused), z0 : (n,), psi : (N, n); the estimate
+    is :math:`z + \\psi`.
+    """
+    N, n = v.shape
+    eye = np.eye(n)
+    a = np.empty((N, n, n))
+    a[0] = eye
+    b = np.zeros((N, n))
+    if np.ndim(y) == 2:
+        # matrix gain: A_k = I - hY(M_k + hY)^-1, b_k = hY(M_k + hY)^-1 (v_k - psi_k)
+        Y = np.asarray(y, dtype=float)
+        psi = qd @ Y.T
+        if N > 1:
+            h = np.diff(t)
+            X = np.linalg.inv(M[1:] + h[:, None, None] * Y)  # (M_k + h_k Y)^-1
+            HYX = h[:, None, None] * np.einsum("ij,kjl->kil", Y, X)  # h_k Y (M_k + h_k Y)^-1
+            a[1:] = eye - HYX
+            b[1:] = np.einsum("kij,kj->ki", HYX, v[1:] - psi[1:])
+        return a, b, -psi[0], psi
+    psi = y * qd
+    if N > 1:
+        h = y * np.diff(t)
+        X = M[1:].copy()
+        idx = np.arange(n)
+        X[:, idx, idx] += h[:, None]
+        X = np.linalg.inv(X)  # (M_k + h_k I)^-1
+        a[1:] = -h[:, None, None] * X  # A_k = (M_k + h I)^-1 M_k = I - h (M_k + h I)^-1
+        a[1:, idx, idx] += 1.0
+        b[1:] = h[:, None] * np.einsum("kij,kj->ki", X, v[1:] - psi[1:])
+    return a, b, -psi[0], psi
+
+
 def ndob_replay(
     t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, y: float | np.ndarray
 ) -> np.ndarray:
@@ -164,46 +203,10 @@ def ndob_replay(
     ``v`` is :math:`C\\dot q + F + g - \\tau` (no psi), ``M`` the (N, n, n) inertia,
     ``y`` the scalar of :math:`Y = yI` or the (n, n) matrix :math:`Y`.
     """
-    if np.ndim(y) == 2:
-        return _ndob_replay_matrix(t, M, v, qd, np.asarray(y, dtype=float))
-    N, n = v.shape
-    psi = y * qd
-    if N == 1:
-        return np.zeros((1, n))
-    h = y * np.diff(t)
-    X = M[1:].copy()
-    idx = np.arange(n)
-    X[:, idx, idx] += h[:, None]
-    X = np.linalg.inv(X)  # (M_k + h_k I)^-1
-    a = np.empty((N, n, n))
-    a[0] = np.eye(n)
-    a[1:] = -h[:, None, None] * X  # A_k = (M_k + h I)^-1 M_k = I - h (M_k + h I)^-1
-    a[1:, idx, idx] += 1.0
-    b = np.zeros((N, n))
-    b[1:] = h[:, None] * np.einsum("kij,kj->ki", X, v[1:] - psi[1:])
-    z = linear_recurrence(a, b, -psi[0])
-    return z + psi
-
-
-def _ndob_replay_matrix(
-    t: np.ndarray, M: np.ndarray, v: np.ndarray, qd: np.ndarray, Y: np.ndarray
-) -> np.ndarray:
-    """:func:`ndob_replay` for a matrix gain: :math:`A_k = I - hY(M_k + hY)^{-1}`,
-    :math:`b_k = hY(M_k + hY)^{-1}(v_k - \\psi_k)`."""
-    N, n = v.shape
-    psi = qd @ Y.T
-    if N == 1:
-        return np.zeros((1, n))
-    h = np.diff(t)
-    X = np.linalg.inv(M[1:] + h[:, None, None] * Y)  # (M_k + h_k Y)^-1
-    HYX = h[:, None, None] * np.einsum("ij,kjl->kil", Y, X)  # h_k Y (M_k + h_k Y)^-1
-    a = np.empty((N, n, n))
-    a[0] = np.eye(n)
-    a[1:] = np.eye(n) - HYX
-    b = np.zeros((N, n))
-    b[1:] = np.einsum("kij,kj->ki", HYX, v[1:] - psi[1:])
-    z = linear_recurrence(a, b, -psi[0])
-    return z + psi
+    a, b, z0, psi = ndob_coefficients(t, M, v, qd, y)
+    if v.shape[0] == 1:
+        return np.zeros((1, v.shape[1]))
+    return linear_recurrence(a, b, z0) + psi
 
 
 def _gain_matrix(Y: Any, n: int) -> np.ndarray:
@@ -267,6 +270,7 @@ class NonlinearDisturbanceObserver(Observer):
 
     name = "ndob"
     equations = "Eq. 14-21"
+    terms_used = ("M", "v")
 
     def __init__(
         self,
@@ -390,3 +394,13 @@ class NonlinearDisturbanceObserver(Observer):
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
         return ndob_replay(t, terms.M, terms.v, terms.qd, self._gain)
+
+    def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
+        co = [
+            ndob_coefficients(t, tm.M, tm.v, tm.qd, self._gain)
+            for t, tm in zip(ts, terms, strict=True)
+        ]
+        zs = linear_recurrence_many([c[0] for c in co], [c[1] for c in co], [c[2] for c in co])
+        return [
+            z + c[3] if z.shape[0] > 1 else np.zeros_like(z) for z, c in zip(zs, co, strict=True)
+        ]

@@ -86,7 +86,7 @@ def kalman_gains(
         The innovation covariance of some step is not positive definite.
     """
     n = int(np.asarray(Q_p).shape[0])
-    L = int(segment or SEGMENT)
+    L = SEGMENT if segment is None else int(segment)
     if L < 1:
         raise InputError(f"kalman: segment length must be >= 1, got {L}")
     # the segments: (log, first step, length)

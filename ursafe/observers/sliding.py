@@ -32,7 +32,12 @@ import numpy as np
 from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 
-__all__ = ["SlidingModeObserver", "sliding_replay", "sliding_step"]
+__all__ = [
+    "SlidingModeObserver",
+    "sliding_replay",
+    "sliding_replay_many",
+    "sliding_step",
+]
 
 
 def sliding_step(
@@ -113,6 +118,77 @@ def sliding_replay(
                 append(sg)
         out[:, j] = col
     return out
+
+
+#: Below this many joint-log columns the batch of logs runs as scalar loops, one log
+#: after the other (a NumPy call per operation and step costs more than a few floats).
+MIN_BATCH_COLUMNS = 48
+
+
+def sliding_replay_many(
+    ts: list[np.ndarray],
+    ps: list[np.ndarray],
+    us: list[np.ndarray],
+    T1: np.ndarray,
+    S1: np.ndarray,
+    T2: np.ndarray,
+    S2: np.ndarray,
+    eps: float,
+) -> list[np.ndarray]:
+    """:func:`sliding_replay` of several logs at once: one (N_i, n) array per log.
+
+    The logs are stacked on a leading batch axis, (N_max, logs, n), the shorter ones
+    padded with ``dt = 0`` (which leaves the state unchanged), and every operation of
+    the Euler step of Eq. (30) is one NumPy call for all logs and joints. With fewer
+    than :data:`MIN_BATCH_COLUMNS` columns the logs run one after the other.
+    """
+    B = len(ts)
+    if B == 0:
+        return []
+    n = ps[0].shape[1]
+    if B * n < MIN_BATCH_COLUMNS:
+        return [
+            sliding_replay(t, p, u, T1, S1, T2, S2, eps) for t, p, u in zip(ts, ps, us, strict=True)
+        ]
+    lens = [int(t.shape[0]) for t in ts]
+    Nmax = max(lens)
+    DT = np.zeros((Nmax, B, 1))
+    P = np.zeros((Nmax, B, n))
+    U = np.zeros((Nmax, B, n))
+    for i, (t, p, u) in enumerate(zip(ts, ps, us, strict=True)):
+        DT[: lens[i] - 1, i, 0] = np.diff(t)
+        P[: lens[i], i] = p
+        U[: lens[i], i] = u
+    out = np.zeros((Nmax, B, n))
+    ph = P[0].copy()
+    sg = np.zeros((B, n))
+    e, s, r, w = (np.empty((B, n)) for _ in range(4))
+    inv = 1.0 / eps
+    linear = bool(np.any(T2 != 0.0) or np.any(S2 != 0.0))
+    sub, mul = np.subtract, np.multiply
+    for k in range(Nmax - 1):
+        # the operations (and their order) of sliding_step on floats
+        h = DT[k]
+        sub(ph, P[k], out=e)
+        mul(e, inv, out=s)
+        np.tanh(s, out=s)
+        np.abs(e, out=r)
+        np.sqrt(r, out=r)
+        mul(r, T1, out=r)
+        mul(r, s, out=r)
+        sub(U[k], r, out=r)
+        if linear:
+            r -= T2 * e
+        r += sg
+        r *= h
+        ph += r
+        mul(s, S1, out=w)
+        if linear:
+            w += S2 * e
+        w *= h
+        sg -= w
+        out[k + 1] = sg
+    return [out[: lens[i], i].copy() for i in range(B)]
 
 
 class SlidingModeObserver(Observer):
@@ -201,3 +277,15 @@ class SlidingModeObserver(Observer):
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
         return sliding_replay(t, terms.p, terms.u, self.T1, self.S1, self.T2, self.S2, self.eps)
+
+    def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
+        return sliding_replay_many(
+            ts,
+            [tm.p for tm in terms],
+            [tm.u for tm in terms],
+            self.T1,
+            self.S1,
+            self.T2,
+            self.S2,
+            self.eps,
+        )

@@ -1,53 +1,52 @@
-"""Observers: streaming step and batch replay per sample, against the paper's C++ library.
+"""Observers against the paper authors' C++ library, built and timed in the same run.
 
-One log for every observer: the real ``collision/collision_free.csv`` (UR10e, 100 Hz,
-jittering time stamps) when ``../shared`` is present, else a synthetic smooth 6-DoF
-motion of the same length and rate. The model is the generated UR10e model with the
-identified ``out/identify/model.json`` when it exists, else the URDF inertials with the
-paper's Table 2 rotor inertia and friction (timing does not depend on the values);
-without ``ursafe.model`` a 6-joint chain of closed-form pendulums stands in.
+The baseline is the paper authors' C++ library (``reference/ext_observer`` of the
+shared folder, MIT): the benchmark copies it to a temporary folder, installs Eigen
+with apt-get if its headers are missing, builds ``ur/compare`` with -O2 and runs it on
+its own UR log (``ur-static.csv``, 4259 samples at 100 Hz); compare.cpp's own timer
+(``clock()``, CPU time) gives the time of one step of each observer, model terms
+included. ursafe runs on the same log converted to an ``ursafe-log/1`` HDF5 file and
+read back, with compare.cpp's drive gains and tunings, and is timed with the CPU-time
+clock too (``time.process_time``). Every round runs the C++ program once and then each
+ursafe contender once (interleaved repetitions: both see the same load); a row's value
+and baseline are the medians over the rounds, ``ratio`` = baseline / value (> 1: ursafe
+is faster). When the library cannot be built, its rows say why and have no baseline.
 
-Rows per observer:
+The model is the generated UR10e model with the URDF inertials and the paper's Table 2
+rotor inertia and friction (the timing does not depend on the values); without
+``ursafe.model`` a 6-joint chain of closed-form pendulums stands in.
 
-* ``streaming step``: one ``step(q, qd, tau, dt)`` including the single-sample model
-  terms, against the paper's Table 3 (C++ library, 2.3 GHz laptop); the issue's
-  target is <= 0.2 ms (a tenth of the UR's 2 ms cycle);
-* ``batch replay``: ``replay(t, q, qd, tau)`` per sample, model terms included, against
-  the same C++ code built with -O2 on this machine class (the issue's target: no
-  slower);
-* ``batch recursion``: the same without the model terms (precomputed once).
-
-``ratio`` = baseline / value (> 1: faster than the reference). Timings are the best of
-a few repetitions (the machine is shared). Streaming and batch are also checked to
-agree to 1e-9.
+Rows per observer: ``streaming step`` (``step(q, qd, tau, dt)`` with its single-sample
+model terms), ``batch replay`` (``replay(t, q, qd, tau)`` per sample, model terms
+included: the like-for-like comparison with the C++ step) and ``batch recursion only``
+(model terms precomputed). Then the fleet: 100 logs of 60 s at 500 Hz (set
+``URSAFE_BENCH_FLEET=logs,seconds,hz`` for another size) replayed together through
+``ursafe.observers.batch.replay_logs`` (a batch axis over logs), per sample, against the
+same C++ step; and all five observers over the fleet at once (model terms shared),
+single-threaded and with two threads for the model terms (that row is wall-clock time,
+against the sum of the five C++ steps). Streaming equals batch to 1e-9 and the fleet's
+estimates equal single-log replay to 1e-12 (relative), or the module fails.
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _cpp_baseline import CPP_K, CPP_TUNING, Build, build, read_cpp_log
+from _cpp_baseline import run as run_cpp
+from _timing import Measured, interleaved, load_note, median
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-REAL_LOG = ROOT.parent / "shared" / "data" / "ur10e-real" / "collision" / "collision_free.csv"
-MODEL_JSON = ROOT / "out" / "identify" / "model.json"
-
-#: Table 3 of the paper [ms per step]: momentum, NDOB, sliding, Kalman, filtered.
-TABLE3_MS = {"momentum": 0.028, "ndob": 0.146, "sliding": 0.032, "kalman": 0.294, "filtered": 0.028}
-#: The same C++ code built with -O2 on this machine class [ms per step] (issue 6).
-CPP_O2_MS = {
-    "momentum": 0.0029,
-    "ndob": 0.0045,
-    "sliding": 0.0033,
-    "kalman": 0.0105,
-    "filtered": 0.0032,
-}
-STREAM_STEPS = 400
 REPEATS = 5
+FLEET_REPEATS = 3
+STREAM_STEPS = 400
+OBSERVERS = ("momentum", "ndob", "sliding", "kalman", "filtered")
 
 PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
 PAPER_F = [
@@ -58,39 +57,24 @@ PAPER_F = [
     [2.491, 2.690, -0.0096],
     [3.026, 2.298, 0.0425],
 ]
-PAPER_K = np.array([10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232])
 
 
-def best(fn: Callable[[], Any], repeats: int = REPEATS) -> tuple[float, Any]:
-    t_best, out = np.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        t_best = min(t_best, time.perf_counter() - t0)
-    return t_best, out
-
-
-def _model() -> tuple[Any, np.ndarray, str]:
-    """(DynamicsModel, drive gains, description)."""
+def _model() -> tuple[Any, str]:
+    """(DynamicsModel, description)."""
     try:
         from ursafe.model import load_robot
     except ImportError:
         from ursafe.observers import Pendulum1DoF
 
-        return _PendulumChain(Pendulum1DoF()), PAPER_K, "6 closed-form pendulums"
+        return _PendulumChain(Pendulum1DoF()), "6 closed-form pendulums"
     from ursafe.observers import RobotDynamics
 
-    if MODEL_JSON.is_file():
-        from ursafe.detection.modelfile import model_dynamics
-
-        dyn, gains, _ = model_dynamics(MODEL_JSON)
-        return dyn, gains, f"UR10e, {MODEL_JSON.relative_to(ROOT)}"
     robot = load_robot()
     pi = np.array(robot.pi_urdf, dtype=float)
     for i in range(6):
         pi[14 * i + 10] = PAPER_J[i]
         pi[14 * i + 11 : 14 * i + 14] = PAPER_F[i]
-    return RobotDynamics(robot, pi, friction_eps=0.01), PAPER_K, "UR10e, URDF + Table 2"
+    return RobotDynamics(robot, pi, friction_eps=0.01), "UR10e, URDF + Table 2"
 
 
 class _PendulumChain:
@@ -130,121 +114,291 @@ class _PendulumChain:
         return self.p.fv * qd
 
 
-def _log(gains: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
-    """(t, q, qd, tau, description)."""
-    if REAL_LOG.is_file():
-        try:
-            from ursafe.experiment.importers import import_csv
+def _converted_log(b: Build) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
+    """(t, q, qd, tau, description): the C++ program's log as an ursafe log, read back."""
+    if b.log is None:
+        rng = np.random.default_rng(0)
+        N = 4259
+        t = 333.0 + np.concatenate([[0.0], np.cumsum(rng.choice([0.008, 0.01, 0.012], N - 1))])
+        w = 0.3 + 0.1 * np.arange(6)
+        q = -0.5 + 0.6 * np.sin(np.outer(t, w))
+        qd = 0.6 * w * np.cos(np.outer(t, w))
+        cur = 2.0 * np.sin(np.outer(t, w + 0.05)) + rng.normal(0, 0.05, (N, 6))
+        return t, q, qd, cur * CPP_K, f"synthetic ({N} samples, 100 Hz; no C++ log)"
+    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.log import Log, write_log
 
-            log, _ = import_csv(REAL_LOG)
-            tau = log.current * gains
-            return log.t, log.q, log.qd, tau, f"{REAL_LOG.name} ({log.n_samples} samples)"
-        except ImportError:
-            pass
-    rng = np.random.default_rng(0)
-    N = 1800
-    t = np.concatenate([[0.0], np.cumsum(rng.choice([0.008, 0.010, 0.012], N - 1))])
-    w = 0.3 + 0.1 * np.arange(6)
-    q = -0.5 + 0.6 * np.sin(np.outer(t, w))
-    qd = 0.6 * w * np.cos(np.outer(t, w))
-    tau = 20.0 * np.sin(np.outer(t, w + 0.05)) + rng.normal(0, 0.5, (N, 6))
-    return t, q, qd, tau, f"synthetic ({N} samples, 100 Hz)"
+    t, q, qd, cur = read_cpp_log(b.log)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "ur-static.h5"
+        write_log(path, Log(t=t, q=q, qd=qd, current=cur, source=f"converted from {b.log.name}"))
+        log, _ = load_any_log(path)
+    return (
+        log.t,
+        log.q,
+        log.qd,
+        log.current * CPP_K,
+        f"{b.log.name} converted to ursafe-log/1 ({log.t.size} samples)",
+    )
 
 
-def _params() -> dict[str, dict[str, Any]]:
-    from ursafe.observers import observer_defaults
+def _fleet_size() -> tuple[int, float, float]:
+    env = os.environ.get("URSAFE_BENCH_FLEET", "")
+    if env:
+        a, b, c = (float(x) for x in env.split(","))
+        return int(a), b, c
+    return 100, 60.0, 500.0
 
-    return {name: observer_defaults(name) for name in CPP_O2_MS}
+
+def _fleet(model: Any, n_logs: int, seconds: float, hz: float) -> list[Any]:
+    """``n_logs`` logs of a smooth 6-joint motion (seeded), each a different circular time
+    shift of one base log with its own noise; tau = M qdd + C qd + g + F (the model's
+    inverse dynamics) minus noise."""
+    from ursafe.observers.batch import LogInput
+
+    rng = np.random.default_rng(2026)
+    N = int(round(seconds * hz))
+    dt = 1.0 / hz
+    t = np.arange(N) * dt
+    w = 2 * np.pi * rng.uniform(0.05, 0.3, (3, 6))
+    a = rng.uniform(0.1, 0.4, (3, 6))
+    q = np.array([0.0, -1.57, 0.0, -1.57, 0.0, 0.0]) + np.einsum(
+        "hj,nhj->nj", a, np.sin(t[:, None, None] * w)
+    )
+    qd = np.einsum("hj,nhj->nj", a * w, np.cos(t[:, None, None] * w))
+    qdd = -np.einsum("hj,nhj->nj", a * w * w, np.sin(t[:, None, None] * w))
+    M = model.mass_matrix(q)
+    tau = (
+        np.einsum("nij,nj->ni", M, qdd)
+        + model.coriolis(q, qd)
+        + model.gravity(q)
+        + model.friction(qd)
+    )
+    logs = []
+    for _ in range(n_logs):
+        s = int(rng.integers(N))
+        jitter = np.concatenate([[0.0], np.cumsum(dt + rng.uniform(-1e-4, 1e-4, N - 1))])
+        logs.append(
+            LogInput(
+                100.0 + jitter,
+                np.roll(q, s, axis=0),
+                np.roll(qd, s, axis=0) + rng.normal(0, 1e-3, (N, 6)),
+                np.roll(tau, s, axis=0) + rng.normal(0, 0.3, (N, 6)),
+            )
+        )
+    return logs
+
+
+def _cpp_round(b: Build):
+    """One run of the C++ program as an interleaved contender (its own per-step timer)."""
+
+    def fn() -> Measured:
+        steps = run_cpp(b)
+        return Measured(sum(steps.values()), steps)
+
+    return fn
+
+
+def _cpp_medians(b: Build, samples: list[dict[str, float]]) -> dict[str, float]:
+    return {name: median([s[name] for s in samples]) for name in OBSERVERS} if b.program else {}
+
+
+def _row(name, value_s, unit_scale, unit, base_s, base_unit, note, why=""):
+    row = {"name": name, "value": value_s * unit_scale, "unit": unit, "note": note}
+    if base_s is not None:
+        row |= {
+            "baseline": base_s * unit_scale,
+            "baseline_unit": base_unit,
+            "ratio": base_s / value_s,
+        }
+    elif why:
+        row["note"] = f"{note}; no C++ baseline: {why}"
+    return row
 
 
 def run() -> list[dict]:
     from ursafe.observers import LogTerms, make_observer
+    from ursafe.observers.batch import replay_logs
 
-    model, gains, model_desc = _model()
-    t, q, qd, tau, log_desc = _log(gains)
+    b = build()
+    model, model_desc = _model()
+    t, q, qd, tau, log_desc = _converted_log(b)
     N = t.shape[0]
-    rows: list[dict] = []
-    params = _params()
+    params = {k: dict(v) for k, v in CPP_TUNING.items()}
     if isinstance(model, _PendulumChain):
         params["ndob"] = {"beta": 30.0, "xi": 0.0, "sigma2": model.p.inertia}
+    obs = {name: make_observer(name, model, **params[name]) for name in OBSERVERS}
+    dts = np.concatenate([[0.0], np.diff(t)])
+    K = min(STREAM_STEPS, N)
+    load_before = load_note()
 
     def all_terms() -> LogTerms:
-        terms = LogTerms(model, q, qd, tau)
+        terms = LogTerms(model, q, qd, tau, t)
         _ = terms.M, terms.p, terms.u, terms.v
         return terms
 
-    t_terms, terms = best(all_terms)
-    rows.append(
-        {
-            "name": "model terms M, p, C^T qd, C qd, g, F (batch)",
-            "value": t_terms / N * 1e3,
-            "unit": "ms/sample",
-            "note": f"{model_desc}; {log_desc}",
-        }
-    )
-    dts = np.concatenate([[0.0], np.diff(t)])
-    for name in ("momentum", "ndob", "sliding", "kalman", "filtered"):
-        obs = make_observer(name, model, **params[name])
+    terms = all_terms()
+    fns: dict[str, Any] = {}
+    if b.program is not None:
+        fns["cpp"] = _cpp_round(b)
+    fns["terms"] = all_terms
+    for name, o in obs.items():
+        fns[f"{name}/full"] = lambda o=o: o.replay(t, q, qd, tau)
+        fns[f"{name}/rec"] = lambda o=o: o.replay(t, terms=terms)
 
-        # batch replay with the model terms this observer needs
-        def replay_full(obs=obs) -> np.ndarray:
-            return obs.replay(t, q, qd, tau)
-
-        t_full, est = best(replay_full)
-        t_rec, est2 = best(lambda obs=obs: obs.replay(t, terms=terms))
-
-        # streaming
-        K = min(STREAM_STEPS, N)
-
-        def streaming(obs=obs, K=K) -> np.ndarray:
-            obs.reset()
+        def streaming(o=o) -> np.ndarray:
+            o.reset()
             out = np.empty((K, model.n))
             for k in range(K):
-                out[k] = obs.step(q[k], qd[k], tau[k], dts[k])
+                out[k] = o.step(q[k], qd[k], tau[k], dts[k])
             return out
 
-        t_stream, streamed = best(streaming, repeats=3)
+        fns[f"{name}/stream"] = streaming
+    times, last, measured = interleaved(fns, REPEATS, clock=time.process_time)
+    cpp = _cpp_medians(b, measured.get("cpp", []))
+    why = b.reason if b.program is None else ""
+    rows: list[dict] = []
+    cpp_desc = "C++ -O2, same run (compare.cpp on ur-static.csv)"
+    rows.append(
+        _row(
+            "model terms M, p, C^T qd, C qd, g, F (batch)",
+            median(times["terms"]) / N,
+            1e3,
+            "ms/sample",
+            None,
+            "",
+            f"{model_desc}; {log_desc}",
+        )
+    )
+    for name in OBSERVERS:
+        est = last[f"{name}/full"]
+        streamed = last[f"{name}/stream"]
         err = float(np.max(np.abs(streamed - est[:K])))
-        if not err < 1e-9 or not np.allclose(est, est2, atol=1e-9):
+        if not err < 1e-9 or not np.allclose(est, last[f"{name}/rec"], atol=1e-9):
             raise AssertionError(f"{name}: streaming and batch differ by {err:.2e}")
-        step_ms = t_stream / K * 1e3
-        full_ms = t_full / N * 1e3
-        rec_ms = t_rec / N * 1e3
+        c = cpp.get(name)
         rows += [
-            {
-                "name": f"{name}: streaming step",
-                "value": step_ms,
-                "unit": "ms/step",
-                "baseline": TABLE3_MS[name],
-                "baseline_unit": "ms/step (paper Table 3, C++)",
-                "ratio": TABLE3_MS[name] / step_ms,
-                "note": f"target <= 0.2 ms; max |stream - batch| = {err:.1e}",
-            },
-            {
-                "name": f"{name}: batch replay (model terms included)",
-                "value": full_ms,
-                "unit": "ms/sample",
-                "baseline": CPP_O2_MS[name],
-                "baseline_unit": "ms/step (C++ -O2, this machine class)",
-                "ratio": CPP_O2_MS[name] / full_ms,
-                "note": "target: ratio >= 1",
-            },
-            {
-                "name": f"{name}: batch recursion only",
-                "value": rec_ms,
-                "unit": "ms/sample",
-                "baseline": CPP_O2_MS[name],
-                "baseline_unit": "ms/step (C++ -O2, this machine class)",
-                "ratio": CPP_O2_MS[name] / rec_ms,
-                "note": "model terms precomputed once for all observers",
-            },
+            _row(
+                f"{name}: streaming step",
+                median(times[f"{name}/stream"]) / K,
+                1e3,
+                "ms/step",
+                c,
+                f"ms/step ({cpp_desc})",
+                f"one step with its model terms; max |stream - batch| = {err:.1e}",
+                why,
+            ),
+            _row(
+                f"{name}: batch replay (model terms included)",
+                median(times[f"{name}/full"]) / N,
+                1e3,
+                "ms/sample",
+                c,
+                f"ms/step ({cpp_desc})",
+                "target: ratio >= 1",
+                why,
+            ),
+            _row(
+                f"{name}: batch recursion only",
+                median(times[f"{name}/rec"]) / N,
+                1e3,
+                "ms/sample",
+                c,
+                f"ms/step ({cpp_desc})",
+                "model terms precomputed once for all observers",
+                why,
+            ),
         ]
+    rows += _fleet_rows(b, model, obs, replay_logs, cpp_desc, why)
+    if b.program is not None:
+        rows.append(
+            {
+                "name": "C++ library build (copy, make compare -O2)",
+                "value": b.seconds,
+                "unit": "s",
+                "note": f"{b.reason + '; ' if b.reason else ''}load before the observer rounds: "
+                f"{load_before}; after: {load_note()}",
+            }
+        )
     return rows
+
+
+def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why) -> list[dict]:
+    n_logs, seconds, hz = _fleet_size()
+    logs = _fleet(model, n_logs, seconds, hz)
+    S = sum(lg.t.size for lg in logs)
+    fns: dict[str, Any] = {}
+    if b.program is not None:
+        fns["cpp"] = _cpp_round(b)
+    for name, o in obs.items():
+        fns[name] = lambda o=o, name=name: replay_logs({name: o}, logs)
+    fns["all"] = lambda: replay_logs(obs, logs)
+    fns["all/2"] = lambda: _wall(lambda: replay_logs(obs, logs, workers=2))
+    times, last, measured = interleaved(fns, FLEET_REPEATS, clock=time.process_time)
+    cpp = _cpp_medians(b, measured.get("cpp", []))
+    # the fleet's results are single-log replay's
+    for k in (0, len(logs) // 2, len(logs) - 1):
+        lg = logs[k]
+        for name, o in obs.items():
+            one = o.replay(lg.t, lg.q, lg.qd, lg.tau)
+            got = last[name][k][name]
+            err = float(np.abs(got - one).max() / max(1.0, np.abs(one).max()))
+            if not err <= 1e-12:
+                raise AssertionError(f"{name}: fleet and single-log replay differ by {err:.1e}")
+            err = float(np.abs(last["all"][k][name] - got).max() / max(1.0, np.abs(got).max()))
+            if not err <= 1e-12:  # p is M qd or the fused kernel's, as the terms come
+                raise AssertionError(f"{name}: replay_logs of one and of all observers differ")
+    desc = f"{n_logs} logs x {seconds:g} s at {hz:g} Hz ({S} samples)"
+    rows = []
+    for name in OBSERVERS:
+        rows.append(
+            _row(
+                f"{name}: fleet replay, {n_logs} logs at once (model terms included)",
+                median(times[name]) / S,
+                1e3,
+                "ms/sample",
+                cpp.get(name),
+                f"ms/step ({cpp_desc})",
+                f"{desc}; target: ratio >= 2",
+                why,
+            )
+        )
+    total = sum(cpp.values()) if cpp else None
+    rows += [
+        _row(
+            "all five observers: fleet replay (model terms shared), 1 thread",
+            median(times["all"]) / S,
+            1e3,
+            "ms/sample",
+            total,
+            "ms/step (sum of the five C++ steps, same run)",
+            desc,
+            why,
+        ),
+        _row(
+            "all five observers: fleet replay, 2 threads for the model terms (wall clock)",
+            median(times["all/2"]) / S,
+            1e3,
+            "ms/sample",
+            total,
+            "ms/step (sum of the five C++ steps, same run; CPU time)",
+            f"{desc}; wall-clock time, so it includes any wait for a core on a shared machine",
+            why,
+        ),
+    ]
+    return rows
+
+
+def _wall(fn) -> Measured:
+    """``fn()`` timed by the wall clock (its result not kept for every round)."""
+    t0 = time.perf_counter()
+    out = fn()
+    return Measured(time.perf_counter() - t0, out, keep=False)
 
 
 if __name__ == "__main__":  # pragma: no cover
     for r in run():
         extra = (
-            f"  (baseline {r['baseline']:.4f}, ratio {r['ratio']:.2f})" if "baseline" in r else ""
+            f"  (baseline {r['baseline']:.5f}, ratio {r['ratio']:.2f})" if "baseline" in r else ""
         )
-        print(f"{r['name']:48s} {r['value']:.4f} {r['unit']}{extra}")
+        print(f"{r['name']:72s} {r['value']:.5f} {r['unit']}{extra}")

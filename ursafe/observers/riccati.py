@@ -37,6 +37,7 @@ UR10e log), and neither segments nor two implementations could agree.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -52,6 +53,42 @@ SEGMENT = 256
 def _qd_blocks(dt: np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray) -> tuple[np.ndarray, ...]:
     d = dt[:, None]
     return Q_p * d + Q_tau * d**3 / 3.0, Q_tau * d**2 / 2.0, Q_tau * d
+
+
+def _solver():
+    """``solve(S, B, out)``: batched :math:`S^{-1}B` into ``out``; call it inside
+    :func:`_singular_raises`.
+
+    NumPy's solve gufunc called directly (``numpy.linalg.solve`` adds some 10 us of
+    Python per call, the dominant cost of a step here); the public function when the
+    gufunc is not where NumPy 2 keeps it.
+    """
+    try:
+        from numpy.linalg import _umath_linalg
+
+        gufunc = _umath_linalg.solve
+    except (ImportError, AttributeError):  # pragma: no cover - other NumPy layouts
+        gufunc = None
+
+    def solve(S: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+        if gufunc is None:  # pragma: no cover
+            out[...] = np.linalg.solve(S, B)
+        else:
+            gufunc(S, B, out=out, signature="dd->d")
+
+    return solve
+
+
+def _raise_singular(kind: str, flag: int) -> None:
+    raise np.linalg.LinAlgError("singular matrix")
+
+
+def _singular_raises() -> Any:
+    """The floating-point state under which the solve gufunc raises on a singular
+    matrix (as :func:`numpy.linalg.solve` sets it)."""
+    return np.errstate(
+        call=_raise_singular, invalid="call", over="ignore", divide="ignore", under="ignore"
+    )
 
 
 def kalman_gains(
@@ -105,6 +142,7 @@ def kalman_gains(
         DT[:ln, c] = dts[i][s : s + ln]
         R[:ln, c] = Rs[i][s : s + ln]
     q11, q12, q22 = (x.reshape(L, C, n) for x in _qd_blocks(DT.ravel(), Q_p, Q_tau))
+    qdiag = np.concatenate([q11, q22], axis=2)  # (L, C, 2n): the diagonal of Q_d
     lens = np.array([ln for _, _, ln in segs])
     first = np.array([s == 0 for _, s, _ in segs])
     # start covariances (C, 2n, 2n): the log's P0 everywhere in pass 1
@@ -113,51 +151,60 @@ def kalman_gains(
     active = np.arange(C)
     passes = 0
     m = 2 * n
-    while active.size:
-        passes += 1
-        P = start[active]
-        Pp = np.empty_like(P)
-        G = np.empty((L, active.size, n, 2 * n))
-        last = lens[active] - 1
-        for k in range(int(lens[active].max())):
-            d = DT[k, active][:, None, None]
-            A, B, Cl, D = P[:, :n, :n], P[:, :n, n:], P[:, n:, :n], P[:, n:, n:]
-            dD = d * D
-            Pp[:, :n, :n] = A + d * (B + Cl) + d * dD
-            Pp[:, :n, n:] = B + dD
-            Pp[:, n:, :n] = Cl + dD
-            Pp[:, n:, n:] = D
-            flat = Pp.reshape(-1, m * m)  # the diagonals of the blocks, as strided views
-            flat[:, : n * (m + 1) : m + 1] += q11[k, active]
-            flat[:, n : n * m : m + 1] += q12[k, active]
-            flat[:, n * m :: m + 1] += q12[k, active]
-            flat[:, n * (m + 1) :: m + 1] += q22[k, active]
-            top = Pp[:, :n]
-            try:
-                Kt = np.linalg.solve(top[:, :, :n] + R[k, active], top)
-            except np.linalg.LinAlgError:
-                raise InputError(
-                    f"kalman: innovation covariance singular near step {k} of a segment"
-                ) from None
-            G[k] = Kt
-            P = Pp - np.matmul(Kt.transpose(0, 2, 1), top)
-            P += P.transpose(0, 2, 1)
-            P *= 0.5
-            done = np.nonzero(last == k)[0]
-            if done.size:
-                end[active[done]] = P[done]
-        for j, c in enumerate(active):
-            i, s, ln = segs[c]
-            out[i][s : s + ln] = G[:ln, j]
-        # a segment's exact start is its predecessor's end
-        new_start = start.copy()
-        nf = np.nonzero(~first)[0]
-        new_start[nf] = end[nf - 1]
-        scale = np.abs(end).max(axis=(1, 2))
-        moved = np.abs(new_start - start).max(axis=(1, 2)) > tol * np.maximum(scale, 1e-300)
-        moved[first] = False
-        start = new_start
-        active = np.nonzero(moved)[0]
-        if passes > C:  # cannot happen (one more segment is exact per pass)
-            raise RuntimeError("kalman: covariance recursion did not converge")
+    solve = _solver()
+    with _singular_raises():
+        while active.size:
+            passes += 1
+            every = active.size == C
+            sel = slice(None) if every else active
+            dt_a = DT[:, sel][..., None, None]
+            dt2_a = dt_a * dt_a
+            R_a, qd_a, q12_a = R[:, sel], qdiag[:, sel], q12[:, sel]
+            ends = {}
+            for j, ln in enumerate(lens[active]):
+                ends.setdefault(int(ln) - 1, []).append(j)
+            P = start[active]
+            Pp = np.empty_like(P)
+            flat = Pp.reshape(-1, m * m)  # the diagonals of Pp and of its blocks, as strided views
+            diag, up, low = flat[:, :: m + 1], flat[:, n : n * m : m + 1], flat[:, n * m :: m + 1]
+            G = np.empty((L, active.size, n, m))
+            for k in range(int(lens[active].max())):
+                d = dt_a[k]
+                A, B, Cl, D = P[:, :n, :n], P[:, :n, n:], P[:, n:, :n], P[:, n:, n:]
+                dD = d * D
+                Pp[:, :n, :n] = A + d * (B + Cl) + dt2_a[k] * D
+                Pp[:, :n, n:] = B + dD
+                Pp[:, n:, :n] = Cl + dD
+                Pp[:, n:, n:] = D
+                diag += qd_a[k]
+                up += q12_a[k]
+                low += q12_a[k]
+                top = Pp[:, :n]
+                Kt = G[k]
+                try:
+                    solve(top[:, :, :n] + R_a[k], top, Kt)
+                except np.linalg.LinAlgError:
+                    raise InputError(
+                        f"kalman: innovation covariance singular near step {k} of a segment"
+                    ) from None
+                P = Pp - np.matmul(Kt.transpose(0, 2, 1), top)
+                P += P.transpose(0, 2, 1)
+                P *= 0.5
+                done = ends.get(k)
+                if done is not None:
+                    end[active[done]] = P[done]
+            for j, c in enumerate(active):
+                i, s, ln = segs[c]
+                out[i][s : s + ln] = G[:ln, j]
+            # a segment's exact start is its predecessor's end
+            new_start = start.copy()
+            nf = np.nonzero(~first)[0]
+            new_start[nf] = end[nf - 1]
+            scale = np.abs(end).max(axis=(1, 2))
+            moved = np.abs(new_start - start).max(axis=(1, 2)) > tol * np.maximum(scale, 1e-300)
+            moved[first] = False
+            start = new_start
+            active = np.nonzero(moved)[0]
+            if passes > C:  # cannot happen (one more segment is exact per pass)
+                raise RuntimeError("kalman: covariance recursion did not converge")
     return out, passes

@@ -1,18 +1,21 @@
 """Model stage: generated NumPy kernels against Pinocchio called sample by sample.
 
-All batch timings use the same random samples (30,000 by default). Each timing is
-the best of a few repetitions (the machine is shared, the best run is the least
-disturbed one). ``ratio`` is Pinocchio's time divided by ours: above 1 means the
-generated code is faster. Every comparison also checks that both sides computed
-the same numbers (a wrong result is an error, not a benchmark row).
+All batch timings use the same random samples (30,000 by default). Ours and
+Pinocchio's are timed in interleaved repetitions (one of each per round, so both see
+the same load of the shared machine); value and baseline are the medians over the
+rounds. ``ratio`` is Pinocchio's median divided by ours: above 1 means the generated
+code is faster; the targets are >= 4 for the regressor and >= 2 for M(q). Every
+comparison also checks that both sides computed the same numbers (a wrong result is
+an error, not a benchmark row). The last row notes the machine's load.
 """
 
 from __future__ import annotations
 
-import time
+import os
 from collections.abc import Callable
 
 import numpy as np
+from _timing import interleaved, load_note, median
 
 from ursafe.config import DEFAULT_URDF
 from ursafe.model import load_robot
@@ -20,19 +23,17 @@ from ursafe.model.symbolic import PARAMS_PER_LINK
 
 N_SAMPLES = 30_000
 N_SCALAR = 2_000
-REPEATS = 5
+REPEATS = 7
 #: our rigid-body column order taken from Pinocchio's [m h Ixx Ixy Iyy Ixz Iyz Izz]
 PIN_PERM = [4, 5, 7, 6, 8, 9, 1, 2, 3, 0]
 
 
-def best_time(fn: Callable[[], object], repeats: int = REPEATS) -> tuple[float, object]:
-    """Best wall time of ``repeats`` calls of ``fn`` and the last result."""
-    best, out = np.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+def pair_time(
+    ours: Callable[[], object], theirs: Callable[[], object], repeats: int = REPEATS
+) -> tuple[float, float, object, object]:
+    """Medians of interleaved repetitions of ``ours`` and ``theirs``, and their last results."""
+    times, last, _ = interleaved({"ours": ours, "theirs": theirs}, repeats)
+    return median(times["ours"]), median(times["theirs"]), last["ours"], last["theirs"]
 
 
 def _rel_err(a: np.ndarray, b: np.ndarray) -> float:
@@ -78,7 +79,6 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
     rigid = np.array([PARAMS_PER_LINK * i + k for i in range(robot.n) for k in range(10)])
     pin_cols = np.array([10 * i + p for i in range(robot.n) for p in PIN_PERM])
     robot.observation_matrix(q[:100], qd[:100], qdd[:100])  # warm up
-    t_ours, W = best_time(lambda: robot.observation_matrix(q, qd, qdd))
 
     def pin_regressor(Wp: np.ndarray | None = None) -> np.ndarray:
         if Wp is None:  # a fresh W, like the generated side returns
@@ -87,9 +87,15 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
             Wp[k::N] = pin.computeJointTorqueRegressor(model, data, q[k], qd[k], qdd[k])
         return Wp
 
-    t_pin, Wp = best_time(pin_regressor)
+    t_ours, t_pin, W, Wp = pair_time(lambda: robot.observation_matrix(q, qd, qdd), pin_regressor)
     reused = np.zeros_like(Wp)
-    t_pin_reused, _ = best_time(lambda: pin_regressor(reused))
+    buf = robot.regressor_T(q[:1], qd[:1], qdd[:1])  # noqa: F841  (warm the code path)
+    buf = np.zeros((robot.n_params, robot.n, N))
+    robot.observation_matrix(q, qd, qdd, buffer=buf)  # touch it once
+    pin_regressor(reused)
+    t_ours_reused, t_pin_reused, W2, _ = pair_time(
+        lambda: robot.observation_matrix(q, qd, qdd, buffer=buf), lambda: pin_regressor(reused)
+    )
     err = _check("regressor", W[:, rigid], Wp[:, pin_cols])
     rows.append(
         _row(
@@ -107,10 +113,6 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
         )
     )
 
-    buf = robot.regressor_T(q[:1], qd[:1], qdd[:1])  # noqa: F841  (warm the code path)
-    buf = np.zeros((robot.n_params, robot.n, N))
-    robot.observation_matrix(q, qd, qdd, buffer=buf)  # touch it once
-    t_ours_reused, W2 = best_time(lambda: robot.observation_matrix(q, qd, qdd, buffer=buf))
     _check("regressor (reused buffer)", W2, W)
     rows.append(
         _row(
@@ -127,7 +129,6 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
 
     # ---- M(q), C^T qd, g(q) batch against Pinocchio per sample
     robot.mass_matrix(q[:100], pi)
-    t_ours, M = best_time(lambda: robot.mass_matrix(q, pi))
 
     def pin_crba() -> np.ndarray:
         Mp = np.empty((N, robot.n, robot.n))
@@ -135,7 +136,7 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
             Mp[k] = pin.crba(model, data, q[k])
         return Mp
 
-    t_pin, Mp = best_time(pin_crba)
+    t_ours, t_pin, M, Mp = pair_time(lambda: robot.mass_matrix(q, pi), pin_crba)
     err = _check("M", np.triu(M), np.triu(Mp))
     rows.append(
         _row(
@@ -149,15 +150,13 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
         )
     )
 
-    t_ours, CT = best_time(lambda: robot.coriolis_transpose(q, qd, pi))
-
     def pin_ctqd() -> np.ndarray:
         CTp = np.empty((N, robot.n))
         for k in range(N):
             CTp[k] = pin.computeCoriolisMatrix(model, data, q[k], qd[k]).T @ qd[k]
         return CTp
 
-    t_pin, CTp = best_time(pin_ctqd)
+    t_ours, t_pin, CT, CTp = pair_time(lambda: robot.coriolis_transpose(q, qd, pi), pin_ctqd)
     err = _check("C^T qd", CT, CTp)
     rows.append(
         _row(
@@ -170,15 +169,13 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
         )
     )
 
-    t_ours, g = best_time(lambda: robot.gravity(q, pi))
-
     def pin_gravity() -> np.ndarray:
         gp = np.empty((N, robot.n))
         for k in range(N):
             gp[k] = pin.computeGeneralizedGravity(model, data, q[k])
         return gp
 
-    t_pin, gp = best_time(pin_gravity)
+    t_ours, t_pin, g, gp = pair_time(lambda: robot.gravity(q, pi), pin_gravity)
     err = _check("g", g, gp)
     rows.append(
         _row(
@@ -220,17 +217,25 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
     ]
     for name, ours, theirs, note in cases:
         _check(name, np.array([ours(k) for k in range(5)]), np.array([theirs(k) for k in range(5)]))
-        t_ours, _ = best_time(lambda ours=ours: [ours(k) for k in range(S)])
-        t_pin, _ = best_time(lambda theirs=theirs: [theirs(k) for k in range(S)])
+        t_ours, t_pin, _, _ = pair_time(
+            lambda ours=ours: [ours(k) for k in range(S)],
+            lambda theirs=theirs: [theirs(k) for k in range(S)],
+        )
         rows.append(
             _row(name, t_ours, t_pin, S, "us/call", f"{note}; plain floats, tuple parameters")
         )
+    rows.append(
+        {
+            "name": "machine load during the model rounds",
+            "value": os.getloadavg()[0],
+            "unit": "(1-min load average)",
+            "note": f"{load_note()}; medians of {REPEATS} interleaved rounds per row",
+        }
+    )
     return rows
 
 
 if __name__ == "__main__":  # pragma: no cover
     for r in run():
-        print(
-            f"{r['name']:45s} {r['value']:8.3f} {r['unit']:10s} pin {r['baseline']:8.3f}"
-            f"  ratio {r['ratio']:.2f}"
-        )
+        pin = f"pin {r['baseline']:8.3f}  ratio {r['ratio']:.2f}" if "baseline" in r else ""
+        print(f"{r['name']:45s} {r['value']:8.3f} {r['unit']:10s} {pin}")

@@ -3,6 +3,9 @@ bad input and (slow) the paper's N = 12, T = 30 comparison."""
 
 from __future__ import annotations
 
+import dataclasses
+import os
+
 import numpy as np
 import pytest
 
@@ -163,3 +166,69 @@ def test_n12_t30_beats_the_paper(real_data, regressor, limits, q0, cfg):
     print(f"\nN=12 T=30: ours cond {res.cond:.2f} in {res.wall_time_s:.0f} s; the paper's "
           f"trajectory {cond_paper:.2f} with our base regressor (paper: {PAPER_COND})")  # fmt: skip
     assert res.cond <= cond_paper
+
+
+@pytest.fixture(scope="module")
+def four_starts(regressor, limits, q0):
+    """Four seeded starts, serial and without pruning: the reference of the tests below."""
+    s = OptimizeSettings(harmonics=3, period=6.0, restarts=4, seed=2, maxiter=60, prune=False)
+    return optimize_trajectory(regressor, limits, q0, s), s
+
+
+def test_parallel_starts_equal_the_serial_ones(four_starts, regressor, limits, q0):
+    """Without pruning the starts do not depend on each other: two worker processes give
+    the serial result exactly, start by start."""
+    ref, s = four_starts
+    par = optimize_trajectory(regressor, limits, q0, dataclasses.replace(s, workers=2))
+    assert np.array_equal(par.trajectory.vector, ref.trajectory.vector)
+    assert [st.cond for st in par.starts] == [st.cond for st in ref.starts]
+    assert par.trajectory.meta["provenance"]["workers"] == 2
+    assert ref.trajectory.meta["provenance"]["workers"] == 1
+
+
+def test_pruning_is_deterministic_and_keeps_what_it_does_not_stop(
+    four_starts, regressor, limits, q0
+):
+    """A pruned run: the same result twice for a seed and a number of workers; the starts it
+    did not stop are the unpruned run's, and it never keeps a worse best."""
+    ref, s = four_starts
+    for workers in (1, 2):
+        s2 = dataclasses.replace(s, prune=True, workers=workers)
+        a = optimize_trajectory(regressor, limits, q0, s2)
+        b = optimize_trajectory(regressor, limits, q0, s2)
+        assert np.array_equal(a.trajectory.vector, b.trajectory.vector)
+        assert [st.status for st in a.starts] == [st.status for st in b.starts]
+        for st, st_ref in zip(a.starts, ref.starts, strict=True):
+            assert st.status in ("done", "stopped: cannot beat the best")
+            if st.status == "done":
+                assert st.cond == st_ref.cond
+            else:  # stopped early: no better than where the full start ends
+                assert st.objective >= st_ref.objective - 1e-12
+        assert a.cond >= ref.cond - 1e-12 or a.cond == min(st.cond for st in ref.starts)
+        assert a.report.within_limits
+
+
+def test_time_budget_stops_and_keeps_a_valid_result(regressor, limits, q0):
+    s = OptimizeSettings(harmonics=3, period=6.0, restarts=6, seed=3, maxiter=200,
+                         time_budget=0.3)  # fmt: skip
+    res = optimize_trajectory(regressor, limits, q0, s)
+    prov = res.trajectory.meta["provenance"]
+    stopped = [st for st in res.starts if st.status == "stopped: time budget"]
+    assert prov["starts_not_run"] + len(stopped) >= 1
+    assert len(res.starts) + prov["starts_not_run"] == 6
+    assert res.report.within_limits
+    assert check_trajectory(res.trajectory, limits, dt=0.001).within_limits
+    for kw in ({"workers": -1}, {"time_budget": 0.0}, {"time_budget": float("nan")}):
+        with pytest.raises(InputError):
+            OptimizeSettings(**{"harmonics": 2, "period": 4.0, **kw}).validate()
+
+
+def test_workers_from_the_config(cfg):
+    from ursafe.trajectory.optimize import resolve_workers
+
+    s = OptimizeSettings.from_config(cfg["trajectory"], harmonics=2, period=4.0)
+    assert s.workers == cfg["trajectory"]["workers"] and s.time_budget is None
+    assert resolve_workers(0, 8) == min(8, len(os.sched_getaffinity(0)))
+    assert resolve_workers(5, 3) == 3 and resolve_workers(1, 8) == 1
+    s = OptimizeSettings.from_config({**cfg["trajectory"], "time_budget": 90.0}, harmonics=2)
+    assert s.time_budget == 90.0

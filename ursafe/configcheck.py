@@ -79,6 +79,8 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "trajectory.max_refine": NONNEG,
     "trajectory.max_rounds": ATLEAST1,
     "trajectory.round_tol": NONNEG,
+    "trajectory.workers": NONNEG,
+    "trajectory.time_budget": NONNEG,
     "trajectory.sweep_harmonics": ATLEAST1,
     "trajectory.sweep_periods": POS,
     "trajectory.sweep_restarts": ATLEAST1,

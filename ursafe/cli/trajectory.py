@@ -73,10 +73,22 @@ def trajectory_group() -> None:
 @click.option("--objective", type=click.Choice(["cond", "logdet"]), default=None)
 @click.option("--seed", type=int, default=None, help="Seed of the random starts (config: 0).")
 @click.option("--restarts", type=int, default=None, help="Random starts (config: 8).")
+@click.option(
+    "--workers", type=click.IntRange(min=0), default=None,
+    help="Starts run in parallel processes (0: every usable core; config: 0). The result "
+    "is deterministic for a seed and a number of workers.",
+)  # fmt: skip
+@click.option(
+    "--time-budget", type=click.FloatRange(min=0.0, min_open=True), default=None, metavar="S",
+    help="Wall-time budget in s: no start begins after it, running starts stop at it and "
+    "the best so far is kept (the result then depends on the machine's speed).",
+)  # fmt: skip
 @CONFIG_OPT
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
 @handle_errors
-def optimize_cmd(harmonics, period, objective, seed, restarts, config, output) -> None:
+def optimize_cmd(
+    harmonics, period, objective, seed, restarts, workers, time_budget, config, output
+) -> None:
     """Minimise cond(W_b) (or -log det) subject to the joint limits; write the JSON file."""
     from ursafe.trajectory.fileformat import save_trajectory
 
@@ -84,7 +96,7 @@ def optimize_cmd(harmonics, period, objective, seed, restarts, config, output) -
     where = f"{config or 'configs/ur10e.toml'}: [trajectory]"
     res = _run_optimize(
         cfg, sec, where, harmonics=harmonics, period=period, objective=objective,
-        seed=seed, restarts=restarts,
+        seed=seed, restarts=restarts, workers=workers, time_budget=time_budget,
     )  # fmt: skip
     save_trajectory(output, res.trajectory)
     rep = res.report

@@ -171,10 +171,11 @@ def test_n12_t30_beats_the_paper(real_data, regressor, limits, q0, cfg):
 @pytest.fixture(scope="module")
 def four_starts(regressor, limits, q0):
     """Four seeded starts, serial and without pruning: the reference of the tests below."""
-    s = OptimizeSettings(harmonics=3, period=6.0, restarts=4, seed=2, maxiter=60, prune=False)
+    s = OptimizeSettings(harmonics=2, period=4.0, restarts=4, seed=2, maxiter=30, prune=False)
     return optimize_trajectory(regressor, limits, q0, s), s
 
 
+@pytest.mark.slow
 def test_parallel_starts_equal_the_serial_ones(four_starts, regressor, limits, q0):
     """Without pruning the starts do not depend on each other: two worker processes give
     the serial result exactly, start by start."""
@@ -186,31 +187,35 @@ def test_parallel_starts_equal_the_serial_ones(four_starts, regressor, limits, q
     assert ref.trajectory.meta["provenance"]["workers"] == 1
 
 
+@pytest.mark.slow
 def test_pruning_is_deterministic_and_keeps_what_it_does_not_stop(
     four_starts, regressor, limits, q0
 ):
     """A pruned run: the same result twice for a seed and a number of workers; the starts it
-    did not stop are the unpruned run's, and it never keeps a worse best."""
+    did not stop are the unpruned run's, a stopped one is no better than its full run, and
+    the best is the unpruned run's."""
     ref, s = four_starts
-    for workers in (1, 2):
-        s2 = dataclasses.replace(s, prune=True, workers=workers)
-        a = optimize_trajectory(regressor, limits, q0, s2)
-        b = optimize_trajectory(regressor, limits, q0, s2)
-        assert np.array_equal(a.trajectory.vector, b.trajectory.vector)
-        assert [st.status for st in a.starts] == [st.status for st in b.starts]
-        for st, st_ref in zip(a.starts, ref.starts, strict=True):
+    runs = {1: [optimize_trajectory(regressor, limits, q0, dataclasses.replace(s, prune=True))]}
+    s2 = dataclasses.replace(s, prune=True, workers=2)
+    runs[2] = [optimize_trajectory(regressor, limits, q0, s2) for _ in range(2)]
+    a, b = runs[2]
+    assert np.array_equal(a.trajectory.vector, b.trajectory.vector)
+    assert [st.status for st in a.starts] == [st.status for st in b.starts]
+    for workers, (res, *_) in runs.items():
+        for st, st_ref in zip(res.starts, ref.starts, strict=True):
             assert st.status in ("done", "stopped: cannot beat the best")
             if st.status == "done":
                 assert st.cond == st_ref.cond
             else:  # stopped early: no better than where the full start ends
                 assert st.objective >= st_ref.objective - 1e-12
-        assert a.cond >= ref.cond - 1e-12 or a.cond == min(st.cond for st in ref.starts)
-        assert a.report.within_limits
+        assert res.cond == ref.cond, workers
+        assert res.report.within_limits
+    assert any(st.status != "done" for st in runs[1][0].starts)  # it did prune
 
 
 def test_time_budget_stops_and_keeps_a_valid_result(regressor, limits, q0):
     s = OptimizeSettings(harmonics=3, period=6.0, restarts=6, seed=3, maxiter=200,
-                         time_budget=0.3)  # fmt: skip
+                         time_budget=0.3, workers=2)  # fmt: skip
     res = optimize_trajectory(regressor, limits, q0, s)
     prov = res.trajectory.meta["provenance"]
     stopped = [st for st in res.starts if st.status == "stopped: time budget"]

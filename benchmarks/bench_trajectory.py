@@ -2,13 +2,16 @@
 
 Rows:
 
-* wall time of the whole optimisation (the config's seeded restarts, seed 0), against
-  the paper's "up to 10 h on a usual desktop computer" (MATLAB patternsearch); the
-  issue's target is < 5 min on this 2-core machine;
+* wall time of the whole optimisation (the config's seeded restarts, seed 0, the
+  starts in parallel on every usable core, pruning on), against the paper's "up to
+  10 h on a usual desktop computer" (MATLAB patternsearch); the target is < 120 s on
+  this 2-core machine; the machine's load before and after is noted (the time is
+  wall-clock, so a shared machine makes it pessimistic);
 * the achieved cond(W_b) (our base regressor, 0.1 s midpoint grid) against the
-  paper's own N = 12, T = 30 trajectory evaluated the same way (imported from
-  ``ptrnSrch_N12T30QR.mat`` when ``../shared`` is present); the paper reports 93.27
-  with its authors' base-column choice;
+  paper's own N = 12, T = 30 trajectory evaluated the same way in the same run
+  (imported from ``ptrnSrch_N12T30QR.mat`` when the shared folder is present); the
+  target is <= 0.5x the paper's; the paper reports 93.27 with its authors'
+  base-column choice;
 * one objective + gradient evaluation (the inner loop of SLSQP).
 
 ``ratio`` = baseline / value (> 1: faster, or better conditioned, than the paper).
@@ -20,12 +23,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _cpp_baseline import shared_dir
+from _timing import load_note
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-PAPER_MAT = (
-    ROOT.parent / "shared" / "data" / "ur10e-real" / "trajectories" / "ptrnSrch_N12T30QR.mat"
-)
+PAPER_MAT = shared_dir() / "data" / "ur10e-real" / "trajectories" / "ptrnSrch_N12T30QR.mat"
+TARGET_S = 120.0
 PAPER_HOURS = 10.0
 PAPER_COND = 93.27
 
@@ -50,6 +54,9 @@ def run() -> list[dict]:
     q0 = np.array(sec["q0"])
     regressor, _ = base_model_from_config(cfg)
     s = OptimizeSettings.from_config(sec, harmonics=12, period=30.0, seed=0)
+    from ursafe.trajectory.optimize import resolve_workers
+
+    workers = resolve_workers(s.workers, s.restarts)
     rows: list[dict] = []
 
     # one objective + gradient evaluation
@@ -69,18 +76,24 @@ def run() -> list[dict]:
         "note": "31 batched base-regressor calls per gradient (chain rule via q, qd, qdd)",
     })  # fmt: skip
 
+    load_before = load_note()
     t0 = time.perf_counter()
     res = optimize_trajectory(regressor, limits, q0, s)
     wall = time.perf_counter() - t0
+    prov = res.trajectory.meta["provenance"]
+    stopped = sum(1 for st in res.starts if st.status != "done")
     rows.append({
-        "name": f"trajectory: optimize N=12 T=30 ({s.restarts} seeded starts, seed 0)",
+        "name": f"trajectory: optimize N=12 T=30 ({s.restarts} seeded starts, seed 0, "
+                f"{workers} workers)",
         "value": wall, "unit": "s",
-        "baseline": PAPER_HOURS * 3600.0, "baseline_unit": "s",
+        "baseline": PAPER_HOURS * 3600.0, "baseline_unit": "s (the paper: up to 10 h)",
         "ratio": PAPER_HOURS * 3600.0 / wall,
-        "note": "baseline: the paper's 'up to 10 h' (MATLAB patternsearch); target < 300 s; "
-                f"result within every limit on a 0.01 s grid: {res.report.within_limits}",
+        "note": f"target < {TARGET_S:g} s: {'met' if wall < TARGET_S else 'missed'} "
+                f"({wall / TARGET_S:.2f}x the target); {stopped} start(s) stopped early as "
+                f"unable to beat the best, {prov['starts_not_run']} not run; within every "
+                f"limit on a 0.01 s grid: {res.report.within_limits}; load before: "
+                f"{load_before}, after: {load_note()}",
     })  # fmt: skip
-
     paper_cond = None
     if PAPER_MAT.exists():
         paper = import_mat(PAPER_MAT)
@@ -99,7 +112,8 @@ def run() -> list[dict]:
         "value": res.cond, "unit": "",
         "baseline": paper_cond if paper_cond is not None else PAPER_COND,
         "ratio": (paper_cond if paper_cond is not None else PAPER_COND) / res.cond,
-        "note": "baseline: the paper's trajectory with our base regressor (same grid)"
+        "note": (f"baseline: the paper's trajectory with our base regressor (same grid, same "
+                 f"run); target ratio >= 2: {'met' if paper_cond / res.cond >= 2 else 'missed'}")
                 if paper_cond is not None else "baseline: the paper's reported 93.27",
     })  # fmt: skip
     return rows

@@ -13,6 +13,11 @@ over segments of every log):
    before, and only the segments whose start changed are run again;
 3. it stops when no start changes (bitwise, up to ``tol``).
 
+A segment run again stops early when, at one of its checkpoints (every
+:data:`CHECK` steps), its covariance meets that of its previous computation: from
+there on the earlier gains stand. By default the segments are at least
+:data:`SEGMENT` steps long and at most :data:`MAX_SEGMENTS` many.
+
 A segment that starts from the exact covariance computes the exact recursion, so
 after pass ``j`` at least the first ``j`` segments of each log are exact: the result
 is the sequential recursion (to rounding, ~1e-15), whatever the convergence. The
@@ -45,9 +50,15 @@ from ursafe.errors import InputError
 
 __all__ = ["kalman_gains"]
 
-#: Default segment length [steps] (long enough for the recursion to forget a wrong
-#: start within one segment for the usual tunings; short enough for few Python steps).
+#: Shortest default segment [steps]: short enough for few Python-level steps per pass
+#: on one log, long enough to amortise the warm-up.
 SEGMENT = 256
+#: At most this many segments by default (longer segments for many steps: the cost of
+#: a step is then in the batched arithmetic, not in Python).
+MAX_SEGMENTS = 64
+#: Steps between the checkpoints at which a segment run again stops early, when it
+#: has joined its previous computation.
+CHECK = 16
 
 
 def _qd_blocks(dt: np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -108,7 +119,8 @@ def kalman_gains(
     Rs : sequence of (K_i, n, n) measurement covariances of the steps (samples 1..N-1).
     P0s : sequence of (2n, 2n) initial covariances.
     Q_p, Q_tau : (n,) noise intensities.
-    segment : steps per segment (default :data:`SEGMENT`).
+    segment : steps per segment (default: :data:`SEGMENT`, longer for many steps so
+        that there are at most :data:`MAX_SEGMENTS`).
     tol : a segment is run again when its start moved by more than
         ``tol * max|P|`` (0: any change; the default is a few rounding errors).
 
@@ -120,82 +132,118 @@ def kalman_gains(
     Raises
     ------
     InputError
-        The innovation covariance of some step is not positive definite.
+        The innovation covariance of some step is singular.
     """
     n = int(np.asarray(Q_p).shape[0])
-    L = SEGMENT if segment is None else int(segment)
+    m = 2 * n
+    lens_log = [int(dt.shape[0]) for dt in dts]
+    total = sum(lens_log)
+    if segment is None:
+        L = max(SEGMENT, -(-total // MAX_SEGMENTS))
+    else:
+        L = int(segment)
     if L < 1:
         raise InputError(f"kalman: segment length must be >= 1, got {L}")
+    out = [np.empty((k, n, m)) for k in lens_log]
+    # all steps of all logs in one array, and a dummy step (dt = 0, R = I) for padding
+    offs = np.cumsum([0, *lens_log])
+    DTall = np.concatenate([*(np.asarray(dt, dtype=float) for dt in dts), [0.0]])
+    Rall = np.concatenate([*(np.asarray(r, dtype=float) for r in Rs), np.eye(n)[None]])
+    dummy = total
     # the segments: (log, first step, length)
     segs: list[tuple[int, int, int]] = []
-    for i, dt in enumerate(dts):
-        K = int(dt.shape[0])
-        segs += [(i, s, min(L, K - s)) for s in range(0, K, L)]
-    out = [np.empty((int(dt.shape[0]), n, 2 * n)) for dt in dts]
+    for i, k in enumerate(lens_log):
+        segs += [(i, s, min(L, k - s)) for s in range(0, k, L)]
     C = len(segs)
     if C == 0:
         return out, 0
-    # padded time-major inputs (L, C, ...): dt = 0 and R = I after a segment's end
-    DT = np.zeros((L, C))
-    R = np.broadcast_to(np.eye(n), (L, C, n, n)).copy()
-    for c, (i, s, ln) in enumerate(segs):
-        DT[:ln, c] = dts[i][s : s + ln]
-        R[:ln, c] = Rs[i][s : s + ln]
-    q11, q12, q22 = (x.reshape(L, C, n) for x in _qd_blocks(DT.ravel(), Q_p, Q_tau))
-    qdiag = np.concatenate([q11, q22], axis=2)  # (L, C, 2n): the diagonal of Q_d
+    seg_log = np.array([i for i, _, _ in segs])
+    seg_s = np.array([s for _, s, _ in segs])
     lens = np.array([ln for _, _, ln in segs])
-    first = np.array([s == 0 for _, s, _ in segs])
-    # start covariances (C, 2n, 2n): the log's P0 everywhere in pass 1
-    start = np.stack([np.asarray(P0s[i], dtype=float) for i, _, _ in segs])
+    first = seg_s == 0
+    start = np.stack([np.asarray(P0s[i], dtype=float) for i in seg_log])
     end = np.empty_like(start)
+    # the covariance every CHECK steps of each segment's latest computation
+    checkpoints = np.empty((C, -(-int(lens.max()) // CHECK) + 1, m, m))
     active = np.arange(C)
     passes = 0
-    m = 2 * n
     solve = _solver()
     with _singular_raises():
         while active.size:
             passes += 1
-            every = active.size == C
-            sel = slice(None) if every else active
-            dt_a = DT[:, sel][..., None, None]
+            rows = lens[active]
+            Lw = int(rows.max())
+            k = np.arange(Lw)[:, None]
+            idx = offs[seg_log[active]] + seg_s[active] + k  # (Lw, Ca) global steps
+            idx = np.where(k < rows, idx, dummy)
+            dt_a = DTall[idx][..., None, None]
             dt2_a = dt_a * dt_a
-            R_a, qd_a, q12_a = R[:, sel], qdiag[:, sel], q12[:, sel]
-            ends = {}
-            for j, ln in enumerate(lens[active]):
-                ends.setdefault(int(ln) - 1, []).append(j)
+            R_a = Rall[idx]
+            q11, q12, q22 = (
+                x.reshape(Lw, active.size, n) for x in _qd_blocks(DTall[idx].ravel(), Q_p, Q_tau)
+            )
+            qd_a = np.concatenate([q11, q22], axis=2)  # the diagonal of Q_d
+            marks: dict[int, list[int]] = {}
+            for j in range(active.size):
+                marks.setdefault(int(rows[j]) - 1, []).append(j)
             P = start[active]
-            Pp = np.empty_like(P)
-            flat = Pp.reshape(-1, m * m)  # the diagonals of Pp and of its blocks, as strided views
-            diag, up, low = flat[:, :: m + 1], flat[:, n : n * m : m + 1], flat[:, n * m :: m + 1]
-            G = np.empty((L, active.size, n, m))
-            for k in range(int(lens[active].max())):
-                d = dt_a[k]
+            G = np.empty((Lw, active.size, n, m))
+            cols = np.arange(active.size)  # the segments still running in this pass
+            stop = rows.copy()  # where each segment's new gains end (early: joined pass 1)
+            for kk in range(Lw):
+                if kk and kk % CHECK == 0:
+                    # a segment that meets its previous computation's covariance here
+                    # goes on as it did then: its remaining gains and its end stand
+                    b = kk // CHECK
+                    live = kk < rows[cols]
+                    if passes > 1:
+                        prev = checkpoints[active[cols], b]
+                        err = np.abs(P - prev).max(axis=(1, 2))
+                        same = err <= tol * np.maximum(np.abs(prev).max(axis=(1, 2)), 1e-300)
+                        stop[cols[same & live]] = kk
+                        live &= ~same
+                    checkpoints[active[cols[live]], b] = P[live]
+                    if not live.all():
+                        cols, P = cols[live], P[live]
+                    if cols.size == 0:
+                        break
+                sub = None if cols.size == active.size else cols
+                d = dt_a[kk] if sub is None else dt_a[kk, sub]
+                d2 = dt2_a[kk] if sub is None else dt2_a[kk, sub]
                 A, B, Cl, D = P[:, :n, :n], P[:, :n, n:], P[:, n:, :n], P[:, n:, n:]
+                Pp = np.empty_like(P)
                 dD = d * D
-                Pp[:, :n, :n] = A + d * (B + Cl) + dt2_a[k] * D
+                Pp[:, :n, :n] = A + d * (B + Cl) + d2 * D
                 Pp[:, :n, n:] = B + dD
                 Pp[:, n:, :n] = Cl + dD
                 Pp[:, n:, n:] = D
-                diag += qd_a[k]
-                up += q12_a[k]
-                low += q12_a[k]
+                flat = Pp.reshape(-1, m * m)  # the diagonals of Pp and its blocks, as views
+                q12k = q12[kk] if sub is None else q12[kk, sub]
+                flat[:, :: m + 1] += qd_a[kk] if sub is None else qd_a[kk, sub]
+                flat[:, n : n * m : m + 1] += q12k
+                flat[:, n * m :: m + 1] += q12k
                 top = Pp[:, :n]
-                Kt = G[k]
+                Kt = G[kk] if sub is None else np.empty((cols.size, n, m))
+                S = top[:, :, :n] + (R_a[kk] if sub is None else R_a[kk, sub])
                 try:
-                    solve(top[:, :, :n] + R_a[k], top, Kt)
+                    solve(S, top, Kt)
                 except np.linalg.LinAlgError:
                     raise InputError(
-                        f"kalman: innovation covariance singular near step {k} of a segment"
+                        f"kalman: innovation covariance singular near step {kk} of a segment"
                     ) from None
+                if sub is not None:
+                    G[kk, sub] = Kt
                 P = Pp - np.matmul(Kt.transpose(0, 2, 1), top)
                 P += P.transpose(0, 2, 1)
                 P *= 0.5
-                done = ends.get(k)
-                if done is not None:
-                    end[active[done]] = P[done]
+                for j in marks.get(kk, ()):
+                    pos = np.searchsorted(cols, j)
+                    if pos < cols.size and cols[pos] == j:
+                        end[active[j]] = P[pos]
             for j, c in enumerate(active):
-                i, s, ln = segs[c]
-                out[i][s : s + ln] = G[:ln, j]
+                i, s0, _ = segs[c]
+                ln = int(stop[j])  # after an early stop, the earlier gains stand
+                out[i][s0 : s0 + ln] = G[:ln, j]
             # a segment's exact start is its predecessor's end
             new_start = start.copy()
             nf = np.nonzero(~first)[0]

@@ -375,8 +375,25 @@ def test_replay_group_uses_a_many_logs_replay_only_when_it_takes_every_setting(
     model, gains, mf = model_dynamics(sim / "arm01/model.json", th.get("friction_eps"))
     logs = [(str(p), read_log(p)) for p in sorted((sim / "arm01/logs").glob("*.h5"))]
     opts = DetectOptions()
+
+    def partial(model, gains, logs, thresholds, labels=None, log_names=None):  # too few settings
+        raise AssertionError("must not be called")
+
+    # detect_logs takes every setting of detect: the many-logs replay is used, and it
+    # gives the per-log replay's events (times and joints exactly, peaks to 1e-12)
+    batch, how = replay_group(model, gains, th, logs, opts, mf.pi)
+    assert how == "detect_logs"
+    real = pipeline.detect_logs
+    monkeypatch.setattr(pipeline, "detect_logs", partial)
     want, how = replay_group(model, gains, th, logs, opts, mf.pi)
     assert how == "detect_log" and all(isinstance(r, dict) for r in want)
+    for a, b in zip(batch, want, strict=True):
+        assert [(e["t_start"], e["t_end"], e["joints"]) for e in a["events"]] == [
+            (e["t_start"], e["t_end"], e["joints"]) for e in b["events"]
+        ]
+        for ea, eb in zip(a["events"], b["events"], strict=True):
+            assert abs(ea["peak"] - eb["peak"]) <= 1e-12 * max(1.0, abs(eb["peak"]))
+    monkeypatch.setattr(pipeline, "detect_logs", real)
     calls = []
 
     def full(model, gains, logs, thresholds, log_names=None, errors="raise", **kw):
@@ -391,13 +408,6 @@ def test_replay_group_uses_a_many_logs_replay_only_when_it_takes_every_setting(
     assert how == "detect_logs" and calls == ["report"]
     assert isinstance(got[0], Exception) and got[0].exit_code == 3
     assert got[1] == want[1]
-
-    def partial(model, gains, logs, thresholds, labels=None, log_names=None):  # too few settings
-        raise AssertionError("must not be called")
-
-    monkeypatch.setattr(pipeline, "detect_logs", partial)
-    got, how = replay_group(model, gains, th, logs, opts, mf.pi)
-    assert how == "detect_log" and got == want
 
 
 def test_simulate_fleet_refuses_without_writing(tmp_path):

@@ -20,6 +20,7 @@ CLI_MODULES = [
     "ursafe.cli.identification",
     "ursafe.cli.friction",
     "ursafe.cli.detection",
+    "ursafe.cli.live",
     "ursafe.cli.tuning",
     "ursafe.cli.evaluate",
     "ursafe.cli.pipeline",

@@ -1,0 +1,439 @@
+"""CLI commands for a running robot (thin layer over :mod:`ursafe.live`).
+
+``ursafe monitor HOST --model model.json --thresholds th.json [--record FILE.h5]``
+watches a UR controller over RTDE and prints collisions as they are declared;
+``ursafe record HOST -o log.h5 [--duration S]`` records it; ``ursafe fake-robot
+LOG.h5 [--host 127.0.0.x]`` replays a log as a controller (RTDE + Dashboard) to try
+both without a robot. See docs/monitor.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ursafe.cli.common import handle_errors, progress
+from ursafe.errors import EXIT_COLLISION, InputError
+
+_config_option = click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="TOML config merged over the built-in default ([live], [detection]).",
+)
+
+
+def _config(path: Path | None) -> dict[str, Any]:
+    from ursafe.config import load_config
+
+    return load_config(path)
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def _check_output(out: Path | None, inputs: list[Path]) -> None:
+    if out is None:
+        return
+    for p in inputs:
+        if _same(out, p):
+            raise InputError(f"{out}: the output is an input file; choose another path")
+    if out.suffix.lower() not in (".h5", ".hdf5"):
+        raise InputError(f"{out}: a recording is an HDF5 file (.h5)")
+    if not out.parent.is_dir():
+        raise InputError(f"{out}: folder {out.parent} does not exist")
+
+
+def _recorder_factory(robot: str, payload: float, host: str) -> Any:
+    from ursafe.live.recorder import LogRecorder
+
+    fields = [
+        "current_target",
+        "torque_target",
+        "extra/joint_control_output",
+        "extra/robot_mode",
+        "extra/safety_mode",
+    ]
+
+    def make(path: Path) -> LogRecorder:
+        return LogRecorder(
+            path,
+            fields=fields,
+            robot=robot,
+            payload_mass=payload,
+            source=f"RTDE {host} (ursafe live recording)",
+        )
+
+    return make
+
+
+def _summary_line(res: Any) -> str:
+    s = res.stats
+    return (
+        f"{s.received} samples received, {s.missed} missed ({s.gaps} gaps), {s.late} late, "
+        f"{s.repeated} repeated polls, {s.reconnects} reconnection(s); stopped: {res.stop_reason}"
+    )
+
+
+_live_options = [
+    click.option(
+        "--frequency",
+        type=click.FloatRange(min=1.0, max=500.0),
+        default=None,
+        metavar="HZ",
+        help="RTDE output frequency (default [live] frequency: 500, the e-Series rate).",
+    ),
+    click.option(
+        "--duration", type=click.FloatRange(min=0.0), default=None, metavar="S",
+        help="Stop after S seconds (default: until Ctrl-C).",
+    ),
+    click.option(
+        "--idle-exit", type=click.FloatRange(min=0.0), default=None, metavar="S",
+        help="Stop when connected but no new sample came for S seconds (end of a replay).",
+    ),
+    click.option(
+        "--reconnect-timeout", type=click.FloatRange(min=0.0), default=None, metavar="S",
+        help="Give up (exit 3) when a lost connection is not back within S s (default: never).",
+    ),
+]
+
+
+def _apply(options: list[Any]) -> Any:
+    def deco(f: Any) -> Any:
+        for o in reversed(options):
+            f = o(f)
+        return f
+
+    return deco
+
+
+@click.command("monitor")
+@click.argument("host")
+@click.option("--model", "model_path", required=True,
+              type=click.Path(dir_okay=False, path_type=Path), help="Identified model.json.")
+@click.option("--thresholds", "thresholds_path", required=True,
+              type=click.Path(dir_okay=False, path_type=Path), help="Thresholds JSON.")
+@click.option("--observer", "observers", multiple=True, metavar="LABEL",
+              help="Detector of the thresholds file to run (repeatable). Default: all of them.")
+@click.option("--record", "record_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Also record what was received (ursafe-log/1 HDF5).")
+@click.option("--on-collision", "on_collision", default=None, metavar="CMD",
+              help="Run CMD (no shell) at each collision, with URSAFE_T, URSAFE_JOINTS, "
+              "URSAFE_OBSERVER, URSAFE_PEAK in its environment. Not awaited.")
+@click.option("--protective-stop", is_flag=True,
+              help="Trigger a protective stop through ur_rtde's RTDEControlInterface at a "
+              "collision. It uploads ur_rtde's control script at start: read docs/monitor.md.")
+@click.option("--no-robot-check", is_flag=True,
+              help="Do not ask the Dashboard server (port 29999) for the robot's type.")
+@_apply(_live_options)
+@click.option("--json", "as_json", is_flag=True,
+              help="One JSON line per collision and per closed event, then a summary line.")
+@_config_option
+@handle_errors
+def monitor_cmd(
+    host: str,
+    model_path: Path,
+    thresholds_path: Path,
+    observers: tuple[str, ...],
+    record_path: Path | None,
+    on_collision: str | None,
+    protective_stop: bool,
+    no_robot_check: bool,
+    frequency: float | None,
+    duration: float | None,
+    idle_exit: float | None,
+    reconnect_timeout: float | None,
+    as_json: bool,
+    config_path: Path | None,
+) -> None:
+    """Watch a running UR over RTDE: streaming observers and thresholds, live.
+
+    Every new sample (500 Hz on e-Series) goes through the same observer step()
+    code `ursafe detect` replays, against the thresholds file's bounds; each
+    collision is printed when it is declared (time, joints, observer, peak, the
+    latency from receipt to decision), each event again when it closes. Late,
+    repeated and missed samples are counted from the controller's time stamp. A lost
+    connection is reported and retried; the observers then start again, with the
+    warm-up. This is a monitor, NOT a certified safety function. Exit 1 when a
+    collision was found, 0 when none, 3 when the robot could not be reached.
+    """
+    from ursafe.detection.modelfile import model_dynamics, read_model_file
+    from ursafe.detection.pipeline import read_thresholds
+    from ursafe.live.detector import LiveDetector
+    from ursafe.live.monitor import run_live
+    from ursafe.live.rtde import RTDESource, check_robot_model, require_ur_rtde
+
+    _check_output(record_path, [model_path, thresholds_path])
+    config = _config(config_path)
+    lcfg = config.get("live", {})
+    dcfg = config.get("detection", {})
+    require_ur_rtde()
+    th = read_thresholds(thresholds_path)
+    mf = read_model_file(model_path)
+    eps = th.get("friction_eps")
+    model, gains, _ = model_dynamics(model_path, friction_eps=eps)
+    robot = str(getattr(mf, "robot", "ur10e"))
+    det = LiveDetector(
+        model,
+        gains,
+        th,
+        labels=list(observers) or None,
+        merge_gap=float(dcfg.get("merge_gap", 0.2)),
+        warmup=float(dcfg.get("warmup", 1.0)),
+        min_samples=int(dcfg.get("min_samples", 3)),
+    )
+    if no_robot_check:
+        progress("robot type NOT checked (--no-robot-check)")
+    else:
+        chk = check_robot_model(host, robot, int(lcfg.get("dashboard_port", 29999)))
+        if not chk.ok:
+            raise InputError(chk.message)
+        progress(chk.message)
+    stopper = _protective_stop(host) if protective_stop else None
+    progress(
+        f"monitoring {host} with {', '.join(det.labels)} (warm-up {det.warmup:g} s); "
+        "this is a monitor, not a certified safety function"
+    )
+
+    def on_onset(o: Any, latency: float) -> None:
+        if stopper is not None:
+            stopper()
+        rec = {
+            "type": "collision",
+            "t": o.t,
+            "joints": o.joints,
+            "observer": o.observer,
+            "peak": o.peak,
+            "peak_joint": o.peak_joint,
+            "latency_ms": latency * 1e3,
+        }
+        if as_json:
+            click.echo(json.dumps(rec), nl=True)
+        else:
+            click.echo(
+                f"COLLISION t = {o.t:.3f} s joints {','.join(map(str, o.joints))} "
+                f"({o.observer}, peak {o.peak:.1f} N m at joint {o.peak_joint}, "
+                f"latency {latency * 1e3:.2f} ms)"
+            )
+        if on_collision:
+            _run_action(on_collision, o)
+
+    def on_event(ev: Any) -> None:
+        if as_json:
+            click.echo(json.dumps({"type": "event", **ev.to_dict()}))
+        else:
+            click.echo(
+                f"  event {ev.observer}: t = {ev.t_start:.3f} .. {ev.t_end:.3f} s, joints "
+                f"{','.join(map(str, ev.joints))}, peak {ev.peak:.1f} N m (joint {ev.peak_joint})"
+            )
+
+    src = RTDESource(host, frequency or float(lcfg.get("frequency", 500.0)))
+    res = run_live(
+        src,
+        detector=det,
+        record=_recorder_factory(robot, 0.0, host) if record_path else None,
+        record_path=record_path,
+        duration=duration,
+        idle_exit=idle_exit,
+        stall_timeout=float(lcfg.get("stall_timeout", 0.25)),
+        reconnect_timeout=reconnect_timeout,
+        on_onset=on_onset,
+        on_event=on_event,
+        on_status=progress,
+    )
+    _finish(res, as_json)
+    if res.events:
+        raise SystemExit(EXIT_COLLISION)
+
+
+def _finish(res: Any, as_json: bool) -> None:
+    for path in res.recordings:
+        progress(f"wrote {path}")
+    if as_json:
+        click.echo(
+            json.dumps(
+                {
+                    "type": "summary",
+                    "stats": res.stats.to_dict(),
+                    "latency": res.latency_summary(),
+                    "n_events": len(res.events),
+                    "recordings": res.recordings,
+                    "stop_reason": res.stop_reason,
+                }
+            )
+        )
+    else:
+        click.echo(_summary_line(res))
+        lat = res.latency_summary()
+        if lat["p50_ms"] is not None:
+            click.echo(
+                f"latency receipt -> decision: p50 {lat['p50_ms']:.3f} ms, "
+                f"p99 {lat['p99_ms']:.3f} ms, max {lat['max_ms']:.3f} ms"
+            )
+
+
+def _run_action(cmd: str, onset: Any) -> None:
+    env = dict(os.environ)
+    env.update(
+        URSAFE_T=repr(onset.t),
+        URSAFE_JOINTS=",".join(map(str, onset.joints)),
+        URSAFE_OBSERVER=onset.observer,
+        URSAFE_PEAK=repr(onset.peak),
+    )
+    try:
+        subprocess.Popen(shlex.split(cmd), env=env)  # noqa: S603 - the user's own command
+    except OSError as exc:
+        progress(f"warning: --on-collision {cmd!r} failed: {exc}")
+
+
+def _protective_stop(host: str) -> Any:
+    """A function triggering a protective stop through ur_rtde's RTDEControlInterface."""
+    try:
+        import rtde_control
+    except ImportError:
+        raise InputError("--protective-stop needs ur_rtde: pip install 'ursafe[robot]'") from None
+    try:
+        ctrl = rtde_control.RTDEControlInterface(host)
+    except RuntimeError as exc:
+        raise InputError(f"--protective-stop: cannot open the RTDE control interface: {exc}")
+
+    def stop() -> None:
+        try:
+            ctrl.triggerProtectiveStop()
+            progress("protective stop triggered")
+        except RuntimeError as exc:
+            progress(f"warning: protective stop failed: {exc}")
+
+    return stop
+
+
+@click.command("record")
+@click.argument("host")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Output ursafe-log/1 HDF5 file (flushed every second).")
+@click.option("--robot", default="ur10e", show_default=True, help="Robot name stored in the log.")
+@_apply(_live_options)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@_config_option
+@handle_errors
+def record_cmd(
+    host: str,
+    output: Path,
+    robot: str,
+    frequency: float | None,
+    duration: float | None,
+    idle_exit: float | None,
+    reconnect_timeout: float | None,
+    as_json: bool,
+    config_path: Path | None,
+) -> None:
+    """Record a UR over RTDE: time stamp, q, qd, actual and target current, target moment.
+
+    For identification and thresholds without UR's own recorder; the target current
+    and target moment make the Eq. 38 baseline work on the recording. The payload
+    mass the controller is configured with is stored. Stops at --duration, Ctrl-C, or
+    --idle-exit; a lost connection is reported and retried.
+    """
+    from ursafe.live.monitor import run_live
+    from ursafe.live.rtde import RTDESource, require_ur_rtde
+
+    _check_output(output, [])
+    config = _config(config_path)
+    lcfg = config.get("live", {})
+    require_ur_rtde()
+    src = RTDESource(host, frequency or float(lcfg.get("frequency", 500.0)))
+    payload = [0.0]
+
+    def make(path: Path) -> Any:
+        p = src.payload()
+        payload[0] = 0.0 if p is None else p
+        return _recorder_factory(robot, payload[0], host)(path)
+
+    res = run_live(
+        src,
+        record=make,
+        record_path=output,
+        duration=duration,
+        idle_exit=idle_exit,
+        stall_timeout=float(lcfg.get("stall_timeout", 0.25)),
+        reconnect_timeout=reconnect_timeout,
+        on_status=progress,
+    )
+    _finish(res, as_json)
+
+
+@click.command("fake-robot")
+@click.argument("log_path", metavar="LOG.h5", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--host", default=None, help="Loopback address (default [live] fake_host).")
+@click.option("--speed", type=click.FloatRange(min=0.01), default=1.0, show_default=True,
+              help="Replay speed (1 = the log's rate).")
+@click.option("--start", type=click.IntRange(min=0), default=0, help="First sample sent.")
+@click.option("--stop-after", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Drop the connection after N samples (to try a connection loss).")
+@click.option("--loop", is_flag=True, help="Replay again and again (time keeps increasing).")
+@click.option("--robot-model", default=None, help="Dashboard answer (default from the log).")
+@click.option("--duration", type=click.FloatRange(min=0.0), default=None, metavar="S",
+              help="Stop serving after S seconds (default: at the end of the replay + 2 s).")
+@_config_option
+@handle_errors
+def fake_robot_cmd(
+    log_path: Path,
+    host: str | None,
+    speed: float,
+    start: int,
+    stop_after: int | None,
+    loop: bool,
+    robot_model: str | None,
+    duration: float | None,
+    config_path: Path | None,
+) -> None:
+    """Replay LOG as a UR controller: RTDE on HOST:30004, Dashboard on HOST:29999.
+
+    Speaks the RTDE protocol (version negotiation, controller version, output
+    recipe, start/pause, data packages at the log's timing), so `ursafe monitor
+    HOST` and `ursafe record HOST` (ur_rtde, unchanged) connect to it. It cannot run
+    UR's control script (no protective stop).
+    """
+    from ursafe.detection.pipeline import load_any_log
+    from ursafe.testing.fake_rtde import FakeController
+
+    config = _config(config_path)
+    host = host or str(config.get("live", {}).get("fake_host", "127.0.0.2"))
+    log, notes = load_any_log(log_path)
+    for line in notes:
+        progress(line)
+    fake = FakeController(
+        log, host=host, speed=speed, start=start, stop_after=stop_after, loop=loop,
+        robot_model=robot_model,
+    )
+    with fake:
+        progress(f"fake {fake.model_name} at {host}:30004 (RTDE) and :29999 (Dashboard), "
+                 f"{log.n_samples - start} samples at {1 / fake.period / 1:.0f} Hz x {speed:g}")
+        t0 = time.monotonic()
+        try:
+            while True:
+                time.sleep(0.05)
+                if duration is not None and time.monotonic() - t0 >= duration:
+                    break
+                if duration is None and not loop and fake.stats.finished.is_set():
+                    time.sleep(2.0)
+                    break
+        except KeyboardInterrupt:
+            pass
+    progress(f"sent {fake.stats.samples_sent} samples over {fake.stats.connections} connection(s)")
+
+
+COMMANDS: list[click.Command] = [monitor_cmd, record_cmd, fake_robot_cmd]

@@ -1,0 +1,178 @@
+"""The RTDE client: a thin wrapper over ``ur_rtde`` (optional extra ``ursafe[robot]``).
+
+``ur_rtde``'s ``RTDEReceiveInterface(host, frequency, variables)`` connects to the
+controller's RTDE port 30004, negotiates protocol version 2, sets up an output
+recipe of ``variables`` at ``frequency`` Hz (500 Hz on e-Series) and receives in a
+background thread; its getters return the *latest* sample. :class:`RTDESource`
+reads one consistent sample (time stamp read before and after the values: a sample
+that changed in between is read again) and tells whether the connection is alive.
+
+The robot's type is not part of RTDE: :func:`dashboard_robot_model` asks the
+Dashboard server (port 29999, ``get robot model``) through ur_rtde's
+``DashboardClient``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+
+__all__ = [
+    "RTDE_VARIABLES",
+    "RTDESource",
+    "RobotCheck",
+    "check_robot_model",
+    "dashboard_robot_model",
+    "require_ur_rtde",
+]
+
+#: RTDE output variables the monitor and the recorder subscribe to.
+RTDE_VARIABLES = [
+    "timestamp",
+    "actual_q",
+    "actual_qd",
+    "actual_current",
+    "target_current",
+    "target_moment",
+    "joint_control_output",
+    "robot_mode",
+    "safety_mode",
+]
+
+_HINT = "pip install 'ursafe[robot]'"
+
+
+def require_ur_rtde() -> Any:
+    """The ``rtde_receive`` module, or an :class:`InputError` naming the extra."""
+    try:
+        import rtde_receive
+    except ImportError:
+        raise InputError(f"live RTDE needs the ur_rtde package: {_HINT}") from None
+    return rtde_receive
+
+
+class RTDESource:
+    """Samples of a UR controller over RTDE (see the module docstring).
+
+    Parameters
+    ----------
+    host : controller address. frequency : RTDE output frequency [Hz] (500 on
+        e-Series, 125 on CB3). variables : RTDE output variables.
+    """
+
+    def __init__(
+        self, host: str, frequency: float = 500.0, variables: list[str] | None = None
+    ) -> None:
+        self.host = host
+        self.frequency = float(frequency)
+        self.variables = list(variables or RTDE_VARIABLES)
+        self._mod = require_ur_rtde()
+        self._r: Any = None
+
+    def connect(self) -> None:
+        """Connect (raises :class:`ConnectionError` when the controller does not answer)."""
+        self.close()
+        try:
+            self._r = self._mod.RTDEReceiveInterface(self.host, self.frequency, self.variables)
+        except RuntimeError as exc:
+            raise ConnectionError(f"RTDE {self.host}:30004: {exc}") from None
+
+    def connected(self) -> bool:
+        return self._r is not None and bool(self._r.isConnected())
+
+    def timestamp(self) -> float:
+        """The latest sample's controller time stamp [s]."""
+        return float(self._r.getTimestamp())
+
+    def read(self) -> dict[str, Any]:
+        """One consistent sample: ``t``, ``q``, ``qd``, ``current``, ``current_target``,
+        ``torque_target``, ``extra/...`` (arrays) -- the fields of a recording."""
+        r = self._r
+        for _ in range(5):
+            ts = r.getTimestamp()
+            s = {
+                "q": np.asarray(r.getActualQ()),
+                "qd": np.asarray(r.getActualQd()),
+                "current": np.asarray(r.getActualCurrent()),
+                "current_target": np.asarray(r.getTargetCurrent()),
+                "torque_target": np.asarray(r.getTargetMoment()),
+                "extra/joint_control_output": np.asarray(r.getJointControlOutput()),
+                "extra/robot_mode": float(r.getRobotMode()),
+                "extra/safety_mode": float(r.getSafetyMode()),
+            }
+            if r.getTimestamp() == ts:
+                break
+        s["t"] = float(ts)
+        return s
+
+    def payload(self) -> float | None:
+        """The payload mass [kg] the controller is configured with (None if unknown)."""
+        try:
+            return float(self._r.getPayload())
+        except (AttributeError, RuntimeError):
+            return None
+
+    def close(self) -> None:
+        if self._r is not None:
+            try:
+                self._r.disconnect()
+            except RuntimeError:
+                pass
+            self._r = None
+
+
+def dashboard_robot_model(host: str, port: int = 29999, timeout_ms: int = 2000) -> str:
+    """The Dashboard server's ``get robot model`` answer (e.g. ``"UR10"``).
+
+    Raises
+    ------
+    ConnectionError
+        The Dashboard server could not be asked (not reachable, no ur_rtde).
+    """
+    try:
+        import dashboard_client
+    except ImportError:
+        raise ConnectionError(f"ur_rtde is not installed ({_HINT})") from None
+    d = dashboard_client.DashboardClient(host, port)
+    try:
+        d.connect(timeout_ms)
+        return str(d.getRobotModel()).strip()
+    except RuntimeError as exc:
+        raise ConnectionError(f"Dashboard {host}:{port}: {exc}") from None
+    finally:
+        try:
+            d.disconnect()
+        except RuntimeError:
+            pass
+
+
+@dataclass
+class RobotCheck:
+    """The start-up check: ``checked`` (the Dashboard answered), ``ok``, and a message."""
+
+    checked: bool
+    ok: bool
+    message: str
+
+
+def _size(name: str) -> str:
+    """``UR10e`` / ``ur10e`` / ``UR10`` -> ``UR10`` (the Dashboard reports the size)."""
+    r = name.strip().upper()
+    return r[:-1] if r.startswith("UR") and r.endswith("E") else r
+
+
+def check_robot_model(host: str, model_robot: str, port: int = 29999) -> RobotCheck:
+    """Compare the robot's type (Dashboard) with the model's ``robot`` field."""
+    try:
+        answer = dashboard_robot_model(host, port)
+    except ConnectionError as exc:
+        return RobotCheck(False, True, f"robot type NOT checked: {exc}")
+    if _size(answer) != _size(model_robot):
+        return RobotCheck(
+            True, False, f"the robot at {host} is a {answer}, the model is for {model_robot}"
+        )
+    return RobotCheck(True, True, f"robot type checked: {answer} (model {model_robot})")

@@ -1,0 +1,76 @@
+"""Counting new, repeated, missed and late samples of a stream from its time stamps.
+
+ur_rtde's getters return the latest sample its background thread received, so a
+poll may see a sample again (*repeated*: polled before the next one arrived -- normal
+when polling faster than the controller), or miss some (the time stamp jumped by
+more than one period: *missed* = the jump in periods minus one). A sample is *late*
+when it is seen more than ``late_after`` periods after it was due on the
+controller's clock, as extrapolated from the first sample (so a monitor falling
+behind shows up even when it misses nothing). The period is the controller's (2 ms at
+500 Hz); it is estimated from the time stamps when not given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+__all__ = ["StreamStats"]
+
+
+@dataclass
+class StreamStats:
+    """Counters of one stream (see the module docstring). ``period`` [s]."""
+
+    period: float | None = None
+    late_after: float = 2.0
+    received: int = 0
+    missed: int = 0
+    repeated: int = 0
+    late: int = 0
+    gaps: int = 0
+    reconnects: int = 0
+    t_first: float | None = None
+    t_last: float | None = None
+    _wall0: float | None = None
+    _ts0: float | None = None
+
+    def see(self, ts: float, wall: float) -> str:
+        """Classify a polled time stamp ``ts`` seen at wall-clock ``wall`` [s]:
+        ``"new"``, ``"repeated"`` or ``"old"`` (older than the last one: ignored)."""
+        if self.t_last is not None and ts == self.t_last:
+            self.repeated += 1
+            return "repeated"
+        if self.t_last is not None and ts < self.t_last:
+            return "old"
+        if self.t_last is not None:
+            dt = ts - self.t_last
+            if self.period is None:
+                self.period = dt
+            k = int(round(dt / self.period))
+            if k > 1:
+                self.missed += k - 1
+                self.gaps += 1
+        else:
+            self.t_first = ts
+        if self._wall0 is None:
+            self._wall0, self._ts0 = wall, ts
+        elif self.period is not None:
+            due = self._wall0 + (ts - self._ts0)
+            if wall - due > self.late_after * self.period:
+                self.late += 1
+        self.received += 1
+        self.t_last = ts
+        return "new"
+
+    def restart(self) -> None:
+        """After a reconnection: the clock reference is taken again; counters stay."""
+        self._wall0 = self._ts0 = None
+        self.t_last = None
+        self.reconnects += 1
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("_wall0")
+        d.pop("_ts0")
+        return d

@@ -1,0 +1,496 @@
+"""A fake UR controller: an RTDE server (port 30004) and a Dashboard server (port 29999)
+replaying a log at its own timing, for tests and for trying ``ursafe monitor`` without
+a robot.
+
+The RTDE side speaks the protocol of UR's "Real-Time Data Exchange (RTDE) Guide",
+protocol version 2: every packet is a big-endian header ``uint16 size`` (header
+included) + ``uint8 type``, then the payload.
+
+===========  ==================================================  ==========================
+type         client request                                      reply
+===========  ==================================================  ==========================
+``V`` (86)   request protocol version (uint16)                   uint8 accepted
+``v`` (118)  get controller version                              4 x uint32 (major, minor,
+                                                                 bugfix, build)
+``O`` (79)   output setup: double frequency, names comma-sep.    uint8 recipe id + types
+``S`` (83)   start                                               uint8 accepted
+``P`` (80)   pause                                               uint8 accepted
+``M`` (77)   text message                                        (none)
+===========  ==================================================  ==========================
+
+Once started, data packages ``U`` + uint8 recipe id + the recipe's values are sent
+at the log's timing: sample ``k`` leaves ``t_k - t_0`` seconds (divided by ``speed``)
+after the start, its ``timestamp`` field is the log's ``t_k``. A recipe asked at a
+frequency below the log's rate gets every ``round(rate / frequency)``-th sample (the
+controller's decimation). Variables the log does not hold are sent as zeros (robot
+and safety mode as running / normal); names the fake does not know are answered
+``NOT_FOUND``, as the controller does.
+
+ur_rtde has no port option (it always connects to 30004), so each fake listens on
+its own loopback address of ``127.0.0.0/8`` (``127.0.0.2``, ``127.0.0.3``, ...).
+
+The Dashboard side answers the text commands ur_rtde's ``DashboardClient`` sends
+(``get robot model``, ``get serial number``, ``PolyscopeVersion``, ``robotmode``,
+``safetystatus``, ...) enough for the monitor's start-up check; it cannot run UR's
+control script, so it cannot test a protective stop.
+
+>>> with FakeController(log, host="127.0.0.5") as fake:   # doctest: +SKIP
+...     fake.wait_started(5.0)
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+
+__all__ = [
+    "DASHBOARD_PORT",
+    "RTDE_PORT",
+    "RTDE_TYPES",
+    "FakeController",
+    "FakeStats",
+    "robot_model_name",
+]
+
+RTDE_PORT = 30004
+DASHBOARD_PORT = 29999
+PROTOCOL_VERSION = 2
+
+#: Output variables the fake knows, with their RTDE types (RTDE Guide, controller 5.x).
+RTDE_TYPES: dict[str, str] = {
+    "timestamp": "DOUBLE",
+    "target_q": "VECTOR6D",
+    "target_qd": "VECTOR6D",
+    "target_qdd": "VECTOR6D",
+    "target_current": "VECTOR6D",
+    "target_moment": "VECTOR6D",
+    "actual_q": "VECTOR6D",
+    "actual_qd": "VECTOR6D",
+    "actual_current": "VECTOR6D",
+    "joint_control_output": "VECTOR6D",
+    "actual_TCP_pose": "VECTOR6D",
+    "actual_TCP_speed": "VECTOR6D",
+    "actual_TCP_force": "VECTOR6D",
+    "target_TCP_pose": "VECTOR6D",
+    "target_TCP_speed": "VECTOR6D",
+    "actual_digital_input_bits": "UINT64",
+    "joint_temperatures": "VECTOR6D",
+    "actual_execution_time": "DOUBLE",
+    "robot_mode": "INT32",
+    "joint_mode": "VECTOR6INT32",
+    "safety_mode": "INT32",
+    "safety_status": "INT32",
+    "actual_tool_accelerometer": "VECTOR3D",
+    "speed_scaling": "DOUBLE",
+    "target_speed_fraction": "DOUBLE",
+    "actual_momentum": "DOUBLE",
+    "actual_main_voltage": "DOUBLE",
+    "actual_robot_voltage": "DOUBLE",
+    "actual_robot_current": "DOUBLE",
+    "actual_joint_voltage": "VECTOR6D",
+    "actual_digital_output_bits": "UINT64",
+    "runtime_state": "UINT32",
+    "robot_status_bits": "UINT32",
+    "safety_status_bits": "UINT32",
+    "standard_analog_input0": "DOUBLE",
+    "standard_analog_input1": "DOUBLE",
+    "standard_analog_output0": "DOUBLE",
+    "standard_analog_output1": "DOUBLE",
+    "payload": "DOUBLE",
+    "payload_cog": "VECTOR3D",
+    "payload_inertia": "VECTOR6D",
+    "ft_raw_wrench": "VECTOR6D",
+}
+
+_FORMAT = {
+    "DOUBLE": ">d",
+    "VECTOR6D": ">6d",
+    "VECTOR3D": ">3d",
+    "INT32": ">i",
+    "UINT32": ">I",
+    "UINT64": ">Q",
+    "UINT8": ">B",
+    "BOOL": ">?",
+    "VECTOR6INT32": ">6i",
+}
+
+#: Log fields behind RTDE variables.
+LOG_FIELDS = {
+    "actual_q": "q",
+    "actual_qd": "qd",
+    "actual_current": "current",
+    "target_current": "current_target",
+    "target_moment": "torque_target",
+}
+
+#: Constant values of a running robot: robot mode RUNNING (7), safety mode NORMAL (1),
+#: runtime state PLAYING (2), speed scaling 1.
+_CONSTANTS = {
+    "robot_mode": 7,
+    "safety_mode": 1,
+    "safety_status": 1,
+    "runtime_state": 2,
+    "speed_scaling": 1.0,
+    "target_speed_fraction": 1.0,
+    "joint_mode": (255,) * 6,
+    "robot_status_bits": 0b1111,
+    "safety_status_bits": 1,
+}
+
+
+def robot_model_name(robot: str) -> str:
+    """The Dashboard server's answer to ``get robot model`` for a robot name
+    (``ur10e`` -> ``UR10``: the Dashboard reports the size, not the series)."""
+    r = robot.strip().upper()
+    if r.endswith("E") and r[:-1].startswith("UR"):
+        r = r[:-1]
+    return r
+
+
+@dataclass
+class FakeStats:
+    """What the fake did: connections accepted, samples sent (per connection too)."""
+
+    connections: int = 0
+    samples_sent: int = 0
+    per_connection: list[int] = field(default_factory=list)
+    started: threading.Event = field(default_factory=threading.Event)
+    finished: threading.Event = field(default_factory=threading.Event)
+
+
+def _pack(kind: bytes, payload: bytes = b"") -> bytes:
+    return struct.pack(">HB", 3 + len(payload), kind[0]) + payload
+
+
+def _recv_exact(conn: socket.socket, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        try:
+            chunk = conn.recv(n - len(buf))
+        except (OSError, TimeoutError):
+            return None
+        if not chunk:
+            return None
+        buf += chunk
+    return buf
+
+
+class FakeController:
+    """Replay a log as a UR controller over RTDE (and a minimal Dashboard server).
+
+    Parameters
+    ----------
+    log : ursafe.experiment.log.Log
+        The log to replay (``t``, ``q``, ``qd``, ``current``; ``current_target`` and
+        ``torque_target`` when present).
+    host : str
+        Loopback address to listen on (port 30004 and 29999).
+    speed : float
+        Replay speed (1 = the log's real rate).
+    start : int
+        Index of the first sample sent.
+    stop_after : int, optional
+        Close the connection (like a controller that goes away) after sending this
+        many samples.
+    loop : bool
+        Start again at the first sample after the last (timestamps keep increasing).
+    controller_version : tuple of 4 ints
+        What ``v`` answers (default 5.11.0).
+    robot_model : str, optional
+        What the Dashboard answers to ``get robot model`` (default from ``log.robot``).
+    dashboard : bool
+        Serve the Dashboard port too.
+    """
+
+    def __init__(
+        self,
+        log: Any,
+        host: str = "127.0.0.2",
+        speed: float = 1.0,
+        start: int = 0,
+        stop_after: int | None = None,
+        loop: bool = False,
+        controller_version: tuple[int, int, int, int] = (5, 11, 0, 0),
+        robot_model: str | None = None,
+        dashboard: bool = True,
+    ) -> None:
+        self.t = np.asarray(log.t, dtype=float)
+        if self.t.ndim != 1 or self.t.size < 2:
+            raise InputError("fake controller: the log needs at least 2 samples")
+        if not speed > 0:
+            raise InputError(f"fake controller: speed must be > 0, got {speed}")
+        if not 0 <= start < self.t.size:
+            raise InputError(f"fake controller: start {start} outside the log")
+        self.data: dict[str, np.ndarray] = {}
+        for var, name in LOG_FIELDS.items():
+            value = getattr(log, name, None)
+            if value is not None:
+                self.data[var] = np.asarray(value, dtype=float)
+        self.payload = float(getattr(log, "payload_mass", 0.0) or 0.0)
+        self.host = host
+        self.speed = float(speed)
+        self.start = int(start)
+        self.stop_after = stop_after
+        self.loop = loop
+        self.version = controller_version
+        self.model_name = robot_model or robot_model_name(str(getattr(log, "robot", "ur10e")))
+        self.dashboard = dashboard
+        self.stats = FakeStats()
+        self._stop = threading.Event()
+        self._socks: list[socket.socket] = []
+        self._threads: list[threading.Thread] = []
+        self.period = float(np.median(np.diff(self.t)))
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> FakeController:
+        self.serve()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def serve(self) -> None:
+        """Open the listening sockets and serve in background threads."""
+        ports = [(RTDE_PORT, self._rtde_session)]
+        if self.dashboard:
+            ports.append((DASHBOARD_PORT, self._dashboard_session))
+        for port, handler in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((self.host, port))
+            except OSError as exc:
+                s.close()
+                self.close()
+                raise InputError(f"fake controller: cannot listen on {self.host}:{port}: {exc}")
+            s.listen(4)
+            s.settimeout(0.2)
+            self._socks.append(s)
+            th = threading.Thread(target=self._accept, args=(s, handler), daemon=True)
+            th.start()
+            self._threads.append(th)
+
+    def close(self) -> None:
+        """Stop serving: close every socket (clients see the connection drop)."""
+        self._stop.set()
+        for s in self._socks:
+            try:
+                s.close()
+            except OSError:
+                pass
+        for th in self._threads:
+            th.join(timeout=2.0)
+        self._socks.clear()
+        self._threads.clear()
+
+    def wait_started(self, timeout: float) -> bool:
+        """Block until a client started the data stream (True) or ``timeout`` passed."""
+        return self.stats.started.wait(timeout)
+
+    def wait_finished(self, timeout: float) -> bool:
+        """Block until the replay reached its end (or ``stop_after``)."""
+        return self.stats.finished.wait(timeout)
+
+    # ------------------------------------------------------------------ servers
+    def _accept(self, s: socket.socket, handler: Any) -> None:
+        conns: list[socket.socket] = []
+        while not self._stop.is_set():
+            try:
+                conn, _ = s.accept()
+            except (TimeoutError, socket.timeout):
+                continue
+            except OSError:
+                break
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            conns.append(conn)
+            threading.Thread(target=handler, args=(conn,), daemon=True).start()
+        for c in conns:
+            try:
+                c.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            c.close()
+
+    def _dashboard_session(self, conn: socket.socket) -> None:
+        answers = {
+            "get robot model": self.model_name,
+            "get serial number": "20205500000",
+            "polyscopeversion": "URSoftware 5.11.0.0 (fake ursafe controller)",
+            "robotmode": "Robotmode: RUNNING",
+            "safetymode": "Safetymode: NORMAL",
+            "safetystatus": "Safetystatus: NORMAL",
+            "programstate": "PLAYING <unnamed>",
+            "running": "Program running: true",
+            "is in remote control": "true",
+            "get loaded program": "No program loaded",
+        }
+        try:
+            conn.sendall(b"Connected: Universal Robots Dashboard Server\n")
+            buf = b""
+            conn.settimeout(0.2)
+            while not self._stop.is_set():
+                try:
+                    chunk = conn.recv(1024)
+                except (TimeoutError, socket.timeout):
+                    continue
+                if not chunk:
+                    break
+                buf += chunk
+                while b"\n" in buf:
+                    line, buf = buf.split(b"\n", 1)
+                    cmd = line.decode("utf-8", "replace").strip()
+                    if cmd.lower() == "quit":
+                        conn.sendall(b"Disconnected\n")
+                        return
+                    reply = answers.get(cmd.lower(), f"could not understand: '{cmd}'")
+                    conn.sendall(reply.encode() + b"\n")
+        except OSError:
+            pass
+        finally:
+            conn.close()
+
+    def _rtde_session(self, conn: socket.socket) -> None:
+        self.stats.connections += 1
+        recipe: list[str] = []
+        fmts: list[str] = []
+        streaming = threading.Event()
+        sender: threading.Thread | None = None
+        sent = [0]
+        self.stats.per_connection.append(0)
+        idx = len(self.stats.per_connection) - 1
+        decimate = [1]
+        conn.settimeout(0.2)
+        lock = threading.Lock()
+        dropped = threading.Event()
+
+        def send(data: bytes) -> bool:
+            with lock:
+                try:
+                    conn.sendall(data)
+                    return True
+                except OSError:
+                    return False
+
+        try:
+            while not self._stop.is_set():
+                try:
+                    head = conn.recv(3, socket.MSG_WAITALL)
+                except (TimeoutError, socket.timeout):
+                    if dropped.is_set():
+                        break
+                    continue
+                except OSError:
+                    break
+                if len(head) < 3:
+                    break
+                size, kind = struct.unpack(">HB", head)
+                body = _recv_exact(conn, size - 3) if size > 3 else b""
+                if body is None:
+                    break
+                k = bytes([kind])
+                if k == b"V":
+                    (ver,) = struct.unpack(">H", body[:2])
+                    send(_pack(b"V", struct.pack(">B", int(ver == PROTOCOL_VERSION))))
+                elif k == b"v":
+                    send(_pack(b"v", struct.pack(">IIII", *self.version)))
+                elif k == b"O":
+                    (freq,) = struct.unpack(">d", body[:8])
+                    names = [n for n in body[8:].decode("ascii", "replace").split(",") if n]
+                    types = [RTDE_TYPES.get(n, "NOT_FOUND") for n in names]
+                    recipe = names
+                    fmts = [_FORMAT.get(ty, "") for ty in types]
+                    rate = 1.0 / self.period
+                    decimate[0] = max(1, round(rate / freq)) if freq > 0 else 1
+                    send(_pack(b"O", struct.pack(">B", 1) + ",".join(types).encode()))
+                elif k == b"S":
+                    ok = bool(recipe) and all(fmts)
+                    send(_pack(b"S", struct.pack(">B", int(ok))))
+                    if ok and sender is None:
+                        streaming.set()
+                        sender = threading.Thread(
+                            target=self._stream,
+                            args=(send, recipe, fmts, streaming, sent, idx, decimate[0], dropped),
+                            daemon=True,
+                        )
+                        sender.start()
+                    elif ok:
+                        streaming.set()
+                elif k == b"P":
+                    streaming.clear()
+                    send(_pack(b"P", struct.pack(">B", 1)))
+                # text messages ('M') and unknown types: no reply
+        finally:
+            streaming.clear()
+            try:
+                conn.close()
+            except OSError:
+                pass
+
+    def _values(self, var: str, k: int, t: float) -> Any:
+        if var == "timestamp":
+            return (t,)
+        if var in self.data:
+            return tuple(self.data[var][k])
+        if var == "payload":
+            return (self.payload,)
+        if var in _CONSTANTS:
+            v = _CONSTANTS[var]
+            return v if isinstance(v, tuple) else (v,)
+        ty = RTDE_TYPES[var]
+        n = {"VECTOR6D": 6, "VECTOR3D": 3, "VECTOR6INT32": 6}.get(ty, 1)
+        return (0.0,) * n if ty in ("DOUBLE", "VECTOR6D", "VECTOR3D") else (0,) * n
+
+    def _stream(
+        self,
+        send: Any,
+        recipe: list[str],
+        fmts: list[str],
+        streaming: threading.Event,
+        sent: list[int],
+        idx: int,
+        step: int,
+        dropped: threading.Event,
+    ) -> None:
+        self.stats.started.set()
+        N = self.t.size
+        span = self.t[-1] - self.t[0] + self.period
+        k = self.start
+        lap = 0
+        t0 = time.perf_counter() - (self.t[k] - self.t[0]) / self.speed
+        while not self._stop.is_set():
+            if k >= N:
+                if not self.loop:
+                    break
+                k, lap = 0, lap + 1
+            ts = float(self.t[k] + lap * span)
+            due = t0 + (ts - self.t[0]) / self.speed
+            while True:
+                wait = due - time.perf_counter()
+                if wait <= 0 or self._stop.is_set():
+                    break
+                time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
+            if not streaming.is_set():
+                time.sleep(0.001)
+                t0 += 0.001
+                continue
+            payload = b"".join(
+                struct.pack(f, *self._values(v, k, ts)) for v, f in zip(recipe, fmts, strict=True)
+            )
+            if not send(_pack(b"U", struct.pack(">B", 1) + payload)):
+                break
+            sent[0] += 1
+            self.stats.samples_sent += 1
+            self.stats.per_connection[idx] += 1
+            k += step
+            if self.stop_after is not None and sent[0] >= self.stop_after:
+                dropped.set()  # the controller goes away
+                break
+        self.stats.finished.set()

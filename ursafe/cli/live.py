@@ -243,6 +243,7 @@ def monitor_cmd(
     src = RTDESource(host, frequency or float(lcfg.get("frequency", 500.0)))
     res = run_live(
         src,
+        period=1.0 / src.frequency,
         detector=det,
         record=_recorder_factory(robot, 0.0, host) if record_path else None,
         record_path=record_path,
@@ -364,6 +365,7 @@ def record_cmd(
 
     res = run_live(
         src,
+        period=1.0 / src.frequency,
         record=make,
         record_path=output,
         duration=duration,
@@ -427,6 +429,8 @@ def fake_robot_cmd(
             while True:
                 time.sleep(0.05)
                 if duration is not None and time.monotonic() - t0 >= duration:
+                    break
+                if fake.stopped:
                     break
                 if duration is None and not loop and fake.stats.finished.is_set():
                     time.sleep(2.0)

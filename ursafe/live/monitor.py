@@ -68,6 +68,7 @@ def _part_path(path: Path, k: int) -> Path:
 
 def run_live(
     source: Any,
+    period: float | None = None,
     detector: LiveDetector | None = None,
     record: Callable[[Path], LogRecorder] | None = None,
     record_path: Path | None = None,
@@ -89,6 +90,8 @@ def run_live(
     Parameters
     ----------
     source : connected or not; :meth:`connect` is called first.
+    period : the controller's sample period [s] (1 / RTDE frequency); estimated from
+        the first two time stamps when None.
     detector : None for a plain recording.
     record, record_path : a recorder factory and the recording's path (both or neither).
     duration : stop after this many seconds of wall-clock time.
@@ -108,7 +111,7 @@ def run_live(
         Not raised: Ctrl-C ends the session cleanly (``stop_reason = "interrupted"``).
     """
     say = on_status or (lambda m: None)
-    stats = StreamStats()
+    stats = StreamStats(period=period)
     res = LiveResult(stats=stats)
     lat: list[float] = []
     rec: LogRecorder | None = None

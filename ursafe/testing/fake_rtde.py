@@ -20,7 +20,9 @@ type         client request                                      reply
 
 Once started, data packages ``U`` + uint8 recipe id + the recipe's values are sent
 at the log's timing: sample ``k`` leaves ``t_k - t_0`` seconds (divided by ``speed``)
-after the start, its ``timestamp`` field is the log's ``t_k``. A recipe asked at a
+after the first start, its ``timestamp`` field is the log's ``t_k``. The timeline is
+the controller's, not the connection's: a client that reconnects gets the sample due
+now, and the samples due while it was away are gone (as on a real controller). A recipe asked at a
 frequency below the log's rate gets every ``round(rate / frequency)``-th sample (the
 controller's decimation). Variables the log does not hold are sent as zeros (robot
 and safety mode as running / normal); names the fake does not know are answered
@@ -198,8 +200,8 @@ class FakeController:
     start : int
         Index of the first sample sent.
     stop_after : int, optional
-        Close the connection (like a controller that goes away) after sending this
-        many samples.
+        Go away (close the connection and stop serving) after sending this many
+        samples in all.
     loop : bool
         Start again at the first sample after the last (timestamps keep increasing).
     controller_version : tuple of 4 ints
@@ -248,6 +250,10 @@ class FakeController:
         self._socks: list[socket.socket] = []
         self._threads: list[threading.Thread] = []
         self.period = float(np.median(np.diff(self.t)))
+        self._wall0: float | None = None
+        self._clock_lock = threading.Lock()
+        #: index of the last sample sent (-1: none yet)
+        self.last_sent = -1
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> FakeController:
@@ -295,6 +301,11 @@ class FakeController:
         """Block until a client started the data stream (True) or ``timeout`` passed."""
         return self.stats.started.wait(timeout)
 
+    @property
+    def stopped(self) -> bool:
+        """The fake stopped serving (:meth:`close`, or ``stop_after`` reached)."""
+        return self._stop.is_set()
+
     def wait_finished(self, timeout: float) -> bool:
         """Block until the replay reached its end (or ``stop_after``)."""
         return self.stats.finished.wait(timeout)
@@ -318,6 +329,10 @@ class FakeController:
             except OSError:
                 pass
             c.close()
+        try:
+            s.close()  # stop listening: a client now gets "connection refused"
+        except OSError:
+            pass
 
     def _dashboard_session(self, conn: socket.socket) -> None:
         answers = {
@@ -448,6 +463,17 @@ class FakeController:
         n = {"VECTOR6D": 6, "VECTOR3D": 3, "VECTOR6INT32": 6}.get(ty, 1)
         return (0.0,) * n if ty in ("DOUBLE", "VECTOR6D", "VECTOR3D") else (0,) * n
 
+    def _position(self, now: float) -> tuple[int, int]:
+        """``(lap, k)``: the next sample due at wall-clock ``now`` on the controller's
+        own timeline (it runs from the first start, whoever is connected)."""
+        if self._wall0 is None:
+            self._wall0 = now
+        elapsed = (now - self._wall0) * self.speed + (self.t[self.start] - self.t[0])
+        span = self.t[-1] - self.t[0] + self.period
+        lap = int(elapsed // span) if self.loop else 0
+        k = int(np.searchsorted(self.t - self.t[0], elapsed - lap * span, side="left"))
+        return lap, k
+
     def _stream(
         self,
         send: Any,
@@ -462,24 +488,23 @@ class FakeController:
         self.stats.started.set()
         N = self.t.size
         span = self.t[-1] - self.t[0] + self.period
-        k = self.start
-        lap = 0
-        t0 = time.perf_counter() - (self.t[k] - self.t[0]) / self.speed
+        with self._clock_lock:
+            lap, k = self._position(time.perf_counter())
         while not self._stop.is_set():
             if k >= N:
                 if not self.loop:
                     break
-                k, lap = 0, lap + 1
+                k, lap = k - N, lap + 1
             ts = float(self.t[k] + lap * span)
-            due = t0 + (ts - self.t[0]) / self.speed
+            due = self._wall0 + (ts - self.t[self.start]) / self.speed
             while True:
                 wait = due - time.perf_counter()
                 if wait <= 0 or self._stop.is_set():
                     break
                 time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
-            if not streaming.is_set():
+            if not streaming.is_set():  # paused: the controller's time goes on
                 time.sleep(0.001)
-                t0 += 0.001
+                lap, k = self._position(time.perf_counter())
                 continue
             payload = b"".join(
                 struct.pack(f, *self._values(v, k, ts)) for v, f in zip(recipe, fmts, strict=True)
@@ -489,8 +514,10 @@ class FakeController:
             sent[0] += 1
             self.stats.samples_sent += 1
             self.stats.per_connection[idx] += 1
+            self.last_sent = k
             k += step
-            if self.stop_after is not None and sent[0] >= self.stop_after:
-                dropped.set()  # the controller goes away
+            if self.stop_after is not None and self.stats.samples_sent >= self.stop_after:
+                dropped.set()  # the controller goes away: it stops serving
+                self._stop.set()
                 break
         self.stats.finished.set()

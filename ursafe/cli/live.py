@@ -194,6 +194,7 @@ def monitor_cmd(
         merge_gap=float(dcfg.get("merge_gap", 0.2)),
         warmup=float(dcfg.get("warmup", 1.0)),
         min_samples=int(dcfg.get("min_samples", 3)),
+        baseline=True,
     )
     if no_robot_check:
         progress("robot type NOT checked (--no-robot-check)")

@@ -64,7 +64,8 @@ class LiveDetector:
     ----------
     model : DynamicsModel. gains : (n,) drive gains [N m/A].
     thresholds : :func:`~ursafe.detection.pipeline.read_thresholds` result.
-    labels : detectors to run (default: every non-baseline detector of the file).
+    labels : detectors to run (default: every non-baseline detector of the file, and
+        the thresholded Eq. 38 baseline when ``baseline``).
     merge_gap, warmup, min_samples : as ``ursafe detect`` (the ``[detection]`` config).
     """
 
@@ -77,6 +78,7 @@ class LiveDetector:
         merge_gap: float = 0.2,
         warmup: float = 1.0,
         min_samples: int = 1,
+        baseline: bool = False,
     ) -> None:
         dets: dict[str, Thresholds] = thresholds["detectors"]
         where = thresholds.get("_path", "thresholds")
@@ -90,6 +92,10 @@ class LiveDetector:
             chosen = list(dict.fromkeys(labels))
         else:
             chosen = [lab for lab, th in dets.items() if th.params.get("observer") != BASELINE_NAME]
+            if baseline:  # as `ursafe detect`: the thresholded Eq. 38 baseline beside
+                chosen += [
+                    lab for lab, th in dets.items() if th.params.get("observer") == BASELINE_NAME
+                ]
         if not chosen:
             raise InputError(f"{where}: no detector to run")
         self.gains = np.asarray(gains, dtype=float)

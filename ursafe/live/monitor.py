@@ -12,7 +12,8 @@ it can, and for every *new* sample (by its controller time stamp,
 
 When no new sample arrives for ``stall_timeout`` seconds and the client reports
 the connection lost, the loop flushes the recording, closes the open events,
-reports ``connection lost``, and tries to connect again every ``retry_every``
+reports ``connection lost``, closes the recording (a complete file while it
+waits), and tries to connect again every ``retry_every``
 seconds (up to ``reconnect_timeout``); once back, the observers start again with
 the warm-up (``reconnected``). A recording continues in the same file when the
 controller's time goes on increasing (a network loss), and in a new part file
@@ -161,7 +162,7 @@ def run_live(
                     # the connection is gone: close what is open, then reconnect
                     emit(detector.reset() if detector else [])
                     if rec is not None:
-                        rec.flush()
+                        rec.close()  # a complete, valid file while we wait
                     say(
                         f"connection lost after t = {last_ts:.3f} s "
                         f"({stats.received} samples so far); reconnecting"
@@ -214,6 +215,8 @@ def run_live(
                         part += 1
                         say(f"the controller's clock went back: recording goes on in part {part}")
                     rec = open_recorder(record_path if part == 1 else _part_path(record_path, part))
+                elif rec.closed:
+                    rec.reopen()
                 rec.append(sample)
                 rec_last_t = ts
             if max_samples is not None and stats.received >= max_samples:

@@ -5,8 +5,10 @@ atomically, :class:`LogRecorder` appends samples to resizable datasets of the fi
 file and flushes it every ``flush_every`` seconds (default 1 s), so a crash loses
 at most that much. The root attribute ``recording`` is ``"open"`` while it runs and
 ``"complete"`` once :meth:`LogRecorder.close` ran (Ctrl-C, end of the duration, a
-lost connection); a file left ``"open"`` by a crash is still a valid log up to its
-last flush. Datasets: ``t`` (the controller's ``timestamp``), ``q``, ``qd``,
+lost connection: the file is complete and readable while the monitor waits to
+reconnect, and :meth:`LogRecorder.reopen` appends to it afterwards); a file left
+``"open"`` by a crash holds the samples of its last flush (HDF5 without SWMR cannot
+promise more). Datasets: ``t`` (the controller's ``timestamp``), ``q``, ``qd``,
 ``current``, and when received ``current_target`` (RTDE ``target_current``) and
 ``torque_target`` (``target_moment``), so the Eq. (38) baseline runs on the
 recording; extras ``robot_mode``, ``safety_mode`` and ``joint_control_output``.
@@ -111,6 +113,19 @@ class LogRecorder:
             self.n += m
             self._f.attrs["n_samples"] = self.n
         self._f.flush()
+        self._last_flush = time.monotonic()
+
+    def reopen(self) -> None:
+        """Open a closed recording again to append to it (after a reconnection)."""
+        if not self.closed:
+            return
+        try:
+            self._f = h5py.File(self.path, "a")
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot reopen the recording ({exc})") from None
+        self._ds = {name: self._f[name] for name in self.fields}
+        self._f.attrs["recording"] = "open"
+        self.closed = False
         self._last_flush = time.monotonic()
 
     def close(self) -> None:

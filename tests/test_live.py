@@ -1,0 +1,361 @@
+"""Live monitoring over RTDE: the fake controller, ur_rtde unchanged, the monitor, the recorder.
+
+The network tests start ``ursafe fake-robot`` in a subprocess (ur_rtde holds the GIL
+while it connects, so a server thread of the same process could not answer) on a
+loopback address of its own (ur_rtde always uses port 30004), and the real
+``ur_rtde`` client connects to it. They skip when ur_rtde is not installed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ursafe.detection.events import detect_events
+from ursafe.live.events import StreamingEvents
+from ursafe.live.stats import StreamStats
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAJECTORY = ROOT / "trajectories" / "N12T30.json"
+PY = sys.executable
+
+
+def _host(k: int) -> str:
+    """A loopback address of this test process (parallel runs do not collide)."""
+    return f"127.{(os.getpid() % 200) + 20}.{(os.getpid() // 200) % 250 + 1}.{k}"
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _cli(args: list[str]):
+    from ursafe.cli.main import main
+
+    return CliRunner().invoke(main, args)
+
+
+# ------------------------------------------------------------------------------------------
+# pure parts: streaming events == batch events, stream statistics
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("min_samples,merge_gap,warmup", [(1, 0.0, 0.0), (3, 0.05, 0.1), (2, 0.2, 0.0)])
+def test_streaming_events_equal_batch(seed, min_samples, merge_gap, warmup):
+    rng = np.random.default_rng(seed)
+    N, n = 3000, 3
+    t = np.cumsum(rng.uniform(0.001, 0.003, N))
+    from scipy.signal import lfilter
+
+    x = lfilter([1.0], [1.0, -0.95], rng.normal(0, 0.2, (N, n)), axis=0)  # AR(1) noise
+    x += np.where(rng.random((N, 1)) < 0.01, rng.normal(0, 3, (N, n)), 0.0)  # spikes
+    lower, upper = np.full(n, -1.0), np.full(n, 1.2)
+    batch = detect_events(t, x, lower, upper, "o", merge_gap, warmup, min_samples)
+    se = StreamingEvents("o", merge_gap, warmup, min_samples)
+    onsets, closed = [], []
+    for k in range(N):
+        o, c = se.update(t[k], x[k], lower, upper)
+        if o:
+            onsets.append(o)
+        if c:
+            closed.append(c)
+    last = se.finish()
+    if last:
+        closed.append(last)
+    assert len(batch) >= 3  # the data does cross
+    assert [e.to_dict() for e in closed] == [e.to_dict() for e in batch]
+    assert [o.t for o in onsets] == [e.t_start for e in batch]
+
+
+def test_stream_stats_counts():
+    s = StreamStats(period=0.002)
+    wall = 10.0
+    seen = []
+    for ts in [1.000, 1.002, 1.002, 1.004, 1.010, 1.012, 1.011]:
+        seen.append(s.see(ts, wall + (ts - 1.0)))
+    assert seen == ["new", "new", "repeated", "new", "new", "new", "old"]
+    assert (s.received, s.repeated, s.missed, s.gaps, s.late) == (5, 1, 2, 1, 0)
+    assert s.see(1.014, wall + 0.014 + 0.01) == "new" and s.late == 1  # 10 ms behind
+
+
+def test_missing_ur_rtde_names_the_extra(monkeypatch):
+    from ursafe.errors import InputError
+    from ursafe.live.rtde import require_ur_rtde
+
+    monkeypatch.setitem(sys.modules, "rtde_receive", None)
+    with pytest.raises(InputError, match=r"pip install 'ursafe\[robot\]'"):
+        require_ur_rtde()
+
+
+# ------------------------------------------------------------------------------------------
+# a simulated UR10e with collisions (published parameters: no identification needed)
+# ------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    from test_detection_e2e import _published_model
+
+    d = tmp_path_factory.mktemp("live")
+    model = _published_model(d)
+    free, coll, th = d / "free.h5", d / "coll.h5", d / "th.json"
+    r = _cli(["simulate", str(TRAJECTORY), "-o", str(free), "--duration", "3", "--seed", "1"])
+    assert r.exit_code == 0, r.output
+    r = _cli(
+        [
+            "simulate", str(TRAJECTORY), "-o", str(coll), "--duration", "5", "--seed", "2",
+            "--collision", "hard:t=2.0,link=4,force=150,duration=0.03,dir=0,0,-1",
+            "--collision", "soft:t=3.3,link=3,force=80,duration=0.8,dir=0,0,1",
+        ]
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    r = _cli(["thresholds", str(model), str(free), "--observer", "momentum", "--observer",
+              "ndob", "--observer", "ur", "-o", str(th)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    return {"dir": d, "model": model, "free": free, "coll": coll, "th": th}
+
+
+def test_live_detector_equals_detect_log(sim):
+    """Without the network: the streaming detector on a log == ``detect_log`` on it
+    (static, dynamic thresholds and the Eq. 38 baseline)."""
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.detection.pipeline import build_thresholds, detect_log, parse_spec, read_thresholds
+    from ursafe.experiment.log import read_log
+    from ursafe.io import write_json
+    from ursafe.live.detector import LiveDetector
+
+    model, gains, mf = model_dynamics(sim["model"])
+    free, log = read_log(sim["free"]), read_log(sim["coll"])
+    specs = [parse_spec(s) for s in ("momentum@dynamic", "filtered", "ur")]
+    doc = build_thresholds(model, gains, [("free", free)], specs, margin=0.05, pi=mf.pi)
+    p = sim["dir"] / "th_dyn.json"
+    write_json(p, doc)
+    th = read_thresholds(p)
+    labels = ["momentum@dynamic", "filtered", "ur"]
+    report, _ = detect_log(model, gains, log, th, labels=labels, merge_gap=0.2, warmup=1.0,
+                           min_samples=3)  # fmt: skip
+    det = LiveDetector(model, gains, th, labels=labels, merge_gap=0.2, warmup=1.0, min_samples=3)
+    for k in range(log.n_samples):
+        det.step(log.t[k], log.q[k], log.qd[k], log.current[k], log.current_target[k])
+    det.finish()
+    ours = [e.to_dict() for e in det.events() if e.observer != "ur"]
+    base = [e.to_dict() for e in det.events() if e.observer == "ur"]
+    assert len(ours) >= 2
+    _same_events(ours, report["events"])
+    _same_events(base, report["baseline"]["events"])
+
+
+def _same_events(a: list[dict], b: list[dict]) -> None:
+    key = lambda e: (e["t_start"], e["observer"])  # noqa: E731
+    a, b = sorted(a, key=key), sorted(b, key=key)
+    assert [(e["observer"], e["t_start"], e["t_end"], e["joints"]) for e in a] == [
+        (e["observer"], e["t_start"], e["t_end"], e["joints"]) for e in b
+    ]
+    for x, y in zip(a, b, strict=True):
+        assert x["joint_t_start"] == y["joint_t_start"]
+        assert x["peak_joint"] == y["peak_joint"]
+        assert np.isclose(x["peak"], y["peak"], rtol=1e-8, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------
+# over the network: fake controller <- ur_rtde (unchanged) <- ursafe monitor
+# ------------------------------------------------------------------------------------------
+def _fake(log: Path, host: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [PY, "-m", "ursafe.cli.main", "fake-robot", str(log), "--host", host, *extra],
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def _wait_listening(host: str, timeout: float = 20.0) -> None:
+    import socket
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            socket.create_connection((host, 29999), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.1)
+    raise AssertionError(f"fake controller at {host} did not start")
+
+
+def _monitor_args(sim, host: str, rec: Path, *extra: str) -> list[str]:
+    return [
+        "monitor", host, "--model", str(sim["model"]), "--thresholds", str(sim["th"]),
+        "--record", str(rec), "--idle-exit", "1.0", "--json", *extra,
+    ]  # fmt: skip
+
+
+@pytest.fixture
+def ur_rtde():
+    return pytest.importorskip("rtde_receive")
+
+
+def _lines(text: str) -> list[dict]:
+    return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+
+
+def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path):
+    """The Done-when test: replay through the fake, monitor --record, detect the recording."""
+    from ursafe.detection.events import collision_intervals
+    from ursafe.experiment.log import read_log
+
+    host = _host(1)
+    rec = tmp_path / "rec.h5"
+    fake = _fake(sim["coll"], host)
+    try:
+        _wait_listening(host)
+        r = _cli(_monitor_args(sim, host, rec))
+    finally:
+        fake.kill()
+        fake.wait()
+    assert r.exit_code == 1, r.output  # collisions found
+    out = _lines(r.stdout)
+    summary = out[-1]
+    assert summary["type"] == "summary" and summary["stop_reason"] == "idle"
+    onsets = [o for o in out if o["type"] == "collision"]
+    events = [o for o in out if o["type"] == "event"]
+    assert all(o["latency_ms"] > 0 for o in onsets)
+    # the monitor's events == ursafe detect on the monitor's own recording
+    d = _cli(["detect", str(sim["model"]), str(rec), "--thresholds", str(sim["th"]), "--json"])
+    assert d.exit_code == 0, d.output
+    report = json.loads(d.stdout)
+    mine = [e for e in events if e["observer"] != "ur"]
+    _same_events(mine, report["events"])
+    _same_events([e for e in events if e["observer"] == "ur"], report["baseline"]["events"])
+    assert sorted(o["t"] for o in onsets if o["observer"] != "ur") == sorted(
+        e["t_start"] for e in report["events"]
+    )
+    # every collision of the source log is caught (by some observer, within 0.5 s)
+    src = read_log(sim["coll"])
+    for t_on, t_off in collision_intervals(src.t, src.collision):
+        assert any(t_on <= o["t"] <= t_off + 0.5 for o in onsets if o["observer"] != "ur"), (
+            t_on,
+            onsets,
+        )
+    # the recording == the source except the samples the monitor counted as missed
+    got = read_log(rec)
+    assert got.attrs["recording"] == "complete"
+    idx = np.searchsorted(src.t, got.t)
+    assert np.array_equal(src.t[idx], got.t)
+    span = (src.t >= got.t[0]) & (src.t <= got.t[-1])
+    assert int(span.sum()) - got.n_samples == summary["stats"]["missed"]
+    assert summary["stats"]["received"] == got.n_samples
+    for name in ("q", "qd", "current", "current_target", "torque_target"):
+        assert np.array_equal(getattr(src, name)[idx], getattr(got, name)), name
+    assert np.all(got.extras["extra/robot_mode"] == 7)
+
+
+def test_monitor_survives_killed_controller(sim, ur_rtde, tmp_path):
+    """Kill the fake mid-stream: reported, the recording is a valid file with every
+    sample received so far, and the monitor reconnects when the fake comes back."""
+    from ursafe.experiment.log import read_log
+
+    host = _host(2)
+    rec = tmp_path / "rec.h5"
+    fake = _fake(sim["coll"], host)
+    _wait_listening(host)
+    mon = subprocess.Popen(
+        [PY, "-m", "ursafe.cli.main", *_monitor_args(sim, host, rec, "--idle-exit", "1.5")],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    fake2 = None
+    try:
+        t0 = time.monotonic()
+        while not rec.exists() and time.monotonic() - t0 < 30:  # the first sample came
+            time.sleep(0.05)
+        time.sleep(1.0)
+        fake.kill()  # mid-stream, no goodbye
+        fake.wait()
+        # the recording is closed while the monitor waits: a valid, complete file
+        t0, mid, why = time.monotonic(), None, ""
+        while time.monotonic() - t0 < 10:
+            try:
+                mid = read_log(rec)
+                if mid.attrs.get("recording") == "complete":
+                    break
+            except Exception as exc:  # noqa: BLE001 - still open for writing
+                why = str(exc)
+            time.sleep(0.2)
+        assert mid is not None, why
+        assert mid.attrs["recording"] == "complete" and mid.n_samples > 100
+        fake2 = _fake(sim["coll"], host, "--start", str(mid.n_samples + 400))
+        out, err = mon.communicate(timeout=60)
+    finally:
+        for p in (fake, fake2, mon):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.communicate()
+    assert "connection lost after t = " in err, err
+    assert "reconnected; observers reset, warm-up 1 s" in err, err
+    lost_t = float(err.split("connection lost after t = ")[1].split(" s")[0])
+    n_before = int(err.split("connection lost after t = ")[1].split("(")[1].split(" samples")[0])
+    got = read_log(rec)
+    assert got.attrs["recording"] == "complete"
+    assert int(np.sum(got.t <= lost_t)) == n_before == mid.n_samples
+    np.testing.assert_array_equal(got.t[:n_before], mid.t)
+    after = got.t[got.t > lost_t]
+    assert after.size > 100 and after[0] >= read_log(sim["coll"]).t[mid.n_samples + 400]
+    summary = _lines(out)[-1]
+    assert summary["stats"]["reconnects"] == 1 and summary["recordings"] == [str(rec)]
+
+
+def test_monitor_refuses_another_robot_type(sim, ur_rtde, tmp_path):
+    host = _host(3)
+    fake = _fake(sim["coll"], host, "--robot-model", "UR5")
+    try:
+        _wait_listening(host)
+        r = _cli(_monitor_args(sim, host, tmp_path / "rec.h5"))
+    finally:
+        fake.kill()
+        fake.wait()
+    assert r.exit_code == 4
+    assert "is a UR5, the model is for ur10e" in r.output
+    assert not (tmp_path / "rec.h5").exists()
+
+
+def test_monitor_says_robot_type_not_checked_without_dashboard(sim, ur_rtde, tmp_path):
+    """Nothing listens: the check says so, then the connection fails (exit 3)."""
+    r = _cli(_monitor_args(sim, _host(4), tmp_path / "rec.h5", "--reconnect-timeout", "0"))
+    assert r.exit_code == 3, r.output
+    assert "robot type NOT checked" in r.output
+    assert "could not connect" in r.output.splitlines()[-1]
+
+
+def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path):
+    from ursafe.experiment.log import read_log
+
+    host = _host(5)
+    out = tmp_path / "log.h5"
+    fake = _fake(sim["coll"], host)
+    try:
+        _wait_listening(host)
+        r = _cli(["record", host, "-o", str(out), "--duration", "1.5", "--json"])
+    finally:
+        fake.kill()
+        fake.wait()
+    assert r.exit_code == 0, r.output
+    summary = _lines(r.stdout)[-1]
+    log = read_log(out)
+    assert log.n_samples == summary["stats"]["received"] > 300
+    assert log.current_target is not None and log.torque_target is not None
+    # an output equal to an input, a missing folder: one line, exit 4, inputs untouched
+    before = sim["th"].read_bytes()
+    r = _cli(_monitor_args(sim, host, sim["th"]))
+    assert r.exit_code == 4 and "the output is an input" in r.output
+    assert sim["th"].read_bytes() == before
+    r = _cli(["record", host, "-o", str(tmp_path / "nope" / "x.h5")])
+    assert r.exit_code == 4 and len(r.output.strip().splitlines()) == 1

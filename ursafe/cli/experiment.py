@@ -1,6 +1,6 @@
 """CLI commands for the experiment stage (thin layer over :mod:`ursafe.experiment`).
 
-``ursafe import LOG.csv -o run.h5`` converts a real UR10e CSV log;
+``ursafe import LOG.csv -o run.h5`` converts a real UR10e CSV log (or a ROS 2 bag);
 ``ursafe simulate TRAJECTORY -o run.h5`` runs a simulated UR10e experiment.
 Both write an ``ursafe-log/1`` file atomically.
 """
@@ -20,7 +20,9 @@ from ursafe.errors import InputError
 
 
 @click.command("import")
-@click.argument("csv_path", metavar="LOG.csv", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument(
+    "csv_path", metavar="LOG.csv|BAG", type=click.Path(dir_okay=True, path_type=Path)
+)
 @click.option(
     "-o",
     "--output",
@@ -36,19 +38,78 @@ from ursafe.errors import InputError
     metavar="KG",
     help="Payload on the flange during the run [kg].",
 )
+@click.option(
+    "--effort",
+    type=click.Choice(["current", "torque"]),
+    default=None,
+    help="ROS 2 bags: what JointState.effort holds (default [ros] effort: current, in A).",
+)
+@click.option("--topic", default=None, help="ROS 2 bags: the JointState topic ([ros]).")
+@click.option(
+    "--drive-gains",
+    "gains_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="ROS 2 bags with --effort torque: drive gains JSON (or model.json), current = tau/K.",
+)
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="TOML config merged over configs/ur10e.toml (section [ros]).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the import report as JSON.")
 @handle_errors
-def import_cmd(csv_path: Path, output: Path, payload_mass: float, as_json: bool) -> None:
-    """Import a real UR10e CSV log (headerless 31/25/19 columns or RTDE with header).
+def import_cmd(
+    csv_path: Path,
+    output: Path,
+    payload_mass: float,
+    effort: str | None,
+    topic: str | None,
+    gains_path: Path | None,
+    config_path: Path | None,
+    as_json: bool,
+) -> None:
+    """Import a real UR10e CSV log (headerless 31/25/19 columns or RTDE with header),
+    or a ROS 2 bag of UR's ROS 2 driver (folder, .db3 or .mcap: /joint_states).
 
     Bad rows (blank, wrong field count, unparseable, non-finite or implausible
     values, truncated last line, non-increasing time) are skipped and reported.
-    Time stays in the robot's controller time base.
+    Time stays in the robot's controller time base (bags: the header stamps). Bag
+    joints are reordered by name into the robot's order ([ros] joint_names).
     """
-    from ursafe.experiment.importers import import_csv
     from ursafe.experiment.log import write_log
+    from ursafe.experiment.rosbag import is_bag
 
-    log, report = import_csv(csv_path, payload_mass=payload_mass)
+    if output.exists() and csv_path.exists() and output.resolve() == csv_path.resolve():
+        raise InputError(f"{output}: the output is the input; choose another path")
+    if is_bag(csv_path) or csv_path.is_dir():
+        from ursafe.config import load_config
+        from ursafe.experiment.rosbag import import_bag
+
+        ros = load_config(config_path).get("ros", {})
+        gains = None
+        if gains_path is not None:
+            from ursafe.io import read_json
+
+            d = read_json(gains_path, "drive-gains file")
+            if not isinstance(d, dict) or "drive_gains" not in d:
+                raise InputError(f"{gains_path}: no 'drive_gains' in the file")
+            gains = d["drive_gains"]
+        log, report = import_bag(
+            csv_path,
+            topic=topic or str(ros.get("joint_states_topic", "/joint_states")),
+            joint_names=list(ros.get("joint_names", [])) or None,
+            effort=effort or str(ros.get("effort", "current")),
+            drive_gains=gains,
+            payload_mass=payload_mass,
+        )
+    else:
+        from ursafe.experiment.importers import import_csv
+
+        log, report = import_csv(csv_path, payload_mass=payload_mass)
     write_log(output, log)
     if as_json:
         click.echo(json.dumps({**report.to_dict(), "output": str(output)}, indent=2))

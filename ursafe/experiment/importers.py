@@ -521,7 +521,8 @@ def csv_has_header(path: str | os.PathLike[str]) -> bool:
 
 
 def load_any_log(path: str | os.PathLike[str], payload_mass: float = 0.0) -> tuple[Log, list[str]]:
-    """Read an ``ursafe-log/1`` HDF5 log, or import a UR CSV log (``.csv``) on the fly.
+    """Read an ``ursafe-log/1`` HDF5 log, or import a UR CSV log (``.csv``) or a ROS 2 bag
+    (:mod:`ursafe.experiment.rosbag`, default settings) on the fly.
 
     Returns the :class:`~ursafe.experiment.log.Log` and notes for the user (the CSV
     import report: kept and skipped rows). ``payload_mass`` is recorded for CSV
@@ -531,6 +532,13 @@ def load_any_log(path: str | os.PathLike[str], payload_mass: float = 0.0) -> tup
     if p.suffix.lower() == ".csv":
         log, report = import_csv(p, payload_mass=payload_mass)
         return log, list(report.lines())
+    from ursafe.experiment.rosbag import is_bag
+
+    if is_bag(p):  # a ROS 2 bag with the default [ros] settings (effort = current)
+        from ursafe.experiment.rosbag import import_bag
+
+        log, bag_report = import_bag(p, payload_mass=payload_mass)
+        return log, bag_report.lines()
     from ursafe.experiment.log import read_log
 
     return read_log(p), []

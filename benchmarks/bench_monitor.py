@@ -1,0 +1,183 @@
+"""Live monitor: latency from receipt to decision at 500 Hz, and dropped samples.
+
+A fake controller (``ursafe fake-robot``, a subprocess on its own loopback address)
+replays a 500 Hz UR10e-like log over RTDE; the real ``ur_rtde`` client receives it and
+:func:`ursafe.live.monitor.run_live` runs the thresholded streaming observers on every
+new sample, for ``URSAFE_BENCH_MONITOR_S`` seconds (default 60) per configuration:
+each observer alone, then two at once (the paper's fast and slow NDOB). The model is
+the URDF inertials with the paper's Table 2 rotor inertia, friction and drive gains;
+the thresholds come from the first seconds of the same log (timing does not depend
+on the values).
+
+Rows per configuration: latency p50 / p99 / max [ms] from the moment the poll saw a
+new sample to the decision (observer step + thresholds + events), against the
+issue's target p99 <= 1 ms (``ratio`` = target / value, > 1: met), and the samples
+missed (counted from the RTDE time stamps; target 0). One more row per observer: the
+bare ``step()`` in the same run, the floor of the latency. Everything runs on the
+same machine as the fake controller: on a shared 2-core machine the numbers are
+pessimistic.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+DURATION = float(os.environ.get("URSAFE_BENCH_MONITOR_S", "60"))
+HOST = f"127.0.{os.getpid() % 200 + 30}.250"
+TARGET_P99_MS = 1.0
+CONFIGS = [
+    ["momentum"],
+    ["ndob"],
+    ["sliding"],
+    ["kalman"],
+    ["filtered"],
+    ["bandpass"],
+    ["ndob", "ndob:beta=5"],
+]
+PAPER_K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
+PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
+PAPER_F = [
+    [21.256, 12.548, 0.196],
+    [20.221, 13.266, -0.754],
+    [10.378, 4.994, 0.198],
+    [3.575, 1.998, 0.055],
+    [2.491, 2.690, -0.0096],
+    [3.026, 2.298, 0.0425],
+]
+
+
+def _model(d: Path) -> Path:
+    from ursafe.io import write_json
+    from ursafe.model import load_robot
+
+    pi = np.array(load_robot().pi_urdf, dtype=float)
+    for i in range(6):
+        pi[14 * i + 10] = PAPER_J[i]
+        pi[14 * i + 11 : 14 * i + 14] = PAPER_F[i]
+    p = d / "model.json"
+    write_json(p, {"pi": pi, "drive_gains": PAPER_K, "urdf": None, "friction_eps": 0.01})
+    return p
+
+
+def _log(seconds: float, seed: int = 0) -> Any:
+    """A smooth 500 Hz motion; currents = inverse dynamics / K plus noise."""
+    from ursafe.experiment.log import Log
+    from ursafe.model import load_robot
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * 500)) * 0.002
+    w = rng.uniform(0.3, 1.2, 6)
+    a = rng.uniform(0.2, 0.6, 6)
+    q0 = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
+    q = q0 + a * np.sin(w * t[:, None])
+    qd = a * w * np.cos(w * t[:, None])
+    qdd = -a * w**2 * np.sin(w * t[:, None])
+    robot = load_robot()
+    Y = robot.regressor(q, qd, qdd)
+    pi = np.array(robot.pi_urdf, dtype=float)
+    tau = np.einsum("nij,j->ni", Y, pi)
+    cur = tau / np.array(PAPER_K) + rng.normal(0, 0.02, tau.shape)
+    return Log(t=t, q=q, qd=qd, current=cur, current_target=cur + rng.normal(0, 0.02, cur.shape))
+
+
+def _wait(host: str, timeout: float = 30.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            socket.create_connection((host, 29999), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.1)
+    raise RuntimeError(f"fake controller at {host} did not start")
+
+
+def run() -> list[dict]:
+    try:
+        import rtde_receive  # noqa: F401
+    except ImportError:
+        return [{"name": "monitor", "value": float("nan"), "unit": "ms",
+                 "note": "ur_rtde not installed (pip install 'ursafe[robot]')"}]  # fmt: skip
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.detection.pipeline import build_thresholds, parse_spec, read_thresholds
+    from ursafe.experiment.log import write_log
+    from ursafe.io import write_json
+    from ursafe.live.detector import LiveDetector
+    from ursafe.live.monitor import run_live
+    from ursafe.live.rtde import RTDESource
+
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        model_path = _model(d)
+        model, gains, mf = model_dynamics(model_path)
+        log = _log(DURATION + 8.0)
+        log_path = d / "log.h5"
+        write_log(log_path, log)
+        free = log.select(slice(0, 2500))
+        labels = sorted({lab for c in CONFIGS for lab in c})
+        doc = build_thresholds(
+            model, gains, [("free", free)], [parse_spec(s) for s in labels], margin=0.5
+        )
+        write_json(d / "th.json", doc)
+        th = read_thresholds(d / "th.json")
+        # the floor: bare observer steps, in this run
+        tau = log.current * gains
+        for name in labels:
+            if ":" in name:
+                continue
+            det = LiveDetector(model, gains, th, labels=[name])
+            obs = det.channels[0].observer
+            obs.step(log.q[0], log.qd[0], tau[0], 0.0)
+            ts = []
+            for k in range(1, 501):
+                t0 = time.perf_counter()
+                obs.step(log.q[k], log.qd[k], tau[k], 0.002)
+                ts.append(time.perf_counter() - t0)
+            rows.append({"name": f"{name}: bare step() p50", "value": float(np.median(ts)) * 1e3,
+                         "unit": "ms", "note": "in-process, no network (the floor)"})  # fmt: skip
+        env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        for config in CONFIGS:
+            label = " + ".join(config)
+            fake = subprocess.Popen(
+                [sys.executable, "-m", "ursafe.cli.main", "fake-robot", str(log_path),
+                 "--host", HOST, "--duration", str(DURATION + 20)],
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            try:
+                _wait(HOST)
+                det = LiveDetector(model, gains, th, labels=config, warmup=1.0, min_samples=3)
+                res = run_live(RTDESource(HOST, 500.0), period=0.002, detector=det,
+                               duration=DURATION, reconnect=False)  # fmt: skip
+            finally:
+                fake.kill()
+                fake.wait()
+            lat = res.latency_summary()
+            s = res.stats
+            note = f"{s.received} samples in {DURATION:g} s over RTDE (fake controller, ur_rtde)"
+            for key in ("p50_ms", "p99_ms", "max_ms"):
+                row = {"name": f"monitor {label}: latency {key[:-3]}", "value": lat[key],
+                       "unit": "ms", "note": note}  # fmt: skip
+                if key == "p99_ms":
+                    row.update(baseline=TARGET_P99_MS, baseline_unit="ms (target)",
+                               ratio=TARGET_P99_MS / lat[key] if lat[key] else None)  # fmt: skip
+                rows.append(row)
+            rows.append({"name": f"monitor {label}: samples missed", "value": float(s.missed),
+                         "unit": "samples", "baseline": 0.0, "baseline_unit": "(target)",
+                         "note": f"{s.gaps} gaps, {s.late} late, of {s.received + s.missed}"})  # fmt: skip
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for r in run():
+        print(r)

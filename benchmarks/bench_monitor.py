@@ -15,7 +15,9 @@ issue's target p99 <= 1 ms (``ratio`` = target / value, > 1: met), and the sampl
 missed (counted from the RTDE time stamps; target 0). One more row per observer: the
 bare ``step()`` in the same run, the floor of the latency. Everything runs on the
 same machine as the fake controller: on a shared 2-core machine the numbers are
-pessimistic.
+pessimistic. Two configurations run again with ``--client socket`` (ursafe's in-order
+RTDE reader): missed samples there are samples the TCP stream did not carry, so the
+difference tells the latest-sample getters' misses from the machine's.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ CONFIGS = [
     ["bandpass"],
     ["ndob", "ndob:beta=5"],
 ]
+#: the same with ursafe's in-order socket client (no latest-sample overwrites)
+SOCKET_CONFIGS = [["ndob"], ["ndob", "ndob:beta=5"]]
 PAPER_K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
 PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
 PAPER_F = [
@@ -115,6 +119,7 @@ def run() -> list[dict]:
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import RTDESource
+    from ursafe.live.rtde_socket import SocketRTDESource
 
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -125,7 +130,7 @@ def run() -> list[dict]:
         log_path = d / "log.h5"
         write_log(log_path, log)
         free = log.select(slice(0, 2500))
-        labels = sorted({lab for c in CONFIGS for lab in c})
+        labels = sorted({lab for c in CONFIGS + SOCKET_CONFIGS for lab in c})
         doc = build_thresholds(
             model, gains, [("free", free)], [parse_spec(s) for s in labels], margin=0.5
         )
@@ -147,21 +152,28 @@ def run() -> list[dict]:
             rows.append({"name": f"{name}: bare step() p50", "value": float(np.median(ts)) * 1e3,
                          "unit": "ms", "note": "in-process, no network (the floor)"})  # fmt: skip
         env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        for config in CONFIGS:
-            label = " + ".join(config)
+        runs = [(c, "ur_rtde") for c in CONFIGS] + [(c, "socket") for c in SOCKET_CONFIGS]
+        for config, client in runs:
+            label = " + ".join(config) + ("" if client == "ur_rtde" else " (socket client)")
             fake = subprocess.Popen(
                 [sys.executable, "-m", "ursafe.cli.main", "fake-robot", str(log_path),
                  "--host", HOST, "--duration", str(DURATION + 20)],
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             )  # fmt: skip
             try:
                 _wait(HOST)
                 det = LiveDetector(model, gains, th, labels=config, warmup=1.0, min_samples=3)
-                res = run_live(RTDESource(HOST, 500.0), period=0.002, detector=det,
+                src = RTDESource(HOST, 500.0) if client == "ur_rtde" else SocketRTDESource(HOST)
+                res = run_live(src, period=0.002, detector=det,
                                duration=DURATION, reconnect=False)  # fmt: skip
             finally:
-                fake.kill()
-                fake.wait()
+                fake.terminate()  # SIGTERM: it reports what it sent
+                try:
+                    _, err = fake.communicate(timeout=10)
+                except subprocess.TimeoutExpired:
+                    fake.kill()
+                    _, err = fake.communicate()
+            late = next((ln for ln in (err or "").splitlines() if ln.startswith("sent ")), "")
             lat = res.latency_summary()
             s = res.stats
             note = f"{s.received} samples in {DURATION:g} s over RTDE (fake controller, ur_rtde)"
@@ -174,7 +186,8 @@ def run() -> list[dict]:
                 rows.append(row)
             rows.append({"name": f"monitor {label}: samples missed", "value": float(s.missed),
                          "unit": "samples", "baseline": 0.0, "baseline_unit": "(target)",
-                         "note": f"{s.gaps} gaps, {s.late} late, of {s.received + s.missed}"})  # fmt: skip
+                         "note": f"{s.gaps} gaps, {s.late} late, of {s.received + s.missed}; "
+                                 f"fake controller: {late or 'no report'}"})  # fmt: skip
     return rows
 
 

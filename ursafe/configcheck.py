@@ -151,6 +151,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "evaluate.force_bins": ATLEAST1,
     "live.frequency": _num(lambda x: 0 < x <= 500, "in (0, 500] Hz"),
     "live.stall_timeout": POS,
+    "live.client": _choice("ur_rtde", "socket"),
     "live.dashboard_port": _num(lambda x: 0 < x < 65536, "a TCP port"),
     "ros.effort": _choice("current", "torque"),
 }

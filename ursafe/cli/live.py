@@ -90,6 +90,14 @@ def _summary_line(res: Any) -> str:
 
 _live_options = [
     click.option(
+        "--client",
+        type=click.Choice(["ur_rtde", "socket"]),
+        default=None,
+        help="RTDE client: ur_rtde (default [live] client; its getters return the latest "
+        "sample) or socket (ursafe's own in-order reader: a late monitor catches up "
+        "instead of missing samples).",
+    ),
+    click.option(
         "--frequency",
         type=click.FloatRange(min=1.0, max=500.0),
         default=None,
@@ -152,6 +160,7 @@ def monitor_cmd(
     on_collision: str | None,
     protective_stop: bool,
     no_robot_check: bool,
+    client: str | None,
     frequency: float | None,
     duration: float | None,
     idle_exit: float | None,
@@ -174,13 +183,15 @@ def monitor_cmd(
     from ursafe.detection.pipeline import read_thresholds
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
-    from ursafe.live.rtde import RTDESource, check_robot_model, require_ur_rtde
+    from ursafe.live.rtde import check_robot_model, require_ur_rtde
 
     _check_output(record_path, [model_path, thresholds_path])
     config = _config(config_path)
     lcfg = config.get("live", {})
     dcfg = config.get("detection", {})
-    require_ur_rtde()
+    client = client or str(lcfg.get("client", "ur_rtde"))
+    if client == "ur_rtde":
+        require_ur_rtde()
     th = read_thresholds(thresholds_path)
     mf = read_model_file(model_path)
     eps = th.get("friction_eps")
@@ -241,7 +252,7 @@ def monitor_cmd(
                 f"{','.join(map(str, ev.joints))}, peak {ev.peak:.1f} N m (joint {ev.peak_joint})"
             )
 
-    src = RTDESource(host, frequency or float(lcfg.get("frequency", 500.0)))
+    src = _source(client, host, frequency or float(lcfg.get("frequency", 500.0)))
     res = run_live(
         src,
         period=1.0 / src.frequency,
@@ -259,6 +270,16 @@ def monitor_cmd(
     _finish(res, as_json)
     if res.events:
         raise SystemExit(EXIT_COLLISION)
+
+
+def _source(client: str, host: str, frequency: float) -> Any:
+    if client == "socket":
+        from ursafe.live.rtde_socket import SocketRTDESource
+
+        return SocketRTDESource(host, frequency)
+    from ursafe.live.rtde import RTDESource
+
+    return RTDESource(host, frequency)
 
 
 def _finish(res: Any, as_json: bool) -> None:
@@ -335,6 +356,7 @@ def record_cmd(
     host: str,
     output: Path,
     robot: str,
+    client: str | None,
     frequency: float | None,
     duration: float | None,
     idle_exit: float | None,
@@ -350,13 +372,15 @@ def record_cmd(
     --idle-exit; a lost connection is reported and retried.
     """
     from ursafe.live.monitor import run_live
-    from ursafe.live.rtde import RTDESource, require_ur_rtde
+    from ursafe.live.rtde import require_ur_rtde
 
     _check_output(output, [])
     config = _config(config_path)
     lcfg = config.get("live", {})
-    require_ur_rtde()
-    src = RTDESource(host, frequency or float(lcfg.get("frequency", 500.0)))
+    client = client or str(lcfg.get("client", "ur_rtde"))
+    if client == "ur_rtde":
+        require_ur_rtde()
+    src = _source(client, host, frequency or float(lcfg.get("frequency", 500.0)))
     payload = [0.0]
 
     def make(path: Path) -> Any:
@@ -422,6 +446,12 @@ def fake_robot_cmd(
         log, host=host, speed=speed, start=start, stop_after=stop_after, loop=loop,
         robot_model=robot_model,
     )
+    def _term(*_: Any) -> None:
+        raise KeyboardInterrupt  # SIGTERM: stop serving and report, like Ctrl-C
+
+    import signal
+
+    signal.signal(signal.SIGTERM, _term)
     with fake:
         progress(f"fake {fake.model_name} at {host}:30004 (RTDE) and :29999 (Dashboard), "
                  f"{log.n_samples - start} samples at {1 / fake.period / 1:.0f} Hz x {speed:g}")
@@ -438,7 +468,11 @@ def fake_robot_cmd(
                     break
         except KeyboardInterrupt:
             pass
-    progress(f"sent {fake.stats.samples_sent} samples over {fake.stats.connections} connection(s)")
+    st = fake.stats
+    progress(
+        f"sent {st.samples_sent} samples over {st.connections} connection(s), "
+        f"{st.late_sends} more than one period late"
+    )
 
 
 COMMANDS: list[click.Command] = [monitor_cmd, record_cmd, fake_robot_cmd]

@@ -156,7 +156,7 @@ def run_live(
                 res.stop_reason = "duration"
                 break
             ts = source.timestamp()
-            if ts == last_ts:
+            if ts == last_ts or ts != ts:  # nothing new (NaN: nothing yet)
                 idle = now - last_new
                 if idle >= stall_timeout and not source.connected():
                     # the connection is gone: close what is open, then reconnect

@@ -159,10 +159,14 @@ def robot_model_name(robot: str) -> str:
 
 @dataclass
 class FakeStats:
-    """What the fake did: connections accepted, samples sent (per connection too)."""
+    """What the fake did: connections accepted, samples sent (per connection too), and
+    how many left late."""
 
     connections: int = 0
     samples_sent: int = 0
+    #: samples sent more than one period after they were due (the fake was descheduled:
+    #: the client receives them bunched, and a latest-sample poller may miss some)
+    late_sends: int = 0
     per_connection: list[int] = field(default_factory=list)
     started: threading.Event = field(default_factory=threading.Event)
     finished: threading.Event = field(default_factory=threading.Event)
@@ -509,6 +513,8 @@ class FakeController:
             payload = b"".join(
                 struct.pack(f, *self._values(v, k, ts)) for v, f in zip(recipe, fmts, strict=True)
             )
+            if time.perf_counter() - due > self.period / self.speed:
+                self.stats.late_sends += 1
             if not send(_pack(b"U", struct.pack(">B", 1) + payload)):
                 break
             sent[0] += 1

@@ -176,7 +176,7 @@ def run() -> list[dict]:
             late = next((ln for ln in (err or "").splitlines() if ln.startswith("sent ")), "")
             lat = res.latency_summary()
             s = res.stats
-            note = f"{s.received} samples in {DURATION:g} s over RTDE (fake controller, ur_rtde)"
+            note = f"{s.received} samples in {DURATION:g} s over RTDE (fake controller, {client})"
             for key in ("p50_ms", "p99_ms", "max_ms"):
                 row = {"name": f"monitor {label}: latency {key[:-3]}", "value": lat[key],
                        "unit": "ms", "note": note}  # fmt: skip

@@ -49,7 +49,9 @@ def _cli(args: list[str]):
 # pure parts: streaming events == batch events, stream statistics
 # ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
-@pytest.mark.parametrize("min_samples,merge_gap,warmup", [(1, 0.0, 0.0), (3, 0.05, 0.1), (2, 0.2, 0.0)])
+@pytest.mark.parametrize(
+    "min_samples,merge_gap,warmup", [(1, 0.0, 0.0), (3, 0.05, 0.1), (2, 0.2, 0.0)]
+)
 def test_streaming_events_equal_batch(seed, min_samples, merge_gap, warmup):
     rng = np.random.default_rng(seed)
     N, n = 3000, 3
@@ -335,15 +337,17 @@ def test_monitor_says_robot_type_not_checked_without_dashboard(sim, ur_rtde, tmp
     assert "could not connect" in r.output.splitlines()[-1]
 
 
-def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path):
+@pytest.mark.parametrize("client", ["ur_rtde", "socket"])
+def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path, client):
     from ursafe.experiment.log import read_log
 
-    host = _host(5)
+    host = _host(5 if client == "ur_rtde" else 6)
     out = tmp_path / "log.h5"
     fake = _fake(sim["coll"], host)
     try:
         _wait_listening(host)
-        r = _cli(["record", host, "-o", str(out), "--duration", "1.5", "--json"])
+        r = _cli(["record", host, "-o", str(out), "--duration", "1.5", "--json",
+                  "--client", client])  # fmt: skip
     finally:
         fake.kill()
         fake.wait()
@@ -352,6 +356,12 @@ def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path):
     log = read_log(out)
     assert log.n_samples == summary["stats"]["received"] > 300
     assert log.current_target is not None and log.torque_target is not None
+    src = read_log(sim["coll"])
+    idx = np.searchsorted(src.t, log.t)
+    assert np.array_equal(src.t[idx], log.t) and np.array_equal(src.q[idx], log.q)
+    if client == "socket":  # in order: every sample of the span, none missed
+        assert summary["stats"]["missed"] == 0
+        assert np.array_equal(np.diff(idx), np.ones(idx.size - 1, dtype=int))
     # an output equal to an input, a missing folder: one line, exit 4, inputs untouched
     before = sim["th"].read_bytes()
     r = _cli(_monitor_args(sim, host, sim["th"]))

@@ -20,9 +20,7 @@ from ursafe.errors import InputError
 
 
 @click.command("import")
-@click.argument(
-    "csv_path", metavar="LOG.csv|BAG", type=click.Path(dir_okay=True, path_type=Path)
-)
+@click.argument("csv_path", metavar="LOG.csv|BAG", type=click.Path(dir_okay=True, path_type=Path))
 @click.option(
     "-o",
     "--output",

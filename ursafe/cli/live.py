@@ -105,15 +105,24 @@ _live_options = [
         help="RTDE output frequency (default [live] frequency: 500, the e-Series rate).",
     ),
     click.option(
-        "--duration", type=click.FloatRange(min=0.0), default=None, metavar="S",
+        "--duration",
+        type=click.FloatRange(min=0.0),
+        default=None,
+        metavar="S",
         help="Stop after S seconds (default: until Ctrl-C).",
     ),
     click.option(
-        "--idle-exit", type=click.FloatRange(min=0.0), default=None, metavar="S",
+        "--idle-exit",
+        type=click.FloatRange(min=0.0),
+        default=None,
+        metavar="S",
         help="Stop when connected but no new sample came for S seconds (end of a replay).",
     ),
     click.option(
-        "--reconnect-timeout", type=click.FloatRange(min=0.0), default=None, metavar="S",
+        "--reconnect-timeout",
+        type=click.FloatRange(min=0.0),
+        default=None,
+        metavar="S",
         help="Give up (exit 3) when a lost connection is not back within S s (default: never).",
     ),
 ]
@@ -130,25 +139,60 @@ def _apply(options: list[Any]) -> Any:
 
 @click.command("monitor")
 @click.argument("host")
-@click.option("--model", "model_path", required=True,
-              type=click.Path(dir_okay=False, path_type=Path), help="Identified model.json.")
-@click.option("--thresholds", "thresholds_path", required=True,
-              type=click.Path(dir_okay=False, path_type=Path), help="Thresholds JSON.")
-@click.option("--observer", "observers", multiple=True, metavar="LABEL",
-              help="Detector of the thresholds file to run (repeatable). Default: all of them.")
-@click.option("--record", "record_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Also record what was received (ursafe-log/1 HDF5).")
-@click.option("--on-collision", "on_collision", default=None, metavar="CMD",
-              help="Run CMD (no shell) at each collision, with URSAFE_T, URSAFE_JOINTS, "
-              "URSAFE_OBSERVER, URSAFE_PEAK in its environment. Not awaited.")
-@click.option("--protective-stop", is_flag=True,
-              help="Trigger a protective stop through ur_rtde's RTDEControlInterface at a "
-              "collision. It uploads ur_rtde's control script at start: read docs/monitor.md.")
-@click.option("--no-robot-check", is_flag=True,
-              help="Do not ask the Dashboard server (port 29999) for the robot's type.")
+@click.option(
+    "--model",
+    "model_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Identified model.json.",
+)
+@click.option(
+    "--thresholds",
+    "thresholds_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Thresholds JSON.",
+)
+@click.option(
+    "--observer",
+    "observers",
+    multiple=True,
+    metavar="LABEL",
+    help="Detector of the thresholds file to run (repeatable). Default: all of them.",
+)
+@click.option(
+    "--record",
+    "record_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also record what was received (ursafe-log/1 HDF5).",
+)
+@click.option(
+    "--on-collision",
+    "on_collision",
+    default=None,
+    metavar="CMD",
+    help="Run CMD (no shell) at each collision, with URSAFE_T, URSAFE_JOINTS, "
+    "URSAFE_OBSERVER, URSAFE_PEAK in its environment. Not awaited.",
+)
+@click.option(
+    "--protective-stop",
+    is_flag=True,
+    help="Trigger a protective stop through ur_rtde's RTDEControlInterface at a "
+    "collision. It uploads ur_rtde's control script at start: read docs/monitor.md.",
+)
+@click.option(
+    "--no-robot-check",
+    is_flag=True,
+    help="Do not ask the Dashboard server (port 29999) for the robot's type.",
+)
 @_apply(_live_options)
-@click.option("--json", "as_json", is_flag=True,
-              help="One JSON line per collision and per closed event, then a summary line.")
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="One JSON line per collision and per closed event, then a summary line.",
+)
 @_config_option
 @handle_errors
 def monitor_cmd(
@@ -331,7 +375,9 @@ def _protective_stop(host: str) -> Any:
     try:
         ctrl = rtde_control.RTDEControlInterface(host)
     except RuntimeError as exc:
-        raise InputError(f"--protective-stop: cannot open the RTDE control interface: {exc}")
+        raise InputError(
+            f"--protective-stop: cannot open the RTDE control interface: {exc}"
+        ) from None
 
     def stop() -> None:
         try:
@@ -345,8 +391,13 @@ def _protective_stop(host: str) -> Any:
 
 @click.command("record")
 @click.argument("host")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Output ursafe-log/1 HDF5 file (flushed every second).")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Output ursafe-log/1 HDF5 file (flushed every second).",
+)
 @click.option("--robot", default="ur10e", show_default=True, help="Robot name stored in the log.")
 @_apply(_live_options)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
@@ -405,15 +456,30 @@ def record_cmd(
 @click.command("fake-robot")
 @click.argument("log_path", metavar="LOG.h5", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--host", default=None, help="Loopback address (default [live] fake_host).")
-@click.option("--speed", type=click.FloatRange(min=0.01), default=1.0, show_default=True,
-              help="Replay speed (1 = the log's rate).")
+@click.option(
+    "--speed",
+    type=click.FloatRange(min=0.01),
+    default=1.0,
+    show_default=True,
+    help="Replay speed (1 = the log's rate).",
+)
 @click.option("--start", type=click.IntRange(min=0), default=0, help="First sample sent.")
-@click.option("--stop-after", type=click.IntRange(min=1), default=None, metavar="N",
-              help="Drop the connection after N samples (to try a connection loss).")
+@click.option(
+    "--stop-after",
+    type=click.IntRange(min=1),
+    default=None,
+    metavar="N",
+    help="Drop the connection after N samples (to try a connection loss).",
+)
 @click.option("--loop", is_flag=True, help="Replay again and again (time keeps increasing).")
 @click.option("--robot-model", default=None, help="Dashboard answer (default from the log).")
-@click.option("--duration", type=click.FloatRange(min=0.0), default=None, metavar="S",
-              help="Stop serving after S seconds (default: at the end of the replay + 2 s).")
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    metavar="S",
+    help="Stop serving after S seconds (default: at the end of the replay + 2 s).",
+)
 @_config_option
 @handle_errors
 def fake_robot_cmd(
@@ -443,9 +509,15 @@ def fake_robot_cmd(
     for line in notes:
         progress(line)
     fake = FakeController(
-        log, host=host, speed=speed, start=start, stop_after=stop_after, loop=loop,
+        log,
+        host=host,
+        speed=speed,
+        start=start,
+        stop_after=stop_after,
+        loop=loop,
         robot_model=robot_model,
     )
+
     def _term(*_: Any) -> None:
         raise KeyboardInterrupt  # SIGTERM: stop serving and report, like Ctrl-C
 
@@ -453,8 +525,10 @@ def fake_robot_cmd(
 
     signal.signal(signal.SIGTERM, _term)
     with fake:
-        progress(f"fake {fake.model_name} at {host}:30004 (RTDE) and :29999 (Dashboard), "
-                 f"{log.n_samples - start} samples at {1 / fake.period / 1:.0f} Hz x {speed:g}")
+        progress(
+            f"fake {fake.model_name} at {host}:30004 (RTDE) and :29999 (Dashboard), "
+            f"{log.n_samples - start} samples at {1 / fake.period / 1:.0f} Hz x {speed:g}"
+        )
         t0 = time.monotonic()
         try:
             while True:

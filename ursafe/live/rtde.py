@@ -41,6 +41,7 @@ RTDE_VARIABLES = [
     "joint_control_output",
     "robot_mode",
     "safety_mode",
+    "payload",
 ]
 
 _HINT = "pip install 'ursafe[robot]'"

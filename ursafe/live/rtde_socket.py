@@ -60,6 +60,7 @@ class SocketRTDESource:
         self._pending: dict[str, Any] | None = None
         self._struct: struct.Struct | None = None
         self._slices: list[tuple[str, int, int]] = []
+        self._payload: float | None = None
 
     # ---------------------------------------------------------------- protocol
     def _send(self, kind: bytes, payload: bytes = b"") -> None:
@@ -150,6 +151,8 @@ class SocketRTDESource:
                 v = {n: vals[p : p + k] for n, p, k in self._slices}
                 self._pending = v
                 self._last_ts = float(v["timestamp"][0])
+                if "payload" in v:
+                    self._payload = float(v["payload"][0])
         return self._last_ts
 
     def read(self) -> dict[str, Any]:
@@ -168,7 +171,8 @@ class SocketRTDESource:
         }
 
     def payload(self) -> float | None:
-        return None
+        """The configured payload mass [kg] of the latest sample (None before one)."""
+        return self._payload
 
     def close(self) -> None:
         if self._sock is not None:

@@ -280,7 +280,9 @@ class FakeController:
             except OSError as exc:
                 s.close()
                 self.close()
-                raise InputError(f"fake controller: cannot listen on {self.host}:{port}: {exc}")
+                raise InputError(
+                    f"fake controller: cannot listen on {self.host}:{port}: {exc}"
+                ) from None
             s.listen(4)
             s.settimeout(0.2)
             self._socks.append(s)
@@ -320,7 +322,7 @@ class FakeController:
         while not self._stop.is_set():
             try:
                 conn, _ = s.accept()
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 break
@@ -358,7 +360,7 @@ class FakeController:
             while not self._stop.is_set():
                 try:
                     chunk = conn.recv(1024)
-                except (TimeoutError, socket.timeout):
+                except TimeoutError:
                     continue
                 if not chunk:
                     break
@@ -402,7 +404,7 @@ class FakeController:
             while not self._stop.is_set():
                 try:
                     head = conn.recv(3, socket.MSG_WAITALL)
-                except (TimeoutError, socket.timeout):
+                except TimeoutError:
                     if dropped.is_set():
                         break
                     continue

@@ -258,6 +258,7 @@ def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path)
     assert np.all(got.extras["extra/robot_mode"] == 7)
 
 
+@pytest.mark.slow
 def test_monitor_survives_killed_controller(sim, ur_rtde, tmp_path):
     """Kill the fake mid-stream: reported, the recording is a valid file with every
     sample received so far, and the monitor reconnects when the fake comes back."""

@@ -480,6 +480,7 @@ def record_cmd(
     metavar="S",
     help="Stop serving after S seconds (default: at the end of the replay + 2 s).",
 )
+@click.option("--json", "as_json", is_flag=True, help="Print what was sent as JSON at the end.")
 @_config_option
 @handle_errors
 def fake_robot_cmd(
@@ -491,6 +492,7 @@ def fake_robot_cmd(
     loop: bool,
     robot_model: str | None,
     duration: float | None,
+    as_json: bool,
     config_path: Path | None,
 ) -> None:
     """Replay LOG as a UR controller: RTDE on HOST:30004, Dashboard on HOST:29999.
@@ -543,6 +545,18 @@ def fake_robot_cmd(
         except KeyboardInterrupt:
             pass
     st = fake.stats
+    if as_json:
+        click.echo(
+            json.dumps(
+                {
+                    "host": host,
+                    "samples_sent": st.samples_sent,
+                    "connections": st.connections,
+                    "per_connection": st.per_connection,
+                    "late_sends": st.late_sends,
+                }
+            )
+        )
     progress(
         f"sent {st.samples_sent} samples over {st.connections} connection(s), "
         f"{st.late_sends} more than one period late"

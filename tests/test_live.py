@@ -87,6 +87,41 @@ def test_stream_stats_counts():
     assert seen == ["new", "new", "repeated", "new", "new", "new", "old"]
     assert (s.received, s.repeated, s.missed, s.gaps, s.late) == (5, 1, 2, 1, 0)
     assert s.see(1.014, wall + 0.014 + 0.01) == "new" and s.late == 1  # 10 ms behind
+    # a controller clock 100 ppm slow over 100 s is drift, not lateness
+    d = StreamStats(period=0.002)
+    for k in range(50_000):
+        d.see(k * 0.002, 5.0 + k * 0.002 * (1 + 1e-4))
+    assert d.late == 0 and d.received == 50_000 and d.missed == 0
+
+
+def test_recording_survives_a_crash_up_to_its_last_flush(tmp_path):
+    """A copy of the file taken while it is open for writing (what a crash leaves)
+    is a valid log with every flushed sample."""
+    import shutil
+
+    from ursafe.experiment.log import read_log
+    from ursafe.live.recorder import LogRecorder
+
+    rng = np.random.default_rng(7)
+    rec = LogRecorder(tmp_path / "r.h5", fields=["current_target"], flush_every=3600)
+    rows = [
+        {"t": 0.002 * k, "q": rng.normal(size=6), "qd": rng.normal(size=6),
+         "current": rng.normal(size=6), "current_target": rng.normal(size=6)}
+        for k in range(700)
+    ]  # fmt: skip
+    for r in rows[:500]:
+        rec.append(r)
+    rec.flush()
+    for r in rows[500:]:
+        rec.append(r)  # buffered, not flushed: lost by a crash
+    shutil.copy(tmp_path / "r.h5", tmp_path / "crash.h5")
+    crashed = read_log(tmp_path / "crash.h5")
+    assert crashed.attrs["recording"] == "open" and crashed.n_samples == 500
+    np.testing.assert_array_equal(crashed.q, np.array([r["q"] for r in rows[:500]]))
+    rec.close()
+    done = read_log(tmp_path / "r.h5")
+    assert done.attrs["recording"] == "complete" and done.n_samples == 700
+    np.testing.assert_array_equal(done.current_target[-1], rows[-1]["current_target"])
 
 
 def test_missing_ur_rtde_names_the_extra(monkeypatch):

@@ -24,6 +24,7 @@ class StreamStats:
 
     period: float | None = None
     late_after: float = 2.0
+    drift: float = 2e-4
     received: int = 0
     missed: int = 0
     repeated: int = 0
@@ -32,8 +33,8 @@ class StreamStats:
     reconnects: int = 0
     t_first: float | None = None
     t_last: float | None = None
-    _wall0: float | None = None
-    _ts0: float | None = None
+    _floor: float | None = None
+    _ts_ref: float | None = None
 
     def see(self, ts: float, wall: float) -> str:
         """Classify a polled time stamp ``ts`` seen at wall-clock ``wall`` [s]:
@@ -53,24 +54,26 @@ class StreamStats:
                 self.gaps += 1
         else:
             self.t_first = ts
-        if self._wall0 is None:
-            self._wall0, self._ts0 = wall, ts
-        elif self.period is not None:
-            due = self._wall0 + (ts - self._ts0)
-            if wall - due > self.late_after * self.period:
+        offset = wall - ts
+        if self._floor is None or self._ts_ref is None:
+            self._floor = offset
+        else:
+            self._floor = min(self._floor + self.drift * (ts - self._ts_ref), offset)
+            if self.period is not None and offset - self._floor > self.late_after * self.period:
                 self.late += 1
+        self._ts_ref = ts
         self.received += 1
         self.t_last = ts
         return "new"
 
     def restart(self) -> None:
         """After a reconnection: the clock reference is taken again; counters stay."""
-        self._wall0 = self._ts0 = None
+        self._floor = self._ts_ref = None
         self.t_last = None
         self.reconnects += 1
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        d.pop("_wall0")
-        d.pop("_ts0")
+        d.pop("_floor")
+        d.pop("_ts_ref")
         return d

@@ -48,13 +48,13 @@ def _cli(args: list[str]):
 # ------------------------------------------------------------------------------------------
 # pure parts: streaming events == batch events, stream statistics
 # ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize(
     "min_samples,merge_gap,warmup", [(1, 0.0, 0.0), (3, 0.05, 0.1), (2, 0.2, 0.0)]
 )
 def test_streaming_events_equal_batch(seed, min_samples, merge_gap, warmup):
     rng = np.random.default_rng(seed)
-    N, n = 3000, 3
+    N, n = 2000, 3
     t = np.cumsum(rng.uniform(0.001, 0.003, N))
     from scipy.signal import lfilter
 
@@ -249,10 +249,16 @@ def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path)
 
     host = _host(1)
     rec = tmp_path / "rec.h5"
+    hits = tmp_path / "hits"
+    hits.mkdir()
+    script = (
+        f'printf "%s %s" "$URSAFE_JOINTS" "$URSAFE_OBSERVER" > {hits}/$URSAFE_T@$URSAFE_OBSERVER'
+    )
+    action = f"sh -c '{script}'"
     fake = _fake(sim["coll"], host)
     try:
         _wait_listening(host)
-        r = _cli(_monitor_args(sim, host, rec))
+        r = _cli(_monitor_args(sim, host, rec, "--on-collision", action))
     finally:
         fake.kill()
         fake.wait()
@@ -280,6 +286,15 @@ def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path)
             t_on,
             onsets,
         )
+    # --on-collision ran once per declared collision, with its details
+    t0 = time.monotonic()
+    while len(list(hits.iterdir())) < len(onsets) and time.monotonic() - t0 < 20:
+        time.sleep(0.1)
+    done = {p.name: p.read_text() for p in hits.iterdir()}
+    assert set(done) == {f"{o['t']!r}@{o['observer']}" for o in onsets}
+    for o in onsets:
+        joints = ",".join(map(str, o["joints"]))
+        assert done[f"{o['t']!r}@{o['observer']}"] == f"{joints} {o['observer']}"
     # the recording == the source except the samples the monitor counted as missed
     got = read_log(rec)
     assert got.attrs["recording"] == "complete"

@@ -173,7 +173,7 @@ def _apply(options: list[Any]) -> Any:
     default=None,
     metavar="CMD",
     help="Run CMD (no shell) at each collision, with URSAFE_T, URSAFE_JOINTS, "
-    "URSAFE_OBSERVER, URSAFE_PEAK in its environment. Not awaited.",
+    "URSAFE_OBSERVER, URSAFE_PEAK in its environment, in the background.",
 )
 @click.option(
     "--protective-stop",
@@ -311,6 +311,7 @@ def monitor_cmd(
         on_event=on_event,
         on_status=progress,
     )
+    _join_actions()
     _finish(res, as_json)
     if res.events:
         raise SystemExit(EXIT_COLLISION)
@@ -352,7 +353,14 @@ def _finish(res: Any, as_json: bool) -> None:
             )
 
 
+#: threads running --on-collision commands (joined briefly at the end)
+_ACTIONS: list[Any] = []
+
+
 def _run_action(cmd: str, onset: Any) -> None:
+    """Run the user's command in a background thread (the monitor does not wait)."""
+    import threading
+
     env = dict(os.environ)
     env.update(
         URSAFE_T=repr(onset.t),
@@ -360,10 +368,25 @@ def _run_action(cmd: str, onset: Any) -> None:
         URSAFE_OBSERVER=onset.observer,
         URSAFE_PEAK=repr(onset.peak),
     )
-    try:
-        subprocess.Popen(shlex.split(cmd), env=env)  # noqa: S603 - the user's own command
-    except OSError as exc:
-        progress(f"warning: --on-collision {cmd!r} failed: {exc}")
+
+    def run() -> None:
+        try:
+            subprocess.run(shlex.split(cmd), env=env, check=False)  # noqa: S603 - the user's
+        except OSError as exc:
+            progress(f"warning: --on-collision {cmd!r} failed: {exc}")
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    _ACTIONS.append(th)
+
+
+def _join_actions(timeout: float = 10.0) -> None:
+    t0 = time.monotonic()
+    for th in _ACTIONS:
+        th.join(max(0.0, timeout - (time.monotonic() - t0)))
+    if any(th.is_alive() for th in _ACTIONS):
+        progress("warning: an --on-collision command is still running")
+    _ACTIONS.clear()
 
 
 def _protective_stop(host: str) -> Any:

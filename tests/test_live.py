@@ -420,3 +420,39 @@ def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path, client):
     assert sim["th"].read_bytes() == before
     r = _cli(["record", host, "-o", str(tmp_path / "nope" / "x.h5")])
     assert r.exit_code == 4 and len(r.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_record_stops_cleanly_on_ctrl_c_and_sigterm(sim, tmp_path, sig):
+    """Ctrl-C (SIGINT) or SIGTERM: exit 0, the recording closed and complete."""
+    import signal
+
+    from ursafe.experiment.log import read_log
+
+    host = _host(7 if sig == "SIGINT" else 8)
+    out = tmp_path / "log.h5"
+    fake = _fake(sim["coll"], host, "--loop")
+    _wait_listening(host)
+    rec = subprocess.Popen(
+        [PY, "-m", "ursafe.cli.main", "record", host, "-o", str(out), "--client", "socket",
+         "--json"],
+        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        t0 = time.monotonic()
+        while not out.exists() and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        rec.send_signal(getattr(signal, sig))
+        stdout, stderr = rec.communicate(timeout=30)
+    finally:
+        for p in (fake, rec):
+            if p.poll() is None:
+                p.kill()
+            p.communicate()
+    assert rec.returncode == 0, stderr
+    summary = _lines(stdout)[-1]
+    assert summary["stop_reason"] == "interrupted"
+    log = read_log(out)
+    assert log.attrs["recording"] == "complete"
+    assert log.n_samples == summary["stats"]["received"] > 100

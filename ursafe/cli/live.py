@@ -297,6 +297,7 @@ def monitor_cmd(
             )
 
     src = _source(client, host, frequency or float(lcfg.get("frequency", 500.0)))
+    _stop_on_sigterm()
     res = run_live(
         src,
         period=1.0 / src.frequency,
@@ -315,6 +316,16 @@ def monitor_cmd(
     _finish(res, as_json)
     if res.events:
         raise SystemExit(EXIT_COLLISION)
+
+
+def _stop_on_sigterm() -> None:
+    """SIGTERM (``kill``, systemd) ends a live session like Ctrl-C: cleanly."""
+    import signal
+
+    def _term(*_: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _term)
 
 
 def _source(client: str, host: str, frequency: float) -> Any:
@@ -462,6 +473,7 @@ def record_cmd(
         payload[0] = 0.0 if p is None else p
         return _recorder_factory(robot, payload[0], host)(path)
 
+    _stop_on_sigterm()
     res = run_live(
         src,
         period=1.0 / src.frequency,

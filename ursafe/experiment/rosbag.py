@@ -152,7 +152,7 @@ def import_bag(
         order: list[int] | None = None
         last_names: list[str] | None = None
         for conn, _, raw in reader.messages(connections=conns):
-            msg = store.deserialize_cdr(raw, conn.msgtype)
+            msg: Any = store.deserialize_cdr(raw, conn.msgtype)
             report.messages += 1
             mnames = list(msg.name)
             if mnames != last_names:

@@ -107,7 +107,7 @@ class LiveDetector:
             name = th.params.get("observer")
             obs = None
             if name != BASELINE_NAME:
-                obs = make_observer(name, model, **th.params.get("params", {}))
+                obs = make_observer(str(name), model, **th.params.get("params", {}))
             if th.n != self.n:
                 raise InputError(f"{where}: detector {lab!r} has {th.n} bounds for {self.n} joints")
             self.channels.append(
@@ -184,7 +184,7 @@ class LiveDetector:
             return th.lower, th.upper
         assert th.coef_lower is not None and th.coef_upper is not None
         wc = np.full(qd.shape, float(th.qdd_cutoff))
-        if c.qd_prev is None:
+        if c.qd_prev is None or c.qdd_hp is None:
             c.qdd_hp = np.zeros_like(qd)
         else:
             c.qdd_hp = highpass_step(c.qd_prev, c.qdd_hp, qd, wc, dt)

@@ -1,6 +1,6 @@
 """CLI commands for the experiment stage (thin layer over :mod:`ursafe.experiment`).
 
-``ursafe import LOG.csv -o run.h5`` converts a real UR10e CSV log;
+``ursafe import LOG.csv -o run.h5`` converts a real UR10e CSV log (or a ROS 2 bag);
 ``ursafe simulate TRAJECTORY -o run.h5`` runs a simulated UR10e experiment.
 Both write an ``ursafe-log/1`` file atomically.
 """
@@ -27,7 +27,7 @@ from ursafe.errors import InputError
 
 
 @click.command("import")
-@click.argument("csv_path", metavar="LOG.csv", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("csv_path", metavar="LOG.csv|BAG", type=click.Path(dir_okay=True, path_type=Path))
 @click.option(
     "-o",
     "--output",
@@ -43,7 +43,21 @@ from ursafe.errors import InputError
     metavar="KG",
     help="Payload on the flange during the run [kg].",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the import report as JSON.")
+@click.option(
+    "--effort",
+    type=click.Choice(["current", "torque"]),
+    default=None,
+    help="ROS 2 bags: what JointState.effort holds (default [ros] effort: current, in A).",
+)
+@click.option("--topic", default=None, help="ROS 2 bags: the JointState topic ([ros]).")
+@click.option(
+    "--drive-gains",
+    "gains_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="ROS 2 bags with --effort torque: drive gains JSON (or model.json), current = tau/K.",
+)
+@json_option("the import report")
 @click.option(
     "--rows",
     default=None,
@@ -51,28 +65,57 @@ from ursafe.errors import InputError
     help="Keep only these lines of the file (1-based, inclusive; samples for an RTDE CSV):"
     " the row windows of [identify.rows], so the step-by-step route matches `ursafe identify`.",
 )
-@config_option("[import.limits]")
+@config_option("[import.limits], [ros]")
 @handle_errors
 def import_cmd(
     csv_path: Path,
     output: Path,
     payload_mass: float,
+    effort: str | None,
+    topic: str | None,
+    gains_path: Path | None,
     as_json: bool,
     rows: str | None,
     config: Path | None,
 ) -> None:
-    """Import a real UR10e CSV log (headerless 31/25/19 columns or RTDE with header).
+    """Import a real UR10e CSV log (headerless 31/25/19 columns or RTDE with header),
+    or a ROS 2 bag of UR's ROS 2 driver (folder, .db3 or .mcap: /joint_states).
 
     Bad rows (blank, wrong field count, unparseable, non-finite or implausible
     values beyond [import.limits], truncated last line, non-increasing time) are
-    skipped and reported. Time stays in the robot's controller time base.
+    skipped and reported. Time stays in the robot's controller time base (bags: the
+    header stamps). Bag joints are reordered by name into the robot's order ([ros]
+    joint_names).
     """
-    from ursafe.config import load_config
-    from ursafe.experiment.importers import import_csv
     from ursafe.experiment.log import write_log
+    from ursafe.experiment.rosbag import is_bag
 
-    limits = load_config(config).get("import", {}).get("limits", {})
-    log, report = import_csv(csv_path, payload_mass=payload_mass, limits=limits)
+    cfg = load_cli_config(config)
+    if is_bag(csv_path) or csv_path.is_dir():
+        from ursafe.experiment.rosbag import import_bag
+
+        ros = cfg.get("ros", {})
+        gains = None
+        if gains_path is not None:
+            from ursafe.io import read_json
+
+            d = read_json(gains_path, "drive-gains file")
+            if not isinstance(d, dict) or "drive_gains" not in d:
+                raise InputError(f"{gains_path}: no 'drive_gains' in the file")
+            gains = d["drive_gains"]
+        log, report = import_bag(
+            csv_path,
+            topic=topic or str(ros.get("joint_states_topic", "/joint_states")),
+            joint_names=list(ros.get("joint_names", [])) or None,
+            effort=effort or str(ros.get("effort", "current")),
+            drive_gains=gains,
+            payload_mass=payload_mass,
+        )
+    else:
+        from ursafe.experiment.importers import import_csv
+
+        limits = cfg.get("import", {}).get("limits", {})
+        log, report = import_csv(csv_path, payload_mass=payload_mass, limits=limits)
     n_imported = log.n_samples
     if rows is not None:
         from ursafe.experiment.rows import parse_rows, row_window

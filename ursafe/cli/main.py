@@ -21,6 +21,7 @@ CLI_MODULES = [
     "ursafe.cli.export",
     "ursafe.cli.friction",
     "ursafe.cli.detection",
+    "ursafe.cli.live",
     "ursafe.cli.tuning",
     "ursafe.cli.evaluate",
     "ursafe.cli.fleet",

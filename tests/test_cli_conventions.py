@@ -50,6 +50,7 @@ FORMATS_TESTED_ELSEWHERE = {
     "tune kalman": "tests/test_tuning.py (CSV and HDF5 single-joint runs)",
     "drive-gains": "test_drive_gains_and_estimate_read_every_format (slow)",
     "estimate": "test_drive_gains_and_estimate_read_every_format (slow)",
+    "fake-robot": "reads its log with load_any_log, the reader of detect (checked here)",
 }
 
 
@@ -301,6 +302,9 @@ JSON_NOT_RUN = {
     "reproduce-real": "the paper's figures on the real logs",
     "fleet": "a Dask cluster; its --json is run by tests/test_fleet_dask.py",
     "export-urdf": "needs an identified, physically consistent model (tests/test_export_urdf.py)",
+    "monitor": "needs a (fake) controller; its --json lines are run by tests/test_live.py",
+    "record": "needs a (fake) controller; run by tests/test_live.py",
+    "fake-robot": "a server that runs until stopped; run by tests/test_live.py",
     "simulate-fleet": "simulates a fleet; its --json is run by tests/test_fleet_dask.py",
 }
 

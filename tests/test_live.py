@@ -271,8 +271,8 @@ def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path)
     assert all(o["latency_ms"] > 0 for o in onsets)
     # the monitor's events == ursafe detect on the monitor's own recording
     d = _cli(["detect", str(sim["model"]), str(rec), "--thresholds", str(sim["th"]), "--json"])
-    assert d.exit_code == 0, d.output
     report = json.loads(d.stdout)
+    assert d.exit_code == (1 if report["events"] else 0), d.output  # the exit-code table
     mine = [e for e in events if e["observer"] != "ur"]
     _same_events(mine, report["events"])
     _same_events([e for e in events if e["observer"] == "ur"], report["baseline"]["events"])
@@ -416,7 +416,7 @@ def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path, client):
     # an output equal to an input, a missing folder: one line, exit 4, inputs untouched
     before = sim["th"].read_bytes()
     r = _cli(_monitor_args(sim, host, sim["th"]))
-    assert r.exit_code == 4 and "the output is an input" in r.output
+    assert r.exit_code == 4 and "is the input" in r.output
     assert sim["th"].read_bytes() == before
     r = _cli(["record", host, "-o", str(tmp_path / "nope" / "x.h5")])
     assert r.exit_code == 4 and len(r.output.strip().splitlines()) == 1

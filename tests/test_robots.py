@@ -152,8 +152,10 @@ def test_every_command_with_a_config_takes_robot() -> None:
     seen = 0
     for name, cmd in commands(main):
         opts = {o for p in cmd.params for o in getattr(p, "opts", [])}
-        if name in ("fleet", "simulate-fleet"):
-            continue  # each robot of a fleet is named by its own model.json / the simulator
+        if name in ("fleet", "simulate-fleet", "monitor", "record", "fake-robot"):
+            # a fleet's robots are named by their model.json files; a live robot's type is
+            # the controller's (asked from its Dashboard server and checked)
+            continue
         if "--config" in opts or name in ("model", "base", "regressor"):
             seen += 1
             assert "--robot" in opts, f"`ursafe {name}` reads a robot but has no --robot"

@@ -55,7 +55,7 @@ OPTIONAL: dict[str, tuple[int, ...]] = {
 #: value beyond them is not a measurement (the real logs hold garbage such as 1e154).
 #: Generous on purpose: they catch corruption, not a robot near its limits.
 PLAUSIBLE_LIMITS: dict[str, float] = {
-    "t": 1e9,  # s (controller time)
+    "t": 1e10,  # s (controller time, or Unix time: ROS 2 bag stamps are ~1.7e9)
     "q": 4 * math.pi,  # rad (UR joints: +-2 pi)
     "qd": 20.0,  # rad/s (UR arms: <= pi)
     "qdd": 1000.0,  # rad/s^2

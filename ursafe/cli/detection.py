@@ -127,6 +127,24 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
 @_nonneg("--abs-margin", "Absolute margin [N m].", "NM")
 @_nonneg("--warmup", "Seconds skipped per log.", "S")
 @click.option(
+    "--false-alarm-rate",
+    "false_alarm_rate",
+    default=None,
+    metavar="RATE",
+    help="Static bounds for this false-alarm rate per detector (e.g. 1/10h, 1/10min, 0.5/h) "
+    "from an extreme-value fit of the block maxima of the collision-free estimates, with "
+    "the expected rate and its 90 % interval. Default [thresholds] false_alarm_rate "
+    '("" = the margin rule).',
+)
+@click.option(
+    "--block",
+    type=float,
+    default=None,
+    metavar="S",
+    help="Block length [s] of the false-alarm fit (e.g. the task period). Default "
+    "[thresholds] block (0 = one block per log).",
+)
+@click.option(
     "-o",
     "--output",
     required=True,
@@ -146,6 +164,8 @@ def thresholds_cmd(
     margin: float | None,
     abs_margin: float | None,
     warmup: float | None,
+    false_alarm_rate: str | None,
+    block: float | None,
     output: Path,
     friction_eps: float | None,
     config_path: Path | None,
@@ -157,8 +177,11 @@ def thresholds_cmd(
     the margin: ub = max + margin |max| + abs_margin, lb = min - margin |min| -
     abs_margin. One log of a task gives task-specific bounds, several logs covering
     the workspace give global bounds. Without --observer: the [detection] observers,
-    plus the Eq. 38 baseline `ur` when every log has target currents.
+    plus the Eq. 38 baseline `ur` when every log has target currents. With
+    --false-alarm-rate the bounds are chosen for that rate instead (at least 10 blocks
+    of collision-free data: several runs of the task, or --block to cut them).
     """
+    from ursafe.detection.false_alarm import parse_rate
     from ursafe.detection.baseline import BASELINE_NAME
     from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
     from ursafe.io import write_json
@@ -170,6 +193,11 @@ def thresholds_cmd(
     abs_margin = float(tcfg.get("abs_margin", 0.0)) if abs_margin is None else abs_margin
     warmup = float(tcfg.get("warmup", 1.0)) if warmup is None else warmup
     kind = threshold_kind or str(tcfg.get("kind", "static"))
+    rate_text = tcfg.get("false_alarm_rate", "") if false_alarm_rate is None else false_alarm_rate
+    rate = parse_rate(rate_text) if str(rate_text).strip() else None
+    block = float(tcfg.get("block", 0.0)) if block is None else block
+    if not block >= 0:
+        raise InputError(f"--block must be >= 0 s, got {block}")
     specs_text = list(observers) or ([] if duals else list(dcfg.get("observers", ["ndob"])))
     dual_pairs = [parse_dual(d) for d in (duals or ([] if observers else dcfg.get("dual", [])))]
     specs_text = list(dict.fromkeys([*specs_text, *(s for pair in dual_pairs for s in pair)]))
@@ -198,12 +226,25 @@ def thresholds_cmd(
         kind=kind,
         qdd_cutoff=float(tcfg.get("qdd_cutoff", 30.0)),
         dual=dual_pairs,
+        false_alarm_rate=rate,
+        block=block or None,
+        min_samples=int(dcfg.get("min_samples", 1)),
+        bootstrap=int(tcfg.get("false_alarm_bootstrap", 200)),
+        seed=int(tcfg.get("false_alarm_seed", 0)),
     )
     write_json(output, doc)
     for label, d in doc["detectors"].items():
         lo = ", ".join(f"{v:.2f}" for v in d["lower"])
         hi = ", ".join(f"{v:.2f}" for v in d["upper"])
         progress(f"{label}: lower [{lo}] upper [{hi}] N m")
+        fa = d.get("false_alarm")
+        if fa:
+            ci = fa["ci90_per_hour"]
+            progress(
+                f"{label}: expected false alarms {fa['expected_per_hour']:.3g}/h "
+                f"(90 % interval {ci[0]:.3g} .. {ci[1]:.3g}/h; {fa['n_blocks']} blocks of "
+                f"{fa['block_s']:.3g} s)" + "".join(f"; {n}" for n in fa["notes"])
+            )
         if d.get("kind") == "dynamic":
             cu = "; ".join(
                 "{:.2f} + {:.2f}|qd| + {:.2f}|qdd|".format(*c) for c in d["dynamic"]["coef_upper"]

@@ -227,6 +227,11 @@ def build_thresholds(
     kind: str = "static",
     qdd_cutoff: float = 30.0,
     dual: Sequence[Sequence[str]] = (),
+    false_alarm_rate: float | None = None,
+    block: float | None = None,
+    min_samples: int = 1,
+    bootstrap: int = 200,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """Thresholds document from collision-free logs (see the module docstring).
 
@@ -241,6 +246,10 @@ def build_thresholds(
         or ``"dynamic"`` (:mod:`ursafe.detection.dynamic`, with ``qdd_cutoff``).
     dual : ``(FAST, SLOW)`` label pairs recorded for :func:`detect_log`; both must
         be among ``specs``.
+    false_alarm_rate : alarms per hour per detector; None = the margin rule. Static
+        bounds from an extreme-value fit of block maxima
+        (:func:`~ursafe.detection.false_alarm.calibrate_bounds`, with ``block``,
+        ``min_samples`` (the detection debounce), ``bootstrap`` and ``seed``).
     """
     if not logs:
         raise InputError("thresholds: no collision-free log given")
@@ -277,6 +286,8 @@ def build_thresholds(
         "threshold_kind": kind,
         "detectors": {},
     }
+    if false_alarm_rate is not None:
+        doc["false_alarm_rate"] = float(false_alarm_rate)
     if dual:
         doc["dual"] = [list(pair) for pair in dual]
     for s in specs:
@@ -292,8 +303,25 @@ def build_thresholds(
                 warmup=warmup,
                 qdd_cutoff=qdd_cutoff,
             )
+            if false_alarm_rate is not None:
+                raise InputError(
+                    f"thresholds: {s.label!r}: a false-alarm rate is for static bounds only"
+                )
         else:
             th = compute_thresholds(series[s.label], margin, abs_margin, times=times, warmup=warmup)
+            if false_alarm_rate is not None:
+                from ursafe.detection.false_alarm import calibrate_bounds
+
+                fit = calibrate_bounds(
+                    series[s.label], times, false_alarm_rate, block, warmup, min_samples,
+                    bootstrap, seed,
+                )  # fmt: skip
+                th.lower, th.upper = fit.lower, fit.upper
+                th.false_alarm = fit.to_dict()
+        if th.noise_std is None:  # residual noise for the isolation test
+            kept = [x[t >= t[0] + warmup] for x, t in zip(series[s.label], times, strict=True)]
+            data = np.concatenate(kept, axis=0)
+            th.noise_mean, th.noise_std = data.mean(axis=0), data.std(axis=0)
         obs = detectors[s.label]
         th.params = {
             "observer": s.name,

@@ -65,6 +65,13 @@ class Thresholds:
     coef_lower, coef_upper : ndarray (n, 3) or None
     qdd_cutoff : float
         Cut-off of the causal acceleration estimate [rad/s] (dynamic bounds).
+    noise_mean, noise_std : ndarray (n,) or None
+        Mean and standard deviation of the collision-free estimates (the residual
+        noise :math:`\\sigma_i` of the isolation test, :mod:`ursafe.detection.isolation`).
+    false_alarm : dict or None
+        With bounds for a stated false-alarm rate
+        (:mod:`ursafe.detection.false_alarm`): the statement (requested and expected
+        rate, its 90 % interval, blocks, GEV parameters).
     """
 
     lower: np.ndarray
@@ -79,6 +86,9 @@ class Thresholds:
     coef_lower: np.ndarray | None = None
     coef_upper: np.ndarray | None = None
     qdd_cutoff: float = 30.0
+    noise_mean: np.ndarray | None = None
+    noise_std: np.ndarray | None = None
+    false_alarm: dict[str, Any] | None = None
 
     @property
     def n(self) -> int:
@@ -112,6 +122,11 @@ class Thresholds:
             "abs_margin": self.abs_margin,
             "n_samples": self.n_samples,
         }
+        if self.noise_mean is not None and self.noise_std is not None:
+            d["noise_mean"] = self.noise_mean.tolist()
+            d["noise_std"] = self.noise_std.tolist()
+        if self.false_alarm is not None:
+            d["false_alarm"] = self.false_alarm
         if self.kind == "dynamic":
             assert self.coef_lower is not None and self.coef_upper is not None
             d["kind"] = "dynamic"
@@ -144,7 +159,24 @@ class Thresholds:
             dyn = _dynamic_from_dict(d.get("dynamic"), lower.size, where)
         elif kind != "static":
             raise InputError(f"{where}: kind must be 'static' or 'dynamic', got {kind!r}")
+        noise: dict[str, Any] = {}
+        for key in ("noise_mean", "noise_std"):
+            if key in d:
+                try:
+                    v = np.asarray(d[key], dtype=float)
+                except (TypeError, ValueError):
+                    v = np.zeros(0)
+                if v.shape != lower.shape or not np.all(np.isfinite(v)):
+                    raise InputError(f"{where}: {key} must be {lower.size} finite numbers")
+                if key == "noise_std" and np.any(v < 0):
+                    raise InputError(f"{where}: noise_std must be >= 0")
+                noise[key] = v
+        fa = d.get("false_alarm")
+        if fa is not None and not isinstance(fa, dict):
+            raise InputError(f"{where}: false_alarm must be an object")
         return cls(
+            **noise,
+            false_alarm=fa,
             lower=lower,
             upper=upper,
             min=np.asarray(d.get("min", lower), dtype=float),
@@ -244,4 +276,6 @@ def compute_thresholds(
         margin=float(margin),
         abs_margin=float(abs_margin),
         n_samples=int(data.shape[0]),
+        noise_mean=data.mean(axis=0),
+        noise_std=data.std(axis=0),
     )

@@ -41,7 +41,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -317,9 +317,24 @@ def simulate(
     InputError
         Bad duration, settings, reference or collisions.
     """
+    s = settings or SimulationSettings()
+    robot, plant = _plant(reference, duration, s, payload_mass, collisions, robot, progress)
+    return _measure(robot, s, plant, list(collisions), duration, payload_mass, source)
+
+
+def _plant(
+    reference: Reference,
+    duration: float,
+    s: SimulationSettings,
+    payload_mass: float,
+    collisions: Sequence[Collision],
+    robot: Any,
+    progress: Callable[[str], None] | None,
+) -> tuple[Any, tuple[np.ndarray, ...]]:
+    """Integrate the truth plant (no sensors): ``robot, (t_grid, q_r, qd_r, qdd_r, Q, QD,
+    TAU, pi_true)``."""
     from ursafe.model import load_robot
 
-    s = settings or SimulationSettings()
     if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
         raise InputError(f"simulation duration must be > 0 s, got {duration!r}")
     robot = robot if robot is not None else load_robot()
@@ -342,7 +357,45 @@ def simulate(
     tau_ff = _chunked(lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_nom), q_r, qd_r, qdd_r)
 
     Q, QD, TAU = _integrate(robot, s, pi_true, t_grid, q_r, qd_r, tau_ff, collisions, progress)
+    return robot, (t_grid, q_r, qd_r, qdd_r, Q, QD, TAU, pi_true)
 
+
+def simulate_seeds(
+    reference: Reference,
+    duration: float,
+    settings: SimulationSettings,
+    seeds: Sequence[int],
+    payload_mass: float = 0.0,
+    collisions: Sequence[Collision] = (),
+    robot: Any = None,
+    source: str = "simulated",
+) -> Iterator[Log]:
+    """The logs of :func:`simulate` for several noise seeds, integrating the plant once.
+
+    The sensor noise, quantisation and jitter are applied after the integration
+    (the controller sees the true state), so runs that differ only in
+    ``settings.seed`` share the plant's motion: each yielded log is identical to
+    ``simulate(reference, duration, settings.replace(seed=seed), ...)``, at the cost
+    of one integration for all of them (many collision-free runs of one task).
+    """
+    robot, plant = _plant(reference, duration, settings, payload_mass, collisions, robot, None)
+    for seed in seeds:
+        s = settings.replace(seed=int(seed))
+        yield _measure(robot, s, plant, list(collisions), duration, payload_mass, source)
+
+
+def _measure(
+    robot: Any,
+    s: SimulationSettings,
+    plant: tuple[np.ndarray, ...],
+    collisions: Sequence[Collision],
+    duration: float,
+    payload_mass: float,
+    source: str,
+) -> Log:
+    """Sensors (noise, quantisation, jitter) and ground truth of an integrated plant."""
+    t_grid, q_r, qd_r, qdd_r, Q, QD, TAU, pi_true = plant
+    n_steps = t_grid.size - 1
     rng = None if s.noise_free else np.random.default_rng(s.seed)
     idx = _log_indices(s, n_steps, rng)
     t = t_grid[idx]

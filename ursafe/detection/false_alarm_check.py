@@ -1,0 +1,333 @@
+"""Checking a stated false-alarm rate on the simulator.
+
+:func:`check_false_alarm_rates` calibrates thresholds for several rates on one long
+collision-free run of a task (cut into blocks of one task period), then counts the
+events of the same detectors on *unseen* collision-free runs of the task (fresh
+noise seeds) long enough for ``min_expected`` alarms at every asserted rate, and
+replays the given collisions with the calibrated bounds and with the paper's margin
+rule (fitted, as ``ursafe run`` does, on a few one-period runs) to report their
+detection delays side by side.
+
+The simulator's noise is applied after the integration of the plant
+(:func:`~ursafe.experiment.simulate.simulate_seeds`): every collision-free run of
+the task shares one integration, which makes tens of simulated hours affordable.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+
+__all__ = ["FalseAlarmCheck", "check_false_alarm_rates", "poisson_interval"]
+
+
+def poisson_interval(count: int, conf: float = 0.9) -> tuple[float, float]:
+    """Exact (Garwood) two-sided interval of a Poisson mean from ``count`` events."""
+    from scipy.stats import chi2
+
+    a = 1.0 - conf
+    lo = 0.0 if count == 0 else float(chi2.ppf(a / 2, 2 * count) / 2)
+    hi = float(chi2.ppf(1 - a / 2, 2 * count + 2) / 2)
+    return lo, hi
+
+
+@dataclass
+class FalseAlarmCheck:
+    """Result of :func:`check_false_alarm_rates`.
+
+    Attributes
+    ----------
+    rows : one per (detector, bounds): ``detector``, ``bounds`` (a rate text or
+        ``"margin rule"``), ``stated_per_hour``, ``expected_per_hour``, ``ci90_per_hour``
+        (of the fit), ``events``, ``hours``, ``measured_per_hour``,
+        ``measured_ci90_per_hour`` (Poisson), ``ratio`` (measured / stated),
+        ``asserted`` (the rate is checked: enough time for ``min_expected`` alarms).
+    collisions : one per collision: ``spec``, and per bounds and detector the delay [s]
+        (None = missed).
+    settings : what was run. timings : wall times [s].
+    """
+
+    rows: list[dict[str, Any]]
+    collisions: list[dict[str, Any]]
+    settings: dict[str, Any]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema": "ursafe-false-alarm-check/1",
+            "settings": self.settings,
+            "rows": self.rows,
+            "collisions": self.collisions,
+            "timings": self.timings,
+        }
+
+    def markdown(self) -> str:
+        """The check as Markdown tables."""
+        s = self.settings
+        lines = [
+            "# False-alarm rate: stated against measured",
+            "",
+            f"Task `{s['trajectory']}` (period {s['period']:g} s). Thresholds fitted on one "
+            f"collision-free run of {s['calib_periods']} periods (seed {s['calib_seed']}, blocks "
+            f"of one period); measured on {s['check_runs']} unseen collision-free runs of "
+            f"{s['run_periods']} periods ({s['check_hours']:.2f} h, seeds from {s['seed']}). "
+            f"Debounce {s['min_samples']} samples, merge gap {s['merge_gap']:g} s.",
+            "",
+            "| detector | bounds | stated /h | fit: expected /h (90 %) | events | hours "
+            "| measured /h (90 %) | measured / stated | checked |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for r in self.rows:
+            st = "–" if r["stated_per_hour"] is None else f"{r['stated_per_hour']:.3g}"
+            ex = (
+                "–"
+                if r["expected_per_hour"] is None
+                else f"{r['expected_per_hour']:.3g} ({r['ci90_per_hour'][0]:.3g}–"
+                f"{r['ci90_per_hour'][1]:.3g})"
+            )
+            lo, hi = r["measured_ci90_per_hour"]
+            ratio = "–" if r["ratio"] is None else f"{r['ratio']:.2f}"
+            lines.append(
+                f"| {r['detector']} | {r['bounds']} | {st} | {ex} | {r['events']} | "
+                f"{r['hours']:.2f} | {r['measured_per_hour']:.3g} ({lo:.3g}–{hi:.3g}) | {ratio} | "
+                f"{'yes' if r['asserted'] else 'reported'} |"
+            )
+        if self.collisions:
+            bounds = list(self.collisions[0]["delay_ms"])
+            dets = list(next(iter(self.collisions[0]["delay_ms"].values())))
+            lines += [
+                "",
+                "Detection delays [ms] of the collisions, per bounds (– = missed):",
+                "",
+                "| collision | " + " | ".join(f"{d} @ {b}" for b in bounds for d in dets) + " |",
+                "| --- | " + " | ".join("---" for _ in bounds for _ in dets) + " |",
+            ]
+            for c in self.collisions:
+                cells = [
+                    "–" if c["delay_ms"][b][d] is None else f"{c['delay_ms'][b][d]:.0f}"
+                    for b in bounds
+                    for d in dets
+                ]
+                lines.append(f"| `{c['spec']}` | " + " | ".join(cells) + " |")
+        lines.append("")
+        return "\n".join(lines)
+
+
+def check_false_alarm_rates(
+    model_path: str | Path,
+    rates: Sequence[str] = ("1/10min", "1/h", "1/10h"),
+    asserted: Sequence[str] = ("1/10min", "1/h"),
+    config: dict[str, Any] | None = None,
+    trajectory: str = "validation.json",
+    detectors: Sequence[str] | None = None,
+    calib_periods: int = 30,
+    run_periods: int = 30,
+    min_expected: float = 20.0,
+    max_hours: float | None = None,
+    seed: int = 0,
+    collisions: Sequence[str] | None = None,
+    shape: str = "gumbel",
+    progress: Callable[[str], None] | None = None,
+) -> FalseAlarmCheck:
+    """Stated against measured false-alarm rates (see the module docstring).
+
+    Parameters
+    ----------
+    model_path : identified ``model.json``.
+    rates : rates to calibrate for (:func:`~ursafe.detection.false_alarm.parse_rate`).
+    asserted : those among ``rates`` whose check needs ``min_expected`` alarms: the
+        unseen runs cover ``min_expected / rate`` hours for the lowest of them.
+    config : loaded config (default: built-in); ``[detection]``, ``[thresholds]``,
+        ``[simulation]``, ``[run]`` (free-run seeds and collisions of the margin rule).
+    trajectory : the task (``trajectories/`` name or path).
+    detectors : detector specs (default ``[detection] observers``).
+    calib_periods : task periods in the calibration run (= blocks).
+    run_periods : task periods per unseen run.
+    max_hours : cap on the unseen time (None: as needed).
+    seed : seeds of the calibration and unseen runs.
+    shape : tail model of :func:`~ursafe.detection.false_alarm.calibrate_bounds`.
+    collisions : SPEC strings replayed with both kinds of bounds (default ``[run]
+        collisions``), one run of ``[run]``'s task length each.
+    """
+    from ursafe.config import TRAJECTORY_DIR, load_config
+    from ursafe.detection.events import detect_events
+    from ursafe.detection.false_alarm import calibrate_bounds, parse_rate
+    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
+    from ursafe.detection.pipeline import estimates_for_log, make_detector, parse_spec
+    from ursafe.detection.thresholds import compute_thresholds
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.simulate import SimulationSettings, simulate_seeds
+    from ursafe.model import load_robot
+    from ursafe.trajectory import load_trajectory
+
+    say = progress or (lambda _m: None)
+    cfg = config if config is not None else load_config()
+    t_start = time.perf_counter()
+    timings = {"simulate": 0.0, "replay": 0.0}
+    dc, tc, rc = cfg.get("detection", {}), cfg.get("thresholds", {}), cfg.get("run", {})
+    merge_gap = float(dc.get("merge_gap", 0.2))
+    warmup = float(dc.get("warmup", 1.0))
+    th_warmup = float(tc.get("warmup", 1.0))
+    min_samples = int(dc.get("min_samples", 1))
+    tolerance = float(dc.get("tolerance", 0.5))
+    margin, abs_margin = float(tc.get("margin", 0.1)), float(tc.get("abs_margin", 0.0))
+    rate_vals = {r: parse_rate(r) for r in rates}
+    bad = [r for r in asserted if r not in rate_vals]
+    if bad:
+        raise InputError(f"false-alarm check: asserted rate(s) {bad} not among {list(rates)}")
+    specs = [parse_spec(s) for s in (detectors or dc.get("observers", ["ndob"]))]
+    mp = Path(model_path)
+    model, gains, _mf = model_dynamics(mp, friction_eps=resolve_friction_eps(mp, cfg))
+    observers = {s.label: make_detector(s, model, cfg) for s in specs}
+    robot = load_robot()
+    sim = SimulationSettings.from_config(cfg.get("simulation", {}))
+    tpath = Path(trajectory)
+    if not tpath.is_file():
+        tpath = TRAJECTORY_DIR / trajectory
+    if not tpath.is_file():
+        raise InputError(f"false-alarm check: trajectory {trajectory!r} not found")
+    traj = load_trajectory(tpath)
+    period = float(traj.period)
+    rng = np.random.default_rng(seed)
+
+    def replay(log: Any) -> dict[str, np.ndarray]:
+        t0 = time.perf_counter()
+        est = estimates_for_log(log, model, gains, observers)
+        timings["replay"] += time.perf_counter() - t0
+        return est
+
+    # 1. calibration: one long run cut into task periods; the margin rule: [run] free runs
+    t0 = time.perf_counter()
+    calib_seed = int(rng.integers(1, 2**31 - 1))
+    (calib,) = simulate_seeds(traj.evaluate, calib_periods * period, sim, [calib_seed], robot=robot)
+    free_seeds = [int(v) for v in rc.get("free_runs", [10, 11, 12])]
+    free = list(simulate_seeds(traj.evaluate, period, sim, free_seeds, robot=robot))
+    timings["simulate"] += time.perf_counter() - t0
+    est_c = replay(calib)
+    bounds: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    fits: dict[str, dict[str, Any]] = {}
+    for r, val in rate_vals.items():
+        bounds[r], fits[r] = {}, {}
+        for lab in observers:
+            fit = calibrate_bounds(
+                [est_c[lab]], [calib.t], val, period, th_warmup, min_samples, 200, seed, shape
+            )
+            bounds[r][lab] = (fit.lower, fit.upper)
+            fits[r][lab] = fit
+    rule = "margin rule"
+    bounds[rule] = {}
+    free_est = [replay(lg) for lg in free]
+    for lab in observers:
+        th = compute_thresholds(
+            [e[lab] for e in free_est], margin, abs_margin, [lg.t for lg in free], th_warmup
+        )
+        bounds[rule][lab] = (th.lower, th.upper)
+    say(f"[false-alarm] calibrated {', '.join(rates)} on {calib_periods} periods of {tpath.name}")
+
+    # 2. unseen collision-free runs
+    lowest = min(rate_vals[r] for r in asserted) if asserted else max(rate_vals.values())
+    hours_needed = min_expected / lowest
+    if max_hours is not None:
+        hours_needed = min(hours_needed, max_hours)
+    run_s = run_periods * period
+    usable_h = (run_s - warmup) / 3600.0
+    n_runs = max(1, int(math.ceil(hours_needed / usable_h)))
+    seeds = [int(v) for v in rng.integers(1, 2**31 - 1, size=n_runs)]
+    counts = {b: {lab: 0 for lab in observers} for b in bounds}
+    hours = 0.0
+    gen = simulate_seeds(traj.evaluate, run_s, sim, seeds, robot=robot)
+    for k in range(n_runs):
+        t0 = time.perf_counter()
+        log = next(gen)
+        timings["simulate"] += time.perf_counter() - t0
+        est = replay(log)
+        t = np.asarray(log.t, dtype=float)
+        hours += (t[-1] - t[0] - warmup) / 3600.0
+        for b, per in bounds.items():
+            for lab, (lo, hi) in per.items():
+                ev = detect_events(t, est[lab], lo, hi, lab, merge_gap, warmup, min_samples)
+                counts[b][lab] += len(ev)
+        if (k + 1) % 10 == 0 or k + 1 == n_runs:
+            say(
+                f"[false-alarm] unseen run {k + 1}/{n_runs} ({hours:.2f} h), "
+                f"{time.perf_counter() - t_start:.0f} s elapsed"
+            )
+    rows = []
+    for b in bounds:
+        for lab in observers:
+            n_ev = counts[b][lab]
+            lo, hi = poisson_interval(n_ev)
+            stated = rate_vals.get(b)
+            fit = fits.get(b, {}).get(lab)
+            rows.append(
+                {
+                    "detector": lab,
+                    "bounds": b,
+                    "stated_per_hour": stated,
+                    "expected_per_hour": None if fit is None else fit.expected_per_hour,
+                    "ci90_per_hour": None if fit is None else list(fit.ci90_per_hour),
+                    "events": n_ev,
+                    "hours": hours,
+                    "measured_per_hour": n_ev / hours,
+                    "measured_ci90_per_hour": [lo / hours, hi / hours],
+                    "ratio": None if stated is None else (n_ev / hours) / stated,
+                    "asserted": b in asserted and stated is not None and stated * hours >= min_expected,
+                    "lower": bounds[b][lab][0].tolist(),
+                    "upper": bounds[b][lab][1].tolist(),
+                }
+            )
+
+    # 3. collisions with both kinds of bounds
+    specs_c = list(rc.get("collisions", [])) if collisions is None else list(collisions)
+    run_len = float(rc.get("duration", period))
+    coll_rows = []
+    for i, spec in enumerate(specs_c):
+        col = parse_collision(spec)
+        t0 = time.perf_counter()
+        (log,) = simulate_seeds(
+            traj.evaluate, max(run_len, col.t_end + tolerance + 1.0), sim, [200 + i],
+            collisions=[col], robot=robot,
+        )  # fmt: skip
+        timings["simulate"] += time.perf_counter() - t0
+        est = replay(log)
+        t = np.asarray(log.t, dtype=float)
+        on_idx = np.flatnonzero(np.asarray(log.collision) > 0)
+        t_on, t_off = float(t[on_idx[0]]), float(t[on_idx[-1]])
+        delays: dict[str, dict[str, float | None]] = {}
+        for b, per in bounds.items():
+            delays[b] = {}
+            for lab, (lo, hi) in per.items():
+                ev = detect_events(t, est[lab], lo, hi, lab, merge_gap, warmup, min_samples)
+                hit = next((e for e in ev if t_on <= e.t_start <= t_off + tolerance), None)
+                delays[b][lab] = None if hit is None else round(1000 * (hit.t_start - t_on), 3)
+        coll_rows.append({"spec": spec, "delay_ms": delays})
+    timings = {k: round(v, 3) for k, v in timings.items()}
+    timings["total"] = round(time.perf_counter() - t_start, 3)
+    settings = {
+        "model": str(mp),
+        "trajectory": tpath.name,
+        "period": period,
+        "rates": list(rates),
+        "asserted": list(asserted),
+        "detectors": list(observers),
+        "calib_periods": calib_periods,
+        "calib_seed": calib_seed,
+        "run_periods": run_periods,
+        "check_runs": n_runs,
+        "check_hours": hours,
+        "min_expected": min_expected,
+        "seed": seed,
+        "min_samples": min_samples,
+        "merge_gap": merge_gap,
+        "margin_rule_seeds": free_seeds,
+        "shape": shape,
+    }
+    return FalseAlarmCheck(rows=rows, collisions=coll_rows, settings=settings, timings=timings)

@@ -55,8 +55,11 @@ class Event:
     peak: float
     peak_joint: int
     joint_t_start: dict[int, float] = field(default_factory=dict)
+    isolation: dict[str, Any] | None = None  # ursafe.detection.isolation.annotate_events
+    force: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        extra = {k: v for k, v in (("isolation", self.isolation), ("force", self.force)) if v}
         return {
             "t_start": self.t_start,
             "t_end": self.t_end,
@@ -65,6 +68,7 @@ class Event:
             "peak": self.peak,
             "peak_joint": self.peak_joint,
             "joint_t_start": {str(j): v for j, v in self.joint_t_start.items()},
+            **extra,
         }
 
 

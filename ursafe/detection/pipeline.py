@@ -377,6 +377,8 @@ def detect_log(
     log_name: str = "log",
     pi: np.ndarray | None = None,
     combos: Sequence[Sequence[str]] | None = None,
+    robot: Any = None,
+    isolation: Any = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Replay one log through the thresholded detectors and report collision events.
 
@@ -392,6 +394,9 @@ def detect_log(
     combos : dual (or larger) detectors, as lists of labels: each fires at the first
         detection of its members (report ``combos``, ground truth ``combos``). Default:
         the file's ``dual`` list. Their members are run even if not in ``labels``.
+    robot, isolation : kinematics (default :func:`ursafe.model.load_robot`) and
+        :class:`~ursafe.detection.isolation.IsolationSettings` of the per-event
+        ``isolation`` (contact link) and ``force`` (contact force) fields.
 
     Returns
     -------
@@ -483,6 +488,14 @@ def detect_log(
         )
         for c in combos
     }
+    from ursafe.detection.isolation import annotate_events
+
+    if robot is None:
+        from ursafe.model import load_robot
+
+        robot = load_robot()
+    for evs in (ours_events, combined, *combo_events.values()):
+        annotate_events(evs, t, log.q, est, dets, robot, isolation)
     report: dict[str, Any] = {
         "log": log_name,
         "thresholds": where,

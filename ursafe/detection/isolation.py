@@ -1,0 +1,225 @@
+"""Collision isolation: the most distal link in contact, with its ambiguities.
+
+A force :math:`F` on link ``k`` produces the external torque
+:math:`\\tau_{ext} = J_c^T F`, whose entries after joint ``k`` are zero: joints
+beyond the contact link feel nothing (Haddadin et al. 2017, "Robot Collisions: A
+Survey on Detection, Isolation, and Identification"). The isolated link is
+therefore the **last joint whose estimate is significant** during the event.
+
+Significance test (per joint, independent of the detection threshold): with the
+collision-free mean :math:`\\mu_i` and standard deviation :math:`\\sigma_i` of the
+detector's estimate (stored in the thresholds file), joint ``i`` is *loaded* when
+
+.. math::
+    s_i = |\\hat\\tau_{d,i}(t^*) - \\mu_i| / \\sigma_i > z
+
+at the event's peak :math:`t^*`, the sample of largest :math:`\\|(\\hat\\tau_d -
+\\mu)/\\sigma\\|` (``[isolation] z``, 3 by default). One instant, not the maximum
+over the event: every joint's external torque follows the same force profile
+:math:`F(t)`, so the loaded joints peak together, while the maximum of pure noise over
+a long push would exceed any fixed multiple of :math:`\\sigma` sooner or later. A joint can be loaded without crossing its band
+(the band also covers the model error's extremes), and a joint crossing its band is
+always loaded. Joints after the isolated one with :math:`\\text{weak\\_z} < s_i \\le z`
+are reported as a *weak signal*: the contact may be on a more distal link whose
+torque there is below the noise (the wrist's small lever arms).
+
+Ambiguity: a force whose line passes through joint ``k + 1``'s axis (or is parallel to
+it) loads none of joints ``k + 1 ...``: a contact on link ``k + 1`` then looks like one
+on link ``k``. The isolation says so when the torques of joints ``1..k`` at the
+event's peak are explained, within ``z`` noise units, by a force applied on joint
+``k + 1``'s axis (always so when ``k <= 3``: three force components fit three
+torques). The isolated link is the most distal link *that must be* in contact, a
+lower bound.
+
+Assumptions: one contact at a time, the observer's estimate is the external torque
+plus stationary noise of the collision-free statistics, and :math:`\\sigma_i`
+describes that noise (it is the spread of the whole collision-free estimate, model
+error included, so the test is conservative for joints with a large model error).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+
+__all__ = ["IsolationSettings", "annotate_events", "isolate"]
+
+
+@dataclass(frozen=True)
+class IsolationSettings:
+    """``[isolation]`` settings: ``z``, ``weak_z`` (noise units), ``contact_link``
+    (1..n, n + 1 = tool0) and ``contact_point`` (link frame, [m]) of the force estimate,
+    ``force_smooth`` [s] (centred average before its peak is taken)."""
+
+    z: float = 3.0
+    weak_z: float = 2.0
+    contact_link: int = 7
+    contact_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force_smooth: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.z) and self.z > 0):
+            raise InputError(f"[isolation] z must be > 0, got {self.z}")
+        if not (np.isfinite(self.weak_z) and 0 < self.weak_z <= self.z):
+            raise InputError(f"[isolation] weak_z must be in (0, z], got {self.weak_z}")
+        if not 1 <= int(self.contact_link) <= 7:
+            raise InputError(f"[isolation] contact_link must be 1..7, got {self.contact_link}")
+        if not (np.isfinite(self.force_smooth) and self.force_smooth >= 0):
+            raise InputError(f"[isolation] force_smooth must be >= 0, got {self.force_smooth}")
+        p = tuple(float(v) for v in self.contact_point)
+        if len(p) != 3 or not all(np.isfinite(p)):
+            raise InputError("[isolation] contact_point must be 3 finite numbers")
+        object.__setattr__(self, "contact_point", p)
+        object.__setattr__(self, "contact_link", int(self.contact_link))
+
+    @classmethod
+    def from_config(cls, section: dict[str, Any]) -> IsolationSettings:
+        known = {"z", "weak_z", "contact_link", "contact_point", "force_smooth"}
+        unknown = sorted(set(section) - known)
+        if unknown:
+            raise InputError(f"[isolation]: unknown key(s) {', '.join(unknown)}")
+        vals = dict(section)
+        if "contact_point" in vals:
+            try:
+                vals["contact_point"] = tuple(float(v) for v in vals["contact_point"])
+            except (TypeError, ValueError):
+                raise InputError("[isolation] contact_point must be 3 numbers") from None
+        return cls(**vals)
+
+
+def _axis_fit(robot: Any, q: np.ndarray, r: np.ndarray, w: np.ndarray, k: int) -> float:
+    """Weighted residual (noise units, RMS) of explaining ``r[:k]`` by a force on joint
+    ``k + 1``'s axis (the origin of link ``k + 1``'s frame)."""
+    J = np.asarray(robot.point_jacobian(q, k + 1, np.zeros(3)))[:, :k]  # (3, k)
+    A = J.T * w[:k, None]
+    b = r[:k] * w[:k]
+    F, *_ = np.linalg.lstsq(A, b, rcond=None)
+    res = A @ F - b
+    return float(np.sqrt(np.mean(res**2))) if k > 3 else 0.0
+
+
+def isolate(
+    tau_hat: np.ndarray,
+    mean: np.ndarray,
+    std: np.ndarray,
+    settings: IsolationSettings | None = None,
+    robot: Any = None,
+    q_peak: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Isolate the contact link of one event (see the module docstring).
+
+    Parameters
+    ----------
+    tau_hat : (N, n) the detector's estimate over the event window.
+    mean, std : (n,) collision-free mean and standard deviation of that estimate.
+    settings : test levels. robot, q_peak : kinematics and the configuration at the
+        event's peak, for the axis ambiguity (skipped without them).
+
+    Returns
+    -------
+    dict
+        ``link`` (1..n, None if no joint is significant), ``significance`` (s_i per
+        joint), ``loaded`` (joints with s_i > z), ``weak`` (joints after ``link`` with
+        weak_z < s_i <= z), ``alternatives`` (more distal links that cannot be
+        excluded), ``ambiguity`` (sentences), ``z``.
+    """
+    st = settings or IsolationSettings()
+    x = np.atleast_2d(np.asarray(tau_hat, dtype=float))
+    mu = np.asarray(mean, dtype=float)
+    sd = np.maximum(np.asarray(std, dtype=float), 1e-9)
+    n = x.shape[1]
+    if x.shape[0] == 0:
+        raise InputError("isolation: empty event window")
+    dev = (x - mu) / sd
+    kpk = int(np.argmax(np.linalg.norm(dev, axis=1)))
+    s = np.abs(dev[kpk])
+    loaded = [int(i) + 1 for i in np.flatnonzero(s > st.z)]
+    link = max(loaded) if loaded else None
+    notes: list[str] = []
+    alternatives: list[int] = []
+    weak: list[int] = []
+    if link is None:
+        notes.append(f"no joint above {st.z:g} sigma: the contact link is not isolated")
+    else:
+        weak = [j for j in range(link + 1, n + 1) if st.weak_z < s[j - 1] <= st.z]
+        if weak:
+            alternatives.append(max(weak))
+            notes.append(
+                f"weak signal on joint(s) {', '.join(map(str, weak))} "
+                f"({', '.join(f'{s[j - 1]:.1f}' for j in weak)} sigma): the contact may be on "
+                f"link {max(weak)}"
+            )
+        if link < n and robot is not None and q_peak is not None:
+            chi = _axis_fit(robot, np.asarray(q_peak, dtype=float), (x[kpk] - mu), 1.0 / sd, link)
+            if chi <= st.z:
+                if link + 1 not in alternatives:
+                    alternatives.append(link + 1)
+                notes.append(
+                    f"a force on link {link + 1} whose line passes through joint {link + 1}'s "
+                    f"axis gives the same torques (fit residual {chi:.1f} sigma)"
+                )
+    return {
+        "link": link,
+        "significance": [round(float(v), 3) for v in s],
+        "loaded": loaded,
+        "weak": weak,
+        "alternatives": sorted(alternatives),
+        "ambiguity": notes,
+        "z": st.z,
+    }
+
+
+def annotate_events(
+    events: Sequence[Any],
+    t: np.ndarray,
+    q: np.ndarray,
+    estimates: dict[str, np.ndarray],
+    thresholds: dict[str, Any],
+    robot: Any,
+    settings: IsolationSettings | None = None,
+) -> None:
+    """Add ``isolation`` and ``force`` to each event, in place.
+
+    The estimate used is that of the event's detector; for a combined event
+    (``A+B``) its first member's. Detectors without collision-free statistics
+    (thresholds files made before they were recorded) get ``None`` and a reason.
+    """
+    from ursafe.detection.force import estimate_force
+
+    st = settings or IsolationSettings()
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    for e in events:
+        lab = e.observer if e.observer in estimates else e.observer.split("+")[0]
+        th = thresholds.get(lab)
+        if lab not in estimates or th is None or getattr(th, "noise_std", None) is None:
+            e.isolation = {"link": None, "reason": f"no collision-free statistics for {lab!r}"}
+            e.force = None
+            continue
+        t0 = min([e.t_start, *e.joint_t_start.values()])
+        sel = np.flatnonzero((t >= t0) & (t <= e.t_end))
+        if sel.size == 0:
+            sel = np.array([int(np.searchsorted(t, e.t_start).clip(0, t.size - 1))])
+        est = estimates[lab][sel]
+        mu, sd = th.noise_mean, th.noise_std
+        kpk = sel[int(np.argmax(np.linalg.norm((est - mu) / np.maximum(sd, 1e-9), axis=1)))]
+        iso = isolate(est, mu, sd, st, robot, q[kpk])
+        iso["detector"] = lab
+        e.isolation = iso
+        fe = estimate_force(robot, q[sel], est - mu, st.contact_link, st.contact_point, None, t[sel])
+        summ = fe.summary(st.force_smooth)
+        n = robot.n
+        m = min(st.contact_link, n)
+        summ["valid"] = iso["link"] is not None and (iso["link"] >= m or m in iso["alternatives"])
+        if not summ["valid"]:
+            summ["note"] = (
+                f"isolated link {iso['link']} is before the contact link "
+                f"{m}: the force at the given point does not apply"
+            )
+        summ["detector"] = lab
+        e.force = summ

@@ -181,8 +181,8 @@ def thresholds_cmd(
     --false-alarm-rate the bounds are chosen for that rate instead (at least 10 blocks
     of collision-free data: several runs of the task, or --block to cut them).
     """
-    from ursafe.detection.false_alarm import parse_rate
     from ursafe.detection.baseline import BASELINE_NAME
+    from ursafe.detection.false_alarm import parse_rate
     from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
     from ursafe.io import write_json
 

@@ -116,6 +116,10 @@ class CampaignSettings:
     thresholds : ``"task"`` (per trajectory) or ``"global"``.
     force_bins : bins of the curves against force (log-spaced over each range).
     detectors : detector specs. dual : ``FAST,SLOW`` pairs.
+    false_alarm_rate : ``""`` (the margin rule) or a rate such as ``"1/h"``: thresholds
+        for that false-alarm rate per detector
+        (:mod:`ursafe.detection.false_alarm`; needs ``free_runs >= 10`` one-period
+        blocks, or ``block`` [s] to cut the runs).
     """
 
     collisions: int = 200
@@ -138,9 +142,17 @@ class CampaignSettings:
     force_bins: int = 6
     detectors: tuple[str, ...] = DEFAULT_DETECTORS
     dual: tuple[str, ...] = DEFAULT_DUAL
+    false_alarm_rate: str = ""
+    block: float = 0.0
 
     def __post_init__(self) -> None:
         w = "[evaluate]"
+        if str(self.false_alarm_rate).strip():
+            from ursafe.detection.false_alarm import parse_rate
+
+            parse_rate(self.false_alarm_rate)
+        if not (math.isfinite(float(self.block)) and float(self.block) >= 0):
+            raise InputError(f"{w} block must be >= 0 s, got {self.block!r}")
         if not (isinstance(self.collisions, int) and self.collisions >= 1):
             raise InputError(f"{w} collisions must be an integer >= 1, got {self.collisions!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -377,6 +389,7 @@ class CampaignResult:
     timings: dict[str, float]
     model: str = ""
     thresholds_files: list[str] = field(default_factory=list)
+    false_alarm: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -390,6 +403,7 @@ class CampaignResult:
             "collisions": self.collisions,
             "runs": self.runs,
             "thresholds_files": self.thresholds_files,
+            "false_alarm": self.false_alarm,
             "timings": self.timings,
         }
 
@@ -442,9 +456,11 @@ def _stats(
         sel = [r for r in rows if kind == "all" or r["kind"] == kind]
         delays = [r["delay"][label] for r in sel if r["delay"][label] is not None]
         n = len(sel)
+        forces = [r["force"] for r in sel if r["delay"][label] is not None]
         entry: dict[str, Any] = {
             "n": n,
             "detected": len(delays),
+            "min_detected_force": round(float(min(forces)), 3) if forces else None,
             "missed": n - len(delays),
             "rate": round(len(delays) / n, 4) if n else None,
             **_delay_stats(delays),
@@ -500,6 +516,77 @@ def _free_hours(
     return max(0.0, (t1 - t0) - busy) / 3600.0
 
 
+def _identification(
+    c: Any,
+    n: int,
+    log: Any,
+    evals: dict[str, Any],
+    events: dict[str, list[dict[str, Any]]],
+    sigma: dict[str, np.ndarray | None],
+    labels: Sequence[str],
+    j: int,
+    z: float,
+) -> dict[str, Any]:
+    """Per-collision isolation and force fields of a campaign row: the true contact link
+    (tool0 = link n), the peak true external torque on its own joint, and per detector the
+    isolated link, whether the collision is excluded from the isolation score (that torque
+    below ``z`` sigma of the detector's residual noise), and the estimated peak force."""
+    true_link = min(int(c.link), n)
+    t = np.asarray(log.t, dtype=float)
+    sel = c.active(t)
+    tau = np.abs(np.asarray(log.tau_ext, dtype=float)[sel, true_link - 1])
+    own = float(tau.max()) if tau.size else 0.0
+    iso: dict[str, Any] = {}
+    excl: dict[str, Any] = {}
+    force: dict[str, Any] = {}
+    for lab in labels:
+        sd = sigma.get(lab)
+        excl[lab] = None if sd is None else bool(own < z * float(sd[true_link - 1]))
+        row = evals[lab]["collisions"][j]
+        ev = events.get(lab, [])
+        e = ev[row["event"]] if row["detected"] and row["event"] < len(ev) else None
+        iso[lab] = None if e is None else (e.get("isolation") or {}).get("link")
+        f = None if e is None else e.get("force")
+        force[lab] = None if not f or f.get("peak") is None else round(float(f["peak"]), 3)
+    return {
+        "true_link": true_link,
+        "tau_own_joint": round(own, 4),
+        "isolation_excluded": excl,
+        "isolated_link": iso,
+        "force_estimate": force,
+    }
+
+
+def _identification_stats(rows: list[dict[str, Any]], label: str, n: int) -> dict[str, Any]:
+    """Isolation accuracy (detected, not excluded), force ratios (est / true peak) of soft
+    contacts on the last link or tool0 and, reported only, of hard ones."""
+    det = [r for r in rows if r["delay"][label] is not None and "isolated_link" in r]
+    excluded = [r for r in det if r["isolation_excluded"][label]]
+    scored = [r for r in det if r["isolation_excluded"][label] is False]
+    right = [r for r in scored if r["isolated_link"][label] == r["true_link"]]
+    out: dict[str, Any] = {
+        "isolation_scored": len(scored),
+        "isolation_correct": len(right),
+        "isolation_rate": round(len(right) / len(scored), 4) if scored else None,
+        "isolation_excluded": len(excluded),
+    }
+    for kind in ("soft", "hard"):
+        ratios = [
+            r["force_estimate"][label] / r["force"]
+            for r in det
+            if r["kind"] == kind and r["true_link"] == n and r["force_estimate"][label]
+        ]
+        a = np.asarray(ratios)
+        out[f"force_{kind}"] = {
+            "n": int(a.size),
+            "ratio_median": round(float(np.median(a)), 4) if a.size else None,
+            "ratio_min": round(float(a.min()), 4) if a.size else None,
+            "ratio_max": round(float(a.max()), 4) if a.size else None,
+            "within_15pct": int(np.sum(np.abs(a - 1) <= 0.15)) if a.size else 0,
+        }
+    return out
+
+
 def run_campaign(
     model_path: str | Path,
     settings: CampaignSettings,
@@ -519,6 +606,7 @@ def run_campaign(
     progress : called with progress lines.
     """
     from ursafe.config import load_config
+    from ursafe.detection.isolation import IsolationSettings
     from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.detection.pipeline import (
         build_thresholds,
@@ -528,7 +616,7 @@ def run_campaign(
         parse_spec,
         read_thresholds,
     )
-    from ursafe.experiment.simulate import SimulationSettings, simulate
+    from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
     from ursafe.io import write_json
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
@@ -602,12 +690,28 @@ def run_campaign(
         return log
 
     # 1. thresholds
+    rate = None
+    if str(settings.false_alarm_rate).strip():
+        from ursafe.detection.false_alarm import parse_rate
+
+        rate = parse_rate(settings.false_alarm_rate)
+    iso_settings = IsolationSettings.from_config(cfg.get("isolation", {}))
     k = 0
     free_logs: dict[str, list[tuple[str, Any]]] = {n: [] for n in trajs}
-    for r in runs:
-        if r.role == "free":
+    for name in trajs:  # collision-free runs of one task share one plant integration
+        mine = [r for r in runs if r.role == "free" and r.trajectory == name]
+        if not mine:
+            continue
+        t0 = time.perf_counter()
+        gen = simulate_seeds(
+            trajs[name].evaluate, mine[0].duration, sim, [r.seed for r in mine], robot=robot,
+            source="ursafe evaluate free run",
+        )  # fmt: skip
+        for r, log in zip(mine, gen, strict=True):
             k += 1
-            free_logs[r.trajectory].append((r.name, run_sim(k, r)))
+            free_logs[name].append((r.name, log))
+            say(f"[evaluate] run {k}/{n_sim} {r.name} ({r.duration:g} s, collision-free)")
+        timings["simulate"] += time.perf_counter() - t0
     groups = {n: free_logs[n] for n in trajs}
     if settings.thresholds == "global":
         everything = [x for n in trajs for x in free_logs[n]]
@@ -630,6 +734,10 @@ def run_campaign(
             kind=det["threshold_kind"],
             qdd_cutoff=det["qdd_cutoff"],
             dual=duals,
+            false_alarm_rate=rate,
+            block=settings.block or None,
+            min_samples=det["min_samples"],
+            seed=settings.seed,
         )
         if outdir is not None:
             path = Path(outdir) / "thresholds" / f"{Path(g).stem}.json"
@@ -672,8 +780,18 @@ def run_campaign(
             log_name=r.name,
             pi=mf.pi,
             combos=duals,
+            robot=robot,
+            isolation=iso_settings,
         )
         timings["detect"] += time.perf_counter() - t0
+        evs_by_label = {
+            lab: [e for e in rep["events"] if e["observer"] == lab] for lab in rep["detectors"]
+        }
+        evs_by_label.update({lab: c["events"] for lab, c in rep["combos"].items()})
+        sig_by_label = {}
+        for lab in labels:
+            first = lab if lab in th["detectors"] else lab.split("+")[0]
+            sig_by_label[lab] = getattr(th["detectors"].get(first), "noise_std", None)
         t = np.asarray(log.t, dtype=float)
         t_lo, t_hi = float(t[0]) + det["warmup"], float(t[-1])
         gt = rep["ground_truth"]
@@ -719,6 +837,17 @@ def run_campaign(
                         )
                         for lab in labels
                     },
+                    **_identification(
+                        c,
+                        robot.n,
+                        log,
+                        evals,
+                        evs_by_label,
+                        sig_by_label,
+                        labels,
+                        j,
+                        iso_settings.z,
+                    ),
                 }
             )
     rows.sort(key=lambda x: x["index"])
@@ -728,6 +857,16 @@ def run_campaign(
         fp[lab]["hours"] = round(h, 6)
         fp[lab]["per_hour"] = round(n / h, 3) if h > 0 else None
     stats = {lab: _stats(rows, lab, settings) for lab in labels}
+    for lab in labels:
+        stats[lab]["identification"] = _identification_stats(rows, lab, robot.n)
+    fa_statement = {
+        g: {
+            lab: th.false_alarm
+            for lab, th in doc_th["detectors"].items()
+            if getattr(th, "false_alarm", None)
+        }
+        for g, doc_th in th_by_group.items()
+    }
     timings = {k2: round(v, 3) for k2, v in timings.items()}
     timings["total"] = round(time.perf_counter() - t_start, 3)
     return CampaignResult(
@@ -741,6 +880,7 @@ def run_campaign(
         timings=timings,
         model=str(mp),
         thresholds_files=th_files,
+        false_alarm=fa_statement if rate is not None else {},
     )
 
 
@@ -781,6 +921,61 @@ def report_markdown(res: CampaignResult) -> str:
             f"{_fmt(row['hard_delay_mean_ms'])} | {_fmt(row['soft_delay_median_ms'])} / "
             f"{_fmt(row['soft_delay_mean_ms'])} | {row['fp']} | {_fmt(row['fp_per_hour'], 1)} | "
             f"{row['late']} |"
+        )
+    rule = (
+        f"thresholds for a false-alarm rate of {s.false_alarm_rate} per detector"
+        if str(s.false_alarm_rate).strip()
+        else "thresholds by the paper's margin rule"
+    )
+    lines += [
+        "",
+        f"Smallest detected peak force [N] ({rule}):",
+        "",
+        "| detector | hard | soft |",
+        "| --- | --- | --- |",
+    ]
+    for lab in res.labels:
+        st = res.stats[lab]
+        lines.append(
+            f"| {lab} | {_fmt(st['hard']['min_detected_force'], 1)} | "
+            f"{_fmt(st['soft']['min_detected_force'], 1)} |"
+        )
+    for g, per in res.false_alarm.items():
+        for lab, fa in per.items():
+            lo, hi = fa["ci90_per_hour"]
+            lines.append(
+                f"\n{g} / {lab}: expected {fa['expected_per_hour']:.3g} false alarms/h "
+                f"(90 % interval {lo:.3g}–{hi:.3g}; {fa['n_blocks']} blocks of "
+                f"{fa['block_s']:.3g} s)"
+            )
+    lines += [
+        "",
+        "## Isolation and contact force",
+        "",
+        "Isolated link (the last joint above z sigma at the event's peak) against the true "
+        "contact link (tool0 = link 6), over detected collisions; *excluded*: the true "
+        "external torque on the contact link's own joint stays below z sigma of that joint's "
+        "residual noise (the link cannot be seen). Force: estimated peak / true peak for "
+        "contacts on the last link or tool0, with the contact point assumed at the tool "
+        "centre point ([isolation]); hard contacts are too short for a first-order "
+        "observer, their ratio is reported only.",
+        "",
+        "| detector | isolation right | rate | excluded | soft force ratio median (min–max) "
+        "| soft within 15 % | hard force ratio median (min–max) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for lab in res.labels:
+        idn = res.stats[lab].get("identification")
+        if not idn:
+            continue
+        fs, fh = idn["force_soft"], idn["force_hard"]
+        lines.append(
+            f"| {lab} | {idn['isolation_correct']}/{idn['isolation_scored']} | "
+            f"{_fmt(idn['isolation_rate'], 3)} | {idn['isolation_excluded']} | "
+            f"{_fmt(fs['ratio_median'], 3)} ({_fmt(fs['ratio_min'], 2)}–"
+            f"{_fmt(fs['ratio_max'], 2)}) | {fs['within_15pct']}/{fs['n']} | "
+            f"{_fmt(fh['ratio_median'], 3)} ({_fmt(fh['ratio_min'], 2)}–"
+            f"{_fmt(fh['ratio_max'], 2)}) |"
         )
     lines += [
         "",

@@ -17,11 +17,11 @@ light-tailed (filtered Gaussian sensor noise on a smooth model error), whose max
 are in the Gumbel domain of attraction, and a shape estimated from tens of blocks
 is too uncertain to extrapolate with (a fitted :math:`k > 0` puts an end point just
 above the largest maximum seen, and the bounds are then crossed far more often than
-stated). ``shape = "gev"`` fits :math:`k` as well. The parameters come from the sample L-moments (Hosking, Wallis and
-Wood 1985), which are robust for the small samples one has here and need no
-iterative solve. *Debounced*: with a debounce of ``m`` samples an event needs ``m``
-consecutive samples beyond the bound, so the series whose maxima matter is the
-running minimum over ``m`` samples.
+stated). ``shape = "gev"`` fits :math:`k` as well. The parameters come from the
+sample L-moments (Hosking, Wallis and Wood 1985), which are robust for the small
+samples one has here and need no iterative solve. *Debounced*: with a debounce of
+``m`` samples an event needs ``m`` consecutive samples beyond the bound, so the
+series whose maxima matter is the running minimum over ``m`` samples.
 
 An alarm is a block in which some channel exceeds its bound. For a requested rate
 :math:`R` [1/h] and blocks of :math:`T_b` seconds the probability of an alarm per
@@ -85,9 +85,7 @@ def parse_rate(text: str | float) -> float:
     if isinstance(text, int | float):
         rate = float(text)
     else:
-        m = re.fullmatch(
-            r"\s*([0-9.eE+-]+)\s*/\s*([0-9.eE+-]*)\s*(s|sec|min|h|d)\s*", str(text)
-        )
+        m = re.fullmatch(r"\s*([0-9.eE+-]+)\s*/\s*([0-9.eE+-]*)\s*(s|sec|min|h|d)\s*", str(text))
         try:
             if m:
                 count = float(m.group(1))

@@ -279,7 +279,9 @@ def check_false_alarm_rates(
                     "measured_per_hour": n_ev / hours,
                     "measured_ci90_per_hour": [lo / hours, hi / hours],
                     "ratio": None if stated is None else (n_ev / hours) / stated,
-                    "asserted": b in asserted and stated is not None and stated * hours >= min_expected,
+                    "asserted": b in asserted
+                    and stated is not None
+                    and stated * hours >= min_expected,
                     "lower": bounds[b][lab][0].tolist(),
                     "upper": bounds[b][lab][1].tolist(),
                 }

@@ -143,4 +143,3 @@ def estimate_force(
         point=(float(point[0]), float(point[1]), float(point[2])),
         joints=m,
     )
-

@@ -17,9 +17,9 @@ at the event's peak :math:`t^*`, the sample of largest :math:`\\|(\\hat\\tau_d -
 \\mu)/\\sigma\\|` (``[isolation] z``, 3 by default). One instant, not the maximum
 over the event: every joint's external torque follows the same force profile
 :math:`F(t)`, so the loaded joints peak together, while the maximum of pure noise over
-a long push would exceed any fixed multiple of :math:`\\sigma` sooner or later. A joint can be loaded without crossing its band
-(the band also covers the model error's extremes), and a joint crossing its band is
-always loaded. Joints after the isolated one with :math:`\\text{weak\\_z} < s_i \\le z`
+a long push would exceed any fixed multiple of :math:`\\sigma` sooner or later. A
+joint can be loaded without crossing its band (the band also covers the model error's
+extremes). Joints after the isolated one with :math:`\\text{weak\\_z} < s_i \\le z`
 are reported as a *weak signal*: the contact may be on a more distal link whose
 torque there is below the noise (the wrist's small lever arms).
 
@@ -211,7 +211,9 @@ def annotate_events(
         iso = isolate(est, mu, sd, st, robot, q[kpk])
         iso["detector"] = lab
         e.isolation = iso
-        fe = estimate_force(robot, q[sel], est - mu, st.contact_link, st.contact_point, None, t[sel])
+        fe = estimate_force(
+            robot, q[sel], est - mu, st.contact_link, st.contact_point, None, t[sel]
+        )
         summ = fe.summary(st.force_smooth)
         n = robot.n
         m = min(st.contact_link, n)

@@ -14,7 +14,10 @@ detector's estimate (stored in the thresholds file), joint ``i`` is *loaded* whe
     s_i = |\\hat\\tau_{d,i}(t^*) - \\mu_i| / \\sigma_i > z
 
 at the event's peak :math:`t^*`, the sample of largest :math:`\\|(\\hat\\tau_d -
-\\mu)/\\sigma\\|` (``[isolation] z``, 3 by default). One instant, not the maximum
+\\mu)/\\sigma\\|` (``[isolation] z``, 3 by default), **or** when it left its
+detection band during the event (the band is the collision-free extreme: crossing it
+is significant by construction, and it catches a joint whose torque peaks at another
+instant of a long push while the robot moves and :math:`J_c` turns). One instant, not the maximum
 over the event: every joint's external torque follows the same force profile
 :math:`F(t)`, so the loaded joints peak together, while the maximum of pure noise over
 a long push would exceed any fixed multiple of :math:`\\sigma` sooner or later. A
@@ -110,6 +113,7 @@ def isolate(
     settings: IsolationSettings | None = None,
     robot: Any = None,
     q_peak: np.ndarray | None = None,
+    crossed: Sequence[int] = (),
 ) -> dict[str, Any]:
     """Isolate the contact link of one event (see the module docstring).
 
@@ -119,6 +123,8 @@ def isolate(
     mean, std : (n,) collision-free mean and standard deviation of that estimate.
     settings : test levels. robot, q_peak : kinematics and the configuration at the
         event's peak, for the axis ambiguity (skipped without them).
+    crossed : 1-based joints that left their detection band during the event (loaded
+        whatever their value at the peak).
 
     Returns
     -------
@@ -138,7 +144,7 @@ def isolate(
     dev = (x - mu) / sd
     kpk = int(np.argmax(np.linalg.norm(dev, axis=1)))
     s = np.abs(dev[kpk])
-    loaded = [int(i) + 1 for i in np.flatnonzero(s > st.z)]
+    loaded = sorted({int(i) + 1 for i in np.flatnonzero(s > st.z)} | {int(j) for j in crossed})
     link = max(loaded) if loaded else None
     notes: list[str] = []
     alternatives: list[int] = []
@@ -167,6 +173,7 @@ def isolate(
         "link": link,
         "significance": [round(float(v), 3) for v in s],
         "loaded": loaded,
+        "crossed": sorted(int(j) for j in crossed),
         "weak": weak,
         "alternatives": sorted(alternatives),
         "ambiguity": notes,
@@ -208,7 +215,7 @@ def annotate_events(
         est = estimates[lab][sel]
         mu, sd = th.noise_mean, th.noise_std
         kpk = sel[int(np.argmax(np.linalg.norm((est - mu) / np.maximum(sd, 1e-9), axis=1)))]
-        iso = isolate(est, mu, sd, st, robot, q[kpk])
+        iso = isolate(est, mu, sd, st, robot, q[kpk], crossed=e.joints)
         iso["detector"] = lab
         e.isolation = iso
         fe = estimate_force(

@@ -1,0 +1,298 @@
+"""Isolation, contact force and false-alarm-rate thresholds.
+
+Independent checks: the force solve against Pinocchio's frame Jacobian (tau = J^T F
+with a Jacobian we did not compute), isolation on exact J^T F signatures (a force on
+link k leaves joints after k at zero; a line through an axis hides that joint), the
+L-moment GEV fit against scipy's sampler with known parameters, and the stated rate of
+calibrated bounds against counted alarms on fresh synthetic noise (known truth).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ursafe.detection.false_alarm import (
+    block_maxima,
+    calibrate_bounds,
+    gev_fit,
+    gev_quantile,
+    gev_sf,
+    parse_rate,
+)
+from ursafe.detection.force import estimate_force
+from ursafe.detection.isolation import IsolationSettings, isolate
+from ursafe.errors import InputError
+from ursafe.model import load_robot
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+# --------------------------------------------------------------------------- force
+
+
+def test_force_recovers_a_force_through_pinocchios_jacobian(robot):
+    pin = pytest.importorskip("pinocchio")
+    from ursafe.config import DEFAULT_URDF
+
+    model = pin.buildModelFromUrdf(str(DEFAULT_URDF))
+    tool = model.getFrameId("tool0")
+    data = model.createData()
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-2.5, 2.5, (12, 6))
+    F = rng.normal(0, 40, (12, 3))
+    tau = np.zeros((12, 6))
+    for k in range(12):
+        pin.computeJointJacobians(model, data, q[k])
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(model, data, tool, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        tau[k] = J[:3].T @ F[k]
+    est = estimate_force(robot, q, tau, link=7, point=(0, 0, 0))
+    np.testing.assert_allclose(est.force, F, atol=1e-8)
+    np.testing.assert_allclose(est.magnitude, np.linalg.norm(F, axis=1), atol=1e-8)
+    assert np.all(np.isfinite(est.cond)) and np.all(est.cond >= 1)
+    # weighting does not change an exact solution
+    w = estimate_force(robot, q, tau, 7, (0, 0, 0), std=np.array([1, 1, 1, 0.3, 0.3, 0.3]))
+    np.testing.assert_allclose(w.force, F, atol=1e-8)
+
+
+def test_force_on_a_proximal_link_and_its_summary(robot):
+    rng = np.random.default_rng(6)
+    q = rng.uniform(-2, 2, (50, 6))
+    point = np.array([0.1, 0.02, 0.05])
+    F = np.array([0.0, 30.0, -20.0])
+    J = robot.point_jacobian(q, 3, point)
+    tau = np.einsum("nij,i->nj", J, F)
+    assert np.allclose(tau[:, 3:], 0)  # joints after the contact link feel nothing
+    est = estimate_force(robot, q, tau, link=3, point=point, t=np.arange(50) * 0.002)
+    np.testing.assert_allclose(est.force, np.broadcast_to(F, (50, 3)), atol=1e-8)
+    assert est.joints == 3
+    s = est.summary(smooth=0.01)
+    assert abs(s["peak"] - np.linalg.norm(F)) < 1e-6 and s["smooth"] == 0.01
+    # one joint, three unknowns: under-determined, reported as an infinite condition
+    one = estimate_force(robot, q[:2], tau[:2], link=1)
+    assert np.all(np.isinf(one.cond))
+    with pytest.raises(InputError):
+        estimate_force(robot, q, tau[:, :5])
+
+
+# --------------------------------------------------------------------------- isolation
+
+
+def _signature(robot, q, link, point, F, noise, rng, n=200):
+    tau = robot.point_jacobian(q, link, np.asarray(point)).T @ np.asarray(F)
+    prof = np.sin(np.linspace(0, np.pi, n))[:, None]
+    return prof * tau + rng.normal(0, noise, (n, 6))
+
+
+@pytest.mark.parametrize("link", [2, 3, 4, 5, 6])
+def test_isolation_names_the_contact_link(robot, link):
+    rng = np.random.default_rng(10 + link)
+    q = np.array([0.3, -1.2, 1.4, -1.6, -1.4, 0.5])
+    sd = np.full(6, 0.2)
+    # a point off every axis of the link: every joint up to `link` is loaded
+    x = _signature(robot, q, link, [0.06, 0.08, 0.07], [30.0, -40.0, 25.0], 0.2, rng)
+    out = isolate(x, np.zeros(6), sd, IsolationSettings(), robot, q)
+    assert out["link"] == link
+    assert out["loaded"][-1] == link and all(s <= 3 for s in out["significance"][link:])
+
+
+def test_isolation_through_an_axis_is_stated_as_ambiguous(robot):
+    rng = np.random.default_rng(3)
+    q = np.array([0.3, -1.2, 1.4, -1.6, -1.4, 0.5])
+    # a force at the origin of link 5's frame, which lies on joint 5's axis: tau_5 = 0
+    x = _signature(robot, q, 5, [0, 0, 0], [20.0, 35.0, -30.0], 0.05, rng)
+    out = isolate(x, np.zeros(6), np.full(6, 0.05), IsolationSettings(), robot, q)
+    assert out["link"] == 4
+    assert 5 in out["alternatives"] and any("axis" in a for a in out["ambiguity"])
+    # a weak wrist signal (2.5 sigma on joint 6) is reported, not counted
+    y = np.zeros((10, 6))
+    y[:, 1], y[:, 5] = 10.0, 2.5
+    weak = isolate(y, np.zeros(6), np.ones(6), IsolationSettings(z=3, weak_z=2))
+    assert weak["link"] == 2 and weak["weak"] == [6] and 6 in weak["alternatives"]
+    # nothing significant: no link
+    none = isolate(np.ones((5, 6)), np.zeros(6), np.ones(6))
+    assert none["link"] is None and none["ambiguity"]
+
+
+def test_isolation_settings_validation():
+    assert IsolationSettings.from_config({"z": 4, "contact_point": [0, 0, 0.1]}).z == 4
+    for bad in ({"z": -1}, {"weak_z": 5}, {"contact_link": 9}, {"zz": 1}):
+        with pytest.raises(InputError):
+            IsolationSettings.from_config(bad)
+
+
+# --------------------------------------------------------------------------- false alarms
+
+
+def test_parse_rate():
+    assert parse_rate("1/10h") == pytest.approx(0.1)
+    assert parse_rate("1/10min") == pytest.approx(6.0)
+    assert parse_rate("0.5/h") == pytest.approx(0.5)
+    assert parse_rate("1/600s") == pytest.approx(6.0)
+    assert parse_rate("3/d") == pytest.approx(0.125)
+    assert parse_rate(2.0) == 2.0
+    for bad in ("", "often", "1/0h", "-1/h", "nan"):
+        with pytest.raises(InputError):
+            parse_rate(bad)
+
+
+@pytest.mark.parametrize("k", [-0.2, 0.0, 0.2])
+def test_gev_fit_recovers_known_parameters(k):
+    from scipy.stats import genextreme
+
+    x = genextreme.rvs(k, loc=3.0, scale=0.5, size=20000, random_state=7)
+    xi, alpha, kk = gev_fit(x)
+    assert abs(xi - 3.0) < 0.03 and abs(alpha - 0.5) < 0.03 and abs(kk - k) < 0.04
+    p = gev_fit(x)
+    for level in (3.5, 4.5):
+        assert gev_sf(level, p) == pytest.approx(genextreme.sf(level, k, 3, 0.5), rel=0.15)
+    assert gev_quantile(gev_sf(4.2, p), p) == pytest.approx(4.2, abs=1e-9)
+    g = gev_fit(x, "gumbel")
+    assert g[2] == 0.0
+
+
+def test_calibrated_bounds_give_the_stated_rate_on_fresh_noise():
+    """Stationary AR(1) noise at 100 Hz (known truth): bounds for 12 alarms/h fitted on
+    60 blocks of 10 s; counted on 10 h of fresh noise (120 expected) within a factor 2,
+    for the Gumbel default (conservative: Gaussian maxima have a lighter tail than
+    Gumbel's, measured 0.6x) and the fitted GEV shape (1.5x)."""
+    from scipy.signal import lfilter
+
+    from ursafe.detection.events import detect_events
+
+    rng = np.random.default_rng(42)
+    dt, phi = 0.01, 0.9
+
+    def noise(n):
+        e = rng.standard_normal((n, 2)) * np.sqrt(1 - phi**2)
+        return lfilter([1.0], [1.0, -phi], e, axis=0)
+
+    calib = noise(60_001)  # 600 s: 60 blocks of 10 s
+    t = np.arange(calib.shape[0]) * dt
+    fit = calibrate_bounds([calib], [t], 12.0, block=10.0, min_samples=2, bootstrap=100)
+    gev = calibrate_bounds([calib], [t], 12.0, 10.0, min_samples=2, bootstrap=0, shape="gev")
+    assert fit.n_blocks == 60 and fit.expected_per_hour == pytest.approx(12.0)
+    lo, hi = fit.ci90_per_hour
+    assert lo < 12.0 < hi
+    assert np.all(fit.upper > 0) and np.all(fit.lower < 0)
+    events = {"gumbel": 0, "gev": 0}
+    hours = 0.0
+    for _ in range(10):
+        x = noise(360_000)
+        tt = np.arange(x.shape[0]) * dt
+        hours += tt[-1] / 3600
+        for name, f in (("gumbel", fit), ("gev", gev)):
+            events[name] += len(detect_events(tt, x, f.lower, f.upper, min_samples=2))
+    for name, n_ev in events.items():
+        assert 12.0 / 2 < n_ev / hours < 12.0 * 2, (name, n_ev, hours)
+    assert events["gumbel"] < events["gev"]  # the Gumbel tail is the conservative one
+
+
+def test_calibration_needs_enough_blocks_and_a_sane_rate():
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((2000, 2))
+    t = np.arange(2000) * 0.01
+    with pytest.raises(InputError, match="at least 10 blocks"):
+        calibrate_bounds([x], [t], 1.0)  # one block per log
+    with pytest.raises(InputError, match="too high"):
+        calibrate_bounds([x], [t], 20000.0, block=1.0)
+    mx, b = block_maxima([x], [t], 1.0, warmup=2.0, min_samples=3)
+    assert mx.shape == (17, 4) and b == 1.0
+    # the debounced maximum is at most the raw one
+    raw, _ = block_maxima([x], [t], 1.0, warmup=2.0)
+    assert np.all(mx <= raw + 1e-12)
+
+
+def test_simulate_seeds_equals_simulate():
+    from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
+    from ursafe.trajectory import load_trajectory
+
+    traj = load_trajectory(ROOT / "trajectories" / "validation.json")
+    s = SimulationSettings()
+    a = simulate(traj.evaluate, 0.5, s.replace(seed=3))
+    b = list(simulate_seeds(traj.evaluate, 0.5, s, [4, 3]))
+    for key in ("t", "q", "qd", "current", "current_target", "tau_ext"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b[1], key))
+    assert not np.array_equal(b[0].qd, b[1].qd)
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def _invoke(args):
+    from ursafe.cli.main import main
+
+    return CliRunner().invoke(main, args)
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Collision-free runs (12 s) and one run with a soft push on tool0, as HDF5."""
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import SimulationSettings, simulate_seeds
+    from ursafe.trajectory import load_trajectory
+
+    out = tmp_path_factory.mktemp("iso")
+    traj = load_trajectory(ROOT / "trajectories" / "validation.json")
+    s = SimulationSettings()
+    paths = {}
+    for seed, log in zip((10, 11), simulate_seeds(traj.evaluate, 12.0, s, [10, 11]), strict=True):
+        paths[f"free-{seed}"] = out / f"free-{seed}.h5"
+        write_log(paths[f"free-{seed}"], log)
+    push = parse_collision("soft:t=5,link=7,force=40,duration=1.5,dir=1,0,0,point=0.03,0,0")
+    (log,) = simulate_seeds(traj.evaluate, 12.0, s, [200], collisions=[push])
+    paths["push"] = out / "push.h5"
+    write_log(paths["push"], log)
+    return out, paths
+
+
+def test_thresholds_false_alarm_rate_and_detect_fields(identified, logs):
+    out, paths = logs
+    model = str(identified.model_path)
+    free = [str(paths["free-10"]), str(paths["free-11"])]
+    th = out / "th.json"
+    res = _invoke(["thresholds", model, *free, "-o", str(th), "--observer", "ndob:beta=5"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(th.read_text())
+    d = doc["detectors"]["ndob:beta=5"]
+    assert len(d["noise_std"]) == 6 and all(v > 0 for v in d["noise_std"])
+    # a stated rate: blocks of 1 s, the statement is in the file
+    fa = out / "fa.json"
+    res = _invoke(
+        ["thresholds", model, *free, "-o", str(fa), "--observer", "ndob:beta=5"]
+        + ["--false-alarm-rate", "1/h", "--block", "1"]
+    )
+    assert res.exit_code == 0, res.output
+    f = json.loads(fa.read_text())["detectors"]["ndob:beta=5"]["false_alarm"]
+    assert f["requested_per_hour"] == 1.0 and f["n_blocks"] == 22  # 2 x 11 s after the warm-up
+    assert f["expected_per_hour"] == pytest.approx(1.0)
+    assert f["ci90_per_hour"][0] < f["ci90_per_hour"][1]
+    assert "expected false alarms" in res.output
+    # too few blocks, a bad rate: one line, exit 4, no file
+    for extra, msg in (
+        (["--false-alarm-rate", "1/h"], "at least 10 blocks"),
+        (["--false-alarm-rate", "sometimes"], "false-alarm rate"),
+    ):
+        bad = out / "bad.json"
+        r = _invoke(["thresholds", model, *free, "-o", str(bad), *extra])
+        assert r.exit_code == 4 and msg in r.output and not bad.exists(), r.output
+        assert len([ln for ln in r.output.splitlines() if ln.startswith("error:")]) == 1
+    # detect: the push on tool0 is isolated on the last link with a force estimate
+    res = _invoke(["detect", model, str(paths["push"]), "--thresholds", str(th), "--json"])
+    assert res.exit_code in (0, 1), res.output
+    rep = json.loads(res.output[res.output.index("{") :])
+    ev = rep["combined"][0]
+    assert ev["isolation"]["link"] == 6 and len(ev["isolation"]["significance"]) == 6
+    assert ev["force"]["valid"] and abs(ev["force"]["peak"] - 40.0) < 0.15 * 40.0
+    assert np.isfinite(ev["force"]["cond_at_peak"])

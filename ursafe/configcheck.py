@@ -156,6 +156,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "evaluate.check_runs": NONNEG,
     "evaluate.thresholds": _choice("task", "global"),
     "evaluate.force_bins": ATLEAST1,
+    "evaluate.block": NONNEG,
 }
 
 

@@ -323,9 +323,11 @@ def detect_cmd(
     target currents, the controller's own estimate diag(K)(I_target - I_real)
     (Eq. 38) is reported beside as a baseline.
     """
+    from ursafe.detection.isolation import IsolationSettings
     from ursafe.detection.pipeline import detect_log, parse_dual, read_thresholds
 
     config = _config(config_path)
+    iso = IsolationSettings.from_config(config.get("isolation", {}))
     dcfg = config.get("detection", {})
     merge_gap = float(dcfg.get("merge_gap", 0.2)) if merge_gap is None else merge_gap
     warmup = float(dcfg.get("warmup", 1.0)) if warmup is None else warmup
@@ -365,6 +367,7 @@ def detect_cmd(
         log_name=str(log_path),
         pi=pi,
         combos=combos,
+        isolation=iso,
     )
     for w in report["warnings"]:
         progress(f"warning: {w}")
@@ -411,7 +414,22 @@ def _plot(
         collisions=collision_intervals(log.t, coll) if coll is not None else None,
         tau_ext=getattr(log, "tau_ext", None),
         title=Path(report["log"]).name,
+        notes=[(e["t_start"], _event_note(e)) for e in report["combined"]],
     )
+
+
+def _event_note(e: dict[str, Any]) -> str:
+    """``link 6, |F| 41 N`` for an event (isolation and force estimate)."""
+    iso = e.get("isolation") or {}
+    f = e.get("force") or {}
+    link = iso.get("link")
+    out = f"link {link if link is not None else '?'}"
+    alt = iso.get("alternatives") or []
+    if alt:
+        out += f" (or {'/'.join(map(str, alt))})"
+    if f.get("peak") is not None and f.get("valid"):
+        out += f", |F| {f['peak']:.0f} N"
+    return out
 
 
 def _jsonable(obj: Any) -> Any:
@@ -434,6 +452,14 @@ def _summary(report: dict[str, Any]) -> list[str]:
             f"    {e['observer']}: t = {e['t_start']:.3f} .. {e['t_end']:.3f} s, joints {joints}, "
             f"peak {e['peak']:.1f} N m (joint {e['peak_joint']})"
         )
+    for e in report["combined"]:
+        iso, f = e.get("isolation") or {}, e.get("force") or {}
+        line = f"    at {e['t_start']:.3f} s: contact on {_event_note(e)}"
+        if f.get("peak") is not None and f.get("valid"):
+            line += f" (cond {f['cond_at_peak']:.1f})"
+        for note in iso.get("ambiguity", []):
+            line += f"; {note}"
+        lines.append(line)
     fd = report["first_detection"]
     lines.append(f"  first detection: {'none' if fd is None else f'{fd:.3f} s'}")
     for lab, c in (report.get("combos") or {}).items():

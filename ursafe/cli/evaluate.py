@@ -77,6 +77,15 @@ from ursafe.errors import InputError
     type=click.Path(file_okay=False, path_type=Path),
     help="Output folder: summary.json, report.md, detection_rate.png, delay.png, thresholds/.",
 )
+@click.option(
+    "--false-alarm-rate",
+    "false_alarm_rate",
+    default=None,
+    metavar="RATE",
+    help="Thresholds for this false-alarm rate per detector (e.g. 1/h) instead of the "
+    "margin rule; needs [evaluate] free_runs >= 10 (or block). Default [evaluate] "
+    "false_alarm_rate.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the results table as JSON.")
 @handle_errors
 def evaluate_cmd(
@@ -89,6 +98,7 @@ def evaluate_cmd(
     trajectories: tuple[str, ...],
     threshold_kind: str | None,
     outdir: Path,
+    false_alarm_rate: str | None,
     as_json: bool,
 ) -> None:
     """Monte Carlo campaign: detection rate, delay against force, false positives per hour.
@@ -100,7 +110,9 @@ def evaluate_cmd(
     For every detector configuration (and every dual detector FAST+SLOW): the
     detection rate and delay per kind, binned against the peak force (curves), and
     the false-positive rate per hour of collision-free motion. Deterministic for a
-    seed; progress on stderr.
+    seed; progress on stderr. Also per detector: the isolated contact link against
+    the true one, the estimated against the true peak force, the smallest detected
+    force; with --false-alarm-rate, the thresholds' stated rate.
     """
     from ursafe.config import load_config
     from ursafe.detection.campaign import CampaignSettings, run_campaign, write_campaign
@@ -122,6 +134,7 @@ def evaluate_cmd(
         detectors=list(detectors) or None,
         dual=list(duals) or None,
         trajectories=list(trajectories) or None,
+        false_alarm_rate=false_alarm_rate,
     )
     if model_path is None:
         from ursafe.pipeline import run_identify

@@ -426,6 +426,12 @@ class CampaignResult:
                     "fp": fp["free_run_events"] + fp["collision_run_events"],
                     "fp_per_hour": fp["per_hour"],
                     "late": fp["late_events"],
+                    "min_detected_force_hard": s["hard"].get("min_detected_force"),
+                    "min_detected_force_soft": s["soft"].get("min_detected_force"),
+                    "isolation_rate": s.get("identification", {}).get("isolation_rate"),
+                    "soft_force_ratio_median": s.get("identification", {})
+                    .get("force_soft", {})
+                    .get("ratio_median"),
                 }
             )
         return rows

@@ -31,6 +31,7 @@ def plot_estimates(
     tau_ext: np.ndarray | None = None,
     title: str | None = None,
     time_origin: float | None = None,
+    notes: Sequence[tuple[float, str]] = (),
 ) -> None:
     """Write a figure of disturbance estimates, one panel per joint.
 
@@ -49,6 +50,8 @@ def plot_estimates(
     tau_ext : (N, n) ground-truth external torque, drawn in black.
     title : figure title.
     time_origin : subtracted from every time on the axis (default ``t[0]``).
+    notes : ``(time, text)`` written at the top of the first panel (e.g. the isolated
+        link and estimated force of each event).
     """
     import matplotlib
 
@@ -91,6 +94,16 @@ def plot_estimates(
                 ax.axvline(tj - t0, color=colors.get(e.observer, "0.3"), ls=":", lw=1.0)
         ax.set_ylabel(f"$\\hat\\tau_{{d,{j}}}$ [N m]")
         ax.grid(True, lw=0.3)
+    for tn, text in notes:
+        axes[0, 0].annotate(
+            text,
+            (tn - t0, 1.0),
+            xycoords=("data", "axes fraction"),
+            fontsize=6,
+            rotation=90,
+            va="top",
+            ha="right",
+        )
     axes[0, 0].legend(loc="upper right", fontsize=7, ncol=min(4, len(estimates) + 1))
     axes[-1, 0].set_xlabel(f"time [s] (from {t0:.3f} s)")
     if title:

@@ -379,9 +379,10 @@ def simulate_seeds(
     of one integration for all of them (many collision-free runs of one task).
     """
     robot, plant = _plant(reference, duration, settings, payload_mass, collisions, robot, None)
+    cache: dict[str, Any] = {}
     for seed in seeds:
         s = settings.replace(seed=int(seed))
-        yield _measure(robot, s, plant, list(collisions), duration, payload_mass, source)
+        yield _measure(robot, s, plant, list(collisions), duration, payload_mass, source, cache)
 
 
 def _measure(
@@ -392,8 +393,13 @@ def _measure(
     duration: float,
     payload_mass: float,
     source: str,
+    cache: dict[str, Any] | None = None,
 ) -> Log:
-    """Sensors (noise, quantisation, jitter) and ground truth of an integrated plant."""
+    """Sensors (noise, quantisation, jitter) and ground truth of an integrated plant.
+
+    ``cache`` (a dict, filled on the first call) keeps the noise-free ground truth of
+    the logged samples for later seeds with the same sample indices (no jitter).
+    """
     t_grid, q_r, qd_r, qdd_r, Q, QD, TAU, pi_true = plant
     n_steps = t_grid.size - 1
     rng = None if s.noise_free else np.random.default_rng(s.seed)
@@ -402,26 +408,33 @@ def _measure(
     q, qd, tau = Q[idx], QD[idx], TAU[idx]
     K = np.asarray(s.drive_gains)
 
-    tau_ext = external_torque(robot, collisions, t, q)
-    labels = collision_labels(collisions, t)
-    # the plant's instantaneous acceleration at the logged states (Eq. 1 solved for qdd)
-    M = _chunked(lambda a: robot.mass_matrix(a, pi_true), q)
-    h = _chunked(lambda a, b: robot.coriolis(a, b, pi_true), q, qd)
-    g = _chunked(lambda a: robot.gravity(a, pi_true), q)
-    fr = robot.friction(qd, pi_true, eps=s.friction_eps)
-    qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
-
+    if cache is not None and "idx" in cache and np.array_equal(cache["idx"], idx):
+        tau_ext, labels = cache["tau_ext"].copy(), cache["labels"].copy()
+        qdd_true, tau_target = cache["qdd_true"].copy(), cache["tau_target"].copy()
+    else:
+        tau_ext = external_torque(robot, collisions, t, q)
+        labels = collision_labels(collisions, t)
+        # the plant's instantaneous acceleration at the logged states (Eq. 1 solved for qdd)
+        M = _chunked(lambda a: robot.mass_matrix(a, pi_true), q)
+        h = _chunked(lambda a, b: robot.coriolis(a, b, pi_true), q, qd)
+        g = _chunked(lambda a: robot.gravity(a, pi_true), q)
+        fr = robot.friction(qd, pi_true, eps=s.friction_eps)
+        qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
+        # The controller's own target (like UR's target torque/current): the
+        # manufacturer's model (the truth robot without external forces) along the
+        # reference. K (I_target - I) is then the feedback effort, the paper's Eq. (38)
+        # baseline detector.
+        tau_target = _chunked(
+            lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_true, s.friction_eps),
+            q_r[idx],
+            qd_r[idx],
+            qdd_r[idx],
+        )
+        if cache is not None:
+            cache.update(
+                idx=idx, tau_ext=tau_ext, labels=labels, qdd_true=qdd_true, tau_target=tau_target
+            )
     current = tau / K
-    # The controller's own target (like UR's target torque/current): the
-    # manufacturer's model (the truth robot without external forces) along the
-    # reference. K (I_target - I) is then the feedback effort, the paper's Eq. (38)
-    # baseline detector.
-    tau_target = _chunked(
-        lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_true, s.friction_eps),
-        q_r[idx],
-        qd_r[idx],
-        qdd_r[idx],
-    )
     q_meas, qd_meas, i_meas = q, qd, current
     if rng is not None:
         res = 2 * math.pi / 2 ** int(s.encoder_bits)

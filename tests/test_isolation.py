@@ -296,3 +296,32 @@ def test_thresholds_false_alarm_rate_and_detect_fields(identified, logs):
     assert ev["isolation"]["link"] == 6 and len(ev["isolation"]["significance"]) == 6
     assert ev["force"]["valid"] and abs(ev["force"]["peak"] - 40.0) < 0.15 * 40.0
     assert np.isfinite(ev["force"]["cond_at_peak"])
+
+
+def test_campaign_identification_stats_count_what_they_say():
+    from ursafe.detection.campaign import _identification_stats
+
+    def row(kind, true_link, iso, excl, force, est, detected=True):
+        return {
+            "kind": kind,
+            "true_link": true_link,
+            "force": force,
+            "delay": {"d": 0.01 if detected else None},
+            "isolated_link": {"d": iso},
+            "isolation_excluded": {"d": excl},
+            "force_estimate": {"d": est},
+        }
+
+    rows = [
+        row("soft", 6, 6, False, 40.0, 42.0),  # right, ratio 1.05
+        row("soft", 6, 5, True, 50.0, 40.0),  # excluded, ratio 0.8
+        row("soft", 3, 2, False, 30.0, 10.0),  # wrong; not on the last link
+        row("hard", 6, 6, False, 100.0, 40.0),  # right, hard ratio 0.4
+        row("hard", 4, 4, False, 80.0, 30.0, detected=False),  # missed: not scored
+    ]
+    st = _identification_stats(rows, "d", 6)
+    assert (st["isolation_scored"], st["isolation_correct"], st["isolation_excluded"]) == (3, 2, 1)
+    assert st["isolation_rate"] == pytest.approx(2 / 3, abs=1e-4)
+    assert st["force_soft"]["n"] == 2 and st["force_soft"]["within_15pct"] == 1
+    assert st["force_soft"]["ratio_min"] == pytest.approx(0.8)
+    assert st["force_hard"]["n"] == 1 and st["force_hard"]["ratio_median"] == pytest.approx(0.4)

@@ -296,6 +296,14 @@ def test_thresholds_false_alarm_rate_and_detect_fields(identified, logs):
     assert ev["isolation"]["link"] == 6 and len(ev["isolation"]["significance"]) == 6
     assert ev["force"]["valid"] and abs(ev["force"]["peak"] - 40.0) < 0.15 * 40.0
     assert np.isfinite(ev["force"]["cond_at_peak"])
+    # the text summary and the plot say it too
+    png = out / "push.png"
+    res = _invoke(
+        ["detect", model, str(paths["push"]), "--thresholds", str(th), "--plot", str(png)]
+    )
+    assert res.exit_code in (0, 1), res.output
+    assert "contact on link 6" in res.output and "|F|" in res.output
+    assert png.stat().st_size > 0
 
 
 def test_campaign_identification_stats_count_what_they_say():

@@ -193,8 +193,10 @@ def annotate_events(
     """Add ``isolation`` and ``force`` to each event, in place.
 
     The estimate used is that of the event's detector; for a combined event
-    (``A+B``) its first member's. Detectors without collision-free statistics
-    (thresholds files made before they were recorded) get ``None`` and a reason.
+    (``A+B``) its first member's, with that member's own band for the crossed joints
+    (static bounds; the static bounds of the same data for dynamic thresholds).
+    Detectors without collision-free statistics (thresholds files made before they
+    were recorded) get ``None`` and a reason.
     """
     from ursafe.detection.force import estimate_force
 
@@ -215,7 +217,10 @@ def annotate_events(
         est = estimates[lab][sel]
         mu, sd = th.noise_mean, th.noise_std
         kpk = sel[int(np.argmax(np.linalg.norm((est - mu) / np.maximum(sd, 1e-9), axis=1)))]
-        iso = isolate(est, mu, sd, st, robot, q[kpk], crossed=e.joints)
+        # joints out of the *used* detector's own (static) band in the window: a combined
+        # event's joints also hold the other members' crossings of their own bands
+        crossed = [int(j) + 1 for j in np.flatnonzero(((est > th.upper) | (est < th.lower)).any(0))]
+        iso = isolate(est, mu, sd, st, robot, q[kpk], crossed=crossed)
         iso["detector"] = lab
         e.isolation = iso
         fe = estimate_force(

@@ -220,9 +220,13 @@ def annotate_events(
         # joints out of the *used* detector's own (static) band in the window: a combined
         # event's joints also hold the other members' crossings of their own bands
         crossed = [int(j) + 1 for j in np.flatnonzero(((est > th.upper) | (est < th.lower)).any(0))]
-        iso = isolate(est, mu, sd, st, robot, q[kpk], crossed=crossed)
+        kin = robot is not None and robot.n == est.shape[1] == q.shape[1]
+        iso = isolate(est, mu, sd, st, robot if kin else None, q[kpk], crossed=crossed)
         iso["detector"] = lab
         e.isolation = iso
+        if not kin:  # the kinematics do not match the log (another robot)
+            e.force = None
+            continue
         fe = estimate_force(
             robot, q[sel], est - mu, st.contact_link, st.contact_point, None, t[sel]
         )

@@ -333,3 +333,28 @@ def test_campaign_identification_stats_count_what_they_say():
     assert st["force_soft"]["n"] == 2 and st["force_soft"]["within_15pct"] == 1
     assert st["force_soft"]["ratio_min"] == pytest.approx(0.8)
     assert st["force_hard"]["n"] == 1 and st["force_hard"]["ratio_median"] == pytest.approx(0.4)
+
+
+@pytest.mark.slow
+def test_false_alarm_check_on_the_simulator(identified):
+    """The simulator check end to end, short: bounds for three rates and the margin rule,
+    counted on unseen runs; a hard collision is detected with every set of bounds."""
+    from ursafe.detection.false_alarm_check import check_false_alarm_rates
+
+    res = check_false_alarm_rates(
+        identified.model_path,
+        trajectory="default.json",
+        detectors=["ndob:beta=5"],
+        calib_periods=12,
+        run_periods=12,
+        max_hours=0.05,
+        collisions=["hard:t=6.0,link=4,force=150,duration=0.03,dir=0,0,-1"],
+    )
+    bounds = [r["bounds"] for r in res.rows]
+    assert bounds == ["1/10min", "1/h", "1/10h", "margin rule"]
+    uppers = [np.asarray(r["upper"]) for r in res.rows[:3]]
+    assert np.all(uppers[0] < uppers[1]) and np.all(uppers[1] < uppers[2])  # rarer: wider
+    assert all(r["hours"] > 0.04 and not r["asserted"] for r in res.rows)
+    (c,) = res.collisions
+    assert all(d["ndob:beta=5"] is not None for d in c["delay_ms"].values())
+    assert "stated" in res.markdown()

@@ -291,8 +291,8 @@ class FalseAlarmFit:
             "min_samples": self.min_samples,
             "bootstrap": self.bootstrap,
             "seed": self.seed,
-            "gev_upper": self.params[: self.upper.size].tolist(),
-            "gev_lower": self.params[self.upper.size :].tolist(),
+            "gev_upper": self.params[..., : self.upper.size, :].tolist(),
+            "gev_lower": self.params[..., self.upper.size :, :].tolist(),
             "notes": list(self.notes),
         }
 
@@ -300,6 +300,20 @@ class FalseAlarmFit:
 def expected_rate(params: np.ndarray, levels: np.ndarray, block_s: float) -> np.ndarray:
     """Alarms per hour at channel ``levels`` (2n,): :math:`3600/T_b \\sum_c (1 - F_c)`."""
     return gev_sf(levels, params).sum(axis=-1) * 3600.0 / block_s
+
+
+def _levels(params: np.ndarray, p_c: float) -> np.ndarray:
+    """Per channel, the level whose exceedance probability summed over the phases
+    (params ``(P, 2n, 3)``) is ``p_c``."""
+    if params.shape[0] == 1:
+        return gev_quantile(p_c, params[0])
+    q = gev_quantile(p_c / params.shape[0], params)  # (P, 2n): each phase's own level
+    lo, hi = q.min(axis=0), gev_quantile(p_c * 1e-3, params).max(axis=0)
+    for _ in range(80):  # the summed exceedance decreases with the level
+        mid = 0.5 * (lo + hi)
+        above = gev_sf(mid, params).sum(axis=0) > p_c
+        lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
+    return 0.5 * (lo + hi)
 
 
 def calibrate_bounds(
@@ -312,6 +326,7 @@ def calibrate_bounds(
     bootstrap: int = 200,
     seed: int = 0,
     shape: str = "gumbel",
+    phases: int = 1,
 ) -> FalseAlarmFit:
     """Bounds for a false-alarm rate (see the module docstring).
 
@@ -323,6 +338,10 @@ def calibrate_bounds(
     warmup : seconds skipped per run. min_samples : the detector's debounce.
     bootstrap : resamples for the rate's uncertainty (0: none). seed : their seed.
     shape : ``"gumbel"`` (default: light-tailed residual, k = 0) or ``"gev"`` (fit k).
+    phases : sub-blocks per block (``block`` = the task period): each phase of the task
+        gets its own fit from the same phase of every block (identically distributed
+        across periods), and each channel's bound is the level whose summed exceedance
+        over the phases is its share (found by bisection). 1 = one fit per channel.
 
     Returns
     -------
@@ -335,7 +354,20 @@ def calibrate_bounds(
     """
     if not (math.isfinite(rate_per_hour) and rate_per_hour > 0):
         raise InputError(f"false-alarm rate must be > 0 per hour, got {rate_per_hour}")
-    maxima, block_s = block_maxima(series, times, block, warmup, min_samples)
+    if not (isinstance(phases, int) and phases >= 1):
+        raise InputError(f"false-alarm fit: phases must be an integer >= 1, got {phases!r}")
+    if phases > 1 and block is None:
+        raise InputError("false-alarm fit: phases > 1 needs a block length (the task period)")
+    parts = []
+    block_s = 0.0
+    for s_i, t_i in zip(series, times, strict=True):  # sub-blocks: whole blocks per run
+        mx, sub = block_maxima([s_i], [t_i], None if block is None else block / phases,
+                               warmup, min_samples)  # fmt: skip
+        k = (mx.shape[0] // phases) * phases
+        if k:
+            parts.append(mx[:k].reshape(k // phases, phases, -1))
+            block_s = sub * phases
+    maxima = np.concatenate(parts, axis=0) if parts else np.zeros((0, phases, 0))
     nb = maxima.shape[0]
     if nb < MIN_BLOCKS:
         span = sum(float(np.ptp(np.asarray(t))) for t in times)
@@ -344,7 +376,7 @@ def calibrate_bounds(
             f"data, got {nb} ({span:.0f} s in {len(series)} log(s)); give more runs of the "
             "task or cut them into blocks (--block SECONDS, e.g. the task period)"
         )
-    n2 = maxima.shape[1]
+    n2 = maxima.shape[2]
     n = n2 // 2
     p_block = rate_per_hour * block_s / 3600.0
     p_c = p_block / n2
@@ -353,8 +385,8 @@ def calibrate_bounds(
             f"false-alarm rate {rate_per_hour:g}/h is too high for blocks of {block_s:g} s "
             "(more than one alarm every other block): ask for a lower rate or shorter blocks"
         )
-    params = gev_fit(maxima.T, shape)  # (2n, 3)
-    levels = gev_quantile(p_c, params)
+    params = gev_fit(np.moveaxis(maxima, 0, -1), shape)  # (P, 2n, 3)
+    levels = _levels(params, p_c)
     notes = []
     tail = 1.0 / nb
     if p_c < tail:
@@ -366,14 +398,17 @@ def calibrate_bounds(
     if bootstrap > 0:
         rng = np.random.default_rng(seed)
         idx = rng.integers(0, nb, size=(bootstrap, nb))
-        boot = gev_fit(np.moveaxis(maxima[idx], 1, 2), shape)  # (B, 2n, 3)
-        rates = expected_rate(boot, levels[None, :], block_s)
+        boot = gev_fit(np.moveaxis(maxima[idx], 1, -1), shape)  # (B, P, 2n, 3)
+        rates = gev_sf(levels, boot).sum(axis=(-1, -2)) * 3600.0 / block_s
         lo_ci, hi_ci = (float(v) for v in np.quantile(rates, [0.05, 0.95]))
+    expected = float(gev_sf(levels, params).sum() * 3600.0 / block_s)
+    if phases == 1:
+        params = params[0]
     return FalseAlarmFit(
         lower=-levels[n:],
         upper=levels[:n],
         requested_per_hour=float(rate_per_hour),
-        expected_per_hour=float(expected_rate(params, levels, block_s)),
+        expected_per_hour=expected,
         ci90_per_hour=(lo_ci, hi_ci),
         block_s=block_s,
         n_blocks=nb,

@@ -77,7 +77,7 @@ class FalseAlarmCheck:
             "",
             f"Task `{s['trajectory']}` (period {s['period']:g} s). Thresholds fitted on one "
             f"collision-free run of {s['calib_periods']} periods (seed {s['calib_seed']}, blocks "
-            f"of one period); measured on {s['check_runs']} unseen collision-free runs of "
+            f"of one period, {s.get('phases', 1)} phase(s) each); measured on {s['check_runs']} unseen collision-free runs of "
             f"{s['run_periods']} periods ({s['check_hours']:.2f} h, seeds from {s['seed']}). "
             f"Debounce {s['min_samples']} samples, merge gap {s['merge_gap']:g} s.",
             "",
@@ -153,7 +153,8 @@ def check_false_alarm_rates(
     run_periods : task periods per unseen run.
     max_hours : cap on the unseen time (None: as needed).
     seed : seeds of the calibration and unseen runs.
-    shape : tail model of :func:`~ursafe.detection.false_alarm.calibrate_bounds`.
+    shape, phases : tail model and phases per task period of
+        :func:`~ursafe.detection.false_alarm.calibrate_bounds`.
     collisions : SPEC strings replayed with both kinds of bounds (default ``[run]
         collisions``), one run of ``[run]``'s task length each.
     """
@@ -218,7 +219,8 @@ def check_false_alarm_rates(
         bounds[r], fits[r] = {}, {}
         for lab in observers:
             fit = calibrate_bounds(
-                [est_c[lab]], [calib.t], val, period, th_warmup, min_samples, 200, seed, shape
+                [est_c[lab]], [calib.t], val, period, th_warmup, min_samples, 200, seed, shape,
+                phases,
             )
             bounds[r][lab] = (fit.lower, fit.upper)
             fits[r][lab] = fit
@@ -331,5 +333,6 @@ def check_false_alarm_rates(
         "merge_gap": merge_gap,
         "margin_rule_seeds": free_seeds,
         "shape": shape,
+        "phases": phases,
     }
     return FalseAlarmCheck(rows=rows, collisions=coll_rows, settings=settings, timings=timings)

@@ -77,7 +77,8 @@ class FalseAlarmCheck:
             "",
             f"Task `{s['trajectory']}` (period {s['period']:g} s). Thresholds fitted on one "
             f"collision-free run of {s['calib_periods']} periods (seed {s['calib_seed']}, blocks "
-            f"of one period, {s.get('phases', 1)} phase(s) each); measured on {s['check_runs']} unseen collision-free runs of "
+            f"of one period, {s.get('phases', 1)} phase(s) each); measured on "
+            f"{s['check_runs']} unseen collision-free runs of "
             f"{s['run_periods']} periods ({s['check_hours']:.2f} h, seeds from {s['seed']}). "
             f"Debounce {s['min_samples']} samples, merge gap {s['merge_gap']:g} s.",
             "",
@@ -136,6 +137,7 @@ def check_false_alarm_rates(
     collisions: Sequence[str] | None = None,
     shape: str = "gumbel",
     progress: Callable[[str], None] | None = None,
+    phases: int = 1,
 ) -> FalseAlarmCheck:
     """Stated against measured false-alarm rates (see the module docstring).
 
@@ -219,7 +221,15 @@ def check_false_alarm_rates(
         bounds[r], fits[r] = {}, {}
         for lab in observers:
             fit = calibrate_bounds(
-                [est_c[lab]], [calib.t], val, period, th_warmup, min_samples, 200, seed, shape,
+                [est_c[lab]],
+                [calib.t],
+                val,
+                period,
+                th_warmup,
+                min_samples,
+                200,
+                seed,
+                shape,
                 phases,
             )
             bounds[r][lab] = (fit.lower, fit.upper)

@@ -358,3 +358,38 @@ def test_false_alarm_check_on_the_simulator(identified):
     (c,) = res.collisions
     assert all(d["ndob:beta=5"] is not None for d in c["delay_ms"].values())
     assert "stated" in res.markdown()
+
+
+def test_phase_resolved_bounds_on_a_periodic_residual():
+    """A repeated task: a periodic model error (period 10 s, peaks of different height)
+    plus AR(1) noise. One fit per phase (5 phases of 2 s) from 60 periods: the fit
+    states the rate asked for, and the rate counted on 10 h of fresh runs is not above
+    it (Gumbel tails on Gaussian-like maxima are conservative: here ~0.05x, against
+    ~0.3x for one fit per channel; docs/observers.md)."""
+    from scipy.signal import lfilter
+
+    from ursafe.detection.events import detect_events
+
+    rng = np.random.default_rng(8)
+    dt, phi = 0.01, 0.9
+
+    def run(n):
+        tt = np.arange(n) * dt
+        d = np.stack([np.sin(2 * np.pi * tt / 10) * 2, np.cos(4 * np.pi * tt / 10)], axis=1)
+        e = rng.standard_normal((n, 2)) * np.sqrt(1 - phi**2) * 0.5
+        return tt, d + lfilter([1.0], [1.0, -phi], e, axis=0)
+
+    t, x = run(60_001)
+    fit = calibrate_bounds([x], [t], 12.0, block=10.0, min_samples=2, bootstrap=50, phases=5)
+    assert fit.n_blocks == 60 and fit.params.shape == (5, 4, 3)
+    assert fit.expected_per_hour == pytest.approx(12.0, rel=1e-6)
+    events, hours = 0, 0.0
+    for _ in range(10):
+        tt, xx = run(360_001)
+        events += len(detect_events(tt, xx, fit.lower, fit.upper, min_samples=2))
+        hours += tt[-1] / 3600
+    pooled = calibrate_bounds([x], [t], 12.0, block=10.0, min_samples=2, bootstrap=0)
+    assert np.all(fit.upper >= pooled.upper - 0.05)  # phase-resolved is not laxer here
+    assert events / hours < 12.0, (events, hours)
+    with pytest.raises(InputError, match="phases"):
+        calibrate_bounds([x], [t], 12.0, phases=5)

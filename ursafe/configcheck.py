@@ -126,6 +126,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "thresholds.block": NONNEG,
     "thresholds.false_alarm_bootstrap": NONNEG,
     "thresholds.false_alarm_seed": NONNEG,
+    "thresholds.false_alarm_phases": ATLEAST1,
     "isolation.z": POS,
     "isolation.weak_z": POS,
     "isolation.force_smooth": NONNEG,

@@ -145,6 +145,14 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
     "[thresholds] block (0 = one block per log).",
 )
 @click.option(
+    "--phases",
+    type=int,
+    default=None,
+    metavar="P",
+    help="Phases per block of the false-alarm fit (--block = the task period): one fit per "
+    "phase of the task. Default [thresholds] false_alarm_phases (1).",
+)
+@click.option(
     "-o",
     "--output",
     required=True,
@@ -166,6 +174,7 @@ def thresholds_cmd(
     warmup: float | None,
     false_alarm_rate: str | None,
     block: float | None,
+    phases: int | None,
     output: Path,
     friction_eps: float | None,
     config_path: Path | None,
@@ -198,6 +207,9 @@ def thresholds_cmd(
     block = float(tcfg.get("block", 0.0)) if block is None else block
     if not block >= 0:
         raise InputError(f"--block must be >= 0 s, got {block}")
+    phases = int(tcfg.get("false_alarm_phases", 1)) if phases is None else phases
+    if phases < 1:
+        raise InputError(f"--phases must be >= 1, got {phases}")
     specs_text = list(observers) or ([] if duals else list(dcfg.get("observers", ["ndob"])))
     dual_pairs = [parse_dual(d) for d in (duals or ([] if observers else dcfg.get("dual", [])))]
     specs_text = list(dict.fromkeys([*specs_text, *(s for pair in dual_pairs for s in pair)]))
@@ -231,6 +243,7 @@ def thresholds_cmd(
         min_samples=int(dcfg.get("min_samples", 1)),
         bootstrap=int(tcfg.get("false_alarm_bootstrap", 200)),
         seed=int(tcfg.get("false_alarm_seed", 0)),
+        phases=phases,
     )
     write_json(output, doc)
     for label, d in doc["detectors"].items():

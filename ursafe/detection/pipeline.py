@@ -232,6 +232,7 @@ def build_thresholds(
     min_samples: int = 1,
     bootstrap: int = 200,
     seed: int = 0,
+    phases: int = 1,
 ) -> dict[str, Any]:
     """Thresholds document from collision-free logs (see the module docstring).
 
@@ -249,7 +250,8 @@ def build_thresholds(
     false_alarm_rate : alarms per hour per detector; None = the margin rule. Static
         bounds from an extreme-value fit of block maxima
         (:func:`~ursafe.detection.false_alarm.calibrate_bounds`, with ``block``,
-        ``min_samples`` (the detection debounce), ``bootstrap`` and ``seed``).
+        ``min_samples`` (the detection debounce), ``bootstrap``, ``seed`` and
+        ``phases``).
     """
     if not logs:
         raise InputError("thresholds: no collision-free log given")
@@ -314,7 +316,7 @@ def build_thresholds(
 
                 fit = calibrate_bounds(
                     series[s.label], times, false_alarm_rate, block, warmup, min_samples,
-                    bootstrap, seed,
+                    bootstrap, seed, phases=phases,
                 )  # fmt: skip
                 th.lower, th.upper = fit.lower, fit.upper
                 th.false_alarm = fit.to_dict()

@@ -393,3 +393,31 @@ def test_phase_resolved_bounds_on_a_periodic_residual():
     assert events / hours < 12.0, (events, hours)
     with pytest.raises(InputError, match="phases"):
         calibrate_bounds([x], [t], 12.0, phases=5)
+
+
+def test_campaign_at_a_false_alarm_rate(identified, tmp_path):
+    """`ursafe evaluate --false-alarm-rate`: thresholds for the rate from 10 one-period
+    free runs, the statement in the summary, the new per-collision and summary fields."""
+    cfg_path = tmp_path / "fa.toml"
+    cfg_path.write_text(
+        '[evaluate]\ntrajectories = ["default.json"]\nsoft_duration = [0.5, 0.8]\n'
+        "slot = 2.8\nrecovery = 1.0\nfree_runs = 10\ncheck_runs = 0\nforce_bins = 2\n"
+        'detectors = ["ndob:beta=5"]\ndual = []\n'
+    )
+    out = tmp_path / "out"
+    res = _invoke(
+        ["evaluate", "-c", str(cfg_path), "--model", str(identified.model_path)]
+        + ["--collisions", "3", "--seed", "2", "--false-alarm-rate", "1/h", "-o", str(out)]
+        + ["--json"]
+    )
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    fa = summary["false_alarm"]["default.json"]["ndob:beta=5"]
+    assert fa["requested_per_hour"] == 1.0 and fa["n_blocks"] == 10
+    st = summary["stats"]["ndob:beta=5"]
+    assert "min_detected_force" in st["hard"] and "identification" in st
+    for row in summary["collisions"]:
+        assert row["true_link"] == min(row["link"], 6)
+        assert set(row["isolated_link"]) == {"ndob:beta=5"}
+    report = (out / "report.md").read_text()
+    assert "false-alarm rate of 1/h" in report and "Isolation and contact force" in report

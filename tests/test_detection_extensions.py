@@ -1,4 +1,4 @@
-"""Detection beyond one static threshold (issue 8 items 4-5): the band-pass observer,
+"""Detection beyond one static threshold: the band-pass observer,
 dual detectors, dynamic thresholds, and the Monte Carlo campaign (``ursafe evaluate``).
 
 Synthetic signals check the pieces in closed form; the simulated UR10e (the session's
@@ -276,7 +276,12 @@ def _cli(args: list[str]) -> str:
     from ursafe.cli.main import main
 
     res = CliRunner().invoke(main, args, catch_exceptions=False)
-    assert res.exit_code == 0, res.output
+    if args[0] == "detect" and "--json" in args and res.exit_code in (0, 1):
+        # the exit-code table: 1 when a collision was found, 0 when the log is clear
+        rep = json.loads(res.stdout[res.stdout.index("{") :])
+        assert res.exit_code == (1 if rep["events"] else 0), res.output
+    else:
+        assert res.exit_code == 0, res.output
     return res.output
 
 

@@ -189,7 +189,7 @@ def check_false_alarm_rates(
     specs = [parse_spec(s) for s in (detectors or dc.get("observers", ["ndob"]))]
     mp = Path(model_path)
     model, gains, _mf = model_dynamics(mp, friction_eps=resolve_friction_eps(mp, cfg))
-    observers = {s.label: make_detector(s, model, cfg) for s in specs}
+    observers: dict[str, Any] = {s.label: make_detector(s, model, cfg) for s in specs}
     robot = load_robot()
     sim = SimulationSettings.from_config(cfg.get("simulation", {}))
     tpath = Path(trajectory)
@@ -276,20 +276,20 @@ def check_false_alarm_rates(
     for b in bounds:
         for lab in observers:
             n_ev = counts[b][lab]
-            lo, hi = poisson_interval(n_ev)
+            p_lo, p_hi = poisson_interval(n_ev)
             stated = rate_vals.get(b)
-            fit = fits.get(b, {}).get(lab)
+            fit_b = fits.get(b, {}).get(lab)
             rows.append(
                 {
                     "detector": lab,
                     "bounds": b,
                     "stated_per_hour": stated,
-                    "expected_per_hour": None if fit is None else fit.expected_per_hour,
-                    "ci90_per_hour": None if fit is None else list(fit.ci90_per_hour),
+                    "expected_per_hour": None if fit_b is None else fit_b.expected_per_hour,
+                    "ci90_per_hour": None if fit_b is None else list(fit_b.ci90_per_hour),
                     "events": n_ev,
                     "hours": hours,
                     "measured_per_hour": n_ev / hours,
-                    "measured_ci90_per_hour": [lo / hours, hi / hours],
+                    "measured_ci90_per_hour": [p_lo / hours, p_hi / hours],
                     "ratio": None if stated is None else (n_ev / hours) / stated,
                     "asserted": b in asserted
                     and stated is not None

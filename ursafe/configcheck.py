@@ -135,6 +135,14 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "thresholds.warmup": NONNEG,
     "thresholds.kind": _choice("static", "dynamic"),
     "thresholds.qdd_cutoff": POS,
+    "thresholds.block": NONNEG,
+    "thresholds.false_alarm_bootstrap": NONNEG,
+    "thresholds.false_alarm_seed": NONNEG,
+    "thresholds.false_alarm_phases": ATLEAST1,
+    "isolation.z": POS,
+    "isolation.weak_z": POS,
+    "isolation.force_smooth": NONNEG,
+    "isolation.contact_link": _num(lambda v: v in (1, 2, 3, 4, 5, 6, 7), "1..7"),
     "detection.merge_gap": NONNEG,
     "detection.warmup": NONNEG,
     "detection.min_samples": ATLEAST1,
@@ -186,6 +194,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "live.client": _choice("ur_rtde", "socket"),
     "live.dashboard_port": _num(lambda x: 0 < x < 65536, "a TCP port"),
     "ros.effort": _choice("current", "torque"),
+    "evaluate.block": NONNEG,
 }
 
 

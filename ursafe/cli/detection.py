@@ -135,6 +135,32 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
 @_nonneg("--abs-margin", "Absolute margin [N m].", "NM")
 @_nonneg("--warmup", "Seconds skipped per log.", "S")
 @click.option(
+    "--false-alarm-rate",
+    "false_alarm_rate",
+    default=None,
+    metavar="RATE",
+    help="Static bounds for this false-alarm rate per detector (e.g. 1/10h, 1/10min, 0.5/h) "
+    "from an extreme-value fit of the block maxima of the collision-free estimates, with "
+    "the expected rate and its 90 % interval. Default [thresholds] false_alarm_rate "
+    '("" = the margin rule).',
+)
+@click.option(
+    "--block",
+    type=float,
+    default=None,
+    metavar="S",
+    help="Block length [s] of the false-alarm fit (e.g. the task period). Default "
+    "[thresholds] block (0 = one block per log).",
+)
+@click.option(
+    "--phases",
+    type=int,
+    default=None,
+    metavar="P",
+    help="Phases per block of the false-alarm fit (--block = the task period): one fit per "
+    "phase of the task. Default [thresholds] false_alarm_phases (1).",
+)
+@click.option(
     "-o",
     "--output",
     required=True,
@@ -160,6 +186,9 @@ def thresholds_cmd(
     margin: float | None,
     abs_margin: float | None,
     warmup: float | None,
+    false_alarm_rate: str | None,
+    block: float | None,
+    phases: int | None,
     output: Path,
     friction_eps: float | None,
     config_path: Path | None,
@@ -172,9 +201,12 @@ def thresholds_cmd(
     the margin: ub = max + margin |max| + abs_margin, lb = min - margin |min| -
     abs_margin. One log of a task gives task-specific bounds, several logs covering
     the workspace give global bounds. Without --observer: the [detection] observers,
-    plus the Eq. 38 baseline `ur` when every log has target currents.
+    plus the Eq. 38 baseline `ur` when every log has target currents. With
+    --false-alarm-rate the bounds are chosen for that rate instead (at least 10 blocks
+    of collision-free data: several runs of the task, or --block to cut them).
     """
     from ursafe.detection.baseline import BASELINE_NAME
+    from ursafe.detection.false_alarm import parse_rate
     from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
     from ursafe.io import write_json
 
@@ -185,6 +217,14 @@ def thresholds_cmd(
     abs_margin = float(tcfg.get("abs_margin", 0.0)) if abs_margin is None else abs_margin
     warmup = float(tcfg.get("warmup", 1.0)) if warmup is None else warmup
     kind = threshold_kind or str(tcfg.get("kind", "static"))
+    rate_text = tcfg.get("false_alarm_rate", "") if false_alarm_rate is None else false_alarm_rate
+    rate = parse_rate(rate_text) if str(rate_text).strip() else None
+    block = float(tcfg.get("block", 0.0)) if block is None else block
+    if not block >= 0:
+        raise InputError(f"--block must be >= 0 s, got {block}")
+    phases = int(tcfg.get("false_alarm_phases", 1)) if phases is None else phases
+    if phases < 1:
+        raise InputError(f"--phases must be >= 1, got {phases}")
     specs_text = list(observers) or ([] if duals else list(dcfg.get("observers", ["ndob"])))
     dual_pairs = [parse_dual(d) for d in (duals or ([] if observers else dcfg.get("dual", [])))]
     specs_text = list(dict.fromkeys([*specs_text, *(s for pair in dual_pairs for s in pair)]))
@@ -215,6 +255,12 @@ def thresholds_cmd(
         qdd_cutoff=float(tcfg.get("qdd_cutoff", 30.0)),
         dual=dual_pairs,
         outlier_ratio=None if allow_outliers else OUTLIER_RATIO,
+        false_alarm_rate=rate,
+        block=block or None,
+        min_samples=int(dcfg.get("min_samples", 1)),
+        bootstrap=int(tcfg.get("false_alarm_bootstrap", 200)),
+        seed=int(tcfg.get("false_alarm_seed", 0)),
+        phases=phases,
     )
     write_json(output, doc)
     if as_json:
@@ -225,6 +271,14 @@ def thresholds_cmd(
         lo = ", ".join(f"{v:.2f}" for v in d["lower"])
         hi = ", ".join(f"{v:.2f}" for v in d["upper"])
         click.echo(f"{label}: lower [{lo}] upper [{hi}] N m")
+        fa = d.get("false_alarm")
+        if fa:
+            ci = fa["ci90_per_hour"]
+            progress(
+                f"{label}: expected false alarms {fa['expected_per_hour']:.3g}/h "
+                f"(90 % interval {ci[0]:.3g} .. {ci[1]:.3g}/h; {fa['n_blocks']} blocks of "
+                f"{fa['block_s']:.3g} s)" + "".join(f"; {n}" for n in fa["notes"])
+            )
         if d.get("kind") == "dynamic":
             cu = "; ".join(
                 "{:.2f} + {:.2f}|qd| + {:.2f}|qdd|".format(*c) for c in d["dynamic"]["coef_upper"]
@@ -324,9 +378,11 @@ def detect_cmd(
     """
     if len(log_paths) > 1 and plot_path is not None:
         raise click.UsageError("--plot draws one log: give one LOG with --plot")
+    from ursafe.detection.isolation import IsolationSettings
     from ursafe.detection.pipeline import detect_log, parse_dual, read_thresholds
 
     config = _config(config_path)
+    iso = IsolationSettings.from_config(config.get("isolation", {}))
     dcfg = config.get("detection", {})
     merge_gap = float(dcfg.get("merge_gap", 0.2)) if merge_gap is None else merge_gap
     warmup = float(dcfg.get("warmup", 1.0)) if warmup is None else warmup
@@ -354,7 +410,7 @@ def detect_cmd(
     if len(log_paths) > 1:
         _detect_many(
             model, gains, pi, log_paths, th, observers, combos, merge_gap, warmup, tolerance,
-            int(dcfg.get("min_samples", 3)), workers, as_json, dcfg, model_path,
+            int(dcfg.get("min_samples", 3)), workers, as_json, dcfg, model_path, iso,
         )  # fmt: skip
         return
     log_path = log_paths[0]
@@ -376,6 +432,7 @@ def detect_cmd(
         combos=combos,
         min_coverage=float(dcfg.get("min_coverage", DEFAULT_MIN_COVERAGE)),
         max_gap_samples=int(dcfg.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
+        isolation=iso,
     )
     for w in report["warnings"]:
         progress(f"warning: {w}")
@@ -416,6 +473,7 @@ def _detect_many(
     as_json: bool,
     dcfg: dict[str, Any],
     model_path: Path,
+    iso: Any = None,
 ) -> None:
     """``detect`` over several logs: one report each, exit code the most severe."""
     from ursafe.detection.pipeline import detect_logs
@@ -450,6 +508,7 @@ def _detect_many(
         combos=combos,
         min_coverage=float(dcfg.get("min_coverage", DEFAULT_MIN_COVERAGE)),
         max_gap_samples=int(dcfg.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
+        isolation=iso,
         workers=workers,
         errors="report",
     )
@@ -510,7 +569,22 @@ def _plot(
         collisions=collision_intervals(log.t, coll) if coll is not None else None,
         tau_ext=getattr(log, "tau_ext", None),
         title=Path(report["log"]).name,
+        notes=[(e["t_start"], _event_note(e)) for e in report["combined"]],
     )
+
+
+def _event_note(e: dict[str, Any]) -> str:
+    """``link 6, |F| 41 N`` for an event (isolation and force estimate)."""
+    iso = e.get("isolation") or {}
+    f = e.get("force") or {}
+    link = iso.get("link")
+    out = f"link {link if link is not None else '?'}"
+    alt = iso.get("alternatives") or []
+    if alt:
+        out += f" (or {'/'.join(map(str, alt))})"
+    if f.get("peak") is not None and f.get("valid"):
+        out += f", |F| {f['peak']:.0f} N"
+    return out
 
 
 def _jsonable(obj: Any) -> Any:
@@ -539,6 +613,14 @@ def _summary(report: dict[str, Any]) -> list[str]:
             f"    {e['observer']}: t = {e['t_start']:.3f} .. {e['t_end']:.3f} s, joints {joints}, "
             f"peak {e['peak']:.1f} N m (joint {e['peak_joint']})"
         )
+    for e in report["combined"]:
+        iso, f = e.get("isolation") or {}, e.get("force") or {}
+        line = f"    at {e['t_start']:.3f} s: contact on {_event_note(e)}"
+        if f.get("peak") is not None and f.get("valid"):
+            line += f" (cond {f['cond_at_peak']:.1f})"
+        for note in iso.get("ambiguity", []):
+            line += f"; {note}"
+        lines.append(line)
     fd = report["first_detection"]
     lines.append(f"  first detection: {'none' if fd is None else f'{fd:.3f} s'}")
     for lab, c in (report.get("combos") or {}).items():

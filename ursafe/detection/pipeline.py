@@ -236,6 +236,12 @@ def build_thresholds(
     qdd_cutoff: float = 30.0,
     dual: Sequence[Sequence[str]] = (),
     outlier_ratio: float | None = OUTLIER_RATIO,
+    false_alarm_rate: float | None = None,
+    block: float | None = None,
+    min_samples: int = 1,
+    bootstrap: int = 200,
+    seed: int = 0,
+    phases: int = 1,
 ) -> dict[str, Any]:
     """Thresholds document from collision-free logs (see the module docstring).
 
@@ -252,6 +258,11 @@ def build_thresholds(
         be among ``specs``.
     outlier_ratio : a run whose extreme exceeds this many times its 99.9 % band is
         refused (:func:`~ursafe.detection.thresholds.check_outliers`); ``None``: no check.
+    false_alarm_rate : alarms per hour per detector; None = the margin rule. Static
+        bounds from an extreme-value fit of block maxima
+        (:func:`~ursafe.detection.false_alarm.calibrate_bounds`, with ``block``,
+        ``min_samples`` (the detection debounce), ``bootstrap``, ``seed`` and
+        ``phases``).
     """
     if not logs:
         raise InputError("thresholds: no collision-free log given")
@@ -288,6 +299,8 @@ def build_thresholds(
         "threshold_kind": kind,
         "detectors": {},
     }
+    if false_alarm_rate is not None:
+        doc["false_alarm_rate"] = float(false_alarm_rate)
     if dual:
         doc["dual"] = [list(pair) for pair in dual]
     for s in specs:
@@ -303,6 +316,10 @@ def build_thresholds(
                 warmup=warmup,
                 qdd_cutoff=qdd_cutoff,
             )
+            if false_alarm_rate is not None:
+                raise InputError(
+                    f"thresholds: {s.label!r}: a false-alarm rate is for static bounds only"
+                )
         else:
             th = compute_thresholds(
                 series[s.label],
@@ -313,6 +330,19 @@ def build_thresholds(
                 names=[f"{name} ({s.label})" for name, _ in logs],
                 outlier_ratio=outlier_ratio,
             )
+            if false_alarm_rate is not None:
+                from ursafe.detection.false_alarm import calibrate_bounds
+
+                fit = calibrate_bounds(
+                    series[s.label], times, false_alarm_rate, block, warmup, min_samples,
+                    bootstrap, seed, phases=phases,
+                )  # fmt: skip
+                th.lower, th.upper = fit.lower, fit.upper
+                th.false_alarm = fit.to_dict()
+        if th.noise_std is None:  # residual noise for the isolation test
+            kept = [x[t >= t[0] + warmup] for x, t in zip(series[s.label], times, strict=True)]
+            data = np.concatenate(kept, axis=0)
+            th.noise_mean, th.noise_std = data.mean(axis=0), data.std(axis=0)
         obs = detectors[s.label]
         th.params = {
             "observer": s.name,
@@ -394,6 +424,8 @@ def detect_log(
     min_coverage: float = DEFAULT_MIN_COVERAGE,
     max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES,
     require_covered: bool = True,
+    robot: Any = None,
+    isolation: Any = None,
     *,
     estimates: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -418,6 +450,9 @@ def detect_log(
     estimates : label -> (N, n) estimates already computed for this log (as
         :func:`detect_logs` does for many logs at once); the detectors missing from
         it are replayed here.
+    robot, isolation : kinematics (default :func:`ursafe.model.load_robot`) and
+        :class:`~ursafe.detection.isolation.IsolationSettings` of the per-event
+        ``isolation`` (contact link) and ``force`` (contact force) fields.
 
     Returns
     -------
@@ -523,6 +558,14 @@ def detect_log(
         )
         for c in combos
     }
+    from ursafe.detection.isolation import annotate_events
+
+    if robot is None:
+        from ursafe.model import load_robot
+
+        robot = load_robot()
+    for evs in (ours_events, combined, *combo_events.values()):
+        annotate_events(evs, t, log.q, est, dets, robot, isolation)
     report: dict[str, Any] = {
         "log": log_name,
         "thresholds": where,
@@ -622,6 +665,8 @@ def detect_logs(
     combos: Sequence[Sequence[str]] | None = None,
     min_coverage: float = DEFAULT_MIN_COVERAGE,
     max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES,
+    robot: Any = None,
+    isolation: Any = None,
     *,
     workers: int = 1,
     group: int = GROUP,
@@ -638,7 +683,8 @@ def detect_logs(
     Parameters
     ----------
     model, gains, thresholds, labels, merge_gap, warmup, tolerance, min_samples, pi,
-    combos, min_coverage, max_gap_samples : as for :func:`detect_log` (the same for
+    combos, min_coverage, max_gap_samples, robot, isolation : as for :func:`detect_log`
+    (the same for
     every log); a log that cannot be evaluated raises (or, with ``errors="report"``,
     is reported with exit code 3).
     logs : the :class:`~ursafe.experiment.log.Log` objects.
@@ -714,6 +760,8 @@ def detect_logs(
                     combos=combos,
                     min_coverage=min_coverage,
                     max_gap_samples=max_gap_samples,
+                    robot=robot,
+                    isolation=isolation,
                     estimates=est_of.get(k, {}),
                 )
             except UrsafeError as exc:

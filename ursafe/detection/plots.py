@@ -87,6 +87,7 @@ def plot_estimates(
     title: str | None = None,
     time_origin: float | None = None,
     zoom: tuple[float, float] | str | None = "auto",
+    notes: Sequence[tuple[float, str]] = (),
 ) -> None:
     """Write a figure of disturbance estimates, one panel per joint.
 
@@ -109,6 +110,8 @@ def plot_estimates(
     zoom : ``(t0, t1)`` for a zoomed column beside the full view, ``"auto"`` (default:
         :func:`zoom_window`, a zoom only when the event is short against the window)
         or ``None`` (no zoom).
+    notes : ``(time, text)`` written at the top of the first panel (e.g. the isolated
+        link and estimated force of each event).
     """
     import matplotlib
 
@@ -224,6 +227,16 @@ def plot_estimates(
         handles.append(Patch(color="0.5", alpha=0.2, label="detected event"))
     if win is not None:
         handles.append(Patch(facecolor="none", edgecolor="0.7", lw=0.6, label="zoomed range"))
+    for tn, text in notes:  # the isolated link and force of each event
+        axes[0, 0].annotate(
+            text,
+            (tn - t0, 1.0),
+            xycoords=("data", "axes fraction"),
+            fontsize=6,
+            rotation=90,
+            va="top",
+            ha="right",
+        )
     axes[-1, 0].set_xlabel(f"time [s] (from {t0:.3f} s)")
     if ncol == 2:
         axes[0, 1].set_title(f"zoom: {win[0] - t0:.2f} .. {win[1] - t0:.2f} s", fontsize=9)

@@ -42,7 +42,7 @@ import dataclasses
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -345,9 +345,24 @@ def simulate(
     InputError
         Bad duration, settings, reference or collisions.
     """
+    s = settings or SimulationSettings()
+    robot, plant = _plant(reference, duration, s, payload_mass, collisions, robot, progress)
+    return _measure(robot, s, plant, list(collisions), duration, payload_mass, source)
+
+
+def _plant(
+    reference: Reference,
+    duration: float,
+    s: SimulationSettings,
+    payload_mass: float,
+    collisions: Sequence[Collision],
+    robot: Any,
+    progress: Callable[[str], None] | None,
+) -> tuple[Any, tuple[np.ndarray, ...]]:
+    """Integrate the truth plant (no sensors): ``robot, (t_grid, q_r, qd_r, qdd_r, Q, QD,
+    TAU, pi_true)``."""
     from ursafe.model import load_robot
 
-    s = settings or SimulationSettings()
     if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
         raise InputError(f"simulation duration must be > 0 s, got {duration!r}")
     robot = robot if robot is not None else load_robot()
@@ -370,33 +385,84 @@ def simulate(
     tau_ff = _chunked(lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_nom), q_r, qd_r, qdd_r)
 
     Q, QD, TAU = _integrate(robot, s, pi_true, t_grid, q_r, qd_r, tau_ff, collisions, progress)
+    return robot, (t_grid, q_r, qd_r, qdd_r, Q, QD, TAU, pi_true)
 
+
+def simulate_seeds(
+    reference: Reference,
+    duration: float,
+    settings: SimulationSettings,
+    seeds: Sequence[int],
+    payload_mass: float = 0.0,
+    collisions: Sequence[Collision] = (),
+    robot: Any = None,
+    source: str = "simulated",
+) -> Iterator[Log]:
+    """The logs of :func:`simulate` for several noise seeds, integrating the plant once.
+
+    The sensor noise, quantisation and jitter are applied after the integration
+    (the controller sees the true state), so runs that differ only in
+    ``settings.seed`` share the plant's motion: each yielded log is identical to
+    ``simulate(reference, duration, settings.replace(seed=seed), ...)``, at the cost
+    of one integration for all of them (many collision-free runs of one task).
+    """
+    robot, plant = _plant(reference, duration, settings, payload_mass, collisions, robot, None)
+    cache: dict[str, Any] = {}
+    for seed in seeds:
+        s = settings.replace(seed=int(seed))
+        yield _measure(robot, s, plant, list(collisions), duration, payload_mass, source, cache)
+
+
+def _measure(
+    robot: Any,
+    s: SimulationSettings,
+    plant: tuple[np.ndarray, ...],
+    collisions: Sequence[Collision],
+    duration: float,
+    payload_mass: float,
+    source: str,
+    cache: dict[str, Any] | None = None,
+) -> Log:
+    """Sensors (noise, quantisation, jitter) and ground truth of an integrated plant.
+
+    ``cache`` (a dict, filled on the first call) keeps the noise-free ground truth of
+    the logged samples for later seeds with the same sample indices (no jitter).
+    """
+    t_grid, q_r, qd_r, qdd_r, Q, QD, TAU, pi_true = plant
+    n_steps = t_grid.size - 1
     rng = None if s.noise_free else np.random.default_rng(s.seed)
     idx = _log_indices(s, n_steps, rng)
     t = t_grid[idx]
     q, qd, tau = Q[idx], QD[idx], TAU[idx]
     K = np.asarray(s.drive_gains)
 
-    tau_ext = external_torque(robot, collisions, t, q)
-    labels = collision_labels(collisions, t)
-    # the plant's instantaneous acceleration at the logged states (Eq. 1 solved for qdd)
-    M = _chunked(lambda a: robot.mass_matrix(a, pi_true), q)
-    h = _chunked(lambda a, b: robot.coriolis(a, b, pi_true), q, qd)
-    g = _chunked(lambda a: robot.gravity(a, pi_true), q)
-    fr = robot.friction(qd, pi_true, eps=s.friction_eps) + stribeck_torque(s, qd)
-    qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
-
+    if cache is not None and "idx" in cache and np.array_equal(cache["idx"], idx):
+        tau_ext, labels = cache["tau_ext"].copy(), cache["labels"].copy()
+        qdd_true, tau_target = cache["qdd_true"].copy(), cache["tau_target"].copy()
+    else:
+        tau_ext = external_torque(robot, collisions, t, q)
+        labels = collision_labels(collisions, t)
+        # the plant's instantaneous acceleration at the logged states (Eq. 1 solved for qdd)
+        M = _chunked(lambda a: robot.mass_matrix(a, pi_true), q)
+        h = _chunked(lambda a, b: robot.coriolis(a, b, pi_true), q, qd)
+        g = _chunked(lambda a: robot.gravity(a, pi_true), q)
+        fr = robot.friction(qd, pi_true, eps=s.friction_eps) + stribeck_torque(s, qd)
+        qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
+        # The controller's own target (like UR's target torque/current): the
+        # manufacturer's model (the truth robot without external forces) along the
+        # reference. K (I_target - I) is then the feedback effort, the paper's Eq. (38)
+        # baseline detector.
+        tau_target = _chunked(
+            lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_true, s.friction_eps),
+            q_r[idx],
+            qd_r[idx],
+            qdd_r[idx],
+        ) + stribeck_torque(s, qd_r[idx])
+        if cache is not None:
+            cache.update(
+                idx=idx, tau_ext=tau_ext, labels=labels, qdd_true=qdd_true, tau_target=tau_target
+            )
     current = tau / K
-    # The controller's own target (like UR's target torque/current): the
-    # manufacturer's model (the truth robot without external forces) along the
-    # reference. K (I_target - I) is then the feedback effort, the paper's Eq. (38)
-    # baseline detector.
-    tau_target = _chunked(
-        lambda a, b, c: robot.inverse_dynamics(a, b, c, pi_true, s.friction_eps),
-        q_r[idx],
-        qd_r[idx],
-        qdd_r[idx],
-    ) + stribeck_torque(s, qd_r[idx])
     q_meas, qd_meas, i_meas = q, qd, current
     if rng is not None:
         res = 2 * math.pi / 2 ** int(s.encoder_bits)

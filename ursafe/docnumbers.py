@@ -33,7 +33,16 @@ Keys (``J`` = joint 1..6):
   only where they are available: ``data.cond.paper``, cond(W_b) of the paper's N = 12,
   T = 30 s trajectory file;
 * ``cond.default``, ``cond.N12T30``: cond(W_b) of the committed trajectories;
-  ``base.n``, ``base.rigid``, ``base.friction``, ``base.0``: the base parameters.
+  ``base.n``, ``base.rigid``, ``base.friction``, ``base.0``: the base parameters;
+* ``sim.rms2.METHOD.J`` / ``real.rms2.METHOD.J``: the validation RMS with two decimals;
+* ``real.fric.J.PARAM``: the nonlinear friction fitted per joint
+  (``docs/results-real/identify/model-nl-friction.json``): ``fv``, ``fc``, ``fs``,
+  ``vs``, ``f0`` (three decimals), ``delta`` (mrad), ``eps`` (rad/s), ``rms`` and
+  ``rms_linear`` (N·m, on the single-joint run it was fitted on);
+  ``real.first.soft.DETECTOR``: first detection on the soft-collision log (s);
+* ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
+  a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
+  A changed default fails the documentation test until the documentation follows.
 """
 
 from __future__ import annotations
@@ -54,6 +63,43 @@ MARK = re.compile(r"<!--n:([A-Za-z0-9_.:=,\[\]+-]+)-->(.*?)<!--/n-->")
 
 def _read(path: Path) -> Any:
     return json.loads(path.read_text())
+
+
+def _num(x: float, digits: int) -> str:
+    """``x`` with ``digits`` decimals, a typographic minus, no negative zero."""
+    text = f"{x:.{digits}f}"
+    if float(text) == 0:
+        text = text.lstrip("-")
+    return text.replace("-", "−")
+
+
+def _fmt(x: Any) -> str:
+    if isinstance(x, bool):
+        return str(x).lower()
+    if isinstance(x, float):
+        return f"{x:g}"
+    return str(x)
+
+
+def config_values() -> dict[str, str]:
+    """``cfg.SECTION.KEY`` (and ``.J`` for list elements): defaults of configs/ur10e.toml."""
+    import tomllib
+
+    out: dict[str, str] = {}
+
+    def walk(prefix: str, node: Any) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(f"{prefix}.{k}", v)
+        elif isinstance(node, list):
+            out[prefix] = ", ".join(_fmt(x) for x in node)
+            for j, x in enumerate(node, 1):
+                out[f"{prefix}.{j}"] = _fmt(x)
+        else:
+            out[prefix] = _fmt(node)
+
+    walk("cfg", tomllib.loads((ROOT / "configs" / "ur10e.toml").read_text()))
+    return out
 
 
 def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
@@ -83,6 +129,20 @@ def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
     for key in ("drive_gains_std", "drive_gains_std_iid"):
         for j, x in enumerate(g.get(key) or [], 1):
             out[f"{prefix}.gain_{key[12:] or 'std'}.{j}"] = f"{x:.2f}"
+    for m, rms in v["rms"].items():
+        for j, x in enumerate(rms, 1):
+            out[f"{prefix}.rms2.{m}.{j}"] = f"{x:.2f}"
+    nl = d / "model-nl-friction.json"
+    if nl.is_file():
+        fm = (_read(nl).get("extra") or {}).get("friction_model") or {}
+        for row in fm.get("joints", []):
+            j = row["joint"]
+            for name in ("fv", "fc", "fs", "vs", "f0"):
+                out[f"{prefix}.fric.{j}.{name}"] = _num(row[name], 3)
+            out[f"{prefix}.fric.{j}.delta"] = _num(1000 * row["delta"], 3)
+            out[f"{prefix}.fric.{j}.eps"] = _num(row["eps"], 4)
+            for name in ("rms", "rms_linear"):
+                out[f"{prefix}.fric.{j}.{name}"] = _num(row["diagnostics"][name], 3)
     out[f"{prefix}.cond"] = f"{_read(d / 'model.json')['cond']:.0f}"
     ols = _read(d / "model-ols.json")
     eig = min(float(c["min_eig_eq8"]) for c in ols["consistency"])
@@ -100,9 +160,13 @@ def _real_detection_values(folder: Path) -> dict[str, str]:
                     out[f"real.th.{det}.{side}.{j}"] = f"{x:.2f}"
     tab_path = folder / "detection-tables.json"
     if tab_path.is_file():
-        for det, row in _read(tab_path)["hard"].items():
+        tables = _read(tab_path)
+        for det, row in tables["hard"].items():
             if row["overall"] is not None:
                 out[f"real.first.{det}"] = f"{row['overall']:.3f}"
+        for det, row in tables.get("soft", {}).items():
+            if row["overall"] is not None:
+                out[f"real.first.soft.{det}"] = f"{row['overall']:.3f}"
     return out
 
 
@@ -186,6 +250,7 @@ def _data_values() -> dict[str, str]:
 def values(results: Path | None = None, results_real: Path | None = None) -> dict[str, str]:
     """Every documented value by key, formatted as the documentation prints it."""
     out = dict(_computed())
+    out.update(config_values())
     out.update(_data_values())
     out.update(_identify_values("sim", results or DOCS / "results"))
     out.update(_sim_detection_values(results or DOCS / "results"))

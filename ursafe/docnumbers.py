@@ -40,6 +40,11 @@ Keys (``J`` = joint 1..6):
   ``vs``, ``f0`` (three decimals), ``delta`` (mrad), ``eps`` (rad/s), ``rms`` and
   ``rms_linear`` (N·m, on the single-joint run it was fitted on);
   ``real.first.soft.DETECTOR``: first detection on the soft-collision log (s);
+* ``sim.band.DETECTOR.min123`` / ``.max123``: the smallest / largest half-width
+  max(|lower|, |upper|) over joints 1–3 of ``docs/results/thresholds.json`` (N·m), and
+  ``sim.th.DETECTOR.lower.J`` / ``.upper.J`` its bounds (N·m, no decimals);
+* ``sim.ndob.xi``, ``sim.ndob.sigma2``, ``sim.ndob.y`` (the default β), ``sim.ndob.y5``
+  (β = 5): the NDOB bounds and gain of Eq. (21) for ``docs/results``' identified model;
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
   A changed default fails the documentation test until the documentation follows.
@@ -170,6 +175,24 @@ def _real_detection_values(folder: Path) -> dict[str, str]:
     return out
 
 
+def _sim_threshold_values(folder: Path) -> dict[str, str]:
+    """Half-widths of the simulated reproduction's threshold bands (N·m)."""
+    path = folder / "thresholds.json"
+    if not path.is_file():
+        return {}
+    out: dict[str, str] = {}
+    for det, th in _read(path).items():
+        if not isinstance(th, dict) or "upper" not in th:
+            continue
+        band = [max(abs(lo), abs(up)) for lo, up in zip(th["lower"], th["upper"], strict=True)]
+        out[f"sim.band.{det}.min123"] = f"{min(band[:3]):.1f}"
+        out[f"sim.band.{det}.max123"] = f"{max(band[:3]):.1f}"
+        for side in ("lower", "upper"):
+            for j, x in enumerate(th[side], 1):
+                out[f"sim.th.{det}.{side}.{j}"] = _num(x, 0)
+    return out
+
+
 def _sim_detection_values(folder: Path) -> dict[str, str]:
     """Detection delays (ms) of the simulated reproduction, from its contact times."""
     from ursafe.config import load_config
@@ -213,6 +236,31 @@ def _computed() -> dict[str, str]:
     return out
 
 
+@cache
+def _ndob_values(folder: Path) -> dict[str, str]:
+    """NDOB bounds and gains (Eq. 21) of the simulated reproduction's identified model."""
+    path = folder / "identify" / "model.json"
+    if not path.is_file():
+        return {}
+    from ursafe.config import load_config
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.observers.ndob import ndob_bounds, ndob_gain
+
+    cfg = load_config()
+    lim, ndob = cfg["trajectory"], cfg["observers"]["ndob"]
+    dyn, _, _ = model_dynamics(path)
+    xi, s2 = ndob_bounds(
+        dyn, lim["q_min"], lim["q_max"], lim["qd_max"],
+        samples=int(ndob["bound_samples"]), seed=int(ndob["bound_seed"]),
+    )  # fmt: skip
+    return {
+        "sim.ndob.xi": f"{xi:.1f}",
+        "sim.ndob.sigma2": f"{s2:.1f}",
+        "sim.ndob.y": f"{ndob_gain(float(ndob['beta']), xi, s2):.0f}",
+        "sim.ndob.y5": f"{ndob_gain(5.0, xi, s2):.0f}",
+    }
+
+
 def data_dir() -> Path | None:
     """The real UR10e logs: ``$URSAFE_DATA``, ``$URSAFE_SHARED/data/ur10e-real`` or
     ``../shared/data/ur10e-real`` beside the project; ``None`` when absent."""
@@ -254,6 +302,8 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out.update(_data_values())
     out.update(_identify_values("sim", results or DOCS / "results"))
     out.update(_sim_detection_values(results or DOCS / "results"))
+    out.update(_ndob_values(results or DOCS / "results"))
+    out.update(_sim_threshold_values(results or DOCS / "results"))
     real = results_real or DOCS / "results-real"
     out.update(_identify_values("real", real))
     out.update(_real_detection_values(real))

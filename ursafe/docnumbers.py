@@ -33,7 +33,10 @@ Keys (``J`` = joint 1..6):
   only where they are available: ``data.cond.paper``, cond(W_b) of the paper's N = 12,
   T = 30 s trajectory file;
 * ``cond.default``, ``cond.N12T30``: cond(W_b) of the committed trajectories;
-  ``base.n``, ``base.rigid``, ``base.friction``, ``base.0``: the base parameters;
+  ``base.n``, ``base.rigid``, ``base.friction``, ``base.0``: the base parameters
+  (``base.rotor``: rotor inertias among them, ``base.rigid_only``: rigid-body ones,
+  ``base.n+1``, ``base.R_last``: the QR's last |R_kk| kept); ``urdf.pi.NAME`` (``Ixx1``, ``m6``): ``robot.pi_urdf`` about the
+  link origins (six decimals), ``urdf.mass``: the moving mass (kg);
 * ``sim.rms2.METHOD.J`` / ``real.rms2.METHOD.J``: the validation RMS with two decimals;
 * ``real.fric.J.PARAM``: the nonlinear friction fitted per joint
   (``docs/results-real/identify/model-nl-friction.json``): ``fv``, ``fc``, ``fs``,
@@ -215,6 +218,8 @@ def _sim_detection_values(folder: Path) -> dict[str, str]:
 @cache
 def _computed() -> dict[str, str]:
     """Values computed on the spot (a few seconds): trajectories and base parameters."""
+    import numpy as np
+
     from ursafe.config import TRAJECTORY_DIR, load_config
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
@@ -233,7 +238,26 @@ def _computed() -> dict[str, str]:
     out["base.rigid"] = str(base.n_base_rigid)
     out["base.friction"] = str(base.n_base - base.n_base_rigid)
     out["base.0"] = base.names[0]
+    out["base.n+1"] = str(base.n_base + 1)
+    out["base.rotor"] = str(sum(bool(re.fullmatch(r"J\d+", n)) for n in base.names))
+    out["base.rigid_only"] = str(base.n_base_rigid - int(out["base.rotor"]))
+    sv = base.singular_values
+    out["base.R_last"] = f"{sv[base.n_base - 1]:.2f}"
+    robot = load_robot()
+    pi = np.asarray(robot.pi_urdf, dtype=float)
+    names = robot.param_names
+    for k, name in enumerate(names):
+        if k < 14 * robot.n:
+            out[f"urdf.pi.{name}"] = _short(pi[k])
+    mass = sum(pi[k] for k, n in enumerate(names) if re.fullmatch(r"m\d+", n))
+    out["urdf.mass"] = f"{mass:.3f}"
     return out
+
+
+def _short(x: float) -> str:
+    """Six decimals without trailing zeros, a typographic minus (the URDF tables)."""
+    text = f"{x:.6f}".rstrip("0").rstrip(".")
+    return "0" if text in ("", "-0") else text.replace("-", "−")
 
 
 @cache

@@ -46,8 +46,10 @@ Keys (``J`` = joint 1..6):
 * ``sim.band.DETECTOR.min123`` / ``.max123``: the smallest / largest half-width
   max(|lower|, |upper|) over joints 1–3 of ``docs/results/thresholds.json`` (N·m), and
   ``sim.th.DETECTOR.lower.J`` / ``.upper.J`` its bounds (N·m, no decimals);
-* ``sim.ndob.xi``, ``sim.ndob.sigma2``, ``sim.ndob.y`` (the default β), ``sim.ndob.y5``
-  (β = 5): the NDOB bounds and gain of Eq. (21) for ``docs/results``' identified model;
+* ``sim.ndob.*`` / ``real.ndob.*``: the NDOB bounds and gain of Eq. (21) (default
+  config) for the identified model of ``docs/results`` / ``docs/results-real``:
+  ``xi``, ``xi_half`` (ξ/2), ``sigma2`` (``sigma2_2``: two decimals), ``y`` (the default
+  β; ``y1``: one decimal), ``y5`` (β = 5);
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
   A changed default fails the documentation test until the documentation follows.
@@ -261,8 +263,8 @@ def _short(x: float) -> str:
 
 
 @cache
-def _ndob_values(folder: Path) -> dict[str, str]:
-    """NDOB bounds and gains (Eq. 21) of the simulated reproduction's identified model."""
+def _ndob_values(prefix: str, folder: Path) -> dict[str, str]:
+    """NDOB bounds and gains (Eq. 21, default config) of a reproduction's identified model."""
     path = folder / "identify" / "model.json"
     if not path.is_file():
         return {}
@@ -277,11 +279,15 @@ def _ndob_values(folder: Path) -> dict[str, str]:
         dyn, lim["q_min"], lim["q_max"], lim["qd_max"],
         samples=int(ndob["bound_samples"]), seed=int(ndob["bound_seed"]),
     )  # fmt: skip
+    y = ndob_gain(float(ndob["beta"]), xi, s2)
     return {
-        "sim.ndob.xi": f"{xi:.1f}",
-        "sim.ndob.sigma2": f"{s2:.1f}",
-        "sim.ndob.y": f"{ndob_gain(float(ndob['beta']), xi, s2):.0f}",
-        "sim.ndob.y5": f"{ndob_gain(5.0, xi, s2):.0f}",
+        f"{prefix}.ndob.xi": f"{xi:.1f}",
+        f"{prefix}.ndob.xi_half": f"{xi / 2:.1f}",
+        f"{prefix}.ndob.sigma2": f"{s2:.1f}",
+        f"{prefix}.ndob.sigma2_2": f"{s2:.2f}",
+        f"{prefix}.ndob.y": f"{y:.0f}",
+        f"{prefix}.ndob.y1": f"{y:.1f}",
+        f"{prefix}.ndob.y5": f"{ndob_gain(5.0, xi, s2):.0f}",
     }
 
 
@@ -326,11 +332,12 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out.update(_data_values())
     out.update(_identify_values("sim", results or DOCS / "results"))
     out.update(_sim_detection_values(results or DOCS / "results"))
-    out.update(_ndob_values(results or DOCS / "results"))
+    out.update(_ndob_values("sim", results or DOCS / "results"))
     out.update(_sim_threshold_values(results or DOCS / "results"))
     real = results_real or DOCS / "results-real"
     out.update(_identify_values("real", real))
     out.update(_real_detection_values(real))
+    out.update(_ndob_values("real", real))
     return out
 
 

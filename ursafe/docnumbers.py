@@ -50,6 +50,9 @@ Keys (``J`` = joint 1..6):
   config) for the identified model of ``docs/results`` / ``docs/results-real``:
   ``xi``, ``xi_half`` (ξ/2), ``sigma2`` (``sigma2_2``: two decimals), ``y`` (the default
   β; ``y1``: one decimal), ``y5`` (β = 5);
+* ``arm.ARM.mass`` (moving mass, kg), ``.a2`` / ``.a3`` (m), ``.effort`` (N·m),
+  ``.velocity`` (°/s) from ``configs/ARM.urdf``; ``arm.ARM.payload``: the drive-gain
+  payload (kg, ``[identify] payload_mass`` of ``configs/ARM.toml``);
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
   A changed default fails the documentation test until the documentation follows.
@@ -291,6 +294,37 @@ def _ndob_values(prefix: str, folder: Path) -> dict[str, str]:
     }
 
 
+@cache
+def _arm_values() -> dict[str, str]:
+    """The supported arms' URDF figures and drive-gain payloads (configs/ARM.*)."""
+    import tomllib
+
+    import numpy as np
+
+    from ursafe.model.urdf import load_urdf
+
+    out: dict[str, str] = {}
+    base = tomllib.loads((ROOT / "configs" / "ur10e.toml").read_text())
+    for urdf in sorted((ROOT / "configs").glob("ur*.urdf")):
+        arm = urdf.stem
+        chain = load_urdf(urdf)
+        mass = sum(i.mass for i in chain.inertials if i is not None)
+        out[f"arm.{arm}.mass"] = f"{mass:.1f}"
+        out[f"arm.{arm}.a2"] = f"{abs(chain.joints[2].p[0]):.3f}"
+        out[f"arm.{arm}.a3"] = f"{abs(chain.joints[3].p[0]):.3f}"
+        out[f"arm.{arm}.effort"] = " ".join(f"{j.effort:g}" for j in chain.joints)
+        out[f"arm.{arm}.velocity"] = " ".join(
+            f"{np.degrees(j.velocity):.0f}" for j in chain.joints
+        )
+        toml = ROOT / "configs" / f"{arm}.toml"
+        own = tomllib.loads(toml.read_text()) if toml.is_file() else {}
+        payload = own.get("identify", {}).get(
+            "payload_mass", base["identify"]["payload_mass"]
+        )
+        out[f"arm.{arm}.payload"] = _fmt(payload)
+    return out
+
+
 def data_dir() -> Path | None:
     """The real UR10e logs: ``$URSAFE_DATA``, ``$URSAFE_SHARED/data/ur10e-real`` or
     ``../shared/data/ur10e-real`` beside the project; ``None`` when absent."""
@@ -329,6 +363,7 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     """Every documented value by key, formatted as the documentation prints it."""
     out = dict(_computed())
     out.update(config_values())
+    out.update(_arm_values())
     out.update(_data_values())
     out.update(_identify_values("sim", results or DOCS / "results"))
     out.update(_sim_detection_values(results or DOCS / "results"))

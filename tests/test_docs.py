@@ -46,6 +46,35 @@ def test_documented_numbers_are_current() -> None:
     assert not bad, "stale numbers (run `python -m ursafe.docnumbers`):\n" + "\n".join(bad)
 
 
+@pytest.mark.parametrize(
+    ("doc", "prefixes"),
+    [
+        ("observers.md", ("cfg.observers.", "sim.ndob.", "sim.band.", "real.first.")),
+        ("model.md", ("base.", "urdf.pi.")),
+        ("simulation.md", ("cfg.simulation.",)),
+        ("friction.md", ("real.fric.", "real.rms2.")),
+        ("detection-extensions.md", ("cfg.evaluate.", "cfg.observers.bandpass.")),
+        ("observer-tuning.md", ("cfg.observers.", "real.ndob.")),
+        ("robots.md", ("arm.",)),
+    ],
+)
+def test_converted_docs_quote_generated_numbers(doc: str, prefixes: tuple[str, ...]) -> None:
+    """The documents' program numbers and config defaults are marks."""
+    keys = {m.group(1) for m in docnumbers.MARK.finditer((ROOT / "docs" / doc).read_text())}
+    for prefix in prefixes:
+        assert any(k.startswith(prefix) for k in keys), (doc, prefix)
+
+
+def test_a_changed_default_makes_the_documentation_stale(tmp_path: Path) -> None:
+    """A default quoted from configs/ur10e.toml follows the file."""
+    cfg = (ROOT / "configs" / "ur10e.toml").read_text()
+    assert "\nbeta = 30.0" in cfg
+    (tmp_path / "c.toml").write_text(cfg.replace("\nbeta = 30.0", "\nbeta = 31.0", 1))
+    vals = docnumbers.config_values(tmp_path / "c.toml")
+    text = (ROOT / "docs" / "observers.md").read_text()
+    assert ("cfg.observers.ndob.beta", "30", "31") in docnumbers.stale(text, vals)
+
+
 def test_the_paper_trajectory_cond_is_checked_with_the_data(real_data) -> None:
     vals = docnumbers.values()
     assert "data.cond.paper" in vals

@@ -35,8 +35,9 @@ Keys (``J`` = joint 1..6):
 * ``cond.default``, ``cond.N12T30``: cond(W_b) of the committed trajectories;
   ``base.n``, ``base.rigid``, ``base.friction``, ``base.0``: the base parameters
   (``base.rotor``: rotor inertias among them, ``base.rigid_only``: rigid-body ones,
-  ``base.n+1``, ``base.R_last``: the QR's last |R_kk| kept); ``urdf.pi.NAME`` (``Ixx1``, ``m6``): ``robot.pi_urdf`` about the
-  link origins (six decimals), ``urdf.mass``: the moving mass (kg);
+  ``base.n+1``, ``base.R_last``: the QR's last |R_kk| kept); ``urdf.pi.NAME``
+  (``Ixx1``, ``m6``): ``robot.pi_urdf`` about the link origins (six decimals),
+  ``urdf.mass``: the moving mass (kg);
 * ``sim.rms2.METHOD.J`` / ``real.rms2.METHOD.J``: the validation RMS with two decimals;
 * ``real.fric.J.PARAM``: the nonlinear friction fitted per joint
   (``docs/results-real/identify/model-nl-friction.json``): ``fv``, ``fc``, ``fs``,
@@ -94,8 +95,9 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
-def config_values() -> dict[str, str]:
-    """``cfg.SECTION.KEY`` (and ``.J`` for list elements): defaults of configs/ur10e.toml."""
+def config_values(path: Path | None = None) -> dict[str, str]:
+    """``cfg.SECTION.KEY`` (and ``.J`` for list elements): defaults of configs/ur10e.toml
+    (or of ``path``)."""
     import tomllib
 
     out: dict[str, str] = {}
@@ -111,7 +113,7 @@ def config_values() -> dict[str, str]:
         else:
             out[prefix] = _fmt(node)
 
-    walk("cfg", tomllib.loads((ROOT / "configs" / "ur10e.toml").read_text()))
+    walk("cfg", tomllib.loads((path or ROOT / "configs" / "ur10e.toml").read_text()))
     return out
 
 
@@ -313,14 +315,10 @@ def _arm_values() -> dict[str, str]:
         out[f"arm.{arm}.a2"] = f"{abs(chain.joints[2].p[0]):.3f}"
         out[f"arm.{arm}.a3"] = f"{abs(chain.joints[3].p[0]):.3f}"
         out[f"arm.{arm}.effort"] = " ".join(f"{j.effort:g}" for j in chain.joints)
-        out[f"arm.{arm}.velocity"] = " ".join(
-            f"{np.degrees(j.velocity):.0f}" for j in chain.joints
-        )
+        out[f"arm.{arm}.velocity"] = " ".join(f"{np.degrees(j.velocity):.0f}" for j in chain.joints)
         toml = ROOT / "configs" / f"{arm}.toml"
         own = tomllib.loads(toml.read_text()) if toml.is_file() else {}
-        payload = own.get("identify", {}).get(
-            "payload_mass", base["identify"]["payload_mass"]
-        )
+        payload = own.get("identify", {}).get("payload_mass", base["identify"]["payload_mass"])
         out[f"arm.{arm}.payload"] = _fmt(payload)
     return out
 

@@ -42,7 +42,9 @@ Keys (``J`` = joint 1..6):
 * ``real.fric.J.PARAM``: the nonlinear friction fitted per joint
   (``docs/results-real/identify/model-nl-friction.json``): ``fv``, ``fc``, ``fs``,
   ``vs``, ``f0`` (three decimals), ``delta`` (mrad), ``eps`` (rad/s), ``rms`` and
-  ``rms_linear`` (N·m, on the single-joint run it was fitted on);
+  ``rms_linear`` (N·m, on the single-joint run it was fitted on), ``max_qd`` (rad/s, its
+  fastest sample); ``real.fric.delta_min`` / ``_max`` (mrad) and ``inflation_min`` /
+  ``_max`` (the std inflation factor) over the fitted joints;
   ``real.first.soft.DETECTOR``: first detection on the soft-collision log (s);
 * ``sim.band.DETECTOR.min123`` / ``.max123``: the smallest / largest half-width
   max(|lower|, |upper|) over joints 1–3 of ``docs/results/thresholds.json`` (N·m), and
@@ -54,6 +56,8 @@ Keys (``J`` = joint 1..6):
 * ``arm.ARM.mass`` (moving mass, kg), ``.a2`` / ``.a3`` (m), ``.effort`` (N·m),
   ``.velocity`` (°/s) from ``configs/ARM.urdf``; ``arm.ARM.payload``: the drive-gain
   payload (kg, ``[identify] payload_mass`` of ``configs/ARM.toml``);
+* ``default.friction_fit.FIELD``, ``default.kalman_tuning.FIELD``: the defaults of
+  ``ursafe.estimation.friction.FitSettings`` and ``ursafe.observers.tuning.KalmanTuningSettings``;
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
   A changed default fails the documentation test until the documentation follows.
@@ -91,8 +95,28 @@ def _fmt(x: Any) -> str:
     if isinstance(x, bool):
         return str(x).lower()
     if isinstance(x, float):
-        return f"{x:g}"
+        return re.sub(r"e([+-])0*(\d)", r"e\1\2", f"{x:g}").replace("e+", "e")
+    if isinstance(x, (list, tuple)):
+        return ", ".join(_fmt(v) for v in x)
     return str(x)
+
+
+@cache
+def _code_defaults() -> dict[str, str]:
+    """``default.friction_fit.FIELD`` / ``default.kalman_tuning.FIELD``: the defaults of
+    the settings dataclasses (the command-line defaults of ``ursafe friction`` and
+    ``ursafe tune kalman``)."""
+    import dataclasses
+
+    from ursafe.estimation.friction import FitSettings
+    from ursafe.observers.tuning import KalmanTuningSettings
+
+    out: dict[str, str] = {}
+    for name, cls in (("friction_fit", FitSettings), ("kalman_tuning", KalmanTuningSettings)):
+        for f in dataclasses.fields(cls):
+            if f.default is not dataclasses.MISSING and f.default is not None:
+                out[f"default.{name}.{f.name}"] = _fmt(f.default)
+    return out
 
 
 def config_values(path: Path | None = None) -> dict[str, str]:
@@ -158,6 +182,15 @@ def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
             out[f"{prefix}.fric.{j}.eps"] = _num(row["eps"], 4)
             for name in ("rms", "rms_linear"):
                 out[f"{prefix}.fric.{j}.{name}"] = _num(row["diagnostics"][name], 3)
+            out[f"{prefix}.fric.{j}.max_qd"] = f"{row['diagnostics']['max_abs_qd']:.1f}"
+        rows = [r for r in fm.get("joints", []) if r.get("fitted")]
+        if rows:
+            delta = [1000 * r["delta"] for r in rows]
+            infl = [r["diagnostics"]["std_inflation"] for r in rows]
+            out[f"{prefix}.fric.delta_min"] = f"{min(delta):.1f}"
+            out[f"{prefix}.fric.delta_max"] = f"{max(delta):.1f}"
+            out[f"{prefix}.fric.inflation_min"] = f"{min(infl):.0f}"
+            out[f"{prefix}.fric.inflation_max"] = f"{max(infl):.0f}"
     out[f"{prefix}.cond"] = f"{_read(d / 'model.json')['cond']:.0f}"
     ols = _read(d / "model-ols.json")
     eig = min(float(c["min_eig_eq8"]) for c in ols["consistency"])
@@ -362,6 +395,7 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out = dict(_computed())
     out.update(config_values())
     out.update(_arm_values())
+    out.update(_code_defaults())
     out.update(_data_values())
     out.update(_identify_values("sim", results or DOCS / "results"))
     out.update(_sim_detection_values(results or DOCS / "results"))

@@ -37,7 +37,9 @@ Keys (``J`` = joint 1..6):
   (``base.rotor``: rotor inertias among them, ``base.rigid_only``: rigid-body ones,
   ``base.n+1``, ``base.R_last``: the QR's last |R_kk| kept); ``urdf.pi.NAME``
   (``Ixx1``, ``m6``): ``robot.pi_urdf`` about the link origins (six decimals),
-  ``urdf.mass``: the moving mass (kg);
+  ``urdf.mass``: the moving mass (kg); ``model.Y_nonzero``: entries of the regressor
+  nonzero at random samples, ``model.n_params``: its columns, ``model.generated_lines``:
+  lines of ``ursafe/model/_generated_ur10e.py``, ``base.W_rows``: rows of the QR's W;
 * ``sim.rms2.METHOD.J`` / ``real.rms2.METHOD.J``: the validation RMS with two decimals;
 * ``real.fric.J.PARAM``: the nonlinear friction fitted per joint
   (``docs/results-real/identify/model-nl-friction.json``): ``fv``, ``fc``, ``fs``,
@@ -291,6 +293,16 @@ def _computed() -> dict[str, str]:
             out[f"urdf.pi.{name}"] = _short(pi[k])
     mass = sum(pi[k] for k, n in enumerate(names) if re.fullmatch(r"m\d+", n))
     out["urdf.mass"] = f"{mass:.3f}"
+    rng = np.random.default_rng(0)
+    nonzero = np.zeros((robot.n, len(names)), dtype=bool)
+    for _ in range(3):
+        q, qd, qdd = (rng.uniform(-2, 2, (1, robot.n)) for _ in range(3))
+        nonzero |= robot.regressor(q, qd, qdd)[0] != 0
+    out["model.Y_nonzero"] = str(int(nonzero.sum()))
+    out["model.n_params"] = str(len(names))
+    gen = ROOT / "ursafe" / "model" / "_generated_ur10e.py"
+    out["model.generated_lines"] = str(len(gen.read_text().splitlines()))
+    out["base.W_rows"] = str(robot.n * int(mc.get("base_samples", 50)))
     return out
 
 

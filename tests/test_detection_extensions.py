@@ -390,6 +390,7 @@ dual = ["bandpass,ndob:beta=5@dynamic"]
 """
 
 
+@pytest.mark.slow
 def test_campaign_tiny_deterministic(identified, tmp_path):
     """6 collisions on the 10 s trajectory (3 slots per run): the library result and the
     CLI's files agree for a seed; shapes of every output."""

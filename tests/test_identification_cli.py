@@ -43,6 +43,7 @@ def run(*args):
     return CliRunner().invoke(main, [str(a) for a in args])
 
 
+@pytest.mark.slow
 def test_full_identification_via_cli(logs) -> None:
     d, p = logs
     for name in p:

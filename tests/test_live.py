@@ -422,6 +422,7 @@ def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path, client):
     assert r.exit_code == 4 and len(r.output.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_record_stops_cleanly_on_ctrl_c_and_sigterm(sim, tmp_path, sig):
     """Ctrl-C (SIGINT) or SIGTERM: exit 0, the recording closed and complete."""

@@ -11,6 +11,7 @@ import copy
 import json
 
 import numpy as np
+import pytest
 
 from ursafe.config import DEFAULT_URDF
 from ursafe.pipeline import run_identify
@@ -29,6 +30,7 @@ def _modified_urdf(tmp_path):
     return p
 
 
+@pytest.mark.slow
 def test_identify_a_robot_given_only_by_its_urdf(quick_config, tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("URSAFE_CACHE", str(tmp_path / "cache"))
     cfg = copy.deepcopy(quick_config)

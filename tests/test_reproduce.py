@@ -28,6 +28,7 @@ def repro(quick_config, tmp_path_factory):
     return reproduce(_short(quick_config), out, lambda m: None)
 
 
+@pytest.mark.slow
 def test_every_figure_and_table_is_there(repro) -> None:
     text = repro.report.read_text()
     for k in range(1, 9):
@@ -38,6 +39,7 @@ def test_every_figure_and_table_is_there(repro) -> None:
         assert (repro.outdir / name).stat().st_size > 1000, name
 
 
+@pytest.mark.slow
 def test_every_figure_is_distinct(repro) -> None:
     """No figure overwrites another: each image is embedded once, under one number."""
     text = repro.report.read_text()
@@ -51,6 +53,7 @@ def test_every_figure_is_distinct(repro) -> None:
     assert "issue" not in text.lower()
 
 
+@pytest.mark.slow
 def test_detection_tables_trace_to_the_artefact(repro) -> None:
     text = repro.report.read_text()
     tables = json.loads((repro.outdir / "detection-tables.json").read_text())
@@ -82,6 +85,7 @@ def test_reproduce_is_deterministic(quick_config, repro, tmp_path) -> None:
         assert (again.outdir / name).read_bytes() == (repro.outdir / name).read_bytes()
 
 
+@pytest.mark.slow
 @pytest.mark.real
 def test_reproduce_real_end_to_end(real_data, tmp_path, monkeypatch) -> None:
     """`make reproduce-real` on the paper's logs: every section, tables computed."""

@@ -44,7 +44,9 @@ def _identify(data: Path, runs: list[str] | None = None) -> tuple[float, float]:
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         t0 = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "ursafe.cli.main", "identify", "-c", str(cfg), "-o", d],
+            # the output folder apart from the config: identify replaces it as a whole
+            [sys.executable, "-m", "ursafe.cli.main", "identify", "-c", str(cfg), "-o",
+             str(Path(d) / "out")],  # fmt: skip
             env=env,
             check=True,
             stdout=subprocess.DEVNULL,

@@ -1,7 +1,7 @@
 """Benchmark of the experiment stage: simulated UR10e runs and the CSV importer.
 
 ``run()`` returns rows ``{name, value, unit, baseline, ratio}`` for
-``docs/performance.md`` (assembled by ``make bench``). The issue's target:
+``docs/performance.md`` (assembled by ``make bench``). The target:
 simulating 30 s of motion at 1 kHz takes seconds, not minutes; the baseline
 of a simulation row is real time (the simulated duration), so ``ratio`` is
 the fraction of real time the simulation needs.

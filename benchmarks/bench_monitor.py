@@ -11,7 +11,7 @@ on the values).
 
 Rows per configuration: latency p50 / p99 / max [ms] from the moment the poll saw a
 new sample to the decision (observer step + thresholds + events), against the
-issue's target p99 <= 1 ms (``ratio`` = target / value, > 1: met), and the samples
+target p99 <= 1 ms (``ratio`` = target / value, > 1: met), and the samples
 missed (counted from the RTDE time stamps; target 0). One more row per observer: the
 bare ``step()`` in the same run, the floor of the latency. Everything runs on the
 same machine as the fake controller: on a shared 2-core machine the numbers are

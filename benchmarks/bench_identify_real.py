@@ -45,8 +45,16 @@ def _identify(data: Path, runs: list[str] | None = None) -> tuple[float, float]:
         t0 = time.perf_counter()
         subprocess.run(
             # the output folder apart from the config: identify replaces it as a whole
-            [sys.executable, "-m", "ursafe.cli.main", "identify", "-c", str(cfg), "-o",
-             str(Path(d) / "out")],  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "ursafe.cli.main",
+                "identify",
+                "-c",
+                str(cfg),
+                "-o",
+                str(Path(d) / "out"),
+            ],  # fmt: skip
             env=env,
             check=True,
             stdout=subprocess.DEVNULL,

@@ -38,19 +38,11 @@ def _config(path: Path | None) -> dict[str, Any]:
     return load_config(path)
 
 
-def _same(a: Path, b: Path) -> bool:
-    try:
-        return a.resolve() == b.resolve()
-    except OSError:
-        return False
-
-
-def _check_output(out: Path | None, inputs: list[Path]) -> None:
+def _check_output(out: Path | None) -> None:
+    """A recording's path: an HDF5 name in an existing folder (an output equal to an
+    input is refused for every command by ``handle_errors``)."""
     if out is None:
         return
-    for p in inputs:
-        if _same(out, p):
-            raise InputError(f"{out}: the output is an input file; choose another path")
     if out.suffix.lower() not in (".h5", ".hdf5"):
         raise InputError(f"{out}: a recording is an HDF5 file (.h5)")
     if not out.parent.is_dir():
@@ -229,7 +221,7 @@ def monitor_cmd(
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import check_robot_model, require_ur_rtde
 
-    _check_output(record_path, [model_path, thresholds_path])
+    _check_output(record_path)
     config = _config(config_path)
     lcfg = config.get("live", {})
     dcfg = config.get("detection", {})
@@ -459,7 +451,7 @@ def record_cmd(
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import require_ur_rtde
 
-    _check_output(output, [])
+    _check_output(output)
     config = _config(config_path)
     lcfg = config.get("live", {})
     client = client or str(lcfg.get("client", "ur_rtde"))

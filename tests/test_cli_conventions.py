@@ -247,7 +247,12 @@ def test_a_raw_log_is_processed_and_said_so(formats) -> None:
 
 @pytest.mark.slow
 def test_drive_gains_and_estimate_read_every_format(identified, tmp_path) -> None:
-    """The identification runs as UR CSV logs give the same gains and parameters as HDF5."""
+    """The identification runs as UR CSV logs give the same gains and parameters as HDF5.
+
+    A UR CSV log has no place for the payload's centre of mass, which the HDF5 log
+    records; both routes are given it on the command line (as a CSV user would).
+    """
+    from ursafe.estimation.payload_pair import log_payload_com
     from ursafe.experiment.log import read_log
 
     raw = identified.outdir / "raw"
@@ -257,11 +262,14 @@ def test_drive_gains_and_estimate_read_every_format(identified, tmp_path) -> Non
         if log.torque_target is None:
             log.torque_target = np.zeros_like(log.current)
         paths[name] = _write_headerless(tmp_path / f"{name}.csv", log)
+    com = log_payload_com(read_log(raw / "loaded.h5"))
+    assert com is not None
     res = {}
     for fmt, src in (("h5", {k: raw / f"{k}.h5" for k in paths}), ("csv", paths)):
         g = tmp_path / f"gains-{fmt}.json"
         r = _invoke(["drive-gains", str(src["identification"]), str(src["loaded"]),
-                     "--payload-mass", "2.805", "-o", str(g), "--json"])  # fmt: skip
+                     "--payload-mass", "2.805", "--payload-com", ",".join(map(str, com)),
+                     "-o", str(g), "--json"])  # fmt: skip
         assert r.exit_code == 0, r.output
         m = tmp_path / f"model-{fmt}.json"
         r2 = _invoke(["estimate", str(src["identification"]), "--drive-gains", str(g),

@@ -15,16 +15,15 @@ from click.testing import CliRunner
 from ursafe.errors import ExcitationError, InputError, SolverError
 from ursafe.experiment.log import Log
 from ursafe.observers import Pendulum1DoF, TwoLinkPlanar, make_observer, observer_defaults
-from ursafe.observers.ndob import ndob_gain, ndob_replay
-from ursafe.observers.tuning import (
+from ursafe.observers.kalman_segments import (
     KalmanTuningSettings,
     constant_velocity_segments,
-    eq20_min_eigenvalue,
-    kalman_toml,
     moving_joint,
-    ndob_lmi_gain,
-    tune_kalman,
 )
+from ursafe.observers.kalman_toml import kalman_toml
+from ursafe.observers.kalman_tuning import tune_kalman
+from ursafe.observers.ndob import ndob_replay
+from ursafe.observers.ndob_gain import eq20_min_eigenvalue, ndob_gain, ndob_lmi_gain
 
 # ------------------------------------------------------------------------------------------
 # synthetic single-joint logs with known noise
@@ -222,7 +221,7 @@ def ur10e():
 
 def _schur_residuals(res, model, box, samples=256, seed=0):
     """min eigenvalue of 2Y - xi I - 2 s B^1/2 M_k B^1/2 over the LMI's samples."""
-    from ursafe.observers.tuning import _sample_inertia
+    from ursafe.observers.ndob_gain import _sample_inertia
 
     Ms = _sample_inertia(model, box["q_min"], box["q_max"], samples, seed)
     b = np.sqrt(res.beta)
@@ -265,7 +264,7 @@ def test_lmi_reduces_to_eq21_for_identical_rates(ur10e, structure):
     # with the sampled inertia (less conservative) Eq. (21) is feasible but not minimal
     smp = ndob_lmi_gain(model, 30.0, structure=structure, **box)
     assert np.trace(smp.Y) < 0.6 * np.trace(res.Y)
-    from ursafe.observers.tuning import _sample_inertia
+    from ursafe.observers.ndob_gain import _sample_inertia
 
     Ms = _sample_inertia(model, box["q_min"], box["q_max"], 256, 0)
     lhs = (2 * y21 - res.xi) * np.eye(6) - 2 * 1.1 * 30.0 * Ms

@@ -59,7 +59,8 @@ Keys (``J`` = joint 1..6):
   ``.velocity`` (°/s) from ``configs/ARM.urdf``; ``arm.ARM.payload``: the drive-gain
   payload (kg, ``[identify] payload_mass`` of ``configs/ARM.toml``);
 * ``default.friction_fit.FIELD``, ``default.kalman_tuning.FIELD``: the defaults of
-  ``ursafe.estimation.friction.FitSettings`` and ``ursafe.observers.tuning.KalmanTuningSettings``;
+  ``ursafe.estimation.friction.FitSettings`` and
+  ``ursafe.observers.kalman_segments.KalmanTuningSettings``;
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
   A changed default fails the documentation test until the documentation follows.
@@ -111,7 +112,7 @@ def _code_defaults() -> dict[str, str]:
     import dataclasses
 
     from ursafe.estimation.friction import FitSettings
-    from ursafe.observers.tuning import KalmanTuningSettings
+    from ursafe.observers.kalman_segments import KalmanTuningSettings
 
     out: dict[str, str] = {}
     for name, cls in (("friction_fit", FitSettings), ("kalman_tuning", KalmanTuningSettings)):
@@ -320,7 +321,7 @@ def _ndob_values(prefix: str, folder: Path) -> dict[str, str]:
         return {}
     from ursafe.config import load_config
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.observers.ndob import ndob_bounds, ndob_gain
+    from ursafe.observers.ndob_gain import ndob_bounds, ndob_gain
 
     cfg = load_config()
     lim, ndob = cfg["trajectory"], cfg["observers"]["ndob"]

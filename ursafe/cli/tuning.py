@@ -1,4 +1,5 @@
-"""CLI commands for observer tuning (thin layer over :mod:`ursafe.observers.tuning`).
+"""CLI commands for observer tuning (thin layer over :mod:`ursafe.observers.kalman_tuning`
+and :mod:`ursafe.observers.ndob_gain`).
 
 ``ursafe tune kalman model.json JOINTWISE1 [JOINTWISE2 ...] [-o kalman.toml] [--json]``
 identifies the Kalman observer's covariances from single-joint logs (paper §3.3.2);
@@ -165,24 +166,23 @@ def tune_kalman_cmd(
     R_p = M R_qd M^T itself. The external-torque covariance Q_tau is the one
     parameter left to you (--q-tau, or the config's value).
     """
-    from dataclasses import replace
-
     from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import load_any_log
     from ursafe.io import write_text
-    from ursafe.observers.tuning import KalmanTuningSettings, kalman_toml, tune_kalman
+    from ursafe.observers.kalman_segments import KalmanTuningSettings
+    from ursafe.observers.kalman_toml import kalman_toml
+    from ursafe.observers.kalman_tuning import config_fallback, tune_kalman
     from ursafe.processing.filtering import ProcessingConfig
 
     config = _config(config_path)
     qt = _one_or_all(_floats(q_tau, "--q-tau"), "--q-tau")
     settings = KalmanTuningSettings(current="filtered" if filtered_current else "raw")
-    overrides = {
-        "rest_velocity": rest_velocity,
-        "min_duration": min_duration,
-        "max_acceleration": max_acceleration,
-        "min_velocity": min_velocity,
-    }
-    settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None}).check()
+    settings = settings.with_overrides(
+        rest_velocity=rest_velocity,
+        min_duration=min_duration,
+        max_acceleration=max_acceleration,
+        min_velocity=min_velocity,
+    )
     proc = ProcessingConfig.from_dict(config.get("processing"))
     eps = _friction_eps(friction_eps, model_path, config)
     model, gains, _ = model_dynamics(model_path, friction_eps=eps)
@@ -194,9 +194,7 @@ def tune_kalman_cmd(
             progress(line)
         loaded.append(log)
     kcfg = config.get("observers", {}).get("kalman", {})
-    fallback = (
-        {"Q_p": kcfg.get("Q_p", 0.01), "R_qd": kcfg.get("R_qd", 1e-4)} if keep_missing else None
-    )
+    fallback = config_fallback(kcfg) if keep_missing else None
     res = tune_kalman(
         model,
         gains,
@@ -313,7 +311,7 @@ def tune_ndob_cmd(
     """
     from ursafe.detection.modelfile import model_dynamics
     from ursafe.observers import observer_defaults
-    from ursafe.observers.tuning import ndob_lmi_gain
+    from ursafe.observers.ndob_gain import ndob_lmi_from_defaults
 
     if (beta is None) == (gamma is None):
         raise InputError("tune ndob: give --beta (per-joint rates) or --gamma (Eq. 20's Gamma)")
@@ -327,19 +325,15 @@ def tune_ndob_cmd(
         if vals is not None and len(vals) not in (1, n):
             raise InputError(f"{what}: expected 1 or {n} values, got {len(vals)}")
     progress("solving the LMI of Eq. (20) (cvxpy + Clarabel)")
-    res = ndob_lmi_gain(
+    res = ndob_lmi_from_defaults(
         model,
+        d,
         _one_or_all(b, "--beta"),
         Gamma=_one_or_all(g, "--gamma"),
-        xi=xi if xi is not None else d.get("xi"),
-        sigma2=d.get("sigma2"),
-        q_min=d.get("q_min", -np.pi),
-        q_max=d.get("q_max", np.pi),
-        qd_max=d.get("qd_max"),
+        xi=xi,
+        samples=samples,
         structure=structure,
         inertia=inertia,
-        samples=int(samples if samples is not None else d.get("bound_samples", 256)),
-        seed=int(d.get("bound_seed", 0)),
         y_max=y_max,
     )
     if as_json:

@@ -38,7 +38,8 @@ from ursafe.observers.dynamics import (
 from ursafe.observers.filtered import FilteredDynamicsObserver
 from ursafe.observers.kalman import KalmanObserver
 from ursafe.observers.momentum import MomentumObserver
-from ursafe.observers.ndob import NonlinearDisturbanceObserver, ndob_bounds
+from ursafe.observers.ndob import NonlinearDisturbanceObserver
+from ursafe.observers.ndob_gain import ndob_bounds
 from ursafe.observers.sliding import SlidingModeObserver
 
 #: Registry: name -> observer class.
@@ -73,7 +74,11 @@ __all__ = [
 
 
 def make_observer(name: str, model: DynamicsModel, **params: Any) -> Observer:
-    """Build the observer ``name`` for ``model`` with tuning ``params``.
+    """Build the observer ``name`` for ``model`` with tuning ``params``, fitted.
+
+    The observer's settings are checked and stored, then :meth:`Observer.fit` computes
+    what they imply (the NDOB's bounds and gain, Eq. 20-21), so the result is ready
+    to :meth:`~Observer.step` and :meth:`~Observer.replay`.
 
     Parameters
     ----------
@@ -87,6 +92,8 @@ def make_observer(name: str, model: DynamicsModel, **params: Any) -> Observer:
     ------
     InputError
         Unknown observer or parameter, or an invalid value.
+    SolverError
+        The NDOB's LMI gain (``gain="lmi"``, Eq. 20) is infeasible or failed.
     """
     try:
         cls = OBSERVERS[name]
@@ -103,7 +110,7 @@ def make_observer(name: str, model: DynamicsModel, **params: Any) -> Observer:
             f"observer {name!r}: unknown parameter(s) {', '.join(unknown)}; "
             f"allowed: {', '.join(allowed)}"
         )
-    return cls(model, **{k: v for k, v in params.items() if v is not None})
+    return cls(model, **{k: v for k, v in params.items() if v is not None}).fit()
 
 
 def observer_defaults(name: str, config: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -26,9 +26,9 @@ recurrence (see :mod:`ursafe.observers._recurrence`).
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
-from functools import cached_property
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -110,100 +110,179 @@ class LogTerms:
     q, qd, tau : array_like, shape (N, n)
         Joint positions, velocities and measured joint torques
         (:math:`\\tau = \\mathrm{diag}(K)\\,i`).
+    t : array_like, shape (N,), optional
+        Time stamps [s]: needed by a friction model with memory (``friction_series``).
 
     Attributes (lazy)
     -----------------
     M : (N, n, n) inertia matrices; p : (N, n) momentum :math:`M\\dot q` (Eq. 22);
     u : (N, n) momentum input :math:`\\tau + C^T\\dot q - g - F` (Eq. 23, 26);
-    v : (N, n) NDOB input :math:`C\\dot q + F + g - \\tau` (Eq. 18 without psi).
+    v : (N, n) NDOB input :math:`C\\dot q + F + g - \\tau` (Eq. 18 without psi);
+    gravity, friction : (N, n) :math:`g(q)` and :math:`F(\\dot q)`.
+
+    Notes
+    -----
+    The inputs are fixed at construction (read-only attributes), so a term, once
+    computed, never goes stale: each is computed on first access and kept in one of
+    two private caches, the terms of ``q``, ``qd`` only and those that hold the
+    friction (which a friction model with memory computes along ``t``).
+    :meth:`with_times` gives the same log with time stamps; it shares the first
+    cache (and the second when the friction has no memory), and never changes
+    ``self``. The arrays returned are shared: do not modify them.
     """
 
     def __init__(self, model: DynamicsModel, q: Any, qd: Any, tau: Any, t: Any = None) -> None:
         n = int(model.n)
-        self.model = model
-        self.q = as_batch(q, n, "q")
-        self.qd = as_batch(qd, n, "qd")
-        self.tau = as_batch(tau, n, "tau")
-        N = self.q.shape[0]
-        if self.qd.shape[0] != N or self.tau.shape[0] != N:
+        self._model = model
+        self._q = as_batch(q, n, "q")
+        self._qd = as_batch(qd, n, "qd")
+        self._tau = as_batch(tau, n, "tau")
+        N = self._q.shape[0]
+        if self._qd.shape[0] != N or self._tau.shape[0] != N:
             raise InputError(
-                f"q, qd, tau: sample counts differ ({N}, {self.qd.shape[0]}, {self.tau.shape[0]})"
+                f"q, qd, tau: sample counts differ ({N}, {self._qd.shape[0]}, {self._tau.shape[0]})"
             )
-        self.n = n
-        self.N = N
-        #: time stamps (N,): needed by a friction model with memory (``friction_series``);
-        #: :meth:`Observer.replay` fills it in when it is None
-        self.t = None if t is None else check_times(t)
-        if self.t is not None and self.t.shape[0] != N:
-            raise InputError(f"t has {self.t.shape[0]} samples but q, qd, tau have {N}")
+        self._n = n
+        self._N = N
+        self._t = None if t is None else check_times(t)
+        if self._t is not None and self._t.shape[0] != N:
+            raise InputError(f"t has {self._t.shape[0]} samples but q, qd, tau have {N}")
+        #: terms of q, qd only: M, p, gravity and the fused kernel's output
+        self._static: dict[str, Any] = {}
+        #: the friction and the terms that hold it (u, v): along t for a model with memory
+        self._timed: dict[str, Any] = {}
 
-    @cached_property
+    # --- the inputs (read-only) ------------------------------------------------------
+    @property
+    def model(self) -> DynamicsModel:
+        return self._model
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._q
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self._qd
+
+    @property
+    def tau(self) -> np.ndarray:
+        return self._tau
+
+    @property
+    def t(self) -> np.ndarray | None:
+        """Time stamps (N,), or None (:meth:`Observer.replay` supplies its own)."""
+        return self._t
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    @property
+    def N(self) -> int:
+        return self._N
+
+    def with_times(self, t: np.ndarray) -> LogTerms:
+        """These terms with the time stamps ``t`` (checked, (N,)); ``self`` if it has some.
+
+        The terms already computed are shared, except the friction and the terms that
+        hold it when the model's friction has memory (``friction_series``): computed
+        without ``t`` they would be the memoryless ones.
+        """
+        if self._N != t.shape[0]:
+            raise InputError(f"t has {t.shape[0]} samples but the log has {self._N}")
+        if self._t is not None:
+            return self
+        out = copy.copy(self)
+        out._t = t
+        if getattr(self._model, "friction_series", None) is not None:
+            out._timed = {}
+        return out
+
+    # --- the terms (computed once) -----------------------------------------------------
+    @staticmethod
+    def _cached(cache: dict[str, Any], name: str, compute: Callable[[], Any]) -> Any:
+        if name not in cache:
+            cache[name] = compute()
+        return cache[name]
+
+    @property
     def M(self) -> np.ndarray:
-        return np.asarray(self.model.mass_matrix(self.q), dtype=float).reshape(
-            self.N, self.n, self.n
+        return self._cached(
+            self._static,
+            "M",
+            lambda: np.asarray(self._model.mass_matrix(self._q), dtype=float).reshape(
+                self._N, self._n, self._n
+            ),
         )
 
-    @cached_property
     def _fused(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(p, C^T qd - g) from the model's fused kernel, when it has one."""
-        fn = getattr(self.model, "momentum_terms", None)
-        if fn is None:
-            return None
-        p, n = fn(self.q, self.qd)
-        return (
-            np.asarray(p, dtype=float).reshape(self.N, self.n),
-            np.asarray(n, dtype=float).reshape(self.N, self.n),
-        )
+
+        def compute() -> tuple[np.ndarray, np.ndarray] | None:
+            fn = getattr(self._model, "momentum_terms", None)
+            if fn is None:
+                return None
+            p, n = fn(self._q, self._qd)
+            return (
+                np.asarray(p, dtype=float).reshape(self._N, self._n),
+                np.asarray(n, dtype=float).reshape(self._N, self._n),
+            )
+
+        return self._cached(self._static, "_fused", compute)
 
     def _use_fused(self) -> bool:
         # with M already formed, p = M qd is cheaper than the fused kernel
-        return "M" not in self.__dict__ and getattr(self.model, "momentum_terms", None) is not None
+        return "M" not in self._static and getattr(self._model, "momentum_terms", None) is not None
 
-    @cached_property
+    @property
     def p(self) -> np.ndarray:
-        if "M" in self.__dict__:
-            return np.einsum("nij,nj->ni", self.M, self.qd)
-        if self._use_fused():
-            return self._fused[0]
-        return momentum_batch(self.model, self.q, self.qd).reshape(self.N, self.n)
+        def compute() -> np.ndarray:
+            if "M" in self._static:
+                return np.einsum("nij,nj->ni", self.M, self._qd)
+            if self._use_fused():
+                return self._fused()[0]
+            return momentum_batch(self._model, self._q, self._qd).reshape(self._N, self._n)
 
-    @cached_property
+        return self._cached(self._static, "p", compute)
+
+    @property
     def gravity(self) -> np.ndarray:
-        return np.asarray(self.model.gravity(self.q), dtype=float).reshape(self.N, self.n)
+        return self._cached(
+            self._static,
+            "gravity",
+            lambda: np.asarray(self._model.gravity(self._q), dtype=float).reshape(self._N, self._n),
+        )
 
-    @cached_property
+    @property
     def friction(self) -> np.ndarray:
-        series = getattr(self.model, "friction_series", None)
-        if series is not None and self.t is not None:
-            f = series(self.t, self.qd)
-        else:
-            f = self.model.friction(self.qd)
-        return np.asarray(f, dtype=float).reshape(self.N, self.n)
+        def compute() -> np.ndarray:
+            series = getattr(self._model, "friction_series", None)
+            if series is not None and self._t is not None:
+                f = series(self._t, self._qd)
+            else:
+                f = self._model.friction(self._qd)
+            return np.asarray(f, dtype=float).reshape(self._N, self._n)
 
-    @cached_property
+        return self._cached(self._timed, "friction", compute)
+
+    @property
     def u(self) -> np.ndarray:
-        if "_fused" in self.__dict__ or self._use_fused():
-            return self.tau + self._fused[1] - self.friction
-        ct = np.asarray(self.model.coriolis_transpose(self.q, self.qd), dtype=float)
-        return self.tau + ct.reshape(self.N, self.n) - self.gravity - self.friction
+        def compute() -> np.ndarray:
+            if "_fused" in self._static or self._use_fused():
+                return self._tau + self._fused()[1] - self.friction
+            ct = np.asarray(self._model.coriolis_transpose(self._q, self._qd), dtype=float)
+            return self._tau + ct.reshape(self._N, self._n) - self.gravity - self.friction
 
-    @cached_property
+        return self._cached(self._timed, "u", compute)
+
+    @property
     def v(self) -> np.ndarray:
-        c = np.asarray(self.model.coriolis(self.q, self.qd), dtype=float)
-        return c.reshape(self.N, self.n) + self.friction + self.gravity - self.tau
+        def compute() -> np.ndarray:
+            c = np.asarray(self._model.coriolis(self._q, self._qd), dtype=float)
+            return c.reshape(self._N, self._n) + self.friction + self.gravity - self._tau
 
-
-def _with_times(t: np.ndarray, terms: LogTerms) -> LogTerms:
-    """``terms`` checked against ``t`` and given the time stamps if it had none."""
-    if terms.N != t.shape[0]:
-        raise InputError(f"t has {t.shape[0]} samples but the log has {terms.N}")
-    if terms.t is None:
-        # the friction (and what holds it) may depend on the time stamps: a value
-        # cached before they were known would be the memoryless one
-        terms.t = t
-        for name in ("friction", "u", "v"):
-            terms.__dict__.pop(name, None)
-    return terms
+        return self._cached(self._timed, "v", compute)
 
 
 class Observer(ABC):
@@ -211,6 +290,15 @@ class Observer(ABC):
 
     Subclasses hold their state in attributes named after the paper's symbols
     (filterpy style) and wrap a pure step function of their module.
+
+    Settings and fitting
+    --------------------
+    ``__init__`` only checks and stores the settings. What they imply and costs a
+    computation (the NDOB's bounds and gain, Eq. 20-21) is computed by :meth:`fit`,
+    which :func:`~ursafe.observers.make_observer` calls; an observer that needs it
+    (:attr:`fit_required`) raises :class:`~ursafe.errors.InputError` from
+    :meth:`step`, :meth:`replay` and :attr:`params` until it is fitted. The other
+    observers are fitted at construction (:meth:`fit` does nothing).
     """
 
     #: Registry name (``make_observer(name, ...)``).
@@ -219,6 +307,8 @@ class Observer(ABC):
     equations: ClassVar[str] = ""
     #: The :class:`LogTerms` attributes the batch replay reads, in the order it reads them.
     terms_used: ClassVar[tuple[str, ...]] = ("p", "u")
+    #: Whether :meth:`fit` must run before the observer is used.
+    fit_required: ClassVar[bool] = False
 
     def __init__(self, model: DynamicsModel) -> None:
         if not isinstance(model, DynamicsModel):
@@ -232,8 +322,28 @@ class Observer(ABC):
         make = getattr(model, "friction_tracker", None)
         self._ftrack = make() if make is not None else None
         self._fric: np.ndarray | None = None
+        #: whether :meth:`fit` has computed what the settings imply
+        self.fitted = not self.fit_required
 
     # --- API ---------------------------------------------------------------------
+    def fit(self) -> Observer:
+        """Compute what the settings imply (gains, bounds) from the model; returns ``self``.
+
+        Deterministic (seeded): fitting again gives the same numbers. Does not
+        change the streaming state.
+        """
+        self._fit()
+        self.fitted = True
+        return self
+
+    def check_fitted(self) -> None:
+        """Raise :class:`~ursafe.errors.InputError` unless :meth:`fit` has run."""
+        if not self.fitted:
+            raise InputError(
+                f"{self.name}: the observer is not fitted; call fit() first "
+                "(make_observer returns a fitted observer)"
+            )
+
     @property
     @abstractmethod
     def params(self) -> dict[str, Any]:
@@ -256,6 +366,7 @@ class Observer(ABC):
         dt : float
             Time since the previous sample [s]; ignored on the first call.
         """
+        self.check_fitted()
         q = np.asarray(q, dtype=float).reshape(self.n)
         qd = np.asarray(qd, dtype=float).reshape(self.n)
         tau = np.asarray(tau, dtype=float).reshape(self.n)
@@ -298,12 +409,13 @@ class Observer(ABC):
         The replay does not change the streaming state (it starts from the
         initialisation, as after :meth:`reset`).
         """
+        self.check_fitted()
         t = check_times(t)
         if terms is None:
             if q is None or qd is None or tau is None:
                 raise InputError(f"{self.name}.replay: give q, qd, tau or terms")
             terms = LogTerms(self.model, q, qd, tau, t)
-        return self._replay(t, _with_times(t, terms))
+        return self._replay(t, terms.with_times(t))
 
     def replay_many(self, ts: Sequence[Any], terms: Sequence[LogTerms]) -> list[np.ndarray]:
         """:meth:`replay` of several logs at once: one (N_i, n) array per log.
@@ -319,20 +431,26 @@ class Observer(ABC):
         """
         if len(ts) != len(terms):
             raise InputError(f"{self.name}.replay_many: {len(ts)} time vectors, {len(terms)} logs")
+        self.check_fitted()
         ts = [check_times(t) for t in ts]
         if not ts:
             return []
-        return self._replay_many(ts, [_with_times(t, tm) for t, tm in zip(ts, terms, strict=True)])
+        return self._replay_many(ts, [tm.with_times(t) for t, tm in zip(ts, terms, strict=True)])
 
     def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
         """Default: one log after the other (subclasses batch across logs)."""
         return [self._replay(t, tm) for t, tm in zip(ts, terms, strict=True)]
 
     def __repr__(self) -> str:
+        if not self.fitted:
+            return f"{type(self).__name__}(not fitted)"
         ps = ", ".join(f"{k}={v}" for k, v in self.params.items())
         return f"{type(self).__name__}({ps})"
 
     # --- implementation -----------------------------------------------------------
+    def _fit(self) -> None:  # noqa: B027 (a hook: most observers have nothing to fit)
+        """Compute what the settings imply (subclasses with :attr:`fit_required`)."""
+
     @abstractmethod
     def _init(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray: ...
 

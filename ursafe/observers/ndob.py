@@ -9,32 +9,25 @@ With the auxiliary variable :math:`z = \\hat\\tau_d - \\psi(\\dot q)`,
 
 .. math:: \\psi = X^{-1}\\dot q = Y\\dot q, \\qquad L = Y\\hat M(q)^{-1}   \\qquad (19)
 
-and the analytic gain for scaled-identity :math:`Y` and :math:`\\Gamma`
-
-.. math:: Y = \\tfrac12(\\xi + 2\\beta\\sigma_2) I                          \\qquad (21)
-
-where :math:`\\beta` is the minimum convergence rate [1/s], :math:`\\xi \\ge
-\\|\\dot M(q)\\|` and :math:`\\sigma_2 \\ge \\lambda_{max}(M(q))`. The error then obeys
+with the gain :math:`Y` of Eq. (21) or of the LMI of Eq. (20), which
+:mod:`ursafe.observers.ndob_gain` computes (with the bounds :math:`\\xi \\ge
+\\|\\dot M(q)\\|` and :math:`\\sigma_2 \\ge \\lambda_{max}(M(q))`). The error then obeys
 :math:`\\dot{\\hat\\tau}_d = L(\\tau_d - \\hat\\tau_d)` (Eq. 14) with :math:`L = Y M^{-1}`.
 
-How xi and sigma_2 are bounded
-------------------------------
-:func:`ndob_bounds` samples ``q`` uniformly in the joint limits (seeded): at every
-sample :math:`\\sigma_2(q) = \\lambda_{max}(M(q))` and, by the triangle inequality
-over :math:`\\dot M = \\sum_i (\\partial M/\\partial q_i)\\dot q_i`,
-:math:`\\|\\dot M\\|_2 \\le \\sum_i \\|\\partial M/\\partial q_i\\|_2\\,\\dot q_{i,max}`
-(central differences for the derivatives; a rigorous bound over the velocity box).
-The maxima over the samples, times a safety factor (default 1.1, since a finite
-sample under-estimates the supremum over ``q``), are ``sigma2`` and ``xi``.
-
-Gain by the LMI of Eq. (20)
----------------------------
-``gain="lmi"`` replaces Eq. (21) by the LMI of Eq. (20) solved with cvxpy + Clarabel
-(:func:`ursafe.observers.tuning.ndob_lmi_gain`; docs/observer-tuning.md): ``beta`` may
-then be one rate per joint, ``Y`` is diagonal (``structure="diagonal"``) or a full
-symmetric matrix, and :math:`L = Y\\hat M(q)^{-1}`, :math:`\\psi = Y\\dot q`. The solved
-``Y`` is part of :attr:`NonlinearDisturbanceObserver.params`, so an observer rebuilt
-from its params does not solve again.
+Settings and fit
+----------------
+:class:`NonlinearDisturbanceObserver` stores its settings; :meth:`~ursafe.observers.
+base.Observer.fit` (called by :func:`~ursafe.observers.make_observer`) computes the
+bounds (:func:`~ursafe.observers.ndob_gain.ndob_bounds`) unless given and the gain:
+analytic Eq. (21) (:func:`~ursafe.observers.ndob_gain.ndob_gain`, ``gain="analytic"``)
+or the LMI of Eq. (20) solved with cvxpy + Clarabel
+(:func:`~ursafe.observers.ndob_gain.ndob_lmi_gain`, ``gain="lmi"``;
+docs/observer-tuning.md): ``beta`` may then be one rate per joint, ``Y`` is diagonal
+(``structure="diagonal"``) or a full symmetric matrix, and :math:`L = Y\\hat M(q)^{-1}`,
+:math:`\\psi = Y\\dot q`. The solved ``Y`` is part of
+:attr:`NonlinearDisturbanceObserver.params`, so an observer rebuilt from its params
+does not solve again. An observer not fitted refuses to :meth:`step` or
+:meth:`replay` (:class:`~ursafe.errors.InputError`).
 
 Discretisation
 --------------
@@ -66,71 +59,9 @@ from ursafe.errors import InputError
 from ursafe.observers._recurrence import linear_recurrence, linear_recurrence_many, spd_solve
 from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
+from ursafe.observers.ndob_gain import ndob_bounds, ndob_gain, ndob_lmi_gain
 
-__all__ = ["NonlinearDisturbanceObserver", "ndob_bounds", "ndob_gain", "ndob_replay", "ndob_step"]
-
-
-def ndob_gain(beta: float, xi: float, sigma2: float) -> float:
-    """Scalar :math:`y` of :math:`Y = yI` from Eq. (21): :math:`0.5(\\xi + 2\\beta\\sigma_2)`."""
-    return 0.5 * (xi + 2.0 * beta * sigma2)
-
-
-def ndob_bounds(
-    model: DynamicsModel,
-    q_min: Any,
-    q_max: Any,
-    qd_max: Any,
-    samples: int = 256,
-    seed: int = 0,
-    safety: float = 1.1,
-    delta: float = 1e-5,
-) -> tuple[float, float]:
-    """Bounds ``(xi, sigma2)`` of :math:`\\|\\dot M\\|` and :math:`\\lambda_{max}(M)` for Eq. (21).
-
-    Parameters
-    ----------
-    model : DynamicsModel
-    q_min, q_max : (n,) joint limits [rad] of the sampled box.
-    qd_max : (n,) velocity limits [rad/s].
-    samples : number of random configurations (plus the box centre).
-    seed : random seed (the result is deterministic).
-    safety : factor >= 1 applied to both maxima.
-    delta : central-difference step [rad] for :math:`\\partial M/\\partial q_i`.
-
-    Returns
-    -------
-    xi, sigma2 : float
-    """
-    n = model.n
-    lo = vector_param(q_min, n, "ndob.q_min")
-    hi = vector_param(q_max, n, "ndob.q_max")
-    vmax = vector_param(qd_max, n, "ndob.qd_max", nonneg=True)
-    if np.any(hi < lo):
-        raise InputError("ndob bounds: q_max must be >= q_min on every joint")
-    if samples < 1:
-        raise InputError("ndob bounds: samples must be >= 1")
-    if safety < 1:
-        raise InputError("ndob bounds: safety must be >= 1")
-    rng = np.random.default_rng(seed)
-    q = np.vstack([0.5 * (lo + hi), rng.uniform(lo, hi, size=(int(samples), n))])
-    M = np.asarray(model.mass_matrix(q), dtype=float)
-    sym = 0.5 * (M + M.transpose(0, 2, 1))
-    sigma2 = float(np.max(np.linalg.eigvalsh(sym)[:, -1]))
-    if sigma2 <= 0:
-        raise InputError("ndob bounds: the mass matrix is not positive definite")
-    bound = np.zeros(q.shape[0])
-    for i in range(n):
-        if vmax[i] == 0:
-            continue
-        dq = np.zeros(n)
-        dq[i] = delta
-        dM = (np.asarray(model.mass_matrix(q + dq)) - np.asarray(model.mass_matrix(q - dq))) / (
-            2 * delta
-        )
-        dM = 0.5 * (dM + dM.transpose(0, 2, 1))
-        bound += np.max(np.abs(np.linalg.eigvalsh(dM)), axis=1) * vmax[i]
-    xi = float(np.max(bound))
-    return safety * xi, safety * sigma2
+__all__ = ["NonlinearDisturbanceObserver", "ndob_replay", "ndob_step"]
 
 
 def ndob_step(
@@ -251,7 +182,7 @@ class NonlinearDisturbanceObserver(Observer):
     gain : {"analytic", "lmi"}
         ``"analytic"`` (default): :math:`Y = yI` of Eq. (21). ``"lmi"``: :math:`Y` from
         the LMI of Eq. (20) for the per-joint rates ``beta``
-        (:func:`ursafe.observers.tuning.ndob_lmi_gain`).
+        (:func:`ursafe.observers.ndob_gain.ndob_lmi_gain`).
     structure : {"diagonal", "full"}
         LMI gain only: diagonal or full symmetric :math:`Y`.
     inertia : {"samples", "bound"}
@@ -263,14 +194,19 @@ class NonlinearDisturbanceObserver(Observer):
 
     Attributes
     ----------
-    beta, xi, sigma2 : the tuning. y : gain of :math:`Y = yI` (analytic), None for the
-    LMI gain. Y : (n, n) gain matrix. z : auxiliary variable.
-    psi : :math:`Y\\dot q` at the last sample. tau_d_hat : last estimate.
+    beta, gain, structure, inertia : the settings (``beta`` checked).
+    fitted : whether :meth:`fit` has run; the next attributes are None before.
+    xi, sigma2 : the bounds used (given or computed). y : gain of :math:`Y = yI`
+    (analytic), None for the LMI gain. Y : (n, n) gain matrix. lmi : the LMI solution
+    (:class:`~ursafe.observers.ndob_gain.NdobLmi`) when the fit solved it, else None.
+    z : auxiliary variable. psi : :math:`Y\\dot q` at the last sample.
+    tau_d_hat : last estimate.
     """
 
     name = "ndob"
     equations = "Eq. 14-21"
     terms_used = ("M", "v")
+    fit_required = True
 
     def __init__(
         self,
@@ -303,59 +239,74 @@ class NonlinearDisturbanceObserver(Observer):
             self.beta = scalar_param(beta, "ndob.beta", positive=True)
         else:
             self.beta = vector_param(beta, self.n, "ndob.beta", positive=True)
+        if qd_max is None and xi is None:
+            raise InputError(
+                "ndob: give xi (bound of |dM/dt|) or qd_max (velocity limits) to compute it"
+            )
+        # the settings; fit() computes the bounds and the gain from them
+        self._xi = None if xi is None else scalar_param(xi, "ndob.xi", nonneg=True)
+        self._sigma2 = (
+            None if sigma2 is None else scalar_param(sigma2, "ndob.sigma2", positive=True)
+        )
+        self._box = (-np.pi if q_min is None else q_min, np.pi if q_max is None else q_max)
+        self._qd_max = qd_max
+        self._samples, self._seed = int(bound_samples), int(bound_seed)
+        self.structure, self.inertia = structure, inertia
+        self._Y = None if Y is None else _gain_matrix(Y, self.n)
+        # fitted (None until fit())
+        self.xi: float | None = None
+        self.sigma2: float | None = None
+        self.lmi = None  # the LMI solution (ursafe.observers.ndob_gain.NdobLmi) when solved
+        self.y: float | None = None
+        self.Y: np.ndarray | None = None
+        self._gain: float | np.ndarray | None = None  # scalar or matrix path
+        self.z = np.zeros(self.n)
+        self.psi = np.zeros(self.n)
+        self.tau_d_hat = np.zeros(self.n)
+
+    def _fit(self) -> None:
+        """The bounds (unless given) and the gain: Eq. (21), the given ``Y`` or the LMI."""
+        xi, sigma2 = self._xi, self._sigma2
+        lo, hi = self._box
         if xi is None or sigma2 is None:
-            if qd_max is None and xi is None:
-                raise InputError(
-                    "ndob: give xi (bound of |dM/dt|) or qd_max (velocity limits) to compute it"
-                )
-            lo = -np.pi if q_min is None else q_min
-            hi = np.pi if q_max is None else q_max
             xi_b, s2_b = ndob_bounds(
-                model,
+                self.model,
                 lo,
                 hi,
-                0.0 if qd_max is None else qd_max,
-                samples=int(bound_samples),
-                seed=int(bound_seed),
+                0.0 if self._qd_max is None else self._qd_max,
+                samples=self._samples,
+                seed=self._seed,
             )
-            xi = xi_b if xi is None else xi
-            sigma2 = s2_b if sigma2 is None else sigma2
-        self.xi = scalar_param(xi, "ndob.xi", nonneg=True)
-        self.sigma2 = scalar_param(sigma2, "ndob.sigma2", positive=True)
-        self.structure, self.inertia = structure, inertia
-        self.lmi = None  # the LMI solution (ursafe.observers.tuning.NdobLmi) when solved here
-        if gain == "analytic":
-            self.y: float | None = ndob_gain(self.beta, self.xi, self.sigma2)
+            xi = scalar_param(xi_b if xi is None else xi, "ndob.xi", nonneg=True)
+            sigma2 = scalar_param(s2_b if sigma2 is None else sigma2, "ndob.sigma2", positive=True)
+        self.xi, self.sigma2 = xi, sigma2
+        self.lmi = None
+        if self.gain == "analytic":
+            self.y = ndob_gain(self.beta, self.xi, self.sigma2)
             self.Y = self.y * np.eye(self.n)
-        elif Y is not None:
+        elif self._Y is not None:
             self.y = None
-            self.Y = _gain_matrix(Y, self.n)
+            self.Y = self._Y
         else:
-            from ursafe.observers.tuning import ndob_lmi_gain
-
-            lo = -np.pi if q_min is None else q_min
-            hi = np.pi if q_max is None else q_max
             self.lmi = ndob_lmi_gain(
-                model,
+                self.model,
                 self.beta,
                 xi=self.xi,
                 sigma2=self.sigma2,
                 q_min=lo,
                 q_max=hi,
-                structure=structure,
-                inertia=inertia,
-                samples=int(bound_samples),
-                seed=int(bound_seed),
+                structure=self.structure,
+                inertia=self.inertia,
+                samples=self._samples,
+                seed=self._seed,
             )
             self.y = None
             self.Y = self.lmi.Y
-        self._gain = self.y if self.y is not None else self.Y  # scalar or matrix path
-        self.z = np.zeros(self.n)
-        self.psi = np.zeros(self.n)
-        self.tau_d_hat = np.zeros(self.n)
+        self._gain = self.y if self.y is not None else self.Y
 
     @property
     def params(self) -> dict[str, Any]:
+        self.check_fitted()
         if self.gain == "analytic":
             return {"beta": self.beta, "xi": self.xi, "sigma2": self.sigma2}
         return {

@@ -513,3 +513,60 @@ def test_terms_read_before_replay_do_not_keep_a_memoryless_friction(rng):
     np.testing.assert_allclose(obs.replay(t, terms=terms), stream(obs, t, q, qd, tau), atol=1e-9)
     with pytest.raises(InputError, match="samples"):
         LogTerms(model, q, qd, tau, t[:-1])
+
+
+# ------------------------------------------------------------------------------------------
+# settings and fit; the log terms are not changed by a replay
+# ------------------------------------------------------------------------------------------
+def test_ndob_init_stores_fit_computes(pendulum, rng):
+    from ursafe.observers.ndob import NonlinearDisturbanceObserver
+
+    # the constructor only stores: a bad box is found by fit(), not before
+    bad = NonlinearDisturbanceObserver(pendulum, beta=5.0, q_min=[1.0], q_max=[0.0], qd_max=1.0)
+    assert not bad.fitted and bad.Y is None and bad.xi is None
+    assert "not fitted" in repr(bad)
+    t, q, qd, tau = random_log(pendulum, 40, rng)
+    for use in (lambda: bad.step(q[0], qd[0], tau[0], 0.0), lambda: bad.replay(t, q, qd, tau)):
+        with pytest.raises(InputError, match="not fitted"):
+            use()
+    with pytest.raises(InputError, match="not fitted"):
+        _ = bad.params
+    with pytest.raises(InputError, match="q_max"):
+        bad.fit()
+    obs = NonlinearDisturbanceObserver(pendulum, **TUNING["ndob"])
+    assert obs.fit() is obs and obs.fitted
+    made = make_observer("ndob", pendulum, **TUNING["ndob"])
+    assert obs.params == made.params
+    np.testing.assert_array_equal(obs.replay(t, q, qd, tau), made.replay(t, q, qd, tau))
+    np.testing.assert_array_equal(stream(obs, t, q, qd, tau), stream(made, t, q, qd, tau))
+    # the other observers have nothing to fit
+    assert all(make_observer(n, pendulum, **TUNING[n]).fitted for n in OBSERVERS)
+    assert MomentumObserver(pendulum).fitted
+
+
+class _PendulumWithMemory(Pendulum1DoF):
+    """A pendulum whose friction depends on the time stamps (like a model with memory)."""
+
+    def friction_series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return self.friction(qd) + 0.05 * np.sin(np.asarray(t))[:, None]
+
+
+def test_replay_does_not_change_the_terms_it_is_given(rng):
+    model = _PendulumWithMemory()
+    t, q, qd, tau = random_log(model, 60, rng)
+    terms = LogTerms(model, q, qd, tau)
+    u0, p0 = terms.u, terms.p  # memoryless friction: t unknown
+    obs = make_observer("momentum", model, gain=20.0)
+    est = obs.replay(t, terms=terms)
+    assert terms.t is None  # not given the replay's time stamps
+    assert terms.u is u0 and terms.p is p0  # nothing recomputed or dropped
+    np.testing.assert_array_equal(est, obs.replay(t, terms=LogTerms(model, q, qd, tau, t)))
+    np.testing.assert_array_equal(est, obs.replay(t, q, qd, tau))
+    assert not np.array_equal(terms.with_times(t).friction, terms.friction)
+    with pytest.raises(AttributeError):
+        terms.t = t  # the inputs are read-only
+    # a model without memory shares every term with the timed view
+    plain = LogTerms(Pendulum1DoF(), q, qd, tau)
+    assert plain.with_times(t).u is plain.u
+    with pytest.raises(InputError, match="samples"):
+        plain.with_times(t[:-1])

@@ -8,41 +8,31 @@ Both write an ``ursafe-log/1`` file atomically.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import click
 
-from ursafe.cli.common import (
+from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.options import (
+    FILE,
     config_option,
-    emit_json,
-    handle_errors,
     json_option,
-    load_cli_config,
-    progress,
+    output_option,
+    payload_mass_option,
+    rate_option,
+    report,
     robot_option,
 )
 from ursafe.errors import InputError
 
+#: -o of the commands writing a log
+LOG_OUT = output_option("Output ursafe-log/1 HDF5 file.")
+
 
 @click.command("import")
 @click.argument("csv_path", metavar="LOG.csv|BAG", type=click.Path(dir_okay=True, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Output ursafe-log/1 HDF5 file.",
-)
-@click.option(
-    "--payload-mass",
-    type=float,
-    default=0.0,
-    show_default=True,
-    metavar="KG",
-    help="Payload on the flange during the run [kg].",
-)
+@LOG_OUT
+@payload_mass_option("Payload on the flange during the run [kg].")
 @click.option(
     "--effort",
     type=click.Choice(["current", "torque"]),
@@ -53,7 +43,7 @@ from ursafe.errors import InputError
 @click.option(
     "--drive-gains",
     "gains_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=FILE,
     default=None,
     help="ROS 2 bags with --effort torque: drive gains JSON (or model.json), current = tau/K.",
 )
@@ -65,7 +55,7 @@ from ursafe.errors import InputError
     help="Keep only these lines of the file (1-based, inclusive; samples for an RTDE CSV):"
     " the row windows of [identify.rows], so the step-by-step route matches `ursafe identify`.",
 )
-@config_option("[import.limits], [ros]")
+@config_option("sections [import.limits], [ros]")
 @handle_errors
 def import_cmd(
     csv_path: Path,
@@ -88,78 +78,38 @@ def import_cmd(
     joint_names).
     """
     from ursafe.experiment.log import write_log
-    from ursafe.experiment.rosbag import is_bag
+    from ursafe.experiment.recording import import_recording
 
-    cfg = load_cli_config(config)
-    if is_bag(csv_path) or csv_path.is_dir():
-        from ursafe.experiment.rosbag import import_bag
-
-        ros = cfg.get("ros", {})
-        gains = None
-        if gains_path is not None:
-            from ursafe.io import read_json
-
-            d = read_json(gains_path, "drive-gains file")
-            if not isinstance(d, dict) or "drive_gains" not in d:
-                raise InputError(f"{gains_path}: no 'drive_gains' in the file")
-            gains = d["drive_gains"]
-        log, report = import_bag(
-            csv_path,
-            topic=topic or str(ros.get("joint_states_topic", "/joint_states")),
-            joint_names=list(ros.get("joint_names", [])) or None,
-            effort=effort or str(ros.get("effort", "current")),
-            drive_gains=gains,
-            payload_mass=payload_mass,
-        )
-    else:
-        from ursafe.experiment.importers import import_csv
-
-        limits = cfg.get("import", {}).get("limits", {})
-        log, report = import_csv(csv_path, payload_mass=payload_mass, limits=limits)
+    log, rep = import_recording(
+        csv_path,
+        load_cli_config(config),
+        payload_mass,
+        effort=effort,
+        topic=topic,
+        drive_gains_path=gains_path,
+    )
     n_imported = log.n_samples
     if rows is not None:
         from ursafe.experiment.rows import parse_rows, row_window
 
         log = row_window(log, csv_path, parse_rows(rows), "--rows")
     write_log(output, log)
-    if as_json:
-        doc = {**report.to_dict(), "output": str(output)}
-        if rows is not None:
-            doc["rows"] = rows
-            doc["kept_in_rows"] = log.n_samples
-        emit_json(doc)
-    else:
-        for line in report.lines():
-            click.echo(line)
-        if rows is not None:
-            click.echo(f"rows {rows}: {log.n_samples} of the {n_imported} samples kept")
-        click.echo(f"wrote {output} ({log.n_samples} samples)")
+    doc = {**rep.to_dict(), "output": str(output)}
+    lines = list(rep.lines())
+    if rows is not None:
+        doc["rows"] = rows
+        doc["kept_in_rows"] = log.n_samples
+        lines.append(f"rows {rows}: {log.n_samples} of the {n_imported} samples kept")
+    report(as_json, doc, [*lines, f"wrote {output} ({log.n_samples} samples)"])
 
 
 @click.command("simulate")
-@click.argument("trajectory", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Output ursafe-log/1 HDF5 file.",
+@click.argument("trajectory", type=FILE)
+@LOG_OUT
+@payload_mass_option(
+    "Payload on the flange [kg]; its geometry: payload_com, payload_radius in [simulation]."
 )
-@click.option(
-    "--payload-mass",
-    type=float,
-    default=0.0,
-    show_default=True,
-    metavar="KG",
-    help="Payload on the flange [kg]; its geometry: payload_com, payload_radius in [simulation].",
-)
-@click.option(
-    "--rate",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=None,
-    metavar="HZ",
-    help="Logging rate [Hz] (default 500).",
-)
+@rate_option("Logging rate [Hz] (default 500).")
 @click.option("--seed", type=int, default=None, metavar="S", help="Seed of the sensor noise.")
 @click.option(
     "--duration",
@@ -178,13 +128,7 @@ def import_cmd(
 )
 @click.option("--noise-free", is_flag=True, help="No sensor noise, quantisation or jitter.")
 @robot_option
-@click.option(
-    "-c",
-    "--config",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="TOML config merged over configs/ur10e.toml (section [simulation]).",
-)
+@config_option("section [simulation]", robot=False)
 @json_option("the run's summary")
 @handle_errors
 def simulate_cmd(
@@ -209,27 +153,21 @@ def simulate_cmd(
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate
+    from ursafe.model import load_robot_config
+    from ursafe.trajectory.workflow import load_reference
 
     specs = [parse_collision(s) for s in collisions]
     cfg = load_cli_config(config)
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))
-    overrides: dict[str, object] = {}
-    if rate is not None:
-        overrides["log_rate"] = rate
-    if seed is not None:
-        overrides["seed"] = seed
-    if noise_free:
-        overrides["noise_free"] = True
-    settings = settings.replace(**overrides)
-    ref = _load_reference(trajectory)
-    T = duration if duration is not None else ref[1]
+    overrides = {"log_rate": rate, "seed": seed, "noise_free": True if noise_free else None}
+    settings = settings.replace(**{k: v for k, v in overrides.items() if v is not None})
+    reference, period = load_reference(trajectory)
+    T = duration if duration is not None else period
     if T is None:
         raise InputError(f"{trajectory}: trajectory has no period; give --duration")
     start = time.perf_counter()
-    from ursafe.model import load_robot_config
-
     log = simulate(
-        ref[0],
+        reference,
         T,
         robot=load_robot_config(cfg),
         settings=settings,
@@ -240,38 +178,19 @@ def simulate_cmd(
     )
     write_log(output, log)
     wall = time.perf_counter() - start
-    if as_json:
-        emit_json(
-            {
-                "output": output,
-                "samples": log.n_samples,
-                "duration": log.duration,
-                "wall_seconds": wall,
-                "collisions": [c.spec() for c in specs],
-                "seed": settings.seed,
-            }
-        )
-        return
-    click.echo(
+    report(
+        as_json,
+        {
+            "output": output,
+            "samples": log.n_samples,
+            "duration": log.duration,
+            "wall_seconds": wall,
+            "collisions": [c.spec() for c in specs],
+            "seed": settings.seed,
+        },
         f"wrote {output}: {log.n_samples} samples, {log.duration:.2f} s simulated "
-        f"in {wall:.1f} s; {len(specs)} collision(s)"
+        f"in {wall:.1f} s; {len(specs)} collision(s)",
     )
-
-
-def _load_reference(path: Path) -> tuple[Callable[..., Any], float | None]:
-    """Adapt a trajectory file to ``reference(t) -> (q, qd, qdd)`` and its period."""
-    try:
-        from ursafe.trajectory import load_trajectory
-    except ImportError:
-        try:
-            from ursafe.trajectory.fileformat import load_trajectory
-        except ImportError as exc:  # the trajectory stage is not available
-            raise InputError(f"cannot read trajectory files: {exc}") from None
-    if not path.exists():
-        raise InputError(f"{path}: trajectory file not found")
-    traj = load_trajectory(path)
-    period = getattr(traj, "period", None)
-    return traj.evaluate, (float(period) if period is not None else None)
 
 
 COMMANDS: list[click.Command] = [import_cmd, simulate_cmd]

@@ -6,27 +6,22 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import emit_json, handle_errors, progress
+from ursafe.cli.options import json_flag, output_option
 
 EXISTING = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 
 @click.command("export-urdf")
 @click.argument("model", type=EXISTING)
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
-    help="The URDF to write.",
-)
+@output_option("The URDF to write.")
 @click.option(
     "--urdf",
     type=EXISTING,
     default=None,
     help="URDF to write into (default: the model's own, 'urdf' of model.json).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@json_flag("Print what was written as JSON.")
 @handle_errors
 def export_urdf_cmd(model: Path, output: Path, urdf: Path | None, as_json: bool) -> None:
     """Write a physically consistent model.json into its URDF (inertias, friction, drives).
@@ -36,33 +31,28 @@ def export_urdf_cmd(model: Path, output: Path, urdf: Path | None, as_json: bool)
     friction offset and drive gain in <ursafe_drive> elements (docs/robots.md).
     The link frames of the model's URDF are kept. OLS/WLS models are refused.
     """
-    import json
-
     from ursafe.estimation.export_urdf import export_urdf
 
     res = export_urdf(model, output, urdf)
     for name in res.removed_inertials:
         progress(f"inertial of fixed link {name!r} dropped: it is part of its link's estimate")
     if as_json:
-        click.echo(
-            json.dumps(
-                {
-                    "output": str(res.output),
-                    "source_urdf": str(res.source_urdf),
-                    "links": [
-                        {
-                            "link": li.link,
-                            "mass": li.mass,
-                            "com": li.com.tolist(),
-                            "inertia_com": li.inertia_com.tolist(),
-                        }
-                        for li in res.links
-                    ],
-                    "removed_inertials": res.removed_inertials,
-                    "drives": res.drives,
-                },
-                indent=2,
-            )
+        emit_json(
+            {
+                "output": str(res.output),
+                "source_urdf": str(res.source_urdf),
+                "links": [
+                    {
+                        "link": li.link,
+                        "mass": li.mass,
+                        "com": li.com.tolist(),
+                        "inertia_com": li.inertia_com.tolist(),
+                    }
+                    for li in res.links
+                ],
+                "removed_inertials": res.removed_inertials,
+                "drives": res.drives,
+            }
         )
         return
     click.echo(f"{'link':>16} {'mass (kg)':>10}  centre of mass (m)")

@@ -12,27 +12,27 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.options import (
+    BUILTIN_DEFAULT,
+    FILE,
+    config_option,
+    friction_eps_option,
+    json_flag,
+    observer_labels_option,
+    output_option,
+    rate_option,
+    seconds_option,
+)
 
-
-def _config(path: Path | None) -> dict[str, Any]:
-    from ursafe.config import load_config
-
-    return load_config(path)
-
-
-_config_option = click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="TOML config merged over the built-in default ([fleet], [detection], "
-    "[simulate_fleet], [simulation], [thresholds]).",
+_config_option = config_option(
+    "[fleet], [detection], [simulate_fleet], [simulation], [thresholds]",
+    over=BUILTIN_DEFAULT,
+    name="config_path",
+    robot=False,
 )
 
 
@@ -49,15 +49,11 @@ def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
 
 
 @click.command("fleet")
-@click.argument("manifest", metavar="MANIFEST", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    required=True,
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Output folder: events table, logs.csv, failures.json, summary.json, report.md, "
-    "fleet.png.",
+@click.argument("manifest", metavar="MANIFEST", type=FILE)
+@output_option(
+    "Output folder: events table, logs.csv, failures.json, summary.json, report.md, fleet.png.",
+    folder=True,
+    name="outdir",
 )
 @click.option(
     "--scheduler",
@@ -81,12 +77,10 @@ def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
     help="Logs of one robot per task (default [fleet] group_size; 0 = about four tasks per "
     "worker).",
 )
-@click.option(
+@seconds_option(
     "--connect-timeout",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=None,
-    metavar="S",
-    help="Seconds to wait for --scheduler to answer (default [fleet] connect_timeout).",
+    "Seconds to wait for --scheduler to answer (default [fleet] connect_timeout).",
+    positive=True,
 )
 @click.option(
     "--format",
@@ -95,29 +89,22 @@ def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
     default=None,
     help="Events table format (parquet needs pyarrow, the extra 'tables'). Default [fleet].",
 )
-@click.option(
-    "--observer",
-    "observers",
-    multiple=True,
-    metavar="LABEL",
-    help="Detector of the thresholds files to run (repeatable). Default: all of them.",
+@observer_labels_option(
+    "Detector of the thresholds files to run (repeatable). Default: all of them."
 )
-@click.option(
-    "--friction-eps",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    metavar="RAD/S",
-    help="Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: each thresholds file's.",
+@friction_eps_option(
+    "Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: each thresholds file's.",
+    nonnegative=True,
 )
 @click.option(
     "--plot",
     "plot_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=FILE,
     default=None,
     metavar="FILE.png",
     help="Write the events per robot per hour and per joint here (default OUTDIR/fleet.png).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@json_flag("Print the summary as JSON on stdout.")
 @_config_option
 @handle_errors
 def fleet_cmd(
@@ -151,7 +138,7 @@ def fleet_cmd(
         raise click.UsageError("--scheduler and --serial exclude each other")
     if scheduler and workers is not None:
         raise click.UsageError("--workers applies to the local cluster, not to --scheduler")
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     settings = FleetSettings.from_config(
         config.get("fleet", {}),
         workers=workers,
@@ -193,28 +180,13 @@ def fleet_cmd(
 
 @click.command("simulate-fleet")
 @click.argument("robots", metavar="N", type=click.IntRange(min=1))
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    required=True,
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Output folder (manifest.toml, schedule.json, one folder per arm).",
+@output_option(
+    "Output folder (manifest.toml, schedule.json, one folder per arm).", folder=True, name="outdir"
 )
 @click.option("--logs-per-robot", type=click.IntRange(min=1), default=None, help="Logs per arm.")
-@click.option(
-    "--duration",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    metavar="S",
-    help="Length of each log.",
-)
-@click.option(
-    "--free-duration",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    metavar="S",
-    help="Length of each arm's collision-free run (its thresholds).",
+@seconds_option("--duration", "Length of each log.", positive=True)
+@seconds_option(
+    "--free-duration", "Length of each arm's collision-free run (its thresholds).", positive=True
 )
 @click.option(
     "--collisions-per-log",
@@ -222,16 +194,10 @@ def fleet_cmd(
     default=None,
     help="Mean number of contacts per log (Poisson).",
 )
-@click.option(
-    "--rate",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    metavar="HZ",
-    help="Logging rate (default [simulation] log_rate).",
-)
+@rate_option("Logging rate (default [simulation] log_rate).")
 @click.option("--start", default=None, metavar="ISO8601", help="Time of every arm's first log.")
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed of everything.")
-@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@json_flag("Print what was written as JSON.")
 @_config_option
 @handle_errors
 def simulate_fleet_cmd(
@@ -256,7 +222,7 @@ def simulate_fleet_cmd(
     """
     from ursafe.experiment.fleet_sim import FleetSimSettings, simulate_fleet
 
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     settings = FleetSimSettings.from_config(
         config.get("simulate_fleet", {}),
         robots=robots,

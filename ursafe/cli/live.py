@@ -19,23 +19,25 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, progress
+from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.options import (
+    BUILTIN_DEFAULT,
+    FILE,
+    config_option,
+    json_flag,
+    load_model_and_thresholds,
+    observer_labels_option,
+    options,
+    output_option,
+    read_log,
+    seconds_option,
+    thresholds_option,
+)
 from ursafe.errors import EXIT_COLLISION, InputError
 
-_config_option = click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="TOML config merged over the built-in default ([live], [detection]).",
+_config_option = config_option(
+    "[live], [detection]", over=BUILTIN_DEFAULT, name="config_path", robot=False
 )
-
-
-def _config(path: Path | None) -> dict[str, Any]:
-    from ursafe.config import load_config
-
-    return load_config(path)
 
 
 def _check_output(out: Path | None) -> None:
@@ -80,7 +82,8 @@ def _summary_line(res: Any) -> str:
     )
 
 
-_live_options = [
+#: the options of the commands reading a robot over RTDE (monitor, record)
+_live_options = options(
     click.option(
         "--client",
         type=click.Choice(["ur_rtde", "socket"]),
@@ -96,66 +99,27 @@ _live_options = [
         metavar="HZ",
         help="RTDE output frequency (default [live] frequency: 500, the e-Series rate).",
     ),
-    click.option(
-        "--duration",
-        type=click.FloatRange(min=0.0),
-        default=None,
-        metavar="S",
-        help="Stop after S seconds (default: until Ctrl-C).",
-    ),
-    click.option(
+    seconds_option("--duration", "Stop after S seconds (default: until Ctrl-C)."),
+    seconds_option(
         "--idle-exit",
-        type=click.FloatRange(min=0.0),
-        default=None,
-        metavar="S",
-        help="Stop when connected but no new sample came for S seconds (end of a replay).",
+        "Stop when connected but no new sample came for S seconds (end of a replay).",
     ),
-    click.option(
+    seconds_option(
         "--reconnect-timeout",
-        type=click.FloatRange(min=0.0),
-        default=None,
-        metavar="S",
-        help="Give up (exit 3) when a lost connection is not back within S s (default: never).",
+        "Give up (exit 3) when a lost connection is not back within S s (default: never).",
     ),
-]
-
-
-def _apply(options: list[Any]) -> Any:
-    def deco(f: Any) -> Any:
-        for o in reversed(options):
-            f = o(f)
-        return f
-
-    return deco
+)
 
 
 @click.command("monitor")
 @click.argument("host")
-@click.option(
-    "--model",
-    "model_path",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Identified model.json.",
-)
-@click.option(
-    "--thresholds",
-    "thresholds_path",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Thresholds JSON.",
-)
-@click.option(
-    "--observer",
-    "observers",
-    multiple=True,
-    metavar="LABEL",
-    help="Detector of the thresholds file to run (repeatable). Default: all of them.",
-)
+@click.option("--model", "model_path", required=True, type=FILE, help="Identified model.json.")
+@thresholds_option()
+@observer_labels_option()
 @click.option(
     "--record",
     "record_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=FILE,
     default=None,
     help="Also record what was received (ursafe-log/1 HDF5).",
 )
@@ -178,13 +142,8 @@ def _apply(options: list[Any]) -> Any:
     is_flag=True,
     help="Do not ask the Dashboard server (port 29999) for the robot's type.",
 )
-@_apply(_live_options)
-@click.option(
-    "--json",
-    "as_json",
-    is_flag=True,
-    help="One JSON line per collision and per closed event, then a summary line.",
-)
+@_live_options
+@json_flag("One JSON line per collision and per closed event, then a summary line.")
 @_config_option
 @handle_errors
 def monitor_cmd(
@@ -215,23 +174,18 @@ def monitor_cmd(
     warm-up. This is a monitor, NOT a certified safety function. Exit 1 when a
     collision was found, 0 when none, 3 when the robot could not be reached.
     """
-    from ursafe.detection.modelfile import model_dynamics, read_model_file
-    from ursafe.detection.pipeline import read_thresholds
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import check_robot_model, require_ur_rtde
 
     _check_output(record_path)
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     lcfg = config.get("live", {})
     dcfg = config.get("detection", {})
     client = client or str(lcfg.get("client", "ur_rtde"))
     if client == "ur_rtde":
         require_ur_rtde()
-    th = read_thresholds(thresholds_path)
-    mf = read_model_file(model_path)
-    eps = th.get("friction_eps")
-    model, gains, _ = model_dynamics(model_path, friction_eps=eps)
+    model, gains, mf, th = load_model_and_thresholds(model_path, thresholds_path)
     robot = str(getattr(mf, "robot", "ur10e"))
     det = LiveDetector(
         model,
@@ -417,16 +371,10 @@ def _protective_stop(host: str) -> Any:
 
 @click.command("record")
 @click.argument("host")
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Output ursafe-log/1 HDF5 file (flushed every second).",
-)
+@output_option("Output ursafe-log/1 HDF5 file (flushed every second).")
 @click.option("--robot", default="ur10e", show_default=True, help="Robot name stored in the log.")
-@_apply(_live_options)
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@_live_options
+@json_flag("Print the summary as JSON.")
 @_config_option
 @handle_errors
 def record_cmd(
@@ -452,7 +400,7 @@ def record_cmd(
     from ursafe.live.rtde import require_ur_rtde
 
     _check_output(output)
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     lcfg = config.get("live", {})
     client = client or str(lcfg.get("client", "ur_rtde"))
     if client == "ur_rtde":
@@ -481,7 +429,7 @@ def record_cmd(
 
 
 @click.command("fake-robot")
-@click.argument("log_path", metavar="LOG.h5", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("log_path", metavar="LOG.h5", type=FILE)
 @click.option("--host", default=None, help="Loopback address (default [live] fake_host).")
 @click.option(
     "--speed",
@@ -500,14 +448,10 @@ def record_cmd(
 )
 @click.option("--loop", is_flag=True, help="Replay again and again (time keeps increasing).")
 @click.option("--robot-model", default=None, help="Dashboard answer (default from the log).")
-@click.option(
-    "--duration",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    metavar="S",
-    help="Stop serving after S seconds (default: at the end of the replay + 2 s).",
+@seconds_option(
+    "--duration", "Stop serving after S seconds (default: at the end of the replay + 2 s)."
 )
-@click.option("--json", "as_json", is_flag=True, help="Print what was sent as JSON at the end.")
+@json_flag("Print what was sent as JSON at the end.")
 @_config_option
 @handle_errors
 def fake_robot_cmd(
@@ -529,14 +473,11 @@ def fake_robot_cmd(
     HOST` and `ursafe record HOST` (ur_rtde, unchanged) connect to it. It cannot run
     UR's control script (no protective stop).
     """
-    from ursafe.detection.pipeline import load_any_log
     from ursafe.testing.fake_rtde import FakeController
 
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     host = host or str(config.get("live", {}).get("fake_host", "127.0.0.2"))
-    log, notes = load_any_log(log_path)
-    for line in notes:
-        progress(line)
+    log = read_log(log_path)
     fake = FakeController(
         log,
         host=host,
@@ -546,13 +487,7 @@ def fake_robot_cmd(
         loop=loop,
         robot_model=robot_model,
     )
-
-    def _term(*_: Any) -> None:
-        raise KeyboardInterrupt  # SIGTERM: stop serving and report, like Ctrl-C
-
-    import signal
-
-    signal.signal(signal.SIGTERM, _term)
+    _stop_on_sigterm()  # stop serving and report, like Ctrl-C
     with fake:
         progress(
             f"fake {fake.model_name} at {host}:30004 (RTDE) and :29999 (Dashboard), "

@@ -6,18 +6,12 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import (
-    config_option,
-    emit_json,
-    handle_errors,
-    json_option,
-    load_cli_config,
-    progress,
-)
+from ursafe.cli.common import emit_json, handle_errors, load_cli_config, progress
+from ursafe.cli.options import FILE, config_option, json_option, output_option, report
 
 _URDF = click.option(
     "--urdf",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=FILE,
     default=None,
     help="Robot URDF (default: the --robot's, configs/ur10e.urdf).",
 )
@@ -34,6 +28,9 @@ def URDF_OPT(func):  # noqa: N802 - a decorator constant like the other modules'
     return _URDF(_TIP(func))
 
 
+CONFIG_OPT = config_option("sections [model]")
+
+
 def _urdf(urdf: Path | None, config: Path | None) -> Path:
     """``--urdf``, else ``--robot``'s URDF, else the config's ``[model] urdf`` (one resolver)."""
     if urdf is not None:
@@ -43,20 +40,13 @@ def _urdf(urdf: Path | None, config: Path | None) -> Path:
     return urdf_path(load_cli_config(config))
 
 
-def _model_cfg(config: Path | None) -> dict:
-    return load_cli_config(config).get("model", {})
-
-
 @click.command("regressor")
 @URDF_OPT
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Where to write the generated module (default: ursafe/model/_generated_<robot>.py).",
+@output_option(
+    "Where to write the generated module (default: ursafe/model/_generated_<robot>.py).",
+    required=False,
 )
-@config_option("[model]")
+@CONFIG_OPT
 @json_option("what was written")
 @handle_errors
 def regressor_cmd(
@@ -77,10 +67,11 @@ def regressor_cmd(
     out = output or generated_path(chain.name)
     write_text(out, src)
     wall = time.perf_counter() - t0
-    if as_json:
-        emit_json({"output": out, "robot": chain.name, "lines": src.count("\n"), "seconds": wall})
-        return
-    click.echo(f"wrote {out} ({src.count(chr(10))} lines) in {wall:.1f} s")
+    report(
+        as_json,
+        {"output": out, "robot": chain.name, "lines": src.count("\n"), "seconds": wall},
+        f"wrote {out} ({src.count(chr(10))} lines) in {wall:.1f} s",
+    )
 
 
 @click.command("base")
@@ -97,14 +88,11 @@ def regressor_cmd(
     default=None,
     help="Random samples stacked (default: [model] base_samples, 50).",
 )
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Write the base parameters (chosen columns and beta matrix) to this JSON file.",
+@output_option(
+    "Write the base parameters (chosen columns and beta matrix) to this JSON file.",
+    required=False,
 )
-@config_option("[model]")
+@CONFIG_OPT
 @json_option("the base parameters")
 @handle_errors
 def base_cmd(
@@ -119,10 +107,9 @@ def base_cmd(
     """Compute the base parameters (QR with pivoting) and print each as a combination."""
     from ursafe.io import write_json
     from ursafe.model import load_robot
+    from ursafe.model.base import base_sampling
 
-    mc = _model_cfg(config)
-    seed = int(mc.get("base_seed", 0)) if seed is None else seed
-    samples = int(mc.get("base_samples", 50)) if samples is None else samples
+    seed, samples = base_sampling(load_cli_config(config), seed, samples)
     robot = load_robot(_urdf(urdf, config), tip=tip)
     base = robot.base(seed=seed, n_samples=samples)
     if output:
@@ -151,16 +138,17 @@ def base_cmd(
 
 @click.command("model")
 @URDF_OPT
-@config_option("[model]")
+@CONFIG_OPT
 @json_option("the report")
 @handle_errors
 def model_cmd(urdf: Path | None, tip: str | None, config: Path | None, as_json: bool) -> None:
     """Load the robot model and print a short report (joints, masses, base parameters)."""
     from ursafe.model import load_robot
+    from ursafe.model.base import base_sampling
 
-    mc = _model_cfg(config)
+    seed, samples = base_sampling(load_cli_config(config))
     robot = load_robot(_urdf(urdf, config), tip=tip)
-    base = robot.base(int(mc.get("base_seed", 0)), int(mc.get("base_samples", 50)))
+    base = robot.base(seed, samples)
     if as_json:
         emit_json(
             {

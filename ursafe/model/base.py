@@ -185,3 +185,23 @@ def compute_base(robot, seed: int = 0, n_samples: int = 50, rtol: float = 1e-8) 
         n_samples=n_samples,
         singular_values=d,
     )
+
+
+#: The defaults of ``[model] base_seed`` and ``[model] base_samples``.
+BASE_SEED = 0
+BASE_SAMPLES = 50
+
+
+def base_sampling(
+    cfg: dict, seed: int | None = None, n_samples: int | None = None
+) -> tuple[int, int]:
+    """``(seed, n_samples)`` of the random samples :func:`compute_base` stacks.
+
+    From ``[model] base_seed`` and ``base_samples`` of a loaded config (defaults
+    :data:`BASE_SEED`, :data:`BASE_SAMPLES`); ``seed`` and ``n_samples`` given win.
+    The base-column choice, and so cond(W_b) and the base parameters, depend on them.
+    """
+    mcfg = cfg.get("model", {})
+    seed = int(mcfg.get("base_seed", BASE_SEED)) if seed is None else seed
+    n_samples = int(mcfg.get("base_samples", BASE_SAMPLES)) if n_samples is None else n_samples
+    return seed, n_samples

@@ -638,12 +638,11 @@ def base_model_from_config(cfg: dict[str, Any]) -> tuple[Regressor, dict[str, An
     base-column choice (cond(W_b) depends on it; recorded in every result file)."""
     from ursafe.config import urdf_path
     from ursafe.model import load_robot_config
+    from ursafe.model.base import base_sampling
 
-    mcfg = cfg.get("model", {})
     # the same lookup as every other command ([model] robot / urdf, --robot)
     path = urdf_path(cfg)
-    seed = int(mcfg.get("base_seed", 0))
-    n_samples = int(mcfg.get("base_samples", 50))
+    seed, n_samples = base_sampling(cfg)
     robot = load_robot_config(cfg)
     base = robot.base(seed=seed, n_samples=n_samples)
     info = {

@@ -1,0 +1,259 @@
+"""Shared click options and small CLI helpers: one definition (and one help text) each.
+
+The conventions of docs/cli-conventions.md as decorators, so that an option that
+means the same on several commands is written once: its flags, parameter name,
+type, metavar and help text. Where the meaning differs by command (what an output
+file holds, which config sections apply) the factory takes that part as an
+argument. The decorators of :mod:`ursafe.cli.common` (``json_option``,
+``plot_option``, ``data_option``, ``robot_option``) are re-exported here, so a CLI
+module imports its options from one place.
+
+Besides the options: :func:`options` (several option decorators as one),
+:func:`load_model_and_thresholds`, :func:`read_log` (a log with its import notes on
+stderr) and :func:`report` (the ``--json`` document or the text lines).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from ursafe.cli.common import (
+    data_option,
+    emit_json,
+    json_option,
+    plot_option,
+    progress,
+    robot_option,
+)
+
+F = TypeVar("F", bound=Callable[..., Any])
+Decorator = Callable[[F], F]
+
+__all__ = [
+    "FILE",
+    "FOLDER",
+    "config_option",
+    "data_option",
+    "friction_eps_option",
+    "json_flag",
+    "json_option",
+    "load_model_and_thresholds",
+    "logs_argument",
+    "model_argument",
+    "observer_labels_option",
+    "options",
+    "output_option",
+    "payload_mass_option",
+    "plot_option",
+    "rate_option",
+    "read_log",
+    "report",
+    "robot_option",
+    "seconds_option",
+    "thresholds_option",
+]
+
+#: A file path (a folder is refused by click).
+FILE = click.Path(dir_okay=False, path_type=Path)
+#: A folder path (a file is refused by click).
+FOLDER = click.Path(file_okay=False, path_type=Path)
+
+#: The config every ``-c`` file is merged over.
+DEFAULT_CONFIG = "configs/ur10e.toml"
+#: How the commands reading their settings through :func:`ursafe.config.load_config`
+#: name that default.
+BUILTIN_DEFAULT = "the built-in default"
+
+
+def options(*decorators: Decorator) -> Decorator:
+    """Several option decorators as one, in the order given (that of ``--help``)."""
+
+    def deco(func: F) -> F:
+        for d in reversed(decorators):
+            func = d(func)
+        return func
+
+    return deco
+
+
+# --------------------------------------------------------------------------- config
+
+
+def config_option(
+    note: str = "",
+    *,
+    over: str = DEFAULT_CONFIG,
+    name: str = "config",
+    robot: bool = True,
+) -> Decorator:
+    """``-c/--config FILE``: a TOML file merged over ``over``, then (``robot``) ``--robot``.
+
+    ``note`` (e.g. ``"sections [model]"``) says in brackets which sections apply;
+    ``name`` is the parameter the command receives.
+    """
+    where = f" ({note})" if note else ""
+    opt = click.option(
+        "-c",
+        "--config",
+        name,
+        type=FILE,
+        default=None,
+        help=f"TOML config merged over {over}{where}.",
+    )
+    if not robot:
+        return opt
+    return options(opt, robot_option)
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def output_option(
+    help: str,
+    *,
+    folder: bool = False,
+    required: bool = True,
+    name: str | None = None,
+    **kw: Any,
+) -> Decorator:
+    """``-o/--output``: the command's main output, a file or (``folder``) a folder."""
+    decls = ["-o", "--output"] + ([name] if name else [])
+    if not required:
+        kw.setdefault("default", None)
+    return click.option(*decls, type=FOLDER if folder else FILE, required=required, help=help, **kw)
+
+
+def json_flag(help: str) -> Decorator:
+    """``--json`` with its own help text (:func:`json_option` words the usual one)."""
+    return click.option("--json", "as_json", is_flag=True, help=help)
+
+
+def report(as_json: bool, doc: Any, lines: str | Iterable[str] = ()) -> None:
+    """Print the result: ``doc`` as the one JSON document, or the text ``lines``."""
+    if as_json:
+        emit_json(doc)
+        return
+    for line in [lines] if isinstance(lines, str) else lines:
+        click.echo(line)
+
+
+# --------------------------------------------------------------------------- quantities
+
+
+def seconds_option(
+    flag: str,
+    help: str,
+    *,
+    positive: bool = False,
+    **kw: Any,
+) -> Decorator:
+    """A duration in seconds (``S``): ``>= 0``, or ``> 0`` with ``positive``; None = unset."""
+    return click.option(
+        flag,
+        type=click.FloatRange(min=0.0, min_open=positive),
+        default=None,
+        metavar="S",
+        help=help,
+        **kw,
+    )
+
+
+def rate_option(help: str) -> Decorator:
+    """``--rate HZ``: a logging rate (``> 0``; None: the config's)."""
+    return click.option(
+        "--rate",
+        type=click.FloatRange(min=0.0, min_open=True),
+        default=None,
+        metavar="HZ",
+        help=help,
+    )
+
+
+def payload_mass_option(help: str) -> Decorator:
+    """``--payload-mass KG``: the payload on the flange (default 0)."""
+    return click.option(
+        "--payload-mass",
+        type=float,
+        default=0.0,
+        show_default=True,
+        metavar="KG",
+        help=help,
+    )
+
+
+#: ``--friction-eps`` of the commands reading a model.json (its precedence:
+#: :func:`ursafe.detection.modelfile.resolve_friction_eps`).
+FRICTION_EPS_HELP = (
+    "Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: model.json, then config."
+)
+#: ``--observer`` of the commands running the detectors of a thresholds file.
+OBSERVER_LABELS_HELP = "Detector of the thresholds file to run (repeatable). Default: all of them."
+
+
+def friction_eps_option(
+    help: str = FRICTION_EPS_HELP,
+    *,
+    nonnegative: bool = False,
+) -> Decorator:
+    """``--friction-eps RAD/S``: the smooth sign of Eq. (3), ``tanh(qd/eps)``."""
+    return click.option(
+        "--friction-eps",
+        type=click.FloatRange(min=0.0) if nonnegative else float,
+        default=None,
+        metavar="RAD/S",
+        help=help,
+    )
+
+
+# --------------------------------------------------------------------------- models and logs
+
+
+def model_argument(name: str = "model_path") -> Decorator:
+    """The identified ``MODEL.json`` (the first argument of the detection commands)."""
+    return click.argument(name, metavar="MODEL.json", type=FILE)
+
+
+def logs_argument(metavar: str, name: str = "logs") -> Decorator:
+    """One or more logs (HDF5, UR CSV or RTDE CSV)."""
+    return click.argument(name, metavar=metavar, nargs=-1, required=True, type=FILE)
+
+
+def thresholds_option(help: str = "Thresholds JSON.") -> Decorator:
+    """``--thresholds FILE`` (required): the file of ``ursafe thresholds``."""
+    return click.option("--thresholds", "thresholds_path", required=True, type=FILE, help=help)
+
+
+def observer_labels_option(help: str = OBSERVER_LABELS_HELP) -> Decorator:
+    """``--observer LABEL`` (repeatable): which detectors of a thresholds file run."""
+    return click.option("--observer", "observers", multiple=True, metavar="LABEL", help=help)
+
+
+def load_model_and_thresholds(
+    model_path: Path, thresholds_path: Path, friction_eps: float | None = None
+) -> tuple[Any, Any, Any, dict[str, Any]]:
+    """``(model, drive_gains, model_file, thresholds)`` for replaying or monitoring.
+
+    The thresholds file is read first; its ``friction_eps`` (the smooth sign the bounds
+    were computed with) applies unless ``friction_eps`` is given.
+    """
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.detection.pipeline import read_thresholds
+
+    th = read_thresholds(thresholds_path)
+    eps = th.get("friction_eps") if friction_eps is None else friction_eps
+    model, gains, mf = model_dynamics(model_path, friction_eps=eps)
+    return model, gains, mf, th
+
+
+def read_log(path: Path) -> Any:
+    """A log in any of the three formats; the import notes of a CSV log go to stderr."""
+    from ursafe.detection.pipeline import load_any_log
+
+    log, notes = load_any_log(path)
+    for line in notes:
+        progress(line)
+    return log

@@ -49,35 +49,19 @@ CONFIGS = [
 ]
 #: the same with ursafe's in-order socket client (no latest-sample overwrites)
 SOCKET_CONFIGS = [["ndob"], ["ndob", "ndob:beta=5"]]
-PAPER_K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
-PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
-PAPER_F = [
-    [21.256, 12.548, 0.196],
-    [20.221, 13.266, -0.754],
-    [10.378, 4.994, 0.198],
-    [3.575, 1.998, 0.055],
-    [2.491, 2.690, -0.0096],
-    [3.026, 2.298, 0.0425],
-]
 
 
 def _model(d: Path) -> Path:
-    from ursafe.io import write_json
-    from ursafe.model import load_robot
+    from ursafe.testing.models import write_paper_model
 
-    pi = np.array(load_robot().pi_urdf, dtype=float)
-    for i in range(6):
-        pi[14 * i + 10] = PAPER_J[i]
-        pi[14 * i + 11 : 14 * i + 14] = PAPER_F[i]
-    p = d / "model.json"
-    write_json(p, {"pi": pi, "drive_gains": PAPER_K, "urdf": None, "friction_eps": 0.01})
-    return p
+    return write_paper_model(d / "model.json")
 
 
 def _log(seconds: float, seed: int = 0) -> Any:
     """A smooth 500 Hz motion; currents = inverse dynamics / K plus noise."""
     from ursafe.experiment.log import Log
     from ursafe.model import load_robot
+    from ursafe.testing.models import PAPER_DRIVE_GAINS
 
     rng = np.random.default_rng(seed)
     t = np.arange(int(seconds * 500)) * 0.002
@@ -91,7 +75,7 @@ def _log(seconds: float, seed: int = 0) -> Any:
     Y = robot.regressor(q, qd, qdd)
     pi = np.array(robot.pi_urdf, dtype=float)
     tau = np.einsum("nij,j->ni", Y, pi)
-    cur = tau / np.array(PAPER_K) + rng.normal(0, 0.02, tau.shape)
+    cur = tau / np.array(PAPER_DRIVE_GAINS) + rng.normal(0, 0.02, tau.shape)
     return Log(t=t, q=q, qd=qd, current=cur, current_target=cur + rng.normal(0, 0.02, cur.shape))
 
 

@@ -48,16 +48,6 @@ FLEET_REPEATS = 3
 STREAM_STEPS = 400
 OBSERVERS = ("momentum", "ndob", "sliding", "kalman", "filtered")
 
-PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
-PAPER_F = [
-    [21.256, 12.548, 0.196],
-    [20.221, 13.266, -0.754],
-    [10.378, 4.994, 0.198],
-    [3.575, 1.998, 0.055],
-    [2.491, 2.690, -0.0096],
-    [3.026, 2.298, 0.0425],
-]
-
 
 def _model() -> tuple[Any, str]:
     """(DynamicsModel, description)."""
@@ -68,13 +58,11 @@ def _model() -> tuple[Any, str]:
 
         return _PendulumChain(Pendulum1DoF()), "6 closed-form pendulums"
     from ursafe.observers import RobotDynamics
+    from ursafe.testing.models import PAPER_FRICTION_EPS, paper_pi
 
     robot = load_robot()
-    pi = np.array(robot.pi_urdf, dtype=float)
-    for i in range(6):
-        pi[14 * i + 10] = PAPER_J[i]
-        pi[14 * i + 11 : 14 * i + 14] = PAPER_F[i]
-    return RobotDynamics(robot, pi, friction_eps=0.01), "UR10e, URDF + Table 2"
+    pi = paper_pi(robot)
+    return RobotDynamics(robot, pi, friction_eps=PAPER_FRICTION_EPS), "UR10e, URDF + Table 2"
 
 
 class _PendulumChain:

@@ -26,31 +26,13 @@ from click.testing import CliRunner
 ROOT = Path(__file__).resolve().parents[1]
 TRAJECTORY = ROOT / "trajectories" / "N12T30.json"
 
-# the paper's Table 2 / the data README: drive gains, rotor inertia, friction [fv, fc, f0]
-PAPER_K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
-PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
-PAPER_F = [
-    [21.256, 12.548, 0.196],
-    [20.221, 13.266, -0.754],
-    [10.378, 4.994, 0.198],
-    [3.575, 1.998, 0.055],
-    [2.491, 2.690, -0.0096],
-    [3.026, 2.298, 0.0425],
-]
-
 
 def _published_model(tmp_path: Path) -> Path:
-    model = importlib.import_module("ursafe.model")
-    from ursafe.io import write_json
+    """The paper's Table 2 (drive gains, rotor inertia, friction) on the URDF inertials."""
+    importlib.import_module("ursafe.model")
+    from ursafe.testing.models import write_paper_model
 
-    robot = model.load_robot()
-    pi = np.array(robot.pi_urdf, dtype=float)
-    for i in range(6):
-        pi[14 * i + 10] = PAPER_J[i]
-        pi[14 * i + 11 : 14 * i + 14] = PAPER_F[i]
-    p = tmp_path / "published_model.json"
-    write_json(p, {"pi": pi, "drive_gains": PAPER_K, "urdf": None, "friction_eps": 0.01})
-    return p
+    return write_paper_model(tmp_path / "published_model.json")
 
 
 @pytest.fixture(params=["published", "identified"])

@@ -430,31 +430,11 @@ def test_lmi_and_ndob_input_errors(ur10e):
 def _paper_model_json(path):
     """model.json of the UR10e: CAD links + the paper's rotor inertia, friction, gains."""
     from ursafe.model import load_robot
+    from ursafe.testing.models import PAPER_DRIVE_GAINS, paper_pi, write_paper_model
 
     robot = load_robot()
-    pi = robot.pi_urdf.copy()
-    J = [0, 3.7434, 0, 0.0708, 0.2342, 0.4365]
-    fr = [
-        [21.256, 12.548, 0.196],
-        [20.221, 13.266, -0.754],
-        [10.378, 4.994, 0.198],
-        [3.575, 1.998, 0.055],
-        [2.491, 2.690, -0.0096],
-        [3.026, 2.298, 0.0425],
-    ]
-    for i in range(6):
-        pi[14 * i + 10 : 14 * i + 14] = [J[i], *fr[i]]
-    K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
-    doc = {
-        "schema": "ursafe-model/1",
-        "robot": "ur10e",
-        "urdf": None,
-        "pi": pi.tolist(),
-        "drive_gains": K,
-        "friction_eps": 0.01,
-    }
-    path.write_text(json.dumps(doc))
-    return path, robot, pi, np.array(K)
+    write_paper_model(path, robot)
+    return path, robot, paper_pi(robot), np.array(PAPER_DRIVE_GAINS)
 
 
 @pytest.fixture(scope="module")

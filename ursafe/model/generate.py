@@ -15,6 +15,7 @@ import os
 import sys
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import sympy as sp
 
@@ -29,6 +30,11 @@ PACKAGE_MODEL_DIR = Path(__file__).resolve().parent
 def generated_path(name: str) -> Path:
     """Where the committed generated module of robot ``name`` lives."""
     return PACKAGE_MODEL_DIR / f"_generated_{name}.py"
+
+
+def _vector(name: str, args: list[str], exprs: Any, doc: str) -> Function:
+    """A generated function returning one entry per joint, ``out[i] = exprs[i]``."""
+    return Function(name, args, [(f"{i}", e) for i, e in enumerate(exprs)], doc)
 
 
 def _functions(chain: Chain, gravity: tuple[float, float, float]) -> tuple[list[Function], str]:
@@ -49,16 +55,13 @@ def _functions(chain: Chain, gravity: tuple[float, float, float]) -> tuple[list[
             [(f"{i}, {j}", e) for (i, j), e in dyn.M.items()],
             "Lower triangle of M(q) (rotor inertia J included); out[i, j], i >= j.",
         ),
-        Function(
-            "momentum",
-            ["q", "qd", "P"],
-            [(f"{i}", e) for i, e in enumerate(dyn.p)],
-            "Generalised momentum p = M(q) qd (paper Eq. 22).",
+        _vector(
+            "momentum", ["q", "qd", "P"], dyn.p, "Generalised momentum p = M(q) qd (paper Eq. 22)."
         ),
-        Function(
+        _vector(
             "coriolis_transpose",
             ["q", "qd", "P"],
-            [(f"{i}", e) for i, e in enumerate(dyn.CTqd)],
+            dyn.CTqd,
             "C(q, qd)^T qd = dT/dq (paper Eq. 23).",
         ),
         Function(
@@ -69,18 +72,8 @@ def _functions(chain: Chain, gravity: tuple[float, float, float]) -> tuple[list[
             "The momentum observers' model terms in one pass: out[0] = p = M(q) qd"
             " (Eq. 22), out[1] = C^T(q, qd) qd - g(q) (Eq. 23).",
         ),
-        Function(
-            "coriolis",
-            ["q", "qd", "P"],
-            [(f"{i}", e) for i, e in enumerate(dyn.Cqd)],
-            "C(q, qd) qd (paper Eq. 1).",
-        ),
-        Function(
-            "gravity",
-            ["q", "P"],
-            [(f"{i}", e) for i, e in enumerate(dyn.g)],
-            "Gravity torque g(q) (paper Eq. 1).",
-        ),
+        _vector("coriolis", ["q", "qd", "P"], dyn.Cqd, "C(q, qd) qd (paper Eq. 1)."),
+        _vector("gravity", ["q", "P"], dyn.g, "Gravity torque g(q) (paper Eq. 1)."),
         Function(
             "friction",
             ["qd", "sg", "P"],

@@ -271,9 +271,3 @@ def robot_limits(chain: Any, qdd_max: Any = HARD_QDD_MAX) -> Limits:
     qd = np.where(np.isfinite(qd), qd, 2 * np.pi)
     qdd = np.broadcast_to(np.asarray(qdd_max, dtype=float), q_min.shape).copy()
     return Limits(q_min, q_max, qd, qdd)
-
-
-def limits_from_config(cfg: Mapping[str, Any], where: str = "[trajectory]") -> Limits:
-    """The limits of a config's ``[trajectory]`` section (or of that section itself)."""
-    section = cfg.get("trajectory", cfg)
-    return Limits.from_mapping(section, where=where)

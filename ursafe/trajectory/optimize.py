@@ -103,7 +103,7 @@ class OptimizeSettings:
     max_refine: int = 3  # re-solves with violating fine-grid instants added
     max_rounds: int = 10  # SLSQP restarts from its own result (see below)
     round_tol: float = 2e-3  # stop the rounds when log cond gains less than this
-    workers: int = 1  # starts run in parallel (0: every usable core); see _optimize
+    workers: int = 1  # starts run in parallel (0: every usable core); see _run_starts
     prune: bool = True  # stop a start that cannot beat the best of the earlier ones
     time_budget: float | None = None  # s of wall time; then no new start, the others stop
 
@@ -337,6 +337,7 @@ def _now_iso() -> str:
     return _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
 
 
+@single_threaded_blas()  # small matrices: one BLAS thread is faster and deterministic
 def optimize_trajectory(
     regressor: Regressor,
     limits: Limits,
@@ -352,18 +353,6 @@ def optimize_trajectory(
     seeded starts; its limits hold on the ``check_dt`` grid with polished maxima.
     ``base_info`` (e.g. the base-column choice) is recorded in the provenance.
     """
-    with single_threaded_blas():
-        return _optimize(regressor, limits, q0, settings, progress, base_info)
-
-
-def _optimize(
-    regressor: Regressor,
-    limits: Limits,
-    q0: Any,
-    settings: OptimizeSettings | None = None,
-    progress: Progress | None = None,
-    base_info: dict[str, Any] | None = None,
-) -> OptimizeResult:
     s = settings or OptimizeSettings()
     s.validate()
     q0 = np.asarray(q0, dtype=float).reshape(-1)

@@ -176,15 +176,13 @@ def monitor_cmd(
     """
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
-    from ursafe.live.rtde import check_robot_model, require_ur_rtde
+    from ursafe.live.rtde import check_robot_model
 
     _check_output(record_path)
     config = load_cli_config(config_path)
     lcfg = config.get("live", {})
     dcfg = config.get("detection", {})
-    client = client or str(lcfg.get("client", "ur_rtde"))
-    if client == "ur_rtde":
-        require_ur_rtde()
+    client = _client(client, lcfg)
     model, gains, mf, th = load_model_and_thresholds(model_path, thresholds_path)
     robot = str(getattr(mf, "robot", "ur10e"))
     det = LiveDetector(
@@ -242,7 +240,7 @@ def monitor_cmd(
                 f"{','.join(map(str, ev.joints))}, peak {ev.peak:.1f} N m (joint {ev.peak_joint})"
             )
 
-    src = _source(client, host, frequency or float(lcfg.get("frequency", 500.0)))
+    src = _source(client, host, frequency, lcfg)
     _stop_on_sigterm()
     res = run_live(
         src,
@@ -274,7 +272,19 @@ def _stop_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _term)
 
 
-def _source(client: str, host: str, frequency: float) -> Any:
+def _client(client: str | None, lcfg: dict[str, Any]) -> str:
+    """``--client``, else ``[live] client``; ur_rtde must then be installed."""
+    client = client or str(lcfg.get("client", "ur_rtde"))
+    if client == "ur_rtde":
+        from ursafe.live.rtde import require_ur_rtde
+
+        require_ur_rtde()
+    return client
+
+
+def _source(client: str, host: str, frequency: float | None, lcfg: dict[str, Any]) -> Any:
+    """The RTDE source at ``--frequency``, else ``[live] frequency`` (500 Hz)."""
+    frequency = frequency or float(lcfg.get("frequency", 500.0))
     if client == "socket":
         from ursafe.live.rtde_socket import SocketRTDESource
 
@@ -397,15 +407,12 @@ def record_cmd(
     --idle-exit; a lost connection is reported and retried.
     """
     from ursafe.live.monitor import run_live
-    from ursafe.live.rtde import require_ur_rtde
 
     _check_output(output)
     config = load_cli_config(config_path)
     lcfg = config.get("live", {})
-    client = client or str(lcfg.get("client", "ur_rtde"))
-    if client == "ur_rtde":
-        require_ur_rtde()
-    src = _source(client, host, frequency or float(lcfg.get("frequency", 500.0)))
+    client = _client(client, lcfg)
+    src = _source(client, host, frequency, lcfg)
     payload = [0.0]
 
     def make(path: Path) -> Any:

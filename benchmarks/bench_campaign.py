@@ -21,8 +21,10 @@ import time
 from pathlib import Path
 
 from ursafe.config import load_config
-from ursafe.detection.campaign import CampaignSettings, run_campaign, write_campaign
+from ursafe.detection.campaign_plan import CampaignSettings
 from ursafe.pipeline import run_identify
+from ursafe.workflows.evaluate import run_campaign
+from ursafe.workflows.evaluate_report import write_campaign
 
 N_COLLISIONS = 200
 

@@ -113,7 +113,10 @@ def run() -> list[dict]:
         return [{"name": "monitor", "value": float("nan"), "unit": "ms",
                  "note": "ur_rtde not installed (pip install 'ursafe[robot]')"}]  # fmt: skip
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import build_thresholds, parse_spec, read_thresholds
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.specs import parse_spec
+    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds_fit import build_thresholds
     from ursafe.experiment.log import write_log
     from ursafe.io import write_json
     from ursafe.live.detector import LiveDetector
@@ -132,7 +135,11 @@ def run() -> list[dict]:
         free = log.select(slice(0, 2500))
         labels = sorted({lab for c in CONFIGS + SOCKET_CONFIGS for lab in c})
         doc = build_thresholds(
-            model, gains, [("free", free)], [parse_spec(s) for s in labels], margin=0.5
+            model,
+            gains,
+            [("free", free)],
+            [parse_spec(s) for s in labels],
+            DetectionSettings(margin=0.5),
         )
         write_json(d / "th.json", doc)
         th = read_thresholds(d / "th.json")

@@ -125,7 +125,7 @@ def _converted_log(b: Build) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
         qd = 0.6 * w * np.cos(np.outer(t, w))
         cur = 2.0 * np.sin(np.outer(t, w + 0.05)) + rng.normal(0, 0.05, (N, 6))
         return t, q, qd, cur * CPP_K, f"synthetic ({N} samples, 100 Hz; no C++ log)"
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
     from ursafe.experiment.log import Log, write_log
 
     t, q, qd, cur = read_cpp_log(b.log)

@@ -27,13 +27,12 @@ from ursafe.detection import (
     evaluate,
     ur_baseline,
 )
+from ursafe.detection.engine import detect_log
 from ursafe.detection.modelfile import load_identified_model, read_model_file
-from ursafe.detection.pipeline import (
-    build_thresholds,
-    detect_log,
-    parse_spec,
-    read_thresholds,
-)
+from ursafe.detection.settings import DetectionSettings
+from ursafe.detection.specs import parse_spec
+from ursafe.detection.thresholds_file import read_thresholds
+from ursafe.detection.thresholds_fit import build_thresholds
 from ursafe.errors import InputError
 from ursafe.io import write_json
 from ursafe.observers import TwoLinkPlanar, make_observer
@@ -397,6 +396,8 @@ def sim_logs() -> dict[str, SimLog]:
     }
 
 
+#: the debounce detect_log took when none was given, before DetectionSettings
+S1 = DetectionSettings(min_samples=1)
 DETECTORS = ["ndob:beta=30,qd_max=[3,3]", "ndob:beta=5,qd_max=[3,3]", "momentum:gain=[40,40]"]
 
 
@@ -408,11 +409,13 @@ def test_simulated_collisions_detected(sim_logs):
     model = identified_arm()
     specs = [parse_spec(s) for s in DETECTORS]
     free = [("free_a", sim_logs["free_a"])]
-    doc = build_thresholds(model, GAINS, free, specs, margin=0.1, abs_margin=0.1, config={})
+    settings = DetectionSettings(margin=0.1, abs_margin=0.1)
+    doc = build_thresholds(model, GAINS, free, specs, settings, config={})
     th = _parsed(doc)
-    same, _ = detect_log(model, GAINS, sim_logs["free_a"], th)
+    same = detect_log(model, GAINS, sim_logs["free_a"], th, S1)[0].to_dict()
     assert same["events"] == []
-    report, est = detect_log(model, GAINS, sim_logs["collisions"], th, merge_gap=0.2)
+    rep, est = detect_log(model, GAINS, sim_logs["collisions"], th, S1.replace(merge_gap=0.2))
+    report = rep.to_dict()
     gt = report["ground_truth"]["combined"]
     assert gt["n_collisions"] == 3 and gt["missed"] == 0, gt
     assert gt["false_positives"] == 0, gt
@@ -424,7 +427,7 @@ def test_simulated_collisions_detected(sim_logs):
         assert report["ground_truth"]["per_detector"][lab]["missed"] == 0
     # times in the log's own time base
     assert report["events"][0]["t_start"] > 37.0
-    free, _ = detect_log(model, GAINS, sim_logs["free_b"], th, merge_gap=0.2)
+    free = detect_log(model, GAINS, sim_logs["free_b"], th, S1.replace(merge_gap=0.2))[0].to_dict()
     assert free["events"] == []
     assert free["ground_truth"]["combined"]["false_positives"] == 0
     # the Eq. 38 baseline is reported beside (no thresholds for it in this file)

@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ursafe.detection.campaign import _late_or_fp
-from ursafe.detection.dynamic import _undominated, fit_envelope, motion_features
+from ursafe.detection.bounds import StaticThresholds, Thresholds, motion_features
+from ursafe.detection.dynamic import _undominated, fit_envelope
 from ursafe.detection.events import detect_events
-from ursafe.detection.pipeline import parse_dual, parse_spec
-from ursafe.detection.thresholds import Thresholds
+from ursafe.detection.specs import parse_dual, parse_spec
 from ursafe.errors import InputError
 from ursafe.observers import BandPassObserver, Pendulum1DoF, make_observer
+from ursafe.workflows.evaluate import _late_or_fp
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -193,7 +193,7 @@ def test_dynamic_thresholds_file_round_trip_and_events():
     ev = detect_events(t, bumped, lo, hi, warmup=1.0)
     assert len(ev) == 1 and ev[0].joints == [2]
     # the static path is unchanged
-    st = Thresholds(lower=th.lower, upper=th.upper, min=th.min, max=th.max)
+    st = StaticThresholds(lower=th.lower, upper=th.upper, min=th.min, max=th.max)
     assert st.bounds(t, qd) == (st.lower, st.upper) and "kind" not in st.to_dict()
     bad = th.to_dict()
     bad["dynamic"]["coef_upper"] = [[1.0, -1.0, 0.0]] * 2
@@ -395,8 +395,9 @@ def test_campaign_tiny_deterministic(identified, tmp_path):
     """6 collisions on the 10 s trajectory (3 slots per run): the library result and the
     CLI's files agree for a seed; shapes of every output."""
     from ursafe.config import load_config
-    from ursafe.detection.campaign import CampaignSettings, plan_campaign, run_campaign
+    from ursafe.detection.campaign_plan import CampaignSettings, plan_campaign
     from ursafe.model import load_robot
+    from ursafe.workflows.evaluate import run_campaign
 
     cfg_path = tmp_path / "tiny.toml"
     cfg_path.write_text(TINY)

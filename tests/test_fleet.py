@@ -12,7 +12,10 @@ import pytest
 from click.testing import CliRunner
 
 from ursafe.detection import Thresholds
-from ursafe.detection.pipeline import build_thresholds, detect_log, detect_logs, parse_spec
+from ursafe.detection.engine import detect_log, detect_logs
+from ursafe.detection.settings import DetectionSettings
+from ursafe.detection.specs import parse_spec
+from ursafe.detection.thresholds_fit import build_thresholds
 from ursafe.errors import InputError
 from ursafe.io import write_json
 from ursafe.observers import LogTerms, TwoLinkPlanar, make_observer
@@ -31,6 +34,9 @@ PARAMS = {
     "filtered": {"cutoff": 15.0},
     "bandpass": {},
 }
+
+#: the debounce detect_log took when none was given, before DetectionSettings
+S1 = DetectionSettings(min_samples=1)
 
 
 def _observer(label: str, model):
@@ -218,7 +224,8 @@ def detection_setup():
     model = TwoLinkPlanar()
     specs = [parse_spec(s) for s in ("momentum:gain=[40,40]", "kalman", "sliding")]
     free = [(f"free{s}", _log(100 + s, 3000, model)) for s in range(2)]
-    doc = build_thresholds(model, GAINS, free, specs, margin=0.3, abs_margin=0.5, config={})
+    settings = DetectionSettings(margin=0.3, abs_margin=0.5)
+    doc = build_thresholds(model, GAINS, free, specs, settings, config={})
     th = dict(doc)
     th["detectors"] = {k: Thresholds.from_dict(v) for k, v in doc["detectors"].items()}
     logs = {
@@ -232,11 +239,14 @@ def detection_setup():
 def test_detect_logs_equals_detect_log(detection_setup):
     model, _, th, logs = detection_setup
     names = list(logs)
-    many = detect_logs(model, GAINS, list(logs.values()), th, log_names=names, with_estimates=True)
+    many = detect_logs(
+        model, GAINS, list(logs.values()), th, S1, log_names=names, with_estimates=True
+    )
+    many = [(r.to_dict(), e) for r, e in many]
     assert [r["log"] for r, _ in many] == names
     for (report, est), name in zip(many, names, strict=True):
-        single, est1 = detect_log(model, GAINS, logs[name], th, log_name=name)
-        _same(report, single)
+        single, est1 = detect_log(model, GAINS, logs[name], th, S1, log_name=name)
+        _same(report, single.to_dict())
         assert list(est) == list(est1)
         for lab in est1:
             _close(est[lab], est1[lab])
@@ -244,8 +254,8 @@ def test_detect_logs_equals_detect_log(detection_setup):
     assert many[0][0]["first_detection"] is None
     assert many[1][0]["ground_truth"]["combined"]["missed"] == 0
     assert many[2][0]["first_detection"] is not None
-    reports = detect_logs(model, GAINS, list(logs.values()), th, log_names=names, workers=2)
-    assert reports == [r for r, _ in many]
+    reports = detect_logs(model, GAINS, list(logs.values()), th, S1, log_names=names, workers=2)
+    assert [r.to_dict() for r in reports] == [r for r, _ in many]
 
 
 def test_detect_logs_reports_a_bad_log_and_goes_on(detection_setup):
@@ -253,11 +263,14 @@ def test_detect_logs_reports_a_bad_log_and_goes_on(detection_setup):
     bad = _Log(logs["free.h5"].t, logs["free.h5"].q, logs["free.h5"].qd, np.zeros((5, 3)))
     seq = [logs["free.h5"], bad, logs["push.h5"]]
     with pytest.raises(InputError, match="b.h5: current has shape"):
-        detect_logs(model, GAINS, seq, th, log_names=["a.h5", "b.h5", "c.h5"])
-    out = detect_logs(model, GAINS, seq, th, log_names=["a.h5", "b.h5", "c.h5"], errors="report")
+        detect_logs(model, GAINS, seq, th, S1, log_names=["a.h5", "b.h5", "c.h5"])
+    out = detect_logs(
+        model, GAINS, seq, th, S1, log_names=["a.h5", "b.h5", "c.h5"], errors="report"
+    )
+    out = [r.to_dict() for r in out]
     assert out[1] == {"log": "b.h5", "error": out[1]["error"], "exit_code": 4}
     assert "current has shape (5, 3)" in out[1]["error"]
-    _same(out[0], detect_log(model, GAINS, logs["free.h5"], th, log_name="a.h5")[0])
+    _same(out[0], detect_log(model, GAINS, logs["free.h5"], th, S1, log_name="a.h5")[0].to_dict())
     assert out[2]["first_detection"] is not None
 
 

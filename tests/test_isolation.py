@@ -307,7 +307,7 @@ def test_thresholds_false_alarm_rate_and_detect_fields(identified, logs):
 
 
 def test_campaign_identification_stats_count_what_they_say():
-    from ursafe.detection.campaign import _identification_stats
+    from ursafe.workflows.evaluate_report import identification_stats as _identification_stats
 
     def row(kind, true_link, iso, excl, force, est, detected=True):
         return {

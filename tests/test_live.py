@@ -162,8 +162,12 @@ def sim(tmp_path_factory):
 def test_live_detector_equals_detect_log(sim):
     """Without the network: the streaming detector on a log == ``detect_log`` on it
     (static, dynamic thresholds and the Eq. 38 baseline)."""
+    from ursafe.detection.engine import detect_log
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import build_thresholds, detect_log, parse_spec, read_thresholds
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.specs import parse_spec
+    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds_fit import build_thresholds
     from ursafe.experiment.log import read_log
     from ursafe.io import write_json
     from ursafe.live.detector import LiveDetector
@@ -171,13 +175,15 @@ def test_live_detector_equals_detect_log(sim):
     model, gains, mf = model_dynamics(sim["model"])
     free, log = read_log(sim["free"]), read_log(sim["coll"])
     specs = [parse_spec(s) for s in ("momentum@dynamic", "filtered", "ur")]
-    doc = build_thresholds(model, gains, [("free", free)], specs, margin=0.05, pi=mf.pi)
+    doc = build_thresholds(
+        model, gains, [("free", free)], specs, DetectionSettings(margin=0.05), pi=mf.pi
+    )
     p = sim["dir"] / "th_dyn.json"
     write_json(p, doc)
     th = read_thresholds(p)
     labels = ["momentum@dynamic", "filtered", "ur"]
-    report, _ = detect_log(model, gains, log, th, labels=labels, merge_gap=0.2, warmup=1.0,
-                           min_samples=3)  # fmt: skip
+    settings = DetectionSettings(merge_gap=0.2, warmup=1.0, min_samples=3)
+    report = detect_log(model, gains, log, th, settings, labels=labels)[0].to_dict()
     det = LiveDetector(model, gains, th, labels=labels, merge_gap=0.2, warmup=1.0, min_samples=3)
     for k in range(log.n_samples):
         det.step(log.t[k], log.q[k], log.qd[k], log.current[k], log.current_target[k])

@@ -107,7 +107,7 @@ def test_bag_imports_to_the_same_log_as_hdf5(tmp_path, plugin):
     single = next(bag.glob("*.db3" if plugin == StoragePlugin.SQLITE3 else "*.mcap"))
     c, _ = import_bag(single)
     np.testing.assert_array_equal(c.q, a.q)
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
 
     d, notes = load_any_log(bag)
     np.testing.assert_array_equal(d.current, a.current) and notes

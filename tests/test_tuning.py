@@ -371,7 +371,8 @@ def test_ndob_matrix_gain_streaming_equals_batch(structure, rng):
 
 
 def test_ndob_lmi_detector_spec(ur10e):
-    from ursafe.detection.pipeline import make_detector, parse_spec
+    from ursafe.detection.estimates import make_detector
+    from ursafe.detection.specs import parse_spec
 
     model, _ = ur10e
     spec = parse_spec("ndob:gain=lmi,beta=[30,30,30,10,10,10]")
@@ -577,7 +578,7 @@ def test_real_jointwise_logs(real_data, tmp_path):
     assert all(n > 4000 for n in res["tau_um_samples"])
     doc = tomllib.loads(out.read_text())["observers"]["kalman"]
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
 
     model, gains, _ = model_dynamics(mpath)
     obs = make_observer("kalman", model, **doc)

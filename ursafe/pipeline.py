@@ -545,15 +545,13 @@ def run_detection(
     SPEC string, see ``ursafe simulate --help``). Detectors: ``[detection] observers``
     and the Eq. (38) baseline.
     """
+    from ursafe.detection.engine import detect_log, event_objects
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import (
-        build_thresholds,
-        detect_log,
-        event_objects,
-        parse_spec,
-        read_thresholds,
-    )
     from ursafe.detection.plots import plot_estimates
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.specs import parse_spec
+    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds_fit import build_thresholds
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate
@@ -595,9 +593,11 @@ def run_detection(
         gains,
         free,
         specs,
-        margin=tc.get("margin", 0.1),
-        abs_margin=tc.get("abs_margin", 0.0),
-        warmup=tc.get("warmup", 1.0),
+        DetectionSettings(
+            margin=tc.get("margin", 0.1),
+            abs_margin=tc.get("abs_margin", 0.0),
+            threshold_warmup=tc.get("warmup", 1.0),
+        ),
         config=cfg,
         model_path=str(model_path),
         pi=mf.pi,
@@ -634,13 +634,16 @@ def run_detection(
             gains,
             log,
             th,
-            merge_gap=dc.get("merge_gap", 0.2),
-            warmup=dc.get("warmup", 1.0),
-            tolerance=dc.get("tolerance", 0.5),
-            min_samples=dc.get("min_samples", 3),
+            DetectionSettings(
+                merge_gap=dc.get("merge_gap", 0.2),
+                warmup=dc.get("warmup", 1.0),
+                tolerance=dc.get("tolerance", 0.5),
+                min_samples=dc.get("min_samples", 3),
+            ),
             log_name=name,
             pi=mf.pi,
         )
+        rep = rep.to_dict()
         reports[name] = rep
         write_json(outdir / "detect" / f"{name}-events.json", rep)
         if name != "free-check":
@@ -681,7 +684,7 @@ def _short_eval(ev: dict[str, Any]) -> dict[str, Any]:
 
 def _check_run_specs(cfg: dict[str, Any]) -> None:
     """Parse the collision and detector specs of ``[run]`` / ``[detection]`` up front."""
-    from ursafe.detection.pipeline import parse_spec
+    from ursafe.detection.specs import parse_spec
     from ursafe.experiment.collisions import parse_collision
 
     for key, section, parse in (

@@ -115,7 +115,8 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 
 def _replay(model, gains, log, spec_text: str, config, where: str):
     from ursafe.detection.baseline import ur_baseline
-    from ursafe.detection.pipeline import make_detector, parse_spec
+    from ursafe.detection.estimates import make_detector
+    from ursafe.detection.specs import parse_spec
 
     spec = parse_spec(spec_text)
     if spec.name == "ur":
@@ -165,7 +166,8 @@ def _first_crossings(t, est, th, t_from: float, cfg) -> tuple[list[float | None]
 
 def _step_times(model, gains, log, cfg, n_steps: int = 1500) -> dict[str, float]:
     """Mean streaming step time (ms) of each observer on the first samples of a log."""
-    from ursafe.detection.pipeline import make_detector, parse_spec
+    from ursafe.detection.estimates import make_detector
+    from ursafe.detection.specs import parse_spec
 
     out = {}
     k = min(n_steps, log.t.size - 1)
@@ -184,7 +186,8 @@ def _step_times(model, gains, log, cfg, n_steps: int = 1500) -> dict[str, float]
 
 def _batch_times(model, gains, log, cfg, repeats: int = 3) -> dict[str, float]:
     """Batch replay time per sample (us), model terms included; best of ``repeats``."""
-    from ursafe.detection.pipeline import make_detector, parse_spec
+    from ursafe.detection.estimates import make_detector
+    from ursafe.detection.specs import parse_spec
 
     out = {}
     for name in PAPER_TABLE3:

@@ -20,10 +20,8 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress, with_robot
-from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
-from ursafe.detection.thresholds import OUTLIER_RATIO
-from ursafe.errors import EXIT_COLLISION, EXIT_OK, InputError
+from ursafe.cli.common import handle_errors, jsonable, load_cli_config, progress, with_robot
+from ursafe.errors import InputError
 
 
 def _config(path: Path | None) -> dict[str, Any]:
@@ -40,7 +38,7 @@ def _load_model(path: Path, friction_eps: float | None) -> tuple[Any, Any, Any]:
 
 def _read_log(path: Path) -> Any:
     """Read a log (monkeypatched in tests)."""
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
 
     log, notes = load_any_log(path)
     for line in notes:
@@ -205,30 +203,24 @@ def thresholds_cmd(
     --false-alarm-rate the bounds are chosen for that rate instead (at least 10 blocks
     of collision-free data: several runs of the task, or --block to cut them).
     """
-    from ursafe.detection.baseline import BASELINE_NAME
-    from ursafe.detection.false_alarm import parse_rate
-    from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.thresholds_fit import build_thresholds
     from ursafe.io import write_json
 
     config = _config(config_path)
-    tcfg = config.get("thresholds", {})
-    dcfg = config.get("detection", {})
-    margin = float(tcfg.get("margin", 0.1)) if margin is None else margin
-    abs_margin = float(tcfg.get("abs_margin", 0.0)) if abs_margin is None else abs_margin
-    warmup = float(tcfg.get("warmup", 1.0)) if warmup is None else warmup
-    kind = threshold_kind or str(tcfg.get("kind", "static"))
-    rate_text = tcfg.get("false_alarm_rate", "") if false_alarm_rate is None else false_alarm_rate
-    rate = parse_rate(rate_text) if str(rate_text).strip() else None
-    block = float(tcfg.get("block", 0.0)) if block is None else block
-    if not block >= 0:
-        raise InputError(f"--block must be >= 0 s, got {block}")
-    phases = int(tcfg.get("false_alarm_phases", 1)) if phases is None else phases
-    if phases < 1:
-        raise InputError(f"--phases must be >= 1, got {phases}")
-    specs_text = list(observers) or ([] if duals else list(dcfg.get("observers", ["ndob"])))
-    dual_pairs = [parse_dual(d) for d in (duals or ([] if observers else dcfg.get("dual", [])))]
-    specs_text = list(dict.fromkeys([*specs_text, *(s for pair in dual_pairs for s in pair)]))
-    specs = [parse_spec(s) for s in specs_text]
+    settings = DetectionSettings.from_config(
+        config,
+        margin=margin,
+        abs_margin=abs_margin,
+        threshold_warmup=warmup,
+        threshold_kind=threshold_kind,
+        false_alarm_rate=false_alarm_rate,
+        block=block,
+        false_alarm_phases=phases,
+    )
+    if allow_outliers:
+        settings = settings.replace(outlier_ratio=None)
+    specs, dual_pairs = settings.threshold_detectors(observers, duals)
     eps = _friction_eps(friction_eps, model_path, config)
     model, gains, pi = _load_model(model_path, eps)
     loaded = []
@@ -236,31 +228,19 @@ def thresholds_cmd(
         progress(f"reading {p}")
         loaded.append((str(p), _read_log(p)))
         _same_robot(model_path, loaded[-1][1], p)
-    auto_baseline = bool(dcfg.get("baseline", True)) and not observers and not duals
-    if auto_baseline and all(getattr(lg, "current_target", None) is not None for _, lg in loaded):
-        specs.append(parse_spec(BASELINE_NAME))
+    if settings.adds_baseline(observers, duals, [lg for _, lg in loaded]):
+        specs.append(settings.baseline_spec())
     progress(f"replaying {len(loaded)} log(s) through {', '.join(s.label for s in specs)}")
     doc = build_thresholds(
         model,
         gains,
         loaded,
         specs,
-        margin=margin,
-        abs_margin=abs_margin,
-        warmup=warmup,
+        settings,
         config=config,
         model_path=str(model_path),
         pi=pi,
-        kind=kind,
-        qdd_cutoff=float(tcfg.get("qdd_cutoff", 30.0)),
         dual=dual_pairs,
-        outlier_ratio=None if allow_outliers else OUTLIER_RATIO,
-        false_alarm_rate=rate,
-        block=block or None,
-        min_samples=int(dcfg.get("min_samples", 1)),
-        bootstrap=int(tcfg.get("false_alarm_bootstrap", 200)),
-        seed=int(tcfg.get("false_alarm_seed", 0)),
-        phases=phases,
     )
     write_json(output, doc)
     if as_json:
@@ -378,30 +358,16 @@ def detect_cmd(
     """
     if len(log_paths) > 1 and plot_path is not None:
         raise click.UsageError("--plot draws one log: give one LOG with --plot")
-    from ursafe.detection.isolation import IsolationSettings
-    from ursafe.detection.pipeline import detect_log, parse_dual, read_thresholds
+    from ursafe.detection.engine import detect_log
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.thresholds_file import read_thresholds
 
     config = _config(config_path)
-    iso = IsolationSettings.from_config(config.get("isolation", {}))
-    dcfg = config.get("detection", {})
-    merge_gap = float(dcfg.get("merge_gap", 0.2)) if merge_gap is None else merge_gap
-    warmup = float(dcfg.get("warmup", 1.0)) if warmup is None else warmup
-    tolerance = float(dcfg.get("tolerance", 0.5)) if tolerance is None else tolerance
+    settings = DetectionSettings.from_config(
+        config, merge_gap=merge_gap, warmup=warmup, tolerance=tolerance
+    )
     th = read_thresholds(thresholds_path)
-    if duals:
-        combos: list[list[str]] | None = [parse_dual(d) for d in duals]
-        for c in combos or []:
-            missing = [lab for lab in c if lab not in th["detectors"]]
-            if missing:
-                raise InputError(
-                    f"--dual {','.join(c)}: no thresholds for {', '.join(map(repr, missing))} "
-                    f"in {thresholds_path} (it has {', '.join(map(repr, th['detectors']))})"
-                )
-    elif th.get("dual"):
-        combos = None  # the file's
-    else:
-        combos = [parse_dual(d) for d in dcfg.get("dual", [])]
-        combos = [c for c in combos if all(lab in th["detectors"] for lab in c)]
+    combos = settings.detect_combos(th, duals)
     if friction_eps is None:
         eps = th.get("friction_eps")
     else:
@@ -409,52 +375,37 @@ def detect_cmd(
     model, gains, pi = _load_model(model_path, eps)
     if len(log_paths) > 1:
         _detect_many(
-            model, gains, pi, log_paths, th, observers, combos, merge_gap, warmup, tolerance,
-            int(dcfg.get("min_samples", 3)), workers, as_json, dcfg, model_path, iso,
+            model, gains, pi, log_paths, th, observers, combos, settings, workers, as_json,
+            model_path,
         )  # fmt: skip
         return
     log_path = log_paths[0]
     progress(f"reading {log_path}")
     log = _read_log(log_path)
     _same_robot(model_path, log, log_path)
-    report, est = detect_log(
+    rep, est = detect_log(
         model,
         gains,
         log,
         th,
+        settings,
         labels=list(observers) or None,
-        merge_gap=merge_gap,
-        warmup=warmup,
-        tolerance=tolerance,
-        min_samples=int(dcfg.get("min_samples", 3)),
         log_name=str(log_path),
         pi=pi,
         combos=combos,
-        min_coverage=float(dcfg.get("min_coverage", DEFAULT_MIN_COVERAGE)),
-        max_gap_samples=int(dcfg.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
-        isolation=iso,
     )
+    report = rep.to_dict()
     for w in report["warnings"]:
         progress(f"warning: {w}")
     if plot_path is not None:
         _plot(plot_path, log, est, th, report, joints)
         progress(f"wrote {plot_path}")
     if as_json:
-        click.echo(json.dumps(_jsonable(report), indent=2))
+        click.echo(json.dumps(jsonable(report), indent=2))
     else:
         for line in _summary(report):
             click.echo(line)
-    sys.exit(report_exit_code(report))
-
-
-def report_exit_code(report: dict[str, Any]) -> int:
-    """Exit code of one evaluated log's report: 1 if any detector found a collision, else 0."""
-    found = bool(report.get("events")) or any(
-        c.get("events") for c in (report.get("combos") or {}).values()
-    )
-    base = report.get("baseline") or {}
-    found = found or bool(base.get("thresholded") and base.get("events"))
-    return EXIT_COLLISION if found else EXIT_OK
+    sys.exit(rep.exit_code)
 
 
 def _detect_many(
@@ -465,18 +416,13 @@ def _detect_many(
     th: dict[str, Any],
     observers: tuple[str, ...],
     combos: list[list[str]] | None,
-    merge_gap: float,
-    warmup: float,
-    tolerance: float,
-    min_samples: int,
+    settings: Any,
     workers: int,
     as_json: bool,
-    dcfg: dict[str, Any],
     model_path: Path,
-    iso: Any = None,
 ) -> None:
     """``detect`` over several logs: one report each, exit code the most severe."""
-    from ursafe.detection.pipeline import detect_logs
+    from ursafe.detection.engine import detect_logs
     from ursafe.errors import EXIT_BAD_INPUT, EXIT_OK, UrsafeError, most_severe
 
     entries: list[dict[str, Any]] = [{"file": str(p)} for p in log_paths]
@@ -498,32 +444,26 @@ def _detect_many(
         gains,
         logs,
         th,
+        settings,
         labels=list(observers) or None,
-        merge_gap=merge_gap,
-        warmup=warmup,
-        tolerance=tolerance,
-        min_samples=min_samples,
         log_names=[str(log_paths[k]) for k in idx],
         pi=pi,
         combos=combos,
-        min_coverage=float(dcfg.get("min_coverage", DEFAULT_MIN_COVERAGE)),
-        max_gap_samples=int(dcfg.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
-        isolation=iso,
         workers=workers,
         errors="report",
     )
     for k, rep in zip(idx, reports, strict=True):
-        if "error" in rep:
-            entries[k].update(exit_code=rep["exit_code"], error=rep["error"])
+        if rep.error is not None:
+            entries[k].update(exit_code=rep.exit_code, error=rep.error)
         else:
-            entries[k].update(exit_code=report_exit_code(rep), report=rep)
+            entries[k].update(exit_code=rep.exit_code, report=rep.to_dict())
     for e in entries:
         for w in e.get("report", {}).get("warnings", []):
             progress(f"warning: {e['file']}: {w}")
         if "error" in e:
             progress(f"error: {e['error']}")
     if as_json:
-        click.echo(json.dumps(_jsonable(entries), indent=2))
+        click.echo(json.dumps(jsonable(entries), indent=2))
     else:
         for e in entries:
             if "report" in e:
@@ -544,8 +484,8 @@ def _plot(
     report: dict[str, Any],
     joints: str | None,
 ) -> None:
+    from ursafe.detection.engine import event_objects
     from ursafe.detection.events import collision_intervals
-    from ursafe.detection.pipeline import event_objects
     from ursafe.detection.plots import plot_estimates
 
     sel = None
@@ -585,13 +525,6 @@ def _event_note(e: dict[str, Any]) -> str:
     if f.get("peak") is not None and f.get("valid"):
         out += f", |F| {f['peak']:.0f} N"
     return out
-
-
-def _jsonable(obj: Any) -> Any:
-    """Plain JSON types (NumPy scalars and arrays converted)."""
-    return json.loads(
-        json.dumps(obj, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
-    )
 
 
 def _summary(report: dict[str, Any]) -> list[str]:

@@ -1,5 +1,5 @@
 """CLI: ``ursafe evaluate``, Monte Carlo detection statistics on the simulator
-(thin layer over :mod:`ursafe.detection.campaign`)."""
+(thin layer over :mod:`ursafe.workflows.evaluate`)."""
 
 from __future__ import annotations
 
@@ -116,20 +116,19 @@ def evaluate_cmd(
     the true one, the estimated against the true peak force, the smallest detected
     force; with --false-alarm-rate, the thresholds' stated rate.
     """
-    from ursafe.detection.campaign import CampaignSettings, run_campaign, write_campaign
+    from ursafe.detection.campaign_plan import CampaignSettings
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.workflows.evaluate import run_campaign
+    from ursafe.workflows.evaluate_report import write_campaign
 
     if collisions is not None and collisions < 1:
         raise InputError(f"--collisions must be >= 1, got {collisions}")
     if seed is not None and seed < 0:
         raise InputError(f"--seed must be >= 0, got {seed}")
     cfg = load_cli_config(config_path)
-    if threshold_kind is not None:
-        cfg = {**cfg, "thresholds": {**cfg.get("thresholds", {}), "kind": threshold_kind}}
-    section = dict(cfg.get("evaluate", {}))
-    if detectors and not duals:
-        section["dual"] = []
+    detection = DetectionSettings.from_config(cfg, threshold_kind=threshold_kind)
     settings = CampaignSettings.from_config(
-        section,
+        cfg.get("evaluate", {}),
         collisions=collisions,
         seed=seed,
         detectors=list(detectors) or None,
@@ -144,7 +143,9 @@ def evaluate_cmd(
         model_path = run_identify(cfg, outdir / "identify", progress).model_path
     elif not model_path.is_file():
         raise InputError(f"{model_path}: model file not found")
-    res = run_campaign(model_path, settings, cfg, outdir=outdir, progress=progress)
+    res = run_campaign(
+        model_path, settings, cfg, outdir=outdir, progress=progress, detection=detection
+    )
     paths = write_campaign(res, outdir)
     rows = res.table()
     if as_json:

@@ -216,7 +216,8 @@ def monitor_cmd(
     collision was found, 0 when none, 3 when the robot could not be reached.
     """
     from ursafe.detection.modelfile import model_dynamics, read_model_file
-    from ursafe.detection.pipeline import read_thresholds
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.thresholds_file import read_thresholds
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import check_robot_model, require_ur_rtde
@@ -224,7 +225,7 @@ def monitor_cmd(
     _check_output(record_path)
     config = _config(config_path)
     lcfg = config.get("live", {})
-    dcfg = config.get("detection", {})
+    ds = DetectionSettings.from_config(config)
     client = client or str(lcfg.get("client", "ur_rtde"))
     if client == "ur_rtde":
         require_ur_rtde()
@@ -238,9 +239,9 @@ def monitor_cmd(
         gains,
         th,
         labels=list(observers) or None,
-        merge_gap=float(dcfg.get("merge_gap", 0.2)),
-        warmup=float(dcfg.get("warmup", 1.0)),
-        min_samples=int(dcfg.get("min_samples", 3)),
+        merge_gap=ds.merge_gap,
+        warmup=ds.warmup,
+        min_samples=ds.min_samples,
         baseline=True,
     )
     if no_robot_check:
@@ -529,7 +530,7 @@ def fake_robot_cmd(
     HOST` and `ursafe record HOST` (ur_rtde, unchanged) connect to it. It cannot run
     UR's control script (no protective stop).
     """
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
     from ursafe.testing.fake_rtde import FakeController
 
     config = _config(config_path)

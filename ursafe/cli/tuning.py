@@ -168,7 +168,7 @@ def tune_kalman_cmd(
     from dataclasses import replace
 
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
     from ursafe.io import write_text
     from ursafe.observers.tuning import KalmanTuningSettings, kalman_toml, tune_kalman
     from ursafe.processing.filtering import ProcessingConfig

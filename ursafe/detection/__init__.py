@@ -1,16 +1,25 @@
 """Collision detection (paper §2.3, §3.4): thresholds, events, the Eq. 38 baseline.
 
-* :mod:`~ursafe.detection.thresholds`: static per-joint bounds from collision-free runs;
+* :mod:`~ursafe.detection.settings`: every ``[detection]`` / ``[thresholds]`` /
+  ``[isolation]`` setting (:class:`DetectionSettings`);
+* :mod:`~ursafe.detection.specs`: detector specs and dual detectors;
+* :mod:`~ursafe.detection.bounds`: static and dynamic bounds of a detector
+  (:class:`StaticThresholds`, :class:`DynamicThresholds`);
+* :mod:`~ursafe.detection.thresholds`, :mod:`~ursafe.detection.dynamic`: fitting them
+  from collision-free runs; :mod:`~ursafe.detection.thresholds_fit`: the thresholds
+  file of a set of detectors, read by :mod:`~ursafe.detection.thresholds_file`;
 * :mod:`~ursafe.detection.events`: threshold crossings -> collision events, and their
   evaluation against ground-truth labels (delay, missed, false positives);
 * :mod:`~ursafe.detection.baseline`: the controller's own estimate (Eq. 38);
-* :mod:`~ursafe.detection.pipeline`: observers + thresholds + events on logs (used by
-  the CLI);
+* :mod:`~ursafe.detection.engine`: observers + thresholds + events on logs (used by
+  the CLI), reporting a :class:`DetectionReport` (:mod:`~ursafe.detection.report`);
+* :mod:`~ursafe.detection.campaign_plan`: the plan of an ``ursafe evaluate`` campaign;
 * :mod:`~ursafe.detection.modelfile`: reading ``model.json``;
 * :mod:`~ursafe.detection.plots`: Figures 3-8.
 """
 
 from ursafe.detection.baseline import BASELINE_NAME, ur_baseline
+from ursafe.detection.bounds import DynamicThresholds, StaticThresholds, Thresholds
 from ursafe.detection.events import (
     Event,
     collision_intervals,
@@ -19,11 +28,17 @@ from ursafe.detection.events import (
     detect_events,
     evaluate,
 )
-from ursafe.detection.thresholds import Thresholds, compute_thresholds
+from ursafe.detection.report import DetectionReport
+from ursafe.detection.settings import DetectionSettings
+from ursafe.detection.thresholds import compute_thresholds
 
 __all__ = [
     "BASELINE_NAME",
+    "DetectionReport",
+    "DetectionSettings",
+    "DynamicThresholds",
     "Event",
+    "StaticThresholds",
     "Thresholds",
     "collision_intervals",
     "combine_events",

@@ -33,6 +33,10 @@ filtered differentiator :math:`\\omega_a s/(s + \\omega_a)` of :math:`\\dot q_i`
 Caveat (the paper's): a collision also accelerates the robot, so the bound grows
 during the collision it should detect; and the coefficients are task-dependent
 (fit them on runs that cover the motions to be monitored).
+
+The bounds themselves (:class:`~ursafe.detection.bounds.DynamicThresholds`, with
+:func:`~ursafe.detection.bounds.motion_features` and
+:func:`~ursafe.detection.bounds.dynamic_bounds`) live in :mod:`ursafe.detection.bounds`.
 """
 
 from __future__ import annotations
@@ -41,6 +45,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ursafe.detection.bounds import (
+    DEFAULT_QDD_CUTOFF,
+    DynamicThresholds,
+    dynamic_bounds,
+    motion_features,
+)
+from ursafe.detection.thresholds import compute_thresholds
 from ursafe.errors import InputError
 
 __all__ = [
@@ -50,25 +61,6 @@ __all__ = [
     "fit_envelope",
     "motion_features",
 ]
-
-DEFAULT_QDD_CUTOFF = 30.0
-
-
-def motion_features(
-    t: np.ndarray, qd: np.ndarray, qdd_cutoff: float = DEFAULT_QDD_CUTOFF
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(|qd|, |qdd_hat|)``, each (N, n): the causal features of the bounds."""
-    from ursafe.observers.bandpass import highpass_replay
-
-    t = np.asarray(t, dtype=float)
-    qd = np.asarray(qd, dtype=float)
-    if qd.ndim != 2 or qd.shape[0] != t.shape[0]:
-        raise InputError(f"dynamic thresholds: qd has shape {qd.shape} for {t.shape[0]} samples")
-    if not (np.isfinite(qdd_cutoff) and qdd_cutoff > 0):
-        raise InputError(f"dynamic thresholds: qdd_cutoff must be > 0 rad/s, got {qdd_cutoff}")
-    # omega s / (s + omega) = omega * (high-pass at omega), Tustin, from rest
-    qdd = qdd_cutoff * highpass_replay(t, qd, np.full(qd.shape[1], float(qdd_cutoff)))
-    return np.abs(qd), np.abs(qdd)
 
 
 def fit_envelope(y: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -144,7 +136,7 @@ def compute_dynamic_thresholds(
     abs_margin: float = 0.0,
     warmup: float = 0.0,
     qdd_cutoff: float = DEFAULT_QDD_CUTOFF,
-):
+) -> DynamicThresholds:
     """Dynamic bounds (see the module docstring) from collision-free runs.
 
     Parameters
@@ -156,12 +148,10 @@ def compute_dynamic_thresholds(
 
     Returns
     -------
-    Thresholds
-        ``kind = "dynamic"``, with ``coef_upper`` / ``coef_lower`` (n, 3); its
-        ``lower`` / ``upper`` are the static bounds of the same data (a fallback).
+    DynamicThresholds
+        With ``coef_upper`` / ``coef_lower`` (n, 3); its ``lower`` / ``upper`` are the
+        static bounds of the same data (a fallback).
     """
-    from ursafe.detection.thresholds import compute_thresholds
-
     if not (len(series) == len(qd) == len(times)) or not series:
         raise InputError("dynamic thresholds: need estimates, velocities and times of every run")
     static = compute_thresholds(
@@ -186,28 +176,4 @@ def compute_dynamic_thresholds(
     up = np.array([fit_envelope(y[:, j], v[:, j], w[:, j]) for j in range(n)])
     lo = np.array([fit_envelope(-y[:, j], v[:, j], w[:, j]) for j in range(n)])
     lo[:, 0] = -lo[:, 0]  # f_lb = b0 - b1 |qd| - b2 |qdd|
-    static.kind = "dynamic"
-    static.coef_upper = up
-    static.coef_lower = lo
-    static.qdd_cutoff = float(qdd_cutoff)
-    return static
-
-
-def dynamic_bounds(
-    coef_lower: np.ndarray,
-    coef_upper: np.ndarray,
-    t: np.ndarray,
-    qd: np.ndarray,
-    margin: float,
-    abs_margin: float,
-    qdd_cutoff: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(lower, upper)``, each (N, n), of dynamic thresholds along a log."""
-    v, w = motion_features(t, qd, qdd_cutoff)
-    if v.shape[1] != coef_upper.shape[0]:
-        raise InputError(
-            f"dynamic thresholds: {coef_upper.shape[0]} joints in the file, {v.shape[1]} in the log"
-        )
-    fu = coef_upper[:, 0] + coef_upper[:, 1] * v + coef_upper[:, 2] * w
-    fl = coef_lower[:, 0] - coef_lower[:, 1] * v - coef_lower[:, 2] * w
-    return fl - margin * np.abs(fl) - abs_margin, fu + margin * np.abs(fu) + abs_margin
+    return DynamicThresholds.from_static(static, lo, up, qdd_cutoff)

@@ -161,10 +161,11 @@ def check_false_alarm_rates(
         collisions``), one run of ``[run]``'s task length each.
     """
     from ursafe.config import TRAJECTORY_DIR, load_config
+    from ursafe.detection.estimates import estimates_for_log, make_detector
     from ursafe.detection.events import detect_events
     from ursafe.detection.false_alarm import calibrate_bounds, parse_rate
     from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
-    from ursafe.detection.pipeline import estimates_for_log, make_detector, parse_spec
+    from ursafe.detection.specs import parse_spec
     from ursafe.detection.thresholds import compute_thresholds
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate_seeds

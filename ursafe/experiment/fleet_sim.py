@@ -12,7 +12,7 @@ scaled by ``1 + perturbation * u`` with ``u`` uniform in ``[-1, 1]``. Each arm g
 * its **thresholds** ``thresholds.json`` (``ursafe-thresholds/1``): static (or
   ``[thresholds] kind``) bounds of the ``[detection]`` observers, plus the Eq. (38)
   baseline, from one collision-free run of ``free_duration`` seconds
-  (:func:`ursafe.detection.pipeline.build_thresholds`, as ``ursafe thresholds``);
+  (:func:`ursafe.detection.thresholds_fit.build_thresholds`, as ``ursafe thresholds``);
 * ``logs_per_robot`` **logs** of ``duration`` seconds, one after the other from
   ``start`` (a new noise seed and a new phase of the task trajectory each), with a
   collision schedule of their own: a Poisson number (mean ``collisions_per_log``,
@@ -231,7 +231,7 @@ def _schedule(
     log_rate: float,
 ) -> list[Any]:
     """The contacts of one log (deterministic for the generator's state)."""
-    from ursafe.detection.campaign import _link_segment
+    from ursafe.detection.campaign_plan import link_segment as _link_segment
     from ursafe.experiment.collisions import make_collision
 
     first = warmup + 0.5  # contacts start after the detection warm-up
@@ -351,7 +351,9 @@ def _simulate_into(
     """:func:`simulate_fleet` writing into ``out``, naming the files as under ``final``."""
     from ursafe.detection.baseline import BASELINE_NAME
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.specs import parse_dual, parse_spec
+    from ursafe.detection.thresholds_fit import build_thresholds
     from ursafe.estimation.model_file import IdentifiedModel
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
@@ -363,7 +365,7 @@ def _simulate_into(
     nominal = SimulationSettings.from_config(cfg.get("simulation", {}))
     if s.log_rate:
         nominal = nominal.replace(log_rate=float(s.log_rate))
-    tc, dc = cfg.get("thresholds", {}), cfg.get("detection", {})
+    dc = cfg.get("detection", {})
     warmup = float(dc.get("warmup", 1.0))
     tolerance = float(dc.get("tolerance", 0.5))
     _slot_room(s, tolerance, nominal.log_rate)  # fails now, not after the first simulations
@@ -441,14 +443,10 @@ def _simulate_into(
             dgains,
             [(str(final / name / "free.h5"), free)],
             specs,
-            margin=float(tc.get("margin", 0.1)),
-            abs_margin=float(tc.get("abs_margin", 0.0)),
-            warmup=float(tc.get("warmup", 1.0)),
+            DetectionSettings.from_config(cfg).replace(false_alarm_rate=""),
             config=cfg,
             model_path=str(final / name / "model.json"),
             pi=mf.pi,
-            kind=str(tc.get("kind", "static")),
-            qdd_cutoff=float(tc.get("qdd_cutoff", 30.0)),
             dual=duals,
         )
         write_json(rdir / "thresholds.json", doc)

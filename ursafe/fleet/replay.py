@@ -72,18 +72,18 @@ class DetectOptions:
     @classmethod
     def from_config(cls, config: dict[str, Any], **overrides: Any) -> DetectOptions:
         """Options from ``[detection]`` (the defaults of ``ursafe detect``)."""
-        from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
-        from ursafe.detection.pipeline import parse_dual
+        from ursafe.detection.settings import DetectionSettings
+        from ursafe.detection.specs import parse_dual
 
-        dc = config.get("detection", {})
+        ds = DetectionSettings.from_config(config)
         values: dict[str, Any] = {
-            "min_coverage": float(dc.get("min_coverage", DEFAULT_MIN_COVERAGE)),
-            "max_gap_samples": int(dc.get("max_gap_samples", DEFAULT_MAX_GAP_SAMPLES)),
-            "merge_gap": float(dc.get("merge_gap", 0.2)),
-            "warmup": float(dc.get("warmup", 1.0)),
-            "tolerance": float(dc.get("tolerance", 0.5)),
-            "min_samples": int(dc.get("min_samples", 3)),
-            "config_dual": tuple(tuple(parse_dual(d)) for d in dc.get("dual", [])),
+            "min_coverage": ds.min_coverage,
+            "max_gap_samples": ds.max_gap_samples,
+            "merge_gap": ds.merge_gap,
+            "warmup": ds.warmup,
+            "tolerance": ds.tolerance,
+            "min_samples": ds.min_samples,
+            "config_dual": tuple(tuple(parse_dual(d)) for d in ds.dual),
         }
         values.update({k: v for k, v in overrides.items() if v is not None})
         values["labels"] = tuple(values.get("labels", ()))
@@ -183,8 +183,8 @@ def cached_model(path: str, eps: float | None) -> tuple[tuple[Any, np.ndarray, n
 
 
 def cached_thresholds(path: str) -> dict[str, Any]:
-    """:func:`~ursafe.detection.pipeline.read_thresholds`, once per process and file."""
-    from ursafe.detection.pipeline import read_thresholds
+    """:func:`~ursafe.detection.thresholds_file.read_thresholds`, once per process and file."""
+    from ursafe.detection.thresholds_file import read_thresholds
 
     key = _file_key(path)
     if key not in _THRESHOLDS:
@@ -221,9 +221,10 @@ def replay_group(
 ) -> tuple[list[dict[str, Any] | BaseException], str]:
     """Replay a group of logs of one robot; one detect report (or the error) per log.
 
-    Each report is :func:`~ursafe.detection.pipeline.detect_log` of the log with the
-    settings of ``ursafe detect``. A many-logs-at-once replay
-    ``ursafe.detection.pipeline.detect_logs`` is used when the library has it (its
+    Each report is :func:`~ursafe.detection.engine.detect_log` of the log with the
+    settings of ``ursafe detect``, as a dict
+    (:meth:`~ursafe.detection.report.DetectionReport.to_dict`). A many-logs-at-once
+    replay ``ursafe.detection.engine.detect_logs`` is used when the library has it (its
     reports are those of ``detect_log`` per log); if it raises, the group is replayed
     log by log so that only the failing log carries the error.
 
@@ -231,20 +232,24 @@ def replay_group(
     -------
     reports : per log, the report dict or the exception. replay : the function used.
     """
-    from ursafe.detection import pipeline
+    from ursafe.detection import engine
+    from ursafe.detection.settings import DetectionSettings
 
+    settings = DetectionSettings(
+        merge_gap=options.merge_gap,
+        warmup=options.warmup,
+        tolerance=options.tolerance,
+        min_samples=options.min_samples,
+        min_coverage=options.min_coverage,
+        max_gap_samples=options.max_gap_samples,
+    )
     kwargs: dict[str, Any] = {
         "labels": list(options.labels) or None,
-        "merge_gap": options.merge_gap,
-        "warmup": options.warmup,
-        "tolerance": options.tolerance,
-        "min_samples": options.min_samples,
+        "settings": settings,
         "pi": pi,
         "combos": combos,
-        "min_coverage": options.min_coverage,
-        "max_gap_samples": options.max_gap_samples,
     }
-    batch = getattr(pipeline, "detect_logs", None)
+    batch = getattr(engine, "detect_logs", None)
     if batch is not None and len(logs) > 1:
         try:
             accepted: Mapping[str, inspect.Parameter] = inspect.signature(batch).parameters
@@ -264,6 +269,7 @@ def replay_group(
                 reports: list[dict[str, Any] | BaseException] = []
                 for r in got:
                     r = r[0] if isinstance(r, tuple) else r
+                    r = r if isinstance(r, dict) else r.to_dict()
                     if "error" in r and "events" not in r:
                         exc = UrsafeError(str(r["error"]))
                         exc.exit_code = int(r.get("exit_code", EXIT_BAD_INPUT))
@@ -274,8 +280,8 @@ def replay_group(
     out: list[dict[str, Any] | BaseException] = []
     for name, log in logs:
         try:
-            report, _ = pipeline.detect_log(model, gains, log, thresholds, log_name=name, **kwargs)
-            out.append(report)
+            report, _ = engine.detect_log(model, gains, log, thresholds, log_name=name, **kwargs)
+            out.append(report.to_dict())
         except Exception as exc:  # noqa: BLE001 - a bad log is recorded, the rest goes on
             out.append(exc)
     return out, "detect_log"
@@ -310,7 +316,7 @@ def warm_worker() -> dict[str, Any]:
     """Import the detection code and load the default robot's generated model code in
     this process (run once on every worker before the tasks); returns the worker's id
     and its BLAS thread count."""
-    from ursafe.detection import pipeline  # noqa: F401 - imported for its side effect
+    from ursafe.detection import engine  # noqa: F401 - imported for its side effect
     from ursafe.model import load_robot
 
     load_robot()
@@ -320,7 +326,7 @@ def warm_worker() -> dict[str, Any]:
 def run_task(task: Task) -> TaskResult:
     """Run one task (on a worker, or in this process): open, replay, report."""
     from ursafe.detection.modelfile import check_log_robot
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
     from ursafe.trajectory._blas import single_threaded_blas
 
     t0, c0 = time.perf_counter(), time.process_time()

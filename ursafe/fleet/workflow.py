@@ -6,7 +6,7 @@ Dask cluster or on a scheduler at an address (:func:`ursafe.fleet.execute.run_ta
 and collects one result per log in manifest order. :func:`write_fleet` writes the
 outputs (:mod:`ursafe.fleet.report`) into a folder, every file atomically. The
 results do not depend on where the tasks ran: each log's report is
-:func:`~ursafe.detection.pipeline.detect_log` with ``ursafe detect``'s settings.
+:func:`~ursafe.detection.engine.detect_log` with ``ursafe detect``'s settings.
 """
 
 from __future__ import annotations

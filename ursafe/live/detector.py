@@ -1,6 +1,6 @@
 """Thresholded observers, one sample at a time: what ``ursafe monitor`` runs.
 
-:class:`LiveDetector` builds, from a thresholds file (:func:`ursafe.detection.pipeline.
+:class:`LiveDetector` builds, from a thresholds file (:func:`ursafe.detection.thresholds_file.
 read_thresholds`), the same observers ``ursafe detect`` builds (same resolved
 parameters) and feeds them through their streaming :meth:`~ursafe.observers.base.
 Observer.step` -- the code whose batch twin :meth:`~ursafe.observers.base.Observer.replay`
@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
+from ursafe.detection.bounds import Thresholds
 from ursafe.detection.events import Event
-from ursafe.detection.thresholds import Thresholds
 from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
 from ursafe.observers import Observer, make_observer
@@ -63,7 +63,7 @@ class LiveDetector:
     Parameters
     ----------
     model : DynamicsModel. gains : (n,) drive gains [N m/A].
-    thresholds : :func:`~ursafe.detection.pipeline.read_thresholds` result.
+    thresholds : :func:`~ursafe.detection.thresholds_file.read_thresholds` result.
     labels : detectors to run (default: every non-baseline detector of the file, and
         the thresholded Eq. 38 baseline when ``baseline``).
     merge_gap, warmup, min_samples : as ``ursafe detect`` (the ``[detection]`` config).

@@ -1,0 +1,59 @@
+"""Replaying a log through detectors: the disturbance estimates of every observer
+(and of the Eq. 38 baseline), the shared first stage of ``thresholds`` and ``detect``."""
+
+from __future__ import annotations
+
+import hashlib
+from typing import Any
+
+import numpy as np
+
+from ursafe.detection.baseline import ur_baseline
+from ursafe.detection.specs import DetectorSpec
+from ursafe.errors import InputError
+from ursafe.observers import LogTerms, Observer, make_observer, observer_defaults
+
+__all__ = ["estimates_for_log", "make_detector", "model_sha256"]
+
+
+def _torque(log: Any, gains: np.ndarray, where: str) -> np.ndarray:
+    cur = np.asarray(log.current, dtype=float)
+    if cur.ndim != 2 or cur.shape[1] != gains.size:
+        raise InputError(f"{where}: current has shape {cur.shape}, expected (N, {gains.size})")
+    return cur * gains  # tau = diag(K) i (paper Eq. 9)
+
+
+def model_sha256(pi: np.ndarray, gains: np.ndarray) -> str:
+    """Fingerprint of a model's parameters (to warn about mismatched thresholds)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(pi, dtype=float).tobytes())
+    h.update(np.ascontiguousarray(gains, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def make_detector(spec: DetectorSpec, model: Any, config: dict[str, Any] | None = None) -> Observer:
+    """The observer of ``spec`` (config defaults, then the spec's overrides)."""
+    params = observer_defaults(spec.name, config)
+    params.update(spec.overrides)
+    return make_observer(spec.name, model, **params)
+
+
+def estimates_for_log(
+    log: Any,
+    model: Any,
+    gains: np.ndarray,
+    detectors: dict[str, Observer | None],
+    where: str = "log",
+) -> dict[str, np.ndarray]:
+    """Replay a log through every detector (``None`` = the Eq. 38 baseline)."""
+    tau = _torque(log, gains, where)
+    terms = LogTerms(model, log.q, log.qd, tau, log.t)
+    out: dict[str, np.ndarray] = {}
+    for label, obs in detectors.items():
+        if obs is None:
+            if getattr(log, "current_target", None) is None:
+                raise InputError(f"{where}: no target current, so no Eq. 38 baseline ({label!r})")
+            out[label] = ur_baseline(log.current_target, log.current, gains)
+        else:
+            out[label] = obs.replay(log.t, terms=terms)
+    return out

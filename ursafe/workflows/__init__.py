@@ -1,0 +1,2 @@
+"""Multi-stage runs built from the library's stages (e.g. ``ursafe evaluate``:
+:mod:`ursafe.workflows.evaluate`)."""

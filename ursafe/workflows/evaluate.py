@@ -1,0 +1,379 @@
+"""Running an ``ursafe evaluate`` campaign: simulate the planned runs, fit the
+thresholds on the collision-free ones, detect on the others and score every detector
+(the design: :mod:`ursafe.detection.campaign_plan`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.detection.campaign_plan import (
+    CampaignSettings,
+    PlannedRun,
+    plan_campaign,
+    trajectory_files,
+)
+from ursafe.errors import InputError
+from ursafe.progress import eta
+from ursafe.workflows.evaluate_report import CampaignResult, detector_stats, identification_stats
+
+__all__ = ["run_campaign"]
+
+
+def _late_or_fp(
+    starts: Sequence[float], windows: list[tuple[float, float]], tolerance: float, recovery: float
+) -> tuple[int, int]:
+    """``(false positives, late events)`` among unmatched event start times."""
+    fp = late = 0
+    for s in starts:
+        if any(off + tolerance < s <= off + tolerance + recovery for _, off in windows):
+            late += 1
+        else:
+            fp += 1
+    return fp, late
+
+
+def _free_hours(
+    t0: float, t1: float, windows: list[tuple[float, float]], tolerance: float, recovery: float
+) -> float:
+    """Collision-free time [h] of ``[t0, t1]`` outside ``[on, off + tolerance + recovery]``."""
+    busy = 0.0
+    for on, off in windows:
+        a, b = max(on, t0), min(off + tolerance + recovery, t1)
+        busy += max(0.0, b - a)
+    return max(0.0, (t1 - t0) - busy) / 3600.0
+
+
+def _identification(
+    c: Any,
+    n: int,
+    log: Any,
+    evals: dict[str, Any],
+    events: dict[str, list[dict[str, Any]]],
+    sigma: dict[str, np.ndarray | None],
+    labels: Sequence[str],
+    j: int,
+    z: float,
+) -> dict[str, Any]:
+    """Per-collision isolation and force fields of a campaign row: the true contact link
+    (tool0 = link n), the peak true external torque on its own joint, and per detector the
+    isolated link, whether the collision is excluded from the isolation score (that torque
+    below ``z`` sigma of the detector's residual noise), and the estimated peak force."""
+    true_link = min(int(c.link), n)
+    t = np.asarray(log.t, dtype=float)
+    sel = c.active(t)
+    tau = np.abs(np.asarray(log.tau_ext, dtype=float)[sel, true_link - 1])
+    own = float(tau.max()) if tau.size else 0.0
+    iso: dict[str, Any] = {}
+    excl: dict[str, Any] = {}
+    force: dict[str, Any] = {}
+    for lab in labels:
+        sd = sigma.get(lab)
+        excl[lab] = None if sd is None else bool(own < z * float(sd[true_link - 1]))
+        row = evals[lab]["collisions"][j]
+        ev = events.get(lab, [])
+        e = ev[row["event"]] if row["detected"] and row["event"] < len(ev) else None
+        iso[lab] = None if e is None else (e.get("isolation") or {}).get("link")
+        f = None if e is None else e.get("force")
+        force[lab] = None if not f or f.get("peak") is None else round(float(f["peak"]), 3)
+    return {
+        "true_link": true_link,
+        "tau_own_joint": round(own, 4),
+        "isolation_excluded": excl,
+        "isolated_link": iso,
+        "force_estimate": force,
+    }
+
+
+def run_campaign(
+    model_path: str | Path,
+    settings: CampaignSettings,
+    config: dict[str, Any] | None = None,
+    outdir: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+    detection: Any = None,
+) -> CampaignResult:
+    """Run a campaign (see the module docstring).
+
+    Parameters
+    ----------
+    model_path : the identified ``model.json`` the detectors use.
+    settings : the campaign.
+    config : loaded config (``[simulation]``, ``[observers]``, ``[thresholds]``,
+        ``[detection]``); the built-in one by default.
+    outdir : where the thresholds files are written (``thresholds/``); none if None.
+    progress : called with progress lines.
+    detection : :class:`~ursafe.detection.settings.DetectionSettings` (default: from
+        ``config``); the campaign's ``false_alarm_rate``, ``block`` and ``seed`` replace
+        its false-alarm statement, block and bootstrap seed.
+    """
+    from ursafe.config import load_config
+    from ursafe.detection.engine import detect_log
+    from ursafe.detection.estimates import make_detector
+    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.specs import parse_dual, parse_spec
+    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
+    from ursafe.io import write_json
+    from ursafe.model import load_robot_config
+    from ursafe.trajectory import load_trajectory
+
+    say = progress or (lambda _m: None)
+    cfg = config if config is not None else load_config()
+    t_start = time.perf_counter()
+    timings = {"simulate": 0.0, "detect": 0.0, "thresholds": 0.0}
+    ds = DetectionSettings.from_config(cfg) if detection is None else detection
+    # the campaign's own false-alarm statement, block and seed
+    ds = ds.replace(
+        false_alarm_rate=settings.false_alarm_rate,
+        block=settings.block,
+        false_alarm_seed=settings.seed,
+    )
+    det = {
+        "merge_gap": ds.merge_gap,
+        "warmup": ds.warmup,
+        "tolerance": ds.tolerance,
+        "min_samples": ds.min_samples,
+        "margin": ds.margin,
+        "abs_margin": ds.abs_margin,
+        "threshold_warmup": ds.threshold_warmup,
+        "threshold_kind": ds.threshold_kind,
+        "qdd_cutoff": ds.qdd_cutoff,
+    }
+    if settings.start < det["warmup"]:
+        raise InputError(
+            f"[evaluate] start = {settings.start:g} s is inside the detection warm-up "
+            f"({det['warmup']:g} s): collisions there would be ignored"
+        )
+    # detectors and duals
+    duals = [parse_dual(d) for d in settings.dual]
+    spec_text = list(dict.fromkeys([*settings.detectors, *(s for p in duals for s in p)]))
+    specs = [parse_spec(s) for s in spec_text]
+    labels = [s.label for s in specs] + ["+".join(p) for p in duals]
+    if len(set(labels)) != len(labels):
+        raise InputError(f"[evaluate] duplicate detector configuration in {labels}")
+    # model, robot, trajectories
+    mp = Path(model_path)
+    eps = resolve_friction_eps(mp, cfg)
+    model, gains, mf = model_dynamics(mp, friction_eps=eps)
+    for s in specs:  # bad tunings fail now, not after the first simulations
+        if s.name != "ur":
+            make_detector(s, model, cfg)
+    robot = load_robot_config(cfg)
+    sim = SimulationSettings.from_config(cfg.get("simulation", {}))
+    files = trajectory_files(settings)
+    trajs = {p.name: load_trajectory(p) for p in files}
+    if len(trajs) != len(files):
+        raise InputError("[evaluate] two trajectories have the same file name")
+    runs, plan = plan_campaign(
+        settings, {n: float(tr.period) for n, tr in trajs.items()}, robot, det["tolerance"]
+    )
+    n_sim = len(runs)
+    say(
+        f"[evaluate] {len(plan)} collision(s) on {len(trajs)} trajectorie(s) "
+        f"({', '.join(trajs)}): {n_sim} simulated runs, detectors {', '.join(labels)}"
+    )
+
+    def run_sim(k: int, r: PlannedRun) -> Any:
+        t0 = time.perf_counter()
+        log = simulate(
+            trajs[r.trajectory].evaluate,
+            r.duration,
+            sim.replace(seed=r.seed),
+            robot=robot,
+            collisions=[plan[i] for i in r.collisions],
+            source=f"ursafe evaluate {r.role} run",
+        )
+        timings["simulate"] += time.perf_counter() - t0
+        say(
+            f"[evaluate] run {k}/{n_sim} {r.name} ({r.duration:g} s, {len(r.collisions)} "
+            f"collision(s)), {eta(k, n_sim, time.perf_counter() - t_start)}"
+        )
+        return log
+
+    # 1. thresholds
+    rate = ds.false_alarm_per_hour
+    k = 0
+    free_logs: dict[str, list[tuple[str, Any]]] = {n: [] for n in trajs}
+    for name in trajs:  # collision-free runs of one task share one plant integration
+        mine = [r for r in runs if r.role == "free" and r.trajectory == name]
+        if not mine:
+            continue
+        t0 = time.perf_counter()
+        gen = simulate_seeds(
+            trajs[name].evaluate, mine[0].duration, sim, [r.seed for r in mine], robot=robot,
+            source="ursafe evaluate free run",
+        )  # fmt: skip
+        for r, log in zip(mine, gen, strict=True):
+            k += 1
+            free_logs[name].append((r.name, log))
+            say(f"[evaluate] run {k}/{n_sim} {r.name} ({r.duration:g} s, collision-free)")
+        timings["simulate"] += time.perf_counter() - t0
+    groups = {n: free_logs[n] for n in trajs}
+    if settings.thresholds == "global":
+        everything = [x for n in trajs for x in free_logs[n]]
+        groups = {"global": everything}
+    th_by_group: dict[str, dict[str, Any]] = {}
+    th_files: list[str] = []
+    t0 = time.perf_counter()
+    for g, logs in groups.items():
+        doc = build_thresholds(
+            model,
+            gains,
+            logs,
+            specs,
+            ds,
+            config=cfg,
+            model_path=str(mp),
+            pi=mf.pi,
+            dual=duals,
+        )
+        if outdir is not None:
+            path = Path(outdir) / "thresholds" / f"{Path(g).stem}.json"
+            write_json(path, doc)
+            th_files.append(str(path))
+            th_by_group[g] = read_thresholds(path)
+        else:  # in memory: the same parsing as read_thresholds
+            import json
+            import tempfile
+
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / "th.json"
+                path.write_text(json.dumps(doc))
+                th_by_group[g] = read_thresholds(path)
+    timings["thresholds"] += time.perf_counter() - t0
+    free_logs.clear()
+
+    fp = {
+        lab: {"free_run_events": 0, "collision_run_events": 0, "late_events": 0, "hours": 0.0}
+        for lab in labels
+    }
+    rows: list[dict[str, Any]] = []
+    for r in runs:
+        if r.role == "free":
+            continue
+        k += 1
+        log = run_sim(k, r)
+        th = th_by_group["global" if settings.thresholds == "global" else r.trajectory]
+        t0 = time.perf_counter()
+        rep, _ = detect_log(
+            model,
+            gains,
+            log,
+            th,
+            ds,
+            labels=[s.label for s in specs],
+            log_name=r.name,
+            pi=mf.pi,
+            combos=duals,
+            robot=robot,
+        )
+        timings["detect"] += time.perf_counter() - t0
+        evs_by_label = {
+            lab: [e.to_dict() for e in rep.events if e.observer == lab] for lab in rep.detectors
+        }
+        evs_by_label.update(
+            {lab: [e.to_dict() for e in evs] for lab, evs in rep.combo_events.items()}
+        )
+        sig_by_label = {}
+        for lab in labels:
+            first = lab if lab in th["detectors"] else lab.split("+")[0]
+            sig_by_label[lab] = getattr(th["detectors"].get(first), "noise_std", None)
+        t = np.asarray(log.t, dtype=float)
+        t_lo, t_hi = float(t[0]) + det["warmup"], float(t[-1])
+        gt = rep.ground_truth
+        assert gt is not None  # simulated logs carry their collision labels
+        evals = {**gt["per_detector"], **gt["combos"]}
+        windows = [(c["t_on"], c["t_off"]) for c in gt["collisions"]]
+        if len(windows) != len(r.collisions):
+            raise InputError(  # pragma: no cover - the slots keep collisions apart
+                f"{r.name}: {len(windows)} labelled collision(s) for {len(r.collisions)} planned"
+            )
+        hours = _free_hours(t_lo, t_hi, windows, det["tolerance"], settings.recovery)
+        for lab in labels:
+            ev = evals[lab]
+            n_fp, n_late = _late_or_fp(
+                ev["false_positive_events"], windows, det["tolerance"], settings.recovery
+            )
+            key = "free_run_events" if r.role == "check" else "collision_run_events"
+            fp[lab][key] += n_fp
+            fp[lab]["late_events"] += n_late
+            fp[lab]["hours"] += hours
+        for j, idx in enumerate(r.collisions):
+            c = plan[idx]
+            row_gt = evals[labels[0]]["collisions"][j]
+            rows.append(
+                {
+                    "index": idx,
+                    "run": r.name,
+                    "trajectory": r.trajectory,
+                    "kind": c.kind,
+                    "t": c.t,
+                    "force": c.force,
+                    "duration": c.duration,
+                    "link": c.link,
+                    "point": list(c.point),
+                    "direction": list(c.direction),
+                    "spec": c.spec(),
+                    "peak_tau_ext": round(float(row_gt.get("peak_tau_ext", 0.0)), 4),
+                    "joints_true": row_gt.get("joints_true", []),
+                    "delay": {
+                        lab: (
+                            None
+                            if not evals[lab]["collisions"][j]["detected"]
+                            else round(float(evals[lab]["collisions"][j]["delay"]), 6)
+                        )
+                        for lab in labels
+                    },
+                    **_identification(
+                        c,
+                        robot.n,
+                        log,
+                        evals,
+                        evs_by_label,
+                        sig_by_label,
+                        labels,
+                        j,
+                        ds.isolation.z,
+                    ),
+                }
+            )
+    rows.sort(key=lambda x: x["index"])
+    for lab in labels:
+        h = fp[lab]["hours"]
+        n = fp[lab]["free_run_events"] + fp[lab]["collision_run_events"]
+        fp[lab]["hours"] = round(h, 6)
+        fp[lab]["per_hour"] = round(n / h, 3) if h > 0 else None
+    stats = {lab: detector_stats(rows, lab, settings) for lab in labels}
+    for lab in labels:
+        stats[lab]["identification"] = identification_stats(rows, lab, robot.n)
+    fa_statement = {
+        g: {
+            lab: th.false_alarm
+            for lab, th in doc_th["detectors"].items()
+            if getattr(th, "false_alarm", None)
+        }
+        for g, doc_th in th_by_group.items()
+    }
+    timings = {k2: round(v, 3) for k2, v in timings.items()}
+    timings["total"] = round(time.perf_counter() - t_start, 3)
+    return CampaignResult(
+        settings=settings,
+        detection=det,
+        labels=labels,
+        runs=[dataclasses.asdict(r) for r in runs],
+        collisions=rows,
+        false_positives=fp,
+        stats=stats,
+        timings=timings,
+        model=str(mp),
+        thresholds_files=th_files,
+        false_alarm=fa_statement if rate is not None else {},
+    )

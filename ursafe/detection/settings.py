@@ -119,9 +119,14 @@ class DetectionSettings:
                 f"thresholds: kind must be static or dynamic, got {self.threshold_kind!r}"
             )
         if not self.block >= 0:
-            raise InputError(f"--block must be >= 0 s, got {self.block:g}")
+            raise InputError(
+                f"block (--block, [thresholds] block) must be >= 0 s, got {self.block:g}"
+            )
         if self.false_alarm_phases < 1:
-            raise InputError(f"--phases must be >= 1, got {self.false_alarm_phases}")
+            raise InputError(
+                "phases (--phases, [thresholds] false_alarm_phases) must be >= 1, "
+                f"got {self.false_alarm_phases}"
+            )
         if self.false_alarm_rate.strip():
             from ursafe.detection.false_alarm import parse_rate
 

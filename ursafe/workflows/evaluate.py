@@ -136,7 +136,7 @@ def run_campaign(
         block=settings.block,
         false_alarm_seed=settings.seed,
     )
-    det = {
+    det: dict[str, Any] = {  # the [detection] values used (summary.json "detection")
         "merge_gap": ds.merge_gap,
         "warmup": ds.warmup,
         "tolerance": ds.tolerance,

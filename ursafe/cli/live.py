@@ -174,6 +174,7 @@ def monitor_cmd(
     warm-up. This is a monitor, NOT a certified safety function. Exit 1 when a
     collision was found, 0 when none, 3 when the robot could not be reached.
     """
+    from ursafe.detection.settings import DetectionSettings
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import check_robot_model
@@ -181,7 +182,7 @@ def monitor_cmd(
     _check_output(record_path)
     config = load_cli_config(config_path)
     lcfg = config.get("live", {})
-    dcfg = config.get("detection", {})
+    ds = DetectionSettings.from_config(config)
     client = _client(client, lcfg)
     model, gains, mf, th = load_model_and_thresholds(model_path, thresholds_path)
     robot = str(getattr(mf, "robot", "ur10e"))
@@ -190,9 +191,9 @@ def monitor_cmd(
         gains,
         th,
         labels=list(observers) or None,
-        merge_gap=float(dcfg.get("merge_gap", 0.2)),
-        warmup=float(dcfg.get("warmup", 1.0)),
-        min_samples=int(dcfg.get("min_samples", 3)),
+        merge_gap=ds.merge_gap,
+        warmup=ds.warmup,
+        min_samples=ds.min_samples,
         baseline=True,
     )
     if no_robot_check:

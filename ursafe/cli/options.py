@@ -241,7 +241,7 @@ def load_model_and_thresholds(
     were computed with) applies unless ``friction_eps`` is given.
     """
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import read_thresholds
+    from ursafe.detection.thresholds_file import read_thresholds
 
     th = read_thresholds(thresholds_path)
     eps = th.get("friction_eps") if friction_eps is None else friction_eps
@@ -251,7 +251,7 @@ def load_model_and_thresholds(
 
 def read_log(path: Path) -> Any:
     """A log in any of the three formats; the import notes of a CSV log go to stderr."""
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
 
     log, notes = load_any_log(path)
     for line in notes:

@@ -167,7 +167,7 @@ def tune_kalman_cmd(
     parameter left to you (--q-tau, or the config's value).
     """
     from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.experiment.importers import load_any_log
     from ursafe.io import write_text
     from ursafe.observers.kalman_segments import KalmanTuningSettings
     from ursafe.observers.kalman_toml import kalman_toml

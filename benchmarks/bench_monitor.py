@@ -112,8 +112,8 @@ def run() -> list[dict]:
     except ImportError:
         return [{"name": "monitor", "value": float("nan"), "unit": "ms",
                  "note": "ur_rtde not installed (pip install 'ursafe[robot]')"}]  # fmt: skip
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import build_thresholds, parse_spec, read_thresholds
+    from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import write_log
     from ursafe.io import write_json
     from ursafe.live.detector import LiveDetector
@@ -125,7 +125,8 @@ def run() -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         model_path = _model(d)
-        model, gains, mf = model_dynamics(model_path)
+        mf = load_model(model_path)
+        model, gains = mf.dynamics(), mf.drive_gains
         log = _log(DURATION + 8.0)
         log_path = d / "log.h5"
         write_log(log_path, log)

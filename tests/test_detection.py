@@ -27,7 +27,6 @@ from ursafe.detection import (
     evaluate,
     ur_baseline,
 )
-from ursafe.detection.modelfile import load_identified_model, read_model_file
 from ursafe.detection.pipeline import (
     build_thresholds,
     detect_log,
@@ -35,6 +34,7 @@ from ursafe.detection.pipeline import (
     read_thresholds,
 )
 from ursafe.errors import InputError
+from ursafe.estimation.model_file import load_model
 from ursafe.io import write_json
 from ursafe.observers import TwoLinkPlanar, make_observer
 
@@ -213,7 +213,8 @@ def test_model_file(tmp_path):
     p = tmp_path / "model.json"
     good = {"pi": [0.1] * 84, "drive_gains": [10.0] * 6, "urdf": None, "extra_key": 1}
     write_json(p, good)
-    mf = read_model_file(p)
+    mf = load_model(p)
+    mf.resolved_urdf()
     assert mf.pi.shape == (84,) and mf.urdf is None and mf.friction_eps is None
     cases = [
         ({"drive_gains": [10.0] * 6}, "lacks 'pi'"),
@@ -228,12 +229,12 @@ def test_model_file(tmp_path):
     for content, msg in cases:
         write_json(p, content)
         with pytest.raises(InputError, match=msg):
-            read_model_file(p)
+            load_model(p).resolved_urdf()
     p.write_text("{not json")
     with pytest.raises(InputError, match="not a valid"):
-        read_model_file(p)
+        load_model(p).resolved_urdf()
     with pytest.raises(InputError, match="not found"):
-        read_model_file(tmp_path / "nope.json")
+        load_model(tmp_path / "nope.json").resolved_urdf()
 
 
 def test_load_identified_model_ur10e(tmp_path):
@@ -241,7 +242,8 @@ def test_load_identified_model_ur10e(tmp_path):
     robot0 = model_mod.load_robot()
     p = tmp_path / "model.json"
     write_json(p, {"pi": robot0.pi_urdf, "drive_gains": [10.0] * 6, "urdf": None})
-    robot, pi, gains = load_identified_model(p)
+    m = load_model(p)
+    robot, pi, gains = m.robot(), m.pi, m.drive_gains
     assert robot.n == 6 and pi.shape == (84,) and gains.shape == (6,)
 
 
@@ -606,17 +608,17 @@ def test_min_samples_declares_causally():
 
 def test_friction_eps_precedence(tmp_path):
     """--friction-eps (0 = sign) > model.json's eps > [observers] friction_eps."""
-    from ursafe.detection.modelfile import resolve_friction_eps
+    from ursafe.estimation.model_file import resolve_friction_eps
     from ursafe.io import write_json
 
     smooth, sign = tmp_path / "smooth.json", tmp_path / "sign.json"
     write_json(smooth, {"pi": [0.0] * 84, "drive_gains": [1.0] * 6, "friction_eps": 0.02})
     write_json(sign, {"pi": [0.0] * 84, "drive_gains": [1.0] * 6, "friction_eps": None})
     cfg = {"observers": {"friction_eps": 0.01}}
-    assert resolve_friction_eps(smooth, cfg, cli=0.0) == 0.0
+    assert resolve_friction_eps(smooth, cfg, cli=0.0) is None  # None = sign
     assert resolve_friction_eps(smooth, cfg, cli=0.05) == 0.05
     assert resolve_friction_eps(smooth, cfg) == 0.02
     assert resolve_friction_eps(sign, cfg) == 0.01
-    assert resolve_friction_eps(sign, {}) == 0.0
+    assert resolve_friction_eps(sign, {}) is None
     with pytest.raises(InputError):
         resolve_friction_eps(sign, cfg, cli=-1.0)

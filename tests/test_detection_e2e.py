@@ -157,11 +157,12 @@ def test_simulated_collisions(tmp_path, identified):
     assert hard["delay"] <= 0.050
     assert soft["delay"] <= 0.300
 
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import read_log
     from ursafe.observers import make_observer, observer_defaults
 
-    dyn, gains, _ = model_dynamics(model)
+    mf = load_model(model)
+    dyn, gains = mf.dynamics(), mf.drive_gains
     obs = make_observer("momentum", dyn, **observer_defaults("momentum"))
     lf, lc = read_log(free), read_log(coll)
     ef = obs.replay(lf.t, lf.q, lf.qd, lf.current * gains)

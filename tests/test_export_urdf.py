@@ -45,7 +45,7 @@ def save_model(path: Path, pi: np.ndarray, method: str = "pc", urdf: str = "ur10
         method=method,
         friction_eps=0.02,
         urdf=urdf,
-        robot=Path(urdf).stem,
+        robot_type=Path(urdf).stem,
     ).save(path)
     return path
 

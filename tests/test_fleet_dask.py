@@ -366,13 +366,14 @@ def test_replay_group_uses_a_many_logs_replay_only_when_it_takes_every_setting(
     small_fleet, monkeypatch
 ):
     from ursafe.detection import pipeline
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import read_log
     from ursafe.fleet.replay import DetectOptions, replay_group
 
     sim = small_fleet.parent
     th = pipeline.read_thresholds(sim / "arm01/thresholds.json")
-    model, gains, mf = model_dynamics(sim / "arm01/model.json", th.get("friction_eps"))
+    mf = load_model(sim / "arm01/model.json")
+    model, gains = mf.dynamics(th.get("friction_eps")), mf.drive_gains
     logs = [(str(p), read_log(p)) for p in sorted((sim / "arm01/logs").glob("*.h5"))]
     opts = DetectOptions()
 

@@ -10,28 +10,22 @@ from click.testing import CliRunner
 
 from ursafe.cli.main import main
 from ursafe.errors import ExcitationError, InputError
-from ursafe.estimation.friction import (
-    FitSettings,
+from ursafe.estimation.friction import FitSettings, fit_friction, fit_joint, residual_torque
+from ursafe.estimation.model_file import IdentifiedModel, load_model
+from ursafe.experiment.log import Log, write_log
+from ursafe.model import load_robot
+from ursafe.model.friction import (
     FrictionModel,
     JointFriction,
-    compare_friction,
     displacement,
-    fit_friction,
-    fit_joint,
-    friction_model_of,
     friction_torque,
     hold_state,
     play_operator,
     predict_torque,
-    residual_torque,
     rigid_body_params,
-    stand_still,
-    with_friction_model,
 )
-from ursafe.estimation.model_file import IdentifiedModel, load_model
-from ursafe.experiment.log import Log, write_log
-from ursafe.model import load_robot
 from ursafe.processing.filtering import Signals
+from ursafe.validation.friction import compare_friction, stand_still
 from ursafe.validation.validate import validate
 
 TRUE = dict(fv=8.0, fc=4.0, fs=2.0, vs=0.08, f0=0.3)
@@ -272,20 +266,20 @@ def test_model_file_round_trip_and_prediction(robot, tmp_path) -> None:
     log = _robot_log(robot, 5, truth, gains, 20.0)
     sig = _sig(log)
     # without the block: exactly the linear model, everywhere
-    assert friction_model_of(model) is None
+    assert model.friction_model is None
     np.testing.assert_array_equal(
         predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd),
         robot.inverse_dynamics(sig.q, sig.qd, sig.qdd, model.pi, model.friction_eps),
     )
     np.testing.assert_allclose(
-        friction_torque(model, sig.qd), robot.friction(sig.qd, model.pi, model.friction_eps)
+        friction_torque(robot, model, sig.qd), robot.friction(sig.qd, model.pi, model.friction_eps)
     )
-    nl = with_friction_model(model, truth)
-    assert friction_model_of(model) is None  # the original is untouched
+    nl = model.with_friction_model(truth)
+    assert model.friction_model is None  # the original is untouched
     path = tmp_path / "model-nl.json"
     nl.save(path)
     back = load_model(path)
-    fm = friction_model_of(back)
+    fm = back.friction_model
     assert fm is not None and fm.transition == "hold"
     np.testing.assert_allclose(fm.series(sig.t, sig.qd), truth.series(sig.t, sig.qd))
     # the validation hook uses it: the truth friction predicts the log exactly
@@ -298,21 +292,20 @@ def test_model_file_round_trip_and_prediction(robot, tmp_path) -> None:
     assert cmp["models"]["nl"]["rms"][5] < 1e-9 < cmp["models"]["lin"]["rms"][5]
     # the streaming drop-in for observers
     tr = fm.tracker()
-    out = friction_torque(back, sig.qd[0], tracker=tr, dt=0.0)
+    out = friction_torque(robot, back, sig.qd[0], tracker=tr, dt=0.0)
     assert out.shape == (robot.n,)
     with pytest.raises(InputError, match="dt"):
-        friction_torque(back, sig.qd[0], tracker=tr)
+        friction_torque(robot, back, sig.qd[0], tracker=tr)
     assert rigid_body_params(model.pi, robot.n).reshape(robot.n, 14)[:, 11:14].sum() == 0
     # the detection stage (ursafe thresholds / detect) gives the observers this friction
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.observers import LogTerms
 
-    dyn, _, _ = model_dynamics(path)
+    dyn = load_model(path).dynamics()
     assert dyn.friction_model is not None
     terms = LogTerms(dyn, sig.q, sig.qd, np.zeros_like(sig.q), sig.t)
     np.testing.assert_allclose(terms.friction, truth.series(sig.t, sig.qd))
     model.save(tmp_path / "model-lin.json")
-    assert model_dynamics(tmp_path / "model-lin.json")[0].friction_model is None
+    assert load_model(tmp_path / "model-lin.json").dynamics().friction_model is None
 
 
 def test_displacement_trapezoid() -> None:
@@ -421,10 +414,10 @@ def test_real_jointwise_joint6(real_data, robot) -> None:
 @pytest.mark.slow
 def test_real_validation_nonlinear_beats_linear(real_data, robot, tmp_path) -> None:
     """docs/friction.md: identify, fit on the single-joint runs, validate on rows 700-4200."""
-    from ursafe.cli.friction import load_signals
     from ursafe.config import CONFIG_DIR, load_config
     from ursafe.pipeline import run_identify
     from ursafe.processing.filtering import ProcessingConfig
+    from ursafe.processing.load import load_signals_rows
 
     cfg = load_config(CONFIG_DIR / "ur10e-real.toml")
     mp = pytest.MonkeyPatch()
@@ -436,15 +429,15 @@ def test_real_validation_nonlinear_beats_linear(real_data, robot, tmp_path) -> N
     model = load_model(res.model_path)
     pcfg = ProcessingConfig.from_dict(cfg["processing"])
     jw = [
-        load_signals(real_data / "jointwise" / f"ur-20_01_22-joint_{j}.csv", pcfg)
+        load_signals_rows(real_data / "jointwise" / f"ur-20_01_22-joint_{j}.csv", pcfg)
         for j in range(1, 7)
     ]
     fit = fit_friction(robot, model, jw)
     assert all(jf.fitted for jf in fit.model.joints)
-    val = load_signals(
+    val = load_signals_rows(
         real_data / "validation" / "ur-20_01_17-ptp_10_points.csv", pcfg, (700, 4200)
     )
-    c = compare_friction(robot, {"lin": model, "nl": with_friction_model(model, fit.model)}, val)
+    c = compare_friction(robot, {"lin": model, "nl": model.with_friction_model(fit.model)}, val)
     lin, nl = c["models"]["lin"], c["models"]["nl"]
     assert nl["rms"][5] < 0.6 * lin["rms"][5]  # joint 6: the chatter at rest is gone
     assert nl["rms_stand_still"][5] < 0.6 * lin["rms_stand_still"][5]

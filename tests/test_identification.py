@@ -65,7 +65,7 @@ def noisy_runs(robot):
 def test_ols_recovers_truth_noise_free(robot, clean_runs) -> None:
     s, u, _, _ = clean_runs
     base = robot.base()
-    model = estimate(robot, _clean(u), np.array(s.drive_gains), "ols", sign_eps=s.friction_eps)
+    model = estimate(robot, _clean(u), np.array(s.drive_gains), "ols", friction_eps=s.friction_eps)
     truth = base.to_base(truth_params(robot, s))
     err = np.abs(model.pi_b - truth)
     assert np.max(err) <= 1e-6 * np.max(np.abs(truth))
@@ -76,7 +76,7 @@ def _clean_gains(robot, clean_runs, **kw):
     s, u, loaded, _ = clean_runs
     return estimate_drive_gains(
         robot, robot.base(), _clean(u), _clean(loaded), PAYLOAD,
-        sign_eps=s.friction_eps, pi_ref=robot.pi_urdf, **kw,
+        friction_eps=s.friction_eps, pi_ref=robot.pi_urdf, **kw,
     )  # fmt: skip
 
 
@@ -150,7 +150,7 @@ def test_noisy_estimate_within_a_few_std(robot, clean_runs) -> None:
     rng = np.random.default_rng(7)
     noisy = u.current + rng.normal(0.0, 1.0, u.current.shape) * np.asarray(s.current_noise)
     sig = Signals(u.t, u.q, u.qd, u.extras["qdd_true"], noisy, None)
-    model = estimate(robot, sig, np.array(s.drive_gains), "ols", sign_eps=s.friction_eps)
+    model = estimate(robot, sig, np.array(s.drive_gains), "ols", friction_eps=s.friction_eps)
     truth = robot.base().to_base(truth_params(robot, s))
     z = np.abs(model.pi_b - truth) / model.pi_b_std
     assert 0.3 < np.median(z) < 1.2  # |N(0, 1)| has median 0.67
@@ -161,7 +161,7 @@ def test_full_sensor_noise_estimate_close_to_truth(robot, noisy_runs) -> None:
     """Quantised, noisy q/qd/current, processed as usual: predictions close to the truth's."""
     s, u, v = noisy_runs
     sig, val = signals(process(u)), signals(process(v))
-    model = estimate(robot, sig, np.array(s.drive_gains), "ols", sign_eps=s.friction_eps)
+    model = estimate(robot, sig, np.array(s.drive_gains), "ols", friction_eps=s.friction_eps)
     pred = robot.inverse_dynamics(val.q, val.qd, val.qdd, model.pi, s.friction_eps)
     true = robot.inverse_dynamics(val.q, val.qd, val.qdd, truth_params(robot, s), s.friction_eps)
     rel = np.linalg.norm(pred - true, axis=0) / np.linalg.norm(true, axis=0)
@@ -173,8 +173,8 @@ def test_pc_estimate_is_consistent_and_predicts_as_well(robot, noisy_runs) -> No
     cfg = ProcessingConfig(velocity_cutoff=20, current_cutoff=40)
     sig, val = signals(process(u, cfg)), signals(process(v, cfg))
     k = np.array(s.drive_gains)
-    ols = estimate(robot, sig, k, "ols", sign_eps=s.friction_eps)
-    pc = estimate(robot, sig, k, "pc", sign_eps=s.friction_eps)
+    ols = estimate(robot, sig, k, "ols", friction_eps=s.friction_eps)
+    pc = estimate(robot, sig, k, "pc", friction_eps=s.friction_eps)
     for i in range(6):
         b = 14 * i
         assert np.linalg.eigvalsh(pseudo_inertia(pc.pi[b : b + 10])).min() > -1e-9
@@ -189,7 +189,7 @@ def test_pc_estimate_is_consistent_and_predicts_as_well(robot, noisy_runs) -> No
 def test_wls_weights_are_joint_noise(robot, noisy_runs) -> None:
     s, u, _ = noisy_runs
     sig = signals(process(u))
-    wls = estimate(robot, sig, np.array(s.drive_gains), "wls", sign_eps=s.friction_eps)
+    wls = estimate(robot, sig, np.array(s.drive_gains), "wls", friction_eps=s.friction_eps)
     assert wls.method == "wls" and np.all(np.isfinite(wls.pi_b_std))
 
 

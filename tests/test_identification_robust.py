@@ -128,11 +128,11 @@ def test_stacked_runs_recover_truth_and_beat_one(robot) -> None:
     runs = [random_trajectory(k, period=6.0, harmonics=4) for k in (11, 12)]
     clean = [_clean(simulate(tr.evaluate, tr.period, s, robot=robot)) for tr in runs]
     K = np.asarray(s.drive_gains)
-    m = estimate(robot, clean, K, "ols", sign_eps=s.friction_eps)
+    m = estimate(robot, clean, K, "ols", friction_eps=s.friction_eps)
     truth = robot.base().to_base(truth_params(robot, s))
     assert np.max(np.abs(m.pi_b - truth)) <= 1e-6 * np.max(np.abs(truth))
     assert m.provenance["runs"] == 2
-    one = estimate(robot, clean[0], K, "ols", sign_eps=s.friction_eps)
+    one = estimate(robot, clean[0], K, "ols", friction_eps=s.friction_eps)
     assert m.cond <= one.cond * 1.01
 
 
@@ -154,7 +154,7 @@ def test_wls_down_weights_the_noisy_run(robot) -> None:
     truth = robot.base().to_base(truth_params(robot, s))
     err = {}
     for m in ("ols", "wls"):
-        est = estimate(robot, [quiet, noisy], K, m, sign_eps=s.friction_eps)
+        est = estimate(robot, [quiet, noisy], K, m, friction_eps=s.friction_eps)
         err[m] = np.linalg.norm(est.pi_b - truth)
     assert err["wls"] < 0.5 * err["ols"]
 
@@ -249,7 +249,7 @@ def val_setup(robot, tmp_path_factory):
     pc = ProcessingConfig()
     sig = signals(process(raw, pc))
     model = estimate(
-        robot, sig, np.asarray(s.drive_gains), "ols", sign_eps=0.01,
+        robot, sig, np.asarray(s.drive_gains), "ols", friction_eps=0.01,
         provenance={"processing": {k: getattr(pc, k) for k in pc.__dataclass_fields__}},
     )  # fmt: skip
     return d, raw, raw2, model, pc
@@ -289,7 +289,7 @@ def test_validate_cli_several_raw_logs(robot, val_setup) -> None:
 
 def test_validate_raw_without_processing_record_is_an_error(robot, val_setup) -> None:
     _, raw, _, model, _ = val_setup
-    bare = estimate(robot, signals(process(raw)), model.drive_gains, "ols", sign_eps=0.01)
+    bare = estimate(robot, signals(process(raw)), model.drive_gains, "ols", friction_eps=0.01)
     with pytest.raises(InputError, match="raw log, and the model records no processing"):
         validate_logs(robot, bare, [("x.h5", raw)])
 

@@ -162,13 +162,14 @@ def sim(tmp_path_factory):
 def test_live_detector_equals_detect_log(sim):
     """Without the network: the streaming detector on a log == ``detect_log`` on it
     (static, dynamic thresholds and the Eq. 38 baseline)."""
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import build_thresholds, detect_log, parse_spec, read_thresholds
+    from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import read_log
     from ursafe.io import write_json
     from ursafe.live.detector import LiveDetector
 
-    model, gains, mf = model_dynamics(sim["model"])
+    mf = load_model(sim["model"])
+    model, gains = mf.dynamics(), mf.drive_gains
     free, log = read_log(sim["free"]), read_log(sim["coll"])
     specs = [parse_spec(s) for s in ("momentum@dynamic", "filtered", "ur")]
     doc = build_thresholds(model, gains, [("free", free)], specs, margin=0.05, pi=mf.pi)

@@ -219,7 +219,7 @@ def test_friction_columns(robot, samples, sign_eps) -> None:
     q, qd, qdd = samples
     qd = qd.copy()
     qd[0, 2] = 0.0  # sign(0) = 0 (tanh(0) = 0 too)
-    Y = robot.regressor(q, qd, qdd, sign_eps=sign_eps)
+    Y = robot.regressor(q, qd, qdd, friction_eps=sign_eps)
     sg = np.sign(qd) if not sign_eps else np.tanh(qd / sign_eps)
     for i in range(6):
         b = PARAMS_PER_LINK * i
@@ -230,9 +230,9 @@ def test_friction_columns(robot, samples, sign_eps) -> None:
     pi = random_bodies(robot, np.random.default_rng(1))
     f = pi.reshape(6, 14)
     F = f[:, 11] * qd + f[:, 12] * sg + f[:, 13]
-    np.testing.assert_allclose(robot.friction(qd, pi, eps=sign_eps), F, rtol=1e-14)
+    np.testing.assert_allclose(robot.friction(qd, pi, friction_eps=sign_eps), F, rtol=1e-14)
     for k in (0, 1, 7):
-        np.testing.assert_allclose(robot.scalar.friction(qd[k], pi, eps=sign_eps), F[k])
+        np.testing.assert_allclose(robot.scalar.friction(qd[k], pi, friction_eps=sign_eps), F[k])
     # the smooth sign approaches sign(qd) for small eps
     if sign_eps:
         big = np.abs(qd) > 20 * sign_eps

@@ -472,8 +472,8 @@ def test_nonlinear_friction_with_memory_streaming_equals_batch(name, rng):
     Batch uses the whole-log series, streaming one tracker per observer; both must
     agree, and the friction must really be the nonlinear one (not the linear of pi).
     """
-    from ursafe.estimation.friction import FrictionModel, JointFriction
     from ursafe.model import load_robot
+    from ursafe.model.friction import FrictionModel, JointFriction
     from ursafe.observers import LogTerms, RobotDynamics
 
     robot = load_robot()
@@ -499,8 +499,8 @@ def test_nonlinear_friction_with_memory_streaming_equals_batch(name, rng):
 
 def test_terms_read_before_replay_do_not_keep_a_memoryless_friction(rng):
     """LogTerms built without t, its u read first: replay must still use the series."""
-    from ursafe.estimation.friction import FrictionModel, JointFriction
     from ursafe.model import load_robot
+    from ursafe.model.friction import FrictionModel, JointFriction
     from ursafe.observers import LogTerms, RobotDynamics
 
     robot = load_robot()

@@ -91,7 +91,7 @@ def test_momentum_observer_converges_to_tau_ext(quick_config, identified, tmp_pa
     The identified model gives M, C^T qd, g and friction; the joint torque is the
     simulator's current times its true drive gains, so that the check measures the
     observer and the dynamic model, not the drive-gain estimate (tested apart)."""
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.observers import make_observer, observer_defaults
@@ -103,7 +103,7 @@ def test_momentum_observer_converges_to_tau_ext(quick_config, identified, tmp_pa
     push = parse_collision("soft:t=5.0,link=6,force=60,duration=2.0,dir=0,1,0")
     free = simulate(traj.evaluate, 8.0, s)
     coll = simulate(traj.evaluate, 8.0, s, collisions=[push])
-    dyn, _, _ = model_dynamics(identified.model_path, friction_eps=0.02)
+    dyn = load_model(identified.model_path).dynamics(friction_eps=0.02)
     gains = np.asarray(s.drive_gains)
     obs = make_observer("momentum", dyn, **observer_defaults("momentum"))
     ef = obs.replay(free.t, free.q, free.qd, free.current * gains)

@@ -80,7 +80,7 @@ def test_current_is_truth_inverse_dynamics(clean_run, robot) -> None:
     pi_truth = np.array(json.loads(log.attrs["simulation"])["pi_truth"])
     np.testing.assert_array_equal(pi_truth, truth_params(robot, s, 2.805))
     tau_id = robot.inverse_dynamics(
-        log.q, log.qd, log.extras["qdd_true"], pi_truth, sign_eps=s.friction_eps
+        log.q, log.qd, log.extras["qdd_true"], pi_truth, friction_eps=s.friction_eps
     )
     K = np.asarray(s.drive_gains)
     lhs = K * log.current + log.tau_ext  # tau + tau_ext = M qdd + C qd + g + F
@@ -94,7 +94,7 @@ def test_current_is_truth_inverse_dynamics(clean_run, robot) -> None:
         log.extras["qd_ref"],
         log.extras["qdd_ref"],
         pi_truth,
-        sign_eps=s.friction_eps,
+        friction_eps=s.friction_eps,
     )
     np.testing.assert_allclose(log.torque_target, tau_target, rtol=0, atol=1e-9 * scale)
 

@@ -576,10 +576,11 @@ def test_real_jointwise_logs(real_data, tmp_path):
     assert all(0.1 < s < 10.0 for s in res["tau_um_std"])  # N m
     assert all(n > 4000 for n in res["tau_um_samples"])
     doc = tomllib.loads(out.read_text())["observers"]["kalman"]
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import load_any_log
+    from ursafe.estimation.model_file import load_model
 
-    model, gains, _ = model_dynamics(mpath)
+    mf = load_model(mpath)
+    model, gains = mf.dynamics(), mf.drive_gains
     obs = make_observer("kalman", model, **doc)
 
     log = load_any_log(logs[3])[0].select(slice(0, 800))

@@ -319,12 +319,12 @@ def _ndob_values(prefix: str, folder: Path) -> dict[str, str]:
     if not path.is_file():
         return {}
     from ursafe.config import load_config
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
     from ursafe.observers.ndob import ndob_bounds, ndob_gain
 
     cfg = load_config()
     lim, ndob = cfg["trajectory"], cfg["observers"]["ndob"]
-    dyn, _, _ = model_dynamics(path)
+    dyn = load_model(path).dynamics()
     xi, s2 = ndob_bounds(
         dyn, lim["q_min"], lim["q_max"], lim["qd_max"],
         samples=int(ndob["bound_samples"]), seed=int(ndob["bound_seed"]),

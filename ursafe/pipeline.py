@@ -46,9 +46,9 @@ class IdentifyResult:
 
 def truth_model(robot, settings):
     """The simulator's truth as an identified model (its parameters, gains and friction)."""
-    from ursafe.estimation.friction import FrictionModel, JointFriction, with_friction_model
     from ursafe.estimation.model_file import IdentifiedModel
     from ursafe.experiment.simulate import truth_params
+    from ursafe.model.friction import FrictionModel, JointFriction
 
     pi_t = truth_params(robot, settings)
     model = IdentifiedModel(
@@ -71,7 +71,7 @@ def truth_model(robot, settings):
             )  # fmt: skip
             for j in range(robot.n)
         ]
-        model = with_friction_model(model, FrictionModel(joints, transition="smooth"))
+        model = model.with_friction_model(FrictionModel(joints, transition="smooth"))
     return model
 
 
@@ -349,7 +349,7 @@ def run_identify(
         if m != main:
             mod.save(outdir / f"model-{m}.json")
     if jointwise:
-        from ursafe.estimation.friction import fit_friction, with_friction_model
+        from ursafe.estimation.friction import fit_friction
 
         steps.next("nonlinear friction (step 6)", f"from {len(jointwise)} single-joint run(s)")
         jsigs = []
@@ -357,7 +357,7 @@ def run_identify(
             jl = _log_from(_resolve(f, data_dir), 0.0)
             jsigs.append(signals(process(jl, pcfg, where=str(f)), str(f)))
         fit = fit_friction(robot, models[main], jsigs, names=[str(f) for f in jointwise])
-        models[f"{main}+nl-friction"] = with_friction_model(models[main], fit.model)
+        models[f"{main}+nl-friction"] = models[main].with_friction_model(fit.model)
         models[f"{main}+nl-friction"].save(outdir / "model-nl-friction.json")
         write_json(outdir / "friction.json", fit.table())
         tick("friction")
@@ -545,7 +545,6 @@ def run_detection(
     SPEC string, see ``ursafe simulate --help``). Detectors: ``[detection] observers``
     and the Eq. (38) baseline.
     """
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import (
         build_thresholds,
         detect_log,
@@ -564,10 +563,11 @@ def run_detection(
     rc = cfg.get("run", {})
     dc = cfg.get("detection", {})
     tc = cfg.get("thresholds", {})
-    from ursafe.detection.modelfile import resolve_friction_eps
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
 
-    eps = resolve_friction_eps(model_path, cfg)
-    model, gains, mf = model_dynamics(model_path, friction_eps=eps)
+    mf = load_model(model_path)
+    eps = resolve_friction_eps(mf, cfg)
+    model, gains = mf.dynamics(eps), mf.drive_gains
     robot = load_robot_config(cfg)
     traj = load_trajectory(_resolve(rc.get("task_trajectory", "validation.json")))
     duration = cfg_get(rc, "duration", float, traj.period, "run")

@@ -441,7 +441,7 @@ def reproduce(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> ReproduceResult:
     """The paper's case study on the built-in simulated UR10e."""
-    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.model import load_robot_config
@@ -462,8 +462,9 @@ def reproduce(
         cond=traj.meta.get("cond"),
         title="Figure 1: excitation trajectory",
     )
-    eps = resolve_friction_eps(ident.model_path, cfg)
-    model, gains, _ = model_dynamics(ident.model_path, friction_eps=eps)
+    mf = load_model(ident.model_path)
+    eps = resolve_friction_eps(mf, cfg)
+    model, gains = mf.dynamics(eps), mf.drive_gains
 
     robot = load_robot_config(cfg)
     task = load_trajectory(_resolve(rp.get("task_trajectory", "validation.json")))
@@ -665,7 +666,7 @@ def reproduce_real(
     cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
 ) -> ReproduceResult:
     """The same road on the real UR10e logs (config ``configs/ur10e-real.toml``)."""
-    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.pipeline import _log_from
 
     outdir = Path(outdir)
@@ -674,8 +675,9 @@ def reproduce_real(
     import os
 
     data_dir = Path(os.path.expandvars(cfg["identify"].get("data_dir", "$URSAFE_DATA")))
-    eps = resolve_friction_eps(ident.model_path, cfg)
-    model, gains, _ = model_dynamics(ident.model_path, friction_eps=eps)
+    mf = load_model(ident.model_path)
+    eps = resolve_friction_eps(mf, cfg)
+    model, gains = mf.dynamics(eps), mf.drive_gains
 
     def load(name):
         return _log_from(_resolve(name, data_dir), 0.0)
@@ -750,8 +752,9 @@ def reproduce_real(
     nl_path = Path(ident.model_path).parent / "model-nl-friction.json"
     if any(k.endswith("nl-friction") for k in ident.rms) and nl_path.is_file():  # this run's
         progress("[reproduce-real] observers with the nonlinear friction")
+        nl = load_model(nl_path)
         fig_lines += _friction_comparison(
-            (model, gains), model_dynamics(nl_path, friction_eps=eps)[:2], free, hard, cfg, rp
+            (model, gains), (nl.dynamics(eps), nl.drive_gains), free, hard, cfg, rp
         )
     t3 = _table3(model, gains, hard, cfg)
     t1, t2 = _table12(ident.model_path)

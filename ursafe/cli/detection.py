@@ -32,10 +32,10 @@ def _config(path: Path | None) -> dict[str, Any]:
 
 def _load_model(path: Path, friction_eps: float | None) -> tuple[Any, Any, Any]:
     """``(model, drive_gains, pi)`` of ``model.json`` (monkeypatched in tests)."""
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
 
-    model, gains, mf = model_dynamics(path, friction_eps=friction_eps)
-    return model, gains, mf.pi
+    m = load_model(path)
+    return m.dynamics(friction_eps), m.drive_gains, m.pi
 
 
 def _read_log(path: Path) -> Any:
@@ -49,14 +49,14 @@ def _read_log(path: Path) -> Any:
 
 
 def _same_robot(model_path: Path, log: Any, log_path: Path) -> None:
-    from ursafe.detection.modelfile import check_log_robot
+    from ursafe.estimation.model_file import check_log_robot
 
     check_log_robot(model_path, log, str(log_path))
 
 
-def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float:
-    """See :func:`ursafe.detection.modelfile.resolve_friction_eps` (0.0 = sign)."""
-    from ursafe.detection.modelfile import resolve_friction_eps
+def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float | None:
+    """See :func:`ursafe.estimation.model_file.resolve_friction_eps` (None = sign)."""
+    from ursafe.estimation.model_file import resolve_friction_eps
 
     return resolve_friction_eps(model_path, config, cli)
 

@@ -27,48 +27,6 @@ def _parse_rows(text: str | None) -> tuple[int, int] | None:
     return a, b
 
 
-def load_signals(path: Path, pcfg, rows: tuple[int, int] | None = None):
-    """Processed signals of a CSV / raw HDF5 / processed HDF5 log (``rows``: a time window).
-
-    CSV and raw HDF5 logs are processed with ``pcfg``; with ``rows`` the whole log
-    is processed (stand-still kept) and then cut to the rows' time window (1-based,
-    inclusive: CSV lines, or samples of an HDF5 log).
-    """
-    import dataclasses
-
-    import numpy as np
-
-    from ursafe.errors import InputError
-    from ursafe.experiment.log import read_log
-    from ursafe.processing.filtering import process, signals
-
-    if path.suffix.lower() == ".csv":
-        from ursafe.experiment.importers import csv_row_times, import_csv
-
-        log, _ = import_csv(path)
-        window = csv_row_times(path, rows) if rows else None
-    else:
-        log = read_log(path)
-        window = None
-        if rows:
-            if rows[1] > log.n_samples:
-                raise InputError(f"{path}: --rows {rows[1]} beyond its {log.n_samples} samples")
-            window = (float(log.t[rows[0] - 1]), float(log.t[rows[1] - 1]))
-    if "qdd" not in log.extras:
-        progress(
-            f"{path}: a raw log, processed here with the [processing] settings of the config"
-            " (as `ursafe process` would)"
-        )
-        cfg = dataclasses.replace(pcfg, trim_rest=False) if window else pcfg
-        log = process(log, cfg, where=str(path))
-    if window:
-        idx = np.flatnonzero((log.t >= window[0]) & (log.t <= window[1]))
-        if idx.size < 10:
-            raise InputError(f"{path}: only {idx.size} processed samples in rows {rows}")
-        log = log.select(idx)
-    return signals(log, str(path))
-
-
 def _joints(text: str | None, n: int) -> list[int] | None:
     from ursafe.errors import InputError
 
@@ -161,15 +119,12 @@ def friction_cmd(
     linear fv, fc, f0 (the observers still use the linear friction).
     """
     from ursafe.errors import InputError
-    from ursafe.estimation.friction import (
-        FitSettings,
-        compare_friction,
-        fit_friction,
-        with_friction_model,
-    )
+    from ursafe.estimation.friction import FitSettings, fit_friction
     from ursafe.estimation.model_file import load_model
     from ursafe.model import load_robot_config
     from ursafe.processing.filtering import ProcessingConfig
+    from ursafe.processing.load import load_signals_rows
+    from ursafe.validation.friction import compare_friction
 
     if f_scale is not None and not f_scale > 0:
         raise InputError(f"--f-scale must be > 0, got {f_scale}")
@@ -195,7 +150,7 @@ def friction_cmd(
     sigs = []
     for p in logs:
         progress(f"reading {p} ...")
-        sigs.append(load_signals(p, pcfg))
+        sigs.append(load_signals_rows(p, pcfg, say=progress))
     settings = FitSettings(
         transition=transition,
         loss=loss,
@@ -207,14 +162,14 @@ def friction_cmd(
     progress(f"fitting the {kind} friction ({transition} transition) ...")
     res = fit_friction(robot, model, sigs, [str(p) for p in logs], sel, settings)
     res.model.provenance["model"] = str(model_file)
-    out_model = with_friction_model(model, res.model)
+    out_model = model.with_friction_model(res.model)
     comparison = None
     if val_log is not None:
-        vs = load_signals(val_log, pcfg, row_window)
+        vs = load_signals_rows(val_log, pcfg, row_window, say=progress)
         comparison = compare_friction(robot, {"linear": model, "nonlinear": out_model}, vs)
         comparison["log"] = str(val_log)
         comparison["rows"] = list(row_window) if row_window else None
-        out_model.extra["friction_model"]["provenance"]["validation"] = {
+        out_model.friction_model.provenance["validation"] = {
             k: comparison[k] for k in ("log", "rows", "samples")
         } | {"rms": comparison["models"]["nonlinear"]["rms"]}
     out_model.save(output)

@@ -40,13 +40,6 @@ def _cfg(config):
     return load_cli_config(config)
 
 
-def _est_cfg(cfg) -> dict:
-    e = dict(cfg.get("estimation", {}))
-    eps = e.get("friction_eps", 0.0)
-    e["friction_eps"] = eps if eps and eps > 0 else None
-    return e
-
-
 @click.command("process")
 @click.argument("raw", type=EXISTING)
 @click.option("-o", "--output", type=PATH, required=True, help="Processed HDF5 log.")
@@ -172,7 +165,7 @@ def drive_gains_cmd(
     from ursafe.processing.load import load_processed
 
     cfg = _cfg(config)
-    e = _est_cfg(cfg)
+    e = cfg.get("estimation", {})
     method = method or e.get("drive_gain_method", "sdp")
     robot = load_robot_config(cfg)
     if fix_gain:
@@ -241,25 +234,6 @@ def _config_com(cfg):
     return parse_com(",".join(str(x) for x in v), "[identify] payload_com")
 
 
-def _read_gains(path: Path | None):
-    """(gains, std, sources) from gains.json; (None, None, []) without a file."""
-    if path is None:
-        return None, None, []
-    import numpy as np
-
-    from ursafe.errors import InputError
-    from ursafe.io import read_json
-
-    d = read_json(path, "drive-gains file")
-    if not isinstance(d, dict) or "drive_gains" not in d:
-        raise InputError(f"{path}: no 'drive_gains' in the drive-gains file")
-    k = np.asarray(d["drive_gains"], dtype=float)
-    if k.ndim != 1 or not np.all(np.isfinite(k)) or np.any(k <= 0):
-        raise InputError(f"{path}: drive gains must be positive finite numbers, got {k}")
-    std = np.asarray(d.get("drive_gains_std") or np.full(k.shape, np.nan), dtype=float)
-    return k, std, list(d.get("drive_gains_source") or [])
-
-
 @click.command("estimate")
 @click.argument("processed", type=EXISTING, nargs=-1, required=True)
 @click.option("--drive-gains", "gains", type=EXISTING, default=None, help="gains.json")
@@ -289,6 +263,7 @@ def estimate_cmd(processed, gains, method, consistency, as_json, output, config)
     from the data ([estimation] friction_transition = "auto") unless the config fixes it.
     """
     from ursafe.errors import SolverError
+    from ursafe.estimation.drive_gains import read_gains_file
     from ursafe.estimation.estimate import estimate, urdf_mass_bounds
     from ursafe.estimation.settings import transition_mode
     from ursafe.model import load_robot_config
@@ -296,13 +271,13 @@ def estimate_cmd(processed, gains, method, consistency, as_json, output, config)
     from ursafe.processing.load import load_processed
 
     cfg = _cfg(config)
-    e = _est_cfg(cfg)
+    e = cfg.get("estimation", {})
     method = method or e.get("method", "pc")
     consistency = consistency or e.get("consistency", "physical")
     robot = load_robot_config(cfg)
     logs = [load_processed(p, cfg.get("processing"), progress) for p in processed]
     sigs = [signals(lg, str(p)) for lg, p in zip(logs, processed, strict=True)]
-    k, k_std, k_src = _read_gains(gains)
+    k, k_std, k_src = read_gains_file(gains)
     mode, eps = transition_mode(cfg.get("estimation", {}))
     if mode:
         progress(f"identifying the Coulomb transitions on {len(sigs)} run(s) ...")
@@ -402,13 +377,12 @@ def validate_cmd(model_file, logs, as_json, plot, config) -> None:
     the model's own processing settings (recorded in model.json), and a line on stderr
     says so. With several logs: per run and pooled.
     """
-    from ursafe.detection.modelfile import load_identified_model
     from ursafe.estimation.model_file import load_model
     from ursafe.experiment.importers import load_any_log
     from ursafe.validation.validate import plot_validation, validate_logs
 
     model = load_model(model_file)
-    robot, _, _ = load_identified_model(model_file)  # the URDF the model names
+    robot = model.robot()  # the URDF the model names
     loaded = []
     for p in logs:
         lg, notes = load_any_log(p)

@@ -215,8 +215,8 @@ def monitor_cmd(
     warm-up. This is a monitor, NOT a certified safety function. Exit 1 when a
     collision was found, 0 when none, 3 when the robot could not be reached.
     """
-    from ursafe.detection.modelfile import model_dynamics, read_model_file
     from ursafe.detection.pipeline import read_thresholds
+    from ursafe.estimation.model_file import load_model
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import check_robot_model, require_ur_rtde
@@ -229,10 +229,10 @@ def monitor_cmd(
     if client == "ur_rtde":
         require_ur_rtde()
     th = read_thresholds(thresholds_path)
-    mf = read_model_file(model_path)
+    mf = load_model(model_path)
     eps = th.get("friction_eps")
-    model, gains, _ = model_dynamics(model_path, friction_eps=eps)
-    robot = str(getattr(mf, "robot", "ur10e"))
+    model, gains = mf.dynamics(eps), mf.drive_gains
+    robot = mf.robot_type
     det = LiveDetector(
         model,
         gains,

@@ -24,9 +24,9 @@ def _config(path: Path | None) -> dict[str, Any]:
     return load_cli_config(path)
 
 
-def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float:
-    """See :func:`ursafe.detection.modelfile.resolve_friction_eps` (0.0 = sign)."""
-    from ursafe.detection.modelfile import resolve_friction_eps
+def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float | None:
+    """See :func:`ursafe.estimation.model_file.resolve_friction_eps` (None = sign)."""
+    from ursafe.estimation.model_file import resolve_friction_eps
 
     return resolve_friction_eps(model_path, config, cli)
 
@@ -167,8 +167,8 @@ def tune_kalman_cmd(
     """
     from dataclasses import replace
 
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import load_any_log
+    from ursafe.estimation.model_file import load_model
     from ursafe.io import write_text
     from ursafe.observers.tuning import KalmanTuningSettings, kalman_toml, tune_kalman
     from ursafe.processing.filtering import ProcessingConfig
@@ -185,7 +185,8 @@ def tune_kalman_cmd(
     settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None}).check()
     proc = ProcessingConfig.from_dict(config.get("processing"))
     eps = _friction_eps(friction_eps, model_path, config)
-    model, gains, _ = model_dynamics(model_path, friction_eps=eps)
+    mf = load_model(model_path)
+    model, gains = mf.dynamics(eps), mf.drive_gains
     loaded = []
     for p in logs:
         progress(f"reading {p}")
@@ -311,7 +312,7 @@ def tune_ndob_cmd(
     about beta_i. L = Y M(q)^-1. Use the result with the detector spec
     ndob:gain=lmi,beta=[...] or [observers.ndob] gain = "lmi".
     """
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
     from ursafe.observers import observer_defaults
     from ursafe.observers.tuning import ndob_lmi_gain
 
@@ -321,7 +322,7 @@ def tune_ndob_cmd(
     b = _floats(beta, "--beta")
     g = _floats(gamma, "--gamma")
     d = observer_defaults("ndob", config)
-    model, _, _ = model_dynamics(model_path)
+    model = load_model(model_path).dynamics()
     n = model.n
     for vals, what in ((b, "--beta"), (g, "--gamma")):
         if vals is not None and len(vals) not in (1, n):

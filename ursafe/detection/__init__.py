@@ -6,7 +6,6 @@
 * :mod:`~ursafe.detection.baseline`: the controller's own estimate (Eq. 38);
 * :mod:`~ursafe.detection.pipeline`: observers + thresholds + events on logs (used by
   the CLI);
-* :mod:`~ursafe.detection.modelfile`: reading ``model.json``;
 * :mod:`~ursafe.detection.plots`: Figures 3-8.
 """
 

@@ -614,7 +614,6 @@ def run_campaign(
     """
     from ursafe.config import load_config
     from ursafe.detection.isolation import IsolationSettings
-    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.detection.pipeline import (
         build_thresholds,
         detect_log,
@@ -623,6 +622,7 @@ def run_campaign(
         parse_spec,
         read_thresholds,
     )
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
     from ursafe.io import write_json
     from ursafe.model import load_robot_config
@@ -659,8 +659,9 @@ def run_campaign(
         raise InputError(f"[evaluate] duplicate detector configuration in {labels}")
     # model, robot, trajectories
     mp = Path(model_path)
-    eps = resolve_friction_eps(mp, cfg)
-    model, gains, mf = model_dynamics(mp, friction_eps=eps)
+    mf = load_model(mp)
+    eps = resolve_friction_eps(mf, cfg)
+    model, gains = mf.dynamics(eps), mf.drive_gains
     for s in specs:  # bad tunings fail now, not after the first simulations
         if s.name != "ur":
             make_detector(s, model, cfg)

@@ -163,9 +163,9 @@ def check_false_alarm_rates(
     from ursafe.config import TRAJECTORY_DIR, load_config
     from ursafe.detection.events import detect_events
     from ursafe.detection.false_alarm import calibrate_bounds, parse_rate
-    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.detection.pipeline import estimates_for_log, make_detector, parse_spec
     from ursafe.detection.thresholds import compute_thresholds
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate_seeds
     from ursafe.model import load_robot
@@ -188,7 +188,8 @@ def check_false_alarm_rates(
         raise InputError(f"false-alarm check: asserted rate(s) {bad} not among {list(rates)}")
     specs = [parse_spec(s) for s in (detectors or dc.get("observers", ["ndob"]))]
     mp = Path(model_path)
-    model, gains, _mf = model_dynamics(mp, friction_eps=resolve_friction_eps(mp, cfg))
+    mf = load_model(mp)
+    model, gains = mf.dynamics(resolve_friction_eps(mf, cfg)), mf.drive_gains
     observers: dict[str, Any] = {s.label: make_detector(s, model, cfg) for s in specs}
     robot = load_robot()
     sim = SimulationSettings.from_config(cfg.get("simulation", {}))

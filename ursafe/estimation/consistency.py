@@ -63,11 +63,3 @@ def consistency_report(pi: np.ndarray, n: int) -> list[dict]:
             }
         )
     return out
-
-
-def is_physically_consistent(pi: np.ndarray, n: int, tol: float = 1e-9) -> bool:
-    """True if every link satisfies Eq. (8) and J, fv, fc >= 0 (within ``tol``)."""
-    return all(
-        r["min_eig_eq8"] >= -tol and r["J"] >= -tol and r["fv"] >= -tol and r["fc"] >= -tol
-        for r in consistency_report(pi, n)
-    )

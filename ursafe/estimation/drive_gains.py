@@ -32,6 +32,7 @@ gain known from elsewhere (datasheet, an earlier experiment) can be fixed:
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import cvxpy as cp
@@ -98,6 +99,29 @@ class DriveGainResult:
             "methods": {k: v.tolist() for k, v in self.methods.items()},
             "cond": self.cond,
         }
+
+
+def read_gains_file(
+    path: str | os.PathLike[str] | None,
+) -> tuple[np.ndarray | None, np.ndarray | None, list[str]]:
+    """``(gains, std, sources)`` of a ``gains.json`` (:meth:`DriveGainResult.to_dict`).
+
+    ``std`` is NaN where the file has none, ``sources`` empty when it names none;
+    ``(None, None, [])`` without a file. Gains must be positive finite numbers
+    (:class:`InputError` otherwise, as for a file without ``drive_gains``).
+    """
+    if path is None:
+        return None, None, []
+    from ursafe.io import read_json
+
+    d = read_json(path, "drive-gains file")
+    if not isinstance(d, dict) or "drive_gains" not in d:
+        raise InputError(f"{path}: no 'drive_gains' in the drive-gains file")
+    k = np.asarray(d["drive_gains"], dtype=float)
+    if k.ndim != 1 or not np.all(np.isfinite(k)) or np.any(k <= 0):
+        raise InputError(f"{path}: drive gains must be positive finite numbers, got {k}")
+    std = np.asarray(d.get("drive_gains_std") or np.full(k.shape, np.nan), dtype=float)
+    return k, std, list(d.get("drive_gains_source") or [])
 
 
 def known_payload(
@@ -175,7 +199,7 @@ def estimate_drive_gains(
     loaded: Signals,
     payload_mass: float,
     method: str = "sdp",
-    sign_eps: float | None = None,
+    friction_eps: float | None = None,
     pi_ref: np.ndarray | None = None,
     regularization: float = 1e-3,
     min_gain: float = 1e-3,
@@ -194,7 +218,7 @@ def estimate_drive_gains(
     unloaded, loaded : processed signals of the same trajectory without / with the payload
     payload_mass : known payload mass (kg)
     method : which variant to return as ``gains``: "sdp" (default), "ols" or "tls"
-    sign_eps : the Coulomb transition ``tanh(qd/eps)`` of every joint (when
+    friction_eps : the Coulomb transition ``tanh(qd/eps)`` of every joint (when
         ``transition`` is None)
     mass_bounds : per-link (lower, upper) mass bounds for the SDP (see
         :func:`ursafe.estimation.estimate.urdf_mass_bounds`)
@@ -222,7 +246,7 @@ def estimate_drive_gains(
     if not block_seconds > 0:
         raise InputError(f"block_seconds must be > 0, got {block_seconds}")
     if transition is None:
-        transition = fixed_choice(n, sign_eps)
+        transition = fixed_choice(n, friction_eps)
     p_known, unknown = known_payload(robot, payload_mass, payload_com, payload_inertia)
     system = _system(robot, base, unloaded, loaded, p_known, unknown, transition)
     args = (robot, base, unloaded, loaded, payload_mass, method, pi_ref, regularization)

@@ -78,7 +78,7 @@ def estimate(
     method: str = "pc",
     base_seed: int = 0,
     base_samples: int = 50,
-    sign_eps: float | None = None,
+    friction_eps: float | None = None,
     consistency: str = "physical",
     regularization: float = 1e-3,
     mass_bounds=None,
@@ -95,8 +95,9 @@ def estimate(
         own residual (WLS and pc; OLS is unweighted)
     method : "ols" (Eq. 6), "wls" (per-run, per-joint weighting) or "pc" (SDP with
         Eq. 8 LMIs; "semi-physical" consistency for Eq. 7)
-    sign_eps : with ``transition`` None, the Coulomb friction of every joint as
-        ``tanh(qd/eps)`` instead of ``sign(qd)`` when > 0 (a configured override)
+    friction_eps : with ``transition`` None, the Coulomb friction of every joint as
+        ``tanh(qd/eps)`` instead of ``sign(qd)`` when > 0 (a configured override;
+        None or 0: sign)
     transition : "auto" to identify each joint's Coulomb transition from the data
         (:func:`ursafe.estimation.transition.select_transition`), or a
         :class:`TransitionChoice` found before (e.g. for the drive gains)
@@ -106,7 +107,6 @@ def estimate(
     ExcitationError if the data cannot identify the base parameters;
     SolverError if the SDP fails (the OLS result is then in ``exc.fallback``).
     """
-    from ursafe.estimation.friction import with_friction_model
     from ursafe.estimation.transition import (
         fixed_choice,
         friction_block,
@@ -128,7 +128,7 @@ def estimate(
             raise InputError(f"transition must be 'auto' or a choice, got {transition!r}")
         choice = select_transition(base, sigs, taus)
     elif transition is None:
-        choice = fixed_choice(n, sign_eps)
+        choice = fixed_choice(n, friction_eps)
     else:
         choice = transition
     W = stack_rows([choice.observation_matrix(base, s) for s in sigs], n)
@@ -159,12 +159,12 @@ def estimate(
     pi_b, std = ls.values, ls.std
     pi = base.to_standard(pi_b)
     extra: dict[str, Any] = {}
-    eps_model = sign_eps if choice.source == "config" else None
+    eps_model = (friction_eps or None) if choice.source == "config" else None
 
     def finish(model: IdentifiedModel) -> IdentifiedModel:
         if choice.source == "config":
             return model
-        model = with_friction_model(model, friction_block(choice, model.pi, n))
+        model = model.with_friction_model(friction_block(choice, model.pi, n))
         model.extra["friction_transition"] = choice.to_dict()
         return model
 
@@ -216,7 +216,7 @@ def _urdf_ref(source: str) -> str:
         return str(p)
 
 
-def _model(robot, base, pi, pi_b, std, cond, gains, method, sign_eps) -> IdentifiedModel:
+def _model(robot, base, pi, pi_b, std, cond, gains, method, friction_eps) -> IdentifiedModel:
     g = np.ones(robot.n) if gains is None else np.asarray(gains, dtype=float)
     return IdentifiedModel(
         pi=np.asarray(pi),
@@ -229,9 +229,9 @@ def _model(robot, base, pi, pi_b, std, cond, gains, method, sign_eps) -> Identif
         idx_base=base.idx_base.tolist(),
         base_names=list(base.names),
         cond=float(cond),
-        friction_eps=sign_eps,
+        friction_eps=friction_eps,
         urdf=_urdf_ref(robot.chain.source),
-        robot=robot.chain.name,
+        robot_type=robot.chain.name,
         tip=robot.chain.tool_name if robot.chain.tip_chosen else None,
         consistency=consistency_report(np.asarray(pi), robot.n),
     )

@@ -139,7 +139,6 @@ def export_urdf(
         The model is not physically consistent (the reason per link), its URDF is
         missing or has another chain, or ``output`` is one of the inputs.
     """
-    from ursafe.detection.modelfile import _resolve_urdf
     from ursafe.estimation.model_file import load_model
     from ursafe.io import write_text
     from ursafe.model.robot import resolve_robot_path
@@ -157,7 +156,7 @@ def export_urdf(
     problems = consistency_problems(model.pi, n)
     if problems:
         raise InputError(f"{mp}: not physically consistent: " + "; ".join(problems))
-    src = Path(urdf) if urdf is not None else _resolve_urdf(model.urdf, mp)
+    src = Path(urdf) if urdf is not None else model.resolved_urdf()
     src = resolve_robot_path(src)
     out = Path(output)
     for p in (mp, src):
@@ -206,7 +205,7 @@ def export_urdf(
     comment = ET.Comment(
         f" ursafe export-urdf: inertias (per moving link, about the centre of mass, link-frame"
         f" axes) and <dynamics damping=fv friction=fc> from the {model.method} estimate"
-        f" {mp.name} (robot {model.robot!r}); <{DRIVE_TAG}>: rotor inertia J [kg m^2],"
+        f" {mp.name} (robot {model.robot_type!r}); <{DRIVE_TAG}>: rotor inertia J [kg m^2],"
         f" friction offset f0 [N m], drive gain K [N m/A], Coulomb smoothing eps [rad/s],"
         f" which URDF has no field for. Link frames and joints are those of {src.name}. "
     )

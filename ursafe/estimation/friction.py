@@ -1,4 +1,4 @@
-"""Nonlinear joint friction fitted after the linear identification (paper §2.1 Remark).
+"""Fitting the nonlinear joint friction after the linear identification (paper §2.1 Remark).
 
 The paper identifies the linear friction ``fv qd + fc sign(qd) + f0`` together with
 the rigid-body parameters and notes that a nonlinear model (a Stribeck effect)
@@ -9,330 +9,44 @@ al., 2018). This module does that step on the residual torque
 
 (measured torque minus the identified rigid-body and rotor model, friction columns
 zeroed), preferably on the single-joint runs (one joint swings, the others hold).
+The model fitted (Stribeck curve, ``hold`` or ``smooth`` Coulomb transition) is
+:class:`ursafe.model.friction.FrictionModel`; see there for the formula.
 
-Model (``kind = "stribeck"``), per joint::
-
-    tau_f = fv qd + (fc + fs exp(-(qd / vs)^2)) c + f0
-
-``c`` in [-1, 1] is the Coulomb direction, i.e. how the model treats zero velocity
-(``transition``):
-
-* ``"smooth"``: ``c = tanh(qd / eps)``, memoryless; ``eps`` is fitted (bounded
-  below by ``eps_min``). At rest it gives ``f0`` instead of chattering at
-  ``+-(fc + fs)`` with the sign of the velocity noise.
-* ``"hold"`` (default): a rate-independent presliding state (Dahl 1968) driven
-  by the displacement ``x = integral of qd dt``: ``c <- s + (c - s) exp(-|dx| / delta)``
-  with ``s = sign(dx)``. ``delta`` (the presliding distance) is fitted. At
-  stand-still ``c`` keeps the direction of the last motion (the friction stays
-  where the motion left it instead of chattering), a slow creep in one direction
-  still counts as motion, and velocity noise at rest (back-and-forth displacements
-  much smaller than ``delta``) lets ``c`` relax only slowly. Optionally a play
-  (backlash) operator of half-width ``play`` filters the displacement first
-  (``p = clip(p, x - play, x + play)``); the default is no play (docs/friction.md:
+* ``"smooth"``: ``eps`` is fitted (bounded below by ``eps_min``).
+* ``"hold"`` (default): ``delta`` (the presliding distance) is fitted, then the
+  memoryless ``eps`` with the curve fixed. The default is no play (docs/friction.md:
   a play of the log's position resolution made every joint worse).
 
 The Stribeck velocity is bounded by half the largest fitted speed, so the Stribeck
 term dies out inside the measured range and the curve is extrapolated beyond it
 with the slope ``fv`` (as the linear model does), not with a fitted curvature.
-
-Both transitions are stored (``eps`` and ``delta``, ``play``) so a caller without
-the motion history (a streaming observer that only passes ``qd``) can use the
-memoryless form: :func:`friction_torque`. :class:`FrictionTracker` carries the
-hold state sample by sample.
-
-In ``model.json`` the model is a ``"friction_model"`` block (kept under
-``"extra"`` so that the model file's loader keeps it)::
-
-    {"kind": "stribeck", "transition": "hold",
-     "joints": [{"joint": 1, "fitted": true, "transition": "hold",
-                 "fv": .., "fc": .., "fs": .., "vs": .., "f0": .., "eps": .., "delta": ..,
-                 "play": .., "std": {..}, "diagnostics": {..}}, ...],
-     "provenance": {..}}
-
-When the block is absent the model's linear friction (``pi``, ``friction_eps``) is
-used everywhere, as before.
 """
 
 from __future__ import annotations
 
-import copy
 import datetime
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.optimize
 
 from ursafe.errors import ExcitationError, InputError
+from ursafe.model.friction import (
+    CURVE_PARAMS,
+    TRANSITIONS,
+    FrictionModel,
+    JointFriction,
+    displacement,
+    hold_state,
+    play_operator,
+    rigid_body_params,
+)
 from ursafe.model.symbolic import PARAMS_PER_LINK
 
-KINDS = ("stribeck",)
-TRANSITIONS = ("hold", "smooth")
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
-#: curve parameters shared by both transitions
-CURVE_PARAMS = ("fv", "fc", "fs", "vs", "f0")
-#: indices of fv, fc, f0 inside one link's block of the standard parameters
-FRICTION_COLUMNS = (11, 12, 13)
-EXTRA_KEY = "friction_model"
-
-
-# --------------------------------------------------------------------------- model
-@dataclass
-class JointFriction:
-    """Friction of one joint (see the module docstring for the formula).
-
-    ``fitted = False`` marks a joint that kept the linear friction of the model
-    (``fs = 0``; ``eps = 0`` means ``sign(qd)``), evaluated with the smooth form.
-    """
-
-    fv: float
-    fc: float
-    f0: float
-    fs: float = 0.0
-    vs: float = 1.0
-    eps: float = 0.0
-    delta: float = 1e-4
-    play: float = 0.0
-    transition: str = "hold"
-    fitted: bool = True
-    std: dict[str, float] = field(default_factory=dict)
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-
-    def curve(self, qd: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """``fv qd + (fc + fs exp(-(qd/vs)^2)) c + f0`` for a given Coulomb direction ``c``."""
-        qd = np.asarray(qd, dtype=float)
-        strib = self.fs * np.exp(-((qd / self.vs) ** 2)) if self.fs != 0.0 else 0.0
-        return self.fv * qd + (self.fc + strib) * c + self.f0
-
-    def smooth_c(self, qd: np.ndarray) -> np.ndarray:
-        """The memoryless Coulomb direction ``tanh(qd/eps)`` (``sign`` when eps = 0)."""
-        qd = np.asarray(qd, dtype=float)
-        return np.tanh(qd / self.eps) if self.eps > 0 else np.sign(qd)
-
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        """Memoryless friction torque (smooth transition) at velocities ``qd``."""
-        return self.curve(qd, self.smooth_c(qd))
-
-    def hold_c(self, t: np.ndarray, qd: np.ndarray, c0: float | None = None) -> np.ndarray:
-        """Coulomb direction of the hold transition along one time series."""
-        x = displacement(t, qd)
-        first = float(self.smooth_c(qd[:1])[0]) if c0 is None else c0
-        return hold_state(play_operator(x, self.play), self.delta, first)
-
-    def series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Friction torque along one time series with this joint's transition."""
-        if self.transition == "hold":
-            return self.curve(qd, self.hold_c(t, qd))
-        return self.torque(qd)
-
-    def to_dict(self, joint: int) -> dict[str, Any]:
-        d: dict[str, Any] = {"joint": joint, "fitted": self.fitted, "transition": self.transition}
-        for k in (*CURVE_PARAMS, "eps", "delta", "play"):
-            d[k] = float(getattr(self, k))
-        d["std"] = dict(self.std)
-        d["diagnostics"] = dict(self.diagnostics)
-        return d
-
-    @staticmethod
-    def from_dict(d: dict[str, Any], where: str) -> JointFriction:
-        if not isinstance(d, dict):
-            raise InputError(f"{where}: a joint entry must be an object")
-        missing = [k for k in ("fv", "fc", "f0") if k not in d]
-        if missing:
-            raise InputError(f"{where}: joint entry lacks {missing}")
-        kw: dict[str, Any] = {}
-        for f in fields(JointFriction):
-            if f.name in d and f.name not in ("std", "diagnostics", "transition", "fitted"):
-                try:
-                    kw[f.name] = float(d[f.name])
-                except (TypeError, ValueError):
-                    raise InputError(f"{where}: {f.name!r} must be a number") from None
-                if not math.isfinite(kw[f.name]):
-                    raise InputError(f"{where}: {f.name!r} is not finite")
-        jf = JointFriction(**kw)
-        jf.transition = str(d.get("transition", "hold"))
-        if jf.transition not in TRANSITIONS:
-            raise InputError(f"{where}: transition must be one of {TRANSITIONS}")
-        jf.fitted = bool(d.get("fitted", True))
-        if jf.vs <= 0 or jf.eps < 0 or jf.delta <= 0 or jf.play < 0:
-            raise InputError(f"{where}: need vs > 0, eps >= 0, delta > 0, play >= 0")
-        jf.std = {
-            k: float(v) if v is not None else float("nan") for k, v in d.get("std", {}).items()
-        }
-        jf.diagnostics = dict(d.get("diagnostics") or {})
-        return jf
-
-
-@dataclass
-class FrictionModel:
-    """Per-joint nonlinear friction of a robot (the ``friction_model`` block)."""
-
-    joints: list[JointFriction]
-    kind: str = "stribeck"
-    transition: str = "hold"
-    provenance: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def n(self) -> int:
-        return len(self.joints)
-
-    def _qd(self, qd: np.ndarray) -> tuple[np.ndarray, bool]:
-        a = np.asarray(qd, dtype=float)
-        single = a.ndim == 1
-        a = np.atleast_2d(a)
-        if a.ndim != 2 or a.shape[1] != self.n:
-            raise InputError(f"qd: expected shape (N, {self.n}) or ({self.n},), got {np.shape(qd)}")
-        return a, single
-
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        """Memoryless friction torque (every joint with its smooth form): (N, n) or (n,)."""
-        a, single = self._qd(qd)
-        out = np.column_stack([jf.torque(a[:, j]) for j, jf in enumerate(self.joints)])
-        return out[0] if single else out
-
-    def series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Friction torque along a time series (hold joints use the motion history): (N, n)."""
-        a, _ = self._qd(qd)
-        t = np.asarray(t, dtype=float)
-        if t.shape != (a.shape[0],):
-            raise InputError(f"t: expected shape ({a.shape[0]},), got {t.shape}")
-        return np.column_stack([jf.series(t, a[:, j]) for j, jf in enumerate(self.joints)])
-
-    def tracker(self) -> FrictionTracker:
-        """A streaming evaluator carrying the hold state (see :class:`FrictionTracker`)."""
-        return FrictionTracker(self)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "kind": self.kind,
-            "transition": self.transition,
-            "joints": [jf.to_dict(j + 1) for j, jf in enumerate(self.joints)],
-            "provenance": dict(self.provenance),
-        }
-
-    @staticmethod
-    def from_dict(d: Any, where: str = "friction_model") -> FrictionModel:
-        if not isinstance(d, dict):
-            raise InputError(f"{where}: must be an object")
-        kind = d.get("kind", "stribeck")
-        if kind not in KINDS:
-            raise InputError(f"{where}: unknown friction kind {kind!r} (known: {KINDS})")
-        tr = d.get("transition", "hold")
-        if tr not in TRANSITIONS:
-            raise InputError(f"{where}: unknown transition {tr!r} (known: {TRANSITIONS})")
-        js = d.get("joints")
-        if not isinstance(js, list) or not js:
-            raise InputError(f"{where}: 'joints' must be a non-empty list")
-        joints = [JointFriction.from_dict(e, f"{where}: joint {i + 1}") for i, e in enumerate(js)]
-        return FrictionModel(joints, kind, tr, dict(d.get("provenance") or {}))
-
-
-class FrictionTracker:
-    """Friction torque sample by sample, with the hold state (for streaming observers).
-
-    ``step(qd, dt)`` integrates the displacement, updates the play and the Coulomb
-    direction of each hold joint and returns the friction torque (n,). Plain floats:
-    a few microseconds per joint and sample.
-    """
-
-    def __init__(self, fm: FrictionModel) -> None:
-        self.fm = fm
-        self.reset()
-
-    def reset(self) -> None:
-        self._x: list[float] | None = None
-        self._p: list[float] = []
-        self._c: list[float] = []
-        self._qd: list[float] = []
-
-    def step(self, qd: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
-        v = [float(a) for a in qd]
-        js = self.fm.joints
-        if len(v) != len(js):
-            raise InputError(f"qd: expected {len(js)} values, got {len(v)}")
-        if self._x is None:
-            self._x = [0.0] * len(v)
-            self._p = [0.0] * len(v)
-            self._qd = list(v)
-            self._c = [float(jf.smooth_c(np.array([vj]))[0]) for jf, vj in zip(js, v, strict=True)]
-        out = np.empty(len(v))
-        for j, jf in enumerate(js):
-            if jf.transition == "hold":
-                x = self._x[j] + 0.5 * (self._qd[j] + v[j]) * dt
-                self._x[j] = x
-                p = self._p[j]
-                q = min(max(p, x - jf.play), x + jf.play)
-                dp = q - p
-                self._p[j] = q
-                if dp != 0.0:
-                    s = 1.0 if dp > 0 else -1.0
-                    self._c[j] = s + (self._c[j] - s) * math.exp(-abs(dp) / jf.delta)
-                c = self._c[j]
-            else:
-                c = math.tanh(v[j] / jf.eps) if jf.eps > 0 else float(np.sign(v[j]))
-            strib = jf.fs * math.exp(-((v[j] / jf.vs) ** 2)) if jf.fs else 0.0
-            out[j] = jf.fv * v[j] + (jf.fc + strib) * c + jf.f0
-        self._qd = v
-        return out
-
-
-# ------------------------------------------------------------------ hold machinery
-def displacement(t: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """Displacement ``integral qd dt`` (trapezoid, starting at 0) along one series."""
-    t = np.asarray(t, dtype=float)
-    qd = np.asarray(qd, dtype=float)
-    x = np.zeros_like(qd)
-    if qd.size > 1:
-        x[1:] = np.cumsum(0.5 * (qd[1:] + qd[:-1]) * np.diff(t))
-    return x
-
-
-def play_operator(x: np.ndarray, w: float) -> np.ndarray:
-    """Play (backlash) operator of half-width ``w``: the output moves only when pushed."""
-    x = np.asarray(x, dtype=float)
-    if w <= 0 or x.size == 0:
-        return x.copy()
-    out = np.empty_like(x)
-    p = float(x[0])
-    for k, v in enumerate(x.tolist()):
-        if v > p + w:
-            p = v - w
-        elif v < p - w:
-            p = v + w
-        out[k] = p
-    return out
-
-
-def hold_state(p: np.ndarray, delta: float, c0: float = 0.0) -> np.ndarray:
-    """Dahl state along the played displacement ``p``: ``c <- s + (c - s) exp(-|dp|/delta)``."""
-    p = np.asarray(p, dtype=float)
-    out = np.empty_like(p)
-    if p.size == 0:
-        return out
-    dp = np.diff(p, prepend=p[0])
-    idx = np.flatnonzero(dp)
-    c = float(c0)
-    out[:] = c
-    if idx.size == 0:
-        return out
-    dps = dp[idx].tolist()
-    vals = []
-    exp = math.exp
-    inv = 1.0 / delta
-    for d in dps:
-        if d > 0:
-            c = 1.0 + (c - 1.0) * exp(-d * inv)
-        else:
-            c = -1.0 + (c + 1.0) * exp(d * inv)
-        vals.append(c)
-    # c is piecewise constant between its updates
-    seg = np.searchsorted(idx, np.arange(p.size), side="right") - 1
-    vals_a = np.asarray(vals)
-    has = seg >= 0
-    out[has] = vals_a[seg[has]]
-    return out
 
 
 def default_play(q: np.ndarray, t: np.ndarray | None = None) -> float:
@@ -349,96 +63,6 @@ def default_play(q: np.ndarray, t: np.ndarray | None = None) -> float:
     if d.size == 0:
         return 1e-6
     return float(max(2.0 * np.percentile(d, 1.0), 1e-6))
-
-
-# -------------------------------------------------------------------- access & use
-#: parsed blocks by the identity of the model's dict (the observers call per sample)
-_PARSED: dict[int, tuple[dict, FrictionModel]] = {}
-
-
-def friction_model_of(model) -> FrictionModel | None:
-    """The nonlinear friction of an :class:`IdentifiedModel`, or None (linear friction)."""
-    d = getattr(model, "friction_model", None)
-    if d is None:
-        d = (getattr(model, "extra", None) or {}).get(EXTRA_KEY)
-    if d is None:
-        return None
-    if isinstance(d, FrictionModel):
-        return d
-    hit = _PARSED.get(id(d))
-    if hit is not None and hit[0] is d:
-        return hit[1]
-    fm = FrictionModel.from_dict(d)
-    if len(_PARSED) > 32:
-        _PARSED.clear()
-    _PARSED[id(d)] = (d, fm)
-    if fm.n != model.n:
-        raise InputError(f"friction_model: {fm.n} joints, but the model has {model.n}")
-    return fm
-
-
-def with_friction_model(model, fm: FrictionModel | None):
-    """A copy of ``model`` carrying ``fm`` (None removes the block: linear friction)."""
-    out = copy.copy(model)
-    out.extra = dict(model.extra or {})
-    if fm is None:
-        out.extra.pop(EXTRA_KEY, None)
-    else:
-        if fm.n != model.n:
-            raise InputError(f"friction model has {fm.n} joints, the model {model.n}")
-        out.extra[EXTRA_KEY] = fm.to_dict()
-    return out
-
-
-def linear_friction(model, qd: np.ndarray) -> np.ndarray:
-    """The model's linear friction ``fv qd + fc sign(qd) + f0`` (tanh if friction_eps > 0)."""
-    qd = np.asarray(qd, dtype=float)
-    r = np.asarray(model.pi, dtype=float).reshape(model.n, PARAMS_PER_LINK)
-    eps = model.friction_eps
-    sg = np.tanh(qd / eps) if eps is not None and eps > 0 else np.sign(qd)
-    return r[:, 11] * qd + r[:, 12] * sg + r[:, 13]
-
-
-def friction_torque(model, qd: np.ndarray, tracker: FrictionTracker | None = None, dt=None):
-    """Friction torque of ``model`` at ``qd`` ((N, n) or (n,)): the drop-in for observers.
-
-    The nonlinear friction when the model has a ``friction_model`` block (its
-    memoryless smooth form, or the hold state when a ``tracker`` and the step ``dt``
-    are given for one sample), otherwise the linear ``fv qd + fc sign(qd) + f0``
-    exactly like ``robot.friction(qd, model.pi, model.friction_eps)``.
-    """
-    fm = friction_model_of(model)
-    if fm is None:
-        return linear_friction(model, qd)
-    if tracker is not None:
-        if dt is None:
-            raise InputError("friction_torque: a tracker needs the time step dt")
-        return tracker.step(qd, dt)
-    return fm.torque(qd)
-
-
-def rigid_body_params(pi: np.ndarray, n: int) -> np.ndarray:
-    """Standard parameters with the linear friction columns (fv, fc, f0) zeroed."""
-    p = np.array(pi, dtype=float).reshape(n, PARAMS_PER_LINK)
-    p[:, list(FRICTION_COLUMNS)] = 0.0
-    return p.ravel()
-
-
-def predict_torque(robot, model, t, q, qd, qdd, qd_friction=None) -> np.ndarray:
-    """Predicted joint torque of ``model``: rigid body + its friction (nonlinear if present).
-
-    Without a ``friction_model`` block (and ``qd_friction``) this is exactly
-    ``robot.inverse_dynamics(q, qd, qdd, model.pi, model.friction_eps)``.
-    ``qd_friction``: the velocity the friction is evaluated at (default ``qd``).
-    """
-    fm = friction_model_of(model)
-    if fm is None and qd_friction is None:
-        return robot.inverse_dynamics(q, qd, qdd, model.pi, model.friction_eps)
-    rb = robot.inverse_dynamics(q, qd, qdd, rigid_body_params(model.pi, model.n))
-    v = qd if qd_friction is None else qd_friction
-    if fm is None:
-        return rb + linear_friction(model, v)
-    return rb + fm.series(t, v)
 
 
 def residual_torque(robot, model, sig) -> np.ndarray:
@@ -920,73 +544,3 @@ def fit_friction(
     }
     fm = FrictionModel(joint_models, "stribeck", s.transition, prov)
     return FrictionFit(fm, fits, used, skipped)
-
-
-# ------------------------------------------------------------------- comparison
-def stand_still(qd: np.ndarray, t: np.ndarray, speed: float, min_duration: float) -> np.ndarray:
-    """Samples of stand-still phases: |qd| < ``speed`` for at least ``min_duration`` s (1-D)."""
-    qd = np.asarray(qd, dtype=float)
-    t = np.asarray(t, dtype=float)
-    slow = np.abs(qd) < speed
-    out = np.zeros_like(slow)
-    k = 0
-    n = slow.size
-    while k < n:
-        if not slow[k]:
-            k += 1
-            continue
-        e = k
-        while e + 1 < n and slow[e + 1]:
-            e += 1
-        if t[e] - t[k] >= min_duration:
-            out[k : e + 1] = True
-        k = e + 1
-    return out
-
-
-def compare_friction(
-    robot,
-    models: dict[str, Any],
-    sig,
-    rest_speed: float = 0.01,
-    min_duration: float = 0.5,
-) -> dict[str, Any]:
-    """Per-joint RMS of the torque prediction of several models on one processed log.
-
-    For each model (name -> IdentifiedModel): the RMS over all samples, over the
-    samples where the joint is slow (|qd_j| < ``rest_speed``), over its stand-still
-    phases (slow for at least ``min_duration`` s: where sign(qd) chatters), and while
-    it moves. Fractions of the samples in each class are reported too.
-    """
-    from ursafe.estimation.estimate import measured_torque
-
-    t = np.asarray(sig.t, dtype=float)
-    qd = np.asarray(sig.qd, dtype=float)
-    n = qd.shape[1]
-    slow = np.abs(qd) < rest_speed
-    still = np.column_stack([stand_still(qd[:, j], t, rest_speed, min_duration) for j in range(n)])
-
-    def rms(e: np.ndarray, mask: np.ndarray) -> list[float]:
-        return [
-            float(np.sqrt(np.mean(e[mask[:, j], j] ** 2))) if mask[:, j].any() else float("nan")
-            for j in range(n)
-        ]
-
-    out: dict[str, Any] = {
-        "samples": int(t.size),
-        "rest_speed": rest_speed,
-        "min_duration": min_duration,
-        "fraction_slow": slow.mean(axis=0).tolist(),
-        "fraction_stand_still": still.mean(axis=0).tolist(),
-        "models": {},
-    }
-    for name, m in models.items():
-        tau = measured_torque(sig, m.drive_gains)
-        e = tau - predict_torque(robot, m, t, sig.q, qd, sig.qdd)
-        out["models"][name] = {
-            "rms": np.sqrt(np.mean(e**2, axis=0)).tolist(),
-            "rms_slow": rms(e, slow),
-            "rms_stand_still": rms(e, still),
-            "rms_moving": rms(e, ~slow),
-        }
-    return out

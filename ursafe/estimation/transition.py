@@ -7,7 +7,7 @@ parameters, by cross-validated prediction error:
 
 * ``sign``  : ``c = sign(qd)`` (the paper's Eq. 3);
 * ``tanh``  : ``c = tanh(qd / eps)``, ``eps`` on a log grid [rad/s];
-* ``hold``  : the rate-independent presliding state of :mod:`ursafe.estimation.friction`
+* ``hold``  : the rate-independent presliding state of :mod:`ursafe.model.friction`
   (``c <- s + (c - s) exp(-|dx| / delta)``), ``delta`` on a log grid [rad];
 
 optionally with a Stribeck term ``fs exp(-(qd / vs)^2) c`` (``vs`` on a grid, ``fs``
@@ -60,7 +60,7 @@ class Candidate:
 
     def direction(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Coulomb direction ``c`` in [-1, 1] along one run's velocity series."""
-        from ursafe.estimation.friction import displacement, hold_state
+        from ursafe.model.friction import displacement, hold_state
 
         if self.kind == "sign":
             return np.sign(qd)
@@ -416,13 +416,13 @@ def stribeck_columns(choice: TransitionChoice, sigs: Sequence[Signals], n: int) 
 
 
 def friction_block(choice: TransitionChoice, pi: np.ndarray, n: int):
-    """The :class:`~ursafe.estimation.friction.FrictionModel` of the identified transitions.
+    """The :class:`~ursafe.model.friction.FrictionModel` of the identified transitions.
 
     ``fv, fc, f0`` from the standard parameters ``pi``, ``fs, vs`` from the search; a
     ``hold`` joint also stores the best-scoring ``tanh`` width as its memoryless ``eps``
     (for streaming callers without the motion history).
     """
-    from ursafe.estimation.friction import FrictionModel, JointFriction
+    from ursafe.model.friction import FrictionModel, JointFriction
 
     r = np.asarray(pi, dtype=float).reshape(n, PARAMS_PER_LINK)
     joints = []

@@ -350,9 +350,8 @@ def _simulate_into(
 ) -> SimulatedFleet:
     """:func:`simulate_fleet` writing into ``out``, naming the files as under ``final``."""
     from ursafe.detection.baseline import BASELINE_NAME
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.pipeline import build_thresholds, parse_dual, parse_spec
-    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.estimation.model_file import IdentifiedModel, load_model
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
     from ursafe.io import write_json
@@ -435,7 +434,8 @@ def _simulate_into(
             source=f"ursafe simulate-fleet {name} collision-free run",
         )
         write_log(rdir / "free.h5", free)
-        dyn, dgains, mf = model_dynamics(model_path)
+        mf = load_model(model_path)
+        dyn, dgains = mf.dynamics(), mf.drive_gains
         doc = build_thresholds(
             dyn,
             dgains,

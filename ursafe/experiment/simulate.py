@@ -446,7 +446,7 @@ def _measure(
         M = _chunked(lambda a: robot.mass_matrix(a, pi_true), q)
         h = _chunked(lambda a, b: robot.coriolis(a, b, pi_true), q, qd)
         g = _chunked(lambda a: robot.gravity(a, pi_true), q)
-        fr = robot.friction(qd, pi_true, eps=s.friction_eps) + stribeck_torque(s, qd)
+        fr = robot.friction(qd, pi_true, friction_eps=s.friction_eps) + stribeck_torque(s, qd)
         qdd_true = np.linalg.solve(M, (tau + tau_ext - h - g - fr)[..., None])[..., 0]
         # The controller's own target (like UR's target torque/current): the
         # manufacturer's model (the truth robot without external forces) along the

@@ -172,13 +172,13 @@ def _file_key(path: str) -> tuple[str, int, int]:
 
 def cached_model(path: str, eps: float | None) -> tuple[tuple[Any, np.ndarray, np.ndarray], bool]:
     """``((model, gains, pi), loaded_now)`` of ``model.json``, once per process."""
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
 
     key = (*_file_key(path), eps)
     if key in _MODELS:
         return _MODELS[key], False
-    model, gains, mf = model_dynamics(path, friction_eps=eps)
-    _MODELS[key] = (model, gains, mf.pi)
+    mf = load_model(path)
+    _MODELS[key] = (mf.dynamics(eps), mf.drive_gains, mf.pi)
     return _MODELS[key], True
 
 
@@ -319,8 +319,8 @@ def warm_worker() -> dict[str, Any]:
 
 def run_task(task: Task) -> TaskResult:
     """Run one task (on a worker, or in this process): open, replay, report."""
-    from ursafe.detection.modelfile import check_log_robot
     from ursafe.detection.pipeline import load_any_log
+    from ursafe.estimation.model_file import check_log_robot
     from ursafe.trajectory._blas import single_threaded_blas
 
     t0, c0 = time.perf_counter(), time.process_time()

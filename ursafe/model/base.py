@@ -92,14 +92,14 @@ class BaseModel:
         pi[self.idx_base] = pi_b - self.beta @ pi_d
         return pi
 
-    def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sign_eps=None):
+    def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, friction_eps=None):
         """Base regressor Y_b (N, n, n_base) with Y_b pi_b = Y pi."""
-        Y = self.robot.regressor(q, qd, qdd, sign_eps)
+        Y = self.robot.regressor(q, qd, qdd, friction_eps)
         return Y[..., self.idx_base]
 
-    def observation_matrix(self, q, qd, qdd, sign_eps=None) -> np.ndarray:
+    def observation_matrix(self, q, qd, qdd, friction_eps=None) -> np.ndarray:
         """Base observation matrix W_b (paper Eq. 5), rows grouped by joint."""
-        return self.robot.observation_matrix(q, qd, qdd, self.idx_base, sign_eps)
+        return self.robot.observation_matrix(q, qd, qdd, self.idx_base, friction_eps)
 
     def to_dict(self) -> dict:
         names = self.robot.param_names

@@ -55,11 +55,15 @@ def _check_pi(pi: np.ndarray, n_params: int) -> tuple[float, ...]:
     return tuple(p.tolist())
 
 
-def smooth_sign(qd: np.ndarray, eps: float | None) -> np.ndarray:
-    """sign(qd), or tanh(qd / eps) when ``eps`` > 0 (a smooth Coulomb transition)."""
-    if eps is None or eps <= 0:
+def smooth_sign(qd: np.ndarray, friction_eps: float | None) -> np.ndarray:
+    """The Coulomb direction of Eq. (3): sign(qd), or tanh(qd / friction_eps).
+
+    ``friction_eps`` None means sign(qd) (the library's convention; 0 is accepted
+    and means the sign too), a value > 0 the width of the smooth transition [rad/s].
+    """
+    if friction_eps is None or friction_eps <= 0:
         return np.sign(qd)
-    return np.tanh(qd / eps)
+    return np.tanh(qd / friction_eps)
 
 
 class ScalarModel:
@@ -102,10 +106,10 @@ class ScalarModel:
         """g(q), (n,)."""
         return np.array(self._g.gravity_1(q, self._p(pi)))
 
-    def friction(self, qd, pi, eps: float | None = None) -> np.ndarray:
-        """fv qd + fc sign(qd) + f0 (tanh(qd/eps) for sign when eps > 0), (n,)."""
+    def friction(self, qd, pi, friction_eps: float | None = None) -> np.ndarray:
+        """fv qd + fc sign(qd) + f0 (see :func:`smooth_sign` for ``friction_eps``), (n,)."""
         qd = np.asarray(qd, dtype=float)
-        return np.array(self._g.friction_1(qd, smooth_sign(qd, eps), self._p(pi)))
+        return np.array(self._g.friction_1(qd, smooth_sign(qd, friction_eps), self._p(pi)))
 
 
 @dataclass
@@ -183,7 +187,7 @@ class Robot:
         q: np.ndarray,
         qd: np.ndarray,
         qdd: np.ndarray,
-        sign_eps: float | None = None,
+        friction_eps: float | None = None,
         out: np.ndarray | None = None,
     ) -> np.ndarray:
         """Regressor in the (n_params, n, N) layout (fastest to build; see :meth:`regressor`).
@@ -209,7 +213,7 @@ class Robot:
             zp, zi = self._zero_entries
             out[zp, zi] = 0.0
         qT, qdT, qddT = (np.ascontiguousarray(x.T) for x in (q, qd, qdd))
-        sgT = smooth_sign(qdT, sign_eps)
+        sgT = smooth_sign(qdT, friction_eps)
         kernel = self.gen.regressor
         work = _work(kernel, N)
         for a, b in _chunks(N):
@@ -226,15 +230,15 @@ class Robot:
         return np.nonzero(~nz)
 
     def regressor(
-        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sign_eps: float | None = None
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, friction_eps: float | None = None
     ) -> np.ndarray:
         """Joint-torque regressor Y(q, qd, qdd), paper Eq. (2): (N, n, 14 n).
 
         ``tau = Y @ pi`` with pi the standard parameters of Eq. (3). Coulomb
-        friction uses sign(qd), or tanh(qd / sign_eps) when ``sign_eps`` > 0.
+        friction uses sign(qd) (``friction_eps`` None), or tanh(qd / friction_eps).
         """
         single = np.asarray(q).ndim == 1
-        Y = self.regressor_T(q, qd, qdd, sign_eps).transpose(2, 1, 0)
+        Y = self.regressor_T(q, qd, qdd, friction_eps).transpose(2, 1, 0)
         return np.ascontiguousarray(Y[0] if single else Y)
 
     def observation_matrix(
@@ -243,7 +247,7 @@ class Robot:
         qd: np.ndarray,
         qdd: np.ndarray,
         columns: np.ndarray | None = None,
-        sign_eps: float | None = None,
+        friction_eps: float | None = None,
         buffer: np.ndarray | None = None,
     ) -> np.ndarray:
         """Stacked observation matrix W (paper Eq. 5), rows grouped by joint.
@@ -253,7 +257,7 @@ class Robot:
         (e.g. the base columns). ``buffer``: the (n_params, n, N) array to build in
         (see :meth:`regressor_T`); without ``columns`` the returned W is a view of it.
         """
-        Yt = self.regressor_T(q, qd, qdd, sign_eps, out=buffer)
+        Yt = self.regressor_T(q, qd, qdd, friction_eps, out=buffer)
         if columns is not None:
             Yt = Yt[np.asarray(columns)]
         return Yt.reshape(Yt.shape[0], -1).T
@@ -312,12 +316,18 @@ class Robot:
         """Gravity torque g(q) (paper Eq. 1): (N, n)."""
         return self._vec(self.gen.gravity, [(q, "q")], pi)
 
-    def friction(self, qd: np.ndarray, pi: np.ndarray, eps: float | None = None) -> np.ndarray:
-        """Friction F(qd) = fv qd + fc sign(qd) + f0 (paper Eq. 3); tanh(qd/eps) if eps > 0."""
+    def friction(
+        self, qd: np.ndarray, pi: np.ndarray, friction_eps: float | None = None
+    ) -> np.ndarray:
+        """Friction F(qd) = fv qd + fc sign(qd) + f0 (paper Eq. 3): (N, n).
+
+        ``friction_eps``: None for sign(qd), else tanh(qd / friction_eps)
+        (:func:`smooth_sign`).
+        """
         (qd_b,), single = self._inputs((qd, "qd"))
         P = _check_pi(pi, self.n_params)
         r = np.asarray(P).reshape(self.n, PARAMS_PER_LINK)
-        F = r[:, 11] * qd_b + r[:, 12] * smooth_sign(qd_b, eps) + r[:, 13]
+        F = r[:, 11] * qd_b + r[:, 12] * smooth_sign(qd_b, friction_eps) + r[:, 13]
         return F[0] if single else F
 
     def inverse_dynamics(
@@ -326,11 +336,11 @@ class Robot:
         qd: np.ndarray,
         qdd: np.ndarray,
         pi: np.ndarray,
-        sign_eps: float | None = None,
+        friction_eps: float | None = None,
     ) -> np.ndarray:
         """Joint torques tau = Y(q, qd, qdd) pi (paper Eq. 1-2): (N, n)."""
         P = np.asarray(_check_pi(pi, self.n_params))
-        Yt = self.regressor_T(q, qd, qdd, sign_eps)
+        Yt = self.regressor_T(q, qd, qdd, friction_eps)
         tau = np.einsum("pjk,p->kj", Yt, P)
         return tau[0] if np.asarray(q).ndim == 1 else tau
 

@@ -149,11 +149,12 @@ class RobotDynamics:
         ``docs/dev/contract.md``).
     pi : array_like, shape (robot.n_params,)
         Standard parameter vector (inertial, rotor inertia and friction).
-    friction_eps : float, optional
-        When > 0, the Coulomb term uses :math:`\\tanh(\\dot q/\\epsilon)` instead of
+    friction_eps : float or None, optional
+        None (or 0): :math:`\\mathrm{sign}(\\dot q)`. When > 0, the Coulomb term uses
+        :math:`\\tanh(\\dot q/\\epsilon)` instead of
         :math:`\\mathrm{sign}(\\dot q)`: at standstill the filtered velocity is noise and
         a hard sign makes the estimate jump by :math:`\\pm f_c`.
-    friction_model : ursafe.estimation.friction.FrictionModel, optional
+    friction_model : ursafe.model.friction.FrictionModel, optional
         Nonlinear friction (Stribeck curve, friction direction held at rest; the
         ``friction_model`` block of ``model.json``) replacing the linear
         :math:`f_v\\dot q + f_c\\,\\mathrm{sign}(\\dot q) + f_0` of ``pi``. Its hold state
@@ -214,7 +215,7 @@ class RobotDynamics:
     def friction(self, qd: np.ndarray) -> np.ndarray:
         if self.friction_model is not None:
             return self.friction_model.torque(qd)
-        return self.robot.friction(qd, self.pi, eps=self.friction_eps)
+        return self.robot.friction(qd, self.pi, friction_eps=self.friction_eps)
 
     def friction_series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Friction along a log (the nonlinear model's hold state follows the motion)."""
@@ -248,7 +249,9 @@ class RobotDynamics:
     def friction_1(self, qd: np.ndarray) -> np.ndarray:
         if self.friction_model is not None:
             return self.friction_model.torque(np.asarray(qd, dtype=float))
-        return self._s.friction(np.asarray(qd, dtype=float), self._pt, eps=self.friction_eps)
+        return self._s.friction(
+            np.asarray(qd, dtype=float), self._pt, friction_eps=self.friction_eps
+        )
 
 
 def _floats(x: Any) -> list[float]:

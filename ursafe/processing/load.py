@@ -63,3 +63,53 @@ def load_signals(
 ) -> Signals:
     """:func:`load_processed`, then the processed signals of the identification."""
     return signals(load_processed(path, processing, say, payload_mass), str(path))
+
+
+def load_signals_rows(
+    path: str | os.PathLike[str],
+    pcfg: ProcessingConfig,
+    rows: tuple[int, int] | None = None,
+    say: Callable[[str], None] | None = None,
+) -> Signals:
+    """Processed signals of a CSV / raw HDF5 / processed HDF5 log, cut to a row window.
+
+    CSV and raw HDF5 logs are processed with ``pcfg`` (``say`` is told so); with
+    ``rows`` (1-based, inclusive: lines of a CSV file, or samples of an HDF5 log) the
+    whole log is processed with its stand-still kept, then cut to the rows' time
+    window, so the filters see the same data with and without a window.
+    """
+    import dataclasses
+    from pathlib import Path
+
+    import numpy as np
+
+    from ursafe.errors import InputError
+    from ursafe.experiment.log import read_log
+
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        from ursafe.experiment.importers import csv_row_times, import_csv
+
+        log, _ = import_csv(path)
+        window = csv_row_times(path, rows) if rows else None
+    else:
+        log = read_log(path)
+        window = None
+        if rows:
+            if rows[1] > log.n_samples:
+                raise InputError(f"{path}: --rows {rows[1]} beyond its {log.n_samples} samples")
+            window = (float(log.t[rows[0] - 1]), float(log.t[rows[1] - 1]))
+    if not is_processed(log):
+        if say is not None:
+            say(
+                f"{path}: a raw log, processed here with the [processing] settings of the"
+                " config (as `ursafe process` would)"
+            )
+        cfg = dataclasses.replace(pcfg, trim_rest=False) if window else pcfg
+        log = process(log, cfg, where=str(path))
+    if window:
+        idx = np.flatnonzero((log.t >= window[0]) & (log.t <= window[1]))
+        if idx.size < 10:
+            raise InputError(f"{path}: only {idx.size} processed samples in rows {rows}")
+        log = log.select(idx)
+    return signals(log, str(path))

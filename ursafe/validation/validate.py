@@ -25,8 +25,8 @@ import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.estimation.estimate import measured_torque
-from ursafe.estimation.friction import predict_torque
 from ursafe.estimation.model_file import IdentifiedModel
+from ursafe.model.friction import predict_torque
 from ursafe.processing.filtering import Signals
 
 

@@ -171,10 +171,12 @@ def stack_rows(blocks: Sequence[np.ndarray], n: int) -> np.ndarray:
     return out.reshape(-1, *blocks[0].shape[1:])
 
 
-def fixed_choice(n: int, eps: float | None) -> TransitionChoice:
-    """Every joint ``tanh(qd/eps)`` (``sign`` when eps is None or 0): a configured override."""
-    cand = Candidate("tanh", float(eps)) if eps else Candidate("sign")
-    return TransitionChoice([cand] * n, source="config", memoryless_eps=[float(eps or 0)] * n)
+def fixed_choice(n: int, friction_eps: float | None) -> TransitionChoice:
+    """Every joint ``tanh(qd/friction_eps)`` (``sign`` when None or 0): a configured override."""
+    cand = Candidate("tanh", float(friction_eps)) if friction_eps else Candidate("sign")
+    return TransitionChoice(
+        [cand] * n, source="config", memoryless_eps=[float(friction_eps or 0)] * n
+    )
 
 
 def _folds(sigs: Sequence[Signals], k: int, block: float) -> np.ndarray:

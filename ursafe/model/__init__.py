@@ -1,7 +1,8 @@
 """Dynamic model: URDF -> symbolic regressor -> generated NumPy code -> base parameters.
 
 Public API: :func:`load_robot`, :class:`Robot`, :func:`payload_params`,
-:func:`stack_torque`; base parameters in :mod:`ursafe.model.base`.
+:func:`stack_torque`; base parameters in :mod:`ursafe.model.base`; the nonlinear joint
+friction that can replace the linear one of Eq. (3) in :mod:`ursafe.model.friction`.
 """
 
 from ursafe.model.payload import payload_params

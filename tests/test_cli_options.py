@@ -82,7 +82,7 @@ def test_report_prints_json_or_text() -> None:
 
 def test_published_model(tmp_path) -> None:
     """The paper's Table 2 on the URDF inertials, as pi and as a model.json."""
-    from ursafe.detection.modelfile import read_model_file
+    from ursafe.estimation.model_file import load_model
     from ursafe.model import load_robot
     from ursafe.testing.models import (
         PAPER_DRIVE_GAINS,
@@ -97,7 +97,7 @@ def test_published_model(tmp_path) -> None:
     np.testing.assert_array_equal(pi[:, :10], robot.pi_urdf.reshape(6, 14)[:, :10])
     np.testing.assert_array_equal(pi[:, 10], PAPER_ROTOR_INERTIA)
     np.testing.assert_array_equal(pi[:, 11:], PAPER_FRICTION)
-    mf = read_model_file(write_paper_model(tmp_path / "model.json", robot))
+    mf = load_model(write_paper_model(tmp_path / "model.json", robot))
     np.testing.assert_array_equal(mf.pi, pi.ravel())
     np.testing.assert_array_equal(mf.drive_gains, PAPER_DRIVE_GAINS)
     assert mf.friction_eps == 0.01 and mf.urdf is None

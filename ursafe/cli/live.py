@@ -185,7 +185,7 @@ def monitor_cmd(
     ds = DetectionSettings.from_config(config)
     client = _client(client, lcfg)
     model, gains, mf, th = load_model_and_thresholds(model_path, thresholds_path)
-    robot = str(getattr(mf, "robot", "ur10e"))
+    robot = mf.robot_type
     det = LiveDetector(
         model,
         gains,

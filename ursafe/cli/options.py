@@ -186,7 +186,7 @@ def payload_mass_option(help: str) -> Decorator:
 
 
 #: ``--friction-eps`` of the commands reading a model.json (its precedence:
-#: :func:`ursafe.detection.modelfile.resolve_friction_eps`).
+#: :func:`ursafe.estimation.model_file.resolve_friction_eps`).
 FRICTION_EPS_HELP = (
     "Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: model.json, then config."
 )
@@ -240,13 +240,13 @@ def load_model_and_thresholds(
     The thresholds file is read first; its ``friction_eps`` (the smooth sign the bounds
     were computed with) applies unless ``friction_eps`` is given.
     """
-    from ursafe.detection.modelfile import model_dynamics
     from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.estimation.model_file import load_model
 
     th = read_thresholds(thresholds_path)
     eps = th.get("friction_eps") if friction_eps is None else friction_eps
-    model, gains, mf = model_dynamics(model_path, friction_eps=eps)
-    return model, gains, mf, th
+    mf = load_model(model_path)
+    return mf.dynamics(eps), mf.drive_gains, mf, th
 
 
 def read_log(path: Path) -> Any:

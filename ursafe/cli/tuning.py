@@ -25,9 +25,9 @@ def _config(path: Path | None) -> dict[str, Any]:
     return load_cli_config(path)
 
 
-def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float:
-    """See :func:`ursafe.detection.modelfile.resolve_friction_eps` (0.0 = sign)."""
-    from ursafe.detection.modelfile import resolve_friction_eps
+def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float | None:
+    """See :func:`ursafe.estimation.model_file.resolve_friction_eps` (None = sign)."""
+    from ursafe.estimation.model_file import resolve_friction_eps
 
     return resolve_friction_eps(model_path, config, cli)
 
@@ -166,7 +166,8 @@ def tune_kalman_cmd(
     R_p = M R_qd M^T itself. The external-torque covariance Q_tau is the one
     parameter left to you (--q-tau, or the config's value).
     """
-    from ursafe.detection.modelfile import model_dynamics
+
+    from ursafe.estimation.model_file import load_model
     from ursafe.experiment.importers import load_any_log
     from ursafe.io import write_text
     from ursafe.observers.kalman_segments import KalmanTuningSettings
@@ -185,7 +186,8 @@ def tune_kalman_cmd(
     )
     proc = ProcessingConfig.from_dict(config.get("processing"))
     eps = _friction_eps(friction_eps, model_path, config)
-    model, gains, _ = model_dynamics(model_path, friction_eps=eps)
+    mf = load_model(model_path)
+    model, gains = mf.dynamics(eps), mf.drive_gains
     loaded = []
     for p in logs:
         progress(f"reading {p}")
@@ -309,7 +311,7 @@ def tune_ndob_cmd(
     about beta_i. L = Y M(q)^-1. Use the result with the detector spec
     ndob:gain=lmi,beta=[...] or [observers.ndob] gain = "lmi".
     """
-    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.estimation.model_file import load_model
     from ursafe.observers import observer_defaults
     from ursafe.observers.ndob_gain import ndob_lmi_from_defaults
 
@@ -319,7 +321,7 @@ def tune_ndob_cmd(
     b = _floats(beta, "--beta")
     g = _floats(gamma, "--gamma")
     d = observer_defaults("ndob", config)
-    model, _, _ = model_dynamics(model_path)
+    model = load_model(model_path).dynamics()
     n = model.n
     for vals, what in ((b, "--beta"), (g, "--gamma")):
         if vals is not None and len(vals) not in (1, n):

@@ -14,7 +14,6 @@
 * :mod:`~ursafe.detection.engine`: observers + thresholds + events on logs (used by
   the CLI), reporting a :class:`DetectionReport` (:mod:`~ursafe.detection.report`);
 * :mod:`~ursafe.detection.campaign_plan`: the plan of an ``ursafe evaluate`` campaign;
-* :mod:`~ursafe.detection.modelfile`: reading ``model.json``;
 * :mod:`~ursafe.detection.plots`: Figures 3-8.
 """
 

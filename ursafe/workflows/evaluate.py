@@ -115,11 +115,11 @@ def run_campaign(
     from ursafe.config import load_config
     from ursafe.detection.engine import detect_log
     from ursafe.detection.estimates import make_detector
-    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_dual, parse_spec
     from ursafe.detection.thresholds_file import read_thresholds
     from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
     from ursafe.io import write_json
     from ursafe.model import load_robot_config
@@ -161,8 +161,9 @@ def run_campaign(
         raise InputError(f"[evaluate] duplicate detector configuration in {labels}")
     # model, robot, trajectories
     mp = Path(model_path)
-    eps = resolve_friction_eps(mp, cfg)
-    model, gains, mf = model_dynamics(mp, friction_eps=eps)
+    mf = load_model(mp)
+    eps = resolve_friction_eps(mf, cfg)
+    model, gains = mf.dynamics(eps), mf.drive_gains
     for s in specs:  # bad tunings fail now, not after the first simulations
         if s.name != "ur":
             make_detector(s, model, cfg)

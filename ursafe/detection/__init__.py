@@ -19,6 +19,8 @@
 
 from ursafe.detection.baseline import BASELINE_NAME, ur_baseline
 from ursafe.detection.bounds import DynamicThresholds, StaticThresholds, Thresholds
+from ursafe.detection.engine import detect_log, detect_logs
+from ursafe.detection.estimates import estimates_for_log, make_detector
 from ursafe.detection.events import (
     Event,
     collision_intervals,
@@ -29,21 +31,32 @@ from ursafe.detection.events import (
 )
 from ursafe.detection.report import DetectionReport
 from ursafe.detection.settings import DetectionSettings
+from ursafe.detection.specs import DetectorSpec, parse_spec
 from ursafe.detection.thresholds import compute_thresholds
+from ursafe.detection.thresholds_file import read_thresholds
+from ursafe.detection.thresholds_fit import build_thresholds
 
 __all__ = [
     "BASELINE_NAME",
     "DetectionReport",
     "DetectionSettings",
+    "DetectorSpec",
     "DynamicThresholds",
     "Event",
     "StaticThresholds",
     "Thresholds",
+    "build_thresholds",
     "collision_intervals",
     "combine_events",
     "compute_thresholds",
     "crossing_mask",
     "detect_events",
+    "detect_log",
+    "detect_logs",
+    "estimates_for_log",
     "evaluate",
+    "make_detector",
+    "parse_spec",
+    "read_thresholds",
     "ur_baseline",
 ]

@@ -19,7 +19,6 @@ from ursafe.errors import InputError, SolverError
 from ursafe.estimation.consistency import consistency_report
 from ursafe.estimation.leastsquares import estimate_ls
 from ursafe.estimation.model_file import IdentifiedModel
-from ursafe.estimation.sdp import estimate_pc
 from ursafe.estimation.transition import TransitionChoice
 from ursafe.model.robot import stack_torque
 from ursafe.processing.filtering import Signals
@@ -170,6 +169,8 @@ def estimate(
 
     if method == "pc":
         try:
+            from ursafe.estimation.sdp import estimate_pc  # cvxpy: loaded when used
+
             res = estimate_pc(
                 W * w[:, None],
                 T * w,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ursafe.config import load_config
 from ursafe.detection.campaign import CampaignSettings, run_campaign, write_campaign
-from ursafe.pipeline import run_identify
+from ursafe.workflows.identify import run_identify
 
 N_COLLISIONS = 200
 

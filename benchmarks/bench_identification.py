@@ -18,9 +18,9 @@ from ursafe.config import PROJECT_DIR, load_config
 from ursafe.estimation.estimate import estimate
 from ursafe.experiment.simulate import SimulationSettings, simulate
 from ursafe.model import load_robot
-from ursafe.pipeline import run_identify
 from ursafe.processing.filtering import process, signals
 from ursafe.trajectory import load_trajectory
+from ursafe.workflows.identify import run_identify
 
 HERE = Path(__file__).resolve().parent
 

@@ -28,7 +28,7 @@ def main(argv: list[str]) -> int:
     if len(argv) > 2:
         model = Path(argv[2])
     else:
-        from ursafe.pipeline import run_identify
+        from ursafe.workflows.identify import run_identify
 
         model = run_identify(cfg, out / "identify", lambda m: None).model_path
     phases = int(argv[3]) if len(argv) > 3 else 1

@@ -67,7 +67,7 @@ def quick_config():
 @pytest.fixture(scope="session")
 def identified(quick_config, tmp_path_factory):
     """An identified model.json of the simulated UR10e (``ursafe identify``, short runs)."""
-    from ursafe.pipeline import run_identify
+    from ursafe.workflows.identify import run_identify
 
     out = tmp_path_factory.mktemp("identify")
     return run_identify(quick_config, out, lambda m: None)

@@ -115,7 +115,7 @@ def test_non_utf8_config_names_the_file(tmp_path) -> None:
 
 
 def test_run_rejects_a_bad_collision_spec_before_identifying(tmp_path) -> None:
-    from ursafe.pipeline import run_all
+    from ursafe.workflows.run import run_all
 
     cfg = load_config()
     cfg["run"] = dict(cfg["run"], collisions=["hrd:t=5"])

@@ -319,8 +319,8 @@ def test_staged_output_folder_may_not_hold_an_input(tmp_path):
 
 
 def test_interrupted_stage_run_leaves_the_earlier_result(tmp_path, monkeypatch):
-    from ursafe import pipeline
     from ursafe.config import load_config
+    from ursafe.workflows import identify
 
     out = tmp_path / "ident"
     out.mkdir()
@@ -333,7 +333,7 @@ def test_interrupted_stage_run_leaves_the_earlier_result(tmp_path, monkeypatch):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        pipeline.run_identify(load_config(), out, progress)
+        identify.run_identify(load_config(), out, progress)
     assert sorted(p.name for p in out.iterdir()) == ["model.json"]
     assert json.loads((out / "model.json").read_text()) == {"earlier": True}
     assert [p.name for p in tmp_path.iterdir()] == ["ident"]  # no .partial folder left

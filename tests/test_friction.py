@@ -423,16 +423,11 @@ def test_real_validation_nonlinear_beats_linear(real_data, robot, tmp_path) -> N
     """docs/friction.md: identify, fit on the single-joint runs, validate on rows 700-4200."""
     from ursafe.cli.friction import load_signals
     from ursafe.config import CONFIG_DIR, load_config
-    from ursafe.pipeline import run_identify
     from ursafe.processing.filtering import ProcessingConfig
+    from ursafe.workflows.identify import run_identify
 
     cfg = load_config(CONFIG_DIR / "ur10e-real.toml")
-    mp = pytest.MonkeyPatch()
-    mp.setenv("URSAFE_DATA", str(real_data))
-    try:
-        res = run_identify(cfg, tmp_path / "id", lambda m: None)
-    finally:
-        mp.undo()
+    res = run_identify(cfg, tmp_path / "id", lambda m: None, data_dir=real_data)
     model = load_model(res.model_path)
     pcfg = ProcessingConfig.from_dict(cfg["processing"])
     jw = [

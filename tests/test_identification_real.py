@@ -14,21 +14,17 @@ import numpy as np
 import pytest
 
 from ursafe.config import CONFIG_DIR, load_config
-from ursafe.pipeline import PAPER_RMS, run_identify
+from ursafe.workflows.identify import run_identify
+from ursafe.workflows.paper import PAPER_RMS
 
 pytestmark = pytest.mark.real
 
 
 @pytest.fixture(scope="module")
 def real_run(real_data, tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("URSAFE_DATA", str(real_data))
     out = tmp_path_factory.mktemp("real")
-    try:
-        res = run_identify(load_config(CONFIG_DIR / "ur10e-real.toml"), out, lambda m: None)
-    finally:
-        mp.undo()
-    return res
+    cfg = load_config(CONFIG_DIR / "ur10e-real.toml")
+    return run_identify(cfg, out, lambda m: None, data_dir=real_data)
 
 
 def test_real_artefacts_and_consistency(real_run) -> None:

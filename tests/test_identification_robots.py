@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ursafe.config import load_config
-from ursafe.pipeline import run_identify
+from ursafe.workflows.identify import run_identify
 
 #: the current-prediction RMS of the identified model over the true model's
 MAX_RATIO = 1.10

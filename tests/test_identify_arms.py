@@ -18,9 +18,9 @@ import pytest
 from ursafe.config import TRAJECTORY_DIR, load_config, robot_urdf
 from ursafe.errors import InputError
 from ursafe.model.urdf import load_urdf
-from ursafe.pipeline import check_robot_limits
 from ursafe.trajectory import load_trajectory
 from ursafe.trajectory.fourier import Trajectory
+from ursafe.trajectory.limits import require_robot_limits
 
 ARMS = ["ur3e", "ur5e", "ur10e", "ur16e", "ur20", "ur30"]
 #: rated payloads [kg] (UR's data sheets)
@@ -38,14 +38,14 @@ RATIO = 1.30
 def test_committed_trajectories_are_within_every_arms_limits(arm: str) -> None:
     chain = load_urdf(robot_urdf(arm))
     for name in ("default.json", "validation.json"):
-        check_robot_limits(load_trajectory(TRAJECTORY_DIR / name), chain, name)
+        require_robot_limits(load_trajectory(TRAJECTORY_DIR / name), chain, name)
 
 
 def test_a_trajectory_beyond_the_arms_limits_is_refused() -> None:
     tr = load_trajectory(TRAJECTORY_DIR / "default.json")
     fast = Trajectory(3 * tr.a, 3 * tr.b, tr.q0, tr.period)
     with pytest.raises(InputError, match=r"fast\.json: joint \d \(\w+\) (leaves|exceeds) ur20's"):
-        check_robot_limits(fast, load_urdf(robot_urdf("ur20")), "fast.json")
+        require_robot_limits(fast, load_urdf(robot_urdf("ur20")), "fast.json")
 
 
 def arm_config(arm: str) -> dict:
@@ -63,7 +63,7 @@ def arm_config(arm: str) -> dict:
 @pytest.mark.parametrize("arm", ARMS)
 def test_identify_each_arm_end_to_end(arm: str, tmp_path: Path) -> None:
     from ursafe.experiment.log import read_log
-    from ursafe.pipeline import run_identify
+    from ursafe.workflows.identify import run_identify
 
     cfg = arm_config(arm)
     res = run_identify(cfg, tmp_path, lambda m: None)

@@ -247,7 +247,7 @@ def test_cli_import_error_one_line(tmp_path: Path) -> None:
 def test_row_windows_count_csv_lines_dirty_ones_included(tmp_path) -> None:
     """[identify.rows] on a CSV: lines of the file (as the paper's authors counted)."""
     from ursafe.experiment.importers import csv_row_times
-    from ursafe.pipeline import _row_window
+    from ursafe.workflows.common import identify_row_window
 
     lines = [row(1.0 + 0.01 * i) for i in range(20)]
     lines[2] = "1.02,garbage"  # a dirty line: skipped by the importer
@@ -256,17 +256,17 @@ def test_row_windows_count_csv_lines_dirty_ones_included(tmp_path) -> None:
     log, rep = import_csv(p)
     assert rep.bad_rows == 1 and log.n_samples == 19
     assert csv_row_times(p, (5, 10)) == (1.04, 1.09)
-    cut = _row_window(log, Path(p), [5, 10], "identification")
+    cut = identify_row_window(log, Path(p), [5, 10], "identification")
     np.testing.assert_allclose(cut.t, 1.0 + 0.01 * np.arange(4, 10))  # lines 5..10
     with pytest.raises(InputError, match="fewer than 99 rows"):
-        _row_window(log, Path(p), [5, 99], "identification")
+        identify_row_window(log, Path(p), [5, 99], "identification")
     with pytest.raises(InputError, match=r"\[identify.rows\] identification"):
-        _row_window(log, Path(p), [7, 3], "identification")
+        identify_row_window(log, Path(p), [7, 3], "identification")
 
 
 def test_row_windows_of_a_csv_with_a_header_are_samples(tmp_path) -> None:
     from ursafe.experiment.importers import csv_has_header
-    from ursafe.pipeline import _row_window
+    from ursafe.workflows.common import identify_row_window
 
     names = ["timestamp"] + [f"actual_{k}_{j}" for k in ("q", "qd", "current") for j in range(6)]
     lines = [" ".join(names)] + [
@@ -275,5 +275,5 @@ def test_row_windows_of_a_csv_with_a_header_are_samples(tmp_path) -> None:
     p = write_lines(tmp_path / "rtde.csv", lines)
     log, _ = import_csv(p)
     assert csv_has_header(p) and log.n_samples == 12
-    cut = _row_window(log, p, [3, 7], "validation")
+    cut = identify_row_window(log, p, [3, 7], "validation")
     np.testing.assert_allclose(cut.t, log.t[2:7])

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from ursafe.config import DEFAULT_URDF
-from ursafe.pipeline import run_identify
+from ursafe.workflows.identify import run_identify
 
 
 def _modified_urdf(tmp_path):

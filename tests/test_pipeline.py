@@ -13,7 +13,8 @@ import re
 import numpy as np
 import pytest
 
-from ursafe.pipeline import run_detection, run_report
+from ursafe.workflows.run import run_detection
+from ursafe.workflows.run_report import run_report
 
 
 @pytest.fixture(scope="module")
@@ -95,10 +96,10 @@ def test_momentum_observer_converges_to_tau_ext(quick_config, identified, tmp_pa
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.observers import make_observer, observer_defaults
-    from ursafe.pipeline import _resolve
     from ursafe.trajectory import load_trajectory
+    from ursafe.workflows.common import resolve_path
 
-    traj = load_trajectory(_resolve(quick_config["run"]["task_trajectory"]))
+    traj = load_trajectory(resolve_path(quick_config["run"]["task_trajectory"]))
     s = SimulationSettings.from_config(quick_config["simulation"]).replace(seed=5)
     push = parse_collision("soft:t=5.0,link=6,force=60,duration=2.0,dir=0,1,0")
     free = simulate(traj.evaluate, 8.0, s)

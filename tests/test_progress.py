@@ -30,7 +30,7 @@ def test_identify_stages_are_consecutive(quick_config, tmp_path) -> None:
     """`ursafe identify` on recorded logs and on the simulator: [k/n] with k = 1..n."""
     import re
 
-    from ursafe.pipeline import run_identify
+    from ursafe.workflows.identify import run_identify
 
     lines: list[str] = []
     cfg = {**quick_config, "identify": {**quick_config["identify"], "source": "logs"}}

@@ -8,7 +8,7 @@ import re
 
 import pytest
 
-from ursafe.reproduce import TABLE_DETECTORS, reproduce
+from ursafe.workflows.reproduce import TABLE_DETECTORS, reproduce
 
 
 def _short(cfg):
@@ -87,13 +87,13 @@ def test_reproduce_is_deterministic(quick_config, repro, tmp_path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.real
-def test_reproduce_real_end_to_end(real_data, tmp_path, monkeypatch) -> None:
+def test_reproduce_real_end_to_end(real_data, tmp_path) -> None:
     """`make reproduce-real` on the paper's logs: every section, tables computed."""
     from ursafe.config import CONFIG_DIR, load_config
-    from ursafe.reproduce import reproduce_real
+    from ursafe.workflows.reproduce_real import reproduce_real
 
-    monkeypatch.setenv("URSAFE_DATA", str(real_data))
-    res = reproduce_real(load_config(CONFIG_DIR / "ur10e-real.toml"), tmp_path, lambda m: None)
+    cfg = load_config(CONFIG_DIR / "ur10e-real.toml")
+    res = reproduce_real(cfg, tmp_path, lambda m: None, data_dir=real_data)
     text = res.report.read_text()
     for head in ("Table 1", "Table 2", "Table 3", "Table 4", "Table 5", "nonlinear friction"):
         assert head in text

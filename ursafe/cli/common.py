@@ -192,15 +192,24 @@ def data_option(required: bool = False) -> Callable[[F], F]:
     )
 
 
-def use_data_dir(data: Path | None) -> None:
-    """Make ``--data`` the folder ``$URSAFE_DATA`` of the config's log names refers to."""
-    if data is None:
-        return
-    if not data.is_dir():
-        from ursafe.errors import InputError
+def resolve_data_dir(data: Path | None, cfg: dict[str, Any]) -> Path | None:
+    """The folder of the recorded logs a workflow gets as ``data_dir``.
 
-        raise InputError(f"{data}: data folder not found (--data / URSAFE_DATA)")
-    os.environ["URSAFE_DATA"] = str(data.resolve())
+    ``--data`` (or its environment variable ``URSAFE_DATA``, read by the option) when
+    given; else the config's ``[identify] data_dir`` with ``$NAME`` / ``~`` expanded here,
+    in the CLI (the library expands none); ``None`` when neither names a folder.
+    """
+    from ursafe.errors import InputError
+
+    if data is not None:
+        if not data.is_dir():
+            raise InputError(f"{data}: data folder not found (--data / URSAFE_DATA)")
+        return data.resolve()
+    value = (cfg.get("identify") or {}).get("data_dir")
+    if not value:
+        return None
+    expanded = os.path.expanduser(os.path.expandvars(str(value)))
+    return None if "$" in expanded else Path(expanded)
 
 
 def jsonable(o: Any) -> Any:

@@ -138,7 +138,7 @@ def evaluate_cmd(
         false_alarm_rate=false_alarm_rate,
     )
     if model_path is None:
-        from ursafe.pipeline import run_identify
+        from ursafe.workflows.identify import run_identify
 
         progress(f"[evaluate] no --model: identifying the simulated UR10e into {outdir}/identify")
         model_path = run_identify(cfg, outdir / "identify", progress).model_path

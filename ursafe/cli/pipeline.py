@@ -13,7 +13,7 @@ from ursafe.cli.common import (
     json_option,
     load_cli_config,
     progress,
-    use_data_dir,
+    resolve_data_dir,
     with_robot,
 )
 
@@ -65,12 +65,13 @@ def identify_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: 
     """Run the seven identification steps end to end (simulated UR10e by default).
 
     With a config that names recorded logs (``[identify] source = "logs"``), relative
-    log names are looked up in --data (or URSAFE_DATA).
+    log names are looked up in --data (or URSAFE_DATA, or the config's
+    ``[identify] data_dir``, environment variables expanded).
     """
-    from ursafe.pipeline import run_identify
+    from ursafe.workflows.identify import run_identify
 
-    use_data_dir(data)
-    res = run_identify(load_cli_config(config), outdir, progress)
+    cfg = load_cli_config(config)
+    res = run_identify(cfg, outdir, progress, data_dir=resolve_data_dir(data, cfg))
     if as_json:
         emit_json(_identify_doc(res, outdir))
         return
@@ -81,14 +82,16 @@ def identify_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: 
 
 @click.command("run")
 @CONFIG
+@data_option()
 @_output_option("out/run")
 @json_option("the identification summary and the detection table")
 @handle_errors
-def run_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
+def run_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: bool) -> None:
     """The whole road: identify, fit thresholds, detect simulated collisions (make run)."""
-    from ursafe.pipeline import run_all
+    from ursafe.workflows.run import run_all
 
-    ident, det = run_all(load_cli_config(config), outdir, progress)
+    cfg = load_cli_config(config)
+    ident, det = run_all(cfg, outdir, progress, data_dir=resolve_data_dir(data, cfg))
     if as_json:
         free = det.reports.get("free-check", {})
         emit_json(
@@ -121,7 +124,7 @@ def run_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
 @handle_errors
 def reproduce_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
     """The paper's figures and tables on the simulated UR10e (make reproduce)."""
-    from ursafe.reproduce import reproduce
+    from ursafe.workflows.reproduce import reproduce
 
     res = reproduce(load_cli_config(config), outdir, progress)
     if as_json:
@@ -139,12 +142,10 @@ def reproduce_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
 def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path, as_json: bool) -> None:
     """The paper's road on the real UR10e logs (make reproduce-real DATA=...)."""
     from ursafe.config import CONFIG_DIR
-    from ursafe.reproduce import reproduce_real
+    from ursafe.workflows.reproduce_real import reproduce_real
 
-    use_data_dir(data)
-    res = reproduce_real(
-        load_cli_config(config or CONFIG_DIR / "ur10e-real.toml"), outdir, progress
-    )
+    cfg = load_cli_config(config or CONFIG_DIR / "ur10e-real.toml")
+    res = reproduce_real(cfg, outdir, progress, data_dir=resolve_data_dir(data, cfg))
     if as_json:
         emit_json({"report": res.report, "tables": res.tables})
         return

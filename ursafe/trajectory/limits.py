@@ -277,3 +277,33 @@ def limits_from_config(cfg: Mapping[str, Any], where: str = "[trajectory]") -> L
     """The limits of a config's ``[trajectory]`` section (or of that section itself)."""
     section = cfg.get("trajectory", cfg)
     return Limits.from_mapping(section, where=where)
+
+
+def require_robot_limits(traj: Trajectory, chain: Any, where: Any, dt: float = CHECK_DT) -> None:
+    """Refuse a trajectory that leaves the position or velocity limits of ``chain``'s description.
+
+    The true extremes of :func:`check_trajectory` against :func:`robot_limits`
+    (acceleration not checked here: UR publish no acceleration limits).
+
+    Raises
+    ------
+    InputError
+        Naming ``where`` (the trajectory file), the joint and the limit exceeded
+        (optimise a trajectory for this robot: ``ursafe trajectory optimize --robot ARM``).
+    """
+    lim = robot_limits(chain, qdd_max=np.inf)
+    rep = check_trajectory(traj, lim, dt)
+    tol = 1 + TOLERANCE
+    for j, joint in enumerate(chain.joints):
+        lo, hi, vmax = lim.q_min[j], lim.q_max[j], lim.qd_max[j]
+        if rep.q_lo[j] < lo - TOLERANCE * abs(lo) or rep.q_hi[j] > hi + TOLERANCE * abs(hi):
+            raise InputError(
+                f"{where}: joint {j + 1} ({joint.name}) leaves {chain.name}'s position limits"
+                f" [{lo:.3f}, {hi:.3f}] rad; optimise a trajectory for this robot"
+            )
+        if rep.max_qd[j] > vmax * tol:
+            raise InputError(
+                f"{where}: joint {j + 1} ({joint.name}) exceeds {chain.name}'s velocity limit"
+                f" {vmax:.3f} rad/s ({rep.max_qd[j]:.3f}); optimise a trajectory"
+                " for this robot"
+            )

@@ -1,0 +1,17 @@
+"""The multi-stage runs: each takes its inputs as arguments and writes one output folder.
+
+* :mod:`~ursafe.workflows.identify` -- ``ursafe identify``: the seven identification
+  steps (paper §2.1), report in :mod:`~ursafe.workflows.identify_report`;
+* :mod:`~ursafe.workflows.run` -- ``ursafe run``: identification, thresholds and
+  detection on simulated collisions, report in :mod:`~ursafe.workflows.run_report`;
+* :mod:`~ursafe.workflows.reproduce` and :mod:`~ursafe.workflows.reproduce_real` --
+  ``ursafe reproduce`` / ``ursafe reproduce-real``: the paper's figures and tables
+  (analysis in :mod:`~ursafe.workflows.paper_detection`, figures in
+  :mod:`~ursafe.workflows.figures`, Markdown in :mod:`~ursafe.workflows.reproduce_report`,
+  the paper's published values in :mod:`~ursafe.workflows.paper`).
+
+Shared file resolution and Markdown helpers are in :mod:`~ursafe.workflows.common`.
+No workflow reads an environment variable: the folder of recorded logs is the
+``data_dir`` argument (the CLI's ``--data``, see :func:`~ursafe.workflows.common.data_folder`).
+Every run is all-or-nothing (:func:`ursafe.io.staged`).
+"""

@@ -1,0 +1,361 @@
+"""`ursafe identify`: the seven identification steps end to end from one config (paper §2.1).
+
+1. model and base parameters      -> base.json
+2. (derivation is the generated code; the base parameters come from it)
+3. trajectory (load or optimise)  -> trajectory.json
+4. experiment (simulate, or the config's log files) -> raw/*.h5
+5. processing                      -> processed/*.h5
+6. drive gains and estimation      -> gains.json, model.json (+ model-ols.json)
+7. validation                      -> validation.json, validation.png
+and a Markdown summary ``report.md`` (:mod:`ursafe.workflows.identify_report`).
+
+Recorded logs (``[identify] source = "logs"``) with relative names are looked up in
+the ``data_dir`` argument (see :mod:`ursafe.workflows.common`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.config import get as cfg_get
+from ursafe.errors import InputError
+from ursafe.io import staged, write_json, write_text
+from ursafe.progress import Steps
+from ursafe.trajectory.limits import require_robot_limits
+from ursafe.workflows.common import data_folder, identify_row_window, load_log, resolve_path
+from ursafe.workflows.identify_report import identify_report
+
+
+@dataclass
+class IdentifyResult:
+    """What :func:`run_identify` wrote: the folder, the main model file, the validation
+    RMS per model (N m), the drive gains, stage timings (s) and, on simulated data, the
+    simulator's truth."""
+
+    outdir: Path
+    model_path: Path
+    rms: dict[str, list[float]]
+    gains: list[float]
+    timings: dict[str, float] = field(default_factory=dict)
+    truth: dict[str, Any] = field(default_factory=dict)
+    #: validation RMS in current units (A), the torque RMS over each model's drive gains;
+    #: with simulated data also the true model's ("truth"): the noise floor
+    rms_current: dict[str, list[float]] = field(default_factory=dict)
+
+
+def truth_model(robot, settings):
+    """The simulator's truth as an identified model (its parameters, gains and friction)."""
+    from ursafe.estimation.friction import FrictionModel, JointFriction, with_friction_model
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.simulate import truth_params
+
+    pi_t = truth_params(robot, settings)
+    model = IdentifiedModel(
+        pi=pi_t,
+        drive_gains=np.asarray(settings.drive_gains, dtype=float),
+        method="truth",
+        friction_eps=settings.friction_eps,
+    )
+    if settings.friction == "stribeck":
+        r = pi_t.reshape(robot.n, -1)
+        joints = [
+            JointFriction(
+                fv=float(r[j, 11]),
+                fc=float(r[j, 12]),
+                f0=float(r[j, 13]),
+                fs=float(settings.stribeck_fs[j]),
+                vs=float(settings.stribeck_vs),
+                eps=float(settings.friction_eps),
+                transition="smooth",
+            )  # fmt: skip
+            for j in range(robot.n)
+        ]
+        model = with_friction_model(model, FrictionModel(joints, transition="smooth"))
+    return model
+
+
+def _truth_current_rms(robot, settings, sv) -> list[float]:
+    """RMS current error of the simulator's own truth model on the processed validation
+    signals, predicted exactly as an identified model is: the floor it is compared with."""
+    from ursafe.validation.validate import validate
+
+    return validate(robot, truth_model(robot, settings), sv).rms_current.tolist()
+
+
+@staged
+def run_identify(
+    cfg: dict[str, Any],
+    outdir: Path,
+    progress: Callable[[str], None] = print,
+    data_dir: str | Path | None = None,
+) -> IdentifyResult:
+    """Run the identification road described by ``cfg`` and write every artefact to ``outdir``.
+
+    Parameters
+    ----------
+    cfg : the loaded config (``[model]``, ``[identify]``, ``[simulation]``,
+        ``[processing]``, ``[estimation]``).
+    outdir : the output folder, replaced as a whole on success (:func:`ursafe.io.staged`).
+    progress : receives one line per stage.
+    data_dir : folder of the recorded logs the config's relative log names refer to
+        (default: the config's ``[identify] data_dir``, see
+        :func:`~ursafe.workflows.common.data_folder`); unused for simulated data.
+    """
+    from ursafe.estimation.drive_gains import estimate_drive_gains
+    from ursafe.estimation.estimate import estimate, urdf_mass_bounds
+    from ursafe.experiment.log import write_log
+    from ursafe.model import load_robot_config
+    from ursafe.processing.filtering import ProcessingConfig, process, signals
+    from ursafe.validation.validate import plot_validation, validate
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    ident = cfg.get("identify", {})
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    def tick(name: str) -> None:
+        nonlocal t0
+        timings[name] = round(time.perf_counter() - t0, 3)
+        t0 = time.perf_counter()
+
+    source = ident.get("source", "simulate")
+    jointwise = ident.get("jointwise", []) if source != "simulate" else []
+    arm = str((cfg.get("model") or {}).get("robot") or "ur10e")
+    arm = arm[:2].upper() + arm[2:] if arm.lower().startswith("ur") else arm
+    stages = ["model and base parameters (steps 1-2)"]
+    if source == "simulate":
+        stages += ["trajectory (step 3)", f"experiments on the simulated {arm} (step 4)"]
+    else:
+        stages += ["loading the recorded logs (steps 3-4)"]
+    stages += ["processing (step 5)", "drive gains and parameter estimation (step 6)"]
+    if jointwise:
+        stages += ["nonlinear friction (step 6)"]
+    stages += ["validation (step 7)"]
+    steps = Steps(stages, progress, "identify ")
+    # 1-2: model and base parameters
+    steps.next(stages[0])
+    robot = load_robot_config(cfg)
+    mc = cfg.get("model", {})
+    base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
+    write_json(outdir / "base.json", base.to_dict())
+    tick("model")
+    payload = cfg_get(ident, "payload_mass", float, 2.805, "identify")
+    logs: dict[str, Any] = {}
+    log_paths: dict[str, Path] = {}
+    truth: dict[str, Any] = {}
+    logs_dir = data_folder(ident, data_dir) if source != "simulate" else None
+    if source == "simulate":
+        from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
+        from ursafe.trajectory import load_trajectory
+
+        steps.next("trajectory (step 3)")
+        traj_path = resolve_path(ident.get("trajectory", "default.json"))
+        val_path = resolve_path(ident.get("validation_trajectory", "validation.json"))
+        traj = load_trajectory(traj_path)
+        vtraj = load_trajectory(val_path)
+        write_text(outdir / "trajectory.json", traj_path.read_text())
+        for tr, tp in ((traj, traj_path), (vtraj, val_path)):
+            require_robot_limits(tr, robot.chain, tp)
+        tick("trajectory")
+        steps.next(f"experiments on the simulated {arm} (step 4)", "(3 runs)")
+        settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+        periods = cfg_get(ident, "periods", int, 1, "identify")
+        runs = {
+            "identification": (traj, 0.0, 0),
+            "loaded": (traj, payload, 1),
+            "validation": (vtraj, 0.0, 2),
+        }
+        for name, (tr, pm, k) in runs.items():
+            s = settings.replace(seed=settings.seed + k)
+            log_paths[name] = outdir / "raw" / f"{name}.h5"
+            log = simulate(
+                tr.evaluate,
+                tr.period * periods,
+                s,
+                payload_mass=pm,
+                robot=robot,
+                progress=progress,
+                source=f"simulated {name} run",
+            )
+            write_log(outdir / "raw" / f"{name}.h5", log)
+            logs[name] = log
+        pi_true = truth_params(robot, settings)
+        truth = {
+            "drive_gains": list(settings.drive_gains),
+            "pi_b": base.to_base(pi_true).tolist(),
+            "pi": pi_true.tolist(),
+            "friction_eps": settings.friction_eps,
+        }
+        logs["unloaded"] = logs["identification"]
+        tick("experiment")
+    else:
+        steps.next("loading the recorded logs (steps 3-4)")
+        rows = ident.get("rows", {})
+        for name in ("identification", "unloaded", "loaded", "validation"):
+            if name not in ident:
+                raise InputError(f"[identify] config: log {name!r} not given")
+            entries = ident[name] if isinstance(ident[name], list) else [ident[name]]
+            if not entries:
+                raise InputError(f"[identify] config: {name} = [] names no log")
+            for k, entry in enumerate(entries):
+                key = name if len(entries) == 1 else f"{name}-{k + 1}"
+                path = resolve_path(entry, logs_dir)
+                log = load_log(path, payload if name == "loaded" else 0.0)
+                if name in rows and len(entries) == 1:  # 1-based inclusive row window
+                    log = identify_row_window(log, path, rows[name], name)
+                logs[key] = log
+                log_paths[key] = path
+                write_log(outdir / "raw" / f"{key}.h5", logs[key])
+        tick("experiment")
+    steps.next("processing (step 5)")
+    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+    sig = {}
+    for name, log in logs.items():
+        plog = process(log, pcfg, where=name)
+        if name != "unloaded" or logs["unloaded"] is not logs.get("identification"):
+            write_log(outdir / "processed" / f"{name}.h5", plog)
+        sig[name] = signals(plog, name)
+    tick("processing")
+    steps.next("drive gains and parameter estimation (step 6)")
+    from ursafe.estimation.drive_gains import parse_fixed_gains
+    from ursafe.estimation.payload_pair import check_pair, parse_com
+    from ursafe.estimation.settings import early_transition, gain_prior, transition_mode
+    from ursafe.estimation.transition import select_transition
+
+    ec = cfg.get("estimation", {})
+    mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
+    id_names = [k for k in sig if k == "identification" or k.startswith("identification-")]
+    id_sigs = [sig[k] for k in id_names]
+    com_cfg = ident.get("payload_com") or None
+    com = check_pair(
+        logs["unloaded"],
+        logs["loaded"],
+        log_paths.get("unloaded", "unloaded run"),
+        log_paths.get("loaded", "loaded run"),
+        payload,
+        parse_com(",".join(map(str, com_cfg)), "[identify] payload_com") if com_cfg else None,
+    )
+    prior = gain_prior(ec, robot.n)
+    mode, eps = transition_mode(ec)
+    progress("  Coulomb transitions for the drive-gain problem")
+    early = early_transition(base, [sig["unloaded"]], ec, prior)
+    dg = estimate_drive_gains(
+        robot,
+        base,
+        sig["unloaded"],
+        sig["loaded"],
+        payload,
+        ec.get("drive_gain_method", "sdp"),
+        None,
+        robot.pi_urdf,
+        mass_bounds=mass_bounds,
+        fixed=parse_fixed_gains(
+            ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
+        ),
+        payload_com=com,
+        transition=early,
+        prior=prior,
+    )
+    for w in dg.warnings:
+        progress(f"  warning: {w}")
+    gd = dg.to_dict()
+    gd["payload_com"] = com
+    write_json(outdir / "gains.json", gd)
+    tick("drive_gains")
+    if mode == "auto":
+        progress(f"  Coulomb transitions of {len(id_sigs)} identification run(s)")
+        from ursafe.estimation.estimate import measured_torque
+
+        trans: Any = select_transition(
+            base, id_sigs, [measured_torque(x, dg.gains) for x in id_sigs]
+        )
+    else:
+        trans = None
+    tick("transition")
+    models = {}
+    for m in ("ols", "wls", "pc"):
+        models[m] = estimate(
+            robot,
+            id_sigs,
+            dg.gains,
+            m,
+            base.seed,
+            base.n_samples,
+            eps,
+            ec.get("consistency", "physical"),
+            ec.get("regularization", 1e-3),
+            mass_bounds=mass_bounds,
+            where="identification",
+            provenance={"pipeline": "ursafe identify", "processing": asdict(pcfg)},
+            transition=trans,
+        )
+        models[m].extra["drive_gains_source"] = list(dg.source)
+        status = str(models[m].extra.get("sdp_status", ""))
+        if "inaccurate" in status or "failed" in status:
+            progress(f"  warning: {m}: SDP status {status}{sdp_status_note(status)}")
+        tick(f"estimate_{m}")
+    for mod in models.values():
+        mod.drive_gains_std = np.asarray(dg.std)
+    main = ec.get("method", "pc")
+    models[main].save(outdir / "model.json")
+    for m, mod in models.items():
+        if m != main:
+            mod.save(outdir / f"model-{m}.json")
+    if jointwise:
+        from ursafe.estimation.friction import fit_friction, with_friction_model
+
+        steps.next("nonlinear friction (step 6)", f"from {len(jointwise)} single-joint run(s)")
+        jsigs = []
+        for f in jointwise:
+            jl = load_log(resolve_path(f, logs_dir), 0.0)
+            jsigs.append(signals(process(jl, pcfg, where=str(f)), str(f)))
+        fit = fit_friction(robot, models[main], jsigs, names=[str(f) for f in jointwise])
+        models[f"{main}+nl-friction"] = with_friction_model(models[main], fit.model)
+        models[f"{main}+nl-friction"].save(outdir / "model-nl-friction.json")
+        write_json(outdir / "friction.json", fit.table())
+        tick("friction")
+    steps.next("validation (step 7)")
+    rms, rre, rms_a = {}, {}, {}
+    for m, mod in models.items():
+        v = validate(robot, mod, sig["validation"])
+        rms[m], rre[m], rms_a[m] = v.rms.tolist(), v.rre.tolist(), v.rms_current.tolist()
+        if m == main:
+            plot_validation(v, outdir / "validation.png", f"validation ({m})")
+        elif m.endswith("nl-friction"):
+            plot_validation(v, outdir / "validation-nl-friction.png", f"validation ({m})")
+    if truth:  # the true model on the same validation run: the noise floor
+        truth["validation_rms_current"] = _truth_current_rms(robot, settings, sig["validation"])
+        rms_a["truth"] = truth["validation_rms_current"]
+    write_json(
+        outdir / "validation.json",
+        {"rms": rms, "rms_current": rms_a, "rre": rre, "truth": truth or None},
+    )
+    tick("validation")
+    res = IdentifyResult(outdir, outdir / "model.json", rms, dg.gains.tolist(), timings, truth)
+    res.rms_current = rms_a
+    write_text(outdir / "report.md", identify_report(res, models, dg, base, source))
+    return res
+
+
+def sdp_status_note(status: str) -> str:
+    """What an SDP status warning means for the user (see :mod:`ursafe.estimation.sdp`)."""
+    first, _, second = status.partition("; second stage ")
+    if "inaccurate" in first or "failed" in first:
+        return (
+            " (the fit itself reached only reduced accuracy: check the validation RMS and the"
+            " consistency block of the model file)"
+        )
+    if second:
+        return (
+            " (the fit is optimal; only the second stage, which moves the parameters the data"
+            " cannot identify towards the URDF values, stopped at reduced accuracy: the"
+            " torque prediction is unaffected)"
+        )
+    return ""

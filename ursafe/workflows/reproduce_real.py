@@ -1,0 +1,182 @@
+"""`ursafe reproduce-real`: the road of :mod:`ursafe.workflows.reproduce` on the real
+UR10e logs published with the paper (config ``configs/ur10e-real.toml``).
+
+The logs carry no collision labels: a detection instant is the first sample at which
+an estimate has been outside its static band for ``[detection] min_samples``
+samples. Task-specific thresholds come from ``[reproduce] free``, global ones
+(paper §3.4) from ``free`` + ``global_free``; the relative log names are looked up
+in the ``data_dir`` argument (:func:`~ursafe.workflows.common.data_folder`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ursafe.io import staged, write_json, write_text
+from ursafe.workflows import reproduce_report as md
+from ursafe.workflows.case_study import (
+    ALL_SPECS,
+    COLLISION_FIGURES,
+    TABLE_DETECTORS,
+    Crossings,
+    collision_detections,
+    detector_events,
+    estimates,
+    first_crossings,
+    static_thresholds,
+    thresholds_table,
+)
+from ursafe.workflows.common import data_folder, load_log, resolve_path
+from ursafe.workflows.identify import run_identify
+from ursafe.workflows.reproduce import ReproduceResult, observer_figures, table_3
+
+#: detectors of the linear / nonlinear friction comparison on the real logs
+FRICTION_DETECTORS = ("momentum", "ndob:beta=30")
+
+
+def friction_comparison(
+    models: Sequence[tuple[str, tuple[Any, np.ndarray]]],
+    free: Sequence[tuple[str, Any]],
+    hard: Any,
+    cfg: dict[str, Any],
+) -> dict[tuple[str, str], tuple[np.ndarray, Crossings, int]]:
+    """Task thresholds and first detections on ``hard`` of :data:`FRICTION_DETECTORS`
+    with each ``(label, (model, gains))``: ``(band width, first detections, events)``."""
+    res = {}
+    for label, (mdl, k) in models:
+        th = static_thresholds(mdl, k, free, list(FRICTION_DETECTORS), cfg)
+        est_all = estimates(mdl, k, hard, [s for s in FRICTION_DETECTORS if s in th], cfg, "hard")
+        for spec, est in est_all.items():
+            det = first_crossings(hard.t, est, th[spec], float(hard.t[0]), cfg)
+            width = np.asarray(th[spec].upper) - np.asarray(th[spec].lower)
+            res[(spec, label)] = (width, det, len(detector_events(hard.t, est, th[spec], cfg)))
+    return res
+
+
+@staged
+def reproduce_real(
+    cfg: dict[str, Any],
+    outdir: Path,
+    progress: Callable[[str], None] = print,
+    data_dir: str | Path | None = None,
+) -> ReproduceResult:
+    """The paper's road on the real UR10e logs.
+
+    Parameters
+    ----------
+    cfg : the loaded config (``[identify]`` with the recorded logs, ``[reproduce]``:
+        ``free``, ``global_free``, ``hard``, ``soft``).
+    outdir : the output folder, replaced as a whole on success.
+    progress : receives one line per stage.
+    data_dir : the folder of the logs (default: ``[identify] data_dir``).
+    """
+    from ursafe.detection.modelfile import model_dynamics, resolve_friction_eps
+
+    outdir = Path(outdir)
+    folder = data_folder(cfg.get("identify", {}), data_dir)
+    ident = run_identify(cfg, outdir / "identify", progress, data_dir=folder)
+    rp = cfg.get("reproduce", {})
+    eps = resolve_friction_eps(ident.model_path, cfg)
+    model, gains, _ = model_dynamics(ident.model_path, friction_eps=eps)
+
+    def load(name):
+        return load_log(resolve_path(name, folder), 0.0)
+
+    free = [(f, load(f)) for f in rp.get("free", [])]
+    global_free = free + [(f, load(f)) for f in rp.get("global_free", [])]
+    progress("[reproduce-real] thresholds")
+    th_task = static_thresholds(model, gains, free, ALL_SPECS, cfg)
+    th_glob = static_thresholds(model, gains, global_free, ALL_SPECS, cfg)
+    write_json(outdir / "thresholds-task.json", thresholds_table(th_task))
+    write_json(outdir / "thresholds-global.json", thresholds_table(th_glob))
+    hard = load(rp["hard"])
+    soft = load(rp["soft"])
+    # Figures 3-6 around the first detection of the fast NDOB (the paper zooms likewise)
+    window, what = None, "real collision log"
+    if "ndob:beta=30" in th_task:
+        est = estimates(model, gains, hard, ["ndob:beta=30"], cfg, "hard")["ndob:beta=30"]
+        first = first_crossings(hard.t, est, th_task["ndob:beta=30"], float(hard.t[0]), cfg)[1]
+        if first is not None:
+            window = (first - 1.0, first + 2.0)
+            what = f"real collision log, around the first detection ({first:.3f} s)"
+    lines_obs = observer_figures(model, gains, hard, cfg, outdir, what, None, window)
+    tables = {}
+    fig_lines = [
+        "The real logs carry no collision labels: a detection instant is the first sample,"
+        " in the log's own (controller) time base, at which a detector's estimate has been"
+        f" outside its static band for {cfg.get('detection', {}).get('min_samples', 3)}"
+        " consecutive samples. Task-specific thresholds come from the collision-free run of"
+        " the same trajectory; the push log (robot holding a pose) uses global thresholds"
+        " from every collision-free log, static poses included (paper §3.4).",
+        "",
+    ]
+    for k, (kind, log, th, name) in enumerate(
+        (("hard", hard, th_task, rp["hard"]), ("soft", soft, th_glob, rp["soft"]))
+    ):
+        num = COLLISION_FIGURES[kind]
+        fig = f"figure-{num}.png"
+        rows = collision_detections(
+            model,
+            gains,
+            log,
+            th,
+            cfg,
+            kind,
+            float(log.t[0]),
+            outdir / fig,
+            f"Figure {num}: {name}",
+        )
+        tables[kind] = {lab: {"per_joint": v[0], "overall": v[1]} for lab, v in rows.items()}
+        missing = [s for s in TABLE_DETECTORS if s not in rows]
+        fig_lines += [
+            f"### Table {4 + k}: first detection per joint (s, log time), `{name}`",
+            "",
+            *md.detection_table(rows, model.n, None),
+            "",
+            *(
+                [
+                    f"Not available on this log: {', '.join(missing)} (no target current, or no"
+                    " collision-free log with target currents for its thresholds)."
+                ]
+                if missing
+                else []
+            ),
+            "",
+            *md.paper_times(kind, rows),
+            "",
+            f"![Figure {num}]({fig})",
+            "",
+        ]
+    write_json(outdir / "detection-tables.json", tables)
+    nl_path = Path(ident.model_path).parent / "model-nl-friction.json"
+    if any(k.endswith("nl-friction") for k in ident.rms) and nl_path.is_file():  # this run's
+        progress("[reproduce-real] observers with the nonlinear friction")
+        nonlinear = model_dynamics(nl_path, friction_eps=eps)[:2]
+        res = friction_comparison(
+            (("linear", (model, gains)), ("nonlinear", nonlinear)), free, hard, cfg
+        )
+        fig_lines += md.friction_lines(res, rp["hard"])
+    t3 = table_3(model, gains, hard, cfg)
+    t1, t2 = md.tables_1_2(ident.model_path)
+    report = md.report(
+        "real UR10e logs",
+        ident,
+        t1,
+        t2,
+        t3,
+        lines_obs,
+        fig_lines,
+        "identify/validation.png",
+        "identify/validation.png",
+        command="ursafe reproduce-real",
+    )
+    report = report.replace(
+        "### Figure 1: excitation trajectory\n\n![Figure 1](identify/validation.png)\n",
+        md.REAL_FIGURE_1,
+    )
+    write_text(outdir / "report.md", report)
+    return ReproduceResult(outdir, outdir / "report.md", tables)

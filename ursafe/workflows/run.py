@@ -1,0 +1,217 @@
+"""`ursafe run`: identification, then thresholds and detection on simulated collisions.
+
+The detection stage (:func:`run_detection`) simulates collision-free runs of the
+task, fits thresholds on them (:func:`ursafe.detection.pipeline.build_thresholds`,
+paper Eqs. 35-36) and replays simulated collisions through the detectors
+(:func:`ursafe.detection.pipeline.detect_log`); the report is
+:mod:`ursafe.workflows.run_report`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ursafe.config import get as cfg_get
+from ursafe.errors import InputError
+from ursafe.io import staged, write_json, write_text
+from ursafe.workflows.common import resolve_path
+from ursafe.workflows.identify import run_identify
+from ursafe.workflows.run_report import run_report
+
+
+@dataclass
+class DetectionResult:
+    """Summary of the simulated detection stage of ``ursafe run``."""
+
+    outdir: Path
+    thresholds_path: Path
+    reports: dict[str, dict[str, Any]]
+    summary: list[dict[str, Any]]
+
+
+def run_detection(
+    cfg: dict[str, Any],
+    outdir: Path,
+    model_path: Path,
+    progress: Callable[[str], None] = print,
+) -> DetectionResult:
+    """Thresholds on simulated collision-free runs, then detection on simulated collisions.
+
+    Config ``[run]``: ``task_trajectory`` (the robot's task), ``free_runs`` (seeds of the
+    collision-free runs the thresholds come from), ``check_seed`` (one more
+    collision-free run, for false positives), ``collisions`` (one simulated run per
+    SPEC string, see ``ursafe simulate --help``). Detectors: ``[detection] observers``
+    and the Eq. (38) baseline.
+    """
+    from ursafe.detection.modelfile import model_dynamics
+    from ursafe.detection.pipeline import (
+        build_thresholds,
+        detect_log,
+        event_objects,
+        parse_spec,
+        read_thresholds,
+    )
+    from ursafe.detection.plots import plot_estimates
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import SimulationSettings, simulate
+    from ursafe.model import load_robot_config
+    from ursafe.trajectory import load_trajectory
+
+    outdir = Path(outdir)
+    rc = cfg.get("run", {})
+    dc = cfg.get("detection", {})
+    tc = cfg.get("thresholds", {})
+    from ursafe.detection.modelfile import resolve_friction_eps
+
+    eps = resolve_friction_eps(model_path, cfg)
+    model, gains, mf = model_dynamics(model_path, friction_eps=eps)
+    robot = load_robot_config(cfg)
+    traj = load_trajectory(resolve_path(rc.get("task_trajectory", "validation.json")))
+    duration = cfg_get(rc, "duration", float, traj.period, "run")
+    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+    seeds = list(rc.get("free_runs", [10]))
+    progress(f"[detect] simulating {len(seeds)} collision-free run(s) of the task")
+    free = []
+    for s in seeds:
+        log = simulate(
+            traj.evaluate,
+            duration,
+            settings.replace(seed=int(s)),
+            robot=robot,
+            source="simulated collision-free task",
+        )
+        path = outdir / "detect" / f"free-{s}.h5"
+        write_log(path, log)
+        free.append((path.name, log))
+    specs = [parse_spec(x) for x in dc.get("observers", ["ndob", "ndob:beta=5"])]
+    if dc.get("baseline", True):
+        specs.append(parse_spec("ur"))
+    progress(f"[detect] thresholds for {', '.join(s.label for s in specs)}")
+    doc = build_thresholds(
+        model,
+        gains,
+        free,
+        specs,
+        margin=tc.get("margin", 0.1),
+        abs_margin=tc.get("abs_margin", 0.0),
+        warmup=tc.get("warmup", 1.0),
+        config=cfg,
+        model_path=str(model_path),
+        pi=mf.pi,
+    )
+    th_path = outdir / "detect" / "thresholds.json"
+    write_json(th_path, doc)
+    th = read_thresholds(th_path)
+    runs: dict[str, Any] = {}
+    check_seed = cfg_get(rc, "check_seed", int, 99, "run")
+    runs["free-check"] = simulate(
+        traj.evaluate,
+        duration,
+        settings.replace(seed=check_seed),
+        robot=robot,
+        source="simulated collision-free check run",
+    )
+    for k, spec in enumerate(rc.get("collisions", [])):
+        col = parse_collision(spec)
+        runs[f"collision-{k + 1}-{col.kind}"] = simulate(
+            traj.evaluate,
+            duration,
+            settings.replace(seed=check_seed + 1 + k),
+            robot=robot,
+            collisions=[col],
+            source=f"simulated collision {spec}",
+        )
+    reports: dict[str, dict[str, Any]] = {}
+    summary: list[dict[str, Any]] = []
+    for name, log in runs.items():
+        progress(f"[detect] replaying {name}")
+        write_log(outdir / "detect" / f"{name}.h5", log)
+        rep, est = detect_log(
+            model,
+            gains,
+            log,
+            th,
+            merge_gap=dc.get("merge_gap", 0.2),
+            warmup=dc.get("warmup", 1.0),
+            tolerance=dc.get("tolerance", 0.5),
+            min_samples=dc.get("min_samples", 3),
+            log_name=name,
+            pi=mf.pi,
+        )
+        reports[name] = rep
+        write_json(outdir / "detect" / f"{name}-events.json", rep)
+        if name != "free-check":
+            gt0 = rep.get("ground_truth") or {}
+            plot_estimates(
+                outdir / "detect" / f"{name}.png",
+                log.t,
+                est,
+                thresholds={
+                    lab: (th["detectors"][lab].lower, th["detectors"][lab].upper)
+                    for lab in est
+                    if lab in th["detectors"]
+                },
+                events=event_objects(rep["events"]),
+                collisions=[(c["t_on"], c["t_off"]) for c in gt0.get("collisions", [])],
+                tau_ext=log.tau_ext,
+                title=name,
+            )
+        gt = rep.get("ground_truth") or {}
+        for lab, ev in (gt.get("per_detector") or {}).items():
+            summary.append({"run": name, "detector": lab, **_short_eval(ev)})
+        if gt.get("combined"):
+            summary.append({"run": name, "detector": "combined", **_short_eval(gt["combined"])})
+    write_json(outdir / "detect" / "summary.json", summary)
+    return DetectionResult(outdir, th_path, reports, summary)
+
+
+def _short_eval(ev: dict[str, Any]) -> dict[str, Any]:
+    delays = [r["delay"] for r in ev.get("collisions", []) if r.get("detected")]
+    return {
+        "collisions": ev.get("n_collisions", 0),
+        "detected": ev.get("n_detected", 0),
+        "missed": ev.get("missed", 0),
+        "false_positives": ev.get("false_positives", 0),
+        "delay_ms": [round(1000 * d, 1) for d in delays],
+    }
+
+
+def check_run_specs(cfg: dict[str, Any]) -> None:
+    """Parse the collision and detector specs of ``[run]`` / ``[detection]`` up front."""
+    from ursafe.detection.pipeline import parse_spec
+    from ursafe.experiment.collisions import parse_collision
+
+    for key, section, parse in (
+        ("collisions", "run", parse_collision),
+        ("observers", "detection", parse_spec),
+    ):
+        for spec in cfg.get(section, {}).get(key, []):
+            try:
+                parse(spec)
+            except InputError as exc:
+                raise InputError(f"config [{section}] {key}: {exc}") from None
+
+
+@staged
+def run_all(
+    cfg: dict[str, Any],
+    outdir: Path,
+    progress: Callable[[str], None] = print,
+    data_dir: str | Path | None = None,
+):
+    """`ursafe run`: identification, then thresholds and detection on simulated collisions.
+
+    ``data_dir``: the recorded logs' folder when ``[identify]`` names logs
+    (:func:`~ursafe.workflows.identify.run_identify`). Returns
+    ``(IdentifyResult, DetectionResult)``.
+    """
+    outdir = Path(outdir)
+    check_run_specs(cfg)  # before minutes of identification, not after
+    ident = run_identify(cfg, outdir / "identify", progress, data_dir=data_dir)
+    det = run_detection(cfg, outdir, ident.model_path, progress)
+    write_text(outdir / "report.md", run_report(ident, det))
+    return ident, det

@@ -6,6 +6,12 @@ detection stage (:mod:`ursafe.detection.pipeline`): estimates with
 Eqs. 35-36) with :func:`~ursafe.detection.pipeline.build_thresholds`, events with
 :func:`~ursafe.detection.events.detect_events` under the config's ``[detection]``
 settings, and the first detection per joint that Tables 4-5 list.
+
+A log is replayed once per detector, each with model terms of its own, rather than
+all detectors on one shared :class:`~ursafe.observers.base.LogTerms`: shared terms
+form the momentum as M qd or by the fused kernel depending on which observer asks
+first, which moves the estimates by ~1e-13 relative; one by one, the numbers of the
+reports do not depend on the order of the detectors.
 """
 
 from __future__ import annotations
@@ -71,6 +77,7 @@ def estimates(
 
     Observers take their defaults from ``cfg`` (:func:`~ursafe.detection.pipeline.make_detector`);
     the Eq. (38) baseline ``ur`` is left out of the result when the log has no target current.
+    Each detector replays the log with model terms of its own (see the module docstring).
     """
     from ursafe.detection.baseline import BASELINE_NAME
     from ursafe.detection.pipeline import estimates_for_log, make_detector, parse_spec
@@ -84,7 +91,10 @@ def estimates(
                 detectors[spec.label] = None
         else:
             detectors[spec.label] = make_detector(spec, model, cfg)
-    return estimates_for_log(log, model, gains, detectors, where=where)
+    out: dict[str, np.ndarray] = {}
+    for label, det in detectors.items():
+        out.update(estimates_for_log(log, model, gains, {label: det}, where=where))
+    return out
 
 
 def static_thresholds(
@@ -105,31 +115,30 @@ def static_thresholds(
     from ursafe.detection.thresholds import Thresholds
 
     tc = cfg.get("thresholds", {})
-    parsed = [parse_spec(s) for s in specs]
-    with_target = [
-        (n, lg) for n, lg in free_logs if getattr(lg, "current_target", None) is not None
-    ]
-    groups = (
-        ([s for s in parsed if s.name != BASELINE_NAME], list(free_logs)),
-        ([s for s in parsed if s.name == BASELINE_NAME], with_target),
-    )
     found: dict[str, Any] = {}
-    for group, logs in groups:
-        if not group or not logs:
+    for text in specs:
+        spec = parse_spec(text)
+        logs = [
+            (name, lg)
+            for name, lg in free_logs
+            if spec.name != BASELINE_NAME or getattr(lg, "current_target", None) is not None
+        ]
+        if not logs:
             continue
-        doc = build_thresholds(
+        doc = build_thresholds(  # one detector at a time (module docstring)
             model,
             gains,
             logs,
-            group,
+            [spec],
             margin=tc.get("margin", 0.1),
             abs_margin=tc.get("abs_margin", 0.0),
             warmup=tc.get("warmup", 1.0),
             config=cfg,
         )
-        for label, entry in doc["detectors"].items():
-            found[label] = Thresholds.from_dict(entry, where=f"thresholds of {label}")
-    return {s.label: found[s.label] for s in parsed if s.label in found}
+        found[spec.label] = Thresholds.from_dict(
+            doc["detectors"][spec.label], where=f"thresholds of {spec.label}"
+        )
+    return found
 
 
 def thresholds_table(th: dict[str, Any]) -> dict[str, Any]:

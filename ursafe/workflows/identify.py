@@ -150,7 +150,7 @@ def run_identify(
     logs: dict[str, Any] = {}
     log_paths: dict[str, Path] = {}
     truth: dict[str, Any] = {}
-    logs_dir = data_folder(ident, data_dir) if source != "simulate" else None
+    logs_dir: Path | None = None  # the recorded logs' folder (source = "logs")
     if source == "simulate":
         from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
         from ursafe.trajectory import load_trajectory
@@ -197,6 +197,7 @@ def run_identify(
         tick("experiment")
     else:
         steps.next("loading the recorded logs (steps 3-4)")
+        logs_dir = data_folder(ident, data_dir)
         rows = ident.get("rows", {})
         for name in ("identification", "unloaded", "loaded", "validation"):
             if name not in ident:

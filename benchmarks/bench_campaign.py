@@ -22,9 +22,9 @@ from pathlib import Path
 
 from ursafe.config import load_config
 from ursafe.detection.campaign_plan import CampaignSettings
-from ursafe.pipeline import run_identify
 from ursafe.workflows.evaluate import run_campaign
 from ursafe.workflows.evaluate_report import write_campaign
+from ursafe.workflows.identify import run_identify
 
 N_COLLISIONS = 200
 

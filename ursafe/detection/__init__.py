@@ -33,7 +33,7 @@ from ursafe.detection.report import DetectionReport
 from ursafe.detection.settings import DetectionSettings
 from ursafe.detection.specs import DetectorSpec, parse_spec
 from ursafe.detection.thresholds import compute_thresholds
-from ursafe.detection.thresholds_file import read_thresholds
+from ursafe.detection.thresholds_file import parse_thresholds, read_thresholds
 from ursafe.detection.thresholds_fit import build_thresholds
 
 __all__ = [
@@ -57,6 +57,7 @@ __all__ = [
     "evaluate",
     "make_detector",
     "parse_spec",
+    "parse_thresholds",
     "read_thresholds",
     "ur_baseline",
 ]

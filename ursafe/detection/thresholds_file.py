@@ -28,7 +28,7 @@ from ursafe.errors import InputError
 from ursafe.io import read_json
 from ursafe.observers import OBSERVERS
 
-__all__ = ["MAX_BOUND", "THRESHOLDS_SCHEMA", "read_thresholds"]
+__all__ = ["MAX_BOUND", "THRESHOLDS_SCHEMA", "parse_thresholds", "read_thresholds"]
 
 THRESHOLDS_SCHEMA = "ursafe-thresholds/1"
 
@@ -41,7 +41,12 @@ def read_thresholds(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read and check a thresholds file; returns the document with
     ``detectors[label]`` replaced by :class:`Thresholds` objects."""
     p = Path(path)
-    d = read_json(p, "thresholds file")
+    return parse_thresholds(read_json(p, "thresholds file"), p)
+
+
+def parse_thresholds(d: Any, p: str | os.PathLike[str] = "thresholds") -> dict[str, Any]:
+    """Check a thresholds document (as :func:`build_thresholds` returns it or a file holds
+    it, ``p`` naming it in errors); ``detectors[label]`` become :class:`Thresholds`."""
     if not isinstance(d, dict) or d.get("schema") != THRESHOLDS_SCHEMA:
         raise InputError(f"{p}: not a thresholds file (schema {THRESHOLDS_SCHEMA!r} expected)")
     dets = d.get("detectors")

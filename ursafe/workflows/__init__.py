@@ -18,3 +18,21 @@ No workflow reads an environment variable: the folder of recorded logs is the
 ``data_dir`` argument (the CLI's ``--data``, see :func:`~ursafe.workflows.common.data_folder`).
 Every run is all-or-nothing (:func:`ursafe.io.staged`).
 """
+
+from ursafe.workflows.evaluate import run_campaign
+from ursafe.workflows.identify import IdentifyResult, run_identify, truth_model
+from ursafe.workflows.reproduce import ReproduceResult
+from ursafe.workflows.run import DetectionResult, run_all, run_detection
+
+# ``reproduce`` and ``reproduce_real`` are both a module and its function: import them
+# from their modules (``from ursafe.workflows.reproduce import reproduce``).
+__all__ = [
+    "DetectionResult",
+    "IdentifyResult",
+    "ReproduceResult",
+    "run_all",
+    "run_campaign",
+    "run_detection",
+    "run_identify",
+    "truth_model",
+]

@@ -402,6 +402,348 @@ def _data_values() -> dict[str, str]:
     return {"data.cond.paper": f"{cond:.1f}", "data.cond.paper2": f"{cond:.2f}"}
 
 
+# -- One-off measurements: docs/measurements/*.json, written by the programs ------------
+
+MEASUREMENTS = DOCS / "measurements"
+#: ``<!--t:NAME-->`` newline, a generated Markdown table, ``<!--/t-->``
+TABLE = re.compile(r"<!--t:([A-Za-z0-9_.-]+)-->\n(.*?)<!--/t-->", re.S)
+#: the false-alarm check's bounds, as keys spell them
+_BOUNDS = {"1/10min": "10min", "1/h": "1h", "1/10h": "10h", "margin rule": "margin"}
+
+
+def _sig(x: float | None, digits: int = 2) -> str:
+    """``x`` with ``digits`` significant digits in fixed notation (typographic minus)."""
+    if x is None:
+        return "–"
+    if x == 0:
+        return "0"
+    from math import floor, log10
+
+    decimals = max(0, digits - 1 - floor(log10(abs(x))))
+    return _num(round(x, decimals), decimals)
+
+
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    return "\n".join([_row(head), _row(["---"] * len(head)), *map(_row, rows)]) + "\n"
+
+
+def _detector_name(label: str) -> str:
+    return "`ndob` (β = 30)" if label == "ndob" else f"`{label}`"
+
+
+def _false_alarm(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of ``benchmarks/false_alarm_check.py``'s JSON output."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    s = d["settings"]
+    out = {
+        f"{prefix}.runs": str(s["check_runs"]),
+        f"{prefix}.hours": f"{s['check_hours']:.1f}",
+        f"{prefix}.run_min": _fmt(s["run_periods"] * s["period"] / 60),
+        f"{prefix}.calib_periods": str(s["calib_periods"]),
+        f"{prefix}.period": _fmt(s["period"]),
+        f"{prefix}.phases": str(s.get("phases", 1)),
+    }
+    rows = []
+    for r in d["rows"]:
+        b = _BOUNDS[r["bounds"]]
+        key = f"{prefix}.{r['detector']}.{b}"
+        out[f"{key}.events"] = str(r["events"])
+        out[f"{key}.measured"] = _sig(r["measured_per_hour"], 3)
+        if r["events"]:
+            out[f"{key}.per_event_h"] = f"{r['hours'] / r['events']:.0f}"
+        if r["ratio"] is not None:
+            out[f"{key}.ratio"] = _sig(r["ratio"], 2)
+        fit = "–"
+        if r.get("ci90_per_hour"):
+            lo, hi = r["ci90_per_hour"]
+            fit = f"{_sig(lo)}–{_sig(hi)} /h"
+        lo, hi = r["measured_ci90_per_hour"]
+        measured = f"{_sig(r['measured_per_hour'], 3)} ({_sig(lo)}–{_sig(hi)})"
+        ratio = "–" if r["ratio"] is None else _sig(r["ratio"], 2)
+        if r["ratio"] is not None and r["asserted"]:
+            ratio = f"**{ratio}**"
+        elif r["ratio"] is not None:
+            ratio += " (reported)"
+        stated = "margin rule" if b == "margin" else r["bounds"].replace("1/10min", "1/10 min")
+        stated = stated.replace("1/10h", "1/10 h")
+        rows.append([_detector_name(r["detector"]), stated, fit, str(r["events"]), measured, ratio])
+    head = ["detector", "stated", "fit: 90 % interval", f"events in {out[f'{prefix}.hours']} h",
+            "measured /h (90 % Poisson)", "measured / stated"]  # fmt: skip
+    tables = {f"{prefix}.rates": _table(head, rows)}
+    cols = [(b, det) for b in _BOUNDS for det in s["detectors"]]
+    head = ["collision"] + [
+        f"β = {det.split('=')[1] if '=' in det else 30} @ {b.replace('1/10', '1/10 ')}"
+        for b, det in cols
+    ]
+    rows = []
+    for c in d["collisions"]:
+        spec = ",".join(c["spec"].split(",")[:3]) + ",…"
+        cells = [c["delay_ms"].get(b, {}).get(det) for b, det in cols]
+        rows.append([f"`{spec}`", *("–" if x is None else f"{x:.0f}" for x in cells)])
+    tables[f"{prefix}.delays"] = _table(head, rows)
+    return out, tables
+
+
+def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of an ``ursafe evaluate`` ``summary.json``."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    s = d["settings"]
+    out = {f"{prefix}.collisions": str(s["collisions"]), f"{prefix}.seed": str(s["seed"])}
+    rows_det, rows_iso = [], []
+    for label in d["labels"]:
+        st = d["stats"][label]
+        a, h, so = st["all"], st["hard"], st["soft"]
+        for part, x in (("all", a), ("hard", h), ("soft", so)):
+            out[f"{prefix}.{label}.{part}.detected"] = str(x["detected"])
+            out[f"{prefix}.{label}.{part}.n"] = str(x["n"])
+            out[f"{prefix}.{label}.{part}.rate"] = f"{x['rate']:.3f}"
+            if x.get("delay_median_ms") is not None:
+                out[f"{prefix}.{label}.{part}.median"] = f"{x['delay_median_ms']:.0f}"
+        fp = d["false_positives"][label]
+        rows_det.append([
+            label, f"{a['detected']}/{a['n']}", f"{h['rate']:.3f}", f"{so['rate']:.3f}",
+            f"{h['delay_median_ms']:.0f} / {h['delay_mean_ms']:.0f}",
+            f"{so['delay_median_ms']:.0f} / {so['delay_mean_ms']:.0f}",
+            str(fp["free_run_events"] + fp["collision_run_events"]),
+            f"{fp['per_hour']:.1f}", str(fp["late_events"]),
+        ])  # fmt: skip
+        out[f"{prefix}.fp_hours"] = f"{fp['hours']:.2f}"
+        out[f"{prefix}.fp_minutes"] = f"{60 * fp['hours']:.1f}"
+        ident = st.get("identification")
+        if ident:
+            fs, fh = ident["force_soft"], ident["force_hard"]
+
+            def ratio(f: dict[str, Any]) -> str:
+                return f"{f['ratio_median']:.2f} ({f['ratio_min']:.2f}–{f['ratio_max']:.2f})"
+
+            right = f"{ident['isolation_correct']}/{ident['isolation_scored']}"
+            out[f"{prefix}.{label}.hard_ratio"] = f"{fh['ratio_median']:.2f}"
+            rows_iso.append([
+                _detector_name(label) if "+" not in label else f"`{label}` (dual)",
+                f"{right} ({100 * ident['isolation_rate']:.1f} %)",
+                str(ident["isolation_excluded"]), ratio(fs), f"{fs['within_15pct']}/{fs['n']}",
+                ratio(fh),
+            ])  # fmt: skip
+    runs = d["runs"]
+    out[f"{prefix}.hard"] = str(sum(c["kind"] == "hard" for c in d["collisions"]))
+    out[f"{prefix}.soft"] = str(sum(c["kind"] == "soft" for c in d["collisions"]))
+    out[f"{prefix}.collision_runs"] = str(sum(r["role"] == "collision" for r in runs))
+    out[f"{prefix}.free_runs"] = str(sum(r["role"] != "collision" for r in runs))
+    out[f"{prefix}.runs"] = str(len(runs))
+    out[f"{prefix}.motion_s"] = f"{sum(r['duration'] for r in runs):.0f}"
+    pairs, p_vals = _paired(prefix, d)
+    out.update(p_vals)
+    head = ["detector", "detected", "hard rate", "soft rate", "hard delay median / mean (ms)",
+            "soft delay median / mean (ms)", "false pos.", "FP/h", "late"]  # fmt: skip
+    tables = {f"{prefix}.detection": _table(head, rows_det)}
+    if pairs:
+        head = ["detector", "hard: faster / equal / slower, mean Δ",
+                "soft: faster / equal / slower, mean Δ",
+                "detected only by it / only by momentum"]  # fmt: skip
+        tables[f"{prefix}.paired"] = _table(head, pairs)
+    if rows_iso:
+        head = ["detector", "isolation right (not excluded)", "excluded",
+                "soft, last link / tool0: est. / true peak force, median (min–max)",
+                "within 15 %", "hard: ratio median (min–max)"]  # fmt: skip
+        tables[f"{prefix}.isolation"] = _table(head, rows_iso)
+    return out, tables
+
+
+def _paired(
+    prefix: str, d: dict[str, Any], ref: str = "momentum"
+) -> tuple[list[list[str]], dict[str, str]]:
+    """Each detector against ``ref`` over the collisions both detect: faster / equal /
+    slower (by more than half a sample), the mean delay difference, and the collisions
+    only one of the two detects."""
+    if ref not in d["labels"]:
+        return [], {}
+    out: dict[str, str] = {}
+    rows = []
+    for label in sorted(d["labels"], key=lambda x: ("+" not in x, x), reverse=False):
+        if label == ref:
+            continue
+        cells, only = [], []
+        for kind in ("hard", "soft"):
+            cs = [c for c in d["collisions"] if c["kind"] == kind]
+            both = [c for c in cs if c["delay"][label] is not None and c["delay"][ref] is not None]
+            diff = [1000 * (c["delay"][label] - c["delay"][ref]) for c in both]
+            faster = sum(x < -1e-6 for x in diff)
+            slower = sum(x > 1e-6 for x in diff)
+            mean = sum(diff) / len(diff) if diff else 0.0
+            key = f"{prefix}.pair.{label}.{kind}"
+            out[f"{key}.faster"], out[f"{key}.slower"] = str(faster), str(slower)
+            out[f"{key}.equal"], out[f"{key}.both"] = (
+                str(len(diff) - faster - slower),
+                str(len(diff)),
+            )
+            own = sum(c["delay"][label] is not None and c["delay"][ref] is None for c in cs)
+            theirs = sum(c["delay"][label] is None and c["delay"][ref] is not None for c in cs)
+            out[f"{key}.only"], out[f"{key}.only_ref"] = str(own), str(theirs)
+            out[f"{key}.mean"] = _signed(mean)
+            cells.append(f"{faster} / {len(diff) - faster - slower} / {slower}, {_signed(mean)} ms")
+            only.append(f"{kind} {own} / {theirs}")
+        rows.append([label, *cells, ", ".join(only)])
+    return rows, out
+
+
+def _signed(x: float) -> str:
+    """A delay difference (ms) with its sign: one decimal below 10 ms, none above."""
+    text = f"{abs(x):.1f}" if abs(x) < 9.95 else f"{abs(x):.0f}"
+    if float(text) == 0:
+        return text
+    return ("+" if x > 0 else "−") + text
+
+
+@cache
+def _measurements() -> tuple[dict[str, str], dict[str, str]]:
+    """The one-off measurements' values and tables (``docs/measurements``)."""
+    vals: dict[str, str] = {}
+    tabs: dict[str, str] = {}
+    for prefix, fn, name in (
+        ("fa", _false_alarm, "false-alarm-check.json"),
+        ("fa10", _false_alarm, "false-alarm-check-phases10.json"),
+        ("iso", _campaign, "isolation-campaign.json"),
+        ("campaign", _campaign, "campaign.json"),
+    ):
+        v, t = fn(prefix, MEASUREMENTS / name)
+        vals.update(v)
+        tabs.update(t)
+    return vals, tabs
+
+
+#: ``python -m ursafe.docnumbers --measure NAME``: the commands (in ``{out}``, a scratch
+#: folder) and the file they write that becomes ``docs/measurements/NAME.json``
+_CLI = ["-m", "ursafe.cli.main"]
+MEASURE: dict[str, tuple[list[list[str]], str]] = {
+    "false-alarm-check": (
+        [["benchmarks/false_alarm_check.py", "{out}"]],
+        "false_alarm_check.json",
+    ),
+    "false-alarm-check-phases10": (
+        [
+            [*_CLI, "identify", "-o", "{out}/identify"],
+            ["benchmarks/false_alarm_check.py", "{out}", "{out}/identify/model.json", "10"],
+        ],
+        "false_alarm_check.json",
+    ),
+    "isolation-campaign": (
+        [
+            [
+                *_CLI,
+                "evaluate",
+                "-c",
+                "docs/measurements/isolation-campaign.toml",
+                "--collisions",
+                "90",
+                "--seed",
+                "3",
+                "-o",
+                "{out}",
+            ]
+        ],
+        "summary.json",
+    ),  # fmt: skip
+    "campaign": ([[*_CLI, "evaluate", "-o", "{out}"]], "summary.json"),
+}
+
+
+def measure(name: str) -> Path:
+    """Run the program of ``MEASURE[name]`` (minutes to half an hour) and copy its JSON
+    to ``docs/measurements/NAME.json``; ``make doc-numbers`` then updates the documents."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    commands, result = MEASURE[name]
+    with tempfile.TemporaryDirectory(prefix=f"ursafe-{name}-") as tmp:
+        for cmd in commands:
+            argv = [sys.executable, *(a.format(out=tmp) for a in cmd)]
+            subprocess.run(argv, cwd=ROOT, check=True)
+        MEASUREMENTS.mkdir(exist_ok=True)
+        target = MEASUREMENTS / f"{name}.json"
+        shutil.copyfile(Path(tmp) / result, target)
+    return target
+
+
+def tables() -> dict[str, str]:
+    """Every generated table by name (``<!--t:NAME-->``)."""
+    return dict(_measurements()[1])
+
+
+# -- Typed-in numbers: a measured-looking number outside the marks ----------------------
+
+#: a number, with an optional ``/N`` and a ``%`` / ``×`` suffix
+_NUMBER = re.compile(
+    r"(?<![\w.−/\\-])[−-]?\d+(?:\.\d+)*(?:/\d+(?:\.\d+)?)?(?:\s?(?:%|×))?(?![\w/])"
+)
+#: what precedes a number that names something instead of measuring it
+_REFERENCE = re.compile(
+    r"(§|\bEqs?\.\s?\(?|\bTables?\s|\bFig(?:ure)?s?\.?\s|\bSection\s|\brelease\s|"
+    r"\bversion\s|\bPolyScope\s|\bISO\s|\bv)$"
+)
+
+
+def _blank(m: re.Match[str]) -> str:
+    return "".join("\n" if c == "\n" else " " for c in m.group(0))
+
+
+def prose(text: str) -> str:
+    """``text`` with everything that is not prose blanked, line numbers kept: code
+    (fenced and inline), math, marks and generated tables, comments, link targets."""
+    for pattern in (
+        r"```.*?```",
+        TABLE.pattern,
+        MARK.pattern,
+        r"<!--.*?-->",
+        r"`[^`\n]*`",
+        r"\$[^$\n]*\$",
+        r"\]\([^)\n]*\)",
+        r"https?://\S+",
+    ):
+        text = re.sub(pattern, _blank, text, flags=re.S)
+    return text
+
+
+def measured_looking(token: str) -> bool:
+    """A decimal, a percentage, a factor (``×``) or a fraction: what a measurement
+    prints. Integers (joint 3, 200 collisions, 500 Hz) are not checked."""
+    return bool(re.search(r"\d[.]\d|%|×|\d/\d", token)) and not re.fullmatch(
+        r"\d+(?:\.\d+){2,}",
+        token,  # a version, 2.4.5
+    )
+
+
+def _paper_quote(line: str, start: int) -> bool:
+    """The number is in a sentence (or a table row) that names the paper before it."""
+    sentence = re.split(r"[.;:!?]\s|\|(?=[^|]*$)", line[:start])[-1] if "|" not in line else ""
+    row_label = line.split("|")[1] if line.lstrip().startswith("|") else ""
+    return "paper" in sentence.lower() or "paper" in row_label.lower()
+
+
+def unmarked(text: str) -> list[tuple[int, str, str]]:
+    """``(line, number, line text)`` of every measured-looking number of ``text`` that is
+    neither a mark, in a generated table, a reference (§3.2, Eq. 21, Table 2) nor in a
+    sentence that quotes the paper."""
+    out = []
+    for k, line in enumerate(prose(text).splitlines(), 1):
+        for m in _NUMBER.finditer(line):
+            token = m.group(0)
+            if not measured_looking(token) or _REFERENCE.search(line[: m.start()]):
+                continue
+            if _paper_quote(line, m.start()):
+                continue
+            out.append((k, token, line.strip()))
+    return out
+
+
 def values(results: Path | None = None, results_real: Path | None = None) -> dict[str, str]:
     """Every documented value by key, formatted as the documentation prints it."""
     out = dict(_computed())
@@ -417,19 +759,27 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out.update(_identify_values("real", real))
     out.update(_real_detection_values(real))
     out.update(_ndob_values("real", real))
+    measured, tabs = _measurements()
+    out.update(measured)
+    out.update({f"t:{name}": table for name, table in tabs.items()})
     return out
 
 
 def stale(
     text: str, vals: dict[str, str], where: str = "text"
 ) -> list[tuple[str, str, str | None]]:
-    """``(key, written, current)`` of every mark whose value is not the current one."""
-    return [
+    """``(key, written, current)`` of every mark whose value is not the current one
+    (a generated table's key is ``t:NAME``)."""
+    out = [
         (m.group(1), m.group(2), vals.get(m.group(1)))
         for m in MARK.finditer(text)
         if vals.get(m.group(1)) != m.group(2)
         and not (m.group(1).startswith("data.") and m.group(1) not in vals)
     ]
+    for m in TABLE.finditer(text):
+        if vals.get(f"t:{m.group(1)}") != m.group(2):
+            out.append((f"t:{m.group(1)}", m.group(2), vals.get(f"t:{m.group(1)}")))
+    return out
 
 
 def update(text: str, vals: dict[str, str]) -> str:
@@ -437,12 +787,24 @@ def update(text: str, vals: dict[str, str]) -> str:
     sub: Callable[[re.Match[str]], str] = lambda m: (  # noqa: E731
         f"<!--n:{m.group(1)}-->{vals.get(m.group(1), m.group(2))}<!--/n-->"
     )
-    return MARK.sub(sub, text)
+    table: Callable[[re.Match[str]], str] = lambda m: (  # noqa: E731
+        f"<!--t:{m.group(1)}-->\n{vals.get('t:' + m.group(1), m.group(2))}<!--/t-->"
+    )
+    return TABLE.sub(table, MARK.sub(sub, text))
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ursafe.docnumbers [--check] [FILES]`` (default: docs/*.md, README.md)."""
+    """``python -m ursafe.docnumbers [--check] [FILES]`` (default: docs/*.md, README.md);
+    ``--measure NAME``: rerun one of the one-off measurements first (:data:`MEASURE`)."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if "--measure" in args:
+        k = args.index("--measure")
+        name = args[k + 1] if k + 1 < len(args) else ""
+        if name not in MEASURE:
+            print(f"error: --measure needs one of {', '.join(MEASURE)}", file=sys.stderr)
+            return 2
+        print(f"wrote {measure(name)}", file=sys.stderr)
+        del args[k : k + 2]
     check = "--check" in args
     files = [Path(a) for a in args if a != "--check"] or [
         *sorted(DOCS.glob("*.md")),

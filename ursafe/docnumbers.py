@@ -68,6 +68,7 @@ Keys (``J`` = joint 1..6):
 from __future__ import annotations
 
 import json
+import math
 import re
 import sys
 from collections.abc import Callable
@@ -497,6 +498,7 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
     d = _read(path)
     s = d["settings"]
     out = {f"{prefix}.collisions": str(s["collisions"]), f"{prefix}.seed": str(s["seed"])}
+    out[f"{prefix}.recovery"] = _fmt(s["recovery"])
     rows_det, rows_iso = [], []
     for label in d["labels"]:
         st = d["stats"][label]
@@ -516,6 +518,13 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
             f"{fp['per_hour']:.1f}", str(fp["late_events"]),
         ])  # fmt: skip
         out[f"{prefix}.fp_hours"] = f"{fp['hours']:.2f}"
+        out[f"{prefix}.fp_upper95"] = f"{-math.log(0.05) / fp['hours']:.0f}"
+        out[f"{prefix}.{label}.fp"] = str(fp["free_run_events"] + fp["collision_run_events"])
+        out[f"{prefix}.{label}.late"] = str(fp["late_events"])
+        missed = [c["peak_tau_ext"] for c in d["collisions"] if c["delay"][label] is None]
+        if missed:
+            out[f"{prefix}.{label}.missed_max_tau"] = f"{max(missed):.0f}"
+            out[f"{prefix}.{label}.missed_median_tau"] = f"{sorted(missed)[len(missed) // 2]:.0f}"
         out[f"{prefix}.fp_minutes"] = f"{60 * fp['hours']:.1f}"
         ident = st.get("identification")
         if ident:
@@ -538,6 +547,8 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
     out[f"{prefix}.collision_runs"] = str(sum(r["role"] == "collision" for r in runs))
     out[f"{prefix}.free_runs"] = str(sum(r["role"] != "collision" for r in runs))
     out[f"{prefix}.runs"] = str(len(runs))
+    n_coll = sum(r["role"] == "collision" for r in runs)
+    out[f"{prefix}.per_run"] = f"{len(d['collisions']) / n_coll:.1f}" if n_coll else "–"
     out[f"{prefix}.motion_s"] = f"{sum(r['duration'] for r in runs):.0f}"
     pairs, p_vals = _paired(prefix, d)
     out.update(p_vals)
@@ -586,6 +597,7 @@ def _paired(
             )
             own = sum(c["delay"][label] is not None and c["delay"][ref] is None for c in cs)
             theirs = sum(c["delay"][label] is None and c["delay"][ref] is not None for c in cs)
+            out[f"{key}.notslower"] = str(len(diff) - slower)
             out[f"{key}.only"], out[f"{key}.only_ref"] = str(own), str(theirs)
             out[f"{key}.mean"] = _signed(mean)
             cells.append(f"{faster} / {len(diff) - faster - slower} / {slower}, {_signed(mean)} ms")
@@ -602,6 +614,32 @@ def _signed(x: float) -> str:
     return ("+" if x > 0 else "−") + text
 
 
+def _threshold_widths(prefix: str, path: Path) -> dict[str, str]:
+    """``PREFIX.LABEL.J``: the half-width max(|lower|, |upper|) of joint J's band (N·m, two
+    significant digits) in a thresholds file kept from a measurement."""
+    if not path.is_file():
+        return {}
+    out = {}
+    for label, th in _read(path)["detectors"].items():
+        for j, (lo, up) in enumerate(zip(th["lower"], th["upper"], strict=True), 1):
+            out[f"{prefix}.{label}.{j}"] = _sig(max(abs(lo), abs(up)), 2)
+    return out
+
+
+def _pc_vs_ols(*folders: Path) -> dict[str, str]:
+    """``pc_over_ols_pct``: how much larger (%) the validation RMS of the ``pc`` model is
+    than the ``ols`` model's, at most, over the joints of both reproductions."""
+    worst = None
+    for folder in folders:
+        path = folder / "identify" / "validation.json"
+        if path.is_file():
+            rms = _read(path)["rms"]
+            for a, b in zip(rms["pc"], rms["ols"], strict=True):
+                x = 100 * (a - b) / b
+                worst = x if worst is None else max(worst, x)
+    return {} if worst is None else {"pc_over_ols_pct": f"{worst:.0f}"}
+
+
 @cache
 def _measurements() -> tuple[dict[str, str], dict[str, str]]:
     """The one-off measurements' values and tables (``docs/measurements``)."""
@@ -612,20 +650,27 @@ def _measurements() -> tuple[dict[str, str], dict[str, str]]:
         ("fa10", _false_alarm, "false-alarm-check-phases10.json"),
         ("iso", _campaign, "isolation-campaign.json"),
         ("campaign", _campaign, "campaign.json"),
+        ("bp", _campaign, "bandpass-scan.json"),
+        ("arms", _arms, "arm-identification.json"),
     ):
         v, t = fn(prefix, MEASUREMENTS / name)
         vals.update(v)
         tabs.update(t)
+    vals.update(_threshold_widths("bp.band", MEASUREMENTS / "bandpass-thresholds.json"))
     return vals, tabs
 
 
-#: ``python -m ursafe.docnumbers --measure NAME``: the commands (in ``{out}``, a scratch
-#: folder) and the file they write that becomes ``docs/measurements/NAME.json``
+#: ``python -m ursafe.docnumbers --measure NAME``: the commands (run in the project with
+#: ``{out}`` a scratch folder), the file they write that becomes
+#: ``docs/measurements/NAME.json``, and more of their files to keep (source -> target)
 _CLI = ["-m", "ursafe.cli.main"]
-MEASURE: dict[str, tuple[list[list[str]], str]] = {
+_BANDPASS = ["bandpass:low=1,high=60", "bandpass:low=0.5,high=40", "bandpass:low=2,high=100",
+             "bandpass:low=1,high=150", "bandpass:low=1,high=[135,75,75,135,135,60]"]  # fmt: skip
+MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
     "false-alarm-check": (
         [["benchmarks/false_alarm_check.py", "{out}"]],
         "false_alarm_check.json",
+        {},
     ),
     "false-alarm-check-phases10": (
         [
@@ -633,6 +678,7 @@ MEASURE: dict[str, tuple[list[list[str]], str]] = {
             ["benchmarks/false_alarm_check.py", "{out}", "{out}/identify/model.json", "10"],
         ],
         "false_alarm_check.json",
+        {},
     ),
     "isolation-campaign": (
         [
@@ -650,9 +696,113 @@ MEASURE: dict[str, tuple[list[list[str]], str]] = {
             ]
         ],
         "summary.json",
+        {},
     ),  # fmt: skip
-    "campaign": ([[*_CLI, "evaluate", "-o", "{out}"]], "summary.json"),
+    "campaign": (
+        [[*_CLI, "evaluate", "-o", "{out}"]],
+        "summary.json",
+        {
+            "detection_rate.png": "docs/detection-extensions/detection_rate.png",
+            "delay.png": "docs/detection-extensions/delay.png",
+            "thresholds/N12T30.json": "docs/measurements/campaign-thresholds-N12T30.json",
+        },
+    ),
+    "arm-identification": (
+        [["-c", "from ursafe.docnumbers import measure_arms; measure_arms('{out}')"]],
+        "arm-identification.json",
+        {},
+    ),
+    "bandpass-scan": (
+        [
+            [
+                *_CLI,
+                "evaluate",
+                "-c",
+                "docs/measurements/bandpass-scan.toml",
+                "--collisions",
+                "60",
+                "--seed",
+                "2",
+                "--observer",
+                "momentum",
+                *(x for b in _BANDPASS for x in ("--observer", b)),
+                "-o",
+                "{out}",
+            ]
+        ],
+        "summary.json",
+        {"thresholds/validation.json": "docs/measurements/bandpass-thresholds.json"},
+    ),  # fmt: skip
 }
+
+
+#: the runs of :func:`measure_arms`: (label, arm, drive-gain payload [kg] or None for the
+#: arm's own ``[identify] payload_mass``)
+ARM_RUNS = [("ur3e", "ur3e", None), ("ur5e", "ur5e", None), ("ur10e", "ur10e", None),
+            ("ur10e-5kg", "ur10e", 5.0), ("ur16e", "ur16e", None), ("ur20", "ur20", None),
+            ("ur30", "ur30", None)]  # fmt: skip
+
+
+def measure_arms(out: str | Path, periods: int = 6) -> Path:
+    """Identify every built-in arm in simulation (docs/robots.md's table) and write
+    ``OUT/arm-identification.json``: per run the validation current RMS of each model
+    and of the true one (the noise floor), the estimated and the true drive gains.
+
+    The settings of ``tests/test_identify_arms.py``: ``periods`` periods of the
+    identification trajectory, the simulator's Coulomb smoothing in the estimated model.
+    """
+    from ursafe.config import load_config
+    from ursafe.io import write_json
+    from ursafe.pipeline import run_identify
+
+    out = Path(out)
+    runs = []
+    for label, arm, payload in ARM_RUNS:
+        cfg = load_config(robot=arm)
+        cfg["estimation"]["friction_eps"] = cfg["simulation"]["friction_eps"]
+        cfg["identify"]["periods"] = periods
+        if payload is not None:
+            cfg["identify"]["payload_mass"] = payload
+        res = run_identify(cfg, out / label, lambda m: None)
+        runs.append({
+            "label": label, "robot": arm, "payload_mass": cfg["identify"]["payload_mass"],
+            "rms_current": res.rms_current, "drive_gains": list(map(float, res.gains)),
+            "true_drive_gains": list(map(float, res.truth["drive_gains"])),
+        })  # fmt: skip
+        print(f"[arms] {label} identified", file=sys.stderr, flush=True)
+    target = out / "arm-identification.json"
+    write_json(target, {"schema": "ursafe-arm-identification/1", "periods": periods, "runs": runs})
+    return target
+
+
+def _arms(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and the table of :func:`measure_arms`' JSON."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    out: dict[str, str] = {f"{prefix}.periods": str(d["periods"])}
+    rows, worst_all = [], []
+    for r in d["runs"]:
+        rc = r["rms_current"]
+        ratio = [a / b for a, b in zip(rc["pc"], rc["truth"], strict=True)]
+        ols = [a / b for a, b in zip(rc["ols"], rc["truth"], strict=True)]
+        err = 100 * (r["drive_gains"][0] / r["true_drive_gains"][0] - 1)
+        worst_all += ratio
+        lab = r["label"]
+        out[f"{prefix}.{lab}.worst"] = f"{max(ratio):.2f}"
+        for j, x in enumerate(ratio, 1):
+            out[f"{prefix}.{lab}.{j}"] = f"{x:.2f}"
+        name = f"{r['robot']} ({_fmt(r['payload_mass'])} kg)"
+        rows.append([name, " ".join(f"{x:.2f}" for x in ratio), f"{max(ratio):.2f}",
+                     f"{max(ols):.2f}", f"{_num(err, 1)} %"])  # fmt: skip
+    out[f"{prefix}.n"] = str(len(d["runs"]))
+    out[f"{prefix}.within110"] = str(sum(float(out[f"{prefix}.{r['label']}.worst"]) <= 1.10
+                                         for r in d["runs"]))  # fmt: skip
+    out[f"{prefix}.min"] = f"{min(worst_all):.2f}"
+    out[f"{prefix}.max"] = f"{max(worst_all):.2f}"
+    head = ["robot (drive-gain payload)", "pc / truth per joint", "worst", "OLS worst",
+            "joint-1 gain error"]  # fmt: skip
+    return out, {f"{prefix}.table": _table(head, rows)}
 
 
 def measure(name: str) -> Path:
@@ -662,7 +812,7 @@ def measure(name: str) -> Path:
     import subprocess
     import tempfile
 
-    commands, result = MEASURE[name]
+    commands, result, keep = MEASURE[name]
     with tempfile.TemporaryDirectory(prefix=f"ursafe-{name}-") as tmp:
         for cmd in commands:
             argv = [sys.executable, *(a.format(out=tmp) for a in cmd)]
@@ -670,6 +820,8 @@ def measure(name: str) -> Path:
         MEASUREMENTS.mkdir(exist_ok=True)
         target = MEASUREMENTS / f"{name}.json"
         shutil.copyfile(Path(tmp) / result, target)
+        for src, dst in keep.items():
+            shutil.copyfile(Path(tmp) / src, ROOT / dst)
     return target
 
 
@@ -687,7 +839,7 @@ _NUMBER = re.compile(
 #: what precedes a number that names something instead of measuring it
 _REFERENCE = re.compile(
     r"(§|\bEqs?\.\s?\(?|\bTables?\s|\bFig(?:ure)?s?\.?\s|\bSection\s|\brelease\s|"
-    r"\bversion\s|\bPolyScope\s|\bISO\s|\bv)$"
+    r"\bversion\s|\bPolyScope\s|\bISO\s|\bPython\s≥\s|\bv)$"
 )
 
 
@@ -700,6 +852,7 @@ def prose(text: str) -> str:
     (fenced and inline), math, marks and generated tables, comments, link targets."""
     for pattern in (
         r"```.*?```",
+        r"\$\$.*?\$\$",
         TABLE.pattern,
         MARK.pattern,
         r"<!--.*?-->",
@@ -721,26 +874,65 @@ def measured_looking(token: str) -> bool:
     )
 
 
-def _paper_quote(line: str, start: int) -> bool:
-    """The number is in a sentence (or a table row) that names the paper before it."""
-    sentence = re.split(r"[.;:!?]\s|\|(?=[^|]*$)", line[:start])[-1] if "|" not in line else ""
+def _paper_quote(before: str, line: str) -> bool:
+    """The number is in a sentence that names the paper before it (``before``: the prose
+    up to the number), or in a table row labelled as the paper's."""
+    sentence = re.split(r"[.!?](?:\s|$)|\n\s*\n|\|", before)[-1]
     row_label = line.split("|")[1] if line.lstrip().startswith("|") else ""
     return "paper" in sentence.lower() or "paper" in row_label.lower()
 
 
-def unmarked(text: str) -> list[tuple[int, str, str]]:
-    """``(line, number, line text)`` of every measured-looking number of ``text`` that is
-    neither a mark, in a generated table, a reference (§3.2, Eq. 21, Table 2) nor in a
-    sentence that quotes the paper."""
+#: ``(document, text around the number, reason)``: numbers that are not measurements
+ALLOWED: list[tuple[str, str, str]] = [
+    ("*", "95 % upper bound", "a confidence level"),
+    ("*", "90 % interval", "a confidence level"),
+    ("*", "90 % Poisson", "a confidence level"),
+    ("*", "1.5 √S", "the super-twisting tuning rule T₁ = 1.5 √S₁ (Garofalo et al.), a constant"),
+    ("cli-conventions.md", "every ~10 % of its work", "the progress-line convention"),
+    ("formats.md", "on a 0.01 s grid", "the limit check's grid, a definition of the field"),
+    ("formats.md", "more than 10× its 99 %", "the outlier rule of the code, a definition"),
+    ("log-format.md", "0.0 if none", "the field's convention"),
+    ("observers.md", "both × 1.1", "the safety factor of ndob_bounds, a constant"),
+    ("observers.md", "to the 0.01 N·m", "the printed precision"),
+    ("observers.md", "0.5772 α", "the Euler–Mascheroni constant"),
+    ("observers.md", "is a 10–30 % error", "the arithmetic of an example (a few N·m of ~10 N)"),
+    ("observers.md", "is a ~10 % error", "the arithmetic of an example (10 cm on 1 m)"),
+    ("observers.md", "(> 5 % of the", "the code's definition of a loaded joint"),
+    ("simulation.md", "hard 0.03, soft 1.5", "the SPEC's documented defaults"),
+    ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
+    ("robots.md", "(the test asserts 1.30)", "the bound of tests/test_identify_arms.py"),
+    ("robots.md", "a target of 1.10 on every", "a target, not a measurement"),
+    ("user-guide.md", "0.5 s check points", "the time step of the paper's trajectory file"),
+    ("user-guide.md", "by **5–10 %**", "the paper's advice (§3.4)"),
+]
+
+
+def _allowed(doc: str, context: str) -> bool:
+    return any(d in ("*", doc) and snippet in context for d, snippet, _ in ALLOWED)
+
+
+def unmarked(text: str, doc: str = "") -> list[tuple[int, str, str]]:
+    """``(line, number, line text)`` of every measured-looking number of ``text`` (the
+    document ``doc``) that is neither a mark, in a generated table, a reference (§3.2,
+    Eq. 21, Table 2), in a sentence that quotes the paper, nor in :data:`ALLOWED`."""
     out = []
-    for k, line in enumerate(prose(text).splitlines(), 1):
+    plain = prose(text)
+    offset = 0
+    for k, line in enumerate(plain.split("\n"), 1):
         for m in _NUMBER.finditer(line):
             token = m.group(0)
             if not measured_looking(token) or _REFERENCE.search(line[: m.start()]):
                 continue
-            if _paper_quote(line, m.start()):
+            if re.match(r"\s?(?:min|h|d)\b|\s[A-Za-z0-9]", line[m.end() :]) and (
+                "/" in token or token.endswith(" ×")
+            ):
+                continue  # a rate (1/10 min) or a shape (6 × N), not a measurement
+            if _paper_quote(plain[: offset + m.start()], line):
+                continue
+            if _allowed(doc, " ".join(line[max(0, m.start() - 40) : m.end() + 40].split())):
                 continue
             out.append((k, token, line.strip()))
+        offset += len(line) + 1
     return out
 
 
@@ -759,6 +951,7 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out.update(_identify_values("real", real))
     out.update(_real_detection_values(real))
     out.update(_ndob_values("real", real))
+    out.update(_pc_vs_ols(results or DOCS / "results", real))
     measured, tabs = _measurements()
     out.update(measured)
     out.update({f"t:{name}": table for name, table in tabs.items()})

@@ -62,7 +62,33 @@ Keys (``J`` = joint 1..6):
   ``ursafe.estimation.friction.FitSettings`` and ``ursafe.observers.tuning.KalmanTuningSettings``;
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
-  A changed default fails the documentation test until the documentation follows.
+  A changed default fails the documentation test until the documentation follows;
+  ``cfg.SECTION.KEY.pct``: a fraction as a percentage;
+* ``traj.NAME.*``: from the committed ``trajectories/NAME.json`` (:func:`_trajectory_values`);
+  ``urdf.d1`` … and the tables ``urdf.joints`` / ``urdf.inertials``: ``configs/ur10e.urdf``;
+  ``pc_over_ols_pct``: the validation RMS of ``pc`` against ``ols`` (both reproductions).
+
+**Generated tables.** A whole table is written as
+
+    <!--t:NAME-->
+    | generated | table |
+    <!--/t-->
+
+and rewritten like a mark (:func:`tables`).
+
+**One-off measurements** (minutes to half an hour, not part of ``make results``):
+``docs/measurements/NAME.json`` is the JSON a program wrote; ``python -m ursafe.docnumbers
+--measure NAME`` reruns it (:data:`MEASURE`), then the plain command updates the
+documents. Their keys: ``fa.*`` / ``fa10.*`` (``benchmarks/false_alarm_check.py``, without
+and with 10 phases), ``campaign.*`` / ``iso.*`` / ``bp.*`` (``ursafe evaluate``: the default
+campaign, the isolation campaign, the band-pass scan; ``bp.band.LABEL.J``: its thresholds'
+half-widths), ``arms.*`` (:func:`measure_arms`), ``fr.*`` (:func:`measure_friction`, the real
+logs), ``tune.*`` (:func:`measure_tuning`, the real logs).
+
+**Typed-in numbers.** :func:`unmarked` lists the measured-looking numbers of a document
+(decimals, percentages, factors, fractions) that are neither marks, in generated tables,
+references (§3.2, Eq. 21), in a sentence quoting the paper, nor in :data:`ALLOWED` (each
+entry with its reason); the documentation test fails on them.
 """
 
 from __future__ import annotations
@@ -139,6 +165,8 @@ def config_values(path: Path | None = None) -> dict[str, str]:
                 out[f"{prefix}.{j}"] = _fmt(x)
         else:
             out[prefix] = _fmt(node)
+            if isinstance(node, float):
+                out[f"{prefix}.pct"] = _fmt(round(100 * node, 10))
 
     walk("cfg", tomllib.loads((path or ROOT / "configs" / "ur10e.toml").read_text()))
     return out
@@ -641,6 +669,117 @@ def _pc_vs_ols(*folders: Path) -> dict[str, str]:
 
 
 @cache
+def _trajectory_values() -> dict[str, str]:
+    """``traj.NAME.*`` from the committed ``trajectories/NAME.json`` (written by
+    ``ursafe trajectory optimize``): ``cond`` (two decimals), ``qd_ratio`` /
+    ``qdd_ratio`` (the largest max |q̇| / limit, max |q̈| / limit of the check),
+    ``minutes`` (the optimisation's wall time), ``start_cond_min`` / ``_max`` and
+    ``start_s_min`` / ``_max`` over its seeded starts."""
+    out: dict[str, str] = {}
+    for path in sorted((ROOT / "trajectories").glob("*.json")):
+        d = _read(path)
+        key = f"traj.{path.stem}"
+        out[f"{key}.cond"] = f"{d['cond']:.2f}"
+        check = d.get("check") or {}
+        for name in ("qd", "qdd"):
+            if check.get(f"max_{name}_ratio"):
+                out[f"{key}.{name}_ratio"] = f"{max(check[f'max_{name}_ratio']):.3f}"
+        prov = d.get("provenance") or {}
+        if prov.get("wall_time_s"):
+            out[f"{key}.minutes"] = f"{prov['wall_time_s'] / 60:.1f}"
+        starts = prov.get("starts") or []
+        if starts:
+            conds = [x["cond"] for x in starts]
+            secs = [x["wall_time_s"] for x in starts]
+            out[f"{key}.starts"] = str(len(starts))
+            out[f"{key}.start_cond_min"] = f"{min(conds):.1f}"
+            out[f"{key}.start_cond_max"] = f"{max(conds):.1f}"
+            out[f"{key}.start_s_min"] = f"{min(secs):.0f}"
+            out[f"{key}.start_s_max"] = f"{max(secs):.0f}"
+    return out
+
+
+_INERTIA = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _angle(x: float) -> str:
+    """An angle of the URDF (rad): a multiple of π/2 as ``π/2``, ``−π``, …; else its value."""
+    import math
+
+    k = x / (math.pi / 2)
+    if abs(k - round(k)) > 1e-9:
+        return _short(x)
+    k = round(k)
+    text = {0: "0", 1: "π/2", 2: "π", 3: "3π/2", 4: "2π"}.get(abs(k), f"{abs(k)}π/2")
+    return text if k >= 0 else "−" + text
+
+
+def _urdf_number(text: str) -> str:
+    """A length, mass or inertia as the URDF writes it, trailing zeros dropped."""
+    x = float(text)
+    return "0" if x == 0 else text.strip().removesuffix(".0").replace("-", "−")
+
+
+@cache
+def _urdf_tables() -> dict[str, str]:
+    """``t:urdf.joints`` and ``t:urdf.inertials``: the moving joints and link inertials
+    of ``configs/ur10e.urdf`` as docs/model.md lists them; ``urdf.d1`` … ``urdf.d6``,
+    ``urdf.a2``, ``urdf.a3``: its DH lengths (m)."""
+    import math
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(ROOT / "configs" / "ur10e.urdf").getroot()
+    rows, links = [], []
+    xyz_of: dict[str, list[str]] = {}
+    for j in root.iter("joint"):
+        if j.get("type") != "revolute":
+            continue
+        o, lim = j.find("origin"), j.find("limit")
+        assert o is not None and lim is not None
+        xyz = (o.get("xyz") or "0 0 0").split()
+        rpy = [_angle(float(v)) for v in (o.get("rpy") or "0 0 0").split()]
+        lo, hi = float(lim.get("lower", 0)), float(lim.get("upper", 0))
+        pos = f"±{_angle(hi)}" if lo == -hi else f"{_angle(lo)} … {_angle(hi)}"
+        vel = float(lim.get("velocity", 0))
+        v = _angle(vel) if "π" in _angle(vel) else f"{vel:.5g}"
+        name = (j.get("name") or "").removesuffix("_joint")
+        parent, child = j.find("parent"), j.find("child")
+        assert parent is not None and child is not None
+        xyz_of[name] = xyz
+        links.append(child.get("link"))
+        effort = _urdf_number(lim.get("effort", "0"))
+        rows.append([name, f"{parent.get('link')} → {child.get('link')}",
+                     " ".join(_urdf_number(x) for x in xyz), " ".join(rpy), pos,
+                     f"{v} ({math.degrees(vel):.0f}°/s)", effort])  # fmt: skip
+    head = ["joint", "parent → child", "origin xyz (m)", "origin rpy (rad)", "position",
+            "velocity (rad/s)", "effort (N·m)"]  # fmt: skip
+    out = {"t:urdf.joints": _table(head, rows)}
+    rows = []
+    by_name = {lk.get("name"): lk for lk in root.iter("link")}
+    for name in links:
+        inertial = by_name[name].find("inertial")
+        if inertial is None:
+            continue
+        o, m, i = (inertial.find(t) for t in ("origin", "mass", "inertia"))
+        assert o is not None and m is not None and i is not None
+        rows.append([
+            (name or "").removesuffix("_link"), _urdf_number(m.get("value", "0")),
+            " ".join(_urdf_number(x) for x in (o.get("xyz") or "0 0 0").split()),
+            " ".join(_angle(float(v)) for v in (o.get("rpy") or "0 0 0").split()),
+            " ".join(_urdf_number(i.get(k, "0")) for k in _INERTIA),
+        ])  # fmt: skip
+    head = ["link", "mass (kg)", "centre of mass (m, link frame)", "inertial rpy",
+            "ixx ixy ixz iyy iyz izz (kg·m²)"]  # fmt: skip
+    out["t:urdf.inertials"] = _table(head, rows)
+    dh = {"d1": ("shoulder_pan", 2), "a2": ("elbow", 0), "a3": ("wrist_1", 0),
+          "d4": ("wrist_1", 2), "d5": ("wrist_2", 1), "d6": ("wrist_3", 1)}  # fmt: skip
+    for key, (joint, axis) in dh.items():
+        x = float(xyz_of[joint][axis])
+        out[f"urdf.{key}"] = _urdf_number(str(abs(x) if key.startswith("d") else x))
+    return out
+
+
+@cache
 def _measurements() -> tuple[dict[str, str], dict[str, str]]:
     """The one-off measurements' values and tables (``docs/measurements``)."""
     vals: dict[str, str] = {}
@@ -652,6 +791,8 @@ def _measurements() -> tuple[dict[str, str], dict[str, str]]:
         ("campaign", _campaign, "campaign.json"),
         ("bp", _campaign, "bandpass-scan.json"),
         ("arms", _arms, "arm-identification.json"),
+        ("fr", _friction, "friction.json"),
+        ("tune", _tuning, "tuning.json"),
     ):
         v, t = fn(prefix, MEASUREMENTS / name)
         vals.update(v)
@@ -710,6 +851,16 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
     "arm-identification": (
         [["-c", "from ursafe.docnumbers import measure_arms; measure_arms('{out}')"]],
         "arm-identification.json",
+        {},
+    ),
+    "friction": (
+        [["-c", "from ursafe.docnumbers import measure_friction; measure_friction('{out}')"]],
+        "friction.json",
+        {},
+    ),
+    "tuning": (
+        [["-c", "from ursafe.docnumbers import measure_tuning; measure_tuning('{out}')"]],
+        "tuning.json",
         {},
     ),
     "bandpass-scan": (
@@ -773,6 +924,293 @@ def measure_arms(out: str | Path, periods: int = 6) -> Path:
     target = out / "arm-identification.json"
     write_json(target, {"schema": "ursafe-arm-identification/1", "periods": periods, "runs": runs})
     return target
+
+
+#: docs/friction.md's other real runs: (label, logs under the data folder; several: the
+#: mean RMS)
+FRICTION_RUNS = [
+    ("identification 30 s / 12 harm.", ["identification/ur-20_02_10-30sec_12harm.csv"]),
+    ("20 s / 12 harm.", ["identification/ur-20_02_05-20sec_12harm.csv"]),
+    ("20 s / 5 harm.", ["identification/ur-20_02_06-20sec_5harm.csv"]),
+    ("20 s / 7 harm.", ["identification/ur-20_02_10-20sec_7harm.csv"]),
+    ("drive gains 50 s / 14 harm.", ["drive_gains/ur-20_02_19_14harm50sec.csv"]),
+    ("drive gains 01_31 unloaded", ["drive_gains/ur-20_01_31-unload.csv"]),
+    ("drive gains 19_12_23 free", ["drive_gains/ur-19_12_23_free.csv"]),
+    ("collision_free", ["collision/collision_free.csv"]),
+    ("static poses p1–p10 (mean)", [f"validation/ur-20_01_17-p{k}.csv" for k in range(1, 11)]),
+]
+#: the friction variants of docs/friction.md: label -> ``ursafe friction`` options
+FRICTION_VARIANTS = {
+    "hold": [],
+    "smooth": ["--transition", "smooth"],
+    "play-auto": ["--play", "auto"],
+}
+
+
+def measure_friction(out: str | Path, data: Path | None = None) -> Path:
+    """docs/friction.md's measurements on the real logs: ``ursafe friction`` on the six
+    single-joint runs of ``docs/results-real/identify/model.json`` per variant, compared
+    on rows 700–4200 of the validation run, and the hold model against the linear one on
+    the other real runs. Writes ``OUT/friction.json``."""
+    import dataclasses
+    import subprocess
+
+    import numpy as np
+
+    from ursafe.cli.friction import load_signals
+    from ursafe.config import load_config
+    from ursafe.estimation.friction import compare_friction
+    from ursafe.estimation.model_file import load_model
+    from ursafe.io import write_json
+    from ursafe.model import load_robot_config
+    from ursafe.processing.filtering import ProcessingConfig
+
+    data = data or data_dir()
+    if data is None:
+        raise FileNotFoundError("the real UR10e logs ($URSAFE_DATA)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = ROOT / "configs" / "ur10e-real.toml"
+    linear = ROOT / "docs" / "results-real" / "identify" / "model.json"
+    joints = [str(data / "jointwise" / f"ur-20_01_22-joint_{j}.csv") for j in range(1, 7)]
+    val = data / "validation" / "ur-20_01_17-ptp_10_points.csv"
+    variants = {}
+    for name, options in FRICTION_VARIANTS.items():
+        done = out / f"variant-{name}.json"
+        if done.is_file():  # a rerun into the same folder keeps the fits
+            variants[name] = _read(done)
+            continue
+        argv = [sys.executable, "-m", "ursafe.cli.main", "friction", str(linear), *joints,
+                "-c", str(config), *options, "--validate", str(val), "--rows", "700:4200",
+                "-o", str(out / f"model-{name}.json"), "--json"]  # fmt: skip
+        p = subprocess.run(argv, cwd=ROOT, check=True, capture_output=True, text=True)
+        variants[name] = json.loads(p.stdout)
+        done.write_text(p.stdout)
+        print(f"[friction] {name} fitted", file=sys.stderr, flush=True)
+    cfg = load_config(config)
+    robot = load_robot_config(cfg)
+    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+    models = {"linear": load_model(linear), "hold": load_model(out / "model-hold.json")}
+    runs = []
+    for label, logs in FRICTION_RUNS:
+        rms: dict[str, list[list[float]]] = {"linear": [], "hold": []}
+        # the static poses never move: keep their samples
+        cfg_log = dataclasses.replace(pcfg, trim_rest=False) if len(logs) > 1 else pcfg
+        for log in logs:
+            c = compare_friction(robot, models, load_signals(data / log, cfg_log))
+            for m in rms:
+                rms[m].append(c["models"][m]["rms"])
+        runs.append({"label": label, "logs": logs,
+                     **{m: np.mean(v, axis=0).tolist() for m, v in rms.items()}})  # fmt: skip
+        print(f"[friction] {label} compared", file=sys.stderr, flush=True)
+    target = out / "friction.json"
+    write_json(target, {"schema": "ursafe-friction-check/1", "variants": variants, "runs": runs})
+    return target
+
+
+def _friction(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of :func:`measure_friction`'s JSON."""
+    if not path.is_file():
+        return {}, {}
+    from ursafe.pipeline import PAPER_RMS
+
+    d = _read(path)
+    hold = d["variants"]["hold"]["comparison"]
+    lin = hold["models"]["linear"]
+    out: dict[str, str] = {}
+
+    def cells(x: list[float | None]) -> list[str]:
+        return ["–" if v is None or v != v else f"{v:.2f}" for v in x]
+
+    rows = [["paper (linear)", *cells(PAPER_RMS)], ["**linear** (model.json)", *cells(lin["rms"])]]
+    names = {"smooth": "Stribeck, smooth", "hold": "**Stribeck, hold (default)**",
+             "play-auto": "Stribeck, hold, play auto"}  # fmt: skip
+    for v in ("smooth", "hold", "play-auto"):
+        nl = d["variants"][v]["comparison"]["models"]["nonlinear"]
+        rows.append([names[v], *cells(nl["rms"])])
+        for j, x in enumerate(nl["rms"], 1):
+            out[f"{prefix}.{v}.{j}"] = f"{x:.2f}"
+    for j, x in enumerate(lin["rms"], 1):
+        out[f"{prefix}.linear.{j}"] = f"{x:.2f}"
+    tables = {f"{prefix}.validation": _table(["", "1", "2", "3", "4", "5", "6"], rows)}
+    head = ["", "still 5", "still 6", *(f"slow {j}" for j in range(1, 7))]
+    rows = [["**linear**", *cells(lin["rms_stand_still"][4:]), *cells(lin["rms_slow"])]]
+    for v in ("smooth", "hold"):
+        nl = d["variants"][v]["comparison"]["models"]["nonlinear"]
+        rows.append([names[v], *cells(nl["rms_stand_still"][4:]), *cells(nl["rms_slow"])])
+    tables[f"{prefix}.slow"] = _table(head, rows)
+    for j in range(6):
+        out[f"{prefix}.still.{j + 1}"] = f"{100 * hold['fraction_stand_still'][j]:.0f}"
+        out[f"{prefix}.slow.{j + 1}"] = f"{100 * hold['fraction_slow'][j]:.1f}"
+        out[f"{prefix}.moving.linear.{j + 1}"] = f"{lin['rms_moving'][j]:.2f}"
+        nl = hold["models"]["nonlinear"]
+        out[f"{prefix}.moving.hold.{j + 1}"] = f"{nl['rms_moving'][j]:.2f}"
+    out[f"{prefix}.samples"] = str(hold["samples"])
+    nl = {v: d["variants"][v]["comparison"]["models"]["nonlinear"] for v in FRICTION_VARIANTS}
+    for j in (5, 6):
+        out[f"{prefix}.still_rms.linear.{j}"] = f"{lin['rms_stand_still'][j - 1]:.2f}"
+        out[f"{prefix}.still_rms.hold.{j}"] = f"{nl['hold']['rms_stand_still'][j - 1]:.2f}"
+
+    def count(worse: str, than: list[float]) -> str:
+        return str(sum(a > b for a, b in zip(nl[worse]["rms"], than, strict=True)))
+
+    out[f"{prefix}.hold_better"] = str(6 - int(count("hold", lin["rms"])))
+    out[f"{prefix}.smooth_worse"] = count("smooth", lin["rms"])
+    out[f"{prefix}.play_worse"] = count("play-auto", nl["hold"]["rms"])
+    out[f"{prefix}.rest_speed"] = _fmt(hold["rest_speed"])
+    out[f"{prefix}.min_duration"] = _fmt(hold["min_duration"])
+    rows, better = [], 0
+    for r in d["runs"]:
+        pairs = list(zip(r["linear"], r["hold"], strict=True))
+        rows.append([r["label"], *(f"{a:.2f} → {b:.2f}" for a, b in pairs)])
+        better += sum(b < a for a, b in pairs)
+    out[f"{prefix}.runs.better"] = str(better)
+    out[f"{prefix}.runs.cells"] = str(6 * len(d["runs"]))
+    tables[f"{prefix}.runs"] = _table(["run", "1", "2", "3", "4", "5", "6"], rows)
+    return out, tables
+
+
+def measure_tuning(out: str | Path, data: Path | None = None) -> Path:
+    """docs/observer-tuning.md's tables on the real logs, for the model of
+    ``docs/results-real``: ``ursafe tune kalman`` on the six single-joint runs (raw and
+    filtered current) and ``ursafe tune ndob`` for β = 30 and β = 30,30,30,10,10,10.
+    Writes ``OUT/tuning.json``."""
+    import subprocess
+
+    data = data or data_dir()
+    if data is None:
+        raise FileNotFoundError("the real UR10e logs ($URSAFE_DATA)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    model = str(ROOT / "docs" / "results-real" / "identify" / "model.json")
+    config = ["-c", str(ROOT / "configs" / "ur10e-real.toml")]
+    joints = [str(data / "jointwise" / f"ur-20_01_22-joint_{j}.csv") for j in range(1, 7)]
+    runs = {
+        "kalman": ["tune", "kalman", model, *joints, *config],
+        "kalman_filtered": ["tune", "kalman", model, *joints, *config, "--filtered-current"],
+        "ndob_30": ["tune", "ndob", model, "--beta", "30", *config],
+        "ndob_wrist": ["tune", "ndob", model, "--beta", "30,30,30,10,10,10", *config],
+    }
+    res = {}
+    for name, args in runs.items():
+        argv = [sys.executable, "-m", "ursafe.cli.main", *args, "--json"]
+        p = subprocess.run(argv, cwd=ROOT, check=True, capture_output=True, text=True)
+        res[name] = json.loads(p.stdout)
+        print(f"[tuning] {name}", file=sys.stderr, flush=True)
+    kp = res["kalman"]["params"]
+    ident = "Q_p=[{}],R_qd=[{}]".format(
+        *(",".join(f"{x:.6g}" for x in kp[k]) for k in ("Q_p", "R_qd"))
+    )
+    specs = {
+        "kalman": "kalman", **{f"kalman_{q}": f"kalman:{ident},Q_tau={q}" for q in (1000, 100, 10)},
+        "ndob": "ndob", "ndob_lmi": "ndob:gain=lmi,beta=30",
+        "ndob_lmi_wrist": "ndob:gain=lmi,beta=[30,30,30,10,10,10]",
+    }  # fmt: skip
+    th = out / "thresholds.json"
+    argv = [sys.executable, "-m", "ursafe.cli.main", "thresholds", model,
+            str(data / "collision" / "collision_free.csv"), *config, "-o", str(th),
+            *(x for spec in specs.values() for x in ("--observer", spec))]  # fmt: skip
+    subprocess.run(argv, cwd=ROOT, check=True, capture_output=True, text=True)
+    argv = [sys.executable, "-m", "ursafe.cli.main", "detect", model,
+            str(data / "collision" / "collision_wrist.csv"), "--thresholds", str(th), *config,
+            "--json"]  # fmt: skip
+    p = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
+    if p.returncode not in (0, 1):  # 1: a collision was found
+        raise RuntimeError(p.stderr)
+    report = json.loads(p.stdout)
+    bounds = _read(th)["detectors"]
+    res["detectors"] = {
+        name: {"spec": spec, "lower": bounds[spec]["lower"], "upper": bounds[spec]["upper"],
+               "n_events": report["detectors"][spec]["n_events"],
+               "first_detection": report["detectors"][spec]["first_detection"]}
+        for name, spec in specs.items()
+    }  # fmt: skip
+    print("[tuning] thresholds and detection", file=sys.stderr, flush=True)
+    target = out / "tuning.json"
+    from ursafe.io import write_json
+
+    write_json(target, {"schema": "ursafe-tuning-check/1", "model": model, **res})
+    return target
+
+
+def _tuning(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of :func:`measure_tuning`'s JSON."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    k, kf = d["kalman"], d["kalman_filtered"]
+    out: dict[str, str] = {f"{prefix}.dt": _fmt(round(k["dt"], 4))}
+    rows = []
+    for j in range(len(k["tau_um_std"])):
+        rows.append([
+            str(j + 1), str(k["tau_um_samples"][j]), _num(k["tau_um_mean"][j], 3),
+            _num(k["tau_um_std"][j], 3), _sig(k["params"]["Q_p"][j], 3),
+            str(k["R_qd_segments"][j]), _sig(k["R_qd_std"][j], 2),
+            _fmt(float(_sig(k["params"]["R_qd"][j], 3))), _fmt(float(_sig(k["R_p_median"][j], 2))),
+        ])  # fmt: skip
+        out[f"{prefix}.std_filtered.{j + 1}"] = f"{kf['tau_um_std'][j]:.2f}"
+    head = ["joint", "samples", "mean τ_um [N m]", "std τ_um [N m]", "`Q_p` [(N m)² s]",
+            "segments", "std q̇ [rad/s]", "`R_qd` [(rad/s)²]", "median R_p,ii"]  # fmt: skip
+    tables = {f"{prefix}.kalman": _table(head, rows)}
+    from ursafe.config import load_config
+
+    kal = load_config()["observers"]["kalman"]
+    ratio = [float(kal["R_qd"]) / x for x in k["params"]["R_qd"]]
+    out[f"{prefix}.R_qd_ratio_min"] = f"{min(ratio):.0f}"
+    out[f"{prefix}.R_qd_ratio_max"] = f"{max(ratio):.0f}"
+    a, w = d["ndob_30"], d["ndob_wrist"]
+    out[f"{prefix}.xi"] = f"{a['xi']:.1f}"
+    out[f"{prefix}.xi_half"] = f"{a['xi'] / 2:.1f}"
+    out[f"{prefix}.sigma2"] = f"{a['sigma2']:.2f}"
+    out[f"{prefix}.samples"] = str(a["n_samples"])
+    out[f"{prefix}.safety"] = _fmt(a["safety"])
+    out[f"{prefix}.rate_30"] = f"{a['rate_guaranteed']:.0f}"
+    out[f"{prefix}.rate_wrist"] = f"{w['rate_guaranteed']:.1f}"
+
+    def rng(lo: float, hi: float) -> str:
+        return f"{lo:.0f}" if round(lo) == round(hi) else f"{lo:.0f}–{hi:.0f}"
+
+    rows = []
+    for j in range(len(a["Y"])):
+        rows.append([
+            str(j + 1), f"{a['y_analytic'][j]:.1f}",
+            f"{a['Y'][j][j]:.1f}", rng(a["rate_joint_min"][j], a["rate_joint_max"][j]),
+            f"{w['Y'][j][j]:.1f}", rng(w["rate_joint_min"][j], w["rate_joint_max"][j]),
+        ])  # fmt: skip
+    wrist = [x for j in (3, 4, 5) for x in (w["rate_joint_min"][j], w["rate_joint_max"][j])]
+    out[f"{prefix}.wrist_rate_min"] = f"{min(wrist):.0f}"
+    out[f"{prefix}.wrist_rate_max"] = f"{max(wrist):.0f}"
+    head = ["joint", "Eq. 21, β = 30: y", "LMI β = 30: Y_ii", "(YM⁻¹)_ii",
+            "LMI β = 30,30,30,10,10,10: Y_ii", "(YM⁻¹)_ii"]  # fmt: skip
+    tables[f"{prefix}.ndob"] = _table(head, rows)
+    dets = d.get("detectors")
+    if dets:
+
+        def band(x: dict[str, Any], j: int) -> str:
+            return f"[{_num(x['lower'][j], 2)}, {_num(x['upper'][j], 2)}]"
+
+        def wrist(x: dict[str, Any]) -> str:
+            w = [max(abs(x["lower"][j]), abs(x["upper"][j])) for j in (3, 4, 5)]
+            return f"±{min(w):.1f}–{max(w):.1f}"
+
+        names = {"kalman": "defaults (Q_tau 1000)"}
+        names.update({f"kalman_{q}": f"identified, Q_tau {q}" for q in (1000, 100, 10)})
+        rows = [[lab, " ".join(band(dets[n], j) for j in range(3)), wrist(dets[n]),
+                 str(dets[n]["n_events"]), f"{dets[n]['first_detection']:.3f} s"]
+                for n, lab in names.items()]  # fmt: skip
+        head = ["Kalman tuning", "bounds joints 1–3 [N m]", "bounds joints 4–6 [N m]",
+                "events", "first detection"]  # fmt: skip
+        tables[f"{prefix}.kalman_detect"] = _table(head, rows)
+        names = {"ndob": "`ndob` (Eq. 21, β = 30)", "ndob_lmi": "`ndob:gain=lmi,beta=30`",
+                 "ndob_lmi_wrist": "`ndob:gain=lmi,beta=[30,30,30,10,10,10]`"}  # fmt: skip
+        rows = [[lab, " ".join(band(dets[n], j) for j in range(3)),
+                 *(band(dets[n], j) for j in (3, 4, 5)), str(dets[n]["n_events"]),
+                 f"{dets[n]['first_detection']:.3f} s"]
+                for n, lab in names.items()]  # fmt: skip
+        head = ["detector", "joints 1–3 [N m]", "joint 4", "joint 5", "joint 6", "events",
+                "first detection"]  # fmt: skip
+        tables[f"{prefix}.ndob_detect"] = _table(head, rows)
+    return out, tables
 
 
 def _arms(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
@@ -888,6 +1326,7 @@ ALLOWED: list[tuple[str, str, str]] = [
     ("*", "90 % interval", "a confidence level"),
     ("*", "90 % Poisson", "a confidence level"),
     ("*", "1.5 √S", "the super-twisting tuning rule T₁ = 1.5 √S₁ (Garofalo et al.), a constant"),
+    ("*", "1.4826 MAD", "the MAD's consistency constant for a normal σ"),
     ("cli-conventions.md", "every ~10 % of its work", "the progress-line convention"),
     ("formats.md", "on a 0.01 s grid", "the limit check's grid, a definition of the field"),
     ("formats.md", "more than 10× its 99 %", "the outlier rule of the code, a definition"),
@@ -899,6 +1338,11 @@ ALLOWED: list[tuple[str, str, str]] = [
     ("observers.md", "is a ~10 % error", "the arithmetic of an example (10 cm on 1 m)"),
     ("observers.md", "(> 5 % of the", "the code's definition of a loaded joint"),
     ("simulation.md", "hard 0.03, soft 1.5", "the SPEC's documented defaults"),
+    ("model.md", "The base (4.0 kg,", "the URDF's base mass, a literal of the file"),
+    ("model.md", "(0, 0, −9.81) m/s²", "the gravity constant"),
+    ("model.md", "Of the 6 ×", "a shape (6 × columns)"),
+    ("observer-tuning.md", "variance (within 10 %)", "a tolerance of tests/test_tuning.py"),
+    ("observer-tuning.md", "(within 15 %) recovered", "a tolerance of tests/test_tuning.py"),
     ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
     ("robots.md", "(the test asserts 1.30)", "the bound of tests/test_identify_arms.py"),
     ("robots.md", "a target of 1.10 on every", "a target, not a measurement"),
@@ -952,6 +1396,8 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out.update(_real_detection_values(real))
     out.update(_ndob_values("real", real))
     out.update(_pc_vs_ols(results or DOCS / "results", real))
+    out.update(_trajectory_values())
+    out.update(_urdf_tables())
     measured, tabs = _measurements()
     out.update(measured)
     out.update({f"t:{name}": table for name, table in tabs.items()})

@@ -1367,8 +1367,9 @@ def unmarked(text: str, doc: str = "") -> list[tuple[int, str, str]]:
             token = m.group(0)
             if not measured_looking(token) or _REFERENCE.search(line[: m.start()]):
                 continue
-            if re.match(r"\s?(?:min|h|d)\b|\s[A-Za-z0-9]", line[m.end() :]) and (
-                "/" in token or token.endswith(" ×")
+            rest = line[m.end() :]
+            if ("/" in token and re.match(r"\s?(?:min|h|d)\b", rest)) or (
+                token.endswith(" ×") and re.match(r"\s[A-Za-z0-9]", rest)
             ):
                 continue  # a rate (1/10 min) or a shape (6 × N), not a measurement
             if _paper_quote(plain[: offset + m.start()], line):

@@ -120,15 +120,18 @@ def test_measured_numbers_are_marks(doc: str) -> None:
     assert len(found) <= allowed, f"typed-in numbers ({len(found)} > {allowed}):\n{listing}"
 
 
-def test_generated_tables_and_measurements_exist() -> None:
-    """Every generated table of the documents has its source file, every --measure name
-    writes a file the documents use."""
-    vals = docnumbers.values()
-    for f in DOC_FILES:
-        for m in docnumbers.TABLE.finditer(f.read_text()):
-            assert f"t:{m.group(1)}" in vals, (f.name, m.group(1))
-    for name in docnumbers.MEASURE:
-        assert (docnumbers.MEASUREMENTS / f"{name}.json").is_file(), name
+def test_measurements_are_the_programs_outputs() -> None:
+    """Every file of docs/measurements is written by a `--measure` program or is a
+    config one of them reads; every config they name exists."""
+    d = docnumbers.MEASUREMENTS
+    outputs = {f"{name}.json" for name in docnumbers.MEASURE}
+    for commands, _, keep in docnumbers.MEASURE.values():
+        outputs |= {Path(dst).name for dst in keep.values() if dst.startswith("docs/measurements")}
+        for arg in (a for cmd in commands for a in cmd if a.endswith(".toml")):
+            assert (ROOT / arg).is_file(), arg
+            outputs.add(Path(arg).name)
+    files = {p.name for p in d.iterdir()}
+    assert files <= outputs, sorted(files - outputs)
 
 
 def test_the_paper_trajectory_cond_is_checked_with_the_data(real_data) -> None:

@@ -559,16 +559,23 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
             fs, fh = ident["force_soft"], ident["force_hard"]
 
             def ratio(f: dict[str, Any]) -> str:
+                if f.get("ratio_median") is None:
+                    return "–"
                 return f"{f['ratio_median']:.2f} ({f['ratio_min']:.2f}–{f['ratio_max']:.2f})"
 
             right = f"{ident['isolation_correct']}/{ident['isolation_scored']}"
-            out[f"{prefix}.{label}.hard_ratio"] = f"{fh['ratio_median']:.2f}"
+            if fh.get("ratio_median") is not None:
+                out[f"{prefix}.{label}.hard_ratio"] = f"{fh['ratio_median']:.2f}"
             rows_iso.append([
                 _detector_name(label) if "+" not in label else f"`{label}` (dual)",
                 f"{right} ({100 * ident['isolation_rate']:.1f} %)",
                 str(ident["isolation_excluded"]), ratio(fs), f"{fs['within_15pct']}/{fs['n']}",
                 ratio(fh),
             ])  # fmt: skip
+    fps = [(lab, fp) for lab, fp in d["false_positives"].items() if lab in d["labels"]]
+    listed = [f"`{lab}` {fp['free_run_events'] + fp['collision_run_events']}" for lab, fp in fps
+              if fp["free_run_events"] + fp["collision_run_events"]]  # fmt: skip
+    out[f"{prefix}.fp_list"] = ", ".join(listed) or "none"
     runs = d["runs"]
     out[f"{prefix}.hard"] = str(sum(c["kind"] == "hard" for c in d["collisions"]))
     out[f"{prefix}.soft"] = str(sum(c["kind"] == "soft" for c in d["collisions"]))

@@ -549,6 +549,8 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
         out[f"{prefix}.fp_upper95"] = f"{-math.log(0.05) / fp['hours']:.0f}"
         out[f"{prefix}.{label}.fp"] = str(fp["free_run_events"] + fp["collision_run_events"])
         out[f"{prefix}.{label}.late"] = str(fp["late_events"])
+        out[f"{prefix}.{label}.fp_free"] = str(fp["free_run_events"])
+        out[f"{prefix}.{label}.fp_runs"] = str(fp["collision_run_events"])
         missed = [c["peak_tau_ext"] for c in d["collisions"] if c["delay"][label] is None]
         if missed:
             out[f"{prefix}.{label}.missed_max_tau"] = f"{max(missed):.0f}"

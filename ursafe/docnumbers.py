@@ -1353,8 +1353,12 @@ ALLOWED: list[tuple[str, str, str]] = [
     ("observer-tuning.md", "variance (within 10 %)", "a tolerance of tests/test_tuning.py"),
     ("observer-tuning.md", "(within 15 %) recovered", "a tolerance of tests/test_tuning.py"),
     ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
-    ("robots.md", "(the test asserts 1.30)", "the bound of tests/test_identify_arms.py"),
-    ("robots.md", "a target of 1.10 on every", "a target, not a measurement"),
+    ("robots.md", "within 1.30 of", "the bound tests/test_identify_arms.py asserts"),
+    (
+        "robots.md",
+        "30 % of the simulated ones",
+        "the tolerance tests/test_identify_arms.py asserts",
+    ),
     ("user-guide.md", "0.5 s check points", "the time step of the paper's trajectory file"),
     ("user-guide.md", "by **5–10 %**", "the paper's advice (§3.4)"),
 ]

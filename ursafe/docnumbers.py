@@ -63,12 +63,39 @@ Keys (``J`` = joint 1..6):
   ``ursafe.observers.kalman_segments.KalmanTuningSettings``;
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
-  A changed default fails the documentation test until the documentation follows.
+  A changed default fails the documentation test until the documentation follows;
+  ``cfg.SECTION.KEY.pct``: a fraction as a percentage;
+* ``traj.NAME.*``: from the committed ``trajectories/NAME.json`` (:func:`_trajectory_values`);
+  ``urdf.d1`` … and the tables ``urdf.joints`` / ``urdf.inertials``: ``configs/ur10e.urdf``;
+  ``pc_over_ols_pct``: the validation RMS of ``pc`` against ``ols`` (both reproductions).
+
+**Generated tables.** A whole table is written as
+
+    <!--t:NAME-->
+    | generated | table |
+    <!--/t-->
+
+and rewritten like a mark (:func:`tables`).
+
+**One-off measurements** (minutes to half an hour, not part of ``make results``):
+``docs/measurements/NAME.json`` is the JSON a program wrote; ``python -m ursafe.docnumbers
+--measure NAME`` reruns it (:data:`MEASURE`), then the plain command updates the
+documents. Their keys: ``fa.*`` / ``fa10.*`` (``benchmarks/false_alarm_check.py``, without
+and with 10 phases), ``campaign.*`` / ``iso.*`` / ``bp.*`` (``ursafe evaluate``: the default
+campaign, the isolation campaign, the band-pass scan; ``bp.band.LABEL.J``: its thresholds'
+half-widths), ``arms.*`` (:func:`measure_arms`), ``fr.*`` (:func:`measure_friction`, the real
+logs), ``tune.*`` (:func:`measure_tuning`, the real logs).
+
+**Typed-in numbers.** :func:`unmarked` lists the measured-looking numbers of a document
+(decimals, percentages, factors, fractions) that are neither marks, in generated tables,
+references (§3.2, Eq. 21), in a sentence quoting the paper, nor in :data:`ALLOWED` (each
+entry with its reason); the documentation test fails on them.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 import sys
 from collections.abc import Callable
@@ -139,6 +166,8 @@ def config_values(path: Path | None = None) -> dict[str, str]:
                 out[f"{prefix}.{j}"] = _fmt(x)
         else:
             out[prefix] = _fmt(node)
+            if isinstance(node, float):
+                out[f"{prefix}.pct"] = _fmt(round(100 * node, 10))
 
     walk("cfg", tomllib.loads((path or ROOT / "configs" / "ur10e.toml").read_text()))
     return out
@@ -403,6 +432,969 @@ def _data_values() -> dict[str, str]:
     return {"data.cond.paper": f"{cond:.1f}", "data.cond.paper2": f"{cond:.2f}"}
 
 
+# -- One-off measurements: docs/measurements/*.json, written by the programs ------------
+
+MEASUREMENTS = DOCS / "measurements"
+#: ``<!--t:NAME-->`` newline, a generated Markdown table, ``<!--/t-->``
+TABLE = re.compile(r"<!--t:([A-Za-z0-9_.-]+)-->\n(.*?)<!--/t-->", re.S)
+#: the false-alarm check's bounds, as keys spell them
+_BOUNDS = {"1/10min": "10min", "1/h": "1h", "1/10h": "10h", "margin rule": "margin"}
+
+
+def _sig(x: float | None, digits: int = 2) -> str:
+    """``x`` with ``digits`` significant digits in fixed notation (typographic minus)."""
+    if x is None:
+        return "–"
+    if x == 0:
+        return "0"
+    from math import floor, log10
+
+    decimals = max(0, digits - 1 - floor(log10(abs(x))))
+    return _num(round(x, decimals), decimals)
+
+
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    return "\n".join([_row(head), _row(["---"] * len(head)), *map(_row, rows)]) + "\n"
+
+
+def _detector_name(label: str) -> str:
+    return "`ndob` (β = 30)" if label == "ndob" else f"`{label}`"
+
+
+def _false_alarm(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of ``benchmarks/false_alarm_check.py``'s JSON output."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    s = d["settings"]
+    out = {
+        f"{prefix}.runs": str(s["check_runs"]),
+        f"{prefix}.hours": f"{s['check_hours']:.1f}",
+        f"{prefix}.run_min": _fmt(s["run_periods"] * s["period"] / 60),
+        f"{prefix}.calib_periods": str(s["calib_periods"]),
+        f"{prefix}.period": _fmt(s["period"]),
+        f"{prefix}.phases": str(s.get("phases", 1)),
+    }
+    rows = []
+    for r in d["rows"]:
+        b = _BOUNDS[r["bounds"]]
+        key = f"{prefix}.{r['detector']}.{b}"
+        out[f"{key}.events"] = str(r["events"])
+        out[f"{key}.measured"] = _sig(r["measured_per_hour"], 3)
+        if r["events"]:
+            out[f"{key}.per_event_h"] = f"{r['hours'] / r['events']:.0f}"
+        if r["ratio"] is not None:
+            out[f"{key}.ratio"] = _sig(r["ratio"], 2)
+        fit = "–"
+        if r.get("ci90_per_hour"):
+            lo, hi = r["ci90_per_hour"]
+            fit = f"{_sig(lo)}–{_sig(hi)} /h"
+        lo, hi = r["measured_ci90_per_hour"]
+        measured = f"{_sig(r['measured_per_hour'], 3)} ({_sig(lo)}–{_sig(hi)})"
+        ratio = "–" if r["ratio"] is None else _sig(r["ratio"], 2)
+        if r["ratio"] is not None and r["asserted"]:
+            ratio = f"**{ratio}**"
+        elif r["ratio"] is not None:
+            ratio += " (reported)"
+        stated = "margin rule" if b == "margin" else r["bounds"].replace("1/10min", "1/10 min")
+        stated = stated.replace("1/10h", "1/10 h")
+        rows.append([_detector_name(r["detector"]), stated, fit, str(r["events"]), measured, ratio])
+    head = ["detector", "stated", "fit: 90 % interval", f"events in {out[f'{prefix}.hours']} h",
+            "measured /h (90 % Poisson)", "measured / stated"]  # fmt: skip
+    tables = {f"{prefix}.rates": _table(head, rows)}
+    cols = [(b, det) for b in _BOUNDS for det in s["detectors"]]
+    head = ["collision"] + [
+        f"β = {det.split('=')[1] if '=' in det else 30} @ {b.replace('1/10', '1/10 ')}"
+        for b, det in cols
+    ]
+    rows = []
+    for c in d["collisions"]:
+        spec = ",".join(c["spec"].split(",")[:3]) + ",…"
+        cells = [c["delay_ms"].get(b, {}).get(det) for b, det in cols]
+        rows.append([f"`{spec}`", *("–" if x is None else f"{x:.0f}" for x in cells)])
+    tables[f"{prefix}.delays"] = _table(head, rows)
+    return out, tables
+
+
+def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of an ``ursafe evaluate`` ``summary.json``."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    s = d["settings"]
+    out = {f"{prefix}.collisions": str(s["collisions"]), f"{prefix}.seed": str(s["seed"])}
+    out[f"{prefix}.recovery"] = _fmt(s["recovery"])
+    rows_det, rows_iso = [], []
+    for label in d["labels"]:
+        st = d["stats"][label]
+        a, h, so = st["all"], st["hard"], st["soft"]
+        for part, x in (("all", a), ("hard", h), ("soft", so)):
+            out[f"{prefix}.{label}.{part}.detected"] = str(x["detected"])
+            out[f"{prefix}.{label}.{part}.n"] = str(x["n"])
+            out[f"{prefix}.{label}.{part}.rate"] = f"{x['rate']:.3f}"
+            if x.get("delay_median_ms") is not None:
+                out[f"{prefix}.{label}.{part}.median"] = f"{x['delay_median_ms']:.0f}"
+        fp = d["false_positives"][label]
+        rows_det.append([
+            label, f"{a['detected']}/{a['n']}", f"{h['rate']:.3f}", f"{so['rate']:.3f}",
+            f"{h['delay_median_ms']:.0f} / {h['delay_mean_ms']:.0f}",
+            f"{so['delay_median_ms']:.0f} / {so['delay_mean_ms']:.0f}",
+            str(fp["free_run_events"] + fp["collision_run_events"]),
+            f"{fp['per_hour']:.1f}", str(fp["late_events"]),
+        ])  # fmt: skip
+        out[f"{prefix}.fp_hours"] = f"{fp['hours']:.2f}"
+        out[f"{prefix}.fp_upper95"] = f"{-math.log(0.05) / fp['hours']:.0f}"
+        out[f"{prefix}.{label}.fp"] = str(fp["free_run_events"] + fp["collision_run_events"])
+        out[f"{prefix}.{label}.late"] = str(fp["late_events"])
+        out[f"{prefix}.{label}.fp_free"] = str(fp["free_run_events"])
+        out[f"{prefix}.{label}.fp_runs"] = str(fp["collision_run_events"])
+        missed = [c["peak_tau_ext"] for c in d["collisions"] if c["delay"][label] is None]
+        if missed:
+            out[f"{prefix}.{label}.missed_max_tau"] = f"{max(missed):.0f}"
+            out[f"{prefix}.{label}.missed_median_tau"] = f"{sorted(missed)[len(missed) // 2]:.0f}"
+        out[f"{prefix}.fp_minutes"] = f"{60 * fp['hours']:.1f}"
+        ident = st.get("identification")
+        if ident:
+            fs, fh = ident["force_soft"], ident["force_hard"]
+
+            def ratio(f: dict[str, Any]) -> str:
+                if f.get("ratio_median") is None:
+                    return "–"
+                return f"{f['ratio_median']:.2f} ({f['ratio_min']:.2f}–{f['ratio_max']:.2f})"
+
+            right = f"{ident['isolation_correct']}/{ident['isolation_scored']}"
+            if fh.get("ratio_median") is not None:
+                out[f"{prefix}.{label}.hard_ratio"] = f"{fh['ratio_median']:.2f}"
+            rows_iso.append([
+                _detector_name(label) if "+" not in label else f"`{label}` (dual)",
+                f"{right} ({100 * ident['isolation_rate']:.1f} %)",
+                str(ident["isolation_excluded"]), ratio(fs), f"{fs['within_15pct']}/{fs['n']}",
+                ratio(fh),
+            ])  # fmt: skip
+    fps = [(lab, fp) for lab, fp in d["false_positives"].items() if lab in d["labels"]]
+    listed = [f"`{lab}` {fp['free_run_events'] + fp['collision_run_events']}" for lab, fp in fps
+              if fp["free_run_events"] + fp["collision_run_events"]]  # fmt: skip
+    out[f"{prefix}.fp_list"] = ", ".join(listed) or "none"
+    runs = d["runs"]
+    out[f"{prefix}.hard"] = str(sum(c["kind"] == "hard" for c in d["collisions"]))
+    out[f"{prefix}.soft"] = str(sum(c["kind"] == "soft" for c in d["collisions"]))
+    out[f"{prefix}.collision_runs"] = str(sum(r["role"] == "collision" for r in runs))
+    out[f"{prefix}.free_runs"] = str(sum(r["role"] != "collision" for r in runs))
+    out[f"{prefix}.runs"] = str(len(runs))
+    n_coll = sum(r["role"] == "collision" for r in runs)
+    out[f"{prefix}.per_run"] = f"{len(d['collisions']) / n_coll:.1f}" if n_coll else "–"
+    out[f"{prefix}.motion_s"] = f"{sum(r['duration'] for r in runs):.0f}"
+    pairs, p_vals = _paired(prefix, d)
+    out.update(p_vals)
+    head = ["detector", "detected", "hard rate", "soft rate", "hard delay median / mean (ms)",
+            "soft delay median / mean (ms)", "false pos.", "FP/h", "late"]  # fmt: skip
+    tables = {f"{prefix}.detection": _table(head, rows_det)}
+    if pairs:
+        head = ["detector", "hard: faster / equal / slower, mean Δ",
+                "soft: faster / equal / slower, mean Δ",
+                "detected only by it / only by momentum"]  # fmt: skip
+        tables[f"{prefix}.paired"] = _table(head, pairs)
+    if rows_iso:
+        head = ["detector", "isolation right (not excluded)", "excluded",
+                "soft, last link / tool0: est. / true peak force, median (min–max)",
+                "within 15 %", "hard: ratio median (min–max)"]  # fmt: skip
+        tables[f"{prefix}.isolation"] = _table(head, rows_iso)
+    return out, tables
+
+
+def _paired(
+    prefix: str, d: dict[str, Any], ref: str = "momentum"
+) -> tuple[list[list[str]], dict[str, str]]:
+    """Each detector against ``ref`` over the collisions both detect: faster / equal /
+    slower (by more than half a sample), the mean delay difference, and the collisions
+    only one of the two detects."""
+    if ref not in d["labels"]:
+        return [], {}
+    out: dict[str, str] = {}
+    rows = []
+    for label in sorted(d["labels"], key=lambda x: ("+" not in x, x), reverse=False):
+        if label == ref:
+            continue
+        cells, only = [], []
+        for kind in ("hard", "soft"):
+            cs = [c for c in d["collisions"] if c["kind"] == kind]
+            both = [c for c in cs if c["delay"][label] is not None and c["delay"][ref] is not None]
+            diff = [1000 * (c["delay"][label] - c["delay"][ref]) for c in both]
+            faster = sum(x < -1e-6 for x in diff)
+            slower = sum(x > 1e-6 for x in diff)
+            mean = sum(diff) / len(diff) if diff else 0.0
+            key = f"{prefix}.pair.{label}.{kind}"
+            out[f"{key}.faster"], out[f"{key}.slower"] = str(faster), str(slower)
+            out[f"{key}.equal"], out[f"{key}.both"] = (
+                str(len(diff) - faster - slower),
+                str(len(diff)),
+            )
+            own = sum(c["delay"][label] is not None and c["delay"][ref] is None for c in cs)
+            theirs = sum(c["delay"][label] is None and c["delay"][ref] is not None for c in cs)
+            out[f"{key}.notslower"] = str(len(diff) - slower)
+            out[f"{key}.only"], out[f"{key}.only_ref"] = str(own), str(theirs)
+            out[f"{key}.mean"] = _signed(mean)
+            cells.append(f"{faster} / {len(diff) - faster - slower} / {slower}, {_signed(mean)} ms")
+            only.append(f"{kind} {own} / {theirs}")
+        rows.append([label, *cells, ", ".join(only)])
+    return rows, out
+
+
+def _signed(x: float) -> str:
+    """A delay difference (ms) with its sign: one decimal below 10 ms, none above."""
+    text = f"{abs(x):.1f}" if abs(x) < 9.95 else f"{abs(x):.0f}"
+    if float(text) == 0:
+        return text
+    return ("+" if x > 0 else "−") + text
+
+
+def _threshold_widths(prefix: str, path: Path) -> dict[str, str]:
+    """``PREFIX.LABEL.J``: the half-width max(|lower|, |upper|) of joint J's band (N·m, two
+    significant digits) in a thresholds file kept from a measurement."""
+    if not path.is_file():
+        return {}
+    out = {}
+    for label, th in _read(path)["detectors"].items():
+        for j, (lo, up) in enumerate(zip(th["lower"], th["upper"], strict=True), 1):
+            out[f"{prefix}.{label}.{j}"] = _sig(max(abs(lo), abs(up)), 2)
+    return out
+
+
+def _pc_vs_ols(*folders: Path) -> dict[str, str]:
+    """``pc_over_ols_pct``: how much larger (%) the validation RMS of the ``pc`` model is
+    than the ``ols`` model's, at most, over the joints of both reproductions."""
+    worst = None
+    for folder in folders:
+        path = folder / "identify" / "validation.json"
+        if path.is_file():
+            rms = _read(path)["rms"]
+            for a, b in zip(rms["pc"], rms["ols"], strict=True):
+                x = 100 * (a - b) / b
+                worst = x if worst is None else max(worst, x)
+    return {} if worst is None else {"pc_over_ols_pct": f"{worst:.0f}"}
+
+
+@cache
+def _trajectory_values() -> dict[str, str]:
+    """``traj.NAME.*`` from the committed ``trajectories/NAME.json`` (written by
+    ``ursafe trajectory optimize``): ``cond`` (two decimals), ``qd_ratio`` /
+    ``qdd_ratio`` (the largest max |q̇| / limit, max |q̈| / limit of the check),
+    ``minutes`` (the optimisation's wall time), ``start_cond_min`` / ``_max`` and
+    ``start_s_min`` / ``_max`` over its seeded starts."""
+    out: dict[str, str] = {}
+    for path in sorted((ROOT / "trajectories").glob("*.json")):
+        d = _read(path)
+        key = f"traj.{path.stem}"
+        out[f"{key}.cond"] = f"{d['cond']:.2f}"
+        check = d.get("check") or {}
+        for name in ("qd", "qdd"):
+            if check.get(f"max_{name}_ratio"):
+                out[f"{key}.{name}_ratio"] = f"{max(check[f'max_{name}_ratio']):.3f}"
+        prov = d.get("provenance") or {}
+        if prov.get("wall_time_s"):
+            out[f"{key}.minutes"] = f"{prov['wall_time_s'] / 60:.1f}"
+        starts = prov.get("starts") or []
+        if starts:
+            conds = [x["cond"] for x in starts]
+            secs = [x["wall_time_s"] for x in starts]
+            out[f"{key}.starts"] = str(len(starts))
+            out[f"{key}.start_cond_min"] = f"{min(conds):.1f}"
+            out[f"{key}.start_cond_max"] = f"{max(conds):.1f}"
+            out[f"{key}.start_s_min"] = f"{min(secs):.0f}"
+            out[f"{key}.start_s_max"] = f"{max(secs):.0f}"
+    return out
+
+
+_INERTIA = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _angle(x: float) -> str:
+    """An angle of the URDF (rad): a multiple of π/2 as ``π/2``, ``−π``, …; else its value."""
+    import math
+
+    k = x / (math.pi / 2)
+    if abs(k - round(k)) > 1e-9:
+        return _short(x)
+    k = round(k)
+    text = {0: "0", 1: "π/2", 2: "π", 3: "3π/2", 4: "2π"}.get(abs(k), f"{abs(k)}π/2")
+    return text if k >= 0 else "−" + text
+
+
+def _urdf_number(text: str) -> str:
+    """A length, mass or inertia as the URDF writes it, trailing zeros dropped."""
+    x = float(text)
+    return "0" if x == 0 else text.strip().removesuffix(".0").replace("-", "−")
+
+
+@cache
+def _urdf_tables() -> dict[str, str]:
+    """``t:urdf.joints`` and ``t:urdf.inertials``: the moving joints and link inertials
+    of ``configs/ur10e.urdf`` as docs/model.md lists them; ``urdf.d1`` … ``urdf.d6``,
+    ``urdf.a2``, ``urdf.a3``: its DH lengths (m)."""
+    import math
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(ROOT / "configs" / "ur10e.urdf").getroot()
+    rows, links = [], []
+    xyz_of: dict[str, list[str]] = {}
+    for j in root.iter("joint"):
+        if j.get("type") != "revolute":
+            continue
+        o, lim = j.find("origin"), j.find("limit")
+        assert o is not None and lim is not None
+        xyz = (o.get("xyz") or "0 0 0").split()
+        rpy = [_angle(float(v)) for v in (o.get("rpy") or "0 0 0").split()]
+        lo, hi = float(lim.get("lower", 0)), float(lim.get("upper", 0))
+        pos = f"±{_angle(hi)}" if lo == -hi else f"{_angle(lo)} … {_angle(hi)}"
+        vel = float(lim.get("velocity", 0))
+        v = _angle(vel) if "π" in _angle(vel) else f"{vel:.5g}"
+        name = (j.get("name") or "").removesuffix("_joint")
+        parent, child = j.find("parent"), j.find("child")
+        assert parent is not None and child is not None
+        xyz_of[name] = xyz
+        links.append(child.get("link"))
+        effort = _urdf_number(lim.get("effort", "0"))
+        rows.append([name, f"{parent.get('link')} → {child.get('link')}",
+                     " ".join(_urdf_number(x) for x in xyz), " ".join(rpy), pos,
+                     f"{v} ({math.degrees(vel):.0f}°/s)", effort])  # fmt: skip
+    head = ["joint", "parent → child", "origin xyz (m)", "origin rpy (rad)", "position",
+            "velocity (rad/s)", "effort (N·m)"]  # fmt: skip
+    out = {"t:urdf.joints": _table(head, rows)}
+    rows = []
+    by_name = {lk.get("name"): lk for lk in root.iter("link")}
+    for name in links:
+        inertial = by_name[name].find("inertial")
+        if inertial is None:
+            continue
+        o, m, i = (inertial.find(t) for t in ("origin", "mass", "inertia"))
+        assert o is not None and m is not None and i is not None
+        rows.append([
+            (name or "").removesuffix("_link"), _urdf_number(m.get("value", "0")),
+            " ".join(_urdf_number(x) for x in (o.get("xyz") or "0 0 0").split()),
+            " ".join(_angle(float(v)) for v in (o.get("rpy") or "0 0 0").split()),
+            " ".join(_urdf_number(i.get(k, "0")) for k in _INERTIA),
+        ])  # fmt: skip
+    head = ["link", "mass (kg)", "centre of mass (m, link frame)", "inertial rpy",
+            "ixx ixy ixz iyy iyz izz (kg·m²)"]  # fmt: skip
+    out["t:urdf.inertials"] = _table(head, rows)
+    dh = {"d1": ("shoulder_pan", 2), "a2": ("elbow", 0), "a3": ("wrist_1", 0),
+          "d4": ("wrist_1", 2), "d5": ("wrist_2", 1), "d6": ("wrist_3", 1)}  # fmt: skip
+    for key, (joint, axis) in dh.items():
+        x = float(xyz_of[joint][axis])
+        out[f"urdf.{key}"] = _urdf_number(str(abs(x) if key.startswith("d") else x))
+    return out
+
+
+@cache
+def _measurements() -> tuple[dict[str, str], dict[str, str]]:
+    """The one-off measurements' values and tables (``docs/measurements``)."""
+    vals: dict[str, str] = {}
+    tabs: dict[str, str] = {}
+    for prefix, fn, name in (
+        ("fa", _false_alarm, "false-alarm-check.json"),
+        ("fa10", _false_alarm, "false-alarm-check-phases10.json"),
+        ("iso", _campaign, "isolation-campaign.json"),
+        ("campaign", _campaign, "campaign.json"),
+        ("bp", _campaign, "bandpass-scan.json"),
+        ("arms", _arms, "arm-identification.json"),
+        ("fr", _friction, "friction.json"),
+        ("tune", _tuning, "tuning.json"),
+    ):
+        v, t = fn(prefix, MEASUREMENTS / name)
+        vals.update(v)
+        tabs.update(t)
+    vals.update(_threshold_widths("bp.band", MEASUREMENTS / "bandpass-thresholds.json"))
+    return vals, tabs
+
+
+#: ``python -m ursafe.docnumbers --measure NAME``: the commands (run in the project with
+#: ``{out}`` a scratch folder), the file they write that becomes
+#: ``docs/measurements/NAME.json``, and more of their files to keep (source -> target)
+_CLI = ["-m", "ursafe.cli.main"]
+_BANDPASS = ["bandpass:low=1,high=60", "bandpass:low=0.5,high=40", "bandpass:low=2,high=100",
+             "bandpass:low=1,high=150", "bandpass:low=1,high=[135,75,75,135,135,60]"]  # fmt: skip
+MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
+    "false-alarm-check": (
+        [["benchmarks/false_alarm_check.py", "{out}"]],
+        "false_alarm_check.json",
+        {},
+    ),
+    "false-alarm-check-phases10": (
+        [
+            [*_CLI, "identify", "-o", "{out}/identify"],
+            ["benchmarks/false_alarm_check.py", "{out}", "{out}/identify/model.json", "10"],
+        ],
+        "false_alarm_check.json",
+        {},
+    ),
+    "isolation-campaign": (
+        [
+            [
+                *_CLI,
+                "evaluate",
+                "-c",
+                "docs/measurements/isolation-campaign.toml",
+                "--collisions",
+                "90",
+                "--seed",
+                "3",
+                "-o",
+                "{out}",
+            ]
+        ],
+        "summary.json",
+        {},
+    ),  # fmt: skip
+    "campaign": (
+        [[*_CLI, "evaluate", "-o", "{out}"]],
+        "summary.json",
+        {
+            "detection_rate.png": "docs/detection-extensions/detection_rate.png",
+            "delay.png": "docs/detection-extensions/delay.png",
+            "thresholds/N12T30.json": "docs/measurements/campaign-thresholds-N12T30.json",
+        },
+    ),
+    "arm-identification": (
+        [["-c", "from ursafe.docnumbers import measure_arms; measure_arms('{out}')"]],
+        "arm-identification.json",
+        {},
+    ),
+    "friction": (
+        [["-c", "from ursafe.docnumbers import measure_friction; measure_friction('{out}')"]],
+        "friction.json",
+        {},
+    ),
+    "tuning": (
+        [["-c", "from ursafe.docnumbers import measure_tuning; measure_tuning('{out}')"]],
+        "tuning.json",
+        {},
+    ),
+    "bandpass-scan": (
+        [
+            [
+                *_CLI,
+                "evaluate",
+                "-c",
+                "docs/measurements/bandpass-scan.toml",
+                "--collisions",
+                "60",
+                "--seed",
+                "2",
+                "--observer",
+                "momentum",
+                *(x for b in _BANDPASS for x in ("--observer", b)),
+                "-o",
+                "{out}",
+            ]
+        ],
+        "summary.json",
+        {"thresholds/validation.json": "docs/measurements/bandpass-thresholds.json"},
+    ),  # fmt: skip
+}
+
+
+#: the runs of :func:`measure_arms`: (label, arm, drive-gain payload [kg] or None for the
+#: arm's own ``[identify] payload_mass``)
+ARM_RUNS = [("ur3e", "ur3e", None), ("ur5e", "ur5e", None), ("ur10e", "ur10e", None),
+            ("ur10e-5kg", "ur10e", 5.0), ("ur16e", "ur16e", None), ("ur20", "ur20", None),
+            ("ur30", "ur30", None)]  # fmt: skip
+
+
+def measure_arms(out: str | Path, periods: int = 6) -> Path:
+    """Identify every built-in arm in simulation (docs/robots.md's table) and write
+    ``OUT/arm-identification.json``: per run the validation current RMS of each model
+    and of the true one (the noise floor), the estimated and the true drive gains.
+
+    The settings of ``tests/test_identify_arms.py``: ``periods`` periods of the
+    identification trajectory, the simulator's Coulomb smoothing in the estimated model.
+    """
+    from ursafe.config import load_config
+    from ursafe.io import write_json
+    from ursafe.pipeline import run_identify
+
+    out = Path(out)
+    runs = []
+    for label, arm, payload in ARM_RUNS:
+        cfg = load_config(robot=arm)
+        cfg["estimation"]["friction_eps"] = cfg["simulation"]["friction_eps"]
+        cfg["identify"]["periods"] = periods
+        if payload is not None:
+            cfg["identify"]["payload_mass"] = payload
+        res = run_identify(cfg, out / label, lambda m: None)
+        runs.append({
+            "label": label, "robot": arm, "payload_mass": cfg["identify"]["payload_mass"],
+            "rms_current": res.rms_current, "drive_gains": list(map(float, res.gains)),
+            "true_drive_gains": list(map(float, res.truth["drive_gains"])),
+        })  # fmt: skip
+        print(f"[arms] {label} identified", file=sys.stderr, flush=True)
+    target = out / "arm-identification.json"
+    write_json(target, {"schema": "ursafe-arm-identification/1", "periods": periods, "runs": runs})
+    return target
+
+
+#: docs/friction.md's other real runs: (label, logs under the data folder; several: the
+#: mean RMS)
+FRICTION_RUNS = [
+    ("identification 30 s / 12 harm.", ["identification/ur-20_02_10-30sec_12harm.csv"]),
+    ("20 s / 12 harm.", ["identification/ur-20_02_05-20sec_12harm.csv"]),
+    ("20 s / 5 harm.", ["identification/ur-20_02_06-20sec_5harm.csv"]),
+    ("20 s / 7 harm.", ["identification/ur-20_02_10-20sec_7harm.csv"]),
+    ("drive gains 50 s / 14 harm.", ["drive_gains/ur-20_02_19_14harm50sec.csv"]),
+    ("drive gains 01_31 unloaded", ["drive_gains/ur-20_01_31-unload.csv"]),
+    ("drive gains 19_12_23 free", ["drive_gains/ur-19_12_23_free.csv"]),
+    ("collision_free", ["collision/collision_free.csv"]),
+    ("static poses p1–p10 (mean)", [f"validation/ur-20_01_17-p{k}.csv" for k in range(1, 11)]),
+]
+#: the friction variants of docs/friction.md: label -> ``ursafe friction`` options
+FRICTION_VARIANTS = {
+    "hold": [],
+    "smooth": ["--transition", "smooth"],
+    "play-auto": ["--play", "auto"],
+}
+
+
+def measure_friction(out: str | Path, data: Path | None = None) -> Path:
+    """docs/friction.md's measurements on the real logs: ``ursafe friction`` on the six
+    single-joint runs of ``docs/results-real/identify/model.json`` per variant, compared
+    on rows 700–4200 of the validation run, and the hold model against the linear one on
+    the other real runs. Writes ``OUT/friction.json``."""
+    import dataclasses
+    import subprocess
+
+    import numpy as np
+
+    from ursafe.cli.friction import load_signals
+    from ursafe.config import load_config
+    from ursafe.estimation.friction import compare_friction
+    from ursafe.estimation.model_file import load_model
+    from ursafe.io import write_json
+    from ursafe.model import load_robot_config
+    from ursafe.processing.filtering import ProcessingConfig
+
+    data = data or data_dir()
+    if data is None:
+        raise FileNotFoundError("the real UR10e logs ($URSAFE_DATA)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = ROOT / "configs" / "ur10e-real.toml"
+    linear = ROOT / "docs" / "results-real" / "identify" / "model.json"
+    joints = [str(data / "jointwise" / f"ur-20_01_22-joint_{j}.csv") for j in range(1, 7)]
+    val = data / "validation" / "ur-20_01_17-ptp_10_points.csv"
+    variants = {}
+    for name, options in FRICTION_VARIANTS.items():
+        done = out / f"variant-{name}.json"
+        if done.is_file():  # a rerun into the same folder keeps the fits
+            variants[name] = _read(done)
+            continue
+        argv = [sys.executable, "-m", "ursafe.cli.main", "friction", str(linear), *joints,
+                "-c", str(config), *options, "--validate", str(val), "--rows", "700:4200",
+                "-o", str(out / f"model-{name}.json"), "--json"]  # fmt: skip
+        p = subprocess.run(argv, cwd=ROOT, check=True, capture_output=True, text=True)
+        variants[name] = json.loads(p.stdout)
+        done.write_text(p.stdout)
+        print(f"[friction] {name} fitted", file=sys.stderr, flush=True)
+    cfg = load_config(config)
+    robot = load_robot_config(cfg)
+    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+    models = {"linear": load_model(linear), "hold": load_model(out / "model-hold.json")}
+    runs = []
+    for label, logs in FRICTION_RUNS:
+        rms: dict[str, list[list[float]]] = {"linear": [], "hold": []}
+        # the static poses never move: keep their samples
+        cfg_log = dataclasses.replace(pcfg, trim_rest=False) if len(logs) > 1 else pcfg
+        for log in logs:
+            c = compare_friction(robot, models, load_signals(data / log, cfg_log))
+            for m in rms:
+                rms[m].append(c["models"][m]["rms"])
+        runs.append({"label": label, "logs": logs,
+                     **{m: np.mean(v, axis=0).tolist() for m, v in rms.items()}})  # fmt: skip
+        print(f"[friction] {label} compared", file=sys.stderr, flush=True)
+    target = out / "friction.json"
+    write_json(target, {"schema": "ursafe-friction-check/1", "variants": variants, "runs": runs})
+    return target
+
+
+def _friction(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of :func:`measure_friction`'s JSON."""
+    if not path.is_file():
+        return {}, {}
+    from ursafe.pipeline import PAPER_RMS
+
+    d = _read(path)
+    hold = d["variants"]["hold"]["comparison"]
+    lin = hold["models"]["linear"]
+    out: dict[str, str] = {}
+
+    def cells(x: list[float | None]) -> list[str]:
+        return ["–" if v is None or v != v else f"{v:.2f}" for v in x]
+
+    rows = [["paper (linear)", *cells(PAPER_RMS)], ["**linear** (model.json)", *cells(lin["rms"])]]
+    names = {"smooth": "Stribeck, smooth", "hold": "**Stribeck, hold (default)**",
+             "play-auto": "Stribeck, hold, play auto"}  # fmt: skip
+    for v in ("smooth", "hold", "play-auto"):
+        nl = d["variants"][v]["comparison"]["models"]["nonlinear"]
+        rows.append([names[v], *cells(nl["rms"])])
+        for j, x in enumerate(nl["rms"], 1):
+            out[f"{prefix}.{v}.{j}"] = f"{x:.2f}"
+    for j, x in enumerate(lin["rms"], 1):
+        out[f"{prefix}.linear.{j}"] = f"{x:.2f}"
+    tables = {f"{prefix}.validation": _table(["", "1", "2", "3", "4", "5", "6"], rows)}
+    head = ["", "still 5", "still 6", *(f"slow {j}" for j in range(1, 7))]
+    rows = [["**linear**", *cells(lin["rms_stand_still"][4:]), *cells(lin["rms_slow"])]]
+    for v in ("smooth", "hold"):
+        nl = d["variants"][v]["comparison"]["models"]["nonlinear"]
+        rows.append([names[v], *cells(nl["rms_stand_still"][4:]), *cells(nl["rms_slow"])])
+    tables[f"{prefix}.slow"] = _table(head, rows)
+    for j in range(6):
+        out[f"{prefix}.still.{j + 1}"] = f"{100 * hold['fraction_stand_still'][j]:.0f}"
+        out[f"{prefix}.slow.{j + 1}"] = f"{100 * hold['fraction_slow'][j]:.1f}"
+        out[f"{prefix}.moving.linear.{j + 1}"] = f"{lin['rms_moving'][j]:.2f}"
+        nl = hold["models"]["nonlinear"]
+        out[f"{prefix}.moving.hold.{j + 1}"] = f"{nl['rms_moving'][j]:.2f}"
+    out[f"{prefix}.samples"] = str(hold["samples"])
+    nl = {v: d["variants"][v]["comparison"]["models"]["nonlinear"] for v in FRICTION_VARIANTS}
+    for j in (5, 6):
+        out[f"{prefix}.still_rms.linear.{j}"] = f"{lin['rms_stand_still'][j - 1]:.2f}"
+        out[f"{prefix}.still_rms.hold.{j}"] = f"{nl['hold']['rms_stand_still'][j - 1]:.2f}"
+
+    def count(worse: str, than: list[float]) -> str:
+        return str(sum(a > b for a, b in zip(nl[worse]["rms"], than, strict=True)))
+
+    out[f"{prefix}.hold_better"] = str(6 - int(count("hold", lin["rms"])))
+    out[f"{prefix}.smooth_worse"] = count("smooth", lin["rms"])
+    out[f"{prefix}.play_worse"] = count("play-auto", nl["hold"]["rms"])
+    out[f"{prefix}.rest_speed"] = _fmt(hold["rest_speed"])
+    out[f"{prefix}.min_duration"] = _fmt(hold["min_duration"])
+    rows, better = [], 0
+    for r in d["runs"]:
+        pairs = list(zip(r["linear"], r["hold"], strict=True))
+        rows.append([r["label"], *(f"{a:.2f} → {b:.2f}" for a, b in pairs)])
+        better += sum(b < a for a, b in pairs)
+    out[f"{prefix}.runs.better"] = str(better)
+    out[f"{prefix}.runs.cells"] = str(6 * len(d["runs"]))
+    tables[f"{prefix}.runs"] = _table(["run", "1", "2", "3", "4", "5", "6"], rows)
+    return out, tables
+
+
+def measure_tuning(out: str | Path, data: Path | None = None) -> Path:
+    """docs/observer-tuning.md's tables on the real logs, for the model of
+    ``docs/results-real``: ``ursafe tune kalman`` on the six single-joint runs (raw and
+    filtered current) and ``ursafe tune ndob`` for β = 30 and β = 30,30,30,10,10,10.
+    Writes ``OUT/tuning.json``."""
+    import subprocess
+
+    data = data or data_dir()
+    if data is None:
+        raise FileNotFoundError("the real UR10e logs ($URSAFE_DATA)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    model = str(ROOT / "docs" / "results-real" / "identify" / "model.json")
+    config = ["-c", str(ROOT / "configs" / "ur10e-real.toml")]
+    joints = [str(data / "jointwise" / f"ur-20_01_22-joint_{j}.csv") for j in range(1, 7)]
+    runs = {
+        "kalman": ["tune", "kalman", model, *joints, *config],
+        "kalman_filtered": ["tune", "kalman", model, *joints, *config, "--filtered-current"],
+        "ndob_30": ["tune", "ndob", model, "--beta", "30", *config],
+        "ndob_wrist": ["tune", "ndob", model, "--beta", "30,30,30,10,10,10", *config],
+    }
+    res = {}
+    for name, args in runs.items():
+        argv = [sys.executable, "-m", "ursafe.cli.main", *args, "--json"]
+        p = subprocess.run(argv, cwd=ROOT, check=True, capture_output=True, text=True)
+        res[name] = json.loads(p.stdout)
+        print(f"[tuning] {name}", file=sys.stderr, flush=True)
+    kp = res["kalman"]["params"]
+    ident = "Q_p=[{}],R_qd=[{}]".format(
+        *(",".join(f"{x:.6g}" for x in kp[k]) for k in ("Q_p", "R_qd"))
+    )
+    specs = {
+        "kalman": "kalman", **{f"kalman_{q}": f"kalman:{ident},Q_tau={q}" for q in (1000, 100, 10)},
+        "ndob": "ndob", "ndob_lmi": "ndob:gain=lmi,beta=30",
+        "ndob_lmi_wrist": "ndob:gain=lmi,beta=[30,30,30,10,10,10]",
+    }  # fmt: skip
+    th = out / "thresholds.json"
+    argv = [sys.executable, "-m", "ursafe.cli.main", "thresholds", model,
+            str(data / "collision" / "collision_free.csv"), *config, "-o", str(th),
+            *(x for spec in specs.values() for x in ("--observer", spec))]  # fmt: skip
+    subprocess.run(argv, cwd=ROOT, check=True, capture_output=True, text=True)
+    argv = [sys.executable, "-m", "ursafe.cli.main", "detect", model,
+            str(data / "collision" / "collision_wrist.csv"), "--thresholds", str(th), *config,
+            "--json"]  # fmt: skip
+    p = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
+    if p.returncode not in (0, 1):  # 1: a collision was found
+        raise RuntimeError(p.stderr)
+    report = json.loads(p.stdout)
+    bounds = _read(th)["detectors"]
+    res["detectors"] = {
+        name: {"spec": spec, "lower": bounds[spec]["lower"], "upper": bounds[spec]["upper"],
+               "n_events": report["detectors"][spec]["n_events"],
+               "first_detection": report["detectors"][spec]["first_detection"]}
+        for name, spec in specs.items()
+    }  # fmt: skip
+    print("[tuning] thresholds and detection", file=sys.stderr, flush=True)
+    target = out / "tuning.json"
+    from ursafe.io import write_json
+
+    write_json(target, {"schema": "ursafe-tuning-check/1", "model": model, **res})
+    return target
+
+
+def _tuning(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and tables of :func:`measure_tuning`'s JSON."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    k, kf = d["kalman"], d["kalman_filtered"]
+    out: dict[str, str] = {f"{prefix}.dt": _fmt(round(k["dt"], 4))}
+    rows = []
+    for j in range(len(k["tau_um_std"])):
+        rows.append([
+            str(j + 1), str(k["tau_um_samples"][j]), _num(k["tau_um_mean"][j], 3),
+            _num(k["tau_um_std"][j], 3), _sig(k["params"]["Q_p"][j], 3),
+            str(k["R_qd_segments"][j]), _sig(k["R_qd_std"][j], 2),
+            _fmt(float(_sig(k["params"]["R_qd"][j], 3))), _fmt(float(_sig(k["R_p_median"][j], 2))),
+        ])  # fmt: skip
+        out[f"{prefix}.std_filtered.{j + 1}"] = f"{kf['tau_um_std'][j]:.2f}"
+    head = ["joint", "samples", "mean τ_um [N m]", "std τ_um [N m]", "`Q_p` [(N m)² s]",
+            "segments", "std q̇ [rad/s]", "`R_qd` [(rad/s)²]", "median R_p,ii"]  # fmt: skip
+    tables = {f"{prefix}.kalman": _table(head, rows)}
+    from ursafe.config import load_config
+
+    kal = load_config()["observers"]["kalman"]
+    ratio = [float(kal["R_qd"]) / x for x in k["params"]["R_qd"]]
+    out[f"{prefix}.R_qd_ratio_min"] = f"{min(ratio):.0f}"
+    out[f"{prefix}.R_qd_ratio_max"] = f"{max(ratio):.0f}"
+    a, w = d["ndob_30"], d["ndob_wrist"]
+    out[f"{prefix}.xi"] = f"{a['xi']:.1f}"
+    out[f"{prefix}.xi_half"] = f"{a['xi'] / 2:.1f}"
+    out[f"{prefix}.sigma2"] = f"{a['sigma2']:.2f}"
+    out[f"{prefix}.samples"] = str(a["n_samples"])
+    out[f"{prefix}.safety"] = _fmt(a["safety"])
+    out[f"{prefix}.rate_30"] = f"{a['rate_guaranteed']:.0f}"
+    out[f"{prefix}.rate_wrist"] = f"{w['rate_guaranteed']:.1f}"
+
+    def rng(lo: float, hi: float) -> str:
+        return f"{lo:.0f}" if round(lo) == round(hi) else f"{lo:.0f}–{hi:.0f}"
+
+    rows = []
+    for j in range(len(a["Y"])):
+        rows.append([
+            str(j + 1), f"{a['y_analytic'][j]:.1f}",
+            f"{a['Y'][j][j]:.1f}", rng(a["rate_joint_min"][j], a["rate_joint_max"][j]),
+            f"{w['Y'][j][j]:.1f}", rng(w["rate_joint_min"][j], w["rate_joint_max"][j]),
+        ])  # fmt: skip
+    wrist = [x for j in (3, 4, 5) for x in (w["rate_joint_min"][j], w["rate_joint_max"][j])]
+    out[f"{prefix}.wrist_rate_min"] = f"{min(wrist):.0f}"
+    out[f"{prefix}.wrist_rate_max"] = f"{max(wrist):.0f}"
+    head = ["joint", "Eq. 21, β = 30: y", "LMI β = 30: Y_ii", "(YM⁻¹)_ii",
+            "LMI β = 30,30,30,10,10,10: Y_ii", "(YM⁻¹)_ii"]  # fmt: skip
+    tables[f"{prefix}.ndob"] = _table(head, rows)
+    dets = d.get("detectors")
+    if dets:
+
+        def band(x: dict[str, Any], j: int) -> str:
+            return f"[{_num(x['lower'][j], 2)}, {_num(x['upper'][j], 2)}]"
+
+        def wrist(x: dict[str, Any]) -> str:
+            w = [max(abs(x["lower"][j]), abs(x["upper"][j])) for j in (3, 4, 5)]
+            return f"±{min(w):.1f}–{max(w):.1f}"
+
+        names = {"kalman": "defaults (Q_tau 1000)"}
+        names.update({f"kalman_{q}": f"identified, Q_tau {q}" for q in (1000, 100, 10)})
+        rows = [[lab, " ".join(band(dets[n], j) for j in range(3)), wrist(dets[n]),
+                 str(dets[n]["n_events"]), f"{dets[n]['first_detection']:.3f} s"]
+                for n, lab in names.items()]  # fmt: skip
+        head = ["Kalman tuning", "bounds joints 1–3 [N m]", "bounds joints 4–6 [N m]",
+                "events", "first detection"]  # fmt: skip
+        tables[f"{prefix}.kalman_detect"] = _table(head, rows)
+        names = {"ndob": "`ndob` (Eq. 21, β = 30)", "ndob_lmi": "`ndob:gain=lmi,beta=30`",
+                 "ndob_lmi_wrist": "`ndob:gain=lmi,beta=[30,30,30,10,10,10]`"}  # fmt: skip
+        rows = [[lab, " ".join(band(dets[n], j) for j in range(3)),
+                 *(band(dets[n], j) for j in (3, 4, 5)), str(dets[n]["n_events"]),
+                 f"{dets[n]['first_detection']:.3f} s"]
+                for n, lab in names.items()]  # fmt: skip
+        head = ["detector", "joints 1–3 [N m]", "joint 4", "joint 5", "joint 6", "events",
+                "first detection"]  # fmt: skip
+        tables[f"{prefix}.ndob_detect"] = _table(head, rows)
+    return out, tables
+
+
+def _arms(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and the table of :func:`measure_arms`' JSON."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    out: dict[str, str] = {f"{prefix}.periods": str(d["periods"])}
+    rows, worst_all = [], []
+    for r in d["runs"]:
+        rc = r["rms_current"]
+        ratio = [a / b for a, b in zip(rc["pc"], rc["truth"], strict=True)]
+        ols = [a / b for a, b in zip(rc["ols"], rc["truth"], strict=True)]
+        err = 100 * (r["drive_gains"][0] / r["true_drive_gains"][0] - 1)
+        worst_all += ratio
+        lab = r["label"]
+        out[f"{prefix}.{lab}.worst"] = f"{max(ratio):.2f}"
+        for j, x in enumerate(ratio, 1):
+            out[f"{prefix}.{lab}.{j}"] = f"{x:.2f}"
+        name = f"{r['robot']} ({_fmt(r['payload_mass'])} kg)"
+        rows.append([name, " ".join(f"{x:.2f}" for x in ratio), f"{max(ratio):.2f}",
+                     f"{max(ols):.2f}", f"{_num(err, 1)} %"])  # fmt: skip
+    out[f"{prefix}.n"] = str(len(d["runs"]))
+    out[f"{prefix}.within110"] = str(sum(float(out[f"{prefix}.{r['label']}.worst"]) <= 1.10
+                                         for r in d["runs"]))  # fmt: skip
+    out[f"{prefix}.min"] = f"{min(worst_all):.2f}"
+    out[f"{prefix}.max"] = f"{max(worst_all):.2f}"
+    head = ["robot (drive-gain payload)", "pc / truth per joint", "worst", "OLS worst",
+            "joint-1 gain error"]  # fmt: skip
+    return out, {f"{prefix}.table": _table(head, rows)}
+
+
+def measure(name: str) -> Path:
+    """Run the program of ``MEASURE[name]`` (minutes to half an hour) and copy its JSON
+    to ``docs/measurements/NAME.json``; ``make doc-numbers`` then updates the documents."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    commands, result, keep = MEASURE[name]
+    with tempfile.TemporaryDirectory(prefix=f"ursafe-{name}-") as tmp:
+        for cmd in commands:
+            argv = [sys.executable, *(a.format(out=tmp) for a in cmd)]
+            subprocess.run(argv, cwd=ROOT, check=True)
+        MEASUREMENTS.mkdir(exist_ok=True)
+        target = MEASUREMENTS / f"{name}.json"
+        shutil.copyfile(Path(tmp) / result, target)
+        for src, dst in keep.items():
+            shutil.copyfile(Path(tmp) / src, ROOT / dst)
+    return target
+
+
+def tables() -> dict[str, str]:
+    """Every generated table by name (``<!--t:NAME-->``)."""
+    return dict(_measurements()[1])
+
+
+# -- Typed-in numbers: a measured-looking number outside the marks ----------------------
+
+#: a number, with an optional ``/N`` and a ``%`` / ``×`` suffix
+_NUMBER = re.compile(
+    r"(?<![\w.−/\\-])[−-]?\d+(?:\.\d+)*(?:/\d+(?:\.\d+)?)?(?:\s?(?:%|×))?(?![\w/])"
+)
+#: what precedes a number that names something instead of measuring it
+_REFERENCE = re.compile(
+    r"(§|\bEqs?\.\s?\(?|\bTables?\s|\bFig(?:ure)?s?\.?\s|\bSection\s|\brelease\s|"
+    r"\bversion\s|\bPolyScope\s|\bISO\s|\bPython\s≥\s|\bv)$"
+)
+
+
+def _blank(m: re.Match[str]) -> str:
+    return "".join("\n" if c == "\n" else " " for c in m.group(0))
+
+
+def prose(text: str) -> str:
+    """``text`` with everything that is not prose blanked, line numbers kept: code
+    (fenced and inline), math, marks and generated tables, comments, link targets."""
+    for pattern in (
+        r"```.*?```",
+        r"\$\$.*?\$\$",
+        TABLE.pattern,
+        MARK.pattern,
+        r"<!--.*?-->",
+        r"`[^`\n]*`",
+        r"\$[^$\n]*\$",
+        r"\]\([^)\n]*\)",
+        r"https?://\S+",
+    ):
+        text = re.sub(pattern, _blank, text, flags=re.S)
+    return text
+
+
+def measured_looking(token: str) -> bool:
+    """A decimal, a percentage, a factor (``×``) or a fraction: what a measurement
+    prints. Integers (joint 3, 200 collisions, 500 Hz) are not checked."""
+    return bool(re.search(r"\d[.]\d|%|×|\d/\d", token)) and not re.fullmatch(
+        r"\d+(?:\.\d+){2,}",
+        token,  # a version, 2.4.5
+    )
+
+
+def _paper_quote(before: str, line: str) -> bool:
+    """The number is in a sentence that names the paper before it (``before``: the prose
+    up to the number), or in a table row labelled as the paper's."""
+    sentence = re.split(r"[.!?](?:\s|$)|\n\s*\n|\|", before)[-1]
+    row_label = line.split("|")[1] if line.lstrip().startswith("|") else ""
+    return "paper" in sentence.lower() or "paper" in row_label.lower()
+
+
+#: ``(document, text around the number, reason)``: numbers that are not measurements
+ALLOWED: list[tuple[str, str, str]] = [
+    ("*", "95 % upper bound", "a confidence level"),
+    ("*", "90 % interval", "a confidence level"),
+    ("*", "90 % Poisson", "a confidence level"),
+    ("*", "1.5 √S", "the super-twisting tuning rule T₁ = 1.5 √S₁ (Garofalo et al.), a constant"),
+    ("*", "1.4826 MAD", "the MAD's consistency constant for a normal σ"),
+    ("cli-conventions.md", "every ~10 % of its work", "the progress-line convention"),
+    ("formats.md", "on a 0.01 s grid", "the limit check's grid, a definition of the field"),
+    ("formats.md", "more than 10× its 99 %", "the outlier rule of the code, a definition"),
+    ("log-format.md", "0.0 if none", "the field's convention"),
+    ("observers.md", "both × 1.1", "the safety factor of ndob_bounds, a constant"),
+    ("observers.md", "to the 0.01 N·m", "the printed precision"),
+    ("observers.md", "0.5772 α", "the Euler–Mascheroni constant"),
+    ("observers.md", "is a 10–30 % error", "the arithmetic of an example (a few N·m of ~10 N)"),
+    ("observers.md", "is a ~10 % error", "the arithmetic of an example (10 cm on 1 m)"),
+    ("observers.md", "(> 5 % of the", "the code's definition of a loaded joint"),
+    ("simulation.md", "hard 0.03, soft 1.5", "the SPEC's documented defaults"),
+    ("model.md", "The base (4.0 kg,", "the URDF's base mass, a literal of the file"),
+    ("model.md", "(0, 0, −9.81) m/s²", "the gravity constant"),
+    ("model.md", "Of the 6 ×", "a shape (6 × columns)"),
+    ("observer-tuning.md", "variance (within 10 %)", "a tolerance of tests/test_tuning.py"),
+    ("observer-tuning.md", "(within 15 %) recovered", "a tolerance of tests/test_tuning.py"),
+    ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
+    ("robots.md", "within 1.30 of", "the bound tests/test_identify_arms.py asserts"),
+    (
+        "robots.md",
+        "30 % of the simulated ones",
+        "the tolerance tests/test_identify_arms.py asserts",
+    ),
+    ("user-guide.md", "0.5 s check points", "the time step of the paper's trajectory file"),
+    ("user-guide.md", "by **5–10 %**", "the paper's advice (§3.4)"),
+]
+
+
+def _allowed(doc: str, context: str) -> bool:
+    return any(d in ("*", doc) and snippet in context for d, snippet, _ in ALLOWED)
+
+
+def unmarked(text: str, doc: str = "") -> list[tuple[int, str, str]]:
+    """``(line, number, line text)`` of every measured-looking number of ``text`` (the
+    document ``doc``) that is neither a mark, in a generated table, a reference (§3.2,
+    Eq. 21, Table 2), in a sentence that quotes the paper, nor in :data:`ALLOWED`."""
+    out = []
+    plain = prose(text)
+    offset = 0
+    for k, line in enumerate(plain.split("\n"), 1):
+        for m in _NUMBER.finditer(line):
+            token = m.group(0)
+            if not measured_looking(token) or _REFERENCE.search(line[: m.start()]):
+                continue
+            rest = line[m.end() :]
+            if ("/" in token and re.match(r"\s?(?:min|h|d)\b", rest)) or (
+                token.endswith(" ×") and re.match(r"\s[A-Za-z0-9]", rest)
+            ):
+                continue  # a rate (1/10 min) or a shape (6 × N), not a measurement
+            if _paper_quote(plain[: offset + m.start()], line):
+                continue
+            if _allowed(doc, " ".join(line[max(0, m.start() - 40) : m.end() + 40].split())):
+                continue
+            out.append((k, token, line.strip()))
+        offset += len(line) + 1
+    return out
+
+
 def values(results: Path | None = None, results_real: Path | None = None) -> dict[str, str]:
     """Every documented value by key, formatted as the documentation prints it."""
     out = dict(_computed())
@@ -418,19 +1410,30 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out.update(_identify_values("real", real))
     out.update(_real_detection_values(real))
     out.update(_ndob_values("real", real))
+    out.update(_pc_vs_ols(results or DOCS / "results", real))
+    out.update(_trajectory_values())
+    out.update(_urdf_tables())
+    measured, tabs = _measurements()
+    out.update(measured)
+    out.update({f"t:{name}": table for name, table in tabs.items()})
     return out
 
 
 def stale(
     text: str, vals: dict[str, str], where: str = "text"
 ) -> list[tuple[str, str, str | None]]:
-    """``(key, written, current)`` of every mark whose value is not the current one."""
-    return [
+    """``(key, written, current)`` of every mark whose value is not the current one
+    (a generated table's key is ``t:NAME``)."""
+    out = [
         (m.group(1), m.group(2), vals.get(m.group(1)))
         for m in MARK.finditer(text)
         if vals.get(m.group(1)) != m.group(2)
         and not (m.group(1).startswith("data.") and m.group(1) not in vals)
     ]
+    for m in TABLE.finditer(text):
+        if vals.get(f"t:{m.group(1)}") != m.group(2):
+            out.append((f"t:{m.group(1)}", m.group(2), vals.get(f"t:{m.group(1)}")))
+    return out
 
 
 def update(text: str, vals: dict[str, str]) -> str:
@@ -438,12 +1441,24 @@ def update(text: str, vals: dict[str, str]) -> str:
     sub: Callable[[re.Match[str]], str] = lambda m: (  # noqa: E731
         f"<!--n:{m.group(1)}-->{vals.get(m.group(1), m.group(2))}<!--/n-->"
     )
-    return MARK.sub(sub, text)
+    table: Callable[[re.Match[str]], str] = lambda m: (  # noqa: E731
+        f"<!--t:{m.group(1)}-->\n{vals.get('t:' + m.group(1), m.group(2))}<!--/t-->"
+    )
+    return TABLE.sub(table, MARK.sub(sub, text))
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ursafe.docnumbers [--check] [FILES]`` (default: docs/*.md, README.md)."""
+    """``python -m ursafe.docnumbers [--check] [FILES]`` (default: docs/*.md, README.md);
+    ``--measure NAME``: rerun one of the one-off measurements first (:data:`MEASURE`)."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if "--measure" in args:
+        k = args.index("--measure")
+        name = args[k + 1] if k + 1 < len(args) else ""
+        if name not in MEASURE:
+            print(f"error: --measure needs one of {', '.join(MEASURE)}", file=sys.stderr)
+            return 2
+        print(f"wrote {measure(name)}", file=sys.stderr)
+        del args[k : k + 2]
     check = "--check" in args
     files = [Path(a) for a in args if a != "--check"] or [
         *sorted(DOCS.glob("*.md")),

@@ -914,7 +914,7 @@ def measure_arms(out: str | Path, periods: int = 6) -> Path:
     """
     from ursafe.config import load_config
     from ursafe.io import write_json
-    from ursafe.pipeline import run_identify
+    from ursafe.workflows.identify import run_identify
 
     out = Path(out)
     runs = []
@@ -967,13 +967,13 @@ def measure_friction(out: str | Path, data: Path | None = None) -> Path:
 
     import numpy as np
 
-    from ursafe.cli.friction import load_signals
     from ursafe.config import load_config
-    from ursafe.estimation.friction import compare_friction
     from ursafe.estimation.model_file import load_model
     from ursafe.io import write_json
     from ursafe.model import load_robot_config
     from ursafe.processing.filtering import ProcessingConfig
+    from ursafe.processing.load import load_signals_rows
+    from ursafe.validation.friction import compare_friction
 
     data = data or data_dir()
     if data is None:
@@ -1007,7 +1007,7 @@ def measure_friction(out: str | Path, data: Path | None = None) -> Path:
         # the static poses never move: keep their samples
         cfg_log = dataclasses.replace(pcfg, trim_rest=False) if len(logs) > 1 else pcfg
         for log in logs:
-            c = compare_friction(robot, models, load_signals(data / log, cfg_log))
+            c = compare_friction(robot, models, load_signals_rows(data / log, cfg_log))
             for m in rms:
                 rms[m].append(c["models"][m]["rms"])
         runs.append({"label": label, "logs": logs,
@@ -1022,7 +1022,7 @@ def _friction(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
     """Values and tables of :func:`measure_friction`'s JSON."""
     if not path.is_file():
         return {}, {}
-    from ursafe.pipeline import PAPER_RMS
+    from ursafe.workflows.paper import PAPER_RMS
 
     d = _read(path)
     hold = d["variants"]["hold"]["comparison"]

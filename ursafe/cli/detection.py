@@ -20,7 +20,19 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, jsonable, load_cli_config, progress, with_robot
+from ursafe.cli.common import handle_errors, jsonable, load_cli_config, progress
+from ursafe.cli.options import (
+    BUILTIN_DEFAULT,
+    config_option,
+    friction_eps_option,
+    json_flag,
+    logs_argument,
+    model_argument,
+    observer_labels_option,
+    output_option,
+    thresholds_option,
+)
+from ursafe.cli.options import read_log as _read_options_log
 from ursafe.errors import InputError
 
 
@@ -38,12 +50,7 @@ def _load_model(path: Path, friction_eps: float | None) -> tuple[Any, Any, Any]:
 
 def _read_log(path: Path) -> Any:
     """Read a log (monkeypatched in tests)."""
-    from ursafe.experiment.importers import load_any_log
-
-    log, notes = load_any_log(path)
-    for line in notes:
-        progress(line)
-    return log
+    return _read_options_log(path)
 
 
 def _same_robot(model_path: Path, log: Any, log_path: Path) -> None:
@@ -59,22 +66,10 @@ def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -
     return resolve_friction_eps(model_path, config, cli)
 
 
-_config_option = click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="TOML config merged over the built-in default ([observers], [thresholds], [detection]).",
+_config_option = config_option(
+    "[observers], [thresholds], [detection]", over=BUILTIN_DEFAULT, name="config_path"
 )
-_config_option = with_robot(_config_option)
-_eps_option = click.option(
-    "--friction-eps",
-    type=float,
-    default=None,
-    metavar="RAD/S",
-    help="Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: model.json, then config.",
-)
+_eps_option = friction_eps_option()
 
 
 def _finite(ctx, param, value):  # noqa: ARG001 - click callback signature
@@ -96,14 +91,8 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
 
 
 @click.command("thresholds")
-@click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
-@click.argument(
-    "logs",
-    metavar="FREE.h5 [FREE2.h5 ...]",
-    nargs=-1,
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-)
+@model_argument()
+@logs_argument("FREE.h5 [FREE2.h5 ...]")
 @click.option(
     "--observer",
     "observers",
@@ -158,16 +147,10 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
     help="Phases per block of the false-alarm fit (--block = the task period): one fit per "
     "phase of the task. Default [thresholds] false_alarm_phases (1).",
 )
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Output thresholds JSON.",
-)
+@output_option("Output thresholds JSON.")
 @_eps_option
 @_config_option
-@click.option("--json", "as_json", is_flag=True, help="Also print the thresholds as JSON.")
+@json_flag("Also print the thresholds as JSON.")
 @click.option(
     "--allow-outliers",
     is_flag=True,
@@ -270,28 +253,10 @@ def thresholds_cmd(
 
 
 @click.command("detect")
-@click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
-@click.argument(
-    "log_paths",
-    metavar="LOG.h5 [LOG.h5 ...]",
-    nargs=-1,
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-)
-@click.option(
-    "--thresholds",
-    "thresholds_path",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Thresholds JSON (ursafe thresholds).",
-)
-@click.option(
-    "--observer",
-    "observers",
-    multiple=True,
-    metavar="LABEL",
-    help="Detector of the thresholds file to run (repeatable). Default: all of them.",
-)
+@model_argument()
+@logs_argument("LOG.h5 [LOG.h5 ...]", name="log_paths")
+@thresholds_option("Thresholds JSON (ursafe thresholds).")
+@observer_labels_option()
 @click.option(
     "--dual",
     "duals",
@@ -300,7 +265,7 @@ def thresholds_cmd(
     help="Report a dual detector (repeatable): two labels of the thresholds file, firing at "
     "the first detection of either. Default: the file's dual list, then [detection] dual.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+@json_flag("Print the report as JSON on stdout.")
 @click.option(
     "--plot",
     "plot_path",

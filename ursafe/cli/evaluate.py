@@ -9,19 +9,17 @@ from pathlib import Path
 import click
 
 from ursafe.cli.common import handle_errors, load_cli_config, progress, robot_option
+from ursafe.cli.options import BUILTIN_DEFAULT, config_option, json_flag, output_option
 from ursafe.errors import InputError
 
 
 @click.command("evaluate")
 @robot_option
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="TOML config merged over the built-in default ([evaluate], [simulation], "
-    "[observers], [thresholds], [detection]).",
+@config_option(
+    "[evaluate], [simulation], [observers], [thresholds], [detection]",
+    over=BUILTIN_DEFAULT,
+    name="config_path",
+    robot=False,
 )
 @click.option(
     "--model",
@@ -71,13 +69,10 @@ from ursafe.errors import InputError
     default=None,
     help="Threshold kind of detectors without an @kind suffix (default [thresholds] kind).",
 )
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    required=True,
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Output folder: summary.json, report.md, detection_rate.png, delay.png, thresholds/.",
+@output_option(
+    "Output folder: summary.json, report.md, detection_rate.png, delay.png, thresholds/.",
+    folder=True,
+    name="outdir",
 )
 @click.option(
     "--false-alarm-rate",
@@ -88,7 +83,7 @@ from ursafe.errors import InputError
     "margin rule; needs [evaluate] free_runs >= 10 (or block). Default [evaluate] "
     "false_alarm_rate.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the results table as JSON.")
+@json_flag("Print the results table as JSON.")
 @handle_errors
 def evaluate_cmd(
     config_path: Path | None,

@@ -8,25 +8,11 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import (
-    emit_json,
-    handle_errors,
-    json_option,
-    load_cli_config,
-    progress,
-    with_robot,
-)
+from ursafe.cli.common import emit_json, handle_errors, json_option, load_cli_config, progress
+from ursafe.cli.options import FILE, config_option, output_option
 
-PATH = click.Path(dir_okay=False, path_type=Path)
-EXISTING = click.Path(dir_okay=False, path_type=Path)
-CONFIG = click.option(
-    "-c",
-    "--config",
-    type=EXISTING,
-    default=None,
-    help="TOML config merged over configs/ur10e.toml.",
-)
-CONFIG = with_robot(CONFIG)
+EXISTING = FILE  # a file given on the command line (click checks it is not a folder)
+CONFIG = config_option()
 
 
 def _signals(path: Path, cfg: dict, payload_mass: float = 0.0):
@@ -42,7 +28,7 @@ def _cfg(config):
 
 @click.command("process")
 @click.argument("raw", type=EXISTING)
-@click.option("-o", "--output", type=PATH, required=True, help="Processed HDF5 log.")
+@output_option("Processed HDF5 log.")
 @CONFIG
 @click.option(
     "--rows",
@@ -129,7 +115,7 @@ def process_cmd(raw: Path, output: Path, config, rows, payload_mass, as_json) ->
     " Default: [estimation] fixed_drive_gains.",
 )
 @click.option("--no-prior", is_flag=True, help="Every gain from the data (the paper's method).")
-@click.option("-o", "--output", type=PATH, required=True, help="gains.json")
+@output_option("gains.json")
 @CONFIG
 @json_option("the gains, their standard deviations and the variants")
 @handle_errors
@@ -250,7 +236,7 @@ def _config_com(cfg):
     help="LMI of the pc method: Eq. (8) physical or Eq. (7) semi-physical"
     " (default: [estimation] consistency of the config, physical).",
 )
-@click.option("-o", "--output", type=PATH, required=True, help="model.json")
+@output_option("model.json")
 @CONFIG
 @json_option("the estimate's summary (cond, base parameters, consistency)")
 @handle_errors
@@ -363,7 +349,7 @@ def _processing_of(log) -> dict | None:
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 @click.option(
     "--plot",
-    type=PATH,
+    type=FILE,
     default=None,
     metavar="FILE.png",
     help="Figure like the paper's Fig. 2 (PNG).",

@@ -17,7 +17,16 @@ from typing import Any
 import click
 import numpy as np
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress, with_robot
+from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.options import (
+    BUILTIN_DEFAULT,
+    config_option,
+    friction_eps_option,
+    json_flag,
+    logs_argument,
+    model_argument,
+    output_option,
+)
 from ursafe.errors import InputError
 
 
@@ -52,15 +61,10 @@ def _one_or_all(vals: list[float] | None, what: str) -> float | list[float] | No
     return vals[0] if len(vals) == 1 else vals
 
 
-_config_option = click.option(
-    "-c",
-    "--config",
-    "config_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="TOML config merged over the built-in default ([processing], [observers], [trajectory]).",
+_config_option = config_option(
+    "[processing], [observers], [trajectory]", over=BUILTIN_DEFAULT, name="config_path"
 )
-_config_option = with_robot(_config_option)
+_json = json_flag("Print the result as JSON (stdout).")
 
 
 def _g(x: float) -> str:
@@ -73,20 +77,10 @@ def tune() -> None:
 
 
 @tune.command("kalman")
-@click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
-@click.argument(
-    "logs",
-    metavar="JOINTWISE1 [JOINTWISE2 ...]",
-    nargs=-1,
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-)
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Write the [observers.kalman] TOML block here (usable as -c config).",
+@model_argument()
+@logs_argument("JOINTWISE1 [JOINTWISE2 ...]")
+@output_option(
+    "Write the [observers.kalman] TOML block here (usable as -c config).", required=False
 )
 @click.option(
     "--q-tau",
@@ -132,15 +126,9 @@ def tune() -> None:
     metavar="RAD/S",
     help="Slowest constant-velocity segment (default 0.05 rad/s).",
 )
-@click.option(
-    "--friction-eps",
-    type=float,
-    default=None,
-    metavar="RAD/S",
-    help="Smooth the Coulomb sign as tanh(qd/eps) (0 = sign). Default: model.json, then config.",
-)
+@friction_eps_option()
 @_config_option
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON (stdout).")
+@_json
 @handle_errors
 def tune_kalman_cmd(
     model_path: Path,
@@ -255,7 +243,7 @@ def tune_kalman_cmd(
 
 
 @tune.command("ndob")
-@click.argument("model_path", metavar="MODEL.json", type=click.Path(dir_okay=False, path_type=Path))
+@model_argument()
 @click.option(
     "--beta",
     default=None,
@@ -289,7 +277,7 @@ def tune_kalman_cmd(
     help="Sampled configurations (default [observers.ndob] bound_samples).",
 )
 @_config_option
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON (stdout).")
+@_json
 @handle_errors
 def tune_ndob_cmd(
     model_path: Path,

@@ -36,10 +36,6 @@ from ursafe.cli.options import read_log as _read_options_log
 from ursafe.errors import InputError
 
 
-def _config(path: Path | None) -> dict[str, Any]:
-    return load_cli_config(path)
-
-
 def _load_model(path: Path, friction_eps: float | None) -> tuple[Any, Any, Any]:
     """``(model, drive_gains, pi)`` of ``model.json`` (monkeypatched in tests)."""
     from ursafe.estimation.model_file import load_model
@@ -57,13 +53,6 @@ def _same_robot(model_path: Path, log: Any, log_path: Path) -> None:
     from ursafe.estimation.model_file import check_log_robot
 
     check_log_robot(model_path, log, str(log_path))
-
-
-def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float | None:
-    """See :func:`ursafe.estimation.model_file.resolve_friction_eps` (None = sign)."""
-    from ursafe.estimation.model_file import resolve_friction_eps
-
-    return resolve_friction_eps(model_path, config, cli)
 
 
 _config_option = config_option(
@@ -190,7 +179,7 @@ def thresholds_cmd(
     from ursafe.detection.thresholds_fit import build_thresholds
     from ursafe.io import write_json
 
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     settings = DetectionSettings.from_config(
         config,
         margin=margin,
@@ -204,7 +193,9 @@ def thresholds_cmd(
     if allow_outliers:
         settings = settings.replace(outlier_ratio=None)
     specs, dual_pairs = settings.threshold_detectors(observers, duals)
-    eps = _friction_eps(friction_eps, model_path, config)
+    from ursafe.estimation.model_file import resolve_friction_eps
+
+    eps = resolve_friction_eps(model_path, config, friction_eps)
     model, gains, pi = _load_model(model_path, eps)
     loaded = []
     for p in logs:
@@ -327,7 +318,7 @@ def detect_cmd(
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.thresholds_file import read_thresholds
 
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     settings = DetectionSettings.from_config(
         config, merge_gap=merge_gap, warmup=warmup, tolerance=tolerance
     )

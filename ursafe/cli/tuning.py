@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import click
 import numpy as np
@@ -28,17 +27,6 @@ from ursafe.cli.options import (
     output_option,
 )
 from ursafe.errors import InputError
-
-
-def _config(path: Path | None) -> dict[str, Any]:
-    return load_cli_config(path)
-
-
-def _friction_eps(cli: float | None, model_path: Path, config: dict[str, Any]) -> float | None:
-    """See :func:`ursafe.estimation.model_file.resolve_friction_eps` (None = sign)."""
-    from ursafe.estimation.model_file import resolve_friction_eps
-
-    return resolve_friction_eps(model_path, config, cli)
 
 
 def _floats(text: str | None, what: str) -> list[float] | None:
@@ -163,7 +151,7 @@ def tune_kalman_cmd(
     from ursafe.observers.kalman_tuning import config_fallback, tune_kalman
     from ursafe.processing.filtering import ProcessingConfig
 
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     qt = _one_or_all(_floats(q_tau, "--q-tau"), "--q-tau")
     settings = KalmanTuningSettings(current="filtered" if filtered_current else "raw")
     settings = settings.with_overrides(
@@ -173,7 +161,9 @@ def tune_kalman_cmd(
         min_velocity=min_velocity,
     )
     proc = ProcessingConfig.from_dict(config.get("processing"))
-    eps = _friction_eps(friction_eps, model_path, config)
+    from ursafe.estimation.model_file import resolve_friction_eps
+
+    eps = resolve_friction_eps(model_path, config, friction_eps)
     mf = load_model(model_path)
     model, gains = mf.dynamics(eps), mf.drive_gains
     loaded = []
@@ -305,7 +295,7 @@ def tune_ndob_cmd(
 
     if (beta is None) == (gamma is None):
         raise InputError("tune ndob: give --beta (per-joint rates) or --gamma (Eq. 20's Gamma)")
-    config = _config(config_path)
+    config = load_cli_config(config_path)
     b = _floats(beta, "--beta")
     g = _floats(gamma, "--gamma")
     d = observer_defaults("ndob", config)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -134,3 +135,23 @@ def model_tip(cfg: dict[str, Any]) -> str | None:
     """``[model] tip``: the link the chain ends at (None: the URDF's default tip)."""
     tip = str(cfg.get("model", {}).get("tip") or "")
     return tip or None
+
+
+def number_pair(value: Any, where: str, positive: bool = True) -> tuple[float, float]:
+    """A ``[min, max]`` range from a config (``where`` names the key in errors).
+
+    Raises
+    ------
+    InputError
+        Not two finite numbers with ``min <= max`` (and ``min > 0`` when ``positive``).
+    """
+    from ursafe.errors import InputError
+
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: expected [min, max], got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0 or not positive)):
+        bound = "0 < min <= max" if positive else "min <= max"
+        raise InputError(f"{where}: expected {bound}, got {value!r}")
+    return lo, hi

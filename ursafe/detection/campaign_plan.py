@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 
+from ursafe.config import number_pair
 from ursafe.errors import InputError
 
 __all__ = [
@@ -85,16 +86,6 @@ DEFAULT_DETECTORS = (
     "ur",
 )
 DEFAULT_DUAL = ("ndob,ndob:beta=5", "bandpass,ndob:beta=5")
-
-
-def _pair(value: Any, name: str, positive: bool = True) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise InputError(f"[evaluate] {name}: expected [min, max], got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0 or not positive)):
-        raise InputError(f"[evaluate] {name}: expected 0 < min <= max, got {value!r}")
-    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -165,7 +156,7 @@ class CampaignSettings:
         if not 0 <= float(self.hard_fraction) <= 1:
             raise InputError(f"{w} hard_fraction must be in [0, 1], got {self.hard_fraction!r}")
         for name in ("hard_force", "soft_force", "hard_duration", "soft_duration"):
-            object.__setattr__(self, name, _pair(getattr(self, name), name))
+            object.__setattr__(self, name, number_pair(getattr(self, name), f"[evaluate] {name}"))
         try:
             links = tuple(int(v) for v in self.links)
         except (TypeError, ValueError):

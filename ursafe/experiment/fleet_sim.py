@@ -41,21 +41,12 @@ from typing import Any
 
 import numpy as np
 
+from ursafe.config import number_pair
 from ursafe.errors import InputError
 
 __all__ = ["FleetSimSettings", "SimulatedFleet", "simulate_fleet", "write_manifest_toml"]
 
 _PERTURBED = ("rotor_inertia", "viscous", "coulomb", "offset", "drive_gains")
-
-
-def _pair(value: Any, name: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(x) for x in value)
-    except (TypeError, ValueError):
-        raise InputError(f"[simulate_fleet] {name}: expected [low, high], got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-        raise InputError(f"[simulate_fleet] {name}: expected 0 < low <= high, got {value!r}")
-    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -149,8 +140,12 @@ class FleetSimSettings:
             )
         if not 0 <= self.hard_fraction <= 1:
             raise InputError(f"{w} hard_fraction must be in [0, 1], got {self.hard_fraction}")
-        object.__setattr__(self, "hard_force", _pair(self.hard_force, "hard_force"))
-        object.__setattr__(self, "soft_force", _pair(self.soft_force, "soft_force"))
+        object.__setattr__(
+            self, "hard_force", number_pair(self.hard_force, "[simulate_fleet] hard_force")
+        )
+        object.__setattr__(
+            self, "soft_force", number_pair(self.soft_force, "[simulate_fleet] soft_force")
+        )
         links = tuple(int(x) for x in self.links)
         if not links or any(not 1 <= x <= 7 for x in links):
             raise InputError(f"{w} links must be a non-empty list of 1..7, got {self.links!r}")

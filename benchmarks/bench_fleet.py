@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 from ursafe.config import load_config
-from ursafe.experiment.fleet_sim import FleetSimSettings, simulate_fleet, write_manifest_toml
+from ursafe.workflows.fleet_sim import FleetSimSettings, simulate_fleet, write_manifest_toml
 from ursafe.fleet import DetectOptions, FleetSettings, read_manifest, run_fleet
 
 

@@ -1,5 +1,5 @@
 """CLI commands for fleets (thin layer over :mod:`ursafe.fleet` and
-:mod:`ursafe.experiment.fleet_sim`).
+:mod:`ursafe.workflows.fleet_sim`).
 
 ``ursafe fleet MANIFEST -o OUTDIR [--scheduler ADDRESS | --workers N | --serial]``
 replays every log of a fleet manifest through ``detect`` on a Dask cluster;
@@ -220,7 +220,7 @@ def simulate_fleet_cmd(
     seeded collision schedule of its own; DIR/manifest.toml lists them, so
     `ursafe fleet DIR/manifest.toml -o OUT` runs at once. Settings: [simulate_fleet].
     """
-    from ursafe.experiment.fleet_sim import FleetSimSettings, simulate_fleet
+    from ursafe.workflows.fleet_sim import FleetSimSettings, simulate_fleet
 
     config = load_cli_config(config_path)
     settings = FleetSimSettings.from_config(

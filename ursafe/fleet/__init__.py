@@ -4,7 +4,7 @@
 worker runs), :mod:`~ursafe.fleet.execute` (tasks, the Dask client),
 :mod:`~ursafe.fleet.report` (the tables, summary and plot),
 :mod:`~ursafe.fleet.workflow` (:func:`run_fleet`, :func:`write_fleet`).
-The synthetic fleet of ``ursafe simulate-fleet`` is :mod:`ursafe.experiment.fleet_sim`.
+The synthetic fleet of ``ursafe simulate-fleet`` is :mod:`ursafe.workflows.fleet_sim`.
 """
 
 from ursafe.fleet.manifest import Manifest, read_manifest

@@ -91,7 +91,7 @@ def _resolve(base: Path, value: str) -> str:
 def _check_start(where: str, start: Any) -> str | None:
     if start is None or start == "":
         return None
-    from ursafe.experiment.fleet_sim import start_time
+    from ursafe.workflows.fleet_sim import start_time
 
     try:
         return start_time(str(start)).isoformat()

@@ -398,7 +398,7 @@ def _log_start(log: Any) -> str | None:
     if not value:
         return None
     from ursafe.errors import InputError
-    from ursafe.experiment.fleet_sim import start_time
+    from ursafe.workflows.fleet_sim import start_time
 
     try:
         return start_time(str(value)).isoformat()

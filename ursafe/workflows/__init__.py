@@ -11,7 +11,9 @@
   the paper's published values in :mod:`~ursafe.workflows.paper`);
 * :mod:`~ursafe.workflows.evaluate` -- ``ursafe evaluate``: the Monte Carlo collision
   campaign on the simulator (its plan in :mod:`ursafe.detection.campaign_plan`), results,
-  report and plots in :mod:`~ursafe.workflows.evaluate_report`.
+  report and plots in :mod:`~ursafe.workflows.evaluate_report`;
+* :mod:`~ursafe.workflows.fleet_sim` -- ``ursafe simulate-fleet``: a synthetic fleet
+  (simulated arms, each with its logs, ``model.json`` and ``thresholds.json``).
 
 Shared file resolution and Markdown helpers are in :mod:`~ursafe.workflows.common`.
 No workflow reads an environment variable: the folder of recorded logs is the

@@ -29,8 +29,8 @@ import time
 from pathlib import Path
 
 from ursafe.config import load_config
-from ursafe.workflows.fleet_sim import FleetSimSettings, simulate_fleet, write_manifest_toml
 from ursafe.fleet import DetectOptions, FleetSettings, read_manifest, run_fleet
+from ursafe.workflows.fleet_sim import FleetSimSettings, simulate_fleet, write_manifest_toml
 
 
 def _env(name: str, default: float) -> float:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ursafe.detection.settings import DetectionSettings
 from ursafe.errors import (
     EXIT_BAD_INPUT,
     EXIT_COLLISION,
@@ -52,37 +53,28 @@ STATUS = {0: "clear", 1: "collision", 3: "not evaluated"}
 
 @dataclass(frozen=True)
 class DetectOptions:
-    """The settings of ``ursafe detect`` that a fleet replay uses (``[detection]``).
+    """The settings of ``ursafe detect`` that a fleet replay uses.
 
-    ``friction_eps``: None = the thresholds file's (as ``detect`` without
-    ``--friction-eps``); 0 = sign. ``config_dual``: the config's dual detectors,
+    ``detection``: the ``[detection]`` settings (:class:`DetectionSettings`, one place for
+    their defaults). ``friction_eps``: None = the thresholds file's (as ``detect``
+    without ``--friction-eps``); 0 = sign. ``config_dual``: the config's dual detectors,
     used for a thresholds file without its own ``dual`` list (as ``detect``).
     """
 
-    merge_gap: float = 0.2
-    warmup: float = 1.0
-    tolerance: float = 0.5
-    min_samples: int = 3
+    detection: DetectionSettings = field(default_factory=DetectionSettings)
     labels: tuple[str, ...] = ()
     friction_eps: float | None = None
     config_dual: tuple[tuple[str, str], ...] = ()
-    min_coverage: float = 0.9
-    max_gap_samples: int = 5
 
     @classmethod
     def from_config(cls, config: dict[str, Any], **overrides: Any) -> DetectOptions:
-        """Options from ``[detection]`` (the defaults of ``ursafe detect``)."""
-        from ursafe.detection.settings import DetectionSettings
+        """Options from the config (the defaults of ``ursafe detect``); ``overrides``
+        (``labels``, ``friction_eps``) that are not None win."""
         from ursafe.detection.specs import parse_dual
 
         ds = DetectionSettings.from_config(config)
         values: dict[str, Any] = {
-            "min_coverage": ds.min_coverage,
-            "max_gap_samples": ds.max_gap_samples,
-            "merge_gap": ds.merge_gap,
-            "warmup": ds.warmup,
-            "tolerance": ds.tolerance,
-            "min_samples": ds.min_samples,
+            "detection": ds,
             "config_dual": tuple(tuple(parse_dual(d)) for d in ds.dual),
         }
         values.update({k: v for k, v in overrides.items() if v is not None})
@@ -233,19 +225,10 @@ def replay_group(
     reports : per log, the report dict or the exception. replay : the function used.
     """
     from ursafe.detection import engine
-    from ursafe.detection.settings import DetectionSettings
 
-    settings = DetectionSettings(
-        merge_gap=options.merge_gap,
-        warmup=options.warmup,
-        tolerance=options.tolerance,
-        min_samples=options.min_samples,
-        min_coverage=options.min_coverage,
-        max_gap_samples=options.max_gap_samples,
-    )
     kwargs: dict[str, Any] = {
         "labels": list(options.labels) or None,
-        "settings": settings,
+        "settings": options.detection,
         "pi": pi,
         "combos": combos,
     }

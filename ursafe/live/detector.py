@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
-from ursafe.detection.bounds import Thresholds
+from ursafe.detection.bounds import DynamicThresholds, Thresholds
 from ursafe.detection.events import Event
+from ursafe.detection.settings import DetectionSettings
 from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
 from ursafe.observers import Observer, make_observer
@@ -66,7 +67,8 @@ class LiveDetector:
     thresholds : :func:`~ursafe.detection.thresholds_file.read_thresholds` result.
     labels : detectors to run (default: every non-baseline detector of the file, and
         the thresholded Eq. 38 baseline when ``baseline``).
-    merge_gap, warmup, min_samples : as ``ursafe detect`` (the ``[detection]`` config).
+    merge_gap, warmup, min_samples : as ``ursafe detect`` (the ``[detection]`` config);
+        None: :class:`~ursafe.detection.settings.DetectionSettings`'s defaults.
     """
 
     def __init__(
@@ -75,11 +77,15 @@ class LiveDetector:
         gains: np.ndarray,
         thresholds: dict[str, Any],
         labels: Sequence[str] | None = None,
-        merge_gap: float = 0.2,
-        warmup: float = 1.0,
-        min_samples: int = 1,
+        merge_gap: float | None = None,
+        warmup: float | None = None,
+        min_samples: int | None = None,
         baseline: bool = False,
     ) -> None:
+        d = DetectionSettings()
+        merge_gap = d.merge_gap if merge_gap is None else merge_gap
+        warmup = d.warmup if warmup is None else warmup
+        min_samples = d.min_samples if min_samples is None else min_samples
         dets: dict[str, Thresholds] = thresholds["detectors"]
         where = thresholds.get("_path", "thresholds")
         if labels:
@@ -180,7 +186,7 @@ class LiveDetector:
     @staticmethod
     def _bounds(c: _Channel, qd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         th = c.th
-        if th.kind != "dynamic":
+        if not isinstance(th, DynamicThresholds):
             return th.lower, th.upper
         assert th.coef_lower is not None and th.coef_upper is not None
         wc = np.full(qd.shape, float(th.qdd_cutoff))

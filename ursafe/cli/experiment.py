@@ -154,7 +154,7 @@ def simulate_cmd(
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.model import load_robot_config
-    from ursafe.trajectory.workflow import load_reference
+    from ursafe.trajectory.design import load_reference
 
     specs = [parse_collision(s) for s in collisions]
     cfg = load_cli_config(config)

@@ -31,7 +31,7 @@ SEED_OPT = click.option(
 
 def _section(config: Path | None) -> tuple[dict[str, Any], dict[str, Any], str]:
     """The config, its [trajectory] section and how errors name the section."""
-    from ursafe.trajectory.workflow import trajectory_section
+    from ursafe.trajectory.design import trajectory_section
 
     cfg = load_cli_config(config)
     return cfg, trajectory_section(cfg, config), f"{config or 'configs/ur10e.toml'}: [trajectory]"
@@ -80,7 +80,7 @@ def optimize_cmd(
 ) -> None:
     """Minimise cond(W_b) (or -log det) subject to the joint limits; write the JSON file."""
     from ursafe.trajectory.fileformat import save_trajectory
-    from ursafe.trajectory.workflow import optimize_from_config, unusable_reason
+    from ursafe.trajectory.design import optimize_from_config, unusable_reason
 
     cfg, sec, where = _section(config)
     res = optimize_from_config(
@@ -124,7 +124,7 @@ def optimize_cmd(
 @handle_errors
 def sweep_cmd(harm, periods, restarts, seed, config, output, as_json) -> None:
     """The paper's grid T x N: optimise every cell and write a summary table."""
-    from ursafe.trajectory.workflow import SweepSettings, sweep
+    from ursafe.trajectory.design import SweepSettings, sweep
 
     cfg, sec, where = _section(config)
     settings = SweepSettings.from_config(
@@ -156,7 +156,7 @@ def show_cmd(
     """Check a trajectory on a 0.01 s grid against its limits and print cond(W_b)."""
     from ursafe.trajectory.fileformat import load_trajectory
     from ursafe.trajectory.limits import check_trajectory
-    from ursafe.trajectory.workflow import design_limits, trajectory_cond
+    from ursafe.trajectory.design import design_limits, trajectory_cond
 
     if output is not None:
         if plot is not None:
@@ -211,7 +211,7 @@ def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
     """Write a URScript program running the trajectory in velocity mode (speedj)."""
     from ursafe.io import write_text
     from ursafe.trajectory.fileformat import load_trajectory
-    from ursafe.trajectory.workflow import check_physical, design_limits, urscript_program
+    from ursafe.trajectory.design import check_physical, design_limits, urscript_program
 
     cfg, sec, where = _section(config)
     traj = load_trajectory(file)
@@ -236,7 +236,7 @@ def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
 def import_cmd(file: Path, output: Path, config: Path | None, as_json: bool) -> None:
     """Import one of the paper's .mat trajectories (a, b, c_pol, traj_par) as JSON."""
     from ursafe.trajectory.fileformat import save_trajectory
-    from ursafe.trajectory.workflow import import_paper_trajectory
+    from ursafe.trajectory.design import import_paper_trajectory
 
     cfg, sec, _ = _section(config)
     imp = import_paper_trajectory(file, cfg, sec)

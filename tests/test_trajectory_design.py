@@ -1,4 +1,4 @@
-"""The trajectory stage from a config (ursafe.trajectory.workflow), without the CLI."""
+"""The trajectory stage from a config (ursafe.trajectory.design), without the CLI."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from ursafe.config import load_config
 from ursafe.errors import InputError
 from ursafe.trajectory import Limits, Trajectory, check_trajectory, save_trajectory
-from ursafe.trajectory.workflow import (
+from ursafe.trajectory.design import (
     MAX_COND,
     SweepSettings,
     design_limits,

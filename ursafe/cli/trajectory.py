@@ -79,8 +79,8 @@ def optimize_cmd(
     harmonics, period, objective, seed, restarts, workers, time_budget, config, output, as_json
 ) -> None:
     """Minimise cond(W_b) (or -log det) subject to the joint limits; write the JSON file."""
-    from ursafe.trajectory.fileformat import save_trajectory
     from ursafe.trajectory.design import optimize_from_config, unusable_reason
+    from ursafe.trajectory.fileformat import save_trajectory
 
     cfg, sec, where = _section(config)
     res = optimize_from_config(
@@ -154,9 +154,9 @@ def show_cmd(
     file: Path, plot: Path | None, output: Path | None, as_json: bool, config: Path | None
 ) -> None:
     """Check a trajectory on a 0.01 s grid against its limits and print cond(W_b)."""
+    from ursafe.trajectory.design import design_limits, trajectory_cond
     from ursafe.trajectory.fileformat import load_trajectory
     from ursafe.trajectory.limits import check_trajectory
-    from ursafe.trajectory.design import design_limits, trajectory_cond
 
     if output is not None:
         if plot is not None:
@@ -210,8 +210,8 @@ def show_cmd(
 def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
     """Write a URScript program running the trajectory in velocity mode (speedj)."""
     from ursafe.io import write_text
-    from ursafe.trajectory.fileformat import load_trajectory
     from ursafe.trajectory.design import check_physical, design_limits, urscript_program
+    from ursafe.trajectory.fileformat import load_trajectory
 
     cfg, sec, where = _section(config)
     traj = load_trajectory(file)
@@ -235,8 +235,8 @@ def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
 @handle_errors
 def import_cmd(file: Path, output: Path, config: Path | None, as_json: bool) -> None:
     """Import one of the paper's .mat trajectories (a, b, c_pol, traj_par) as JSON."""
-    from ursafe.trajectory.fileformat import save_trajectory
     from ursafe.trajectory.design import import_paper_trajectory
+    from ursafe.trajectory.fileformat import save_trajectory
 
     cfg, sec, _ = _section(config)
     imp = import_paper_trajectory(file, cfg, sec)

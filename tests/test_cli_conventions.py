@@ -297,6 +297,7 @@ JSON_NOT_RUN = {
     "tune kalman": "needs single-joint runs",
     "evaluate": "a Monte Carlo campaign",
     "identify": "the whole identification",
+    "crossval": "an identification per fold; its --json is run by tests/test_crossval.py (slow)",
     "run": "the whole road",
     "reproduce": "the paper's figures",
     "reproduce-real": "the paper's figures on the real logs",

@@ -22,6 +22,7 @@ every fold: the RMS of the union of the samples, not the mean of the RMS.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError
+from ursafe.progress import eta
 
 #: label of the reference model in the tables
 REFERENCE = "published"
@@ -336,9 +338,11 @@ def leave_one_run_out(
     folds: list[Fold] = []
     models_seen: list[str] = []
     pool: dict[str, dict[str, list]] = {"held-out": {}, "validation": {}}
+    t0 = time.perf_counter()
     for k, out in enumerate(names):
         train = [n for n in names if n != out]
-        say(f"fold {k + 1}/{len(names)}: fit on {', '.join(train)}; {out} held out")
+        when = f" ({eta(k, len(names), time.perf_counter() - t0)})" if k else ""
+        say(f"  fold {k + 1}/{len(names)}: fit on {', '.join(train)}; {out} held out{when}")
         models = fit(robot, base, [sig[n] for n in train], gains, s, train)
         if not models:
             raise InputError("the fit of a fold returned no model")

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ursafe.errors import InputError
+from ursafe.progress import Steps
 from ursafe.validation.crossval import (
     CrossValidation,
     CrossValSettings,
@@ -25,6 +26,13 @@ from ursafe.validation.crossval import (
     pair_drive_gains,
     process_logs,
 )
+
+#: the stages of :func:`crossval_from_config`
+STAGES = [
+    "drive gains from the unloaded / loaded pair",
+    "loading the identification, validation and single-joint runs",
+    "leave-one-run-out folds",
+]
 
 
 def _entries(ident: dict[str, Any], name: str) -> list[str]:
@@ -87,7 +95,8 @@ def crossval_from_config(
     robot = load_robot_config(cfg)
     base = robot.base(settings.base_seed, settings.base_samples)
     payload = float(ident.get("payload_mass", 2.805))
-    progress("drive gains from the unloaded / loaded pair")
+    steps = Steps(STAGES, progress, "crossval ")
+    steps.next(STAGES[0])
     (un,), (ld,) = _entries(ident, "unloaded"), _entries(ident, "loaded")
     pu, pl = _path(un, data_dir), _path(ld, data_dir)
     com = ident.get("payload_com") or None
@@ -102,6 +111,7 @@ def crossval_from_config(
         [float(x) for x in com] if com else None,
         progress,
     )
+    steps.next(STAGES[1])
     own = _entries(ident, "identification")
     own_path = _path(own[0], data_dir).resolve() if len(own) == 1 else None
     run_paths = [Path(r) for r in runs] if runs else default_runs(data_dir)
@@ -122,8 +132,8 @@ def crossval_from_config(
     for j in ident.get("jointwise", []) or []:
         p = _path(str(j), data_dir)
         jw[p.name] = _load(p)
-    progress(f"processing {len(jw)} single-joint run(s)" if jw else "no single-joint runs")
     jsig = process_logs(jw, settings) if jw else None
+    steps.next(STAGES[2], f"({len(run_logs)} folds)")
     cv = leave_one_run_out(
         robot,
         run_logs,

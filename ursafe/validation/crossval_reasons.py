@@ -16,6 +16,10 @@ with the two RMS values:
   the samples where the joint stands still (the friction a velocity model cannot know);
 * **outside the fit's range**: the run moves the joint faster than any of the runs
   the fold was fitted on;
+* **an offset**: the error's mean carries a quarter or more of its square (a constant
+  current neither the friction's ``f0`` nor gravity accounts for);
+* **a slow error**: most of the squared error varies slower than ``SLOW_HZ``: the
+  posture-dependent part of the model (gravity, the mass parameters), not the dynamics;
 * **the same error**: the two models' errors on the joint are nearly the same signal
   (correlation above 0.9): what is left is neither model's, noise or an effect
   neither model has;
@@ -33,6 +37,10 @@ MOST = 0.5
 RANGE_MARGIN = 1.1
 #: a correlation of the two models' errors above this: the same error
 SAME = 0.9
+#: an offset carrying this share of the squared error is named
+OFFSET = 0.25
+#: below this frequency [Hz] an error is "slow" (posture, not motion)
+SLOW_HZ = 0.5
 
 
 def noise_floor(log, settings) -> np.ndarray:
@@ -52,6 +60,16 @@ def noise_floor(log, settings) -> np.ndarray:
     fs = sampling_rate(np.asarray(log.t))
     fc = ProcessingConfig.from_dict(settings.processing).current_cutoff
     return sigma * np.sqrt(min(1.0, 2.0 * fc / fs))
+
+
+def _slow_share(e: np.ndarray, t: np.ndarray) -> float:
+    """Share of ``sum(e**2)`` in the part of ``e`` below :data:`SLOW_HZ` (0 if too short)."""
+    from ursafe.processing.filtering import lowpass, sampling_rate
+
+    if e.size < 64:
+        return 0.0
+    low = lowpass(e - e.mean(), sampling_rate(t), SLOW_HZ, 2, "error") + e.mean()
+    return float(np.sum(low**2) / max(np.sum(e**2), 1e-300))
 
 
 def diagnose(
@@ -95,6 +113,18 @@ def diagnose(
         facts.append(
             f"{100 * rest_share:.0f} % of the squared error is at rest ({100 * still.mean():.1f} %"
             " of the samples): friction while the joint stands still"
+        )
+    mean = float(np.mean(err[:, j]))
+    if mean**2 > OFFSET * max(rms**2, 1e-300):
+        facts.append(
+            f"an offset of {mean:+.4f} A carries {100 * mean**2 / rms**2:.0f} %"
+            " of the squared error"
+        )
+    slow = _slow_share(err[:, j], np.asarray(sig.t))
+    if slow > MOST:
+        facts.append(
+            f"{100 * slow:.0f} % of the squared error varies slower than {SLOW_HZ:g} Hz"
+            " (the posture-dependent part: gravity, masses)"
         )
     c = np.corrcoef(err[:, j], err_ref[:, j])[0, 1] if ref > 0 and rms > 0 else 0.0
     if c > SAME:

@@ -28,7 +28,7 @@ def plot_crossval(cv: CrossValidation, path: str | os.PathLike[str]) -> None:
     cases = [(f.held_out, e) for f, e in cv.evaluations()]
     k = len(cases)
     width = 0.8 / max(k, 1)
-    fig, axes = plt.subplots(len(cv.models), 1, figsize=(10, 3.2 * len(cv.models) + 0.8))
+    fig, axes = plt.subplots(len(cv.models), 1, figsize=(10, 3.2 * len(cv.models) + 1.6))
     axes = np.atleast_1d(axes)
     colors = plt.get_cmap("tab20")(np.linspace(0, 1, max(k, 2)))
     x = np.arange(n)
@@ -41,8 +41,9 @@ def plot_crossval(cv: CrossValidation, path: str | os.PathLike[str]) -> None:
         ax.set_xticks(x, [f"joint {j + 1}" for j in range(n)])
         ax.set_ylabel(f"{m} / {cv.reference}\ncurrent RMS")
         ax.set_title(f"{m}: leave-one-run-out, current RMS over the {cv.reference} model's")
-    axes[0].legend(fontsize=6, ncol=2, loc="upper left")
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0.06 + 0.012 * k, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=7, frameon=False)
     fmt = (Path(path).suffix.lstrip(".") or "png").lower()
     try:
         with atomic_path(path) as tmp:

@@ -18,8 +18,9 @@ with the two RMS values:
   the fold was fitted on;
 * **an offset**: the error's mean carries a quarter or more of its square (a constant
   current neither the friction's ``f0`` nor gravity accounts for);
-* **a slow error**: most of the squared error varies slower than ``SLOW_HZ``: the
-  posture-dependent part of the model (gravity, the mass parameters), not the dynamics;
+* **a slow error**: most of the squared error varies slower than ``SLOW_HZ``: it follows
+  the posture (gravity, the mass parameters, offsets) or a held state (the friction
+  while a joint stands still), not the motion's fast dynamics;
 * **the same error**: the two models' errors on the joint are nearly the same signal
   (correlation above 0.9): what is left is neither model's, noise or an effect
   neither model has;
@@ -124,7 +125,7 @@ def diagnose(
     if slow > MOST:
         facts.append(
             f"{100 * slow:.0f} % of the squared error varies slower than {SLOW_HZ:g} Hz"
-            " (the posture-dependent part: gravity, masses)"
+            " (it follows the posture or a held state, not the motion's fast dynamics)"
         )
     c = np.corrcoef(err[:, j], err_ref[:, j])[0, 1] if ref > 0 and rms > 0 else 0.0
     if c > SAME:

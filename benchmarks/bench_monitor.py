@@ -49,35 +49,19 @@ CONFIGS = [
 ]
 #: the same with ursafe's in-order socket client (no latest-sample overwrites)
 SOCKET_CONFIGS = [["ndob"], ["ndob", "ndob:beta=5"]]
-PAPER_K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
-PAPER_J = [0.0, 3.7434, 0.0, 0.0708, 0.2342, 0.4365]
-PAPER_F = [
-    [21.256, 12.548, 0.196],
-    [20.221, 13.266, -0.754],
-    [10.378, 4.994, 0.198],
-    [3.575, 1.998, 0.055],
-    [2.491, 2.690, -0.0096],
-    [3.026, 2.298, 0.0425],
-]
 
 
 def _model(d: Path) -> Path:
-    from ursafe.io import write_json
-    from ursafe.model import load_robot
+    from ursafe.testing.models import write_paper_model
 
-    pi = np.array(load_robot().pi_urdf, dtype=float)
-    for i in range(6):
-        pi[14 * i + 10] = PAPER_J[i]
-        pi[14 * i + 11 : 14 * i + 14] = PAPER_F[i]
-    p = d / "model.json"
-    write_json(p, {"pi": pi, "drive_gains": PAPER_K, "urdf": None, "friction_eps": 0.01})
-    return p
+    return write_paper_model(d / "model.json")
 
 
 def _log(seconds: float, seed: int = 0) -> Any:
     """A smooth 500 Hz motion; currents = inverse dynamics / K plus noise."""
     from ursafe.experiment.log import Log
     from ursafe.model import load_robot
+    from ursafe.testing.models import PAPER_DRIVE_GAINS
 
     rng = np.random.default_rng(seed)
     t = np.arange(int(seconds * 500)) * 0.002
@@ -91,7 +75,7 @@ def _log(seconds: float, seed: int = 0) -> Any:
     Y = robot.regressor(q, qd, qdd)
     pi = np.array(robot.pi_urdf, dtype=float)
     tau = np.einsum("nij,j->ni", Y, pi)
-    cur = tau / np.array(PAPER_K) + rng.normal(0, 0.02, tau.shape)
+    cur = tau / np.array(PAPER_DRIVE_GAINS) + rng.normal(0, 0.02, tau.shape)
     return Log(t=t, q=q, qd=qd, current=cur, current_target=cur + rng.normal(0, 0.02, cur.shape))
 
 
@@ -112,8 +96,11 @@ def run() -> list[dict]:
     except ImportError:
         return [{"name": "monitor", "value": float("nan"), "unit": "ms",
                  "note": "ur_rtde not installed (pip install 'ursafe[robot]')"}]  # fmt: skip
-    from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import build_thresholds, parse_spec, read_thresholds
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.specs import parse_spec
+    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import write_log
     from ursafe.io import write_json
     from ursafe.live.detector import LiveDetector
@@ -125,14 +112,19 @@ def run() -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         model_path = _model(d)
-        model, gains, mf = model_dynamics(model_path)
+        mf = load_model(model_path)
+        model, gains = mf.dynamics(), mf.drive_gains
         log = _log(DURATION + 8.0)
         log_path = d / "log.h5"
         write_log(log_path, log)
         free = log.select(slice(0, 2500))
         labels = sorted({lab for c in CONFIGS + SOCKET_CONFIGS for lab in c})
         doc = build_thresholds(
-            model, gains, [("free", free)], [parse_spec(s) for s in labels], margin=0.5
+            model,
+            gains,
+            [("free", free)],
+            [parse_spec(s) for s in labels],
+            DetectionSettings(margin=0.5),
         )
         write_json(d / "th.json", doc)
         th = read_thresholds(d / "th.json")

@@ -15,16 +15,15 @@ from click.testing import CliRunner
 from ursafe.errors import ExcitationError, InputError, SolverError
 from ursafe.experiment.log import Log
 from ursafe.observers import Pendulum1DoF, TwoLinkPlanar, make_observer, observer_defaults
-from ursafe.observers.ndob import ndob_gain, ndob_replay
-from ursafe.observers.tuning import (
+from ursafe.observers.kalman_segments import (
     KalmanTuningSettings,
     constant_velocity_segments,
-    eq20_min_eigenvalue,
-    kalman_toml,
     moving_joint,
-    ndob_lmi_gain,
-    tune_kalman,
 )
+from ursafe.observers.kalman_toml import kalman_toml
+from ursafe.observers.kalman_tuning import tune_kalman
+from ursafe.observers.ndob import ndob_replay
+from ursafe.observers.ndob_gain import eq20_min_eigenvalue, ndob_gain, ndob_lmi_gain
 
 # ------------------------------------------------------------------------------------------
 # synthetic single-joint logs with known noise
@@ -222,7 +221,7 @@ def ur10e():
 
 def _schur_residuals(res, model, box, samples=256, seed=0):
     """min eigenvalue of 2Y - xi I - 2 s B^1/2 M_k B^1/2 over the LMI's samples."""
-    from ursafe.observers.tuning import _sample_inertia
+    from ursafe.observers.ndob_gain import _sample_inertia
 
     Ms = _sample_inertia(model, box["q_min"], box["q_max"], samples, seed)
     b = np.sqrt(res.beta)
@@ -265,7 +264,7 @@ def test_lmi_reduces_to_eq21_for_identical_rates(ur10e, structure):
     # with the sampled inertia (less conservative) Eq. (21) is feasible but not minimal
     smp = ndob_lmi_gain(model, 30.0, structure=structure, **box)
     assert np.trace(smp.Y) < 0.6 * np.trace(res.Y)
-    from ursafe.observers.tuning import _sample_inertia
+    from ursafe.observers.ndob_gain import _sample_inertia
 
     Ms = _sample_inertia(model, box["q_min"], box["q_max"], 256, 0)
     lhs = (2 * y21 - res.xi) * np.eye(6) - 2 * 1.1 * 30.0 * Ms
@@ -371,7 +370,8 @@ def test_ndob_matrix_gain_streaming_equals_batch(structure, rng):
 
 
 def test_ndob_lmi_detector_spec(ur10e):
-    from ursafe.detection.pipeline import make_detector, parse_spec
+    from ursafe.detection.estimates import make_detector
+    from ursafe.detection.specs import parse_spec
 
     model, _ = ur10e
     spec = parse_spec("ndob:gain=lmi,beta=[30,30,30,10,10,10]")
@@ -430,31 +430,11 @@ def test_lmi_and_ndob_input_errors(ur10e):
 def _paper_model_json(path):
     """model.json of the UR10e: CAD links + the paper's rotor inertia, friction, gains."""
     from ursafe.model import load_robot
+    from ursafe.testing.models import PAPER_DRIVE_GAINS, paper_pi, write_paper_model
 
     robot = load_robot()
-    pi = robot.pi_urdf.copy()
-    J = [0, 3.7434, 0, 0.0708, 0.2342, 0.4365]
-    fr = [
-        [21.256, 12.548, 0.196],
-        [20.221, 13.266, -0.754],
-        [10.378, 4.994, 0.198],
-        [3.575, 1.998, 0.055],
-        [2.491, 2.690, -0.0096],
-        [3.026, 2.298, 0.0425],
-    ]
-    for i in range(6):
-        pi[14 * i + 10 : 14 * i + 14] = [J[i], *fr[i]]
-    K = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
-    doc = {
-        "schema": "ursafe-model/1",
-        "robot": "ur10e",
-        "urdf": None,
-        "pi": pi.tolist(),
-        "drive_gains": K,
-        "friction_eps": 0.01,
-    }
-    path.write_text(json.dumps(doc))
-    return path, robot, pi, np.array(K)
+    write_paper_model(path, robot)
+    return path, robot, paper_pi(robot), np.array(PAPER_DRIVE_GAINS)
 
 
 @pytest.fixture(scope="module")
@@ -576,10 +556,11 @@ def test_real_jointwise_logs(real_data, tmp_path):
     assert all(0.1 < s < 10.0 for s in res["tau_um_std"])  # N m
     assert all(n > 4000 for n in res["tau_um_samples"])
     doc = tomllib.loads(out.read_text())["observers"]["kalman"]
-    from ursafe.detection.modelfile import model_dynamics
-    from ursafe.detection.pipeline import load_any_log
+    from ursafe.estimation.model_file import load_model
+    from ursafe.experiment.importers import load_any_log
 
-    model, gains, _ = model_dynamics(mpath)
+    mf = load_model(mpath)
+    model, gains = mf.dynamics(), mf.drive_gains
     obs = make_observer("kalman", model, **doc)
 
     log = load_any_log(logs[3])[0].select(slice(0, 800))

@@ -7,7 +7,7 @@ parameters, by cross-validated prediction error:
 
 * ``sign``  : ``c = sign(qd)`` (the paper's Eq. 3);
 * ``tanh``  : ``c = tanh(qd / eps)``, ``eps`` on a log grid [rad/s];
-* ``hold``  : the rate-independent presliding state of :mod:`ursafe.estimation.friction`
+* ``hold``  : the rate-independent presliding state of :mod:`ursafe.model.friction`
   (``c <- s + (c - s) exp(-|dx| / delta)``), ``delta`` on a log grid [rad];
 
 optionally with a Stribeck term ``fs exp(-(qd / vs)^2) c`` (``vs`` on a grid, ``fs``
@@ -60,7 +60,7 @@ class Candidate:
 
     def direction(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Coulomb direction ``c`` in [-1, 1] along one run's velocity series."""
-        from ursafe.estimation.friction import displacement, hold_state
+        from ursafe.model.friction import displacement, hold_state
 
         if self.kind == "sign":
             return np.sign(qd)
@@ -171,10 +171,12 @@ def stack_rows(blocks: Sequence[np.ndarray], n: int) -> np.ndarray:
     return out.reshape(-1, *blocks[0].shape[1:])
 
 
-def fixed_choice(n: int, eps: float | None) -> TransitionChoice:
-    """Every joint ``tanh(qd/eps)`` (``sign`` when eps is None or 0): a configured override."""
-    cand = Candidate("tanh", float(eps)) if eps else Candidate("sign")
-    return TransitionChoice([cand] * n, source="config", memoryless_eps=[float(eps or 0)] * n)
+def fixed_choice(n: int, friction_eps: float | None) -> TransitionChoice:
+    """Every joint ``tanh(qd/friction_eps)`` (``sign`` when None or 0): a configured override."""
+    cand = Candidate("tanh", float(friction_eps)) if friction_eps else Candidate("sign")
+    return TransitionChoice(
+        [cand] * n, source="config", memoryless_eps=[float(friction_eps or 0)] * n
+    )
 
 
 def _folds(sigs: Sequence[Signals], k: int, block: float) -> np.ndarray:
@@ -416,13 +418,13 @@ def stribeck_columns(choice: TransitionChoice, sigs: Sequence[Signals], n: int) 
 
 
 def friction_block(choice: TransitionChoice, pi: np.ndarray, n: int):
-    """The :class:`~ursafe.estimation.friction.FrictionModel` of the identified transitions.
+    """The :class:`~ursafe.model.friction.FrictionModel` of the identified transitions.
 
     ``fv, fc, f0`` from the standard parameters ``pi``, ``fs, vs`` from the search; a
     ``hold`` joint also stores the best-scoring ``tanh`` width as its memoryless ``eps``
     (for streaming callers without the motion history).
     """
-    from ursafe.estimation.friction import FrictionModel, JointFriction
+    from ursafe.model.friction import FrictionModel, JointFriction
 
     r = np.asarray(pi, dtype=float).reshape(n, PARAMS_PER_LINK)
     joints = []

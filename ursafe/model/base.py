@@ -92,14 +92,14 @@ class BaseModel:
         pi[self.idx_base] = pi_b - self.beta @ pi_d
         return pi
 
-    def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sign_eps=None):
+    def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, friction_eps=None):
         """Base regressor Y_b (N, n, n_base) with Y_b pi_b = Y pi."""
-        Y = self.robot.regressor(q, qd, qdd, sign_eps)
+        Y = self.robot.regressor(q, qd, qdd, friction_eps)
         return Y[..., self.idx_base]
 
-    def observation_matrix(self, q, qd, qdd, sign_eps=None) -> np.ndarray:
+    def observation_matrix(self, q, qd, qdd, friction_eps=None) -> np.ndarray:
         """Base observation matrix W_b (paper Eq. 5), rows grouped by joint."""
-        return self.robot.observation_matrix(q, qd, qdd, self.idx_base, sign_eps)
+        return self.robot.observation_matrix(q, qd, qdd, self.idx_base, friction_eps)
 
     def to_dict(self) -> dict:
         names = self.robot.param_names
@@ -185,3 +185,23 @@ def compute_base(robot, seed: int = 0, n_samples: int = 50, rtol: float = 1e-8) 
         n_samples=n_samples,
         singular_values=d,
     )
+
+
+#: The defaults of ``[model] base_seed`` and ``[model] base_samples``.
+BASE_SEED = 0
+BASE_SAMPLES = 50
+
+
+def base_sampling(
+    cfg: dict, seed: int | None = None, n_samples: int | None = None
+) -> tuple[int, int]:
+    """``(seed, n_samples)`` of the random samples :func:`compute_base` stacks.
+
+    From ``[model] base_seed`` and ``base_samples`` of a loaded config (defaults
+    :data:`BASE_SEED`, :data:`BASE_SAMPLES`); ``seed`` and ``n_samples`` given win.
+    The base-column choice, and so cond(W_b) and the base parameters, depend on them.
+    """
+    mcfg = cfg.get("model", {})
+    seed = int(mcfg.get("base_seed", BASE_SEED)) if seed is None else seed
+    n_samples = int(mcfg.get("base_samples", BASE_SAMPLES)) if n_samples is None else n_samples
+    return seed, n_samples

@@ -281,10 +281,10 @@ def identification_fit(jointwise: Mapping[str, Any] | None = None) -> FitFunctio
         )
         models = {"pc": pc}
         if jointwise:
-            from ursafe.estimation.friction import fit_friction, with_friction_model
+            from ursafe.estimation.friction import fit_friction
 
             fr = fit_friction(robot, pc, list(jointwise.values()), names=list(jointwise))
-            models["pc+nl-friction"] = with_friction_model(pc, fr.model)
+            models["pc+nl-friction"] = pc.with_friction_model(fr.model)
         return models
 
     return fit

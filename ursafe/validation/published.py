@@ -72,7 +72,7 @@ class PublishedModel:
     ----------
     robot : :class:`ursafe.model.Robot` of the authors' URDF
     model : :class:`ursafe.estimation.model_file.IdentifiedModel` (method ``published``,
-        the authors' drive gains, ``friction_eps`` 0: sign friction)
+        the authors' drive gains, ``friction_eps`` None: sign friction)
     parameters : the arrays read from the file
     """
 
@@ -153,9 +153,9 @@ def load_published(reference_dir: str | os.PathLike[str]) -> PublishedModel:
         pi=par.pi(),
         drive_gains=par.drive_gains.copy(),
         method="published",
-        friction_eps=0.0,
+        friction_eps=None,
         urdf=str(urdf),
-        robot=robot.chain.name,
+        robot_type=robot.chain.name,
         provenance={"source": str(par.path)},
     )
     return PublishedModel(robot, model, par)

@@ -15,17 +15,15 @@ from ursafe.cli.common import (
     load_cli_config,
     plot_option,
     progress,
-    use_data_dir,
+    resolve_data_dir,
 )
 
 
 def _reference_dir(reference: Path | None, data: Path | None) -> Path:
     """``--reference``, or the shared layout's ``DATA/../../reference/ur10e``."""
-    import os
-
     if reference is not None:
         return reference
-    d = data or (Path(os.environ["URSAFE_DATA"]) if os.environ.get("URSAFE_DATA") else None)
+    d = data
     if d is None:
         from ursafe.errors import InputError
 
@@ -93,10 +91,10 @@ def crossval_cmd(
     from ursafe.validation.crossval_plot import plot_crossval
     from ursafe.validation.crossval_report import ratio_table, render
 
-    use_data_dir(data)
     cfg = load_cli_config(config)
-    ref = _reference_dir(reference, data)
-    cv, info = crossval_from_config(cfg, ref, list(runs) or None, target, progress)
+    data_dir = resolve_data_dir(data, cfg)
+    ref = _reference_dir(reference, data_dir)
+    cv, info = crossval_from_config(cfg, ref, data_dir, list(runs) or None, target, progress)
     doc = {**cv.to_dict(), "inputs": info}
     with atomic_dir(outdir) as tmp:
         write_json(tmp / "crossval.json", doc)

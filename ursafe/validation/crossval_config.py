@@ -71,12 +71,15 @@ def default_runs(data_dir: Path) -> list[Path]:
 def crossval_from_config(
     cfg: dict[str, Any],
     reference_dir: str | os.PathLike[str],
+    data_dir: str | os.PathLike[str] | None,
     runs: Sequence[str | os.PathLike[str]] | None = None,
     target: float = 0.8,
     progress: Callable[[str], None] = print,
 ) -> tuple[CrossValidation, dict[str, Any]]:
     """Leave-one-run-out on the config's recorded logs against the published model.
 
+    ``data_dir`` is the folder the config's relative log names refer to (the CLI's
+    ``--data``; no environment variable is read here).
     Returns the :class:`CrossValidation` and a dict of what it was computed from
     (files, row windows, the drive gains' source) for the report.
     """
@@ -86,7 +89,9 @@ def crossval_from_config(
     ident = cfg.get("identify", {}) or {}
     if ident.get("source", "simulate") != "logs":
         raise InputError('[identify] source must be "logs" for the cross-validation')
-    data_dir = Path(os.path.expandvars(str(ident.get("data_dir", "$URSAFE_DATA"))))
+    if data_dir is None:
+        raise InputError("the folder of the recorded logs is not given (--data / URSAFE_DATA)")
+    data_dir = Path(data_dir)
     if not data_dir.is_dir():
         raise InputError(f"{data_dir}: data folder not found (--data / URSAFE_DATA)")
     rows = ident.get("rows", {}) or {}

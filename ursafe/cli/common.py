@@ -21,7 +21,7 @@ OUTPUT_NAMES = frozenset({"output", "out", "outdir", "out_dir", "output_dir", "p
 OUTPUT_FLAGS = frozenset({"-o", "--output", "--out", "--outdir", "--plot", "--record"})
 #: Commands whose output folder is replaced as a whole when they succeed
 #: (:func:`ursafe.io.atomic_dir`): an input inside that folder would be lost.
-STAGED_COMMANDS = frozenset({"identify", "run", "reproduce", "reproduce-real"})
+STAGED_COMMANDS = frozenset({"identify", "run", "reproduce", "reproduce-real", "crossval"})
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -5,7 +5,9 @@ prediction on runs not used in the fit, per joint and pooled.
 >>> res = validate(robot, model, signals)      # res.rms [N m], res.rms_current [A]
 """
 
+from ursafe.validation.crossval import CrossValidation, leave_one_run_out
 from ursafe.validation.friction import compare_friction
+from ursafe.validation.published import PublishedModel, load_published
 from ursafe.validation.validate import (
     ValidationResult,
     plot_validation,
@@ -16,8 +18,12 @@ from ursafe.validation.validate import (
 )
 
 __all__ = [
+    "CrossValidation",
+    "PublishedModel",
     "ValidationResult",
     "compare_friction",
+    "leave_one_run_out",
+    "load_published",
     "plot_validation",
     "pooled",
     "validate",

@@ -6,8 +6,8 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 DATA ?= ../shared/data/ur10e-real
 
-.PHONY: run test test-slow bench lint format regenerate sweep reproduce reproduce-real \
-	results results-real doc-numbers docs clean
+.PHONY: run test test-slow bench lint format regenerate sweep reproduce reproduce-real crossval \
+	results results-real results-crossval doc-numbers docs clean
 
 $(STAMP): pyproject.toml
 	@echo "creating $(VENV) and installing ursafe with its dependencies (a few minutes the first time)"
@@ -48,12 +48,19 @@ reproduce: $(STAMP)
 reproduce-real: $(STAMP)
 	$(BIN)/ursafe reproduce-real --data $(DATA) -o $(OUT)/reproduce-real
 
+# Leave-one-run-out on the real runs against the published model (about 11 minutes).
+crossval: $(STAMP)
+	$(BIN)/ursafe crossval -c configs/ur10e-real.toml --data $(DATA) -o $(OUT)/crossval
+
 # Developer targets: regenerate the committed reports in docs/results*/.
 results: $(STAMP)
 	$(BIN)/ursafe reproduce -o docs/results
 
 results-real: $(STAMP)
 	$(BIN)/ursafe reproduce-real --data $(DATA) -o docs/results-real
+
+results-crossval: $(STAMP)
+	$(BIN)/ursafe crossval -c configs/ur10e-real.toml --data $(DATA) -o docs/crossval
 
 # After results / results-real: the numbers docs/*.md quote from them.
 doc-numbers: $(STAMP)

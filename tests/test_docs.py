@@ -170,7 +170,7 @@ def test_no_internal_issue_numbers(folder: str) -> None:
     assert not hits, "\n".join(hits)
 
 
-@pytest.mark.parametrize("target", ["run", "reproduce", "reproduce-real", "sweep"])
+@pytest.mark.parametrize("target", ["run", "reproduce", "reproduce-real", "crossval", "sweep"])
 def test_user_make_targets_write_only_to_out(target: str) -> None:
     """`make reproduce-real DATA=...` and the other user targets leave git status clean."""
     import shutil

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -527,3 +528,51 @@ def _warnings(
                 f" more, or fix the gain if it is known (--fix-gain {j + 1}=VALUE)"
             )
     return out
+
+
+def drive_gains_from_config(
+    robot,
+    base,
+    unloaded: Signals,
+    loaded: Signals,
+    payload_mass: float,
+    estimation: dict[str, Any],
+    payload_com: Any = None,
+    say: Any = None,
+) -> DriveGainResult:
+    """Step 6a of ``ursafe identify`` with the config's ``[estimation]`` settings.
+
+    The Coulomb transitions of the drive-gain problem are chosen on the unloaded run
+    with the prior's gains (:func:`~ursafe.estimation.settings.early_transition`), then
+    :func:`estimate_drive_gains` (``drive_gain_method``, ``mass_bounds``,
+    ``fixed_drive_gains``, ``[estimation.drive_gain_prior]``) on the processed pair;
+    ``say`` gets each warning. Check the pair first
+    (:func:`~ursafe.estimation.payload_pair.check_pair`).
+    """
+    from ursafe.estimation.estimate import urdf_mass_bounds
+    from ursafe.estimation.settings import early_transition, gain_prior
+
+    ec = estimation
+    prior = gain_prior(ec, robot.n)
+    early = early_transition(base, [unloaded], ec, prior)
+    dg = estimate_drive_gains(
+        robot,
+        base,
+        unloaded,
+        loaded,
+        payload_mass,
+        ec.get("drive_gain_method", "sdp"),
+        None,
+        robot.pi_urdf,
+        mass_bounds=urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0)),
+        fixed=parse_fixed_gains(
+            ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
+        ),
+        payload_com=payload_com,
+        transition=early,
+        prior=prior,
+    )
+    if say is not None:
+        for w in dg.warnings:
+            say(f"  warning: {w}")
+    return dg

@@ -209,37 +209,14 @@ def pair_drive_gains(
     estimate combined with the ``[estimation.drive_gain_prior]``.
     Returns the :class:`~ursafe.estimation.drive_gains.DriveGainResult`.
     """
-    from ursafe.estimation.drive_gains import estimate_drive_gains, parse_fixed_gains
-    from ursafe.estimation.estimate import urdf_mass_bounds
+    from ursafe.estimation.drive_gains import drive_gains_from_config
     from ursafe.estimation.payload_pair import check_pair
-    from ursafe.estimation.settings import early_transition, gain_prior
 
-    ec = settings.estimation
     com = check_pair(unloaded, loaded, names[0], names[1], payload_mass, payload_com)
     su, sl = process_logs({names[0]: unloaded, names[1]: loaded}, settings).values()
-    prior = gain_prior(ec, robot.n)
-    early = early_transition(base, [su], ec, prior)
-    dg = estimate_drive_gains(
-        robot,
-        base,
-        su,
-        sl,
-        payload_mass,
-        ec.get("drive_gain_method", "sdp"),
-        None,
-        robot.pi_urdf,
-        mass_bounds=urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0)),
-        fixed=parse_fixed_gains(
-            ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
-        ),
-        payload_com=com,
-        transition=early,
-        prior=prior,
+    return drive_gains_from_config(
+        robot, base, su, sl, payload_mass, settings.estimation, com, progress
     )
-    for w in dg.warnings:
-        if progress is not None:
-            progress(f"  warning: {w}")
-    return dg
 
 
 def process_logs(logs: Mapping[str, Any], settings: CrossValSettings) -> dict[str, Any]:

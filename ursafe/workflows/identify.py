@@ -107,7 +107,7 @@ def run_identify(
         (default: the config's ``[identify] data_dir``, see
         :func:`~ursafe.workflows.common.data_folder`); unused for simulated data.
     """
-    from ursafe.estimation.drive_gains import estimate_drive_gains
+    from ursafe.estimation.drive_gains import drive_gains_from_config
     from ursafe.estimation.estimate import estimate, urdf_mass_bounds
     from ursafe.experiment.log import write_log
     from ursafe.model import load_robot_config
@@ -225,9 +225,8 @@ def run_identify(
         sig[name] = signals(plog, name)
     tick("processing")
     steps.next("drive gains and parameter estimation (step 6)")
-    from ursafe.estimation.drive_gains import parse_fixed_gains
     from ursafe.estimation.payload_pair import check_pair, parse_com
-    from ursafe.estimation.settings import early_transition, gain_prior, transition_mode
+    from ursafe.estimation.settings import transition_mode
     from ursafe.estimation.transition import select_transition
 
     ec = cfg.get("estimation", {})
@@ -243,29 +242,11 @@ def run_identify(
         payload,
         parse_com(",".join(map(str, com_cfg)), "[identify] payload_com") if com_cfg else None,
     )
-    prior = gain_prior(ec, robot.n)
     mode, eps = transition_mode(ec)
     progress("  Coulomb transitions for the drive-gain problem")
-    early = early_transition(base, [sig["unloaded"]], ec, prior)
-    dg = estimate_drive_gains(
-        robot,
-        base,
-        sig["unloaded"],
-        sig["loaded"],
-        payload,
-        ec.get("drive_gain_method", "sdp"),
-        None,
-        robot.pi_urdf,
-        mass_bounds=mass_bounds,
-        fixed=parse_fixed_gains(
-            ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
-        ),
-        payload_com=com,
-        transition=early,
-        prior=prior,
+    dg = drive_gains_from_config(
+        robot, base, sig["unloaded"], sig["loaded"], payload, ec, com, progress
     )
-    for w in dg.warnings:
-        progress(f"  warning: {w}")
     gd = dg.to_dict()
     gd["payload_com"] = com
     write_json(outdir / "gains.json", gd)

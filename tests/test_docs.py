@@ -82,10 +82,7 @@ NOT_SCANNED = {
 }
 #: Documents whose measured numbers are not all marks yet, with how many are left: the
 #: count may only go down (lower it when you convert some; 0 = remove the entry).
-PENDING = {
-    "identification.md": 152,  # being extended elsewhere; to be converted after
-    "trajectory.md": 24,  # the `make sweep` grid: needs its summary.json in docs/measurements
-}
+PENDING: dict[str, int] = {}
 
 
 def test_the_scanner_finds_typed_in_numbers() -> None:
@@ -95,10 +92,11 @@ def test_the_scanner_finds_typed_in_numbers() -> None:
         "The RMS is 0.42 N·m, 12 % lower, 2.7× faster, 43/44 right; joint 3, Eq. 21,\n"
         "§3.2, `x = 1.5`, <!--n:a-->0.5<!--/n-->, the paper reports 93.27 for it.\n\n"
         "<!--t:tab-->\n| a | 1.25 |\n<!--/t-->\n| paper (Table 3) | 2.81 |\n"
-        "A rate of 1/10 min, a 6 × N array.\n"
+        "A rate of 1/10 min, a 6 × N array.\n\n| joint | ours | paper |\n|---|---|---|\n"
+        "| 1 | 1.25 | 2.81 |\n"
     )
     found = [(k, tok) for k, tok, _ in docnumbers.unmarked(text)]
-    assert found == [(1, "0.42"), (1, "12 %"), (1, "2.7×"), (1, "43/44")]
+    assert found == [(1, "0.42"), (1, "12 %"), (1, "2.7×"), (1, "43/44"), (12, "1.25")]
 
 
 @pytest.mark.parametrize(

@@ -20,7 +20,9 @@ Keys (``J`` = joint 1..6):
   ``gain.J``, ``gain_ols.J``, ``gain_tls.J`` (N·m/A), ``rms.METHOD.J`` (N·m),
   ``rmsA.METHOD.J`` (A), ``rre.METHOD.J`` (%, ``rre1``: one decimal),
   ``ratio.J`` (payload signal ratio),
-  ``gain_std.J`` / ``gain_std_iid.J`` (robust / iid std of the gain), ``cond``
+  ``gain_std.J`` / ``gain_std_iid.J`` (robust / iid std of the gain), ``std_ratio_min`` /
+  ``_max`` (robust over iid std, the joints the data determine), ``payload_mass`` (kg),
+  ``cond``
   (cond(W_b) of the identification run),
   ``ols_min_eig`` (smallest Eq. 8 eigenvalue of the OLS model over the links);
 * ``truth.gain.J``: the simulated robot's drive gains (``[simulation] drive_gains``);
@@ -67,7 +69,9 @@ Keys (``J`` = joint 1..6):
   ``cfg.SECTION.KEY.pct``: a fraction as a percentage;
 * ``traj.NAME.*``: from the committed ``trajectories/NAME.json`` (:func:`_trajectory_values`);
   ``urdf.d1`` … and the tables ``urdf.joints`` / ``urdf.inertials``: ``configs/ur10e.urdf``;
-  ``pc_over_ols_pct``: the validation RMS of ``pc`` against ``ols`` (both reproductions).
+  ``pc_over_ols_pct``: the validation RMS of ``pc`` against ``ols`` (both reproductions);
+* ``cv.*``: the leave-one-run-out cross-validation, ``docs/crossval/crossval.json``
+  (:func:`_crossval_values`); ``code.*``: constants of the code (:func:`_code_constants`).
 
 **Generated tables.** A whole table is written as
 
@@ -88,7 +92,8 @@ logs), ``tune.*`` (:func:`measure_tuning`, the real logs).
 
 **Typed-in numbers.** :func:`unmarked` lists the measured-looking numbers of a document
 (decimals, percentages, factors, fractions) that are neither marks, in generated tables,
-references (§3.2, Eq. 21), in a sentence quoting the paper, nor in :data:`ALLOWED` (each
+references (§3.2, Eq. 21), in a sentence quoting the paper or a table column headed
+"paper", nor in :data:`ALLOWED` (each
 entry with its reason); the documentation test fails on them.
 """
 
@@ -200,6 +205,14 @@ def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
     for key in ("drive_gains_std", "drive_gains_std_iid"):
         for j, x in enumerate(g.get(key) or [], 1):
             out[f"{prefix}.gain_{key[12:] or 'std'}.{j}"] = f"{x:.2f}"
+    if g.get("payload_mass") is not None:
+        out[f"{prefix}.payload_mass"] = _fmt(float(g["payload_mass"]))
+    robust, iid = g.get("drive_gains_std") or [], g.get("drive_gains_std_iid") or []
+    src = g.get("drive_gains_source") or ["data"] * len(robust)
+    std_ratio = [a / b for a, b, s in zip(robust, iid, src, strict=False) if s == "data" and b > 0]
+    if std_ratio:
+        out[f"{prefix}.std_ratio_min"] = f"{min(std_ratio):.0f}"
+        out[f"{prefix}.std_ratio_max"] = f"{max(std_ratio):.0f}"
     for m, rms in v["rms"].items():
         for j, x in enumerate(rms, 1):
             out[f"{prefix}.rms2.{m}.{j}"] = f"{x:.2f}"
@@ -676,6 +689,46 @@ def _pc_vs_ols(*folders: Path) -> dict[str, str]:
                 x = 100 * (a - b) / b
                 worst = x if worst is None else max(worst, x)
     return {} if worst is None else {"pc_over_ols_pct": f"{worst:.0f}"}
+
+
+def _crossval_values(folder: Path) -> dict[str, str]:
+    """``cv.*`` from the committed ``docs/crossval/crossval.json`` (``ursafe crossval`` on
+    the real logs): ``cv.target``; ``cv.ratio.SET.MODEL.J`` (two decimals) and
+    ``cv.rmsA.SET.MODEL.J`` (A, three decimals; ``MODEL`` also ``published``), ``SET``
+    ``held-out`` or ``validation`` (the pooled rows)."""
+    path = folder / "crossval.json"
+    if not path.is_file():
+        return {}
+    d = _read(path)
+    out = {"cv.target": _fmt(float(d["target"]))}
+    for kind, key, digits in (("ratio", "pooled_ratio", 2), ("rmsA", "pooled_rms_current", 3)):
+        for part, models in d[key].items():
+            for model, row in models.items():
+                for j, x in enumerate(row, 1):
+                    out[f"cv.{kind}.{part}.{model}.{j}"] = _num(x, digits)
+    return out
+
+
+def _code_constants() -> dict[str, str]:
+    """``code.*``: constants of the code that the documentation states (a changed
+    constant fails the documentation test until the documentation follows):
+    ``code.transition.eps_min`` / ``eps_max`` (rad/s), ``vs_min_pct`` / ``vs_max_pct``,
+    ``min_gain_pct`` (``ursafe.estimation.transition``), ``code.drive_gains.max_rel_std_pct``
+    and ``max_method_spread_pct`` (``ursafe.estimation.drive_gains``' warnings)."""
+    from ursafe.estimation import drive_gains, transition
+
+    def pct(x: float) -> str:
+        return _fmt(round(100 * x, 10))
+
+    return {
+        "code.transition.eps_min": _fmt(min(transition.EPS_GRID)),
+        "code.transition.eps_max": _fmt(round(max(transition.EPS_GRID), 10)),
+        "code.transition.vs_min_pct": pct(min(transition.VS_FRACTIONS)),
+        "code.transition.vs_max_pct": pct(max(transition.VS_FRACTIONS)),
+        "code.transition.min_gain_pct": pct(transition.MIN_GAIN),
+        "code.drive_gains.max_rel_std_pct": pct(drive_gains.MAX_REL_STD),
+        "code.drive_gains.max_method_spread_pct": pct(drive_gains.MAX_METHOD_SPREAD),
+    }
 
 
 @cache
@@ -1327,7 +1380,16 @@ def _paper_quote(before: str, line: str) -> bool:
     up to the number), or in a table row labelled as the paper's."""
     sentence = re.split(r"[.!?](?:\s|$)|\n\s*\n|\|", before)[-1]
     row_label = line.split("|")[1] if line.lstrip().startswith("|") else ""
-    return "paper" in sentence.lower() or "paper" in row_label.lower()
+    column = ""
+    rows = before.split("\n")
+    if rows[-1].lstrip().startswith("|"):
+        k = len(rows) - 1
+        while k > 0 and rows[k - 1].lstrip().startswith("|"):
+            k -= 1
+        cells = rows[k].split("|")
+        i = rows[-1].count("|")
+        column = cells[i] if k < len(rows) - 1 and i < len(cells) else ""
+    return any("paper" in x.lower() for x in (sentence, row_label, column))
 
 
 #: ``(document, text around the number, reason)``: numbers that are not measurements
@@ -1355,6 +1417,21 @@ ALLOWED: list[tuple[str, str, str]] = [
     ("observer-tuning.md", "(within 15 %) recovered", "a tolerance of tests/test_tuning.py"),
     ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
     ("robots.md", "within 1.30 of", "the bound tests/test_identify_arms.py asserts"),
+    (
+        "identification.md",
+        "at most 1.10× the true",
+        "the bound tests/test_identification_robots.py asserts (MAX_RATIO)",
+    ),
+    (
+        "identification.md",
+        "within 3 % of the truth",
+        "the tolerance tests/test_identification_robots.py asserts",
+    ),
+    (
+        "identification.md",
+        "to 1/8 of a grid step",
+        "the refinement step of ursafe.estimation.transition (step / 8), a definition",
+    ),
     (
         "robots.md",
         "30 % of the simulated ones",
@@ -1411,6 +1488,8 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     out.update(_real_detection_values(real))
     out.update(_ndob_values("real", real))
     out.update(_pc_vs_ols(results or DOCS / "results", real))
+    out.update(_crossval_values(DOCS / "crossval"))
+    out.update(_code_constants())
     out.update(_trajectory_values())
     out.update(_urdf_tables())
     measured, tabs = _measurements()

@@ -70,7 +70,7 @@ def case(request, tmp_path_factory):
 
 
 #: cases where a data-determined gain misses the 3 % goal (docs/identification.md:
-#: the weakly determined joints come out 2-5 % low, an errors-in-variables bias)
+#: the weakly determined joints come out a few per cent low, an errors-in-variables bias)
 GAIN_MISSES = {"tanh0.002-offaxis", "stribeck-offaxis"}
 
 
@@ -102,8 +102,8 @@ def test_drive_gains_right_or_from_the_prior(case, request) -> None:
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="not reached on the wrist joints: their identified Coulomb transition is wider"
-    " than the truth (docs/identification.md, 'What it does not do')",
+    reason="not reached on the wrist joints (docs/identification.md, the Coulomb transition):"
+    " processing and the friction velocity leave a model error there",
 )
 def test_current_prediction_near_the_true_model(case) -> None:
     _, res, _ = case

@@ -31,6 +31,7 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check ursafe tests benchmarks
 	$(BIN)/ruff format --check ursafe tests benchmarks
+	$(BIN)/mypy
 
 format: $(STAMP)
 	$(BIN)/ruff format ursafe tests benchmarks

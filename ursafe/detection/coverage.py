@@ -155,7 +155,7 @@ def log_coverage(
         evaluated_time = float(steps[~big].sum())
     frac_time = evaluated_time / window if window > 0 else (1.0 if n_eval else 0.0)
     source, kept = _import_rows(log)
-    frac_rows = kept / source if source else 1.0
+    frac_rows = kept / source if source and kept is not None else 1.0
     per = {}
     for lab, est in estimates.items():
         e = np.asarray(est, dtype=float)

@@ -14,7 +14,7 @@ reported under ``combos``. Every setting comes from
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -136,8 +136,10 @@ def detect_log(
                 raise InputError(f"{log_name}: no target current for the baseline {lab!r}")
             observers[lab] = None
         else:
-            observers[lab] = make_observer(name, model, **th.params.get("params", {}))
-            if observers[lab].n != th.n:
+            # the observer name of a thresholds document (make_observer checks it)
+            obs = make_observer(cast(str, name), model, **th.params.get("params", {}))
+            observers[lab] = obs
+            if obs.n != th.n:
                 raise InputError(
                     f"{where}: detector {lab!r} has {th.n} bounds for {model.n} joints"
                 )
@@ -344,14 +346,15 @@ def detect_logs(
                     raise type(exc)(f"{name}: {exc}") from None
                 failed[k] = exc
                 inputs.append(None)
-        good = [k for k, x in enumerate(inputs) if x is not None]
+        good_inputs = {k: x for k, x in enumerate(inputs) if x is not None}
+        good = list(good_inputs)
         try:
-            est = replay_logs(observers, [inputs[k] for k in good], workers=workers, group=group)
+            est = replay_logs(observers, list(good_inputs.values()), workers=workers, group=group)
         except UrsafeError:  # find the culprit(s): each good log on its own
             est = []
             for k in good:
                 try:
-                    est += replay_logs(observers, [inputs[k]])
+                    est += replay_logs(observers, [good_inputs[k]])
                 except UrsafeError as exc:
                     if errors == "raise":
                         raise type(exc)(f"{cnames[k]}: {exc}") from None

@@ -130,7 +130,7 @@ def detect_events(
         raise InputError(f"detect: t has shape {t.shape}, estimates have {mask.shape[0]} samples")
     if warmup > 0 and t.size:
         mask[t < t[0] + warmup] = False
-    starts, ends = _runs(mask.any(axis=1))
+    starts, ends = _runs(np.asarray(mask.any(axis=1)))
     if min_samples > 1 and starts.size:
         keep = ends - starts + 1 >= min_samples
         starts = starts[keep] + (min_samples - 1)

@@ -117,6 +117,7 @@ def plot_estimates(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.artist import Artist
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -182,7 +183,7 @@ def plot_estimates(
                     ax.axvline(tj - t0, color=colors.get(e.observer, "0.3"), ls=":", lw=1.3,
                                zorder=20)  # fmt: skip
             ax.grid(True, lw=0.3)
-            if col == 1:
+            if col == 1 and win is not None:  # the zoom column (ncol == 2: win is set)
                 sel = (t >= win[0]) & (t <= win[1])
                 ax.set_xlim(win[0] - t0, win[1] - t0)
                 ys = [np.asarray(estimates[lab])[sel, j - 1] for lab in order]
@@ -212,7 +213,9 @@ def plot_estimates(
                 if win is not None:
                     ax.axvspan(win[0] - t0, win[1] - t0, facecolor="none", edgecolor="0.7",
                                ls="-", lw=0.6, zorder=0)  # fmt: skip
-    handles = [Line2D([], [], color=colors[lab], lw=1.3, label=lab) for lab in estimates]
+    handles: list[Artist] = [
+        Line2D([], [], color=colors[lab], lw=1.3, label=lab) for lab in estimates
+    ]
     if tau_ext is not None:
         handles.append(Line2D([], [], color="k", lw=1.1, label="$\\tau_{ext}$ (ground truth)"))
     if thresholds:
@@ -238,7 +241,7 @@ def plot_estimates(
             ha="right",
         )
     axes[-1, 0].set_xlabel(f"time [s] (from {t0:.3f} s)")
-    if ncol == 2:
+    if win is not None:  # ncol == 2
         axes[0, 1].set_title(f"zoom: {win[0] - t0:.2f} .. {win[1] - t0:.2f} s", fontsize=9)
         axes[-1, 1].set_xlabel("time [s]")
     height = fig.get_figheight()
@@ -247,7 +250,7 @@ def plot_estimates(
 
         title = "\n".join(textwrap.wrap(title, int(9 * fig.get_figwidth())))
     title_in = 0.1 + 0.25 * title.count("\n") + 0.25 if title else 0.05
-    longest = max(len(h.get_label()) for h in handles)
+    longest = max(len(str(h.get_label())) for h in handles)
     ncol_leg = max(1, min(len(handles), 5, int(fig.get_figwidth() * 13 / (longest + 6))))
     rows = -(-len(handles) // ncol_leg)
     fig.legend(handles=handles, loc="upper center", ncol=ncol_leg, fontsize=7.5,

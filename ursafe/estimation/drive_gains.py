@@ -33,6 +33,7 @@ gain known from elsewhere (datasheet, an earlier experiment) can be fixed:
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -204,7 +205,7 @@ def estimate_drive_gains(
     pi_ref: np.ndarray | None = None,
     regularization: float = 1e-3,
     min_gain: float = 1e-3,
-    mass_bounds: list[tuple[float | None, float | None]] | None = None,
+    mass_bounds: Sequence[tuple[float | None, float | None]] | None = None,
     fixed: dict[int, float] | None = None,
     block_seconds: float = 1.0,
     payload_com=None,
@@ -405,7 +406,8 @@ def parse_fixed_gains(spec, where: str, n: int | None = None) -> dict[int, float
         for s in spec:
             if "=" not in str(s):
                 raise InputError(f"{where}: expected J=VALUE (e.g. 1=10.0), got {s!r}")
-            items.append(tuple(str(s).split("=", 1)))
+            joint, value = str(s).split("=", 1)
+            items.append((joint, value))
     out: dict[int, float] = {}
     for j, v in items:
         try:

@@ -514,7 +514,7 @@ def fit_friction(
         elif np.isscalar(plays):
             pl = [float(plays)] * len(idx)  # type: ignore[arg-type]
         else:
-            pl = [plays[j]] * len(idx)  # type: ignore[index]
+            pl = [plays[j]] * len(idx)
         # one play per joint: the largest of its logs' resolutions
         pl = [max(pl)] * len(idx)
         fit = fit_joint(

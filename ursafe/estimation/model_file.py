@@ -103,7 +103,7 @@ class IdentifiedModel:
         links, fr = [], []
         for i in range(n):
             b = PARAMS_PER_LINK * i
-            d = {"link": i + 1}
+            d: dict[str, float] = {"link": i + 1}
             d.update({k: float(self.pi[b + j]) for j, k in enumerate(RIGID_NAMES)})
             links.append(d)
             fr.append({k: float(self.pi[b + 11 + j]) for j, k in enumerate(EXTRA_NAMES[1:])})

@@ -363,12 +363,12 @@ def select_transition(
             for cand in shapes:
                 c = Candidate(cand.kind, cand.width, vs_now)
                 trial = [*choice[:j], c, *choice[j + 1 :]]
-                s = score(trial)
-                curves[j][c.label()] = s
-                if cand.kind == "tanh" and s < tanh_best[j][0]:
-                    tanh_best[j] = (s, cand.width)
-                if s < best:
-                    best, choice = s, trial
+                sc = score(trial)
+                curves[j][c.label()] = sc
+                if cand.kind == "tanh" and sc < tanh_best[j][0]:
+                    tanh_best[j] = (sc, cand.width)
+                if sc < best:
+                    best, choice = sc, trial
             # refine the best width between its grid neighbours (log steps of 1/8 grid step)
             kind, width = choice[j].kind, choice[j].width
             if kind != "sign":
@@ -377,11 +377,11 @@ def select_transition(
                 for k in (-7, -6, -5, -4, -3, -2, -1, 1, 2, 3, 4, 5, 6, 7):
                     c = Candidate(kind, width * math.exp(k * step / 8), vs_now)
                     trial = [*choice[:j], c, *choice[j + 1 :]]
-                    s = score(trial)
-                    if kind == "tanh" and s < tanh_best[j][0]:
-                        tanh_best[j] = (s, c.width)
-                    if s < best:
-                        best, choice = s, trial
+                    sc = score(trial)
+                    if kind == "tanh" and sc < tanh_best[j][0]:
+                        tanh_best[j] = (sc, c.width)
+                    if sc < best:
+                        best, choice = sc, trial
             if stribeck and vmax[j] > 0:
                 # a Stribeck term must earn its column: its score carries a MIN_GAIN penalty
                 shape = Candidate(choice[j].kind, choice[j].width)

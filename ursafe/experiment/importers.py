@@ -407,10 +407,13 @@ def import_csv(
     def grp(name: str) -> np.ndarray | None:
         return data[:, groups[name]] if name in groups else None
 
+    def need(name: str) -> np.ndarray:  # a group every layout has (t, q, qd, current)
+        return data[:, groups[name]]
+
     t = data[:, groups["t"][0]]
     extras: dict[str, np.ndarray] = {}
     if "extra" in groups:
-        extras["extra"] = grp("extra")
+        extras["extra"] = need("extra")
     for name, cols in extras_names.items():
         arr = data[:, cols]
         extras[f"rtde/{name}"] = arr[:, 0] if len(cols) == 1 else arr
@@ -432,9 +435,9 @@ def import_csv(
     )
     log = Log(
         t=t,
-        q=grp("q"),
-        qd=grp("qd"),
-        current=grp("current"),
+        q=need("q"),
+        qd=need("qd"),
+        current=need("current"),
         current_target=grp("current_target"),
         torque_target=grp("torque_target"),
         extras=extras,

@@ -448,7 +448,7 @@ def read_log(path: str | os.PathLike[str]) -> Log:
     for name in REQUIRED:
         if name not in data:
             raise InputError(f"{p}: missing dataset '{name}'")
-    fields = {name: data.pop(name, None) for name in (*REQUIRED, *OPTIONAL)}
+    fields: dict[str, Any] = {name: data.pop(name, None) for name in (*REQUIRED, *OPTIONAL)}
     try:
         payload = attrs.pop("payload_mass", 0.0)
         payload = float(np.asarray(payload).reshape(-1)[0]) if np.size(payload) else 0.0

@@ -23,12 +23,16 @@ the 3n friction columns is independent and is always a base column.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
 
 from ursafe.errors import InputError
 from ursafe.model.symbolic import PARAMS_PER_LINK
+
+if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
 
 
 @dataclass
@@ -44,7 +48,7 @@ class BaseModel:
     seed, n_samples : the random sample set that fixed the column choice
     """
 
-    robot: object = field(repr=False)
+    robot: Robot = field(repr=False)
     idx_base: np.ndarray
     idx_dep: np.ndarray
     beta: np.ndarray
@@ -169,7 +173,7 @@ def compute_base(robot, seed: int = 0, n_samples: int = 50, rtol: float = 1e-8) 
     Wb = W[:, idx_base]
     beta, *_ = np.linalg.lstsq(Wb, W[:, idx_dep], rcond=None)
     beta[np.abs(beta) < 1e-12] = 0.0
-    resid = np.linalg.norm(Wb @ beta - W[:, idx_dep]) / max(np.linalg.norm(W), 1e-300)
+    resid = np.linalg.norm(Wb @ beta - W[:, idx_dep]) / max(float(np.linalg.norm(W)), 1e-300)
     if resid > 1e-8:  # pragma: no cover - a sign the rank decision was wrong
         raise InputError(f"base parameters: dependent columns not reproduced (residual {resid})")
     names = robot.param_names

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ursafe.model.urdf import Inertial
 
 
 def payload_params(
     mass: float,
-    com: np.ndarray = (0.0, 0.0, 0.0),
+    com: ArrayLike = (0.0, 0.0, 0.0),
     inertia_com: np.ndarray | None = None,
     tool_R: np.ndarray | None = None,
     tool_p: np.ndarray | None = None,

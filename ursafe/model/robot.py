@@ -227,7 +227,8 @@ class Robot:
         nz = np.zeros((self.n_params, self.n), dtype=bool)
         for i, p in self.gen.REGRESSOR_NONZERO:
             nz[p, i] = True
-        return np.nonzero(~nz)
+        rows, cols = np.nonzero(~nz)
+        return rows, cols
 
     def regressor(
         self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, friction_eps: float | None = None

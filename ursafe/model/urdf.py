@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import os
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -390,19 +391,26 @@ def _depth(link: str, parent_joint: dict[str, ET.Element]) -> int:
     return d
 
 
-def _path_to_tip(root_link, tip, links, out_joints, parent_joint, moving_below, child_of):
+def _path_to_tip(
+    root_link: str,
+    tip: str | None,
+    links: dict[str, ET.Element],
+    out_joints: dict[str, list[ET.Element]],
+    parent_joint: dict[str, ET.Element],
+    moving_below: dict[str, list[str]],
+    child_of: Callable[[ET.Element], str],
+) -> list[ET.Element]:
     """The joints from the root to the tip link, in order."""
+    path: list[ET.Element] = []
     if tip is not None:
         if tip not in links:
             raise InputError(f"tip link {tip!r} is not a link of this URDF")
-        path = []
         lk = tip
         while lk in parent_joint:
             el = parent_joint[lk]
             path.append(el)
             lk = str(el.find("parent").get("link"))  # type: ignore[union-attr]
         return path[::-1]
-    path = []
     cur = root_link
     while True:
         branches = [

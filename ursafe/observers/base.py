@@ -29,7 +29,7 @@ from __future__ import annotations
 import copy
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -240,8 +240,8 @@ class LogTerms:
         def compute() -> np.ndarray:
             if "M" in self._static:
                 return np.einsum("nij,nj->ni", self.M, self._qd)
-            if self._use_fused():
-                return self._fused()[0]
+            if self._use_fused():  # the model has the fused kernel: _fused() is not None
+                return cast(tuple[np.ndarray, np.ndarray], self._fused())[0]
             return momentum_batch(self._model, self._q, self._qd).reshape(self._N, self._n)
 
         return self._cached(self._static, "p", compute)
@@ -270,7 +270,8 @@ class LogTerms:
     def u(self) -> np.ndarray:
         def compute() -> np.ndarray:
             if "_fused" in self._static or self._use_fused():
-                return self._tau + self._fused()[1] - self.friction
+                fused = cast(tuple[np.ndarray, np.ndarray], self._fused())
+                return self._tau + fused[1] - self.friction
             ct = np.asarray(self._model.coriolis_transpose(self._q, self._qd), dtype=float)
             return self._tau + ct.reshape(self._N, self._n) - self.gravity - self.friction
 

@@ -44,7 +44,9 @@ from ursafe.observers.dynamics import DynamicsModel
 __all__ = ["FilteredDynamicsObserver", "bilinear_coefficients", "filtered_replay", "filtered_step"]
 
 
-def bilinear_coefficients(omega: float, dt: float | np.ndarray) -> tuple[Any, Any, Any]:
+def bilinear_coefficients(
+    omega: float | np.ndarray, dt: float | np.ndarray
+) -> tuple[Any, Any, Any]:
     """Tustin coefficients of :math:`F` and :math:`F_2`: ``(k1, k2_F, k2_F2)``."""
     a = 0.5 * omega * dt
     k1 = (1.0 - a) / (1.0 + a)
@@ -59,7 +61,7 @@ def filtered_step(
     y2: np.ndarray,
     x: np.ndarray,
     p: np.ndarray,
-    omega: float,
+    omega: float | np.ndarray,
     dt: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One step of Eq. (35): the two filters and the estimate.
@@ -81,7 +83,7 @@ def filtered_step(
 
 
 def filtered_coefficients(
-    t: np.ndarray, p: np.ndarray, u: np.ndarray, omega: float
+    t: np.ndarray, p: np.ndarray, u: np.ndarray, omega: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The linear recurrence :math:`x_k = a_k x_{k-1} + b_k` of :func:`filtered_replay`:
     ``a, b`` (N, n) (row 0 unused) and ``x0`` (n,); the estimate is ``x``."""
@@ -95,7 +97,9 @@ def filtered_coefficients(
     return k1, w, -u[0]
 
 
-def filtered_replay(t: np.ndarray, p: np.ndarray, u: np.ndarray, omega: float) -> np.ndarray:
+def filtered_replay(
+    t: np.ndarray, p: np.ndarray, u: np.ndarray, omega: float | np.ndarray
+) -> np.ndarray:
     """Batch form of the filtered-dynamics observer (equivalent recurrence), (N, n)."""
     return linear_recurrence(*filtered_coefficients(t, p, u, omega))
 

@@ -253,7 +253,7 @@ class KalmanObserver(Observer):
     def tau_d_hat(self) -> np.ndarray:
         return self.x[self.n :]
 
-    def _R(self, q: np.ndarray) -> np.ndarray:
+    def _R(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         M = np.asarray(self.model.mass_matrix_1(q), dtype=float)
         return (M * self.R_qd) @ M.T, M
 

@@ -71,7 +71,7 @@ def kalman_toml(
         arr = np.asarray(q_tau, dtype=float)
         if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             raise InputError(f"tune kalman: Q_tau must be > 0, got {q_tau!r}")
-        val = _toml_float(arr) if arr.ndim == 0 else _toml_list(arr)
+        val = _toml_float(float(arr)) if arr.ndim == 0 else _toml_list(arr)
         lines.append(note)
         lines.append(f"Q_tau = {val}")
     return "\n".join(lines) + "\n"

@@ -238,8 +238,9 @@ def tune_kalman(
         qd = np.asarray(sig.qd, dtype=float)
         qdd = np.asarray(sig.qdd, dtype=float)
         dts.append(np.diff(t))
-        if joints is not None and joints[i] is not None:
-            k = int(joints[i])
+        joint = None if joints is None else joints[i]
+        if joint is not None:
+            k = int(joint)
             if not 0 <= k < n:
                 raise InputError(f"{where}: joint {k + 1} out of range 1..{n}")
             ratio = math.nan

@@ -51,7 +51,7 @@ definite :math:`Y`). Initialisation:
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -59,7 +59,7 @@ from ursafe.errors import InputError
 from ursafe.observers._recurrence import linear_recurrence, linear_recurrence_many, spd_solve
 from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
-from ursafe.observers.ndob_gain import ndob_bounds, ndob_gain, ndob_lmi_gain
+from ursafe.observers.ndob_gain import NdobLmi, ndob_bounds, ndob_gain, ndob_lmi_gain
 
 __all__ = ["NonlinearDisturbanceObserver", "ndob_replay", "ndob_step"]
 
@@ -236,7 +236,7 @@ class NonlinearDisturbanceObserver(Observer):
                 )
             if Y is not None:
                 raise InputError("ndob.Y: a gain matrix is only used with gain='lmi'")
-            self.beta = scalar_param(beta, "ndob.beta", positive=True)
+            self.beta: float | np.ndarray = scalar_param(beta, "ndob.beta", positive=True)
         else:
             self.beta = vector_param(beta, self.n, "ndob.beta", positive=True)
         if qd_max is None and xi is None:
@@ -256,7 +256,9 @@ class NonlinearDisturbanceObserver(Observer):
         # fitted (None until fit())
         self.xi: float | None = None
         self.sigma2: float | None = None
-        self.lmi = None  # the LMI solution (ursafe.observers.ndob_gain.NdobLmi) when solved
+        self.lmi: NdobLmi | None = (
+            None  # the LMI solution (ursafe.observers.ndob_gain.NdobLmi) when solved
+        )
         self.y: float | None = None
         self.Y: np.ndarray | None = None
         self._gain: float | np.ndarray | None = None  # scalar or matrix path
@@ -282,7 +284,7 @@ class NonlinearDisturbanceObserver(Observer):
         self.xi, self.sigma2 = xi, sigma2
         self.lmi = None
         if self.gain == "analytic":
-            self.y = ndob_gain(self.beta, self.xi, self.sigma2)
+            self.y = ndob_gain(float(self.beta), self.xi, self.sigma2)  # one rate: a float
             self.Y = self.y * np.eye(self.n)
         elif self._Y is not None:
             self.y = None
@@ -311,13 +313,17 @@ class NonlinearDisturbanceObserver(Observer):
             return {"beta": self.beta, "xi": self.xi, "sigma2": self.sigma2}
         return {
             "gain": "lmi",
-            "beta": self.beta.tolist(),
+            "beta": np.asarray(self.beta).tolist(),
             "xi": self.xi,
             "sigma2": self.sigma2,
             "structure": self.structure,
             "inertia": self.inertia,
-            "Y": self.Y.tolist(),
+            "Y": np.asarray(self.Y).tolist(),
         }
+
+    def _fitted_gain(self) -> float | np.ndarray:
+        """The gain of Eq. (17): set by :meth:`fit`, which stepping and replay require."""
+        return cast("float | np.ndarray", self._gain)
 
     def _psi(self, qd: np.ndarray) -> np.ndarray:
         return self.y * qd if self.y is not None else self.Y @ qd
@@ -339,16 +345,16 @@ class NonlinearDisturbanceObserver(Observer):
             - tau
         )
         self.psi = self._psi(qd)
-        self.z = ndob_step(self.z, M, v - self.psi, self._gain, dt)
+        self.z = ndob_step(self.z, M, v - self.psi, self._fitted_gain(), dt)
         self.tau_d_hat = self.z + self.psi
         return self.tau_d_hat
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
-        return ndob_replay(t, terms.M, terms.v, terms.qd, self._gain)
+        return ndob_replay(t, terms.M, terms.v, terms.qd, self._fitted_gain())
 
     def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
         co = [
-            ndob_coefficients(t, tm.M, tm.v, tm.qd, self._gain)
+            ndob_coefficients(t, tm.M, tm.v, tm.qd, self._fitted_gain())
             for t, tm in zip(ts, terms, strict=True)
         ]
         zs = linear_recurrence_many([c[0] for c in co], [c[1] for c in co], [c[2] for c in co])

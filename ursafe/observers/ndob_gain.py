@@ -346,6 +346,7 @@ def ndob_lmi_gain(
         raise InputError("ndob LMI: the mass matrix is not positive definite at some sample")
 
     I = np.eye(n)
+    Yx: cp.Expression
     if structure == "diagonal":
         yv = cp.Variable(n)
         Yx = cp.diag(yv)
@@ -415,8 +416,10 @@ def ndob_lmi_gain(
     if G_given is not None:
         Gamma_c = G_given
     elif inertia == "bound":
+        assert B is not None  # the rates are given when Gamma is not (checked above)
         Gamma_c = 2 * sigma2 * Yi @ np.diag(B) @ Yi
     else:  # s B^1/2 M_k B^1/2 >= s sigma1 B for every sample
+        assert B is not None
         Gamma_c = 2 * safety * sigma1 * Yi @ np.diag(B) @ Yi
     Gamma_c = 0.5 * (Gamma_c + Gamma_c.T)
     # rates over the samples

@@ -173,9 +173,9 @@ def kalman_gains(
             passes += 1
             rows = lens[active]
             Lw = int(rows.max())
-            k = np.arange(Lw)[:, None]
-            idx = offs[seg_log[active]] + seg_s[active] + k  # (Lw, Ca) global steps
-            idx = np.where(k < rows, idx, dummy)
+            kw = np.arange(Lw)[:, None]
+            idx = offs[seg_log[active]] + seg_s[active] + kw  # (Lw, Ca) global steps
+            idx = np.where(kw < rows, idx, dummy)
             dt_a = DTall[idx][..., None, None]
             dt2_a = dt_a * dt_a
             R_a = Rall[idx]

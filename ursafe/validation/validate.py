@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -141,9 +141,10 @@ def plot_validation(result: ValidationResult, path, title: str = "") -> None:
     from ursafe.io import atomic_path
 
     n = result.tau.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(9, 1.6 * n + 1), sharex=True)
+    fig, ax_grid = plt.subplots(n, 1, figsize=(9, 1.6 * n + 1), sharex=True)
+    axes = np.atleast_1d(cast(Any, ax_grid))  # one Axes, not an array, when n == 1
     t = result.t - result.t[0]
-    for j, ax in enumerate(np.atleast_1d(axes)):
+    for j, ax in enumerate(axes):
         ax.plot(t, result.tau[:, j], lw=0.8, label=r"$\tau_i$ = K I (measured)")
         ax.plot(t, result.tau_hat[:, j], lw=0.8, ls="--", label=r"$\hat\tau_i$ (model)")
         ax.set_ylabel(f"joint {j + 1}\nN·m")

@@ -19,11 +19,14 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.workflows.paper import PAPER_TABLE3
+
+if TYPE_CHECKING:
+    from ursafe.observers.base import Observer
 
 #: The observer tunings of Figures 3-6 (paper §3.3), as detector specs. The file of each
 #: figure is in :data:`FIGURE_FILES`; Figures 7-8 are the collision figures.
@@ -84,7 +87,7 @@ def estimates(
     from ursafe.detection.specs import parse_spec
 
     has_target = getattr(log, "current_target", None) is not None
-    detectors = {}
+    detectors: dict[str, Observer | None] = {}
     for text in specs:
         spec = parse_spec(text)
         if spec.name == BASELINE_NAME:

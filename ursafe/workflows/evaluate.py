@@ -252,7 +252,7 @@ def run_campaign(
     timings["thresholds"] += time.perf_counter() - t0
     free_logs.clear()
 
-    fp = {
+    fp: dict[str, dict[str, Any]] = {
         lab: {"free_run_events": 0, "collision_run_events": 0, "late_events": 0, "hours": 0.0}
         for lab in labels
     }

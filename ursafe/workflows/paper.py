@@ -35,13 +35,13 @@ PAPER_TABLE2 = {
     "f0": [0.196, -0.754, 0.198, 0.055, -0.0096, 0.0425],
 }
 #: Paper Table 4: detection time per joint (joints 1-4, s in its log's time base), hard.
-PAPER_TABLE4 = {
+PAPER_TABLE4: dict[str, list[float | None]] = {
     "beta=30": [21.642, 21.654, 21.664, 21.632],
     "beta=5": [21.642, 21.674, None, 21.632],
     "UR": [21.642, 21.654, 21.664, 21.632],
 }
 #: Paper Table 5: the same for the soft collision.
-PAPER_TABLE5 = {
+PAPER_TABLE5: dict[str, list[float | None]] = {
     "beta=30": [18.052, 18.082, 18.178, None],
     "beta=5": [18.02, 18.136, 18.198, None],
     "UR": [18.042, 18.072, 18.208, None],

@@ -125,7 +125,9 @@ def detection_table(rows: Mapping[str, Crossings], n: int, t_on: float | None) -
                 [
                     "delay (ms)",
                     *[
-                        fmt_value(None if rows[lab][1] is None else 1000 * (rows[lab][1] - t_on), 0)
+                        fmt_value(
+                            None if (t_lab := rows[lab][1]) is None else 1000 * (t_lab - t_on), 0
+                        )
                         for lab in labels
                     ],
                 ]

@@ -126,7 +126,7 @@ def run_detection(
     for name, log in runs.items():
         progress(f"[detect] replaying {name}")
         write_log(outdir / "detect" / f"{name}.h5", log)
-        rep, est = detect_log(
+        report, est = detect_log(
             model,
             gains,
             log,
@@ -135,7 +135,7 @@ def run_detection(
             log_name=name,
             pi=mf.pi,
         )
-        rep = rep.to_dict()
+        rep = report.to_dict()
         reports[name] = rep
         write_json(outdir / "detect" / f"{name}-events.json", rep)
         if name != "free-check":

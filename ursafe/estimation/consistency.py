@@ -13,6 +13,8 @@ Both are linear in the parameters, hence LMIs for the SDP estimator.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ursafe.model.symbolic import PARAMS_PER_LINK
@@ -46,7 +48,7 @@ def spatial_inertia(p10: np.ndarray) -> np.ndarray:
     return np.block([[inertia, S.T], [S, m * np.eye(3)]])
 
 
-def consistency_report(pi: np.ndarray, n: int) -> list[dict]:
+def consistency_report(pi: np.ndarray, n: int) -> list[dict[str, Any]]:
     """Per link: smallest eigenvalue of Eq. (8) and Eq. (7) matrices, and J, fv, fc signs."""
     out = []
     for i in range(n):

@@ -33,9 +33,9 @@ gain known from elsewhere (datasheet, an earlier experiment) can be fixed:
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cvxpy as cp
 import numpy as np
@@ -50,6 +50,14 @@ from ursafe.estimation.sdp import (
 )
 from ursafe.model.symbolic import PARAMS_PER_LINK
 from ursafe.processing.filtering import Signals
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ursafe.estimation.gain_prior import GainPrior
+    from ursafe.estimation.transition import TransitionChoice
+    from ursafe.model.base import BaseModel
+    from ursafe.model.robot import Robot
 
 PAYLOAD_NAMES = ["Ixx_l", "Ixy_l", "Ixz_l", "Iyy_l", "Iyz_l", "Izz_l", "hx_l", "hy_l", "hz_l"]
 
@@ -79,7 +87,7 @@ class DriveGainResult:
     prior_std: np.ndarray = field(default_factory=lambda: np.zeros(0))
     prior_source: str = ""
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "drive_gains": self.gains.tolist(),
             "drive_gains_std": self.std.tolist(),
@@ -127,7 +135,10 @@ def read_gains_file(
 
 
 def known_payload(
-    robot, payload_mass: float, payload_com=None, payload_inertia=None
+    robot: Robot,
+    payload_mass: float,
+    payload_com: ArrayLike | None = None,
+    payload_inertia: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The payload's known parameters in the last link's frame and which ones are unknown.
 
@@ -158,7 +169,15 @@ def known_payload(
     return pk, mask
 
 
-def _system(robot, base, unloaded: Signals, loaded: Signals, p_known, unknown, transition):
+def _system(
+    robot: Robot,
+    base: BaseModel,
+    unloaded: Signals,
+    loaded: Signals,
+    p_known: np.ndarray,
+    unknown: np.ndarray,
+    transition: TransitionChoice | None,
+) -> tuple[np.ndarray, np.ndarray, int]:
     from ursafe.estimation.transition import fixed_choice, stribeck_columns
 
     n = robot.n
@@ -195,8 +214,8 @@ def _current_block(current: np.ndarray) -> np.ndarray:
 
 
 def estimate_drive_gains(
-    robot,
-    base,
+    robot: Robot,
+    base: BaseModel,
     unloaded: Signals,
     loaded: Signals,
     payload_mass: float,
@@ -208,10 +227,10 @@ def estimate_drive_gains(
     mass_bounds: Sequence[tuple[float | None, float | None]] | None = None,
     fixed: dict[int, float] | None = None,
     block_seconds: float = 1.0,
-    payload_com=None,
-    payload_inertia=None,
-    transition=None,
-    prior=None,
+    payload_com: ArrayLike | None = None,
+    payload_inertia: ArrayLike | None = None,
+    transition: TransitionChoice | None = None,
+    prior: GainPrior | None = None,
 ) -> DriveGainResult:
     """Identify drive gains by Gautier & Briot's method (paper Eq. 9-10).
 
@@ -252,7 +271,9 @@ def estimate_drive_gains(
     p_known, unknown = known_payload(robot, payload_mass, payload_com, payload_inertia)
     system = _system(robot, base, unloaded, loaded, p_known, unknown, transition)
     args = (robot, base, unloaded, loaded, payload_mass, method, pi_ref, regularization)
-    kw = dict(min_gain=min_gain, mass_bounds=mass_bounds, block_seconds=block_seconds)
+    kw: dict[str, Any] = dict(
+        min_gain=min_gain, mass_bounds=mass_bounds, block_seconds=block_seconds
+    )
     res = _solve(*args, system, p_known, unknown, fixed, **kw)
     if prior is None:
         res.source = ["fixed" if j in fixed else "data" for j in range(n)]
@@ -290,9 +311,22 @@ def estimate_drive_gains(
 
 
 def _solve(
-    robot, base, unloaded, loaded, payload_mass, method, pi_ref, regularization,
-    system, p_known, unknown, fixed, min_gain, mass_bounds, block_seconds,
-) -> DriveGainResult:  # fmt: skip
+    robot: Robot,
+    base: BaseModel,
+    unloaded: Signals,
+    loaded: Signals,
+    payload_mass: float,
+    method: str,
+    pi_ref: np.ndarray | None,
+    regularization: float,
+    system: tuple[np.ndarray, np.ndarray, int],
+    p_known: np.ndarray,
+    unknown: np.ndarray,
+    fixed: dict[int, float],
+    min_gain: float,
+    mass_bounds: Sequence[tuple[float | None, float | None]] | None,
+    block_seconds: float,
+) -> DriveGainResult:
     n = robot.n
     A_full, rhs, nb = system
     ku = int(np.sum(unknown))
@@ -394,7 +428,9 @@ MAX_REL_STD = 0.05
 MAX_METHOD_SPREAD = 0.25
 
 
-def parse_fixed_gains(spec, where: str, n: int | None = None) -> dict[int, float]:
+def parse_fixed_gains(
+    spec: Mapping[Any, Any] | Sequence[Any], where: str, n: int | None = None
+) -> dict[int, float]:
     """Fixed gains from ``["1=10.0", ...]`` (CLI) or ``{"1": 10.0}`` (TOML), 1-based joints.
 
     Returns ``{0-based joint: gain}``; a malformed entry (or, given the number of
@@ -445,7 +481,7 @@ def _check_fixed(fixed: dict[int, float] | None, n: int, min_gain: float = 0.0) 
     return out
 
 
-def _expand(x: np.ndarray, free: list[int], n: int, fill) -> np.ndarray:
+def _expand(x: np.ndarray, free: list[int], n: int, fill: dict[int, float] | float) -> np.ndarray:
     """Gains of the free joints -> all n, the fixed ones from ``fill`` (dict or value)."""
     out = np.empty(n)
     for j in range(n):
@@ -464,7 +500,7 @@ def _clusters(t_u: np.ndarray, t_l: np.ndarray, n: int, block: float) -> np.ndar
     return np.concatenate([np.tile(ids[: cu.size], n), np.tile(ids[cu.size :], n)])
 
 
-def _cluster_std(A: np.ndarray, res: np.ndarray, XtXi: np.ndarray, cid: np.ndarray):
+def _cluster_std(A: np.ndarray, res: np.ndarray, XtXi: np.ndarray, cid: np.ndarray) -> np.ndarray:
     """Cluster-robust (sandwich) standard deviations of the least-squares solution.
 
     .. math:: V = (A^TA)^{-1}\\Big(\\sum_c A_c^Tr_c\\,r_c^TA_c\\Big)(A^TA)^{-1}
@@ -494,7 +530,7 @@ def _signal_ratio(rhs: np.ndarray, res: np.ndarray, Nu: int, Nl: int, n: int) ->
 
 def _warnings(
     methods: dict[str, np.ndarray], ratio: np.ndarray, std: np.ndarray, fixed: dict[int, float]
-):
+) -> list[str]:
     """One message per poorly determined gain (TLS, unconstrained, is shown, not judged).
 
     Poorly determined: OLS and SDP differ by more than MAX_METHOD_SPREAD, or the

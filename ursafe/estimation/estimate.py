@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import datetime
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,10 +23,14 @@ from ursafe.estimation.transition import TransitionChoice
 from ursafe.model.robot import stack_torque
 from ursafe.processing.filtering import Signals
 
+if TYPE_CHECKING:
+    from ursafe.model.base import BaseModel
+    from ursafe.model.robot import Robot
+
 METHODS = ("ols", "wls", "pc")
 
 
-def urdf_mass_bounds(robot, fraction: float | None) -> list[tuple[float, float]] | None:
+def urdf_mass_bounds(robot: Robot, fraction: float | None) -> list[tuple[float, float]] | None:
     """Per-link mass bounds ``m_urdf (1 -+ fraction)``; None when ``fraction`` is 0/None.
 
     A prior for the SDP: physical consistency alone lets unidentifiable masses take
@@ -71,7 +75,7 @@ def run_weights(residual: np.ndarray, sizes: Sequence[int], n: int) -> np.ndarra
 
 
 def estimate(
-    robot,
+    robot: Robot,
     sig: Signals | Sequence[Signals],
     drive_gains: np.ndarray | None,
     method: str = "pc",
@@ -80,7 +84,7 @@ def estimate(
     friction_eps: float | None = None,
     consistency: str = "physical",
     regularization: float = 1e-3,
-    mass_bounds=None,
+    mass_bounds: Sequence[tuple[float | None, float | None]] | None = None,
     where: str = "log",
     provenance: dict[str, Any] | None = None,
     transition: TransitionChoice | str | None = None,
@@ -217,7 +221,17 @@ def _urdf_ref(source: str) -> str:
         return str(p)
 
 
-def _model(robot, base, pi, pi_b, std, cond, gains, method, friction_eps) -> IdentifiedModel:
+def _model(
+    robot: Robot,
+    base: BaseModel,
+    pi: np.ndarray,
+    pi_b: np.ndarray,
+    std: np.ndarray,
+    cond: float,
+    gains: np.ndarray | None,
+    method: str,
+    friction_eps: float | None,
+) -> IdentifiedModel:
     g = np.ones(robot.n) if gains is None else np.asarray(gains, dtype=float)
     return IdentifiedModel(
         pi=np.asarray(pi),

@@ -28,7 +28,7 @@ import datetime
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.optimize
@@ -45,6 +45,16 @@ from ursafe.model.friction import (
     rigid_body_params,
 )
 from ursafe.model.symbolic import PARAMS_PER_LINK
+
+if TYPE_CHECKING:
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.model.robot import Robot
+    from ursafe.processing.filtering import Signals
+
+    #: a 1-D array, or a list of them (one per log)
+    _Series = np.ndarray | Sequence[np.ndarray]
+    #: one value, or one per series (a list or tuple)
+    _Play = float | list[float] | tuple[float, ...] | None
 
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
 
@@ -65,7 +75,7 @@ def default_play(q: np.ndarray, t: np.ndarray | None = None) -> float:
     return float(max(2.0 * np.percentile(d, 1.0), 1e-6))
 
 
-def residual_torque(robot, model, sig) -> np.ndarray:
+def residual_torque(robot: Robot, model: IdentifiedModel, sig: Signals) -> np.ndarray:
     """Measured torque (drive gain x current) minus the rigid-body model: (N, n)."""
     from ursafe.estimation.estimate import measured_torque
 
@@ -167,7 +177,13 @@ class JointFit:
         }
 
 
-def _as_segments(qd, r, t, play, where: str) -> list[Segment]:
+def _as_segments(
+    qd: _Series,
+    r: _Series,
+    t: _Series | None,
+    play: _Play,
+    where: str,
+) -> list[Segment]:
     """Normalise the inputs of :func:`fit_joint` to a list of checked segments."""
     if isinstance(qd, list | tuple) and len(qd) and np.ndim(qd[0]) == 1:
         qds, rs = list(qd), list(r)
@@ -236,11 +252,11 @@ def _ar1_inflation(e: np.ndarray) -> float:
 
 
 def fit_joint(
-    qd,
-    r,
-    t=None,
+    qd: _Series,
+    r: _Series,
+    t: _Series | None = None,
     settings: FitSettings | None = None,
-    play: float | Sequence[float] | None = None,
+    play: _Play = None,
     where: str = "joint",
 ) -> JointFit:
     """Fit one joint's friction to its residual torque by bounded nonlinear least squares.
@@ -382,7 +398,9 @@ def fit_joint(
     return JointFit(jf, rms, rms_lin, int(qd_all.size), bool(best.success), str(best.message))
 
 
-def _fit_eps(jf: JointFriction, qd, r, s: FitSettings, eps_max: float, f_scale: float) -> float:
+def _fit_eps(
+    jf: JointFriction, qd: np.ndarray, r: np.ndarray, s: FitSettings, eps_max: float, f_scale: float
+) -> float:
     def fun(le: np.ndarray) -> np.ndarray:
         return jf.curve(qd, np.tanh(qd / math.exp(le[0]))) - r
 
@@ -394,7 +412,7 @@ def _fit_eps(jf: JointFriction, qd, r, s: FitSettings, eps_max: float, f_scale: 
     return float(math.exp(res.x[0]))
 
 
-def _param_std(res, f_scale: float, loss: str, names: list[str]) -> dict[str, float]:
+def _param_std(res: Any, f_scale: float, loss: str, names: list[str]) -> dict[str, float]:
     """Standard deviations from the Gauss-Newton covariance at the solution.
 
     ``res.jac`` is the loss-weighted Jacobian; the residual variance is the weighted
@@ -447,9 +465,9 @@ def _moving(qd: np.ndarray, s: FitSettings) -> bool:
 
 
 def fit_friction(
-    robot,
-    model,
-    sigs: Sequence[Any],
+    robot: Robot,
+    model: IdentifiedModel,
+    sigs: Sequence[Signals],
     names: Sequence[str] | None = None,
     joints: Sequence[int] | None = None,
     settings: FitSettings | None = None,

@@ -77,7 +77,7 @@ class IdentifiedModel:
     urdf: str | None = None
     robot_type: str = "ur10e"
     tip: str | None = None
-    consistency: list[dict] = field(default_factory=list)
+    consistency: list[dict[str, Any]] = field(default_factory=list)
     provenance: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
     friction_model: FrictionModel | None = None

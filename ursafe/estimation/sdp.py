@@ -21,6 +21,7 @@ Solved with cvxpy and Clarabel.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -72,7 +73,11 @@ def link_constraints(
     return cons
 
 
-def drive_constraints(p: cp.Variable, n: int, mass_bounds=None) -> list[cp.Constraint]:
+def drive_constraints(
+    p: cp.Variable,
+    n: int,
+    mass_bounds: Sequence[tuple[float | None, float | None]] | None = None,
+) -> list[cp.Constraint]:
     """J >= 0, fv >= 0, fc >= 0 per joint, optional per-link mass bounds."""
     cons = []
     for i in range(n):
@@ -148,7 +153,7 @@ def estimate_pc(
     pi_ref: np.ndarray | None = None,
     kind: str = "physical",
     regularization: float = 1e-6,
-    mass_bounds=None,
+    mass_bounds: Sequence[tuple[float | None, float | None]] | None = None,
     eps: float = 1e-6,
 ) -> SDPResult:
     """Physically consistent estimate of the standard parameters from base data.

@@ -8,7 +8,7 @@ from the data (:mod:`ursafe.estimation.transition`); ``"fixed"``: every joint
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,6 +16,9 @@ from ursafe.errors import InputError
 from ursafe.estimation.gain_prior import GainPrior
 from ursafe.estimation.transition import TransitionChoice, fixed_choice, select_transition
 from ursafe.processing.filtering import Signals
+
+if TYPE_CHECKING:
+    from ursafe.model.base import BaseModel
 
 
 def transition_mode(ec: dict[str, Any]) -> tuple[str | None, float | None]:
@@ -35,7 +38,7 @@ def gain_prior(ec: dict[str, Any], n: int) -> GainPrior:
 
 
 def early_transition(
-    base, sigs: Sequence[Signals], ec: dict[str, Any], prior: GainPrior
+    base: BaseModel, sigs: Sequence[Signals], ec: dict[str, Any], prior: GainPrior
 ) -> TransitionChoice:
     """The transitions for the drive-gain problem, before the gains are known.
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg
@@ -38,6 +38,10 @@ import scipy.linalg
 from ursafe.errors import InputError
 from ursafe.model.symbolic import PARAMS_PER_LINK
 from ursafe.processing.filtering import Signals
+
+if TYPE_CHECKING:
+    from ursafe.model.base import BaseModel
+    from ursafe.model.friction import FrictionModel
 
 KINDS = ("sign", "tanh", "hold")
 #: tanh widths tried [rad/s] and hold widths [rad] (log grids wide enough for any arm)
@@ -124,7 +128,7 @@ class TransitionChoice:
     def has_stribeck(self) -> bool:
         return any(c.vs for c in self.joints)
 
-    def observation_matrix(self, base, sig: Signals) -> np.ndarray:
+    def observation_matrix(self, base: BaseModel, sig: Signals) -> np.ndarray:
         """Base observation matrix W_b (Eq. 5) of ``sig`` with these Coulomb columns."""
         W = base.observation_matrix(sig.q, sig.qd, sig.qdd, None)
         return replace_coulomb(W, base, self.coulomb(sig))
@@ -143,7 +147,7 @@ class TransitionChoice:
         }
 
 
-def coulomb_columns(base) -> list[int]:
+def coulomb_columns(base: BaseModel) -> list[int]:
     """Index in W_b of each joint's Coulomb (fc) column."""
     idx = np.asarray(base.idx_base)
     out = []
@@ -155,7 +159,7 @@ def coulomb_columns(base) -> list[int]:
     return out
 
 
-def replace_coulomb(W: np.ndarray, base, c: np.ndarray) -> np.ndarray:
+def replace_coulomb(W: np.ndarray, base: BaseModel, c: np.ndarray) -> np.ndarray:
     """W_b with joint i's Coulomb column set to ``c[:, i]`` on joint i's rows (in place)."""
     N, n = c.shape
     for j, col in enumerate(coulomb_columns(base)):
@@ -192,7 +196,9 @@ def _folds(sigs: Sequence[Signals], k: int, block: float) -> np.ndarray:
 class _Fold:
     """One cross-validation fold: the rigid-body part projected out of the training rows."""
 
-    def __init__(self, W0, T, w, train, n):
+    def __init__(
+        self, W0: np.ndarray, T: np.ndarray, w: np.ndarray, train: np.ndarray, n: int
+    ) -> None:
         self.n = n
         self.train, self.test = train, ~train
         rows_tr = np.tile(train, n)
@@ -250,16 +256,16 @@ class _Fold:
         return float(np.sum(e * e))
 
     @property
-    def wtr(self):
+    def wtr(self) -> np.ndarray:
         return self._wtr
 
     @wtr.setter
-    def wtr(self, value):
+    def wtr(self, value: np.ndarray) -> None:
         self._wtr = value
 
 
 def select_transition(
-    base,
+    base: BaseModel,
     sigs: Sequence[Signals],
     torques: Sequence[np.ndarray],
     folds: int = 4,
@@ -330,7 +336,9 @@ def select_transition(
 
     proj_cache: dict[tuple[int, Candidate, bool, int], np.ndarray] = {}
 
-    def entry(j: int, cand: Candidate, stri: bool, f: int):
+    def entry(
+        j: int, cand: Candidate, stri: bool, f: int
+    ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         v = column(j, cand, stri)
         key = (j, cand, stri, f)
         if key not in proj_cache:
@@ -417,7 +425,7 @@ def stribeck_columns(choice: TransitionChoice, sigs: Sequence[Signals], n: int) 
     return stack_rows(blocks, n)
 
 
-def friction_block(choice: TransitionChoice, pi: np.ndarray, n: int):
+def friction_block(choice: TransitionChoice, pi: np.ndarray, n: int) -> FrictionModel:
     """The :class:`~ursafe.model.friction.FrictionModel` of the identified transitions.
 
     ``fv, fc, f0`` from the standard parameters ``pi``, ``fs, vs`` from the search; a

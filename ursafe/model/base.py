@@ -22,8 +22,9 @@ the 3n friction columns is independent and is always a base column.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg
@@ -96,16 +97,20 @@ class BaseModel:
         pi[self.idx_base] = pi_b - self.beta @ pi_d
         return pi
 
-    def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, friction_eps=None):
+    def regressor(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, friction_eps: float | None = None
+    ) -> np.ndarray:
         """Base regressor Y_b (N, n, n_base) with Y_b pi_b = Y pi."""
         Y = self.robot.regressor(q, qd, qdd, friction_eps)
         return Y[..., self.idx_base]
 
-    def observation_matrix(self, q, qd, qdd, friction_eps=None) -> np.ndarray:
+    def observation_matrix(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, friction_eps: float | None = None
+    ) -> np.ndarray:
         """Base observation matrix W_b (paper Eq. 5), rows grouped by joint."""
         return self.robot.observation_matrix(q, qd, qdd, self.idx_base, friction_eps)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         names = self.robot.param_names
         return {
             "n_base": self.n_base,
@@ -122,7 +127,14 @@ class BaseModel:
         }
 
 
-def _combination(k: int, bm_idx: np.ndarray, idx_dep, beta, names, tol=1e-10) -> str:
+def _combination(
+    k: int,
+    bm_idx: np.ndarray,
+    idx_dep: np.ndarray,
+    beta: np.ndarray,
+    names: Sequence[str],
+    tol: float = 1e-10,
+) -> str:
     terms = [names[bm_idx[k]]]
     for d, coef in zip(idx_dep, beta[k], strict=True):
         if abs(coef) < tol:
@@ -136,7 +148,7 @@ def _combination(k: int, bm_idx: np.ndarray, idx_dep, beta, names, tol=1e-10) ->
     return " ".join(terms)
 
 
-def random_samples(robot, n_samples: int, seed: int) -> tuple[np.ndarray, ...]:
+def random_samples(robot: Robot, n_samples: int, seed: int) -> tuple[np.ndarray, ...]:
     """Random joint states used for the numerical base-parameter computation."""
     rng = np.random.default_rng(seed)
     n = robot.n
@@ -146,7 +158,7 @@ def random_samples(robot, n_samples: int, seed: int) -> tuple[np.ndarray, ...]:
     return q, qd, qdd
 
 
-def compute_base(robot, seed: int = 0, n_samples: int = 50, rtol: float = 1e-8) -> BaseModel:
+def compute_base(robot: Robot, seed: int = 0, n_samples: int = 50, rtol: float = 1e-8) -> BaseModel:
     """Base parameters of ``robot`` by pivoted QR on ``n_samples`` random samples.
 
     Parameters
@@ -197,7 +209,7 @@ BASE_SAMPLES = 50
 
 
 def base_sampling(
-    cfg: dict, seed: int | None = None, n_samples: int | None = None
+    cfg: dict[str, Any], seed: int | None = None, n_samples: int | None = None
 ) -> tuple[int, int]:
     """``(seed, n_samples)`` of the random samples :func:`compute_base` stacks.
 

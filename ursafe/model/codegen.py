@@ -99,7 +99,9 @@ def emit_pair(fn: Function, scalar_name: str, scalar_doc: str) -> tuple[str, str
 class _InPlace:
     """Batch flavour as in-place three-address code over a pool of work rows."""
 
-    def __init__(self, fn: Function, reps, reduced) -> None:
+    def __init__(
+        self, fn: Function, reps: list[tuple[sp.Symbol, sp.Expr]], reduced: list[sp.Expr]
+    ) -> None:
         self.fn = fn
         self.reps = reps
         self.reduced = reduced

@@ -47,12 +47,16 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.model.symbolic import PARAMS_PER_LINK
+
+if TYPE_CHECKING:
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.model.robot import Robot
 
 KINDS = ("stribeck",)
 TRANSITIONS = ("hold", "smooth")
@@ -327,7 +331,15 @@ def rigid_body_params(pi: np.ndarray, n: int) -> np.ndarray:
     return p.ravel()
 
 
-def predict_torque(robot, model, t, q, qd, qdd, qd_friction=None) -> np.ndarray:
+def predict_torque(
+    robot: Robot,
+    model: IdentifiedModel,
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    qd_friction: np.ndarray | None = None,
+) -> np.ndarray:
     """Predicted joint torque of ``model``: rigid body (Eq. 1-2) + its friction.
 
     ``model`` is an :class:`~ursafe.estimation.model_file.IdentifiedModel` (``pi``,
@@ -347,7 +359,11 @@ def predict_torque(robot, model, t, q, qd, qdd, qd_friction=None) -> np.ndarray:
 
 
 def friction_torque(
-    robot, model, qd: np.ndarray, tracker: FrictionTracker | None = None, dt=None
+    robot: Robot,
+    model: IdentifiedModel,
+    qd: np.ndarray,
+    tracker: FrictionTracker | None = None,
+    dt: float | None = None,
 ) -> np.ndarray:
     """Friction torque of ``model`` at ``qd`` ((N, n) or (n,)), as the observers see it.
 

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +28,14 @@ from ursafe.errors import InputError
 from ursafe.model.generate import GENERATOR_VERSION, generated_path, load_generated
 from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
 from ursafe.model.urdf import Chain, load_urdf
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ursafe.model.base import BaseModel
+
+    #: a parameter vector, or a tuple of floats (ScalarModel's fast path)
+    _Params = np.ndarray | tuple[float, ...]
 
 #: samples per kernel call: long enough to amortise the Python cost of each generated
 #: operation, short enough for the work rows (a few hundred x CHUNK floats) to stay
@@ -86,27 +96,27 @@ class ScalarModel:
     def _p(pi: np.ndarray | tuple[float, ...]) -> tuple[float, ...] | list[float]:
         return pi if isinstance(pi, tuple) else np.asarray(pi, dtype=float).tolist()
 
-    def mass_matrix(self, q, pi) -> np.ndarray:
+    def mass_matrix(self, q: ArrayLike, pi: _Params) -> np.ndarray:
         """M(q), (n, n)."""
         return np.array(self._g.mass_matrix_1(q, self._p(pi)))[self._mass_idx]
 
-    def momentum(self, q, qd, pi) -> np.ndarray:
+    def momentum(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
         """p = M(q) qd, (n,)."""
         return np.array(self._g.momentum_1(q, qd, self._p(pi)))
 
-    def coriolis_transpose(self, q, qd, pi) -> np.ndarray:
+    def coriolis_transpose(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
         """C(q, qd)^T qd, (n,)."""
         return np.array(self._g.coriolis_transpose_1(q, qd, self._p(pi)))
 
-    def coriolis(self, q, qd, pi) -> np.ndarray:
+    def coriolis(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
         """C(q, qd) qd, (n,)."""
         return np.array(self._g.coriolis_1(q, qd, self._p(pi)))
 
-    def gravity(self, q, pi) -> np.ndarray:
+    def gravity(self, q: ArrayLike, pi: _Params) -> np.ndarray:
         """g(q), (n,)."""
         return np.array(self._g.gravity_1(q, self._p(pi)))
 
-    def friction(self, qd, pi, friction_eps: float | None = None) -> np.ndarray:
+    def friction(self, qd: ArrayLike, pi: _Params, friction_eps: float | None = None) -> np.ndarray:
         """fv qd + fc sign(qd) + f0 (see :func:`smooth_sign` for ``friction_eps``), (n,)."""
         qd = np.asarray(qd, dtype=float)
         return np.array(self._g.friction_1(qd, smooth_sign(qd, friction_eps), self._p(pi)))
@@ -264,7 +274,13 @@ class Robot:
         return Yt.reshape(Yt.shape[0], -1).T
 
     # ----- model terms --------------------------------------------------
-    def _vec(self, fn, arrays, pi, single_shape: tuple[int, ...] | None = None):
+    def _vec(
+        self,
+        fn: Callable[..., Any],
+        arrays: Sequence[tuple[Any, str]],
+        pi: np.ndarray,
+        single_shape: tuple[int, ...] | None = None,
+    ) -> np.ndarray:
         arrs, single = self._inputs(*arrays)
         P = _check_pi(pi, self.n_params)
         N = arrs[0].shape[0]
@@ -382,7 +398,7 @@ class Robot:
         return J[0] if single else J
 
     # ----- base parameters ----------------------------------------------
-    def base(self, seed: int = 0, n_samples: int = 50):
+    def base(self, seed: int = 0, n_samples: int = 50) -> BaseModel:
         """Base parameters (Gautier 1991 QR), cached per (seed, n_samples)."""
         from ursafe.model.base import compute_base
 
@@ -410,7 +426,7 @@ def _chunks(n_samples: int) -> list[tuple[int, int]]:
 _WORK = threading.local()
 
 
-def _work(kernel, n_samples: int) -> np.ndarray:
+def _work(kernel: Callable[..., Any], n_samples: int) -> np.ndarray:
     """The work array of an in-place generated kernel, for chunks of up to CHUNK samples.
 
     One array per kernel and thread (at most ``nbuf x CHUNK`` floats), grown on demand
@@ -472,7 +488,7 @@ def load_robot(urdf: str | os.PathLike[str] | None = None, tip: str | None = Non
     if chain.sha256 in _CACHE:
         return _CACHE[chain.sha256]
 
-    def current(mod) -> bool:  # generated from this URDF by this generator
+    def current(mod: ModuleType) -> bool:  # generated from this URDF by this generator
         return (
             getattr(mod, "URDF_SHA256", None) == chain.sha256
             and getattr(mod, "GENERATOR_VERSION", None) == GENERATOR_VERSION
@@ -500,7 +516,7 @@ def load_robot(urdf: str | os.PathLike[str] | None = None, tip: str | None = Non
     return robot
 
 
-def load_robot_config(cfg: dict) -> Robot:
+def load_robot_config(cfg: dict[str, Any]) -> Robot:
     """The robot of a loaded config: ``[model] urdf`` or ``robot`` (``--robot``), and ``tip``.
 
     Every command that loads the robot goes through this (and

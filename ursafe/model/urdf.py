@@ -436,7 +436,12 @@ def _path_to_tip(
         cur = child_of(branches[0])
 
 
-def _default_tool(path, frames, out_joints, child_of) -> str:
+def _default_tool(
+    path: list[ET.Element],
+    frames: dict[str, tuple[int, np.ndarray, np.ndarray]],
+    out_joints: dict[str, list[ET.Element]],
+    child_of: Callable[[ET.Element], str],
+) -> str:
     """tool0 on the last moving link, else the end of its single fixed chain, else the link."""
     last = child_of(path[-1])
     n = frames[last][0]
@@ -450,7 +455,9 @@ def _default_tool(path, frames, out_joints, child_of) -> str:
         cur = child_of(outs[0])
 
 
-def _moving_joint(el: ET.Element, jname: str, child: str, Rj, pj, where: str) -> Joint:
+def _moving_joint(
+    el: ET.Element, jname: str, child: str, Rj: np.ndarray, pj: np.ndarray, where: str
+) -> Joint:
     axis = _floats(
         el.find("axis").get("xyz") if el.find("axis") is not None else None,  # type: ignore[union-attr]
         3,

@@ -41,7 +41,7 @@ UR10e log), and neither segments nor two implementations could agree.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -66,7 +66,7 @@ def _qd_blocks(dt: np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray) -> tuple[np.n
     return Q_p * d + Q_tau * d**3 / 3.0, Q_tau * d**2 / 2.0, Q_tau * d
 
 
-def _solver():
+def _solver() -> Callable[[np.ndarray, np.ndarray, np.ndarray], None]:
     """``solve(S, B, out)``: batched :math:`S^{-1}B` into ``out``; call it inside
     :func:`_singular_raises`.
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 import scipy.interpolate
@@ -57,7 +58,7 @@ class ProcessingConfig:
     decimate: int = 1
 
     @staticmethod
-    def from_dict(d: dict | None) -> ProcessingConfig:
+    def from_dict(d: dict[str, Any] | None) -> ProcessingConfig:
         d = dict(d or {})
         known = {f for f in ProcessingConfig.__dataclass_fields__}
         unknown = set(d) - known
@@ -66,7 +67,9 @@ class ProcessingConfig:
         return ProcessingConfig(**d)
 
 
-def lowpass(x: np.ndarray, fs: float, cutoff: float, order: int, where: str = "signal"):
+def lowpass(
+    x: np.ndarray, fs: float, cutoff: float, order: int, where: str = "signal"
+) -> np.ndarray:
     """Zero-phase Butterworth low-pass along axis 0 (``sosfiltfilt``)."""
     nyq = fs / 2.0
     if not 0 < cutoff < nyq:

@@ -15,6 +15,7 @@ import ctypes
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 _NAMES = (
     ("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
@@ -24,7 +25,7 @@ _NAMES = (
 )
 
 
-def _openblas_handles() -> list[tuple]:
+def _openblas_handles() -> list[tuple[Any, Any]]:  # (get, set) ctypes functions
     maps = Path("/proc/self/maps")
     if not maps.exists():
         return []

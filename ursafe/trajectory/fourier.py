@@ -152,7 +152,7 @@ class Trajectory:
     # ------------------------------------------------------------------ basics
     @classmethod
     def from_vector(
-        cls, x: np.ndarray, q0: np.ndarray, period: float, meta: dict | None = None
+        cls, x: np.ndarray, q0: np.ndarray, period: float, meta: dict[str, Any] | None = None
     ) -> Trajectory:
         """Build from the optimiser's vector ``x`` = rows ``[a_i, b_i]`` flattened (12 N,)."""
         x = np.asarray(x, dtype=float).reshape(N_JOINTS, -1)

@@ -188,7 +188,9 @@ class LimitReport:
         }
 
 
-def _polish(traj: Trajectory, order: int, sign: float, t0: np.ndarray, j: int) -> tuple:
+def _polish(
+    traj: Trajectory, order: int, sign: float, t0: np.ndarray, j: int
+) -> tuple[float, float]:
     """Newton steps on d/dt (sign * x_j) = 0 from the candidate times ``t0``; returns
     the best (value, time) among the grid values and the polished ones."""
     t = t0.copy()
@@ -202,7 +204,9 @@ def _polish(traj: Trajectory, order: int, sign: float, t0: np.ndarray, j: int) -
     return float(vals[k]), float(np.concatenate([t0, t])[k])
 
 
-def _extreme(traj: Trajectory, tg: np.ndarray, x: np.ndarray, order: int, sign: float):
+def _extreme(
+    traj: Trajectory, tg: np.ndarray, x: np.ndarray, order: int, sign: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Max over time of ``sign * x`` per joint, polished: values and times (6,), (6,)."""
     vals = np.empty(N_JOINTS)
     times = np.empty(N_JOINTS)

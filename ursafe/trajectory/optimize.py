@@ -148,6 +148,13 @@ class OptimizeSettings:
 
 
 # ----------------------------------------------------------------- objective
+#: one evaluation of the objective: (value, regressor, eigenvalues, eigenvectors of
+#: W^T W, the states (q, qd, qdd), cond)
+_Evaluation = tuple[
+    float, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray], float
+]
+
+
 class _Objective:
     """log cond(W_b) or -log det(W_bᵀW_b/rows) of x, with its gradient; caches the last x."""
 
@@ -160,7 +167,7 @@ class _Objective:
         self.nt = t.size
         self.kind = kind
         self._x: np.ndarray | None = None
-        self._val: tuple | None = None
+        self._val: _Evaluation | None = None
         self._gx: np.ndarray | None = None
         self.n_eval = 0
         self.n_grad = 0
@@ -169,7 +176,7 @@ class _Objective:
         xm = x.reshape(N_JOINTS, self.n2)
         return (self.q0 + self.h[0] @ xm.T, self.h[1] @ xm.T, self.h[2] @ xm.T)
 
-    def _evaluate(self, x: np.ndarray) -> tuple:
+    def _evaluate(self, x: np.ndarray) -> _Evaluation:
         if self._x is not None and np.array_equal(x, self._x):
             return self._val  # type: ignore[return-value]
         q, qd, qdd = self._states(x)
@@ -364,7 +371,7 @@ def optimize_trajectory(
     tight = limits.scaled(1.0 - s.margin, q0)
     base_t = time_grid(s.period, s.constraint_dt)[1:-1]  # the ends hold by construction
     rng = np.random.default_rng(s.seed)
-    best: tuple | None = None
+    best: tuple[float, np.ndarray, float] | None = None  # (objective, x, cond)
     starts: list[StartResult] = []
     say(
         f"optimise N={n} T={s.period:g} s objective={s.objective} seed={s.seed} "

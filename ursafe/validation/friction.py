@@ -9,12 +9,16 @@ while the joint is slow, in its stand-still phases and while it moves.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.estimation.estimate import measured_torque
 from ursafe.model.friction import predict_torque
+
+if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
+    from ursafe.processing.filtering import Signals
 
 
 def stand_still(qd: np.ndarray, t: np.ndarray, speed: float, min_duration: float) -> np.ndarray:
@@ -39,9 +43,9 @@ def stand_still(qd: np.ndarray, t: np.ndarray, speed: float, min_duration: float
 
 
 def compare_friction(
-    robot,
+    robot: Robot,
     models: dict[str, Any],
-    sig,
+    sig: Signals,
     rest_speed: float = 0.01,
     min_duration: float = 0.5,
 ) -> dict[str, Any]:

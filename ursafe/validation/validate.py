@@ -17,9 +17,10 @@ A raw log (no ``qdd``) is processed first with the model's own processing settin
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -28,6 +29,12 @@ from ursafe.estimation.estimate import measured_torque
 from ursafe.estimation.model_file import IdentifiedModel
 from ursafe.model.friction import predict_torque
 from ursafe.processing.filtering import Signals
+
+if TYPE_CHECKING:
+    import os
+
+    from ursafe.experiment.log import Log
+    from ursafe.model.robot import Robot
 
 
 @dataclass
@@ -45,7 +52,7 @@ class ValidationResult:
     rms_current: np.ndarray = field(default_factory=lambda: np.zeros(0))
     name: str = ""
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             **({"log": self.name} if self.name else {}),
             "rms": self.rms.tolist(),
@@ -56,7 +63,7 @@ class ValidationResult:
         }
 
 
-def validate(robot, model: IdentifiedModel, sig: Signals) -> ValidationResult:
+def validate(robot: Robot, model: IdentifiedModel, sig: Signals) -> ValidationResult:
     """Torque prediction of ``model`` on the processed validation signals ``sig``."""
     tau = measured_torque(sig, model.drive_gains)
     # the model's friction: linear (pi, friction_eps), or its nonlinear friction_model block
@@ -70,7 +77,9 @@ def validate(robot, model: IdentifiedModel, sig: Signals) -> ValidationResult:
     return _result(tau, tau_hat, np.asarray(model.drive_gains, dtype=float), np.asarray(sig.t))
 
 
-def _result(tau, tau_hat, gains, t, name: str = "") -> ValidationResult:
+def _result(
+    tau: np.ndarray, tau_hat: np.ndarray, gains: np.ndarray, t: np.ndarray, name: str = ""
+) -> ValidationResult:
     err = tau - tau_hat
     rms = np.sqrt(np.mean(err**2, axis=0))
     rre = 100.0 * np.linalg.norm(err, axis=0) / np.maximum(np.linalg.norm(tau, axis=0), 1e-12)
@@ -95,7 +104,7 @@ def model_processing(model: IdentifiedModel) -> dict[str, Any] | None:
     return dict(pr) if isinstance(pr, dict) else None
 
 
-def validation_signals(model: IdentifiedModel, log, where: str) -> Signals:
+def validation_signals(model: IdentifiedModel, log: Log, where: str) -> Signals:
     """Signals of a processed log, or of a raw one processed like the model's data."""
     from ursafe.processing.filtering import ProcessingConfig, process, signals
 
@@ -112,7 +121,12 @@ def validation_signals(model: IdentifiedModel, log, where: str) -> Signals:
     return signals(process(log, cfg, where=where), where)
 
 
-def validate_logs(robot, model: IdentifiedModel, logs: list[tuple[str, Any]], say=None):
+def validate_logs(
+    robot: Robot,
+    model: IdentifiedModel,
+    logs: list[tuple[str, Any]],
+    say: Callable[[str], None] | None = None,
+) -> tuple[list[ValidationResult], ValidationResult]:
     """Validate on several logs (processed or raw); returns (per-run results, pooled).
 
     ``say`` (optional) is told, in one line per log, when a raw log is processed here
@@ -131,7 +145,9 @@ def validate_logs(robot, model: IdentifiedModel, logs: list[tuple[str, Any]], sa
     return out, pooled(out, model.drive_gains)
 
 
-def plot_validation(result: ValidationResult, path, title: str = "") -> None:
+def plot_validation(
+    result: ValidationResult, path: str | os.PathLike[str], title: str = ""
+) -> None:
     """A figure like the paper's Figure 2: measured and predicted torque per joint."""
     import matplotlib
 

@@ -26,6 +26,7 @@ import numpy as np
 from ursafe.workflows.paper import PAPER_TABLE3
 
 if TYPE_CHECKING:
+    from ursafe.detection.events import Event
     from ursafe.observers.base import Observer
 
 #: The observer tunings of Figures 3-6 (paper §3.3), as detector specs. The file of each
@@ -157,7 +158,7 @@ def thresholds_table(th: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def detector_events(t: np.ndarray, est: np.ndarray, th: Any, cfg: dict[str, Any]) -> list:
+def detector_events(t: np.ndarray, est: np.ndarray, th: Any, cfg: dict[str, Any]) -> list[Event]:
     """Detection events of one estimate in a log, with the config's ``[detection]`` settings."""
     from ursafe.detection.events import detect_events
     from ursafe.detection.settings import DetectionSettings

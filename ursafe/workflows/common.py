@@ -14,12 +14,15 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.config import TRAJECTORY_DIR
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 
 def resolve_path(path: str | Path, base_dir: Path | None = None) -> Path:
@@ -56,7 +59,7 @@ def data_folder(ident: Mapping[str, Any], data_dir: str | Path | None = None) ->
     return Path(str(value)).expanduser()
 
 
-def load_log(path: Path, payload_mass: float):
+def load_log(path: Path, payload_mass: float) -> Log:
     """The recorded log at ``path``, in any format of
     :func:`~ursafe.experiment.importers.load_any_log`."""
     from ursafe.experiment.importers import load_any_log
@@ -66,7 +69,7 @@ def load_log(path: Path, payload_mass: float):
     return load_any_log(path, payload_mass)[0]
 
 
-def identify_row_window(log, path: Path, spec: Any, name: str):
+def identify_row_window(log: Log, path: Path, spec: Any, name: str) -> Log:
     """The part of ``log`` in a 1-based inclusive row window of ``[identify.rows] name``
     (see :mod:`ursafe.experiment.rows`)."""
     from ursafe.experiment.rows import row_window

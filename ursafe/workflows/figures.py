@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ursafe.detection.events import Event
 
 
 def plot_window(
@@ -19,7 +22,7 @@ def plot_window(
     log: Any,
     estimates: Mapping[str, np.ndarray],
     thresholds: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
-    events: list | None = None,
+    events: list[Event] | None = None,
     collisions: list[tuple[float, float]] | None = None,
     joints: Sequence[int] = (2, 4),
     title: str = "",

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +30,12 @@ from ursafe.progress import Steps
 from ursafe.trajectory.limits import require_robot_limits
 from ursafe.workflows.common import data_folder, identify_row_window, load_log, resolve_path
 from ursafe.workflows.identify_report import identify_report
+
+if TYPE_CHECKING:
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.simulate import SimulationSettings
+    from ursafe.model.robot import Robot
+    from ursafe.processing.filtering import Signals
 
 
 @dataclass
@@ -49,7 +55,7 @@ class IdentifyResult:
     rms_current: dict[str, list[float]] = field(default_factory=dict)
 
 
-def truth_model(robot, settings):
+def truth_model(robot: Robot, settings: SimulationSettings) -> IdentifiedModel:
     """The simulator's truth as an identified model (its parameters, gains and friction)."""
     from ursafe.estimation.model_file import IdentifiedModel
     from ursafe.experiment.simulate import truth_params
@@ -80,7 +86,7 @@ def truth_model(robot, settings):
     return model
 
 
-def _truth_current_rms(robot, settings, sv) -> list[float]:
+def _truth_current_rms(robot: Robot, settings: SimulationSettings, sv: Signals) -> list[float]:
     """RMS current error of the simulator's own truth model on the processed validation
     signals, predicted exactly as an identified model is: the floor it is compared with."""
     from ursafe.validation.validate import validate

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +33,9 @@ from ursafe.workflows.case_study import (
 from ursafe.workflows.common import data_folder, load_log, resolve_path
 from ursafe.workflows.identify import run_identify
 from ursafe.workflows.reproduce import ReproduceResult, observer_figures, table_3
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 #: detectors of the linear / nonlinear friction comparison on the real logs
 FRICTION_DETECTORS = ("momentum", "ndob:beta=30")
@@ -84,7 +87,7 @@ def reproduce_real(
     eps = resolve_friction_eps(mf, cfg)
     model, gains = mf.dynamics(eps), mf.drive_gains
 
-    def load(name):
+    def load(name: str) -> Log:
         return load_log(resolve_path(name, folder), 0.0)
 
     free = [(f, load(f)) for f in rp.get("free", [])]

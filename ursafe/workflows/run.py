@@ -18,7 +18,7 @@ from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
 from ursafe.io import staged, write_json, write_text
 from ursafe.workflows.common import resolve_path
-from ursafe.workflows.identify import run_identify
+from ursafe.workflows.identify import IdentifyResult, run_identify
 from ursafe.workflows.run_report import run_report
 
 
@@ -196,7 +196,7 @@ def run_all(
     outdir: Path,
     progress: Callable[[str], None] = print,
     data_dir: str | Path | None = None,
-):
+) -> tuple[IdentifyResult, DetectionResult]:
     """`ursafe run`: identification, then thresholds and detection on simulated collisions.
 
     ``data_dir``: the recorded logs' folder when ``[identify]`` names logs

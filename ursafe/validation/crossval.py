@@ -23,14 +23,22 @@ every fold: the RMS of the union of the samples, not the mean of the RMS.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.progress import eta
+
+if TYPE_CHECKING:
+    from ursafe.estimation.drive_gains import DriveGainResult
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.log import Log
+    from ursafe.model.base import BaseModel
+    from ursafe.model.robot import Robot
+    from ursafe.processing.filtering import Signals
 
 #: label of the reference model in the tables
 REFERENCE = "published"
@@ -137,7 +145,7 @@ class CrossValidation:
     #: the same over the reference: {"held-out": {label: ratios}, ...}
     pooled_ratio: dict[str, dict[str, list[float]]] = field(default_factory=dict)
 
-    def evaluations(self):
+    def evaluations(self) -> Iterator[tuple[Fold, Evaluation]]:
         """Every (fold, evaluation) pair, in order."""
         for f in self.folds:
             for e in f.evaluations:
@@ -188,20 +196,22 @@ class CrossValidation:
 
 
 #: a fit: (robot, base, training signals, drive gains, settings, names) -> {label: model}
-FitFunction = Callable[[Any, Any, list, np.ndarray, CrossValSettings, list[str]], dict[str, Any]]
+FitFunction = Callable[
+    [Any, Any, list[Any], np.ndarray, CrossValSettings, list[str]], dict[str, Any]
+]
 
 
 def pair_drive_gains(
-    robot,
-    base,
-    unloaded,
-    loaded,
+    robot: Robot,
+    base: BaseModel,
+    unloaded: Log,
+    loaded: Log,
     payload_mass: float,
     settings: CrossValSettings,
     names: tuple[str, str] = ("unloaded run", "loaded run"),
     payload_com: list[float] | None = None,
     progress: Callable[[str], None] | None = None,
-):
+) -> DriveGainResult:
     """Drive gains from an unloaded / loaded pair of raw logs (paper Eq. 9-10).
 
     The steps of ``ursafe identify`` (step 6a): the pair checked, the Coulomb
@@ -231,7 +241,14 @@ def identification_fit(jointwise: Mapping[str, Any] | None = None) -> FitFunctio
     """The identification's own fit (step 6b): the pc model, and with single-joint runs
     (processed signals by name) also the pc model with their nonlinear friction."""
 
-    def fit(robot, base, sigs, gains, settings: CrossValSettings, names) -> dict[str, Any]:
+    def fit(
+        robot: Robot,
+        base: BaseModel,
+        sigs: list[Signals],
+        gains: np.ndarray,
+        settings: CrossValSettings,
+        names: list[str],
+    ) -> dict[str, Any]:
         from ursafe.estimation.estimate import estimate, measured_torque, urdf_mass_bounds
         from ursafe.estimation.settings import transition_mode
         from ursafe.estimation.transition import select_transition
@@ -268,10 +285,10 @@ def identification_fit(jointwise: Mapping[str, Any] | None = None) -> FitFunctio
 
 
 def leave_one_run_out(
-    robot,
+    robot: Robot,
     runs: Mapping[str, Any],
     validation_logs: Mapping[str, Any],
-    drive_gains: Sequence[float],
+    drive_gains: Sequence[float] | np.ndarray,
     reference: tuple[Any, Any],
     settings: CrossValSettings | None = None,
     fit: FitFunction | None = None,
@@ -314,7 +331,7 @@ def leave_one_run_out(
     names = list(runs)
     folds: list[Fold] = []
     models_seen: list[str] = []
-    pool: dict[str, dict[str, list]] = {"held-out": {}, "validation": {}}
+    pool: dict[str, dict[str, list[np.ndarray]]] = {"held-out": {}, "validation": {}}
     t0 = time.perf_counter()
     for k, out in enumerate(names):
         train = [n for n in names if n != out]
@@ -378,7 +395,16 @@ def _rms(e: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.asarray(e) ** 2, axis=0))
 
 
-def _evaluate(robot, models, ref_robot, ref_model, sig, name, kind, ref_label):
+def _evaluate(
+    robot: Robot,
+    models: Mapping[str, IdentifiedModel],
+    ref_robot: Robot,
+    ref_model: IdentifiedModel,
+    sig: Signals,
+    name: str,
+    kind: str,
+    ref_label: str,
+) -> tuple[Evaluation, dict[str, np.ndarray]]:
     """Every model's current error on ``sig`` (the same samples for all): (Evaluation, errors)."""
     from ursafe.validation.validate import validate
 

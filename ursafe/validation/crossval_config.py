@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.errors import InputError
 from ursafe.progress import Steps
@@ -26,6 +26,9 @@ from ursafe.validation.crossval import (
     pair_drive_gains,
     process_logs,
 )
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 #: the stages of :func:`crossval_from_config`
 STAGES = [
@@ -47,7 +50,7 @@ def _path(entry: str, data_dir: Path) -> Path:
     return p if p.is_absolute() else data_dir / p
 
 
-def _load(path: Path, payload: float = 0.0, rows: Any = None, where: str = ""):
+def _load(path: Path, payload: float = 0.0, rows: Any = None, where: str = "") -> Log:
     from ursafe.experiment.importers import load_any_log
     from ursafe.experiment.rows import row_window
 

@@ -30,7 +30,14 @@ with the two RMS values:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.processing.filtering import Signals
+    from ursafe.validation.crossval import CrossValSettings
 
 #: a share above this counts as "most"
 MOST = 0.5
@@ -44,7 +51,7 @@ OFFSET = 0.25
 SLOW_HZ = 0.5
 
 
-def noise_floor(log, settings) -> np.ndarray:
+def noise_floor(log: Log, settings: CrossValSettings) -> np.ndarray:
     """Per-joint white-noise level [A] of the raw current in the processed current's band.
 
     Parameters
@@ -75,12 +82,12 @@ def _slow_share(e: np.ndarray, t: np.ndarray) -> float:
 
 def diagnose(
     j: int,
-    sig,
+    sig: Signals,
     err: np.ndarray,
     err_ref: np.ndarray,
     floor: float,
     train_speed: float,
-    settings,
+    settings: CrossValSettings,
 ) -> str:
     """The reason line for joint ``j`` (0-based) of an evaluated run (see module doc).
 

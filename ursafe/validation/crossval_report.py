@@ -7,12 +7,13 @@ rows; then every miss with its reason, and the RMS in amperes of both models.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 from ursafe.validation.crossval import CrossValidation
 
 
-def _row(cells) -> str:
+def _row(cells: Iterable[Any]) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 

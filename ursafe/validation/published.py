@@ -30,11 +30,15 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.processing.filtering import Signals
+    from ursafe.validation.validate import ValidationResult
 
 #: file names in the reference folder (``../shared/reference/ur10e``)
 PARAMETERS_FILE = "dynamic_calibration_parameters.txt"
@@ -80,7 +84,7 @@ class PublishedModel:
     model: Any
     parameters: PublishedParameters
 
-    def validate(self, sig):
+    def validate(self, sig: Signals) -> ValidationResult:
         """RMS of torque (N·m) and current (A) prediction on processed signals ``sig``."""
         from ursafe.validation.validate import validate
 

@@ -55,7 +55,6 @@ from ursafe.errors import InputError
 from ursafe.model.symbolic import PARAMS_PER_LINK
 
 if TYPE_CHECKING:
-    from ursafe.estimation.model_file import IdentifiedModel
     from ursafe.model.robot import Robot
 
 KINDS = ("stribeck",)
@@ -333,7 +332,7 @@ def rigid_body_params(pi: np.ndarray, n: int) -> np.ndarray:
 
 def predict_torque(
     robot: Robot,
-    model: IdentifiedModel,
+    model: Any,  # an IdentifiedModel (model does not import the estimation stage)
     t: np.ndarray,
     q: np.ndarray,
     qd: np.ndarray,
@@ -360,7 +359,7 @@ def predict_torque(
 
 def friction_torque(
     robot: Robot,
-    model: IdentifiedModel,
+    model: Any,  # an IdentifiedModel (model does not import the estimation stage)
     qd: np.ndarray,
     tracker: FrictionTracker | None = None,
     dt: float | None = None,

@@ -33,7 +33,7 @@ gain known from elsewhere (datasheet, an earlier experiment) can be fixed:
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -569,14 +569,14 @@ def _warnings(
 
 
 def drive_gains_from_config(
-    robot,
-    base,
+    robot: Robot,
+    base: BaseModel,
     unloaded: Signals,
     loaded: Signals,
     payload_mass: float,
     estimation: dict[str, Any],
-    payload_com: Any = None,
-    say: Any = None,
+    payload_com: ArrayLike | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> DriveGainResult:
     """Step 6a of ``ursafe identify`` with the config's ``[estimation]`` settings.
 

@@ -249,6 +249,7 @@ def _lines(text: str) -> list[dict]:
     return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
 
 
+@pytest.mark.slow  # a real-time 500 Hz stream: on a loaded machine samples are missed
 def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path):
     """The Done-when test: replay through the fake, monitor --record, detect the recording."""
     from ursafe.detection.events import collision_intervals

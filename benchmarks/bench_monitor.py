@@ -23,7 +23,6 @@ difference tells the latest-sample getters' misses from the machine's.
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -79,15 +78,10 @@ def _log(seconds: float, seed: int = 0) -> Any:
     return Log(t=t, q=q, qd=qd, current=cur, current_target=cur + rng.normal(0, 0.02, cur.shape))
 
 
-def _wait(host: str, timeout: float = 30.0) -> None:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        try:
-            socket.create_connection((host, 29999), timeout=0.5).close()
-            return
-        except OSError:
-            time.sleep(0.1)
-    raise RuntimeError(f"fake controller at {host} did not start")
+def _wait(host: str) -> None:
+    from ursafe.testing.fake_rtde import wait_listening
+
+    wait_listening(host, 30.0)
 
 
 def run() -> list[dict]:

@@ -220,17 +220,10 @@ def _fake(log: Path, host: str, *extra: str) -> subprocess.Popen:
     )
 
 
-def _wait_listening(host: str, timeout: float = 20.0) -> None:
-    import socket
+def _wait_listening(host: str) -> None:
+    from ursafe.testing.fake_rtde import wait_listening
 
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        try:
-            socket.create_connection((host, 29999), timeout=0.5).close()
-            return
-        except OSError:
-            time.sleep(0.1)
-    raise AssertionError(f"fake controller at {host} did not start")
+    wait_listening(host, 20.0)
 
 
 def _monitor_args(sim, host: str, rec: Path, *extra: str) -> list[str]:

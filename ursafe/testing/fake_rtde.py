@@ -54,6 +54,7 @@ import numpy as np
 from ursafe.errors import InputError
 
 __all__ = [
+    "wait_listening",
     "DASHBOARD_PORT",
     "RTDE_PORT",
     "RTDE_TYPES",
@@ -529,3 +530,21 @@ class FakeController:
                 self._stop.set()
                 break
         self.stats.finished.set()
+
+
+def wait_listening(host: str, timeout: float = 20.0, port: int = DASHBOARD_PORT) -> None:
+    """Wait until a (fake) controller at ``host`` accepts connections on ``port`` (dashboard).
+
+    Raises
+    ------
+    TimeoutError
+        Nothing listened within ``timeout`` seconds.
+    """
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            socket.create_connection((host, port), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.1)
+    raise TimeoutError(f"fake controller at {host} did not start")

@@ -22,6 +22,8 @@ controller's time goes on increasing (a network loss), and in a new part file
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -65,6 +67,34 @@ class LiveResult:
 
 def _part_path(path: Path, k: int) -> Path:
     return path.with_name(f"{path.stem}.part{k}{path.suffix}")
+
+
+def _stop_requests() -> tuple[threading.Event, Callable[[], None]]:
+    """``(flag, restore)``: Ctrl-C (SIGINT) and SIGTERM set ``flag`` until ``restore()``.
+
+    The session loop checks the flag between samples and ends there, cleanly. A handler
+    that raised ``KeyboardInterrupt`` could raise it anywhere -- inside a library's
+    callback that swallows it (a weakref finaliser did), and the session went on. Outside
+    the main thread (where handlers cannot be installed) only Ctrl-C's own
+    ``KeyboardInterrupt`` ends the session.
+    """
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        return flag, lambda: None
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.getsignal(s) for s in sigs}
+
+    def handler(signum: int, frame: Any) -> None:  # noqa: ARG001 - signal signature
+        flag.set()
+
+    for s in sigs:
+        signal.signal(s, handler)
+
+    def restore() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    return flag, restore
 
 
 def run_live(
@@ -132,6 +162,8 @@ def run_live(
     def connect(deadline: float | None) -> bool:
         first = True
         while True:
+            if stop.is_set():
+                raise KeyboardInterrupt  # here, between attempts: ends the session cleanly
             try:
                 source.connect()
                 return True
@@ -144,6 +176,7 @@ def run_live(
             time.sleep(retry_every)
 
     t_start = clock()
+    stop, restore_signals = _stop_requests()
     try:
         if not connect(None if reconnect_timeout is None else t_start + reconnect_timeout):
             raise CoverageError(f"{getattr(source, 'host', 'source')}: could not connect")
@@ -151,6 +184,8 @@ def run_live(
         last_new = clock()
         last_ts: float | None = None
         while True:
+            if stop.is_set():
+                raise KeyboardInterrupt  # Ctrl-C / SIGTERM, seen between two samples
             now = clock()
             if duration is not None and now - t_start >= duration:
                 res.stop_reason = "duration"
@@ -225,6 +260,7 @@ def run_live(
     except KeyboardInterrupt:
         res.stop_reason = "interrupted"
     finally:
+        restore_signals()
         if detector is not None:
             emit(detector.finish())
         if rec is not None:

@@ -11,7 +11,6 @@ import click
 from ursafe.cli.common import emit_json, handle_errors, json_option, load_cli_config, progress
 from ursafe.cli.options import FILE, config_option, output_option
 
-EXISTING = FILE  # a file given on the command line (click checks it is not a folder)
 CONFIG = config_option()
 
 
@@ -27,7 +26,7 @@ def _cfg(config):
 
 
 @click.command("process")
-@click.argument("raw", type=EXISTING)
+@click.argument("raw", type=FILE)
 @output_option("Processed HDF5 log.")
 @CONFIG
 @click.option(
@@ -83,8 +82,8 @@ def process_cmd(raw: Path, output: Path, config, rows, payload_mass, as_json) ->
 
 
 @click.command("drive-gains")
-@click.argument("unloaded", type=EXISTING)
-@click.argument("loaded", type=EXISTING)
+@click.argument("unloaded", type=FILE)
+@click.argument("loaded", type=FILE)
 @click.option("--payload-mass", type=float, required=True, help="Known payload mass (kg).")
 @click.option(
     "--payload-com",
@@ -221,8 +220,8 @@ def _config_com(cfg):
 
 
 @click.command("estimate")
-@click.argument("processed", type=EXISTING, nargs=-1, required=True)
-@click.option("--drive-gains", "gains", type=EXISTING, default=None, help="gains.json")
+@click.argument("processed", type=FILE, nargs=-1, required=True)
+@click.option("--drive-gains", "gains", type=FILE, default=None, help="gains.json")
 @click.option(
     "--method",
     type=click.Choice(["ols", "wls", "pc"]),
@@ -344,8 +343,8 @@ def _processing_of(log) -> dict | None:
 
 
 @click.command("validate")
-@click.argument("model_file", type=EXISTING)
-@click.argument("logs", type=EXISTING, nargs=-1, required=True)
+@click.argument("model_file", type=FILE)
+@click.argument("logs", type=FILE, nargs=-1, required=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 @click.option(
     "--plot",

@@ -152,6 +152,12 @@ class DetectionSettings:
         """A copy with ``changes`` (None is a value here, e.g. ``outlier_ratio=None``)."""
         return dataclasses.replace(self, **changes)
 
+    def margin_rule(self) -> DetectionSettings:
+        """These settings with the paper's static margin rule (§3.4) for the thresholds,
+        whatever ``[thresholds] kind`` and ``false_alarm_rate`` say (``ursafe run`` and
+        the reproduction fit that rule)."""
+        return self.replace(threshold_kind="static", false_alarm_rate="")
+
     @property
     def false_alarm_per_hour(self) -> float | None:
         """The stated false-alarm rate [1/h], or None for the margin rule."""

@@ -58,28 +58,31 @@ class DetectOptions:
     ``detection``: the ``[detection]`` settings (:class:`DetectionSettings`, one place for
     their defaults). ``friction_eps``: None = the thresholds file's (as ``detect``
     without ``--friction-eps``); 0 = sign. ``config_dual``: the config's dual detectors,
-    used for a thresholds file without its own ``dual`` list (as ``detect``).
+    used for a thresholds file without its own ``dual`` list (as ``detect``), from
+    ``detection``.
     """
 
     detection: DetectionSettings = field(default_factory=DetectionSettings)
     labels: tuple[str, ...] = ()
     friction_eps: float | None = None
-    config_dual: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def config_dual(self) -> list[list[str]]:
+        """The config's dual detectors (``[detection] dual``) as label pairs."""
+        from ursafe.detection.specs import parse_dual
+
+        return [list(parse_dual(d)) for d in self.detection.dual]
 
     @classmethod
     def from_config(cls, config: dict[str, Any], **overrides: Any) -> DetectOptions:
         """Options from the config (the defaults of ``ursafe detect``); ``overrides``
         (``labels``, ``friction_eps``) that are not None win."""
-        from ursafe.detection.specs import parse_dual
-
-        ds = DetectionSettings.from_config(config)
-        values: dict[str, Any] = {
-            "detection": ds,
-            "config_dual": tuple(tuple(parse_dual(d)) for d in ds.dual),
-        }
+        values: dict[str, Any] = {"detection": DetectionSettings.from_config(config)}
         values.update({k: v for k, v in overrides.items() if v is not None})
         values["labels"] = tuple(values.get("labels", ()))
-        return cls(**values)
+        opts = cls(**values)
+        _ = opts.config_dual  # a bad [detection] dual fails here, not on a worker
+        return opts
 
 
 @dataclass(frozen=True)

@@ -121,7 +121,7 @@ def static_thresholds(
     from ursafe.detection.specs import parse_spec
     from ursafe.detection.thresholds_fit import build_thresholds
 
-    ds = DetectionSettings.from_config(cfg).replace(threshold_kind="static", false_alarm_rate="")
+    ds = DetectionSettings.from_config(cfg).margin_rule()
     found: dict[str, Any] = {}
     for text in specs:
         spec = parse_spec(text)

@@ -63,7 +63,7 @@ def run_detection(
     rc = cfg.get("run", {})
     # one settings object for the thresholds and the detection; the run fits the paper's
     # static margin rule whatever [thresholds] kind / false_alarm_rate say
-    ds = DetectionSettings.from_config(cfg).replace(threshold_kind="static", false_alarm_rate="")
+    ds = DetectionSettings.from_config(cfg).margin_rule()
     mf = load_model(model_path)
     eps = resolve_friction_eps(mf, cfg)
     model, gains = mf.dynamics(eps), mf.drive_gains

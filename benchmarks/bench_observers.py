@@ -191,6 +191,44 @@ def _cpp_medians(b: Build, samples: list[dict[str, float]]) -> dict[str, float]:
     return {name: median([s[name] for s in samples]) for name in OBSERVERS} if b.program else {}
 
 
+def _target(goal: str, value_s: float, base_s: float | None, need: float, why: str) -> dict:
+    """The ``target`` entry of a row (none without a baseline: nothing to compare)."""
+    if base_s is None:
+        return {}
+    return {"target": {"goal": goal, "met": base_s / value_s >= need, "why": why}}
+
+
+def _replay_why(name: str, full_s: float, rec_s: float, cpp_s: float | None) -> str:
+    """Why a batch replay is slower than the C++ step, from this run's own rows: how the
+    time splits between the model terms and the observer's recursion."""
+    if cpp_s is None:
+        return ""
+    terms = max(full_s - rec_s, 0.0)
+    parts = [
+        f"{1 / (cpp_s / full_s):.2f}x the C++ time per sample: the model terms take "
+        f"{terms * 1e3:.4f} ms/sample ({terms / cpp_s:.2f}x the whole C++ step by "
+        f"themselves), the recursion {rec_s * 1e3:.4f} ms/sample ({rec_s / cpp_s:.2f}x)"
+    ]
+    if rec_s > 0.5 * cpp_s:
+        parts.append(
+            {
+                "kalman": "the Kalman recursion is a 12-state covariance (Riccati) update "
+                "and a 12 x 12 state recurrence per sample (its measurement noise depends "
+                "on M(q), so the gain is not constant), done as batched 12 x 12 NumPy "
+                "matrix products with their temporaries, where Eigen works on the stack",
+                "sliding": "the sliding-mode recursion is nonlinear (sign and square root "
+                "of the error), not a linear recurrence that can be solved in chunks, so "
+                "it runs as a per-sample Python loop",
+            }.get(name, "the recursion runs sample by sample in Python over vectors of 6")
+        )
+    else:
+        parts.append(
+            "the generated NumPy model terms (M, C^T qd, g, friction per sample, through "
+            "temporaries) cost about as much as Eigen's whole fixed-size step"
+        )
+    return "; ".join(parts)
+
+
 def _row(name, value_s, unit_scale, unit, base_s, base_unit, note, why=""):
     row = {"name": name, "value": value_s * unit_scale, "unit": unit, "note": note}
     if base_s is not None:
@@ -265,6 +303,8 @@ def run() -> list[dict]:
         if not err < 1e-9 or not np.allclose(est, last[f"{name}/rec"], atol=1e-9):
             raise AssertionError(f"{name}: streaming and batch differ by {err:.2e}")
         c = cpp.get(name)
+        full_s = median(times[f"{name}/full"]) / N
+        rec_s = median(times[f"{name}/rec"]) / N
         rows += [
             _row(
                 f"{name}: streaming step",
@@ -285,7 +325,8 @@ def run() -> list[dict]:
                 f"ms/step ({cpp_desc})",
                 "target: ratio >= 1",
                 why,
-            ),
+            )
+            | _target("ratio >= 1", full_s, c, 1.0, _replay_why(name, full_s, rec_s, c)),
             _row(
                 f"{name}: batch recursion only",
                 median(times[f"{name}/rec"]) / N,
@@ -350,6 +391,13 @@ def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why) -> list[dict]:
                 f"{desc}; target: ratio >= 2",
                 why,
             )
+            | _target(
+                "ratio >= 2",
+                median(times[name]) / S,
+                cpp.get(name),
+                2.0,
+                _fleet_why(name, median(times[name]) / S, cpp.get(name), n_logs),
+            ),
         )
     total = sum(cpp.values()) if cpp else None
     rows += [
@@ -375,6 +423,17 @@ def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why) -> list[dict]:
         ),
     ]
     return rows
+
+
+def _fleet_why(name: str, value_s: float, cpp_s: float | None, n_logs: int) -> str:
+    if cpp_s is None:
+        return ""
+    return (
+        f"{cpp_s / value_s:.2f}x of the 2x goal ({value_s / cpp_s * 2:.2f}x too slow for it): "
+        f"the batch axis over {n_logs} logs pays the per-step Python overhead once for all "
+        "logs, but each sample's arithmetic (the model terms, and for "
+        f"{name} its recursion) is still NumPy array work of about the C++ step's cost"
+    )
 
 
 def _wall(fn) -> Measured:

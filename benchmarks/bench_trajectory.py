@@ -93,6 +93,8 @@ def run() -> list[dict]:
                 f"unable to beat the best, {prov['starts_not_run']} not run; within every "
                 f"limit on a 0.01 s grid: {res.report.within_limits}; load before: "
                 f"{load_before}, after: {load_note()}",
+        "target": {"goal": f"< {TARGET_S:g} s", "met": wall < TARGET_S,
+                   "why": _optimize_why(res, wall, workers)},
     })  # fmt: skip
     paper_cond = None
     if PAPER_MAT.exists():
@@ -116,7 +118,27 @@ def run() -> list[dict]:
                  f"run); target ratio >= 2: {'met' if paper_cond / res.cond >= 2 else 'missed'}")
                 if paper_cond is not None else "baseline: the paper's reported 93.27",
     })  # fmt: skip
+    if paper_cond is not None:
+        rows[-1]["target"] = {
+            "goal": "cond <= 0.5x the paper's (ratio >= 2)",
+            "met": paper_cond / res.cond >= 2,
+            "why": "the best seeded start did not reach half the paper's cond",
+        }
     return rows
+
+
+def _optimize_why(res, wall: float, workers: int) -> str:
+    """Where the optimisation's wall time went (this run's starts), for a missed target."""
+    times = sorted((st.wall_time_s for st in res.starts), reverse=True)
+    if not times:
+        return ""
+    return (
+        f"{wall / TARGET_S:.2f}x the target: {len(times)} SLSQP starts of "
+        f"{min(times):.0f}-{max(times):.0f} s each ({sum(times):.0f} s of work) on "
+        f"{workers} workers; {sum(st.status != 'done' for st in res.starts)} of them "
+        "stopped early as unable to beat the best (the rest each had a chance to), and "
+        "fewer starts (or --time-budget) would change the seeded result"
+    )
 
 
 if __name__ == "__main__":  # pragma: no cover

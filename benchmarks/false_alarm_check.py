@@ -6,7 +6,7 @@ unseen collision-free runs long enough for 20 expected alarms at 1/h (about 20 h
 simulated time, one plant integration shared by all runs), and replays the [run]
 collisions with the calibrated bounds and with the paper's margin rule.
 
-Usage: python benchmarks/false_alarm_check.py OUTDIR [MODEL.json [PHASES]]
+Usage: python benchmarks/false_alarm_check.py OUTDIR [MODEL.json [PHASES [CALIB_PERIODS]]]
 (without MODEL.json a default `ursafe identify` runs into OUTDIR/identify first).
 Writes OUTDIR/false_alarm_check.json and OUTDIR/false_alarm_check.md.
 """
@@ -32,10 +32,12 @@ def main(argv: list[str]) -> int:
 
         model = run_identify(cfg, out / "identify", lambda m: None).model_path
     phases = int(argv[3]) if len(argv) > 3 else 1
+    calib = int(argv[4]) if len(argv) > 4 else 30
     res = check_false_alarm_rates(
         model,
         config=cfg,
         phases=phases,
+        calib_periods=calib,
         progress=lambda m: print(m, file=sys.stderr, flush=True),
     )
     write_json(out / "false_alarm_check.json", res.to_dict())

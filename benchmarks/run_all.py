@@ -1,8 +1,10 @@
 """Run every ``benchmarks/bench_*.py`` module and write ``docs/performance.md``.
 
 Each module exposes ``run() -> list[dict]``; a row has the keys ``name``,
-``value``, ``unit`` and optionally ``baseline``, ``baseline_unit``, ``ratio``
-and ``note``. Modules run in pipeline order (model, trajectory, simulate,
+``value``, ``unit`` and optionally ``baseline``, ``baseline_unit``, ``ratio``,
+``note`` and ``target`` (``{"goal": str, "met": bool, "why": str}``: a row measured
+against a target; the document's "Targets" section lists them all, with the reason
+given for every missed one). Modules run in pipeline order (model, trajectory, simulate,
 observers, identification, then any others alphabetically). A module that fails
 to import, raises, or returns malformed rows is reported in its section of the
 document (and on stderr) and the others still run.
@@ -148,6 +150,38 @@ def print_table(results: list[dict]) -> None:
             print(f"   {name:52.52s} {value:>18s} {base:>18s} {ratio:>8s}")
 
 
+def targets_section(results: list[dict]) -> list[str]:
+    """The rows with a target: met or missed, by how much, and why a miss happens."""
+    rows = [(res, r) for res in results for r in res["rows"] if isinstance(r.get("target"), dict)]
+    if not rows:
+        return []
+    n_met = sum(bool(r["target"]["met"]) for _, r in rows)
+    out = [
+        "",
+        "## Targets",
+        "",
+        f"{n_met} of {len(rows)} targets met in this run (each row's own section has its"
+        " baseline and notes). A missed target says by how much (the measured ratio against"
+        " the goal) and why, from what this run measured.",
+        "",
+        "| section | benchmark | goal | measured | met | why (when missed) |",
+        "|---|---|---|---:|---|---|",
+    ]
+    for res, r in rows:
+        tg = r["target"]
+        measured = (
+            fmt_ratio(r["ratio"])
+            if r.get("ratio") is not None
+            else (f"{fmt(r['value'])} {r['unit']}")
+        )
+        why = "" if tg["met"] else str(tg.get("why", "")).replace("|", "\\|")
+        out.append(
+            f"| {res['module'].removeprefix('bench_')} | {r['name']} | {tg['goal']} | "
+            f"{measured} | {'met' if tg['met'] else '**missed**'} | {why} |"
+        )
+    return out
+
+
 def markdown(results: list[dict], info: dict[str, str]) -> str:
     lines = [
         "# Performance",
@@ -166,6 +200,7 @@ def markdown(results: list[dict], info: dict[str, str]) -> str:
         "|---|---|",
     ]
     lines += [f"| {k} | {v} |" for k, v in info.items()]
+    lines += targets_section(results)
     for res in results:
         title = res["module"].removeprefix("bench_")
         lines += ["", f"## {title}", ""]

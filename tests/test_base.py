@@ -120,9 +120,25 @@ def test_column_choice_is_deterministic(robot, base) -> None:
     assert robot.base() is base  # cached per (seed, n_samples)
 
 
+def test_column_choice_does_not_depend_on_rounding(robot, base) -> None:
+    """Columns that enter the dynamics only together (J1 and Izz1, Ixx and Iyy of a link
+    before a parallel axis) tie at the pivoting step; another machine's BLAS rounds
+    differently. Perturbing W at the level of rounding (relative 1e-13, seeded) leaves
+    the chosen columns as they are."""
+    from ursafe.model.base import pivot_columns, random_samples
+
+    q, qd, qdd = random_samples(robot, base.n_samples, base.seed)
+    W = robot.observation_matrix(q, qd, qdd)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        noisy = W * (1 + 1e-13 * rng.standard_normal(W.shape))
+        idx, _, _ = pivot_columns(noisy)
+        np.testing.assert_array_equal(idx, base.idx_base)
+
+
 def test_names_are_readable_combinations(robot, base) -> None:
     names = base.names
-    assert names[0].startswith("J1 + Izz1 + Iyy2")  # the first joint's axis inertia
+    assert names[0].startswith("J1 + Izz1 + ")  # the first joint's axis inertia
     assert "fv_1" in names and "f0_6" in names
     for k, name in enumerate(names):
         assert name.split()[0] == robot.param_names[base.idx_base[k]]

@@ -133,11 +133,11 @@ def test_measurements_are_the_programs_outputs() -> None:
 
 
 def test_robots_md_quotes_the_bounds_of_the_arm_test() -> None:
-    """docs/robots.md's 1.30 and 30 % are the bounds tests/test_identify_arms.py asserts."""
+    """docs/robots.md's 1.10 and 30 % are the bounds tests/test_identify_arms.py asserts."""
     test = (ROOT / "tests" / "test_identify_arms.py").read_text()
     doc = " ".join((ROOT / "docs" / "robots.md").read_text().split())
-    assert "RATIO = 1.30" in test and "rtol=0.3)" in test
-    assert "within 1.30 of that floor" in doc and "within 30 % of the simulated ones" in doc
+    assert "RATIO = 1.10" in test and "rtol=0.3)" in test
+    assert "within 1.10 of that floor" in doc and "within 30 % of the simulated ones" in doc
 
 
 def test_the_paper_trajectory_cond_is_checked_with_the_data(real_data) -> None:

@@ -28,10 +28,9 @@ RATED = {"ur3e": 3.0, "ur5e": 5.0, "ur10e": 10.0, "ur16e": 16.0, "ur20": 20.0, "
 #: identification runs long enough for the estimate's variance to be small against the
 #: noise floor (six periods of the committed 20 s trajectory)
 PERIODS = 6
-#: identified validation current RMS <= RATIO x the true model's, every joint. Measured
-#: (docs/robots.md): 1.00-1.25 for every arm, the UR10e included; the target of 1.10 is
-#: not reached on joints 2, 3 and 6 (a bias that longer runs do not remove)
-RATIO = 1.30
+#: identified validation current RMS <= RATIO x the true model's, every joint (the
+#: issue's target; docs/robots.md quotes the measured ratios)
+RATIO = 1.10
 
 
 @pytest.mark.parametrize("arm", ARMS)
@@ -50,8 +49,9 @@ def test_a_trajectory_beyond_the_arms_limits_is_refused() -> None:
 
 def arm_config(arm: str) -> dict:
     cfg = load_config(robot=arm)
-    # the estimated model class holds the simulated truth: the same Coulomb smoothing
-    cfg["estimation"]["friction_eps"] = cfg["simulation"]["friction_eps"]
+    # the default pipeline: the Coulomb transition is identified from the data
+    # ([estimation] friction_transition = "auto"), not set to the simulator's
+    assert cfg["estimation"]["friction_transition"] == "auto"
     cfg["identify"]["periods"] = PERIODS
     # the same payload rule for every arm, the UR10e included: half the rated payload (its
     # own default, the paper's 2.805 kg, leaves joint 3 at 1.48 x the noise floor)

@@ -198,6 +198,48 @@ def test_calibrated_bounds_give_the_stated_rate_on_fresh_noise():
     assert events["gumbel"] < events["gev"]  # the Gumbel tail is the conservative one
 
 
+def test_combined_fit_models_the_detectors_debounce_over_all_joints():
+    """Six channels of white noise at 500 Hz (like the fast NDOB's estimate, whose
+    values change sign from one sample to the next) and a debounce of 3 samples. The
+    detector declares an event when *some* joint is out of band on 3 consecutive
+    samples, not necessarily the same one, so per-channel maxima (``union``) see far
+    fewer alarms than the detector makes; the combined statistic is the detector's own,
+    and its stated rate holds within a factor 2 on fresh noise (known truth), where the
+    union's is exceeded many times over (measured: 1.2x and 53x)."""
+    from ursafe.detection.events import detect_events
+    from ursafe.detection.false_alarm import combined_statistic
+
+    rng = np.random.default_rng(7)
+    dt, n = 0.002, 6
+    calib = rng.standard_normal((300_001, n))  # 600 s: 60 blocks of 10 s
+    t = np.arange(calib.shape[0]) * dt
+    fits = {m: calibrate_bounds([calib], [t], 12.0, 10.0, min_samples=3, bootstrap=0,
+                                method=m) for m in ("combined", "union")}  # fmt: skip
+    comb = fits["combined"]
+    assert comb.method == "combined" and comb.to_dict()["kind"] == "combined"
+    # the bounds are the standardised level z on every channel
+    np.testing.assert_allclose(comb.upper, comb.params[:n, 0] + comb.z * comb.params[:n, 1])
+    # the statistic is beyond z exactly where the detector's debounced mask is set
+    both = np.concatenate([calib, -calib], axis=1)
+    y = combined_statistic(both, comb.params, 3)
+    out = ((calib > comb.upper) | (calib < comb.lower)).any(axis=1)
+    run3 = out[:-2] & out[1:-1] & out[2:]
+    np.testing.assert_array_equal(y > comb.z, run3)
+    events = {"combined": 0, "union": 0}
+    hours = 0.0
+    for _ in range(3):
+        x = rng.standard_normal((900_000, n))
+        tt = np.arange(x.shape[0]) * dt
+        hours += tt[-1] / 3600
+        for name, f in fits.items():
+            events[name] += len(
+                detect_events(tt, x, f.lower, f.upper, merge_gap=0.2, min_samples=3)
+            )
+    rate = {k: v / hours for k, v in events.items()}
+    assert 12.0 / 2 < rate["combined"] < 12.0 * 2, rate
+    assert rate["union"] > 5 * 12.0, rate
+
+
 def test_calibration_needs_enough_blocks_and_a_sane_rate():
     rng = np.random.default_rng(1)
     x = rng.standard_normal((2000, 2))

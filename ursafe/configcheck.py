@@ -139,6 +139,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "thresholds.false_alarm_bootstrap": NONNEG,
     "thresholds.false_alarm_seed": NONNEG,
     "thresholds.false_alarm_phases": ATLEAST1,
+    "thresholds.false_alarm_method": _choice("auto", "combined", "union"),
     "isolation.z": POS,
     "isolation.weak_z": POS,
     "isolation.force_smooth": NONNEG,

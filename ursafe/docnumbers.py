@@ -950,11 +950,12 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
 }
 
 
-#: the runs of :func:`measure_arms`: (label, arm, drive-gain payload [kg] or None for the
-#: arm's own ``[identify] payload_mass``)
-ARM_RUNS = [("ur3e", "ur3e", None), ("ur5e", "ur5e", None), ("ur10e", "ur10e", None),
-            ("ur10e-5kg", "ur10e", 5.0), ("ur16e", "ur16e", None), ("ur20", "ur20", None),
-            ("ur30", "ur30", None)]  # fmt: skip
+#: the runs of :func:`measure_arms`: (label, arm, drive-gain payload [kg]): half the
+#: rated payload (UR's data sheets), the rule of ``tests/test_identify_arms.py``, and the
+#: UR10e also with its own default payload (the paper's 2.805 kg)
+ARM_RUNS = [("ur3e", "ur3e", 1.5), ("ur5e", "ur5e", 2.5), ("ur10e", "ur10e", 5.0),
+            ("ur10e-2.8kg", "ur10e", None), ("ur16e", "ur16e", 8.0), ("ur20", "ur20", 10.0),
+            ("ur30", "ur30", 15.0)]  # fmt: skip
 
 
 def measure_arms(out: str | Path, periods: int = 6) -> Path:
@@ -963,7 +964,8 @@ def measure_arms(out: str | Path, periods: int = 6) -> Path:
     and of the true one (the noise floor), the estimated and the true drive gains.
 
     The settings of ``tests/test_identify_arms.py``: ``periods`` periods of the
-    identification trajectory, the simulator's Coulomb smoothing in the estimated model.
+    identification trajectory, the default pipeline (the Coulomb transition identified
+    from the data).
     """
     from ursafe.config import load_config
     from ursafe.io import write_json
@@ -973,7 +975,6 @@ def measure_arms(out: str | Path, periods: int = 6) -> Path:
     runs = []
     for label, arm, payload in ARM_RUNS:
         cfg = load_config(robot=arm)
-        cfg["estimation"]["friction_eps"] = cfg["simulation"]["friction_eps"]
         cfg["identify"]["periods"] = periods
         if payload is not None:
             cfg["identify"]["payload_mass"] = payload
@@ -1416,7 +1417,7 @@ ALLOWED: list[tuple[str, str, str]] = [
     ("observer-tuning.md", "variance (within 10 %)", "a tolerance of tests/test_tuning.py"),
     ("observer-tuning.md", "(within 15 %) recovered", "a tolerance of tests/test_tuning.py"),
     ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
-    ("robots.md", "within 1.30 of", "the bound tests/test_identify_arms.py asserts"),
+    ("robots.md", "within 1.10 of", "the bound tests/test_identify_arms.py asserts"),
     (
         "identification.md",
         "at most 1.10× the true",

@@ -63,6 +63,7 @@ __all__ = [
     "FalseAlarmFit",
     "block_maxima",
     "calibrate_bounds",
+    "combined_statistic",
     "gev_fit",
     "gev_quantile",
     "gev_sf",
@@ -277,11 +278,31 @@ class FalseAlarmFit:
     bootstrap: int = 0
     seed: int = 0
     notes: list[str] = field(default_factory=list)
+    #: ``"combined"`` (one fit of the detector's alarm statistic) or ``"union"``
+    method: str = "combined"
+    #: combined: GEV ``(xi, alpha, k)`` of the standardised statistic's block maxima and
+    #: the standardised level ``z`` of the bounds (``u_c = xi_c + z alpha_c``)
+    combined: np.ndarray | None = None
+    z: float = float("nan")
 
     def to_dict(self) -> dict[str, Any]:
+        if self.method == "combined":
+            desc = (
+                f"{self.shape} fit of the block maxima of the detector's debounced alarm "
+                "statistic (every channel standardised by its own block-maxima fit, "
+                "then their maximum), L-moments"
+            )
+        else:
+            desc = (
+                f"{self.shape} fit of debounced block maxima (L-moments), equal share per channel"
+            )
+        extra: dict[str, Any] = {}
+        if self.combined is not None:
+            extra = {"combined_gev": self.combined.tolist(), "z": self.z}
         return {
-            "method": f"{self.shape} fit of debounced block maxima (L-moments), equal share "
-            "per channel",
+            "method": desc,
+            "kind": self.method,
+            **extra,
             "shape": self.shape,
             "requested_per_hour": self.requested_per_hour,
             "expected_per_hour": self.expected_per_hour,
@@ -316,6 +337,95 @@ def _levels(params: np.ndarray, p_c: float) -> np.ndarray:
     return 0.5 * (lo + hi)
 
 
+def combined_statistic(x: np.ndarray, params: np.ndarray, min_samples: int = 1) -> np.ndarray:
+    """The detector's alarm statistic on standardised channels (N - m + 1,).
+
+    With bounds of the form :math:`u_c = \\xi_c + z\\,\\alpha_c` on the ``2n`` channels
+    (``params[c] = (xi_c, alpha_c, .)``), a detector with a debounce of ``m`` samples
+    fires when some channel is beyond its bound on ``m`` consecutive samples -- not
+    necessarily the same channel (:func:`~ursafe.detection.events.detect_events`
+    takes the union over the joints first). That happens exactly when the running
+    minimum over ``m`` samples of :math:`y_k = \\max_c (x_{k,c} - \\xi_c)/\\alpha_c`
+    exceeds ``z``; ``x`` is (N, 2n) (upper channels, then the negated lower ones).
+    """
+    p = np.asarray(params, dtype=float)
+    y = ((np.asarray(x, dtype=float) - p[:, 0]) / p[:, 1]).max(axis=1)
+    return _debounced(y[:, None], min_samples)[:, 0]
+
+
+def _calibrate_combined(
+    series: Sequence[np.ndarray],
+    times: Sequence[np.ndarray],
+    rate_per_hour: float,
+    block: float | None,
+    warmup: float,
+    min_samples: int,
+    bootstrap: int,
+    seed: int,
+    shape: str,
+    std_params: np.ndarray,
+    nb_channels: int,
+    block_s_channels: float,
+) -> FalseAlarmFit:
+    """One fit of the detector's alarm statistic (:func:`combined_statistic`)."""
+    ys, ts = [], []
+    for s_i, t_i in zip(series, times, strict=True):
+        s_i = np.asarray(s_i, dtype=float)
+        t_i = np.asarray(t_i, dtype=float)
+        keep = t_i >= t_i[0] + warmup
+        both = np.concatenate([s_i, -s_i], axis=1)[keep]
+        if both.shape[0] < 2:
+            continue
+        y = ((both - std_params[:, 0]) / std_params[:, 1]).max(axis=1)
+        ys.append(y[:, None])
+        ts.append(t_i[keep])
+    mx, block_s = block_maxima(ys, ts, block, 0.0, min_samples)
+    mx = mx[:, :1]  # the statistic's upper channel (its negation is not a bound)
+    nb = mx.shape[0]
+    p_block = rate_per_hour * block_s / 3600.0
+    if p_block >= 0.5:
+        raise InputError(
+            f"false-alarm rate {rate_per_hour:g}/h is too high for blocks of {block_s:g} s "
+            "(more than one alarm every other block): ask for a lower rate or shorter blocks"
+        )
+    theta = gev_fit(mx[:, 0], shape)  # (3,)
+    z = float(gev_quantile(p_block, theta))
+    levels = std_params[:, 0] + z * std_params[:, 1]
+    n = levels.size // 2
+    notes = []
+    if p_block < 1.0 / nb:
+        notes.append(
+            f"extrapolated: the bounds are exceeded once in {1 / p_block:.0f} blocks, the data "
+            f"hold {nb}"
+        )
+    lo_ci = hi_ci = float("nan")
+    if bootstrap > 0:
+        rng = np.random.default_rng(seed)
+        idx = rng.integers(0, nb, size=(bootstrap, nb))
+        boot = gev_fit(mx[idx, 0], shape)  # (B, 3)
+        rates = gev_sf(z, boot) * 3600.0 / block_s
+        lo_ci, hi_ci = (float(v) for v in np.quantile(rates, [0.05, 0.95]))
+    expected = float(gev_sf(z, theta) * 3600.0 / block_s)
+    return FalseAlarmFit(
+        lower=-levels[n:],
+        upper=levels[:n],
+        requested_per_hour=float(rate_per_hour),
+        expected_per_hour=expected,
+        ci90_per_hour=(lo_ci, hi_ci),
+        block_s=block_s,
+        n_blocks=nb,
+        params=std_params,
+        min_samples=int(min_samples),
+        shape=shape,
+        bootstrap=int(bootstrap),
+        seed=int(seed),
+        notes=notes,
+        method="combined",
+        combined=theta,
+        z=z,
+    )
+
+
 def calibrate_bounds(
     series: Sequence[np.ndarray],
     times: Sequence[np.ndarray],
@@ -327,6 +437,7 @@ def calibrate_bounds(
     seed: int = 0,
     shape: str = "gumbel",
     phases: int = 1,
+    method: str = "auto",
 ) -> FalseAlarmFit:
     """Bounds for a false-alarm rate (see the module docstring).
 
@@ -342,6 +453,11 @@ def calibrate_bounds(
         gets its own fit from the same phase of every block (identically distributed
         across periods), and each channel's bound is the level whose summed exceedance
         over the phases is its share (found by bisection). 1 = one fit per channel.
+        Needs ``method = "union"``.
+    method : ``"combined"``: the detector's own alarm statistic, one fit for all
+        channels together (:func:`combined_statistic`); ``"union"``: one fit per
+        channel, the block probability shared equally among the channels; ``"auto"``
+        (default): combined with one phase, union with several.
 
     Returns
     -------
@@ -358,6 +474,14 @@ def calibrate_bounds(
         raise InputError(f"false-alarm fit: phases must be an integer >= 1, got {phases!r}")
     if phases > 1 and block is None:
         raise InputError("false-alarm fit: phases > 1 needs a block length (the task period)")
+    if method == "auto":
+        method = "combined" if phases == 1 else "union"
+    if method not in ("combined", "union"):
+        raise InputError(
+            f"false-alarm fit: method must be 'auto', 'combined' or 'union', got {method!r}"
+        )
+    if phases > 1 and method != "union":
+        raise InputError("false-alarm fit: phases > 1 needs method = 'union'")
     parts = []
     block_s = 0.0
     for s_i, t_i in zip(series, times, strict=True):  # sub-blocks: whole blocks per run
@@ -386,6 +510,9 @@ def calibrate_bounds(
             "(more than one alarm every other block): ask for a lower rate or shorter blocks"
         )
     params = gev_fit(np.moveaxis(maxima, 0, -1), shape)  # (P, 2n, 3)
+    if method == "combined":
+        return _calibrate_combined(series, times, rate_per_hour, block, warmup, min_samples,
+                                   bootstrap, seed, shape, params[0], nb, block_s)  # fmt: skip
     levels = _levels(params, p_c)
     notes = []
     tail = 1.0 / nb
@@ -405,6 +532,7 @@ def calibrate_bounds(
     if phases == 1:
         params = params[0]
     return FalseAlarmFit(
+        method="union",
         lower=-levels[n:],
         upper=levels[:n],
         requested_per_hour=float(rate_per_hour),

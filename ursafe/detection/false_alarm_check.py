@@ -138,6 +138,7 @@ def check_false_alarm_rates(
     shape: str = "gumbel",
     progress: Callable[[str], None] | None = None,
     phases: int = 1,
+    method: str | None = None,
 ) -> FalseAlarmCheck:
     """Stated against measured false-alarm rates (see the module docstring).
 
@@ -155,8 +156,9 @@ def check_false_alarm_rates(
     run_periods : task periods per unseen run.
     max_hours : cap on the unseen time (None: as needed).
     seed : seeds of the calibration and unseen runs.
-    shape, phases : tail model and phases per task period of
-        :func:`~ursafe.detection.false_alarm.calibrate_bounds`.
+    shape, phases, method : tail model, phases per task period and method of
+        :func:`~ursafe.detection.false_alarm.calibrate_bounds` (method None: ``[thresholds]
+        false_alarm_method``, ``"union"`` with phases > 1).
     collisions : SPEC strings replayed with both kinds of bounds (default ``[run]
         collisions``), one run of ``[run]``'s task length each.
     """
@@ -183,6 +185,9 @@ def check_false_alarm_rates(
     min_samples = int(dc.get("min_samples", 1))
     tolerance = float(dc.get("tolerance", 0.5))
     margin, abs_margin = float(tc.get("margin", 0.1)), float(tc.get("abs_margin", 0.0))
+    fa_method = method or str(tc.get("false_alarm_method", "auto"))
+    if fa_method == "auto":
+        fa_method = "union" if phases > 1 else "combined"
     rate_vals = {r: parse_rate(r) for r in rates}
     bad = [r for r in asserted if r not in rate_vals]
     if bad:
@@ -233,6 +238,7 @@ def check_false_alarm_rates(
                 seed,
                 shape,
                 phases,
+                fa_method,
             )
             bounds[r][lab] = (fit.lower, fit.upper)
             fits[r][lab] = fit
@@ -346,5 +352,6 @@ def check_false_alarm_rates(
         "margin_rule_seeds": free_seeds,
         "shape": shape,
         "phases": phases,
+        "method": fa_method,
     }
     return FalseAlarmCheck(rows=rows, collisions=coll_rows, settings=settings, timings=timings)

@@ -48,6 +48,7 @@ _THRESHOLDS_KEYS = {
     "false_alarm_bootstrap": "false_alarm_bootstrap",
     "false_alarm_seed": "false_alarm_seed",
     "false_alarm_phases": "false_alarm_phases",
+    "false_alarm_method": "false_alarm_method",
 }
 
 
@@ -72,7 +73,7 @@ class DetectionSettings:
     threshold_kind : ``"static"`` or ``"dynamic"`` for specs without ``@kind``.
     qdd_cutoff : acceleration cut-off of dynamic bounds [rad/s].
     false_alarm_rate, block, false_alarm_bootstrap, false_alarm_seed,
-    false_alarm_phases : bounds for a stated false-alarm rate
+    false_alarm_phases, false_alarm_method : bounds for a stated false-alarm rate
         (:mod:`ursafe.detection.false_alarm`; ``""`` = the margin rule).
     outlier_ratio : refuse collision-free runs with isolated outliers
         (:func:`~ursafe.detection.thresholds.check_outliers`); None = no check.
@@ -98,6 +99,7 @@ class DetectionSettings:
     false_alarm_bootstrap: int = 200
     false_alarm_seed: int = 0
     false_alarm_phases: int = 1
+    false_alarm_method: str = "auto"
     outlier_ratio: float | None = OUTLIER_RATIO
     isolation: IsolationSettings = field(default_factory=IsolationSettings)
 

@@ -131,7 +131,7 @@ def build_thresholds(
                 fit = calibrate_bounds(
                     series[s.label], times, false_alarm_rate, cfg_s.block or None, warmup,
                     cfg_s.min_samples, cfg_s.false_alarm_bootstrap, cfg_s.false_alarm_seed,
-                    phases=cfg_s.false_alarm_phases,
+                    phases=cfg_s.false_alarm_phases, method=cfg_s.false_alarm_method,
                 )  # fmt: skip
                 th.lower, th.upper = fit.lower, fit.upper  # still static bounds
                 th.false_alarm = fit.to_dict()

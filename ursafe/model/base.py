@@ -158,6 +158,25 @@ def random_samples(robot: Robot, n_samples: int, seed: int) -> tuple[np.ndarray,
     return q, qd, qdd
 
 
+def pivot_columns(W: np.ndarray, rtol: float = 1e-8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Independent and dependent columns of ``W`` by pivoted QR (sorted indices, |R_ii|).
+
+    Ties: columns that enter the dynamics only together (the rotor inertia J1 and Izz1
+    of the first link, Ixx and Iyy of a link whose joint axis is parallel to the next
+    one's) have equal residual norms at a pivoting step, and the rounding of the
+    machine's BLAS kernels would pick one of them, so another CPU would choose other
+    base columns. A relative weight of 1e-6 (far above rounding, far below any real
+    difference of column norms) breaks such ties in favour of the higher index (J
+    before the link inertia it adds to), so the choice does not depend on the machine.
+    """
+    P = W.shape[1]
+    tie = 1.0 + 1e-6 * np.arange(1, P + 1) / P
+    _, R, piv = scipy.linalg.qr(W * tie, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    rank = int(np.sum(d > rtol * d[0]))
+    return np.sort(piv[:rank]), np.sort(piv[rank:]), d
+
+
 def compute_base(robot: Robot, seed: int = 0, n_samples: int = 50, rtol: float = 1e-8) -> BaseModel:
     """Base parameters of ``robot`` by pivoted QR on ``n_samples`` random samples.
 
@@ -175,12 +194,8 @@ def compute_base(robot: Robot, seed: int = 0, n_samples: int = 50, rtol: float =
         )
     q, qd, qdd = random_samples(robot, n_samples, seed)
     W = robot.observation_matrix(q, qd, qdd)
-    col_norm = np.linalg.norm(W, axis=0)
-    _, R, piv = scipy.linalg.qr(W, mode="economic", pivoting=True)
-    d = np.abs(np.diag(R))
-    rank = int(np.sum(d > rtol * d[0]))
-    idx_base = np.sort(piv[:rank])
-    idx_dep = np.sort(piv[rank:])
+    idx_base, idx_dep, d = pivot_columns(W, rtol)
+    rank = idx_base.size
     # identically zero columns are dependent with beta = 0
     Wb = W[:, idx_base]
     beta, *_ = np.linalg.lstsq(Wb, W[:, idx_dep], rcond=None)
@@ -190,7 +205,6 @@ def compute_base(robot: Robot, seed: int = 0, n_samples: int = 50, rtol: float =
         raise InputError(f"base parameters: dependent columns not reproduced (residual {resid})")
     names = robot.param_names
     combos = [_combination(k, idx_base, idx_dep, beta, names) for k in range(rank)]
-    del col_norm
     return BaseModel(
         robot=robot,
         idx_base=idx_base,

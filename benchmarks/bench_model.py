@@ -127,6 +127,15 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
         )
     )
 
+    r = rows[-2]  # the fresh-W row: the like-for-like comparison
+    r["target"] = {
+        "goal": "ratio >= 4",
+        "met": r["ratio"] >= 4,
+        "why": f"{r['ratio']:.2f}x of 4x: the generated kernel builds all 84 columns "
+        "(Pinocchio's 60) into a fresh 6N x 84 array, its first-touch page faults included "
+        "(into a reused buffer: the next row)",
+    }
+
     # ---- M(q), C^T qd, g(q) batch against Pinocchio per sample
     robot.mass_matrix(q[:100], pi)
 
@@ -148,6 +157,15 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
             f"baseline: crba per sample (upper triangle; ours fills the full symmetric "
             f"matrix), max rel. diff {err:.1e}",
         )
+        | {
+            "target": {
+                "goal": "ratio >= 2",
+                "met": t_pin / t_ours >= 2,
+                "why": f"{t_pin / t_ours:.2f}x of 2x: CRBA is O(n^2) per sample in C++; "
+                "the generated M is a few hundred NumPy array operations over all "
+                "samples, each through a temporary of N values",
+            }
+        }
     )
 
     def pin_ctqd() -> np.ndarray:

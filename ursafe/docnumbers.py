@@ -872,7 +872,10 @@ _BANDPASS = ["bandpass:low=1,high=60", "bandpass:low=0.5,high=40", "bandpass:low
              "bandpass:low=1,high=150", "bandpass:low=1,high=[135,75,75,135,135,60]"]  # fmt: skip
 MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
     "false-alarm-check": (
-        [["benchmarks/false_alarm_check.py", "{out}"]],
+        [
+            [*_CLI, "identify", "-o", "{out}/identify"],
+            ["benchmarks/false_alarm_check.py", "{out}", "{out}/identify/model.json", "1", "180"],
+        ],
         "false_alarm_check.json",
         {},
     ),

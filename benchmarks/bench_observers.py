@@ -338,7 +338,8 @@ def run() -> list[dict]:
                 why,
             ),
         ]
-    rows += _fleet_rows(b, model, obs, replay_logs, cpp_desc, why)
+    single = {name: median(times[f"{name}/full"]) / N for name in OBSERVERS}
+    rows += _fleet_rows(b, model, obs, replay_logs, cpp_desc, why, single)
     if b.program is not None:
         rows.append(
             {
@@ -352,7 +353,7 @@ def run() -> list[dict]:
     return rows
 
 
-def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why) -> list[dict]:
+def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why, single=None) -> list[dict]:
     n_logs, seconds, hz = _fleet_size()
     logs = _fleet(model, n_logs, seconds, hz)
     S = sum(lg.t.size for lg in logs)
@@ -396,7 +397,9 @@ def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why) -> list[dict]:
                 median(times[name]) / S,
                 cpp.get(name),
                 2.0,
-                _fleet_why(name, median(times[name]) / S, cpp.get(name), n_logs),
+                _fleet_why(
+                    name, median(times[name]) / S, cpp.get(name), n_logs, (single or {}).get(name)
+                ),
             ),
         )
     total = sum(cpp.values()) if cpp else None
@@ -425,14 +428,23 @@ def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why) -> list[dict]:
     return rows
 
 
-def _fleet_why(name: str, value_s: float, cpp_s: float | None, n_logs: int) -> str:
+def _fleet_why(
+    name: str, value_s: float, cpp_s: float | None, n_logs: int, single_s: float | None = None
+) -> str:
     if cpp_s is None:
         return ""
+    alone = (
+        f"; per sample {value_s * 1e3:.4f} ms against {single_s * 1e3:.4f} ms for one log "
+        "replayed alone (same run)"
+        if single_s
+        else ""
+    )
     return (
         f"{cpp_s / value_s:.2f}x of the 2x goal ({value_s / cpp_s * 2:.2f}x too slow for it): "
         f"the batch axis over {n_logs} logs pays the per-step Python overhead once for all "
         "logs, but each sample's arithmetic (the model terms, and for "
         f"{name} its recursion) is still NumPy array work of about the C++ step's cost"
+        f"{alone}"
     )
 
 

@@ -22,7 +22,7 @@ _SUMMARY = re.compile(r"(\d+) passed")
 
 def run() -> list[dict]:
     load_before = load_note()
-    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    env = dict(os.environ)
     t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--durations=8"],
@@ -53,7 +53,12 @@ def run() -> list[dict]:
             "baseline_unit": "s (target)",
             "ratio": TARGET_S / wall,
             "note": f"{n_passed} passed; load before: {load_before}, after: {load_note()}",
-            "target": {"goal": f"<= {TARGET_S:g} s", "met": wall <= TARGET_S, "why": why},
+            "target": {
+                "goal": f"<= {TARGET_S:g} s",
+                "met": wall <= TARGET_S,
+                "why": why,
+                "measured": f"{wall:.0f} s",
+            },  # fmt: skip
         }
     ]
 

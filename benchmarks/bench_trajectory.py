@@ -94,7 +94,7 @@ def run() -> list[dict]:
                 f"limit on a 0.01 s grid: {res.report.within_limits}; load before: "
                 f"{load_before}, after: {load_note()}",
         "target": {"goal": f"< {TARGET_S:g} s", "met": wall < TARGET_S,
-                   "why": _optimize_why(res, wall, workers)},
+                   "why": _optimize_why(res, wall, workers), "measured": f"{wall:.0f} s"},
     })  # fmt: skip
     paper_cond = None
     if PAPER_MAT.exists():

@@ -2,7 +2,8 @@
 
 Each module exposes ``run() -> list[dict]``; a row has the keys ``name``,
 ``value``, ``unit`` and optionally ``baseline``, ``baseline_unit``, ``ratio``,
-``note`` and ``target`` (``{"goal": str, "met": bool, "why": str}``: a row measured
+``note`` and ``target`` (``{"goal": str, "met": bool, "why": str}``, optionally
+``"measured"``, the figure to show instead of the ratio: a row measured
 against a target; the document's "Targets" section lists them all, with the reason
 given for every missed one). Modules run in pipeline order (model, trajectory, simulate,
 observers, identification, then any others alphabetically). A module that fails
@@ -169,11 +170,12 @@ def targets_section(results: list[dict]) -> list[str]:
     ]
     for res, r in rows:
         tg = r["target"]
-        measured = (
-            fmt_ratio(r["ratio"])
-            if r.get("ratio") is not None
-            else (f"{fmt(r['value'])} {r['unit']}")
-        )
+        if "measured" in tg:
+            measured = str(tg["measured"])
+        elif r.get("ratio") is not None:
+            measured = fmt_ratio(r["ratio"])
+        else:
+            measured = f"{fmt(r['value'])} {r['unit']}"
         why = "" if tg["met"] else str(tg.get("why", "")).replace("|", "\\|")
         out.append(
             f"| {res['module'].removeprefix('bench_')} | {r['name']} | {tg['goal']} | "

@@ -18,8 +18,8 @@ def test_targets_section_lists_met_and_missed_rows() -> None:
     rows = [
         {"name": "replay", "value": 2.0, "unit": "ms", "ratio": 0.5,
          "target": {"goal": "ratio >= 1", "met": False, "why": "terms | recursion"}},
-        {"name": "suite", "value": 170.0, "unit": "s",
-         "target": {"goal": "<= 180 s", "met": True, "why": "not shown"}},
+        {"name": "suite", "value": 170.0, "unit": "s", "ratio": 1.06,
+         "target": {"goal": "<= 180 s", "met": True, "why": "not shown", "measured": "170 s"}},
         {"name": "no target", "value": 1.0, "unit": "s"},
     ]  # fmt: skip
     res = [{"module": "bench_demo", "rows": rows, "error": None, "doc": "", "seconds": 1.0}]

@@ -177,7 +177,7 @@ def import_bag(
                     )
                 fields.append(v[order])
             stamp = msg.header.stamp
-            rows.append((stamp.sec + stamp.nanosec * 1e-9, *fields))
+            rows.append((stamp.sec + stamp.nanosec * 1e-9, fields[0], fields[1], fields[2]))
     finally:
         reader.close()
     if len(rows) < 2:

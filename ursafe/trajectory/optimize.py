@@ -249,7 +249,7 @@ class _Objective:
             j = 12 + 2 * i
             g[1, :, i] = (-3.0 * c0 + 4.0 * c[j] - c[j + 1]) / (2 * _H_QD) * sig[:, i]
             g[2, :, i] = (c[24 + i] - c0) / _H_QDD
-        gx = sum(g[m].T @ self.h[m] for m in range(3))  # (6, 2N)
+        gx = g[0].T @ self.h[0] + g[1].T @ self.h[1] + g[2].T @ self.h[2]  # (6, 2N)
         self.n_grad += 1
         self._gx = gx.reshape(-1)
         return self._gx

@@ -348,9 +348,24 @@ def combined_statistic(x: np.ndarray, params: np.ndarray, min_samples: int = 1) 
     minimum over ``m`` samples of :math:`y_k = \\max_c (x_{k,c} - \\xi_c)/\\alpha_c`
     exceeds ``z``; ``x`` is (N, 2n) (upper channels, then the negated lower ones).
     """
+    return _debounced(_standardised_max(x, params)[:, None], min_samples)[:, 0]
+
+
+def _standardised_max(x: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """:math:`\\max_c (x_{k,c} - \\xi_c)/\\alpha_c` per sample (N,) of ``x`` (N, 2n)."""
     p = np.asarray(params, dtype=float)
-    y = ((np.asarray(x, dtype=float) - p[:, 0]) / p[:, 1]).max(axis=1)
-    return _debounced(y[:, None], min_samples)[:, 0]
+    return ((np.asarray(x, dtype=float) - p[:, 0]) / p[:, 1]).max(axis=1)
+
+
+def _check_block_probability(rate_per_hour: float, block_s: float) -> float:
+    """The alarm probability per block, refused when more than one alarm every other block."""
+    p_block = rate_per_hour * block_s / 3600.0
+    if p_block >= 0.5:
+        raise InputError(
+            f"false-alarm rate {rate_per_hour:g}/h is too high for blocks of {block_s:g} s "
+            "(more than one alarm every other block): ask for a lower rate or shorter blocks"
+        )
+    return p_block
 
 
 def _calibrate_combined(
@@ -364,8 +379,6 @@ def _calibrate_combined(
     seed: int,
     shape: str,
     std_params: np.ndarray,
-    nb_channels: int,
-    block_s_channels: float,
 ) -> FalseAlarmFit:
     """One fit of the detector's alarm statistic (:func:`combined_statistic`)."""
     ys, ts = [], []
@@ -376,18 +389,12 @@ def _calibrate_combined(
         both = np.concatenate([s_i, -s_i], axis=1)[keep]
         if both.shape[0] < 2:
             continue
-        y = ((both - std_params[:, 0]) / std_params[:, 1]).max(axis=1)
-        ys.append(y[:, None])
+        ys.append(_standardised_max(both, std_params)[:, None])
         ts.append(t_i[keep])
     mx, block_s = block_maxima(ys, ts, block, 0.0, min_samples)
     mx = mx[:, :1]  # the statistic's upper channel (its negation is not a bound)
     nb = mx.shape[0]
-    p_block = rate_per_hour * block_s / 3600.0
-    if p_block >= 0.5:
-        raise InputError(
-            f"false-alarm rate {rate_per_hour:g}/h is too high for blocks of {block_s:g} s "
-            "(more than one alarm every other block): ask for a lower rate or shorter blocks"
-        )
+    p_block = _check_block_probability(rate_per_hour, block_s)
     theta = gev_fit(mx[:, 0], shape)  # (3,)
     z = float(gev_quantile(p_block, theta))
     levels = std_params[:, 0] + z * std_params[:, 1]
@@ -512,7 +519,7 @@ def calibrate_bounds(
     params = gev_fit(np.moveaxis(maxima, 0, -1), shape)  # (P, 2n, 3)
     if method == "combined":
         return _calibrate_combined(series, times, rate_per_hour, block, warmup, min_samples,
-                                   bootstrap, seed, shape, params[0], nb, block_s)  # fmt: skip
+                                   bootstrap, seed, shape, params[0])  # fmt: skip
     levels = _levels(params, p_c)
     notes = []
     tail = 1.0 / nb

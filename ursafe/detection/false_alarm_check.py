@@ -158,7 +158,7 @@ def check_false_alarm_rates(
     seed : seeds of the calibration and unseen runs.
     shape, phases, method : tail model, phases per task period and method of
         :func:`~ursafe.detection.false_alarm.calibrate_bounds` (method None: ``[thresholds]
-        false_alarm_method``, ``"union"`` with phases > 1).
+        false_alarm_method``; "auto" is resolved by the fit, its choice recorded).
     collisions : SPEC strings replayed with both kinds of bounds (default ``[run]
         collisions``), one run of ``[run]``'s task length each.
     """
@@ -185,9 +185,7 @@ def check_false_alarm_rates(
     min_samples = int(dc.get("min_samples", 1))
     tolerance = float(dc.get("tolerance", 0.5))
     margin, abs_margin = float(tc.get("margin", 0.1)), float(tc.get("abs_margin", 0.0))
-    fa_method = method or str(tc.get("false_alarm_method", "auto"))
-    if fa_method == "auto":
-        fa_method = "union" if phases > 1 else "combined"
+    fa_method = method or str(tc.get("false_alarm_method", "auto"))  # resolved by the fit
     rate_vals = {r: parse_rate(r) for r in rates}
     bad = [r for r in asserted if r not in rate_vals]
     if bad:
@@ -352,6 +350,6 @@ def check_false_alarm_rates(
         "margin_rule_seeds": free_seeds,
         "shape": shape,
         "phases": phases,
-        "method": fa_method,
+        "method": next(f.method for per in fits.values() for f in per.values()),
     }
     return FalseAlarmCheck(rows=rows, collisions=coll_rows, settings=settings, timings=timings)

@@ -124,9 +124,109 @@ def test_isolation_through_an_axis_is_stated_as_ambiguous(robot):
     assert none["link"] is None and none["ambiguity"]
 
 
+def _known_disturbance_log(model, tau_d_of_t, seconds=3.0, dt=0.002):
+    """Torques from the model itself (backward-difference acceleration, the NDOB step's
+    own) for a smooth motion and a known disturbance: tau_d = model torque - tau."""
+    from ursafe.observers import LogTerms
+
+    t = np.arange(0.0, seconds, dt)
+    n = model.n
+    q = np.stack([0.3 * np.sin(2 * np.pi * t / (2 + i)) + 0.2 * i for i in range(n)], axis=1)
+    qd = np.stack(
+        [0.3 * 2 * np.pi / (2 + i) * np.cos(2 * np.pi * t / (2 + i)) for i in range(n)], axis=1
+    )
+    qdd = np.zeros_like(qd)
+    qdd[1:] = np.diff(qd, axis=0) / dt
+    terms = LogTerms(model, q, qd, np.zeros_like(q), t)
+    tau_d = tau_d_of_t(t)
+    tau = terms.v + np.einsum("kij,kj->ki", terms.M, qdd) - tau_d
+    return t, q, qd, tau, tau_d
+
+
+def test_decoupled_ndob_estimate_leaves_the_joints_after_the_contact_at_zero(identified):
+    """Known truth: a disturbance on joints 1-2 only. The NDOB's coupled gain L = Y M^-1
+    moves joint 3's estimate during the transient; Eq. (14) inverted gives back the
+    disturbance exactly (for Y = yI it is the step's own input), and the per-joint refilter
+    leaves joints 3-6 at zero."""
+    from ursafe.detection.isolation import decoupled_estimate, per_joint_filter
+    from ursafe.estimation.model_file import load_model
+    from ursafe.observers import LogTerms, make_observer, observer_defaults
+
+    model = load_model(identified.model_path).dynamics(None)
+
+    def tau_d_of_t(t):
+        prof = np.clip((t - 1.0) / 0.3, 0.0, 1.0) * (t < 2.0)
+        out = np.zeros((t.size, model.n))
+        out[:, 0], out[:, 1] = -8.0 * prof, 20.0 * prof
+        return out
+
+    t, q, qd, tau, tau_d = _known_disturbance_log(model, tau_d_of_t)
+    params = observer_defaults("ndob", None)
+    for beta in (5.0, 30.0):
+        obs = make_observer("ndob", model, **{**params, "beta": beta})
+        terms = LogTerms(model, q, qd, tau, t)
+        est = obs.replay(t, terms=terms)
+        r = obs.unfiltered(t, est, terms.M)
+        assert np.max(np.abs(r[1:] - tau_d[1:])) < 1e-6 * np.max(np.abs(tau_d))
+        for rate in (5.0, 30.0):
+            rho = decoupled_estimate(obs, model, t, q, est, rate)
+            assert rho is not None
+            ref = per_joint_filter(t, r, np.full(model.n, rate))
+            np.testing.assert_allclose(rho, ref, atol=1e-12)
+            assert np.max(np.abs(rho[:, 2:])) < 1e-6
+            # it follows each loaded joint at its own rate (first order: 1 - exp(-rate t))
+            k = np.searchsorted(t, 1.9)
+            assert abs(rho[k, 1] - 20.0) < 20.0 * np.exp(-rate * 0.55) + 1e-6
+        # the coupled estimate leaks (this is what made the slow NDOB's isolation fail)
+        assert np.max(np.abs(est[:, 2])) > 0.3
+    # the first-order filter against its closed form: a step reaches 1 - (1 + h rate)^-k
+    tt = np.arange(0.0, 0.2, 0.002)
+    step = per_joint_filter(
+        tt, np.column_stack([np.r_[0.0, np.ones(tt.size - 1)]]), np.array([30.0])
+    )
+    k = np.arange(tt.size)
+    np.testing.assert_allclose(step[:, 0], 1 - (1 + 0.002 * 30.0) ** (-k.astype(float)), atol=1e-12)
+    mo = make_observer("momentum", model)
+    assert mo.unfiltered(t, est, terms.M) is None and not mo.coupled
+    assert decoupled_estimate(mo, model, t, q, est, 30.0) is None
+    assert decoupled_estimate(None, model, t, q, est, 30.0) is None
+
+
+def test_isolation_statistics_in_the_thresholds_file_are_checked():
+    from ursafe.detection.bounds import Thresholds
+
+    base = {"lower": [-1.0, -1.0], "upper": [1.0, 1.0]}
+    ok = {"signal": "decoupled", "rate": 30.0, "mean": [0, 0], "std": [1, 2]}
+    ok.update({"min": [-3, -4], "max": [3, 4]})
+    th = Thresholds.from_dict({**base, "isolation": ok})
+    assert th.isolation is not None and th.isolation["std"].tolist() == [1.0, 2.0]
+    assert Thresholds.from_dict(th.to_dict()).isolation["max"].tolist() == [3.0, 4.0]
+    assert Thresholds.from_dict(base).isolation is None
+    for bad, msg in (
+        ({**ok, "signal": "raw"}, "signal 'decoupled'"),
+        ({**ok, "rate": 0.0}, "isolation.rate must be a number > 0"),
+        ({k: v for k, v in ok.items() if k != "rate"}, "isolation.rate"),
+        ({**ok, "std": [1.0]}, "isolation.std must be 2"),
+        ({**ok, "std": [1.0, -1.0]}, "isolation.std must be >= 0"),
+        ({**ok, "mean": [0.0, float("nan")]}, "isolation.mean"),
+        ("decoupled", "must be an object"),
+    ):
+        with pytest.raises(InputError, match=msg):
+            Thresholds.from_dict({**base, "isolation": bad}, where="th.json: d")
+
+
 def test_isolation_settings_validation():
     assert IsolationSettings.from_config({"z": 4, "contact_point": [0, 0, 0.1]}).z == 4
-    for bad in ({"z": -1}, {"weak_z": 5}, {"contact_link": 9}, {"zz": 1}):
+    assert IsolationSettings().signal == "decoupled" and IsolationSettings().rate == 30.0
+    assert IsolationSettings.from_config({"signal": "estimate"}).signal == "estimate"
+    for bad in (
+        {"z": -1},
+        {"weak_z": 5},
+        {"contact_link": 9},
+        {"zz": 1},
+        {"signal": "raw"},
+        {"rate": 0},
+    ):
         with pytest.raises(InputError):
             IsolationSettings.from_config(bad)
 
@@ -309,6 +409,9 @@ def test_thresholds_false_alarm_rate_and_detect_fields(identified, logs):
     doc = json.loads(th.read_text())
     d = doc["detectors"]["ndob:beta=5"]
     assert len(d["noise_std"]) == 6 and all(v > 0 for v in d["noise_std"])
+    # the NDOB's decoupled estimate has its own statistics (the isolation test's)
+    assert d["isolation"]["signal"] == "decoupled" and d["isolation"]["rate"] == 30.0
+    assert all(v > 0 for v in d["isolation"]["std"]) and len(d["isolation"]["max"]) == 6
     # a stated rate: blocks of 1 s, the statement is in the file
     fa = out / "fa.json"
     res = _invoke(
@@ -336,6 +439,7 @@ def test_thresholds_false_alarm_rate_and_detect_fields(identified, logs):
     rep = json.loads(res.output[res.output.index("{") :])
     ev = rep["combined"][0]
     assert ev["isolation"]["link"] == 6 and len(ev["isolation"]["significance"]) == 6
+    assert ev["isolation"]["signal"] == "decoupled"
     assert ev["force"]["valid"] and abs(ev["force"]["peak"] - 40.0) < 0.15 * 40.0
     assert np.isfinite(ev["force"]["cond_at_peak"])
     # the text summary and the plot say it too
@@ -360,6 +464,8 @@ def test_campaign_identification_stats_count_what_they_say():
             "isolated_link": {"d": iso},
             "isolation_excluded": {"d": excl},
             "force_estimate": {"d": est},
+            "force_estimate_true_point": {"d": force * 1.1},
+            "force_at_assumed_point": {"d": est * 2.0},
         }
 
     rows = [
@@ -375,6 +481,9 @@ def test_campaign_identification_stats_count_what_they_say():
     assert st["force_soft"]["n"] == 2 and st["force_soft"]["within_15pct"] == 1
     assert st["force_soft"]["ratio_min"] == pytest.approx(0.8)
     assert st["force_hard"]["n"] == 1 and st["force_hard"]["ratio_median"] == pytest.approx(0.4)
+    tp, pe = st["force_soft_true_point"], st["force_soft_point_error"]
+    assert tp["n"] == 2 and tp["within_15pct"] == 2 and tp["ratio_max"] == pytest.approx(1.1)
+    assert pe["n"] == 2 and pe["within_15pct"] == 0 and pe["ratio_min"] == pytest.approx(1.6)
 
 
 @pytest.mark.slow
@@ -461,5 +570,7 @@ def test_campaign_at_a_false_alarm_rate(identified, tmp_path):
     for row in summary["collisions"]:
         assert row["true_link"] == min(row["link"], 6)
         assert set(row["isolated_link"]) == {"ndob:beta=5"}
+        assert set(row["force_estimate_true_point"]) == {"ndob:beta=5"}
+        assert set(row["force_at_assumed_point"]) == {"ndob:beta=5"}
     report = (out / "report.md").read_text()
     assert "false-alarm rate of 1/h" in report and "Isolation and contact force" in report

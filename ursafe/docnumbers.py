@@ -582,11 +582,14 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
             right = f"{ident['isolation_correct']}/{ident['isolation_scored']}"
             if fh.get("ratio_median") is not None:
                 out[f"{prefix}.{label}.hard_ratio"] = f"{fh['ratio_median']:.2f}"
+            ft = ident.get("force_soft_true_point", {"n": 0, "within_15pct": 0})
+            fe = ident.get("force_soft_point_error", {"n": 0, "within_15pct": 0})
             rows_iso.append([
                 _detector_name(label) if "+" not in label else f"`{label}` (dual)",
                 f"{right} ({100 * ident['isolation_rate']:.1f} %)",
                 str(ident["isolation_excluded"]), ratio(fs), f"{fs['within_15pct']}/{fs['n']}",
-                ratio(fh),
+                f"{ratio(ft)}, {ft['within_15pct']}/{ft['n']}",
+                f"{ratio(fe)}, {fe['within_15pct']}/{fe['n']}", ratio(fh),
             ])  # fmt: skip
     fps = [(lab, fp) for lab, fp in d["false_positives"].items() if lab in d["labels"]]
     listed = [f"`{lab}` {fp['free_run_events'] + fp['collision_run_events']}" for lab, fp in fps
@@ -614,7 +617,9 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
     if rows_iso:
         head = ["detector", "isolation right (not excluded)", "excluded",
                 "soft, last link / tool0: est. / true peak force, median (min–max)",
-                "within 15 %", "hard: ratio median (min–max)"]  # fmt: skip
+                "within 15 %", "the same, true contact point given; within 15 %",
+                "true torque at the assumed point; within 15 %",
+                "hard: ratio median (min–max)"]  # fmt: skip
         tables[f"{prefix}.isolation"] = _table(head, rows_iso)
     return out, tables
 
@@ -895,7 +900,7 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
                 "-c",
                 "docs/measurements/isolation-campaign.toml",
                 "--collisions",
-                "90",
+                "270",
                 "--seed",
                 "3",
                 "-o",

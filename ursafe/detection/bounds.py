@@ -58,6 +58,12 @@ class Thresholds:
     noise_mean, noise_std : ndarray (n,) or None
         Mean and standard deviation of the collision-free estimates (the residual
         noise :math:`\\sigma_i` of the isolation test, :mod:`ursafe.detection.isolation`).
+    isolation : dict or None
+        For an observer whose gain couples the joints (the NDOB): the ``rate`` [1/s] and
+        the collision-free ``mean``, ``std``, ``min`` and ``max`` (each (n,)) of its
+        decoupled estimate
+        (:meth:`~ursafe.observers.base.Observer.decoupled`), which the isolation test
+        uses instead of the estimate (``signal``: ``"decoupled"``).
     false_alarm : dict or None
         With bounds for a stated false-alarm rate
         (:mod:`ursafe.detection.false_alarm`): the statement (requested and expected
@@ -77,6 +83,7 @@ class Thresholds:
     params: dict[str, Any] = field(default_factory=dict)
     noise_mean: np.ndarray | None = None
     noise_std: np.ndarray | None = None
+    isolation: dict[str, Any] | None = None
     false_alarm: dict[str, Any] | None = None
 
     @property
@@ -102,6 +109,11 @@ class Thresholds:
         if self.noise_mean is not None and self.noise_std is not None:
             d["noise_mean"] = self.noise_mean.tolist()
             d["noise_std"] = self.noise_std.tolist()
+        if self.isolation is not None:
+            d["isolation"] = {
+                k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                for k, v in self.isolation.items()
+            }
         if self.false_alarm is not None:
             d["false_alarm"] = self.false_alarm
         return d
@@ -140,9 +152,11 @@ class Thresholds:
         fa = d.get("false_alarm")
         if fa is not None and not isinstance(fa, dict):
             raise InputError(f"{where}: false_alarm must be an object")
+        iso = _isolation_from_dict(d.get("isolation"), lower.size, where)
         cls = KINDS[kind]
         return cls(
             **noise,
+            isolation=iso,
             **cls._kind_from_dict(d, lower.size, where),
             false_alarm=fa,
             lower=lower,
@@ -159,6 +173,32 @@ class Thresholds:
     def _kind_from_dict(cls, d: dict[str, Any], n: int, where: str) -> dict[str, Any]:
         """The fields only this kind has, from its file entry."""
         return {}
+
+
+def _isolation_from_dict(d: Any, n: int, where: str) -> dict[str, Any] | None:
+    """The ``isolation`` entry (statistics of the decoupled estimate), checked."""
+    if d is None:
+        return None
+    if not isinstance(d, dict) or d.get("signal") != "decoupled":
+        raise InputError(f"{where}: isolation must be an object with signal 'decoupled'")
+    try:
+        rate = float(d["rate"])
+    except (KeyError, TypeError, ValueError):
+        rate = float("nan")
+    if not (np.isfinite(rate) and rate > 0):
+        raise InputError(f"{where}: isolation.rate must be a number > 0")
+    out: dict[str, Any] = {"signal": "decoupled", "rate": rate}
+    for key in ("mean", "std", "min", "max"):
+        try:
+            v = np.asarray(d[key], dtype=float)
+        except (KeyError, TypeError, ValueError):
+            v = np.zeros(0)
+        if v.shape != (n,) or not np.all(np.isfinite(v)):
+            raise InputError(f"{where}: isolation.{key} must be {n} finite numbers")
+        if key == "std" and np.any(v < 0):
+            raise InputError(f"{where}: isolation.std must be >= 0")
+        out[key] = v
+    return out
 
 
 @dataclass

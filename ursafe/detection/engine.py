@@ -197,7 +197,7 @@ def detect_log(
 
         robot = load_robot()
     for evs in (ours_events, combined, *combo_events.values()):
-        annotate_events(evs, t, log.q, est, dets, robot, st.isolation)
+        annotate_events(evs, t, log.q, est, dets, robot, st.isolation, observers, model)
     report = DetectionReport(
         log=log_name,
         thresholds=where,

@@ -44,13 +44,21 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from ursafe.errors import InputError
 
-__all__ = ["IsolationSettings", "annotate_events", "isolate"]
+__all__ = [
+    "IsolationSettings",
+    "annotate_events",
+    "decoupled_estimate",
+    "decoupled_statistics",
+    "event_window",
+    "isolate",
+    "per_joint_filter",
+]
 
 
 @dataclass(frozen=True)
@@ -64,6 +72,8 @@ class IsolationSettings:
     contact_link: int = 7
     contact_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
     force_smooth: float = 0.1
+    signal: str = "decoupled"
+    rate: float = 30.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.z) and self.z > 0):
@@ -72,6 +82,12 @@ class IsolationSettings:
             raise InputError(f"[isolation] weak_z must be in (0, z], got {self.weak_z}")
         if not 1 <= int(self.contact_link) <= 7:
             raise InputError(f"[isolation] contact_link must be 1..7, got {self.contact_link}")
+        if not (np.isfinite(self.rate) and self.rate > 0):
+            raise InputError(f"[isolation] rate must be > 0, got {self.rate}")
+        if self.signal not in ("decoupled", "estimate"):
+            raise InputError(
+                f"[isolation] signal must be 'decoupled' or 'estimate', got {self.signal!r}"
+            )
         if not (np.isfinite(self.force_smooth) and self.force_smooth >= 0):
             raise InputError(f"[isolation] force_smooth must be >= 0, got {self.force_smooth}")
         p = tuple(float(v) for v in self.contact_point)
@@ -82,7 +98,7 @@ class IsolationSettings:
 
     @classmethod
     def from_config(cls, section: dict[str, Any]) -> IsolationSettings:
-        known = {"z", "weak_z", "contact_link", "contact_point", "force_smooth"}
+        known = {"z", "weak_z", "contact_link", "contact_point", "force_smooth", "signal", "rate"}
         unknown = sorted(set(section) - known)
         if unknown:
             raise InputError(f"[isolation]: unknown key(s) {', '.join(unknown)}")
@@ -93,6 +109,69 @@ class IsolationSettings:
             except (TypeError, ValueError):
                 raise InputError("[isolation] contact_point must be 3 numbers") from None
         return cls(**vals)
+
+
+def per_joint_filter(t: np.ndarray, r: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """First-order low-pass of each column of ``r`` at its own ``rate`` [1/s] (implicit
+    Euler, :math:`\\rho_k = (\\rho_{k-1} + \\lambda\\Delta t\\, r_k)/(1 + \\lambda\\Delta t)`,
+    :math:`\\rho_0 = r_0`)."""
+    from ursafe.observers._recurrence import linear_recurrence
+
+    x = np.asarray(r, dtype=float)
+    N, n = x.shape
+    if N < 2:
+        return x.copy()
+    h = np.diff(np.asarray(t, dtype=float))[:, None]
+    c = 1.0 / (1.0 + h * np.asarray(rate, dtype=float)[None, :])
+    a = np.ones((N, n))
+    b = np.zeros((N, n))
+    a[1:] = c
+    b[1:] = (1.0 - c) * x[1:]
+    return linear_recurrence(a, b, x[0].copy())
+
+
+def decoupled_estimate(
+    observer: Any, model: Any, t: Any, q: Any, tau_hat: np.ndarray, rate: float
+) -> np.ndarray | None:
+    """The observer's estimate with its joints decoupled, or None when its gain does not
+    couple the joints (or it is the Eq. 38 baseline).
+
+    The disturbance :math:`r` is the estimate with the observer's filter undone
+    (:meth:`~ursafe.observers.base.Observer.unfiltered`, for the NDOB Eq. 14 inverted,
+    :func:`~ursafe.observers.ndob.ndob_unfiltered`); the decoupled estimate
+    :math:`\\rho` is :math:`r` filtered again joint by joint at ``rate`` [1/s]
+    (:func:`per_joint_filter`; ``[isolation] rate``): without the cross-coupling of
+    :math:`L = YM^{-1}` that moves the estimates of the joints after a contact link during
+    the transient, and at a bandwidth of the isolation's own, fast enough for a hard
+    contact whatever the detector's.
+
+    Returns
+    -------
+    (N, n) :math:`\\rho`, or None.
+    """
+    if observer is None or not observer.coupled:
+        return None
+    from ursafe.observers import LogTerms
+
+    qa = np.asarray(q, dtype=float)
+    ta = np.asarray(t, dtype=float)
+    M = LogTerms(model, qa, np.zeros_like(qa), np.zeros_like(qa)).M
+    r = cast("np.ndarray", observer.unfiltered(ta, np.asarray(tau_hat, dtype=float), M))
+    return per_joint_filter(ta, r, np.full(qa.shape[1], float(rate)))
+
+
+def decoupled_statistics(rho: np.ndarray, rate: float) -> dict[str, Any]:
+    """Collision-free ``mean``, ``std``, ``min`` and ``max`` of a decoupled estimate made
+    at ``rate`` (the thresholds file's ``isolation`` entry)."""
+    x = np.asarray(rho, dtype=float)
+    return {
+        "signal": "decoupled",
+        "rate": float(rate),
+        "mean": x.mean(axis=0),
+        "std": x.std(axis=0),
+        "min": x.min(axis=0),
+        "max": x.max(axis=0),
+    }
 
 
 def _axis_fit(robot: Any, q: np.ndarray, r: np.ndarray, w: np.ndarray, k: int) -> float:
@@ -181,6 +260,16 @@ def isolate(
     }
 
 
+def event_window(e: Any, t: np.ndarray) -> np.ndarray:
+    """Sample indices of an event: from its first joint's crossing to its end (at least
+    the sample of its start)."""
+    t0 = min([e.t_start, *e.joint_t_start.values()])
+    sel = np.flatnonzero((t >= t0) & (t <= e.t_end))
+    if sel.size == 0:
+        sel = np.array([int(np.searchsorted(t, e.t_start).clip(0, t.size - 1))])
+    return sel
+
+
 def annotate_events(
     events: Sequence[Any],
     t: np.ndarray,
@@ -189,12 +278,22 @@ def annotate_events(
     thresholds: dict[str, Any],
     robot: Any,
     settings: IsolationSettings | None = None,
+    observers: dict[str, Any] | None = None,
+    model: Any = None,
+    cache: dict[str, np.ndarray | None] | None = None,
 ) -> None:
     """Add ``isolation`` and ``force`` to each event, in place.
 
     The estimate used is that of the event's detector; for a combined event
     (``A+B``) its first member's, with that member's own band for the crossed joints
     (static bounds; the static bounds of the same data for dynamic thresholds).
+    For an observer whose gain couples the joints (the NDOB) the test and the force use
+    its decoupled estimate (:func:`decoupled_estimate`, ``[isolation] signal =
+    "decoupled"``, the default) with that signal's own collision-free statistics and
+    extremes (the thresholds file's ``isolation``), when ``observers`` and ``model``
+    are given and the file has them; otherwise the estimate itself. ``cache``: a dict
+    (label -> decoupled estimate of this log) kept by a caller that annotates events of
+    the same log in several calls.
     Detectors without collision-free statistics (thresholds files made before they
     were recorded) get ``None`` and a reason.
     """
@@ -203,6 +302,7 @@ def annotate_events(
     st = settings or IsolationSettings()
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
+    rho: dict[str, np.ndarray | None] = {} if cache is None else cache  # once per detector
     for e in events:
         lab = e.observer if e.observer in estimates else e.observer.split("+")[0]
         th = thresholds.get(lab)
@@ -210,26 +310,40 @@ def annotate_events(
             e.isolation = {"link": None, "reason": f"no collision-free statistics for {lab!r}"}
             e.force = None
             continue
-        t0 = min([e.t_start, *e.joint_t_start.values()])
-        sel = np.flatnonzero((t >= t0) & (t <= e.t_end))
-        if sel.size == 0:
-            sel = np.array([int(np.searchsorted(t, e.t_start).clip(0, t.size - 1))])
-        est = estimates[lab][sel]
-        mu, sd = th.noise_mean, th.noise_std
+        signal = estimates[lab]
+        mu, sd, lo, hi = th.noise_mean, th.noise_std, th.lower, th.upper
+        stats = getattr(th, "isolation", None)
+        obs = (observers or {}).get(lab)
+        if st.signal == "decoupled" and stats is not None and obs is not None and model is not None:
+            if lab not in rho:
+                rho[lab] = decoupled_estimate(obs, model, t, q, estimates[lab], stats["rate"])
+            dec = rho[lab]
+            if dec is not None:
+                signal = dec
+                mu, sd = stats["mean"], stats["std"]
+                lo = stats["min"] - th.margin * np.abs(stats["min"]) - th.abs_margin
+                hi = stats["max"] + th.margin * np.abs(stats["max"]) + th.abs_margin
+        used = "decoupled" if signal is not estimates[lab] else "estimate"
+        sel = event_window(e, t)
+        est = signal[sel]
         kpk = sel[int(np.argmax(np.linalg.norm((est - mu) / np.maximum(sd, 1e-9), axis=1)))]
         # joints out of the *used* detector's own (static) band in the window: a combined
         # event's joints also hold the other members' crossings of their own bands
-        crossed = [int(j) + 1 for j in np.flatnonzero(((est > th.upper) | (est < th.lower)).any(0))]
+        crossed = [int(j) + 1 for j in np.flatnonzero(((est > hi) | (est < lo)).any(0))]
         kin = robot is not None and robot.n == est.shape[1] == q.shape[1]
         iso = isolate(est, mu, sd, st, robot if kin else None, q[kpk], crossed=crossed)
         iso["detector"] = lab
+        iso["signal"] = used
         e.isolation = iso
         if not kin:  # the kinematics do not match the log (another robot)
             e.force = None
             continue
-        fe = estimate_force(
-            robot, q[sel], est - mu, st.contact_link, st.contact_point, None, t[sel]
-        )
+        # the force from the estimate itself. On the isolation campaign (soft contacts, the
+        # true contact point given) it was within 15 % in 107 of 109 cases over the three
+        # detectors, from the decoupled estimate in 106, and less often from the
+        # unfiltered disturbance (whose noise biases a peak upwards)
+        tau_res = estimates[lab][sel] - th.noise_mean
+        fe = estimate_force(robot, q[sel], tau_res, st.contact_link, st.contact_point, None, t[sel])
         summ = fe.summary(st.force_smooth)
         n = robot.n
         m = min(st.contact_link, n)

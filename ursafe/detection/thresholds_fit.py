@@ -12,6 +12,7 @@ from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import Thresholds
 from ursafe.detection.dynamic import compute_dynamic_thresholds
 from ursafe.detection.estimates import estimates_for_log, make_detector, model_sha256
+from ursafe.detection.isolation import decoupled_estimate, decoupled_statistics
 from ursafe.detection.settings import DetectionSettings
 from ursafe.detection.specs import THRESHOLD_KINDS, DetectorSpec
 from ursafe.detection.thresholds import compute_thresholds
@@ -77,11 +78,17 @@ def build_thresholds(
     for s in specs:
         detectors[s.label] = None if s.name == BASELINE_NAME else make_detector(s, model, config)
     series: dict[str, list[np.ndarray]] = {lab: [] for lab in labels}
+    decoupled: dict[str, list[np.ndarray]] = {}  # the isolation signal, where it differs
     times = []
     for name, log in logs:
         est = estimates_for_log(log, model, gains, detectors, where=name)
         for lab in labels:
             series[lab].append(est[lab])
+            rho = decoupled_estimate(
+                detectors[lab], model, log.t, log.q, est[lab], cfg_s.isolation.rate
+            )
+            if rho is not None:
+                decoupled.setdefault(lab, []).append(rho)
         times.append(np.asarray(log.t, dtype=float))
     doc: dict[str, Any] = {
         "schema": THRESHOLDS_SCHEMA,
@@ -139,6 +146,9 @@ def build_thresholds(
             kept = [x[t >= t[0] + warmup] for x, t in zip(series[s.label], times, strict=True)]
             data = np.concatenate(kept, axis=0)
             th.noise_mean, th.noise_std = data.mean(axis=0), data.std(axis=0)
+        if s.label in decoupled:
+            kept = [x[t >= t[0] + warmup] for x, t in zip(decoupled[s.label], times, strict=True)]
+            th.isolation = decoupled_statistics(np.concatenate(kept, axis=0), cfg_s.isolation.rate)
         obs = detectors[s.label]
         th.params = {
             "observer": s.name,

@@ -310,6 +310,8 @@ class Observer(ABC):
     terms_used: ClassVar[tuple[str, ...]] = ("p", "u")
     #: Whether :meth:`fit` must run before the observer is used.
     fit_required: ClassVar[bool] = False
+    #: Whether the gain couples the joints' estimates (then :meth:`unfiltered` undoes its filter).
+    coupled: ClassVar[bool] = False
 
     def __init__(self, model: DynamicsModel) -> None:
         if not isinstance(model, DynamicsModel):
@@ -441,6 +443,18 @@ class Observer(ABC):
     def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
         """Default: one log after the other (subclasses batch across logs)."""
         return [self._replay(t, tm) for t, tm in zip(ts, terms, strict=True)]
+
+    def unfiltered(self, t: np.ndarray, tau_hat: np.ndarray, M: np.ndarray) -> np.ndarray | None:
+        """The disturbance each step saw, this observer's filter undone, when its gain
+        couples the joints (:attr:`coupled`); else None (the estimate is already per
+        joint).
+
+        Parameters
+        ----------
+        t : (N,) time [s]. tau_hat : (N, n) this observer's estimate along a log.
+        M : (N, n, n) the model's inertia along the same log.
+        """
+        return None
 
     def __repr__(self) -> str:
         if not self.fitted:

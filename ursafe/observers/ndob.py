@@ -61,7 +61,7 @@ from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 from ursafe.observers.ndob_gain import NdobLmi, ndob_bounds, ndob_gain, ndob_lmi_gain
 
-__all__ = ["NonlinearDisturbanceObserver", "ndob_replay", "ndob_step"]
+__all__ = ["NonlinearDisturbanceObserver", "ndob_unfiltered", "ndob_replay", "ndob_step"]
 
 
 def ndob_step(
@@ -140,6 +140,43 @@ def ndob_replay(
     return linear_recurrence(a, b, z0) + psi
 
 
+def ndob_unfiltered(
+    t: np.ndarray, tau_hat: np.ndarray, M: np.ndarray, Y: float | np.ndarray
+) -> np.ndarray:
+    """The disturbance each NDOB step saw: its estimate with Eq. (14) inverted.
+
+    The NDOB's error obeys :math:`\\dot{\\hat\\tau}_d = Y M^{-1}(\\tau_d - \\hat\\tau_d)`
+    (Eq. 14): a first-order filter whose gain :math:`L = Y M^{-1}` is not diagonal, so
+    during the transient a disturbance on joint ``k`` also moves the estimates of the
+    other joints. Inverting it along the log,
+
+    .. math:: r_k = \\hat\\tau_{d,k} + M_k Y^{-1}
+              (\\hat\\tau_{d,k} - \\hat\\tau_{d,k-1}) / \\Delta t_k
+
+    is, for :math:`Y = yI`, exactly the input of the implicit-Euler step,
+    :math:`C\\dot q + F + g - \\tau + M_k(\\dot q_k - \\dot q_{k-1})/\\Delta t_k`: the
+    model residual of each sample, unfiltered and with no coupling (row 0: the estimate).
+
+    Parameters
+    ----------
+    t : (N,) time [s]. tau_hat : (N, n) the NDOB's estimate. M : (N, n, n) the model's
+    inertia along the log. Y : the gain, scalar ``y`` of :math:`Y = yI` or (n, n).
+
+    Returns
+    -------
+    (N, n) :math:`r`.
+    """
+    x = np.asarray(tau_hat, dtype=float)
+    N, n = x.shape
+    Ym = float(Y) * np.eye(n) if np.ndim(Y) == 0 else np.asarray(Y, dtype=float)
+    r = x.copy()
+    if N > 1:
+        h = np.diff(np.asarray(t, dtype=float))[:, None]
+        dx = np.linalg.solve(Ym, (np.diff(x, axis=0) / h).T).T  # Y^-1 (x_k - x_{k-1}) / h
+        r[1:] += np.einsum("kij,kj->ki", M[1:], dx)
+    return r
+
+
 def _gain_matrix(Y: Any, n: int) -> np.ndarray:
     """A given NDOB gain: (n,) diagonal or (n, n) symmetric positive definite."""
     try:
@@ -207,6 +244,7 @@ class NonlinearDisturbanceObserver(Observer):
     equations = "Eq. 14-21"
     terms_used = ("M", "v")
     fit_required = True
+    coupled = True
 
     def __init__(
         self,
@@ -348,6 +386,11 @@ class NonlinearDisturbanceObserver(Observer):
         self.z = ndob_step(self.z, M, v - self.psi, self._fitted_gain(), dt)
         self.tau_d_hat = self.z + self.psi
         return self.tau_d_hat
+
+    def unfiltered(self, t: np.ndarray, tau_hat: np.ndarray, M: np.ndarray) -> np.ndarray | None:
+        """:func:`ndob_unfiltered` with this observer's gain (isolation, force)."""
+        self.check_fitted()
+        return ndob_unfiltered(t, tau_hat, M, np.asarray(self.Y))
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
         return ndob_replay(t, terms.M, terms.v, terms.qd, self._fitted_gain())

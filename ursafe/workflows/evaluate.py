@@ -4,6 +4,7 @@ thresholds on the collision-free ones, detect on the others and score every dete
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from collections.abc import Callable, Sequence
@@ -59,11 +60,16 @@ def _identification(
     labels: Sequence[str],
     j: int,
     z: float,
+    force_check: Callable[[str, int, Any], tuple[float | None, float | None]] | None = None,
 ) -> dict[str, Any]:
     """Per-collision isolation and force fields of a campaign row: the true contact link
     (tool0 = link n), the peak true external torque on its own joint, and per detector the
     isolated link, whether the collision is excluded from the isolation score (that torque
-    below ``z`` sigma of the detector's residual noise), and the estimated peak force."""
+    below ``z`` sigma of the detector's residual noise), and the estimated peak force; with
+    ``force_check``, also that force with the true contact point given
+    (``force_estimate_true_point``) and the peak force the true external torque gives at
+    the assumed point over the same window (``force_at_assumed_point``: what the point's
+    error alone makes of the force)."""
     true_link = min(int(c.link), n)
     t = np.asarray(log.t, dtype=float)
     sel = c.active(t)
@@ -72,6 +78,8 @@ def _identification(
     iso: dict[str, Any] = {}
     excl: dict[str, Any] = {}
     force: dict[str, Any] = {}
+    force_tp: dict[str, Any] = {}
+    floor: dict[str, Any] = {}
     for lab in labels:
         sd = sigma.get(lab)
         excl[lab] = None if sd is None else bool(own < z * float(sd[true_link - 1]))
@@ -81,12 +89,19 @@ def _identification(
         iso[lab] = None if e is None else (e.get("isolation") or {}).get("link")
         f = None if e is None else e.get("force")
         force[lab] = None if not f or f.get("peak") is None else round(float(f["peak"]), 3)
+        force_tp[lab] = floor[lab] = None
+        if e is not None and force_check is not None:
+            a, b = force_check(lab, int(row["event"]), c)
+            force_tp[lab] = None if a is None else round(float(a), 3)
+            floor[lab] = None if b is None else round(float(b), 3)
     return {
         "true_link": true_link,
         "tau_own_joint": round(own, 4),
         "isolation_excluded": excl,
         "isolated_link": iso,
         "force_estimate": force,
+        "force_estimate_true_point": force_tp,
+        "force_at_assumed_point": floor,
     }
 
 
@@ -115,6 +130,8 @@ def run_campaign(
     from ursafe.config import load_config
     from ursafe.detection.engine import detect_log
     from ursafe.detection.estimates import make_detector
+    from ursafe.detection.force import estimate_force
+    from ursafe.detection.isolation import annotate_events, event_window
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_dual, parse_spec
     from ursafe.detection.thresholds_file import read_thresholds
@@ -164,9 +181,9 @@ def run_campaign(
     mf = load_model(mp)
     eps = resolve_friction_eps(mf, cfg)
     model, gains = mf.dynamics(eps), mf.drive_gains
-    for s in specs:  # bad tunings fail now, not after the first simulations
-        if s.name != "ur":
-            make_detector(s, model, cfg)
+    observers = {  # bad tunings fail now, not after the first simulations
+        s.label: make_detector(s, model, cfg) for s in specs if s.name != "ur"
+    }
     robot = load_robot_config(cfg)
     sim = SimulationSettings.from_config(cfg.get("simulation", {}))
     files = trajectory_files(settings)
@@ -264,7 +281,7 @@ def run_campaign(
         log = run_sim(k, r)
         th = th_by_group["global" if settings.thresholds == "global" else r.trajectory]
         t0 = time.perf_counter()
-        rep, _ = detect_log(
+        rep, est = detect_log(
             model,
             gains,
             log,
@@ -283,6 +300,41 @@ def run_campaign(
         evs_by_label.update(
             {lab: [e.to_dict() for e in evs] for lab, evs in rep.combo_events.items()}
         )
+        ev_objs = {lab: [e for e in rep.events if e.observer == lab] for lab in rep.detectors}
+        ev_objs.update(rep.combo_events)
+
+        rho_cache: dict[str, Any] = {}  # this log's decoupled estimates, for every check
+
+        def force_check(
+            lab: str,
+            k_ev: int,
+            c: Any,
+            log: Any = log,
+            est: Any = est,
+            th: Any = th,
+            ev_objs: Any = ev_objs,
+            rho_cache: Any = rho_cache,
+        ) -> tuple[float | None, float | None]:
+            """The event's peak force with the true contact point given, and the peak
+            force of the true external torque at the assumed point (the point's error)."""
+            e = copy.copy(ev_objs[lab][k_ev])
+            at = dataclasses.replace(
+                ds.isolation,
+                contact_link=int(c.link),
+                contact_point=tuple(c.point),
+            )
+            annotate_events(
+                [e], log.t, log.q, est, th["detectors"], robot, at, observers, model, rho_cache
+            )
+            peak = None if not e.force else e.force.get("peak")
+            t = np.asarray(log.t, dtype=float)
+            sel = event_window(e, t)
+            floor = estimate_force(
+                robot, np.asarray(log.q)[sel], np.asarray(log.tau_ext, dtype=float)[sel],
+                ds.isolation.contact_link, ds.isolation.contact_point, None, t[sel],
+            ).summary(ds.isolation.force_smooth)["peak"]  # fmt: skip
+            return peak, floor
+
         sig_by_label = {}
         for lab in labels:
             first = lab if lab in th["detectors"] else lab.split("+")[0]
@@ -343,6 +395,7 @@ def run_campaign(
                         labels,
                         j,
                         ds.isolation.z,
+                        force_check,
                     ),
                 }
             )

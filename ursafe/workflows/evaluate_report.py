@@ -167,20 +167,31 @@ def identification_stats(rows: list[dict[str, Any]], label: str, n: int) -> dict
         "isolation_excluded": len(excluded),
     }
     for kind in ("soft", "hard"):
-        ratios = [
-            r["force_estimate"][label] / r["force"]
-            for r in det
-            if r["kind"] == kind and r["true_link"] == n and r["force_estimate"][label]
-        ]
-        a = np.asarray(ratios)
-        out[f"force_{kind}"] = {
-            "n": int(a.size),
-            "ratio_median": round(float(np.median(a)), 4) if a.size else None,
-            "ratio_min": round(float(a.min()), 4) if a.size else None,
-            "ratio_max": round(float(a.max()), 4) if a.size else None,
-            "within_15pct": int(np.sum(np.abs(a - 1) <= 0.15)) if a.size else 0,
-        }
+        out[f"force_{kind}"] = _ratios(det, "force_estimate", label, kind, n)
+        # the same events with the true contact point given; the true torque at the
+        # assumed point (the point assumption's own error)
+        out[f"force_{kind}_true_point"] = _ratios(det, "force_estimate_true_point", label, kind, n)
+        out[f"force_{kind}_point_error"] = _ratios(det, "force_at_assumed_point", label, kind, n)
     return out
+
+
+def _ratios(det: list[dict[str, Any]], key: str, label: str, kind: str, n: int) -> dict[str, Any]:
+    """Ratios ``row[key][label] / force`` of the ``kind`` contacts on the last link or
+    tool0: count, median, range, how many within 15 %."""
+    a = np.asarray(
+        [
+            r[key][label] / r["force"]
+            for r in det
+            if r["kind"] == kind and r["true_link"] == n and (r.get(key) or {}).get(label)
+        ]
+    )
+    return {
+        "n": int(a.size),
+        "ratio_median": round(float(np.median(a)), 4) if a.size else None,
+        "ratio_min": round(float(a.min()), 4) if a.size else None,
+        "ratio_max": round(float(a.max()), 4) if a.size else None,
+        "within_15pct": int(np.sum(np.abs(a - 1) <= 0.15)) if a.size else 0,
+    }
 
 
 def _fmt(v: Any, nd: int = 0) -> str:
@@ -253,23 +264,33 @@ def report_markdown(res: CampaignResult) -> str:
         "external torque on the contact link's own joint stays below z sigma of that joint's "
         "residual noise (the link cannot be seen). Force: estimated peak / true peak for "
         "contacts on the last link or tool0, with the contact point assumed at the tool "
-        "centre point ([isolation]); hard contacts are too short for a first-order "
-        "observer, their ratio is reported only.",
+        "centre point ([isolation]), and with the true contact point given (*true point*); "
+        "*point error*: the true external torque's force at the assumed point over the same "
+        "window (what the point assumption alone does, up to 5 cm on a campaign contact). "
+        "Hard contacts are too short for a first-order observer, their ratio is reported "
+        "only.",
         "",
         "| detector | isolation right | rate | excluded | soft force ratio median (min–max) "
-        "| soft within 15 % | hard force ratio median (min–max) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| soft within 15 % | soft, true point: within 15 % (min–max) "
+        "| soft, point error: within 15 % (min–max) | hard force ratio median (min–max) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for lab in res.labels:
         idn = res.stats[lab].get("identification")
         if not idn:
             continue
         fs, fh = idn["force_soft"], idn["force_hard"]
+        ft = idn.get("force_soft_true_point", {"n": 0, "within_15pct": 0})
+        fe = idn.get("force_soft_point_error", {"n": 0, "within_15pct": 0})
         lines.append(
             f"| {lab} | {idn['isolation_correct']}/{idn['isolation_scored']} | "
             f"{_fmt(idn['isolation_rate'], 3)} | {idn['isolation_excluded']} | "
             f"{_fmt(fs['ratio_median'], 3)} ({_fmt(fs['ratio_min'], 2)}–"
             f"{_fmt(fs['ratio_max'], 2)}) | {fs['within_15pct']}/{fs['n']} | "
+            f"{ft['within_15pct']}/{ft['n']} ({_fmt(ft.get('ratio_min'), 2)}–"
+            f"{_fmt(ft.get('ratio_max'), 2)}) | "
+            f"{fe['within_15pct']}/{fe['n']} ({_fmt(fe.get('ratio_min'), 2)}–"
+            f"{_fmt(fe.get('ratio_max'), 2)}) | "
             f"{_fmt(fh['ratio_median'], 3)} ({_fmt(fh['ratio_min'], 2)}–"
             f"{_fmt(fh['ratio_max'], 2)}) |"
         )

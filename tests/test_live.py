@@ -175,14 +175,14 @@ def test_live_detector_equals_detect_log(sim):
     mf = load_model(sim["model"])
     model, gains = mf.dynamics(), mf.drive_gains
     free, log = read_log(sim["free"]), read_log(sim["coll"])
-    specs = [parse_spec(s) for s in ("momentum@dynamic", "filtered", "ur")]
+    specs = [parse_spec(s) for s in ("momentum@dynamic", "filtered", "ndob", "ur")]
     doc = build_thresholds(
         model, gains, [("free", free)], specs, DetectionSettings(margin=0.05), pi=mf.pi
     )
     p = sim["dir"] / "th_dyn.json"
     write_json(p, doc)
     th = read_thresholds(p)
-    labels = ["momentum@dynamic", "filtered", "ur"]
+    labels = ["momentum@dynamic", "filtered", "ndob", "ur"]
     settings = DetectionSettings(merge_gap=0.2, warmup=1.0, min_samples=3)
     report = detect_log(model, gains, log, th, settings, labels=labels)[0].to_dict()
     det = LiveDetector(model, gains, th, labels=labels, merge_gap=0.2, warmup=1.0, min_samples=3)
@@ -194,6 +194,17 @@ def test_live_detector_equals_detect_log(sim):
     assert len(ours) >= 2
     _same_events(ours, report["events"])
     _same_events(base, report["baseline"]["events"])
+    # each closed event also says where and how hard, as detect does (the NDOB's on its
+    # decoupled estimate, from the samples the live detector keeps)
+    key = lambda e: (e["t_start"], e["observer"])  # noqa: E731
+    for x, y in zip(sorted(ours, key=key), sorted(report["events"], key=key), strict=True):
+        assert x["isolation"]["link"] == y["isolation"]["link"]
+        assert x["isolation"]["signal"] == y["isolation"]["signal"]
+        np.testing.assert_allclose(
+            x["isolation"]["significance"], y["isolation"]["significance"], rtol=1e-6, atol=1e-3
+        )
+        assert np.isclose(x["force"]["peak"], y["force"]["peak"], rtol=1e-6)
+    assert any(e["observer"] == "ndob" and e["isolation"]["signal"] == "decoupled" for e in ours)
 
 
 def _same_events(a: list[dict], b: list[dict]) -> None:

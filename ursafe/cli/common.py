@@ -280,3 +280,17 @@ def load_cli_config(path: Any = None) -> dict[str, Any]:
     ctx = click.get_current_context(silent=True)
     robot = ctx.meta.get(_ROBOT_KEY) if ctx is not None else None
     return load_config(path, robot=robot)
+
+
+def event_note(e: dict[str, Any]) -> str:
+    """``link 6, |F| 41 N`` for an event (isolation and force estimate)."""
+    iso = e.get("isolation") or {}
+    f = e.get("force") or {}
+    link = iso.get("link")
+    out = f"link {link if link is not None else '?'}"
+    alt = iso.get("alternatives") or []
+    if alt:
+        out += f" (or {'/'.join(map(str, alt))})"
+    if f.get("peak") is not None and f.get("valid"):
+        out += f", |F| {f['peak']:.0f} N"
+    return out

@@ -20,7 +20,7 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, jsonable, load_cli_config, progress
+from ursafe.cli.common import event_note, handle_errors, jsonable, load_cli_config, progress
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     config_option,
@@ -465,22 +465,8 @@ def _plot(
         collisions=collision_intervals(log.t, coll) if coll is not None else None,
         tau_ext=getattr(log, "tau_ext", None),
         title=Path(report["log"]).name,
-        notes=[(e["t_start"], _event_note(e)) for e in report["combined"]],
+        notes=[(e["t_start"], event_note(e)) for e in report["combined"]],
     )
-
-
-def _event_note(e: dict[str, Any]) -> str:
-    """``link 6, |F| 41 N`` for an event (isolation and force estimate)."""
-    iso = e.get("isolation") or {}
-    f = e.get("force") or {}
-    link = iso.get("link")
-    out = f"link {link if link is not None else '?'}"
-    alt = iso.get("alternatives") or []
-    if alt:
-        out += f" (or {'/'.join(map(str, alt))})"
-    if f.get("peak") is not None and f.get("valid"):
-        out += f", |F| {f['peak']:.0f} N"
-    return out
 
 
 def _summary(report: dict[str, Any]) -> list[str]:
@@ -504,7 +490,7 @@ def _summary(report: dict[str, Any]) -> list[str]:
         )
     for e in report["combined"]:
         iso, f = e.get("isolation") or {}, e.get("force") or {}
-        line = f"    at {e['t_start']:.3f} s: contact on {_event_note(e)}"
+        line = f"    at {e['t_start']:.3f} s: contact on {event_note(e)}"
         if f.get("peak") is not None and f.get("valid"):
             line += f" (cond {f['cond_at_peak']:.1f})"
         for note in iso.get("ambiguity", []):

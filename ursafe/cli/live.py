@@ -19,7 +19,7 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.common import event_note, handle_errors, load_cli_config, progress
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     FILE,
@@ -195,6 +195,7 @@ def monitor_cmd(
         warmup=ds.warmup,
         min_samples=ds.min_samples,
         baseline=True,
+        isolation=ds.isolation,
     )
     if no_robot_check:
         progress("robot type NOT checked (--no-robot-check)")
@@ -238,7 +239,8 @@ def monitor_cmd(
         else:
             click.echo(
                 f"  event {ev.observer}: t = {ev.t_start:.3f} .. {ev.t_end:.3f} s, joints "
-                f"{','.join(map(str, ev.joints))}, peak {ev.peak:.1f} N m (joint {ev.peak_joint})"
+                f"{','.join(map(str, ev.joints))}, peak {ev.peak:.1f} N m (joint {ev.peak_joint}), "
+                f"contact on {event_note(ev.to_dict())}"
             )
 
     src = _source(client, host, frequency, lcfg)

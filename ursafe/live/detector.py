@@ -28,13 +28,18 @@ import numpy as np
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import DynamicThresholds, Thresholds
 from ursafe.detection.events import Event
+from ursafe.detection.isolation import IsolationSettings
 from ursafe.detection.settings import DetectionSettings
 from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
 from ursafe.observers import Observer, make_observer
 from ursafe.observers.bandpass import highpass_step
 
-__all__ = ["Decision", "LiveDetector"]
+__all__ = ["ISOLATION_LEAD", "Decision", "LiveDetector"]
+
+#: seconds of samples kept before an event for its isolation (the decoupled estimate's
+#: filter, ``[isolation] rate`` >= 5 1/s, settles within them)
+ISOLATION_LEAD = 1.0
 
 
 @dataclass
@@ -69,6 +74,11 @@ class LiveDetector:
         the thresholded Eq. 38 baseline when ``baseline``).
     merge_gap, warmup, min_samples : as ``ursafe detect`` (the ``[detection]`` config);
         None: :class:`~ursafe.detection.settings.DetectionSettings`'s defaults.
+    isolation : ``[isolation]`` settings of the ``isolation`` and ``force`` each closed
+        event gets, as ``detect``'s (:func:`~ursafe.detection.isolation.annotate_events`,
+        on the samples of the event and the second before it, which this detector keeps;
+        default :class:`~ursafe.detection.isolation.IsolationSettings`).
+    robot : kinematics of the force estimate (default :func:`ursafe.model.load_robot`).
     """
 
     def __init__(
@@ -81,6 +91,8 @@ class LiveDetector:
         warmup: float | None = None,
         min_samples: int | None = None,
         baseline: bool = False,
+        isolation: IsolationSettings | None = None,
+        robot: Any = None,
     ) -> None:
         d = DetectionSettings()
         merge_gap = d.merge_gap if merge_gap is None else merge_gap
@@ -121,6 +133,15 @@ class LiveDetector:
             )
         self.needs_target = any(c.observer is None for c in self.channels)
         self._t_prev: float | None = None
+        self.model = model
+        self.isolation = isolation or IsolationSettings()
+        self._robot = robot
+        self._dets = dets
+        # the recent samples isolation reads when an event closes: the open events' and
+        # ISOLATION_LEAD seconds before (the decoupled estimate's filter settles there)
+        self._buf_t: list[float] = []
+        self._buf_q: list[np.ndarray] = []
+        self._buf_est: dict[str, list[np.ndarray]] = {c.label: [] for c in self.channels}
 
     @property
     def labels(self) -> list[str]:
@@ -135,6 +156,8 @@ class LiveDetector:
             c.events.reset()
             c.qd_prev = c.qdd_hp = None
         self._t_prev = None
+        self._buf_t, self._buf_q = [], []
+        self._buf_est = {c.label: [] for c in self.channels}
         return out
 
     def finish(self) -> list[Event]:
@@ -145,6 +168,7 @@ class LiveDetector:
             if ev is not None:
                 c.closed.append(ev)
                 out.append(ev)
+        self._annotate(out)
         return out
 
     def events(self) -> list[Event]:
@@ -165,6 +189,8 @@ class LiveDetector:
             raise InputError(f"live detector: time went from {self._t_prev} to {t}")
         self._t_prev = t
         tau = current * self.gains  # Eq. 9
+        self._buf_t.append(float(t))
+        self._buf_q.append(np.array(q, dtype=float))
         onsets: list[Onset] = []
         closed: list[Event] = []
         for c in self.channels:
@@ -174,6 +200,7 @@ class LiveDetector:
                 est = (current_target - current) * self.gains  # Eq. 38
             else:
                 est = c.observer.step(q, qd, tau, dt)
+            self._buf_est[c.label].append(np.array(est, dtype=float))
             lower, upper = self._bounds(c, qd, dt)
             onset, ev = c.events.update(t, est, lower, upper)
             if onset is not None:
@@ -181,7 +208,43 @@ class LiveDetector:
             if ev is not None:
                 c.closed.append(ev)
                 closed.append(ev)
+        self._annotate(closed)
+        if not any(c.events.open for c in self.channels):
+            self._trim(t - ISOLATION_LEAD)
         return Decision(t, onsets, closed)
+
+    def _trim(self, t_keep: float) -> None:
+        """Forget the samples before ``t_keep``."""
+        k = int(np.searchsorted(np.asarray(self._buf_t), t_keep))
+        if k > 0:
+            del self._buf_t[:k], self._buf_q[:k]
+            for lst in self._buf_est.values():
+                del lst[:k]
+
+    def _annotate(self, events: list[Event]) -> None:
+        """``isolation`` and ``force`` of closed events, from the kept samples."""
+        if not events or not self._buf_t:
+            return
+        from ursafe.detection.isolation import annotate_events
+
+        if self._robot is None:
+            from ursafe.model import load_robot
+
+            self._robot = load_robot()
+        labels = {e.observer for e in events}
+        est = {lab: np.asarray(self._buf_est[lab]) for lab in labels}
+        observers = {c.label: c.observer for c in self.channels if c.label in labels}
+        annotate_events(
+            events,
+            np.asarray(self._buf_t),
+            np.asarray(self._buf_q),
+            est,
+            self._dets,
+            self._robot,
+            self.isolation,
+            observers,
+            self.model,
+        )
 
     @staticmethod
     def _bounds(c: _Channel, qd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -580,6 +580,10 @@ def _campaign(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
                 return f"{f['ratio_median']:.2f} ({f['ratio_min']:.2f}–{f['ratio_max']:.2f})"
 
             right = f"{ident['isolation_correct']}/{ident['isolation_scored']}"
+            out[f"{prefix}.{label}.iso_right"] = str(ident["isolation_correct"])
+            out[f"{prefix}.{label}.iso_scored"] = str(ident["isolation_scored"])
+            if ident["isolation_rate"] is not None:
+                out[f"{prefix}.{label}.iso_rate"] = f"{100 * ident['isolation_rate']:.1f}"
             if fh.get("ratio_median") is not None:
                 out[f"{prefix}.{label}.hard_ratio"] = f"{fh['ratio_median']:.2f}"
             ft = ident.get("force_soft_true_point", {"n": 0, "within_15pct": 0})
@@ -856,6 +860,7 @@ def _measurements() -> tuple[dict[str, str], dict[str, str]]:
         ("fa", _false_alarm, "false-alarm-check.json"),
         ("fa10", _false_alarm, "false-alarm-check-phases10.json"),
         ("iso", _campaign, "isolation-campaign.json"),
+        ("iso11", _campaign, "isolation-campaign-seed11.json"),
         ("campaign", _campaign, "campaign.json"),
         ("bp", _campaign, "bandpass-scan.json"),
         ("arms", _arms, "arm-identification.json"),
@@ -866,6 +871,15 @@ def _measurements() -> tuple[dict[str, str], dict[str, str]]:
         vals.update(v)
         tabs.update(t)
     vals.update(_threshold_widths("bp.band", MEASUREMENTS / "bandpass-thresholds.json"))
+    # the isolation campaign pooled with the one of another seed (the same settings)
+    for key in [k for k in vals if k.startswith("iso.") and k.endswith(".iso_right")]:
+        label = key[len("iso.") : -len(".iso_right")]
+        other = f"iso11.{label}.iso_right"
+        if other in vals:
+            right = int(vals[key]) + int(vals[other])
+            scored = int(vals[f"iso.{label}.iso_scored"]) + int(vals[f"iso11.{label}.iso_scored"])
+            if scored:
+                vals[f"iso.iso_pooled_with.iso11.{label}"] = f"{100 * right / scored:.1f}"
     return vals, tabs
 
 
@@ -903,6 +917,24 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
                 "270",
                 "--seed",
                 "3",
+                "-o",
+                "{out}",
+            ]
+        ],
+        "summary.json",
+        {},
+    ),  # fmt: skip
+    "isolation-campaign-seed11": (
+        [
+            [
+                *_CLI,
+                "evaluate",
+                "-c",
+                "docs/measurements/isolation-campaign.toml",
+                "--collisions",
+                "90",
+                "--seed",
+                "11",
                 "-o",
                 "{out}",
             ]
@@ -1426,6 +1458,7 @@ ALLOWED: list[tuple[str, str, str]] = [
     ("observer-tuning.md", "(within 15 %) recovered", "a tolerance of tests/test_tuning.py"),
     ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
     ("robots.md", "within 1.10 of", "the bound tests/test_identify_arms.py asserts"),
+    ("observers.md", "within 15 % on every soft", "the campaign's force criterion (a column)"),
     (
         "identification.md",
         "at most 1.10× the true",

@@ -179,6 +179,17 @@ def test_decoupled_ndob_estimate_leaves_the_joints_after_the_contact_at_zero(ide
             assert abs(rho[k, 1] - 20.0) < 20.0 * np.exp(-rate * 0.55) + 1e-6
         # the coupled estimate leaks (this is what made the slow NDOB's isolation fail)
         assert np.max(np.abs(est[:, 2])) > 0.3
+        # Eq. (14) applied again to r: with the observer's own gain the estimate comes back;
+        # with the gain of another rate, that NDOB's own replay of the log
+        from ursafe.observers.ndob import ndob_refiltered
+
+        np.testing.assert_allclose(ndob_refiltered(t, r, terms.M, obs.Y, est[0]), est, atol=1e-8)
+        other = make_observer("ndob", model, **{**params, "beta": 35.0 - beta})
+        np.testing.assert_allclose(
+            ndob_refiltered(t, r, terms.M, obs.gain_for(35.0 - beta), est[0]),
+            other.replay(t, terms=terms),
+            atol=1e-8,
+        )
     # the first-order filter against its closed form: a step reaches 1 - (1 + h rate)^-k
     tt = np.arange(0.0, 0.2, 0.002)
     step = per_joint_filter(

@@ -145,6 +145,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "isolation.force_smooth": NONNEG,
     "isolation.signal": _choice("decoupled", "estimate"),
     "isolation.rate": POS,
+    "isolation.force_beta": NONNEG,
     "isolation.contact_link": _num(lambda v: v in (1, 2, 3, 4, 5, 6, 7), "1..7"),
     "detection.merge_gap": NONNEG,
     "detection.warmup": NONNEG,

@@ -54,6 +54,7 @@ __all__ = [
     "IsolationSettings",
     "annotate_events",
     "decoupled_estimate",
+    "decoupled_signals",
     "decoupled_statistics",
     "event_window",
     "isolate",
@@ -74,6 +75,7 @@ class IsolationSettings:
     force_smooth: float = 0.1
     signal: str = "decoupled"
     rate: float = 30.0
+    force_beta: float = 30.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.z) and self.z > 0):
@@ -82,6 +84,8 @@ class IsolationSettings:
             raise InputError(f"[isolation] weak_z must be in (0, z], got {self.weak_z}")
         if not 1 <= int(self.contact_link) <= 7:
             raise InputError(f"[isolation] contact_link must be 1..7, got {self.contact_link}")
+        if not (np.isfinite(self.force_beta) and self.force_beta >= 0):
+            raise InputError(f"[isolation] force_beta must be >= 0, got {self.force_beta}")
         if not (np.isfinite(self.rate) and self.rate > 0):
             raise InputError(f"[isolation] rate must be > 0, got {self.rate}")
         if self.signal not in ("decoupled", "estimate"):
@@ -98,7 +102,16 @@ class IsolationSettings:
 
     @classmethod
     def from_config(cls, section: dict[str, Any]) -> IsolationSettings:
-        known = {"z", "weak_z", "contact_link", "contact_point", "force_smooth", "signal", "rate"}
+        known = {
+            "z",
+            "weak_z",
+            "contact_link",
+            "contact_point",
+            "force_smooth",
+            "signal",
+            "rate",
+            "force_beta",
+        }
         unknown = sorted(set(section) - known)
         if unknown:
             raise InputError(f"[isolation]: unknown key(s) {', '.join(unknown)}")
@@ -149,15 +162,42 @@ def decoupled_estimate(
     -------
     (N, n) :math:`\\rho`, or None.
     """
+    out = decoupled_signals(observer, model, t, q, tau_hat, rate, 0.0)
+    return None if out is None else out[0]
+
+
+def decoupled_signals(
+    observer: Any,
+    model: Any,
+    t: Any,
+    q: Any,
+    tau_hat: np.ndarray,
+    rate: float,
+    force_beta: float,
+) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """:func:`decoupled_estimate` and the estimate the force is solved from: that of an
+    NDOB of rate ``force_beta`` (Eq. 21 with the observer's bounds) driven by the same
+    disturbances (:func:`~ursafe.observers.ndob.ndob_refiltered`), None when
+    ``force_beta`` is 0 or the gain is an LMI's (the force then uses the estimate).
+    One inertia evaluation along the log for both. None when the gain does not couple
+    the joints."""
     if observer is None or not observer.coupled:
         return None
     from ursafe.observers import LogTerms
+    from ursafe.observers.ndob import ndob_refiltered
 
     qa = np.asarray(q, dtype=float)
     ta = np.asarray(t, dtype=float)
+    x = np.asarray(tau_hat, dtype=float)
     M = LogTerms(model, qa, np.zeros_like(qa), np.zeros_like(qa)).M
-    r = cast("np.ndarray", observer.unfiltered(ta, np.asarray(tau_hat, dtype=float), M))
-    return per_joint_filter(ta, r, np.full(qa.shape[1], float(rate)))
+    r = cast("np.ndarray", observer.unfiltered(ta, x, M))
+    rho = per_joint_filter(ta, r, np.full(qa.shape[1], float(rate)))
+    force = None
+    if force_beta > 0:
+        Y = observer.gain_for(force_beta)
+        if Y is not None:
+            force = ndob_refiltered(ta, r, M, Y, x[0])
+    return rho, force
 
 
 def decoupled_statistics(rho: np.ndarray, rate: float) -> dict[str, Any]:
@@ -302,7 +342,8 @@ def annotate_events(
     st = settings or IsolationSettings()
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
-    rho: dict[str, np.ndarray | None] = {} if cache is None else cache  # once per detector
+    # decoupled estimate and force signal per detector, computed once
+    rho: dict[str, Any] = {} if cache is None else cache
     for e in events:
         lab = e.observer if e.observer in estimates else e.observer.split("+")[0]
         th = thresholds.get(lab)
@@ -311,15 +352,20 @@ def annotate_events(
             e.force = None
             continue
         signal = estimates[lab]
+        force_sig, force_mu = estimates[lab], th.noise_mean
         mu, sd, lo, hi = th.noise_mean, th.noise_std, th.lower, th.upper
         stats = getattr(th, "isolation", None)
         obs = (observers or {}).get(lab)
         if st.signal == "decoupled" and stats is not None and obs is not None and model is not None:
             if lab not in rho:
-                rho[lab] = decoupled_estimate(obs, model, t, q, estimates[lab], stats["rate"])
+                rho[lab] = decoupled_signals(
+                    obs, model, t, q, estimates[lab], stats["rate"], st.force_beta
+                )
             dec = rho[lab]
             if dec is not None:
-                signal = dec
+                signal = dec[0]
+                if dec[1] is not None:  # a first-order filter keeps r's collision-free mean
+                    force_sig, force_mu = dec[1], stats["mean"]
                 mu, sd = stats["mean"], stats["std"]
                 lo = stats["min"] - th.margin * np.abs(stats["min"]) - th.abs_margin
                 hi = stats["max"] + th.margin * np.abs(stats["max"]) + th.abs_margin
@@ -338,11 +384,10 @@ def annotate_events(
         if not kin:  # the kinematics do not match the log (another robot)
             e.force = None
             continue
-        # the force from the estimate itself. On the isolation campaign (soft contacts, the
-        # true contact point given) it was within 15 % in 107 of 109 cases over the three
-        # detectors, from the decoupled estimate in 106, and less often from the
-        # unfiltered disturbance (whose noise biases a peak upwards)
-        tau_res = estimates[lab][sel] - th.noise_mean
+        # the force: for an NDOB, from the estimate of an NDOB of rate force_beta on the
+        # same disturbances (the slow observer's coupled transient turns the torque vector
+        # the solve sees); otherwise from the estimate itself
+        tau_res = force_sig[sel] - force_mu
         fe = estimate_force(robot, q[sel], tau_res, st.contact_link, st.contact_point, None, t[sel])
         summ = fe.summary(st.force_smooth)
         n = robot.n
@@ -354,4 +399,7 @@ def annotate_events(
                 f"{m}: the force at the given point does not apply"
             )
         summ["detector"] = lab
+        summ["signal"] = (
+            "estimate" if force_sig is estimates[lab] else f"ndob beta={st.force_beta:g}"
+        )
         e.force = summ

@@ -61,7 +61,13 @@ from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 from ursafe.observers.ndob_gain import NdobLmi, ndob_bounds, ndob_gain, ndob_lmi_gain
 
-__all__ = ["NonlinearDisturbanceObserver", "ndob_unfiltered", "ndob_replay", "ndob_step"]
+__all__ = [
+    "NonlinearDisturbanceObserver",
+    "ndob_refiltered",
+    "ndob_unfiltered",
+    "ndob_replay",
+    "ndob_step",
+]
 
 
 def ndob_step(
@@ -175,6 +181,31 @@ def ndob_unfiltered(
         dx = np.linalg.solve(Ym, (np.diff(x, axis=0) / h).T).T  # Y^-1 (x_k - x_{k-1}) / h
         r[1:] += np.einsum("kij,kj->ki", M[1:], dx)
     return r
+
+
+def ndob_refiltered(
+    t: np.ndarray, r: np.ndarray, M: np.ndarray, Y: float | np.ndarray, x0: np.ndarray
+) -> np.ndarray:
+    """The estimate an NDOB of gain ``Y`` makes of the disturbances ``r``: Eq. (14) in the
+    implicit-Euler form of the replay, :math:`(M_k + \\Delta t_k Y)\\hat\\tau_k = M_k
+    \\hat\\tau_{k-1} + \\Delta t_k Y r_k`, from :math:`\\hat\\tau_0 = x_0`.
+
+    With ``r`` from :func:`ndob_unfiltered` of an NDOB's estimate and that NDOB's own
+    gain it gives the estimate back (to rounding); with another gain, the estimate that
+    NDOB would have made on the same log.
+    """
+    x = np.asarray(r, dtype=float)
+    N, n = x.shape
+    Ym = float(Y) * np.eye(n) if np.ndim(Y) == 0 else np.asarray(Y, dtype=float)
+    a = np.empty((N, n, n))
+    a[0] = np.eye(n)
+    b = np.zeros((N, n))
+    if N > 1:
+        h = np.diff(np.asarray(t, dtype=float))[:, None, None]
+        X = np.linalg.inv(M[1:] + h * Ym)  # (M_k + h_k Y)^-1
+        a[1:] = X @ M[1:]
+        b[1:] = np.einsum("kij,kj->ki", X @ (h * Ym), x[1:])
+    return linear_recurrence(a, b, np.asarray(x0, dtype=float).copy())
 
 
 def _gain_matrix(Y: Any, n: int) -> np.ndarray:
@@ -391,6 +422,14 @@ class NonlinearDisturbanceObserver(Observer):
         """:func:`ndob_unfiltered` with this observer's gain (isolation, force)."""
         self.check_fitted()
         return ndob_unfiltered(t, tau_hat, M, np.asarray(self.Y))
+
+    def gain_for(self, beta: float) -> np.ndarray | None:
+        """The gain matrix of the analytic Eq. (21) for another rate ``beta`` with this
+        observer's bounds (None for an LMI gain, which has no such scaling)."""
+        self.check_fitted()
+        if self.gain != "analytic" or self.xi is None or self.sigma2 is None:
+            return None
+        return ndob_gain(float(beta), self.xi, self.sigma2) * np.eye(self.n)
 
     def _replay(self, t: np.ndarray, terms: LogTerms) -> np.ndarray:
         return ndob_replay(t, terms.M, terms.v, terms.qd, self._fitted_gain())

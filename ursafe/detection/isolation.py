@@ -51,6 +51,7 @@ import numpy as np
 from ursafe.errors import InputError
 
 __all__ = [
+    "ISOLATION_LEAD",
     "IsolationSettings",
     "annotate_events",
     "decoupled_estimate",
@@ -60,6 +61,11 @@ __all__ = [
     "isolate",
     "per_joint_filter",
 ]
+
+
+#: seconds of samples before an event that its isolation reads: the decoupled estimate
+#: and the force's NDOB (rates >= 5 1/s) forget their start within them
+ISOLATION_LEAD = 1.0
 
 
 @dataclass(frozen=True)
@@ -343,7 +349,7 @@ def annotate_events(
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     # decoupled estimate and force signal per detector, computed once
-    rho: dict[str, Any] = {} if cache is None else cache
+    rho: dict[Any, Any] = {} if cache is None else cache
     for e in events:
         lab = e.observer if e.observer in estimates else e.observer.split("+")[0]
         th = thresholds.get(lab)
@@ -351,27 +357,33 @@ def annotate_events(
             e.isolation = {"link": None, "reason": f"no collision-free statistics for {lab!r}"}
             e.force = None
             continue
-        signal = estimates[lab]
-        force_sig, force_mu = estimates[lab], th.noise_mean
+        sel = event_window(e, t)
+        est = estimates[lab][sel]
+        fsig, force_mu, force_from = est, th.noise_mean, "estimate"
         mu, sd, lo, hi = th.noise_mean, th.noise_std, th.lower, th.upper
         stats = getattr(th, "isolation", None)
         obs = (observers or {}).get(lab)
+        used = "estimate"
         if st.signal == "decoupled" and stats is not None and obs is not None and model is not None:
-            if lab not in rho:
-                rho[lab] = decoupled_signals(
-                    obs, model, t, q, estimates[lab], stats["rate"], st.force_beta
-                )
-            dec = rho[lab]
+            # over the event and ISOLATION_LEAD s before it (the filters settle there)
+            i0 = int(np.searchsorted(t, t[sel[0]] - ISOLATION_LEAD))
+            i1 = int(sel[-1]) + 1
+            key = (lab, i0, i1)
+            if key not in rho:
+                rho[key] = decoupled_signals(
+                    obs, model, t[i0:i1], q[i0:i1], estimates[lab][i0:i1], stats["rate"],
+                    st.force_beta,
+                )  # fmt: skip
+            dec = rho[key]
             if dec is not None:
-                signal = dec[0]
+                used = "decoupled"
+                est = dec[0][sel - i0]
                 if dec[1] is not None:  # a first-order filter keeps r's collision-free mean
-                    force_sig, force_mu = dec[1], stats["mean"]
+                    fsig, force_mu = dec[1][sel - i0], stats["mean"]
+                    force_from = f"ndob beta={st.force_beta:g}"
                 mu, sd = stats["mean"], stats["std"]
                 lo = stats["min"] - th.margin * np.abs(stats["min"]) - th.abs_margin
                 hi = stats["max"] + th.margin * np.abs(stats["max"]) + th.abs_margin
-        used = "decoupled" if signal is not estimates[lab] else "estimate"
-        sel = event_window(e, t)
-        est = signal[sel]
         kpk = sel[int(np.argmax(np.linalg.norm((est - mu) / np.maximum(sd, 1e-9), axis=1)))]
         # joints out of the *used* detector's own (static) band in the window: a combined
         # event's joints also hold the other members' crossings of their own bands
@@ -387,7 +399,7 @@ def annotate_events(
         # the force: for an NDOB, from the estimate of an NDOB of rate force_beta on the
         # same disturbances (the slow observer's coupled transient turns the torque vector
         # the solve sees); otherwise from the estimate itself
-        tau_res = force_sig[sel] - force_mu
+        tau_res = fsig - force_mu
         fe = estimate_force(robot, q[sel], tau_res, st.contact_link, st.contact_point, None, t[sel])
         summ = fe.summary(st.force_smooth)
         n = robot.n
@@ -399,7 +411,5 @@ def annotate_events(
                 f"{m}: the force at the given point does not apply"
             )
         summ["detector"] = lab
-        summ["signal"] = (
-            "estimate" if force_sig is estimates[lab] else f"ndob beta={st.force_beta:g}"
-        )
+        summ["signal"] = force_from
         e.force = summ

@@ -28,18 +28,14 @@ import numpy as np
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import DynamicThresholds, Thresholds
 from ursafe.detection.events import Event
-from ursafe.detection.isolation import IsolationSettings
+from ursafe.detection.isolation import ISOLATION_LEAD, IsolationSettings
 from ursafe.detection.settings import DetectionSettings
 from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
 from ursafe.observers import Observer, make_observer
 from ursafe.observers.bandpass import highpass_step
 
-__all__ = ["ISOLATION_LEAD", "Decision", "LiveDetector"]
-
-#: seconds of samples kept before an event for its isolation (the decoupled estimate's
-#: filter, ``[isolation] rate`` >= 5 1/s, settles within them)
-ISOLATION_LEAD = 1.0
+__all__ = ["Decision", "LiveDetector"]
 
 
 @dataclass

@@ -190,6 +190,17 @@ def test_decoupled_ndob_estimate_leaves_the_joints_after_the_contact_at_zero(ide
             other.replay(t, terms=terms),
             atol=1e-8,
         )
+    # the inversion and its reapplication with a full matrix gain (an LMI's): exact
+    from ursafe.observers.ndob import ndob_refiltered, ndob_replay, ndob_unfiltered
+
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(model.n, model.n))
+    Yfull = 300.0 * np.eye(model.n) + 40.0 * (A @ A.T) / model.n
+    tm = LogTerms(model, q, qd, tau, t)
+    est_m = ndob_replay(t, tm.M, tm.v, tm.qd, Yfull)
+    r_m = ndob_unfiltered(t, est_m, tm.M, Yfull)
+    assert np.max(np.abs(r_m[1:] - tau_d[1:])) < 1e-6 * np.max(np.abs(tau_d))
+    np.testing.assert_allclose(ndob_refiltered(t, r_m, tm.M, Yfull, est_m[0]), est_m, atol=1e-8)
     # the first-order filter against its closed form: a step reaches 1 - (1 + h rate)^-k
     tt = np.arange(0.0, 0.2, 0.002)
     step = per_joint_filter(
@@ -215,7 +226,7 @@ def test_isolation_statistics_in_the_thresholds_file_are_checked():
     assert Thresholds.from_dict(base).isolation is None
     for bad, msg in (
         ({**ok, "signal": "raw"}, "signal 'decoupled'"),
-        ({**ok, "rate": 0.0}, "isolation.rate must be a number > 0"),
+        ({**ok, "rate": 0.0}, "isolation.rate must be a number >= 5"),
         ({k: v for k, v in ok.items() if k != "rate"}, "isolation.rate"),
         ({**ok, "std": [1.0]}, "isolation.std must be 2"),
         ({**ok, "std": [1.0, -1.0]}, "isolation.std must be >= 0"),

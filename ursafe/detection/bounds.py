@@ -62,7 +62,7 @@ class Thresholds:
         For an observer whose gain couples the joints (the NDOB): the ``rate`` [1/s] and
         the collision-free ``mean``, ``std``, ``min`` and ``max`` (each (n,)) of its
         decoupled estimate
-        (:meth:`~ursafe.observers.base.Observer.decoupled`), which the isolation test
+        (:func:`~ursafe.detection.isolation.decoupled_estimate`), which the isolation test
         uses instead of the estimate (``signal``: ``"decoupled"``).
     false_alarm : dict or None
         With bounds for a stated false-alarm rate
@@ -185,8 +185,10 @@ def _isolation_from_dict(d: Any, n: int, where: str) -> dict[str, Any] | None:
         rate = float(d["rate"])
     except (KeyError, TypeError, ValueError):
         rate = float("nan")
-    if not (np.isfinite(rate) and rate > 0):
-        raise InputError(f"{where}: isolation.rate must be a number > 0")
+    from ursafe.detection.isolation import MIN_RATE
+
+    if not (np.isfinite(rate) and rate >= MIN_RATE):
+        raise InputError(f"{where}: isolation.rate must be a number >= {MIN_RATE:g} (1/s)")
     out: dict[str, Any] = {"signal": "decoupled", "rate": rate}
     for key in ("mean", "std", "min", "max"):
         try:

@@ -66,6 +66,8 @@ __all__ = [
 #: seconds of samples before an event that its isolation reads: the decoupled estimate
 #: and the force's NDOB (rates >= 5 1/s) forget their start within them
 ISOLATION_LEAD = 1.0
+#: the slowest ``rate`` / ``force_beta`` allowed: five time constants within the lead
+MIN_RATE = 5.0 / ISOLATION_LEAD
 
 
 @dataclass(frozen=True)
@@ -90,10 +92,20 @@ class IsolationSettings:
             raise InputError(f"[isolation] weak_z must be in (0, z], got {self.weak_z}")
         if not 1 <= int(self.contact_link) <= 7:
             raise InputError(f"[isolation] contact_link must be 1..7, got {self.contact_link}")
-        if not (np.isfinite(self.force_beta) and self.force_beta >= 0):
-            raise InputError(f"[isolation] force_beta must be >= 0, got {self.force_beta}")
-        if not (np.isfinite(self.rate) and self.rate > 0):
-            raise InputError(f"[isolation] rate must be > 0, got {self.rate}")
+        slowest = MIN_RATE
+        if not (
+            np.isfinite(self.force_beta) and (self.force_beta == 0 or self.force_beta >= slowest)
+        ):
+            raise InputError(
+                f"[isolation] force_beta must be 0 or >= {slowest:g} 1/s (its filter must "
+                f"forget its start within the {ISOLATION_LEAD:g} s read before an event), "
+                f"got {self.force_beta}"
+            )
+        if not (np.isfinite(self.rate) and self.rate >= slowest):
+            raise InputError(
+                f"[isolation] rate must be >= {slowest:g} 1/s (its filter must forget its start "
+                f"within the {ISOLATION_LEAD:g} s read before an event), got {self.rate}"
+            )
         if self.signal not in ("decoupled", "estimate"):
             raise InputError(
                 f"[isolation] signal must be 'decoupled' or 'estimate', got {self.signal!r}"
@@ -338,8 +350,9 @@ def annotate_events(
     "decoupled"``, the default) with that signal's own collision-free statistics and
     extremes (the thresholds file's ``isolation``), when ``observers`` and ``model``
     are given and the file has them; otherwise the estimate itself. ``cache``: a dict
-    (label -> decoupled estimate of this log) kept by a caller that annotates events of
-    the same log in several calls.
+    (``(label, first, end, rate, force_beta)`` -> :func:`decoupled_signals` over those
+    samples of this log) kept by a caller that annotates events of the same log in
+    several calls.
     Detectors without collision-free statistics (thresholds files made before they
     were recorded) get ``None`` and a reason.
     """
@@ -368,7 +381,7 @@ def annotate_events(
             # over the event and ISOLATION_LEAD s before it (the filters settle there)
             i0 = int(np.searchsorted(t, t[sel[0]] - ISOLATION_LEAD))
             i1 = int(sel[-1]) + 1
-            key = (lab, i0, i1)
+            key = (lab, i0, i1, float(stats["rate"]), st.force_beta)
             if key not in rho:
                 rho[key] = decoupled_signals(
                     obs, model, t[i0:i1], q[i0:i1], estimates[lab][i0:i1], stats["rate"],

@@ -74,7 +74,8 @@ class LiveDetector:
         event gets, as ``detect``'s (:func:`~ursafe.detection.isolation.annotate_events`,
         on the samples of the event and the second before it, which this detector keeps;
         default :class:`~ursafe.detection.isolation.IsolationSettings`).
-    robot : kinematics of the force estimate (default :func:`ursafe.model.load_robot`).
+    robot : kinematics of the force estimate (default :func:`ursafe.model.load_robot`, the
+        UR10e; ``ursafe monitor`` passes the model's own, ``IdentifiedModel.robot()``).
     """
 
     def __init__(
@@ -131,6 +132,10 @@ class LiveDetector:
         self._t_prev: float | None = None
         self.model = model
         self.isolation = isolation or IsolationSettings()
+        if robot is None:  # loaded here, not on the first event inside the real-time loop
+            from ursafe.model import load_robot
+
+            robot = load_robot()
         self._robot = robot
         self._dets = dets
         # the recent samples isolation reads when an event closes: the open events' and
@@ -185,8 +190,7 @@ class LiveDetector:
             raise InputError(f"live detector: time went from {self._t_prev} to {t}")
         self._t_prev = t
         tau = current * self.gains  # Eq. 9
-        self._buf_t.append(float(t))
-        self._buf_q.append(np.array(q, dtype=float))
+        ests: dict[str, np.ndarray] = {}
         onsets: list[Onset] = []
         closed: list[Event] = []
         for c in self.channels:
@@ -196,7 +200,7 @@ class LiveDetector:
                 est = (current_target - current) * self.gains  # Eq. 38
             else:
                 est = c.observer.step(q, qd, tau, dt)
-            self._buf_est[c.label].append(np.array(est, dtype=float))
+            ests[c.label] = np.array(est, dtype=float)
             lower, upper = self._bounds(c, qd, dt)
             onset, ev = c.events.update(t, est, lower, upper)
             if onset is not None:
@@ -204,9 +208,15 @@ class LiveDetector:
             if ev is not None:
                 c.closed.append(ev)
                 closed.append(ev)
+        # the sample is kept once every channel has processed it (the buffers stay aligned)
+        self._buf_t.append(float(t))
+        self._buf_q.append(np.array(q, dtype=float))
+        for lab, x in ests.items():
+            self._buf_est[lab].append(x)
         self._annotate(closed)
-        if not any(c.events.open for c in self.channels):
-            self._trim(t - ISOLATION_LEAD)
+        # keep the open events' samples and ISOLATION_LEAD s before the oldest of them
+        starts = [c.events.t_open for c in self.channels if c.events.t_open is not None]
+        self._trim(min([t, *starts]) - ISOLATION_LEAD)
         return Decision(t, onsets, closed)
 
     def _trim(self, t_keep: float) -> None:
@@ -223,10 +233,6 @@ class LiveDetector:
             return
         from ursafe.detection.isolation import annotate_events
 
-        if self._robot is None:
-            from ursafe.model import load_robot
-
-            self._robot = load_robot()
         labels = {e.observer for e in events}
         est = {lab: np.asarray(self._buf_est[lab]) for lab in labels}
         observers = {c.label: c.observer for c in self.channels if c.label in labels}

@@ -72,6 +72,11 @@ class StreamingEvents:
         """An event is in progress (declared, not yet closed)."""
         return self._open
 
+    @property
+    def t_open(self) -> float | None:
+        """Time of the open event's first sample (None when no event is open)."""
+        return self._buf_t[0] if self._open and self._buf_t else None
+
     def update(
         self, t: float, tau_hat: np.ndarray, lower: np.ndarray, upper: np.ndarray
     ) -> tuple[Onset | None, Event | None]:

@@ -187,8 +187,11 @@ def ndob_refiltered(
     t: np.ndarray, r: np.ndarray, M: np.ndarray, Y: float | np.ndarray, x0: np.ndarray
 ) -> np.ndarray:
     """The estimate an NDOB of gain ``Y`` makes of the disturbances ``r``: Eq. (14) in the
-    implicit-Euler form of the replay, :math:`(M_k + \\Delta t_k Y)\\hat\\tau_k = M_k
-    \\hat\\tau_{k-1} + \\Delta t_k Y r_k`, from :math:`\\hat\\tau_0 = x_0`.
+    implicit-Euler form of the replay, :math:`M_k Y^{-1}(\\hat\\tau_k - \\hat\\tau_{k-1})
+    = \\Delta t_k (r_k - \\hat\\tau_k)`, i.e. :math:`\\hat\\tau_k = (I - H_k)
+    \\hat\\tau_{k-1} + H_k r_k` with :math:`H_k = \\Delta t_k Y (M_k + \\Delta t_k Y)^{-1}`,
+    from :math:`\\hat\\tau_0 = x_0` (for :math:`Y = yI`:
+    :math:`(M_k + y\\Delta t_k)\\hat\\tau_k = M_k \\hat\\tau_{k-1} + y\\Delta t_k r_k`).
 
     With ``r`` from :func:`ndob_unfiltered` of an NDOB's estimate and that NDOB's own
     gain it gives the estimate back (to rounding); with another gain, the estimate that
@@ -202,9 +205,9 @@ def ndob_refiltered(
     b = np.zeros((N, n))
     if N > 1:
         h = np.diff(np.asarray(t, dtype=float))[:, None, None]
-        X = np.linalg.inv(M[1:] + h * Ym)  # (M_k + h_k Y)^-1
-        a[1:] = X @ M[1:]
-        b[1:] = np.einsum("kij,kj->ki", X @ (h * Ym), x[1:])
+        HYX = (h * Ym) @ np.linalg.inv(M[1:] + h * Ym)  # h_k Y (M_k + h_k Y)^-1
+        a[1:] = np.eye(n) - HYX  # = M_k (M_k + h_k Y)^-1
+        b[1:] = np.einsum("kij,kj->ki", HYX, x[1:])
     return linear_recurrence(a, b, np.asarray(x0, dtype=float).copy())
 
 

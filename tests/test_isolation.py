@@ -214,6 +214,21 @@ def test_decoupled_ndob_estimate_leaves_the_joints_after_the_contact_at_zero(ide
     assert decoupled_estimate(None, model, t, q, est, 30.0) is None
 
 
+def test_force_uses_the_models_own_kinematics():
+    """A UR5e model's events are solved with the UR5e's Jacobian, not the UR10e's."""
+    from ursafe.detection.isolation import model_kinematics
+    from ursafe.model import load_robot
+    from ursafe.observers import RobotDynamics
+
+    ur5 = load_robot("ur5e")
+    assert model_kinematics(RobotDynamics(ur5, np.zeros(int(ur5.n_params)))) is ur5
+    fallback = model_kinematics(object())  # a model without kinematics: the UR10e's
+    q = np.full(6, 0.3)
+    J5 = np.asarray(ur5.point_jacobian(q, 7, np.zeros(3)))
+    J10 = np.asarray(fallback.point_jacobian(q, 7, np.zeros(3)))
+    assert J10.shape == J5.shape and not np.allclose(J10, J5, atol=1e-3)
+
+
 def test_isolation_statistics_in_the_thresholds_file_are_checked():
     from ursafe.detection.bounds import Thresholds
 

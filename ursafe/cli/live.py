@@ -196,7 +196,6 @@ def monitor_cmd(
         min_samples=ds.min_samples,
         baseline=True,
         isolation=ds.isolation,
-        robot=mf.robot(),
     )
     if no_robot_check:
         progress("robot type NOT checked (--no-robot-check)")

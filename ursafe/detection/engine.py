@@ -78,7 +78,8 @@ def detect_log(
     estimates : label -> (N, n) estimates already computed for this log (as
         :func:`detect_logs` does for many logs at once); the detectors missing from
         it are replayed here.
-    robot : kinematics (default :func:`ursafe.model.load_robot`).
+    robot : kinematics of the isolation and force (default: the model's own,
+        :func:`~ursafe.detection.isolation.model_kinematics`).
 
     Returns
     -------
@@ -190,12 +191,10 @@ def detect_log(
         )
         for c in combos
     }
-    from ursafe.detection.isolation import annotate_events
+    from ursafe.detection.isolation import annotate_events, model_kinematics
 
-    if robot is None:
-        from ursafe.model import load_robot
-
-        robot = load_robot()
+    if robot is None:  # the model's own kinematics (a UR5e model's force on a UR5e)
+        robot = model_kinematics(model)
     for evs in (ours_events, combined, *combo_events.values()):
         annotate_events(evs, t, log.q, est, dets, robot, st.isolation, observers, model)
     report = DetectionReport(

@@ -58,6 +58,7 @@ __all__ = [
     "decoupled_signals",
     "decoupled_statistics",
     "event_window",
+    "model_kinematics",
     "isolate",
     "per_joint_filter",
 ]
@@ -316,6 +317,17 @@ def isolate(
         "ambiguity": notes,
         "z": st.z,
     }
+
+
+def model_kinematics(model: Any) -> Any:
+    """The kinematics (:class:`~ursafe.model.robot.Robot`) of a dynamics model: its own
+    (``RobotDynamics.robot``) when it has one, else the default UR10e's."""
+    robot = getattr(model, "robot", None)
+    if robot is not None and hasattr(robot, "point_jacobian"):
+        return robot
+    from ursafe.model import load_robot
+
+    return load_robot()
 
 
 def event_window(e: Any, t: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ import numpy as np
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import DynamicThresholds, Thresholds
 from ursafe.detection.events import Event
-from ursafe.detection.isolation import ISOLATION_LEAD, IsolationSettings
+from ursafe.detection.isolation import ISOLATION_LEAD, IsolationSettings, model_kinematics
 from ursafe.detection.settings import DetectionSettings
 from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
@@ -74,8 +74,8 @@ class LiveDetector:
         event gets, as ``detect``'s (:func:`~ursafe.detection.isolation.annotate_events`,
         on the samples of the event and the second before it, which this detector keeps;
         default :class:`~ursafe.detection.isolation.IsolationSettings`).
-    robot : kinematics of the force estimate (default :func:`ursafe.model.load_robot`, the
-        UR10e; ``ursafe monitor`` passes the model's own, ``IdentifiedModel.robot()``).
+    robot : kinematics of the force estimate (default: the model's own,
+        :func:`~ursafe.detection.isolation.model_kinematics`).
     """
 
     def __init__(
@@ -132,10 +132,8 @@ class LiveDetector:
         self._t_prev: float | None = None
         self.model = model
         self.isolation = isolation or IsolationSettings()
-        if robot is None:  # loaded here, not on the first event inside the real-time loop
-            from ursafe.model import load_robot
-
-            robot = load_robot()
+        if robot is None:  # here, not on the first event inside the real-time loop
+            robot = model_kinematics(model)
         self._robot = robot
         self._dets = dets
         # the recent samples isolation reads when an event closes: the open events' and

@@ -13,7 +13,7 @@ from ursafe.detection.specs import DetectorSpec
 from ursafe.errors import InputError
 from ursafe.observers import LogTerms, Observer, make_observer, observer_defaults
 
-__all__ = ["estimates_for_log", "make_detector", "model_sha256"]
+__all__ = ["estimates_for_log", "log_terms", "make_detector", "model_sha256"]
 
 
 def _torque(log: Any, gains: np.ndarray, where: str) -> np.ndarray:
@@ -38,16 +38,24 @@ def make_detector(spec: DetectorSpec, model: Any, config: dict[str, Any] | None 
     return make_observer(spec.name, model, **params)
 
 
+def log_terms(log: Any, model: Any, gains: np.ndarray, where: str = "log") -> LogTerms:
+    """The model terms of a log (torque = diag(K) current, Eq. 9), computed once and
+    shared by every detector (and by the isolation's decoupled estimate)."""
+    return LogTerms(model, log.q, log.qd, _torque(log, gains, where), log.t)
+
+
 def estimates_for_log(
     log: Any,
     model: Any,
     gains: np.ndarray,
     detectors: dict[str, Observer | None],
     where: str = "log",
+    terms: LogTerms | None = None,
 ) -> dict[str, np.ndarray]:
-    """Replay a log through every detector (``None`` = the Eq. 38 baseline)."""
-    tau = _torque(log, gains, where)
-    terms = LogTerms(model, log.q, log.qd, tau, log.t)
+    """Replay a log through every detector (``None`` = the Eq. 38 baseline); ``terms``:
+    its :func:`log_terms`, when the caller keeps them."""
+    if terms is None:
+        terms = log_terms(log, model, gains, where)
     out: dict[str, np.ndarray] = {}
     for label, obs in detectors.items():
         if obs is None:

@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -405,13 +405,9 @@ def _calibrate_combined(
             f"extrapolated: the bounds are exceeded once in {1 / p_block:.0f} blocks, the data "
             f"hold {nb}"
         )
-    lo_ci = hi_ci = float("nan")
-    if bootstrap > 0:
-        rng = np.random.default_rng(seed)
-        idx = rng.integers(0, nb, size=(bootstrap, nb))
-        boot = gev_fit(mx[idx, 0], shape)  # (B, 3)
-        rates = gev_sf(z, boot) * 3600.0 / block_s
-        lo_ci, hi_ci = (float(v) for v in np.quantile(rates, [0.05, 0.95]))
+    lo_ci, hi_ci = _bootstrap_interval(
+        nb, bootstrap, seed, lambda idx: gev_sf(z, gev_fit(mx[idx, 0], shape)) * 3600.0 / block_s
+    )
     expected = float(gev_sf(z, theta) * 3600.0 / block_s)
     return FalseAlarmFit(
         lower=-levels[n:],
@@ -431,6 +427,19 @@ def _calibrate_combined(
         combined=theta,
         z=z,
     )
+
+
+def _bootstrap_interval(
+    n_blocks: int, resamples: int, seed: int, rates: Callable[[np.ndarray], np.ndarray]
+) -> tuple[float, float]:
+    """5 % and 95 % quantiles of ``rates(idx)`` over ``resamples`` bootstrap resamples of
+    the blocks (``idx``: (resamples, n_blocks) block indices, the same resampled blocks
+    for every channel); NaNs without resamples."""
+    if resamples <= 0:
+        return float("nan"), float("nan")
+    idx = np.random.default_rng(seed).integers(0, n_blocks, size=(resamples, n_blocks))
+    lo, hi = np.quantile(rates(idx), [0.05, 0.95])
+    return float(lo), float(hi)
 
 
 def calibrate_bounds(
@@ -528,13 +537,12 @@ def calibrate_bounds(
             f"extrapolated: each channel's bound is exceeded once in {1 / p_c:.0f} blocks, "
             f"the data hold {nb}"
         )
-    lo_ci = hi_ci = float("nan")
-    if bootstrap > 0:
-        rng = np.random.default_rng(seed)
-        idx = rng.integers(0, nb, size=(bootstrap, nb))
+
+    def union_rates(idx: np.ndarray) -> np.ndarray:
         boot = gev_fit(np.moveaxis(maxima[idx], 1, -1), shape)  # (B, P, 2n, 3)
-        rates = gev_sf(levels, boot).sum(axis=(-1, -2)) * 3600.0 / block_s
-        lo_ci, hi_ci = (float(v) for v in np.quantile(rates, [0.05, 0.95]))
+        return np.asarray(gev_sf(levels, boot).sum(axis=(-1, -2)) * 3600.0 / block_s)
+
+    lo_ci, hi_ci = _bootstrap_interval(nb, bootstrap, seed, union_rates)
     expected = float(gev_sf(levels, params).sum() * 3600.0 / block_s)
     if phases == 1:
         params = params[0]

@@ -43,7 +43,7 @@ error included, so the test is conservative for joints with a large model error)
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, cast
 
 import numpy as np
@@ -121,16 +121,7 @@ class IsolationSettings:
 
     @classmethod
     def from_config(cls, section: dict[str, Any]) -> IsolationSettings:
-        known = {
-            "z",
-            "weak_z",
-            "contact_link",
-            "contact_point",
-            "force_smooth",
-            "signal",
-            "rate",
-            "force_beta",
-        }
+        known = {f.name for f in fields(cls)}
         unknown = sorted(set(section) - known)
         if unknown:
             raise InputError(f"[isolation]: unknown key(s) {', '.join(unknown)}")
@@ -163,7 +154,13 @@ def per_joint_filter(t: np.ndarray, r: np.ndarray, rate: np.ndarray) -> np.ndarr
 
 
 def decoupled_estimate(
-    observer: Any, model: Any, t: Any, q: Any, tau_hat: np.ndarray, rate: float
+    observer: Any,
+    model: Any,
+    t: Any,
+    q: Any,
+    tau_hat: np.ndarray,
+    rate: float,
+    M: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The observer's estimate with its joints decoupled, or None when its gain does not
     couple the joints (or it is the Eq. 38 baseline).
@@ -177,11 +174,13 @@ def decoupled_estimate(
     the transient, and at a bandwidth of the isolation's own, fast enough for a hard
     contact whatever the detector's.
 
+    ``M``: the model's inertia along the log, when the caller has it (else computed).
+
     Returns
     -------
     (N, n) :math:`\\rho`, or None.
     """
-    out = decoupled_signals(observer, model, t, q, tau_hat, rate, 0.0)
+    out = decoupled_signals(observer, model, t, q, tau_hat, rate, 0.0, M)
     return None if out is None else out[0]
 
 
@@ -193,6 +192,7 @@ def decoupled_signals(
     tau_hat: np.ndarray,
     rate: float,
     force_beta: float,
+    M: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None] | None:
     """:func:`decoupled_estimate` and the estimate the force is solved from: that of an
     NDOB of rate ``force_beta`` (Eq. 21 with the observer's bounds) driven by the same
@@ -208,7 +208,8 @@ def decoupled_signals(
     qa = np.asarray(q, dtype=float)
     ta = np.asarray(t, dtype=float)
     x = np.asarray(tau_hat, dtype=float)
-    M = LogTerms(model, qa, np.zeros_like(qa), np.zeros_like(qa)).M
+    if M is None:
+        M = LogTerms(model, qa, np.zeros_like(qa), np.zeros_like(qa)).M
     r = cast("np.ndarray", observer.unfiltered(ta, x, M))
     rho = per_joint_filter(ta, r, np.full(qa.shape[1], float(rate)))
     force = None
@@ -350,7 +351,7 @@ def annotate_events(
     settings: IsolationSettings | None = None,
     observers: dict[str, Any] | None = None,
     model: Any = None,
-    cache: dict[str, np.ndarray | None] | None = None,
+    cache: dict[Any, Any] | None = None,
 ) -> None:
     """Add ``isolation`` and ``force`` to each event, in place.
 

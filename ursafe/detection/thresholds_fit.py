@@ -11,7 +11,12 @@ import numpy as np
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import Thresholds
 from ursafe.detection.dynamic import compute_dynamic_thresholds
-from ursafe.detection.estimates import estimates_for_log, make_detector, model_sha256
+from ursafe.detection.estimates import (
+    estimates_for_log,
+    log_terms,
+    make_detector,
+    model_sha256,
+)
 from ursafe.detection.isolation import decoupled_estimate, decoupled_statistics
 from ursafe.detection.settings import DetectionSettings
 from ursafe.detection.specs import THRESHOLD_KINDS, DetectorSpec
@@ -81,12 +86,15 @@ def build_thresholds(
     decoupled: dict[str, list[np.ndarray]] = {}  # the isolation signal, where it differs
     times = []
     for name, log in logs:
-        est = estimates_for_log(log, model, gains, detectors, where=name)
+        terms = log_terms(log, model, gains, where=name)  # M(q) once for both uses
+        est = estimates_for_log(log, model, gains, detectors, where=name, terms=terms)
         for lab in labels:
             series[lab].append(est[lab])
+            obs = detectors[lab]
             rho = decoupled_estimate(
-                detectors[lab], model, log.t, log.q, est[lab], cfg_s.isolation.rate
-            )
+                obs, model, log.t, log.q, est[lab], cfg_s.isolation.rate,
+                M=terms.M if obs is not None and obs.coupled else None,
+            )  # fmt: skip
             if rho is not None:
                 decoupled.setdefault(lab, []).append(rho)
         times.append(np.asarray(log.t, dtype=float))

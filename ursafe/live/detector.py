@@ -28,7 +28,12 @@ import numpy as np
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import DynamicThresholds, Thresholds
 from ursafe.detection.events import Event
-from ursafe.detection.isolation import ISOLATION_LEAD, IsolationSettings, model_kinematics
+from ursafe.detection.isolation import (
+    ISOLATION_LEAD,
+    IsolationSettings,
+    annotate_events,
+    model_kinematics,
+)
 from ursafe.detection.settings import DetectionSettings
 from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
@@ -229,8 +234,6 @@ class LiveDetector:
         """``isolation`` and ``force`` of closed events, from the kept samples."""
         if not events or not self._buf_t:
             return
-        from ursafe.detection.isolation import annotate_events
-
         labels = {e.observer for e in events}
         est = {lab: np.asarray(self._buf_est[lab]) for lab in labels}
         observers = {c.label: c.observer for c in self.channels if c.label in labels}

@@ -280,17 +280,16 @@ def report_markdown(res: CampaignResult) -> str:
         if not idn:
             continue
         fs, fh = idn["force_soft"], idn["force_hard"]
-        ft = idn.get("force_soft_true_point", {"n": 0, "within_15pct": 0})
-        fe = idn.get("force_soft_point_error", {"n": 0, "within_15pct": 0})
+        ft, fe = idn["force_soft_true_point"], idn["force_soft_point_error"]
         lines.append(
             f"| {lab} | {idn['isolation_correct']}/{idn['isolation_scored']} | "
             f"{_fmt(idn['isolation_rate'], 3)} | {idn['isolation_excluded']} | "
             f"{_fmt(fs['ratio_median'], 3)} ({_fmt(fs['ratio_min'], 2)}–"
             f"{_fmt(fs['ratio_max'], 2)}) | {fs['within_15pct']}/{fs['n']} | "
-            f"{ft['within_15pct']}/{ft['n']} ({_fmt(ft.get('ratio_min'), 2)}–"
-            f"{_fmt(ft.get('ratio_max'), 2)}) | "
-            f"{fe['within_15pct']}/{fe['n']} ({_fmt(fe.get('ratio_min'), 2)}–"
-            f"{_fmt(fe.get('ratio_max'), 2)}) | "
+            f"{ft['within_15pct']}/{ft['n']} ({_fmt(ft['ratio_min'], 2)}–"
+            f"{_fmt(ft['ratio_max'], 2)}) | "
+            f"{fe['within_15pct']}/{fe['n']} ({_fmt(fe['ratio_min'], 2)}–"
+            f"{_fmt(fe['ratio_max'], 2)}) | "
             f"{_fmt(fh['ratio_median'], 3)} ({_fmt(fh['ratio_min'], 2)}–"
             f"{_fmt(fh['ratio_max'], 2)}) |"
         )

@@ -19,6 +19,7 @@ I_{real})` needs no state.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -143,9 +144,9 @@ class LiveDetector:
         self._dets = dets
         # the recent samples isolation reads when an event closes: the open events' and
         # ISOLATION_LEAD seconds before (the decoupled estimate's filter settles there)
-        self._buf_t: list[float] = []
-        self._buf_q: list[np.ndarray] = []
-        self._buf_est: dict[str, list[np.ndarray]] = {c.label: [] for c in self.channels}
+        self._buf_t: deque[float] = deque()
+        self._buf_q: deque[np.ndarray] = deque()
+        self._buf_est: dict[str, deque[np.ndarray]] = {c.label: deque() for c in self.channels}
 
     @property
     def labels(self) -> list[str]:
@@ -160,8 +161,8 @@ class LiveDetector:
             c.events.reset()
             c.qd_prev = c.qdd_hp = None
         self._t_prev = None
-        self._buf_t, self._buf_q = [], []
-        self._buf_est = {c.label: [] for c in self.channels}
+        self._buf_t, self._buf_q = deque(), deque()
+        self._buf_est = {c.label: deque() for c in self.channels}
         return out
 
     def finish(self) -> list[Event]:
@@ -223,12 +224,12 @@ class LiveDetector:
         return Decision(t, onsets, closed)
 
     def _trim(self, t_keep: float) -> None:
-        """Forget the samples before ``t_keep``."""
-        k = int(np.searchsorted(np.asarray(self._buf_t), t_keep))
-        if k > 0:
-            del self._buf_t[:k], self._buf_q[:k]
-            for lst in self._buf_est.values():
-                del lst[:k]
+        """Forget the samples before ``t_keep`` (from the front: O(1) per sample)."""
+        while self._buf_t and self._buf_t[0] < t_keep:
+            self._buf_t.popleft()
+            self._buf_q.popleft()
+            for buf in self._buf_est.values():
+                buf.popleft()
 
     def _annotate(self, events: list[Event]) -> None:
         """``isolation`` and ``force`` of closed events, from the kept samples."""

@@ -3,8 +3,8 @@
 Each case is a UR10e whose friction, rotor inertia and drive gains are perturbed by a
 seed the test chooses, with its own Coulomb transition (tanh scale 0.002-0.05 rad/s or
 a Stribeck curve) and a payload whose centre of mass is on or off the joint-6 axis.
-The default pipeline (processing, drive gains with the prior, the identified
-transition, pc) must predict the validation run's currents nearly as well as the true
+The default pipeline (the built-in experiment with its slow run, processing, drive
+gains with the prior, the identified transition, pc) must predict the validation run's currents nearly as well as the true
 model (same samples, same prediction path), and its drive gains must be right where the
 payload determines them and the prior's where it does not.
 """
@@ -100,11 +100,6 @@ def test_drive_gains_right_or_from_the_prior(case, request) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="not reached on the wrist joints (docs/identification.md, the Coulomb transition):"
-    " processing and the friction velocity leave a model error there",
-)
 def test_current_prediction_near_the_true_model(case) -> None:
     _, res, _ = case
     floor = np.asarray(res.truth["validation_rms_current"])

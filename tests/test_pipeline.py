@@ -24,7 +24,7 @@ def detection(quick_config, identified, tmp_path_factory):
     return out, det
 
 
-def test_identify_artefacts(identified) -> None:
+def test_identify_artefacts(identified, quick_config) -> None:
     out = identified.outdir
     for name in (
         "base.json",
@@ -36,8 +36,21 @@ def test_identify_artefacts(identified) -> None:
         "report.md",
         "raw/identification.h5",
         "processed/loaded.h5",
+        "raw/identification-slow.h5",
+        "processed/identification-slow.h5",
     ):
         assert (out / name).is_file(), name
+    # the slow run is the identification trajectory [identify] slow_run times slower
+    from ursafe.experiment.log import read_log
+
+    fast, slow = (
+        read_log(out / "raw/identification.h5"),
+        read_log(out / "raw/identification-slow.h5"),
+    )
+    k = quick_config["identify"]["slow_run"]
+    assert k > 1
+    assert slow.duration == pytest.approx(k * fast.duration, rel=0.01)
+    assert np.max(np.abs(slow.qd)) == pytest.approx(np.max(np.abs(fast.qd)) / k, rel=0.05)
     truth = np.asarray(identified.truth["drive_gains"])
     np.testing.assert_allclose(identified.gains, truth, rtol=0.08)
 

@@ -96,6 +96,26 @@ def test_periodic_and_continuous_across_the_period(rng):
         assert np.allclose(traj.derivative(3.3, order), traj.derivative(3.3 + 24.0, order))
 
 
+@pytest.mark.parametrize("factor", [1.0, 2.5, 3.0])
+def test_slowed_is_the_same_path_in_time_scaled(rng, factor):
+    """q_s(t) = q(t / k): velocities / k, accelerations / k^2 (closed form of Eq. 4)."""
+    traj = random_traj(rng, 5, 10.0, rng.uniform(-1, 1, 6), scale=0.5)
+    slow = traj.slowed(factor)
+    assert slow.period == pytest.approx(factor * traj.period)
+    t = rng.uniform(0, slow.period, 50)
+    q, qd, qdd = traj.evaluate(t / factor)
+    qs, qds, qdds = slow.evaluate(t)
+    assert np.allclose(qs, q, atol=1e-10)
+    assert np.allclose(qds, qd / factor, atol=1e-10)
+    assert np.allclose(qdds, qdd / factor**2, atol=1e-10)
+    limits = Limits(np.full(6, -50.0), np.full(6, 50.0), np.full(6, 10.0), np.full(6, 100.0))
+    fast, slowed = check_trajectory(traj, limits), check_trajectory(slow, limits)
+    assert np.max(slowed.qd_ratio) <= np.max(fast.qd_ratio) + 1e-12
+    assert np.max(slowed.qdd_ratio) <= np.max(fast.qdd_ratio) + 1e-12
+    with pytest.raises(InputError, match=">= 1"):
+        traj.slowed(0.5)
+
+
 def test_evaluate_shapes_and_sample(rng):
     traj = random_traj(rng, 4, 10.0)
     q, qd, qdd = traj.evaluate(1.5)

@@ -155,6 +155,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "detection.max_gap_samples": ATLEAST1,
     "identify.source": _choice("simulate", "logs"),
     "identify.periods": ATLEAST1,
+    "identify.slow_run": _num(lambda x: x == 0 or x >= 1, "0 (none) or a factor of at least 1"),
     "identify.payload_mass": POS,
     "run.check_seed": NONNEG,
     "run.free_runs": NONNEG,

@@ -577,11 +577,13 @@ def drive_gains_from_config(
     estimation: dict[str, Any],
     payload_com: ArrayLike | None = None,
     say: Callable[[str], None] | None = None,
+    transition_runs: Sequence[Signals] | None = None,
 ) -> DriveGainResult:
     """Step 6a of ``ursafe identify`` with the config's ``[estimation]`` settings.
 
-    The Coulomb transitions of the drive-gain problem are chosen on the unloaded run
-    with the prior's gains (:func:`~ursafe.estimation.settings.early_transition`), then
+    The Coulomb transitions of the drive-gain problem are chosen on ``transition_runs``
+    (default: the unloaded run; ``ursafe identify`` passes every identification run, so
+    a slow run's reversals resolve them) with the prior's gains (:func:`~ursafe.estimation.settings.early_transition`), then
     :func:`estimate_drive_gains` (``drive_gain_method``, ``mass_bounds``,
     ``fixed_drive_gains``, ``[estimation.drive_gain_prior]``) on the processed pair;
     ``say`` gets each warning. Check the pair first
@@ -592,7 +594,7 @@ def drive_gains_from_config(
 
     ec = estimation
     prior = gain_prior(ec, robot.n)
-    early = early_transition(base, [unloaded], ec, prior)
+    early = early_transition(base, list(transition_runs or [unloaded]), ec, prior)
     dg = estimate_drive_gains(
         robot,
         base,

@@ -203,6 +203,20 @@ class Trajectory:
         t = np.asarray(t, dtype=float).reshape(-1)
         return tuple(self.derivative(t, m, wrap) for m in range(3))  # type: ignore[return-value]
 
+    def slowed(self, factor: float) -> Trajectory:
+        """The same path ``factor`` times slower: ``q_s(t) = q(t / factor)``.
+
+        Eq. (4) with ``T_s = factor T`` (so ``w_f,s = w_f / factor``) and coefficients
+        ``a / factor``, ``b / factor``: the position amplitudes ``a_l / (w_f l)`` are
+        unchanged, velocities scale by ``1 / factor`` and accelerations by
+        ``1 / factor^2``. It stays within any limits the original meets.
+        """
+        factor = float(factor)
+        if not (math.isfinite(factor) and factor >= 1):
+            raise InputError(f"slow-down factor must be a number >= 1, got {factor!r}")
+        meta = {**self.meta, "slowed_by": factor}
+        return Trajectory(self.a / factor, self.b / factor, self.q0, self.period * factor, meta)
+
     def sample(self, rate_hz: float, periods: int = 1) -> Samples:
         """Sample ``periods`` periods at ``rate_hz``, both ends included (t = 0 .. periods·T)."""
         if not (rate_hz > 0 and math.isfinite(rate_hz)):

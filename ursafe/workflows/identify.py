@@ -37,6 +37,15 @@ if TYPE_CHECKING:
     from ursafe.model.robot import Robot
     from ursafe.processing.filtering import Signals
 
+#: ``[identify] slow_run``: the simulated experiment adds one period of the
+#: identification trajectory this many times slower (0 = none). A Coulomb transition
+#: of width eps is resolved by the current (low-passed at f_c) only where a reversal
+#: lasts longer than the filter's time scale, i.e. where the joint's acceleration at
+#: the zero crossing is below about 4 eps f_c: an excitation trajectory's reversals
+#: (~1 rad/s^2) resolve nothing sharper than ~0.02 rad/s at 10 Hz, three times slower
+#: (~0.1 rad/s^2) ~0.003 rad/s (docs/identification.md).
+SLOW_RUN = 3.0
+
 
 @dataclass
 class IdentifyResult:
@@ -170,20 +179,27 @@ def run_identify(
         for tr, tp in ((traj, traj_path), (vtraj, val_path)):
             require_robot_limits(tr, robot.chain, tp)
         tick("trajectory")
-        steps.next(f"experiments on the simulated {arm} (step 4)", "(3 runs)")
         settings = SimulationSettings.from_config(cfg.get("simulation", {}))
         periods = cfg_get(ident, "periods", int, 1, "identify")
+        slow_run = cfg_get(ident, "slow_run", float, SLOW_RUN, "identify")
+        steps.next(f"experiments on the simulated {arm} (step 4)", f"({4 if slow_run else 3} runs)")
         runs = {
-            "identification": (traj, 0.0, 0),
-            "loaded": (traj, payload, 1),
-            "validation": (vtraj, 0.0, 2),
+            "identification": (traj, 0.0, 0, periods),
+            "loaded": (traj, payload, 1, periods),
+            "validation": (vtraj, 0.0, 2, periods),
         }
-        for name, (tr, pm, k) in runs.items():
+        if slow_run and not hasattr(traj, "slowed"):
+            raise InputError(
+                f"{traj_path}: [identify] slow_run needs a Fourier trajectory (set slow_run = 0)"
+            )
+        if slow_run:  # one period of the slowed copy: the slow reversals of the transition
+            runs["identification-slow"] = (traj.slowed(slow_run), 0.0, 3, 1)
+        for name, (tr, pm, k, n_per) in runs.items():
             s = settings.replace(seed=settings.seed + k)
             log_paths[name] = outdir / "raw" / f"{name}.h5"
             log = simulate(
                 tr.evaluate,
-                tr.period * periods,
+                tr.period * n_per,
                 s,
                 payload_mass=pm,
                 robot=robot,
@@ -251,7 +267,7 @@ def run_identify(
     mode, eps = transition_mode(ec)
     progress("  Coulomb transitions for the drive-gain problem")
     dg = drive_gains_from_config(
-        robot, base, sig["unloaded"], sig["loaded"], payload, ec, com, progress
+        robot, base, sig["unloaded"], sig["loaded"], payload, ec, com, progress, id_sigs
     )
     gd = dg.to_dict()
     gd["payload_com"] = com

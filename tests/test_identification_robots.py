@@ -4,9 +4,10 @@ Each case is a UR10e whose friction, rotor inertia and drive gains are perturbed
 seed the test chooses, with its own Coulomb transition (tanh scale 0.002-0.05 rad/s or
 a Stribeck curve) and a payload whose centre of mass is on or off the joint-6 axis.
 The default pipeline (the built-in experiment with its slow run, processing, drive
-gains with the prior, the identified transition, pc) must predict the validation run's currents nearly as well as the true
-model (same samples, same prediction path), and its drive gains must be right where the
-payload determines them and the prior's where it does not.
+gains with the prior, the identified transition, pc) must predict the validation run's
+currents nearly as well as the true model (same samples, same prediction path), and its
+drive gains must be right where the payload determines them and the prior's where it
+does not.
 """
 
 from __future__ import annotations

@@ -583,7 +583,8 @@ def drive_gains_from_config(
 
     The Coulomb transitions of the drive-gain problem are chosen on ``transition_runs``
     (default: the unloaded run; ``ursafe identify`` passes every identification run, so
-    a slow run's reversals resolve them) with the prior's gains (:func:`~ursafe.estimation.settings.early_transition`), then
+    a slow run's reversals resolve them) with the prior's gains
+    (:func:`~ursafe.estimation.settings.early_transition`), then
     :func:`estimate_drive_gains` (``drive_gain_method``, ``mass_bounds``,
     ``fixed_drive_gains``, ``[estimation.drive_gain_prior]``) on the processed pair;
     ``say`` gets each warning. Check the pair first

@@ -86,6 +86,9 @@ def test_drive_gains_recovered_noise_free(robot, clean_runs) -> None:
     np.testing.assert_allclose(res.methods["ols"], k, rtol=1e-6)
     np.testing.assert_allclose(res.methods["tls"], k, rtol=1e-6)
     np.testing.assert_allclose(res.methods["sdp"], k, rtol=2e-3)
+    # the output error starts from the SDP and reaches the exact gains
+    np.testing.assert_allclose(res.methods["oe"], k, rtol=1e-5)
+    np.testing.assert_allclose(res.gains, res.methods["oe"])  # the default
     assert np.all(res.std >= 0)
     # noise-free: every gain well determined, so no warning
     assert res.warnings == []
@@ -95,8 +98,9 @@ def test_drive_gains_recovered_noise_free(robot, clean_runs) -> None:
 def test_fixed_drive_gain_is_kept_and_the_others_recovered(robot, clean_runs) -> None:
     k = np.asarray(clean_runs[0].drive_gains)
     res = _clean_gains(robot, clean_runs, fixed={0: float(k[0])})
-    for m in ("ols", "tls", "sdp"):
+    for m in ("ols", "tls", "sdp", "oe"):
         assert res.methods[m][0] == k[0]
+    np.testing.assert_allclose(res.methods["oe"], k, rtol=1e-5)
     np.testing.assert_allclose(res.methods["ols"], k, rtol=1e-6)
     np.testing.assert_allclose(res.methods["sdp"], k, rtol=2e-3)
     assert res.std[0] == 0.0 and res.to_dict()["fixed"] == {"1": float(k[0])}
@@ -220,6 +224,43 @@ def test_check_excitation_returns_cond() -> None:
     c = check_excitation(W)
     s = np.linalg.svd(W, compute_uv=False)
     assert c == pytest.approx(s[0] / s[-1])
+
+
+@pytest.mark.parametrize("seed", [3, 17])
+def test_output_error_removes_the_pull_towards_zero(seed) -> None:
+    """Eq. (10) with noise on the current side: least squares attenuates the gain by
+    about 1 / (1 + var(noise) / var(payload signal)); the output error does not."""
+    from ursafe.estimation.drive_gains import _output_error
+
+    rng = np.random.default_rng(seed)
+    n, N, p = 2, 3000, 4
+    k_true = rng.uniform(5.0, 12.0, n)
+    theta = rng.normal(0, 1, p)
+    Wu = rng.normal(0, 1, (n * N, p))
+    Wl = Wu + rng.normal(0, 0.05, (n * N, p))  # the same motion, slightly different samples
+    pay = rng.normal(0, 1, n * N)  # the known payload's torque (loaded run's rows)
+    joint = np.repeat(np.arange(n), N)
+    noise = 0.5 / k_true[joint]  # model error in current units: signal ratio ~ 2
+    Iu = (Wu @ theta) / k_true[joint] + noise * rng.standard_normal(n * N)
+    Il = (Wl @ theta + pay) / k_true[joint] + noise * rng.standard_normal(n * N)
+
+    def block(current):
+        D = np.zeros((n * N, n))
+        D[np.arange(n * N), joint] = current
+        return D
+
+    A = np.block([[Wu, -block(Iu)], [Wl, -block(Il)]])
+    rhs = np.concatenate([np.zeros(n * N), -pay])
+    x_ols = np.linalg.lstsq(A, rhs, rcond=None)[0]
+    k_ols = x_ols[p:]
+    clusters = np.arange(2 * n * N) // 100
+    k_oe, std = _output_error(A, rhs, p, n, {}, x_ols, clusters)
+    assert np.all(k_ols < 0.9 * k_true)  # the attenuation this setup is built to show
+    np.testing.assert_allclose(k_oe, k_true, rtol=0.02)
+    assert np.all(np.abs(k_oe - k_true) < 4 * std)
+    fixed_oe, fixed_std = _output_error(A, rhs, p, n, {0: float(k_true[0])}, x_ols, clusters)
+    assert fixed_oe[0] == k_true[0] and fixed_std[0] == 0.0
+    np.testing.assert_allclose(fixed_oe[1], k_true[1], rtol=0.02)
 
 
 def test_infeasible_sdp_is_a_clear_error_with_ols_fallback(robot, clean_runs) -> None:

@@ -50,8 +50,8 @@ def test_real_validation_rms_at_or_below_paper(real_run, joint) -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="joint 6: at rest the measured torque is whatever the controller holds inside "
-    "the friction band (RMS ~0.62 with the identified hold transition, 0.74 with the "
-    "nonlinear friction, vs the paper's 0.46); see docs/identification.md",
+    "the friction band (above the paper's 0.46 N m with the identified hold transition "
+    "and with the nonlinear friction); see docs/identification.md",
 )
 @pytest.mark.parametrize("variant", ["pc", "pc+nl-friction"])
 def test_real_validation_rms_joint6_at_or_below_paper(real_run, variant) -> None:

@@ -70,17 +70,8 @@ def case(request, tmp_path_factory):
     return cfg, res, gains
 
 
-#: cases where a data-determined gain misses the 3 % goal (docs/identification.md:
-#: the weakly determined joints come out a few per cent low, an errors-in-variables bias)
-GAIN_MISSES = {"tanh0.002-offaxis", "stribeck-offaxis"}
-
-
 @pytest.mark.slow
-def test_drive_gains_right_or_from_the_prior(case, request) -> None:
-    if request.node.callspec.id in GAIN_MISSES:
-        request.applymarker(
-            pytest.mark.xfail(strict=True, reason="a weakly determined gain is 3-10 % low")
-        )
+def test_drive_gains_right_or_from_the_prior(case) -> None:
     cfg, res, gains = case
     k_true = np.asarray(cfg["simulation"]["drive_gains"])
     k = np.asarray(gains["drive_gains"])

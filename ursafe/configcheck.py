@@ -124,7 +124,7 @@ RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "estimation.drive_gain_prior.drive_size": ATLEAST1,
     "estimation.drive_gain_prior.min_signal_ratio": POS,
     "estimation.regularization": NONNEG,
-    "estimation.drive_gain_method": _choice("sdp", "ols", "tls"),
+    "estimation.drive_gain_method": _choice("oe", "sdp", "ols", "tls"),
     "estimation.mass_bounds": NONNEG,
     "observers.friction_eps": NONNEG,
     "observers.ndob.gain": _choice("analytic", "lmi"),

@@ -101,9 +101,9 @@ def process_cmd(raw: Path, output: Path, config, rows, payload_mass, as_json) ->
 )
 @click.option(
     "--method",
-    type=click.Choice(["sdp", "ols", "tls"]),
+    type=click.Choice(["oe", "sdp", "ols", "tls"]),
     default=None,
-    help="Variant returned as the gains (default: [estimation] drive_gain_method, sdp).",
+    help="Variant returned as the gains (default: [estimation] drive_gain_method, oe).",
 )
 @click.option(
     "--fix-gain",
@@ -151,7 +151,7 @@ def drive_gains_cmd(
 
     cfg = _cfg(config)
     e = cfg.get("estimation", {})
-    method = method or e.get("drive_gain_method", "sdp")
+    method = method or e.get("drive_gain_method", "oe")
     robot = load_robot_config(cfg)
     if fix_gain:
         fixed = parse_fixed_gains(list(fix_gain), "--fix-gain", robot.n)

@@ -9,11 +9,13 @@ and first moment, 9 values in the last link's frame) and the drive gains K::
     [ -W_lk m_l   ] = [ W_b(l)  W_lu   -diag(I_l) ] [ pi_lu ]        (Eq. 10, rearranged)
                                                     [ K     ]
 
-Three solutions are computed: ordinary least squares, total least squares
+Four solutions are computed: ordinary least squares, total least squares
 (Gautier & Briot's answer to the bias of using the same q, qd, qdd on both
-sides; it has no constraints and may give negative gains), and the constrained
+sides; it has no constraints and may give negative gains), the constrained
 SDP (cvxpy + Clarabel): physically consistent links (Eq. 8) and payload, J, fv,
-fc >= 0 and K > 0.
+fc >= 0 and K > 0, and (the default) the output-error fit started from the SDP,
+which treats the measured current as the noisy side (``I_j = y_j(theta) / K_j``) and
+so removes the pull of the other three towards zero gains (:func:`_output_error`).
 
 Standard deviations are cluster-robust (a sandwich estimate over 1 s blocks of
 each run): the residuals of filtered 100 Hz-1 kHz signals are strongly correlated
@@ -22,12 +24,12 @@ assumes independent samples of equal variance, understates the uncertainty of re
 gains several times (both are stored). Neither captures a bias: when the payload
 hardly changes a joint's torque compared with what the model leaves unexplained,
 the least-squares gain of that joint is pulled towards zero (errors in the
-current-side "regressor"). The result therefore carries a per-joint payload signal
-ratio, RMS of the known-mass payload torque over RMS residual of the loaded run,
-and a warning for every gain that is poorly determined (ratio < 3 with a relative
-standard deviation above 5 %, or OLS and SDP disagreeing by more than 25 %). A
-gain known from elsewhere (datasheet, an earlier experiment) can be fixed:
-``fixed={joint: value}``.
+current-side "regressor"; the output-error fit removes most of that pull). The
+result therefore carries a per-joint payload signal ratio, RMS of the known-mass
+payload torque over RMS residual of the loaded run, and a warning for every gain
+that is poorly determined (ratio < 3 with a relative standard deviation above 5 %,
+or OLS and SDP disagreeing by more than 25 %). A gain known from elsewhere
+(datasheet, an earlier experiment) can be fixed: ``fixed={joint: value}``.
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ PAYLOAD_NAMES = ["Ixx_l", "Ixy_l", "Ixz_l", "Iyy_l", "Iyz_l", "Izz_l", "hx_l", "
 class DriveGainResult:
     """Drive gains K (N*m/A) with standard deviations and the other unknowns.
 
-    ``methods`` holds every variant's gains: "sdp", "ols", "tls".
+    ``methods`` holds every variant's gains: "oe", "sdp", "ols", "tls".
     """
 
     gains: np.ndarray
@@ -219,7 +221,7 @@ def estimate_drive_gains(
     unloaded: Signals,
     loaded: Signals,
     payload_mass: float,
-    method: str = "sdp",
+    method: str = "oe",
     friction_eps: float | None = None,
     pi_ref: np.ndarray | None = None,
     regularization: float = 1e-3,
@@ -238,7 +240,9 @@ def estimate_drive_gains(
     ----------
     unloaded, loaded : processed signals of the same trajectory without / with the payload
     payload_mass : known payload mass (kg)
-    method : which variant to return as ``gains``: "sdp" (default), "ols" or "tls"
+    method : which variant to return as ``gains``: "oe" (default: output error, the
+        current as the noisy side, started from the SDP; :func:`_output_error`), "sdp"
+        (the constrained least squares of Eq. 10), "ols" or "tls"
     friction_eps : the Coulomb transition ``tanh(qd/eps)`` of every joint (when
         ``transition`` is None)
     mass_bounds : per-link (lower, upper) mass bounds for the SDP (see
@@ -260,8 +264,8 @@ def estimate_drive_gains(
 
     if not payload_mass > 0:
         raise InputError(f"drive gains need a payload of known mass > 0 kg, got {payload_mass}")
-    if method not in ("sdp", "ols", "tls"):
-        raise InputError(f"drive-gain method must be sdp, ols or tls, got {method!r}")
+    if method not in METHODS:
+        raise InputError(f"drive-gain method must be one of {', '.join(METHODS)}, got {method!r}")
     n = robot.n
     fixed = _check_fixed(fixed, n, min_gain)
     if not block_seconds > 0:
@@ -393,8 +397,19 @@ def _solve(
     k_sdp = np.asarray(k.value, dtype=float)
     for j, kv in fixed.items():  # exactly, not to the solver's tolerance
         k_sdp[j] = kv
-    chosen = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}[method]
-    if method == "sdp":
+    # output error, started from the SDP: the current is the noisy side (see _output_error)
+    x_sdp = np.concatenate(
+        [K_map @ np.asarray(p.value), np.asarray(pl.value)[np.flatnonzero(unknown)], k_sdp]
+        + ([np.asarray(fsv.value)] if n_s else [])
+    )
+    k_oe, std_oe = _output_error(A_full, rhs_full, k0, n, fixed, x_sdp, clusters)
+    oe_failed = method == "oe" and not np.all(np.isfinite(k_oe))
+    if method == "oe" and not oe_failed:
+        std = std_oe
+    chosen = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls, "oe": k_oe}[method]
+    if oe_failed:  # said in the warnings; a prior's second solve usually succeeds
+        chosen = k_sdp
+    if method in ("sdp", "oe"):
         pi_b = K_map @ np.asarray(p.value)
         pay_full = np.asarray(pl.value)
     else:
@@ -402,7 +417,7 @@ def _solve(
         pi_b = xx[:nb]
         pay_full = p_known.copy()
         pay_full[np.flatnonzero(unknown)] = xx[nb : nb + ku]
-    methods = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}
+    methods = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls, "oe": k_oe}
     ratio = _signal_ratio(rhs_full, res, unloaded.q.shape[0], loaded.q.shape[0], n)
     return DriveGainResult(
         gains=chosen,
@@ -416,9 +431,100 @@ def _solve(
         std_iid=std_iid,
         signal_ratio=ratio,
         fixed=fixed,
-        warnings=_warnings(methods, ratio, std, fixed),
+        warnings=_warnings(methods, ratio, std, fixed)
+        + (
+            ["the drive-gain output-error fit left the positive gains: the SDP's gains"]
+            if oe_failed
+            else []
+        ),
     )
 
+
+def _output_error(
+    A: np.ndarray,
+    rhs: np.ndarray,
+    k0: int,
+    n: int,
+    fixed: dict[int, float],
+    x0: np.ndarray,
+    clusters: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Drive gains by output error: the measured current is the noisy side.
+
+    Eq. (10) written per row as ``K_j I = y(theta) = A_theta theta - rhs`` puts the
+    current in the regressor. The current carries everything the model leaves
+    unexplained, so least squares (and the SDP) pull each gain towards zero by about
+    ``1 / (1 + 1/r^2)`` for a payload signal ratio r (errors in variables; a weakly
+    determined wrist lost 5-15 % in simulation). Here the current is the measured
+    output, ``I_j = g_j y_j(theta)`` with ``g_j = 1 / K_j``, and the weighted residual
+    ``w_j (I - g_j y_j(theta))`` is minimised over ``g`` and ``theta`` by
+    Levenberg-Marquardt from ``x0`` (the SDP's solution); ``w_j`` is 1 / RMS of joint
+    j's residual at ``x0``. Fixed gains stay fixed. Returns the gains and their
+    cluster-robust standard deviations (delta method from ``g``), NaN when the fit
+    leaves the positive gains. It has no physical consistency constraints; the base
+    parameters stay the SDP's.
+    """
+    import scipy.optimize
+
+    kcols = [k0 + j for j in range(n)]
+    rest = [i for i in range(A.shape[1]) if i not in kcols]
+    Ar = A[:, rest]
+    D = -A[:, kcols]
+    row_joint = np.argmax(np.abs(D), axis=1)
+    cur = D[np.arange(D.shape[0]), row_joint]
+    free = [j for j in range(n) if j not in fixed]
+    g_all = 1.0 / np.asarray(x0[k0 : k0 + n], dtype=float)
+    for j, kv in fixed.items():
+        g_all[j] = 1.0 / kv
+    theta0 = np.asarray(x0[rest], dtype=float)
+    r0 = cur - g_all[row_joint] * (Ar @ theta0 - rhs)
+    w = np.ones(n)
+    for j in range(n):
+        sd = float(np.sqrt(np.mean(r0[row_joint == j] ** 2)))
+        w[j] = 1.0 / max(sd, 1e-12)
+    wr = w[row_joint]
+    nf = len(free)
+    rows = np.arange(cur.size)
+    col_of = np.full(n, -1)
+    col_of[free] = np.arange(nf)
+
+    def unpack(v: np.ndarray) -> np.ndarray:
+        g = g_all.copy()
+        g[free] = v[:nf]
+        return g
+
+    def fun(v: np.ndarray) -> np.ndarray:
+        return wr * (cur - unpack(v)[row_joint] * (Ar @ v[nf:] - rhs))
+
+    def jac(v: np.ndarray) -> np.ndarray:
+        g = unpack(v)
+        y = Ar @ v[nf:] - rhs
+        J = np.zeros((cur.size, v.size))
+        fr = col_of[row_joint] >= 0
+        J[rows[fr], col_of[row_joint[fr]]] = -wr[fr] * y[fr]
+        J[:, nf:] = -(wr * g[row_joint])[:, None] * Ar
+        return J
+
+    v0 = np.concatenate([g_all[free], theta0])
+    sol = scipy.optimize.least_squares(fun, v0, jac=jac, method="lm", x_scale="jac")
+    g = unpack(sol.x)
+    if not (sol.success and np.all(np.isfinite(g)) and np.all(g > 0)):
+        return np.full(n, np.nan), np.full(n, np.nan)
+    k = 1.0 / g
+    for j, kv in fixed.items():
+        k[j] = kv
+    J = jac(sol.x)
+    sc = np.maximum(np.linalg.norm(J, axis=0), 1e-300)
+    Js = J / sc
+    JtJi = np.linalg.pinv(Js.T @ Js) / np.outer(sc, sc)
+    std_g = _cluster_std(J, sol.fun, JtJi, clusters)[:nf]
+    std = np.zeros(n)
+    std[free] = std_g * k[free] ** 2  # |dK/dg| = 1/g^2 = K^2
+    return k, std
+
+
+#: the variants :func:`estimate_drive_gains` computes (``method`` picks the returned one)
+METHODS = ("oe", "sdp", "ols", "tls")
 
 #: a gain is reported as poorly determined below this payload signal ratio ...
 MIN_SIGNAL_RATIO = 3.0
@@ -602,7 +708,7 @@ def drive_gains_from_config(
         unloaded,
         loaded,
         payload_mass,
-        ec.get("drive_gain_method", "sdp"),
+        ec.get("drive_gain_method", "oe"),
         None,
         robot.pi_urdf,
         mass_bounds=urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0)),

@@ -68,11 +68,13 @@ def run() -> list[dict]:
     )
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        run_identify(load_config(), Path(d), lambda m: None)
+        cfg = load_config()
+        run_identify(cfg, Path(d), lambda m: None)
         wall = time.perf_counter() - t0
+    n_runs = 4 if cfg["identify"].get("slow_run") else 3
     rows.append(
         {
-            "name": "default `ursafe identify` (simulated UR10e, 3 runs, all steps)",
+            "name": f"default `ursafe identify` (simulated UR10e, {n_runs} runs, all steps)",
             "value": wall,
             "unit": "s",
             "note": "target < 600 s",

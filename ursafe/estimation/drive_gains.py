@@ -402,7 +402,10 @@ def _solve(
         [K_map @ np.asarray(p.value), np.asarray(pl.value)[np.flatnonzero(unknown)], k_sdp]
         + ([np.asarray(fsv.value)] if n_s else [])
     )
-    k_oe, std_oe = _output_error(A_full, rhs_full, k0, n, fixed, x_sdp, clusters)
+    row_joint = np.concatenate(
+        [np.repeat(np.arange(n), unloaded.q.shape[0]), np.repeat(np.arange(n), loaded.q.shape[0])]
+    )
+    k_oe, std_oe = _output_error(A_full, rhs_full, k0, row_joint, fixed, x_sdp, clusters)
     oe_failed = method == "oe" and not np.all(np.isfinite(k_oe))
     if method == "oe" and not oe_failed:
         std = std_oe
@@ -444,7 +447,7 @@ def _output_error(
     A: np.ndarray,
     rhs: np.ndarray,
     k0: int,
-    n: int,
+    row_joint: np.ndarray,
     fixed: dict[int, float],
     x0: np.ndarray,
     clusters: np.ndarray,
@@ -459,19 +462,20 @@ def _output_error(
     output, ``I_j = g_j y_j(theta)`` with ``g_j = 1 / K_j``, and the weighted residual
     ``w_j (I - g_j y_j(theta))`` is minimised over ``g`` and ``theta`` by
     Levenberg-Marquardt from ``x0`` (the SDP's solution); ``w_j`` is 1 / RMS of joint
-    j's residual at ``x0``. Fixed gains stay fixed. Returns the gains and their
+    j's residual at ``x0``; ``row_joint`` is the joint of every row of ``A``. Fixed
+    gains stay fixed. Returns the gains and their
     cluster-robust standard deviations (delta method from ``g``), NaN when the fit
     leaves the positive gains. It has no physical consistency constraints; the base
     parameters stay the SDP's.
     """
     import scipy.optimize
 
+    row_joint = np.asarray(row_joint, dtype=int)
+    n = int(row_joint.max()) + 1
     kcols = [k0 + j for j in range(n)]
     rest = [i for i in range(A.shape[1]) if i not in kcols]
     Ar = A[:, rest]
-    D = -A[:, kcols]
-    row_joint = np.argmax(np.abs(D), axis=1)
-    cur = D[np.arange(D.shape[0]), row_joint]
+    cur = -A[np.arange(A.shape[0]), k0 + row_joint]  # each row's own joint's current
     free = [j for j in range(n) if j not in fixed]
     g_all = 1.0 / np.asarray(x0[k0 : k0 + n], dtype=float)
     for j, kv in fixed.items():

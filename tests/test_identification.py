@@ -255,11 +255,12 @@ def test_output_error_removes_the_pull_towards_zero(seed) -> None:
     k_ols = x_ols[p:]
     clusters = np.arange(2 * n * N) // 100
     rows = np.concatenate([joint, joint])
-    k_oe, std = _output_error(A, rhs, p, rows, {}, x_ols, clusters)
+    k_oe, std, std_iid = _output_error(A, rhs, p, rows, {}, x_ols, clusters)
     assert np.all(k_ols < 0.9 * k_true)  # the attenuation this setup is built to show
     np.testing.assert_allclose(k_oe, k_true, rtol=0.02)
     assert np.all(np.abs(k_oe - k_true) < 4 * std)
-    fixed_oe, fixed_std = _output_error(A, rhs, p, rows, {0: float(k_true[0])}, x_ols, clusters)
+    assert np.all(std_iid > 0) and np.all(np.isfinite(std_iid))
+    fixed_oe, fixed_std, _ = _output_error(A, rhs, p, rows, {0: float(k_true[0])}, x_ols, clusters)
     assert fixed_oe[0] == k_true[0] and fixed_std[0] == 0.0
     np.testing.assert_allclose(fixed_oe[1], k_true[1], rtol=0.02)
 

@@ -170,7 +170,11 @@ def drive_gains_cmd(
     prior = gain_prior(cfg.get("estimation", {}), robot.n)
     progress("identifying the Coulomb transitions on the unloaded run ...")
     trans = early_transition(base, [su], cfg.get("estimation", {}), prior)
-    progress("solving the drive-gain problem (OLS, TLS, SDP) ...")
+    progress(
+        "solving the drive-gain problem (OLS, TLS, SDP"
+        + (", output error" if method == "oe" else "")
+        + ") ..."
+    )
     res = estimate_drive_gains(
         robot,
         base,
@@ -199,13 +203,13 @@ def drive_gains_cmd(
         return
     click.echo(
         f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'source':>7} {'OLS':>8} {'TLS':>8}"
-        f" {'signal':>7}"
+        f" {'SDP':>8} {'signal':>7}"
     )
     for j in range(robot.n):
         click.echo(
             f"{j + 1:>5} {res.gains[j]:10.4f} {res.std[j]:8.4f} {res.source[j]:>7}"
             f" {res.methods['ols'][j]:8.4f} {res.methods['tls'][j]:8.4f}"
-            f" {res.signal_ratio[j]:7.2f}"
+            f" {res.methods['sdp'][j]:8.4f} {res.signal_ratio[j]:7.2f}"
         )
     click.echo(f"wrote {output}")
 

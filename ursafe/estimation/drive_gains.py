@@ -398,21 +398,26 @@ def _solve(
     for j, kv in fixed.items():  # exactly, not to the solver's tolerance
         k_sdp[j] = kv
     # output error, started from the SDP: the current is the noisy side (see _output_error)
-    x_sdp = np.concatenate(
-        [K_map @ np.asarray(p.value), np.asarray(pl.value)[np.flatnonzero(unknown)], k_sdp]
-        + ([np.asarray(fsv.value)] if n_s else [])
-    )
-    row_joint = np.concatenate(
-        [np.repeat(np.arange(n), unloaded.q.shape[0]), np.repeat(np.arange(n), loaded.q.shape[0])]
-    )
-    k_oe, std_oe = _output_error(A_full, rhs_full, k0, row_joint, fixed, x_sdp, clusters)
-    oe_failed = method == "oe" and not np.all(np.isfinite(k_oe))
-    if method == "oe" and not oe_failed:
-        std = std_oe
-    chosen = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls, "oe": k_oe}[method]
-    if oe_failed:  # said in the warnings; a prior's second solve usually succeeds
-        chosen = k_sdp
-    if method in ("sdp", "oe"):
+    methods = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}
+    oe_failed = False
+    if method == "oe":
+        x_sdp = np.concatenate(
+            [K_map @ np.asarray(p.value), np.asarray(pl.value)[np.flatnonzero(unknown)], k_sdp]
+            + ([np.asarray(fsv.value)] if n_s else [])
+        )
+        nu, nl = unloaded.q.shape[0], loaded.q.shape[0]
+        row_joint = np.concatenate([np.repeat(np.arange(n), nu), np.repeat(np.arange(n), nl)])
+        k_oe, std_oe, std_oe_iid = _output_error(
+            A_full, rhs_full, k0, row_joint, fixed, x_sdp, clusters
+        )
+        oe_failed = not np.all(np.isfinite(k_oe))
+        if oe_failed:  # said in the warnings; the SDP's gains are the result
+            method = "sdp"
+        else:
+            methods["oe"] = k_oe
+            std, std_iid = std_oe, std_oe_iid
+    chosen = methods[method]
+    if method in ("sdp", "oe"):  # the output error keeps the SDP's base parameters
         pi_b = K_map @ np.asarray(p.value)
         pay_full = np.asarray(pl.value)
     else:
@@ -420,7 +425,6 @@ def _solve(
         pi_b = xx[:nb]
         pay_full = p_known.copy()
         pay_full[np.flatnonzero(unknown)] = xx[nb : nb + ku]
-    methods = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls, "oe": k_oe}
     ratio = _signal_ratio(rhs_full, res, unloaded.q.shape[0], loaded.q.shape[0], n)
     return DriveGainResult(
         gains=chosen,
@@ -434,9 +438,12 @@ def _solve(
         std_iid=std_iid,
         signal_ratio=ratio,
         fixed=fixed,
-        warnings=_warnings(methods, ratio, std, fixed)
+        warnings=_warnings(methods, ratio, std, fixed, method)
         + (
-            ["the drive-gain output-error fit left the positive gains: the SDP's gains"]
+            [
+                "the drive-gain output-error fit did not converge to positive gains:"
+                " the SDP's gains are used (method sdp)"
+            ]
             if oe_failed
             else []
         ),
@@ -451,7 +458,7 @@ def _output_error(
     fixed: dict[int, float],
     x0: np.ndarray,
     clusters: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Drive gains by output error: the measured current is the noisy side.
 
     Eq. (10) written per row as ``K_j I = y(theta) = A_theta theta - rhs`` puts the
@@ -463,10 +470,10 @@ def _output_error(
     ``w_j (I - g_j y_j(theta))`` is minimised over ``g`` and ``theta`` by
     Levenberg-Marquardt from ``x0`` (the SDP's solution); ``w_j`` is 1 / RMS of joint
     j's residual at ``x0``; ``row_joint`` is the joint of every row of ``A``. Fixed
-    gains stay fixed. Returns the gains and their
-    cluster-robust standard deviations (delta method from ``g``), NaN when the fit
-    leaves the positive gains. It has no physical consistency constraints; the base
-    parameters stay the SDP's.
+    gains stay fixed. Returns the gains, their cluster-robust and their iid standard
+    deviations (delta method from ``g``), NaN when the fit does not converge to
+    positive gains. It has no physical consistency constraints; the base parameters
+    stay the SDP's.
     """
     import scipy.optimize
 
@@ -513,7 +520,7 @@ def _output_error(
     sol = scipy.optimize.least_squares(fun, v0, jac=jac, method="lm", x_scale="jac")
     g = unpack(sol.x)
     if not (sol.success and np.all(np.isfinite(g)) and np.all(g > 0)):
-        return np.full(n, np.nan), np.full(n, np.nan)
+        return np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
     k = 1.0 / g
     for j, kv in fixed.items():
         k[j] = kv
@@ -522,9 +529,12 @@ def _output_error(
     Js = J / sc
     JtJi = np.linalg.pinv(Js.T @ Js) / np.outer(sc, sc)
     std_g = _cluster_std(J, sol.fun, JtJi, clusters)[:nf]
-    std = np.zeros(n)
+    sigma2 = float(sol.fun @ sol.fun) / max(J.shape[0] - J.shape[1], 1)
+    std_g_iid = np.sqrt(np.maximum(np.diag(JtJi), 0.0) * sigma2)[:nf]
+    std, std_iid = np.zeros(n), np.zeros(n)
     std[free] = std_g * k[free] ** 2  # |dK/dg| = 1/g^2 = K^2
-    return k, std
+    std_iid[free] = std_g_iid * k[free] ** 2
+    return k, std, std_iid
 
 
 #: the variants :func:`estimate_drive_gains` computes (``method`` picks the returned one)
@@ -639,22 +649,28 @@ def _signal_ratio(rhs: np.ndarray, res: np.ndarray, Nu: int, Nl: int, n: int) ->
 
 
 def _warnings(
-    methods: dict[str, np.ndarray], ratio: np.ndarray, std: np.ndarray, fixed: dict[int, float]
+    methods: dict[str, np.ndarray],
+    ratio: np.ndarray,
+    std: np.ndarray,
+    fixed: dict[int, float],
+    method: str = "sdp",
 ) -> list[str]:
     """One message per poorly determined gain (TLS, unconstrained, is shown, not judged).
 
-    Poorly determined: OLS and SDP differ by more than MAX_METHOD_SPREAD, or the
-    payload signal ratio is below MIN_SIGNAL_RATIO and the robust relative standard
-    deviation above MAX_REL_STD (a joint the known mass does not act on can still be
-    pinned by the joints it shares parameters with; then its std is small).
+    Poorly determined: OLS and SDP differ by more than MAX_METHOD_SPREAD (with the
+    output error the returned gain and the SDP's too), or the payload signal ratio is
+    below MIN_SIGNAL_RATIO and the robust relative standard deviation (of the returned
+    ``method``'s gain) above MAX_REL_STD (a joint the known mass does not act on can
+    still be pinned by the joints it shares parameters with; then its std is small).
     """
     out = []
     for j in range(ratio.shape[0]):
         if j in fixed:
             continue
         k_ols, k_tls, k_sdp = (float(methods[m][j]) for m in ("ols", "tls", "sdp"))
+        k = float(methods[method][j])
         spread = abs(k_ols - k_sdp) / max(abs(k_sdp), 1e-12)
-        rel_std = float(std[j]) / max(abs(k_sdp), 1e-12)
+        rel_std = float(std[j]) / max(abs(k), 1e-12)
         why = []
         if ratio[j] < MIN_SIGNAL_RATIO and rel_std > MAX_REL_STD:
             why.append(
@@ -667,11 +683,16 @@ def _warnings(
             why.append(f"relative standard deviation {100 * rel_std:.0f} %")
         if spread > MAX_METHOD_SPREAD:
             why.append(f"OLS and SDP differ by {100 * spread:.0f} %")
+        if method == "oe" and abs(k - k_sdp) / max(abs(k_sdp), 1e-12) > MAX_METHOD_SPREAD:
+            why.append(f"the output error and the SDP differ by {100 * abs(k / k_sdp - 1):.0f} %")
         if why:
+            listed = f"OLS / TLS / SDP: {k_ols:.3g} / {k_tls:.3g} / {k_sdp:.3g}"
+            if method == "oe":
+                listed = f"OLS / TLS / SDP / OE: {k_ols:.3g} / {k_tls:.3g} / {k_sdp:.3g} / {k:.3g}"
             out.append(
                 f"drive gain of joint {j + 1} is poorly determined by this experiment: "
                 + "; ".join(why)
-                + f" (OLS / TLS / SDP: {k_ols:.3g} / {k_tls:.3g} / {k_sdp:.3g}). Use a"
+                + f" ({listed}). Use a"
                 " heavier or more offset payload or a trajectory that moves this joint"
                 f" more, or fix the gain if it is known (--fix-gain {j + 1}=VALUE)"
             )
@@ -692,8 +713,8 @@ def drive_gains_from_config(
     """Step 6a of ``ursafe identify`` with the config's ``[estimation]`` settings.
 
     The Coulomb transitions of the drive-gain problem are chosen on ``transition_runs``
-    (default: the unloaded run; ``ursafe identify`` passes every identification run, so
-    a slow run's reversals resolve them) with the prior's gains
+    (default: the unloaded run; ``ursafe identify`` adds its simulated slow run, whose
+    reversals resolve them) with the prior's gains
     (:func:`~ursafe.estimation.settings.early_transition`), then
     :func:`estimate_drive_gains` (``drive_gain_method``, ``mass_bounds``,
     ``fixed_drive_gains``, ``[estimation.drive_gain_prior]``) on the processed pair;

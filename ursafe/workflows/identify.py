@@ -267,8 +267,16 @@ def run_identify(
     mode, eps = transition_mode(ec)
     progress("  Coulomb transitions for the drive-gain problem")
     dg = drive_gains_from_config(
-        robot, base, sig["unloaded"], sig["loaded"], payload, ec, com, progress, id_sigs
-    )
+        robot,
+        base,
+        sig["unloaded"],
+        sig["loaded"],
+        payload,
+        ec,
+        com,
+        progress,
+        [sig["unloaded"], *([sig["identification-slow"]] if "identification-slow" in sig else [])],
+    )  # the slow run's reversals resolve the transitions; recorded logs: as `drive-gains`
     gd = dg.to_dict()
     gd["payload_com"] = com
     write_json(outdir / "gains.json", gd)

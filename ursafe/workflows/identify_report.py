@@ -14,6 +14,10 @@ if TYPE_CHECKING:
     from ursafe.workflows.identify import IdentifyResult
 
 
+#: how the report names the drive-gain variants (``gains.json`` ``method``)
+METHOD_NAMES = {"oe": "output-error", "sdp": "SDP", "ols": "OLS", "tls": "TLS"}
+
+
 def identify_report(
     res: IdentifyResult, models: dict[str, Any], dg: Any, base: Any, source: str
 ) -> str:
@@ -51,8 +55,9 @@ def identify_report(
         lines.append(md_row(cells))
     lines += [
         "",
-        "K: the SDP estimate combined with the prior (source `data`), the prior (source"
-        " `prior`: the payload does not determine this gain) or the user's value (`fixed`);"
+        f"K: the {METHOD_NAMES.get(dg.method, dg.method)} estimate combined with the prior"
+        " (source `data`), the prior (source `prior`: the payload does not determine this"
+        " gain) or the user's value (`fixed`);"
         " std: posterior standard deviation (data: cluster-robust, 1 s blocks). Signal"
         " ratio: RMS of the payload's known torque (mass and, when stated, centre of mass)"
         " over the RMS residual of the loaded run; below the prior's min_signal_ratio"

@@ -226,32 +226,34 @@ class _Fold:
         a = j * self.ntr
         return self._q(self.Ws[a : a + self.ntr].T @ (v[self.train] * wj[self.train]))
 
+    def prepared(self, j: int, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A column's weighted training rows ``v[train] * w_j`` and its test rows ``u[test]``."""
+        return v[self.train] * self.wtr[j], u[self.test]
+
     def score(self, cols: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> float:
         """Weighted test SSE of the fit with the extra columns.
 
-        ``cols``: ``(joint, fitted column, Q0^T column, column as used for prediction)``.
+        ``cols``: ``(joint, weighted training rows, Q0^T column, test rows as used for
+        prediction)`` (:meth:`prepared`).
         """
         k = len(cols)
         A = np.column_stack([c[2] for c in cols])
         G = np.zeros((k, k))
         b = np.zeros(k)
-        tr = self.train
-        for a, (ja, va, _, _) in enumerate(cols):
-            wa = va[tr] * self.wtr[ja]
+        for a, (ja, wa, _, _) in enumerate(cols):
             b[a] = wa @ self.Tt[ja]
             for c in range(a, k):
-                jc, vc, _, _ = cols[c]
+                jc, wc, _, _ = cols[c]
                 if jc == ja:
-                    G[a, c] = G[c, a] = wa @ (vc[tr] * self.wtr[jc])
+                    G[a, c] = G[c, a] = wa @ wc
         G -= A.T @ A
         b -= A.T @ self.QT
         G[np.diag_indices(k)] += 1e-10 * max(float(np.trace(G)) / k, 1e-300)
         x = np.linalg.solve(G, b)
         beta = scipy.linalg.solve_triangular(self.R, self.QT - A @ x) / self.scale
         pred = (self.W0te @ beta).reshape(self.n, -1)
-        te = self.test
         for (j, _, _, u), xj in zip(cols, x, strict=True):
-            pred[j] += xj * u[te]
+            pred[j] += xj * u
         e = (self.Tte - pred) * self.wte
         return float(np.sum(e * e))
 
@@ -334,16 +336,18 @@ def select_transition(
         fo.wtr = w[:, fold_id != f]
         fold_objs.append(fo)
 
-    proj_cache: dict[tuple[int, Candidate, bool, int], np.ndarray] = {}
+    proj_cache: dict[tuple[int, Candidate, bool, int], tuple[np.ndarray, ...]] = {}
 
     def entry(
         j: int, cand: Candidate, stri: bool, f: int
     ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        v = column(j, cand, stri)
         key = (j, cand, stri, f)
         if key not in proj_cache:
-            proj_cache[key] = fold_objs[f].project(j, v, w[j])
-        return (j, v, proj_cache[key], column(j, cand, stri, use=True))
+            v = column(j, cand, stri)
+            wv, u_te = fold_objs[f].prepared(j, v, column(j, cand, stri, use=True))
+            proj_cache[key] = (wv, fold_objs[f].project(j, v, w[j]), u_te)
+        wv, proj, u_te = proj_cache[key]
+        return (j, wv, proj, u_te)
 
     def score(choice: list[Candidate]) -> float:
         tot = 0.0

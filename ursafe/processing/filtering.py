@@ -15,6 +15,7 @@ settings as JSON (see docs/log-format.md).
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -77,11 +78,20 @@ def lowpass(
             f"{where}: cut-off {cutoff} Hz must lie in (0, {nyq:.3g}) Hz"
             f" for a sampling rate of {fs:.3g} Hz"
         )
-    sos = scipy.signal.butter(order, cutoff / nyq, output="sos")
+    sos = _butter_sos(int(order), float(cutoff / nyq)).copy()  # sosfilt wants it writable
     padlen = 3 * (2 * len(sos) + 1)
     if x.shape[0] <= padlen:
         raise InputError(f"{where}: {x.shape[0]} samples are too few to filter (need > {padlen})")
     return scipy.signal.sosfiltfilt(sos, x, axis=0)
+
+
+@functools.lru_cache(maxsize=64)
+def _butter_sos(order: int, wn: float) -> np.ndarray:
+    """The Butterworth design of :func:`lowpass` (cached: the transition search filters
+    thousands of columns with the same few designs)."""
+    sos = scipy.signal.butter(order, wn, output="sos")
+    sos.setflags(write=False)  # a shared cached array; lowpass passes a copy on
+    return sos
 
 
 def central_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -11,7 +11,6 @@ Skipped (a row saying so) when the real logs are not found (``URSAFE_DATA`` or
 from __future__ import annotations
 
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -41,9 +40,8 @@ def _identify(data: Path, runs: list[str] | None = None) -> tuple[float, float]:
             text = text.replace(one, "identification = [" + ", ".join(f'"{r}"' for r in runs) + "]")
         cfg.write_text(text, encoding="utf-8")
         env = {**os.environ, "URSAFE_DATA": str(data), "PYTHONPATH": str(PROJECT_DIR)}
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         t0 = time.perf_counter()
-        subprocess.run(
+        proc = subprocess.Popen(
             # the output folder apart from the config: identify replaces it as a whole
             [
                 sys.executable,
@@ -56,14 +54,17 @@ def _identify(data: Path, runs: list[str] | None = None) -> tuple[float, float]:
                 str(Path(d) / "out"),
             ],  # fmt: skip
             env=env,
-            check=True,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
+        # wait4: this child's own resource usage (RUSAGE_CHILDREN would be the largest
+        # child of the whole benchmark run so far, e.g. an earlier module's workers)
+        _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
-        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    # ru_maxrss of the children is the largest child so far (kB on Linux)
-    return wall, max(peak, before) / 1024.0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            raise subprocess.CalledProcessError(proc.returncode, proc.args)
+    return wall, usage.ru_maxrss / 1024.0  # kB on Linux
 
 
 def run() -> list[dict]:

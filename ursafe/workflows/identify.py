@@ -45,6 +45,8 @@ if TYPE_CHECKING:
 #: (~1 rad/s^2) resolve nothing sharper than ~0.02 rad/s at 10 Hz, three times slower
 #: (~0.1 rad/s^2) ~0.003 rad/s (docs/identification.md).
 SLOW_RUN = 3.0
+#: the slow run's name among the runs (raw/ and processed/ file names)
+SLOW_RUN_NAME = "identification-slow"
 
 
 @dataclass
@@ -193,7 +195,7 @@ def run_identify(
                 f"{traj_path}: [identify] slow_run needs a Fourier trajectory (set slow_run = 0)"
             )
         if slow_run:  # one period of the slowed copy: the slow reversals of the transition
-            runs["identification-slow"] = (traj.slowed(slow_run), 0.0, 3, 1)
+            runs[SLOW_RUN_NAME] = (traj.slowed(slow_run), 0.0, 3, 1)
         for name, (tr, pm, k, n_per) in runs.items():
             s = settings.replace(seed=settings.seed + k)
             log_paths[name] = outdir / "raw" / f"{name}.h5"
@@ -275,7 +277,7 @@ def run_identify(
         ec,
         com,
         progress,
-        [sig["unloaded"], *([sig["identification-slow"]] if "identification-slow" in sig else [])],
+        [sig["unloaded"], *([sig[SLOW_RUN_NAME]] if SLOW_RUN_NAME in sig else [])],
     )  # the slow run's reversals resolve the transitions; recorded logs: as `drive-gains`
     gd = dg.to_dict()
     gd["payload_com"] = com

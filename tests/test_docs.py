@@ -177,10 +177,13 @@ def test_user_make_targets_write_only_to_out(target: str) -> None:
     if shutil.which("make") is None:
         pytest.skip("no make")
     p = subprocess.run(
-        ["make", "-n", "-C", str(ROOT), target, "DATA=/data", "STAMP=", "OUT=/elsewhere"],
+        ["make", "-s", "--no-print-directory", "-n", "-C", str(ROOT), target,
+         "DATA=/data", "STAMP=", "OUT=/elsewhere"],
         capture_output=True, text=True, timeout=60, check=True,
     )  # fmt: skip
-    cmds = [c for c in p.stdout.splitlines() if "ursafe" in c]
+    # the commands that run the ursafe program (its path is .venv/bin/ursafe), not any
+    # line that merely holds the word: the checkout's own path may contain "ursafe"
+    cmds = [c for c in p.stdout.splitlines() if re.match(r"\S*(^|/)bin/ursafe\s", c)]
     assert cmds, p.stdout
     for c in cmds:
         assert "-o /elsewhere/" in c and "docs/" not in c, c

@@ -132,7 +132,8 @@ def test_detect_good_logs_unchanged_and_covered(env):
     rep = json.loads(r.stdout)
     assert rep["events"] and rep["ground_truth"]["combined"]["missed"] == 0
     cov = rep["coverage"]
-    assert cov["n_samples"] == rep["n_samples"] and cov["fraction"] > 0.99
+    assert cov["n_samples"] == rep["n_samples"] and cov["window_fraction"] > 0.99
+    assert cov["fraction"] == pytest.approx(7 / 8, abs=1e-3)  # of the whole log: 1 s warm-up
     assert cov["n_evaluated"] < cov["n_samples"]  # the warm-up is not evaluated
     assert cov["per_detector"]["momentum"] == cov["n_evaluated"]
     r = run("detect", env["model"], env["check"], "--thresholds", env["th"], "--json")

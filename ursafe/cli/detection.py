@@ -476,10 +476,23 @@ def _summary(report: dict[str, Any]) -> list[str]:
     ]
     cov = report.get("coverage")
     if cov:
+        from ursafe.detection.coverage import format_spans
+
         lines.append(
             f"  evaluated: {cov['n_evaluated']} samples from t = {cov['t_evaluated_from']:.3f} s "
-            f"(after a {cov['warmup']:.3g} s warm-up), {100 * cov['fraction']:.1f} % coverage"
+            f"(after a {cov['warmup']:.3g} s warm-up), {100 * cov['fraction']:.1f} % coverage "
+            f"of the whole log ({100 * cov.get('window_fraction', cov['fraction']):.1f} % after "
+            "the warm-up)"
         )
+        lines.append(f"  not evaluated: {format_spans(cov)}")
+        for lab, f in (cov.get("per_detector_fraction") or {}).items():
+            if f < cov["fraction"]:
+                lines.append(f"  {lab}: {100 * f:.1f} % coverage of the whole log")
+        for c in cov.get("unevaluated_collisions") or []:
+            lines.append(
+                f"  NOT EVALUATED: the labelled collision at t = {c['t_on']:.3f} .. "
+                f"{c['t_off']:.3f} s lies in the {c['reason']} (exit 3)"
+            )
     for lab, d in report["detectors"].items():
         lines.append(f"  {lab}: {d['n_events']} event(s)")
     for e in report["events"]:

@@ -89,7 +89,9 @@ def detect_log(
     Raises
     ------
     CoverageError
-        Nothing evaluated after the warm-up, or coverage below ``min_coverage``.
+        No detector of the file can run on the log, nothing evaluated after the
+        warm-up, or window coverage below ``min_coverage``. (A labelled collision in a
+        span not evaluated is no error: the report's ``exit_code`` is 3.)
     """
     st = settings if settings is not None else DetectionSettings()
     merge_gap, warmup, tolerance = st.merge_gap, st.warmup, st.tolerance
@@ -157,7 +159,14 @@ def detect_log(
         est = {lab: more[lab] if lab in more else estimates[lab] for lab in observers}
     if has_target and BASELINE_NAME not in est and baseline_label is None:
         est[BASELINE_NAME] = ur_baseline(log.current_target, log.current, gains)
-    cov = log_coverage(log, {lab: est[lab] for lab in observers}, warmup, st.max_gap_samples)
+    not_run = {  # coverage: the file's detectors that cannot run on this log, and why
+        lab: "the Eq. 38 baseline needs target currents (current_target); the log has none"
+        for lab, th in dets.items()
+        if lab not in observers and th.params.get("observer") == BASELINE_NAME and not has_target
+    }
+    cov = log_coverage(
+        log, {lab: est[lab] for lab in observers}, warmup, st.max_gap_samples, not_run
+    )
     if require_covered:
         require_coverage(cov, log_name, st.min_coverage)
     warnings.extend(cov.warnings(log_name))

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from ursafe.detection.coverage import Coverage
+from ursafe.detection.coverage import Coverage, coverage_exit_code
 from ursafe.detection.events import Event
 from ursafe.errors import EXIT_COLLISION, EXIT_OK
 
@@ -71,14 +71,15 @@ class DetectionReport:
 
     @property
     def exit_code(self) -> int:
-        """1 if any detector found a collision, else 0 (:mod:`ursafe.errors`); a failed
-        log's own code."""
+        """1 if any detector found a collision, else 0 (:mod:`ursafe.errors`); 3 (not
+        evaluated) when a labelled collision lies in a span that was not evaluated
+        (:func:`~ursafe.detection.coverage.coverage_exit_code`); a failed log's own code."""
         if self.error_code is not None:
             return self.error_code
         found = bool(self.events) or any(self.combo_events.values())
         base = self.baseline or {}
         found = found or bool(base.get("thresholded") and base.get("events"))
-        return EXIT_COLLISION if found else EXIT_OK
+        return coverage_exit_code(self.coverage, EXIT_COLLISION if found else EXIT_OK)
 
     def to_dict(self) -> dict[str, Any]:
         """The report as JSON-able dict (``ursafe detect --json``)."""

@@ -141,7 +141,8 @@ def _one_line(exc: BaseException) -> str:
 def report_exit_code(report: dict[str, Any]) -> int:
     """Exit code of one evaluated log's report, as ``ursafe detect`` exits: the report's
     own ``exit_code`` if it states one, else 1 when any thresholded detector (one of the
-    file's, a dual detector, the thresholded baseline) has an event, else 0."""
+    file's, a dual detector, the thresholded baseline) has an event, else 0; 3 when a
+    labelled collision lies in a span not evaluated (its coverage says so)."""
     code = report.get("exit_code")
     if isinstance(code, int) and not isinstance(code, bool):
         return code
@@ -150,7 +151,9 @@ def report_exit_code(report: dict[str, Any]) -> int:
     )
     base = report.get("baseline") or {}
     found = found or bool(base.get("thresholded") and base.get("events"))
-    return EXIT_COLLISION if found else EXIT_OK
+    from ursafe.detection.coverage import coverage_exit_code
+
+    return coverage_exit_code(report.get("coverage"), EXIT_COLLISION if found else EXIT_OK)
 
 
 # --------------------------------------------------------------------------- worker caches

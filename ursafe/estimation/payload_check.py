@@ -1,0 +1,629 @@
+"""The payload on the flange, estimated from a short motion and checked against its declaration.
+
+A wrong payload setting (mass or centre of mass on the pendant) is the commonest cause
+of false protective stops: every model-based observer then sees the payload's missing
+gravity and inertia as an external torque. With the identified model of the unloaded
+robot (``model.json``) a log of any motion with the payload on gives the payload's ten
+inertial parameters by linear least squares: the payload adds to the last link only
+(paper Eq. 3), so
+
+.. math:: \\tau_m - \\hat\\tau_0(q, \\dot q, \\ddot q) = Y_6(q, \\dot q, \\ddot q)\\,
+          \\Delta\\pi_6 + e
+
+with :math:`\\tau_m = K i` the measured torque (drive gains of the model),
+:math:`\\hat\\tau_0` the model's own prediction (rigid body and friction, filtered like
+the current as in the validation) and :math:`Y_6` the ten rigid-body columns of the
+last link in the generated regressor (:meth:`ursafe.model.Robot.regressor_T`):
+:math:`\\Delta\\pi_6 = [I_{xx}\\,I_{xy}\\,I_{xz}\\,I_{yy}\\,I_{yz}\\,I_{zz}\\;h_x\\,h_y\\,h_z\\;m]`
+in the last link's frame, the inertia about the link origin.
+
+The fit is weighted per joint (1 / RMS residual of a first fit). Standard deviations are
+cluster-robust (a sandwich over time blocks of ``block`` seconds, all joints of a block
+in one cluster): the residual of 10 Hz-filtered signals is correlated over tens of
+samples, and the textbook :math:`\\sigma^2 (A^TA)^{-1}` would understate the uncertainty
+several times. The centre of mass :math:`c = h / m` (tool0 frame) and the inertia about
+it, :math:`I_c = I_o - (|h|^2 1 - h h^T) / m`, get theirs by first-order error
+propagation. An inertia element counts as identified when its standard deviation is
+below ``inertia_rel_std`` of the payload's mean principal moment (a third of the trace of
+the estimated :math:`I_c`); a short motion rarely excites the inertia of a compact
+payload (a 5 kg sphere of 5 cm radius has 0.005 kg m^2), and then the result says it is
+not identifiable instead of printing a number.
+If the ten columns are rank-deficient together (the motion does not excite the
+inertia at all) the payload is fitted as a point mass (mass and first moment, the
+inertia about the centre of mass zero); if the mass and first moment are not
+determined either, it is an :class:`~ursafe.errors.ExcitationError` (exit 4).
+
+The comparison with the declared payload (the log's ``payload_mass`` / ``payload_com``
+attributes or the caller's values) judges each of mass and centre of mass twice: is the
+difference *significant* (more than ``z`` standard deviations of the estimate) and is
+it *material* (more than the tolerance, ``mass_tol`` kg or ``mass_rel_tol`` of the
+declared mass, ``com_tol`` m)? The verdict is ``"wrong"`` when one is both,
+``"consistent"`` when neither is wrong and the estimate is precise enough to have seen a
+material error (``z`` standard deviations within the tolerance), else
+``"inconclusive"``; ``"not declared"`` when there is nothing to compare with. The
+standard deviations hold the noise, not a model error: the tolerance is what keeps a
+precise estimate with a small model bias from calling a right setting wrong.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import ExcitationError, InputError
+from ursafe.model.payload import Payload, log_payload
+from ursafe.model.symbolic import PARAMS_PER_LINK
+
+__all__ = [
+    "PARAM_NAMES",
+    "PayloadCheck",
+    "PayloadCheckSettings",
+    "check_payload",
+    "declared_payload",
+    "payload_from_params",
+]
+
+#: the last link's ten rigid-body parameters (paper Eq. 3 order), last link frame
+PARAM_NAMES = ["Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz", "hx", "hy", "hz", "m"]
+#: the inertia elements about the centre of mass, as reported (tool0 axes)
+INERTIA_NAMES = ["Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"]
+_INERTIA_IDX = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+
+VERDICTS = ("consistent", "wrong", "inconclusive", "not declared")
+
+
+@dataclass(frozen=True)
+class PayloadCheckSettings:
+    """Tolerances and statistics of :func:`check_payload`.
+
+    Attributes
+    ----------
+    z : float
+        A difference is significant beyond ``z`` standard deviations of the estimate.
+    mass_tol : float
+        Material mass difference [kg] (at least; see ``mass_rel_tol``).
+    mass_rel_tol : float
+        ... or this fraction of the declared mass, whichever is larger.
+    com_tol : float
+        Material distance of the centre of mass [m].
+    inertia_rel_std : float
+        An inertia element about the centre of mass is reported as identified when its
+        standard deviation is below this fraction of the mean principal moment.
+    block : float
+        Cluster length of the robust standard deviations [s] (shortened for short logs
+        so that there are at least 20 clusters, never below 0.25 s).
+    min_duration : float
+        Shortest processed motion accepted [s].
+    """
+
+    z: float = 3.0
+    mass_tol: float = 0.1
+    mass_rel_tol: float = 0.05
+    com_tol: float = 0.01
+    inertia_rel_std: float = 0.1
+    block: float = 1.0
+    min_duration: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("z", "mass_tol", "com_tol", "inertia_rel_std", "block", "min_duration"):
+            v = float(getattr(self, name))
+            if not np.isfinite(v) or v <= 0:
+                raise InputError(f"payload check: {name} must be > 0, got {v}")
+        if not 0 <= self.mass_rel_tol < 1:
+            raise InputError(f"payload check: mass_rel_tol must be in [0, 1), got {self.mass_rel_tol}")
+
+
+@dataclass
+class PayloadCheck:
+    """The estimated payload, its standard deviations, the comparison and diagnostics.
+
+    ``com`` and ``com_std`` are in the tool0 frame [m] (None when the estimated mass is
+    not significantly above zero: no centre of mass to speak of); ``inertia`` is about
+    the centre of mass in tool0 axes [kg m^2], ``inertia_identified`` per element of
+    :data:`INERTIA_NAMES` (``Ixx Iyy Izz Ixy Ixz Iyz``); ``params`` / ``params_std`` the
+    ten parameters of :data:`PARAM_NAMES` in the last link's frame.
+    """
+
+    where: str
+    mass: float
+    mass_std: float
+    com: np.ndarray | None
+    com_std: np.ndarray | None
+    com_cov: np.ndarray | None
+    inertia: np.ndarray | None
+    inertia_std: np.ndarray | None
+    inertia_identified: list[bool]
+    params: np.ndarray
+    params_std: np.ndarray
+    fit: str  # "full" (ten parameters) or "point mass" (inertia about the CoM zero)
+    declared: Payload | None
+    declared_com_known: bool
+    declared_source: str
+    verdict: str
+    reasons: list[str] = field(default_factory=list)
+    comparison: dict[str, Any] = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def estimate(self) -> Payload:
+        """The estimate as a :class:`~ursafe.model.payload.Payload` (identified inertia only
+        when every element is; a non-positive mass is no payload)."""
+        if self.mass <= 0 or self.com is None:
+            return Payload(source="estimate")
+        inertia = self.inertia if all(self.inertia_identified) else None
+        return Payload(self.mass, tuple(self.com), inertia, "estimate")
+
+    def to_dict(self) -> dict[str, Any]:
+        inertia = None
+        if self.inertia is not None and self.inertia_std is not None:
+            inertia = {
+                name: {
+                    "value": float(self.inertia[i, j]),
+                    "std": float(self.inertia_std[k]),
+                    "identified": bool(self.inertia_identified[k]),
+                }
+                for k, (name, (i, j)) in enumerate(zip(INERTIA_NAMES, _INERTIA_IDX, strict=True))
+            }
+        return {
+            "log": self.where,
+            "estimate": {
+                "mass": self.mass,
+                "mass_std": self.mass_std,
+                "com": None if self.com is None else self.com.tolist(),
+                "com_std": None if self.com_std is None else self.com_std.tolist(),
+                "inertia": inertia,
+                "inertia_frame": "about the centre of mass, tool0 axes",
+                "fit": self.fit,
+                "params": dict(zip(PARAM_NAMES, self.params.tolist(), strict=True)),
+                "params_std": dict(zip(PARAM_NAMES, self.params_std.tolist(), strict=True)),
+                "params_frame": "last link, inertia about its origin (paper Eq. 3)",
+            },
+            "declared": None
+            if self.declared is None
+            else {
+                "mass": self.declared.mass,
+                "com": list(self.declared.com) if self.declared_com_known else None,
+                "source": self.declared_source,
+            },
+            "verdict": self.verdict,
+            "reasons": list(self.reasons),
+            "comparison": self.comparison,
+            "diagnostics": self.diagnostics,
+            "notes": list(self.notes),
+        }
+
+
+# --------------------------------------------------------------------------- declaration
+
+
+def declared_payload(
+    log: Any,
+    where: str = "log",
+    mass: float | None = None,
+    com: Any = None,
+    log_declares: bool = True,
+) -> tuple[Payload | None, bool, str]:
+    """The payload to compare with: ``(payload or None, com known, source)``.
+
+    ``mass`` / ``com`` (e.g. ``--declared-mass`` / ``--declared-com``) override what the
+    log declares (its ``payload_mass`` and ``payload_com`` attributes, read by
+    :func:`ursafe.model.payload.log_payload`). ``log_declares`` False (a CSV log, which
+    records no payload) leaves only the given values. A log with ``payload_mass`` 0
+    declares "no payload"; a mass without a centre of mass is compared on its mass.
+    """
+    from_log = log_payload(log, where) if log_declares else None
+    log_com = None
+    if from_log is not None and (getattr(log, "attrs", None) or {}).get("payload_com") is not None:
+        log_com = from_log.com
+    if mass is None and from_log is None:
+        if com is not None:
+            raise InputError(f"{where}: --declared-com without a declared mass (--declared-mass)")
+        return None, False, "none"
+    m = float(mass) if mass is not None else float(from_log.mass)  # type: ignore[union-attr]
+    c = com if com is not None else log_com
+    source = "given" if mass is not None or com is not None else "log"
+    if mass is not None and com is None and log_com is not None:
+        source = "given (mass), log (centre of mass)"
+    if mass is None and com is not None:
+        source = "log (mass), given (centre of mass)"
+    com_known = c is not None
+    try:
+        p = Payload(m, tuple(c) if com_known else (0.0, 0.0, 0.0), None, source)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: declared payload: {exc}") from None
+    return p, com_known, source
+
+
+# --------------------------------------------------------------------------- conversion
+
+
+def _tool(robot: Any) -> tuple[np.ndarray, np.ndarray]:
+    chain = getattr(robot, "chain", None)
+    R = getattr(chain, "tool_R", None)
+    p = getattr(chain, "tool_p", None)
+    return (
+        np.eye(3) if R is None else np.asarray(R, dtype=float),
+        np.zeros(3) if p is None else np.asarray(p, dtype=float),
+    )
+
+
+def payload_from_params(
+    x: np.ndarray, tool_R: np.ndarray | None = None, tool_p: np.ndarray | None = None
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Ten last-link parameters -> (mass, centre of mass in tool0, inertia about it in
+    tool0 axes): the inverse of :func:`ursafe.model.payload_params` (mass > 0)."""
+    x = np.asarray(x, dtype=float)
+    R = np.eye(3) if tool_R is None else np.asarray(tool_R, dtype=float)
+    p = np.zeros(3) if tool_p is None else np.asarray(tool_p, dtype=float)
+    m = float(x[9])
+    h = x[6:9]
+    c_link = h / m
+    Io = np.array([[x[0], x[1], x[2]], [x[1], x[3], x[4]], [x[2], x[4], x[5]]])
+    Ic = Io - m * (c_link @ c_link * np.eye(3) - np.outer(c_link, c_link))
+    return m, R.T @ (c_link - p), R.T @ Ic @ R
+
+
+def _jacobian(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
+    """Central-difference Jacobian of ``f`` at ``x``."""
+    f0 = np.asarray(f(x))
+    J = np.empty((f0.size, x.size))
+    for k in range(x.size):
+        step = 1e-6 * max(1.0, abs(x[k]))
+        e = np.zeros_like(x)
+        e[k] = step
+        J[:, k] = (np.asarray(f(x + e)) - np.asarray(f(x - e))).ravel() / (2 * step)
+    return J
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def _robust_cov(A: np.ndarray, res: np.ndarray, cid: np.ndarray) -> np.ndarray:
+    """Cluster-robust (sandwich) covariance of the least-squares solution of ``A x = y``:
+    :math:`(A^TA)^{-1}(\\sum_c A_c^T r_c r_c^T A_c)(A^TA)^{-1}` with the small-sample
+    factor :math:`\\frac{G}{G-1}\\frac{m-1}{m-p}` (G clusters, m rows, p unknowns)."""
+    m, k = A.shape
+    G = int(cid.max()) + 1
+    XtXi = np.linalg.pinv(A.T @ A)
+    S = np.zeros((G, k))
+    np.add.at(S, cid, A * res[:, None])
+    meat = S.T @ S
+    cov = XtXi @ meat @ XtXi * (G / max(G - 1, 1)) * ((m - 1) / max(m - k, 1))
+    iid = XtXi * float(res @ res) / max(m - k, 1)
+    # never below the iid estimate (a handful of clusters can understate it)
+    d = np.sqrt(np.maximum(np.diag(iid), 0) / np.maximum(np.diag(cov), 1e-300))
+    scale = np.maximum(d, 1.0)
+    return cov * np.outer(scale, scale)
+
+
+def _scaled_cond(A: np.ndarray) -> float:
+    norms = np.linalg.norm(A, axis=0)
+    if np.any(norms <= 0):
+        return float("inf")
+    s = np.linalg.svd(A / norms, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+
+
+#: column-scaled condition number beyond which a set of columns counts as rank-deficient
+MAX_COND = 1e6
+
+
+# --------------------------------------------------------------------------- the check
+
+
+def _signals(model: Any, log: Any, where: str, processing: dict[str, Any] | None, say: Any):
+    from ursafe.processing.filtering import ProcessingConfig, process, signals
+
+    if "qdd" in getattr(log, "extras", {}):
+        return signals(log, where)
+    pr = (model.provenance or {}).get("processing")
+    if isinstance(pr, dict):
+        src = "the [processing] settings the model was identified with"
+    else:
+        pr, src = dict(processing or {}), "the [processing] settings of the config"
+    known = set(ProcessingConfig.__dataclass_fields__)
+    cfg = ProcessingConfig.from_dict({k: v for k, v in pr.items() if k in known})
+    if say is not None:
+        say(f"{where}: a raw log, processed here with {src} (as `ursafe process` would)")
+    return signals(process(log, cfg, where=where), where)
+
+
+def check_payload(
+    model: Any,
+    log: Any,
+    where: str = "log",
+    declared: Payload | None = None,
+    declared_com_known: bool = True,
+    declared_source: str = "given",
+    settings: PayloadCheckSettings | None = None,
+    processing: dict[str, Any] | None = None,
+    say: Callable[[str], None] | None = None,
+    robot: Any = None,
+) -> PayloadCheck:
+    """Estimate the payload of ``log`` with the unloaded ``model`` and compare it.
+
+    Parameters
+    ----------
+    model : IdentifiedModel
+        The identified model of the robot *without* payload (``model.json``).
+    log : Log
+        A raw or processed log of a motion with the payload on (a raw one is processed
+        with the model's processing settings, else with ``processing``).
+    where : str
+        Name of the log for messages.
+    declared : Payload or None
+        The payload to compare with (:func:`declared_payload`); None: no comparison.
+    declared_com_known : bool
+        False when only the declared mass is known (the centre of mass is not compared).
+    settings : PayloadCheckSettings
+        Tolerances and statistics.
+    processing : dict
+        ``[processing]`` settings for a raw log when the model records none.
+    say : callable
+        Told, in one line, when the log is processed here.
+    robot : Robot
+        The model's robot (default ``model.robot()``).
+
+    Raises
+    ------
+    InputError
+        A log of another robot, a log that is too short.
+    ExcitationError
+        A log without motion, or a motion that does not determine the mass and centre
+        of mass (the last link's columns rank-deficient).
+    """
+    from ursafe.estimation.estimate import measured_torque
+    from ursafe.model.friction import predict_torque
+
+    st = settings or PayloadCheckSettings()
+    model.check_log_robot(log, where)
+    qd_raw = np.asarray(log.qd, dtype=float)
+    rest = 0.02
+    if qd_raw.size == 0 or float(np.max(np.abs(qd_raw))) <= rest:
+        vmax = float(np.max(np.abs(qd_raw))) if qd_raw.size else 0.0
+        raise ExcitationError(
+            f"{where}: the robot does not move (max |qd| = {vmax:.3g} rad/s): estimating a "
+            "payload needs a motion with it (e.g. the validation trajectory)"
+        )
+    robot = robot if robot is not None else model.robot()
+    sig = _signals(model, log, where, processing, say)
+    t = np.asarray(sig.t, dtype=float)
+    N = t.size
+    duration = float(t[-1] - t[0]) if N else 0.0
+    if duration < st.min_duration:
+        raise InputError(
+            f"{where}: {duration:.2f} s of motion after processing; the payload estimate needs "
+            f"at least {st.min_duration:g} s"
+        )
+    n = int(robot.n)
+    tau = measured_torque(sig, model.drive_gains)
+    vf = sig.coulomb_velocity() if sig.current_filter is not None else None
+    tau0 = sig.filtered_like_current(
+        predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd, qd_friction=vf)
+    )
+    r = np.asarray(tau - tau0, dtype=float)  # (N, n): what the payload (and noise) explain
+    b = PARAMS_PER_LINK * (n - 1)
+    Yt = robot.regressor_T(sig.q, sig.qd, sig.qdd)[b : b + 10]  # (10, n, N)
+    # the regressor through the current's low-pass, like the prediction (linear: exact)
+    Y = np.stack([sig.filtered_like_current(Yt[k].T) for k in range(10)], axis=-1)  # (N, n, 10)
+    A_all = Y.transpose(1, 0, 2).reshape(n * N, 10)  # rows joint-major
+    y = r.T.ravel()
+    block = min(st.block, max(0.25, duration / 20.0))
+    ids = np.floor((t - t[0]) / block).astype(int)
+    _, ids = np.unique(ids, return_inverse=True)
+    cid = np.tile(ids, n)
+    cond_all = _scaled_cond(A_all)
+    cond_mh = _scaled_cond(A_all[:, 6:])
+    if not np.isfinite(cond_mh) or cond_mh > MAX_COND:
+        raise ExcitationError(
+            f"{where}: the motion does not determine the payload's mass and centre of mass "
+            f"(the last link's regressor is rank-deficient, cond {cond_mh:.3g}); use a motion "
+            "of the shoulder and wrist joints (e.g. the validation trajectory)"
+        )
+    notes: list[str] = []
+    tool_R, tool_p = _tool(robot)
+
+    def solve(A: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x1, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        e1 = (rhs - A @ x1).reshape(n, N)
+        sd = np.sqrt(np.mean(e1**2, axis=1))
+        w = np.repeat(1.0 / np.maximum(sd, 1e-9 * max(float(sd.max()), 1e-300)), N)
+        Aw, yw = A * w[:, None], rhs * w
+        x, *_ = np.linalg.lstsq(Aw, yw, rcond=None)
+        cov = _robust_cov(Aw, yw - Aw @ x, cid)
+        return x, cov, w
+
+    if cond_all <= MAX_COND:
+        fit = "full"
+        x, cov, w = solve(A_all, y)
+    else:
+        # the inertia columns are not excited: a point mass (inertia about the CoM zero),
+        # its inertia about the link origin m S(c)^T S(c) moved to the known side
+        fit = "point mass"
+        notes.append(
+            f"the motion does not excite the payload's inertia (cond {cond_all:.3g} of the ten"
+            " columns): fitted as a point mass"
+        )
+        xm = np.zeros(4)
+        for _ in range(8):
+            m_, h_ = xm[3], xm[:3]
+            Io = (h_ @ h_ * np.eye(3) - np.outer(h_, h_)) / m_ if abs(m_) > 1e-6 else np.zeros((3, 3))
+            io = np.array([Io[0, 0], Io[0, 1], Io[0, 2], Io[1, 1], Io[1, 2], Io[2, 2]])
+            x4, cov4, w = solve(A_all[:, 6:], y - A_all[:, :6] @ io)
+            if np.allclose(x4, xm, rtol=1e-10, atol=1e-12):
+                xm = x4
+                break
+            xm = x4
+        x = np.concatenate([io, xm])
+        cov = np.zeros((10, 10))
+        cov[6:, 6:] = cov4
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    m_hat, m_std = float(x[9]), float(std[9])
+    com = com_std = com_cov = inertia = inertia_std = None
+    identified = [False] * 6
+    if m_hat > max(st.z * m_std, 1e-3):
+
+        def conv(v: np.ndarray) -> np.ndarray:
+            _, c, Ic = payload_from_params(v, tool_R, tool_p)
+            return np.concatenate([c, [Ic[i, j] for i, j in _INERTIA_IDX]])
+
+        _, c_, Ic_ = payload_from_params(x, tool_R, tool_p)
+        J = _jacobian(conv, x)
+        C = J @ cov @ J.T
+        com, com_cov = c_, C[:3, :3]
+        com_std = np.sqrt(np.maximum(np.diag(com_cov), 0.0))
+        inertia = Ic_
+        if fit == "full":
+            inertia_std = np.sqrt(np.maximum(np.diag(C)[3:], 0.0))
+            scale = float(np.trace(Ic_)) / 3.0
+            identified = [bool(scale > 0 and s < st.inertia_rel_std * scale) for s in inertia_std]
+        else:
+            inertia_std = np.full(6, np.inf)
+        if not all(identified):
+            names = [nm for nm, ok in zip(INERTIA_NAMES, identified, strict=True) if not ok]
+            notes.append(
+                "inertia about the centre of mass not identifiable from this motion"
+                f" ({', '.join(names)}: std above {100 * st.inertia_rel_std:g} % of the mean"
+                " principal moment)"
+            )
+    else:
+        notes.append(
+            f"estimated mass {m_hat:.3g} kg is not significantly above zero (std {m_std:.2g} kg):"
+            " no payload detected, no centre of mass"
+        )
+    # diagnostics: residual RMS per joint unloaded, with the estimate, with the declared one
+    fitted = (A_all @ x).reshape(n, N)
+    rms0 = np.sqrt(np.mean(r**2, axis=0))
+    rms_est = np.sqrt(np.mean((r.T - fitted) ** 2, axis=1))
+    diag: dict[str, Any] = {
+        "samples": int(N),
+        "duration": duration,
+        "cluster_block_s": block,
+        "cond": cond_all,
+        "cond_mass_com": cond_mh,
+        "rms_unloaded_model": rms0.tolist(),
+        "rms_estimated_payload": rms_est.tolist(),
+        "payload_signal_ratio": (
+            np.sqrt(np.mean(fitted**2, axis=1)) / np.maximum(rms_est, 1e-12)
+        ).tolist(),
+        "param_rel_std": (std / np.maximum(np.abs(x), 1e-12)).tolist(),
+    }
+    verdict, reasons, comp = "not declared", [], {}
+    if declared is not None:
+        pdecl = declared.params(tool_R, tool_p)
+        if not declared_com_known:  # only the mass: the declared CoM at the estimate's
+            pdecl = (
+                Payload(declared.mass, tuple(com), None).params(tool_R, tool_p)
+                if com is not None
+                else pdecl
+            )
+        rms_decl = np.sqrt(np.mean((r.T - (A_all @ pdecl).reshape(n, N)) ** 2, axis=1))
+        diag["rms_declared_payload"] = rms_decl.tolist()
+        verdict, reasons, comp = _compare(
+            st, declared, declared_com_known, m_hat, m_std, com, com_cov
+        )
+    return PayloadCheck(
+        where=where,
+        mass=m_hat,
+        mass_std=m_std,
+        com=com,
+        com_std=com_std,
+        com_cov=com_cov,
+        inertia=inertia,
+        inertia_std=inertia_std,
+        inertia_identified=identified,
+        params=x,
+        params_std=std,
+        fit=fit,
+        declared=declared,
+        declared_com_known=declared_com_known,
+        declared_source=declared_source if declared is not None else "none",
+        verdict=verdict,
+        reasons=reasons,
+        comparison=comp,
+        diagnostics=diag,
+        notes=notes,
+    )
+
+
+def _compare(
+    st: PayloadCheckSettings,
+    declared: Payload,
+    com_known: bool,
+    m_hat: float,
+    m_std: float,
+    com: np.ndarray | None,
+    com_cov: np.ndarray | None,
+) -> tuple[str, list[str], dict[str, Any]]:
+    """Verdict, its reasons and the numbers of the comparison (module docstring)."""
+    wrong: list[str] = []
+    unresolved: list[str] = []
+    skipped: list[str] = []
+    comp: dict[str, Any] = {}
+    dm = m_hat - declared.mass
+    tol_m = max(st.mass_tol, st.mass_rel_tol * declared.mass)
+    z_m = abs(dm) / m_std if m_std > 0 else float("inf")
+    comp["mass"] = {
+        "difference": dm,
+        "std": m_std,
+        "z": z_m,
+        "tolerance": tol_m,
+        "significant": bool(z_m > st.z),
+        "material": bool(abs(dm) > tol_m),
+    }
+    if z_m > st.z and abs(dm) > tol_m:
+        wrong.append(
+            f"mass: estimated {m_hat:.3f} kg, declared {declared.mass:.3f} kg: {dm:+.3f} kg"
+            f" ({z_m:.1f} std, beyond the tolerance {tol_m:.3g} kg)"
+        )
+    elif st.z * m_std > tol_m:
+        unresolved.append(
+            f"mass: std {m_std:.3g} kg too large to confirm it within {tol_m:.3g} kg"
+        )
+    if declared.mass > 0 and com_known:
+        dc_vec = None if com is None else com - np.asarray(declared.com)
+        if dc_vec is None or com_cov is None:
+            unresolved.append("centre of mass: not estimated (no significant mass)")
+            comp["com"] = None
+        else:
+            dist = float(np.linalg.norm(dc_vec))
+            u = dc_vec / dist if dist > 0 else np.array([1.0, 0.0, 0.0])
+            s_dir = float(np.sqrt(max(u @ com_cov @ u, 0.0)))
+            s_max = float(np.sqrt(max(np.linalg.eigvalsh(com_cov)[-1], 0.0)))
+            z_c = dist / s_dir if s_dir > 0 else float("inf")
+            comp["com"] = {
+                "difference": dc_vec.tolist(),
+                "distance": dist,
+                "std_along": s_dir,
+                "z": z_c,
+                "tolerance": st.com_tol,
+                "significant": bool(z_c > st.z),
+                "material": bool(dist > st.com_tol),
+            }
+            if z_c > st.z and dist > st.com_tol:
+                wrong.append(
+                    "centre of mass: estimated ("
+                    + ", ".join(f"{v:.4f}" for v in com)
+                    + ") m, declared ("
+                    + ", ".join(f"{v:.4f}" for v in declared.com)
+                    + f") m: {100 * dist:.1f} cm apart ({z_c:.1f} std, beyond the tolerance"
+                    f" {100 * st.com_tol:.3g} cm)"
+                )
+            elif st.z * s_max > st.com_tol:
+                unresolved.append(
+                    f"centre of mass: std up to {100 * s_max:.2g} cm, too large to confirm it"
+                    f" within {100 * st.com_tol:.3g} cm"
+                )
+    elif declared.mass > 0:
+        comp["com"] = None
+        skipped.append("centre of mass: not declared, not compared")
+    if wrong:
+        return "wrong", wrong + skipped, comp
+    if unresolved:
+        return "inconclusive", unresolved + skipped, comp
+    what = "mass and centre of mass" if declared.mass > 0 and com_known else "mass"
+    return "consistent", [f"{what} within the tolerances of the estimate", *skipped], comp

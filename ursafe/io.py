@@ -119,13 +119,29 @@ def staged(func: Any) -> Any:
     The run writes into a fresh folder beside ``outdir`` (:func:`atomic_dir`) that
     replaces ``outdir`` only when the run succeeds; its result's paths are moved
     along (:func:`relocate`). Nested staged runs (``run`` calling ``identify``) work:
-    the inner one is moved into the outer one's folder.
+    the inner one is moved into the outer one's folder. Before anything is written,
+    an ``outdir`` that contains (or is) an input -- ``data_dir``, a file or folder a
+    config value names -- is refused (:func:`ursafe.outputs.check_outputs`, exit 4).
     """
     import functools
+    import inspect
+
+    sig = inspect.signature(func)
 
     @functools.wraps(func)
     def wrapper(cfg: Any, outdir: str | os.PathLike[str], *args: Any, **kwargs: Any) -> Any:
+        from ursafe.outputs import check_outputs, config_inputs
+
         final = Path(outdir)
+        try:
+            data_dir = sig.bind_partial(cfg, outdir, *args, **kwargs).arguments.get("data_dir")
+        except TypeError:
+            data_dir = None
+        ins: list[tuple[str, Any]] = [("data_dir", data_dir)] if data_dir else []
+        if isinstance(cfg, dict):
+            ins += config_inputs(cfg, [data_dir], expand_vars=False)
+        # the folder is replaced as a whole: no input may be inside it (ursafe.outputs)
+        check_outputs([("outdir", final)], ins, replaces_folder=True)
         with atomic_dir(final) as tmp:
             result = func(cfg, tmp, *args, **kwargs)
         return relocate(result, tmp, final)

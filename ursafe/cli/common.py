@@ -24,22 +24,6 @@ OUTPUT_FLAGS = frozenset({"-o", "--output", "--out", "--outdir", "--plot", "--re
 STAGED_COMMANDS = frozenset({"identify", "run", "reproduce", "reproduce-real", "crossval"})
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-        return a.resolve() == b.resolve()
-    except OSError:
-        return False
-
-
-def _inside(child: Path, folder: Path) -> bool:
-    try:
-        return child.resolve().is_relative_to(folder.resolve())
-    except OSError:
-        return False
-
-
 def check_finite_options(ctx: click.Context | None = None) -> None:
     """Refuse NaN or infinite values of float options (a usage error, exit 2).
 
@@ -61,6 +45,10 @@ def check_finite_options(ctx: click.Context | None = None) -> None:
                 raise click.BadParameter(f"{x} is not a finite number", ctx=ctx, param=p)
 
 
+#: where :func:`check_outputs_not_inputs` keeps the command's outputs (click context meta)
+_OUTPUTS_KEY = "ursafe.outputs"
+
+
 def check_outputs_not_inputs(ctx: click.Context | None = None) -> None:
     """Refuse an output path that is one of the command's inputs (exit 4, before any work).
 
@@ -68,8 +56,12 @@ def check_outputs_not_inputs(ctx: click.Context | None = None) -> None:
     are those named in :data:`OUTPUT_NAMES` or given by a flag of :data:`OUTPUT_FLAGS`;
     the same file through another name (a link, ``./x``) counts as the same. For the
     commands that replace their output folder as a whole (:data:`STAGED_COMMANDS`) an
-    input inside that folder is refused too.
+    input inside that folder is refused too. The outputs are kept for
+    :func:`check_config_inputs` (the config's values and the data folder, checked when
+    the command loads them). The check itself is :func:`ursafe.outputs.check_outputs`.
     """
+    from ursafe.outputs import check_outputs
+
     ctx = ctx or click.get_current_context(silent=True)
     if ctx is None or ctx.command is None:
         return
@@ -83,20 +75,44 @@ def check_outputs_not_inputs(ctx: click.Context | None = None) -> None:
         paths = [Path(x) for x in vals if x is not None and str(x) not in ("", "-")]
         flags = set(getattr(p, "opts", [])) if isinstance(p, click.Option) else set()
         is_out = (p.name or "") in OUTPUT_NAMES or bool(flags & OUTPUT_FLAGS)
-        (outs if is_out else ins).extend(((p.name or "?"), x) for x in paths)
+        label = _param_label(p)
+        (outs if is_out else ins).extend((label, x) for x in paths)
     staged = ctx.command.name in STAGED_COMMANDS
-    for oname, o in outs:
-        for iname, i in ins:
-            if _same_file(o, i):
-                raise UrsafeError(
-                    f"{o}: the output ({oname}) is the input {i} ({iname}); "
-                    "choose another output path (the input is left untouched)"
-                )
-            if staged and _inside(i, o):
-                raise UrsafeError(
-                    f"{o}: the output folder ({oname}) contains the input {i} ({iname}), "
-                    "and a successful run replaces the folder as a whole; choose another output"
-                )
+    ctx.meta[_OUTPUTS_KEY] = (outs, staged)
+    check_outputs(outs, ins, replaces_folder=staged)
+
+
+def _param_label(p: click.Parameter) -> str:
+    """``-o`` / ``--data`` / ``LOGS`` / the parameter's name, for messages."""
+    if isinstance(p, click.Option):
+        longs = [o for o in p.opts if o.startswith("--")]
+        return (longs or p.opts or [p.name or "?"])[0]
+    return (p.name or "?").upper()
+
+
+def check_config_inputs(cfg: dict[str, Any], data_dir: Path | None = None) -> None:
+    """Refuse an output of this command that is (or, for a folder replaced whole, contains)
+    an input named by the config or the data folder (:func:`ursafe.outputs.config_inputs`).
+
+    Called by :func:`load_cli_config` and :func:`resolve_data_dir`, before the command
+    does any work; a no-op outside a command or for a command without outputs.
+    """
+    from ursafe.outputs import check_outputs, config_inputs
+
+    ctx = click.get_current_context(silent=True)
+    if ctx is None:
+        return
+    outs, staged = ctx.meta.get(_OUTPUTS_KEY, ([], False))
+    if not outs:
+        return
+    ins: list[tuple[str, Path]] = []
+    if data_dir is not None:
+        ins.append(("--data / URSAFE_DATA / [identify] data_dir", Path(data_dir)))
+    value = (cfg.get("identify") or {}).get("data_dir")
+    own = os.path.expanduser(os.path.expandvars(str(value))) if value else ""
+    folders = [data_dir, None if not own or "$" in own else Path(own)]
+    ins += config_inputs(cfg, folders)
+    check_outputs(outs, ins, replaces_folder=staged)
 
 
 def handle_errors(func: F) -> F:
@@ -197,19 +213,22 @@ def resolve_data_dir(data: Path | None, cfg: dict[str, Any]) -> Path | None:
 
     ``--data`` (or its environment variable ``URSAFE_DATA``, read by the option) when
     given; else the config's ``[identify] data_dir`` with ``$NAME`` / ``~`` expanded here,
-    in the CLI (the library expands none); ``None`` when neither names a folder.
+    in the CLI (the library expands none); ``None`` when neither names a folder. An
+    output of the command inside that folder (or equal to a log the config names in it)
+    is refused here, before any work (:func:`check_config_inputs`).
     """
     from ursafe.errors import InputError
 
     if data is not None:
         if not data.is_dir():
             raise InputError(f"{data}: data folder not found (--data / URSAFE_DATA)")
-        return data.resolve()
-    value = (cfg.get("identify") or {}).get("data_dir")
-    if not value:
-        return None
-    expanded = os.path.expanduser(os.path.expandvars(str(value)))
-    return None if "$" in expanded else Path(expanded)
+        folder: Path | None = data.resolve()
+    else:
+        value = (cfg.get("identify") or {}).get("data_dir")
+        expanded = os.path.expanduser(os.path.expandvars(str(value))) if value else ""
+        folder = None if not expanded or "$" in expanded else Path(expanded)
+    check_config_inputs(cfg, folder)
+    return folder
 
 
 def jsonable(o: Any) -> Any:
@@ -274,12 +293,18 @@ def with_robot(config_option: Callable[[F], F]) -> Callable[[F], F]:
 
 
 def load_cli_config(path: Any = None) -> dict[str, Any]:
-    """:func:`ursafe.config.load_config` of ``path`` with this command's ``--robot``."""
+    """:func:`ursafe.config.load_config` of ``path`` with this command's ``--robot``.
+
+    The config's values that name existing files or folders are inputs: an output of
+    the command that would replace one is refused here (:func:`check_config_inputs`).
+    """
     from ursafe.config import load_config
 
     ctx = click.get_current_context(silent=True)
     robot = ctx.meta.get(_ROBOT_KEY) if ctx is not None else None
-    return load_config(path, robot=robot)
+    cfg = load_config(path, robot=robot)
+    check_config_inputs(cfg)
+    return cfg
 
 
 def event_note(e: dict[str, Any]) -> str:

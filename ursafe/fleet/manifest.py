@@ -74,6 +74,16 @@ class Manifest:
     def n_logs(self) -> int:
         return sum(len(r.logs) for r in self.robots)
 
+    def named_inputs(self) -> list[tuple[str, Path]]:
+        """Every input file with where the manifest names it (for
+        :func:`ursafe.outputs.check_outputs`)."""
+        out: list[tuple[str, Path]] = [("the manifest", self.path)]
+        for r in self.robots:
+            out.append((f"{self.path}: robot {r.name!r} model", Path(r.model)))
+            out.append((f"{self.path}: robot {r.name!r} thresholds", Path(r.thresholds)))
+            out += [(f"{self.path}: robot {r.name!r} log", Path(lg.path)) for lg in r.logs]
+        return out
+
     def inputs(self) -> set[Path]:
         """Every input file (to refuse an output that would overwrite one)."""
         out = {self.path.resolve()}

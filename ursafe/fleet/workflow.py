@@ -101,14 +101,26 @@ def output_paths(outdir: Path, fmt: str) -> dict[str, Path]:
 
 
 def check_outputs(manifest: Manifest, outdir: Path, fmt: str, plot: Path | None) -> None:
-    """Refuse an output folder that is a file, or an output that is an input."""
+    """Refuse an output folder that is a file, or an output that is an input.
+
+    The inputs are the manifest and every model, thresholds file and log it names; the
+    outputs every file :func:`write_fleet` writes and the folder itself
+    (:func:`ursafe.outputs.check_outputs`, the one check of every command).
+    """
+    from ursafe.outputs import OutputError
+    from ursafe.outputs import check_outputs as check
+
     if outdir.exists() and not outdir.is_dir():
         raise InputError(f"-o {outdir}: exists and is not a folder")
-    inputs = manifest.inputs()
-    outs = [*output_paths(outdir, fmt).values(), *([plot] if plot else [])]
-    for p in outs:
-        if p.resolve() in inputs:
-            raise InputError(f"output {p} is one of the fleet's input files")
+    outs = [("-o", outdir)] + [
+        (f"-o {outdir}: {p.name}", p) for p in output_paths(outdir, fmt).values()
+    ]
+    if plot:
+        outs.append(("--plot", plot))
+    try:
+        check(outs, manifest.named_inputs())
+    except OutputError as exc:
+        raise OutputError(f"{exc} (the output is one of the fleet's input files)") from None
 
 
 def run_fleet(

@@ -1,0 +1,188 @@
+"""Fail-safe, second round, offline half (continued): no output replaces an input named
+anywhere, no robot program beyond the hard limits, bounded log readers, fleet tasks that
+isolate a bad log, and honest messages, warnings and exit codes.
+
+Every case ends with the documented exit code (docs/formats.md, "Exit codes"), one
+``error:`` line naming the file and the problem, no traceback, and its inputs untouched.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ursafe.cli.main import main
+from ursafe.errors import EXIT_BAD_INPUT, EXIT_OK
+
+ROOT = Path(__file__).resolve().parents[1]
+VALIDATION = ROOT / "trajectories" / "validation.json"
+
+
+def run(*args: object, env: dict[str, str] | None = None):
+    return CliRunner().invoke(main, [str(a) for a in args], env=env)
+
+
+def digest(folder: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def one_error(r, code: int, *fragments: str) -> str:
+    """Exit ``code``, exactly one ``error:`` line holding ``fragments``, no traceback."""
+    text = r.output
+    assert r.exit_code == code, (r.exit_code, text)
+    assert "Traceback" not in text and "np.float64" not in text, text
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    errors = [ln for ln in text.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1, text
+    for f in fragments:
+        assert f in errors[0], (f, errors[0])
+    return errors[0]
+
+
+def small_log(n: int = 400, rate: float = 100.0, **kw):
+    """A plausible resting ``Log`` of ``n`` samples (no simulation: fast)."""
+    from ursafe.experiment.log import Log
+
+    t = np.arange(n) / rate
+    q = np.tile([0.0, -1.57, 0.0, -1.57, 0.0, 0.0], (n, 1)) + 1e-3 * np.sin(t)[:, None]
+    qd = 1e-3 * np.cos(t)[:, None] * np.ones((1, 6))
+    return Log(t=t, q=q, qd=qd, current=np.full((n, 6), 0.5), **kw)
+
+
+@pytest.fixture
+def data_dir(tmp_path):
+    """A folder of 'recorded logs' and a config naming it in [identify] data_dir."""
+    d = tmp_path / "DIR"
+    d.mkdir()
+    (d / "run1.csv").write_text("1,2,3\n")
+    (d / "sub").mkdir()
+    (d / "sub" / "run2.csv").write_text("4,5,6\n")
+    cfg = tmp_path / "my.toml"
+    cfg.write_text(
+        f'[identify]\nsource = "logs"\ndata_dir = "{d}"\nidentification = "run1.csv"\n'
+        'validation = "sub/run2.csv"\n'
+    )
+    return d, cfg
+
+
+# --------------------------------------------------------------------------- 1. outputs
+
+
+@pytest.mark.parametrize("command", ["identify", "run", "crossval"])
+def test_output_folder_named_by_the_config_is_refused(data_dir, command):
+    """`ursafe identify -c my.toml -o DIR` with `[identify] data_dir = DIR`: exit 4, DIR kept."""
+    d, cfg = data_dir
+    before = digest(d)
+    r = run(command, "-c", cfg, "-o", d)
+    one_error(r, EXIT_BAD_INPUT, str(d.name), "[identify] data_dir", "untouched")
+    assert digest(d) == before
+
+
+def test_output_folder_above_the_data_folder_is_refused(data_dir, tmp_path):
+    d, cfg = data_dir
+    before = digest(d)
+    r = run("identify", "-c", cfg, "-o", tmp_path)
+    one_error(r, EXIT_BAD_INPUT, "contains the input", "untouched")
+    assert digest(d) == before
+
+
+def test_output_folder_given_by_the_environment_is_refused(tmp_path):
+    """`[identify] data_dir = "$URSAFE_DATA"` (configs/ur10e-real.toml) and -o that folder."""
+    d = tmp_path / "real"
+    d.mkdir()
+    (d / "log.csv").write_text("1\n")
+    before = digest(d)
+    r = run("identify", "-c", ROOT / "configs" / "ur10e-real.toml", "-o", d,
+            env={"URSAFE_DATA": str(d)})  # fmt: skip
+    one_error(r, EXIT_BAD_INPUT, "untouched")
+    assert digest(d) == before
+    r = run("reproduce-real", "--data", d, "-o", d)
+    one_error(r, EXIT_BAD_INPUT, "untouched")
+    assert digest(d) == before
+
+
+def test_reproduce_output_holding_a_config_input_is_refused(tmp_path):
+    traj = tmp_path / "out" / "task.json"
+    traj.parent.mkdir()
+    traj.write_bytes(VALIDATION.read_bytes())
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[reproduce]\ntask_trajectory = "{traj}"\n')
+    r = run("reproduce", "-c", cfg, "-o", tmp_path / "out")
+    one_error(r, EXIT_BAD_INPUT, "[reproduce] task_trajectory", "contains the input")
+    assert traj.read_bytes() == VALIDATION.read_bytes()
+
+
+def test_file_output_equal_to_a_config_input_is_refused(data_dir):
+    """A command writing one file: the file a config value names is not replaced."""
+    d, cfg = data_dir
+    before = digest(d)
+    r = run("simulate", VALIDATION, "-c", cfg, "--duration", "1", "-o", d / "run1.csv")
+    one_error(r, EXIT_BAD_INPUT, "run1.csv", "[identify] identification")
+    assert digest(d) == before
+
+
+def test_output_beside_the_inputs_is_allowed(data_dir, tmp_path):
+    """Only replacing an input is refused: a new file in the data folder is fine."""
+    d, cfg = data_dir
+    r = run("simulate", VALIDATION, "-c", cfg, "--duration", "0.5", "-o", d / "new.h5")
+    assert r.exit_code == 0, r.output
+    assert (d / "run1.csv").read_text() == "1,2,3\n"
+
+
+def test_library_workflow_checks_its_data_dir(data_dir):
+    """`run_identify(cfg, DIR, data_dir=DIR)` from Python: refused before any work."""
+    from ursafe.config import load_config
+    from ursafe.outputs import OutputError
+    from ursafe.workflows.identify import run_identify
+
+    d, cfg = data_dir
+    before = digest(d)
+    with pytest.raises(OutputError, match="data_dir"):
+        run_identify(load_config(cfg), d, None, data_dir=d)
+    with pytest.raises(OutputError, match=r"\[identify\] identification"):
+        run_identify(load_config(cfg), d / "run1.csv", None, data_dir=d)
+    assert digest(d) == before
+
+
+def test_check_outputs_unit(tmp_path):
+    from ursafe.outputs import OutputError, check_outputs, config_inputs
+
+    a = tmp_path / "a.h5"
+    a.write_text("x")
+    link = tmp_path / "link.h5"
+    link.symlink_to(a)
+    with pytest.raises(OutputError, match="LOG"):
+        check_outputs([("-o", link)], [("LOG", a)])
+    check_outputs([("-o", tmp_path / "b.h5")], [("LOG", a)])
+    with pytest.raises(OutputError, match="contains"):
+        check_outputs([("-o", tmp_path)], [("LOG", a)], replaces_folder=True)
+    check_outputs([("-o", tmp_path)], [("LOG", a)])  # a folder written into, not replaced
+    found = config_inputs({"x": {"logs": ["a.h5", "missing.h5"], "n": 3}}, [tmp_path])
+    assert found == [("[x] logs[0]", tmp_path / "a.h5")]
+
+
+def test_fleet_manifest_log_inside_the_output_is_refused(tmp_path):
+    """A manifest entry named like an output of `ursafe fleet` is not overwritten."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "logs.csv").write_text("precious\n")
+    for name in ("model.json", "th.json"):
+        (tmp_path / name).write_text("{}")
+    man = tmp_path / "fleet.toml"
+    man.write_text(
+        '[[robot]]\nname = "a"\nmodel = "model.json"\nthresholds = "th.json"\n'
+        'logs = ["out/logs.csv"]\n'
+    )
+    r = run("fleet", man, "-o", out, "--serial")
+    one_error(r, EXIT_BAD_INPUT, "logs.csv", "input")
+    assert (out / "logs.csv").read_text() == "precious\n"

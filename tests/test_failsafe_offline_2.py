@@ -186,3 +186,69 @@ def test_fleet_manifest_log_inside_the_output_is_refused(tmp_path):
     r = run("fleet", man, "-o", out, "--serial")
     one_error(r, EXIT_BAD_INPUT, "logs.csv", "input")
     assert (out / "logs.csv").read_text() == "precious\n"
+
+
+# --------------------------------------------------------------------------- 2. export
+
+
+def _export(tmp_path, *extra, traj=VALIDATION, cfg_text: str | None = None):
+    out = tmp_path / "p.script"
+    args = ["trajectory", "export", traj, "--urscript", "-o", out, *extra]
+    if cfg_text is not None:
+        cfg = tmp_path / "x.toml"
+        cfg.write_text(cfg_text)
+        args += ["-c", cfg]
+    return run(*args), out
+
+
+@pytest.mark.parametrize(
+    "extra, cfg_text, fragments",
+    [
+        (["--kp", "1e6"], None, ["kp (--kp) = 1e+06", "10 1/s"]),
+        (["--kp", "-1"], None, ["kp (--kp) = -1"]),
+        (["--dt", "0.0005"], None, ["dt (--dt)", "0.002 s"]),
+        ([], "[trajectory]\nmovej_speed = 5.0\n", ["movej_speed", "2.0944 rad/s"]),
+        ([], "[trajectory]\nmovej_acc = 100.0\n", ["movej_acc", "40 rad/s^2"]),
+        ([], "[trajectory]\nurscript_kp = 50.0\n", ["urscript_kp", "10 1/s"]),
+    ],
+    ids=["kp-1e6", "kp-negative", "dt-below-cycle", "movej-speed", "movej-acc", "config-kp"],
+)
+def test_export_refuses_program_values_beyond_the_hard_limits(tmp_path, extra, cfg_text,
+                                                              fragments):
+    r, out = _export(tmp_path, *extra, cfg_text=cfg_text)
+    one_error(r, EXIT_BAD_INPUT, *fragments, "no program was written")
+    assert not out.exists()
+
+
+def test_export_refuses_the_trajectory_files_own_qdd_max(tmp_path):
+    """`qdd_max = 1000` in the trajectory file would be written as speedj's acceleration."""
+    import json
+
+    doc = json.loads(VALIDATION.read_text())
+    doc["limits"]["qdd_max"] = [1000.0] * 6
+    bad = tmp_path / "fast.json"
+    bad.write_text(json.dumps(doc))
+    r, out = _export(tmp_path, traj=bad)
+    one_error(r, EXIT_BAD_INPUT, "fast.json", "qdd_max", "1000", "40 rad/s^2")
+    assert not out.exists()
+
+
+def test_export_within_the_limits_writes_the_values(tmp_path):
+    r, out = _export(tmp_path, "--kp", "2")
+    assert r.exit_code == EXIT_OK, r.output
+    text = out.read_text()
+    assert re.search(r"local kp = 2\.0$", text, re.M)
+    assert re.search(r"local amax = 2\.5$", text, re.M)  # the file's largest qdd_max
+
+
+def test_to_urscript_checks_without_a_robot():
+    """The library call too: the UR10e's limits by default."""
+    from ursafe.errors import InputError
+    from ursafe.trajectory import load_trajectory
+    from ursafe.trajectory.urscript import to_urscript
+
+    traj = load_trajectory(VALIDATION)
+    for kw in ({"kp": 1e6}, {"movej_speed": 10.0}, {"movej_acc": 1e3}, {"dt": 1e-4},
+               {"kp": float("nan")}, {"cycles": 10**9}):  # fmt: skip
+        with pytest.raises(InputError, match="no program was written"):
+            to_urscript(traj, **kw)

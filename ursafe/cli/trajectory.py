@@ -208,7 +208,12 @@ def show_cmd(
 @json_option("what was written")
 @handle_errors
 def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
-    """Write a URScript program running the trajectory in velocity mode (speedj)."""
+    """Write a URScript program running the trajectory in velocity mode (speedj).
+
+    Every value written into the program (the motion, kp, dt, movej speed and
+    acceleration, speedj's acceleration) is checked against the robot's own limits
+    first (docs/trajectory.md); a value beyond them exits 4 and nothing is written.
+    """
     from ursafe.io import write_text
     from ursafe.trajectory.design import check_physical, design_limits, urscript_program
     from ursafe.trajectory.fileformat import load_trajectory
@@ -218,7 +223,9 @@ def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
     limits = design_limits(traj, sec, where, prefer_file=config is None)
     for warning in check_physical(traj, limits, cfg, sec, file):
         progress(f"warning: {warning}")
-    text = urscript_program(traj, limits, sec, cycles=cycles, dt=dt, kp=kp)
+    text = urscript_program(
+        traj, limits, sec, cycles=cycles, dt=dt, kp=kp, cfg=cfg, file=file, where=where
+    )
     write_text(output, text)
     report(
         as_json,

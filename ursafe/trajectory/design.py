@@ -219,6 +219,18 @@ def sweep(
 # --------------------------------------------------------------------------- export
 
 
+def hard_limits(cfg: dict[str, Any], sec: dict[str, Any]) -> tuple[Limits, str]:
+    """The robot's own limits and its URDF's file name: the position and velocity ranges
+    of its description and ``[trajectory] hard_qdd_max``
+    (:data:`~ursafe.trajectory.limits.HARD_QDD_MAX`)."""
+    from ursafe.config import urdf_path
+    from ursafe.model.urdf import load_urdf
+    from ursafe.trajectory.limits import HARD_QDD_MAX, robot_limits
+
+    urdf = urdf_path(cfg)
+    return robot_limits(load_urdf(urdf), sec.get("hard_qdd_max", HARD_QDD_MAX)), urdf.name
+
+
 def check_physical(
     traj: Trajectory, design: Limits, cfg: dict[str, Any], sec: dict[str, Any], file: Any
 ) -> list[str]:
@@ -229,18 +241,13 @@ def check_physical(
     checked on a dense grid (0.01 s, maxima polished); the design limits the
     optimiser used (tighter, e.g. the paper's) only give warnings.
     """
-    from ursafe.config import urdf_path
-    from ursafe.model.urdf import load_urdf
-    from ursafe.trajectory.limits import HARD_QDD_MAX, robot_limits
-
-    urdf = urdf_path(cfg)
-    hard = robot_limits(load_urdf(urdf), sec.get("hard_qdd_max", HARD_QDD_MAX))
+    hard, urdf = hard_limits(cfg, sec)
     rep = check_trajectory(traj, hard)
     if not rep.within_limits:
         v = rep.violations()
         more = f" (and {len(v) - 1} more)" if len(v) > 1 else ""
         raise InputError(
-            f"{file}: leaves the robot's own limits ({urdf.name}, qdd <= "
+            f"{file}: leaves the robot's own limits ({urdf}, qdd <= "
             f"{float(np.max(hard.qdd_max)):g} rad/s^2): {v[0]}{more}; no program was written"
         )
     return [
@@ -256,18 +263,46 @@ def urscript_program(
     cycles: int = 1,
     dt: float | None = None,
     kp: float | None = None,
+    *,
+    cfg: dict[str, Any] | None = None,
+    file: Any = None,
+    where: str = "[trajectory]",
 ) -> str:
     """The URScript program of ``traj`` with ``[trajectory] urscript_dt, urscript_kp,
-    movej_speed, movej_acc`` (``dt``, ``kp`` given: they win)."""
+    movej_speed, movej_acc`` (``dt``, ``kp`` given: they win).
+
+    Every value written is checked against the robot's own limits first
+    (:func:`hard_limits` of ``cfg``, default the UR10e's;
+    :func:`ursafe.trajectory.urscript.check_program`): a value beyond them raises
+    :class:`InputError` naming it and where it came from (``file``: the trajectory file,
+    ``where``: how the config section is named), and nothing is written.
+    """
     from ursafe.trajectory.urscript import to_urscript
 
-    return to_urscript(
-        traj, limits, cycles=cycles,
-        dt=dt if dt is not None else float(sec.get("urscript_dt", 0.002)),
-        kp=kp if kp is not None else float(sec.get("urscript_kp", 0.0)),
-        movej_speed=float(sec.get("movej_speed", 0.3)),
-        movej_acc=float(sec.get("movej_acc", 0.5)),
-    )  # fmt: skip
+    hard, urdf = hard_limits(cfg, sec) if cfg is not None else (None, "ur10e.urdf")
+    own = file is not None and traj.meta.get("limits") is limits
+    sources = {
+        "kp": "--kp" if kp is not None else f"{where} urscript_kp",
+        "dt": "--dt" if dt is not None else f"{where} urscript_dt",
+        "movej_speed": f"{where} movej_speed",
+        "movej_acc": f"{where} movej_acc",
+        "qdd_max": (f"the limits of {file}" if own else f"{where} qdd_max")
+        + ", speedj's acceleration",
+        "cycles": "--cycles",
+    }
+    try:
+        return to_urscript(
+            traj, limits, cycles=cycles,
+            dt=dt if dt is not None else float(sec.get("urscript_dt", 0.002)),
+            kp=kp if kp is not None else float(sec.get("urscript_kp", 0.0)),
+            movej_speed=float(sec.get("movej_speed", 0.3)),
+            movej_acc=float(sec.get("movej_acc", 0.5)),
+            hard=hard, sources=sources, robot=Path(urdf).stem,
+        )  # fmt: skip
+    except InputError as exc:
+        if file is None:
+            raise
+        raise InputError(f"{file}: {exc}") from None
 
 
 # --------------------------------------------------------------------------- import

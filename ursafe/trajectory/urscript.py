@@ -24,6 +24,114 @@ from ursafe.trajectory.limits import Limits, check_trajectory
 
 #: UR e-series controller cycle [s] (500 Hz).
 CYCLE_S = 0.002
+#: Longest speedj cycle accepted [s].
+MAX_DT = 0.1
+#: Largest position-feedback gain ``kp`` [1/s] a program may contain: 10 mrad of
+#: tracking error then adds 0.1 rad/s, 5 % of the UR10e base joints' 2.09 rad/s (the
+#: paper runs with 0). Far below the loop's own stability bound ``kp * dt < 1``.
+KP_MAX = 10.0
+#: Largest step count of a program (URScript integers are 32-bit).
+MAX_STEPS = 2**31 - 1
+
+
+def default_hard_limits() -> Limits:
+    """The UR10e's own limits (``configs/ur10e.urdf``, from UR's ``joint_limits.yaml``)
+    and :data:`~ursafe.trajectory.limits.HARD_QDD_MAX`: what :func:`to_urscript` checks
+    a program against when it is given no robot."""
+    from ursafe.config import DEFAULT_URDF
+    from ursafe.model.urdf import load_urdf
+    from ursafe.trajectory.limits import HARD_QDD_MAX, robot_limits
+
+    return robot_limits(load_urdf(DEFAULT_URDF), HARD_QDD_MAX)
+
+
+def check_program(
+    traj: Trajectory,
+    hard: Limits,
+    *,
+    cycles: int,
+    dt: float,
+    kp: float,
+    movej_speed: float,
+    movej_acc: float,
+    amax: float,
+    sources: dict[str, str] | None = None,
+    robot: str = "the robot",
+) -> None:
+    """Refuse a program with a value beyond the hard limits (before anything is written).
+
+    Every number the program commands is checked: the trajectory's positions,
+    velocities and accelerations (true extremes, :func:`check_trajectory`) against
+    ``hard`` (the robot's position and velocity ranges, the acceleration bound); the
+    speedj acceleration ``amax`` (the design limits' largest ``qdd_max``) and
+    ``movej_acc`` against the acceleration bound; ``movej_speed`` against the slowest
+    joint's speed limit (movej's speed is that of the leading joint, any of them);
+    ``0 <= kp <= KP_MAX``; ``CYCLE_S <= dt <= MAX_DT``; the coefficients finite.
+    ``sources`` names where each value came from (``{"kp": "--kp", ...}``) for the
+    message.
+
+    Raises
+    ------
+    InputError
+        One line: the value, where it came from, the limit and its source.
+    """
+    src = sources or {}
+
+    def name(key: str) -> str:
+        return f"{key} ({src[key]})" if key in src else key
+
+    def num(x: float) -> str:
+        return f"{float(x):.6g}"
+
+    qdd_hard = float(np.min(hard.qdd_max))
+    qd_hard = float(np.min(hard.qd_max))
+    j_slow = int(np.argmin(hard.qd_max)) + 1
+    accel = f"the hard joint acceleration limit {num(qdd_hard)} rad/s^2"
+    # (key, value, lower bound, lower bound allowed, upper bound, what the upper bound is)
+    checks = [
+        ("kp", kp, 0.0, True, KP_MAX, f"ursafe's ceiling for the position feedback, "
+         f"{num(KP_MAX)} 1/s"),
+        ("dt", dt, CYCLE_S, True, MAX_DT, f"the longest speedj cycle accepted, {num(MAX_DT)} s"),
+        ("movej_speed", movej_speed, 0.0, False, qd_hard,
+         f"{robot}'s joint speed limit {num(qd_hard)} rad/s (joint {j_slow})"),
+        ("movej_acc", movej_acc, 0.0, False, qdd_hard, accel),
+        ("qdd_max", amax, 0.0, False, qdd_hard, accel),
+    ]  # fmt: skip
+    for key, value, lo, lo_ok, hi, what in checks:
+        v = float(value)
+        if not math.isfinite(v):
+            raise InputError(f"{name(key)} = {v} is not a finite number; no program was written")
+        if v > hi * (1 + 1e-12):
+            raise InputError(f"{name(key)} = {num(v)} exceeds {what}; no program was written")
+        if v < lo or (v == lo and not lo_ok):
+            floor = (
+                f"the controller cycle, {num(CYCLE_S)} s" if key == "dt" else f"{num(lo)}"
+            )
+            raise InputError(
+                f"{name(key)} = {num(v)} must be {'at least' if lo_ok else 'above'} {floor};"
+                " no program was written"
+            )
+    if cycles < 1:
+        raise InputError(f"{name('cycles')} must be >= 1, got {cycles}; no program was written")
+    steps = cycles * traj.period / dt
+    if not steps <= MAX_STEPS:
+        raise InputError(
+            f"{name('cycles')} = {cycles}: {steps:.3g} controller steps exceed URScript's"
+            f" {MAX_STEPS}; no program was written"
+        )
+    for label, arr in (("a", traj.a), ("b", traj.b), ("c_pol", traj.c_pol), ("q0", traj.q0)):
+        if not np.all(np.isfinite(np.asarray(arr, dtype=float))):
+            raise InputError(f"the trajectory's {label} holds NaN or infinite values")
+    if not (math.isfinite(traj.wf) and traj.wf > 0):
+        raise InputError(f"the trajectory's wf = {num(traj.wf)} is not a positive number")
+    rep = check_trajectory(traj, hard)
+    if not rep.within_limits:
+        v = rep.violations()
+        more = f" (and {len(v) - 1} more)" if len(v) > 1 else ""
+        raise InputError(
+            f"the trajectory leaves {robot}'s own limits (qdd <= {num(qdd_hard)} rad/s^2):"
+            f" {v[0]}{more}; no program was written"
+        )
 
 
 def _num(x: float) -> str:
@@ -44,17 +152,35 @@ def to_urscript(
     movej_speed: float = 0.3,
     movej_acc: float = 0.5,
     name: str = "ursafe_excitation",
+    hard: Limits | None = None,
+    sources: dict[str, str] | None = None,
+    robot: str = "the UR10e",
 ) -> str:
-    """The URScript program (text) that runs ``traj`` ``cycles`` times in velocity mode."""
-    if cycles < 1:
-        raise InputError(f"cycles must be >= 1, got {cycles}")
-    if not (0 < dt <= 0.1):
-        raise InputError(f"controller cycle must be in (0, 0.1] s, got {dt}")
-    if kp < 0 or not math.isfinite(kp):
-        raise InputError(f"kp must be >= 0, got {kp}")
+    """The URScript program (text) that runs ``traj`` ``cycles`` times in velocity mode.
+
+    Every value written into the program is checked first against the hard limits
+    ``hard`` (default: :func:`default_hard_limits`, the UR10e's), see
+    :func:`check_program`; a value beyond them raises and nothing is returned.
+    """
     if not name.isidentifier():
         raise InputError(f"program name must be an identifier, got {name!r}")
     lim = limits if limits is not None else traj.meta.get("limits")
+    amax = float(np.max(lim.qdd_max)) if lim is not None else 2.5
+    src = dict(sources or {})
+    if lim is not None and "qdd_max" not in src:
+        src["qdd_max"] = "the largest qdd_max of the design limits, speedj's acceleration"
+    check_program(
+        traj,
+        hard if hard is not None else default_hard_limits(),
+        cycles=cycles,
+        dt=dt,
+        kp=kp,
+        movej_speed=movej_speed,
+        movej_acc=movej_acc,
+        amax=amax,
+        sources=src,
+        robot=robot,
+    )
     n = traj.harmonics
     steps = int(round(cycles * traj.period / dt))
     c = traj.c_pol
@@ -118,7 +244,7 @@ def to_urscript(
     h(f"  local c = {_flat(c)}")
     h("  # dc: its time derivative, dc[i*5 + m] = (m+1) c_(i+1),(m+1)")
     h(f"  local dc = {_flat(dc)}")
-    h(f"  local amax = {_num(float(np.max(lim.qdd_max)) if lim is not None else 2.5)}")
+    h(f"  local amax = {_num(amax)}")
     zeros_n = "[" + ", ".join(["0.0"] * n) + "]"
     h(f"  local sk = {zeros_n}")
     h(f"  local ck = {zeros_n}")

@@ -18,6 +18,7 @@ CLI_MODULES = [
     "ursafe.cli.trajectory",
     "ursafe.cli.experiment",
     "ursafe.cli.identification",
+    "ursafe.cli.payload",
     "ursafe.cli.crossval",
     "ursafe.cli.export",
     "ursafe.cli.friction",

@@ -113,7 +113,9 @@ class PayloadCheckSettings:
             if not np.isfinite(v) or v <= 0:
                 raise InputError(f"payload check: {name} must be > 0, got {v}")
         if not 0 <= self.mass_rel_tol < 1:
-            raise InputError(f"payload check: mass_rel_tol must be in [0, 1), got {self.mass_rel_tol}")
+            raise InputError(
+                f"payload check: mass_rel_tol must be in [0, 1), got {self.mass_rel_tol}"
+            )
 
 
 @dataclass
@@ -157,17 +159,28 @@ class PayloadCheck:
         inertia = self.inertia if all(self.inertia_identified) else None
         return Payload(self.mass, tuple(self.com), inertia, "estimate")
 
+    def inertia_elements(self) -> list[tuple[str, float, float, bool]]:
+        """``(name, value, std, identified)`` of each element of :data:`INERTIA_NAMES`
+        (empty without an estimated centre of mass)."""
+        if self.inertia is None or self.inertia_std is None:
+            return []
+        return [
+            (
+                name,
+                float(self.inertia[i, j]),
+                float(self.inertia_std[k]),
+                bool(self.inertia_identified[k]),
+            )
+            for k, (name, (i, j)) in enumerate(zip(INERTIA_NAMES, _INERTIA_IDX, strict=True))
+        ]
+
     def to_dict(self) -> dict[str, Any]:
-        inertia = None
-        if self.inertia is not None and self.inertia_std is not None:
-            inertia = {
-                name: {
-                    "value": float(self.inertia[i, j]),
-                    "std": float(self.inertia_std[k]),
-                    "identified": bool(self.inertia_identified[k]),
-                }
-                for k, (name, (i, j)) in enumerate(zip(INERTIA_NAMES, _INERTIA_IDX, strict=True))
-            }
+        elems = self.inertia_elements()
+        inertia = (
+            {nm: {"value": v, "std": s, "identified": ok} for nm, v, s, ok in elems}
+            if elems
+            else None
+        )
         return {
             "log": self.where,
             "estimate": {
@@ -451,7 +464,11 @@ def check_payload(
         xm = np.zeros(4)
         for _ in range(8):
             m_, h_ = xm[3], xm[:3]
-            Io = (h_ @ h_ * np.eye(3) - np.outer(h_, h_)) / m_ if abs(m_) > 1e-6 else np.zeros((3, 3))
+            Io = (
+                (h_ @ h_ * np.eye(3) - np.outer(h_, h_)) / m_
+                if abs(m_) > 1e-6
+                else np.zeros((3, 3))
+            )
             io = np.array([Io[0, 0], Io[0, 1], Io[0, 2], Io[1, 1], Io[1, 2], Io[2, 2]])
             x4, cov4, w = solve(A_all[:, 6:], y - A_all[:, :6] @ io)
             if np.allclose(x4, xm, rtol=1e-10, atol=1e-12):
@@ -581,9 +598,7 @@ def _compare(
             f" ({z_m:.1f} std, beyond the tolerance {tol_m:.3g} kg)"
         )
     elif st.z * m_std > tol_m:
-        unresolved.append(
-            f"mass: std {m_std:.3g} kg too large to confirm it within {tol_m:.3g} kg"
-        )
+        unresolved.append(f"mass: std {m_std:.3g} kg too large to confirm it within {tol_m:.3g} kg")
     if declared.mass > 0 and com_known:
         dc_vec = None if com is None else com - np.asarray(declared.com)
         if dc_vec is None or com_cov is None:

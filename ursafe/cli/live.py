@@ -33,7 +33,19 @@ from ursafe.cli.options import (
     seconds_option,
     thresholds_option,
 )
-from ursafe.errors import EXIT_COLLISION, InputError
+from ursafe.errors import EXIT_OK, InputError
+
+#: ``ursafe fake-robot --fault`` (ursafe.testing.fake_rtde.FAULTS, without importing it)
+FAULT_MODES = [
+    "stall",
+    "mid-packet",
+    "clock-jump",
+    "nan",
+    "inf",
+    "implausible",
+    "malformed-size",
+    "garbage",
+]
 
 _config_option = config_option(
     "[live], [detection]", over=BUILTIN_DEFAULT, name="config_path", robot=False
@@ -78,8 +90,22 @@ def _summary_line(res: Any) -> str:
     s = res.stats
     return (
         f"{s.received} samples received, {s.missed} missed ({s.gaps} gaps), {s.late} late, "
-        f"{s.repeated} repeated polls, {s.reconnects} reconnection(s); stopped: {res.stop_reason}"
+        f"{s.repeated} repeated polls, {s.invalid} invalid, {s.stream_lost} stream loss(es), "
+        f"{s.clock_jumps} clock jump(s), {s.reconnects} reconnection(s)"
     )
+
+
+def _fault_printer(as_json: bool) -> Any:
+    """Print a span not evaluated on stdout the moment it begins (``on_fault``)."""
+
+    def on_fault(span: Any) -> None:
+        if as_json:
+            click.echo(json.dumps({"type": "not_evaluated", **span.to_dict()}))
+        else:
+            t = "the start" if span.t_from is None else f"t = {span.t_from:.3f} s"
+            click.echo(f"NOT EVALUATED from {t}: {span.reason}")
+
+    return on_fault
 
 
 #: the options of the commands reading a robot over RTDE (monitor, record)
@@ -171,14 +197,19 @@ def monitor_cmd(
     latency from receipt to decision), each event again when it closes. Late,
     repeated and missed samples are counted from the controller's time stamp. A lost
     connection is reported and retried; the observers then start again, with the
-    warm-up. This is a monitor, NOT a certified safety function. Exit 1 when a
-    collision was found, 0 when none, 3 when the robot could not be reached.
+    warm-up. Invalid samples (NaN, infinite, implausible) never reach the
+    observers, and a clock that goes back is handled as a reconnection; every span
+    not evaluated is printed at once and in the last line. This is a monitor, NOT a
+    certified safety function. Exit 3 when not every sample was evaluated (nothing
+    received, stream lost, invalid samples, clock jumps; even with a collision), else
+    1 when a collision was found, 0 when none.
     """
     from ursafe.detection.settings import DetectionSettings
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import check_robot_model
 
+    action = _parse_action(on_collision)  # a usage error before anything else
     _check_output(record_path)
     config = load_cli_config(config_path)
     lcfg = config.get("live", {})
@@ -230,8 +261,8 @@ def monitor_cmd(
                 f"({o.observer}, peak {o.peak:.1f} N m at joint {o.peak_joint}, "
                 f"latency {latency * 1e3:.2f} ms)"
             )
-        if on_collision:
-            _run_action(on_collision, o)
+        if action:
+            _run_action(action, o)
 
     def on_event(ev: Any) -> None:
         if as_json:
@@ -258,11 +289,10 @@ def monitor_cmd(
         on_onset=on_onset,
         on_event=on_event,
         on_status=progress,
+        on_fault=_fault_printer(as_json),
     )
     _join_actions()
-    _finish(res, as_json)
-    if res.events:
-        raise SystemExit(EXIT_COLLISION)
+    _finish(res, as_json, "evaluated")
 
 
 def _stop_on_sigterm() -> None:
@@ -297,22 +327,15 @@ def _source(client: str, host: str, frequency: float | None, lcfg: dict[str, Any
     return RTDESource(host, frequency)
 
 
-def _finish(res: Any, as_json: bool) -> None:
+def _finish(res: Any, as_json: bool, what: str) -> None:
+    """The session's last line (text or ``--json``) on stdout, then its exit code
+    (docs/monitor.md: 3 not evaluated, 1 collision, 0 clear)."""
     for path in res.recordings:
         progress(f"wrote {path}")
+    if not res.recordings:
+        progress("no recording written: no sample was received")
     if as_json:
-        click.echo(
-            json.dumps(
-                {
-                    "type": "summary",
-                    "stats": res.stats.to_dict(),
-                    "latency": res.latency_summary(),
-                    "n_events": len(res.events),
-                    "recordings": res.recordings,
-                    "stop_reason": res.stop_reason,
-                }
-            )
-        )
+        click.echo(json.dumps(res.summary()))
     else:
         click.echo(_summary_line(res))
         lat = res.latency_summary()
@@ -321,13 +344,41 @@ def _finish(res: Any, as_json: bool) -> None:
                 f"latency receipt -> decision: p50 {lat['p50_ms']:.3f} ms, "
                 f"p99 {lat['p99_ms']:.3f} ms, max {lat['max_ms']:.3f} ms"
             )
+        click.echo(res.summary_text(what))
+    if res.exit_code != EXIT_OK:
+        raise SystemExit(res.exit_code)
+
+
+def _parse_action(cmd: str | None) -> list[str] | None:
+    """``--on-collision CMD`` split like a shell line, at start-up: a bad quote or an
+    empty command is a usage error (exit 2) before anything connects."""
+    if cmd is None:
+        return None
+    try:
+        argv = shlex.split(cmd)
+    except ValueError as exc:
+        raise click.BadParameter(f"{cmd!r}: {exc}", param_hint="'--on-collision'") from None
+    if not argv:
+        raise click.BadParameter("an empty command", param_hint="'--on-collision'")
+    return argv
 
 
 #: threads running --on-collision commands (joined briefly at the end)
 _ACTIONS: list[Any] = []
 
 
-def _run_action(cmd: str, onset: Any) -> None:
+def _child_stdout() -> Any:
+    """Where an ``--on-collision`` child writes: the monitor's stderr, never its stdout
+    (``--json`` stays one JSON object per line); DEVNULL without a stderr file."""
+    import sys
+
+    try:
+        return sys.__stderr__.fileno() if sys.__stderr__ is not None else subprocess.DEVNULL
+    except (AttributeError, OSError, ValueError):
+        return subprocess.DEVNULL
+
+
+def _run_action(argv: list[str], onset: Any) -> None:
     """Run the user's command in a background thread (the monitor does not wait)."""
     import threading
 
@@ -339,11 +390,15 @@ def _run_action(cmd: str, onset: Any) -> None:
         URSAFE_PEAK=repr(onset.peak),
     )
 
+    out = _child_stdout()
+
     def run() -> None:
         try:
-            subprocess.run(shlex.split(cmd), env=env, check=False)  # noqa: S603 - the user's
+            subprocess.run(  # noqa: S603 - the user's command, no shell
+                argv, env=env, check=False, stdin=subprocess.DEVNULL, stdout=out, stderr=out
+            )
         except OSError as exc:
-            progress(f"warning: --on-collision {cmd!r} failed: {exc}")
+            progress(f"warning: --on-collision {shlex.join(argv)!r} failed: {exc}")
 
     th = threading.Thread(target=run, daemon=True)
     th.start()
@@ -407,7 +462,8 @@ def record_cmd(
     For identification and thresholds without UR's own recorder; the target current
     and target moment make the Eq. 38 baseline work on the recording. The payload
     mass the controller is configured with is stored. Stops at --duration, Ctrl-C, or
-    --idle-exit; a lost connection is reported and retried.
+    --idle-exit; a lost connection is reported and retried. Exit 3 when nothing was
+    received or the stream had a fault (lost, invalid samples, clock jumps), else 0.
     """
     from ursafe.live.monitor import run_live
 
@@ -434,8 +490,9 @@ def record_cmd(
         stall_timeout=float(lcfg.get("stall_timeout", 0.25)),
         reconnect_timeout=reconnect_timeout,
         on_status=progress,
+        on_fault=_fault_printer(as_json),
     )
-    _finish(res, as_json)
+    _finish(res, as_json, "recorded")
 
 
 @click.command("fake-robot")
@@ -458,6 +515,27 @@ def record_cmd(
 )
 @click.option("--loop", is_flag=True, help="Replay again and again (time keeps increasing).")
 @click.option("--robot-model", default=None, help="Dashboard answer (default from the log).")
+@click.option(
+    "--fault",
+    type=click.Choice(FAULT_MODES),
+    default=None,
+    help="Inject one fault (docs/monitor.md): stall, mid-packet, clock-jump, nan, inf, "
+    "implausible, malformed-size, garbage.",
+)
+@click.option(
+    "--fault-at",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    metavar="N",
+    help="The fault happens after N samples sent (garbage with 0: at every connection).",
+)
+@seconds_option(
+    "--fault-seconds",
+    "stall / garbage: how long (default: for good); clock-jump: how far back (default: "
+    "to the log's start).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the garbage bytes.")
 @seconds_option(
     "--duration", "Stop serving after S seconds (default: at the end of the replay + 2 s)."
 )
@@ -472,6 +550,10 @@ def fake_robot_cmd(
     stop_after: int | None,
     loop: bool,
     robot_model: str | None,
+    fault: str | None,
+    fault_at: int,
+    fault_seconds: float | None,
+    seed: int,
     duration: float | None,
     as_json: bool,
     config_path: Path | None,
@@ -481,7 +563,8 @@ def fake_robot_cmd(
     Speaks the RTDE protocol (version negotiation, controller version, output
     recipe, start/pause, data packages at the log's timing), so `ursafe monitor
     HOST` and `ursafe record HOST` (ur_rtde, unchanged) connect to it. It cannot run
-    UR's control script (no protective stop).
+    UR's control script (no protective stop). --fault injects one fault of a broken
+    controller or network, to try the monitor's fail-safe behaviour.
     """
     from ursafe.testing.fake_rtde import FakeController
 
@@ -496,6 +579,10 @@ def fake_robot_cmd(
         stop_after=stop_after,
         loop=loop,
         robot_model=robot_model,
+        fault=fault,
+        fault_at=fault_at,
+        fault_seconds=fault_seconds,
+        seed=seed,
     )
     _stop_on_sigterm()  # stop serving and report, like Ctrl-C
     with fake:
@@ -526,6 +613,10 @@ def fake_robot_cmd(
                     "connections": st.connections,
                     "per_connection": st.per_connection,
                     "late_sends": st.late_sends,
+                    "fault": fault,
+                    "fault_done": fake.fault_done.is_set(),
+                    "fault_sample": fake.fault_sample,
+                    "fault_ts": fake.fault_ts,
                 }
             )
         )

@@ -58,11 +58,14 @@ class _Channel:
 
 @dataclass
 class Decision:
-    """The outcome of one sample: onsets declared and events closed by it."""
+    """The outcome of one sample: onsets declared and events closed by it; ``finite``
+    is False when an estimate was not finite (the caller re-initialises: the monitor
+    then resets the detector)."""
 
     t: float
     onsets: list[Onset]
     closed: list[Event]
+    finite: bool = True
 
 
 class LiveDetector:
@@ -221,7 +224,8 @@ class LiveDetector:
         # keep the open events' samples and ISOLATION_LEAD s before the oldest of them
         starts = [c.events.t_open for c in self.channels if c.events.t_open is not None]
         self._trim(min([t, *starts]) - ISOLATION_LEAD)
-        return Decision(t, onsets, closed)
+        finite = all(bool(np.all(np.isfinite(x))) for x in ests.values())
+        return Decision(t, onsets, closed, finite)
 
     def _trim(self, t_keep: float) -> None:
         """Forget the samples before ``t_keep`` (from the front: O(1) per sample)."""

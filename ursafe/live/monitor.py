@@ -1,23 +1,40 @@
 """The live loop behind ``ursafe monitor`` and ``ursafe record``.
 
-:func:`run_live` polls a source (:class:`~ursafe.live.rtde.RTDESource`, or anything
-with the same ``connect / connected / timestamp / read / close`` methods) as fast as
-it can, and for every *new* sample (by its controller time stamp,
-:class:`~ursafe.live.stats.StreamStats`):
+**The rule.** The monitor evaluates every sample it is given, or says at once and
+loudly that it does not (docs/monitor.md, "What is not evaluated"). :func:`run_live`
+polls a source (:class:`~ursafe.live.rtde.RTDESource`,
+:class:`~ursafe.live.rtde_socket.SocketRTDESource`, or anything with the same
+``connect / connected / timestamp / read / close`` methods) and, for every *new*
+sample (by its controller time stamp, :class:`~ursafe.live.stats.StreamStats`):
 
-1. steps the :class:`~ursafe.live.detector.LiveDetector` (if any) and measures the
-   latency from the moment the poll saw the sample to the decision;
-2. appends it to the :class:`~ursafe.live.recorder.LogRecorder` (if any);
-3. calls ``on_onset`` for each collision declared, ``on_event`` for each event closed.
+1. checks it (:func:`check_sample`: finite, within the plausibility limits of
+   :data:`ursafe.experiment.log.PLAUSIBLE_LIMITS`). An invalid sample never reaches
+   the observers: it is counted, reported (``on_fault``), not recorded, and the
+   observers are re-initialised (a new warm-up), so their state is never poisoned;
+2. checks its time stamp: one older than the last (the controller's clock went back,
+   e.g. a restart, without a reconnection) or more than ``stall_timeout`` ahead of it
+   is handled as a reconnection (reported, counted, observers reset, the recording
+   goes on in a new part file when the clock went back);
+3. steps the :class:`~ursafe.live.detector.LiveDetector` (if any), measures the
+   latency from the moment the poll saw the sample to the decision, and calls
+   ``on_onset`` / ``on_event`` for each collision declared / event closed; an
+   estimate that is not finite re-initialises the detector too (reported);
+4. appends it to the :class:`~ursafe.live.recorder.LogRecorder` (if any).
 
-When no new sample arrives for ``stall_timeout`` seconds and the client reports
-the connection lost, the loop flushes the recording, closes the open events,
-reports ``connection lost``, closes the recording (a complete file while it
-waits), and tries to connect again every ``retry_every``
-seconds (up to ``reconnect_timeout``); once back, the observers start again with
-the warm-up (``reconnected``). A recording continues in the same file when the
-controller's time goes on increasing (a network loss), and in a new part file
-``NAME.partK.h5`` when it went back (the controller restarted).
+**The stream deadline.** No new sample for ``stall_timeout`` seconds (wall clock; 0.25 s,
+125 periods at 500 Hz), whatever the client says about the link (a half-open
+connection, a stall in the middle of a packet), or a client error (what came is not
+RTDE): the stream is *lost*. At once: reported, counted, the open events closed, the
+recording closed (a complete, valid file while the monitor waits), the connection
+closed and tried again every ``retry_every`` s (up to ``reconnect_timeout``); once a
+sample comes again, the observers start again with the warm-up. The recording goes
+on in the same file when the controller's time went on, in ``NAME.partK.h5`` when it
+went back.
+
+Every span not evaluated (the warm-ups, a lost stream, invalid samples, clock jumps)
+is a :class:`Span` of :attr:`LiveResult.not_evaluated`; :attr:`LiveResult.exit_code`
+is 3 (not evaluated) when no sample was received or a fault span exists, 1 when a
+collision was found, the more severe of both by :func:`ursafe.errors.most_severe`.
 """
 
 from __future__ import annotations
@@ -33,18 +50,98 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.events import Event
-from ursafe.errors import CoverageError
+from ursafe.errors import EXIT_COLLISION, EXIT_NOT_EVALUATED, EXIT_OK, most_severe
+from ursafe.experiment.log import PLAUSIBLE_LIMITS
 from ursafe.live.detector import LiveDetector
 from ursafe.live.events import Onset
 from ursafe.live.recorder import LogRecorder
 from ursafe.live.stats import StreamStats
 
-__all__ = ["LiveResult", "run_live"]
+__all__ = ["LiveResult", "Span", "check_sample", "run_live"]
+
+#: Sample fields checked by :func:`check_sample` (RTDE name in messages).
+_CHECKED = {
+    "q": "actual_q",
+    "qd": "actual_qd",
+    "current": "actual_current",
+    "current_target": "target_current",
+    "torque_target": "target_moment",
+}
+
+
+def check_sample(sample: dict[str, Any]) -> str | None:
+    """Why ``sample`` cannot be evaluated (``"actual_current joint 1 = nan"``), or None.
+
+    A sample is valid when its time stamp is finite and within ``|t| <= 1e10`` s and
+    ``q``, ``qd``, ``current`` (and ``current_target``, ``torque_target`` when present)
+    are finite vectors within :data:`ursafe.experiment.log.PLAUSIBLE_LIMITS` -- the
+    limits every log reader applies, so a recording always reads back.
+    """
+    t = sample.get("t")
+    try:
+        t = float(t)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return f"timestamp = {t!r}"
+    if not np.isfinite(t) or abs(t) > PLAUSIBLE_LIMITS["t"]:
+        return f"timestamp = {t!r}"
+    for key, rtde in _CHECKED.items():
+        if key not in sample or sample[key] is None:
+            if key in ("q", "qd", "current"):
+                return f"{rtde} missing"
+            continue
+        x = np.asarray(sample[key], dtype=float).reshape(-1)
+        bad = ~np.isfinite(x) | (np.abs(np.nan_to_num(x, nan=0.0)) > PLAUSIBLE_LIMITS[key])
+        if np.any(bad):
+            j = int(np.flatnonzero(bad)[0])
+            v = float(x[j])
+            limit = f" (limit {PLAUSIBLE_LIMITS[key]:g})" if np.isfinite(v) else ""
+            return f"{rtde} joint {j + 1} = {v!r}{limit}"
+    return None
+
+
+@dataclass
+class Span:
+    """A span that was not evaluated.
+
+    ``t_from`` / ``t_to``: controller time stamps [s] (None: before the first sample /
+    to the end of the session); ``wall_from`` / ``wall_to``: seconds since the session
+    started; ``fault``: a fault of the stream (exit 3), not a warm-up the thresholds
+    file asks for or the end of a replay.
+    """
+
+    reason: str
+    t_from: float | None
+    t_to: float | None
+    wall_from: float
+    wall_to: float | None = None
+    fault: bool = True
+    count: int = 1
+
+    def to_dict(self) -> dict[str, Any]:
+        def r(x: float | None) -> float | None:
+            return None if x is None else round(float(x), 6)
+
+        return {
+            "reason": self.reason,
+            "t_from": r(self.t_from),
+            "t_to": r(self.t_to),
+            "wall_from": r(self.wall_from),
+            "wall_to": r(self.wall_to),
+            "fault": self.fault,
+            "count": self.count,
+        }
+
+    def text(self) -> str:
+        a = "the start" if self.t_from is None else f"{self.t_from:.3f} s"
+        b = "the end" if self.t_to is None else f"{self.t_to:.3f} s"
+        n = f", {self.count} samples" if self.count > 1 else ""
+        return f"{a} .. {b} ({self.reason}{n})"
 
 
 @dataclass
 class LiveResult:
-    """What a live session did: counters, events, per-sample latencies [s], files."""
+    """What a live session did: counters, events, per-sample latencies [s], files, and
+    what was not evaluated."""
 
     stats: StreamStats
     events: list[Event] = field(default_factory=list)
@@ -52,6 +149,15 @@ class LiveResult:
     latencies: np.ndarray = field(default_factory=lambda: np.zeros(0))
     recordings: list[str] = field(default_factory=list)
     stop_reason: str = ""
+    #: samples evaluated: stepped through every detector after its warm-up (without a
+    #: detector: recorded)
+    evaluated: int = 0
+    not_evaluated: list[Span] = field(default_factory=list)
+    #: seconds the session lasted (wall clock)
+    wall_time: float = 0.0
+    #: time stamps of the first and the last sample evaluated or recorded (None: none)
+    t_first: float | None = None
+    t_last: float | None = None
 
     def latency_summary(self) -> dict[str, float | None]:
         """p50 / p99 / max latency in ms (None without samples)."""
@@ -63,6 +169,63 @@ class LiveResult:
             "p99_ms": float(np.percentile(lat, 99) * 1e3),
             "max_ms": float(lat.max() * 1e3),
         }
+
+    @property
+    def faults(self) -> list[Span]:
+        return [s for s in self.not_evaluated if s.fault]
+
+    @property
+    def exit_code(self) -> int:
+        """3 when nothing was received or the stream had a fault, 1 for a collision,
+        the more severe of both (:func:`ursafe.errors.most_severe`), else 0."""
+        codes = [EXIT_OK]
+        if self.onsets or self.events:
+            codes.append(EXIT_COLLISION)
+        if self.stats.received == 0 or self.faults:
+            codes.append(EXIT_NOT_EVALUATED)
+        return most_severe(codes)
+
+    def exit_meaning(self) -> str:
+        code = self.exit_code
+        if code == EXIT_NOT_EVALUATED:
+            why = "no sample received" if self.stats.received == 0 else "the stream had faults"
+            hit = ", a collision was found too" if (self.onsets or self.events) else ""
+            return f"not evaluated: {why}{hit}"
+        return {EXIT_COLLISION: "collision", EXIT_OK: "no collision"}.get(code, str(code))
+
+    def summary(self) -> dict[str, Any]:
+        """The summary line's fields (``{"type": "summary", ...}`` of ``--json``)."""
+        return {
+            "type": "summary",
+            "stats": self.stats.to_dict(),
+            "latency": self.latency_summary(),
+            "evaluated": self.evaluated,
+            "t_first": self.t_first,
+            "t_last": self.t_last,
+            "not_evaluated": [s.to_dict() for s in self.not_evaluated],
+            "n_collisions": len(self.onsets),
+            "n_events": len(self.events),
+            "recordings": self.recordings,
+            "stop_reason": self.stop_reason,
+            "wall_time": round(self.wall_time, 3),
+            "exit_code": self.exit_code,
+            "exit_meaning": self.exit_meaning(),
+        }
+
+    def summary_text(self, what: str = "evaluated") -> str:
+        """The last line of a session, in words."""
+        s = self.stats
+        span = (
+            f" (t = {self.t_first:.3f} .. {self.t_last:.3f} s)"
+            if self.t_first is not None and self.t_last is not None
+            else ""
+        )
+        ne = "; ".join(x.text() for x in self.not_evaluated) or "nothing"
+        return (
+            f"summary: {self.evaluated} samples {what}{span} of {s.received} received; "
+            f"not evaluated: {ne}; {len(self.onsets)} collision(s); stopped: "
+            f"{self.stop_reason}; exit {self.exit_code} ({self.exit_meaning()})"
+        )
 
 
 def _part_path(path: Path, k: int) -> Path:
@@ -97,6 +260,10 @@ def _stop_requests() -> tuple[threading.Event, Callable[[], None]]:
     return flag, restore
 
 
+class _End(Exception):
+    """Ends the session loop (``stop_reason`` already set)."""
+
+
 def run_live(
     source: Any,
     period: float | None = None,
@@ -114,9 +281,10 @@ def run_live(
     on_onset: Callable[[Onset, float], None] | None = None,
     on_event: Callable[[Event], None] | None = None,
     on_status: Callable[[str], None] | None = None,
+    on_fault: Callable[[Span], None] | None = None,
     clock: Callable[[], float] = time.perf_counter,
 ) -> LiveResult:
-    """Receive, detect and record until a stop condition (see the module docstring).
+    """Receive, check, detect and record until a stop condition (module docstring).
 
     Parameters
     ----------
@@ -127,31 +295,56 @@ def run_live(
     record, record_path : a recorder factory and the recording's path (both or neither).
     duration : stop after this many seconds of wall-clock time.
     max_samples : stop after this many new samples.
-    idle_exit : stop when the connection is alive but no new sample came for this
-        long (e.g. the end of a replay).
-    stall_timeout : no new sample for this long -> check the connection.
+    idle_exit : stop when no new sample came for this long: that silence is the end of
+        the stream (e.g. of a replay), not a fault (the stream lost just before is
+        then its end; reported as such).
+    stall_timeout : the stream deadline [s] (module docstring).
     reconnect, reconnect_timeout, retry_every : what to do when it is lost.
     poll_sleep : pause between polls [s].
-    on_onset(onset, latency_s), on_event(event), on_status(message) : callbacks.
+    on_onset(onset, latency_s), on_event(event), on_status(message),
+    on_fault(span) : callbacks; ``on_fault`` at once, when a span not evaluated begins.
 
-    Raises
-    ------
-    CoverageError
-        Never connected, or lost and not back within ``reconnect_timeout``.
-    KeyboardInterrupt
-        Not raised: Ctrl-C ends the session cleanly (``stop_reason = "interrupted"``).
+    Returns
+    -------
+    LiveResult
+        Never raises for the stream's faults (could not connect, lost and not back
+        within ``reconnect_timeout``, not RTDE): they are spans of ``not_evaluated``
+        and ``exit_code`` 3. Ctrl-C and SIGTERM end the session cleanly
+        (``stop_reason = "interrupted"``).
     """
     say = on_status or (lambda m: None)
     stats = StreamStats(period=period)
     res = LiveResult(stats=stats)
+    spans = res.not_evaluated
     lat: list[float] = []
     rec: LogRecorder | None = None
     part = 1
     rec_last_t = -np.inf
+    host = getattr(source, "host", "source")
+    warmup = detector.warmup if detector is not None else 0.0
+    has_pending = getattr(source, "has_pending", None)
+    t_start = clock()
+    stop, restore_signals = _stop_requests()
 
-    def open_recorder(path: Path) -> LogRecorder:
-        res.recordings.append(str(path))
-        return record(path)  # type: ignore[misc]
+    # state of the loop
+    st: dict[str, Any] = {
+        "last_ts": None,  # last time stamp polled (new or not)
+        "last_good": None,  # last sample evaluated (its time stamp)
+        "last_new": t_start,  # wall clock of the last valid new sample (or the start)
+        "last_new_conn": t_start,  # wall clock of the last (re)connection
+        "lost": None,  # the open "stream lost" span
+        "segment": "warm-up",  # why the detector's next segment starts (None: running)
+        "seg_t0": None,
+    }
+
+    def wall() -> float:
+        return clock() - t_start
+
+    def fault(span: Span) -> Span:
+        spans.append(span)
+        if on_fault:
+            on_fault(span)
+        return span
 
     def emit(events: list[Event]) -> None:
         for ev in events:
@@ -159,11 +352,27 @@ def run_live(
             if on_event:
                 on_event(ev)
 
+    def reinit(why: str) -> None:
+        """Observers and warm-up start again at the next sample (events closed)."""
+        if detector is not None:
+            emit(detector.reset())
+        st["segment"] = f"warm-up after {why}"
+
+    def check_stop() -> None:
+        if stop.is_set():
+            res.stop_reason = "interrupted"
+            raise _End
+        if duration is not None and clock() - t_start >= duration:
+            res.stop_reason = "duration"
+            raise _End
+        if idle_exit is not None and clock() - st["last_new"] >= idle_exit:
+            res.stop_reason = "idle"
+            raise _End
+
     def connect(deadline: float | None) -> bool:
         first = True
         while True:
-            if stop.is_set():
-                raise KeyboardInterrupt  # here, between attempts: ends the session cleanly
+            check_stop()
             try:
                 source.connect()
                 return True
@@ -173,65 +382,146 @@ def run_live(
                     first = False
             if deadline is not None and clock() >= deadline:
                 return False
-            time.sleep(retry_every)
+            t_next = clock() + retry_every
+            while clock() < t_next:  # the stop flag checked meanwhile
+                check_stop()
+                time.sleep(min(0.05, retry_every))
 
-    t_start = clock()
-    stop, restore_signals = _stop_requests()
+    def lose(reason: str) -> None:
+        """The stream is lost: say it at once, close what is open, reconnect."""
+        nonlocal rec
+        if st["lost"] is None:
+            stats.stream_lost += 1
+            t_last = st["last_good"]
+            where = "before any sample" if t_last is None else f"after t = {t_last:.3f} s"
+            say(
+                f"STREAM LOST {where} ({stats.received} samples so far): {reason}; "
+                "not evaluated from here; reconnecting"
+            )
+            st["lost"] = fault(Span(f"stream lost: {reason}", t_last, None, wall()))
+            reinit("stream lost")
+        else:
+            say(f"still no sample: {reason}; reconnecting")
+        if rec is not None:
+            rec.close()  # a complete, valid file while we wait
+        try:
+            source.close()
+        except Exception:  # noqa: BLE001 - closing a dead client must not mask the loss
+            pass
+        if not reconnect:
+            res.stop_reason = "connection lost"
+            raise _End
+        deadline = None if reconnect_timeout is None else clock() + reconnect_timeout
+        if not connect(deadline):
+            res.stop_reason = (
+                f"connection lost and not back within {reconnect_timeout:g} s"
+                if reconnect_timeout is not None
+                else "connection lost"
+            )
+            raise _End
+        stats.restart()
+        st["last_ts"] = None
+        st["last_new_conn"] = clock()
+        say("reconnected; waiting for samples")
+
     try:
         if not connect(None if reconnect_timeout is None else t_start + reconnect_timeout):
-            raise CoverageError(f"{getattr(source, 'host', 'source')}: could not connect")
+            res.stop_reason = f"could not connect to {host}"
+            raise _End
         say("connected")
-        last_new = clock()
-        last_ts: float | None = None
+        st["last_new_conn"] = clock()
         while True:
-            if stop.is_set():
-                raise KeyboardInterrupt  # Ctrl-C / SIGTERM, seen between two samples
+            check_stop()
             now = clock()
-            if duration is not None and now - t_start >= duration:
-                res.stop_reason = "duration"
-                break
-            ts = source.timestamp()
-            if ts == last_ts or ts != ts:  # nothing new (NaN: nothing yet)
-                idle = now - last_new
-                if idle >= stall_timeout and not source.connected():
-                    # the connection is gone: close what is open, then reconnect
-                    emit(detector.reset() if detector else [])
-                    if rec is not None:
-                        rec.close()  # a complete, valid file while we wait
-                    say(
-                        f"connection lost after t = {last_ts:.3f} s "
-                        f"({stats.received} samples so far); reconnecting"
-                    )
-                    if not reconnect:
-                        res.stop_reason = "connection lost"
-                        break
-                    deadline = None if reconnect_timeout is None else clock() + reconnect_timeout
-                    if not connect(deadline):
-                        res.stop_reason = "connection lost"
-                        raise CoverageError(
-                            f"{getattr(source, 'host', 'source')}: connection lost and not back "
-                            f"within {reconnect_timeout:g} s"
-                        )
-                    stats.restart()
-                    last_ts = None
-                    last_new = clock()
-                    warm = f", warm-up {detector.warmup:g} s" if detector else ""
-                    say(f"reconnected; observers reset{warm}")
+            try:
+                ts = source.timestamp()
+                pending = bool(has_pending()) if has_pending is not None else False
+            except ConnectionError as exc:
+                lose(f"not RTDE ({exc})")
+                continue
+            if has_pending is not None:  # an in-order client says whether one came
+                nothing = not pending
+            else:  # a latest-sample client: a time stamp not seen yet
+                nothing = ts == st["last_ts"] or ts != ts
+            if nothing:
+                since = now - max(st["last_new"], st["last_new_conn"])
+                if since >= stall_timeout:
+                    lose(f"no new sample for {stall_timeout:g} s")
                     continue
-                if idle_exit is not None and idle >= idle_exit:
-                    res.stop_reason = "idle"
-                    break
                 if poll_sleep > 0:
                     time.sleep(poll_sleep)
                 continue
             seen = clock()
-            sample = source.read()
-            ts = sample["t"]
+            try:
+                sample = source.read()
+            except ConnectionError as exc:
+                lose(f"not RTDE ({exc})")
+                continue
+            except (KeyError, TypeError, ValueError, IndexError) as exc:
+                sample = {"t": ts, "_error": f"incomplete sample ({exc})"}
+            ts = sample.get("t", ts)
+            st["last_ts"] = ts
+            why = sample.get("_error") or check_sample(sample)
+            if why is not None:  # rejected before the observers
+                stats.invalid += 1
+                tsf = float(ts) if isinstance(ts, float | int) and np.isfinite(ts) else None
+                if tsf is not None:
+                    stats.skip(tsf, stall_timeout)
+                last = spans[-1] if spans else None
+                if (
+                    last is not None
+                    and last.reason.startswith("invalid sample")
+                    and st["segment"] == "warm-up after invalid sample"
+                    and st["seg_t0"] is None
+                ):  # the same run of invalid samples
+                    last.count += 1
+                    last.t_to = tsf if tsf is not None else last.t_to
+                    continue
+                say(
+                    f"INVALID SAMPLE at t = {ts!r}: {why}; rejected before the observers, "
+                    f"observers re-initialised{f', warm-up {warmup:g} s' if detector else ''}"
+                )
+                fault(Span(f"invalid sample: {why}", tsf, tsf, wall()))
+                reinit("invalid sample")
+                st["seg_t0"] = None
+                continue
+            ts = float(ts)
+            if st["lost"] is not None:  # the stream is back
+                lost = st["lost"]
+                lost.t_to, lost.wall_to = ts, wall()
+                say(
+                    f"stream back at t = {ts:.3f} s (not evaluated: {lost.text()}); "
+                    f"observers reset{f', warm-up {warmup:g} s' if detector else ''}"
+                )
+                st["lost"] = None
+            t_prev = stats.t_last
+            jump = None
+            if t_prev is not None and ts < t_prev:
+                jump = f"clock went back from {t_prev:.3f} to {ts:.3f} s"
+            elif t_prev is not None and ts - t_prev > stall_timeout:
+                jump = f"time stamps jumped from {t_prev:.3f} to {ts:.3f} s"
+            if jump is not None:  # handled as a reconnection
+                stats.clock_jumps += 1
+                say(
+                    f"CLOCK JUMP: {jump}, without a reconnection; handled as one: "
+                    f"observers reset{f', warm-up {warmup:g} s' if detector else ''}"
+                )
+                fault(Span(jump, t_prev, ts, wall(), wall()))
+                reinit("clock jump")
+                stats.restart(reconnect=False)
             kind = stats.see(ts, seen)
-            last_ts = ts
             if kind != "new":
                 continue
-            last_new = seen
+            st["last_new"] = seen
+            st["last_good"] = ts
+            if res.t_first is None:
+                res.t_first = ts
+            res.t_last = ts
+            if st["segment"] is not None:  # a new segment: its warm-up
+                st["seg_t0"] = ts
+                if detector is not None and warmup > 0:
+                    spans.append(Span(st["segment"], ts, ts + warmup, wall(), None, fault=False))
+                st["segment"] = None
             if detector is not None:
                 d = detector.step(
                     ts, sample["q"], sample["qd"], sample["current"], sample.get("current_target")
@@ -243,20 +533,32 @@ def run_live(
                     if on_onset:
                         on_onset(o, latency)
                 emit(d.closed)
+                if not d.finite:  # never carried on: the estimate would poison the state
+                    say(f"NON-FINITE ESTIMATE at t = {ts:.3f} s; observers re-initialised")
+                    fault(Span("non-finite estimate", ts, ts, wall(), wall()))
+                    reinit("non-finite estimate")
+                elif ts >= st["seg_t0"] + warmup:
+                    res.evaluated += 1
             if record is not None and record_path is not None:
                 if rec is None or ts <= rec_last_t:
                     if rec is not None:
                         rec.close()
                         part += 1
                         say(f"the controller's clock went back: recording goes on in part {part}")
-                    rec = open_recorder(record_path if part == 1 else _part_path(record_path, part))
+                    path = record_path if part == 1 else _part_path(record_path, part)
+                    res.recordings.append(str(path))
+                    rec = record(path)
                 elif rec.closed:
                     rec.reopen()
                 rec.append(sample)
                 rec_last_t = ts
+                if detector is None:
+                    res.evaluated += 1
             if max_samples is not None and stats.received >= max_samples:
                 res.stop_reason = "samples"
                 break
+    except _End:
+        pass
     except KeyboardInterrupt:
         res.stop_reason = "interrupted"
     finally:
@@ -269,5 +571,16 @@ def run_live(
             source.close()
         except Exception:  # noqa: BLE001 - closing a dead client must not mask the result
             pass
+        res.wall_time = wall()
+        lost = st["lost"]
+        if lost is not None:
+            lost.wall_to = res.wall_time
+            if res.stop_reason == "idle":  # that silence was the stream's end
+                lost.fault = False
+                lost.reason = f"the stream's end (no new sample for {idle_exit:g} s, idle exit)"
+                stats.stream_lost -= 1
+        if stats.received == 0:
+            why = res.stop_reason or "no sample"
+            spans.insert(0, Span(f"no sample received ({why})", None, None, 0.0, res.wall_time))
     res.latencies = np.asarray(lat)
     return res

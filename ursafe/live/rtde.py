@@ -22,6 +22,7 @@ import numpy as np
 from ursafe.errors import InputError
 
 __all__ = [
+    "OPTIONAL_VARIABLES",
     "RTDE_VARIABLES",
     "RTDESource",
     "RobotCheck",
@@ -43,6 +44,11 @@ RTDE_VARIABLES = [
     "safety_mode",
     "payload",
 ]
+
+#: Output variables recorded when the controller has them (``--client socket``): the
+#: payload's centre of gravity [m] and inertia [kg m^2] as configured, and the joints'
+#: temperatures [deg C].
+OPTIONAL_VARIABLES = ["payload_cog", "payload_inertia", "joint_temperatures"]
 
 _HINT = "pip install 'ursafe[robot]'"
 
@@ -71,12 +77,33 @@ class RTDESource:
         self.host = host
         self.frequency = float(frequency)
         self.variables = list(variables or RTDE_VARIABLES)
+        self.probe_timeout = 2.0
         self._mod = require_ur_rtde()
         self._r: Any = None
 
     def connect(self) -> None:
-        """Connect (raises :class:`ConnectionError` when the controller does not answer)."""
+        """Connect (raises :class:`ConnectionError` when the controller does not answer).
+
+        ur_rtde's constructor does not return while a server sends what is not RTDE
+        (and holds the GIL meanwhile: nothing else in the process runs). So the
+        handshake is first tried with ursafe's own bounded client
+        (:class:`~ursafe.live.rtde_socket.SocketRTDESource`, every read with a
+        timeout): a server that does not answer it as a controller is a
+        :class:`ConnectionError` within ``probe_timeout`` seconds, and ur_rtde is
+        never given it.
+        """
         self.close()
+        from ursafe.live.rtde_socket import SocketRTDESource
+
+        probe = SocketRTDESource(
+            self.host, self.frequency, ["timestamp"], reply_timeout=self.probe_timeout
+        )
+        try:
+            probe.connect()
+        except ConnectionError as exc:
+            raise ConnectionError(f"not an RTDE controller answering: {exc}") from None
+        finally:
+            probe.close()
         try:
             self._r = self._mod.RTDEReceiveInterface(self.host, self.frequency, self.variables)
         except RuntimeError as exc:

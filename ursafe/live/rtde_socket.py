@@ -9,20 +9,49 @@ then ``U`` data packages) and hands out every package in order: TCP buffers what
 arrives while the process is not running, so a late monitor catches up instead of
 dropping (latency grows, nothing is lost). Same interface as
 :class:`~ursafe.live.rtde.RTDESource`; ``ursafe monitor --client socket``.
+
+**Bounded by design.** No read blocks for long: every wait is a ``select`` with a
+timeout (``poll_timeout`` while streaming, ``reply_timeout`` for the whole of each
+handshake reply, however much else the server sends meanwhile), so the monitor's loop
+always gets control back to check its stop flag and its stream deadline (a half-open
+connection, a stall in the middle of a packet). What is not RTDE raises
+:class:`RTDEProtocolError` (a :class:`ConnectionError`; the monitor then drops the
+connection and reconnects), never an endless loop:
+
+* a packet whose size field is below 3 (the header's own size);
+* a data package (``U``) whose length or recipe id is not the recipe's;
+* while streaming, a packet of another type than ``U`` or ``M`` (text message), or
+  more than :data:`MAX_SKIPPED` text messages in a row;
+* a setup reply (``O``) that is empty, not ASCII, or lists another number of
+  types than the variables asked.
+
+The pure functions :func:`split_packet`, :func:`parse_setup` and
+:func:`decode_data` are the packet reader (fuzzed by the tests).
 """
 
 from __future__ import annotations
 
+import math
 import select
 import socket
 import struct
+import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ursafe.live.rtde import RTDE_VARIABLES
+from ursafe.live.rtde import OPTIONAL_VARIABLES, RTDE_VARIABLES
 
-__all__ = ["SocketRTDESource"]
+__all__ = [
+    "MAX_SKIPPED",
+    "RTDEProtocolError",
+    "Recipe",
+    "SocketRTDESource",
+    "decode_data",
+    "parse_setup",
+    "split_packet",
+]
 
 _FORMAT = {
     "DOUBLE": "d",
@@ -36,9 +65,106 @@ _FORMAT = {
     "VECTOR6INT32": "6i",
 }
 
+#: Non-data packets (text messages) accepted in a row while streaming.
+MAX_SKIPPED = 64
+
+
+class RTDEProtocolError(ConnectionError):
+    """The server sent something that is not RTDE protocol version 2 (see the module
+    docstring): the connection cannot be trusted any more."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """An output recipe as the controller set it up: its id, and per variable its
+    name, offset and count in the unpacked values."""
+
+    recipe_id: int
+    struct: struct.Struct
+    slices: tuple[tuple[str, int, int], ...]
+    types: tuple[str, ...]
+
+
+def split_packet(buf: bytes) -> tuple[tuple[bytes, bytes] | None, bytes]:
+    """``((type, body), rest)`` for the first complete packet of ``buf``, or
+    ``(None, buf)`` while it is incomplete.
+
+    Raises
+    ------
+    RTDEProtocolError
+        The size field is below 3 (no packet is that short; reading on would loop).
+    """
+    if len(buf) < 3:
+        return None, buf
+    size, kind = struct.unpack(">HB", buf[:3])
+    if size < 3:
+        raise RTDEProtocolError(f"packet size field {size} < 3 (type {kind})")
+    if len(buf) < size:
+        return None, buf
+    return (bytes([kind]), bytes(buf[3:size])), bytes(buf[size:])
+
+
+def parse_setup(body: bytes, variables: list[str]) -> Recipe:
+    """The recipe of an output-setup reply (``O``: uint8 recipe id + the types,
+    comma-separated) for ``variables``.
+
+    Raises
+    ------
+    RTDEProtocolError
+        Empty, not ASCII, or another number of types than variables.
+    ConnectionError
+        A variable the controller does not have (``NOT_FOUND``, or a type this client
+        does not read).
+    """
+    if len(body) < 1:
+        raise RTDEProtocolError("empty output setup reply")
+    try:
+        types = body[1:].decode("ascii").split(",")
+    except UnicodeDecodeError:
+        raise RTDEProtocolError("output setup reply is not ASCII") from None
+    if len(types) != len(variables):
+        raise RTDEProtocolError(
+            f"output setup reply lists {len(types)} types for {len(variables)} variables"
+        )
+    bad = [n for n, t in zip(variables, types, strict=True) if t not in _FORMAT]
+    if bad:
+        raise ConnectionError(f"variables not available: {bad}")
+    fmt, slices, pos = ">B", [], 0
+    for n, t in zip(variables, types, strict=True):
+        f = _FORMAT[t]
+        k = int(f[:-1]) if len(f) > 1 else 1
+        slices.append((n, pos, k))
+        fmt += f
+        pos += k
+    return Recipe(body[0], struct.Struct(fmt), tuple(slices), tuple(types))
+
+
+def decode_data(body: bytes, recipe: Recipe) -> dict[str, tuple[Any, ...]]:
+    """The values of a data package (``U`` body: uint8 recipe id + the values).
+
+    Raises
+    ------
+    RTDEProtocolError
+        Its length or recipe id is not the recipe's.
+    """
+    if len(body) != recipe.struct.size:
+        raise RTDEProtocolError(
+            f"data package of {len(body)} bytes, the recipe has {recipe.struct.size}"
+        )
+    vals = recipe.struct.unpack(body)
+    if vals[0] != recipe.recipe_id:
+        raise RTDEProtocolError(f"data package of recipe {vals[0]}, set up {recipe.recipe_id}")
+    vals = vals[1:]
+    return {n: vals[p : p + k] for n, p, k in recipe.slices}
+
 
 class SocketRTDESource:
-    """In-order RTDE samples from ``host:port`` (see the module docstring)."""
+    """In-order RTDE samples from ``host:port`` (see the module docstring).
+
+    ``variables`` default to :data:`~ursafe.live.rtde.RTDE_VARIABLES`; with
+    ``optional`` the variables of :data:`~ursafe.live.rtde.OPTIONAL_VARIABLES` are
+    asked too and kept when the controller has them.
+    """
 
     def __init__(
         self,
@@ -47,37 +173,57 @@ class SocketRTDESource:
         variables: list[str] | None = None,
         port: int = 30004,
         poll_timeout: float = 0.005,
+        reply_timeout: float = 2.0,
+        optional: bool = True,
     ) -> None:
         self.host = host
         self.port = port
         self.frequency = float(frequency)
         self.variables = list(variables or RTDE_VARIABLES)
+        self.optional = optional and variables is None
         self.poll_timeout = poll_timeout
+        self.reply_timeout = reply_timeout
         self._sock: socket.socket | None = None
         self._buf = b""
         self._alive = False
         self._last_ts = float("nan")
         self._pending: dict[str, Any] | None = None
-        self._struct: struct.Struct | None = None
-        self._slices: list[tuple[str, int, int]] = []
+        self._recipe: Recipe | None = None
         self._payload: float | None = None
+        #: the optional variables the controller has (after connect)
+        self.available: list[str] = []
+        #: why the last connection was dropped (a protocol error), "" if none
+        self.error = ""
 
     # ---------------------------------------------------------------- protocol
     def _send(self, kind: bytes, payload: bytes = b"") -> None:
         assert self._sock is not None
         self._sock.sendall(struct.pack(">HB", 3 + len(payload), kind[0]) + payload)
 
-    def _packet(self, timeout: float | None) -> tuple[bytes, bytes] | None:
-        """The next packet ``(type, body)``, or None when none came within ``timeout``."""
+    def _fail(self, exc: RTDEProtocolError) -> RTDEProtocolError:
+        self._alive = False
+        self.error = f"RTDE {self.host}:{self.port}: {exc}"
+        return RTDEProtocolError(self.error)
+
+    def _packet(self, timeout: float) -> tuple[bytes, bytes] | None:
+        """The next packet ``(type, body)``, or None when none completed within
+        ``timeout`` [s] (or the connection closed)."""
+        t_end = time.monotonic() + timeout
         while True:
-            if len(self._buf) >= 3:
-                size, kind = struct.unpack(">HB", self._buf[:3])
-                if len(self._buf) >= size:
-                    body = self._buf[3:size]
-                    self._buf = self._buf[size:]
-                    return bytes([kind]), body
-            assert self._sock is not None
-            ready, _, _ = select.select([self._sock], [], [], timeout)
+            try:
+                pkt, self._buf = split_packet(self._buf)
+            except RTDEProtocolError as exc:
+                raise self._fail(exc) from None
+            if pkt is not None:
+                return pkt
+            if self._sock is None or not self._alive:
+                return None
+            left = max(0.0, t_end - time.monotonic())
+            try:
+                ready, _, _ = select.select([self._sock], [], [], left)
+            except (OSError, ValueError):
+                ready = []
+                self._alive = False
             if not ready:
                 return None
             try:
@@ -89,16 +235,27 @@ class SocketRTDESource:
                 return None
             self._buf += chunk
 
-    def _reply(self, kind: bytes, timeout: float = 5.0) -> bytes:
+    def _reply(self, kind: bytes) -> bytes:
+        """The body of the next ``kind`` packet, within ``reply_timeout`` in all."""
+        t_end = time.monotonic() + self.reply_timeout
         while True:
-            pkt = self._packet(timeout)
+            left = t_end - time.monotonic()
+            pkt = self._packet(left) if left > 0 else None
             if pkt is None:
-                raise ConnectionError(f"RTDE {self.host}:{self.port}: no {kind!r} reply")
+                raise ConnectionError(
+                    f"RTDE {self.host}:{self.port}: no {kind.decode()!r} reply within "
+                    f"{self.reply_timeout:g} s"
+                )
             if pkt[0] == kind:
                 return pkt[1]
 
+    def _setup(self, names: list[str]) -> Recipe:
+        self._send(b"O", struct.pack(">d", self.frequency) + ",".join(names).encode())
+        return parse_setup(self._reply(b"O"), names)
+
     def connect(self) -> None:
         self.close()
+        self.error = ""
         try:
             self._sock = socket.create_connection((self.host, self.port), timeout=2.0)
         except OSError as exc:
@@ -108,47 +265,69 @@ class SocketRTDESource:
         self._buf = b""
         try:
             self._send(b"V", struct.pack(">H", 2))
-            if not self._reply(b"V")[0]:
+            v = self._reply(b"V")
+            if not v or not v[0]:
                 raise ConnectionError(f"RTDE {self.host}: protocol version 2 refused")
             self._send(b"v")
             self._reply(b"v")
-            names = ",".join(self.variables).encode()
-            self._send(b"O", struct.pack(">d", self.frequency) + names)
-            body = self._reply(b"O")
-            types = body[1:].decode().split(",")
-            bad = [n for n, t in zip(self.variables, types, strict=False) if t not in _FORMAT]
-            if bad or len(types) != len(self.variables):
-                raise ConnectionError(f"RTDE {self.host}: variables not available: {bad}")
-            fmt, self._slices, pos = ">B", [], 0
-            for n, t in zip(self.variables, types, strict=True):
-                f = _FORMAT[t]
-                k = int(f[:-1]) if len(f) > 1 else 1
-                self._slices.append((n, pos, k))
-                fmt += f
-                pos += k
-            self._struct = struct.Struct(fmt)
+            names = list(self.variables)
+            self.available, self._recipe = [], None
+            if self.optional:  # the optional fields, when the controller has them all
+                try:
+                    self._recipe = self._setup(names + OPTIONAL_VARIABLES)
+                    self.available = list(OPTIONAL_VARIABLES)
+                except RTDEProtocolError:
+                    raise
+                except ConnectionError:  # NOT_FOUND: the base recipe
+                    self._recipe = None
+            if self._recipe is None:
+                self._recipe = self._setup(names)
             self._send(b"S")
-            if not self._reply(b"S")[0]:
+            s = self._reply(b"S")
+            if not s or not s[0]:
                 raise ConnectionError(f"RTDE {self.host}: start refused")
+        except RTDEProtocolError as exc:
+            self.close()
+            raise self._fail(exc) from None
         except OSError as exc:
             self.close()
+            if isinstance(exc, ConnectionError) and str(exc).startswith("RTDE"):
+                raise
             raise ConnectionError(f"RTDE {self.host}:{self.port}: {exc}") from None
 
     # ---------------------------------------------------------------- source API
     def connected(self) -> bool:
         return self._sock is not None and self._alive
 
+    def has_pending(self) -> bool:
+        """A sample was received and not read yet (its time stamp may be NaN)."""
+        return self._pending is not None
+
     def timestamp(self) -> float:
         """The time stamp of the next sample in order (waits up to ``poll_timeout``);
-        the last one again when none came."""
+        the last one again when none came.
+
+        Raises
+        ------
+        RTDEProtocolError
+            What came is not RTDE (the connection is marked down).
+        """
         if self._pending is None and self._sock is not None and self._alive:
             pkt = self._packet(self.poll_timeout)
+            skipped = 0
             while pkt is not None and pkt[0] != b"U":
+                if pkt[0] != b"M":
+                    raise self._fail(RTDEProtocolError(f"packet type {pkt[0]!r} while streaming"))
+                skipped += 1
+                if skipped > MAX_SKIPPED:
+                    raise self._fail(RTDEProtocolError(f"{skipped} text messages in a row"))
                 pkt = self._packet(0.0)
             if pkt is not None:
-                assert self._struct is not None
-                vals = self._struct.unpack(pkt[1])[1:]
-                v = {n: vals[p : p + k] for n, p, k in self._slices}
+                assert self._recipe is not None
+                try:
+                    v = decode_data(pkt[1], self._recipe)
+                except RTDEProtocolError as exc:
+                    raise self._fail(exc) from None
                 self._pending = v
                 self._last_ts = float(v["timestamp"][0])
                 if "payload" in v:
@@ -158,21 +337,31 @@ class SocketRTDESource:
     def read(self) -> dict[str, Any]:
         v = self._pending or {}
         self._pending = None
-        return {
+        out = {
             "t": float(v["timestamp"][0]),
-            "q": np.asarray(v["actual_q"]),
-            "qd": np.asarray(v["actual_qd"]),
-            "current": np.asarray(v["actual_current"]),
-            "current_target": np.asarray(v["target_current"]),
-            "torque_target": np.asarray(v["target_moment"]),
-            "extra/joint_control_output": np.asarray(v["joint_control_output"]),
+            "q": np.asarray(v["actual_q"], dtype=float),
+            "qd": np.asarray(v["actual_qd"], dtype=float),
+            "current": np.asarray(v["actual_current"], dtype=float),
+            "current_target": np.asarray(v["target_current"], dtype=float),
+            "torque_target": np.asarray(v["target_moment"], dtype=float),
+            "extra/joint_control_output": np.asarray(v["joint_control_output"], dtype=float),
             "extra/robot_mode": float(v["robot_mode"][0]),
             "extra/safety_mode": float(v["safety_mode"][0]),
         }
+        if "payload" in v:
+            out["payload_mass"] = float(v["payload"][0])
+        if "payload_cog" in v:
+            out["payload_com"] = np.asarray(v["payload_cog"], dtype=float)
+        if "payload_inertia" in v:
+            out["payload_inertia"] = np.asarray(v["payload_inertia"], dtype=float)
+        if "joint_temperatures" in v:
+            out["joint_temperature"] = np.asarray(v["joint_temperatures"], dtype=float)
+        return out
 
     def payload(self) -> float | None:
         """The configured payload mass [kg] of the latest sample (None before one)."""
-        return self._payload
+        p = self._payload
+        return p if p is not None and math.isfinite(p) else None
 
     def close(self) -> None:
         if self._sock is not None:
@@ -183,3 +372,5 @@ class SocketRTDESource:
         self._sock = None
         self._alive = False
         self._pending = None
+        self._buf = b""
+        self._last_ts = float("nan")

@@ -31,6 +31,12 @@ class StreamStats:
     late: int = 0
     gaps: int = 0
     reconnects: int = 0
+    #: samples rejected before the observers (non-finite or implausible values)
+    invalid: int = 0
+    #: times the stream was lost (no new sample before the deadline, or not RTDE)
+    stream_lost: int = 0
+    #: times the controller's clock went back (or jumped forward) within a connection
+    clock_jumps: int = 0
     t_first: float | None = None
     t_last: float | None = None
     _floor: float | None = None
@@ -66,11 +72,19 @@ class StreamStats:
         self.t_last = ts
         return "new"
 
-    def restart(self) -> None:
-        """After a reconnection: the clock reference is taken again; counters stay."""
+    def restart(self, reconnect: bool = True) -> None:
+        """After a reconnection (or a clock jump, ``reconnect=False``): the clock
+        reference is taken again; counters stay."""
         self._floor = self._ts_ref = None
         self.t_last = None
-        self.reconnects += 1
+        if reconnect:
+            self.reconnects += 1
+
+    def skip(self, ts: float, max_ahead: float) -> None:
+        """A sample at ``ts`` that was rejected: the next one is not counted as missed
+        because of it (when ``ts`` lies less than ``max_ahead`` [s] after the last one)."""
+        if self.t_last is not None and self.t_last < ts <= self.t_last + max_ahead:
+            self.t_last = ts
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -28,6 +28,31 @@ controller's decimation). Variables the log does not hold are sent as zeros (rob
 and safety mode as running / normal); names the fake does not know are answered
 ``NOT_FOUND``, as the controller does.
 
+**Fault modes** (``fault=``, ``ursafe fake-robot --fault MODE``), each happening once,
+when ``fault_at`` samples have been sent in all (``garbage`` with ``fault_at = 0``: on
+every connection, instead of the handshake's replies -- a server that is no RTDE
+controller):
+
+==================  =====================================================================
+``stall``           stop sending for ``fault_seconds`` (default: for good), the socket
+                    stays open (a half-open connection); the controller's time goes on
+``mid-packet``      send the first half of the next data package, then nothing more on
+                    this connection (socket open); a new connection streams normally
+``clock-jump``      the time stamps go back by ``fault_seconds`` (default: to the log's
+                    first time stamp) without a disconnection: a controller restart
+``nan``, ``inf``    one data package whose ``actual_current`` of joint 1 is NaN / +inf
+``implausible``     one data package whose ``actual_current`` of joint 1 is 1e6 A
+``malformed-size``  one packet header whose size field is 2 (< 3, the header's own
+                    size), then the stream goes on
+``garbage``         random bytes (``seed``) instead of packets, ``fault_seconds`` long
+                    (default: for good), then the stream goes on (a client that lost
+                    its place in the stream must reconnect)
+==================  =====================================================================
+
+:attr:`FakeController.fault_done` is set once the fault happened, and
+:attr:`FakeController.fault_sample` / :attr:`FakeController.fault_ts` say at which
+sample of the log and which controller time stamp.
+
 ur_rtde has no port option (it always connects to 30004), so each fake listens on
 its own loopback address of ``127.0.0.0/8`` (``127.0.0.2``, ``127.0.0.3``, ...).
 
@@ -54,6 +79,7 @@ import numpy as np
 from ursafe.errors import InputError
 
 __all__ = [
+    "FAULTS",
     "wait_listening",
     "DASHBOARD_PORT",
     "RTDE_PORT",
@@ -65,6 +91,18 @@ __all__ = [
 
 RTDE_PORT = 30004
 DASHBOARD_PORT = 29999
+
+#: The fault modes of :class:`FakeController` (module docstring).
+FAULTS = (
+    "stall",
+    "mid-packet",
+    "clock-jump",
+    "nan",
+    "inf",
+    "implausible",
+    "malformed-size",
+    "garbage",
+)
 PROTOCOL_VERSION = 2
 
 #: Output variables the fake knows, with their RTDE types (RTDE Guide, controller 5.x).
@@ -215,6 +253,15 @@ class FakeController:
         What the Dashboard answers to ``get robot model`` (default from ``log.robot``).
     dashboard : bool
         Serve the Dashboard port too.
+    fault : str, optional
+        A fault mode of :data:`FAULTS` (see the module docstring).
+    fault_at : int
+        Samples sent (in all) before the fault happens.
+    fault_seconds : float, optional
+        ``stall`` / ``garbage``: how long (None: for good); ``clock-jump``: how far back
+        [s] (None: to the log's first time stamp).
+    seed : int
+        Seed of the ``garbage`` bytes.
     """
 
     def __init__(
@@ -228,7 +275,30 @@ class FakeController:
         controller_version: tuple[int, int, int, int] = (5, 11, 0, 0),
         robot_model: str | None = None,
         dashboard: bool = True,
+        fault: str | None = None,
+        fault_at: int = 0,
+        fault_seconds: float | None = None,
+        seed: int = 0,
     ) -> None:
+        if fault is not None and fault not in FAULTS:
+            raise InputError(
+                f"fake controller: unknown fault {fault!r} (one of {', '.join(FAULTS)})"
+            )
+        if fault_at < 0 or (fault_seconds is not None and not fault_seconds >= 0):
+            raise InputError("fake controller: fault_at and fault_seconds must be >= 0")
+        self.fault = fault
+        self.fault_at = int(fault_at)
+        self.fault_seconds = fault_seconds
+        #: the fault happened (each fault happens once)
+        self.fault_done = threading.Event()
+        #: the log's sample index and the time stamp sent at the fault (None before it)
+        self.fault_sample: int | None = None
+        self.fault_ts: float | None = None
+        self._fault_lock = threading.Lock()
+        self._rng = np.random.default_rng(seed)
+        self._garbage_until: float | None = None  # garbage at connection: wall-clock end
+        #: how far the time stamps sent are behind the log's (clock-jump)
+        self._ts_offset = 0.0
         self.t = np.asarray(log.t, dtype=float)
         if self.t.ndim != 1 or self.t.size < 2:
             raise InputError("fake controller: the log needs at least 2 samples")
@@ -379,17 +449,69 @@ class FakeController:
         finally:
             conn.close()
 
+    def _take_fault(self, kinds: tuple[str, ...]) -> str | None:
+        """The fault, if it is one of ``kinds`` and due now (each happens once)."""
+        if self.fault not in kinds or self.fault_done.is_set():
+            return None
+        if self.fault == "garbage" and self.fault_at == 0:
+            return None  # garbage at connection time: _rtde_session
+        with self._fault_lock:
+            if self.fault_done.is_set() or self.stats.samples_sent < self.fault_at:
+                return None
+            self.fault_done.set()
+            return self.fault
+
+    def _garbage(self, n: int = 256) -> bytes:
+        with self._fault_lock:
+            return self._rng.bytes(n)
+
+    def _garbage_session(self, conn: socket.socket, closed: threading.Event) -> bool:
+        """``garbage`` at ``fault_at = 0``: answer with random bytes while its time lasts
+        (True: this connection got garbage, and is closed)."""
+        if self.fault != "garbage" or self.fault_at != 0:
+            return False
+        now = time.monotonic()
+        with self._fault_lock:
+            if self._garbage_until is None:
+                span = self.fault_seconds
+                self._garbage_until = np.inf if span is None else now + span
+                self.fault_ts, self.fault_sample = None, None
+        if now >= self._garbage_until:
+            return False
+        self.fault_done.set()
+        try:
+            while not self._stop.is_set() and time.monotonic() < self._garbage_until:
+                conn.sendall(self._garbage())
+                try:  # read (and ignore) what the client asks
+                    if not conn.recv(4096):
+                        break
+                except TimeoutError:
+                    pass
+                time.sleep(0.005)
+        except OSError:
+            pass
+        finally:
+            closed.set()
+            try:
+                conn.close()
+            except OSError:
+                pass
+        return True
+
     def _rtde_session(self, conn: socket.socket) -> None:
         self.stats.connections += 1
         recipe: list[str] = []
         fmts: list[str] = []
         streaming = threading.Event()
+        closed = threading.Event()  # this connection ended: its sender stops
         sender: threading.Thread | None = None
         sent = [0]
         self.stats.per_connection.append(0)
         idx = len(self.stats.per_connection) - 1
         decimate = [1]
         conn.settimeout(0.2)
+        if self._garbage_session(conn, closed):
+            return
         lock = threading.Lock()
         dropped = threading.Event()
 
@@ -414,16 +536,18 @@ class FakeController:
                 if len(head) < 3:
                     break
                 size, kind = struct.unpack(">HB", head)
+                if size < 3:  # not RTDE: the controller drops such a client
+                    break
                 body = _recv_exact(conn, size - 3) if size > 3 else b""
                 if body is None:
                     break
                 k = bytes([kind])
-                if k == b"V":
+                if k == b"V" and len(body) >= 2:
                     (ver,) = struct.unpack(">H", body[:2])
                     send(_pack(b"V", struct.pack(">B", int(ver == PROTOCOL_VERSION))))
                 elif k == b"v":
                     send(_pack(b"v", struct.pack(">IIII", *self.version)))
-                elif k == b"O":
+                elif k == b"O" and len(body) >= 8:
                     (freq,) = struct.unpack(">d", body[:8])
                     names = [n for n in body[8:].decode("ascii", "replace").split(",") if n]
                     types = [RTDE_TYPES.get(n, "NOT_FOUND") for n in names]
@@ -439,9 +563,12 @@ class FakeController:
                         streaming.set()
                         sender = threading.Thread(
                             target=self._stream,
-                            args=(send, recipe, fmts, streaming, sent, idx, decimate[0], dropped),
+                            args=(
+                                send, recipe, fmts, streaming, sent, idx, decimate[0], dropped,
+                                closed,
+                            ),
                             daemon=True,
-                        )
+                        )  # fmt: skip
                         sender.start()
                     elif ok:
                         streaming.set()
@@ -451,6 +578,7 @@ class FakeController:
                 # text messages ('M') and unknown types: no reply
         finally:
             streaming.clear()
+            closed.set()
             try:
                 conn.close()
             except OSError:
@@ -481,6 +609,16 @@ class FakeController:
         k = int(np.searchsorted(self.t - self.t[0], elapsed - lap * span, side="left"))
         return lap, k
 
+    def _hold(self, seconds: float | None, closed: threading.Event) -> bool:
+        """Wait ``seconds`` (None: for good) or until the fake stops or the connection
+        ends; True when the wait ran out (the stream may go on)."""
+        t_end = None if seconds is None else time.monotonic() + seconds
+        while not self._stop.is_set() and not closed.is_set():
+            if t_end is not None and time.monotonic() >= t_end:
+                return True
+            time.sleep(0.005)
+        return False
+
     def _stream(
         self,
         send: Any,
@@ -491,15 +629,18 @@ class FakeController:
         idx: int,
         step: int,
         dropped: threading.Event,
+        closed: threading.Event,
     ) -> None:
         self.stats.started.set()
         N = self.t.size
         span = self.t[-1] - self.t[0] + self.period
         with self._clock_lock:
             lap, k = self._position(time.perf_counter())
-        while not self._stop.is_set():
+        i_cur = recipe.index("actual_current") if "actual_current" in recipe else None
+        while not self._stop.is_set() and not closed.is_set():
             if k >= N:
                 if not self.loop:
+                    self.stats.finished.set()  # the end of the replay
                     break
                 k, lap = k - N, lap + 1
             ts = float(self.t[k] + lap * span)
@@ -513,12 +654,49 @@ class FakeController:
                 time.sleep(0.001)
                 lap, k = self._position(time.perf_counter())
                 continue
-            payload = b"".join(
-                struct.pack(f, *self._values(v, k, ts)) for v, f in zip(recipe, fmts, strict=True)
-            )
+            fault = self._take_fault(FAULTS)
+            if fault is not None:
+                self.fault_sample, self.fault_ts = k, ts - self._ts_offset
+            if fault == "clock-jump":
+                back = ts - self._ts_offset - self.t[0]
+                self._ts_offset += back if self.fault_seconds is None else self.fault_seconds
+            values = [self._values(v, k, ts - self._ts_offset) for v in recipe]
+            if fault in ("nan", "inf", "implausible") and i_cur is not None:
+                bad = {"nan": np.nan, "inf": np.inf, "implausible": 1e6}[fault]
+                values[i_cur] = (bad, *values[i_cur][1:])
+            payload = b"".join(struct.pack(f, *v) for v, f in zip(values, fmts, strict=True))
+            packet = _pack(b"U", struct.pack(">B", 1) + payload)
+            if fault in ("stall", "garbage"):
+                if fault == "stall":
+                    ok = self._hold(self.fault_seconds, closed)
+                else:
+                    t_end = (
+                        None
+                        if self.fault_seconds is None
+                        else time.monotonic() + self.fault_seconds
+                    )
+                    ok = True
+                    while not self._stop.is_set() and not closed.is_set():
+                        if t_end is not None and time.monotonic() >= t_end:
+                            break
+                        if not send(self._garbage(len(packet))):
+                            ok = False
+                            break
+                        time.sleep(self.period / self.speed)
+                    ok = ok and not self._stop.is_set() and not closed.is_set()
+                if not ok:
+                    break
+                lap, k = self._position(time.perf_counter())  # the controller's time went on
+                continue
+            if fault == "mid-packet":
+                send(packet[: len(packet) // 2])
+                self._hold(None, closed)  # nothing more on this connection
+                break
+            if fault == "malformed-size":
+                send(struct.pack(">HB", 2, ord("U")))  # size 2 < 3: no valid packet
             if time.perf_counter() - due > self.period / self.speed:
                 self.stats.late_sends += 1
-            if not send(_pack(b"U", struct.pack(">B", 1) + payload)):
+            if not send(packet):
                 break
             sent[0] += 1
             self.stats.samples_sent += 1
@@ -528,8 +706,8 @@ class FakeController:
             if self.stop_after is not None and self.stats.samples_sent >= self.stop_after:
                 dropped.set()  # the controller goes away: it stops serving
                 self._stop.set()
+                self.stats.finished.set()
                 break
-        self.stats.finished.set()
 
 
 def wait_listening(host: str, timeout: float = 20.0, port: int = DASHBOARD_PORT) -> None:

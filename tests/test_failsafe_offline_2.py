@@ -252,3 +252,172 @@ def test_to_urscript_checks_without_a_robot():
                {"kp": float("nan")}, {"cycles": 10**9}):  # fmt: skip
         with pytest.raises(InputError, match="no program was written"):
             to_urscript(traj, **kw)
+
+
+# --------------------------------------------------------------------------- 3. readers
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _log_with_extra(path: Path, **ds_kw) -> Path:
+    """A valid small log plus a dataset 'junk' declared as ``ds_kw`` (no data written)."""
+    from ursafe.experiment.log import write_log
+
+    write_log(path, small_log())
+    with h5py.File(path, "a") as f:
+        f.create_dataset("junk", **ds_kw)
+    return path
+
+
+def test_a_huge_compressed_extra_is_never_read(tmp_path):
+    """A few-kB file declaring a 4 GiB compressed extra: the log is read without it."""
+    from ursafe.errors import InputError
+    from ursafe.experiment.importers import load_any_log
+
+    p = _log_with_extra(tmp_path / "bomb.h5", shape=(2**29,), dtype="f8", chunks=(2**20,),
+                        compression="gzip", fillvalue=0.0)  # fmt: skip
+    assert p.stat().st_size < 5e6
+    rss0 = _peak_rss_mb()
+    log, _ = load_any_log(p)
+    assert log.q.shape == (400, 6) and "junk" in log.extras
+    assert _peak_rss_mb() - rss0 < 500  # the 4 GiB were not allocated
+    with pytest.raises(InputError, match=r"'junk' declares 4 GiB .* holds 0 B"):
+        log.extras["junk"]  # used: checked against the file's size first, refused
+    assert _peak_rss_mb() - rss0 < 500
+
+
+@pytest.mark.parametrize(
+    "name, shape",
+    [("t", (6 * 2**40,)), ("q", (2**40, 6)), ("junk", (2**42, 12))],
+    ids=["t-48TiB", "q-mismatched", "extra-48TiB"],
+)
+def test_a_48_tib_declaration_exits_4(tmp_path, name, shape):
+    from ursafe.experiment.log import write_log
+
+    p = tmp_path / "huge.h5"
+    log = small_log()
+    write_log(p, log)
+    with h5py.File(p, "a") as f:
+        if name in f:
+            del f[name]
+        f.create_dataset(name, shape=shape, dtype="f8", chunks=(1024,) + shape[1:],
+                         maxshape=(None,) + shape[1:])  # fmt: skip
+    r = run("process", p, "-o", tmp_path / "p.h5")
+    one_error(r, EXIT_BAD_INPUT, "huge.h5", f"'{name}'")
+    assert not (tmp_path / "p.h5").exists()
+
+
+def test_external_storage_is_refused(tmp_path):
+    """A dataset stored in another file (here /etc/hostname-like raw data) is no log's."""
+    from ursafe.errors import InputError
+    from ursafe.experiment.log import read_log, write_log
+
+    raw = tmp_path / "raw.bin"
+    raw.write_bytes(np.zeros(400, dtype="f8").tobytes())
+    p = tmp_path / "ext.h5"
+    write_log(p, small_log())
+    with h5py.File(p, "a") as f:
+        del f["t"]
+        f.create_dataset("t", shape=(400,), dtype="f8", external=[(str(raw), 0, 3200)])
+    with pytest.raises(InputError, match="outside the file"):
+        read_log(p)
+
+
+def test_lazy_extras_behave_like_a_dict(tmp_path):
+    from ursafe.experiment.log import read_log, write_log
+
+    log = small_log()
+    log.extras["vendor/notes"] = np.arange(400)
+    log.extras["extra"] = np.ones((400, 3))
+    write_log(tmp_path / "a.h5", log)
+    got = read_log(tmp_path / "a.h5")
+    assert set(got.extras) == {"vendor/notes", "extra"}
+    assert dict(got.extras)["extra"].shape == (400, 3)
+    np.testing.assert_array_equal(got.extras["vendor/notes"], np.arange(400))
+    part = got.select(slice(0, 10))
+    assert part.extras["extra"].shape == (10, 3)
+    write_log(tmp_path / "b.h5", got)  # every extra written back
+    assert set(read_log(tmp_path / "b.h5").extras) == {"vendor/notes", "extra"}
+
+
+def test_fleet_isolates_a_log_that_kills_its_worker(monkeypatch):
+    """A lost task is replayed one log per task: only the killer log is failed."""
+    pytest.importorskip("distributed")
+    from ursafe.fleet import execute
+    from ursafe.fleet.replay import DetectOptions, LogResult, Task, TaskResult
+
+    def fake_gather(tasks, client, report):
+        out = {}
+        for t in tasks:
+            if any("killer" in p for p, _ in t.logs):
+                out[t.key] = execute._lost(t, RuntimeError("KilledWorker: memory limit"))
+            else:
+                out[t.key] = TaskResult(
+                    t.key, "w1", [LogResult(t.robot, p, s, 0, "clear") for p, s in t.logs],
+                    0.1, True, "detect_log",
+                )  # fmt: skip
+            report(out[t.key])
+        return out
+
+    monkeypatch.setattr(execute, "_gather", fake_gather)
+    logs = (("a.h5", None), ("killer.h5", None), ("c.h5", None))
+    task = Task("k1", "arm", "m.json", "th.json", logs, DetectOptions())
+    other = Task("k2", "arm", "m.json", "th.json", (("d.h5", None),), DetectOptions())
+    said: list[str] = []
+    res = execute.run_tasks([task, other], client=object(), progress=said.append)
+    assert [r.key for r in res] == ["k1", "k2"]
+    status = {lr.log: lr.status for r in res for lr in r.logs}
+    assert status == {"a.h5": "clear", "killer.h5": "failed", "c.h5": "clear", "d.h5": "clear"}
+    killer = next(lr for lr in res[0].logs if lr.log == "killer.h5")
+    assert "killer.h5" in killer.error and "alone" in killer.error
+    assert any("one per task" in s for s in said)
+
+
+# --------------------------------------------------------------------------- 4. warnings
+
+
+@pytest.mark.parametrize(
+    "change, fragment",
+    [
+        ({"t": "ms"}, "looks like milliseconds"),
+        ({"robot": ""}, 'robot = ""'),
+        ({"attrs": {"recording": "open"}}, 'recording = "open"'),
+    ],
+    ids=["milliseconds", "empty-robot", "open-recording"],
+)
+def test_suspicious_logs_are_read_with_a_warning(tmp_path, change, fragment):
+    import dataclasses
+
+    from ursafe.experiment.importers import load_any_log
+    from ursafe.experiment.log import write_log
+
+    log = small_log(rate=500.0)
+    if change.get("t") == "ms":
+        change = {"t": log.t * 1000.0}
+    write_log(tmp_path / "s.h5", dataclasses.replace(log, **change))
+    _, notes = load_any_log(tmp_path / "s.h5")
+    warn = [n for n in notes if n.startswith("warning:")]
+    assert len(warn) == 1 and fragment in warn[0] and "s.h5" in warn[0], notes
+    _, clean = load_any_log(_write_plain(tmp_path / "ok.h5", log))
+    assert not [n for n in clean if n.startswith("warning:")]
+
+
+def _write_plain(path: Path, log) -> Path:
+    from ursafe.experiment.log import write_log
+
+    write_log(path, log)
+    return path
+
+
+def test_labelled_calibration_log_warns():
+    from ursafe.experiment.log import calibration_warnings
+
+    lab = np.zeros(400, dtype=np.uint8)
+    lab[100:150] = 1
+    (w,) = calibration_warnings(small_log(collision=lab), "free.h5")
+    assert "free.h5" in w and "collision labels are set" in w and "50 sample(s)" in w
+    assert calibration_warnings(small_log(collision=np.zeros(400, np.uint8))) == []

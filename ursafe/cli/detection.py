@@ -198,10 +198,14 @@ def thresholds_cmd(
     eps = resolve_friction_eps(model_path, config, friction_eps)
     model, gains, pi = _load_model(model_path, eps)
     loaded = []
+    from ursafe.experiment.log import calibration_warnings
+
     for p in logs:
         progress(f"reading {p}")
         loaded.append((str(p), _read_log(p)))
         _same_robot(model_path, loaded[-1][1], p)
+        for w in calibration_warnings(loaded[-1][1], str(p)):
+            progress(w)
     if settings.adds_baseline(observers, duals, [lg for _, lg in loaded]):
         specs.append(settings.baseline_spec())
     progress(f"replaying {len(loaded)} log(s) through {', '.join(s.label for s in specs)}")

@@ -522,20 +522,22 @@ def load_any_log(path: str | os.PathLike[str], payload_mass: float = 0.0) -> tup
     (:mod:`ursafe.experiment.rosbag`, default settings) on the fly.
 
     Returns the :class:`~ursafe.experiment.log.Log` and notes for the user (the CSV
-    import report: kept and skipped rows). ``payload_mass`` is recorded for CSV
+    import report: kept and skipped rows; the ``warning:`` lines of
+    :func:`~ursafe.experiment.log.log_warnings`). ``payload_mass`` is recorded for CSV
     imports (an HDF5 log carries its own).
     """
+    from ursafe.experiment.log import log_warnings, read_log
+
     p = Path(path)
     if p.suffix.lower() == ".csv":
         log, report = import_csv(p, payload_mass=payload_mass)
-        return log, list(report.lines())
+        return log, [*report.lines(), *log_warnings(log, str(p))]
     from ursafe.experiment.rosbag import is_bag
 
     if is_bag(p):  # a ROS 2 bag with the default [ros] settings (effort = current)
         from ursafe.experiment.rosbag import import_bag
 
         log, bag_report = import_bag(p, payload_mass=payload_mass)
-        return log, bag_report.lines()
-    from ursafe.experiment.log import read_log
-
-    return read_log(p), []
+        return log, [*bag_report.lines(), *log_warnings(log, str(p))]
+    log = read_log(p)
+    return log, log_warnings(log, str(p))

@@ -109,6 +109,18 @@ RESERVED_EXTRAS: dict[str, tuple[int, ...]] = {
 #: Root attributes with a fixed meaning (fields of :class:`Log`).
 CORE_ATTRS = ("schema", "robot", "payload_mass", "source")
 
+#: Cap on the memory the datasets of one log may take once read [bytes]: the declared
+#: shapes and dtypes are checked against it before anything is read (4 GiB: a 25-column
+#: UR log of about 8 h at 500 Hz). A larger log must be split (docs/log-format.md).
+MAX_READ_BYTES = 4 * 2**30
+#: A dataset larger than :data:`EXPANSION_FLOOR` once read may be at most this many
+#: times its bytes in the file (measurement data compress a few times, not a thousand:
+#: a 4.9 MB file declaring a 4 GiB dataset is refused, not read).
+MAX_EXPANSION = 64
+#: Size [bytes] below which a dataset's expansion is not checked (labels of zeros
+#: compress far better than any signal, and cost little).
+EXPANSION_FLOOR = 64 * 2**20
+
 
 @dataclasses.dataclass
 class Log:
@@ -223,7 +235,8 @@ def _check_array(
     if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise InputError(
-            f"{where}: dataset '{name}' has non-finite values (first at index {tuple(bad)})"
+            f"{where}: dataset '{name}' has non-finite values (first at index "
+            f"{tuple(int(i) for i in bad)})"
         )
     return arr
 
@@ -265,7 +278,7 @@ def validate_log(log: Log, where: str = "log") -> Log:
         i = int(np.argmax(dt <= 0))
         raise InputError(
             f"{where}: time 't' is not strictly increasing "
-            f"(t[{i}] = {t[i]!r}, t[{i + 1}] = {t[i + 1]!r})"
+            f"(t[{i}] = {float(t[i])!r}, t[{i + 1}] = {float(t[i + 1])!r})"
         )
     fields: dict[str, Any] = {"t": t}
     for name, trailing in {**REQUIRED, **OPTIONAL}.items():
@@ -396,12 +409,190 @@ def _attr_value(value: Any) -> Any:
     return value
 
 
+def _human(n: int) -> str:
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("kB", 1000)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n} B"
+
+
+def _declared_bytes(ds: h5py.Dataset) -> int:
+    """The memory ``ds`` takes once read, from its declared shape and dtype (no read)."""
+    shape = ds.shape or ()
+    return math.prod(int(d) for d in shape) * int(ds.dtype.itemsize)
+
+
+def check_declared(where: str, name: str, ds: h5py.Dataset) -> int:
+    """Refuse, before reading, a dataset that cannot be a log's; returns its size in bytes.
+
+    Checks: stored in the file itself (no external or virtual storage, which would read
+    other files); a declared size of at most :data:`MAX_READ_BYTES`; above
+    :data:`EXPANSION_FLOOR`, at most :data:`MAX_EXPANSION` times its bytes in the file.
+    """
+    try:
+        external = ds.external
+        virtual = ds.is_virtual
+    except (AttributeError, OSError, RuntimeError, ValueError):
+        external, virtual = None, False
+    if external or virtual:
+        raise InputError(
+            f"{where}: dataset '{name}' is stored outside the file ("
+            + ("external" if external else "virtual")
+            + " storage); a log holds its data itself"
+        )
+    nbytes = _declared_bytes(ds)
+    shape = "x".join(str(int(d)) for d in (ds.shape or ())) or "scalar"
+    if nbytes > MAX_READ_BYTES:
+        raise InputError(
+            f"{where}: dataset '{name}' declares {shape} values of {ds.dtype} ="
+            f" {_human(nbytes)}, more than a log may hold ({_human(MAX_READ_BYTES)},"
+            " ursafe.experiment.log.MAX_READ_BYTES); not read"
+        )
+    if nbytes > EXPANSION_FLOOR:
+        try:
+            stored = int(ds.id.get_storage_size())
+        except (OSError, RuntimeError, ValueError):
+            stored = 0
+        if nbytes > MAX_EXPANSION * stored:
+            raise InputError(
+                f"{where}: dataset '{name}' declares {_human(nbytes)} ({shape} of {ds.dtype})"
+                f" but holds {_human(stored)} in the file (at most {MAX_EXPANSION}x"
+                " expansion is accepted): not a measurement; not read"
+            )
+    return nbytes
+
+
+def _check_layout(where: str, name: str, ds: h5py.Dataset, n: int | None) -> None:
+    """Shape and dtype of a dataset with a fixed meaning, from the file's declaration."""
+    if ds.dtype.kind not in "biuf":
+        raise InputError(f"{where}: dataset '{name}' is not numeric (dtype {ds.dtype})")
+    shape = tuple(int(d) for d in (ds.shape or ()))
+    trailing = {**REQUIRED, **OPTIONAL, **RESERVED_EXTRAS}.get(name)
+    if name == "extra":
+        if len(shape) != 2 or (n is not None and shape[0] != n):
+            raise InputError(
+                f"{where}: dataset 'extra' has shape {shape}, expected (N, k) with N = {n}"
+            )
+        return
+    if trailing is None:
+        return
+    if name == "t":
+        if len(shape) != 1:
+            raise InputError(f"{where}: dataset 't' must be 1-D, got shape {shape}")
+        return
+    if shape != (n, *trailing):
+        want = "(" + ", ".join(["N", *map(str, trailing)]) + (",)" if not trailing else ")")
+        raise InputError(
+            f"{where}: dataset '{name}' has shape {shape}, expected {want} with N = {n}"
+        )
+
+
+class LazyExtras(dict):  # type: ignore[type-arg]
+    """The extra datasets of a log read from a file, each read on first use.
+
+    A ``dict`` whose values not yet used stay in the file: ``ursafe detect`` and the
+    fleet never read a dataset they do not use (a large or hostile extra costs nothing).
+    On first access (``log.extras[name]``, ``.get``, ``.items()``, ``dict(...)``) the
+    dataset is checked (:func:`check_declared`) and read. Reading needs the file
+    unchanged: a file replaced or removed since is an :class:`InputError`.
+    """
+
+    def __init__(self, path: Path, names: list[str], stamp: tuple[int, int]):
+        super().__init__({n: None for n in names})
+        self._path = path
+        self._pending = set(names)
+        self._stamp = stamp
+
+    def _load(self, name: str) -> None:
+        p = self._path
+        try:
+            st = p.stat()
+        except OSError:
+            raise InputError(f"{p}: the log is gone; its dataset '{name}' cannot be read") from None
+        if (st.st_size, st.st_mtime_ns) != self._stamp:
+            raise InputError(f"{p}: changed since it was opened; dataset '{name}' not read")
+        try:
+            with h5py.File(p, "r") as f:
+                ds = f[name]
+                check_declared(str(p), name, ds)
+                value = ds[()]
+        except InputError:
+            raise
+        except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
+            raise InputError(f"{p}: dataset '{name}' is not readable ({exc})") from None
+        self._pending.discard(name)
+        dict.__setitem__(self, name, np.asarray(value))
+
+    def __getitem__(self, name: str) -> Any:
+        if name in self._pending:
+            self._load(name)
+        return dict.__getitem__(self, name)
+
+    def get(self, name: str, default: Any = None) -> Any:
+        return self[name] if name in self else default
+
+    def _all(self) -> None:
+        for name in sorted(self._pending):
+            self._load(name)
+
+    def __setitem__(self, name: str, value: Any) -> None:
+        self._pending.discard(name)
+        dict.__setitem__(self, name, value)
+
+    def __delitem__(self, name: str) -> None:
+        self._pending.discard(name)
+        dict.__delitem__(self, name)
+
+    def pop(self, name: str, *default: Any) -> Any:
+        if name in self._pending:
+            self._load(name)
+        return dict.pop(self, name, *default)
+
+    def values(self):  # type: ignore[override]
+        self._all()
+        return dict.values(self)
+
+    def items(self):  # type: ignore[override]
+        self._all()
+        return dict.items(self)
+
+    def copy(self) -> dict[str, Any]:  # type: ignore[override]
+        self._all()
+        return dict(dict.items(self))
+
+    def __iter__(self):  # type: ignore[override]
+        return dict.__iter__(self)
+
+    def __eq__(self, other: object) -> bool:
+        self._all()
+        return dict.__eq__(self, other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"LazyExtras({sorted(dict.keys(self))}, not yet read: {sorted(self._pending)})"
+
+    def __reduce__(self) -> Any:  # pickled (a fleet result) with every value read
+        return (dict, (self.copy(),))
+
+
+#: datasets read at once by :func:`read_log` (the others on first use, see :class:`LazyExtras`)
+EAGER = (*REQUIRED, *OPTIONAL, *RESERVED_EXTRAS)
+
+
 def read_log(path: str | os.PathLike[str]) -> Log:
-    """Read and validate an ``ursafe-log/1`` file.
+    """Read and validate an ``ursafe-log/1`` file, bounded by design.
 
     Root attributes other than ``schema`` are optional on read (files from
     other tools are read as they are): ``robot`` defaults to ``"unknown"``,
     ``payload_mass`` to 0.0, ``source`` to ``""``.
+
+    Before anything is read, every dataset's declared shape and dtype are checked
+    (:func:`check_declared`: at most :data:`MAX_READ_BYTES` in all, at most
+    :data:`MAX_EXPANSION` times its bytes in the file, stored in the file itself; the
+    datasets with a fixed meaning: numeric, ``N`` rows as ``t``). Only the datasets
+    with a fixed meaning (:data:`EAGER`) are read here; every other one (``extra``,
+    vendor datasets) when first used (:class:`LazyExtras`).
 
     Parameters
     ----------
@@ -417,15 +608,18 @@ def read_log(path: str | os.PathLike[str]) -> Log:
     ------
     InputError
         File missing, not HDF5 or truncated; schema missing or unknown; a
-        required dataset missing; wrong shape; non-finite values; time not
-        strictly increasing.
+        required dataset missing; wrong shape; a declared size beyond the caps;
+        non-finite values; time not strictly increasing.
     """
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: log file not found")
     if p.is_dir():
         raise InputError(f"{p}: is a directory, not a log file")
+    where = str(p)
+    lazy: list[str] = []
     try:
+        st = p.stat()
         with h5py.File(p, "r") as f:
             schema = f.attrs.get("schema")
             if schema is None:
@@ -433,21 +627,42 @@ def read_log(path: str | os.PathLike[str]) -> Log:
             schema = _attr_str(schema)
             if schema != SCHEMA:
                 raise InputError(f"{p}: unknown schema '{schema}' (expected '{SCHEMA}')")
-            data: dict[str, np.ndarray] = {}
+            found: dict[str, h5py.Dataset] = {}
 
             def visit(name: str, obj: Any) -> None:
                 if isinstance(obj, h5py.Dataset):
-                    data[name] = obj[()]
+                    found[name] = obj
 
             f.visititems(visit)
+            for name in REQUIRED:
+                if name not in found:
+                    raise InputError(f"{p}: missing dataset '{name}'")
+            _check_layout(where, "t", found["t"], None)
+            total = check_declared(where, "t", found["t"])  # the time axis first: N
+            n = int(found["t"].shape[0])
+            for name, ds in found.items():
+                if name == "t":
+                    continue
+                if name in EAGER or name == "extra":
+                    _check_layout(where, name, ds, n)
+                if name in EAGER:
+                    total += check_declared(where, name, ds)
+                else:  # checked when first used (LazyExtras)
+                    lazy.append(name)
+            if total > MAX_READ_BYTES:
+                raise InputError(
+                    f"{p}: its datasets declare {_human(total)} in all, more than a log may"
+                    f" hold ({_human(MAX_READ_BYTES)}, ursafe.experiment.log.MAX_READ_BYTES);"
+                    " not read (split the log)"
+                )
+            data = {name: ds[()] for name, ds in found.items() if name in EAGER}
             attrs = {k: f.attrs[k] for k in f.attrs}
     except InputError:
         raise
-    except (OSError, KeyError, RuntimeError, ValueError) as exc:
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
         raise InputError(f"{p}: not a readable HDF5 log (truncated or not HDF5: {exc})") from None
-    for name in REQUIRED:
-        if name not in data:
-            raise InputError(f"{p}: missing dataset '{name}'")
+    except MemoryError:
+        raise InputError(f"{p}: its datasets do not fit in memory; not read") from None
     fields: dict[str, Any] = {name: data.pop(name, None) for name in (*REQUIRED, *OPTIONAL)}
     try:
         payload = attrs.pop("payload_mass", 0.0)
@@ -462,7 +677,57 @@ def read_log(path: str | os.PathLike[str]) -> Log:
         source=_attr_str(attrs.pop("source", "")),
         attrs={k: _attr_value(v) for k, v in attrs.items() if k != "schema"},
     )
-    return validate_log(log, where=str(p))
+    clean = validate_log(log, where=where)
+    if lazy:
+        extras = LazyExtras(p, lazy, (st.st_size, st.st_mtime_ns))
+        for k, v in clean.extras.items():
+            extras[k] = v
+        clean.extras = extras
+    return clean
+
+
+def log_warnings(log: Log, where: str = "log") -> list[str]:
+    """What looks wrong in a log that is still read (``warning: ...`` lines for stderr).
+
+    * time that looks like milliseconds (median step of 0.5 "s" or more: no joint log
+      is sampled below 2 Hz);
+    * an empty robot name (``robot = ""``: the model's arm cannot be checked against it);
+    * a recording still marked ``recording = "open"`` (its recorder did not close it:
+      interrupted, or still running; the last samples may be missing).
+    """
+    out: list[str] = []
+    if log.n_samples > 1:
+        step = float(np.median(np.diff(log.t)))
+        if step >= 0.5:
+            out.append(
+                f"warning: {where}: time 't' looks like milliseconds (median step {step:.4g}"
+                f" 's', {1 / step:.3g} Hz); ursafe expects seconds (divide by 1000)"
+            )
+    if not str(log.robot).strip():
+        out.append(
+            f'warning: {where}: robot = "" names no arm: the model\'s robot cannot be'
+            " checked against the log"
+        )
+    if str(log.attrs.get("recording", "")).strip().lower() == "open":
+        out.append(
+            f'warning: {where}: a recording still marked recording = "open" (its recorder'
+            " did not close it: interrupted, or still running); its last samples may be"
+            " missing"
+        )
+    return out
+
+
+def calibration_warnings(log: Log, where: str = "log") -> list[str]:
+    """Warnings for a log used as collision-free calibration data (``ursafe thresholds``):
+    its own collision labels set (the thresholds would be fitted on the contacts)."""
+    if log.collision is None or not np.any(log.collision):
+        return []
+    lab = np.flatnonzero(log.collision)
+    return [
+        f"warning: {where}: a collision-free calibration log whose own collision labels are"
+        f" set ({lab.size} sample(s), from t = {float(log.t[lab[0]]):.3f} s to"
+        f" {float(log.t[lab[-1]]):.3f} s): the thresholds are fitted on those contacts too"
+    ]
 
 
 def log_summary(log: Log) -> Mapping[str, Any]:

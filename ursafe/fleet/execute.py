@@ -19,6 +19,7 @@ Dask (``dask.distributed``) is the optional extra ``ursafe[fleet]``.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import uuid
@@ -214,6 +215,11 @@ def prepare_workers(
 def _lost(task: Task, exc: BaseException) -> TaskResult:
     """A task whose worker failed (killed, lost): every log of it failed."""
     msg = f"the task failed on the cluster: {type(exc).__name__}: {' '.join(str(exc).split())}"
+    if len(task.logs) == 1:
+        msg = (
+            f"{task.logs[0][0]}: the worker replaying this log alone died or failed "
+            f"(a memory limit?): {type(exc).__name__}: {' '.join(str(exc).split())}"
+        )
     return TaskResult(
         task.key,
         "?",
@@ -223,41 +229,15 @@ def _lost(task: Task, exc: BaseException) -> TaskResult:
         ],
         0.0,
         False,
-        "none",
+        "lost",
     )
 
 
-def run_tasks(
-    tasks: Sequence[Task],
-    client: Any | None = None,
-    progress: Callable[[str], None] | None = None,
-) -> list[TaskResult]:
-    """Run ``tasks`` on ``client`` (a ``distributed.Client``), or here when it is None.
-
-    Results come back in the order of ``tasks`` whatever the order they finish in.
-    """
-    say = progress or (lambda _m: None)
-    n_logs = sum(len(t.logs) for t in tasks)
-    done_logs = 0
-    results: dict[str, TaskResult] = {}
-
-    def report(res: TaskResult) -> None:
-        nonlocal done_logs
-        done_logs += len(res.logs)
-        bad = sum(lr.status == "failed" for lr in res.logs)
-        say(
-            f"[fleet] {len(results)}/{len(tasks)} tasks, {done_logs}/{n_logs} logs "
-            f"({res.key} on {res.worker}, {res.seconds:.1f} s"
-            + (f", {bad} failed" if bad else "")
-            + ")"
-        )
-
-    if client is None:
-        for t in tasks:
-            results[t.key] = run_task(t)
-            report(results[t.key])
-        return [results[t.key] for t in tasks]
+def _gather(tasks: Sequence[Task], client: Any, report: Callable[[TaskResult], None]
+            ) -> dict[str, TaskResult]:  # fmt: skip
+    """Run ``tasks`` on ``client``; a task whose worker was lost gets :func:`_lost`."""
     distributed = require_dask()
+    results: dict[str, TaskResult] = {}
     futures = {client.submit(run_task, t, key=t.key, pure=False): t for t in tasks}
     try:
         for fut in distributed.as_completed(list(futures), loop=client.loop):
@@ -270,4 +250,71 @@ def run_tasks(
     finally:
         for fut in futures:
             fut.release()
+    return results
+
+
+def _singles(task: Task) -> list[Task]:
+    """One task per log of ``task`` (to find which of its logs kills a worker)."""
+    return [
+        dataclasses.replace(task, key=f"{task.key}-log{k + 1}", logs=(lg,))
+        for k, lg in enumerate(task.logs)
+    ]
+
+
+def run_tasks(
+    tasks: Sequence[Task],
+    client: Any | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[TaskResult]:
+    """Run ``tasks`` on ``client`` (a ``distributed.Client``), or here when it is None.
+
+    Results come back in the order of ``tasks`` whatever the order they finish in.
+    A task whose worker is lost (killed by a memory limit, crashed) is run again one
+    log per task, so that only the log that kills a worker is marked failed, not the
+    other logs of its task (each log replays the same alone as in a group).
+    """
+    say = progress or (lambda _m: None)
+    n_logs = sum(len(t.logs) for t in tasks)
+    done_logs = done_tasks = 0
+    results: dict[str, TaskResult] = {}
+
+    def report(res: TaskResult) -> None:
+        nonlocal done_logs, done_tasks
+        done_logs += len(res.logs)
+        done_tasks += 1
+        bad = sum(lr.status == "failed" for lr in res.logs)
+        say(
+            f"[fleet] {done_tasks}/{len(tasks)} tasks, {done_logs}/{n_logs}"
+            f" logs ({res.key} on {res.worker}, {res.seconds:.1f} s"
+            + (f", {bad} failed" if bad else "")
+            + ")"
+        )
+
+    if client is None:
+        for t in tasks:
+            res = run_task(t)
+            report(res)
+            results[t.key] = res
+        return [results[t.key] for t in tasks]
+    results = _gather(tasks, client, report)
+    lost = [t for t in tasks if results[t.key].replay == "lost" and len(t.logs) > 1]
+    if lost:
+        say(
+            f"[fleet] {len(lost)} task(s) lost their worker: their "
+            f"{sum(len(t.logs) for t in lost)} log(s) replayed one per task, so that only"
+            " a log that kills a worker fails"
+        )
+        singles = {t.key: _singles(t) for t in lost}
+        again = _gather([s for v in singles.values() for s in v], client, lambda _r: None)
+        for t in lost:
+            parts = [again[s.key] for s in singles[t.key]]
+            results[t.key] = TaskResult(
+                t.key,
+                ",".join(sorted({r.worker for r in parts})),
+                [r.logs[0] for r in parts],
+                sum(r.seconds for r in parts),
+                any(r.model_loaded for r in parts),
+                "+".join(sorted({r.replay for r in parts})) + " (isolated)",
+                sum(r.cpu_seconds for r in parts),
+            )
     return [results[t.key] for t in tasks]

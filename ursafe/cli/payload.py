@@ -115,10 +115,13 @@ def payload_cmd(
     lg, notes = load_any_log(log)
     for note in notes:
         progress(f"{log}: {note}")
+    # an HDF5 log always declares (payload_mass 0 = none); an imported CSV log only
+    # when its importer found payload fields
     imported = log.suffix.lower() == ".csv" or bool(notes)
+    found = float(lg.payload_mass or 0.0) > 0 or "payload_com" in (lg.attrs or {})
     where = str(log)
     declared, com_known, source = declared_payload(
-        lg, where, declared_mass, com, log_declares=not imported
+        lg, where, declared_mass, com, log_declares=not imported or found
     )
     res = check_payload(
         model,

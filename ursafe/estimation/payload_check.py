@@ -156,8 +156,13 @@ class PayloadCheck:
         when every element is; a non-positive mass is no payload)."""
         if self.mass <= 0 or self.com is None:
             return Payload(source="estimate")
-        inertia = self.inertia if all(self.inertia_identified) else None
-        return Payload(self.mass, tuple(self.com), inertia, "estimate")
+        inertia = (
+            tuple(tuple(float(v) for v in row) for row in self.inertia)
+            if self.inertia is not None and all(self.inertia_identified)
+            else None
+        )
+        com = (float(self.com[0]), float(self.com[1]), float(self.com[2]))
+        return Payload(self.mass, com, inertia, "estimate")
 
     def inertia_elements(self) -> list[tuple[str, float, float, bool]]:
         """``(name, value, std, identified)`` of each element of :data:`INERTIA_NAMES`
@@ -245,7 +250,10 @@ def declared_payload(
         source = "log (mass), given (centre of mass)"
     com_known = c is not None
     try:
-        p = Payload(m, tuple(c) if com_known else (0.0, 0.0, 0.0), None, source)
+        cc = [float(v) for v in c] if c is not None else [0.0, 0.0, 0.0]
+        if len(cc) != 3:
+            raise ValueError(f"centre of mass: expected 3 values, got {len(cc)}")
+        p = Payload(m, (cc[0], cc[1], cc[2]), None, source)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{where}: declared payload: {exc}") from None
     return p, com_known, source
@@ -328,7 +336,7 @@ MAX_COND = 1e6
 # --------------------------------------------------------------------------- the check
 
 
-def _signals(model: Any, log: Any, where: str, processing: dict[str, Any] | None, say: Any):
+def _signals(model: Any, log: Any, where: str, processing: dict[str, Any] | None, say: Any) -> Any:
     from ursafe.processing.filtering import ProcessingConfig, process, signals
 
     if "qdd" in getattr(log, "extras", {}):
@@ -529,7 +537,9 @@ def check_payload(
         ).tolist(),
         "param_rel_std": (std / np.maximum(np.abs(x), 1e-12)).tolist(),
     }
-    verdict, reasons, comp = "not declared", [], {}
+    verdict: str = "not declared"
+    reasons: list[str] = []
+    comp: dict[str, Any] = {}
     if declared is not None:
         pdecl = declared.params(tool_R, tool_p)
         if not declared_com_known:  # only the mass: the declared CoM at the estimate's
@@ -600,11 +610,11 @@ def _compare(
     elif st.z * m_std > tol_m:
         unresolved.append(f"mass: std {m_std:.3g} kg too large to confirm it within {tol_m:.3g} kg")
     if declared.mass > 0 and com_known:
-        dc_vec = None if com is None else com - np.asarray(declared.com)
-        if dc_vec is None or com_cov is None:
+        if com is None or com_cov is None:
             unresolved.append("centre of mass: not estimated (no significant mass)")
             comp["com"] = None
         else:
+            dc_vec = com - np.asarray(declared.com)
             dist = float(np.linalg.norm(dc_vec))
             u = dc_vec / dist if dist > 0 else np.array([1.0, 0.0, 0.0])
             s_dir = float(np.sqrt(max(u @ com_cov @ u, 0.0)))

@@ -16,6 +16,9 @@ code  meaning
 3     a log that could not be evaluated (too short, too little coverage, gaps)
 4     bad input or a failed solve (malformed, inconsistent, infeasible)
 5     internal error (a bug: please report it)
+6     drift: no collision, but the robot's conditions changed (warm joints, a payload
+      that is not declared): the report names joints, size, the likely cause and the
+      action (``detect``, ``monitor``, ``fleet``)
 130   interrupted (Ctrl-C)
 ====  ====================================================================
 """
@@ -31,11 +34,13 @@ EXIT_USAGE = 2
 EXIT_NOT_EVALUATED = 3
 EXIT_BAD_INPUT = 4
 EXIT_INTERNAL = 5
+EXIT_DRIFT = 6
 EXIT_INTERRUPTED = 130
 
 #: Severity order of the exit codes (later = more severe).
 _SEVERITY = [
     EXIT_OK,
+    EXIT_DRIFT,
     EXIT_COLLISION,
     EXIT_NOT_EVALUATED,
     EXIT_BAD_INPUT,
@@ -48,7 +53,7 @@ _SEVERITY = [
 def most_severe(codes: Iterable[int]) -> int:
     """The most severe of several exit codes (0 for none).
 
-    Order: 0 < 1 (collision) < 3 (not evaluated) < 4 (bad input) < 2 (usage) < 5 < 130.
+    Order: 0 < 6 (drift) < 1 (collision) < 3 (not evaluated) < 4 (bad input) < 2 (usage) < 5 < 130.
     A log that could not be evaluated outranks a collision found in another: a
     script must not take "collision" to mean "everything else was checked".
     """

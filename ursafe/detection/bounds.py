@@ -83,6 +83,7 @@ class Thresholds:
     params: dict[str, Any] = field(default_factory=dict)
     noise_mean: np.ndarray | None = None
     noise_std: np.ndarray | None = None
+    noise_hf: np.ndarray | None = None
     isolation: dict[str, Any] | None = None
     false_alarm: dict[str, Any] | None = None
 
@@ -109,6 +110,8 @@ class Thresholds:
         if self.noise_mean is not None and self.noise_std is not None:
             d["noise_mean"] = self.noise_mean.tolist()
             d["noise_std"] = self.noise_std.tolist()
+        if self.noise_hf is not None:
+            d["noise_hf"] = np.asarray(self.noise_hf).tolist()
         if self.isolation is not None:
             d["isolation"] = {
                 k: (v.tolist() if isinstance(v, np.ndarray) else v)
@@ -133,12 +136,18 @@ class Thresholds:
             raise InputError(f"{where}: non-finite bound")
         if np.any(lower > upper):
             raise InputError(f"{where}: a lower bound is above its upper bound")
-        extra = {k: v for k, v in d.items() if k in ("observer", "params", "label")}
+        extra = {k: v for k, v in d.items() if k in ("observer", "params", "label", "drift")}
+        drift = d.get("drift")
+        if drift is not None:
+            ok = isinstance(drift, dict) and isinstance(drift.get("names"), list)
+            theta = np.asarray(drift.get("theta", []), dtype=float) if ok else np.zeros(0)
+            if not ok or theta.shape != (len(drift["names"]),) or not np.all(np.isfinite(theta)):
+                raise InputError(f"{where}: drift must be {{names, theta}} of equal length")
         kind = d.get("kind", "static")
         if kind not in KINDS:
             raise InputError(f"{where}: kind must be 'static' or 'dynamic', got {kind!r}")
         noise: dict[str, Any] = {}
-        for key in ("noise_mean", "noise_std"):
+        for key in ("noise_mean", "noise_std", "noise_hf"):
             if key in d:
                 try:
                     v = np.asarray(d[key], dtype=float)
@@ -146,8 +155,8 @@ class Thresholds:
                     v = np.zeros(0)
                 if v.shape != lower.shape or not np.all(np.isfinite(v)):
                     raise InputError(f"{where}: {key} must be {lower.size} finite numbers")
-                if key == "noise_std" and np.any(v < 0):
-                    raise InputError(f"{where}: noise_std must be >= 0")
+                if key != "noise_mean" and np.any(v < 0):
+                    raise InputError(f"{where}: {key} must be >= 0")
                 noise[key] = v
         fa = d.get("false_alarm")
         if fa is not None and not isinstance(fa, dict):

@@ -21,6 +21,8 @@ import numpy as np
 from ursafe.detection.baseline import BASELINE_NAME, ur_baseline
 from ursafe.detection.bounds import Thresholds
 from ursafe.detection.coverage import log_coverage, require_coverage
+from ursafe.detection.drift import DriftReport, adapt_log, supports_drift
+from ursafe.detection.envelope import envelope_warnings
 from ursafe.detection.estimates import estimates_for_log, model_sha256
 from ursafe.detection.events import (
     Event,
@@ -32,6 +34,7 @@ from ursafe.detection.events import (
 from ursafe.detection.report import DetectionReport
 from ursafe.detection.settings import DetectionSettings
 from ursafe.errors import InputError, UrsafeError
+from ursafe.model.payload import Payload, log_payload
 from ursafe.observers import Observer, make_observer
 from ursafe.observers.batch import GROUP, LogInput, log_input, replay_logs
 
@@ -129,6 +132,8 @@ def detect_log(
             f"{where} was made with friction_eps={fe}, "
             f"detection uses {getattr(model, 'friction_eps', None)}"
         )
+    model, payload = _payload_model(model, log, thresholds, st, log_name, where, warnings)
+    warnings.extend(envelope_warnings(thresholds.get("envelope"), log, log_name))
     has_target = getattr(log, "current_target", None) is not None
     observers: dict[str, Observer | None] = {}
     for lab in chosen:
@@ -172,9 +177,25 @@ def detect_log(
     warnings.extend(cov.warnings(log_name))
     t = np.asarray(log.t, dtype=float)
     per: dict[str, list[Event]] = {}
+    drift_reports: list[DriftReport] = []
+    cache: dict[str, Any] = {}
+    adapt = st.drift.enabled and supports_drift(model)
     for lab in observers:
         th = dets[lab]
         lower, upper = th.bounds(t, log.qd)
+        obs = observers[lab]
+        if obs is not None and adapt:  # remove the slow model error first
+            cal = th.params.get("drift") or {}
+            est[lab], drep = adapt_log(
+                t, log.q, log.qd, est[lab], lower, upper, model, obs, st.drift,
+                warmup=warmup, detector=lab, cache=cache, theta0=cal.get("theta"),
+                spread0=cal.get("spread"),
+            )  # fmt: skip
+            drift_reports.append(drep)
+        if obs is not None and th.noise_hf is not None:  # a noisier robot than calibrated
+            lower, upper = _noise_widened(
+                lab, est[lab], t, lower, upper, th.noise_hf, warmup, log_name, warnings
+            )
         per[lab] = detect_events(
             t,
             est[lab],
@@ -228,6 +249,8 @@ def detect_log(
         combos={lab: list(c) for lab, c in zip(combo_events, combos, strict=True)},
         combo_events=combo_events,
         warnings=warnings,
+        drift=[d.to_dict() for d in drift_reports],
+        payload=payload.to_dict(),
         model_sha256=thresholds.get("model_sha256"),
     )
     if has_target:
@@ -261,6 +284,92 @@ def detect_log(
         }
         report.ground_truth = gt
     return report, est
+
+
+def _payload_model(
+    model: Any,
+    log: Any,
+    thresholds: Mapping[str, Any],
+    st: DetectionSettings,
+    log_name: str,
+    where: str,
+    warnings: list[str],
+) -> tuple[Any, Payload]:
+    """The model with the payload of the detection, and that payload.
+
+    The payload is the configured one (``[detection] payload_*``, ``--payload-*``)
+    if set, else the log's own declaration (:func:`~ursafe.model.payload.log_payload`).
+    Warnings: a configured payload unlike the log's; thresholds fitted with another
+    payload (the detection still uses the model with this one, the thresholds' size
+    was fitted on the other); thresholds fitted with a payload next to a log with no
+    payload information.
+    """
+    declared = log_payload(log, log_name)
+    payload = declared if st.payload is None else st.payload
+    if st.payload is not None and not declared.is_none and not st.payload.same_as(declared):
+        warnings.append(
+            f"{log_name} declares {declared.describe()}; detection uses the configured "
+            f"payload {st.payload.describe()}"
+        )
+    fitted = Payload.from_dict(thresholds.get("payload"), "thresholds")
+    if payload.is_none and not fitted.is_none:
+        warnings.append(
+            f"{log_name} has no payload information, but {where} was fitted with "
+            f"{fitted.describe()}: detection assumes no payload"
+        )
+    elif not payload.same_as(fitted):
+        warnings.append(
+            f"{where} was fitted with {fitted.describe()}; detection uses the model with "
+            f"{payload.describe()} ({payload.source})"
+        )
+    if not payload.is_none:
+        if not hasattr(model, "with_payload"):
+            raise InputError(
+                f"{log_name}: this model cannot carry a payload ({payload.describe()})"
+            )
+        model = model.with_payload(payload)
+    return model, payload
+
+
+#: Bounds widen only for an estimate noisier than the calibration's by this factor.
+NOISE_SLACK = 1.15
+
+
+def _noise_widened(
+    lab: str,
+    est: np.ndarray,
+    t: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    noise_hf: np.ndarray,
+    warmup: float,
+    log_name: str,
+    warnings: list[str],
+) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds scaled by the ratio of the log's high-frequency estimate noise to
+    the calibration's, per joint, where it exceeds :data:`NOISE_SLACK` (a heavier tool,
+    another speed: the noise passes through :math:`M(q)` and the velocity). The
+    robust noise level (:func:`~ursafe.detection.thresholds_fit.hf_noise_std`) is not
+    raised by a contact's few samples. Reported as a warning."""
+    from ursafe.detection.thresholds_fit import hf_noise_std
+
+    level = hf_noise_std([est], [t], warmup)
+    ratio = level / np.maximum(np.asarray(noise_hf, dtype=float), 1e-12)
+    factor = np.where(ratio > NOISE_SLACK, ratio, 1.0)
+    if np.all(factor == 1.0):
+        return lower, upper
+    joints = ", ".join(f"{j + 1}: {f:.2f}x" for j, f in enumerate(factor) if f > 1.0)
+    warnings.append(
+        f"{log_name}: {lab}'s estimate is noisier than at calibration (joint {joints}): "
+        "its bounds are widened by that factor"
+    )
+    return lower * factor, upper * factor
+
+
+def _carries_payload(log: Any, st: DetectionSettings, name: str) -> bool:
+    """Whether the detection of ``log`` uses a model with a payload."""
+    payload = st.payload if st.payload is not None else log_payload(log, name)
+    return not payload.is_none
 
 
 def _batched_labels(
@@ -333,6 +442,7 @@ def detect_logs(
     if len(names) != len(logs):
         raise InputError(f"{len(logs)} logs but {len(names)} names")
     dets: dict[str, Thresholds] = thresholds["detectors"]
+    st = settings if settings is not None else DetectionSettings()
     batched = _batched_labels(thresholds, labels, combos)
     observers = {
         lab: make_observer(
@@ -348,6 +458,9 @@ def detect_logs(
         failed: dict[int, UrsafeError] = {}
         for k, (log, name) in enumerate(zip(chunk, cnames, strict=True)):
             try:
+                if _carries_payload(log, st, name):  # its own model: detect_log replays it
+                    inputs.append(None)
+                    continue
                 inputs.append(log_input(log, gains))
             except UrsafeError as exc:
                 if errors == "raise":

@@ -15,7 +15,7 @@ from typing import Any
 
 from ursafe.detection.coverage import Coverage, coverage_exit_code
 from ursafe.detection.events import Event
-from ursafe.errors import EXIT_COLLISION, EXIT_OK
+from ursafe.errors import EXIT_COLLISION, EXIT_DRIFT, EXIT_OK
 
 __all__ = ["DetectionReport"]
 
@@ -37,6 +37,11 @@ class DetectionReport:
     baseline : the Eq. 38 baseline's entry (None without target currents).
     ground_truth : detection against the log's collision labels (None without them).
     warnings : one line each.
+    drift : one :class:`~ursafe.detection.drift.DriftReport` dict per observer detector
+        (:mod:`ursafe.detection.drift`): the adapted friction and payload terms and the
+        findings (joints, size, likely cause, action).
+    payload : the payload the detection's model carries (``Payload.to_dict``) and where
+        it came from.
     model_sha256 : fingerprint of the thresholds' model (None if not recorded).
     error, error_code : a log that could not be evaluated (then nothing else is set).
     """
@@ -55,6 +60,8 @@ class DetectionReport:
     baseline: dict[str, Any] | None = None
     ground_truth: dict[str, Any] | None = None
     warnings: list[str] = field(default_factory=list)
+    drift: list[dict[str, Any]] = field(default_factory=list)
+    payload: dict[str, Any] | None = None
     model_sha256: str | None = None
     error: str | None = None
     error_code: int | None = None
@@ -71,7 +78,8 @@ class DetectionReport:
 
     @property
     def exit_code(self) -> int:
-        """1 if any detector found a collision, else 0 (:mod:`ursafe.errors`); 3 (not
+        """1 if any detector found a collision, else 6 if drift was reported, else 0
+        (:mod:`ursafe.errors`); 3 (not
         evaluated) when a labelled collision lies in a span that was not evaluated
         (:func:`~ursafe.detection.coverage.coverage_exit_code`); a failed log's own code."""
         if self.error_code is not None:
@@ -79,7 +87,14 @@ class DetectionReport:
         found = bool(self.events) or any(self.combo_events.values())
         base = self.baseline or {}
         found = found or bool(base.get("thresholded") and base.get("events"))
-        return coverage_exit_code(self.coverage, EXIT_COLLISION if found else EXIT_OK)
+        drift = any(d.get("findings") for d in self.drift)
+        code = EXIT_COLLISION if found else (EXIT_DRIFT if drift else EXIT_OK)
+        return coverage_exit_code(self.coverage, code)
+
+    @property
+    def drift_findings(self) -> list[dict[str, Any]]:
+        """Every detector's drift findings, each with its ``detector``."""
+        return [{**f, "detector": d["detector"]} for d in self.drift for f in d["findings"]]
 
     def to_dict(self) -> dict[str, Any]:
         """The report as JSON-able dict (``ursafe detect --json``)."""
@@ -109,4 +124,6 @@ class DetectionReport:
             "baseline": self.baseline,
             "ground_truth": self.ground_truth,
             "warnings": self.warnings,
+            "drift": self.drift,
+            "payload": self.payload,
         }

@@ -18,10 +18,12 @@ from typing import Any
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import DEFAULT_QDD_CUTOFF
 from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
+from ursafe.detection.drift import DriftSettings
 from ursafe.detection.isolation import IsolationSettings
 from ursafe.detection.specs import DetectorSpec, parse_dual, parse_spec
 from ursafe.detection.thresholds import OUTLIER_RATIO
 from ursafe.errors import InputError
+from ursafe.model.payload import Payload
 
 __all__ = ["DetectionSettings"]
 
@@ -40,6 +42,7 @@ _DETECTION_KEYS = {
 _THRESHOLDS_KEYS = {
     "margin": "margin",
     "abs_margin": "abs_margin",
+    "noise_margin": "noise_margin",
     "warmup": "threshold_warmup",
     "kind": "threshold_kind",
     "qdd_cutoff": "qdd_cutoff",
@@ -70,6 +73,14 @@ class DetectionSettings:
     margin, abs_margin, threshold_warmup : static bounds (paper §3.4,
         :func:`~ursafe.detection.thresholds.compute_thresholds`: relative margin
         :math:`\\mu`, absolute margin [N m], warm-up [s]).
+    noise_margin : static bounds (margin rule) widen by this many standard deviations
+        of the estimate's high-frequency noise (measured on the collision-free logs,
+        :func:`~ursafe.detection.thresholds_fit.hf_noise_std`): one run's extremes say
+        little about the next run's (default 2; 0 = the paper's rule alone).
+    drift : :class:`~ursafe.detection.drift.DriftSettings` (``[drift]``).
+    payload : the payload detection and thresholds assume instead of the logs' own
+        declaration (``[detection] payload_mass``, ``payload_com``, ``payload_inertia``;
+        ``--payload-*``), None: the logs'.
     threshold_kind : ``"static"`` or ``"dynamic"`` for specs without ``@kind``.
     qdd_cutoff : acceleration cut-off of dynamic bounds [rad/s].
     false_alarm_rate, block, false_alarm_bootstrap, false_alarm_seed,
@@ -91,6 +102,7 @@ class DetectionSettings:
     max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES
     margin: float = 0.1
     abs_margin: float = 0.0
+    noise_margin: float = 2.0
     threshold_warmup: float = 1.0
     threshold_kind: str = "static"
     qdd_cutoff: float = DEFAULT_QDD_CUTOFF
@@ -102,13 +114,16 @@ class DetectionSettings:
     false_alarm_method: str = "auto"
     outlier_ratio: float | None = OUTLIER_RATIO
     isolation: IsolationSettings = field(default_factory=IsolationSettings)
+    drift: DriftSettings = field(default_factory=DriftSettings)
+    payload: Payload | None = None
 
     def __post_init__(self) -> None:
         put = object.__setattr__
         put(self, "observers", tuple(str(s) for s in self.observers))
         put(self, "dual", tuple(str(s) for s in self.dual))
         for name in ("merge_gap", "warmup", "tolerance", "min_coverage", "margin",
-                     "abs_margin", "threshold_warmup", "qdd_cutoff", "block"):  # fmt: skip
+                     "abs_margin", "noise_margin", "threshold_warmup", "qdd_cutoff",
+                     "block"):  # fmt: skip
             put(self, name, float(getattr(self, name)))
         for name in ("min_samples", "max_gap_samples", "false_alarm_bootstrap",
                      "false_alarm_seed", "false_alarm_phases"):  # fmt: skip
@@ -147,6 +162,8 @@ class DetectionSettings:
             if isinstance(v, str):
                 raise InputError(f"[detection] {key}: expected a list, got {v!r}")
         values["isolation"] = IsolationSettings.from_config(config.get("isolation", {}) or {})
+        values["drift"] = DriftSettings.from_config(config.get("drift", {}) or {})
+        values["payload"] = config_payload(config.get("detection", {}) or {})
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**values)
 
@@ -223,3 +240,22 @@ class DetectionSettings:
             return None  # the file's
         combos = [parse_dual(d) for d in self.dual]
         return [c for c in combos if all(lab in dets for lab in c)]
+
+
+def config_payload(section: dict[str, Any]) -> Payload | None:
+    """``[detection] payload_mass``, ``payload_com``, ``payload_inertia`` (None if unset):
+    the payload the detection assumes instead of the one the log declares."""
+    if "payload_mass" not in section:
+        for k in ("payload_com", "payload_inertia"):
+            if k in section:
+                raise InputError(f"[detection] {k} is set but payload_mass is not")
+        return None
+    try:
+        return Payload(
+            float(section["payload_mass"]),
+            tuple(section.get("payload_com", (0.0, 0.0, 0.0))),
+            section.get("payload_inertia"),
+            "config",
+        )
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"[detection] payload: {exc}") from None

@@ -10,7 +10,14 @@ import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import Thresholds
+from ursafe.detection.drift import (
+    adapt_log,
+    calibrate_drift,
+    drift_regressor_names,
+    supports_drift,
+)
 from ursafe.detection.dynamic import compute_dynamic_thresholds
+from ursafe.detection.envelope import calibration_envelope
 from ursafe.detection.estimates import (
     estimates_for_log,
     log_terms,
@@ -23,9 +30,57 @@ from ursafe.detection.specs import THRESHOLD_KINDS, DetectorSpec
 from ursafe.detection.thresholds import compute_thresholds
 from ursafe.detection.thresholds_file import THRESHOLDS_SCHEMA
 from ursafe.errors import InputError
+from ursafe.model.payload import Payload, log_payload
 from ursafe.observers import Observer
 
-__all__ = ["build_thresholds"]
+__all__ = ["build_thresholds", "hf_noise_std"]
+
+#: Window of the centred moving average whose residual is the estimate's
+#: high-frequency noise (:func:`hf_noise_std`) [s].
+HF_WINDOW = 0.05
+
+
+def hf_noise_std(
+    series: Sequence[np.ndarray], times: Sequence[np.ndarray], warmup: float
+) -> np.ndarray:
+    """Per-joint robust standard deviation (1.4826 x MAD) of the estimates'
+    high-frequency part: the residual of a centred moving average over
+    :data:`HF_WINDOW` seconds, after the warm-up, over all logs. It sets the noise
+    margin of static bounds (the extremes of an unseen run of the same task differ
+    from the fitted run's by a fraction of it) and, at detection, the noise ratio of a
+    log to its calibration."""
+    parts = []
+    for x, t in zip(series, times, strict=True):
+        x = np.asarray(x, dtype=float)[np.asarray(t) >= t[0] + warmup]
+        if x.shape[0] < 3:
+            continue
+        dt = float(np.median(np.diff(t)))
+        k = max(3, int(round(HF_WINDOW / dt)) | 1)
+        if x.shape[0] <= 2 * k:
+            continue
+        c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), axis=0)
+        smooth = (c[k:] - c[:-k]) / k  # (N - k + 1, n), centred at index i + k // 2
+        parts.append(x[k // 2 : k // 2 + smooth.shape[0]] - smooth)
+    if not parts:
+        return np.zeros(series[0].shape[1])
+    r = np.concatenate(parts, axis=0)
+    # robust: 1.4826 x the median absolute deviation (a contact's samples do not count)
+    return 1.4826 * np.median(np.abs(r - np.median(r, axis=0)), axis=0)
+
+
+def _calibration_payload(logs: Sequence[tuple[str, Any]], st: DetectionSettings) -> Payload:
+    """The one payload of the collision-free logs (the configured one if set)."""
+    if st.payload is not None:
+        return st.payload
+    found = [(name, log_payload(lg, name)) for name, lg in logs]
+    first_name, first = found[0]
+    for name, p in found[1:]:
+        if not p.same_as(first):
+            raise InputError(
+                f"thresholds: {first_name} declares {first.describe()} but {name} declares "
+                f"{p.describe()}: fit one thresholds file per payload"
+            )
+    return first
 
 
 def build_thresholds(
@@ -79,6 +134,9 @@ def build_thresholds(
         missing = [lab for lab in pair if lab not in labels]
         if missing:
             raise InputError(f"thresholds: dual detector member(s) {missing} not among {labels}")
+    payload = _calibration_payload(logs, cfg_s)
+    if not payload.is_none:  # the observers see the model with the calibration's payload
+        model = model.with_payload(payload)
     detectors: dict[str, Observer | None] = {}
     for s in specs:
         detectors[s.label] = None if s.name == BASELINE_NAME else make_detector(s, model, config)
@@ -108,14 +166,29 @@ def build_thresholds(
         "abs_margin": abs_margin,
         "warmup": warmup,
         "threshold_kind": kind,
+        "noise_margin": cfg_s.noise_margin,
+        "payload": payload.to_dict(),
+        "envelope": calibration_envelope([lg for _, lg in logs], model, payload.to_dict()),
+        "drift": cfg_s.drift.to_dict(),
         "detectors": {},
     }
     if false_alarm_rate is not None:
         doc["false_alarm_rate"] = float(false_alarm_rate)
     if dual:
         doc["dual"] = [list(pair) for pair in dual]
+    drift_on = cfg_s.drift.enabled and supports_drift(model)
     for s in specs:
         th: Thresholds
+        obs = detectors[s.label]
+        drift_theta = None
+        raw_series = series[s.label]
+        if drift_on and obs is not None:  # bounds of the drift-adapted estimate
+            raw = compute_thresholds(series[s.label], margin, abs_margin, times=times,
+                                     warmup=warmup, outlier_ratio=None)  # fmt: skip
+            series[s.label], drift_theta, _ = calibrate_drift(
+                [(lg, e) for (_, lg), e in zip(logs, series[s.label], strict=True)],
+                raw.lower, raw.upper, model, obs, cfg_s.drift, warmup=cfg_s.warmup,
+            )  # fmt: skip
         if (s.kind or kind) == "dynamic":
             th = compute_dynamic_thresholds(
                 series[s.label],
@@ -150,6 +223,11 @@ def build_thresholds(
                 )  # fmt: skip
                 th.lower, th.upper = fit.lower, fit.upper  # still static bounds
                 th.false_alarm = fit.to_dict()
+            else:  # the next run's noise extremes: + noise_margin x its HF std
+                hf = hf_noise_std(series[s.label], times, warmup)
+                th.lower = th.lower - cfg_s.noise_margin * hf
+                th.upper = th.upper + cfg_s.noise_margin * hf
+                th.noise_hf = hf
         if th.noise_std is None:  # residual noise for the isolation test
             kept = [x[t >= t[0] + warmup] for x, t in zip(series[s.label], times, strict=True)]
             data = np.concatenate(kept, axis=0)
@@ -157,10 +235,23 @@ def build_thresholds(
         if s.label in decoupled:
             kept = [x[t >= t[0] + warmup] for x, t in zip(decoupled[s.label], times, strict=True)]
             th.isolation = decoupled_statistics(np.concatenate(kept, axis=0), cfg_s.isolation.rate)
-        obs = detectors[s.label]
         th.params = {
             "observer": s.name,
             "params": {} if obs is None else obs.params,
         }
+        if drift_theta is not None:  # how far it wanders on these runs, with these bounds
+            drift_spread = np.zeros(len(drift_theta))
+            for (_, lg), e in zip(logs, raw_series, strict=True):
+                lo, up = th.bounds(np.asarray(lg.t, dtype=float), lg.qd)
+                _, rep = adapt_log(
+                    lg.t, lg.q, lg.qd, e, lo, up, model, obs, cfg_s.drift,
+                    warmup=cfg_s.warmup, theta0=drift_theta,
+                )  # fmt: skip
+                drift_spread = np.maximum(drift_spread, rep.spread)
+            th.params["drift"] = {
+                "names": drift_regressor_names(model, cfg_s.drift.payload),
+                "theta": drift_theta,
+                "spread": drift_spread.tolist(),
+            }
         doc["detectors"][s.label] = th.to_dict()
     return doc

@@ -51,6 +51,7 @@ from scipy.linalg.lapack import dposv
 from ursafe.errors import InputError
 from ursafe.experiment.collisions import Collision, collision_labels, external_torque
 from ursafe.experiment.log import Log
+from ursafe.model.payload import payload_attrs
 from ursafe.progress import eta
 
 N = 6
@@ -71,6 +72,7 @@ _VECTORS = (
     "velocity_noise",
     "current_noise",
     "stribeck_fs",
+    "friction_scale",
 )
 
 
@@ -112,6 +114,13 @@ class SimulationSettings:
         Time-stamp jitter step [s] (0 = none; 0.002 mimics the real logs).
     jitter_probability : float
         Probability that a sample is one jitter step early or late.
+    friction_scale : tuple of 6 float
+        Factor on the truth's viscous and Coulomb friction per joint: warm joints (a
+        harmonic drive's friction falls by some 10-25 % as it warms up) are e.g. 0.8.
+        The logged model of the run is unchanged; it is a *condition* of the plant.
+    speed : float
+        Speed override of the reference: ``q_r(speed t)`` (velocities times ``speed``,
+        accelerations times ``speed**2``), as the pendant's speed slider does (0 < speed <= 2).
     payload_com : tuple of 3 float
         Payload centre of mass in the tool0 frame [m].
     payload_radius : float
@@ -142,6 +151,8 @@ class SimulationSettings:
     current_noise: tuple[float, ...] = (0.06, 0.07, 0.035, 0.017, 0.015, 0.02)
     jitter_step: float = 0.0
     jitter_probability: float = 0.3
+    friction_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    speed: float = 1.0
     payload_com: tuple[float, ...] = (0.06, 0.04, 0.05)
     payload_radius: float = 0.05
     seed: int = 0
@@ -175,6 +186,7 @@ class SimulationSettings:
             ("jitter_probability", 0 <= self.jitter_probability <= 1, "in [0, 1]"),
             ("payload_radius", self.payload_radius >= 0, ">= 0"),
             ("stribeck_vs", self.stribeck_vs > 0, "> 0"),
+            ("speed", 0 < self.speed <= 2, "in (0, 2]"),
         ]
         for name, ok, want in checks:
             value = getattr(self, name)
@@ -229,8 +241,8 @@ def truth_params(robot: Any, settings: SimulationSettings, payload_mass: float =
     for i in range(robot.n):
         b = per * i
         pi[b + 10] = settings.rotor_inertia[i]
-        pi[b + 11] = settings.viscous[i]
-        pi[b + 12] = settings.coulomb[i]
+        pi[b + 11] = settings.viscous[i] * settings.friction_scale[i]
+        pi[b + 12] = settings.coulomb[i] * settings.friction_scale[i]
         pi[b + 13] = settings.offset[i]
     if payload_mass > 0:
         inertia = 0.4 * payload_mass * settings.payload_radius**2 * np.eye(3)
@@ -246,12 +258,23 @@ def truth_params(robot: Any, settings: SimulationSettings, payload_mass: float =
     return pi
 
 
+def simulated_payload(settings: SimulationSettings, payload_mass: float) -> Any:
+    """The :class:`~ursafe.model.payload.Payload` the simulator puts on the flange: a
+    solid sphere of ``payload_radius`` at ``payload_com`` (None-like for mass 0)."""
+    from ursafe.model.payload import Payload
+
+    if payload_mass <= 0:
+        return Payload(source="simulation")
+    inertia = 0.4 * payload_mass * settings.payload_radius**2 * np.eye(3)
+    return Payload(payload_mass, tuple(settings.payload_com), inertia, "simulation")
+
+
 def stribeck_torque(s: SimulationSettings, qd: np.ndarray) -> np.ndarray:
     """The Stribeck excess ``fs exp(-(qd/vs)^2) tanh(qd/eps)`` of the truth (0 for tanh)."""
     qd = np.asarray(qd, dtype=float)
     if s.friction != "stribeck":
         return np.zeros_like(qd)
-    fs = np.asarray(s.stribeck_fs)
+    fs = np.asarray(s.stribeck_fs) * np.asarray(s.friction_scale)
     return fs * np.exp(-((qd / s.stribeck_vs) ** 2)) * np.tanh(qd / s.friction_eps)
 
 
@@ -377,7 +400,11 @@ def _plant(
     dt = 1.0 / f
     n_steps = max(1, int(round(duration * f)))
     t_grid = np.arange(n_steps + 1) * dt
-    q_r, qd_r, qdd_r = _reference_grid(reference, t_grid)
+    if s.speed != 1.0:  # the speed override: q_r(speed t)
+        q_r, qd_r, qdd_r = _reference_grid(reference, t_grid * s.speed)
+        qd_r, qdd_r = qd_r * s.speed, qdd_r * s.speed**2
+    else:
+        q_r, qd_r, qdd_r = _reference_grid(reference, t_grid)
 
     pi_nom = np.asarray(robot.pi_urdf, dtype=np.float64)
     pi_true = truth_params(robot, s, payload_mass)
@@ -497,13 +524,14 @@ def _measure(
             "qd_ref": qd_r[idx],
             "qdd_ref": qdd_r[idx],
         },
-        robot="ur10e",
+        robot=str(getattr(getattr(robot, "chain", None), "name", "") or "ur10e"),
         payload_mass=float(payload_mass),
         source=source,
         attrs={
             "simulation": json.dumps(meta),
-            # what a UR controller records as payload_cog (tool-flange frame)
-            **({"payload_com": json.dumps(list(s.payload_com))} if payload_mass > 0 else {}),
+            # what a UR controller records as payload_cog (tool-flange frame) and
+            # payload_inertia (about the centre of mass)
+            **payload_attrs(simulated_payload(s, payload_mass)),
         },
     )
 
@@ -541,10 +569,12 @@ def _integrate(
     sc = robot.scalar
     P = robot.params_tuple(pi_true)
     kp, kd, ki = (np.asarray(v) for v in (s.kp, s.kd, s.ki))
+    scale = np.asarray(s.friction_scale)
     fv, fc, f0 = (np.asarray(v) for v in (s.viscous, s.coulomb, s.offset))
+    fv, fc = fv * scale, fc * scale
     eps = s.friction_eps
     strib = s.friction == "stribeck"
-    fs, vs = np.asarray(s.stribeck_fs), s.stribeck_vs
+    fs, vs = np.asarray(s.stribeck_fs) * scale, s.stribeck_vs
     Q = np.empty((n_steps + 1, N))
     QD = np.empty((n_steps + 1, N))
     TAU = np.empty((n_steps + 1, N))

@@ -5,7 +5,16 @@ Public API: :func:`load_robot`, :class:`Robot`, :func:`payload_params`,
 friction that can replace the linear one of Eq. (3) in :mod:`ursafe.model.friction`.
 """
 
-from ursafe.model.payload import payload_params
+from ursafe.model.payload import Payload, log_payload, payload_params, with_payload
 from ursafe.model.robot import Robot, load_robot, load_robot_config, stack_torque
 
-__all__ = ["Robot", "load_robot", "load_robot_config", "payload_params", "stack_torque"]
+__all__ = [
+    "Payload",
+    "Robot",
+    "load_robot",
+    "load_robot_config",
+    "log_payload",
+    "payload_params",
+    "stack_torque",
+    "with_payload",
+]

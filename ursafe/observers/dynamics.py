@@ -185,6 +185,29 @@ class RobotDynamics:
                 f"friction model: {friction_model.n} joints, but the robot has {self.n}"
             )
         self.friction_model = friction_model
+        #: the payload bound into ``pi`` (:meth:`with_payload`), None for the model's own
+        self.payload: Any = None
+
+    def with_payload(self, payload: Any) -> RobotDynamics:
+        """The same model with ``payload`` (:class:`~ursafe.model.payload.Payload`) added
+        to the last link's inertial parameters (paper Eq. 3 order).
+
+        The payload is added to the identified parameters of the model *as identified*
+        (without a payload): calling it again replaces the payload, it does not add a
+        second one.
+        """
+        from ursafe.model.payload import with_payload
+
+        base = self if self.payload is None else self._unloaded
+        out = RobotDynamics(
+            self.robot,
+            with_payload(base.pi, self.robot, payload),
+            friction_eps=self.friction_eps,
+            friction_model=self.friction_model,
+        )
+        out.payload = payload
+        out._unloaded = base
+        return out
 
     # batch
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:

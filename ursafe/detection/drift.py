@@ -1,0 +1,655 @@
+"""Drift told apart from a collision: an online estimate of the slowly varying model error.
+
+A robot in production is not the robot of its calibration: its joints warm up (a
+harmonic drive's friction falls by some 10-25 %), a tool nobody declared hangs on
+the flange, the task runs at another speed. Each leaves a model error in the
+observers' disturbance estimate :math:`\\hat\\tau_d` that is *slow, persistent and
+shaped like the model's own terms*, while a contact is a torque
+:math:`J(q)^T F` that starts and ends. This module estimates the first kind and
+removes it before the thresholds, so that a change of conditions does not become a
+collision event, and reports it as its own kind of result (:class:`DriftReport`).
+
+Model of the drift (per joint :math:`j`, parameters :math:`\\theta`):
+
+.. math::
+
+    \\hat\\tau_{d,j} \\approx \\underbrace{\\theta_{v,j}\\, f_{v,j}\\dot q_j
+    + \\theta_{c,j}\\, f_{c,j}\\,\\sigma(\\dot q_j)}_{\\text{friction change}}
+    \\; - \\; \\sum_k G_{jk}(q)\\, \\Delta\\pi_k
+
+where :math:`f_v, f_c` are the model's viscous and Coulomb friction (Eq. 3), so
+:math:`\\theta_{v}, \\theta_{c}` are *relative* friction changes (0.2 = the joint's
+friction is 20 % *lower* than the model's: :math:`\\tau_d = F_{model} - F_{true}`),
+and :math:`G(q)` are the gravity columns of the last link's mass and first moments
+(an undeclared payload :math:`\\Delta\\pi = (m, m c_x, m c_y, m c_z)`). Every column
+passes through the observer's own disturbance response (a first-order filter of
+the rate measured on the observer itself, :func:`disturbance_rate`), so that the
+subtracted drift has the lag of the estimate it corrects.
+
+Estimator (causal, the same offline and live): exponentially forgetting weighted
+least squares with a zero-mean Gaussian prior (``prior_friction`` relative,
+``prior_mass`` kg), updated every ``update_period`` seconds from the samples whose
+*adapted* estimate lies inside the detection bounds, more than ``hold`` seconds
+away from any sample outside them (a contact's samples are never learnt), with a
+rate limit after the warm-up: one update may change the subtracted torque by at
+most ``max_rate`` x ``update_period`` times the bound's half-width per joint. What it
+cannot absorb: a contact whose torque rises faster than ``max_rate`` half-widths per
+second is detected before it is learnt; a contact that builds up more slowly than
+that over several ``time_constant`` (about ``1 / max_rate`` s per half-width), or a
+vertical force at the tool that stays for minutes, is indistinguishable from a
+payload and may be absorbed (docs/observers.md, "Drift").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ursafe.errors import InputError
+
+__all__ = [
+    "supports_drift",
+    "DriftReport",
+    "DriftSettings",
+    "adapt_estimate",
+    "adapt_log",
+    "calibrate_drift",
+    "disturbance_rate",
+    "drift_regressor",
+]
+
+#: Parameters per joint of the friction part (viscous, Coulomb).
+_FRICTION_COLUMNS = ("friction", "viscous")
+#: The payload part: mass [kg] and first moments [kg m] of the last link.
+_PAYLOAD_COLUMNS = ("mass", "mcx", "mcy", "mcz")
+
+
+@dataclass(frozen=True)
+class DriftSettings:
+    """Settings of the drift estimate (config ``[drift]``).
+
+    Attributes
+    ----------
+    enabled : bool
+        Estimate and remove the drift (default True).
+    time_constant : float
+        Forgetting time constant of the estimator [s] (the data of the last few
+        ``time_constant`` seconds count), > 0.
+    update_period : float
+        The estimate is updated every this many seconds [s], > 0.
+    settle : float
+        Samples of the first ``settle`` seconds of a log (or after a reconnection) are
+        not learnt: the observer's own transient [s].
+    hold : float
+        Samples within ``hold`` seconds of a sample outside the bounds are not learnt [s].
+    gate : float
+        After the warm-up, a sample is learnt while its adapted estimate stays within
+        the bounds widened by ``gate`` half-widths on each side (0: the bounds
+        themselves): a model error the warm-up did not resolve keeps being learnt, a
+        contact (far outside) freezes the estimate.
+    max_rate : float
+        After the warm-up, one second of updates changes the subtracted torque by at
+        most ``max_rate`` bound half-widths per joint [1/s].
+    prior_friction : float
+        Prior standard deviation of a relative friction change (0.3 = 30 %).
+    prior_mass : float
+        Prior standard deviation of an undeclared payload mass [kg]; its first
+        moments get ``prior_mass x 0.2 m``.
+    payload : bool
+        Include the undeclared-payload columns (default True).
+    report_friction : float
+        A relative friction change is reported above this size (and 4 standard
+        deviations).
+    report_mass : float
+        An undeclared payload is reported above this mass [kg] (and 4 standard
+        deviations).
+    """
+
+    enabled: bool = True
+    time_constant: float = 10.0
+    update_period: float = 0.05
+    settle: float = 0.1
+    hold: float = 0.5
+    max_rate: float = 0.5
+    gate: float = 1.0
+    prior_friction: float = 0.3
+    prior_mass: float = 3.0
+    payload: bool = True
+    report_friction: float = 0.06
+    report_mass: float = 0.5
+
+    def __post_init__(self) -> None:
+        positive = ("time_constant", "update_period", "max_rate", "prior_friction", "prior_mass")
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InputError(f"[drift] {name} must be a number > 0, got {v!r}")
+        for name in ("settle", "hold", "gate", "report_friction", "report_mass"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise InputError(f"[drift] {name} must be a number >= 0, got {v!r}")
+
+    @classmethod
+    def from_config(cls, section: Mapping[str, Any] | None) -> DriftSettings:
+        """From the ``[drift]`` config section (missing keys: defaults)."""
+        section = dict(section or {})
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(section) - known)
+        if unknown:
+            raise InputError(
+                f"[drift]: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})"
+            )
+        return cls(**section)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class DriftReport:
+    """The drift found on one log by one detector.
+
+    Attributes
+    ----------
+    detector : str
+    friction : list of dict
+        Per joint: ``{"joint", "viscous", "coulomb", "viscous_std", "coulomb_std"}``,
+        relative changes (0.2 = friction 20 % lower than the model's).
+    payload : dict or None
+        ``{"mass", "mass_std", "com"}`` of an undeclared payload (None without the
+        payload columns).
+    findings : list of dict
+        What is reported: ``{"kind": "friction" | "payload", "joints", "size", "t",
+        "cause", "action"}``; ``t`` is when it was first significant.
+    max_correction : list of float
+        Largest subtracted torque per joint [N m].
+    frozen_time : float
+        Time the estimate did not learn (contacts, their hold) [s].
+    theta : list of float
+        The final estimate of every drift column (calibration included).
+    spread : list of float
+        Largest distance of the estimate from its start (the calibration's drift)
+        after the warm-up, per column.
+    """
+
+    detector: str
+    friction: list[dict[str, float]] = field(default_factory=list)
+    payload: dict[str, Any] | None = None
+    findings: list[dict[str, Any]] = field(default_factory=list)
+    max_correction: list[float] = field(default_factory=list)
+    frozen_time: float = 0.0
+    theta: list[float] = field(default_factory=list)
+    spread: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def lines(self, where: str) -> list[str]:
+        """One text line per finding."""
+        out = []
+        for f in self.findings:
+            joints = ",".join(str(j) for j in f["joints"])
+            out.append(
+                f"{where}: drift ({self.detector}) from t = {f['t']:.3f} s, joint(s) {joints}: "
+                f"{f['cause']} ({f['size']}); {f['action']}"
+            )
+        return out
+
+
+def _friction_parts(model: Any, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The model's viscous and Coulomb friction torques along ``qd`` (N, n) each."""
+    n = int(model.n)
+    pi = np.asarray(model.pi, dtype=float)
+    per = pi.size // n
+    fv = pi[per - 3 :: per][:n] if per >= 14 else np.zeros(n)
+    viscous = qd * fv
+    total = np.asarray(model.friction(qd), dtype=float)
+    f0 = pi[per - 1 :: per][:n] if per >= 14 else np.zeros(n)
+    coulomb = total - viscous - f0
+    return viscous, coulomb
+
+
+def supports_drift(model: Any) -> bool:
+    """Whether ``model`` has the parameters the drift columns are made of (``pi`` with
+    14 per joint: the inertial ten, rotor inertia and the Eq. 3 friction)."""
+    pi = getattr(model, "pi", None)
+    n = getattr(model, "n", None)
+    return pi is not None and n is not None and np.size(pi) == 14 * int(n)
+
+
+def drift_regressor_names(model: Any, payload: bool = True) -> list[str]:
+    """The names of :func:`drift_regressor`'s columns for ``model``."""
+    n = int(model.n)
+    cols = [f"{c}_{j + 1}" for j in range(n) for c in _FRICTION_COLUMNS]
+    robot = getattr(model, "robot", None)
+    if payload and robot is not None and hasattr(robot, "gravity"):
+        cols += list(_PAYLOAD_COLUMNS)
+    return cols
+
+
+def drift_regressor(
+    model: Any, q: np.ndarray, qd: np.ndarray, payload: bool = True, t: Any = None
+) -> tuple[np.ndarray, list[str]]:
+    """The drift columns :math:`\\Phi(q, \\dot q)`, shape (N, n, P), and their names.
+
+    ``P = 2 n`` friction columns (joint j's friction scaled, and its viscous share
+    apart: both act on joint j only), plus 4 payload columns when ``payload`` and the
+    model has a robot with a gravity term: the torque of the last link's mass and
+    first moments in the momentum form the observers use (Eq. 22-25),
+    :math:`-(\\dot p_k - C_k^T \\dot q + g_k)` with :math:`p_k = M_k(q)\\dot q` for a unit
+    parameter ``k`` (``t``, the sample times, differentiates :math:`p_k`; without it
+    the gravity part alone).
+    """
+    q = np.asarray(q, dtype=float)
+    qd = np.asarray(qd, dtype=float)
+    N, n = qd.shape
+    viscous, coulomb = _friction_parts(model, qd)
+    cols = drift_regressor_names(model, payload)
+    use_payload = len(cols) > 2 * n
+    P = len(cols)
+    phi = np.zeros((N, n, P))
+    idx = np.arange(n)
+    phi[:, idx, 2 * idx] = viscous + coulomb  # the joint's friction, scaled
+    phi[:, idx, 2 * idx + 1] = viscous  # and its viscous share changed apart
+    if use_payload:
+        robot = model.robot
+        pi = np.asarray(model.pi, dtype=float)
+        per = pi.size // n
+        last = per * (n - 1)
+        for k, off in enumerate((9, 6, 7, 8)):  # m, hx, hy, hz (Eq. 3 order)
+            e = np.zeros_like(pi)
+            e[last + off] = 1.0
+            col = np.asarray(robot.gravity(q, e), dtype=float)
+            if t is not None and N > 1:
+                p = np.asarray(robot.momentum(q, qd, e), dtype=float)
+                dp = np.gradient(p, np.asarray(t, dtype=float), axis=0)
+                col = col + dp - np.asarray(robot.coriolis_transpose(q, qd, e), dtype=float)
+            phi[:, :, 2 * n + k] = -col
+    return phi, cols
+
+
+def disturbance_rate(observer: Any, model: Any, rate_hz: float, q0: Any = None) -> np.ndarray:
+    """The rate [1/s] of each joint's first-order response of ``observer`` to a
+    disturbance step, measured on the observer itself.
+
+    A 2 s synthetic standstill at ``q0`` (default: the model's zero pose) with a
+    1 N m step on every joint at 1 s (after the observer's own start-up) is replayed;
+    the rate is :math:`-\\ln(1 - y(t)/y_\\infty)/t` at the sample where the response
+    first passes 63 %. Observers without a disturbance lag (the response reaches 63 %
+    within one sample) get the sample rate.
+    """
+    n = int(model.n)
+    dt = 1.0 / float(rate_hz)
+    N = int(round(2.0 / dt)) + 1
+    t = np.arange(N) * dt
+    q = np.tile(np.zeros(n) if q0 is None else np.asarray(q0, dtype=float), (N, 1))
+    qd = np.zeros((N, n))
+    g = np.asarray(model.gravity(q[:1]), dtype=float)[0]
+    f = np.asarray(model.friction(qd[:1]), dtype=float)[0]
+    step = (t >= 1.0).astype(float)[:, None] * np.ones(n)
+    tau = g + f + step
+    from ursafe.observers import LogTerms
+
+    y = np.asarray(observer.replay(t, terms=LogTerms(model, q, qd, tau, t)), dtype=float)
+    k0 = int(np.searchsorted(t, 1.0))
+    base = y[k0 - 1]
+    resp = y[k0:] - base
+    final = resp[-1]
+    rates = np.full(n, 1.0 / dt)
+    for j in range(n):
+        if not np.isfinite(final[j]) or abs(final[j]) < 1e-9:
+            continue
+        frac = resp[:, j] / final[j]
+        hit = np.flatnonzero(frac >= 1 - math.exp(-1))
+        if hit.size == 0:
+            continue
+        i = int(hit[0])
+        tt = (i + 1) * dt
+        fr = min(float(frac[i]), 1 - 1e-9)
+        rates[j] = min(-math.log(1 - fr) / tt, 1.0 / dt)
+    return rates
+
+
+def _lowpass(x: np.ndarray, t: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """Causal first-order filter along axis 0 of ``x`` (N, n, P), per-joint ``rate``."""
+    out = np.empty_like(x)
+    out[0] = x[0]
+    dt = np.diff(t)
+    a = 1.0 - np.exp(-np.outer(dt, rate))  # (N-1, n)
+    y = x[0].copy()
+    for k in range(1, x.shape[0]):
+        y += a[k - 1][:, None] * (x[k] - y)
+        out[k] = y
+    return out
+
+
+@dataclass
+class _State:
+    A: np.ndarray
+    b: np.ndarray
+    theta: np.ndarray
+
+
+def adapt_estimate(
+    t: np.ndarray,
+    estimate: np.ndarray,
+    phi: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    settings: DriftSettings,
+    *,
+    warmup: float,
+    names: list[str],
+    detector: str = "detector",
+    theta0: np.ndarray | None = None,
+    spread0: np.ndarray | None = None,
+) -> tuple[np.ndarray, DriftReport, np.ndarray]:
+    """Remove the estimated drift from a detector's estimate (causal, block-wise).
+
+    Parameters
+    ----------
+    t : (N,) time [s]; estimate : (N, n) the observer's :math:`\\hat\\tau_d`;
+    phi : (N, n, P) the drift columns already passed through the observer's response
+        (:func:`drift_regressor`, filtered); lower, upper : (N, n) the bounds;
+    warmup : the detection warm-up [s] (no rate limit before its end);
+    names : the P column names.
+    theta0 : (P,) the drift of the calibration (the thresholds file's ``drift_theta``):
+        the estimate starts there and its prior is centred there; what is reported is
+        the change from it (default zeros).
+    spread0 : (P,) how far the estimate wandered from ``theta0`` on the calibration runs
+        themselves (the thresholds file's ``spread``): a change is reported only beyond
+        it (plus the report size), so the calibration's own variation is never drift.
+
+    Returns
+    -------
+    adapted : (N, n) the estimate minus the drift,
+    report : :class:`DriftReport`,
+    theta : (N, P) the estimate in use at every sample.
+    """
+    st = settings
+    t = np.asarray(t, dtype=float)
+    r = np.asarray(estimate, dtype=float)
+    N, n = r.shape
+    P = phi.shape[2]
+    half = np.maximum(0.5 * (upper - lower), 1e-9)
+    w = 1.0 / np.maximum(np.median(half, axis=0), 1e-9) ** 2  # (n,) joint weights
+    prior = np.empty(P)
+    for k, name in enumerate(names):
+        if name.startswith("friction"):
+            prior[k] = 1.0 / st.prior_friction**2
+        elif name.startswith("viscous"):  # the viscous share apart: a smaller change
+            prior[k] = 1.0 / (st.prior_friction / 3) ** 2
+        elif name == "mass":
+            prior[k] = 1.0 / st.prior_mass**2
+        else:
+            prior[k] = 1.0 / (0.2 * st.prior_mass) ** 2
+    th0 = np.zeros(P) if theta0 is None else np.asarray(theta0, dtype=float)
+    if th0.shape != (P,):
+        raise InputError(f"drift: {th0.size} calibration values for {P} drift columns")
+    state = _State(np.zeros((P, P)), np.zeros(P), th0.copy())
+    sp0 = np.zeros(P) if spread0 is None else np.asarray(spread0, dtype=float)
+    if sp0.shape != (P,):
+        raise InputError(f"drift: {sp0.size} calibration spreads for {P} drift columns")
+    adapted = np.empty_like(r)
+    thetas = np.empty((N, P))
+    t0 = float(t[0]) if N else 0.0
+    t_settled = t0 + st.settle
+    t_warm = t0 + warmup
+    learn = np.ones(N, dtype=bool)
+    learn &= t >= t_settled
+    learn &= np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(phi), axis=(1, 2))
+    last_out = -np.inf
+    frozen = 0.0
+    edges = np.searchsorted(t, np.arange(t0, float(t[-1]) + st.update_period, st.update_period))
+    edges = np.unique(np.append(edges, N))
+    start = 0
+    cov_diag = 1.0 / prior
+    first_sig: dict[str, float] = {}
+    for stop in edges[1:]:
+        stop = int(stop)
+        if stop <= start:
+            continue
+        sl = slice(start, stop)
+        pred = np.einsum("knp,p->kn", phi[sl], state.theta)
+        a = r[sl] - pred
+        adapted[sl] = a
+        thetas[sl] = state.theta
+        wide = st.gate * half[sl]
+        out = np.any((a < lower[sl] - wide) | (a > upper[sl] + wide), axis=1)
+        if out.any():
+            last_out = float(t[sl][out][-1])
+        # samples learnt: inside the bounds and more than `hold` after a sample outside
+        warm = t[sl] < t_warm  # the warm-up: every sample is learnt (none is evaluated)
+        ok = learn[sl] & (warm | (~out & (t[sl] - last_out > st.hold)))
+        if not ok.all() and t[stop - 1] >= t_warm:
+            frozen += float(t[stop - 1] - t[start]) * float(np.mean(~ok))
+        lam = math.exp(-(float(t[stop - 1] - t[start]) + 1e-12) / st.time_constant)
+        state.A *= lam
+        state.b *= lam
+        if ok.any() and (t[stop - 1] < t_warm or t[stop - 1] - last_out > st.hold):
+            Pk = phi[sl][ok]  # (m, n, P)
+            Wk = Pk * w[None, :, None]
+            state.A += np.einsum("knp,knq->pq", Wk, Pk)
+            state.b += np.einsum("knp,kn->p", Wk, r[sl][ok])
+            H = state.A + np.diag(prior)
+            try:
+                new = np.linalg.solve(H, state.b + prior * th0)
+            except np.linalg.LinAlgError:
+                new = state.theta
+            if t[stop - 1] >= t_warm:  # rate limit after the warm-up
+                d = np.einsum("knp,p->kn", phi[sl], new - state.theta)
+                lim = st.max_rate * st.update_period * half[sl]
+                ratio = float(np.max(np.abs(d) / lim)) if d.size else 0.0
+                if ratio > 1.0:
+                    new = state.theta + (new - state.theta) / ratio
+            state.theta = new
+            try:
+                cov_diag = np.diag(np.linalg.inv(H))
+            except np.linalg.LinAlgError:
+                pass
+            _significance(
+                state.theta - th0, cov_diag, names, st, float(t[stop - 1]), first_sig, sp0
+            )
+        start = stop
+    report = _report(detector, state.theta - th0, cov_diag, names, n, st, first_sig)
+    report.theta = state.theta.tolist()
+    after = t >= t_warm
+    report.spread = (
+        np.max(np.abs(thetas[after] - th0), axis=0).tolist() if after.any() else [0.0] * P
+    )
+    report.max_correction = np.max(np.abs(r - adapted), axis=0).tolist() if N else []
+    report.frozen_time = frozen
+    return adapted, report, thetas
+
+
+def _significance(
+    theta: np.ndarray,
+    var: np.ndarray,
+    names: list[str],
+    st: DriftSettings,
+    t: float,
+    first: dict[str, float],
+    spread: np.ndarray,
+) -> None:
+    sd = np.sqrt(np.maximum(var, 0.0))
+    for k, name in enumerate(names):
+        size = st.report_mass if name == "mass" else st.report_friction
+        if name in ("mcx", "mcy", "mcz"):
+            continue
+        sig = abs(theta[k]) > max(size + spread[k], 4 * sd[k])
+        if sig and name not in first:
+            first[name] = t
+        elif not sig and name in first:
+            del first[name]
+
+
+def _report(
+    detector: str,
+    theta: np.ndarray,
+    var: np.ndarray,
+    names: list[str],
+    n: int,
+    st: DriftSettings,
+    first: dict[str, float],
+) -> DriftReport:
+    sd = np.sqrt(np.maximum(var, 0.0))
+    fr = []
+    for j in range(n):
+        fr.append(
+            {
+                "joint": j + 1,
+                "viscous": float(theta[2 * j] + theta[2 * j + 1]),
+                "coulomb": float(theta[2 * j]),
+                "viscous_std": float(math.hypot(sd[2 * j], sd[2 * j + 1])),
+                "coulomb_std": float(sd[2 * j]),
+            }
+        )
+    rep = DriftReport(detector=detector, friction=fr)
+    if "mass" in names:
+        k = names.index("mass")
+        m = float(theta[k])  # the columns are -G(q): theta = delta pi
+        com = None
+        if abs(m) > 1e-6:
+            com = [float(theta[k + i]) / m for i in (1, 2, 3)]
+        rep.payload = {"mass": m, "mass_std": float(sd[k]), "com": com}
+    joints_f: dict[str, list[int]] = {"lower": [], "higher": []}
+    t_f = []
+    for j in range(n):
+        for c in _FRICTION_COLUMNS:
+            key = f"{c}_{j + 1}"
+            if key in first:
+                th = theta[names.index(key)]
+                lst = joints_f["lower" if th > 0 else "higher"]
+                if j + 1 not in lst:
+                    lst.append(j + 1)
+                t_f.append(first[key])
+    for sense, joints in joints_f.items():
+        if not joints:
+            continue
+        sizes = ", ".join(
+            f"joint {j}: {100 * max(abs(theta[2 * (j - 1)]), abs(theta[2 * (j - 1) + 1])):.0f} %"
+            for j in joints
+        )
+        cause = (
+            "friction lower than the model's (warm joints?)"
+            if sense == "lower"
+            else "friction higher than the model's (cold joints, wear, lubrication?)"
+        )
+        rep.findings.append(
+            {
+                "kind": "friction",
+                "joints": joints,
+                "size": sizes,
+                "t": min(
+                    first[f"{c}_{j}"]
+                    for j in joints
+                    for c in _FRICTION_COLUMNS
+                    if f"{c}_{j}" in first
+                ),
+                "cause": cause,
+                "action": "re-identify the friction (ursafe identify) if it persists",
+            }
+        )
+    if "mass" in first and rep.payload is not None:
+        m = rep.payload["mass"]
+        rep.findings.append(
+            {
+                "kind": "payload",
+                "joints": list(range(2, n + 1)),
+                "size": f"{m:+.2f} kg",
+                "t": first["mass"],
+                "cause": (
+                    "a payload the log does not declare" if m > 0 else "less payload than declared"
+                ),
+                "action": "check the payload setting (ursafe payload LOG --model MODEL)",
+            }
+        )
+    return rep
+
+
+def median_rate(t: np.ndarray) -> float:
+    """The log's sample rate [Hz] from its median step."""
+    dt = float(np.median(np.diff(np.asarray(t, dtype=float)))) if len(t) > 1 else 0.002
+    return 1.0 / dt if dt > 0 else 500.0
+
+
+def adapt_log(
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    estimate: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    model: Any,
+    observer: Any,
+    settings: DriftSettings,
+    *,
+    warmup: float,
+    detector: str = "detector",
+    cache: dict[str, Any] | None = None,
+    theta0: Any = None,
+    spread0: Any = None,
+) -> tuple[np.ndarray, DriftReport]:
+    """:func:`adapt_estimate` of one detector on one log, from its samples.
+
+    ``cache`` (a dict kept by the caller for one log) holds the drift columns between
+    detectors of the same log.
+    """
+    cache = {} if cache is None else cache
+    shape = np.shape(estimate)
+    lower = np.broadcast_to(np.asarray(lower, dtype=float), shape)
+    upper = np.broadcast_to(np.asarray(upper, dtype=float), shape)
+    if "phi" not in cache:
+        cache["phi"] = drift_regressor(model, q, qd, payload=settings.payload, t=t)
+    phi, names = cache["phi"]
+    key = f"rate:{id(observer)}"
+    if key not in cache:
+        cache[key] = disturbance_rate(observer, model, median_rate(t), q0=q[0])
+    phif = _lowpass(phi, np.asarray(t, dtype=float), cache[key])
+    adapted, report, _ = adapt_estimate(
+        t, estimate, phif, lower, upper, settings, warmup=warmup, names=names,
+        detector=detector, theta0=theta0, spread0=spread0,
+    )  # fmt: skip
+    return adapted, report
+
+
+def calibrate_drift(
+    logs: list[tuple[Any, np.ndarray]],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    model: Any,
+    observer: Any,
+    settings: DriftSettings,
+    *,
+    warmup: float,
+) -> tuple[list[np.ndarray], list[float], list[float]]:
+    """The drift of the calibration runs themselves, for the thresholds.
+
+    Each collision-free ``(log, estimate)`` is adapted from zero; the mean of their
+    final estimates is the calibration's drift ``theta_cal`` (the structured error the
+    model has on this robot as calibrated); each log is then adapted again starting
+    from ``theta_cal``. Returns the adapted estimates (what the bounds are fitted on)
+    ``theta_cal`` and how far the estimate wandered from it on these runs (the
+    thresholds file's ``drift`` ``theta`` and ``spread``).
+    """
+    finals = []
+    for log, est in logs:
+        _, rep = adapt_log(
+            log.t, log.q, log.qd, est, lower, upper, model, observer, settings, warmup=warmup
+        )
+        finals.append(np.asarray(rep.theta))
+    theta_cal = np.mean(finals, axis=0)
+    out = []
+    spread = np.zeros_like(theta_cal)
+    for log, est in logs:
+        a, rep = adapt_log(
+            log.t, log.q, log.qd, est, lower, upper, model, observer, settings,
+            warmup=warmup, theta0=theta_cal,
+        )  # fmt: skip
+        out.append(a)
+        spread = np.maximum(spread, rep.spread)
+    return out, theta_cal.tolist(), spread.tolist()

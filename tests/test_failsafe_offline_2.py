@@ -421,3 +421,138 @@ def test_labelled_calibration_log_warns():
     (w,) = calibration_warnings(small_log(collision=lab), "free.h5")
     assert "free.h5" in w and "collision labels are set" in w and "50 sample(s)" in w
     assert calibration_warnings(small_log(collision=np.zeros(400, np.uint8))) == []
+
+
+# --------------------------------------------------------------------------- 5. messages, codes
+
+
+def test_full_disk_exits_4_naming_the_file(tmp_path):
+    """`ulimit -f` while an HDF5 log is written: exit 4, one line naming it, nothing left."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "big.h5"
+    code = (
+        "import resource, sys; resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000));"
+        "from ursafe.cli.main import main; sys.argv = ['ursafe'] + sys.argv[1:]; main()"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code, "simulate", str(VALIDATION), "--duration", "4",
+         "-o", str(out)],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )  # fmt: skip
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert r.returncode == EXIT_BAD_INPUT, r.stderr
+    assert len(errors) == 1 and "big.h5" in errors[0] and "cannot write" in errors[0], r.stderr
+    assert "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []  # no temporary file left behind
+
+
+def test_write_error_unit(tmp_path):
+    """An OSError while writing through atomic_path names the target, not the temp file."""
+    import errno
+
+    from ursafe.io import WriteError, atomic_path
+
+    target = tmp_path / "x.json"
+    with pytest.raises(WriteError, match=r"x\.json: cannot write it: No space left"):
+        with atomic_path(target):
+            raise OSError(errno.ENOSPC, "No space left on device")
+    with pytest.raises(WriteError, match="x.json"):
+        with atomic_path(target):
+            raise RuntimeError("Can't write data (file write failed: errno = 28, error "
+                               "message = 'No space left on device')")  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """The paper's model, a resting log and momentum thresholds fitted on it."""
+    from ursafe.experiment.log import write_log
+    from ursafe.testing.models import write_paper_model
+
+    d = tmp_path_factory.mktemp("fitted")
+    model = write_paper_model(d / "model.json")
+    write_log(d / "free.h5", small_log(600))
+    r = run("thresholds", model, d / "free.h5", "--observer", "momentum", "-o", d / "th.json")
+    assert r.exit_code == 0, r.output
+    return d
+
+
+@pytest.mark.parametrize("key, value", [("margin", None), ("n_samples", {"a": 1}),
+                                        ("observer", {"x": 1})])  # fmt: skip
+def test_malformed_thresholds_file_exits_4(fitted, tmp_path, key, value):
+    """A wrong type inside a thresholds file: exit 4 naming it, not an internal error."""
+    import json
+
+    doc = json.loads((fitted / "th.json").read_text())
+    doc["detectors"]["momentum"][key] = value
+    bad = tmp_path / "bad-th.json"
+    bad.write_text(json.dumps(doc))
+    r = run("detect", fitted / "model.json", fitted / "free.h5", "--thresholds", bad)
+    one_error(r, EXIT_BAD_INPUT, "bad-th.json")
+
+
+@pytest.mark.parametrize(
+    "key, value",
+    [("wf", {"a": 1}), ("c_pol", {"a": 1}), ("cond", [[1]]), ("provenance", "x"),
+     ("limits", -1)],
+)  # fmt: skip
+def test_malformed_trajectory_file_exits_4(tmp_path, key, value):
+    import json
+
+    doc = json.loads(VALIDATION.read_text())
+    doc[key] = value
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    r = run("trajectory", "export", bad, "--urscript", "-o", tmp_path / "p.script")
+    one_error(r, EXIT_BAD_INPUT, "bad.json", key)
+    assert not (tmp_path / "p.script").exists()
+
+
+def test_messages_show_numbers_not_numpy_reprs(tmp_path):
+    import dataclasses
+
+    from ursafe.cli.common import plain_numbers
+    from ursafe.experiment.log import write_log
+
+    assert plain_numbers("t = np.float64(1.5), [np.int64(3)], np.True_") == "t = 1.5, [3], True"
+    log = small_log()
+    t = log.t.copy()
+    t[5] = t[4]
+    bad = tmp_path / "dup.h5"
+    write_log(tmp_path / "ok.h5", log)
+    with h5py.File(tmp_path / "ok.h5", "a") as f:
+        f["t"][...] = t
+    (tmp_path / "ok.h5").rename(bad)
+    r = run("process", bad, "-o", tmp_path / "p.h5")
+    line = one_error(r, EXIT_BAD_INPUT, "dup.h5", "not strictly increasing")
+    assert "t[4] = 0.04" in line, line
+    assert dataclasses.is_dataclass(log)
+
+
+def test_exit_code_table_matches_errors_module():
+    """docs/formats.md's table lists exactly the codes of ursafe.errors (6: drift too)."""
+    import ursafe.errors as errors
+
+    text = (ROOT / "docs" / "formats.md").read_text()
+    section = text.split("## Exit codes", 1)[1].split("\n## ", 1)[0]
+    documented = {int(m) for m in re.findall(r"^\| (\d+) \|", section, re.M)}
+    codes = {v for k, v in vars(errors).items() if k.startswith("EXIT_")}
+    assert documented == codes
+    order = re.search(r"in the order\s+([0-9 <]+)", section).group(1)
+    ranks = [int(c) for c in order.split("<")]
+    assert ranks == errors._SEVERITY
+
+
+def test_thresholds_warns_on_a_labelled_free_log(fitted, tmp_path):
+    from ursafe.experiment.log import write_log
+
+    lab = np.zeros(600, dtype=np.uint8)
+    lab[200:260] = 1
+    write_log(tmp_path / "labelled.h5", small_log(600, collision=lab))
+    r = run("thresholds", fitted / "model.json", tmp_path / "labelled.h5", "--observer",
+            "momentum", "-o", tmp_path / "th.json")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    warn = [ln for ln in r.output.splitlines() if ln.startswith("warning:")]
+    assert any("labelled.h5" in w and "collision labels are set" in w for w in warn), r.output

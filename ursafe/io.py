@@ -19,7 +19,25 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.errors import InputError
+from ursafe.errors import InputError, UrsafeError
+
+
+class WriteError(UrsafeError):
+    """An output that could not be written (disk full, file size limit, no permission):
+    exit 4, naming the file; nothing half-written is left."""
+
+
+def write_failure(exc: BaseException) -> str | None:
+    """The reason of a failed write (an ``OSError``, or HDF5's report of one), else None."""
+    if isinstance(exc, OSError):
+        return exc.strerror or str(exc) or type(exc).__name__
+    text = " ".join(str(exc).split())
+    if isinstance(exc, RuntimeError) and "errno" in text:  # h5py: "... errno = 28, ..."
+        import re
+
+        m = re.search(r"error message = '([^']*)'", text)
+        return m.group(1) if m else text
+    return None
 
 
 @contextlib.contextmanager
@@ -27,13 +45,22 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
     """Yield a temporary path next to ``path``; rename it to ``path`` on success.
 
     On any exception (including KeyboardInterrupt) the temporary file is removed
-    and ``path`` is left untouched.
+    and ``path`` is left untouched. A write that fails for the system's reasons (a
+    full disk, ``ulimit -f``, no permission: an ``OSError``, or HDF5's report of one)
+    is a :class:`WriteError` naming ``path`` (exit 4).
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    sfx = suffix if suffix is not None else target.suffix
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=sfx + ".tmp", dir=target.parent)
-    os.close(fd)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        sfx = suffix if suffix is not None else target.suffix
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{target.name}.", suffix=sfx + ".tmp", dir=target.parent
+        )
+        os.close(fd)
+    except OSError as exc:
+        raise WriteError(
+            f"{target}: cannot write it: {write_failure(exc)}; nothing was written"
+        ) from None
     tmp_path = Path(tmp)
     try:
         yield tmp_path
@@ -41,9 +68,16 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
             # mkstemp creates 0600; a result file gets the user's umask like any other
             os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
             tmp_path.unlink()
+        reason = write_failure(exc)
+        named = getattr(exc, "filename", None)
+        if reason is not None and (named is None or str(named) in (str(tmp_path), str(target))):
+            raise WriteError(
+                f"{target}: cannot write it: {reason} (disk full, file size limit or no"
+                " permission?); nothing was written"
+            ) from None
         raise
 
 
@@ -175,6 +209,20 @@ def write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write text atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+@contextlib.contextmanager
+def malformed_as_input_error(path: str | os.PathLike[str], what: str) -> Iterator[None]:
+    """Parse a file inside: a ``TypeError``, ``KeyError``, ``AttributeError`` or
+    ``IndexError`` raised while reading it is an :class:`InputError` naming the file
+    (malformed input exits 4, not 5)."""
+    try:
+        yield
+    except (TypeError, KeyError, AttributeError, IndexError) as exc:
+        text = " ".join(str(exc).split())
+        raise InputError(
+            f"{path}: malformed {what} ({type(exc).__name__}: {text[:200]})"
+        ) from None
 
 
 def read_json(path: str | os.PathLike[str], what: str = "JSON file") -> Any:

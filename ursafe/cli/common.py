@@ -119,7 +119,8 @@ def handle_errors(func: F) -> F:
     """Turn errors into one line on stderr and the exit code of :mod:`ursafe.errors`.
 
     :class:`UrsafeError` exits with its ``exit_code`` (4 for bad input, 3 for a log that
-    could not be evaluated); OS and HDF5 errors exit 4; anything unexpected exits 5.
+    could not be evaluated); OS errors (a full disk: :class:`ursafe.io.WriteError` names
+    the file), HDF5's reports of them and value errors exit 4; anything unexpected exits 5.
     """
 
     @functools.wraps(func)
@@ -129,10 +130,10 @@ def handle_errors(func: F) -> F:
             check_outputs_not_inputs()
             return func(*args, **kwargs)
         except UrsafeError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {plain_numbers(str(exc))}", err=True)
             sys.exit(exc.exit_code)
         except (OSError, ValueError) as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {plain_numbers(_os_message(exc))}", err=True)
             sys.exit(EXIT_BAD_INPUT)
         except KeyboardInterrupt:
             click.echo("interrupted; no partial output was written", err=True)
@@ -140,10 +141,17 @@ def handle_errors(func: F) -> F:
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
         except Exception as exc:  # an unexpected failure: one line, unless debugging
+            from ursafe.io import write_failure
+
+            if isinstance(exc, RuntimeError) and write_failure(exc) is not None:
+                # HDF5's report of an OS error (a full disk while writing): exit 4
+                click.echo(f"error: {' '.join(str(exc).split())}", err=True)
+                sys.exit(EXIT_BAD_INPUT)
             if os.environ.get("URSAFE_DEBUG"):
                 raise
             click.echo(
-                f"error: unexpected {type(exc).__name__}: {exc} (set URSAFE_DEBUG=1 for the"
+                f"error: unexpected {type(exc).__name__}: {plain_numbers(str(exc))} (set"
+                " URSAFE_DEBUG=1 for the"
                 " traceback; please report it)",
                 err=True,
             )
@@ -152,9 +160,37 @@ def handle_errors(func: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+_NP_SCALAR = None
+
+
+def plain_numbers(text: str) -> str:
+    """``text`` with NumPy scalar reprs as plain numbers: ``np.float64(0.5)`` -> ``0.5``,
+    ``np.True_`` -> ``True`` (a message shows values, not Python types)."""
+    global _NP_SCALAR
+    if "np." not in text:
+        return text
+    if _NP_SCALAR is None:
+        import re
+
+        _NP_SCALAR = re.compile(
+            r"np\.(?:float|int|uint|complex|longdouble|clongdouble)\d*\(([^()]*)\)"
+            r"|np\.str_\(([^()]*)\)|np\.(True|False)_"
+        )
+    return _NP_SCALAR.sub(lambda m: next(g for g in m.groups() if g is not None), text)
+
+
+def _os_message(exc: BaseException) -> str:
+    """One line for an OS or value error, naming the file when the error knows it."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    name = getattr(exc, "filename", None)
+    if isinstance(exc, OSError) and name is not None and str(name) not in text:
+        text = f"{name}: {text}"
+    return text
+
+
 def progress(msg: str) -> None:
     """Print a progress line on stderr (keeps stdout clean for --json)."""
-    click.echo(msg, err=True)
+    click.echo(plain_numbers(msg), err=True)
 
 
 # --------------------------------------------------------------------------- shared options

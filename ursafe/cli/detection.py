@@ -326,7 +326,10 @@ def detect_cmd(
     settings = DetectionSettings.from_config(
         config, merge_gap=merge_gap, warmup=warmup, tolerance=tolerance
     )
-    th = read_thresholds(thresholds_path)
+    from ursafe.io import malformed_as_input_error
+
+    with malformed_as_input_error(thresholds_path, "thresholds file"):
+        th = read_thresholds(thresholds_path)
     combos = settings.detect_combos(th, duals)
     if friction_eps is None:
         eps = th.get("friction_eps")

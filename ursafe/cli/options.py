@@ -243,7 +243,10 @@ def load_model_and_thresholds(
     from ursafe.detection.thresholds_file import read_thresholds
     from ursafe.estimation.model_file import load_model
 
-    th = read_thresholds(thresholds_path)
+    from ursafe.io import malformed_as_input_error
+
+    with malformed_as_input_error(thresholds_path, "thresholds file"):
+        th = read_thresholds(thresholds_path)
     eps = th.get("friction_eps") if friction_eps is None else friction_eps
     mf = load_model(model_path)
     return mf.dynamics(eps), mf.drive_gains, mf, th

@@ -175,7 +175,10 @@ def cached_model(path: str, eps: float | None) -> tuple[tuple[Any, np.ndarray, n
     key = (*_file_key(path), eps)
     if key in _MODELS:
         return _MODELS[key], False
-    mf = load_model(path)
+    from ursafe.io import malformed_as_input_error
+
+    with malformed_as_input_error(path, "model file"):
+        mf = load_model(path)
     _MODELS[key] = (mf.dynamics(eps), mf.drive_gains, mf.pi)
     return _MODELS[key], True
 
@@ -186,7 +189,10 @@ def cached_thresholds(path: str) -> dict[str, Any]:
 
     key = _file_key(path)
     if key not in _THRESHOLDS:
-        _THRESHOLDS[key] = read_thresholds(path)
+        from ursafe.io import malformed_as_input_error
+
+        with malformed_as_input_error(path, "thresholds file"):
+            _THRESHOLDS[key] = read_thresholds(path)
     return _THRESHOLDS[key]
 
 

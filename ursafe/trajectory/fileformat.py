@@ -100,17 +100,32 @@ def trajectory_from_dict(data: Any, where: str = "trajectory") -> Trajectory:
         k: v for k, v in data.items() if k not in (*_REQUIRED, "format", "version", "wf", "c_pol")
     }
     if meta.get("limits") is not None:
+        if not isinstance(meta["limits"], dict):
+            raise InputError(f"{where}: limits must be an object (q_min, q_max, qd_max, qdd_max)")
         meta["limits"] = Limits.from_mapping(meta["limits"], where=f"{where}: limits")
+    for key in ("cond", "cond_grid_dt"):
+        v = meta.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            raise InputError(f"{where}: {key} must be a number, got {type(v).__name__}")
+    for key in ("provenance", "check"):
+        if meta.get(key) is not None and not isinstance(meta[key], dict):
+            raise InputError(f"{where}: {key} must be an object, got {type(meta[key]).__name__}")
     try:
         traj = Trajectory(a, b, q0, period, meta)
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
     if "wf" in data and data["wf"] is not None:
-        wf = float(data["wf"])
+        try:
+            wf = float(data["wf"])
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: wf must be a number, got {data['wf']!r}") from None
         if not math.isclose(wf, traj.wf, rel_tol=1e-9):
-            raise InputError(f"{where}: wf = {wf!r} disagrees with 2π/period = {traj.wf!r}")
+            raise InputError(f"{where}: wf = {wf!r} disagrees with 2π/period = {float(traj.wf)!r}")
     if data.get("c_pol") is not None:
-        c = np.array(data["c_pol"], dtype=float)
+        try:
+            c = np.array(data["c_pol"], dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: c_pol must be 6 x 6 numbers") from None
         if c.shape != (N_JOINTS, 6):
             raise InputError(f"{where}: c_pol must have shape (6, 6), got {c.shape}")
         _check_quintic(traj, c, where)

@@ -189,7 +189,7 @@ def to_urscript(
     lines: list[str] = []
     h = lines.append
     h("# ursafe excitation trajectory for a UR e-series arm (UR10e), URScript")
-    h(f"# harmonics N = {n}, period T = {traj.period:g} s, wf = {traj.wf!r} rad/s, "
+    h(f"# harmonics N = {n}, period T = {traj.period:g} s, wf = {float(traj.wf)!r} rad/s, "
       f"cycles = {cycles}, duration = {cycles * traj.period:g} s")  # fmt: skip
     h(f"# q0 = {_flat(traj.q0)} rad")
     cond = traj.meta.get("cond")

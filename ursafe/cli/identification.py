@@ -293,7 +293,11 @@ def estimate_cmd(processed, gains, method, consistency, as_json, output, config)
     except SolverError as exc:
         fb = getattr(exc, "fallback", None)
         if fb is not None:
+            from ursafe.outputs import check_outputs
+
             alt = output.with_name(output.stem + "-ols" + output.suffix)
+            ins = [("PROCESSED", p) for p in processed] + [("--drive-gains", gains)]
+            check_outputs([("the OLS fallback beside -o", alt)], ins)
             fb.save(alt)
             click.echo(f"error: {exc}; the OLS result was written to {alt}", err=True)
             sys.exit(exc.exit_code)

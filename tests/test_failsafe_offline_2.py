@@ -213,8 +213,7 @@ def _export(tmp_path, *extra, traj=VALIDATION, cfg_text: str | None = None):
     ],
     ids=["kp-1e6", "kp-negative", "dt-below-cycle", "movej-speed", "movej-acc", "config-kp"],
 )
-def test_export_refuses_program_values_beyond_the_hard_limits(tmp_path, extra, cfg_text,
-                                                              fragments):
+def test_export_refuses_program_values_beyond_the_hard_limits(tmp_path, extra, cfg_text, fragments):
     r, out = _export(tmp_path, *extra, cfg_text=cfg_text)
     one_error(r, EXIT_BAD_INPUT, *fragments, "no program was written")
     assert not out.exists()

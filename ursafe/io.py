@@ -220,9 +220,7 @@ def malformed_as_input_error(path: str | os.PathLike[str], what: str) -> Iterato
         yield
     except (TypeError, KeyError, AttributeError, IndexError) as exc:
         text = " ".join(str(exc).split())
-        raise InputError(
-            f"{path}: malformed {what} ({type(exc).__name__}: {text[:200]})"
-        ) from None
+        raise InputError(f"{path}: malformed {what} ({type(exc).__name__}: {text[:200]})") from None
 
 
 def read_json(path: str | os.PathLike[str], what: str = "JSON file") -> Any:

@@ -242,7 +242,6 @@ def load_model_and_thresholds(
     """
     from ursafe.detection.thresholds_file import read_thresholds
     from ursafe.estimation.model_file import load_model
-
     from ursafe.io import malformed_as_input_error
 
     with malformed_as_input_error(thresholds_path, "thresholds file"):

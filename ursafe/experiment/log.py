@@ -548,26 +548,26 @@ class LazyExtras(dict):  # type: ignore[type-arg]
             self._load(name)
         return dict.pop(self, name, *default)
 
-    def values(self):  # type: ignore[override]
+    def values(self) -> Any:
         self._all()
         return dict.values(self)
 
-    def items(self):  # type: ignore[override]
+    def items(self) -> Any:
         self._all()
         return dict.items(self)
 
-    def copy(self) -> dict[str, Any]:  # type: ignore[override]
+    def copy(self) -> dict[str, Any]:
         self._all()
         return dict(dict.items(self))
 
-    def __iter__(self):  # type: ignore[override]
+    def __iter__(self) -> Any:
         return dict.__iter__(self)
 
     def __eq__(self, other: object) -> bool:
         self._all()
         return dict.__eq__(self, other)
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None
 
     def __repr__(self) -> str:
         return f"LazyExtras({sorted(dict.keys(self))}, not yet read: {sorted(self._pending)})"

@@ -104,9 +104,7 @@ def check_program(
         if v > hi * (1 + 1e-12):
             raise InputError(f"{name(key)} = {num(v)} exceeds {what}; no program was written")
         if v < lo or (v == lo and not lo_ok):
-            floor = (
-                f"the controller cycle, {num(CYCLE_S)} s" if key == "dt" else f"{num(lo)}"
-            )
+            floor = f"the controller cycle, {num(CYCLE_S)} s" if key == "dt" else f"{num(lo)}"
             raise InputError(
                 f"{name(key)} = {num(v)} must be {'at least' if lo_ok else 'above'} {floor};"
                 " no program was written"
@@ -126,11 +124,11 @@ def check_program(
         raise InputError(f"the trajectory's wf = {num(traj.wf)} is not a positive number")
     rep = check_trajectory(traj, hard)
     if not rep.within_limits:
-        v = rep.violations()
-        more = f" (and {len(v) - 1} more)" if len(v) > 1 else ""
+        broken = rep.violations()
+        more = f" (and {len(broken) - 1} more)" if len(broken) > 1 else ""
         raise InputError(
             f"the trajectory leaves {robot}'s own limits (qdd <= {num(qdd_hard)} rad/s^2):"
-            f" {v[0]}{more}; no program was written"
+            f" {broken[0]}{more}; no program was written"
         )
 
 
@@ -166,9 +164,9 @@ def to_urscript(
         raise InputError(f"program name must be an identifier, got {name!r}")
     lim = limits if limits is not None else traj.meta.get("limits")
     amax = float(np.max(lim.qdd_max)) if lim is not None else 2.5
-    src = dict(sources or {})
-    if lim is not None and "qdd_max" not in src:
-        src["qdd_max"] = "the largest qdd_max of the design limits, speedj's acceleration"
+    named = dict(sources or {})
+    if lim is not None and "qdd_max" not in named:
+        named["qdd_max"] = "the largest qdd_max of the design limits, speedj's acceleration"
     check_program(
         traj,
         hard if hard is not None else default_hard_limits(),
@@ -178,7 +176,7 @@ def to_urscript(
         movej_speed=movej_speed,
         movej_acc=movej_acc,
         amax=amax,
-        sources=src,
+        sources=named,
         robot=robot,
     )
     n = traj.harmonics

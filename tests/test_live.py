@@ -364,10 +364,10 @@ def test_monitor_survives_killed_controller(sim, ur_rtde, tmp_path):
             if p is not None and p.poll() is None:
                 p.kill()
                 p.communicate()
-    assert "connection lost after t = " in err, err
-    assert "reconnected; observers reset, warm-up 1 s" in err, err
-    lost_t = float(err.split("connection lost after t = ")[1].split(" s")[0])
-    n_before = int(err.split("connection lost after t = ")[1].split("(")[1].split(" samples")[0])
+    assert "STREAM LOST after t = " in err, err
+    assert "observers reset, warm-up 1 s" in err.split("stream back at t = ")[1], err
+    lost_t = float(err.split("STREAM LOST after t = ")[1].split(" s")[0])
+    n_before = int(err.split("STREAM LOST after t = ")[1].split("(")[1].split(" samples")[0])
     got = read_log(rec)
     assert got.attrs["recording"] == "complete"
     assert int(np.sum(got.t <= lost_t)) == n_before == mid.n_samples
@@ -375,7 +375,14 @@ def test_monitor_survives_killed_controller(sim, ur_rtde, tmp_path):
     after = got.t[got.t > lost_t]
     assert after.size > 100 and after[0] >= read_log(sim["coll"]).t[mid.n_samples + 400]
     summary = _lines(out)[-1]
-    assert summary["stats"]["reconnects"] == 1 and summary["recordings"] == [str(rec)]
+    assert summary["recordings"] == [str(rec)]
+    # the kill is a lost stream (exit 3, from the last sample before to the first after);
+    # the silence at the end of the second replay is its end (--idle-exit), not a loss
+    assert mon.returncode == 3 and summary["exit_code"] == 3
+    assert summary["stats"]["stream_lost"] == 1 and summary["stats"]["reconnects"] >= 1
+    lost = [x for x in summary["not_evaluated"] if x["fault"]]
+    assert len(lost) == 1 and lost[0]["t_from"] == lost_t
+    assert lost[0]["t_to"] == after[0]
 
 
 def test_monitor_refuses_another_robot_type(sim, ur_rtde, tmp_path):

@@ -183,3 +183,290 @@ def test_fault_summary_in_text_is_the_last_line(sim, tmp_path):
     assert "1350 samples evaluated (t = 0.000 .. 4.000 s) of 2000 received" in last
     assert any(x.startswith("NOT EVALUATED from t = 0.300 s: invalid sample") for x in lines)
     assert any(x.startswith("COLLISION t = 3.0") for x in lines), lines
+
+
+# ------------------------------------------------------------------------------------------
+# nothing received, --on-collision, stopping while stuck
+# ------------------------------------------------------------------------------------------
+def test_monitor_and_record_exit_3_when_nothing_received(sim, tmp_path):
+    """A fake that sends garbage at every connection: never a sample. Bounded by
+    --reconnect-timeout; exit 3, no recording, the summary says so."""
+    from ursafe.testing.fake_rtde import FakeController
+
+    host = _host(30)
+    fake = FakeController(sim["log"], host=host, fault="garbage", fault_at=0, dashboard=False)
+    with fake:
+        r = _monitor(sim, host, tmp_path / "m.h5", "--reconnect-timeout", "1", "--json")
+        r2 = _cli(["record", host, "-o", str(tmp_path / "r.h5"), "--client", "socket",
+                   "--reconnect-timeout", "1"])  # fmt: skip
+    assert fake.fault_done.is_set()
+    assert r.exit_code == 3, r.output
+    s = _lines(r.stdout)[-1]
+    assert s["exit_code"] == 3 and s["stats"]["received"] == 0 and s["recordings"] == []
+    assert s["not_evaluated"][0]["reason"].startswith("no sample received (could not connect")
+    assert r2.exit_code == 3, r2.output
+    last = r2.stdout.strip().splitlines()[-1]
+    assert "0 samples recorded" in last and "no sample received" in last and "exit 3" in last
+    assert not (tmp_path / "m.h5").exists() and not (tmp_path / "r.h5").exists()
+
+
+def test_on_collision_bad_quote_is_a_usage_error_before_connecting(sim, tmp_path):
+    r = _monitor(sim, _host(31), tmp_path / "rec.h5", "--on-collision", "echo 'unbalanced")
+    assert r.exit_code == 2, r.output
+    assert "--on-collision" in r.output and "quotation" in r.output
+    assert "connect" not in r.output
+
+
+def test_on_collision_child_does_not_write_into_json(sim, tmp_path, capfd):
+    """The child's stdout goes to the monitor's stderr: --json stays JSON."""
+    from ursafe.testing.fake_rtde import FakeController
+
+    host = _host(32)
+    fake = FakeController(sim["log"], host=host, speed=SPEED, dashboard=False)
+    with fake:
+        r = _monitor(sim, host, tmp_path / "rec.h5", "--idle-exit", "1", "--json",
+                     "--on-collision", "echo CHILD-WROTE-THIS")  # fmt: skip
+    assert r.exit_code == 1, r.output
+    assert "CHILD-WROTE-THIS" not in r.stdout
+    for line in r.stdout.strip().splitlines():
+        json.loads(line)
+    assert "CHILD-WROTE-THIS" in capfd.readouterr().err
+
+
+class _Stuck:
+    """A source that connects, then never gives a sample (and connects again)."""
+
+    host = "stuck"
+
+    def __init__(self):
+        self.connects = 0
+
+    def connect(self):
+        self.connects += 1
+
+    def connected(self):
+        return True
+
+    def timestamp(self):
+        return float("nan")  # nothing yet, ever
+
+    def read(self):  # pragma: no cover - never new
+        raise AssertionError
+
+    def close(self):
+        pass
+
+
+def test_sigterm_ends_a_session_stuck_on_a_silent_stream():
+    """A half-open connection forever: the deadline reports it (not exit 0), SIGTERM
+    still ends the session (the stop flag is checked between every bounded wait)."""
+    from ursafe.live.monitor import run_live
+
+    src = _Stuck()
+    timer = threading.Timer(0.8, signal.raise_signal, args=(signal.SIGTERM,))
+    timer.start()
+    done: list = []
+    try:
+        res = run_live(src, period=0.002, stall_timeout=0.1, retry_every=0.05)
+        done.append(res)
+    finally:
+        timer.cancel()
+    res = done[0]
+    assert res.stop_reason == "interrupted"
+    assert res.exit_code == 3 and res.stats.stream_lost == 1 and src.connects >= 2
+    assert res.not_evaluated[0].reason.startswith("no sample received")
+
+
+# ------------------------------------------------------------------------------------------
+# the RTDE packet reader, fuzzed: returns or raises a documented error, never hangs
+# ------------------------------------------------------------------------------------------
+def _vars():
+    from ursafe.live.rtde import RTDE_VARIABLES
+
+    return list(RTDE_VARIABLES)
+
+
+VARS = _vars()
+
+
+def _recipe():
+    from ursafe.live.rtde_socket import parse_setup
+    from ursafe.testing.fake_rtde import RTDE_TYPES
+
+    return parse_setup(b"\x01" + ",".join(RTDE_TYPES[v] for v in VARS).encode(), VARS)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(size=hs.integers(0, 65535), kind=hs.integers(0, 255), body=hs.binary(max_size=300))
+def test_fuzz_split_packet(size, kind, body):
+    from ursafe.live.rtde_socket import RTDEProtocolError, split_packet
+
+    buf = struct.pack(">HB", size, kind) + body
+    try:
+        pkt, rest = split_packet(buf)
+    except RTDEProtocolError:
+        assert size < 3
+        return
+    assert size >= 3
+    if pkt is None:
+        assert rest == buf and len(buf) < size
+    else:
+        assert pkt[0] == bytes([kind]) and len(pkt[1]) == size - 3 and rest == buf[size:]
+
+
+@settings(max_examples=300, deadline=None)
+@given(body=hs.binary(max_size=200), rid=hs.integers(0, 255))
+def test_fuzz_decode_data(body, rid):
+    from ursafe.live.rtde_socket import RTDEProtocolError, decode_data
+
+    rec = _recipe()
+    try:
+        v = decode_data(bytes([rid]) + body, rec)
+    except RTDEProtocolError:
+        return
+    assert rid == rec.recipe_id and set(v) == set(VARS)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    body=hs.one_of(
+        hs.binary(max_size=120),
+        hs.lists(
+            hs.sampled_from(["DOUBLE", "VECTOR6D", "INT32", "NOT_FOUND", "X", ""]), max_size=8
+        ).map(lambda ts: b"\x01" + ",".join(ts).encode()),
+    )
+)
+def test_fuzz_parse_setup(body):
+    from ursafe.live.rtde_socket import RTDEProtocolError, parse_setup
+
+    try:
+        rec = parse_setup(body, VARS)
+    except (RTDEProtocolError, ConnectionError):  # documented: not RTDE / not available
+        return
+    assert len(rec.slices) == len(VARS)
+
+
+def _feed(data: bytes):
+    """``SocketRTDESource`` streaming from a socket pair whose server writes ``data``
+    then goes silent: every call returns (or raises the documented error) in time."""
+    from ursafe.live.rtde_socket import RTDEProtocolError, SocketRTDESource
+
+    a, b = socket.socketpair()
+    src = SocketRTDESource("fuzz", poll_timeout=0.001)
+    src._sock, src._alive, src._recipe = a, True, _recipe()
+    b.sendall(data)
+    out: list = []
+
+    def run():
+        try:
+            for _ in range(len(data) // 3 + 5):
+                ts = src.timestamp()
+                if src.has_pending():
+                    src.read()
+                out.append(ts)
+            out.append("done")
+        except RTDEProtocolError as exc:
+            out.append(exc)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    th.join(20.0)  # a hang guard, not a timing assertion
+    alive = th.is_alive()
+    a.close()
+    b.close()
+    assert not alive, "the packet reader hung"
+    assert out and (out[-1] == "done" or isinstance(out[-1], RTDEProtocolError))
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    chunks=hs.lists(
+        hs.one_of(
+            hs.binary(max_size=64),
+            hs.tuples(hs.integers(0, 80), hs.sampled_from(b"UMVvOSPx"), hs.binary(max_size=80)).map(
+                lambda t: struct.pack(">HB", t[0], t[1]) + t[2]
+            ),
+        ),
+        max_size=8,
+    )
+)
+def test_fuzz_socket_stream(chunks):
+    _feed(b"".join(chunks))
+
+
+def test_socket_reader_valid_packets_and_size_below_3():
+    rec = _recipe()
+    n = len(rec.struct.unpack(bytes(rec.struct.size))) - 1
+    good = struct.pack(">HB", 3 + rec.struct.size, ord("U")) + rec.struct.pack(1, *range(n))
+    _feed(good * 3)
+    _feed(good + struct.pack(">HB", 2, ord("U")) + good)  # raises, does not loop
+
+
+# ------------------------------------------------------------------------------------------
+# ur_rtde (the default client): the fake in a subprocess, the monitor too (hang guard)
+# ------------------------------------------------------------------------------------------
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _fake_proc(sim, host, *extra):
+    from ursafe.testing.fake_rtde import wait_listening
+
+    p = subprocess.Popen(
+        [PY, "-m", "ursafe.cli.main", "fake-robot", str(sim["coll"]), "--host", host,
+         "--speed", str(SPEED), "--duration", "20", *extra],
+        env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    wait_listening(host, 20.0)
+    return p
+
+
+def _monitor_proc(sim, host, rec, *extra):
+    return subprocess.run(
+        [PY, "-m", "ursafe.cli.main", "monitor", host, "--model", str(sim["model"]),
+         "--thresholds", str(sim["th"]), "--record", str(rec), "--client", "ur_rtde",
+         "--no-robot-check", "--json", *extra],
+        env=_env(), capture_output=True, text=True, timeout=90,  # a hang guard
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "fault, extra",
+    [
+        ("garbage", ["--fault-at", "0"]),
+        pytest.param("stall", ["--fault-at", "150"], marks=pytest.mark.slow),  # ~11 s
+    ],
+)
+def test_ur_rtde_client_garbage_and_stall(sim, tmp_path, fault, extra):
+    """ur_rtde never hangs on a server that is not RTDE (bounded by the probe and
+    --reconnect-timeout: exit 3, nothing received); a stall is a lost stream (exit 3),
+    the hit after the reconnection is still reported."""
+    pytest.importorskip("rtde_receive")
+    host = _host(40 if fault == "garbage" else 41)
+    rec = tmp_path / "rec.h5"
+    # a loop: ur_rtde takes up to ~2 s to let go of a stalled connection
+    fake = _fake_proc(sim, host, "--fault", fault, "--loop", *extra)
+    try:
+        r = _monitor_proc(sim, host, rec, "--reconnect-timeout", "1", "--duration", "6")
+    finally:
+        fake.kill()
+        fake.wait()
+    assert r.returncode == 3, r.stderr
+    s = _lines(r.stdout)[-1]
+    assert s["type"] == "summary" and s["exit_code"] == 3
+    if fault == "garbage":
+        assert s["stats"]["received"] == 0 and not rec.exists()
+        assert "not an RTDE controller" in r.stderr
+    else:
+        lost = [x for x in s["not_evaluated"] if x["fault"]]
+        assert lost[0]["reason"] == "stream lost: no new sample for 0.25 s"
+        assert lost[0]["t_to"] is not None  # back
+        lap = sim["log"].t[-1] - sim["log"].t[0] + 0.002
+        onsets = [o["t"] for o in _lines(r.stdout) if o["type"] == "collision"]
+        assert any(t > lost[0]["t_to"] and T_HIT <= t % lap <= T_HIT + 0.5 for t in onsets), (
+            onsets,
+            r.stderr,
+        )
+        _check_recordings(s["recordings"])

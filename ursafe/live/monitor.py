@@ -51,7 +51,7 @@ import numpy as np
 
 from ursafe.detection.events import Event
 from ursafe.errors import EXIT_COLLISION, EXIT_NOT_EVALUATED, EXIT_OK, most_severe
-from ursafe.experiment.log import PLAUSIBLE_LIMITS
+from ursafe.experiment.log import N_JOINTS, PLAUSIBLE_LIMITS
 from ursafe.live.detector import LiveDetector
 from ursafe.live.events import Onset
 from ursafe.live.recorder import LogRecorder
@@ -89,7 +89,12 @@ def check_sample(sample: dict[str, Any]) -> str | None:
             if key in ("q", "qd", "current"):
                 return f"{rtde} missing"
             continue
-        x = np.asarray(sample[key], dtype=float).reshape(-1)
+        try:
+            x = np.asarray(sample[key], dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            return f"{rtde} is not numeric"
+        if x.size != N_JOINTS:
+            return f"{rtde} has {x.size} values, not {N_JOINTS}"
         bad = ~np.isfinite(x) | (np.abs(np.nan_to_num(x, nan=0.0)) > PLAUSIBLE_LIMITS[key])
         if np.any(bad):
             j = int(np.flatnonzero(bad)[0])
@@ -332,6 +337,7 @@ def run_live(
         "last_good": None,  # last sample evaluated (its time stamp)
         "last_new": t_start,  # wall clock of the last valid new sample (or the start)
         "last_new_conn": t_start,  # wall clock of the last (re)connection
+        "blocked": 0.0,  # seconds in the client's close / connect since the last sample
         "lost": None,  # the open "stream lost" span
         "segment": "warm-up",  # why the detector's next segment starts (None: running)
         "seg_t0": None,
@@ -365,16 +371,27 @@ def run_live(
         if duration is not None and clock() - t_start >= duration:
             res.stop_reason = "duration"
             raise _End
-        if idle_exit is not None and clock() - st["last_new"] >= idle_exit:
-            res.stop_reason = "idle"
-            raise _End
+        # idle: no sample for idle_exit s, not counting the time spent inside the
+        # client's own close / connect calls (ur_rtde takes ~2 s to let go of a stalled
+        # connection: a stall is a loss, not the end of the stream)
+        if idle_exit is not None:
+            if clock() - st["last_new"] - st["blocked"] >= idle_exit:
+                res.stop_reason = "idle"
+                raise _End
+
+    def blocking(call: Callable[[], Any]) -> Any:
+        t0 = clock()
+        try:
+            return call()
+        finally:
+            st["blocked"] += clock() - t0
 
     def connect(deadline: float | None) -> bool:
         first = True
         while True:
             check_stop()
             try:
-                source.connect()
+                blocking(source.connect)
                 return True
             except ConnectionError as exc:
                 if first:
@@ -405,7 +422,7 @@ def run_live(
         if rec is not None:
             rec.close()  # a complete, valid file while we wait
         try:
-            source.close()
+            blocking(source.close)
         except Exception:  # noqa: BLE001 - closing a dead client must not mask the loss
             pass
         if not reconnect:
@@ -445,7 +462,12 @@ def run_live(
                 nothing = ts == st["last_ts"] or ts != ts
             if nothing:
                 since = now - max(st["last_new"], st["last_new_conn"])
-                if since >= stall_timeout:
+                # lost already: a connection made again has until the idle exit to
+                # deliver (the end of a replay); else the deadline
+                limit = stall_timeout
+                if st["lost"] is not None and idle_exit is not None:
+                    limit = max(stall_timeout, 2 * idle_exit)
+                if since >= limit:
                     lose(f"no new sample for {stall_timeout:g} s")
                     continue
                 if poll_sleep > 0:
@@ -513,6 +535,7 @@ def run_live(
             if kind != "new":
                 continue
             st["last_new"] = seen
+            st["blocked"] = 0.0
             st["last_good"] = ts
             if res.t_first is None:
                 res.t_first = ts

@@ -78,6 +78,7 @@ class RTDESource:
         self.frequency = float(frequency)
         self.variables = list(variables or RTDE_VARIABLES)
         self.probe_timeout = 2.0
+        self._got_data = False
         self._mod = require_ur_rtde()
         self._r: Any = None
 
@@ -93,6 +94,7 @@ class RTDESource:
         never given it.
         """
         self.close()
+        self._got_data = False
         from ursafe.live.rtde_socket import SocketRTDESource
 
         probe = SocketRTDESource(
@@ -113,7 +115,12 @@ class RTDESource:
         return self._r is not None and bool(self._r.isConnected())
 
     def timestamp(self) -> float:
-        """The latest sample's controller time stamp [s]."""
+        """The latest sample's controller time stamp [s]; NaN until the first data
+        package came (ur_rtde's getters then return 0 and empty vectors)."""
+        if not self._got_data:
+            if len(self._r.getActualQ()) == 0:
+                return float("nan")
+            self._got_data = True
         return float(self._r.getTimestamp())
 
     def read(self) -> dict[str, Any]:

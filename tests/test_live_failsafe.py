@@ -1,4 +1,4 @@
-"""The monitor's fail-safe rule against a faulty controller (issue 27, the live half).
+"""The monitor's fail-safe rule against a faulty controller.
 
 "It evaluates every sample it is given, or says at once and loudly that it does not"
 (docs/monitor.md): each fault mode of :class:`ursafe.testing.fake_rtde.FakeController`
@@ -23,7 +23,6 @@ import struct
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np

@@ -469,3 +469,100 @@ def test_ur_rtde_client_garbage_and_stall(sim, tmp_path, fault, extra):
             r.stderr,
         )
         _check_recordings(s["recordings"])
+
+
+# ------------------------------------------------------------------------------------------
+# the payload and the joint temperatures, served by the fake and recorded
+# ------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def loaded_log(sim):
+    """The collision log (first 1.5 s) with a declared payload and joint temperatures."""
+    import dataclasses
+
+    from ursafe.experiment.log import write_log
+
+    log = sim["log"]
+    n = 750
+    temp = 30.0 + np.linspace(0.0, 1.0, n)[:, None] + np.arange(6)[None, :]
+    cut = {
+        f.name: (getattr(log, f.name)[:n] if isinstance(getattr(log, f.name), np.ndarray)
+                 and getattr(log, f.name).ndim >= 1 and getattr(log, f.name).shape[0] == log.t.size
+                 else getattr(log, f.name))
+        for f in dataclasses.fields(log)
+    }  # fmt: skip
+    cut["extras"] = {"joint_temperature": temp}
+    cut["payload_mass"] = 2.5
+    inertia = [[0.01, 0.001, 0.0], [0.001, 0.02, 0.0], [0.0, 0.0, 0.03]]
+    cut["attrs"] = {"payload_com": json.dumps([0.01, -0.02, 0.05]),
+                    "payload_inertia": json.dumps(inertia)}  # fmt: skip
+    path = sim["dir"] / "loaded.h5"
+    write_log(path, type(log)(**cut))
+    return path
+
+
+def _check_payload(rec_path, src_path):
+    from ursafe.experiment.log import read_log
+
+    src, got = read_log(src_path), read_log(rec_path)
+    assert got.payload_mass == 2.5
+    assert json.loads(got.attrs["payload_com"]) == pytest.approx([0.01, -0.02, 0.05])
+    np.testing.assert_allclose(
+        json.loads(got.attrs["payload_inertia"]), json.loads(src.attrs["payload_inertia"])
+    )
+    temp = got.extras["joint_temperature"]
+    assert temp.shape == (got.n_samples, 6)
+    idx = np.searchsorted(src.t, got.t)
+    np.testing.assert_array_equal(temp, src.extras["joint_temperature"][idx])
+
+
+def test_record_payload_and_temperatures_socket(sim, loaded_log, tmp_path):
+    from ursafe.experiment.log import read_log
+    from ursafe.testing.fake_rtde import FakeController
+
+    host = _host(50)
+    out = tmp_path / "rec.h5"
+    with FakeController(read_log(loaded_log), host=host, speed=SPEED, dashboard=False):
+        r = _cli(["record", host, "-o", str(out), "--client", "socket", "--idle-exit", "0.5"])
+    assert r.exit_code == 0, r.output
+    _check_payload(out, loaded_log)
+
+
+def test_record_without_temperatures_has_no_such_dataset(sim, tmp_path):
+    from ursafe.experiment.log import read_log
+    from ursafe.testing.fake_rtde import FakeController
+
+    host = _host(51)
+    out = tmp_path / "rec.h5"
+    fake = FakeController(sim["log"], host=host, speed=4.0, dashboard=False, stop_after=300)
+    with fake:
+        r = _cli(["record", host, "-o", str(out), "--client", "socket", "--idle-exit", "0.5",
+                  "--reconnect-timeout", "0.5"])  # fmt: skip
+    got = read_log(out)
+    assert "joint_temperature" not in got.extras and got.payload_mass == 0.0
+    assert "payload_com" not in got.attrs
+    assert r.exit_code in (0, 3), r.output  # the fake went away: its end, or a loss
+
+
+@pytest.mark.slow  # two subprocesses: ~10 s
+def test_record_payload_and_temperatures_ur_rtde(sim, loaded_log, tmp_path):
+    pytest.importorskip("rtde_receive")
+    from ursafe.testing.fake_rtde import wait_listening
+
+    host = _host(52)
+    out = tmp_path / "rec.h5"
+    fake = subprocess.Popen(
+        [PY, "-m", "ursafe.cli.main", "fake-robot", str(loaded_log), "--host", host,
+         "--speed", str(SPEED), "--duration", "20"],
+        env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        wait_listening(host, 20.0)
+        r = subprocess.run(
+            [PY, "-m", "ursafe.cli.main", "record", host, "-o", str(out), "--idle-exit", "0.5"],
+            env=_env(), capture_output=True, text=True, timeout=90,
+        )  # fmt: skip
+    finally:
+        fake.kill()
+        fake.wait()
+    assert r.returncode == 0, r.stderr
+    _check_payload(out, loaded_log)

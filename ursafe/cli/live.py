@@ -63,7 +63,10 @@ def _check_output(out: Path | None) -> None:
         raise InputError(f"{out}: folder {out.parent} does not exist")
 
 
-def _recorder_factory(robot: str, payload: float, host: str) -> Any:
+def _recorder_factory(robot: str, host: str) -> Any:
+    """``make(path, first_sample)``: a recorder of the fields the controller sends, with
+    the payload it is configured with (``payload_mass``, ``payload_com``,
+    ``payload_inertia`` attributes, :func:`ursafe.model.payload.payload_attrs`'s form)."""
     from ursafe.live.recorder import LogRecorder
 
     fields = [
@@ -74,16 +77,46 @@ def _recorder_factory(robot: str, payload: float, host: str) -> Any:
         "extra/safety_mode",
     ]
 
-    def make(path: Path) -> LogRecorder:
+    def make(path: Path, first: dict[str, Any]) -> LogRecorder:
+        mass, attrs = _payload_of(first, host)
+        extra = ["joint_temperature"] if first.get("joint_temperature") is not None else []
         return LogRecorder(
             path,
-            fields=fields,
+            fields=fields + extra,
             robot=robot,
-            payload_mass=payload,
+            payload_mass=mass,
             source=f"RTDE {host} (ursafe live recording)",
+            attrs=attrs,
         )
 
     return make
+
+
+def _payload_of(sample: dict[str, Any], host: str) -> tuple[float, dict[str, str]]:
+    """The payload mass and attributes a sample reports (0 and none when it has none;
+    an implausible one is warned about and left out)."""
+    import numpy as np
+
+    from ursafe.model.payload import Payload, payload_attrs
+
+    mass = sample.get("payload_mass")
+    if mass is None or not np.isfinite(mass):
+        return 0.0, {}
+    com = sample.get("payload_com")
+    inertia = sample.get("payload_inertia")
+    if inertia is not None and not np.any(np.asarray(inertia, dtype=float)):
+        inertia = None  # not configured
+    try:
+        p = Payload(
+            float(mass),
+            tuple(np.asarray(com, dtype=float)) if com is not None else (0.0, 0.0, 0.0),
+            None if inertia is None else np.asarray(inertia, dtype=float).tolist(),
+            "rtde",
+        )
+    except (InputError, TypeError, ValueError) as exc:
+        progress(f"warning: {host}: the controller's payload is not recorded: {exc}")
+        return 0.0, {}
+    return p.mass, payload_attrs(p)
 
 
 def _summary_line(res: Any) -> str:
@@ -280,7 +313,7 @@ def monitor_cmd(
         src,
         period=1.0 / src.frequency,
         detector=det,
-        record=_recorder_factory(robot, 0.0, host) if record_path else None,
+        record=_recorder_factory(robot, host) if record_path else None,
         record_path=record_path,
         duration=duration,
         idle_exit=idle_exit,
@@ -472,13 +505,7 @@ def record_cmd(
     lcfg = config.get("live", {})
     client = _client(client, lcfg)
     src = _source(client, host, frequency, lcfg)
-    payload = [0.0]
-
-    def make(path: Path) -> Any:
-        p = src.payload()
-        payload[0] = 0.0 if p is None else p
-        return _recorder_factory(robot, payload[0], host)(path)
-
+    make = _recorder_factory(robot, host)
     _stop_on_sigterm()
     res = run_live(
         src,

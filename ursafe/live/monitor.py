@@ -273,7 +273,7 @@ def run_live(
     source: Any,
     period: float | None = None,
     detector: LiveDetector | None = None,
-    record: Callable[[Path], LogRecorder] | None = None,
+    record: Callable[[Path, dict[str, Any]], LogRecorder] | None = None,
     record_path: Path | None = None,
     duration: float | None = None,
     max_samples: int | None = None,
@@ -297,7 +297,9 @@ def run_live(
     period : the controller's sample period [s] (1 / RTDE frequency); estimated from
         the first two time stamps when None.
     detector : None for a plain recording.
-    record, record_path : a recorder factory and the recording's path (both or neither).
+    record, record_path : a recorder factory ``record(path, first_sample)`` (the first
+        sample says which fields and payload the controller has) and the recording's
+        path (both or neither).
     duration : stop after this many seconds of wall-clock time.
     max_samples : stop after this many new samples.
     idle_exit : stop when no new sample came for this long: that silence is the end of
@@ -570,7 +572,7 @@ def run_live(
                         say(f"the controller's clock went back: recording goes on in part {part}")
                     path = record_path if part == 1 else _part_path(record_path, part)
                     res.recordings.append(str(path))
-                    rec = record(path)
+                    rec = record(path, sample)
                 elif rec.closed:
                     rec.reopen()
                 rec.append(sample)

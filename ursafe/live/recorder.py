@@ -11,7 +11,11 @@ reconnect, and :meth:`LogRecorder.reopen` appends to it afterwards); a file left
 promise more). Datasets: ``t`` (the controller's ``timestamp``), ``q``, ``qd``,
 ``current``, and when received ``current_target`` (RTDE ``target_current``) and
 ``torque_target`` (``target_moment``), so the Eq. (38) baseline runs on the
-recording; extras ``robot_mode``, ``safety_mode`` and ``joint_control_output``.
+recording; extras ``robot_mode``, ``safety_mode`` and ``joint_control_output``; and
+when the controller has them ``joint_temperature`` ((N, 6), deg C, RTDE
+``joint_temperatures``). The payload the controller is configured with is stored as
+the root attributes ``payload_mass``, ``payload_com`` and ``payload_inertia``
+(:func:`ursafe.model.payload.payload_attrs`'s JSON form).
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ RECORDED_FIELDS: dict[str, tuple[int, ...]] = {
     "extra/robot_mode": (),
     "extra/safety_mode": (),
     "extra/joint_control_output": (N_JOINTS,),
+    "joint_temperature": (N_JOINTS,),
 }
 
 
@@ -98,6 +103,9 @@ class LogRecorder:
     def append(self, values: dict[str, Any]) -> None:
         """Add one sample: ``values[name]`` for every recorded field."""
         for k in self.fields:
+            if k == "joint_temperature" and values.get(k) is None:  # not sent (any more)
+                self._buf[k].append(np.full(N_JOINTS, np.nan))
+                continue
             self._buf[k].append(values[k])
         if time.monotonic() - self._last_flush >= self.flush_every:
             self.flush()

@@ -79,6 +79,9 @@ class RTDESource:
         self.variables = list(variables or RTDE_VARIABLES)
         self.probe_timeout = 2.0
         self._got_data = False
+        #: also the :data:`OPTIONAL_VARIABLES` the controller has (default variables only)
+        self.optional = variables is None
+        self.available: list[str] = []
         self._mod = require_ur_rtde()
         self._r: Any = None
 
@@ -97,17 +100,19 @@ class RTDESource:
         self._got_data = False
         from ursafe.live.rtde_socket import SocketRTDESource
 
-        probe = SocketRTDESource(
-            self.host, self.frequency, ["timestamp"], reply_timeout=self.probe_timeout
-        )
+        probe = SocketRTDESource(self.host, self.frequency, reply_timeout=self.probe_timeout)
+        probe.optional = self.optional
         try:
             probe.connect()
         except ConnectionError as exc:
             raise ConnectionError(f"not an RTDE controller answering: {exc}") from None
         finally:
             probe.close()
+        self.available = list(probe.available)  # the optional variables it has
         try:
-            self._r = self._mod.RTDEReceiveInterface(self.host, self.frequency, self.variables)
+            self._r = self._mod.RTDEReceiveInterface(
+                self.host, self.frequency, self.variables + self.available
+            )
         except RuntimeError as exc:
             raise ConnectionError(f"RTDE {self.host}:30004: {exc}") from None
 
@@ -139,9 +144,18 @@ class RTDESource:
                 "extra/robot_mode": float(r.getRobotMode()),
                 "extra/safety_mode": float(r.getSafetyMode()),
             }
+            if "payload_cog" in self.available:
+                s["payload_com"] = np.asarray(r.getPayloadCog())
+            if "payload_inertia" in self.available:
+                s["payload_inertia"] = np.asarray(r.getPayloadInertia())
+            if "joint_temperatures" in self.available:
+                s["joint_temperature"] = np.asarray(r.getJointTemperatures())
             if r.getTimestamp() == ts:
                 break
         s["t"] = float(ts)
+        p = self.payload()
+        if p is not None:
+            s["payload_mass"] = p
         return s
 
     def payload(self) -> float | None:

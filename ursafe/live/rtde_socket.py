@@ -249,6 +249,24 @@ class SocketRTDESource:
             if pkt[0] == kind:
                 return pkt[1]
 
+    def _optional_found(self, names: list[str]) -> list[str]:
+        """Ask the recipe with every optional variable; those answered ``NOT_FOUND``
+        are left out (the recipe is set up again without them)."""
+        full = names + OPTIONAL_VARIABLES
+        self._send(b"O", struct.pack(">d", self.frequency) + ",".join(full).encode())
+        body = self._reply(b"O")
+        try:
+            types = body[1:].decode("ascii").split(",")
+        except UnicodeDecodeError:
+            raise RTDEProtocolError("output setup reply is not ASCII") from None
+        if len(types) != len(full):
+            raise RTDEProtocolError(
+                f"output setup reply lists {len(types)} types for {len(full)} variables"
+            )
+        return [
+            n for n, t in zip(full, types, strict=True) if n in OPTIONAL_VARIABLES and t in _FORMAT
+        ]
+
     def _setup(self, names: list[str]) -> Recipe:
         self._send(b"O", struct.pack(">d", self.frequency) + ",".join(names).encode())
         return parse_setup(self._reply(b"O"), names)
@@ -272,15 +290,11 @@ class SocketRTDESource:
             self._reply(b"v")
             names = list(self.variables)
             self.available, self._recipe = [], None
-            if self.optional:  # the optional fields, when the controller has them all
-                try:
-                    self._recipe = self._setup(names + OPTIONAL_VARIABLES)
-                    self.available = list(OPTIONAL_VARIABLES)
-                except RTDEProtocolError:
-                    raise
-                except ConnectionError:  # NOT_FOUND: the base recipe
-                    self._recipe = None
-            if self._recipe is None:
+            if self.optional:  # the optional fields the controller has
+                opt = self._optional_found(names)
+                self._recipe = self._setup(names + opt)
+                self.available = opt
+            else:
                 self._recipe = self._setup(names)
             self._send(b"S")
             s = self._reply(b"S")

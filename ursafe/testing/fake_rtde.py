@@ -26,7 +26,11 @@ now, and the samples due while it was away are gone (as on a real controller). A
 frequency below the log's rate gets every ``round(rate / frequency)``-th sample (the
 controller's decimation). Variables the log does not hold are sent as zeros (robot
 and safety mode as running / normal); names the fake does not know are answered
-``NOT_FOUND``, as the controller does.
+``NOT_FOUND``, as the controller does. The payload is the log's: ``payload`` its
+``payload_mass``, ``payload_cog`` its ``payload_com`` attribute (JSON list of 3),
+``payload_inertia`` its ``payload_inertia`` attribute (JSON 3x3, or UR's 6 values
+``Ixx Iyy Izz Ixy Ixz Iyz``, sent as those 6); ``joint_temperatures`` is the log's
+``joint_temperature`` dataset ((N, 6), deg C) and ``NOT_FOUND`` for a log without one.
 
 **Fault modes** (``fault=``, ``ursafe fake-robot --fault MODE``), each happening once,
 when ``fault_at`` samples have been sent in all (``garbage`` with ``fault_at = 0``: on
@@ -211,6 +215,55 @@ class FakeStats:
     finished: threading.Event = field(default_factory=threading.Event)
 
 
+def _log_extra(log: Any, name: str) -> Any:
+    extras = getattr(log, "extras", None) or {}
+    try:
+        return extras.get(name, extras.get(f"extra/{name}"))
+    except (AttributeError, TypeError):
+        return None
+
+
+def _log_payload_vectors(log: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """``payload_cog`` (3) and ``payload_inertia`` (UR's 6: Ixx Iyy Izz Ixy Ixz Iyz) of
+    a log's ``payload_com`` / ``payload_inertia`` attributes (zeros when absent)."""
+    import json
+
+    attrs = getattr(log, "attrs", None) or {}
+
+    def vec(name: str) -> np.ndarray | None:
+        v = attrs.get(name)
+        if v is None:
+            return None
+        try:
+            arr = np.asarray(json.loads(v) if isinstance(v, str) else v, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"fake controller: attribute {name!r} is not a list of numbers"
+            ) from None
+        if not np.all(np.isfinite(arr)):
+            raise InputError(f"fake controller: attribute {name!r} is not finite")
+        return arr
+
+    com = vec("payload_com")
+    if com is None:
+        cog = (0.0, 0.0, 0.0)
+    elif com.shape == (3,):
+        cog = tuple(float(x) for x in com)
+    else:
+        raise InputError(f"fake controller: payload_com has shape {com.shape}, expected (3,)")
+    inert = vec("payload_inertia")
+    if inert is None:
+        six: tuple[float, ...] = (0.0,) * 6
+    elif inert.shape == (6,):
+        six = tuple(float(x) for x in inert)
+    elif inert.shape == (3, 3):
+        i = inert
+        six = tuple(float(x) for x in (i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]))
+    else:
+        raise InputError(f"fake controller: payload_inertia has shape {inert.shape}")
+    return cog, six
+
+
 def _pack(kind: bytes, payload: bytes = b"") -> bytes:
     return struct.pack(">HB", 3 + len(payload), kind[0]) + payload
 
@@ -312,6 +365,16 @@ class FakeController:
             if value is not None:
                 self.data[var] = np.asarray(value, dtype=float)
         self.payload = float(getattr(log, "payload_mass", 0.0) or 0.0)
+        self.payload_cog, self.payload_inertia = _log_payload_vectors(log)
+        temp = _log_extra(log, "joint_temperature")
+        if temp is not None:
+            temp = np.asarray(temp, dtype=float)
+            if temp.shape != (self.t.size, 6):
+                raise InputError(
+                    f"fake controller: joint_temperature has shape {temp.shape}, "
+                    f"expected ({self.t.size}, 6)"
+                )
+            self.data["joint_temperatures"] = temp
         self.host = host
         self.speed = float(speed)
         self.start = int(start)
@@ -550,7 +613,7 @@ class FakeController:
                 elif k == b"O" and len(body) >= 8:
                     (freq,) = struct.unpack(">d", body[:8])
                     names = [n for n in body[8:].decode("ascii", "replace").split(",") if n]
-                    types = [RTDE_TYPES.get(n, "NOT_FOUND") for n in names]
+                    types = [self._type(n) for n in names]
                     recipe = names
                     fmts = [_FORMAT.get(ty, "") for ty in types]
                     rate = 1.0 / self.period
@@ -584,6 +647,12 @@ class FakeController:
             except OSError:
                 pass
 
+    def _type(self, name: str) -> str:
+        """The RTDE type of an output variable, ``NOT_FOUND`` when the fake has none."""
+        if name == "joint_temperatures" and name not in self.data:
+            return "NOT_FOUND"  # the log has no temperatures
+        return RTDE_TYPES.get(name, "NOT_FOUND")
+
     def _values(self, var: str, k: int, t: float) -> Any:
         if var == "timestamp":
             return (t,)
@@ -591,6 +660,10 @@ class FakeController:
             return tuple(self.data[var][k])
         if var == "payload":
             return (self.payload,)
+        if var == "payload_cog":
+            return self.payload_cog
+        if var == "payload_inertia":
+            return self.payload_inertia
         if var in _CONSTANTS:
             v = _CONSTANTS[var]
             return v if isinstance(v, tuple) else (v,)

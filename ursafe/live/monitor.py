@@ -388,10 +388,22 @@ def run_live(
         finally:
             st["blocked"] += clock() - t0
 
+    def bound_handshake(deadline: float | None) -> None:
+        """A client's handshake waits no longer than the reconnection may last (a
+        server sending garbage must not hold it past ``reconnect_timeout``)."""
+        for attr in ("reply_timeout", "probe_timeout"):
+            if hasattr(source, attr):
+                full = defaults.setdefault(attr, float(getattr(source, attr)))
+                left = full if deadline is None else deadline - clock()
+                setattr(source, attr, min(full, max(0.2, left)))
+
+    defaults: dict[str, float] = {}
+
     def connect(deadline: float | None) -> bool:
         first = True
         while True:
             check_stop()
+            bound_handshake(deadline)
             try:
                 blocking(source.connect)
                 return True
@@ -587,15 +599,17 @@ def run_live(
     except KeyboardInterrupt:
         res.stop_reason = "interrupted"
     finally:
-        restore_signals()
-        if detector is not None:
-            emit(detector.finish())
-        if rec is not None:
-            rec.close()
-        try:
-            source.close()
-        except Exception:  # noqa: BLE001 - closing a dead client must not mask the result
-            pass
+        try:  # the recording closed before the signal handlers are given back
+            if detector is not None:
+                emit(detector.finish())
+        finally:
+            if rec is not None:
+                rec.close()
+            try:
+                source.close()
+            except Exception:  # noqa: BLE001 - closing a dead client must not mask the result
+                pass
+            restore_signals()
         res.wall_time = wall()
         lost = st["lost"]
         if lost is not None:

@@ -566,3 +566,88 @@ def test_record_payload_and_temperatures_ur_rtde(sim, loaded_log, tmp_path):
         fake.wait()
     assert r.returncode == 0, r.stderr
     _check_payload(out, loaded_log)
+
+
+# ------------------------------------------------------------------------------------------
+# the rule without the network: a scripted in-order source
+# ------------------------------------------------------------------------------------------
+class _Script:
+    """An in-order source replaying a list of samples, then silent."""
+
+    host = "script"
+
+    def __init__(self, samples):
+        self.samples = list(samples)
+        self.k = 0
+
+    def connect(self):
+        pass
+
+    def connected(self):
+        return True
+
+    def has_pending(self):
+        return self.k < len(self.samples)
+
+    def timestamp(self):
+        return self.samples[self.k]["t"] if self.has_pending() else float("nan")
+
+    def read(self):
+        self.k += 1
+        return self.samples[self.k - 1]
+
+    def close(self):
+        pass
+
+
+def _samples(ts, **bad):
+    z = np.zeros(6)
+    out = [{"t": float(t), "q": z, "qd": z, "current": z} for t in ts]
+    for k, (key, value) in bad.items():  # e.g. s5=("current", [nan, ...])
+        out[int(k[1:])][key] = value
+    return out
+
+
+def test_check_sample_names_the_value():
+    from ursafe.live.monitor import check_sample
+
+    z = np.zeros(6)
+    ok = {"t": 1.0, "q": z, "qd": z, "current": z}
+    assert check_sample(ok) is None
+    assert check_sample({**ok, "t": float("nan")}) == "timestamp = nan"
+    assert check_sample({**ok, "qd": np.r_[0, 0, 30.0, 0, 0, 0]}) == (
+        "actual_qd joint 3 = 30.0 (limit 20)"
+    )
+    assert check_sample({**ok, "q": np.zeros(0)}) == "actual_q has 0 values, not 6"
+    assert check_sample({**ok, "current_target": np.r_[np.inf, z[1:]]}) == (
+        "target_current joint 1 = inf"
+    )
+    assert check_sample({"t": 1.0, "q": z, "qd": z}) == "actual_current missing"
+
+
+def test_clock_jumps_both_ways_and_invalid_runs_are_spans(tmp_path):
+    """Without a detector (a recording): a jump forward beyond the deadline and one back
+    are clock jumps (spans, exit 3, a new part file when it went back); three invalid
+    samples in a row are one span; every recording reads back."""
+    from ursafe.live.monitor import run_live
+    from ursafe.live.recorder import LogRecorder
+
+    ts = np.r_[np.arange(0, 100) * 0.002, 5.0 + np.arange(100) * 0.002, np.arange(100) * 0.002]
+    nan6 = np.full(6, np.nan)
+    src = _Script(_samples(ts, s10=("current", nan6), s11=("current", nan6),
+                           s12=("current", nan6)))  # fmt: skip
+    res = run_live(
+        src, period=0.002, record=lambda p, first: LogRecorder(p),
+        record_path=tmp_path / "r.h5", idle_exit=0.2, stall_timeout=0.1,
+    )  # fmt: skip
+    assert res.exit_code == 3 and res.stop_reason == "idle"
+    reasons = [s.reason for s in res.faults]
+    assert reasons[0].startswith("invalid sample: actual_current joint 1 = nan")
+    assert res.faults[0].count == 3 and res.faults[0].t_from == ts[10]
+    assert res.faults[0].t_to == ts[12]
+    assert reasons[1] == "time stamps jumped from 0.198 to 5.000 s"
+    assert reasons[2] == "clock went back from 5.198 to 0.000 s"
+    assert res.stats.invalid == 3 and res.stats.clock_jumps == 2 and res.stats.missed == 0
+    assert res.evaluated == res.stats.received == 297
+    recs = _check_recordings(res.recordings)
+    assert [r.n_samples for r in recs] == [197, 100]

@@ -245,6 +245,7 @@ def _log_payload_vectors(log: Any) -> tuple[tuple[float, ...], tuple[float, ...]
         return arr
 
     com = vec("payload_com")
+    cog: tuple[float, ...]
     if com is None:
         cog = (0.0, 0.0, 0.0)
     elif com.shape == (3,):

@@ -200,6 +200,7 @@ FORMAT_CASES: dict[str, list[str]] = {
         "thresholds", "{model}", "{log}", "--observer", "ndob", "-o", "{out}/th.json", "--json",
     ],
     "detect": ["detect", "{model}", "{log}", "--thresholds", "{th}", "--json"],
+    "payload": ["payload", "{log}", "--model", "{model}", "--json"],
 }  # fmt: skip
 
 

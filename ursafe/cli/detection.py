@@ -24,12 +24,14 @@ from ursafe.cli.common import event_note, handle_errors, jsonable, load_cli_conf
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     config_option,
+    detection_payload_options,
     friction_eps_option,
     json_flag,
     logs_argument,
     model_argument,
     observer_labels_option,
     output_option,
+    payload_from_options,
     thresholds_option,
 )
 from ursafe.cli.options import read_log as _read_options_log
@@ -138,6 +140,7 @@ def _nonneg(flag: str, help_text: str, metavar: str | None = None):
 )
 @output_option("Output thresholds JSON.")
 @_eps_option
+@detection_payload_options()
 @_config_option
 @json_flag("Also print the thresholds as JSON.")
 @click.option(
@@ -164,6 +167,9 @@ def thresholds_cmd(
     config_path: Path | None,
     as_json: bool,
     allow_outliers: bool,
+    payload_mass: float | None,
+    payload_com: str | None,
+    payload_inertia: str | None,
 ) -> None:
     """Static per-joint thresholds from collision-free logs (paper §3.4, Figure 8).
 
@@ -192,6 +198,9 @@ def thresholds_cmd(
     )
     if allow_outliers:
         settings = settings.replace(outlier_ratio=None)
+    given = payload_from_options(payload_mass, payload_com, payload_inertia)
+    if given is not None:
+        settings = settings.replace(payload=given)
     specs, dual_pairs = settings.threshold_detectors(observers, duals)
     from ursafe.estimation.model_file import resolve_friction_eps
 
@@ -283,6 +292,7 @@ def thresholds_cmd(
     help="Threads computing the model terms of several logs (the result does not change).",
 )
 @_eps_option
+@detection_payload_options()
 @_config_option
 @handle_errors
 def detect_cmd(
@@ -300,6 +310,9 @@ def detect_cmd(
     friction_eps: float | None,
     config_path: Path | None,
     workers: int,
+    payload_mass: float | None,
+    payload_com: str | None,
+    payload_inertia: str | None,
 ) -> None:
     """Replay LOG through thresholded observers and report collision events.
 
@@ -326,6 +339,9 @@ def detect_cmd(
     settings = DetectionSettings.from_config(
         config, merge_gap=merge_gap, warmup=warmup, tolerance=tolerance
     )
+    given = payload_from_options(payload_mass, payload_com, payload_inertia)
+    if given is not None:
+        settings = settings.replace(payload=given)
     from ursafe.io import malformed_as_input_error
 
     with malformed_as_input_error(thresholds_path, "thresholds file"):

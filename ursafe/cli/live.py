@@ -24,11 +24,13 @@ from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     FILE,
     config_option,
+    detection_payload_options,
     json_flag,
     load_model_and_thresholds,
     observer_labels_option,
     options,
     output_option,
+    payload_from_options,
     read_log,
     seconds_option,
     thresholds_option,
@@ -95,26 +97,12 @@ def _recorder_factory(robot: str, host: str) -> Any:
 def _payload_of(sample: dict[str, Any], host: str) -> tuple[float, dict[str, str]]:
     """The payload mass and attributes a sample reports (0 and none when it has none;
     an implausible one is warned about and left out)."""
-    import numpy as np
+    from ursafe.model.payload import payload_attrs, sample_payload
 
-    from ursafe.model.payload import Payload, payload_attrs
-
-    mass = sample.get("payload_mass")
-    if mass is None or not np.isfinite(mass):
-        return 0.0, {}
-    com = sample.get("payload_com")
-    inertia = sample.get("payload_inertia")
-    if inertia is not None and not np.any(np.asarray(inertia, dtype=float)):
-        inertia = None  # not configured
-    try:
-        p = Payload(
-            float(mass),
-            tuple(np.asarray(com, dtype=float)) if com is not None else (0.0, 0.0, 0.0),
-            None if inertia is None else np.asarray(inertia, dtype=float).tolist(),
-            "rtde",
-        )
-    except (InputError, TypeError, ValueError) as exc:
-        progress(f"warning: {host}: the controller's payload is not recorded: {exc}")
+    p = sample_payload(sample)
+    if p is None:
+        if sample.get("payload_mass") is not None:
+            progress(f"warning: {host}: the controller's payload is not recorded (implausible)")
         return 0.0, {}
     return p.mass, payload_attrs(p)
 
@@ -203,6 +191,7 @@ _live_options = options(
 )
 @_live_options
 @json_flag("One JSON line per collision and per closed event, then a summary line.")
+@detection_payload_options()
 @_config_option
 @handle_errors
 def monitor_cmd(
@@ -221,6 +210,9 @@ def monitor_cmd(
     reconnect_timeout: float | None,
     as_json: bool,
     config_path: Path | None,
+    payload_mass: float | None,
+    payload_com: str | None,
+    payload_inertia: str | None,
 ) -> None:
     """Watch a running UR over RTDE: streaming observers and thresholds, live.
 
@@ -247,6 +239,9 @@ def monitor_cmd(
     config = load_cli_config(config_path)
     lcfg = config.get("live", {})
     ds = DetectionSettings.from_config(config)
+    given = payload_from_options(payload_mass, payload_com, payload_inertia)
+    if given is not None:
+        ds = ds.replace(payload=given)
     client = _client(client, lcfg)
     model, gains, mf, th = load_model_and_thresholds(model_path, thresholds_path)
     robot = mf.robot_type
@@ -260,6 +255,8 @@ def monitor_cmd(
         min_samples=ds.min_samples,
         baseline=True,
         isolation=ds.isolation,
+        drift=ds.drift,
+        payload=ds.payload,
     )
     if no_robot_check:
         progress("robot type NOT checked (--no-robot-check)")
@@ -323,6 +320,7 @@ def monitor_cmd(
         on_event=on_event,
         on_status=progress,
         on_fault=_fault_printer(as_json),
+        follow_payload=ds.payload is None,
     )
     _join_actions()
     _finish(res, as_json, "evaluated")
@@ -377,6 +375,12 @@ def _finish(res: Any, as_json: bool, what: str) -> None:
                 f"latency receipt -> decision: p50 {lat['p50_ms']:.3f} ms, "
                 f"p99 {lat['p99_ms']:.3f} ms, max {lat['max_ms']:.3f} ms"
             )
+        for d in res.drift:
+            for f in d.get("findings", []):
+                click.echo(
+                    f"drift ({d['detector']}) from t = {f['t']:.3f} s, joint(s) "
+                    f"{','.join(map(str, f['joints']))}: {f['cause']} ({f['size']}); {f['action']}"
+                )
         click.echo(res.summary_text(what))
     if res.exit_code != EXIT_OK:
         raise SystemExit(res.exit_code)

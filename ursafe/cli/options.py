@@ -48,6 +48,8 @@ __all__ = [
     "options",
     "output_option",
     "payload_mass_option",
+    "detection_payload_options",
+    "payload_from_options",
     "plot_option",
     "rate_option",
     "read_log",
@@ -183,6 +185,57 @@ def payload_mass_option(help: str) -> Decorator:
         metavar="KG",
         help=help,
     )
+
+
+def detection_payload_options() -> Decorator:
+    """``--payload-mass KG --payload-com X,Y,Z --payload-inertia I`` of ``thresholds``,
+    ``detect`` and ``monitor``: the payload their observers' model carries instead of
+    the one the logs (or the controller) declare (``[detection] payload_*``)."""
+
+    def deco(f: Any) -> Any:
+        f = click.option(
+            "--payload-inertia", default=None, metavar="IXX,IYY,IZZ,IXY,IXZ,IYZ",
+            help="Its inertia about its centre of mass [kg m^2] (UR's 6 values); "
+            "default: a point mass.",
+        )(f)  # fmt: skip
+        f = click.option(
+            "--payload-com", default=None, metavar="X,Y,Z",
+            help="Its centre of mass in tool0 [m] (default 0,0,0).",
+        )(f)  # fmt: skip
+        return click.option(
+            "--payload-mass", type=float, default=None, metavar="KG",
+            help="The payload the detection assumes [kg], instead of the logs' declaration "
+            "(payload_mass, payload_com attributes) or the controller's.",
+        )(f)  # fmt: skip
+
+    return deco
+
+
+def payload_from_options(mass: float | None, com: str | None, inertia: str | None) -> Any:
+    """The :class:`~ursafe.model.payload.Payload` of :func:`detection_payload_options`
+    (None when ``--payload-mass`` is not given)."""
+    from ursafe.model.payload import Payload
+
+    if mass is None:
+        if com is not None or inertia is not None:
+            raise click.UsageError("--payload-com / --payload-inertia need --payload-mass")
+        return None
+
+    def floats(text: str, flag: str, n: int) -> tuple[float, ...]:
+        try:
+            v = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            raise click.BadParameter(f"{text!r}: expected {n} numbers", param_hint=flag) from None
+        if len(v) != n:
+            raise click.BadParameter(f"{text!r}: expected {n} numbers", param_hint=flag)
+        return v
+
+    c = floats(com, "'--payload-com'", 3) if com is not None else (0.0, 0.0, 0.0)
+    i = list(floats(inertia, "'--payload-inertia'", 6)) if inertia is not None else None
+    try:
+        return Payload(float(mass), c, i, "command line")
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--payload-mass'") from None
 
 
 #: ``--friction-eps`` of the commands reading a model.json (its precedence:

@@ -84,6 +84,7 @@ class Thresholds:
     noise_mean: np.ndarray | None = None
     noise_std: np.ndarray | None = None
     noise_hf: np.ndarray | None = None
+    noise_hf_warmup: np.ndarray | None = None
     isolation: dict[str, Any] | None = None
     false_alarm: dict[str, Any] | None = None
 
@@ -110,8 +111,10 @@ class Thresholds:
         if self.noise_mean is not None and self.noise_std is not None:
             d["noise_mean"] = self.noise_mean.tolist()
             d["noise_std"] = self.noise_std.tolist()
-        if self.noise_hf is not None:
-            d["noise_hf"] = np.asarray(self.noise_hf).tolist()
+        for key in ("noise_hf", "noise_hf_warmup"):
+            v = getattr(self, key)
+            if v is not None:
+                d[key] = np.asarray(v).tolist()
         if self.isolation is not None:
             d["isolation"] = {
                 k: (v.tolist() if isinstance(v, np.ndarray) else v)
@@ -147,7 +150,7 @@ class Thresholds:
         if kind not in KINDS:
             raise InputError(f"{where}: kind must be 'static' or 'dynamic', got {kind!r}")
         noise: dict[str, Any] = {}
-        for key in ("noise_mean", "noise_std", "noise_hf"):
+        for key in ("noise_mean", "noise_std", "noise_hf", "noise_hf_warmup"):
             if key in d:
                 try:
                     v = np.asarray(d[key], dtype=float)

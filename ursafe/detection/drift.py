@@ -55,15 +55,19 @@ __all__ = [
     "supports_drift",
     "DriftReport",
     "DriftSettings",
+    "DriftTracker",
     "adapt_estimate",
     "adapt_log",
     "calibrate_drift",
     "disturbance_rate",
     "drift_regressor",
+    "filtered_columns",
 ]
 
 #: Parameters per joint of the friction part (viscous, Coulomb).
 _FRICTION_COLUMNS = ("friction", "viscous")
+#: A change of the drift estimate is removed only beyond this many standard deviations.
+SHRINK = 1.0
 #: The payload part: mass [kg] and first moments [kg m] of the last link.
 _PAYLOAD_COLUMNS = ("mass", "mcx", "mcy", "mcz")
 
@@ -174,6 +178,7 @@ class DriftReport:
     spread : list of float
         Largest distance of the estimate from its start (the calibration's drift)
         after the warm-up, per column.
+    note : why the estimate was not adapted, if it was not.
     """
 
     detector: str
@@ -184,6 +189,7 @@ class DriftReport:
     frozen_time: float = 0.0
     theta: list[float] = field(default_factory=list)
     spread: list[float] = field(default_factory=list)
+    note: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -201,7 +207,8 @@ class DriftReport:
 
 
 def _friction_parts(model: Any, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The model's viscous and Coulomb friction torques along ``qd`` (N, n) each."""
+    """The model's viscous and Coulomb friction torques along ``qd`` (N, n) each
+    (``qd`` may be one sample, (n,))."""
     n = int(model.n)
     pi = np.asarray(model.pi, dtype=float)
     per = pi.size // n
@@ -232,8 +239,8 @@ def drift_regressor_names(model: Any, payload: bool = True) -> list[str]:
 
 
 def drift_regressor(
-    model: Any, q: np.ndarray, qd: np.ndarray, payload: bool = True, t: Any = None
-) -> tuple[np.ndarray, list[str]]:
+    model: Any, q: np.ndarray, qd: np.ndarray, payload: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, list[str]]:
     """The drift columns :math:`\\Phi(q, \\dot q)`, shape (N, n, P), and their names.
 
     ``P = 2 n`` friction columns (joint j's friction scaled, and its viscous share
@@ -241,38 +248,65 @@ def drift_regressor(
     model has a robot with a gravity term: the torque of the last link's mass and
     first moments in the momentum form the observers use (Eq. 22-25),
     :math:`-(\\dot p_k - C_k^T \\dot q + g_k)` with :math:`p_k = M_k(q)\\dot q` for a unit
-    parameter ``k`` (``t``, the sample times, differentiates :math:`p_k`; without it
-    the gravity part alone).
+    parameter ``k``. Returned apart: ``phi`` holds every column without its
+    :math:`\\dot p_k` and ``momentum`` (N, n, 4) the :math:`-p_k` (None without payload
+    columns), differentiated by :func:`momentum_rate` in :func:`filtered_columns`.
     """
     q = np.asarray(q, dtype=float)
     qd = np.asarray(qd, dtype=float)
     N, n = qd.shape
     viscous, coulomb = _friction_parts(model, qd)
     cols = drift_regressor_names(model, payload)
-    use_payload = len(cols) > 2 * n
     P = len(cols)
     phi = np.zeros((N, n, P))
     idx = np.arange(n)
     phi[:, idx, 2 * idx] = viscous + coulomb  # the joint's friction, scaled
     phi[:, idx, 2 * idx + 1] = viscous  # and its viscous share changed apart
-    if use_payload:
-        robot = model.robot
-        pi = np.asarray(model.pi, dtype=float)
-        per = pi.size // n
-        last = per * (n - 1)
-        for k, off in enumerate((9, 6, 7, 8)):  # m, hx, hy, hz (Eq. 3 order)
-            e = np.zeros_like(pi)
-            e[last + off] = 1.0
-            col = np.asarray(robot.gravity(q, e), dtype=float)
-            if t is not None and N > 1:
-                p = np.asarray(robot.momentum(q, qd, e), dtype=float)
-                dp = np.gradient(p, np.asarray(t, dtype=float), axis=0)
-                col = col + dp - np.asarray(robot.coriolis_transpose(q, qd, e), dtype=float)
-            phi[:, :, 2 * n + k] = -col
-    return phi, cols
+    if P == 2 * n:
+        return phi, None, cols
+    robot = model.robot
+    pi = np.asarray(model.pi, dtype=float)
+    per = pi.size // n
+    last = per * (n - 1)
+    mom = np.zeros((N, n, 4))
+    for k, off in enumerate((9, 6, 7, 8)):  # m, hx, hy, hz (Eq. 3 order)
+        e = np.zeros_like(pi)
+        e[last + off] = 1.0
+        g = np.asarray(robot.gravity(q, e), dtype=float)
+        ct = np.asarray(robot.coriolis_transpose(q, qd, e), dtype=float)
+        phi[:, :, 2 * n + k] = -(g - ct)
+        mom[:, :, k] = -np.asarray(robot.momentum(q, qd, e), dtype=float)
+    return phi, mom, cols
 
 
-def disturbance_rate(observer: Any, model: Any, rate_hz: float, q0: Any = None) -> np.ndarray:
+def momentum_rate(mom: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Causal derivative of the payload columns' momentum: the two-sample difference
+    :math:`(p_k - p_{k-2}) / (t_k - t_{k-2})` (one sample late, half the noise of the
+    one-sample difference: the velocity noise in these columns would otherwise bias the
+    estimate, as noisy regressors do); the first sample 0, the second one-sample."""
+    d = np.zeros_like(mom)
+    if len(t) > 1:
+        d[1] = (mom[1] - mom[0]) / (t[1] - t[0])
+    if len(t) > 2:
+        d[2:] = (mom[2:] - mom[:-2]) / (t[2:] - t[:-2])[:, None, None]
+    return d
+
+
+def filtered_columns(
+    phi: np.ndarray, mom: np.ndarray | None, t: np.ndarray, rate: np.ndarray
+) -> np.ndarray:
+    """The drift columns through the observer's first-order disturbance response at
+    ``rate`` (n,): :math:`LP(\\Phi)`, and for the payload columns also
+    :math:`LP(\\dot p)` with :func:`momentum_rate`'s causal derivative."""
+    out = _lowpass(phi, t, rate)
+    if mom is not None:
+        out[:, :, -4:] += _lowpass(momentum_rate(mom, t), t, rate)
+    return out
+
+
+def disturbance_rate(
+    observer: Any, model: Any, rate_hz: float, q0: Any = None
+) -> np.ndarray | None:
     """The rate [1/s] of each joint's first-order response of ``observer`` to a
     disturbance step, measured on the observer itself.
 
@@ -280,7 +314,8 @@ def disturbance_rate(observer: Any, model: Any, rate_hz: float, q0: Any = None) 
     1 N m step on every joint at 1 s (after the observer's own start-up) is replayed;
     the rate is :math:`-\\ln(1 - y(t)/y_\\infty)/t` at the sample where the response
     first passes 63 %. Observers without a disturbance lag (the response reaches 63 %
-    within one sample) get the sample rate.
+    within one sample) get the sample rate. None for an observer whose estimate
+    does not hold a constant disturbance (a band-pass): it has no drift to remove.
     """
     n = int(model.n)
     dt = 1.0 / float(rate_hz)
@@ -300,6 +335,9 @@ def disturbance_rate(observer: Any, model: Any, rate_hz: float, q0: Any = None) 
     resp = y[k0:] - base
     final = resp[-1]
     rates = np.full(n, 1.0 / dt)
+    peak = np.max(np.abs(resp), axis=0)
+    if np.all(np.abs(final) < 0.5 * np.maximum(peak, 1e-12)):
+        return None  # a band-pass: a constant disturbance does not stay in its estimate
     for j in range(n):
         if not np.isfinite(final[j]) or abs(final[j]) < 1e-9:
             continue
@@ -312,6 +350,55 @@ def disturbance_rate(observer: Any, model: Any, rate_hz: float, q0: Any = None) 
         fr = min(float(frac[i]), 1 - 1e-9)
         rates[j] = min(-math.log(1 - fr) / tt, 1.0 / dt)
     return rates
+
+
+class StreamingColumns:
+    """:func:`drift_regressor` and :func:`filtered_columns`, one sample at a time (the
+    live detector): the same functions on one-sample batches and the same recurrences,
+    so the columns equal the offline ones to rounding."""
+
+    def __init__(self, model: Any, payload: bool, rate: np.ndarray) -> None:
+        self.model, self.payload, self.rate = model, payload, np.asarray(rate, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        self.t: list[float] = []
+        self.mom: list[np.ndarray] = []
+        self.y: np.ndarray | None = None
+        self.yd: np.ndarray | None = None
+
+    def step(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The filtered columns (n, P) of one sample."""
+        phi, mom, _ = drift_regressor(
+            self.model, np.asarray(q, dtype=float)[None], np.asarray(qd, dtype=float)[None],
+            payload=self.payload,
+        )  # fmt: skip
+        x = phi[0]
+        if mom is not None:
+            self.t, self.mom = [*self.t[-2:], float(t)], [*self.mom[-2:], mom[0]]
+            k = len(self.t)
+            if k == 1:
+                d = np.zeros_like(mom[0])
+            elif k == 2:
+                d = (self.mom[1] - self.mom[0]) / (self.t[1] - self.t[0])
+            else:
+                d = (self.mom[-1] - self.mom[-3]) / (self.t[-1] - self.t[-3])
+        if self.y is None:
+            self.y = x.copy()
+            self.yd = None if mom is None else d.copy()
+        else:
+            dt = float(t) - self._t_last
+            a = (1.0 - np.exp(-dt * self.rate))[:, None]
+            self.y += a * (x - self.y)
+            if mom is not None:
+                assert self.yd is not None
+                self.yd += a * (d - self.yd)
+        self._t_last = float(t)
+        out = self.y.copy()
+        if mom is not None:
+            assert self.yd is not None
+            out[:, -4:] += self.yd
+        return out
 
 
 def _lowpass(x: np.ndarray, t: np.ndarray, rate: np.ndarray) -> np.ndarray:
@@ -327,57 +414,9 @@ def _lowpass(x: np.ndarray, t: np.ndarray, rate: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass
-class _State:
-    A: np.ndarray
-    b: np.ndarray
-    theta: np.ndarray
-
-
-def adapt_estimate(
-    t: np.ndarray,
-    estimate: np.ndarray,
-    phi: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    settings: DriftSettings,
-    *,
-    warmup: float,
-    names: list[str],
-    detector: str = "detector",
-    theta0: np.ndarray | None = None,
-    spread0: np.ndarray | None = None,
-) -> tuple[np.ndarray, DriftReport, np.ndarray]:
-    """Remove the estimated drift from a detector's estimate (causal, block-wise).
-
-    Parameters
-    ----------
-    t : (N,) time [s]; estimate : (N, n) the observer's :math:`\\hat\\tau_d`;
-    phi : (N, n, P) the drift columns already passed through the observer's response
-        (:func:`drift_regressor`, filtered); lower, upper : (N, n) the bounds;
-    warmup : the detection warm-up [s] (no rate limit before its end);
-    names : the P column names.
-    theta0 : (P,) the drift of the calibration (the thresholds file's ``drift_theta``):
-        the estimate starts there and its prior is centred there; what is reported is
-        the change from it (default zeros).
-    spread0 : (P,) how far the estimate wandered from ``theta0`` on the calibration runs
-        themselves (the thresholds file's ``spread``): a change is reported only beyond
-        it (plus the report size), so the calibration's own variation is never drift.
-
-    Returns
-    -------
-    adapted : (N, n) the estimate minus the drift,
-    report : :class:`DriftReport`,
-    theta : (N, P) the estimate in use at every sample.
-    """
-    st = settings
-    t = np.asarray(t, dtype=float)
-    r = np.asarray(estimate, dtype=float)
-    N, n = r.shape
-    P = phi.shape[2]
-    half = np.maximum(0.5 * (upper - lower), 1e-9)
-    w = 1.0 / np.maximum(np.median(half, axis=0), 1e-9) ** 2  # (n,) joint weights
-    prior = np.empty(P)
+def _priors(names: list[str], st: DriftSettings) -> np.ndarray:
+    """Prior precision of every drift column."""
+    prior = np.empty(len(names))
     for k, name in enumerate(names):
         if name.startswith("friction"):
             prior[k] = 1.0 / st.prior_friction**2
@@ -387,83 +426,186 @@ def adapt_estimate(
             prior[k] = 1.0 / st.prior_mass**2
         else:
             prior[k] = 1.0 / (0.2 * st.prior_mass) ** 2
-    th0 = np.zeros(P) if theta0 is None else np.asarray(theta0, dtype=float)
-    if th0.shape != (P,):
-        raise InputError(f"drift: {th0.size} calibration values for {P} drift columns")
-    state = _State(np.zeros((P, P)), np.zeros(P), th0.copy())
-    sp0 = np.zeros(P) if spread0 is None else np.asarray(spread0, dtype=float)
-    if sp0.shape != (P,):
-        raise InputError(f"drift: {sp0.size} calibration spreads for {P} drift columns")
-    adapted = np.empty_like(r)
-    thetas = np.empty((N, P))
-    t0 = float(t[0]) if N else 0.0
-    t_settled = t0 + st.settle
-    t_warm = t0 + warmup
-    learn = np.ones(N, dtype=bool)
-    learn &= t >= t_settled
-    learn &= np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(phi), axis=(1, 2))
-    last_out = -np.inf
-    frozen = 0.0
-    edges = np.searchsorted(t, np.arange(t0, float(t[-1]) + st.update_period, st.update_period))
-    edges = np.unique(np.append(edges, N))
-    start = 0
-    cov_diag = 1.0 / prior
-    first_sig: dict[str, float] = {}
-    for stop in edges[1:]:
-        stop = int(stop)
-        if stop <= start:
-            continue
-        sl = slice(start, stop)
-        pred = np.einsum("knp,p->kn", phi[sl], state.theta)
-        a = r[sl] - pred
-        adapted[sl] = a
-        thetas[sl] = state.theta
-        wide = st.gate * half[sl]
-        out = np.any((a < lower[sl] - wide) | (a > upper[sl] + wide), axis=1)
+    return prior
+
+
+class DriftTracker:
+    """The drift estimate of one detector, block by block (offline and live alike).
+
+    Samples are grouped in blocks of ``update_period`` seconds from the first sample's
+    time. Within a block the estimate is fixed: every sample's adapted estimate is
+    :math:`\\hat\\tau_d - \\Phi \\theta_{applied}` (:meth:`correct`, usable sample by
+    sample); at the end of the block the block's samples update the estimate
+    (:meth:`learn`). :func:`adapt_estimate` (offline) and the live detector run the
+    same two methods, so ``monitor`` removes what ``detect`` removes.
+
+    Parameters
+    ----------
+    names : the P column names (:func:`drift_regressor_names`).
+    half : (n,) half-widths of the detector's static bounds [N m]: the joints' weights.
+    settings : :class:`DriftSettings`. warmup : the detection warm-up [s].
+    theta0, spread0 : the calibration's drift and spread (:func:`adapt_estimate`).
+    detector : its label.
+    """
+
+    def __init__(
+        self,
+        names: list[str],
+        half: np.ndarray,
+        settings: DriftSettings,
+        warmup: float,
+        theta0: Any = None,
+        spread0: Any = None,
+        detector: str = "detector",
+    ) -> None:
+        P = len(names)
+        self.names, self.st, self.warmup, self.detector = list(names), settings, warmup, detector
+        self.prior = _priors(self.names, settings)
+        self.w = 1.0 / np.maximum(np.asarray(half, dtype=float), 1e-9) ** 2
+        self.th0 = np.zeros(P) if theta0 is None else np.asarray(theta0, dtype=float)
+        if self.th0.shape != (P,):
+            raise InputError(f"drift: {self.th0.size} calibration values for {P} drift columns")
+        self.sp0 = np.zeros(P) if spread0 is None else np.asarray(spread0, dtype=float)
+        if self.sp0.shape != (P,):
+            raise InputError(f"drift: {self.sp0.size} calibration spreads for {P} drift columns")
+        self.reset()
+
+    def reset(self) -> None:
+        """Start again (a new log, a reconnection): the calibration's drift."""
+        P = len(self.names)
+        self.A, self.b = np.zeros((P, P)), np.zeros(P)
+        self.theta = self.th0.copy()
+        self.cov_diag = 1.0 / self.prior
+        self.applied = self.th0.copy()
+        self.t0: float | None = None
+        self.block = 0
+        self.last_out = -np.inf
+        self.frozen = 0.0
+        self.first: dict[str, float] = {}
+        self.spread = np.zeros(P)
+        self.max_correction: np.ndarray | None = None
+
+    def block_of(self, t: float) -> int:
+        """The block index of time ``t`` (the first call sets the start)."""
+        if self.t0 is None:
+            self.t0 = float(t)
+        return int(math.floor((float(t) - self.t0) / self.st.update_period + 1e-9))
+
+    def correct(self, phi: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Adapted estimate(s) ``r - phi theta_applied``; ``phi`` (..., n, P)."""
+        a = r - np.einsum("...np,p->...n", phi, self.applied)
+        d = np.abs(r - a)
+        m = d.reshape(-1, d.shape[-1]).max(axis=0) if d.size else d
+        mc = self.max_correction
+        self.max_correction = m if mc is None else np.maximum(mc, m)
+        return a
+
+    def learn(
+        self,
+        t: np.ndarray,
+        phi: np.ndarray,
+        r: np.ndarray,
+        a: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> None:
+        """Update from one block's samples: times (m,), columns (m, n, P), raw and
+        adapted estimates (m, n), bounds (m, n)."""
+        st = self.st
+        assert self.t0 is not None
+        t_warm = self.t0 + self.warmup
+        if t[-1] >= t_warm:  # the estimate in use after the warm-up
+            self.spread = np.maximum(self.spread, np.abs(self.theta - self.th0))
+        half = np.maximum(0.5 * (upper - lower), 1e-9)
+        wide = st.gate * half
+        out = np.any((a < lower - wide) | (a > upper + wide), axis=1)
         if out.any():
-            last_out = float(t[sl][out][-1])
-        # samples learnt: inside the bounds and more than `hold` after a sample outside
-        warm = t[sl] < t_warm  # the warm-up: every sample is learnt (none is evaluated)
-        ok = learn[sl] & (warm | (~out & (t[sl] - last_out > st.hold)))
-        if not ok.all() and t[stop - 1] >= t_warm:
-            frozen += float(t[stop - 1] - t[start]) * float(np.mean(~ok))
-        lam = math.exp(-(float(t[stop - 1] - t[start]) + 1e-12) / st.time_constant)
-        state.A *= lam
-        state.b *= lam
-        if ok.any() and (t[stop - 1] < t_warm or t[stop - 1] - last_out > st.hold):
-            Pk = phi[sl][ok]  # (m, n, P)
-            Wk = Pk * w[None, :, None]
-            state.A += np.einsum("knp,knq->pq", Wk, Pk)
-            state.b += np.einsum("knp,kn->p", Wk, r[sl][ok])
-            H = state.A + np.diag(prior)
+            self.last_out = float(t[out][-1])
+        finite = np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(phi), axis=(1, 2))
+        warm = t < t_warm  # the warm-up: every sample is learnt (none is evaluated)
+        ok = finite & (t >= self.t0 + st.settle)
+        ok &= warm | (~out & (t - self.last_out > st.hold))
+        if not ok.all() and t[-1] >= t_warm:
+            self.frozen += float(t[-1] - t[0]) * float(np.mean(~ok))
+        lam = math.exp(-(float(t[-1] - t[0]) + 1e-12) / st.time_constant)
+        self.A *= lam
+        self.b *= lam
+        if ok.any() and (t[-1] < t_warm or t[-1] - self.last_out > st.hold):
+            Pk = phi[ok]  # (m, n, P)
+            Wk = Pk * self.w[None, :, None]
+            self.A += np.einsum("knp,knq->pq", Wk, Pk)
+            self.b += np.einsum("knp,kn->p", Wk, r[ok])
+            H = self.A + np.diag(self.prior)
             try:
-                new = np.linalg.solve(H, state.b + prior * th0)
+                new = np.linalg.solve(H, self.b + self.prior * self.th0)
+                cov = np.diag(np.linalg.inv(H))
             except np.linalg.LinAlgError:
-                new = state.theta
-            if t[stop - 1] >= t_warm:  # rate limit after the warm-up
-                d = np.einsum("knp,p->kn", phi[sl], new - state.theta)
-                lim = st.max_rate * st.update_period * half[sl]
+                new, cov = self.theta, self.cov_diag
+            if t[-1] >= t_warm:  # rate limit after the warm-up
+                d = np.einsum("knp,p->kn", phi, new - self.theta)
+                lim = st.max_rate * st.update_period * half
                 ratio = float(np.max(np.abs(d) / lim)) if d.size else 0.0
                 if ratio > 1.0:
-                    new = state.theta + (new - state.theta) / ratio
-            state.theta = new
-            try:
-                cov_diag = np.diag(np.linalg.inv(H))
-            except np.linalg.LinAlgError:
-                pass
+                    new = self.theta + (new - self.theta) / ratio
+            self.theta, self.cov_diag = new, cov
             _significance(
-                state.theta - th0, cov_diag, names, st, float(t[stop - 1]), first_sig, sp0
+                self.theta - self.th0, cov, self.names, st, float(t[-1]), self.first, self.sp0
             )
-        start = stop
-    report = _report(detector, state.theta - th0, cov_diag, names, n, st, first_sig)
-    report.theta = state.theta.tolist()
-    after = t >= t_warm
-    report.spread = (
-        np.max(np.abs(thetas[after] - th0), axis=0).tolist() if after.any() else [0.0] * P
-    )
-    report.max_correction = np.max(np.abs(r - adapted), axis=0).tolist() if N else []
-    report.frozen_time = frozen
-    return adapted, report, thetas
+        # what is removed next: the change from the calibration shrunk by SHRINK standard
+        # deviations (soft threshold), so a change the data do not support removes nothing
+        d = self.theta - self.th0
+        sd = np.sqrt(np.maximum(self.cov_diag, 0.0))
+        self.applied = self.th0 + np.sign(d) * np.maximum(np.abs(d) - SHRINK * sd, 0.0)
+
+    def report(self, n: int) -> DriftReport:
+        """The :class:`DriftReport` so far."""
+        rep = _report(
+            self.detector, self.theta - self.th0, self.cov_diag, self.names, n, self.st, self.first
+        )
+        rep.theta = self.theta.tolist()
+        rep.spread = self.spread.tolist()
+        mc = self.max_correction
+        rep.max_correction = [] if mc is None else mc.tolist()
+        rep.frozen_time = self.frozen
+        return rep
+
+
+def adapt_estimate(
+    t: np.ndarray,
+    estimate: np.ndarray,
+    phi: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    tracker: DriftTracker,
+) -> tuple[np.ndarray, DriftReport]:
+    """Remove the estimated drift from a detector's estimate (causal, block-wise:
+    :class:`DriftTracker`).
+
+    Parameters
+    ----------
+    t : (N,) time [s]; estimate : (N, n) the observer's :math:`\\hat\\tau_d`;
+    phi : (N, n, P) the drift columns already passed through the observer's response
+        (:func:`drift_regressor`, filtered); lower, upper : (N, n) the bounds;
+    tracker : a fresh :class:`DriftTracker` of the detector.
+
+    Returns
+    -------
+    adapted : (N, n) the estimate minus the drift, report : :class:`DriftReport`.
+    """
+    t = np.asarray(t, dtype=float)
+    r = np.asarray(estimate, dtype=float)
+    N, n = r.shape
+    adapted = np.empty_like(r)
+    if N == 0:
+        return adapted, tracker.report(n)
+    tracker.block_of(t[0])
+    blocks = np.floor((t - t[0]) / tracker.st.update_period + 1e-9).astype(int)
+    edges = np.flatnonzero(np.diff(blocks)) + 1
+    for sl in (slice(a, b) for a, b in zip([0, *edges], [*edges, N], strict=True)):
+        a = tracker.correct(phi[sl], r[sl])
+        adapted[sl] = a
+        tracker.learn(t[sl], phi[sl], r[sl], a, lower[sl], upper[sl])
+    return adapted, tracker.report(n)
 
 
 def _significance(
@@ -593,28 +735,37 @@ def adapt_log(
     cache: dict[str, Any] | None = None,
     theta0: Any = None,
     spread0: Any = None,
+    half: Any = None,
+    rate_hz: float | None = None,
 ) -> tuple[np.ndarray, DriftReport]:
     """:func:`adapt_estimate` of one detector on one log, from its samples.
 
     ``cache`` (a dict kept by the caller for one log) holds the drift columns between
-    detectors of the same log.
+    detectors of the same log. ``half``: (n,) half-widths of the detector's static
+    bounds (default: the median half-width of ``lower``, ``upper``). ``rate_hz``: the
+    sample rate of the observer's disturbance rate (:func:`disturbance_rate`; default
+    the log's median rate; ``detect`` and the monitor give the calibration's).
     """
     cache = {} if cache is None else cache
     shape = np.shape(estimate)
     lower = np.broadcast_to(np.asarray(lower, dtype=float), shape)
     upper = np.broadcast_to(np.asarray(upper, dtype=float), shape)
     if "phi" not in cache:
-        cache["phi"] = drift_regressor(model, q, qd, payload=settings.payload, t=t)
-    phi, names = cache["phi"]
+        cache["phi"] = drift_regressor(model, q, qd, payload=settings.payload)
+    phi, mom, names = cache["phi"]
     key = f"rate:{id(observer)}"
     if key not in cache:
-        cache[key] = disturbance_rate(observer, model, median_rate(t), q0=q[0])
-    phif = _lowpass(phi, np.asarray(t, dtype=float), cache[key])
-    adapted, report, _ = adapt_estimate(
-        t, estimate, phif, lower, upper, settings, warmup=warmup, names=names,
-        detector=detector, theta0=theta0, spread0=spread0,
-    )  # fmt: skip
-    return adapted, report
+        hz = median_rate(t) if rate_hz is None else float(rate_hz)
+        cache[key] = disturbance_rate(observer, model, hz, q0=q[0])
+    if cache[key] is None:  # a band-pass observer: nothing slow reaches its estimate
+        return np.asarray(estimate, dtype=float), DriftReport(
+            detector=detector, note="not adapted: the estimate holds no constant part"
+        )
+    phif = filtered_columns(phi, mom, np.asarray(t, dtype=float), cache[key])
+    if half is None:
+        half = np.median(0.5 * (upper - lower), axis=0)
+    tracker = DriftTracker(names, half, settings, warmup, theta0, spread0, detector)
+    return adapt_estimate(t, estimate, phif, lower, upper, tracker)
 
 
 def calibrate_drift(
@@ -626,7 +777,7 @@ def calibrate_drift(
     settings: DriftSettings,
     *,
     warmup: float,
-) -> tuple[list[np.ndarray], list[float], list[float]]:
+) -> tuple[list[np.ndarray], list[float] | None, list[float] | None]:
     """The drift of the calibration runs themselves, for the thresholds.
 
     Each collision-free ``(log, estimate)`` is adapted from zero; the mean of their
@@ -641,6 +792,8 @@ def calibrate_drift(
         _, rep = adapt_log(
             log.t, log.q, log.qd, est, lower, upper, model, observer, settings, warmup=warmup
         )
+        if rep.note:  # not adapted (a band-pass observer)
+            return [est for _, est in logs], None, None
         finals.append(np.asarray(rep.theta))
     theta_cal = np.mean(finals, axis=0)
     out = []

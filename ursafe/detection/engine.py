@@ -189,12 +189,13 @@ def detect_log(
             est[lab], drep = adapt_log(
                 t, log.q, log.qd, est[lab], lower, upper, model, obs, st.drift,
                 warmup=warmup, detector=lab, cache=cache, theta0=cal.get("theta"),
-                spread0=cal.get("spread"),
+                spread0=cal.get("spread"), half=0.5 * (th.upper - th.lower),
+                rate_hz=(thresholds.get("envelope") or {}).get("rate"),
             )  # fmt: skip
             drift_reports.append(drep)
-        if obs is not None and th.noise_hf is not None:  # a noisier robot than calibrated
+        if obs is not None and th.noise_hf_warmup is not None:  # noisier than calibrated
             lower, upper = _noise_widened(
-                lab, est[lab], t, lower, upper, th.noise_hf, warmup, log_name, warnings
+                lab, est[lab], t, lower, upper, th.noise_hf_warmup, warmup, log_name, warnings
             )
         per[lab] = detect_events(
             t,
@@ -346,16 +347,12 @@ def _noise_widened(
     log_name: str,
     warnings: list[str],
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The bounds scaled by the ratio of the log's high-frequency estimate noise to
-    the calibration's, per joint, where it exceeds :data:`NOISE_SLACK` (a heavier tool,
-    another speed: the noise passes through :math:`M(q)` and the velocity). The
-    robust noise level (:func:`~ursafe.detection.thresholds_fit.hf_noise_std`) is not
-    raised by a contact's few samples. Reported as a warning."""
-    from ursafe.detection.thresholds_fit import hf_noise_std
-
-    level = hf_noise_std([est], [t], warmup)
-    ratio = level / np.maximum(np.asarray(noise_hf, dtype=float), 1e-12)
-    factor = np.where(ratio > NOISE_SLACK, ratio, 1.0)
+    """The bounds after the warm-up scaled by the ratio of the log's high-frequency
+    estimate noise in the warm-up to the calibration's in its warm-up, per joint, where
+    it exceeds :data:`NOISE_SLACK` (a heavier tool, another speed: the noise passes
+    through :math:`M(q)` and the velocity). Causal, as the monitor does it
+    (:func:`noise_factor`). Reported as a warning."""
+    factor = noise_factor(est, t, noise_hf, warmup)
     if np.all(factor == 1.0):
         return lower, upper
     joints = ", ".join(f"{j + 1}: {f:.2f}x" for j, f in enumerate(factor) if f > 1.0)
@@ -363,7 +360,20 @@ def _noise_widened(
         f"{log_name}: {lab}'s estimate is noisier than at calibration (joint {joints}): "
         "its bounds are widened by that factor"
     )
-    return lower * factor, upper * factor
+    after = (t >= t[0] + warmup)[:, None]
+    return np.where(after, lower * factor, lower), np.where(after, upper * factor, upper)
+
+
+def noise_factor(est: np.ndarray, t: np.ndarray, noise_hf: Any, warmup: float) -> np.ndarray:
+    """Per-joint factor (>= 1) on the bounds: the robust high-frequency noise of the
+    estimate over the warm-up (:func:`~ursafe.detection.thresholds_fit.hf_noise_std`,
+    not raised by a contact's few samples) over the calibration's over its warm-up,
+    where the ratio exceeds :data:`NOISE_SLACK`; 1 elsewhere."""
+    from ursafe.detection.thresholds_fit import hf_noise_std
+
+    level = hf_noise_std([np.asarray(est, dtype=float)], [np.asarray(t, dtype=float)], 0.0, warmup)
+    ratio = level / np.maximum(np.asarray(noise_hf, dtype=float), 1e-12)
+    return np.where(ratio > NOISE_SLACK, ratio, 1.0)
 
 
 def _carries_payload(log: Any, st: DetectionSettings, name: str) -> bool:

@@ -76,7 +76,7 @@ class DetectionSettings:
     noise_margin : static bounds (margin rule) widen by this many standard deviations
         of the estimate's high-frequency noise (measured on the collision-free logs,
         :func:`~ursafe.detection.thresholds_fit.hf_noise_std`): one run's extremes say
-        little about the next run's (default 2; 0 = the paper's rule alone).
+        little about the next run's (default 1; 0 = the paper's rule alone).
     drift : :class:`~ursafe.detection.drift.DriftSettings` (``[drift]``).
     payload : the payload detection and thresholds assume instead of the logs' own
         declaration (``[detection] payload_mass``, ``payload_com``, ``payload_inertia``;
@@ -102,7 +102,7 @@ class DetectionSettings:
     max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES
     margin: float = 0.1
     abs_margin: float = 0.0
-    noise_margin: float = 2.0
+    noise_margin: float = 1.0
     threshold_warmup: float = 1.0
     threshold_kind: str = "static"
     qdd_cutoff: float = DEFAULT_QDD_CUTOFF
@@ -243,19 +243,22 @@ class DetectionSettings:
 
 
 def config_payload(section: dict[str, Any]) -> Payload | None:
-    """``[detection] payload_mass``, ``payload_com``, ``payload_inertia`` (None if unset):
-    the payload the detection assumes instead of the one the log declares."""
-    if "payload_mass" not in section:
-        for k in ("payload_com", "payload_inertia"):
-            if k in section:
-                raise InputError(f"[detection] {k} is set but payload_mass is not")
+    """``[detection] payload_mass``, ``payload_com``, ``payload_inertia`` (None if the mass
+    is unset or < 0): the payload the detection assumes instead of the one the log
+    declares."""
+    mass = section.get("payload_mass", -1.0)
+    com = section.get("payload_com") or None
+    inertia = section.get("payload_inertia") or None
+    if not isinstance(mass, int | float) or isinstance(mass, bool):
+        raise InputError(f"[detection] payload_mass must be a number, got {mass!r}")
+    if mass < 0:
+        for k, v in (("payload_com", com), ("payload_inertia", inertia)):
+            if v is not None:
+                raise InputError(f"[detection] {k} is set but payload_mass is not (< 0)")
         return None
     try:
         return Payload(
-            float(section["payload_mass"]),
-            tuple(section.get("payload_com", (0.0, 0.0, 0.0))),
-            section.get("payload_inertia"),
-            "config",
+            float(mass), tuple(com) if com is not None else (0.0, 0.0, 0.0), inertia, "config"
         )
     except (TypeError, ValueError) as exc:
         raise InputError(f"[detection] payload: {exc}") from None

@@ -41,17 +41,24 @@ HF_WINDOW = 0.05
 
 
 def hf_noise_std(
-    series: Sequence[np.ndarray], times: Sequence[np.ndarray], warmup: float
+    series: Sequence[np.ndarray],
+    times: Sequence[np.ndarray],
+    warmup: float,
+    until: float | None = None,
 ) -> np.ndarray:
     """Per-joint robust standard deviation (1.4826 x MAD) of the estimates'
     high-frequency part: the residual of a centred moving average over
-    :data:`HF_WINDOW` seconds, after the warm-up, over all logs. It sets the noise
+    :data:`HF_WINDOW` seconds, after the warm-up (or, with ``until``, of the samples
+    from ``warmup`` to ``until`` seconds after each log's start), over all logs. It sets the noise
     margin of static bounds (the extremes of an unseen run of the same task differ
     from the fitted run's by a fraction of it) and, at detection, the noise ratio of a
     log to its calibration."""
     parts = []
     for x, t in zip(series, times, strict=True):
-        x = np.asarray(x, dtype=float)[np.asarray(t) >= t[0] + warmup]
+        keep = np.asarray(t) >= t[0] + warmup
+        if until is not None:
+            keep &= np.asarray(t) < t[0] + until
+        x = np.asarray(x, dtype=float)[keep]
         if x.shape[0] < 3:
             continue
         dt = float(np.median(np.diff(t)))
@@ -228,6 +235,8 @@ def build_thresholds(
                 th.lower = th.lower - cfg_s.noise_margin * hf
                 th.upper = th.upper + cfg_s.noise_margin * hf
                 th.noise_hf = hf
+                # the level of the warm-up window, which detection compares with its own
+                th.noise_hf_warmup = hf_noise_std(series[s.label], times, 0.0, cfg_s.warmup)
         if th.noise_std is None:  # residual noise for the isolation test
             kept = [x[t >= t[0] + warmup] for x, t in zip(series[s.label], times, strict=True)]
             data = np.concatenate(kept, axis=0)
@@ -245,7 +254,7 @@ def build_thresholds(
                 lo, up = th.bounds(np.asarray(lg.t, dtype=float), lg.qd)
                 _, rep = adapt_log(
                     lg.t, lg.q, lg.qd, e, lo, up, model, obs, cfg_s.drift,
-                    warmup=cfg_s.warmup, theta0=drift_theta,
+                    warmup=cfg_s.warmup, theta0=drift_theta, half=0.5 * (th.upper - th.lower),
                 )  # fmt: skip
                 drift_spread = np.maximum(drift_spread, rep.spread)
             th.params["drift"] = {

@@ -28,6 +28,15 @@ import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.bounds import DynamicThresholds, Thresholds
+from ursafe.detection.drift import (
+    DriftReport,
+    DriftSettings,
+    DriftTracker,
+    StreamingColumns,
+    disturbance_rate,
+    drift_regressor_names,
+    supports_drift,
+)
 from ursafe.detection.events import Event
 from ursafe.detection.isolation import (
     ISOLATION_LEAD,
@@ -54,6 +63,16 @@ class _Channel:
     # dynamic thresholds: causal acceleration feature (high-pass of qd)
     qd_prev: np.ndarray | None = None
     qdd_hp: np.ndarray | None = None
+    # drift (ursafe.detection.drift): the tracker, its columns, the open block's samples
+    tracker: DriftTracker | None = None
+    columns: StreamingColumns | None = None
+    block: int = -1
+    rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = field(
+        default_factory=list
+    )
+    # the noise factor on the bounds after the warm-up (1 until it is known)
+    noise: np.ndarray | None = None
+    warm_est: list[tuple[float, np.ndarray]] = field(default_factory=list)
 
 
 @dataclass
@@ -85,6 +104,12 @@ class LiveDetector:
         default :class:`~ursafe.detection.isolation.IsolationSettings`).
     robot : kinematics of the force estimate (default: the model's own,
         :func:`~ursafe.detection.isolation.model_kinematics`).
+    drift : :class:`~ursafe.detection.drift.DriftSettings` (default its defaults): the
+        drift estimate ``detect`` removes, removed here the same way, block by block
+        (:class:`~ursafe.detection.drift.DriftTracker`), and the noise factor on the
+        bounds after the warm-up (:func:`~ursafe.detection.engine.noise_factor`).
+    payload : the :class:`~ursafe.model.payload.Payload` the observers' model carries
+        (:meth:`set_payload` changes it; None: the model's own).
     """
 
     def __init__(
@@ -99,6 +124,8 @@ class LiveDetector:
         baseline: bool = False,
         isolation: IsolationSettings | None = None,
         robot: Any = None,
+        drift: DriftSettings | None = None,
+        payload: Any = None,
     ) -> None:
         d = DetectionSettings()
         merge_gap = d.merge_gap if merge_gap is None else merge_gap
@@ -125,6 +152,11 @@ class LiveDetector:
         self.gains = np.asarray(gains, dtype=float)
         self.n = int(self.gains.size)
         self.warmup = float(warmup)
+        self.drift = drift if drift is not None else DriftSettings()
+        self.payload = payload
+        self._base_model = model
+        if payload is not None and not payload.is_none:
+            model = model.with_payload(payload)
         self.channels: list[_Channel] = []
         for lab in chosen:
             th = dets[lab]
@@ -139,7 +171,14 @@ class LiveDetector:
             )
         self.needs_target = any(c.observer is None for c in self.channels)
         self._t_prev: float | None = None
+        self._t0: float | None = None
         self.model = model
+        self._adapt = self.drift.enabled and supports_drift(model)
+        self._no_drift: set[str] = set()
+        self._past_drift: list[DriftReport] = []
+        # the sample rate of the observers' disturbance rate: the calibration's (as detect)
+        env = thresholds.get("envelope") or {}
+        self._rate_hz: float | None = float(env["rate"]) if env.get("rate") else None
         self.isolation = isolation or IsolationSettings()
         if robot is None:  # here, not on the first event inside the real-time loop
             robot = model_kinematics(model)
@@ -158,15 +197,49 @@ class LiveDetector:
     def reset(self) -> list[Event]:
         """Start every observer and the warm-up again; returns the events it closes."""
         out = self.finish()
+        self._past_drift += [r for r in self.drift_reports(current=True) if r.findings]
         for c in self.channels:
             if c.observer is not None:
                 c.observer.reset()
             c.events.reset()
             c.qd_prev = c.qdd_hp = None
+            c.tracker = c.columns = None
+            c.block, c.rows, c.noise, c.warm_est = -1, [], None, []
         self._t_prev = None
+        self._t0 = None
         self._buf_t, self._buf_q = deque(), deque()
         self._buf_est = {c.label: deque() for c in self.channels}
         return out
+
+    def set_payload(self, payload: Any) -> list[Event]:
+        """A payload change (the controller's ``payload`` fields): the observers get the
+        model with ``payload`` and start again (:meth:`reset`: their momentum
+        :math:`M(q)\\dot q` jumps with the model, which must not become an event), with
+        the warm-up. Returns the events it closes."""
+        out = self.reset()
+        self.payload = payload
+        model = self._base_model
+        if payload is not None and not payload.is_none:
+            model = model.with_payload(payload)
+        self.model = model
+        for c in self.channels:
+            if c.observer is not None:
+                c.observer = make_observer(
+                    str(c.th.params.get("observer")), model, **c.th.params.get("params", {})
+                )
+        self._adapt = self.drift.enabled and supports_drift(model)
+        return out
+
+    def drift_reports(self, current: bool = False) -> list[DriftReport]:
+        """The adapted detectors' drift (:class:`~ursafe.detection.drift.DriftReport`):
+        the earlier segments' reports with findings, then the current segment's
+        (``current``: only those)."""
+        now = [
+            c.tracker.report(self.n)
+            for c in self.channels
+            if c.tracker is not None and c.label not in self._no_drift
+        ]
+        return now if current else [*self._past_drift, *now]
 
     def finish(self) -> list[Event]:
         """Close the open events (end of the stream)."""
@@ -196,6 +269,8 @@ class LiveDetector:
         if self._t_prev is not None and not dt > 0:
             raise InputError(f"live detector: time went from {self._t_prev} to {t}")
         self._t_prev = t
+        if self._t0 is None:
+            self._t0 = float(t)
         tau = current * self.gains  # Eq. 9
         ests: dict[str, np.ndarray] = {}
         onsets: list[Onset] = []
@@ -207,8 +282,12 @@ class LiveDetector:
                 est = (current_target - current) * self.gains  # Eq. 38
             else:
                 est = c.observer.step(q, qd, tau, dt)
-            ests[c.label] = np.array(est, dtype=float)
             lower, upper = self._bounds(c, qd, dt)
+            if c.observer is not None and self._adapt:
+                est = self._adapted(c, t, q, qd, np.asarray(est, dtype=float), lower, upper)
+            if c.observer is not None and c.th.noise_hf_warmup is not None:
+                lower, upper = self._noise(c, t, est, lower, upper)
+            ests[c.label] = np.array(est, dtype=float)
             onset, ev = c.events.update(t, est, lower, upper)
             if onset is not None:
                 onsets.append(onset)
@@ -226,6 +305,69 @@ class LiveDetector:
         self._trim(min([t, *starts]) - ISOLATION_LEAD)
         finite = all(bool(np.all(np.isfinite(x))) for x in ests.values())
         return Decision(t, onsets, closed, finite)
+
+    def _adapted(
+        self,
+        c: _Channel,
+        t: float,
+        q: np.ndarray,
+        qd: np.ndarray,
+        r: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> np.ndarray:
+        """The estimate minus the drift (as :func:`~ursafe.detection.drift.adapt_log`)."""
+        if c.tracker is None:  # the first sample: its rate, columns and calibration
+            assert c.observer is not None
+            rate_hz = 1.0 / 0.002 if self._rate_hz is None else self._rate_hz
+            rate = disturbance_rate(c.observer, self.model, rate_hz, q0=q)
+            if rate is None:  # a band-pass: nothing to adapt
+                self._no_drift.add(c.label)
+                c.tracker = DriftTracker([], np.ones(self.n), self.drift, self.warmup)
+                return r
+            cal = c.th.params.get("drift") or {}
+            names = drift_regressor_names(self.model, self.drift.payload)
+            half = 0.5 * (c.th.upper - c.th.lower)
+            c.tracker = DriftTracker(
+                names, half, self.drift, self.warmup, cal.get("theta"), cal.get("spread"),
+                c.label,
+            )  # fmt: skip
+            c.columns = StreamingColumns(self.model, self.drift.payload, rate)
+        if c.label in self._no_drift or c.columns is None:
+            return r
+        phi = c.columns.step(t, q, qd)
+        blk = c.tracker.block_of(t)
+        if blk != c.block and c.rows:  # the block closed: learn from it
+            ts, ph, rr, aa, lo, up = (np.asarray(x) for x in zip(*c.rows, strict=True))
+            c.tracker.learn(ts, ph, rr, aa, lo, up)
+            c.rows = []
+        c.block = blk
+        a = c.tracker.correct(phi[None], r[None])[0]
+        lo = np.broadcast_to(np.asarray(lower, dtype=float), r.shape)
+        up = np.broadcast_to(np.asarray(upper, dtype=float), r.shape)
+        c.rows.append((float(t), phi, r, a, lo, up))
+        return a
+
+    def _noise(
+        self, c: _Channel, t: float, est: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds after the warm-up times the noise factor of the warm-up
+        (:func:`~ursafe.detection.engine.noise_factor`, as ``detect``)."""
+        assert self._t0 is not None
+        if t < self._t0 + self.warmup:
+            c.warm_est.append((float(t), np.array(est, dtype=float)))
+            return lower, upper
+        if c.noise is None:
+            from ursafe.detection.engine import noise_factor
+
+            if c.warm_est:
+                ts = np.array([x for x, _ in c.warm_est])
+                es = np.array([e for _, e in c.warm_est])
+                c.noise = noise_factor(es, ts, c.th.noise_hf_warmup, self.warmup)
+            else:
+                c.noise = np.ones(self.n)
+            c.warm_est = []
+        return lower * c.noise, upper * c.noise
 
     def _trim(self, t_keep: float) -> None:
         """Forget the samples before ``t_keep`` (from the front: O(1) per sample)."""

@@ -50,12 +50,13 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.events import Event
-from ursafe.errors import EXIT_COLLISION, EXIT_NOT_EVALUATED, EXIT_OK, most_severe
+from ursafe.errors import EXIT_COLLISION, EXIT_DRIFT, EXIT_NOT_EVALUATED, EXIT_OK, most_severe
 from ursafe.experiment.log import N_JOINTS, PLAUSIBLE_LIMITS
 from ursafe.live.detector import LiveDetector
 from ursafe.live.events import Onset
 from ursafe.live.recorder import LogRecorder
 from ursafe.live.stats import StreamStats
+from ursafe.model.payload import sample_payload
 
 __all__ = ["LiveResult", "Span", "check_sample", "run_live"]
 
@@ -163,6 +164,11 @@ class LiveResult:
     #: time stamps of the first and the last sample evaluated or recorded (None: none)
     t_first: float | None = None
     t_last: float | None = None
+    #: the controller's payload changes the detector followed: ``{"t", "payload"}``
+    payload_changes: list[dict[str, Any]] = field(default_factory=list)
+    #: the detectors' drift reports at the end (:class:`~ursafe.detection.drift.DriftReport`
+    #: dicts): findings give exit 6 when nothing worse happened
+    drift: list[dict[str, Any]] = field(default_factory=list)
 
     def latency_summary(self) -> dict[str, float | None]:
         """p50 / p99 / max latency in ms (None without samples)."""
@@ -184,6 +190,8 @@ class LiveResult:
         """3 when nothing was received or the stream had a fault, 1 for a collision,
         the more severe of both (:func:`ursafe.errors.most_severe`), else 0."""
         codes = [EXIT_OK]
+        if any(d.get("findings") for d in self.drift):
+            codes.append(EXIT_DRIFT)
         if self.onsets or self.events:
             codes.append(EXIT_COLLISION)
         if self.stats.received == 0 or self.faults:
@@ -196,7 +204,12 @@ class LiveResult:
             why = "no sample received" if self.stats.received == 0 else "the stream had faults"
             hit = ", a collision was found too" if (self.onsets or self.events) else ""
             return f"not evaluated: {why}{hit}"
-        return {EXIT_COLLISION: "collision", EXIT_OK: "no collision"}.get(code, str(code))
+        meanings = {
+            EXIT_COLLISION: "collision",
+            EXIT_OK: "no collision",
+            EXIT_DRIFT: "no collision; drift reported",
+        }
+        return meanings.get(code, str(code))
 
     def summary(self) -> dict[str, Any]:
         """The summary line's fields (``{"type": "summary", ...}`` of ``--json``)."""
@@ -211,6 +224,8 @@ class LiveResult:
             "n_collisions": len(self.onsets),
             "n_events": len(self.events),
             "recordings": self.recordings,
+            "payload_changes": self.payload_changes,
+            "drift": self.drift,
             "stop_reason": self.stop_reason,
             "wall_time": round(self.wall_time, 3),
             "exit_code": self.exit_code,
@@ -273,6 +288,7 @@ def run_live(
     source: Any,
     period: float | None = None,
     detector: LiveDetector | None = None,
+    follow_payload: bool = True,
     record: Callable[[Path, dict[str, Any]], LogRecorder] | None = None,
     record_path: Path | None = None,
     duration: float | None = None,
@@ -297,6 +313,9 @@ def run_live(
     period : the controller's sample period [s] (1 / RTDE frequency); estimated from
         the first two time stamps when None.
     detector : None for a plain recording.
+    follow_payload : switch the detector's model when the controller's ``payload``,
+        ``payload_cog``, ``payload_inertia`` change (:meth:`LiveDetector.set_payload`:
+        observers re-initialised, warm-up, said at once); False for a configured payload.
     record, record_path : a recorder factory ``record(path, first_sample)`` (the first
         sample says which fields and payload the controller has) and the recording's
         path (both or neither).
@@ -554,6 +573,24 @@ def run_live(
             if res.t_first is None:
                 res.t_first = ts
             res.t_last = ts
+            p = sample_payload(sample) if (detector is not None and follow_payload) else None
+            if p is not None and detector is not None:
+                known = detector.payload
+                if known is None or not p.same_as(known):
+                    if known is None and p.is_none:
+                        detector.payload = p  # the model's own: nothing to change
+                    else:
+                        was = "" if known is None else f" (was {known.describe()})"
+                        first = res.t_first is None
+                        say(
+                            f"PAYLOAD at t = {ts:.3f} s: {p.describe()}{was}, from the "
+                            "controller; the observers' model switched"
+                            + ("" if first else f", observers re-initialised, warm-up {warmup:g} s")
+                        )
+                        emit(detector.set_payload(p))
+                        res.payload_changes.append({"t": ts, "payload": p.to_dict()})
+                        if not first:
+                            st["segment"] = "warm-up after payload change"
             if st["segment"] is not None:  # a new segment: its warm-up
                 st["seg_t0"] = ts
                 if detector is not None and warmup > 0:
@@ -622,4 +659,6 @@ def run_live(
             why = res.stop_reason or "no sample"
             spans.insert(0, Span(f"no sample received ({why})", None, None, 0.0, res.wall_time))
     res.latencies = np.asarray(lat)
+    if detector is not None:
+        res.drift = [d.to_dict() for d in detector.drift_reports()]
     return res

@@ -13,7 +13,14 @@ from numpy.typing import ArrayLike
 from ursafe.errors import InputError
 from ursafe.model.urdf import Inertial
 
-__all__ = ["Payload", "log_payload", "payload_attrs", "payload_params", "with_payload"]
+__all__ = [
+    "Payload",
+    "log_payload",
+    "payload_attrs",
+    "payload_params",
+    "sample_payload",
+    "with_payload",
+]
 
 
 def payload_params(
@@ -177,6 +184,30 @@ def log_payload(log: Any, where: str = "log") -> Payload:
         return Payload(mass, tuple(com) if com is not None else (0.0, 0.0, 0.0), inertia, "log")
     except (TypeError, ValueError) as exc:
         raise InputError(f"{where}: payload attributes: {exc}") from None
+
+
+def sample_payload(sample: Mapping[str, Any], source: str = "rtde") -> Payload | None:
+    """The payload a controller sample reports (its ``payload_mass``, ``payload_com``,
+    ``payload_inertia`` fields: RTDE's ``payload``, ``payload_cog``,
+    ``payload_inertia``); None when it has none or an implausible one (an all-zero
+    inertia is "not configured")."""
+    mass = sample.get("payload_mass")
+    try:
+        if mass is None or not np.isfinite(float(mass)):
+            return None
+        com = sample.get("payload_com")
+        inertia = sample.get("payload_inertia")
+        if inertia is not None and not np.any(np.asarray(inertia, dtype=float)):
+            inertia = None
+        c = (0.0, 0.0, 0.0) if com is None else tuple(float(x) for x in np.asarray(com, float))
+        return Payload(
+            float(mass),
+            c,
+            None if inertia is None else np.asarray(inertia, dtype=float).tolist(),
+            source,
+        )
+    except (InputError, TypeError, ValueError):
+        return None
 
 
 def payload_attrs(p: Payload) -> dict[str, str]:

@@ -477,6 +477,8 @@ class DriftTracker:
         self.theta = self.th0.copy()
         self.cov_diag = 1.0 / self.prior
         self.applied = self.th0.copy()
+        self.candidate = self.th0.copy()
+        self.err0 = self.err1 = 0.0
         self.t0: float | None = None
         self.block = 0
         self.last_out = -np.inf
@@ -530,14 +532,25 @@ class DriftTracker:
         lam = math.exp(-(float(t[-1] - t[0]) + 1e-12) / st.time_constant)
         self.A *= lam
         self.b *= lam
+        # prequential check of the candidate in use: its prediction error on this block
+        # (before learning it) against the calibration's drift alone
+        if ok.any():
+            e0 = r[ok] - np.einsum("knp,p->kn", phi[ok], self.th0)
+            e1 = r[ok] - np.einsum("knp,p->kn", phi[ok], self.candidate)
+            self.err0 = lam * self.err0 + float(np.sum(e0**2 * self.w))
+            self.err1 = lam * self.err1 + float(np.sum(e1**2 * self.w))
+        else:
+            self.err0 *= lam
+            self.err1 *= lam
         if ok.any() and (t[-1] < t_warm or t[-1] - self.last_out > st.hold):
             Pk = phi[ok]  # (m, n, P)
             Wk = Pk * self.w[None, :, None]
             self.A += np.einsum("knp,knq->pq", Wk, Pk)
             self.b += np.einsum("knp,kn->p", Wk, r[ok])
-            H = self.A + np.diag(self.prior)
+            prior = self.prior
+            H = self.A + np.diag(prior)
             try:
-                new = np.linalg.solve(H, self.b + self.prior * self.th0)
+                new = np.linalg.solve(H, self.b + prior * self.th0)
                 cov = np.diag(np.linalg.inv(H))
             except np.linalg.LinAlgError:
                 new, cov = self.theta, self.cov_diag
@@ -551,11 +564,17 @@ class DriftTracker:
             _significance(
                 self.theta - self.th0, cov, self.names, st, float(t[-1]), self.first, self.sp0
             )
-        # what is removed next: the change from the calibration shrunk by SHRINK standard
-        # deviations (soft threshold), so a change the data do not support removes nothing
+        # what is removed next: the change from the calibration shrunk (soft threshold)
+        # by SHRINK standard deviations or by how far the estimate wandered on the
+        # calibration runs themselves, whichever is larger: a change the data do not
+        # support, or that the calibration's own conditions produce, removes nothing
         d = self.theta - self.th0
         sd = np.sqrt(np.maximum(self.cov_diag, 0.0))
-        self.applied = self.th0 + np.sign(d) * np.maximum(np.abs(d) - SHRINK * sd, 0.0)
+        shrink = np.maximum(SHRINK * sd, self.sp0)
+        self.candidate = self.th0 + np.sign(d) * np.maximum(np.abs(d) - shrink, 0.0)
+        # removed only while it predicts the estimate better than no change does
+        # (one block ahead, forgetting as the estimate): a wandering estimate is not used
+        self.applied = self.candidate if self.err1 < self.err0 else self.th0
 
     def report(self, n: int) -> DriftReport:
         """The :class:`DriftReport` so far."""

@@ -534,6 +534,16 @@ def _summary(report: dict[str, Any]) -> list[str]:
         lines.append(line)
     fd = report["first_detection"]
     lines.append(f"  first detection: {'none' if fd is None else f'{fd:.3f} s'}")
+    p = report.get("payload") or {}
+    if p.get("mass"):
+        com = ", ".join(f"{x:.3g}" for x in p.get("com") or (0, 0, 0))
+        lines.append(f"  payload in the model: {p['mass']:.4g} kg at ({com}) m ({p.get('source')})")
+    for d in report.get("drift") or []:
+        for f in d.get("findings", []):
+            lines.append(
+                f"  DRIFT ({d['detector']}) from t = {f['t']:.3f} s, joint(s) "
+                f"{','.join(map(str, f['joints']))}: {f['cause']} ({f['size']}); {f['action']}"
+            )
     for lab, c in (report.get("combos") or {}).items():
         fdc = c["first_detection"]
         lines.append(

@@ -178,3 +178,28 @@ def test_condition_matrix_on_three_arms(tmp_path_factory) -> None:
         for k, name in enumerate(CONDITIONS):
             results[(arm_seed, name)] = _check(_run(arm, name, seed=100 * arm_seed + k), name)
     assert len(results) == 3 * len(CONDITIONS)
+
+
+def test_simulate_writes_its_robot_and_every_command_checks_it(identified, tmp_path) -> None:
+    """`simulate --robot ur5e` labels its log ur5e; the UR10e model refuses it in
+    thresholds and validate, as in detect (one line naming both, exit 4)."""
+    from click.testing import CliRunner
+
+    from ursafe.cli.main import main
+    from ursafe.experiment import read_log
+
+    log = tmp_path / "ur5e.h5"
+    traj = str(ROOT / "trajectories" / "validation.json")
+    r = CliRunner().invoke(
+        main, ["simulate", traj, "--robot", "ur5e", "--duration", "1", "-o", str(log)]
+    )
+    assert r.exit_code == 0, r.output
+    assert read_log(log).robot == "ur5e"
+    model = str(identified.model_path)
+    for args in (
+        ["thresholds", model, str(log), "--observer", "momentum", "-o", str(tmp_path / "t.json")],
+        ["validate", model, str(log)],
+    ):
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 4, (args[0], r.output)
+        assert "ur5e" in r.output and "Traceback" not in r.output

@@ -381,6 +381,7 @@ def validate_cmd(model_file, logs, as_json, plot, config) -> None:
         lg, notes = load_any_log(p)
         for note in notes:
             progress(f"{p}: {note}")
+        model.check_log_robot(lg, str(p))  # another arm's log is refused, as by detect
         loaded.append((str(p), lg))
     runs, pool = validate_logs(robot, model, loaded, say=progress)
     if plot:

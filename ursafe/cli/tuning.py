@@ -172,6 +172,7 @@ def tune_kalman_cmd(
         log, notes = load_any_log(p)
         for line in notes:
             progress(line)
+        mf.check_log_robot(log, str(p))  # another arm's log is refused, as by detect
         loaded.append(log)
     kcfg = config.get("observers", {}).get("kalman", {})
     fallback = config_fallback(kcfg) if keep_missing else None

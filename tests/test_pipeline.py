@@ -74,8 +74,14 @@ def test_every_collision_detected_in_time_without_false_positives(detection) -> 
     out, det = detection
     free = det.reports["free-check"]
     assert free["combined"] == [], "false positives on the collision-free run"
-    ours = [r for r in det.summary if r["detector"] == "combined" and r["run"] != "free-check"]
+    ours = [
+        r
+        for r in det.summary
+        if r["detector"] == "combined" and r["run"] not in ("free-check", "identify-loaded")
+    ]
     assert len(ours) == 2
+    # the identification's payload run (declared payload, another motion): no event
+    assert det.reports["identify-loaded"]["combined"] == []
     for r in ours:
         assert r["detected"] == r["collisions"] == 1 and r["false_positives"] == 0
     hard = next(r for r in ours if "hard" in r["run"])

@@ -44,7 +44,9 @@ def run_detection(
     collision-free runs the thresholds come from), ``check_seed`` (one more
     collision-free run, for false positives), ``collisions`` (one simulated run per
     SPEC string, see ``ursafe simulate --help``). Detectors: ``[detection] observers``
-    and the Eq. (38) baseline.
+    and the Eq. (38) baseline. The identification's payload run (``raw/loaded.h5``
+    beside the model, when there) is replayed too, as ``identify-loaded``: a declared
+    payload on another motion must give no event.
     """
     from ursafe.detection.engine import detect_log, event_objects
     from ursafe.detection.plots import plot_estimates
@@ -121,6 +123,11 @@ def run_detection(
             collisions=[col],
             source=f"simulated collision {spec}",
         )
+    loaded = Path(model_path).parent / "raw" / "loaded.h5"
+    if loaded.exists():  # the identification's payload run: another task, with a payload
+        from ursafe.experiment.log import read_log
+
+        runs["identify-loaded"] = read_log(loaded)
     reports: dict[str, dict[str, Any]] = {}
     summary: list[dict[str, Any]] = []
     for name, log in runs.items():
@@ -138,7 +145,7 @@ def run_detection(
         rep = report.to_dict()
         reports[name] = rep
         write_json(outdir / "detect" / f"{name}-events.json", rep)
-        if name != "free-check":
+        if name not in ("free-check", "identify-loaded"):
             gt0 = rep.get("ground_truth") or {}
             plot_estimates(
                 outdir / "detect" / f"{name}.png",

@@ -46,8 +46,20 @@ def run_report(ident: IdentifyResult, det: DetectionResult) -> str:
         f"Collision-free check run (another noise seed): {n_free} event(s) (false positives).",
         "",
     ]
+    loaded = det.reports.get("identify-loaded")
+    if loaded is not None:
+        p = loaded.get("payload") or {}
+        drift = sum(len(d.get("findings", [])) for d in loaded.get("drift", []))
+        lines += [
+            f"The identification's payload run (identify/raw/loaded.h5, {p.get('mass', 0):.4g} kg "
+            f"declared, another motion than the task): {len(loaded.get('combined', []))} "
+            f"event(s), {drift} drift finding(s); warnings: "
+            + ("; ".join(loaded.get("warnings", [])) or "none")
+            + ".",
+            "",
+        ]
     for name in det.reports:
-        if name != "free-check":
+        if name not in ("free-check", "identify-loaded"):
             lines.append(f"![{name}](detect/{name}.png)")
     lines.append("")
     return "\n".join(lines)

@@ -19,6 +19,7 @@ full matrix (three arms whose truths are drawn from seeds, identified each) is s
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -203,3 +204,82 @@ def test_simulate_writes_its_robot_and_every_command_checks_it(identified, tmp_p
         r = CliRunner().invoke(main, args)
         assert r.exit_code == 4, (args[0], r.output)
         assert "ur5e" in r.output and "Traceback" not in r.output
+
+
+def _spliced_log(t_change: float, mass: float, t_hit: float):
+    """A run whose tool is picked up at ``t_change``: unloaded before, ``mass`` kg
+    after (the simulated plant changes there), a hard hit at ``t_hit``; the log
+    declares no payload (the controller's setting changes with the tool)."""
+    import dataclasses
+
+    from ursafe.config import load_config
+    from ursafe.experiment import SimulationSettings, parse_collision, simulate
+    from ursafe.trajectory import load_trajectory
+
+    task = load_trajectory(ROOT / "trajectories" / "validation.json")
+    base = SimulationSettings.from_config(load_config()["simulation"])
+    a = simulate(task.evaluate, t_change, base.replace(seed=41))
+    hit = parse_collision(
+        f"hard:t={t_hit - t_change:.3f},link=4,force=150,duration=0.03,dir=0,0,-1"
+    )
+    b = simulate(
+        lambda tt: task.evaluate(tt + t_change), 12.0 - t_change,
+        base.replace(seed=42, payload_com=(0.0, 0.05, 0.06)), payload_mass=mass,
+        collisions=[hit],
+    )  # fmt: skip
+    dt = float(a.t[1] - a.t[0])
+    cat = {
+        f: np.concatenate([getattr(a, f), getattr(b, f)])
+        for f in ("q", "qd", "current", "current_target", "torque_target", "tau_ext", "collision")
+    }
+    t = np.concatenate([a.t, b.t + t_change + dt])
+    return dataclasses.replace(a, t=t, extras={}, attrs={}, payload_mass=0.0, **cat)
+
+
+def test_mid_run_payload_change_through_fake_robot_to_monitor(identified, tmp_path) -> None:
+    """The controller reports a 4 kg tool from t = 5 s (a pick): the monitor says so at
+    once, switches the model, starts the observers again (no event at the switch),
+    and catches the hit at 8 s; the recording carries the controller's payload."""
+    from click.testing import CliRunner
+
+    from ursafe.cli.main import main
+    from ursafe.experiment.log import read_log
+    from ursafe.testing.fake_rtde import FakeController
+
+    free = tmp_path / "free.h5"
+    traj = str(ROOT / "trajectories" / "validation.json")
+    th = tmp_path / "th.json"
+    model = str(identified.model_path)
+    r = CliRunner().invoke(main, ["simulate", traj, "-o", str(free), "--duration", "12"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(
+        main, ["thresholds", model, str(free), "--observer", "momentum", "-o", str(th)]
+    )
+    assert r.exit_code == 0, r.output
+    log = _spliced_log(5.0, 4.0, 8.0)
+    host = f"127.{(os.getpid() % 200) + 20}.{(os.getpid() // 200) % 250 + 1}.77"
+    rec = tmp_path / "rec.h5"
+    fake = FakeController(
+        log, host=host, speed=2.0, dashboard=False, payload_changes=[(5.0, 4.0, (0, 0.05, 0.06))]
+    )
+    with fake:
+        r = CliRunner().invoke(
+            main,
+            [
+                "monitor", host, "--model", model, "--thresholds", str(th), "--record", str(rec),
+                "--client", "socket", "--no-robot-check", "--idle-exit", "1.0",
+                "--duration", "40", "--json",
+            ],
+        )  # fmt: skip
+    lines = [json.loads(x) for x in r.stdout.splitlines() if x.startswith("{")]
+    s = lines[-1]
+    assert s["type"] == "summary", r.output
+    assert r.exit_code == 1, (s, r.stderr[-3000:])  # the hit, and no fault
+    assert [round(c["t"], 2) for c in s["payload_changes"]] == [5.0], s["payload_changes"]
+    assert s["payload_changes"][0]["payload"]["mass"] == pytest.approx(4.0)
+    assert "PAYLOAD at t = 5.0" in r.stderr
+    onsets = [x["t"] for x in lines if x["type"] == "collision"]
+    assert onsets and all(7.99 <= t <= 8.1 for t in onsets), onsets
+    warm = [x for x in s["not_evaluated"] if x["reason"] == "warm-up after payload change"]
+    assert warm and not warm[0]["fault"]
+    assert read_log(rec).n_samples == s["stats"]["received"]

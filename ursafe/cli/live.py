@@ -326,6 +326,20 @@ def monitor_cmd(
     _finish(res, as_json, "evaluated")
 
 
+def _payload_change(text: str) -> tuple[float, float, tuple[float, float, float]]:
+    """``T,MASS[,X,Y,Z]`` of ``fake-robot --payload-change``."""
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in (2, 5):
+        raise click.BadParameter(
+            f"{text!r}: expected T,MASS or T,MASS,X,Y,Z", param_hint="'--payload-change'"
+        )
+    com = (v[2], v[3], v[4]) if len(v) == 5 else (0.0, 0.0, 0.0)
+    return v[0], v[1], com
+
+
 def _stop_on_sigterm() -> None:
     """SIGTERM (``kill``, systemd) ends a live session like Ctrl-C: cleanly."""
     import signal
@@ -567,6 +581,14 @@ def record_cmd(
     "to the log's start).",
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the garbage bytes.")
+@click.option(
+    "--payload-change",
+    "payload_changes",
+    multiple=True,
+    metavar="T,MASS[,X,Y,Z]",
+    help="From log time T [s] on, report this payload [kg] at this centre of mass [m] "
+    "(a tool change set on the pendant; repeatable).",
+)
 @seconds_option(
     "--duration", "Stop serving after S seconds (default: at the end of the replay + 2 s)."
 )
@@ -585,6 +607,7 @@ def fake_robot_cmd(
     fault_at: int,
     fault_seconds: float | None,
     seed: int,
+    payload_changes: tuple[str, ...],
     duration: float | None,
     as_json: bool,
     config_path: Path | None,
@@ -614,6 +637,7 @@ def fake_robot_cmd(
         fault_at=fault_at,
         fault_seconds=fault_seconds,
         seed=seed,
+        payload_changes=[_payload_change(c) for c in payload_changes],
     )
     _stop_on_sigterm()  # stop serving and report, like Ctrl-C
     with fake:

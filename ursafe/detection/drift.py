@@ -359,7 +359,39 @@ class StreamingColumns:
 
     def __init__(self, model: Any, payload: bool, rate: np.ndarray) -> None:
         self.model, self.payload, self.rate = model, payload, np.asarray(rate, dtype=float)
+        self.names = drift_regressor_names(model, payload)
+        n = int(model.n)
+        self._units: list[list[float]] = []
+        if len(self.names) > 2 * n:  # the scalar generated terms (the monitor's real time)
+            self._scalar = model.robot.scalar
+            pi = np.asarray(model.pi, dtype=float)
+            last = (pi.size // n) * (n - 1)
+            for off in (9, 6, 7, 8):
+                e = np.zeros_like(pi)
+                e[last + off] = 1.0
+                self._units.append(e.tolist())
         self.reset()
+
+    def raw(self, q: Any, qd: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        """:func:`drift_regressor` of one sample: (n, P) and the payload momentum."""
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        n = int(self.model.n)
+        viscous, coulomb = _friction_parts(self.model, qd[None])
+        phi = np.zeros((n, len(self.names)))
+        idx = np.arange(n)
+        phi[idx, 2 * idx] = viscous[0] + coulomb[0]
+        phi[idx, 2 * idx + 1] = viscous[0]
+        if not self._units:
+            return phi, None
+        sc = self._scalar
+        ql, qdl = q.tolist(), qd.tolist()
+        mom = np.empty((n, len(self._units)))
+        for k, e in enumerate(self._units):
+            g = sc.gravity(ql, e)
+            ct = sc.coriolis_transpose(ql, qdl, e)
+            phi[:, 2 * n + k] = -(g - ct)
+            mom[:, k] = -sc.momentum(ql, qdl, e)
+        return phi, mom
 
     def reset(self) -> None:
         self.t: list[float] = []
@@ -367,13 +399,13 @@ class StreamingColumns:
         self.y: np.ndarray | None = None
         self.yd: np.ndarray | None = None
 
-    def step(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """The filtered columns (n, P) of one sample."""
-        phi, mom, _ = drift_regressor(
-            self.model, np.asarray(q, dtype=float)[None], np.asarray(qd, dtype=float)[None],
-            payload=self.payload,
-        )  # fmt: skip
-        x = phi[0]
+    def step(
+        self, t: float, q: np.ndarray, qd: np.ndarray, raw: Any = None
+    ) -> np.ndarray:
+        """The filtered columns (n, P) of one sample (``raw``: this sample's unfiltered
+        columns already computed by :meth:`raw`, shared between detectors)."""
+        x, m = self.raw(q, qd) if raw is None else raw
+        mom = None if m is None else m[None]
         if mom is not None:
             self.t, self.mom = [*self.t[-2:], float(t)], [*self.mom[-2:], mom[0]]
             k = len(self.t)

@@ -176,6 +176,7 @@ class LiveDetector:
         self._adapt = self.drift.enabled and supports_drift(model)
         self._no_drift: set[str] = set()
         self._past_drift: list[DriftReport] = []
+        self._raw: tuple[float, Any] | None = None
         # the sample rate of the observers' disturbance rate: the calibration's (as detect)
         env = thresholds.get("envelope") or {}
         self._rate_hz: float | None = float(env["rate"]) if env.get("rate") else None
@@ -335,7 +336,9 @@ class LiveDetector:
             c.columns = StreamingColumns(self.model, self.drift.payload, rate)
         if c.label in self._no_drift or c.columns is None:
             return r
-        phi = c.columns.step(t, q, qd)
+        if self._raw is None or self._raw[0] != t:  # one sample's columns for every detector
+            self._raw = (t, c.columns.raw(q, qd))
+        phi = c.columns.step(t, q, qd, self._raw[1])
         blk = c.tracker.block_of(t)
         if blk != c.block and c.rows:  # the block closed: learn from it
             ts, ph, rr, aa, lo, up = (np.asarray(x) for x in zip(*c.rows, strict=True))

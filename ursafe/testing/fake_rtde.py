@@ -311,6 +311,9 @@ class FakeController:
         A fault mode of :data:`FAULTS` (see the module docstring).
     fault_at : int
         Samples sent (in all) before the fault happens.
+    payload_changes : sequence of (t, mass, (x, y, z))
+        From log time ``t`` on, the controller reports this payload (a new tool set on
+        the pendant; its inertia as not configured).
     fault_seconds : float, optional
         ``stall`` / ``garbage``: how long (None: for good); ``clock-jump``: how far back
         [s] (None: to the log's first time stamp).
@@ -333,6 +336,7 @@ class FakeController:
         fault_at: int = 0,
         fault_seconds: float | None = None,
         seed: int = 0,
+        payload_changes: Any = (),
     ) -> None:
         if fault is not None and fault not in FAULTS:
             raise InputError(
@@ -367,6 +371,13 @@ class FakeController:
                 self.data[var] = np.asarray(value, dtype=float)
         self.payload = float(getattr(log, "payload_mass", 0.0) or 0.0)
         self.payload_cog, self.payload_inertia = _log_payload_vectors(log)
+        #: (log time, mass, cog (3,)) from which the controller reports another payload
+        self.payload_changes = sorted(
+            (float(tc), float(m), tuple(float(x) for x in c)) for tc, m, c in payload_changes
+        )
+        for tc, m, c in self.payload_changes:
+            if not (np.isfinite(tc) and np.isfinite(m) and m >= 0 and len(c) == 3):
+                raise InputError(f"fake controller: bad payload change {(tc, m, c)}")
         temp = _log_extra(log, "joint_temperature")
         if temp is not None:
             temp = np.asarray(temp, dtype=float)
@@ -659,12 +670,12 @@ class FakeController:
             return (t,)
         if var in self.data:
             return tuple(self.data[var][k])
-        if var == "payload":
-            return (self.payload,)
-        if var == "payload_cog":
-            return self.payload_cog
-        if var == "payload_inertia":
-            return self.payload_inertia
+        if var in ("payload", "payload_cog", "payload_inertia"):
+            mass, cog, inertia = self.payload, self.payload_cog, self.payload_inertia
+            for tc, m, c in self.payload_changes:  # the setting in force at time t
+                if self.t[k] >= tc - 1e-9:
+                    mass, cog, inertia = m, c, (0.0,) * 6
+            return {"payload": (mass,), "payload_cog": cog, "payload_inertia": inertia}[var]
         if var in _CONSTANTS:
             v = _CONSTANTS[var]
             return v if isinstance(v, tuple) else (v,)

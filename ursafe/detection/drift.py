@@ -399,9 +399,7 @@ class StreamingColumns:
         self.y: np.ndarray | None = None
         self.yd: np.ndarray | None = None
 
-    def step(
-        self, t: float, q: np.ndarray, qd: np.ndarray, raw: Any = None
-    ) -> np.ndarray:
+    def step(self, t: float, q: np.ndarray, qd: np.ndarray, raw: Any = None) -> np.ndarray:
         """The filtered columns (n, P) of one sample (``raw``: this sample's unfiltered
         columns already computed by :meth:`raw`, shared between detectors)."""
         x, m = self.raw(q, qd) if raw is None else raw

@@ -398,6 +398,7 @@ class StreamingColumns:
         self.mom: list[np.ndarray] = []
         self.y: np.ndarray | None = None
         self.yd: np.ndarray | None = None
+        self._t_last = 0.0
 
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, raw: Any = None) -> np.ndarray:
         """The filtered columns (n, P) of one sample (``raw``: this sample's unfiltered

@@ -183,17 +183,17 @@ def detect_log(
     for lab in observers:
         th = dets[lab]
         lower, upper = th.bounds(t, log.qd)
-        obs = observers[lab]
-        if obs is not None and adapt:  # remove the slow model error first
+        ob = observers[lab]
+        if ob is not None and adapt:  # remove the slow model error first
             cal = th.params.get("drift") or {}
             est[lab], drep = adapt_log(
-                t, log.q, log.qd, est[lab], lower, upper, model, obs, st.drift,
+                t, log.q, log.qd, est[lab], lower, upper, model, ob, st.drift,
                 warmup=warmup, detector=lab, cache=cache, theta0=cal.get("theta"),
                 spread0=cal.get("spread"), half=0.5 * (th.upper - th.lower),
                 rate_hz=(thresholds.get("envelope") or {}).get("rate"),
             )  # fmt: skip
             drift_reports.append(drep)
-        if obs is not None and th.noise_hf_warmup is not None:  # noisier than calibrated
+        if ob is not None and th.noise_hf_warmup is not None:  # noisier than calibrated
             lower, upper = _noise_widened(
                 lab, est[lab], t, lower, upper, th.noise_hf_warmup, warmup, log_name, warnings
             )

@@ -70,8 +70,8 @@ class Payload:
     """
 
     mass: float = 0.0
-    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    inertia: tuple[tuple[float, ...], ...] | None = None
+    com: tuple[float, ...] = (0.0, 0.0, 0.0)
+    inertia: Any = None
     source: str = "none"
 
     def __post_init__(self) -> None:

@@ -187,6 +187,8 @@ class RobotDynamics:
         self.friction_model = friction_model
         #: the payload bound into ``pi`` (:meth:`with_payload`), None for the model's own
         self.payload: Any = None
+        #: the model without the payload (:meth:`with_payload` replaces, never stacks)
+        self._unloaded: RobotDynamics | None = None
 
     def with_payload(self, payload: Any) -> RobotDynamics:
         """The same model with ``payload`` (:class:`~ursafe.model.payload.Payload`) added
@@ -198,7 +200,7 @@ class RobotDynamics:
         """
         from ursafe.model.payload import with_payload
 
-        base = self if self.payload is None else self._unloaded
+        base = self if self._unloaded is None else self._unloaded
         out = RobotDynamics(
             self.robot,
             with_payload(base.pi, self.robot, payload),

@@ -187,3 +187,26 @@ def test_user_make_targets_write_only_to_out(target: str) -> None:
     assert cmds, p.stdout
     for c in cmds:
         assert "-o /elsewhere/" in c and "docs/" not in c, c
+
+
+def test_make_check_holds_in_a_checkout_named_ursafe(tmp_path) -> None:
+    """The make-target check does not depend on the checkout's path: run from a copy
+    of the Makefile in a folder named ``ursafe`` (as ``git clone`` makes), printing
+    make's directory lines, the ursafe commands still write only to OUT."""
+    import shutil
+    import subprocess
+
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    where = tmp_path / "ursafe" / "ursafe"
+    where.mkdir(parents=True)
+    shutil.copy(ROOT / "Makefile", where / "Makefile")
+    p = subprocess.run(
+        ["make", "-n", "-w", "-C", str(where), "run", "STAMP=", "OUT=/elsewhere"],
+        capture_output=True, text=True, timeout=60, check=True,
+    )  # fmt: skip
+    assert "ursafe/ursafe" in p.stdout  # make's "Entering directory" names the path
+    cmds = [c for c in p.stdout.splitlines() if re.match(r"\S*(^|/)bin/ursafe\s", c)]
+    assert cmds, p.stdout
+    for c in cmds:
+        assert "-o /elsewhere/" in c and "docs/" not in c, c

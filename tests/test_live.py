@@ -3,7 +3,8 @@
 The network tests start ``ursafe fake-robot`` in a subprocess (ur_rtde holds the GIL
 while it connects, so a server thread of the same process could not answer) on a
 loopback address of its own (ur_rtde always uses port 30004), and the real
-``ur_rtde`` client connects to it. They skip when ur_rtde is not installed.
+``ur_rtde`` client (``--client ur_rtde``) or ursafe's default in-order client
+connects to it. Those that need ur_rtde skip when it is not installed.
 """
 
 from __future__ import annotations
@@ -133,6 +134,25 @@ def test_missing_ur_rtde_names_the_extra(monkeypatch):
         require_ur_rtde()
 
 
+def test_default_client_is_the_in_order_socket_reader(monkeypatch):
+    """Without --client the monitor and the recorder read with ursafe's own in-order
+    client (no ur_rtde needed); --client ur_rtde still needs the extra."""
+    from ursafe.cli.live import _client, _source
+    from ursafe.config import load_config
+    from ursafe.errors import InputError
+    from ursafe.live.rtde_socket import SocketRTDESource
+
+    lcfg = load_config()["live"]
+    assert lcfg["client"] == "socket"
+    monkeypatch.setitem(sys.modules, "rtde_receive", None)  # ur_rtde not installed
+    for cfg in (lcfg, {}):
+        assert _client(None, cfg) == "socket"
+        assert isinstance(_source(_client(None, cfg), "127.0.0.1", None, cfg), SocketRTDESource)
+    for given, cfg in (("ur_rtde", lcfg), (None, {"client": "ur_rtde"})):
+        with pytest.raises(InputError, match=r"pip install 'ursafe\[robot\]'"):
+            _client(given, cfg)
+
+
 # ------------------------------------------------------------------------------------------
 # a simulated UR10e with collisions (published parameters: no identification needed)
 # ------------------------------------------------------------------------------------------
@@ -220,7 +240,7 @@ def _same_events(a: list[dict], b: list[dict]) -> None:
 
 
 # ------------------------------------------------------------------------------------------
-# over the network: fake controller <- ur_rtde (unchanged) <- ursafe monitor
+# over the network: fake controller <- ursafe's client or ur_rtde (unchanged) <- ursafe monitor
 # ------------------------------------------------------------------------------------------
 def _fake(log: Path, host: str, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
@@ -253,13 +273,18 @@ def _lines(text: str) -> list[dict]:
     return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
 
 
-@pytest.mark.slow  # a real-time 500 Hz stream: on a loaded machine samples are missed
-def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path):
-    """The Done-when test: replay through the fake, monitor --record, detect the recording."""
+@pytest.mark.slow  # a real-time 500 Hz stream: on a loaded machine ur_rtde misses samples
+@pytest.mark.parametrize("client", ["default", "ur_rtde"])
+def test_monitor_through_fake_equals_detect_on_recording(sim, tmp_path, client):
+    """The Done-when test: replay through the fake, monitor --record, detect the
+    recording; with the default client (ursafe's in-order reader) and with ur_rtde."""
     from ursafe.detection.events import collision_intervals
     from ursafe.experiment.log import read_log
 
-    host = _host(1)
+    if client == "ur_rtde":
+        pytest.importorskip("rtde_receive")
+    chosen = [] if client == "default" else ["--client", client]
+    host = _host(1 if client == "ur_rtde" else 9)
     rec = tmp_path / "rec.h5"
     hits = tmp_path / "hits"
     hits.mkdir()
@@ -270,7 +295,7 @@ def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path)
     fake = _fake(sim["coll"], host)
     try:
         _wait_listening(host)
-        r = _cli(_monitor_args(sim, host, rec, "--on-collision", action))
+        r = _cli(_monitor_args(sim, host, rec, "--on-collision", action, *chosen))
     finally:
         fake.kill()
         fake.wait()
@@ -318,6 +343,9 @@ def test_monitor_through_fake_equals_detect_on_recording(sim, ur_rtde, tmp_path)
     for name in ("q", "qd", "current", "current_target", "torque_target"):
         assert np.array_equal(getattr(src, name)[idx], getattr(got, name)), name
     assert np.all(got.extras["extra/robot_mode"] == 7)
+    if client == "default":  # in order: every sample of the span, none missed
+        assert summary["stats"]["missed"] == 0
+        assert np.array_equal(np.diff(idx), np.ones(idx.size - 1, dtype=int))
 
 
 @pytest.mark.slow
@@ -330,8 +358,9 @@ def test_monitor_survives_killed_controller(sim, ur_rtde, tmp_path):
     rec = tmp_path / "rec.h5"
     fake = _fake(sim["coll"], host)
     _wait_listening(host)
+    args = _monitor_args(sim, host, rec, "--idle-exit", "1.5", "--client", "ur_rtde")
     mon = subprocess.Popen(
-        [PY, "-m", "ursafe.cli.main", *_monitor_args(sim, host, rec, "--idle-exit", "1.5")],
+        [PY, "-m", "ursafe.cli.main", *args],
         env=_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

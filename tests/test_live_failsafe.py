@@ -8,9 +8,10 @@ garbage) is a test: the monitor's exit code is not 0, its last line (text and
 file, and a collision after the fault it recovered from is still reported. The RTDE
 packet reader is fuzzed: it returns or raises a documented error, without hanging.
 
-The fake runs in this process for ursafe's own socket client (``--client socket``:
-pure Python); for ur_rtde it runs in a subprocess (ur_rtde holds the GIL while it
-connects). Timeouts here are hang guards, never timing assertions.
+The fake runs in this process for ursafe's own socket client (``--client socket``,
+the default: pure Python); for ur_rtde (``--client ur_rtde``) it runs in a
+subprocess (ur_rtde holds the GIL while it connects). Timeouts here are hang guards,
+never timing assertions.
 """
 
 from __future__ import annotations
@@ -402,7 +403,7 @@ def test_socket_reader_valid_packets_and_size_below_3():
 
 
 # ------------------------------------------------------------------------------------------
-# ur_rtde (the default client): the fake in a subprocess, the monitor too (hang guard)
+# ur_rtde (the optional client): the fake in a subprocess, the monitor too (hang guard)
 # ------------------------------------------------------------------------------------------
 def _env() -> dict[str, str]:
     env = dict(os.environ)
@@ -558,7 +559,8 @@ def test_record_payload_and_temperatures_ur_rtde(sim, loaded_log, tmp_path):
     try:
         wait_listening(host, 20.0)
         r = subprocess.run(
-            [PY, "-m", "ursafe.cli.main", "record", host, "-o", str(out), "--idle-exit", "0.5"],
+            [PY, "-m", "ursafe.cli.main", "record", host, "-o", str(out), "--client", "ur_rtde",
+             "--idle-exit", "0.5"],
             env=_env(), capture_output=True, text=True, timeout=90,
         )  # fmt: skip
     finally:

@@ -133,11 +133,12 @@ def _fault_printer(as_json: bool) -> Any:
 _live_options = options(
     click.option(
         "--client",
-        type=click.Choice(["ur_rtde", "socket"]),
+        type=click.Choice(["socket", "ur_rtde"]),
         default=None,
-        help="RTDE client: ur_rtde (default [live] client; its getters return the latest "
-        "sample) or socket (ursafe's own in-order reader: a late monitor catches up "
-        "instead of missing samples).",
+        help="RTDE client: socket (default [live] client: ursafe's own in-order reader, "
+        "every sample in order; a late monitor catches up instead of missing samples) or "
+        "ur_rtde (the optional ur_rtde package, pip install 'ursafe[robot]'; its getters "
+        "return the latest sample: it can miss samples under load).",
     ),
     click.option(
         "--frequency",
@@ -219,15 +220,16 @@ def monitor_cmd(
     Every new sample (500 Hz on e-Series) goes through the same observer step()
     code `ursafe detect` replays, against the thresholds file's bounds; each
     collision is printed when it is declared (time, joints, observer, peak, the
-    latency from receipt to decision), each event again when it closes. Late,
-    repeated and missed samples are counted from the controller's time stamp. A lost
-    connection is reported and retried; the observers then start again, with the
-    warm-up. Invalid samples (NaN, infinite, implausible) never reach the
-    observers, and a clock that goes back is handled as a reconnection; every span
-    not evaluated is printed at once and in the last line. This is a monitor, NOT a
-    certified safety function. Exit 3 when not every sample was evaluated (nothing
-    received, stream lost, invalid samples, clock jumps; even with a collision), else
-    1 when a collision was found, 0 when none.
+    latency from receipt to decision), each event again when it closes. The default
+    client reads every sample in order (--client socket); --client ur_rtde (optional)
+    can miss samples under load. Late, repeated and missed samples are counted from
+    the controller's time stamp. A lost connection is reported and retried; the
+    observers then start again, with the warm-up. Invalid samples (NaN, infinite,
+    implausible) never reach the observers, and a clock that goes back is handled as
+    a reconnection; every span not evaluated is printed at once and in the last line.
+    This is a monitor, NOT a certified safety function. Exit 3 when not every sample
+    was evaluated (nothing received, stream lost, invalid samples, clock jumps; even
+    with a collision), else 1 when a collision was found, 0 when none.
     """
     from ursafe.detection.settings import DetectionSettings
     from ursafe.live.detector import LiveDetector
@@ -351,8 +353,9 @@ def _stop_on_sigterm() -> None:
 
 
 def _client(client: str | None, lcfg: dict[str, Any]) -> str:
-    """``--client``, else ``[live] client``; ur_rtde must then be installed."""
-    client = client or str(lcfg.get("client", "ur_rtde"))
+    """``--client``, else ``[live] client`` (default socket); ur_rtde must be installed
+    when it is chosen."""
+    client = client or str(lcfg.get("client", "socket"))
     if client == "ur_rtde":
         from ursafe.live.rtde import require_ur_rtde
 
@@ -616,9 +619,10 @@ def fake_robot_cmd(
 
     Speaks the RTDE protocol (version negotiation, controller version, output
     recipe, start/pause, data packages at the log's timing), so `ursafe monitor
-    HOST` and `ursafe record HOST` (ur_rtde, unchanged) connect to it. It cannot run
-    UR's control script (no protective stop). --fault injects one fault of a broken
-    controller or network, to try the monitor's fail-safe behaviour.
+    HOST` and `ursafe record HOST` connect to it (ursafe's own client, or ur_rtde
+    unchanged with --client ur_rtde). It cannot run UR's control script (no
+    protective stop). --fault injects one fault of a broken controller or network,
+    to try the monitor's fail-safe behaviour.
     """
     from ursafe.testing.fake_rtde import FakeController
 

@@ -26,7 +26,9 @@ connection and reconnects), never an endless loop:
   types than the variables asked.
 
 The pure functions :func:`split_packet`, :func:`parse_setup` and
-:func:`decode_data` are the packet reader (fuzzed by the tests).
+:func:`decode_data` are the packet reader (fuzzed by the tests); they, the packet
+writer and the table of RTDE types are :mod:`ursafe.live.rtde_codec`, which the fake
+controller (:mod:`ursafe.testing.fake_rtde`) uses too.
 """
 
 from __future__ import annotations
@@ -36,12 +38,22 @@ import select
 import socket
 import struct
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ursafe.live.rtde import OPTIONAL_VARIABLES, RTDE_VARIABLES
+from ursafe.live.rtde_codec import (
+    PROTOCOL_VERSION,
+    TYPES,
+    Recipe,
+    RTDEProtocolError,
+    decode_data,
+    pack_packet,
+    parse_setup,
+    setup_types,
+    split_packet,
+)
 
 __all__ = [
     "MAX_SKIPPED",
@@ -53,109 +65,8 @@ __all__ = [
     "split_packet",
 ]
 
-_FORMAT = {
-    "DOUBLE": "d",
-    "VECTOR6D": "6d",
-    "VECTOR3D": "3d",
-    "INT32": "i",
-    "UINT32": "I",
-    "UINT64": "Q",
-    "UINT8": "B",
-    "BOOL": "?",
-    "VECTOR6INT32": "6i",
-}
-
 #: Non-data packets (text messages) accepted in a row while streaming.
 MAX_SKIPPED = 64
-
-
-class RTDEProtocolError(ConnectionError):
-    """The server sent something that is not RTDE protocol version 2 (see the module
-    docstring): the connection cannot be trusted any more."""
-
-
-@dataclass(frozen=True)
-class Recipe:
-    """An output recipe as the controller set it up: its id, and per variable its
-    name, offset and count in the unpacked values."""
-
-    recipe_id: int
-    struct: struct.Struct
-    slices: tuple[tuple[str, int, int], ...]
-    types: tuple[str, ...]
-
-
-def split_packet(buf: bytes) -> tuple[tuple[bytes, bytes] | None, bytes]:
-    """``((type, body), rest)`` for the first complete packet of ``buf``, or
-    ``(None, buf)`` while it is incomplete.
-
-    Raises
-    ------
-    RTDEProtocolError
-        The size field is below 3 (no packet is that short; reading on would loop).
-    """
-    if len(buf) < 3:
-        return None, buf
-    size, kind = struct.unpack(">HB", buf[:3])
-    if size < 3:
-        raise RTDEProtocolError(f"packet size field {size} < 3 (type {kind})")
-    if len(buf) < size:
-        return None, buf
-    return (bytes([kind]), bytes(buf[3:size])), bytes(buf[size:])
-
-
-def parse_setup(body: bytes, variables: list[str]) -> Recipe:
-    """The recipe of an output-setup reply (``O``: uint8 recipe id + the types,
-    comma-separated) for ``variables``.
-
-    Raises
-    ------
-    RTDEProtocolError
-        Empty, not ASCII, or another number of types than variables.
-    ConnectionError
-        A variable the controller does not have (``NOT_FOUND``, or a type this client
-        does not read).
-    """
-    if len(body) < 1:
-        raise RTDEProtocolError("empty output setup reply")
-    try:
-        types = body[1:].decode("ascii").split(",")
-    except UnicodeDecodeError:
-        raise RTDEProtocolError("output setup reply is not ASCII") from None
-    if len(types) != len(variables):
-        raise RTDEProtocolError(
-            f"output setup reply lists {len(types)} types for {len(variables)} variables"
-        )
-    bad = [n for n, t in zip(variables, types, strict=True) if t not in _FORMAT]
-    if bad:
-        raise ConnectionError(f"variables not available: {bad}")
-    fmt, slices, pos = ">B", [], 0
-    for n, t in zip(variables, types, strict=True):
-        f = _FORMAT[t]
-        k = int(f[:-1]) if len(f) > 1 else 1
-        slices.append((n, pos, k))
-        fmt += f
-        pos += k
-    return Recipe(body[0], struct.Struct(fmt), tuple(slices), tuple(types))
-
-
-def decode_data(body: bytes, recipe: Recipe) -> dict[str, tuple[Any, ...]]:
-    """The values of a data package (``U`` body: uint8 recipe id + the values).
-
-    Raises
-    ------
-    RTDEProtocolError
-        Its length or recipe id is not the recipe's.
-    """
-    if len(body) != recipe.struct.size:
-        raise RTDEProtocolError(
-            f"data package of {len(body)} bytes, the recipe has {recipe.struct.size}"
-        )
-    vals = recipe.struct.unpack(body)
-    if vals[0] != recipe.recipe_id:
-        raise RTDEProtocolError(f"data package of recipe {vals[0]}, set up {recipe.recipe_id}")
-    vals = vals[1:]
-    return {n: vals[p : p + k] for n, p, k in recipe.slices}
 
 
 class SocketRTDESource:
@@ -198,7 +109,7 @@ class SocketRTDESource:
     # ---------------------------------------------------------------- protocol
     def _send(self, kind: bytes, payload: bytes = b"") -> None:
         assert self._sock is not None
-        self._sock.sendall(struct.pack(">HB", 3 + len(payload), kind[0]) + payload)
+        self._sock.sendall(pack_packet(kind, payload))
 
     def _fail(self, exc: RTDEProtocolError) -> RTDEProtocolError:
         self._alive = False
@@ -254,17 +165,9 @@ class SocketRTDESource:
         are left out (the recipe is set up again without them)."""
         full = names + OPTIONAL_VARIABLES
         self._send(b"O", struct.pack(">d", self.frequency) + ",".join(full).encode())
-        body = self._reply(b"O")
-        try:
-            types = body[1:].decode("ascii").split(",")
-        except UnicodeDecodeError:
-            raise RTDEProtocolError("output setup reply is not ASCII") from None
-        if len(types) != len(full):
-            raise RTDEProtocolError(
-                f"output setup reply lists {len(types)} types for {len(full)} variables"
-            )
+        types = setup_types(self._reply(b"O"), len(full))
         return [
-            n for n, t in zip(full, types, strict=True) if n in OPTIONAL_VARIABLES and t in _FORMAT
+            n for n, t in zip(full, types, strict=True) if n in OPTIONAL_VARIABLES and t in TYPES
         ]
 
     def _setup(self, names: list[str]) -> Recipe:
@@ -282,7 +185,7 @@ class SocketRTDESource:
         self._alive = True
         self._buf = b""
         try:
-            self._send(b"V", struct.pack(">H", 2))
+            self._send(b"V", struct.pack(">H", PROTOCOL_VERSION))
             v = self._reply(b"V")
             if not v or not v[0]:
                 raise ConnectionError(f"RTDE {self.host}: protocol version 2 refused")

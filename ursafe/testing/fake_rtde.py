@@ -4,7 +4,9 @@ a robot.
 
 The RTDE side speaks the protocol of UR's "Real-Time Data Exchange (RTDE) Guide",
 protocol version 2: every packet is a big-endian header ``uint16 size`` (header
-included) + ``uint8 type``, then the payload.
+included) + ``uint8 type``, then the payload. Packets, the RTDE types and data
+packages are written with :mod:`ursafe.live.rtde_codec`, the codec ursafe's own RTDE
+client reads them with.
 
 ===========  ==================================================  ==========================
 type         client request                                      reply
@@ -25,12 +27,13 @@ the controller's, not the connection's: a client that reconnects gets the sample
 now, and the samples due while it was away are gone (as on a real controller). A recipe asked at a
 frequency below the log's rate gets every ``round(rate / frequency)``-th sample (the
 controller's decimation). Variables the log does not hold are sent as zeros (robot
-and safety mode as running / normal); names the fake does not know are answered
-``NOT_FOUND``, as the controller does. The payload is the log's: ``payload`` its
-``payload_mass``, ``payload_cog`` its ``payload_com`` attribute (JSON list of 3),
-``payload_inertia`` its ``payload_inertia`` attribute (JSON 3x3, or UR's 6 values
-``Ixx Iyy Izz Ixy Ixz Iyz``, sent as those 6); ``joint_temperatures`` is the log's
-``joint_temperature`` dataset ((N, 6), deg C) and ``NOT_FOUND`` for a log without one.
+and safety mode as running / normal, every joint mode as running); names the fake
+does not know are answered ``NOT_FOUND``, as the controller does. The payload is the
+log's: ``payload`` its ``payload_mass``, ``payload_cog`` its ``payload_com``
+attribute (JSON list of 3), ``payload_inertia`` its ``payload_inertia`` attribute
+(JSON 3x3, or UR's 6 values ``Ixx Iyy Izz Ixy Ixz Iyz``, sent as those 6);
+``joint_temperatures`` is the log's ``joint_temperature`` dataset ((N, 6), deg C) and
+``NOT_FOUND`` for a log without one.
 
 **Fault modes** (``fault=``, ``ursafe fake-robot --fault MODE``), each happening once,
 when ``fault_at`` samples have been sent in all (``garbage`` with ``fault_at = 0``: on
@@ -81,6 +84,15 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError
+from ursafe.live.rtde_codec import (
+    HEADER,
+    PROTOCOL_VERSION,
+    TYPES,
+    data_struct,
+    encode_data,
+    pack_packet,
+    zeros,
+)
 
 __all__ = [
     "FAULTS",
@@ -107,7 +119,6 @@ FAULTS = (
     "malformed-size",
     "garbage",
 )
-PROTOCOL_VERSION = 2
 
 #: Output variables the fake knows, with their RTDE types (RTDE Guide, controller 5.x).
 RTDE_TYPES: dict[str, str] = {
@@ -155,18 +166,6 @@ RTDE_TYPES: dict[str, str] = {
     "ft_raw_wrench": "VECTOR6D",
 }
 
-_FORMAT = {
-    "DOUBLE": ">d",
-    "VECTOR6D": ">6d",
-    "VECTOR3D": ">3d",
-    "INT32": ">i",
-    "UINT32": ">I",
-    "UINT64": ">Q",
-    "UINT8": ">B",
-    "BOOL": ">?",
-    "VECTOR6INT32": ">6i",
-}
-
 #: Log fields behind RTDE variables.
 LOG_FIELDS = {
     "actual_q": "q",
@@ -177,7 +176,8 @@ LOG_FIELDS = {
 }
 
 #: Constant values of a running robot: robot mode RUNNING (7), safety mode NORMAL (1),
-#: runtime state PLAYING (2), speed scaling 1.
+#: runtime state PLAYING (2), speed scaling 1, every joint mode RUNNING (253; 255 is
+#: idle).
 _CONSTANTS = {
     "robot_mode": 7,
     "safety_mode": 1,
@@ -185,7 +185,7 @@ _CONSTANTS = {
     "runtime_state": 2,
     "speed_scaling": 1.0,
     "target_speed_fraction": 1.0,
-    "joint_mode": (255,) * 6,
+    "joint_mode": (253,) * 6,
     "robot_status_bits": 0b1111,
     "safety_status_bits": 1,
 }
@@ -263,10 +263,6 @@ def _log_payload_vectors(log: Any) -> tuple[tuple[float, ...], tuple[float, ...]
     else:
         raise InputError(f"fake controller: payload_inertia has shape {inert.shape}")
     return cog, six
-
-
-def _pack(kind: bytes, payload: bytes = b"") -> bytes:
-    return struct.pack(">HB", 3 + len(payload), kind[0]) + payload
 
 
 def _recv_exact(conn: socket.socket, n: int) -> bytes | None:
@@ -576,7 +572,7 @@ class FakeController:
     def _rtde_session(self, conn: socket.socket) -> None:
         self.stats.connections += 1
         recipe: list[str] = []
-        fmts: list[str] = []
+        types: list[str] = []
         streaming = threading.Event()
         closed = threading.Event()  # this connection ended: its sender stops
         sender: threading.Thread | None = None
@@ -610,7 +606,7 @@ class FakeController:
                     break
                 if len(head) < 3:
                     break
-                size, kind = struct.unpack(">HB", head)
+                size, kind = HEADER.unpack(head)
                 if size < 3:  # not RTDE: the controller drops such a client
                     break
                 body = _recv_exact(conn, size - 3) if size > 3 else b""
@@ -619,28 +615,27 @@ class FakeController:
                 k = bytes([kind])
                 if k == b"V" and len(body) >= 2:
                     (ver,) = struct.unpack(">H", body[:2])
-                    send(_pack(b"V", struct.pack(">B", int(ver == PROTOCOL_VERSION))))
+                    send(pack_packet(b"V", struct.pack(">B", int(ver == PROTOCOL_VERSION))))
                 elif k == b"v":
-                    send(_pack(b"v", struct.pack(">IIII", *self.version)))
+                    send(pack_packet(b"v", struct.pack(">IIII", *self.version)))
                 elif k == b"O" and len(body) >= 8:
                     (freq,) = struct.unpack(">d", body[:8])
                     names = [n for n in body[8:].decode("ascii", "replace").split(",") if n]
                     types = [self._type(n) for n in names]
                     recipe = names
-                    fmts = [_FORMAT.get(ty, "") for ty in types]
                     rate = 1.0 / self.period
                     decimate[0] = max(1, round(rate / freq)) if freq > 0 else 1
-                    send(_pack(b"O", struct.pack(">B", 1) + ",".join(types).encode()))
+                    send(pack_packet(b"O", struct.pack(">B", 1) + ",".join(types).encode()))
                 elif k == b"S":
-                    ok = bool(recipe) and all(fmts)
-                    send(_pack(b"S", struct.pack(">B", int(ok))))
+                    ok = bool(recipe) and all(ty in TYPES for ty in types)
+                    send(pack_packet(b"S", struct.pack(">B", int(ok))))
                     if ok and sender is None:
                         streaming.set()
                         sender = threading.Thread(
                             target=self._stream,
                             args=(
-                                send, recipe, fmts, streaming, sent, idx, decimate[0], dropped,
-                                closed,
+                                send, recipe, data_struct(types), streaming, sent, idx,
+                                decimate[0], dropped, closed,
                             ),
                             daemon=True,
                         )  # fmt: skip
@@ -649,7 +644,7 @@ class FakeController:
                         streaming.set()
                 elif k == b"P":
                     streaming.clear()
-                    send(_pack(b"P", struct.pack(">B", 1)))
+                    send(pack_packet(b"P", struct.pack(">B", 1)))
                 # text messages ('M') and unknown types: no reply
         finally:
             streaming.clear()
@@ -679,9 +674,7 @@ class FakeController:
         if var in _CONSTANTS:
             v = _CONSTANTS[var]
             return v if isinstance(v, tuple) else (v,)
-        ty = RTDE_TYPES[var]
-        n = {"VECTOR6D": 6, "VECTOR3D": 3, "VECTOR6INT32": 6}.get(ty, 1)
-        return (0.0,) * n if ty in ("DOUBLE", "VECTOR6D", "VECTOR3D") else (0,) * n
+        return zeros(RTDE_TYPES[var])
 
     def _position(self, now: float) -> tuple[int, int]:
         """``(lap, k)``: the next sample due at wall-clock ``now`` on the controller's
@@ -708,7 +701,7 @@ class FakeController:
         self,
         send: Any,
         recipe: list[str],
-        fmts: list[str],
+        layout: struct.Struct,
         streaming: threading.Event,
         sent: list[int],
         idx: int,
@@ -749,8 +742,7 @@ class FakeController:
             if fault in ("nan", "inf", "implausible") and i_cur is not None:
                 bad = {"nan": np.nan, "inf": np.inf, "implausible": 1e6}[fault]
                 values[i_cur] = (bad, *values[i_cur][1:])
-            payload = b"".join(struct.pack(f, *v) for v, f in zip(values, fmts, strict=True))
-            packet = _pack(b"U", struct.pack(">B", 1) + payload)
+            packet = pack_packet(b"U", encode_data(layout, 1, values))
             if fault in ("stall", "garbage"):
                 if fault == "stall":
                     ok = self._hold(self.fault_seconds, closed)

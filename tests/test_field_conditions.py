@@ -26,20 +26,17 @@ from typing import Any
 import numpy as np
 import pytest
 
+from ursafe.workflows.field_conditions import (
+    ARM_SEEDS,
+    CONDITIONS,
+    arm_truth,
+    calibrate_arm,
+    run_condition,
+    summarise,
+)
+
 ROOT = Path(__file__).resolve().parents[1]
 
-#: condition -> (simulation overrides, payload kg, declared, drift expected)
-CONDITIONS: dict[str, tuple[dict[str, Any], float, bool, str | None]] = {
-    "calibration": ({}, 0.0, True, None),
-    "friction x0.75": ({"friction_scale": (0.75,) * 6}, 0.0, True, "friction"),
-    "friction x0.9": ({"friction_scale": (0.9,) * 6}, 0.0, True, "friction"),
-    "speed x0.7": ({"speed": 0.7}, 0.0, True, None),
-    "speed x1.3": ({"speed": 1.3}, 0.0, True, None),
-    "5 kg off-axis": ({"payload_com": (0.08, 0.06, 0.05)}, 5.0, True, None),
-    "3 kg on-axis": ({"payload_com": (0.0, 0.0, 0.08)}, 3.0, True, None),
-    "1 kg undeclared": ({"payload_com": (0.0, 0.0, 0.05)}, 1.0, False, "payload"),
-    "3 kg undeclared": ({"payload_com": (0.05, 0.0, 0.05)}, 3.0, False, "payload"),
-}
 FAST = [
     "calibration",
     "friction x0.75",
@@ -50,60 +47,19 @@ FAST = [
     "3 kg on-axis",
     "1 kg undeclared",
 ]
-DURATION = 14.0
 #: the hard collision's allowed delay [s]: the issue's 10 ms is missed by one sample
 #: on some runs (12 ms measured; docs/observers.md, "Drift")
 HARD_DELAY = 0.0121
-
-
-def _arm(model_path: Path, sim: dict[str, Any]) -> dict[str, Any]:
-    from ursafe.config import load_config
-    from ursafe.detection import DetectionSettings, build_thresholds, parse_spec, parse_thresholds
-    from ursafe.estimation import load_model
-    from ursafe.experiment import SimulationSettings, simulate
-    from ursafe.trajectory import load_trajectory
-
-    cfg = load_config()
-    m = load_model(model_path)
-    dyn, gains = m.dynamics(), m.drive_gains
-    task = load_trajectory(ROOT / "trajectories" / "validation.json")
-    base = SimulationSettings.from_config({**cfg["simulation"], **sim})
-    settings = DetectionSettings.from_config(cfg)
-    cal = simulate(task.evaluate, 20.0, base.replace(seed=101))
-    doc = build_thresholds(dyn, gains, [("cal", cal)], [parse_spec("momentum")], settings)
-    th = parse_thresholds(json.loads(json.dumps(doc)))  # as a file would give it
-    return {"dyn": dyn, "gains": gains, "task": task, "base": base, "th": th, "st": settings}
-
-
-def _run(arm: dict[str, Any], name: str, seed: int) -> dict[str, Any]:
-    from ursafe.detection import detect_log
-    from ursafe.experiment import parse_collision, simulate
-
-    over, mass, declared, _ = CONDITIONS[name]
-    rng = np.random.default_rng(seed)
-    t_hard, t_soft = rng.uniform(1.5, 5.0), rng.uniform(7.0, 10.0)
-    cols = [
-        parse_collision(f"hard:t={t_hard:.3f},link=4,force=150,duration=0.03,dir=0,0,-1"),
-        parse_collision(f"soft:t={t_soft:.3f},link=3,force=80,duration=2.0,dir=0,0,1"),
-    ]
-    s = arm["base"].replace(seed=seed, **over)
-    log = simulate(arm["task"].evaluate, DURATION, s, payload_mass=mass, collisions=cols)
-    if not declared:  # a tool nobody told the controller about
-        log.payload_mass = 0.0
-        for k in ("payload_com", "payload_inertia"):
-            log.attrs.pop(k, None)
-    rep, _ = detect_log(arm["dyn"], arm["gains"], log, arm["th"], arm["st"], log_name=name)
-    return rep.to_dict()
+_arm = calibrate_arm
+_run = run_condition
 
 
 def _check(rep: dict[str, Any], name: str) -> dict[str, Any]:
     _, _, declared, expect = CONDITIONS[name]
-    ev = rep["ground_truth"]["per_detector"]["momentum"]
-    delays = [c["delay"] for c in ev["collisions"]]
-    findings = [f for d in rep["drift"] for f in d["findings"]]
-    out = {"delays": delays, "false": ev["false_positive_events"], "drift": findings}
+    out = summarise(rep)
+    delays, findings = out["delays"], out["drift"]
     if declared:
-        assert ev["false_positives"] == 0, (name, ev["false_positive_events"])
+        assert not out["false_positives"], (name, out["false_positives"])
         assert None not in delays, (name, delays)  # both an event of its own
         assert delays[0] <= HARD_DELAY, (name, delays)
     kinds = {f["kind"] for f in findings}
@@ -132,7 +88,7 @@ def test_condition_on_one_arm(shared_arm, name: str) -> None:
 def test_undeclared_payload_mass_is_estimated(shared_arm) -> None:
     rep = _run(shared_arm, "3 kg undeclared", seed=31)
     _check(rep, "3 kg undeclared")
-    est = rep["drift"][0]["payload"]["mass"]
+    est = summarise(rep)["payload_mass"]
     assert abs(est - 3.0) < 0.3, est
 
 
@@ -158,19 +114,11 @@ def test_condition_matrix_on_three_arms(tmp_path_factory) -> None:
     """Three arms whose friction, drive gains and offsets are drawn from seeds, each
     identified with the default pipeline; every condition on each."""
     from ursafe.config import load_config
-    from ursafe.experiment import SimulationSettings
     from ursafe.workflows import run_identify
 
-    d = SimulationSettings()
     results = {}
-    for arm_seed in (11, 12, 13):
-        r = np.random.default_rng(arm_seed)
-        sim = {
-            "viscous": list(np.array(d.viscous) * r.uniform(0.7, 1.3, 6)),
-            "coulomb": list(np.array(d.coulomb) * r.uniform(0.7, 1.3, 6)),
-            "drive_gains": list(np.array(d.drive_gains) * r.uniform(0.9, 1.1, 6)),
-            "offset": list(np.array(d.offset) + r.normal(0, 0.1, 6)),
-        }
+    for arm_seed in ARM_SEEDS:
+        sim = arm_truth(arm_seed)
         cfg = load_config()
         cfg["simulation"].update(sim)
         out = tmp_path_factory.mktemp(f"arm{arm_seed}")

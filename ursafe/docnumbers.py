@@ -88,7 +88,8 @@ documents. Their keys: ``fa.*`` / ``fa10.*`` (``benchmarks/false_alarm_check.py`
 and with 10 phases), ``campaign.*`` / ``iso.*`` / ``bp.*`` (``ursafe evaluate``: the default
 campaign, the isolation campaign, the band-pass scan; ``bp.band.LABEL.J``: its thresholds'
 half-widths), ``arms.*`` (:func:`measure_arms`), ``fr.*`` (:func:`measure_friction`, the real
-logs), ``tune.*`` (:func:`measure_tuning`, the real logs).
+logs), ``tune.*`` (:func:`measure_tuning`, the real logs), ``fc.*`` and the table
+``fc.table`` (:func:`ursafe.workflows.field_conditions.measure_field_conditions`).
 
 **Typed-in numbers.** :func:`unmarked` lists the measured-looking numbers of a document
 (decimals, percentages, factors, fractions) that are neither marks, in generated tables,
@@ -729,7 +730,14 @@ def _code_constants() -> dict[str, str]:
     def pct(x: float) -> str:
         return _fmt(round(100 * x, 10))
 
+    from ursafe.detection import drift, engine, envelope
+
     return {
+        "code.envelope.position_slack": _fmt(envelope.POSITION_SLACK),
+        "code.envelope.velocity_slack_pct": pct(envelope.VELOCITY_SLACK),
+        "code.envelope.rate_slack_pct": pct(envelope.RATE_SLACK),
+        "code.detection.noise_slack": _fmt(engine.NOISE_SLACK),
+        "code.drift.shrink": _fmt(drift.SHRINK),
         "code.transition.eps_min": _fmt(min(transition.EPS_GRID)),
         "code.transition.eps_max": _fmt(round(max(transition.EPS_GRID), 10)),
         "code.transition.vs_min_pct": pct(min(transition.VS_FRACTIONS)),
@@ -866,6 +874,7 @@ def _measurements() -> tuple[dict[str, str], dict[str, str]]:
         ("arms", _arms, "arm-identification.json"),
         ("fr", _friction, "friction.json"),
         ("tune", _tuning, "tuning.json"),
+        ("fc", _field_conditions, "field-conditions.json"),
     ):
         v, t = fn(prefix, MEASUREMENTS / name)
         vals.update(v)
@@ -964,6 +973,17 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
     "tuning": (
         [["-c", "from ursafe.docnumbers import measure_tuning; measure_tuning('{out}')"]],
         "tuning.json",
+        {},
+    ),
+    "field-conditions": (
+        [
+            [
+                "-c",
+                "from ursafe.workflows.field_conditions import measure_field_conditions; "
+                "measure_field_conditions('{out}')",
+            ]
+        ],
+        "field-conditions.json",
         {},
     ),
     "bandpass-scan": (
@@ -1344,6 +1364,63 @@ def _arms(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
     out[f"{prefix}.max"] = f"{max(worst_all):.2f}"
     head = ["robot (drive-gain payload)", "pc / truth per joint", "worst", "OLS worst",
             "joint-1 gain error"]  # fmt: skip
+    return out, {f"{prefix}.table": _table(head, rows)}
+
+
+def _field_conditions(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and the table of :func:`~ursafe.workflows.field_conditions.
+    measure_field_conditions`' JSON: per condition over the arms, the false events
+    (outside the collisions), the hard and soft delays [ms] and the drift found."""
+    if not path.is_file():
+        return {}, {}
+    from ursafe.workflows.field_conditions import CONDITIONS
+
+    runs = _read(path)["runs"]
+    arms = sorted({r["arm"] for r in runs})
+    out: dict[str, str] = {f"{prefix}.n_arms": str(len(arms))}
+    rows = []
+    hard_all: list[float] = []
+    soft_all: list[float] = []
+    for name, (_, mass, declared, expect) in CONDITIONS.items():
+        rs = [r for r in runs if r["condition"] == name]
+        if not rs:
+            continue
+        hard = [r["delays"][0] for r in rs if r["delays"][0] is not None]
+        soft = [r["delays"][1] for r in rs if r["delays"][1] is not None]
+        missed = sum(d is None for r in rs for d in r["delays"])
+        false = sum(len(r["false_positives"]) for r in rs)
+        kinds = [{f["kind"] for f in r["drift"]} for r in rs]
+        first = [
+            min(f["t"] for f in r["drift"] if f["kind"] == expect)
+            for r in rs
+            if expect and any(f["kind"] == expect for f in r["drift"])
+        ]
+        if expect:
+            found = f"{expect}: {len(first)}/{len(rs)}, by {max(first):.1f} s" if first else "none"
+        else:
+            found = "none" if not any(kinds) else f"{sum(bool(k) for k in kinds)}/{len(rs)}"
+        if declared:
+            hard_all += hard
+            soft_all += soft
+        key = name.replace(" ", "_")
+        if name == "calibration":
+            out[f"{prefix}.calib.hard_ms_max"] = f"{1e3 * max(hard):.0f}"
+            out[f"{prefix}.calib.soft_ms_min"] = f"{1e3 * min(soft):.0f}"
+            out[f"{prefix}.calib.soft_ms_max"] = f"{1e3 * max(soft):.0f}"
+        masses = [abs(r["payload_mass"] - mass) for r in rs if r["payload_mass"] is not None]
+        if not declared and masses:
+            out[f"{prefix}.{key}.mass_err_max"] = f"{max(masses):.2f}"
+        rows.append([
+            name, "yes" if declared else "no", str(false), str(missed),
+            f"{1e3 * min(hard):.0f}–{1e3 * max(hard):.0f}" if hard else "–",
+            f"{1e3 * min(soft):.0f}–{1e3 * max(soft):.0f}" if soft else "–", found,
+        ])  # fmt: skip
+    out[f"{prefix}.hard_ms_min"] = f"{1e3 * min(hard_all):.0f}"
+    out[f"{prefix}.hard_ms_max"] = f"{1e3 * max(hard_all):.0f}"
+    out[f"{prefix}.soft_ms_min"] = f"{1e3 * min(soft_all):.0f}"
+    out[f"{prefix}.soft_ms_max"] = f"{1e3 * max(soft_all):.0f}"
+    head = ["condition", "payload declared", "false events", "missed", "hard delay (ms)",
+            "soft delay (ms)", "drift reported"]  # fmt: skip
     return out, {f"{prefix}.table": _table(head, rows)}
 
 

@@ -492,6 +492,57 @@ def _plot(
     )
 
 
+def _force_text(e: dict[str, Any]) -> str:
+    """The contact force of an event, or why there is none and what changes it."""
+    f = e.get("force")
+    if not f:
+        return "no force (the model's kinematics do not match the log)"
+    if f.get("peak") is None:
+        return "no force (no sample of the event to solve)"
+    if not f.get("valid"):
+        why = f.get("note") or "the isolated link cannot carry the contact point"
+        return f"no force: {why} ([isolation] contact_link, contact_point)"
+    return f"|F| {f['peak']:.0f} N (cond {f['cond_at_peak']:.1f})"
+
+
+def collision_line(e: dict[str, Any], report: dict[str, Any]) -> str:
+    """One line per detected collision (a combined event): when, which detectors saw
+    it, joints, contact link, the force or why there is none, and a flag when it
+    starts at the end of the warm-up or covers the whole log (a changed condition
+    rather than a contact, more likely)."""
+    iso = e.get("isolation") or {}
+    dets = sorted({ev["observer"] for ev in report["events"]
+                   if ev["t_start"] <= e["t_end"] and ev["t_end"] >= e["t_start"]})  # fmt: skip
+    link = iso.get("link")
+    alt = iso.get("alternatives") or []
+    where = f"link {link if link is not None else '?'}" + (
+        f" (or {'/'.join(map(str, alt))})" if alt else ""
+    )
+    line = (
+        f"COLLISION at {e['t_start']:.3f} s ({', '.join(dets) or e['observer']}): joints "
+        f"{','.join(map(str, e['joints']))}, contact on {where}, {_force_text(e)}"
+    )
+    for note in iso.get("ambiguity", []):
+        line += f"; {note}"
+    cov = report.get("coverage") or {}
+    t_eval = cov.get("t_evaluated_from")
+    span = report["t_last"] - (t_eval if t_eval is not None else report["t_first"])
+    if t_eval is not None and e["t_start"] - t_eval <= WARMUP_EDGE:
+        line += (
+            "; FLAG: starts at the end of the warm-up (a condition there from the start: "
+            "payload, friction, model?)"
+        )
+    if span > 0 and (e["t_end"] - e["t_start"]) >= WHOLE_LOG * span:
+        line += "; FLAG: covers the whole log (a changed condition rather than a contact?)"
+    return line
+
+
+#: An event starting within this time of the warm-up's end is flagged [s].
+WARMUP_EDGE = 0.05
+#: An event covering this share of the evaluated log is flagged.
+WHOLE_LOG = 0.9
+
+
 def _summary(report: dict[str, Any]) -> list[str]:
     lines = [
         f"{report['log']}: {report['n_samples']} samples, "
@@ -525,13 +576,7 @@ def _summary(report: dict[str, Any]) -> list[str]:
             f"peak {e['peak']:.1f} N m (joint {e['peak_joint']})"
         )
     for e in report["combined"]:
-        iso, f = e.get("isolation") or {}, e.get("force") or {}
-        line = f"    at {e['t_start']:.3f} s: contact on {event_note(e)}"
-        if f.get("peak") is not None and f.get("valid"):
-            line += f" (cond {f['cond_at_peak']:.1f})"
-        for note in iso.get("ambiguity", []):
-            line += f"; {note}"
-        lines.append(line)
+        lines.append("  " + collision_line(e, report))
     fd = report["first_detection"]
     lines.append(f"  first detection: {'none' if fd is None else f'{fd:.3f} s'}")
     p = report.get("payload") or {}

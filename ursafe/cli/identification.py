@@ -14,13 +14,6 @@ from ursafe.cli.options import FILE, config_option, output_option
 CONFIG = config_option()
 
 
-def _signals(path: Path, cfg: dict, payload_mass: float = 0.0):
-    """Processed signals of a log (CSV, RTDE CSV or HDF5; a raw log is processed here)."""
-    from ursafe.processing.load import load_signals
-
-    return load_signals(path, cfg.get("processing"), progress, payload_mass)
-
-
 def _cfg(config):
     return load_cli_config(config)
 

@@ -318,11 +318,6 @@ class FalseAlarmFit:
         }
 
 
-def expected_rate(params: np.ndarray, levels: np.ndarray, block_s: float) -> np.ndarray:
-    """Alarms per hour at channel ``levels`` (2n,): :math:`3600/T_b \\sum_c (1 - F_c)`."""
-    return gev_sf(levels, params).sum(axis=-1) * 3600.0 / block_s
-
-
 def _levels(params: np.ndarray, p_c: float) -> np.ndarray:
     """Per channel, the level whose exceedance probability summed over the phases
     (params ``(P, 2n, 3)``) is ``p_c``."""

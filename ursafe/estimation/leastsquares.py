@@ -41,12 +41,6 @@ class LSResult:
     method: str
     joint_sigma: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
-    @property
-    def relative_std(self) -> np.ndarray:
-        """100 sigma / |value| in %, the usual identification quality measure."""
-        with np.errstate(divide="ignore"):
-            return 100.0 * self.std / np.abs(self.values)
-
 
 def check_excitation(W: np.ndarray, names: list[str] | None = None, where: str = "data") -> float:
     """Condition number of W; raises :class:`ExcitationError` when it cannot identify.

@@ -458,7 +458,3 @@ def friction_block(choice: TransitionChoice, pi: np.ndarray, n: int) -> Friction
         joints.append(jf)
     trans = "hold" if all(c.kind == "hold" for c in choice.joints) else "smooth"
     return FrictionModel(joints, "stribeck", trans, {"identified": "transition search"})
-
-
-def isfinite_choice(choice: TransitionChoice) -> bool:
-    return all(math.isfinite(c.width) for c in choice.joints)

@@ -174,6 +174,20 @@ def test_rtde_header(tmp_path: Path, delim: str) -> None:
     assert read_log(tmp_path / "rtde.h5").extras["rtde/actual_TCP_pose"].shape == (8, 6)
 
 
+def test_rtde_joint_temperatures_imported_as_the_log_formats_extra(tmp_path: Path) -> None:
+    """RTDE's joint_temperatures_0..5 become the joint_temperature extra (N, 6) [deg C]
+    that record and monitor write, to be read beside a drift finding."""
+    lines = rtde_lines(",", extra=False)
+    lines[0] += "," + ",".join(f"joint_temperatures_{j}" for j in range(6))
+    for i in range(1, len(lines)):
+        lines[i] += "," + ",".join(str(30.0 + j + 0.1 * i) for j in range(6))
+    log, _ = import_csv(write_lines(tmp_path / "temp.csv", lines))
+    assert log.extras["joint_temperature"].shape == (8, 6)
+    np.testing.assert_allclose(log.extras["joint_temperature"][0], 30.1 + np.arange(6))
+    write_log(tmp_path / "temp.h5", log)
+    assert read_log(tmp_path / "temp.h5").extras["joint_temperature"].shape == (8, 6)
+
+
 def test_rtde_minimal_and_column_order(tmp_path: Path) -> None:
     names = [f"actual_current_{j}" for j in range(6)] + ["timestamp"]
     names += [f"actual_qd_{j}" for j in range(6)] + [f"actual_q_{j}" for j in range(6)]

@@ -416,6 +416,9 @@ def import_csv(
         extras["extra"] = need("extra")
     for name, cols in extras_names.items():
         arr = data[:, cols]
+        if name == "joint_temperatures" and len(cols) == 6:  # the log format's extra
+            extras["joint_temperature"] = arr
+            continue
         extras[f"rtde/{name}"] = arr[:, 0] if len(cols) == 1 else arr
     dt = np.diff(t)
     reasons = dict(sorted(rows.reasons.items(), key=lambda kv: -kv[1]))

@@ -180,6 +180,33 @@ _live_options = options(
     "URSAFE_OBSERVER, URSAFE_PEAK in its environment, in the background.",
 )
 @click.option(
+    "--on-collision-register",
+    "register",
+    type=click.IntRange(min=0, max=127),
+    default=None,
+    metavar="N",
+    help="At a collision write the RTDE input register N (set up as an input recipe at "
+    "connection; --client socket only): bit (default) sets boolean register N "
+    "(read_input_boolean_register(N) in URScript; 64..127 are RTDE clients' own), int "
+    "writes integer register N (0..47) with the code of the collision's first joint "
+    "(1..6). Reset when the last event closed plus --register-hold.",
+)
+@click.option(
+    "--register-kind",
+    type=click.Choice(["bit", "int"]),
+    default="bit",
+    show_default=True,
+    help="The register of --on-collision-register: boolean (bit) or integer (int).",
+)
+@click.option(
+    "--register-hold",
+    type=click.FloatRange(min=0.0),
+    default=1.0,
+    show_default=True,
+    metavar="S",
+    help="Seconds (controller clock) the register stays set after the last event closed.",
+)
+@click.option(
     "--protective-stop",
     is_flag=True,
     help="Trigger a protective stop through ur_rtde's RTDEControlInterface at a "
@@ -202,6 +229,9 @@ def monitor_cmd(
     observers: tuple[str, ...],
     record_path: Path | None,
     on_collision: str | None,
+    register: int | None,
+    register_kind: str,
+    register_hold: float,
     protective_stop: bool,
     no_robot_check: bool,
     client: str | None,
@@ -240,6 +270,7 @@ def monitor_cmd(
     _check_output(record_path)
     config = load_cli_config(config_path)
     lcfg = config.get("live", {})
+    reaction = _register_reaction(register, register_kind, register_hold, client, lcfg, as_json)
     ds = DetectionSettings.from_config(config)
     given = payload_from_options(payload_mass, payload_com, payload_inertia)
     if given is not None:
@@ -306,12 +337,19 @@ def monitor_cmd(
                 f"contact on {event_note(ev.to_dict())}"
             )
 
-    src = _source(client, host, frequency, lcfg)
+    src = _source(client, host, frequency, lcfg, inputs=reaction.variables if reaction else None)
+    if reaction is not None:
+        reaction.write = src.write_inputs
+        progress(
+            f"collision register: {reaction.name} ({reaction.rtde_type}), set at a collision, "
+            f"reset {register_hold:g} s after the last event closed"
+        )
     _stop_on_sigterm()
     res = run_live(
         src,
         period=1.0 / src.frequency,
         detector=det,
+        reaction=reaction,
         record=_recorder_factory(robot, host) if record_path else None,
         record_path=record_path,
         duration=duration,
@@ -363,13 +401,58 @@ def _client(client: str | None, lcfg: dict[str, Any]) -> str:
     return client
 
 
-def _source(client: str, host: str, frequency: float | None, lcfg: dict[str, Any]) -> Any:
-    """The RTDE source at ``--frequency``, else ``[live] frequency`` (500 Hz)."""
+def _register_reaction(
+    register: int | None,
+    kind: str,
+    hold: float,
+    client: str | None,
+    lcfg: dict[str, Any],
+    as_json: bool,
+) -> Any:
+    """``--on-collision-register``'s reaction (None without it); with the ur_rtde client
+    a usage error (exit 2) before anything connects: the register is written through
+    ursafe's socket client's input recipe."""
+    if register is None:
+        return None
+    chosen = client or str(lcfg.get("client", "socket"))
+    if chosen != "socket":
+        raise click.UsageError(
+            f"--on-collision-register needs the socket client (--client socket, the "
+            f"default); --client {chosen} cannot write it"
+        )
+    from ursafe.live.register import RegisterReaction
+
+    try:
+        reaction = RegisterReaction(register, kind, hold)
+    except InputError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--on-collision-register'") from None
+
+    def said(rec: dict[str, Any]) -> None:
+        if as_json:
+            click.echo(json.dumps(rec))
+            return
+        t = "connection" if rec["t"] is None else f"t = {rec['t']:.3f} s"
+        failed = "" if rec["ok"] else " (NOT written: no connection)"
+        click.echo(f"REGISTER {rec['register']} = {rec['value']} at {t} ({rec['why']}){failed}")
+
+    reaction.on_write = said
+    return reaction
+
+
+def _source(
+    client: str,
+    host: str,
+    frequency: float | None,
+    lcfg: dict[str, Any],
+    inputs: list[str] | None = None,
+) -> Any:
+    """The RTDE source at ``--frequency``, else ``[live] frequency`` (500 Hz); ``inputs``:
+    the input recipe's variables (socket client only)."""
     frequency = frequency or float(lcfg.get("frequency", 500.0))
     if client == "socket":
         from ursafe.live.rtde_socket import SocketRTDESource
 
-        return SocketRTDESource(host, frequency)
+        return SocketRTDESource(host, frequency, inputs=inputs)
     from ursafe.live.rtde import RTDESource
 
     return RTDESource(host, frequency)

@@ -303,6 +303,7 @@ def run_live(
     on_event: Callable[[Event], None] | None = None,
     on_status: Callable[[str], None] | None = None,
     on_fault: Callable[[Span], None] | None = None,
+    reaction: Any = None,
     clock: Callable[[], float] = time.perf_counter,
 ) -> LiveResult:
     """Receive, check, detect and record until a stop condition (module docstring).
@@ -329,6 +330,11 @@ def run_live(
     poll_sleep : pause between polls [s].
     on_onset(onset, latency_s), on_event(event), on_status(message),
     on_fault(span) : callbacks; ``on_fault`` at once, when a span not evaluated begins.
+    reaction : an object told ``connected()`` after each (re)connection, ``onset(o)``
+        for each collision declared (before ``on_onset``), ``closed(event)`` for each
+        event closed, ``sample(t)`` after each new sample's decision and ``end()``
+        before the source is closed at the end
+        (:class:`~ursafe.live.register.RegisterReaction`).
 
     Returns
     -------
@@ -375,6 +381,8 @@ def run_live(
 
     def emit(events: list[Event]) -> None:
         for ev in events:
+            if reaction is not None:
+                reaction.closed(ev)
             res.events.append(ev)
             if on_event:
                 on_event(ev)
@@ -425,6 +433,8 @@ def run_live(
             bound_handshake(deadline)
             try:
                 blocking(source.connect)
+                if reaction is not None:
+                    reaction.connected()
                 return True
             except ConnectionError as exc:
                 if first:
@@ -603,6 +613,8 @@ def run_live(
                 latency = clock() - seen
                 lat.append(latency)
                 for o in d.onsets:
+                    if reaction is not None:  # first: the robot's program is told at once
+                        reaction.onset(o)
                     res.onsets.append(o)
                     if on_onset:
                         on_onset(o, latency)
@@ -613,6 +625,8 @@ def run_live(
                     reinit("non-finite estimate")
                 elif ts >= st["seg_t0"] + warmup:
                     res.evaluated += 1
+                if reaction is not None:
+                    reaction.sample(ts)
             if record is not None and record_path is not None:
                 if rec is None or ts <= rec_last_t:
                     if rec is not None:
@@ -642,6 +656,11 @@ def run_live(
         finally:
             if rec is not None:
                 rec.close()
+            if reaction is not None:
+                try:  # the register reset before the connection is closed
+                    reaction.end()
+                except Exception:  # noqa: BLE001 - a failed write must not mask the result
+                    pass
             try:
                 source.close()
             except Exception:  # noqa: BLE001 - closing a dead client must not mask the result

@@ -4,10 +4,11 @@ ur_rtde's getters return the *latest* sample its background thread received: whe
 the monitor's process is descheduled for longer than a period (2 ms at 500 Hz), or
 the controller's packets arrive bunched, a poller misses samples. This client reads
 the RTDE stream itself (UR's "Real-Time Data Exchange (RTDE) Guide", protocol
-version 2: ``V`` version, ``v`` controller version, ``O`` output setup, ``S`` start,
-then ``U`` data packages) and hands out every package in order: TCP buffers what
-arrives while the process is not running, so a late monitor catches up instead of
-dropping (latency grows, nothing is lost). Same interface as
+version 2: ``V`` version, ``v`` controller version, ``O`` output setup, optionally
+``I`` input setup, ``S`` start, then ``U`` data packages; with ``inputs`` it writes
+input data packages too, :meth:`SocketRTDESource.write_inputs`) and hands out every
+package in order: TCP buffers what arrives while the process is not running, so a late
+monitor catches up instead of dropping (latency grows, nothing is lost). Same interface as
 :class:`~ursafe.live.rtde.RTDESource`; ``ursafe monitor --client socket``.
 
 **Bounded by design.** No read blocks for long: every wait is a ``select`` with a
@@ -42,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from ursafe.errors import InputError
 from ursafe.live.rtde import OPTIONAL_VARIABLES, RTDE_VARIABLES
 from ursafe.live.rtde_codec import (
     PROTOCOL_VERSION,
@@ -49,6 +51,7 @@ from ursafe.live.rtde_codec import (
     Recipe,
     RTDEProtocolError,
     decode_data,
+    encode_data,
     pack_packet,
     parse_setup,
     setup_types,
@@ -86,6 +89,7 @@ class SocketRTDESource:
         poll_timeout: float = 0.005,
         reply_timeout: float = 2.0,
         optional: bool = True,
+        inputs: list[str] | None = None,
     ) -> None:
         self.host = host
         self.port = port
@@ -105,6 +109,10 @@ class SocketRTDESource:
         self.available: list[str] = []
         #: why the last connection was dropped (a protocol error), "" if none
         self.error = ""
+        #: input variables written by :meth:`write_inputs` (an ``I`` recipe set up at
+        #: each connection, before the start)
+        self.inputs = list(inputs or [])
+        self._input_recipe: Recipe | None = None
 
     # ---------------------------------------------------------------- protocol
     def _send(self, kind: bytes, payload: bytes = b"") -> None:
@@ -174,6 +182,40 @@ class SocketRTDESource:
         self._send(b"O", struct.pack(">d", self.frequency) + ",".join(names).encode())
         return parse_setup(self._reply(b"O"), names)
 
+    def _setup_inputs(self) -> Recipe:
+        """The input recipe (``I``: the names, comma-separated; the reply: uint8 recipe
+        id + the types). A variable answered ``NOT_FOUND`` (no such input) or
+        ``IN_USE`` (another RTDE client or the fieldbus writes it) is refused for good:
+        :class:`~ursafe.errors.InputError`, not a connection error to retry."""
+        body = self._reply_to(b"I", ",".join(self.inputs).encode())
+        types = setup_types(body, len(self.inputs))
+        bad = [f"{n}: {t}" for n, t in zip(self.inputs, types, strict=True) if t not in TYPES]
+        if bad or body[0] == 0:
+            why = "; ".join(bad) or "recipe id 0"
+            hint = ""
+            if "IN_USE" in why:
+                hint = " (IN_USE: another RTDE client or the fieldbus writes it)"
+            raise InputError(f"RTDE {self.host}: the controller refused the input {why}{hint}")
+        return parse_setup(body, self.inputs)
+
+    def _reply_to(self, kind: bytes, payload: bytes) -> bytes:
+        self._send(kind, payload)
+        return self._reply(kind)
+
+    def write_inputs(self, values: list[tuple[Any, ...]]) -> bool:
+        """Send the input data package (``U`` + the input recipe's id + ``values``, a
+        tuple per variable of :attr:`inputs`); False when it could not be sent (no
+        connection, no input recipe, the socket failed: the connection is then down)."""
+        r = self._input_recipe
+        if r is None or self._sock is None or not self._alive:
+            return False
+        try:
+            self._sock.sendall(pack_packet(b"U", encode_data(r.struct, r.recipe_id, values)))
+        except OSError:
+            self._alive = False
+            return False
+        return True
+
     def connect(self) -> None:
         self.close()
         self.error = ""
@@ -199,6 +241,7 @@ class SocketRTDESource:
                 self.available = opt
             else:
                 self._recipe = self._setup(names)
+            self._input_recipe = self._setup_inputs() if self.inputs else None
             self._send(b"S")
             s = self._reply(b"S")
             if not s or not s[0]:
@@ -206,6 +249,9 @@ class SocketRTDESource:
         except RTDEProtocolError as exc:
             self.close()
             raise self._fail(exc) from None
+        except InputError:
+            self.close()
+            raise
         except OSError as exc:
             self.close()
             if isinstance(exc, ConnectionError) and str(exc).startswith("RTDE"):
@@ -288,6 +334,7 @@ class SocketRTDESource:
                 pass
         self._sock = None
         self._alive = False
+        self._input_recipe = None
         self._pending = None
         self._buf = b""
         self._last_ts = float("nan")

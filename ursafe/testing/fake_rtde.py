@@ -15,10 +15,29 @@ type         client request                                      reply
 ``v`` (118)  get controller version                              4 x uint32 (major, minor,
                                                                  bugfix, build)
 ``O`` (79)   output setup: double frequency, names comma-sep.    uint8 recipe id + types
+``I`` (73)   input setup: names comma-separated                  uint8 recipe id + types
 ``S`` (83)   start                                               uint8 accepted
 ``P`` (80)   pause                                               uint8 accepted
 ``M`` (77)   text message                                        (none)
+``U`` (85)   input data package: uint8 recipe id + the values    (none)
 ===========  ==================================================  ==========================
+
+**Inputs.** An input recipe (``I``) may name the general-purpose input registers
+UR's guide documents for RTDE clients: ``input_bit_register_X`` (BOOL, X = 64..127),
+``input_bit_registers0_to_31`` and ``input_bit_registers32_to_63`` (UINT32),
+``input_int_register_X`` (INT32, X = 0..47) and ``input_double_register_X`` (DOUBLE,
+X = 0..47). Another name is answered ``NOT_FOUND``; a register another connection's
+recipe holds, or one of ``inputs_in_use`` (what a fieldbus would hold), ``IN_USE``;
+either way the reply's recipe id is 0 and nothing is set up. A recipe accepted gets
+id 2, 3, ... (the output recipe is 1) and its registers stay held until the
+connection closes. Each input data package received is recorded in
+:attr:`FakeController.received_inputs` as ``(sample_k, timestamp, name, value)`` per
+variable: ``sample_k`` is the log index of the last data package the fake had sent
+when the input arrived (-1 before the first) and ``timestamp`` the controller time
+stamp it carried, so the input takes effect on the controller from the cycle after
+``sample_k``; :attr:`FakeController.inputs` holds each register's current value (what
+``read_input_boolean_register`` would read). A package of an unknown recipe id or of
+the wrong length is counted (:attr:`FakeStats.bad_inputs`) and ignored.
 
 Once started, data packages ``U`` + uint8 recipe id + the recipe's values are sent
 at the log's timing: sample ``k`` leaves ``t_k - t_0`` seconds (divided by ``speed``)
@@ -102,6 +121,7 @@ __all__ = [
     "RTDE_TYPES",
     "FakeController",
     "FakeStats",
+    "input_type",
     "robot_model_name",
 ]
 
@@ -211,6 +231,8 @@ class FakeStats:
     #: the client receives them bunched, and a latest-sample poller may miss some)
     late_sends: int = 0
     per_connection: list[int] = field(default_factory=list)
+    #: input data packages ignored (unknown recipe id, wrong length)
+    bad_inputs: int = 0
     started: threading.Event = field(default_factory=threading.Event)
     finished: threading.Event = field(default_factory=threading.Event)
 
@@ -310,6 +332,8 @@ class FakeController:
     payload_changes : sequence of (t, mass, (x, y, z))
         From log time ``t`` on, the controller reports this payload (a new tool set on
         the pendant; its inertia as not configured).
+    inputs_in_use : sequence of str
+        Input registers answered ``IN_USE`` (held by a fieldbus, say).
     fault_seconds : float, optional
         ``stall`` / ``garbage``: how long (None: for good); ``clock-jump``: how far back
         [s] (None: to the log's first time stamp).
@@ -333,6 +357,7 @@ class FakeController:
         fault_seconds: float | None = None,
         seed: int = 0,
         payload_changes: Any = (),
+        inputs_in_use: Any = (),
     ) -> None:
         if fault is not None and fault not in FAULTS:
             raise InputError(
@@ -398,8 +423,17 @@ class FakeController:
         self.period = float(np.median(np.diff(self.t)))
         self._wall0: float | None = None
         self._clock_lock = threading.Lock()
-        #: index of the last sample sent (-1: none yet)
+        #: index of the last sample sent (-1: none yet) and the time stamp it carried
         self.last_sent = -1
+        self.last_sent_ts = float("nan")
+        #: every input received: (sample_k, timestamp, name, value) (module docstring)
+        self.received_inputs: list[tuple[int, float, str, Any]] = []
+        #: the input registers' current values, by name
+        self.inputs: dict[str, Any] = {}
+        self._inputs_in_use = set(inputs_in_use)
+        self._input_owner: dict[str, int] = {}  # register -> connection index
+        self._input_lock = threading.Lock()
+        self._next_input_id = 2
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> FakeController:
@@ -453,10 +487,6 @@ class FakeController:
     def stopped(self) -> bool:
         """The fake stopped serving (:meth:`close`, or ``stop_after`` reached)."""
         return self._stop.is_set()
-
-    def wait_finished(self, timeout: float) -> bool:
-        """Block until the replay reached its end (or ``stop_after``)."""
-        return self.stats.finished.wait(timeout)
 
     # ------------------------------------------------------------------ servers
     def _accept(self, s: socket.socket, handler: Any) -> None:
@@ -585,6 +615,7 @@ class FakeController:
             return
         lock = threading.Lock()
         dropped = threading.Event()
+        in_recipes: dict[int, tuple[list[str], struct.Struct]] = {}
 
         def send(data: bytes) -> bool:
             with lock:
@@ -645,14 +676,58 @@ class FakeController:
                 elif k == b"P":
                     streaming.clear()
                     send(pack_packet(b"P", struct.pack(">B", 1)))
+                elif k == b"I":
+                    names = [n for n in body.decode("ascii", "replace").split(",") if n]
+                    rid, itypes = self._input_setup(names, idx)
+                    if rid:
+                        in_recipes[rid] = (names, data_struct(itypes))
+                    send(pack_packet(b"I", struct.pack(">B", rid) + ",".join(itypes).encode()))
+                elif k == b"U":
+                    self._input_data(body, in_recipes)
                 # text messages ('M') and unknown types: no reply
         finally:
             streaming.clear()
             closed.set()
+            with self._input_lock:  # this connection's registers are free again
+                for n in [n for n, o in self._input_owner.items() if o == idx]:
+                    del self._input_owner[n]
             try:
                 conn.close()
             except OSError:
                 pass
+
+    def _input_setup(self, names: list[str], conn: int) -> tuple[int, list[str]]:
+        """``(recipe id, types)`` of an input recipe (id 0: refused, nothing held)."""
+        with self._input_lock:
+            types = []
+            for n in names:
+                t = input_type(n)
+                if t != "NOT_FOUND" and (
+                    n in self._inputs_in_use or self._input_owner.get(n, conn) != conn
+                ):
+                    t = "IN_USE"
+                types.append(t)
+            if not names or any(t not in TYPES for t in types):
+                return 0, types
+            for n in names:
+                self._input_owner[n] = conn
+                self.inputs.setdefault(n, zeros(input_type(n))[0])
+            rid = self._next_input_id
+            self._next_input_id = min(255, rid + 1)
+            return rid, types
+
+    def _input_data(self, body: bytes, recipes: dict[int, tuple[list[str], struct.Struct]]) -> None:
+        """Record an input data package (module docstring), with the sample it came at."""
+        rec = recipes.get(body[0]) if body else None
+        if rec is None or len(body) != rec[1].size:
+            self.stats.bad_inputs += 1
+            return
+        k, ts = self.last_sent, self.last_sent_ts
+        vals = rec[1].unpack(body)[1:]
+        with self._input_lock:
+            for n, v in zip(rec[0], vals, strict=True):
+                self.inputs[n] = v
+                self.received_inputs.append((k, ts, n, v))
 
     def _type(self, name: str) -> str:
         """The RTDE type of an output variable, ``NOT_FOUND`` when the fake has none."""
@@ -773,18 +848,36 @@ class FakeController:
                 send(struct.pack(">HB", 2, ord("U")))  # size 2 < 3: no valid packet
             if time.perf_counter() - due > self.period / self.speed:
                 self.stats.late_sends += 1
+            # said before the send: an input the client sends on this sample is recorded
+            # with it, never with the one before
+            self.last_sent, self.last_sent_ts = k, ts - self._ts_offset
             if not send(packet):
                 break
             sent[0] += 1
             self.stats.samples_sent += 1
             self.stats.per_connection[idx] += 1
-            self.last_sent = k
             k += step
             if self.stop_after is not None and self.stats.samples_sent >= self.stop_after:
                 dropped.set()  # the controller goes away: it stops serving
                 self._stop.set()
                 self.stats.finished.set()
                 break
+
+
+def input_type(name: str) -> str:
+    """The RTDE type of an input register the fake accepts (module docstring), else
+    ``NOT_FOUND``."""
+    if name in ("input_bit_registers0_to_31", "input_bit_registers32_to_63"):
+        return "UINT32"
+    for prefix, lo, hi, t in (
+        ("input_bit_register_", 64, 127, "BOOL"),
+        ("input_int_register_", 0, 47, "INT32"),
+        ("input_double_register_", 0, 47, "DOUBLE"),
+    ):
+        rest = name[len(prefix) :] if name.startswith(prefix) else ""
+        if rest.isdigit() and str(int(rest)) == rest and lo <= int(rest) <= hi:
+            return t
+    return "NOT_FOUND"
 
 
 def wait_listening(host: str, timeout: float = 20.0, port: int = DASHBOARD_PORT) -> None:

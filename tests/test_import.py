@@ -188,6 +188,27 @@ def test_rtde_joint_temperatures_imported_as_the_log_formats_extra(tmp_path: Pat
     assert read_log(tmp_path / "temp.h5").extras["joint_temperature"].shape == (8, 6)
 
 
+def test_rtde_payload_columns_declare_the_payload(tmp_path: Path) -> None:
+    """RTDE's payload, payload_cog_0..2 columns declare the log's payload (as the
+    controller was set); a change within the file is a note; --payload-mass wins."""
+    import json as _json
+
+    from ursafe.model.payload import log_payload
+
+    lines = rtde_lines(",", extra=False)
+    lines[0] += ",payload," + ",".join(f"payload_cog_{j}" for j in range(3))
+    for i in range(1, len(lines)):
+        mass = 2.5 if i < 6 else 3.0
+        lines[i] += f",{mass},0.01,0.02,0.05"
+    log, rep = import_csv(write_lines(tmp_path / "pay.csv", lines))
+    assert log.payload_mass == 2.5
+    assert _json.loads(log.attrs["payload_com"]) == [0.01, 0.02, 0.05]
+    assert log_payload(log).mass == 2.5
+    assert any("changes within the file" in n for n in rep.notes)
+    log2, _ = import_csv(write_lines(tmp_path / "pay2.csv", lines), payload_mass=1.0)
+    assert log2.payload_mass == 1.0 and "payload_com" not in log2.attrs
+
+
 def test_rtde_minimal_and_column_order(tmp_path: Path) -> None:
     names = [f"actual_current_{j}" for j in range(6)] + ["timestamp"]
     names += [f"actual_qd_{j}" for j in range(6)] + [f"actual_q_{j}" for j in range(6)]

@@ -124,6 +124,7 @@ class ImportReport:
     t_end: float
     median_dt: float
     max_dt: float
+    notes: list[str] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """The report as a JSON-able dict."""
@@ -143,6 +144,7 @@ class ImportReport:
             f"  time: {self.t_start:.6g} .. {self.t_end:.6g} s (controller time), "
             f"median dt {self.median_dt:.4g} s, max dt {self.max_dt:.4g} s"
         )
+        out += [f"  note: {n}" for n in self.notes]
         return out
 
 
@@ -436,6 +438,7 @@ def import_csv(
         median_dt=float(np.median(dt)) if len(dt) else 0.0,
         max_dt=float(dt.max()) if len(dt) else 0.0,
     )
+    declared, payload_attr = _csv_payload(p, extras, float(payload_mass), report.notes)
     log = Log(
         t=t,
         q=need("q"),
@@ -445,15 +448,45 @@ def import_csv(
         torque_target=grp("torque_target"),
         extras=extras,
         robot=robot,
-        payload_mass=float(payload_mass),
+        payload_mass=declared,
         source=f"imported from {p.name} ({fmt})",
         attrs={
             "import_report": json.dumps(
                 {k: v for k, v in report.to_dict().items() if k not in ("examples",)}
-            )
+            ),
+            **payload_attr,
         },
     )
     return log, report
+
+
+def _csv_payload(
+    p: Path, extras: dict[str, np.ndarray], given: float, notes: list[str]
+) -> tuple[float, dict[str, str]]:
+    """The payload an RTDE CSV declares (``payload``, ``payload_cog_0..2``,
+    ``payload_inertia_0..5`` columns: the first row's, as the log declares one
+    payload; a change within the file is warned about) unless ``--payload-mass`` gave
+    one; returns the mass and the ``payload_com`` / ``payload_inertia`` attributes."""
+    from ursafe.model.payload import payload_attrs, sample_payload
+
+    mass = extras.get("rtde/payload")
+    if given > 0 or mass is None or mass.ndim != 1:
+        return given, {}
+    cog, inertia = extras.get("rtde/payload_cog"), extras.get("rtde/payload_inertia")
+    sample = {
+        "payload_mass": float(mass[0]),
+        "payload_com": None if cog is None else cog[0],
+        "payload_inertia": None if inertia is None else inertia[0],
+    }
+    pl = sample_payload(sample, "csv")
+    if pl is None:
+        notes.append("its payload columns are implausible: no payload declared")
+        return given, {}
+    if np.ptp(mass) > 1e-6 or (cog is not None and float(np.ptp(cog, axis=0).max()) > 1e-6):
+        notes.append(
+            f"the payload changes within the file; the log declares its first ({pl.describe()})"
+        )
+    return pl.mass, payload_attrs(pl)
 
 
 def _rtde_groups(p: Path, names: list[str]) -> tuple[dict[str, list[int]], dict[str, list[int]]]:

@@ -143,3 +143,78 @@ def measure_field_conditions(out: str | Path) -> Path:
     target = out / "field-conditions.json"
     write_json(target, {"schema": "ursafe-field-conditions/1", "runs": runs})
     return target
+
+
+#: conditions of :func:`false_alarm_under_conditions` (names of :data:`CONDITIONS`, and
+#: a milder warm-up than the matrix's)
+FALSE_ALARM_CONDITIONS = {
+    "calibration": ({}, 0.0),
+    "friction x0.85": ({"friction_scale": (0.85,) * 6}, 0.0),
+    "5 kg off-axis": ({"payload_com": (0.08, 0.06, 0.05)}, 5.0),
+}
+
+
+def false_alarm_under_conditions(
+    model_path: str | Path,
+    out: str | Path,
+    rate: str = "1/10min",
+    calib_periods: int = 30,
+    unseen_periods: int = 180,
+    run_periods: int = 10,
+    seed: int = 5,
+) -> Path:
+    """The stated false-alarm rate against the measured one on unseen collision-free
+    runs under production conditions: ``thresholds --false-alarm-rate RATE`` (blocks =
+    the task period) on one unloaded, cold run of ``calib_periods`` periods, then
+    ``detect`` (payload, drift and noise factor as always) on ``unseen_periods`` periods
+    per condition of :data:`FALSE_ALARM_CONDITIONS`, in runs of ``run_periods``.
+    Writes ``OUT/false-alarm-conditions.json`` (events, hours, measured and stated rate
+    per condition)."""
+    from ursafe.config import load_config
+    from ursafe.detection import (
+        DetectionSettings,
+        build_thresholds,
+        detect_log,
+        parse_spec,
+        parse_thresholds,
+    )
+    from ursafe.detection.false_alarm import parse_rate
+    from ursafe.estimation import load_model
+    from ursafe.experiment import SimulationSettings, simulate
+    from ursafe.io import write_json
+    from ursafe.trajectory import load_trajectory
+
+    out = Path(out)
+    cfg = load_config()
+    m = load_model(model_path)
+    dyn, gains = m.dynamics(), m.drive_gains
+    task = load_trajectory(ROOT / "trajectories" / "validation.json")
+    period = float(task.period)
+    base = SimulationSettings.from_config(cfg["simulation"])
+    st = DetectionSettings.from_config(cfg).replace(false_alarm_rate=rate, block=period)
+    rng = np.random.default_rng(seed)
+    cal = simulate(
+        task.evaluate, calib_periods * period, base.replace(seed=int(rng.integers(1, 2**31)))
+    )
+    doc = build_thresholds(dyn, gains, [("cal", cal)], [parse_spec("momentum")], st)
+    th = parse_thresholds(json.loads(json.dumps(doc)))
+    fa = doc["detectors"]["momentum"]["false_alarm"]
+    rows = []
+    for name, (over, mass) in FALSE_ALARM_CONDITIONS.items():
+        events, hours = 0, 0.0
+        for _ in range(max(1, unseen_periods // run_periods)):
+            s = base.replace(seed=int(rng.integers(1, 2**31)), **over)
+            log = simulate(task.evaluate, run_periods * period, s, payload_mass=mass)
+            rep, _ = detect_log(dyn, gains, log, th, st, require_covered=False)
+            events += len(rep.combined)
+            hours += (float(log.t[-1] - log.t[0]) - st.warmup) / 3600.0
+        measured = events / hours
+        rows.append({"condition": name, "events": events, "hours": hours,
+                     "measured_per_hour": measured})  # fmt: skip
+        print(f"{name}: {events} events in {hours:.2f} h", flush=True)
+    target = out / "false-alarm-conditions.json"
+    write_json(target, {"schema": "ursafe-false-alarm-conditions/1", "rate": rate,
+                        "stated_per_hour": parse_rate(rate),
+                        "expected_per_hour": fa.get("expected_per_hour"),
+                        "ci90_per_hour": fa.get("ci90_per_hour"), "rows": rows})  # fmt: skip
+    return target

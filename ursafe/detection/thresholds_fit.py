@@ -230,13 +230,14 @@ def build_thresholds(
                 )  # fmt: skip
                 th.lower, th.upper = fit.lower, fit.upper  # still static bounds
                 th.false_alarm = fit.to_dict()
-            else:  # the next run's noise extremes: + noise_margin x its HF std
-                hf = hf_noise_std(series[s.label], times, warmup)
+            hf = hf_noise_std(series[s.label], times, warmup)
+            if false_alarm_rate is None:  # the next run's extremes: + noise_margin x HF std
                 th.lower = th.lower - cfg_s.noise_margin * hf
                 th.upper = th.upper + cfg_s.noise_margin * hf
-                th.noise_hf = hf
-                # the level of the warm-up window, which detection compares with its own
-                th.noise_hf_warmup = hf_noise_std(series[s.label], times, 0.0, cfg_s.warmup)
+            th.noise_hf = hf
+            # the level of the warm-up window, which detection compares with its own (a
+            # noisier robot than calibrated widens any static bounds, rate-stated too)
+            th.noise_hf_warmup = hf_noise_std(series[s.label], times, 0.0, cfg_s.warmup)
         if th.noise_std is None:  # residual noise for the isolation test
             kept = [x[t >= t[0] + warmup] for x, t in zip(series[s.label], times, strict=True)]
             data = np.concatenate(kept, axis=0)

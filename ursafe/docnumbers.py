@@ -89,7 +89,9 @@ and with 10 phases), ``campaign.*`` / ``iso.*`` / ``bp.*`` (``ursafe evaluate``:
 campaign, the isolation campaign, the band-pass scan; ``bp.band.LABEL.J``: its thresholds'
 half-widths), ``arms.*`` (:func:`measure_arms`), ``fr.*`` (:func:`measure_friction`, the real
 logs), ``tune.*`` (:func:`measure_tuning`, the real logs), ``fc.*`` and the table
-``fc.table`` (:func:`ursafe.workflows.field_conditions.measure_field_conditions`).
+``fc.table`` (:func:`ursafe.workflows.field_conditions.measure_field_conditions`),
+``fac.*`` and ``fac.table`` (:func:`ursafe.workflows.field_conditions.
+false_alarm_under_conditions`).
 
 **Typed-in numbers.** :func:`unmarked` lists the measured-looking numbers of a document
 (decimals, percentages, factors, fractions) that are neither marks, in generated tables,
@@ -875,6 +877,7 @@ def _measurements() -> tuple[dict[str, str], dict[str, str]]:
         ("fr", _friction, "friction.json"),
         ("tune", _tuning, "tuning.json"),
         ("fc", _field_conditions, "field-conditions.json"),
+        ("fac", _false_alarm_conditions, "false-alarm-conditions.json"),
     ):
         v, t = fn(prefix, MEASUREMENTS / name)
         vals.update(v)
@@ -973,6 +976,18 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
     "tuning": (
         [["-c", "from ursafe.docnumbers import measure_tuning; measure_tuning('{out}')"]],
         "tuning.json",
+        {},
+    ),
+    "false-alarm-conditions": (
+        [
+            [*_CLI, "identify", "-o", "{out}/identify"],
+            [
+                "-c",
+                "from ursafe.workflows.field_conditions import false_alarm_under_conditions; "
+                "false_alarm_under_conditions('{out}/identify/model.json', '{out}')",
+            ],
+        ],
+        "false-alarm-conditions.json",
         {},
     ),
     "field-conditions": (
@@ -1421,6 +1436,26 @@ def _field_conditions(prefix: str, path: Path) -> tuple[dict[str, str], dict[str
     out[f"{prefix}.soft_ms_max"] = f"{1e3 * max(soft_all):.0f}"
     head = ["condition", "payload declared", "false events", "missed", "hard delay (ms)",
             "soft delay (ms)", "drift reported"]  # fmt: skip
+    return out, {f"{prefix}.table": _table(head, rows)}
+
+
+def _false_alarm_conditions(prefix: str, path: Path) -> tuple[dict[str, str], dict[str, str]]:
+    """Values and the table of :func:`~ursafe.workflows.field_conditions.
+    false_alarm_under_conditions`' JSON: per condition the events, hours, measured
+    rate and its ratio to the stated one."""
+    if not path.is_file():
+        return {}, {}
+    d = _read(path)
+    stated = float(d["stated_per_hour"])
+    out: dict[str, str] = {f"{prefix}.stated": _fmt(stated), f"{prefix}.rate": d["rate"]}
+    rows = []
+    for r in d["rows"]:
+        ratio = r["measured_per_hour"] / stated
+        key = r["condition"].replace(" ", "_")
+        out[f"{prefix}.{key}.ratio"] = f"{ratio:.2f}"
+        rows.append([r["condition"], str(r["events"]), f"{r['hours']:.2f}",
+                     f"{r['measured_per_hour']:.1f}", f"{ratio:.2f}"])  # fmt: skip
+    head = ["unseen runs", "events", "hours", "measured per hour", "measured / stated"]
     return out, {f"{prefix}.table": _table(head, rows)}
 
 

@@ -71,3 +71,37 @@ def identified(quick_config, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("identify")
     return run_identify(quick_config, out, lambda m: None)
+
+
+#: the live tests' hard collision [s] (tests/test_live_failsafe.py, test_live_register.py)
+LIVE_T_HIT = 3.0
+
+
+@pytest.fixture(scope="session")
+def live_sim(tmp_path_factory):
+    """A 3 s collision-free run (its ``momentum`` thresholds, the paper's model) and a 4 s
+    run with a hard hit at ``LIVE_T_HIT``: what the live tests stream through the fake."""
+    from click.testing import CliRunner
+
+    from ursafe.cli.main import main
+    from ursafe.experiment.log import read_log
+    from ursafe.testing.models import write_paper_model
+
+    traj = Path(__file__).resolve().parents[1] / "trajectories" / "N12T30.json"
+
+    def cli(args):
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 0, r.output
+
+    d = tmp_path_factory.mktemp("live")
+    model = write_paper_model(d / "model.json")
+    free, coll, th = d / "free.h5", d / "coll.h5", d / "th.json"
+    cli(["simulate", str(traj), "-o", str(free), "--duration", "3", "--seed", "1"])
+    cli(
+        [
+            "simulate", str(traj), "-o", str(coll), "--duration", "4", "--seed", "2",
+            "--collision", f"hard:t={LIVE_T_HIT},link=4,force=150,duration=0.03,dir=0,0,-1",
+        ]
+    )  # fmt: skip
+    cli(["thresholds", str(model), str(free), "--observer", "momentum", "-o", str(th)])
+    return {"dir": d, "model": model, "coll": coll, "th": th, "log": read_log(coll)}

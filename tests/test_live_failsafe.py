@@ -33,12 +33,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hs
 
 ROOT = Path(__file__).resolve().parents[1]
-TRAJECTORY = ROOT / "trajectories" / "N12T30.json"
 PY = sys.executable
 #: the replay speed of the in-process fake (4 s of log in 2 s)
 SPEED = 2.0
 #: the simulated hard collision (after every fault's recovery and warm-up)
-T_HIT = 3.0
+T_HIT = 3.0  # conftest.LIVE_T_HIT: the hit of the shared live_sim run
 
 
 def _host(k: int) -> str:
@@ -57,25 +56,9 @@ def _lines(text: str) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    from ursafe.experiment.log import read_log
-    from ursafe.testing.models import write_paper_model
-
-    d = tmp_path_factory.mktemp("failsafe")
-    model = write_paper_model(d / "model.json")
-    free, coll, th = d / "free.h5", d / "coll.h5", d / "th.json"
-    r = _cli(["simulate", str(TRAJECTORY), "-o", str(free), "--duration", "3", "--seed", "1"])
-    assert r.exit_code == 0, r.output
-    r = _cli(
-        [
-            "simulate", str(TRAJECTORY), "-o", str(coll), "--duration", "4", "--seed", "2",
-            "--collision", f"hard:t={T_HIT},link=4,force=150,duration=0.03,dir=0,0,-1",
-        ]
-    )  # fmt: skip
-    assert r.exit_code == 0, r.output
-    r = _cli(["thresholds", str(model), str(free), "--observer", "momentum", "-o", str(th)])
-    assert r.exit_code == 0, r.output
-    return {"dir": d, "model": model, "coll": coll, "th": th, "log": read_log(coll)}
+def sim(live_sim):
+    """The shared simulated runs and thresholds (conftest's ``live_sim``)."""
+    return live_sim
 
 
 def _monitor(sim, host, rec, *extra):

@@ -27,9 +27,8 @@ import pytest
 from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
-TRAJECTORY = ROOT / "trajectories" / "N12T30.json"
 #: the simulated hard collision [s]
-T_HIT = 3.0
+T_HIT = 3.0  # conftest.LIVE_T_HIT: the hit of the shared live_sim run
 #: controller samples allowed between the decision's sample and the register's arrival
 LOOP_SAMPLES = 2
 #: --register-hold of the tests [s] (the reset falls within the 4 s log)
@@ -52,25 +51,9 @@ def _lines(text: str) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    from ursafe.experiment.log import read_log
-    from ursafe.testing.models import write_paper_model
-
-    d = tmp_path_factory.mktemp("register")
-    model = write_paper_model(d / "model.json")
-    free, coll, th = d / "free.h5", d / "coll.h5", d / "th.json"
-    r = _cli(["simulate", str(TRAJECTORY), "-o", str(free), "--duration", "3", "--seed", "1"])
-    assert r.exit_code == 0, r.output
-    r = _cli(
-        [
-            "simulate", str(TRAJECTORY), "-o", str(coll), "--duration", "4", "--seed", "2",
-            "--collision", f"hard:t={T_HIT},link=4,force=150,duration=0.03,dir=0,0,-1",
-        ]
-    )  # fmt: skip
-    assert r.exit_code == 0, r.output
-    r = _cli(["thresholds", str(model), str(free), "--observer", "momentum", "-o", str(th)])
-    assert r.exit_code == 0, r.output
-    return {"model": model, "th": th, "log": read_log(coll)}
+def sim(live_sim):
+    """The shared simulated runs and thresholds (conftest's ``live_sim``)."""
+    return live_sim
 
 
 def _monitor(sim, host, *extra):

@@ -36,18 +36,7 @@ from ursafe.cli.options import (
     thresholds_option,
 )
 from ursafe.errors import EXIT_OK, InputError
-
-#: ``ursafe fake-robot --fault`` (ursafe.testing.fake_rtde.FAULTS, without importing it)
-FAULT_MODES = [
-    "stall",
-    "mid-packet",
-    "clock-jump",
-    "nan",
-    "inf",
-    "implausible",
-    "malformed-size",
-    "garbage",
-]
+from ursafe.testing.fake_rtde import FAULTS
 
 _config_option = config_option(
     "[live], [detection]", over=BUILTIN_DEFAULT, name="config_path", robot=False
@@ -648,7 +637,7 @@ def record_cmd(
 @click.option("--robot-model", default=None, help="Dashboard answer (default from the log).")
 @click.option(
     "--fault",
-    type=click.Choice(FAULT_MODES),
+    type=click.Choice(FAULTS),
     default=None,
     help="Inject one fault (docs/monitor.md): stall, mid-packet, clock-jump, nan, inf, "
     "implausible, malformed-size, garbage.",

@@ -238,6 +238,32 @@ def drift_regressor_names(model: Any, payload: bool = True) -> list[str]:
     return cols
 
 
+def _payload_units(model: Any) -> list[np.ndarray]:
+    """Unit parameter vectors of the last link's mass and first moments (Eq. 3 order:
+    m, hx, hy, hz), one per payload column."""
+    n = int(model.n)
+    pi = np.asarray(model.pi, dtype=float)
+    last = (pi.size // n) * (n - 1)
+    units = []
+    for off in (9, 6, 7, 8):
+        e = np.zeros_like(pi)
+        e[last + off] = 1.0
+        units.append(e)
+    return units
+
+
+def _friction_columns(model: Any, qd: np.ndarray, P: int) -> np.ndarray:
+    """The drift columns (N, n, P) with the friction ones filled: joint j's friction
+    scaled (column 2j) and its viscous share apart (2j + 1); the payload ones zero."""
+    N, n = qd.shape
+    viscous, coulomb = _friction_parts(model, qd)
+    phi = np.zeros((N, n, P))
+    idx = np.arange(n)
+    phi[:, idx, 2 * idx] = viscous + coulomb
+    phi[:, idx, 2 * idx + 1] = viscous
+    return phi
+
+
 def drift_regressor(
     model: Any, q: np.ndarray, qd: np.ndarray, payload: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None, list[str]]:
@@ -255,23 +281,13 @@ def drift_regressor(
     q = np.asarray(q, dtype=float)
     qd = np.asarray(qd, dtype=float)
     N, n = qd.shape
-    viscous, coulomb = _friction_parts(model, qd)
     cols = drift_regressor_names(model, payload)
-    P = len(cols)
-    phi = np.zeros((N, n, P))
-    idx = np.arange(n)
-    phi[:, idx, 2 * idx] = viscous + coulomb  # the joint's friction, scaled
-    phi[:, idx, 2 * idx + 1] = viscous  # and its viscous share changed apart
-    if P == 2 * n:
+    phi = _friction_columns(model, qd, len(cols))
+    if len(cols) == 2 * n:
         return phi, None, cols
     robot = model.robot
-    pi = np.asarray(model.pi, dtype=float)
-    per = pi.size // n
-    last = per * (n - 1)
     mom = np.zeros((N, n, 4))
-    for k, off in enumerate((9, 6, 7, 8)):  # m, hx, hy, hz (Eq. 3 order)
-        e = np.zeros_like(pi)
-        e[last + off] = 1.0
+    for k, e in enumerate(_payload_units(model)):
         g = np.asarray(robot.gravity(q, e), dtype=float)
         ct = np.asarray(robot.coriolis_transpose(q, qd, e), dtype=float)
         phi[:, :, 2 * n + k] = -(g - ct)
@@ -360,27 +376,17 @@ class StreamingColumns:
     def __init__(self, model: Any, payload: bool, rate: np.ndarray) -> None:
         self.model, self.payload, self.rate = model, payload, np.asarray(rate, dtype=float)
         self.names = drift_regressor_names(model, payload)
-        n = int(model.n)
         self._units: list[list[float]] = []
-        if len(self.names) > 2 * n:  # the scalar generated terms (the monitor's real time)
+        if len(self.names) > 2 * int(model.n):  # the scalar terms (the monitor's real time)
             self._scalar = model.robot.scalar
-            pi = np.asarray(model.pi, dtype=float)
-            last = (pi.size // n) * (n - 1)
-            for off in (9, 6, 7, 8):
-                e = np.zeros_like(pi)
-                e[last + off] = 1.0
-                self._units.append(e.tolist())
+            self._units = [e.tolist() for e in _payload_units(model)]
         self.reset()
 
     def raw(self, q: Any, qd: Any) -> tuple[np.ndarray, np.ndarray | None]:
         """:func:`drift_regressor` of one sample: (n, P) and the payload momentum."""
         q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
         n = int(self.model.n)
-        viscous, coulomb = _friction_parts(self.model, qd[None])
-        phi = np.zeros((n, len(self.names)))
-        idx = np.arange(n)
-        phi[idx, 2 * idx] = viscous[0] + coulomb[0]
-        phi[idx, 2 * idx + 1] = viscous[0]
+        phi = _friction_columns(self.model, qd[None], len(self.names))[0]
         if not self._units:
             return phi, None
         sc = self._scalar

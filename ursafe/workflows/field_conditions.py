@@ -147,7 +147,7 @@ def measure_field_conditions(out: str | Path) -> Path:
 
 #: conditions of :func:`false_alarm_under_conditions` (names of :data:`CONDITIONS`, and
 #: a milder warm-up than the matrix's)
-FALSE_ALARM_CONDITIONS = {
+FALSE_ALARM_CONDITIONS: dict[str, tuple[dict[str, Any], float]] = {
     "calibration": ({}, 0.0),
     "friction x0.85": ({"friction_scale": (0.85,) * 6}, 0.0),
     "5 kg off-axis": ({"payload_com": (0.08, 0.06, 0.05)}, 5.0),

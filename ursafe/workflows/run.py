@@ -104,6 +104,7 @@ def run_detection(
     th_path = outdir / "detect" / "thresholds.json"
     write_json(th_path, doc)
     th = read_thresholds(th_path)
+    th["_path"] = "detect/thresholds.json"  # as the finished run names it (not its staging)
     runs: dict[str, Any] = {}
     check_seed = cfg_get(rc, "check_seed", int, 99, "run")
     runs["free-check"] = simulate(

@@ -85,6 +85,10 @@ class Decision:
     onsets: list[Onset]
     closed: list[Event]
     finite: bool = True
+    #: label -> (n,) estimate and the (lower, upper) bounds it was compared with (what
+    #: the live view shows; references to this sample's arrays, not copies)
+    estimates: dict[str, np.ndarray] = field(default_factory=dict)
+    bounds: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
 class LiveDetector:
@@ -274,6 +278,7 @@ class LiveDetector:
             self._t0 = float(t)
         tau = current * self.gains  # Eq. 9
         ests: dict[str, np.ndarray] = {}
+        bounds: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         onsets: list[Onset] = []
         closed: list[Event] = []
         for c in self.channels:
@@ -289,6 +294,7 @@ class LiveDetector:
             if c.observer is not None and c.th.noise_hf_warmup is not None:
                 lower, upper = self._noise(c, t, est, lower, upper)
             ests[c.label] = np.array(est, dtype=float)
+            bounds[c.label] = (lower, upper)
             onset, ev = c.events.update(t, est, lower, upper)
             if onset is not None:
                 onsets.append(onset)
@@ -305,7 +311,7 @@ class LiveDetector:
         starts = [c.events.t_open for c in self.channels if c.events.t_open is not None]
         self._trim(min([t, *starts]) - ISOLATION_LEAD)
         finite = all(bool(np.all(np.isfinite(x))) for x in ests.values())
-        return Decision(t, onsets, closed, finite)
+        return Decision(t, onsets, closed, finite, ests, bounds)
 
     def _adapted(
         self,

@@ -52,7 +52,7 @@ import numpy as np
 from ursafe.detection.events import Event
 from ursafe.errors import EXIT_COLLISION, EXIT_DRIFT, EXIT_NOT_EVALUATED, EXIT_OK, most_severe
 from ursafe.experiment.log import N_JOINTS, PLAUSIBLE_LIMITS
-from ursafe.live.detector import LiveDetector
+from ursafe.live.detector import Decision, LiveDetector
 from ursafe.live.events import Onset
 from ursafe.live.recorder import LogRecorder
 from ursafe.live.stats import StreamStats
@@ -303,6 +303,7 @@ def run_live(
     on_event: Callable[[Event], None] | None = None,
     on_status: Callable[[str], None] | None = None,
     on_fault: Callable[[Span], None] | None = None,
+    on_sample: Callable[[dict[str, Any], Decision | None, StreamStats], None] | None = None,
     reaction: Any = None,
     clock: Callable[[], float] = time.perf_counter,
 ) -> LiveResult:
@@ -330,6 +331,9 @@ def run_live(
     poll_sleep : pause between polls [s].
     on_onset(onset, latency_s), on_event(event), on_status(message),
     on_fault(span) : callbacks; ``on_fault`` at once, when a span not evaluated begins.
+    on_sample(sample, decision, stats) : after each new valid sample's decision
+        (``decision`` None without a detector); what the live view reads. It runs in
+        the monitor's loop: it must only copy what it needs (its cost is latency).
     reaction : an object told ``connected()`` after each (re)connection, ``onset(o)``
         for each collision declared (before ``on_onset``), ``closed(event)`` for each
         event closed, ``sample(t)`` after each new sample's decision and ``end()``
@@ -606,6 +610,7 @@ def run_live(
                 if detector is not None and warmup > 0:
                     spans.append(Span(st["segment"], ts, ts + warmup, wall(), None, fault=False))
                 st["segment"] = None
+            d: Decision | None = None
             if detector is not None:
                 d = detector.step(
                     ts, sample["q"], sample["qd"], sample["current"], sample.get("current_target")
@@ -627,6 +632,8 @@ def run_live(
                     res.evaluated += 1
                 if reaction is not None:
                     reaction.sample(ts)
+            if on_sample is not None:
+                on_sample(sample, d, stats)
             if record is not None and record_path is not None:
                 if rec is None or ts <= rec_last_t:
                     if rec is not None:

@@ -101,3 +101,29 @@ def test_module_source_is_importable() -> None:
     exec(src, ns)
     np.testing.assert_array_equal(ns["g"](np.array([[1.0, 2.0]]), np.zeros((1, 2))), [[2.0, 4.0]])
     assert ns["g_1"]([3.0]) == [6.0]
+
+
+def test_payload_terms_are_the_unit_parameters_terms() -> None:
+    """The fused payload kernel equals momentum, C^T qd and g evaluated for a unit
+    mass / first moment of the last link (the terms are linear in the parameters),
+    batch and scalar."""
+    from ursafe.model.generate import PAYLOAD_UNITS
+    from ursafe.model.symbolic import PARAMS_PER_LINK
+
+    robot = load_robot()
+    rng = np.random.default_rng(11)
+    q = rng.uniform(-3, 3, (40, robot.n))
+    qd = rng.uniform(-2, 2, (40, robot.n))
+    terms = robot.payload_terms(q, qd)
+    assert terms.shape == (40, 2, 4, robot.n)
+    last = PARAMS_PER_LINK * (robot.n - 1)
+    for k, off in enumerate(PAYLOAD_UNITS):
+        e = np.zeros(robot.n_params)
+        e[last + off] = 1.0
+        mom = robot.momentum(q, qd, e)
+        rest = robot.coriolis_transpose(q, qd, e) - robot.gravity(q, e)
+        scale = np.abs(mom).max() + np.abs(rest).max()
+        np.testing.assert_allclose(terms[:, 0, k], mom, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(terms[:, 1, k], rest, rtol=0, atol=1e-12 * scale)
+    one = robot.scalar.payload_terms(q[3].tolist(), qd[3].tolist())
+    np.testing.assert_allclose(one, terms[3], rtol=0, atol=1e-12 * np.abs(terms[3]).max())

@@ -238,20 +238,6 @@ def drift_regressor_names(model: Any, payload: bool = True) -> list[str]:
     return cols
 
 
-def _payload_units(model: Any) -> list[np.ndarray]:
-    """Unit parameter vectors of the last link's mass and first moments (Eq. 3 order:
-    m, hx, hy, hz), one per payload column."""
-    n = int(model.n)
-    pi = np.asarray(model.pi, dtype=float)
-    last = (pi.size // n) * (n - 1)
-    units = []
-    for off in (9, 6, 7, 8):
-        e = np.zeros_like(pi)
-        e[last + off] = 1.0
-        units.append(e)
-    return units
-
-
 def _friction_columns(model: Any, qd: np.ndarray, P: int) -> np.ndarray:
     """The drift columns (N, n, P) with the friction ones filled: joint j's friction
     scaled (column 2j) and its viscous share apart (2j + 1); the payload ones zero."""
@@ -285,13 +271,9 @@ def drift_regressor(
     phi = _friction_columns(model, qd, len(cols))
     if len(cols) == 2 * n:
         return phi, None, cols
-    robot = model.robot
-    mom = np.zeros((N, n, 4))
-    for k, e in enumerate(_payload_units(model)):
-        g = np.asarray(robot.gravity(q, e), dtype=float)
-        ct = np.asarray(robot.coriolis_transpose(q, qd, e), dtype=float)
-        phi[:, :, 2 * n + k] = -(g - ct)
-        mom[:, :, k] = -np.asarray(robot.momentum(q, qd, e), dtype=float)
+    terms = np.asarray(model.robot.payload_terms(q, qd), dtype=float)  # (N, 2, 4, n)
+    phi[:, :, 2 * n :] = np.swapaxes(terms[:, 1], 1, 2)
+    mom = -np.swapaxes(terms[:, 0], 1, 2)
     return phi, mom, cols
 
 
@@ -376,10 +358,9 @@ class StreamingColumns:
     def __init__(self, model: Any, payload: bool, rate: np.ndarray) -> None:
         self.model, self.payload, self.rate = model, payload, np.asarray(rate, dtype=float)
         self.names = drift_regressor_names(model, payload)
-        self._units: list[list[float]] = []
-        if len(self.names) > 2 * int(model.n):  # the scalar terms (the monitor's real time)
+        self._units = len(self.names) > 2 * int(model.n)
+        if self._units:  # the scalar terms (the monitor's real time)
             self._scalar = model.robot.scalar
-            self._units = [e.tolist() for e in _payload_units(model)]
         self.reset()
 
     def raw(self, q: Any, qd: Any) -> tuple[np.ndarray, np.ndarray | None]:
@@ -389,15 +370,9 @@ class StreamingColumns:
         phi = _friction_columns(self.model, qd[None], len(self.names))[0]
         if not self._units:
             return phi, None
-        sc = self._scalar
-        ql, qdl = q.tolist(), qd.tolist()
-        mom = np.empty((n, len(self._units)))
-        for k, e in enumerate(self._units):
-            g = sc.gravity(ql, e)
-            ct = sc.coriolis_transpose(ql, qdl, e)
-            phi[:, 2 * n + k] = -(g - ct)
-            mom[:, k] = -sc.momentum(ql, qdl, e)
-        return phi, mom
+        terms = self._scalar.payload_terms(q.tolist(), qd.tolist())  # (2, 4, n)
+        phi[:, 2 * n :] = terms[1].T
+        return phi, -terms[0].T
 
     def reset(self) -> None:
         self.t: list[float] = []

@@ -23,7 +23,7 @@ from ursafe.model.codegen import Function, module_source
 from ursafe.model.symbolic import PARAMS_PER_LINK, derive_dynamics, derive_regressor
 from ursafe.model.urdf import Chain, load_urdf
 
-GENERATOR_VERSION = "3"
+GENERATOR_VERSION = "4"
 PACKAGE_MODEL_DIR = Path(__file__).resolve().parent
 
 
@@ -35,6 +35,25 @@ def generated_path(name: str) -> Path:
 def _vector(name: str, args: list[str], exprs: Any, doc: str) -> Function:
     """A generated function returning one entry per joint, ``out[i] = exprs[i]``."""
     return Function(name, args, [(f"{i}", e) for i, e in enumerate(exprs)], doc)
+
+
+#: offsets in a link's parameters of its mass and first moments (m, hx, hy, hz): the
+#: unit parameters of an undeclared payload on the last link
+PAYLOAD_UNITS = (9, 6, 7, 8)
+
+
+def _payload_outputs(dyn: Any, n: int) -> list[tuple[str, Any]]:
+    """``(c, k, i)`` entries of :data:`PAYLOAD_UNITS`' momentum (c = 0) and
+    ``C^T qd - g`` (c = 1) columns: the terms are linear in the parameters, so each is the
+    derivative with respect to the unit parameter."""
+    last = PARAMS_PER_LINK * (n - 1)
+    terms = [dyn.p, [dyn.CTqd[i] - dyn.g[i] for i in range(n)]]
+    return [
+        (f"{c}, {k}, {i}", sp.diff(terms[c][i], dyn.P[last + off]))
+        for c in range(2)
+        for k, off in enumerate(PAYLOAD_UNITS)
+        for i in range(n)
+    ]
 
 
 def _functions(chain: Chain, gravity: tuple[float, float, float]) -> tuple[list[Function], str]:
@@ -71,6 +90,14 @@ def _functions(chain: Chain, gravity: tuple[float, float, float]) -> tuple[list[
             + [(f"1, {i}", dyn.CTqd[i] - dyn.g[i]) for i in range(n)],
             "The momentum observers' model terms in one pass: out[0] = p = M(q) qd"
             " (Eq. 22), out[1] = C^T(q, qd) qd - g(q) (Eq. 23).",
+        ),
+        Function(
+            "payload_terms",
+            ["q", "qd", "P"],
+            _payload_outputs(dyn, n),
+            "The momentum-form terms of the last link's mass and first moments, per unit"
+            " parameter k (m, hx, hy, hz): out[0, k] = dp/dP_k, out[1, k] ="
+            " d(C^T qd - g)/dP_k (Eq. 22-23); independent of P (the drift's payload columns).",
         ),
         _vector("coriolis", ["q", "qd", "P"], dyn.Cqd, "C(q, qd) qd (paper Eq. 1)."),
         _vector("gravity", ["q", "P"], dyn.g, "Gravity torque g(q) (paper Eq. 1)."),

@@ -108,6 +108,10 @@ class ScalarModel:
         """C(q, qd)^T qd, (n,)."""
         return np.array(self._g.coriolis_transpose_1(q, qd, self._p(pi)))
 
+    def payload_terms(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        """The last link's unit payload terms (2, 4, n) (:meth:`RobotModel.payload_terms`)."""
+        return np.array(self._g.payload_terms_1(q, qd, ())).reshape(2, 4, self.n)
+
     def coriolis(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
         """C(q, qd) qd, (n,)."""
         return np.array(self._g.coriolis_1(q, qd, self._p(pi)))
@@ -320,6 +324,18 @@ class Robot:
         """
         both = self._vec(self.gen.momentum_terms, [(q, "q"), (qd, "qd")], pi, (2, self.n))
         return both[..., 0, :], both[..., 1, :]
+
+    def payload_terms(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The momentum-form terms of unit parameters of the last link, (N, 2, 4, n).
+
+        For k over the last link's mass and first moments (m, hx, hy, hz),
+        ``[:, 0, k]`` is :math:`\partial p / \partial \pi_k` (Eq. 22) and ``[:, 1, k]``
+        :math:`\partial (C^T\dot q - g) / \partial \pi_k` (Eq. 23): the terms are linear in
+        the parameters, so these are the terms of a unit payload parameter, in one
+        generated pass (the drift's payload columns, :mod:`ursafe.detection.drift`).
+        """
+        zero = np.zeros(self.n_params)
+        return self._vec(self.gen.payload_terms, [(q, "q"), (qd, "qd")], zero, (2, 4, self.n))
 
     def coriolis(self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> np.ndarray:
         """Coriolis and centrifugal torque C(q, qd) qd (paper Eq. 1): (N, n)."""

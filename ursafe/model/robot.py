@@ -329,8 +329,8 @@ class Robot:
         """The momentum-form terms of unit parameters of the last link, (N, 2, 4, n).
 
         For k over the last link's mass and first moments (m, hx, hy, hz),
-        ``[:, 0, k]`` is :math:`\partial p / \partial \pi_k` (Eq. 22) and ``[:, 1, k]``
-        :math:`\partial (C^T\dot q - g) / \partial \pi_k` (Eq. 23): the terms are linear in
+        ``[:, 0, k]`` is :math:`\\partial p / \\partial \\pi_k` (Eq. 22) and ``[:, 1, k]``
+        :math:`\\partial (C^T\\dot q - g) / \\partial \\pi_k` (Eq. 23): the terms are linear in
         the parameters, so these are the terms of a unit payload parameter, in one
         generated pass (the drift's payload columns, :mod:`ursafe.detection.drift`).
         """

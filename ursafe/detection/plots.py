@@ -9,13 +9,20 @@ Each figure is meant to be readable on its own: a legend above the panels (never
 the data) names every trace and explains the dashed, dotted and shaded marks;
 overlapping traces are drawn roughest first, so a smoother estimate stays visible on
 top of a noisier one; the ground-truth external torque is drawn over the estimates;
-and a short event in a long window gets a zoomed panel beside the full view.
+and a short event in a long window gets a zoomed panel beside the full view (with its
+own y label and the same time origin as the full view).
+
+Every figure of a detector draws it in the colour :func:`detector_color` gives its
+label (the campaign curves of ``ursafe evaluate`` too), so ``ur`` or ``ndob:beta=5``
+look the same from one figure to the next; a detected event is shaded in its detector's
+colour and the legend's patch for it is that shading's colour.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+import zlib
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -23,10 +30,96 @@ import numpy as np
 from ursafe.errors import InputError
 from ursafe.io import atomic_path
 
-__all__ = ["plot_estimates", "zoom_window"]
+__all__ = [
+    "BASE_COLORS",
+    "detector_color",
+    "detector_colors",
+    "estimates_figure",
+    "plot_estimates",
+    "zoom_window",
+]
 
 #: Seconds after a contact excluded from the per-trace band (the estimates decay).
 SETTLE = 0.5
+
+#: The colour of each observer's default label and of the Eq. (38) baseline ``ur``, in
+#: every figure (the estimates, the campaign curves).
+BASE_COLORS: dict[str, str] = {
+    "ndob": "#1f77b4",
+    "momentum": "#ff7f0e",
+    "ur": "#2ca02c",
+    "kalman": "#9467bd",
+    "filtered": "#8c564b",
+    "sliding": "#e377c2",
+    "bandpass": "#17becf",
+}
+#: Colours of the other labels (tunings ``ndob:beta=5``, ``momentum@dynamic``, duals
+#: ``FAST+SLOW``): none of :data:`BASE_COLORS`, nor black (the ground truth) or light grey
+#: (the contacts).
+VARIANT_COLORS: tuple[str, ...] = (
+    "#d62728",
+    "#bcbd22",
+    "#6a3d9a",
+    "#008080",
+    "#e6ab02",
+    "#c51b7d",
+    "#006d2c",
+    "#a63603",
+    "#000080",
+    "#fb9a99",
+    "#800000",
+    "#4d4d4d",
+    "#b2df8a",
+)
+#: Opacity of a detected event's shading (and of its legend patch).
+EVENT_ALPHA = 0.12
+#: Font size of the link / force notes of the events.
+NOTE_FONTSIZE = 7.5
+
+
+def _variant_index(label: str) -> int:
+    """A stable index into :data:`VARIANT_COLORS` (the same in every process and run)."""
+    return zlib.crc32(f"ursafe{label}".encode()) % len(VARIANT_COLORS)
+
+
+def detector_color(label: str) -> str:
+    """The colour of detector ``label`` in every figure (a hex string).
+
+    An observer's default label (``ndob``, ``momentum``, ...) and the baseline ``ur`` have
+    a fixed colour (:data:`BASE_COLORS`); any other label (a tuning, a threshold kind, a
+    dual) one of :data:`VARIANT_COLORS` chosen by a stable hash of the label, so it does
+    not depend on which other detectors a figure shows or in what order.
+    """
+    label = str(label).strip()
+    if label in BASE_COLORS:
+        return BASE_COLORS[label]
+    return VARIANT_COLORS[_variant_index(label)]
+
+
+def detector_colors(labels: Iterable[str]) -> dict[str, str]:
+    """label -> colour for the detectors of one figure: :func:`detector_color` of each.
+
+    Two labels of the figure whose hashes pick the same variant colour are told apart:
+    the one with fewer members (a single detector before a dual), then the shorter, then
+    the alphabetically first keeps its colour, the other takes the next free variant
+    colour. Observers' default labels and ``ur`` always keep theirs.
+    """
+    labs = list(dict.fromkeys(str(x) for x in labels))
+    out = {lab: BASE_COLORS[lab.strip()] for lab in labs if lab.strip() in BASE_COLORS}
+    used = set(out.values())
+    rest = sorted((lab for lab in labs if lab not in out),
+                  key=lambda lab: (lab.count("+"), len(lab), lab))  # fmt: skip
+    for lab in rest:
+        k = _variant_index(lab.strip())
+        for step in range(len(VARIANT_COLORS)):
+            c = VARIANT_COLORS[(k + step) % len(VARIANT_COLORS)]
+            if c not in used:
+                break
+        else:  # more labels than colours: share the hashed one
+            c = VARIANT_COLORS[k]
+        out[lab] = c
+        used.add(c)
+    return {lab: out[lab] for lab in labs}
 
 
 def zoom_window(
@@ -89,11 +182,46 @@ def plot_estimates(
     zoom: tuple[float, float] | str | None = "auto",
     notes: Sequence[tuple[float, str]] = (),
 ) -> None:
-    """Write a figure of disturbance estimates, one panel per joint.
+    """Write :func:`estimates_figure` to ``path`` (PNG, PDF, SVG, ... by suffix), atomically."""
+    fig = estimates_figure(
+        t,
+        estimates,
+        thresholds=thresholds,
+        events=events,
+        joints=joints,
+        collisions=collisions,
+        tau_ext=tau_ext,
+        title=title,
+        time_origin=time_origin,
+        zoom=zoom,
+        notes=notes,
+    )
+    suffix = os.path.splitext(os.fspath(path))[1] or ".png"
+    with atomic_path(path, suffix=suffix) as tmp:
+        fig.savefig(tmp, dpi=120, format=suffix.lstrip("."))
+
+
+def estimates_figure(
+    t: np.ndarray,
+    estimates: Mapping[str, np.ndarray],
+    thresholds: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    events: Sequence[Any] | None = None,
+    joints: Sequence[int] | None = None,
+    collisions: Sequence[tuple[float, float]] | None = None,
+    tau_ext: np.ndarray | None = None,
+    title: str | None = None,
+    time_origin: float | None = None,
+    zoom: tuple[float, float] | str | None = "auto",
+    notes: Sequence[tuple[float, str]] = (),
+) -> Any:
+    """A figure of disturbance estimates, one panel per joint (a matplotlib ``Figure``
+    with an Agg canvas, outside pyplot: nothing to close).
+
+    Every detector has its colour of :func:`detector_colors` (the same in every figure);
+    the legend's patches are those of the shading.
 
     Parameters
     ----------
-    path : output image (PNG, PDF, SVG, ... by suffix); written atomically.
     t : (N,) time [s].
     estimates : label -> (N, n) estimates of the disturbance torque (Eq. 13) [N m].
     thresholds : label -> (lower, upper), drawn dashed in the label's colour; (n,)
@@ -113,11 +241,9 @@ def plot_estimates(
     notes : ``(time, text)`` written at the top of the first panel (e.g. the isolated
         link and estimated force of each event).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.artist import Artist
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -130,20 +256,20 @@ def plot_estimates(
         raise InputError(f"plot: joints must be in 1..{n}, got {joints}")
     t0 = float(t[0]) if time_origin is None else float(time_origin)
     tt = t - t0
-    colors = {lab: f"C{i % 10}" for i, lab in enumerate(estimates)}
-    if thresholds:
-        for lab in thresholds:
-            colors.setdefault(lab, f"C{len(colors) % 10}")
+    colors = detector_colors(
+        [*estimates, *(thresholds or {}), *(str(e.observer) for e in events or [])]
+    )
     win = zoom_window(t, collisions, events) if zoom == "auto" else zoom
     if win is not None and not isinstance(win, tuple | list):
         raise InputError(f"plot: zoom must be (t0, t1), 'auto' or None, got {zoom!r}")
     ncol = 2 if win is not None else 1
-    fig, axes = plt.subplots(
+    fig = Figure(figsize=(8.0 + 3.5 * (ncol - 1), 1.9 * len(joints) + 1.3))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(
         len(joints),
         ncol,
         sharex="col",
         squeeze=False,
-        figsize=(8.0 + 3.5 * (ncol - 1), 1.9 * len(joints) + 1.3),
         gridspec_kw={"width_ratios": [2.2, 1.0]} if ncol == 2 else None,
     )
     quiet = np.ones(t.size, bool)  # away from the contacts (and the estimates' decay after)
@@ -162,7 +288,7 @@ def plot_estimates(
                     if j in e.joints:
                         t_end = getattr(e, "t_end", e.t_start)
                         ax.axvspan(e.t_start - t0, max(t_end, e.t_start + 0.02) - t0,
-                                   color=colors.get(e.observer, "0.5"), alpha=0.12, lw=0,
+                                   facecolor=colors[str(e.observer)], alpha=EVENT_ALPHA, lw=0,
                                    zorder=0)  # fmt: skip
             for k, lab in enumerate(order):
                 ax.plot(tt, np.asarray(estimates[lab])[:, j - 1], color=colors[lab],
@@ -180,10 +306,12 @@ def plot_estimates(
                 if j in e.joints:
                     tj = (e.joint_t_start.get(j, e.t_start) if hasattr(e, "joint_t_start")
                           else e.t_start)  # fmt: skip
-                    ax.axvline(tj - t0, color=colors.get(e.observer, "0.3"), ls=":", lw=1.3,
+                    ax.axvline(tj - t0, color=colors[str(e.observer)], ls=":", lw=1.3,
                                zorder=20)  # fmt: skip
             ax.grid(True, lw=0.3)
+            ylabel = f"$\\hat\\tau_{{d,{j}}}$ [N m]"
             if col == 1 and win is not None:  # the zoom column (ncol == 2: win is set)
+                ax.set_ylabel(ylabel, fontsize=8)
                 sel = (t >= win[0]) & (t <= win[1])
                 ax.set_xlim(win[0] - t0, win[1] - t0)
                 ys = [np.asarray(estimates[lab])[sel, j - 1] for lab in order]
@@ -196,7 +324,7 @@ def plot_estimates(
                     pad = 0.08 * (hi_y - lo_y) + 1e-9
                     ax.set_ylim(lo_y - pad, hi_y + pad)
             else:
-                ax.set_ylabel(f"$\\hat\\tau_{{d,{j}}}$ [N m]")
+                ax.set_ylabel(ylabel)
                 if len(estimates) > 1 and quiet.any():  # the bands differ: say by how much
                     peak = {
                         lab: float(np.nanmax(np.abs(np.asarray(v)[quiet, j - 1])))
@@ -216,6 +344,19 @@ def plot_estimates(
     handles: list[Artist] = [
         Line2D([], [], color=colors[lab], lw=1.3, label=lab) for lab in estimates
     ]
+    # detectors with thresholds or events but no trace drawn: their colour named too
+    handles += [
+        Line2D(
+            [],
+            [],
+            color=colors[lab],
+            ls="--" if lab in (thresholds or {}) else ":",
+            lw=1.3,
+            label=f"{lab} (no estimate drawn)",
+        )
+        for lab in colors
+        if lab not in estimates
+    ]
     if tau_ext is not None:
         handles.append(Line2D([], [], color="k", lw=1.1, label="$\\tau_{ext}$ (ground truth)"))
     if thresholds:
@@ -223,27 +364,20 @@ def plot_estimates(
                               label="threshold (dashed, detector's colour)"))  # fmt: skip
     if events:
         handles.append(Line2D([], [], color="0.3", ls=":", lw=1.3,
-                              label="detection instant (dotted)"))  # fmt: skip
+                              label="detection instant (dotted, detector's colour)"))  # fmt: skip
     if collisions:
-        handles.append(Patch(color="0.82", label="contact (ground truth)"))
-    elif events:
-        handles.append(Patch(color="0.5", alpha=0.2, label="detected event"))
+        handles.append(Patch(facecolor="0.82", lw=0, label="contact (ground truth)"))
+    elif events:  # one patch per detector, as its events are shaded
+        for lab in dict.fromkeys(str(e.observer) for e in events):
+            handles.append(Patch(facecolor=colors[lab], alpha=EVENT_ALPHA, lw=0,
+                                 label=f"{lab}: detected event"))  # fmt: skip
     if win is not None:
         handles.append(Patch(facecolor="none", edgecolor="0.7", lw=0.6, label="zoomed range"))
-    for tn, text in notes:  # the isolated link and force of each event
-        axes[0, 0].annotate(
-            text,
-            (tn - t0, 1.0),
-            xycoords=("data", "axes fraction"),
-            fontsize=6,
-            rotation=90,
-            va="top",
-            ha="right",
-        )
-    axes[-1, 0].set_xlabel(f"time [s] (from {t0:.3f} s)")
+    xlabel = f"time [s] (from {t0:.3f} s)"
+    axes[-1, 0].set_xlabel(xlabel)
     if win is not None:  # ncol == 2
         axes[0, 1].set_title(f"zoom: {win[0] - t0:.2f} .. {win[1] - t0:.2f} s", fontsize=9)
-        axes[-1, 1].set_xlabel("time [s]")
+        axes[-1, 1].set_xlabel(xlabel)
     height = fig.get_figheight()
     if title:
         import textwrap
@@ -259,7 +393,56 @@ def plot_estimates(
         fig.suptitle(title, y=1.0 - 0.06 / height, va="top")
     fig.tight_layout()
     fig.subplots_adjust(top=1.0 - (title_in + 0.2 * rows + 0.12) / height)
-    suffix = os.path.splitext(os.fspath(path))[1] or ".png"
-    with atomic_path(path, suffix=suffix) as tmp:
-        fig.savefig(tmp, dpi=120, format=suffix.lstrip("."))
-    plt.close(fig)
+    if notes:  # the isolated link and force of each event, once the layout is final
+        _place_notes(fig, axes[0, 0], [(tn - t0, text) for tn, text in notes])
+    return fig
+
+
+def _place_notes(fig: Any, ax: Any, notes: Sequence[tuple[float, str]]) -> None:
+    """Write each ``(time, text)`` note horizontally at the top of ``ax``, none over another.
+
+    A note goes on the highest line where it does not overlap a note already placed
+    (measured with the renderer); notes that fit on no line of the panel's upper half
+    are left out and counted in a last note at the bottom right.
+    """
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    box = ax.get_window_extent(renderer)
+    x0, x1 = ax.get_xlim()
+    pad = 0.06 * fig.dpi  # px between two notes
+    lines: list[list[tuple[float, float]]] = []
+    height = 0.0
+    left_out = 0
+    for tn, text in sorted(notes, key=lambda n: n[0]):
+        if not x0 <= tn <= x1:
+            continue
+        art = ax.text(tn, 1.0, text, transform=ax.get_xaxis_transform(), fontsize=NOTE_FONTSIZE,
+                      ha="left", va="top", zorder=30, clip_on=False,
+                      bbox={"boxstyle": "square,pad=0.1", "facecolor": "white", "alpha": 0.8,
+                            "edgecolor": "none"})  # fmt: skip
+        ext = art.get_window_extent(renderer)
+        w, h = ext.width, ext.height + pad
+        height = max(height, h)
+        xs = ext.x0
+        if ext.x1 > box.x1:  # at the right edge: end the note at its time instead
+            art.set_ha("right")
+            xs = ext.x0 - w
+        span = (xs - pad, xs + w + pad)
+        k = next(
+            i
+            for i, taken in enumerate([*lines, []])
+            if all(span[1] <= a or span[0] >= b for a, b in taken)
+        )
+        if (k + 1) * h > 0.5 * box.height:
+            art.remove()
+            left_out += 1
+            continue
+        if k == len(lines):
+            lines.append([])
+        lines[k].append(span)
+        art.set_y(1.0 - k * h / box.height)
+    if left_out:
+        ax.text(1.0, 0.0, f"+{left_out} more event notes (see the report)",
+                transform=ax.transAxes, fontsize=NOTE_FONTSIZE, ha="right", va="bottom",
+                zorder=30, bbox={"boxstyle": "square,pad=0.1", "facecolor": "white",
+                                 "alpha": 0.8, "edgecolor": "none"})  # fmt: skip

@@ -13,6 +13,7 @@ from ursafe.detection.campaign_plan import CAMPAIGN_SCHEMA, CampaignSettings
 
 __all__ = [
     "CampaignResult",
+    "campaign_figure",
     "identification_stats",
     "plot_campaign",
     "report_markdown",
@@ -310,48 +311,65 @@ def report_markdown(res: CampaignResult) -> str:
     return "\n".join(lines)
 
 
-def plot_campaign(res: CampaignResult, outdir: Path) -> list[Path]:
-    """``detection_rate.png`` and ``delay.png``: curves against force, per kind."""
-    import matplotlib
+#: The campaign figures: file name, statistic of a force bin, y label.
+CAMPAIGN_FIGURES = (
+    ("detection_rate.png", "rate", "detection rate"),
+    ("delay.png", "delay_median_ms", "median delay [ms]"),
+)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def campaign_figure(res: CampaignResult, key: str, ylabel: str) -> Any:
+    """One campaign figure: ``key`` of each force bin against force, hard and soft panels.
+
+    Each detector in its colour of :func:`~ursafe.detection.plots.detector_colors` (the
+    same as in the estimate figures), duals dashed. A matplotlib ``Figure`` with an Agg
+    canvas, outside pyplot (nothing to close).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     from matplotlib.ticker import NullLocator
 
+    from ursafe.detection.plots import detector_colors
+
+    colors = detector_colors(res.labels)
+    fig = Figure(figsize=(10.0, 4.0))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2, squeeze=False)
+    for ax, kind in zip(axes[0], ("hard", "soft"), strict=True):
+        for lab in res.labels:
+            curve = res.stats[lab][kind].get("curve", [])
+            x = [c["force_center"] for c in curve if c[key] is not None]
+            y = [c[key] for c in curve if c[key] is not None]
+            if x:
+                ls = "--" if "+" in lab else "-"
+                ax.plot(x, y, marker="o", ms=3, ls=ls, color=colors[lab], label=lab)
+        ax.set_xscale("log")
+        centres = [c["force_center"] for c in res.stats[res.labels[0]][kind].get("curve", [])]
+        if centres:  # one plain tick per force bin
+            ax.xaxis.set_minor_locator(NullLocator())
+            ax.set_xticks(centres, [f"{c:.0f}" for c in centres])
+        ax.set_xlabel("peak force [N] (bin centres)")
+        ax.set_ylabel(ylabel)
+        n = res.stats[res.labels[0]][kind]["n"]
+        ax.set_title(f"{kind} collisions (n = {n})")
+        ax.grid(True, lw=0.3, which="both")
+        if key == "rate":
+            ax.set_ylim(-0.03, 1.03)
+    axes[0, 1].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+def plot_campaign(res: CampaignResult, outdir: Path) -> list[Path]:
+    """``detection_rate.png`` and ``delay.png``: curves against force, per kind."""
     from ursafe.io import atomic_path
 
     written = []
-    for name, key, ylabel in (
-        ("detection_rate.png", "rate", "detection rate"),
-        ("delay.png", "delay_median_ms", "median delay [ms]"),
-    ):
-        fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.0), squeeze=False)
-        for ax, kind in zip(axes[0], ("hard", "soft"), strict=True):
-            for i, lab in enumerate(res.labels):
-                curve = res.stats[lab][kind].get("curve", [])
-                x = [c["force_center"] for c in curve if c[key] is not None]
-                y = [c[key] for c in curve if c[key] is not None]
-                if x:
-                    ls = "--" if "+" in lab else "-"
-                    ax.plot(x, y, marker="o", ms=3, ls=ls, color=f"C{i % 10}", label=lab)
-            ax.set_xscale("log")
-            centres = [c["force_center"] for c in res.stats[res.labels[0]][kind].get("curve", [])]
-            if centres:  # one plain tick per force bin
-                ax.xaxis.set_minor_locator(NullLocator())
-                ax.set_xticks(centres, [f"{c:.0f}" for c in centres])
-            ax.set_xlabel("peak force [N] (bin centres)")
-            ax.set_ylabel(ylabel)
-            n = res.stats[res.labels[0]][kind]["n"]
-            ax.set_title(f"{kind} collisions (n = {n})")
-            ax.grid(True, lw=0.3, which="both")
-            if key == "rate":
-                ax.set_ylim(-0.03, 1.03)
-        axes[0, 1].legend(fontsize=7, loc="best")
-        fig.tight_layout()
+    for name, key, ylabel in CAMPAIGN_FIGURES:
+        fig = campaign_figure(res, key, ylabel)
         path = outdir / name
         with atomic_path(path, suffix=".png") as tmp:
             fig.savefig(tmp, dpi=120, format="png")
-        plt.close(fig)
         written.append(path)
     return written
 

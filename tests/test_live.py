@@ -179,9 +179,12 @@ def sim(tmp_path_factory):
     return {"dir": d, "model": model, "free": free, "coll": coll, "th": th}
 
 
-def test_live_detector_equals_detect_log(sim):
+@pytest.mark.parametrize("prepare", [False, True], ids=["step", "step+prepare"])
+def test_live_detector_equals_detect_log(sim, prepare):
     """Without the network: the streaming detector on a log == ``detect_log`` on it
-    (static, dynamic thresholds and the Eq. 38 baseline)."""
+    (static, dynamic thresholds and the Eq. 38 baseline, drift adaptation on); also
+    with the drift learning moved after each decision (:meth:`LiveDetector.prepare`,
+    what the monitor does)."""
     from ursafe.detection.engine import detect_log
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_spec
@@ -206,9 +209,19 @@ def test_live_detector_equals_detect_log(sim):
     settings = DetectionSettings(merge_gap=0.2, warmup=1.0, min_samples=3)
     report = detect_log(model, gains, log, th, settings, labels=labels)[0].to_dict()
     det = LiveDetector(model, gains, th, labels=labels, merge_gap=0.2, warmup=1.0, min_samples=3)
+    assert det._adapt  # the drift adaptation is part of what is compared
+    period = float(np.median(np.diff(log.t)))
+    plain = LiveDetector(model, gains, th, labels=labels, merge_gap=0.2, warmup=1.0, min_samples=3)
     for k in range(log.n_samples):
         det.step(log.t[k], log.q[k], log.qd[k], log.current[k], log.current_target[k])
+        if prepare:
+            det.prepare(period)
+            plain.step(log.t[k], log.q[k], log.qd[k], log.current[k], log.current_target[k])
     det.finish()
+    theta = det.drift_reports()[0].theta
+    np.testing.assert_allclose(theta, report["drift"][0]["theta"], rtol=1e-9, atol=1e-12)
+    if prepare:  # learning after the decision changes nothing, to the bit
+        assert theta == plain.drift_reports()[0].theta
     ours = [e.to_dict() for e in det.events() if e.observer != "ur"]
     base = [e.to_dict() for e in det.events() if e.observer == "ur"]
     assert len(ours) >= 2

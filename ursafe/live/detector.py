@@ -175,6 +175,7 @@ class LiveDetector:
             )
         self.needs_target = any(c.observer is None for c in self.channels)
         self._t_prev: float | None = None
+        self._dt = 0.0
         self._t0: float | None = None
         self.model = model
         self._adapt = self.drift.enabled and supports_drift(model)
@@ -274,6 +275,7 @@ class LiveDetector:
         if self._t_prev is not None and not dt > 0:
             raise InputError(f"live detector: time went from {self._t_prev} to {t}")
         self._t_prev = t
+        self._dt = dt
         if self._t0 is None:
             self._t0 = float(t)
         tau = current * self.gains  # Eq. 9
@@ -347,15 +349,43 @@ class LiveDetector:
         phi = c.columns.step(t, q, qd, self._raw[1])
         blk = c.tracker.block_of(t)
         if blk != c.block and c.rows:  # the block closed: learn from it
-            ts, ph, rr, aa, lo, up = (np.asarray(x) for x in zip(*c.rows, strict=True))
-            c.tracker.learn(ts, ph, rr, aa, lo, up)
-            c.rows = []
+            self._learn(c)
         c.block = blk
         a = c.tracker.correct(phi[None], r[None])[0]
         lo = np.broadcast_to(np.asarray(lower, dtype=float), r.shape)
         up = np.broadcast_to(np.asarray(upper, dtype=float), r.shape)
         c.rows.append((float(t), phi, r, a, lo, up))
         return a
+
+    @staticmethod
+    def _learn(c: _Channel) -> None:
+        """The drift tracker learns the open block's samples (the block is closed)."""
+        assert c.tracker is not None
+        ts, ph, rr, aa, lo, up = (np.asarray(x) for x in zip(*c.rows, strict=True))
+        c.tracker.learn(ts, ph, rr, aa, lo, up)
+        c.rows = []
+
+    def prepare(self, period: float | None = None) -> None:
+        """Work for the next sample done now, after this one's decision: a drift block
+        that the next sample (expected ``period`` s after the last one; default the
+        last time step) will close is learnt here instead of inside that sample's
+        :meth:`step`. The same samples are learnt in the same order, so the results do
+        not change; only the learning leaves the decision's path (the monitor calls this
+        after each sample, while it waits for the next). A next sample that comes
+        earlier than expected, still inside the learnt block, opens a block of its own
+        (the block is learnt in two parts: the only case where this differs from
+        ``detect``)."""
+        if not self._adapt or self._t_prev is None:
+            return
+        dt = self._dt if period is None else float(period)
+        if not dt > 0:
+            return
+        t_next = self._t_prev + dt
+        for c in self.channels:
+            if c.tracker is None or not c.rows or c.label in self._no_drift:
+                continue
+            if c.tracker.block_of(t_next) != c.block:
+                self._learn(c)
 
     def _noise(
         self, c: _Channel, t: float, est: np.ndarray, lower: np.ndarray, upper: np.ndarray

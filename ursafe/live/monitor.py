@@ -634,6 +634,8 @@ def run_live(
                     reaction.sample(ts)
             if on_sample is not None:
                 on_sample(sample, d, stats)
+            if detector is not None:  # off the decision's path: while the next one comes
+                detector.prepare(stats.period)
             if record is not None and record_path is not None:
                 if rec is None or ts <= rec_last_t:
                     if rec is not None:

@@ -194,3 +194,91 @@ def test_cli(tmp_path: Path) -> None:
     assert r.exit_code == 4
     lines = r.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "ols.json" in lines[0]
+
+
+def _crba(pm, q: np.ndarray) -> np.ndarray:
+    pin = pytest.importorskip("pinocchio")
+    M = np.array(pin.crba(pm, pm.createData(), q))
+    return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+
+
+def check_pinocchio_mass_matrix(urdf_out: Path, robot, pi: np.ndarray, seed: int) -> None:
+    """load_pinocchio's M(q) = ursafe's (rotor inertia included) to 1e-9; the plain URDF
+    reader's M(q) differs by exactly the rotor inertias on the diagonal."""
+    pin = pytest.importorskip("pinocchio")
+    from ursafe.estimation.export_urdf import load_pinocchio
+
+    pm = load_pinocchio(urdf_out)
+    plain = pin.buildModelFromXML(urdf_out.read_text().replace('"continuous"', '"revolute"'))
+    J = pi.reshape(-1, 14)[:, 10]
+    assert np.all(J > 0)
+    np.testing.assert_array_equal(np.asarray(pm.armature), J)
+    np.testing.assert_array_equal(np.asarray(plain.armature), np.zeros(robot.n))
+    rng = np.random.default_rng(seed)
+    for q in rng.uniform(-np.pi, np.pi, (20, robot.n)):
+        M_ursafe = robot.mass_matrix(q[None], pi)[0]
+        M = _crba(pm, q)
+        assert np.abs(M - M_ursafe).max() <= 1e-9 * max(1.0, np.abs(M_ursafe).max())
+        np.testing.assert_allclose(M_ursafe - _crba(plain, q), np.diag(J), atol=1e-9, rtol=0)
+    # the torques too: rnea with the armature = ursafe's without friction
+    no_friction = np.array(pi, dtype=float)
+    no_friction.reshape(-1, 14)[:, 11:] = 0.0
+    q, qd, qdd = (rng.uniform(-2, 2, (10, robot.n)) for _ in range(3))
+    data = pm.createData()
+    tau_p = np.array([pin.rnea(pm, data, q[k], qd[k], qdd[k]) for k in range(10)])
+    tau = robot.inverse_dynamics(q, qd, qdd, no_friction)
+    assert np.abs(tau - tau_p).max() <= 1e-9 * np.abs(tau).max()
+
+
+def test_rotor_inertia_is_where_consumers_read_it(tmp_path: Path) -> None:
+    """Per joint a <transmission> whose actuator has Drake's rotor-inertia tags (gear
+    ratio 1: J is already the joint's), and Pinocchio built with load_pinocchio has it."""
+    from ursafe.estimation.export_urdf import DRAKE_NS, reflected_rotor_inertia
+
+    robot = load_robot()
+    pi = random_consistent(6, np.random.default_rng(11))
+    res = export_urdf(save_model(tmp_path / "model.json", pi), tmp_path / "robot.urdf")
+    root = ET.parse(res.output).getroot()
+    trans = {tr.find("joint").get("name"): tr for tr in root.findall("transmission")}
+    assert list(trans) == robot.chain.joint_names
+    for i, name in enumerate(robot.chain.joint_names):
+        tr = trans[name]
+        assert tr.findtext("type") == "transmission_interface/SimpleTransmission"
+        (act,) = tr.findall("actuator")
+        assert float(act.find(f"{{{DRAKE_NS}}}rotor_inertia").get("value")) == pi[14 * i + 10]
+        assert float(act.find(f"{{{DRAKE_NS}}}gear_ratio").get("value")) == 1.0
+    assert 'xmlns:drake="http://drake.mit.edu"' in res.output.read_text()
+    assert reflected_rotor_inertia(res.output) == {
+        name: pi[14 * i + 10] for i, name in enumerate(robot.chain.joint_names)
+    }
+    check_pinocchio_mass_matrix(res.output, robot, pi, seed=12)
+    # exporting again into the exported file's frames replaces its transmissions
+    again = export_urdf(save_model(tmp_path / "m2.json", pi, urdf=str(res.output)),
+                        tmp_path / "again.urdf")  # fmt: skip
+    assert len(ET.parse(again.output).getroot().findall("transmission")) == 6
+
+
+def test_gear_ratio_scales_the_reflected_inertia_and_a_plain_urdf_is_refused(
+    tmp_path: Path,
+) -> None:
+    from ursafe.estimation.export_urdf import load_pinocchio, reflected_rotor_inertia
+
+    pi = random_consistent(6, np.random.default_rng(13))
+    res = export_urdf(save_model(tmp_path / "model.json", pi), tmp_path / "robot.urdf")
+    text = res.output.read_text().replace('<drake:gear_ratio value="1.0" />',
+                                          '<drake:gear_ratio value="2.0" />', 1)  # fmt: skip
+    geared = tmp_path / "geared.urdf"
+    geared.write_text(text)
+    assert reflected_rotor_inertia(geared)["shoulder_pan_joint"] == 4 * pi[10]
+    pytest.importorskip("pinocchio")
+    with pytest.raises(InputError, match=r"no rotor inertia for joint\(s\) shoulder_pan_joint"):
+        load_pinocchio(CONFIG_DIR / "ur10e.urdf")
+
+
+def test_real_data_model_mass_matrix_through_pinocchio(tmp_path: Path) -> None:
+    """The real UR10e model's wrists: the plain reader's diagonal misses J, the loader's not."""
+    if not REAL_MODEL.is_file():
+        pytest.skip(f"{REAL_MODEL} not found")
+    model = load_model(REAL_MODEL)
+    out = export_urdf(REAL_MODEL, tmp_path / "ur10e-identified.urdf").output
+    check_pinocchio_mass_matrix(out, load_robot(), model.pi, seed=14)

@@ -27,9 +27,12 @@ def export_urdf_cmd(model: Path, output: Path, urdf: Path | None, as_json: bool)
     """Write a physically consistent model.json into its URDF (inertias, friction, drives).
 
     Per moving link the mass, centre of mass and inertia about the centre of mass
-    (link frame); per joint <dynamics damping="fv" friction="fc"/>; rotor inertia,
-    friction offset and drive gain in <ursafe_drive> elements (docs/robots.md).
-    The link frames of the model's URDF are kept. OLS/WLS models are refused.
+    (link frame); per joint <dynamics damping="fv" friction="fc"/> and a
+    <transmission> with Drake's drake:rotor_inertia; rotor inertia, friction offset
+    and drive gain in <ursafe_drive> elements (docs/robots.md). A plain URDF reader
+    drops the rotor inertia: build Pinocchio with
+    ursafe.estimation.export_urdf.load_pinocchio. The link frames of the model's URDF
+    are kept. OLS/WLS models are refused.
     """
     from ursafe.estimation.export_urdf import export_urdf
 

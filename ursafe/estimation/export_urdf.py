@@ -10,11 +10,21 @@ inertias of the model's URDF, whose link frames and joints are kept as they are:
   frames, locked branches) is part of the estimate, so their ``<inertial>`` go;
 * per moving joint: ``<dynamics damping="fv" friction="fc"/>`` (viscous
   N*m*s/rad and Coulomb N*m friction, the URDF's own fields);
-* what URDF has no field for - the rotor inertia J, the friction offset f0, the
+* per moving joint, the rotor inertia J where simulators read it: a
+  ``<transmission>`` (``transmission_interface/SimpleTransmission``) whose
+  ``<actuator>`` carries Drake's documented ``<drake:rotor_inertia value="J"/>`` and
+  ``<drake:gear_ratio value="1"/>`` (J is already reflected to the joint: Drake's
+  reflected inertia rotor_inertia x gear_ratio^2 is J);
+* what URDF has no field for - the rotor inertia J (again), the friction offset f0, the
   drive gain K and its standard deviation, the Coulomb smoothing eps - goes into one
   ``<ursafe_drive joint=... rotor_inertia=... friction_offset=... drive_gain=.../>``
   element per joint, a child of ``<robot>`` that URDF parsers (urdfdom, Pinocchio)
   ignore; :func:`read_drive_extension` reads them back.
+
+A plain URDF reader (urdfdom, Pinocchio's ``buildModelFromUrdf``) reads neither the
+transmission's Drake tags nor ``<ursafe_drive>``: its mass matrix lacks J on the
+diagonal (the wrists' diagonal is then a fraction of the robot's). :func:`load_pinocchio`
+builds the Pinocchio model with ``model.armature`` = J, so its M(q) is ursafe's.
 
 A model that is not physically consistent (OLS, WLS, or an SDP that failed) has no
 such URDF and is refused with the reason.
@@ -26,6 +36,7 @@ import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +45,10 @@ from ursafe.model.symbolic import PARAMS_PER_LINK
 
 #: the extension element for the drive values URDF has no field for
 DRIVE_TAG = "ursafe_drive"
+#: Drake's XML namespace (its URDF extension tags ``drake:...``)
+DRAKE_NS = "http://drake.mit.edu"
+#: the type of the transmissions written (one joint, one actuator)
+TRANSMISSION_TYPE = "transmission_interface/SimpleTransmission"
 #: tolerance of the physical-consistency check (smallest eigenvalue of Eq. 8)
 CONSISTENCY_TOL = 0.0
 
@@ -202,12 +217,17 @@ def export_urdf(
         drives.append(drive)
     for old in root.findall(DRIVE_TAG):
         root.remove(old)
+    _set_transmissions(root, [(j.name, float(P[i, 10])) for i, j in enumerate(chain.joints)])
     comment = ET.Comment(
         f" ursafe export-urdf: inertias (per moving link, about the centre of mass, link-frame"
         f" axes) and <dynamics damping=fv friction=fc> from the {model.method} estimate"
         f" {mp.name} (robot {model.robot_type!r}); <{DRIVE_TAG}>: rotor inertia J [kg m^2],"
         f" friction offset f0 [N m], drive gain K [N m/A], Coulomb smoothing eps [rad/s],"
-        f" which URDF has no field for. Link frames and joints are those of {src.name}. "
+        f" which URDF has no field for; J also in each joint's <transmission> as"
+        f" drake:rotor_inertia (gear ratio 1: J is reflected to the joint already). A plain"
+        f" URDF reader ignores both: its mass matrix lacks J (ursafe.estimation.export_urdf."
+        f"load_pinocchio sets Pinocchio's armature). Link frames and joints are those of"
+        f" {src.name}. "
     )
     comment.tail = "\n  "
     root.append(comment)
@@ -218,9 +238,141 @@ def export_urdf(
         el.tail = "\n  "
     if len(root):
         root[-1].tail = "\n"
+    ET.register_namespace("drake", DRAKE_NS)
     text = ET.tostring(root, encoding="unicode")
     write_text(out, '<?xml version="1.0"?>\n' + text + "\n")
     return ExportResult(out, src, written, removed, drives)
+
+
+def _set_transmissions(root: ET.Element, rotors: list[tuple[str, float]]) -> None:
+    """One ``<transmission>`` per ``(joint, J)`` with Drake's rotor-inertia tags.
+
+    A transmission of the source URDF on one of these joints is replaced (its gear
+    ratio and rotor inertia would contradict the estimate's J); others are kept.
+    """
+    names = {j for j, _ in rotors}
+    for old in root.findall("transmission"):
+        if {el.get("name") for el in old.findall("joint")} & names:
+            root.remove(old)
+    for joint, J in rotors:
+        tr = ET.SubElement(root, "transmission", name=f"{joint}_trans")
+        typ = ET.SubElement(tr, "type")
+        typ.text = TRANSMISSION_TYPE
+        jel = ET.SubElement(tr, "joint", name=joint)
+        hw = ET.SubElement(jel, "hardwareInterface")
+        hw.text = "hardware_interface/EffortJointInterface"
+        act = ET.SubElement(tr, "actuator", name=f"{joint}_motor")
+        red = ET.SubElement(act, "mechanicalReduction")
+        red.text = "1"
+        ET.SubElement(act, f"{{{DRAKE_NS}}}rotor_inertia", value=_num(J))
+        ET.SubElement(act, f"{{{DRAKE_NS}}}gear_ratio", value="1.0")
+        _indent(tr, 1)
+        tr.tail = "\n  "
+
+
+def _indent(el: ET.Element, level: int) -> None:
+    """Two spaces per level, as the rest of the file."""
+    pad = "\n" + "  " * (level + 1)
+    if len(el):
+        el.text = pad
+        for child in el:
+            _indent(child, level + 1)
+            child.tail = pad
+        el[-1].tail = "\n" + "  " * level
+
+
+def reflected_rotor_inertia(path: str | os.PathLike[str]) -> dict[str, float]:
+    """joint -> rotor inertia reflected to the joint [kg m^2] of an exported URDF.
+
+    Read from each joint's ``<transmission>`` (Drake's ``drake:rotor_inertia`` x
+    ``drake:gear_ratio``^2, gear ratio 1 when absent), else from ``<ursafe_drive
+    rotor_inertia>``; a joint with neither is left out.
+    """
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except (ET.ParseError, FileNotFoundError) as exc:
+        raise InputError(f"{p}: cannot read the URDF ({exc})") from None
+    out = {
+        j: d["rotor_inertia"] for j, d in read_drive_extension(p).items() if "rotor_inertia" in d
+    }
+    for tr in root.findall("transmission"):
+        joints = [el.get("name") for el in tr.findall("joint")]
+        acts = tr.findall("actuator")
+        if len(joints) != 1 or len(acts) != 1 or not joints[0]:
+            continue
+        rotor = acts[0].find(f"{{{DRAKE_NS}}}rotor_inertia")
+        if rotor is None:
+            continue
+        gear = acts[0].find(f"{{{DRAKE_NS}}}gear_ratio")
+        try:
+            J = float(rotor.get("value", ""))
+            g = 1.0 if gear is None else float(gear.get("value", ""))
+        except ValueError:
+            raise InputError(
+                f"{p}: <transmission> of joint {joints[0]!r}: drake:rotor_inertia or"
+                " drake:gear_ratio has no numeric value"
+            ) from None
+        out[joints[0]] = J * g * g
+    return out
+
+
+def load_pinocchio(urdf_path: str | os.PathLike[str], continuous_as_revolute: bool = True) -> Any:
+    """The Pinocchio model of an exported URDF, its rotor inertias as ``model.armature``.
+
+    Pinocchio's URDF reader ignores ``<transmission>`` and ``<ursafe_drive>``, so a model
+    built from the file alone has no rotor inertia: its mass matrix misses J on the
+    diagonal. This builds the model and sets ``model.armature`` (added to the diagonal
+    of M(q) by ``pinocchio.crba`` and to the torques by ``pinocchio.rnea``) from
+    :func:`reflected_rotor_inertia`, so M(q) and the inverse dynamics are ursafe's.
+
+    Parameters
+    ----------
+    urdf_path : a URDF written by :func:`export_urdf` (``ursafe export-urdf``).
+    continuous_as_revolute : read ``continuous`` joints as ``revolute`` (default), so a
+        configuration is one angle per joint as in ursafe (Pinocchio otherwise takes
+        (cos, sin) per continuous joint).
+
+    Returns
+    -------
+    pinocchio.Model
+        Create its data with ``model.createData()``.
+
+    Raises
+    ------
+    InputError
+        Pinocchio is not installed, the file is not a URDF, or it has no rotor inertia
+        for one of the model's joints (not a file of ``ursafe export-urdf``).
+    """
+    try:
+        import pinocchio as pin
+    except ImportError:
+        raise InputError("load_pinocchio needs Pinocchio (pip install pin)") from None
+    p = Path(urdf_path)
+    rotors = reflected_rotor_inertia(p)
+    text = p.read_text()
+    if continuous_as_revolute:
+        text = text.replace('type="continuous"', 'type="revolute"').replace(
+            "type='continuous'", "type='revolute'"
+        )
+    model = pin.buildModelFromXML(text)
+    armature = np.array(model.armature, dtype=float)
+    missing = []
+    for jid in range(1, model.njoints):
+        name = str(model.names[jid])
+        if name not in rotors:
+            missing.append(name)
+            continue
+        joint = model.joints[jid]
+        armature[joint.idx_v : joint.idx_v + joint.nv] = rotors[name]
+    if missing:
+        raise InputError(
+            f"{p}: no rotor inertia for joint(s) {', '.join(missing)} (neither a"
+            f" <transmission> with drake:rotor_inertia nor <{DRIVE_TAG}>): not a URDF of"
+            " ursafe export-urdf"
+        )
+    model.armature = armature
+    return model
 
 
 def read_drive_extension(path: str | os.PathLike[str]) -> dict[str, dict[str, float]]:

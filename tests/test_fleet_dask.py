@@ -50,7 +50,7 @@ def test_manifest_toml_and_csv_agree(tmp_path):
     from ursafe.fleet.manifest import read_manifest
 
     for name in ("a1.h5", "a2.h5", "b.csv"):
-        (tmp_path / name).write_text("x")
+        (tmp_path / name).write_text(name)  # three different logs (same content: one log)
     (tmp_path / "m.toml").write_text(
         'schema = "ursafe-fleet/1"\n'
         '[[robot]]\nname = "a"\nmodel = "ma.json"\nthresholds = "ta.json"\nlogs = ["a*.h5"]\n'
@@ -98,6 +98,69 @@ def test_manifest_errors_name_the_file(tmp_path, body, message):
     with pytest.raises(InputError, match=message) as err:
         read_manifest(p)
     assert str(p) in str(err.value)
+
+
+def _two_robots(tmp_path: Path, log_a: str, log_b: str) -> Path:
+    p = tmp_path / "m.toml"
+    p.write_text(
+        f'[[robot]]\nname = "a"\nmodel = "m"\nthresholds = "t"\nlogs = ["{log_a}"]\n'
+        f'[[robot]]\nname = "b"\nmodel = "m"\nthresholds = "t"\nlogs = ["{log_b}"]\n'
+    )
+    return p
+
+
+@pytest.mark.parametrize("how", ["hard link", "symbolic link", "copy", "same path"])
+def test_a_log_listed_twice_under_two_names_is_refused_naming_both(tmp_path, how):
+    """One log listed for two robots - through a hard link, a symbolic link, as a copy
+    or by one path spelt twice - is refused (exit 4) with both entries named."""
+    import os
+    import shutil
+
+    from ursafe.fleet.manifest import read_manifest
+
+    (tmp_path / "logs").mkdir()
+    src = tmp_path / "logs" / "day1.h5"
+    src.write_bytes(b"log-bytes" * 100)
+    other = {"hard link": "twin.h5", "symbolic link": "link.h5", "copy": "copy.h5",
+             "same path": "../logs/day1.h5"}[how]  # fmt: skip
+    target = tmp_path / "logs" / other
+    if how == "hard link":
+        os.link(src, target)
+    elif how == "symbolic link":
+        target.symlink_to(src)
+    elif how == "copy":
+        shutil.copyfile(src, target)
+    p = _two_robots(tmp_path, "logs/day1.h5", f"logs/{other}")
+    why = {"hard link": "one file under two paths", "symbolic link": "one file under two paths",
+           "copy": "the same content", "same path": "the same path"}[how]  # fmt: skip
+    with pytest.raises(InputError) as err:
+        read_manifest(p)
+    msg = str(err.value)
+    assert str(p) in msg and "listed twice" in msg and why in msg
+    assert f"{tmp_path / 'logs' / 'day1.h5'} (robot a)" in msg
+    assert f"{tmp_path / 'logs' / other} (robot b)" in msg
+    r = _cli("fleet", str(p), "-o", str(tmp_path / "out"), "--serial")
+    assert r.exit_code == 4 and not (tmp_path / "out").exists()
+    assert len(r.stderr.strip().splitlines()) == 1 and "(robot b)" in r.stderr
+
+
+def test_logs_alike_in_size_or_start_are_not_duplicates(tmp_path, monkeypatch):
+    """Same size and the same first bytes is not the same log; missing and empty files
+    are left to fail on their own."""
+    from ursafe.fleet import manifest as mf
+
+    monkeypatch.setattr(mf, "_HEAD_BYTES", 8)  # the whole-file hash beyond the head
+    (tmp_path / "a.h5").write_bytes(b"H" * 8 + b"tail-one")
+    (tmp_path / "b.h5").write_bytes(b"H" * 8 + b"tail-two")
+    (tmp_path / "c.h5").write_bytes(b"H" * 8 + b"tail-one")
+    (tmp_path / "e1.h5").write_bytes(b"")
+    (tmp_path / "e2.h5").write_bytes(b"")
+    m = mf.read_manifest(_two_robots(tmp_path, "a.h5", "b.h5"))
+    assert m.n_logs == 2
+    assert mf.read_manifest(_two_robots(tmp_path, "e1.h5", "e2.h5")).n_logs == 2
+    assert mf.read_manifest(_two_robots(tmp_path, "gone1.h5", "gone2.h5")).n_logs == 2
+    with pytest.raises(InputError, match=r"a.h5 \(robot a\) and .*c.h5 \(robot b\) have the same"):
+        mf.read_manifest(_two_robots(tmp_path, "a.h5", "c.h5"))
 
 
 def test_tasks_group_one_robot_each_and_cover_every_log(tmp_path):
@@ -241,6 +304,51 @@ def test_serial_fleet_equals_detect_per_log_parquet(small_fleet, tmp_path):
     assert n == len(events) - sum(e["kind"] == "dual" for e in events)
     assert (out / "fleet.png").stat().st_size > 0
     assert len(sched["logs"]) == len((out / "logs.csv").read_text().splitlines()) - 1
+
+
+def test_throughput_excludes_the_cluster_start(small_fleet, monkeypatch):
+    """The replay time excludes the cluster's start and warm-up, reported apart; the
+    throughput is the robot-hours over the replay time; the parts add up to the wall."""
+    import contextlib
+
+    from ursafe.fleet import workflow
+    from ursafe.fleet.execute import run_tasks
+    from ursafe.fleet.replay import DetectOptions
+    from ursafe.fleet.report import report_markdown, summary
+
+    class FakeClient:
+        def nthreads(self):
+            return {"w1": 1}
+
+    @contextlib.contextmanager
+    def slow_cluster(*_args, **_kw):
+        time.sleep(0.6)  # the cluster's start
+        yield FakeClient()
+
+    def slow_warmup(*_args, **_kw):
+        time.sleep(0.3)
+        return []
+
+    monkeypatch.setattr(workflow, "open_client", slow_cluster)
+    monkeypatch.setattr(workflow, "prepare_workers", slow_warmup)
+    monkeypatch.setattr(workflow, "run_tasks", lambda tasks, _c, say: run_tasks(tasks, None, say))
+    res = workflow.run_fleet(small_fleet, workflow.FleetSettings(workers=1), DetectOptions())
+    s = summary(res, [])
+    assert s["setup_s"] >= 0.9 and s["setup_s"] == pytest.approx(
+        res.timings["cluster_start"] + res.timings["warmup"]
+    )
+    assert s["replay_s"] == res.timings["replay"] > 0
+    assert s["setup_s"] + s["replay_s"] <= s["wall_s"] < s["setup_s"] + s["replay_s"] + 0.5
+    assert s["robot_hours"] > 0
+    assert s["robot_hours_per_minute"] == pytest.approx(s["robot_hours"] / (s["replay_s"] / 60))
+    text = report_markdown(s, {})
+    assert f"replay {s['replay_s']:.1f} s: {s['robot_hours_per_minute']:.3f} robot-hours" in text
+    assert f"not counted: {s['setup_s']:.1f} s of cluster start" in text
+    # serial: nothing to start, the throughput over the replay too
+    res = workflow.run_fleet(small_fleet, workflow.FleetSettings(serial=True), DetectOptions())
+    s = summary(res, [])
+    assert s["setup_s"] == 0.0 and s["replay_s"] <= s["wall_s"]
+    assert s["robot_hours_per_minute"] == pytest.approx(s["robot_hours"] / (s["replay_s"] / 60))
 
 
 def _manifest_robots(manifest: Path) -> list[dict]:

@@ -167,8 +167,9 @@ def fleet_cmd(
         )
         rate = s["robot_hours_per_minute"]
         click.echo(
-            f"{s['robot_hours']:.3f} robot-hours in {s['wall_s']:.1f} s"
+            f"{s['robot_hours']:.3f} robot-hours replayed in {s['replay_s']:.1f} s"
             + (f" ({rate:.3f} robot-hours per minute)" if rate is not None else "")
+            + f"; cluster start and warm-up {s['setup_s']:.1f} s, wall {s['wall_s']:.1f} s"
         )
         for name, d in s["robots"].items():
             click.echo(

@@ -22,7 +22,11 @@ log's own ``start_time`` attribute is used if it has one (``ursafe simulate-flee
 writes it), else the events are placed on the robot's operating hours (the logs of
 a robot one after the other, in manifest order). Globs are sorted; a glob that
 matches nothing, a robot without logs, two robots of one name or one log listed
-twice are errors of the manifest (exit 4, nothing is replayed). A listed file that
+twice are errors of the manifest (exit 4, nothing is replayed, the message names both
+entries). A log is listed twice when two entries are the same path, the same file
+under two paths (a hard link, a symbolic link: one device and inode) or two files of
+the same content (a copy: same size and SHA-256), which would be counted twice in
+the fleet's events and hours (:func:`duplicate_logs`). A listed file that
 is missing is not: it is replayed like any other and fails on its own, recorded in
 the failure list.
 """
@@ -39,7 +43,14 @@ from typing import Any
 
 from ursafe.errors import InputError
 
-__all__ = ["MANIFEST_SCHEMA", "FleetLog", "Manifest", "RobotEntry", "read_manifest"]
+__all__ = [
+    "MANIFEST_SCHEMA",
+    "FleetLog",
+    "Manifest",
+    "RobotEntry",
+    "duplicate_logs",
+    "read_manifest",
+]
 
 MANIFEST_SCHEMA = "ursafe-fleet/1"
 _CSV_COLUMNS = ("robot", "model", "thresholds", "log")
@@ -209,7 +220,8 @@ def read_manifest(path: str | os.PathLike[str]) -> Manifest:
     ------
     InputError
         A missing or malformed file, a missing key, a glob matching nothing, a bad
-        start time, two robots of one name, a log listed twice.
+        start time, two robots of one name, a log listed twice (one path, one file
+        under two paths, or one content: :func:`duplicate_logs`).
     """
     p = Path(path)
     if not p.is_file():
@@ -228,11 +240,90 @@ def read_manifest(path: str | os.PathLike[str]) -> Manifest:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputError(f"{p}: robot name(s) listed twice: {', '.join(dup)}")
-    seen: dict[str, str] = {}
-    for r in robots:
-        for lg in r.logs:
-            key = str(Path(lg.path).resolve())
-            if key in seen:
-                raise InputError(f"{p}: log {lg.path} listed twice ({seen[key]}, {r.name})")
-            seen[key] = r.name
+    dups = duplicate_logs(robots)
+    if dups:
+        (ra, a), (rb, b), why = dups[0]
+        more = f" (and {len(dups) - 1} more pair(s))" if len(dups) > 1 else ""
+        raise InputError(
+            f"{p}: a log listed twice: {a} (robot {ra}) and {b} (robot {rb}) {why}{more};"
+            " list it once"
+        )
     return Manifest(path=p, robots=robots)
+
+
+#: bytes hashed first to tell same-size files apart (the whole file only if these agree)
+_HEAD_BYTES = 1 << 20
+
+
+def _digest(path: str, limit: int | None) -> str | None:
+    import hashlib
+
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            left = limit
+            while left is None or left > 0:
+                chunk = f.read(1 << 20 if left is None else min(1 << 20, left))
+                if not chunk:
+                    break
+                h.update(chunk)
+                if left is not None:
+                    left -= len(chunk)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+Entry = tuple[str, str]  # (robot, log path as listed)
+
+
+def duplicate_logs(robots: list[RobotEntry]) -> list[tuple[Entry, Entry, str]]:
+    """Pairs of manifest entries that are one log: ``((robot, path), (robot, path), why)``.
+
+    In manifest order (by the later entry of each pair, the earlier one first); ``why``
+    says how they are the same: one path, one file under two paths (device and inode: a
+    hard or symbolic link), or one content (same size and SHA-256; the first MiB of the
+    files of one size is hashed, the whole file only when those agree). Missing,
+    unreadable and empty files are left to fail (or be empty) on their own.
+    """
+    entries = [(r.name, lg.path) for r in robots for lg in r.logs]
+    found: list[tuple[int, int, str]] = []
+    first: dict[tuple[Any, ...], int] = {}
+    sizes: dict[int, int] = {}  # entry -> size, the first entry of each file only
+    for k, (_robot, path) in enumerate(entries):
+        real = os.path.normpath(os.path.abspath(path))  # as written (links not followed)
+        try:
+            st = os.stat(path)
+            key: tuple[Any, ...] = ("file", st.st_dev, st.st_ino)
+        except OSError:
+            st, key = None, ("path", real)
+        if key in first:
+            j = first[key]
+            same_path = os.path.normpath(os.path.abspath(entries[j][1])) == real
+            found.append((j, k, "are the same path" if same_path else
+                          "are one file under two paths (a hard or symbolic link)"))  # fmt: skip
+            continue
+        first[key] = k
+        if st is not None and st.st_size > 0:
+            sizes[k] = st.st_size
+    by_size: dict[int, list[int]] = {}
+    for k, size in sizes.items():
+        by_size.setdefault(size, []).append(k)
+    for size, ks in by_size.items():
+        heads: dict[str, list[int]] = {}
+        for k in ks if len(ks) > 1 else []:
+            d = _digest(entries[k][1], _HEAD_BYTES)
+            if d is not None:
+                heads.setdefault(d, []).append(k)
+        for head, group in heads.items():
+            seen: dict[str, int] = {}
+            for k in group if len(group) > 1 else []:
+                d = head if size <= _HEAD_BYTES else _digest(entries[k][1], None)
+                if d is None:
+                    continue
+                if d in seen:
+                    found.append((seen[d], k, "have the same content"))
+                else:
+                    seen[d] = k
+    found.sort(key=lambda x: (x[1], x[0]))
+    return [(entries[j], entries[k], why) for j, k, why in found]

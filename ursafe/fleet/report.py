@@ -28,6 +28,11 @@ import's kept and skipped rows), the error of a failed log.
 their errors; ``summary.json`` and
 ``report.md`` the counts, the robot-hours replayed and the throughput; ``fleet.png``
 the events per robot per hour and per joint.
+
+Timing fields of the summary: ``wall_s`` the whole run; ``setup_s`` the cluster's
+start and the workers' warm-up (0 in serial), before any log is replayed;
+``replay_s`` the replay of the tasks; ``robot_hours_per_minute`` the robot-hours over
+``replay_s`` (the setup is not throughput: it is paid once, however many logs).
 """
 
 from __future__ import annotations
@@ -113,6 +118,23 @@ class FleetResult:
     def robot_hours(self) -> float:
         """Hours of log replayed (failed logs excluded)."""
         return sum(_duration(lr) for lr in self.logs) / 3600.0
+
+    @property
+    def setup_seconds(self) -> float:
+        """Wall time before the first task: the cluster's start and the workers' warm-up."""
+        return float(self.timings.get("cluster_start", 0.0) + self.timings.get("warmup", 0.0))
+
+    @property
+    def replay_seconds(self) -> float:
+        """Wall time of the replay itself (from the first task sent to the last result);
+        the whole run when it was not measured."""
+        return float(self.timings.get("replay", self.wall))
+
+    @property
+    def robot_hours_per_minute(self) -> float | None:
+        """Throughput: robot-hours over :attr:`replay_seconds` (the setup excluded)."""
+        t = self.replay_seconds
+        return self.robot_hours / (t / 60.0) if t > 0 else None
 
 
 def _duration(lr: LogResult) -> float:
@@ -305,8 +327,10 @@ def summary(result: FleetResult, events: Sequence[dict[str, Any]]) -> dict[str, 
         "robots": robots,
         "robot_hours": hours,
         "wall_s": result.wall,
+        "setup_s": result.setup_seconds,
+        "replay_s": result.replay_seconds,
         "cpu_s": sum(t.cpu_seconds for t in result.tasks),
-        "robot_hours_per_minute": hours / (result.wall / 60.0) if result.wall > 0 else None,
+        "robot_hours_per_minute": result.robot_hours_per_minute,
         "timings": result.timings,
         "exit_code": result.exit_code,
         "failures": [
@@ -335,12 +359,14 @@ def report_markdown(s: dict[str, Any], files: dict[str, str]) -> str:
         f"{st['not evaluated']} not evaluated, {st['failed']} failed",
         f"- {s['n_events']} event(s) (all thresholded detectors merged) in "
         f"{s['robot_hours']:.3f} robot-hours",
-        f"- wall time {s['wall_s']:.1f} s: "
+        f"- replay {s['replay_s']:.1f} s: "
         + (
             f"{s['robot_hours_per_minute']:.3f} robot-hours per minute"
             if s["robot_hours_per_minute"] is not None
             else "-"
-        ),
+        )
+        + f" (not counted: {s['setup_s']:.1f} s of cluster start and warm-up; wall time"
+        f" {s['wall_s']:.1f} s in all)",
         f"- exit code {s['exit_code']}",
         "",
         "| robot | logs | failed | hours | events | events / hour |",

@@ -246,3 +246,39 @@ def test_coverage_unit_non_finite_detector_span():
     cov = log_coverage(log, {}, 1.0, not_run={"ur": "no target currents"})
     with pytest.raises(CoverageError, match="no detector could run.*'ur': no target currents"):
         require_coverage(cov, "x.h5")
+
+
+@pytest.mark.parametrize("seed", [3, 17])
+def test_missed_samples_are_not_covered_and_the_stream_rule_is_the_same(seed):
+    """Samples the time stamps say were sent and the log lacks: a short step of k
+    periods covers one (its k - 1 missing are counted), a gap covers nothing; the
+    sample-by-sample rule the monitor uses (step_cover) sums to detect's."""
+    from types import SimpleNamespace
+
+    from ursafe.detection.coverage import log_coverage, step_cover
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(0, 6.0, 0.002) + rng.normal(0, 2e-5, 3000)  # jitter: no miss
+    drop = rng.choice(np.arange(600, 2990), size=40, replace=False)
+    keep = np.ones(t.size, dtype=bool)
+    keep[drop] = False
+    keep[2000:2010] = False  # a gap of 10 samples (> 5 periods)
+    t = np.sort(t[keep])
+    log = SimpleNamespace(t=t, attrs={})
+    cov = log_coverage(log, {"a": np.zeros((t.size, 6))}, 1.0, max_gap_samples=5)
+    lost = int((~keep[600:]).sum())
+    assert cov.missed == lost
+    assert len(cov.gaps) == 1 and cov.gaps[0]["missing"] >= 10
+    nominal = float(np.median(np.diff(t)))
+    start = t[0] + 1.0
+    time_, missed = 0.0, 0
+    for a, b in zip(t[:-1], t[1:], strict=True):
+        if b > start:
+            c, m = step_cover(b - a, b - max(a, start), nominal, 5)
+            time_, missed = time_ + c, missed + m
+    assert missed == cov.missed
+    assert time_ == pytest.approx(cov.evaluated_time, rel=1e-12)
+    # every missed sample costs one period of coverage (the gap its whole span)
+    span = t[-1] - t[0]
+    assert cov.fraction == pytest.approx(time_ / span, rel=1e-12)
+    assert cov.fraction < (t[-1] - start) / span - (lost - 10) * nominal / span + 1e-9

@@ -92,6 +92,12 @@ def _check_recordings(paths):
     return [read_log(p) for p in paths]
 
 
+def _detect_coverage(sim, rec) -> dict:
+    d = _cli(["detect", str(sim["model"]), str(rec), "--thresholds", str(sim["th"]), "--json"])
+    assert d.exit_code in (0, 1), d.output
+    return json.loads(d.stdout)["coverage"]
+
+
 def test_no_fault_exits_1_and_summarises(sim, tmp_path):
     r, rec, fake = _run_fault(sim, tmp_path, 0, None, "--json")
     assert r.exit_code == 1, r.output
@@ -102,6 +108,38 @@ def test_no_fault_exits_1_and_summarises(sim, tmp_path):
     assert not any(x["fault"] for x in s["not_evaluated"])
     assert any(T_HIT <= o["t"] <= T_HIT + 0.5 for o in out if o["type"] == "collision")
     _check_recordings(s["recordings"])
+    # the monitor's coverage is the recording's, by detect's one definition
+    cov = s["coverage"]
+    assert cov["missed"] == 0 and cov["sent"] == s["stats"]["received"]
+    assert cov["fraction"] == pytest.approx(_detect_coverage(sim, rec)["fraction"], rel=1e-9)
+    assert 0.5 < cov["fraction"] < 1.0  # the warm-up is not evaluated
+
+
+def test_dropped_packets_are_said_and_lower_the_coverage(sim, tmp_path):
+    """Three data packages the controller never sent (fault ``drop``, at 2 s): the
+    monitor says so at once (exit 3), counts them as sent and not evaluated, and its
+    coverage equals detect's on the recording, which has the same hole."""
+    r, rec, fake = _run_fault(
+        sim, tmp_path, 40, "drop", "--json", fault_at=1000, fault_seconds=0.006
+    )
+    assert fake.fault_done.is_set() and fake.stats.dropped == 3
+    assert r.exit_code == 3, r.output
+    out = _lines(r.stdout)
+    s = out[-1]
+    said = [x for x in out if x["type"] == "not_evaluated" and x["reason"] == "missed samples"]
+    assert said, out  # at once, before the summary
+    spans = [x for x in s["not_evaluated"] if x["reason"] == "missed samples"]
+    assert len(spans) == 1 and spans[0]["count"] == 3 and spans[0]["fault"]
+    assert spans[0]["t_from"] < fake.fault_ts < spans[0]["t_to"] + 1e-9
+    cov = s["coverage"]
+    assert cov["missed"] == 3 and cov["sent"] == s["stats"]["received"] + 3
+    theirs = _detect_coverage(sim, rec)
+    assert theirs["missed"] == 3 and not theirs["gaps"]
+    assert cov["fraction"] == pytest.approx(theirs["fraction"], rel=1e-9)
+    # the same stream without the hole covers 3 samples more
+    full = (cov["evaluated_time"] + 3 * 0.002) / cov["span"]
+    assert cov["fraction"] < full
+    assert any(T_HIT <= o["t"] <= T_HIT + 0.5 for o in out if o["type"] == "collision")
 
 
 #: fault -> (what the not-evaluated span says, the fault's sample)

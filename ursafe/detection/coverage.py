@@ -13,7 +13,12 @@ Definitions (documented in docs/formats.md, "Coverage"):
   warm-up ``t[0] .. t[0] + warmup`` is *not evaluated* (the observers' transient);
 - a *gap* is a time step longer than ``max_gap_samples`` nominal steps (the median
   step of the log); the time inside gaps was not observed;
-- *evaluated time* = evaluated window minus gaps; a detector's *evaluated samples*
+- a shorter step of ``k`` nominal steps (rounded, ``k > 1``) has ``k - 1`` *missed
+  samples*: the time stamps say they were sent and nothing evaluated them; such a step
+  covers one nominal step, its other ``k - 1`` are not evaluated (:func:`step_cover`;
+  the live monitor counts its stream the same way);
+- *evaluated time* = evaluated window minus gaps and missed samples; a detector's
+  *evaluated samples*
   are the window's samples where its estimate (and its bounds) are finite, its
   evaluated time the steps between two such samples;
 - *coverage* (``fraction``, the one reported) = evaluated time / whole log span,
@@ -75,6 +80,10 @@ class Coverage:
         Rows of the imported source file and rows kept (``None`` if not imported).
     gaps : list of dict
         ``{"t": start, "duration": s, "missing": samples}`` per gap.
+    missed : int
+        Samples missed in the evaluated window (the time stamps say they were sent):
+        those of the short steps (2 to ``max_gap_samples`` nominal steps) and the
+        gaps' ``missing``; none of them evaluated.
     per_detector : dict
         Label -> evaluated samples (finite estimates in the window).
     per_detector_fraction : dict
@@ -103,6 +112,7 @@ class Coverage:
     source_rows: int | None = None
     kept_rows: int | None = None
     gaps: list[dict[str, float]] = field(default_factory=list)
+    missed: int = 0
     per_detector: dict[str, int] = field(default_factory=dict)
     per_detector_fraction: dict[str, float] = field(default_factory=dict)
     not_evaluated: list[dict[str, Any]] = field(default_factory=list)
@@ -123,6 +133,12 @@ class Coverage:
                     f"{where}: the import kept {self.kept_rows} of {self.source_rows} rows "
                     f"({dropped} dropped); they were not evaluated"
                 )
+        short = self.missed - int(sum(g["missing"] for g in self.gaps))
+        if short > 0:
+            out.append(
+                f"{where}: {short} samples missed (time steps of a few periods), "
+                "not evaluated"
+            )
         for g in self.gaps:
             out.append(
                 f"{where}: time gap of {g['duration']:.4g} s at t = {g['t']:.6g} s "
@@ -143,6 +159,28 @@ class Coverage:
                 "'not evaluated'"
             )
         return out
+
+
+def step_cover(
+    dt: float, inside: float, nominal: float, max_gap_samples: int
+) -> tuple[float, int]:
+    """What one time step ``dt`` [s] between two samples covers: ``(time, missed)``.
+
+    ``inside`` is the part of the step inside the evaluated window (``dt`` but for the
+    step across the warm-up's end). A gap (longer than ``max_gap_samples`` nominal
+    steps) covers nothing; a step of ``k = round(dt / nominal) > 1`` steps covers
+    ``inside - (k - 1) nominal`` (not below 0) and has ``k - 1`` missed samples; any
+    other step covers ``inside`` (the module docstring). The one definition of
+    ``detect``'s coverage (:func:`log_coverage`, vectorised) and the live monitor's
+    (sample by sample)."""
+    if not nominal > 0:
+        return inside, 0
+    k = round(dt / nominal)
+    if dt > max_gap_samples * nominal:
+        return 0.0, int(max(k - 1, 0))
+    if k > 1:
+        return max(inside - (k - 1) * nominal, 0.0), int(k - 1)
+    return inside, 0
 
 
 def _import_rows(log: Any) -> tuple[int | None, int | None]:
@@ -225,6 +263,12 @@ def log_coverage(
                 {"t_from": float(t[i]), "t_to": float(t[i + 1]), "reason": "gap", "detector": None}
             )
     ok_steps = np.where(big, 0.0, steps)
+    missed = 0
+    if n >= 2:  # short steps of several periods: their missed samples (step_cover)
+        k = np.round(dt / nominal) if nominal > 0 else np.ones_like(dt)
+        short = (t[1:] > start) & ~big & (k > 1)
+        ok_steps = np.where(short, np.maximum(ok_steps - (k - 1) * nominal, 0.0), ok_steps)
+        missed = int((k[short] - 1).sum()) + int(sum(g["missing"] for g in gaps))
     evaluated_time = float(ok_steps.sum())
     source, kept = _import_rows(log)
     frac_rows = kept / source if source and kept is not None else 1.0
@@ -280,6 +324,7 @@ def log_coverage(
         source_rows=source,
         kept_rows=kept,
         gaps=gaps,
+        missed=missed,
         per_detector=per,
         per_detector_fraction=per_frac,
         not_evaluated=spans,

@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, step_cover
 from ursafe.detection.events import Event
 from ursafe.errors import EXIT_COLLISION, EXIT_DRIFT, EXIT_NOT_EVALUATED, EXIT_OK, most_severe
 from ursafe.experiment.log import N_JOINTS, PLAUSIBLE_LIMITS
@@ -103,6 +104,12 @@ def check_sample(sample: dict[str, Any]) -> str | None:
             limit = f" (limit {PLAUSIBLE_LIMITS[key]:g})" if np.isfinite(v) else ""
             return f"{rtde} joint {j + 1} = {v!r}{limit}"
     return None
+
+
+#: the reason of a span of samples the stream's time stamps say were sent and never came
+MISSED = "missed samples"
+#: missed samples within this many seconds of the last ones extend its span (one line)
+MISSED_MERGE = 1.0
 
 
 @dataclass
@@ -169,6 +176,29 @@ class LiveResult:
     #: the detectors' drift reports at the end (:class:`~ursafe.detection.drift.DriftReport`
     #: dicts): findings give exit 6 when nothing worse happened
     drift: list[dict[str, Any]] = field(default_factory=list)
+    #: evaluated time [s] by :func:`~ursafe.detection.coverage.step_cover` (``detect``'s
+    #: definition, on the stream's time stamps) and the samples the time stamps say were
+    #: sent inside the evaluated windows and never evaluated (missed)
+    evaluated_time: float = 0.0
+    missed_evaluated: int = 0
+
+    def coverage(self) -> dict[str, Any]:
+        """What the session covered, as ``detect`` defines it (docs/formats.md,
+        "Coverage"): ``fraction`` = evaluated time / the span of the stream's time
+        stamps; ``sent`` = samples the time stamps say the controller sent (received +
+        missed); ``missed`` those of them inside an evaluated window the monitor never
+        saw (they lower ``fraction``: each covers nothing)."""
+        span = 0.0
+        if self.t_first is not None and self.t_last is not None:
+            span = max(self.t_last - self.t_first, 0.0)
+        frac = min(self.evaluated_time / span, 1.0) if span > 0 else 0.0
+        return {
+            "fraction": frac if self.evaluated else 0.0,
+            "evaluated_time": self.evaluated_time,
+            "span": span,
+            "sent": self.stats.received + self.stats.missed,
+            "missed": self.missed_evaluated,
+        }
 
     def latency_summary(self) -> dict[str, float | None]:
         """p50 / p99 / max latency in ms (None without samples)."""
@@ -221,6 +251,7 @@ class LiveResult:
             "t_first": self.t_first,
             "t_last": self.t_last,
             "not_evaluated": [s.to_dict() for s in self.not_evaluated],
+            "coverage": self.coverage(),
             "n_collisions": len(self.onsets),
             "n_events": len(self.events),
             "recordings": self.recordings,
@@ -241,8 +272,15 @@ class LiveResult:
             else ""
         )
         ne = "; ".join(x.text() for x in self.not_evaluated) or "nothing"
+        cov = self.coverage()
+        covered = ""
+        if what == "evaluated":
+            covered = f", coverage {100 * cov['fraction']:.1f} %"
+            if s.missed:
+                covered += f" ({s.missed} samples the time stamps say were sent never came)"
         return (
-            f"summary: {self.evaluated} samples {what}{span} of {s.received} received; "
+            f"summary: {self.evaluated} samples {what}{span} of {s.received} received"
+            f"{covered}; "
             f"not evaluated: {ne}; {len(self.onsets)} collision(s); stopped: "
             f"{self.stop_reason}; exit {self.exit_code} ({self.exit_meaning()})"
         )
@@ -305,6 +343,7 @@ def run_live(
     on_fault: Callable[[Span], None] | None = None,
     on_sample: Callable[[dict[str, Any], Decision | None, StreamStats], None] | None = None,
     reaction: Any = None,
+    max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES,
     clock: Callable[[], float] = time.perf_counter,
 ) -> LiveResult:
     """Receive, check, detect and record until a stop condition (module docstring).
@@ -339,6 +378,8 @@ def run_live(
         event closed, ``sample(t)`` after each new sample's decision and ``end()``
         before the source is closed at the end
         (:class:`~ursafe.live.register.RegisterReaction`).
+    max_gap_samples : ``[detection] max_gap_samples``: the coverage's gap
+        (:func:`~ursafe.detection.coverage.step_cover`, as ``detect``).
 
     Returns
     -------
@@ -521,6 +562,9 @@ def run_live(
                     time.sleep(poll_sleep)
                 continue
             seen = clock()
+            rx = getattr(source, "received_at", None)
+            if rx is not None and clock is time.perf_counter:  # the packet's arrival
+                seen = min(seen, float(rx))
             try:
                 sample = source.read()
             except ConnectionError as exc:
@@ -578,9 +622,27 @@ def run_live(
                 fault(Span(jump, t_prev, ts, wall(), wall()))
                 reinit("clock jump")
                 stats.restart(reconnect=False)
+            missed_before = stats.missed
             kind = stats.see(ts, seen)
             if kind != "new":
                 continue
+            if stats.missed > missed_before and t_prev is not None:  # said at once
+                gap = stats.missed - missed_before
+                last = spans[-1] if spans else None
+                if (
+                    last is not None
+                    and last.reason == MISSED
+                    and last.t_to is not None
+                    and t_prev - last.t_to <= MISSED_MERGE
+                ):  # the same run of losses: one span, its count grows
+                    last.count += gap
+                    last.t_to, last.wall_to = ts, wall()
+                else:
+                    say(
+                        f"MISSED {gap} sample(s) between t = {t_prev:.3f} and {ts:.3f} s: the "
+                        "time stamps say they were sent and they never came; not evaluated"
+                    )
+                    fault(Span(MISSED, t_prev, ts, wall(), wall(), count=gap))
             st["last_new"] = seen
             st["blocked"] = 0.0
             st["last_good"] = ts
@@ -630,6 +692,14 @@ def run_live(
                     reinit("non-finite estimate")
                 elif ts >= st["seg_t0"] + warmup:
                     res.evaluated += 1
+                    start = st["seg_t0"] + warmup
+                    if t_prev is not None and ts > start and jump is None:
+                        dt = ts - t_prev
+                        covered, miss = step_cover(
+                            dt, ts - max(t_prev, start), stats.period or dt, max_gap_samples
+                        )
+                        res.evaluated_time += covered
+                        res.missed_evaluated += miss
                 if reaction is not None:
                     reaction.sample(ts)
             if on_sample is not None:

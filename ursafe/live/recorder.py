@@ -13,7 +13,9 @@ promise more). Datasets: ``t`` (the controller's ``timestamp``), ``q``, ``qd``,
 ``torque_target`` (``target_moment``), so the Eq. (38) baseline runs on the
 recording; extras ``robot_mode``, ``safety_mode`` and ``joint_control_output``; and
 when the controller has them ``joint_temperature`` ((N, 6), deg C, RTDE
-``joint_temperatures``). The payload the controller is configured with is stored as
+``joint_temperatures``) and the extras ``actual_current_window`` ((N, 6) A, UR's own
+allowed deviation of the current from its target) and ``actual_current_as_torque``
+((N, 6) N m, newer controllers). The payload the controller is configured with is stored as
 the root attributes ``payload_mass``, ``payload_com`` and ``payload_inertia``
 (:func:`ursafe.model.payload.payload_attrs`'s JSON form).
 """
@@ -31,7 +33,7 @@ import numpy as np
 from ursafe.errors import InputError
 from ursafe.experiment.log import N_JOINTS, SCHEMA
 
-__all__ = ["LogRecorder", "RECORDED_FIELDS"]
+__all__ = ["OPTIONAL_RECORDED", "RECORDED_FIELDS", "LogRecorder", "optional_fields"]
 
 #: Dataset -> trailing shape of what a recorder may hold.
 RECORDED_FIELDS: dict[str, tuple[int, ...]] = {
@@ -45,7 +47,22 @@ RECORDED_FIELDS: dict[str, tuple[int, ...]] = {
     "extra/safety_mode": (),
     "extra/joint_control_output": (N_JOINTS,),
     "joint_temperature": (N_JOINTS,),
+    "extra/actual_current_window": (N_JOINTS,),
+    "extra/actual_current_as_torque": (N_JOINTS,),
 }
+
+#: Fields recorded when the controller sends them (RTDE's setup reply says which:
+#: :data:`~ursafe.live.rtde.OPTIONAL_FIELDS`); a sample without one records NaN.
+OPTIONAL_RECORDED = (
+    "joint_temperature",
+    "extra/actual_current_window",
+    "extra/actual_current_as_torque",
+)
+
+
+def optional_fields(first: dict[str, Any]) -> list[str]:
+    """The :data:`OPTIONAL_RECORDED` fields the first sample holds (what to record)."""
+    return [k for k in OPTIONAL_RECORDED if first.get(k) is not None]
 
 
 class LogRecorder:
@@ -103,7 +120,7 @@ class LogRecorder:
     def append(self, values: dict[str, Any]) -> None:
         """Add one sample: ``values[name]`` for every recorded field."""
         for k in self.fields:
-            if k == "joint_temperature" and values.get(k) is None:  # not sent (any more)
+            if k in OPTIONAL_RECORDED and values.get(k) is None:  # not sent (any more)
                 self._buf[k].append(np.full(N_JOINTS, np.nan))
                 continue
             self._buf[k].append(values[k])

@@ -22,6 +22,7 @@ import numpy as np
 from ursafe.errors import InputError
 
 __all__ = [
+    "OPTIONAL_FIELDS",
     "OPTIONAL_VARIABLES",
     "RTDE_VARIABLES",
     "RTDESource",
@@ -45,10 +46,32 @@ RTDE_VARIABLES = [
     "payload",
 ]
 
-#: Output variables recorded when the controller has them (``--client socket``): the
-#: payload's centre of gravity [m] and inertia [kg m^2] as configured, and the joints'
-#: temperatures [deg C].
-OPTIONAL_VARIABLES = ["payload_cog", "payload_inertia", "joint_temperatures"]
+#: Output variables recorded when the controller has them (its setup reply answers
+#: ``NOT_FOUND`` for those it lacks): the payload's centre of gravity [m] and inertia
+#: [kg m^2] as configured, the joints' temperatures [deg C], UR's own allowed deviation
+#: of the current from its target [A] (``actual_current_window``: a second baseline
+#: beside Eq. 38) and, on newer controllers, the current as torque [N m].
+OPTIONAL_VARIABLES = [
+    "payload_cog",
+    "payload_inertia",
+    "joint_temperatures",
+    "actual_current_window",
+    "actual_current_as_torque",
+]
+
+#: Optional RTDE variable -> the recording's field (:data:`~ursafe.live.recorder.
+#: RECORDED_FIELDS`) for the per-joint ones.
+OPTIONAL_FIELDS = {
+    "joint_temperatures": "joint_temperature",
+    "actual_current_window": "extra/actual_current_window",
+    "actual_current_as_torque": "extra/actual_current_as_torque",
+}
+#: ur_rtde's getter of each (a version without the getter does not record it)
+_GETTERS = {
+    "joint_temperatures": "getJointTemperatures",
+    "actual_current_window": "getActualCurrentWindow",
+    "actual_current_as_torque": "getActualCurrentAsTorque",
+}
 
 _HINT = "pip install 'ursafe[robot]'"
 
@@ -109,6 +132,8 @@ class RTDESource:
         finally:
             probe.close()
         self.available = list(probe.available)  # the optional variables it has
+        getters = dir(self._mod.RTDEReceiveInterface)
+        self.available = [v for v in self.available if v not in _GETTERS or _GETTERS[v] in getters]
         try:
             self._r = self._mod.RTDEReceiveInterface(
                 self.host, self.frequency, self.variables + self.available
@@ -148,8 +173,9 @@ class RTDESource:
                 s["payload_com"] = np.asarray(r.getPayloadCog())
             if "payload_inertia" in self.available:
                 s["payload_inertia"] = np.asarray(r.getPayloadInertia())
-            if "joint_temperatures" in self.available:
-                s["joint_temperature"] = np.asarray(r.getJointTemperatures())
+            for var, name in OPTIONAL_FIELDS.items():
+                if var in self.available:
+                    s[name] = np.asarray(getattr(r, _GETTERS[var])())
             if r.getTimestamp() == ts:
                 break
         s["t"] = float(ts)

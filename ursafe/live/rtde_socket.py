@@ -39,12 +39,13 @@ import select
 import socket
 import struct
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
 
 from ursafe.errors import InputError
-from ursafe.live.rtde import OPTIONAL_VARIABLES, RTDE_VARIABLES
+from ursafe.live.rtde import OPTIONAL_FIELDS, OPTIONAL_VARIABLES, RTDE_VARIABLES
 from ursafe.live.rtde_codec import (
     PROTOCOL_VERSION,
     TYPES,
@@ -100,6 +101,11 @@ class SocketRTDESource:
         self.reply_timeout = reply_timeout
         self._sock: socket.socket | None = None
         self._buf = b""
+        #: [bytes of that recv still in the buffer, its time.perf_counter()]
+        self._rx: deque[list[Any]] = deque()
+        #: time.perf_counter() when the last packet returned had arrived (its last
+        #: byte's recv); the monitor's latency runs from here
+        self.received_at: float | None = None
         self._alive = False
         self._last_ts = float("nan")
         self._pending: dict[str, Any] | None = None
@@ -129,11 +135,13 @@ class SocketRTDESource:
         ``timeout`` [s] (or the connection closed)."""
         t_end = time.monotonic() + timeout
         while True:
+            size = len(self._buf)
             try:
                 pkt, self._buf = split_packet(self._buf)
             except RTDEProtocolError as exc:
                 raise self._fail(exc) from None
             if pkt is not None:
+                self._consumed(size - len(self._buf))
                 return pkt
             if self._sock is None or not self._alive:
                 return None
@@ -152,7 +160,22 @@ class SocketRTDESource:
             if not chunk:
                 self._alive = False
                 return None
+            self._rx.append([len(chunk), time.perf_counter()])
             self._buf += chunk
+
+    def _consumed(self, n: int) -> None:
+        """``n`` bytes of the buffer made a packet: :attr:`received_at` is the time of
+        the ``recv`` that brought its last byte (not when it was read from the buffer:
+        a late process does not hide its own queue)."""
+        rx = self._rx
+        while n > 0 and rx:
+            take = min(rx[0][0], n)
+            n -= take
+            self.received_at = rx[0][1]
+            if take == rx[0][0]:
+                rx.popleft()
+            else:
+                rx[0][0] -= take
 
     def _reply(self, kind: bytes) -> bytes:
         """The body of the next ``kind`` packet, within ``reply_timeout`` in all."""
@@ -317,8 +340,9 @@ class SocketRTDESource:
             out["payload_com"] = np.asarray(v["payload_cog"], dtype=float)
         if "payload_inertia" in v:
             out["payload_inertia"] = np.asarray(v["payload_inertia"], dtype=float)
-        if "joint_temperatures" in v:
-            out["joint_temperature"] = np.asarray(v["joint_temperatures"], dtype=float)
+        for var, name in OPTIONAL_FIELDS.items():
+            if var in v:
+                out[name] = np.asarray(v[var], dtype=float)
         return out
 
     def payload(self) -> float | None:
@@ -337,4 +361,5 @@ class SocketRTDESource:
         self._input_recipe = None
         self._pending = None
         self._buf = b""
+        self._rx.clear()
         self._last_ts = float("nan")

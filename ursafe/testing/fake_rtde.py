@@ -51,8 +51,9 @@ does not know are answered ``NOT_FOUND``, as the controller does. The payload is
 log's: ``payload`` its ``payload_mass``, ``payload_cog`` its ``payload_com``
 attribute (JSON list of 3), ``payload_inertia`` its ``payload_inertia`` attribute
 (JSON 3x3, or UR's 6 values ``Ixx Iyy Izz Ixy Ixz Iyz``, sent as those 6);
-``joint_temperatures`` is the log's ``joint_temperature`` dataset ((N, 6), deg C) and
-``NOT_FOUND`` for a log without one.
+``joint_temperatures`` is the log's ``joint_temperature`` dataset ((N, 6), deg C),
+``actual_current_window`` and ``actual_current_as_torque`` its extras of those names
+((N, 6)), each ``NOT_FOUND`` for a log without it (:data:`FROM_LOG`).
 
 **Fault modes** (``fault=``, ``ursafe fake-robot --fault MODE``), each happening once,
 when ``fault_at`` samples have been sent in all (``garbage`` with ``fault_at = 0``: on
@@ -73,6 +74,8 @@ controller):
 ``garbage``         random bytes (``seed``) instead of packets, ``fault_seconds`` long
                     (default: for good), then the stream goes on (a client that lost
                     its place in the stream must reconnect)
+``drop``            the next data package (``fault_seconds`` of them, default one) is
+                    not sent, the stream goes on: packets lost, as the time stamps say
 ==================  =====================================================================
 
 :attr:`FakeController.fault_done` is set once the fault happened, and
@@ -138,6 +141,7 @@ FAULTS = (
     "implausible",
     "malformed-size",
     "garbage",
+    "drop",
 )
 
 #: Output variables the fake knows, with their RTDE types (RTDE Guide, controller 5.x).
@@ -184,6 +188,18 @@ RTDE_TYPES: dict[str, str] = {
     "payload_cog": "VECTOR3D",
     "payload_inertia": "VECTOR6D",
     "ft_raw_wrench": "VECTOR6D",
+    "actual_current_window": "VECTOR6D",
+    "actual_current_as_torque": "VECTOR6D",
+}
+
+#: Output variables sent only when the log holds them (its extra of that name, (N, 6)),
+#: else answered ``NOT_FOUND``: what not every controller has, and the fake must not
+#: invent (the joints' temperatures; UR's own allowed current deviation [A]; the
+#: current as torque [N m] of newer controllers).
+FROM_LOG = {
+    "joint_temperatures": "joint_temperature",
+    "actual_current_window": "actual_current_window",
+    "actual_current_as_torque": "actual_current_as_torque",
 }
 
 #: Log fields behind RTDE variables.
@@ -233,6 +249,8 @@ class FakeStats:
     per_connection: list[int] = field(default_factory=list)
     #: input data packages ignored (unknown recipe id, wrong length)
     bad_inputs: int = 0
+    #: data packages not sent (fault ``drop``)
+    dropped: int = 0
     started: threading.Event = field(default_factory=threading.Event)
     finished: threading.Event = field(default_factory=threading.Event)
 
@@ -339,6 +357,10 @@ class FakeController:
         [s] (None: to the log's first time stamp).
     seed : int
         Seed of the ``garbage`` bytes.
+    record_sends : bool
+        Keep ``(timestamp, time.perf_counter())`` of every data package when it was
+        handed to the socket in :attr:`send_times` (the monotonic clock is the machine's:
+        a client in another process can measure its latency from the send).
     """
 
     def __init__(
@@ -358,7 +380,9 @@ class FakeController:
         seed: int = 0,
         payload_changes: Any = (),
         inputs_in_use: Any = (),
+        record_sends: bool = False,
     ) -> None:
+        self.send_times: list[tuple[float, float]] | None = [] if record_sends else None
         if fault is not None and fault not in FAULTS:
             raise InputError(
                 f"fake controller: unknown fault {fault!r} (one of {', '.join(FAULTS)})"
@@ -399,15 +423,16 @@ class FakeController:
         for tc, m, c in self.payload_changes:
             if not (np.isfinite(tc) and np.isfinite(m) and m >= 0 and len(c) == 3):
                 raise InputError(f"fake controller: bad payload change {(tc, m, c)}")
-        temp = _log_extra(log, "joint_temperature")
-        if temp is not None:
-            temp = np.asarray(temp, dtype=float)
-            if temp.shape != (self.t.size, 6):
+        for var, extra in FROM_LOG.items():
+            arr = _log_extra(log, extra)
+            if arr is None:
+                continue
+            arr = np.asarray(arr, dtype=float)
+            if arr.shape != (self.t.size, 6):
                 raise InputError(
-                    f"fake controller: joint_temperature has shape {temp.shape}, "
-                    f"expected ({self.t.size}, 6)"
+                    f"fake controller: {extra} has shape {arr.shape}, expected ({self.t.size}, 6)"
                 )
-            self.data["joint_temperatures"] = temp
+            self.data[var] = arr
         self.host = host
         self.speed = float(speed)
         self.start = int(start)
@@ -731,8 +756,8 @@ class FakeController:
 
     def _type(self, name: str) -> str:
         """The RTDE type of an output variable, ``NOT_FOUND`` when the fake has none."""
-        if name == "joint_temperatures" and name not in self.data:
-            return "NOT_FOUND"  # the log has no temperatures
+        if name in FROM_LOG and name not in self.data:
+            return "NOT_FOUND"  # the log does not hold it: the fake does not invent it
         return RTDE_TYPES.get(name, "NOT_FOUND")
 
     def _values(self, var: str, k: int, t: float) -> Any:
@@ -813,6 +838,13 @@ class FakeController:
             if fault == "clock-jump":
                 back = ts - self._ts_offset - self.t[0]
                 self._ts_offset += back if self.fault_seconds is None else self.fault_seconds
+            if fault == "drop":  # these packages are lost: the next one says so
+                n_drop = 1
+                if self.fault_seconds is not None:
+                    n_drop = max(1, int(round(self.fault_seconds / self.period)))
+                self.stats.dropped += n_drop
+                k += step * n_drop
+                continue
             values = [self._values(v, k, ts - self._ts_offset) for v in recipe]
             if fault in ("nan", "inf", "implausible") and i_cur is not None:
                 bad = {"nan": np.nan, "inf": np.inf, "implausible": 1e6}[fault]
@@ -853,6 +885,8 @@ class FakeController:
             self.last_sent, self.last_sent_ts = k, ts - self._ts_offset
             if not send(packet):
                 break
+            if self.send_times is not None:
+                self.send_times.append((ts - self._ts_offset, time.perf_counter()))
             sent[0] += 1
             self.stats.samples_sent += 1
             self.stats.per_connection[idx] += 1

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ursafe.workflows.common import md_row
-from ursafe.workflows.paper import PAPER_GAINS, PAPER_RMS
+from ursafe.workflows.paper import PAPER_COND, PAPER_GAINS, PAPER_RMS, PAPER_ROBOT
 
 if TYPE_CHECKING:
     from ursafe.workflows.identify import IdentifyResult
@@ -16,6 +16,70 @@ if TYPE_CHECKING:
 
 #: how the report names the drive-gain variants (``gains.json`` ``method``)
 METHOD_NAMES = {"oe": "output-error", "sdp": "SDP", "ols": "OLS", "tls": "TLS"}
+
+
+def _pct_range(ratios: list[float]) -> str:
+    """``+14 % to +24 %`` (one decimal when the range is narrow), ``+3 %`` when one."""
+    pct = [100.0 * (r - 1.0) for r in ratios]
+    lo, hi = min(pct), max(pct)
+    nd = 1 if hi - lo < 2.0 and max(abs(lo), abs(hi)) < 10.0 else 0
+    if round(lo, nd) == round(hi, nd):
+        return f"{lo:+.{nd}f} %"
+    return f"{lo:+.{nd}f} % to {hi:+.{nd}f} %"
+
+
+def _joints(js: list[int]) -> str:
+    return ", ".join(str(j + 1) for j in js)
+
+
+def gain_note(gains: list[float], sources: list[str], robot_type: str) -> list[str]:
+    """Report lines comparing identified drive gains with the paper's (its UR10e only).
+
+    Every number is computed from ``gains`` and :data:`~ursafe.workflows.paper.PAPER_GAINS`:
+    the ratio per joint, the range over the joints the data determine and over all.
+    Empty for another robot (the paper's gains are of its UR10e).
+    """
+    if robot_type != PAPER_ROBOT or len(gains) != len(PAPER_GAINS):
+        return []
+    ratio = [float(g) / p for g, p in zip(gains, PAPER_GAINS, strict=True)]
+    data = [j for j, s in enumerate(sources) if s == "data"]
+    other = [j for j in range(len(gains)) if j not in data]
+    ranges = f"{_pct_range(ratio)} against the paper's"
+    if data and other:
+        why = {"prior": "from the prior", "fixed": "fixed by the user"}
+        by_source: dict[str, list[int]] = {}
+        for j in other:
+            by_source.setdefault(sources[j], []).append(j)
+        ranges += (
+            f" ({_pct_range([ratio[j] for j in data])} on the joints the data determine,"
+            f" {_joints(data)}; "
+            + "; ".join(f"{why.get(src, src)}: {_joints(js)}" for src, js in by_source.items())
+            + ")"
+        )
+    return [
+        "",
+        f"**Against the paper's drive gains** (Table 2, the authors' published model):"
+        f" K / K_paper = {', '.join(f'{r:.3f}' for r in ratio)} (joints 1-{len(gains)}),"
+        f" i.e. {ranges}. Torques are current times K, so every N·m figure of this report"
+        " (the validation RMS, the identified J, fv, fc, f0) and of what uses this model"
+        " (the observers' estimates and thresholds in N·m, contact forces in N) is K /"
+        " K_paper times what the paper's gains give for the same currents; the currents"
+        " (A) compare directly.",
+    ]
+
+
+def cond_note(cond: float) -> str:
+    """The report's line on cond(W_b) of the identification run, computed from ``cond``."""
+    return (
+        f"cond(W_b) of the identification run: {cond:.2f}, {cond / PAPER_COND:.2f} times the"
+        f" {PAPER_COND:.2f} the paper reports for its trajectory. Not the same quantity: this"
+        " one is of the run's samples as identified (the filtered log, ursafe's QR choice of"
+        " base columns, the friction columns included), the paper's of its trajectory with"
+        " its authors' base columns; to compare trajectories, evaluate both with `ursafe"
+        " trajectory show` (one base regressor, one grid). The larger it is, the more noise"
+        " and model error in the torques are amplified into the base parameters (the bound"
+        " on their relative error grows with it)."
+    )
 
 
 def identify_report(
@@ -28,8 +92,7 @@ def identify_report(
         "",
         f"Data: **{source}**. Base parameters: {base.n_base} ({base.n_base_rigid} rigid body +"
         f" rotor, {base.n_base - base.n_base_rigid} friction; paper: 40 + friction).",
-        f"cond(W_b) of the identification run: {models['pc'].cond:.2f}"
-        " (the paper's trajectory: 93.27).",
+        cond_note(models["pc"].cond),
         "",
         "## Drive gains (N·m/A)",
         "",
@@ -64,6 +127,11 @@ def identify_report(
         " the gain comes from the prior.",
     ]
     lines += [f"- **warning**: {w}" for w in dg.warnings]
+    lines += gain_note(
+        [float(g) for g in dg.gains],
+        list(dg.source) if dg.source else ["data"] * n,
+        str(getattr(models["pc"], "robot_type", "")),
+    )
     lines += [
         "",
         "Torques in N·m scale with the drive gains: where a gain differs from the"
@@ -77,6 +145,10 @@ def identify_report(
     for j in range(n):
         lines.append(md_row([j + 1, *[f"{v[j]:.3f}" for v in res.rms.values()], PAPER_RMS[j]]))
     floor = res.truth.get("validation_rms_current") if res.truth else None
+    # the true model's column: the run's own "truth" entry, else the floor (not both)
+    columns = dict(res.rms_current)
+    if floor and "truth" not in columns:
+        columns["truth"] = list(floor)
     lines += [
         "",
         "## Validation RMS of current prediction (A)",
@@ -85,15 +157,15 @@ def identify_report(
         " cannot flatter the model here."
         + (" Ratio: over the simulator's true model on the same samples." if floor else ""),
         "",
-        md_row(["joint", *res.rms_current.keys(), *(["truth", "ratio (main)"] if floor else [])]),
-        md_row(["---"] * (1 + len(res.rms_current) + (2 if floor else 0))),
+        md_row(["joint", *columns.keys(), *(["ratio (main)"] if floor else [])]),
+        md_row(["---"] * (1 + len(columns) + (1 if floor else 0))),
     ]
-    main_m = next(iter(res.rms_current)) if res.rms_current else None
+    models_a = [m for m in columns if m != "truth"]
     for j in range(n):
-        cells = [j + 1, *[f"{v[j]:.4f}" for v in res.rms_current.values()]]
-        if floor and main_m:
-            main_v = res.rms_current.get("pc", res.rms_current[main_m])[j]
-            cells += [f"{floor[j]:.4f}", f"{main_v / floor[j]:.3f}"]
+        cells = [j + 1, *[f"{v[j]:.4f}" for v in columns.values()]]
+        if floor and models_a:
+            main_v = columns.get("pc", columns[models_a[0]])[j]
+            cells.append(f"{main_v / floor[j]:.3f}")
         lines.append(md_row(cells))
     trans = models["pc"].extra.get("friction_transition")
     if trans:

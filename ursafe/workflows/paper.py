@@ -9,8 +9,12 @@ from __future__ import annotations
 
 #: Validation RMS of the torque prediction on the real UR10e [N m], per joint.
 PAPER_RMS = [2.81, 4.16, 1.90, 0.70, 0.65, 0.46]
-#: Identified drive gains K [N m / A] (Table 2).
+#: Identified drive gains K [N m / A] (Table 2; the authors' published ``drvGains``).
 PAPER_GAINS = [10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232]
+#: The robot those values are of (the paper's arm).
+PAPER_ROBOT = "ur10e"
+#: cond(W_b) the paper reports for its N = 12, T = 30 s trajectory (its base columns).
+PAPER_COND = 93.27
 #: Paper Table 3 (ms per step on a 2.3 GHz laptop) and its tuning judgement.
 PAPER_TABLE3 = {
     "momentum": (0.028, "yes", "yes"),

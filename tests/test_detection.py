@@ -538,6 +538,36 @@ def test_cli_thresholds_and_detect(cli_env):
     assert "ndob:beta=5" in r.stdout and "ground truth: 3 collision(s)" in r.stdout
 
 
+def test_cli_prints_the_parameters_a_label_does_not_say(cli_env):
+    """`thresholds` and `detect` print the default-tuned NDOB as ``ndob (beta=30)``; the
+    file's and the JSON report's label keys stay ``ndob`` and ``ndob:beta=5``."""
+    from ursafe.cli.main import main
+
+    tmp, model_path, cfg = cli_env
+    th = tmp / "th.json"
+    runner = CliRunner()
+    r = runner.invoke(
+        main, ["thresholds", str(model_path), str(tmp / "free.h5"), "-o", str(th), "-c", str(cfg)]
+    )
+    assert r.exit_code == 0, r.output
+    lines = r.stdout.splitlines()
+    assert any(ln.startswith("ndob (beta=30): lower [") for ln in lines), r.stdout
+    assert any(ln.startswith("ndob:beta=5: lower [") for ln in lines), r.stdout
+    assert not any(ln.startswith("ndob: ") for ln in lines)
+    assert set(json.loads(th.read_text())["detectors"]) == {"ndob", "ndob:beta=5", "ur"}
+    args = ["detect", str(model_path), str(tmp / "coll.h5"), "--thresholds", str(th)]
+    r = runner.invoke(main, [*args, "-c", str(cfg)])
+    assert r.exit_code == 1, r.output
+    assert "  ndob (beta=30): " in r.stdout and "  ndob:beta=5: " in r.stdout
+    assert "    ndob (beta=30): t = " in r.stdout
+    assert "  ndob: " not in r.stdout and "    ndob: t" not in r.stdout
+    collision = next(ln for ln in r.stdout.splitlines() if "COLLISION at" in ln)
+    assert "ndob (beta=30)" in collision
+    rep = json.loads(runner.invoke(main, [*args, "--json", "-c", str(cfg)]).stdout)
+    assert set(rep["detectors"]) == {"ndob", "ndob:beta=5"}
+    assert {e["observer"] for e in rep["events"]} <= {"ndob", "ndob:beta=5"}
+
+
 def test_cli_errors(cli_env):
     from ursafe.cli.main import main
 

@@ -234,9 +234,12 @@ def thresholds_cmd(
         click.echo(json.dumps(doc, indent=2))
         return
     # the result goes to stdout (progress stays on stderr)
+    from ursafe.detection.specs import display_label
+
     for label, d in doc["detectors"].items():
         lo = ", ".join(f"{v:.2f}" for v in d["lower"])
         hi = ", ".join(f"{v:.2f}" for v in d["upper"])
+        label = display_label(label, d.get("params"))
         click.echo(f"{label}: lower [{lo}] upper [{hi}] N m")
         fa = d.get("false_alarm")
         if fa:
@@ -511,8 +514,10 @@ def collision_line(e: dict[str, Any], report: dict[str, Any]) -> str:
     starts at the end of the warm-up or covers the whole log (a changed condition
     rather than a contact, more likely)."""
     iso = e.get("isolation") or {}
+    names = detector_names(report)
     dets = sorted({ev["observer"] for ev in report["events"]
                    if ev["t_start"] <= e["t_end"] and ev["t_end"] >= e["t_start"]})  # fmt: skip
+    dets = [names.get(d, d) for d in dets]
     link = iso.get("link")
     alt = iso.get("alternatives") or []
     where = f"link {link if link is not None else '?'}" + (
@@ -543,7 +548,19 @@ WARMUP_EDGE = 0.05
 WHOLE_LOG = 0.9
 
 
+def detector_names(report: dict[str, Any]) -> dict[str, str]:
+    """label -> how ``detect`` prints it (:func:`~ursafe.detection.specs.display_label`:
+    the label, and the parameters it ran with that the label does not say)."""
+    from ursafe.detection.specs import display_label
+
+    return {
+        lab: display_label(lab, d.get("params"))
+        for lab, d in (report.get("detectors") or {}).items()
+    }
+
+
 def _summary(report: dict[str, Any]) -> list[str]:
+    names = detector_names(report)
     lines = [
         f"{report['log']}: {report['n_samples']} samples, "
         f"t = {report['t_first']:.3f} .. {report['t_last']:.3f} s"
@@ -561,18 +578,19 @@ def _summary(report: dict[str, Any]) -> list[str]:
         lines.append(f"  not evaluated: {format_spans(cov)}")
         for lab, f in (cov.get("per_detector_fraction") or {}).items():
             if f < cov["fraction"]:
-                lines.append(f"  {lab}: {100 * f:.1f} % coverage of the whole log")
+                lines.append(f"  {names.get(lab, lab)}: {100 * f:.1f} % coverage of the whole log")
         for c in cov.get("unevaluated_collisions") or []:
             lines.append(
                 f"  NOT EVALUATED: the labelled collision at t = {c['t_on']:.3f} .. "
                 f"{c['t_off']:.3f} s lies in the {c['reason']} (exit 3)"
             )
     for lab, d in report["detectors"].items():
-        lines.append(f"  {lab}: {d['n_events']} event(s)")
+        lines.append(f"  {names[lab]}: {d['n_events']} event(s)")
     for e in report["events"]:
         joints = ",".join(map(str, e["joints"]))
+        who = names.get(e["observer"], e["observer"])
         lines.append(
-            f"    {e['observer']}: t = {e['t_start']:.3f} .. {e['t_end']:.3f} s, joints {joints}, "
+            f"    {who}: t = {e['t_start']:.3f} .. {e['t_end']:.3f} s, joints {joints}, "
             f"peak {e['peak']:.1f} N m (joint {e['peak_joint']})"
         )
     for e in report["combined"]:
@@ -584,9 +602,10 @@ def _summary(report: dict[str, Any]) -> list[str]:
         com = ", ".join(f"{x:.3g}" for x in p.get("com") or (0, 0, 0))
         lines.append(f"  payload in the model: {p['mass']:.4g} kg at ({com}) m ({p.get('source')})")
     for d in report.get("drift") or []:
+        who = names.get(d["detector"], d["detector"])
         for f in d.get("findings", []):
             lines.append(
-                f"  DRIFT ({d['detector']}) from t = {f['t']:.3f} s, joint(s) "
+                f"  DRIFT ({who}) from t = {f['t']:.3f} s, joint(s) "
                 f"{','.join(map(str, f['joints']))}: {f['cause']} ({f['size']}); {f['action']}"
             )
     for lab, c in (report.get("combos") or {}).items():

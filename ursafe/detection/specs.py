@@ -20,17 +20,37 @@ first detection of either (:func:`~ursafe.detection.events.combine_events`).
 
 from __future__ import annotations
 
+import inspect
 import json
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.errors import InputError
 from ursafe.observers import OBSERVERS
 
-__all__ = ["THRESHOLD_KINDS", "DetectorSpec", "parse_dual", "parse_spec"]
+__all__ = [
+    "THRESHOLD_KINDS",
+    "TUNING_KEYS",
+    "DetectorSpec",
+    "display_label",
+    "parse_dual",
+    "parse_spec",
+]
 
 THRESHOLD_KINDS = ("static", "dynamic")
+#: Per observer, the parameters that are its tuning (the knob of the paper's figures):
+#: a printed label always says them (:func:`display_label`).
+TUNING_KEYS: dict[str, tuple[str, ...]] = {
+    "ndob": ("beta",),
+    "momentum": ("gain",),
+    "sliding": ("S1",),
+    "kalman": ("Q_tau",),
+    "filtered": ("cutoff",),
+    "bandpass": ("low", "high"),
+}
 
 
 @dataclass
@@ -121,3 +141,57 @@ def parse_dual(text: str) -> list[str]:
     if specs[0] == specs[1]:
         raise InputError(f"dual detector {text!r}: the two detectors are the same")
     return specs
+
+
+def _value_text(v: Any) -> str:
+    """A parameter as a spec writes it: ``30``, ``0.01``, ``[90,50,50,90,90,40]``, ``lmi``."""
+    if isinstance(v, list | tuple):
+        items = [_value_text(x) for x in v]
+        return items[0] if items and len(set(items)) == 1 else "[" + ",".join(items) + "]"
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return str(v)
+    return f"{float(v):g}"
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        return bool(np.allclose(x, y, rtol=1e-12, atol=0.0))
+    except (TypeError, ValueError):
+        return bool(a == b)
+
+
+def display_label(label: str, params: dict[str, Any] | None = None) -> str:
+    """How a detector is printed: its label, and in brackets the parameters it ran with
+    that the label does not say.
+
+    The label (the key of the thresholds file and the reports, unchanged) names the
+    parameters given in the spec; the others come from the config and are not visible
+    in ``ndob``. Printed are the observer's tuning (:data:`TUNING_KEYS`, always) and any
+    other parameter whose value differs from the observer's default (derived ones, such
+    as the NDOB's computed ``xi`` and ``sigma2``, are not): ``ndob`` with the config's
+    beta prints ``ndob (beta=30)``, ``ndob:beta=5`` prints as it is. A label that is not
+    a detector spec (a dual ``FAST+SLOW``, ``combined``) or has no ``params`` is
+    returned unchanged.
+    """
+    if not params:
+        return label
+    try:
+        spec = parse_spec(label)
+    except InputError:
+        return label
+    cls = OBSERVERS.get(spec.name)
+    if cls is None:
+        return label
+    sig = inspect.signature(cls.__init__).parameters
+    keys = TUNING_KEYS.get(spec.name, ())
+    shown = []
+    for k, v in params.items():
+        if k in spec.overrides or k not in sig:
+            continue
+        default = sig[k].default
+        if k in keys or (
+            default is not inspect.Parameter.empty and default is not None and not _same(v, default)
+        ):
+            shown.append(f"{k}={_value_text(v)}")
+    return f"{label} ({', '.join(shown)})" if shown else label

@@ -40,3 +40,70 @@ def test_identify_stages_are_consecutive(quick_config, tmp_path) -> None:
     got = [(int(m.group(1)), int(m.group(2))) for m in got if m]
     assert got and [k for k, _ in got] == list(range(1, len(got) + 1))
     assert all(n == got[0][1] for _, n in got)
+
+
+def test_the_drive_gain_step_reports_progress() -> None:
+    """Step 6a says where it is: the transition search a line per joint and sweep with
+    the time left, then the gains' fit, then how long it took."""
+    import re
+
+    from conftest import random_trajectory
+
+    from ursafe.config import load_config
+    from ursafe.estimation.drive_gains import drive_gains_from_config
+    from ursafe.experiment.simulate import SimulationSettings, simulate
+    from ursafe.model import load_robot
+    from ursafe.processing.filtering import process, signals
+
+    robot = load_robot()
+    tr = random_trajectory(3, period=6.0, harmonics=4, scale=0.2)
+    s = SimulationSettings()
+    runs = [
+        signals(
+            process(
+                simulate(tr.evaluate, tr.period, s.replace(seed=k), payload_mass=m, robot=robot)
+            ),
+            name,
+        )
+        for k, (name, m) in enumerate((("unloaded", 0.0), ("loaded", 2.805)))
+    ]
+    lines: list[str] = []
+    cfg = load_config()
+    dg = drive_gains_from_config(
+        robot, robot.base(), runs[0], runs[1], 2.805, cfg["estimation"], None, lines.append
+    )
+    assert dg.gains.shape == (6,)
+    search = [
+        re.match(
+            r"  Coulomb transitions for the drive gains: joint (\d) of 6, sweep (\d) of 2 "
+            r"\(elapsed \d+ s, ~\d+ s left\)$",
+            ln,
+        )
+        for ln in lines
+    ]
+    got = [(int(m.group(2)), int(m.group(1))) for m in search if m]
+    assert got == [(sw, j) for sw in (1, 2) for j in range(1, 7)]
+    k = next(i for i, m in enumerate(search) if m and (m.group(1), m.group(2)) == ("6", "2"))
+    assert lines[k + 1] == "  drive gains: output-error fit of the unloaded / loaded pair"
+    assert re.fullmatch(r"  drive gains: done in \d+\.\d s", lines[k + 2])
+
+
+def test_identify_passes_its_progress_to_the_drive_gain_step(quick_config, tmp_path, monkeypatch):
+    """`ursafe identify` (and so `ursafe run`) hands its progress callable to step 6a."""
+    from ursafe.estimation import drive_gains
+    from ursafe.workflows.identify import run_identify
+
+    class Stop(Exception):
+        pass
+
+    def fake(*args, **kwargs):
+        say = args[7] if len(args) > 7 else kwargs["say"]
+        say("  (the drive-gain step's own line)")
+        raise Stop
+
+    monkeypatch.setattr(drive_gains, "drive_gains_from_config", fake)
+    lines: list[str] = []
+    with pytest.raises(Stop):
+        run_identify(quick_config, tmp_path, lines.append)
+    k = next(i for i, ln in enumerate(lines) if "drive gains and parameter estimation" in ln)
+    assert "  (the drive-gain step's own line)" in lines[k + 1 :]

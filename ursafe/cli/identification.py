@@ -162,7 +162,7 @@ def drive_gains_cmd(
     sl = signals(ll, str(loaded))
     prior = gain_prior(cfg.get("estimation", {}), robot.n)
     progress("identifying the Coulomb transitions on the unloaded run ...")
-    trans = early_transition(base, [su], cfg.get("estimation", {}), prior)
+    trans = early_transition(base, [su], cfg.get("estimation", {}), prior, progress)
     progress(
         "solving the drive-gain problem (OLS, TLS, SDP"
         + (", output error" if method == "oe" else "")

@@ -539,6 +539,8 @@ def _output_error(
 
 #: the variants :func:`estimate_drive_gains` computes (``method`` picks the returned one)
 METHODS = ("oe", "sdp", "ols", "tls")
+#: how progress lines name the methods
+METHOD_LABELS = {"oe": "output-error", "sdp": "SDP", "ols": "OLS", "tls": "TLS"}
 
 #: a gain is reported as poorly determined below this payload signal ratio ...
 MIN_SIGNAL_RATIO = 3.0
@@ -718,22 +720,29 @@ def drive_gains_from_config(
     (:func:`~ursafe.estimation.settings.early_transition`), then
     :func:`estimate_drive_gains` (``drive_gain_method``, ``mass_bounds``,
     ``fixed_drive_gains``, ``[estimation.drive_gain_prior]``) on the processed pair;
-    ``say`` gets each warning. Check the pair first
-    (:func:`~ursafe.estimation.payload_pair.check_pair`).
+    ``say`` gets the progress of the transition search (a line per joint and sweep, with
+    the time left), a line before the gains' fit and after it, and each warning. Check
+    the pair first (:func:`~ursafe.estimation.payload_pair.check_pair`).
     """
+    import time
+
     from ursafe.estimation.estimate import urdf_mass_bounds
     from ursafe.estimation.settings import early_transition, gain_prior
 
     ec = estimation
     prior = gain_prior(ec, robot.n)
-    early = early_transition(base, list(transition_runs or [unloaded]), ec, prior)
+    early = early_transition(base, list(transition_runs or [unloaded]), ec, prior, say)
+    method = ec.get("drive_gain_method", "oe")
+    t0 = time.perf_counter()
+    if say is not None:
+        say(f"  drive gains: {METHOD_LABELS.get(method, method)} fit of the unloaded / loaded pair")
     dg = estimate_drive_gains(
         robot,
         base,
         unloaded,
         loaded,
         payload_mass,
-        ec.get("drive_gain_method", "oe"),
+        method,
         None,
         robot.pi_urdf,
         mass_bounds=urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0)),
@@ -745,6 +754,7 @@ def drive_gains_from_config(
         prior=prior,
     )
     if say is not None:
+        say(f"  drive gains: done in {time.perf_counter() - t0:.1f} s")
         for w in dg.warnings:
             say(f"  warning: {w}")
     return dg

@@ -7,7 +7,7 @@ from the data (:mod:`ursafe.estimation.transition`); ``"fixed"``: every joint
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -38,17 +38,27 @@ def gain_prior(ec: dict[str, Any], n: int) -> GainPrior:
 
 
 def early_transition(
-    base: BaseModel, sigs: Sequence[Signals], ec: dict[str, Any], prior: GainPrior
+    base: BaseModel,
+    sigs: Sequence[Signals],
+    ec: dict[str, Any],
+    prior: GainPrior,
+    progress: Callable[[str], None] | None = None,
 ) -> TransitionChoice:
     """The transitions for the drive-gain problem, before the gains are known.
 
     Selected on the given (unloaded) runs with the prior's nominal gains: the rows of
     the joints must carry torques, not currents, since the rigid-body parameters they
     share only fit consistently scaled rows. The estimation selects again with the
-    identified gains.
+    identified gains. ``progress`` gets the search's lines (:func:`select_transition`).
     """
     mode, eps = transition_mode(ec)
     if mode is None:
         return fixed_choice(base.robot.n, eps)
     k = np.asarray(prior.nominal, dtype=float)
-    return select_transition(base, sigs, [s.current * k for s in sigs])
+    return select_transition(
+        base,
+        sigs,
+        [s.current * k for s in sigs],
+        progress=progress,
+        label="Coulomb transitions for the drive gains",
+    )

@@ -28,7 +28,8 @@ The result (:class:`TransitionChoice`) builds the observation matrix of any run
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -274,6 +275,8 @@ def select_transition(
     block: float = 1.0,
     stribeck: bool = True,
     sweeps: int = 2,
+    progress: Callable[[str], None] | None = None,
+    label: str = "Coulomb transitions",
 ) -> TransitionChoice:
     """Choose every joint's Coulomb transition by K-fold cross-validation (see module doc).
 
@@ -285,7 +288,13 @@ def select_transition(
         choice is per joint and does not depend on a joint's gain)
     folds, block : K of the K-fold cross-validation and its time blocks [s]
     stribeck : also try a Stribeck term per joint
+    progress : gets a line ``"  LABEL: joint j of n, sweep s of S (elapsed .., ~.. left)"``
+        after each joint of each sweep (the search takes seconds to a minute)
+    label : what the lines call the search
     """
+    from ursafe.progress import eta
+
+    t_start = time.perf_counter()
     n = base.robot.n
     if folds < 2:
         raise InputError(f"transition search: need >= 2 folds, got {folds}")
@@ -368,7 +377,7 @@ def select_transition(
     )
     tanh_best = [(math.inf, 0.01)] * n
     curves: list[dict[str, float]] = [{} for _ in range(n)]
-    for _ in range(sweeps):
+    for sweep in range(sweeps):
         for j in range(n):
             vs_now = choice[j].vs
             tanh_best[j] = (math.inf, 0.01)
@@ -404,6 +413,12 @@ def select_transition(
                     sc = score(trial)
                     options.append((sc * (1 + MIN_GAIN) if vs else sc, sc, trial))
                 _, best, choice = min(options, key=lambda o: o[0])
+            if progress is not None:
+                done = sweep * n + j + 1
+                progress(
+                    f"  {label}: joint {j + 1} of {n}, sweep {sweep + 1} of {sweeps} "
+                    f"({eta(done, sweeps * n, time.perf_counter() - t_start)})"
+                )
     for e in (0.0, 0.02):
         baseline[f"tanh {e}" if e else "sign"] = score(
             [Candidate("tanh", e) if e else Candidate("sign")] * n

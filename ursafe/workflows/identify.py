@@ -288,13 +288,20 @@ def run_identify(
         from ursafe.estimation.estimate import measured_torque
 
         trans: Any = select_transition(
-            base, id_sigs, [measured_torque(x, dg.gains) for x in id_sigs]
+            base,
+            id_sigs,
+            [measured_torque(x, dg.gains) for x in id_sigs],
+            progress=progress,
+            label="Coulomb transitions",
         )
     else:
         trans = None
     tick("transition")
     models = {}
-    for m in ("ols", "wls", "pc"):
+    methods = ("ols", "wls", "pc")
+    for k, m in enumerate(methods, 1):
+        t_m = time.perf_counter()
+        progress(f"  {m.upper()} estimate ({k} of {len(methods)})")
         models[m] = estimate(
             robot,
             id_sigs,
@@ -314,6 +321,7 @@ def run_identify(
         status = str(models[m].extra.get("sdp_status", ""))
         if "inaccurate" in status or "failed" in status:
             progress(f"  warning: {m}: SDP status {status}{sdp_status_note(status)}")
+        progress(f"  {m.upper()} estimate: {time.perf_counter() - t_m:.1f} s")
         tick(f"estimate_{m}")
     for mod in models.values():
         mod.drive_gains_std = np.asarray(dg.std)
@@ -327,15 +335,17 @@ def run_identify(
 
         steps.next("nonlinear friction (step 6)", f"from {len(jointwise)} single-joint run(s)")
         jsigs = []
-        for f in jointwise:
+        for k, f in enumerate(jointwise, 1):
+            progress(f"  single-joint run {k} of {len(jointwise)}: {Path(str(f)).name}")
             jl = load_log(resolve_path(f, logs_dir), 0.0)
             jsigs.append(signals(process(jl, pcfg, where=str(f)), str(f)))
+        progress(f"  fitting the friction of {robot.n} joints")
         fit = fit_friction(robot, models[main], jsigs, names=[str(f) for f in jointwise])
         models[f"{main}+nl-friction"] = models[main].with_friction_model(fit.model)
         models[f"{main}+nl-friction"].save(outdir / "model-nl-friction.json")
         write_json(outdir / "friction.json", fit.table())
         tick("friction")
-    steps.next("validation (step 7)")
+    steps.next("validation (step 7)", f"({len(models)} models)")
     rms, rre, rms_a = {}, {}, {}
     for m, mod in models.items():
         v = validate(robot, mod, sig["validation"])

@@ -76,7 +76,8 @@ def run_detection(
     seeds = list(rc.get("free_runs", [10]))
     progress(f"[detect] simulating {len(seeds)} collision-free run(s) of the task")
     free = []
-    for s in seeds:
+    for k, s in enumerate(seeds, 1):
+        progress(f"[detect] collision-free run {k} of {len(seeds)} (seed {s}, {duration:g} s)")
         log = simulate(
             traj.evaluate,
             duration,
@@ -107,6 +108,8 @@ def run_detection(
     th["_path"] = "detect/thresholds.json"  # as the finished run names it (not its staging)
     runs: dict[str, Any] = {}
     check_seed = cfg_get(rc, "check_seed", int, 99, "run")
+    n_sim = 1 + len(rc.get("collisions", []))
+    progress(f"[detect] simulating the check run (1 of {n_sim}, seed {check_seed})")
     runs["free-check"] = simulate(
         traj.evaluate,
         duration,
@@ -116,6 +119,7 @@ def run_detection(
     )
     for k, spec in enumerate(rc.get("collisions", [])):
         col = parse_collision(spec)
+        progress(f"[detect] simulating collision run {k + 2} of {n_sim}: {spec}")
         runs[f"collision-{k + 1}-{col.kind}"] = simulate(
             traj.evaluate,
             duration,

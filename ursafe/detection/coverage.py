@@ -136,8 +136,7 @@ class Coverage:
         short = self.missed - int(sum(g["missing"] for g in self.gaps))
         if short > 0:
             out.append(
-                f"{where}: {short} samples missed (time steps of a few periods), "
-                "not evaluated"
+                f"{where}: {short} samples missed (time steps of a few periods), not evaluated"
             )
         for g in self.gaps:
             out.append(
@@ -161,9 +160,7 @@ class Coverage:
         return out
 
 
-def step_cover(
-    dt: float, inside: float, nominal: float, max_gap_samples: int
-) -> tuple[float, int]:
+def step_cover(dt: float, inside: float, nominal: float, max_gap_samples: int) -> tuple[float, int]:
     """What one time step ``dt`` [s] between two samples covers: ``(time, missed)``.
 
     ``inside`` is the part of the step inside the evaluated window (``dt`` but for the

@@ -361,13 +361,29 @@ class StreamingColumns:
         self._units = len(self.names) > 2 * int(model.n)
         if self._units:  # the scalar terms (the monitor's real time)
             self._scalar = model.robot.scalar
+        # the friction columns' constants (as _friction_parts), once
+        n = int(model.n)
+        pi = np.asarray(model.pi, dtype=float)
+        per = pi.size // n
+        self._fv = pi[per - 3 :: per][:n] if per >= 14 else np.zeros(n)
+        self._f0 = pi[per - 1 :: per][:n] if per >= 14 else np.zeros(n)
+        self._idx = np.arange(n)
+        self._single = hasattr(model, "friction_1")
         self.reset()
 
     def raw(self, q: Any, qd: Any) -> tuple[np.ndarray, np.ndarray | None]:
         """:func:`drift_regressor` of one sample: (n, P) and the payload momentum."""
         q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
         n = int(self.model.n)
-        phi = _friction_columns(self.model, qd[None], len(self.names))[0]
+        if self._single:  # _friction_columns on one sample, without the batch overhead
+            viscous = qd * self._fv
+            coulomb = np.asarray(self.model.friction_1(qd), dtype=float) - viscous - self._f0
+            phi = np.zeros((n, len(self.names)))
+            idx = self._idx
+            phi[idx, 2 * idx] = viscous + coulomb
+            phi[idx, 2 * idx + 1] = viscous
+        else:
+            phi = _friction_columns(self.model, qd[None], len(self.names))[0]
         if not self._units:
             return phi, None
         terms = self._scalar.payload_terms(q.tolist(), qd.tolist())  # (2, 4, n)

@@ -39,6 +39,7 @@ collision was found, the more severe of both by :func:`ursafe.errors.most_severe
 
 from __future__ import annotations
 
+import gc
 import signal
 import threading
 import time
@@ -97,6 +98,8 @@ def check_sample(sample: dict[str, Any]) -> str | None:
             return f"{rtde} is not numeric"
         if x.size != N_JOINTS:
             return f"{rtde} has {x.size} values, not {N_JOINTS}"
+        if np.abs(x).max() <= PLAUSIBLE_LIMITS[key]:  # the usual case (False for a NaN)
+            continue
         bad = ~np.isfinite(x) | (np.abs(np.nan_to_num(x, nan=0.0)) > PLAUSIBLE_LIMITS[key])
         if np.any(bad):
             j = int(np.flatnonzero(bad)[0])
@@ -318,6 +321,25 @@ def _stop_requests() -> tuple[threading.Event, Callable[[], None]]:
     return flag, restore
 
 
+class _PayloadWatch:
+    """Whether a sample's payload fields differ from the last sample's (the payload is
+    parsed only then: it changes a few times a shift, the loop runs 500 times a second)."""
+
+    _KEYS = ("payload_mass", "payload_com", "payload_inertia")
+
+    def __init__(self) -> None:
+        self._last: tuple[bytes | None, ...] | None = None
+
+    def changed(self, sample: dict[str, Any]) -> bool:
+        now = tuple(
+            None if (v := sample.get(k)) is None else np.asarray(v, dtype=float).tobytes()
+            for k in self._KEYS
+        )
+        same = now == self._last
+        self._last = now
+        return not same
+
+
 class _End(Exception):
     """Ends the session loop (``stop_reason`` already set)."""
 
@@ -402,6 +424,10 @@ def run_live(
     has_pending = getattr(source, "has_pending", None)
     t_start = clock()
     stop, restore_signals = _stop_requests()
+    watch = _PayloadWatch()
+    # what exists now is never collected again: no long pause of the cyclic garbage
+    # collector inside the loop (the objects of each sample are freed by their counts)
+    gc.freeze()
 
     # state of the loop
     st: dict[str, Any] = {
@@ -649,7 +675,9 @@ def run_live(
             if res.t_first is None:
                 res.t_first = ts
             res.t_last = ts
-            p = sample_payload(sample) if (detector is not None and follow_payload) else None
+            p = None
+            if detector is not None and follow_payload and watch.changed(sample):
+                p = sample_payload(sample)
             if p is not None and detector is not None:
                 known = detector.payload
                 if known is None or not p.same_as(known):
@@ -745,6 +773,7 @@ def run_live(
             except Exception:  # noqa: BLE001 - closing a dead client must not mask the result
                 pass
             restore_signals()
+            gc.unfreeze()
         res.wall_time = wall()
         lost = st["lost"]
         if lost is not None:

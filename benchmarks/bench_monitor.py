@@ -1,28 +1,35 @@
-"""Live monitor: latency from receipt to decision at 500 Hz, and dropped samples.
+"""Live monitor: latency from packet receipt to decision at 500 Hz, every sample counted.
 
-A fake controller (``ursafe fake-robot``, a subprocess on its own loopback address)
-replays a 500 Hz UR10e-like log over RTDE; the real ``ur_rtde`` client receives it and
-:func:`ursafe.live.monitor.run_live` runs the thresholded streaming observers on every
-new sample, for ``URSAFE_BENCH_MONITOR_S`` seconds (default 60) per configuration:
-each observer alone, then two at once (the paper's fast and slow NDOB). The model is
-the URDF inertials with the paper's Table 2 rotor inertia, friction and drive gains;
-the thresholds come from the first seconds of the same log (timing does not depend
-on the values).
+A fake controller (:class:`ursafe.testing.fake_rtde.FakeController` in a subprocess,
+pinned to the second CPU, on its own loopback address) replays a 500 Hz UR10e-like log
+over RTDE; this process, pinned to the first CPU, runs the monitor with its default
+client (ursafe's in-order socket reader) and :func:`ursafe.live.monitor.run_live` with
+the thresholded streaming observers on every sample, for ``URSAFE_BENCH_MONITOR_S``
+seconds (default 60) per configuration: each observer alone, then two at once (the
+paper's fast and slow NDOB). The model is the URDF inertials with the paper's Table 2
+rotor inertia, friction and drive gains; the thresholds come from the first seconds of
+the same log (timing does not depend on the values); drift adaptation is on, as by
+default.
 
-Rows per configuration: latency p50 / p99 / max [ms] from the moment the poll saw a
-new sample to the decision (observer step + thresholds + events), against the
-target p99 <= 1 ms (``ratio`` = target / value, > 1: met), and the samples
-missed (counted from the RTDE time stamps; target 0). One more row per observer: the
-bare ``step()`` in the same run, the floor of the latency. Everything runs on the
-same machine as the fake controller: on a shared 2-core machine the numbers are
-pessimistic. Two configurations run again with ``--client socket`` (ursafe's in-order
-RTDE reader): missed samples there are samples the TCP stream did not carry, so the
-difference tells the latest-sample getters' misses from the machine's.
+Rows per configuration: the latency p50 / p99 / max [ms] from the packet's arrival (the
+``recv`` that brought its last byte) to the decision (observer step + thresholds +
+events + drift), over every sample, against the target p99 <= 1 ms; the latency from the
+controller's send (the fake's ``time.perf_counter()`` at the send, the machine's
+monotonic clock) to the decision, which adds the loopback and any queue; and the samples
+missed (from the time stamps; target 0). One more row per observer: the bare ``step()``
+in the same run, the floor of the latency. Then the live view: the NDOB alone without
+and with ``--view`` open (a page client in another process reading its event stream),
+interleaved rounds of half the duration, p99 against p99 (target: at most 10 % more).
+Then two informational rows: ``--realtime`` (SCHED_FIFO and a fixed CPU where permitted;
+what was refused is in the note) and the optional ur_rtde client, whose latest-sample
+getters miss samples on a loaded machine (docs/monitor.md).
 """
 
 from __future__ import annotations
 
+import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -37,6 +44,11 @@ ROOT = HERE.parent
 DURATION = float(os.environ.get("URSAFE_BENCH_MONITOR_S", "60"))
 HOST = f"127.0.{os.getpid() % 200 + 30}.250"
 TARGET_P99_MS = 1.0
+#: the view may raise p99 by this factor at most
+TARGET_VIEW = 1.10
+VIEW_ROUNDS = 2
+#: CPUs: the monitor on the first, the fake controller (and the page client) on the other
+MONITOR_CPU, FAKE_CPU = 0, 1
 CONFIGS = [
     ["momentum"],
     ["ndob"],
@@ -46,8 +58,50 @@ CONFIGS = [
     ["bandpass"],
     ["ndob", "ndob:beta=5"],
 ]
-#: the same with ursafe's in-order socket client (no latest-sample overwrites)
-SOCKET_CONFIGS = [["ndob"], ["ndob", "ndob:beta=5"]]
+
+_FAKE = """
+import json, os, signal, sys, threading
+import numpy as np
+cpu = int(sys.argv[4])
+if cpu in os.sched_getaffinity(0):
+    os.sched_setaffinity(0, {cpu})
+from ursafe.experiment.log import read_log
+from ursafe.testing.fake_rtde import FakeController
+stop = threading.Event()
+signal.signal(signal.SIGTERM, lambda *a: stop.set())
+fake = FakeController(read_log(sys.argv[1]), host=sys.argv[2], dashboard=False,
+                      record_sends=True)
+with fake:
+    print("ready", flush=True)
+    stop.wait(float(sys.argv[5]))
+np.save(sys.argv[3], np.asarray(fake.send_times, dtype=float).reshape(-1, 2))
+print(json.dumps({"sent": fake.stats.samples_sent, "late": fake.stats.late_sends}), flush=True)
+"""
+
+_PAGE = """
+import os, sys, urllib.request
+cpu = int(sys.argv[2])
+if cpu in os.sched_getaffinity(0):
+    os.sched_setaffinity(0, {cpu})
+n = 0
+with urllib.request.urlopen(sys.argv[1], timeout=30) as r:
+    for line in r:
+        n += line.startswith(b"data:")
+"""
+
+
+def _env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+def _pin(cpu: int | None) -> None:
+    try:
+        cpus = os.sched_getaffinity(0)
+        os.sched_setaffinity(
+            0, {cpu} if cpu is not None and cpu in cpus else range(os.cpu_count() or 1)
+        )
+    except (AttributeError, OSError):
+        pass
 
 
 def _model(d: Path) -> Path:
@@ -78,18 +132,145 @@ def _log(seconds: float, seed: int = 0) -> Any:
     return Log(t=t, q=q, qd=qd, current=cur, current_target=cur + rng.normal(0, 0.02, cur.shape))
 
 
-def _wait(host: str) -> None:
-    from ursafe.testing.fake_rtde import wait_listening
+def _session(
+    log_path: Path,
+    model: Any,
+    gains: Any,
+    th: Any,
+    config: list[str],
+    d: Path,
+    client: str = "socket",
+    view: bool = False,
+    realtime: bool = False,
+    seconds: float = DURATION,
+) -> dict[str, Any]:
+    """One monitored stream of ``seconds``: latencies, send-to-decision, stats."""
+    from ursafe.live.detector import LiveDetector
+    from ursafe.live.monitor import run_live
+    from ursafe.live.realtime import release_realtime, request_realtime
+    from ursafe.live.rtde import RTDESource
+    from ursafe.live.rtde_socket import SocketRTDESource
 
-    wait_listening(host, 30.0)
+    sends = d / "sends.npy"
+    fake = subprocess.Popen(
+        [sys.executable, "-c", _FAKE, str(log_path), HOST, str(sends), str(FAKE_CPU),
+         str(seconds + 30)],
+        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    page = None
+    lv = None
+    decided: list[tuple[float, float]] = []
+    status = None
+    try:
+        assert fake.stdout is not None
+        if fake.stdout.readline().strip() != "ready":
+            raise RuntimeError(
+                f"fake controller did not start: {fake.stderr.read() if fake.stderr else ''}"
+            )
+        det = LiveDetector(model, gains, th, labels=config, warmup=1.0, min_samples=3)
+        src = RTDESource(HOST, 500.0) if client == "ur_rtde" else SocketRTDESource(HOST)
+        callbacks: dict[str, Any] = {}
+        if view:
+            from ursafe.live.view import LiveView
+
+            lv = LiveView(det.labels, detector=det)
+            url = lv.start("127.0.0.1", 0)
+            page = subprocess.Popen(
+                [sys.executable, "-c", _PAGE, url.rstrip("/") + "/events", str(FAKE_CPU)],
+                env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )  # fmt: skip
+            callbacks = {
+                "on_sample": lv.on_sample,
+                "on_onset": lv.on_onset,
+                "on_event": lv.on_event,
+                "on_fault": lv.on_fault,
+                "on_status": lv.on_status,
+            }
+
+        on_view = callbacks.pop("on_sample", None)
+
+        def on_sample(sample: dict[str, Any], dec: Any, stats: Any) -> None:
+            if on_view is not None:
+                on_view(sample, dec, stats)
+            decided.append((sample["t"], time.perf_counter()))
+
+        _pin(MONITOR_CPU)
+        if realtime:
+            status = request_realtime(cpu=MONITOR_CPU, lock_memory=False)
+        try:
+            res = run_live(src, period=0.002, detector=det, duration=seconds,
+                           reconnect=False, on_sample=on_sample, **callbacks)  # fmt: skip
+        finally:
+            if realtime:
+                release_realtime()
+            _pin(None)
+    finally:
+        if lv is not None:
+            lv.close()
+        if page is not None:
+            page.kill()
+            page.wait()
+        fake.send_signal(signal.SIGTERM)
+        try:
+            out, _ = fake.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            fake.kill()
+            out, _ = fake.communicate()
+    report = json.loads(out.strip().splitlines()[-1]) if out and out.strip() else {}
+    e2e = np.zeros(0)
+    if sends.exists() and decided:
+        st = np.load(sends)
+        sent_at = dict(zip(np.round(st[:, 0], 6), st[:, 1], strict=True))
+        e2e = np.array([t1 - sent_at[round(ts, 6)] for ts, t1 in decided
+                        if round(ts, 6) in sent_at])  # fmt: skip
+    return {"res": res, "e2e": e2e, "fake": report, "status": status}
+
+
+def _p(x: np.ndarray, q: float) -> float | None:
+    return float(np.percentile(x, q) * 1e3) if x.size else None
+
+
+def _rows(label: str, out: dict[str, Any], client: str, target: bool = True) -> list[dict]:
+    res, e2e, fake = out["res"], out["e2e"], out["fake"]
+    lat = res.latency_summary()
+    s = res.stats
+    note = (f"{s.received} samples in {DURATION:g} s over RTDE (fake controller on CPU "
+            f"{FAKE_CPU}, monitor on CPU {MONITOR_CPU}, {client} client)")  # fmt: skip
+    rows = []
+    for key in ("p50_ms", "p99_ms", "max_ms"):
+        row: dict[str, Any] = {"name": f"monitor {label}: latency {key[:-3]}", "value": lat[key],
+                               "unit": "ms", "note": note}  # fmt: skip
+        if key == "p99_ms":
+            v = lat[key]
+            row.update(baseline=TARGET_P99_MS, baseline_unit="ms (target)",
+                       ratio=TARGET_P99_MS / v if v else None)  # fmt: skip
+            if target:
+                big = res.latencies * 1e3
+                slow = int((big > TARGET_P99_MS).sum())
+                row["target"] = {
+                    "goal": f"p99 <= {TARGET_P99_MS:g} ms",
+                    "met": bool(v is not None and v <= TARGET_P99_MS),
+                    "measured": f"{v:.3g} ms" if v is not None else "no sample",
+                    "why": f"{slow} of {big.size} samples over {TARGET_P99_MS:g} ms "
+                           f"(p50 {lat['p50_ms']:.3g} ms, max {lat['max_ms']:.3g} ms)",
+                }  # fmt: skip
+        rows.append(row)
+    rows.append({"name": f"monitor {label}: send to decision p99", "value": _p(e2e, 99),
+                 "unit": "ms", "note": f"p50 {_p(e2e, 50) or float('nan'):.3g} ms; from the "
+                 "fake's send (same monotonic clock): the loopback and any queue too"})  # fmt: skip
+    miss: dict[str, Any] = {"name": f"monitor {label}: samples missed", "value": float(s.missed),
+            "unit": "samples", "baseline": 0.0, "baseline_unit": "(target)",
+            "note": f"{s.gaps} gaps, {s.late} late, of {s.received + s.missed}; fake "
+                    f"controller: sent {fake.get('sent')}, {fake.get('late')} more than one "
+                    "period late"}  # fmt: skip
+    if target:
+        miss["target"] = {"goal": "0 missed", "met": s.missed == 0, "measured": f"{s.missed}",
+                          "why": f"{s.gaps} gaps in the time stamps"}  # fmt: skip
+    rows.append(miss)
+    return rows
 
 
 def run() -> list[dict]:
-    try:
-        import rtde_receive  # noqa: F401
-    except ImportError:
-        return [{"name": "monitor", "value": float("nan"), "unit": "ms",
-                 "note": "ur_rtde not installed (pip install 'ursafe[robot]')"}]  # fmt: skip
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_spec
     from ursafe.detection.thresholds_file import read_thresholds
@@ -98,9 +279,6 @@ def run() -> list[dict]:
     from ursafe.experiment.log import write_log
     from ursafe.io import write_json
     from ursafe.live.detector import LiveDetector
-    from ursafe.live.monitor import run_live
-    from ursafe.live.rtde import RTDESource
-    from ursafe.live.rtde_socket import SocketRTDESource
 
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -108,11 +286,11 @@ def run() -> list[dict]:
         model_path = _model(d)
         mf = load_model(model_path)
         model, gains = mf.dynamics(), mf.drive_gains
-        log = _log(DURATION + 8.0)
+        log = _log(DURATION + 40.0)
         log_path = d / "log.h5"
         write_log(log_path, log)
         free = log.select(slice(0, 2500))
-        labels = sorted({lab for c in CONFIGS + SOCKET_CONFIGS for lab in c})
+        labels = sorted({lab for c in CONFIGS for lab in c})
         doc = build_thresholds(
             model,
             gains,
@@ -137,44 +315,60 @@ def run() -> list[dict]:
                 ts.append(time.perf_counter() - t0)
             rows.append({"name": f"{name}: bare step() p50", "value": float(np.median(ts)) * 1e3,
                          "unit": "ms", "note": "in-process, no network (the floor)"})  # fmt: skip
-        env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        runs = [(c, "ur_rtde") for c in CONFIGS] + [(c, "socket") for c in SOCKET_CONFIGS]
-        for config, client in runs:
-            label = " + ".join(config) + ("" if client == "ur_rtde" else " (socket client)")
-            fake = subprocess.Popen(
-                [sys.executable, "-m", "ursafe.cli.main", "fake-robot", str(log_path),
-                 "--host", HOST, "--duration", str(DURATION + 20)],
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            )  # fmt: skip
-            try:
-                _wait(HOST)
-                det = LiveDetector(model, gains, th, labels=config, warmup=1.0, min_samples=3)
-                src = RTDESource(HOST, 500.0) if client == "ur_rtde" else SocketRTDESource(HOST)
-                res = run_live(src, period=0.002, detector=det,
-                               duration=DURATION, reconnect=False)  # fmt: skip
-            finally:
-                fake.terminate()  # SIGTERM: it reports what it sent
-                try:
-                    _, err = fake.communicate(timeout=10)
-                except subprocess.TimeoutExpired:
-                    fake.kill()
-                    _, err = fake.communicate()
-            late = next((ln for ln in (err or "").splitlines() if ln.startswith("sent ")), "")
-            lat = res.latency_summary()
-            s = res.stats
-            note = f"{s.received} samples in {DURATION:g} s over RTDE (fake controller, {client})"
-            for key in ("p50_ms", "p99_ms", "max_ms"):
-                row = {"name": f"monitor {label}: latency {key[:-3]}", "value": lat[key],
-                       "unit": "ms", "note": note}  # fmt: skip
-                if key == "p99_ms":
-                    row.update(baseline=TARGET_P99_MS, baseline_unit="ms (target)",
-                               ratio=TARGET_P99_MS / lat[key] if lat[key] else None)  # fmt: skip
-                rows.append(row)
-            rows.append({"name": f"monitor {label}: samples missed", "value": float(s.missed),
-                         "unit": "samples", "baseline": 0.0, "baseline_unit": "(target)",
-                         "note": f"{s.gaps} gaps, {s.late} late, of {s.received + s.missed}; "
-                                 f"fake controller: {late or 'no report'}"})  # fmt: skip
+        for config in CONFIGS:
+            out = _session(log_path, model, gains, th, config, d)
+            rows += _rows(" + ".join(config), out, "socket")
+        rows += _view_rows(log_path, model, gains, th, d)
+        out = _session(log_path, model, gains, th, ["ndob", "ndob:beta=5"], d, realtime=True)
+        rt = out["status"]
+        for r in _rows("ndob + ndob:beta=5 (--realtime)", out, "socket", target=False):
+            r["note"] += f"; {rt.text() if rt is not None else 'realtime not asked'}"
+            rows.append(r)
+        try:
+            import rtde_receive  # noqa: F401
+        except ImportError:
+            rows.append({"name": "monitor ndob (ur_rtde client)", "value": float("nan"),
+                         "unit": "ms", "note": "ur_rtde not installed"})  # fmt: skip
+        else:
+            out = _session(log_path, model, gains, th, ["ndob"], d, client="ur_rtde")
+            rows += _rows("ndob (ur_rtde client)", out, "ur_rtde", target=False)
     return rows
+
+
+def _view_rows(log_path: Path, model: Any, gains: Any, th: Any, d: Path) -> list[dict]:
+    """The NDOB without and with the view open, interleaved rounds."""
+    try:
+        import ursafe.live.view  # noqa: F401
+    except ImportError as exc:
+        return [{"name": "monitor ndob: view open, p99", "value": float("nan"), "unit": "ms",
+                 "note": f"no live view ({exc})"}]  # fmt: skip
+    p99: dict[bool, list[float]] = {False: [], True: []}
+    recv: dict[bool, int] = {False: 0, True: 0}
+    miss: dict[bool, int] = {False: 0, True: 0}
+    for _ in range(VIEW_ROUNDS):
+        for view in (False, True):
+            out = _session(log_path, model, gains, th, ["ndob"], d, view=view,
+                           seconds=DURATION / 2)  # fmt: skip
+            v = out["res"].latency_summary()["p99_ms"]
+            p99[view].append(float("nan") if v is None else v)
+            recv[view] += out["res"].stats.received
+            miss[view] += out["res"].stats.missed
+    off, on = float(np.median(p99[False])), float(np.median(p99[True]))
+    ratio = on / off if off > 0 else float("nan")
+    note = (f"{VIEW_ROUNDS} interleaved rounds of {DURATION / 2:g} s each; p99 without "
+            f"{', '.join(f'{x:.3g}' for x in p99[False])} ms, with "
+            f"{', '.join(f'{x:.3g}' for x in p99[True])} ms; missed {miss[False]} / "
+            f"{miss[True]} of {recv[False]} / {recv[True]}")  # fmt: skip
+    return [
+        {"name": "monitor ndob: latency p99, view closed", "value": off, "unit": "ms",
+         "note": note},
+        {"name": "monitor ndob: latency p99, view open", "value": on, "unit": "ms",
+         "baseline": off, "baseline_unit": "ms (view closed, same run)",
+         "ratio": off / on if on > 0 else None, "note": note,
+         "target": {"goal": f"p99 <= {TARGET_VIEW:g}x the view closed",
+                    "met": bool(ratio <= TARGET_VIEW), "measured": f"{ratio:.2f}x",
+                    "why": f"p99 {on:.3g} ms open against {off:.3g} ms closed"}},
+    ]  # fmt: skip
 
 
 if __name__ == "__main__":  # pragma: no cover

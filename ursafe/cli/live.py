@@ -118,6 +118,60 @@ def _fault_printer(as_json: bool) -> Any:
     return on_fault
 
 
+#: seconds of the live view's time plots (``monitor --view``)
+_VIEW_WINDOW = 10.0
+
+
+class _ViewAddress(click.ParamType):
+    """``--view [HOST:]PORT`` as ``(host, port)`` (HOST default 127.0.0.1)."""
+
+    name = "[HOST:]PORT"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if isinstance(value, tuple):
+            return value
+        from ursafe.live.view.server import parse_address
+
+        try:
+            return parse_address(str(value))
+        except ValueError as exc:
+            self.fail(str(exc), param, ctx)
+
+
+def _start_view(address: tuple[str, int], det: Any) -> Any:
+    """The live view of ``--view`` serving (its URL on stderr), before anything connects;
+    a port that cannot be bound is a usage error (exit 2)."""
+    from ursafe.live.view import LiveView, is_loopback
+
+    host, port = address
+    view = LiveView(det.labels, det.n, window=_VIEW_WINDOW, detector=det)
+    try:
+        url = view.start(host, port)
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        raise click.BadParameter(
+            f"cannot serve the live view on {host}:{port}: {why}", param_hint="'--view'"
+        ) from None
+    if not is_loopback(host):
+        progress(
+            f"warning: the live view {url} is reachable from other machines and has no "
+            "authentication"
+        )
+    progress(f"view: {url}")
+    return view
+
+
+def _chain(*calls: Any) -> Any:
+    """One callback calling each of ``calls`` (None left out) in order."""
+    chosen = [c for c in calls if c is not None]
+
+    def call(*args: Any) -> None:
+        for c in chosen:
+            c(*args)
+
+    return call
+
+
 #: the options of the commands reading a robot over RTDE (monitor, record)
 _live_options = options(
     click.option(
@@ -206,6 +260,18 @@ _live_options = options(
     is_flag=True,
     help="Do not ask the Dashboard server (port 29999) for the robot's type.",
 )
+@click.option(
+    "--view",
+    "view_address",
+    type=_ViewAddress(),
+    default=None,
+    metavar="[HOST:]PORT",
+    help="Serve a live view on http://HOST:PORT/ (HOST default 127.0.0.1; PORT 0: a free "
+    "port; the URL is printed on stderr): per joint each detector's estimate against its "
+    f"band over the last {_VIEW_WINDOW:g} s, collisions and events, spans not evaluated, "
+    "missed samples and the stream's health, payload and drift. No authentication: a "
+    "HOST that is not loopback is warned about. See docs/monitor.md, Live view.",
+)
 @_live_options
 @json_flag("One JSON line per collision and per closed event, then a summary line.")
 @detection_payload_options()
@@ -223,6 +289,7 @@ def monitor_cmd(
     register_hold: float,
     protective_stop: bool,
     no_robot_check: bool,
+    view_address: tuple[str, int] | None,
     client: str | None,
     frequency: float | None,
     duration: float | None,
@@ -280,79 +347,88 @@ def monitor_cmd(
         drift=ds.drift,
         payload=ds.payload,
     )
-    if no_robot_check:
-        progress("robot type NOT checked (--no-robot-check)")
-    else:
-        chk = check_robot_model(host, robot, int(lcfg.get("dashboard_port", 29999)))
-        if not chk.ok:
-            raise InputError(chk.message)
-        progress(chk.message)
-    stopper = _protective_stop(host) if protective_stop else None
-    progress(
-        f"monitoring {host} with {', '.join(det.labels)} (warm-up {det.warmup:g} s); "
-        "this is a monitor, not a certified safety function"
-    )
-
-    def on_onset(o: Any, latency: float) -> None:
-        if stopper is not None:
-            stopper()
-        rec = {
-            "type": "collision",
-            "t": o.t,
-            "joints": o.joints,
-            "observer": o.observer,
-            "peak": o.peak,
-            "peak_joint": o.peak_joint,
-            "latency_ms": latency * 1e3,
-        }
-        if as_json:
-            click.echo(json.dumps(rec), nl=True)
+    view = _start_view(view_address, det) if view_address is not None else None
+    try:
+        if no_robot_check:
+            progress("robot type NOT checked (--no-robot-check)")
         else:
-            click.echo(
-                f"COLLISION t = {o.t:.3f} s joints {','.join(map(str, o.joints))} "
-                f"({o.observer}, peak {o.peak:.1f} N m at joint {o.peak_joint}, "
-                f"latency {latency * 1e3:.2f} ms)"
-            )
-        if action:
-            _run_action(action, o)
-
-    def on_event(ev: Any) -> None:
-        if as_json:
-            click.echo(json.dumps({"type": "event", **ev.to_dict()}))
-        else:
-            click.echo(
-                f"  event {ev.observer}: t = {ev.t_start:.3f} .. {ev.t_end:.3f} s, joints "
-                f"{','.join(map(str, ev.joints))}, peak {ev.peak:.1f} N m (joint {ev.peak_joint}), "
-                f"contact on {event_note(ev.to_dict())}"
-            )
-
-    src = _source(client, host, frequency, lcfg, inputs=reaction.variables if reaction else None)
-    if reaction is not None:
-        reaction.write = src.write_inputs
+            chk = check_robot_model(host, robot, int(lcfg.get("dashboard_port", 29999)))
+            if not chk.ok:
+                raise InputError(chk.message)
+            progress(chk.message)
+        stopper = _protective_stop(host) if protective_stop else None
         progress(
-            f"collision register: {reaction.name} ({reaction.rtde_type}), set at a collision, "
-            f"reset {register_hold:g} s after the last event closed"
+            f"monitoring {host} with {', '.join(det.labels)} (warm-up {det.warmup:g} s); "
+            "this is a monitor, not a certified safety function"
         )
-    _stop_on_sigterm()
-    res = run_live(
-        src,
-        period=1.0 / src.frequency,
-        detector=det,
-        reaction=reaction,
-        record=_recorder_factory(robot, host) if record_path else None,
-        record_path=record_path,
-        duration=duration,
-        idle_exit=idle_exit,
-        stall_timeout=float(lcfg.get("stall_timeout", 0.25)),
-        reconnect_timeout=reconnect_timeout,
-        on_onset=on_onset,
-        on_event=on_event,
-        on_status=progress,
-        on_fault=_fault_printer(as_json),
-        follow_payload=ds.payload is None,
-    )
-    _join_actions()
-    _finish(res, as_json, "evaluated")
+
+        def on_onset(o: Any, latency: float) -> None:
+            if stopper is not None:
+                stopper()
+            rec = {
+                "type": "collision",
+                "t": o.t,
+                "joints": o.joints,
+                "observer": o.observer,
+                "peak": o.peak,
+                "peak_joint": o.peak_joint,
+                "latency_ms": latency * 1e3,
+            }
+            if as_json:
+                click.echo(json.dumps(rec), nl=True)
+            else:
+                click.echo(
+                    f"COLLISION t = {o.t:.3f} s joints {','.join(map(str, o.joints))} "
+                    f"({o.observer}, peak {o.peak:.1f} N m at joint {o.peak_joint}, "
+                    f"latency {latency * 1e3:.2f} ms)"
+                )
+            if action:
+                _run_action(action, o)
+
+        def on_event(ev: Any) -> None:
+            if as_json:
+                click.echo(json.dumps({"type": "event", **ev.to_dict()}))
+            else:
+                click.echo(
+                    f"  event {ev.observer}: t = {ev.t_start:.3f} .. {ev.t_end:.3f} s, joints "
+                    f"{','.join(map(str, ev.joints))}, peak {ev.peak:.1f} N m "
+                    f"(joint {ev.peak_joint}), "
+                    f"contact on {event_note(ev.to_dict())}"
+                )
+
+        src = _source(
+            client, host, frequency, lcfg, inputs=reaction.variables if reaction else None
+        )
+        if reaction is not None:
+            reaction.write = src.write_inputs
+            progress(
+                f"collision register: {reaction.name} ({reaction.rtde_type}), set at a collision, "
+                f"reset {register_hold:g} s after the last event closed"
+            )
+        _stop_on_sigterm()
+        res = run_live(
+            src,
+            period=1.0 / src.frequency,
+            detector=det,
+            reaction=reaction,
+            record=_recorder_factory(robot, host) if record_path else None,
+            record_path=record_path,
+            duration=duration,
+            idle_exit=idle_exit,
+            stall_timeout=float(lcfg.get("stall_timeout", 0.25)),
+            reconnect_timeout=reconnect_timeout,
+            on_onset=_chain(on_onset, view and view.on_onset),
+            on_event=_chain(on_event, view and view.on_event),
+            on_status=_chain(progress, view and view.on_status),
+            on_fault=_chain(_fault_printer(as_json), view and view.on_fault),
+            on_sample=view.on_sample if view is not None else None,
+            follow_payload=ds.payload is None,
+        )
+        _join_actions()
+        _finish(res, as_json, "evaluated")
+    finally:  # every way out (an error, Ctrl-C, the exit code's SystemExit): port closed
+        if view is not None:
+            view.close()
 
 
 def _payload_change(text: str) -> tuple[float, float, tuple[float, float, float]]:

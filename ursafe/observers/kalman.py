@@ -34,7 +34,7 @@ it runs for whole logs at once, cut into segments advanced together
 (:func:`~ursafe.observers.riccati.kalman_gains`), storing the gains; the state then
 follows the linear recurrence
 :math:`\\hat\\zeta_k = (I - K_kH)(\\Phi_k\\hat\\zeta_{k-1} + \\Gamma_k\\bar u_k) + K_k y_k`,
-solved by :func:`~ursafe.observers._recurrence.linear_recurrence`.
+solved in chunks by :func:`kalman_states`.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from ursafe.observers._recurrence import linear_recurrence, spd_solve
+from ursafe.observers._recurrence import _time_major, spd_solve
 from ursafe.observers.base import LogTerms, Observer, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 from ursafe.observers.riccati import kalman_gains
@@ -54,6 +54,7 @@ __all__ = [
     "kalman_discretise",
     "kalman_replay",
     "kalman_replay_many",
+    "kalman_states",
     "kalman_step",
 ]
 
@@ -153,7 +154,7 @@ def kalman_replay_many(
 
     The covariance recursions of all logs run together, cut into segments
     (:func:`~ursafe.observers.riccati.kalman_gains`); the state of each log then
-    follows its linear recurrence.
+    follows its linear recurrence (:func:`kalman_states`).
 
     Returns
     -------
@@ -163,7 +164,7 @@ def kalman_replay_many(
     m = 2 * n
     Rs, P0s, dts = [], [], []
     for t, M in zip(ts, Ms, strict=True):
-        R = M * R_qd[None, None, :] @ M.transpose(0, 2, 1)  # M diag(R_qd) M^T
+        R = (M * R_qd) @ M.transpose(0, 2, 1)  # M diag(R_qd) M^T
         P0 = np.zeros((m, m))
         P0[:n, :n] = R[0]
         P0[n:, n:] = np.diag(P0_tau)
@@ -172,26 +173,94 @@ def kalman_replay_many(
         dts.append(np.diff(t))
     gains, _ = kalman_gains(dts, Rs, P0s, Q_p, Q_tau, segment=segment)
     outs = []
-    eye = np.eye(m)
-    for dt, Kt_all, p, u in zip(dts, gains, ps, us, strict=True):
-        N = p.shape[0]
-        if N == 1:
-            outs.append(np.zeros((1, n)))
-            continue
-        Phi, _ = kalman_discretise(dt, Q_p, Q_tau)
-        K = Kt_all.transpose(0, 2, 1)  # (N-1, m, n)
-        IKH = np.broadcast_to(eye, (N - 1, m, m)).copy()
-        IKH[:, :, :n] -= K
-        a = np.empty((N, m, m))
-        a[0] = eye
-        a[1:] = IKH @ Phi
-        u_bar = 0.5 * (u[1:] + u[:-1]) * dt[:, None]
-        b = np.zeros((N, m))
-        b[1:] = np.einsum("kij,kj->ki", IKH[:, :, :n], u_bar) + np.einsum("kij,kj->ki", K, p[1:])
+    for dt, G, p, u in zip(dts, gains, ps, us, strict=True):
         x0 = np.zeros(m)
         x0[:n] = p[0]
-        outs.append(linear_recurrence(a, b, x0)[:, n:])
+        hu = 0.5 * (u[1:] + u[:-1]) * dt[:, None]  # the first-order hold of u, times dt
+        outs.append(kalman_states(G, dt, hu, p[1:], x0))
     return outs
+
+
+#: Steps of one block of :func:`kalman_states` (bounds its memory, about 1.5 kB a step).
+STATE_BLOCK = 1 << 14
+
+
+def kalman_states(
+    G: np.ndarray, dt: np.ndarray, hu: np.ndarray, y: np.ndarray, x0: np.ndarray
+) -> np.ndarray:
+    """The state of the Kalman observer over a log, its gains known: :math:`\\hat\\tau_d`.
+
+    The update of :func:`kalman_step`, :math:`\\hat\\zeta_k = (I - K_kH)(\\Phi_k
+    \\hat\\zeta_{k-1} + \\Gamma_k\\bar u_k) + K_k y_k`, is the linear recurrence
+    :math:`\\hat\\zeta_k = F_k\\hat\\zeta_{k-1} + b_k` with :math:`F_k = (I - K_kH)\\Phi_k`
+    and :math:`b_k = [\\Delta t_k\\bar u_k; 0] + K_k(y_k - \\Delta t_k\\bar u_k)`. It
+    is solved in chunks as :func:`~ursafe.observers._recurrence.linear_recurrence`
+    does (all chunks at once from zero with their transition products, then the chunk
+    starts in sequence), with the structure of :math:`F_k`: :math:`\\Phi_k X` adds
+    :math:`\\Delta t_k` times the lower block rows of ``X`` to the upper ones and
+    :math:`(I - K_kH)X = X - K_kX_{1:n}`, one product of (2n, n) by (n, 2n+1) per step,
+    the local solution riding along as the last column of the transition product.
+
+    Parameters
+    ----------
+    G : (K, n, 2n) gains :math:`K_k^T` of the steps 1..K. dt : (K,) time steps [s].
+    hu : (K, n) :math:`\\Delta t_k\\bar u_k`. y : (K, n) measured momenta of samples
+    1..K. x0 : (2n,) initial state :math:`[p(0); 0]`.
+
+    Returns
+    -------
+    (K + 1, n) :math:`\\hat\\tau_d`, row 0 from ``x0``.
+    """
+    K, n, m = G.shape
+    out = np.empty((K + 1, n))
+    x = np.asarray(x0, dtype=float).copy()
+    out[0] = x[n:]
+    if K == 0:
+        return out
+    b = np.matmul((y - hu)[:, None, :], G)[:, 0, :]  # K_k (y_k - dt u_k)
+    b[:, :n] += hu
+    for k0 in range(0, K, STATE_BLOCK):
+        k1 = min(K, k0 + STATE_BLOCK)
+        x = _state_block(G[k0:k1], dt[k0:k1], b[k0:k1], x, out[k0 + 1 : k1 + 1])
+    return out
+
+
+def _state_block(
+    G: np.ndarray, dt: np.ndarray, b: np.ndarray, x0: np.ndarray, out: np.ndarray
+) -> np.ndarray:
+    """:func:`kalman_states` over ``steps`` steps from ``x0``: :math:`\\hat\\tau_d` of the
+    steps into ``out`` (steps, n); returns the last state."""
+    steps, n, m = G.shape
+    L = max(8, int(np.sqrt(steps)))
+    C = -(-steps // L)
+    # padded steps (dt = 0, G = 0, b = 0) leave the state as it is
+    Gt = _time_major(G, C, L, 0.0)  # (L, C, n, m): K_k^T
+    H = _time_major(dt, C, L, 0.0)[..., None, None]
+    Bv = _time_major(b, C, L, 0.0)
+    # per chunk [transition product | local solution from zero], (C, m, m + 1)
+    X = np.zeros((C, m, m + 1))
+    X[:, np.arange(m), np.arange(m)] = 1.0
+    top, bot, last = X[:, :n], X[:, n:], X[:, :, m]
+    rows, KX = np.empty((C, n, m + 1)), np.empty((C, m, m + 1))
+    low = np.empty((L, C, n, m + 1))  # the lower rows (tau_d) at every step
+    add, mul = np.add, np.multiply
+    for k in range(L):
+        mul(bot, H[k], out=rows)  # Phi X
+        add(top, rows, out=top)
+        np.matmul(Gt[k].transpose(0, 2, 1), top, out=KX)  # (I - K H) Phi X
+        np.subtract(X, KX, out=X)
+        add(last, Bv[k], out=last)
+        low[k] = bot
+    # the chunk starts in sequence
+    xs = np.empty((C, m))
+    x = np.asarray(x0, dtype=float)
+    for c in range(C):
+        xs[c] = x
+        x = X[c, :, :m] @ x + X[c, :, m]
+    tau = np.matmul(low[..., :m], xs[None, :, :, None])[..., 0]
+    tau += low[..., m]
+    out[:] = tau.transpose(1, 0, 2).reshape(C * L, n)[:steps]
+    return x
 
 
 class KalmanObserver(Observer):

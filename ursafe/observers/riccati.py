@@ -3,35 +3,39 @@
 The Riccati recursion of the Kalman observer (paper Eq. 28, §3.1.4) does not depend
 on the measurements, only on the time steps and on :math:`R_k = \\hat M_k R_{\\dot q}
 \\hat M_k^T`. Run sample by sample it costs a dozen NumPy calls per sample. Here the
-steps of one or many logs are cut into ``C`` segments of ``L`` steps, and all segments
-advance together, one batched NumPy call per operation and step (a leading batch axis
-over segments of every log):
+steps of one or many logs are cut into ``C`` segments of about ``L`` steps, and all
+segments advance together, one batched NumPy call per operation and step (a leading
+batch axis over segments of every log):
 
-1. pass 1 starts every segment from its log's :math:`P_0` (exact for a log's first
-   segment, a guess for the others);
-2. each later pass restarts a segment from the end of its predecessor in the pass
-   before, and only the segments whose start changed are run again;
-3. it stops when no start changes (bitwise, up to ``tol``).
+1. **pass 1 with a warm-up**: a log's first segment starts from its exact :math:`P_0`;
+   every other segment starts ``W`` steps (:data:`WARMUP`) before its first step from
+   a guess (its log's :math:`P_0`) and keeps only the gains of its own steps. The
+   recursion is contractive -- a stable filter forgets its initial covariance
+   exponentially -- so after the warm-up the guess is forgotten;
+2. **the exact check**: a segment's covariance at its first step must equal the last
+   covariance of its predecessor (up to ``tol``, a few rounding errors). Then, by
+   induction from a log's first segment, every segment computed the sequential
+   recursion (to rounding, ~1e-15), whatever the tuning;
+3. **later passes** (only where the warm-up was too short for the check): a segment
+   whose start differs restarts from the end of its predecessor, without warm-up; a
+   segment run again stops early when, at one of its checkpoints (every :data:`CHECK`
+   steps), its covariance meets that of its previous computation: from there on the
+   earlier gains stand. It stops when no start changes; after pass ``j`` at least the
+   first ``j`` segments of each log are exact, so it always ends.
 
-A segment run again stops early when, at one of its checkpoints (every
-:data:`CHECK` steps), its covariance meets that of its previous computation: from
-there on the earlier gains stand. By default the segments are at least
-:data:`SEGMENT` steps long and at most :data:`MAX_SEGMENTS` many.
-
-A segment that starts from the exact covariance computes the exact recursion, so
-after pass ``j`` at least the first ``j`` segments of each log are exact: the result
-is the sequential recursion (to rounding, ~1e-15), whatever the convergence. The
-covariance recursion is contractive (a stable filter forgets its initial covariance
-exponentially), so in practice two or three passes suffice and the cost is
-``passes x L`` Python-level steps instead of ``N``.
+The cost is ``W + L`` Python-level steps (one log) instead of ``N``, and ``W`` steps of
+each segment computed twice. A log's first segment is ``W`` steps longer than the
+others, so that it works while the others warm up. By default the segments are at
+least :data:`SEGMENT` steps long and at most about :data:`MAX_SEGMENTS` many.
 
 The prediction uses the block structure of Eq. (28): with
-:math:`P = [[A, B], [C, D]]`, :math:`\\Phi = [[I, \\Delta t I], [0, I]]`, :math:`H = [I\\; 0]`,
+:math:`\\Phi = [[I, \\Delta t I], [0, I]]` it adds :math:`\\Delta t` times the lower
+block rows of :math:`P` to its upper ones, then :math:`\\Delta t` times the right block
+columns to the left ones (no matrix product); with :math:`H = [I\\; 0]`,
 
 .. math::
-    P^- = \\begin{bmatrix} A + \\Delta t(B + C) + \\Delta t^2 D & B + \\Delta t D \\\\
-    C + \\Delta t D & D \\end{bmatrix} + Q_d, \\qquad
-    K^T = S^{-1}P^-_{1:n,:}, \\quad S = P^-_{11} + R, \\qquad P = P^- - K P^-_{1:n,:}
+    P^- = \\Phi P \\Phi^T + Q_d, \\qquad S = P^-_{11} + R, \\qquad
+    K^T = S^{-1}P^-_{1:n,:}, \\qquad P = P^- - K P^-_{1:n,:}
 
 followed by :math:`P \\leftarrow (P + P^T)/2`, as in the streaming step: without it the
 conventional update amplifies its own rounding errors in the asymmetric part of
@@ -53,41 +57,61 @@ __all__ = ["kalman_gains"]
 #: Shortest default segment [steps]: short enough for few Python-level steps per pass
 #: on one log, long enough to amortise the warm-up.
 SEGMENT = 256
-#: At most this many segments by default (longer segments for many steps: the cost of
-#: a step is then in the batched arithmetic, not in Python).
-MAX_SEGMENTS = 64
+#: About this many segments at most by default (longer segments for many steps: the
+#: cost of a step is then in the batched arithmetic, not in Python).
+MAX_SEGMENTS = 256
+#: Default warm-up [steps] of a segment in pass 1 (rounded up to whole :data:`CHECK`
+#: intervals). A UR10e log at 100 Hz with the paper's tuning forgets an O(1) error of
+#: its covariance to 1e-16 in about 250 steps; a shorter memory needs fewer, a longer
+#: one costs a second pass over the first steps of the segments, not a wrong result.
+WARMUP = 256
 #: Steps between the checkpoints at which a segment run again stops early, when it
 #: has joined its previous computation.
 CHECK = 16
+#: Steps x segments of one window of precomputed inputs and gains (bounds the memory:
+#: about 1 kB each).
+WINDOW = 1 << 15
+
+_Step = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 
 
-def _qd_blocks(dt: np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray) -> tuple[np.ndarray, ...]:
+def _qd_parts(dt: np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:math:`Q_d` (module :mod:`~ursafe.observers.kalman`, §3.1.4) as
+    :math:`\\Phi\\,\\mathrm{diag}(0, c)\\,\\Phi^T + \\mathrm{diag}(a, c)` with
+    :math:`c = Q_\\tau\\Delta t/2`, :math:`a = Q_p\\Delta t - Q_\\tau\\Delta t^3/6`
+    (the same matrix: two diagonal additions instead of three). ``dt`` (K,); returns
+    ``c`` (K, n) and the diagonal ``[a, c]`` (K, 2n)."""
+    n = Q_p.shape[0]
     d = dt[:, None]
-    return Q_p * d + Q_tau * d**3 / 3.0, Q_tau * d**2 / 2.0, Q_tau * d
+    diag = np.empty((dt.shape[0], 2 * n))
+    np.multiply(Q_tau / 2.0, d, out=diag[:, n:])
+    np.subtract(Q_p * d, Q_tau / 6.0 * (d * d * d), out=diag[:, :n])
+    return diag[:, n:], diag
 
 
-def _solver() -> Callable[[np.ndarray, np.ndarray, np.ndarray], None]:
-    """``solve(S, B, out)``: batched :math:`S^{-1}B` into ``out``; call it inside
+def _inverter() -> Callable[[np.ndarray, np.ndarray], None]:
+    """``inv(S, out)``: batched :math:`S^{-1}` into ``out``; call it inside
     :func:`_singular_raises`.
 
-    NumPy's solve gufunc called directly (``numpy.linalg.solve`` adds some 10 us of
-    Python per call, the dominant cost of a step here); the public function when the
-    gufunc is not where NumPy 2 keeps it.
+    NumPy's inverse gufunc called directly (``numpy.linalg.inv`` adds some 10 us of
+    Python per call, a large part of a step here); the public function when the gufunc
+    is not where NumPy 2 keeps it. The inverse and one product cost less than the
+    solve gufunc with 2n right-hand sides for these 6 x 6 systems.
     """
     try:
         from numpy.linalg import _umath_linalg
 
-        gufunc = _umath_linalg.solve
+        gufunc = _umath_linalg.inv
     except (ImportError, AttributeError):  # pragma: no cover - other NumPy layouts
         gufunc = None
 
-    def solve(S: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    def inv(S: np.ndarray, out: np.ndarray) -> None:
         if gufunc is None:  # pragma: no cover
-            out[...] = np.linalg.solve(S, B)
+            out[...] = np.linalg.inv(S)
         else:
-            gufunc(S, B, out=out, signature="dd->d")
+            gufunc(S, out=out, signature="d->d")
 
-    return solve
+    return inv
 
 
 def _raise_singular(kind: str, flag: int) -> None:
@@ -95,11 +119,78 @@ def _raise_singular(kind: str, flag: int) -> None:
 
 
 def _singular_raises() -> Any:
-    """The floating-point state under which the solve gufunc raises on a singular
-    matrix (as :func:`numpy.linalg.solve` sets it)."""
+    """The floating-point state under which the inverse gufunc raises on a singular
+    matrix (as :func:`numpy.linalg.inv` sets it)."""
     return np.errstate(
         call=_raise_singular, invalid="call", over="ignore", divide="ignore", under="ignore"
     )
+
+
+def _stepper(P: np.ndarray, n: int) -> _Step:
+    """One covariance step of Eq. (28) for a batch ``P`` (C, 2n, 2n), in place.
+
+    ``step(h, c, qdiag, R, Kt)``: ``h`` (C, 1, 1) time steps, ``c`` (C, n) and
+    ``qdiag`` (C, 2n) the parts of :math:`Q_d` (:func:`_qd_parts`), ``R`` (C, n, n);
+    writes the gains :math:`K^T` (C, n, 2n) into ``Kt``. ``P`` must be symmetric (it
+    is after every step): :math:`\\Phi P\\Phi^T = \\Phi(\\Phi P)^T`, two additions
+    of block rows (contiguous) around one transposing copy, instead of block columns.
+    The views and work arrays are made once per batch (the loop calls it once per step).
+    """
+    C, m = P.shape[0], 2 * n
+    Pp = np.empty_like(P)
+    top, bot, p_top, p_bot = P[:, :n], P[:, n:], Pp[:, :n], Pp[:, n:]
+    d_low = P.reshape(C, m * m)[:, n * m + n :: m + 1]  # the diagonal of the lower block
+    p_diag = Pp.reshape(C, m * m)[:, :: m + 1]
+    p_A = Pp[:, :n, :n]
+    Pt = P.transpose(0, 2, 1)
+    rows = np.empty((C, n, m))
+    S, Si, T = np.empty((C, n, n)), np.empty((C, n, n)), np.empty((C, m, m))
+    Tt = T.transpose(0, 2, 1)
+    inv = _inverter()
+    add, mul, matmul = np.add, np.multiply, np.matmul
+
+    def step(
+        h: np.ndarray, c: np.ndarray, qdiag: np.ndarray, R: np.ndarray, Kt: np.ndarray
+    ) -> None:
+        add(d_low, c, out=d_low)  # P + diag(0, c)
+        mul(bot, h, out=rows)  # Phi P: upper rows += dt lower rows
+        add(top, rows, out=top)
+        np.copyto(Pp, Pt)  # (Phi P)^T = P Phi^T
+        mul(p_bot, h, out=rows)  # Phi P Phi^T
+        add(p_top, rows, out=p_top)
+        add(p_diag, qdiag, out=p_diag)  # + diag(a, c): P^- complete
+        add(p_A, R, out=S)
+        inv(S, Si)
+        matmul(Si, p_top, out=Kt)  # K^T = S^-1 P^-[:n, :]
+        matmul(Kt.transpose(0, 2, 1), p_top, out=T)
+        np.subtract(Pp, T, out=T)
+        add(T, Tt, out=P)
+        mul(P, 0.5, out=P)
+
+    return step
+
+
+class _Segments:
+    """The segments of all logs and what the passes know of them.
+
+    ``log``, ``s`` (first step in its log), ``length``, ``lead`` (pass 1 warm-up),
+    ``g`` (global index of the first step); ``used``: the covariance each started its
+    own steps from in its latest computation; ``end``: its last covariance;
+    ``checks``: its covariance every :data:`CHECK` steps, ``checked`` where recorded.
+    """
+
+    def __init__(self, segs: list[tuple[int, int, int, int]], offs: np.ndarray, m: int) -> None:
+        self.log, self.s, self.length, self.lead = (
+            np.array(x, dtype=np.intp) for x in zip(*segs, strict=True)
+        )
+        self.g = offs[self.log] + self.s
+        self.first = self.s == 0
+        C = len(segs)
+        nchk = int(self.length.max()) // CHECK + 1
+        self.used = np.empty((C, m, m))
+        self.end = np.empty((C, m, m))
+        self.checks = np.empty((C, nchk, m, m))
+        self.checked = np.zeros((C, nchk), dtype=bool)
 
 
 def kalman_gains(
@@ -110,6 +201,7 @@ def kalman_gains(
     Q_tau: np.ndarray,
     segment: int | None = None,
     tol: float = 1e-14,
+    warmup: int | None = None,
 ) -> tuple[list[np.ndarray], int]:
     """Kalman gains of the observer of Eq. (28) for one or many logs.
 
@@ -120,9 +212,13 @@ def kalman_gains(
     P0s : sequence of (2n, 2n) initial covariances.
     Q_p, Q_tau : (n,) noise intensities.
     segment : steps per segment (default: :data:`SEGMENT`, longer for many steps so
-        that there are at most :data:`MAX_SEGMENTS`).
-    tol : a segment is run again when its start moved by more than
-        ``tol * max|P|`` (0: any change; the default is a few rounding errors).
+        that there are about :data:`MAX_SEGMENTS` at most).
+    tol : a segment is run again when its start differs from its predecessor's end by
+        more than ``tol * max|P|`` (0: any change; the default is a few rounding
+        errors).
+    warmup : steps of the warm-up of a segment in pass 1 (default :data:`WARMUP`;
+        0: none, each segment then starts from the guess and the later passes do
+        the work).
 
     Returns
     -------
@@ -132,127 +228,161 @@ def kalman_gains(
     Raises
     ------
     InputError
-        The innovation covariance of some step is singular.
+        The innovation covariance of some step is singular, or a negative segment
+        length or warm-up.
     """
-    n = int(np.asarray(Q_p).shape[0])
+    Q_p = np.asarray(Q_p, dtype=float)
+    Q_tau = np.asarray(Q_tau, dtype=float)
+    n = int(Q_p.shape[0])
     m = 2 * n
-    lens_log = [int(dt.shape[0]) for dt in dts]
+    lens_log = [int(np.shape(dt)[0]) for dt in dts]
     total = sum(lens_log)
-    if segment is None:
-        L = max(SEGMENT, -(-total // MAX_SEGMENTS))
-    else:
-        L = int(segment)
+    L = max(SEGMENT, -(-total // MAX_SEGMENTS)) if segment is None else int(segment)
     if L < 1:
         raise InputError(f"kalman: segment length must be >= 1, got {L}")
-    out = [np.empty((k, n, m)) for k in lens_log]
-    # all steps of all logs in one array, and a dummy step (dt = 0, R = I) for padding
+    W = WARMUP if warmup is None else int(warmup)
+    if W < 0:
+        raise InputError(f"kalman: warm-up must be >= 0 steps, got {W}")
+    W = -(-W // CHECK) * CHECK
+    # the gains of all steps of all logs, and a dummy row for what is not kept
+    gall = np.empty((total + 1, n, m))
     offs = np.cumsum([0, *lens_log])
-    DTall = np.concatenate([*(np.asarray(dt, dtype=float) for dt in dts), [0.0]])
-    Rall = np.concatenate([*(np.asarray(r, dtype=float) for r in Rs), np.eye(n)[None]])
-    dummy = total
-    # the segments: (log, first step, length)
-    segs: list[tuple[int, int, int]] = []
+    out = [gall[offs[i] : offs[i + 1]] for i in range(len(lens_log))]
+    segs: list[tuple[int, int, int, int]] = []
     for i, k in enumerate(lens_log):
-        segs += [(i, s, min(L, k - s)) for s in range(0, k, L)]
-    C = len(segs)
-    if C == 0:
+        if k:
+            head = min(k, L + W)
+            segs.append((i, 0, head, 0))
+            segs += [(i, s, min(L, k - s), W) for s in range(head, k, L)]
+    if not segs:
         return out, 0
-    seg_log = np.array([i for i, _, _ in segs])
-    seg_s = np.array([s for _, s, _ in segs])
-    lens = np.array([ln for _, _, ln in segs])
-    first = seg_s == 0
-    start = np.stack([np.asarray(P0s[i], dtype=float) for i in seg_log])
-    end = np.empty_like(start)
-    # the covariance every CHECK steps of each segment's latest computation
-    checkpoints = np.empty((C, -(-int(lens.max()) // CHECK) + 1, m, m))
-    active = np.arange(C)
+    sg = _Segments(segs, offs, m)
+    # all steps of all logs in one array, and a dummy step (dt = 0, R = I) for padding
+    DT = np.concatenate([*(np.asarray(dt, dtype=float) for dt in dts), [0.0]])
+    R = np.concatenate([*(np.asarray(r, dtype=float) for r in Rs), np.eye(n)[None]])
+    QD = _qd_parts(DT, Q_p, Q_tau)
+    C = len(segs)
+    act = np.arange(C)
+    start = np.stack([np.asarray(P0s[i], dtype=float) for i in sg.log])
+    lead = sg.lead
     passes = 0
-    solve = _solver()
+    nf = np.flatnonzero(~sg.first)
     with _singular_raises():
-        while active.size:
+        while act.size:
             passes += 1
-            rows = lens[active]
-            Lw = int(rows.max())
-            kw = np.arange(Lw)[:, None]
-            idx = offs[seg_log[active]] + seg_s[active] + kw  # (Lw, Ca) global steps
-            idx = np.where(kw < rows, idx, dummy)
-            dt_a = DTall[idx][..., None, None]
-            dt2_a = dt_a * dt_a
-            R_a = Rall[idx]
-            q11, q12, q22 = (
-                x.reshape(Lw, active.size, n) for x in _qd_blocks(DTall[idx].ravel(), Q_p, Q_tau)
-            )
-            qd_a = np.concatenate([q11, q22], axis=2)  # the diagonal of Q_d
-            marks: dict[int, list[int]] = {}
-            for j in range(active.size):
-                marks.setdefault(int(rows[j]) - 1, []).append(j)
-            P = start[active]
-            G = np.empty((Lw, active.size, n, m))
-            cols = np.arange(active.size)  # the segments still running in this pass
-            stop = rows.copy()  # where each segment's new gains end (early: joined pass 1)
-            for kk in range(Lw):
-                if kk and kk % CHECK == 0:
-                    # a segment that meets its previous computation's covariance here
-                    # goes on as it did then: its remaining gains and its end stand
-                    b = kk // CHECK
-                    live = kk < rows[cols]
-                    if passes > 1:
-                        prev = checkpoints[active[cols], b]
-                        err = np.abs(P - prev).max(axis=(1, 2))
-                        same = err <= tol * np.maximum(np.abs(prev).max(axis=(1, 2)), 1e-300)
-                        stop[cols[same & live]] = kk
-                        live &= ~same
-                    checkpoints[active[cols[live]], b] = P[live]
-                    if not live.all():
-                        cols, P = cols[live], P[live]
-                    if cols.size == 0:
-                        break
-                sub = None if cols.size == active.size else cols
-                d = dt_a[kk] if sub is None else dt_a[kk, sub]
-                d2 = dt2_a[kk] if sub is None else dt2_a[kk, sub]
-                A, B, Cl, D = P[:, :n, :n], P[:, :n, n:], P[:, n:, :n], P[:, n:, n:]
-                Pp = np.empty_like(P)
-                dD = d * D
-                Pp[:, :n, :n] = A + d * (B + Cl) + d2 * D
-                Pp[:, :n, n:] = B + dD
-                Pp[:, n:, :n] = Cl + dD
-                Pp[:, n:, n:] = D
-                flat = Pp.reshape(-1, m * m)  # the diagonals of Pp and its blocks, as views
-                q12k = q12[kk] if sub is None else q12[kk, sub]
-                flat[:, :: m + 1] += qd_a[kk] if sub is None else qd_a[kk, sub]
-                flat[:, n : n * m : m + 1] += q12k
-                flat[:, n * m :: m + 1] += q12k
-                top = Pp[:, :n]
-                Kt = G[kk] if sub is None else np.empty((cols.size, n, m))
-                S = top[:, :, :n] + (R_a[kk] if sub is None else R_a[kk, sub])
-                try:
-                    solve(S, top, Kt)
-                except np.linalg.LinAlgError:
-                    raise InputError(
-                        f"kalman: innovation covariance singular near step {kk} of a segment"
-                    ) from None
-                if sub is not None:
-                    G[kk, sub] = Kt
-                P = Pp - np.matmul(Kt.transpose(0, 2, 1), top)
-                P += P.transpose(0, 2, 1)
-                P *= 0.5
-                for j in marks.get(kk, ()):
-                    pos = np.searchsorted(cols, j)
-                    if pos < cols.size and cols[pos] == j:
-                        end[active[j]] = P[pos]
-            for j, c in enumerate(active):
-                i, s0, _ = segs[c]
-                ln = int(stop[j])  # after an early stop, the earlier gains stand
-                out[i][s0 : s0 + ln] = G[:ln, j]
-            # a segment's exact start is its predecessor's end
-            new_start = start.copy()
-            nf = np.nonzero(~first)[0]
-            new_start[nf] = end[nf - 1]
-            scale = np.abs(end).max(axis=(1, 2))
-            moved = np.abs(new_start - start).max(axis=(1, 2)) > tol * np.maximum(scale, 1e-300)
-            moved[first] = False
-            start = new_start
-            active = np.nonzero(moved)[0]
             if passes > C:  # cannot happen (one more segment is exact per pass)
                 raise RuntimeError("kalman: covariance recursion did not converge")
+            try:
+                _run(sg, act, start, lead, passes > 1, DT, R, QD, gall, tol)
+            except np.linalg.LinAlgError:
+                raise InputError(
+                    "kalman: innovation covariance singular (a step of the covariance recursion)"
+                ) from None
+            # a segment's exact start is its predecessor's end
+            target = sg.end[nf - 1]
+            scale = np.maximum(np.abs(target).max(axis=(1, 2)), 1e-300)
+            moved = np.abs(target - sg.used[nf]).max(axis=(1, 2)) > tol * scale
+            act = nf[moved]
+            start = target[moved]
+            lead = np.zeros(act.size, dtype=np.intp)
     return out, passes
+
+
+def _run(
+    sg: _Segments,
+    act: np.ndarray,
+    P_start: np.ndarray,
+    lead: np.ndarray,
+    compare: bool,
+    DT: np.ndarray,
+    R: np.ndarray,
+    QD: tuple[np.ndarray, ...],
+    gall: np.ndarray,
+    tol: float,
+) -> None:
+    """One pass: the segments ``act`` from the covariances ``P_start``, each ``lead``
+    steps before its first one; their gains into ``gall``, their records into ``sg``.
+
+    With ``compare`` (passes after the first), a segment stops at a checkpoint where
+    its covariance equals (to ``tol``) that of its previous computation.
+    """
+    n = R.shape[1]
+    m = 2 * n
+    dummy = DT.shape[0] - 1
+    span = lead + sg.length[act]  # steps computed by each
+    first_step = sg.g[act] - lead  # global index of its first computed step
+    Lw = int(span.max())
+    # events by step: the start of a segment's own steps, its last step
+    at_use: dict[int, list[int]] = {}
+    at_end: dict[int, list[int]] = {}
+    for j in range(act.size):
+        at_use.setdefault(int(lead[j]), []).append(j)
+        at_end.setdefault(int(span[j]) - 1, []).append(j)
+    P = np.ascontiguousarray(P_start, dtype=float).copy()
+    cols = np.arange(act.size)  # the batch's segments (positions in act), still running
+    step = _stepper(P, n)
+
+    def where(js: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Batch positions and act positions of the segments ``js`` still running."""
+        a = np.asarray(js)
+        pos = np.searchsorted(cols, a)
+        ok = (pos < cols.size) & (cols[np.minimum(pos, cols.size - 1)] == a)
+        return pos[ok], a[ok]
+
+    kk = 0
+    while kk < Lw and cols.size:
+        win = max(CHECK, WINDOW // cols.size // CHECK * CHECK)
+        k1 = min(Lw, kk + win)
+        ks = np.arange(kk, k1)[:, None]
+        gidx = first_step[cols] + ks
+        live = ks < span[cols]
+        gidx = np.where(live, gidx, dummy)
+        pos_own = ks - lead[cols]  # position among the segment's own steps
+        oidx = np.where(live & (pos_own >= 0), sg.g[act[cols]] + pos_own, dummy)
+        h = DT[gidx][..., None, None]
+        cq, qdiag = QD[0][gidx], QD[1][gidx]
+        Rw = R[gidx]
+        Gw = np.empty((k1 - kk, cols.size, n, m))
+        j0 = 0  # first row of the window not yet written to gall
+        for j in range(k1 - kk):
+            k = kk + j
+            if compare and k and k % CHECK == 0:
+                # a segment that meets its previous computation's covariance here goes on
+                # as it did then: its remaining gains and its end stand
+                b = k // CHECK  # lead is 0 after pass 1
+                running = k < span[cols]
+                seg = act[cols]
+                prev = sg.checks[seg, b]
+                err = np.abs(P - prev).max(axis=(1, 2))
+                same = (err <= tol * np.maximum(np.abs(prev).max(axis=(1, 2)), 1e-300)) & (
+                    sg.checked[seg, b] & running
+                )
+                keep = running & ~same
+                sg.checks[seg[keep], b] = P[keep]
+                sg.checked[seg[keep], b] = True
+                if not keep.all():
+                    gall[oidx[j0:j]] = Gw[j0:j]
+                    cols = cols[keep]
+                    if cols.size == 0:
+                        return
+                    P = P[keep]
+                    step = _stepper(P, n)
+                    h, cq, qdiag, Rw = h[:, keep], cq[:, keep], qdiag[:, keep], Rw[:, keep]
+                    oidx = oidx[:, keep]
+                    Gw = Gw[:, keep]
+                    j0 = j
+            elif not compare and k % CHECK == 0:
+                own = k - lead[cols]
+                rec = (own > 0) & (k < span[cols])
+                seg = act[cols[rec]]
+                sg.checks[seg, own[rec] // CHECK] = P[rec]
+                sg.checked[seg, own[rec] // CHECK] = True
+            if k in at_use:
+                pos, js = where(at_use[k])
+                sg.used[act[js]] = P[pos]
+            step(h[j], cq[j], qdiag[j], Rw[j], Gw[j])
+            if k in at_end:
+                pos, js = where(at_end[k])
+                sg.end[act[js]] = P[pos]
+        gall[oidx[j0:]] = Gw[j0:]
+        kk = k1

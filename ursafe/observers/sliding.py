@@ -25,6 +25,7 @@ known, so the batch replay runs one scalar recurrence per joint.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -84,40 +85,62 @@ def sliding_replay(
 ) -> np.ndarray:
     """Batch form of :func:`sliding_step` over a log: :math:`\\sigma_k`, (N, n).
 
-    The recurrence is nonlinear but the joints are independent once ``p`` and ``u``
-    are known: each joint runs a tight loop on Python floats (a fraction of a
-    microsecond per joint and sample; no array is allocated per step).
+    The recurrence is nonlinear (and not contractive enough to be solved in chunks to
+    rounding), but the joints are independent once ``p`` and ``u`` are known: each
+    joint runs a tight loop on Python floats (:func:`_sliding_joint`), with the part
+    of the update that does not depend on the state computed for all samples at once.
     """
     N, n = p.shape
     out = np.zeros((N, n))
     if N == 1:
         return out
-    dt = np.diff(t).tolist()
-    tanh, sqrt = math.tanh, math.sqrt
-    inv = 1.0 / eps
+    h = np.diff(t)
+    # the error e = p_hat - p moves by c_k = dt u_k + p_k - p_{k+1} besides its feedback
+    c = h[:, None] * u[:-1] + (p[:-1] - p[1:])
+    hs = h.tolist()
     for j in range(n):
-        t1, s1, t2, s2 = float(T1[j]), float(S1[j]), float(T2[j]), float(S2[j])
-        ph = float(p[0, j])
-        sg = 0.0
-        col = [0.0]
-        append = col.append
-        rows = zip(dt, p[:-1, j].tolist(), u[:-1, j].tolist(), strict=True)
-        if t2 == 0.0 and s2 == 0.0:
-            for h, pk, uk in rows:
-                e = ph - pk
-                s = tanh(e * inv)
-                ph += h * (uk - t1 * sqrt(abs(e)) * s + sg)
-                sg -= h * (s1 * s)
-                append(sg)
-        else:
-            for h, pk, uk in rows:
-                e = ph - pk
-                s = tanh(e * inv)
-                ph += h * (uk - t1 * sqrt(abs(e)) * s - t2 * e + sg)
-                sg -= h * (s1 * s + s2 * e)
-                append(sg)
-        out[:, j] = col
+        gains = float(T1[j]), float(S1[j]), float(T2[j]), float(S2[j])
+        out[1:, j] = np.fromiter(
+            _sliding_joint(hs, c[:, j].tolist(), *gains, 1.0 / eps), float, N - 1
+        )
     return out
+
+
+def _sliding_joint(
+    hs: list[float],
+    cs: list[float],
+    t1: float,
+    s1: float,
+    t2: float,
+    s2: float,
+    inv: float,
+) -> Iterator[float]:
+    """:math:`\\sigma_k`, k = 1..N-1, of one joint: Eq. (30) by explicit Euler in the
+    error :math:`e = \\hat p - p` (zero at the start),
+
+    .. math::
+        e_{k+1} = e_k + c_k + \\Delta t_k(\\sigma_k - T_2e_k - T_1|e_k|^{1/2}s_k), \\quad
+        \\sigma_{k+1} = \\sigma_k - \\Delta t_k(S_1s_k + S_2e_k), \\quad
+        s_k = \\tanh(e_k/\\epsilon),
+
+    with :math:`c_k = \\Delta t_k u_k + p_k - p_{k+1}`: the update of
+    :func:`sliding_step` (:math:`\\hat p_{k+1} - p_{k+1}`), to rounding.
+    """
+    tanh, sqrt = math.tanh, math.sqrt
+    e = sg = 0.0
+    if t2 == 0.0 and s2 == 0.0:  # Eq. (29)
+        for h, c in zip(hs, cs, strict=True):
+            s = tanh(e * inv)
+            e += c + h * (sg - t1 * sqrt(abs(e)) * s)
+            sg -= h * (s1 * s)
+            yield sg
+    else:
+        for h, c in zip(hs, cs, strict=True):
+            s = tanh(e * inv)
+            z = sg - t2 * e - t1 * sqrt(abs(e)) * s
+            sg -= h * (s1 * s + s2 * e)
+            e += c + h * z
+            yield sg
 
 
 #: Below this many joint-log columns the batch of logs runs as scalar loops, one log

@@ -19,7 +19,7 @@ from ursafe.observers.kalman import (
     kalman_states,
     kalman_step,
 )
-from ursafe.observers.riccati import kalman_gains
+from ursafe.observers.riccati import _steady_guesses, kalman_gains
 from ursafe.observers.sliding import sliding_replay, sliding_replay_many, sliding_step
 
 REL = 1e-12
@@ -131,6 +131,24 @@ def test_kalman_gains_warmup_enough_for_one_pass_and_too_short_for_it():
     assert p_long == 1 < p_short
     assert _rel(long[0], ref) <= REL
     assert _rel(short[0], ref) <= REL
+
+
+def test_steady_guesses_are_the_fixed_point_of_the_recursion():
+    """The warm-up's start guess is the steady state of the time-invariant filter: one
+    more covariance step (predict and update) leaves it as it is."""
+    rng = np.random.default_rng(5)
+    n, C = 3, 4
+    Q_p, Q_tau = rng.uniform(1e-3, 1e-2, n), rng.uniform(0.1, 10.0, n)
+    X = rng.normal(size=(C, n, n))
+    R = 1e-3 * (X @ X.transpose(0, 2, 1) + np.eye(n))
+    dt = rng.uniform(0.008, 0.012, C)
+    P = _steady_guesses(dt, R, Q_p, Q_tau)
+    for c in range(C):
+        Phi, Qd = kalman_discretise(float(dt[c]), Q_p, Q_tau)
+        Pp = Phi @ P[c] @ Phi.T + Qd
+        nxt = Pp - Pp[:, :n] @ np.linalg.solve(Pp[:n, :n] + R[c], Pp[:n])
+        assert _rel(nxt, P[c]) <= 1e-9
+        assert np.linalg.eigvalsh(P[c]).min() > 0
 
 
 def test_kalman_gains_errors():

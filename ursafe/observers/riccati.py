@@ -9,7 +9,9 @@ batch axis over segments of every log):
 
 1. **pass 1 with a warm-up**: a log's first segment starts from its exact :math:`P_0`;
    every other segment starts ``W`` steps (:data:`WARMUP`) before its first step from
-   a guess (its log's :math:`P_0`) and keeps only the gains of its own steps. The
+   a guess -- the steady state of a time-invariant filter with the warm-up's first
+   :math:`R` and mean time step, where the math gives one (:func:`_steady_guesses`;
+   else its log's :math:`P_0`) -- and keeps only the gains of its own steps. The
    recursion is contractive -- a stable filter forgets its initial covariance
    exponentially -- so after the warm-up the guess is forgotten;
 2. **the exact check**: a segment's covariance at its first step must equal the last
@@ -29,9 +31,10 @@ others, so that it works while the others warm up. By default the segments are a
 least :data:`SEGMENT` steps long and at most about :data:`MAX_SEGMENTS` many.
 
 The prediction uses the block structure of Eq. (28): with
-:math:`\\Phi = [[I, \\Delta t I], [0, I]]` it adds :math:`\\Delta t` times the lower
-block rows of :math:`P` to its upper ones, then :math:`\\Delta t` times the right block
-columns to the left ones (no matrix product); with :math:`H = [I\\; 0]`,
+:math:`\\Phi = [[I, \\Delta t I], [0, I]]`, :math:`\\Phi P` adds :math:`\\Delta t` times
+the lower block rows of :math:`P` to its upper ones, and :math:`\\Phi P\\Phi^T =
+\\Phi(\\Phi P)^T` for a symmetric :math:`P` (no matrix product); with
+:math:`H = [I\\; 0]`,
 
 .. math::
     P^- = \\Phi P \\Phi^T + Q_d, \\qquad S = P^-_{11} + R, \\qquad
@@ -61,10 +64,13 @@ SEGMENT = 256
 #: cost of a step is then in the batched arithmetic, not in Python).
 MAX_SEGMENTS = 256
 #: Default warm-up [steps] of a segment in pass 1 (rounded up to whole :data:`CHECK`
-#: intervals). A UR10e log at 100 Hz with the paper's tuning forgets an O(1) error of
-#: its covariance to 1e-16 in about 250 steps; a shorter memory needs fewer, a longer
-#: one costs a second pass over the first steps of the segments, not a wrong result.
-WARMUP = 256
+#: intervals), from the steady state of its own time step and measurement covariance
+#: (:func:`_steady_guesses`, a guess within about 1 %). A UR10e log at 100 Hz with the
+#: paper's tuning forgets that to 1e-14 in 170-210 steps (an O(1) error, the log's
+#: :math:`P_0`, in about 250); a filter with a longer memory in steps (a higher
+#: sampling rate, a smaller :math:`Q_\\tau`) costs a second pass over the first steps
+#: of the segments, not a wrong result.
+WARMUP = 208
 #: Steps between the checkpoints at which a segment run again stops early, when it
 #: has joined its previous computation.
 CHECK = 16
@@ -87,6 +93,53 @@ def _qd_parts(dt: np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray) -> tuple[np.nd
     np.multiply(Q_tau / 2.0, d, out=diag[:, n:])
     np.subtract(Q_p * d, Q_tau / 6.0 * (d * d * d), out=diag[:, :n])
     return diag[:, n:], diag
+
+
+#: Doubling steps of :func:`_steady_guesses` (the covariance after 2^8 time steps).
+DOUBLINGS = 8
+
+
+def _steady_guesses(
+    dt: np.ndarray, R: np.ndarray, Q_p: np.ndarray, Q_tau: np.ndarray
+) -> np.ndarray:
+    """Steady-state filtered covariances of time-invariant filters, a batch: time step
+    ``dt`` (C,), measurement covariance ``R`` (C, n, n) -- the start guesses of the
+    warm-ups (pass 1 checks the result, so only their accuracy depends on them).
+
+    The predicted covariance solves :math:`X = Q_d + \\Phi X(I + GX)^{-1}\\Phi^T`,
+    :math:`G = H^TR^{-1}H`, a discrete algebraic Riccati equation; the structure-
+    preserving doubling algorithm (Chu, Fan and Lin 2005) with :math:`A_0 = \\Phi^T`,
+    :math:`G_0 = G`, :math:`H_0 = Q_d` and :math:`W = I + G_kH_k`,
+
+    .. math::
+        A_{k+1} = A_kW^{-1}A_k, \\quad G_{k+1} = G_k + A_kW^{-1}G_kA_k^T, \\quad
+        H_{k+1} = H_k + A_k^TH_kW^{-1}A_k,
+
+    gives :math:`H_k` = the covariance after :math:`2^k` steps from zero (:data:`DOUBLINGS`
+    of them); then the measurement update of Eq. (28).
+    """
+    C, n = R.shape[0], R.shape[1]
+    m = 2 * n
+    i = np.arange(n)
+    eye = np.eye(m)
+    A = np.broadcast_to(eye, (C, m, m)).copy()
+    A[:, n + i, i] = dt[:, None]  # Phi^T
+    c, diag = _qd_parts(dt, Q_p, Q_tau)
+    H = np.zeros((C, m, m))  # Q_d = Phi diag(0, c) Phi^T + diag(a, c)
+    H[:, i, i] = dt[:, None] ** 2 * c
+    H[:, i, n + i] = H[:, n + i, i] = dt[:, None] * c
+    H[:, n + i, n + i] = c
+    H[:, np.arange(m), np.arange(m)] += diag
+    G = np.zeros((C, m, m))
+    G[:, :n, :n] = np.linalg.inv(R)
+    for _ in range(DOUBLINGS):
+        YZ = np.linalg.solve(eye + G @ H, np.concatenate([A, G], axis=2))
+        Y, Z = YZ[..., :m], YZ[..., m:]
+        G = G + A @ Z @ A.transpose(0, 2, 1)
+        H = H + A.transpose(0, 2, 1) @ H @ Y
+        A = A @ Y
+    P = H - H[:, :, :n] @ np.linalg.solve(H[:, :n, :n] + R, H[:, :n])
+    return 0.5 * (P + P.transpose(0, 2, 1))
 
 
 def _inverter() -> Callable[[np.ndarray, np.ndarray], None]:
@@ -264,6 +317,21 @@ def kalman_gains(
     C = len(segs)
     act = np.arange(C)
     start = np.stack([np.asarray(P0s[i], dtype=float) for i in sg.log])
+    warm = np.flatnonzero(sg.lead > 0)
+    if warm.size:
+        # a warm-up starts from the steady state of its first step's R and of its mean dt
+        w0 = sg.g[warm] - sg.lead[warm]
+        cs = np.concatenate([[0.0], np.cumsum(DT)])
+        h = (cs[sg.g[warm]] - cs[w0]) / sg.lead[warm]
+        with np.errstate(all="ignore"):
+            try:
+                guess = _steady_guesses(h, R[w0], Q_p, Q_tau)
+                ok = np.isfinite(guess).all(axis=(1, 2))
+                guess[~ok] = 0.0
+                ok &= np.linalg.eigvalsh(guess)[:, 0] >= 0.0  # a covariance
+            except np.linalg.LinAlgError:  # no steady state: the log's P0
+                ok = np.zeros(warm.size, dtype=bool)
+        start[warm[ok]] = guess[ok]
     lead = sg.lead
     passes = 0
     nf = np.flatnonzero(~sg.first)

@@ -49,9 +49,9 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
 #: the simulated hard collision [s] (conftest.LIVE_T_HIT: the hit of the shared live_sim run)
 T_HIT = 3.0
-#: the fake's stall before the hit: 0.1 s without samples (under the 0.25 s deadline), so
-#: the monitor counts missed samples and goes on; within the warm-up
-STALL_AT, STALL_S = 150, 0.1
+#: the fake's stall before the hit: 0.05 s without samples (well under the 0.25 s stream
+#: deadline), so the monitor counts missed samples and goes on; within the warm-up
+STALL_AT, STALL_S = 150, 0.05
 
 
 def _host(k: int) -> str:
@@ -524,7 +524,7 @@ return {
 
 def test_page_shows_the_collision_and_the_missed_samples(scenario, browser):
     """The monitor (its own process, --view 127.0.0.1:0) watches the fake replaying the
-    hit, with a stall of 0.1 s before it (missed samples): the page lists the event with
+    hit, with a short stall before it (missed samples): the page lists the event with
     the joints the monitor printed, and the missed samples it counted."""
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait

@@ -342,7 +342,7 @@ def test_thresholds_result_on_stdout_progress_on_stderr(formats, tmp_path) -> No
     r = _invoke(["thresholds", str(formats["model"]), str(formats["h5"]), "--observer", "ndob",
                  "-o", str(tmp_path / "th.json")])  # fmt: skip
     assert r.exit_code == 0, r.output
-    assert re.search(r"^ndob: lower \[.*\] upper \[.*\] N m$", r.stdout, re.M), r.stdout
+    assert re.search(r"^ndob \(beta=30\): lower \[.*\] upper \[.*\] N m$", r.stdout, re.M), r.stdout
     assert "replaying" in r.stderr and "replaying" not in r.stdout
 
 

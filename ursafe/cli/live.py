@@ -58,7 +58,7 @@ def _recorder_factory(robot: str, host: str) -> Any:
     """``make(path, first_sample)``: a recorder of the fields the controller sends, with
     the payload it is configured with (``payload_mass``, ``payload_com``,
     ``payload_inertia`` attributes, :func:`ursafe.model.payload.payload_attrs`'s form)."""
-    from ursafe.live.recorder import LogRecorder
+    from ursafe.live.recorder import LogRecorder, optional_fields
 
     fields = [
         "current_target",
@@ -70,7 +70,7 @@ def _recorder_factory(robot: str, host: str) -> Any:
 
     def make(path: Path, first: dict[str, Any]) -> LogRecorder:
         mass, attrs = _payload_of(first, host)
-        extra = ["joint_temperature"] if first.get("joint_temperature") is not None else []
+        extra = optional_fields(first)  # what the controller has (its setup reply says)
         return LogRecorder(
             path,
             fields=fields + extra,
@@ -252,8 +252,14 @@ _live_options = options(
 @click.option(
     "--protective-stop",
     is_flag=True,
-    help="Trigger a protective stop through ur_rtde's RTDEControlInterface at a "
-    "collision. It uploads ur_rtde's control script at start: read docs/monitor.md.",
+    hidden=True,
+    help="Removed: use --on-collision-register N and a thread of the robot's program.",
+)
+@click.option(
+    "--realtime",
+    is_flag=True,
+    help="Ask for a fixed CPU, SCHED_FIFO and locked memory where the system permits; "
+    "what is refused is said, never fatal.",
 )
 @click.option(
     "--no-robot-check",
@@ -288,6 +294,7 @@ def monitor_cmd(
     register_kind: str,
     register_hold: float,
     protective_stop: bool,
+    realtime: bool,
     no_robot_check: bool,
     view_address: tuple[str, int] | None,
     client: str | None,
@@ -322,6 +329,13 @@ def monitor_cmd(
     from ursafe.live.monitor import run_live
     from ursafe.live.rtde import check_robot_model
 
+    if protective_stop:
+        raise click.UsageError(
+            "--protective-stop was removed: it uploaded ur_rtde's control script, which "
+            "replaces the robot's program, and could not be tested; use "
+            "--on-collision-register N with a thread of the robot's own program that stops "
+            "or retracts (docs/monitor.md, 'The register reaction')"
+        )
     action = _parse_action(on_collision)  # a usage error before anything else
     _check_output(record_path)
     config = load_cli_config(config_path)
@@ -356,15 +370,16 @@ def monitor_cmd(
             if not chk.ok:
                 raise InputError(chk.message)
             progress(chk.message)
-        stopper = _protective_stop(host) if protective_stop else None
+        if realtime:
+            from ursafe.live.realtime import request_realtime
+
+            progress(request_realtime().text())
         progress(
             f"monitoring {host} with {', '.join(det.labels)} (warm-up {det.warmup:g} s); "
             "this is a monitor, not a certified safety function"
         )
 
         def on_onset(o: Any, latency: float) -> None:
-            if stopper is not None:
-                stopper()
             rec = {
                 "type": "collision",
                 "t": o.t,
@@ -423,6 +438,7 @@ def monitor_cmd(
             on_fault=_chain(_fault_printer(as_json), view and view.on_fault),
             on_sample=view.on_sample if view is not None else None,
             follow_payload=ds.payload is None,
+            max_gap_samples=ds.max_gap_samples,
         )
         _join_actions()
         _finish(res, as_json, "evaluated")
@@ -614,29 +630,6 @@ def _join_actions(timeout: float = 10.0) -> None:
     if any(th.is_alive() for th in _ACTIONS):
         progress("warning: an --on-collision command is still running")
     _ACTIONS.clear()
-
-
-def _protective_stop(host: str) -> Any:
-    """A function triggering a protective stop through ur_rtde's RTDEControlInterface."""
-    try:
-        import rtde_control
-    except ImportError:
-        raise InputError("--protective-stop needs ur_rtde: pip install 'ursafe[robot]'") from None
-    try:
-        ctrl = rtde_control.RTDEControlInterface(host)
-    except RuntimeError as exc:
-        raise InputError(
-            f"--protective-stop: cannot open the RTDE control interface: {exc}"
-        ) from None
-
-    def stop() -> None:
-        try:
-            ctrl.triggerProtectiveStop()
-            progress("protective stop triggered")
-        except RuntimeError as exc:
-            progress(f"warning: protective stop failed: {exc}")
-
-    return stop
 
 
 @click.command("record")

@@ -396,6 +396,8 @@ class StreamingColumns:
         self.y: np.ndarray | None = None
         self.yd: np.ndarray | None = None
         self._t_last = 0.0
+        self._a_dt = -1.0
+        self._a = np.zeros((0, 1))
 
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, raw: Any = None) -> np.ndarray:
         """The filtered columns (n, P) of one sample (``raw``: this sample's unfiltered
@@ -416,7 +418,9 @@ class StreamingColumns:
             self.yd = None if mom is None else d.copy()
         else:
             dt = float(t) - self._t_last
-            a = (1.0 - np.exp(-dt * self.rate))[:, None]
+            if dt != self._a_dt:  # the same factor while the period is (bit-identical)
+                self._a_dt, self._a = dt, (1.0 - np.exp(-dt * self.rate))[:, None]
+            a = self._a
             self.y += a * (x - self.y)
             if mom is not None:
                 assert self.yd is not None
@@ -524,6 +528,11 @@ class DriftTracker:
     def correct(self, phi: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Adapted estimate(s) ``r - phi theta_applied``; ``phi`` (..., n, P)."""
         a = r - np.einsum("...np,p->...n", phi, self.applied)
+        if a.ndim == 1 or a.shape[0] == 1:  # one sample (the monitor): no reductions
+            m = np.abs(r - a).reshape(-1)
+            mc = self.max_correction
+            self.max_correction = m if mc is None else np.maximum(mc, m)
+            return a
         d = np.abs(r - a)
         m = d.reshape(-1, d.shape[-1]).max(axis=0) if d.size else d
         mc = self.max_correction

@@ -35,9 +35,7 @@ NAMES = sorted(COMMANDS)
 #: Commands without ``--json``, and why (none today: every command reports something).
 NO_JSON: dict[str, str] = {}
 #: Commands without ``-c/--config``, and why (none today: every command reads a setting).
-NO_CONFIG: dict[str, str] = {
-    "export-urdf": "reads only model.json and its URDF: no setting applies",
-}
+NO_CONFIG: dict[str, str] = {}
 #: Commands that read logs but not all three formats (CSV, RTDE CSV, HDF5), and why.
 LOG_FORMAT_EXEMPT: dict[str, str] = {
     "import": "converts a CSV log (headerless UR or RTDE) to HDF5; an HDF5 log needs no import",

@@ -14,6 +14,8 @@ from ursafe.cli.options import (
     json_flag,
     options,
     output_option,
+    rate_option,
+    renamed_option,
     report,
     seconds_option,
 )
@@ -44,6 +46,42 @@ def test_config_option_variants() -> None:
     (c,) = cmd.params
     assert c.name == "config_path" and c.opts == ["-c", "--config"]
     assert c.help == "TOML config merged over the built-in default ([live])."
+
+
+def test_config_option_robot_help() -> None:
+    cmd = _command(config_option(robot_help="The robot stored in the log."))
+    robot = next(p for p in cmd.params if p.opts == ["--robot"])
+    assert robot.help == "The robot stored in the log."
+
+
+def test_rate_option_ranges() -> None:
+    cmd = _command(rate_option("A rate."))
+    live = _command(rate_option("An RTDE rate.", low=1.0, high=500.0))
+    runner = CliRunner()
+    assert runner.invoke(cmd, ["--rate", "0"]).exit_code == 2
+    assert json.loads(runner.invoke(cmd, ["--rate", "0.5"]).output)["rate"] == "0.5"
+    assert runner.invoke(live, ["--rate", "0.5"]).exit_code == 2
+    assert runner.invoke(live, ["--rate", "501"]).exit_code == 2
+    assert json.loads(runner.invoke(live, ["--rate", "500"]).output)["rate"] == "500.0"
+    (p,) = cmd.params
+    assert p.opts == ["--rate"] and p.metavar == "HZ"
+
+
+def test_renamed_option_keeps_the_old_spelling_hidden() -> None:
+    cmd = _command(renamed_option("--threads", old="--workers", type=int, default=1, help="T."))
+    new, old = cmd.params
+    assert new.opts == ["--threads"] and not new.hidden
+    assert old.opts == ["--workers"] and old.hidden and not old.expose_value
+    runner = CliRunner()
+    assert json.loads(runner.invoke(cmd, []).stdout) == {"threads": "1"}
+    r = runner.invoke(cmd, ["--workers", "3"])
+    assert json.loads(r.stdout) == {"threads": "3"}
+    assert r.stderr == (
+        "warning: --workers is deprecated and will be removed in the next release: use --threads\n"
+    )
+    r = runner.invoke(cmd, ["--workers", "3", "--threads", "2"])
+    assert r.exit_code == 2 and "give --threads only" in r.stderr
+    assert "--workers" not in runner.invoke(cmd, ["--help"]).output
 
 
 def test_seconds_option_ranges() -> None:

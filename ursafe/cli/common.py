@@ -301,11 +301,17 @@ def _store_robot(ctx: click.Context, _param: click.Parameter, value: str | None)
     return value
 
 
-def robot_option(func: F) -> F:
-    """``--robot ARM``: a built-in arm, for every command that reads a config.
+#: ``--robot``'s help where it selects the config's arm (most commands)
+ROBOT_HELP = "Built-in robot (default: [model] robot of the config, ur10e)."
+
+
+def robot_choice_option(help: str = ROBOT_HELP) -> Callable[[F], F]:
+    """``--robot ARM`` with its own help text (what the arm is on this command).
 
     The value goes to :func:`load_cli_config` (it overrides ``[model] robot`` and
-    ``[model] urdf`` of the config and selects the arm's defaults).
+    ``[model] urdf`` of the config and selects the arm's defaults); a command that uses
+    the arm itself (the robot a fake reports, the one a monitor expects) reads it with
+    :func:`cli_robot`.
     """
     from ursafe.config import BUILTIN_ROBOTS
 
@@ -315,8 +321,24 @@ def robot_option(func: F) -> F:
         default=None,
         expose_value=False,
         callback=_store_robot,
-        help="Built-in robot (default: [model] robot of the config, ur10e).",
-    )(func)
+        help=help,
+    )
+
+
+def robot_option(func: F) -> F:
+    """``--robot ARM``: a built-in arm, for every command that reads a config.
+
+    The value goes to :func:`load_cli_config` (it overrides ``[model] robot`` and
+    ``[model] urdf`` of the config and selects the arm's defaults).
+    """
+    return robot_choice_option()(func)
+
+
+def cli_robot() -> str | None:
+    """This command's ``--robot`` (lower case), None when it was not given."""
+    ctx = click.get_current_context(silent=True)
+    value = ctx.meta.get(_ROBOT_KEY) if ctx is not None else None
+    return str(value) if value else None
 
 
 def with_robot(config_option: Callable[[F], F]) -> Callable[[F], F]:

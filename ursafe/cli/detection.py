@@ -32,6 +32,7 @@ from ursafe.cli.options import (
     observer_labels_option,
     output_option,
     payload_from_options,
+    renamed_option,
     thresholds_option,
 )
 from ursafe.cli.options import read_log as _read_options_log
@@ -287,8 +288,9 @@ def thresholds_cmd(
 )
 @_nonneg("--warmup", "Ignore crossings in the first seconds (default [detection]).", "S")
 @_nonneg("--tolerance", "Ground truth: an event may start this long after a collision ends.", "S")
-@click.option(
-    "--workers",
+@renamed_option(
+    "--threads",
+    old="--workers",
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
@@ -312,7 +314,7 @@ def detect_cmd(
     tolerance: float | None,
     friction_eps: float | None,
     config_path: Path | None,
-    workers: int,
+    threads: int,
     payload_mass: float | None,
     payload_com: str | None,
     payload_inertia: str | None,
@@ -357,7 +359,7 @@ def detect_cmd(
     model, gains, pi = _load_model(model_path, eps)
     if len(log_paths) > 1:
         _detect_many(
-            model, gains, pi, log_paths, th, observers, combos, settings, workers, as_json,
+            model, gains, pi, log_paths, th, observers, combos, settings, threads, as_json,
             model_path,
         )  # fmt: skip
         return
@@ -399,7 +401,7 @@ def _detect_many(
     observers: tuple[str, ...],
     combos: list[list[str]] | None,
     settings: Any,
-    workers: int,
+    threads: int,
     as_json: bool,
     model_path: Path,
 ) -> None:
@@ -431,7 +433,7 @@ def _detect_many(
         log_names=[str(log_paths[k]) for k in idx],
         pi=pi,
         combos=combos,
-        workers=workers,
+        workers=threads,
         errors="report",
     )
     for k, rep in zip(idx, reports, strict=True):

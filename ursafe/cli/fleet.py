@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -19,6 +20,7 @@ from ursafe.cli.common import handle_errors, load_cli_config, progress
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     FILE,
+    cli_robot,
     config_option,
     friction_eps_option,
     json_flag,
@@ -28,12 +30,30 @@ from ursafe.cli.options import (
     seconds_option,
 )
 
-_config_option = config_option(
-    "[fleet], [detection], [simulate_fleet], [simulation], [thresholds]",
-    over=BUILTIN_DEFAULT,
-    name="config_path",
-    robot=False,
-)
+#: the sections of the fleet commands' config
+_SECTIONS = "[fleet], [detection], [simulate_fleet], [simulation], [thresholds]"
+
+
+def _check_fleet_robot(manifest: Any) -> None:
+    """``fleet --robot ARM``: every robot of the manifest (whose entries name no arm) is
+    of that arm; a model.json of another arm is an error of the manifest (exit 4,
+    nothing replayed). A model that cannot be read fails its own logs in the replay."""
+    arm = cli_robot()
+    if arm is None:
+        return
+    from ursafe.errors import InputError, UrsafeError
+    from ursafe.estimation.model_file import load_model
+
+    for r in manifest.robots:
+        try:
+            kind = load_model(r.model).robot_type
+        except (UrsafeError, OSError, ValueError, KeyError):
+            continue
+        if kind.lower() != arm:
+            raise InputError(
+                f"{manifest.path}: robot {r.name!r}: its model {r.model} is of a {kind!r}, "
+                f"not of a {arm!r} (--robot {arm})"
+            )
 
 
 def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
@@ -105,7 +125,15 @@ def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
     help="Write the events per robot per hour and per joint here (default OUTDIR/fleet.png).",
 )
 @json_flag("Print the summary as JSON on stdout.")
-@_config_option
+@config_option(
+    _SECTIONS,
+    over=BUILTIN_DEFAULT,
+    name="config_path",
+    robot_help="The arm of every robot of the manifest (its entries name none): each "
+    "model.json must be of it (else exit 4, nothing replayed), and that arm's config "
+    "defaults apply, as in detect. Default: no check, the config's [model] robot "
+    "(ur10e) for the defaults.",
+)
 @handle_errors
 def fleet_cmd(
     manifest: Path,
@@ -150,6 +178,7 @@ def fleet_cmd(
     )
     options = DetectOptions.from_config(config, labels=observers or None, friction_eps=friction_eps)
     m = read_manifest(manifest)
+    _check_fleet_robot(m)
     check_outputs(m, outdir, settings.format, plot_path)
     result = run_fleet(m, settings, options, progress)
     s = write_fleet(result, outdir, settings.format, plot_path)
@@ -199,7 +228,7 @@ def fleet_cmd(
 @click.option("--start", default=None, metavar="ISO8601", help="Time of every arm's first log.")
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed of everything.")
 @json_flag("Print what was written as JSON.")
-@_config_option
+@config_option(_SECTIONS, over=BUILTIN_DEFAULT, name="config_path", robot=False)
 @handle_errors
 def simulate_fleet_cmd(
     robots: int,
@@ -220,6 +249,8 @@ def simulate_fleet_cmd(
     identification error), thresholds from a collision-free run and logs with a
     seeded collision schedule of its own; DIR/manifest.toml lists them, so
     `ursafe fleet DIR/manifest.toml -o OUT` runs at once. Settings: [simulate_fleet].
+    The arms are UR10e arms (the fleet simulation has the UR10e's model only), so there
+    is no --robot.
     """
     from ursafe.workflows.fleet_sim import FleetSimSettings, simulate_fleet
 

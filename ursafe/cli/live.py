@@ -23,6 +23,7 @@ from ursafe.cli.common import event_note, handle_errors, load_cli_config, progre
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     FILE,
+    cli_robot,
     config_option,
     detection_payload_options,
     json_flag,
@@ -31,6 +32,7 @@ from ursafe.cli.options import (
     options,
     output_option,
     payload_from_options,
+    rate_option,
     read_log,
     seconds_option,
     thresholds_option,
@@ -38,9 +40,12 @@ from ursafe.cli.options import (
 from ursafe.errors import EXIT_OK, InputError
 from ursafe.testing.fake_rtde import FAULTS
 
-_config_option = config_option(
-    "[live], [detection]", over=BUILTIN_DEFAULT, name="config_path", robot=False
-)
+
+def _config_option(robot_help: str) -> Any:
+    """``-c/--config`` ([live], [detection]) and ``--robot``, with what the arm is here."""
+    return config_option(
+        "[live], [detection]", over=BUILTIN_DEFAULT, name="config_path", robot_help=robot_help
+    )
 
 
 def _check_output(out: Path | None) -> None:
@@ -183,12 +188,11 @@ _live_options = options(
         "ur_rtde (the optional ur_rtde package, pip install 'ursafe[robot]'; its getters "
         "return the latest sample: it can miss samples under load).",
     ),
-    click.option(
-        "--frequency",
-        type=click.FloatRange(min=1.0, max=500.0),
-        default=None,
-        metavar="HZ",
-        help="RTDE output frequency (default [live] frequency: 500, the e-Series rate).",
+    rate_option(
+        "RTDE output rate (default [live] frequency: 500, the e-Series rate).",
+        low=1.0,
+        high=500.0,
+        old="--frequency",
     ),
     seconds_option("--duration", "Stop after S seconds (default: until Ctrl-C)."),
     seconds_option(
@@ -281,7 +285,10 @@ _live_options = options(
 @_live_options
 @json_flag("One JSON line per collision and per closed event, then a summary line.")
 @detection_payload_options()
-@_config_option
+@_config_option(
+    "The robot expected (default: the model's): checked against model.json's robot and "
+    "the Dashboard's answer; it also selects that arm's config defaults."
+)
 @handle_errors
 def monitor_cmd(
     host: str,
@@ -298,7 +305,7 @@ def monitor_cmd(
     no_robot_check: bool,
     view_address: tuple[str, int] | None,
     client: str | None,
-    frequency: float | None,
+    rate: float | None,
     duration: float | None,
     idle_exit: float | None,
     reconnect_timeout: float | None,
@@ -347,7 +354,7 @@ def monitor_cmd(
         ds = ds.replace(payload=given)
     client = _client(client, lcfg)
     model, gains, mf, th = load_model_and_thresholds(model_path, thresholds_path)
-    robot = mf.robot_type
+    robot = _expected_robot(mf)
     det = LiveDetector(
         model,
         gains,
@@ -411,9 +418,7 @@ def monitor_cmd(
                     f"contact on {event_note(ev.to_dict())}"
                 )
 
-        src = _source(
-            client, host, frequency, lcfg, inputs=reaction.variables if reaction else None
-        )
+        src = _source(client, host, rate, lcfg, inputs=reaction.variables if reaction else None)
         if reaction is not None:
             reaction.write = src.write_inputs
             progress(
@@ -445,6 +450,20 @@ def monitor_cmd(
     finally:  # every way out (an error, Ctrl-C, the exit code's SystemExit): port closed
         if view is not None:
             view.close()
+
+
+def _expected_robot(mf: Any) -> str:
+    """The robot ``monitor`` expects: ``--robot``, which must be the model's robot
+    (exit 4 otherwise, before anything connects); default the model's."""
+    given = cli_robot()
+    if given is None:
+        return str(mf.robot_type)
+    if given != str(mf.robot_type).lower():
+        raise InputError(
+            f"--robot {given}: the model {mf.where} is of a {mf.robot_type!r}; use the model "
+            "of the robot monitored"
+        )
+    return given
 
 
 def _payload_change(text: str) -> tuple[float, float, tuple[float, float, float]]:
@@ -523,13 +542,13 @@ def _register_reaction(
 def _source(
     client: str,
     host: str,
-    frequency: float | None,
+    rate: float | None,
     lcfg: dict[str, Any],
     inputs: list[str] | None = None,
 ) -> Any:
-    """The RTDE source at ``--frequency``, else ``[live] frequency`` (500 Hz); ``inputs``:
+    """The RTDE source at ``--rate``, else ``[live] frequency`` (500 Hz); ``inputs``:
     the input recipe's variables (socket client only)."""
-    frequency = frequency or float(lcfg.get("frequency", 500.0))
+    frequency = rate or float(lcfg.get("frequency", 500.0))
     if client == "socket":
         from ursafe.live.rtde_socket import SocketRTDESource
 
@@ -635,17 +654,15 @@ def _join_actions(timeout: float = 10.0) -> None:
 @click.command("record")
 @click.argument("host")
 @output_option("Output ursafe-log/1 HDF5 file (flushed every second).")
-@click.option("--robot", default="ur10e", show_default=True, help="Robot name stored in the log.")
 @_live_options
 @json_flag("Print the summary as JSON.")
-@_config_option
+@_config_option("The robot stored in the log (default: [model] robot of the config, ur10e).")
 @handle_errors
 def record_cmd(
     host: str,
     output: Path,
-    robot: str,
     client: str | None,
-    frequency: float | None,
+    rate: float | None,
     duration: float | None,
     idle_exit: float | None,
     reconnect_timeout: float | None,
@@ -666,8 +683,8 @@ def record_cmd(
     config = load_cli_config(config_path)
     lcfg = config.get("live", {})
     client = _client(client, lcfg)
-    src = _source(client, host, frequency, lcfg)
-    make = _recorder_factory(robot, host)
+    src = _source(client, host, rate, lcfg)
+    make = _recorder_factory(str(config["model"]["robot"]), host)
     _stop_on_sigterm()
     res = run_live(
         src,
@@ -703,7 +720,13 @@ def record_cmd(
     help="Drop the connection after N samples (to try a connection loss).",
 )
 @click.option("--loop", is_flag=True, help="Replay again and again (time keeps increasing).")
-@click.option("--robot-model", default=None, help="Dashboard answer (default from the log).")
+@click.option(
+    "--robot-model",
+    default=None,
+    metavar="TEXT",
+    help="The Dashboard's answer to 'get robot model', verbatim (default: --robot's, else "
+    "the log's robot's); not with --robot.",
+)
 @click.option(
     "--fault",
     type=click.Choice(FAULTS),
@@ -737,7 +760,7 @@ def record_cmd(
     "--duration", "Stop serving after S seconds (default: at the end of the replay + 2 s)."
 )
 @json_flag("Print what was sent as JSON at the end.")
-@_config_option
+@_config_option("The robot the fake reports on its Dashboard (default: the log's robot).")
 @handle_errors
 def fake_robot_cmd(
     log_path: Path,
@@ -765,8 +788,11 @@ def fake_robot_cmd(
     protective stop). --fault injects one fault of a broken controller or network,
     to try the monitor's fail-safe behaviour.
     """
-    from ursafe.testing.fake_rtde import FakeController
+    from ursafe.testing.fake_rtde import FakeController, robot_model_name
 
+    arm = cli_robot()
+    if arm is not None and robot_model is not None:
+        raise click.UsageError("--robot and --robot-model both name the robot reported: give one")
     config = load_cli_config(config_path)
     host = host or str(config.get("live", {}).get("fake_host", "127.0.0.2"))
     log = read_log(log_path)
@@ -777,7 +803,7 @@ def fake_robot_cmd(
         start=start,
         stop_after=stop_after,
         loop=loop,
-        robot_model=robot_model,
+        robot_model=robot_model_name(arm) if arm is not None else robot_model,
         fault=fault,
         fault_at=fault_at,
         fault_seconds=fault_seconds,

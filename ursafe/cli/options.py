@@ -22,11 +22,14 @@ from typing import Any, TypeVar
 import click
 
 from ursafe.cli.common import (
+    ROBOT_HELP,
+    cli_robot,
     data_option,
     emit_json,
     json_option,
     plot_option,
     progress,
+    robot_choice_option,
     robot_option,
 )
 
@@ -36,6 +39,7 @@ Decorator = Callable[[F], F]
 __all__ = [
     "FILE",
     "FOLDER",
+    "cli_robot",
     "config_option",
     "data_option",
     "friction_eps_option",
@@ -53,7 +57,9 @@ __all__ = [
     "plot_option",
     "rate_option",
     "read_log",
+    "renamed_option",
     "report",
+    "robot_choice_option",
     "robot_option",
     "seconds_option",
     "thresholds_option",
@@ -91,11 +97,13 @@ def config_option(
     over: str = DEFAULT_CONFIG,
     name: str = "config",
     robot: bool = True,
+    robot_help: str = ROBOT_HELP,
 ) -> Decorator:
     """``-c/--config FILE``: a TOML file merged over ``over``, then (``robot``) ``--robot``.
 
     ``note`` (e.g. ``"sections [model]"``) says in brackets which sections apply;
-    ``name`` is the parameter the command receives.
+    ``name`` is the parameter the command receives; ``robot_help`` what ``--robot``
+    means on the command when it does more than select the config's arm.
     """
     where = f" ({note})" if note else ""
     opt = click.option(
@@ -108,7 +116,58 @@ def config_option(
     )
     if not robot:
         return opt
-    return options(opt, robot_option)
+    return options(opt, robot_choice_option(robot_help))
+
+
+# --------------------------------------------------------------------------- renamed options
+
+
+def renamed_option(*decls: str, old: str, **kw: Any) -> Decorator:
+    """An option that was renamed: ``click.option(*decls, **kw)`` and, hidden, its old
+    spelling ``old`` (kept for one release).
+
+    The old spelling still works: its value is the option's, and it prints one
+    deprecation line on stderr. Both spellings at once are a usage error (exit 2). The
+    hidden option has the new one's type and metavar; ``--help`` and the CLI reference
+    show only the new spelling.
+    """
+    new = max((d for d in decls if d.startswith("--")), key=len)
+    name = new[2:].replace("-", "_")
+    key = f"ursafe.renamed.{name}"
+    given = (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT)
+
+    def both() -> click.UsageError:
+        return click.UsageError(f"{old} is the old spelling of {new}: give {new} only")
+
+    def take_old(ctx: click.Context, _param: click.Parameter, value: Any) -> Any:
+        # runs after the old spelling's callback when only that one was given (click
+        # processes the options given on the command line first)
+        if key not in ctx.meta:
+            return value
+        if ctx.get_parameter_source(name) in given:
+            raise both()
+        return ctx.meta[key]
+
+    def store_old(ctx: click.Context, _param: click.Parameter, value: Any) -> None:
+        if value is None:
+            return
+        progress(f"warning: {old} is deprecated and will be removed in the next release: use {new}")
+        if ctx.get_parameter_source(name) in given:
+            raise both()
+        ctx.meta[key] = value
+
+    hidden = click.option(
+        old,
+        f"{name}_old_spelling",
+        type=kw.get("type"),
+        metavar=kw.get("metavar"),
+        default=None,
+        hidden=True,
+        expose_value=False,
+        callback=store_old,
+        help=f"The old spelling of {new} (deprecated; removed in the next release).",
+    )
+    return options(click.option(*decls, name, callback=take_old, **kw), hidden)
 
 
 # --------------------------------------------------------------------------- outputs
@@ -164,15 +223,21 @@ def seconds_option(
     )
 
 
-def rate_option(help: str) -> Decorator:
-    """``--rate HZ``: a logging rate (``> 0``; None: the config's)."""
-    return click.option(
-        "--rate",
-        type=click.FloatRange(min=0.0, min_open=True),
-        default=None,
-        metavar="HZ",
-        help=help,
-    )
+def rate_option(
+    help: str,
+    *,
+    low: float = 0.0,
+    high: float | None = None,
+    old: str | None = None,
+) -> Decorator:
+    """``--rate HZ``: a sample rate, the one name of every rate (``> low``, or within
+    ``[low, high]`` when ``high`` is given; None: the config's). ``old``: a former
+    spelling kept as a hidden, deprecated alias (:func:`renamed_option`)."""
+    kind = click.FloatRange(min=low, max=high, min_open=high is None)
+    kw: dict[str, Any] = {"type": kind, "default": None, "metavar": "HZ", "help": help}
+    if old is None:
+        return click.option("--rate", **kw)
+    return renamed_option("--rate", old=old, **kw)
 
 
 def payload_mass_option(help: str) -> Decorator:

@@ -52,6 +52,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from ursafe.errors import InputError
 
@@ -297,10 +298,7 @@ def kalman_gains(
     if W < 0:
         raise InputError(f"kalman: warm-up must be >= 0 steps, got {W}")
     W = -(-W // CHECK) * CHECK
-    # the gains of all steps of all logs, and a dummy row for what is not kept
-    gall = np.empty((total + 1, n, m))
     offs = np.cumsum([0, *lens_log])
-    out = [gall[offs[i] : offs[i + 1]] for i in range(len(lens_log))]
     segs: list[tuple[int, int, int, int]] = []
     for i, k in enumerate(lens_log):
         if k:
@@ -308,12 +306,19 @@ def kalman_gains(
             segs.append((i, 0, head, 0))
             segs += [(i, s, min(L, k - s), W) for s in range(head, k, L)]
     if not segs:
-        return out, 0
+        return [np.empty((0, n, m)) for _ in lens_log], 0
     sg = _Segments(segs, offs, m)
-    # all steps of all logs in one array, and a dummy step (dt = 0, R = I) for padding
-    DT = np.concatenate([*(np.asarray(dt, dtype=float) for dt in dts), [0.0]])
-    R = np.concatenate([*(np.asarray(r, dtype=float) for r in Rs), np.eye(n)[None]])
+    # all steps of all logs in one array, then dummy steps (dt = 0, R = I): at least one,
+    # and as many as pass 1 of one log runs past its end (see _run)
+    pad = max(1, int((sg.g - sg.lead).max() + (sg.lead + sg.length).max()) - total + 1)
+    DT = np.concatenate([*(np.asarray(dt, dtype=float) for dt in dts), np.zeros(pad)])
+    R = np.concatenate(
+        [*(np.asarray(r, dtype=float) for r in Rs), np.broadcast_to(np.eye(n), (pad, n, n))]
+    )
     QD = _qd_parts(DT, Q_p, Q_tau)
+    # the gains of all steps of all logs, and the padding rows for what is not kept
+    gall = np.empty((total + pad, n, m))
+    out = [gall[offs[i] : offs[i + 1]] for i in range(len(lens_log))]
     C = len(segs)
     act = np.arange(C)
     start = np.stack([np.asarray(P0s[i], dtype=float) for i in sg.log])
@@ -397,20 +402,38 @@ def _run(
         ok = (pos < cols.size) & (cols[np.minimum(pos, cols.size - 1)] == a)
         return pos[ok], a[ok]
 
+    # pass 1 of one log: the segments' steps are equally spaced, so every input and gain
+    # of a step is a strided view (a gain of a warm-up step lands on a row that the
+    # segment before writes later in the pass; the rows after the log are padding)
+    stride = int(first_step[1] - first_step[0]) if act.size > 1 else 0
+    uniform = (
+        not compare
+        and np.unique(sg.log[act]).size == 1
+        and int(first_step[-1]) + Lw <= dummy
+        and bool(np.all(first_step == first_step[0] + stride * np.arange(act.size)))
+    )
+    oidx: np.ndarray | None = None
     kk = 0
     while kk < Lw and cols.size:
-        win = max(CHECK, WINDOW // cols.size // CHECK * CHECK)
-        k1 = min(Lw, kk + win)
-        ks = np.arange(kk, k1)[:, None]
-        gidx = first_step[cols] + ks
-        live = ks < span[cols]
-        gidx = np.where(live, gidx, dummy)
-        pos_own = ks - lead[cols]  # position among the segment's own steps
-        oidx = np.where(live & (pos_own >= 0), sg.g[act[cols]] + pos_own, dummy)
-        h = DT[gidx][..., None, None]
-        cq, qdiag = QD[0][gidx], QD[1][gidx]
-        Rw = R[gidx]
-        Gw = np.empty((k1 - kk, cols.size, n, m))
+        if uniform:
+            k1 = Lw
+            h, cq, qdiag, Rw, Gw = (
+                _steps_view(a, int(first_step[0]), Lw, act.size, stride)
+                for a in (DT[:, None, None], QD[0], QD[1], R, gall)
+            )
+        else:
+            win = max(CHECK, WINDOW // cols.size // CHECK * CHECK)
+            k1 = min(Lw, kk + win)
+            ks = np.arange(kk, k1)[:, None]
+            gidx = first_step[cols] + ks
+            live = ks < span[cols]
+            gidx = np.where(live, gidx, dummy)
+            pos_own = ks - lead[cols]  # position among the segment's own steps
+            oidx = np.where(live & (pos_own >= 0), sg.g[act[cols]] + pos_own, dummy)
+            h = DT[gidx][..., None, None]
+            cq, qdiag = QD[0][gidx], QD[1][gidx]
+            Rw = R[gidx]
+            Gw = np.empty((k1 - kk, cols.size, n, m))
         j0 = 0  # first row of the window not yet written to gall
         for j in range(k1 - kk):
             k = kk + j
@@ -429,6 +452,7 @@ def _run(
                 sg.checks[seg[keep], b] = P[keep]
                 sg.checked[seg[keep], b] = True
                 if not keep.all():
+                    assert oidx is not None  # later passes gather their windows
                     gall[oidx[j0:j]] = Gw[j0:j]
                     cols = cols[keep]
                     if cols.size == 0:
@@ -452,5 +476,16 @@ def _run(
             if k in at_end:
                 pos, js = where(at_end[k])
                 sg.end[act[js]] = P[pos]
-        gall[oidx[j0:]] = Gw[j0:]
+        if oidx is not None:
+            gall[oidx[j0:]] = Gw[j0:]
         kk = k1
+
+
+def _steps_view(a: np.ndarray, first: int, steps: int, C: int, stride: int) -> np.ndarray:
+    """``a[first + k + c * stride]`` as a (steps, C, ...) view (no copy)."""
+    a = a[first:]
+    return as_strided(
+        a,
+        shape=(steps, C) + a.shape[1:],
+        strides=(a.strides[0], stride * a.strides[0]) + a.strides[1:],
+    )

@@ -114,4 +114,4 @@ def crossval_cmd(
     click.echo(f"report: {outdir / 'report.md'}")
 
 
-COMMANDS = [crossval_cmd]
+COMMANDS: list[click.Command] = [crossval_cmd]

@@ -23,6 +23,7 @@ import click
 from ursafe.cli.common import event_note, handle_errors, jsonable, load_cli_config, progress
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
+    Decorator,
     config_option,
     detection_payload_options,
     friction_eps_option,
@@ -64,13 +65,13 @@ _config_option = config_option(
 _eps_option = friction_eps_option()
 
 
-def _finite(ctx, param, value):  # noqa: ARG001 - click callback signature
+def _finite(_ctx: click.Context, _param: click.Parameter, value: float | None) -> float | None:
     if value is not None and not math.isfinite(value):
         raise click.BadParameter(f"{value} is not a finite number")
     return value
 
 
-def _nonneg(flag: str, help_text: str, metavar: str | None = None):
+def _nonneg(flag: str, help_text: str, metavar: str | None = None) -> Decorator:
     """A finite ``>= 0`` float option defaulting to the config (None)."""
     return click.option(
         flag,

@@ -152,7 +152,7 @@ def evaluate_cmd(
         )
         for r in rows:
 
-            def f(v, nd=0):
+            def f(v: float | None, nd: int = 0) -> str:
                 return "-" if v is None else f"{v:.{nd}f}"
 
             click.echo(

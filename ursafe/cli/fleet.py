@@ -56,7 +56,7 @@ def _check_fleet_robot(manifest: Any) -> None:
             )
 
 
-def _address(ctx, param, value):  # noqa: ARG001 - click callback signature
+def _address(_ctx: click.Context, _param: click.Parameter, value: str | None) -> str | None:
     if value is None:
         return None
     from ursafe.errors import UrsafeError

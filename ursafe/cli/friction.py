@@ -93,21 +93,21 @@ def _fmt(v: float) -> str:
 @click.option("--json", "as_json", is_flag=True, help="Print the fit (and comparison) as JSON.")
 @handle_errors
 def friction_cmd(
-    model_file,
-    logs,
-    kind,
-    transition,
-    loss,
-    f_scale,
-    joints,
-    play,
-    moving_speed,
-    min_samples,
-    val_log,
-    rows,
-    output,
-    config,
-    as_json,
+    model_file: Path,
+    logs: tuple[Path, ...],
+    kind: str,
+    transition: str,
+    loss: str,
+    f_scale: float | None,
+    joints: str | None,
+    play: str,
+    moving_speed: float,
+    min_samples: int,
+    val_log: Path | None,
+    rows: str | None,
+    output: Path,
+    config: Path | None,
+    as_json: bool,
 ) -> None:
     """Fit a nonlinear (Stribeck) friction per joint on LOGS, after the linear identification.
 
@@ -169,9 +169,11 @@ def friction_cmd(
         comparison = compare_friction(robot, {"linear": model, "nonlinear": out_model}, vs)
         comparison["log"] = str(val_log)
         comparison["rows"] = list(row_window) if row_window else None
-        out_model.friction_model.provenance["validation"] = {
-            k: comparison[k] for k in ("log", "rows", "samples")
-        } | {"rms": comparison["models"]["nonlinear"]["rms"]}
+        fitted = out_model.friction_model  # the fit's friction model (a copy): never None
+        if fitted is not None:
+            fitted.provenance["validation"] = {
+                k: comparison[k] for k in ("log", "rows", "samples")
+            } | {"rms": comparison["models"]["nonlinear"]["rms"]}
     out_model.save(output)
     if as_json:
         click.echo(json.dumps({"joints": res.table(), "comparison": comparison}, default=str))
@@ -206,4 +208,4 @@ def friction_cmd(
     click.echo(f"wrote {output}")
 
 
-COMMANDS = [friction_cmd]
+COMMANDS: list[click.Command] = [friction_cmd]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -14,7 +15,7 @@ from ursafe.cli.options import FILE, config_option, output_option
 CONFIG = config_option()
 
 
-def _cfg(config):
+def _cfg(config: Path | None) -> dict[str, Any]:
     return load_cli_config(config)
 
 
@@ -39,7 +40,14 @@ def _cfg(config):
 )
 @json_option("the processing summary")
 @handle_errors
-def process_cmd(raw: Path, output: Path, config, rows, payload_mass, as_json) -> None:
+def process_cmd(
+    raw: Path,
+    output: Path,
+    config: Path | None,
+    rows: str | None,
+    payload_mass: float,
+    as_json: bool,
+) -> None:
     """Filter (zero-phase Butterworth), differentiate, trim a raw log (step 5).
 
     RAW is an ursafe-log/1 HDF5 file, a headerless UR CSV log or an RTDE CSV
@@ -112,17 +120,17 @@ def process_cmd(raw: Path, output: Path, config, rows, payload_mass, as_json) ->
 @json_option("the gains, their standard deviations and the variants")
 @handle_errors
 def drive_gains_cmd(
-    unloaded,
-    loaded,
-    payload_mass,
-    payload_com,
-    payload_inertia,
-    method,
-    fix_gain,
-    no_prior,
-    as_json,
-    output,
-    config,
+    unloaded: Path,
+    loaded: Path,
+    payload_mass: float,
+    payload_com: str | None,
+    payload_inertia: str | None,
+    method: str | None,
+    fix_gain: tuple[str, ...],
+    no_prior: bool,
+    as_json: bool,
+    output: Path,
+    config: Path | None,
 ) -> None:
     """Drive gains from an unloaded / loaded pair of processed logs (paper Eq. 9-10).
 
@@ -207,7 +215,7 @@ def drive_gains_cmd(
     click.echo(f"wrote {output}")
 
 
-def _config_com(cfg):
+def _config_com(cfg: dict[str, Any]) -> list[float] | None:
     from ursafe.estimation.payload_pair import parse_com
 
     v = cfg.get("identify", {}).get("payload_com") or None
@@ -236,7 +244,15 @@ def _config_com(cfg):
 @CONFIG
 @json_option("the estimate's summary (cond, base parameters, consistency)")
 @handle_errors
-def estimate_cmd(processed, gains, method, consistency, as_json, output, config) -> None:
+def estimate_cmd(
+    processed: tuple[Path, ...],
+    gains: Path | None,
+    method: str | None,
+    consistency: str | None,
+    as_json: bool,
+    output: Path,
+    config: Path | None,
+) -> None:
     """Estimate the dynamic parameters by OLS, WLS or physically consistent SDP (step 6).
 
     Several runs are stacked, each with its own weight from its own noise; a raw log
@@ -289,7 +305,8 @@ def estimate_cmd(processed, gains, method, consistency, as_json, output, config)
             from ursafe.outputs import check_outputs
 
             alt = output.with_name(output.stem + "-ols" + output.suffix)
-            ins = [("PROCESSED", p) for p in processed] + [("--drive-gains", gains)]
+            ins = [("PROCESSED", p) for p in processed]
+            ins += [("--drive-gains", gains)] if gains is not None else []
             check_outputs([("the OLS fallback beside -o", alt)], ins)
             fb.save(alt)
             click.echo(f"error: {exc}; the OLS result was written to {alt}", err=True)
@@ -334,7 +351,7 @@ def estimate_cmd(processed, gains, method, consistency, as_json, output, config)
     click.echo(f"wrote {output}")
 
 
-def _processing_of(log) -> dict | None:
+def _processing_of(log: Any) -> dict[str, Any] | None:
     """The processing settings a processed log records (for model.json)."""
     try:
         d = json.loads(log.attrs.get("processed", "null"))
@@ -356,7 +373,9 @@ def _processing_of(log) -> dict | None:
 )
 @CONFIG
 @handle_errors
-def validate_cmd(model_file, logs, as_json, plot, config) -> None:
+def validate_cmd(
+    model_file: Path, logs: tuple[Path, ...], as_json: bool, plot: Path | None, config: Path | None
+) -> None:
     """Torque and current prediction on other runs: RMS (N*m, A) and relative error (step 7).
 
     LOGS: processed or raw logs (HDF5, UR CSV, RTDE CSV); a raw log is processed with
@@ -391,4 +410,4 @@ def validate_cmd(model_file, logs, as_json, plot, config) -> None:
             click.echo(f"{j + 1:>5} {r.rms[j]:10.3f} {r.rms_current[j]:9.4f} {r.rre[j]:13.2f}")
 
 
-COMMANDS = [process_cmd, drive_gains_cmd, estimate_cmd, validate_cmd]
+COMMANDS: list[click.Command] = [process_cmd, drive_gains_cmd, estimate_cmd, validate_cmd]

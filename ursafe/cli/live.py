@@ -15,7 +15,7 @@ import shlex
 import subprocess
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -127,12 +127,23 @@ def _fault_printer(as_json: bool) -> Any:
 _VIEW_WINDOW = 10.0
 
 
-class _ViewAddress(click.ParamType):
+if TYPE_CHECKING:  # click types ParamType by its value since 8.2 (not generic before)
+    _AddressType = click.ParamType[tuple[str, int], str | tuple[str, int]]
+else:
+    _AddressType = click.ParamType
+
+
+class _ViewAddress(_AddressType):
     """``--view [HOST:]PORT`` as ``(host, port)`` (HOST default 127.0.0.1)."""
 
     name = "[HOST:]PORT"
 
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+    def convert(
+        self,
+        value: str | tuple[str, int],
+        param: click.Parameter | None,
+        ctx: click.Context | None,
+    ) -> tuple[str, int]:
         if isinstance(value, tuple):
             return value
         from ursafe.live.view.server import parse_address

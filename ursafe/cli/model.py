@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 import click
 
@@ -23,7 +25,10 @@ _TIP = click.option(
 )
 
 
-def URDF_OPT(func):  # noqa: N802 - a decorator constant like the other modules' options
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def URDF_OPT(func: F) -> F:  # noqa: N802 - a decorator constant like the other modules' options
     """--urdf and --tip (``--robot`` comes with ``-c``): the robot of the model commands."""
     return _URDF(_TIP(func))
 
@@ -185,4 +190,4 @@ def model_cmd(urdf: Path | None, tip: str | None, config: Path | None, as_json: 
     )
 
 
-COMMANDS = [regressor_cmd, base_cmd, model_cmd]
+COMMANDS: list[click.Command] = [regressor_cmd, base_cmd, model_cmd]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 import click
 
@@ -34,11 +34,18 @@ from ursafe.cli.common import (
 )
 
 F = TypeVar("F", bound=Callable[..., Any])
-Decorator = Callable[[F], F]
+
+
+class Decorator(Protocol):
+    """What ``click.option(...)`` returns: a decorator giving back the function it gets."""
+
+    def __call__(self, func: F, /) -> F: ...
+
 
 __all__ = [
     "FILE",
     "FOLDER",
+    "Decorator",
     "cli_robot",
     "config_option",
     "data_option",
@@ -257,7 +264,7 @@ def detection_payload_options() -> Decorator:
     ``detect`` and ``monitor``: the payload their observers' model carries instead of
     the one the logs (or the controller) declare (``[detection] payload_*``)."""
 
-    def deco(f: Any) -> Any:
+    def deco(f: F) -> F:
         f = click.option(
             "--payload-inertia", default=None, metavar="IXX,IYY,IZZ,IXY,IXZ,IYZ",
             help="Its inertia about its centre of mass [kg m^2] (UR's 6 values); "

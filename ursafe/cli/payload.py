@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 import click
@@ -10,7 +11,7 @@ from ursafe.cli.common import handle_errors, load_cli_config, progress
 from ursafe.cli.options import FILE, config_option, json_flag, report
 
 
-def _vec(v, fmt: str = "{:.4f}") -> str:
+def _vec(v: Iterable[float], fmt: str = "{:.4f}") -> str:
     return "(" + ", ".join(fmt.format(float(x)) for x in v) + ")"
 
 
@@ -69,14 +70,14 @@ def _vec(v, fmt: str = "{:.4f}") -> str:
 def payload_cmd(
     log: Path,
     model_path: Path,
-    declared_mass,
-    declared_com,
-    mass_tol,
-    mass_rel_tol,
-    com_tol,
-    significance,
-    config,
-    as_json,
+    declared_mass: float | None,
+    declared_com: str | None,
+    mass_tol: float | None,
+    mass_rel_tol: float | None,
+    com_tol: float | None,
+    significance: float | None,
+    config: Path | None,
+    as_json: bool,
 ) -> None:
     """Estimate the payload (mass, centre of mass, inertia where excited) and check its setting.
 
@@ -176,4 +177,4 @@ def payload_cmd(
     report(False, None, lines)
 
 
-COMMANDS = [payload_cmd]
+COMMANDS: list[click.Command] = [payload_cmd]

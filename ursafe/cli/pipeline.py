@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -16,6 +18,10 @@ from ursafe.cli.common import (
     resolve_data_dir,
     with_robot,
 )
+from ursafe.cli.options import Decorator
+
+if TYPE_CHECKING:
+    from ursafe.workflows.identify import IdentifyResult
 
 CONFIG = click.option(
     "-c",
@@ -27,7 +33,7 @@ CONFIG = click.option(
 CONFIG = with_robot(CONFIG)
 
 
-def _output_option(default: str):
+def _output_option(default: str) -> Decorator:
     """``-o/--output`` folder option with a per-command default."""
     return click.option(
         "-o",
@@ -40,7 +46,7 @@ def _output_option(default: str):
     )
 
 
-def _identify_doc(res, outdir: Path) -> dict:
+def _identify_doc(res: IdentifyResult, outdir: Path) -> dict[str, Any]:
     return {
         "model": res.model_path,
         "drive_gains": res.gains,
@@ -50,7 +56,7 @@ def _identify_doc(res, outdir: Path) -> dict:
     }
 
 
-def _echo_rms(rms: dict) -> None:
+def _echo_rms(rms: Mapping[str, Sequence[float]]) -> None:
     for m, r in rms.items():
         click.echo(f"validation RMS ({m}): " + " ".join(f"{v:.3f}" for v in r) + " N*m")
 
@@ -152,4 +158,4 @@ def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path, as_json: b
     click.echo(f"report: {res.report}")
 
 
-COMMANDS = [identify_cmd, run_cmd, reproduce_cmd, reproduce_real_cmd]
+COMMANDS: list[click.Command] = [identify_cmd, run_cmd, reproduce_cmd, reproduce_real_cmd]

@@ -188,7 +188,9 @@ def _render_command(ctx: click.Context, cmd: click.Command) -> list[str]:
 def render(group: click.Command | None = None, name: str = "ursafe") -> str:
     """The whole reference as Markdown (``group`` defaults to ``ursafe.cli.main:main``)."""
     if group is None:
-        from ursafe.cli.main import main as group
+        from ursafe.cli.main import main
+
+        group = main
     entries = list(iter_commands(group, name))
     lines = [f"# `{name}` command-line reference", "", INTRO.rstrip(), ""]
     lines += ["| command | summary |", "|---|---|"]

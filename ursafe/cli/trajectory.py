@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import click
 
@@ -19,6 +20,8 @@ from ursafe.cli.options import (
     seconds_option,
 )
 from ursafe.errors import InputError, SolverError
+
+T = TypeVar("T")
 
 CONFIG_OPT = config_option("its [trajectory] section")
 #: -o of the commands writing one trajectory file
@@ -37,7 +40,7 @@ def _section(config: Path | None) -> tuple[dict[str, Any], dict[str, Any], str]:
     return cfg, trajectory_section(cfg, config), f"{config or 'configs/ur10e.toml'}: [trajectory]"
 
 
-def _csv(kind: type, text: str, name: str) -> list:
+def _csv(kind: Callable[[str], T], text: str, name: str) -> list[T]:
     try:
         return [kind(v) for v in str(text).split(",") if v.strip()]
     except ValueError:
@@ -76,7 +79,16 @@ def trajectory_group() -> None:
 @json_option("cond(W_b), the limit ratios and the time taken")
 @handle_errors
 def optimize_cmd(
-    harmonics, period, objective, seed, restarts, workers, time_budget, config, output, as_json
+    harmonics: int | None,
+    period: float | None,
+    objective: str | None,
+    seed: int | None,
+    restarts: int | None,
+    workers: int | None,
+    time_budget: float | None,
+    config: Path | None,
+    output: Path,
+    as_json: bool,
 ) -> None:
     """Minimise cond(W_b) (or -log det) subject to the joint limits; write the JSON file."""
     from ursafe.trajectory.design import optimize_from_config, unusable_reason
@@ -122,7 +134,15 @@ def optimize_cmd(
 @output_option("Folder for N<N>T<T>.json files and summary.json / summary.md.", folder=True)
 @json_option("the summary table")
 @handle_errors
-def sweep_cmd(harm, periods, restarts, seed, config, output, as_json) -> None:
+def sweep_cmd(
+    harm: str | None,
+    periods: str | None,
+    restarts: int | None,
+    seed: int | None,
+    config: Path | None,
+    output: Path,
+    as_json: bool,
+) -> None:
     """The paper's grid T x N: optimise every cell and write a summary table."""
     from ursafe.trajectory.design import SweepSettings, sweep
 
@@ -207,7 +227,16 @@ def show_cmd(
 @CONFIG_OPT
 @json_option("what was written")
 @handle_errors
-def export_cmd(file, urscript, output, cycles, dt, kp, config, as_json) -> None:
+def export_cmd(
+    file: Path,
+    urscript: bool,
+    output: Path,
+    cycles: int,
+    dt: float | None,
+    kp: float | None,
+    config: Path | None,
+    as_json: bool,
+) -> None:
     """Write a URScript program running the trajectory in velocity mode (speedj).
 
     Every value written into the program (the motion, kp, dt, movej speed and
@@ -271,4 +300,4 @@ def import_cmd(file: Path, output: Path, config: Path | None, as_json: bool) -> 
             click.echo(f"  note: {v}")
 
 
-COMMANDS: list = [trajectory_group]
+COMMANDS: list[click.Command] = [trajectory_group]

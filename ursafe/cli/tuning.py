@@ -361,4 +361,4 @@ def tune_ndob_cmd(
         click.echo(f"use: --observer 'ndob:gain=lmi,beta={spec}{extra}'")
 
 
-COMMANDS = [tune]
+COMMANDS: list[click.Command] = [tune]

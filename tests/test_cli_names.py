@@ -274,3 +274,28 @@ def test_fleet_robot_is_every_models(tmp_path) -> None:
     assert r.exit_code == 4, r.output
     assert "robot 'arm01'" in r.stderr and "not of a 'ur5e' (--robot ur5e)" in r.stderr
     assert not out.exists()
+
+
+def test_detect_threads_reach_the_replay(monkeypatch, tmp_path) -> None:
+    """``detect --workers N`` (old) and ``--threads N`` give the replay N threads."""
+    import ursafe.cli.detection as cli
+    import ursafe.detection.engine as engine
+    import ursafe.detection.thresholds_file as thresholds_file
+
+    seen: list[int] = []
+
+    def detect_logs(model, gains, logs, th, settings, **kw):
+        seen.append(kw["workers"])
+        raise InputError("stopped by the test")
+
+    monkeypatch.setattr(thresholds_file, "read_thresholds", lambda p: {"detectors": {}})
+    monkeypatch.setattr(cli, "_load_model", lambda p, eps: (None, None, None))
+    monkeypatch.setattr(cli, "_read_log", lambda p: SimpleNamespace(robot="ur10e"))
+    monkeypatch.setattr(cli, "_same_robot", lambda *a: None)
+    monkeypatch.setattr(engine, "detect_logs", detect_logs)
+    base = ["detect", "m.json", "a.h5", "b.h5", "--thresholds", str(tmp_path / "th.json")]
+    for extra, warned in ((["--workers", "2"], True), (["--threads", "3"], False), ([], False)):
+        r = _invoke([*base, *extra])
+        assert r.exit_code == 4 and "stopped by the test" in r.stderr, r.output
+        assert ("--workers is deprecated" in r.stderr) is warned
+    assert seen == [2, 3, 1]

@@ -4,7 +4,10 @@ All batch timings use the same random samples (30,000 by default). Ours and
 Pinocchio's are timed in interleaved repetitions (one of each per round, so both see
 the same load of the shared machine); value and baseline are the medians over the
 rounds. ``ratio`` is Pinocchio's median divided by ours: above 1 means the generated
-code is faster; the targets are >= 4 for the regressor and >= 2 for M(q). Every
+code is faster; the targets are >= 4 for the regressor and >= 2 for M(q). The fused
+observer kernel (M, C^T qd, g in one pass, ``robot.observer_terms``) is timed against
+both the separate generated kernels and Pinocchio in the same rounds (targets >= 2.5
+and >= 5 batch, >= 1 per call on the scalar path). Every
 comparison also checks that both sides computed the same numbers (a wrong result is
 an error, not a benchmark row). The last row notes the machine's load.
 """
@@ -59,6 +62,145 @@ def _row(name: str, ours_s: float, pin_s: float, count: int, unit: str, note: st
         "ratio": baseline / value,
         "note": note,
     }
+
+
+def _fused_rows(robot, model, data, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> list[dict]:
+    """Batch: ``robot.observer_terms`` (one generated pass over recursions of the links)
+    against the separate generated M, C^T qd, g kernels and Pinocchio's loop, in the
+    same interleaved rounds."""
+    import pinocchio as pin
+
+    N = q.shape[0]
+    K = robot.observer_constants(pi)
+    robot.observer_terms(q[:100], qd[:100], constants=K)  # warm up
+
+    def separate() -> tuple[np.ndarray, ...]:
+        return robot.mass_matrix(q, pi), robot.coriolis_transpose(q, qd, pi), robot.gravity(q, pi)
+
+    def pin_three() -> tuple[np.ndarray, ...]:
+        Mp = np.empty((N, robot.n, robot.n))
+        CTp, gp = np.empty((N, robot.n)), np.empty((N, robot.n))
+        for k in range(N):
+            Mp[k] = pin.crba(model, data, q[k])
+            CTp[k] = pin.computeCoriolisMatrix(model, data, q[k], qd[k]).T @ qd[k]
+            gp[k] = pin.computeGeneralizedGravity(model, data, q[k])
+        return Mp, CTp, gp
+
+    times, last, _ = interleaved(
+        {"fused": lambda: robot.observer_terms(q, qd, constants=K), "separate": separate,
+         "pin": pin_three},
+        REPEATS,
+    )  # fmt: skip
+    t = last["fused"]
+    M, CT, g = last["separate"]
+    Mp, CTp, gp = last["pin"]
+    err_pin = max(
+        _check("fused M", np.triu(t.M), np.triu(Mp), 1e-12),
+        _check("fused C^T qd", t.ct, CTp, 1e-12),
+        _check("fused g", t.g, gp, 1e-12),
+    )
+    err_sep = max(_rel_err(t.M, M), _rel_err(t.ct, CT), _rel_err(t.g, g))
+    fused_s, sep_s, pin_s = (median(times[k]) for k in ("fused", "separate", "pin"))
+    what = (
+        "robot.observer_terms: M (full), p, C^T qd, g and friction from one generated kernel "
+        f"over recursions of the links ({robot.gen.observer_terms.nbuf} work rows, chunks of "
+        "OBSERVER_CHUNK samples)"
+    )
+    vs_sep = _row(
+        "M, C^T qd, g: fused observer kernel vs the separate generated ones, batch",
+        fused_s,
+        sep_s,
+        N,
+        "us/sample",
+        f"{what}; baseline: mass_matrix + coriolis_transpose + gravity (the expanded "
+        f"kernels), same rounds; max rel. diff {err_sep:.1e}",
+    )
+    vs_sep["target"] = {
+        "goal": "ratio >= 2.5",
+        "met": vs_sep["ratio"] >= 2.5,
+        "why": f"{vs_sep['ratio']:.2f}x of 2.5x: the fused kernel's operation count is what "
+        "is left (one NumPy call per operation)",
+    }
+    vs_pin = _row(
+        "M, C^T qd, g: fused observer kernel vs Pinocchio, batch",
+        fused_s,
+        pin_s,
+        N,
+        "us/sample",
+        f"{what}; baseline: crba + computeCoriolisMatrix (C^T qd) + "
+        f"computeGeneralizedGravity per sample in a Python loop; max rel. diff {err_pin:.1e}",
+    )
+    vs_pin["target"] = {
+        "goal": "ratio >= 5",
+        "met": vs_pin["ratio"] >= 5,
+        "why": f"{vs_pin['ratio']:.2f}x of 5x",
+    }
+    return [vs_sep, vs_pin]
+
+
+def _fused_scalar_rows(
+    robot, model, data, q: np.ndarray, qd: np.ndarray, pi: np.ndarray
+) -> list[dict]:
+    """Scalar: one ``observer_terms_1`` call per sample (M, p, C^T qd, g, F) against
+    Pinocchio's three calls and the three separate generated scalar kernels."""
+    import pinocchio as pin
+
+    S = q.shape[0]
+    K = robot.observer_constants(pi)
+    P = robot.params_tuple(pi)
+    qs, qds, sgs = q.tolist(), qd.tolist(), np.sign(qd).tolist()
+    gen = robot.gen
+
+    def fused() -> None:
+        for k in range(S):
+            gen.observer_terms_1(qs[k], qds[k], sgs[k], K)
+
+    def separate() -> None:
+        for k in range(S):
+            gen.mass_matrix_1(qs[k], P)
+            gen.coriolis_transpose_1(qs[k], qds[k], P)
+            gen.gravity_1(qs[k], P)
+
+    def pin_three() -> None:
+        for k in range(S):
+            pin.crba(model, data, q[k])
+            pin.computeCoriolisMatrix(model, data, q[k], qd[k]).T @ qd[k]
+            pin.computeGeneralizedGravity(model, data, q[k])
+
+    one = np.array(gen.observer_terms_1(qs[0], qds[0], sgs[0], K))
+    n = robot.n
+    _check("fused scalar M", np.triu(one[: n * n].reshape(n, n)),
+           np.triu(pin.crba(model, data, q[0])), 1e-12)  # fmt: skip
+    _check("fused scalar g", one[n * n + 2 * n : n * n + 3 * n],
+           pin.computeGeneralizedGravity(model, data, q[0]), 1e-12)  # fmt: skip
+    times, _, _ = interleaved({"fused": fused, "separate": separate, "pin": pin_three}, REPEATS)
+    fused_s, sep_s, pin_s = (median(times[k]) for k in ("fused", "separate", "pin"))
+    note = "results not kept on either side (plain floats, the parameters' constants K once)"
+    vs_pin = _row(
+        "M, C^T qd, g: fused observer kernel vs Pinocchio, scalar path per call",
+        fused_s,
+        pin_s,
+        S,
+        "us/call",
+        f"observer_terms_1 (M, p, C^T qd, g, friction in one call) vs crba + "
+        f"computeCoriolisMatrix (C^T qd) + computeGeneralizedGravity; {note}",
+    )
+    vs_pin["target"] = {
+        "goal": "ratio >= 1",
+        "met": vs_pin["ratio"] >= 1,
+        "why": f"{vs_pin['ratio']:.2f}x of 1x: the scalar kernel is Python float arithmetic, "
+        "several hundred operations of some ns each, against three C++ calls of about "
+        "a microsecond",
+    }
+    vs_sep = _row(
+        "M, C^T qd, g: fused observer kernel vs the separate generated ones, scalar per call",
+        fused_s,
+        sep_s,
+        S,
+        "us/call",
+        f"observer_terms_1 vs mass_matrix_1 + coriolis_transpose_1 + gravity_1; {note}",
+    )
+    return [vs_pin, vs_sep]
 
 
 def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
@@ -206,6 +348,9 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
         )
     )
 
+    # ---- the observers' fused kernel: M, C^T qd and g (with p and F) in one pass
+    rows += _fused_rows(robot, model, data, q, qd, pi)
+
     # ---- scalar (streaming) path: one call per sample
     S = min(n_scalar, N)
     P = robot.params_tuple(pi)
@@ -242,6 +387,7 @@ def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:
         rows.append(
             _row(name, t_ours, t_pin, S, "us/call", f"{note}; plain floats, tuple parameters")
         )
+    rows += _fused_scalar_rows(robot, model, data, q[:S], qd[:S], pi)
     rows.append(
         {
             "name": "machine load during the model rounds",

@@ -9,7 +9,7 @@ import sympy as sp
 
 from ursafe.config import DEFAULT_URDF
 from ursafe.model import load_robot
-from ursafe.model.codegen import Function, emit, module_source
+from ursafe.model.codegen import Family, Function, emit, module_source
 from ursafe.model.generate import GENERATOR_VERSION, generate_module_source, generated_path
 
 
@@ -41,8 +41,15 @@ def test_generated_module_header() -> None:
         "coriolis",
         "gravity",
         "friction",
+        "observer_terms",
+        "observer_inertia",
+        "observer_momentum",
+        "observer_coriolis",
     ):
         assert callable(getattr(gen, name)) and callable(getattr(gen, name + "_1"))
+    # the observer kernels' constants: one tuple per parameter vector
+    K = gen.observer_constants(tuple(robot.pi_urdf.tolist()))
+    assert isinstance(K, tuple) and len(K) == gen.observer_constants.size
     # the regressor kernel writes exactly the structurally nonzero entries
     assert len(gen.REGRESSOR_NONZERO) == len(set(gen.REGRESSOR_NONZERO))
     assert len(gen.MASS_LOWER) == 21
@@ -127,3 +134,34 @@ def test_payload_terms_are_the_unit_parameters_terms() -> None:
         np.testing.assert_allclose(terms[:, 1, k], rest, rtol=0, atol=1e-12 * scale)
     one = robot.scalar.payload_terms(q[3].tolist(), qd[3].tolist())
     np.testing.assert_allclose(one, terms[3], rtol=0, atol=1e-12 * np.abs(terms[3]).max())
+
+
+def test_family_hoists_the_parameter_only_values() -> None:
+    """A family's kernels take the constants K of ``<consts>(P)`` instead of P: every
+    parameter-only value is computed there once, the kernels read no P; batch and
+    scalar agree to the bit and with the expressions."""
+    s0, c0, qd0 = sp.symbols("s0 c0 qd0", real=True)
+    p0, p1, p2 = P = sp.symbols("p0 p1 p2", real=True)
+    r0, r1 = sp.symbols("r0 r1", real=True)
+    program = [(r0, p0 * p1 + 2 * p2), (r1, c0 * qd0 + s0 * (p1 + p2) + r0)]
+    outs = [("0", r1 * r1 + 0.5 * p0 * p1 * s0), ("1", r0 * qd0 - p2)]
+    fam = Family("cst", "Constants.", program, P, [Function("k", ["q", "qd", "K"], outs, "K.")])
+    src = module_source("# header", [], families=[fam])
+    assert "def cst(P):" in src and "def k(q, qd, K, out, work=None):" in src
+    kernels = src.split("def k(")[1]
+    assert "P[" not in kernels and "p0" not in kernels and "p1" not in kernels
+    ns: dict = {}
+    exec(src, ns)
+    par = (1.5, -0.7, 0.25)
+    K = ns["cst"](par)
+    assert len(K) == ns["cst"].size
+    rng = np.random.default_rng(2)
+    q, qd = rng.uniform(-3, 3, (1, 9)), rng.uniform(-2, 2, (1, 9))
+    out = ns["k"](q, qd, K, np.zeros((2, 9)))
+    s, c = np.sin(q[0]), np.cos(q[0])
+    a0 = par[0] * par[1] + 2 * par[2]
+    a1 = c * qd[0] + s * (par[1] + par[2]) + a0
+    np.testing.assert_allclose(out[0], a1 * a1 + 0.5 * par[0] * par[1] * s, rtol=1e-14)
+    np.testing.assert_allclose(out[1], a0 * qd[0] - par[2], rtol=1e-14)
+    for j in range(9):
+        np.testing.assert_array_equal(ns["k_1"]([q[0, j]], [qd[0, j]], K), out[:, j])

@@ -627,3 +627,141 @@ def test_scalar_and_batch_kernels_round_identically(robot, samples) -> None:
     for k in range(q.shape[0]):
         y1 = robot.gen.regressor_1(q[k], qd[k], qdd[k], np.sign(qd[k]))
         np.testing.assert_array_equal(y1, Y[k][rows, cols])
+
+
+# --------------------------------------------------------------------------- observer kernels
+
+
+def pin_with_rotors(pmodel, pi: np.ndarray):
+    """:func:`pin_with_params` with the rotor inertia J as Pinocchio's armature."""
+    model = pin_with_params(pmodel, pi)
+    model.armature = pi.reshape(6, 14)[:, 10].copy()
+    return model
+
+
+@pytest.mark.parametrize("which", ["urdf", "random"])
+def test_observer_kernels_match_pinocchio(robot, pmodel, samples, which) -> None:
+    """The fused observer kernels (recursions over the links, one generated pass) against
+    Pinocchio to 1e-12 relative, batch and scalar: M with the rotor inertia (Pinocchio's
+    armature), C^T qd, g, p = M qd and, from observer_coriolis, C qd."""
+    q, qd, _ = (x[:80] for x in samples)
+    pi = robot.pi_urdf.copy()
+    if which == "random":
+        pi = random_bodies(robot, np.random.default_rng(13))
+    model = pin_with_rotors(pmodel, pi)
+    _, M_p, g_p, C_p = pin_terms(model, q, qd, np.zeros_like(q))
+    ct_p = np.einsum("nji,nj->ni", C_p, qd)
+    K = robot.observer_constants(pi)
+    t = robot.observer_terms(q, qd, constants=K)
+    assert t.M.shape == (80, 6, 6) and t.p.shape == (80, 6)
+    rel_close(t.M, M_p, 1e-12)
+    rel_close(t.ct, ct_p, 1e-12)
+    rel_close(t.g, g_p, 1e-12)
+    rel_close(t.p, np.einsum("nij,nj->ni", M_p, qd), 1e-12)
+    np.testing.assert_array_equal(t.friction, robot.friction(qd, pi))
+    C = robot.observer_coriolis(q, qd, constants=K)
+    rel_close(C, np.einsum("nij,nj->ni", C_p, qd), 1e-12)
+    Mi, gi = robot.observer_inertia(q, constants=K)
+    rel_close(Mi, M_p, 1e-12)
+    rel_close(gi, g_p, 1e-12)
+    p, ctg, F = robot.observer_momentum(q, qd, pi, friction_eps=0.05)
+    rel_close(p, t.p, 1e-12)
+    rel_close(ctg, ct_p - g_p, 1e-12)
+    np.testing.assert_array_equal(F, robot.friction(qd, pi, friction_eps=0.05))
+    # the scalar flavours: the batch program on floats, so equal to the bit
+    n = robot.n
+    for k in range(0, 80, 7):
+        sg = np.sign(qd[k]).tolist()
+        one = robot.scalar.observer_terms(q[k].tolist(), qd[k].tolist(), sg, K)
+        flat = np.concatenate([t.M[k].ravel(), t.p[k], t.ct[k], t.g[k], t.friction[k]])
+        np.testing.assert_array_equal(one, flat)
+        rel_close(np.reshape(one[: n * n], (n, n)), M_p[k], 1e-12)
+        rel_close(one[n * n + n : n * n + 2 * n], ct_p[k], 1e-12)
+        rel_close(one[n * n + 2 * n : n * n + 3 * n], g_p[k], 1e-12)
+        c1 = robot.scalar.observer_coriolis(q[k].tolist(), qd[k].tolist(), K)
+        np.testing.assert_array_equal(c1, C[k])
+        m1 = robot.scalar.observer_momentum(q[k].tolist(), qd[k].tolist(), sg, K)
+        np.testing.assert_array_equal(m1[: 2 * n], np.concatenate([p[k], ctg[k]]))
+        i1 = robot.scalar.observer_inertia(q[k].tolist(), K)
+        np.testing.assert_array_equal(i1, np.concatenate([Mi[k].ravel(), gi[k]]))
+    # one (n,) sample drops the leading axis
+    one = robot.observer_terms(q[3], qd[3], pi)
+    assert one.M.shape == (6, 6) and one.g.shape == (6,)
+    np.testing.assert_array_equal(one.M, t.M[3])
+
+
+def test_observer_kernels_equal_the_separate_kernels(robot, samples) -> None:
+    """The fused terms equal the expanded kernels' (mass_matrix, momentum, ...) to 1e-12
+    relative, also chunked (chunks of any size give the same numbers)."""
+    import ursafe.model.robot as robot_mod
+
+    q, qd, _ = (x[:50] for x in samples)
+    pi = random_bodies(robot, np.random.default_rng(21))
+    t = robot.observer_terms(q, qd, pi, friction_eps=0.02)
+    rel_close(t.M, robot.mass_matrix(q, pi), 1e-12)
+    rel_close(t.p, robot.momentum(q, qd, pi), 1e-12)
+    rel_close(t.ct, robot.coriolis_transpose(q, qd, pi), 1e-12)
+    rel_close(t.g, robot.gravity(q, pi), 1e-12)
+    rel_close(robot.observer_coriolis(q, qd, pi), robot.coriolis(q, qd, pi), 1e-12)
+    old = robot_mod.OBSERVER_CHUNK
+    try:
+        robot_mod.OBSERVER_CHUNK = 7
+        again = robot.observer_terms(q, qd, pi, friction_eps=0.02)
+    finally:
+        robot_mod.OBSERVER_CHUNK = old
+    for a, b in zip(again, t, strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(InputError, match="parameter vector"):
+        robot.observer_terms(q, qd)
+    with pytest.raises(InputError, match="qd: expected shape"):
+        robot.observer_terms(q, qd[:, :5], pi)
+
+
+def test_robot_dynamics_reads_the_fused_kernels(robot, samples) -> None:
+    """RobotDynamics and LogTerms take every term from the observer kernels (M and g from
+    observer_inertia, p and C^T qd - g from observer_momentum, C qd from
+    observer_coriolis): equal to the separate kernels to 1e-12 relative; the streaming
+    *_1 terms are those kernels' scalar flavours, one call per kernel and sample, equal
+    to the batch ones to the bit."""
+    from ursafe.observers import LogTerms, RobotDynamics
+
+    q, qd, qdd = (x[:40] for x in samples)
+    pi = random_bodies(robot, np.random.default_rng(8))
+    model = RobotDynamics(robot, pi, friction_eps=0.02)
+    tau = robot.inverse_dynamics(q, qd, qdd, pi, friction_eps=0.02)
+    M = robot.mass_matrix(q, pi)
+    ct, g = robot.coriolis_transpose(q, qd, pi), robot.gravity(q, pi)
+    F = robot.friction(qd, pi, friction_eps=0.02)
+    u = tau + ct - g - F
+    v = robot.coriolis(q, qd, pi) + F + g - tau
+    terms = LogTerms(model, q, qd, tau)
+    rel_close(terms.M, M, 1e-12)
+    rel_close(terms.gravity, g, 1e-12)
+    assert "_observer_inertia" in terms._static and "_observer_momentum" not in terms._static
+    rel_close(terms.p, robot.momentum(q, qd, pi), 1e-12)
+    rel_close(terms.u, u, 1e-12)
+    rel_close(terms.v, v, 1e-12)
+    np.testing.assert_array_equal(terms.friction, F)
+    assert "M" not in terms._static  # no second pass for M
+    for name, ref in (("mass_matrix", M), ("gravity", g)):
+        rel_close(getattr(model, name)(q), ref, 1e-12)
+    for name, ref in (("coriolis_transpose", ct), ("coriolis", v - F - g + tau)):
+        rel_close(getattr(model, name)(q, qd), ref, 1e-12)
+    full = model.observer_terms(q, qd)
+    for name, ref in (("M", M), ("ct", ct), ("g", g), ("friction", F)):
+        rel_close(full[name], ref, 1e-12)
+    inertia, mom = model.observer_inertia(q), model.observer_momentum(q, qd)
+    C = model.coriolis(q, qd)
+    for k in range(0, 40, 5):
+        np.testing.assert_array_equal(model.mass_matrix_1(q[k]), inertia["M"][k])
+        np.testing.assert_array_equal(model.gravity_1(q[k]), inertia["g"][k])
+        np.testing.assert_array_equal(model.momentum_1(q[k], qd[k]), mom["p"][k])
+        np.testing.assert_array_equal(model.ctg_1(q[k], qd[k]), mom["ctg"][k])
+        np.testing.assert_array_equal(model.coriolis_1(q[k], qd[k]), C[k])
+        rel_close(model.coriolis_transpose_1(q[k], qd[k]), ct[k], 1e-12)
+        rel_close(model.friction_1(qd[k]), F[k], 1e-15)
+    # the scalar results are kept per sample: the same q (and qd) is not computed again
+    model.mass_matrix_1(q[3])
+    kept = model._memo_in
+    model.gravity_1(q[3].copy())
+    assert model._memo_in is kept

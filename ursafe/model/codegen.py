@@ -55,7 +55,7 @@ class _Printer(StrPrinter):
 
 _PRINTER = _Printer()
 
-_SYMBOL_RE = re.compile(r"^(s|c|qd|qdd|sg|p)(\d+)$")
+_SYMBOL_RE = re.compile(r"^(s|c|qd|qdd|sg|p|k)(\d+)$")
 
 
 @dataclass
@@ -100,7 +100,13 @@ class _InPlace:
     """Batch flavour as in-place three-address code over a pool of work rows."""
 
     def __init__(
-        self, fn: Function, reps: list[tuple[sp.Symbol, sp.Expr]], reduced: list[sp.Expr]
+        self,
+        fn: Function,
+        reps: list[tuple[sp.Symbol, sp.Expr]],
+        reduced: list[sp.Expr],
+        inputs: set[sp.Symbol] | None = None,
+        n_consts: int = 0,
+        compact: bool = False,
     ) -> None:
         self.fn = fn
         self.reps = reps
@@ -110,11 +116,19 @@ class _InPlace:
         self.body: list[str] = []
         self._src: str | None = None
         free: set[sp.Symbol] = set()
-        for e in [e for _, e in fn.outputs]:
-            free |= e.free_symbols
+        if inputs is None:
+            for e in [e for _, e in fn.outputs]:
+                free |= e.free_symbols
+        else:
+            free = set(inputs)
         self.inputs = sorted(free, key=_key)
-        # values that vary over the samples (everything but the parameters P)
-        self.arrays = {s for s in free if _key(s)[0] != "p"}
+        #: length of the constants tuple K (hoisted kernels), unpacked in one statement
+        self.n_consts = n_consts
+        #: scalar flavour: single-use values inlined, the outputs in the returned list
+        #: (fewer local variables: CPython's operations on locals past the 256th are slower)
+        self.compact = compact
+        # values that vary over the samples (everything but the parameters P, constants K)
+        self.arrays = {s for s in free if _key(s)[0] not in ("p", "k")}
 
     # ----- work rows ------------------------------------------------------
     def alloc(self) -> str:
@@ -218,6 +232,11 @@ class _InPlace:
             t = self._target(dest, [v0, v1])
             self.op("add" if sign1 > 0 else "subtract", v0[0], v1[0], t)
             self._done(t, [v0, v1])
+        elif const:  # one term plus a constant: added straight into the target
+            t = dest if dest is not None else self.alloc()
+            self.op("add", v0[0], _PRINTER.doprint(sp.Add(*const)), t)
+            self._done(t, [v0])
+            return t, True
         else:
             t = dest if dest is not None else self.alloc()
             self.body.append(f"np.copyto({t}, {v0[0]})")
@@ -239,12 +258,16 @@ class _InPlace:
     def _build(self) -> str:
         fn = self.fn
         pro = []
+        consts = {idx for kind, idx in map(_key, self.inputs) if kind == "k"}
+        if consts:
+            ks = [f"k{i}" if i in consts else "_" for i in range(self.n_consts)]
+            pro.append(f"{', '.join(ks)}, = K")
         for s in self.inputs:
             kind, idx = _key(s)
             if kind in ("s", "c"):
                 f = "sin" if kind == "s" else "cos"
                 pro.append(f"{s.name} = np.{f}(q[{idx}], out={self.alloc()})")
-            else:
+            elif kind != "k":
                 pro.append(f"{s.name} = {'P' if kind == 'p' else kind}[{idx}]")
         stmts = [(sym, e) for sym, e in self.reps]
         stmts += [(target, e) for (target, _), e in zip(fn.outputs, self.reduced, strict=True)]
@@ -274,7 +297,7 @@ class _InPlace:
                 self.arrays.add(target)
             for s in [s for s in rows if last.get(s) == i]:
                 self.release(rows.pop(s))
-        first = next(a for a in fn.args if a != "P")
+        first = next(a for a in fn.args if a not in ("P", "K"))
         names = ", ".join(f"w{k}" for k in range(self.n_rows))
         lines = [
             f"def {fn.name}({', '.join(fn.args)}, out, work=None):",
@@ -311,9 +334,23 @@ class _InPlace:
                 return expr[a]
             return (a, _ATOM) if _SIMPLE.match(a) and not a.startswith("-") else (f"({a})", _ATOM)
 
+        outs: dict[int, str] = {}
+        uses: dict[str, int] = {}
+        if self.compact:
+            for line in self._pro + self.body:
+                if not _ALIAS.match(line):
+                    for x in _XNAME.findall(line):
+                        uses[x] = uses.get(x, 0) + 1
+
+        def output(i: int, text: str) -> None:
+            if self.compact:
+                outs[i] = text
+            else:
+                body.append(f"o{i} = {text}")
+
         def flush() -> None:
             if cur[0] is not None:
-                body.append(f"o{cur[0]} = {expr.pop('o')[0]}")
+                output(cur[0], expr.pop("o")[0])
                 cur[0] = None
 
         for line in self._pro + self.body:
@@ -338,16 +375,22 @@ class _InPlace:
             m = _OUT_SET.match(line)
             if m:
                 flush()
-                body.append(f"o{index[m.group(1)]} = {m.group(2)}")
+                output(index[m.group(1)], get(m.group(2))[0] if self.compact else m.group(2))
                 continue
             m = _ALIAS.match(line)
             if m and m.group(2) in expr:  # a CSE value computed in a row: name it
+                if self.compact and uses.get(m.group(1), 0) <= 1:
+                    expr[m.group(1)] = expr[m.group(2)]  # used once: inlined there
+                    continue
                 body.append(f"{m.group(1)} = {expr[m.group(2)][0]}")
                 expr[m.group(2)] = (m.group(1), _ATOM)
                 continue
             body.append(line)  # inputs, parameters, scalar subexpressions
         flush()
-        items = ", ".join(f"o{i}" for i in range(len(self.fn.outputs)))
+        if self.compact:
+            items = ", ".join(outs[i] for i in range(len(self.fn.outputs)))
+        else:
+            items = ", ".join(f"o{i}" for i in range(len(self.fn.outputs)))
         lines = [f"def {name}({', '.join(self.fn.args)}):", f'    """{doc}"""']
         lines += ["    " + b for b in body]
         lines.append(f"    return [{items}]")
@@ -392,9 +435,202 @@ _OUT_VIEW = re.compile(r"^o = out\[(.+)\]$")
 _OUT_SET = re.compile(r"^out\[(.+?)\] = (.+)$")
 _ALIAS = re.compile(r"^(x\d+) = (w\d+)$")
 _SIMPLE = re.compile(r"^-?[\w.]+$")
+_XNAME = re.compile(r"\bx\d+\b")
 
 
-def module_source(header: str, functions: list[Function], constants: str = "") -> str:
+# --------------------------------------------------------------------------------------
+# kernels of one straight-line program, parameter-only values hoisted
+# --------------------------------------------------------------------------------------
+@dataclass
+class Family:
+    """Kernels whose outputs are written over one straight-line program.
+
+    ``program`` is a list of ``(symbol, expression)`` in dependency order (e.g. a
+    recursion over the links, :func:`ursafe.model.symbolic.derive_recursive`); the
+    ``functions``' outputs are expressions of the inputs, the parameters ``params``
+    and the program's symbols. Every value that depends on the parameters only is
+    computed once per parameter vector by ``<consts>(P)``, which returns the tuple
+    ``K`` the kernels take in place of ``P`` (their ``args`` name it ``"K"``): a
+    streaming kernel then does only the arithmetic that depends on the sample.
+    """
+
+    consts: str
+    consts_doc: str
+    program: list[tuple[sp.Symbol, sp.Expr]]
+    params: tuple[sp.Symbol, ...]
+    functions: list[Function]
+
+
+def _live(
+    defs: dict[sp.Symbol, sp.Expr], roots: list[sp.Expr], order: dict[sp.Symbol, int]
+) -> set[sp.Symbol]:
+    """The program symbols the ``roots`` depend on."""
+    live: set[sp.Symbol] = set()
+    stack = [x for e in roots for x in e.free_symbols if x in defs]
+    while stack:
+        x = stack.pop()
+        if x not in live:
+            live.add(x)
+            stack += [t for t in defs[x].free_symbols if t in defs]
+    return live
+
+
+class _Hoisted:
+    """A family's program split into parameter-only values (K) and per-sample ones.
+
+    A per-sample expression's parameter-only parts are grouped into one constant
+    (``k + x`` for ``p5 + 0.2 p7 + x``, ``k x`` for ``0.6 p5 x``), so that each costs
+    one operation per sample.
+    """
+
+    def __init__(self, fam: Family) -> None:
+        self.defs = dict(fam.program)
+        self.order = {x: i for i, (x, _) in enumerate(fam.program)}
+        roots = [e for fn in fam.functions for _, e in fn.outputs]
+        live = _live(self.defs, roots, self.order)
+        self.const: set[sp.Symbol] = set(fam.params)
+        self.const_defs: list[tuple[sp.Symbol, sp.Expr]] = []
+        self.var_defs: dict[sp.Symbol, sp.Expr] = {}
+        self._new: list[tuple[sp.Symbol, sp.Expr]] = []
+        self._names: dict[sp.Expr, sp.Symbol] = {}
+        for x, e in fam.program:
+            if x not in live:
+                continue
+            if e.free_symbols <= self.const:
+                self.const.add(x)
+                self.const_defs.append((x, e))
+            else:
+                e = self._group(e)
+                self.const_defs += self._new
+                self._new = []
+                self.var_defs[x] = e
+        self.outputs = []
+        for fn in fam.functions:
+            outs = [(t, self._group(e)) for t, e in fn.outputs]
+            self.const_defs += self._new
+            self._new = []
+            self.outputs.append(outs)
+        # K: the constants the per-sample code reads, in order of first use
+        used: dict[sp.Symbol, None] = {}
+        for e in [*self.var_defs.values(), *(e for outs in self.outputs for _, e in outs)]:
+            for x in sorted(e.free_symbols & self.const, key=self._rank):
+                used[x] = None
+        self.k_of = {x: sp.Symbol(f"k{i}", real=True) for i, x in enumerate(used)}
+
+    def _rank(self, x: sp.Symbol) -> tuple[int, str]:
+        return (self.order.get(x, -1), x.name)
+
+    def _is_const(self, e: sp.Expr) -> bool:
+        return bool(e.is_Number) or e.free_symbols <= self.const
+
+    def _hoist(self, e: sp.Expr) -> sp.Expr:
+        if e in self._names:
+            return self._names[e]
+        x = sp.Symbol(f"h{len(self._names)}", real=True)
+        self._names[e] = x
+        self._new.append((x, e))
+        self.const.add(x)
+        return x
+
+    def _group(self, e: sp.Expr) -> sp.Expr:
+        if e.is_Atom or self._is_const(e):
+            return e
+        if e.is_Add:
+            cs = [a for a in e.args if self._is_const(a)]
+            vs = [self._group(a) for a in e.args if not self._is_const(a)]
+            if len(cs) > 1 or (cs and not cs[0].is_Atom):
+                cs = [self._hoist(sp.Add(*cs))]
+            return sp.Add(*cs, *vs)
+        if e.is_Mul:
+            c = sp.Mul(*[a for a in e.args if self._is_const(a)])
+            vs = [self._group(a) for a in e.args if not self._is_const(a)]
+            if not (c.is_Number or c.is_Atom):  # e.g. 0.6 p5 or -p5: one constant
+                c = self._hoist(c)
+            return sp.Mul(c, *vs)
+        return e.func(*[self._group(a) for a in e.args])
+
+    def consts_source(self, fam: Family) -> str:
+        """``<consts>(P)``: the constants K from the parameter vector (plain floats)."""
+        defs = dict(self.const_defs)
+        need = _live(defs, list(self.k_of), self.order)
+        need |= {x for x in self.k_of if x in defs}
+        params = sorted(
+            {x for x in self.k_of if x not in defs}
+            | {t for x in need for t in defs[x].free_symbols if t not in defs},
+            key=_key,
+        )
+        idx = {_key(x)[1] for x in params}
+        n_params = len(fam.params)
+        body = []
+        if idx:
+            names = [f"p{i}" if i in idx else "_" for i in range(n_params)]
+            body.append(f"{', '.join(names)}, = P")
+        for x, e in self.const_defs:
+            if x in need:
+                body.append(f"{x.name} = {_PRINTER.doprint(e)}")
+        body.append(f"return ({''.join(x.name + ', ' for x in self.k_of)})")
+        lines = [f"def {fam.consts}(P):", f'    """{fam.consts_doc}"""']
+        lines += ["    " + b for b in body]
+        lines.append(f"{fam.consts}.size = {len(self.k_of)}")
+        return "\n".join(lines) + "\n"
+
+    def program(
+        self, outputs: list[tuple[str, sp.Expr]]
+    ) -> tuple[list[tuple[sp.Symbol, sp.Expr]], list[sp.Expr], set[sp.Symbol]]:
+        """(statements, outputs, inputs) of one kernel: its part of the program, one CSE
+        over it, in dependency order, the symbols renamed x0, x1, ... and k0, k1, ..."""
+        live = _live(self.var_defs, [e for _, e in outputs], self.order)
+        var = [(x, self.var_defs[x]) for x in sorted(live, key=self._rank)]
+        exprs = [e for _, e in var] + [e for _, e in outputs]
+        reps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("y"), order="none")
+        defs = dict(reps) | dict(zip([x for x, _ in var], reduced[: len(var)], strict=True))
+        rank = {x: i for i, (x, _) in enumerate(reps)}
+        rank |= {x: len(reps) + i for i, (x, _) in enumerate(var)}
+        done: set[sp.Symbol] = set()
+        stmts: list[tuple[sp.Symbol, sp.Expr]] = []
+
+        def visit(x: sp.Symbol) -> None:
+            if x in done or x not in defs:
+                return
+            done.add(x)
+            for t in sorted(defs[x].free_symbols & defs.keys(), key=rank.__getitem__):
+                visit(t)
+            stmts.append((x, defs[x]))
+
+        outs = reduced[len(var) :]
+        for e in outs:
+            for t in sorted(e.free_symbols & defs.keys(), key=rank.__getitem__):
+                visit(t)
+        names = {x: sp.Symbol(f"x{i}", real=True) for i, (x, _) in enumerate(stmts)}
+        names |= self.k_of
+        stmts = [(names[x], e.xreplace(names)) for x, e in stmts]
+        outs = [e.xreplace(names) for e in outs]
+        free: set[sp.Symbol] = set()
+        for e in [*(e for _, e in stmts), *outs]:
+            free |= e.free_symbols
+        return stmts, outs, free - {x for x, _ in stmts}
+
+
+def family_source(fam: Family) -> list[str]:
+    """The consts function, then each kernel's batch and scalar flavours."""
+    hoisted = _Hoisted(fam)
+    parts = [hoisted.consts_source(fam)]
+    for fn, outs in zip(fam.functions, hoisted.outputs, strict=True):
+        stmts, reduced, inputs = hoisted.program(outs)
+        prog = _InPlace(fn, stmts, reduced, inputs=inputs, n_consts=len(hoisted.k_of), compact=True)
+        parts += [
+            prog.source(),
+            prog.scalar_source(fn.name + "_1", fn.doc + " (one sample, floats)"),
+        ]
+    return parts
+
+
+def module_source(
+    header: str,
+    functions: list[Function],
+    constants: str = "",
+    families: list[Family] | None = None,
+) -> str:
     """A whole generated module: header, imports, constants, batch and scalar functions."""
     parts = [
         header.rstrip() + "\n",
@@ -404,4 +640,6 @@ def module_source(header: str, functions: list[Function], constants: str = "") -
     for fn in functions:
         batch, scalar = emit_pair(fn, fn.name + "_1", fn.doc + " (one sample, floats)")
         parts += ["\n" + batch, "\n" + scalar]
+    for fam in families or []:
+        parts += ["\n" + src for src in family_source(fam)]
     return "\n".join(parts)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from types import ModuleType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -41,6 +41,21 @@ if TYPE_CHECKING:
 #: operation, short enough for the work rows (a few hundred x CHUNK floats) to stay
 #: mostly in cache
 CHUNK = 4096
+#: samples per call of the observers' kernels (``observer_*``: under a hundred work rows)
+OBSERVER_CHUNK = 4096
+
+
+class ObserverTerms(NamedTuple):
+    """The observers' model terms of N samples (:meth:`Robot.observer_terms`).
+
+    Views into one (N, n * n + 4 n) array: ``M`` (N, n, n), the others (N, n).
+    """
+
+    M: np.ndarray
+    p: np.ndarray
+    ct: np.ndarray
+    g: np.ndarray
+    friction: np.ndarray
 
 
 def _as_batch(x: np.ndarray, n: int, name: str) -> tuple[np.ndarray, bool]:
@@ -107,6 +122,34 @@ class ScalarModel:
     def coriolis_transpose(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
         """C(q, qd)^T qd, (n,)."""
         return np.array(self._g.coriolis_transpose_1(q, qd, self._p(pi)))
+
+    def observer_terms(
+        self, q: Sequence[float], qd: Sequence[float], sg: Sequence[float], K: tuple[float, ...]
+    ) -> list[float]:
+        """M (n * n, row-major), p, C^T qd, g and friction of one sample as one flat list
+        (the ``observer_terms_1`` kernel; ``K`` from :meth:`Robot.observer_constants`,
+        ``sg`` the Coulomb direction, :func:`smooth_sign`)."""
+        out: list[float] = self._g.observer_terms_1(q, qd, sg, K)
+        return out
+
+    def observer_inertia(self, q: Sequence[float], K: tuple[float, ...]) -> list[float]:
+        """M (n * n, row-major) and g of one sample as one flat list (``observer_inertia_1``)."""
+        out: list[float] = self._g.observer_inertia_1(q, K)
+        return out
+
+    def observer_momentum(
+        self, q: Sequence[float], qd: Sequence[float], sg: Sequence[float], K: tuple[float, ...]
+    ) -> list[float]:
+        """p, C^T qd - g and friction of one sample as one flat list (``observer_momentum_1``)."""
+        out: list[float] = self._g.observer_momentum_1(q, qd, sg, K)
+        return out
+
+    def observer_coriolis(
+        self, q: Sequence[float], qd: Sequence[float], K: tuple[float, ...]
+    ) -> list[float]:
+        """C(q, qd) qd of one sample from the ``observer_coriolis_1`` kernel, (n,) list."""
+        out: list[float] = self._g.observer_coriolis_1(q, qd, K)
+        return out
 
     def payload_terms(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """The last link's unit payload terms (2, 4, n) (:meth:`RobotModel.payload_terms`)."""
@@ -337,6 +380,126 @@ class Robot:
         zero = np.zeros(self.n_params)
         return self._vec(self.gen.payload_terms, [(q, "q"), (qd, "qd")], zero, (2, 4, self.n))
 
+    # ----- the observers' kernels (recursions over the links, parameters hoisted) ----
+    def observer_constants(self, pi: np.ndarray) -> tuple[float, ...]:
+        """The constants K of the ``observer_*`` kernels for the parameter vector ``pi``.
+
+        Every value of the kernels' recursions that depends on the parameters only
+        (composite masses, inertia combinations, ...), computed once per parameter
+        vector; the kernels then do only the arithmetic that depends on the sample.
+        """
+        K: tuple[float, ...] = self.gen.observer_constants(_check_pi(pi, self.n_params))
+        return K
+
+    def _observer_pass(
+        self,
+        kernel: Callable[..., Any],
+        arrays: Sequence[tuple[Any, str]],
+        K: tuple[float, ...],
+        width: int,
+        friction_eps: float | None = None,
+        sign: bool = True,
+    ) -> tuple[np.ndarray, bool]:
+        """One pass of an ``observer_*`` kernel over N samples: its (N, width) output.
+
+        The kernel writes each output row straight into the sample-major result through
+        a transposed view, in chunks of :data:`OBSERVER_CHUNK` samples with a reused
+        work array (no temporaries).
+        """
+        arrs, single = self._inputs(*arrays)
+        N = arrs[0].shape[0]
+        cols = [np.ascontiguousarray(x.T) for x in arrs]
+        if sign:  # the Coulomb direction of the last input (qd)
+            cols.append(smooth_sign(cols[-1], friction_eps))
+        res = np.empty((N, width))
+        out = res.T
+        size = OBSERVER_CHUNK
+        work = _work(kernel, N, size)
+        for a, b in _chunks(N, size):
+            kernel(*(c[:, a:b] for c in cols), K, out[:, a:b], work[:, : b - a])
+        return res, single
+
+    def observer_terms(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        pi: np.ndarray | None = None,
+        friction_eps: float | None = None,
+        constants: tuple[float, ...] | None = None,
+    ) -> ObserverTerms:
+        """M(q), p = M qd, C(q, qd)^T qd, g(q) and the friction in one fused pass.
+
+        The model terms the disturbance observers use (paper Eq. 13, 22-23), from one
+        generated kernel over recursions of the links (velocities outward, the
+        subtrees' momenta and composite inertias inward), its parameter-only values
+        hoisted into ``constants`` (:meth:`observer_constants`, computed from ``pi``
+        when not given). Equal to :meth:`mass_matrix`, :meth:`momentum`,
+        :meth:`coriolis_transpose`, :meth:`gravity` and :meth:`friction` to rounding,
+        several times faster than those apart. Shapes as :class:`ObserverTerms`
+        (without the leading axis for one (n,) sample).
+        """
+        K = constants if constants is not None else self.observer_constants(_need_pi(pi))
+        n = self.n
+        res, single = self._observer_pass(
+            self.gen.observer_terms, [(q, "q"), (qd, "qd")], K, n * n + 4 * n, friction_eps
+        )
+        if single:
+            res = res[0]
+        lead = res.shape[:-1]
+        M = res[..., : n * n].reshape(*lead, n, n)
+        v = res[..., n * n :].reshape(*lead, 4, n)
+        return ObserverTerms(M, v[..., 0, :], v[..., 1, :], v[..., 2, :], v[..., 3, :])
+
+    def observer_inertia(
+        self,
+        q: np.ndarray,
+        pi: np.ndarray | None = None,
+        constants: tuple[float, ...] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """M(q) (N, n, n) and g(q) (N, n) in one fused pass (the composite rigid body
+        recursion; the terms of q only)."""
+        K = constants if constants is not None else self.observer_constants(_need_pi(pi))
+        n = self.n
+        res, single = self._observer_pass(
+            self.gen.observer_inertia, [(q, "q")], K, n * n + n, sign=False
+        )
+        if single:
+            res = res[0]
+        lead = res.shape[:-1]
+        return res[..., : n * n].reshape(*lead, n, n), res[..., n * n :]
+
+    def observer_momentum(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        pi: np.ndarray | None = None,
+        friction_eps: float | None = None,
+        constants: tuple[float, ...] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """p = M qd, C^T qd - g and the friction in one fused pass (the momentum-based
+        observers' terms, Eq. 22-23, without M): three (N, n)."""
+        K = constants if constants is not None else self.observer_constants(_need_pi(pi))
+        res, single = self._observer_pass(
+            self.gen.observer_momentum, [(q, "q"), (qd, "qd")], K, 3 * self.n, friction_eps
+        )
+        v = (res[0] if single else res).reshape(*res.shape[int(single) : -1], 3, self.n)
+        return v[..., 0, :], v[..., 1, :], v[..., 2, :]
+
+    def observer_coriolis(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        pi: np.ndarray | None = None,
+        constants: tuple[float, ...] | None = None,
+    ) -> np.ndarray:
+        """C(q, qd) qd (Eq. 1, the NDOB's Eq. 18) by the generated Newton-Euler recursion
+        with qdd = 0: (N, n), equal to :meth:`coriolis` to rounding."""
+        K = constants if constants is not None else self.observer_constants(_need_pi(pi))
+        res, single = self._observer_pass(
+            self.gen.observer_coriolis, [(q, "q"), (qd, "qd")], K, self.n, sign=False
+        )
+        return res[0] if single else res
+
     def coriolis(self, q: np.ndarray, qd: np.ndarray, pi: np.ndarray) -> np.ndarray:
         """Coriolis and centrifugal torque C(q, qd) qd (paper Eq. 1): (N, n)."""
         return self._vec(self.gen.coriolis, [(q, "q"), (qd, "qd")], pi)
@@ -425,14 +588,21 @@ class Robot:
         return cache[key]
 
 
-def _chunks(n_samples: int) -> list[tuple[int, int]]:
-    """(start, stop) of equal chunks of at most CHUNK samples covering ``n_samples``.
+def _need_pi(pi: np.ndarray | None) -> np.ndarray:
+    if pi is None:
+        raise InputError("give the parameter vector pi or its constants")
+    return pi
+
+
+def _chunks(n_samples: int, size: int | None = None) -> list[tuple[int, int]]:
+    """(start, stop) of equal chunks of at most ``size`` (CHUNK) samples covering
+    ``n_samples``.
 
     Equal chunks rather than CHUNK-sized ones and a short remainder: the cost of a
     kernel call is its Python overhead per operation plus the work per sample, so a
     short last chunk would pay the full overhead for few samples.
     """
-    k = max(1, -(-n_samples // CHUNK))
+    k = max(1, -(-n_samples // (size or CHUNK)))
     edges = np.linspace(0, n_samples, k + 1).round().astype(int).tolist()
     return list(zip(edges[:-1], edges[1:], strict=True))
 
@@ -442,13 +612,14 @@ def _chunks(n_samples: int) -> list[tuple[int, int]]:
 _WORK = threading.local()
 
 
-def _work(kernel: Callable[..., Any], n_samples: int) -> np.ndarray:
-    """The work array of an in-place generated kernel, for chunks of up to CHUNK samples.
+def _work(kernel: Callable[..., Any], n_samples: int, chunk: int | None = None) -> np.ndarray:
+    """The work array of an in-place generated kernel, for chunks of up to ``chunk``
+    (CHUNK) samples.
 
     One array per kernel and thread (at most ``nbuf x CHUNK`` floats), grown on demand
     and reused; the kernels overwrite every row before reading it.
     """
-    size = max(b - a for a, b in _chunks(n_samples)) if n_samples else 0
+    size = max(b - a for a, b in _chunks(n_samples, chunk)) if n_samples else 0
     nbuf = int(getattr(kernel, "nbuf", 0))
     cache = getattr(_WORK, "arrays", None)
     if cache is None:

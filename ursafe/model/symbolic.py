@@ -235,3 +235,256 @@ def derive_dynamics(chain: Chain, der: Derivation) -> Dynamics:
         g.append(gi)
         Cqd.append(ci)
     return Dynamics(M=M, p=mom, CTqd=CT, Cqd=Cqd, g=g, P=P)
+
+
+# --------------------------------------------------------------------------------------
+# the same terms as one straight-line program of link-by-link recursions
+# --------------------------------------------------------------------------------------
+Vec = list[sp.Expr]
+
+
+class _Program:
+    """A straight-line program under construction: ``let(e)`` names ``e`` once.
+
+    Identical expressions (and negations of them) get one name; atoms and negated
+    atoms are not named. The names ``r0, r1, ...`` are in definition order.
+    """
+
+    def __init__(self) -> None:
+        self.defs: list[tuple[sp.Symbol, sp.Expr]] = []
+        self._names: dict[sp.Expr, sp.Symbol] = {}
+
+    def let(self, e: sp.Expr) -> sp.Expr:
+        e = sp.sympify(e)
+        if e.is_Atom or (e.is_Mul and len(e.args) == 2 and e.args[0] == -1 and e.args[1].is_Atom):
+            return e
+        if e in self._names:
+            return self._names[e]
+        if -e in self._names:
+            return -self._names[-e]
+        s = sp.Symbol(f"r{len(self.defs)}", real=True)
+        self.defs.append((s, e))
+        self._names[e] = s
+        return s
+
+    def vec(self, v: Vec) -> Vec:
+        return [self.let(x) for x in v]
+
+
+def _sum(terms: list[sp.Expr]) -> sp.Expr:
+    return sp.Add(*terms) if terms else sp.Integer(0)
+
+
+def _cross(a: Vec, b: Vec) -> Vec:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot(a: Vec, b: Vec) -> sp.Expr:
+    return _sum([x * y for x, y in zip(a, b, strict=True)])
+
+
+def _matvec(A: list[list[sp.Expr]], x: Vec) -> Vec:
+    return [_sum([A[i][j] * x[j] for j in range(3) if A[i][j] != 0]) for i in range(3)]
+
+
+def _add(*vs: Vec) -> Vec:
+    return [_sum([v[i] for v in vs]) for i in range(3)]
+
+
+@dataclass
+class Recursive:
+    """Model terms of :func:`derive_recursive`: outputs over the program ``defs``.
+
+    ``defs`` is a list of ``(r_k, expression)`` in dependency order; the outputs are
+    expressions of the inputs (``s_i c_i qd_i``), the parameters ``P`` and the ``r_k``.
+    """
+
+    defs: list[tuple[sp.Symbol, sp.Expr]]
+    M: dict[tuple[int, int], sp.Expr]
+    p: list[sp.Expr]
+    CTqd: list[sp.Expr]
+    Cqd: list[sp.Expr]
+    g: list[sp.Expr]
+    P: tuple[sp.Symbol, ...]
+    sym: Symbols
+
+
+def derive_recursive(chain: Chain, gravity: tuple[float, float, float]) -> Recursive:
+    """M(q), p = M qd, C^T qd, C qd and g(q) by recursions over the links (one program).
+
+    The same terms as :func:`derive_dynamics`, written as the recursions a numerical
+    library runs, so that the program has a few hundred operations instead of the
+    tens of thousands of the expanded expressions:
+
+    * velocities outward: ``w_i = R_i^T w_{i-1} + k_i qd_i``,
+      ``v_i = R_i^T (v_{i-1} + w_{i-1} x p_i)`` (link-frame origin velocities);
+    * momenta inward: the link's ``l_i = m_i v_i + w_i x h_i``,
+      ``L_i = I_i w_i + h_i x v_i`` and the subtree's ``lc_i = l_i + R lc_{i+1}``,
+      ``Lc_i = L_i + R Lc_{i+1} + p_{i+1} x (R lc_{i+1})``; then ``p_i = k_i . Lc_i
+      + J_i qd_i`` and ``(C^T qd)_i = dT/dq_i = k_i . (Lc_i x w_i + lc_i x v_i)``
+      (turning joint i by dq rotates the subtree's velocities by ``-k_i dq x``);
+    * the composite rigid body algorithm for M: the subtree's mass, first moment and
+      inertia about O_i (``R I R^T`` in double angles, the parallel-axis terms with
+      the first moment), the unit-rate momentum ``(k x hc_i, Ic_i k)`` of joint i
+      carried inward to give column i;
+    * g(q): the subtree's first moment and the base's upward acceleration carried
+      outward, ``g_i = k_i . (hc_i x a_i)``;
+    * C qd: Newton-Euler with qdd = 0 and no gravity.
+
+    Rotations use ``R = c A + s B + C`` with the constant matrices of Rodrigues'
+    formula (``A = R0 (1 - k k^T)``, ``B = R0 [k]x``, ``C = R0 k k^T``), exact 0 / +-1
+    entries where the URDF has them, so a rotation about z costs four products.
+    """
+    n = chain.n
+    S = Symbols.make(n)
+    P = sp.symbols(f"p0:{PARAMS_PER_LINK * n}", real=True)
+    prog = _Program()
+    let, vec = prog.let, prog.vec
+    zero: Vec = [sp.Integer(0)] * 3
+
+    def exact(m: np.ndarray) -> list[list[sp.Expr]]:
+        return [[_exact(v) for v in row] for row in m]
+
+    rots = []
+    for joint in chain.joints:
+        R0 = np.asarray(joint.R, dtype=float)
+        u = np.asarray(joint.axis, dtype=float)
+        K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+        A, B, C = R0 @ (np.eye(3) - np.outer(u, u)), R0 @ K, R0 @ np.outer(u, u)
+        rots.append((exact(A), exact(B), exact(C), exact(A.T), exact(B.T), exact(C.T)))
+    pos = [[_exact(x) for x in jt.p] for jt in chain.joints]
+    ax = [[_exact(x) for x in jt.axis] for jt in chain.joints]
+
+    def rot(i: int, x: Vec) -> Vec:  # R_i x: frame i -> its parent
+        A, B, C = rots[i][:3]
+        u, w, z = _matvec(A, x), _matvec(B, x), _matvec(C, x)
+        return vec([S.c[i] * u[t] + S.s[i] * w[t] + z[t] for t in range(3)])
+
+    def rot_t(i: int, x: Vec) -> Vec:  # R_i^T x: parent -> frame i
+        At, Bt, Ct = rots[i][3:]
+        u, w, z = vec(_matvec(At, x)), vec(_matvec(Bt, x)), _matvec(Ct, x)
+        return vec([S.c[i] * u[t] + S.s[i] * w[t] + z[t] for t in range(3)])
+
+    def congruence(i: int, X: list[list[sp.Expr]]) -> list[list[sp.Expr]]:
+        """R_i X R_i^T of a symmetric X, with c^2, s^2, cs in double angles."""
+        A, B, C = (sp.Matrix(m) for m in rots[i][:3])
+        Xm = sp.Matrix(X)
+        AXA, BXB, AXB = A * Xm * A.T, B * Xm * B.T, A * Xm * B.T
+        AXC, BXC, CXC = A * Xm * C.T, B * Xm * C.T, C * Xm * C.T
+        c2 = let(S.c[i] ** 2 - S.s[i] ** 2)
+        s2 = let(sp.Float(2.0) * S.c[i] * S.s[i])
+        out: list[list[sp.Expr]] = [[sp.Integer(0)] * 3 for _ in range(3)]
+        for r in range(3):
+            for q in range(r, 3):
+                e = (
+                    (AXA[r, q] + BXB[r, q]) / 2
+                    + c2 * let((AXA[r, q] - BXB[r, q]) / 2)
+                    + s2 * let((AXB[r, q] + AXB[q, r]) / 2)
+                    + S.c[i] * let(AXC[r, q] + AXC[q, r])
+                    + S.s[i] * let(BXC[r, q] + BXC[q, r])
+                    + CXC[r, q]
+                )
+                out[r][q] = out[q][r] = let(e)
+        return out
+
+    links = []
+    for i in range(n):
+        o = PARAMS_PER_LINK * i
+        inertia = [
+            [P[o], P[o + 1], P[o + 2]],
+            [P[o + 1], P[o + 3], P[o + 4]],
+            [P[o + 2], P[o + 4], P[o + 5]],
+        ]
+        links.append((inertia, list(P[o + 6 : o + 9]), P[o + 9], P[o + 10]))
+
+    # ---- velocities and the base's upward acceleration, outward
+    W: list[Vec] = []
+    V: list[Vec] = []
+    Acc: list[Vec] = []
+    wp, vp, ap = zero, zero, [-_exact(x) for x in gravity]
+    for i in range(n):
+        vi = rot_t(i, vec(_add(vp, _cross(wp, pos[i]))))
+        wi = vec(_add(rot_t(i, wp), [x * S.qd[i] for x in ax[i]]))
+        ai = rot_t(i, ap)
+        W.append(wi)
+        V.append(vi)
+        Acc.append(ai)
+        wp, vp, ap = wi, vi, ai
+
+    # ---- momenta of the subtrees, inward: p and C^T qd
+    lc: list[Vec] = [zero] * n
+    Lc: list[Vec] = [zero] * n
+    for i in reversed(range(n)):
+        inertia, h, m, _ = links[i]
+        li = _add([m * x for x in V[i]], _cross(W[i], h))
+        Li = _add(_matvec(inertia, W[i]), _cross(h, V[i]))
+        if i + 1 < n:
+            rl = rot(i + 1, lc[i + 1])
+            li = _add(li, rl)
+            Li = _add(Li, rot(i + 1, Lc[i + 1]), _cross(pos[i + 1], rl))
+        lc[i], Lc[i] = vec(li), vec(Li)
+    mom = [let(_dot(ax[i], Lc[i]) + links[i][3] * S.qd[i]) for i in range(n)]
+    CT = [
+        let(_dot(ax[i], _cross(Lc[i], W[i])) + _dot(ax[i], _cross(lc[i], V[i]))) for i in range(n)
+    ]
+
+    # ---- composite rigid bodies, inward: M and g
+    mc: list[sp.Expr] = [sp.Integer(0)] * n
+    hc: list[Vec] = [zero] * n
+    Ic: list[list[list[sp.Expr]]] = [[zero] * 3] * n
+    for i in reversed(range(n)):
+        inertia, h, m, _ = links[i]
+        if i + 1 == n:
+            mc[i], hc[i], Ic[i] = m, h, inertia
+            continue
+        p, mp = pos[i + 1], mc[i + 1]
+        hr = rot(i + 1, hc[i + 1])
+        mc[i] = let(m + mp)
+        hc[i] = vec(_add(h, hr, [mp * x for x in p]))
+        RX = congruence(i + 1, Ic[i + 1])
+        ph, pp = _dot(p, hr), _dot(p, p)
+        new: list[list[sp.Expr]] = [[sp.Integer(0)] * 3 for _ in range(3)]
+        for r in range(3):
+            for q in range(r, 3):
+                # inertia about O_i: I_A - [p]x[hr]x - [hr]x[p]x - m [p]x[p]x
+                e = inertia[r][q] + RX[r][q] - (hr[r] * p[q] + p[r] * hr[q]) - mp * p[r] * p[q]
+                if r == q:
+                    e += 2 * ph + mp * pp
+                new[r][q] = new[q][r] = let(e)
+        Ic[i] = new
+    M: dict[tuple[int, int], sp.Expr] = {}
+    for k in range(n):
+        lin = vec(_cross(ax[k], hc[k]))
+        ang = vec(_matvec(Ic[k], ax[k]))
+        M[(k, k)] = let(_dot(ax[k], ang) + links[k][3])
+        for j in reversed(range(k)):
+            lin = rot(j + 1, lin)
+            ang = vec(_add(rot(j + 1, ang), _cross(pos[j + 1], lin)))
+            M[(k, j)] = let(_dot(ax[j], ang))
+    M = {(i, j): M[(i, j)] for j in range(n) for i in range(j, n)}
+    g = [let(_dot(ax[i], _cross(hc[i], Acc[i]))) for i in range(n)]
+
+    # ---- C qd: Newton-Euler with qdd = 0, no gravity
+    alp, acp, wp = zero, zero, zero
+    f_link: list[Vec] = []
+    n_link: list[Vec] = []
+    for i in range(n):
+        inertia, h, m, _ = links[i]
+        al = vec(_add(rot_t(i, alp), _cross(rot_t(i, wp), [x * S.qd[i] for x in ax[i]])))
+        ac = rot_t(i, vec(_add(acp, _cross(alp, pos[i]), _cross(wp, vec(_cross(wp, pos[i]))))))
+        Iw = vec(_matvec(inertia, W[i]))
+        wh = vec(_cross(W[i], h))
+        f_link.append(vec(_add([m * x for x in ac], _cross(al, h), _cross(W[i], wh))))
+        n_link.append(vec(_add(_matvec(inertia, al), _cross(W[i], Iw), _cross(h, ac))))
+        alp, acp, wp = al, ac, W[i]
+    fc: list[Vec] = [zero] * n
+    nc: list[Vec] = [zero] * n
+    for i in reversed(range(n)):
+        f, nn = f_link[i], n_link[i]
+        if i + 1 < n:
+            rf = rot(i + 1, fc[i + 1])
+            f = _add(f, rf)
+            nn = _add(nn, rot(i + 1, nc[i + 1]), _cross(pos[i + 1], rf))
+        fc[i], nc[i] = vec(f), vec(nn)
+    Cqd = [let(_dot(ax[i], nc[i])) for i in range(n)]
+    return Recursive(prog.defs, M, mom, CT, Cqd, g, P, S)

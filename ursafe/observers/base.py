@@ -122,6 +122,11 @@ class LogTerms:
 
     Notes
     -----
+    A model with the fused kernels (:class:`~ursafe.observers.RobotDynamics`) gives M
+    and g in one pass (``observer_inertia``) and p and :math:`C^T\\dot q - g` in
+    another (``observer_momentum``), each computed on the first access of one of its
+    terms: an observer pays only for the terms it reads.
+
     The inputs are fixed at construction (read-only attributes), so a term, once
     computed, never goes stale: each is computed on first access and kept in one of
     two private caches, the terms of ``q``, ``qd`` only and those that hold the
@@ -206,8 +211,27 @@ class LogTerms:
             cache[name] = compute()
         return cache[name]
 
+    def _pass(self, name: str) -> dict[str, np.ndarray] | None:
+        """The output of the model's fused kernel ``name`` (computed once), or None."""
+        fn = getattr(self._model, name, None)
+        if fn is None:
+            return None
+
+        def compute() -> dict[str, np.ndarray]:
+            out = fn(self._q) if name == "observer_inertia" else fn(self._q, self._qd)
+            shape = {"M": (self._N, self._n, self._n)}
+            default = (self._N, self._n)
+            return {
+                k: np.asarray(v, dtype=float).reshape(shape.get(k, default)) for k, v in out.items()
+            }
+
+        return cast(dict[str, np.ndarray], self._cached(self._static, "_" + name, compute))
+
     @property
     def M(self) -> np.ndarray:
+        fused = self._pass("observer_inertia")
+        if fused is not None:
+            return fused["M"]
         return self._cached(
             self._static,
             "M",
@@ -237,6 +261,10 @@ class LogTerms:
 
     @property
     def p(self) -> np.ndarray:
+        fused = self._pass("observer_momentum")
+        if fused is not None:
+            return fused["p"]
+
         def compute() -> np.ndarray:
             if "M" in self._static:
                 return np.einsum("nij,nj->ni", self.M, self._qd)
@@ -248,6 +276,9 @@ class LogTerms:
 
     @property
     def gravity(self) -> np.ndarray:
+        fused = self._pass("observer_inertia")
+        if fused is not None:
+            return fused["g"]
         return self._cached(
             self._static,
             "gravity",
@@ -269,6 +300,9 @@ class LogTerms:
     @property
     def u(self) -> np.ndarray:
         def compute() -> np.ndarray:
+            kernel = self._pass("observer_momentum")
+            if kernel is not None:
+                return self._tau + kernel["ctg"] - self.friction
             if "_fused" in self._static or self._use_fused():
                 fused = cast(tuple[np.ndarray, np.ndarray], self._fused())
                 return self._tau + fused[1] - self.friction
@@ -484,6 +518,9 @@ class Observer(ABC):
 
     def _u1(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         m = self.model
+        fused = getattr(m, "ctg_1", None)  # C^T qd - g from one kernel (RobotDynamics)
+        if fused is not None:
+            return tau + np.asarray(fused(q, qd), dtype=float).reshape(self.n) - self._f1(qd)
         ct = np.asarray(m.coriolis_transpose_1(q, qd), dtype=float).reshape(self.n)
         g = np.asarray(m.gravity_1(q), dtype=float).reshape(self.n)
         return tau + ct - g - self._f1(qd)

@@ -23,6 +23,7 @@ methods over ``N`` samples for the offline replay of a whole log and single-samp
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, Literal, Protocol, runtime_checkable
 
@@ -61,7 +62,10 @@ class DynamicsModel(Protocol):
     :func:`momentum_batch` uses it when present, and
     ``momentum_terms(q, qd)`` returning :math:`(p,\\; C^T\\dot q - g)` in one pass,
     which :class:`~ursafe.observers.base.LogTerms` prefers for the momentum-based
-    observers' batch replay.
+    observers' batch replay. ``observer_inertia(q)`` (a dict of ``M`` and ``g``) and
+    ``observer_momentum(q, qd)`` (``p`` and ``ctg`` = :math:`C^T\\dot q - g`), one
+    fused pass each, are preferred by :class:`~ursafe.observers.base.LogTerms` when
+    present, and ``ctg_1(q, qd)`` by the streaming step.
     """
 
     n: int
@@ -180,6 +184,17 @@ class RobotDynamics:
         ptuple = getattr(robot, "params_tuple", None)
         self._pt = ptuple(p) if ptuple is not None else tuple(p.tolist())
         self._s = robot.scalar
+        # the observer kernels' constants (robot.observer_constants), if it has them
+        consts = getattr(robot, "observer_constants", None)
+        self._K: tuple[float, ...] | None = consts(p) if consts is not None else None
+        #: the last sample's scalar kernel results: (q, M and g), (q, qd, p C^T qd-g F)
+        self._memo_in: tuple[list[float], list[float]] | None = None
+        self._memo_mom: tuple[list[float], list[float], list[float]] | None = None
+        #: fv, fc, f0 per joint (the linear friction of pi) as floats
+        self._fric: tuple[list[float], list[float], list[float]] | None = None
+        if self._K is not None and p.size == 14 * self.n:
+            r = p.reshape(self.n, 14)
+            self._fric = (r[:, 11].tolist(), r[:, 12].tolist(), r[:, 13].tolist())
         if friction_model is not None and int(friction_model.n) != self.n:
             raise InputError(
                 f"friction model: {friction_model.n} joints, but the robot has {self.n}"
@@ -211,11 +226,45 @@ class RobotDynamics:
         out._unloaded = base
         return out
 
-    # batch
+    # batch: the generated observer kernels (robot.observer_*, recursions over the
+    # links, one fused pass each) when the robot has them
+    def observer_terms(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
+        """``M``, ``p``, ``ct`` (:math:`C^T\\dot q`), ``g`` and, without a friction
+        model, ``friction`` of N samples from one fused pass (``robot.observer_terms``)."""
+        if self._K is None:
+            return {
+                "M": self.mass_matrix(q),
+                "p": self.momentum(q, qd),
+                "ct": self.coriolis_transpose(q, qd),
+                "g": self.gravity(q),
+            }
+        t = self.robot.observer_terms(q, qd, friction_eps=self.friction_eps, constants=self._K)
+        out = {"M": t.M, "p": t.p, "ct": t.ct, "g": t.g, "friction": t.friction}
+        if self.friction_model is not None:
+            del out["friction"]
+        return out
+
+    def observer_inertia(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """``M`` and ``g`` of N samples from one fused pass (``robot.observer_inertia``)."""
+        if self._K is None:
+            return {"M": self.mass_matrix(q), "g": self.gravity(q)}
+        M, g = self.robot.observer_inertia(q, constants=self._K)
+        return {"M": M, "g": g}
+
+    def observer_momentum(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
+        """``p`` and ``ctg`` (:math:`C^T\\dot q - g`) of N samples from one fused pass
+        (``robot.observer_momentum``): the momentum observers' terms."""
+        p, ctg = self.momentum_terms(q, qd)
+        return {"p": p, "ctg": ctg}
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        return self.robot.mass_matrix(q, self.pi)
+        if self._K is None:
+            return self.robot.mass_matrix(q, self.pi)
+        return self.robot.observer_inertia(q, constants=self._K)[0]
 
     def momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        if self._K is not None:
+            return self.robot.observer_momentum(q, qd, constants=self._K)[0]
         fn = getattr(self.robot, "momentum", None)
         if fn is None:
             return np.einsum("nij,nj->ni", self.mass_matrix(q), qd)
@@ -223,18 +272,27 @@ class RobotDynamics:
 
     def momentum_terms(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:math:`p = M\\dot q` and :math:`C^T\\dot q - g` in one fused pass (Eq. 22-23)."""
+        if self._K is not None:
+            p, ctg, _ = self.robot.observer_momentum(q, qd, constants=self._K)
+            return p, ctg
         fn = getattr(self.robot, "momentum_terms", None)
         if fn is None:
             return self.momentum(q, qd), self.coriolis_transpose(q, qd) - self.gravity(q)
         return fn(q, qd, self.pi)
 
     def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        if self._K is not None:
+            return self.robot.observer_coriolis(q, qd, constants=self._K)
         return self.robot.coriolis(q, qd, self.pi)
 
     def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        if self._K is not None:
+            return self.robot.observer_terms(q, qd, constants=self._K).ct
         return self.robot.coriolis_transpose(q, qd, self.pi)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
+        if self._K is not None:
+            return self.robot.observer_inertia(q, constants=self._K)[1]
         return self.robot.gravity(q, self.pi)
 
     def friction(self, qd: np.ndarray) -> np.ndarray:
@@ -252,28 +310,81 @@ class RobotDynamics:
         """A new streaming friction evaluator (``step(qd, dt)``), or None (memoryless)."""
         return None if self.friction_model is None else self.friction_model.tracker()
 
-    # single sample (plain-float lists are several times faster in generated code)
+    # single sample (plain-float lists are several times faster in generated code).
+    # With the observer kernels each *_1 term comes from one scalar kernel call whose
+    # result is kept for the sample (the last q, or q and qd): M and g from
+    # observer_inertia_1, p and C^T qd - g from observer_momentum_1, so the calls of
+    # a step (and of every observer sharing this model) compute each kernel once.
+    def _inertia1(self, q: list[float]) -> list[float]:
+        memo = self._memo_in
+        if memo is not None and memo[0] == q:
+            return memo[1]
+        assert self._K is not None
+        out = self._s.observer_inertia(q, self._K)
+        self._memo_in = (q, out)
+        return out
+
+    def _momentum1(self, q: list[float], qd: list[float]) -> list[float]:
+        memo = self._memo_mom
+        if memo is not None and memo[0] == q and memo[1] == qd:
+            return memo[2]
+        assert self._K is not None
+        out = self._s.observer_momentum(q, qd, _sign1(qd, self.friction_eps), self._K)
+        self._memo_mom = (q, qd, out)
+        return out
+
     def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
-        return self._s.mass_matrix(_floats(q), self._pt)
+        if self._K is None:
+            return self._s.mass_matrix(_floats(q), self._pt)
+        n = self.n
+        return np.array(self._inertia1(_floats(q))[: n * n]).reshape(n, n)
+
+    def gravity_1(self, q: np.ndarray) -> np.ndarray:
+        if self._K is None:
+            return self._s.gravity(_floats(q), self._pt)
+        n = self.n
+        return np.array(self._inertia1(_floats(q))[n * n :])
 
     def momentum_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        if self._K is not None:
+            return np.array(self._momentum1(_floats(q), _floats(qd))[: self.n])
         fn = getattr(self._s, "momentum", None)
         if fn is None:
             return self.mass_matrix_1(q) @ np.asarray(qd, dtype=float)
         return fn(_floats(q), _floats(qd), self._pt)
 
+    def ctg_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """:math:`C^T\\dot q - g` of one sample (the momentum observers' input, Eq. 23)."""
+        if self._K is not None:
+            n = self.n
+            return np.array(self._momentum1(_floats(q), _floats(qd))[n : 2 * n])
+        return self.coriolis_transpose_1(q, qd) - self.gravity_1(q)
+
     def coriolis_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        if self._K is not None:
+            return np.array(self._s.observer_coriolis(_floats(q), _floats(qd), self._K))
         return self._s.coriolis(_floats(q), _floats(qd), self._pt)
 
     def coriolis_transpose_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        if self._K is not None:
+            n = self.n
+            sg = _sign1(_floats(qd), self.friction_eps)
+            out = self._s.observer_terms(_floats(q), _floats(qd), sg, self._K)
+            return np.array(out[n * n + n : n * n + 2 * n])
         return self._s.coriolis_transpose(_floats(q), _floats(qd), self._pt)
-
-    def gravity_1(self, q: np.ndarray) -> np.ndarray:
-        return self._s.gravity(_floats(q), self._pt)
 
     def friction_1(self, qd: np.ndarray) -> np.ndarray:
         if self.friction_model is not None:
             return self.friction_model.torque(np.asarray(qd, dtype=float))
+        if self._fric is not None:  # plain floats, in the order of robot.friction
+            fv, fc, f0 = self._fric
+            sg = _sign1(_floats(qd), self.friction_eps)
+            return np.array(
+                [
+                    a * x + b * s + c
+                    for a, x, b, s, c in zip(fv, _floats(qd), fc, sg, f0, strict=True)
+                ]
+            )
         return self._s.friction(
             np.asarray(qd, dtype=float), self._pt, friction_eps=self.friction_eps
         )
@@ -281,6 +392,13 @@ class RobotDynamics:
 
 def _floats(x: Any) -> list[float]:
     return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+
+
+def _sign1(qd: list[float], friction_eps: float | None) -> list[float]:
+    """The Coulomb direction of one sample in plain floats (as :func:`smooth_sign`)."""
+    if friction_eps is None or friction_eps <= 0:
+        return [1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0) for x in qd]
+    return [math.tanh(x / friction_eps) for x in qd]
 
 
 # --------------------------------------------------------------------------------------

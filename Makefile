@@ -29,12 +29,12 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py --output docs/performance.md
 
 lint: $(STAMP)
-	$(BIN)/ruff check ursafe tests benchmarks
-	$(BIN)/ruff format --check ursafe tests benchmarks
+	$(BIN)/ruff check ursafe tests benchmarks docs/tools
+	$(BIN)/ruff format --check ursafe tests benchmarks docs/tools
 	$(BIN)/mypy
 
 format: $(STAMP)
-	$(BIN)/ruff format ursafe tests benchmarks
+	$(BIN)/ruff format ursafe tests benchmarks docs/tools
 
 regenerate: $(STAMP)
 	$(BIN)/ursafe regressor
@@ -65,7 +65,7 @@ results-crossval: $(STAMP)
 
 # After results / results-real: the numbers docs/*.md quote from them.
 doc-numbers: $(STAMP)
-	$(BIN)/python -m ursafe.docnumbers
+	$(BIN)/python docs/tools/docnumbers.py
 
 docs: $(STAMP)
 	$(BIN)/python -m ursafe.cli.reference > docs/cli-reference.md

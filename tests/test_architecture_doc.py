@@ -124,7 +124,7 @@ def upward_imports() -> dict[str, set[str]]:
     for f in sorted((ROOT / "ursafe").rglob("*.py")):
         rel = f.relative_to(ROOT / "ursafe").parts
         src = rel[0] if len(rel) > 1 else rel[0][:-3]
-        if src in ("cli", "workflows", "live", "fleet", "testing", "docnumbers"):
+        if src in ("cli", "workflows", "live", "fleet", "testing"):
             continue  # above or beside the pipeline: they may import any stage
         rank = PIPELINE.index(src) if src in PIPELINE else -1
         for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):

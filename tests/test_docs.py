@@ -2,14 +2,29 @@
 
 from __future__ import annotations
 
+import importlib.util
 import re
+import sys
 from pathlib import Path
 
 import pytest
 
-from ursafe import docnumbers
-
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load_tool(name: str):
+    """The repository tool ``docs/tools/NAME.py`` (not part of the package)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, ROOT / "docs" / "tools" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+docnumbers = _load_tool("docnumbers")
 DOC_FILES = [*sorted((ROOT / "docs").glob("*.md")), ROOT / "README.md"]
 
 
@@ -36,14 +51,14 @@ def test_documented_numbers_are_current() -> None:
     """Every mark in docs/*.md and README.md has the value the reports / programs give.
 
     After `make results` / `make results-real` changed a number, run
-    `python -m ursafe.docnumbers` to update the documentation.
+    `python docs/tools/docnumbers.py` to update the documentation.
     """
     vals = docnumbers.values()
     bad = []
     for f in DOC_FILES:
         for key, written, current in docnumbers.stale(f.read_text(), vals):
             bad.append(f"{f.relative_to(ROOT)}: {key} = {written}, now {current}")
-    assert not bad, "stale numbers (run `python -m ursafe.docnumbers`):\n" + "\n".join(bad)
+    assert not bad, "stale numbers (run `python docs/tools/docnumbers.py`):\n" + "\n".join(bad)
 
 
 @pytest.mark.parametrize(
@@ -108,7 +123,7 @@ def test_measured_numbers_are_marks(doc: str) -> None:
     Measured-looking: a decimal, a percentage, a factor (×) or a fraction, outside code,
     math, references (§, Eq., Table), sentences quoting the paper and the reasoned
     entries of `docnumbers.ALLOWED` (constants, conventions, definitions). Integers are
-    not checked. Give a new number a key in `ursafe/docnumbers.py` (a one-off
+    not checked. Give a new number a key in `docs/tools/docnumbers.py` (a one-off
     measurement: its program's JSON in docs/measurements, `--measure NAME`).
     """
     path = ROOT / doc if doc == "README.md" else ROOT / "docs" / doc

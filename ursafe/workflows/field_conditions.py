@@ -7,7 +7,7 @@ lower, another speed, a declared or undeclared payload) with a hard and a soft
 collision at seeded times, the hard one within the first 5 s (the log starts in the
 condition). :func:`measure_field_conditions` runs the matrix on three arms whose
 truths are drawn from seeds, each identified with the default pipeline, and writes
-``field-conditions.json`` (``python -m ursafe.docnumbers --measure field-conditions``).
+``field-conditions.json`` (``python docs/tools/docnumbers.py --measure field-conditions``).
 """
 
 from __future__ import annotations

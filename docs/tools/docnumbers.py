@@ -8,7 +8,7 @@ where ``KEY`` names a value of :func:`values`, read from the reports the reprodu
 writes (``docs/results/`` by ``make results``, ``docs/results-real/`` by ``make
 results-real``) or computed on the spot when that is fast (condition numbers of the
 committed trajectories, base parameters). In rendered Markdown the comments are
-invisible. ``python -m ursafe.docnumbers`` rewrites every ``VALUE`` from the current
+invisible. ``python docs/tools/docnumbers.py`` rewrites every ``VALUE`` from the current
 reports (``--check``: only report the stale ones, exit 1 if any); a test runs the check,
 so a regenerated report that changes a number makes the documentation's test fail until
 the documentation follows.
@@ -82,7 +82,7 @@ Keys (``J`` = joint 1..6):
 and rewritten like a mark (:func:`tables`).
 
 **One-off measurements** (minutes to half an hour, not part of ``make results``):
-``docs/measurements/NAME.json`` is the JSON a program wrote; ``python -m ursafe.docnumbers
+``docs/measurements/NAME.json`` is the JSON a program wrote; ``python docs/tools/docnumbers.py
 --measure NAME`` reruns it (:data:`MEASURE`), then the plain command updates the
 documents. Their keys: ``fa.*`` / ``fa10.*`` (``benchmarks/false_alarm_check.py``, without
 and with 10 phases), ``campaign.*`` / ``iso.*`` / ``bp.*`` (``ursafe evaluate``: the default
@@ -111,7 +111,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 #: ``<!--n:KEY-->VALUE<!--/n-->``
 MARK = re.compile(r"<!--n:([A-Za-z0-9_.:=,\[\]+-]+)-->(.*?)<!--/n-->")
@@ -895,10 +895,12 @@ def _measurements() -> tuple[dict[str, str], dict[str, str]]:
     return vals, tabs
 
 
-#: ``python -m ursafe.docnumbers --measure NAME``: the commands (run in the project with
+#: ``python docs/tools/docnumbers.py --measure NAME``: the commands (run in the project with
 #: ``{out}`` a scratch folder), the file they write that becomes
 #: ``docs/measurements/NAME.json``, and more of their files to keep (source -> target)
 _CLI = ["-m", "ursafe.cli.main"]
+#: ``python -c`` code that imports this tool (the commands run in the project's root)
+_TOOL = "import sys; sys.path.insert(0, 'docs/tools'); import docnumbers; "
 _BANDPASS = ["bandpass:low=1,high=60", "bandpass:low=0.5,high=40", "bandpass:low=2,high=100",
              "bandpass:low=1,high=150", "bandpass:low=1,high=[135,75,75,135,135,60]"]  # fmt: skip
 MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
@@ -964,17 +966,17 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
         },
     ),
     "arm-identification": (
-        [["-c", "from ursafe.docnumbers import measure_arms; measure_arms('{out}')"]],
+        [["-c", _TOOL + "docnumbers.measure_arms('{out}')"]],
         "arm-identification.json",
         {},
     ),
     "friction": (
-        [["-c", "from ursafe.docnumbers import measure_friction; measure_friction('{out}')"]],
+        [["-c", _TOOL + "docnumbers.measure_friction('{out}')"]],
         "friction.json",
         {},
     ),
     "tuning": (
-        [["-c", "from ursafe.docnumbers import measure_tuning; measure_tuning('{out}')"]],
+        [["-c", _TOOL + "docnumbers.measure_tuning('{out}')"]],
         "tuning.json",
         {},
     ),
@@ -1681,7 +1683,7 @@ def update(text: str, vals: dict[str, str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ursafe.docnumbers [--check] [FILES]`` (default: docs/*.md, README.md);
+    """``python docs/tools/docnumbers.py [--check] [FILES]`` (default: docs/*.md, README.md);
     ``--measure NAME``: rerun one of the one-off measurements first (:data:`MEASURE`)."""
     args = list(sys.argv[1:] if argv is None else argv)
     if "--measure" in args:

@@ -116,6 +116,21 @@ def test_kalman_gains_segments_with_warmup_equal_the_sequential_recursion(segmen
         assert passes > 1
 
 
+@pytest.mark.parametrize(("segment", "warmup"), [(7, 3), (16, 48), (1, 16), (100, None)])
+def test_kalman_gains_of_one_log_equal_the_sequential_recursion(segment, warmup):
+    """One log (pass 1 then reads and writes through strided views, warm-up gains
+    landing on rows written again later), segments shorter or longer than the warm-up."""
+    logs, (Q_p, Q_tau, R_qd, P0_tau) = _kalman_logs(123, (700,))
+    t, M, _, _ = logs[0]
+    R = (M * R_qd) @ M.transpose(0, 2, 1)
+    P0 = np.zeros((6, 6))
+    P0[:3, :3] = R[0]
+    P0[3:, 3:] = np.diag(P0_tau)
+    dt = np.diff(t)
+    gains, _ = kalman_gains([dt], [R[1:]], [P0], Q_p, Q_tau, segment=segment, warmup=warmup)
+    assert _rel(gains[0], _riccati_loop(dt, R[1:], P0, Q_p, Q_tau)) <= REL
+
+
 def test_kalman_gains_warmup_enough_for_one_pass_and_too_short_for_it():
     """With a warm-up longer than the filter's memory the exact check passes at once
     (one pass); with a short one the later passes make the same gains."""

@@ -212,10 +212,13 @@ def _replay_why(name: str, full_s: float, rec_s: float, cpp_s: float | None) -> 
     if rec_s > 0.5 * cpp_s:
         parts.append(
             {
-                "kalman": "the Kalman recursion is a 12-state covariance (Riccati) update "
-                "and a 12 x 12 state recurrence per sample (its measurement noise depends "
-                "on M(q), so the gain is not constant), done as batched 12 x 12 NumPy "
-                "matrix products with their temporaries, where Eigen works on the stack",
+                "kalman": "the Kalman gains come from the 12-state covariance (Riccati) "
+                "recursion, whose measurement noise depends on M(q) (no exact steady "
+                "state): solved in segments at once, each after a warm-up of about 200 "
+                "steps verified to join the segment before, which leaves a few hundred "
+                "Python-level steps of batched 6 x 6 / 12 x 12 NumPy calls (the 6 x 6 "
+                "inverse alone is most of a C++ step); the state update is solved in "
+                "chunks",
                 "sliding": "the sliding-mode recursion is nonlinear (sign and square root "
                 "of the error), not a linear recurrence that can be solved in chunks, so "
                 "it runs as a per-sample Python loop",

@@ -273,8 +273,8 @@ def _rows(label: str, out: dict[str, Any], client: str, target: bool = True) -> 
 def run() -> list[dict]:
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_spec
-    from ursafe.detection.thresholds_file import read_thresholds
-    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.detection.thresholds.file import read_thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
     from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import write_log
     from ursafe.io import write_json

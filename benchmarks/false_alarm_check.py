@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from ursafe.config import load_config
-from ursafe.detection.false_alarm_check import check_false_alarm_rates
+from ursafe.detection.thresholds.false_alarm_check import check_false_alarm_rates
 from ursafe.io import write_json, write_text
 
 

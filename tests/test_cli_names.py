@@ -280,7 +280,7 @@ def test_detect_threads_reach_the_replay(monkeypatch, tmp_path) -> None:
     """``detect --workers N`` (old) and ``--threads N`` give the replay N threads."""
     import ursafe.cli.detection as cli
     import ursafe.detection.engine as engine
-    import ursafe.detection.thresholds_file as thresholds_file
+    import ursafe.detection.thresholds.file as thresholds_file
 
     seen: list[int] = []
 

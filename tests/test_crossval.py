@@ -130,8 +130,8 @@ def test_bad_inputs_are_refused(sim) -> None:
 
 
 def test_report_and_figure(sim, tmp_path) -> None:
-    from ursafe.validation.crossval_plot import plot_crossval
-    from ursafe.validation.crossval_report import render
+    from ursafe.validation.crossval.plot import plot_crossval
+    from ursafe.validation.crossval.report import render
 
     robot, runs, val, s, truth, cs = sim
     cv = leave_one_run_out(

@@ -30,8 +30,8 @@ from ursafe.detection import (
 from ursafe.detection.engine import detect_log
 from ursafe.detection.settings import DetectionSettings
 from ursafe.detection.specs import parse_spec
-from ursafe.detection.thresholds_file import read_thresholds
-from ursafe.detection.thresholds_fit import build_thresholds
+from ursafe.detection.thresholds.file import read_thresholds
+from ursafe.detection.thresholds.fit import build_thresholds
 from ursafe.errors import InputError
 from ursafe.estimation.model_file import load_model
 from ursafe.io import write_json

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ursafe.detection.bounds import StaticThresholds, Thresholds, motion_features
-from ursafe.detection.dynamic import _undominated, fit_envelope
 from ursafe.detection.events import detect_events
 from ursafe.detection.specs import parse_dual, parse_spec
+from ursafe.detection.thresholds.bounds import StaticThresholds, Thresholds, motion_features
+from ursafe.detection.thresholds.dynamic import _undominated, fit_envelope
 from ursafe.errors import InputError
 from ursafe.observers import BandPassObserver, Pendulum1DoF, make_observer
 from ursafe.workflows.evaluate import _late_or_fp
@@ -168,7 +168,7 @@ def test_motion_features_are_causal_derivatives():
 
 
 def test_dynamic_thresholds_file_round_trip_and_events():
-    from ursafe.detection.dynamic import compute_dynamic_thresholds
+    from ursafe.detection.thresholds.dynamic import compute_dynamic_thresholds
 
     rng = np.random.default_rng(0)
     t = np.arange(5000) * 0.002

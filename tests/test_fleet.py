@@ -15,7 +15,7 @@ from ursafe.detection import Thresholds
 from ursafe.detection.engine import detect_log, detect_logs
 from ursafe.detection.settings import DetectionSettings
 from ursafe.detection.specs import parse_spec
-from ursafe.detection.thresholds_fit import build_thresholds
+from ursafe.detection.thresholds.fit import build_thresholds
 from ursafe.errors import InputError
 from ursafe.io import write_json
 from ursafe.observers import LogTerms, TwoLinkPlanar, make_observer

@@ -474,7 +474,7 @@ def test_replay_group_uses_a_many_logs_replay_only_when_it_takes_every_setting(
     small_fleet, monkeypatch
 ):
     from ursafe.detection import engine as pipeline
-    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds.file import read_thresholds
     from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import read_log
     from ursafe.fleet.replay import DetectOptions, replay_group

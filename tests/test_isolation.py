@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ursafe.detection.false_alarm import (
+from ursafe.detection.force import estimate_force
+from ursafe.detection.isolation import IsolationSettings, isolate
+from ursafe.detection.thresholds.false_alarm import (
     block_maxima,
     calibrate_bounds,
     gev_fit,
@@ -24,8 +26,6 @@ from ursafe.detection.false_alarm import (
     gev_sf,
     parse_rate,
 )
-from ursafe.detection.force import estimate_force
-from ursafe.detection.isolation import IsolationSettings, isolate
 from ursafe.errors import InputError
 from ursafe.model import load_robot
 
@@ -230,7 +230,7 @@ def test_force_uses_the_models_own_kinematics():
 
 
 def test_isolation_statistics_in_the_thresholds_file_are_checked():
-    from ursafe.detection.bounds import Thresholds
+    from ursafe.detection.thresholds.bounds import Thresholds
 
     base = {"lower": [-1.0, -1.0], "upper": [1.0, 1.0]}
     ok = {"signal": "decoupled", "rate": 30.0, "mean": [0, 0], "std": [1, 2]}
@@ -344,7 +344,7 @@ def test_combined_fit_models_the_detectors_debounce_over_all_joints():
     and its stated rate holds within a factor 2 on fresh noise (known truth), where the
     union's is exceeded many times over (measured: 1.2x and 53x)."""
     from ursafe.detection.events import detect_events
-    from ursafe.detection.false_alarm import combined_statistic
+    from ursafe.detection.thresholds.false_alarm import combined_statistic
 
     rng = np.random.default_rng(7)
     dt, n = 0.002, 6
@@ -527,7 +527,7 @@ def test_campaign_identification_stats_count_what_they_say():
 def test_false_alarm_check_on_the_simulator(identified):
     """The simulator check end to end, short: bounds for three rates and the margin rule,
     counted on unseen runs; a hard collision is detected with every set of bounds."""
-    from ursafe.detection.false_alarm_check import check_false_alarm_rates
+    from ursafe.detection.thresholds.false_alarm_check import check_false_alarm_rates
 
     res = check_false_alarm_rates(
         identified.model_path,

@@ -188,8 +188,8 @@ def test_live_detector_equals_detect_log(sim, prepare):
     from ursafe.detection.engine import detect_log
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_spec
-    from ursafe.detection.thresholds_file import read_thresholds
-    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.detection.thresholds.file import read_thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
     from ursafe.estimation.model_file import load_model
     from ursafe.experiment.log import read_log
     from ursafe.io import write_json

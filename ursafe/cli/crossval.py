@@ -87,9 +87,9 @@ def crossval_cmd(
     Minutes per fold on the real logs: e.g. -c configs/ur10e-real.toml --data DIR.
     """
     from ursafe.io import atomic_dir, write_json, write_text
-    from ursafe.validation.crossval_config import crossval_from_config
-    from ursafe.validation.crossval_plot import plot_crossval
-    from ursafe.validation.crossval_report import ratio_table, render
+    from ursafe.validation.crossval.config import crossval_from_config
+    from ursafe.validation.crossval.plot import plot_crossval
+    from ursafe.validation.crossval.report import ratio_table, render
 
     cfg = load_cli_config(config)
     data_dir = resolve_data_dir(data, cfg)

@@ -184,7 +184,7 @@ def thresholds_cmd(
     of collision-free data: several runs of the task, or --block to cut them).
     """
     from ursafe.detection.settings import DetectionSettings
-    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
     from ursafe.io import write_json
 
     config = load_cli_config(config_path)
@@ -339,7 +339,7 @@ def detect_cmd(
         raise click.UsageError("--plot draws one log: give one LOG with --plot")
     from ursafe.detection.engine import detect_log
     from ursafe.detection.settings import DetectionSettings
-    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds.file import read_thresholds
 
     config = load_cli_config(config_path)
     settings = DetectionSettings.from_config(

@@ -365,7 +365,7 @@ def load_model_and_thresholds(
     The thresholds file is read first; its ``friction_eps`` (the smooth sign the bounds
     were computed with) applies unless ``friction_eps`` is given.
     """
-    from ursafe.detection.thresholds_file import read_thresholds
+    from ursafe.detection.thresholds.file import read_thresholds
     from ursafe.estimation.model_file import load_model
     from ursafe.io import malformed_as_input_error
 

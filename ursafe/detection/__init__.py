@@ -3,11 +3,13 @@
 * :mod:`~ursafe.detection.settings`: every ``[detection]`` / ``[thresholds]`` /
   ``[isolation]`` setting (:class:`DetectionSettings`);
 * :mod:`~ursafe.detection.specs`: detector specs and dual detectors;
-* :mod:`~ursafe.detection.bounds`: static and dynamic bounds of a detector
+* :mod:`~ursafe.detection.thresholds`: everything about a detector's bounds --
+  :mod:`~ursafe.detection.thresholds.bounds`, static and dynamic bounds
   (:class:`StaticThresholds`, :class:`DynamicThresholds`);
-* :mod:`~ursafe.detection.thresholds`, :mod:`~ursafe.detection.dynamic`: fitting them
-  from collision-free runs; :mod:`~ursafe.detection.thresholds_fit`: the thresholds
-  file of a set of detectors, read by :mod:`~ursafe.detection.thresholds_file`;
+  :mod:`~ursafe.detection.thresholds.static`, :mod:`~ursafe.detection.thresholds.dynamic`,
+  :mod:`~ursafe.detection.thresholds.false_alarm`: fitting them from collision-free runs;
+  :mod:`~ursafe.detection.thresholds.fit`: the thresholds file of a set of detectors,
+  read by :mod:`~ursafe.detection.thresholds.file`;
 * :mod:`~ursafe.detection.events`: threshold crossings -> collision events, and their
   evaluation against ground-truth labels (delay, missed, false positives);
 * :mod:`~ursafe.detection.baseline`: the controller's own estimate (Eq. 38);
@@ -18,7 +20,6 @@
 """
 
 from ursafe.detection.baseline import BASELINE_NAME, ur_baseline
-from ursafe.detection.bounds import DynamicThresholds, StaticThresholds, Thresholds
 from ursafe.detection.engine import detect_log, detect_logs
 from ursafe.detection.estimates import estimates_for_log, make_detector
 from ursafe.detection.events import (
@@ -32,9 +33,10 @@ from ursafe.detection.events import (
 from ursafe.detection.report import DetectionReport
 from ursafe.detection.settings import DetectionSettings
 from ursafe.detection.specs import DetectorSpec, parse_spec
-from ursafe.detection.thresholds import compute_thresholds
-from ursafe.detection.thresholds_file import parse_thresholds, read_thresholds
-from ursafe.detection.thresholds_fit import build_thresholds
+from ursafe.detection.thresholds.bounds import DynamicThresholds, StaticThresholds, Thresholds
+from ursafe.detection.thresholds.file import parse_thresholds, read_thresholds
+from ursafe.detection.thresholds.fit import build_thresholds
+from ursafe.detection.thresholds.static import compute_thresholds
 
 __all__ = [
     "BASELINE_NAME",

@@ -112,7 +112,7 @@ class CampaignSettings:
     detectors : detector specs. dual : ``FAST,SLOW`` pairs.
     false_alarm_rate : ``""`` (the margin rule) or a rate such as ``"1/h"``: thresholds
         for that false-alarm rate per detector
-        (:mod:`ursafe.detection.false_alarm`; needs ``free_runs >= 10`` one-period
+        (:mod:`ursafe.detection.thresholds.false_alarm`; needs ``free_runs >= 10`` one-period
         blocks, or ``block`` [s] to cut the runs).
     """
 
@@ -142,7 +142,7 @@ class CampaignSettings:
     def __post_init__(self) -> None:
         w = "[evaluate]"
         if str(self.false_alarm_rate).strip():
-            from ursafe.detection.false_alarm import parse_rate
+            from ursafe.detection.thresholds.false_alarm import parse_rate
 
             parse_rate(self.false_alarm_rate)
         if not (math.isfinite(float(self.block)) and float(self.block) >= 0):

@@ -2,7 +2,7 @@
 logs (paper §3.4).
 
 :func:`detect_log` replays one log through the thresholded detectors of a thresholds
-file (:func:`~ursafe.detection.thresholds_file.read_thresholds`) and reports its
+file (:func:`~ursafe.detection.thresholds.file.read_thresholds`) and reports its
 collision events as a :class:`~ursafe.detection.report.DetectionReport`;
 :func:`detect_logs` does the same for many logs at once (the observers vectorised
 across logs). Dual detectors ``FAST,SLOW`` (:mod:`ursafe.detection.specs`) fire at the
@@ -19,7 +19,6 @@ from typing import Any, cast
 import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME, ur_baseline
-from ursafe.detection.bounds import Thresholds
 from ursafe.detection.coverage import log_coverage, require_coverage
 from ursafe.detection.drift import DriftReport, adapt_log, supports_drift
 from ursafe.detection.envelope import envelope_warnings
@@ -33,6 +32,7 @@ from ursafe.detection.events import (
 )
 from ursafe.detection.report import DetectionReport
 from ursafe.detection.settings import DetectionSettings
+from ursafe.detection.thresholds.bounds import Thresholds
 from ursafe.errors import InputError, UrsafeError
 from ursafe.model.payload import Payload, log_payload
 from ursafe.observers import Observer, make_observer
@@ -366,10 +366,10 @@ def _noise_widened(
 
 def noise_factor(est: np.ndarray, t: np.ndarray, noise_hf: Any, warmup: float) -> np.ndarray:
     """Per-joint factor (>= 1) on the bounds: the robust high-frequency noise of the
-    estimate over the warm-up (:func:`~ursafe.detection.thresholds_fit.hf_noise_std`,
+    estimate over the warm-up (:func:`~ursafe.detection.thresholds.fit.hf_noise_std`,
     not raised by a contact's few samples) over the calibration's over its warm-up,
     where the ratio exceeds :data:`NOISE_SLACK`; 1 elsewhere."""
-    from ursafe.detection.thresholds_fit import hf_noise_std
+    from ursafe.detection.thresholds.fit import hf_noise_std
 
     level = hf_noise_std([np.asarray(est, dtype=float)], [np.asarray(t, dtype=float)], 0.0, warmup)
     ratio = level / np.maximum(np.asarray(noise_hf, dtype=float), 1e-12)

@@ -111,7 +111,8 @@ def detect_events(
     Parameters
     ----------
     t : (N,) time [s]. tau_hat : (N, n) estimates. lower, upper : (n,) bounds, or
-        (N, n) time-varying bounds (:meth:`~ursafe.detection.thresholds.Thresholds.bounds`).
+        (N, n) time-varying bounds
+        (:meth:`~ursafe.detection.thresholds.bounds.Thresholds.bounds`).
     observer : label stored in the events.
     merge_gap : crossings separated by at most this time [s] form one event.
     warmup : samples with ``t < t[0] + warmup`` are ignored (observer transient).

@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ursafe.detection.baseline import BASELINE_NAME
-from ursafe.detection.bounds import DEFAULT_QDD_CUTOFF
 from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
 from ursafe.detection.drift import DriftSettings
 from ursafe.detection.isolation import IsolationSettings
 from ursafe.detection.specs import DetectorSpec, parse_dual, parse_spec
-from ursafe.detection.thresholds import OUTLIER_RATIO
+from ursafe.detection.thresholds.bounds import DEFAULT_QDD_CUTOFF
+from ursafe.detection.thresholds.static import OUTLIER_RATIO
 from ursafe.errors import InputError
 from ursafe.model.payload import Payload
 
@@ -71,11 +71,11 @@ class DetectionSettings:
     min_coverage, max_gap_samples : what must be evaluated
         (:mod:`ursafe.detection.coverage`).
     margin, abs_margin, threshold_warmup : static bounds (paper §3.4,
-        :func:`~ursafe.detection.thresholds.compute_thresholds`: relative margin
+        :func:`~ursafe.detection.thresholds.static.compute_thresholds`: relative margin
         :math:`\\mu`, absolute margin [N m], warm-up [s]).
     noise_margin : static bounds (margin rule) widen by this many standard deviations
         of the estimate's high-frequency noise (measured on the collision-free logs,
-        :func:`~ursafe.detection.thresholds_fit.hf_noise_std`): one run's extremes say
+        :func:`~ursafe.detection.thresholds.fit.hf_noise_std`): one run's extremes say
         little about the next run's (default 1; 0 = the paper's rule alone).
     drift : :class:`~ursafe.detection.drift.DriftSettings` (``[drift]``).
     payload : the payload detection and thresholds assume instead of the logs' own
@@ -85,9 +85,9 @@ class DetectionSettings:
     qdd_cutoff : acceleration cut-off of dynamic bounds [rad/s].
     false_alarm_rate, block, false_alarm_bootstrap, false_alarm_seed,
     false_alarm_phases, false_alarm_method : bounds for a stated false-alarm rate
-        (:mod:`ursafe.detection.false_alarm`; ``""`` = the margin rule).
+        (:mod:`ursafe.detection.thresholds.false_alarm`; ``""`` = the margin rule).
     outlier_ratio : refuse collision-free runs with isolated outliers
-        (:func:`~ursafe.detection.thresholds.check_outliers`); None = no check.
+        (:func:`~ursafe.detection.thresholds.static.check_outliers`); None = no check.
     isolation : contact link and force (:mod:`ursafe.detection.isolation`).
     """
 
@@ -145,7 +145,7 @@ class DetectionSettings:
                 f"got {self.false_alarm_phases}"
             )
         if self.false_alarm_rate.strip():
-            from ursafe.detection.false_alarm import parse_rate
+            from ursafe.detection.thresholds.false_alarm import parse_rate
 
             parse_rate(self.false_alarm_rate)
 
@@ -182,7 +182,7 @@ class DetectionSettings:
         """The stated false-alarm rate [1/h], or None for the margin rule."""
         if not self.false_alarm_rate.strip():
             return None
-        from ursafe.detection.false_alarm import parse_rate
+        from ursafe.detection.thresholds.false_alarm import parse_rate
 
         return parse_rate(self.false_alarm_rate)
 

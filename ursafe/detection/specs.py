@@ -9,7 +9,7 @@ observer can run side by side (the paper's §3.4 suggestion). Parameters not giv
 come from the ``[observers.NAME]`` config table. The baseline of Eq. (38) is the
 detector ``ur`` (needs ``current_target`` in every log). A suffix ``@dynamic`` (or
 ``@static``) chooses the detector's threshold kind (``momentum@dynamic``: bounds
-growing with |qd| and |qdd|, :mod:`ursafe.detection.dynamic`); without it the
+growing with |qd| and |qdd|, :mod:`ursafe.detection.thresholds.dynamic`); without it the
 kind of the thresholds file (``--threshold-kind``) applies.
 
 A fast and a slow detector together (Haddadin et al. 2008, Li et al. 2019: a

@@ -184,8 +184,8 @@ def cached_model(path: str, eps: float | None) -> tuple[tuple[Any, np.ndarray, n
 
 
 def cached_thresholds(path: str) -> dict[str, Any]:
-    """:func:`~ursafe.detection.thresholds_file.read_thresholds`, once per process and file."""
-    from ursafe.detection.thresholds_file import read_thresholds
+    """:func:`~ursafe.detection.thresholds.file.read_thresholds`, once per process and file."""
+    from ursafe.detection.thresholds.file import read_thresholds
 
     key = _file_key(path)
     if key not in _THRESHOLDS:

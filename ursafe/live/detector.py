@@ -1,11 +1,11 @@
 """Thresholded observers, one sample at a time: what ``ursafe monitor`` runs.
 
-:class:`LiveDetector` builds, from a thresholds file (:func:`ursafe.detection.thresholds_file.
+:class:`LiveDetector` builds, from a thresholds file (:func:`ursafe.detection.thresholds.file.
 read_thresholds`), the same observers ``ursafe detect`` builds (same resolved
 parameters) and feeds them through their streaming :meth:`~ursafe.observers.base.
 Observer.step` -- the code whose batch twin :meth:`~ursafe.observers.base.Observer.replay`
 ``detect`` runs, equal to ~1e-12. Each estimate is compared with the detector's bounds
-(static, or the dynamic bounds of :mod:`ursafe.detection.dynamic`, whose acceleration
+(static, or the dynamic bounds of :mod:`ursafe.detection.thresholds.dynamic`, whose acceleration
 feature is a causal high-pass filter stepped here sample by sample) and passed to
 :class:`~ursafe.live.events.StreamingEvents`. So the monitor's events on a stream are
 ``detect``'s events on the recording of that stream (same joints, same first-detection
@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
-from ursafe.detection.bounds import DynamicThresholds, Thresholds
 from ursafe.detection.drift import (
     DriftReport,
     DriftSettings,
@@ -45,6 +44,7 @@ from ursafe.detection.isolation import (
     model_kinematics,
 )
 from ursafe.detection.settings import DetectionSettings
+from ursafe.detection.thresholds.bounds import DynamicThresholds, Thresholds
 from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
 from ursafe.observers import Observer, make_observer
@@ -97,7 +97,7 @@ class LiveDetector:
     Parameters
     ----------
     model : DynamicsModel. gains : (n,) drive gains [N m/A].
-    thresholds : :func:`~ursafe.detection.thresholds_file.read_thresholds` result.
+    thresholds : :func:`~ursafe.detection.thresholds.file.read_thresholds` result.
     labels : detectors to run (default: every non-baseline detector of the file, and
         the thresholded Eq. 38 baseline when ``baseline``).
     merge_gap, warmup, min_samples : as ``ursafe detect`` (the ``[detection]`` config);

@@ -3,7 +3,7 @@
 The detectors, tunings and figures of the study, and its analysis built on the
 detection stage (:mod:`ursafe.detection`): estimates with
 :func:`~ursafe.detection.estimates.estimates_for_log`, static thresholds (paper
-Eqs. 35-36) with :func:`~ursafe.detection.thresholds_fit.build_thresholds`, events with
+Eqs. 35-36) with :func:`~ursafe.detection.thresholds.fit.build_thresholds`, events with
 :func:`~ursafe.detection.events.detect_events` under the config's ``[detection]``
 settings, and the first detection per joint that Tables 4-5 list.
 
@@ -109,17 +109,18 @@ def static_thresholds(
     specs: Sequence[str],
     cfg: dict[str, Any],
 ) -> dict[str, Any]:
-    """Static thresholds per detector (label -> :class:`~ursafe.detection.bounds.Thresholds`)
-    from the collision-free ``(name, log)`` pairs that support it, ``[thresholds]`` settings.
+    """Static thresholds per detector (label ->
+    :class:`~ursafe.detection.thresholds.bounds.Thresholds`) from the collision-free
+    ``(name, log)`` pairs that support it, ``[thresholds]`` settings.
 
     The observers use every log, the Eq. (38) baseline the logs with a target current;
     a detector no log supports is left out. Order: that of ``specs``.
     """
     from ursafe.detection.baseline import BASELINE_NAME
-    from ursafe.detection.bounds import Thresholds
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_spec
-    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.detection.thresholds.bounds import Thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
 
     ds = DetectionSettings.from_config(cfg).margin_rule()
     found: dict[str, Any] = {}

@@ -134,8 +134,8 @@ def run_campaign(
     from ursafe.detection.isolation import annotate_events, event_window
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_dual, parse_spec
-    from ursafe.detection.thresholds_file import read_thresholds
-    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.detection.thresholds.file import read_thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
     from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
     from ursafe.io import write_json

@@ -178,7 +178,7 @@ def false_alarm_under_conditions(
         parse_spec,
         parse_thresholds,
     )
-    from ursafe.detection.false_alarm import parse_rate
+    from ursafe.detection.thresholds.false_alarm import parse_rate
     from ursafe.estimation import load_model
     from ursafe.experiment import SimulationSettings, simulate
     from ursafe.io import write_json

@@ -12,7 +12,7 @@ scaled by ``1 + perturbation * u`` with ``u`` uniform in ``[-1, 1]``. Each arm g
 * its **thresholds** ``thresholds.json`` (``ursafe-thresholds/1``): static (or
   ``[thresholds] kind``) bounds of the ``[detection]`` observers, plus the Eq. (38)
   baseline, from one collision-free run of ``free_duration`` seconds
-  (:func:`ursafe.detection.thresholds_fit.build_thresholds`, as ``ursafe thresholds``);
+  (:func:`ursafe.detection.thresholds.fit.build_thresholds`, as ``ursafe thresholds``);
 * ``logs_per_robot`` **logs** of ``duration`` seconds, one after the other from
   ``start`` (a new noise seed and a new phase of the task trajectory each), with a
   collision schedule of their own: a Poisson number (mean ``collisions_per_log``,
@@ -347,7 +347,7 @@ def _simulate_into(
     from ursafe.detection.baseline import BASELINE_NAME
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_dual, parse_spec
-    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
     from ursafe.estimation.model_file import IdentifiedModel, load_model
     from ursafe.experiment.log import write_log
     from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params

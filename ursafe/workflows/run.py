@@ -1,7 +1,7 @@
 """`ursafe run`: identification, then thresholds and detection on simulated collisions.
 
 The detection stage (:func:`run_detection`) simulates collision-free runs of the
-task, fits thresholds on them (:func:`ursafe.detection.thresholds_fit.build_thresholds`,
+task, fits thresholds on them (:func:`ursafe.detection.thresholds.fit.build_thresholds`,
 paper Eqs. 35-36) and replays simulated collisions through the detectors
 (:func:`ursafe.detection.engine.detect_log`); the report is
 :mod:`ursafe.workflows.run_report`.
@@ -52,8 +52,8 @@ def run_detection(
     from ursafe.detection.plots import plot_estimates
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_spec
-    from ursafe.detection.thresholds_file import read_thresholds
-    from ursafe.detection.thresholds_fit import build_thresholds
+    from ursafe.detection.thresholds.file import read_thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
     from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log

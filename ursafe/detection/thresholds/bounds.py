@@ -5,15 +5,15 @@ A detector's thresholds are one of two kinds, each a class with one
 
 * :class:`StaticThresholds`: constant per-joint bounds
   :math:`\\hat\\tau_{d,lb,i}, \\hat\\tau_{d,ub,i}` (paper §3.4, Figure 8; fitted by
-  :func:`ursafe.detection.thresholds.compute_thresholds`);
+  :func:`ursafe.detection.thresholds.static.compute_thresholds`);
 * :class:`DynamicThresholds`: bounds growing with :math:`|\\dot q|` and
   :math:`|\\ddot q|` (Sotoudehnejad et al. 2012, paper §2.3),
   :math:`c_0 \\pm (c_1|\\dot q_i| + c_2|\\ddot q_i|)` with the margins applied as for
-  static bounds (fitted by :func:`ursafe.detection.dynamic.compute_dynamic_thresholds`).
+  static bounds (fitted by :func:`ursafe.detection.thresholds.dynamic.compute_dynamic_thresholds`).
 
 :meth:`Thresholds.from_dict` / :meth:`Thresholds.to_dict` are the one reader and
 writer of a detector's entry in the thresholds file
-(:mod:`ursafe.detection.thresholds_file`); the entry's ``"kind"`` chooses the class.
+(:mod:`ursafe.detection.thresholds.file`); the entry's ``"kind"`` chooses the class.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ class Thresholds:
         uses instead of the estimate (``signal``: ``"decoupled"``).
     false_alarm : dict or None
         With bounds for a stated false-alarm rate
-        (:mod:`ursafe.detection.false_alarm`): the statement (requested and expected
+        (:mod:`ursafe.detection.thresholds.false_alarm`): the statement (requested and expected
         rate, its 90 % interval, blocks, GEV parameters).
     """
 
@@ -228,7 +228,7 @@ class StaticThresholds(Thresholds):
 
 @dataclass
 class DynamicThresholds(Thresholds):
-    """Bounds growing with the motion (paper §2.3, :mod:`ursafe.detection.dynamic`).
+    """Bounds growing with the motion (paper §2.3, :mod:`ursafe.detection.thresholds.dynamic`).
 
     Attributes
     ----------

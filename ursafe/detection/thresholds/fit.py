@@ -9,14 +9,12 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
-from ursafe.detection.bounds import Thresholds
 from ursafe.detection.drift import (
     adapt_log,
     calibrate_drift,
     drift_regressor_names,
     supports_drift,
 )
-from ursafe.detection.dynamic import compute_dynamic_thresholds
 from ursafe.detection.envelope import calibration_envelope
 from ursafe.detection.estimates import (
     estimates_for_log,
@@ -27,8 +25,10 @@ from ursafe.detection.estimates import (
 from ursafe.detection.isolation import decoupled_estimate, decoupled_statistics
 from ursafe.detection.settings import DetectionSettings
 from ursafe.detection.specs import THRESHOLD_KINDS, DetectorSpec
-from ursafe.detection.thresholds import compute_thresholds
-from ursafe.detection.thresholds_file import THRESHOLDS_SCHEMA
+from ursafe.detection.thresholds.bounds import Thresholds
+from ursafe.detection.thresholds.dynamic import compute_dynamic_thresholds
+from ursafe.detection.thresholds.file import THRESHOLDS_SCHEMA
+from ursafe.detection.thresholds.static import compute_thresholds
 from ursafe.errors import InputError
 from ursafe.model.payload import Payload, log_payload
 from ursafe.observers import Observer
@@ -103,7 +103,7 @@ def build_thresholds(
     dual: Sequence[Sequence[str]] = (),
 ) -> dict[str, Any]:
     """Thresholds document from collision-free logs
-    (:mod:`~ursafe.detection.thresholds_file`).
+    (:mod:`~ursafe.detection.thresholds.file`).
 
     Parameters
     ----------
@@ -111,12 +111,12 @@ def build_thresholds(
     logs : ``(name, Log)`` pairs of collision-free runs.
     specs : detectors.
     settings : margins, warm-up (``margin``, ``abs_margin``, ``threshold_warmup``:
-        :func:`~ursafe.detection.thresholds.compute_thresholds`), the threshold kind of
+        :func:`~ursafe.detection.thresholds.static.compute_thresholds`), the threshold kind of
         the specs without an ``@kind`` suffix (``threshold_kind``: static, or dynamic
-        with ``qdd_cutoff``, :mod:`ursafe.detection.dynamic`), the outlier check
-        (``outlier_ratio``, :func:`~ursafe.detection.thresholds.check_outliers`) and,
+        with ``qdd_cutoff``, :mod:`ursafe.detection.thresholds.dynamic`), the outlier check
+        (``outlier_ratio``, :func:`~ursafe.detection.thresholds.static.check_outliers`) and,
         with a ``false_alarm_rate``, static bounds from an extreme-value fit of block
-        maxima (:func:`~ursafe.detection.false_alarm.calibrate_bounds`, with ``block``,
+        maxima (:func:`~ursafe.detection.thresholds.false_alarm.calibrate_bounds`, with ``block``,
         ``min_samples`` (the detection debounce), ``false_alarm_bootstrap``,
         ``false_alarm_seed`` and ``false_alarm_phases``). Default
         :class:`~ursafe.detection.settings.DetectionSettings`.
@@ -221,7 +221,7 @@ def build_thresholds(
                 outlier_ratio=outlier_ratio,
             )
             if false_alarm_rate is not None:
-                from ursafe.detection.false_alarm import calibrate_bounds
+                from ursafe.detection.thresholds.false_alarm import calibrate_bounds
 
                 fit = calibrate_bounds(
                     series[s.label], times, false_alarm_rate, cfg_s.block or None, warmup,

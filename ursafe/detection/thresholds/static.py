@@ -23,9 +23,10 @@ an assumed zero (or quasi-static) disturbance and needs a few time constants to
 converge to the model error.
 
 Time-varying bounds growing with :math:`|\\dot q|` and :math:`|\\ddot q|` are
-fitted by :mod:`ursafe.detection.dynamic`; both kinds are classes of
-:mod:`ursafe.detection.bounds` (:class:`~ursafe.detection.bounds.StaticThresholds`,
-:class:`~ursafe.detection.bounds.DynamicThresholds`).
+fitted by :mod:`ursafe.detection.thresholds.dynamic`; both kinds are classes of
+:mod:`ursafe.detection.thresholds.bounds`
+(:class:`~ursafe.detection.thresholds.bounds.StaticThresholds`,
+:class:`~ursafe.detection.thresholds.bounds.DynamicThresholds`).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ursafe.detection.bounds import StaticThresholds
+from ursafe.detection.thresholds.bounds import StaticThresholds
 from ursafe.errors import InputError
 
 __all__ = ["OUTLIER_RATIO", "check_outliers", "compute_thresholds"]

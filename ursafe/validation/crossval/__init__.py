@@ -15,9 +15,15 @@ Every evaluation is the current prediction error (measured current against
 reference model (the published one, :mod:`ursafe.validation.published`) on the
 **same processed samples**. Per fold, run and joint: both RMS, their ratio (identified
 over reference), and where the ratio exceeds the target a one-line reason computed
-from the data (:mod:`ursafe.validation.crossval_reasons`). Pooled over all held-out
+from the data (:mod:`ursafe.validation.crossval.reasons`). Pooled over all held-out
 runs (each predicted by the fold that did not see it) and over the validation runs of
 every fold: the RMS of the union of the samples, not the mean of the RMS.
+
+This package's modules beside the folds (this module):
+:mod:`~ursafe.validation.crossval.config`, the cross-validation of an identification
+config (``ursafe crossval``); :mod:`~ursafe.validation.crossval.reasons`, the reason a
+joint misses the target; :mod:`~ursafe.validation.crossval.report` and
+:mod:`~ursafe.validation.crossval.plot`, its tables and figure.
 """
 
 from __future__ import annotations
@@ -312,7 +318,7 @@ def leave_one_run_out(
     -------
     CrossValidation
     """
-    from ursafe.validation.crossval_reasons import diagnose, noise_floor
+    from ursafe.validation.crossval.reasons import diagnose, noise_floor
 
     s = settings or CrossValSettings()
     if len(runs) < 2:

@@ -8,9 +8,9 @@ the observer's resolved parameters (e.g. the NDOB's computed xi and sigma2), so
 ``"threshold_kind"``, ``"dual": [[FAST, SLOW], ...]``, and per detector
 ``"kind": "dynamic"`` with ``"dynamic": {"coef_upper", "coef_lower", "qdd_cutoff"}``
 (its ``lower`` / ``upper`` are then the static bounds of the same data). A detector's
-entry is read and written by :class:`~ursafe.detection.bounds.Thresholds`
+entry is read and written by :class:`~ursafe.detection.thresholds.bounds.Thresholds`
 (``from_dict`` / ``to_dict``); the document is made by
-:func:`~ursafe.detection.thresholds_fit.build_thresholds` and written with
+:func:`~ursafe.detection.thresholds.fit.build_thresholds` and written with
 :func:`ursafe.io.write_json`.
 """
 
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ursafe.detection.baseline import BASELINE_NAME
-from ursafe.detection.bounds import Thresholds
+from ursafe.detection.thresholds.bounds import Thresholds
 from ursafe.errors import InputError
 from ursafe.io import read_json
 from ursafe.observers import OBSERVERS

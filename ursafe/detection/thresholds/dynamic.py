@@ -34,9 +34,10 @@ Caveat (the paper's): a collision also accelerates the robot, so the bound grows
 during the collision it should detect; and the coefficients are task-dependent
 (fit them on runs that cover the motions to be monitored).
 
-The bounds themselves (:class:`~ursafe.detection.bounds.DynamicThresholds`, with
-:func:`~ursafe.detection.bounds.motion_features` and
-:func:`~ursafe.detection.bounds.dynamic_bounds`) live in :mod:`ursafe.detection.bounds`.
+The bounds themselves (:class:`~ursafe.detection.thresholds.bounds.DynamicThresholds`,
+with :func:`~ursafe.detection.thresholds.bounds.motion_features` and
+:func:`~ursafe.detection.thresholds.bounds.dynamic_bounds`) live in
+:mod:`ursafe.detection.thresholds.bounds`.
 """
 
 from __future__ import annotations
@@ -45,13 +46,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ursafe.detection.bounds import (
+from ursafe.detection.thresholds.bounds import (
     DEFAULT_QDD_CUTOFF,
     DynamicThresholds,
     dynamic_bounds,
     motion_features,
 )
-from ursafe.detection.thresholds import compute_thresholds
+from ursafe.detection.thresholds.static import compute_thresholds
 from ursafe.errors import InputError
 
 __all__ = [
@@ -143,7 +144,7 @@ def compute_dynamic_thresholds(
     ----------
     series : estimates (N, n) of each run. qd : measured velocities (N, n) of each run.
     times : time stamps (N,) of each run. margin, abs_margin, warmup : as for
-        :func:`~ursafe.detection.thresholds.compute_thresholds`.
+        :func:`~ursafe.detection.thresholds.static.compute_thresholds`.
     qdd_cutoff : cut-off of the acceleration estimate [rad/s].
 
     Returns

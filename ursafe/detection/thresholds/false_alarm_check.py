@@ -145,7 +145,7 @@ def check_false_alarm_rates(
     Parameters
     ----------
     model_path : identified ``model.json``.
-    rates : rates to calibrate for (:func:`~ursafe.detection.false_alarm.parse_rate`).
+    rates : rates to calibrate for (:func:`~ursafe.detection.thresholds.false_alarm.parse_rate`).
     asserted : those among ``rates`` whose check needs ``min_expected`` alarms: the
         unseen runs cover ``min_expected / rate`` hours for the lowest of them.
     config : loaded config (default: built-in); ``[detection]``, ``[thresholds]``,
@@ -157,17 +157,18 @@ def check_false_alarm_rates(
     max_hours : cap on the unseen time (None: as needed).
     seed : seeds of the calibration and unseen runs.
     shape, phases, method : tail model, phases per task period and method of
-        :func:`~ursafe.detection.false_alarm.calibrate_bounds` (method None: ``[thresholds]
-        false_alarm_method``; "auto" is resolved by the fit, its choice recorded).
+        :func:`~ursafe.detection.thresholds.false_alarm.calibrate_bounds` (method None:
+        ``[thresholds] false_alarm_method``; "auto" is resolved by the fit, its choice
+        recorded).
     collisions : SPEC strings replayed with both kinds of bounds (default ``[run]
         collisions``), one run of ``[run]``'s task length each.
     """
     from ursafe.config import TRAJECTORY_DIR, load_config
     from ursafe.detection.estimates import estimates_for_log, make_detector
     from ursafe.detection.events import detect_events
-    from ursafe.detection.false_alarm import calibrate_bounds, parse_rate
     from ursafe.detection.specs import parse_spec
-    from ursafe.detection.thresholds import compute_thresholds
+    from ursafe.detection.thresholds.false_alarm import calibrate_bounds, parse_rate
+    from ursafe.detection.thresholds.static import compute_thresholds
     from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate_seeds

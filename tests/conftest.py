@@ -8,6 +8,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# One BLAS thread for the whole session (and, through the environment, for the CLI and
+# worker subprocesses it starts). The suite's matrices are small to medium: on a 2-core
+# machine two OpenBLAS threads gain ~10 % when it is idle, and spin against any other
+# busy process (the simulated identification of the ``identified`` fixture, measured:
+# idle 14 s with two threads, 16 s with one; beside one busy process 270 s with two,
+# 60 s with one). Same results; an OPENBLAS_NUM_THREADS set by the caller is kept.
+if "OPENBLAS_NUM_THREADS" not in os.environ:
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    import scipy.linalg  # noqa: F401 - load SciPy's OpenBLAS too, then limit both
+    from threadpoolctl import threadpool_limits
+
+    _BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("URSAFE_SHARED", ROOT.parent / "shared"))
 REAL_DATA = SHARED / "data" / "ur10e-real"

@@ -141,64 +141,21 @@ def drive_gains_cmd(
     first: the same log twice, the two swapped, or a mass / centre of mass other than
     the loaded log records is an error.
     """
-    from ursafe.estimation.drive_gains import estimate_drive_gains, parse_fixed_gains
-    from ursafe.estimation.estimate import urdf_mass_bounds
-    from ursafe.estimation.payload_pair import check_pair, parse_com, parse_inertia
-    from ursafe.estimation.settings import early_transition, gain_prior
-    from ursafe.io import write_json
-    from ursafe.model import load_robot_config
-    from ursafe.processing.filtering import signals
-    from ursafe.processing.load import load_processed
+    from ursafe.estimation.drive_gains import drive_gains_of_logs
 
-    cfg = _cfg(config)
-    e = cfg.get("estimation", {})
-    method = method or e.get("drive_gain_method", "oe")
-    robot = load_robot_config(cfg)
-    if fix_gain:
-        fixed = parse_fixed_gains(list(fix_gain), "--fix-gain", robot.n)
-    else:
-        fixed = parse_fixed_gains(
-            e.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
-        )
-    com = parse_com(payload_com) if payload_com else _config_com(cfg)
-    inertia = parse_inertia(payload_inertia)
-    base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
-    lu = load_processed(unloaded, cfg.get("processing"), progress)
-    ll = load_processed(loaded, cfg.get("processing"), progress, payload_mass)
-    com = check_pair(lu, ll, unloaded, loaded, payload_mass, com)
-    su = signals(lu, str(unloaded))
-    sl = signals(ll, str(loaded))
-    prior = gain_prior(cfg.get("estimation", {}), robot.n)
-    progress("identifying the Coulomb transitions on the unloaded run ...")
-    trans = early_transition(base, [su], cfg.get("estimation", {}), prior, progress)
-    progress(
-        "solving the drive-gain problem (OLS, TLS, SDP"
-        + (", output error" if method == "oe" else "")
-        + ") ..."
-    )
-    res = estimate_drive_gains(
-        robot,
-        base,
-        su,
-        sl,
+    res, d = drive_gains_of_logs(
+        unloaded,
+        loaded,
         payload_mass,
-        method,
-        None,
-        robot.pi_urdf,
-        mass_bounds=urdf_mass_bounds(robot, e.get("mass_bounds", 0.0)),
-        fixed=fixed,
-        payload_com=com,
-        payload_inertia=inertia,
-        transition=trans,
-        prior=None if no_prior else prior,
+        _cfg(config),
+        output,
+        payload_com=payload_com,
+        payload_inertia=payload_inertia,
+        method=method,
+        fixed=fix_gain,
+        use_prior=not no_prior,
+        say=progress,
     )
-    d = res.to_dict()
-    d["inputs"] = {"unloaded": str(unloaded), "loaded": str(loaded)}
-    d["payload_com"] = com
-    d["friction_transition"] = trans.to_dict()
-    write_json(output, d)
-    for w in res.warnings:
-        progress(f"warning: {w}")
     if as_json:
         emit_json({**d, "output": output})
         return
@@ -206,22 +163,13 @@ def drive_gains_cmd(
         f"{'joint':>5} {'K (N*m/A)':>10} {'std':>8} {'source':>7} {'OLS':>8} {'TLS':>8}"
         f" {'SDP':>8} {'signal':>7}"
     )
-    for j in range(robot.n):
+    for j in range(len(res.gains)):
         click.echo(
             f"{j + 1:>5} {res.gains[j]:10.4f} {res.std[j]:8.4f} {res.source[j]:>7}"
             f" {res.methods['ols'][j]:8.4f} {res.methods['tls'][j]:8.4f}"
             f" {res.methods['sdp'][j]:8.4f} {res.signal_ratio[j]:7.2f}"
         )
     click.echo(f"wrote {output}")
-
-
-def _config_com(cfg: dict[str, Any]) -> list[float] | None:
-    from ursafe.estimation.payload_pair import parse_com
-
-    v = cfg.get("identify", {}).get("payload_com") or None
-    if v is None:
-        return None
-    return parse_com(",".join(str(x) for x in v), "[identify] payload_com")
 
 
 @click.command("estimate")

@@ -724,6 +724,131 @@ def drive_gains_from_config(
     the time left), a line before the gains' fit and after it, and each warning. Check
     the pair first (:func:`~ursafe.estimation.payload_pair.check_pair`).
     """
+    dg, _ = _fit_pair(
+        robot,
+        base,
+        unloaded,
+        loaded,
+        payload_mass,
+        estimation,
+        payload_com=payload_com,
+        say=say,
+        transition_runs=transition_runs,
+    )
+    return dg
+
+
+def drive_gains_of_logs(
+    unloaded: str | os.PathLike[str],
+    loaded: str | os.PathLike[str],
+    payload_mass: float,
+    cfg: dict[str, Any],
+    output: str | os.PathLike[str],
+    *,
+    payload_com: str | None = None,
+    payload_inertia: str | None = None,
+    method: str | None = None,
+    fixed: Sequence[str] = (),
+    use_prior: bool = True,
+    say: Callable[[str], None] | None = None,
+) -> tuple[DriveGainResult, dict[str, Any]]:
+    """``ursafe drive-gains``: the drive gains of an unloaded / loaded pair of logs,
+    written to ``output`` (``gains.json``); returns the result and the file's content.
+
+    The same fit as :func:`drive_gains_from_config` (step 6a of ``ursafe identify``),
+    with the command's overrides: ``method`` (None: ``[estimation] drive_gain_method``),
+    ``fixed`` (``J=VALUE`` entries of ``--fix-gain``; none: ``[estimation]
+    fixed_drive_gains``), ``payload_com`` (``X,Y,Z``; None: ``[identify] payload_com``,
+    else the loaded log's record), ``payload_inertia`` (``IXX,IYY,IZZ[,IXY,IXZ,IYZ]``;
+    None: estimated) and ``use_prior`` (False: every gain from the data). A raw log is
+    processed with the config's ``[processing]`` settings; the pair is checked
+    (:func:`~ursafe.estimation.payload_pair.check_pair`). ``say`` gets the progress
+    lines and, after the file is written, each warning.
+    """
+    from ursafe.estimation.payload_pair import check_pair, parse_com, parse_inertia
+    from ursafe.io import write_json
+    from ursafe.model import load_robot_config
+    from ursafe.processing.filtering import signals
+    from ursafe.processing.load import load_processed
+
+    e = cfg.get("estimation", {})
+    method = method or e.get("drive_gain_method", "oe")
+    robot = load_robot_config(cfg)
+    if fixed:
+        fixed_gains = parse_fixed_gains(list(fixed), "--fix-gain", robot.n)
+    else:
+        fixed_gains = parse_fixed_gains(
+            e.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
+        )
+    com = parse_com(payload_com) if payload_com else _config_com(cfg)
+    inertia = parse_inertia(payload_inertia)
+    base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
+    lu = load_processed(unloaded, cfg.get("processing"), say)
+    ll = load_processed(loaded, cfg.get("processing"), say, payload_mass)
+    com = check_pair(lu, ll, unloaded, loaded, payload_mass, com)
+    su = signals(lu, str(unloaded))
+    sl = signals(ll, str(loaded))
+    res, trans = _fit_pair(
+        robot,
+        base,
+        su,
+        sl,
+        payload_mass,
+        e,
+        payload_com=com,
+        payload_inertia=inertia,
+        method=method,
+        fixed=fixed_gains,
+        use_prior=use_prior,
+        say=say,
+        command=True,
+    )
+    d = res.to_dict()
+    d["inputs"] = {"unloaded": str(unloaded), "loaded": str(loaded)}
+    d["payload_com"] = com
+    d["friction_transition"] = trans.to_dict()
+    write_json(output, d)
+    if say is not None:
+        for w in res.warnings:
+            say(f"warning: {w}")
+    return res, d
+
+
+def _config_com(cfg: dict[str, Any]) -> list[float] | None:
+    """``[identify] payload_com`` of the config, or None."""
+    from ursafe.estimation.payload_pair import parse_com
+
+    v = cfg.get("identify", {}).get("payload_com") or None
+    if v is None:
+        return None
+    return parse_com(",".join(str(x) for x in v), "[identify] payload_com")
+
+
+def _fit_pair(
+    robot: Robot,
+    base: BaseModel,
+    unloaded: Signals,
+    loaded: Signals,
+    payload_mass: float,
+    estimation: dict[str, Any],
+    *,
+    payload_com: ArrayLike | None = None,
+    payload_inertia: ArrayLike | None = None,
+    method: str | None = None,
+    fixed: dict[int, float] | None = None,
+    use_prior: bool = True,
+    transition_runs: Sequence[Signals] | None = None,
+    say: Callable[[str], None] | None = None,
+    command: bool = False,
+) -> tuple[DriveGainResult, TransitionChoice]:
+    """The drive-gain step shared by ``ursafe identify`` (:func:`drive_gains_from_config`)
+    and ``ursafe drive-gains`` (:func:`drive_gains_of_logs`): the Coulomb transitions
+    chosen with the prior's gains, then :func:`estimate_drive_gains`. ``method``,
+    ``fixed``: None = the config's. ``command``: the progress lines of the command (a
+    line before the search and before the fit; the caller reports the warnings),
+    otherwise those of a workflow's step (indented: before and after the fit, with its
+    time, and each warning).
+    """
     import time
 
     from ursafe.estimation.estimate import urdf_mass_bounds
@@ -731,11 +856,23 @@ def drive_gains_from_config(
 
     ec = estimation
     prior = gain_prior(ec, robot.n)
+    if command and say is not None:
+        say("identifying the Coulomb transitions on the unloaded run ...")
     early = early_transition(base, list(transition_runs or [unloaded]), ec, prior, say)
-    method = ec.get("drive_gain_method", "oe")
+    method = method or ec.get("drive_gain_method", "oe")
     t0 = time.perf_counter()
     if say is not None:
-        say(f"  drive gains: {METHOD_LABELS.get(method, method)} fit of the unloaded / loaded pair")
+        if command:
+            say(
+                "solving the drive-gain problem (OLS, TLS, SDP"
+                + (", output error" if method == "oe" else "")
+                + ") ..."
+            )
+        else:
+            say(
+                f"  drive gains: {METHOD_LABELS.get(method, method)} fit of the unloaded"
+                " / loaded pair"
+            )
     dg = estimate_drive_gains(
         robot,
         base,
@@ -746,15 +883,18 @@ def drive_gains_from_config(
         None,
         robot.pi_urdf,
         mass_bounds=urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0)),
-        fixed=parse_fixed_gains(
+        fixed=fixed
+        if fixed is not None
+        else parse_fixed_gains(
             ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
         ),
         payload_com=payload_com,
+        payload_inertia=payload_inertia,
         transition=early,
-        prior=prior,
+        prior=prior if use_prior else None,
     )
-    if say is not None:
+    if say is not None and not command:
         say(f"  drive gains: done in {time.perf_counter() - t0:.1f} s")
         for w in dg.warnings:
             say(f"  warning: {w}")
-    return dg
+    return dg, early

@@ -297,12 +297,9 @@ def _failed(task: Task, path: str, start: str | None, exc: BaseException) -> Log
 
 
 def blas_threads() -> int | None:
-    """The BLAS thread count of this process (None if it cannot be told)."""
-    try:
-        from threadpoolctl import threadpool_info
-    except ImportError:
-        env = os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("OMP_NUM_THREADS")
-        return int(env) if env and env.isdigit() else None
+    """The BLAS thread count of this process (None if no BLAS is loaded)."""
+    from threadpoolctl import threadpool_info
+
     counts = [d["num_threads"] for d in threadpool_info() if d.get("user_api") == "blas"]
     return max(counts) if counts else None
 

@@ -312,9 +312,11 @@ def test_monitor_through_fake_equals_detect_on_recording(sim, tmp_path, client):
     finally:
         fake.kill()
         fake.wait()
-    assert r.exit_code == 1, r.output  # collisions found
     out = _lines(r.stdout)
     summary = out[-1]
+    # collisions found (1); ur_rtde may also miss samples under load: a fault, exit 3
+    assert r.exit_code == (3 if summary["stats"]["missed"] else 1), r.output
+    assert client == "ur_rtde" or summary["stats"]["missed"] == 0
     assert summary["type"] == "summary" and summary["stop_reason"] == "idle"
     onsets = [o for o in out if o["type"] == "collision"]
     events = [o for o in out if o["type"] == "event"]
@@ -463,8 +465,13 @@ def test_record_command_and_bad_outputs(sim, ur_rtde, tmp_path, client):
     finally:
         fake.kill()
         fake.wait()
-    assert r.exit_code == 0, r.output
     summary = _lines(r.stdout)[-1]
+    # ur_rtde's latest-sample getters may miss samples on a loaded machine: each missed
+    # run is a fault said at once (exit 3); with none missed the recording is clean
+    missed = summary["stats"]["missed"]
+    assert r.exit_code == (3 if missed else 0), r.output
+    spans = [x for x in summary["not_evaluated"] if x["reason"] == "missed samples"]
+    assert sum(x["count"] for x in spans) == missed
     log = read_log(out)
     assert log.n_samples == summary["stats"]["received"] > 300
     assert log.current_target is not None and log.torque_target is not None

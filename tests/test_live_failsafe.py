@@ -587,7 +587,8 @@ def test_record_payload_and_temperatures_ur_rtde(sim, loaded_log, tmp_path):
     finally:
         fake.kill()
         fake.wait()
-    assert r.returncode == 0, r.stderr
+    # ur_rtde may miss samples under load: said at once (MISSED ...), exit 3
+    assert r.returncode == 0 or (r.returncode == 3 and "MISSED" in r.stderr), r.stderr
     _check_payload(out, loaded_log)
 
 

@@ -252,7 +252,7 @@ def simulated(identified, tmp_path_factory):
     from ursafe.config import load_config
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log
-    from ursafe.experiment.simulate import SimulationSettings, simulate
+    from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
 
@@ -261,14 +261,18 @@ def simulated(identified, tmp_path_factory):
     s = SimulationSettings.from_config(load_config()["simulation"])
     robot = load_robot()
     paths: dict[str, Path] = {}
-    runs = {f"free-{k}": (k, []) for k in (10, 11, 12)}
-    runs["check"] = (99, [])
-    for i, (h, so) in enumerate(zip(HARD, SOFT, strict=True)):
-        runs[f"coll-{i}"] = (200 + i, [parse_collision(h), parse_collision(so)])
-    for name, (seed, cols) in runs.items():
-        log = simulate(traj.evaluate, 20.0, s.replace(seed=seed), collisions=cols, robot=robot)
+    # the collision-free runs differ only in their noise seed: one integration of the
+    # plant for the four (simulate_seeds: each log identical to its own simulate call)
+    free = {"free-10": 10, "free-11": 11, "free-12": 12, "check": 99}
+    logs = simulate_seeds(traj.evaluate, 20.0, s, list(free.values()), robot=robot)
+    for name, log in zip(free, logs, strict=True):
         paths[name] = out / f"{name}.h5"
         write_log(paths[name], log)
+    for i, (h, so) in enumerate(zip(HARD, SOFT, strict=True)):
+        cols = [parse_collision(h), parse_collision(so)]
+        log = simulate(traj.evaluate, 20.0, s.replace(seed=200 + i), collisions=cols, robot=robot)
+        paths[f"coll-{i}"] = out / f"coll-{i}.h5"
+        write_log(paths[f"coll-{i}"], log)
     return identified.model_path, paths, out
 
 

@@ -67,7 +67,12 @@ def env(tmp_path_factory):
     from ursafe.config import load_config
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.log import write_log
-    from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
+    from ursafe.experiment.simulate import (
+        SimulationSettings,
+        simulate,
+        simulate_seeds,
+        truth_params,
+    )
     from ursafe.io import write_json
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
@@ -76,8 +81,9 @@ def env(tmp_path_factory):
     robot = load_robot()
     s = SimulationSettings.from_config(load_config()["simulation"])
     traj = load_trajectory(ROOT / "trajectories" / "validation.json")
-    free = simulate(traj.evaluate, 8.0, s.replace(seed=31), robot=robot)
-    check = simulate(traj.evaluate, 8.0, s.replace(seed=32), robot=robot)
+    # two noise seeds of one collision-free motion: one integration of the plant
+    # (simulate_seeds: each log identical to its own simulate call)
+    free, check = simulate_seeds(traj.evaluate, 8.0, s, [31, 32], robot=robot)
     coll = simulate(
         traj.evaluate,
         8.0,

@@ -24,8 +24,12 @@ ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "docs" / "results" / "identify" / "model.json"
 VALIDATION = ROOT / "trajectories" / "validation.json"
 
-#: the seeds of the drawn payloads (mass in [1, 10] kg, CoM off the flange axis)
+#: the seeds of the drawn payloads (mass in [1, 10] kg, CoM off the flange axis); the
+#: fast suite checks the first two and the ends of the range, the slow test the others
 SEEDS = (101, 102, 103, 104)
+FAST_SEEDS = SEEDS[:2]
+#: the two ends of the range (1 and 10 kg)
+ENDS = [(1.0, np.array([0.08, -0.05, 0.02])), (10.0, np.array([-0.04, 0.09, 0.12]))]
 
 
 def _invoke(*args):
@@ -70,21 +74,33 @@ def model():
     return load_model(MODEL)
 
 
-@pytest.fixture(scope="module")
-def loaded_logs(sim, tmp_path_factory):
-    """The drawn payloads plus the two ends of the range (1 and 10 kg), as HDF5 logs."""
+def _noise_seed(case: int) -> int:
+    """The noise seed of case ``case`` of ``[*SEEDS, *ENDS]`` (500, 501, ...)."""
+    return 500 + case
+
+
+def _loaded(sim, d: Path, cases: list[int]) -> list[tuple[float, np.ndarray, object, Path]]:
+    """Cases of ``[*SEEDS, *ENDS]`` (by index) simulated and written as HDF5 logs."""
     from ursafe.experiment.log import write_log
 
-    d = tmp_path_factory.mktemp("payload")
-    cases = [_draw(s) for s in SEEDS]
-    cases += [(1.0, np.array([0.08, -0.05, 0.02])), (10.0, np.array([-0.04, 0.09, 0.12]))]
+    every = [_draw(s) for s in SEEDS] + ENDS
     out = []
-    for k, (m, c) in enumerate(cases):
-        log = _simulate(sim, m, c, seed=500 + k)
+    for k in cases:
+        m, c = every[k]
+        log = _simulate(sim, m, c, seed=_noise_seed(k))
         p = d / f"payload-{k}.h5"
         write_log(p, log)
         out.append((m, c, log, p))
     return out
+
+
+@pytest.fixture(scope="module")
+def loaded_logs(sim, tmp_path_factory):
+    """The payloads of FAST_SEEDS plus the two ends of the range (1 and 10 kg), as HDF5
+    logs (the other drawn payloads: the slow test)."""
+    n = len(SEEDS)
+    fast = [SEEDS.index(s) for s in FAST_SEEDS] + [n + k for k in range(len(ENDS))]
+    return _loaded(sim, tmp_path_factory.mktemp("payload"), fast)
 
 
 # --------------------------------------------------------------------------- accuracy
@@ -92,11 +108,23 @@ def loaded_logs(sim, tmp_path_factory):
 
 def test_recovers_mass_and_com_and_judges_the_declaration(model, sim, loaded_logs):
     """Mass within 5 %, CoM within 1 cm; the log's declaration consistent, ±1 kg wrong."""
+    _check_recovery(model, sim, loaded_logs)
+
+
+@pytest.mark.slow
+def test_recovers_the_other_drawn_payloads(model, sim, tmp_path):
+    """The same check on the drawn payloads the fast suite leaves out."""
+    rest = [SEEDS.index(s) for s in SEEDS if s not in FAST_SEEDS]
+    assert rest
+    _check_recovery(model, sim, _loaded(sim, tmp_path, rest))
+
+
+def _check_recovery(model, sim, cases) -> None:
     from ursafe.estimation.payload_check import check_payload, declared_payload
     from ursafe.model.payload import Payload
 
     robot = sim["robot"]
-    for m, c, log, p in loaded_logs:
+    for m, c, log, p in cases:
         declared, com_known, src = declared_payload(log, str(p))
         assert declared is not None and com_known and src == "log"
         assert declared.mass == pytest.approx(m)

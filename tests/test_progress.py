@@ -89,8 +89,14 @@ def test_the_drive_gain_step_reports_progress() -> None:
 
 
 def test_identify_passes_its_progress_to_the_drive_gain_step(quick_config, tmp_path, monkeypatch):
-    """`ursafe identify` (and so `ursafe run`) hands its progress callable to step 6a."""
+    """`ursafe identify` (and so `ursafe run`) hands its progress callable to step 6a.
+
+    The experiments run a 4 s random trajectory (the identification, loaded and
+    validation runs; the slow run 12 s): what is checked does not depend on their length."""
+    from conftest import random_trajectory
+
     from ursafe.estimation import drive_gains
+    from ursafe.trajectory.fileformat import save_trajectory
     from ursafe.workflows.identify import run_identify
 
     class Stop(Exception):
@@ -102,8 +108,14 @@ def test_identify_passes_its_progress_to_the_drive_gain_step(quick_config, tmp_p
         raise Stop
 
     monkeypatch.setattr(drive_gains, "drive_gains_from_config", fake)
+    short = save_trajectory(
+        tmp_path / "short.json", random_trajectory(3, period=4.0, harmonics=3, scale=0.1)
+    )
+    ident = {**quick_config["identify"], "trajectory": str(short)}
+    cfg = {**quick_config, "identify": {**ident, "validation_trajectory": str(short)}}
     lines: list[str] = []
     with pytest.raises(Stop):
-        run_identify(quick_config, tmp_path, lines.append)
+        run_identify(cfg, tmp_path / "out", lines.append)
+    assert any("(4 runs)" in ln for ln in lines)  # the slow run too
     k = next(i for i, ln in enumerate(lines) if "drive gains and parameter estimation" in ln)
     assert "  (the drive-gain step's own line)" in lines[k + 1 :]

@@ -8,6 +8,7 @@ packages' own, and the imports that point up the pipeline are the ones it lists.
 from __future__ import annotations
 
 import ast
+import functools
 import importlib
 import re
 from pathlib import Path
@@ -117,9 +118,11 @@ def test_table_names_belong_to_their_package() -> None:
     assert not bad, bad
 
 
+@functools.cache
 def upward_imports() -> dict[str, set[str]]:
     """file -> the later stages it imports, for every import pointing up the pipeline
-    (the packages beside it, ``ursafe.config``'s check included)."""
+    (the packages beside it, ``ursafe.config``'s check included). Every module is
+    parsed, the generated model code too: scanned once, for the two tests below."""
     found: dict[str, set[str]] = {}
     for f in sorted((ROOT / "ursafe").rglob("*.py")):
         rel = f.relative_to(ROOT / "ursafe").parts

@@ -12,8 +12,11 @@ never for the calibration's conditions (a declared payload, another speed). With
 undeclared payload only the drift report is asserted (its mass within 0.3 kg): short
 events remain there (docs/observers.md, "Drift": what it cannot absorb).
 
-The fast suite runs one arm (the suite's shared identification) per condition; the
-full matrix (three arms whose truths are drawn from seeds, identified each) is slow.
+The fast suite runs the conditions on one arm (the suite's shared identification):
+the calibration, both friction changes, and of the speeds and declared payloads the
+larger change (x1.3; 5 kg off the joint-6 axis), the undeclared payloads; speed x0.7
+and 3 kg on-axis on that arm are slow, and so is the full matrix (three arms whose
+truths are drawn from seeds, identified each).
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ from ursafe.workflows.field_conditions import (
 
 ROOT = Path(__file__).resolve().parents[1]
 
-FAST = [
+#: the conditions run on the shared arm (their seeds: 7 + the index here)
+ONE_ARM = [
     "calibration",
     "friction x0.75",
     "friction x0.9",
@@ -47,6 +51,9 @@ FAST = [
     "3 kg on-axis",
     "1 kg undeclared",
 ]
+#: ... those of them the fast suite leaves to the slow one (the smaller change of a kind
+#: whose larger one stays fast: speed x1.3, 5 kg off-axis)
+SLOW_ONE_ARM = ["speed x0.7", "3 kg on-axis"]
 #: the hard collision's allowed delay [s]: the issue's 10 ms is missed by one sample
 #: on some runs (12 ms measured; docs/observers.md, "Drift")
 HARD_DELAY = 0.0121
@@ -76,9 +83,12 @@ def shared_arm(identified) -> dict[str, Any]:
     return _arm(identified.model_path, {})
 
 
-@pytest.mark.parametrize("name", FAST)
+@pytest.mark.parametrize(
+    "name",
+    [pytest.param(c, marks=[pytest.mark.slow] if c in SLOW_ONE_ARM else []) for c in ONE_ARM],
+)
 def test_condition_on_one_arm(shared_arm, name: str) -> None:
-    rep = _run(shared_arm, name, seed=7 + FAST.index(name))
+    rep = _run(shared_arm, name, seed=7 + ONE_ARM.index(name))
     _check(rep, name)
     if name == "5 kg off-axis":  # the declared payload is in the model, and said so
         assert rep["payload"]["mass"] == pytest.approx(5.0)

@@ -28,6 +28,13 @@ def _cli(args: list[str]):
     return CliRunner().invoke(main, args)
 
 
+def _first_seconds(log):
+    """The log's first 1.5 s (no collision yet): what these tests stream. The fields and
+    the start-up options they check do not need the rest, which the fake would replay in
+    real time."""
+    return log.select(log.t <= log.t[0] + 1.5)
+
+
 def _monitor(sim, host, rec, *extra):
     return _cli(
         [
@@ -42,7 +49,7 @@ def test_current_window_recorded_when_the_controller_has_it(live_sim, tmp_path, 
     from ursafe.experiment.log import read_log
     from ursafe.testing.fake_rtde import FakeController
 
-    log = live_sim["log"]
+    log = _first_seconds(live_sim["log"])
     rng = np.random.default_rng(5)
     window = np.abs(rng.normal(2.0, 0.3, (log.n_samples, 6)))
     if offered:
@@ -77,7 +84,8 @@ def test_realtime_says_what_it_got(live_sim, tmp_path):
 
     host = _host(4)
     try:
-        with FakeController(live_sim["log"], host=host, speed=2.0, dashboard=False):
+        log = _first_seconds(live_sim["log"])
+        with FakeController(log, host=host, speed=2.0, dashboard=False):
             r = _monitor(live_sim, host, tmp_path / "rec.h5", "--realtime")
     finally:
         release_realtime()  # the test process goes on as an ordinary one

@@ -381,10 +381,12 @@ def test_unreachable_scheduler_fails_fast(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     args = ["fleet", str(manifest), "-o", str(tmp_path / "o"),
-            "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1.5"]  # fmt: skip
-    _cli(*args)  # the first call also imports Dask's client code (seconds on a loaded machine)
+            "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout"]  # fmt: skip
+    # the first call imports Dask's client code (seconds on a loaded machine): it need
+    # not wait the whole timeout too
+    assert _cli(*args, "0.2").exit_code == 4
     t0 = time.perf_counter()
-    r = _cli(*args)
+    r = _cli(*args, "1.5")
     wall = time.perf_counter() - t0
     assert r.exit_code == 4
     lines = r.stderr.strip().splitlines()

@@ -229,7 +229,7 @@ def test_cli_text_and_json(loaded_logs):
 
 def test_cli_csv_log_declares_nothing(loaded_logs, tmp_path):
     """A UR CSV log records no payload: the estimate alone, or the given declaration."""
-    m, c, log, p = loaded_logs[2]
+    m, c, log, p = loaded_logs[2]  # the 1 kg end of the range
     tt = log.torque_target if log.torque_target is not None else np.zeros_like(log.current)
     rows = np.hstack([log.t[:, None], log.q, log.qd, log.current, log.current_target, tt])
     csv = tmp_path / "payload.csv"

@@ -106,9 +106,9 @@ def test_the_fake_streams_what_the_socket_client_reads():
     """Every variable the fake knows, over a socket: decoded by the client, equal to
     what the fake meant to send; the joints' mode says running (253), not idle."""
     from ursafe.live.rtde_socket import SocketRTDESource
-    from ursafe.testing.fake_rtde import RTDE_TYPES, FakeController
+    from ursafe.testing.fake_rtde import FROM_LOG, RTDE_TYPES, FakeController
 
-    names = [n for n in RTDE_TYPES if n != "joint_temperatures"]  # not in this log
+    names = [n for n in RTDE_TYPES if n not in FROM_LOG]  # not in this log: NOT_FOUND
     log = _log()
     host = _host(1)
     fake = FakeController(log, host=host, dashboard=False)

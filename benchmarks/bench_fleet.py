@@ -2,10 +2,12 @@
 
 A synthetic fleet (`ursafe simulate-fleet`, default config: the simulated UR10e at
 its [simulation] log rate, the [detection] detectors plus the Eq. 38 baseline) of
-ROBOTS arms x LOGS logs of DURATION s; each log file is then hard-linked COPIES
-times under other names, so that the fleet holds ROBOTS * LOGS * COPIES logs to
-replay without simulating all of them (every copy is opened and replayed on its
-own: nothing is cached per log). The same fleet is replayed
+ROBOTS arms x LOGS logs of DURATION s; each log file is then copied COPIES times
+under other names, each copy marked with its own ``bench_copy`` attribute (the fleet
+refuses a log listed twice: a copy must be a file of its own), so that the fleet holds
+ROBOTS * LOGS * COPIES logs to replay without simulating all of them (every copy is
+opened and replayed on its own: nothing is cached per log). The same fleet is
+replayed
 
 * serially, in this process (no Dask): the single-process figure;
 * on a local Dask cluster of 1 worker and of 2 workers (one thread each), in the
@@ -23,10 +25,13 @@ Environment: URSAFE_BENCH_FLEET_ROBOTS, _LOGS, _DURATION, _COPIES (defaults 2, 2
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import h5py
 
 from ursafe.config import load_config
 from ursafe.fleet import DetectOptions, FleetSettings, read_manifest, run_fleet
@@ -46,7 +51,9 @@ def _replicate(fleet, copies: int) -> Path:
             logs.append(lg)
             for k in range(1, copies):
                 rel = str(Path(lg["path"]).with_name(f"{Path(lg['path']).stem}-copy{k}.h5"))
-                os.link(src, fleet.outdir / rel)
+                shutil.copyfile(src, fleet.outdir / rel)
+                with h5py.File(fleet.outdir / rel, "a") as f:
+                    f.attrs["bench_copy"] = k  # its own file, not a duplicate
                 logs.append({"path": rel, "start": lg["start"]})
         robots.append({**r, "logs": logs})
     path = fleet.outdir / "manifest-bench.toml"

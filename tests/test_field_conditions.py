@@ -13,10 +13,10 @@ undeclared payload only the drift report is asserted (its mass within 0.3 kg): s
 events remain there (docs/observers.md, "Drift": what it cannot absorb).
 
 The fast suite runs the conditions on one arm (the suite's shared identification):
-the calibration, both friction changes, and of the speeds and declared payloads the
-larger change (x1.3; 5 kg off the joint-6 axis), the undeclared payloads; speed x0.7
-and 3 kg on-axis on that arm are slow, and so is the full matrix (three arms whose
-truths are drawn from seeds, identified each).
+the calibration, both friction changes, speed x1.3, 5 kg off the joint-6 axis and both
+undeclared payloads. Speed x0.7 and 3 kg on-axis on that arm (the smaller change of
+their kind) are slow, and so is the full matrix (three arms whose truths are drawn
+from seeds, identified each).
 """
 
 from __future__ import annotations

@@ -742,8 +742,7 @@ def record_cmd(
     "--fault",
     type=click.Choice(FAULTS),
     default=None,
-    help="Inject one fault (docs/monitor.md): stall, mid-packet, clock-jump, nan, inf, "
-    "implausible, malformed-size, garbage.",
+    help=f"Inject one fault (docs/monitor.md): {', '.join(FAULTS)}.",
 )
 @click.option(
     "--fault-at",

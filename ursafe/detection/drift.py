@@ -209,15 +209,22 @@ class DriftReport:
 def _friction_parts(model: Any, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The model's viscous and Coulomb friction torques along ``qd`` (N, n) each
     (``qd`` may be one sample, (n,))."""
+    fv, f0 = _friction_constants(model)
+    viscous = qd * fv
+    total = np.asarray(model.friction(qd), dtype=float)
+    coulomb = total - viscous - f0
+    return viscous, coulomb
+
+
+def _friction_constants(model: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The model's viscous coefficients ``fv`` and offsets ``f0`` (n,) each (Eq. 3; zero
+    for a parameter vector without friction)."""
     n = int(model.n)
     pi = np.asarray(model.pi, dtype=float)
     per = pi.size // n
-    fv = pi[per - 3 :: per][:n] if per >= 14 else np.zeros(n)
-    viscous = qd * fv
-    total = np.asarray(model.friction(qd), dtype=float)
-    f0 = pi[per - 1 :: per][:n] if per >= 14 else np.zeros(n)
-    coulomb = total - viscous - f0
-    return viscous, coulomb
+    if per < 14:
+        return np.zeros(n), np.zeros(n)
+    return pi[per - 3 :: per][:n], pi[per - 1 :: per][:n]
 
 
 def supports_drift(model: Any) -> bool:
@@ -362,12 +369,8 @@ class StreamingColumns:
         if self._units:  # the scalar terms (the monitor's real time)
             self._scalar = model.robot.scalar
         # the friction columns' constants (as _friction_parts), once
-        n = int(model.n)
-        pi = np.asarray(model.pi, dtype=float)
-        per = pi.size // n
-        self._fv = pi[per - 3 :: per][:n] if per >= 14 else np.zeros(n)
-        self._f0 = pi[per - 1 :: per][:n] if per >= 14 else np.zeros(n)
-        self._idx = np.arange(n)
+        self._fv, self._f0 = _friction_constants(model)
+        self._idx = np.arange(int(model.n))
         self._single = hasattr(model, "friction_1")
         self.reset()
 

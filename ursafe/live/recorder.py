@@ -32,6 +32,7 @@ import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.experiment.log import N_JOINTS, SCHEMA
+from ursafe.live.rtde import OPTIONAL_FIELDS
 
 __all__ = ["OPTIONAL_RECORDED", "RECORDED_FIELDS", "LogRecorder", "optional_fields"]
 
@@ -53,11 +54,7 @@ RECORDED_FIELDS: dict[str, tuple[int, ...]] = {
 
 #: Fields recorded when the controller sends them (RTDE's setup reply says which:
 #: :data:`~ursafe.live.rtde.OPTIONAL_FIELDS`); a sample without one records NaN.
-OPTIONAL_RECORDED = (
-    "joint_temperature",
-    "extra/actual_current_window",
-    "extra/actual_current_as_torque",
-)
+OPTIONAL_RECORDED = tuple(OPTIONAL_FIELDS.values())
 
 
 def optional_fields(first: dict[str, Any]) -> list[str]:

@@ -106,6 +106,7 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError
+from ursafe.live.rtde import OPTIONAL_FIELDS
 from ursafe.live.rtde_codec import (
     HEADER,
     PROTOCOL_VERSION,
@@ -196,11 +197,7 @@ RTDE_TYPES: dict[str, str] = {
 #: else answered ``NOT_FOUND``: what not every controller has, and the fake must not
 #: invent (the joints' temperatures; UR's own allowed current deviation [A]; the
 #: current as torque [N m] of newer controllers).
-FROM_LOG = {
-    "joint_temperatures": "joint_temperature",
-    "actual_current_window": "actual_current_window",
-    "actual_current_as_torque": "actual_current_as_torque",
-}
+FROM_LOG = {var: f.removeprefix("extra/") for var, f in OPTIONAL_FIELDS.items()}
 
 #: Log fields behind RTDE variables.
 LOG_FIELDS = {

@@ -35,22 +35,43 @@ or OLS and SDP disagreeing by more than 25 %). A gain known from elsewhere
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import cvxpy as cp
 import numpy as np
 
 from ursafe.errors import InputError
-from ursafe.estimation.leastsquares import check_excitation
-from ursafe.estimation.sdp import (
-    drive_constraints,
-    link_constraints,
-    reduce_ls,
-    solve_two_stage,
+from ursafe.estimation.drive_gain_checks import (
+    MAX_METHOD_SPREAD as MAX_METHOD_SPREAD,
 )
-from ursafe.model.symbolic import PARAMS_PER_LINK
+from ursafe.estimation.drive_gain_checks import (
+    MAX_REL_STD as MAX_REL_STD,
+)
+from ursafe.estimation.drive_gain_checks import (
+    METHOD_LABELS,
+    METHODS,
+    _check_fixed,
+    _warnings,
+    parse_fixed_gains,
+)
+from ursafe.estimation.drive_gain_checks import (
+    MIN_SIGNAL_RATIO as MIN_SIGNAL_RATIO,
+)
+from ursafe.estimation.drive_gain_solver import (
+    PAYLOAD_NAMES,
+    _clusters,
+    _signal_ratio,
+    _system,
+    free_system,
+    oe_fit,
+    ols_fit,
+    sdp_fit,
+    tls_fit,
+)
+from ursafe.estimation.drive_gain_solver import _cluster_std as _cluster_std
+from ursafe.estimation.drive_gain_solver import _output_error as _output_error
+from ursafe.estimation.leastsquares import check_excitation
 from ursafe.processing.filtering import Signals
 
 if TYPE_CHECKING:
@@ -60,8 +81,6 @@ if TYPE_CHECKING:
     from ursafe.estimation.transition import TransitionChoice
     from ursafe.model.base import BaseModel
     from ursafe.model.robot import Robot
-
-PAYLOAD_NAMES = ["Ixx_l", "Ixy_l", "Ixz_l", "Iyy_l", "Iyz_l", "Izz_l", "hx_l", "hy_l", "hz_l"]
 
 
 @dataclass
@@ -169,50 +188,6 @@ def known_payload(
     )
     pk[mask] = 0.0
     return pk, mask
-
-
-def _system(
-    robot: Robot,
-    base: BaseModel,
-    unloaded: Signals,
-    loaded: Signals,
-    p_known: np.ndarray,
-    unknown: np.ndarray,
-    transition: TransitionChoice | None,
-) -> tuple[np.ndarray, np.ndarray, int]:
-    from ursafe.estimation.transition import fixed_choice, stribeck_columns
-
-    n = robot.n
-    choice = transition if transition is not None else fixed_choice(n, None)
-    Wu = choice.observation_matrix(base, unloaded)
-    Wl = choice.observation_matrix(base, loaded)
-    b6 = PARAMS_PER_LINK * (n - 1)
-    cols = np.arange(b6, b6 + 10)
-    Wpay = robot.observation_matrix(loaded.q, loaded.qd, loaded.qdd, cols, None)
-    Du = _current_block(unloaded.current)
-    Dl = _current_block(loaded.current)
-    nb = base.n_base
-    Su = stribeck_columns(choice, [unloaded], n)
-    Sl = stribeck_columns(choice, [loaded], n)
-    ku = int(np.sum(unknown))
-    A = np.block(
-        [
-            [Wu, np.zeros((Wu.shape[0], ku)), -Du],
-            [Wl, Wpay[:, unknown], -Dl],
-        ]
-    )
-    if Su.size:
-        A = np.column_stack([A, np.vstack([Su, Sl])])
-    rhs = np.concatenate([np.zeros(Wu.shape[0]), -Wpay[:, ~unknown] @ p_known[~unknown]])
-    return A, rhs, nb
-
-
-def _current_block(current: np.ndarray) -> np.ndarray:
-    N, n = current.shape
-    D = np.zeros((n * N, n))
-    for j in range(n):
-        D[j * N : (j + 1) * N, j] = current[:, j]
-    return D
 
 
 def estimate_drive_gains(
@@ -331,103 +306,53 @@ def _solve(
     mass_bounds: Sequence[tuple[float | None, float | None]] | None,
     block_seconds: float,
 ) -> DriveGainResult:
+    """Every variant of Eq. 10 (OLS, TLS, SDP and, for ``method="oe"``, the output
+    error) on the stacked ``system`` (:func:`_system`); ``method``'s gains are the
+    result's (the SDP's when the output error fails, said in the warnings)."""
     n = robot.n
-    A_full, rhs, nb = system
+    A_full, rhs_full, nb = system
     ku = int(np.sum(unknown))
-    n_s = A_full.shape[1] - (nb + ku + n)
-    pay_names = [nm for nm, u in zip(PAYLOAD_NAMES, unknown[:9], strict=True) if u]
-    names = [
-        *base.names,
-        *pay_names,
-        *[f"K{j + 1}" for j in range(n)],
-        *[f"fs{k + 1}" for k in range(n_s)],
-    ]
-    rhs_full = rhs
-    k0 = nb + ku
-    # fixed gains: their current columns move to the right-hand side
-    free_k = [j for j in range(n) if j not in fixed]
-    keep = list(range(k0)) + [k0 + j for j in free_k] + list(range(k0 + n, k0 + n + n_s))
-    for j, kv in fixed.items():
-        rhs = rhs - A_full[:, k0 + j] * kv
-    A = A_full[:, keep]
-    names = [names[i] for i in keep]
-    cond = check_excitation(A, names, "drive-gain experiment (unloaded + loaded)")
-    kf = slice(k0, k0 + len(free_k))
-    # OLS with covariance
-    Q, R = np.linalg.qr(A)
-    x_ols = np.linalg.solve(R, Q.T @ rhs)
-    res = rhs - A @ x_ols
-    dof = A.shape[0] - A.shape[1]
-    sigma2 = float(res @ res / dof)
-    Rinv = np.linalg.inv(R)
-    XtXi = Rinv @ Rinv.T
-    std_iid = _expand(np.sqrt(np.diag(XtXi) * sigma2)[kf], free_k, n, 0.0)
+    fs = free_system(system, base.names, unknown, fixed, n)
+    cond = check_excitation(fs.A, fs.names, "drive-gain experiment (unloaded + loaded)")
     clusters = _clusters(unloaded.t, loaded.t, n, block_seconds)
-    std = _expand(_cluster_std(A, res, XtXi, clusters)[kf], free_k, n, 0.0)
-    k_ols = _expand(x_ols[kf], free_k, n, fixed)
-    # TLS on column-scaled [A rhs]
-    Ab = np.column_stack([A, rhs])
-    sc = np.linalg.norm(Ab, axis=0)
-    sc[sc == 0] = 1.0
-    _, _, Vt = np.linalg.svd(Ab / sc, full_matrices=False)
-    v = Vt[-1] / sc
-    x_tls = -v[:-1] / v[-1]
-    k_tls = _expand(x_tls[kf], free_k, n, fixed)
-    # constrained SDP
-    Rr, y, _ = reduce_ls(A_full, rhs_full)
-    scale = max(float(np.linalg.norm(y)), 1e-12)
-    K_map = base.mapping
-    p = cp.Variable(robot.n_params)
-    pl = cp.Variable(10)
-    k = cp.Variable(n)
-    parts = [K_map @ p, pl[np.flatnonzero(unknown)]] if ku else [K_map @ p]
-    parts.append(k)
-    if n_s:
-        fsv = cp.Variable(n_s)
-        parts.append(fsv)
-    x = cp.hstack(parts)
-    cost = cp.sum_squares(Rr @ x - y) / scale**2
-    ref = np.zeros(robot.n_params) if pi_ref is None else pi_ref
-    bodies = [PARAMS_PER_LINK * i for i in range(n)]
-    cons = link_constraints(p, bodies) + drive_constraints(p, n, mass_bounds)
-    cons += link_constraints(pl, [0]) + [k >= min_gain]
-    cons += [pl[i] == float(p_known[i]) for i in np.flatnonzero(~unknown)]
-    cons += [k[j] == kv for j, kv in fixed.items()]
-    solve_two_stage(cost, p, ref, K_map, cons, regularization, "drive-gain SDP")
-    k_sdp = np.asarray(k.value, dtype=float)
-    for j, kv in fixed.items():  # exactly, not to the solver's tolerance
-        k_sdp[j] = kv
+    ols = ols_fit(fs, fixed, n, clusters)
+    x_tls, k_tls = tls_fit(fs, fixed, n)
+    sdp = sdp_fit(
+        robot,
+        base,
+        system,
+        p_known,
+        unknown,
+        fixed,
+        fs.n_s,
+        pi_ref,
+        regularization,
+        min_gain,
+        mass_bounds,
+    )
     # output error, started from the SDP: the current is the noisy side (see _output_error)
-    methods = {"sdp": k_sdp, "ols": k_ols, "tls": k_tls}
+    methods = {"sdp": sdp.gains, "ols": ols.gains, "tls": k_tls}
+    std, std_iid = ols.std, ols.std_iid
+    nu, nl = unloaded.q.shape[0], loaded.q.shape[0]
     oe_failed = False
     if method == "oe":
-        x_sdp = np.concatenate(
-            [K_map @ np.asarray(p.value), np.asarray(pl.value)[np.flatnonzero(unknown)], k_sdp]
-            + ([np.asarray(fsv.value)] if n_s else [])
-        )
-        nu, nl = unloaded.q.shape[0], loaded.q.shape[0]
-        row_joint = np.concatenate([np.repeat(np.arange(n), nu), np.repeat(np.arange(n), nl)])
-        k_oe, std_oe, std_oe_iid = _output_error(
-            A_full, rhs_full, k0, row_joint, fixed, x_sdp, clusters
-        )
+        k_oe, std_oe, std_oe_iid = oe_fit(system, fs.k0, sdp, unknown, fixed, (nu, nl), clusters)
         oe_failed = not np.all(np.isfinite(k_oe))
         if oe_failed:  # said in the warnings; the SDP's gains are the result
             method = "sdp"
         else:
             methods["oe"] = k_oe
             std, std_iid = std_oe, std_oe_iid
-    chosen = methods[method]
     if method in ("sdp", "oe"):  # the output error keeps the SDP's base parameters
-        pi_b = K_map @ np.asarray(p.value)
-        pay_full = np.asarray(pl.value)
+        pi_b, pay_full = sdp.pi_b, sdp.payload
     else:
-        xx = x_ols if method == "ols" else x_tls
+        xx = ols.x if method == "ols" else x_tls
         pi_b = xx[:nb]
         pay_full = p_known.copy()
         pay_full[np.flatnonzero(unknown)] = xx[nb : nb + ku]
-    ratio = _signal_ratio(rhs_full, res, unloaded.q.shape[0], loaded.q.shape[0], n)
+    ratio = _signal_ratio(rhs_full, ols.res, nu, nl, n)
     return DriveGainResult(
-        gains=chosen,
+        gains=methods[method],
         std=std,
         method=method,
         payload_mass=payload_mass,
@@ -448,257 +373,6 @@ def _solve(
             else []
         ),
     )
-
-
-def _output_error(
-    A: np.ndarray,
-    rhs: np.ndarray,
-    k0: int,
-    row_joint: np.ndarray,
-    fixed: dict[int, float],
-    x0: np.ndarray,
-    clusters: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Drive gains by output error: the measured current is the noisy side.
-
-    Eq. (10) written per row as ``K_j I = y(theta) = A_theta theta - rhs`` puts the
-    current in the regressor. The current carries everything the model leaves
-    unexplained, so least squares (and the SDP) pull each gain towards zero by about
-    ``1 / (1 + 1/r^2)`` for a payload signal ratio r (errors in variables; a weakly
-    determined wrist lost 5-15 % in simulation). Here the current is the measured
-    output, ``I_j = g_j y_j(theta)`` with ``g_j = 1 / K_j``, and the weighted residual
-    ``w_j (I - g_j y_j(theta))`` is minimised over ``g`` and ``theta`` by
-    Levenberg-Marquardt from ``x0`` (the SDP's solution); ``w_j`` is 1 / RMS of joint
-    j's residual at ``x0``; ``row_joint`` is the joint of every row of ``A``. Fixed
-    gains stay fixed. Returns the gains, their cluster-robust and their iid standard
-    deviations (delta method from ``g``), NaN when the fit does not converge to
-    positive gains. It has no physical consistency constraints; the base parameters
-    stay the SDP's.
-    """
-    import scipy.optimize
-
-    row_joint = np.asarray(row_joint, dtype=int)
-    n = int(row_joint.max()) + 1
-    kcols = [k0 + j for j in range(n)]
-    rest = [i for i in range(A.shape[1]) if i not in kcols]
-    Ar = A[:, rest]
-    cur = -A[np.arange(A.shape[0]), k0 + row_joint]  # each row's own joint's current
-    free = [j for j in range(n) if j not in fixed]
-    g_all = 1.0 / np.asarray(x0[k0 : k0 + n], dtype=float)
-    for j, kv in fixed.items():
-        g_all[j] = 1.0 / kv
-    theta0 = np.asarray(x0[rest], dtype=float)
-    r0 = cur - g_all[row_joint] * (Ar @ theta0 - rhs)
-    w = np.ones(n)
-    for j in range(n):
-        sd = float(np.sqrt(np.mean(r0[row_joint == j] ** 2)))
-        w[j] = 1.0 / max(sd, 1e-12)
-    wr = w[row_joint]
-    nf = len(free)
-    rows = np.arange(cur.size)
-    col_of = np.full(n, -1)
-    col_of[free] = np.arange(nf)
-
-    def unpack(v: np.ndarray) -> np.ndarray:
-        g = g_all.copy()
-        g[free] = v[:nf]
-        return g
-
-    def fun(v: np.ndarray) -> np.ndarray:
-        return wr * (cur - unpack(v)[row_joint] * (Ar @ v[nf:] - rhs))
-
-    def jac(v: np.ndarray) -> np.ndarray:
-        g = unpack(v)
-        y = Ar @ v[nf:] - rhs
-        J = np.zeros((cur.size, v.size))
-        fr = col_of[row_joint] >= 0
-        J[rows[fr], col_of[row_joint[fr]]] = -wr[fr] * y[fr]
-        J[:, nf:] = -(wr * g[row_joint])[:, None] * Ar
-        return J
-
-    v0 = np.concatenate([g_all[free], theta0])
-    sol = scipy.optimize.least_squares(fun, v0, jac=jac, method="lm", x_scale="jac")
-    g = unpack(sol.x)
-    if not (sol.success and np.all(np.isfinite(g)) and np.all(g > 0)):
-        return np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
-    k = 1.0 / g
-    for j, kv in fixed.items():
-        k[j] = kv
-    J = jac(sol.x)
-    sc = np.maximum(np.linalg.norm(J, axis=0), 1e-300)
-    Js = J / sc
-    JtJi = np.linalg.pinv(Js.T @ Js) / np.outer(sc, sc)
-    std_g = _cluster_std(J, sol.fun, JtJi, clusters)[:nf]
-    sigma2 = float(sol.fun @ sol.fun) / max(J.shape[0] - J.shape[1], 1)
-    std_g_iid = np.sqrt(np.maximum(np.diag(JtJi), 0.0) * sigma2)[:nf]
-    std, std_iid = np.zeros(n), np.zeros(n)
-    std[free] = std_g * k[free] ** 2  # |dK/dg| = 1/g^2 = K^2
-    std_iid[free] = std_g_iid * k[free] ** 2
-    return k, std, std_iid
-
-
-#: the variants :func:`estimate_drive_gains` computes (``method`` picks the returned one)
-METHODS = ("oe", "sdp", "ols", "tls")
-#: how progress lines name the methods
-METHOD_LABELS = {"oe": "output-error", "sdp": "SDP", "ols": "OLS", "tls": "TLS"}
-
-#: a gain is reported as poorly determined below this payload signal ratio ...
-MIN_SIGNAL_RATIO = 3.0
-#: ... with a robust relative standard deviation above this, or when ...
-MAX_REL_STD = 0.05
-#: ... the OLS and SDP gains differ by more than this fraction
-MAX_METHOD_SPREAD = 0.25
-
-
-def parse_fixed_gains(
-    spec: Mapping[Any, Any] | Sequence[Any], where: str, n: int | None = None
-) -> dict[int, float]:
-    """Fixed gains from ``["1=10.0", ...]`` (CLI) or ``{"1": 10.0}`` (TOML), 1-based joints.
-
-    Returns ``{0-based joint: gain}``; a malformed entry (or, given the number of
-    joints ``n``, a joint that does not exist or a non-positive gain) is an error
-    naming ``where``.
-    """
-    items = list(spec.items()) if isinstance(spec, dict) else []
-    if not isinstance(spec, dict):
-        for s in spec:
-            if "=" not in str(s):
-                raise InputError(f"{where}: expected J=VALUE (e.g. 1=10.0), got {s!r}")
-            joint, value = str(s).split("=", 1)
-            items.append((joint, value))
-    out: dict[int, float] = {}
-    for j, v in items:
-        try:
-            if isinstance(v, bool):
-                raise TypeError
-            jj, vv = int(str(j).strip()), float(v)
-        except (TypeError, ValueError):
-            raise InputError(f"{where}: expected joint=gain numbers, got {j!r}={v!r}") from None
-        if jj < 1:
-            raise InputError(f"{where}: joints are numbered from 1, got {jj}")
-        if jj - 1 in out:
-            raise InputError(f"{where}: joint {jj} given twice")
-        out[jj - 1] = vv
-    if n is not None:
-        try:
-            _check_fixed(out, n)
-        except InputError as exc:
-            raise InputError(f"{where}: {exc}") from None
-    return out
-
-
-def _check_fixed(fixed: dict[int, float] | None, n: int, min_gain: float = 0.0) -> dict[int, float]:
-    out: dict[int, float] = {}
-    for j, v in (fixed or {}).items():
-        if not (isinstance(j, int | np.integer) and 0 <= j < n):
-            raise InputError(
-                f"fixed drive gain: joint {j + 1 if isinstance(j, int) else j!r} does not"
-                f" exist (the robot has {n} joints)"
-            )
-        if not (np.isfinite(v) and v > max(min_gain, 0.0)):
-            raise InputError(f"fixed drive gain of joint {j + 1}: {v!r} is not a positive number")
-        out[int(j)] = float(v)
-    if len(out) == n:
-        raise InputError("every drive gain is fixed: there is nothing to identify")
-    return out
-
-
-def _expand(x: np.ndarray, free: list[int], n: int, fill: dict[int, float] | float) -> np.ndarray:
-    """Gains of the free joints -> all n, the fixed ones from ``fill`` (dict or value)."""
-    out = np.empty(n)
-    for j in range(n):
-        out[j] = fill.get(j, np.nan) if isinstance(fill, dict) else fill
-    out[free] = x
-    return out
-
-
-def _clusters(t_u: np.ndarray, t_l: np.ndarray, n: int, block: float) -> np.ndarray:
-    """Cluster id of every row of the stacked system (rows joint-major within each run)."""
-    cu = np.floor((t_u - t_u[0]) / block).astype(int)
-    cl = np.floor((t_l - t_l[0]) / block).astype(int) + cu.max() + 1
-    # consecutive ids of the non-empty blocks only (a gap in the time stamps leaves
-    # empty blocks, which would inflate the cluster count)
-    _, ids = np.unique(np.concatenate([cu, cl]), return_inverse=True)
-    return np.concatenate([np.tile(ids[: cu.size], n), np.tile(ids[cu.size :], n)])
-
-
-def _cluster_std(A: np.ndarray, res: np.ndarray, XtXi: np.ndarray, cid: np.ndarray) -> np.ndarray:
-    """Cluster-robust (sandwich) standard deviations of the least-squares solution.
-
-    .. math:: V = (A^TA)^{-1}\\Big(\\sum_c A_c^Tr_c\\,r_c^TA_c\\Big)(A^TA)^{-1}
-
-    with the small-sample factor :math:`\\frac{G}{G-1}\\frac{m-1}{m-p}` (G clusters,
-    m rows, p unknowns). With fewer than 10 clusters the iid estimate is returned.
-    """
-    G = int(cid.max()) + 1
-    m, k = A.shape
-    if G < 10:
-        return np.sqrt(np.diag(XtXi) * float(res @ res) / max(m - k, 1))
-    S = np.zeros((G, k))
-    np.add.at(S, cid, A * res[:, None])
-    B = XtXi @ S.T
-    var = np.einsum("ig,ig->i", B, B) * (G / (G - 1)) * ((m - 1) / max(m - k, 1))
-    return np.sqrt(var)
-
-
-def _signal_ratio(rhs: np.ndarray, res: np.ndarray, Nu: int, Nl: int, n: int) -> np.ndarray:
-    """Per joint: RMS of the known-mass payload torque / RMS residual, loaded run."""
-    pay = rhs[n * Nu :].reshape(n, Nl)
-    r = res[n * Nu :].reshape(n, Nl)
-    num = np.sqrt(np.mean(pay**2, axis=1))
-    den = np.sqrt(np.mean(r**2, axis=1))
-    return num / np.maximum(den, 1e-300)
-
-
-def _warnings(
-    methods: dict[str, np.ndarray],
-    ratio: np.ndarray,
-    std: np.ndarray,
-    fixed: dict[int, float],
-    method: str = "sdp",
-) -> list[str]:
-    """One message per poorly determined gain (TLS, unconstrained, is shown, not judged).
-
-    Poorly determined: OLS and SDP differ by more than MAX_METHOD_SPREAD (with the
-    output error the returned gain and the SDP's too), or the payload signal ratio is
-    below MIN_SIGNAL_RATIO and the robust relative standard deviation (of the returned
-    ``method``'s gain) above MAX_REL_STD (a joint the known mass does not act on can
-    still be pinned by the joints it shares parameters with; then its std is small).
-    """
-    out = []
-    for j in range(ratio.shape[0]):
-        if j in fixed:
-            continue
-        k_ols, k_tls, k_sdp = (float(methods[m][j]) for m in ("ols", "tls", "sdp"))
-        k = float(methods[method][j])
-        spread = abs(k_ols - k_sdp) / max(abs(k_sdp), 1e-12)
-        rel_std = float(std[j]) / max(abs(k), 1e-12)
-        why = []
-        if ratio[j] < MIN_SIGNAL_RATIO and rel_std > MAX_REL_STD:
-            why.append(
-                f"the payload's known mass changes its torque by only {ratio[j]:.2g}x what"
-                " the model leaves unexplained (least squares then pulls the gain towards 0)"
-                if ratio[j] > 1e-6
-                else "the payload's known mass does not act on this joint (only its unknown"
-                " inertia does)"
-            )
-            why.append(f"relative standard deviation {100 * rel_std:.0f} %")
-        if spread > MAX_METHOD_SPREAD:
-            why.append(f"OLS and SDP differ by {100 * spread:.0f} %")
-        if method == "oe" and abs(k - k_sdp) / max(abs(k_sdp), 1e-12) > MAX_METHOD_SPREAD:
-            why.append(f"the output error and the SDP differ by {100 * abs(k / k_sdp - 1):.0f} %")
-        if why:
-            listed = f"OLS / TLS / SDP: {k_ols:.3g} / {k_tls:.3g} / {k_sdp:.3g}"
-            if method == "oe":
-                listed = f"OLS / TLS / SDP / OE: {k_ols:.3g} / {k_tls:.3g} / {k_sdp:.3g} / {k:.3g}"
-            out.append(
-                f"drive gain of joint {j + 1} is poorly determined by this experiment: "
-                + "; ".join(why)
-                + f" ({listed}). Use a"
-                " heavier or more offset payload or a trajectory that moves this joint"
-                f" more, or fix the gain if it is known (--fix-gain {j + 1}=VALUE)"
-            )
-    return out
 
 
 def drive_gains_from_config(

@@ -49,13 +49,28 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import ExcitationError, InputError
+from ursafe.estimation.payload_fit import MAX_COND as MAX_COND
+from ursafe.estimation.payload_fit import (
+    PayloadFit,
+    PayloadSystem,
+    _jacobian,
+    _tool,
+    fit_payload,
+    payload_from_params,
+    payload_system,
+)
 from ursafe.model.payload import Payload, log_payload
-from ursafe.model.symbolic import PARAMS_PER_LINK
+
+if TYPE_CHECKING:
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.log import Log
+    from ursafe.model.robot import Robot
+    from ursafe.processing.filtering import Signals
 
 __all__ = [
     "PARAM_NAMES",
@@ -219,7 +234,7 @@ class PayloadCheck:
 
 
 def declared_payload(
-    log: Any,
+    log: Log,
     where: str = "log",
     mass: float | None = None,
     com: Any = None,
@@ -259,84 +274,18 @@ def declared_payload(
     return p, com_known, source
 
 
-# --------------------------------------------------------------------------- conversion
-
-
-def _tool(robot: Any) -> tuple[np.ndarray, np.ndarray]:
-    chain = getattr(robot, "chain", None)
-    R = getattr(chain, "tool_R", None)
-    p = getattr(chain, "tool_p", None)
-    return (
-        np.eye(3) if R is None else np.asarray(R, dtype=float),
-        np.zeros(3) if p is None else np.asarray(p, dtype=float),
-    )
-
-
-def payload_from_params(
-    x: np.ndarray, tool_R: np.ndarray | None = None, tool_p: np.ndarray | None = None
-) -> tuple[float, np.ndarray, np.ndarray]:
-    """Ten last-link parameters -> (mass, centre of mass in tool0, inertia about it in
-    tool0 axes): the inverse of :func:`ursafe.model.payload_params` (mass > 0)."""
-    x = np.asarray(x, dtype=float)
-    R = np.eye(3) if tool_R is None else np.asarray(tool_R, dtype=float)
-    p = np.zeros(3) if tool_p is None else np.asarray(tool_p, dtype=float)
-    m = float(x[9])
-    h = x[6:9]
-    c_link = h / m
-    Io = np.array([[x[0], x[1], x[2]], [x[1], x[3], x[4]], [x[2], x[4], x[5]]])
-    Ic = Io - m * (c_link @ c_link * np.eye(3) - np.outer(c_link, c_link))
-    return m, R.T @ (c_link - p), R.T @ Ic @ R
-
-
-def _jacobian(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
-    """Central-difference Jacobian of ``f`` at ``x``."""
-    f0 = np.asarray(f(x))
-    J = np.empty((f0.size, x.size))
-    for k in range(x.size):
-        step = 1e-6 * max(1.0, abs(x[k]))
-        e = np.zeros_like(x)
-        e[k] = step
-        J[:, k] = (np.asarray(f(x + e)) - np.asarray(f(x - e))).ravel() / (2 * step)
-    return J
-
-
-# --------------------------------------------------------------------------- statistics
-
-
-def _robust_cov(A: np.ndarray, res: np.ndarray, cid: np.ndarray) -> np.ndarray:
-    """Cluster-robust (sandwich) covariance of the least-squares solution of ``A x = y``:
-    :math:`(A^TA)^{-1}(\\sum_c A_c^T r_c r_c^T A_c)(A^TA)^{-1}` with the small-sample
-    factor :math:`\\frac{G}{G-1}\\frac{m-1}{m-p}` (G clusters, m rows, p unknowns)."""
-    m, k = A.shape
-    G = int(cid.max()) + 1
-    XtXi = np.linalg.pinv(A.T @ A)
-    S = np.zeros((G, k))
-    np.add.at(S, cid, A * res[:, None])
-    meat = S.T @ S
-    cov = XtXi @ meat @ XtXi * (G / max(G - 1, 1)) * ((m - 1) / max(m - k, 1))
-    iid = XtXi * float(res @ res) / max(m - k, 1)
-    # never below the iid estimate (a handful of clusters can understate it)
-    d = np.sqrt(np.maximum(np.diag(iid), 0) / np.maximum(np.diag(cov), 1e-300))
-    scale = np.maximum(d, 1.0)
-    return cov * np.outer(scale, scale)
-
-
-def _scaled_cond(A: np.ndarray) -> float:
-    norms = np.linalg.norm(A, axis=0)
-    if np.any(norms <= 0):
-        return float("inf")
-    s = np.linalg.svd(A / norms, compute_uv=False)
-    return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
-
-
-#: column-scaled condition number beyond which a set of columns counts as rank-deficient
-MAX_COND = 1e6
-
-
 # --------------------------------------------------------------------------- the check
 
 
-def _signals(model: Any, log: Any, where: str, processing: dict[str, Any] | None, say: Any) -> Any:
+def _signals(
+    model: IdentifiedModel,
+    log: Log,
+    where: str,
+    processing: dict[str, Any] | None,
+    say: Callable[[str], None] | None,
+) -> Signals:
+    """The processed signals of ``log``: processed here (with the model's processing
+    settings, else ``processing``) when it is a raw log, ``say`` told so in one line."""
     from ursafe.processing.filtering import ProcessingConfig, process, signals
 
     if "qdd" in getattr(log, "extras", {}):
@@ -353,9 +302,122 @@ def _signals(model: Any, log: Any, where: str, processing: dict[str, Any] | None
     return signals(process(log, cfg, where=where), where)
 
 
+def _check_motion(log: Log, where: str) -> None:
+    """Raise :class:`~ursafe.errors.ExcitationError` when the robot of ``log`` does not
+    move (max |qd| at most 0.02 rad/s)."""
+    qd_raw = np.asarray(log.qd, dtype=float)
+    rest = 0.02
+    if qd_raw.size == 0 or float(np.max(np.abs(qd_raw))) <= rest:
+        vmax = float(np.max(np.abs(qd_raw))) if qd_raw.size else 0.0
+        raise ExcitationError(
+            f"{where}: the robot does not move (max |qd| = {vmax:.3g} rad/s): estimating a "
+            "payload needs a motion with it (e.g. the validation trajectory)"
+        )
+
+
+@dataclass
+class PayloadEstimate:
+    """Mass, centre of mass and inertia of the fitted parameters, with their standard
+    deviations (``com*`` and ``inertia*`` None when the mass is not significant) and the
+    notes on what is not identified."""
+
+    mass: float
+    mass_std: float
+    com: np.ndarray | None
+    com_std: np.ndarray | None
+    com_cov: np.ndarray | None
+    inertia: np.ndarray | None
+    inertia_std: np.ndarray | None
+    identified: list[bool]
+    notes: list[str]
+
+
+def _estimate(
+    fit: PayloadFit, st: PayloadCheckSettings, tool_R: np.ndarray, tool_p: np.ndarray
+) -> PayloadEstimate:
+    """The payload of ``fit`` in the tool0 frame, standard deviations by first-order
+    error propagation (module docstring)."""
+    x, cov, std = fit.x, fit.cov, fit.std
+    m_hat, m_std = float(x[9]), float(std[9])
+    notes: list[str] = []
+    if not m_hat > max(st.z * m_std, 1e-3):
+        notes.append(
+            f"estimated mass {m_hat:.3g} kg is not significantly above zero (std {m_std:.2g} kg):"
+            " no payload detected, no centre of mass"
+        )
+        return PayloadEstimate(m_hat, m_std, None, None, None, None, None, [False] * 6, notes)
+
+    def conv(v: np.ndarray) -> np.ndarray:
+        _, c, Ic = payload_from_params(v, tool_R, tool_p)
+        return np.concatenate([c, [Ic[i, j] for i, j in _INERTIA_IDX]])
+
+    _, c_, Ic_ = payload_from_params(x, tool_R, tool_p)
+    J = _jacobian(conv, x)
+    C = J @ cov @ J.T
+    com, com_cov = c_, C[:3, :3]
+    com_std = np.sqrt(np.maximum(np.diag(com_cov), 0.0))
+    identified = [False] * 6
+    if fit.fit == "full":
+        inertia_std = np.sqrt(np.maximum(np.diag(C)[3:], 0.0))
+        scale = float(np.trace(Ic_)) / 3.0
+        identified = [bool(scale > 0 and s < st.inertia_rel_std * scale) for s in inertia_std]
+    else:
+        inertia_std = np.full(6, np.inf)
+    if not all(identified):
+        names = [nm for nm, ok in zip(INERTIA_NAMES, identified, strict=True) if not ok]
+        notes.append(
+            "inertia about the centre of mass not identifiable from this motion"
+            f" ({', '.join(names)}: std above {100 * st.inertia_rel_std:g} % of the mean"
+            " principal moment)"
+        )
+    return PayloadEstimate(m_hat, m_std, com, com_std, com_cov, Ic_, inertia_std, identified, notes)
+
+
+def _diagnostics(ps: PayloadSystem, fit: PayloadFit) -> dict[str, Any]:
+    """Residual RMS per joint of the unloaded model and with the estimate, the payload
+    signal ratio, the condition numbers and the parameters' relative standard deviations."""
+    x, std = fit.x, fit.std
+    fitted = (ps.A @ x).reshape(ps.n, ps.N)
+    rms0 = np.sqrt(np.mean(ps.r**2, axis=0))
+    rms_est = np.sqrt(np.mean((ps.r.T - fitted) ** 2, axis=1))
+    return {
+        "samples": int(ps.N),
+        "duration": ps.duration,
+        "cluster_block_s": ps.block,
+        "cond": ps.cond,
+        "cond_mass_com": ps.cond_mass_com,
+        "rms_unloaded_model": rms0.tolist(),
+        "rms_estimated_payload": rms_est.tolist(),
+        "payload_signal_ratio": (
+            np.sqrt(np.mean(fitted**2, axis=1)) / np.maximum(rms_est, 1e-12)
+        ).tolist(),
+        "param_rel_std": (std / np.maximum(np.abs(x), 1e-12)).tolist(),
+    }
+
+
+def _declared_rms(
+    ps: PayloadSystem,
+    declared: Payload,
+    com_known: bool,
+    com: np.ndarray | None,
+    tool_R: np.ndarray,
+    tool_p: np.ndarray,
+) -> np.ndarray:
+    """Residual RMS per joint with the declared payload (only its mass declared: at the
+    estimated centre of mass)."""
+    pdecl = declared.params(tool_R, tool_p)
+    if not com_known:  # only the mass: the declared CoM at the estimate's
+        pdecl = (
+            Payload(declared.mass, tuple(com), None).params(tool_R, tool_p)
+            if com is not None
+            else pdecl
+        )
+    return np.sqrt(np.mean((ps.r.T - (ps.A @ pdecl).reshape(ps.n, ps.N)) ** 2, axis=1))
+
+
 def check_payload(
-    model: Any,
-    log: Any,
+    model: IdentifiedModel,
+    log: Log,
     where: str = "log",
     declared: Payload | None = None,
     declared_com_known: bool = True,
@@ -363,7 +425,7 @@ def check_payload(
     settings: PayloadCheckSettings | None = None,
     processing: dict[str, Any] | None = None,
     say: Callable[[str], None] | None = None,
-    robot: Any = None,
+    robot: Robot | None = None,
 ) -> PayloadCheck:
     """Estimate the payload of ``log`` with the unloaded ``model`` and compare it.
 
@@ -397,175 +459,38 @@ def check_payload(
         A log without motion, or a motion that does not determine the mass and centre
         of mass (the last link's columns rank-deficient).
     """
-    from ursafe.estimation.estimate import measured_torque
-    from ursafe.model.friction import predict_torque
-
     st = settings or PayloadCheckSettings()
     model.check_log_robot(log, where)
-    qd_raw = np.asarray(log.qd, dtype=float)
-    rest = 0.02
-    if qd_raw.size == 0 or float(np.max(np.abs(qd_raw))) <= rest:
-        vmax = float(np.max(np.abs(qd_raw))) if qd_raw.size else 0.0
-        raise ExcitationError(
-            f"{where}: the robot does not move (max |qd| = {vmax:.3g} rad/s): estimating a "
-            "payload needs a motion with it (e.g. the validation trajectory)"
-        )
+    _check_motion(log, where)
     robot = robot if robot is not None else model.robot()
     sig = _signals(model, log, where, processing, say)
-    t = np.asarray(sig.t, dtype=float)
-    N = t.size
-    duration = float(t[-1] - t[0]) if N else 0.0
-    if duration < st.min_duration:
-        raise InputError(
-            f"{where}: {duration:.2f} s of motion after processing; the payload estimate needs "
-            f"at least {st.min_duration:g} s"
-        )
-    n = int(robot.n)
-    tau = measured_torque(sig, model.drive_gains)
-    vf = sig.coulomb_velocity() if sig.current_filter is not None else None
-    tau0 = sig.filtered_like_current(
-        predict_torque(robot, model, sig.t, sig.q, sig.qd, sig.qdd, qd_friction=vf)
-    )
-    r = np.asarray(tau - tau0, dtype=float)  # (N, n): what the payload (and noise) explain
-    b = PARAMS_PER_LINK * (n - 1)
-    Yt = robot.regressor_T(sig.q, sig.qd, sig.qdd)[b : b + 10]  # (10, n, N)
-    # the regressor through the current's low-pass, like the prediction (linear: exact)
-    Y = np.stack([sig.filtered_like_current(Yt[k].T) for k in range(10)], axis=-1)  # (N, n, 10)
-    A_all = Y.transpose(1, 0, 2).reshape(n * N, 10)  # rows joint-major
-    y = r.T.ravel()
-    block = min(st.block, max(0.25, duration / 20.0))
-    ids = np.floor((t - t[0]) / block).astype(int)
-    _, ids = np.unique(ids, return_inverse=True)
-    cid = np.tile(ids, n)
-    cond_all = _scaled_cond(A_all)
-    cond_mh = _scaled_cond(A_all[:, 6:])
-    if not np.isfinite(cond_mh) or cond_mh > MAX_COND:
-        raise ExcitationError(
-            f"{where}: the motion does not determine the payload's mass and centre of mass "
-            f"(the last link's regressor is rank-deficient, cond {cond_mh:.3g}); use a motion "
-            "of the shoulder and wrist joints (e.g. the validation trajectory)"
-        )
-    notes: list[str] = []
+    ps = payload_system(model, robot, sig, where, st.min_duration, st.block)
     tool_R, tool_p = _tool(robot)
-
-    def solve(A: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        x1, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-        e1 = (rhs - A @ x1).reshape(n, N)
-        sd = np.sqrt(np.mean(e1**2, axis=1))
-        w = np.repeat(1.0 / np.maximum(sd, 1e-9 * max(float(sd.max()), 1e-300)), N)
-        Aw, yw = A * w[:, None], rhs * w
-        x, *_ = np.linalg.lstsq(Aw, yw, rcond=None)
-        cov = _robust_cov(Aw, yw - Aw @ x, cid)
-        return x, cov, w
-
-    if cond_all <= MAX_COND:
-        fit = "full"
-        x, cov, w = solve(A_all, y)
-    else:
-        # the inertia columns are not excited: a point mass (inertia about the CoM zero),
-        # its inertia about the link origin m S(c)^T S(c) moved to the known side
-        fit = "point mass"
-        notes.append(
-            f"the motion does not excite the payload's inertia (cond {cond_all:.3g} of the ten"
-            " columns): fitted as a point mass"
-        )
-        xm = np.zeros(4)
-        for _ in range(8):
-            m_, h_ = xm[3], xm[:3]
-            Io = (
-                (h_ @ h_ * np.eye(3) - np.outer(h_, h_)) / m_
-                if abs(m_) > 1e-6
-                else np.zeros((3, 3))
-            )
-            io = np.array([Io[0, 0], Io[0, 1], Io[0, 2], Io[1, 1], Io[1, 2], Io[2, 2]])
-            x4, cov4, w = solve(A_all[:, 6:], y - A_all[:, :6] @ io)
-            if np.allclose(x4, xm, rtol=1e-10, atol=1e-12):
-                xm = x4
-                break
-            xm = x4
-        x = np.concatenate([io, xm])
-        cov = np.zeros((10, 10))
-        cov[6:, 6:] = cov4
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    m_hat, m_std = float(x[9]), float(std[9])
-    com = com_std = com_cov = inertia = inertia_std = None
-    identified = [False] * 6
-    if m_hat > max(st.z * m_std, 1e-3):
-
-        def conv(v: np.ndarray) -> np.ndarray:
-            _, c, Ic = payload_from_params(v, tool_R, tool_p)
-            return np.concatenate([c, [Ic[i, j] for i, j in _INERTIA_IDX]])
-
-        _, c_, Ic_ = payload_from_params(x, tool_R, tool_p)
-        J = _jacobian(conv, x)
-        C = J @ cov @ J.T
-        com, com_cov = c_, C[:3, :3]
-        com_std = np.sqrt(np.maximum(np.diag(com_cov), 0.0))
-        inertia = Ic_
-        if fit == "full":
-            inertia_std = np.sqrt(np.maximum(np.diag(C)[3:], 0.0))
-            scale = float(np.trace(Ic_)) / 3.0
-            identified = [bool(scale > 0 and s < st.inertia_rel_std * scale) for s in inertia_std]
-        else:
-            inertia_std = np.full(6, np.inf)
-        if not all(identified):
-            names = [nm for nm, ok in zip(INERTIA_NAMES, identified, strict=True) if not ok]
-            notes.append(
-                "inertia about the centre of mass not identifiable from this motion"
-                f" ({', '.join(names)}: std above {100 * st.inertia_rel_std:g} % of the mean"
-                " principal moment)"
-            )
-    else:
-        notes.append(
-            f"estimated mass {m_hat:.3g} kg is not significantly above zero (std {m_std:.2g} kg):"
-            " no payload detected, no centre of mass"
-        )
-    # diagnostics: residual RMS per joint unloaded, with the estimate, with the declared one
-    fitted = (A_all @ x).reshape(n, N)
-    rms0 = np.sqrt(np.mean(r**2, axis=0))
-    rms_est = np.sqrt(np.mean((r.T - fitted) ** 2, axis=1))
-    diag: dict[str, Any] = {
-        "samples": int(N),
-        "duration": duration,
-        "cluster_block_s": block,
-        "cond": cond_all,
-        "cond_mass_com": cond_mh,
-        "rms_unloaded_model": rms0.tolist(),
-        "rms_estimated_payload": rms_est.tolist(),
-        "payload_signal_ratio": (
-            np.sqrt(np.mean(fitted**2, axis=1)) / np.maximum(rms_est, 1e-12)
-        ).tolist(),
-        "param_rel_std": (std / np.maximum(np.abs(x), 1e-12)).tolist(),
-    }
+    fit = fit_payload(ps)
+    est = _estimate(fit, st, tool_R, tool_p)
+    diag = _diagnostics(ps, fit)
     verdict: str = "not declared"
     reasons: list[str] = []
     comp: dict[str, Any] = {}
     if declared is not None:
-        pdecl = declared.params(tool_R, tool_p)
-        if not declared_com_known:  # only the mass: the declared CoM at the estimate's
-            pdecl = (
-                Payload(declared.mass, tuple(com), None).params(tool_R, tool_p)
-                if com is not None
-                else pdecl
-            )
-        rms_decl = np.sqrt(np.mean((r.T - (A_all @ pdecl).reshape(n, N)) ** 2, axis=1))
+        rms_decl = _declared_rms(ps, declared, declared_com_known, est.com, tool_R, tool_p)
         diag["rms_declared_payload"] = rms_decl.tolist()
         verdict, reasons, comp = _compare(
-            st, declared, declared_com_known, m_hat, m_std, com, com_cov
+            st, declared, declared_com_known, est.mass, est.mass_std, est.com, est.com_cov
         )
     return PayloadCheck(
         where=where,
-        mass=m_hat,
-        mass_std=m_std,
-        com=com,
-        com_std=com_std,
-        com_cov=com_cov,
-        inertia=inertia,
-        inertia_std=inertia_std,
-        inertia_identified=identified,
-        params=x,
-        params_std=std,
-        fit=fit,
+        mass=est.mass,
+        mass_std=est.mass_std,
+        com=est.com,
+        com_std=est.com_std,
+        com_cov=est.com_cov,
+        inertia=est.inertia,
+        inertia_std=est.inertia_std,
+        inertia_identified=est.identified,
+        params=fit.x,
+        params_std=fit.std,
+        fit=fit.fit,
         declared=declared,
         declared_com_known=declared_com_known,
         declared_source=declared_source if declared is not None else "none",
@@ -573,7 +498,7 @@ def check_payload(
         reasons=reasons,
         comparison=comp,
         diagnostics=diag,
-        notes=notes,
+        notes=fit.notes + est.notes,
     )
 
 

@@ -278,7 +278,7 @@ def test_fleet_robot_is_every_models(tmp_path) -> None:
 
 def test_detect_threads_reach_the_replay(monkeypatch, tmp_path) -> None:
     """``detect --workers N`` (old) and ``--threads N`` give the replay N threads."""
-    import ursafe.cli.detection as cli
+    import ursafe.cli.detection_inputs as cli
     import ursafe.detection.engine as engine
     import ursafe.detection.thresholds.file as thresholds_file
 
@@ -289,9 +289,9 @@ def test_detect_threads_reach_the_replay(monkeypatch, tmp_path) -> None:
         raise InputError("stopped by the test")
 
     monkeypatch.setattr(thresholds_file, "read_thresholds", lambda p: {"detectors": {}})
-    monkeypatch.setattr(cli, "_load_model", lambda p, eps: (None, None, None))
-    monkeypatch.setattr(cli, "_read_log", lambda p: SimpleNamespace(robot="ur10e"))
-    monkeypatch.setattr(cli, "_same_robot", lambda *a: None)
+    monkeypatch.setattr(cli, "load_model", lambda p, eps: (None, None, None))
+    monkeypatch.setattr(cli, "read_log", lambda p: SimpleNamespace(robot="ur10e"))
+    monkeypatch.setattr(cli, "same_robot", lambda *a: None)
     monkeypatch.setattr(engine, "detect_logs", detect_logs)
     base = ["detect", "m.json", "a.h5", "b.h5", "--thresholds", str(tmp_path / "th.json")]
     for extra, warned in ((["--workers", "2"], True), (["--threads", "3"], False), ([], False)):

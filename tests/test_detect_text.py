@@ -4,7 +4,7 @@ is flagged."""
 
 from __future__ import annotations
 
-from ursafe.cli.detection import _summary, collision_line
+from ursafe.cli.detect_text import collision_line, summary
 from ursafe.detection.specs import display_label
 
 
@@ -100,7 +100,7 @@ def test_detect_text_names_the_default_tuning() -> None:
         "coverage": None,
         "first_detection": 8.01,
     }
-    lines = _summary(rep)
+    lines = summary(rep)
     assert "  ndob (beta=30): 1 event(s)" in lines and "  ndob:beta=5: 1 event(s)" in lines
     assert any(ln.startswith("    ndob (beta=30): t = 8.010 .. 8.100 s") for ln in lines)
     assert collision_line(comb, rep).startswith(

@@ -462,13 +462,13 @@ def _parsed(doc: dict, tmp: Path | None = None) -> dict:
 # ------------------------------------------------------------------------------------------
 @pytest.fixture
 def cli_env(tmp_path, monkeypatch, sim_logs):
-    import ursafe.cli.detection as cli
+    import ursafe.cli.detection_inputs as cli
 
     logs = {"free.h5": sim_logs["free_a"], "coll.h5": sim_logs["collisions"]}
     model_path = tmp_path / "model.json"
     write_json(model_path, {"pi": [0.0] * 28, "drive_gains": GAINS.tolist(), "urdf": None})
-    monkeypatch.setattr(cli, "_load_model", lambda p, eps: (identified_arm(), GAINS, None))
-    monkeypatch.setattr(cli, "_read_log", lambda p: logs[Path(p).name])
+    monkeypatch.setattr(cli, "load_model", lambda p, eps: (identified_arm(), GAINS, None))
+    monkeypatch.setattr(cli, "read_log", lambda p: logs[Path(p).name])
     cfg = tmp_path / "two_link.toml"
     cfg.write_text(
         "[trajectory]\nq_min = [-3.0, -3.0]\nq_max = [3.0, 3.0]\nqd_max = [3.0, 3.0]\n"

@@ -275,7 +275,7 @@ def test_detect_logs_reports_a_bad_log_and_goes_on(detection_setup):
 
 
 def test_cli_detect_several_logs(detection_setup, tmp_path, monkeypatch):
-    import ursafe.cli.detection as cli
+    import ursafe.cli.detection_inputs as cli
     from ursafe.cli.main import main
 
     model, doc, _, logs = detection_setup
@@ -283,9 +283,9 @@ def test_cli_detect_several_logs(detection_setup, tmp_path, monkeypatch):
     write_json(model_path, {"pi": [0.0] * 28, "drive_gains": GAINS.tolist(), "urdf": None})
     th_path = tmp_path / "th.json"
     write_json(th_path, doc)
-    monkeypatch.setattr(cli, "_load_model", lambda p, eps: (model, GAINS, None))
+    monkeypatch.setattr(cli, "load_model", lambda p, eps: (model, GAINS, None))
     monkeypatch.setattr(
-        cli, "_read_log", lambda p: logs[Path(p).name] if Path(p).name in logs else cli_bad(p)
+        cli, "read_log", lambda p: logs[Path(p).name] if Path(p).name in logs else cli_bad(p)
     )
 
     def cli_bad(p):

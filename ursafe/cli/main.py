@@ -22,6 +22,7 @@ CLI_MODULES = [
     "ursafe.cli.crossval",
     "ursafe.cli.export",
     "ursafe.cli.friction",
+    "ursafe.cli.thresholds",
     "ursafe.cli.detection",
     "ursafe.cli.live",
     "ursafe.cli.tuning",

@@ -17,9 +17,11 @@ events + drift), over every sample, against the target p99 <= 1 ms; the latency 
 controller's send (the fake's ``time.perf_counter()`` at the send, the machine's
 monotonic clock) to the decision, which adds the loopback and any queue; and the samples
 missed (from the time stamps; target 0). One more row per observer: the bare ``step()``
-in the same run, the floor of the latency. Then the live view: the NDOB alone without
-and with ``--view`` open (a page client in another process reading its event stream),
-interleaved rounds of half the duration, p99 against p99 (target: at most 10 % more).
+in the same run, the floor of the latency. Then the live view: the NDOB alone in one stream
+of twice the duration with ``--view`` started and a page client (another process)
+reading its event stream, in one-second blocks, half of them open (the samples go to
+the view) and half closed (they do not), in a seeded random order: p99 of the open
+blocks against p99 of the closed ones, paired in time (target: at most 10 % more).
 Then two informational rows: ``--realtime`` (SCHED_FIFO and a fixed CPU where permitted;
 what was refused is in the note) and the optional ur_rtde client, whose latest-sample
 getters miss samples on a loaded machine (docs/monitor.md).
@@ -46,7 +48,10 @@ HOST = f"127.0.{os.getpid() % 200 + 30}.250"
 TARGET_P99_MS = 1.0
 #: the view may raise p99 by this factor at most
 TARGET_VIEW = 1.10
-VIEW_ROUNDS = 2
+#: the view's comparison: one stream of this many seconds, in blocks of VIEW_BLOCK_S
+#: seconds each open or closed (half of each, in a seeded random order)
+VIEW_S = 2 * DURATION
+VIEW_BLOCK_S = 1.0
 #: CPUs: the monitor on the first, the fake controller (and the page client) on the other
 MONITOR_CPU, FAKE_CPU = 0, 1
 CONFIGS = [
@@ -143,8 +148,14 @@ def _session(
     view: bool = False,
     realtime: bool = False,
     seconds: float = DURATION,
+    blocks: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """One monitored stream of ``seconds``: latencies, send-to-decision, stats."""
+    """One monitored stream of ``seconds``: latencies, send-to-decision, stats.
+
+    With ``view`` and ``blocks`` (one flag per block of :data:`VIEW_BLOCK_S` seconds of
+    the stream's time), the samples of a block whose flag is False are not given to the
+    view (it has nothing new to reduce, draw or send): ``"open"`` says, per decided
+    sample, whether its block was open."""
     from ursafe.live.detector import LiveDetector
     from ursafe.live.monitor import run_live
     from ursafe.live.realtime import release_realtime, request_realtime
@@ -189,10 +200,23 @@ def _session(
 
         on_view = callbacks.pop("on_sample", None)
 
+        opened: list[bool] = []
+        t_first: list[float] = []
+
         def on_sample(sample: dict[str, Any], dec: Any, stats: Any) -> None:
+            t1 = time.perf_counter()
             if on_view is not None:
-                on_view(sample, dec, stats)
-            decided.append((sample["t"], time.perf_counter()))
+                if blocks is None:
+                    on_view(sample, dec, stats)
+                else:
+                    if not t_first:
+                        t_first.append(float(sample["t"]))
+                    k = int((float(sample["t"]) - t_first[0]) / VIEW_BLOCK_S)
+                    is_open = bool(blocks[min(k, blocks.size - 1)])
+                    opened.append(is_open)
+                    if is_open:
+                        on_view(sample, dec, stats)
+            decided.append((sample["t"], t1))
 
         _pin(MONITOR_CPU)
         if realtime:
@@ -223,7 +247,8 @@ def _session(
         sent_at = dict(zip(np.round(st[:, 0], 6), st[:, 1], strict=True))
         e2e = np.array([t1 - sent_at[round(ts, 6)] for ts, t1 in decided
                         if round(ts, 6) in sent_at])  # fmt: skip
-    return {"res": res, "e2e": e2e, "fake": report, "status": status}
+    return {"res": res, "e2e": e2e, "fake": report, "status": status,
+            "open": np.asarray(opened, dtype=bool)}  # fmt: skip
 
 
 def _p(x: np.ndarray, q: float) -> float | None:
@@ -286,7 +311,7 @@ def run() -> list[dict]:
         model_path = _model(d)
         mf = load_model(model_path)
         model, gains = mf.dynamics(), mf.drive_gains
-        log = _log(DURATION + 40.0)
+        log = _log(max(DURATION, VIEW_S) + 40.0)
         log_path = d / "log.h5"
         write_log(log_path, log)
         free = log.select(slice(0, 2500))
@@ -336,34 +361,42 @@ def run() -> list[dict]:
 
 
 def _view_rows(log_path: Path, model: Any, gains: Any, th: Any, d: Path) -> list[dict]:
-    """The NDOB without and with the view open, interleaved rounds."""
+    """The NDOB with the view open and closed, in blocks of one stream.
+
+    Two separate streams differ by more than the view costs (the machine's state drifts
+    between runs: the p99 of one configuration varied by up to a factor of two between
+    10 s runs on this machine). So the comparison is paired in time: one stream with the view
+    started and a page client connected, in blocks of :data:`VIEW_BLOCK_S` s, each
+    *open* (the samples go to the view, which reduces them, builds the page's deltas
+    and sends them) or *closed* (the samples do not go to the view; its threads stay,
+    with nothing new to reduce or send), half of each in a random order of a fixed
+    seed. p99 of the open blocks' samples against p99 of the closed blocks'.
+    """
     try:
         import ursafe.live.view  # noqa: F401
     except ImportError as exc:
         return [{"name": "monitor ndob: view open, p99", "value": float("nan"), "unit": "ms",
                  "note": f"no live view ({exc})"}]  # fmt: skip
-    p99: dict[bool, list[float]] = {False: [], True: []}
-    recv: dict[bool, int] = {False: 0, True: 0}
-    miss: dict[bool, int] = {False: 0, True: 0}
-    for _ in range(VIEW_ROUNDS):
-        for view in (False, True):
-            out = _session(log_path, model, gains, th, ["ndob"], d, view=view,
-                           seconds=DURATION / 2)  # fmt: skip
-            v = out["res"].latency_summary()["p99_ms"]
-            p99[view].append(float("nan") if v is None else v)
-            recv[view] += out["res"].stats.received
-            miss[view] += out["res"].stats.missed
-    off, on = float(np.median(p99[False])), float(np.median(p99[True]))
+    n_blocks = int(VIEW_S / VIEW_BLOCK_S) + 2
+    blocks = np.random.default_rng(20261225).permutation(np.arange(n_blocks) % 2 == 0)
+    out = _session(log_path, model, gains, th, ["ndob"], d, view=True, seconds=VIEW_S,
+                   blocks=blocks)  # fmt: skip
+    lat, opened = out["res"].latencies * 1e3, out["open"]
+    if lat.size != opened.size:
+        raise RuntimeError(f"{lat.size} latencies for {opened.size} decided samples")
+    off = float(np.percentile(lat[~opened], 99)) if (~opened).any() else float("nan")
+    on = float(np.percentile(lat[opened], 99)) if opened.any() else float("nan")
     ratio = on / off if off > 0 else float("nan")
-    note = (f"{VIEW_ROUNDS} interleaved rounds of {DURATION / 2:g} s each; p99 without "
-            f"{', '.join(f'{x:.3g}' for x in p99[False])} ms, with "
-            f"{', '.join(f'{x:.3g}' for x in p99[True])} ms; missed {miss[False]} / "
-            f"{miss[True]} of {recv[False]} / {recv[True]}")  # fmt: skip
+    s = out["res"].stats
+    note = (f"one {VIEW_S:g} s stream in {VIEW_BLOCK_S:g} s blocks, open or closed in a "
+            f"seeded random order: {int(opened.sum())} samples open, {int((~opened).sum())} "
+            f"closed; p50 {np.median(lat[opened]):.3g} / {np.median(lat[~opened]):.3g} ms; "
+            f"missed {s.missed} of {s.received + s.missed}")  # fmt: skip
     return [
         {"name": "monitor ndob: latency p99, view closed", "value": off, "unit": "ms",
          "note": note},
         {"name": "monitor ndob: latency p99, view open", "value": on, "unit": "ms",
-         "baseline": off, "baseline_unit": "ms (view closed, same run)",
+         "baseline": off, "baseline_unit": "ms (view closed, same stream)",
          "ratio": off / on if on > 0 else None, "note": note,
          "target": {"goal": f"p99 <= {TARGET_VIEW:g}x the view closed",
                     "met": bool(ratio <= TARGET_VIEW), "measured": f"{ratio:.2f}x",

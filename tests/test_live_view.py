@@ -380,6 +380,76 @@ def test_a_port_in_use_cannot_be_bound():
         assert view.url is None
 
 
+def _without_wall(doc: dict) -> dict:
+    """A document without the fields that depend on when it was built."""
+    return {k: v for k, v in doc.items() if k not in ("wall", "type")}
+
+
+@pytest.mark.parametrize("process", [True, False], ids=["process", "threads"])
+def test_the_served_documents_are_the_views_own(process):
+    """Served from its own process (shared memory and a pipe) or from threads, the page
+    gets the documents the monitor's view builds itself: the same bins, series, items
+    and counters, before and after more samples, an onset, a span and a status line."""
+    view, stats, t, gain = _ramp_view()
+    view.on_onset(Onset(0.1, [2], "a", 1.5, 2), 0.002)
+    url = view.start("127.0.0.1", 0, process=process)
+    try:
+        with urllib.request.urlopen(url + "snapshot.json", timeout=5) as r:
+            served = json.load(r)
+        assert _without_wall(served) == _without_wall(view.snapshot())
+        # more samples, a span that opens then closes, a status line, an event
+        t2 = 0.5 + np.arange(100) * 0.002
+        span = Span("stream lost", 0.6, None, 1.0)
+        view.on_fault(span)
+        _feed(view, stats, t2, lambda tk: {"a": gain * tk, "b": -np.full(6, tk)},
+              lambda tk: {"a": np.full(6, -0.5), "b": -np.full(6, 0.1 + tk)},
+              lambda tk: {"a": np.full(6, 0.5), "b": np.full(6, 0.1 + tk)})  # fmt: skip
+        span.t_to, span.wall_to = 0.65, 1.2  # the monitor fills its end in later
+        view.on_status("MISSED 3 sample(s)")
+        view._next_poll = -np.inf  # the next sample sends what changed at once
+        _feed(view, stats, t2[-1:] + 0.002, lambda tk: {"a": gain * tk, "b": -np.full(6, tk)},
+              lambda tk: {"a": np.full(6, -0.5), "b": -np.full(6, 0.1 + tk)},
+              lambda tk: {"a": np.full(6, 0.5), "b": np.full(6, 0.1 + tk)})  # fmt: skip
+        own = view.snapshot()
+        for _ in range(100):  # the pipe is read within a few ms (a hang guard)
+            with urllib.request.urlopen(url + "snapshot.json", timeout=5) as r:
+                served = json.load(r)
+            if _without_wall(served) == _without_wall(own):
+                break
+            time.sleep(0.05)
+        assert _without_wall(served) == _without_wall(own)
+        assert served["spans"][0]["t_to"] == 0.65 and served["status"][0]["message"].startswith(
+            "MISSED"
+        )
+        assert served["samples"] == 351 and served["stream"]["received"] == 351
+    finally:
+        view.close()
+    assert view.url is None
+    assert view.snapshot()["samples"] == 351  # the view keeps its ring after the server
+
+
+def test_a_server_process_that_does_not_read_never_holds_the_monitor():
+    """The server's process stopped (SIGSTOP): the loop's writes to the pipe never
+    wait; past the pending limit new items are counted as dropped, not queued."""
+    from ursafe.live.view.process import MAX_PENDING
+
+    view, stats, t, gain = _ramp_view()
+    view.start("127.0.0.1", 0)
+    server = view._server
+    os.kill(server._proc.pid, signal.SIGSTOP)
+    try:
+        line = "x" * 200
+        n = 2 * MAX_PENDING // 200
+        for k in range(n):
+            view.on_status(f"{k} {line}")
+        assert server.dropped > 0
+        assert len(server._out) <= MAX_PENDING + 400
+    finally:
+        os.kill(server._proc.pid, signal.SIGCONT)
+        view.close()
+    assert server._proc.poll() is not None  # the server's process ended
+
+
 # ------------------------------------------------------------------------------------------
 # ursafe monitor --view
 # ------------------------------------------------------------------------------------------

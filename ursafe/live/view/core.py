@@ -38,11 +38,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ursafe.errors import InputError
+from ursafe.live.view.bins import Bins as _Bins
+from ursafe.live.view.bins import plain as _plain
+from ursafe.live.view.bins import r as _r
+from ursafe.live.view.bins import values as _values
 
 __all__ = ["LiveView"]
 
-#: decimals of the values sent to the page [N m]
-_DECIMALS = 3
 #: onsets, closed events, spans and status lines kept (the newest)
 _KEEP_ITEMS = 200
 _KEEP_STATUS = 50
@@ -60,106 +62,10 @@ STREAM_FIELDS = (
 )
 
 
-def _plain(x: Any) -> Any:
-    """``x`` as JSON-able plain Python: NumPy scalars and arrays converted, non-finite
-    floats as None, keys as strings."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
-    if isinstance(x, np.generic):
-        return _plain(x.item())
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if x is None or isinstance(x, str | int | bool):
-        return x
-    return str(x)
-
-
-def _values(a: NDArray[np.float64]) -> list[Any]:
-    """An array as nested lists, rounded, non-finite values as None."""
-    r = np.round(a, _DECIMALS)
-    ok = np.isfinite(r)
-    if bool(ok.all()):
-        out: list[Any] = r.tolist()
-        return out
-    o = r.astype(object)
-    o[~ok] = None
-    res: list[Any] = o.tolist()
-    return res
-
-
 def _let_the_monitor_run() -> None:
     """Give the interpreter's lock away between two steps of the server's work: a
     monitor thread waiting for it runs now, not after the switch interval (5 ms)."""
     time.sleep(0)
-
-
-def _r(x: float | None, decimals: int = 6) -> float | None:
-    if x is None or not math.isfinite(x):
-        return None
-    return round(float(x), decimals)
-
-
-class _Bins:
-    """The bins of the current generation: a ring of ``capacity`` bins, by bin index
-    (``floor(t / width)``), each with (n_labels, n_joints) values."""
-
-    def __init__(self, capacity: int, n_labels: int, n_joints: int) -> None:
-        shape = (capacity, n_labels, n_joints)
-        self.capacity = capacity
-        self.ids = np.zeros(capacity, dtype=np.int64)
-        self.lo_est = np.full(shape, np.nan)
-        self.hi_est = np.full(shape, np.nan)
-        self.lower = np.full(shape, np.nan)
-        self.upper = np.full(shape, np.nan)
-        self.out = np.zeros(shape, dtype=bool)
-        self.count = 0  # bins stored in all (the ring holds the last `capacity`)
-        self.gen = -1
-
-    def clear(self, gen: int) -> None:
-        self.count = 0
-        self.gen = gen
-
-    @property
-    def last_id(self) -> int | None:
-        return int(self.ids[(self.count - 1) % self.capacity]) if self.count else None
-
-    def upsert(
-        self,
-        ids: NDArray[np.int64],
-        lo_est: NDArray[np.float64],
-        hi_est: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        out: NDArray[np.bool_],
-    ) -> None:
-        """Store bins (increasing ids); one with the last stored id replaces it (the
-        bin that was still filling)."""
-        last = self.last_id
-        for k in range(ids.size):
-            b = int(ids[k])
-            if last is not None and b < last:
-                continue
-            if last is not None and b == last:
-                j = (self.count - 1) % self.capacity
-            else:
-                j = self.count % self.capacity
-                self.count += 1
-            self.ids[j] = b
-            self.lo_est[j], self.hi_est[j] = lo_est[k], hi_est[k]
-            self.lower[j], self.upper[j], self.out[j] = lower[k], upper[k], out[k]
-            last = b
-
-    def since(self, first_id: int | None) -> NDArray[np.int64]:
-        """Ring slots of the stored bins with ids >= ``first_id``, oldest first."""
-        n = min(self.count, self.capacity)
-        slots = (np.arange(self.count - n, self.count) % self.capacity).astype(np.int64)
-        if first_id is None or n == 0:
-            return slots
-        return slots[self.ids[slots] >= first_id]
 
 
 class LiveView:
@@ -229,11 +135,15 @@ class LiveView:
         self._gen = 0
         self._t_prev = -math.inf
         self._stats: Any = None
-        # rare items: (seq, wall, object ...) in bounded deques (appends are atomic)
-        self._onsets: deque[tuple[int, float, Any, float]] = deque(maxlen=_KEEP_ITEMS)
-        self._events: deque[tuple[int, float, Any]] = deque(maxlen=_KEEP_ITEMS)
+        # rare items in bounded deques (appends are atomic): (seq, the page's item) for
+        # onsets, events and status lines; (seq, wall, Span) for the spans, whose end
+        # the monitor fills in later
+        self._onsets: deque[tuple[int, dict[str, Any]]] = deque(maxlen=_KEEP_ITEMS)
+        self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=_KEEP_ITEMS)
         self._spans: deque[tuple[int, float, Any]] = deque(maxlen=_KEEP_ITEMS)
-        self._status: deque[tuple[int, float, str]] = deque(maxlen=_KEEP_STATUS)
+        self._status: deque[tuple[int, dict[str, Any]]] = deque(maxlen=_KEEP_STATUS)
+        # served from a process of its own (ursafe.live.view.process): the link to it
+        self._link: Any = None
         self._seq = 0
         # what the loop read from the detector (replaced whole, never mutated)
         self._next_poll = -math.inf
@@ -286,11 +196,17 @@ class LiveView:
         else:
             self._est[k] = np.nan
         self._n += 1
-        if self._detector is not None:
+        link = self._link
+        if link is not None:  # the sample is complete: the server's process may read it
+            link.wrote(self._n, t, self._errors, stats)
+        if self._detector is not None or link is not None:
             now = self._clock()
             if now >= self._next_poll:
                 self._next_poll = now + self.drift_every
-                self._poll_detector()
+                if self._detector is not None:
+                    self._poll_detector()
+                if link is not None:
+                    link.state(self._drift, self._payload_text, self._spans)
 
     def _poll_detector(self) -> None:
         """The detector's drift reports (current segment) and payload (about 1 Hz)."""
@@ -313,22 +229,36 @@ class LiveView:
         self._seq = s + 1
         return s
 
+    def _keep(
+        self, kind: str, into: deque[tuple[int, dict[str, Any]]], item: dict[str, Any]
+    ) -> None:
+        into.append((int(item["i"]), item))
+        if self._link is not None:
+            self._link.item(kind, item)
+
     def on_onset(self, onset: Any, latency: float) -> None:
         """``run_live``'s ``on_onset``: keep the :class:`~ursafe.live.events.Onset`."""
-        self._onsets.append((self._next_seq(), self._clock() - self._t0, onset, float(latency)))
+        seq = self._next_seq()
+        item = self._onset_item(seq, self._clock() - self._t0, onset, float(latency))
+        self._keep("onset", self._onsets, item)
 
     def on_event(self, event: Any) -> None:
         """``run_live``'s ``on_event``: keep the closed :class:`~ursafe.detection.events.Event`."""
-        self._events.append((self._next_seq(), self._clock() - self._t0, event))
+        seq = self._next_seq()
+        self._keep("event", self._events, self._event_item(seq, self._clock() - self._t0, event))
 
     def on_fault(self, span: Any) -> None:
         """``run_live``'s ``on_fault``: keep the :class:`~ursafe.live.monitor.Span` (its
         end, filled in later by the monitor, is read at each update)."""
         self._spans.append((self._next_seq(), self._clock() - self._t0, span))
+        if self._link is not None:
+            self._link.state(self._drift, self._payload_text, self._spans)
 
     def on_status(self, message: str) -> None:
         """``run_live``'s ``on_status``: keep the status line."""
-        self._status.append((self._next_seq(), self._clock() - self._t0, str(message)))
+        seq = self._next_seq()
+        item = {"i": seq, "wall": _r(self._clock() - self._t0, 3), "message": str(message)}
+        self._keep("status", self._status, item)
 
     # ------------------------------------------------------------------ the server side
     def _aggregate(self) -> None:
@@ -404,11 +334,9 @@ class LiveView:
         slots = bins.since(first)
         stats = self._stats
         stream = {f: int(getattr(stats, f, 0) or 0) for f in STREAM_FIELDS}
-        onsets = [self._onset_item(*x) for x in kept_onsets if x[0] >= min_seq]
-        events = [self._event_item(*x) for x in kept_events if x[0] >= min_seq]
-        status = [
-            {"i": s, "wall": _r(w, 3), "message": m} for s, w, m in kept_status if s >= min_seq
-        ]
+        onsets = [x for s, x in kept_onsets if s >= min_seq]
+        events = [x for s, x in kept_events if s >= min_seq]
+        status = [x for s, x in kept_status if s >= min_seq]
         t_last = None if last is None else _r((last + 1) * self.bin_width)
         return {
             "type": "full" if full else "delta",
@@ -427,7 +355,7 @@ class LiveView:
             "onsets": onsets,
             "events": events,
             # spans change (their end is filled in later): every one kept, each time
-            "spans": [self._span_item(*x) for x in kept_spans],
+            "spans": self._span_items(kept_spans),
             "status": status,
             "stream": stream,
             "payload": self._payload_text,
@@ -469,6 +397,10 @@ class LiveView:
     @staticmethod
     def _span_item(seq: int, wall: float, span: Any) -> dict[str, Any]:
         return {"i": seq, "text": str(span.text()), **_plain(span.to_dict())}
+
+    def _span_items(self, kept: list[Any]) -> list[dict[str, Any]]:
+        """The page's items of the spans kept (read now: an end may have been filled in)."""
+        return [self._span_item(*x) for x in kept]
 
     def snapshot(self) -> dict[str, Any]:
         """The full document the page gets first: the bins of the last ``window``
@@ -514,9 +446,13 @@ class LiveView:
         return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
 
     # ------------------------------------------------------------------ the server
-    def start(self, host: str = "127.0.0.1", port: int = 0) -> str:
-        """Serve the page on ``host:port`` (0: a free port) in daemon threads.
+    def start(self, host: str = "127.0.0.1", port: int = 0, *, process: bool = True) -> str:
+        """Serve the page on ``host:port`` (0: a free port).
 
+        With ``process`` (the default) the server runs in a process of its own
+        (:mod:`ursafe.live.view.process`): the ring is moved to memory both processes
+        map, the rare items go to it through a pipe, and nothing the server does holds
+        the monitor's interpreter lock. Without it, in daemon threads of this process.
         The server has no authentication: keep ``host`` a loopback address
         (:func:`~ursafe.live.view.server.is_loopback`) unless the network is trusted.
 
@@ -528,15 +464,51 @@ class LiveView:
         Raises
         ------
         OSError
-            The address cannot be bound (in use, not this machine's, unknown name).
+            The address cannot be bound (in use, not this machine's, unknown name), or
+            the server's process could not start.
         """
-        from ursafe.live.view.server import ViewServer
-
         if self._server is not None:
             raise RuntimeError("live view: already started")
-        server = ViewServer(self, host, port)
+        server: Any
+        if process:
+            from ursafe.live.view.process import ViewProcess
+
+            server = ViewProcess(self, host, port)
+        else:
+            from ursafe.live.view.server import ViewServer
+
+            server = ViewServer(self, host, port)
         self._server = server
-        return server.url
+        return str(server.url)
+
+    def _ring(self) -> dict[str, NDArray[Any]]:
+        """The arrays the loop writes."""
+        return {"t": self._t, "g": self._g, "est": self._est, "lo": self._lo, "hi": self._hi}
+
+    def _share(self, arrays: dict[str, NDArray[Any]], link: Any) -> None:
+        """Write the ring into ``arrays`` (of the same shapes) from now on, and tell
+        ``link`` of each sample (:class:`~ursafe.live.view.process.ViewProcess`)."""
+        for name, a in self._ring().items():
+            arrays[name][...] = a
+        self._t, self._g = arrays["t"], arrays["g"]
+        self._est, self._lo, self._hi = arrays["est"], arrays["lo"], arrays["hi"]
+        self._link = link
+        link.wrote(self._n, self._t_prev, self._errors, self._stats)
+        link.state(self._drift, self._payload_text, self._spans)
+        for kind, kept in (
+            ("onset", self._onsets),
+            ("event", self._events),
+            ("status", self._status),
+        ):
+            for _, item in kept:
+                link.item(kind, item)
+
+    def _unshare(self) -> None:
+        """Back to arrays of its own (the shared memory is about to be unmapped)."""
+        self._link = None
+        ring = {name: a.copy() for name, a in self._ring().items()}
+        self._t, self._g = ring["t"], ring["g"]
+        self._est, self._lo, self._hi = ring["est"], ring["lo"], ring["hi"]
 
     @property
     def url(self) -> str | None:
@@ -544,7 +516,8 @@ class LiveView:
         return None if self._server is None else str(self._server.url)
 
     def close(self) -> None:
-        """Stop the server (its threads end, the port is free); safe to call twice."""
+        """Stop the server (its threads or process end, the port is free); safe to call
+        twice."""
         server, self._server = self._server, None
         if server is not None:
             server.close()

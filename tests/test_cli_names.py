@@ -214,10 +214,10 @@ def test_fake_robot_reports_the_robot(monkeypatch, tmp_path) -> None:
 def test_monitor_robot_must_be_the_models(monkeypatch) -> None:
     """``monitor --robot ARM`` is the robot expected: another arm than the model's is
     refused (exit 4) before anything connects."""
-    import ursafe.cli.live as live
+    import ursafe.cli.monitor as monitor
 
     mf = SimpleNamespace(robot_type="ur10e", where="m.json")
-    monkeypatch.setattr(live, "load_model_and_thresholds", lambda *a: (None, None, mf, {}))
+    monkeypatch.setattr(monitor, "load_model_and_thresholds", lambda *a: (None, None, mf, {}))
     r = _invoke([*REQUIRED["monitor"], "--robot", "ur5e", "--no-robot-check"])
     assert r.exit_code == 4, r.output
     assert "--robot ur5e: the model m.json is of a 'ur10e'" in r.stderr

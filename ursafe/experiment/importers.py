@@ -32,18 +32,26 @@ shifted to start at 0).
 
 from __future__ import annotations
 
-import bisect
-import collections
 import dataclasses
 import json
 import os
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ursafe.errors import InputError
+from ursafe.experiment.csv_rows import REASON_BLANK as REASON_BLANK
+from ursafe.experiment.csv_rows import REASON_DUPLICATE as REASON_DUPLICATE
+from ursafe.experiment.csv_rows import REASON_FIELDS as REASON_FIELDS
+from ursafe.experiment.csv_rows import REASON_NONFINITE as REASON_NONFINITE
+from ursafe.experiment.csv_rows import REASON_ORDER as REASON_ORDER
+from ursafe.experiment.csv_rows import REASON_PARSE as REASON_PARSE
+from ursafe.experiment.csv_rows import REASON_RANGE as REASON_RANGE
+from ursafe.experiment.csv_rows import REASON_UNTERMINATED as REASON_UNTERMINATED
+from ursafe.experiment.csv_rows import _order_time, _parse_rows, _Rows, _split_lines
 from ursafe.experiment.log import PLAUSIBLE_LIMITS, Log
 
 #: Plausibility limits |x| <= limit per column group; a row beyond them is bad. The
@@ -76,16 +84,6 @@ RTDE_FIELDS: dict[str, str] = {
     "target_moment": "torque_target",
 }
 RTDE_REQUIRED = ("q", "qd", "current")
-
-#: Reasons a row is skipped (keys of :attr:`ImportReport.reasons`).
-REASON_BLANK = "blank line"
-REASON_FIELDS = "wrong number of fields"
-REASON_PARSE = "unparseable value"
-REASON_NONFINITE = "non-finite value"
-REASON_RANGE = "implausible value"
-REASON_UNTERMINATED = "truncated last line"
-REASON_DUPLICATE = "duplicate time stamp"
-REASON_ORDER = "time out of order"
 
 
 @dataclasses.dataclass
@@ -148,125 +146,6 @@ class ImportReport:
         return out
 
 
-class _Rows:
-    """Bookkeeping of bad rows while parsing."""
-
-    def __init__(self, n_examples: int = 5) -> None:
-        self.reasons: Counter[str] = Counter()
-        self.examples: dict[str, list[int]] = {}
-        self.n_examples = n_examples
-
-    def bad(self, reason: str, line_no: int) -> None:
-        self.reasons[reason] += 1
-        ex = self.examples.setdefault(reason, [])
-        if len(ex) < self.n_examples:
-            ex.append(line_no)
-
-
-def _split_lines(text: str) -> tuple[list[str], bool]:
-    """Lines of ``text`` and whether the last one lacks its end of line."""
-    lines = text.split("\n")
-    terminated = lines[-1] == ""
-    if terminated:
-        lines.pop()
-    return [ln.rstrip("\r") for ln in lines], not terminated
-
-
-def _longest_increasing(t: np.ndarray) -> np.ndarray:
-    """Indices of a longest strictly increasing subsequence of ``t`` (O(n log n))."""
-    n = len(t)
-    if n == 0:
-        return np.zeros(0, dtype=np.intp)
-    if np.all(np.diff(t) > 0):
-        return np.arange(n)
-    tails: list[float] = []
-    tails_idx: list[int] = []
-    prev = np.full(n, -1, dtype=np.intp)
-    for i, v in enumerate(t.tolist()):
-        k = bisect.bisect_left(tails, v)
-        if k < len(tails) and tails[k] == v:
-            continue  # a repeated time stamp: the earlier row stays in the run
-        if k == len(tails):
-            tails.append(v)
-            tails_idx.append(i)
-        else:
-            tails[k] = v
-            tails_idx[k] = i
-        prev[i] = tails_idx[k - 1] if k > 0 else -1
-    out = []
-    i = tails_idx[-1]
-    while i >= 0:
-        out.append(i)
-        i = prev[i]
-    return np.array(out[::-1], dtype=np.intp)
-
-
-def _decimals(field: str) -> int:
-    """Digits after the decimal point of a number as written (exponent ignored)."""
-    mant = field.strip().lower().split("e")[0]
-    return len(mant.split(".", 1)[1]) if "." in mant else 0
-
-
-def _parse_rows(
-    lines: list[tuple[int, str]],
-    unterminated_line: int | None,
-    n_fields: int,
-    split: Any,
-    limits_by_col: np.ndarray,
-    rows: _Rows,
-) -> tuple[np.ndarray, list[int]]:
-    """Parse data lines into an (n, n_fields) array, recording bad rows."""
-    values: list[list[float]] = []
-    line_nos: list[int] = []
-    # digits after the point of the last field of the latest good rows: an
-    # unterminated last line whose last field is shorter was cut mid-number
-    recent_decimals: collections.deque[int] = collections.deque(maxlen=50)
-    for line_no, line in lines:
-        if not line.strip():
-            rows.bad(REASON_BLANK, line_no)
-            continue
-        fields = split(line)
-        if len(fields) != n_fields:
-            short_last = line_no == unterminated_line and len(fields) < n_fields
-            rows.bad(REASON_UNTERMINATED if short_last else REASON_FIELDS, line_no)
-            continue
-        try:
-            row = [float(x) for x in fields]
-        except ValueError:
-            rows.bad(REASON_PARSE, line_no)
-            continue
-        arr = np.asarray(row)
-        if not np.all(np.isfinite(arr)):
-            rows.bad(REASON_NONFINITE, line_no)
-            continue
-        if np.any(np.abs(arr) > limits_by_col):
-            rows.bad(REASON_RANGE, line_no)
-            continue
-        n_dec = _decimals(fields[-1])
-        if line_no == unterminated_line and recent_decimals and n_dec < min(recent_decimals):
-            rows.bad(REASON_UNTERMINATED, line_no)
-            continue
-        recent_decimals.append(n_dec)
-        values.append(row)
-        line_nos.append(line_no)
-    data = np.asarray(values, dtype=np.float64).reshape(len(values), n_fields)
-    return data, line_nos
-
-
-def _order_time(data: np.ndarray, line_nos: list[int], rows: _Rows) -> np.ndarray:
-    """Keep the longest strictly increasing run of time stamps (column 0)."""
-    t = data[:, 0]
-    keep = _longest_increasing(t)
-    if len(keep) < len(t):
-        mask = np.zeros(len(t), dtype=bool)
-        mask[keep] = True
-        kept_t = set(t[keep].tolist())
-        for i in np.flatnonzero(~mask):
-            reason = REASON_DUPLICATE if t[i] in kept_t else REASON_ORDER
-            rows.bad(reason, line_nos[i])
-    return keep
-
-
 def _is_number(s: str) -> bool:
     try:
         float(s)
@@ -287,6 +166,140 @@ def _header_delimiter(line: str) -> str | None:
         if d in line:
             return d
     return None
+
+
+def _read_lines(p: Path) -> tuple[list[str], bool]:
+    """The lines of the text file ``p`` and whether its last one is unterminated
+    (InputError for a missing, unreadable or binary file)."""
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{p}: CSV file not found") from None
+    except IsADirectoryError:
+        raise InputError(f"{p}: is a directory, not a CSV file") from None
+    if b"\x00" in raw[:4096]:
+        raise InputError(f"{p}: not a text CSV file (binary content)")
+    text = raw.decode("utf-8", errors="replace")
+    return _split_lines(text)
+
+
+@dataclasses.dataclass
+class _Layout:
+    """The columns of a CSV file: its format name, the column groups (``t``, ``q``,
+    ...) and the extra columns by name, the number of fields, the data lines (numbered
+    from 1), the lines before an RTDE header, how a line splits into fields and every
+    column's plausibility limit."""
+
+    fmt: str
+    groups: dict[str, list[int]]
+    extras_names: dict[str, list[int]]
+    n_fields: int
+    data_lines: list[tuple[int, str]]
+    before: list[int]
+    split: Callable[[str], list[str]]
+    limits_by_col: np.ndarray
+
+
+def _rtde_layout(
+    p: Path,
+    first: tuple[int, str],
+    numbered: list[tuple[int, str]],
+    lim: dict[str, float],
+    rows: _Rows,
+) -> _Layout:
+    """The layout of an RTDE CSV with its header row ``first`` (the lines before it are
+    counted as blank rows in ``rows``)."""
+    header_no, header = first
+    delim = _header_delimiter(header)
+    names = [h.strip() for h in (header.split(delim) if delim else header.split())]
+    groups, extras_names = _rtde_groups(p, names)
+    n_fields = len(names)
+    data_lines = [(i, ln) for i, ln in numbered if i > header_no]
+    before = [i for i, _ in numbered if i < header_no]
+    for i in before:
+        rows.bad(REASON_BLANK, i)
+
+    def split(line: str) -> list[str]:
+        return line.split(delim) if delim else line.split()
+
+    col_group = {c: g for g, cols in groups.items() for c in cols}
+    limits_by_col = np.array(
+        [lim.get(col_group.get(c, ""), np.inf) for c in range(n_fields)], dtype=np.float64
+    )
+    return _Layout("rtde", groups, extras_names, n_fields, data_lines, before, split, limits_by_col)
+
+
+def _headerless_layout(p: Path, numbered: list[tuple[int, str]], lim: dict[str, float]) -> _Layout:
+    """The layout of a headerless UR10e log, from the number of fields most rows have
+    (InputError when it is none of :data:`HEADERLESS_LAYOUTS`)."""
+    counts = Counter(len(ln.split(",")) for _, ln in numbered if ln.strip())
+    n_fields = counts.most_common(1)[0][0]
+    if n_fields not in HEADERLESS_LAYOUTS:
+        raise InputError(
+            f"{p}: unrecognised CSV layout: most rows have {n_fields} fields, expected "
+            "31, 25 or 19 (headerless UR10e log) or a header row (RTDE recorder)"
+        )
+    groups: dict[str, list[int]] = {}
+    col = 0
+    for name, width in HEADERLESS_LAYOUTS[n_fields]:
+        groups[name] = list(range(col, col + width))
+        col += width
+
+    def split(line: str) -> list[str]:
+        return line.split(",")
+
+    limits_by_col = np.concatenate(
+        [np.full(w, lim[g], dtype=np.float64) for g, w in HEADERLESS_LAYOUTS[n_fields]]
+    )
+    return _Layout(f"ur10e-{n_fields}", groups, {}, n_fields, numbered, [], split, limits_by_col)
+
+
+def _time_first(data: np.ndarray, layout: _Layout) -> np.ndarray:
+    """An RTDE file's columns with the time column first (for the ordering step);
+    ``layout``'s groups and extra columns renumbered in place."""
+    groups, n_fields = layout.groups, layout.n_fields
+    order = [groups["t"][0]] + [c for c in range(n_fields) if c != groups["t"][0]]
+    remap = {c: j for j, c in enumerate(order)}
+    layout.groups = {g: [remap[c] for c in cols] for g, cols in groups.items()}
+    layout.extras_names = {k: [remap[c] for c in cols] for k, cols in layout.extras_names.items()}
+    return data[:, order]
+
+
+def _extras(data: np.ndarray, layout: _Layout) -> dict[str, np.ndarray]:
+    """The log's extras: the headerless ``extra`` group and the RTDE extra columns
+    (``rtde/NAME``; six joint temperatures as the log format's ``joint_temperature``)."""
+    extras: dict[str, np.ndarray] = {}
+    if "extra" in layout.groups:
+        extras["extra"] = data[:, layout.groups["extra"]]
+    for name, cols in layout.extras_names.items():
+        arr = data[:, cols]
+        if name == "joint_temperatures" and len(cols) == 6:  # the log format's extra
+            extras["joint_temperature"] = arr
+            continue
+        extras[f"rtde/{name}"] = arr[:, 0] if len(cols) == 1 else arr
+    return extras
+
+
+def _import_report(
+    p: Path, layout: _Layout, total: int, t: np.ndarray, rows: _Rows
+) -> ImportReport:
+    """The :class:`ImportReport` of the kept rows' times ``t`` out of ``total``."""
+    dt = np.diff(t)
+    reasons = dict(sorted(rows.reasons.items(), key=lambda kv: -kv[1]))
+    return ImportReport(
+        path=str(p),
+        format=layout.fmt,
+        columns=layout.n_fields,
+        total_rows=total,
+        kept_rows=len(t),
+        bad_rows=int(sum(rows.reasons.values())),
+        reasons=reasons,
+        examples={k: rows.examples[k] for k in reasons},
+        t_start=float(t[0]),
+        t_end=float(t[-1]),
+        median_dt=float(np.median(dt)) if len(dt) else 0.0,
+        max_dt=float(dt.max()) if len(dt) else 0.0,
+    )
 
 
 def import_csv(
@@ -328,128 +341,52 @@ def import_csv(
     lim = {**DEFAULT_LIMITS, **(limits or {})}
     if payload_mass is None or not np.isfinite(payload_mass) or payload_mass < 0:
         raise InputError(f"--payload-mass must be finite and >= 0, got {payload_mass}")
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{p}: CSV file not found") from None
-    except IsADirectoryError:
-        raise InputError(f"{p}: is a directory, not a CSV file") from None
-    if b"\x00" in raw[:4096]:
-        raise InputError(f"{p}: not a text CSV file (binary content)")
-    text = raw.decode("utf-8", errors="replace")
-    lines, unterminated = _split_lines(text)
+    lines, unterminated = _read_lines(p)
     numbered = list(enumerate(lines, start=1))
     first = next(((i, ln) for i, ln in numbered if ln.strip()), None)
     if first is None:
         raise InputError(f"{p}: empty CSV file")
     unterminated_line = len(lines) if unterminated else None
     rows = _Rows()
-
-    has_header = _looks_like_header(first[1])
-    groups: dict[str, list[int]] = {}
-    before: list[int] = []
-    if has_header:
-        fmt = "rtde"
-        header_no, header = first
-        delim = _header_delimiter(header)
-        names = [h.strip() for h in (header.split(delim) if delim else header.split())]
-        groups, extras_names = _rtde_groups(p, names)
-        n_fields = len(names)
-        data_lines = [(i, ln) for i, ln in numbered if i > header_no]
-        before = [i for i, _ in numbered if i < header_no]
-        for i in before:
-            rows.bad(REASON_BLANK, i)
-
-        def split(line: str) -> list[str]:
-            return line.split(delim) if delim else line.split()
-
-        col_group = {c: g for g, cols in groups.items() for c in cols}
-        limits_by_col = np.array(
-            [lim.get(col_group.get(c, ""), np.inf) for c in range(n_fields)], dtype=np.float64
-        )
+    if _looks_like_header(first[1]):
+        layout = _rtde_layout(p, first, numbered, lim, rows)
     else:
-        counts = Counter(len(ln.split(",")) for _, ln in numbered if ln.strip())
-        n_fields = counts.most_common(1)[0][0]
-        if n_fields not in HEADERLESS_LAYOUTS:
-            raise InputError(
-                f"{p}: unrecognised CSV layout: most rows have {n_fields} fields, expected "
-                "31, 25 or 19 (headerless UR10e log) or a header row (RTDE recorder)"
-            )
-        fmt = f"ur10e-{n_fields}"
-        col = 0
-        for name, width in HEADERLESS_LAYOUTS[n_fields]:
-            groups[name] = list(range(col, col + width))
-            col += width
-        extras_names = {}
-        data_lines = numbered
-
-        def split(line: str) -> list[str]:
-            return line.split(",")
-
-        limits_by_col = np.concatenate(
-            [np.full(w, lim[g], dtype=np.float64) for g, w in HEADERLESS_LAYOUTS[n_fields]]
-        )
-
+        layout = _headerless_layout(p, numbered, lim)
     data, line_nos = _parse_rows(
-        data_lines, unterminated_line, n_fields, split, limits_by_col, rows
+        layout.data_lines,
+        unterminated_line,
+        layout.n_fields,
+        layout.split,
+        layout.limits_by_col,
+        rows,
     )
-    if fmt == "rtde":
-        # the time column first, for the ordering step
-        order = [groups["t"][0]] + [c for c in range(n_fields) if c != groups["t"][0]]
-        data = data[:, order]
-        remap = {c: j for j, c in enumerate(order)}
-        groups = {g: [remap[c] for c in cols] for g, cols in groups.items()}
-        extras_names = {k: [remap[c] for c in cols] for k, cols in extras_names.items()}
+    if layout.fmt == "rtde":
+        data = _time_first(data, layout)
     keep = _order_time(data, line_nos, rows) if len(data) else np.zeros(0, dtype=np.intp)
     data = data[keep]
-    total = len(data_lines) + len(before)
+    total = len(layout.data_lines) + len(layout.before)
     if len(data) == 0:
         raise InputError(f"{p}: no usable rows ({total} rows, all skipped: {dict(rows.reasons)})")
+    groups = layout.groups
 
     def grp(name: str) -> np.ndarray | None:
         return data[:, groups[name]] if name in groups else None
 
-    def need(name: str) -> np.ndarray:  # a group every layout has (t, q, qd, current)
-        return data[:, groups[name]]
-
     t = data[:, groups["t"][0]]
-    extras: dict[str, np.ndarray] = {}
-    if "extra" in groups:
-        extras["extra"] = need("extra")
-    for name, cols in extras_names.items():
-        arr = data[:, cols]
-        if name == "joint_temperatures" and len(cols) == 6:  # the log format's extra
-            extras["joint_temperature"] = arr
-            continue
-        extras[f"rtde/{name}"] = arr[:, 0] if len(cols) == 1 else arr
-    dt = np.diff(t)
-    reasons = dict(sorted(rows.reasons.items(), key=lambda kv: -kv[1]))
-    report = ImportReport(
-        path=str(p),
-        format=fmt,
-        columns=n_fields,
-        total_rows=total,
-        kept_rows=len(t),
-        bad_rows=int(sum(rows.reasons.values())),
-        reasons=reasons,
-        examples={k: rows.examples[k] for k in reasons},
-        t_start=float(t[0]),
-        t_end=float(t[-1]),
-        median_dt=float(np.median(dt)) if len(dt) else 0.0,
-        max_dt=float(dt.max()) if len(dt) else 0.0,
-    )
+    extras = _extras(data, layout)
+    report = _import_report(p, layout, total, t, rows)
     declared, payload_attr = _csv_payload(p, extras, float(payload_mass), report.notes)
     log = Log(
         t=t,
-        q=need("q"),
-        qd=need("qd"),
-        current=need("current"),
+        q=data[:, groups["q"]],
+        qd=data[:, groups["qd"]],
+        current=data[:, groups["current"]],
         current_target=grp("current_target"),
         torque_target=grp("torque_target"),
         extras=extras,
         robot=robot,
         payload_mass=declared,
-        source=f"imported from {p.name} ({fmt})",
+        source=f"imported from {p.name} ({layout.fmt})",
         attrs={
             "import_report": json.dumps(
                 {k: v for k, v in report.to_dict().items() if k not in ("examples",)}

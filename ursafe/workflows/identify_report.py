@@ -3,7 +3,7 @@ artefacts of the run, the paper's values (Table 2, Figure 2's RMS) quoted beside
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +11,9 @@ from ursafe.workflows.common import md_row
 from ursafe.workflows.paper import PAPER_COND, PAPER_GAINS, PAPER_RMS, PAPER_ROBOT
 
 if TYPE_CHECKING:
+    from ursafe.estimation.drive_gains import DriveGainResult
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.model.base import BaseModel
     from ursafe.workflows.identify import IdentifyResult
 
 
@@ -82,10 +85,15 @@ def cond_note(cond: float) -> str:
     )
 
 
-def identify_report(
-    res: IdentifyResult, models: dict[str, Any], dg: Any, base: Any, source: str
-) -> str:
-    """Markdown summary of an identification run (tables computed from the artefacts)."""
+def _gains_section(
+    res: IdentifyResult,
+    models: dict[str, IdentifiedModel],
+    dg: DriveGainResult,
+    base: BaseModel,
+    source: str,
+) -> list[str]:
+    """The report's title, the data and base parameters, and the drive-gain table
+    with its notes and warnings."""
     n = len(res.gains)
     lines = [
         "# ursafe identify — summary",
@@ -132,7 +140,14 @@ def identify_report(
         list(dg.source) if dg.source else ["data"] * n,
         str(getattr(models["pc"], "robot_type", "")),
     )
-    lines += [
+    return lines
+
+
+def _validation_section(res: IdentifyResult) -> list[str]:
+    """The validation RMS of the torque and of the current prediction (with simulated
+    data, the ratio over the simulator's true model)."""
+    n = len(res.gains)
+    lines = [
         "",
         "Torques in N·m scale with the drive gains: where a gain differs from the"
         " paper's, the RMS below is not a like-for-like comparison.",
@@ -167,11 +182,20 @@ def identify_report(
             main_v = columns.get("pc", columns[models_a[0]])[j]
             cells.append(f"{main_v / floor[j]:.3f}")
         lines.append(md_row(cells))
-    trans = models["pc"].extra.get("friction_transition")
+    return lines
+
+
+def _parameters_section(
+    res: IdentifyResult, pc: IdentifiedModel, dg: DriveGainResult, base: BaseModel
+) -> list[str]:
+    """The Coulomb transitions, the physically consistent estimate's drive and friction
+    parameters and, with simulated data, its base parameters' error."""
+    n = len(res.gains)
+    lines: list[str] = []
+    trans = pc.extra.get("friction_transition")
     if trans:
         lines += ["", "## Coulomb transition (identified, cross-validated)", ""]
         lines += [f"- joint {d['joint']}: {d['label']}" for d in trans["joints"]]
-    pc = models["pc"]
     lines += [
         "",
         "## Identified parameters (physically consistent estimate)",
@@ -198,6 +222,34 @@ def identify_report(
             " of that combination: kg·m², kg·m, kg, N·m·s/rad or N·m); median relative error"
             f" {100 * float(np.median(rel)):.1f} %.",
         ]
+    return lines
+
+
+def identify_report(
+    res: IdentifyResult,
+    models: dict[str, IdentifiedModel],
+    dg: DriveGainResult,
+    base: BaseModel,
+    source: str,
+) -> str:
+    """Markdown summary of an identification run (tables computed from the artefacts).
+
+    Parameters
+    ----------
+    res : what the run wrote (validation RMS, timings, the simulator's truth)
+    models : the identified models by name (``"pc"`` the main one)
+    dg : the drive gains
+    base : the base parameters
+    source : where the data came from (``[identify] source``)
+
+    Returns
+    -------
+    str
+        The report (``report.md``).
+    """
+    lines = _gains_section(res, models, dg, base, source)
+    lines += _validation_section(res)
+    lines += _parameters_section(res, models["pc"], dg, base)
     lines += [
         "",
         "![validation](validation.png)",

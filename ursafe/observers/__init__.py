@@ -28,14 +28,10 @@ from typing import Any
 from ursafe.errors import InputError
 from ursafe.observers.bandpass import BandPassObserver
 from ursafe.observers.base import LogTerms, Observer
-from ursafe.observers.dynamics import (
-    DynamicsModel,
-    InverseDynamicsModel,
-    Pendulum1DoF,
-    RobotDynamics,
-    TwoLinkPlanar,
-)
+from ursafe.observers.closed_form import Pendulum1DoF, TwoLinkPlanar
+from ursafe.observers.dynamics import DynamicsModel, RobotDynamics
 from ursafe.observers.filtered import FilteredDynamicsObserver
+from ursafe.observers.inverse_dynamics import InverseDynamicsModel
 from ursafe.observers.kalman import KalmanObserver
 from ursafe.observers.momentum import MomentumObserver
 from ursafe.observers.ndob import NonlinearDisturbanceObserver

@@ -14,18 +14,21 @@ methods over ``N`` samples for the offline replay of a whole log and single-samp
 * :class:`RobotDynamics` adapts the project's generated UR10e model
   (:mod:`ursafe.model`, ``robot.mass_matrix(q, pi)`` ...) with an identified
   parameter vector ``pi`` bound in;
-* :class:`InverseDynamicsModel` builds every term from an inverse-dynamics
-  function alone (e.g. a recursive Newton-Euler algorithm), with the paper's
-  finite-difference form of :math:`C^T\\dot q` (Eq. 37);
-* :class:`Pendulum1DoF` and :class:`TwoLinkPlanar` are closed-form models for
+* :class:`~ursafe.observers.inverse_dynamics.InverseDynamicsModel` builds every
+  term from an inverse-dynamics function alone (e.g. a recursive Newton-Euler
+  algorithm), with the paper's finite-difference form of :math:`C^T\\dot q` (Eq. 37);
+* :class:`~ursafe.observers.closed_form.Pendulum1DoF` and
+  :class:`~ursafe.observers.closed_form.TwoLinkPlanar` are closed-form models for
   tests and benchmarks.
+
+The last two take the single-sample methods from their batch ones
+(:class:`SingleFromBatch`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -33,10 +36,8 @@ from ursafe.errors import InputError
 
 __all__ = [
     "DynamicsModel",
-    "InverseDynamicsModel",
-    "Pendulum1DoF",
     "RobotDynamics",
-    "TwoLinkPlanar",
+    "SingleFromBatch",
     "as_batch",
     "momentum_batch",
 ]
@@ -402,9 +403,9 @@ def _sign1(qd: list[float], friction_eps: float | None) -> list[float]:
 
 
 # --------------------------------------------------------------------------------------
-# model from an inverse-dynamics function only (paper §3.1, Eq. 36-37)
+# the single-sample methods of a batch-only model
 # --------------------------------------------------------------------------------------
-class _SingleFromBatch:
+class SingleFromBatch:
     """The ``*_1`` single-sample methods of :class:`DynamicsModel` from the batch ones."""
 
     def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
@@ -421,321 +422,3 @@ class _SingleFromBatch:
 
     def friction_1(self, qd: np.ndarray) -> np.ndarray:
         return self.friction(qd)[0]  # type: ignore[attr-defined]
-
-
-class InverseDynamicsModel(_SingleFromBatch):
-    """Every observer term from an inverse-dynamics function (e.g. an RNEA) only.
-
-    With :math:`\\mathrm{rnea}_g(q, \\dot q, \\ddot q) = M\\ddot q + C\\dot q + g` and
-    :math:`\\mathrm{rnea}_0` the same without gravity:
-
-    * :math:`M(q)` column by column, :math:`M e_j = \\mathrm{rnea}_0(q, 0, e_j)`;
-    * :math:`g(q) = \\mathrm{rnea}_g(q, 0, 0)`, :math:`C\\dot q = \\mathrm{rnea}_0(q, \\dot q, 0)`;
-    * :math:`C^T\\dot q = \\dot M\\dot q - C\\dot q` with :math:`\\dot M = \\sum_i
-      (\\partial M/\\partial q_i)\\dot q_i` (Eq. 36) by finite differences, the paper's
-      Eq. (37):
-
-      .. math:: C^T\\dot q \\approx \\sum_{i=1}^n \\frac{\\dot q_i}{\\delta}
-                \\left(\\mathrm{rnea}_0(q + \\delta e_i, 0, \\dot q) - p_0\\right)
-                - \\mathrm{rnea}_0(q, \\dot q, 0),
-                \\qquad p_0 = \\mathrm{rnea}_0(q, 0, \\dot q).
-
-      The paper writes the step as :math:`1/\\Delta q_i`; the factor :math:`\\dot q_i`
-      of Eq. (36) is written out here. ``scheme="directional"`` uses the single
-      directional difference :math:`\\dot M\\dot q \\approx (\\mathrm{rnea}_0(q + \\delta
-      \\dot q, 0, \\dot q) - p_0)/\\delta` (one call instead of ``n``).
-
-    Parameters
-    ----------
-    rnea : callable
-        ``rnea(q, qd, qdd) -> tau`` of the rigid body **without friction**, gravity
-        included. With ``vectorized=True`` it takes and returns (N, n) arrays,
-        otherwise one (n,) sample at a time.
-    n : int
-        Number of joints.
-    friction : callable, optional
-        ``friction(qd) -> F`` (same vectorisation as ``rnea``); zero if omitted.
-    rnea0 : callable, optional
-        The same inverse dynamics without gravity; if omitted it is
-        ``rnea(q, qd, qdd) - rnea(q, 0, 0)`` (one extra call).
-    vectorized : bool
-        Whether the callables accept batches.
-    delta : float
-        Finite-difference step [rad]; forward differences have an error
-        :math:`O(\\delta)`, central :math:`O(\\delta^2)`.
-    central : bool
-        Central instead of forward differences (twice the calls).
-    scheme : {"eq37", "directional"}
-        Per-joint sum of Eq. (37), or one directional difference.
-    """
-
-    def __init__(
-        self,
-        rnea: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-        n: int,
-        friction: Callable[[np.ndarray], np.ndarray] | None = None,
-        rnea0: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
-        vectorized: bool = False,
-        delta: float = 1e-6,
-        central: bool = False,
-        scheme: Literal["eq37", "directional"] = "eq37",
-    ) -> None:
-        if not callable(rnea):
-            raise InputError("InverseDynamicsModel: rnea must be callable")
-        if scheme not in ("eq37", "directional"):
-            raise InputError(f"InverseDynamicsModel: unknown scheme {scheme!r}")
-        if not delta > 0:
-            raise InputError("InverseDynamicsModel: delta must be > 0")
-        self.n = int(n)
-        self._rnea = rnea
-        self._rnea0 = rnea0
-        self._fric = friction
-        self.vectorized = bool(vectorized)
-        self.delta = float(delta)
-        self.central = bool(central)
-        self.scheme = scheme
-
-    # --- raw calls on (N, n) batches -----------------------------------------------
-    def _call(self, fn: Callable[..., np.ndarray], *args: np.ndarray) -> np.ndarray:
-        if self.vectorized:
-            return np.asarray(fn(*args), dtype=float).reshape(args[0].shape)
-        out = np.empty_like(args[0])
-        for k in range(args[0].shape[0]):
-            out[k] = fn(*(a[k] for a in args))
-        return out
-
-    def _id_g(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        return self._call(self._rnea, q, qd, qdd)
-
-    def _id_0(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        if self._rnea0 is not None:
-            return self._call(self._rnea0, q, qd, qdd)
-        z = np.zeros_like(q)
-        return self._id_g(q, qd, qdd) - self._id_g(q, z, z)
-
-    def _mdot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        z = np.zeros_like(q)
-        h = self.delta
-        if self.scheme == "directional":
-            step = h * qd
-            if self.central:
-                return (self._id_0(q + step, z, qd) - self._id_0(q - step, z, qd)) / (2 * h)
-            return (self._id_0(q + step, z, qd) - self._id_0(q, z, qd)) / h
-        acc = np.zeros_like(q)
-        p0 = None if self.central else self._id_0(q, z, qd)
-        for i in range(self.n):
-            dq = np.zeros_like(q)
-            dq[:, i] = h
-            if self.central:
-                d = (self._id_0(q + dq, z, qd) - self._id_0(q - dq, z, qd)) / (2 * h)
-            else:
-                d = (self._id_0(q + dq, z, qd) - p0) / h
-            acc += qd[:, i : i + 1] * d
-        return acc
-
-    # --- batch API -------------------------------------------------------------------
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        q = as_batch(q, self.n, "q")
-        z = np.zeros_like(q)
-        M = np.empty((q.shape[0], self.n, self.n))
-        for j in range(self.n):
-            e = np.zeros_like(q)
-            e[:, j] = 1.0
-            M[:, :, j] = self._id_0(q, z, e)
-        return 0.5 * (M + M.transpose(0, 2, 1))
-
-    def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        q, qd = as_batch(q, self.n, "q"), as_batch(qd, self.n, "qd")
-        return self._id_0(q, qd, np.zeros_like(q))
-
-    def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        q, qd = as_batch(q, self.n, "q"), as_batch(qd, self.n, "qd")
-        return self._mdot_qd(q, qd) - self._id_0(q, qd, np.zeros_like(q))
-
-    def gravity(self, q: np.ndarray) -> np.ndarray:
-        q = as_batch(q, self.n, "q")
-        z = np.zeros_like(q)
-        return self._id_g(q, z, z)
-
-    def friction(self, qd: np.ndarray) -> np.ndarray:
-        qd = as_batch(qd, self.n, "qd")
-        if self._fric is None:
-            return np.zeros_like(qd)
-        return self._call(self._fric, qd)
-
-
-# --------------------------------------------------------------------------------------
-# closed-form models for tests and benchmarks
-# --------------------------------------------------------------------------------------
-class Pendulum1DoF:
-    """A rigid pendulum on one revolute joint, in closed form.
-
-    ``q = 0`` hangs straight down. With the centre of mass at distance ``l`` from the
-    axis, mass ``m`` and inertia ``I`` about the centre of mass:
-
-    .. math:: M = I + m l^2, \\quad C = 0, \\quad g(q) = m\\,g\\,l \\sin q,
-              \\quad F(\\dot q) = f_v \\dot q.
-
-    Parameters
-    ----------
-    m, l, I, g, fv : float
-        Mass [kg], axis-to-COM distance [m], inertia about the COM [kg m^2],
-        gravity [m/s^2], viscous friction [N m s/rad].
-    """
-
-    n = 1
-
-    def __init__(
-        self, m: float = 2.0, l: float = 0.5, I: float = 0.05, g: float = 9.81, fv: float = 0.1
-    ) -> None:
-        self.m, self.l, self.I, self.g, self.fv = map(float, (m, l, I, g, fv))
-        if self.I + self.m * self.l**2 <= 0:
-            raise InputError("Pendulum1DoF: the inertia I + m l^2 must be > 0")
-        self.inertia = self.I + self.m * self.l**2
-
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        q = np.asarray(q, dtype=float).reshape(-1, 1)
-        return np.full((q.shape[0], 1, 1), self.inertia)
-
-    def momentum(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.inertia * np.asarray(qd, dtype=float).reshape(-1, 1)
-
-    def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return np.zeros((np.asarray(q).reshape(-1, 1).shape[0], 1))
-
-    def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return np.zeros((np.asarray(q).reshape(-1, 1).shape[0], 1))
-
-    def gravity(self, q: np.ndarray) -> np.ndarray:
-        return self.m * self.g * self.l * np.sin(np.asarray(q, dtype=float).reshape(-1, 1))
-
-    def friction(self, qd: np.ndarray) -> np.ndarray:
-        return self.fv * np.asarray(qd, dtype=float).reshape(-1, 1)
-
-    def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
-        return np.array([[self.inertia]])
-
-    def momentum_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.inertia * np.asarray(qd, dtype=float).reshape(1)
-
-    def coriolis_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return np.zeros(1)
-
-    def coriolis_transpose_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return np.zeros(1)
-
-    def gravity_1(self, q: np.ndarray) -> np.ndarray:
-        return self.m * self.g * self.l * np.sin(np.asarray(q, dtype=float).reshape(1))
-
-    def friction_1(self, qd: np.ndarray) -> np.ndarray:
-        return self.fv * np.asarray(qd, dtype=float).reshape(1)
-
-    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """Rigid-body torque :math:`M\\ddot q + g(q)` (no friction), shape like ``q``."""
-        q = np.asarray(q, dtype=float)
-        return self.inertia * np.asarray(qdd) + self.m * self.g * self.l * np.sin(q)
-
-    def forward_dynamics(self, q: float, qd: float, tau: float, tau_ext: float = 0.0) -> float:
-        """Acceleration from Eq. (1) with an external torque: :math:`\\ddot q`."""
-        return (tau + tau_ext - self.m * self.g * self.l * np.sin(q) - self.fv * qd) / self.inertia
-
-
-class TwoLinkPlanar(_SingleFromBatch):
-    """A planar two-link arm in a vertical plane, in closed form (tests of Eq. 37).
-
-    Joint angles from the horizontal x axis, gravity along -y. Link ``i`` has mass
-    ``m[i]``, length ``l[i]``, centre of mass at ``lc[i]`` along the link and
-    inertia ``I[i]`` about it. With :math:`h = -m_2 l_1 l_{c2} \\sin q_2`:
-
-    .. math::
-        M = \\begin{bmatrix} a + 2b\\cos q_2 & c + b\\cos q_2 \\\\ c + b\\cos q_2 & c
-            \\end{bmatrix},\\;
-        C\\dot q = \\begin{bmatrix} h(2\\dot q_1\\dot q_2 + \\dot q_2^2) \\\\ -h\\dot q_1^2
-            \\end{bmatrix},\\;
-        C^T\\dot q = \\begin{bmatrix} 0 \\\\ h\\dot q_1(\\dot q_1 + \\dot q_2) \\end{bmatrix}
-
-    with :math:`a = I_1 + I_2 + m_1 l_{c1}^2 + m_2(l_1^2 + l_{c2}^2)`,
-    :math:`b = m_2 l_1 l_{c2}`, :math:`c = I_2 + m_2 l_{c2}^2`; viscous friction
-    :math:`F = f_v\\dot q`.
-    """
-
-    n = 2
-
-    def __init__(
-        self,
-        m: tuple[float, float] = (3.0, 2.0),
-        l: tuple[float, float] = (0.6, 0.5),
-        lc: tuple[float, float] = (0.3, 0.25),
-        I: tuple[float, float] = (0.09, 0.04),
-        g: float = 9.81,
-        fv: tuple[float, float] = (0.2, 0.1),
-    ) -> None:
-        self.m = np.asarray(m, dtype=float)
-        self.l = np.asarray(l, dtype=float)
-        self.lc = np.asarray(lc, dtype=float)
-        self.I = np.asarray(I, dtype=float)
-        self.g = float(g)
-        self.fv = np.asarray(fv, dtype=float)
-        m1, m2 = self.m
-        self._a = self.I.sum() + m1 * self.lc[0] ** 2 + m2 * (self.l[0] ** 2 + self.lc[1] ** 2)
-        self._b = m2 * self.l[0] * self.lc[1]
-        self._c = self.I[1] + m2 * self.lc[1] ** 2
-
-    # batch ---------------------------------------------------------------------------
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        q = as_batch(q, 2, "q")
-        c2 = np.cos(q[:, 1])
-        M = np.empty((q.shape[0], 2, 2))
-        M[:, 0, 0] = self._a + 2 * self._b * c2
-        M[:, 0, 1] = M[:, 1, 0] = self._c + self._b * c2
-        M[:, 1, 1] = self._c
-        return M
-
-    def _h(self, q: np.ndarray) -> np.ndarray:
-        return -self._b * np.sin(q[:, 1])
-
-    def coriolis(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        q, qd = as_batch(q, 2, "q"), as_batch(qd, 2, "qd")
-        h = self._h(q)
-        return np.stack([h * (2 * qd[:, 0] * qd[:, 1] + qd[:, 1] ** 2), -h * qd[:, 0] ** 2], axis=1)
-
-    def coriolis_transpose(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        q, qd = as_batch(q, 2, "q"), as_batch(qd, 2, "qd")
-        h = self._h(q)
-        return np.stack([np.zeros_like(h), h * qd[:, 0] * (qd[:, 0] + qd[:, 1])], axis=1)
-
-    def gravity(self, q: np.ndarray) -> np.ndarray:
-        q = as_batch(q, 2, "q")
-        m1, m2 = self.m
-        c1, c12 = np.cos(q[:, 0]), np.cos(q[:, 0] + q[:, 1])
-        g2 = m2 * self.lc[1] * self.g * c12
-        g1 = (m1 * self.lc[0] + m2 * self.l[0]) * self.g * c1 + g2
-        return np.stack([g1, g2], axis=1)
-
-    def friction(self, qd: np.ndarray) -> np.ndarray:
-        return as_batch(qd, 2, "qd") * self.fv
-
-    # inverse / forward dynamics ------------------------------------------------------
-    def inverse_dynamics(
-        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, gravity: bool = True
-    ) -> np.ndarray:
-        """Rigid-body torque :math:`M\\ddot q + C\\dot q (+ g)`, no friction.
-
-        Accepts one sample (2,) or a batch (N, 2); returns the same shape.
-        """
-        single = np.ndim(q) == 1
-        q, qd, qdd = (as_batch(x, 2, nm) for x, nm in ((q, "q"), (qd, "qd"), (qdd, "qdd")))
-        tau = np.einsum("nij,nj->ni", self.mass_matrix(q), qdd) + self.coriolis(q, qd)
-        if gravity:
-            tau = tau + self.gravity(q)
-        return tau[0] if single else tau
-
-    def forward_dynamics(
-        self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, tau_ext: np.ndarray | None = None
-    ) -> np.ndarray:
-        """:math:`\\ddot q = M^{-1}(\\tau + \\tau_{ext} - C\\dot q - g - F)` of one sample."""
-        rhs = np.asarray(tau, dtype=float) - self.coriolis_1(q, qd) - self.gravity_1(q)
-        rhs = rhs - self.friction_1(qd)
-        if tau_ext is not None:
-            rhs = rhs + tau_ext
-        return np.linalg.solve(self.mass_matrix_1(q), rhs)

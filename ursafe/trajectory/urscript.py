@@ -179,11 +179,17 @@ def to_urscript(
         sources=named,
         robot=robot,
     )
-    n = traj.harmonics
     steps = int(round(cycles * traj.period / dt))
-    c = traj.c_pol
-    # velocity polynomial: d/dτ Σ c_m τ^m = Σ_{m>=1} m c_m τ^(m-1)
-    dc = c[:, 1:] * np.arange(1, 6)
+    lines = _header(traj, lim, cycles, dt)
+    lines += _declarations(traj, name, dt, steps, kp, amax)
+    lines += _motion(name, movej_speed, movej_acc)
+    return "\n".join(lines) + "\n"
+
+
+def _header(traj: Trajectory, lim: Limits | None, cycles: int, dt: float) -> list[str]:
+    """The program's comment header: the trajectory, the limits it was checked against
+    (with what it reaches) and the safety notes."""
+    n = traj.harmonics
     lines: list[str] = []
     h = lines.append
     h("# ursafe excitation trajectory for a UR e-series arm (UR10e), URScript")
@@ -227,6 +233,20 @@ def to_urscript(
     h("# - If the controller reports that the program is too slow for the cycle, export")
     h("#   with a longer cycle (--dt 0.004 or 0.008).")
     h("")
+    return lines
+
+
+def _declarations(
+    traj: Trajectory, name: str, dt: float, steps: int, kp: float, amax: float
+) -> list[str]:
+    """The program's ``def`` line and its local variables: the settings and the
+    trajectory's coefficients (flat, joint-major) and the loop's working variables."""
+    n = traj.harmonics
+    c = traj.c_pol
+    # velocity polynomial: d/dτ Σ c_m τ^m = Σ_{m>=1} m c_m τ^(m-1)
+    dc = c[:, 1:] * np.arange(1, 6)
+    lines: list[str] = []
+    h = lines.append
     h(f"def {name}():")
     h(f"  local N = {n}")
     h(f"  local T = {_num(traj.period)}")
@@ -252,6 +272,15 @@ def to_urscript(
         h(f"  local {var} = 0.0")
     for var in ("step", "i", "k"):
         h(f"  local {var} = 0")
+    return lines
+
+
+def _motion(name: str, movej_speed: float, movej_acc: float) -> list[str]:
+    """The program's motion: movej to q0, the speedj loop evaluating the trajectory on
+    the controller every cycle (with the optional position feedback), stopj; then the
+    call of ``name``."""
+    lines: list[str] = []
+    h = lines.append
     h('  textmsg("ursafe: moving to q0")')
     h(f"  movej(q0, a={_num(movej_acc)}, v={_num(movej_speed)})")
     h('  textmsg("ursafe: excitation trajectory, steps = ", steps)')
@@ -301,4 +330,4 @@ def to_urscript(
     h("end")
     h("")
     h(f"{name}()")
-    return "\n".join(lines) + "\n"
+    return lines

@@ -32,10 +32,13 @@ from ursafe.workflows.common import data_folder, identify_row_window, load_log, 
 from ursafe.workflows.identify_report import identify_report
 
 if TYPE_CHECKING:
+    from ursafe.estimation.drive_gains import DriveGainResult
     from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.log import Log
     from ursafe.experiment.simulate import SimulationSettings
+    from ursafe.model.base import BaseModel
     from ursafe.model.robot import Robot
-    from ursafe.processing.filtering import Signals
+    from ursafe.processing.filtering import ProcessingConfig, Signals
 
 #: ``[identify] slow_run``: the simulated experiment adds one period of the
 #: identification trajectory this many times slower (0 = none). A Coulomb transition
@@ -105,45 +108,35 @@ def _truth_current_rms(robot: Robot, settings: SimulationSettings, sv: Signals) 
     return validate(robot, truth_model(robot, settings), sv).rms_current.tolist()
 
 
-@staged
-def run_identify(
-    cfg: dict[str, Any],
-    outdir: Path,
-    progress: Callable[[str], None] = print,
-    data_dir: str | Path | None = None,
-) -> IdentifyResult:
-    """Run the identification road described by ``cfg`` and write every artefact to ``outdir``.
+class _Timer:
+    """Stage timings [s]: :meth:`tick` records the time since the previous tick."""
 
-    Parameters
-    ----------
-    cfg : the loaded config (``[model]``, ``[identify]``, ``[simulation]``,
-        ``[processing]``, ``[estimation]``).
-    outdir : the output folder, replaced as a whole on success (:func:`ursafe.io.staged`).
-    progress : receives one line per stage.
-    data_dir : folder of the recorded logs the config's relative log names refer to
-        (default: the config's ``[identify] data_dir``, see
-        :func:`~ursafe.workflows.common.data_folder`); unused for simulated data.
-    """
-    from ursafe.estimation.drive_gains import drive_gains_from_config
-    from ursafe.estimation.estimate import estimate, urdf_mass_bounds
-    from ursafe.experiment.log import write_log
-    from ursafe.model import load_robot_config
-    from ursafe.processing.filtering import ProcessingConfig, process, signals
-    from ursafe.validation.validate import plot_validation, validate
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+        self.t0 = time.perf_counter()
 
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    ident = cfg.get("identify", {})
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
+    def tick(self, name: str) -> None:
+        """Record ``name``'s time (since the previous tick) and restart the clock."""
+        self.timings[name] = round(time.perf_counter() - self.t0, 3)
+        self.t0 = time.perf_counter()
 
-    def tick(name: str) -> None:
-        nonlocal t0
-        timings[name] = round(time.perf_counter() - t0, 3)
-        t0 = time.perf_counter()
 
-    source = ident.get("source", "simulate")
-    jointwise = ident.get("jointwise", []) if source != "simulate" else []
+@dataclass
+class _Experiment:
+    """The runs of step 4: every log by name (``unloaded`` too), the file each came
+    from (raw/ for simulated runs), the simulator's truth and settings (simulated data
+    only) and the folder of the recorded logs (recorded data only)."""
+
+    logs: dict[str, Log]
+    log_paths: dict[str, Path]
+    truth: dict[str, Any] = field(default_factory=dict)
+    settings: SimulationSettings | None = None
+    logs_dir: Path | None = None
+
+
+def _stages(source: str, jointwise: list[Any], cfg: dict[str, Any]) -> list[str]:
+    """The stages the progress lines count: the simulated or recorded experiment, the
+    nonlinear friction with single-joint runs."""
     arm = str((cfg.get("model") or {}).get("robot") or "ur10e")
     arm = arm[:2].upper() + arm[2:] if arm.lower().startswith("ur") else arm
     stages = ["model and base parameters (steps 1-2)"]
@@ -155,118 +148,162 @@ def run_identify(
     if jointwise:
         stages += ["nonlinear friction (step 6)"]
     stages += ["validation (step 7)"]
-    steps = Steps(stages, progress, "identify ")
-    # 1-2: model and base parameters
-    steps.next(stages[0])
-    robot = load_robot_config(cfg)
-    mc = cfg.get("model", {})
-    base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
-    write_json(outdir / "base.json", base.to_dict())
-    tick("model")
-    payload = cfg_get(ident, "payload_mass", float, 2.805, "identify")
-    logs: dict[str, Any] = {}
-    log_paths: dict[str, Path] = {}
-    truth: dict[str, Any] = {}
-    logs_dir: Path | None = None  # the recorded logs' folder (source = "logs")
-    if source == "simulate":
-        from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
-        from ursafe.trajectory import load_trajectory
+    return stages
 
-        steps.next("trajectory (step 3)")
-        traj_path = resolve_path(ident.get("trajectory", "default.json"))
-        val_path = resolve_path(ident.get("validation_trajectory", "validation.json"))
-        traj = load_trajectory(traj_path)
-        vtraj = load_trajectory(val_path)
-        write_text(outdir / "trajectory.json", traj_path.read_text())
-        for tr, tp in ((traj, traj_path), (vtraj, val_path)):
-            require_robot_limits(tr, robot.chain, tp)
-        tick("trajectory")
-        settings = SimulationSettings.from_config(cfg.get("simulation", {}))
-        periods = cfg_get(ident, "periods", int, 1, "identify")
-        slow_run = cfg_get(ident, "slow_run", float, SLOW_RUN, "identify")
-        steps.next(f"experiments on the simulated {arm} (step 4)", f"({4 if slow_run else 3} runs)")
-        runs = {
-            "identification": (traj, 0.0, 0, periods),
-            "loaded": (traj, payload, 1, periods),
-            "validation": (vtraj, 0.0, 2, periods),
-        }
-        if slow_run and not hasattr(traj, "slowed"):
-            raise InputError(
-                f"{traj_path}: [identify] slow_run needs a Fourier trajectory (set slow_run = 0)"
-            )
-        if slow_run:  # one period of the slowed copy: the slow reversals of the transition
-            runs[SLOW_RUN_NAME] = (traj.slowed(slow_run), 0.0, 3, 1)
-        for name, (tr, pm, k, n_per) in runs.items():
-            s = settings.replace(seed=settings.seed + k)
-            log_paths[name] = outdir / "raw" / f"{name}.h5"
-            log = simulate(
-                tr.evaluate,
-                tr.period * n_per,
-                s,
-                payload_mass=pm,
-                robot=robot,
-                progress=progress,
-                source=f"simulated {name} run",
-            )
-            write_log(outdir / "raw" / f"{name}.h5", log)
-            logs[name] = log
-        pi_true = truth_params(robot, settings)
-        truth = {
-            "drive_gains": list(settings.drive_gains),
-            "pi_b": base.to_base(pi_true).tolist(),
-            "pi": pi_true.tolist(),
-            "friction_eps": settings.friction_eps,
-        }
-        logs["unloaded"] = logs["identification"]
-        tick("experiment")
-    else:
-        steps.next("loading the recorded logs (steps 3-4)")
-        logs_dir = data_folder(ident, data_dir)
-        rows = ident.get("rows", {})
-        for name in ("identification", "unloaded", "loaded", "validation"):
-            if name not in ident:
-                raise InputError(f"[identify] config: log {name!r} not given")
-            entries = ident[name] if isinstance(ident[name], list) else [ident[name]]
-            if not entries:
-                raise InputError(f"[identify] config: {name} = [] names no log")
-            for k, entry in enumerate(entries):
-                key = name if len(entries) == 1 else f"{name}-{k + 1}"
-                path = resolve_path(entry, logs_dir)
-                log = load_log(path, payload if name == "loaded" else 0.0)
-                if name in rows and len(entries) == 1:  # 1-based inclusive row window
-                    log = identify_row_window(log, path, rows[name], name)
-                logs[key] = log
-                log_paths[key] = path
-                write_log(outdir / "raw" / f"{key}.h5", logs[key])
-        tick("experiment")
-    steps.next("processing (step 5)")
-    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+
+def _simulate_experiment(
+    cfg: dict[str, Any],
+    robot: Robot,
+    base: BaseModel,
+    payload: float,
+    outdir: Path,
+    steps: Steps,
+    progress: Callable[[str], None],
+    timer: _Timer,
+) -> _Experiment:
+    """Steps 3-4 on simulated data: the trajectories (checked against the robot's
+    limits, the identification one copied to ``trajectory.json``) and the
+    identification, loaded, validation and slow runs, written to raw/."""
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
+    from ursafe.trajectory import load_trajectory
+
+    ident = cfg.get("identify", {})
+    stages = steps.names
+    steps.next("trajectory (step 3)")
+    traj_path = resolve_path(ident.get("trajectory", "default.json"))
+    val_path = resolve_path(ident.get("validation_trajectory", "validation.json"))
+    traj = load_trajectory(traj_path)
+    vtraj = load_trajectory(val_path)
+    write_text(outdir / "trajectory.json", traj_path.read_text())
+    for tr, tp in ((traj, traj_path), (vtraj, val_path)):
+        require_robot_limits(tr, robot.chain, tp)
+    timer.tick("trajectory")
+    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+    periods = cfg_get(ident, "periods", int, 1, "identify")
+    slow_run = cfg_get(ident, "slow_run", float, SLOW_RUN, "identify")
+    steps.next(stages[2], f"({4 if slow_run else 3} runs)")
+    runs = {
+        "identification": (traj, 0.0, 0, periods),
+        "loaded": (traj, payload, 1, periods),
+        "validation": (vtraj, 0.0, 2, periods),
+    }
+    if slow_run and not hasattr(traj, "slowed"):
+        raise InputError(
+            f"{traj_path}: [identify] slow_run needs a Fourier trajectory (set slow_run = 0)"
+        )
+    if slow_run:  # one period of the slowed copy: the slow reversals of the transition
+        runs[SLOW_RUN_NAME] = (traj.slowed(slow_run), 0.0, 3, 1)
+    logs: dict[str, Log] = {}
+    log_paths: dict[str, Path] = {}
+    for name, (tr, pm, k, n_per) in runs.items():
+        s = settings.replace(seed=settings.seed + k)
+        log_paths[name] = outdir / "raw" / f"{name}.h5"
+        log = simulate(
+            tr.evaluate,
+            tr.period * n_per,
+            s,
+            payload_mass=pm,
+            robot=robot,
+            progress=progress,
+            source=f"simulated {name} run",
+        )
+        write_log(outdir / "raw" / f"{name}.h5", log)
+        logs[name] = log
+    pi_true = truth_params(robot, settings)
+    truth = {
+        "drive_gains": list(settings.drive_gains),
+        "pi_b": base.to_base(pi_true).tolist(),
+        "pi": pi_true.tolist(),
+        "friction_eps": settings.friction_eps,
+    }
+    logs["unloaded"] = logs["identification"]
+    timer.tick("experiment")
+    return _Experiment(logs, log_paths, truth, settings)
+
+
+def _recorded_experiment(
+    ident: dict[str, Any],
+    data_dir: str | Path | None,
+    payload: float,
+    outdir: Path,
+    steps: Steps,
+    timer: _Timer,
+) -> _Experiment:
+    """Steps 3-4 on recorded data: the config's logs (a list: one run each), in their
+    row windows, copied to raw/."""
+    from ursafe.experiment.log import write_log
+
+    steps.next("loading the recorded logs (steps 3-4)")
+    logs_dir = data_folder(ident, data_dir)
+    rows = ident.get("rows", {})
+    logs: dict[str, Log] = {}
+    log_paths: dict[str, Path] = {}
+    for name in ("identification", "unloaded", "loaded", "validation"):
+        if name not in ident:
+            raise InputError(f"[identify] config: log {name!r} not given")
+        entries = ident[name] if isinstance(ident[name], list) else [ident[name]]
+        if not entries:
+            raise InputError(f"[identify] config: {name} = [] names no log")
+        for k, entry in enumerate(entries):
+            key = name if len(entries) == 1 else f"{name}-{k + 1}"
+            path = resolve_path(entry, logs_dir)
+            log = load_log(path, payload if name == "loaded" else 0.0)
+            if name in rows and len(entries) == 1:  # 1-based inclusive row window
+                log = identify_row_window(log, path, rows[name], name)
+            logs[key] = log
+            log_paths[key] = path
+            write_log(outdir / "raw" / f"{key}.h5", logs[key])
+    timer.tick("experiment")
+    return _Experiment(logs, log_paths, logs_dir=logs_dir)
+
+
+def _process_runs(logs: dict[str, Log], pcfg: ProcessingConfig, outdir: Path) -> dict[str, Signals]:
+    """Step 5: every run processed (written to processed/, the unloaded run once when
+    it is the identification run)."""
+    from ursafe.experiment.log import write_log
+    from ursafe.processing.filtering import process, signals
+
     sig = {}
     for name, log in logs.items():
         plog = process(log, pcfg, where=name)
         if name != "unloaded" or logs["unloaded"] is not logs.get("identification"):
             write_log(outdir / "processed" / f"{name}.h5", plog)
         sig[name] = signals(plog, name)
-    tick("processing")
-    steps.next("drive gains and parameter estimation (step 6)")
-    from ursafe.estimation.payload_pair import check_pair, parse_com
-    from ursafe.estimation.settings import transition_mode
-    from ursafe.estimation.transition import select_transition
+    return sig
 
-    ec = cfg.get("estimation", {})
-    mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
-    id_names = [k for k in sig if k == "identification" or k.startswith("identification-")]
-    id_sigs = [sig[k] for k in id_names]
+
+def _payload_com(exp: _Experiment, payload: float, ident: dict[str, Any]) -> list[float] | None:
+    """The unloaded / loaded pair checked
+    (:func:`~ursafe.estimation.payload_pair.check_pair`): the payload's centre of mass
+    (``[identify] payload_com``, else the loaded log's record, else None)."""
+    from ursafe.estimation.payload_pair import check_pair, parse_com
+
     com_cfg = ident.get("payload_com") or None
-    com = check_pair(
-        logs["unloaded"],
-        logs["loaded"],
-        log_paths.get("unloaded", "unloaded run"),
-        log_paths.get("loaded", "loaded run"),
+    return check_pair(
+        exp.logs["unloaded"],
+        exp.logs["loaded"],
+        exp.log_paths.get("unloaded", "unloaded run"),
+        exp.log_paths.get("loaded", "loaded run"),
         payload,
         parse_com(",".join(map(str, com_cfg)), "[identify] payload_com") if com_cfg else None,
     )
-    mode, eps = transition_mode(ec)
+
+
+def _drive_gains(
+    robot: Robot,
+    base: BaseModel,
+    sig: dict[str, Signals],
+    payload: float,
+    com: list[float] | None,
+    ec: dict[str, Any],
+    progress: Callable[[str], None],
+    outdir: Path,
+) -> DriveGainResult:
+    """Step 6a: the drive gains of the unloaded / loaded pair, written to ``gains.json``
+    (with the payload's centre of mass ``com``)."""
+    from ursafe.estimation.drive_gains import drive_gains_from_config
+
     progress("  Coulomb transitions for the drive-gain problem")
     dg = drive_gains_from_config(
         robot,
@@ -282,21 +319,40 @@ def run_identify(
     gd = dg.to_dict()
     gd["payload_com"] = com
     write_json(outdir / "gains.json", gd)
-    tick("drive_gains")
+    return dg
+
+
+def _estimates(
+    robot: Robot,
+    base: BaseModel,
+    id_sigs: list[Signals],
+    dg: DriveGainResult,
+    ec: dict[str, Any],
+    transition: tuple[str | None, float | None],
+    mass_bounds: list[tuple[float, float]] | None,
+    pcfg: ProcessingConfig,
+    progress: Callable[[str], None],
+    timer: _Timer,
+) -> dict[str, IdentifiedModel]:
+    """Step 6b: the Coulomb transitions (``transition``, as
+    :func:`~ursafe.estimation.settings.transition_mode` returns it; ``auto``: chosen
+    on the identification runs), then the OLS, WLS and physically consistent estimates
+    (mass bounds ``mass_bounds``)."""
+    from ursafe.estimation.estimate import estimate, measured_torque
+    from ursafe.estimation.transition import TransitionChoice, select_transition
+
+    mode, eps = transition
+    trans: TransitionChoice | None = None
     if mode == "auto":
         progress(f"  Coulomb transitions of {len(id_sigs)} identification run(s)")
-        from ursafe.estimation.estimate import measured_torque
-
-        trans: Any = select_transition(
+        trans = select_transition(
             base,
             id_sigs,
             [measured_torque(x, dg.gains) for x in id_sigs],
             progress=progress,
             label="Coulomb transitions",
         )
-    else:
-        trans = None
-    tick("transition")
+    timer.tick("transition")
     models = {}
     methods = ("ols", "wls", "pc")
     for k, m in enumerate(methods, 1):
@@ -322,47 +378,150 @@ def run_identify(
         if "inaccurate" in status or "failed" in status:
             progress(f"  warning: {m}: SDP status {status}{sdp_status_note(status)}")
         progress(f"  {m.upper()} estimate: {time.perf_counter() - t_m:.1f} s")
-        tick(f"estimate_{m}")
+        timer.tick(f"estimate_{m}")
     for mod in models.values():
         mod.drive_gains_std = np.asarray(dg.std)
+    return models
+
+
+def _nonlinear_friction(
+    robot: Robot,
+    model: IdentifiedModel,
+    jointwise: list[Any],
+    logs_dir: Path | None,
+    pcfg: ProcessingConfig,
+    outdir: Path,
+    progress: Callable[[str], None],
+) -> IdentifiedModel:
+    """The nonlinear friction of every joint from the single-joint runs: ``model``
+    with it (saved as ``model-nl-friction.json``, the table as ``friction.json``)."""
+    from ursafe.estimation.friction import fit_friction
+    from ursafe.processing.filtering import process, signals
+
+    jsigs = []
+    for k, f in enumerate(jointwise, 1):
+        progress(f"  single-joint run {k} of {len(jointwise)}: {Path(str(f)).name}")
+        jl = load_log(resolve_path(f, logs_dir), 0.0)
+        jsigs.append(signals(process(jl, pcfg, where=str(f)), str(f)))
+    progress(f"  fitting the friction of {robot.n} joints")
+    fit = fit_friction(robot, model, jsigs, names=[str(f) for f in jointwise])
+    nl = model.with_friction_model(fit.model)
+    nl.save(outdir / "model-nl-friction.json")
+    write_json(outdir / "friction.json", fit.table())
+    return nl
+
+
+def _validate_models(
+    robot: Robot,
+    models: dict[str, IdentifiedModel],
+    main: str,
+    exp: _Experiment,
+    sv: Signals,
+    outdir: Path,
+) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Step 7: every model on the validation run (plots of the main and the nonlinear
+    friction model), with simulated data the truth's current RMS as the noise floor;
+    written to ``validation.json``. Returns the torque and the current RMS per model."""
+    from ursafe.validation.validate import plot_validation, validate
+
+    rms, rre, rms_a = {}, {}, {}
+    for m, mod in models.items():
+        v = validate(robot, mod, sv)
+        rms[m], rre[m], rms_a[m] = v.rms.tolist(), v.rre.tolist(), v.rms_current.tolist()
+        if m == main:
+            plot_validation(v, outdir / "validation.png", f"validation ({m})")
+        elif m.endswith("nl-friction"):
+            plot_validation(v, outdir / "validation-nl-friction.png", f"validation ({m})")
+    truth = exp.truth
+    if truth:  # the true model on the same validation run: the noise floor
+        assert exp.settings is not None  # simulated data
+        truth["validation_rms_current"] = _truth_current_rms(robot, exp.settings, sv)
+        rms_a["truth"] = truth["validation_rms_current"]
+    write_json(
+        outdir / "validation.json",
+        {"rms": rms, "rms_current": rms_a, "rre": rre, "truth": truth or None},
+    )
+    return rms, rms_a
+
+
+@staged
+def run_identify(
+    cfg: dict[str, Any],
+    outdir: Path,
+    progress: Callable[[str], None] = print,
+    data_dir: str | Path | None = None,
+) -> IdentifyResult:
+    """Run the identification road described by ``cfg`` and write every artefact to ``outdir``.
+
+    Parameters
+    ----------
+    cfg : the loaded config (``[model]``, ``[identify]``, ``[simulation]``,
+        ``[processing]``, ``[estimation]``).
+    outdir : the output folder, replaced as a whole on success (:func:`ursafe.io.staged`).
+    progress : receives one line per stage.
+    data_dir : folder of the recorded logs the config's relative log names refer to
+        (default: the config's ``[identify] data_dir``, see
+        :func:`~ursafe.workflows.common.data_folder`); unused for simulated data.
+    """
+    from ursafe.estimation.estimate import urdf_mass_bounds
+    from ursafe.estimation.settings import transition_mode
+    from ursafe.model import load_robot_config
+    from ursafe.processing.filtering import ProcessingConfig
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    ident = cfg.get("identify", {})
+    timer = _Timer()
+    source = ident.get("source", "simulate")
+    jointwise = ident.get("jointwise", []) if source != "simulate" else []
+    stages = _stages(source, jointwise, cfg)
+    steps = Steps(stages, progress, "identify ")
+    # 1-2: model and base parameters
+    steps.next(stages[0])
+    robot = load_robot_config(cfg)
+    mc = cfg.get("model", {})
+    base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
+    write_json(outdir / "base.json", base.to_dict())
+    timer.tick("model")
+    payload = cfg_get(ident, "payload_mass", float, 2.805, "identify")
+    if source == "simulate":
+        exp = _simulate_experiment(cfg, robot, base, payload, outdir, steps, progress, timer)
+    else:
+        exp = _recorded_experiment(ident, data_dir, payload, outdir, steps, timer)
+    steps.next("processing (step 5)")
+    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+    sig = _process_runs(exp.logs, pcfg, outdir)
+    timer.tick("processing")
+    steps.next("drive gains and parameter estimation (step 6)")
+    ec = cfg.get("estimation", {})
+    mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
+    id_names = [k for k in sig if k == "identification" or k.startswith("identification-")]
+    id_sigs = [sig[k] for k in id_names]
+    com = _payload_com(exp, payload, ident)
+    transition = transition_mode(ec)
+    dg = _drive_gains(robot, base, sig, payload, com, ec, progress, outdir)
+    timer.tick("drive_gains")
+    models = _estimates(
+        robot, base, id_sigs, dg, ec, transition, mass_bounds, pcfg, progress, timer
+    )
     main = ec.get("method", "pc")
     models[main].save(outdir / "model.json")
     for m, mod in models.items():
         if m != main:
             mod.save(outdir / f"model-{m}.json")
     if jointwise:
-        from ursafe.estimation.friction import fit_friction
-
         steps.next("nonlinear friction (step 6)", f"from {len(jointwise)} single-joint run(s)")
-        jsigs = []
-        for k, f in enumerate(jointwise, 1):
-            progress(f"  single-joint run {k} of {len(jointwise)}: {Path(str(f)).name}")
-            jl = load_log(resolve_path(f, logs_dir), 0.0)
-            jsigs.append(signals(process(jl, pcfg, where=str(f)), str(f)))
-        progress(f"  fitting the friction of {robot.n} joints")
-        fit = fit_friction(robot, models[main], jsigs, names=[str(f) for f in jointwise])
-        models[f"{main}+nl-friction"] = models[main].with_friction_model(fit.model)
-        models[f"{main}+nl-friction"].save(outdir / "model-nl-friction.json")
-        write_json(outdir / "friction.json", fit.table())
-        tick("friction")
+        models[f"{main}+nl-friction"] = _nonlinear_friction(
+            robot, models[main], jointwise, exp.logs_dir, pcfg, outdir, progress
+        )
+        timer.tick("friction")
     steps.next("validation (step 7)", f"({len(models)} models)")
-    rms, rre, rms_a = {}, {}, {}
-    for m, mod in models.items():
-        v = validate(robot, mod, sig["validation"])
-        rms[m], rre[m], rms_a[m] = v.rms.tolist(), v.rre.tolist(), v.rms_current.tolist()
-        if m == main:
-            plot_validation(v, outdir / "validation.png", f"validation ({m})")
-        elif m.endswith("nl-friction"):
-            plot_validation(v, outdir / "validation-nl-friction.png", f"validation ({m})")
-    if truth:  # the true model on the same validation run: the noise floor
-        truth["validation_rms_current"] = _truth_current_rms(robot, settings, sig["validation"])
-        rms_a["truth"] = truth["validation_rms_current"]
-    write_json(
-        outdir / "validation.json",
-        {"rms": rms, "rms_current": rms_a, "rre": rre, "truth": truth or None},
+    rms, rms_a = _validate_models(robot, models, main, exp, sig["validation"], outdir)
+    timer.tick("validation")
+    truth = exp.truth
+    res = IdentifyResult(
+        outdir, outdir / "model.json", rms, dg.gains.tolist(), timer.timings, truth
     )
-    tick("validation")
-    res = IdentifyResult(outdir, outdir / "model.json", rms, dg.gains.tolist(), timings, truth)
     res.rms_current = rms_a
     write_text(outdir / "report.md", identify_report(res, models, dg, base, source))
     return res

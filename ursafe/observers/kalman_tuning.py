@@ -45,7 +45,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -59,6 +59,10 @@ from ursafe.observers.kalman_segments import (
     constant_velocity_segments,
     moving_joint,
 )
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.processing.filtering import ProcessingConfig
 
 __all__ = ["KalmanTuning", "LogDiagnostics", "config_fallback", "tune_kalman"]
 
@@ -169,6 +173,11 @@ def tune_kalman(
 ) -> KalmanTuning:
     """Identify the Kalman observer's ``Q_p`` and ``R_qd`` from single-joint logs (§3.3.2).
 
+    The steps: the unmodelled torque of each log's moving joint
+    (:func:`_log_residuals`), ``Q_p`` from their pooled variance per joint
+    (:func:`_process_noise`) and ``R_qd`` from the constant-velocity segments
+    (:func:`_velocity_noise`).
+
     Parameters
     ----------
     model : DynamicsModel
@@ -197,11 +206,59 @@ def tune_kalman(
     ExcitationError
         No constant-velocity segment in any log (and no fallback), or too few samples.
     """
-    from ursafe.processing.filtering import ProcessingConfig, process, signals
+    from ursafe.processing.filtering import ProcessingConfig
 
     s = (settings or KalmanTuningSettings()).check()
     n = int(model.n)
     K = vector_param(drive_gains, n, "drive gains", positive=True)
+    names = _check_logs(logs, names, joints)
+    cfg = processing or ProcessingConfig()
+    per_log = [
+        _log_residuals(
+            model, K, log, name, i, None if joints is None else joints[i], cfg, s
+        )
+        for i, (log, name) in enumerate(zip(logs, names, strict=True))
+    ]  # fmt: skip
+    fb = fallback or {}
+    fb_Q = (
+        None if fb.get("Q_p") is None else vector_param(fb["Q_p"], n, "fallback Q_p", nonneg=True)
+    )
+    fb_R = (
+        None
+        if fb.get("R_qd") is None
+        else vector_param(fb["R_qd"], n, "fallback R_qd", positive=True)
+    )
+    dt = float(np.median(np.concatenate([lr.dt for lr in per_log])))
+    notes: list[str] = []
+    pn = _process_noise(per_log, n, dt, fb_Q, notes)
+    segments = [sg for lr in per_log for sg in lr.segments]
+    vn = _velocity_noise(segments, n, s, fb_R, notes)
+    Mu = np.concatenate([lr.M for lr in per_log])
+    R_p_diag = np.einsum("kij,j,kij->ki", Mu, vn.R_qd, Mu)
+    return KalmanTuning(
+        Q_p=pn.Q_p,
+        R_qd=vn.R_qd,
+        tau_um_var=pn.var,
+        tau_um_mean=pn.mean,
+        tau_um_samples=pn.samples,
+        tau_um_outliers=pn.outliers,
+        tau_um_source=pn.source,
+        R_qd_segments=vn.segments,
+        R_qd_samples=vn.samples,
+        R_qd_source=vn.source,
+        R_p_median=np.median(R_p_diag, axis=0),
+        dt=dt,
+        segments=segments,
+        logs=[lr.diagnostics for lr in per_log],
+        settings=s,
+        notes=notes,
+    )
+
+
+def _check_logs(
+    logs: Sequence[Log], names: Sequence[str] | None, joints: Sequence[int | None] | None
+) -> list[str]:
+    """The logs' labels (given or :func:`_log_name`), once the counts agree."""
     if not logs:
         raise InputError("tune kalman: give at least one single-joint log")
     names = (
@@ -213,106 +270,163 @@ def tune_kalman(
         raise InputError(f"tune kalman: {len(names)} names for {len(logs)} logs")
     if joints is not None and len(joints) != len(logs):
         raise InputError(f"tune kalman: {len(joints)} joints for {len(logs)} logs")
-    cfg = processing or ProcessingConfig()
+    return names
 
+
+@dataclass
+class _LogResidual:
+    """What one single-joint log gives :func:`tune_kalman`.
+
+    Attributes
+    ----------
+    name : the log's label. joint : its moving joint (0-based).
+    residual : :math:`\\tau_{um}` of the moving joint over the samples where it moves
+        alone, outliers dropped.
+    outliers : samples dropped as outliers.
+    M : (m, n, n) the mass matrix at those samples.
+    dt : the log's (processed) sample steps [s].
+    segments : its constant-velocity segments (every joint).
+    diagnostics : the log's :class:`LogDiagnostics`.
+    """
+
+    name: str
+    joint: int
+    residual: np.ndarray
+    outliers: int
+    M: np.ndarray
+    dt: np.ndarray
+    segments: list[Segment]
+    diagnostics: LogDiagnostics
+
+
+def _log_residuals(
+    model: DynamicsModel,
+    K: np.ndarray,
+    log: Log,
+    name: str,
+    i: int,
+    joint: int | None,
+    cfg: ProcessingConfig,
+    s: KalmanTuningSettings,
+) -> _LogResidual:
+    """The unmodelled torque of log ``i``'s moving joint (``joint``, or found by
+    :func:`~ursafe.observers.kalman_segments.moving_joint`), its outliers and
+    constant-velocity segments.
+
+    Raises
+    ------
+    InputError
+        Bad shapes, or a joint out of range.
+    ExcitationError
+        Fewer than 10 samples where the joint moves alone.
+    """
+    from ursafe.processing.filtering import process, signals
+
+    n = int(model.n)
+    where = name
+    t_raw = np.asarray(log.t, dtype=float)
+    qd_raw = np.asarray(log.qd, dtype=float)
+    cur_raw = np.asarray(log.current, dtype=float)
+    if qd_raw.ndim != 2 or qd_raw.shape[1] != n or cur_raw.shape != qd_raw.shape:
+        raise InputError(
+            f"{where}: qd/current have shapes {qd_raw.shape}/{cur_raw.shape}, expected (N, {n})"
+        )
+    p = process(log, cfg, where=where)
+    sig = signals(p, where=where)
+    t = np.asarray(sig.t, dtype=float)
+    q = np.asarray(sig.q, dtype=float)
+    qd = np.asarray(sig.qd, dtype=float)
+    qdd = np.asarray(sig.qdd, dtype=float)
+    if joint is not None:
+        k = int(joint)
+        if not 0 <= k < n:
+            raise InputError(f"{where}: joint {k + 1} out of range 1..{n}")
+        ratio = math.nan
+    else:
+        k, ratio = moving_joint(t, qd, s.dominance, where)
+    M = np.asarray(model.mass_matrix(q), dtype=float).reshape(-1, n, n)
+    # the friction the observers will use (a nonlinear model's hold state: along t)
+    series = getattr(model, "friction_series", None)
+    fric = series(t, qd) if series is not None else model.friction(qd)
+    tau_model = (
+        np.einsum("kij,kj->ki", M, qdd)
+        + np.asarray(model.coriolis(q, qd), dtype=float).reshape(-1, n)
+        + np.asarray(fric, dtype=float).reshape(-1, n)
+        + np.asarray(model.gravity(q), dtype=float).reshape(-1, n)
+    )
+    cur = np.asarray(p.current, dtype=float) if s.current == "raw" else np.asarray(sig.current)
+    r_all = cur[:, k] * K[k] - tau_model[:, k]
+    r_filt = np.asarray(sig.current, dtype=float)[:, k] * K[k] - tau_model[:, k]
+    others = np.delete(np.arange(n), k)
+    mask = np.abs(qd[:, k]) > s.rest_velocity
+    if others.size:
+        mask &= np.all(np.abs(qd[:, others]) <= s.rest_velocity, axis=1)
+    r = r_all[mask]
+    n_out = 0
+    if s.outlier > 0 and r.size:
+        med = np.median(r)
+        mad = 1.4826 * np.median(np.abs(r - med))
+        if mad > 0:
+            keep = np.abs(r - med) <= s.outlier * mad
+            n_out = int(np.sum(~keep))
+            r = r[keep]
+    if r.size < 10:
+        raise ExcitationError(
+            f"{where}: only {r.size} samples where joint {k + 1} moves alone "
+            f"(|qd| > {s.rest_velocity} rad/s); is it a single-joint log?"
+        )
+    segs = constant_velocity_segments(t_raw, qd_raw, s, log_index=i, order=cfg.order, where=where)
+    rf = r_filt[mask]
+    diag = LogDiagnostics(
+        name=name,
+        joint=k,
+        dominance=ratio,
+        samples=int(t.size),
+        used=int(r.size),
+        outliers=n_out,
+        tau_um_mean=float(np.mean(r)),
+        tau_um_std=float(np.std(r, ddof=1)),
+        tau_um_std_filtered=float(np.std(rf, ddof=1)) if rf.size > 1 else math.nan,
+        segments=len(segs),
+    )
+    return _LogResidual(name, k, r, n_out, M[mask], np.diff(t), segs, diag)
+
+
+@dataclass
+class _ProcessNoise:
+    """``Q_p`` per joint and the statistics of :math:`\\tau_{um}` it comes from (the
+    fields of :class:`KalmanTuning` of the same names, ``tau_um_`` dropped)."""
+
+    Q_p: np.ndarray
+    var: np.ndarray
+    mean: np.ndarray
+    samples: np.ndarray
+    outliers: np.ndarray
+    source: list[str]
+
+
+def _process_noise(
+    per_log: Sequence[_LogResidual],
+    n: int,
+    dt: float,
+    fb_Q: np.ndarray | None,
+    notes: list[str],
+) -> _ProcessNoise:
+    """``Q_p = var(tau_um) * dt`` per joint from the pooled residuals of the logs that
+    move it, else the fallback; the remarks appended to ``notes``.
+
+    Raises
+    ------
+    InputError
+        A joint no log moves, without a fallback.
+    """
     residuals: list[list[np.ndarray]] = [[] for _ in range(n)]
     used_logs: list[list[str]] = [[] for _ in range(n)]
     outliers = np.zeros(n, dtype=int)
-    segments: list[Segment] = []
-    diags: list[LogDiagnostics] = []
-    dts: list[np.ndarray] = []
-    M_used: list[np.ndarray] = []
-    for i, (log, name) in enumerate(zip(logs, names, strict=True)):
-        where = name
-        t_raw = np.asarray(log.t, dtype=float)
-        qd_raw = np.asarray(log.qd, dtype=float)
-        cur_raw = np.asarray(log.current, dtype=float)
-        if qd_raw.ndim != 2 or qd_raw.shape[1] != n or cur_raw.shape != qd_raw.shape:
-            raise InputError(
-                f"{where}: qd/current have shapes {qd_raw.shape}/{cur_raw.shape}, expected (N, {n})"
-            )
-        p = process(log, cfg, where=where)
-        sig = signals(p, where=where)
-        t = np.asarray(sig.t, dtype=float)
-        q = np.asarray(sig.q, dtype=float)
-        qd = np.asarray(sig.qd, dtype=float)
-        qdd = np.asarray(sig.qdd, dtype=float)
-        dts.append(np.diff(t))
-        joint = None if joints is None else joints[i]
-        if joint is not None:
-            k = int(joint)
-            if not 0 <= k < n:
-                raise InputError(f"{where}: joint {k + 1} out of range 1..{n}")
-            ratio = math.nan
-        else:
-            k, ratio = moving_joint(t, qd, s.dominance, where)
-        M = np.asarray(model.mass_matrix(q), dtype=float).reshape(-1, n, n)
-        # the friction the observers will use (a nonlinear model's hold state: along t)
-        series = getattr(model, "friction_series", None)
-        fric = series(t, qd) if series is not None else model.friction(qd)
-        tau_model = (
-            np.einsum("kij,kj->ki", M, qdd)
-            + np.asarray(model.coriolis(q, qd), dtype=float).reshape(-1, n)
-            + np.asarray(fric, dtype=float).reshape(-1, n)
-            + np.asarray(model.gravity(q), dtype=float).reshape(-1, n)
-        )
-        cur = np.asarray(p.current, dtype=float) if s.current == "raw" else np.asarray(sig.current)
-        r_all = cur[:, k] * K[k] - tau_model[:, k]
-        r_filt = np.asarray(sig.current, dtype=float)[:, k] * K[k] - tau_model[:, k]
-        others = np.delete(np.arange(n), k)
-        mask = np.abs(qd[:, k]) > s.rest_velocity
-        if others.size:
-            mask &= np.all(np.abs(qd[:, others]) <= s.rest_velocity, axis=1)
-        r = r_all[mask]
-        n_out = 0
-        if s.outlier > 0 and r.size:
-            med = np.median(r)
-            mad = 1.4826 * np.median(np.abs(r - med))
-            if mad > 0:
-                keep = np.abs(r - med) <= s.outlier * mad
-                n_out = int(np.sum(~keep))
-                r = r[keep]
-        if r.size < 10:
-            raise ExcitationError(
-                f"{where}: only {r.size} samples where joint {k + 1} moves alone "
-                f"(|qd| > {s.rest_velocity} rad/s); is it a single-joint log?"
-            )
-        residuals[k].append(r)
-        used_logs[k].append(name)
-        outliers[k] += n_out
-        M_used.append(M[mask])
-        segs = constant_velocity_segments(
-            t_raw, qd_raw, s, log_index=i, order=cfg.order, where=where
-        )
-        segments.extend(segs)
-        rf = r_filt[mask]
-        diags.append(
-            LogDiagnostics(
-                name=name,
-                joint=k,
-                dominance=ratio,
-                samples=int(t.size),
-                used=int(r.size),
-                outliers=n_out,
-                tau_um_mean=float(np.mean(r)),
-                tau_um_std=float(np.std(r, ddof=1)),
-                tau_um_std_filtered=float(np.std(rf, ddof=1)) if rf.size > 1 else math.nan,
-                segments=len(segs),
-            )
-        )
-
-    notes: list[str] = []
-    fb = fallback or {}
-    fb_Q = (
-        None if fb.get("Q_p") is None else vector_param(fb["Q_p"], n, "fallback Q_p", nonneg=True)
-    )
-    fb_R = (
-        None
-        if fb.get("R_qd") is None
-        else vector_param(fb["R_qd"], n, "fallback R_qd", positive=True)
-    )
-    dt = float(np.median(np.concatenate(dts)))
-
+    for lr in per_log:
+        residuals[lr.joint].append(lr.residual)
+        used_logs[lr.joint].append(lr.name)
+        outliers[lr.joint] += lr.outliers
     var = np.full(n, np.nan)
     mean = np.full(n, np.nan)
     samples = np.zeros(n, dtype=int)
@@ -342,7 +456,35 @@ def tune_kalman(
             notes.append(
                 f"joint {j + 1}: {len(used_logs[j])} logs pooled ({', '.join(used_logs[j])})"
             )
+    return _ProcessNoise(Q_p, var, mean, samples, outliers, q_src)
 
+
+@dataclass
+class _VelocityNoise:
+    """``R_qd`` per joint, the segments and samples behind it and where it came from
+    (``"segments"``, ``"pooled"`` or ``"config"``)."""
+
+    R_qd: np.ndarray
+    segments: np.ndarray
+    samples: np.ndarray
+    source: list[str]
+
+
+def _velocity_noise(
+    segments: Sequence[Segment],
+    n: int,
+    s: KalmanTuningSettings,
+    fb_R: np.ndarray | None,
+    notes: list[str],
+) -> _VelocityNoise:
+    """``R_qd`` per joint: the pooled variance of its constant-velocity segments, else
+    of every segment, else the fallback; the remarks appended to ``notes``.
+
+    Raises
+    ------
+    ExcitationError
+        No segment at all (and no fallback), or a zero variance.
+    """
     n_seg = np.zeros(n, dtype=int)
     n_smp = np.zeros(n, dtype=int)
     R_qd = np.empty(n)
@@ -382,26 +524,7 @@ def tune_kalman(
             f"tune kalman: zero velocity variance on joint(s) {bad} (a quantised or "
             "noise-free velocity); R_qd must be > 0"
         )
-    Mu = np.concatenate(M_used)
-    R_p_diag = np.einsum("kij,j,kij->ki", Mu, R_qd, Mu)
-    return KalmanTuning(
-        Q_p=Q_p,
-        R_qd=R_qd,
-        tau_um_var=var,
-        tau_um_mean=mean,
-        tau_um_samples=samples,
-        tau_um_outliers=outliers,
-        tau_um_source=q_src,
-        R_qd_segments=n_seg,
-        R_qd_samples=n_smp,
-        R_qd_source=r_src,
-        R_p_median=np.median(R_p_diag, axis=0),
-        dt=dt,
-        segments=segments,
-        logs=diags,
-        settings=s,
-        notes=notes,
-    )
+    return _VelocityNoise(R_qd, n_seg, n_smp, r_src)
 
 
 def config_fallback(table: Mapping[str, Any] | None) -> dict[str, Any]:

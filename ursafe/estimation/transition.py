@@ -267,6 +267,161 @@ class _Fold:
         self._wtr = value
 
 
+class _CrossValidation:
+    """The K-fold cross-validated score of a choice of transitions on the stacked runs.
+
+    The weights are 1 / sigma per run and joint of a first fit (``mid``, the tanh of a
+    mid-grid width, on every joint); the transition and Stribeck columns of every
+    candidate and their projections per fold are computed once and cached.
+    """
+
+    def __init__(
+        self,
+        base: BaseModel,
+        sigs: Sequence[Signals],
+        torques: Sequence[np.ndarray],
+        folds: int,
+        block: float,
+        mid: Candidate,
+    ) -> None:
+        n = base.robot.n
+        self.n = n
+        self.sigs = sigs
+        ccols = coulomb_columns(base)
+        keep = [i for i in range(base.n_base) if i not in ccols]
+        W0 = stack_rows([base.observation_matrix(s.q, s.qd, s.qdd, None)[:, keep] for s in sigs], n)
+        T = stack_rows([np.asarray(tq, dtype=float).T.ravel() for tq in torques], n)
+        self.qd_all = np.concatenate([s.qd for s in sigs])  # (N, n)
+        fold_id = _folds(sigs, folds, block)
+        self.cache: dict[tuple[int, Candidate, bool], np.ndarray] = {}
+        self.w = self._weights(W0, T, mid)
+        self.folds = []
+        for f in range(folds):
+            fo = _Fold(W0, T, self.w, fold_id != f, n)
+            fo.wtr = self.w[:, fold_id != f]
+            self.folds.append(fo)
+        self.proj_cache: dict[tuple[int, Candidate, bool, int], tuple[np.ndarray, ...]] = {}
+
+    def column(self, j: int, cand: Candidate, stri: bool = False, use: bool = False) -> np.ndarray:
+        """Joint ``j``'s transition (``stri``: Stribeck) column of ``cand``, the columns
+        as the filtered current sees them (fit and held-out score alike)."""
+        src = self.sigs  # the same signals for the fit and the held-out score
+        key = (j, Candidate(cand.kind, cand.width, cand.vs if stri else None), use)
+        if key not in self.cache:
+            if stri:
+                one = TransitionChoice([Candidate("sign")] * self.n)
+                one.joints = [*one.joints[:j], cand, *one.joints[j + 1 :]]
+                self.cache[key] = np.concatenate([one.stribeck(s)[:, j] for s in src])
+            else:
+                shape = Candidate(cand.kind, cand.width)
+                self.cache[key] = np.concatenate([shape.regressor_column(s, j) for s in src])
+        return self.cache[key]
+
+    def _weights(self, W0: np.ndarray, T: np.ndarray, mid: Candidate) -> np.ndarray:
+        """1 / sigma per run and joint of the residual of the first fit with ``mid``."""
+        n, N = self.n, self.qd_all.shape[0]
+        C0 = np.zeros((n * N, n))
+        for j in range(n):
+            C0[j * N : (j + 1) * N, j] = self.column(j, mid)
+        Wf = np.column_stack([W0, C0])
+        sc = np.maximum(np.linalg.norm(Wf, axis=0), 1e-300)
+        x = np.linalg.solve((Wf / sc).T @ (Wf / sc), (Wf / sc).T @ T) / sc
+        r = (T - Wf @ x).reshape(n, N)
+        w = np.empty((n, N))
+        start = 0
+        for s in self.sigs:
+            sl = slice(start, start + s.t.size)
+            sd = np.sqrt(np.mean(r[:, sl] ** 2, axis=1))
+            w[:, sl] = 1.0 / np.maximum(sd, 1e-12 * max(sd.max(), 1e-300))[:, None]
+            start += s.t.size
+        return w
+
+    def entry(
+        self, j: int, cand: Candidate, stri: bool, f: int
+    ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """Joint ``j``'s column of ``cand`` prepared for fold ``f``'s score."""
+        key = (j, cand, stri, f)
+        if key not in self.proj_cache:
+            fo = self.folds[f]
+            v = self.column(j, cand, stri)
+            wv, u_te = fo.prepared(j, v, self.column(j, cand, stri, use=True))
+            self.proj_cache[key] = (wv, fo.project(j, v, self.w[j]), u_te)
+        wv, proj, u_te = self.proj_cache[key]
+        return (j, wv, proj, u_te)
+
+    def score(self, choice: list[Candidate]) -> float:
+        """The held-out weighted squared error of ``choice`` summed over the folds."""
+        tot = 0.0
+        for f, fo in enumerate(self.folds):
+            cols = [self.entry(j, c, False, f) for j, c in enumerate(choice)]
+            cols += [self.entry(j, c, True, f) for j, c in enumerate(choice) if c.vs]
+            tot += fo.score(cols)
+        return tot
+
+
+@dataclass
+class _Search:
+    """The state of the coordinate search: the best choice so far and its score, each
+    joint's best tanh width (score, width) and each joint's score per candidate."""
+
+    choice: list[Candidate]
+    best: float
+    tanh_best: list[tuple[float, float]]
+    curves: list[dict[str, float]]
+
+    def trial(self, j: int, c: Candidate) -> list[Candidate]:
+        """The current choice with joint ``j``'s transition replaced by ``c``."""
+        return [*self.choice[:j], c, *self.choice[j + 1 :]]
+
+
+def _try_shapes(
+    cv: _CrossValidation, s: _Search, j: int, shapes: list[Candidate], vs_now: float | None
+) -> None:
+    """Joint ``j``: every shape of the grid (with its current Stribeck velocity)."""
+    s.tanh_best[j] = (math.inf, 0.01)
+    for cand in shapes:
+        c = Candidate(cand.kind, cand.width, vs_now)
+        trial = s.trial(j, c)
+        sc = cv.score(trial)
+        s.curves[j][c.label()] = sc
+        if cand.kind == "tanh" and sc < s.tanh_best[j][0]:
+            s.tanh_best[j] = (sc, cand.width)
+        if sc < s.best:
+            s.best, s.choice = sc, trial
+
+
+def _refine_width(cv: _CrossValidation, s: _Search, j: int, vs_now: float | None) -> None:
+    """Joint ``j``: the best width refined between its grid neighbours (log steps of
+    1/8 grid step)."""
+    kind, width = s.choice[j].kind, s.choice[j].width
+    if kind == "sign":
+        return
+    grid = EPS_GRID if kind == "tanh" else DELTA_GRID
+    step = math.log(grid[1] / grid[0])
+    for k in (-7, -6, -5, -4, -3, -2, -1, 1, 2, 3, 4, 5, 6, 7):
+        c = Candidate(kind, width * math.exp(k * step / 8), vs_now)
+        trial = s.trial(j, c)
+        sc = cv.score(trial)
+        if kind == "tanh" and sc < s.tanh_best[j][0]:
+            s.tanh_best[j] = (sc, c.width)
+        if sc < s.best:
+            s.best, s.choice = sc, trial
+
+
+def _try_stribeck(cv: _CrossValidation, s: _Search, j: int, vmax: float) -> None:
+    """Joint ``j``: no Stribeck term or one at each of :data:`VS_FRACTIONS` of
+    ``vmax``; a Stribeck term must earn its column: its score carries a MIN_GAIN
+    penalty."""
+    shape = Candidate(s.choice[j].kind, s.choice[j].width)
+    options = []
+    for vs in [None, *(f * vmax for f in VS_FRACTIONS)]:
+        c = Candidate(shape.kind, shape.width, vs)
+        trial = s.trial(j, c)
+        sc = cv.score(trial)
+        options.append((sc * (1 + MIN_GAIN) if vs else sc, sc, trial))
+    _, s.best, s.choice = min(options, key=lambda o: o[0])
+
+
 def select_transition(
     base: BaseModel,
     sigs: Sequence[Signals],
@@ -298,121 +453,24 @@ def select_transition(
     n = base.robot.n
     if folds < 2:
         raise InputError(f"transition search: need >= 2 folds, got {folds}")
-    ccols = coulomb_columns(base)
-    keep = [i for i in range(base.n_base) if i not in ccols]
-    W0 = stack_rows([base.observation_matrix(s.q, s.qd, s.qdd, None)[:, keep] for s in sigs], n)
-    T = stack_rows([np.asarray(tq, dtype=float).T.ravel() for tq in torques], n)
-    qd_all = np.concatenate([s.qd for s in sigs])  # (N, n)
-    N = qd_all.shape[0]
-    fold_id = _folds(sigs, folds, block)
-    cache: dict[tuple[int, Candidate, bool], np.ndarray] = {}
-
-    # the columns as the filtered current sees them (fit and held-out score alike)
-    plain = sigs
-
-    def column(j: int, cand: Candidate, stri: bool = False, use: bool = False) -> np.ndarray:
-        src = plain if use else sigs
-        key = (j, Candidate(cand.kind, cand.width, cand.vs if stri else None), use)
-        if key not in cache:
-            if stri:
-                one = TransitionChoice([Candidate("sign")] * n)
-                one.joints = [*one.joints[:j], cand, *one.joints[j + 1 :]]
-                cache[key] = np.concatenate([one.stribeck(s)[:, j] for s in src])
-            else:
-                shape = Candidate(cand.kind, cand.width)
-                cache[key] = np.concatenate([shape.regressor_column(s, j) for s in src])
-        return cache[key]
-
-    # weights: 1 / sigma per run and joint, from a first fit (tanh of a mid-grid width)
     mid = Candidate("tanh", 0.01)
-    C0 = np.zeros((n * N, n))
-    for j in range(n):
-        C0[j * N : (j + 1) * N, j] = column(j, mid)
-    Wf = np.column_stack([W0, C0])
-    sc = np.maximum(np.linalg.norm(Wf, axis=0), 1e-300)
-    x = np.linalg.solve((Wf / sc).T @ (Wf / sc), (Wf / sc).T @ T) / sc
-    r = (T - Wf @ x).reshape(n, N)
-    w = np.empty((n, N))
-    start = 0
-    for s in sigs:
-        sl = slice(start, start + s.t.size)
-        sd = np.sqrt(np.mean(r[:, sl] ** 2, axis=1))
-        w[:, sl] = 1.0 / np.maximum(sd, 1e-12 * max(sd.max(), 1e-300))[:, None]
-        start += s.t.size
-    fold_objs = []
-    for f in range(folds):
-        fo = _Fold(W0, T, w, fold_id != f, n)
-        fo.wtr = w[:, fold_id != f]
-        fold_objs.append(fo)
-
-    proj_cache: dict[tuple[int, Candidate, bool, int], tuple[np.ndarray, ...]] = {}
-
-    def entry(
-        j: int, cand: Candidate, stri: bool, f: int
-    ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        key = (j, cand, stri, f)
-        if key not in proj_cache:
-            v = column(j, cand, stri)
-            wv, u_te = fold_objs[f].prepared(j, v, column(j, cand, stri, use=True))
-            proj_cache[key] = (wv, fold_objs[f].project(j, v, w[j]), u_te)
-        wv, proj, u_te = proj_cache[key]
-        return (j, wv, proj, u_te)
-
-    def score(choice: list[Candidate]) -> float:
-        tot = 0.0
-        for f, fo in enumerate(fold_objs):
-            cols = [entry(j, c, False, f) for j, c in enumerate(choice)]
-            cols += [entry(j, c, True, f) for j, c in enumerate(choice) if c.vs]
-            tot += fo.score(cols)
-        return tot
-
-    vmax = np.percentile(np.abs(qd_all), 95, axis=0)
+    cv = _CrossValidation(base, sigs, torques, folds, block, mid)
+    vmax = np.percentile(np.abs(cv.qd_all), 95, axis=0)
     choice = [mid] * n
-    best = score(choice)
-    baseline = {"tanh 0.01": best}
+    s = _Search(choice, cv.score(choice), [(math.inf, 0.01)] * n, [{} for _ in range(n)])
+    baseline = {"tanh 0.01": s.best}
     shapes = (
         [Candidate("sign")]
         + [Candidate("tanh", e) for e in EPS_GRID]
         + [Candidate("hold", d) for d in DELTA_GRID]
     )
-    tanh_best = [(math.inf, 0.01)] * n
-    curves: list[dict[str, float]] = [{} for _ in range(n)]
     for sweep in range(sweeps):
         for j in range(n):
-            vs_now = choice[j].vs
-            tanh_best[j] = (math.inf, 0.01)
-            for cand in shapes:
-                c = Candidate(cand.kind, cand.width, vs_now)
-                trial = [*choice[:j], c, *choice[j + 1 :]]
-                sc = score(trial)
-                curves[j][c.label()] = sc
-                if cand.kind == "tanh" and sc < tanh_best[j][0]:
-                    tanh_best[j] = (sc, cand.width)
-                if sc < best:
-                    best, choice = sc, trial
-            # refine the best width between its grid neighbours (log steps of 1/8 grid step)
-            kind, width = choice[j].kind, choice[j].width
-            if kind != "sign":
-                grid = EPS_GRID if kind == "tanh" else DELTA_GRID
-                step = math.log(grid[1] / grid[0])
-                for k in (-7, -6, -5, -4, -3, -2, -1, 1, 2, 3, 4, 5, 6, 7):
-                    c = Candidate(kind, width * math.exp(k * step / 8), vs_now)
-                    trial = [*choice[:j], c, *choice[j + 1 :]]
-                    sc = score(trial)
-                    if kind == "tanh" and sc < tanh_best[j][0]:
-                        tanh_best[j] = (sc, c.width)
-                    if sc < best:
-                        best, choice = sc, trial
+            vs_now = s.choice[j].vs
+            _try_shapes(cv, s, j, shapes, vs_now)
+            _refine_width(cv, s, j, vs_now)
             if stribeck and vmax[j] > 0:
-                # a Stribeck term must earn its column: its score carries a MIN_GAIN penalty
-                shape = Candidate(choice[j].kind, choice[j].width)
-                options = []
-                for vs in [None, *(f * float(vmax[j]) for f in VS_FRACTIONS)]:
-                    c = Candidate(shape.kind, shape.width, vs)
-                    trial = [*choice[:j], c, *choice[j + 1 :]]
-                    sc = score(trial)
-                    options.append((sc * (1 + MIN_GAIN) if vs else sc, sc, trial))
-                _, best, choice = min(options, key=lambda o: o[0])
+                _try_stribeck(cv, s, j, float(vmax[j]))
             if progress is not None:
                 done = sweep * n + j + 1
                 progress(
@@ -420,12 +478,13 @@ def select_transition(
                     f"({eta(done, sweeps * n, time.perf_counter() - t_start)})"
                 )
     for e in (0.0, 0.02):
-        baseline[f"tanh {e}" if e else "sign"] = score(
+        baseline[f"tanh {e}" if e else "sign"] = cv.score(
             [Candidate("tanh", e) if e else Candidate("sign")] * n
         )
     return TransitionChoice(
-        choice, "data", best, baseline, memoryless_eps=[e for _, e in tanh_best], curves=curves
-    )
+        s.choice, "data", s.best, baseline, memoryless_eps=[e for _, e in s.tanh_best],
+        curves=s.curves,
+    )  # fmt: skip
 
 
 def stribeck_columns(choice: TransitionChoice, sigs: Sequence[Signals], n: int) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 from ursafe import __version__
 from ursafe.errors import InputError, SolverError
 from ursafe.estimation.consistency import consistency_report
-from ursafe.estimation.leastsquares import estimate_ls
+from ursafe.estimation.leastsquares import LSResult, estimate_ls
 from ursafe.estimation.model_file import IdentifiedModel
 from ursafe.estimation.transition import TransitionChoice
 from ursafe.model.robot import stack_torque
@@ -74,6 +74,84 @@ def run_weights(residual: np.ndarray, sizes: Sequence[int], n: int) -> np.ndarra
     return w.ravel()
 
 
+def _transition_choice(
+    base: BaseModel,
+    sigs: list[Signals],
+    taus: list[np.ndarray],
+    transition: TransitionChoice | str | None,
+    friction_eps: float | None,
+    n: int,
+) -> TransitionChoice:
+    """The Coulomb transitions: chosen on the runs (``"auto"``), the configured
+    ``friction_eps`` of every joint (None) or the given choice."""
+    from ursafe.estimation.transition import fixed_choice, select_transition
+
+    if isinstance(transition, str):
+        if transition != "auto":
+            raise InputError(f"transition must be 'auto' or a choice, got {transition!r}")
+        return select_transition(base, sigs, taus)
+    if transition is None:
+        return fixed_choice(n, friction_eps)
+    return transition
+
+
+def _without_stribeck(
+    W: np.ndarray,
+    T: np.ndarray,
+    S: np.ndarray,
+    sizes: list[int],
+    n: int,
+    method: str,
+    choice: TransitionChoice,
+) -> np.ndarray:
+    """``T`` minus the Stribeck term of the columns ``S`` (its amplitudes, linear for the
+    chosen vs, fitted by least squares on the stacked runs, weighted except for OLS,
+    stored in ``choice.fs``); the rigid-body estimators then see what is left."""
+    if not S.size:
+        choice.fs = np.zeros(0)
+        return T
+    Wa = np.column_stack([W, S])
+    x, *_ = np.linalg.lstsq(Wa, T, rcond=None)
+    w0 = run_weights(T - Wa @ x, sizes, n)
+    xw, *_ = np.linalg.lstsq(Wa * w0[:, None], T * w0, rcond=None)
+    fs = xw[W.shape[1] :] if method != "ols" else x[W.shape[1] :]
+    choice.fs = np.asarray(fs)
+    return T - S @ fs
+
+
+def _least_squares(
+    W: np.ndarray,
+    T: np.ndarray,
+    n: int,
+    method: str,
+    sizes: list[int],
+    names: list[str],
+    where: str,
+) -> tuple[LSResult, np.ndarray]:
+    """OLS, or WLS weighted per run and joint (:func:`run_weights`; one run's WLS is
+    the estimator's own): the result and the row weights (ones for OLS)."""
+    if method == "ols" or (method == "wls" and len(sizes) == 1):
+        return estimate_ls(W, T, n, method, names, where), np.ones_like(T)
+    first = estimate_ls(W, T, n, "ols", names, where)
+    w = run_weights(T - W @ first.values, sizes, n)
+    ls = estimate_ls(W * w[:, None], T * w, n, "ols", names, where)
+    ls.residual_rms = np.sqrt(np.mean((T - W @ ls.values).reshape(n, -1) ** 2, axis=1))
+    ls.method = method
+    return ls, w
+
+
+def _with_transition(model: IdentifiedModel, choice: TransitionChoice, n: int) -> IdentifiedModel:
+    """``model`` with the friction model of the identified transitions (a configured
+    one leaves it as it is)."""
+    from ursafe.estimation.transition import friction_block
+
+    if choice.source == "config":
+        return model
+    model = model.with_friction_model(friction_block(choice, model.pi, n))
+    model.extra["friction_transition"] = choice.to_dict()
+    return model
+
+
 def estimate(
     robot: Robot,
     sig: Signals | Sequence[Signals],
@@ -110,13 +188,7 @@ def estimate(
     ExcitationError if the data cannot identify the base parameters;
     SolverError if the SDP fails (the OLS result is then in ``exc.fallback``).
     """
-    from ursafe.estimation.transition import (
-        fixed_choice,
-        friction_block,
-        select_transition,
-        stack_rows,
-        stribeck_columns,
-    )
+    from ursafe.estimation.transition import stack_rows, stribeck_columns
 
     if method not in METHODS:
         raise InputError(f"estimation method must be one of {METHODS}, got {method!r}")
@@ -126,51 +198,17 @@ def estimate(
     n = robot.n
     base = robot.base(seed=base_seed, n_samples=base_samples)
     taus = [measured_torque(s, drive_gains) for s in sigs]
-    if isinstance(transition, str):
-        if transition != "auto":
-            raise InputError(f"transition must be 'auto' or a choice, got {transition!r}")
-        choice = select_transition(base, sigs, taus)
-    elif transition is None:
-        choice = fixed_choice(n, friction_eps)
-    else:
-        choice = transition
+    choice = _transition_choice(base, sigs, taus, transition, friction_eps, n)
     W = stack_rows([choice.observation_matrix(base, s) for s in sigs], n)
     T = stack_rows([stack_torque(t) for t in taus], n)
     S = stribeck_columns(choice, sigs, n)
     sizes = [s.q.shape[0] for s in sigs]
-    if S.size:
-        # the Stribeck amplitudes (linear for the chosen vs) are fitted by least squares
-        # on the stacked runs; the rigid-body estimators then see T minus that term
-        Wa = np.column_stack([W, S])
-        x, *_ = np.linalg.lstsq(Wa, T, rcond=None)
-        w0 = run_weights(T - Wa @ x, sizes, n)
-        xw, *_ = np.linalg.lstsq(Wa * w0[:, None], T * w0, rcond=None)
-        fs = xw[W.shape[1] :] if method != "ols" else x[W.shape[1] :]
-        T = T - S @ fs
-        choice.fs = np.asarray(fs)
-    else:
-        choice.fs = np.zeros(0)
-    if method == "ols" or (method == "wls" and len(sigs) == 1):
-        ls = estimate_ls(W, T, n, method, base.names, where)
-        w = np.ones_like(T)
-    else:
-        first = estimate_ls(W, T, n, "ols", base.names, where)
-        w = run_weights(T - W @ first.values, sizes, n)
-        ls = estimate_ls(W * w[:, None], T * w, n, "ols", base.names, where)
-        ls.residual_rms = np.sqrt(np.mean((T - W @ ls.values).reshape(n, -1) ** 2, axis=1))
-        ls.method = method
+    T = _without_stribeck(W, T, S, sizes, n, method, choice)
+    ls, w = _least_squares(W, T, n, method, sizes, base.names, where)
     pi_b, std = ls.values, ls.std
     pi = base.to_standard(pi_b)
     extra: dict[str, Any] = {}
     eps_model = (friction_eps or None) if choice.source == "config" else None
-
-    def finish(model: IdentifiedModel) -> IdentifiedModel:
-        if choice.source == "config":
-            return model
-        model = model.with_friction_model(friction_block(choice, model.pi, n))
-        model.extra["friction_transition"] = choice.to_dict()
-        return model
-
     if method == "pc":
         try:
             from ursafe.estimation.sdp import estimate_pc  # cvxpy: loaded when used
@@ -187,7 +225,7 @@ def estimate(
             )
         except SolverError as exc:
             fallback = _model(robot, base, pi, pi_b, std, ls.cond, drive_gains, "ols", eps_model)
-            exc.fallback = finish(fallback)  # type: ignore[attr-defined]
+            exc.fallback = _with_transition(fallback, choice, n)  # type: ignore[attr-defined]
             raise
         pi, pi_b = res.pi, res.pi_b
         extra["sdp_status"] = res.status
@@ -204,7 +242,7 @@ def estimate(
     model = _model(robot, base, pi, pi_b, std, ls.cond, drive_gains, method, eps_model)
     model.provenance = prov
     model.extra = extra
-    return finish(model)
+    return _with_transition(model, choice, n)
 
 
 def _urdf_ref(source: str) -> str:

@@ -67,13 +67,16 @@ import time
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError, SolverError
 from ursafe.observers.base import scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 __all__ = [
     "NdobLmi",
@@ -309,8 +312,55 @@ def ndob_lmi_gain(
         The LMI is infeasible (e.g. Gamma too large for xi, or the rates need gains
         above ``y_max``) or the solver failed.
     """
-    import cvxpy as cp
+    inp = _lmi_inputs(
+        model, beta, Gamma, xi, sigma2, q_min, q_max, qd_max, structure, inertia, samples,
+        seed, safety, y_max,
+    )  # fmt: skip
+    problem = _lmi_problem(inp, structure, inertia, safety)
+    solution = _solve_lmi(problem, inp)
+    return _lmi_result(solution, inp, structure, inertia, safety)
 
+
+@dataclass
+class _LmiInputs:
+    """The checked inputs of :func:`ndob_lmi_gain`: the rates ``B`` or the given
+    ``G_given`` (the other None), ``y_max``, the bounds ``xi`` and ``sigma2``, the
+    sampled mass matrices ``Ms`` (K, n, n) and their smallest eigenvalue ``sigma1``."""
+
+    n: int
+    B: np.ndarray | None
+    G_given: np.ndarray | None
+    y_max: float | None
+    xi: float
+    sigma2: float
+    Ms: np.ndarray
+    sigma1: float
+
+
+def _lmi_inputs(
+    model: DynamicsModel,
+    beta: Any,
+    Gamma: Any,
+    xi: float | None,
+    sigma2: float | None,
+    q_min: Any,
+    q_max: Any,
+    qd_max: Any,
+    structure: str,
+    inertia: str,
+    samples: int,
+    seed: int,
+    safety: float,
+    y_max: float | None,
+) -> _LmiInputs:
+    """Check the options of :func:`ndob_lmi_gain`, complete ``xi`` and ``sigma2`` by
+    :func:`ndob_bounds` and sample the mass matrix.
+
+    Raises
+    ------
+    InputError
+        Bad rates, Gamma, options or bounds, or a mass matrix not positive definite.
+    """
     n = int(model.n)
     if structure not in ("diagonal", "full"):
         raise InputError(f"ndob LMI: structure must be 'diagonal' or 'full', got {structure!r}")
@@ -344,7 +394,27 @@ def ndob_lmi_gain(
     sigma1 = float(np.min(lam[:, 0]))
     if sigma1 <= 0:
         raise InputError("ndob LMI: the mass matrix is not positive definite at some sample")
+    return _LmiInputs(n, B, G_given, y_max, xi, sigma2, Ms, sigma1)
 
+
+@dataclass
+class _LmiProblem:
+    """The semidefinite program of Eq. (20): the problem, its gain variable ``Yx``,
+    the right-hand sides of the rate constraints (empty in the given-Gamma form) and
+    the scale the constraints are divided by."""
+
+    prob: cp.Problem
+    Yx: cp.Expression
+    rhs: list[np.ndarray]
+    scale: float
+
+
+def _lmi_problem(inp: _LmiInputs, structure: str, inertia: str, safety: float) -> _LmiProblem:
+    """The LMI of Eq. (20) in cvxpy: minimal trace of :math:`Y` under the rate (or the
+    given-Gamma) constraints and the optional bound ``y_max``."""
+    import cvxpy as cp
+
+    n, B, xi, sigma2, Ms = inp.n, inp.B, inp.xi, inp.sigma2, inp.Ms
     I = np.eye(n)
     Yx: cp.Expression
     if structure == "diagonal":
@@ -366,14 +436,42 @@ def ndob_lmi_gain(
         scale = max(float(np.max(np.abs(np.asarray(rhs)))), xi, 1e-12)
         cons = [(lhs - 0.5 * (R + R.T)) / scale >> 0 for R in rhs]
     else:
-        assert G_given is not None
-        Ginv = np.linalg.inv(G_given)
+        assert inp.G_given is not None
+        Ginv = np.linalg.inv(inp.G_given)
         scale = max(xi, float(np.max(np.abs(Ginv))), 1e-12)
         big = cp.bmat([[lhs, Yx], [Yx, Ginv]])
         cons = [0.5 * (big + big.T) / scale >> 0]
-    if y_max is not None:
-        cons.append((y_max * I - Yx) / max(y_max, 1e-12) >> 0)
+    if inp.y_max is not None:
+        cons.append((inp.y_max * I - Yx) / max(inp.y_max, 1e-12) >> 0)
     prob = cp.Problem(cp.Minimize(cp.trace(Yx) / scale), cons)
+    return _LmiProblem(prob, Yx, rhs, scale)
+
+
+@dataclass
+class _LmiSolution:
+    """The gain :math:`Y` the solver found (symmetrised, lifted onto the constraints),
+    the solver's status and its time [s]."""
+
+    Y: np.ndarray
+    status: str
+    solve_time: float
+
+
+def _solve_lmi(problem: _LmiProblem, inp: _LmiInputs) -> _LmiSolution:
+    """Solve the LMI (Clarabel) and lift :math:`Y` by the solver's residual so that
+    every constraint holds to rounding.
+
+    Raises
+    ------
+    SolverError
+        The LMI is infeasible, the solver failed, or the solution is not positive
+        definite or exceeds ``y_max``.
+    """
+    import cvxpy as cp
+
+    prob, Yx, rhs, scale = problem.prob, problem.Yx, problem.rhs, problem.scale
+    xi, y_max, G_given = inp.xi, inp.y_max, inp.G_given
+    I = np.eye(inp.n)
     what = "ndob LMI (Eq. 20)"
     t0 = time.perf_counter()
     try:
@@ -403,7 +501,7 @@ def ndob_lmi_gain(
     Y = np.asarray(Yx.value, dtype=float)
     Y = 0.5 * (Y + Y.T)
     # lift Y by the solver's residual so that every constraint holds to rounding
-    if B is not None:
+    if inp.B is not None:
         viol = max(float(-np.linalg.eigvalsh(2 * Y - xi * I - R)[0]) for R in rhs)
         if viol > 0:
             Y = Y + (0.5 * viol + 1e-12 * scale) * I
@@ -411,7 +509,17 @@ def ndob_lmi_gain(
         raise SolverError(f"{what}: the solution is not positive definite")
     if y_max is not None and np.linalg.eigvalsh(Y)[-1] > y_max * (1 + 1e-6):
         raise SolverError(f"{what}: the requested rates need gains above y_max = {y_max:.4g}")
+    return _LmiSolution(Y, str(prob.status), solve_time)
 
+
+def _lmi_result(
+    solution: _LmiSolution, inp: _LmiInputs, structure: str, inertia: str, safety: float
+) -> NdobLmi:
+    """The :class:`NdobLmi` of a solved gain: the constant :math:`\\Gamma` it certifies
+    and its rates over the samples."""
+    Y, B, G_given, Ms = solution.Y, inp.B, inp.G_given, inp.Ms
+    xi, sigma2, sigma1 = inp.xi, inp.sigma2, inp.sigma1
+    I = np.eye(inp.n)
     Yi = np.linalg.inv(Y)
     if G_given is not None:
         Gamma_c = G_given
@@ -448,8 +556,8 @@ def ndob_lmi_gain(
         rate_mode=rate_mode,
         y_analytic=None if B is None else np.array([ndob_gain(b_, xi, sigma2) for b_ in B]),
         eq20_min_eig=eq20_min_eigenvalue(Y, xi, Gamma_c),
-        status=str(prob.status),
-        solve_time=solve_time,
+        status=solution.status,
+        solve_time=solution.solve_time,
     )
 
 

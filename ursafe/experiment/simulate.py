@@ -41,18 +41,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.linalg.lapack import dposv
 
 from ursafe.errors import InputError
 from ursafe.experiment.collisions import Collision, collision_labels, external_torque
 from ursafe.experiment.log import Log
+from ursafe.experiment.plant import _integrate
 from ursafe.model.payload import payload_attrs
-from ursafe.progress import eta
 
 N = 6
 #: A reference motion: times (M,) -> (q, qd, qdd), each (M, 6).
@@ -534,156 +532,3 @@ def _measure(
             **payload_attrs(simulated_payload(s, payload_mass)),
         },
     )
-
-
-def _rk4_substeps(robot: Any, s: SimulationSettings, pi_true: np.ndarray, q_r: np.ndarray) -> int:
-    """Sub-steps per control step keeping RK4 inside its stability region.
-
-    The stiffest mode of joint i is about ``(kd + fv + fc / eps) / M_ii``;
-    RK4 is stable for ``|lambda| dt < 2.78`` (2.5 used).
-    """
-    sample = q_r[:: max(1, len(q_r) // 200)]
-    diag = np.diagonal(robot.mass_matrix(sample, pi_true), axis1=1, axis2=2).min(axis=0)
-    lam = (
-        np.asarray(s.kd)
-        + np.asarray(s.viscous)
-        + (np.asarray(s.coulomb) + np.asarray(s.stribeck_fs)) / s.friction_eps
-    ) / diag
-    return max(1, int(math.ceil(lam.max() / s.integration_rate / 2.5)))
-
-
-def _integrate(
-    robot: Any,
-    s: SimulationSettings,
-    pi_true: np.ndarray,
-    t_grid: np.ndarray,
-    q_r: np.ndarray,
-    qd_r: np.ndarray,
-    tau_ff: np.ndarray,
-    collisions: Sequence[Collision],
-    progress: Callable[[str], None] | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closed-loop integration; returns the plant state and motor torque at every step."""
-    n_steps = len(t_grid) - 1
-    dt = 1.0 / s.integration_rate
-    sc = robot.scalar
-    P = robot.params_tuple(pi_true)
-    kp, kd, ki = (np.asarray(v) for v in (s.kp, s.kd, s.ki))
-    scale = np.asarray(s.friction_scale)
-    fv, fc, f0 = (np.asarray(v) for v in (s.viscous, s.coulomb, s.offset))
-    fv, fc = fv * scale, fc * scale
-    eps = s.friction_eps
-    strib = s.friction == "stribeck"
-    fs, vs = np.asarray(s.stribeck_fs) * scale, s.stribeck_vs
-    Q = np.empty((n_steps + 1, N))
-    QD = np.empty((n_steps + 1, N))
-    TAU = np.empty((n_steps + 1, N))
-    q = q_r[0].copy()
-    qd = qd_r[0].copy()
-    integ = np.zeros(N)
-    # steps during which some external force acts (t_k in or next to a window)
-    active = np.zeros(n_steps + 1, dtype=bool)
-    for c in collisions:
-        active |= (t_grid >= c.t - dt) & (t_grid <= c.t_end + dt)
-    tanh = np.tanh
-
-    def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """``A^-1 b`` for the symmetric positive definite mass matrix (LAPACK dposv)."""
-        _, x, info = dposv(A, b)
-        if info != 0:
-            raise InputError(
-                f"simulation diverged near t = {t_grid[k]:.4f} s: the mass matrix is not "
-                "positive definite (check the [simulation] gains and rates)"
-            )
-        return x
-
-    rk4 = s.integrator == "rk4"
-    n_sub = _rk4_substeps(robot, s, pi_true, q_r) if rk4 else 1
-    h_sub = dt / n_sub
-    report_every = max(1, n_steps // 10) if progress and n_steps * dt >= 5.0 else 0
-    wall0 = time.perf_counter()
-    zero = np.zeros(N)
-
-    def ext_jacobians(qk: np.ndarray, tk: float) -> list[tuple[Collision, np.ndarray]]:
-        return [
-            (c, robot.point_jacobian(qk, c.link, np.asarray(c.point)).T)
-            for c in collisions
-            if c.t - dt <= tk <= c.t_end + dt
-        ]
-
-    def ext_torque(jac: list[tuple[Collision, np.ndarray]], tt: float) -> np.ndarray:
-        out = zero
-        for c, JT in jac:
-            out = out + JT @ c.force_vector(tt)
-        return out
-
-    def accel(qq: np.ndarray, vv: np.ndarray, tau_in: np.ndarray) -> np.ndarray:
-        ql = qq.tolist()
-        M = sc.mass_matrix(ql, P)
-        h = sc.coriolis(ql, vv.tolist(), P)
-        g = sc.gravity(ql, P)
-        e = np.exp(-((vv / vs) ** 2)) if strib else 0.0
-        fr = fv * vv + (fc + fs * e) * tanh(vv / eps) + f0
-        return solve(M, tau_in - h - g - fr)
-
-    k = 0
-    for k in range(n_steps + 1):
-        e = q_r[k] - q
-        tau = tau_ff[k] + kp * e + kd * (qd_r[k] - qd) + ki * integ
-        integ = integ + e * dt
-        Q[k], QD[k], TAU[k] = q, qd, tau
-        if k == n_steps:
-            break
-        tk = t_grid[k]
-        jac = ext_jacobians(q, tk) if active[k] else []
-        if not rk4:
-            ql = q.tolist()
-            M = sc.mass_matrix(ql, P)
-            h = sc.coriolis(ql, qd.tolist(), P)
-            g = sc.gravity(ql, P)
-            th = tanh(qd / eps)
-            if strib:
-                ex = np.exp(-((qd / vs) ** 2))
-                lev = fc + fs * ex
-                fr = fv * qd + lev * th + f0
-                D = fv + (lev / eps) * (1.0 - th * th) - 2.0 * fs * ex * qd / vs**2 * th
-                D = np.maximum(D, fv)  # the falling branch is treated explicitly
-            else:
-                fr = fv * qd + fc * th + f0
-                D = fv + (fc / eps) * (1.0 - th * th)  # dF/dqd, treated implicitly
-            rhs = tau - h - g - fr
-            if jac:
-                rhs = rhs + ext_torque(jac, tk)
-            M[np.diag_indices(N)] += dt * D
-            qd = qd + solve(M, dt * rhs)
-            q = q + dt * qd
-        else:
-            for j in range(n_sub):
-                t0 = tk + j * h_sub
-                te0 = ext_torque(jac, t0) if jac else zero
-                tem = ext_torque(jac, t0 + 0.5 * h_sub) if jac else zero
-                te1 = ext_torque(jac, t0 + h_sub) if jac else zero
-                a1 = accel(q, qd, tau + te0)
-                v2 = qd + 0.5 * h_sub * a1
-                a2 = accel(q + 0.5 * h_sub * qd, v2, tau + tem)
-                v3 = qd + 0.5 * h_sub * a2
-                a3 = accel(q + 0.5 * h_sub * v2, v3, tau + tem)
-                v4 = qd + h_sub * a3
-                a4 = accel(q + h_sub * v3, v4, tau + te1)
-                q = q + (h_sub / 6.0) * (qd + 2 * v2 + 2 * v3 + v4)
-                qd = qd + (h_sub / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-        if k % 64 == 0 and not math.isfinite(q.sum() + qd.sum()):
-            raise InputError(
-                f"simulation diverged at t = {tk:.4f} s (check the [simulation] gains and rates)"
-            )
-        if report_every and (k + 1) % report_every == 0:
-            assert progress is not None
-            done = float(t_grid[k + 1] - t_grid[0])
-            total = float(t_grid[-1] - t_grid[0])
-            progress(
-                f"simulate: {t_grid[k + 1]:.1f} / {t_grid[-1]:.1f} s simulated"
-                f" ({eta(done, total, time.perf_counter() - wall0)})"
-            )
-    if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(QD))):
-        raise InputError("simulation diverged (check the [simulation] gains and rates)")
-    return Q, QD, TAU

@@ -145,9 +145,11 @@ def linear_recurrence_many(
     """:func:`linear_recurrence` of several independent recurrences (one per log) at once.
 
     Diagonal transitions ``a[i]`` (N_i, m) are stacked on a batch axis, (N_max, logs x m),
-    the shorter ones padded with ``a = 1``, ``b = 0``; dense ones (N_i, m, m) are chained
-    in time with a reset (``a = 0``, ``b = x0``) at each log's first sample. Either way one
-    call solves all logs, with the Python-level cost of one log.
+    the shorter ones padded with ``a = 1``, ``b = 0``: one call solves all logs, with the
+    Python-level cost of one log. Dense ones (N_i, m, m) are solved log by log: their
+    work is the chunks' matrix products, not Python, and chaining the logs in one
+    recurrence only copied them into arrays too large for the processor's caches (and
+    for the allocator's reuse of freed memory).
 
     Returns
     -------
@@ -169,11 +171,4 @@ def linear_recurrence_many(
         x = linear_recurrence(A.reshape(Nmax, B * m), Bv.reshape(Nmax, B * m), X0.ravel())
         x = x.reshape(Nmax, B, m)
         return [x[: lens[i], i].copy() for i in range(B)]
-    A = np.concatenate(a)
-    Bv = np.concatenate(b)
-    offs = np.cumsum([0, *lens])
-    for i in range(1, len(a)):
-        A[offs[i]] = 0.0
-        Bv[offs[i]] = x0[i]
-    x = linear_recurrence(A, Bv, np.asarray(x0[0], dtype=float))
-    return [x[offs[i] : offs[i + 1]] for i in range(len(a))]
+    return [linear_recurrence(ai, bi, xi) for ai, bi, xi in zip(a, b, x0, strict=True)]

@@ -56,10 +56,11 @@ from typing import Any, cast
 import numpy as np
 
 from ursafe.errors import InputError
-from ursafe.observers._recurrence import linear_recurrence, linear_recurrence_many, spd_solve
+from ursafe.observers._recurrence import linear_recurrence, spd_solve
 from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 from ursafe.observers.ndob_gain import NdobLmi, ndob_bounds, ndob_gain, ndob_lmi_gain
+from ursafe.observers.spd import spd_inverse
 
 __all__ = [
     "NonlinearDisturbanceObserver",
@@ -125,7 +126,7 @@ def ndob_coefficients(
         X = M[1:].copy()
         idx = np.arange(n)
         X[:, idx, idx] += h[:, None]
-        X = np.linalg.inv(X)  # (M_k + h_k I)^-1
+        X = spd_inverse(X)  # (M_k + h_k I)^-1, M_k + h_k I symmetric positive definite
         a[1:] = -h[:, None, None] * X  # A_k = (M_k + h I)^-1 M_k = I - h (M_k + h I)^-1
         a[1:, idx, idx] += 1.0
         b[1:] = h[:, None] * np.einsum("kij,kj->ki", X, v[1:] - psi[1:])
@@ -438,11 +439,6 @@ class NonlinearDisturbanceObserver(Observer):
         return ndob_replay(t, terms.M, terms.v, terms.qd, self._fitted_gain())
 
     def _replay_many(self, ts: list[np.ndarray], terms: list[LogTerms]) -> list[np.ndarray]:
-        co = [
-            ndob_coefficients(t, tm.M, tm.v, tm.qd, self._fitted_gain())
-            for t, tm in zip(ts, terms, strict=True)
-        ]
-        zs = linear_recurrence_many([c[0] for c in co], [c[1] for c in co], [c[2] for c in co])
-        return [
-            z + c[3] if z.shape[0] > 1 else np.zeros_like(z) for z, c in zip(zs, co, strict=True)
-        ]
+        # log by log: the recurrence is dense (n x n per sample), its work is the chunks'
+        # products, and one log's arrays stay small enough to be reused warm
+        return [self._replay(t, tm) for t, tm in zip(ts, terms, strict=True)]

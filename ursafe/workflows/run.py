@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
@@ -20,6 +20,15 @@ from ursafe.io import staged, write_json, write_text
 from ursafe.workflows.common import resolve_path
 from ursafe.workflows.identify import IdentifyResult, run_identify
 from ursafe.workflows.run_report import run_report
+
+if TYPE_CHECKING:
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.log import Log
+    from ursafe.experiment.simulate import SimulationSettings
+    from ursafe.model.robot import Robot
+    from ursafe.observers import RobotDynamics
+    from ursafe.trajectory import Trajectory
 
 
 @dataclass
@@ -32,69 +41,80 @@ class DetectionResult:
     summary: list[dict[str, Any]]
 
 
-def run_detection(
-    cfg: dict[str, Any],
-    outdir: Path,
-    model_path: Path,
-    progress: Callable[[str], None] = print,
-) -> DetectionResult:
-    """Thresholds on simulated collision-free runs, then detection on simulated collisions.
+@dataclass
+class _Task:
+    """What the detection stage simulates: the task trajectory and its duration, the
+    simulation settings and the robot."""
 
-    Config ``[run]``: ``task_trajectory`` (the robot's task), ``free_runs`` (seeds of the
-    collision-free runs the thresholds come from), ``check_seed`` (one more
-    collision-free run, for false positives), ``collisions`` (one simulated run per
-    SPEC string, see ``ursafe simulate --help``). Detectors: ``[detection] observers``
-    and the Eq. (38) baseline. The identification's payload run (``raw/loaded.h5``
-    beside the model, when there) is replayed too, as ``identify-loaded``: a declared
-    payload on another motion must give no event.
-    """
-    from ursafe.detection.engine import detect_log, event_objects
-    from ursafe.detection.plots import plot_estimates
-    from ursafe.detection.settings import DetectionSettings
-    from ursafe.detection.specs import parse_spec
-    from ursafe.detection.thresholds.file import read_thresholds
-    from ursafe.detection.thresholds.fit import build_thresholds
-    from ursafe.estimation.model_file import load_model, resolve_friction_eps
-    from ursafe.experiment.collisions import parse_collision
-    from ursafe.experiment.log import write_log
-    from ursafe.experiment.simulate import SimulationSettings, simulate
+    traj: Trajectory
+    duration: float
+    settings: SimulationSettings
+    robot: Robot
+
+
+def _task(cfg: dict[str, Any]) -> _Task:
+    """The task of ``[run]`` (``task_trajectory``, ``duration``) with ``[simulation]``."""
+    from ursafe.experiment.simulate import SimulationSettings
     from ursafe.model import load_robot_config
     from ursafe.trajectory import load_trajectory
 
-    outdir = Path(outdir)
     rc = cfg.get("run", {})
-    # one settings object for the thresholds and the detection; the run fits the paper's
-    # static margin rule whatever [thresholds] kind / false_alarm_rate say
-    ds = DetectionSettings.from_config(cfg).margin_rule()
-    mf = load_model(model_path)
-    eps = resolve_friction_eps(mf, cfg)
-    model, gains = mf.dynamics(eps), mf.drive_gains
     robot = load_robot_config(cfg)
     traj = load_trajectory(resolve_path(rc.get("task_trajectory", "validation.json")))
     duration = cfg_get(rc, "duration", float, traj.period, "run")
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))
-    seeds = list(rc.get("free_runs", [10]))
+    return _Task(traj, duration, settings, robot)
+
+
+def _free_runs(
+    task: _Task, seeds: list[Any], outdir: Path, progress: Callable[[str], None]
+) -> list[tuple[str, Log]]:
+    """The collision-free runs of the task (one per seed), written to detect/:
+    ``[(file name, log)]``."""
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import simulate
+
     progress(f"[detect] simulating {len(seeds)} collision-free run(s) of the task")
     free = []
     for k, s in enumerate(seeds, 1):
-        progress(f"[detect] collision-free run {k} of {len(seeds)} (seed {s}, {duration:g} s)")
+        progress(f"[detect] collision-free run {k} of {len(seeds)} (seed {s}, {task.duration:g} s)")
         log = simulate(
-            traj.evaluate,
-            duration,
-            settings.replace(seed=int(s)),
-            robot=robot,
+            task.traj.evaluate,
+            task.duration,
+            task.settings.replace(seed=int(s)),
+            robot=task.robot,
             source="simulated collision-free task",
         )
         path = outdir / "detect" / f"free-{s}.h5"
         write_log(path, log)
         free.append((path.name, log))
+    return free
+
+
+def _thresholds(
+    cfg: dict[str, Any],
+    ds: DetectionSettings,
+    mf: IdentifiedModel,
+    model: RobotDynamics,
+    model_path: Path,
+    free: list[tuple[str, Log]],
+    outdir: Path,
+    progress: Callable[[str], None],
+) -> tuple[Path, dict[str, Any]]:
+    """The thresholds of the configured detectors (and the baseline) fitted on the
+    collision-free runs, written to ``detect/thresholds.json``: its path and content
+    (as :func:`~ursafe.detection.thresholds.file.read_thresholds` reads it)."""
+    from ursafe.detection.specs import parse_spec
+    from ursafe.detection.thresholds.file import read_thresholds
+    from ursafe.detection.thresholds.fit import build_thresholds
+
     specs = [parse_spec(x) for x in ds.observers]
     if ds.baseline:
         specs.append(ds.baseline_spec())
     progress(f"[detect] thresholds for {', '.join(s.label for s in specs)}")
     doc = build_thresholds(
         model,
-        gains,
+        mf.drive_gains,
         free,
         specs,
         ds,
@@ -106,7 +126,19 @@ def run_detection(
     write_json(th_path, doc)
     th = read_thresholds(th_path)
     th["_path"] = "detect/thresholds.json"  # as the finished run names it (not its staging)
-    runs: dict[str, Any] = {}
+    return th_path, th
+
+
+def _replayed_runs(
+    task: _Task, rc: dict[str, Any], model_path: Path, progress: Callable[[str], None]
+) -> dict[str, Log]:
+    """The runs replayed through the detectors: the collision-free check run, one run
+    per ``[run] collisions`` spec and, when there, the identification's payload run."""
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.simulate import simulate
+
+    traj, duration, settings, robot = task.traj, task.duration, task.settings, task.robot
+    runs: dict[str, Log] = {}
     check_seed = cfg_get(rc, "check_seed", int, 99, "run")
     n_sim = 1 + len(rc.get("collisions", []))
     progress(f"[detect] simulating the check run (1 of {n_sim}, seed {check_seed})")
@@ -133,6 +165,78 @@ def run_detection(
         from ursafe.experiment.log import read_log
 
         runs["identify-loaded"] = read_log(loaded)
+    return runs
+
+
+def _plot_run(
+    path: Path, name: str, log: Log, est: dict[str, Any], th: dict[str, Any], rep: dict[str, Any]
+) -> None:
+    """The detectors' estimates of a collision run with thresholds, events and the true
+    collisions and external torque."""
+    from ursafe.detection.engine import event_objects
+    from ursafe.detection.plots import plot_estimates
+
+    gt0 = rep.get("ground_truth") or {}
+    plot_estimates(
+        path,
+        log.t,
+        est,
+        thresholds={
+            lab: (th["detectors"][lab].lower, th["detectors"][lab].upper)
+            for lab in est
+            if lab in th["detectors"]
+        },
+        events=event_objects(rep["events"]),
+        collisions=[(c["t_on"], c["t_off"]) for c in gt0.get("collisions", [])],
+        tau_ext=log.tau_ext,
+        title=name,
+    )
+
+
+def _summary_rows(name: str, rep: dict[str, Any]) -> list[dict[str, Any]]:
+    """The summary rows of a run's report: one per detector, and the combined one."""
+    rows = []
+    gt = rep.get("ground_truth") or {}
+    for lab, ev in (gt.get("per_detector") or {}).items():
+        rows.append({"run": name, "detector": lab, **_short_eval(ev)})
+    if gt.get("combined"):
+        rows.append({"run": name, "detector": "combined", **_short_eval(gt["combined"])})
+    return rows
+
+
+def run_detection(
+    cfg: dict[str, Any],
+    outdir: Path,
+    model_path: Path,
+    progress: Callable[[str], None] = print,
+) -> DetectionResult:
+    """Thresholds on simulated collision-free runs, then detection on simulated collisions.
+
+    Config ``[run]``: ``task_trajectory`` (the robot's task), ``free_runs`` (seeds of the
+    collision-free runs the thresholds come from), ``check_seed`` (one more
+    collision-free run, for false positives), ``collisions`` (one simulated run per
+    SPEC string, see ``ursafe simulate --help``). Detectors: ``[detection] observers``
+    and the Eq. (38) baseline. The identification's payload run (``raw/loaded.h5``
+    beside the model, when there) is replayed too, as ``identify-loaded``: a declared
+    payload on another motion must give no event.
+    """
+    from ursafe.detection.engine import detect_log
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
+    from ursafe.experiment.log import write_log
+
+    outdir = Path(outdir)
+    rc = cfg.get("run", {})
+    # one settings object for the thresholds and the detection; the run fits the paper's
+    # static margin rule whatever [thresholds] kind / false_alarm_rate say
+    ds = DetectionSettings.from_config(cfg).margin_rule()
+    mf = load_model(model_path)
+    eps = resolve_friction_eps(mf, cfg)
+    model, gains = mf.dynamics(eps), mf.drive_gains
+    task = _task(cfg)
+    free = _free_runs(task, list(rc.get("free_runs", [10])), outdir, progress)
+    th_path, th = _thresholds(cfg, ds, mf, model, model_path, free, outdir, progress)
+    runs = _replayed_runs(task, rc, model_path, progress)
     reports: dict[str, dict[str, Any]] = {}
     summary: list[dict[str, Any]] = []
     for name, log in runs.items():
@@ -151,26 +255,8 @@ def run_detection(
         reports[name] = rep
         write_json(outdir / "detect" / f"{name}-events.json", rep)
         if name not in ("free-check", "identify-loaded"):
-            gt0 = rep.get("ground_truth") or {}
-            plot_estimates(
-                outdir / "detect" / f"{name}.png",
-                log.t,
-                est,
-                thresholds={
-                    lab: (th["detectors"][lab].lower, th["detectors"][lab].upper)
-                    for lab in est
-                    if lab in th["detectors"]
-                },
-                events=event_objects(rep["events"]),
-                collisions=[(c["t_on"], c["t_off"]) for c in gt0.get("collisions", [])],
-                tau_ext=log.tau_ext,
-                title=name,
-            )
-        gt = rep.get("ground_truth") or {}
-        for lab, ev in (gt.get("per_detector") or {}).items():
-            summary.append({"run": name, "detector": lab, **_short_eval(ev)})
-        if gt.get("combined"):
-            summary.append({"run": name, "detector": "combined", **_short_eval(gt["combined"])})
+            _plot_run(outdir / "detect" / f"{name}.png", name, log, est, th, rep)
+        summary += _summary_rows(name, rep)
     write_json(outdir / "detect" / "summary.json", summary)
     return DetectionResult(outdir, th_path, reports, summary)
 

@@ -254,7 +254,30 @@ MOVING = ("revolute", "continuous")
 SUPPORTED = (*MOVING, "fixed")
 
 
-def _build_chain(root: ET.Element, tip: str | None = None) -> Chain:
+def _child_of(el: ET.Element) -> str:
+    """The child link of a joint element."""
+    return str(el.find("child").get("link"))  # type: ignore[union-attr]
+
+
+def _is_moving(el: ET.Element) -> bool:
+    """True for a joint element that is not fixed."""
+    return el.get("type") != "fixed"
+
+
+@dataclass
+class _Tree:
+    """The URDF's kinematic tree: the link elements by name, every link's outgoing
+    joints and its parent joint, and the root link."""
+
+    links: dict[str, ET.Element]
+    out_joints: dict[str, list[ET.Element]]
+    parent_joint: dict[str, ET.Element]
+    root_link: str
+
+
+def _tree(root: ET.Element) -> _Tree:
+    """The tree of the ``<robot>`` element (InputError for unnamed, duplicate or
+    unknown links, a link with two parents or not exactly one root)."""
     links: dict[str, ET.Element] = {}
     for el in root.findall("link"):
         name = el.get("name")
@@ -285,44 +308,59 @@ def _build_chain(root: ET.Element, tip: str | None = None) -> Chain:
     roots = [name for name in links if name not in parent_joint]
     if len(roots) != 1:
         raise InputError(f"expected one root link, found {roots}")
-    root_link = roots[0]
+    return _Tree(links, out_joints, parent_joint, roots[0])
 
-    def child_of(el: ET.Element) -> str:
-        return str(el.find("child").get("link"))  # type: ignore[union-attr]
 
-    def is_moving(el: ET.Element) -> bool:
-        return el.get("type") != "fixed"
-
+def _moving_below(tree: _Tree) -> dict[str, list[str]]:
+    """Every link's moving joints in its subtree (filled deepest first, so deep trees
+    do not hit the recursion limit)."""
+    out_joints = tree.out_joints
     moving_below: dict[str, list[str]] = {}  # link -> moving joints in its subtree
 
     def collect(link: str) -> list[str]:
         if link not in moving_below:
             acc: list[str] = []
             for el in out_joints.get(link, []):
-                if is_moving(el):
+                if _is_moving(el):
                     acc.append(el.get("name", "?"))
-                acc += collect(child_of(el))
+                acc += collect(_child_of(el))
             moving_below[link] = acc
         return moving_below[link]
 
-    stack, seen = [root_link], set()
+    stack, seen = [tree.root_link], set()
     while stack:  # iterative post-order fill (deep trees do not hit the recursion limit)
         lk = stack.pop()
         if lk in seen:
             continue
         seen.add(lk)
-        stack += [child_of(el) for el in out_joints.get(lk, [])]
-    for lk in sorted(seen, key=lambda n: -_depth(n, parent_joint)):
+        stack += [_child_of(el) for el in out_joints.get(lk, [])]
+    for lk in sorted(seen, key=lambda n: -_depth(n, tree.parent_joint)):
         collect(lk)
+    return moving_below
 
-    path = _path_to_tip(root_link, tip, links, out_joints, parent_joint, moving_below, child_of)
+
+@dataclass
+class _Placed:
+    """The tree walked: the moving joints of the path in chain order with their links'
+    inertials (the fixed links below merged in), every link's frame ``(owner, R, p)``,
+    the locked (moving, off the path) joints and each moving joint's child link."""
+
+    joints: list[Joint]
+    inertials: list[Inertial]
+    frames: dict[str, tuple[int, np.ndarray, np.ndarray]]
+    locked: list[str]
+    path_children: dict[int, str]
+
+
+def _place(tree: _Tree, path: list[ET.Element]) -> _Placed:
+    """Walk the tree; every link is placed in its owner: the last moving link on the
+    path above it (0 = the base)."""
+    links, out_joints, root_link = tree.links, tree.out_joints, tree.root_link
     on_path = {id(el) for el in path}
     joints: list[Joint] = []
     inertials: list[Inertial] = []
     frames: dict[str, tuple[int, np.ndarray, np.ndarray]] = {root_link: (0, np.eye(3), np.zeros(3))}
     locked: list[str] = []
-    # walk the tree; every link is placed in its owner: the last moving link on the path
-    # above it (0 = the base)
     todo: list[tuple[str, int, np.ndarray, np.ndarray]] = [(root_link, 0, np.eye(3), np.zeros(3))]
     path_children: dict[int, str] = {}
     while todo:
@@ -331,10 +369,10 @@ def _build_chain(root: ET.Element, tip: str | None = None) -> Chain:
             jname = el.get("name", "?")
             where = f"<joint name={jname!r}>"
             jtype = el.get("type")
-            child = child_of(el)
+            child = _child_of(el)
             R, p = _origin(el, where)
             Rj, pj = Rl @ R, Rl @ p + pl
-            if id(el) in on_path and is_moving(el):
+            if id(el) in on_path and _is_moving(el):
                 if jtype not in MOVING:
                     raise InputError(
                         f"{where}: type {jtype!r} is not supported (revolute or fixed only)"
@@ -351,35 +389,60 @@ def _build_chain(root: ET.Element, tip: str | None = None) -> Chain:
                 raise InputError(
                     f"{where}: type {jtype!r} is not supported (revolute or fixed only)"
                 )
-            if is_moving(el):
+            if _is_moving(el):
                 locked.append(jname)
             frames[child] = (owner, Rj, pj)
             inert = _inertial(links[child], f"<link name={child!r}>")
             if inert is not None and inert.mass > 0 and owner > 0:
                 inertials[owner - 1] = inertials[owner - 1] + inert.transformed(Rj, pj)
             todo.append((child, owner, Rj, pj))
-    # the path is walked depth-first, so joints come out in chain order
-    if not joints:
+    return _Placed(joints, inertials, frames, locked, path_children)
+
+
+def _check_inertials(placed: _Placed, links: dict[str, ET.Element]) -> None:
+    """InputError for a chain without moving joints or a moved link without
+    ``<inertial>`` (nor a fixed link with mass below it)."""
+    if not placed.joints:
         raise InputError("no revolute joints: nothing to move")
-    for i, inert in enumerate(inertials):
+    for i, inert in enumerate(placed.inertials):
         if inert.mass == 0.0 and not np.any(inert.inertia_com):
-            lk = path_children[i + 1]
+            lk = placed.path_children[i + 1]
             el = links[lk]
             if el.find("inertial") is None:
                 raise InputError(
-                    f"<link name={lk!r}> (moved by {joints[i].name!r}) has no <inertial>"
+                    f"<link name={lk!r}> (moved by {placed.joints[i].name!r}) has no <inertial>"
                 )
-    tool_name = tip if tip is not None else _default_tool(path, frames, out_joints, child_of)
+
+
+def _build_chain(root: ET.Element, tip: str | None = None) -> Chain:
+    """The chain of ``root`` from its root link to ``tip`` (None: the default tool,
+    :func:`_default_tool`)."""
+    tree = _tree(root)
+    moving_below = _moving_below(tree)
+    path = _path_to_tip(
+        tree.root_link,
+        tip,
+        tree.links,
+        tree.out_joints,
+        tree.parent_joint,
+        moving_below,
+        _child_of,
+    )
+    placed = _place(tree, path)
+    # the path is walked depth-first, so joints come out in chain order
+    _check_inertials(placed, tree.links)
+    frames = placed.frames
+    tool_name = tip if tip is not None else _default_tool(path, frames, tree.out_joints, _child_of)
     _, tool_R, tool_p = frames[tool_name]
     return Chain(
         name=root.get("name", "robot"),
-        joints=joints,
-        inertials=inertials,
+        joints=placed.joints,
+        inertials=placed.inertials,
         tool_R=tool_R,
         tool_p=tool_p,
         tool_name=tool_name,
         frames=frames,
-        locked_joints=locked,
+        locked_joints=placed.locked,
     )
 
 

@@ -37,12 +37,19 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.config import number_pair
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.detection.specs import DetectorSpec
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.simulate import SimulationSettings
+    from ursafe.model.robot import Robot
+    from ursafe.trajectory import Trajectory
 
 __all__ = ["FleetSimSettings", "SimulatedFleet", "simulate_fleet", "write_manifest_toml"]
 
@@ -336,22 +343,39 @@ def simulate_fleet(
     return fleet
 
 
-def _simulate_into(
+@dataclass
+class _Fleet:
+    """What every arm of :func:`_simulate_into` shares: the settings, the config, the
+    nominal arm, the detection's warm-up and tolerance, the detectors (and duals), the
+    task trajectories, the robot model and where the files go (written into ``out``,
+    named as under ``final``)."""
+
+    s: FleetSimSettings
+    cfg: dict[str, Any]
+    nominal: SimulationSettings
+    warmup: float
+    tolerance: float
+    duals: list[list[str]]
+    specs: list[DetectorSpec]
+    trajs: dict[str, Trajectory]
+    robot: Robot
+    out: Path
+    final: Path
+    say: Callable[[str], None]
+
+
+def _fleet(
     settings: FleetSimSettings,
     out: Path,
     final: Path,
     cfg: dict[str, Any],
     say: Callable[[str], None],
-) -> SimulatedFleet:
-    """:func:`simulate_fleet` writing into ``out``, naming the files as under ``final``."""
+) -> _Fleet:
+    """The nominal arm, the detectors and the trajectories of the fleet (the slots'
+    room checked now, not after the first simulations)."""
     from ursafe.detection.baseline import BASELINE_NAME
-    from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.specs import parse_dual, parse_spec
-    from ursafe.detection.thresholds.fit import build_thresholds
-    from ursafe.estimation.model_file import IdentifiedModel, load_model
-    from ursafe.experiment.log import write_log
-    from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
-    from ursafe.io import write_json
+    from ursafe.experiment.simulate import SimulationSettings
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
 
@@ -372,6 +396,165 @@ def _simulate_into(
         specs.append(parse_spec(BASELINE_NAME))  # simulated logs have target currents
     trajs = {name: load_trajectory(_trajectory_path(name)) for name in s.trajectories}
     robot = load_robot()
+    return _Fleet(s, cfg, nominal, warmup, tolerance, duals, specs, trajs, robot, out, final, say)
+
+
+def _arm_model(
+    f: _Fleet, name: str, rng: np.random.Generator
+) -> tuple[SimulationSettings, IdentifiedModel]:
+    """An arm's truth (the nominal arm perturbed) and its model (the truth with an
+    identification error of the friction and the drive gains)."""
+    from ursafe.estimation.model_file import IdentifiedModel
+    from ursafe.experiment.simulate import truth_params
+
+    s, nominal, robot = f.s, f.nominal, f.robot
+    scale = {k: 1.0 + s.perturbation * rng.uniform(-1.0, 1.0, 6) for k in _PERTURBED}
+    truth = nominal.replace(
+        **{k: tuple(np.asarray(getattr(nominal, k)) * scale[k]) for k in _PERTURBED}
+    )
+    pi_true = truth_params(robot, truth)
+    pi_model = pi_true.copy()
+    per = pi_model.size // robot.n
+    for j in range(robot.n):
+        for off in (11, 12):  # fv, fc (paper Eq. 3 order)
+            pi_model[per * j + off] *= 1.0 + s.model_error * rng.standard_normal()
+    gains = np.asarray(truth.drive_gains) * (1.0 + s.model_error * rng.standard_normal(6))
+    model = IdentifiedModel(
+        pi=pi_model,
+        drive_gains=gains,
+        method="simulated",
+        friction_eps=truth.friction_eps,
+        provenance={
+            "source": "ursafe simulate-fleet",
+            "robot": name,
+            "seed": s.seed,
+            "model_error": s.model_error,
+            "perturbation": s.perturbation,
+            "pi_truth": pi_true.tolist(),
+            "drive_gains_truth": list(truth.drive_gains),
+        },
+    )
+    return truth, model
+
+
+def _task_reference(traj: Trajectory) -> Callable[..., Any]:
+    """The task trajectory as a reference ``(t, phase=0) -> traj.evaluate(t + phase)``."""
+
+    def reference(t: np.ndarray, phase: float = 0.0, tr: Trajectory = traj) -> Any:
+        return tr.evaluate(np.asarray(t) + phase)
+
+    return reference
+
+
+def _arm_thresholds(
+    f: _Fleet,
+    name: str,
+    truth: SimulationSettings,
+    rng: np.random.Generator,
+    reference: Callable[..., Any],
+    period: float,
+) -> None:
+    """An arm's collision-free run (``free.h5``) and the thresholds fitted on it with
+    its model (``thresholds.json``)."""
+    from ursafe.detection.settings import DetectionSettings
+    from ursafe.detection.thresholds.fit import build_thresholds
+    from ursafe.estimation.model_file import load_model
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import simulate
+    from ursafe.io import write_json
+
+    s, say, rdir = f.s, f.say, f.out / name
+    say(f"[simulate-fleet] {name}: collision-free run of {s.free_duration:g} s (thresholds)")
+    if s.free_duration < period:
+        say(
+            f"[simulate-fleet] warning: free_duration {s.free_duration:g} s is shorter than "
+            f"the task's period ({period:g} s): the thresholds do not cover the whole task, "
+            "expect false positives"
+        )
+    free = simulate(
+        reference,
+        s.free_duration,
+        truth.replace(seed=int(rng.integers(1, 2**31 - 1))),
+        robot=f.robot,
+        source=f"ursafe simulate-fleet {name} collision-free run",
+    )
+    write_log(rdir / "free.h5", free)
+    mf = load_model(rdir / "model.json")
+    dyn, dgains = mf.dynamics(), mf.drive_gains
+    doc = build_thresholds(
+        dyn,
+        dgains,
+        [(str(f.final / name / "free.h5"), free)],
+        f.specs,
+        DetectionSettings.from_config(f.cfg).replace(false_alarm_rate=""),
+        config=f.cfg,
+        model_path=str(f.final / name / "model.json"),
+        pi=mf.pi,
+        dual=f.duals,
+    )
+    write_json(rdir / "thresholds.json", doc)
+
+
+def _arm_logs(
+    f: _Fleet,
+    name: str,
+    truth: SimulationSettings,
+    rng: np.random.Generator,
+    reference: Callable[..., Any],
+    period: float,
+    t0: dt.datetime,
+    schedule: dict[str, Any],
+) -> list[dict[str, Any]]:
+    """An arm's logs, one after the other from ``t0``, each with its own collisions,
+    noise seed and phase of the task (added to ``schedule``): the manifest's entries."""
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import simulate
+
+    s = f.s
+    logs = []
+    for k in range(s.logs_per_robot):
+        collisions = _schedule(s, rng, f.robot, f.warmup, f.tolerance, truth.log_rate)
+        phase = float(rng.uniform(0.0, period))
+        seed = int(rng.integers(1, 2**31 - 1))
+        begin = t0 + dt.timedelta(seconds=k * (s.duration + s.gap))
+        rel = f"{name}/logs/{name}-{k + 1:03d}.h5"
+        log = simulate(
+            functools.partial(reference, phase=phase),
+            s.duration,
+            truth.replace(seed=seed),
+            robot=f.robot,
+            collisions=collisions,
+            source=f"ursafe simulate-fleet {name} log {k + 1}",
+        )
+        log.attrs["start_time"] = begin.isoformat()
+        write_log(f.out / rel, log)
+        logs.append({"path": rel, "start": begin.isoformat()})
+        schedule["logs"][rel] = {
+            "robot": name,
+            "start": begin.isoformat(),
+            "phase": phase,
+            "seed": seed,
+            "collisions": [c.to_dict() for c in collisions],
+        }
+        f.say(
+            f"[simulate-fleet] {name}: log {k + 1}/{s.logs_per_robot} "
+            f"({s.duration:g} s, {len(collisions)} contact(s))"
+        )
+    return logs
+
+
+def _simulate_into(
+    settings: FleetSimSettings,
+    out: Path,
+    final: Path,
+    cfg: dict[str, Any],
+    say: Callable[[str], None],
+) -> SimulatedFleet:
+    """:func:`simulate_fleet` writing into ``out``, naming the files as under ``final``."""
+    from ursafe.io import write_json
+
+    f = _fleet(settings, out, final, cfg, say)
+    s = f.s
     rng = np.random.default_rng(s.seed)
     t0 = start_time(s.start)
     width = max(2, len(str(s.robots)))
@@ -379,107 +562,22 @@ def _simulate_into(
     schedule: dict[str, Any] = {"schema": "ursafe-fleet-schedule/1", "seed": s.seed, "logs": {}}
     for i in range(s.robots):
         name = f"arm{i + 1:0{width}d}"
+        truth, model = _arm_model(f, name, rng)
         rdir = out / name
-        scale = {k: 1.0 + s.perturbation * rng.uniform(-1.0, 1.0, 6) for k in _PERTURBED}
-        truth = nominal.replace(
-            **{k: tuple(np.asarray(getattr(nominal, k)) * scale[k]) for k in _PERTURBED}
-        )
-        pi_true = truth_params(robot, truth)
-        pi_model = pi_true.copy()
-        per = pi_model.size // robot.n
-        for j in range(robot.n):
-            for off in (11, 12):  # fv, fc (paper Eq. 3 order)
-                pi_model[per * j + off] *= 1.0 + s.model_error * rng.standard_normal()
-        gains = np.asarray(truth.drive_gains) * (1.0 + s.model_error * rng.standard_normal(6))
-        model = IdentifiedModel(
-            pi=pi_model,
-            drive_gains=gains,
-            method="simulated",
-            friction_eps=truth.friction_eps,
-            provenance={
-                "source": "ursafe simulate-fleet",
-                "robot": name,
-                "seed": s.seed,
-                "model_error": s.model_error,
-                "perturbation": s.perturbation,
-                "pi_truth": pi_true.tolist(),
-                "drive_gains_truth": list(truth.drive_gains),
-            },
-        )
-        model_path = rdir / "model.json"
         rdir.mkdir(parents=True, exist_ok=True)
-        model.save(model_path)
+        model.save(rdir / "model.json")
         traj_name = s.trajectories[i % len(s.trajectories)]
-        traj = trajs[traj_name]
+        traj = f.trajs[traj_name]
         period = float(traj.period)
-
-        def reference(t: np.ndarray, phase: float = 0.0, tr: Any = traj) -> Any:
-            return tr.evaluate(np.asarray(t) + phase)
-
-        say(f"[simulate-fleet] {name}: collision-free run of {s.free_duration:g} s (thresholds)")
-        if s.free_duration < period:
-            say(
-                f"[simulate-fleet] warning: free_duration {s.free_duration:g} s is shorter than "
-                f"the task's period ({period:g} s): the thresholds do not cover the whole task, "
-                "expect false positives"
-            )
-        free = simulate(
-            reference,
-            s.free_duration,
-            truth.replace(seed=int(rng.integers(1, 2**31 - 1))),
-            robot=robot,
-            source=f"ursafe simulate-fleet {name} collision-free run",
-        )
-        write_log(rdir / "free.h5", free)
-        mf = load_model(model_path)
-        dyn, dgains = mf.dynamics(), mf.drive_gains
-        doc = build_thresholds(
-            dyn,
-            dgains,
-            [(str(final / name / "free.h5"), free)],
-            specs,
-            DetectionSettings.from_config(cfg).replace(false_alarm_rate=""),
-            config=cfg,
-            model_path=str(final / name / "model.json"),
-            pi=mf.pi,
-            dual=duals,
-        )
-        write_json(rdir / "thresholds.json", doc)
+        reference = _task_reference(traj)
+        _arm_thresholds(f, name, truth, rng, reference, period)
         entry: dict[str, Any] = {
             "name": name,
             "model": f"{name}/model.json",
             "thresholds": f"{name}/thresholds.json",
             "trajectory": traj_name,
-            "logs": [],
+            "logs": _arm_logs(f, name, truth, rng, reference, period, t0, schedule),
         }
-        for k in range(s.logs_per_robot):
-            collisions = _schedule(s, rng, robot, warmup, tolerance, truth.log_rate)
-            phase = float(rng.uniform(0.0, period))
-            seed = int(rng.integers(1, 2**31 - 1))
-            begin = t0 + dt.timedelta(seconds=k * (s.duration + s.gap))
-            rel = f"{name}/logs/{name}-{k + 1:03d}.h5"
-            log = simulate(
-                functools.partial(reference, phase=phase),
-                s.duration,
-                truth.replace(seed=seed),
-                robot=robot,
-                collisions=collisions,
-                source=f"ursafe simulate-fleet {name} log {k + 1}",
-            )
-            log.attrs["start_time"] = begin.isoformat()
-            write_log(out / rel, log)
-            entry["logs"].append({"path": rel, "start": begin.isoformat()})
-            schedule["logs"][rel] = {
-                "robot": name,
-                "start": begin.isoformat(),
-                "phase": phase,
-                "seed": seed,
-                "collisions": [c.to_dict() for c in collisions],
-            }
-            say(
-                f"[simulate-fleet] {name}: log {k + 1}/{s.logs_per_robot} "
-                f"({s.duration:g} s, {len(collisions)} contact(s))"
-            )
         robots.append(entry)
     manifest = out / "manifest.toml"
     write_json(out / "schedule.json", schedule)

@@ -26,12 +26,14 @@ import numpy as np
 from ursafe.config import BUILTIN_ROBOTS, DEFAULT_URDF, model_tip, robot_urdf, urdf_path
 from ursafe.errors import InputError
 from ursafe.model.generate import GENERATOR_VERSION, generated_path, load_generated
+from ursafe.model.inputs import _as_batch, _check_pi, _need_pi
+from ursafe.model.kinematics import _axis_rot as _axis_rot
+from ursafe.model.kinematics import link_frames, point_jacobian
+from ursafe.model.scalar import ScalarModel, smooth_sign
 from ursafe.model.symbolic import PARAMS_PER_LINK, param_names
 from ursafe.model.urdf import Chain, load_urdf
 
 if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
-
     from ursafe.model.base import BaseModel
 
     #: a parameter vector, or a tuple of floats (ScalarModel's fast path)
@@ -56,117 +58,6 @@ class ObserverTerms(NamedTuple):
     ct: np.ndarray
     g: np.ndarray
     friction: np.ndarray
-
-
-def _as_batch(x: np.ndarray, n: int, name: str) -> tuple[np.ndarray, bool]:
-    a = np.asarray(x, dtype=float)
-    single = a.ndim == 1
-    if single:
-        a = a[None, :]
-    if a.ndim != 2 or a.shape[1] != n:
-        raise InputError(f"{name}: expected shape (N, {n}) or ({n},), got {np.shape(x)}")
-    if not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise InputError(f"{name}: non-finite value at sample {bad[0]}, joint {bad[1] + 1}")
-    return a, single
-
-
-def _check_pi(pi: np.ndarray, n_params: int) -> tuple[float, ...]:
-    p = np.asarray(pi, dtype=float)
-    if p.shape != (n_params,):
-        raise InputError(f"parameter vector: expected shape ({n_params},), got {p.shape}")
-    if not np.all(np.isfinite(p)):
-        raise InputError("parameter vector: non-finite values")
-    return tuple(p.tolist())
-
-
-def smooth_sign(qd: np.ndarray, friction_eps: float | None) -> np.ndarray:
-    """The Coulomb direction of Eq. (3): sign(qd), or tanh(qd / friction_eps).
-
-    ``friction_eps`` None means sign(qd) (the library's convention; 0 is accepted
-    and means the sign too), a value > 0 the width of the smooth transition [rad/s].
-    """
-    if friction_eps is None or friction_eps <= 0:
-        return np.sign(qd)
-    return np.tanh(qd / friction_eps)
-
-
-class ScalarModel:
-    """Single-sample model terms on plain floats (the streaming path).
-
-    Each call costs tens of microseconds, far less than a batch call on one sample.
-    ``pi`` may be an array or a tuple of floats; pass a tuple (``robot.params_tuple(pi)``)
-    to skip the conversion on every call.
-    """
-
-    def __init__(self, gen: ModuleType, n: int) -> None:
-        self._g = gen
-        self.n = n
-        idx = np.zeros((n, n), dtype=int)
-        for k, (i, j) in enumerate(gen.MASS_LOWER):
-            idx[i, j] = idx[j, i] = k
-        self._mass_idx = idx
-
-    @staticmethod
-    def _p(pi: np.ndarray | tuple[float, ...]) -> tuple[float, ...] | list[float]:
-        return pi if isinstance(pi, tuple) else np.asarray(pi, dtype=float).tolist()
-
-    def mass_matrix(self, q: ArrayLike, pi: _Params) -> np.ndarray:
-        """M(q), (n, n)."""
-        return np.array(self._g.mass_matrix_1(q, self._p(pi)))[self._mass_idx]
-
-    def momentum(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
-        """p = M(q) qd, (n,)."""
-        return np.array(self._g.momentum_1(q, qd, self._p(pi)))
-
-    def coriolis_transpose(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
-        """C(q, qd)^T qd, (n,)."""
-        return np.array(self._g.coriolis_transpose_1(q, qd, self._p(pi)))
-
-    def observer_terms(
-        self, q: Sequence[float], qd: Sequence[float], sg: Sequence[float], K: tuple[float, ...]
-    ) -> list[float]:
-        """M (n * n, row-major), p, C^T qd, g and friction of one sample as one flat list
-        (the ``observer_terms_1`` kernel; ``K`` from :meth:`Robot.observer_constants`,
-        ``sg`` the Coulomb direction, :func:`smooth_sign`)."""
-        out: list[float] = self._g.observer_terms_1(q, qd, sg, K)
-        return out
-
-    def observer_inertia(self, q: Sequence[float], K: tuple[float, ...]) -> list[float]:
-        """M (n * n, row-major) and g of one sample as one flat list (``observer_inertia_1``)."""
-        out: list[float] = self._g.observer_inertia_1(q, K)
-        return out
-
-    def observer_momentum(
-        self, q: Sequence[float], qd: Sequence[float], sg: Sequence[float], K: tuple[float, ...]
-    ) -> list[float]:
-        """p, C^T qd - g and friction of one sample as one flat list (``observer_momentum_1``)."""
-        out: list[float] = self._g.observer_momentum_1(q, qd, sg, K)
-        return out
-
-    def observer_coriolis(
-        self, q: Sequence[float], qd: Sequence[float], K: tuple[float, ...]
-    ) -> list[float]:
-        """C(q, qd) qd of one sample from the ``observer_coriolis_1`` kernel, (n,) list."""
-        out: list[float] = self._g.observer_coriolis_1(q, qd, K)
-        return out
-
-    def payload_terms(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
-        """The last link's unit payload terms (2, 4, n) (:meth:`RobotModel.payload_terms`)."""
-        return np.array(self._g.payload_terms_1(q, qd, ())).reshape(2, 4, self.n)
-
-    def coriolis(self, q: ArrayLike, qd: ArrayLike, pi: _Params) -> np.ndarray:
-        """C(q, qd) qd, (n,)."""
-        return np.array(self._g.coriolis_1(q, qd, self._p(pi)))
-
-    def gravity(self, q: ArrayLike, pi: _Params) -> np.ndarray:
-        """g(q), (n,)."""
-        return np.array(self._g.gravity_1(q, self._p(pi)))
-
-    def friction(self, qd: ArrayLike, pi: _Params, friction_eps: float | None = None) -> np.ndarray:
-        """fv qd + fc sign(qd) + f0 (see :func:`smooth_sign` for ``friction_eps``), (n,)."""
-        qd = np.asarray(qd, dtype=float)
-        return np.array(self._g.friction_1(qd, smooth_sign(qd, friction_eps), self._p(pi)))
 
 
 @dataclass
@@ -544,17 +435,7 @@ class Robot:
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Link frames in the base: R (N, n+1, 3, 3), p (N, n+1, 3); last = tool frame."""
         (qb,), single = self._inputs((q, "q"))
-        N = qb.shape[0]
-        Rs = np.zeros((N, self.n + 1, 3, 3))
-        ps = np.zeros((N, self.n + 1, 3))
-        R = np.broadcast_to(np.eye(3), (N, 3, 3)).copy()
-        p = np.zeros((N, 3))
-        for i, j in enumerate(self.chain.joints):
-            p = p + R @ j.p
-            R = R @ j.R @ _axis_rot(j.axis, qb[:, i])
-            Rs[:, i], ps[:, i] = R, p
-        Rs[:, -1] = R @ self.chain.tool_R
-        ps[:, -1] = p + R @ self.chain.tool_p
+        Rs, ps = link_frames(self.chain, qb)
         return (Rs[0], ps[0]) if single else (Rs, ps)
 
     def point_jacobian(self, q: np.ndarray, link: int, point: np.ndarray) -> np.ndarray:
@@ -568,12 +449,7 @@ class Robot:
             raise InputError(f"link must be in 1..{self.n + 1}, got {link}")
         single = np.asarray(q).ndim == 1
         Rs, ps = self.fk(np.atleast_2d(q))
-        x = ps[:, link - 1] + Rs[:, link - 1] @ np.asarray(point, dtype=float)
-        J = np.zeros((x.shape[0], 3, self.n))
-        n_moving = min(link, self.n)
-        for i in range(n_moving):
-            z = Rs[:, i] @ self.chain.joints[i].axis
-            J[:, :, i] = np.cross(z, x - ps[:, i])
+        J = point_jacobian(self.chain, Rs, ps, link, point)
         return J[0] if single else J
 
     # ----- base parameters ----------------------------------------------
@@ -586,12 +462,6 @@ class Robot:
         if key not in cache:
             cache[key] = compute_base(self, seed=seed, n_samples=n_samples)
         return cache[key]
-
-
-def _need_pi(pi: np.ndarray | None) -> np.ndarray:
-    if pi is None:
-        raise InputError("give the parameter vector pi or its constants")
-    return pi
 
 
 def _chunks(n_samples: int, size: int | None = None) -> list[tuple[int, int]]:
@@ -629,14 +499,6 @@ def _work(kernel: Callable[..., Any], n_samples: int, chunk: int | None = None) 
     if w is None or w.shape[1] < size:
         w = cache[key] = np.empty((nbuf, size))
     return w[:, :size]
-
-
-def _axis_rot(axis: np.ndarray, q: np.ndarray) -> np.ndarray:
-    k = np.asarray(axis, dtype=float)
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    c = np.cos(q)[:, None, None]
-    s = np.sin(q)[:, None, None]
-    return c * np.eye(3) + s * kx + (1 - c) * np.outer(k, k)
 
 
 def stack_torque(tau: np.ndarray) -> np.ndarray:

@@ -36,15 +36,17 @@ from ursafe.workflows.reproduce import ReproduceResult, observer_figures, table_
 
 if TYPE_CHECKING:
     from ursafe.experiment.log import Log
+    from ursafe.observers import RobotDynamics
+    from ursafe.workflows.identify import IdentifyResult
 
 #: detectors of the linear / nonlinear friction comparison on the real logs
 FRICTION_DETECTORS = ("momentum", "ndob:beta=30")
 
 
 def friction_comparison(
-    models: Sequence[tuple[str, tuple[Any, np.ndarray]]],
-    free: Sequence[tuple[str, Any]],
-    hard: Any,
+    models: Sequence[tuple[str, tuple[RobotDynamics, np.ndarray]]],
+    free: Sequence[tuple[str, Log]],
+    hard: Log,
     cfg: dict[str, Any],
 ) -> dict[tuple[str, str], tuple[np.ndarray, Crossings, int]]:
     """Task thresholds and first detections on ``hard`` of :data:`FRICTION_DETECTORS`
@@ -58,6 +60,103 @@ def friction_comparison(
             width = np.asarray(th[spec].upper) - np.asarray(th[spec].lower)
             res[(spec, label)] = (width, det, len(detector_events(hard.t, est, th[spec], cfg)))
     return res
+
+
+def _figure_window(
+    model: RobotDynamics, gains: np.ndarray, hard: Log, th_task: dict[str, Any], cfg: dict[str, Any]
+) -> tuple[tuple[float, float] | None, str]:
+    """The window of Figures 3-6 around the first detection of the fast NDOB on the
+    hard collision log (the paper zooms likewise) and how the figures name the log."""
+    window, what = None, "real collision log"
+    if "ndob:beta=30" in th_task:
+        est = estimates(model, gains, hard, ["ndob:beta=30"], cfg, "hard")["ndob:beta=30"]
+        first = first_crossings(hard.t, est, th_task["ndob:beta=30"], float(hard.t[0]), cfg)[1]
+        if first is not None:
+            window = (first - 1.0, first + 2.0)
+            what = f"real collision log, around the first detection ({first:.3f} s)"
+    return window, what
+
+
+def _collision_tables(
+    model: RobotDynamics,
+    gains: np.ndarray,
+    collisions: Sequence[tuple[str, Log, dict[str, Any], str]],
+    cfg: dict[str, Any],
+    outdir: Path,
+) -> tuple[dict[str, Any], list[str]]:
+    """Tables 4-5 and Figures 7-8: the first detections per joint of every detector on
+    each ``(kind, log, thresholds, name)`` collision log; the tables (for
+    ``detection-tables.json``) and the report's lines."""
+    tables = {}
+    fig_lines = [
+        "The real logs carry no collision labels: a detection instant is the first sample,"
+        " in the log's own (controller) time base, at which a detector's estimate has been"
+        f" outside its static band for {cfg.get('detection', {}).get('min_samples', 3)}"
+        " consecutive samples. Task-specific thresholds come from the collision-free run of"
+        " the same trajectory; the push log (robot holding a pose) uses global thresholds"
+        " from every collision-free log, static poses included (paper §3.4).",
+        "",
+    ]
+    for k, (kind, log, th, name) in enumerate(collisions):
+        num = COLLISION_FIGURES[kind]
+        fig = f"figure-{num}.png"
+        rows = collision_detections(
+            model,
+            gains,
+            log,
+            th,
+            cfg,
+            kind,
+            float(log.t[0]),
+            outdir / fig,
+            f"Figure {num}: {name}",
+        )
+        tables[kind] = {lab: {"per_joint": v[0], "overall": v[1]} for lab, v in rows.items()}
+        missing = [s for s in TABLE_DETECTORS if s not in rows]
+        fig_lines += [
+            f"### Table {4 + k}: first detection per joint (s, log time), `{name}`",
+            "",
+            *md.detection_table(rows, model.n, None),
+            "",
+            *(
+                [
+                    f"Not available on this log: {', '.join(missing)} (no target current, or no"
+                    " collision-free log with target currents for its thresholds)."
+                ]
+                if missing
+                else []
+            ),
+            "",
+            *md.paper_times(kind, rows),
+            "",
+            f"![Figure {num}]({fig})",
+            "",
+        ]
+    return tables, fig_lines
+
+
+def _nonlinear_friction_lines(
+    ident: IdentifyResult,
+    eps: float | None,
+    linear: tuple[RobotDynamics, np.ndarray],
+    free: Sequence[tuple[str, Log]],
+    hard: Log,
+    cfg: dict[str, Any],
+    hard_name: str,
+    progress: Callable[[str], None],
+) -> list[str]:
+    """The report's comparison of the linear and the nonlinear friction model on the
+    hard collision log, when this run identified a nonlinear friction (else none)."""
+    from ursafe.estimation.model_file import load_model
+
+    nl_path = Path(ident.model_path).parent / "model-nl-friction.json"
+    if not (any(k.endswith("nl-friction") for k in ident.rms) and nl_path.is_file()):
+        return []  # this run's own nonlinear friction only
+    progress("[reproduce-real] observers with the nonlinear friction")
+    nl = load_model(nl_path)
+    nonlinear = (nl.dynamics(eps), nl.drive_gains)
+    res = friction_comparison((("linear", linear), ("nonlinear", nonlinear)), free, hard, cfg)
+    return md.friction_lines(res, hard_name)
 
 
 @staged
@@ -99,72 +198,19 @@ def reproduce_real(
     write_json(outdir / "thresholds-global.json", thresholds_table(th_glob))
     hard = load(rp["hard"])
     soft = load(rp["soft"])
-    # Figures 3-6 around the first detection of the fast NDOB (the paper zooms likewise)
-    window, what = None, "real collision log"
-    if "ndob:beta=30" in th_task:
-        est = estimates(model, gains, hard, ["ndob:beta=30"], cfg, "hard")["ndob:beta=30"]
-        first = first_crossings(hard.t, est, th_task["ndob:beta=30"], float(hard.t[0]), cfg)[1]
-        if first is not None:
-            window = (first - 1.0, first + 2.0)
-            what = f"real collision log, around the first detection ({first:.3f} s)"
+    window, what = _figure_window(model, gains, hard, th_task, cfg)
     lines_obs = observer_figures(model, gains, hard, cfg, outdir, what, None, window)
-    tables = {}
-    fig_lines = [
-        "The real logs carry no collision labels: a detection instant is the first sample,"
-        " in the log's own (controller) time base, at which a detector's estimate has been"
-        f" outside its static band for {cfg.get('detection', {}).get('min_samples', 3)}"
-        " consecutive samples. Task-specific thresholds come from the collision-free run of"
-        " the same trajectory; the push log (robot holding a pose) uses global thresholds"
-        " from every collision-free log, static poses included (paper §3.4).",
-        "",
-    ]
-    for k, (kind, log, th, name) in enumerate(
-        (("hard", hard, th_task, rp["hard"]), ("soft", soft, th_glob, rp["soft"]))
-    ):
-        num = COLLISION_FIGURES[kind]
-        fig = f"figure-{num}.png"
-        rows = collision_detections(
-            model,
-            gains,
-            log,
-            th,
-            cfg,
-            kind,
-            float(log.t[0]),
-            outdir / fig,
-            f"Figure {num}: {name}",
-        )
-        tables[kind] = {lab: {"per_joint": v[0], "overall": v[1]} for lab, v in rows.items()}
-        missing = [s for s in TABLE_DETECTORS if s not in rows]
-        fig_lines += [
-            f"### Table {4 + k}: first detection per joint (s, log time), `{name}`",
-            "",
-            *md.detection_table(rows, model.n, None),
-            "",
-            *(
-                [
-                    f"Not available on this log: {', '.join(missing)} (no target current, or no"
-                    " collision-free log with target currents for its thresholds)."
-                ]
-                if missing
-                else []
-            ),
-            "",
-            *md.paper_times(kind, rows),
-            "",
-            f"![Figure {num}]({fig})",
-            "",
-        ]
+    tables, fig_lines = _collision_tables(
+        model,
+        gains,
+        (("hard", hard, th_task, rp["hard"]), ("soft", soft, th_glob, rp["soft"])),
+        cfg,
+        outdir,
+    )
     write_json(outdir / "detection-tables.json", tables)
-    nl_path = Path(ident.model_path).parent / "model-nl-friction.json"
-    if any(k.endswith("nl-friction") for k in ident.rms) and nl_path.is_file():  # this run's
-        progress("[reproduce-real] observers with the nonlinear friction")
-        nl = load_model(nl_path)
-        nonlinear = (nl.dynamics(eps), nl.drive_gains)
-        res = friction_comparison(
-            (("linear", (model, gains)), ("nonlinear", nonlinear)), free, hard, cfg
-        )
-        fig_lines += md.friction_lines(res, rp["hard"])
+    fig_lines += _nonlinear_friction_lines(
+        ident, eps, (model, gains), free, hard, cfg, rp["hard"], progress
+    )
     t3 = table_3(model, gains, hard, cfg)
     t1, t2 = md.tables_1_2(ident.model_path)
     report = md.report(

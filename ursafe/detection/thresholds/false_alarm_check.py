@@ -17,14 +17,23 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.detection.thresholds.false_alarm import FalseAlarmFit
+    from ursafe.experiment.log import Log
+    from ursafe.experiment.simulate import SimulationSettings
+    from ursafe.model.robot import Robot
+    from ursafe.observers import Observer
+    from ursafe.observers.dynamics import DynamicsModel
+    from ursafe.trajectory import Trajectory
 
 __all__ = ["FalseAlarmCheck", "check_false_alarm_rates", "poisson_interval"]
 
@@ -163,23 +172,113 @@ def check_false_alarm_rates(
     collisions : SPEC strings replayed with both kinds of bounds (default ``[run]
         collisions``), one run of ``[run]``'s task length each.
     """
-    from ursafe.config import TRAJECTORY_DIR, load_config
-    from ursafe.detection.estimates import estimates_for_log, make_detector
-    from ursafe.detection.events import detect_events
-    from ursafe.detection.specs import parse_spec
-    from ursafe.detection.thresholds.false_alarm import calibrate_bounds, parse_rate
-    from ursafe.detection.thresholds.static import compute_thresholds
-    from ursafe.estimation.model_file import load_model, resolve_friction_eps
-    from ursafe.experiment.collisions import parse_collision
-    from ursafe.experiment.simulate import SimulationSettings, simulate_seeds
-    from ursafe.model import load_robot
-    from ursafe.trajectory import load_trajectory
+    from ursafe.config import load_config
 
     say = progress or (lambda _m: None)
     cfg = config if config is not None else load_config()
     t_start = time.perf_counter()
-    timings = {"simulate": 0.0, "replay": 0.0}
-    dc, tc, rc = cfg.get("detection", {}), cfg.get("thresholds", {}), cfg.get("run", {})
+    su = _setup(model_path, rates, asserted, cfg, trajectory, detectors, method)
+    rc = cfg.get("run", {})
+    rng = np.random.default_rng(seed)
+    free_seeds = [int(v) for v in rc.get("free_runs", [10, 11, 12])]
+    cal = _calibrate(su, rng, calib_periods, free_seeds, seed, shape, phases)
+    say(
+        f"[false-alarm] calibrated {', '.join(rates)} on {calib_periods} periods of {su.tpath.name}"
+    )
+    unseen = _count_unseen(
+        su, cal.bounds, rng, asserted, min_expected, max_hours, run_periods, say, t_start
+    )
+    rows = _rate_rows(su, cal, unseen, asserted, min_expected)
+    specs_c = list(rc.get("collisions", [])) if collisions is None else list(collisions)
+    coll_rows = _collision_delays(su, cal.bounds, specs_c, float(rc.get("duration", su.period)))
+    timings = {k: round(v, 3) for k, v in su.timings.items()}
+    timings["total"] = round(time.perf_counter() - t_start, 3)
+    settings = {
+        "model": str(Path(model_path)),
+        "trajectory": su.tpath.name,
+        "period": su.period,
+        "rates": list(rates),
+        "asserted": list(asserted),
+        "detectors": list(su.observers),
+        "calib_periods": calib_periods,
+        "calib_seed": cal.calib_seed,
+        "run_periods": run_periods,
+        "check_runs": unseen.n_runs,
+        "check_hours": unseen.hours,
+        "min_expected": min_expected,
+        "seed": seed,
+        "min_samples": su.min_samples,
+        "merge_gap": su.merge_gap,
+        "margin_rule_seeds": free_seeds,
+        "shape": shape,
+        "phases": phases,
+        "method": next(f.method for per in cal.fits.values() for f in per.values()),
+    }
+    return FalseAlarmCheck(rows=rows, collisions=coll_rows, settings=settings, timings=timings)
+
+
+@dataclass
+class _Setup:
+    """What every step of :func:`check_false_alarm_rates` uses: the detection and
+    threshold settings of the config, the parsed rates, the identified model and its
+    detectors, the simulated robot, the task, and the wall times so far (``timings``:
+    ``simulate`` and ``replay`` [s])."""
+
+    merge_gap: float
+    warmup: float
+    th_warmup: float
+    min_samples: int
+    tolerance: float
+    margin: float
+    abs_margin: float
+    fa_method: str
+    rate_vals: dict[str, float]
+    model: DynamicsModel
+    gains: np.ndarray
+    observers: dict[str, Observer | None]
+    robot: Robot
+    sim: SimulationSettings
+    tpath: Path
+    traj: Trajectory
+    period: float
+    timings: dict[str, float] = field(default_factory=lambda: {"simulate": 0.0, "replay": 0.0})
+
+    def replay(self, log: Log) -> dict[str, np.ndarray]:
+        """Every detector's estimate on ``log`` (its time added to ``timings``)."""
+        from ursafe.detection.estimates import estimates_for_log
+
+        t0 = time.perf_counter()
+        est = estimates_for_log(log, self.model, self.gains, self.observers)
+        self.timings["replay"] += time.perf_counter() - t0
+        return est
+
+
+def _setup(
+    model_path: str | Path,
+    rates: Sequence[str],
+    asserted: Sequence[str],
+    cfg: dict[str, Any],
+    trajectory: str,
+    detectors: Sequence[str] | None,
+    method: str | None,
+) -> _Setup:
+    """The settings, rates, model, detectors and task of the check.
+
+    Raises
+    ------
+    InputError
+        An asserted rate not among ``rates``, or no such trajectory.
+    """
+    from ursafe.config import TRAJECTORY_DIR
+    from ursafe.detection.estimates import make_detector
+    from ursafe.detection.specs import parse_spec
+    from ursafe.detection.thresholds.false_alarm import parse_rate
+    from ursafe.estimation.model_file import load_model, resolve_friction_eps
+    from ursafe.experiment.simulate import SimulationSettings
+    from ursafe.model import load_robot
+    from ursafe.trajectory import load_trajectory
+
+    dc, tc = cfg.get("detection", {}), cfg.get("thresholds", {})
     merge_gap = float(dc.get("merge_gap", 0.2))
     warmup = float(dc.get("warmup", 1.0))
     th_warmup = float(tc.get("warmup", 1.0))
@@ -192,10 +291,9 @@ def check_false_alarm_rates(
     if bad:
         raise InputError(f"false-alarm check: asserted rate(s) {bad} not among {list(rates)}")
     specs = [parse_spec(s) for s in (detectors or dc.get("observers", ["ndob"]))]
-    mp = Path(model_path)
-    mf = load_model(mp)
+    mf = load_model(Path(model_path))
     model, gains = mf.dynamics(resolve_friction_eps(mf, cfg)), mf.drive_gains
-    observers: dict[str, Any] = {s.label: make_detector(s, model, cfg) for s in specs}
+    observers: dict[str, Observer | None] = {s.label: make_detector(s, model, cfg) for s in specs}
     robot = load_robot()
     sim = SimulationSettings.from_config(cfg.get("simulation", {}))
     tpath = Path(trajectory)
@@ -204,26 +302,69 @@ def check_false_alarm_rates(
     if not tpath.is_file():
         raise InputError(f"false-alarm check: trajectory {trajectory!r} not found")
     traj = load_trajectory(tpath)
-    period = float(traj.period)
-    rng = np.random.default_rng(seed)
+    return _Setup(
+        merge_gap=merge_gap,
+        warmup=warmup,
+        th_warmup=th_warmup,
+        min_samples=min_samples,
+        tolerance=tolerance,
+        margin=margin,
+        abs_margin=abs_margin,
+        fa_method=fa_method,
+        rate_vals=rate_vals,
+        model=model,
+        gains=gains,
+        observers=observers,
+        robot=robot,
+        sim=sim,
+        tpath=tpath,
+        traj=traj,
+        period=float(traj.period),
+    )
 
-    def replay(log: Any) -> dict[str, np.ndarray]:
-        t0 = time.perf_counter()
-        est = estimates_for_log(log, model, gains, observers)
-        timings["replay"] += time.perf_counter() - t0
-        return est
 
-    # 1. calibration: one long run cut into task periods; the margin rule: [run] free runs
+@dataclass
+class _Calibration:
+    """The bounds of every rate and of the margin rule (bounds text -> label ->
+    ``(lower, upper)``), the false-alarm fits of the rates (rate -> label -> fit) and
+    the calibration run's seed."""
+
+    bounds: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]
+    fits: dict[str, dict[str, FalseAlarmFit]]
+    calib_seed: int
+
+
+#: The bounds of the paper's margin rule, beside the rates'.
+_MARGIN_RULE = "margin rule"
+
+
+def _calibrate(
+    su: _Setup,
+    rng: np.random.Generator,
+    calib_periods: int,
+    free_seeds: list[int],
+    seed: int,
+    shape: str,
+    phases: int,
+) -> _Calibration:
+    """Bounds for every rate from one long run cut into task periods, and the margin
+    rule's from the ``free_seeds`` one-period runs."""
+    from ursafe.detection.thresholds.false_alarm import calibrate_bounds
+    from ursafe.detection.thresholds.static import compute_thresholds
+    from ursafe.experiment.simulate import simulate_seeds
+
+    period, observers = su.period, su.observers
     t0 = time.perf_counter()
     calib_seed = int(rng.integers(1, 2**31 - 1))
-    (calib,) = simulate_seeds(traj.evaluate, calib_periods * period, sim, [calib_seed], robot=robot)
-    free_seeds = [int(v) for v in rc.get("free_runs", [10, 11, 12])]
-    free = list(simulate_seeds(traj.evaluate, period, sim, free_seeds, robot=robot))
-    timings["simulate"] += time.perf_counter() - t0
-    est_c = replay(calib)
+    (calib,) = simulate_seeds(
+        su.traj.evaluate, calib_periods * period, su.sim, [calib_seed], robot=su.robot
+    )
+    free = list(simulate_seeds(su.traj.evaluate, period, su.sim, free_seeds, robot=su.robot))
+    su.timings["simulate"] += time.perf_counter() - t0
+    est_c = su.replay(calib)
     bounds: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
-    fits: dict[str, dict[str, Any]] = {}
-    for r, val in rate_vals.items():
+    fits: dict[str, dict[str, FalseAlarmFit]] = {}
+    for r, val in su.rate_vals.items():
         bounds[r], fits[r] = {}, {}
         for lab in observers:
             fit = calibrate_bounds(
@@ -231,61 +372,100 @@ def check_false_alarm_rates(
                 [calib.t],
                 val,
                 period,
-                th_warmup,
-                min_samples,
+                su.th_warmup,
+                su.min_samples,
                 200,
                 seed,
                 shape,
                 phases,
-                fa_method,
+                su.fa_method,
             )
             bounds[r][lab] = (fit.lower, fit.upper)
             fits[r][lab] = fit
-    rule = "margin rule"
-    bounds[rule] = {}
-    free_est = [replay(lg) for lg in free]
+    bounds[_MARGIN_RULE] = {}
+    free_est = [su.replay(lg) for lg in free]
     for lab in observers:
         th = compute_thresholds(
-            [e[lab] for e in free_est], margin, abs_margin, [lg.t for lg in free], th_warmup
+            [e[lab] for e in free_est],
+            su.margin,
+            su.abs_margin,
+            [lg.t for lg in free],
+            su.th_warmup,
         )
-        bounds[rule][lab] = (th.lower, th.upper)
-    say(f"[false-alarm] calibrated {', '.join(rates)} on {calib_periods} periods of {tpath.name}")
+        bounds[_MARGIN_RULE][lab] = (th.lower, th.upper)
+    return _Calibration(bounds, fits, calib_seed)
 
-    # 2. unseen collision-free runs
+
+@dataclass
+class _Unseen:
+    """The events on the unseen runs (bounds text -> label -> count), the hours they
+    cover after the warm-up and the number of runs."""
+
+    counts: dict[str, dict[str, int]]
+    hours: float
+    n_runs: int
+
+
+def _count_unseen(
+    su: _Setup,
+    bounds: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
+    rng: np.random.Generator,
+    asserted: Sequence[str],
+    min_expected: float,
+    max_hours: float | None,
+    run_periods: int,
+    say: Callable[[str], None],
+    t_start: float,
+) -> _Unseen:
+    """Count every detector's events with every set of bounds on unseen collision-free
+    runs, long enough for ``min_expected`` alarms at the lowest asserted rate."""
+    from ursafe.detection.events import detect_events
+    from ursafe.experiment.simulate import simulate_seeds
+
+    rate_vals, warmup = su.rate_vals, su.warmup
     lowest = min(rate_vals[r] for r in asserted) if asserted else max(rate_vals.values())
     hours_needed = min_expected / lowest
     if max_hours is not None:
         hours_needed = min(hours_needed, max_hours)
-    run_s = run_periods * period
+    run_s = run_periods * su.period
     usable_h = (run_s - warmup) / 3600.0
     n_runs = max(1, int(math.ceil(hours_needed / usable_h)))
     seeds = [int(v) for v in rng.integers(1, 2**31 - 1, size=n_runs)]
-    counts = {b: {lab: 0 for lab in observers} for b in bounds}
+    counts = {b: {lab: 0 for lab in su.observers} for b in bounds}
     hours = 0.0
-    gen = simulate_seeds(traj.evaluate, run_s, sim, seeds, robot=robot)
+    gen = simulate_seeds(su.traj.evaluate, run_s, su.sim, seeds, robot=su.robot)
     for k in range(n_runs):
         t0 = time.perf_counter()
         log = next(gen)
-        timings["simulate"] += time.perf_counter() - t0
-        est = replay(log)
+        su.timings["simulate"] += time.perf_counter() - t0
+        est = su.replay(log)
         t = np.asarray(log.t, dtype=float)
         hours += (t[-1] - t[0] - warmup) / 3600.0
         for b, per in bounds.items():
             for lab, (lo, hi) in per.items():
-                ev = detect_events(t, est[lab], lo, hi, lab, merge_gap, warmup, min_samples)
+                ev = detect_events(t, est[lab], lo, hi, lab, su.merge_gap, warmup, su.min_samples)
                 counts[b][lab] += len(ev)
         if (k + 1) % 10 == 0 or k + 1 == n_runs:
             say(
                 f"[false-alarm] unseen run {k + 1}/{n_runs} ({hours:.2f} h), "
                 f"{time.perf_counter() - t_start:.0f} s elapsed"
             )
+    return _Unseen(counts, hours, n_runs)
+
+
+def _rate_rows(
+    su: _Setup, cal: _Calibration, unseen: _Unseen, asserted: Sequence[str], min_expected: float
+) -> list[dict[str, Any]]:
+    """One row per (bounds, detector): stated, fitted and measured rates
+    (:attr:`FalseAlarmCheck.rows`)."""
     rows = []
-    for b in bounds:
-        for lab in observers:
-            n_ev = counts[b][lab]
+    hours = unseen.hours
+    for b in cal.bounds:
+        for lab in su.observers:
+            n_ev = unseen.counts[b][lab]
             p_lo, p_hi = poisson_interval(n_ev)
-            stated = rate_vals.get(b)
-            fit_b = fits.get(b, {}).get(lab)
+            stated = su.rate_vals.get(b)
+            fit_b = cal.fits.get(b, {}).get(lab)
             rows.append(
                 {
                     "detector": lab,
@@ -301,24 +481,36 @@ def check_false_alarm_rates(
                     "asserted": b in asserted
                     and stated is not None
                     and stated * hours >= min_expected,
-                    "lower": bounds[b][lab][0].tolist(),
-                    "upper": bounds[b][lab][1].tolist(),
+                    "lower": cal.bounds[b][lab][0].tolist(),
+                    "upper": cal.bounds[b][lab][1].tolist(),
                 }
             )
+    return rows
 
-    # 3. collisions with both kinds of bounds
-    specs_c = list(rc.get("collisions", [])) if collisions is None else list(collisions)
-    run_len = float(rc.get("duration", period))
+
+def _collision_delays(
+    su: _Setup,
+    bounds: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
+    specs_c: Sequence[str],
+    run_len: float,
+) -> list[dict[str, Any]]:
+    """Each collision ``SPEC`` simulated once (seed 200 + its index) and its detection
+    delay [ms] with every set of bounds (:attr:`FalseAlarmCheck.collisions`)."""
+    from ursafe.detection.events import detect_events
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.simulate import simulate_seeds
+
+    tolerance, warmup = su.tolerance, su.warmup
     coll_rows = []
     for i, spec in enumerate(specs_c):
         col = parse_collision(spec)
         t0 = time.perf_counter()
         (log,) = simulate_seeds(
-            traj.evaluate, max(run_len, col.t_end + tolerance + 1.0), sim, [200 + i],
-            collisions=[col], robot=robot,
+            su.traj.evaluate, max(run_len, col.t_end + tolerance + 1.0), su.sim, [200 + i],
+            collisions=[col], robot=su.robot,
         )  # fmt: skip
-        timings["simulate"] += time.perf_counter() - t0
-        est = replay(log)
+        su.timings["simulate"] += time.perf_counter() - t0
+        est = su.replay(log)
         t = np.asarray(log.t, dtype=float)
         on_idx = np.flatnonzero(np.asarray(log.collision) > 0)
         t_on, t_off = float(t[on_idx[0]]), float(t[on_idx[-1]])
@@ -326,31 +518,8 @@ def check_false_alarm_rates(
         for b, per in bounds.items():
             delays[b] = {}
             for lab, (lo, hi) in per.items():
-                ev = detect_events(t, est[lab], lo, hi, lab, merge_gap, warmup, min_samples)
+                ev = detect_events(t, est[lab], lo, hi, lab, su.merge_gap, warmup, su.min_samples)
                 hit = next((e for e in ev if t_on <= e.t_start <= t_off + tolerance), None)
                 delays[b][lab] = None if hit is None else round(1000 * (hit.t_start - t_on), 3)
         coll_rows.append({"spec": spec, "delay_ms": delays})
-    timings = {k: round(v, 3) for k, v in timings.items()}
-    timings["total"] = round(time.perf_counter() - t_start, 3)
-    settings = {
-        "model": str(mp),
-        "trajectory": tpath.name,
-        "period": period,
-        "rates": list(rates),
-        "asserted": list(asserted),
-        "detectors": list(observers),
-        "calib_periods": calib_periods,
-        "calib_seed": calib_seed,
-        "run_periods": run_periods,
-        "check_runs": n_runs,
-        "check_hours": hours,
-        "min_expected": min_expected,
-        "seed": seed,
-        "min_samples": min_samples,
-        "merge_gap": merge_gap,
-        "margin_rule_seeds": free_seeds,
-        "shape": shape,
-        "phases": phases,
-        "method": next(f.method for per in fits.values() for f in per.values()),
-    }
-    return FalseAlarmCheck(rows=rows, collisions=coll_rows, settings=settings, timings=timings)
+    return coll_rows

@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +33,10 @@ from ursafe.detection.thresholds.static import compute_thresholds
 from ursafe.errors import InputError
 from ursafe.model.payload import Payload, log_payload
 from ursafe.observers import Observer
+from ursafe.observers.dynamics import DynamicsModel
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 __all__ = ["build_thresholds", "hf_noise_std"]
 
@@ -125,9 +130,70 @@ def build_thresholds(
         ``specs``.
     """
     cfg_s = settings if settings is not None else DetectionSettings()
-    margin, abs_margin, warmup = cfg_s.margin, cfg_s.abs_margin, cfg_s.threshold_warmup
-    kind, qdd_cutoff, outlier_ratio = cfg_s.threshold_kind, cfg_s.qdd_cutoff, cfg_s.outlier_ratio
-    false_alarm_rate = cfg_s.false_alarm_per_hour
+    labels = _check_detectors(logs, specs, cfg_s.threshold_kind, dual)
+    payload = _calibration_payload(logs, cfg_s)
+    if not payload.is_none:  # the observers see the model with the calibration's payload
+        model = model.with_payload(payload)
+    detectors: dict[str, Observer | None] = {}
+    for s in specs:
+        detectors[s.label] = None if s.name == BASELINE_NAME else make_detector(s, model, config)
+    cal = _calibration_estimates(logs, model, gains, labels, detectors, cfg_s.isolation.rate)
+    doc: dict[str, Any] = {
+        "schema": THRESHOLDS_SCHEMA,
+        "model": model_path,
+        "model_sha256": model_sha256(pi, gains) if pi is not None else None,
+        "friction_eps": getattr(model, "friction_eps", None),
+        "logs": [name for name, _ in logs],
+        "margin": cfg_s.margin,
+        "abs_margin": cfg_s.abs_margin,
+        "warmup": cfg_s.threshold_warmup,
+        "threshold_kind": cfg_s.threshold_kind,
+        "noise_margin": cfg_s.noise_margin,
+        "payload": payload.to_dict(),
+        "envelope": calibration_envelope([lg for _, lg in logs], model, payload.to_dict()),
+        "drift": cfg_s.drift.to_dict(),
+        "detectors": {},
+    }
+    if cfg_s.false_alarm_per_hour is not None:
+        doc["false_alarm_rate"] = float(cfg_s.false_alarm_per_hour)
+    if dual:
+        doc["dual"] = [list(pair) for pair in dual]
+    drift_on = cfg_s.drift.enabled and supports_drift(model)
+    for s in specs:
+        obs = detectors[s.label]
+        raw_series = cal.series[s.label]
+        drift_theta = None
+        if drift_on and obs is not None:  # bounds of the drift-adapted estimate
+            cal.series[s.label], drift_theta = _drift_adapted(
+                raw_series, logs, cal.times, model, obs, cfg_s
+            )
+        th = _bounds(s, cal.series[s.label], logs, cal.times, cfg_s)
+        _noise_statistics(th, cal.series[s.label], cal.decoupled.get(s.label), cal.times, cfg_s)
+        th.params = {
+            "observer": s.name,
+            "params": {} if obs is None else obs.params,
+        }
+        if drift_theta is not None:  # how far it wanders on these runs, with these bounds
+            assert obs is not None
+            th.params["drift"] = _drift_params(th, logs, raw_series, drift_theta, model, obs, cfg_s)
+        doc["detectors"][s.label] = th.to_dict()
+    return doc
+
+
+def _check_detectors(
+    logs: Sequence[tuple[str, Log]],
+    specs: Sequence[DetectorSpec],
+    kind: str,
+    dual: Sequence[Sequence[str]],
+) -> list[str]:
+    """The detectors' labels, once there are logs and detectors, no label twice, a
+    known threshold kind and dual detectors of given labels.
+
+    Raises
+    ------
+    InputError
+        Otherwise.
+    """
     if not logs:
         raise InputError("thresholds: no collision-free log given")
     if not specs:
@@ -141,12 +207,29 @@ def build_thresholds(
         missing = [lab for lab in pair if lab not in labels]
         if missing:
             raise InputError(f"thresholds: dual detector member(s) {missing} not among {labels}")
-    payload = _calibration_payload(logs, cfg_s)
-    if not payload.is_none:  # the observers see the model with the calibration's payload
-        model = model.with_payload(payload)
-    detectors: dict[str, Observer | None] = {}
-    for s in specs:
-        detectors[s.label] = None if s.name == BASELINE_NAME else make_detector(s, model, config)
+    return labels
+
+
+@dataclass
+class _CalibrationEstimates:
+    """The detectors' estimates on the collision-free logs (``series``: label -> one
+    (N, n) array per log), the decoupled isolation signal where it differs from the
+    estimate (``decoupled``, the same layout) and the logs' times (``times``)."""
+
+    series: dict[str, list[np.ndarray]]
+    decoupled: dict[str, list[np.ndarray]]
+    times: list[np.ndarray]
+
+
+def _calibration_estimates(
+    logs: Sequence[tuple[str, Log]],
+    model: DynamicsModel,
+    gains: np.ndarray,
+    labels: Sequence[str],
+    detectors: dict[str, Observer | None],
+    isolation_rate: float,
+) -> _CalibrationEstimates:
+    """Replay every log through every detector (the model terms computed once per log)."""
     series: dict[str, list[np.ndarray]] = {lab: [] for lab in labels}
     decoupled: dict[str, list[np.ndarray]] = {}  # the isolation signal, where it differs
     times = []
@@ -157,111 +240,137 @@ def build_thresholds(
             series[lab].append(est[lab])
             obs = detectors[lab]
             rho = decoupled_estimate(
-                obs, model, log.t, log.q, est[lab], cfg_s.isolation.rate,
+                obs, model, log.t, log.q, est[lab], isolation_rate,
                 M=terms.M if obs is not None and obs.coupled else None,
             )  # fmt: skip
             if rho is not None:
                 decoupled.setdefault(lab, []).append(rho)
         times.append(np.asarray(log.t, dtype=float))
-    doc: dict[str, Any] = {
-        "schema": THRESHOLDS_SCHEMA,
-        "model": model_path,
-        "model_sha256": model_sha256(pi, gains) if pi is not None else None,
-        "friction_eps": getattr(model, "friction_eps", None),
-        "logs": [name for name, _ in logs],
-        "margin": margin,
-        "abs_margin": abs_margin,
-        "warmup": warmup,
-        "threshold_kind": kind,
-        "noise_margin": cfg_s.noise_margin,
-        "payload": payload.to_dict(),
-        "envelope": calibration_envelope([lg for _, lg in logs], model, payload.to_dict()),
-        "drift": cfg_s.drift.to_dict(),
-        "detectors": {},
-    }
-    if false_alarm_rate is not None:
-        doc["false_alarm_rate"] = float(false_alarm_rate)
-    if dual:
-        doc["dual"] = [list(pair) for pair in dual]
-    drift_on = cfg_s.drift.enabled and supports_drift(model)
-    for s in specs:
-        th: Thresholds
-        obs = detectors[s.label]
-        drift_theta = None
-        raw_series = series[s.label]
-        if drift_on and obs is not None:  # bounds of the drift-adapted estimate
-            raw = compute_thresholds(series[s.label], margin, abs_margin, times=times,
-                                     warmup=warmup, outlier_ratio=None)  # fmt: skip
-            series[s.label], drift_theta, _ = calibrate_drift(
-                [(lg, e) for (_, lg), e in zip(logs, series[s.label], strict=True)],
-                raw.lower, raw.upper, model, obs, cfg_s.drift, warmup=cfg_s.warmup,
-            )  # fmt: skip
-        if (s.kind or kind) == "dynamic":
-            th = compute_dynamic_thresholds(
-                series[s.label],
-                [np.asarray(log.qd, dtype=float) for _, log in logs],
-                times,
-                margin,
-                abs_margin,
-                warmup=warmup,
-                qdd_cutoff=qdd_cutoff,
-            )
-            if false_alarm_rate is not None:
-                raise InputError(
-                    f"thresholds: {s.label!r}: a false-alarm rate is for static bounds only"
-                )
-        else:
-            th = compute_thresholds(
-                series[s.label],
-                margin,
-                abs_margin,
-                times=times,
-                warmup=warmup,
-                names=[f"{name} ({s.label})" for name, _ in logs],
-                outlier_ratio=outlier_ratio,
-            )
-            if false_alarm_rate is not None:
-                from ursafe.detection.thresholds.false_alarm import calibrate_bounds
+    return _CalibrationEstimates(series, decoupled, times)
 
-                fit = calibrate_bounds(
-                    series[s.label], times, false_alarm_rate, cfg_s.block or None, warmup,
-                    cfg_s.min_samples, cfg_s.false_alarm_bootstrap, cfg_s.false_alarm_seed,
-                    phases=cfg_s.false_alarm_phases, method=cfg_s.false_alarm_method,
-                )  # fmt: skip
-                th.lower, th.upper = fit.lower, fit.upper  # still static bounds
-                th.false_alarm = fit.to_dict()
-            hf = hf_noise_std(series[s.label], times, warmup)
-            if false_alarm_rate is None:  # the next run's extremes: + noise_margin x HF std
-                th.lower = th.lower - cfg_s.noise_margin * hf
-                th.upper = th.upper + cfg_s.noise_margin * hf
-            th.noise_hf = hf
-            # the level of the warm-up window, which detection compares with its own (a
-            # noisier robot than calibrated widens any static bounds, rate-stated too)
-            th.noise_hf_warmup = hf_noise_std(series[s.label], times, 0.0, cfg_s.warmup)
-        if th.noise_std is None:  # residual noise for the isolation test
-            kept = [x[t >= t[0] + warmup] for x, t in zip(series[s.label], times, strict=True)]
-            data = np.concatenate(kept, axis=0)
-            th.noise_mean, th.noise_std = data.mean(axis=0), data.std(axis=0)
-        if s.label in decoupled:
-            kept = [x[t >= t[0] + warmup] for x, t in zip(decoupled[s.label], times, strict=True)]
-            th.isolation = decoupled_statistics(np.concatenate(kept, axis=0), cfg_s.isolation.rate)
-        th.params = {
-            "observer": s.name,
-            "params": {} if obs is None else obs.params,
-        }
-        if drift_theta is not None:  # how far it wanders on these runs, with these bounds
-            drift_spread = np.zeros(len(drift_theta))
-            for (_, lg), e in zip(logs, raw_series, strict=True):
-                lo, up = th.bounds(np.asarray(lg.t, dtype=float), lg.qd)
-                _, rep = adapt_log(
-                    lg.t, lg.q, lg.qd, e, lo, up, model, obs, cfg_s.drift,
-                    warmup=cfg_s.warmup, theta0=drift_theta, half=0.5 * (th.upper - th.lower),
-                )  # fmt: skip
-                drift_spread = np.maximum(drift_spread, rep.spread)
-            th.params["drift"] = {
-                "names": drift_regressor_names(model, cfg_s.drift.payload),
-                "theta": drift_theta,
-                "spread": drift_spread.tolist(),
-            }
-        doc["detectors"][s.label] = th.to_dict()
-    return doc
+
+def _drift_adapted(
+    series: list[np.ndarray],
+    logs: Sequence[tuple[str, Log]],
+    times: list[np.ndarray],
+    model: DynamicsModel,
+    obs: Observer,
+    cfg_s: DetectionSettings,
+) -> tuple[list[np.ndarray], list[float] | None]:
+    """The estimates with the calibration's drift removed (within margin-rule bounds of
+    the raw ones) and that drift (:func:`~ursafe.detection.drift.calibrate_drift`)."""
+    raw = compute_thresholds(series, cfg_s.margin, cfg_s.abs_margin, times=times,
+                             warmup=cfg_s.threshold_warmup, outlier_ratio=None)  # fmt: skip
+    adapted, theta, _ = calibrate_drift(
+        [(lg, e) for (_, lg), e in zip(logs, series, strict=True)],
+        raw.lower, raw.upper, model, obs, cfg_s.drift, warmup=cfg_s.warmup,
+    )  # fmt: skip
+    return adapted, theta
+
+
+def _bounds(
+    s: DetectorSpec,
+    series: list[np.ndarray],
+    logs: Sequence[tuple[str, Log]],
+    times: list[np.ndarray],
+    cfg_s: DetectionSettings,
+) -> Thresholds:
+    """One detector's bounds: dynamic, or static (by the margin rule widened by the
+    noise margin, or for the false-alarm rate) with their noise levels.
+
+    Raises
+    ------
+    InputError
+        A false-alarm rate for dynamic bounds.
+    """
+    margin, abs_margin, warmup = cfg_s.margin, cfg_s.abs_margin, cfg_s.threshold_warmup
+    false_alarm_rate = cfg_s.false_alarm_per_hour
+    th: Thresholds
+    if (s.kind or cfg_s.threshold_kind) == "dynamic":
+        th = compute_dynamic_thresholds(
+            series,
+            [np.asarray(log.qd, dtype=float) for _, log in logs],
+            times,
+            margin,
+            abs_margin,
+            warmup=warmup,
+            qdd_cutoff=cfg_s.qdd_cutoff,
+        )
+        if false_alarm_rate is not None:
+            raise InputError(
+                f"thresholds: {s.label!r}: a false-alarm rate is for static bounds only"
+            )
+        return th
+    th = compute_thresholds(
+        series,
+        margin,
+        abs_margin,
+        times=times,
+        warmup=warmup,
+        names=[f"{name} ({s.label})" for name, _ in logs],
+        outlier_ratio=cfg_s.outlier_ratio,
+    )
+    if false_alarm_rate is not None:
+        from ursafe.detection.thresholds.false_alarm import calibrate_bounds
+
+        fit = calibrate_bounds(
+            series, times, false_alarm_rate, cfg_s.block or None, warmup,
+            cfg_s.min_samples, cfg_s.false_alarm_bootstrap, cfg_s.false_alarm_seed,
+            phases=cfg_s.false_alarm_phases, method=cfg_s.false_alarm_method,
+        )  # fmt: skip
+        th.lower, th.upper = fit.lower, fit.upper  # still static bounds
+        th.false_alarm = fit.to_dict()
+    hf = hf_noise_std(series, times, warmup)
+    if false_alarm_rate is None:  # the next run's extremes: + noise_margin x HF std
+        th.lower = th.lower - cfg_s.noise_margin * hf
+        th.upper = th.upper + cfg_s.noise_margin * hf
+    th.noise_hf = hf
+    # the level of the warm-up window, which detection compares with its own (a
+    # noisier robot than calibrated widens any static bounds, rate-stated too)
+    th.noise_hf_warmup = hf_noise_std(series, times, 0.0, cfg_s.warmup)
+    return th
+
+
+def _noise_statistics(
+    th: Thresholds,
+    series: list[np.ndarray],
+    decoupled: list[np.ndarray] | None,
+    times: list[np.ndarray],
+    cfg_s: DetectionSettings,
+) -> None:
+    """Set the residual noise of ``th`` for the isolation test (when its bounds did not)
+    and the statistics of the decoupled isolation signal (when there is one)."""
+    warmup = cfg_s.threshold_warmup
+    if th.noise_std is None:  # residual noise for the isolation test
+        kept = [x[t >= t[0] + warmup] for x, t in zip(series, times, strict=True)]
+        data = np.concatenate(kept, axis=0)
+        th.noise_mean, th.noise_std = data.mean(axis=0), data.std(axis=0)
+    if decoupled is not None:
+        kept = [x[t >= t[0] + warmup] for x, t in zip(decoupled, times, strict=True)]
+        th.isolation = decoupled_statistics(np.concatenate(kept, axis=0), cfg_s.isolation.rate)
+
+
+def _drift_params(
+    th: Thresholds,
+    logs: Sequence[tuple[str, Log]],
+    raw_series: list[np.ndarray],
+    drift_theta: list[float],
+    model: DynamicsModel,
+    obs: Observer,
+    cfg_s: DetectionSettings,
+) -> dict[str, Any]:
+    """The detector's ``drift`` parameters: the columns, the calibration's drift and how
+    far the estimate wanders from it on these runs with the final bounds."""
+    drift_spread = np.zeros(len(drift_theta))
+    for (_, lg), e in zip(logs, raw_series, strict=True):
+        lo, up = th.bounds(np.asarray(lg.t, dtype=float), lg.qd)
+        _, rep = adapt_log(
+            lg.t, lg.q, lg.qd, e, lo, up, model, obs, cfg_s.drift,
+            warmup=cfg_s.warmup, theta0=drift_theta, half=0.5 * (th.upper - th.lower),
+        )  # fmt: skip
+        drift_spread = np.maximum(drift_spread, rep.spread)
+    return {
+        "names": drift_regressor_names(model, cfg_s.drift.payload),
+        "theta": drift_theta,
+        "spread": drift_spread.tolist(),
+    }

@@ -200,7 +200,61 @@ def _fused_scalar_rows(
         "us/call",
         f"observer_terms_1 vs mass_matrix_1 + coriolis_transpose_1 + gravity_1; {note}",
     )
-    return [vs_pin, vs_sep]
+    floor = _scalar_floor_row(gen.observer_terms_1, pin_s, S)
+    return [vs_pin, vs_sep, floor]
+
+
+def _kernel_ops(fn: Callable[..., object]) -> tuple[int, int]:
+    """Binary operations and calls (sin, cos ...) in a generated kernel's source."""
+    import ast
+    import inspect
+    import textwrap
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+    binops = sum(isinstance(x, ast.BinOp) for x in ast.walk(tree))
+    calls = sum(isinstance(x, ast.Call) for x in ast.walk(tree))
+    return binops, calls
+
+
+def _scalar_floor_row(kernel: Callable[..., object], pin_s: float, S: int) -> dict:
+    """The floor of the scalar path in this run: a function of as many multiplications
+    and additions of local floats as the fused kernel has binary operations, and as
+    many ``math.sin`` calls as it has calls, timed per call as the kernel is."""
+    import math
+    import time as _time
+
+    binops, calls = _kernel_ops(kernel)
+    lines = ["def bare(a, b):"]
+    for k in range(binops):  # independent operations of two local floats each
+        lines.append(f"    x{k % 16} = a {'*' if k % 2 else '+'} b")
+    for k in range(calls):
+        lines.append(f"    s{k} = sin(a)")
+    lines.append("    return a")
+    ns: dict[str, object] = {"sin": math.sin}
+    exec(compile("\n".join(lines), "<floor>", "exec"), ns)  # noqa: S102 - our own source
+    bare = ns["bare"]
+    assert callable(bare)
+    out = []
+    for _ in range(7):
+        t0 = _time.perf_counter()
+        for _ in range(S):
+            bare(1.25, 0.75)
+        out.append(_time.perf_counter() - t0)
+    floor_s = median(out)  # for S calls, as the kernel's and Pinocchio's times
+    row = _row(
+        "scalar path floor: the fused kernel's operation count in bare Python floats",
+        floor_s,
+        pin_s,
+        S,
+        "us/call",
+        f"{binops} multiplications/additions of two local floats (each stored in one of "
+        f"16 locals) and {calls} "
+        "math.sin calls in one generated function, no output (the fused kernel has that many "
+        "binary operations and calls); against the same three Pinocchio calls; below 1x "
+        "the scalar target cannot be met by Python float arithmetic of this operation "
+        "count, only by a compiled kernel",
+    )
+    return row
 
 
 def run(n_samples: int = N_SAMPLES, n_scalar: int = N_SCALAR) -> list[dict]:

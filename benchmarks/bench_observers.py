@@ -343,6 +343,7 @@ def run() -> list[dict]:
         ]
     single = {name: median(times[f"{name}/full"]) / N for name in OBSERVERS}
     rows += _fleet_rows(b, model, obs, replay_logs, cpp_desc, why, single)
+    rows += _kalman_floor_rows(N, cpp.get("kalman"), cpp_desc)
     if b.program is not None:
         rows.append(
             {
@@ -426,6 +427,80 @@ def _fleet_rows(b, model, obs, replay_logs, cpp_desc, why, single=None) -> list[
             "ms/step (sum of the five C++ steps, same run; CPU time)",
             f"{desc}; wall-clock time, so it includes any wait for a core on a shared machine",
             why,
+        ),
+    ]
+    return rows
+
+
+def _riccati_step_time(C: int, steps: int = 300, rounds: int = 5) -> float:
+    """CPU seconds of one step of the segmented covariance recursion for ``C`` segments
+    at once: its NumPy calls on preallocated arrays in a bare loop (no gathers, no
+    checkpoints, no windows)."""
+    from ursafe.observers.riccati import _singular_raises, _stepper
+
+    n = 6
+    m = 2 * n
+    P = np.tile(np.eye(m) * 1e-2, (C, 1, 1))
+    step = _stepper(P, n)
+    h = np.full((C, 1, 1), 0.002)
+    c = np.full((C, n), 1e-4)
+    qdiag = np.full((C, m), 1e-6)
+    R = np.tile(np.eye(n) * 1e-2, (C, 1, 1))
+    Kt = np.empty((C, n, m))
+    out = []
+    with _singular_raises():
+        for _ in range(rounds):
+            t0 = time.process_time()
+            for _ in range(steps):
+                step(h, c, qdiag, R, Kt)
+            out.append((time.process_time() - t0) / steps)
+    return median(out)
+
+
+def _kalman_floor_rows(N: int, cpp_s: float | None, cpp_desc: str) -> list[dict]:
+    """The floor of the segmented Riccati recursion, measured in this run: its step's
+    NumPy calls in a bare loop for 1, 16 and 256 segments give the time of a step as
+    ``c0 + C c1`` (Python and call overhead, arithmetic per segment); a log of ``N``
+    steps cut in segments of ``L`` costs ``(W + L)(c0 + c1 N / L)`` (``W`` the warm-up),
+    least at ``L = sqrt(W N c1 / c0)``; a fleet (many segments of many steps) costs
+    ``c1 (1 + W / L)`` per step."""
+    from ursafe.observers.riccati import MAX_SEGMENTS, SEGMENT, WARMUP
+
+    t1, t16, t256 = (_riccati_step_time(C) for C in (1, 16, MAX_SEGMENTS))
+    c1 = max((t256 - t16) / (MAX_SEGMENTS - 16), 1e-12)
+    c0 = max(t16 - 16 * c1, 1e-12)
+    W = WARMUP
+    L = max(1.0, float(np.sqrt(W * N * c1 / c0)))
+    best = (W + L) * (c0 + c1 * N / L) / N
+    n_logs, seconds, hz = _fleet_size()
+    L_fleet = max(SEGMENT, int(n_logs * seconds * hz) // MAX_SEGMENTS)
+    fleet = c1 * (1 + W / L_fleet) + c0 / MAX_SEGMENTS
+    note = (
+        f"bare-loop step of the covariance recursion: {t1 * 1e6:.1f} us for 1 segment, "
+        f"{t16 * 1e6:.1f} us for 16, {t256 * 1e6:.1f} us for {MAX_SEGMENTS} (c0 = "
+        f"{c0 * 1e6:.1f} us per step, c1 = {c1 * 1e6:.2f} us per segment-step); warm-up "
+        f"W = {W} steps"
+    )
+    rows = [
+        _row(
+            f"kalman: floor of the covariance recursion, one log of {N} steps",
+            best,
+            1e3,
+            "ms/sample",
+            cpp_s,
+            f"ms/step ({cpp_desc})",
+            f"{note}; the least cost over the segment length (L = {L:.0f}), before the "
+            "model terms and the state update",
+        ),
+        _row(
+            "kalman: floor of the covariance recursion, a fleet (many segments)",
+            fleet,
+            1e3,
+            "ms/sample",
+            cpp_s,
+            f"ms/step ({cpp_desc})",
+            f"{note}; segments of {L_fleet} steps ({MAX_SEGMENTS} at a time), before the "
+            "model terms and the state update; the fleet's goal is half the C++ step",
         ),
     ]
     return rows

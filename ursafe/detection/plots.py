@@ -23,12 +23,18 @@ from __future__ import annotations
 import os
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.io import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = [
     "BASE_COLORS",
@@ -241,12 +247,75 @@ def estimates_figure(
     notes : ``(time, text)`` written at the top of the first panel (e.g. the isolated
         link and estimated force of each event).
     """
-    from matplotlib.artist import Artist
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
+    fr = _frame(t, estimates, thresholds, events, joints, collisions, tau_ext, time_origin, zoom)
+    ncol = 2 if fr.win is not None else 1
+    fig = Figure(figsize=(8.0 + 3.5 * (ncol - 1), 1.9 * len(fr.joints) + 1.3))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(
+        len(fr.joints),
+        ncol,
+        sharex="col",
+        squeeze=False,
+        gridspec_kw={"width_ratios": [2.2, 1.0]} if ncol == 2 else None,
+    )
+    for row, j in enumerate(fr.joints):
+        # per panel, roughest trace first, so a smoother one stays visible on top of it
+        order = sorted(estimates, key=lambda lab: -_roughness(np.asarray(estimates[lab])[:, j - 1]))
+        lw = {lab: 1.4 - 0.6 * k / max(1, len(order) - 1) for k, lab in enumerate(order)}
+        for col in range(ncol):
+            _draw_panel(axes[row, col], fr, j, order, lw)
+            if col == 1 and fr.win is not None:  # the zoom column (ncol == 2: win is set)
+                _zoom_panel(axes[row, col], fr, j, order)
+            else:
+                _full_panel(axes[row, col], fr, j)
+    _lay_out(fig, axes, _legend_handles(fr), fr, title)
+    if notes:  # the isolated link and force of each event, once the layout is final
+        _place_notes(fig, axes[0, 0], [(tn - fr.t0, text) for tn, text in notes])
+    return fig
+
+
+@dataclass
+class _Frame:
+    """What every panel of :func:`estimates_figure` draws from: its inputs (checked,
+    ``joints`` 1-based), the time origin ``t0`` and the times from it ``tt``, every
+    detector's colour, the zoom window (None: no zoom column) and the samples away
+    from the contacts (``quiet``)."""
+
+    t: np.ndarray
+    estimates: Mapping[str, np.ndarray]
+    thresholds: Mapping[str, tuple[np.ndarray, np.ndarray]]
+    events: Sequence[Any]
+    joints: list[int]
+    collisions: Sequence[tuple[float, float]]
+    tau_ext: np.ndarray | None
+    t0: float
+    tt: np.ndarray
+    colors: dict[str, str]
+    win: tuple[float, float] | None
+    quiet: np.ndarray
+
+
+def _frame(
+    t: np.ndarray,
+    estimates: Mapping[str, np.ndarray],
+    thresholds: Mapping[str, tuple[np.ndarray, np.ndarray]] | None,
+    events: Sequence[Any] | None,
+    joints: Sequence[int] | None,
+    collisions: Sequence[tuple[float, float]] | None,
+    tau_ext: np.ndarray | None,
+    time_origin: float | None,
+    zoom: tuple[float, float] | str | None,
+) -> _Frame:
+    """The checked inputs of :func:`estimates_figure`, its colours and its zoom window.
+
+    Raises
+    ------
+    InputError
+        No estimates, a joint out of range, or a bad ``zoom``.
+    """
     if not estimates:
         raise InputError("plot: no estimates to draw")
     t = np.asarray(t, dtype=float)
@@ -255,92 +324,110 @@ def estimates_figure(
     if any(not 1 <= j <= n for j in joints):
         raise InputError(f"plot: joints must be in 1..{n}, got {joints}")
     t0 = float(t[0]) if time_origin is None else float(time_origin)
-    tt = t - t0
     colors = detector_colors(
         [*estimates, *(thresholds or {}), *(str(e.observer) for e in events or [])]
     )
     win = zoom_window(t, collisions, events) if zoom == "auto" else zoom
     if win is not None and not isinstance(win, tuple | list):
         raise InputError(f"plot: zoom must be (t0, t1), 'auto' or None, got {zoom!r}")
-    ncol = 2 if win is not None else 1
-    fig = Figure(figsize=(8.0 + 3.5 * (ncol - 1), 1.9 * len(joints) + 1.3))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(
-        len(joints),
-        ncol,
-        sharex="col",
-        squeeze=False,
-        gridspec_kw={"width_ratios": [2.2, 1.0]} if ncol == 2 else None,
-    )
     quiet = np.ones(t.size, bool)  # away from the contacts (and the estimates' decay after)
     for on, off in collisions or []:
         quiet &= (t < on) | (t > off + SETTLE)
-    for row, j in enumerate(joints):
-        # per panel, roughest trace first, so a smoother one stays visible on top of it
-        order = sorted(estimates, key=lambda lab: -_roughness(np.asarray(estimates[lab])[:, j - 1]))
-        lw = {lab: 1.4 - 0.6 * k / max(1, len(order) - 1) for k, lab in enumerate(order)}
-        for col in range(ncol):
-            ax = axes[row, col]
-            for on, off in collisions or []:
-                ax.axvspan(on - t0, off - t0, color="0.82", lw=0, zorder=0)
-            if not collisions:
-                for e in events or []:
-                    if j in e.joints:
-                        t_end = getattr(e, "t_end", e.t_start)
-                        ax.axvspan(e.t_start - t0, max(t_end, e.t_start + 0.02) - t0,
-                                   facecolor=colors[str(e.observer)], alpha=EVENT_ALPHA, lw=0,
-                                   zorder=0)  # fmt: skip
-            for k, lab in enumerate(order):
-                ax.plot(tt, np.asarray(estimates[lab])[:, j - 1], color=colors[lab],
-                        lw=lw[lab], alpha=0.9, zorder=2 + k)  # fmt: skip
-            if tau_ext is not None:
-                ax.plot(tt, np.asarray(tau_ext)[:, j - 1], color="k", lw=1.1, zorder=3 + len(order))
-            for lab, (lo, hi) in (thresholds or {}).items():
-                c = colors.get(lab, "0.4")
-                for b in (np.asarray(lo), np.asarray(hi)):
-                    if b.ndim == 2:  # time-varying bounds (N, n)
-                        ax.plot(tt, b[:, j - 1], color=c, ls="--", lw=0.9, zorder=1)
-                    else:
-                        ax.axhline(float(b[j - 1]), color=c, ls="--", lw=0.9, zorder=1)
-            for e in events or []:
-                if j in e.joints:
-                    tj = (e.joint_t_start.get(j, e.t_start) if hasattr(e, "joint_t_start")
-                          else e.t_start)  # fmt: skip
-                    ax.axvline(tj - t0, color=colors[str(e.observer)], ls=":", lw=1.3,
-                               zorder=20)  # fmt: skip
-            ax.grid(True, lw=0.3)
-            ylabel = f"$\\hat\\tau_{{d,{j}}}$ [N m]"
-            if col == 1 and win is not None:  # the zoom column (ncol == 2: win is set)
-                ax.set_ylabel(ylabel, fontsize=8)
-                sel = (t >= win[0]) & (t <= win[1])
-                ax.set_xlim(win[0] - t0, win[1] - t0)
-                ys = [np.asarray(estimates[lab])[sel, j - 1] for lab in order]
-                if tau_ext is not None:
-                    ys.append(np.asarray(tau_ext)[sel, j - 1])
-                ys = [y[np.isfinite(y)] for y in ys if y.size]
-                if ys and any(y.size for y in ys):
-                    lo_y = min(float(y.min()) for y in ys if y.size)
-                    hi_y = max(float(y.max()) for y in ys if y.size)
-                    pad = 0.08 * (hi_y - lo_y) + 1e-9
-                    ax.set_ylim(lo_y - pad, hi_y + pad)
+    return _Frame(
+        t, estimates, thresholds or {}, events or [], joints, collisions or [], tau_ext, t0,
+        t - t0, colors, win, quiet,
+    )  # fmt: skip
+
+
+def _draw_panel(ax: Axes, fr: _Frame, j: int, order: list[str], lw: dict[str, float]) -> None:
+    """Joint ``j``'s panel (full or zoomed): the contacts or events shaded, the
+    estimates (in ``order``, widths ``lw``), the external torque, the thresholds
+    (dashed) and the detection instants (dotted)."""
+    t0, tt, colors = fr.t0, fr.tt, fr.colors
+    for on, off in fr.collisions:
+        ax.axvspan(on - t0, off - t0, color="0.82", lw=0, zorder=0)
+    if not fr.collisions:
+        for e in fr.events:
+            if j in e.joints:
+                t_end = getattr(e, "t_end", e.t_start)
+                ax.axvspan(e.t_start - t0, max(t_end, e.t_start + 0.02) - t0,
+                           facecolor=colors[str(e.observer)], alpha=EVENT_ALPHA, lw=0,
+                           zorder=0)  # fmt: skip
+    for k, lab in enumerate(order):
+        ax.plot(tt, np.asarray(fr.estimates[lab])[:, j - 1], color=colors[lab],
+                lw=lw[lab], alpha=0.9, zorder=2 + k)  # fmt: skip
+    if fr.tau_ext is not None:
+        ax.plot(tt, np.asarray(fr.tau_ext)[:, j - 1], color="k", lw=1.1, zorder=3 + len(order))
+    for lab, (lo, hi) in fr.thresholds.items():
+        c = colors.get(lab, "0.4")
+        for b in (np.asarray(lo), np.asarray(hi)):
+            if b.ndim == 2:  # time-varying bounds (N, n)
+                ax.plot(tt, b[:, j - 1], color=c, ls="--", lw=0.9, zorder=1)
             else:
-                ax.set_ylabel(ylabel)
-                if len(estimates) > 1 and quiet.any():  # the bands differ: say by how much
-                    peak = {
-                        lab: float(np.nanmax(np.abs(np.asarray(v)[quiet, j - 1])))
-                        for lab, v in estimates.items()
-                    }
-                    band = [
-                        Line2D([], [], color=colors[lab], lw=1.3, label=f"±{peak[lab]:.2g}")
-                        for lab in estimates
-                    ]
-                    ax.legend(handles=band, loc="center left", bbox_to_anchor=(1.0, 0.5),
-                              fontsize=6.5, frameon=False, handlelength=1.2,
-                              title="max |est|\naway from\ncontact" if collisions else "max |est|",
-                              title_fontsize=6.5)  # fmt: skip
-                if win is not None:
-                    ax.axvspan(win[0] - t0, win[1] - t0, facecolor="none", edgecolor="0.7",
-                               ls="-", lw=0.6, zorder=0)  # fmt: skip
+                ax.axhline(float(b[j - 1]), color=c, ls="--", lw=0.9, zorder=1)
+    for e in fr.events:
+        if j in e.joints:
+            tj = (e.joint_t_start.get(j, e.t_start) if hasattr(e, "joint_t_start")
+                  else e.t_start)  # fmt: skip
+            ax.axvline(tj - t0, color=colors[str(e.observer)], ls=":", lw=1.3,
+                       zorder=20)  # fmt: skip
+    ax.grid(True, lw=0.3)
+
+
+def _ylabel(j: int) -> str:
+    return f"$\\hat\\tau_{{d,{j}}}$ [N m]"
+
+
+def _zoom_panel(ax: Axes, fr: _Frame, j: int, order: list[str]) -> None:
+    """The zoom column's panel of joint ``j``: its window and the traces' range in it."""
+    assert fr.win is not None
+    win, t = fr.win, fr.t
+    ax.set_ylabel(_ylabel(j), fontsize=8)
+    sel = (t >= win[0]) & (t <= win[1])
+    ax.set_xlim(win[0] - fr.t0, win[1] - fr.t0)
+    ys = [np.asarray(fr.estimates[lab])[sel, j - 1] for lab in order]
+    if fr.tau_ext is not None:
+        ys.append(np.asarray(fr.tau_ext)[sel, j - 1])
+    ys = [y[np.isfinite(y)] for y in ys if y.size]
+    if ys and any(y.size for y in ys):
+        lo_y = min(float(y.min()) for y in ys if y.size)
+        hi_y = max(float(y.max()) for y in ys if y.size)
+        pad = 0.08 * (hi_y - lo_y) + 1e-9
+        ax.set_ylim(lo_y - pad, hi_y + pad)
+
+
+def _full_panel(ax: Axes, fr: _Frame, j: int) -> None:
+    """The full view's panel of joint ``j``: beside it each estimate's largest size
+    away from the contacts (with several estimates), and the zoomed range framed."""
+    from matplotlib.lines import Line2D
+
+    estimates, colors, win, quiet = fr.estimates, fr.colors, fr.win, fr.quiet
+    ax.set_ylabel(_ylabel(j))
+    if len(estimates) > 1 and quiet.any():  # the bands differ: say by how much
+        peak = {
+            lab: float(np.nanmax(np.abs(np.asarray(v)[quiet, j - 1])))
+            for lab, v in estimates.items()
+        }
+        band = [
+            Line2D([], [], color=colors[lab], lw=1.3, label=f"±{peak[lab]:.2g}")
+            for lab in estimates
+        ]
+        ax.legend(handles=band, loc="center left", bbox_to_anchor=(1.0, 0.5),
+                  fontsize=6.5, frameon=False, handlelength=1.2,
+                  title="max |est|\naway from\ncontact" if fr.collisions else "max |est|",
+                  title_fontsize=6.5)  # fmt: skip
+    if win is not None:
+        ax.axvspan(win[0] - fr.t0, win[1] - fr.t0, facecolor="none", edgecolor="0.7",
+                   ls="-", lw=0.6, zorder=0)  # fmt: skip
+
+
+def _legend_handles(fr: _Frame) -> list[Artist]:
+    """The figure legend's entries: every detector's colour, then what the dashed,
+    dotted and shaded marks mean."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    estimates, colors, thresholds, events = fr.estimates, fr.colors, fr.thresholds, fr.events
     handles: list[Artist] = [
         Line2D([], [], color=colors[lab], lw=1.3, label=lab) for lab in estimates
     ]
@@ -350,14 +437,14 @@ def estimates_figure(
             [],
             [],
             color=colors[lab],
-            ls="--" if lab in (thresholds or {}) else ":",
+            ls="--" if lab in thresholds else ":",
             lw=1.3,
             label=f"{lab} (no estimate drawn)",
         )
         for lab in colors
         if lab not in estimates
     ]
-    if tau_ext is not None:
+    if fr.tau_ext is not None:
         handles.append(Line2D([], [], color="k", lw=1.1, label="$\\tau_{ext}$ (ground truth)"))
     if thresholds:
         handles.append(Line2D([], [], color="0.3", ls="--", lw=0.9,
@@ -365,14 +452,23 @@ def estimates_figure(
     if events:
         handles.append(Line2D([], [], color="0.3", ls=":", lw=1.3,
                               label="detection instant (dotted, detector's colour)"))  # fmt: skip
-    if collisions:
+    if fr.collisions:
         handles.append(Patch(facecolor="0.82", lw=0, label="contact (ground truth)"))
     elif events:  # one patch per detector, as its events are shaded
         for lab in dict.fromkeys(str(e.observer) for e in events):
             handles.append(Patch(facecolor=colors[lab], alpha=EVENT_ALPHA, lw=0,
                                  label=f"{lab}: detected event"))  # fmt: skip
-    if win is not None:
+    if fr.win is not None:
         handles.append(Patch(facecolor="none", edgecolor="0.7", lw=0.6, label="zoomed range"))
+    return handles
+
+
+def _lay_out(
+    fig: Figure, axes: np.ndarray, handles: list[Artist], fr: _Frame, title: str | None
+) -> None:
+    """The axis labels, the zoom's title, the figure title and legend above the panels,
+    and the layout around them."""
+    t0, win = fr.t0, fr.win
     xlabel = f"time [s] (from {t0:.3f} s)"
     axes[-1, 0].set_xlabel(xlabel)
     if win is not None:  # ncol == 2
@@ -393,9 +489,6 @@ def estimates_figure(
         fig.suptitle(title, y=1.0 - 0.06 / height, va="top")
     fig.tight_layout()
     fig.subplots_adjust(top=1.0 - (title_in + 0.2 * rows + 0.12) / height)
-    if notes:  # the isolated link and force of each event, once the layout is final
-        _place_notes(fig, axes[0, 0], [(tn - t0, text) for tn, text in notes])
-    return fig
 
 
 def _place_notes(fig: Any, ax: Any, notes: Sequence[tuple[float, str]]) -> None:

@@ -41,11 +41,14 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import CoverageError
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 #: Documented defaults (config ``[detection] min_coverage``, ``max_gap_samples``).
 DEFAULT_MIN_COVERAGE = 0.9
@@ -227,6 +230,70 @@ def log_coverage(
     """
     t = np.asarray(log.t, dtype=float)
     n = int(t.size)
+    ev = _evaluated_time(t, warmup, max_gap_samples)
+    source, kept = _import_rows(log)
+    frac_rows = kept / source if source and kept is not None else 1.0
+    per: dict[str, int] = {}
+    per_frac: dict[str, float] = {}
+    for lab, est in estimates.items():
+        dc = _detector_coverage(lab, est, t, ev, frac_rows)
+        per[lab], per_frac[lab] = dc.samples, dc.fraction
+    ev.spans.sort(key=lambda s: (s["t_from"], s["t_to"]))
+    return Coverage(
+        t_first=ev.t0,
+        t_last=ev.t1,
+        n_samples=n,
+        warmup=float(warmup),
+        t_evaluated_from=float(t[ev.win][0]) if ev.n_eval else float("nan"),
+        n_evaluated=ev.n_eval,
+        evaluated_time=ev.evaluated_time,
+        window=ev.window,
+        fraction=_share(ev.evaluated_time, ev.span, ev.n_eval, frac_rows),
+        window_fraction=_share(ev.evaluated_time, ev.window, ev.n_eval, frac_rows),
+        source_rows=source,
+        kept_rows=kept,
+        gaps=ev.gaps,
+        missed=ev.missed,
+        per_detector=per,
+        per_detector_fraction=per_frac,
+        not_evaluated=ev.spans,
+        not_run=dict(not_run or {}),
+        unevaluated_collisions=_hidden_collisions(log, t, ev.spans, ev.start),
+    )
+
+
+@dataclass
+class _EvaluatedTime:
+    """The time base of a log's coverage (every detector's alike).
+
+    Attributes
+    ----------
+    t0, t1 : the log's first and last time (nan for an empty log).
+    start : the evaluated window's start (after the warm-up). win : (N,) its samples.
+    n_eval : their number. span, window : the whole log's and the window's length [s].
+    ok_steps : (N-1,) the evaluated part of each step [s] (gaps and missed samples out).
+    evaluated_time : their sum [s]. gaps : the gaps. missed : missed samples.
+    spans : the spans not evaluated so far (the warm-up, the gaps).
+    """
+
+    t0: float
+    t1: float
+    start: float
+    win: np.ndarray
+    n_eval: int
+    span: float
+    window: float
+    ok_steps: np.ndarray
+    evaluated_time: float
+    gaps: list[dict[str, float]]
+    missed: int
+    spans: list[dict[str, Any]]
+
+
+def _evaluated_time(t: np.ndarray, warmup: float, max_gap_samples: int) -> _EvaluatedTime:
+    """The evaluated window of times ``t`` after ``warmup``, its gaps (steps beyond
+    ``max_gap_samples`` nominal ones) and missed samples (:func:`step_cover`)."""
+    n = int(t.size)
     t0 = float(t[0]) if n else float("nan")
     t1 = float(t[-1]) if n else float("nan")
     start = t0 + max(float(warmup), 0.0)
@@ -266,36 +333,59 @@ def log_coverage(
         short = (t[1:] > start) & ~big & (k > 1)
         ok_steps = np.where(short, np.maximum(ok_steps - (k - 1) * nominal, 0.0), ok_steps)
         missed = int((k[short] - 1).sum()) + int(sum(g["missing"] for g in gaps))
-    evaluated_time = float(ok_steps.sum())
-    source, kept = _import_rows(log)
-    frac_rows = kept / source if source and kept is not None else 1.0
+    return _EvaluatedTime(
+        t0, t1, start, win, n_eval, span, window, ok_steps, float(ok_steps.sum()), gaps,
+        missed, spans,
+    )  # fmt: skip
 
-    def share(time: float, of: float) -> float:
-        if not n_eval:
-            return 0.0
-        return float(min(time / of, 1.0) * frac_rows) if of > 0 else frac_rows
 
-    per: dict[str, int] = {}
-    per_frac: dict[str, float] = {}
-    for lab, est in estimates.items():
-        e = np.asarray(est, dtype=float)
-        if e.ndim == 2 and e.shape[0] == n:
-            finite = np.all(np.isfinite(e), axis=1)
-        else:
-            finite = np.zeros(n, dtype=bool)
-        per[lab] = int(finite[win].sum())
-        both = finite[1:] & finite[:-1] if n >= 2 else np.zeros(0, dtype=bool)
-        per_frac[lab] = share(float(ok_steps[both].sum()), span)
-        for a, b in _runs(~finite & win):
-            spans.append(
-                {
-                    "t_from": float(t[a]),
-                    "t_to": float(t[b]),
-                    "reason": "non-finite estimate",
-                    "detector": lab,
-                }
-            )
-    spans.sort(key=lambda s: (s["t_from"], s["t_to"]))
+def _share(time: float, of: float, n_eval: int, frac_rows: float) -> float:
+    """``time`` as a share of ``of`` (at most 1), times the share of the source rows
+    kept; 0 when nothing was evaluated."""
+    if not n_eval:
+        return 0.0
+    return float(min(time / of, 1.0) * frac_rows) if of > 0 else frac_rows
+
+
+@dataclass
+class _DetectorCoverage:
+    """One detector's evaluated samples in the window and its coverage of the whole log."""
+
+    samples: int
+    fraction: float
+
+
+def _detector_coverage(
+    lab: str, est: np.ndarray, t: np.ndarray, ev: _EvaluatedTime, frac_rows: float
+) -> _DetectorCoverage:
+    """One detector's evaluated samples and coverage of the whole log; the spans where
+    its estimate is not finite are added to ``ev.spans``."""
+    n = int(t.size)
+    e = np.asarray(est, dtype=float)
+    if e.ndim == 2 and e.shape[0] == n:
+        finite = np.all(np.isfinite(e), axis=1)
+    else:
+        finite = np.zeros(n, dtype=bool)
+    both = finite[1:] & finite[:-1] if n >= 2 else np.zeros(0, dtype=bool)
+    fraction = _share(float(ev.ok_steps[both].sum()), ev.span, ev.n_eval, frac_rows)
+    for a, b in _runs(~finite & ev.win):
+        ev.spans.append(
+            {
+                "t_from": float(t[a]),
+                "t_to": float(t[b]),
+                "reason": "non-finite estimate",
+                "detector": lab,
+            }
+        )
+    return _DetectorCoverage(int(finite[ev.win].sum()), fraction)
+
+
+def _hidden_collisions(
+    log: Log, t: np.ndarray, spans: list[dict[str, Any]], start: float
+) -> list[dict[str, Any]]:
+    """The labelled collisions (``log.collision``) that overlap a span not evaluated,
+    with the reasons."""
+    n = int(t.size)
     hidden: list[dict[str, Any]] = []
     collision = getattr(log, "collision", None)
     if collision is not None and n and np.shape(collision) == (n,):
@@ -307,27 +397,7 @@ def log_coverage(
             if why:
                 reasons = sorted({s["reason"] for s in why})
                 hidden.append({"t_on": on, "t_off": off, "reason": ", ".join(reasons)})
-    return Coverage(
-        t_first=t0,
-        t_last=t1,
-        n_samples=n,
-        warmup=float(warmup),
-        t_evaluated_from=float(t[win][0]) if n_eval else float("nan"),
-        n_evaluated=n_eval,
-        evaluated_time=evaluated_time,
-        window=window,
-        fraction=share(evaluated_time, span),
-        window_fraction=share(evaluated_time, window),
-        source_rows=source,
-        kept_rows=kept,
-        gaps=gaps,
-        missed=missed,
-        per_detector=per,
-        per_detector_fraction=per_frac,
-        not_evaluated=spans,
-        not_run=dict(not_run or {}),
-        unevaluated_collisions=hidden,
-    )
+    return hidden
 
 
 def coverage_exit_code(coverage: Coverage | dict[str, Any] | None, found: int) -> int:

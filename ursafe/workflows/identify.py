@@ -169,7 +169,6 @@ def _simulate_experiment(
     from ursafe.trajectory import load_trajectory
 
     ident = cfg.get("identify", {})
-    stages = steps.names
     steps.next("trajectory (step 3)")
     traj_path = resolve_path(ident.get("trajectory", "default.json"))
     val_path = resolve_path(ident.get("validation_trajectory", "validation.json"))
@@ -182,7 +181,8 @@ def _simulate_experiment(
     settings = SimulationSettings.from_config(cfg.get("simulation", {}))
     periods = cfg_get(ident, "periods", int, 1, "identify")
     slow_run = cfg_get(ident, "slow_run", float, SLOW_RUN, "identify")
-    steps.next(stages[2], f"({4 if slow_run else 3} runs)")
+    experiments = steps.names[2]  # "experiments on the simulated ARM (step 4)", _stages
+    steps.next(experiments, f"({4 if slow_run else 3} runs)")
     runs = {
         "identification": (traj, 0.0, 0, periods),
         "loaded": (traj, payload, 1, periods),

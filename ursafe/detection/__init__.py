@@ -15,6 +15,10 @@
 * :mod:`~ursafe.detection.baseline`: the controller's own estimate (Eq. 38);
 * :mod:`~ursafe.detection.engine`: observers + thresholds + events on logs (used by
   the CLI), reporting a :class:`DetectionReport` (:mod:`~ursafe.detection.report`);
+  its steps: :mod:`~ursafe.detection.selection` (which detectors, which model) and
+  :mod:`~ursafe.detection.log_events` (one log's events), with the drift removed
+  first (:mod:`~ursafe.detection.drift`) and the coverage stated
+  (:mod:`~ursafe.detection.coverage`);
 * :mod:`~ursafe.detection.campaign_plan`: the plan of an ``ursafe evaluate`` campaign;
 * :mod:`~ursafe.detection.plots`: Figures 3-8.
 """

@@ -10,6 +10,9 @@ observers, identification, then any others alphabetically). A module that fails
 to import, raises, or returns malformed rows is reported in its section of the
 document (and on stderr) and the others still run.
 
+A full run into ``docs/performance.md`` then updates the README's "How long" table from it
+(``docs/tools/readme_times.py``).
+
 Usage::
 
     python benchmarks/run_all.py [--output docs/performance.md] [--only model,observers]
@@ -22,6 +25,7 @@ import datetime as _dt
 import importlib
 import os
 import platform
+import subprocess
 import sys
 import time
 import traceback
@@ -259,6 +263,11 @@ def main(argv: list[str] | None = None) -> int:
     write_text(args.output, markdown(results, info))
     n_failed = sum(1 for r in results if r["error"])
     print(f"\nwrote {args.output} ({len(results)} modules, {n_failed} failed)")
+    if not only and args.output.resolve() == (ROOT / "docs" / "performance.md").resolve():
+        # a full run of the committed document: the README's times follow it
+        tool = ROOT / "docs" / "tools" / "readme_times.py"
+        done = subprocess.run([sys.executable, str(tool)], check=False)
+        print("README.md: 'How long' table " + ("updated" if done.returncode == 0 else "FAILED"))
     return 0
 
 

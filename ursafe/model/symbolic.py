@@ -309,6 +309,195 @@ class Recursive:
     sym: Symbols
 
 
+class _Recursion:
+    """The pieces of :func:`derive_recursive`: the chain's constant rotations, positions,
+    axes and link parameters, the program the expressions are written into, and one
+    method per recursion (called in the order of the program's statements)."""
+
+    def __init__(self, chain: Chain, gravity: tuple[float, float, float]) -> None:
+        self.n = n = chain.n
+        self.S = Symbols.make(n)
+        self.P = sp.symbols(f"p0:{PARAMS_PER_LINK * n}", real=True)
+        self.prog = _Program()
+        self.let, self.vec = self.prog.let, self.prog.vec
+        self.zero: Vec = [sp.Integer(0)] * 3
+        self.gravity = gravity
+
+        def exact(m: np.ndarray) -> list[list[sp.Expr]]:
+            return [[_exact(v) for v in row] for row in m]
+
+        self.rots = []
+        for joint in chain.joints:
+            R0 = np.asarray(joint.R, dtype=float)
+            u = np.asarray(joint.axis, dtype=float)
+            K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+            A, B, C = R0 @ (np.eye(3) - np.outer(u, u)), R0 @ K, R0 @ np.outer(u, u)
+            self.rots.append((exact(A), exact(B), exact(C), exact(A.T), exact(B.T), exact(C.T)))
+        self.pos = [[_exact(x) for x in jt.p] for jt in chain.joints]
+        self.ax = [[_exact(x) for x in jt.axis] for jt in chain.joints]
+        P = self.P
+        self.links = []
+        for i in range(n):
+            o = PARAMS_PER_LINK * i
+            inertia = [
+                [P[o], P[o + 1], P[o + 2]],
+                [P[o + 1], P[o + 3], P[o + 4]],
+                [P[o + 2], P[o + 4], P[o + 5]],
+            ]
+            self.links.append((inertia, list(P[o + 6 : o + 9]), P[o + 9], P[o + 10]))
+
+    def rot(self, i: int, x: Vec) -> Vec:
+        """R_i x: frame i -> its parent."""
+        A, B, C = self.rots[i][:3]
+        u, w, z = _matvec(A, x), _matvec(B, x), _matvec(C, x)
+        S = self.S
+        return self.vec([S.c[i] * u[t] + S.s[i] * w[t] + z[t] for t in range(3)])
+
+    def rot_t(self, i: int, x: Vec) -> Vec:
+        """R_i^T x: parent -> frame i."""
+        At, Bt, Ct = self.rots[i][3:]
+        vec, S = self.vec, self.S
+        u, w, z = vec(_matvec(At, x)), vec(_matvec(Bt, x)), _matvec(Ct, x)
+        return vec([S.c[i] * u[t] + S.s[i] * w[t] + z[t] for t in range(3)])
+
+    def congruence(self, i: int, X: list[list[sp.Expr]]) -> list[list[sp.Expr]]:
+        """R_i X R_i^T of a symmetric X, with c^2, s^2, cs in double angles."""
+        let, S = self.let, self.S
+        A, B, C = (sp.Matrix(m) for m in self.rots[i][:3])
+        Xm = sp.Matrix(X)
+        AXA, BXB, AXB = A * Xm * A.T, B * Xm * B.T, A * Xm * B.T
+        AXC, BXC, CXC = A * Xm * C.T, B * Xm * C.T, C * Xm * C.T
+        c2 = let(S.c[i] ** 2 - S.s[i] ** 2)
+        s2 = let(sp.Float(2.0) * S.c[i] * S.s[i])
+        out: list[list[sp.Expr]] = [[sp.Integer(0)] * 3 for _ in range(3)]
+        for r in range(3):
+            for q in range(r, 3):
+                e = (
+                    (AXA[r, q] + BXB[r, q]) / 2
+                    + c2 * let((AXA[r, q] - BXB[r, q]) / 2)
+                    + s2 * let((AXB[r, q] + AXB[q, r]) / 2)
+                    + S.c[i] * let(AXC[r, q] + AXC[q, r])
+                    + S.s[i] * let(BXC[r, q] + BXC[q, r])
+                    + CXC[r, q]
+                )
+                out[r][q] = out[q][r] = let(e)
+        return out
+
+    def velocities(self) -> tuple[list[Vec], list[Vec], list[Vec]]:
+        """Link angular and origin velocities and the base's upward acceleration, outward."""
+        vec, S, ax, pos = self.vec, self.S, self.ax, self.pos
+        W: list[Vec] = []
+        V: list[Vec] = []
+        Acc: list[Vec] = []
+        wp, vp, ap = self.zero, self.zero, [-_exact(x) for x in self.gravity]
+        for i in range(self.n):
+            vi = self.rot_t(i, vec(_add(vp, _cross(wp, pos[i]))))
+            wi = vec(_add(self.rot_t(i, wp), [x * S.qd[i] for x in ax[i]]))
+            ai = self.rot_t(i, ap)
+            W.append(wi)
+            V.append(vi)
+            Acc.append(ai)
+            wp, vp, ap = wi, vi, ai
+        return W, V, Acc
+
+    def momenta(self, W: list[Vec], V: list[Vec]) -> tuple[list[sp.Expr], list[sp.Expr]]:
+        """The subtrees' momenta, inward: p = M qd and C^T qd."""
+        n, vec, let, ax, pos, S = self.n, self.vec, self.let, self.ax, self.pos, self.S
+        lc: list[Vec] = [self.zero] * n
+        Lc: list[Vec] = [self.zero] * n
+        for i in reversed(range(n)):
+            inertia, h, m, _ = self.links[i]
+            li = _add([m * x for x in V[i]], _cross(W[i], h))
+            Li = _add(_matvec(inertia, W[i]), _cross(h, V[i]))
+            if i + 1 < n:
+                rl = self.rot(i + 1, lc[i + 1])
+                li = _add(li, rl)
+                Li = _add(Li, self.rot(i + 1, Lc[i + 1]), _cross(pos[i + 1], rl))
+            lc[i], Lc[i] = vec(li), vec(Li)
+        mom = [let(_dot(ax[i], Lc[i]) + self.links[i][3] * S.qd[i]) for i in range(n)]
+        CT = [
+            let(_dot(ax[i], _cross(Lc[i], W[i])) + _dot(ax[i], _cross(lc[i], V[i])))
+            for i in range(n)
+        ]
+        return mom, CT
+
+    def composite(self) -> tuple[list[Vec], list[list[list[sp.Expr]]]]:
+        """The composite rigid bodies, inward: each subtree's first moment and inertia
+        about its joint's origin."""
+        n, vec, let, pos = self.n, self.vec, self.let, self.pos
+        mc: list[sp.Expr] = [sp.Integer(0)] * n
+        hc: list[Vec] = [self.zero] * n
+        Ic: list[list[list[sp.Expr]]] = [[self.zero] * 3] * n
+        for i in reversed(range(n)):
+            inertia, h, m, _ = self.links[i]
+            if i + 1 == n:
+                mc[i], hc[i], Ic[i] = m, h, inertia
+                continue
+            p, mp = pos[i + 1], mc[i + 1]
+            hr = self.rot(i + 1, hc[i + 1])
+            mc[i] = let(m + mp)
+            hc[i] = vec(_add(h, hr, [mp * x for x in p]))
+            RX = self.congruence(i + 1, Ic[i + 1])
+            ph, pp = _dot(p, hr), _dot(p, p)
+            new: list[list[sp.Expr]] = [[sp.Integer(0)] * 3 for _ in range(3)]
+            for r in range(3):
+                for q in range(r, 3):
+                    # inertia about O_i: I_A - [p]x[hr]x - [hr]x[p]x - m [p]x[p]x
+                    e = inertia[r][q] + RX[r][q] - (hr[r] * p[q] + p[r] * hr[q]) - mp * p[r] * p[q]
+                    if r == q:
+                        e += 2 * ph + mp * pp
+                    new[r][q] = new[q][r] = let(e)
+            Ic[i] = new
+        return hc, Ic
+
+    def mass_matrix(
+        self, hc: list[Vec], Ic: list[list[list[sp.Expr]]]
+    ) -> dict[tuple[int, int], sp.Expr]:
+        """M's lower triangle: joint k's unit-rate momentum carried inward."""
+        n, vec, let, ax, pos = self.n, self.vec, self.let, self.ax, self.pos
+        M: dict[tuple[int, int], sp.Expr] = {}
+        for k in range(n):
+            lin = vec(_cross(ax[k], hc[k]))
+            ang = vec(_matvec(Ic[k], ax[k]))
+            M[(k, k)] = let(_dot(ax[k], ang) + self.links[k][3])
+            for j in reversed(range(k)):
+                lin = self.rot(j + 1, lin)
+                ang = vec(_add(self.rot(j + 1, ang), _cross(pos[j + 1], lin)))
+                M[(k, j)] = let(_dot(ax[j], ang))
+        return {(i, j): M[(i, j)] for j in range(n) for i in range(j, n)}
+
+    def coriolis(self, W: list[Vec]) -> list[sp.Expr]:
+        """C qd: Newton-Euler with qdd = 0 and no gravity."""
+        n, vec, let, ax, pos, S = self.n, self.vec, self.let, self.ax, self.pos, self.S
+        zero = self.zero
+        alp, acp, wp = zero, zero, zero
+        f_link: list[Vec] = []
+        n_link: list[Vec] = []
+        for i in range(n):
+            inertia, h, m, _ = self.links[i]
+            al = vec(
+                _add(self.rot_t(i, alp), _cross(self.rot_t(i, wp), [x * S.qd[i] for x in ax[i]]))
+            )
+            ac = self.rot_t(
+                i, vec(_add(acp, _cross(alp, pos[i]), _cross(wp, vec(_cross(wp, pos[i])))))
+            )
+            Iw = vec(_matvec(inertia, W[i]))
+            wh = vec(_cross(W[i], h))
+            f_link.append(vec(_add([m * x for x in ac], _cross(al, h), _cross(W[i], wh))))
+            n_link.append(vec(_add(_matvec(inertia, al), _cross(W[i], Iw), _cross(h, ac))))
+            alp, acp, wp = al, ac, W[i]
+        fc: list[Vec] = [zero] * n
+        nc: list[Vec] = [zero] * n
+        for i in reversed(range(n)):
+            f, nn = f_link[i], n_link[i]
+            if i + 1 < n:
+                rf = self.rot(i + 1, fc[i + 1])
+                f = _add(f, rf)
+                nn = _add(nn, self.rot(i + 1, nc[i + 1]), _cross(pos[i + 1], rf))
+            fc[i], nc[i] = vec(f), vec(nn)
+        return [let(_dot(ax[i], nc[i])) for i in range(n)]
+
+
 def derive_recursive(chain: Chain, gravity: tuple[float, float, float]) -> Recursive:
     """M(q), p = M qd, C^T qd, C qd and g(q) by recursions over the links (one program).
 
@@ -335,156 +524,11 @@ def derive_recursive(chain: Chain, gravity: tuple[float, float, float]) -> Recur
     formula (``A = R0 (1 - k k^T)``, ``B = R0 [k]x``, ``C = R0 k k^T``), exact 0 / +-1
     entries where the URDF has them, so a rotation about z costs four products.
     """
-    n = chain.n
-    S = Symbols.make(n)
-    P = sp.symbols(f"p0:{PARAMS_PER_LINK * n}", real=True)
-    prog = _Program()
-    let, vec = prog.let, prog.vec
-    zero: Vec = [sp.Integer(0)] * 3
-
-    def exact(m: np.ndarray) -> list[list[sp.Expr]]:
-        return [[_exact(v) for v in row] for row in m]
-
-    rots = []
-    for joint in chain.joints:
-        R0 = np.asarray(joint.R, dtype=float)
-        u = np.asarray(joint.axis, dtype=float)
-        K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
-        A, B, C = R0 @ (np.eye(3) - np.outer(u, u)), R0 @ K, R0 @ np.outer(u, u)
-        rots.append((exact(A), exact(B), exact(C), exact(A.T), exact(B.T), exact(C.T)))
-    pos = [[_exact(x) for x in jt.p] for jt in chain.joints]
-    ax = [[_exact(x) for x in jt.axis] for jt in chain.joints]
-
-    def rot(i: int, x: Vec) -> Vec:  # R_i x: frame i -> its parent
-        A, B, C = rots[i][:3]
-        u, w, z = _matvec(A, x), _matvec(B, x), _matvec(C, x)
-        return vec([S.c[i] * u[t] + S.s[i] * w[t] + z[t] for t in range(3)])
-
-    def rot_t(i: int, x: Vec) -> Vec:  # R_i^T x: parent -> frame i
-        At, Bt, Ct = rots[i][3:]
-        u, w, z = vec(_matvec(At, x)), vec(_matvec(Bt, x)), _matvec(Ct, x)
-        return vec([S.c[i] * u[t] + S.s[i] * w[t] + z[t] for t in range(3)])
-
-    def congruence(i: int, X: list[list[sp.Expr]]) -> list[list[sp.Expr]]:
-        """R_i X R_i^T of a symmetric X, with c^2, s^2, cs in double angles."""
-        A, B, C = (sp.Matrix(m) for m in rots[i][:3])
-        Xm = sp.Matrix(X)
-        AXA, BXB, AXB = A * Xm * A.T, B * Xm * B.T, A * Xm * B.T
-        AXC, BXC, CXC = A * Xm * C.T, B * Xm * C.T, C * Xm * C.T
-        c2 = let(S.c[i] ** 2 - S.s[i] ** 2)
-        s2 = let(sp.Float(2.0) * S.c[i] * S.s[i])
-        out: list[list[sp.Expr]] = [[sp.Integer(0)] * 3 for _ in range(3)]
-        for r in range(3):
-            for q in range(r, 3):
-                e = (
-                    (AXA[r, q] + BXB[r, q]) / 2
-                    + c2 * let((AXA[r, q] - BXB[r, q]) / 2)
-                    + s2 * let((AXB[r, q] + AXB[q, r]) / 2)
-                    + S.c[i] * let(AXC[r, q] + AXC[q, r])
-                    + S.s[i] * let(BXC[r, q] + BXC[q, r])
-                    + CXC[r, q]
-                )
-                out[r][q] = out[q][r] = let(e)
-        return out
-
-    links = []
-    for i in range(n):
-        o = PARAMS_PER_LINK * i
-        inertia = [
-            [P[o], P[o + 1], P[o + 2]],
-            [P[o + 1], P[o + 3], P[o + 4]],
-            [P[o + 2], P[o + 4], P[o + 5]],
-        ]
-        links.append((inertia, list(P[o + 6 : o + 9]), P[o + 9], P[o + 10]))
-
-    # ---- velocities and the base's upward acceleration, outward
-    W: list[Vec] = []
-    V: list[Vec] = []
-    Acc: list[Vec] = []
-    wp, vp, ap = zero, zero, [-_exact(x) for x in gravity]
-    for i in range(n):
-        vi = rot_t(i, vec(_add(vp, _cross(wp, pos[i]))))
-        wi = vec(_add(rot_t(i, wp), [x * S.qd[i] for x in ax[i]]))
-        ai = rot_t(i, ap)
-        W.append(wi)
-        V.append(vi)
-        Acc.append(ai)
-        wp, vp, ap = wi, vi, ai
-
-    # ---- momenta of the subtrees, inward: p and C^T qd
-    lc: list[Vec] = [zero] * n
-    Lc: list[Vec] = [zero] * n
-    for i in reversed(range(n)):
-        inertia, h, m, _ = links[i]
-        li = _add([m * x for x in V[i]], _cross(W[i], h))
-        Li = _add(_matvec(inertia, W[i]), _cross(h, V[i]))
-        if i + 1 < n:
-            rl = rot(i + 1, lc[i + 1])
-            li = _add(li, rl)
-            Li = _add(Li, rot(i + 1, Lc[i + 1]), _cross(pos[i + 1], rl))
-        lc[i], Lc[i] = vec(li), vec(Li)
-    mom = [let(_dot(ax[i], Lc[i]) + links[i][3] * S.qd[i]) for i in range(n)]
-    CT = [
-        let(_dot(ax[i], _cross(Lc[i], W[i])) + _dot(ax[i], _cross(lc[i], V[i]))) for i in range(n)
-    ]
-
-    # ---- composite rigid bodies, inward: M and g
-    mc: list[sp.Expr] = [sp.Integer(0)] * n
-    hc: list[Vec] = [zero] * n
-    Ic: list[list[list[sp.Expr]]] = [[zero] * 3] * n
-    for i in reversed(range(n)):
-        inertia, h, m, _ = links[i]
-        if i + 1 == n:
-            mc[i], hc[i], Ic[i] = m, h, inertia
-            continue
-        p, mp = pos[i + 1], mc[i + 1]
-        hr = rot(i + 1, hc[i + 1])
-        mc[i] = let(m + mp)
-        hc[i] = vec(_add(h, hr, [mp * x for x in p]))
-        RX = congruence(i + 1, Ic[i + 1])
-        ph, pp = _dot(p, hr), _dot(p, p)
-        new: list[list[sp.Expr]] = [[sp.Integer(0)] * 3 for _ in range(3)]
-        for r in range(3):
-            for q in range(r, 3):
-                # inertia about O_i: I_A - [p]x[hr]x - [hr]x[p]x - m [p]x[p]x
-                e = inertia[r][q] + RX[r][q] - (hr[r] * p[q] + p[r] * hr[q]) - mp * p[r] * p[q]
-                if r == q:
-                    e += 2 * ph + mp * pp
-                new[r][q] = new[q][r] = let(e)
-        Ic[i] = new
-    M: dict[tuple[int, int], sp.Expr] = {}
-    for k in range(n):
-        lin = vec(_cross(ax[k], hc[k]))
-        ang = vec(_matvec(Ic[k], ax[k]))
-        M[(k, k)] = let(_dot(ax[k], ang) + links[k][3])
-        for j in reversed(range(k)):
-            lin = rot(j + 1, lin)
-            ang = vec(_add(rot(j + 1, ang), _cross(pos[j + 1], lin)))
-            M[(k, j)] = let(_dot(ax[j], ang))
-    M = {(i, j): M[(i, j)] for j in range(n) for i in range(j, n)}
-    g = [let(_dot(ax[i], _cross(hc[i], Acc[i]))) for i in range(n)]
-
-    # ---- C qd: Newton-Euler with qdd = 0, no gravity
-    alp, acp, wp = zero, zero, zero
-    f_link: list[Vec] = []
-    n_link: list[Vec] = []
-    for i in range(n):
-        inertia, h, m, _ = links[i]
-        al = vec(_add(rot_t(i, alp), _cross(rot_t(i, wp), [x * S.qd[i] for x in ax[i]])))
-        ac = rot_t(i, vec(_add(acp, _cross(alp, pos[i]), _cross(wp, vec(_cross(wp, pos[i]))))))
-        Iw = vec(_matvec(inertia, W[i]))
-        wh = vec(_cross(W[i], h))
-        f_link.append(vec(_add([m * x for x in ac], _cross(al, h), _cross(W[i], wh))))
-        n_link.append(vec(_add(_matvec(inertia, al), _cross(W[i], Iw), _cross(h, ac))))
-        alp, acp, wp = al, ac, W[i]
-    fc: list[Vec] = [zero] * n
-    nc: list[Vec] = [zero] * n
-    for i in reversed(range(n)):
-        f, nn = f_link[i], n_link[i]
-        if i + 1 < n:
-            rf = rot(i + 1, fc[i + 1])
-            f = _add(f, rf)
-            nn = _add(nn, rot(i + 1, nc[i + 1]), _cross(pos[i + 1], rf))
-        fc[i], nc[i] = vec(f), vec(nn)
-    Cqd = [let(_dot(ax[i], nc[i])) for i in range(n)]
-    return Recursive(prog.defs, M, mom, CT, Cqd, g, P, S)
+    rec = _Recursion(chain, gravity)
+    W, V, Acc = rec.velocities()
+    mom, CT = rec.momenta(W, V)
+    hc, Ic = rec.composite()
+    M = rec.mass_matrix(hc, Ic)
+    g = [rec.let(_dot(rec.ax[i], _cross(hc[i], Acc[i]))) for i in range(rec.n)]
+    Cqd = rec.coriolis(W)
+    return Recursive(rec.prog.defs, M, mom, CT, Cqd, g, rec.P, rec.S)

@@ -30,6 +30,27 @@ _CHECKED = {
 }
 
 
+#: the limits of the checked fields, one per value of the five vectors in order
+_LIMITS = np.repeat([PLAUSIBLE_LIMITS[k] for k in _CHECKED], N_JOINTS)
+_LIMIT_T = float(PLAUSIBLE_LIMITS["t"])
+
+
+def _all_plausible(sample: dict[str, Any]) -> bool:
+    """The usual case in one comparison: a float time stamp and every checked field a
+    float vector of N_JOINTS values within its limit (False for anything else, which
+    :func:`check_sample` then looks at field by field)."""
+    t = sample.get("t")
+    if type(t) is not float or not -_LIMIT_T <= t <= _LIMIT_T:
+        return False
+    try:
+        x = np.concatenate([sample[k] for k in _CHECKED])
+    except (KeyError, TypeError, ValueError):
+        return False
+    if x.dtype != np.float64 or x.shape != _LIMITS.shape:
+        return False
+    return bool((np.abs(x) <= _LIMITS).all())  # False for a NaN
+
+
 def check_sample(sample: dict[str, Any]) -> str | None:
     """Why ``sample`` cannot be evaluated (``"actual_current joint 1 = nan"``), or None.
 
@@ -38,6 +59,8 @@ def check_sample(sample: dict[str, Any]) -> str | None:
     are finite vectors within :data:`ursafe.experiment.log.PLAUSIBLE_LIMITS` -- the
     limits every log reader applies, so a recording always reads back.
     """
+    if _all_plausible(sample):
+        return None
     t = sample.get("t")
     try:
         t = float(t)  # type: ignore[arg-type]

@@ -64,10 +64,15 @@ def _command_rows() -> list[dict]:
             continue
         before = load_note()
         walls = []
-        with tempfile.TemporaryDirectory() as tmp:
-            for k in range(RUNS):
-                out = str(Path(tmp) / f"out{k}")
-                walls.append(_timed([*_ursafe(), *(a.format(out=out) for a in args)], ROOT))
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                for k in range(RUNS):
+                    out = str(Path(tmp) / f"out{k}")
+                    walls.append(_timed([*_ursafe(), *(a.format(out=out) for a in args)], ROOT))
+        except (RuntimeError, OSError) as exc:
+            rows.append({"name": name, "value": float("nan"), "unit": "s",
+                         "note": f"not measured: {exc}"})  # fmt: skip
+            continue
         rows.append(
             {
                 "name": name,
@@ -89,12 +94,12 @@ def _install_row() -> dict:
     before = load_note()
     with tempfile.TemporaryDirectory() as tmp:
         clone = Path(tmp) / "ursafe"
-        subprocess.run([git, "clone", "-q", str(ROOT), str(clone)], check=True)
         env = dict(os.environ)
         env.pop("VIRTUAL_ENV", None)
         try:
+            subprocess.run([git, "clone", "-q", str(ROOT), str(clone)], check=True)
             wall = _timed(["make", ".venv/.installed"], clone, env)
-        except (RuntimeError, OSError) as exc:
+        except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:
             return {"name": name, "value": float("nan"), "unit": "s",
                     "note": f"not measured: {exc}"}  # fmt: skip
     return {

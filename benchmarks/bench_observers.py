@@ -463,7 +463,7 @@ def _kalman_floor_rows(N: int, cpp_s: float | None, cpp_desc: str) -> list[dict]
     ``c0 + C c1`` (Python and call overhead, arithmetic per segment); a log of ``N``
     steps cut in segments of ``L`` costs ``(W + L)(c0 + c1 N / L)`` (``W`` the warm-up),
     least at ``L = sqrt(W N c1 / c0)``; a fleet (many segments of many steps) costs
-    ``c1 (1 + W / L)`` per step."""
+    ``(c0 / C + c1)(1 + W / L)`` per step."""
     from ursafe.observers.riccati import MAX_SEGMENTS, SEGMENT, WARMUP
 
     t1, t16, t256 = (_riccati_step_time(C) for C in (1, 16, MAX_SEGMENTS))
@@ -474,7 +474,7 @@ def _kalman_floor_rows(N: int, cpp_s: float | None, cpp_desc: str) -> list[dict]
     best = (W + L) * (c0 + c1 * N / L) / N
     n_logs, seconds, hz = _fleet_size()
     L_fleet = max(SEGMENT, int(n_logs * seconds * hz) // MAX_SEGMENTS)
-    fleet = c1 * (1 + W / L_fleet) + c0 / MAX_SEGMENTS
+    fleet = (c0 / MAX_SEGMENTS + c1) * (1 + W / L_fleet)
     note = (
         f"bare-loop step of the covariance recursion: {t1 * 1e6:.1f} us for 1 segment, "
         f"{t16 * 1e6:.1f} us for 16, {t256 * 1e6:.1f} us for {MAX_SEGMENTS} (c0 = "

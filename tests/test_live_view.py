@@ -450,6 +450,56 @@ def test_a_server_process_that_does_not_read_never_holds_the_monitor():
     assert server._proc.poll() is not None  # the server's process ended
 
 
+def test_the_server_process_outlives_a_ctrl_c_and_close_never_hangs():
+    """A Ctrl-C reaches the monitor, not the server's process (its own session; it
+    ignores SIGINT): the page keeps being served until the monitor closes it. And the
+    monitor's close returns even when the server's process is stopped with items
+    pending (it waits a moment for the pipe, then drops them)."""
+    view, stats, t, gain = _ramp_view()
+    url = view.start("127.0.0.1", 0)
+    server = view._server
+    assert os.getsid(server._proc.pid) != os.getsid(0)
+    os.kill(server._proc.pid, signal.SIGINT)
+    with urllib.request.urlopen(url + "snapshot.json", timeout=5) as r:
+        assert json.load(r)["samples"] == 250  # still serving
+    assert server._proc.poll() is None
+    os.kill(server._proc.pid, signal.SIGSTOP)
+    for k in range(5000):
+        view.on_status(f"{k} " + "x" * 200)  # more than the pipe takes
+    assert server._out  # pending
+    closer = threading.Thread(target=view.close, daemon=True)
+    closer.start()
+    closer.join(30)  # a hang guard, not a timing assertion
+    if server._proc.poll() is None:  # (close kills a server that does not end)
+        os.kill(server._proc.pid, signal.SIGCONT)
+    assert not closer.is_alive()
+    assert server._proc.wait(10) is not None
+    assert view.url is None
+
+
+def test_the_counters_reach_the_page_without_samples():
+    """While no sample comes (a lost stream) the counters still change: the page gets
+    them with the status line and the span that say so."""
+    view, stats, t, gain = _ramp_view()
+    url = view.start("127.0.0.1", 0)
+    try:
+        stats.stream_lost += 1
+        view.on_fault(Span("stream lost", 0.5, None, 1.0))
+        view.on_status("STREAM LOST at t = 0.500 s")
+        for _ in range(100):  # the pipe is read within a few ms (a hang guard)
+            with urllib.request.urlopen(url + "snapshot.json", timeout=5) as r:
+                doc = json.load(r)
+            if doc["status"]:
+                break
+            time.sleep(0.05)
+        assert doc["stream"]["stream_lost"] == 1 and doc["status"][0]["message"].startswith(
+            "STREAM LOST"
+        )
+        assert doc["spans"][0]["reason"] == "stream lost"
+    finally:
+        view.close()
+
+
 # ------------------------------------------------------------------------------------------
 # ursafe monitor --view
 # ------------------------------------------------------------------------------------------

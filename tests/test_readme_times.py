@@ -38,6 +38,8 @@ def test_ranges_loads_and_what_was_not_measured():
             "1000 passed; load before: load average 0.20 / 0.30 / 0.40 on 2 cores |",
             "(3 rows, 100.0 s)",
             "(1 rows, 1300.0 s)",
+            "## trajectory",
+            "**FAILED** after 60.0 s: `RuntimeError: x`",
         ]
     )
     rows = dict(
@@ -53,7 +55,9 @@ def test_ranges_loads_and_what_was_not_measured():
         and "no data" in rows["`ursafe reproduce` (`make reproduce`)"]
     )
     assert rows["`make test` (the fast suite, after the install)"] == "5 min 01 s (load 0.20)"
-    assert rows["`make bench`"] == "23 min (the sum of its sections, 2026-01-02 03:04 UTC)"
+    assert rows["`make bench`"] == "24 min (the sum of its sections, 2026-01-02 03:04 UTC)"
+    traj = next(v for k, v in rows.items() if k.startswith("`ursafe trajectory optimize"))
+    assert traj == "its bench module failed in the last `make bench` (after 60 s)"
     assert (
         "no such row" in rows["`ursafe reproduce-real --data DIR` (`make reproduce-real DATA=DIR`)"]
     )

@@ -56,3 +56,19 @@ def test_not_positive_definite_falls_back_to_lu():
 
 def test_empty_batch():
     assert spd_inverse(np.zeros((0, 6, 6))).shape == (0, 6, 6)
+
+
+def test_infinite_entries_and_the_upper_triangle_is_never_read():
+    rng = np.random.default_rng(5)
+    A = _spd(rng, 12, 6)
+    A[3, 4, 1] = np.inf  # an infinite off-diagonal entry (lower triangle)
+    A[6, 2, 2] = np.inf  # an infinite pivot
+    with np.errstate(all="raise"):  # no warning escapes (the suite turns them into errors)
+        X = spd_inverse(A)
+    assert np.isfinite(X[[0, 1, 2, 4, 5, 7]]).all()
+    B = _spd(rng, 12, 6)
+    B[5] = -np.eye(6)  # through the fallback
+    noisy = B.copy()
+    iu = np.triu_indices(6, 1)
+    noisy[:, iu[0], iu[1]] += rng.normal(size=(12, iu[0].size))  # the upper triangle
+    assert np.array_equal(spd_inverse(noisy), spd_inverse(B))

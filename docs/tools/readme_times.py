@@ -18,7 +18,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- how-long -->", "<!-- /how-long -->"
-#: (README label, row name in docs/performance.md)
+#: (README label, row name in docs/performance.md); the section of a row is its bench
+#: module (see :data:`SECTION_OF`)
 ROWS = [
     (
         "the first `make` on a fresh clone: create `.venv`, install ursafe with its test extra",
@@ -41,8 +42,12 @@ ROWS = [
         "trajectory: optimize N=12 T=30 (8 seeded starts, seed 0, 2 workers)",
     ),
 ]
+#: the bench module (section of docs/performance.md) of a row, by the row name's start
+SECTION_OF = {"command: ": "commands", "fast test suite": "tests", "trajectory: ": "trajectory"}
 _ROW = re.compile(r"^\| (?P<name>[^|]+?) \| (?P<value>[^|]*?) \|(?:[^|]*\|){2} (?P<note>.*) \|$")
 _SECTION = re.compile(r"^\((\d+) rows, ([\d.]+) s\)$", re.M)
+_FAILED = re.compile(r"^\*\*FAILED\*\* after ([\d.]+) s", re.M)
+_HEADING = re.compile(r"^## (\S+)$", re.M)
 _LOAD = re.compile(r"load average ([\d.]+) /")
 _RANGE = re.compile(r"(\d+) runs: (\d+)-(\d+) s")
 
@@ -84,14 +89,32 @@ def _time_cell(value: str, note: str) -> str:
     return text
 
 
+def _failed_sections(perf: str) -> dict[str, float]:
+    """Sections of docs/performance.md whose module failed, and after how long."""
+    out = {}
+    heads = list(_HEADING.finditer(perf))
+    for k, h in enumerate(heads):
+        body = perf[h.end() : heads[k + 1].start() if k + 1 < len(heads) else len(perf)]
+        m = _FAILED.search(body)
+        if m:
+            out[h[1]] = float(m[1])
+    return out
+
+
 def table(perf: str) -> str:
     """The README's table (between the markers) from the text of docs/performance.md."""
     rows = _rows(perf)
+    failed = _failed_sections(perf)
     lines = ["| command | wall time in the last `make bench` |", "|---|---|"]
     for label, name in ROWS:
-        value, note = rows.get(name, ("", "not measured: no such row"))
-        lines.append(f"| {label} | {_time_cell(value, note)} |")
-    total = sum(float(s) for _, s in _SECTION.findall(perf))
+        section = next((v for k, v in SECTION_OF.items() if name.startswith(k)), "")
+        if name not in rows and section in failed:
+            after = _duration(failed[section])
+            cell = f"its bench module failed in the last `make bench` (after {after})"
+        else:
+            cell = _time_cell(*rows.get(name, ("", "not measured: no such row")))
+        lines.append(f"| {label} | {cell} |")
+    total = sum(float(s) for _, s in _SECTION.findall(perf)) + sum(failed.values())
     date = re.search(r"^\| date \| (.+?) \|$", perf, re.M)
     lines.append(
         f"| `make bench` | {_duration(total)} (the sum of its sections"

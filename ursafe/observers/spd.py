@@ -9,8 +9,8 @@ array over a chunk of the batch: a few hundred NumPy calls per chunk of
 :data:`CHUNK` matrices instead of one LAPACK call per matrix, the same arithmetic
 (to rounding) as LAPACK's ``potrf`` / ``potri``. A matrix whose factorisation breaks
 down (a pivot not positive, or not finite) is inverted by :func:`numpy.linalg.inv`
-instead, so that the result is that of LU for it (and :class:`numpy.linalg.LinAlgError`
-when it is singular).
+instead (the symmetric matrix of its lower triangle), so that the result is that of
+LU for it (and :class:`numpy.linalg.LinAlgError` when it is singular).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def _chunk_inverse(T: np.ndarray, out: np.ndarray) -> np.ndarray:
         for k in range(j):
             np.multiply(L[j][k], L[j][k], out=tmp)
             d -= tmp
-        bad |= ~(d > 0.0)  # not positive, or NaN
+        bad |= ~(d > 0.0) | ~np.isfinite(d)  # not positive, not finite
         d[bad] = 1.0
         ljj = np.sqrt(d)
         L[j].append(ljj)
@@ -101,9 +101,11 @@ def spd_inverse(A: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
         c = e - s
         T = np.ascontiguousarray(A[s:e].transpose(1, 2, 0))
         X = work[:, :, :c]
-        bad = _chunk_inverse(T, X)
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            bad = _chunk_inverse(T, X)  # a broken-down matrix's lanes: fallback below
         out[s:e] = X.transpose(2, 0, 1)
         if bad.any():
             idx = s + np.flatnonzero(bad)
-            out[idx] = np.linalg.inv(A[idx])
+            low = np.tril(A[idx])  # the matrices as the lower triangles define them
+            out[idx] = np.linalg.inv(low + np.swapaxes(np.tril(A[idx], -1), 1, 2))
     return out

@@ -8,7 +8,9 @@ monitor's real-time loop and read by the view's server threads
   stamp, each detector's estimate and bounds into slot ``n % capacity`` of
   preallocated arrays, then advances the counter ``n``: a few small array copies, no
   allocation, no JSON, no lock. The rare callbacks (an onset, a closed event, a span
-  not evaluated, a status line) append a reference to a bounded deque;
+  not evaluated, a status line) make the page's item of it (a small dict; a span is
+  kept as it is, its end filled in later) into a bounded deque, and, when the server
+  runs in its own process, write it to the pipe (:mod:`ursafe.live.view.process`);
 * the server side, a few times a second and under its own lock, reduces the samples
   written since its last pass to time bins (per joint and detector: the estimate's
   minimum and maximum, the band's lowest lower and highest upper bound, whether a
@@ -229,36 +231,41 @@ class LiveView:
         self._seq = s + 1
         return s
 
-    def _keep(
-        self, kind: str, into: deque[tuple[int, dict[str, Any]]], item: dict[str, Any]
-    ) -> None:
-        into.append((int(item["i"]), item))
-        if self._link is not None:
-            self._link.item(kind, item)
+    def _keep(self, kind: str, into: deque[tuple[int, dict[str, Any]]], make: Any) -> None:
+        """Keep the page's item ``make(seq, wall)`` (and send it to the server's process);
+        never raises: an item the view cannot make is counted (``view_errors``)."""
+        try:
+            seq = self._next_seq()
+            item = make(seq, self._clock() - self._t0)
+            into.append((seq, item))
+            if self._link is not None:
+                self._link.item(kind, item)
+        except Exception:  # noqa: BLE001 - the view must never stop the monitor
+            self._errors += 1
 
     def on_onset(self, onset: Any, latency: float) -> None:
         """``run_live``'s ``on_onset``: keep the :class:`~ursafe.live.events.Onset`."""
-        seq = self._next_seq()
-        item = self._onset_item(seq, self._clock() - self._t0, onset, float(latency))
-        self._keep("onset", self._onsets, item)
+        self._keep("onset", self._onsets, lambda s, w: self._onset_item(s, w, onset, latency))
 
     def on_event(self, event: Any) -> None:
         """``run_live``'s ``on_event``: keep the closed :class:`~ursafe.detection.events.Event`."""
-        seq = self._next_seq()
-        self._keep("event", self._events, self._event_item(seq, self._clock() - self._t0, event))
+        self._keep("event", self._events, lambda s, w: self._event_item(s, w, event))
 
     def on_fault(self, span: Any) -> None:
         """``run_live``'s ``on_fault``: keep the :class:`~ursafe.live.monitor.Span` (its
         end, filled in later by the monitor, is read at each update)."""
         self._spans.append((self._next_seq(), self._clock() - self._t0, span))
         if self._link is not None:
-            self._link.state(self._drift, self._payload_text, self._spans)
+            try:
+                self._link.state(self._drift, self._payload_text, self._spans)
+            except Exception:  # noqa: BLE001 - the view must never stop the monitor
+                self._errors += 1
 
     def on_status(self, message: str) -> None:
         """``run_live``'s ``on_status``: keep the status line."""
-        seq = self._next_seq()
-        item = {"i": seq, "wall": _r(self._clock() - self._t0, 3), "message": str(message)}
-        self._keep("status", self._status, item)
+        self._keep(
+            "status", self._status, lambda s, w: {"i": s, "wall": _r(w, 3), "message": str(message)}
+        )
 
     # ------------------------------------------------------------------ the server side
     def _aggregate(self) -> None:

@@ -49,6 +49,8 @@ __all__ = ["MAX_PENDING", "ViewProcess", "layout"]
 MAX_PENDING = 1 << 20
 #: seconds the server's process has to bind its address and answer
 START_TIMEOUT = 30.0
+#: seconds :meth:`ViewProcess.close` waits for the pipe to take what is pending
+CLOSE_FLUSH = 0.5
 _HEAD = ("n", "errors")
 _stream = operator.attrgetter(*STREAM_FIELDS)
 
@@ -124,6 +126,8 @@ class ViewProcess:
             self._proc = self._spawn(view, host, port, path, lay)
             reply = self._reply()
         except BaseException:
+            if getattr(self, "_proc", None) is not None:
+                self._stop()
             self._unmap()
             raise
         finally:
@@ -132,12 +136,21 @@ class ViewProcess:
             self._stop()
             self._unmap()
             raise OSError(reply.get("errno") or 0, str(reply["error"]))
-        self.url = str(reply["url"])
-        self.port = int(reply["port"])
-        assert self._proc.stdin is not None
-        self._fd = self._proc.stdin.fileno()
-        os.set_blocking(self._fd, False)
-        view._share(self._shared, self)
+        try:
+            self.url = str(reply["url"])
+            self.port = int(reply["port"])
+            assert self._proc.stdin is not None
+            self._fd = self._proc.stdin.fileno()
+            os.set_blocking(self._fd, False)
+            view._share(self._shared, self)
+        except BaseException as exc:
+            self._stop()
+            if view._link is self:
+                view._unshare()
+            self._unmap()
+            if isinstance(exc, KeyError | ValueError | TypeError):
+                raise OSError(f"the live view's process answered {reply!r}") from None
+            raise
 
     # ------------------------------------------------------------------ start
     def _spawn(
@@ -170,6 +183,9 @@ class ViewProcess:
             stdout=subprocess.PIPE,
             env=env,
             close_fds=True,
+            # its own session: a Ctrl-C at the terminal stops the monitor, which then
+            # closes the pipe; the server ends after the monitor's last update
+            start_new_session=True,
         )
 
     def _reply(self) -> dict[str, Any]:
@@ -189,7 +205,13 @@ class ViewProcess:
                 self._stop()
                 raise OSError(f"the live view's process ended at start (exit {self._proc.wait()})")
             line += chunk
-        reply: dict[str, Any] = json.loads(line.decode())
+        try:
+            reply = json.loads(line.decode())
+        except ValueError:
+            reply = None
+        if not isinstance(reply, dict) or not ("error" in reply or "url" in reply):
+            self._stop()
+            raise OSError(f"the live view's process answered {line[:200]!r}")
         return reply
 
     # ------------------------------------------------------------------ the loop's side
@@ -205,20 +227,34 @@ class ViewProcess:
         if self._out:
             self._flush()
 
+    def _counters(self) -> None:
+        """The stream's counters now (they change without samples: a lost stream)."""
+        stats = self.view._stats
+        if stats is not None and self._shared:
+            self._shared["stats"][:] = _stream(stats)
+
     def item(self, kind: str, item: dict[str, Any]) -> None:
-        """An onset, event or status line for the page."""
+        """An onset, event or status line for the page (and the counters now)."""
+        self._counters()
         self._send({"k": kind, "item": item})
 
     def state(self, drift: Any, payload: str | None, spans: Any) -> None:
-        """The spans whose end changed, and drift and payload when they changed."""
-        for seq, wall, span in list(spans):
+        """The spans whose end changed, and drift and payload when they changed (and the
+        counters now)."""
+        self._counters()
+        kept = list(spans)
+        for seq, wall, span in kept:
             key = _span_key(span)
             if self._spans_sent.get(seq) != key:
                 self._spans_sent[seq] = key
                 self._send({"k": "span", "item": LiveView._span_item(seq, wall, span)})
-        if drift is not self._drift_sent or payload != self._payload_sent:
+        if len(self._spans_sent) > 2 * len(kept) + 16:  # forget the spans no longer kept
+            seqs = {seq for seq, _, _ in kept}
+            self._spans_sent = {k: v for k, v in self._spans_sent.items() if k in seqs}
+        drift = plain(drift)
+        if drift != self._drift_sent or payload != self._payload_sent:
             self._drift_sent, self._payload_sent = drift, payload
-            self._send({"k": "state", "drift": plain(drift), "payload": payload})
+            self._send({"k": "state", "drift": drift, "payload": payload})
 
     def _send(self, msg: dict[str, Any]) -> None:
         if self._dead:
@@ -266,8 +302,15 @@ class ViewProcess:
             return
         if self.view._link is self:
             self.view._unshare()
-        if self._out and not self._dead:
-            os.set_blocking(self._fd, True)
+        t_end = time.monotonic() + CLOSE_FLUSH
+        while self._out and not self._dead:  # what is pending, for a short while at most
+            left = t_end - time.monotonic()
+            if left <= 0:
+                break
+            try:
+                select.select([], [self._fd], [], left)
+            except (OSError, ValueError):
+                break
             self._flush()
         self._dead = True
         self._stop()
@@ -332,8 +375,11 @@ class _Mirror(LiveView):
 def main(argv: list[str]) -> int:
     """The server's process: map the ring, bind, answer one line, serve until the pipe
     closes."""
+    import signal
+
     from ursafe.live.view.server import ViewServer
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # it ends when the monitor's pipe closes
     spec = json.loads(argv[1])
     lay = {k: (int(o), str(d), tuple(s)) for k, (o, d, s) in spec["layout"].items()}
     with open(spec["path"], "r+b") as f:

@@ -15,15 +15,15 @@ from click.testing import CliRunner
 from ursafe.errors import ExcitationError, InputError, SolverError
 from ursafe.experiment.log import Log
 from ursafe.observers import Pendulum1DoF, TwoLinkPlanar, make_observer, observer_defaults
-from ursafe.observers.kalman_segments import (
+from ursafe.observers.ndob import ndob_replay
+from ursafe.observers.ndob_gain import eq20_min_eigenvalue, ndob_gain, ndob_lmi_gain
+from ursafe.observers.tuning.kalman import tune_kalman
+from ursafe.observers.tuning.segments import (
     KalmanTuningSettings,
     constant_velocity_segments,
     moving_joint,
 )
-from ursafe.observers.kalman_toml import kalman_toml
-from ursafe.observers.kalman_tuning import tune_kalman
-from ursafe.observers.ndob import ndob_replay
-from ursafe.observers.ndob_gain import eq20_min_eigenvalue, ndob_gain, ndob_lmi_gain
+from ursafe.observers.tuning.toml import kalman_toml
 
 # ------------------------------------------------------------------------------------------
 # synthetic single-joint logs with known noise

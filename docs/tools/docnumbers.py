@@ -62,7 +62,7 @@ Keys (``J`` = joint 1..6):
   payload (kg, ``[identify] payload_mass`` of ``configs/ARM.toml``);
 * ``default.friction_fit.FIELD``, ``default.kalman_tuning.FIELD``: the defaults of
   ``ursafe.estimation.friction.FitSettings`` and
-  ``ursafe.observers.kalman_segments.KalmanTuningSettings``;
+  ``ursafe.observers.tuning.segments.KalmanTuningSettings``;
 * ``cfg.SECTION.KEY``: a default of ``configs/ur10e.toml`` (``cfg.observers.ndob.beta``);
   a list is written comma-separated, ``cfg.SECTION.KEY.J`` is its J-th element (1-based).
   A changed default fails the documentation test until the documentation follows;
@@ -147,7 +147,7 @@ def _code_defaults() -> dict[str, str]:
     import dataclasses
 
     from ursafe.estimation.friction import FitSettings
-    from ursafe.observers.kalman_segments import KalmanTuningSettings
+    from ursafe.observers.tuning.segments import KalmanTuningSettings
 
     out: dict[str, str] = {}
     for name, cls in (("friction_fit", FitSettings), ("kalman_tuning", KalmanTuningSettings)):

@@ -1,4 +1,4 @@
-"""CLI commands for observer tuning (thin layer over :mod:`ursafe.observers.kalman_tuning`
+"""CLI commands for observer tuning (thin layer over :mod:`ursafe.observers.tuning.kalman`
 and :mod:`ursafe.observers.ndob_gain`).
 
 ``ursafe tune kalman model.json JOINTWISE1 [JOINTWISE2 ...] [-o kalman.toml] [--json]``
@@ -146,9 +146,9 @@ def tune_kalman_cmd(
     from ursafe.estimation.model_file import load_model
     from ursafe.experiment.importers import load_any_log
     from ursafe.io import write_text
-    from ursafe.observers.kalman_segments import KalmanTuningSettings
-    from ursafe.observers.kalman_toml import kalman_toml
-    from ursafe.observers.kalman_tuning import config_fallback, tune_kalman
+    from ursafe.observers.tuning.kalman import config_fallback, tune_kalman
+    from ursafe.observers.tuning.segments import KalmanTuningSettings
+    from ursafe.observers.tuning.toml import kalman_toml
     from ursafe.processing.filtering import ProcessingConfig
 
     config = load_cli_config(config_path)

@@ -10,7 +10,7 @@ derivative at most ``max_acceleration``, for at least ``min_duration`` seconds a
 dropping ``edge`` seconds at each end; a candidate is kept only if it is flat, i.e. a
 quadratic fit of the raw velocity varies by at most ``flatness`` times the residual
 standard deviation (this rejects the crests of a sinusoidal swing, which are slow but
-not constant). :func:`ursafe.observers.kalman_tuning.tune_kalman` pools them.
+not constant). :func:`ursafe.observers.tuning.kalman.tune_kalman` pools them.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ __all__ = ["KalmanTuningSettings", "Segment", "constant_velocity_segments", "mov
 
 @dataclass
 class KalmanTuningSettings:
-    """Settings of :func:`~ursafe.observers.kalman_tuning.tune_kalman` (see the docstrings
-    of this module and of :mod:`ursafe.observers.kalman_tuning`).
+    """Settings of :func:`~ursafe.observers.tuning.kalman.tune_kalman` (see the docstrings
+    of this module and of :mod:`ursafe.observers.tuning.kalman`).
 
     Attributes
     ----------

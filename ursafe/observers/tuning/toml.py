@@ -1,6 +1,6 @@
 """The ``[observers.kalman]`` TOML block of a Kalman tuning (paper §3.3.2).
 
-:func:`kalman_toml` writes the covariances :func:`~ursafe.observers.kalman_tuning.
+:func:`kalman_toml` writes the covariances :func:`~ursafe.observers.tuning.kalman.
 tune_kalman` identified as a config block (usable as a ``-c`` config of every command),
 with the diagnostics as comments; ``ursafe tune kalman -o`` writes it.
 """
@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ursafe.errors import InputError
-from ursafe.observers.kalman_tuning import KalmanTuning
+from ursafe.observers.tuning.kalman import KalmanTuning
 
 __all__ = ["kalman_toml"]
 

@@ -2,8 +2,8 @@
 
 :func:`tune_kalman` is behind ``ursafe tune kalman`` (:mod:`ursafe.cli.tuning`); the
 full derivation is in docs/observer-tuning.md. Finding the moving joint and the
-constant-velocity segments of a log is :mod:`ursafe.observers.kalman_segments`, the
-``[observers.kalman]`` TOML block of a result :mod:`ursafe.observers.kalman_toml`.
+constant-velocity segments of a log is :mod:`ursafe.observers.tuning.segments`, the
+``[observers.kalman]`` TOML block of a result :mod:`ursafe.observers.tuning.toml`.
 
 KalmanObserver` as the paper describes:
 
@@ -22,7 +22,7 @@ KalmanObserver` as the paper describes:
 * **velocity noise** :math:`R_{\\dot q}`: the variance of
   :math:`\\Delta\\dot q_i = \\dot q_i - \\bar{\\dot q}_i` over **constant-velocity
   segments**, found automatically in every log and for every joint
-  (:func:`~ursafe.observers.kalman_segments.constant_velocity_segments`, whose module
+  (:func:`~ursafe.observers.tuning.segments.constant_velocity_segments`, whose module
   states the criteria: moving, nearly unaccelerated and flat for ``min_duration`` s).
   Per joint the segment variances are pooled (weights :math:`n_s - 1`); a
   joint with no segment gets the pooled value of all segments (reported as
@@ -53,7 +53,7 @@ from ursafe.errors import ExcitationError, InputError
 from ursafe.observers.base import vector_param
 from ursafe.observers.dynamics import DynamicsModel
 from ursafe.observers.kalman import KalmanObserver
-from ursafe.observers.kalman_segments import (
+from ursafe.observers.tuning.segments import (
     KalmanTuningSettings,
     Segment,
     constant_velocity_segments,
@@ -310,7 +310,7 @@ def _log_residuals(
     s: KalmanTuningSettings,
 ) -> _LogResidual:
     """The unmodelled torque of log ``i``'s moving joint (``joint``, or found by
-    :func:`~ursafe.observers.kalman_segments.moving_joint`), its outliers and
+    :func:`~ursafe.observers.tuning.segments.moving_joint`), its outliers and
     constant-velocity segments.
 
     Raises

@@ -78,12 +78,25 @@ def quick_config():
 
 
 @pytest.fixture(scope="session")
-def identified(quick_config, tmp_path_factory):
-    """An identified model.json of the simulated UR10e (``ursafe identify``, short runs)."""
+def _identify_run(quick_config, tmp_path_factory):
+    """``(result, progress lines)`` of the session's one simulated identification."""
     from ursafe.workflows.identify import run_identify
 
     out = tmp_path_factory.mktemp("identify")
-    return run_identify(quick_config, out, lambda m: None)
+    lines: list[str] = []
+    return run_identify(quick_config, out, lines.append), lines
+
+
+@pytest.fixture(scope="session")
+def identified(_identify_run):
+    """An identified model.json of the simulated UR10e (``ursafe identify``, short runs)."""
+    return _identify_run[0]
+
+
+@pytest.fixture(scope="session")
+def identify_progress(_identify_run) -> list[str]:
+    """The progress lines ``identified``'s identification printed, in order."""
+    return list(_identify_run[1])
 
 
 #: the live tests' hard collision [s] (tests/test_live_failsafe.py, test_live_register.py)

@@ -101,11 +101,16 @@ HARD = "hard:t=8,link=4,force=120"
 SOFT = "soft:t=14,link=6,force=60,duration=1.5"
 
 
+@pytest.mark.slow  # two 20 s simulations through the CLI (~6 s)
 def test_simulated_collisions(tmp_path, identified):
     """Every injected collision detected (hard <= 50 ms, soft <= 300 ms), no false positive
     on the collision-free run of the same trajectory, and the momentum observer's estimate
     follows the injected tau_ext (steady state within 5 %, model error removed by
-    subtracting the collision-free run)."""
+    subtracting the collision-free run).
+
+    Slow: the fast suite checks the same on the shared identification through ``ursafe
+    run``'s detection stage (tests/test_pipeline.py: the delays, no false positive on the
+    check run, the momentum observer on a soft push's plateau within 5 %)."""
     importlib.import_module("ursafe.experiment.simulate")
     model = identified.model_path
     if not TRAJECTORY.is_file():

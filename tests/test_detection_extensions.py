@@ -244,22 +244,45 @@ DETECTORS = ["momentum", "bandpass", "ndob", "ndob:beta=5"]
 DUALS = [["bandpass", "ndob:beta=5"], ["ndob", "ndob:beta=5"]]
 
 
-@pytest.fixture(scope="module")
-def simulated(identified, tmp_path_factory):
-    """Collision-free runs (thresholds: seeds 10-12; check: 99) and three runs with one
-    hard and one soft collision each, on the validation trajectory (20 s), as HDF5."""
+def _sim_setup():
+    """The validation trajectory, the default simulation settings and the robot."""
     importlib.import_module("ursafe.experiment.simulate")
     from ursafe.config import load_config
-    from ursafe.experiment.collisions import parse_collision
-    from ursafe.experiment.log import write_log
-    from ursafe.experiment.simulate import SimulationSettings, simulate, simulate_seeds
+    from ursafe.experiment.simulate import SimulationSettings
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
 
-    out = tmp_path_factory.mktemp("extensions")
     traj = load_trajectory(ROOT / "trajectories" / "validation.json")
-    s = SimulationSettings.from_config(load_config()["simulation"])
-    robot = load_robot()
+    return traj, SimulationSettings.from_config(load_config()["simulation"]), load_robot()
+
+
+def _collision_run(out: Path, i: int) -> Path:
+    """Run ``i`` of HARD / SOFT (one hard and one soft collision, noise seed 200 + i) on
+    the validation trajectory (20 s), as HDF5: simulated once, when first asked."""
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import simulate
+
+    path = out / f"coll-{i}.h5"
+    if not path.is_file():
+        traj, s, robot = _sim_setup()
+        cols = [parse_collision(HARD[i]), parse_collision(SOFT[i])]
+        log = simulate(traj.evaluate, 20.0, s.replace(seed=200 + i), collisions=cols, robot=robot)
+        write_log(path, log)
+    return path
+
+
+@pytest.fixture(scope="module")
+def simulated(identified, tmp_path_factory):
+    """Collision-free runs (thresholds: seeds 10-12; check: 99) and the first of the three
+    runs with one hard and one soft collision (``coll-0``; the other two:
+    :func:`_collision_run`, the slow suite's), on the validation trajectory (20 s), as
+    HDF5."""
+    from ursafe.experiment.log import write_log
+    from ursafe.experiment.simulate import simulate_seeds
+
+    out = tmp_path_factory.mktemp("extensions")
+    traj, s, robot = _sim_setup()
     paths: dict[str, Path] = {}
     # the collision-free runs differ only in their noise seed: one integration of the
     # plant for the four (simulate_seeds: each log identical to its own simulate call)
@@ -268,11 +291,7 @@ def simulated(identified, tmp_path_factory):
     for name, log in zip(free, logs, strict=True):
         paths[name] = out / f"{name}.h5"
         write_log(paths[name], log)
-    for i, (h, so) in enumerate(zip(HARD, SOFT, strict=True)):
-        cols = [parse_collision(h), parse_collision(so)]
-        log = simulate(traj.evaluate, 20.0, s.replace(seed=200 + i), collisions=cols, robot=robot)
-        paths[f"coll-{i}"] = out / f"coll-{i}.h5"
-        write_log(paths[f"coll-{i}"], log)
+    paths["coll-0"] = _collision_run(out, 0)
     return identified.model_path, paths, out
 
 
@@ -289,7 +308,10 @@ def _cli(args: list[str]) -> str:
     return res.output
 
 
-def test_bandpass_and_dual_at_least_as_fast_as_momentum(simulated):
+@pytest.fixture(scope="module")
+def dual_thresholds(simulated) -> Path:
+    """Thresholds of every detector of DETECTORS and the dual pairs DUALS, from the three
+    collision-free runs."""
     model, paths, out = simulated
     th = out / "th.json"
     free = [str(paths[f"free-{k}"]) for k in (10, 11, 12)]
@@ -299,33 +321,49 @@ def test_bandpass_and_dual_at_least_as_fast_as_momentum(simulated):
     for pair in DUALS:
         args += ["--dual", ",".join(pair)]
     _cli(args)
-    doc = json.loads(th.read_text())
+    return th
+
+
+def _detect_json(model: Path, log: Path, th: Path) -> dict:
+    text = _cli(["detect", str(model), str(log), "--thresholds", str(th), "--json"])
+    return json.loads(text[text.index("{") :])
+
+
+def test_bandpass_and_dual_thresholds_and_no_false_positive(simulated, dual_thresholds):
+    model, paths, out = simulated
+    doc = json.loads(dual_thresholds.read_text())
     assert doc["dual"] == DUALS and set(doc["detectors"]) == set(DETECTORS)
-
-    def detect(name: str) -> dict:
-        text = _cli(["detect", str(model), str(paths[name]), "--thresholds", str(th), "--json"])
-        return json.loads(text[text.index("{") :])
-
-    check = detect("check")
+    check = _detect_json(model, paths["check"], dual_thresholds)
     assert check["events"] == []  # zero false positives on the collision-free run
     assert all(c["events"] == [] for c in check["combos"].values())
+
+
+@pytest.mark.parametrize(
+    "run",
+    # the three runs check the same on other collisions: the fast suite runs the first
+    [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)],
+)
+def test_bandpass_and_dual_at_least_as_fast_as_momentum(simulated, dual_thresholds, run):
+    """One run's hard and soft collision (HARD[run], SOFT[run]): no false positive, band-
+    pass and the duals miss nothing, band-pass at least as fast as momentum on the hard
+    one, a dual as fast as the earlier of its members."""
+    model, paths, out = simulated
+    gt = _detect_json(model, _collision_run(out, run), dual_thresholds)["ground_truth"]
+    evals = {**gt["per_detector"], **gt["combos"]}
+    windows = [(c["t_on"], c["t_off"]) for c in gt["collisions"]]
     delays: dict[str, list[float | None]] = {}
-    for i in range(len(HARD)):
-        gt = detect(f"coll-{i}")["ground_truth"]
-        evals = {**gt["per_detector"], **gt["combos"]}
-        windows = [(c["t_on"], c["t_off"]) for c in gt["collisions"]]
-        for lab, ev in evals.items():
-            # the band-pass undershoots when a push ends: events up to 2.5 s after the
-            # tolerance window are *late* (the campaign's recovery), never elsewhere
-            fp, _late = _late_or_fp(ev["false_positive_events"], windows, 0.5, 2.5)
-            assert fp == 0, (lab, i, ev["false_positive_events"])
-            if not lab.startswith("bandpass"):
-                assert ev["false_positives"] == 0, (lab, i, ev)
-            delays.setdefault(lab, []).extend(r["delay"] for r in ev["collisions"])
+    for lab, ev in evals.items():
+        # the band-pass undershoots when a push ends: events up to 2.5 s after the
+        # tolerance window are *late* (the campaign's recovery), never elsewhere
+        fp, _late = _late_or_fp(ev["false_positive_events"], windows, 0.5, 2.5)
+        assert fp == 0, (lab, run, ev["false_positive_events"])
+        if not lab.startswith("bandpass"):
+            assert ev["false_positives"] == 0, (lab, run, ev)
+        delays.setdefault(lab, []).extend(r["delay"] for r in ev["collisions"])
     mom = delays["momentum"]
     for lab in ["bandpass", "bandpass+ndob:beta=5", "ndob+ndob:beta=5"]:
         assert None not in delays[lab], (lab, delays[lab])  # nothing missed, soft included
-    # each run: the hard collision first, then the soft one. (The paper's NDOB pair is
+    # the run: the hard collision first, then the soft one. (The paper's NDOB pair is
     # reported too but not asserted: its beta = 30 NDOB may be one sample behind.)
     for lab in ["bandpass", "bandpass+ndob:beta=5"]:
         hard = delays[lab][0::2]

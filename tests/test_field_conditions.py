@@ -13,10 +13,10 @@ undeclared payload only the drift report is asserted (its mass within 0.3 kg): s
 events remain there (docs/observers.md, "Drift": what it cannot absorb).
 
 The fast suite runs the conditions on one arm (the suite's shared identification):
-the calibration, both friction changes, speed x1.3, 5 kg off the joint-6 axis and both
-undeclared payloads. Speed x0.7 and 3 kg on-axis on that arm (the smaller change of
-their kind) are slow, and so is the full matrix (three arms whose truths are drawn
-from seeds, identified each).
+the calibration, friction x0.75, speed x1.3, 5 kg off the joint-6 axis and both
+undeclared payloads. Friction x0.9, speed x0.7 and 3 kg on-axis on that arm (the
+smaller change of their kind) are slow, and so is the full matrix (three arms whose
+truths are drawn from seeds, identified each).
 """
 
 from __future__ import annotations
@@ -52,8 +52,8 @@ ONE_ARM = [
     "1 kg undeclared",
 ]
 #: ... those of them the fast suite leaves to the slow one (the smaller change of a kind
-#: whose larger one stays fast: speed x1.3, 5 kg off-axis)
-SLOW_ONE_ARM = ["speed x0.7", "3 kg on-axis"]
+#: whose larger one stays fast: friction x0.75, speed x1.3, 5 kg off-axis)
+SLOW_ONE_ARM = ["friction x0.9", "speed x0.7", "3 kg on-axis"]
 #: the hard collision's allowed delay [s]: the issue's 10 ms is missed by one sample
 #: on some runs (12 ms measured; docs/observers.md, "Drift")
 HARD_DELAY = 0.0121
@@ -217,15 +217,17 @@ def test_mid_run_payload_change_through_fake_robot_to_monitor(identified, tmp_pa
     log = _spliced_log(5.0, 4.0, 8.0)
     host = f"127.{(os.getpid() % 200) + 20}.{(os.getpid() // 200) % 250 + 1}.77"
     rec = tmp_path / "rec.h5"
+    # 12 s of log in 3 s: the socket client reads in order (what TCP buffered while it
+    # was busy included), and the stream is never lost, so a short idle exit ends it
     fake = FakeController(
-        log, host=host, speed=2.0, dashboard=False, payload_changes=[(5.0, 4.0, (0, 0.05, 0.06))]
+        log, host=host, speed=4.0, dashboard=False, payload_changes=[(5.0, 4.0, (0, 0.05, 0.06))]
     )
     with fake:
         r = CliRunner().invoke(
             main,
             [
                 "monitor", host, "--model", model, "--thresholds", str(th), "--record", str(rec),
-                "--client", "socket", "--no-robot-check", "--idle-exit", "1.0",
+                "--client", "socket", "--no-robot-check", "--idle-exit", "0.5",
                 "--duration", "40", "--json",
             ],
         )  # fmt: skip

@@ -179,7 +179,13 @@ def sim(tmp_path_factory):
     return {"dir": d, "model": model, "free": free, "coll": coll, "th": th}
 
 
-@pytest.mark.parametrize("prepare", [False, True], ids=["step", "step+prepare"])
+@pytest.mark.parametrize(
+    "prepare",
+    # slow: step alone; the fast step+prepare compares the same detector (prepared) with
+    # detect_log and its drift, to the bit, with the detector stepped alone
+    [pytest.param(False, marks=pytest.mark.slow), True],
+    ids=["step", "step+prepare"],
+)
 def test_live_detector_equals_detect_log(sim, prepare):
     """Without the network: the streaming detector on a log == ``detect_log`` on it
     (static, dynamic thresholds and the Eq. 38 baseline, drift adaptation on); also

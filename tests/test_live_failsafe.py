@@ -34,8 +34,15 @@ from hypothesis import strategies as hs
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
-#: the replay speed of the in-process fake (4 s of log in 2 s)
-SPEED = 2.0
+#: the replay speed of the in-process fake (4 s of log in 2 s) and the monitor's idle exit
+SPEED, IDLE = 2.0, "1.0"
+#: ... for a stream the monitor never has to connect to again (no fault, a dropped
+#: package, an invalid sample, a clock jump): 4 s of log in 1 s, a 0.5 s idle exit (the
+#: socket client reads in order, what TCP buffered while it was busy included; a stream
+#: it must reconnect to keeps SPEED and IDLE, the reconnection's wait counts as idle)
+FAST_SPEED, FAST_IDLE = 4.0, "0.5"
+#: the faults after which the monitor connects again
+RECONNECTS = ("stall", "mid-packet", "malformed-size", "garbage")
 #: the simulated hard collision (after every fault's recovery and warm-up)
 T_HIT = 3.0  # conftest.LIVE_T_HIT: the hit of the shared live_sim run
 
@@ -76,9 +83,10 @@ def _run_fault(sim, tmp_path, k, fault, *extra, **kw):
 
     host = _host(k)
     rec = tmp_path / "rec.h5"
-    fake = FakeController(sim["log"], host=host, speed=SPEED, fault=fault, dashboard=False, **kw)
+    speed, idle = (SPEED, IDLE) if fault in RECONNECTS else (FAST_SPEED, FAST_IDLE)
+    fake = FakeController(sim["log"], host=host, speed=speed, fault=fault, dashboard=False, **kw)
     with fake:
-        r = _monitor(sim, host, rec, "--idle-exit", "1.0", "--duration", "30", *extra)
+        r = _monitor(sim, host, rec, "--idle-exit", idle, "--duration", "30", *extra)
     return r, rec, fake
 
 
@@ -155,7 +163,16 @@ FAULTS = {
 }
 
 
-@pytest.mark.parametrize("fault", list(FAULTS))
+#: faults the slow suite runs, the fast one runs another of the same path: ``inf`` and
+#: ``implausible`` are invalid samples as ``nan`` is (``test_check_sample_names_the_value``
+#: names each value), ``mid-packet`` a stream without a new sample as ``stall`` is
+SLOW_FAULTS = ("inf", "implausible", "mid-packet")
+
+
+@pytest.mark.parametrize(
+    "fault",
+    [pytest.param(f, marks=[pytest.mark.slow] if f in SLOW_FAULTS else []) for f in FAULTS],
+)
 def test_fault_is_said_and_a_later_collision_still_reported(sim, tmp_path, fault):
     """Each fault once, at 0.3 s: exit 3, the span not evaluated printed at once and in
     the summary (from when to when), valid recordings, and the hit at 3.0 s reported."""
@@ -243,9 +260,9 @@ def test_on_collision_child_does_not_write_into_json(sim, tmp_path, capfd):
     from ursafe.testing.fake_rtde import FakeController
 
     host = _host(32)
-    fake = FakeController(sim["log"], host=host, speed=SPEED, dashboard=False)
+    fake = FakeController(sim["log"], host=host, speed=FAST_SPEED, dashboard=False)
     with fake:
-        r = _monitor(sim, host, tmp_path / "rec.h5", "--idle-exit", "1", "--json",
+        r = _monitor(sim, host, tmp_path / "rec.h5", "--idle-exit", FAST_IDLE, "--json",
                      "--on-collision", "echo CHILD-WROTE-THIS")  # fmt: skip
     assert r.exit_code == 1, r.output
     assert "CHILD-WROTE-THIS" not in r.stdout

@@ -73,7 +73,12 @@ def _index(t_log: np.ndarray, t: float) -> int:
 
 @pytest.mark.parametrize(
     "kind, n, name",
-    [("bit", 0, "input_bit_registers0_to_31"), ("int", 24, "input_int_register_24")],
+    [
+        ("bit", 0, "input_bit_registers0_to_31"),
+        # slow (a 5 s real-time replay each): the fast suite runs the default kind (bit);
+        # the int register's range is checked fast (test_register_out_of_range_...)
+        pytest.param("int", 24, "input_int_register_24", marks=pytest.mark.slow),
+    ],
 )
 def test_register_set_after_the_detection_and_reset_by_the_rule(sim, kind, n, name):
     from ursafe.cli.common import load_cli_config

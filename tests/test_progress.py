@@ -42,10 +42,37 @@ def test_identify_stages_are_consecutive(quick_config, tmp_path) -> None:
     assert all(n == got[0][1] for _, n in got)
 
 
+def _check_drive_gain_lines(lines: list[str]) -> None:
+    """Step 6a's lines: the transition search a line per joint and sweep with the time
+    left, then the gains' fit, then how long it took."""
+    import re
+
+    search = [
+        re.match(
+            r"  Coulomb transitions for the drive gains: joint (\d) of 6, sweep (\d) of 2 "
+            r"\(elapsed \d+ s, ~\d+ s left\)$",
+            ln,
+        )
+        for ln in lines
+    ]
+    got = [(int(m.group(2)), int(m.group(1))) for m in search if m]
+    assert got == [(sw, j) for sw in (1, 2) for j in range(1, 7)]
+    k = next(i for i, m in enumerate(search) if m and (m.group(1), m.group(2)) == ("6", "2"))
+    assert lines[k + 1] == "  drive gains: output-error fit of the unloaded / loaded pair"
+    assert re.fullmatch(r"  drive gains: done in \d+\.\d s", lines[k + 2])
+
+
+def test_the_drive_gain_step_reports_progress_in_identify(identify_progress) -> None:
+    """Step 6a says where it is, in the lines of the suite's shared identification
+    (``ursafe identify`` on the simulated UR10e): the check of the slow test below."""
+    k = next(i for i, ln in enumerate(identify_progress) if "drive gains and parameter" in ln)
+    _check_drive_gain_lines(identify_progress[k + 1 :])
+
+
+@pytest.mark.slow  # its own drive-gain estimation (~6 s); the fast test above reads identify's
 def test_the_drive_gain_step_reports_progress() -> None:
     """Step 6a says where it is: the transition search a line per joint and sweep with
     the time left, then the gains' fit, then how long it took."""
-    import re
 
     from conftest import random_trajectory
 
@@ -73,19 +100,7 @@ def test_the_drive_gain_step_reports_progress() -> None:
         robot, robot.base(), runs[0], runs[1], 2.805, cfg["estimation"], None, lines.append
     )
     assert dg.gains.shape == (6,)
-    search = [
-        re.match(
-            r"  Coulomb transitions for the drive gains: joint (\d) of 6, sweep (\d) of 2 "
-            r"\(elapsed \d+ s, ~\d+ s left\)$",
-            ln,
-        )
-        for ln in lines
-    ]
-    got = [(int(m.group(2)), int(m.group(1))) for m in search if m]
-    assert got == [(sw, j) for sw in (1, 2) for j in range(1, 7)]
-    k = next(i for i, m in enumerate(search) if m and (m.group(1), m.group(2)) == ("6", "2"))
-    assert lines[k + 1] == "  drive gains: output-error fit of the unloaded / loaded pair"
-    assert re.fullmatch(r"  drive gains: done in \d+\.\d s", lines[k + 2])
+    _check_drive_gain_lines(lines)
 
 
 def test_identify_passes_its_progress_to_the_drive_gain_step(quick_config, tmp_path, monkeypatch):

@@ -165,8 +165,10 @@ FAULTS = {
 
 #: faults the slow suite runs, the fast one runs another of the same path: ``inf`` and
 #: ``implausible`` are invalid samples as ``nan`` is (``test_check_sample_names_the_value``
-#: names each value), ``mid-packet`` a stream without a new sample as ``stall`` is
-SLOW_FAULTS = ("inf", "implausible", "mid-packet")
+#: names each value), ``mid-packet`` a stream without a new sample as ``stall`` is,
+#: ``garbage`` a stream that is not RTDE as ``malformed-size`` is (and garbage from the
+#: first byte: ``test_monitor_and_record_exit_3_when_nothing_received``)
+SLOW_FAULTS = ("inf", "implausible", "mid-packet", "garbage")
 
 
 @pytest.mark.parametrize(

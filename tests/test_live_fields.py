@@ -31,7 +31,7 @@ def _cli(args: list[str]):
 def _first_seconds(log):
     """The log's first 1.5 s (no collision yet): what these tests stream. The fields and
     the start-up options they check do not need the rest, which the fake would replay in
-    real time."""
+    real time. The stream is never lost: a 0.5 s idle exit ends it."""
     return log.select(log.t <= log.t[0] + 1.5)
 
 
@@ -39,7 +39,7 @@ def _monitor(sim, host, rec, *extra):
     return _cli(
         [
             "monitor", host, "--model", str(sim["model"]), "--thresholds", str(sim["th"]),
-            "--record", str(rec), "--no-robot-check", "--idle-exit", "1.0", "--json", *extra,
+            "--record", str(rec), "--no-robot-check", "--idle-exit", "0.5", "--json", *extra,
         ]
     )  # fmt: skip
 

@@ -299,27 +299,31 @@ def _closed_loop(model, Y, q, h, e0):
     return E, M
 
 
-def test_lmi_closed_loop_converges_at_requested_rates(ur10e):
+@pytest.mark.parametrize(
+    "structure",
+    # slow: the full Y (its Eq. 20 guarantee is checked fast, test_lmi_satisfies_eq20)
+    ["diagonal", pytest.param("full", marks=pytest.mark.slow)],
+)
+def test_lmi_closed_loop_converges_at_requested_rates(ur10e, structure):
     model, box = ur10e
     beta = np.array([30.0, 10.0, 30.0, 10.0, 5.0, 20.0])
-    for structure in ("diagonal", "full"):
-        res = ndob_lmi_gain(model, beta, structure=structure, **box)
-        h = 1e-4
-        t = np.arange(0, 0.6, h)[:, None]
-        A = np.array([1.0, 0.5, 0.6, 1.0, 0.8, 1.0])
-        w = np.array([1.3, 2.1, 1.7, 2.9, 3.1, 2.3])  # |qd| = A w within qd_max
-        assert np.all(A * w <= box["qd_max"])
-        q = np.array([0.0, -1.2, 0.8, -1.5, 0.5, 0.3]) + A * np.sin(w * t)
-        E, M = _closed_loop(model, res.Y, q, h, np.eye(6))  # column i: a step on joint i
-        tt = t[:, 0]
-        for i in range(6):
-            k = int(round(1 / beta[i] / h))
-            assert abs(E[k, i, i]) <= math.exp(-1), (structure, i)  # joint i at >= beta_i
-        # Lyapunov: V = e^T Y^-1 M Y^-1 e decays at least at 2 min(beta)
-        X = np.linalg.inv(res.Y)
-        V = np.einsum("kia,ij,kjl,lm,kma->ka", E, X, M, X, E)
-        bound = V[0] * np.exp(-2 * beta.min() * tt)[:, None]
-        assert np.all(V[1:] <= bound[1:] * (1 + 1e-9))
+    res = ndob_lmi_gain(model, beta, structure=structure, **box)
+    h = 1e-4
+    t = np.arange(0, 0.6, h)[:, None]
+    A = np.array([1.0, 0.5, 0.6, 1.0, 0.8, 1.0])
+    w = np.array([1.3, 2.1, 1.7, 2.9, 3.1, 2.3])  # |qd| = A w within qd_max
+    assert np.all(A * w <= box["qd_max"])
+    q = np.array([0.0, -1.2, 0.8, -1.5, 0.5, 0.3]) + A * np.sin(w * t)
+    E, M = _closed_loop(model, res.Y, q, h, np.eye(6))  # column i: a step on joint i
+    tt = t[:, 0]
+    for i in range(6):
+        k = int(round(1 / beta[i] / h))
+        assert abs(E[k, i, i]) <= math.exp(-1), (structure, i)  # joint i at >= beta_i
+    # Lyapunov: V = e^T Y^-1 M Y^-1 e decays at least at 2 min(beta)
+    X = np.linalg.inv(res.Y)
+    V = np.einsum("kia,ij,kjl,lm,kma->ka", E, X, M, X, E)
+    bound = V[0] * np.exp(-2 * beta.min() * tt)[:, None]
+    assert np.all(V[1:] <= bound[1:] * (1 + 1e-9))
 
 
 def test_ndob_lmi_observer_pendulum_and_params_round_trip():

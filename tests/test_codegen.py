@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 
 import numpy as np
-import pytest
 import sympy as sp
 
 from ursafe.config import DEFAULT_URDF
@@ -14,12 +13,9 @@ from ursafe.model.codegen import Family, Function, emit, module_source
 from ursafe.model.generate import GENERATOR_VERSION, generate_module_source, generated_path
 
 
-@pytest.mark.slow  # the symbolic regeneration, ~10 s; the fast suite checks the header
 def test_committed_module_is_what_the_generator_produces() -> None:
-    """Regenerate from configs/ur10e.urdf (a few seconds) and compare byte for byte.
-
-    Slow: the fast suite's ``test_generated_module_header`` checks that the committed
-    module was generated from this URDF (its SHA-256) by this GENERATOR_VERSION."""
+    """Regenerate from configs/ur10e.urdf (about 10 s) and compare byte for byte: the
+    committed generated code is what the generator writes (kept in the fast suite)."""
     committed = generated_path("ur10e")
     src = generate_module_source(DEFAULT_URDF)
     assert src.encode() == committed.read_bytes(), (

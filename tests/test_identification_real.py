@@ -17,10 +17,10 @@ from ursafe.config import CONFIG_DIR, load_config
 from ursafe.workflows.identify import run_identify
 from ursafe.workflows.paper import PAPER_RMS
 
-#: a whole identification on the real logs (~16 s): the slow suite. The fast suite runs
-#: the same workflow (run_identify) on the simulated UR10e (conftest's ``identified``,
-#: tests/test_pipeline.py) and reads every real log (tests/test_import.py).
-pytestmark = [pytest.mark.real, pytest.mark.slow]
+#: a whole identification on the real logs (~16 s), in the fast suite: the only check,
+#: where the logs exist (CI), that the identified model beats the published one on the
+#: paper's own data, evaluated on the same samples
+pytestmark = pytest.mark.real
 
 
 @pytest.fixture(scope="module")

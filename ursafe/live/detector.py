@@ -352,8 +352,7 @@ class LiveDetector:
             self._learn(c)
         c.block = blk
         a = c.tracker.correct(phi[None], r[None])[0]
-        lo = np.broadcast_to(np.asarray(lower, dtype=float), r.shape)
-        up = np.broadcast_to(np.asarray(upper, dtype=float), r.shape)
+        lo, up = _as_shape(lower, r.shape), _as_shape(upper, r.shape)
         c.rows.append((float(t), phi, r, a, lo, up))
         return a
 
@@ -456,3 +455,10 @@ class LiveDetector:
             fl - th.margin * np.abs(fl) - th.abs_margin,
             fu + th.margin * np.abs(fu) + th.abs_margin,
         )
+
+
+def _as_shape(x: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``x`` as a float array of ``shape`` (itself when it is one already: no copy)."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.shape == shape:
+        return x
+    return np.broadcast_to(np.asarray(x, dtype=float), shape)

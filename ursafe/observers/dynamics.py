@@ -191,6 +191,8 @@ class RobotDynamics:
         #: the last sample's scalar kernel results: (q, M and g), (q, qd, p C^T qd-g F)
         self._memo_in: tuple[list[float], list[float]] | None = None
         self._memo_mom: tuple[list[float], list[float], list[float]] | None = None
+        self._memo_cor: tuple[list[float], list[float], list[float]] | None = None
+        self._memo_fric: tuple[list[float], list[float]] | None = None
         #: fv, fc, f0 per joint (the linear friction of pi) as floats
         self._fric: tuple[list[float], list[float], list[float]] | None = None
         if self._K is not None and p.size == 14 * self.n:
@@ -363,7 +365,13 @@ class RobotDynamics:
 
     def coriolis_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         if self._K is not None:
-            return np.array(self._s.observer_coriolis(_floats(q), _floats(qd), self._K))
+            ql, qdl = _floats(q), _floats(qd)
+            memo = self._memo_cor  # two observers of one model: one kernel call a sample
+            if memo is not None and memo[0] == ql and memo[1] == qdl:
+                return np.array(memo[2])
+            out = self._s.observer_coriolis(ql, qdl, self._K)
+            self._memo_cor = (ql, qdl, out)
+            return np.array(out)
         return self._s.coriolis(_floats(q), _floats(qd), self._pt)
 
     def coriolis_transpose_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -378,14 +386,15 @@ class RobotDynamics:
         if self.friction_model is not None:
             return self.friction_model.torque(np.asarray(qd, dtype=float))
         if self._fric is not None:  # plain floats, in the order of robot.friction
+            qdl = _floats(qd)
+            memo = self._memo_fric
+            if memo is not None and memo[0] == qdl:
+                return np.array(memo[1])
             fv, fc, f0 = self._fric
-            sg = _sign1(_floats(qd), self.friction_eps)
-            return np.array(
-                [
-                    a * x + b * s + c
-                    for a, x, b, s, c in zip(fv, _floats(qd), fc, sg, f0, strict=True)
-                ]
-            )
+            sg = _sign1(qdl, self.friction_eps)
+            out = [a * x + b * s + c for a, x, b, s, c in zip(fv, qdl, fc, sg, f0, strict=True)]
+            self._memo_fric = (qdl, out)
+            return np.array(out)
         return self._s.friction(
             np.asarray(qd, dtype=float), self._pt, friction_eps=self.friction_eps
         )

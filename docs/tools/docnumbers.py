@@ -1651,7 +1651,22 @@ def values(results: Path | None = None, results_real: Path | None = None) -> dic
     measured, tabs = _measurements()
     out.update(measured)
     out.update({f"t:{name}": table for name, table in tabs.items()})
+    out["t:how-long"] = _readme_times()
     return out
+
+
+def _readme_times() -> str:
+    """The README's "How long" table (``t:how-long``) from docs/performance.md, as
+    ``docs/tools/readme_times.py`` writes it."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "readme_times", Path(__file__).with_name("readme_times.py")
+    )
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return str(mod.table((DOCS / "performance.md").read_text())) + "\n"
 
 
 def stale(

@@ -1,7 +1,8 @@
 """The README's "How long" table, generated from the last ``make bench`` (docs/performance.md).
 
 ``python docs/tools/readme_times.py`` rewrites the table between the README's
-``<!-- how-long -->`` and ``<!-- /how-long -->`` comments from the rows of
+``<!--t:how-long-->`` and ``<!--/t-->`` comments (a generated table, which
+``docs/tools/docnumbers.py`` checks too) from the rows of
 ``docs/performance.md`` that time whole commands (the bench modules ``commands``,
 ``tests`` and ``trajectory``) and from the durations of its sections (``make bench``
 itself); ``--check`` only reports whether the README is current (exit 1 when not).
@@ -17,7 +18,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-BEGIN, END = "<!-- how-long -->", "<!-- /how-long -->"
+#: the markers of a generated table (docs/tools/docnumbers.py's ``<!--t:NAME-->``)
+BEGIN, END = "<!--t:how-long-->", "<!--/t-->"
 #: (README label, row name in docs/performance.md); the section of a row is its bench
 #: module (see :data:`SECTION_OF`)
 ROWS = [
@@ -126,7 +128,8 @@ def table(perf: str) -> str:
 
 def render(readme: str, perf: str) -> str:
     """``readme`` with its table replaced."""
-    i, j = readme.find(BEGIN), readme.find(END)
+    i = readme.find(BEGIN)
+    j = readme.find(END, i)
     if i < 0 or j < i:
         raise SystemExit(f"README.md: no {BEGIN} ... {END} section")
     return readme[: i + len(BEGIN)] + "\n" + table(perf) + "\n" + readme[j:]

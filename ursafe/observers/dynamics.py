@@ -28,6 +28,7 @@ The last two take the single-sample methods from their batch ones
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -188,11 +189,10 @@ class RobotDynamics:
         # the observer kernels' constants (robot.observer_constants), if it has them
         consts = getattr(robot, "observer_constants", None)
         self._K: tuple[float, ...] | None = consts(p) if consts is not None else None
-        #: the last sample's scalar kernel results: (q, M and g), (q, qd, p C^T qd-g F)
-        self._memo_in: tuple[list[float], list[float]] | None = None
-        self._memo_mom: tuple[list[float], list[float], list[float]] | None = None
-        self._memo_cor: tuple[list[float], list[float], list[float]] | None = None
-        self._memo_fric: tuple[list[float], list[float]] | None = None
+        #: the last sample's scalar kernel results (M and g; p, C^T qd - g and F; C qd;
+        #: the friction), so that every observer of this model calls each kernel once
+        self._memo_in, self._memo_mom = _LastSample(), _LastSample()
+        self._memo_cor, self._memo_fric = _LastSample(), _LastSample()
         #: fv, fc, f0 per joint (the linear friction of pi) as floats
         self._fric: tuple[list[float], list[float], list[float]] | None = None
         if self._K is not None and p.size == 14 * self.n:
@@ -319,22 +319,16 @@ class RobotDynamics:
     # observer_inertia_1, p and C^T qd - g from observer_momentum_1, so the calls of
     # a step (and of every observer sharing this model) compute each kernel once.
     def _inertia1(self, q: list[float]) -> list[float]:
-        memo = self._memo_in
-        if memo is not None and memo[0] == q:
-            return memo[1]
-        assert self._K is not None
-        out = self._s.observer_inertia(q, self._K)
-        self._memo_in = (q, out)
-        return out
+        K = self._K
+        assert K is not None
+        return self._memo_in.get(q, lambda: self._s.observer_inertia(q, K))
 
     def _momentum1(self, q: list[float], qd: list[float]) -> list[float]:
-        memo = self._memo_mom
-        if memo is not None and memo[0] == q and memo[1] == qd:
-            return memo[2]
-        assert self._K is not None
-        out = self._s.observer_momentum(q, qd, _sign1(qd, self.friction_eps), self._K)
-        self._memo_mom = (q, qd, out)
-        return out
+        K = self._K
+        assert K is not None
+        return self._memo_mom.get(
+            (q, qd), lambda: self._s.observer_momentum(q, qd, _sign1(qd, self.friction_eps), K)
+        )
 
     def mass_matrix_1(self, q: np.ndarray) -> np.ndarray:
         if self._K is None:
@@ -365,13 +359,10 @@ class RobotDynamics:
 
     def coriolis_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         if self._K is not None:
-            ql, qdl = _floats(q), _floats(qd)
-            memo = self._memo_cor  # two observers of one model: one kernel call a sample
-            if memo is not None and memo[0] == ql and memo[1] == qdl:
-                return np.array(memo[2])
-            out = self._s.observer_coriolis(ql, qdl, self._K)
-            self._memo_cor = (ql, qdl, out)
-            return np.array(out)
+            ql, qdl, K = _floats(q), _floats(qd), self._K
+            return np.array(
+                self._memo_cor.get((ql, qdl), lambda: self._s.observer_coriolis(ql, qdl, K))
+            )
         return self._s.coriolis(_floats(q), _floats(qd), self._pt)
 
     def coriolis_transpose_1(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -386,18 +377,39 @@ class RobotDynamics:
         if self.friction_model is not None:
             return self.friction_model.torque(np.asarray(qd, dtype=float))
         if self._fric is not None:  # plain floats, in the order of robot.friction
-            qdl = _floats(qd)
-            memo = self._memo_fric
-            if memo is not None and memo[0] == qdl:
-                return np.array(memo[1])
-            fv, fc, f0 = self._fric
-            sg = _sign1(qdl, self.friction_eps)
-            out = [a * x + b * s + c for a, x, b, s, c in zip(fv, qdl, fc, sg, f0, strict=True)]
-            self._memo_fric = (qdl, out)
-            return np.array(out)
+            qdl, (fv, fc, f0) = _floats(qd), self._fric
+            return np.array(
+                self._memo_fric.get(
+                    qdl,
+                    lambda: [
+                        a * x + b * s + c
+                        for a, x, b, s, c in zip(
+                            fv, qdl, fc, _sign1(qdl, self.friction_eps), f0, strict=True
+                        )
+                    ],
+                )
+            )
         return self._s.friction(
             np.asarray(qd, dtype=float), self._pt, friction_eps=self.friction_eps
         )
+
+
+class _LastSample:
+    """One kernel's result for the last sample's inputs (plain-float lists, compared by
+    value): the observers of one model share a sample's kernel calls."""
+
+    __slots__ = ("key", "value")
+
+    def __init__(self) -> None:
+        self.key: Any = None
+        self.value: Any = None
+
+    def get(self, key: Any, compute: Callable[[], list[float]]) -> list[float]:
+        if self.key is None or self.key != key:
+            self.value = compute()
+            self.key = key
+        out: list[float] = self.value
+        return out
 
 
 def _floats(x: Any) -> list[float]:

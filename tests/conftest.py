@@ -99,7 +99,8 @@ def identify_progress(_identify_run) -> list[str]:
     return list(_identify_run[1])
 
 
-#: the live tests' hard collision [s] (tests/test_live_failsafe.py, test_live_register.py)
+#: the live tests' hard collision [s] (tests/live/test_monitor_failsafe.py,
+#: tests/live/test_register.py)
 LIVE_T_HIT = 3.0
 
 

@@ -74,8 +74,7 @@ def test_the_drive_gain_step_reports_progress() -> None:
     """Step 6a says where it is: the transition search a line per joint and sweep with
     the time left, then the gains' fit, then how long it took."""
 
-    from conftest import random_trajectory
-
+    from tests.conftest import random_trajectory
     from ursafe.config import load_config
     from ursafe.estimation.drive_gains import drive_gains_from_config
     from ursafe.experiment.simulate import SimulationSettings, simulate
@@ -108,8 +107,7 @@ def test_identify_passes_its_progress_to_the_drive_gain_step(quick_config, tmp_p
 
     The experiments run a 4 s random trajectory (the identification, loaded and
     validation runs; the slow run 12 s): what is checked does not depend on their length."""
-    from conftest import random_trajectory
-
+    from tests.conftest import random_trajectory
     from ursafe.estimation import drive_gains
     from ursafe.trajectory.fileformat import save_trajectory
     from ursafe.workflows.identify import run_identify

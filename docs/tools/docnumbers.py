@@ -1028,7 +1028,7 @@ MEASURE: dict[str, tuple[list[list[str]], str, dict[str, str]]] = {
 
 
 #: the runs of :func:`measure_arms`: (label, arm, drive-gain payload [kg]): half the
-#: rated payload (UR's data sheets), the rule of ``tests/test_identify_arms.py``, and the
+#: rated payload (UR's data sheets), the rule of ``tests/workflows/test_identify_arms.py``, and the
 #: UR10e also with its own default payload (the paper's 2.805 kg)
 ARM_RUNS = [("ur3e", "ur3e", 1.5), ("ur5e", "ur5e", 2.5), ("ur10e", "ur10e", 5.0),
             ("ur10e-2.8kg", "ur10e", None), ("ur16e", "ur16e", 8.0), ("ur20", "ur20", 10.0),
@@ -1040,7 +1040,7 @@ def measure_arms(out: str | Path, periods: int = 6) -> Path:
     ``OUT/arm-identification.json``: per run the validation current RMS of each model
     and of the true one (the noise floor), the estimated and the true drive gains.
 
-    The settings of ``tests/test_identify_arms.py``: ``periods`` periods of the
+    The settings of ``tests/workflows/test_identify_arms.py``: ``periods`` periods of the
     identification trajectory, the default pipeline (the Coulomb transition identified
     from the data).
     """
@@ -1568,20 +1568,28 @@ ALLOWED: list[tuple[str, str, str]] = [
     ("model.md", "The base (4.0 kg,", "the URDF's base mass, a literal of the file"),
     ("model.md", "(0, 0, −9.81) m/s²", "the gravity constant"),
     ("model.md", "Of the 6 ×", "a shape (6 × columns)"),
-    ("observer-tuning.md", "variance (within 10 %)", "a tolerance of tests/test_tuning.py"),
-    ("observer-tuning.md", "(within 15 %) recovered", "a tolerance of tests/test_tuning.py"),
+    (
+        "observer-tuning.md",
+        "variance (within 10 %)",
+        "a tolerance of tests/observers/test_tuning.py",
+    ),
+    (
+        "observer-tuning.md",
+        "(within 15 %) recovered",
+        "a tolerance of tests/observers/test_tuning.py",
+    ),
     ("robots.md", "1.5707963267948966,", "a literal of the URDF files"),
-    ("robots.md", "within 1.10 of", "the bound tests/test_identify_arms.py asserts"),
+    ("robots.md", "within 1.10 of", "the bound tests/workflows/test_identify_arms.py asserts"),
     ("observers.md", "within 15 % on every soft", "the campaign's force criterion (a column)"),
     (
         "identification.md",
         "at most 1.10× the true",
-        "the bound tests/test_identification_robots.py asserts (MAX_RATIO)",
+        "the bound tests/workflows/test_identify_robots.py asserts (MAX_RATIO)",
     ),
     (
         "identification.md",
         "within 3 % of the truth",
-        "the tolerance tests/test_identification_robots.py asserts",
+        "the tolerance tests/workflows/test_identify_robots.py asserts",
     ),
     (
         "identification.md",
@@ -1591,7 +1599,7 @@ ALLOWED: list[tuple[str, str, str]] = [
     (
         "robots.md",
         "30 % of the simulated ones",
-        "the tolerance tests/test_identify_arms.py asserts",
+        "the tolerance tests/workflows/test_identify_arms.py asserts",
     ),
     ("user-guide.md", "0.5 s check points", "the time step of the paper's trajectory file"),
     ("user-guide.md", "by **5–10 %**", "the paper's advice (§3.4)"),

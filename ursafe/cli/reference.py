@@ -5,7 +5,7 @@ walks the ``ursafe`` click group (nested groups included) and prints, for every
 command, its usage line, help text, arguments and options (type, default, help).
 The output depends only on the click definitions, never on the terminal, so the
 committed page can be checked against a fresh generation
-(``tests/test_cli_reference.py``).
+(``tests/cli/test_reference.py``).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ __all__ = ["iter_commands", "render", "main"]
 
 INTRO = """\
 Generated from the click commands by `python -m ursafe.cli.reference` (`make docs`);
-do not edit by hand: `tests/test_cli_reference.py` fails when this page and the CLI
+do not edit by hand: `tests/cli/test_reference.py` fails when this page and the CLI
 disagree. The [user guide](user-guide.md) shows the commands in use, step by step;
 the files they read and write are described in [formats.md](formats.md).
 

@@ -223,7 +223,7 @@ def generate_module_source(
         f" sympy {sp.__version__})\n"
         f"# from URDF {Path(urdf).name!r} (robot {chain.name!r},"
         f" sha256 {chain.sha256}).\n"
-        f"# Regenerate with `ursafe regressor`; tests/test_codegen.py checks this file is\n"
+        f"# Regenerate with `ursafe regressor`; tests/model/test_codegen.py checks this file is\n"
         f"# exactly what the generator produces.\n"
         f'"""Generated dynamic model of {chain.name}:'
         f' batch (NumPy) and scalar (float) kernels."""\n'

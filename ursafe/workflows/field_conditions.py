@@ -1,5 +1,5 @@
 """Detection under production conditions on simulated arms: the check behind
-docs/observers.md's "Drift" numbers and ``tests/test_field_conditions.py``.
+docs/observers.md's "Drift" numbers and ``tests/workflows/test_field_conditions.py``.
 
 Thresholds come from ONE unloaded, cold, nominal-speed collision-free run of the
 task (``momentum``); the task is then replayed under another condition (friction

@@ -24,6 +24,7 @@ from ursafe.cli.options import (
     robot_option,
 )
 from ursafe.errors import InputError
+from ursafe.settings.choices import ROS_EFFORTS
 
 #: -o of the commands writing a log
 LOG_OUT = output_option("Output ursafe-log/1 HDF5 file.")
@@ -35,7 +36,7 @@ LOG_OUT = output_option("Output ursafe-log/1 HDF5 file.")
 @payload_mass_option("Payload on the flange during the run [kg].")
 @click.option(
     "--effort",
-    type=click.Choice(["current", "torque"]),
+    type=click.Choice(ROS_EFFORTS),
     default=None,
     help="ROS 2 bags: what JointState.effort holds (default [ros] effort: current, in A).",
 )

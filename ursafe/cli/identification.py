@@ -11,6 +11,7 @@ import click
 
 from ursafe.cli.common import emit_json, handle_errors, json_option, load_cli_config, progress
 from ursafe.cli.options import FILE, config_option, output_option
+from ursafe.settings.choices import CONSISTENCIES
 
 CONFIG = config_option()
 
@@ -183,7 +184,7 @@ def drive_gains_cmd(
 )
 @click.option(
     "--consistency",
-    type=click.Choice(["physical", "semi-physical"]),
+    type=click.Choice(CONSISTENCIES),
     default=None,
     help="LMI of the pc method: Eq. (8) physical or Eq. (7) semi-physical"
     " (default: [estimation] consistency of the config, physical).",

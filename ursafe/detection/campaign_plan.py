@@ -64,6 +64,7 @@ import numpy as np
 
 from ursafe.config import number_pair
 from ursafe.errors import InputError
+from ursafe.settings.choices import EVALUATE_THRESHOLDS
 
 __all__ = [
     "CAMPAIGN_SCHEMA",
@@ -172,7 +173,7 @@ class CampaignSettings:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= (1 if name == "free_runs" else 0)):
                 raise InputError(f"{w} {name} must be an integer >= 1 (check_runs >= 0), got {v!r}")
-        if self.thresholds not in ("task", "global"):
+        if self.thresholds not in EVALUATE_THRESHOLDS:
             raise InputError(f"{w} thresholds must be 'task' or 'global', got {self.thresholds!r}")
         if not (isinstance(self.force_bins, int) and self.force_bins >= 1):
             raise InputError(f"{w} force_bins must be an integer >= 1, got {self.force_bins!r}")

@@ -49,6 +49,7 @@ from typing import Any, cast
 import numpy as np
 
 from ursafe.errors import InputError
+from ursafe.settings.choices import ISOLATION_SIGNALS
 
 __all__ = [
     "ISOLATION_LEAD",
@@ -107,7 +108,7 @@ class IsolationSettings:
                 f"[isolation] rate must be >= {slowest:g} 1/s (its filter must forget its start "
                 f"within the {ISOLATION_LEAD:g} s read before an event), got {self.rate}"
             )
-        if self.signal not in ("decoupled", "estimate"):
+        if self.signal not in ISOLATION_SIGNALS:
             raise InputError(
                 f"[isolation] signal must be 'decoupled' or 'estimate', got {self.signal!r}"
             )

@@ -30,6 +30,7 @@ import numpy as np
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.errors import InputError
 from ursafe.observers import OBSERVERS
+from ursafe.settings.choices import THRESHOLD_KINDS
 
 __all__ = [
     "THRESHOLD_KINDS",
@@ -40,7 +41,6 @@ __all__ = [
     "parse_spec",
 ]
 
-THRESHOLD_KINDS = ("static", "dynamic")
 #: Per observer, the parameters that are its tuning (the knob of the paper's figures):
 #: a printed label always says them (:func:`display_label`).
 TUNING_KEYS: dict[str, tuple[str, ...]] = {

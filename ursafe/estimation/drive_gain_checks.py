@@ -10,8 +10,6 @@ import numpy as np
 
 from ursafe.errors import InputError
 
-#: the variants :func:`estimate_drive_gains` computes (``method`` picks the returned one)
-METHODS = ("oe", "sdp", "ols", "tls")
 #: how progress lines name the methods
 METHOD_LABELS = {"oe": "output-error", "sdp": "SDP", "ols": "OLS", "tls": "TLS"}
 

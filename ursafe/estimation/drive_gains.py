@@ -50,7 +50,6 @@ from ursafe.estimation.drive_gain_checks import (
 )
 from ursafe.estimation.drive_gain_checks import (
     METHOD_LABELS,
-    METHODS,
     _check_fixed,
     _warnings,
     parse_fixed_gains,
@@ -73,6 +72,7 @@ from ursafe.estimation.drive_gain_solver import _cluster_std as _cluster_std
 from ursafe.estimation.drive_gain_solver import _output_error as _output_error
 from ursafe.estimation.leastsquares import check_excitation
 from ursafe.processing.filtering import Signals
+from ursafe.settings.choices import DRIVE_GAIN_METHODS as METHODS
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike

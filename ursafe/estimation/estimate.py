@@ -22,12 +22,12 @@ from ursafe.estimation.model_file import IdentifiedModel
 from ursafe.estimation.transition import TransitionChoice
 from ursafe.model.robot import stack_torque
 from ursafe.processing.filtering import Signals
+from ursafe.settings.choices import ESTIMATION_METHODS as METHODS
 
 if TYPE_CHECKING:
     from ursafe.model.base import BaseModel
     from ursafe.model.robot import Robot
 
-METHODS = ("ols", "wls", "pc")
 
 
 def urdf_mass_bounds(robot: Robot, fraction: float | None) -> list[tuple[float, float]] | None:

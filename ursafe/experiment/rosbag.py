@@ -27,6 +27,7 @@ import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.experiment.log import Log, validate_log
+from ursafe.settings.choices import ROS_EFFORTS
 
 __all__ = ["BAG_SUFFIXES", "UR_JOINT_NAMES", "BagReport", "import_bag", "is_bag"]
 
@@ -128,7 +129,7 @@ def import_bag(
     """
     p = Path(path)
     names = list(joint_names or UR_JOINT_NAMES)
-    if effort not in ("current", "torque"):
+    if effort not in ROS_EFFORTS:
         raise InputError(f"effort must be 'current' or 'torque', got {effort!r}")
     K = None
     if effort == "torque":

@@ -51,12 +51,11 @@ from ursafe.experiment.collisions import Collision, collision_labels, external_t
 from ursafe.experiment.log import Log
 from ursafe.experiment.plant import _integrate
 from ursafe.model.payload import payload_attrs
+from ursafe.settings.choices import FRICTIONS, INTEGRATORS
 
 N = 6
 #: A reference motion: times (M,) -> (q, qd, qdd), each (M, 6).
 Reference = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
-INTEGRATORS = ("semi-implicit", "rk4")
-FRICTIONS = ("tanh", "stribeck")
 
 _VECTORS = (
     "drive_gains",

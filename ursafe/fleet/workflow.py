@@ -31,10 +31,10 @@ from ursafe.fleet.report import (
     summary,
     write_events,
 )
+from ursafe.settings.choices import EVENT_FORMATS as FORMATS
 
 __all__ = ["FleetSettings", "output_paths", "run_fleet", "write_fleet"]
 
-FORMATS = ("csv", "parquet")
 
 
 @dataclass(frozen=True)

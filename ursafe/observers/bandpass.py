@@ -143,6 +143,7 @@ class BandPassObserver(Observer):
     """
 
     name = "bandpass"
+    positive = frozenset({"low", "high"})
     equations = "Eq. 31-35 (band-pass, Ho & Song 2013)"
 
     def __init__(self, model: DynamicsModel, low: Any = 2.0, high: Any = 60.0) -> None:

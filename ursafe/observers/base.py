@@ -289,10 +289,12 @@ class LogTerms:
     def friction(self) -> np.ndarray:
         def compute() -> np.ndarray:
             series = getattr(self._model, "friction_series", None)
+            # a posture-dependent friction (RobotDynamics.friction_needs_q) takes q too
+            kw = {"q": self._q} if getattr(self._model, "friction_needs_q", False) else {}
             if series is not None and self._t is not None:
-                f = series(self._t, self._qd)
+                f = series(self._t, self._qd, **kw)
             else:
-                f = self._model.friction(self._qd)
+                f = self._model.friction(self._qd, **kw)
             return np.asarray(f, dtype=float).reshape(self._N, self._n)
 
         return self._cached(self._timed, "friction", compute)
@@ -346,6 +348,12 @@ class Observer(ABC):
     fit_required: ClassVar[bool] = False
     #: Whether the gain couples the joints' estimates (then :meth:`unfiltered` undoes its filter).
     coupled: ClassVar[bool] = False
+    #: Constructor parameters that must be > 0 and >= 0 (each element of a per-joint list);
+    #: the config check of ``[observers.NAME]`` reads them (:mod:`ursafe.configcheck`).
+    positive: ClassVar[frozenset[str]] = frozenset()
+    nonnegative: ClassVar[frozenset[str]] = frozenset()
+    #: Constructor parameters that take one of named values.
+    choices: ClassVar[dict[str, tuple[str, ...]]] = {}
 
     def __init__(self, model: DynamicsModel) -> None:
         if not isinstance(model, DynamicsModel):
@@ -410,7 +418,7 @@ class Observer(ABC):
         if not self.initialized:
             if self._ftrack is not None:
                 self._ftrack.reset()
-                self._fric = self._ftrack.step(qd, 0.0)
+                self._fric = self._ftrack.step(qd, 0.0, *self._fq(q))
             out = self._init(q, qd, tau)
             self.initialized = True
             return out.copy()
@@ -418,8 +426,12 @@ class Observer(ABC):
         if not dt > 0:
             raise InputError(f"{self.name}: dt must be > 0, got {dt}")
         if self._ftrack is not None:
-            self._fric = self._ftrack.step(qd, dt)
+            self._fric = self._ftrack.step(qd, dt, *self._fq(q))
         return self._step(q, qd, tau, dt).copy()
+
+    def _fq(self, q: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(q,)`` when the model's friction depends on the posture, else ``()``."""
+        return (q,) if getattr(self.model, "friction_needs_q", False) else ()
 
     def replay(
         self,
@@ -520,13 +532,14 @@ class Observer(ABC):
         m = self.model
         fused = getattr(m, "ctg_1", None)  # C^T qd - g from one kernel (RobotDynamics)
         if fused is not None:
-            return tau + np.asarray(fused(q, qd), dtype=float).reshape(self.n) - self._f1(qd)
+            return tau + np.asarray(fused(q, qd), dtype=float).reshape(self.n) - self._f1(qd, q)
         ct = np.asarray(m.coriolis_transpose_1(q, qd), dtype=float).reshape(self.n)
         g = np.asarray(m.gravity_1(q), dtype=float).reshape(self.n)
-        return tau + ct - g - self._f1(qd)
+        return tau + ct - g - self._f1(qd, q)
 
-    def _f1(self, qd: np.ndarray) -> np.ndarray:
+    def _f1(self, qd: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
         """Friction of this sample (from this observer's tracker when the model has memory)."""
         if self._ftrack is not None and self._fric is not None:
             return self._fric
-        return np.asarray(self.model.friction_1(qd), dtype=float).reshape(self.n)
+        kw = {"q": q} if getattr(self.model, "friction_needs_q", False) else {}
+        return np.asarray(self.model.friction_1(qd, **kw), dtype=float).reshape(self.n)

@@ -121,6 +121,7 @@ class FilteredDynamicsObserver(Observer):
     """
 
     name = "filtered"
+    positive = frozenset({"cutoff"})
     equations = "Eq. 31-35"
 
     def __init__(self, model: DynamicsModel, cutoff: float = 20.0) -> None:

@@ -288,6 +288,7 @@ class KalmanObserver(Observer):
     """
 
     name = "kalman"
+    positive = frozenset({"Q_p", "Q_tau", "R_qd", "P0_tau"})
     equations = "Eq. 26-28"
     terms_used = ("M", "p", "u")
 

@@ -121,6 +121,7 @@ class MomentumObserver(Observer):
     """
 
     name = "momentum"
+    positive = frozenset({"gain"})
     equations = "Eq. 22-25"
 
     def __init__(self, model: DynamicsModel, gain: Any = 50.0) -> None:

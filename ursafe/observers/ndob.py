@@ -61,6 +61,7 @@ from ursafe.observers.base import LogTerms, Observer, scalar_param, vector_param
 from ursafe.observers.dynamics import DynamicsModel
 from ursafe.observers.ndob_gain import NdobLmi, ndob_bounds, ndob_gain, ndob_lmi_gain
 from ursafe.observers.spd import spd_inverse
+from ursafe.settings.choices import NDOB_GAINS
 
 __all__ = [
     "NonlinearDisturbanceObserver",
@@ -276,6 +277,9 @@ class NonlinearDisturbanceObserver(Observer):
     """
 
     name = "ndob"
+    positive = frozenset({"beta", "xi", "sigma2", "qd_max", "bound_samples"})
+    nonnegative = frozenset({"bound_seed"})
+    choices = {"gain": NDOB_GAINS}
     equations = "Eq. 14-21"
     terms_used = ("M", "v")
     fit_required = True
@@ -298,8 +302,8 @@ class NonlinearDisturbanceObserver(Observer):
         Y: Any = None,
     ) -> None:
         super().__init__(model)
-        if gain not in ("analytic", "lmi"):
-            raise InputError(f"ndob.gain: expected 'analytic' or 'lmi', got {gain!r}")
+        if gain not in NDOB_GAINS:
+            raise InputError(f"ndob.gain: expected one of {', '.join(NDOB_GAINS)}, got {gain!r}")
         self.gain = gain
         if gain == "analytic":
             if np.ndim(beta) != 0:

@@ -237,6 +237,8 @@ class SlidingModeObserver(Observer):
     """
 
     name = "sliding"
+    positive = frozenset({"S1", "T1", "eps"})
+    nonnegative = frozenset({"S2", "T2"})
     equations = "Eq. 29-30"
 
     def __init__(

@@ -41,6 +41,7 @@ import numpy as np
 from scipy import optimize as sopt
 
 from ursafe.errors import InputError, SolverError
+from ursafe.settings.choices import OBJECTIVES
 from ursafe.trajectory._blas import single_threaded_blas
 from ursafe.trajectory.fourier import Trajectory, midpoint_grid, time_grid
 from ursafe.trajectory.limits import CHECK_DT, LimitReport, Limits, check_trajectory
@@ -57,7 +58,6 @@ from ursafe.trajectory.objective import observation_matrix as observation_matrix
 
 Progress = Callable[[str], None]
 
-OBJECTIVES = ("cond", "logdet")
 
 
 # ------------------------------------------------------------------ settings

@@ -16,7 +16,16 @@ from typing import Any
 from ursafe.settings.core import Section, Spec, fields_of, setting
 from ursafe.settings.root import SECTIONS, Settings
 
-__all__ = ["Section", "Settings", "SECTIONS", "Spec", "fields_of", "load_settings", "setting"]
+__all__ = [
+    "SECTIONS",
+    "Section",
+    "Settings",
+    "Spec",
+    "as_settings",
+    "fields_of",
+    "load_settings",
+    "setting",
+]
 
 
 def load_settings(path: str | os.PathLike[str] | None = None, robot: str | None = None) -> Settings:
@@ -27,7 +36,11 @@ def load_settings(path: str | os.PathLike[str] | None = None, robot: str | None 
 
 
 def as_settings(cfg: Any) -> Settings:
-    """A :class:`Settings` as is; a merged config mapping (or None: the default) converted."""
+    """A :class:`Settings` as is; a merged config mapping (or None: the default) converted.
+
+    The public entry points that also accept a mapping (for scripts) call this first:
+    below them, only typed settings are passed.
+    """
     if isinstance(cfg, Settings):
         return cfg
     if cfg is None:

@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.io import read_toml
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
+    from ursafe.settings.pipeline import ModelSection
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 PROJECT_DIR = PACKAGE_DIR.parent
@@ -105,20 +110,43 @@ def get(section: dict[str, Any], key: str, kind: type, default: Any, where: str)
         raise InputError(f"config [{where}] {key} = {value!r}: expected {kind.__name__}") from None
 
 
-def urdf_path(cfg: dict[str, Any]) -> Path:
+def _model_keys(cfg: Settings | ModelSection | Mapping[str, Any]) -> tuple[str, str, str]:
+    """``(robot, urdf, tip)`` of ``[model]``: of :class:`~ursafe.settings.Settings`, its
+    :class:`~ursafe.settings.pipeline.ModelSection` or a loaded config mapping."""
+    from ursafe.settings import Settings
+    from ursafe.settings.pipeline import ModelSection
+
+    if isinstance(cfg, Settings):
+        cfg = cfg.model
+    if isinstance(cfg, ModelSection):
+        return cfg.robot, cfg.urdf, cfg.tip
+    mcfg = cfg.get("model", {})
+    return (
+        str(mcfg.get("robot") or DEFAULT_ROBOT),
+        str(mcfg.get("urdf") or ""),
+        str(mcfg.get("tip") or ""),
+    )
+
+
+def urdf_path(cfg: Settings | ModelSection | Mapping[str, Any]) -> Path:
     """The robot's URDF: ``[model] urdf`` if set, else the built-in ``[model] robot``'s.
 
     This is the one resolver every command uses (``--robot ARM`` and ``[model] robot``
     select a built-in arm, ``[model] urdf`` any other robot's file). A relative path
     is looked up in the working directory, then in ``configs/``; a missing file is an
     :class:`~ursafe.errors.InputError`.
+
+    Parameters
+    ----------
+    cfg : Settings, ModelSection or mapping
+        The settings, their ``[model]`` section, or a loaded config mapping
+        (:func:`load_config`).
     """
     from ursafe.errors import InputError
 
-    mcfg = cfg.get("model", {})
-    name = str(mcfg.get("urdf") or "")
+    robot, name, _tip = _model_keys(cfg)
     if not name:
-        return robot_urdf(str(mcfg.get("robot") or DEFAULT_ROBOT))
+        return robot_urdf(robot or DEFAULT_ROBOT)
     p = Path(os.path.expandvars(os.path.expanduser(name)))
     candidates = [p] if p.is_absolute() else [Path.cwd() / p, CONFIG_DIR / p]
     for c in candidates:
@@ -131,10 +159,12 @@ def urdf_path(cfg: dict[str, Any]) -> Path:
     )
 
 
-def model_tip(cfg: dict[str, Any]) -> str | None:
-    """``[model] tip``: the link the chain ends at (None: the URDF's default tip)."""
-    tip = str(cfg.get("model", {}).get("tip") or "")
-    return tip or None
+def model_tip(cfg: Settings | ModelSection | Mapping[str, Any]) -> str | None:
+    """``[model] tip``: the link the chain ends at (None: the URDF's default tip).
+
+    ``cfg``: the settings, their ``[model]`` section or a loaded config mapping.
+    """
+    return _model_keys(cfg)[2] or None
 
 
 def number_pair(value: Any, where: str, positive: bool = True) -> tuple[float, float]:

@@ -34,6 +34,8 @@ from ursafe.model.symbolic import PARAMS_PER_LINK
 
 if TYPE_CHECKING:
     from ursafe.model.robot import Robot
+    from ursafe.settings import Settings
+    from ursafe.settings.pipeline import ModelSection
 
 
 @dataclass
@@ -223,15 +225,24 @@ BASE_SAMPLES = 50
 
 
 def base_sampling(
-    cfg: dict[str, Any], seed: int | None = None, n_samples: int | None = None
+    model: Settings | ModelSection, seed: int | None = None, n_samples: int | None = None
 ) -> tuple[int, int]:
     """``(seed, n_samples)`` of the random samples :func:`compute_base` stacks.
 
-    From ``[model] base_seed`` and ``base_samples`` of a loaded config (defaults
+    From ``[model] base_seed`` and ``base_samples`` (their defaults are
     :data:`BASE_SEED`, :data:`BASE_SAMPLES`); ``seed`` and ``n_samples`` given win.
     The base-column choice, and so cond(W_b) and the base parameters, depend on them.
+
+    Parameters
+    ----------
+    model : Settings or ModelSection
+        The settings or their ``[model]`` section.
+    seed, n_samples : int, optional
+        Given: they win over the section's.
     """
-    mcfg = cfg.get("model", {})
-    seed = int(mcfg.get("base_seed", BASE_SEED)) if seed is None else seed
-    n_samples = int(mcfg.get("base_samples", BASE_SAMPLES)) if n_samples is None else n_samples
+    from ursafe.settings import Settings
+
+    section = model.model if isinstance(model, Settings) else model
+    seed = section.base_seed if seed is None else seed
+    n_samples = section.base_samples if n_samples is None else n_samples
     return seed, n_samples

@@ -35,6 +35,8 @@ from ursafe.model.urdf import Chain, load_urdf
 
 if TYPE_CHECKING:
     from ursafe.model.base import BaseModel
+    from ursafe.settings import Settings
+    from ursafe.settings.pipeline import ModelSection
 
     #: a parameter vector, or a tuple of floats (ScalarModel's fast path)
     _Params = np.ndarray | tuple[float, ...]
@@ -565,11 +567,16 @@ def load_robot(urdf: str | os.PathLike[str] | None = None, tip: str | None = Non
     return robot
 
 
-def load_robot_config(cfg: dict[str, Any]) -> Robot:
-    """The robot of a loaded config: ``[model] urdf`` or ``robot`` (``--robot``), and ``tip``.
+def load_robot_config(model: Settings | ModelSection) -> Robot:
+    """The robot of the settings: ``[model] urdf`` or ``robot`` (``--robot``), and ``tip``.
 
     Every command that loads the robot goes through this (and
     :func:`ursafe.config.urdf_path`), so ``--robot ARM``, ``[model] robot`` and
     ``[model] urdf`` mean the same everywhere.
+
+    Parameters
+    ----------
+    model : Settings or ModelSection
+        The settings or their ``[model]`` section.
     """
-    return load_robot(urdf_path(cfg), tip=model_tip(cfg))
+    return load_robot(urdf_path(model), tip=model_tip(model))

@@ -13,13 +13,16 @@ import json
 import os
 import tempfile
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError, UrsafeError
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 
 class WriteError(UrsafeError):
@@ -148,14 +151,15 @@ def relocate(obj: Any, old: Path, new: Path) -> Any:
 
 
 def staged(func: Any) -> Any:
-    """Decorate a multi-stage run ``func(cfg, outdir, ...)``: all or nothing.
+    """Decorate a multi-stage run ``func(settings, outdir, ...)``: all or nothing.
 
     The run writes into a fresh folder beside ``outdir`` (:func:`atomic_dir`) that
     replaces ``outdir`` only when the run succeeds; its result's paths are moved
     along (:func:`relocate`). Nested staged runs (``run`` calling ``identify``) work:
     the inner one is moved into the outer one's folder. Before anything is written,
     an ``outdir`` that contains (or is) an input -- ``data_dir``, a file or folder a
-    config value names -- is refused (:func:`ursafe.outputs.check_outputs`, exit 4).
+    value of the settings (:class:`~ursafe.settings.Settings` or a config mapping)
+    names -- is refused (:func:`ursafe.outputs.check_outputs`, exit 4).
     """
     import functools
     import inspect
@@ -163,21 +167,29 @@ def staged(func: Any) -> Any:
     sig = inspect.signature(func)
 
     @functools.wraps(func)
-    def wrapper(cfg: Any, outdir: str | os.PathLike[str], *args: Any, **kwargs: Any) -> Any:
+    def wrapper(
+        settings: Settings | Mapping[str, Any] | None,
+        outdir: str | os.PathLike[str],
+        *args: Any,
+        **kwargs: Any,
+    ) -> Any:
+        import ursafe.settings as us
         from ursafe.outputs import check_outputs, config_inputs
 
         final = Path(outdir)
         try:
-            data_dir = sig.bind_partial(cfg, outdir, *args, **kwargs).arguments.get("data_dir")
+            bound = sig.bind_partial(settings, outdir, *args, **kwargs)
+            data_dir = bound.arguments.get("data_dir")
         except TypeError:
             data_dir = None
         ins: list[tuple[str, Any]] = [("data_dir", data_dir)] if data_dir else []
-        if isinstance(cfg, dict):
-            ins += config_inputs(cfg, [data_dir], expand_vars=False)
+        if isinstance(settings, us.Settings | Mapping):
+            # the run's own settings are passed on as given (it converts a mapping)
+            ins += config_inputs(us.as_settings(settings), [data_dir], expand_vars=False)
         # the folder is replaced as a whole: no input may be inside it (ursafe.outputs)
         check_outputs([("outdir", final)], ins, replaces_folder=True)
         with atomic_dir(final) as tmp:
-            result = func(cfg, tmp, *args, **kwargs)
+            result = func(settings, tmp, *args, **kwargs)
         return relocate(result, tmp, final)
 
     return wrapper

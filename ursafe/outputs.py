@@ -26,9 +26,12 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.errors import UrsafeError
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 __all__ = ["OutputError", "check_outputs", "config_inputs"]
 
@@ -115,12 +118,15 @@ def _strings(doc: Any, path: tuple[str, ...] = ()) -> Iterable[tuple[str, str]]:
 
 
 def config_inputs(
-    cfg: Mapping[str, Any],
+    settings: Settings,
     folders: Iterable[str | os.PathLike[str] | None] = (),
     *,
     expand_vars: bool = True,
 ) -> list[tuple[str, Path]]:
-    """The existing files and folders the config's string values name.
+    """The existing files and folders the settings' string values name.
+
+    The values are those of the settings as a config (:meth:`Settings.to_mapping
+    <ursafe.settings.core.Section.to_mapping>`, the free keys of ``[identify]`` too).
 
     Every string value (in lists too) is taken as a path with ``~`` and (``expand_vars``,
     the CLI's way; the library expands none) ``$NAME`` expanded (a value with a ``$``
@@ -135,7 +141,7 @@ def config_inputs(
     bases += [TRAJECTORY_DIR, CONFIG_DIR]
     out: list[tuple[str, Path]] = []
     seen: set[tuple[str, str]] = set()
-    for key, value in _strings(cfg):
+    for key, value in _strings(settings.to_mapping()):
         text = value.strip()
         if not text or len(text) > 4096 or "\n" in text or "\x00" in text:
             continue

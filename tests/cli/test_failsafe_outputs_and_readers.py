@@ -156,6 +156,7 @@ def test_library_workflow_checks_its_data_dir(data_dir):
 
 def test_check_outputs_unit(tmp_path):
     from ursafe.outputs import OutputError, check_outputs, config_inputs
+    from ursafe.settings import Settings
 
     a = tmp_path / "a.h5"
     a.write_text("x")
@@ -167,8 +168,12 @@ def test_check_outputs_unit(tmp_path):
     with pytest.raises(OutputError, match="contains"):
         check_outputs([("-o", tmp_path)], [("LOG", a)], replaces_folder=True)
     check_outputs([("-o", tmp_path)], [("LOG", a)])  # a folder written into, not replaced
-    found = config_inputs({"x": {"logs": ["a.h5", "missing.h5"], "n": 3}}, [tmp_path])
-    assert found == [("[x] logs[0]", tmp_path / "a.h5")]
+    found = config_inputs(
+        Settings.from_config({"identify": {"jointwise": ["a.h5", "missing.h5"]}}), [tmp_path]
+    )
+    assert [f for f in found if f[1].parent == tmp_path] == [
+        ("[identify] jointwise[0]", tmp_path / "a.h5")
+    ]
 
 
 def test_fleet_manifest_log_inside_the_output_is_refused(tmp_path):

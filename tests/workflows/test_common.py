@@ -29,13 +29,15 @@ def test_the_cli_resolves_the_config_folder_without_writing_the_environment(
     tmp_path, monkeypatch
 ) -> None:
     from ursafe.cli.common import resolve_data_dir
+    from ursafe.settings import Settings
 
     monkeypatch.setenv("URSAFE_TEST_LOGS", str(tmp_path))
     before = dict(os.environ)
-    cfg = {"identify": {"data_dir": "$URSAFE_TEST_LOGS"}}
+    cfg = Settings.from_config({"identify": {"data_dir": "$URSAFE_TEST_LOGS"}})
     assert resolve_data_dir(None, cfg) == tmp_path
-    assert resolve_data_dir(tmp_path, {}) == tmp_path.resolve()
-    assert resolve_data_dir(None, {"identify": {"data_dir": "$URSAFE_UNSET_X"}}) is None
+    assert resolve_data_dir(tmp_path, Settings()) == tmp_path.resolve()
+    unset = Settings.from_config({"identify": {"data_dir": "$URSAFE_UNSET_X"}})
+    assert resolve_data_dir(None, unset) is None
     with pytest.raises(InputError, match="data folder not found"):
         resolve_data_dir(tmp_path / "missing", cfg)
     assert dict(os.environ) == before

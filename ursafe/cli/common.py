@@ -7,11 +7,14 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar, cast
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import click
 
 from ursafe.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, UrsafeError
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -90,9 +93,9 @@ def _param_label(p: click.Parameter) -> str:
     return (p.name or "?").upper()
 
 
-def check_config_inputs(cfg: dict[str, Any], data_dir: Path | None = None) -> None:
+def check_config_inputs(settings: Settings, data_dir: Path | None = None) -> None:
     """Refuse an output of this command that is (or, for a folder replaced whole, contains)
-    an input named by the config or the data folder (:func:`ursafe.outputs.config_inputs`).
+    an input named by the settings or the data folder (:func:`ursafe.outputs.config_inputs`).
 
     Called by :func:`load_cli_config` and :func:`resolve_data_dir`, before the command
     does any work; a no-op outside a command or for a command without outputs.
@@ -108,10 +111,10 @@ def check_config_inputs(cfg: dict[str, Any], data_dir: Path | None = None) -> No
     ins: list[tuple[str, Path]] = []
     if data_dir is not None:
         ins.append(("--data / URSAFE_DATA / [identify] data_dir", Path(data_dir)))
-    value = (cfg.get("identify") or {}).get("data_dir")
-    own = os.path.expanduser(os.path.expandvars(str(value))) if value else ""
+    value = settings.identify.data_dir
+    own = os.path.expanduser(os.path.expandvars(value)) if value else ""
     folders = [data_dir, None if not own or "$" in own else Path(own)]
-    ins += config_inputs(cfg, folders)
+    ins += config_inputs(settings, folders)
     check_outputs(outs, ins, replaces_folder=staged)
 
 
@@ -244,11 +247,11 @@ def data_option(required: bool = False) -> Callable[[F], F]:
     )
 
 
-def resolve_data_dir(data: Path | None, cfg: dict[str, Any]) -> Path | None:
+def resolve_data_dir(data: Path | None, settings: Settings) -> Path | None:
     """The folder of the recorded logs a workflow gets as ``data_dir``.
 
     ``--data`` (or its environment variable ``URSAFE_DATA``, read by the option) when
-    given; else the config's ``[identify] data_dir`` with ``$NAME`` / ``~`` expanded here,
+    given; else the settings' ``[identify] data_dir`` with ``$NAME`` / ``~`` expanded here,
     in the CLI (the library expands none); ``None`` when neither names a folder. An
     output of the command inside that folder (or equal to a log the config names in it)
     is refused here, before any work (:func:`check_config_inputs`).
@@ -260,10 +263,10 @@ def resolve_data_dir(data: Path | None, cfg: dict[str, Any]) -> Path | None:
             raise InputError(f"{data}: data folder not found (--data / URSAFE_DATA)")
         folder: Path | None = data.resolve()
     else:
-        value = (cfg.get("identify") or {}).get("data_dir")
-        expanded = os.path.expanduser(os.path.expandvars(str(value))) if value else ""
+        value = settings.identify.data_dir
+        expanded = os.path.expanduser(os.path.expandvars(value)) if value else ""
         folder = None if not expanded or "$" in expanded else Path(expanded)
-    check_config_inputs(cfg, folder)
+    check_config_inputs(settings, folder)
     return folder
 
 
@@ -350,19 +353,34 @@ def with_robot(config_option: Callable[[F], F]) -> Callable[[F], F]:
     return deco
 
 
+def _load_cli(path: Any) -> tuple[dict[str, Any], Settings]:
+    """The merged config of ``path`` with this command's ``--robot`` and its settings,
+    its inputs checked against the command's outputs."""
+    from ursafe.config import load_config
+    from ursafe.settings import Settings
+
+    ctx = click.get_current_context(silent=True)
+    robot = ctx.meta.get(_ROBOT_KEY) if ctx is not None else None
+    cfg = load_config(path, robot=robot)
+    settings = Settings.from_config(cfg, str(path or "config"))
+    check_config_inputs(settings)
+    return cfg, settings
+
+
 def load_cli_config(path: Any = None) -> dict[str, Any]:
     """:func:`ursafe.config.load_config` of ``path`` with this command's ``--robot``.
 
     The config's values that name existing files or folders are inputs: an output of
     the command that would replace one is refused here (:func:`check_config_inputs`).
+    The commands that pass typed settings down use :func:`load_cli_settings`.
     """
-    from ursafe.config import load_config
+    return _load_cli(path)[0]
 
-    ctx = click.get_current_context(silent=True)
-    robot = ctx.meta.get(_ROBOT_KEY) if ctx is not None else None
-    cfg = load_config(path, robot=robot)
-    check_config_inputs(cfg)
-    return cfg
+
+def load_cli_settings(path: Any = None) -> Settings:
+    """:class:`~ursafe.settings.Settings` of ``path`` with this command's ``--robot``:
+    :func:`load_cli_config`, built once into the typed settings the stages receive."""
+    return _load_cli(path)[1]
 
 
 def event_note(e: dict[str, Any]) -> str:

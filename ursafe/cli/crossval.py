@@ -87,12 +87,13 @@ def crossval_cmd(
     Minutes per fold on the real logs: e.g. -c configs/ur10e-real.toml --data DIR.
     """
     from ursafe.io import atomic_dir, write_json, write_text
+    from ursafe.settings import Settings
     from ursafe.validation.crossval.config import crossval_from_config
     from ursafe.validation.crossval.plot import plot_crossval
     from ursafe.validation.crossval.report import ratio_table, render
 
     cfg = load_cli_config(config)
-    data_dir = resolve_data_dir(data, cfg)
+    data_dir = resolve_data_dir(data, Settings.from_config(cfg))
     ref = _reference_dir(reference, data_dir)
     cv, info = crossval_from_config(cfg, ref, data_dir, list(runs) or None, target, progress)
     doc = {**cv.to_dict(), "inputs": info}

@@ -74,10 +74,12 @@ def identify_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: 
     log names are looked up in --data (or URSAFE_DATA, or the config's
     ``[identify] data_dir``, environment variables expanded).
     """
+    from ursafe.settings import Settings
     from ursafe.workflows.identify import run_identify
 
     cfg = load_cli_config(config)
-    res = run_identify(cfg, outdir, progress, data_dir=resolve_data_dir(data, cfg))
+    data_dir = resolve_data_dir(data, Settings.from_config(cfg))
+    res = run_identify(cfg, outdir, progress, data_dir=data_dir)
     if as_json:
         emit_json(_identify_doc(res, outdir))
         return
@@ -94,10 +96,12 @@ def identify_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: 
 @handle_errors
 def run_cmd(config: Path | None, data: Path | None, outdir: Path, as_json: bool) -> None:
     """The whole road: identify, fit thresholds, detect simulated collisions (make run)."""
+    from ursafe.settings import Settings
     from ursafe.workflows.run import run_all
 
     cfg = load_cli_config(config)
-    ident, det = run_all(cfg, outdir, progress, data_dir=resolve_data_dir(data, cfg))
+    data_dir = resolve_data_dir(data, Settings.from_config(cfg))
+    ident, det = run_all(cfg, outdir, progress, data_dir=data_dir)
     if as_json:
         free = det.reports.get("free-check", {})
         emit_json(
@@ -148,10 +152,12 @@ def reproduce_cmd(config: Path | None, outdir: Path, as_json: bool) -> None:
 def reproduce_real_cmd(data: Path, config: Path | None, outdir: Path, as_json: bool) -> None:
     """The paper's road on the real UR10e logs (make reproduce-real DATA=...)."""
     from ursafe.config import CONFIG_DIR
+    from ursafe.settings import Settings
     from ursafe.workflows.reproduce_real import reproduce_real
 
     cfg = load_cli_config(config or CONFIG_DIR / "ur10e-real.toml")
-    res = reproduce_real(cfg, outdir, progress, data_dir=resolve_data_dir(data, cfg))
+    data_dir = resolve_data_dir(data, Settings.from_config(cfg))
+    res = reproduce_real(cfg, outdir, progress, data_dir=data_dir)
     if as_json:
         emit_json({"report": res.report, "tables": res.tables})
         return

@@ -36,6 +36,7 @@ PAPER_COND = 93.27
 
 def run() -> list[dict]:
     from ursafe.config import load_config
+    from ursafe.settings import Settings
     from ursafe.trajectory import Limits, import_mat
     from ursafe.trajectory.fourier import midpoint_grid, time_grid
     from ursafe.trajectory.optimize import (
@@ -52,8 +53,10 @@ def run() -> list[dict]:
     sec = cfg["trajectory"]
     limits = Limits.from_mapping(sec)
     q0 = np.array(sec["q0"])
-    regressor, _ = base_model_from_config(cfg)
-    s = OptimizeSettings.from_config(sec, harmonics=12, period=30.0, seed=0)
+    regressor, _ = base_model_from_config(Settings.from_config(cfg).model)
+    s = OptimizeSettings.from_config(
+        Settings.from_config(cfg).trajectory, harmonics=12, period=30.0, seed=0
+    )
     from ursafe.trajectory.optimize import resolve_workers
 
     workers = resolve_workers(s.workers, s.restarts)

@@ -310,12 +310,13 @@ def _computed() -> dict[str, str]:
 
     from ursafe.config import TRAJECTORY_DIR, load_config
     from ursafe.model import load_robot
+    from ursafe.settings import Settings
     from ursafe.trajectory import load_trajectory
     from ursafe.trajectory.optimize import COND_DT, base_model_from_config, condition_number
 
     cfg = load_config()
     out = {f"truth.gain.{j}": f"{k:.2f}" for j, k in enumerate(cfg["simulation"]["drive_gains"], 1)}
-    regressor, _ = base_model_from_config(cfg)
+    regressor, _ = base_model_from_config(Settings.from_config(cfg).model)
     dt = float(cfg["trajectory"].get("grid_dt", COND_DT))
     for name in ("default", "N12T30"):
         traj = load_trajectory(TRAJECTORY_DIR / f"{name}.json")
@@ -436,6 +437,7 @@ def _data_values() -> dict[str, str]:
     if mat is None or not mat.is_file():
         return {}
     from ursafe.config import load_config
+    from ursafe.settings import Settings
     from ursafe.trajectory.fileformat import import_mat
     from ursafe.trajectory.limits import Limits
     from ursafe.trajectory.optimize import COND_DT, base_model_from_config, condition_number
@@ -443,7 +445,7 @@ def _data_values() -> dict[str, str]:
     cfg = load_config()
     sec = cfg["trajectory"]
     traj = import_mat(mat, default_limits=Limits.from_mapping(sec, where="[trajectory]"))
-    regressor, _ = base_model_from_config(cfg)
+    regressor, _ = base_model_from_config(Settings.from_config(cfg).model)
     cond = condition_number(regressor, traj, float(sec.get("grid_dt", COND_DT)))
     return {"data.cond.paper": f"{cond:.1f}", "data.cond.paper2": f"{cond:.2f}"}
 
@@ -1104,6 +1106,7 @@ def measure_friction(out: str | Path, data: Path | None = None) -> Path:
     from ursafe.model import load_robot_config
     from ursafe.processing.filtering import ProcessingConfig
     from ursafe.processing.load import load_signals_rows
+    from ursafe.settings import Settings
     from ursafe.validation.friction import compare_friction
 
     data = data or data_dir()
@@ -1129,7 +1132,7 @@ def measure_friction(out: str | Path, data: Path | None = None) -> Path:
         done.write_text(p.stdout)
         print(f"[friction] {name} fitted", file=sys.stderr, flush=True)
     cfg = load_config(config)
-    robot = load_robot_config(cfg)
+    robot = load_robot_config(Settings.from_config(cfg))
     pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
     models = {"linear": load_model(linear), "hold": load_model(out / "model-hold.json")}
     runs = []

@@ -7,8 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ursafe.config import load_config
 from ursafe.errors import InputError
+from ursafe.settings import load_settings
+from ursafe.settings.pipeline import TrajectorySection
 from ursafe.trajectory import Limits, Trajectory, check_trajectory, save_trajectory
 from ursafe.trajectory.design import (
     MAX_COND,
@@ -16,14 +17,13 @@ from ursafe.trajectory.design import (
     design_limits,
     limits_and_q0,
     load_reference,
-    trajectory_section,
     unusable_reason,
 )
 
 
 @pytest.fixture(scope="module")
-def section() -> dict:
-    return trajectory_section(load_config())
+def section() -> TrajectorySection:
+    return load_settings().trajectory
 
 
 def _small(q0, period=20.0) -> Trajectory:
@@ -34,27 +34,25 @@ def _small(q0, period=20.0) -> Trajectory:
 
 def test_section_limits_and_q0(section) -> None:
     limits, q0 = limits_and_q0(section, "[trajectory]")
-    assert limits == Limits.from_mapping(section)
-    assert np.allclose(q0, section["q0"])
-    with pytest.raises(InputError, match="no \\[trajectory\\] section"):
-        trajectory_section({}, "x.toml")
-    with pytest.raises(InputError, match="missing q0"):
-        limits_and_q0({k: v for k, v in section.items() if k != "q0"}, "[trajectory]")
+    assert limits == Limits.from_mapping(section.to_mapping())
+    assert np.allclose(q0, section.q0)
+    with pytest.raises(InputError, match="q0 of joint 2"):
+        limits_and_q0(section.replace(q0=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0]), "[trajectory]")
 
 
 def test_design_limits_prefer_the_file(section) -> None:
-    traj = _small(np.array(section["q0"]))
-    own = Limits.from_mapping(section).scaled(0.5, traj.q0)
+    traj = _small(np.array(section.q0))
+    own = Limits.from_section(section).scaled(0.5, traj.q0)
     with_own = traj.with_meta(limits=own)
     assert design_limits(with_own, section, "[trajectory]") == own
-    cfg = Limits.from_mapping(section)
+    cfg = Limits.from_section(section)
     assert design_limits(with_own, section, "[trajectory]", prefer_file=False) == cfg
     assert design_limits(traj, section, "[trajectory]") == cfg
 
 
 def test_unusable_reason(section) -> None:
-    limits = Limits.from_mapping(section)
-    traj = _small(np.array(section["q0"]))
+    limits = Limits.from_section(section)
+    traj = _small(np.array(section.q0))
     rep = check_trajectory(traj, limits)
     assert rep.within_limits
     assert unusable_reason(SimpleNamespace(report=rep, cond=100.0)) is None
@@ -68,17 +66,20 @@ def test_unusable_reason(section) -> None:
 
 
 def test_sweep_settings() -> None:
-    s = SweepSettings.from_config({})
+    s = SweepSettings.from_config(TrajectorySection())
     assert s.harmonics == [5, 8, 10, 12, 15] and s.periods == [20, 30, 40, 50]
     assert s.restarts == 1 and s.seed is None
     s = SweepSettings.from_config(
-        {"sweep_harmonics": [3], "sweep_restarts": 2}, periods=[10.0], seed=4, restarts=None
+        TrajectorySection(sweep_harmonics=(3,), sweep_restarts=2),
+        periods=[10.0],
+        seed=4,
+        restarts=None,
     )
     assert (s.harmonics, s.periods, s.restarts, s.seed) == ([3], [10.0], 2, 4)
 
 
 def test_load_reference(tmp_path, section) -> None:
-    traj = _small(np.array(section["q0"]), period=12.0)
+    traj = _small(np.array(section.q0), period=12.0)
     p = tmp_path / "t.json"
     save_trajectory(p, traj)
     ref, period = load_reference(p)

@@ -11,6 +11,7 @@ import pytest
 
 from ursafe.config import load_config
 from ursafe.errors import InputError
+from ursafe.settings import Settings
 from ursafe.trajectory import Limits, Trajectory, check_trajectory, import_mat
 from ursafe.trajectory.fourier import midpoint_grid, time_grid
 from ursafe.trajectory.optimize import (
@@ -44,7 +45,7 @@ def q0(cfg) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def regressor(cfg):
-    return base_model_from_config(cfg)[0]
+    return base_model_from_config(Settings.from_config(cfg).model)[0]
 
 
 def smooth_regressor(q, qd, qdd):
@@ -158,7 +159,9 @@ def test_bad_input(regressor, limits, q0):
 @pytest.mark.slow
 def test_n12_t30_beats_the_paper(real_data, regressor, limits, q0, cfg):
     paper = import_mat(real_data / PAPER_MAT)
-    s = OptimizeSettings.from_config(cfg["trajectory"], harmonics=12, period=30.0, seed=0)
+    s = OptimizeSettings.from_config(
+        Settings.from_config(cfg).trajectory, harmonics=12, period=30.0, seed=0
+    )
     cond_paper = condition_number(regressor, paper, s.grid_dt)
     res = optimize_trajectory(regressor, limits, q0, s)
     assert res.report.within_limits
@@ -231,9 +234,11 @@ def test_time_budget_stops_and_keeps_a_valid_result(regressor, limits, q0):
 def test_workers_from_the_config(cfg):
     from ursafe.trajectory.optimize import resolve_workers
 
-    s = OptimizeSettings.from_config(cfg["trajectory"], harmonics=2, period=4.0)
+    s = OptimizeSettings.from_config(Settings.from_config(cfg).trajectory, harmonics=2, period=4.0)
     assert s.workers == cfg["trajectory"]["workers"] and s.time_budget is None
     assert resolve_workers(0, 8) == min(8, len(os.sched_getaffinity(0)))
     assert resolve_workers(5, 3) == 3 and resolve_workers(1, 8) == 1
-    s = OptimizeSettings.from_config({**cfg["trajectory"], "time_budget": 90.0}, harmonics=2)
+    s = OptimizeSettings.from_config(
+        Settings.from_config(cfg).trajectory.replace(time_budget=90.0), harmonics=2
+    )
     assert s.time_budget == 90.0

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import emit_json, handle_errors, load_cli_config, progress
+from ursafe.cli.common import emit_json, handle_errors, load_cli_settings, progress
 from ursafe.cli.options import cli_robot, config_option, json_flag, output_option
 from ursafe.errors import InputError
 
@@ -22,7 +22,7 @@ def _target_urdf(model: Path, urdf: Path | None, config: Path | None) -> Path | 
         raise click.UsageError("--urdf and --robot both name the URDF to write into: give one")
     if config is None and arm is None:
         return urdf
-    cfg = load_cli_config(config)  # checked like every -c file, even beside --urdf
+    settings = load_cli_settings(config)  # checked like every -c file, even beside --urdf
     if urdf is not None:
         return urdf
     if arm is None and config is not None:
@@ -34,10 +34,10 @@ def _target_urdf(model: Path, urdf: Path | None, config: Path | None) -> Path | 
     from ursafe.config import urdf_path
     from ursafe.estimation.model_file import load_model
 
-    target = urdf_path(cfg)
-    name = str(cfg["model"]["robot"])
+    target = urdf_path(settings)
+    name = settings.model.robot
     mf = load_model(model)
-    if not cfg["model"].get("urdf") and name != mf.robot_type.lower():
+    if not settings.model.urdf and name != mf.robot_type.lower():
         who = f"--robot {arm}" if arm is not None else f"{config}: [model] robot = {name!r}"
         raise InputError(
             f"{who}: the model {mf.where} is of a {mf.robot_type!r}, not of a {name!r}; "

@@ -8,7 +8,7 @@ from typing import Any, TypeVar
 
 import click
 
-from ursafe.cli.common import emit_json, handle_errors, load_cli_config, progress
+from ursafe.cli.common import emit_json, handle_errors, load_cli_settings, progress
 from ursafe.cli.options import FILE, config_option, json_option, output_option, report
 
 _URDF = click.option(
@@ -42,7 +42,7 @@ def _urdf(urdf: Path | None, config: Path | None) -> Path:
         return urdf
     from ursafe.config import urdf_path
 
-    return urdf_path(load_cli_config(config))
+    return urdf_path(load_cli_settings(config))
 
 
 @click.command("regressor")
@@ -114,7 +114,7 @@ def base_cmd(
     from ursafe.model import load_robot
     from ursafe.model.base import base_sampling
 
-    seed, samples = base_sampling(load_cli_config(config), seed, samples)
+    seed, samples = base_sampling(load_cli_settings(config), seed, samples)
     robot = load_robot(_urdf(urdf, config), tip=tip)
     base = robot.base(seed=seed, n_samples=samples)
     if output:
@@ -151,7 +151,7 @@ def model_cmd(urdf: Path | None, tip: str | None, config: Path | None, as_json: 
     from ursafe.model import load_robot
     from ursafe.model.base import base_sampling
 
-    seed, samples = base_sampling(load_cli_config(config))
+    seed, samples = base_sampling(load_cli_settings(config))
     robot = load_robot(_urdf(urdf, config), tip=tip)
     base = robot.base(seed, samples)
     if as_json:

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import click
 
-from ursafe.cli.common import emit_json, handle_errors, load_cli_config, progress
+from ursafe.cli.common import emit_json, handle_errors, load_cli_settings, progress
 from ursafe.cli.options import (
     FILE,
     config_option,
@@ -21,6 +21,9 @@ from ursafe.cli.options import (
 )
 from ursafe.errors import InputError, SolverError
 
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
+
 T = TypeVar("T")
 
 CONFIG_OPT = config_option("its [trajectory] section")
@@ -32,12 +35,9 @@ SEED_OPT = click.option(
 )
 
 
-def _section(config: Path | None) -> tuple[dict[str, Any], dict[str, Any], str]:
-    """The config, its [trajectory] section and how errors name the section."""
-    from ursafe.trajectory.design import trajectory_section
-
-    cfg = load_cli_config(config)
-    return cfg, trajectory_section(cfg, config), f"{config or 'configs/ur10e.toml'}: [trajectory]"
+def _section(config: Path | None) -> tuple[Settings, str]:
+    """The settings of the config and how errors name its [trajectory] section."""
+    return load_cli_settings(config), f"{config or 'configs/ur10e.toml'}: [trajectory]"
 
 
 def _csv(kind: Callable[[str], T], text: str, name: str) -> list[T]:
@@ -94,9 +94,9 @@ def optimize_cmd(
     from ursafe.trajectory.design import optimize_from_config, unusable_reason
     from ursafe.trajectory.fileformat import save_trajectory
 
-    cfg, sec, where = _section(config)
+    settings, where = _section(config)
     res = optimize_from_config(
-        cfg, sec, where, progress, harmonics=harmonics, period=period, objective=objective,
+        settings, where, progress, harmonics=harmonics, period=period, objective=objective,
         seed=seed, restarts=restarts, workers=workers, time_budget=time_budget,
     )  # fmt: skip
     why = unusable_reason(res)
@@ -146,15 +146,15 @@ def sweep_cmd(
     """The paper's grid T x N: optimise every cell and write a summary table."""
     from ursafe.trajectory.design import SweepSettings, sweep
 
-    cfg, sec, where = _section(config)
-    settings = SweepSettings.from_config(
-        sec,
+    settings, where = _section(config)
+    grid = SweepSettings.from_config(
+        settings.trajectory,
         harmonics=_csv(int, harm, "--harmonics") if harm else None,
         periods=_csv(float, periods, "--periods") if periods else None,
         restarts=restarts,
         seed=seed,
     )
-    res = sweep(cfg, sec, where, settings, output, progress)
+    res = sweep(settings, where, grid, output, progress)
     total = res.total_wall_time_s
     report(
         as_json,
@@ -184,10 +184,10 @@ def show_cmd(
         progress("note: `trajectory show -o FILE` is now `--plot FILE`")
         plot = output
     traj = load_trajectory(file)
-    cfg, sec, where = _section(config)
-    limits = design_limits(traj, sec, where, prefer_file=config is None)
+    settings, where = _section(config)
+    limits = design_limits(traj, settings.trajectory, where, prefer_file=config is None)
     rep = check_trajectory(traj, limits)
-    cond = trajectory_cond(cfg, traj)
+    cond = trajectory_cond(settings, traj)
     if plot is not None:
         from ursafe.trajectory.plot import plot_trajectory
 
@@ -247,14 +247,15 @@ def export_cmd(
     from ursafe.trajectory.design import check_physical, design_limits, urscript_program
     from ursafe.trajectory.fileformat import load_trajectory
 
-    cfg, sec, where = _section(config)
+    settings, where = _section(config)
     traj = load_trajectory(file)
-    limits = design_limits(traj, sec, where, prefer_file=config is None)
-    for warning in check_physical(traj, limits, cfg, sec, file):
+    limits = design_limits(traj, settings.trajectory, where, prefer_file=config is None)
+    for warning in check_physical(traj, limits, settings, file):
         progress(f"warning: {warning}")
     text = urscript_program(
-        traj, limits, sec, cycles=cycles, dt=dt, kp=kp, cfg=cfg, file=file, where=where
-    )
+        traj, limits, settings.trajectory, cycles=cycles, dt=dt, kp=kp,
+        settings=settings, file=file, where=where,
+    )  # fmt: skip
     write_text(output, text)
     report(
         as_json,
@@ -274,8 +275,8 @@ def import_cmd(file: Path, output: Path, config: Path | None, as_json: bool) -> 
     from ursafe.trajectory.design import import_paper_trajectory
     from ursafe.trajectory.fileformat import save_trajectory
 
-    cfg, sec, _ = _section(config)
-    imp = import_paper_trajectory(file, cfg, sec)
+    settings, _ = _section(config)
+    imp = import_paper_trajectory(file, settings)
     traj = imp.trajectory
     save_trajectory(output, traj)
     if as_json:

@@ -7,10 +7,9 @@ trajectory is usable, runs the paper's T x N sweep (§3.2), checks a trajectory
 against the robot's own limits before a program is written, and records the
 provenance of an imported ``.mat`` trajectory.
 
->>> from ursafe.config import load_config
->>> cfg = load_config(None)
->>> sec = trajectory_section(cfg, "configs/ur10e.toml")
->>> res = optimize_from_config(cfg, sec, "[trajectory]", harmonics=5, restarts=1)
+>>> from ursafe.settings import load_settings
+>>> settings = load_settings()
+>>> res = optimize_from_config(settings, "[trajectory]", harmonics=5, restarts=1)
 >>> unusable_reason(res) is None
 True
 """
@@ -21,7 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,13 +28,16 @@ from ursafe.errors import InputError
 from ursafe.trajectory.fourier import Trajectory
 from ursafe.trajectory.limits import LimitReport, Limits, check_trajectory
 from ursafe.trajectory.optimize import (
-    COND_DT,
     OptimizeResult,
     OptimizeSettings,
     base_model_from_config,
     condition_number,
     optimize_trajectory,
 )
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
+    from ursafe.settings.pipeline import TrajectorySection
 
 Progress = Callable[[str], None]
 
@@ -57,57 +59,62 @@ def _quiet(_msg: str) -> None:
 # --------------------------------------------------------------------------- the config
 
 
-def trajectory_section(cfg: dict[str, Any], name: Any = None) -> dict[str, Any]:
-    """The ``[trajectory]`` section of a loaded config (``name``: the file, for errors)."""
-    sec = cfg.get("trajectory")
-    if not isinstance(sec, dict):
-        raise InputError(f"{name or 'default config'}: no [trajectory] section")
-    return sec
+def limits_and_q0(trajectory: TrajectorySection, where: str) -> tuple[Limits, np.ndarray]:
+    """The design limits and the start/end position ``q0`` of the ``[trajectory]`` section.
 
-
-def limits_and_q0(sec: dict[str, Any], where: str) -> tuple[Limits, Any]:
-    """The design limits and the start/end position ``q0`` of a ``[trajectory]`` section."""
-    limits = Limits.from_mapping(sec, where=where)
-    if "q0" not in sec:
-        raise InputError(f"{where}: missing q0")
-    limits.validate(q0=sec["q0"], where=where)
-    return limits, sec["q0"]
+    Raises
+    ------
+    InputError
+        The limits cannot hold, or ``q0`` is outside them (``where`` names the section).
+    """
+    limits = Limits.from_section(trajectory, where=where)
+    limits.validate(q0=trajectory.q0, where=where)
+    return limits, np.asarray(trajectory.q0, dtype=float)
 
 
 def design_limits(
-    traj: Trajectory, sec: dict[str, Any], where: str, *, prefer_file: bool = True
+    traj: Trajectory, trajectory: TrajectorySection, where: str, *, prefer_file: bool = True
 ) -> Limits:
     """The limits a trajectory is checked against: its file's own (when ``prefer_file``
-    and the file records some), else those of the ``[trajectory]`` section ``sec``."""
+    and the file records some), else those of the ``[trajectory]`` section."""
     if prefer_file and traj.meta.get("limits") is not None:
         return traj.meta["limits"]
-    return Limits.from_mapping(sec, where=where)
+    return Limits.from_section(trajectory, where=where)
 
 
-def trajectory_cond(cfg: dict[str, Any], traj: Trajectory) -> float:
-    """cond(W_b) of Eq. (5) with the config's base regressor on ``[trajectory] grid_dt``."""
-    regressor, _ = base_model_from_config(cfg)
-    dt = float(trajectory_section(cfg).get("grid_dt", COND_DT))
-    return condition_number(regressor, traj, dt)
+def trajectory_cond(settings: Settings, traj: Trajectory) -> float:
+    """cond(W_b) of Eq. (5) with the settings' base regressor (``[model]``) on
+    ``[trajectory] grid_dt``."""
+    regressor, _ = base_model_from_config(settings.model)
+    return condition_number(regressor, traj, settings.trajectory.grid_dt)
 
 
 # --------------------------------------------------------------------------- optimise
 
 
 def optimize_from_config(
-    cfg: dict[str, Any],
-    sec: dict[str, Any],
+    settings: Settings,
     where: str,
     progress: Progress | None = None,
     **overrides: Any,
 ) -> OptimizeResult:
-    """:func:`~ursafe.trajectory.optimize.optimize_trajectory` with the config's settings,
-    limits, ``q0`` and base regressor (``overrides``: settings given on the command line;
-    None keeps the config's)."""
-    settings = OptimizeSettings.from_config(sec, **overrides)
-    limits, q0 = limits_and_q0(sec, where)
-    regressor, info = base_model_from_config(cfg)
-    return optimize_trajectory(regressor, limits, q0, settings, progress=progress, base_info=info)
+    """:func:`~ursafe.trajectory.optimize.optimize_trajectory` with the ``[trajectory]``
+    settings, limits and ``q0`` and the ``[model]``'s base regressor.
+
+    Parameters
+    ----------
+    settings : Settings
+        The settings (``where`` names their ``[trajectory]`` section in errors).
+    progress : callable, optional
+        Told a line per start and round.
+    **overrides
+        :class:`~ursafe.trajectory.optimize.OptimizeSettings` given on the command
+        line; None keeps the section's.
+    """
+    options = OptimizeSettings.from_config(settings.trajectory, **overrides)
+    limits, q0 = limits_and_q0(settings.trajectory, where)
+    regressor, info = base_model_from_config(settings.model)
+    return optimize_trajectory(regressor, limits, q0, options, progress=progress, base_info=info)
 
 
 def unusable_reason(res: OptimizeResult) -> str | None:
@@ -134,13 +141,13 @@ class SweepSettings:
     seed: int | None = None
 
     @classmethod
-    def from_config(cls, sec: dict[str, Any], **overrides: Any) -> SweepSettings:
+    def from_config(cls, section: TrajectorySection, **overrides: Any) -> SweepSettings:
         """From ``[trajectory] sweep_harmonics, sweep_periods, sweep_restarts``;
         ``overrides`` that are not None win."""
         s = cls(
-            harmonics=list(sec.get("sweep_harmonics", SWEEP_HARMONICS)),
-            periods=list(sec.get("sweep_periods", SWEEP_PERIODS)),
-            restarts=int(sec.get("sweep_restarts", 1)),
+            harmonics=list(section.sweep_harmonics),
+            periods=list(section.sweep_periods),
+            restarts=section.sweep_restarts,
         )
         for k, v in overrides.items():
             if v is not None:
@@ -171,21 +178,24 @@ class SweepResult:
 
 
 def sweep(
-    cfg: dict[str, Any],
-    sec: dict[str, Any],
+    settings: Settings,
     where: str,
-    settings: SweepSettings,
+    grid: SweepSettings,
     outdir: Path,
     progress: Progress | None = None,
 ) -> SweepResult:
     """Optimise every cell of the grid; write ``N<N>T<T>.json`` per cell as it is done,
-    then ``summary.json`` and ``summary.md`` into ``outdir``."""
+    then ``summary.json`` and ``summary.md`` into ``outdir``.
+
+    Each cell is :func:`optimize_from_config` of ``settings`` with the cell's harmonics
+    and period and the ``grid``'s restarts and seed.
+    """
     from ursafe.io import write_json, write_text
     from ursafe.progress import eta
     from ursafe.trajectory.fileformat import save_trajectory
 
     say = progress or _quiet
-    ns, ts = settings.harmonics, settings.periods
+    ns, ts = grid.harmonics, grid.periods
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     for period in ts:
@@ -196,8 +206,8 @@ def sweep(
                 f" {eta(done, len(ns) * len(ts), time.perf_counter() - t0)})"
             )
             res = optimize_from_config(
-                cfg, sec, where, progress, harmonics=n, period=period,
-                restarts=settings.restarts, seed=settings.seed,
+                settings, where, progress, harmonics=n, period=period,
+                restarts=grid.restarts, seed=grid.seed,
             )  # fmt: skip
             name = f"N{n}T{period:g}.json"
             save_trajectory(outdir / name, res.trajectory)
@@ -219,21 +229,19 @@ def sweep(
 # --------------------------------------------------------------------------- export
 
 
-def hard_limits(cfg: dict[str, Any], sec: dict[str, Any]) -> tuple[Limits, str]:
+def hard_limits(settings: Settings) -> tuple[Limits, str]:
     """The robot's own limits and its URDF's file name: the position and velocity ranges
-    of its description and ``[trajectory] hard_qdd_max``
-    (:data:`~ursafe.trajectory.limits.HARD_QDD_MAX`)."""
+    of its description (``[model]``) and ``[trajectory] hard_qdd_max`` (default
+    :data:`~ursafe.trajectory.limits.HARD_QDD_MAX`)."""
     from ursafe.config import urdf_path
     from ursafe.model.urdf import load_urdf
-    from ursafe.trajectory.limits import HARD_QDD_MAX, robot_limits
+    from ursafe.trajectory.limits import robot_limits
 
-    urdf = urdf_path(cfg)
-    return robot_limits(load_urdf(urdf), sec.get("hard_qdd_max", HARD_QDD_MAX)), urdf.name
+    urdf = urdf_path(settings.model)
+    return robot_limits(load_urdf(urdf), settings.trajectory.hard_qdd_max), urdf.name
 
 
-def check_physical(
-    traj: Trajectory, design: Limits, cfg: dict[str, Any], sec: dict[str, Any], file: Any
-) -> list[str]:
+def check_physical(traj: Trajectory, design: Limits, settings: Settings, file: Any) -> list[str]:
     """Refuse a trajectory beyond the robot's own limits; return the design-limit warnings.
 
     The robot's limits are the position and velocity ranges of its description and
@@ -241,7 +249,7 @@ def check_physical(
     checked on a dense grid (0.01 s, maxima polished); the design limits the
     optimiser used (tighter, e.g. the paper's) only give warnings.
     """
-    hard, urdf = hard_limits(cfg, sec)
+    hard, urdf = hard_limits(settings)
     rep = check_trajectory(traj, hard)
     if not rep.within_limits:
         v = rep.violations()
@@ -259,27 +267,28 @@ def check_physical(
 def urscript_program(
     traj: Trajectory,
     limits: Limits,
-    sec: dict[str, Any],
+    trajectory: TrajectorySection,
     cycles: int = 1,
     dt: float | None = None,
     kp: float | None = None,
     *,
-    cfg: dict[str, Any] | None = None,
+    settings: Settings | None = None,
     file: Any = None,
     where: str = "[trajectory]",
 ) -> str:
     """The URScript program of ``traj`` with ``[trajectory] urscript_dt, urscript_kp,
-    movej_speed, movej_acc`` (``dt``, ``kp`` given: they win).
+    movej_speed, movej_acc`` of the section ``trajectory`` (``dt``, ``kp`` given: they
+    win).
 
     Every value written is checked against the robot's own limits first
-    (:func:`hard_limits` of ``cfg``, default the UR10e's;
+    (:func:`hard_limits` of ``settings``, default the UR10e's;
     :func:`ursafe.trajectory.urscript.check_program`): a value beyond them raises
     :class:`InputError` naming it and where it came from (``file``: the trajectory file,
     ``where``: how the config section is named), and nothing is written.
     """
     from ursafe.trajectory.urscript import to_urscript
 
-    hard, urdf = hard_limits(cfg, sec) if cfg is not None else (None, "ur10e.urdf")
+    hard, urdf = hard_limits(settings) if settings is not None else (None, "ur10e.urdf")
     own = file is not None and traj.meta.get("limits") is limits
     sources = {
         "kp": "--kp" if kp is not None else f"{where} urscript_kp",
@@ -293,10 +302,10 @@ def urscript_program(
     try:
         return to_urscript(
             traj, limits, cycles=cycles,
-            dt=dt if dt is not None else float(sec.get("urscript_dt", 0.002)),
-            kp=kp if kp is not None else float(sec.get("urscript_kp", 0.0)),
-            movej_speed=float(sec.get("movej_speed", 0.3)),
-            movej_acc=float(sec.get("movej_acc", 0.5)),
+            dt=dt if dt is not None else trajectory.urscript_dt,
+            kp=kp if kp is not None else trajectory.urscript_kp,
+            movej_speed=trajectory.movej_speed,
+            movej_acc=trajectory.movej_acc,
             hard=hard, sources=sources, robot=Path(urdf).stem,
         )  # fmt: skip
     except InputError as exc:
@@ -328,12 +337,11 @@ class ImportedTrajectory:
         return self.trajectory.meta["provenance"]
 
 
-def import_paper_trajectory(
-    path: Path, cfg: dict[str, Any], sec: dict[str, Any]
-) -> ImportedTrajectory:
+def import_paper_trajectory(path: Path, settings: Settings) -> ImportedTrajectory:
     """Import one of the paper's ``.mat`` trajectories and record what it is.
 
-    cond(W_b) is evaluated with the config's base regressor on ``[trajectory] grid_dt``
+    The file's missing limits are the ``[trajectory]`` ones of ``settings``; cond(W_b)
+    is evaluated with the ``[model]``'s base regressor on ``[trajectory] grid_dt``
     and on the grid the paper's authors used (``paper_check_dt`` of the file, else
     :data:`PAPER_CHECK_DT`); the provenance records both, the base-column choice and
     this tool's version.
@@ -341,9 +349,10 @@ def import_paper_trajectory(
     from ursafe import __version__
     from ursafe.trajectory.fileformat import import_mat
 
-    traj = import_mat(path, default_limits=Limits.from_mapping(sec, where="[trajectory]"))
-    regressor, info = base_model_from_config(cfg)
-    dt = float(sec.get("grid_dt", COND_DT))
+    sec = settings.trajectory
+    traj = import_mat(path, default_limits=Limits.from_section(sec, where="[trajectory]"))
+    regressor, info = base_model_from_config(settings.model)
+    dt = sec.grid_dt
     cond = condition_number(regressor, traj, dt)
     prov = dict(traj.meta.get("provenance") or {})
     dt_paper = prov.get("paper_check_dt") or PAPER_CHECK_DT

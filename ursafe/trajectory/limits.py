@@ -12,12 +12,15 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.trajectory.fourier import N_JOINTS, Trajectory, time_grid
+
+if TYPE_CHECKING:
+    from ursafe.settings.pipeline import TrajectorySection
 
 #: Default spacing of the verification grid [s].
 CHECK_DT = 0.01
@@ -62,6 +65,12 @@ class Limits:
         lim = cls(*(_vec(d[k], k, where) for k in _KEYS))
         lim.validate(where=where)
         return lim
+
+    @classmethod
+    def from_section(cls, trajectory: TrajectorySection, where: str = "[trajectory]") -> Limits:
+        """The design limits of the ``[trajectory]`` section (``q_min``, ``q_max``,
+        ``qd_max``, ``qdd_max``), validated as :meth:`from_mapping` does."""
+        return cls.from_mapping({k: getattr(trajectory, k) for k in _KEYS}, where=where)
 
     def validate(self, q0: Any = None, where: str = "limits") -> None:
         """Raise :class:`InputError` if the limits cannot hold (or ``q0`` violates them)."""

@@ -35,7 +35,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy import optimize as sopt
@@ -56,8 +56,11 @@ from ursafe.trajectory.objective import (
 from ursafe.trajectory.objective import condition_number as condition_number
 from ursafe.trajectory.objective import observation_matrix as observation_matrix
 
-Progress = Callable[[str], None]
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
+    from ursafe.settings.pipeline import ModelSection, TrajectorySection
 
+Progress = Callable[[str], None]
 
 
 # ------------------------------------------------------------------ settings
@@ -109,9 +112,10 @@ class OptimizeSettings:
             raise InputError(f"time_budget must be > 0 s, got {self.time_budget!r}")
 
     @classmethod
-    def from_config(cls, section: dict[str, Any], **overrides: Any) -> OptimizeSettings:
-        known = {f for f in cls.__dataclass_fields__}
-        kw = {k: section[k] for k in known if k in section}
+    def from_config(cls, section: TrajectorySection, **overrides: Any) -> OptimizeSettings:
+        """The options of the ``[trajectory]`` section; ``overrides`` that are not None win
+        (validated; ``time_budget = 0``, TOML's way of none, is no budget)."""
+        kw: dict[str, Any] = {f: getattr(section, f) for f in cls.__dataclass_fields__}
         kw.update({k: v for k, v in overrides.items() if v is not None})
         s = cls(**kw)
         s.harmonics = int(s.harmonics)
@@ -437,17 +441,23 @@ def _run_starts(ctx: _StartContext, xs: list[np.ndarray], workers: int) -> list[
 
 
 # ------------------------------------------------------------- the project model
-def base_model_from_config(cfg: dict[str, Any]) -> tuple[Regressor, dict[str, Any]]:
-    """The base regressor of the config's robot (``[model]``) and a record of its
-    base-column choice (cond(W_b) depends on it; recorded in every result file)."""
+def base_model_from_config(model: Settings | ModelSection) -> tuple[Regressor, dict[str, Any]]:
+    """The base regressor of the settings' robot (``[model]``) and a record of its
+    base-column choice (cond(W_b) depends on it; recorded in every result file).
+
+    Parameters
+    ----------
+    model : Settings or ModelSection
+        The settings or their ``[model]`` section (robot or URDF, tip, base sampling).
+    """
     from ursafe.config import urdf_path
     from ursafe.model import load_robot_config
     from ursafe.model.base import base_sampling
 
     # the same lookup as every other command ([model] robot / urdf, --robot)
-    path = urdf_path(cfg)
-    seed, n_samples = base_sampling(cfg)
-    robot = load_robot_config(cfg)
+    path = urdf_path(model)
+    seed, n_samples = base_sampling(model)
+    robot = load_robot_config(model)
     base = robot.base(seed=seed, n_samples=n_samples)
     info = {
         "urdf": str(path.name),

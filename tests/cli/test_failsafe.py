@@ -30,6 +30,7 @@ from ursafe.errors import (
     EXIT_USAGE,
     most_severe,
 )
+from ursafe.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -79,7 +80,7 @@ def env(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("failsafe")
     robot = load_robot()
-    s = SimulationSettings.from_config(load_config()["simulation"])
+    s = SimulationSettings.from_config(Settings.from_config(load_config()).simulation)
     traj = load_trajectory(ROOT / "trajectories" / "validation.json")
     # two noise seeds of one collision-free motion: one integration of the plant
     # (simulate_seeds: each log identical to its own simulate call)

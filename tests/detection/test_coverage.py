@@ -20,6 +20,7 @@ from click.testing import CliRunner
 
 from ursafe.cli.main import main
 from ursafe.errors import EXIT_COLLISION, EXIT_NOT_EVALUATED, EXIT_OK
+from ursafe.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
@@ -63,7 +64,7 @@ def env(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("offline")
     robot = load_robot()
-    s = SimulationSettings.from_config(load_config()["simulation"])
+    s = SimulationSettings.from_config(Settings.from_config(load_config()).simulation)
     traj = load_trajectory(ROOT / "trajectories" / "validation.json")
     free = simulate(traj.evaluate, 6.0, s.replace(seed=41), robot=robot)
     hit = parse_collision("hard:link=3,t=4,force=300")
@@ -208,7 +209,7 @@ def test_min_coverage_applies_after_the_warmup(env, tmp_path):
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
 
-    s = SimulationSettings.from_config(load_config()["simulation"])
+    s = SimulationSettings.from_config(Settings.from_config(load_config()).simulation)
     traj = load_trajectory(ROOT / "trajectories" / "validation.json")
     p = _write(simulate(traj.evaluate, 10.0, s.replace(seed=43), robot=load_robot()),
                tmp_path / "ten.h5")  # fmt: skip

@@ -250,10 +250,12 @@ def _sim_setup():
     from ursafe.config import load_config
     from ursafe.experiment.simulate import SimulationSettings
     from ursafe.model import load_robot
+    from ursafe.settings import Settings
     from ursafe.trajectory import load_trajectory
 
     traj = load_trajectory(ROOT / "trajectories" / "validation.json")
-    return traj, SimulationSettings.from_config(load_config()["simulation"]), load_robot()
+    sim = SimulationSettings.from_config(Settings.from_config(load_config()).simulation)
+    return traj, sim, load_robot()
 
 
 def _collision_run(out: Path, i: int) -> Path:

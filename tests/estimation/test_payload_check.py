@@ -19,6 +19,7 @@ import pytest
 from click.testing import CliRunner
 
 from ursafe.cli.main import main
+from ursafe.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "docs" / "results" / "identify" / "model.json"
@@ -54,7 +55,7 @@ def sim():
 
     return {
         "robot": load_robot(),
-        "settings": SimulationSettings.from_config(load_config()["simulation"]),
+        "settings": SimulationSettings.from_config(Settings.from_config(load_config()).simulation),
         "traj": load_trajectory(VALIDATION),
     }
 

@@ -23,6 +23,8 @@ from ursafe.experiment.collisions import (
 from ursafe.experiment.log import read_log, write_log
 from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
 from ursafe.model import load_robot, payload_params
+from ursafe.settings import Settings
+from ursafe.settings.pipeline import SimulationSection
 
 Q0 = np.array([0.0, -1.5708, 0.3, -1.5708, 0.2, 0.0])
 AMP = np.array([0.8, 0.5, 0.6, 0.8, 0.9, 1.0])
@@ -57,7 +59,7 @@ def clean_run(robot):
 
 
 def test_default_settings_match_config() -> None:
-    section = load_config()["simulation"]
+    section = Settings.from_config(load_config()).simulation
     assert SimulationSettings.from_config(section) == SimulationSettings()
 
 
@@ -271,7 +273,7 @@ def test_bad_collision_specs(spec: str, message: str) -> None:
 
 def test_bad_settings_and_inputs(robot) -> None:
     with pytest.raises(InputError, match="unknown key"):
-        SimulationSettings.from_config({"drive_gain": [1] * 6})
+        SimulationSettings.from_config(SimulationSection(), drive_gain=[1] * 6)
     with pytest.raises(InputError, match="kp: expected 6"):
         SimulationSettings(kp=(1.0, 2.0))
     with pytest.raises(InputError, match="integration_rate"):

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from ursafe.settings import Settings
 from ursafe.workflows.field_conditions import (
     ARM_SEEDS,
     CONDITIONS,
@@ -175,7 +176,7 @@ def _spliced_log(t_change: float, mass: float, t_hit: float):
     from ursafe.trajectory import load_trajectory
 
     task = load_trajectory(ROOT / "trajectories" / "validation.json")
-    base = SimulationSettings.from_config(load_config()["simulation"])
+    base = SimulationSettings.from_config(Settings.from_config(load_config()).simulation)
     a = simulate(task.evaluate, t_change, base.replace(seed=41))
     hit = parse_collision(
         f"hard:t={t_hit - t_change:.3f},link=4,force=150,duration=0.03,dir=0,0,-1"

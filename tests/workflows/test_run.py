@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 
+from ursafe.settings import Settings
 from ursafe.workflows.run import run_detection
 from ursafe.workflows.run_report import run_report
 
@@ -119,7 +120,8 @@ def test_momentum_observer_converges_to_tau_ext(quick_config, identified, tmp_pa
     from ursafe.workflows.common import resolve_path
 
     traj = load_trajectory(resolve_path(quick_config["run"]["task_trajectory"]))
-    s = SimulationSettings.from_config(quick_config["simulation"]).replace(seed=5)
+    sim = Settings.from_config(quick_config).simulation
+    s = SimulationSettings.from_config(sim).replace(seed=5)
     push = parse_collision("soft:t=5.0,link=6,force=60,duration=2.0,dir=0,1,0")
     free = simulate(traj.evaluate, 8.0, s)
     coll = simulate(traj.evaluate, 8.0, s, collisions=[push])

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.common import handle_errors, load_cli_settings, progress
 from ursafe.cli.options import (
     FILE,
     config_option,
@@ -83,7 +83,7 @@ def import_cmd(
 
     log, rep = import_recording(
         csv_path,
-        load_cli_config(config),
+        load_cli_settings(config),
         payload_mass,
         effort=effort,
         topic=topic,
@@ -158,8 +158,8 @@ def simulate_cmd(
     from ursafe.trajectory.design import load_reference
 
     specs = [parse_collision(s) for s in collisions]
-    cfg = load_cli_config(config)
-    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+    cfg = load_cli_settings(config)
+    settings = SimulationSettings.from_config(cfg.simulation)
     overrides = {"log_rate": rate, "seed": seed, "noise_free": True if noise_free else None}
     settings = settings.replace(**{k: v for k, v in overrides.items() if v is not None})
     reference, period = load_reference(trajectory)

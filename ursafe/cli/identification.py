@@ -216,13 +216,14 @@ def estimate_cmd(
     from ursafe.model import load_robot_config
     from ursafe.processing.filtering import signals
     from ursafe.processing.load import load_processed
+    from ursafe.settings import Settings
 
     cfg = _cfg(config)
     e = cfg.get("estimation", {})
     method = method or e.get("method", "pc")
     consistency = consistency or e.get("consistency", "physical")
-    robot = load_robot_config(cfg)
-    logs = [load_processed(p, cfg.get("processing"), progress) for p in processed]
+    robot = load_robot_config(Settings.from_config(cfg))
+    logs = [load_processed(p, Settings.from_config(cfg).processing, progress) for p in processed]
     sigs = [signals(lg, str(p)) for lg, p in zip(logs, processed, strict=True)]
     k, k_std, k_src = read_gains_file(gains)
     mode, eps = transition_mode(cfg.get("estimation", {}))

@@ -16,7 +16,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.common import handle_errors, load_cli_settings, progress
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     config_option,
@@ -150,8 +150,9 @@ def tune_kalman_cmd(
     from ursafe.observers.tuning.segments import KalmanTuningSettings
     from ursafe.observers.tuning.toml import kalman_toml
     from ursafe.processing.filtering import ProcessingConfig
+    from ursafe.settings import as_settings
 
-    config = load_cli_config(config_path)
+    config = load_cli_settings(config_path)
     qt = _one_or_all(_floats(q_tau, "--q-tau"), "--q-tau")
     settings = KalmanTuningSettings(current="filtered" if filtered_current else "raw")
     settings = settings.with_overrides(
@@ -160,10 +161,10 @@ def tune_kalman_cmd(
         max_acceleration=max_acceleration,
         min_velocity=min_velocity,
     )
-    proc = ProcessingConfig.from_dict(config.get("processing"))
+    proc = ProcessingConfig.from_dict(config.processing.to_mapping())
     from ursafe.estimation.model_file import resolve_friction_eps
 
-    eps = resolve_friction_eps(model_path, config, friction_eps)
+    eps = resolve_friction_eps(model_path, as_settings(config), friction_eps)
     mf = load_model(model_path)
     model, gains = mf.dynamics(eps), mf.drive_gains
     loaded = []
@@ -174,8 +175,8 @@ def tune_kalman_cmd(
             progress(line)
         mf.check_log_robot(log, str(p))  # another arm's log is refused, as by detect
         loaded.append(log)
-    kcfg = config.get("observers", {}).get("kalman", {})
-    fallback = config_fallback(kcfg) if keep_missing else None
+    kcfg = config.observers.table("kalman")
+    fallback = config_fallback(config.observers) if keep_missing else None
     res = tune_kalman(
         model,
         gains,
@@ -296,7 +297,7 @@ def tune_ndob_cmd(
 
     if (beta is None) == (gamma is None):
         raise InputError("tune ndob: give --beta (per-joint rates) or --gamma (Eq. 20's Gamma)")
-    config = load_cli_config(config_path)
+    config = load_cli_settings(config_path)
     b = _floats(beta, "--beta")
     g = _floats(gamma, "--gamma")
     d = observer_defaults("ndob", config)

@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 
 def read_drive_gains(path: str | os.PathLike[str]) -> Any:
@@ -28,17 +31,19 @@ def read_drive_gains(path: str | os.PathLike[str]) -> Any:
 
 def import_recording(
     path: Path,
-    cfg: dict[str, Any],
+    settings: Settings,
     payload_mass: float = 0.0,
     *,
     effort: str | None = None,
     topic: str | None = None,
     drive_gains_path: Path | None = None,
 ) -> tuple[Any, Any]:
-    """``(log, report)`` of a CSV log or a ROS 2 bag, with the config's defaults.
+    """``(log, report)`` of a CSV log or a ROS 2 bag, with the settings' defaults.
 
-    ``effort``, ``topic`` (bags only; None: ``[ros] effort``, ``joint_states_topic``)
-    and ``drive_gains_path`` (bags with ``effort="torque"``) override the config.
+    A CSV log is read with the ``[import.limits]`` of ``settings``, a bag with its
+    ``[ros]`` section. ``effort``, ``topic`` (bags only; None: ``[ros] effort``,
+    ``joint_states_topic``) and ``drive_gains_path`` (bags with ``effort="torque"``)
+    override them.
     The report has ``lines()`` and ``to_dict()`` (skipped rows, samples kept).
     """
     from ursafe.experiment.rosbag import is_bag
@@ -46,17 +51,17 @@ def import_recording(
     if is_bag(path) or path.is_dir():
         from ursafe.experiment.rosbag import import_bag
 
-        ros = cfg.get("ros", {})
+        ros = settings.ros
         gains = None if drive_gains_path is None else read_drive_gains(drive_gains_path)
         return import_bag(
             path,
-            topic=topic or str(ros.get("joint_states_topic", "/joint_states")),
-            joint_names=list(ros.get("joint_names", [])) or None,
-            effort=effort or str(ros.get("effort", "current")),
+            topic=topic or ros.joint_states_topic,
+            joint_names=list(ros.joint_names) or None,
+            effort=effort or ros.effort,
             drive_gains=gains,
             payload_mass=payload_mass,
         )
     from ursafe.experiment.importers import import_csv
 
-    limits = cfg.get("import", {}).get("limits", {})
+    limits = settings.import_.limits.to_mapping()
     return import_csv(path, payload_mass=payload_mass, limits=limits)

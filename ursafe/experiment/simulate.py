@@ -42,7 +42,7 @@ import dataclasses
 import json
 import math
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -52,6 +52,9 @@ from ursafe.experiment.log import Log
 from ursafe.experiment.plant import _integrate
 from ursafe.model.payload import payload_attrs
 from ursafe.settings.choices import FRICTIONS, INTEGRATORS
+
+if TYPE_CHECKING:
+    from ursafe.settings.pipeline import SimulationSection
 
 N = 6
 #: A reference motion: times (M,) -> (q, qd, qdd), each (M, 6).
@@ -200,16 +203,22 @@ class SimulationSettings:
             )
 
     @classmethod
-    def from_config(cls, section: dict[str, Any]) -> SimulationSettings:
-        """Settings from the ``[simulation]`` config section (missing keys: defaults)."""
+    def from_config(cls, section: SimulationSection, **overrides: Any) -> SimulationSettings:
+        """Settings of the ``[simulation]`` section; ``overrides`` win (validated).
+
+        Raises
+        ------
+        InputError
+            An override that is no setting, or a value out of range.
+        """
         known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(section) - known)
+        unknown = sorted(set(overrides) - known)
         if unknown:
             raise InputError(
                 f"[simulation]: unknown key(s) {', '.join(unknown)} "
                 f"(known: {', '.join(sorted(known))})"
             )
-        return cls(**section)
+        return cls(**{**{k: getattr(section, k) for k in known}, **overrides})
 
     def replace(self, **changes: Any) -> SimulationSettings:
         """A copy with some fields changed (validated)."""

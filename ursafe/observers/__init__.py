@@ -23,7 +23,8 @@ see :mod:`ursafe.observers.base` for the conventions, and
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 from ursafe.errors import InputError
 from ursafe.observers.bandpass import BandPassObserver
@@ -37,6 +38,9 @@ from ursafe.observers.momentum import MomentumObserver
 from ursafe.observers.ndob import NonlinearDisturbanceObserver
 from ursafe.observers.ndob_gain import ndob_bounds
 from ursafe.observers.sliding import SlidingModeObserver
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 #: Registry: name -> observer class.
 OBSERVERS: dict[str, type[Observer]] = {
@@ -109,24 +113,25 @@ def make_observer(name: str, model: DynamicsModel, **params: Any) -> Observer:
     return cls(model, **{k: v for k, v in params.items() if v is not None}).fit()
 
 
-def observer_defaults(name: str, config: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Default tuning of observer ``name`` from the ``[observers.<name>]`` config table.
+def observer_defaults(
+    name: str, settings: Settings | Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """Default tuning of observer ``name`` from the ``[observers.<name>]`` table.
 
-    ``config`` is a loaded config (:func:`ursafe.config.load_config`); the built-in
+    ``settings``: :class:`~ursafe.settings.Settings` (a loaded config mapping is
+    converted, :func:`~ursafe.settings.as_settings`); the built-in
     ``configs/ur10e.toml`` when omitted. For the NDOB the joint and velocity limits
-    of the ``[trajectory]`` table are added (for the bounds of Eq. 21) unless set.
+    of the ``[trajectory]`` section are added (for the bounds of Eq. 21) unless set.
     """
+    from ursafe.settings import as_settings
+
     if name not in OBSERVERS:
         raise InputError(f"unknown observer {name!r}; choose one of: {', '.join(OBSERVERS)}")
-    if config is None:
-        from ursafe.config import load_config
-
-        config = load_config()
-    section = config.get("observers", {})
-    params = dict(section.get(name, {}))
+    settings = as_settings(settings)
+    params = settings.observers.table(name)
     if name == "ndob":
-        traj = config.get("trajectory", {})
+        traj = settings.trajectory
         for key in ("q_min", "q_max", "qd_max"):
-            if key not in params and key in traj:
-                params[key] = traj[key]
+            if key not in params:
+                params[key] = list(getattr(traj, key))
     return params

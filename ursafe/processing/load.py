@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 from ursafe.experiment.importers import load_any_log
 from ursafe.experiment.log import Log
 from ursafe.processing.filtering import ProcessingConfig, Signals, process, signals
+
+if TYPE_CHECKING:
+    from ursafe.settings.pipeline import ProcessingSection
 
 
 def is_processed(log: Log) -> bool:
@@ -26,7 +29,7 @@ def is_processed(log: Log) -> bool:
 
 def load_processed(
     path: str | os.PathLike[str],
-    processing: dict[str, Any] | None = None,
+    processing: ProcessingSection | None = None,
     say: Callable[[str], None] | None = None,
     payload_mass: float = 0.0,
 ) -> Log:
@@ -36,8 +39,8 @@ def load_processed(
     ----------
     path : path-like
         HDF5 ``ursafe-log/1`` (processed or raw) or a UR CSV log.
-    processing : dict, optional
-        The config's ``[processing]`` section (defaults: the paper's, §3.2).
+    processing : ProcessingSection, optional
+        The settings' ``[processing]`` section (None: its defaults, the paper's, §3.2).
     say : callable, optional
         Told, in one line, when the log was imported or processed here.
     payload_mass : float
@@ -52,12 +55,13 @@ def load_processed(
             f"{path}: a raw log, {how} here with the [processing] settings of the config"
             " (as `ursafe process` would)"
         )
-    return process(log, ProcessingConfig.from_dict(processing), where=str(path))
+    pcfg = ProcessingConfig.from_dict(None if processing is None else processing.to_mapping())
+    return process(log, pcfg, where=str(path))
 
 
 def load_signals(
     path: str | os.PathLike[str],
-    processing: dict[str, Any] | None = None,
+    processing: ProcessingSection | None = None,
     say: Callable[[str], None] | None = None,
     payload_mass: float = 0.0,
 ) -> Signals:

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -63,6 +63,7 @@ from ursafe.observers.tuning.segments import (
 if TYPE_CHECKING:
     from ursafe.experiment.log import Log
     from ursafe.processing.filtering import ProcessingConfig
+    from ursafe.settings.detection import ObserversSection
 
 __all__ = ["KalmanTuning", "LogDiagnostics", "config_fallback", "tune_kalman"]
 
@@ -527,10 +528,11 @@ def _velocity_noise(
     return _VelocityNoise(R_qd, n_seg, n_smp, r_src)
 
 
-def config_fallback(table: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``fallback`` of :func:`tune_kalman` from an ``[observers.kalman]`` config table:
-    its ``Q_p`` and ``R_qd``, else the :class:`~ursafe.observers.kalman.KalmanObserver`
-    defaults (what an observer built from that config would use)."""
-    table = table or {}
+def config_fallback(observers: ObserversSection) -> dict[str, Any]:
+    """``fallback`` of :func:`tune_kalman` from the ``[observers.kalman]`` table of the
+    settings' ``[observers]`` section: its ``Q_p`` and ``R_qd``, else the
+    :class:`~ursafe.observers.kalman.KalmanObserver` defaults (what an observer built
+    from those settings would use)."""
+    table = observers.table("kalman")
     sig = inspect.signature(KalmanObserver.__init__).parameters
     return {k: table.get(k, sig[k].default) for k in ("Q_p", "R_qd")}

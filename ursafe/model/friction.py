@@ -9,6 +9,19 @@ Model (``kind = "stribeck"``), per joint::
 
     tau_f = fv qd + (fc + fs exp(-(qd / vs)^2)) c + f0
 
+and, where the identification chose them
+(:mod:`ursafe.estimation.friction_terms`, docs/identification.md), three terms of the
+joint's posture and speed::
+
+    + fl |g(q)| c + fq qd |qd| + sum_k (a_k sin(k q) + b_k cos(k q))
+
+``g(q)`` the joint's gravity torque of the model (Hamon, Gautier & Garrec 2010: the
+Coulomb friction grows with the torque the gear transmits), ``fq`` a quadratic
+viscous term, ``fp = [a_1, b_1, a_2, b_2]`` a posture term in the joint's own angle.
+A model with ``fl`` or ``fp`` needs the posture: every evaluation then takes ``q``
+(and the gravity torque, which :func:`predict_torque` and the observers' dynamics
+compute from the model).
+
 ``c`` in [-1, 1] is the Coulomb direction, i.e. how the model treats zero velocity
 (``transition``):
 
@@ -86,21 +99,67 @@ class JointFriction:
     fitted: bool = True
     std: dict[str, float] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    #: load-dependent Coulomb coefficient: ``fl |g(q)| c`` (dimensionless)
+    fl: float = 0.0
+    #: quadratic viscous coefficient: ``fq qd |qd|`` [N m s^2 / rad^2]
+    fq: float = 0.0
+    #: posture term ``[a_1, b_1, a_2, b_2]`` of ``sum_k a_k sin(k q) + b_k cos(k q)`` [N m]
+    fp: tuple[float, ...] = ()
 
-    def curve(self, qd: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """``fv qd + (fc + fs exp(-(qd/vs)^2)) c + f0`` for a given Coulomb direction ``c``."""
+    @property
+    def needs_posture(self) -> bool:
+        """Whether the friction depends on the posture (``fl`` or ``fp`` set)."""
+        return self.fl != 0.0 or any(v != 0.0 for v in self.fp)
+
+    def posture_torque(self, q: np.ndarray | float) -> np.ndarray:
+        """The posture term ``sum_k a_k sin(k q) + b_k cos(k q)`` at joint angles ``q``."""
+        qa = np.asarray(q, dtype=float)
+        out = np.zeros_like(qa)
+        for k in range(len(self.fp) // 2):
+            a, b = self.fp[2 * k], self.fp[2 * k + 1]
+            out = out + a * np.sin((k + 1) * qa) + b * np.cos((k + 1) * qa)
+        return out
+
+    def curve(
+        self,
+        qd: np.ndarray,
+        c: np.ndarray,
+        q: np.ndarray | None = None,
+        g: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The friction for a given Coulomb direction ``c``.
+
+        ``fv qd + (fc + fs exp(-(qd/vs)^2) + fl |g|) c + fq qd |qd| + f0 + posture(q)``;
+        ``q`` (the joint's angle) and ``g`` (its gravity torque) are needed when the joint
+        has a posture term (:attr:`needs_posture`).
+        """
         qd = np.asarray(qd, dtype=float)
         strib = self.fs * np.exp(-((qd / self.vs) ** 2)) if self.fs != 0.0 else 0.0
-        return self.fv * qd + (self.fc + strib) * c + self.f0
+        out = self.fv * qd + (self.fc + strib) * c + self.f0
+        if self.fq != 0.0:
+            out = out + self.fq * qd * np.abs(qd)
+        if self.needs_posture:
+            if q is None or (self.fl != 0.0 and g is None):
+                raise InputError(
+                    "friction: this joint's friction depends on the posture; pass q and the "
+                    "gravity torque (the model's own prediction and the observers do)"
+                )
+            if self.fl != 0.0:
+                out = out + self.fl * np.abs(np.asarray(g, dtype=float)) * c
+            out = out + self.posture_torque(q)
+        return out
 
     def smooth_c(self, qd: np.ndarray) -> np.ndarray:
         """The memoryless Coulomb direction ``tanh(qd/eps)`` (``sign`` when eps = 0)."""
         qd = np.asarray(qd, dtype=float)
         return np.tanh(qd / self.eps) if self.eps > 0 else np.sign(qd)
 
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        """Memoryless friction torque (smooth transition) at velocities ``qd``."""
-        return self.curve(qd, self.smooth_c(qd))
+    def torque(
+        self, qd: np.ndarray, q: np.ndarray | None = None, g: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Memoryless friction torque (smooth transition) at velocities ``qd`` (``q``,
+        ``g``: the joint's angle and gravity torque, see :meth:`curve`)."""
+        return self.curve(qd, self.smooth_c(qd), q, g)
 
     def hold_c(self, t: np.ndarray, qd: np.ndarray, c0: float | None = None) -> np.ndarray:
         """Coulomb direction of the hold transition along one time series."""
@@ -108,16 +167,28 @@ class JointFriction:
         first = float(self.smooth_c(qd[:1])[0]) if c0 is None else c0
         return hold_state(play_operator(x, self.play), self.delta, first)
 
-    def series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def series(
+        self,
+        t: np.ndarray,
+        qd: np.ndarray,
+        q: np.ndarray | None = None,
+        g: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Friction torque along one time series with this joint's transition."""
         if self.transition == "hold":
-            return self.curve(qd, self.hold_c(t, qd))
-        return self.torque(qd)
+            return self.curve(qd, self.hold_c(t, qd), q, g)
+        return self.torque(qd, q, g)
 
     def to_dict(self, joint: int) -> dict[str, Any]:
         d: dict[str, Any] = {"joint": joint, "fitted": self.fitted, "transition": self.transition}
         for k in (*CURVE_PARAMS, "eps", "delta", "play"):
             d[k] = float(getattr(self, k))
+        if self.fl:
+            d["fl"] = float(self.fl)
+        if self.fq:
+            d["fq"] = float(self.fq)
+        if self.fp:
+            d["fp"] = [float(v) for v in self.fp]
         d["std"] = dict(self.std)
         d["diagnostics"] = dict(self.diagnostics)
         return d
@@ -131,7 +202,7 @@ class JointFriction:
             raise InputError(f"{where}: joint entry lacks {missing}")
         kw: dict[str, Any] = {}
         for f in fields(JointFriction):
-            if f.name in d and f.name not in ("std", "diagnostics", "transition", "fitted"):
+            if f.name in d and f.name not in ("std", "diagnostics", "transition", "fitted", "fp"):
                 try:
                     kw[f.name] = float(d[f.name])
                 except (TypeError, ValueError):
@@ -139,6 +210,15 @@ class JointFriction:
                 if not math.isfinite(kw[f.name]):
                     raise InputError(f"{where}: {f.name!r} is not finite")
         jf = JointFriction(**kw)
+        fp = d.get("fp", [])
+        if not isinstance(fp, list) or len(fp) % 2:
+            raise InputError(f"{where}: 'fp' must be a list of an even number of values")
+        try:
+            jf.fp = tuple(float(v) for v in fp)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: 'fp' must hold numbers") from None
+        if not all(math.isfinite(v) for v in jf.fp):
+            raise InputError(f"{where}: 'fp' is not finite")
         jf.transition = str(d.get("transition", "hold"))
         if jf.transition not in TRANSITIONS:
             raise InputError(f"{where}: transition must be one of {TRANSITIONS}")
@@ -173,19 +253,58 @@ class FrictionModel:
             raise InputError(f"qd: expected shape (N, {self.n}) or ({self.n},), got {np.shape(qd)}")
         return a, single
 
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        """Memoryless friction torque (every joint with its smooth form): (N, n) or (n,)."""
+    @property
+    def needs_posture(self) -> bool:
+        """Whether any joint's friction depends on the posture (then every evaluation
+        takes ``q`` and the gravity torque ``g``)."""
+        return any(jf.needs_posture for jf in self.joints)
+
+    def _posture(
+        self, q: np.ndarray | None, g: np.ndarray | None, rows: int
+    ) -> tuple[list[Any], list[Any]]:
+        """Per joint the angle and gravity columns (None when not given)."""
+        cols: list[list[Any]] = []
+        for x, name in ((q, "q"), (g, "gravity")):
+            if x is None:
+                cols.append([None] * self.n)
+                continue
+            a = np.atleast_2d(np.asarray(x, dtype=float))
+            if a.shape != (rows, self.n):
+                raise InputError(f"{name}: expected shape ({rows}, {self.n}), got {np.shape(x)}")
+            cols.append([a[:, j] for j in range(self.n)])
+        return cols[0], cols[1]
+
+    def torque(
+        self, qd: np.ndarray, q: np.ndarray | None = None, g: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Memoryless friction torque (every joint with its smooth form): (N, n) or (n,).
+
+        ``q`` and ``g`` (the gravity torque, same shape as ``qd``) are needed when the
+        model :attr:`needs_posture`.
+        """
         a, single = self._qd(qd)
-        out = np.column_stack([jf.torque(a[:, j]) for j, jf in enumerate(self.joints)])
+        qs, gs = self._posture(q, g, a.shape[0])
+        out = np.column_stack(
+            [jf.torque(a[:, j], qs[j], gs[j]) for j, jf in enumerate(self.joints)]
+        )
         return out[0] if single else out
 
-    def series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def series(
+        self,
+        t: np.ndarray,
+        qd: np.ndarray,
+        q: np.ndarray | None = None,
+        g: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Friction torque along a time series (hold joints use the motion history): (N, n)."""
         a, _ = self._qd(qd)
         t = np.asarray(t, dtype=float)
         if t.shape != (a.shape[0],):
             raise InputError(f"t: expected shape ({a.shape[0]},), got {t.shape}")
-        return np.column_stack([jf.series(t, a[:, j]) for j, jf in enumerate(self.joints)])
+        qs, gs = self._posture(q, g, a.shape[0])
+        return np.column_stack(
+            [jf.series(t, a[:, j], qs[j], gs[j]) for j, jf in enumerate(self.joints)]
+        )
 
     def tracker(self) -> FrictionTracker:
         """A streaming evaluator carrying the hold state (see :class:`FrictionTracker`)."""
@@ -234,8 +353,18 @@ class FrictionTracker:
         self._c: list[float] = []
         self._qd: list[float] = []
 
-    def step(self, qd: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
+    def step(
+        self,
+        qd: Sequence[float] | np.ndarray,
+        dt: float,
+        q: Sequence[float] | np.ndarray | None = None,
+        g: Sequence[float] | np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The friction torque (n,) of one sample after a step ``dt`` [s]; ``q`` and the
+        gravity torque ``g`` when the model :attr:`~FrictionModel.needs_posture`."""
         v = [float(a) for a in qd]
+        qpos = None if q is None else [float(a) for a in q]
+        gv = None if g is None else [float(a) for a in g]
         js = self.fm.joints
         if len(v) != len(js):
             raise InputError(f"qd: expected {len(js)} values, got {len(v)}")
@@ -250,9 +379,9 @@ class FrictionTracker:
                 x = self._x[j] + 0.5 * (self._qd[j] + v[j]) * dt
                 self._x[j] = x
                 p = self._p[j]
-                q = min(max(p, x - jf.play), x + jf.play)
-                dp = q - p
-                self._p[j] = q
+                pn = min(max(p, x - jf.play), x + jf.play)
+                dp = pn - p
+                self._p[j] = pn
                 if dp != 0.0:
                     s = 1.0 if dp > 0 else -1.0
                     self._c[j] = s + (self._c[j] - s) * math.exp(-abs(dp) / jf.delta)
@@ -261,6 +390,18 @@ class FrictionTracker:
                 c = math.tanh(v[j] / jf.eps) if jf.eps > 0 else float(np.sign(v[j]))
             strib = jf.fs * math.exp(-((v[j] / jf.vs) ** 2)) if jf.fs else 0.0
             out[j] = jf.fv * v[j] + (jf.fc + strib) * c + jf.f0
+            if jf.fq:
+                out[j] += jf.fq * v[j] * abs(v[j])
+            if jf.needs_posture:
+                if qpos is None or (jf.fl and gv is None):
+                    raise InputError(
+                        "friction: this joint's friction depends on the posture; pass q and "
+                        "the gravity torque"
+                    )
+                if jf.fl:
+                    assert gv is not None
+                    out[j] += jf.fl * abs(gv[j]) * c
+                out[j] += float(jf.posture_torque(qpos[j]))
         self._qd = v
         return out
 
@@ -354,6 +495,8 @@ def predict_torque(
     v = qd if qd_friction is None else qd_friction
     if fm is None:
         return rb + robot.friction(v, model.pi, model.friction_eps)
+    if fm.needs_posture:
+        return rb + fm.series(t, v, q, robot.gravity(q, rigid_body_params(model.pi, model.n)))
     return rb + fm.series(t, v)
 
 
@@ -363,8 +506,11 @@ def friction_torque(
     qd: np.ndarray,
     tracker: FrictionTracker | None = None,
     dt: float | None = None,
+    q: np.ndarray | None = None,
 ) -> np.ndarray:
     """Friction torque of ``model`` at ``qd`` ((N, n) or (n,)), as the observers see it.
+
+    ``q`` (same shape as ``qd``) is needed when the friction depends on the posture.
 
     The nonlinear friction when the model has one (its memoryless smooth form, or the
     hold state when a ``tracker`` and the step ``dt`` are given for one sample),
@@ -374,8 +520,13 @@ def friction_torque(
     fm = model.friction_model
     if fm is None:
         return robot.friction(qd, model.pi, model.friction_eps)
+    g = None
+    if fm.needs_posture:
+        if q is None:
+            raise InputError("friction_torque: this friction depends on the posture; pass q")
+        g = robot.gravity(q, rigid_body_params(model.pi, model.n))
     if tracker is not None:
         if dt is None:
             raise InputError("friction_torque: a tracker needs the time step dt")
-        return tracker.step(qd, dt)
-    return fm.torque(qd)
+        return tracker.step(qd, dt, q, g)
+    return fm.torque(qd, q, g)

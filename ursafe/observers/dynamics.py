@@ -298,20 +298,49 @@ class RobotDynamics:
             return self.robot.observer_inertia(q, constants=self._K)[1]
         return self.robot.gravity(q, self.pi)
 
-    def friction(self, qd: np.ndarray) -> np.ndarray:
+    @property
+    def friction_needs_q(self) -> bool:
+        """Whether the friction depends on the posture (a ``friction_model`` with a
+        load-dependent Coulomb or a posture term): then the observers pass ``q`` to
+        :meth:`friction`, :meth:`friction_series`, :meth:`friction_1` and the tracker."""
+        fm = self.friction_model
+        return bool(fm is not None and getattr(fm, "needs_posture", False))
+
+    def _q_for_friction(self, q: Any) -> Any:
+        if q is None:
+            raise InputError(
+                "friction: the model's friction depends on the posture; pass q (the "
+                "observers do when friction_needs_q)"
+            )
+        return np.asarray(q, dtype=float)
+
+    def friction(self, qd: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
         if self.friction_model is not None:
+            if self.friction_needs_q:
+                qa = self._q_for_friction(q)
+                return self.friction_model.torque(qd, qa, self.gravity(np.atleast_2d(qa)))
             return self.friction_model.torque(qd)
         return self.robot.friction(qd, self.pi, friction_eps=self.friction_eps)
 
-    def friction_series(self, t: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def friction_series(
+        self, t: np.ndarray, qd: np.ndarray, q: np.ndarray | None = None
+    ) -> np.ndarray:
         """Friction along a log (the nonlinear model's hold state follows the motion)."""
         if self.friction_model is not None:
+            if self.friction_needs_q:
+                qa = self._q_for_friction(q)
+                return self.friction_model.series(t, qd, qa, self.gravity(qa))
             return self.friction_model.series(t, qd)
         return self.friction(qd)
 
     def friction_tracker(self) -> Any:
-        """A new streaming friction evaluator (``step(qd, dt)``), or None (memoryless)."""
-        return None if self.friction_model is None else self.friction_model.tracker()
+        """A new streaming friction evaluator (``step(qd, dt)``; ``step(qd, dt, q)``
+        when :attr:`friction_needs_q`), or None (memoryless)."""
+        if self.friction_model is None:
+            return None
+        if self.friction_needs_q:
+            return _PostureTracker(self.friction_model.tracker(), self)
+        return self.friction_model.tracker()
 
     # single sample (plain-float lists are several times faster in generated code).
     # With the observer kernels each *_1 term comes from one scalar kernel call whose
@@ -373,8 +402,13 @@ class RobotDynamics:
             return np.array(out[n * n + n : n * n + 2 * n])
         return self._s.coriolis_transpose(_floats(q), _floats(qd), self._pt)
 
-    def friction_1(self, qd: np.ndarray) -> np.ndarray:
+    def friction_1(self, qd: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
         if self.friction_model is not None:
+            if self.friction_needs_q:
+                qa = self._q_for_friction(q).reshape(self.n)
+                return self.friction_model.torque(
+                    np.asarray(qd, dtype=float), qa, self.gravity_1(qa)
+                )
             return self.friction_model.torque(np.asarray(qd, dtype=float))
         if self._fric is not None:  # plain floats, in the order of robot.friction
             qdl, (fv, fc, f0) = _floats(qd), self._fric
@@ -392,6 +426,24 @@ class RobotDynamics:
         return self._s.friction(
             np.asarray(qd, dtype=float), self._pt, friction_eps=self.friction_eps
         )
+
+
+class _PostureTracker:
+    """The streaming friction of a posture-dependent friction model: the model's
+    :class:`~ursafe.model.friction.FrictionTracker` given the sample's gravity torque
+    (``step(qd, dt, q)``; the gravity from the dynamics' own single-sample kernel)."""
+
+    def __init__(self, inner: Any, dyn: RobotDynamics) -> None:
+        self.inner = inner
+        self.dyn = dyn
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, qd: Any, dt: float, q: Any = None) -> np.ndarray:
+        qa = self.dyn._q_for_friction(q).reshape(self.dyn.n)
+        out: np.ndarray = self.inner.step(qd, dt, qa, self.dyn.gravity_1(qa))
+        return out
 
 
 class _LastSample:

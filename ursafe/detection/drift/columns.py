@@ -28,12 +28,19 @@ FRICTION_COLUMNS = ("friction", "viscous")
 PAYLOAD_COLUMNS = ("mass", "mcx", "mcy", "mcz")
 
 
-def _friction_parts(model: Any, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _friction_kw(model: Any, q: Any) -> dict[str, Any]:
+    """``{"q": q}`` for a posture-dependent friction (``friction_needs_q``), else ``{}``."""
+    return {"q": q} if getattr(model, "friction_needs_q", False) else {}
+
+
+def _friction_parts(
+    model: Any, qd: np.ndarray, q: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The model's viscous and Coulomb friction torques along ``qd`` (N, n) each
-    (``qd`` may be one sample, (n,))."""
+    (``qd`` may be one sample, (n,); ``q`` for a posture-dependent friction)."""
     fv, f0 = _friction_constants(model)
     viscous = qd * fv
-    total = np.asarray(model.friction(qd), dtype=float)
+    total = np.asarray(model.friction(qd, **_friction_kw(model, q)), dtype=float)
     coulomb = total - viscous - f0
     return viscous, coulomb
 
@@ -67,11 +74,13 @@ def drift_regressor_names(model: Any, payload: bool = True) -> list[str]:
     return cols
 
 
-def _friction_columns(model: Any, qd: np.ndarray, P: int) -> np.ndarray:
+def _friction_columns(
+    model: Any, qd: np.ndarray, P: int, q: np.ndarray | None = None
+) -> np.ndarray:
     """The drift columns (N, n, P) with the friction ones filled: joint j's friction
     scaled (column 2j) and its viscous share apart (2j + 1); the payload ones zero."""
     N, n = qd.shape
-    viscous, coulomb = _friction_parts(model, qd)
+    viscous, coulomb = _friction_parts(model, qd, q)
     phi = np.zeros((N, n, P))
     idx = np.arange(n)
     phi[:, idx, 2 * idx] = viscous + coulomb
@@ -97,7 +106,7 @@ def drift_regressor(
     qd = np.asarray(qd, dtype=float)
     N, n = qd.shape
     cols = drift_regressor_names(model, payload)
-    phi = _friction_columns(model, qd, len(cols))
+    phi = _friction_columns(model, qd, len(cols), q)
     if len(cols) == 2 * n:
         return phi, None, cols
     terms = np.asarray(model.robot.payload_terms(q, qd), dtype=float)  # (N, 2, 4, n)
@@ -151,7 +160,7 @@ def disturbance_rate(
     q = np.tile(np.zeros(n) if q0 is None else np.asarray(q0, dtype=float), (N, 1))
     qd = np.zeros((N, n))
     g = np.asarray(model.gravity(q[:1]), dtype=float)[0]
-    f = np.asarray(model.friction(qd[:1]), dtype=float)[0]
+    f = np.asarray(model.friction(qd[:1], **_friction_kw(model, q[:1])), dtype=float)[0]
     step = (t >= 1.0).astype(float)[:, None] * np.ones(n)
     tau = g + f + step
     from ursafe.observers import LogTerms
@@ -202,13 +211,14 @@ class StreamingColumns:
         n = int(self.model.n)
         if self._single:  # _friction_columns on one sample, without the batch overhead
             viscous = qd * self._fv
-            coulomb = np.asarray(self.model.friction_1(qd), dtype=float) - viscous - self._f0
+            f1 = self.model.friction_1(qd, **_friction_kw(self.model, q))
+            coulomb = np.asarray(f1, dtype=float) - viscous - self._f0
             phi = np.zeros((n, len(self.names)))
             idx = self._idx
             phi[idx, 2 * idx] = viscous + coulomb
             phi[idx, 2 * idx + 1] = viscous
         else:
-            phi = _friction_columns(self.model, qd[None], len(self.names))[0]
+            phi = _friction_columns(self.model, qd[None], len(self.names), q[None])[0]
         if not self._units:
             return phi, None
         terms = self._scalar.payload_terms(q.tolist(), qd.tolist())  # (2, 4, n)

@@ -348,7 +348,8 @@ def _log_residuals(
     M = np.asarray(model.mass_matrix(q), dtype=float).reshape(-1, n, n)
     # the friction the observers will use (a nonlinear model's hold state: along t)
     series = getattr(model, "friction_series", None)
-    fric = series(t, qd) if series is not None else model.friction(qd)
+    kw = {"q": q} if getattr(model, "friction_needs_q", False) else {}
+    fric = series(t, qd, **kw) if series is not None else model.friction(qd, **kw)
     tau_model = (
         np.einsum("kij,kj->ki", M, qdd)
         + np.asarray(model.coriolis(q, qd), dtype=float).reshape(-1, n)

@@ -384,6 +384,63 @@ def _estimates(
     return models
 
 
+def _with_terms(
+    robot: Robot,
+    base: BaseModel,
+    id_sigs: list[Signals],
+    dg: DriveGainResult,
+    linear: IdentifiedModel,
+    mass_bounds: list[tuple[float, float]] | None,
+    progress: Callable[[str], None],
+) -> IdentifiedModel:
+    """The main estimate again with the friction terms chosen per joint by the
+    identification runs' held-out error (:mod:`ursafe.estimation.friction_terms`;
+    one run: its contiguous pieces held out in turn), with the same transitions,
+    estimator and settings as ``linear``."""
+    from ursafe.estimation.estimate import measured_torque
+    from ursafe.estimation.friction_terms import estimate_with_terms, select_terms
+    from ursafe.estimation.transition import Candidate, TransitionChoice, fixed_choice
+
+    tr = linear.extra.get("friction_transition")
+    if tr:
+        ch = TransitionChoice(
+            [Candidate(d["kind"], float(d["width"]), d.get("vs")) for d in tr["joints"]],
+            memoryless_eps=list(tr.get("memoryless_eps") or []),
+        )
+    else:
+        ch = fixed_choice(robot.n, linear.friction_eps)
+    progress(f"  friction terms chosen on {len(id_sigs)} identification run(s) by held-out error")
+    taus = [measured_torque(x, dg.gains) for x in id_sigs]
+    terms = select_terms(base, id_sigs, taus, ch, progress=progress)
+    prov = linear.provenance
+    cons = prov.get("consistency") or "physical"
+    reg = prov.get("regularization")
+    model = estimate_with_terms(
+        robot,
+        id_sigs,
+        dg.gains,
+        linear.method,
+        ch,
+        terms,
+        base_seed=base.seed,
+        base_samples=base.n_samples,
+        friction_eps=linear.friction_eps,
+        consistency=cons,
+        regularization=1e-3 if reg is None else float(reg),
+        mass_bounds=mass_bounds,
+        where="identification",
+        provenance={k: v for k, v in prov.items() if k in ("pipeline", "processing")},
+    )
+    for k in ("drive_gains_source",):
+        if k in linear.extra:
+            model.extra[k] = linear.extra[k]
+    model.drive_gains_std = linear.drive_gains_std
+    progress("  friction terms: " + "; ".join(
+        f"joint {j + 1} {terms.label(j)}" for j in range(robot.n)
+    ))  # fmt: skip
+    return model
+
+
 def _nonlinear_friction(
     robot: Robot,
     model: IdentifiedModel,
@@ -394,7 +451,9 @@ def _nonlinear_friction(
     progress: Callable[[str], None],
 ) -> IdentifiedModel:
     """The nonlinear friction of every joint from the single-joint runs: ``model``
-    with it (saved as ``model-nl-friction.json``, the table as ``friction.json``)."""
+    with it (the table as ``friction.json``; the model is ``model.json`` with
+    ``[estimation] friction_terms = "nonlinear"``, otherwise an alternative of the
+    report)."""
     from ursafe.estimation.friction import fit_friction
     from ursafe.processing.filtering import process, signals
 
@@ -406,7 +465,6 @@ def _nonlinear_friction(
     progress(f"  fitting the friction of {robot.n} joints")
     fit = fit_friction(robot, model, jsigs, names=[str(f) for f in jointwise])
     nl = model.with_friction_model(fit.model)
-    nl.save(outdir / "model-nl-friction.json")
     write_json(outdir / "friction.json", fit.table())
     return nl
 
@@ -464,6 +522,7 @@ def run_identify(
         :func:`~ursafe.workflows.common.data_folder`); unused for simulated data.
     """
     from ursafe.estimation.estimate import urdf_mass_bounds
+    from ursafe.estimation.friction_terms import friction_terms_mode
     from ursafe.estimation.settings import transition_mode
     from ursafe.model import load_robot_config
     from ursafe.processing.filtering import ProcessingConfig
@@ -505,16 +564,25 @@ def run_identify(
         robot, base, id_sigs, dg, ec, transition, mass_bounds, pcfg, progress, timer
     )
     main = ec.get("method", "pc")
-    models[main].save(outdir / "model.json")
-    for m, mod in models.items():
-        if m != main:
-            mod.save(outdir / f"model-{m}.json")
+    fmode = friction_terms_mode(ec)
+    if fmode == "auto":  # the friction terms each joint's held-out runs choose
+        models[f"{main}+linear"] = models[main]
+        models[main] = _with_terms(robot, base, id_sigs, dg, models[main], mass_bounds, progress)
+        timer.tick("friction_terms")
     if jointwise:
         steps.next("nonlinear friction (step 6)", f"from {len(jointwise)} single-joint run(s)")
-        models[f"{main}+nl-friction"] = _nonlinear_friction(
-            robot, models[main], jointwise, exp.logs_dir, pcfg, outdir, progress
-        )
+        lin = models.get(f"{main}+linear", models[main])
+        nl = _nonlinear_friction(robot, lin, jointwise, exp.logs_dir, pcfg, outdir, progress)
+        if fmode == "nonlinear":  # the single-joint runs' friction is the model
+            models[f"{main}+linear"], models[main] = models[main], nl
+        else:  # an alternative of the report, no model file
+            models[f"{main}+nl-friction"] = nl
         timer.tick("friction")
+    # ONE model file of the chosen friction; the other estimators' files as before
+    models[main].save(outdir / "model.json")
+    for m, mod in models.items():
+        if m in ("ols", "wls") and m != main:
+            mod.save(outdir / f"model-{m}.json")
     steps.next("validation (step 7)", f"({len(models)} models)")
     rms, rms_a = _validate_models(robot, models, main, exp, sig["validation"], outdir)
     timer.tick("validation")

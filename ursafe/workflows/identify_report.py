@@ -250,6 +250,9 @@ def identify_report(
     lines = _gains_section(res, models, dg, base, source)
     lines += _validation_section(res)
     lines += _parameters_section(res, models["pc"], dg, base)
+    from ursafe.estimation.friction_terms import report_lines
+
+    lines += report_lines(models["pc"])
     lines += [
         "",
         "![validation](validation.png)",

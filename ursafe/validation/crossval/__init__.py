@@ -255,30 +255,45 @@ def identification_fit(jointwise: Mapping[str, Any] | None = None) -> FitFunctio
         settings: CrossValSettings,
         names: list[str],
     ) -> dict[str, Any]:
+
         from ursafe.estimation.estimate import estimate, measured_torque, urdf_mass_bounds
+        from ursafe.estimation.friction_terms import (
+            estimate_with_terms,
+            friction_terms_mode,
+            select_terms,
+            setting_of,
+        )
         from ursafe.estimation.settings import transition_mode
-        from ursafe.estimation.transition import select_transition
+        from ursafe.estimation.transition import fixed_choice, select_transition
 
         ec = settings.estimation
         mode, eps = transition_mode(ec)
+        taus = [measured_torque(s, gains) for s in sigs]
         trans = None
         if mode == "auto":
-            trans = select_transition(base, sigs, [measured_torque(s, gains) for s in sigs])
-        pc = estimate(
-            robot,
-            sigs,
-            gains,
-            "pc",
-            base.seed,
-            base.n_samples,
-            eps,
-            ec.get("consistency", "physical"),
-            ec.get("regularization", 1e-3),
-            mass_bounds=urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0)),
-            where=" + ".join(names),
-            provenance={"pipeline": "ursafe crossval", "processing": settings.processing},
-            transition=trans,
-        )
+            trans = select_transition(base, sigs, taus)
+        proc = settings.processing
+        kw: dict[str, Any] = {
+            "base_seed": base.seed,
+            "base_samples": base.n_samples,
+            "friction_eps": eps,
+            "consistency": setting_of(ec, "consistency", "physical"),
+            "regularization": setting_of(ec, "regularization", 1e-3),
+            "mass_bounds": urdf_mass_bounds(robot, setting_of(ec, "mass_bounds", 0.0)),
+            "where": " + ".join(names),
+            "provenance": {
+                "pipeline": "ursafe crossval",
+                "processing": proc.to_mapping() if hasattr(proc, "to_mapping") else proc,
+            },
+        }
+        if friction_terms_mode(ec) == "auto":
+            # nested: this fold's terms are chosen on its own training runs only (their
+            # leave-one-run-out), never on the held-out run or the validation runs
+            ch = trans if trans is not None else fixed_choice(robot.n, eps)
+            terms = select_terms(base, sigs, taus, ch, names)
+            pc = estimate_with_terms(robot, sigs, gains, "pc", ch, terms, **kw)
+        else:
+            pc = estimate(robot, sigs, gains, "pc", transition=trans, **kw)
         models = {"pc": pc}
         if jointwise:
             from ursafe.estimation.friction import fit_friction

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from ursafe.config import load_config
 from ursafe.detection.campaign_plan import CampaignSettings
+from ursafe.settings import Settings
 from ursafe.workflows.evaluate import run_campaign
 from ursafe.workflows.evaluate_report import write_campaign
 from ursafe.workflows.identify import run_identify
@@ -37,7 +38,9 @@ def run() -> list[dict]:
         t0 = time.perf_counter()
         ident = run_identify(cfg, out / "identify", lambda m: None)
         t_ident = time.perf_counter() - t0
-        settings = CampaignSettings.from_config(cfg.get("evaluate", {}), collisions=N_COLLISIONS)
+        settings = CampaignSettings.from_config(
+            Settings.from_config(cfg).evaluate, collisions=N_COLLISIONS
+        )
         t0 = time.perf_counter()
         res = run_campaign(
             ident.model_path,

@@ -441,19 +441,22 @@ def test_campaign_tiny_deterministic(identified, tmp_path):
     from ursafe.config import load_config
     from ursafe.detection.campaign_plan import CampaignSettings, plan_campaign
     from ursafe.model import load_robot
+    from ursafe.settings import Settings
     from ursafe.workflows.evaluate import run_campaign
 
     cfg_path = tmp_path / "tiny.toml"
     cfg_path.write_text(TINY)
     cfg = load_config(cfg_path)
-    settings = CampaignSettings.from_config(cfg["evaluate"], collisions=6, seed=7)
+    settings = CampaignSettings.from_config(
+        Settings.from_config(cfg).evaluate, collisions=6, seed=7
+    )
     # the plan alone: deterministic, non-overlapping slots, drawn in the configured ranges
     runs_a, plan_a = plan_campaign(settings, {"default.json": 10.0}, load_robot(), 0.5)
     runs_b, plan_b = plan_campaign(settings, {"default.json": 10.0}, load_robot(), 0.5)
     assert plan_a == plan_b and [r.seed for r in runs_a] == [r.seed for r in runs_b]
     assert [r.role for r in runs_a] == ["free", "check", "collision", "collision"]
     other = plan_campaign(
-        CampaignSettings.from_config(cfg["evaluate"], collisions=6, seed=8),
+        CampaignSettings.from_config(Settings.from_config(cfg).evaluate, collisions=6, seed=8),
         {"default.json": 10.0},
         load_robot(),
         0.5,

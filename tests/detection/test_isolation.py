@@ -253,9 +253,19 @@ def test_isolation_statistics_in_the_thresholds_file_are_checked():
 
 
 def test_isolation_settings_validation():
-    assert IsolationSettings.from_config({"z": 4, "contact_point": [0, 0, 0.1]}).z == 4
+    from ursafe.settings.detection import IsolationSection
+
+    assert (
+        IsolationSettings.from_config(
+            IsolationSection.from_mapping({"z": 4, "contact_point": [0, 0, 0.1]})
+        ).z
+        == 4
+    )
     assert IsolationSettings().signal == "decoupled" and IsolationSettings().rate == 30.0
-    assert IsolationSettings.from_config({"signal": "estimate"}).signal == "estimate"
+    assert (
+        IsolationSettings.from_config(IsolationSection.from_mapping({"signal": "estimate"})).signal
+        == "estimate"
+    )
     for bad in (
         {"z": -1},
         {"weak_z": 5},
@@ -265,7 +275,7 @@ def test_isolation_settings_validation():
         {"rate": 0},
     ):
         with pytest.raises(InputError):
-            IsolationSettings.from_config(bad)
+            IsolationSettings.from_config(IsolationSection.from_mapping(bad))
 
 
 # --------------------------------------------------------------------------- false alarms

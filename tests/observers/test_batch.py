@@ -225,7 +225,7 @@ def detection_setup():
     specs = [parse_spec(s) for s in ("momentum:gain=[40,40]", "kalman", "sliding")]
     free = [(f"free{s}", _log(100 + s, 3000, model)) for s in range(2)]
     settings = DetectionSettings(margin=0.3, abs_margin=0.5)
-    doc = build_thresholds(model, GAINS, free, specs, settings, config={})
+    doc = build_thresholds(model, GAINS, free, specs, settings, config_defaults=False)
     th = dict(doc)
     th["detectors"] = {k: Thresholds.from_dict(v) for k, v in doc["detectors"].items()}
     logs = {

@@ -58,13 +58,16 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.config import number_pair
 from ursafe.errors import InputError
 from ursafe.settings.choices import EVALUATE_THRESHOLDS
+
+if TYPE_CHECKING:
+    from ursafe.settings.runs import EvaluateSection
 
 __all__ = [
     "CAMPAIGN_SCHEMA",
@@ -194,28 +197,27 @@ class CampaignSettings:
             )
 
     @classmethod
-    def from_config(cls, section: dict[str, Any], **overrides: Any) -> CampaignSettings:
-        """Settings from ``[evaluate]``; ``overrides`` that are not None win.
+    def from_config(cls, section: EvaluateSection, **overrides: Any) -> CampaignSettings:
+        """Settings from the typed ``[evaluate]`` section; ``overrides`` that are not None
+        win.
 
         Detectors given without dual detectors run alone: the section's ``dual``
         pairs (which may name other detectors) are dropped.
         """
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(section) - known)
+        values = {f.name: getattr(section, f.name) for f in dataclasses.fields(cls)}
+        given = {k: v for k, v in overrides.items() if v is not None}
+        unknown = sorted(set(given) - set(values))
         if unknown:
-            raise InputError(
-                f"[evaluate]: unknown key(s) {', '.join(unknown)} "
-                f"(known: {', '.join(sorted(known))})"
-            )
-        values = {**section, **{k: v for k, v in overrides.items() if v is not None}}
-        if overrides.get("detectors") and overrides.get("dual") is None:
-            values["dual"] = ()
+            raise InputError(f"[evaluate]: unknown key(s) {', '.join(unknown)}")
         for key in ("trajectories", "detectors", "dual", "links"):
-            if key in values:
-                v = values[key]
+            if key in given:
+                v = given[key]
                 if isinstance(v, str) or not isinstance(v, Sequence):
                     raise InputError(f"[evaluate] {key}: expected a list, got {v!r}")
-                values[key] = tuple(v)
+                given[key] = tuple(v)
+        values.update(given)
+        if overrides.get("detectors") and overrides.get("dual") is None:
+            values["dual"] = ()
         return cls(**values)
 
     def to_dict(self) -> dict[str, Any]:

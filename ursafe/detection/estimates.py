@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import hashlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -12,6 +12,9 @@ from ursafe.detection.baseline import ur_baseline
 from ursafe.detection.specs import DetectorSpec
 from ursafe.errors import InputError
 from ursafe.observers import LogTerms, Observer, make_observer, observer_defaults
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 __all__ = ["estimates_for_log", "log_terms", "make_detector", "model_sha256"]
 
@@ -31,9 +34,23 @@ def model_sha256(pi: np.ndarray, gains: np.ndarray) -> str:
     return h.hexdigest()
 
 
-def make_detector(spec: DetectorSpec, model: Any, config: dict[str, Any] | None = None) -> Observer:
-    """The observer of ``spec`` (config defaults, then the spec's overrides)."""
-    params = observer_defaults(spec.name, config)
+def make_detector(
+    spec: DetectorSpec,
+    model: Any,
+    settings: Settings | None = None,
+    *,
+    config_defaults: bool = True,
+) -> Observer:
+    """The observer of ``spec``: the ``[observers.NAME]`` defaults of ``settings`` (None:
+    the built-in config's), then the spec's overrides.
+
+    ``config_defaults=False``: the observer class's own defaults instead of the config's
+    (no ``[observers.NAME]`` table, no ``[trajectory]`` limits), for a model that is not
+    the configured robot (e.g. the tests' two-link arm).
+    """
+    params: dict[str, Any] = {}
+    if config_defaults:
+        params = observer_defaults(spec.name, settings)
     params.update(spec.overrides)
     return make_observer(spec.name, model, **params)
 

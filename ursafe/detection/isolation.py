@@ -42,14 +42,18 @@ error included, so the test is conservative for joints with a large model error)
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.settings.choices import ISOLATION_SIGNALS
+
+if TYPE_CHECKING:
+    from ursafe.observers import Observer
+    from ursafe.settings.detection import IsolationSection
 
 __all__ = [
     "ISOLATION_LEAD",
@@ -121,18 +125,9 @@ class IsolationSettings:
         object.__setattr__(self, "contact_link", int(self.contact_link))
 
     @classmethod
-    def from_config(cls, section: dict[str, Any]) -> IsolationSettings:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(section) - known)
-        if unknown:
-            raise InputError(f"[isolation]: unknown key(s) {', '.join(unknown)}")
-        vals = dict(section)
-        if "contact_point" in vals:
-            try:
-                vals["contact_point"] = tuple(float(v) for v in vals["contact_point"])
-            except (TypeError, ValueError):
-                raise InputError("[isolation] contact_point must be 3 numbers") from None
-        return cls(**vals)
+    def from_config(cls, section: IsolationSection) -> IsolationSettings:
+        """From the typed ``[isolation]`` section (checked against these bounds too)."""
+        return cls(**{f.name: getattr(section, f.name) for f in fields(cls)})
 
 
 def per_joint_filter(t: np.ndarray, r: np.ndarray, rate: np.ndarray) -> np.ndarray:
@@ -350,7 +345,7 @@ def annotate_events(
     thresholds: dict[str, Any],
     robot: Any,
     settings: IsolationSettings | None = None,
-    observers: dict[str, Any] | None = None,
+    observers: Mapping[str, Observer | None] | None = None,
     model: Any = None,
     cache: dict[Any, Any] | None = None,
 ) -> None:

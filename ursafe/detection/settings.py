@@ -24,6 +24,8 @@ from ursafe.detection.thresholds.bounds import DEFAULT_QDD_CUTOFF
 from ursafe.detection.thresholds.static import OUTLIER_RATIO
 from ursafe.errors import InputError
 from ursafe.model.payload import Payload
+from ursafe.settings import Settings
+from ursafe.settings.detection import DetectionSection
 
 __all__ = ["DetectionSettings"]
 
@@ -150,20 +152,20 @@ class DetectionSettings:
             parse_rate(self.false_alarm_rate)
 
     @classmethod
-    def from_config(cls, config: dict[str, Any] | None, **overrides: Any) -> DetectionSettings:
-        """Settings from a loaded config; ``overrides`` (fields) that are not None win."""
-        config = config or {}
+    def from_config(cls, settings: Settings | None, **overrides: Any) -> DetectionSettings:
+        """Settings from the typed config (``[detection]``, ``[thresholds]``,
+        ``[isolation]``, ``[drift]``; None: the built-in default); ``overrides`` (fields)
+        that are not None win."""
+        settings = Settings() if settings is None else settings
         values: dict[str, Any] = {}
-        for section, keys in (("detection", _DETECTION_KEYS), ("thresholds", _THRESHOLDS_KEYS)):
-            sec = config.get(section, {}) or {}
-            values.update({f: sec[k] for k, f in keys.items() if k in sec})
-        for key in ("observers", "dual"):
-            v = values.get(key)
-            if isinstance(v, str):
-                raise InputError(f"[detection] {key}: expected a list, got {v!r}")
-        values["isolation"] = IsolationSettings.from_config(config.get("isolation", {}) or {})
-        values["drift"] = DriftSettings.from_config(config.get("drift", {}) or {})
-        values["payload"] = config_payload(config.get("detection", {}) or {})
+        for section, keys in (
+            (settings.detection, _DETECTION_KEYS),
+            (settings.thresholds, _THRESHOLDS_KEYS),
+        ):
+            values.update({f: getattr(section, k) for k, f in keys.items()})
+        values["isolation"] = IsolationSettings.from_config(settings.isolation)
+        values["drift"] = DriftSettings.from_config(settings.drift)
+        values["payload"] = config_payload(settings.detection)
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**values)
 
@@ -242,15 +244,12 @@ class DetectionSettings:
         return [c for c in combos if all(lab in dets for lab in c)]
 
 
-def config_payload(section: dict[str, Any]) -> Payload | None:
+def config_payload(section: DetectionSection) -> Payload | None:
     """``[detection] payload_mass``, ``payload_com``, ``payload_inertia`` (None if the mass
-    is unset or < 0): the payload the detection assumes instead of the one the log
-    declares."""
-    mass = section.get("payload_mass", -1.0)
-    com = section.get("payload_com") or None
-    inertia = section.get("payload_inertia") or None
-    if not isinstance(mass, int | float) or isinstance(mass, bool):
-        raise InputError(f"[detection] payload_mass must be a number, got {mass!r}")
+    is < 0): the payload the detection assumes instead of the one the log declares."""
+    mass = section.payload_mass
+    com = section.payload_com or None
+    inertia = section.payload_inertia or None
     if mass < 0:
         for k, v in (("payload_com", com), ("payload_inertia", inertia)):
             if v is not None:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.settings.detection import DriftSection
 
 __all__ = ["DriftSettings"]
 
@@ -78,16 +80,9 @@ class DriftSettings:
                 raise InputError(f"[drift] {name} must be a number >= 0, got {v!r}")
 
     @classmethod
-    def from_config(cls, section: Mapping[str, Any] | None) -> DriftSettings:
-        """From the ``[drift]`` config section (missing keys: defaults)."""
-        section = dict(section or {})
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(section) - known)
-        if unknown:
-            raise InputError(
-                f"[drift]: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})"
-            )
-        return cls(**section)
+    def from_config(cls, section: DriftSection) -> DriftSettings:
+        """From the typed ``[drift]`` section."""
+        return cls(**{name: getattr(section, name) for name in cls.__dataclass_fields__})
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from ursafe.model.robot import Robot
     from ursafe.observers import Observer
     from ursafe.observers.dynamics import DynamicsModel
+    from ursafe.settings import Settings
     from ursafe.trajectory import Trajectory
 
 __all__ = ["FalseAlarmCheck", "check_false_alarm_rates", "poisson_interval"]
@@ -135,7 +136,7 @@ def check_false_alarm_rates(
     model_path: str | Path,
     rates: Sequence[str] = ("1/10min", "1/h", "1/10h"),
     asserted: Sequence[str] = ("1/10min", "1/h"),
-    config: dict[str, Any] | None = None,
+    config: Settings | Mapping[str, Any] | None = None,
     trajectory: str = "validation.json",
     detectors: Sequence[str] | None = None,
     calib_periods: int = 30,
@@ -157,8 +158,9 @@ def check_false_alarm_rates(
     rates : rates to calibrate for (:func:`~ursafe.detection.thresholds.false_alarm.parse_rate`).
     asserted : those among ``rates`` whose check needs ``min_expected`` alarms: the
         unseen runs cover ``min_expected / rate`` hours for the lowest of them.
-    config : loaded config (default: built-in); ``[detection]``, ``[thresholds]``,
-        ``[simulation]``, ``[run]`` (free-run seeds and collisions of the margin rule).
+    config : the settings, or a merged config mapping (converted at once; None: the
+        built-in config); ``[detection]``, ``[thresholds]``, ``[simulation]``, ``[run]``
+        (free-run seeds, collisions and their run length of the margin rule).
     trajectory : the task (``trajectories/`` name or path).
     detectors : detector specs (default ``[detection] observers``).
     calib_periods : task periods in the calibration run (= blocks).
@@ -172,15 +174,15 @@ def check_false_alarm_rates(
     collisions : SPEC strings replayed with both kinds of bounds (default ``[run]
         collisions``), one run of ``[run]``'s task length each.
     """
-    from ursafe.config import load_config
+    from ursafe.settings import as_settings
 
+    settings_ = as_settings(config)
     say = progress or (lambda _m: None)
-    cfg = config if config is not None else load_config()
     t_start = time.perf_counter()
-    su = _setup(model_path, rates, asserted, cfg, trajectory, detectors, method)
-    rc = cfg.get("run", {})
+    su = _setup(model_path, rates, asserted, settings_, trajectory, detectors, method)
+    rc = settings_.run
     rng = np.random.default_rng(seed)
-    free_seeds = [int(v) for v in rc.get("free_runs", [10, 11, 12])]
+    free_seeds = [int(v) for v in rc.free_runs]
     cal = _calibrate(su, rng, calib_periods, free_seeds, seed, shape, phases)
     say(
         f"[false-alarm] calibrated {', '.join(rates)} on {calib_periods} periods of {su.tpath.name}"
@@ -189,8 +191,8 @@ def check_false_alarm_rates(
         su, cal.bounds, rng, asserted, min_expected, max_hours, run_periods, say, t_start
     )
     rows = _rate_rows(su, cal, unseen, asserted, min_expected)
-    specs_c = list(rc.get("collisions", [])) if collisions is None else list(collisions)
-    coll_rows = _collision_delays(su, cal.bounds, specs_c, float(rc.get("duration", su.period)))
+    specs_c = list(rc.collisions) if collisions is None else list(collisions)
+    coll_rows = _collision_delays(su, cal.bounds, specs_c, rc.duration or su.period)
     timings = {k: round(v, 3) for k, v in su.timings.items()}
     timings["total"] = round(time.perf_counter() - t_start, 3)
     settings = {
@@ -257,7 +259,7 @@ def _setup(
     model_path: str | Path,
     rates: Sequence[str],
     asserted: Sequence[str],
-    cfg: dict[str, Any],
+    settings: Settings,
     trajectory: str,
     detectors: Sequence[str] | None,
     method: str | None,
@@ -278,24 +280,23 @@ def _setup(
     from ursafe.model import load_robot
     from ursafe.trajectory import load_trajectory
 
-    dc, tc = cfg.get("detection", {}), cfg.get("thresholds", {})
-    merge_gap = float(dc.get("merge_gap", 0.2))
-    warmup = float(dc.get("warmup", 1.0))
-    th_warmup = float(tc.get("warmup", 1.0))
-    min_samples = int(dc.get("min_samples", 1))
-    tolerance = float(dc.get("tolerance", 0.5))
-    margin, abs_margin = float(tc.get("margin", 0.1)), float(tc.get("abs_margin", 0.0))
-    fa_method = method or str(tc.get("false_alarm_method", "auto"))  # resolved by the fit
+    dc, tc = settings.detection, settings.thresholds
+    merge_gap, warmup, th_warmup = dc.merge_gap, dc.warmup, tc.warmup
+    min_samples, tolerance = dc.min_samples, dc.tolerance
+    margin, abs_margin = tc.margin, tc.abs_margin
+    fa_method = method or tc.false_alarm_method  # "auto" is resolved by the fit
     rate_vals = {r: parse_rate(r) for r in rates}
     bad = [r for r in asserted if r not in rate_vals]
     if bad:
         raise InputError(f"false-alarm check: asserted rate(s) {bad} not among {list(rates)}")
-    specs = [parse_spec(s) for s in (detectors or dc.get("observers", ["ndob"]))]
+    specs = [parse_spec(s) for s in (detectors or dc.observers)]
     mf = load_model(Path(model_path))
-    model, gains = mf.dynamics(resolve_friction_eps(mf, cfg)), mf.drive_gains
-    observers: dict[str, Observer | None] = {s.label: make_detector(s, model, cfg) for s in specs}
+    model, gains = mf.dynamics(resolve_friction_eps(mf, settings)), mf.drive_gains
+    observers: dict[str, Observer | None] = {
+        s.label: make_detector(s, model, settings) for s in specs
+    }
     robot = load_robot()
-    sim = SimulationSettings.from_config(cfg.get("simulation", {}))
+    sim = SimulationSettings.from_config(settings.simulation)
     tpath = Path(trajectory)
     if not tpath.is_file():
         tpath = TRAJECTORY_DIR / trajectory

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -34,6 +34,7 @@ from ursafe.errors import InputError
 from ursafe.model.payload import Payload, log_payload
 from ursafe.observers import Observer
 from ursafe.observers.dynamics import DynamicsModel
+from ursafe.settings import Settings, as_settings
 
 if TYPE_CHECKING:
     from ursafe.experiment.log import Log
@@ -102,7 +103,8 @@ def build_thresholds(
     specs: Sequence[DetectorSpec],
     settings: DetectionSettings | None = None,
     *,
-    config: dict[str, Any] | None = None,
+    config: Settings | Mapping[str, Any] | None = None,
+    config_defaults: bool = True,
     model_path: str = "",
     pi: np.ndarray | None = None,
     dual: Sequence[Sequence[str]] = (),
@@ -125,10 +127,15 @@ def build_thresholds(
         ``min_samples`` (the detection debounce), ``false_alarm_bootstrap``,
         ``false_alarm_seed`` and ``false_alarm_phases``). Default
         :class:`~ursafe.detection.settings.DetectionSettings`.
-    config : loaded config for observer defaults. model_path, pi : recorded.
+    config : the settings (or a merged config mapping, converted at once; None: the
+        built-in config) of the observers' defaults (``[observers.NAME]``).
+    config_defaults : False: the observer classes' own defaults instead of the config's
+        (:func:`~ursafe.detection.estimates.make_detector`).
+    model_path, pi : recorded.
     dual : ``(FAST, SLOW)`` label pairs recorded for ``detect``; both must be among
         ``specs``.
     """
+    config = as_settings(config)
     cfg_s = settings if settings is not None else DetectionSettings()
     labels = _check_detectors(logs, specs, cfg_s.threshold_kind, dual)
     payload = _calibration_payload(logs, cfg_s)
@@ -136,7 +143,11 @@ def build_thresholds(
         model = model.with_payload(payload)
     detectors: dict[str, Observer | None] = {}
     for s in specs:
-        detectors[s.label] = None if s.name == BASELINE_NAME else make_detector(s, model, config)
+        detectors[s.label] = (
+            None
+            if s.name == BASELINE_NAME
+            else make_detector(s, model, config, config_defaults=config_defaults)
+        )
     cal = _calibration_estimates(logs, model, gains, labels, detectors, cfg_s.isolation.rate)
     doc: dict[str, Any] = {
         "schema": THRESHOLDS_SCHEMA,

@@ -124,12 +124,15 @@ class Fold:
     evaluations: list[Evaluation]
     #: the fitted models' Coulomb transitions (labels per joint), when identified
     transition: list[str] = field(default_factory=list)
+    #: the friction terms the fold's training runs chose (labels per joint), if any
+    terms: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "held_out": self.held_out,
             "train": self.train,
             "transition": self.transition,
+            "friction_terms": self.terms,
             "evaluations": [e.to_dict() for e in self.evaluations],
         }
 
@@ -388,7 +391,7 @@ def leave_one_run_out(
             for label, e in errs.items():
                 pool[kind].setdefault(label, []).append(e)
             evals.append(ev)
-        folds.append(Fold(out, train, evals, _transition_labels(models)))
+        folds.append(Fold(out, train, evals, _transition_labels(models), _term_labels(models)))
     pooled = {
         kind: {label: _rms(np.concatenate(es)).tolist() for label, es in d.items()}
         for kind, d in pool.items()
@@ -443,6 +446,13 @@ def _evaluate(
     ratio = {label: (np.asarray(rms[label]) / np.maximum(ref, 1e-12)).tolist() for label in models}
     t = np.asarray(sig.t)
     return Evaluation(name, kind, int(t.size), (float(t[0]), float(t[-1])), rms, ratio), errs
+
+
+def _term_labels(models: Mapping[str, Any]) -> list[str]:
+    """The first model's friction terms chosen per joint (one label each), if any."""
+    first = next(iter(models.values()))
+    ft = (getattr(first, "extra", {}) or {}).get("friction_terms") or {}
+    return [str(d.get("label", "")) for d in ft.get("joints", [])]
 
 
 def _transition_labels(models: Mapping[str, Any]) -> list[str]:

@@ -103,6 +103,20 @@ def render(cv: CrossValidation, info: dict[str, Any] | None = None, figure: str 
     if trans:
         lines += ["", "## Coulomb transitions chosen per fold", ""]
         lines += [f"- `{h}` held out: " + "; ".join(t) for h, t in trans]
+    terms = [(f.held_out, f.terms) for f in cv.folds if f.terms]
+    if terms:
+        lines += [
+            "",
+            "## Friction terms chosen per fold",
+            "",
+            f"Each fold's terms ({cv.models[0]}) chosen on its own training runs (their"
+            " leave-one-run-out); the run held out and the validation runs take no part.",
+            "",
+        ]
+        lines += [
+            f"- `{h}` held out: " + "; ".join(f"joint {j + 1} {t}" for j, t in enumerate(labels))
+            for h, labels in terms
+        ]
     if figure:
         lines += ["", f"![ratios]({figure})"]
     lines.append("")

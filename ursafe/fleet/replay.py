@@ -20,7 +20,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +33,9 @@ from ursafe.errors import (
     EXIT_OK,
     UrsafeError,
 )
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 __all__ = [
     "DetectOptions",
@@ -74,10 +77,10 @@ class DetectOptions:
         return [list(parse_dual(d)) for d in self.detection.dual]
 
     @classmethod
-    def from_config(cls, config: dict[str, Any], **overrides: Any) -> DetectOptions:
-        """Options from the config (the defaults of ``ursafe detect``); ``overrides``
-        (``labels``, ``friction_eps``) that are not None win."""
-        values: dict[str, Any] = {"detection": DetectionSettings.from_config(config)}
+    def from_config(cls, settings: Settings, **overrides: Any) -> DetectOptions:
+        """Options from the typed config (the defaults of ``ursafe detect``);
+        ``overrides`` (``labels``, ``friction_eps``) that are not None win."""
+        values: dict[str, Any] = {"detection": DetectionSettings.from_config(settings)}
         values.update({k: v for k, v in overrides.items() if v is not None})
         values["labels"] = tuple(values.get("labels", ()))
         opts = cls(**values)

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.errors import InputError
 from ursafe.fleet.execute import make_tasks, open_client, prepare_workers, run_tasks
@@ -33,8 +33,10 @@ from ursafe.fleet.report import (
 )
 from ursafe.settings.choices import EVENT_FORMATS as FORMATS
 
-__all__ = ["FleetSettings", "output_paths", "run_fleet", "write_fleet"]
+if TYPE_CHECKING:
+    from ursafe.settings.runs import FleetSection
 
+__all__ = ["FleetSettings", "output_paths", "run_fleet", "write_fleet"]
 
 
 @dataclass(frozen=True)
@@ -76,12 +78,14 @@ class FleetSettings:
             return max(1, os.cpu_count() or 1)
 
     @classmethod
-    def from_config(cls, section: dict[str, Any], **overrides: Any) -> FleetSettings:
+    def from_config(cls, section: FleetSection, **overrides: Any) -> FleetSettings:
+        """Settings from the typed ``[fleet]`` section; ``overrides`` that are not None
+        win."""
         values: dict[str, Any] = {
-            "workers": int(section.get("workers", 0)),
-            "group_size": int(section.get("group_size", 0)),
-            "connect_timeout": float(section.get("connect_timeout", 3.0)),
-            "format": str(section.get("format", "csv")),
+            "workers": section.workers,
+            "group_size": section.group_size,
+            "connect_timeout": section.connect_timeout,
+            "format": section.format,
         }
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**values)

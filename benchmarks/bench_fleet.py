@@ -35,6 +35,7 @@ import h5py
 
 from ursafe.config import load_config
 from ursafe.fleet import DetectOptions, FleetSettings, read_manifest, run_fleet
+from ursafe.settings import Settings
 from ursafe.workflows.fleet_sim import FleetSimSettings, simulate_fleet, write_manifest_toml
 
 
@@ -65,12 +66,15 @@ def run() -> list[dict]:
     cfg = load_config()
     robots, logs = int(_env("ROBOTS", 2)), int(_env("LOGS", 2))
     duration, copies = _env("DURATION", 60.0), int(_env("COPIES", 6))
-    options = DetectOptions.from_config(cfg)
+    options = DetectOptions.from_config(Settings.from_config(cfg))
     say = lambda m: print(m, file=sys.stderr)  # noqa: E731
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         sim = FleetSimSettings.from_config(
-            cfg.get("simulate_fleet", {}), robots=robots, logs_per_robot=logs, duration=duration
+            Settings.from_config(cfg).simulate_fleet,
+            robots=robots,
+            logs_per_robot=logs,
+            duration=duration,
         )
         fleet = simulate_fleet(sim, Path(d) / "fleet", cfg, say)
         t_sim = time.perf_counter() - t0

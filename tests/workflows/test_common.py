@@ -8,21 +8,22 @@ from pathlib import Path
 import pytest
 
 from ursafe.errors import InputError
+from ursafe.settings.pipeline import IdentifySection
 from ursafe.workflows.common import data_folder, md_row, resolve_path
 
 WORKFLOWS = Path(__file__).resolve().parents[2] / "ursafe" / "workflows"
 
 
 def test_the_data_folder_is_the_argument_else_the_config_path(tmp_path) -> None:
-    assert data_folder({"data_dir": "/elsewhere"}, tmp_path) == tmp_path
-    assert data_folder({"data_dir": str(tmp_path)}) == tmp_path
-    assert data_folder({}) is None
+    assert data_folder(IdentifySection(data_dir="/elsewhere"), tmp_path) == tmp_path
+    assert data_folder(IdentifySection(data_dir=str(tmp_path))) == tmp_path
+    assert data_folder(IdentifySection()) is None
 
 
 def test_an_environment_variable_in_the_config_needs_the_folder_given(monkeypatch) -> None:
     monkeypatch.setenv("URSAFE_DATA", "/somewhere")
     with pytest.raises(InputError, match=r"data_dir = '\$URSAFE_DATA'.*--data"):
-        data_folder({"data_dir": "$URSAFE_DATA"})
+        data_folder(IdentifySection(data_dir="$URSAFE_DATA"))
 
 
 def test_the_cli_resolves_the_config_folder_without_writing_the_environment(

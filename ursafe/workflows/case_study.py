@@ -28,6 +28,7 @@ from ursafe.workflows.paper import PAPER_TABLE3
 if TYPE_CHECKING:
     from ursafe.detection.events import Event
     from ursafe.observers.base import Observer
+    from ursafe.settings import Settings
 
 #: The observer tunings of Figures 3-6 (paper §3.3), as detector specs. The file of each
 #: figure is in :data:`FIGURE_FILES`; Figures 7-8 are the collision figures.
@@ -75,13 +76,14 @@ Crossings = tuple[list[float | None], float | None]
 
 
 def estimates(
-    model: Any, gains: np.ndarray, log: Any, specs: Sequence[str], cfg: dict[str, Any], where: str
+    model: Any, gains: np.ndarray, log: Any, specs: Sequence[str], settings: Settings, where: str
 ) -> dict[str, np.ndarray]:
     """Estimates of the detectors ``specs`` on ``log``, label -> (N, n) array.
 
-    Observers take their defaults from ``cfg`` (:func:`~ursafe.detection.estimates.make_detector`);
-    the Eq. (38) baseline ``ur`` is left out of the result when the log has no target current.
-    Each detector replays the log with model terms of its own (see the module docstring).
+    Observers take their defaults from ``settings``
+    (:func:`~ursafe.detection.estimates.make_detector`); the Eq. (38) baseline ``ur`` is
+    left out of the result when the log has no target current. Each detector replays the
+    log with model terms of its own (see the module docstring).
     """
     from ursafe.detection.baseline import BASELINE_NAME
     from ursafe.detection.estimates import estimates_for_log, make_detector
@@ -95,7 +97,7 @@ def estimates(
             if has_target:
                 detectors[spec.label] = None
         else:
-            detectors[spec.label] = make_detector(spec, model, cfg)
+            detectors[spec.label] = make_detector(spec, model, settings)
     out: dict[str, np.ndarray] = {}
     for label, det in detectors.items():
         out.update(estimates_for_log(log, model, gains, {label: det}, where=where))
@@ -107,7 +109,7 @@ def static_thresholds(
     gains: np.ndarray,
     free_logs: Sequence[tuple[str, Any]],
     specs: Sequence[str],
-    cfg: dict[str, Any],
+    settings: Settings,
 ) -> dict[str, Any]:
     """Static thresholds per detector (label ->
     :class:`~ursafe.detection.thresholds.bounds.Thresholds`) from the collision-free
@@ -122,7 +124,7 @@ def static_thresholds(
     from ursafe.detection.thresholds.bounds import Thresholds
     from ursafe.detection.thresholds.fit import build_thresholds
 
-    ds = DetectionSettings.from_config(cfg).margin_rule()
+    ds = DetectionSettings.from_config(settings).margin_rule()
     found: dict[str, Any] = {}
     for text in specs:
         spec = parse_spec(text)
@@ -139,7 +141,7 @@ def static_thresholds(
             logs,
             [spec],
             ds,
-            config=cfg,
+            config=settings,
         )
         found[spec.label] = Thresholds.from_dict(
             doc["detectors"][spec.label], where=f"thresholds of {spec.label}"
@@ -159,12 +161,12 @@ def thresholds_table(th: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def detector_events(t: np.ndarray, est: np.ndarray, th: Any, cfg: dict[str, Any]) -> list[Event]:
-    """Detection events of one estimate in a log, with the config's ``[detection]`` settings."""
+def detector_events(t: np.ndarray, est: np.ndarray, th: Any, settings: Settings) -> list[Event]:
+    """Detection events of one estimate in a log, with the ``[detection]`` settings."""
     from ursafe.detection.events import detect_events
     from ursafe.detection.settings import DetectionSettings
 
-    ds = DetectionSettings.from_config(cfg)
+    ds = DetectionSettings.from_config(settings)
     return detect_events(
         t, est, th.lower, th.upper, merge_gap=ds.merge_gap, warmup=ds.warmup,
         min_samples=ds.min_samples,
@@ -172,10 +174,10 @@ def detector_events(t: np.ndarray, est: np.ndarray, th: Any, cfg: dict[str, Any]
 
 
 def first_crossings(
-    t: np.ndarray, est: np.ndarray, th: Any, t_from: float, cfg: dict[str, Any]
+    t: np.ndarray, est: np.ndarray, th: Any, t_from: float, settings: Settings
 ) -> Crossings:
     """Detection time per joint (first declared crossing at or after ``t_from``) and overall."""
-    ev = [e for e in detector_events(t, est, th, cfg) if e.t_start >= t_from]
+    ev = [e for e in detector_events(t, est, th, settings) if e.t_start >= t_from]
     n = est.shape[1]
     per: list[float | None] = [None] * n
     for e in ev:
@@ -191,7 +193,7 @@ def collision_detections(
     gains: np.ndarray,
     log: Any,
     th: dict[str, Any],
-    cfg: dict[str, Any],
+    settings: Settings,
     kind: str,
     t_from: float,
     fig_path: Path,
@@ -204,8 +206,8 @@ def collision_detections(
     slow NDOB and the Eq. 38 baseline with their bands and detection instants."""
     from ursafe.workflows.figures import collision_figure
 
-    est_all = estimates(model, gains, log, [s for s in TABLE_DETECTORS if s in th], cfg, kind)
-    rows = {s: first_crossings(log.t, est, th[s], t_from, cfg) for s, est in est_all.items()}
+    est_all = estimates(model, gains, log, [s for s in TABLE_DETECTORS if s in th], settings, kind)
+    rows = {s: first_crossings(log.t, est, th[s], t_from, settings) for s, est in est_all.items()}
     show = [s for s in COLLISION_FIGURE_DETECTORS if s in est_all]
     collision_figure(
         fig_path, log, {s: est_all[s] for s in show}, {s: th[s] for s in show}, rows,
@@ -215,7 +217,7 @@ def collision_detections(
 
 
 def step_times(
-    model: Any, gains: np.ndarray, log: Any, cfg: dict[str, Any], n_steps: int = 1500
+    model: Any, gains: np.ndarray, log: Any, settings: Settings, n_steps: int = 1500
 ) -> dict[str, float]:
     """Mean streaming step time (ms) of each observer of Table 3 on the first samples of a log."""
     from ursafe.detection.estimates import make_detector
@@ -226,7 +228,7 @@ def step_times(
     tau = log.current * gains
     dt = np.diff(log.t)
     for name in PAPER_TABLE3:
-        obs = make_detector(parse_spec(name), model, cfg)
+        obs = make_detector(parse_spec(name), model, settings)
         obs.reset()
         obs.step(log.q[0], log.qd[0], tau[0], float(dt[0]))
         t0 = time.perf_counter()
@@ -237,7 +239,7 @@ def step_times(
 
 
 def batch_times(
-    model: Any, gains: np.ndarray, log: Any, cfg: dict[str, Any], repeats: int = 3
+    model: Any, gains: np.ndarray, log: Any, settings: Settings, repeats: int = 3
 ) -> dict[str, float]:
     """Batch replay time per sample (us) of each observer of Table 3, model terms
     included; best of ``repeats``."""
@@ -246,7 +248,7 @@ def batch_times(
 
     out = {}
     for name in PAPER_TABLE3:
-        obs = make_detector(parse_spec(name), model, cfg)
+        obs = make_detector(parse_spec(name), model, settings)
         best = np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()

@@ -12,7 +12,7 @@ config's value with its variables expanded, see :func:`ursafe.cli.common.resolve
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +23,7 @@ from ursafe.errors import InputError
 
 if TYPE_CHECKING:
     from ursafe.experiment.log import Log
+    from ursafe.settings.pipeline import IdentifySection
 
 
 def resolve_path(path: str | Path, base_dir: Path | None = None) -> Path:
@@ -37,7 +38,7 @@ def resolve_path(path: str | Path, base_dir: Path | None = None) -> Path:
     return p
 
 
-def data_folder(ident: Mapping[str, Any], data_dir: str | Path | None = None) -> Path | None:
+def data_folder(identify: IdentifySection, data_dir: str | Path | None = None) -> Path | None:
     """The folder relative log names refer to: ``data_dir``, else ``[identify] data_dir``.
 
     Raises
@@ -48,8 +49,8 @@ def data_folder(ident: Mapping[str, Any], data_dir: str | Path | None = None) ->
     """
     if data_dir is not None:
         return Path(data_dir).expanduser()
-    value = ident.get("data_dir")
-    if value is None or str(value) == "":
+    value = identify.data_dir
+    if value == "":
         return None
     if "$" in str(value):
         raise InputError(

@@ -7,7 +7,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -22,6 +22,7 @@ from ursafe.detection.campaign_plan import (
 )
 from ursafe.errors import InputError
 from ursafe.progress import eta
+from ursafe.settings import Settings, as_settings
 from ursafe.workflows.evaluate_report import CampaignResult, detector_stats, identification_stats
 
 if TYPE_CHECKING:
@@ -126,7 +127,7 @@ class _Campaign:
     the time spent so far (``timings``, seconds per stage, from ``t_start``)."""
 
     settings: CampaignSettings
-    cfg: dict[str, Any]
+    config: Settings
     ds: DetectionSettings
     det: dict[str, Any]
     duals: list[list[str]]
@@ -148,7 +149,7 @@ class _Campaign:
 
 
 def _detection_settings(
-    settings: CampaignSettings, cfg: dict[str, Any], detection: DetectionSettings | None
+    settings: CampaignSettings, config: Settings, detection: DetectionSettings | None
 ) -> tuple[DetectionSettings, dict[str, Any]]:
     """The detection settings with the campaign's false-alarm statement, block and seed,
     and the ``[detection]`` values used (``summary.json`` "detection").
@@ -160,7 +161,7 @@ def _detection_settings(
     """
     from ursafe.detection.settings import DetectionSettings
 
-    ds = DetectionSettings.from_config(cfg) if detection is None else detection
+    ds = DetectionSettings.from_config(config) if detection is None else detection
     # the campaign's own false-alarm statement, block and seed
     ds = ds.replace(
         false_alarm_rate=settings.false_alarm_rate,
@@ -203,7 +204,7 @@ def _detectors(settings: CampaignSettings) -> tuple[list[list[str]], list[Detect
 def _prepare(
     model_path: str | Path,
     settings: CampaignSettings,
-    cfg: dict[str, Any],
+    config: Settings,
     detection: DetectionSettings | None,
     say: Callable[[str], None],
     t_start: float,
@@ -217,17 +218,17 @@ def _prepare(
     from ursafe.model import load_robot_config
     from ursafe.trajectory import load_trajectory
 
-    ds, det = _detection_settings(settings, cfg, detection)
+    ds, det = _detection_settings(settings, config, detection)
     duals, specs, labels = _detectors(settings)
     mp = Path(model_path)
     mf = load_model(mp)
-    eps = resolve_friction_eps(mf, cfg)
+    eps = resolve_friction_eps(mf, config)
     model, gains = mf.dynamics(eps), mf.drive_gains
     observers = {  # bad tunings fail now, not after the first simulations
-        s.label: make_detector(s, model, cfg) for s in specs if s.name != "ur"
+        s.label: make_detector(s, model, config) for s in specs if s.name != "ur"
     }
-    robot = load_robot_config(cfg)
-    sim = SimulationSettings.from_config(cfg.get("simulation", {}))
+    robot = load_robot_config(config)
+    sim = SimulationSettings.from_config(config.simulation)
     files = trajectory_files(settings)
     trajs = {p.name: load_trajectory(p) for p in files}
     if len(trajs) != len(files):
@@ -241,7 +242,7 @@ def _prepare(
     )
     timings = {"simulate": 0.0, "detect": 0.0, "thresholds": 0.0}
     return _Campaign(
-        settings, cfg, ds, det, duals, specs, labels, mp, mf, model, gains, observers, robot,
+        settings, config, ds, det, duals, specs, labels, mp, mf, model, gains, observers, robot,
         sim, trajs, runs, plan, say, t_start, timings,
     )  # fmt: skip
 
@@ -295,7 +296,7 @@ def _fit_thresholds(
             logs,
             c.specs,
             c.ds,
-            config=c.cfg,
+            config=c.config,
             model_path=str(c.model_path),
             pi=c.mf.pi,
             dual=c.duals,
@@ -542,7 +543,7 @@ def _result(
 def run_campaign(
     model_path: str | Path,
     settings: CampaignSettings,
-    config: dict[str, Any] | None = None,
+    config: Settings | Mapping[str, Any] | None = None,
     outdir: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     detection: DetectionSettings | None = None,
@@ -553,19 +554,18 @@ def run_campaign(
     ----------
     model_path : the identified ``model.json`` the detectors use.
     settings : the campaign.
-    config : loaded config (``[simulation]``, ``[observers]``, ``[thresholds]``,
-        ``[detection]``); the built-in one by default.
+    config : the typed config (``[simulation]``, ``[observers]``, ``[thresholds]``,
+        ``[detection]``), or a merged config mapping (converted at once); the built-in
+        one by default.
     outdir : where the thresholds files are written (``thresholds/``); none if None.
     progress : called with progress lines.
     detection : :class:`~ursafe.detection.settings.DetectionSettings` (default: from
         ``config``); the campaign's ``false_alarm_rate``, ``block`` and ``seed`` replace
         its false-alarm statement, block and bootstrap seed.
     """
-    from ursafe.config import load_config
-
+    config = as_settings(config)
     say = progress or (lambda _m: None)
-    cfg = config if config is not None else load_config()
-    c = _prepare(model_path, settings, cfg, detection, say, time.perf_counter())
+    c = _prepare(model_path, settings, config, detection, say, time.perf_counter())
     # 1. thresholds, on the collision-free runs
     free_logs, k = _simulate_free(c)
     th_by_group, th_files = _fit_thresholds(c, free_logs, outdir)

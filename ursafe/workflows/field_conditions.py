@@ -65,18 +65,18 @@ def arm_truth(seed: int) -> dict[str, list[float]]:
 def calibrate_arm(model_path: str | Path, sim: dict[str, Any], seed: int = 101) -> dict[str, Any]:
     """The arm's model and thresholds from one 20 s collision-free run of the task
     (``trajectories/validation.json``), as an integrator fits them."""
-    from ursafe.config import load_config
     from ursafe.detection import DetectionSettings, build_thresholds, parse_spec, parse_thresholds
     from ursafe.estimation import load_model
     from ursafe.experiment import SimulationSettings, simulate
+    from ursafe.settings import load_settings
     from ursafe.trajectory import load_trajectory
 
-    cfg = load_config()
+    config = load_settings()
     m = load_model(model_path)
     dyn, gains = m.dynamics(), m.drive_gains
     task = load_trajectory(ROOT / "trajectories" / "validation.json")
-    base = SimulationSettings.from_config({**cfg["simulation"], **sim})
-    settings = DetectionSettings.from_config(cfg)
+    base = SimulationSettings.from_config(config.simulation, **sim)
+    settings = DetectionSettings.from_config(config)
     cal = simulate(task.evaluate, 20.0, base.replace(seed=seed))
     doc = build_thresholds(dyn, gains, [("cal", cal)], [parse_spec("momentum")], settings)
     th = parse_thresholds(json.loads(json.dumps(doc)))  # as a file would give it
@@ -170,7 +170,6 @@ def false_alarm_under_conditions(
     per condition of :data:`FALSE_ALARM_CONDITIONS`, in runs of ``run_periods``.
     Writes ``OUT/false-alarm-conditions.json`` (events, hours, measured and stated rate
     per condition)."""
-    from ursafe.config import load_config
     from ursafe.detection import (
         DetectionSettings,
         build_thresholds,
@@ -182,16 +181,17 @@ def false_alarm_under_conditions(
     from ursafe.estimation import load_model
     from ursafe.experiment import SimulationSettings, simulate
     from ursafe.io import write_json
+    from ursafe.settings import load_settings
     from ursafe.trajectory import load_trajectory
 
     out = Path(out)
-    cfg = load_config()
+    config = load_settings()
     m = load_model(model_path)
     dyn, gains = m.dynamics(), m.drive_gains
     task = load_trajectory(ROOT / "trajectories" / "validation.json")
     period = float(task.period)
-    base = SimulationSettings.from_config(cfg["simulation"])
-    st = DetectionSettings.from_config(cfg).replace(false_alarm_rate=rate, block=period)
+    base = SimulationSettings.from_config(config.simulation)
+    st = DetectionSettings.from_config(config).replace(false_alarm_rate=rate, block=period)
     rng = np.random.default_rng(seed)
     cal = simulate(
         task.evaluate, calib_periods * period, base.replace(seed=int(rng.integers(1, 2**31)))

@@ -34,7 +34,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,6 +49,8 @@ if TYPE_CHECKING:
     from ursafe.estimation.model_file import IdentifiedModel
     from ursafe.experiment.simulate import SimulationSettings
     from ursafe.model.robot import Robot
+    from ursafe.settings import Settings
+    from ursafe.settings.runs import SimulateFleetSection
     from ursafe.trajectory import Trajectory
 
 __all__ = ["FleetSimSettings", "SimulatedFleet", "simulate_fleet", "write_manifest_toml"]
@@ -164,15 +166,18 @@ class FleetSimSettings:
         start_time(self.start)
 
     @classmethod
-    def from_config(cls, section: dict[str, Any], **overrides: Any) -> FleetSimSettings:
-        """Settings from ``[simulate_fleet]`` (missing keys: defaults), then ``overrides``
-        (the command-line values that are not None)."""
+    def from_config(cls, section: SimulateFleetSection, **overrides: Any) -> FleetSimSettings:
+        """Settings from the typed ``[simulate_fleet]`` section, then ``overrides`` (the
+        command-line values that are not None; ``robots`` is one of them)."""
         known = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in section.items() if k in known}
-        unknown = sorted(set(section) - known)
+        values: dict[str, Any] = {
+            f.name: getattr(section, f.name) for f in dataclasses.fields(cls) if f.name != "robots"
+        }
+        given = {k: v for k, v in overrides.items() if v is not None}
+        unknown = sorted(set(given) - known)
         if unknown:
             raise InputError(f"[simulate_fleet]: unknown key(s) {', '.join(unknown)}")
-        values.update({k: v for k, v in overrides.items() if v is not None})
+        values.update(given)
         for k in ("hard_force", "soft_force", "links", "trajectories"):
             if k in values:
                 values[k] = tuple(values[k])
@@ -303,7 +308,7 @@ def write_manifest_toml(path: Path, robots: Sequence[dict[str, Any]]) -> None:
 def simulate_fleet(
     settings: FleetSimSettings,
     outdir: str | Path,
-    config: dict[str, Any] | None = None,
+    config: Settings | Mapping[str, Any] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> SimulatedFleet:
     """Simulate a fleet and write its files (see the module docstring).
@@ -311,7 +316,8 @@ def simulate_fleet(
     Parameters
     ----------
     settings : the fleet. outdir : output folder (created).
-    config : loaded config: ``[simulation]`` (the nominal arm), ``[observers]``,
+    config : the typed config, or a merged config mapping (converted at once; None: the
+        built-in config): ``[simulation]`` (the nominal arm), ``[observers]``,
         ``[thresholds]``, ``[detection]`` (the detectors and their defaults).
     progress : called with progress lines.
 
@@ -319,10 +325,10 @@ def simulate_fleet(
     -------
     SimulatedFleet
     """
-    from ursafe.config import load_config
+    from ursafe.settings import as_settings
 
+    config = as_settings(config)
     say = progress or (lambda _m: None)
-    cfg = config if config is not None else load_config()
     final = Path(outdir)
     if final.exists() and not final.is_dir():
         raise InputError(f"{final}: exists and is not a folder")
@@ -333,7 +339,7 @@ def simulate_fleet(
     # or an interruption leaves nothing half-written
     out = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
-        fleet = _simulate_into(settings, out, final, cfg, say)
+        fleet = _simulate_into(settings, out, final, config, say)
         if final.is_dir():
             final.rmdir()  # empty, checked above
         os.replace(out, final)
@@ -351,7 +357,7 @@ class _Fleet:
     named as under ``final``)."""
 
     s: FleetSimSettings
-    cfg: dict[str, Any]
+    config: Settings
     nominal: SimulationSettings
     warmup: float
     tolerance: float
@@ -368,7 +374,7 @@ def _fleet(
     settings: FleetSimSettings,
     out: Path,
     final: Path,
-    cfg: dict[str, Any],
+    config: Settings,
     say: Callable[[str], None],
 ) -> _Fleet:
     """The nominal arm, the detectors and the trajectories of the fleet (the slots'
@@ -380,23 +386,22 @@ def _fleet(
     from ursafe.trajectory import load_trajectory
 
     s = settings
-    nominal = SimulationSettings.from_config(cfg.get("simulation", {}))
+    nominal = SimulationSettings.from_config(config.simulation)
     if s.log_rate:
         nominal = nominal.replace(log_rate=float(s.log_rate))
-    dc = cfg.get("detection", {})
-    warmup = float(dc.get("warmup", 1.0))
-    tolerance = float(dc.get("tolerance", 0.5))
+    dc = config.detection
+    warmup, tolerance = dc.warmup, dc.tolerance
     _slot_room(s, tolerance, nominal.log_rate)  # fails now, not after the first simulations
-    duals = [parse_dual(d) for d in dc.get("dual", [])]
-    spec_text = list(
-        dict.fromkeys([*dc.get("observers", ["ndob"]), *(x for p in duals for x in p)])
-    )
+    duals = [parse_dual(d) for d in dc.dual]
+    spec_text = list(dict.fromkeys([*dc.observers, *(x for p in duals for x in p)]))
     specs = [parse_spec(x) for x in spec_text]
-    if bool(dc.get("baseline", True)) and BASELINE_NAME not in spec_text:
+    if dc.baseline and BASELINE_NAME not in spec_text:
         specs.append(parse_spec(BASELINE_NAME))  # simulated logs have target currents
     trajs = {name: load_trajectory(_trajectory_path(name)) for name in s.trajectories}
     robot = load_robot()
-    return _Fleet(s, cfg, nominal, warmup, tolerance, duals, specs, trajs, robot, out, final, say)
+    return _Fleet(
+        s, config, nominal, warmup, tolerance, duals, specs, trajs, robot, out, final, say
+    )
 
 
 def _arm_model(
@@ -486,8 +491,8 @@ def _arm_thresholds(
         dgains,
         [(str(f.final / name / "free.h5"), free)],
         f.specs,
-        DetectionSettings.from_config(f.cfg).replace(false_alarm_rate=""),
-        config=f.cfg,
+        DetectionSettings.from_config(f.config).replace(false_alarm_rate=""),
+        config=f.config,
         model_path=str(f.final / name / "model.json"),
         pi=mf.pi,
         dual=f.duals,
@@ -547,13 +552,13 @@ def _simulate_into(
     settings: FleetSimSettings,
     out: Path,
     final: Path,
-    cfg: dict[str, Any],
+    config: Settings,
     say: Callable[[str], None],
 ) -> SimulatedFleet:
     """:func:`simulate_fleet` writing into ``out``, naming the files as under ``final``."""
     from ursafe.io import write_json
 
-    f = _fleet(settings, out, final, cfg, say)
+    f = _fleet(settings, out, final, config, say)
     s = f.s
     rng = np.random.default_rng(s.seed)
     t0 = start_time(s.start)

@@ -21,10 +21,10 @@ the real-log variant is :mod:`ursafe.workflows.reproduce_real`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,6 +47,9 @@ from ursafe.workflows.common import resolve_path
 from ursafe.workflows.figures import tuning_figure
 from ursafe.workflows.identify import run_identify
 
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
+
 __all__ = ["TABLE_DETECTORS", "ReproduceResult", "observer_figures", "reproduce"]
 
 
@@ -64,7 +67,7 @@ def observer_figures(
     model: Any,
     gains: np.ndarray,
     log: Any,
-    cfg: dict[str, Any],
+    settings: Settings,
     outdir: Path,
     title: str,
     collisions: list[tuple[float, float]] | None,
@@ -73,41 +76,50 @@ def observer_figures(
     """Figures 3-6 (and the sliding-mode figure) of ``log`` into ``outdir``; their report lines."""
     figs = []
     for fig, specs in FIGURE_TUNINGS.items():
-        est = estimates(model, gains, log, specs, cfg, fig)
+        est = estimates(model, gains, log, specs, settings, fig)
         name = f"{FIGURE_FILES[fig]}.png"
         tuning_figure(outdir / name, log, est, f"{fig}: {title}", collisions, window)
         figs.append((fig, name))
     return md.observer_lines(figs)
 
 
-def table_3(model: Any, gains: np.ndarray, log: Any, cfg: dict[str, Any]) -> list[str]:
+def table_3(model: Any, gains: np.ndarray, log: Any, settings: Settings) -> list[str]:
     """Table 3 measured on ``log`` (streaming and batch times of each observer)."""
-    return md.table_3(step_times(model, gains, log, cfg), batch_times(model, gains, log, cfg))
+    return md.table_3(
+        step_times(model, gains, log, settings), batch_times(model, gains, log, settings)
+    )
 
 
 @staged
 def reproduce(
-    cfg: dict[str, Any], outdir: Path, progress: Callable[[str], None] = print
+    settings: Settings | Mapping[str, Any] | None,
+    outdir: Path,
+    progress: Callable[[str], None] = print,
 ) -> ReproduceResult:
     """The paper's case study on the built-in simulated UR10e.
 
-    Config: ``[identify]`` (the identification, :func:`~ursafe.workflows.identify.run_identify`),
-    ``[reproduce]`` (``task_trajectory``, ``duration``, ``free_runs`` seeds,
-    ``hard_collision`` / ``soft_collision`` specs), ``[thresholds]``, ``[detection]``.
+    Settings: ``[identify]`` (the identification,
+    :func:`~ursafe.workflows.identify.run_identify`), ``[reproduce]``
+    (``task_trajectory``, one period of it per run, ``free_runs`` seeds,
+    ``hard_collision`` / ``soft_collision`` specs), ``[thresholds]``, ``[detection]``;
+    a merged config mapping (or None: the built-in config) is converted at once
+    (:func:`~ursafe.settings.as_settings`).
     """
     from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.collisions import parse_collision
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.model import load_robot_config
+    from ursafe.settings import as_settings
     from ursafe.trajectory import load_trajectory
     from ursafe.trajectory.limits import Limits
     from ursafe.trajectory.plot import plot_trajectory
 
+    settings = as_settings(settings)
     outdir = Path(outdir)
-    rp = cfg.get("reproduce", {})
-    ident = run_identify(cfg, outdir / "identify", progress)
-    traj = load_trajectory(resolve_path(cfg["identify"].get("trajectory", "default.json")))
-    limits = traj.meta.get("limits") or Limits.from_mapping(cfg["trajectory"], where="[trajectory]")
+    rp = settings.reproduce
+    ident = run_identify(settings, outdir / "identify", progress)
+    traj = load_trajectory(resolve_path(settings.identify.trajectory))
+    limits = traj.meta.get("limits") or Limits.from_section(settings.trajectory)
     plot_trajectory(
         traj,
         outdir / "figure-1.png",
@@ -116,29 +128,27 @@ def reproduce(
         title="Figure 1: excitation trajectory",
     )
     mf = load_model(ident.model_path)
-    eps = resolve_friction_eps(mf, cfg)
+    eps = resolve_friction_eps(mf, settings)
     model, gains = mf.dynamics(eps), mf.drive_gains
 
-    robot = load_robot_config(cfg)
-    task = load_trajectory(resolve_path(rp.get("task_trajectory", "validation.json")))
-    duration = float(rp.get("duration", task.period))
-    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
+    robot = load_robot_config(settings)
+    task = load_trajectory(resolve_path(rp.task_trajectory))
+    duration = float(task.period)
+    sim = SimulationSettings.from_config(settings.simulation)
     progress("[reproduce] collision-free runs for the thresholds")
     free = [
-        (f"free-{s}", simulate(task.evaluate, duration, settings.replace(seed=int(s)), robot=robot))
-        for s in rp.get("free_runs", [20, 21, 22])
+        (f"free-{s}", simulate(task.evaluate, duration, sim.replace(seed=int(s)), robot=robot))
+        for s in rp.free_runs
     ]
     scen = {}
-    for kind in ("hard", "soft"):
-        col = parse_collision(rp.get(f"{kind}_collision"))
+    for kind, spec in (("hard", rp.hard_collision), ("soft", rp.soft_collision)):
+        col = parse_collision(spec)
         scen[kind] = (
             col,
-            simulate(
-                task.evaluate, duration, settings.replace(seed=30), robot=robot, collisions=[col]
-            ),
+            simulate(task.evaluate, duration, sim.replace(seed=30), robot=robot, collisions=[col]),
         )
     progress("[reproduce] thresholds for every tuning")
-    th = static_thresholds(model, gains, free, ALL_SPECS, cfg)
+    th = static_thresholds(model, gains, free, ALL_SPECS, settings)
     write_json(outdir / "thresholds.json", thresholds_table(th))
     # Figures 3-6 on the hard collision (the paper: a collision with the wrist)
     col, log = scen["hard"]
@@ -146,7 +156,7 @@ def reproduce(
         model,
         gains,
         log,
-        cfg,
+        settings,
         outdir,
         "hard collision",
         [(col.t, col.t + col.duration)],
@@ -164,7 +174,7 @@ def reproduce(
             gains,
             log,
             th,
-            cfg,
+            settings,
             kind,
             col.t - 0.5,
             outdir / fig,
@@ -186,7 +196,7 @@ def reproduce(
         ]
     write_json(outdir / "detection-tables.json", tables)
     progress("[reproduce] observer timing (Table 3)")
-    t3 = table_3(model, gains, scen["hard"][1], cfg)
+    t3 = table_3(model, gains, scen["hard"][1], settings)
     t1, t2 = md.tables_1_2(ident.model_path)
     report = md.report(
         "simulated UR10e",

@@ -10,13 +10,15 @@ in the ``data_dir`` argument (:func:`~ursafe.workflows.common.data_folder`).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ursafe.errors import InputError
 from ursafe.io import staged, write_json, write_text
+from ursafe.settings import Settings, as_settings
 from ursafe.workflows import reproduce_report as md
 from ursafe.workflows.case_study import (
     ALL_SPECS,
@@ -47,30 +49,36 @@ def friction_comparison(
     models: Sequence[tuple[str, tuple[RobotDynamics, np.ndarray]]],
     free: Sequence[tuple[str, Log]],
     hard: Log,
-    cfg: dict[str, Any],
+    settings: Settings,
 ) -> dict[tuple[str, str], tuple[np.ndarray, Crossings, int]]:
     """Task thresholds and first detections on ``hard`` of :data:`FRICTION_DETECTORS`
     with each ``(label, (model, gains))``: ``(band width, first detections, events)``."""
     res = {}
     for label, (mdl, k) in models:
-        th = static_thresholds(mdl, k, free, list(FRICTION_DETECTORS), cfg)
-        est_all = estimates(mdl, k, hard, [s for s in FRICTION_DETECTORS if s in th], cfg, "hard")
+        th = static_thresholds(mdl, k, free, list(FRICTION_DETECTORS), settings)
+        est_all = estimates(
+            mdl, k, hard, [s for s in FRICTION_DETECTORS if s in th], settings, "hard"
+        )
         for spec, est in est_all.items():
-            det = first_crossings(hard.t, est, th[spec], float(hard.t[0]), cfg)
+            det = first_crossings(hard.t, est, th[spec], float(hard.t[0]), settings)
             width = np.asarray(th[spec].upper) - np.asarray(th[spec].lower)
-            res[(spec, label)] = (width, det, len(detector_events(hard.t, est, th[spec], cfg)))
+            res[(spec, label)] = (width, det, len(detector_events(hard.t, est, th[spec], settings)))
     return res
 
 
 def _figure_window(
-    model: RobotDynamics, gains: np.ndarray, hard: Log, th_task: dict[str, Any], cfg: dict[str, Any]
+    model: RobotDynamics,
+    gains: np.ndarray,
+    hard: Log,
+    th_task: dict[str, Any],
+    settings: Settings,
 ) -> tuple[tuple[float, float] | None, str]:
     """The window of Figures 3-6 around the first detection of the fast NDOB on the
     hard collision log (the paper zooms likewise) and how the figures name the log."""
     window, what = None, "real collision log"
     if "ndob:beta=30" in th_task:
-        est = estimates(model, gains, hard, ["ndob:beta=30"], cfg, "hard")["ndob:beta=30"]
-        first = first_crossings(hard.t, est, th_task["ndob:beta=30"], float(hard.t[0]), cfg)[1]
+        est = estimates(model, gains, hard, ["ndob:beta=30"], settings, "hard")["ndob:beta=30"]
+        first = first_crossings(hard.t, est, th_task["ndob:beta=30"], float(hard.t[0]), settings)[1]
         if first is not None:
             window = (first - 1.0, first + 2.0)
             what = f"real collision log, around the first detection ({first:.3f} s)"
@@ -81,7 +89,7 @@ def _collision_tables(
     model: RobotDynamics,
     gains: np.ndarray,
     collisions: Sequence[tuple[str, Log, dict[str, Any], str]],
-    cfg: dict[str, Any],
+    settings: Settings,
     outdir: Path,
 ) -> tuple[dict[str, Any], list[str]]:
     """Tables 4-5 and Figures 7-8: the first detections per joint of every detector on
@@ -91,7 +99,7 @@ def _collision_tables(
     fig_lines = [
         "The real logs carry no collision labels: a detection instant is the first sample,"
         " in the log's own (controller) time base, at which a detector's estimate has been"
-        f" outside its static band for {cfg.get('detection', {}).get('min_samples', 3)}"
+        f" outside its static band for {settings.detection.min_samples}"
         " consecutive samples. Task-specific thresholds come from the collision-free run of"
         " the same trajectory; the push log (robot holding a pose) uses global thresholds"
         " from every collision-free log, static poses included (paper §3.4).",
@@ -105,7 +113,7 @@ def _collision_tables(
             gains,
             log,
             th,
-            cfg,
+            settings,
             kind,
             float(log.t[0]),
             outdir / fig,
@@ -141,7 +149,7 @@ def _nonlinear_friction_lines(
     linear: tuple[RobotDynamics, np.ndarray],
     free: Sequence[tuple[str, Log]],
     hard: Log,
-    cfg: dict[str, Any],
+    settings: Settings,
     hard_name: str,
     progress: Callable[[str], None],
 ) -> list[str]:
@@ -155,13 +163,13 @@ def _nonlinear_friction_lines(
     progress("[reproduce-real] observers with the nonlinear friction")
     nl = load_model(nl_path)
     nonlinear = (nl.dynamics(eps), nl.drive_gains)
-    res = friction_comparison((("linear", linear), ("nonlinear", nonlinear)), free, hard, cfg)
+    res = friction_comparison((("linear", linear), ("nonlinear", nonlinear)), free, hard, settings)
     return md.friction_lines(res, hard_name)
 
 
 @staged
 def reproduce_real(
-    cfg: dict[str, Any],
+    settings: Settings | Mapping[str, Any] | None,
     outdir: Path,
     progress: Callable[[str], None] = print,
     data_dir: str | Path | None = None,
@@ -170,48 +178,54 @@ def reproduce_real(
 
     Parameters
     ----------
-    cfg : the loaded config (``[identify]`` with the recorded logs, ``[reproduce]``:
-        ``free``, ``global_free``, ``hard``, ``soft``).
+    settings : the typed config (``[identify]`` with the recorded logs, ``[reproduce]``:
+        ``free``, ``global_free``, ``hard``, ``soft``); a merged config mapping (or
+        None: the built-in config) is converted at once
+        (:func:`~ursafe.settings.as_settings`).
     outdir : the output folder, replaced as a whole on success.
     progress : receives one line per stage.
     data_dir : the folder of the logs (default: ``[identify] data_dir``).
     """
     from ursafe.estimation.model_file import load_model, resolve_friction_eps
 
+    settings = as_settings(settings)
     outdir = Path(outdir)
-    folder = data_folder(cfg.get("identify", {}), data_dir)
-    ident = run_identify(cfg, outdir / "identify", progress, data_dir=folder)
-    rp = cfg.get("reproduce", {})
+    folder = data_folder(settings.identify, data_dir)
+    rp = settings.reproduce
+    missing = [k for k in ("hard", "soft") if not getattr(rp, k)]
+    if missing:  # before the identification, not after
+        raise InputError(f"[reproduce] {' and '.join(missing)}: name the collision log(s)")
+    ident = run_identify(settings, outdir / "identify", progress, data_dir=folder)
     mf = load_model(ident.model_path)
-    eps = resolve_friction_eps(mf, cfg)
+    eps = resolve_friction_eps(mf, settings)
     model, gains = mf.dynamics(eps), mf.drive_gains
 
     def load(name: str) -> Log:
         return load_log(resolve_path(name, folder), 0.0)
 
-    free = [(f, load(f)) for f in rp.get("free", [])]
-    global_free = free + [(f, load(f)) for f in rp.get("global_free", [])]
+    free = [(f, load(f)) for f in rp.free]
+    global_free = free + [(f, load(f)) for f in rp.global_free]
     progress("[reproduce-real] thresholds")
-    th_task = static_thresholds(model, gains, free, ALL_SPECS, cfg)
-    th_glob = static_thresholds(model, gains, global_free, ALL_SPECS, cfg)
+    th_task = static_thresholds(model, gains, free, ALL_SPECS, settings)
+    th_glob = static_thresholds(model, gains, global_free, ALL_SPECS, settings)
     write_json(outdir / "thresholds-task.json", thresholds_table(th_task))
     write_json(outdir / "thresholds-global.json", thresholds_table(th_glob))
-    hard = load(rp["hard"])
-    soft = load(rp["soft"])
-    window, what = _figure_window(model, gains, hard, th_task, cfg)
-    lines_obs = observer_figures(model, gains, hard, cfg, outdir, what, None, window)
+    hard = load(rp.hard)
+    soft = load(rp.soft)
+    window, what = _figure_window(model, gains, hard, th_task, settings)
+    lines_obs = observer_figures(model, gains, hard, settings, outdir, what, None, window)
     tables, fig_lines = _collision_tables(
         model,
         gains,
-        (("hard", hard, th_task, rp["hard"]), ("soft", soft, th_glob, rp["soft"])),
-        cfg,
+        (("hard", hard, th_task, rp.hard), ("soft", soft, th_glob, rp.soft)),
+        settings,
         outdir,
     )
     write_json(outdir / "detection-tables.json", tables)
     fig_lines += _nonlinear_friction_lines(
-        ident, eps, (model, gains), free, hard, cfg, rp["hard"], progress
+        ident, eps, (model, gains), free, hard, settings, rp.hard, progress
     )
-    t3 = table_3(model, gains, hard, cfg)
+    t3 = table_3(model, gains, hard, settings)
     t1, t2 = md.tables_1_2(ident.model_path)
     report = md.report(
         "real UR10e logs",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from ursafe.workflows.paper import (
     PAPER_TABLE4,
     PAPER_TABLE5,
 )
+
+if TYPE_CHECKING:
+    from ursafe.workflows.identify import IdentifyResult
 
 
 def paper_times(kind: str, rows: Mapping[str, Crossings]) -> list[str]:
@@ -193,7 +196,7 @@ def table_3(step: Mapping[str, float], batch: Mapping[str, float]) -> list[str]:
 
 def report(
     what: str,
-    ident: Any,
+    ident: IdentifyResult,
     t1: list[str],
     t2: list[str],
     t3: list[str],
@@ -204,7 +207,8 @@ def report(
     command: str,
 ) -> str:
     """The whole report: identification (Figures 1-2, Tables 1-2), observers (Table 3,
-    Figures 3-6) and collision detection (Tables 4-5, Figures 7-8)."""
+    Figures 3-6) and collision detection (Tables 4-5, Figures 7-8). ``ident``: the
+    identification of this run (its drive gains and validation RMS)."""
     n = len(ident.gains)
     lines = [
         f"# Reproduction of the paper's case study — {what}",

@@ -9,14 +9,14 @@ paper Eqs. 35-36) and replays simulated collisions through the detectors
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
 from ursafe.io import staged, write_json, write_text
+from ursafe.settings import Settings, as_settings
 from ursafe.workflows.common import resolve_path
 from ursafe.workflows.identify import IdentifyResult, run_identify
 from ursafe.workflows.run_report import run_report
@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from ursafe.experiment.simulate import SimulationSettings
     from ursafe.model.robot import Robot
     from ursafe.observers import RobotDynamics
+    from ursafe.settings.runs import RunSection
     from ursafe.trajectory import Trajectory
 
 
@@ -52,18 +53,19 @@ class _Task:
     robot: Robot
 
 
-def _task(cfg: dict[str, Any]) -> _Task:
-    """The task of ``[run]`` (``task_trajectory``, ``duration``) with ``[simulation]``."""
+def _task(settings: Settings) -> _Task:
+    """The task of ``[run]`` (``task_trajectory``, ``duration``: 0 = the trajectory's
+    period) with ``[simulation]``."""
     from ursafe.experiment.simulate import SimulationSettings
     from ursafe.model import load_robot_config
     from ursafe.trajectory import load_trajectory
 
-    rc = cfg.get("run", {})
-    robot = load_robot_config(cfg)
-    traj = load_trajectory(resolve_path(rc.get("task_trajectory", "validation.json")))
-    duration = cfg_get(rc, "duration", float, traj.period, "run")
-    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
-    return _Task(traj, duration, settings, robot)
+    rc = settings.run
+    robot = load_robot_config(settings)
+    traj = load_trajectory(resolve_path(rc.task_trajectory))
+    duration = rc.duration or float(traj.period)
+    sim = SimulationSettings.from_config(settings.simulation)
+    return _Task(traj, duration, sim, robot)
 
 
 def _free_runs(
@@ -92,7 +94,7 @@ def _free_runs(
 
 
 def _thresholds(
-    cfg: dict[str, Any],
+    settings: Settings,
     ds: DetectionSettings,
     mf: IdentifiedModel,
     model: RobotDynamics,
@@ -118,7 +120,7 @@ def _thresholds(
         free,
         specs,
         ds,
-        config=cfg,
+        config=settings,
         model_path=str(model_path),
         pi=mf.pi,
     )
@@ -130,7 +132,7 @@ def _thresholds(
 
 
 def _replayed_runs(
-    task: _Task, rc: dict[str, Any], model_path: Path, progress: Callable[[str], None]
+    task: _Task, rc: RunSection, model_path: Path, progress: Callable[[str], None]
 ) -> dict[str, Log]:
     """The runs replayed through the detectors: the collision-free check run, one run
     per ``[run] collisions`` spec and, when there, the identification's payload run."""
@@ -139,8 +141,8 @@ def _replayed_runs(
 
     traj, duration, settings, robot = task.traj, task.duration, task.settings, task.robot
     runs: dict[str, Log] = {}
-    check_seed = cfg_get(rc, "check_seed", int, 99, "run")
-    n_sim = 1 + len(rc.get("collisions", []))
+    check_seed = rc.check_seed
+    n_sim = 1 + len(rc.collisions)
     progress(f"[detect] simulating the check run (1 of {n_sim}, seed {check_seed})")
     runs["free-check"] = simulate(
         traj.evaluate,
@@ -149,7 +151,7 @@ def _replayed_runs(
         robot=robot,
         source="simulated collision-free check run",
     )
-    for k, spec in enumerate(rc.get("collisions", [])):
+    for k, spec in enumerate(rc.collisions):
         col = parse_collision(spec)
         progress(f"[detect] simulating collision run {k + 2} of {n_sim}: {spec}")
         runs[f"collision-{k + 1}-{col.kind}"] = simulate(
@@ -205,7 +207,7 @@ def _summary_rows(name: str, rep: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def run_detection(
-    cfg: dict[str, Any],
+    settings: Settings | Mapping[str, Any] | None,
     outdir: Path,
     model_path: Path,
     progress: Callable[[str], None] = print,
@@ -219,23 +221,27 @@ def run_detection(
     and the Eq. (38) baseline. The identification's payload run (``raw/loaded.h5``
     beside the model, when there) is replayed too, as ``identify-loaded``: a declared
     payload on another motion must give no event.
+
+    ``settings``: the typed config; a merged config mapping (or None: the built-in
+    config) is converted at once (:func:`~ursafe.settings.as_settings`).
     """
     from ursafe.detection.engine import detect_log
     from ursafe.detection.settings import DetectionSettings
     from ursafe.estimation.model_file import load_model, resolve_friction_eps
     from ursafe.experiment.log import write_log
 
+    settings = as_settings(settings)
     outdir = Path(outdir)
-    rc = cfg.get("run", {})
+    rc = settings.run
     # one settings object for the thresholds and the detection; the run fits the paper's
     # static margin rule whatever [thresholds] kind / false_alarm_rate say
-    ds = DetectionSettings.from_config(cfg).margin_rule()
+    ds = DetectionSettings.from_config(settings).margin_rule()
     mf = load_model(model_path)
-    eps = resolve_friction_eps(mf, cfg)
+    eps = resolve_friction_eps(mf, settings)
     model, gains = mf.dynamics(eps), mf.drive_gains
-    task = _task(cfg)
-    free = _free_runs(task, list(rc.get("free_runs", [10])), outdir, progress)
-    th_path, th = _thresholds(cfg, ds, mf, model, model_path, free, outdir, progress)
+    task = _task(settings)
+    free = _free_runs(task, list(rc.free_runs), outdir, progress)
+    th_path, th = _thresholds(settings, ds, mf, model, model_path, free, outdir, progress)
     runs = _replayed_runs(task, rc, model_path, progress)
     reports: dict[str, dict[str, Any]] = {}
     summary: list[dict[str, Any]] = []
@@ -272,16 +278,17 @@ def _short_eval(ev: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def check_run_specs(cfg: dict[str, Any]) -> None:
+def check_run_specs(settings: Settings) -> None:
     """Parse the collision and detector specs of ``[run]`` / ``[detection]`` up front."""
     from ursafe.detection.specs import parse_spec
     from ursafe.experiment.collisions import parse_collision
 
-    for key, section, parse in (
-        ("collisions", "run", parse_collision),
-        ("observers", "detection", parse_spec),
-    ):
-        for spec in cfg.get(section, {}).get(key, []):
+    specs: tuple[tuple[str, str, tuple[str, ...], Callable[[str], Any]], ...] = (
+        ("collisions", "run", settings.run.collisions, parse_collision),
+        ("observers", "detection", settings.detection.observers, parse_spec),
+    )
+    for key, section, texts, parse in specs:
+        for spec in texts:
             try:
                 parse(spec)
             except InputError as exc:
@@ -290,7 +297,7 @@ def check_run_specs(cfg: dict[str, Any]) -> None:
 
 @staged
 def run_all(
-    cfg: dict[str, Any],
+    settings: Settings | Mapping[str, Any] | None,
     outdir: Path,
     progress: Callable[[str], None] = print,
     data_dir: str | Path | None = None,
@@ -299,11 +306,14 @@ def run_all(
 
     ``data_dir``: the recorded logs' folder when ``[identify]`` names logs
     (:func:`~ursafe.workflows.identify.run_identify`). Returns
-    ``(IdentifyResult, DetectionResult)``.
+    ``(IdentifyResult, DetectionResult)``. ``settings``: the typed config; a merged
+    config mapping (or None: the built-in config) is converted at once
+    (:func:`~ursafe.settings.as_settings`).
     """
+    settings = as_settings(settings)
     outdir = Path(outdir)
-    check_run_specs(cfg)  # before minutes of identification, not after
-    ident = run_identify(cfg, outdir / "identify", progress, data_dir=data_dir)
-    det = run_detection(cfg, outdir, ident.model_path, progress)
+    check_run_specs(settings)  # before minutes of identification, not after
+    ident = run_identify(settings, outdir / "identify", progress, data_dir=data_dir)
+    det = run_detection(settings, outdir, ident.model_path, progress)
     write_text(outdir / "report.md", run_report(ident, det))
     return ident, det

@@ -138,17 +138,18 @@ def test_default_client_is_the_in_order_socket_reader(monkeypatch):
     """Without --client the monitor and the recorder read with ursafe's own in-order
     client (no ur_rtde needed); --client ur_rtde still needs the extra."""
     from ursafe.cli.live import _client, _source
-    from ursafe.config import load_config
     from ursafe.errors import InputError
     from ursafe.live.rtde_socket import SocketRTDESource
+    from ursafe.settings import load_settings
+    from ursafe.settings.runs import LiveSection
 
-    lcfg = load_config()["live"]
-    assert lcfg["client"] == "socket"
+    lcfg = load_settings().live
+    assert lcfg.client == "socket"
     monkeypatch.setitem(sys.modules, "rtde_receive", None)  # ur_rtde not installed
-    for cfg in (lcfg, {}):
+    for cfg in (lcfg, LiveSection()):
         assert _client(None, cfg) == "socket"
         assert isinstance(_source(_client(None, cfg), "127.0.0.1", None, cfg), SocketRTDESource)
-    for given, cfg in (("ur_rtde", lcfg), (None, {"client": "ur_rtde"})):
+    for given, cfg in (("ur_rtde", lcfg), (None, LiveSection(client="ur_rtde"))):
         with pytest.raises(InputError, match=r"pip install 'ursafe\[robot\]'"):
             _client(given, cfg)
 

@@ -83,9 +83,10 @@ def _index(t_log: np.ndarray, t: float) -> int:
 def test_register_set_after_the_detection_and_reset_by_the_rule(sim, kind, n, name):
     from ursafe.cli.common import load_cli_config
     from ursafe.detection.settings import DetectionSettings
+    from ursafe.settings import Settings
     from ursafe.testing.fake_rtde import FakeController
 
-    merge_gap = DetectionSettings.from_config(load_cli_config(None)).merge_gap
+    merge_gap = DetectionSettings.from_config(Settings.from_config(load_cli_config(None))).merge_gap
     t_log = np.asarray(sim["log"].t)
     fake = FakeController(sim["log"], host=_host(0 if kind == "bit" else 1), dashboard=False)
     with fake:

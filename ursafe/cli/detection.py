@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from ursafe.cli import detection_inputs as inputs
-from ursafe.cli.common import event_note, handle_errors, jsonable, load_cli_config, progress
+from ursafe.cli.common import event_note, handle_errors, jsonable, load_cli_settings, progress
 from ursafe.cli.detect_text import (
     WARMUP_EDGE,
     WHOLE_LOG,
@@ -131,7 +131,7 @@ def detect_cmd(
     from ursafe.detection.settings import DetectionSettings
     from ursafe.detection.thresholds.file import read_thresholds
 
-    config = load_cli_config(config_path)
+    config = load_cli_settings(config_path)
     settings = DetectionSettings.from_config(
         config, merge_gap=merge_gap, warmup=warmup, tolerance=tolerance
     )

@@ -113,6 +113,7 @@ def evaluate_cmd(
     """
     from ursafe.detection.campaign_plan import CampaignSettings
     from ursafe.detection.settings import DetectionSettings
+    from ursafe.settings import Settings
     from ursafe.workflows.evaluate import run_campaign
     from ursafe.workflows.evaluate_report import write_campaign
 
@@ -120,10 +121,11 @@ def evaluate_cmd(
         raise InputError(f"--collisions must be >= 1, got {collisions}")
     if seed is not None and seed < 0:
         raise InputError(f"--seed must be >= 0, got {seed}")
-    cfg = load_cli_config(config_path)
-    detection = DetectionSettings.from_config(cfg, threshold_kind=threshold_kind)
+    cfg = load_cli_config(config_path)  # the mapping: identify checks the inputs it names
+    config = Settings.from_config(cfg)
+    detection = DetectionSettings.from_config(config, threshold_kind=threshold_kind)
     settings = CampaignSettings.from_config(
-        cfg.get("evaluate", {}),
+        config.evaluate,
         collisions=collisions,
         seed=seed,
         detectors=list(detectors) or None,
@@ -139,7 +141,7 @@ def evaluate_cmd(
     elif not model_path.is_file():
         raise InputError(f"{model_path}: model file not found")
     res = run_campaign(
-        model_path, settings, cfg, outdir=outdir, progress=progress, detection=detection
+        model_path, settings, config, outdir=outdir, progress=progress, detection=detection
     )
     paths = write_campaign(res, outdir)
     rows = res.table()

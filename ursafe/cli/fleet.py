@@ -16,7 +16,7 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.common import handle_errors, load_cli_settings, progress
 from ursafe.cli.options import (
     BUILTIN_DEFAULT,
     FILE,
@@ -166,9 +166,9 @@ def fleet_cmd(
         raise click.UsageError("--scheduler and --serial exclude each other")
     if scheduler and workers is not None:
         raise click.UsageError("--workers applies to the local cluster, not to --scheduler")
-    config = load_cli_config(config_path)
+    config = load_cli_settings(config_path)
     settings = FleetSettings.from_config(
-        config.get("fleet", {}),
+        config.fleet,
         workers=workers,
         scheduler=scheduler,
         serial=serial or None,
@@ -254,9 +254,9 @@ def simulate_fleet_cmd(
     """
     from ursafe.workflows.fleet_sim import FleetSimSettings, simulate_fleet
 
-    config = load_cli_config(config_path)
+    config = load_cli_settings(config_path)
     settings = FleetSimSettings.from_config(
-        config.get("simulate_fleet", {}),
+        config.simulate_fleet,
         robots=robots,
         logs_per_robot=logs_per_robot,
         duration=duration,

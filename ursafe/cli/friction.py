@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress, robot_option
+from ursafe.cli.common import handle_errors, load_cli_settings, progress, robot_option
 
 PATH = click.Path(dir_okay=False, path_type=Path)
 EXISTING = click.Path(dir_okay=False, path_type=Path)
@@ -140,8 +140,8 @@ def friction_cmd(
     row_window = _parse_rows(rows)
     if row_window and val_log is None:
         raise InputError("--rows needs --validate")
-    cfg = load_cli_config(config)
-    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+    cfg = load_cli_settings(config)
+    pcfg = ProcessingConfig.from_dict(cfg.processing.to_mapping())
     model = load_model(model_file)
     robot = load_robot_config(cfg)
     if model.n != robot.n:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.common import handle_errors, load_cli_settings, progress
 from ursafe.cli.live_common import (
     _check_output,
     _client,
@@ -82,11 +82,11 @@ def record_cmd(
     from ursafe.live.monitor import run_live
 
     _check_output(output)
-    config = load_cli_config(config_path)
-    lcfg = config.get("live", {})
-    client = _client(client, lcfg)
-    src = _source(client, host, rate, lcfg)
-    make = _recorder_factory(str(config["model"]["robot"]), host)
+    config = load_cli_settings(config_path)
+    live = config.live
+    client = _client(client, live)
+    src = _source(client, host, rate, live)
+    make = _recorder_factory(config.model.robot, host)
     _stop_on_sigterm()
     res = run_live(
         src,
@@ -95,7 +95,7 @@ def record_cmd(
         record_path=output,
         duration=duration,
         idle_exit=idle_exit,
-        stall_timeout=float(lcfg.get("stall_timeout", 0.25)),
+        stall_timeout=live.stall_timeout,
         reconnect_timeout=reconnect_timeout,
         on_status=progress,
         on_fault=_fault_printer(as_json),
@@ -194,8 +194,7 @@ def fake_robot_cmd(
     arm = cli_robot()
     if arm is not None and robot_model is not None:
         raise click.UsageError("--robot and --robot-model both name the robot reported: give one")
-    config = load_cli_config(config_path)
-    host = host or str(config.get("live", {}).get("fake_host", "127.0.0.2"))
+    host = host or load_cli_settings(config_path).live.fake_host
     log = read_log(log_path)
     fake = FakeController(
         log,

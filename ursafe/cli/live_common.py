@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -19,6 +19,9 @@ from ursafe.cli.options import (
     seconds_option,
 )
 from ursafe.errors import EXIT_OK, InputError
+
+if TYPE_CHECKING:
+    from ursafe.settings.runs import LiveSection
 
 
 def _config_option(robot_help: str) -> Any:
@@ -144,10 +147,10 @@ def _stop_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _term)
 
 
-def _client(client: str | None, lcfg: dict[str, Any]) -> str:
+def _client(client: str | None, live: LiveSection) -> str:
     """``--client``, else ``[live] client`` (default socket); ur_rtde must be installed
     when it is chosen."""
-    client = client or str(lcfg.get("client", "socket"))
+    client = client or live.client
     if client == "ur_rtde":
         from ursafe.live.rtde import require_ur_rtde
 
@@ -159,12 +162,12 @@ def _source(
     client: str,
     host: str,
     rate: float | None,
-    lcfg: dict[str, Any],
+    live: LiveSection,
     inputs: list[str] | None = None,
 ) -> Any:
     """The RTDE source at ``--rate``, else ``[live] frequency`` (500 Hz); ``inputs``:
     the input recipe's variables (socket client only)."""
-    frequency = rate or float(lcfg.get("frequency", 500.0))
+    frequency = rate or live.frequency
     if client == "socket":
         from ursafe.live.rtde_socket import SocketRTDESource
 

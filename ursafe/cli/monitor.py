@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from ursafe.cli.common import event_note, handle_errors, load_cli_config, progress
+from ursafe.cli.common import event_note, handle_errors, load_cli_settings, progress
 from ursafe.cli.live_common import (
     _check_output,
     _client,
@@ -47,6 +47,8 @@ if TYPE_CHECKING:
     from ursafe.detection.settings import DetectionSettings
     from ursafe.live.detector import LiveDetector
     from ursafe.live.events import Onset
+    from ursafe.settings import Settings
+    from ursafe.settings.runs import LiveSection
 
 if TYPE_CHECKING:  # click types ParamType by its value since 8.2 (not generic before)
     _AddressType = click.ParamType[tuple[str, int], str | tuple[str, int]]
@@ -248,16 +250,16 @@ def monitor_cmd(
         )
     action = _parse_action(on_collision)  # a usage error before anything else
     _check_output(record_path)
-    config = load_cli_config(config_path)
-    lcfg = config.get("live", {})
-    reaction = _register_reaction(register, register_kind, register_hold, client, lcfg, as_json)
-    client = _client(client, lcfg)
+    config = load_cli_settings(config_path)
+    live = config.live
+    reaction = _register_reaction(register, register_kind, register_hold, client, live, as_json)
+    client = _client(client, live)
     det, ds, robot = _detector(
         config, observers, model_path, thresholds_path, (payload_mass, payload_com, payload_inertia)
     )
     view = _start_view(view_address, det) if view_address is not None else None
     try:
-        _check_robot(host, robot, no_robot_check, lcfg)
+        _check_robot(host, robot, no_robot_check, live)
         if realtime:
             from ursafe.live.realtime import request_realtime
 
@@ -267,7 +269,7 @@ def monitor_cmd(
             "this is a monitor, not a certified safety function"
         )
         on_onset, on_event = _printers(as_json, action)
-        src = _source(client, host, rate, lcfg, inputs=reaction.variables if reaction else None)
+        src = _source(client, host, rate, live, inputs=reaction.variables if reaction else None)
         if reaction is not None:
             reaction.write = src.write_inputs
             progress(
@@ -284,7 +286,7 @@ def monitor_cmd(
             record_path=record_path,
             duration=duration,
             idle_exit=idle_exit,
-            stall_timeout=float(lcfg.get("stall_timeout", 0.25)),
+            stall_timeout=live.stall_timeout,
             reconnect_timeout=reconnect_timeout,
             on_onset=_chain(on_onset, view and view.on_onset),
             on_event=_chain(on_event, view and view.on_event),
@@ -302,7 +304,7 @@ def monitor_cmd(
 
 
 def _detector(
-    config: dict[str, Any],
+    config: Settings,
     observers: tuple[str, ...],
     model_path: Path,
     thresholds_path: Path,
@@ -336,14 +338,14 @@ def _detector(
     return det, ds, robot
 
 
-def _check_robot(host: str, robot: str, skip: bool, lcfg: dict[str, Any]) -> None:
+def _check_robot(host: str, robot: str, skip: bool, live: LiveSection) -> None:
     """The Dashboard's robot model against the robot expected (exit 4 when another)."""
     from ursafe.live.rtde import check_robot_model
 
     if skip:
         progress("robot type NOT checked (--no-robot-check)")
         return
-    chk = check_robot_model(host, robot, int(lcfg.get("dashboard_port", 29999)))
+    chk = check_robot_model(host, robot, live.dashboard_port)
     if not chk.ok:
         raise InputError(chk.message)
     progress(chk.message)
@@ -406,7 +408,7 @@ def _register_reaction(
     kind: str,
     hold: float,
     client: str | None,
-    lcfg: dict[str, Any],
+    live: LiveSection,
     as_json: bool,
 ) -> Any:
     """``--on-collision-register``'s reaction (None without it); with the ur_rtde client
@@ -414,7 +416,7 @@ def _register_reaction(
     ursafe's socket client's input recipe."""
     if register is None:
         return None
-    chosen = client or str(lcfg.get("client", "socket"))
+    chosen = client or live.client
     if chosen != "socket":
         raise click.UsageError(
             f"--on-collision-register needs the socket client (--client socket, the "

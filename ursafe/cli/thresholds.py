@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from ursafe.cli import detection_inputs as inputs
-from ursafe.cli.common import handle_errors, load_cli_config, progress
+from ursafe.cli.common import handle_errors, load_cli_settings, progress
 from ursafe.cli.detection_inputs import CONFIG_OPTION, EPS_OPTION, nonneg_option
 from ursafe.cli.options import (
     detection_payload_options,
@@ -137,7 +137,7 @@ def thresholds_cmd(
     from ursafe.detection.thresholds.fit import build_thresholds
     from ursafe.io import write_json
 
-    config = load_cli_config(config_path)
+    config = load_cli_settings(config_path)
     settings = DetectionSettings.from_config(
         config,
         margin=margin,

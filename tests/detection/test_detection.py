@@ -412,7 +412,7 @@ def test_simulated_collisions_detected(sim_logs):
     specs = [parse_spec(s) for s in DETECTORS]
     free = [("free_a", sim_logs["free_a"])]
     settings = DetectionSettings(margin=0.1, abs_margin=0.1)
-    doc = build_thresholds(model, GAINS, free, specs, settings, config={})
+    doc = build_thresholds(model, GAINS, free, specs, settings, config_defaults=False)
     th = _parsed(doc)
     same = detect_log(model, GAINS, sim_logs["free_a"], th, S1)[0].to_dict()
     assert same["events"] == []
@@ -643,15 +643,19 @@ def test_friction_eps_precedence(tmp_path):
     """--friction-eps (0 = sign) > model.json's eps > [observers] friction_eps."""
     from ursafe.estimation.model_file import resolve_friction_eps
     from ursafe.io import write_json
+    from ursafe.settings import Settings
 
     smooth, sign = tmp_path / "smooth.json", tmp_path / "sign.json"
     write_json(smooth, {"pi": [0.0] * 84, "drive_gains": [1.0] * 6, "friction_eps": 0.02})
     write_json(sign, {"pi": [0.0] * 84, "drive_gains": [1.0] * 6, "friction_eps": None})
-    cfg = {"observers": {"friction_eps": 0.01}}
+    cfg = Settings.from_config({"observers": {"friction_eps": 0.01}})
     assert resolve_friction_eps(smooth, cfg, cli=0.0) is None  # None = sign
     assert resolve_friction_eps(smooth, cfg, cli=0.05) == 0.05
     assert resolve_friction_eps(smooth, cfg) == 0.02
     assert resolve_friction_eps(sign, cfg) == 0.01
-    assert resolve_friction_eps(sign, {}) is None
+    assert resolve_friction_eps(sign, None) is None
+    assert (
+        resolve_friction_eps(sign, Settings.from_config({"observers": {"friction_eps": 0}})) is None
+    )
     with pytest.raises(InputError):
         resolve_friction_eps(sign, cfg, cli=-1.0)

@@ -21,6 +21,7 @@ from ursafe.estimation.transition import fixed_choice
 from ursafe.model import load_robot
 from ursafe.model.friction import FrictionModel, JointFriction, rigid_body_params
 from ursafe.processing.filtering import Signals
+from ursafe.settings.pipeline import EstimationSection
 
 EPS = 0.01  # the simulated Coulomb transition (tanh width, rad/s)
 LOAD_JOINT = 2  # joint 3 (0-based 2): a large gravity torque on the UR10e
@@ -101,10 +102,13 @@ def test_single_run_is_held_out_in_pieces(robot) -> None:
 
 
 def test_mode_setting() -> None:
-    assert friction_terms_mode({}) == "auto"
-    assert friction_terms_mode({"friction_terms": "linear"}) == "linear"
-    with pytest.raises(InputError, match="friction_terms"):
-        friction_terms_mode({"friction_terms": "cubic"})
+    assert friction_terms_mode(EstimationSection()) == "auto"
+    ec = EstimationSection.from_mapping({"friction_terms": "linear"})
+    assert friction_terms_mode(ec) == "linear"
+    with pytest.raises(
+        InputError, match=r"\[estimation\] friction_terms = 'cubic': must be one of"
+    ):
+        EstimationSection.from_mapping({"friction_terms": "cubic"})
 
 
 def _posture_model() -> FrictionModel:

@@ -26,6 +26,7 @@ from ursafe.experiment.log import Log, write_log
 from ursafe.experiment.simulate import SimulationSettings, simulate, stribeck_torque, truth_params
 from ursafe.model import load_robot
 from ursafe.processing.filtering import ProcessingConfig, Signals, process, signals
+from ursafe.settings.pipeline import DriveGainPriorSection
 from ursafe.validation.validate import pooled, validate, validate_logs
 
 PRIOR = GainPrior.from_config(None, 6)
@@ -181,9 +182,9 @@ def test_posterior_closed_form() -> None:
 
 def test_prior_config_checked() -> None:
     with pytest.raises(InputError, match="rel_std"):
-        GainPrior.from_config({"rel_std": 0.0}, 6)
+        GainPrior.from_config(DriveGainPriorSection.from_mapping({"rel_std": 0.0}), 6)
     with pytest.raises(InputError, match="6 values"):
-        GainPrior.from_config({"nominal": [1.0, 2.0]}, 6)
+        GainPrior.from_config(DriveGainPriorSection.from_mapping({"nominal": [1.0, 2.0]}), 6)
 
 
 @pytest.mark.parametrize("factor, message", [(2.0, "payload mass"), (-1.0, "swapped")])

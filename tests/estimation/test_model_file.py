@@ -11,6 +11,7 @@ from ursafe.errors import InputError
 from ursafe.estimation.model_file import IdentifiedModel, load_model, resolve_friction_eps
 from ursafe.io import write_json
 from ursafe.model.friction import FrictionModel, JointFriction
+from ursafe.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
 WRITTEN = sorted((ROOT / "docs").glob("results*/identify/model*.json"))
@@ -50,6 +51,6 @@ def test_sign_convention_is_none(tmp_path) -> None:
     write_json(p, {"pi": [0.0] * 84, "drive_gains": [1.0] * 6, "friction_eps": 0.0})
     m = load_model(p)
     assert m.friction_eps is None  # 0 on disk: the sign
-    assert resolve_friction_eps(m, {"observers": {"friction_eps": 0}}) is None
+    assert resolve_friction_eps(m, Settings.from_config({"observers": {"friction_eps": 0}})) is None
     assert m.dynamics().friction_eps is None
     assert m.dynamics(0.02).friction_eps == 0.02

@@ -15,6 +15,8 @@ from click.testing import CliRunner
 
 from tests.conftest import random_trajectory
 from ursafe.errors import InputError
+from ursafe.settings import Settings
+from ursafe.settings.pipeline import EstimationSection, ProcessingSection
 from ursafe.validation.crossval import CrossValSettings, leave_one_run_out, process_logs
 from ursafe.validation.published import SIZES, read_parameters
 
@@ -38,8 +40,10 @@ def sim():
     tr = random_trajectory(30, period=5.0, harmonics=3, scale=0.2)
     val = {"val": simulate(tr.evaluate, tr.period, s.replace(seed=50), robot=robot)}
     cs = CrossValSettings(
-        estimation={**FIXED, "friction_eps": s.friction_eps},
-        processing={"trim_start": 0.5, "trim_end": 0.5},
+        estimation=EstimationSection.from_mapping(
+            {**FIXED, "friction_eps": s.friction_eps, "mass_bounds": 0.0}
+        ),
+        processing=ProcessingSection.from_mapping({"trim_start": 0.5, "trim_end": 0.5}),
     )
     return robot, runs, val, s, truth_model(robot, s), cs
 
@@ -196,7 +200,9 @@ def test_published_model_explains_the_real_current(real_data, reference_dir) -> 
     cfg = load_config(CONFIG_DIR / "ur10e-real.toml")
     path = real_data / "validation" / "ur-20_01_17-ptp_10_points.csv"
     log = row_window(load_any_log(path)[0], path, [700, 4200], "rows")
-    (sig,) = process_logs({"val": log}, CrossValSettings.from_config(cfg)).values()
+    (sig,) = process_logs(
+        {"val": log}, CrossValSettings.from_config(Settings.from_config(cfg))
+    ).values()
     v = pm.validate(sig)
     explained = 1.0 - v.rms_current**2 / np.var(sig.current, axis=0)
     assert np.all(explained > 0.5), explained

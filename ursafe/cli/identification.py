@@ -9,15 +9,11 @@ from typing import Any
 
 import click
 
-from ursafe.cli.common import emit_json, handle_errors, json_option, load_cli_config, progress
+from ursafe.cli.common import emit_json, handle_errors, json_option, load_cli_settings, progress
 from ursafe.cli.options import FILE, config_option, output_option
 from ursafe.settings.choices import CONSISTENCIES
 
 CONFIG = config_option()
-
-
-def _cfg(config: Path | None) -> dict[str, Any]:
-    return load_cli_config(config)
 
 
 @click.command("process")
@@ -58,7 +54,7 @@ def process_cmd(
     from ursafe.experiment.log import write_log
     from ursafe.processing.filtering import ProcessingConfig, process
 
-    cfg = ProcessingConfig.from_dict(_cfg(config).get("processing"))
+    cfg = ProcessingConfig.from_dict(load_cli_settings(config).processing.to_mapping())
     log, _ = load_any_log(raw, payload_mass)
     if rows is not None:
         from ursafe.experiment.rows import parse_rows, row_window
@@ -148,7 +144,7 @@ def drive_gains_cmd(
         unloaded,
         loaded,
         payload_mass,
-        _cfg(config),
+        load_cli_settings(config),
         output,
         payload_com=payload_com,
         payload_inertia=payload_inertia,
@@ -216,17 +212,16 @@ def estimate_cmd(
     from ursafe.model import load_robot_config
     from ursafe.processing.filtering import signals
     from ursafe.processing.load import load_processed
-    from ursafe.settings import Settings
 
-    cfg = _cfg(config)
-    e = cfg.get("estimation", {})
-    method = method or e.get("method", "pc")
-    consistency = consistency or e.get("consistency", "physical")
-    robot = load_robot_config(Settings.from_config(cfg))
-    logs = [load_processed(p, Settings.from_config(cfg).processing, progress) for p in processed]
+    settings = load_cli_settings(config)
+    e = settings.estimation
+    method = method or e.method
+    consistency = consistency or e.consistency
+    robot = load_robot_config(settings)
+    logs = [load_processed(p, settings.processing, progress) for p in processed]
     sigs = [signals(lg, str(p)) for lg, p in zip(logs, processed, strict=True)]
     k, k_std, k_src = read_gains_file(gains)
-    mode, eps = transition_mode(cfg.get("estimation", {}))
+    mode, eps = transition_mode(e)
     if mode:
         progress(f"identifying the Coulomb transitions on {len(sigs)} run(s) ...")
     try:
@@ -235,12 +230,12 @@ def estimate_cmd(
             sigs,
             k,
             method,
-            cfg["model"].get("base_seed", 0),
-            cfg["model"].get("base_samples", 50),
+            settings.model.base_seed,
+            settings.model.base_samples,
             eps,
             consistency,
-            e.get("regularization", 1e-3),
-            mass_bounds=urdf_mass_bounds(robot, e.get("mass_bounds", 0.0)),
+            e.regularization,
+            mass_bounds=urdf_mass_bounds(robot, e.mass_bounds),
             where=", ".join(str(p) for p in processed),
             provenance={
                 "logs": [str(p) for p in processed],

@@ -98,6 +98,7 @@ def payload_cmd(
     )
     from ursafe.estimation.payload_pair import parse_com
     from ursafe.experiment.importers import load_any_log
+    from ursafe.settings import Settings
 
     cfg = load_cli_config(config)
     over = {
@@ -132,7 +133,7 @@ def payload_cmd(
         com_known,
         source,
         settings,
-        processing=cfg.get("processing"),
+        processing=Settings.from_config(cfg).processing,
         say=progress,
     )
     if as_json:

@@ -81,6 +81,8 @@ if TYPE_CHECKING:
     from ursafe.estimation.transition import TransitionChoice
     from ursafe.model.base import BaseModel
     from ursafe.model.robot import Robot
+    from ursafe.settings import Settings
+    from ursafe.settings.pipeline import EstimationSection, IdentifySection
 
 
 @dataclass
@@ -381,7 +383,7 @@ def drive_gains_from_config(
     unloaded: Signals,
     loaded: Signals,
     payload_mass: float,
-    estimation: dict[str, Any],
+    estimation: EstimationSection,
     payload_com: ArrayLike | None = None,
     say: Callable[[str], None] | None = None,
     transition_runs: Sequence[Signals] | None = None,
@@ -416,7 +418,7 @@ def drive_gains_of_logs(
     unloaded: str | os.PathLike[str],
     loaded: str | os.PathLike[str],
     payload_mass: float,
-    cfg: dict[str, Any],
+    settings: Settings,
     output: str | os.PathLike[str],
     *,
     payload_com: str | None = None,
@@ -445,20 +447,20 @@ def drive_gains_of_logs(
     from ursafe.processing.filtering import signals
     from ursafe.processing.load import load_processed
 
-    e = cfg.get("estimation", {})
-    method = method or e.get("drive_gain_method", "oe")
-    robot = load_robot_config(cfg)
+    e = settings.estimation
+    method = method or e.drive_gain_method
+    robot = load_robot_config(settings)
     if fixed:
         fixed_gains = parse_fixed_gains(list(fixed), "--fix-gain", robot.n)
     else:
         fixed_gains = parse_fixed_gains(
-            e.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
+            e.fixed_drive_gains, "[estimation] fixed_drive_gains", robot.n
         )
-    com = parse_com(payload_com) if payload_com else _config_com(cfg)
+    com = parse_com(payload_com) if payload_com else config_com(settings.identify)
     inertia = parse_inertia(payload_inertia)
-    base = robot.base(cfg["model"].get("base_seed", 0), cfg["model"].get("base_samples", 50))
-    lu = load_processed(unloaded, cfg.get("processing"), say)
-    ll = load_processed(loaded, cfg.get("processing"), say, payload_mass)
+    base = robot.base(settings.model.base_seed, settings.model.base_samples)
+    lu = load_processed(unloaded, settings.processing, say)
+    ll = load_processed(loaded, settings.processing, say, payload_mass)
     com = check_pair(lu, ll, unloaded, loaded, payload_mass, com)
     su = signals(lu, str(unloaded))
     sl = signals(ll, str(loaded))
@@ -488,11 +490,11 @@ def drive_gains_of_logs(
     return res, d
 
 
-def _config_com(cfg: dict[str, Any]) -> list[float] | None:
+def config_com(identify: IdentifySection) -> list[float] | None:
     """``[identify] payload_com`` of the config, or None."""
     from ursafe.estimation.payload_pair import parse_com
 
-    v = cfg.get("identify", {}).get("payload_com") or None
+    v = identify.payload_com or None
     if v is None:
         return None
     return parse_com(",".join(str(x) for x in v), "[identify] payload_com")
@@ -504,7 +506,7 @@ def _fit_pair(
     unloaded: Signals,
     loaded: Signals,
     payload_mass: float,
-    estimation: dict[str, Any],
+    estimation: EstimationSection,
     *,
     payload_com: ArrayLike | None = None,
     payload_inertia: ArrayLike | None = None,
@@ -533,7 +535,7 @@ def _fit_pair(
     if command and say is not None:
         say("identifying the Coulomb transitions on the unloaded run ...")
     early = early_transition(base, list(transition_runs or [unloaded]), ec, prior, say)
-    method = method or ec.get("drive_gain_method", "oe")
+    method = method or ec.drive_gain_method
     t0 = time.perf_counter()
     if say is not None:
         if command:
@@ -556,12 +558,10 @@ def _fit_pair(
         method,
         None,
         robot.pi_urdf,
-        mass_bounds=urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0)),
+        mass_bounds=urdf_mass_bounds(robot, ec.mass_bounds),
         fixed=fixed
         if fixed is not None
-        else parse_fixed_gains(
-            ec.get("fixed_drive_gains", {}), "[estimation] fixed_drive_gains", robot.n
-        ),
+        else parse_fixed_gains(ec.fixed_drive_gains, "[estimation] fixed_drive_gains", robot.n),
         payload_com=payload_com,
         payload_inertia=payload_inertia,
         transition=early,

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -48,17 +48,19 @@ from ursafe.errors import InputError
 from ursafe.estimation.transition import Candidate, TransitionChoice, stack_rows
 from ursafe.model.symbolic import PARAMS_PER_LINK
 from ursafe.processing.filtering import Signals
+from ursafe.settings.choices import FRICTION_TERMS
 
 if TYPE_CHECKING:
     from ursafe.estimation.model_file import IdentifiedModel
     from ursafe.model.base import BaseModel
     from ursafe.model.robot import Robot
+    from ursafe.settings.pipeline import EstimationSection
 
 #: the candidate terms (module docstring)
 TERMS = ("load", "quadratic", "posture", "no-stribeck")
 #: ``[estimation] friction_terms``: chosen by held-out runs, none (Eq. 3 with the
 #: identified transition), or the nonlinear friction of the single-joint runs
-MODES = ("auto", "linear", "nonlinear")
+MODES = FRICTION_TERMS
 #: a term is kept on a joint only if it lowers that joint's pooled held-out squared
 #: error by at least this fraction
 MIN_GAIN = 0.02
@@ -72,20 +74,10 @@ POSTURE_ORDER = 2
 BASELINE = "transition only"
 
 
-def setting_of(ec: Any, name: str, default: Any) -> Any:
-    """``[estimation]`` key ``name`` of a config table (a mapping) or a typed settings
-    object (its attribute), ``default`` when absent."""
-    if isinstance(ec, Mapping):
-        return ec.get(name, default)
-    return getattr(ec, name, default)
-
-
-def friction_terms_mode(ec: Any) -> str:
-    """``[estimation] friction_terms`` (default ``"auto"``), checked."""
-    mode = str(setting_of(ec, "friction_terms", "auto"))
-    if mode not in MODES:
-        raise InputError(f"[estimation] friction_terms must be one of {MODES}, got {mode!r}")
-    return mode
+def friction_terms_mode(ec: EstimationSection) -> str:
+    """``[estimation] friction_terms`` (default ``"auto"``; its choices are checked with the
+    config, :data:`~ursafe.settings.choices.FRICTION_TERMS`)."""
+    return ec.friction_terms
 
 
 @dataclass

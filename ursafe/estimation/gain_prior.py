@@ -27,11 +27,14 @@ the paper (its Table 2), with 10 % standard deviation; for another robot, state 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.settings.pipeline import DriveGainPriorSection
 
 #: the paper's Table 2 (UR10e), the built-in nominal values [N m / A]
 UR10E_NOMINAL = (10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232)
@@ -58,17 +61,25 @@ class GainPrior:
         return self.nominal * self.rel_std
 
     @classmethod
-    def from_config(cls, section: dict[str, Any] | None, n: int) -> GainPrior:
-        """The prior of config ``[estimation.drive_gain_prior]`` (built-in values when absent)."""
-        d = dict(section or {})
+    def from_config(cls, section: DriveGainPriorSection | None, n: int) -> GainPrior:
+        """The prior of config ``[estimation.drive_gain_prior]`` (None: the built-in
+        UR10e values, :data:`UR10E_NOMINAL`)."""
         where = "[estimation.drive_gain_prior]"
-        nominal = d.get("nominal", list(UR10E_NOMINAL))
-        src = "config" if "nominal" in d else cls.source
+        if section is None:
+            nominal: Any = list(UR10E_NOMINAL)
+            rel_std: Any = 0.1
+            drive_size: Any = UR10E_DRIVE_SIZE
+            min_ratio: Any = MIN_SIGNAL_RATIO
+            src = cls.source
+        else:
+            nominal, rel_std = section.nominal, section.rel_std
+            drive_size, min_ratio = section.drive_size, section.min_signal_ratio
+            src = "config"
         try:
             nom = np.asarray(nominal, dtype=float)
-            rel = np.broadcast_to(np.asarray(d.get("rel_std", 0.1), dtype=float), nom.shape)
-            size = [int(x) for x in d.get("drive_size", UR10E_DRIVE_SIZE)]
-            ratio = float(d.get("min_signal_ratio", MIN_SIGNAL_RATIO))
+            rel = np.broadcast_to(np.asarray(rel_std, dtype=float), nom.shape)
+            size = [int(x) for x in drive_size]
+            ratio = float(min_ratio)
         except (TypeError, ValueError):
             raise InputError(f"{where}: expected numbers") from None
         if nom.shape != (n,) or len(size) != n:

@@ -35,7 +35,7 @@ import copy
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from ursafe.errors import InputError
 from ursafe.io import read_json, write_json
 from ursafe.model.friction import FrictionModel
 from ursafe.model.symbolic import EXTRA_NAMES, PARAMS_PER_LINK, RIGID_NAMES
+
+if TYPE_CHECKING:
+    from ursafe.settings import Settings
 
 SCHEMA = "ursafe-model/1"
 #: key of the nonlinear friction block inside ``extra``
@@ -237,7 +240,7 @@ class IdentifiedModel:
             )
 
     def observer_friction_eps(
-        self, config: dict[str, Any] | None, cli: float | None = None
+        self, config: Settings | None, cli: float | None = None
     ) -> float | None:
         """The Coulomb smoothing the observers use, in one place for every command.
 
@@ -252,13 +255,9 @@ class IdentifiedModel:
             return float(cli) or None
         if self.friction_eps:
             return float(self.friction_eps)
-        cfg = (config or {}).get("observers", {}).get("friction_eps") or 0.0
-        try:
-            return float(cfg) or None
-        except (TypeError, ValueError):
-            raise InputError(
-                f"config [observers] friction_eps = {cfg!r}: expected a number"
-            ) from None
+        if config is None:
+            return None
+        return float(config.observers.friction_eps) or None
 
 
 #: Estimation methods whose result is physically consistent by construction (Eq. 7-8
@@ -400,7 +399,7 @@ def check_log_robot(model: IdentifiedModel | str | os.PathLike[str], log: Any, w
 
 def resolve_friction_eps(
     model: IdentifiedModel | str | os.PathLike[str],
-    config: dict[str, Any] | None,
+    config: Settings | None,
     cli: float | None = None,
 ) -> float | None:
     """:meth:`IdentifiedModel.observer_friction_eps` of a model or of its file (None: sign)."""

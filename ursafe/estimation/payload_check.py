@@ -71,6 +71,7 @@ if TYPE_CHECKING:
     from ursafe.experiment.log import Log
     from ursafe.model.robot import Robot
     from ursafe.processing.filtering import Signals
+    from ursafe.settings.pipeline import ProcessingSection
 
 __all__ = [
     "PARAM_NAMES",
@@ -281,7 +282,7 @@ def _signals(
     model: IdentifiedModel,
     log: Log,
     where: str,
-    processing: dict[str, Any] | None,
+    processing: ProcessingSection | None,
     say: Callable[[str], None] | None,
 ) -> Signals:
     """The processed signals of ``log``: processed here (with the model's processing
@@ -294,7 +295,8 @@ def _signals(
     if isinstance(pr, dict):
         src = "the [processing] settings the model was identified with"
     else:
-        pr, src = dict(processing or {}), "the [processing] settings of the config"
+        pr = processing.to_mapping() if processing is not None else {}
+        src = "the [processing] settings of the config"
     known = set(ProcessingConfig.__dataclass_fields__)
     cfg = ProcessingConfig.from_dict({k: v for k, v in pr.items() if k in known})
     if say is not None:
@@ -423,7 +425,7 @@ def check_payload(
     declared_com_known: bool = True,
     declared_source: str = "given",
     settings: PayloadCheckSettings | None = None,
-    processing: dict[str, Any] | None = None,
+    processing: ProcessingSection | None = None,
     say: Callable[[str], None] | None = None,
     robot: Robot | None = None,
 ) -> PayloadCheck:

@@ -1,4 +1,5 @@
-"""The identification settings of a config (``[estimation]``), read in one place.
+"""The identification settings of a config (``[estimation]``): what the typed section
+:class:`~ursafe.settings.pipeline.EstimationSection` says, turned into the stage's objects.
 
 ``friction_transition = "auto"`` (default): each joint's Coulomb transition is identified
 from the data (:mod:`ursafe.estimation.transition`); ``"fixed"``: every joint
@@ -8,39 +9,36 @@ from the data (:mod:`ursafe.estimation.transition`); ``"fixed"``: every joint
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ursafe.errors import InputError
 from ursafe.estimation.gain_prior import GainPrior
 from ursafe.estimation.transition import TransitionChoice, fixed_choice, select_transition
 from ursafe.processing.filtering import Signals
 
 if TYPE_CHECKING:
     from ursafe.model.base import BaseModel
+    from ursafe.settings.pipeline import EstimationSection
 
 
-def transition_mode(ec: dict[str, Any]) -> tuple[str | None, float | None]:
+def transition_mode(ec: EstimationSection) -> tuple[str | None, float | None]:
     """``("auto", None)``, or ``(None, eps)`` for the configured override (eps None: sign)."""
-    mode = ec.get("friction_transition", "auto")
-    eps = ec.get("friction_eps", 0.0)
-    if mode not in ("auto", "fixed"):
-        raise InputError(f"[estimation] friction_transition must be auto or fixed, got {mode!r}")
-    if mode == "auto":
+    if ec.friction_transition == "auto":
         return "auto", None
+    eps = ec.friction_eps
     return None, (float(eps) if eps and eps > 0 else None)
 
 
-def gain_prior(ec: dict[str, Any], n: int) -> GainPrior:
+def gain_prior(ec: EstimationSection, n: int) -> GainPrior:
     """The drive-gain prior of ``[estimation.drive_gain_prior]``."""
-    return GainPrior.from_config(ec.get("drive_gain_prior"), n)
+    return GainPrior.from_config(ec.drive_gain_prior, n)
 
 
 def early_transition(
     base: BaseModel,
     sigs: Sequence[Signals],
-    ec: dict[str, Any],
+    ec: EstimationSection,
     prior: GainPrior,
     progress: Callable[[str], None] | None = None,
 ) -> TransitionChoice:

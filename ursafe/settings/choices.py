@@ -20,6 +20,10 @@ ESTIMATION_METHODS = ("ols", "wls", "pc")
 CONSISTENCIES = ("physical", "semi-physical")
 #: ``[estimation] friction_transition``
 FRICTION_TRANSITIONS = ("auto", "fixed")
+#: ``[estimation] friction_terms``: the terms beyond Eq. 3 chosen per joint by held-out
+#: error, none (Eq. 3 with the identified transition), or the single-joint runs'
+#: nonlinear friction
+FRICTION_TERMS = ("auto", "linear", "nonlinear")
 #: ``[estimation] drive_gain_method``
 DRIVE_GAIN_METHODS = ("oe", "sdp", "ols", "tls")
 #: ``[observers.ndob] gain``: Eq. 21 or the LMI of Eq. 20

@@ -15,6 +15,7 @@ from ursafe.settings.choices import (
     CONSISTENCIES,
     DRIVE_GAIN_METHODS,
     ESTIMATION_METHODS,
+    FRICTION_TERMS,
     FRICTION_TRANSITIONS,
     FRICTIONS,
     IDENTIFY_SOURCES,
@@ -258,7 +259,7 @@ class DriveGainPriorSection(Section):
         gt=0,
         nonempty=True,
     )
-    rel_std: float = setting(0.1, "prior standard deviation / nominal", gt=0)
+    rel_std: float = setting(0.1, "prior standard deviation / nominal", gt=0, le=0.5)
     drive_size: tuple[int, ...] = setting(
         (4, 4, 3, 2, 2, 2), "same-size drives share their scale", ge=1, nonempty=True
     )
@@ -282,6 +283,12 @@ class EstimationSection(Section):
         "auto",
         "each joint's Coulomb transition from the data, or friction_eps",
         choices=FRICTION_TRANSITIONS,
+    )
+    friction_terms: str = setting(
+        "auto",
+        "auto: friction terms beyond Eq. 3 kept per joint where they lower the held-out "
+        "error; linear: Eq. 3 only; nonlinear: the single-joint runs' friction",
+        choices=FRICTION_TERMS,
     )
     friction_eps: float = setting(0.02, "with fixed: tanh(qd/eps), 0: sign(qd)", unit="rad/s", ge=0)
     regularization: float = setting(
@@ -317,8 +324,8 @@ class IdentifySection(Section):
     payload_com: tuple[float, ...] = setting((), "its centre of mass in the flange frame", unit="m")
     data_dir: str = setting("", "logs: the folder of the relative log paths")
     identification: str | tuple[str, ...] = setting("", "logs: the identification run(s)")
-    unloaded: str = setting("", "logs: the drive-gain run without the payload")
-    loaded: str = setting("", "logs: the drive-gain run with the payload")
-    validation: str = setting("", "logs: the validation run")
+    unloaded: str | tuple[str, ...] = setting("", "logs: the drive-gain run without the payload")
+    loaded: str | tuple[str, ...] = setting("", "logs: the drive-gain run with the payload")
+    validation: str | tuple[str, ...] = setting("", "logs: the validation run(s)")
     jointwise: tuple[str, ...] = setting((), "logs: single-joint runs (nonlinear friction)")
     rows: dict[str, tuple[int, ...]] = setting({}, "1-based inclusive row windows per named log")

@@ -16,17 +16,17 @@ the ``data_dir`` argument (see :mod:`ursafe.workflows.common`).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ursafe.config import get as cfg_get
 from ursafe.errors import InputError
 from ursafe.io import staged, write_json, write_text
 from ursafe.progress import Steps
+from ursafe.settings import Settings, as_settings
 from ursafe.trajectory.limits import require_robot_limits
 from ursafe.workflows.common import data_folder, identify_row_window, load_log, resolve_path
 from ursafe.workflows.identify_report import identify_report
@@ -39,6 +39,7 @@ if TYPE_CHECKING:
     from ursafe.model.base import BaseModel
     from ursafe.model.robot import Robot
     from ursafe.processing.filtering import ProcessingConfig, Signals
+    from ursafe.settings.pipeline import EstimationSection, IdentifySection
 
 #: ``[identify] slow_run``: the simulated experiment adds one period of the
 #: identification trajectory this many times slower (0 = none). A Coulomb transition
@@ -134,10 +135,10 @@ class _Experiment:
     logs_dir: Path | None = None
 
 
-def _stages(source: str, jointwise: list[Any], cfg: dict[str, Any]) -> list[str]:
+def _stages(source: str, jointwise: Sequence[str], settings: Settings) -> list[str]:
     """The stages the progress lines count: the simulated or recorded experiment, the
     nonlinear friction with single-joint runs."""
-    arm = str((cfg.get("model") or {}).get("robot") or "ur10e")
+    arm = settings.model.robot
     arm = arm[:2].upper() + arm[2:] if arm.lower().startswith("ur") else arm
     stages = ["model and base parameters (steps 1-2)"]
     if source == "simulate":
@@ -152,7 +153,7 @@ def _stages(source: str, jointwise: list[Any], cfg: dict[str, Any]) -> list[str]
 
 
 def _simulate_experiment(
-    cfg: dict[str, Any],
+    settings: Settings,
     robot: Robot,
     base: BaseModel,
     payload: float,
@@ -168,19 +169,19 @@ def _simulate_experiment(
     from ursafe.experiment.simulate import SimulationSettings, simulate, truth_params
     from ursafe.trajectory import load_trajectory
 
-    ident = cfg.get("identify", {})
+    ident = settings.identify
     steps.next("trajectory (step 3)")
-    traj_path = resolve_path(ident.get("trajectory", "default.json"))
-    val_path = resolve_path(ident.get("validation_trajectory", "validation.json"))
+    traj_path = resolve_path(ident.trajectory)
+    val_path = resolve_path(ident.validation_trajectory)
     traj = load_trajectory(traj_path)
     vtraj = load_trajectory(val_path)
     write_text(outdir / "trajectory.json", traj_path.read_text())
     for tr, tp in ((traj, traj_path), (vtraj, val_path)):
         require_robot_limits(tr, robot.chain, tp)
     timer.tick("trajectory")
-    settings = SimulationSettings.from_config(cfg.get("simulation", {}))
-    periods = cfg_get(ident, "periods", int, 1, "identify")
-    slow_run = cfg_get(ident, "slow_run", float, SLOW_RUN, "identify")
+    sim = SimulationSettings.from_config(settings.simulation)
+    periods = ident.periods
+    slow_run = ident.slow_run
     experiments = steps.names[2]  # "experiments on the simulated ARM (step 4)", _stages
     steps.next(experiments, f"({4 if slow_run else 3} runs)")
     runs = {
@@ -197,7 +198,7 @@ def _simulate_experiment(
     logs: dict[str, Log] = {}
     log_paths: dict[str, Path] = {}
     for name, (tr, pm, k, n_per) in runs.items():
-        s = settings.replace(seed=settings.seed + k)
+        s = sim.replace(seed=sim.seed + k)
         log_paths[name] = outdir / "raw" / f"{name}.h5"
         log = simulate(
             tr.evaluate,
@@ -210,20 +211,20 @@ def _simulate_experiment(
         )
         write_log(outdir / "raw" / f"{name}.h5", log)
         logs[name] = log
-    pi_true = truth_params(robot, settings)
+    pi_true = truth_params(robot, sim)
     truth = {
-        "drive_gains": list(settings.drive_gains),
+        "drive_gains": list(sim.drive_gains),
         "pi_b": base.to_base(pi_true).tolist(),
         "pi": pi_true.tolist(),
-        "friction_eps": settings.friction_eps,
+        "friction_eps": sim.friction_eps,
     }
     logs["unloaded"] = logs["identification"]
     timer.tick("experiment")
-    return _Experiment(logs, log_paths, truth, settings)
+    return _Experiment(logs, log_paths, truth, sim)
 
 
 def _recorded_experiment(
-    ident: dict[str, Any],
+    ident: IdentifySection,
     data_dir: str | Path | None,
     payload: float,
     outdir: Path,
@@ -236,13 +237,14 @@ def _recorded_experiment(
 
     steps.next("loading the recorded logs (steps 3-4)")
     logs_dir = data_folder(ident, data_dir)
-    rows = ident.get("rows", {})
+    rows = ident.rows
     logs: dict[str, Log] = {}
     log_paths: dict[str, Path] = {}
     for name in ("identification", "unloaded", "loaded", "validation"):
-        if name not in ident:
+        given = getattr(ident, name)
+        if given == "":
             raise InputError(f"[identify] config: log {name!r} not given")
-        entries = ident[name] if isinstance(ident[name], list) else [ident[name]]
+        entries = list(given) if isinstance(given, tuple) else [given]
         if not entries:
             raise InputError(f"[identify] config: {name} = [] names no log")
         for k, entry in enumerate(entries):
@@ -273,13 +275,13 @@ def _process_runs(logs: dict[str, Log], pcfg: ProcessingConfig, outdir: Path) ->
     return sig
 
 
-def _payload_com(exp: _Experiment, payload: float, ident: dict[str, Any]) -> list[float] | None:
+def _payload_com(exp: _Experiment, payload: float, ident: IdentifySection) -> list[float] | None:
     """The unloaded / loaded pair checked
     (:func:`~ursafe.estimation.payload_pair.check_pair`): the payload's centre of mass
     (``[identify] payload_com``, else the loaded log's record, else None)."""
     from ursafe.estimation.payload_pair import check_pair, parse_com
 
-    com_cfg = ident.get("payload_com") or None
+    com_cfg = ident.payload_com or None
     return check_pair(
         exp.logs["unloaded"],
         exp.logs["loaded"],
@@ -296,7 +298,7 @@ def _drive_gains(
     sig: dict[str, Signals],
     payload: float,
     com: list[float] | None,
-    ec: dict[str, Any],
+    ec: EstimationSection,
     progress: Callable[[str], None],
     outdir: Path,
 ) -> DriveGainResult:
@@ -327,7 +329,7 @@ def _estimates(
     base: BaseModel,
     id_sigs: list[Signals],
     dg: DriveGainResult,
-    ec: dict[str, Any],
+    ec: EstimationSection,
     transition: tuple[str | None, float | None],
     mass_bounds: list[tuple[float, float]] | None,
     pcfg: ProcessingConfig,
@@ -366,8 +368,8 @@ def _estimates(
             base.seed,
             base.n_samples,
             eps,
-            ec.get("consistency", "physical"),
-            ec.get("regularization", 1e-3),
+            ec.consistency,
+            ec.regularization,
             mass_bounds=mass_bounds,
             where="identification",
             provenance={"pipeline": "ursafe identify", "processing": asdict(pcfg)},
@@ -444,7 +446,7 @@ def _with_terms(
 def _nonlinear_friction(
     robot: Robot,
     model: IdentifiedModel,
-    jointwise: list[Any],
+    jointwise: Sequence[str],
     logs_dir: Path | None,
     pcfg: ProcessingConfig,
     outdir: Path,
@@ -504,7 +506,7 @@ def _validate_models(
 
 @staged
 def run_identify(
-    cfg: dict[str, Any],
+    cfg: Settings | Mapping[str, Any] | None,
     outdir: Path,
     progress: Callable[[str], None] = print,
     data_dir: str | Path | None = None,
@@ -513,8 +515,9 @@ def run_identify(
 
     Parameters
     ----------
-    cfg : the loaded config (``[model]``, ``[identify]``, ``[simulation]``,
-        ``[processing]``, ``[estimation]``).
+    cfg : the settings (``[model]``, ``[identify]``, ``[simulation]``, ``[processing]``,
+        ``[estimation]``); a merged config mapping is converted once
+        (:func:`~ursafe.settings.as_settings`).
     outdir : the output folder, replaced as a whole on success (:func:`ursafe.io.staged`).
     progress : receives one line per stage.
     data_dir : folder of the recorded logs the config's relative log names refer to
@@ -527,33 +530,33 @@ def run_identify(
     from ursafe.model import load_robot_config
     from ursafe.processing.filtering import ProcessingConfig
 
+    settings = as_settings(cfg)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    ident = cfg.get("identify", {})
+    ident = settings.identify
     timer = _Timer()
-    source = ident.get("source", "simulate")
-    jointwise = ident.get("jointwise", []) if source != "simulate" else []
-    stages = _stages(source, jointwise, cfg)
+    source = ident.source
+    jointwise = ident.jointwise if source != "simulate" else ()
+    stages = _stages(source, jointwise, settings)
     steps = Steps(stages, progress, "identify ")
     # 1-2: model and base parameters
     steps.next(stages[0])
-    robot = load_robot_config(cfg)
-    mc = cfg.get("model", {})
-    base = robot.base(mc.get("base_seed", 0), mc.get("base_samples", 50))
+    robot = load_robot_config(settings)
+    base = robot.base(settings.model.base_seed, settings.model.base_samples)
     write_json(outdir / "base.json", base.to_dict())
     timer.tick("model")
-    payload = cfg_get(ident, "payload_mass", float, 2.805, "identify")
+    payload = ident.payload_mass
     if source == "simulate":
-        exp = _simulate_experiment(cfg, robot, base, payload, outdir, steps, progress, timer)
+        exp = _simulate_experiment(settings, robot, base, payload, outdir, steps, progress, timer)
     else:
         exp = _recorded_experiment(ident, data_dir, payload, outdir, steps, timer)
     steps.next("processing (step 5)")
-    pcfg = ProcessingConfig.from_dict(cfg.get("processing"))
+    pcfg = ProcessingConfig.from_dict(settings.processing.to_mapping())
     sig = _process_runs(exp.logs, pcfg, outdir)
     timer.tick("processing")
     steps.next("drive gains and parameter estimation (step 6)")
-    ec = cfg.get("estimation", {})
-    mass_bounds = urdf_mass_bounds(robot, ec.get("mass_bounds", 0.0))
+    ec = settings.estimation
+    mass_bounds = urdf_mass_bounds(robot, ec.mass_bounds)
     id_names = [k for k in sig if k == "identification" or k.startswith("identification-")]
     id_sigs = [sig[k] for k in id_names]
     com = _payload_com(exp, payload, ident)
@@ -563,7 +566,7 @@ def run_identify(
     models = _estimates(
         robot, base, id_sigs, dg, ec, transition, mass_bounds, pcfg, progress, timer
     )
-    main = ec.get("method", "pc")
+    main = ec.method
     fmode = friction_terms_mode(ec)
     if fmode == "auto":  # the friction terms each joint's held-out runs choose
         models[f"{main}+linear"] = models[main]

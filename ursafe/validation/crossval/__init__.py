@@ -37,6 +37,7 @@ import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.progress import eta
+from ursafe.settings.pipeline import EstimationSection, ProcessingSection
 
 if TYPE_CHECKING:
     from ursafe.estimation.drive_gains import DriveGainResult
@@ -45,6 +46,7 @@ if TYPE_CHECKING:
     from ursafe.model.base import BaseModel
     from ursafe.model.robot import Robot
     from ursafe.processing.filtering import Signals
+    from ursafe.settings import Settings
 
 #: label of the reference model in the tables
 REFERENCE = "published"
@@ -56,31 +58,30 @@ class CrossValSettings:
 
     Attributes
     ----------
-    processing : the ``[processing]`` table (filters, trimming), as a dict
-    estimation : the ``[estimation]`` table (transition mode, consistency, bounds)
+    processing : the ``[processing]`` section (filters, trimming)
+    estimation : the ``[estimation]`` section (transition mode, consistency, bounds)
     base_seed, base_samples : the base-parameter QR of ``[model]``
     target : the ratio (identified / reference current RMS) a joint should reach
     still_speed : |qd| [rad/s] below which a joint counts as standing still
     """
 
-    processing: dict[str, Any] = field(default_factory=dict)
-    estimation: dict[str, Any] = field(default_factory=dict)
+    processing: ProcessingSection = field(default_factory=ProcessingSection)
+    estimation: EstimationSection = field(default_factory=EstimationSection)
     base_seed: int = 0
     base_samples: int = 50
     target: float = 0.8
     still_speed: float = 0.01
 
     @classmethod
-    def from_config(cls, cfg: Mapping[str, Any], target: float = 0.8) -> CrossValSettings:
-        """From a loaded config (``[processing]``, ``[estimation]``, ``[model]``)."""
-        mc = cfg.get("model", {}) or {}
+    def from_config(cls, settings: Settings, target: float = 0.8) -> CrossValSettings:
+        """From the settings (``[processing]``, ``[estimation]``, ``[model]``)."""
         if not 0 < target:
             raise InputError(f"cross-validation target must be > 0, got {target}")
         return cls(
-            processing=dict(cfg.get("processing", {}) or {}),
-            estimation=dict(cfg.get("estimation", {}) or {}),
-            base_seed=int(mc.get("base_seed", 0)),
-            base_samples=int(mc.get("base_samples", 50)),
+            processing=settings.processing,
+            estimation=settings.estimation,
+            base_seed=settings.model.base_seed,
+            base_samples=settings.model.base_samples,
             target=float(target),
         )
 
@@ -242,7 +243,7 @@ def process_logs(logs: Mapping[str, Any], settings: CrossValSettings) -> dict[st
     """Processed :class:`~ursafe.processing.filtering.Signals` of raw logs (step 5)."""
     from ursafe.processing.filtering import ProcessingConfig, process, signals
 
-    pcfg = ProcessingConfig.from_dict(settings.processing)
+    pcfg = ProcessingConfig.from_dict(settings.processing.to_mapping())
     return {k: signals(process(log, pcfg, where=k), k) for k, log in logs.items()}
 
 
@@ -258,13 +259,11 @@ def identification_fit(jointwise: Mapping[str, Any] | None = None) -> FitFunctio
         settings: CrossValSettings,
         names: list[str],
     ) -> dict[str, Any]:
-
         from ursafe.estimation.estimate import estimate, measured_torque, urdf_mass_bounds
         from ursafe.estimation.friction_terms import (
             estimate_with_terms,
             friction_terms_mode,
             select_terms,
-            setting_of,
         )
         from ursafe.estimation.settings import transition_mode
         from ursafe.estimation.transition import fixed_choice, select_transition
@@ -280,13 +279,13 @@ def identification_fit(jointwise: Mapping[str, Any] | None = None) -> FitFunctio
             "base_seed": base.seed,
             "base_samples": base.n_samples,
             "friction_eps": eps,
-            "consistency": setting_of(ec, "consistency", "physical"),
-            "regularization": setting_of(ec, "regularization", 1e-3),
-            "mass_bounds": urdf_mass_bounds(robot, setting_of(ec, "mass_bounds", 0.0)),
+            "consistency": ec.consistency,
+            "regularization": ec.regularization,
+            "mass_bounds": urdf_mass_bounds(robot, ec.mass_bounds),
             "where": " + ".join(names),
             "provenance": {
                 "pipeline": "ursafe crossval",
-                "processing": proc.to_mapping() if hasattr(proc, "to_mapping") else proc,
+                "processing": proc.to_mapping(),
             },
         }
         if friction_terms_mode(ec) == "auto":

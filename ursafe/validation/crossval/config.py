@@ -12,12 +12,13 @@ published model of :mod:`ursafe.validation.published`.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ursafe.errors import InputError
 from ursafe.progress import Steps
+from ursafe.settings import Settings, as_settings
 from ursafe.validation.crossval import (
     CrossValidation,
     CrossValSettings,
@@ -29,6 +30,7 @@ from ursafe.validation.crossval import (
 
 if TYPE_CHECKING:
     from ursafe.experiment.log import Log
+    from ursafe.settings.pipeline import IdentifySection
 
 #: the stages of :func:`crossval_from_config`
 STAGES = [
@@ -38,11 +40,11 @@ STAGES = [
 ]
 
 
-def _entries(ident: dict[str, Any], name: str) -> list[str]:
-    v = ident.get(name)
-    if v is None:
+def _entries(ident: IdentifySection, name: str) -> list[str]:
+    v = getattr(ident, name)
+    if not v:
         raise InputError(f"[identify] config: log {name!r} not given")
-    return [str(x) for x in (v if isinstance(v, list) else [v])]
+    return [str(x) for x in (v if isinstance(v, tuple) else [v])]
 
 
 def _path(entry: str, data_dir: Path) -> Path:
@@ -72,7 +74,7 @@ def default_runs(data_dir: Path) -> list[Path]:
 
 
 def crossval_from_config(
-    cfg: dict[str, Any],
+    settings: Settings | Mapping[str, Any],
     reference_dir: str | os.PathLike[str],
     data_dir: str | os.PathLike[str] | None,
     runs: Sequence[str | os.PathLike[str]] | None = None,
@@ -89,32 +91,33 @@ def crossval_from_config(
     from ursafe.model import load_robot_config
     from ursafe.validation.published import load_published
 
-    ident = cfg.get("identify", {}) or {}
-    if ident.get("source", "simulate") != "logs":
+    cfg = as_settings(settings)
+    ident = cfg.identify
+    if ident.source != "logs":
         raise InputError('[identify] source must be "logs" for the cross-validation')
     if data_dir is None:
         raise InputError("the folder of the recorded logs is not given (--data / URSAFE_DATA)")
     data_dir = Path(data_dir)
     if not data_dir.is_dir():
         raise InputError(f"{data_dir}: data folder not found (--data / URSAFE_DATA)")
-    rows = ident.get("rows", {}) or {}
-    settings = CrossValSettings.from_config(cfg, target)
+    rows = ident.rows
+    cv_settings = CrossValSettings.from_config(cfg, target)
     published = load_published(reference_dir)  # fail early, before minutes of work
     robot = load_robot_config(cfg)
-    base = robot.base(settings.base_seed, settings.base_samples)
-    payload = float(ident.get("payload_mass", 2.805))
+    base = robot.base(cv_settings.base_seed, cv_settings.base_samples)
+    payload = ident.payload_mass
     steps = Steps(STAGES, progress, "crossval ")
     steps.next(STAGES[0])
     (un,), (ld,) = _entries(ident, "unloaded"), _entries(ident, "loaded")
     pu, pl = _path(un, data_dir), _path(ld, data_dir)
-    com = ident.get("payload_com") or None
+    com = ident.payload_com or None
     dg = pair_drive_gains(
         robot,
         base,
         _load(pu),
         _load(pl, payload),
         payload,
-        settings,
+        cv_settings,
         (str(pu), str(pl)),
         [float(x) for x in com] if com else None,
         progress,
@@ -137,10 +140,10 @@ def crossval_from_config(
         val_logs[p.name] = _load(p, 0.0, w, "validation")
         windows[p.name] = w
     jw = {}
-    for j in ident.get("jointwise", []) or []:
+    for j in ident.jointwise:
         p = _path(str(j), data_dir)
         jw[p.name] = _load(p)
-    jsig = process_logs(jw, settings) if jw else None
+    jsig = process_logs(jw, cv_settings) if jw else None
     steps.next(STAGES[2], f"({len(run_logs)} folds)")
     cv = leave_one_run_out(
         robot,
@@ -148,7 +151,7 @@ def crossval_from_config(
         val_logs,
         dg.gains,
         (published.robot, published.model),
-        settings,
+        cv_settings,
         fit=identification_fit(jsig),
         progress=progress,
     )

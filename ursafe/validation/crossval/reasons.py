@@ -59,14 +59,14 @@ def noise_floor(log: Log, settings: CrossValSettings) -> np.ndarray:
     log : the raw :class:`ursafe.experiment.log.Log` (before any filtering)
     settings : :class:`ursafe.validation.crossval.CrossValSettings` (its ``processing``)
     """
-    from ursafe.processing.filtering import ProcessingConfig, sampling_rate
+    from ursafe.processing.filtering import sampling_rate
 
     cur = np.asarray(log.current, dtype=float)
     d = np.diff(cur, axis=0)
     mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
     sigma = 1.4826 * mad / np.sqrt(2.0)
     fs = sampling_rate(np.asarray(log.t))
-    fc = ProcessingConfig.from_dict(settings.processing).current_cutoff
+    fc = settings.processing.current_cutoff
     return sigma * np.sqrt(min(1.0, 2.0 * fc / fs))
 
 

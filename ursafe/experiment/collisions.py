@@ -35,11 +35,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
 
 KINDS = ("hard", "soft")
 DEFAULTS: dict[str, dict[str, float]] = {
@@ -260,7 +263,7 @@ def collision_labels(collisions: Sequence[Collision], t: np.ndarray) -> np.ndarr
 
 
 def external_torque(
-    robot: Any, collisions: Sequence[Collision], t: np.ndarray, q: np.ndarray
+    robot: Robot, collisions: Sequence[Collision], t: np.ndarray, q: np.ndarray
 ) -> np.ndarray:
     """Ground-truth external joint torque ``tau_ext = sum J_p(q)^T F(t)`` (batch).
 

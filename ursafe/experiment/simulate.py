@@ -54,6 +54,7 @@ from ursafe.model.payload import payload_attrs
 from ursafe.settings.choices import FRICTIONS, INTEGRATORS
 
 if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
     from ursafe.settings.pipeline import SimulationSection
 
 N = 6
@@ -231,7 +232,9 @@ class SimulationSettings:
         }
 
 
-def truth_params(robot: Any, settings: SimulationSettings, payload_mass: float = 0.0) -> np.ndarray:
+def truth_params(
+    robot: Robot, settings: SimulationSettings, payload_mass: float = 0.0
+) -> np.ndarray:
     """Standard parameters (84,) of the truth robot (paper Eq. 3 order).
 
     URDF inertials + ``J, fv, fc, f0`` of ``settings`` + the payload (a solid
@@ -333,7 +336,7 @@ def simulate(
     settings: SimulationSettings | None = None,
     payload_mass: float = 0.0,
     collisions: Sequence[Collision] = (),
-    robot: Any = None,
+    robot: Robot | None = None,
     progress: Callable[[str], None] | None = None,
     source: str = "simulated",
 ) -> Log:
@@ -385,9 +388,9 @@ def _plant(
     s: SimulationSettings,
     payload_mass: float,
     collisions: Sequence[Collision],
-    robot: Any,
+    robot: Robot | None,
     progress: Callable[[str], None] | None,
-) -> tuple[Any, tuple[np.ndarray, ...]]:
+) -> tuple[Robot, tuple[np.ndarray, ...]]:
     """Integrate the truth plant (no sensors): ``robot, (t_grid, q_r, qd_r, qdd_r, Q, QD,
     TAU, pi_true)``."""
     from ursafe.model import load_robot
@@ -428,7 +431,7 @@ def simulate_seeds(
     seeds: Sequence[int],
     payload_mass: float = 0.0,
     collisions: Sequence[Collision] = (),
-    robot: Any = None,
+    robot: Robot | None = None,
     source: str = "simulated",
 ) -> Iterator[Log]:
     """The logs of :func:`simulate` for several noise seeds, integrating the plant once.
@@ -447,7 +450,7 @@ def simulate_seeds(
 
 
 def _measure(
-    robot: Any,
+    robot: Robot,
     s: SimulationSettings,
     plant: tuple[np.ndarray, ...],
     collisions: Sequence[Collision],

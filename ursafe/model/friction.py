@@ -60,7 +60,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -464,6 +464,21 @@ def hold_state(p: np.ndarray, delta: float, c0: float = 0.0) -> np.ndarray:
 
 
 # ------------------------------------------------------------- model torque
+class IdentifiedFriction(Protocol):
+    """What :func:`predict_torque` and :func:`friction_torque` read of a model: an
+    :class:`~ursafe.estimation.model_file.IdentifiedModel` (declared here, as the model
+    stage does not import the estimation stage)."""
+
+    @property
+    def n(self) -> int: ...
+    @property
+    def pi(self) -> np.ndarray: ...
+    @property
+    def friction_eps(self) -> float | None: ...
+    @property
+    def friction_model(self) -> FrictionModel | None: ...
+
+
 def rigid_body_params(pi: np.ndarray, n: int) -> np.ndarray:
     """Standard parameters (Eq. 3) with the linear friction columns (fv, fc, f0) zeroed."""
     p = np.array(pi, dtype=float).reshape(n, PARAMS_PER_LINK)
@@ -473,7 +488,7 @@ def rigid_body_params(pi: np.ndarray, n: int) -> np.ndarray:
 
 def predict_torque(
     robot: Robot,
-    model: Any,  # an IdentifiedModel (model does not import the estimation stage)
+    model: IdentifiedFriction,
     t: np.ndarray,
     q: np.ndarray,
     qd: np.ndarray,
@@ -502,7 +517,7 @@ def predict_torque(
 
 def friction_torque(
     robot: Robot,
-    model: Any,  # an IdentifiedModel (model does not import the estimation stage)
+    model: IdentifiedFriction,
     qd: np.ndarray,
     tracker: FrictionTracker | None = None,
     dt: float | None = None,

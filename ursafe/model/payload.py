@@ -5,13 +5,16 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ursafe.errors import InputError
 from ursafe.model.urdf import Inertial
+
+if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
 
 __all__ = [
     "Payload",
@@ -169,7 +172,17 @@ def _json_vector(value: Any, where: str, name: str) -> Any:
     return np.asarray(value, dtype=float).tolist()
 
 
-def log_payload(log: Any, where: str = "log") -> Payload:
+class DeclaresPayload(Protocol):
+    """What :func:`log_payload` reads of a log: an :class:`~ursafe.experiment.log.Log`
+    (declared here, as the model stage does not import the experiment stage)."""
+
+    @property
+    def payload_mass(self) -> float: ...
+    @property
+    def attrs(self) -> Mapping[str, Any]: ...
+
+
+def log_payload(log: DeclaresPayload, where: str = "log") -> Payload:
     """The payload a log declares: ``payload_mass`` and the ``payload_com`` and
     ``payload_inertia`` attributes (docs/log-format.md).
 
@@ -220,7 +233,7 @@ def payload_attrs(p: Payload) -> dict[str, str]:
     return out
 
 
-def with_payload(pi: np.ndarray, robot: Any, payload: Payload) -> np.ndarray:
+def with_payload(pi: np.ndarray, robot: Robot, payload: Payload) -> np.ndarray:
     """``pi`` with the payload's ten parameters added to the last link (paper Eq. 3)."""
     out = np.array(pi, dtype=float)
     if payload.is_none:

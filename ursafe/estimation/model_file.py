@@ -45,6 +45,7 @@ from ursafe.model.friction import FrictionModel
 from ursafe.model.symbolic import EXTRA_NAMES, PARAMS_PER_LINK, RIGID_NAMES
 
 if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
     from ursafe.settings import Settings
 
 SCHEMA = "ursafe-model/1"
@@ -224,7 +225,7 @@ class IdentifiedModel:
             self.robot(), self.pi, friction_eps=eps, friction_model=self.friction_model
         )
 
-    def check_log_robot(self, log: Any, where: str) -> None:
+    def check_log_robot(self, log: Log, where: str) -> None:
         """Refuse a log recorded on another robot type than the model's (both recorded).
 
         ``model.json`` and every ``ursafe-log/1`` file name their robot (``"ur10e"``...);
@@ -392,7 +393,7 @@ def _as_model(model: IdentifiedModel | str | os.PathLike[str]) -> IdentifiedMode
     return model if isinstance(model, IdentifiedModel) else load_model(model)
 
 
-def check_log_robot(model: IdentifiedModel | str | os.PathLike[str], log: Any, where: str) -> None:
+def check_log_robot(model: IdentifiedModel | str | os.PathLike[str], log: Log, where: str) -> None:
     """:meth:`IdentifiedModel.check_log_robot` of a model or of its file."""
     _as_model(model).check_log_robot(log, where)
 

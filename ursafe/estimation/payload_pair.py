@@ -15,18 +15,21 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 #: tolerance of the mass comparison [kg] and of the centre of mass [m]
 MASS_TOL = 1e-3
 COM_TOL = 1e-3
 
 
-def log_payload_com(log: Any) -> list[float] | None:
+def log_payload_com(log: Log) -> list[float] | None:
     """The centre of mass a log records (attribute ``payload_com``, or RTDE ``payload_cog``)."""
     attrs = getattr(log, "attrs", {}) or {}
     for key in ("payload_com", "payload_cog"):

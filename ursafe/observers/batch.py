@@ -16,12 +16,15 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.observers.base import LogTerms, Observer, check_times
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 __all__ = ["LogInput", "log_input", "replay_logs"]
 
@@ -105,7 +108,7 @@ def replay_logs(
     return out
 
 
-def log_input(log: Any, gains: np.ndarray) -> LogInput:
+def log_input(log: Log, gains: np.ndarray) -> LogInput:
     """A :class:`~ursafe.experiment.log.Log` as observer input (tau = diag(K) i, Eq. 9)."""
     cur = np.asarray(log.current, dtype=float)
     if cur.ndim != 2 or cur.shape[1] != gains.size:

@@ -29,11 +29,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.model.friction import FrictionModel
+    from ursafe.model.robot import Robot
 
 __all__ = [
     "DynamicsModel",
@@ -170,7 +174,11 @@ class RobotDynamics:
     """
 
     def __init__(
-        self, robot: Any, pi: Any, friction_eps: float | None = None, friction_model: Any = None
+        self,
+        robot: Robot,
+        pi: Any,
+        friction_eps: float | None = None,
+        friction_model: FrictionModel | None = None,
     ) -> None:
         self.robot = robot
         self.n = int(robot.n)

@@ -156,7 +156,7 @@ class KalmanTuning:
         }
 
 
-def _log_name(log: Any, i: int) -> str:
+def _log_name(log: Log, i: int) -> str:
     src = getattr(log, "source", "") or ""
     return Path(src).name if src else f"log {i + 1}"
 
@@ -164,7 +164,7 @@ def _log_name(log: Any, i: int) -> str:
 def tune_kalman(
     model: DynamicsModel,
     drive_gains: Any,
-    logs: Sequence[Any],
+    logs: Sequence[Log],
     *,
     names: Sequence[str] | None = None,
     joints: Sequence[int | None] | None = None,

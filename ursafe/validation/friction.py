@@ -17,6 +17,7 @@ from ursafe.estimation.estimate import measured_torque
 from ursafe.model.friction import predict_torque
 
 if TYPE_CHECKING:
+    from ursafe.estimation.model_file import IdentifiedModel
     from ursafe.model.robot import Robot
     from ursafe.processing.filtering import Signals
 
@@ -44,7 +45,7 @@ def stand_still(qd: np.ndarray, t: np.ndarray, speed: float, min_duration: float
 
 def compare_friction(
     robot: Robot,
-    models: dict[str, Any],
+    models: dict[str, IdentifiedModel],
     sig: Signals,
     rest_speed: float = 0.01,
     min_duration: float = 0.5,

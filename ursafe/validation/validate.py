@@ -124,7 +124,7 @@ def validation_signals(model: IdentifiedModel, log: Log, where: str) -> Signals:
 def validate_logs(
     robot: Robot,
     model: IdentifiedModel,
-    logs: list[tuple[str, Any]],
+    logs: list[tuple[str, Log]],
     say: Callable[[str], None] | None = None,
 ) -> tuple[list[ValidationResult], ValidationResult]:
     """Validate on several logs (processed or raw); returns (per-run results, pooled).

@@ -239,7 +239,7 @@ def pair_drive_gains(
     )
 
 
-def process_logs(logs: Mapping[str, Any], settings: CrossValSettings) -> dict[str, Any]:
+def process_logs(logs: Mapping[str, Log], settings: CrossValSettings) -> dict[str, Any]:
     """Processed :class:`~ursafe.processing.filtering.Signals` of raw logs (step 5)."""
     from ursafe.processing.filtering import ProcessingConfig, process, signals
 
@@ -447,14 +447,14 @@ def _evaluate(
     return Evaluation(name, kind, int(t.size), (float(t[0]), float(t[-1])), rms, ratio), errs
 
 
-def _term_labels(models: Mapping[str, Any]) -> list[str]:
+def _term_labels(models: Mapping[str, IdentifiedModel]) -> list[str]:
     """The first model's friction terms chosen per joint (one label each), if any."""
     first = next(iter(models.values()))
     ft = (getattr(first, "extra", {}) or {}).get("friction_terms") or {}
     return [str(d.get("label", "")) for d in ft.get("joints", [])]
 
 
-def _transition_labels(models: Mapping[str, Any]) -> list[str]:
+def _transition_labels(models: Mapping[str, IdentifiedModel]) -> list[str]:
     """The first model's identified Coulomb transitions (one label per joint), if any."""
     first = next(iter(models.values()))
     tr = (getattr(first, "extra", {}) or {}).get("friction_transition") or {}

@@ -67,6 +67,7 @@ from ursafe.errors import InputError
 from ursafe.settings.choices import EVALUATE_THRESHOLDS
 
 if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
     from ursafe.settings.runs import EvaluateSection
 
 __all__ = [
@@ -260,7 +261,7 @@ def trajectory_files(settings: CampaignSettings) -> list[Path]:
     return out
 
 
-def link_segment(robot: Any, link: int) -> np.ndarray:
+def link_segment(robot: Robot, link: int) -> np.ndarray:
     """From link ``link``'s frame origin to the next joint (its frame), [m]."""
     n = robot.n
     if link < n:
@@ -273,7 +274,7 @@ def link_segment(robot: Any, link: int) -> np.ndarray:
 def plan_campaign(
     settings: CampaignSettings,
     periods: dict[str, float],
-    robot: Any,
+    robot: Robot,
     tolerance: float,
 ) -> tuple[list[PlannedRun], list[Any]]:
     """The runs and the collisions of a campaign (deterministic for ``settings.seed``).

@@ -183,7 +183,7 @@ def step_cover(dt: float, inside: float, nominal: float, max_gap_samples: int) -
     return inside, 0
 
 
-def _import_rows(log: Any) -> tuple[int | None, int | None]:
+def _import_rows(log: Log) -> tuple[int | None, int | None]:
     attrs = getattr(log, "attrs", None) or {}
     raw = attrs.get("import_report")
     if not raw:
@@ -203,7 +203,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def log_coverage(
-    log: Any,
+    log: Log,
     estimates: dict[str, np.ndarray],
     warmup: float,
     max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES,

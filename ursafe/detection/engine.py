@@ -14,7 +14,7 @@ reported under ``combos``. Every setting comes from
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,13 +50,18 @@ from ursafe.model.payload import Payload
 from ursafe.observers import make_observer
 from ursafe.observers.batch import GROUP, LogInput, log_input, replay_logs
 
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.model.robot import Robot
+    from ursafe.observers.dynamics import DynamicsModel
+
 __all__ = ["detect_log", "detect_logs", "event_objects"]
 
 
 def detect_log(
-    model: Any,
+    model: DynamicsModel,
     gains: np.ndarray,
-    log: Any,
+    log: Log,
     thresholds: dict[str, Any],
     settings: DetectionSettings | None = None,
     *,
@@ -64,7 +69,7 @@ def detect_log(
     combos: Sequence[Sequence[str]] | None = None,
     log_name: str = "log",
     pi: np.ndarray | None = None,
-    robot: Any = None,
+    robot: Robot | None = None,
     require_covered: bool = True,
     estimates: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[DetectionReport, dict[str, np.ndarray]]:
@@ -219,9 +224,9 @@ def _batched_labels(
 
 
 def detect_logs(
-    model: Any,
+    model: DynamicsModel,
     gains: np.ndarray,
-    logs: Sequence[Any],
+    logs: Sequence[Log],
     thresholds: dict[str, Any],
     settings: DetectionSettings | None = None,
     *,
@@ -229,7 +234,7 @@ def detect_logs(
     log_names: Sequence[str] | None = None,
     pi: np.ndarray | None = None,
     combos: Sequence[Sequence[str]] | None = None,
-    robot: Any = None,
+    robot: Robot | None = None,
     workers: int = 1,
     group: int = GROUP,
     errors: str = "raise",

@@ -9,9 +9,13 @@ where and how far a log leaves it (:func:`envelope_warnings`).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.observers.dynamics import DynamicsModel
 
 __all__ = ["calibration_envelope", "envelope_warnings"]
 
@@ -28,7 +32,7 @@ def _rate(t: np.ndarray) -> float:
 
 
 def calibration_envelope(
-    logs: Sequence[Any], model: Any, payload: Mapping[str, Any] | None
+    logs: Sequence[Log], model: DynamicsModel, payload: Mapping[str, Any] | None
 ) -> dict[str, Any]:
     """The envelope of the collision-free ``logs`` (the thresholds file's ``envelope``).
 
@@ -56,7 +60,7 @@ def calibration_envelope(
     }
 
 
-def envelope_warnings(env: Mapping[str, Any] | None, log: Any, where: str) -> list[str]:
+def envelope_warnings(env: Mapping[str, Any] | None, log: Log, where: str) -> list[str]:
     """One line per way ``log`` leaves the calibration envelope ``env`` (none if
     ``env`` is None: a file fitted before the envelope was recorded)."""
     if not env:

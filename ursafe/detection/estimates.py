@@ -14,12 +14,14 @@ from ursafe.errors import InputError
 from ursafe.observers import LogTerms, Observer, make_observer, observer_defaults
 
 if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.observers.dynamics import DynamicsModel
     from ursafe.settings import Settings
 
 __all__ = ["estimates_for_log", "log_terms", "make_detector", "model_sha256"]
 
 
-def _torque(log: Any, gains: np.ndarray, where: str) -> np.ndarray:
+def _torque(log: Log, gains: np.ndarray, where: str) -> np.ndarray:
     cur = np.asarray(log.current, dtype=float)
     if cur.ndim != 2 or cur.shape[1] != gains.size:
         raise InputError(f"{where}: current has shape {cur.shape}, expected (N, {gains.size})")
@@ -36,7 +38,7 @@ def model_sha256(pi: np.ndarray, gains: np.ndarray) -> str:
 
 def make_detector(
     spec: DetectorSpec,
-    model: Any,
+    model: DynamicsModel,
     settings: Settings | None = None,
     *,
     config_defaults: bool = True,
@@ -55,15 +57,15 @@ def make_detector(
     return make_observer(spec.name, model, **params)
 
 
-def log_terms(log: Any, model: Any, gains: np.ndarray, where: str = "log") -> LogTerms:
+def log_terms(log: Log, model: DynamicsModel, gains: np.ndarray, where: str = "log") -> LogTerms:
     """The model terms of a log (torque = diag(K) current, Eq. 9), computed once and
     shared by every detector (and by the isolation's decoupled estimate)."""
     return LogTerms(model, log.q, log.qd, _torque(log, gains, where), log.t)
 
 
 def estimates_for_log(
-    log: Any,
-    model: Any,
+    log: Log,
+    model: DynamicsModel,
     gains: np.ndarray,
     detectors: dict[str, Observer | None],
     where: str = "log",

@@ -28,11 +28,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
+
+if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
 
 __all__ = ["ForceEstimate", "estimate_force"]
 
@@ -90,7 +93,7 @@ class ForceEstimate:
 
 
 def estimate_force(
-    robot: Any,
+    robot: Robot,
     q: np.ndarray,
     tau_res: np.ndarray,
     link: int = 7,

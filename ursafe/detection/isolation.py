@@ -52,7 +52,9 @@ from ursafe.errors import InputError
 from ursafe.settings.choices import ISOLATION_SIGNALS
 
 if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
     from ursafe.observers import Observer
+    from ursafe.observers.dynamics import DynamicsModel
     from ursafe.settings.detection import IsolationSection
 
 __all__ = [
@@ -151,7 +153,7 @@ def per_joint_filter(t: np.ndarray, r: np.ndarray, rate: np.ndarray) -> np.ndarr
 
 def decoupled_estimate(
     observer: Any,
-    model: Any,
+    model: DynamicsModel,
     t: Any,
     q: Any,
     tau_hat: np.ndarray,
@@ -182,7 +184,7 @@ def decoupled_estimate(
 
 def decoupled_signals(
     observer: Any,
-    model: Any,
+    model: DynamicsModel,
     t: Any,
     q: Any,
     tau_hat: np.ndarray,
@@ -230,7 +232,7 @@ def decoupled_statistics(rho: np.ndarray, rate: float) -> dict[str, Any]:
     }
 
 
-def _axis_fit(robot: Any, q: np.ndarray, r: np.ndarray, w: np.ndarray, k: int) -> float:
+def _axis_fit(robot: Robot, q: np.ndarray, r: np.ndarray, w: np.ndarray, k: int) -> float:
     """Weighted residual (noise units, RMS) of explaining ``r[:k]`` by a force on joint
     ``k + 1``'s axis (the origin of link ``k + 1``'s frame)."""
     J = np.asarray(robot.point_jacobian(q, k + 1, np.zeros(3)))[:, :k]  # (3, k)
@@ -246,7 +248,7 @@ def isolate(
     mean: np.ndarray,
     std: np.ndarray,
     settings: IsolationSettings | None = None,
-    robot: Any = None,
+    robot: Robot | None = None,
     q_peak: np.ndarray | None = None,
     crossed: Sequence[int] = (),
 ) -> dict[str, Any]:
@@ -316,7 +318,7 @@ def isolate(
     }
 
 
-def model_kinematics(model: Any) -> Any:
+def model_kinematics(model: DynamicsModel) -> Robot:
     """The kinematics (:class:`~ursafe.model.robot.Robot`) of a dynamics model: its own
     (``RobotDynamics.robot``) when it has one, else the default UR10e's."""
     robot = getattr(model, "robot", None)
@@ -343,10 +345,10 @@ def annotate_events(
     q: np.ndarray,
     estimates: dict[str, np.ndarray],
     thresholds: dict[str, Any],
-    robot: Any,
+    robot: Robot,
     settings: IsolationSettings | None = None,
     observers: Mapping[str, Observer | None] | None = None,
-    model: Any = None,
+    model: DynamicsModel | None = None,
     cache: dict[Any, Any] | None = None,
 ) -> None:
     """Add ``isolation`` and ``force`` to each event, in place.

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from ursafe.observers.dynamics import DynamicsModel
 
 if TYPE_CHECKING:
     from ursafe.experiment.log import Log
+    from ursafe.observers.dynamics import RobotDynamics
 
 __all__ = [
     "NOISE_SLACK",
@@ -99,9 +100,11 @@ def detector_events(
         ob = observers[lab]
         if ob is not None and adapt:  # remove the slow model error first
             cal = th.params.get("drift") or {}
+            # adapt: supports_drift found the Eq. 3 friction in the model's pi, which
+            # only the robot model (RobotDynamics) has
             est[lab], drep = adapt_log(
-                t, log.q, log.qd, est[lab], lower, upper, model, ob, st.drift,
-                warmup=warmup, detector=lab, cache=cache, theta0=cal.get("theta"),
+                t, log.q, log.qd, est[lab], lower, upper, cast("RobotDynamics", model), ob,
+                st.drift, warmup=warmup, detector=lab, cache=cache, theta0=cal.get("theta"),
                 spread0=cal.get("spread"), half=0.5 * (th.upper - th.lower),
                 rate_hz=(thresholds.get("envelope") or {}).get("rate"),
             )  # fmt: skip

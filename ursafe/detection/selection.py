@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -21,6 +21,10 @@ from ursafe.errors import InputError
 from ursafe.model.payload import Payload, log_payload
 from ursafe.observers import Observer, make_observer
 from ursafe.observers.dynamics import DynamicsModel
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.observers.dynamics import DynamicsModel
 
 __all__ = [
     "Selection",
@@ -143,8 +147,8 @@ def baseline_label(dets: Mapping[str, Thresholds]) -> str | None:
 
 
 def payload_model(
-    model: Any,
-    log: Any,
+    model: DynamicsModel,
+    log: Log,
     thresholds: Mapping[str, Any],
     st: DetectionSettings,
     log_name: str,
@@ -187,7 +191,7 @@ def payload_model(
     return model, payload
 
 
-def carries_payload(log: Any, st: DetectionSettings, name: str) -> bool:
+def carries_payload(log: Log, st: DetectionSettings, name: str) -> bool:
     """Whether the detection of ``log`` uses a model with a payload."""
     payload = st.payload if st.payload is not None else log_payload(log, name)
     return not payload.is_none

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ursafe.detection.baseline import BASELINE_NAME
 from ursafe.detection.coverage import DEFAULT_MAX_GAP_SAMPLES, DEFAULT_MIN_COVERAGE
@@ -26,6 +26,9 @@ from ursafe.errors import InputError
 from ursafe.model.payload import Payload
 from ursafe.settings import Settings
 from ursafe.settings.detection import DetectionSection
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 __all__ = ["DetectionSettings"]
 
@@ -203,7 +206,7 @@ class DetectionSettings:
         return [parse_spec(s) for s in texts], pairs
 
     def adds_baseline(
-        self, observers: Sequence[str], duals: Sequence[str], logs: Sequence[Any]
+        self, observers: Sequence[str], duals: Sequence[str], logs: Sequence[Log]
     ) -> bool:
         """Whether ``ursafe thresholds`` also fits the Eq. 38 baseline: ``baseline`` is
         on, no detector was named and every log has target currents."""

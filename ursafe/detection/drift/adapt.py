@@ -3,7 +3,7 @@ and the drift of the calibration runs (:func:`calibrate_drift`)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -11,6 +11,10 @@ from ursafe.detection.drift.columns import disturbance_rate, drift_regressor, fi
 from ursafe.detection.drift.report import DriftReport
 from ursafe.detection.drift.settings import DriftSettings
 from ursafe.detection.drift.tracker import DriftTracker, adapt_estimate
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.observers.dynamics import RobotDynamics
 
 __all__ = ["adapt_log", "calibrate_drift", "median_rate"]
 
@@ -28,7 +32,7 @@ def adapt_log(
     estimate: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
-    model: Any,
+    model: RobotDynamics,
     observer: Any,
     settings: DriftSettings,
     *,
@@ -71,10 +75,10 @@ def adapt_log(
 
 
 def calibrate_drift(
-    logs: list[tuple[Any, np.ndarray]],
+    logs: list[tuple[Log, np.ndarray]],
     lower: np.ndarray,
     upper: np.ndarray,
-    model: Any,
+    model: RobotDynamics,
     observer: Any,
     settings: DriftSettings,
     *,

@@ -6,9 +6,12 @@ one sample at a time (:class:`StreamingColumns`, the live detector)."""
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ursafe.observers.dynamics import DynamicsModel, RobotDynamics
 
 __all__ = [
     "FRICTION_COLUMNS",
@@ -28,13 +31,13 @@ FRICTION_COLUMNS = ("friction", "viscous")
 PAYLOAD_COLUMNS = ("mass", "mcx", "mcy", "mcz")
 
 
-def _friction_kw(model: Any, q: Any) -> dict[str, Any]:
+def _friction_kw(model: DynamicsModel, q: Any) -> dict[str, Any]:
     """``{"q": q}`` for a posture-dependent friction (``friction_needs_q``), else ``{}``."""
     return {"q": q} if getattr(model, "friction_needs_q", False) else {}
 
 
 def _friction_parts(
-    model: Any, qd: np.ndarray, q: np.ndarray | None = None
+    model: RobotDynamics, qd: np.ndarray, q: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The model's viscous and Coulomb friction torques along ``qd`` (N, n) each
     (``qd`` may be one sample, (n,); ``q`` for a posture-dependent friction)."""
@@ -45,7 +48,7 @@ def _friction_parts(
     return viscous, coulomb
 
 
-def _friction_constants(model: Any) -> tuple[np.ndarray, np.ndarray]:
+def _friction_constants(model: RobotDynamics) -> tuple[np.ndarray, np.ndarray]:
     """The model's viscous coefficients ``fv`` and offsets ``f0`` (n,) each (Eq. 3; zero
     for a parameter vector without friction)."""
     n = int(model.n)
@@ -56,7 +59,7 @@ def _friction_constants(model: Any) -> tuple[np.ndarray, np.ndarray]:
     return pi[per - 3 :: per][:n], pi[per - 1 :: per][:n]
 
 
-def supports_drift(model: Any) -> bool:
+def supports_drift(model: DynamicsModel) -> bool:
     """Whether ``model`` has the parameters the drift columns are made of (``pi`` with
     14 per joint: the inertial ten, rotor inertia and the Eq. 3 friction)."""
     pi = getattr(model, "pi", None)
@@ -64,7 +67,7 @@ def supports_drift(model: Any) -> bool:
     return pi is not None and n is not None and np.size(pi) == 14 * int(n)
 
 
-def drift_regressor_names(model: Any, payload: bool = True) -> list[str]:
+def drift_regressor_names(model: DynamicsModel, payload: bool = True) -> list[str]:
     """The names of :func:`drift_regressor`'s columns for ``model``."""
     n = int(model.n)
     cols = [f"{c}_{j + 1}" for j in range(n) for c in FRICTION_COLUMNS]
@@ -75,7 +78,7 @@ def drift_regressor_names(model: Any, payload: bool = True) -> list[str]:
 
 
 def _friction_columns(
-    model: Any, qd: np.ndarray, P: int, q: np.ndarray | None = None
+    model: RobotDynamics, qd: np.ndarray, P: int, q: np.ndarray | None = None
 ) -> np.ndarray:
     """The drift columns (N, n, P) with the friction ones filled: joint j's friction
     scaled (column 2j) and its viscous share apart (2j + 1); the payload ones zero."""
@@ -89,7 +92,7 @@ def _friction_columns(
 
 
 def drift_regressor(
-    model: Any, q: np.ndarray, qd: np.ndarray, payload: bool = True
+    model: RobotDynamics, q: np.ndarray, qd: np.ndarray, payload: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None, list[str]]:
     """The drift columns :math:`\\Phi(q, \\dot q)`, shape (N, n, P), and their names.
 
@@ -141,7 +144,7 @@ def filtered_columns(
 
 
 def disturbance_rate(
-    observer: Any, model: Any, rate_hz: float, q0: Any = None
+    observer: Any, model: DynamicsModel, rate_hz: float, q0: Any = None
 ) -> np.ndarray | None:
     """The rate [1/s] of each joint's first-order response of ``observer`` to a
     disturbance step, measured on the observer itself.
@@ -193,7 +196,7 @@ class StreamingColumns:
     live detector): the same functions on one-sample batches and the same recurrences,
     so the columns equal the offline ones to rounding."""
 
-    def __init__(self, model: Any, payload: bool, rate: np.ndarray) -> None:
+    def __init__(self, model: RobotDynamics, payload: bool, rate: np.ndarray) -> None:
         self.model, self.payload, self.rate = model, payload, np.asarray(rate, dtype=float)
         self.names = drift_regressor_names(model, payload)
         self._units = len(self.names) > 2 * int(model.n)

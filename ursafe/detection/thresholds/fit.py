@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from ursafe.settings import Settings, as_settings
 
 if TYPE_CHECKING:
     from ursafe.experiment.log import Log
+    from ursafe.observers.dynamics import RobotDynamics
 
 __all__ = ["build_thresholds", "hf_noise_std"]
 
@@ -81,7 +82,7 @@ def hf_noise_std(
     return 1.4826 * np.median(np.abs(r - np.median(r, axis=0)), axis=0)
 
 
-def _calibration_payload(logs: Sequence[tuple[str, Any]], st: DetectionSettings) -> Payload:
+def _calibration_payload(logs: Sequence[tuple[str, Log]], st: DetectionSettings) -> Payload:
     """The one payload of the collision-free logs (the configured one if set)."""
     if st.payload is not None:
         return st.payload
@@ -97,9 +98,9 @@ def _calibration_payload(logs: Sequence[tuple[str, Any]], st: DetectionSettings)
 
 
 def build_thresholds(
-    model: Any,
+    model: DynamicsModel,
     gains: np.ndarray,
-    logs: Sequence[tuple[str, Any]],
+    logs: Sequence[tuple[str, Log]],
     specs: Sequence[DetectorSpec],
     settings: DetectionSettings | None = None,
     *,
@@ -140,7 +141,9 @@ def build_thresholds(
     labels = _check_detectors(logs, specs, cfg_s.threshold_kind, dual)
     payload = _calibration_payload(logs, cfg_s)
     if not payload.is_none:  # the observers see the model with the calibration's payload
-        model = model.with_payload(payload)
+        # a payload is added to the robot model's inertial parameters: a RobotDynamics
+        # (another model raises AttributeError here, as it always did)
+        model = cast("RobotDynamics", model).with_payload(payload)
     detectors: dict[str, Observer | None] = {}
     for s in specs:
         detectors[s.label] = (
@@ -170,13 +173,16 @@ def build_thresholds(
     if dual:
         doc["dual"] = [list(pair) for pair in dual]
     drift_on = cfg_s.drift.enabled and supports_drift(model)
+    # used only when drift_on: supports_drift found the Eq. 3 friction in the model's pi,
+    # which only the robot model (RobotDynamics) has
+    dmodel = cast("RobotDynamics", model)
     for s in specs:
         obs = detectors[s.label]
         raw_series = cal.series[s.label]
         drift_theta = None
         if drift_on and obs is not None:  # bounds of the drift-adapted estimate
             cal.series[s.label], drift_theta = _drift_adapted(
-                raw_series, logs, cal.times, model, obs, cfg_s
+                raw_series, logs, cal.times, dmodel, obs, cfg_s
             )
         th = _bounds(s, cal.series[s.label], logs, cal.times, cfg_s)
         _noise_statistics(th, cal.series[s.label], cal.decoupled.get(s.label), cal.times, cfg_s)
@@ -186,7 +192,9 @@ def build_thresholds(
         }
         if drift_theta is not None:  # how far it wanders on these runs, with these bounds
             assert obs is not None
-            th.params["drift"] = _drift_params(th, logs, raw_series, drift_theta, model, obs, cfg_s)
+            th.params["drift"] = _drift_params(
+                th, logs, raw_series, drift_theta, dmodel, obs, cfg_s
+            )
         doc["detectors"][s.label] = th.to_dict()
     return doc
 
@@ -264,7 +272,7 @@ def _drift_adapted(
     series: list[np.ndarray],
     logs: Sequence[tuple[str, Log]],
     times: list[np.ndarray],
-    model: DynamicsModel,
+    model: RobotDynamics,
     obs: Observer,
     cfg_s: DetectionSettings,
 ) -> tuple[list[np.ndarray], list[float] | None]:
@@ -366,7 +374,7 @@ def _drift_params(
     logs: Sequence[tuple[str, Log]],
     raw_series: list[np.ndarray],
     drift_theta: list[float],
-    model: DynamicsModel,
+    model: RobotDynamics,
     obs: Observer,
     cfg_s: DetectionSettings,
 ) -> dict[str, Any]:

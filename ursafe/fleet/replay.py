@@ -35,6 +35,8 @@ from ursafe.errors import (
 )
 
 if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
+    from ursafe.observers.dynamics import DynamicsModel
     from ursafe.settings import Settings
 
 __all__ = [
@@ -218,10 +220,10 @@ def detect_settings(
 
 
 def replay_group(
-    model: Any,
+    model: DynamicsModel,
     gains: np.ndarray,
     thresholds: dict[str, Any],
-    logs: Sequence[tuple[str, Any]],
+    logs: Sequence[tuple[str, Log]],
     options: DetectOptions,
     pi: np.ndarray | None = None,
     combos: Sequence[Sequence[str]] | None = None,
@@ -387,7 +389,7 @@ def run_task(task: Task) -> TaskResult:
     )
 
 
-def _log_start(log: Any) -> str | None:
+def _log_start(log: Log) -> str | None:
     """The log's own ``start_time`` attribute (ISO 8601), if valid."""
     value = getattr(log, "attrs", {}).get("start_time")
     if not value:

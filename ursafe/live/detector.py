@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -49,6 +49,10 @@ from ursafe.errors import InputError
 from ursafe.live.events import Onset, StreamingEvents
 from ursafe.observers import Observer, make_observer
 from ursafe.observers.bandpass import highpass_step
+
+if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
+    from ursafe.observers.dynamics import DynamicsModel, RobotDynamics
 
 __all__ = ["Decision", "LiveDetector"]
 
@@ -118,7 +122,7 @@ class LiveDetector:
 
     def __init__(
         self,
-        model: Any,
+        model: DynamicsModel,
         gains: np.ndarray,
         thresholds: dict[str, Any],
         labels: Sequence[str] | None = None,
@@ -127,7 +131,7 @@ class LiveDetector:
         min_samples: int | None = None,
         baseline: bool = False,
         isolation: IsolationSettings | None = None,
-        robot: Any = None,
+        robot: Robot | None = None,
         drift: DriftSettings | None = None,
         payload: Any = None,
     ) -> None:
@@ -160,7 +164,9 @@ class LiveDetector:
         self.payload = payload
         self._base_model = model
         if payload is not None and not payload.is_none:
-            model = model.with_payload(payload)
+            # a payload is added to the robot model's inertial parameters: a RobotDynamics
+            # (another model raises AttributeError here, as it always did)
+            model = cast("RobotDynamics", model).with_payload(payload)
         self.channels: list[_Channel] = []
         for lab in chosen:
             th = dets[lab]
@@ -226,7 +232,9 @@ class LiveDetector:
         self.payload = payload
         model = self._base_model
         if payload is not None and not payload.is_none:
-            model = model.with_payload(payload)
+            # a payload is added to the robot model's inertial parameters: a RobotDynamics
+            # (another model raises AttributeError here, as it always did)
+            model = cast("RobotDynamics", model).with_payload(payload)
         self.model = model
         for c in self.channels:
             if c.observer is not None:
@@ -341,7 +349,11 @@ class LiveDetector:
                 names, half, self.drift, self.warmup, cal.get("theta"), cal.get("spread"),
                 c.label,
             )  # fmt: skip
-            c.columns = StreamingColumns(self.model, self.drift.payload, rate)
+            # drift is adapted only when supports_drift found the Eq. 3 friction in the
+            # model's pi, which only the robot model (RobotDynamics) has
+            c.columns = StreamingColumns(
+                cast("RobotDynamics", self.model), self.drift.payload, rate
+            )
         if c.label in self._no_drift or c.columns is None:
             return r
         if self._raw is None or self._raw[0] != t:  # one sample's columns for every detector

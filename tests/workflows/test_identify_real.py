@@ -66,8 +66,10 @@ def test_nonlinear_friction_lowers_rms_where_joints_stand_still(real_run) -> Non
 
     Joint 6 is no longer part of the claim: the identified Coulomb transition of the
     linear model (a hold state, chosen by cross-validation) already keeps the friction
-    direction at rest, and is better there than the single-joint nonlinear fit.
+    direction at rest, and is better there than the single-joint nonlinear fit. The
+    linear model is Eq. 3 with that transition (``pc+linear``, the identify report's
+    alternative; ``model.json`` carries the friction terms the held-out runs chose).
     """
-    lin, nl = real_run.rms["pc"], real_run.rms["pc+nl-friction"]
+    lin, nl = real_run.rms["pc+linear"], real_run.rms["pc+nl-friction"]
     assert nl[4] < 0.8 * lin[4]
     assert np.mean(nl) < np.mean(lin)

@@ -97,11 +97,13 @@ def test_reproduce_real_end_to_end(real_data, tmp_path) -> None:
     text = res.report.read_text()
     for head in ("Table 1", "Table 2", "Table 3", "Table 4", "Table 5", "nonlinear friction"):
         assert head in text
-    # the nonlinear friction narrows the momentum observer's band on the wrist joints
+    # the identified model (model.json, its friction terms chosen by held-out runs) gives
+    # the momentum observer a band on the last wrist joint no wider than the single-joint
+    # runs' nonlinear friction does (the report's comparison)
     lines = text.splitlines()
     start = next(i for i, r in enumerate(lines) if r.startswith("| band width, joint"))
     row6 = next(r for r in lines[start:] if r.startswith("| 6 |"))
-    lin, nl = (float(x) for x in row6.split("|")[2:5:2])  # momentum linear / nonlinear
-    assert 0 < nl < lin
+    lin, nl = (float(x) for x in row6.split("|")[2:5:2])  # momentum model.json / nonlinear
+    assert 0 < lin <= nl
     tables = json.loads((tmp_path / "detection-tables.json").read_text())
     assert tables["hard"]["momentum"]["overall"] is not None

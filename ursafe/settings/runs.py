@@ -50,6 +50,7 @@ class ReproduceSection(Section):
     free_runs: tuple[int, ...] = setting(
         (20, 21, 22), "noise seeds of the collision-free runs", ge=0
     )
+    duration: float = setting(0.0, "run length (0 = one period of the task)", unit="s", ge=0)
     hard_collision: str = setting(
         "hard:t=8.0,link=4,force=150,duration=0.03,dir=0,0,-1", "a brick at the wrist"
     )

@@ -68,6 +68,10 @@ class IdentifyResult:
     #: validation RMS in current units (A), the torque RMS over each model's drive gains;
     #: with simulated data also the true model's ("truth"): the noise floor
     rms_current: dict[str, list[float]] = field(default_factory=dict)
+    #: every model validated (the main one, ``model.json``, and the alternatives of the
+    #: report, such as ``pc+linear`` and ``pc+nl-friction``), in memory: only the main
+    #: model and the other estimators' are written
+    models: dict[str, IdentifiedModel] = field(default_factory=dict, repr=False)
 
 
 def truth_model(robot: Robot, settings: SimulationSettings) -> IdentifiedModel:
@@ -594,6 +598,7 @@ def run_identify(
         outdir, outdir / "model.json", rms, dg.gains.tolist(), timer.timings, truth
     )
     res.rms_current = rms_a
+    res.models = dict(models)
     write_text(outdir / "report.md", identify_report(res, models, dg, base, source))
     return res
 

@@ -48,6 +48,9 @@ from ursafe.workflows.figures import tuning_figure
 from ursafe.workflows.identify import run_identify
 
 if TYPE_CHECKING:
+    from ursafe.experiment.collisions import Collision
+    from ursafe.experiment.log import Log
+    from ursafe.model.robot import Robot
     from ursafe.settings import Settings
 
 __all__ = ["TABLE_DETECTORS", "ReproduceResult", "observer_figures", "reproduce"]
@@ -90,6 +93,34 @@ def table_3(model: Any, gains: np.ndarray, log: Any, settings: Settings) -> list
     )
 
 
+def _simulated_runs(
+    settings: Settings, robot: Robot, progress: Callable[[str], None]
+) -> tuple[list[tuple[str, Log]], dict[str, tuple[Collision, Log]]]:
+    """``[reproduce] duration`` (0: one period) of ``task_trajectory`` per run: the
+    collision-free runs (``free_runs`` seeds) and the hard and soft collisions (seed 30)."""
+    from ursafe.experiment.collisions import parse_collision
+    from ursafe.experiment.simulate import SimulationSettings, simulate
+    from ursafe.trajectory import load_trajectory
+
+    rp = settings.reproduce
+    task = load_trajectory(resolve_path(rp.task_trajectory))
+    duration = float(rp.duration or task.period)
+    sim = SimulationSettings.from_config(settings.simulation)
+    progress("[reproduce] collision-free runs for the thresholds")
+    free = [
+        (f"free-{s}", simulate(task.evaluate, duration, sim.replace(seed=int(s)), robot=robot))
+        for s in rp.free_runs
+    ]
+    scen = {}
+    for kind, spec in (("hard", rp.hard_collision), ("soft", rp.soft_collision)):
+        col = parse_collision(spec)
+        scen[kind] = (
+            col,
+            simulate(task.evaluate, duration, sim.replace(seed=30), robot=robot, collisions=[col]),
+        )
+    return free, scen
+
+
 @staged
 def reproduce(
     settings: Settings | Mapping[str, Any] | None,
@@ -106,8 +137,6 @@ def reproduce(
     (:func:`~ursafe.settings.as_settings`).
     """
     from ursafe.estimation.model_file import load_model, resolve_friction_eps
-    from ursafe.experiment.collisions import parse_collision
-    from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.model import load_robot_config
     from ursafe.settings import as_settings
     from ursafe.trajectory import load_trajectory
@@ -116,7 +145,6 @@ def reproduce(
 
     settings = as_settings(settings)
     outdir = Path(outdir)
-    rp = settings.reproduce
     ident = run_identify(settings, outdir / "identify", progress)
     traj = load_trajectory(resolve_path(settings.identify.trajectory))
     limits = traj.meta.get("limits") or Limits.from_section(settings.trajectory)
@@ -132,21 +160,7 @@ def reproduce(
     model, gains = mf.dynamics(eps), mf.drive_gains
 
     robot = load_robot_config(settings)
-    task = load_trajectory(resolve_path(rp.task_trajectory))
-    duration = float(task.period)
-    sim = SimulationSettings.from_config(settings.simulation)
-    progress("[reproduce] collision-free runs for the thresholds")
-    free = [
-        (f"free-{s}", simulate(task.evaluate, duration, sim.replace(seed=int(s)), robot=robot))
-        for s in rp.free_runs
-    ]
-    scen = {}
-    for kind, spec in (("hard", rp.hard_collision), ("soft", rp.soft_collision)):
-        col = parse_collision(spec)
-        scen[kind] = (
-            col,
-            simulate(task.evaluate, duration, sim.replace(seed=30), robot=robot, collisions=[col]),
-        )
+    free, scen = _simulated_runs(settings, robot, progress)
     progress("[reproduce] thresholds for every tuning")
     th = static_thresholds(model, gains, free, ALL_SPECS, settings)
     write_json(outdir / "thresholds.json", thresholds_table(th))

@@ -153,15 +153,13 @@ def _nonlinear_friction_lines(
     hard_name: str,
     progress: Callable[[str], None],
 ) -> list[str]:
-    """The report's comparison of the linear and the nonlinear friction model on the
-    hard collision log, when this run identified a nonlinear friction (else none)."""
-    from ursafe.estimation.model_file import load_model
-
-    nl_path = Path(ident.model_path).parent / "model-nl-friction.json"
-    if not (any(k.endswith("nl-friction") for k in ident.rms) and nl_path.is_file()):
+    """The report's comparison of the identified model (``model.json``) and the nonlinear
+    friction of the single-joint runs on the hard collision log, when this run
+    identified one (an alternative of the identify report; else none)."""
+    nl = next((m for k, m in ident.models.items() if k.endswith("nl-friction")), None)
+    if nl is None:
         return []  # this run's own nonlinear friction only
     progress("[reproduce-real] observers with the nonlinear friction")
-    nl = load_model(nl_path)
     nonlinear = (nl.dynamics(eps), nl.drive_gains)
     res = friction_comparison((("linear", linear), ("nonlinear", nonlinear)), free, hard, settings)
     return md.friction_lines(res, hard_name)

@@ -279,9 +279,11 @@ def friction_lines(
         "### The observers with the nonlinear friction",
         "",
         "The same collision-free and collision logs through the observers of"
-        " `identify/model.json` (linear friction) and `identify/model-nl-friction.json`"
-        " (Stribeck curve, direction held at rest): width of the task-specific static band"
-        " (upper - lower, N·m) and first detection per joint (s, log time).",
+        ' `identify/model.json` ("linear": the friction the held-out runs chose) and of the'
+        ' single-joint runs\' nonlinear friction ("nonlinear": Stribeck curve, direction held'
+        " at rest; the identify report's alternative, `[estimation] friction_terms ="
+        ' "nonlinear"`): width of the task-specific static band (upper - lower, N·m) and'
+        " first detection per joint (s, log time).",
         "",
     ]
     keys = list(res)

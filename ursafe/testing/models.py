@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ursafe.model.robot import Robot
 
 #: Table 2: drive gains K [N m/A] (``tau = K i``, Eq. 9).
 PAPER_DRIVE_GAINS = (10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232)
@@ -35,7 +38,7 @@ PAPER_FRICTION = (
 PAPER_FRICTION_EPS = 0.01
 
 
-def paper_pi(robot: Any = None) -> np.ndarray:
+def paper_pi(robot: Robot | None = None) -> np.ndarray:
     """``pi`` (14 per link): the URDF inertials with Table 2's ``J`` and friction.
 
     ``robot`` defaults to :func:`ursafe.model.load_robot` (the UR10e).
@@ -51,7 +54,7 @@ def paper_pi(robot: Any = None) -> np.ndarray:
     return pi
 
 
-def paper_model_doc(robot: Any = None) -> dict[str, Any]:
+def paper_model_doc(robot: Robot | None = None) -> dict[str, Any]:
     """The ``model.json`` document of the published model (``urdf`` null: the project's)."""
     return {
         "schema": "ursafe-model/1",
@@ -63,7 +66,7 @@ def paper_model_doc(robot: Any = None) -> dict[str, Any]:
     }
 
 
-def write_paper_model(path: str | os.PathLike[str], robot: Any = None) -> Path:
+def write_paper_model(path: str | os.PathLike[str], robot: Robot | None = None) -> Path:
     """Write the published model as ``model.json`` at ``path``; returns the path."""
     from ursafe.io import write_json
 

@@ -7,12 +7,15 @@ import socket
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ursafe.errors import InputError
 from ursafe.live.rtde import OPTIONAL_FIELDS
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 RTDE_PORT = 30004
 DASHBOARD_PORT = 29999
@@ -137,7 +140,7 @@ class FakeStats:
     finished: threading.Event = field(default_factory=threading.Event)
 
 
-def _log_extra(log: Any, name: str) -> Any:
+def _log_extra(log: Log, name: str) -> Any:
     extras = getattr(log, "extras", None) or {}
     try:
         return extras.get(name, extras.get(f"extra/{name}"))
@@ -145,7 +148,7 @@ def _log_extra(log: Any, name: str) -> Any:
         return None
 
 
-def _log_payload_vectors(log: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def _log_payload_vectors(log: Log) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """``payload_cog`` (3) and ``payload_inertia`` (UR's 6: Ixx Iyy Izz Ixy Ixz Iyz) of
     a log's ``payload_com`` / ``payload_inertia`` attributes (zeros when absent)."""
     import json

@@ -7,7 +7,7 @@ import socket
 import struct
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from ursafe.testing.fake_rtde.constants import (
     robot_model_name,
 )
 from ursafe.testing.fake_rtde.session import rtde_session
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 
 class FakeController:
@@ -80,7 +83,7 @@ class FakeController:
 
     def __init__(
         self,
-        log: Any,
+        log: Log,
         host: str = "127.0.0.2",
         speed: float = 1.0,
         start: int = 0,

@@ -27,7 +27,9 @@ from ursafe.workflows.paper import PAPER_TABLE3
 
 if TYPE_CHECKING:
     from ursafe.detection.events import Event
+    from ursafe.experiment.log import Log
     from ursafe.observers.base import Observer
+    from ursafe.observers.dynamics import DynamicsModel
     from ursafe.settings import Settings
 
 #: The observer tunings of Figures 3-6 (paper §3.3), as detector specs. The file of each
@@ -76,7 +78,12 @@ Crossings = tuple[list[float | None], float | None]
 
 
 def estimates(
-    model: Any, gains: np.ndarray, log: Any, specs: Sequence[str], settings: Settings, where: str
+    model: DynamicsModel,
+    gains: np.ndarray,
+    log: Log,
+    specs: Sequence[str],
+    settings: Settings,
+    where: str,
 ) -> dict[str, np.ndarray]:
     """Estimates of the detectors ``specs`` on ``log``, label -> (N, n) array.
 
@@ -105,9 +112,9 @@ def estimates(
 
 
 def static_thresholds(
-    model: Any,
+    model: DynamicsModel,
     gains: np.ndarray,
-    free_logs: Sequence[tuple[str, Any]],
+    free_logs: Sequence[tuple[str, Log]],
     specs: Sequence[str],
     settings: Settings,
 ) -> dict[str, Any]:
@@ -189,9 +196,9 @@ def first_crossings(
 
 
 def collision_detections(
-    model: Any,
+    model: DynamicsModel,
     gains: np.ndarray,
-    log: Any,
+    log: Log,
     th: dict[str, Any],
     settings: Settings,
     kind: str,
@@ -217,7 +224,7 @@ def collision_detections(
 
 
 def step_times(
-    model: Any, gains: np.ndarray, log: Any, settings: Settings, n_steps: int = 1500
+    model: DynamicsModel, gains: np.ndarray, log: Log, settings: Settings, n_steps: int = 1500
 ) -> dict[str, float]:
     """Mean streaming step time (ms) of each observer of Table 3 on the first samples of a log."""
     from ursafe.detection.estimates import make_detector
@@ -239,7 +246,7 @@ def step_times(
 
 
 def batch_times(
-    model: Any, gains: np.ndarray, log: Any, settings: Settings, repeats: int = 3
+    model: DynamicsModel, gains: np.ndarray, log: Log, settings: Settings, repeats: int = 3
 ) -> dict[str, float]:
     """Batch replay time per sample (us) of each observer of Table 3, model terms
     included; best of ``repeats``."""

@@ -15,11 +15,12 @@ import numpy as np
 
 if TYPE_CHECKING:
     from ursafe.detection.events import Event
+    from ursafe.experiment.log import Log
 
 
 def plot_window(
     path: Path,
-    log: Any,
+    log: Log,
     estimates: Mapping[str, np.ndarray],
     thresholds: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
     events: list[Event] | None = None,
@@ -50,7 +51,7 @@ def plot_window(
 
 def tuning_figure(
     path: Path,
-    log: Any,
+    log: Log,
     estimates: Mapping[str, np.ndarray],
     title: str,
     collisions: list[tuple[float, float]] | None = None,
@@ -62,7 +63,7 @@ def tuning_figure(
 
 def collision_figure(
     path: Path,
-    log: Any,
+    log: Log,
     estimates: Mapping[str, np.ndarray],
     thresholds: Mapping[str, Any],
     crossings: Mapping[str, tuple[list[float | None], float | None]],

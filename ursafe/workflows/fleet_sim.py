@@ -232,7 +232,7 @@ def _slot_room(s: FleetSimSettings, tolerance: float, log_rate: float) -> tuple[
 def _schedule(
     s: FleetSimSettings,
     rng: np.random.Generator,
-    robot: Any,
+    robot: Robot,
     warmup: float,
     tolerance: float,
     log_rate: float,

@@ -51,6 +51,7 @@ if TYPE_CHECKING:
     from ursafe.experiment.collisions import Collision
     from ursafe.experiment.log import Log
     from ursafe.model.robot import Robot
+    from ursafe.observers.dynamics import DynamicsModel
     from ursafe.settings import Settings
 
 __all__ = ["TABLE_DETECTORS", "ReproduceResult", "observer_figures", "reproduce"]
@@ -67,9 +68,9 @@ class ReproduceResult:
 
 
 def observer_figures(
-    model: Any,
+    model: DynamicsModel,
     gains: np.ndarray,
-    log: Any,
+    log: Log,
     settings: Settings,
     outdir: Path,
     title: str,
@@ -86,7 +87,7 @@ def observer_figures(
     return md.observer_lines(figs)
 
 
-def table_3(model: Any, gains: np.ndarray, log: Any, settings: Settings) -> list[str]:
+def table_3(model: DynamicsModel, gains: np.ndarray, log: Log, settings: Settings) -> list[str]:
     """Table 3 measured on ``log`` (streaming and batch times of each observer)."""
     return md.table_3(
         step_times(model, gains, log, settings), batch_times(model, gains, log, settings)

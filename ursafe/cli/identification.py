@@ -5,13 +5,16 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from ursafe.cli.common import emit_json, handle_errors, json_option, load_cli_settings, progress
 from ursafe.cli.options import FILE, config_option, output_option
 from ursafe.settings.choices import CONSISTENCIES
+
+if TYPE_CHECKING:
+    from ursafe.experiment.log import Log
 
 CONFIG = config_option()
 
@@ -296,7 +299,7 @@ def estimate_cmd(
     click.echo(f"wrote {output}")
 
 
-def _processing_of(log: Any) -> dict[str, Any] | None:
+def _processing_of(log: Log) -> dict[str, Any] | None:
     """The processing settings a processed log records (for model.json)."""
     try:
         d = json.loads(log.attrs.get("processed", "null"))

@@ -29,7 +29,7 @@ def sim():
     """Three short simulated identification runs and a validation run, and the truth."""
     from ursafe.experiment.simulate import SimulationSettings, simulate
     from ursafe.model import load_robot
-    from ursafe.workflows.identify import truth_model
+    from ursafe.workflows.identify_experiment import truth_model
 
     robot = load_robot()
     s = SimulationSettings()

@@ -59,7 +59,11 @@ def test_identify_artefacts(identified, quick_config) -> None:
 def test_identify_report_numbers_trace_to_artefacts(identified) -> None:
     text = (identified.outdir / "report.md").read_text()
     val = json.loads((identified.outdir / "validation.json").read_text())
-    rows = re.findall(r"^\| (\d) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| [\d.]+ \|$", text, re.M)
+    # the torque table: ols, wls, pc, then the alternatives (pc+linear, ...) and the paper's
+    text = text.split("## Validation RMS of torque prediction", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(
+        r"^\| (\d) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|(?: [\d.]+ \|)+$", text, re.M
+    )
     assert len(rows) == 6
     for j, ols, wls, pc in rows:
         k = int(j) - 1
@@ -67,8 +71,9 @@ def test_identify_report_numbers_trace_to_artefacts(identified) -> None:
         assert float(wls) == pytest.approx(val["rms"]["wls"][k], abs=6e-4)
         assert float(pc) == pytest.approx(val["rms"]["pc"][k], abs=6e-4)
     gains = json.loads((identified.outdir / "gains.json").read_text())["drive_gains"]
+    report = (identified.outdir / "report.md").read_text()
     for k, g in enumerate(gains):
-        assert f"| {k + 1} | {g:.3f} |" in text
+        assert f"| {k + 1} | {g:.3f} |" in report
 
 
 def test_every_collision_detected_in_time_without_false_positives(detection) -> None:

@@ -22,7 +22,8 @@ Every run is all-or-nothing (:func:`ursafe.io.staged`).
 """
 
 from ursafe.workflows.evaluate import run_campaign
-from ursafe.workflows.identify import IdentifyResult, run_identify, truth_model
+from ursafe.workflows.identify import IdentifyResult, run_identify
+from ursafe.workflows.identify_experiment import truth_model
 from ursafe.workflows.reproduce import ReproduceResult
 from ursafe.workflows.run import DetectionResult, run_all, run_detection
 

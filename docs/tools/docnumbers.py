@@ -44,7 +44,7 @@ Keys (``J`` = joint 1..6):
   lines of ``ursafe/model/_generated_ur10e.py``, ``base.W_rows``: rows of the QR's W;
 * ``sim.rms2.METHOD.J`` / ``real.rms2.METHOD.J``: the validation RMS with two decimals;
 * ``real.fric.J.PARAM``: the nonlinear friction fitted per joint
-  (``docs/results-real/identify/model-nl-friction.json``): ``fv``, ``fc``, ``fs``,
+  (``docs/results-real/identify/friction.json``): ``fv``, ``fc``, ``fs``,
   ``vs``, ``f0`` (three decimals), ``delta`` (mrad), ``eps`` (rad/s), ``rms`` and
   ``rms_linear`` (N·m, on the single-joint run it was fitted on), ``max_qd`` (rad/s, its
   fastest sample); ``real.fric.delta_min`` / ``_max`` (mrad) and ``inflation_min`` /
@@ -219,18 +219,21 @@ def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
     for m, rms in v["rms"].items():
         for j, x in enumerate(rms, 1):
             out[f"{prefix}.rms2.{m}.{j}"] = f"{x:.2f}"
-    nl = d / "model-nl-friction.json"
+    nl = d / "friction.json"  # the single-joint runs' nonlinear friction, per joint
     if nl.is_file():
-        fm = (_read(nl).get("extra") or {}).get("friction_model") or {}
+        fm = {"joints": _read(nl)}
         for row in fm.get("joints", []):
             j = row["joint"]
             for name in ("fv", "fc", "fs", "vs", "f0"):
                 out[f"{prefix}.fric.{j}.{name}"] = _num(row[name], 3)
             out[f"{prefix}.fric.{j}.delta"] = _num(1000 * row["delta"], 3)
             out[f"{prefix}.fric.{j}.eps"] = _num(row["eps"], 4)
+            diag = row.get("diagnostics") or {}
             for name in ("rms", "rms_linear"):
-                out[f"{prefix}.fric.{j}.{name}"] = _num(row["diagnostics"][name], 3)
-            out[f"{prefix}.fric.{j}.max_qd"] = f"{row['diagnostics']['max_abs_qd']:.1f}"
+                if name in diag:
+                    out[f"{prefix}.fric.{j}.{name}"] = _num(diag[name], 3)
+            if "max_abs_qd" in diag:
+                out[f"{prefix}.fric.{j}.max_qd"] = f"{diag['max_abs_qd']:.1f}"
         rows = [r for r in fm.get("joints", []) if r.get("fitted")]
         if rows:
             delta = [1000 * r["delta"] for r in rows]

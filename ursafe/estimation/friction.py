@@ -105,6 +105,7 @@ class FrictionFit:
             if j in self.fits:
                 row.update(self.fits[j].to_dict())
                 row["logs"] = self.used[j]
+                row["diagnostics"] = dict(jf.diagnostics)
             else:
                 row["reason"] = self.skipped.get(j, "")
             rows.append(row)

@@ -10,8 +10,8 @@ parameters, by cross-validated prediction error:
 * ``hold``  : the rate-independent presliding state of :mod:`ursafe.model.friction`
   (``c <- s + (c - s) exp(-|dx| / delta)``), ``delta`` on a log grid [rad];
 
-optionally with a Stribeck term ``fs exp(-(qd / vs)^2) c`` (``vs`` on a grid, ``fs``
-linear). For a given choice of every joint's transition the model is linear in all
+optionally with a Stribeck term ``fs exp(-(qd / vs)^2) c`` (``vs`` on a grid, the best
+refined, ``fs`` linear). For a given choice of every joint's transition the model is linear in all
 parameters: the Coulomb column of joint ``i`` in W_b (Eq. 5) is ``c_i`` on joint i's
 rows, and a Stribeck column is added. The search is coordinate descent over the
 joints (two sweeps), each candidate scored by ``K``-fold cross-validation over time
@@ -19,6 +19,15 @@ blocks of the weighted least-squares fit (Frisch-Waugh-Lovell: the rigid-body pa
 projected out once per fold, so a candidate costs one thin projection). The weights
 are per run and joint, ``1 / sigma`` of a first fit's residual (each run with its own
 noise level).
+
+After the search every joint's choice is checked against the score's own uncertainty
+(the one-standard-error rule, :func:`resolution`): the candidates whose held-out error
+exceeds the best one's by at most one standard error of the paired per-block difference
+are indistinguishable from it. When their widths span a wide range the data do not
+resolve the joint's transition, and the arg-min (noise) is replaced by the median width
+of the joints that are resolved (:func:`fallback_width`). A Stribeck term must gain more
+than its standard error too. The decision is recorded per joint
+(:attr:`TransitionChoice.resolved`, ``reason``, ``indistinguishable``, ``argmin``).
 
 The result (:class:`TransitionChoice`) builds the observation matrix of any run
 (:meth:`TransitionChoice.observation_matrix`) and the friction block the observers use
@@ -50,9 +59,18 @@ EPS_GRID = tuple(float(x) for x in np.geomspace(5e-4, 0.2, 14))
 DELTA_GRID = tuple(float(x) for x in np.geomspace(1e-5, 2e-2, 10))
 #: Stribeck velocities tried, as fractions of the joint's 95th-percentile speed
 VS_FRACTIONS = (0.02, 0.05, 0.1, 0.2, 0.35)
+#: the best of them refined by factors 2^(k/4) for these k (quarter octaves)
+VS_REFINE = (-3, -2, -1, 1, 2, 3)
 #: a Stribeck term is kept only if it lowers the cross-validated error by this fraction
 #: (an extra column always helps a little in-sample; 1 % is well above that)
 MIN_GAIN = 1e-2
+#: the one-standard-error rule: a candidate whose cross-validated score exceeds the best
+#: one's by at most this many standard errors of the paired difference (over the time
+#: blocks) is indistinguishable from it; a Stribeck term must gain more than this too
+SE_RULE = 1.0
+#: a joint's transition is resolved when the widths indistinguishable from the best span
+#: at most this factor (three steps of the width grid)
+RESOLVED_SPAN = 4.0
 
 
 @dataclass(frozen=True)
@@ -108,6 +126,16 @@ class TransitionChoice:
     memoryless_eps: list[float] = field(default_factory=list)
     #: per joint the cross-validated score of every shape tried in the last sweep
     curves: list[dict[str, float]] = field(default_factory=list)
+    #: per joint: do the data resolve the transition (the widths within one standard
+    #: error of the best span at most :data:`RESOLVED_SPAN`)? Empty for a configured choice
+    resolved: list[bool] = field(default_factory=list)
+    #: per joint the decision in words (resolved, or which fallback replaced the arg-min)
+    reason: list[str] = field(default_factory=list)
+    #: per joint the (narrowest, widest) width within one standard error of the best, of
+    #: the chosen kind's grid (tanh: rad/s, hold: rad; 0: sign is among them)
+    indistinguishable: list[tuple[float, float]] = field(default_factory=list)
+    #: per joint the label of the cross-validation's arg-min (before any fallback)
+    argmin: list[str] = field(default_factory=list)
 
     def coulomb(self, sig: Signals) -> np.ndarray:
         """(N, n) Coulomb columns of one run (filtered like its current, see
@@ -138,13 +166,26 @@ class TransitionChoice:
         return {
             "source": self.source,
             "joints": [
-                {"joint": j + 1, **c.to_dict(), "label": c.label()}
+                {"joint": j + 1, **c.to_dict(), "label": c.label(), **self._decision(j)}
                 for j, c in enumerate(self.joints)
             ],
             "cv_score": self.cv_score,
             "baseline": dict(self.baseline),
             "fs": self.fs.tolist(),
             "memoryless_eps": list(self.memoryless_eps),
+            "rule": "one standard error" if self.resolved else None,
+        }
+
+    def _decision(self, j: int) -> dict[str, Any]:
+        """Joint ``j``'s uncertainty record for :meth:`to_dict` (empty for a configured
+        choice: older files and readers see the keys they knew)."""
+        if j >= len(self.resolved):
+            return {}
+        return {
+            "resolved": bool(self.resolved[j]),
+            "reason": self.reason[j],
+            "indistinguishable": [float(x) for x in self.indistinguishable[j]],
+            "argmin": self.argmin[j],
         }
 
 
@@ -184,14 +225,40 @@ def fixed_choice(n: int, friction_eps: float | None) -> TransitionChoice:
     )
 
 
-def _folds(sigs: Sequence[Signals], k: int, block: float) -> np.ndarray:
-    """Fold of every sample: consecutive time blocks of ``block`` s dealt out round robin."""
+def _blocks(sigs: Sequence[Signals], block: float) -> np.ndarray:
+    """Time block of every sample: consecutive blocks of ``block`` s, numbered over the runs."""
     out, offset = [], 0
     for s in sigs:
         b = np.floor((s.t - s.t[0]) / block).astype(int) + offset
         offset = int(b.max()) + 1
         out.append(b)
-    return np.concatenate(out) % k
+    return np.concatenate(out)
+
+
+def _folds(sigs: Sequence[Signals], k: int, block: float) -> np.ndarray:
+    """Fold of every sample: consecutive time blocks of ``block`` s dealt out round robin."""
+    return _blocks(sigs, block) % k
+
+
+def paired_se(a: np.ndarray, b: np.ndarray) -> float:
+    """Standard error of ``sum(a) - sum(b)`` from the paired per-block differences.
+
+    Parameters
+    ----------
+    a, b : numpy.ndarray
+        Per-block held-out scores of two candidates on the same blocks (B,).
+
+    Returns
+    -------
+    float
+        ``sqrt(B) * std(a - b)`` (ddof 1): the blocks taken as independent, the
+        differences paired so that what both candidates share (the noise, the other
+        joints) cancels. 0 with fewer than two blocks.
+    """
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    if d.size < 2:
+        return 0.0
+    return float(math.sqrt(d.size) * np.std(d, ddof=1))
 
 
 class _Fold:
@@ -231,8 +298,9 @@ class _Fold:
         """A column's weighted training rows ``v[train] * w_j`` and its test rows ``u[test]``."""
         return v[self.train] * self.wtr[j], u[self.test]
 
-    def score(self, cols: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> float:
-        """Weighted test SSE of the fit with the extra columns.
+    def errors(self, cols: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Weighted squared test error per test sample (summed over the joints) of the
+        fit with the extra columns.
 
         ``cols``: ``(joint, weighted training rows, Q0^T column, test rows as used for
         prediction)`` (:meth:`prepared`).
@@ -256,7 +324,11 @@ class _Fold:
         for (j, _, _, u), xj in zip(cols, x, strict=True):
             pred[j] += xj * u
         e = (self.Tte - pred) * self.wte
-        return float(np.sum(e * e))
+        return np.sum(e * e, axis=0)
+
+    def score(self, cols: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]) -> float:
+        """Weighted test SSE of the fit with the extra columns (:meth:`errors` summed)."""
+        return float(np.sum(self.errors(cols)))
 
     @property
     def wtr(self) -> np.ndarray:
@@ -292,7 +364,9 @@ class _CrossValidation:
         W0 = stack_rows([base.observation_matrix(s.q, s.qd, s.qdd, None)[:, keep] for s in sigs], n)
         T = stack_rows([np.asarray(tq, dtype=float).T.ravel() for tq in torques], n)
         self.qd_all = np.concatenate([s.qd for s in sigs])  # (N, n)
-        fold_id = _folds(sigs, folds, block)
+        block_id = _blocks(sigs, block)
+        fold_id = block_id % folds
+        self.n_blocks = int(block_id.max()) + 1
         self.cache: dict[tuple[int, Candidate, bool], np.ndarray] = {}
         self.w = self._weights(W0, T, mid)
         self.folds = []
@@ -300,6 +374,8 @@ class _CrossValidation:
             fo = _Fold(W0, T, self.w, fold_id != f, n)
             fo.wtr = self.w[:, fold_id != f]
             self.folds.append(fo)
+        self.test_blocks = [block_id[fold_id == f] for f in range(folds)]
+        self.block_cache: dict[tuple[Candidate, ...], np.ndarray] = {}
         self.proj_cache: dict[tuple[int, Candidate, bool, int], tuple[np.ndarray, ...]] = {}
 
     def column(self, j: int, cand: Candidate, stri: bool = False, use: bool = False) -> np.ndarray:
@@ -349,14 +425,24 @@ class _CrossValidation:
         wv, proj, u_te = self.proj_cache[key]
         return (j, wv, proj, u_te)
 
+    def block_scores(self, choice: list[Candidate]) -> np.ndarray:
+        """The held-out weighted squared error of ``choice`` per time block (B,): each
+        block is held out in exactly one fold, so the blocks add up to :meth:`score`."""
+        key = tuple(choice)
+        if key not in self.block_cache:
+            out = np.zeros(self.n_blocks)
+            for f, fo in enumerate(self.folds):
+                cols = [self.entry(j, c, False, f) for j, c in enumerate(choice)]
+                cols += [self.entry(j, c, True, f) for j, c in enumerate(choice) if c.vs]
+                out += np.bincount(
+                    self.test_blocks[f], weights=fo.errors(cols), minlength=self.n_blocks
+                )
+            self.block_cache[key] = out
+        return self.block_cache[key]
+
     def score(self, choice: list[Candidate]) -> float:
         """The held-out weighted squared error of ``choice`` summed over the folds."""
-        tot = 0.0
-        for f, fo in enumerate(self.folds):
-            cols = [self.entry(j, c, False, f) for j, c in enumerate(choice)]
-            cols += [self.entry(j, c, True, f) for j, c in enumerate(choice) if c.vs]
-            tot += fo.score(cols)
-        return tot
+        return float(np.sum(self.block_scores(choice)))
 
 
 @dataclass
@@ -368,6 +454,8 @@ class _Search:
     best: float
     tanh_best: list[tuple[float, float]]
     curves: list[dict[str, float]]
+    #: per joint the last Stribeck decision in words ("" before any)
+    stribeck_note: list[str] = field(default_factory=list)
 
     def trial(self, j: int, c: Candidate) -> list[Candidate]:
         """The current choice with joint ``j``'s transition replaced by ``c``."""
@@ -410,16 +498,214 @@ def _refine_width(cv: _CrossValidation, s: _Search, j: int, vs_now: float | None
 
 def _try_stribeck(cv: _CrossValidation, s: _Search, j: int, vmax: float) -> None:
     """Joint ``j``: no Stribeck term or one at each of :data:`VS_FRACTIONS` of
-    ``vmax``; a Stribeck term must earn its column: its score carries a MIN_GAIN
-    penalty."""
+    ``vmax``, the best velocity refined in quarter octaves (:data:`VS_REFINE`). A
+    Stribeck term must earn its column: the best one is kept only if it
+    lowers the held-out error by more than :data:`MIN_GAIN` *and* by more than
+    :data:`SE_RULE` standard errors of the paired difference (:func:`paired_se`): a
+    gain the data cannot tell from noise is no gain."""
     shape = Candidate(s.choice[j].kind, s.choice[j].width)
+    plain = s.trial(j, shape)
+    b0 = cv.block_scores(plain)
     options = []
-    for vs in [None, *(f * vmax for f in VS_FRACTIONS)]:
-        c = Candidate(shape.kind, shape.width, vs)
-        trial = s.trial(j, c)
-        sc = cv.score(trial)
-        options.append((sc * (1 + MIN_GAIN) if vs else sc, sc, trial))
-    _, s.best, s.choice = min(options, key=lambda o: o[0])
+    for vs in (f * vmax for f in VS_FRACTIONS):
+        trial = s.trial(j, Candidate(shape.kind, shape.width, vs))
+        options.append((cv.score(trial), trial))
+    sc, trial = min(options, key=lambda o: o[0])
+    vs0 = trial[j].vs or vmax
+    for k in VS_REFINE:  # the best velocity refined in quarter octaves
+        t = s.trial(j, Candidate(shape.kind, shape.width, vs0 * 2.0 ** (k / 4)))
+        if (sc_t := cv.score(t)) < sc:
+            sc, trial = sc_t, t
+    s0 = float(b0.sum())
+    gain, se = s0 - sc, paired_se(b0, cv.block_scores(trial))
+    if gain > MIN_GAIN * s0 and gain > SE_RULE * se:
+        s.best, s.choice = sc, trial
+        note = "kept"
+    else:
+        s.best, s.choice = s0, plain
+        note = "not kept"
+    rel = 100.0 / max(s0, 1e-300)
+    s.stribeck_note[j] = (
+        f"Stribeck term {note}: gain {gain * rel:.2g} % of the held-out error, its standard"
+        f" error {se * rel:.2g} %"
+    )
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """One joint's uncertainty after the search.
+
+    Attributes
+    ----------
+    resolved : bool
+        The widths within one standard error of the best span at most
+        :data:`RESOLVED_SPAN` (and do not reach the grid's widest width).
+    span : tuple of float
+        (narrowest, widest) width within one standard error, of the best candidate's
+        kind (tanh: rad/s, hold: rad; 0 when ``sign`` is among them).
+    tanh_span : tuple of float
+        The same over the tanh candidates (and ``sign``, as 0) [rad/s]; NaN when none.
+    best : Candidate
+        The best-scoring candidate (the arg-min).
+    """
+
+    resolved: bool
+    span: tuple[float, float]
+    tanh_span: tuple[float, float]
+    best: Candidate
+
+
+def resolution(cands: Sequence[Candidate], blocks: Sequence[np.ndarray]) -> Resolution:
+    """Do one joint's per-block held-out scores resolve its transition?
+
+    The one-standard-error rule (Breiman et al. 1984; Hastie, Tibshirani & Friedman,
+    *The Elements of Statistical Learning*, §7.10): a candidate is indistinguishable from
+    the best when its score exceeds the best one's by at most :data:`SE_RULE` standard
+    errors of the paired difference (:func:`paired_se`, over the time blocks).
+
+    Parameters
+    ----------
+    cands : sequence of Candidate
+        The candidates of the joint (the others' transitions fixed).
+    blocks : sequence of numpy.ndarray
+        Each candidate's held-out score per time block, the blocks in the same order.
+
+    Returns
+    -------
+    Resolution
+        Resolved when the widths of the best's kind within one standard error span at
+        most :data:`RESOLVED_SPAN`; ``sign`` counts as the grid's narrowest width there
+        (it is the limit of both kinds), and a range that reaches the grid's widest width
+        is open, so not resolved.
+    """
+    tot = [float(np.sum(b)) for b in blocks]
+    k_best = int(np.argmin(tot))
+    near = [
+        c
+        for c, b, t in zip(cands, blocks, tot, strict=True)
+        if t - tot[k_best] <= SE_RULE * paired_se(b, blocks[k_best])
+    ]
+
+    def span(kind: str) -> tuple[float, float]:
+        w = [c.width for c in near if c.kind == kind] + [0.0 for c in near if c.kind == "sign"]
+        return (min(w), max(w)) if w else (math.nan, math.nan)
+
+    best = cands[k_best]
+    kind = "hold" if best.kind == "hold" else "tanh"
+    grid = DELTA_GRID if kind == "hold" else EPS_GRID
+    lo, hi = span(kind)
+    resolved = bool(hi < grid[-1] and hi <= RESOLVED_SPAN * max(lo, grid[0]))
+    return Resolution(resolved, (lo, hi), span("tanh"), best)
+
+
+def fallback_width(
+    j: int, res: Sequence[Resolution], widths: Sequence[float]
+) -> tuple[float | None, str]:
+    """An unresolved joint's tanh width [rad/s] and the reason in words.
+
+    Parameters
+    ----------
+    j : int
+        The joint (0-based).
+    res : sequence of Resolution
+        Every joint's resolution.
+    widths : sequence of float
+        Every joint's tanh-equivalent width [rad/s] (its tanh width, a hold joint's
+        best tanh width, the grid's narrowest for sign).
+
+    Returns
+    -------
+    width : float or None
+        The median width of the resolved joints (one arm's drives and gears: the same
+        kind of Coulomb transition), clipped into joint ``j``'s own range within one
+        standard error so that the data never reject it; without a resolved joint, the
+        widest width within one standard error (the smoothest transition the data
+        allow: the rule's simplest model). None when no tanh width is within one
+        standard error (the data reject every memoryless shape: the arg-min stays).
+    reason : str
+        Which of the two, for the report.
+    """
+    lo, hi = res[j].tanh_span
+    ok = [k for k, r in enumerate(res) if r.resolved and k != j]
+    if math.isnan(hi):
+        return None, "no tanh width within one standard error"
+    if not ok:
+        return hi, "the widest tanh width within one standard error (no joint resolved)"
+    med = float(np.median([widths[k] for k in ok]))
+    w = min(max(med, lo), hi)
+    joints = ", ".join(str(k + 1) for k in ok)
+    why = f"the median tanh width of the resolved joints {joints} ({med:.3g} rad/s)"
+    return w, why + (", clipped to the range within one standard error" if w != med else "")
+
+
+def _resolution(cv: _CrossValidation, s: _Search, j: int, shapes: list[Candidate]) -> Resolution:
+    """Joint ``j``'s :func:`resolution` over the grid's shapes, its chosen one and the
+    widths between the chosen one's grid neighbours (the steps of :func:`_refine_width`),
+    each with its Stribeck velocity, the other joints at their choice."""
+    now = s.choice[j]
+    trials = [Candidate(c.kind, c.width, now.vs) for c in shapes] + [now]
+    if now.kind != "sign":
+        grid = EPS_GRID if now.kind == "tanh" else DELTA_GRID
+        step = math.log(grid[1] / grid[0])
+        trials += [
+            Candidate(now.kind, now.width * math.exp(k * step / 8), now.vs)
+            for k in (-7, -6, -5, -4, -3, -2, -1, 1, 2, 3, 4, 5, 6, 7)
+        ]
+    return resolution(trials, [cv.block_scores(s.trial(j, c)) for c in trials])
+
+
+def _apply_uncertainty(
+    cv: _CrossValidation,
+    s: _Search,
+    shapes: list[Candidate],
+    vmax: np.ndarray,
+    stribeck: bool,
+) -> tuple[list[Resolution], list[str], list[str]]:
+    """After the search: every joint's resolution (:func:`_resolution`, the joint set to
+    the arg-min it finds, the other joints at their final choice); each
+    unresolved joint's arg-min replaced by ``tanh`` of :func:`fallback_width` (its
+    Stribeck term decided again on the new shape). Returns the resolutions, the reasons
+    and the arg-min labels."""
+    n = len(s.choice)
+    res = []
+    for j in range(n):  # the others at their final choice: the arg-min may have moved
+        r = _resolution(cv, s, j, shapes)
+        s.choice = s.trial(j, r.best)
+        if r.best.kind == "tanh":
+            s.tanh_best[j] = (math.nan, r.best.width)
+        res.append(r)
+    argmin = [c.label() for c in s.choice]
+    widths = [
+        c.width if c.kind == "tanh" else (s.tanh_best[j][1] if c.kind == "hold" else EPS_GRID[0])
+        for j, c in enumerate(s.choice)
+    ]
+    reasons = []
+    for j, r in enumerate(res):
+        unit = "rad" if r.best.kind == "hold" else "rad/s"
+        rng = f"{r.span[0]:.3g} to {r.span[1]:.3g} {unit}"
+        if r.resolved:
+            reasons.append(f"resolved: the widths within one standard error span {rng}")
+            continue
+        w, why = fallback_width(j, res, widths)
+        if w is None:
+            reasons.append(
+                f"not resolved (the widths within one standard error span {rng}),"
+                f" {why}: the arg-min kept"
+            )
+            continue
+        s.choice = s.trial(j, Candidate("tanh", w, s.choice[j].vs))
+        s.tanh_best[j] = (math.nan, w)
+        if stribeck and s.choice[j].vs and vmax[j] > 0:
+            _try_stribeck(cv, s, j, float(vmax[j]))
+        reasons.append(
+            f"not resolved (the widths within one standard error span {rng}): {why}"
+            f" instead of the arg-min {argmin[j]}"
+        )
+    s.best = cv.score(s.choice)
+    for j in range(n):
+        if s.stribeck_note[j]:
+            reasons[j] += f"; {s.stribeck_note[j]}"
+    return res, reasons, argmin
 
 
 def select_transition(
@@ -457,7 +743,7 @@ def select_transition(
     cv = _CrossValidation(base, sigs, torques, folds, block, mid)
     vmax = np.percentile(np.abs(cv.qd_all), 95, axis=0)
     choice = [mid] * n
-    s = _Search(choice, cv.score(choice), [(math.inf, 0.01)] * n, [{} for _ in range(n)])
+    s = _Search(choice, cv.score(choice), [(math.inf, 0.01)] * n, [{} for _ in range(n)], [""] * n)
     baseline = {"tanh 0.01": s.best}
     shapes = (
         [Candidate("sign")]
@@ -477,13 +763,15 @@ def select_transition(
                     f"  {label}: joint {j + 1} of {n}, sweep {sweep + 1} of {sweeps} "
                     f"({eta(done, sweeps * n, time.perf_counter() - t_start)})"
                 )
+    res, reasons, argmin = _apply_uncertainty(cv, s, shapes, vmax, stribeck)
     for e in (0.0, 0.02):
         baseline[f"tanh {e}" if e else "sign"] = cv.score(
             [Candidate("tanh", e) if e else Candidate("sign")] * n
         )
     return TransitionChoice(
         s.choice, "data", s.best, baseline, memoryless_eps=[e for _, e in s.tanh_best],
-        curves=s.curves,
+        curves=s.curves, resolved=[r.resolved for r in res], reason=reasons,
+        indistinguishable=[r.span for r in res], argmin=argmin,
     )  # fmt: skip
 
 

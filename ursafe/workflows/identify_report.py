@@ -195,7 +195,17 @@ def _parameters_section(
     trans = pc.extra.get("friction_transition")
     if trans:
         lines += ["", "## Coulomb transition (identified, cross-validated)", ""]
-        lines += [f"- joint {d['joint']}: {d['label']}" for d in trans["joints"]]
+        lines += [
+            f"- joint {d['joint']}: {d['label']}" + (f" ({d['reason']})" if d.get("reason") else "")
+            for d in trans["joints"]
+        ]
+        if any(d.get("resolved") is False for d in trans["joints"]):
+            lines += [
+                "",
+                "A joint whose data do not resolve the transition (the widths within one"
+                " standard error of the best score span a wide range) takes the fallback named"
+                " above instead of the arg-min (docs/identification.md).",
+            ]
     lines += [
         "",
         "## Identified parameters (physically consistent estimate)",

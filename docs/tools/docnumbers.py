@@ -237,11 +237,12 @@ def _identify_values(prefix: str, folder: Path) -> dict[str, str]:
         rows = [r for r in fm.get("joints", []) if r.get("fitted")]
         if rows:
             delta = [1000 * r["delta"] for r in rows]
-            infl = [r["diagnostics"]["std_inflation"] for r in rows]
+            infl = [(r.get("diagnostics") or {}).get("std_inflation") for r in rows]
             out[f"{prefix}.fric.delta_min"] = f"{min(delta):.1f}"
             out[f"{prefix}.fric.delta_max"] = f"{max(delta):.1f}"
-            out[f"{prefix}.fric.inflation_min"] = f"{min(infl):.0f}"
-            out[f"{prefix}.fric.inflation_max"] = f"{max(infl):.0f}"
+            if all(x is not None for x in infl):
+                out[f"{prefix}.fric.inflation_min"] = f"{min(infl):.0f}"
+                out[f"{prefix}.fric.inflation_max"] = f"{max(infl):.0f}"
     out[f"{prefix}.cond"] = f"{_read(d / 'model.json')['cond']:.0f}"
     ols = _read(d / "model-ols.json")
     eig = min(float(c["min_eig_eq8"]) for c in ols["consistency"])

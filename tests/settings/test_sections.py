@@ -25,7 +25,7 @@ NOT_IN_DEFAULT_TOML = {
     "identify": {
         "data_dir", "identification", "unloaded", "loaded", "validation", "jointwise", "rows"
     },
-    "reproduce": {"free", "global_free", "hard", "soft"},
+    "reproduce": {"free", "global_free", "hard", "soft", "duration"},
     "run": {"duration"},
 }  # fmt: skip
 

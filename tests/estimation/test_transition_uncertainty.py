@@ -143,6 +143,7 @@ def test_a_stribeck_term_must_clear_its_standard_error(
 def test_the_decision_is_in_the_json_and_a_configured_choice_has_none() -> None:
     ch = TransitionChoice(
         [Candidate("tanh", 0.01), Candidate("tanh", 0.009)],
+        cv_score=12.5,
         resolved=[False, True],
         reason=["not resolved: ...", "resolved: ..."],
         indistinguishable=[(0.0, 0.05), (0.008, 0.011)],
@@ -157,6 +158,14 @@ def test_the_decision_is_in_the_json_and_a_configured_choice_has_none() -> None:
     old = fixed_choice(2, 0.02).to_dict()
     assert set(old["joints"][0]) == {"joint", "kind", "width", "vs", "label"}
     assert old["rule"] is None
+    # read back (the identify pipeline's later estimates rebuild the choice from it)
+    back = TransitionChoice.from_dict(d)
+    assert back.joints == ch.joints and back.to_dict() == d
+    # a file written before the record: read as before, no decision
+    for j in old["joints"]:
+        j.pop("resolved", None)
+    legacy = TransitionChoice.from_dict({k: v for k, v in old.items() if k != "rule"})
+    assert legacy.joints == [Candidate("tanh", 0.02)] * 2 and legacy.resolved == []
 
 
 # ------------------------------------------------------------------ end to end (slow)

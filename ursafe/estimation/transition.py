@@ -176,6 +176,35 @@ class TransitionChoice:
             "rule": "one standard error" if self.resolved else None,
         }
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TransitionChoice:
+        """The choice :meth:`to_dict` wrote (a model file's ``extra.friction_transition``).
+
+        Files written before the uncertainty record (no ``resolved`` per joint) read as
+        before: the decision lists stay empty.
+        """
+        js = d.get("joints") or []
+        vs = [j.get("vs") for j in js]
+        choice = cls(
+            [
+                Candidate(str(j["kind"]), float(j.get("width") or 0.0), v and float(v))
+                for j, v in zip(js, vs, strict=True)
+            ],
+            source=str(d.get("source", "data")),
+            cv_score=float(d.get("cv_score", float("nan"))),
+            baseline={str(k): float(v) for k, v in (d.get("baseline") or {}).items()},
+            fs=np.asarray(d.get("fs") or [], dtype=float),
+            memoryless_eps=[float(x) for x in d.get("memoryless_eps") or []],
+        )
+        if js and all("resolved" in j for j in js):
+            choice.resolved = [bool(j["resolved"]) for j in js]
+            choice.reason = [str(j.get("reason", "")) for j in js]
+            choice.indistinguishable = [
+                (float(j["indistinguishable"][0]), float(j["indistinguishable"][1])) for j in js
+            ]
+            choice.argmin = [str(j.get("argmin", "")) for j in js]
+        return choice
+
     def _decision(self, j: int) -> dict[str, Any]:
         """Joint ``j``'s uncertainty record for :meth:`to_dict` (empty for a configured
         choice: older files and readers see the keys they knew)."""

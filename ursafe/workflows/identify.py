@@ -226,14 +226,11 @@ def _with_terms(
     estimator and settings as ``linear``."""
     from ursafe.estimation.estimate import measured_torque
     from ursafe.estimation.friction_terms import estimate_with_terms, select_terms
-    from ursafe.estimation.transition import Candidate, TransitionChoice, fixed_choice
+    from ursafe.estimation.transition import TransitionChoice, fixed_choice
 
     tr = linear.extra.get("friction_transition")
     if tr:
-        ch = TransitionChoice(
-            [Candidate(d["kind"], float(d["width"]), d.get("vs")) for d in tr["joints"]],
-            memoryless_eps=list(tr.get("memoryless_eps") or []),
-        )
+        ch = TransitionChoice.from_dict(tr)  # with each joint's uncertainty record
     else:
         ch = fixed_choice(robot.n, linear.friction_eps)
     progress(f"  friction terms chosen on {len(id_sigs)} identification run(s) by held-out error")

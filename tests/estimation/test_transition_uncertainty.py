@@ -24,13 +24,12 @@ from ursafe.estimation.transition import (
     Candidate,
     Resolution,
     TransitionChoice,
-    _Search,
-    _try_stribeck,
     fallback_width,
     fixed_choice,
     paired_se,
     resolution,
 )
+from ursafe.estimation.transition.search import _Search, _try_stribeck
 
 #: the shapes of one joint as the search tries them (sign and the tanh grid)
 SHAPES = [Candidate("sign"), *(Candidate("tanh", e) for e in EPS_GRID)]

@@ -711,14 +711,19 @@ def _pc_vs_ols(*folders: Path) -> dict[str, str]:
 
 def _crossval_values(folder: Path) -> dict[str, str]:
     """``cv.*`` from the committed ``docs/crossval/crossval.json`` (``ursafe crossval`` on
-    the real logs): ``cv.target``; ``cv.ratio.SET.MODEL.J`` (two decimals) and
-    ``cv.rmsA.SET.MODEL.J`` (A, three decimals; ``MODEL`` also ``published``), ``SET``
-    ``held-out`` or ``validation`` (the pooled rows)."""
+    the real logs): ``cv.target``; ``cv.worst.MODEL`` (the largest ratio of any joint
+    and evaluated run, two decimals) and ``cv.worst.MODEL.joint``;
+    ``cv.ratio.SET.MODEL.J`` (two decimals) and ``cv.rmsA.SET.MODEL.J`` (A, three
+    decimals; ``MODEL`` also ``published``), ``SET`` ``held-out`` or ``validation`` (the
+    pooled rows)."""
     path = folder / "crossval.json"
     if not path.is_file():
         return {}
     d = _read(path)
     out = {"cv.target": _fmt(float(d["target"]))}
+    for model, w in (d.get("worst") or {}).items():
+        out[f"cv.worst.{model}"] = _num(float(w["ratio"]), 2)
+        out[f"cv.worst.{model}.joint"] = str(w["joint"])
     for kind, key, digits in (("ratio", "pooled_ratio", 2), ("rmsA", "pooled_rms_current", 3)):
         for part, models in d[key].items():
             for model, row in models.items():

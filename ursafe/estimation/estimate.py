@@ -103,20 +103,45 @@ def _without_stribeck(
     n: int,
     method: str,
     choice: TransitionChoice,
+    sigs: Sequence[Signals] = (),
 ) -> np.ndarray:
     """``T`` minus the Stribeck term of the columns ``S`` (its amplitudes, linear for the
     chosen vs, fitted by least squares on the stacked runs, weighted except for OLS,
-    stored in ``choice.fs``); the rigid-body estimators then see what is left."""
-    if not S.size:
-        choice.fs = np.zeros(0)
-        return T
-    Wa = np.column_stack([W, S])
-    x, *_ = np.linalg.lstsq(Wa, T, rcond=None)
-    w0 = run_weights(T - Wa @ x, sizes, n)
-    xw, *_ = np.linalg.lstsq(Wa * w0[:, None], T * w0, rcond=None)
-    fs = xw[W.shape[1] :] if method != "ols" else x[W.shape[1] :]
-    choice.fs = np.asarray(fs)
-    return T - S @ fs
+    stored in ``choice.fs``); the rigid-body estimators then see what is left.
+
+    A Stribeck term is static friction above the Coulomb level (``fs >= 0``: friction
+    falls from ``fc + fs`` at rest to ``fc`` with speed). A joint whose amplitude comes
+    out negative has no Stribeck effect in the data (its low-speed error is something
+    else, such as the friction the controller holds at rest): its term is dropped from
+    ``choice`` (the reason recorded) and the others are fitted again, as the physically
+    consistent estimate bounds ``fv, fc >= 0``.
+    """
+    from ursafe.estimation.transition import Candidate, stribeck_columns
+
+    while True:
+        if not S.size:
+            choice.fs = np.zeros(0)
+            return T
+        Wa = np.column_stack([W, S])
+        x, *_ = np.linalg.lstsq(Wa, T, rcond=None)
+        w0 = run_weights(T - Wa @ x, sizes, n)
+        xw, *_ = np.linalg.lstsq(Wa * w0[:, None], T * w0, rcond=None)
+        fs = np.asarray(xw[W.shape[1] :] if method != "ols" else x[W.shape[1] :])
+        js = [j for j, c in enumerate(choice.joints) if c.vs]
+        # the weighted fit decides for every estimator (one choice for OLS, WLS and pc)
+        negative = [j for j, a in zip(js, xw[W.shape[1] :], strict=True) if a < 0]
+        if not negative or not sigs:
+            choice.fs = fs
+            return T - S @ fs
+        for j in negative:
+            c = choice.joints[j]
+            choice.joints[j] = Candidate(c.kind, c.width, None)
+            if len(choice.reason) == n:
+                choice.reason[j] += (
+                    "; Stribeck term dropped: its amplitude came out negative (no static"
+                    " friction above the Coulomb level)"
+                )
+        S = stribeck_columns(choice, sigs, n)
 
 
 def _least_squares(
@@ -203,7 +228,7 @@ def estimate(
     T = stack_rows([stack_torque(t) for t in taus], n)
     S = stribeck_columns(choice, sigs, n)
     sizes = [s.q.shape[0] for s in sigs]
-    T = _without_stribeck(W, T, S, sizes, n, method, choice)
+    T = _without_stribeck(W, T, S, sizes, n, method, choice, sigs)
     ls, w = _least_squares(W, T, n, method, sizes, base.names, where)
     pi_b, std = ls.values, ls.std
     pi = base.to_standard(pi_b)

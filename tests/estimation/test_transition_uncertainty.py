@@ -180,6 +180,14 @@ MAX_WIDTH_FACTOR = 2.0
 #: joints' widths are resolved; on the third the Stribeck velocity's grid alone (without
 #: its refinement) leaves two joints above the ratio
 ARMS = [(204, False), (201, False), (108, True)]
+#: more arms of the same draw, identified the same way (seeds taken in order, not chosen
+#: by their result); the two that miss are recorded as such: on 301 (a Stribeck truth)
+#: joints 3 and 4 choose a Stribeck velocity near 1.7 times the truth's and joints 3-5
+#: reach 1.11-1.15; on 304 every transition is resolved within 1.2 times the truth's
+#: width and joint 2 still reaches 1.13 in every estimator (OLS too): the rigid-body
+#: parameters of one 30 s run, not the transition
+MORE_ARMS = [(101, False), (102, True), (103, False), (121, False), (302, False), (303, True)]
+MISSED_ARMS = [(301, True), (304, False)]
 
 
 def _arm(seed: int, stribeck: bool) -> dict[str, Any]:
@@ -213,8 +221,17 @@ def _arm(seed: int, stribeck: bool) -> dict[str, Any]:
     return cfg
 
 
+_MISS = pytest.mark.xfail(
+    strict=True, reason="a known miss of one 30 s run (see MISSED_ARMS): reported, not hidden"
+)
+_ALL = [
+    *(pytest.param(s, st, id=f"arm{s}") for s, st in ARMS + MORE_ARMS),
+    *(pytest.param(s, st, id=f"arm{s}", marks=_MISS) for s, st in MISSED_ARMS),
+]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(("seed", "stribeck"), ARMS, ids=[f"arm{s}" for s, _ in ARMS])
+@pytest.mark.parametrize(("seed", "stribeck"), _ALL)
 def test_identified_arm_predicts_every_joint_near_the_truth(
     seed: int, stribeck: bool, tmp_path: Path
 ) -> None:

@@ -177,7 +177,8 @@ def test_observer_constraints_come_from_the_observer_classes(monkeypatch) -> Non
 
 def test_schema_is_committed_and_current() -> None:
     assert SCHEMA_PATH.read_text() == schema_text(), (
-        "docs/config.schema.json is stale: python -m ursafe.settings.schema > docs/config.schema.json"
+        "docs/config.schema.json is stale: "
+        "python -m ursafe.settings.schema > docs/config.schema.json"
     )
 
 

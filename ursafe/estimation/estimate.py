@@ -29,7 +29,6 @@ if TYPE_CHECKING:
     from ursafe.model.robot import Robot
 
 
-
 def urdf_mass_bounds(robot: Robot, fraction: float | None) -> list[tuple[float, float]] | None:
     """Per-link mass bounds ``m_urdf (1 -+ fraction)``; None when ``fraction`` is 0/None.
 

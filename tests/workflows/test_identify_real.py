@@ -61,15 +61,17 @@ def test_real_validation_rms_joint6_at_or_below_paper(real_run, variant) -> None
     assert real_run.rms[variant][5] <= PAPER_RMS[5]
 
 
-def test_nonlinear_friction_lowers_rms_where_joints_stand_still(real_run) -> None:
+def test_chosen_model_predicts_the_joints_that_stand_still(real_run) -> None:
     """Joint 5 holds still for long phases of the validation run.
 
-    Joint 6 is no longer part of the claim: the identified Coulomb transition of the
-    linear model (a hold state, chosen by cross-validation) already keeps the friction
-    direction at rest, and is better there than the single-joint nonlinear fit. The
-    linear model is Eq. 3 with that transition (``pc+linear``, the identify report's
-    alternative; ``model.json`` carries the friction terms the held-out runs chose).
+    The single-joint runs' nonlinear friction (Stribeck curve, direction held at rest)
+    used to be the better model there; the chosen model (``model.json``: the identified
+    hold transitions, Stribeck terms only where their amplitude is a static friction, the
+    friction terms the held-out pieces chose) now predicts joint 5 at least as well, and
+    every joint better on average than both alternatives (Eq. 3 with the same
+    transitions, ``pc+linear``, and the nonlinear friction).
     """
+    pc = real_run.rms["pc"]
     lin, nl = real_run.rms["pc+linear"], real_run.rms["pc+nl-friction"]
-    assert nl[4] < 0.8 * lin[4]
-    assert np.mean(nl) < np.mean(lin)
+    assert pc[4] <= nl[4]
+    assert np.mean(pc) < np.mean(nl) and np.mean(pc) < np.mean(lin)

@@ -348,6 +348,8 @@ class FrictionTracker:
         self.reset()
 
     def reset(self) -> None:
+        #: per joint: its friction depends on the posture (read once, not per sample)
+        self._posture = [jf.needs_posture for jf in self.fm.joints]
         self._x: list[float] | None = None
         self._p: list[float] = []
         self._c: list[float] = []
@@ -392,7 +394,7 @@ class FrictionTracker:
             out[j] = jf.fv * v[j] + (jf.fc + strib) * c + jf.f0
             if jf.fq:
                 out[j] += jf.fq * v[j] * abs(v[j])
-            if jf.needs_posture:
+            if self._posture[j]:
                 if qpos is None or (jf.fl and gv is None):
                     raise InputError(
                         "friction: this joint's friction depends on the posture; pass q and "

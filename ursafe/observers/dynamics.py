@@ -312,7 +312,11 @@ class RobotDynamics:
         load-dependent Coulomb or a posture term): then the observers pass ``q`` to
         :meth:`friction`, :meth:`friction_series`, :meth:`friction_1` and the tracker."""
         fm = self.friction_model
-        return bool(fm is not None and getattr(fm, "needs_posture", False))
+        memo = self.__dict__.get("_needs_q")
+        if memo is None or memo[0] is not fm:  # evaluated once per friction model
+            memo = (fm, bool(fm is not None and getattr(fm, "needs_posture", False)))
+            self.__dict__["_needs_q"] = memo
+        return bool(memo[1])
 
     def _q_for_friction(self, q: Any) -> Any:
         if q is None:

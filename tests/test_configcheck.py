@@ -6,7 +6,7 @@ import pytest
 from click.testing import CliRunner
 
 from ursafe.cli.main import main as cli
-from ursafe.config import get, load_config
+from ursafe.config import load_config
 from ursafe.errors import InputError
 
 BAD = [
@@ -87,12 +87,15 @@ def test_project_configs_pass() -> None:
         load_config(p)
 
 
-def test_get_rejects_truncation_and_booleans() -> None:
-    assert get({"a": 3}, "a", int, 0, "s") == 3
-    assert get({"a": 3.0}, "a", int, 0, "s") == 3
+def test_integer_keys_reject_truncation_and_booleans() -> None:
+    """An integer key (the typed section's field) takes an integer; 2.7, true and a string
+    are refused naming [section] key, never truncated or read as 1."""
+    from ursafe.settings import Settings
+
+    assert Settings.from_config({"processing": {"order": 3}}).processing.order == 3
     for v in (2.7, True, "x"):
-        with pytest.raises(InputError, match=r"\[s\] a"):
-            get({"a": v}, "a", int, 0, "s")
+        with pytest.raises(InputError, match=r"\[processing\] order"):
+            Settings.from_config({"processing": {"order": v}})
 
 
 def test_cli_reports_a_bad_config_in_one_line(tmp_path) -> None:

@@ -88,28 +88,6 @@ def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def get(section: dict[str, Any], key: str, kind: type, default: Any, where: str) -> Any:
-    """``section[key]`` converted to ``kind`` (``default`` when absent); a value that does not
-    convert is an :class:`~ursafe.errors.InputError` naming ``[where] key``."""
-    from ursafe.errors import InputError
-
-    if key not in section:
-        return default
-    value = section[key]
-    try:
-        if kind is bool:
-            if not isinstance(value, bool):
-                raise TypeError
-            return value
-        if isinstance(value, bool):
-            raise TypeError
-        if kind is int and not (isinstance(value, int) or float(value).is_integer()):
-            raise ValueError
-        return kind(value)
-    except (TypeError, ValueError):
-        raise InputError(f"config [{where}] {key} = {value!r}: expected {kind.__name__}") from None
-
-
 def _model_keys(cfg: Settings | ModelSection | Mapping[str, Any]) -> tuple[str, str, str]:
     """``(robot, urdf, tip)`` of ``[model]``: of :class:`~ursafe.settings.Settings`, its
     :class:`~ursafe.settings.pipeline.ModelSection` or a loaded config mapping."""

@@ -141,7 +141,7 @@ def friction_cmd(
     if row_window and val_log is None:
         raise InputError("--rows needs --validate")
     cfg = load_cli_settings(config)
-    pcfg = ProcessingConfig.from_dict(cfg.processing.to_mapping())
+    pcfg = ProcessingConfig.from_section(cfg.processing)
     model = load_model(model_file)
     robot = load_robot_config(cfg)
     if model.n != robot.n:

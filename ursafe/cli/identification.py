@@ -57,7 +57,7 @@ def process_cmd(
     from ursafe.experiment.log import write_log
     from ursafe.processing.filtering import ProcessingConfig, process
 
-    cfg = ProcessingConfig.from_dict(load_cli_settings(config).processing.to_mapping())
+    cfg = ProcessingConfig.from_section(load_cli_settings(config).processing)
     log, _ = load_any_log(raw, payload_mass)
     if rows is not None:
         from ursafe.experiment.rows import parse_rows, row_window

@@ -161,7 +161,7 @@ def tune_kalman_cmd(
         max_acceleration=max_acceleration,
         min_velocity=min_velocity,
     )
-    proc = ProcessingConfig.from_dict(config.processing.to_mapping())
+    proc = ProcessingConfig.from_section(config.processing)
     from ursafe.estimation.model_file import resolve_friction_eps
 
     eps = resolve_friction_eps(model_path, as_settings(config), friction_eps)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import json
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.interpolate
@@ -26,6 +26,9 @@ import scipy.signal
 
 from ursafe.errors import ExcitationError, InputError
 from ursafe.experiment.log import Log
+
+if TYPE_CHECKING:
+    from ursafe.settings.pipeline import ProcessingSection
 
 
 @dataclass
@@ -66,6 +69,11 @@ class ProcessingConfig:
         if unknown:
             raise InputError(f"[processing] config: unknown keys {sorted(unknown)}")
         return ProcessingConfig(**d)
+
+    @staticmethod
+    def from_section(section: ProcessingSection | None) -> ProcessingConfig:
+        """The settings of the config's ``[processing]`` section (None: the defaults)."""
+        return ProcessingConfig.from_dict(None if section is None else section.to_mapping())
 
 
 def lowpass(

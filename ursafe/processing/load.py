@@ -55,7 +55,7 @@ def load_processed(
             f"{path}: a raw log, {how} here with the [processing] settings of the config"
             " (as `ursafe process` would)"
         )
-    pcfg = ProcessingConfig.from_dict(None if processing is None else processing.to_mapping())
+    pcfg = ProcessingConfig.from_section(processing)
     return process(log, pcfg, where=str(path))
 
 

@@ -373,7 +373,7 @@ def run_identify(
     else:
         exp = _recorded_experiment(ident, data_dir, payload, outdir, steps, timer)
     steps.next("processing (step 5)")
-    pcfg = ProcessingConfig.from_dict(settings.processing.to_mapping())
+    pcfg = ProcessingConfig.from_section(settings.processing)
     sig = _process_runs(exp.logs, pcfg, outdir)
     timer.tick("processing")
     steps.next("drive gains and parameter estimation (step 6)")

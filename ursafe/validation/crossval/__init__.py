@@ -243,7 +243,7 @@ def process_logs(logs: Mapping[str, Log], settings: CrossValSettings) -> dict[st
     """Processed :class:`~ursafe.processing.filtering.Signals` of raw logs (step 5)."""
     from ursafe.processing.filtering import ProcessingConfig, process, signals
 
-    pcfg = ProcessingConfig.from_dict(settings.processing.to_mapping())
+    pcfg = ProcessingConfig.from_section(settings.processing)
     return {k: signals(process(log, pcfg, where=k), k) for k, log in logs.items()}
 
 

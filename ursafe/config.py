@@ -63,7 +63,7 @@ def load_config(
     user: dict[str, Any] = {}
     if path is not None:
         user = read_toml(path)
-        check_config(user, base, str(path))
+        check_config(user, str(path))
     name = robot or user.get("model", {}).get("robot") or base["model"].get("robot")
     name = str(name or DEFAULT_ROBOT).strip().lower()
     robot_urdf(name)  # a known robot

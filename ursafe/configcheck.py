@@ -90,13 +90,8 @@ def _observer_type(value: Any, default: Any) -> str | None:
     return None if ok else "a number or a list of numbers"
 
 
-def check_config(
-    user: dict[str, Any], default: dict[str, Any] | None = None, where: str = "config"
-) -> None:
+def check_config(user: dict[str, Any], where: str = "config") -> None:
     """Check a user config (see the module docstring).
-
-    ``default`` is accepted for compatibility and not used: the rules come from the
-    section classes, whose defaults a test checks against ``configs/ur10e.toml``.
 
     Raises
     ------

@@ -126,7 +126,7 @@ def test_every_declared_choice_and_range_is_enforced(section: str, key: str, bad
         node = node.setdefault(p, {})
     node[parts[-1]] = {key: value}
     with pytest.raises(InputError, match=rf"my\.toml: \[{section}\] {key} = "):
-        ursafe.configcheck.check_config(user, None, "my.toml")
+        ursafe.configcheck.check_config(user, "my.toml")
 
 
 def test_configcheck_has_no_hand_written_choice_list() -> None:
@@ -164,15 +164,13 @@ def test_observer_constraints_come_from_the_observer_classes(monkeypatch) -> Non
     from ursafe.observers import OBSERVERS
 
     cls = OBSERVERS["filtered"]
-    ursafe.configcheck.check_config({"observers": {"filtered": {"cutoff": 5.0}}}, None, "a.toml")
+    ursafe.configcheck.check_config({"observers": {"filtered": {"cutoff": 5.0}}}, "a.toml")
     monkeypatch.setattr(cls, "positive", frozenset())
     # without the class's declaration a negative cut-off is no longer refused here
-    ursafe.configcheck.check_config({"observers": {"filtered": {"cutoff": -5.0}}}, None, "a.toml")
+    ursafe.configcheck.check_config({"observers": {"filtered": {"cutoff": -5.0}}}, "a.toml")
     monkeypatch.setattr(cls, "positive", frozenset({"cutoff"}))
     with pytest.raises(InputError, match=r"\[observers.filtered\] cutoff = -5.0: expected > 0"):
-        ursafe.configcheck.check_config(
-            {"observers": {"filtered": {"cutoff": -5.0}}}, None, "a.toml"
-        )
+        ursafe.configcheck.check_config({"observers": {"filtered": {"cutoff": -5.0}}}, "a.toml")
 
 
 def test_schema_is_committed_and_current() -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import types
 import typing
@@ -130,9 +131,15 @@ def setting(
     return dataclasses.field(default=default, metadata=meta)
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """The resolved field types of a section class (read once per class)."""
+    return typing.get_type_hints(cls)
+
+
 def fields_of(cls: type[Section]) -> dict[str, tuple[Any, Spec, Any]]:
     """``name -> (type, spec, default)`` of a section class's fields (resolved types)."""
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     out = {}
     for f in dataclasses.fields(cls):  # type: ignore[arg-type]
         spec = f.metadata.get("ursafe", Spec())

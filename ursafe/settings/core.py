@@ -139,7 +139,7 @@ def _hints(cls: type) -> dict[str, Any]:
 
 def fields_of(cls: type[Section]) -> dict[str, tuple[Any, Spec, Any]]:
     """``name -> (type, spec, default)`` of a section class's fields (resolved types)."""
-    hints = _hints(cls)
+    hints = _hints(cls)  # type: ignore[arg-type]  # a class is hashable; its instances need not be
     out = {}
     for f in dataclasses.fields(cls):  # type: ignore[arg-type]
         spec = f.metadata.get("ursafe", Spec())
